@@ -1,0 +1,25 @@
+//! `uw-core`: underwater stereo geometry, calibration, matching and reconstruction.
+//!
+//! # Conventions
+//!
+//! - Geometry is `f64`; images and tensors are `f32` (or 8/16-bit integers on disk).
+//! - Metres in the API, millimetres in reports. Units are part of names (`depth_m`, `baseline_m`).
+//! - Camera frame as OpenCV: x right, y down, z forward (along the optical axis).
+//! - Pixel coordinates: the centre of the top-left pixel is `(0, 0)`; x grows to the right.
+//! - Transforms are named `b_from_a` and map coordinates of frame `a` into frame `b`, so they read
+//!   right to left: `world_from_cam * cam_from_board = world_from_board`. `left_from_right` maps
+//!   points in the right camera frame into the left camera frame.
+//! - Disparity is left-to-right and positive; invalid pixels are `inf` (Middlebury PFM on disk).
+//! - Distortion coefficients follow OpenCV's model and order (`k1, k2, p1, p2, k3`).
+
+pub mod camera;
+pub mod error;
+pub mod pose;
+pub mod refraction;
+pub mod rig;
+pub mod rng;
+
+pub use camera::{CameraModel, Distortion, PinholeCamera, Ray};
+pub use error::{Error, Result};
+pub use refraction::{FlatPort, Housing};
+pub use rig::{PhysicalRig, Rig, StereoCalibration};

@@ -1,0 +1,8 @@
+"""uwcore: Python bindings of uw, underwater active stereo.
+
+The heavy lifting happens in Rust (`uwcore._uwcore`); this package is a thin, typed facade.
+"""
+
+from uwcore._uwcore import __version__
+
+__all__ = ["__version__"]
