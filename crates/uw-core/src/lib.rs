@@ -21,5 +21,5 @@ pub mod rng;
 
 pub use camera::{CameraModel, Distortion, PinholeCamera, Ray};
 pub use error::{Error, Result};
-pub use refraction::{FlatPort, Housing};
+pub use refraction::{FlatPort, Housing, water_index};
 pub use rig::{PhysicalRig, Rig, StereoCalibration};

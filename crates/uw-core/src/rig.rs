@@ -142,10 +142,10 @@ impl Rig {
             return Err(Error::invalid("physical/calibrations", "a rig needs a physical description or a calibration"));
         }
         if let Some(p) = &self.physical {
-            p.left.camera.validate("physical.left.camera")?;
-            p.right.camera.validate("physical.right.camera")?;
+            p.left.validate("physical.left")?;
+            p.right.validate("physical.right")?;
             if let Some(pr) = &p.projector {
-                pr.housing.camera.validate("physical.projector.housing.camera")?;
+                pr.housing.validate("physical.projector.housing")?;
             }
         }
         for (i, c) in self.calibrations.iter().enumerate() {
