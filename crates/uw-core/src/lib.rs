@@ -15,6 +15,7 @@
 pub mod camera;
 pub mod error;
 pub mod pose;
+pub mod presets;
 pub mod refraction;
 pub mod rig;
 pub mod rng;
