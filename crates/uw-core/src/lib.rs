@@ -14,6 +14,7 @@
 
 pub mod camera;
 pub mod error;
+pub mod optim;
 pub mod pose;
 pub mod refraction;
 pub mod rig;
