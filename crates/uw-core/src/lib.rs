@@ -14,13 +14,15 @@
 
 pub mod camera;
 pub mod error;
+pub mod optim;
 pub mod plot;
 pub mod pose;
+pub mod presets;
 pub mod refraction;
 pub mod rig;
 pub mod rng;
 
 pub use camera::{CameraModel, Distortion, PinholeCamera, Ray};
 pub use error::{Error, Result};
-pub use refraction::{FlatPort, Housing};
+pub use refraction::{FlatPort, Housing, water_index};
 pub use rig::{PhysicalRig, Rig, StereoCalibration};
