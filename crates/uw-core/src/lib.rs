@@ -21,6 +21,7 @@ pub mod presets;
 pub mod refraction;
 pub mod rig;
 pub mod rng;
+pub mod synth;
 
 pub use camera::{CameraModel, Distortion, PinholeCamera, Ray};
 pub use error::{Error, Result};

@@ -1,0 +1,543 @@
+//! Per-pixel rendering of a textured plane through any [`CameraModel`], with water and sensor
+//! effects.
+//!
+//! # Image formation
+//!
+//! Each pixel is the box-filtered average of `S × S` jittered sub-pixel samples (stratified:
+//! one random point per cell of an `S × S` grid). A sample's ray comes from
+//! [`CameraModel::backproject`] (through a [`RayGrid`], see below), meets the board plane at
+//! distance `t` (in water: from the outer port surface) at point `P` of reflectance `ρ`. With a
+//! spotlight at `L` (axis `a`, Gaussian angular profile of width `σ_L`), water attenuation `c`
+//! (Beer-Lambert, 1/m) and the backscatter model of Akkaynak & Treibitz (CVPR 2018), the linear
+//! sensor value is
+//!
+//! ```text
+//! E(P)  = I₀ · exp(−½ (∠(P − L, a) / σ_L)²) · max(0, n·l) / |P − L|² · exp(−c |P − L|)
+//! J     = ρ E(P)
+//! I     = V(px) · [ J · exp(−c t) + B∞ · s(px) · (1 − exp(−β_B t)) ]
+//! ```
+//!
+//! where `l = (P − L)/|P − L|`, `n` the board normal (pointing away from the camera),
+//! `s(px)` the spotlight profile along the pixel's ray (the veil is brightest where the light
+//! cone is), `V(px) = 1 − v r²` the vignetting with `r` the distance from the image centre over
+//! the half-diagonal, and `I₀` chosen so that a white board facing the camera on the axis at the
+//! reference distance reaches `exposure`. Rays that miss the board see `background` (a constant)
+//! plus the veil with `t = ∞`. Without lighting (clean renders), `I = exposure · ρ`.
+//!
+//! The sensor image is then blurred with a Gaussian (`blur_sigma_px`), gets shot and read noise
+//! (`σ² = I / full_well + read²`, in units of full scale), is clipped to `[0, 1]`, gamma-encoded
+//! (`I^(1/γ)`) and quantised to 8 bits.
+//!
+//! # Ray grid
+//!
+//! Exact back-projection through a housing costs an undistortion (Newton) and two refractions.
+//! Rays depend on the camera only, so [`RayGrid`] back-projects once per camera at every pixel
+//! *corner* (`(W+1) × (H+1)` points) and sub-pixel samples interpolate origin and direction
+//! bilinearly inside their pixel. The ray map is smooth at the pixel scale: the interpolation
+//! error is below `1e-3` px for the built-in rigs at 320×256 and scales with the square of the pixel
+//! size (checked by a test). Where a grid ray does not
+//! exist (e.g. total internal reflection) samples fall back to the exact back-projection.
+//!
+//! Rows are rendered in parallel with `std::thread::scope`; the result does not depend on the
+//! number of threads (each row has its own random stream).
+
+use crate::camera::{CameraModel, Ray};
+use crate::error::{Error, Result, ensure_finite};
+use crate::rng::Rng;
+use crate::synth::board::Checkerboard;
+use image::{GrayImage, ImageBuffer, Luma};
+use nalgebra::{Isometry3, Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+
+/// Water and sensor effects of a render (see the module documentation for the model).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RenderEffects {
+    /// Physical lighting (spotlight, inverse square, cosine); `false` gives `exposure · ρ`.
+    pub lighting: bool,
+    /// Beer-Lambert attenuation coefficient `c` of the water, 1/m (0 in air).
+    pub attenuation_per_m: f64,
+    /// Backscatter veil at infinite distance `B∞`, fraction of full scale (0 in air).
+    pub backscatter: f64,
+    /// Backscatter coefficient `β_B`, 1/m.
+    pub backscatter_per_m: f64,
+    /// Angular width `σ_L` of the spotlight's Gaussian profile, degrees; 0 for a uniform light.
+    pub light_sigma_deg: f64,
+    /// Relative brightness loss `v` at the image corners (0 = none).
+    pub vignetting: f64,
+    /// Standard deviation of the Gaussian optical blur, pixels (0 = none).
+    pub blur_sigma_px: f64,
+    /// Read noise, standard deviation in units of full scale.
+    pub read_noise: f64,
+    /// Full-well capacity in electrons for shot noise; 0 disables shot noise.
+    pub full_well_e: f64,
+    /// Display gamma `γ` of the 8-bit encoding (`1` = linear).
+    pub gamma: f64,
+    /// Linear sensor value of a white board facing the camera at the reference distance.
+    pub exposure: f64,
+    /// Linear value seen where a ray misses the board (before the veil).
+    pub background: f64,
+}
+
+impl RenderEffects {
+    /// No lighting, blur, noise, attenuation or gamma: the reflectance pattern, exactly
+    /// box-filtered. For corner-accuracy tests.
+    pub fn clean() -> Self {
+        RenderEffects {
+            lighting: false,
+            attenuation_per_m: 0.0,
+            backscatter: 0.0,
+            backscatter_per_m: 0.0,
+            light_sigma_deg: 0.0,
+            vignetting: 0.0,
+            blur_sigma_px: 0.0,
+            read_noise: 0.0,
+            full_well_e: 0.0,
+            gamma: 1.0,
+            exposure: 1.0,
+            background: 0.25,
+        }
+    }
+
+    /// Coastal water under a rig-mounted spotlight: `c = 0.5/m` (about 0.45 m of visibility per
+    /// e-fold and way), a 12 % veil, a 30° spotlight, 25 % vignetting, 0.8 px blur, 1 % read noise,
+    /// 10 000 e⁻ full well, gamma 2.2.
+    pub fn underwater() -> Self {
+        RenderEffects {
+            lighting: true,
+            attenuation_per_m: 0.5,
+            backscatter: 0.12,
+            backscatter_per_m: 0.8,
+            light_sigma_deg: 30.0,
+            vignetting: 0.25,
+            blur_sigma_px: 0.8,
+            read_noise: 0.01,
+            full_well_e: 10_000.0,
+            gamma: 2.2,
+            exposure: 0.8,
+            background: 0.0,
+        }
+    }
+
+    /// In air: the same light, optics and sensor as [`RenderEffects::underwater`] without
+    /// attenuation and veil, in front of a dim wall.
+    pub fn in_air() -> Self {
+        RenderEffects { attenuation_per_m: 0.0, backscatter: 0.0, background: 0.1, light_sigma_deg: 40.0, ..Self::underwater() }
+    }
+
+    /// Checks every field; errors name it.
+    pub fn validate(&self) -> Result<()> {
+        let fields = [
+            ("attenuation_per_m", self.attenuation_per_m),
+            ("backscatter", self.backscatter),
+            ("backscatter_per_m", self.backscatter_per_m),
+            ("light_sigma_deg", self.light_sigma_deg),
+            ("vignetting", self.vignetting),
+            ("blur_sigma_px", self.blur_sigma_px),
+            ("read_noise", self.read_noise),
+            ("full_well_e", self.full_well_e),
+            ("background", self.background),
+        ];
+        for (name, v) in fields {
+            let name = format!("effects.{name}");
+            ensure_finite(&name, v)?;
+            if v < 0.0 {
+                return Err(Error::invalid(name, format!("must be >= 0, got {v}")));
+            }
+        }
+        if self.vignetting >= 1.0 {
+            return Err(Error::invalid("effects.vignetting", format!("must be < 1, got {}", self.vignetting)));
+        }
+        if self.blur_sigma_px > 50.0 {
+            return Err(Error::invalid("effects.blur_sigma_px", format!("{} px is beyond 50 px", self.blur_sigma_px)));
+        }
+        crate::error::ensure_positive("effects.gamma", self.gamma)?;
+        crate::error::ensure_positive("effects.exposure", self.exposure)?;
+        Ok(())
+    }
+}
+
+/// A spotlight in a camera frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpotLight {
+    /// Position, metres.
+    pub position: Vector3<f64>,
+    /// Unit direction of the beam axis.
+    pub axis: Vector3<f64>,
+}
+
+impl SpotLight {
+    /// The light expressed in another frame: `b_from_a` maps this light's frame `a` to `b`.
+    pub fn transformed(&self, b_from_a: &Isometry3<f64>) -> Self {
+        SpotLight { position: (b_from_a * nalgebra::Point3::from(self.position)).coords, axis: b_from_a.rotation * self.axis }
+            .fix()
+    }
+
+    fn fix(self) -> Self {
+        SpotLight { position: self.position, axis: self.axis.normalize() }
+    }
+
+    /// Gaussian profile `exp(−½ (θ/σ)²)` for a direction (unit) from the light.
+    #[inline]
+    fn profile(&self, dir: &Vector3<f64>, sigma_rad: f64) -> f64 {
+        if sigma_rad <= 0.0 {
+            return 1.0;
+        }
+        let c = dir.dot(&self.axis).clamp(-1.0, 1.0);
+        let th = c.acos();
+        (-0.5 * (th / sigma_rad).powi(2)).exp()
+    }
+}
+
+/// Ray origins and directions back-projected at every pixel corner of one camera, for fast exact
+/// sub-pixel ray lookup (see the module documentation).
+#[derive(Debug, Clone)]
+pub struct RayGrid {
+    width: u32,
+    height: u32,
+    /// `(W+1) × (H+1)` entries, row-major; `[ox, oy, oz, dx, dy, dz]`, NaN where no ray exists.
+    rays: Vec<[f64; 6]>,
+}
+
+impl RayGrid {
+    /// Back-projects the pixel-corner grid of `model` (in parallel).
+    pub fn new<M: CameraModel + Sync + ?Sized>(model: &M) -> Self {
+        let (w, h) = model.image_size();
+        let gw = w as usize + 1;
+        let mut rays = vec![[f64::NAN; 6]; gw * (h as usize + 1)];
+        par_rows(&mut rays, gw, |j, row| {
+            for (i, out) in row.iter_mut().enumerate() {
+                let px = Vector2::new(i as f64 - 0.5, j as f64 - 0.5);
+                if let Some(r) = model.backproject(px) {
+                    *out = [r.origin.x, r.origin.y, r.origin.z, r.dir.x, r.dir.y, r.dir.z];
+                }
+            }
+        });
+        RayGrid { width: w, height: h, rays }
+    }
+
+    /// Image size the grid was made for.
+    pub fn image_size(&self) -> (u32, u32) {
+        (self.width, self.height)
+    }
+
+    /// The ray through pixel `(x, y)` at offset `(fx, fy) ∈ [0, 1)²` from the pixel's top-left
+    /// corner, interpolated; `None` where a corner ray is missing.
+    #[inline]
+    pub fn ray(&self, x: u32, y: u32, fx: f64, fy: f64) -> Option<Ray> {
+        let gw = self.width as usize + 1;
+        let k = y as usize * gw + x as usize;
+        let (a, b, c, d) = (&self.rays[k], &self.rays[k + 1], &self.rays[k + gw], &self.rays[k + gw + 1]);
+        let (wa, wb, wc, wd) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy);
+        let mut v = [0.0; 6];
+        for m in 0..6 {
+            v[m] = wa * a[m] + wb * b[m] + wc * c[m] + wd * d[m];
+        }
+        if v[0].is_nan() {
+            return None;
+        }
+        let dir = Vector3::new(v[3], v[4], v[5]).normalize();
+        Some(Ray { origin: Vector3::new(v[0], v[1], v[2]), dir })
+    }
+}
+
+/// What one camera sees of one board pose.
+#[derive(Debug, Clone, Copy)]
+pub struct BoardScene<'a> {
+    /// The board.
+    pub board: &'a Checkerboard,
+    /// Board pose in this camera's frame.
+    pub cam_from_board: Isometry3<f64>,
+    /// The light, in this camera's frame.
+    pub light: SpotLight,
+    /// Distance (metres) at which a facing white board is exposed to `exposure`.
+    pub reference_distance_m: f64,
+}
+
+/// Renders the board as seen by `model` into an 8-bit grey image.
+///
+/// `supersample` is `S` (S×S samples per pixel, 1..=16); `rays` must come from the same model.
+/// `seed` and `stream` select the random streams (jitter and noise): the same arguments give the
+/// same bytes.
+pub fn render_board<M: CameraModel + Sync + ?Sized>(
+    model: &M,
+    rays: &RayGrid,
+    scene: &BoardScene<'_>,
+    effects: &RenderEffects,
+    supersample: u32,
+    seed: u64,
+    stream: u64,
+) -> Result<GrayImage> {
+    let linear = render_board_linear(model, rays, scene, effects, supersample, seed, stream)?;
+    Ok(finish_sensor(linear, effects, seed, stream))
+}
+
+/// As [`render_board`] but stops before blur, noise and quantisation: the linear sensor value of
+/// each pixel.
+pub fn render_board_linear<M: CameraModel + Sync + ?Sized>(
+    model: &M,
+    rays: &RayGrid,
+    scene: &BoardScene<'_>,
+    effects: &RenderEffects,
+    supersample: u32,
+    seed: u64,
+    stream: u64,
+) -> Result<ImageBuffer<Luma<f32>, Vec<f32>>> {
+    effects.validate()?;
+    scene.board.validate()?;
+    if !(1..=16).contains(&supersample) {
+        return Err(Error::invalid("supersample", format!("must be within 1..=16, got {supersample}")));
+    }
+    let (w, h) = model.image_size();
+    if rays.image_size() != (w, h) {
+        return Err(Error::Mismatch(format!(
+            "ray grid is {:?} but the camera image is {w}x{h}; build the RayGrid from this camera",
+            rays.image_size()
+        )));
+    }
+    crate::error::ensure_positive("reference_distance_m", scene.reference_distance_m)?;
+    let c = effects.attenuation_per_m;
+    let sigma_l = effects.light_sigma_deg.to_radians();
+    let dref = scene.reference_distance_m;
+    let veil_ref = effects.backscatter * (1.0 - (-effects.backscatter_per_m * dref).exp());
+    let i0 = if effects.lighting {
+        let lit = effects.exposure - veil_ref;
+        if lit <= 0.0 || scene.board.white <= 0.0 {
+            return Err(Error::invalid(
+                "effects.backscatter",
+                format!("the veil ({veil_ref:.3}) reaches the exposure ({}): lower backscatter or raise exposure", effects.exposure),
+            ));
+        }
+        lit * dref * dref * (2.0 * c * dref).exp() / scene.board.white
+    } else {
+        0.0
+    };
+    let board_from_cam = scene.cam_from_board.inverse();
+    let n = scene.cam_from_board.rotation * Vector3::z();
+    let d = n.dot(&scene.cam_from_board.translation.vector);
+    let light = scene.light;
+    let board = scene.board;
+
+    let shade = |ray: &Ray| -> f64 {
+        let hit = ray.intersect_plane(&n, d).and_then(|t| {
+            let p = ray.at(t);
+            let q = board_from_cam * nalgebra::Point3::from(p);
+            board.albedo(q.x, q.y).map(|a| (t, p, a))
+        });
+        if !effects.lighting {
+            return effects.exposure * hit.map_or(effects.background, |(_, _, a)| a);
+        }
+        let veil_dir = {
+            let p_ref = ray.at(dref);
+            (p_ref - light.position).normalize()
+        };
+        let veil_inf = effects.backscatter * light.profile(&veil_dir, sigma_l);
+        match hit {
+            None => effects.background + veil_inf,
+            Some((t, p, a)) => {
+                let lv = p - light.position;
+                let dist = lv.norm();
+                let l = lv / dist;
+                let cos_i = n.dot(&l).max(0.0);
+                let e = i0 * light.profile(&l, sigma_l) * cos_i / (dist * dist) * (-c * dist).exp();
+                a * e * (-c * t).exp() + veil_inf * (1.0 - (-effects.backscatter_per_m * t).exp())
+            }
+        }
+    };
+
+    let s = supersample as usize;
+    let inv_s = 1.0 / s as f64;
+    let mut out = vec![0f32; w as usize * h as usize];
+    let (cx, cy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
+    let half_diag2 = cx * cx + cy * cy;
+    let jitter_seed = seed ^ 0x6A09_E667_F3BC_C908;
+    par_rows(&mut out, w as usize, |y, row| {
+        let mut rng = Rng::fork(jitter_seed, stream.wrapping_mul(1 << 20).wrapping_add(y as u64));
+        for (x, o) in row.iter_mut().enumerate() {
+            let mut acc = 0.0;
+            for sy in 0..s {
+                for sx in 0..s {
+                    let fx = (sx as f64 + rng.uniform()) * inv_s;
+                    let fy = (sy as f64 + rng.uniform()) * inv_s;
+                    let ray = rays.ray(x as u32, y as u32, fx, fy).or_else(|| {
+                        model.backproject(Vector2::new(x as f64 - 0.5 + fx, y as f64 - 0.5 + fy))
+                    });
+                    acc += ray.map_or(0.0, |r| shade(&r));
+                }
+            }
+            let mut v = acc / (s * s) as f64;
+            if effects.vignetting > 0.0 {
+                let (dx, dy) = (x as f64 - cx, y as f64 - cy);
+                v *= 1.0 - effects.vignetting * (dx * dx + dy * dy) / half_diag2;
+            }
+            *o = v as f32;
+        }
+    });
+    Ok(ImageBuffer::from_raw(w, h, out).expect("buffer has w*h values"))
+}
+
+/// Blur, noise, clipping, gamma and 8-bit quantisation of a linear sensor image.
+pub fn finish_sensor(
+    mut img: ImageBuffer<Luma<f32>, Vec<f32>>,
+    effects: &RenderEffects,
+    seed: u64,
+    stream: u64,
+) -> GrayImage {
+    if effects.blur_sigma_px > 0.0 {
+        img = gaussian_blur(&img, effects.blur_sigma_px);
+    }
+    let (w, h) = img.dimensions();
+    let noisy = effects.read_noise > 0.0 || effects.full_well_e > 0.0;
+    let mut rng = Rng::fork(seed ^ 0xBB67_AE85_84CA_A73B, stream);
+    let inv_gamma = 1.0 / effects.gamma;
+    let data: Vec<u8> = img
+        .into_raw()
+        .into_iter()
+        .map(|v| {
+            let mut v = v as f64;
+            if noisy {
+                let shot = if effects.full_well_e > 0.0 { v.max(0.0) / effects.full_well_e } else { 0.0 };
+                v += rng.normal() * (shot + effects.read_noise * effects.read_noise).sqrt();
+            }
+            let v = v.clamp(0.0, 1.0);
+            let v = if effects.gamma == 1.0 { v } else { v.powf(inv_gamma) };
+            (v * 255.0).round() as u8
+        })
+        .collect();
+    GrayImage::from_raw(w, h, data).expect("buffer has w*h values")
+}
+
+/// Separable Gaussian blur with clamp-to-edge borders; kernel radius `ceil(3σ)`.
+pub fn gaussian_blur(img: &ImageBuffer<Luma<f32>, Vec<f32>>, sigma_px: f64) -> ImageBuffer<Luma<f32>, Vec<f32>> {
+    let (w, h) = img.dimensions();
+    let (w, h) = (w as usize, h as usize);
+    let r = (3.0 * sigma_px).ceil() as isize;
+    let mut k: Vec<f32> = (-r..=r).map(|i| (-0.5 * (i as f64 / sigma_px).powi(2)).exp() as f32).collect();
+    let sum: f32 = k.iter().sum();
+    k.iter_mut().for_each(|v| *v /= sum);
+    let src = img.as_raw();
+    let mut tmp = vec![0f32; w * h];
+    par_rows(&mut tmp, w, |y, row| {
+        let line = &src[y * w..(y + 1) * w];
+        for (x, o) in row.iter_mut().enumerate() {
+            let mut acc = 0.0;
+            for (ki, kv) in k.iter().enumerate() {
+                let xx = (x as isize + ki as isize - r).clamp(0, w as isize - 1) as usize;
+                acc += kv * line[xx];
+            }
+            *o = acc;
+        }
+    });
+    let mut out = vec![0f32; w * h];
+    par_rows(&mut out, w, |y, row| {
+        for (ki, kv) in k.iter().enumerate() {
+            let yy = (y as isize + ki as isize - r).clamp(0, h as isize - 1) as usize;
+            let line = &tmp[yy * w..(yy + 1) * w];
+            for (o, v) in row.iter_mut().zip(line) {
+                *o += kv * v;
+            }
+        }
+    });
+    ImageBuffer::from_raw(w as u32, h as u32, out).expect("buffer has w*h values")
+}
+
+/// Runs `f(row_index, row)` over the rows of a row-major buffer on all available cores.
+fn par_rows<T: Send>(buf: &mut [T], row_len: usize, f: impl Fn(usize, &mut [T]) + Sync) {
+    let rows = buf.len() / row_len.max(1);
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(rows.max(1)).min(64);
+    if threads <= 1 {
+        for (y, row) in buf.chunks_mut(row_len).enumerate() {
+            f(y, row);
+        }
+        return;
+    }
+    // Interleaved blocks of rows balance the load (the board covers only part of the image).
+    let block = 8usize;
+    let mut per_thread: Vec<Vec<(usize, &mut [T])>> = (0..threads).map(|_| Vec::new()).collect();
+    for (b, chunk) in buf.chunks_mut(row_len * block).enumerate() {
+        per_thread[b % threads].push((b * block, chunk));
+    }
+    let f = &f;
+    std::thread::scope(|scope| {
+        for work in per_thread {
+            scope.spawn(move || {
+                for (y0, chunk) in work {
+                    for (dy, row) in chunk.chunks_mut(row_len).enumerate() {
+                        f(y0 + dy, row);
+                    }
+                }
+            });
+        }
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::PinholeCamera;
+    use crate::presets::builtin_rig;
+
+    #[test]
+    fn ray_grid_interpolation_matches_exact_backprojection() {
+        // Property: interpolated sub-pixel rays of the built-in housing camera (distortion plus
+        // refraction) at 320x256 hit a plane at 0.6 m within 1e-3 px (projected back) of the
+        // exact ray. The error scales with the square of the pixel's angle: 16x less at 1280x1024.
+        let rig = builtin_rig("housing").unwrap();
+        let cam = rig.physical.unwrap().left;
+        let cam = crate::Housing { camera: cam.camera.scaled(0.25), port: cam.port };
+        let grid = RayGrid::new(&cam);
+        let mut rng = Rng::new(3);
+        for _ in 0..300 {
+            let (x, y) = (rng.below(320) as u32, rng.below(256) as u32);
+            let (fx, fy) = (rng.uniform(), rng.uniform());
+            let r = grid.ray(x, y, fx, fy).unwrap();
+            let t = r.intersect_plane(&Vector3::z(), 0.6).unwrap();
+            let px = cam.project(&r.at(t)).unwrap();
+            let want = Vector2::new(x as f64 - 0.5 + fx, y as f64 - 0.5 + fy);
+            assert!((px - want).norm() < 1e-3, "{px:?} vs {want:?}");
+        }
+    }
+
+    #[test]
+    fn blur_preserves_mean_and_is_symmetric() {
+        // Property: the blur keeps a constant image constant (1e-5) and spreads a centred impulse
+        // symmetrically (1e-7).
+        let mut img = ImageBuffer::from_pixel(21, 21, Luma([0.5f32]));
+        let flat = gaussian_blur(&img, 1.5);
+        assert!(flat.pixels().all(|p| (p.0[0] - 0.5).abs() < 1e-5));
+        img.pixels_mut().for_each(|p| p.0[0] = 0.0);
+        img.put_pixel(10, 10, Luma([1.0]));
+        let b = gaussian_blur(&img, 1.5);
+        assert!((b.get_pixel(8, 10).0[0] - b.get_pixel(12, 10).0[0]).abs() < 1e-7);
+        assert!((b.get_pixel(10, 7).0[0] - b.get_pixel(7, 10).0[0]).abs() < 1e-7);
+        let total: f32 = b.pixels().map(|p| p.0[0]).sum();
+        assert!((total - 1.0).abs() < 1e-5);
+    }
+
+    #[test]
+    fn underwater_white_is_darker_with_distance_and_veil_lifts_black() {
+        // Property (image model): with water, the same board farther away is darker (Beer-Lambert
+        // and inverse square), and the veil lifts the black squares above their clean value.
+        let cam = PinholeCamera::from_hfov(160, 120, 60.0);
+        let grid = RayGrid::new(&cam);
+        let board = Checkerboard::new(3, 2, 0.05);
+        let fx = RenderEffects { blur_sigma_px: 0.0, read_noise: 0.0, full_well_e: 0.0, vignetting: 0.0, gamma: 1.0, ..RenderEffects::underwater() };
+        let light = SpotLight { position: Vector3::zeros(), axis: Vector3::z() };
+        let mean_at = |z: f64| {
+            let pose = Isometry3::translation(-board.centre().x, -board.centre().y, z);
+            let scene = BoardScene { board: &board, cam_from_board: pose, light, reference_distance_m: 0.6 };
+            let img = render_board_linear(&cam, &grid, &scene, &fx, 2, 1, 0).unwrap();
+            // Margin pixel just left of the first square column is white; centre is a corner.
+            let p = cam.project(&Vector3::new(-board.centre().x - 0.06, 0.0, z)).unwrap();
+            img.get_pixel(p.x.round() as u32, p.y.round() as u32).0[0]
+        };
+        let (near, far) = (mean_at(0.5), mean_at(1.0));
+        assert!(near > 1.5 * far, "white at 0.5 m {near} vs 1.0 m {far}");
+        let pose = Isometry3::translation(-board.centre().x, -board.centre().y, 0.6);
+        let scene = BoardScene { board: &board, cam_from_board: pose, light, reference_distance_m: 0.6 };
+        let img = render_board_linear(&cam, &grid, &scene, &fx, 2, 1, 0).unwrap();
+        // Centre of the square at board (0.5 s, 0.5 s) is black (squares alternate from (-,-)).
+        let p = cam.project(&(pose * nalgebra::Point3::new(0.025, 0.025, 0.0)).coords).unwrap();
+        let black = img.get_pixel(p.x.round() as u32, p.y.round() as u32).0[0] as f64;
+        assert!(black > board.black * 0.8 + 0.02, "black {black} not lifted by the veil");
+    }
+}
