@@ -16,12 +16,15 @@ struct Cli {
 enum Command {
     /// Print version and build information.
     Info(commands::info::Args),
+    /// Render synthetic data (calibration sets) through the exact refractive model.
+    Synth(commands::synth::Args),
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Info(args) => commands::info::run(args),
+        Command::Synth(args) => commands::synth::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
