@@ -177,3 +177,53 @@ impl Rig {
         std::fs::write(path, text + "\n").map_err(|source| Error::Io { path: path.into(), source })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector3;
+
+    fn calibration(depth_m: Option<f64>) -> StereoCalibration {
+        let cam = PinholeCamera::ideal(640, 480, 500.0);
+        StereoCalibration {
+            depth_m,
+            left: cam,
+            right: cam,
+            left_from_right: Isometry3::new(Vector3::new(0.1, 0.0, 0.0), Vector3::zeros()),
+            rms_px: Some(0.2),
+        }
+    }
+
+    #[test]
+    fn save_load_round_trips_and_nearest_depth_is_picked() {
+        let mut rig = Rig::new("t");
+        rig.calibrations = vec![calibration(Some(0.4)), calibration(Some(0.7))];
+        let dir = std::env::temp_dir().join(format!("uw-rig-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("rig.json");
+        rig.save(&path).unwrap();
+        let back = Rig::load(&path).unwrap();
+        assert_eq!(back.calibrations.len(), 2);
+        assert!((back.calibrations[1].left_from_right.translation.x - 0.1).abs() < 1e-15);
+        assert_eq!(back.calibration_for_depth(0.5).unwrap().depth_m, Some(0.4));
+        assert_eq!(back.calibration_for_depth(0.6).unwrap().depth_m, Some(0.7));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn validation_errors_name_the_field_and_the_version() {
+        let mut rig = Rig::new("t");
+        rig.calibrations = vec![calibration(Some(0.6)), calibration(Some(-1.0))];
+        let e = rig.validate().unwrap_err().to_string();
+        assert!(e.contains("calibrations[1].depth_m"), "{e}");
+        rig.calibrations[1] = calibration(None);
+        rig.calibrations[1].right.cx = f64::NAN;
+        assert!(rig.validate().unwrap_err().to_string().contains("calibrations[1].right.cx"));
+        let mut rig = Rig::new("t");
+        rig.calibrations.push(calibration(None));
+        rig.version = 99;
+        assert!(rig.validate().unwrap_err().to_string().contains("version"));
+        assert!(Rig::new("empty").validate().is_err());
+        assert!(Rig::new("empty").calibration_for_depth(0.5).is_err());
+    }
+}

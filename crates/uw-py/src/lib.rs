@@ -1,10 +1,16 @@
 //! pyo3 glue for `uwcore._uwcore`. Only conversions live here; all behaviour is in `uw-core`.
+//! One file per area; each registers its classes and functions from [`_uwcore`].
 
 use pyo3::prelude::*;
+
+mod camera;
+mod errors;
 
 /// The native module behind `import uwcore`.
 #[pymodule]
 fn _uwcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    errors::register(m)?;
+    camera::register(m)?;
     Ok(())
 }
