@@ -14,7 +14,9 @@
 
 pub mod camera;
 pub mod error;
+pub mod metrics;
 pub mod optim;
+pub mod pfm;
 pub mod pose;
 pub mod refraction;
 pub mod rig;
