@@ -21,6 +21,7 @@ pub mod pose;
 pub mod refraction;
 pub mod rig;
 pub mod rng;
+pub mod stereo;
 
 pub use camera::{CameraModel, Distortion, PinholeCamera, Ray};
 pub use error::{Error, Result};
