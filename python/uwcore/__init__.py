@@ -14,6 +14,7 @@ from uwcore._uwcore import (
     StereoCalibration,
     UwError,
     __version__,
+    sgm,
 )
 
 __all__ = [
@@ -26,4 +27,5 @@ __all__ = [
     "StereoCalibration",
     "UwError",
     "__version__",
+    "sgm",
 ]

@@ -79,3 +79,20 @@ class Rig:
     @property
     def has_physical(self) -> bool: ...
     def calibration_for_depth(self, depth_m: float) -> StereoCalibration: ...
+
+# --- stereo matching ----------------------------------------------------------------------------
+
+def sgm(
+    left: npt.NDArray[np.uint8],
+    right: npt.NDArray[np.uint8],
+    num_disparities: int = 128,
+    min_disparity: int = 0,
+    p1: int = 7,
+    p2: int = 100,
+    eight_paths: bool = True,
+    uniqueness: float = 0.03,
+    lr_max_diff: float = 1.0,
+    speckle_size: int = 100,
+    mask: npt.NDArray[np.uint8] | None = None,
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
+    """Census + semi-global matching on a rectified grey pair -> (disparity, confidence); inf = invalid."""
