@@ -18,20 +18,39 @@ pub const MAX_COST: u8 = ((2 * HALF_W + 1) * (2 * HALF_H + 1) - 1) as u8;
 pub fn census_transform(img: &GrayImage) -> Vec<u64> {
     let (w, h) = (img.width() as i32, img.height() as i32);
     let px = img.as_raw();
-    let at = |x: i32, y: i32| px[(y.clamp(0, h - 1) * w + x.clamp(0, w - 1)) as usize];
     let mut out = vec![0u64; (w * h) as usize];
+    let interior_x = HALF_W..(w - HALF_W).max(HALF_W);
     for y in 0..h {
+        let interior_row = y >= HALF_H && y < h - HALF_H;
         for x in 0..w {
-            let c = at(x, y);
-            let mut bits = 0u64;
-            for dy in -HALF_H..=HALF_H {
-                for dx in -HALF_W..=HALF_W {
-                    if dx == 0 && dy == 0 {
-                        continue;
+            let bits = if interior_row && interior_x.contains(&x) {
+                // Fast path: every neighbour is inside the image.
+                let c = px[(y * w + x) as usize];
+                let mut bits = 0u64;
+                for dy in -HALF_H..=HALF_H {
+                    let row = &px[((y + dy) * w + x - HALF_W) as usize..][..(2 * HALF_W + 1) as usize];
+                    for (i, &v) in row.iter().enumerate() {
+                        if dy == 0 && i as i32 == HALF_W {
+                            continue;
+                        }
+                        bits = (bits << 1) | u64::from(v < c);
                     }
-                    bits = (bits << 1) | u64::from(at(x + dx, y + dy) < c);
                 }
-            }
+                bits
+            } else {
+                let at = |x: i32, y: i32| px[(y.clamp(0, h - 1) * w + x.clamp(0, w - 1)) as usize];
+                let c = at(x, y);
+                let mut bits = 0u64;
+                for dy in -HALF_H..=HALF_H {
+                    for dx in -HALF_W..=HALF_W {
+                        if dx == 0 && dy == 0 {
+                            continue;
+                        }
+                        bits = (bits << 1) | u64::from(at(x + dx, y + dy) < c);
+                    }
+                }
+                bits
+            };
             out[(y * w + x) as usize] = bits;
         }
     }
@@ -53,6 +72,27 @@ mod tests {
             Luma([(255.0 * (v / 200.0).powf(0.8)).round().min(255.0) as u8])
         });
         assert_eq!(census_transform(&img), census_transform(&brighter));
+    }
+
+    #[test]
+    fn interior_fast_path_agrees_with_the_clamped_definition() {
+        let img = GrayImage::from_fn(23, 17, |x, y| Luma([((x * 53 + y * 29 + x * y) % 251) as u8]));
+        let fast = census_transform(&img);
+        let (w, h) = (23i32, 17i32);
+        let at = |x: i32, y: i32| img.get_pixel(x.clamp(0, w - 1) as u32, y.clamp(0, h - 1) as u32).0[0];
+        for y in 0..h {
+            for x in 0..w {
+                let mut bits = 0u64;
+                for dy in -HALF_H..=HALF_H {
+                    for dx in -HALF_W..=HALF_W {
+                        if dx != 0 || dy != 0 {
+                            bits = (bits << 1) | u64::from(at(x + dx, y + dy) < at(x, y));
+                        }
+                    }
+                }
+                assert_eq!(fast[(y * w + x) as usize], bits, "pixel ({x}, {y})");
+            }
+        }
     }
 
     #[test]

@@ -83,8 +83,9 @@ struct Roi {
 /// disparity and the work is limited to the mask's bounding box.
 pub fn sgm(left: &GrayImage, right: &GrayImage, params: &SgmParams, mask: Option<&GrayImage>) -> Result<DisparityResult> {
     check_pair(left, right, params.min_disparity, params.num_disparities)?;
-    if params.p1 == 0 || params.p2 <= params.p1 || !(params.p2_gamma > 0.0) {
-        return Err(Error::invalid("p1/p2", format!("need 0 < p1 < p2 and p2_gamma > 0, got {params:?}")));
+    // p2 <= 1000 keeps the sum of 8 path costs (each <= max census cost + p2) inside u16.
+    if params.p1 == 0 || params.p2 <= params.p1 || params.p2 > 1000 || params.p2_gamma.is_nan() || params.p2_gamma <= 0.0 {
+        return Err(Error::invalid("p1/p2", format!("need 0 < p1 < p2 <= 1000 and p2_gamma > 0, got {params:?}")));
     }
     let (w, h) = (left.width() as usize, left.height() as usize);
     if let Some(m) = mask
@@ -98,69 +99,37 @@ pub fn sgm(left: &GrayImage, right: &GrayImage, params: &SgmParams, mask: Option
         return Ok(DisparityResult { disparity, confidence });
     };
     let d_n = params.num_disparities as usize;
-    let cl = census_transform(left);
-    let cr = census_transform(right);
+    let (cl, cr) = std::thread::scope(|sc| {
+        let l = sc.spawn(|| census_transform(left));
+        (l.join().expect("census thread"), census_transform(right))
+    });
     let cost = cost_volume(&cl, &cr, w, roi, params.min_disparity, d_n);
-    let img = left.as_raw();
-    let intensity = |x: usize, y: usize| img[(roi.y0 + y) * w + roi.x0 + x] as f32;
+    let img: Vec<u8> = (0..roi.h).flat_map(|y| left.as_raw()[(roi.y0 + y) * w + roi.x0..][..roi.w].iter().copied()).collect();
 
     let (s_down, s_up) = std::thread::scope(|s| {
-        let down = s.spawn(|| aggregate(&cost, roi, d_n, params, &intensity, true));
-        let up = aggregate(&cost, roi, d_n, params, &intensity, false);
+        let down = s.spawn(|| aggregate(&cost, roi, d_n, params, &img, true));
+        let up = aggregate(&cost, roi, d_n, params, &img, false);
         (down.join().expect("aggregation thread"), up)
     });
 
-    // Winner-take-all over S = S_down + S_up, keeping what the checks need.
+    // Decide per row, in parallel bands: winner-take-all, uniqueness, sub-pixel, left-right.
     let n = roi.w * roi.h;
-    let mut best_d = vec![u16::MAX; n];
     let mut sub = vec![f32::INFINITY; n];
     let mut conf = vec![0f32; n];
-    let mut sum = vec![0u32; d_n];
-    for i in 0..n {
-        let x = roi.x0 + i % roi.w;
-        let base = i * d_n;
-        for d in 0..d_n {
-            sum[d] = s_down[base + d] as u32 + s_up[base + d] as u32;
+    let band_rows = roi.h.div_ceil(2).max(1);
+    std::thread::scope(|sc| {
+        for (band, (sub_b, conf_b)) in sub.chunks_mut(band_rows * roi.w).zip(conf.chunks_mut(band_rows * roi.w)).enumerate() {
+            let (s_down, s_up) = (&s_down, &s_up);
+            sc.spawn(move || {
+                for (r, (sub_r, conf_r)) in sub_b.chunks_mut(roi.w).zip(conf_b.chunks_mut(roi.w)).enumerate() {
+                    let y = band * band_rows + r;
+                    let off = y * roi.w * d_n;
+                    let len = roi.w * d_n;
+                    decide_row(&s_down[off..off + len], &s_up[off..off + len], roi, d_n, params, sub_r, conf_r);
+                }
+            });
         }
-        // Disparities whose right pixel falls outside the image are not candidates.
-        let d_valid = (x as i64 - params.min_disparity as i64 + 1).clamp(0, d_n as i64) as usize;
-        if d_valid == 0 {
-            continue;
-        }
-        let (mut b, mut bv) = (0usize, u32::MAX);
-        for (d, &v) in sum[..d_valid].iter().enumerate() {
-            if v < bv {
-                bv = v;
-                b = d;
-            }
-        }
-        let second = sum[..d_valid]
-            .iter()
-            .enumerate()
-            .filter(|&(d, _)| d + 1 < b || d > b + 1)
-            .map(|(_, &v)| v)
-            .min()
-            .unwrap_or(u32::MAX);
-        let margin = if second == u32::MAX { 1.0 } else { (second - bv) as f32 / second.max(1) as f32 };
-        if margin < params.uniqueness {
-            continue;
-        }
-        let mut d_sub = b as f32;
-        if b > 0 && b + 1 < d_valid {
-            let (a, c) = (sum[b - 1] as f32, sum[b + 1] as f32);
-            let denom = a - 2.0 * bv as f32 + c;
-            if denom > 0.0 {
-                d_sub += 0.5 * (a - c) / denom;
-            }
-        }
-        best_d[i] = b as u16;
-        sub[i] = d_sub + params.min_disparity as f32;
-        conf[i] = margin.min(1.0);
-    }
-
-    if params.lr_max_diff >= 0.0 {
-        left_right_check(&s_down, &s_up, roi, w, d_n, params, &mut sub);
-    }
+    });
     for y in 0..roi.h {
         for x in 0..roi.w {
             let i = y * roi.w + x;
@@ -196,113 +165,150 @@ fn mask_roi(mask: Option<&GrayImage>, w: usize, h: usize) -> Option<Roi> {
     (x1 > x0).then_some(Roi { x0, y0, w: x1 - x0, h: y1 - y0 })
 }
 
-/// `C[(y·w + x)·D + d]` over the ROI; disparities whose right pixel is outside get the max cost.
-fn cost_volume(cl: &[u64], cr: &[u64], w: usize, roi: Roi, d_min: i32, d_n: usize) -> Vec<u8> {
-    let mut cost = vec![MAX_COST; roi.w * roi.h * d_n];
-    for y in 0..roi.h {
-        let row = (roi.y0 + y) * w;
+/// Fills the rows `y0..` of the ROI that `cost` (a band of the volume) holds.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn cost_volume_generic(cl: &[u64], cr: &[u64], w: usize, roi: Roi, d_min: i32, d_n: usize, y0: usize, cost: &mut [u8]) {
+    for (yb, band_row) in cost.chunks_mut(roi.w * d_n).enumerate() {
+        let row = (roi.y0 + y0 + yb) * w;
         for x in 0..roi.w {
             let gx = roi.x0 + x;
             let l = cl[row + gx];
-            let out = &mut cost[(y * roi.w + x) * d_n..][..d_n];
-            for (d, c) in out.iter_mut().enumerate() {
-                let xr = gx as i64 - d_min as i64 - d as i64;
-                if xr < 0 {
-                    break;
-                }
-                *c = (l ^ cr[row + xr as usize]).count_ones() as u8;
+            let out = &mut band_row[x * d_n..][..d_n];
+            // Valid disparities: gx - d_min - d >= 0.
+            let n_valid = (gx as i64 - d_min as i64 + 1).clamp(0, d_n as i64) as usize;
+            if n_valid == 0 {
+                continue;
+            }
+            let right_end = row + gx + 1 - d_min as usize; // exclusive; cr[right_end - 1 - d] pairs with d
+            let right = &cr[right_end - n_valid..right_end];
+            for (c, &r) in out[..n_valid].iter_mut().zip(right.iter().rev()) {
+                *c = (l ^ r).count_ones() as u8;
             }
         }
     }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "popcnt,avx2")]
+#[allow(clippy::too_many_arguments)]
+fn cost_volume_popcnt(cl: &[u64], cr: &[u64], w: usize, roi: Roi, d_min: i32, d_n: usize, y0: usize, cost: &mut [u8]) {
+    cost_volume_generic(cl, cr, w, roi, d_min, d_n, y0, cost)
+}
+
+/// Census cost volume `C[(y·w + x)·D + d]` over the ROI, in two parallel row bands, with
+/// hardware popcount where the CPU has it. Disparities whose right pixel is outside the image
+/// keep the maximum cost.
+#[allow(unsafe_code)]
+fn cost_volume(cl: &[u64], cr: &[u64], w: usize, roi: Roi, d_min: i32, d_n: usize) -> Vec<u8> {
+    let mut cost = vec![MAX_COST; roi.w * roi.h * d_n];
+    let band_rows = roi.h.div_ceil(2).max(1);
+    #[cfg(target_arch = "x86_64")]
+    let fast = std::arch::is_x86_feature_detected!("popcnt") && std::arch::is_x86_feature_detected!("avx2");
+    std::thread::scope(|sc| {
+        for (b, band) in cost.chunks_mut(band_rows * roi.w * d_n).enumerate() {
+            sc.spawn(move || {
+                #[cfg(target_arch = "x86_64")]
+                if fast {
+                    // SAFETY: the CPU supports both features `cost_volume_popcnt` is compiled for.
+                    return unsafe { cost_volume_popcnt(cl, cr, w, roi, d_min, d_n, b * band_rows, band) };
+                }
+                cost_volume_generic(cl, cr, w, roi, d_min, d_n, b * band_rows, band)
+            });
+        }
+    });
     cost
 }
 
-/// One path update: `out[d] = C[d] + min(prev[d], prev[d±1] + P1, min_prev + P2) − min_prev`.
-/// Returns `min_d out[d]`.
-#[inline]
+/// Sentinel for the padded ends of a path-cost vector: large, but adding `P1` cannot overflow.
+const BIG: u16 = 0x3FFF;
+
+/// One path update on padded vectors (`prev`, `out`: `D + 2` entries, real costs at `1..=D`):
+/// `out[d] = C[d] + min(prev[d], prev[d±1] + P1, min_prev + P2) − min_prev`. Returns
+/// `min_d out[d]`. Branch-free so that it vectorises.
+#[inline(always)]
 fn path_step(cost: &[u8], prev: &[u16], min_prev: u16, p1: u16, p2: u16, out: &mut [u16]) -> u16 {
-    let d_n = out.len();
-    let jump = min_prev.saturating_add(p2);
-    let mut m = u16::MAX;
+    let d_n = cost.len();
+    let jump = min_prev + p2;
+    let (lo, mid, hi) = (&prev[..d_n], &prev[1..d_n + 1], &prev[2..d_n + 2]);
+    let o = &mut out[1..d_n + 1];
+    let mut m = BIG;
     for d in 0..d_n {
-        let lo = if d > 0 { prev[d - 1] } else { u16::MAX };
-        let hi = if d + 1 < d_n { prev[d + 1] } else { u16::MAX };
-        let v = prev[d].min(lo.saturating_add(p1)).min(hi.saturating_add(p1)).min(jump);
+        let v = mid[d].min(lo[d].min(hi[d]) + p1).min(jump);
         let v = cost[d] as u16 + v - min_prev;
-        out[d] = v;
+        o[d] = v;
         m = m.min(v);
     }
     m
 }
 
-/// Aggregates the four paths arriving from above (`down`) or from below into one sum volume.
-fn aggregate(cost: &[u8], roi: Roi, d_n: usize, params: &SgmParams, intensity: &dyn Fn(usize, usize) -> f32, down: bool) -> Vec<u16> {
-    let (w, h) = (roi.w, roi.h);
-    let mut s = vec![0u16; w * h * d_n];
-    // Directions as (dx, dy) of the step from the predecessor to the pixel. The horizontal path is
-    // scanned along the row; the others come from the previous row.
-    let sy: isize = if down { 1 } else { -1 };
-    let mut dirs: Vec<isize> = vec![0]; // dx of paths from the previous row
-    if params.eight_paths {
-        dirs.extend([1, -1]);
+/// Starts a path at the image border: `out = C`.
+#[inline(always)]
+fn path_start(cost: &[u8], out: &mut [u16]) -> u16 {
+    let o = &mut out[1..cost.len() + 1];
+    let mut m = BIG;
+    for (o, &c) in o.iter_mut().zip(cost) {
+        *o = c as u16;
+        m = m.min(*o);
     }
-    let p2_of = |a: f32, b: f32| -> u16 {
-        let g = params.p2_gamma;
-        let p2 = params.p2 as f32 * g / (g + (a - b).abs());
-        (p2 as u16).max(params.p1 + 1)
-    };
-    let mut prev_rows: Vec<Vec<u16>> = vec![vec![0; w * d_n]; dirs.len()];
-    let mut cur_rows: Vec<Vec<u16>> = vec![vec![0; w * d_n]; dirs.len()];
+    m
+}
+
+/// Aggregates the four paths arriving from above (`down`: left-to-right, top-left, top,
+/// top-right) or from below (the mirror images) into one sum volume `S[(y·w + x)·D + d]`.
+/// Both passes scan the rows in their own order and each row in the order of its horizontal
+/// path, so every predecessor is ready when a pixel is visited.
+#[inline(always)]
+fn aggregate_generic(cost: &[u8], roi: Roi, d_n: usize, params: &SgmParams, img: &[u8], down: bool) -> Vec<u16> {
+    let (w, h) = (roi.w, roi.h);
+    let stride = d_n + 2;
+    let mut s = vec![0u16; w * h * d_n];
+    // dx of the predecessor on the previous row, for the vertical and diagonal paths.
+    let dirs: &[isize] = if params.eight_paths { &[0, 1, -1] } else { &[0] };
+    let (p1, p2_base, gamma) = (params.p1, params.p2 as f32, params.p2_gamma);
+    // P2 adapted to the grey-level step along the path, via a table over |ΔI|.
+    let p2_table: Vec<u16> = (0..256).map(|g| ((p2_base * gamma / (gamma + g as f32)) as u16).max(p1 + 1)).collect();
+    let p2_of = |a: u8, b: u8| p2_table[a.abs_diff(b) as usize];
+    let fresh = || vec![BIG; w * stride];
+    let mut prev_rows: Vec<Vec<u16>> = dirs.iter().map(|_| fresh()).collect();
+    let mut cur_rows: Vec<Vec<u16>> = dirs.iter().map(|_| fresh()).collect();
     let mut prev_min: Vec<Vec<u16>> = vec![vec![0; w]; dirs.len()];
     let mut cur_min: Vec<Vec<u16>> = vec![vec![0; w]; dirs.len()];
-    let mut horiz = vec![0u16; d_n];
-    let mut horiz_next = vec![0u16; d_n];
+    let mut horiz_prev = vec![BIG; stride];
+    let mut horiz_cur = vec![BIG; stride];
+    let mut acc = vec![0u16; d_n];
     for step in 0..h {
         let y = if down { step } else { h - 1 - step };
-        let py = y as isize - sy;
-        // Vertical and diagonal paths.
-        for (k, &dx) in dirs.iter().enumerate() {
-            for x in 0..w {
-                let c = &cost[(y * w + x) * d_n..][..d_n];
-                let out = &mut cur_rows[k][x * d_n..][..d_n];
-                let px = x as isize - dx;
-                let m = if step == 0 || px < 0 || px >= w as isize {
-                    for (o, &ci) in out.iter_mut().zip(c) {
-                        *o = ci as u16;
-                    }
-                    out.iter().copied().min().unwrap_or(0)
-                } else {
-                    let px = px as usize;
-                    let p2 = p2_of(intensity(x, y), intensity(px, py as usize));
-                    path_step(c, &prev_rows[k][px * d_n..][..d_n], prev_min[k][px], params.p1, p2, out)
-                };
-                cur_min[k][x] = m;
-                let acc = &mut s[(y * w + x) * d_n..][..d_n];
-                for (a, &o) in acc.iter_mut().zip(out.iter()) {
-                    *a = a.saturating_add(o);
-                }
-            }
-        }
-        // Horizontal path: left-to-right in the downward pass, right-to-left in the upward one.
-        let mut min_prev = 0u16;
+        let py = if down { y.wrapping_sub(1) } else { y + 1 };
+        let mut horiz_min = 0u16;
         for i in 0..w {
             let x = if down { i } else { w - 1 - i };
             let c = &cost[(y * w + x) * d_n..][..d_n];
-            if i == 0 {
-                for (o, &ci) in horiz_next.iter_mut().zip(c) {
-                    *o = ci as u16;
-                }
-                min_prev = horiz_next.iter().copied().min().unwrap_or(0);
+            let here = img[y * w + x];
+            horiz_min = if i == 0 {
+                path_start(c, &mut horiz_cur)
             } else {
                 let px = if down { x - 1 } else { x + 1 };
-                let p2 = p2_of(intensity(x, y), intensity(px, y));
-                min_prev = path_step(c, &horiz, min_prev, params.p1, p2, &mut horiz_next);
+                path_step(c, &horiz_prev, horiz_min, p1, p2_of(here, img[y * w + px]), &mut horiz_cur)
+            };
+            acc.copy_from_slice(&horiz_cur[1..d_n + 1]);
+            std::mem::swap(&mut horiz_prev, &mut horiz_cur);
+            for (k, &dx) in dirs.iter().enumerate() {
+                let px = x as isize - dx;
+                let out = &mut cur_rows[k][x * stride..][..stride];
+                let m = if step == 0 || px < 0 || px >= w as isize {
+                    path_start(c, out)
+                } else {
+                    let px = px as usize;
+                    let p2 = p2_of(here, img[py * w + px]);
+                    path_step(c, &prev_rows[k][px * stride..][..stride], prev_min[k][px], p1, p2, out)
+                };
+                cur_min[k][x] = m;
+                for (a, &o) in acc.iter_mut().zip(&out[1..d_n + 1]) {
+                    *a += o;
+                }
             }
-            std::mem::swap(&mut horiz, &mut horiz_next);
-            let acc = &mut s[(y * w + x) * d_n..][..d_n];
-            for (a, &o) in acc.iter_mut().zip(horiz.iter()) {
-                *a = a.saturating_add(o);
-            }
+            s[(y * w + x) * d_n..][..d_n].copy_from_slice(&acc);
         }
         std::mem::swap(&mut prev_rows, &mut cur_rows);
         std::mem::swap(&mut prev_min, &mut cur_min);
@@ -310,40 +316,90 @@ fn aggregate(cost: &[u8], roi: Roi, d_n: usize, params: &SgmParams, intensity: &
     s
 }
 
-/// Invalidates left disparities that the right view does not confirm. The right view's disparity
-/// at `xr` is `argmin_d S(xr + d, d)`, read from the same aggregated volume.
-fn left_right_check(s_down: &[u16], s_up: &[u16], roi: Roi, w: usize, d_n: usize, params: &SgmParams, sub: &mut [f32]) {
+/// The aggregation compiled for AVX2 (16 lanes of u16), picked at run time.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn aggregate_avx2(cost: &[u8], roi: Roi, d_n: usize, params: &SgmParams, img: &[u8], down: bool) -> Vec<u16> {
+    aggregate_generic(cost, roi, d_n, params, img, down)
+}
+
+/// Aggregation with the widest vector unit the CPU has.
+#[allow(unsafe_code)]
+fn aggregate(cost: &[u8], roi: Roi, d_n: usize, params: &SgmParams, img: &[u8], down: bool) -> Vec<u16> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, the only requirement of `aggregate_avx2`.
+        return unsafe { aggregate_avx2(cost, roi, d_n, params, img, down) };
+    }
+    aggregate_generic(cost, roi, d_n, params, img, down)
+}
+
+/// Decides one row: `S = S_down + S_up`, best and second-best (not adjacent) disparity, the
+/// uniqueness margin as confidence, a parabola through the best and its neighbours, and the
+/// left-right check. The right view's disparity at `xr` is `argmin_d S(xr + d, d)`, read from the
+/// same volume, so the check costs no second matching.
+fn decide_row(s_down: &[u16], s_up: &[u16], roi: Roi, d_n: usize, params: &SgmParams, sub: &mut [f32], conf: &mut [f32]) {
     let d_min = params.min_disparity as i64;
-    let mut right_d = vec![-1i64; w];
-    for y in 0..roi.h {
-        right_d.fill(-1);
-        let mut right_best = vec![u32::MAX; w];
-        for x in 0..roi.w {
-            let gx = (roi.x0 + x) as i64;
-            let base = (y * roi.w + x) * d_n;
-            for d in 0..d_n {
-                let xr = gx - d_min - d as i64;
-                if xr < 0 {
-                    break;
-                }
-                let v = s_down[base + d] as u32 + s_up[base + d] as u32;
-                if v < right_best[xr as usize] {
-                    right_best[xr as usize] = v;
-                    right_d[xr as usize] = d as i64 + d_min;
-                }
+    // Right pixels seen from this row: xr = gx - d_min - d, indexed by x + (d_n - 1) - d.
+    let mut right_best = vec![u16::MAX; roi.w + d_n];
+    let mut right_d = vec![0u16; roi.w + d_n];
+    let mut sum = vec![0u16; d_n];
+    for x in 0..roi.w {
+        let gx = (roi.x0 + x) as i64;
+        let base = x * d_n;
+        for ((s, &a), &b) in sum.iter_mut().zip(&s_down[base..base + d_n]).zip(&s_up[base..base + d_n]) {
+            *s = a + b;
+        }
+        // Disparities whose right pixel falls outside the image are not candidates.
+        let n_valid = (gx - d_min + 1).clamp(0, d_n as i64) as usize;
+        if n_valid == 0 {
+            continue;
+        }
+        let cand = &sum[..n_valid];
+        let bv = *cand.iter().min().expect("non-empty");
+        let b = cand.iter().position(|&v| v == bv).expect("min is present");
+        let second_lo = cand[..b.saturating_sub(1)].iter().min().copied().unwrap_or(u16::MAX);
+        let second_hi = cand.get(b + 2..).and_then(|t| t.iter().min().copied()).unwrap_or(u16::MAX);
+        let second = second_lo.min(second_hi);
+        let end = x + d_n;
+        for (d, &v) in cand.iter().enumerate() {
+            let k = end - 1 - d;
+            if v < right_best[k] {
+                right_best[k] = v;
+                right_d[k] = d as u16;
             }
         }
-        for x in 0..roi.w {
-            let i = y * roi.w + x;
-            let d = sub[i];
-            if !d.is_finite() {
-                continue;
+        let margin = if second == u16::MAX { 1.0 } else { (second - bv) as f32 / second.max(1) as f32 };
+        if margin < params.uniqueness {
+            continue;
+        }
+        let mut d_sub = b as f32;
+        if b > 0 && b + 1 < n_valid {
+            let (a, c) = (cand[b - 1] as f32, cand[b + 1] as f32);
+            let denom = a - 2.0 * bv as f32 + c;
+            if denom > 0.0 {
+                d_sub += 0.5 * (a - c) / denom;
             }
-            let xr = (roi.x0 + x) as i64 - d.round() as i64;
-            let ok = xr >= 0 && right_d[xr as usize] >= 0 && (right_d[xr as usize] as f32 - d).abs() <= params.lr_max_diff;
-            if !ok {
-                sub[i] = f32::INFINITY;
-            }
+        }
+        sub[x] = d_sub + params.min_disparity as f32;
+        conf[x] = margin.min(1.0);
+    }
+    if params.lr_max_diff < 0.0 {
+        return;
+    }
+    for x in 0..roi.w {
+        let d = sub[x];
+        if !d.is_finite() {
+            continue;
+        }
+        // The right pixel this match lands on, as an index of `right_best`.
+        let k = x as i64 + d_n as i64 - 1 - (d.round() as i64 - d_min);
+        let ok = (0..(roi.w + d_n) as i64).contains(&k)
+            && right_best[k as usize] != u16::MAX
+            && (right_d[k as usize] as f32 + d_min as f32 - d).abs() <= params.lr_max_diff;
+        if !ok {
+            sub[x] = f32::INFINITY;
+            conf[x] = 0.0;
         }
     }
 }
