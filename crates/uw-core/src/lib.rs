@@ -16,6 +16,7 @@ pub mod analysis;
 pub mod camera;
 pub mod error;
 pub mod optim;
+pub mod plot;
 pub mod pose;
 pub mod presets;
 pub mod refraction;
