@@ -103,7 +103,9 @@ impl AnalysisOptions {
     pub fn depths(&self) -> Vec<f64> {
         let (lo, hi) = self.range_m;
         let n = ((hi - lo) / self.depth_step_m + 1e-9).floor() as usize;
-        let mut d: Vec<f64> = (0..=n).map(|i| lo + i as f64 * self.depth_step_m).collect();
+        // Rounded to nanometres so that 0.4 + 4·0.05 prints as 0.6, not 0.6000000000000001.
+        let mut d: Vec<f64> =
+            (0..=n).map(|i| ((lo + i as f64 * self.depth_step_m) * 1e9).round() / 1e9).collect();
         if hi - d[d.len() - 1] > 1e-9 {
             d.push(hi);
         }
@@ -576,6 +578,23 @@ mod tests {
         let t = a.calibration.left_from_right.translation.vector;
         let expect = Vector3::new(0.1, 0.0, a.right.centre_offset_m - a.left.centre_offset_m);
         assert!((t - expect).norm() < 1e-12, "{t:?}");
+    }
+
+    /// The worst error grows with the air gap (5 mm -> 50 mm: more than 5x, both centre
+    /// models), and the recommended calibration depth for a symmetric-ish range lies inside it
+    /// with an error no worse than calibrating at the range's end.
+    #[test]
+    fn error_grows_with_air_gap_and_recommendation_is_best() {
+        let p = phys("housing");
+        let o = small(CentreModel::Free, 0.6, (0.4, 0.8));
+        let rows = air_gap_sweep(&p, &[0.005, 0.05], &o).unwrap();
+        assert!(rows[1].free_max_depth_error_percent > 5.0 * rows[0].free_max_depth_error_percent, "{rows:?}");
+        assert!(rows[1].fixed_max_depth_error_percent > 5.0 * rows[0].fixed_max_depth_error_percent, "{rows:?}");
+        let rec = recommend_calib_depth(&p, &o, &[]).unwrap();
+        assert!(rec.calib_depth_m > 0.4 && rec.calib_depth_m < 0.8, "{rec:?}");
+        let at_end = rec.candidates.last().unwrap().1;
+        assert!(rec.max_depth_error_percent <= at_end, "{rec:?}");
+        assert_eq!(o.depths(), vec![0.4, 0.5, 0.6, 0.7, 0.8]);
     }
 
     /// Bad options are rejected naming the field.

@@ -16,12 +16,15 @@ struct Cli {
 enum Command {
     /// Print version and build information.
     Info(commands::info::Args),
+    /// Refraction analysis: error of the depth-dependent central approximation.
+    Refraction(commands::refraction::Args),
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Info(args) => commands::info::run(args),
+        Command::Refraction(args) => commands::refraction::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
