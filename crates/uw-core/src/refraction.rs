@@ -190,7 +190,8 @@ impl FlatPort {
         let d = self.lens_to_glass_m;
         let t = self.glass_thickness_m;
         let lw = h - d - t;
-        if !(lw > 0.0) {
+        // Also rejects NaN.
+        if lw.is_nan() || lw <= 0.0 {
             return None;
         }
         let radial = p - n * h;
@@ -491,7 +492,8 @@ mod tests {
     fn validate_names_the_field() {
         let ok = FlatPort::perpendicular(0.01, 0.01, 1.49, 1.333);
         assert!(ok.validate("left.port").is_ok());
-        let cases: [(fn(&mut FlatPort), &str); 6] = [
+        type Breaker = fn(&mut FlatPort);
+        let cases: [(Breaker, &str); 6] = [
             (|p| p.glass_thickness_m = -0.01, "left.port.glass_thickness_m"),
             (|p| p.lens_to_glass_m = f64::NAN, "left.port.lens_to_glass_m"),
             (|p| p.n_water = 0.9, "left.port.n_water"),
