@@ -15,13 +15,16 @@
 pub mod analysis;
 pub mod camera;
 pub mod error;
+pub mod metrics;
 pub mod optim;
+pub mod pfm;
 pub mod plot;
 pub mod pose;
 pub mod presets;
 pub mod refraction;
 pub mod rig;
 pub mod rng;
+pub mod stereo;
 
 pub use camera::{CameraModel, Distortion, PinholeCamera, Ray};
 pub use error::{Error, Result};
