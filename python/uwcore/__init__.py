@@ -5,6 +5,12 @@ Errors raised by uw derive from :class:`UwError`; I/O errors are :class:`OSError
 """
 
 from uwcore._uwcore import (
+    FlatPort,
+    Housing,
+    analyze_refraction,
+    builtin_rig,
+    rig_physical,
+    water_index,
     FormatError,
     InvalidParameterError,
     MismatchError,
@@ -18,6 +24,12 @@ from uwcore._uwcore import (
 )
 
 __all__ = [
+    "FlatPort",
+    "Housing",
+    "analyze_refraction",
+    "builtin_rig",
+    "rig_physical",
+    "water_index",
     "FormatError",
     "InvalidParameterError",
     "MismatchError",

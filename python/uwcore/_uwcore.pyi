@@ -96,3 +96,66 @@ def sgm(
     mask: npt.NDArray[np.uint8] | None = None,
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
     """Census + semi-global matching on a rectified grey pair -> (disparity, confidence); inf = invalid."""
+
+# --- refraction (flat ports, built-in rigs, depth-dependent calibration analysis) ---------------
+
+class FlatPort:
+    """Planar port in the camera frame: air gap, glass slab, water (metres, refractive indices)."""
+
+    def __init__(
+        self,
+        lens_to_glass_m: float,
+        glass_thickness_m: float,
+        n_glass: float,
+        n_water: float,
+        n_air: float = 1.000277,
+        normal: tuple[float, float, float] | list[float] = (0.0, 0.0, 1.0),
+    ) -> None: ...
+    @property
+    def lens_to_glass_m(self) -> float: ...
+    @property
+    def glass_thickness_m(self) -> float: ...
+    @property
+    def n_air(self) -> float: ...
+    @property
+    def n_glass(self) -> float: ...
+    @property
+    def n_water(self) -> float: ...
+    @property
+    def normal(self) -> list[float]: ...
+
+class Housing:
+    """Camera (or projector) behind an optional flat port; exact refractive projection."""
+
+    def __init__(self, camera: PinholeCamera, port: FlatPort | None = None) -> None: ...
+    @property
+    def camera(self) -> PinholeCamera: ...
+    @property
+    def port(self) -> FlatPort | None: ...
+    def project(self, points: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """(N, 3) water points (housing frame) -> (N, 2) pixels; NaN rows where no path exists."""
+    def backproject(
+        self, pixels: npt.NDArray[np.float64]
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """(N, 2) pixels -> (origins, unit directions), each (N, 3), rays in water; NaN for TIR."""
+
+def water_index(salinity_psu: float, temperature_c: float, wavelength_nm: float) -> float:
+    """Refractive index of water, Quan & Fry (1995)."""
+
+def builtin_rig(name: str) -> Rig:
+    """Built-in rig: "housing" (lens 5 mm behind a 10 mm acrylic port) or "tank" (50 mm air gap)."""
+
+def rig_physical(rig: Rig | str) -> dict[str, Housing | npt.NDArray[np.float64]]:
+    """{"left", "right": Housing, "left_from_right": 4x4[, "projector", "left_from_projector"]}."""
+
+def analyze_refraction(
+    rig: Rig | str,
+    calib_depth_m: float = 0.6,
+    range_m: tuple[float, float] = (0.3, 1.3),
+    depth_step_m: float = 0.05,
+    fixed_centre: bool = False,
+    recommend: bool = True,
+) -> dict[str, object]:
+    """Error of the central approximation vs depth; keys as `uw-recon refraction analyze --json`
+    ("rows", "max_depth_error_percent", "max_reprojection_px", "left", "right",
+    "recommended_calib_depth_m", ...) plus "calibration" (StereoCalibration)."""

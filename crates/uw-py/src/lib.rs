@@ -5,6 +5,7 @@ use pyo3::prelude::*;
 
 mod camera;
 mod errors;
+mod refraction;
 mod stereo;
 
 /// The native module behind `import uwcore`.
@@ -14,5 +15,6 @@ fn _uwcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
     camera::register(m)?;
     stereo::register(m)?;
+    refraction::register(m)?;
     Ok(())
 }
