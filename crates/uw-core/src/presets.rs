@@ -108,6 +108,21 @@ mod tests {
         }
     }
 
+    /// The projector helpers are inverse to each other: the pattern pixel lighting a point on
+    /// the ray of pattern pixel q is q again (1e-6 px), for the whole pattern at 0.4..0.8 m.
+    #[test]
+    fn projector_ray_and_pattern_pixel_round_trip() {
+        let pr = builtin_rig("housing").unwrap().physical.unwrap().projector.unwrap();
+        for (i, q) in [(0.0, 0.0), (1023.0, 767.0), (511.5, 383.5), (100.0, 700.0)].into_iter().enumerate() {
+            let q = Vector2::new(q.0, q.1);
+            let ray = pr.ray_in_left(q).unwrap();
+            let depth = 0.4 + 0.1 * i as f64;
+            let p = ray.at((depth - ray.origin.z) / ray.dir.z);
+            let back = pr.pattern_pixel(&p).unwrap();
+            assert!((back - q).norm() < 1e-6, "{back:?} vs {q:?}");
+        }
+    }
+
     /// Both rigs see a point at 0.6 m in front of the rig centre in both cameras and the projector
     /// (the working range is covered), and unknown names give an error naming the choices.
     #[test]

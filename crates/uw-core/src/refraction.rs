@@ -429,6 +429,39 @@ mod tests {
         }
     }
 
+    /// Brute force for a tilted port, sharing nothing with the root solve: the pixel whose
+    /// back-projected ray (Snell marching) passes nearest to the point, found by a shrinking grid
+    /// search over pixels (11x11 samples, window / 4 per level, down to 1e-9 px). The forward
+    /// projection must agree within 1e-6 px.
+    #[test]
+    fn project_matches_grid_search_for_tilted_port() {
+        let h = housing(0.04, 0.015, 1.52, 1.34, 0.04, -0.03);
+        let dist = |px: Vector2<f64>, p: &Vector3<f64>| -> f64 {
+            let r = h.backproject(px).unwrap();
+            let d = p - r.origin;
+            (d - r.dir * d.dot(&r.dir)).norm()
+        };
+        for p in [Vector3::new(0.2, 0.1, 0.5), Vector3::new(-0.4, -0.3, 0.7), Vector3::new(0.05, -0.5, 1.5)] {
+            let (mut best, mut half) = (Vector2::new(640.0, 512.0), 700.0);
+            while half > 1e-9 {
+                let mut cand = (f64::INFINITY, best);
+                for i in -5..=5 {
+                    for j in -5..=5 {
+                        let q = best + Vector2::new(i as f64, j as f64) * (half / 5.0);
+                        let d = dist(q, &p);
+                        if d < cand.0 {
+                            cand = (d, q);
+                        }
+                    }
+                }
+                best = cand.1;
+                half /= 4.0;
+            }
+            let got = h.project(&p).unwrap();
+            assert!((got - best).norm() < 1e-6, "{p:?}: {got:?} vs {best:?}");
+        }
+    }
+
     /// The backprojected ray obeys Snell's law at both surfaces: the tangential component of
     /// n_medium·dir is conserved (to 1e-12), and the ray lies on the outer surface plane.
     #[test]

@@ -39,6 +39,27 @@ pub struct ProjectorMount {
     pub left_from_projector: Isometry3<f64>,
 }
 
+impl ProjectorMount {
+    /// The ray that pattern pixel `pattern_px` emits into the water, in the left camera frame
+    /// (exact refraction through the projector's port; `None` for total internal reflection).
+    pub fn ray_in_left(&self, pattern_px: nalgebra::Vector2<f64>) -> Option<crate::camera::Ray> {
+        use crate::camera::CameraModel;
+        let r = self.housing.backproject(pattern_px)?;
+        Some(crate::camera::Ray {
+            origin: self.left_from_projector.transform_point(&r.origin.into()).coords,
+            dir: self.left_from_projector.transform_vector(&r.dir),
+        })
+    }
+
+    /// The pattern pixel that lights the water point `p_left` (left camera frame), exactly;
+    /// `None` if no light path from the projector reaches it.
+    pub fn pattern_pixel(&self, p_left: &nalgebra::Vector3<f64>) -> Option<nalgebra::Vector2<f64>> {
+        use crate::camera::CameraModel;
+        let p = self.left_from_projector.inverse_transform_point(&(*p_left).into()).coords;
+        self.housing.project(&p)
+    }
+}
+
 /// The exact physical description of a stereo rig.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PhysicalRig {
