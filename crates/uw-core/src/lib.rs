@@ -12,15 +12,19 @@
 //! - Disparity is left-to-right and positive; invalid pixels are `inf` (Middlebury PFM on disk).
 //! - Distortion coefficients follow OpenCV's model and order (`k1, k2, p1, p2, k3`).
 
+pub mod analysis;
 pub mod camera;
 pub mod error;
+pub mod metrics;
 pub mod optim;
+pub mod pfm;
 pub mod plot;
 pub mod pose;
 pub mod presets;
 pub mod refraction;
 pub mod rig;
 pub mod rng;
+pub mod stereo;
 pub mod synth;
 
 pub use camera::{CameraModel, Distortion, PinholeCamera, Ray};

@@ -16,6 +16,8 @@ struct Cli {
 enum Command {
     /// Print version and build information.
     Info(commands::info::Args),
+    /// Refraction analysis: error of the depth-dependent central approximation.
+    Refraction(commands::refraction::Args),
     /// Render synthetic data (calibration sets) through the exact refractive model.
     Synth(commands::synth::Args),
 }
@@ -24,6 +26,7 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Info(args) => commands::info::run(args),
+        Command::Refraction(args) => commands::refraction::run(args),
         Command::Synth(args) => commands::synth::run(args),
     };
     match result {
