@@ -21,6 +21,7 @@ from uwcore._uwcore import (
     UwError,
     __version__,
     sgm,
+    render_calib_view,
 )
 
 __all__ = [
@@ -40,4 +41,5 @@ __all__ = [
     "UwError",
     "__version__",
     "sgm",
+    "render_calib_view",
 ]

@@ -159,3 +159,23 @@ def analyze_refraction(
     """Error of the central approximation vs depth; keys as `uw-recon refraction analyze --json`
     ("rows", "max_depth_error_percent", "max_reprojection_px", "left", "right",
     "recommended_calib_depth_m", ...) plus "calibration" (StereoCalibration)."""
+
+# --- synthetic data (synth) ---------------------------------------------------------------------
+
+def render_calib_view(
+    rig: Rig | str | None = None,
+    index: int = 0,
+    camera: str = "left",
+    board: tuple[int, int] = (9, 6),
+    square_mm: float = 25.0,
+    calib_depth_m: float = 0.6,
+    seed: int = 0,
+    in_air: bool = False,
+    clean: bool = False,
+    scale: float = 0.25,
+    supersample: int = 4,
+) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """View `index` of a synthetic calibration set, as `uw-recon synth calib` renders it:
+    (image (H, W) uint8, true inner corners (cols*rows, 2) row-major with NaN rows outside the
+    image, cam_from_board 4x4). `rig` defaults to the built-in "housing"; `camera` is "left" or
+    "right"; `scale` shrinks the rig's images."""

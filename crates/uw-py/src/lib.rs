@@ -7,6 +7,7 @@ mod camera;
 mod errors;
 mod refraction;
 mod stereo;
+mod synth;
 
 /// The native module behind `import uwcore`.
 #[pymodule]
@@ -16,5 +17,6 @@ fn _uwcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     camera::register(m)?;
     stereo::register(m)?;
     refraction::register(m)?;
+    synth::register(m)?;
     Ok(())
 }
