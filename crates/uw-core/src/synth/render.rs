@@ -23,6 +23,8 @@
 //! the half-diagonal, and `I₀` chosen so that a white board facing the camera on the axis at the
 //! reference distance reaches `exposure`. Rays that miss the board see `background` (a constant)
 //! plus the veil with `t = ∞`. Without lighting (clean renders), `I = exposure · ρ`.
+//! Only `ρ` (and hit or miss) is evaluated per sub-pixel sample; `E`, the attenuation and the
+//! veil, which vary smoothly, are evaluated on the pixel's centre ray.
 //!
 //! The sensor image is then blurred with a Gaussian (`blur_sigma_px`), gets shot and read noise
 //! (`σ² = I / full_well + read²`, in units of full scale), is clipped to `[0, 1]`, gamma-encoded
@@ -317,31 +319,42 @@ pub fn render_board_linear<M: CameraModel + Sync + ?Sized>(
     let light = scene.light;
     let board = scene.board;
 
-    let shade = |ray: &Ray| -> f64 {
-        let hit = ray.intersect_plane(&n, d).and_then(|t| {
-            let p = ray.at(t);
-            let q = board_from_cam * nalgebra::Point3::from(p);
-            board.albedo(q.x, q.y).map(|a| (t, p, a))
-        });
+    // Lighting, attenuation and veil vary smoothly; only the reflectance changes within a pixel.
+    // So they are evaluated once per pixel on its centre ray, and each sub-pixel sample only
+    // decides what it sees: a reflectance `ρ` (value `ρ·lit + veil_hit`) or no board
+    // (`miss`).
+    struct PixelShading {
+        lit: f64,
+        veil_hit: f64,
+        miss: f64,
+    }
+    let pixel_shading = |ray: &Ray| -> PixelShading {
         if !effects.lighting {
-            return effects.exposure * hit.map_or(effects.background, |(_, _, a)| a);
+            return PixelShading { lit: effects.exposure, veil_hit: 0.0, miss: effects.exposure * effects.background };
         }
-        let veil_dir = {
-            let p_ref = ray.at(dref);
-            (p_ref - light.position).normalize()
-        };
+        let veil_dir = (ray.at(dref) - light.position).normalize();
         let veil_inf = effects.backscatter * light.profile(&veil_dir, sigma_l);
-        match hit {
-            None => effects.background + veil_inf,
-            Some((t, p, a)) => {
-                let lv = p - light.position;
+        let miss = effects.background + veil_inf;
+        match ray.intersect_plane(&n, d) {
+            None => PixelShading { lit: 0.0, veil_hit: miss, miss },
+            Some(t) => {
+                let lv = ray.at(t) - light.position;
                 let dist = lv.norm();
                 let l = lv / dist;
                 let cos_i = n.dot(&l).max(0.0);
                 let e = i0 * light.profile(&l, sigma_l) * cos_i / (dist * dist) * (-c * dist).exp();
-                a * e * (-c * t).exp() + veil_inf * (1.0 - (-effects.backscatter_per_m * t).exp())
+                PixelShading {
+                    lit: e * (-c * t).exp(),
+                    veil_hit: veil_inf * (1.0 - (-effects.backscatter_per_m * t).exp()),
+                    miss,
+                }
             }
         }
+    };
+    let albedo = |ray: &Ray| -> Option<f64> {
+        let t = ray.intersect_plane(&n, d)?;
+        let q = board_from_cam * nalgebra::Point3::from(ray.at(t));
+        board.albedo(q.x, q.y)
     };
 
     let s = supersample as usize;
@@ -353,15 +366,23 @@ pub fn render_board_linear<M: CameraModel + Sync + ?Sized>(
     par_rows(&mut out, w as usize, |y, row| {
         let mut rng = Rng::fork(jitter_seed, stream.wrapping_mul(1 << 20).wrapping_add(y as u64));
         for (x, o) in row.iter_mut().enumerate() {
+            let ray_at = |fx: f64, fy: f64| {
+                rays.ray(x as u32, y as u32, fx, fy)
+                    .or_else(|| model.backproject(Vector2::new(x as f64 - 0.5 + fx, y as f64 - 0.5 + fy)))
+            };
+            let Some(shading) = ray_at(0.5, 0.5).map(|r| pixel_shading(&r)) else {
+                *o = 0.0;
+                continue;
+            };
             let mut acc = 0.0;
             for sy in 0..s {
                 for sx in 0..s {
                     let fx = (sx as f64 + rng.uniform()) * inv_s;
                     let fy = (sy as f64 + rng.uniform()) * inv_s;
-                    let ray = rays.ray(x as u32, y as u32, fx, fy).or_else(|| {
-                        model.backproject(Vector2::new(x as f64 - 0.5 + fx, y as f64 - 0.5 + fy))
-                    });
-                    acc += ray.map_or(0.0, |r| shade(&r));
+                    acc += match ray_at(fx, fy).and_then(|r| albedo(&r)) {
+                        Some(a) => a * shading.lit + shading.veil_hit,
+                        None => shading.miss,
+                    };
                 }
             }
             let mut v = acc / (s * s) as f64;
