@@ -7,6 +7,10 @@
 //! - [`calib`]: calibration sets (`uw-recon synth calib`): stereo checkerboard views plus a
 //!   `truth.json` with the board poses and exact corner pixels; its module documentation fixes
 //!   the on-disk layout.
+//!
+//! Renders are grey (one channel: a single attenuation coefficient stands for the band the
+//! camera sees), deterministic for a seed (own RNG streams per row and per image, independent of
+//! the thread count), and parallel over image rows with `std::thread::scope`.
 
 pub mod board;
 pub mod calib;

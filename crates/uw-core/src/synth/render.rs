@@ -535,6 +535,21 @@ mod tests {
     }
 
     #[test]
+    fn sensor_noise_has_the_shot_plus_read_standard_deviation() {
+        // Property: on a flat linear 0.5 image (gamma 1, no blur) the 8-bit noise has standard
+        // deviation 255·sqrt(0.5/full_well + read²) = 3.12 within 5 % (40 000 pixels: the
+        // sampling error of the estimate is 0.35 %), and mean 127.5 within 0.1.
+        let fx = RenderEffects { blur_sigma_px: 0.0, gamma: 1.0, read_noise: 0.01, full_well_e: 10_000.0, ..RenderEffects::underwater() };
+        let img = finish_sensor(ImageBuffer::from_pixel(200, 200, Luma([0.5f32])), &fx, 9, 0);
+        let v: Vec<f64> = img.pixels().map(|p| p.0[0] as f64).collect();
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len() as f64).sqrt();
+        let want = 255.0 * (0.5f64 / 10_000.0 + 1e-4).sqrt();
+        assert!((sd - want).abs() < 0.05 * want, "sd {sd} vs {want}");
+        assert!((mean - 127.5).abs() < 0.1, "mean {mean}");
+    }
+
+    #[test]
     fn underwater_white_is_darker_with_distance_and_veil_lifts_black() {
         // Property (image model): with water, the same board farther away is darker (Beer-Lambert
         // and inverse square), and the veil lifts the black squares above their clean value.
