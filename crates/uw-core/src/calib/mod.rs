@@ -1,0 +1,4 @@
+//! Camera calibration from planar targets (checkerboards).
+
+pub mod stereo;
+pub mod zhang;
