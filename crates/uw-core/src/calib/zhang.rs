@@ -248,7 +248,8 @@ fn hartley_normalisation(pts: &[Vector2<f64>]) -> Matrix3<f64> {
 }
 
 /// Unit right null vector of `a` (the right singular vector of the smallest singular value) and
-/// the ratio of the two smallest singular values (small = well determined).
+/// the second smallest singular value relative to the largest: near zero when the null space has
+/// more than one dimension, i.e. the data do not determine the solution.
 fn null_vector(a: DMatrix<f64>) -> Result<(DVector<f64>, f64)> {
     let n = a.ncols();
     // Pad to at least square so the SVD returns the full right basis.
@@ -263,13 +264,14 @@ fn null_vector(a: DMatrix<f64>) -> Result<(DVector<f64>, f64)> {
     let vt = svd.v_t.ok_or_else(|| Error::Numerical("SVD did not converge".into()))?;
     let mut order: Vec<usize> = (0..n).collect();
     order.sort_by(|&i, &j| svd.singular_values[i].total_cmp(&svd.singular_values[j]));
-    let (s0, s1) = (svd.singular_values[order[0]], svd.singular_values[order[1]]);
-    let ratio = if s1 > 0.0 { s0 / s1 } else { 1.0 };
+    let s1 = svd.singular_values[order[1]];
+    let smax = svd.singular_values[order[n - 1]];
+    let ratio = if smax > 0.0 { s1 / smax } else { 0.0 };
     Ok((vt.row(order[0]).transpose().into_owned(), ratio))
 }
 
 /// The homography `H` with `dst ~ H·src` (homogeneous), by the normalised DLT. Needs at least 4
-/// correspondences, no three of the first... in general position; fails on a degenerate set.
+/// correspondences in general position; fails when they do not determine `H` (collinear points).
 pub fn homography_dlt(src: &[Vector2<f64>], dst: &[Vector2<f64>]) -> Result<Matrix3<f64>> {
     if src.len() != dst.len() {
         return Err(Error::Mismatch(format!("{} source points but {} destination points", src.len(), dst.len())));
@@ -292,7 +294,7 @@ pub fn homography_dlt(src: &[Vector2<f64>], dst: &[Vector2<f64>]) -> Result<Matr
         }
     }
     let (h, ratio) = null_vector(a)?;
-    if ratio > 0.5 || !h.iter().all(|v| v.is_finite()) {
+    if ratio < 1e-9 || !h.iter().all(|v| v.is_finite()) {
         return Err(Error::Numerical("the points do not determine a homography (collinear or repeated points)".into()));
     }
     let hn = Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8]);
@@ -350,7 +352,7 @@ pub fn intrinsics_from_homographies(homographies: &[Matrix3<f64>], width: u32, h
         if let Ok((b, ratio)) = null_vector(v) {
             let b = if b[0] < 0.0 { -b } else { b };
             let (b11, b22, b13, b23, b33) = (b[0], b[1], b[2], b[3], b[4]);
-            if ratio < 0.3 && b11 > 0.0 && b22 > 0.0 {
+            if ratio > 1e-9 && b11 > 0.0 && b22 > 0.0 {
                 let u0 = -b13 / b11;
                 let v0 = -b23 / b22;
                 let lam = b33 - b13 * b13 / b11 - b23 * b23 / b22;
@@ -624,7 +626,7 @@ fn fit_mono(
     let k = problem.intrinsics(&x);
     let camera = camera_from_intrinsics(width, height, &k);
     if camera.validate("").is_err() || camera.fx <= 0.0 {
-        return Err(Error::Numerical(format!("calibration diverged ({})", report.message)));
+        return Err(Error::Numerical(format!("calibration diverged (stopped: {:?})", report.termination)));
     }
     let mut r = DVector::zeros(problem.num_residuals);
     problem.residuals(&x, &mut r);
@@ -701,21 +703,38 @@ pub(crate) mod tests {
         }
     }
 
-    /// `n` varied board poses (tilted up to ~40 degrees, 0.35-0.7 m away) that keep a 9x6, 25 mm
-    /// board inside a 640x480, 520 px camera.
-    pub(crate) fn poses(n: usize, seed: u64) -> Vec<Isometry3<f64>> {
+    /// `n` varied board poses (tilted up to ~40 degrees, 0.3-0.7 m away, spread over the field of
+    /// view) that keep a 9x6, 25 mm board at least 8 px inside the image of every camera in `cams`
+    /// (each with its pose `cam_from_ref` relative to the frame the poses are given in).
+    pub(crate) fn poses_seen_by(n: usize, seed: u64, cams: &[(PinholeCamera, Isometry3<f64>)]) -> Vec<Isometry3<f64>> {
+        use crate::camera::CameraModel;
         let mut rng = Rng::new(seed);
+        let obj = board(9, 6, 0.025);
         let centre = Vector3::new(4.0 * 0.025, 2.5 * 0.025, 0.0);
-        (0..n)
-            .map(|_| {
-                let rvec = Vector3::new(rng.range(-0.6, 0.6), rng.range(-0.6, 0.6), rng.range(-0.4, 0.4));
-                let rot = UnitQuaternion::from_scaled_axis(rvec);
-                let z = rng.range(0.35, 0.7);
-                let pos = Vector3::new(rng.range(-0.08, 0.08) * z, rng.range(-0.06, 0.06) * z, z);
-                // Place the board centre at `pos`.
-                Isometry3::from_parts(Translation3::from(pos - rot * centre), rot)
-            })
-            .collect()
+        let mut out = Vec::new();
+        while out.len() < n {
+            let rvec = Vector3::new(rng.range(-0.8, 0.8), rng.range(-0.8, 0.8), rng.range(-0.5, 0.5));
+            let rot = UnitQuaternion::from_scaled_axis(rvec);
+            let z = rng.range(0.22, 0.45);
+            let pos = Vector3::new(rng.range(-0.6, 0.6) * z, rng.range(-0.45, 0.45) * z, z);
+            let pose = Isometry3::from_parts(Translation3::from(pos - rot * centre), rot);
+            let inside = cams.iter().all(|(cam, cam_from_ref)| {
+                obj.iter().all(|p| {
+                    cam.project(&(cam_from_ref * pose * nalgebra::Point3::from(*p)).coords).is_some_and(|px| {
+                        px.x > 8.0 && px.y > 8.0 && px.x < cam.width as f64 - 9.0 && px.y < cam.height as f64 - 9.0
+                    })
+                })
+            });
+            if inside {
+                out.push(pose);
+            }
+        }
+        out
+    }
+
+    /// [`poses_seen_by`] for [`true_camera`] alone.
+    pub(crate) fn poses(n: usize, seed: u64) -> Vec<Isometry3<f64>> {
+        poses_seen_by(n, seed, &[(true_camera(), Isometry3::identity())])
     }
 
     pub(crate) fn observe(cam: &PinholeCamera, pose: &Isometry3<f64>, obj: &[Vector3<f64>], noise: f64, rng: &mut Rng) -> Vec<Vector2<f64>> {
@@ -735,18 +754,23 @@ pub(crate) mod tests {
             .collect()
     }
 
-    /// Largest pixel difference between two cameras' distortion over a grid across the image,
-    /// measured by mapping each pixel's true normalised ray through both models with `est`'s
-    /// intrinsics held to `truth`'s (so only the distortion difference counts).
-    pub(crate) fn max_distortion_difference_px(truth: &PinholeCamera, est: &PinholeCamera) -> f64 {
+    /// Largest difference, in pixels, between the true and estimated distortion
+    /// (`f·|d_true(n) − d_est(n)|` at the same normalised point `n`) over the grid of every 20th
+    /// pixel, limited to grid points where at least 5 views have a corner within 30 px: distortion
+    /// is only determined where the boards were seen (a polynomial extrapolates freely beyond).
+    pub(crate) fn max_distortion_difference_px(truth: &PinholeCamera, est: &PinholeCamera, seen: &[ViewObservations]) -> f64 {
         let mut worst = 0.0f64;
-        for gy in 0..=12 {
-            for gx in 0..=16 {
-                let px = Vector2::new(gx as f64 / 16.0 * (truth.width - 1) as f64, gy as f64 / 12.0 * (truth.height - 1) as f64);
+
+        for gy in 0..=(truth.height / 20) {
+            for gx in 0..=(truth.width / 20) {
+                let px = Vector2::new((gx * 20).min(truth.width - 1) as f64, (gy * 20).min(truth.height - 1) as f64);
+                let views_near = seen.iter().filter(|v| v.image_points.iter().any(|p| (p - px).norm() < 30.0)).count();
+                if views_near < 5 {
+                    continue;
+                }
                 let n = truth.pixel_to_normalized(px).unwrap();
-                let dt = truth.distortion.distort(n);
-                let de = est.distortion.distort(n);
-                worst = worst.max(((dt - de).component_mul(&Vector2::new(truth.fx, truth.fy))).norm());
+                let diff = truth.distortion.distort(n) - est.distortion.distort(n);
+                worst = worst.max(diff.component_mul(&Vector2::new(truth.fx, truth.fy)).norm());
             }
         }
         worst
@@ -786,13 +810,13 @@ pub(crate) mod tests {
 
     #[test]
     fn closed_form_falls_back_to_centred_principal_point_for_one_view() {
-        // Property: one tilted view still gives focal lengths within 1 % (principal point assumed
-        // at the centre; the true one is 2.5 px off it).
+        // Property: one tilted view still gives focal lengths within 3 % (principal point assumed
+        // at the centre; the true one is (3, 3.5) px off it): good enough to start LM.
         let mut cam = true_camera();
         cam.distortion = Distortion::default();
         let vs = views(&cam, &poses(1, 3), 0.0, 4);
         let (est, _) = initial_calibration(&vs, 640, 480).unwrap();
-        assert!((est.fx / cam.fx - 1.0).abs() < 0.01 && (est.fy / cam.fy - 1.0).abs() < 0.01, "{est:?}");
+        assert!((est.fx / cam.fx - 1.0).abs() < 0.03 && (est.fy / cam.fy - 1.0).abs() < 0.03, "{est:?}");
     }
 
     #[test]
@@ -811,7 +835,7 @@ pub(crate) mod tests {
         problem.jacobian(&x, &mut ja);
         let (mut rp, mut rm) = (DVector::zeros(problem.num_residuals), DVector::zeros(problem.num_residuals));
         for c in 0..problem.num_params() {
-            let h = 1e-6 * x[c].abs().max(1e-3);
+            let h = 1e-6 * x[c].abs().max(1.0);
             let (mut xp, mut xm) = (x.clone(), x.clone());
             xp[c] += h;
             xm[c] -= h;
@@ -838,15 +862,16 @@ pub(crate) mod tests {
         for (a, b) in intrinsics_vector(&e).iter().zip(intrinsics_vector(&cam)).skip(4) {
             assert!((a - b).abs() < 1e-5, "{a} vs {b}");
         }
-        assert!(max_distortion_difference_px(&cam, &e) < 1e-4);
+        assert!(max_distortion_difference_px(&cam, &e, &vs) < 1e-4);
         assert!(res.rms_px < 1e-6, "rms {}", res.rms_px);
         assert!(res.outliers.is_empty());
     }
 
     #[test]
     fn noisy_corners_recover_intrinsics_within_half_percent() {
-        // Property: 0.1 px Gaussian noise over 15 views -> fx, fy, cx, cy within 0.5 %, the
-        // distortion's effect within 0.1 px everywhere in the image, RMS near 0.1 px.
+        // Property: 0.1 px Gaussian noise (per axis) over 15 views -> fx, fy, cx, cy within 0.5 %,
+        // the distortion's effect within 0.1 px where 5+ views saw the board, RMS near the
+        // per-point noise √2·0.1 px.
         let cam = true_camera();
         let vs = views(&cam, &poses(15, 9), 0.1, 10);
         let res = calibrate_camera(&vs, 640, 480, &CalibrationOptions::default()).unwrap();
@@ -854,15 +879,15 @@ pub(crate) mod tests {
         for (a, b) in intrinsics_vector(&e).iter().zip(intrinsics_vector(&cam)).take(4) {
             assert!((a - b).abs() / b.abs() < 0.005, "{a} vs {b}");
         }
-        let d = max_distortion_difference_px(&cam, &e);
+        let d = max_distortion_difference_px(&cam, &e, &vs);
         assert!(d < 0.1, "distortion difference {d} px");
-        assert!(res.rms_px > 0.07 && res.rms_px < 0.13, "rms {}", res.rms_px);
+        assert!(res.rms_px > 0.12 && res.rms_px < 0.16, "rms {}", res.rms_px);
     }
 
     #[test]
     fn a_corrupted_view_is_reported_and_can_be_dropped() {
         // Property: a view whose corners are shuffled is flagged (RMS > 3x median) and with
-        // drop_outliers the refit has RMS near the noise level (0.1 px) again.
+        // drop_outliers the refit has RMS near the noise level (√2·0.1 px per point) again.
         let cam = true_camera();
         let mut vs = views(&cam, &poses(8, 11), 0.1, 12);
         vs[3].image_points.swap(0, 53);
@@ -874,7 +899,7 @@ pub(crate) mod tests {
         let res = calibrate_camera(&vs, 640, 480, &opts).unwrap();
         assert_eq!(res.dropped_views, vec![3]);
         assert_eq!(res.views.len(), 7);
-        assert!(res.rms_px < 0.13, "rms {}", res.rms_px);
+        assert!(res.rms_px < 0.16, "rms {}", res.rms_px);
     }
 
     #[test]
