@@ -253,7 +253,7 @@ fn run_joint_fit<'a>(
 ) -> Result<(DVector<f64>, StereoProblem<'a>, bool)> {
     let free = if opts.refine_intrinsics { opts.mono.free_intrinsics() } else { Vec::new() };
     let problem = StereoProblem {
-        views: pairs.iter().map(|(_, l, r)| PairView { left: *l, right: *r }).collect(),
+        views: pairs.iter().map(|(_, l, r)| PairView { left: l, right: r }).collect(),
         free: free.clone(),
         left_fixed: intrinsics_vector(&lm.camera),
         right_fixed: intrinsics_vector(&rm.camera),
