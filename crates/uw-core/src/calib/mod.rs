@@ -1,0 +1,3 @@
+//! Calibration: target detection and camera/rig calibration.
+
+pub mod checkerboard;
