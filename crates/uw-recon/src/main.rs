@@ -16,12 +16,15 @@ struct Cli {
 enum Command {
     /// Print version and build information.
     Info(commands::info::Args),
+    /// Find the inner corners of a checkerboard in an image.
+    Detect(commands::detect::Args),
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Info(args) => commands::info::run(args),
+        Command::Detect(args) => commands::detect::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
