@@ -1,4 +1,5 @@
-//! Camera calibration from planar targets (checkerboards).
+//! Calibration: target detection and camera/rig calibration.
 
+pub mod checkerboard;
 pub mod stereo;
 pub mod zhang;
