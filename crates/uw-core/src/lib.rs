@@ -19,6 +19,7 @@ pub mod optim;
 pub mod pose;
 pub mod refraction;
 pub mod rig;
+pub mod rig_opencv;
 pub mod rng;
 
 pub use camera::{CameraModel, Distortion, PinholeCamera, Ray};
