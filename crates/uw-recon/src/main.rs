@@ -18,6 +18,10 @@ enum Command {
     Info(commands::info::Args),
     /// Find the inner corners of a checkerboard in an image.
     Detect(commands::detect::Args),
+    /// Calibrate a stereo rig from checkerboard image pairs (left_*.png / right_*.png).
+    Calibrate(commands::calibrate::Args),
+    /// Rig file utilities (import an OpenCV calibration).
+    Rig(commands::rig::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -25,6 +29,8 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Info(args) => commands::info::run(args),
         Command::Detect(args) => commands::detect::run(args),
+        Command::Calibrate(args) => commands::calibrate::run(args),
+        Command::Rig(args) => commands::rig::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

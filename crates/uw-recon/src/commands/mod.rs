@@ -1,4 +1,6 @@
 //! One module per subcommand.
 
+pub mod calibrate;
 pub mod detect;
 pub mod info;
+pub mod rig;

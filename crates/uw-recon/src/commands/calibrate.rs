@@ -1,0 +1,252 @@
+//! `uw-recon calibrate`: stereo calibration from checkerboard image pairs in a directory.
+
+use anyhow::{Context, bail};
+use nalgebra::{Vector2, Vector3};
+use serde_json::json;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use uw_core::Rig;
+use uw_core::calib::checkerboard::{DetectOptions, detect_checkerboard};
+use uw_core::calib::stereo::{StereoOptions, calibrate_stereo};
+use uw_core::calib::zhang::{CalibrationOptions, ViewObservations};
+
+/// Arguments of `uw-recon calibrate`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Directory with `left_<id>.png` / `right_<id>.png` image pairs (e.g. left_000.png).
+    pub dir: PathBuf,
+    /// Inner corners per row and column, `COLSxROWS` (squares minus one), e.g. `9x6`.
+    #[arg(long, value_parser = parse_board)]
+    pub board: (usize, usize),
+    /// Side of one board square in millimetres.
+    #[arg(long)]
+    pub square_mm: f64,
+    /// Rig file to write.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Append the calibration to the existing rig file `--out` instead of replacing it.
+    #[arg(long)]
+    pub append: bool,
+    /// Rig name for a new rig file.
+    #[arg(long, default_value = "calibrated")]
+    pub name: String,
+    /// Drop views whose RMS is above 3x the median and fit again.
+    #[arg(long)]
+    pub drop_outliers: bool,
+    /// Outlier threshold as a multiple of the median view RMS.
+    #[arg(long, default_value_t = 3.0)]
+    pub outlier_factor: f64,
+    /// Hold k3 at zero.
+    #[arg(long)]
+    pub fix_k3: bool,
+    /// Hold p1, p2 at zero.
+    #[arg(long)]
+    pub fix_tangential: bool,
+    /// Keep the mono intrinsics in the stereo fit (default: refine them jointly with the pose).
+    #[arg(long)]
+    pub keep_mono_intrinsics: bool,
+    /// Store the calibration without a depth tag (an in-air calibration valid at any depth).
+    #[arg(long)]
+    pub in_air: bool,
+    /// Print as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Parses `COLSxROWS`.
+fn parse_board(s: &str) -> Result<(usize, usize), String> {
+    let err = || format!("`{s}`: expected COLSxROWS inner corners, e.g. 9x6");
+    let (c, r) = s.split_once(['x', 'X']).ok_or_else(err)?;
+    let c: usize = c.trim().parse().map_err(|_| err())?;
+    let r: usize = r.trim().parse().map_err(|_| err())?;
+    if c < 2 || r < 2 {
+        return Err(format!("`{s}`: need at least 2x2 inner corners"));
+    }
+    Ok((c, r))
+}
+
+/// `left_<id>.png` / `right_<id>.png` files of `dir`, by id.
+fn image_pairs(dir: &Path) -> anyhow::Result<BTreeMap<String, (Option<PathBuf>, Option<PathBuf>)>> {
+    let mut pairs: BTreeMap<String, (Option<PathBuf>, Option<PathBuf>)> = BTreeMap::new();
+    for entry in std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))? {
+        let path = entry?.path();
+        let Some(name) = path.file_name().and_then(|n| n.to_str()) else { continue };
+        let Some(stem) = name.strip_suffix(".png") else { continue };
+        if let Some(id) = stem.strip_prefix("left_") {
+            pairs.entry(id.to_string()).or_default().0 = Some(path.clone());
+        } else if let Some(id) = stem.strip_prefix("right_") {
+            pairs.entry(id.to_string()).or_default().1 = Some(path.clone());
+        }
+    }
+    if pairs.is_empty() {
+        bail!("{}: no left_*.png / right_*.png images found", dir.display());
+    }
+    Ok(pairs)
+}
+
+/// Runs the subcommand.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    if !(args.square_mm.is_finite() && args.square_mm > 0.0) {
+        bail!("--square-mm must be a positive number of millimetres, got {}", args.square_mm);
+    }
+    let (cols, rows) = args.board;
+    let sq = args.square_mm / 1000.0;
+    let object_points: Vec<Vector3<f64>> =
+        (0..rows).flat_map(|r| (0..cols).map(move |c| Vector3::new(c as f64 * sq, r as f64 * sq, 0.0))).collect();
+    let pairs = image_pairs(&args.dir)?;
+    let ids: Vec<String> = pairs.keys().cloned().collect();
+    let mut rejected = Vec::new();
+    let mut obs: [Vec<ViewObservations>; 2] = [Vec::new(), Vec::new()];
+    let mut sizes: [Option<(u32, u32)>; 2] = [None, None];
+    let detect_opts = DetectOptions::default();
+    for (vi, id) in ids.iter().enumerate() {
+        let (l, r) = &pairs[id];
+        for (ci, (camera, path)) in [("left", l), ("right", r)].into_iter().enumerate() {
+            let Some(path) = path else {
+                rejected.push(json!({"view": id, "camera": camera, "reason": format!("no {camera}_{id}.png")}));
+                continue;
+            };
+            let img = image::open(path).with_context(|| format!("cannot read image {}", path.display()))?.into_luma8();
+            let size = img.dimensions();
+            match sizes[ci] {
+                None => sizes[ci] = Some(size),
+                Some(s) if s != size => bail!(
+                    "{}: image is {}x{} but the other {camera} images are {}x{}; all images of one camera must match",
+                    path.display(),
+                    size.0,
+                    size.1,
+                    s.0,
+                    s.1
+                ),
+                Some(_) => {}
+            }
+            match detect_checkerboard(&img, args.board, &detect_opts) {
+                Ok(c) => obs[ci].push(ViewObservations {
+                    view: vi,
+                    object_points: object_points.clone(),
+                    image_points: c.points.iter().map(|p| Vector2::new(p.x, p.y)).collect(),
+                }),
+                Err(reason) => rejected.push(json!({"view": id, "camera": camera, "reason": reason.to_string()})),
+            }
+        }
+    }
+    let [left_obs, right_obs] = obs;
+    let (Some(left_size), Some(right_size)) = (sizes[0], sizes[1]) else {
+        bail!("{}: need both left_*.png and right_*.png images", args.dir.display());
+    };
+    for (camera, o) in [("left", &left_obs), ("right", &right_obs)] {
+        if o.len() < 3 {
+            bail!(
+                "only {} {camera} image(s) with a complete {cols}x{rows} board (3 or more needed, 10-20 advised); \
+                 rejected views: {}",
+                o.len(),
+                serde_json::to_string(&rejected)?
+            );
+        }
+    }
+    let opts = StereoOptions {
+        mono: CalibrationOptions {
+            fix_k3: args.fix_k3,
+            fix_tangential: args.fix_tangential,
+            outlier_factor: args.outlier_factor,
+            drop_outliers: args.drop_outliers,
+            ..Default::default()
+        },
+        refine_intrinsics: !args.keep_mono_intrinsics,
+    };
+    let res = calibrate_stereo(&left_obs, &right_obs, left_size, right_size, &opts)?;
+    let mut cal = res.calibration.clone();
+    if args.in_air {
+        cal.depth_m = None;
+    }
+    let mut outliers = Vec::new();
+    for (camera, list, dropped) in [
+        ("left", &res.left.outliers, &res.left.dropped_views),
+        ("right", &res.right.outliers, &res.right.dropped_views),
+        ("stereo", &res.outliers, &res.dropped_views),
+    ] {
+        for o in list {
+            let is_dropped = dropped.contains(&o.view);
+            outliers.push(json!({"view": ids[o.view], "camera": camera, "rms_px": o.rms_px, "reason": o.reason, "dropped": is_dropped}));
+            if is_dropped {
+                rejected.push(json!({"view": ids[o.view], "camera": camera, "reason": format!("outlier: {}", o.reason)}));
+            }
+        }
+    }
+
+    let mut rig = if args.append && args.out.exists() {
+        Rig::load(&args.out).with_context(|| format!("cannot append to {}", args.out.display()))?
+    } else {
+        Rig::new(args.name.clone())
+    };
+    rig.calibrations.push(cal.clone());
+    rig.validate()?;
+    rig.save(&args.out)?;
+
+    let views_used: Vec<&str> = res.views.iter().map(|v| ids[v.view].as_str()).collect();
+    if args.json {
+        let per_view: Vec<_> = res
+            .views
+            .iter()
+            .map(|v| json!({"view": ids[v.view], "left_rms_px": v.left_rms_px, "right_rms_px": v.right_rms_px, "rms_px": v.rms_px}))
+            .collect();
+        let cam = |c: &uw_core::PinholeCamera| {
+            json!({"fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy, "distortion": c.distortion.to_opencv(), "width": c.width, "height": c.height})
+        };
+        let out = json!({
+            "rms_px": {"left": res.left.rms_px, "right": res.right.rms_px, "stereo": res.rms_px},
+            "views_used": views_used,
+            "views_rejected": rejected,
+            "outliers": outliers,
+            "per_view": per_view,
+            "depth_m": cal.depth_m,
+            "median_board_depth_m": res.calibration.depth_m,
+            "baseline_m": cal.baseline_m(),
+            "left": cam(&cal.left),
+            "right": cam(&cal.right),
+            "left_from_right": uw_core::pose::PoseRecord::from_isometry(&cal.left_from_right),
+            "refine_intrinsics": opts.refine_intrinsics,
+            "converged": res.converged && res.left.converged && res.right.converged,
+            "rig": args.out.display().to_string(),
+            "calibration_index": rig.calibrations.len() - 1,
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        println!(
+            "calibrated from {} stereo views ({} left, {} right mono views); {} rejected",
+            res.views.len(),
+            res.left.views.len(),
+            res.right.views.len(),
+            rejected.len()
+        );
+        for r in &rejected {
+            println!("  rejected {} {}: {}", r["camera"].as_str().unwrap_or(""), r["view"].as_str().unwrap_or(""), r["reason"].as_str().unwrap_or(""));
+        }
+        for o in outliers.iter().filter(|o| o["dropped"] == false) {
+            println!("  outlier (kept) {} {}: {}", o["camera"].as_str().unwrap_or(""), o["view"].as_str().unwrap_or(""), o["reason"].as_str().unwrap_or(""));
+        }
+        println!("RMS reprojection error: left {:.3} px, right {:.3} px, stereo {:.3} px", res.left.rms_px, res.right.rms_px, res.rms_px);
+        for (name, c) in [("left", &cal.left), ("right", &cal.right)] {
+            let d = c.distortion;
+            println!(
+                "{name}: fx {:.2} fy {:.2} cx {:.2} cy {:.2} px; k1 {:.5} k2 {:.5} p1 {:.6} p2 {:.6} k3 {:.5}",
+                c.fx, c.fy, c.cx, c.cy, d.k1, d.k2, d.p1, d.p2, d.k3
+            );
+        }
+        let t = cal.left_from_right.translation.vector * 1000.0;
+        println!(
+            "baseline {:.2} mm (right camera at [{:.2}, {:.2}, {:.2}] mm in the left frame), rotation {:.3} deg",
+            cal.baseline_m() * 1000.0,
+            t.x,
+            t.y,
+            t.z,
+            cal.left_from_right.rotation.angle().to_degrees()
+        );
+        match cal.depth_m {
+            Some(d) => println!("working depth {:.1} mm (median board distance)", d * 1000.0),
+            None => println!("in-air calibration (no depth tag)"),
+        }
+        println!("wrote {} (calibration {} of {})", args.out.display(), rig.calibrations.len(), rig.calibrations.len());
+    }
+    Ok(())
+}
