@@ -2,6 +2,7 @@
 
 use pyo3::prelude::*;
 
+mod calib;
 mod checkerboard;
 
 /// The native module behind `import uwcore`.
@@ -9,5 +10,6 @@ mod checkerboard;
 fn _uwcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     checkerboard::register(m)?;
+    calib::register(m)?;
     Ok(())
 }
