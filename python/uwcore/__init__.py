@@ -4,5 +4,6 @@ The heavy lifting happens in Rust (`uwcore._uwcore`); this package is a thin, ty
 """
 
 from uwcore._uwcore import __version__
+from uwcore._uwcore import calibrate_camera, calibrate_stereo
 
-__all__ = ["__version__"]
+__all__ = ["__version__", "calibrate_camera", "calibrate_stereo"]
