@@ -65,9 +65,12 @@ fn parse_board(s: &str) -> Result<(usize, usize), String> {
     Ok((c, r))
 }
 
+/// The left and right image of one view, where present.
+type ImagePair = (Option<PathBuf>, Option<PathBuf>);
+
 /// `left_<id>.png` / `right_<id>.png` files of `dir`, by id.
-fn image_pairs(dir: &Path) -> anyhow::Result<BTreeMap<String, (Option<PathBuf>, Option<PathBuf>)>> {
-    let mut pairs: BTreeMap<String, (Option<PathBuf>, Option<PathBuf>)> = BTreeMap::new();
+fn image_pairs(dir: &Path) -> anyhow::Result<BTreeMap<String, ImagePair>> {
+    let mut pairs: BTreeMap<String, ImagePair> = BTreeMap::new();
     for entry in std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))? {
         let path = entry?.path();
         let Some(name) = path.file_name().and_then(|n| n.to_str()) else { continue };
