@@ -1,9 +1,47 @@
 """uwcore: Python bindings of uw, underwater active stereo.
 
 The heavy lifting happens in Rust (`uwcore._uwcore`); this package is a thin, typed facade.
+Errors raised by uw derive from :class:`UwError`; I/O errors are :class:`OSError`.
 """
 
-from uwcore._uwcore import __version__
-from uwcore._uwcore import calibrate_camera, calibrate_stereo
+from uwcore._uwcore import (
+    FlatPort,
+    Housing,
+    analyze_refraction,
+    builtin_rig,
+    calibrate_camera,
+    calibrate_stereo,
+    rig_physical,
+    water_index,
+    FormatError,
+    InvalidParameterError,
+    MismatchError,
+    NumericalError,
+    PinholeCamera,
+    Rig,
+    StereoCalibration,
+    UwError,
+    __version__,
+    sgm,
+)
 
-__all__ = ["__version__", "calibrate_camera", "calibrate_stereo"]
+__all__ = [
+    "FlatPort",
+    "Housing",
+    "analyze_refraction",
+    "builtin_rig",
+    "calibrate_camera",
+    "calibrate_stereo",
+    "rig_physical",
+    "water_index",
+    "FormatError",
+    "InvalidParameterError",
+    "MismatchError",
+    "NumericalError",
+    "PinholeCamera",
+    "Rig",
+    "StereoCalibration",
+    "UwError",
+    "__version__",
+    "sgm",
+]

@@ -39,6 +39,27 @@ pub struct ProjectorMount {
     pub left_from_projector: Isometry3<f64>,
 }
 
+impl ProjectorMount {
+    /// The ray that pattern pixel `pattern_px` emits into the water, in the left camera frame
+    /// (exact refraction through the projector's port; `None` for total internal reflection).
+    pub fn ray_in_left(&self, pattern_px: nalgebra::Vector2<f64>) -> Option<crate::camera::Ray> {
+        use crate::camera::CameraModel;
+        let r = self.housing.backproject(pattern_px)?;
+        Some(crate::camera::Ray {
+            origin: self.left_from_projector.transform_point(&r.origin.into()).coords,
+            dir: self.left_from_projector.transform_vector(&r.dir),
+        })
+    }
+
+    /// The pattern pixel that lights the water point `p_left` (left camera frame), exactly;
+    /// `None` if no light path from the projector reaches it.
+    pub fn pattern_pixel(&self, p_left: &nalgebra::Vector3<f64>) -> Option<nalgebra::Vector2<f64>> {
+        use crate::camera::CameraModel;
+        let p = self.left_from_projector.inverse_transform_point(&(*p_left).into()).coords;
+        self.housing.project(&p)
+    }
+}
+
 /// The exact physical description of a stereo rig.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PhysicalRig {
@@ -142,10 +163,10 @@ impl Rig {
             return Err(Error::invalid("physical/calibrations", "a rig needs a physical description or a calibration"));
         }
         if let Some(p) = &self.physical {
-            p.left.camera.validate("physical.left.camera")?;
-            p.right.camera.validate("physical.right.camera")?;
+            p.left.validate("physical.left")?;
+            p.right.validate("physical.right")?;
             if let Some(pr) = &p.projector {
-                pr.housing.camera.validate("physical.projector.housing.camera")?;
+                pr.housing.validate("physical.projector.housing")?;
             }
         }
         for (i, c) in self.calibrations.iter().enumerate() {
@@ -175,5 +196,55 @@ impl Rig {
         let path = path.as_ref();
         let text = serde_json::to_string_pretty(self).expect("rig serialises");
         std::fs::write(path, text + "\n").map_err(|source| Error::Io { path: path.into(), source })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector3;
+
+    fn calibration(depth_m: Option<f64>) -> StereoCalibration {
+        let cam = PinholeCamera::ideal(640, 480, 500.0);
+        StereoCalibration {
+            depth_m,
+            left: cam,
+            right: cam,
+            left_from_right: Isometry3::new(Vector3::new(0.1, 0.0, 0.0), Vector3::zeros()),
+            rms_px: Some(0.2),
+        }
+    }
+
+    #[test]
+    fn save_load_round_trips_and_nearest_depth_is_picked() {
+        let mut rig = Rig::new("t");
+        rig.calibrations = vec![calibration(Some(0.4)), calibration(Some(0.7))];
+        let dir = std::env::temp_dir().join(format!("uw-rig-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("rig.json");
+        rig.save(&path).unwrap();
+        let back = Rig::load(&path).unwrap();
+        assert_eq!(back.calibrations.len(), 2);
+        assert!((back.calibrations[1].left_from_right.translation.x - 0.1).abs() < 1e-15);
+        assert_eq!(back.calibration_for_depth(0.5).unwrap().depth_m, Some(0.4));
+        assert_eq!(back.calibration_for_depth(0.6).unwrap().depth_m, Some(0.7));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn validation_errors_name_the_field_and_the_version() {
+        let mut rig = Rig::new("t");
+        rig.calibrations = vec![calibration(Some(0.6)), calibration(Some(-1.0))];
+        let e = rig.validate().unwrap_err().to_string();
+        assert!(e.contains("calibrations[1].depth_m"), "{e}");
+        rig.calibrations[1] = calibration(None);
+        rig.calibrations[1].right.cx = f64::NAN;
+        assert!(rig.validate().unwrap_err().to_string().contains("calibrations[1].right.cx"));
+        let mut rig = Rig::new("t");
+        rig.calibrations.push(calibration(None));
+        rig.version = 99;
+        assert!(rig.validate().unwrap_err().to_string().contains("version"));
+        assert!(Rig::new("empty").validate().is_err());
+        assert!(Rig::new("empty").calibration_for_depth(0.5).is_err());
     }
 }

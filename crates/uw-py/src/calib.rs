@@ -57,7 +57,7 @@ fn observations(obj: &[Vector3<f64>], views: &[Option<PyReadonlyArray2<'_, f64>>
 }
 
 fn err(e: uw_core::Error) -> PyErr {
-    PyValueError::new_err(e.to_string())
+    crate::errors::to_py(e)
 }
 
 fn camera_dict<'py>(py: Python<'py>, c: &PinholeCamera) -> PyResult<Bound<'py, PyDict>> {

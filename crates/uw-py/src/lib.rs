@@ -1,9 +1,14 @@
 //! pyo3 glue for `uwcore._uwcore`. Only conversions live here; all behaviour is in `uw-core`.
+//! One file per area; each registers its classes and functions from [`_uwcore`].
 
 use pyo3::prelude::*;
 
 mod calib;
 mod checkerboard;
+mod camera;
+mod errors;
+mod refraction;
+mod stereo;
 
 /// The native module behind `import uwcore`.
 #[pymodule]
@@ -11,5 +16,9 @@ fn _uwcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     checkerboard::register(m)?;
     calib::register(m)?;
+    errors::register(m)?;
+    camera::register(m)?;
+    stereo::register(m)?;
+    refraction::register(m)?;
     Ok(())
 }

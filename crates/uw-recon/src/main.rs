@@ -22,6 +22,8 @@ enum Command {
     Calibrate(commands::calibrate::Args),
     /// Rig file utilities (import an OpenCV calibration).
     Rig(commands::rig::Args),
+    /// Refraction analysis: error of the depth-dependent central approximation.
+    Refraction(commands::refraction::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -31,6 +33,7 @@ fn main() -> std::process::ExitCode {
         Command::Detect(args) => commands::detect::run(args),
         Command::Calibrate(args) => commands::calibrate::run(args),
         Command::Rig(args) => commands::rig::run(args),
+        Command::Refraction(args) => commands::refraction::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

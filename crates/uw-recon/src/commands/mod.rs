@@ -4,3 +4,4 @@ pub mod calibrate;
 pub mod detect;
 pub mod info;
 pub mod rig;
+pub mod refraction;
