@@ -23,6 +23,7 @@ from uwcore._uwcore import (
     UwError,
     __version__,
     sgm,
+    render_calib_view,
 )
 
 __all__ = [
@@ -44,4 +45,5 @@ __all__ = [
     "UwError",
     "__version__",
     "sgm",
+    "render_calib_view",
 ]

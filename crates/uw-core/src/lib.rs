@@ -27,6 +27,7 @@ pub mod rig;
 pub mod rig_opencv;
 pub mod rng;
 pub mod stereo;
+pub mod synth;
 
 pub use camera::{CameraModel, Distortion, PinholeCamera, Ray};
 pub use error::{Error, Result};

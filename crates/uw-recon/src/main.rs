@@ -24,6 +24,8 @@ enum Command {
     Rig(commands::rig::Args),
     /// Refraction analysis: error of the depth-dependent central approximation.
     Refraction(commands::refraction::Args),
+    /// Render synthetic data (calibration sets) through the exact refractive model.
+    Synth(commands::synth::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -34,6 +36,7 @@ fn main() -> std::process::ExitCode {
         Command::Calibrate(args) => commands::calibrate::run(args),
         Command::Rig(args) => commands::rig::run(args),
         Command::Refraction(args) => commands::refraction::run(args),
+        Command::Synth(args) => commands::synth::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -5,3 +5,4 @@ pub mod detect;
 pub mod info;
 pub mod rig;
 pub mod refraction;
+pub mod synth;
