@@ -12,6 +12,7 @@
 //! - Disparity is left-to-right and positive; invalid pixels are `inf` (Middlebury PFM on disk).
 //! - Distortion coefficients follow OpenCV's model and order (`k1, k2, p1, p2, k3`).
 
+pub mod calib;
 pub mod analysis;
 pub mod camera;
 pub mod error;
@@ -23,6 +24,7 @@ pub mod pose;
 pub mod presets;
 pub mod refraction;
 pub mod rig;
+pub mod rig_opencv;
 pub mod rng;
 pub mod stereo;
 pub mod synth;

@@ -3,6 +3,8 @@
 
 use pyo3::prelude::*;
 
+mod calib;
+mod checkerboard;
 mod camera;
 mod errors;
 mod refraction;
@@ -13,6 +15,8 @@ mod synth;
 #[pymodule]
 fn _uwcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    checkerboard::register(m)?;
+    calib::register(m)?;
     errors::register(m)?;
     camera::register(m)?;
     stereo::register(m)?;

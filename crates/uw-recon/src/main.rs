@@ -16,6 +16,12 @@ struct Cli {
 enum Command {
     /// Print version and build information.
     Info(commands::info::Args),
+    /// Find the inner corners of a checkerboard in an image.
+    Detect(commands::detect::Args),
+    /// Calibrate a stereo rig from checkerboard image pairs (left_*.png / right_*.png).
+    Calibrate(commands::calibrate::Args),
+    /// Rig file utilities (import an OpenCV calibration).
+    Rig(commands::rig::Args),
     /// Refraction analysis: error of the depth-dependent central approximation.
     Refraction(commands::refraction::Args),
     /// Render synthetic data (calibration sets) through the exact refractive model.
@@ -26,6 +32,9 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Info(args) => commands::info::run(args),
+        Command::Detect(args) => commands::detect::run(args),
+        Command::Calibrate(args) => commands::calibrate::run(args),
+        Command::Rig(args) => commands::rig::run(args),
         Command::Refraction(args) => commands::refraction::run(args),
         Command::Synth(args) => commands::synth::run(args),
     };

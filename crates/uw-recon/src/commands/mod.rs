@@ -1,5 +1,8 @@
 //! One module per subcommand.
 
+pub mod calibrate;
+pub mod detect;
 pub mod info;
+pub mod rig;
 pub mod refraction;
 pub mod synth;
