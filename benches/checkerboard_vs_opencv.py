@@ -13,7 +13,12 @@ OpenCV detectors: `findChessboardCorners` (adaptive threshold + normalise) follo
 (sector-based, sub-pixel by itself). OpenCV's corner order may be reversed relative to ours, so
 its error is the smaller of the two orders; ours must match the board-tied order exactly.
 
-Usage: python benches/checkerboard_vs_opencv.py [--views 12] [--json out.json]
+With `--synth-dir DIR` it instead evaluates every `DIR/*/truth.json` calibration set written by
+`uw_core::synth` (e.g. by `cargo run --release -p uw-core --example checkerboard_accuracy -- DIR`):
+exact refraction through a flat port, lens distortion, water and sensor effects. Views with
+corners outside the image count as partial (false accepts), the others for rate and error.
+
+Usage: python benches/checkerboard_vs_opencv.py [--views 12] [--synth-dir DIR] [--json out.json]
 (needs python/requirements-bench.txt and `maturin develop --release` for fair timings).
 """
 
@@ -22,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import pathlib
 import time
 
 import cv2
@@ -164,12 +170,64 @@ def run_condition(name: str, views: list, blur: float, uneven: float, noise: flo
     return {"condition": name, "blur": blur, "uneven": uneven, "noise": noise, **res}
 
 
+def run_synth_set(set_dir: pathlib.Path) -> dict:
+    truth = json.loads((set_dir / "truth.json").read_text())
+    assert truth["board"]["cols"] == COLS and truth["board"]["rows"] == ROWS
+    images = []
+    for v in truth["views"]:
+        for side in ("left", "right"):
+            img = cv2.imread(str(set_dir / v[f"{side}_image"]), cv2.IMREAD_GRAYSCALE)
+            corners = v[side]["corners_px"]
+            full = all(c is not None for c in corners)
+            images.append((img, np.array(corners, np.float64) if full else None))
+    res = {}
+    for det, fn in DETECTORS.items():
+        errs, found, n_full, false_acc, n_part, secs = [], 0, 0, 0, 0, 0.0
+        for img, tr in images:
+            t0 = time.perf_counter()
+            c = fn(img)
+            secs += time.perf_counter() - t0
+            if tr is None:
+                n_part += 1
+                false_acc += c is not None
+                continue
+            n_full += 1
+            if c is not None:
+                found += 1
+                errs.append(errors(c, tr, strict=(det == "uw")))
+        e = np.concatenate(errs) if errs else np.array([np.nan])
+        res[det] = {
+            "rate": found / max(n_full, 1),
+            "rms_px": float(np.sqrt(np.mean(e**2))),
+            "max_px": float(np.max(e)),
+            "partial_false_accept": f"{false_acc}/{n_part}",
+            "ms_per_image": 1000 * secs / len(images),
+        }
+    row = "  ".join(
+        f"{d}: {r['rate']*100:5.1f}% rms {r['rms_px']:.3f} max {r['max_px']:.3f} "
+        f"fa {r['partial_false_accept']} {r['ms_per_image']:6.1f} ms"
+        for d, r in res.items()
+    )
+    print(f"{set_dir.name:<30} {row}", flush=True)
+    return {"set": set_dir.name, **res}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--views", type=int, default=12)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--json", help="write all numbers to this file")
+    ap.add_argument("--synth-dir", help="evaluate the uw_core::synth sets in DIR/*/ instead")
     a = ap.parse_args()
+    if a.synth_dir:
+        sets = sorted(p.parent for p in pathlib.Path(a.synth_dir).glob("*/truth.json"))
+        if not sets:
+            raise SystemExit(f"{a.synth_dir}: no */truth.json calibration sets found")
+        rows = [run_synth_set(d) for d in sets]
+        if a.json:
+            with open(a.json, "w") as f:
+                json.dump({"synth_dir": a.synth_dir, "sets": rows}, f, indent=1)
+        return
     rng = np.random.default_rng(a.seed)
     tb = truth_board()
     views = []

@@ -63,8 +63,8 @@ pub struct DetectOptions {
     /// How many of the strongest saddle-response maxima are examined (bounds the run time on
     /// cluttered or noisy images).
     pub max_candidates: usize,
-    /// Half-size of the sub-pixel refinement window in pixels; `None` picks 40% of the local grid
-    /// step, clamped to 3..=15.
+    /// Half-size of the sub-pixel refinement window in pixels; `None` picks half the local grid
+    /// step (so the window holds no other corner), clamped to 3..=20.
     pub refine_half_window: Option<usize>,
     /// How many seed corners are tried before giving up.
     pub max_seeds: usize,
@@ -235,7 +235,7 @@ pub fn detect_checkerboard(
             let step = local_step(&pos, (nx, ny), i, j);
             let half = opts
                 .refine_half_window
-                .unwrap_or_else(|| (0.4 * step).round().clamp(3.0, 15.0) as usize);
+                .unwrap_or_else(|| (0.5 * step).round().clamp(3.0, 20.0) as usize);
             points.push(refine_corner(&smooth, p, half).unwrap_or(p));
         }
     }
