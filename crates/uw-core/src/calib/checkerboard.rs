@@ -198,7 +198,7 @@ pub fn detect_checkerboard(
     let cands: Vec<Candidate> =
         maxima.iter().filter_map(|&(x, y)| circle_test(&smooth, x, y, opts.min_contrast)).collect();
 
-    let best = best_grid(&smooth, &cands, opts);
+    let best = best_grid(&smooth, &cands, cols * rows, opts);
     let Some(grid) = best.filter(|g| g.cells.len() >= 4) else {
         // With little contrast a missing board is most likely under- or overexposure.
         if range < 3.0 * opts.min_contrast {
@@ -628,8 +628,14 @@ fn grow_grid(
     Some(grid)
 }
 
-/// The largest grid over up to `max_seeds` seeds (strongest contrast first).
-fn best_grid(img: &GrayF32, cands: &[Candidate], opts: &DetectOptions) -> Option<Grid> {
+/// The largest grid over up to `max_seeds` seeds (strongest contrast first); stops at the first
+/// grid with at least `expected` corners, since other seeds would only find it again.
+fn best_grid(
+    img: &GrayF32,
+    cands: &[Candidate],
+    expected: usize,
+    opts: &DetectOptions,
+) -> Option<Grid> {
     let mut order: Vec<usize> = (0..cands.len()).collect();
     order.sort_by(|&a, &b| cands[b].contrast.total_cmp(&cands[a].contrast).then(a.cmp(&b)));
     let mut tried_in_grid = vec![false; cands.len()];
@@ -652,8 +658,12 @@ fn best_grid(img: &GrayF32, cands: &[Candidate], opts: &DetectOptions) -> Option
                 tried_in_grid[k] = true;
             }
         }
+        let done = g.cells.len() >= expected;
         if best.as_ref().is_none_or(|b| g.cells.len() > b.cells.len()) {
             best = Some(g);
+        }
+        if done {
+            break;
         }
     }
     best
