@@ -1,49 +1,12 @@
 """uwcore: Python bindings of uw, underwater active stereo.
 
-The heavy lifting happens in Rust (`uwcore._uwcore`); this package is a thin, typed facade.
+The heavy lifting happens in Rust (`uwcore._uwcore`); this package is a thin, typed facade that
+re-exports the native module (see `_uwcore.pyi` for the typed API).
 Errors raised by uw derive from :class:`UwError`; I/O errors are :class:`OSError`.
 """
 
-from uwcore._uwcore import (
-    FlatPort,
-    Housing,
-    analyze_refraction,
-    builtin_rig,
-    calibrate_camera,
-    calibrate_stereo,
-    rig_physical,
-    water_index,
-    FormatError,
-    InvalidParameterError,
-    MismatchError,
-    NumericalError,
-    PinholeCamera,
-    Rig,
-    StereoCalibration,
-    UwError,
-    __version__,
-    sgm,
-    render_calib_view,
-)
+from uwcore import _uwcore
+from uwcore._uwcore import *  # noqa: F403  (the public API is the native module's; typed in _uwcore.pyi)
+from uwcore._uwcore import __version__
 
-__all__ = [
-    "FlatPort",
-    "Housing",
-    "analyze_refraction",
-    "builtin_rig",
-    "calibrate_camera",
-    "calibrate_stereo",
-    "rig_physical",
-    "water_index",
-    "FormatError",
-    "InvalidParameterError",
-    "MismatchError",
-    "NumericalError",
-    "PinholeCamera",
-    "Rig",
-    "StereoCalibration",
-    "UwError",
-    "__version__",
-    "sgm",
-    "render_calib_view",
-]
+__all__ = sorted(name for name in dir(_uwcore) if not name.startswith("_"))

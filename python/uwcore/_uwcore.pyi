@@ -211,3 +211,20 @@ def render_calib_view(
     (image (H, W) uint8, true inner corners (cols*rows, 2) row-major with NaN rows outside the
     image, cam_from_board 4x4). `rig` defaults to the built-in "housing"; `camera` is "left" or
     "right"; `scale` shrinks the rig's images."""
+# --- checkerboard (crates/uw-py/src/checkerboard.rs) ---------------------------------------------
+import numpy as np
+import numpy.typing as npt
+
+class CheckerboardNotFound(ValueError):
+    """No complete checkerboard was found; the message says why and what to change."""
+
+def detect_checkerboard(img: npt.NDArray[np.uint8], cols: int, rows: int) -> npt.NDArray[np.float64]:
+    """Inner corners of a `cols x rows` checkerboard (e.g. 9, 6) in an 8-bit grey `(h, w)` image.
+
+    Returns `(cols*rows, 2)` float64 `(x, y)` pixel positions, centre of the top-left pixel at
+    `(0, 0)`, row-major over the corner grid (`cols` per row). When `cols + rows` is odd the first
+    corner is the one whose grid cell is dark (the top-left corner of an upright OpenCV-style
+    board), else the one nearest the image's top-left. Raises `CheckerboardNotFound` with the
+    reason (incomplete board, no structure, low contrast).
+    """
+# --- end checkerboard ----------------------------------------------------------------------------
