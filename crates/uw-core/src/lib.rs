@@ -15,7 +15,9 @@
 pub mod camera;
 pub mod error;
 pub mod pose;
+pub mod rectify;
 pub mod refraction;
+pub mod remap;
 pub mod rig;
 pub mod rng;
 

@@ -1,0 +1,328 @@
+//! Bilinear image remapping with a constant zero border, as OpenCV's `remap` with
+//! `INTER_LINEAR` and `BORDER_CONSTANT` (value 0), for 8/16-bit and `f32` images of any channel
+//! count (grey, RGB, ...).
+//!
+//! # Model
+//!
+//! Output pixel `(x, y)` samples the source at `(u, v) = (map_x, map_y)` of that pixel. With
+//! `u0 = ⌊u⌋`, `a = u − u0` (and `v0`, `b` likewise)
+//!
+//! ```text
+//! out = (1−a)(1−b)·I(u0, v0) + a(1−b)·I(u0+1, v0) + (1−a)b·I(u0, v0+1) + ab·I(u0+1, v0+1)
+//! ```
+//!
+//! where a tap outside the source reads 0. Positions are quantised to 1/256 pixel (OpenCV uses
+//! 1/32) and integer results rounded to nearest, so an 8-bit result is within 0.5 grey level plus
+//! `|∇I|/512` of the exact bilinear value.
+//!
+//! [`RemapTable`] precomputes the integer offsets and fixed-point weights once, for remapping
+//! many frames with the same maps (rectification); [`remap`] converts on the fly. Both split
+//! the output rows into bands, one thread each (`std::thread::scope`).
+
+use crate::error::{Error, Result};
+pub use crate::rectify::RemapMaps;
+use image::{ImageBuffer, Pixel};
+
+/// Fractional bits of the quantised source position.
+const FRAC_BITS: u32 = 8;
+const ONE: u32 = 1 << FRAC_BITS;
+
+/// A channel type that can be bilinearly interpolated with fixed-point weights.
+pub trait RemapSample: Copy + Send + Sync + 'static {
+    /// The border value (0).
+    const ZERO: Self;
+    /// Bilinear blend of `p00` (top left), `p01` (top right), `p10`, `p11` with weights
+    /// `wx / 256` and `wy / 256` towards the right and bottom taps.
+    fn blend(p00: Self, p01: Self, p10: Self, p11: Self, wx: u32, wy: u32) -> Self;
+}
+
+impl RemapSample for u8 {
+    const ZERO: Self = 0;
+    #[inline(always)]
+    fn blend(p00: u8, p01: u8, p10: u8, p11: u8, wx: u32, wy: u32) -> u8 {
+        let top = p00 as u32 * (ONE - wx) + p01 as u32 * wx;
+        let bot = p10 as u32 * (ONE - wx) + p11 as u32 * wx;
+        ((top * (ONE - wy) + bot * wy + (1 << (2 * FRAC_BITS - 1))) >> (2 * FRAC_BITS)) as u8
+    }
+}
+
+impl RemapSample for u16 {
+    const ZERO: Self = 0;
+    #[inline(always)]
+    fn blend(p00: u16, p01: u16, p10: u16, p11: u16, wx: u32, wy: u32) -> u16 {
+        // 65535·256·256 + 2¹⁵ < 2³², so u32 cannot overflow.
+        let top = p00 as u32 * (ONE - wx) + p01 as u32 * wx;
+        let bot = p10 as u32 * (ONE - wx) + p11 as u32 * wx;
+        ((top * (ONE - wy) + bot * wy + (1 << (2 * FRAC_BITS - 1))) >> (2 * FRAC_BITS)) as u16
+    }
+}
+
+impl RemapSample for f32 {
+    const ZERO: Self = 0.0;
+    #[inline(always)]
+    fn blend(p00: f32, p01: f32, p10: f32, p11: f32, wx: u32, wy: u32) -> f32 {
+        let (a, b) = (wx as f32 / ONE as f32, wy as f32 / ONE as f32);
+        let top = p00 + (p01 - p00) * a;
+        let bot = p10 + (p11 - p10) * a;
+        top + (bot - top) * b
+    }
+}
+
+/// Where one output pixel reads from.
+#[derive(Debug, Clone, Copy)]
+enum Src {
+    /// All four taps inside: offset (in pixels) of the top-left tap.
+    Inside { ofs: usize, wx: u32, wy: u32 },
+    /// Some taps outside (they read 0).
+    Border { x0: i32, y0: i32, wx: u32, wy: u32 },
+    /// All taps outside.
+    Outside,
+}
+
+#[inline(always)]
+fn classify(x: f32, y: f32, sw: usize, sh: usize) -> Src {
+    // The range test also rejects NaN; beyond it every tap is outside anyway, and inside it the
+    // scaled coordinates fit an i32 comfortably (sizes are at most 65536).
+    let (fw, fh) = (sw as f32, sh as f32);
+    if !(x > -1.0 - 1e-3 && y > -1.0 - 1e-3 && x < fw + 1e-3 && y < fh + 1e-3) {
+        return Src::Outside;
+    }
+    let xs = (x * ONE as f32).round() as i32;
+    let ys = (y * ONE as f32).round() as i32;
+    let (x0, y0) = (xs >> FRAC_BITS, ys >> FRAC_BITS);
+    let (wx, wy) = ((xs & (ONE as i32 - 1)) as u32, (ys & (ONE as i32 - 1)) as u32);
+    if x0 >= 0 && y0 >= 0 && (x0 as usize) + 1 < sw && (y0 as usize) + 1 < sh {
+        Src::Inside { ofs: y0 as usize * sw + x0 as usize, wx, wy }
+    } else if x0 >= -1 && y0 >= -1 && (x0 as i64) < sw as i64 && (y0 as i64) < sh as i64 {
+        Src::Border { x0, y0, wx, wy }
+    } else {
+        Src::Outside
+    }
+}
+
+/// How many row bands (threads) to split `rows` output rows into.
+pub(crate) fn band_count(rows: usize) -> usize {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get()).min(16);
+    cores.min(rows / 16).max(1)
+}
+
+/// Runs `src_of(i)` -> sample for each output pixel, `C` channels, over row bands in parallel.
+fn run<T: RemapSample, const C: usize>(
+    src: &[T],
+    sw: usize,
+    sh: usize,
+    out: &mut [T],
+    width: usize,
+    src_of: &(impl Fn(usize) -> Src + Sync),
+) {
+    let rows = out.len() / (width * C).max(1);
+    if rows == 0 || width == 0 {
+        return;
+    }
+    let bands = band_count(rows);
+    let rows_per = rows.div_ceil(bands);
+    let stride = sw * C;
+    let band = |first_row: usize, dst: &mut [T]| {
+        let base = first_row * width;
+        for (k, px) in dst.chunks_exact_mut(C).enumerate() {
+            match src_of(base + k) {
+                Src::Inside { ofs, wx, wy } => {
+                    let o = ofs * C;
+                    let (r0, r1) = (&src[o..o + 2 * C], &src[o + stride..o + stride + 2 * C]);
+                    for c in 0..C {
+                        px[c] = T::blend(r0[c], r0[C + c], r1[c], r1[C + c], wx, wy);
+                    }
+                }
+                Src::Border { x0, y0, wx, wy } => {
+                    let tap = |x: i32, y: i32, c: usize| {
+                        if x >= 0 && y >= 0 && (x as usize) < sw && (y as usize) < sh {
+                            src[(y as usize * sw + x as usize) * C + c]
+                        } else {
+                            T::ZERO
+                        }
+                    };
+                    for c in 0..C {
+                        px[c] = T::blend(tap(x0, y0, c), tap(x0 + 1, y0, c), tap(x0, y0 + 1, c), tap(x0 + 1, y0 + 1, c), wx, wy);
+                    }
+                }
+                Src::Outside => px.fill(T::ZERO),
+            }
+        }
+    };
+    if bands == 1 {
+        band(0, out);
+        return;
+    }
+    std::thread::scope(|s| {
+        for (b, dst) in out.chunks_mut(rows_per * width * C).enumerate() {
+            let band = &band;
+            s.spawn(move || band(b * rows_per, dst));
+        }
+    });
+}
+
+fn dispatch<T: RemapSample>(
+    src: &[T],
+    sw: usize,
+    sh: usize,
+    channels: usize,
+    out: &mut [T],
+    width: usize,
+    src_of: &(impl Fn(usize) -> Src + Sync),
+) -> Result<()> {
+    match channels {
+        1 => run::<T, 1>(src, sw, sh, out, width, src_of),
+        2 => run::<T, 2>(src, sw, sh, out, width, src_of),
+        3 => run::<T, 3>(src, sw, sh, out, width, src_of),
+        4 => run::<T, 4>(src, sw, sh, out, width, src_of),
+        n => return Err(Error::invalid("channels", format!("remap supports 1 to 4 channels, got {n}"))),
+    }
+    Ok(())
+}
+
+fn check_maps(maps: &RemapMaps) -> Result<usize> {
+    let n = maps.width as usize * maps.height as usize;
+    if maps.map_x.len() != n || maps.map_y.len() != n {
+        return Err(Error::Mismatch(format!(
+            "remap maps hold {} x and {} y values but their size {}x{} needs {n} each",
+            maps.map_x.len(),
+            maps.map_y.len(),
+            maps.width,
+            maps.height
+        )));
+    }
+    Ok(n)
+}
+
+fn check_src<T>(src: &[T], sw: usize, sh: usize, channels: usize) -> Result<()> {
+    if src.len() != sw * sh * channels {
+        return Err(Error::Mismatch(format!(
+            "source buffer holds {} values but {sw}x{sh} with {channels} channel(s) needs {}",
+            src.len(),
+            sw * sh * channels
+        )));
+    }
+    Ok(())
+}
+
+/// Remaps an interleaved buffer (`sw × sh` pixels of `channels` samples, row-major) with float
+/// maps; returns the `maps.width × maps.height` result. The source may have any size: the maps
+/// are plain coordinates.
+pub fn remap_slice<T: RemapSample>(src: &[T], sw: u32, sh: u32, channels: usize, maps: &RemapMaps) -> Result<Vec<T>> {
+    let n = check_maps(maps)?;
+    let (sw, sh) = (sw as usize, sh as usize);
+    check_src(src, sw, sh, channels)?;
+    let mut out = vec![T::ZERO; n * channels];
+    let (mx, my) = (&maps.map_x, &maps.map_y);
+    dispatch(src, sw, sh, channels, &mut out, maps.width as usize, &|i| classify(mx[i], my[i], sw, sh))?;
+    Ok(out)
+}
+
+/// Remaps an image with float maps (see the module docs).
+pub fn remap<P>(src: &ImageBuffer<P, Vec<P::Subpixel>>, maps: &RemapMaps) -> Result<ImageBuffer<P, Vec<P::Subpixel>>>
+where
+    P: Pixel,
+    P::Subpixel: RemapSample,
+{
+    let out = remap_slice(src.as_raw(), src.width(), src.height(), P::CHANNEL_COUNT as usize, maps)?;
+    Ok(ImageBuffer::from_raw(maps.width, maps.height, out).expect("remap output has the maps' size"))
+}
+
+/// One precomputed output pixel: offset of the top-left tap (inside) or index into the border
+/// list, the two 8-bit weights, and which case applies.
+#[derive(Debug, Clone, Copy)]
+struct Tap {
+    ofs: u32,
+    wx: u8,
+    wy: u8,
+    kind: u8,
+}
+
+const KIND_INSIDE: u8 = 0;
+const KIND_BORDER: u8 = 1;
+const KIND_OUTSIDE: u8 = 2;
+
+/// Remap maps precomputed for one source size: integer offsets and fixed-point weights, 8 bytes
+/// per output pixel. Build once per rig and size, apply to every frame.
+#[derive(Debug, Clone)]
+pub struct RemapTable {
+    width: u32,
+    height: u32,
+    src_width: u32,
+    src_height: u32,
+    taps: Vec<Tap>,
+    border: Vec<[i32; 2]>,
+}
+
+impl RemapTable {
+    /// Precomputes `maps` for sources of `src_width × src_height` pixels.
+    pub fn new(maps: &RemapMaps, src_width: u32, src_height: u32) -> Result<Self> {
+        let n = check_maps(maps)?;
+        if src_width as u64 * src_height as u64 > u32::MAX as u64 {
+            return Err(Error::invalid("src size", format!("{src_width}x{src_height} has more than 2³² pixels")));
+        }
+        let (sw, sh) = (src_width as usize, src_height as usize);
+        let mut taps = Vec::with_capacity(n);
+        let mut border = Vec::new();
+        for i in 0..n {
+            taps.push(match classify(maps.map_x[i], maps.map_y[i], sw, sh) {
+                Src::Inside { ofs, wx, wy } => Tap { ofs: ofs as u32, wx: wx as u8, wy: wy as u8, kind: KIND_INSIDE },
+                Src::Border { x0, y0, wx, wy } => {
+                    border.push([x0, y0]);
+                    Tap { ofs: (border.len() - 1) as u32, wx: wx as u8, wy: wy as u8, kind: KIND_BORDER }
+                }
+                Src::Outside => Tap { ofs: 0, wx: 0, wy: 0, kind: KIND_OUTSIDE },
+            });
+        }
+        Ok(RemapTable { width: maps.width, height: maps.height, src_width, src_height, taps, border })
+    }
+
+    /// Output size `(width, height)`.
+    pub fn size(&self) -> (u32, u32) {
+        (self.width, self.height)
+    }
+
+    /// Source size `(width, height)` the table was built for.
+    pub fn src_size(&self) -> (u32, u32) {
+        (self.src_width, self.src_height)
+    }
+
+    /// Remaps an interleaved buffer of the table's source size.
+    pub fn apply_slice<T: RemapSample>(&self, src: &[T], channels: usize) -> Result<Vec<T>> {
+        let (sw, sh) = (self.src_width as usize, self.src_height as usize);
+        check_src(src, sw, sh, channels)?;
+        let mut out = vec![T::ZERO; self.taps.len() * channels];
+        let (taps, border) = (&self.taps, &self.border);
+        dispatch(src, sw, sh, channels, &mut out, self.width as usize, &|i| {
+            let t = taps[i];
+            match t.kind {
+                KIND_INSIDE => Src::Inside { ofs: t.ofs as usize, wx: t.wx as u32, wy: t.wy as u32 },
+                KIND_BORDER => {
+                    let [x0, y0] = border[t.ofs as usize];
+                    Src::Border { x0, y0, wx: t.wx as u32, wy: t.wy as u32 }
+                }
+                _ => Src::Outside,
+            }
+        })?;
+        Ok(out)
+    }
+
+    /// Remaps an image; fails naming both sizes if it is not the table's source size.
+    pub fn apply<P>(&self, src: &ImageBuffer<P, Vec<P::Subpixel>>) -> Result<ImageBuffer<P, Vec<P::Subpixel>>>
+    where
+        P: Pixel,
+        P::Subpixel: RemapSample,
+    {
+        if src.dimensions() != (self.src_width, self.src_height) {
+            return Err(Error::Mismatch(format!(
+                "image is {}x{} but the remap table was built for {}x{} sources",
+                src.width(),
+                src.height(),
+                self.src_width,
+                self.src_height
+            )));
+        }
+        let out = self.apply_slice(src.as_raw(), P::CHANNEL_COUNT as usize)?;
+        Ok(ImageBuffer::from_raw(self.width, self.height, out).expect("remap output has the table's size"))
+    }
+}
