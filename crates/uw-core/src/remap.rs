@@ -326,3 +326,103 @@ impl RemapTable {
         Ok(ImageBuffer::from_raw(self.width, self.height, out).expect("remap output has the table's size"))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use image::{GrayImage, Luma, Rgb, RgbImage};
+
+    fn smooth(x: f64, y: f64) -> f64 {
+        128.0 + 90.0 * (0.11 * x + 0.05 * y).sin() * (0.07 * y).cos()
+    }
+
+    /// The affine map x = 0.8u + 0.1v + 5.3, y = −0.05u + 0.9v + 8.0 (stays inside 160x120).
+    fn affine_maps(w: u32, h: u32) -> RemapMaps {
+        let (mut mx, mut my) = (Vec::new(), Vec::new());
+        for v in 0..h {
+            for u in 0..w {
+                let (u, v) = (u as f64, v as f64);
+                mx.push((0.8 * u + 0.1 * v + 5.3) as f32);
+                my.push((-0.05 * u + 0.9 * v + 8.0) as f32);
+            }
+        }
+        RemapMaps { width: w, height: h, src_width: 160, src_height: 120, map_x: mx, map_y: my }
+    }
+
+    /// Property (c): remapping a smooth image by a known affine map matches the analytic
+    /// function at the mapped points: 8-bit within 1.5 levels max / 0.6 RMS (two roundings plus
+    /// bilinear error h²/8·|I''| ≈ 0.3), f32 within 0.35 max.
+    #[test]
+    fn affine_remap_of_smooth_image_matches_analytic() {
+        let src8 = GrayImage::from_fn(160, 120, |x, y| Luma([smooth(x as f64, y as f64).round() as u8]));
+        let srcf = ImageBuffer::<Luma<f32>, Vec<f32>>::from_fn(160, 120, |x, y| Luma([smooth(x as f64, y as f64) as f32]));
+        let maps = affine_maps(120, 100);
+        let out8 = remap(&src8, &maps).unwrap();
+        let outf = remap(&srcf, &maps).unwrap();
+        let (mut max8, mut sum2, mut maxf) = (0.0f64, 0.0, 0.0f64);
+        for (i, (p8, pf)) in out8.pixels().zip(outf.pixels()).enumerate() {
+            let want = smooth(maps.map_x[i] as f64, maps.map_y[i] as f64);
+            let e = p8[0] as f64 - want;
+            max8 = max8.max(e.abs());
+            sum2 += e * e;
+            maxf = maxf.max((pf[0] as f64 - want).abs());
+        }
+        let rms = (sum2 / (120.0 * 100.0)).sqrt();
+        assert!(max8 < 1.5 && rms < 0.6 && maxf < 0.35, "u8 max {max8} rms {rms}, f32 max {maxf}");
+    }
+
+    /// Integer shifts copy pixels exactly; taps outside read 0; a half-pixel step off the left
+    /// edge blends with the zero border (OpenCV's BORDER_CONSTANT).
+    #[test]
+    fn integer_shift_is_exact_and_border_is_zero() {
+        let src = GrayImage::from_fn(40, 30, |x, y| Luma([((x * 5 + y * 3) % 250) as u8 + 1]));
+        let (w, h) = (40u32, 30u32);
+        let mut maps = RemapMaps { width: w, height: h, src_width: w, src_height: h, map_x: vec![], map_y: vec![] };
+        for y in 0..h {
+            for x in 0..w {
+                maps.map_x.push(x as f32 + 3.0);
+                maps.map_y.push(y as f32 - 2.0);
+            }
+        }
+        let out = remap(&src, &maps).unwrap();
+        for (x, y, p) in out.enumerate_pixels() {
+            let want = if x + 3 < w && y >= 2 { src.get_pixel(x + 3, y - 2)[0] } else { 0 };
+            assert_eq!(p[0], want, "({x}, {y})");
+        }
+        maps.map_x.iter_mut().for_each(|v| *v = -0.5);
+        maps.map_y.iter_mut().for_each(|v| *v = 10.0);
+        let out = remap(&src, &maps).unwrap();
+        let half = (src.get_pixel(0, 10)[0] as f64 / 2.0).round() as u8;
+        assert!(out.pixels().all(|p| p[0].abs_diff(half) <= 1));
+        maps.map_x.iter_mut().for_each(|v| *v = f32::NAN);
+        assert!(remap(&src, &maps).unwrap().pixels().all(|p| p[0] == 0));
+    }
+
+    /// Property (d): 16-bit and RGB remaps agree with the 8-bit grey one channel-wise: RGB
+    /// exactly, 16-bit of `g·257` divided by 257 within 1 level; the precomputed table gives
+    /// exactly the float-map result.
+    #[test]
+    fn u16_and_rgb_agree_with_grey_channelwise() {
+        let g = |k: u32| GrayImage::from_fn(160, 120, |x, y| Luma([((x * (3 + k) + y * (7 - k) + x * y / 9) % 251) as u8]));
+        let (g0, g1, g2) = (g(0), g(1), g(2));
+        let rgb = RgbImage::from_fn(160, 120, |x, y| Rgb([g0.get_pixel(x, y)[0], g1.get_pixel(x, y)[0], g2.get_pixel(x, y)[0]]));
+        let g16 = ImageBuffer::<Luma<u16>, Vec<u16>>::from_fn(160, 120, |x, y| Luma([g0.get_pixel(x, y)[0] as u16 * 257]));
+        let mut maps = affine_maps(150, 110);
+        // Push part of the output over the border so both code paths are compared.
+        maps.map_x.iter_mut().for_each(|v| *v = *v * 1.3 - 12.0);
+        let (o0, o1, o2) = (remap(&g0, &maps).unwrap(), remap(&g1, &maps).unwrap(), remap(&g2, &maps).unwrap());
+        let orgb = remap(&rgb, &maps).unwrap();
+        let o16 = remap(&g16, &maps).unwrap();
+        for (x, y, p) in orgb.enumerate_pixels() {
+            assert_eq!(p.0, [o0.get_pixel(x, y)[0], o1.get_pixel(x, y)[0], o2.get_pixel(x, y)[0]], "({x}, {y})");
+            let q = (o16.get_pixel(x, y)[0] as f64 / 257.0).round() as i32;
+            assert!((q - o0.get_pixel(x, y)[0] as i32).abs() <= 1, "({x}, {y})");
+        }
+        assert!(o0.pixels().any(|p| p[0] == 0) && o0.pixels().filter(|p| p[0] != 0).count() > 5000);
+        let table = RemapTable::new(&maps, 160, 120).unwrap();
+        assert_eq!(table.apply(&rgb).unwrap(), orgb);
+        assert_eq!(table.apply(&g16).unwrap(), o16);
+        let e = table.apply(&GrayImage::new(100, 100)).unwrap_err().to_string();
+        assert!(e.contains("100x100") && e.contains("160x120"), "{e}");
+    }
+}
