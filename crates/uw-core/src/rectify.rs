@@ -29,7 +29,7 @@
 
 use crate::camera::{CameraModel, PinholeCamera};
 use crate::error::{Error, Result};
-use crate::rig::StereoCalibration;
+use crate::rig::{PhysicalRig, StereoCalibration};
 use nalgebra::{Isometry3, Matrix3x4, Matrix4, Rotation3, Vector2, Vector3};
 use crate::remap::{RemapSample, RemapTable};
 use image::{ImageBuffer, Pixel};
@@ -585,6 +585,20 @@ pub fn vertical_disparity(
     Ok(VerticalDisparity { depth_m, points: n, rms_px: (sum2 / n as f64).sqrt(), max_px: max })
 }
 
+/// [`vertical_disparity`] of a physical (exact, refractive) rig rectified with the approximate
+/// central calibration `approx`, at each of `depths_m`: the residual row misalignment of true
+/// correspondences that remains under water when rectifying with a calibration made at one depth.
+pub fn vertical_disparity_vs_depth(
+    phys: &PhysicalRig,
+    approx: &StereoCalibration,
+    opts: &RectifyOptions,
+    depths_m: &[f64],
+    grid: (usize, usize),
+) -> Result<Vec<VerticalDisparity>> {
+    let rect = stereo_rectify(approx, opts)?;
+    depths_m.iter().map(|&d| vertical_disparity(&phys.left, &phys.right, &phys.left_from_right, &rect, d, grid)).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -804,5 +818,37 @@ mod tests {
         // Plain float-map remap gives the same images as the precomputed table.
         let img = render(pts[0].1);
         assert_eq!(remap(&img, &rect.rect.maps(Side::Left)).unwrap(), rect.rectify(Side::Left, &img, "x").unwrap());
+    }
+
+    /// Under water (built-in `housing` rig, exact refraction) rectified with the central fit at
+    /// 0.6 m: vertical disparity is small at the calibration depth (< 0.5 px max) and larger away
+    /// from it (1.2 m > 0.6 m); with the port removed (exact pinhole, in air) and the in-air
+    /// cameras as calibration it is zero (< 1e-6 px).
+    #[test]
+    fn underwater_vertical_disparity_grows_away_from_calibration_depth() {
+        let rig = crate::presets::builtin_rig("housing").unwrap();
+        let phys = rig.physical.unwrap();
+        let opts = crate::analysis::AnalysisOptions {
+            calib_depth_m: 0.6,
+            range_m: (0.6, 0.6),
+            fit_grid: (9, 7),
+            eval_grid: (3, 3),
+            ..Default::default()
+        };
+        let approx = crate::analysis::analyze(&phys, &opts).unwrap().calibration;
+        let v = vertical_disparity_vs_depth(&phys, &approx, &RectifyOptions::default(), &[0.6, 1.2], (9, 7)).unwrap();
+        assert!(v[0].max_px < 0.5 && v[1].rms_px > v[0].rms_px, "{v:?}");
+        let mut air = phys;
+        air.left.port = None;
+        air.right.port = None;
+        let calib = StereoCalibration {
+            depth_m: None,
+            left: air.left.camera,
+            right: air.right.camera,
+            left_from_right: air.left_from_right,
+            rms_px: None,
+        };
+        let v = vertical_disparity_vs_depth(&air, &calib, &RectifyOptions::default(), &[0.5, 2.0], (9, 7)).unwrap();
+        assert!(v.iter().all(|r| r.max_px < 1e-6 && r.points > 20), "{v:?}");
     }
 }
