@@ -16,12 +16,15 @@ struct Cli {
 enum Command {
     /// Print version and build information.
     Info(commands::info::Args),
+    /// Rectify a raw stereo pair with the rig's calibration for a working depth.
+    Rectify(commands::rectify::Args),
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Info(args) => commands::info::run(args),
+        Command::Rectify(args) => commands::rectify::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
