@@ -496,6 +496,14 @@ impl StereoRectifier {
         Ok(StereoRectifier { rect, left, right })
     }
 
+    /// The precomputed remap table of one side.
+    pub fn table(&self, side: Side) -> &RemapTable {
+        match side {
+            Side::Left => &self.left,
+            Side::Right => &self.right,
+        }
+    }
+
     /// Rectifies one raw image of `side`; `what` names it in errors (e.g. the file name).
     pub fn rectify<P>(&self, side: Side, img: &ImageBuffer<P, Vec<P::Subpixel>>, what: &str) -> Result<ImageBuffer<P, Vec<P::Subpixel>>>
     where
