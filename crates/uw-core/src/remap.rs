@@ -79,20 +79,39 @@ enum Src {
     Outside,
 }
 
+/// Quantises a source coordinate to 1/256 px, rounding to nearest. Clamping to `[-2, lim]`
+/// first keeps the value positive after the bias (so truncation is floor, without `f32::round`,
+/// a libm call on baseline x86-64) and sends NaN to -2, where every tap is outside. The loop over
+/// a row of these vectorises.
 #[inline(always)]
-fn classify(x: f32, y: f32, sw: usize, sh: usize) -> Src {
-    // The range test also rejects NaN; beyond it every tap is outside anyway, and inside it the
-    // scaled coordinates fit an i32 comfortably (sizes are at most 65536).
-    let (fw, fh) = (sw as f32, sh as f32);
-    if !(x > -1.0 - 1e-3 && y > -1.0 - 1e-3 && x < fw + 1e-3 && y < fh + 1e-3) {
-        return Src::Outside;
+fn quantize(x: f32, lim: f32) -> i32 {
+    const BIAS: f32 = 2.0 * ONE as f32 + 0.5;
+    (x.max(-2.0).min(lim) * ONE as f32 + BIAS) as i32 - 2 * ONE as i32
+}
+
+/// Quantises a row of map values into `q`.
+#[inline(always)]
+fn quantize_row(m: &[f32], lim: f32, q: &mut [i32]) {
+    for (q, &m) in q.iter_mut().zip(m) {
+        *q = quantize(m, lim);
     }
-    let xs = (x * ONE as f32).round() as i32;
-    let ys = (y * ONE as f32).round() as i32;
+}
+
+/// Which case a quantised source position `(xs, ys)` (1/256 px) falls in.
+#[inline(always)]
+fn classify(xs: i32, ys: i32, sw: usize, sh: usize) -> Src {
     let (x0, y0) = (xs >> FRAC_BITS, ys >> FRAC_BITS);
-    let (wx, wy) = ((xs & (ONE as i32 - 1)) as u32, (ys & (ONE as i32 - 1)) as u32);
-    if x0 >= 0 && y0 >= 0 && (x0 as usize) + 1 < sw && (y0 as usize) + 1 < sh {
-        Src::Inside { ofs: y0 as usize * sw + x0 as usize, wx, wy }
+    let (wx, wy) = (
+        (xs & (ONE as i32 - 1)) as u32,
+        (ys & (ONE as i32 - 1)) as u32,
+    );
+    // Negative values wrap to huge unsigned ones, so one comparison per axis tests both ends.
+    if (x0 as u32 as usize) + 1 < sw && (y0 as u32 as usize) + 1 < sh {
+        Src::Inside {
+            ofs: y0 as usize * sw + x0 as usize,
+            wx,
+            wy,
+        }
     } else if x0 >= -1 && y0 >= -1 && (x0 as i64) < sw as i64 && (y0 as i64) < sh as i64 {
         Src::Border { x0, y0, wx, wy }
     } else {
@@ -102,18 +121,21 @@ fn classify(x: f32, y: f32, sw: usize, sh: usize) -> Src {
 
 /// How many row bands (threads) to split `rows` output rows into.
 pub(crate) fn band_count(rows: usize) -> usize {
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get()).min(16);
+    let cores = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(16);
     cores.min(rows / 16).max(1)
 }
 
-/// Runs `src_of(i)` -> sample for each output pixel, `C` channels, over row bands in parallel.
+/// Remaps into `out` (`C` channels) over row bands in parallel; `fill_row(i, xs, ys)` writes the
+/// quantised source positions of the output pixels `i..i + width` (one row).
 fn run<T: RemapSample, const C: usize>(
     src: &[T],
     sw: usize,
     sh: usize,
     out: &mut [T],
     width: usize,
-    src_of: &(impl Fn(usize) -> Src + Sync),
+    fill_row: &(impl Fn(usize, &mut [i32], &mut [i32]) + Sync),
 ) {
     let rows = out.len() / (width * C).max(1);
     if rows == 0 || width == 0 {
@@ -123,29 +145,39 @@ fn run<T: RemapSample, const C: usize>(
     let rows_per = rows.div_ceil(bands);
     let stride = sw * C;
     let band = |first_row: usize, dst: &mut [T]| {
-        let base = first_row * width;
-        for (k, px) in dst.chunks_exact_mut(C).enumerate() {
-            match src_of(base + k) {
-                Src::Inside { ofs, wx, wy } => {
-                    let o = ofs * C;
-                    let (r0, r1) = (&src[o..o + 2 * C], &src[o + stride..o + stride + 2 * C]);
-                    for c in 0..C {
-                        px[c] = T::blend(r0[c], r0[C + c], r1[c], r1[C + c], wx, wy);
-                    }
-                }
-                Src::Border { x0, y0, wx, wy } => {
-                    let tap = |x: i32, y: i32, c: usize| {
-                        if x >= 0 && y >= 0 && (x as usize) < sw && (y as usize) < sh {
-                            src[(y as usize * sw + x as usize) * C + c]
-                        } else {
-                            T::ZERO
+        let (mut xs, mut ys) = (vec![0i32; width], vec![0i32; width]);
+        for (r, dst_row) in dst.chunks_exact_mut(width * C).enumerate() {
+            fill_row((first_row + r) * width, &mut xs, &mut ys);
+            for ((px, &qx), &qy) in dst_row.chunks_exact_mut(C).zip(&xs).zip(&ys) {
+                match classify(qx, qy, sw, sh) {
+                    Src::Inside { ofs, wx, wy } => {
+                        let o = ofs * C;
+                        let (r0, r1) = (&src[o..o + 2 * C], &src[o + stride..o + stride + 2 * C]);
+                        for c in 0..C {
+                            px[c] = T::blend(r0[c], r0[C + c], r1[c], r1[C + c], wx, wy);
                         }
-                    };
-                    for c in 0..C {
-                        px[c] = T::blend(tap(x0, y0, c), tap(x0 + 1, y0, c), tap(x0, y0 + 1, c), tap(x0 + 1, y0 + 1, c), wx, wy);
                     }
+                    Src::Border { x0, y0, wx, wy } => {
+                        let tap = |x: i32, y: i32, c: usize| {
+                            if x >= 0 && y >= 0 && (x as usize) < sw && (y as usize) < sh {
+                                src[(y as usize * sw + x as usize) * C + c]
+                            } else {
+                                T::ZERO
+                            }
+                        };
+                        for c in 0..C {
+                            px[c] = T::blend(
+                                tap(x0, y0, c),
+                                tap(x0 + 1, y0, c),
+                                tap(x0, y0 + 1, c),
+                                tap(x0 + 1, y0 + 1, c),
+                                wx,
+                                wy,
+                            );
+                        }
+                    }
+                    Src::Outside => px.fill(T::ZERO),
                 }
-                Src::Outside => px.fill(T::ZERO),
             }
         }
     };
@@ -168,14 +200,19 @@ fn dispatch<T: RemapSample>(
     channels: usize,
     out: &mut [T],
     width: usize,
-    src_of: &(impl Fn(usize) -> Src + Sync),
+    fill_row: &(impl Fn(usize, &mut [i32], &mut [i32]) + Sync),
 ) -> Result<()> {
     match channels {
-        1 => run::<T, 1>(src, sw, sh, out, width, src_of),
-        2 => run::<T, 2>(src, sw, sh, out, width, src_of),
-        3 => run::<T, 3>(src, sw, sh, out, width, src_of),
-        4 => run::<T, 4>(src, sw, sh, out, width, src_of),
-        n => return Err(Error::invalid("channels", format!("remap supports 1 to 4 channels, got {n}"))),
+        1 => run::<T, 1>(src, sw, sh, out, width, fill_row),
+        2 => run::<T, 2>(src, sw, sh, out, width, fill_row),
+        3 => run::<T, 3>(src, sw, sh, out, width, fill_row),
+        4 => run::<T, 4>(src, sw, sh, out, width, fill_row),
+        n => {
+            return Err(Error::invalid(
+                "channels",
+                format!("remap supports 1 to 4 channels, got {n}"),
+            ));
+        }
     }
     Ok(())
 }
@@ -208,41 +245,67 @@ fn check_src<T>(src: &[T], sw: usize, sh: usize, channels: usize) -> Result<()> 
 /// Remaps an interleaved buffer (`sw × sh` pixels of `channels` samples, row-major) with float
 /// maps; returns the `maps.width × maps.height` result. The source may have any size: the maps
 /// are plain coordinates.
-pub fn remap_slice<T: RemapSample>(src: &[T], sw: u32, sh: u32, channels: usize, maps: &RemapMaps) -> Result<Vec<T>> {
-    let n = check_maps(maps)?;
+pub fn remap_slice<T: RemapSample>(
+    src: &[T],
+    sw: u32,
+    sh: u32,
+    channels: usize,
+    maps: &RemapMaps,
+) -> Result<Vec<T>> {
+    check_maps(maps)?;
+    remap_raw(src, sw, sh, channels, &maps.map_x, &maps.map_y, maps.width)
+}
+
+/// As [`remap_slice`], with the maps as borrowed row-major slices of an output `width` pixels
+/// wide (the height is their length divided by `width`).
+pub fn remap_raw<T: RemapSample>(
+    src: &[T],
+    sw: u32,
+    sh: u32,
+    channels: usize,
+    map_x: &[f32],
+    map_y: &[f32],
+    width: u32,
+) -> Result<Vec<T>> {
+    let n = map_x.len();
+    if map_y.len() != n || width == 0 || n % width as usize != 0 {
+        return Err(Error::Mismatch(format!(
+            "remap maps hold {n} x and {} y values, which is not a whole number of rows of {width} pixels each",
+            map_y.len()
+        )));
+    }
     let (sw, sh) = (sw as usize, sh as usize);
     check_src(src, sw, sh, channels)?;
     let mut out = vec![T::ZERO; n * channels];
-    let (mx, my) = (&maps.map_x, &maps.map_y);
-    dispatch(src, sw, sh, channels, &mut out, maps.width as usize, &|i| classify(mx[i], my[i], sw, sh))?;
+    let (w, lx, ly) = (width as usize, sw as f32 + 1.0, sh as f32 + 1.0);
+    dispatch(src, sw, sh, channels, &mut out, w, &|i, xs, ys| {
+        quantize_row(&map_x[i..i + w], lx, xs);
+        quantize_row(&map_y[i..i + w], ly, ys);
+    })?;
     Ok(out)
 }
 
 /// Remaps an image with float maps (see the module docs).
-pub fn remap<P>(src: &ImageBuffer<P, Vec<P::Subpixel>>, maps: &RemapMaps) -> Result<ImageBuffer<P, Vec<P::Subpixel>>>
+pub fn remap<P>(
+    src: &ImageBuffer<P, Vec<P::Subpixel>>,
+    maps: &RemapMaps,
+) -> Result<ImageBuffer<P, Vec<P::Subpixel>>>
 where
     P: Pixel,
     P::Subpixel: RemapSample,
 {
-    let out = remap_slice(src.as_raw(), src.width(), src.height(), P::CHANNEL_COUNT as usize, maps)?;
-    Ok(ImageBuffer::from_raw(maps.width, maps.height, out).expect("remap output has the maps' size"))
+    let out = remap_slice(
+        src.as_raw(),
+        src.width(),
+        src.height(),
+        P::CHANNEL_COUNT as usize,
+        maps,
+    )?;
+    Ok(ImageBuffer::from_raw(maps.width, maps.height, out)
+        .expect("remap output has the maps' size"))
 }
 
-/// One precomputed output pixel: offset of the top-left tap (inside) or index into the border
-/// list, the two 8-bit weights, and which case applies.
-#[derive(Debug, Clone, Copy)]
-struct Tap {
-    ofs: u32,
-    wx: u8,
-    wy: u8,
-    kind: u8,
-}
-
-const KIND_INSIDE: u8 = 0;
-const KIND_BORDER: u8 = 1;
-const KIND_OUTSIDE: u8 = 2;
-
-/// Remap maps precomputed for one source size: integer offsets and fixed-point weights, 8 bytes
+/// Remap maps precomputed for one source size: source positions quantised to 1/256 px, 8 bytes
 /// per output pixel. Build once per rig and size, apply to every frame.
 #[derive(Debug, Clone)]
 pub struct RemapTable {
@@ -250,8 +313,8 @@ pub struct RemapTable {
     height: u32,
     src_width: u32,
     src_height: u32,
-    taps: Vec<Tap>,
-    border: Vec<[i32; 2]>,
+    xs: Vec<i32>,
+    ys: Vec<i32>,
 }
 
 impl RemapTable {
@@ -259,22 +322,24 @@ impl RemapTable {
     pub fn new(maps: &RemapMaps, src_width: u32, src_height: u32) -> Result<Self> {
         let n = check_maps(maps)?;
         if src_width as u64 * src_height as u64 > u32::MAX as u64 {
-            return Err(Error::invalid("src size", format!("{src_width}x{src_height} has more than 2³² pixels")));
+            return Err(Error::invalid(
+                "src size",
+                format!("{src_width}x{src_height} has more than 2³² pixels"),
+            ));
         }
-        let (sw, sh) = (src_width as usize, src_height as usize);
-        let mut taps = Vec::with_capacity(n);
-        let mut border = Vec::new();
-        for i in 0..n {
-            taps.push(match classify(maps.map_x[i], maps.map_y[i], sw, sh) {
-                Src::Inside { ofs, wx, wy } => Tap { ofs: ofs as u32, wx: wx as u8, wy: wy as u8, kind: KIND_INSIDE },
-                Src::Border { x0, y0, wx, wy } => {
-                    border.push([x0, y0]);
-                    Tap { ofs: (border.len() - 1) as u32, wx: wx as u8, wy: wy as u8, kind: KIND_BORDER }
-                }
-                Src::Outside => Tap { ofs: 0, wx: 0, wy: 0, kind: KIND_OUTSIDE },
-            });
-        }
-        Ok(RemapTable { width: maps.width, height: maps.height, src_width, src_height, taps, border })
+        let (lx, ly) = (src_width as f32 + 1.0, src_height as f32 + 1.0);
+        let mut xs = vec![0; n];
+        let mut ys = vec![0; n];
+        quantize_row(&maps.map_x, lx, &mut xs);
+        quantize_row(&maps.map_y, ly, &mut ys);
+        Ok(RemapTable {
+            width: maps.width,
+            height: maps.height,
+            src_width,
+            src_height,
+            xs,
+            ys,
+        })
     }
 
     /// Output size `(width, height)`.
@@ -291,24 +356,20 @@ impl RemapTable {
     pub fn apply_slice<T: RemapSample>(&self, src: &[T], channels: usize) -> Result<Vec<T>> {
         let (sw, sh) = (self.src_width as usize, self.src_height as usize);
         check_src(src, sw, sh, channels)?;
-        let mut out = vec![T::ZERO; self.taps.len() * channels];
-        let (taps, border) = (&self.taps, &self.border);
-        dispatch(src, sw, sh, channels, &mut out, self.width as usize, &|i| {
-            let t = taps[i];
-            match t.kind {
-                KIND_INSIDE => Src::Inside { ofs: t.ofs as usize, wx: t.wx as u32, wy: t.wy as u32 },
-                KIND_BORDER => {
-                    let [x0, y0] = border[t.ofs as usize];
-                    Src::Border { x0, y0, wx: t.wx as u32, wy: t.wy as u32 }
-                }
-                _ => Src::Outside,
-            }
+        let mut out = vec![T::ZERO; self.xs.len() * channels];
+        let (w, txs, tys) = (self.width as usize, &self.xs, &self.ys);
+        dispatch(src, sw, sh, channels, &mut out, w, &|i, xs, ys| {
+            xs.copy_from_slice(&txs[i..i + w]);
+            ys.copy_from_slice(&tys[i..i + w]);
         })?;
         Ok(out)
     }
 
     /// Remaps an image; fails naming both sizes if it is not the table's source size.
-    pub fn apply<P>(&self, src: &ImageBuffer<P, Vec<P::Subpixel>>) -> Result<ImageBuffer<P, Vec<P::Subpixel>>>
+    pub fn apply<P>(
+        &self,
+        src: &ImageBuffer<P, Vec<P::Subpixel>>,
+    ) -> Result<ImageBuffer<P, Vec<P::Subpixel>>>
     where
         P: Pixel,
         P::Subpixel: RemapSample,
@@ -323,7 +384,8 @@ impl RemapTable {
             )));
         }
         let out = self.apply_slice(src.as_raw(), P::CHANNEL_COUNT as usize)?;
-        Ok(ImageBuffer::from_raw(self.width, self.height, out).expect("remap output has the table's size"))
+        Ok(ImageBuffer::from_raw(self.width, self.height, out)
+            .expect("remap output has the table's size"))
     }
 }
 
@@ -346,7 +408,14 @@ mod tests {
                 my.push((-0.05 * u + 0.9 * v + 8.0) as f32);
             }
         }
-        RemapMaps { width: w, height: h, src_width: 160, src_height: 120, map_x: mx, map_y: my }
+        RemapMaps {
+            width: w,
+            height: h,
+            src_width: 160,
+            src_height: 120,
+            map_x: mx,
+            map_y: my,
+        }
     }
 
     /// Property (c): remapping a smooth image by a known affine map matches the analytic
@@ -354,8 +423,12 @@ mod tests {
     /// bilinear error h²/8·|I''| ≈ 0.3), f32 within 0.35 max.
     #[test]
     fn affine_remap_of_smooth_image_matches_analytic() {
-        let src8 = GrayImage::from_fn(160, 120, |x, y| Luma([smooth(x as f64, y as f64).round() as u8]));
-        let srcf = ImageBuffer::<Luma<f32>, Vec<f32>>::from_fn(160, 120, |x, y| Luma([smooth(x as f64, y as f64) as f32]));
+        let src8 = GrayImage::from_fn(160, 120, |x, y| {
+            Luma([smooth(x as f64, y as f64).round() as u8])
+        });
+        let srcf = ImageBuffer::<Luma<f32>, Vec<f32>>::from_fn(160, 120, |x, y| {
+            Luma([smooth(x as f64, y as f64) as f32])
+        });
         let maps = affine_maps(120, 100);
         let out8 = remap(&src8, &maps).unwrap();
         let outf = remap(&srcf, &maps).unwrap();
@@ -368,7 +441,10 @@ mod tests {
             maxf = maxf.max((pf[0] as f64 - want).abs());
         }
         let rms = (sum2 / (120.0 * 100.0)).sqrt();
-        assert!(max8 < 1.5 && rms < 0.6 && maxf < 0.35, "u8 max {max8} rms {rms}, f32 max {maxf}");
+        assert!(
+            max8 < 1.5 && rms < 0.6 && maxf < 0.35,
+            "u8 max {max8} rms {rms}, f32 max {maxf}"
+        );
     }
 
     /// Integer shifts copy pixels exactly; taps outside read 0; a half-pixel step off the left
@@ -377,7 +453,14 @@ mod tests {
     fn integer_shift_is_exact_and_border_is_zero() {
         let src = GrayImage::from_fn(40, 30, |x, y| Luma([((x * 5 + y * 3) % 250) as u8 + 1]));
         let (w, h) = (40u32, 30u32);
-        let mut maps = RemapMaps { width: w, height: h, src_width: w, src_height: h, map_x: vec![], map_y: vec![] };
+        let mut maps = RemapMaps {
+            width: w,
+            height: h,
+            src_width: w,
+            src_height: h,
+            map_x: vec![],
+            map_y: vec![],
+        };
         for y in 0..h {
             for x in 0..w {
                 maps.map_x.push(x as f32 + 3.0);
@@ -386,7 +469,11 @@ mod tests {
         }
         let out = remap(&src, &maps).unwrap();
         for (x, y, p) in out.enumerate_pixels() {
-            let want = if x + 3 < w && y >= 2 { src.get_pixel(x + 3, y - 2)[0] } else { 0 };
+            let want = if x + 3 < w && y >= 2 {
+                src.get_pixel(x + 3, y - 2)[0]
+            } else {
+                0
+            };
             assert_eq!(p[0], want, "({x}, {y})");
         }
         maps.map_x.iter_mut().for_each(|v| *v = -0.5);
@@ -403,18 +490,42 @@ mod tests {
     /// exactly the float-map result.
     #[test]
     fn u16_and_rgb_agree_with_grey_channelwise() {
-        let g = |k: u32| GrayImage::from_fn(160, 120, |x, y| Luma([((x * (3 + k) + y * (7 - k) + x * y / 9) % 251) as u8]));
+        let g = |k: u32| {
+            GrayImage::from_fn(160, 120, |x, y| {
+                Luma([((x * (3 + k) + y * (7 - k) + x * y / 9) % 251) as u8])
+            })
+        };
         let (g0, g1, g2) = (g(0), g(1), g(2));
-        let rgb = RgbImage::from_fn(160, 120, |x, y| Rgb([g0.get_pixel(x, y)[0], g1.get_pixel(x, y)[0], g2.get_pixel(x, y)[0]]));
-        let g16 = ImageBuffer::<Luma<u16>, Vec<u16>>::from_fn(160, 120, |x, y| Luma([g0.get_pixel(x, y)[0] as u16 * 257]));
+        let rgb = RgbImage::from_fn(160, 120, |x, y| {
+            Rgb([
+                g0.get_pixel(x, y)[0],
+                g1.get_pixel(x, y)[0],
+                g2.get_pixel(x, y)[0],
+            ])
+        });
+        let g16 = ImageBuffer::<Luma<u16>, Vec<u16>>::from_fn(160, 120, |x, y| {
+            Luma([g0.get_pixel(x, y)[0] as u16 * 257])
+        });
         let mut maps = affine_maps(150, 110);
         // Push part of the output over the border so both code paths are compared.
         maps.map_x.iter_mut().for_each(|v| *v = *v * 1.3 - 12.0);
-        let (o0, o1, o2) = (remap(&g0, &maps).unwrap(), remap(&g1, &maps).unwrap(), remap(&g2, &maps).unwrap());
+        let (o0, o1, o2) = (
+            remap(&g0, &maps).unwrap(),
+            remap(&g1, &maps).unwrap(),
+            remap(&g2, &maps).unwrap(),
+        );
         let orgb = remap(&rgb, &maps).unwrap();
         let o16 = remap(&g16, &maps).unwrap();
         for (x, y, p) in orgb.enumerate_pixels() {
-            assert_eq!(p.0, [o0.get_pixel(x, y)[0], o1.get_pixel(x, y)[0], o2.get_pixel(x, y)[0]], "({x}, {y})");
+            assert_eq!(
+                p.0,
+                [
+                    o0.get_pixel(x, y)[0],
+                    o1.get_pixel(x, y)[0],
+                    o2.get_pixel(x, y)[0]
+                ],
+                "({x}, {y})"
+            );
             let q = (o16.get_pixel(x, y)[0] as f64 / 257.0).round() as i32;
             assert!((q - o0.get_pixel(x, y)[0] as i32).abs() <= 1, "({x}, {y})");
         }
@@ -422,7 +533,10 @@ mod tests {
         let table = RemapTable::new(&maps, 160, 120).unwrap();
         assert_eq!(table.apply(&rgb).unwrap(), orgb);
         assert_eq!(table.apply(&g16).unwrap(), o16);
-        let e = table.apply(&GrayImage::new(100, 100)).unwrap_err().to_string();
+        let e = table
+            .apply(&GrayImage::new(100, 100))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("100x100") && e.contains("160x120"), "{e}");
     }
 }

@@ -7,7 +7,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
 use uw_core::StereoCalibration;
 use uw_core::rectify::{RectifyOptions, RemapMaps, Side, StereoRectification, StereoRectifier, stereo_rectify as rectify};
-use uw_core::remap::{RemapSample, remap_slice};
+use uw_core::remap::{RemapSample, remap_raw};
 
 fn err(e: impl std::fmt::Display) -> PyErr {
     PyValueError::new_err(e.to_string())
@@ -120,15 +120,6 @@ fn with_image<'py, T: Element + RemapSample + Clone>(
     Ok(ArrayD::from_shape_vec(IxDyn(&out_shape), out).map_err(err)?.into_pyarray(py))
 }
 
-fn maps_from(map_x: &PyReadonlyArray2<'_, f32>, map_y: &PyReadonlyArray2<'_, f32>) -> PyResult<RemapMaps> {
-    if map_x.shape() != map_y.shape() {
-        return Err(PyValueError::new_err(format!("map_x has shape {:?} but map_y {:?}; they must match", map_x.shape(), map_y.shape())));
-    }
-    let (h, w) = (map_x.shape()[0], map_x.shape()[1]);
-    let v = |m: &PyReadonlyArray2<'_, f32>| m.as_slice().map(<[f32]>::to_vec).unwrap_or_else(|_| m.as_array().iter().copied().collect());
-    Ok(RemapMaps { width: w as u32, height: h as u32, src_width: 0, src_height: 0, map_x: v(map_x), map_y: v(map_y) })
-}
-
 /// Bilinear remap with a zero border (as `cv2.remap(img, map_x, map_y, cv2.INTER_LINEAR)`).
 #[pyfunction]
 fn remap<'py>(
@@ -137,14 +128,32 @@ fn remap<'py>(
     map_x: PyReadonlyArray2<'py, f32>,
     map_y: PyReadonlyArray2<'py, f32>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let maps = maps_from(&map_x, &map_y)?;
-    let shape = vec![maps.height as usize, maps.width as usize];
+    if map_x.shape() != map_y.shape() {
+        return Err(PyValueError::new_err(format!("map_x has shape {:?} but map_y {:?}; they must match", map_x.shape(), map_y.shape())));
+    }
+    let shape = map_x.shape().to_vec();
+    let owned = |m: &PyReadonlyArray2<'_, f32>| m.as_array().iter().copied().collect::<Vec<f32>>();
+    let (ox, oy);
+    let mx = match map_x.as_slice() {
+        Ok(s) => s,
+        Err(_) => {
+            ox = owned(&map_x);
+            &ox
+        }
+    };
+    let my = match map_y.as_slice() {
+        Ok(s) => s,
+        Err(_) => {
+            oy = owned(&map_y);
+            &oy
+        }
+    };
     macro_rules! go {
         ($t:ty) => {
             if let Ok(a) = img.extract::<PyReadonlyArrayDyn<'py, $t>>() {
                 return Ok(with_image(py, a, |data, w, h, c| {
-                    let out = py.detach(|| remap_slice(data, w, h, c, &maps)).map_err(err)?;
-                    Ok((out, shape))
+                    let out = py.detach(|| remap_raw(data, w, h, c, mx, my, shape[1] as u32)).map_err(err)?;
+                    Ok((out, shape.clone()))
                 })?
                 .into_any());
             }
