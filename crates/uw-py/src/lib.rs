@@ -10,6 +10,7 @@ mod errors;
 mod refraction;
 mod stereo;
 mod synth;
+mod rectify;
 
 /// The native module behind `import uwcore`.
 #[pymodule]
@@ -22,5 +23,6 @@ fn _uwcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     stereo::register(m)?;
     refraction::register(m)?;
     synth::register(m)?;
+    rectify::register(m)?;
     Ok(())
 }

@@ -26,6 +26,8 @@ enum Command {
     Refraction(commands::refraction::Args),
     /// Render synthetic data (calibration sets) through the exact refractive model.
     Synth(commands::synth::Args),
+    /// Rectify a raw stereo pair with the rig's calibration for a working depth.
+    Rectify(commands::rectify::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -37,6 +39,7 @@ fn main() -> std::process::ExitCode {
         Command::Rig(args) => commands::rig::run(args),
         Command::Refraction(args) => commands::refraction::run(args),
         Command::Synth(args) => commands::synth::run(args),
+        Command::Rectify(args) => commands::rectify::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

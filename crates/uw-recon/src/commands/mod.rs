@@ -6,3 +6,4 @@ pub mod info;
 pub mod rig;
 pub mod refraction;
 pub mod synth;
+pub mod rectify;
