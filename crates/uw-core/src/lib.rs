@@ -12,18 +12,23 @@
 //! - Disparity is left-to-right and positive; invalid pixels are `inf` (Middlebury PFM on disk).
 //! - Distortion coefficients follow OpenCV's model and order (`k1, k2, p1, p2, k3`).
 
+pub mod analysis;
 pub mod camera;
 pub mod error;
 pub mod metrics;
 pub mod optim;
 pub mod pfm;
+pub mod plot;
 pub mod pose;
+pub mod presets;
+pub mod rectify;
 pub mod refraction;
+pub mod remap;
 pub mod rig;
 pub mod rng;
 pub mod stereo;
 
 pub use camera::{CameraModel, Distortion, PinholeCamera, Ray};
 pub use error::{Error, Result};
-pub use refraction::{FlatPort, Housing};
+pub use refraction::{FlatPort, Housing, water_index};
 pub use rig::{PhysicalRig, Rig, StereoCalibration};
