@@ -14,6 +14,7 @@
 
 pub mod analysis;
 pub mod camera;
+pub mod cloud;
 pub mod error;
 pub mod metrics;
 pub mod optim;
