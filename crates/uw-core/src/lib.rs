@@ -28,6 +28,7 @@ pub mod remap;
 pub mod rig;
 pub mod rng;
 pub mod stereo;
+pub mod triangulate;
 
 pub use camera::{CameraModel, Distortion, PinholeCamera, Ray};
 pub use error::{Error, Result};
