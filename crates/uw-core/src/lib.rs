@@ -16,6 +16,7 @@ pub mod analysis;
 pub mod camera;
 pub mod cloud;
 pub mod error;
+pub mod export;
 pub mod mesh;
 pub mod metrics;
 pub mod optim;
