@@ -128,7 +128,8 @@ pub fn triangulate_disparity(
         for x in 0..w {
             let d = disparity.get_pixel(x, y).0[0] as f64;
             let conf = confidence.map(|c| c.get_pixel(x, y).0[0]);
-            if conf.is_some_and(|c| !(c >= opts.min_confidence)) {
+            // NaN confidence counts as below the threshold.
+            if conf.is_some_and(|c| c.is_nan() || c < opts.min_confidence) {
                 continue;
             }
             let Some(p) = point_from_disparity(rect, x as f64, y as f64, d) else { continue };

@@ -166,8 +166,8 @@ fn encode(v: &VertexData, opts: &PlyOptions) -> Vec<u8> {
                     }
                 }
                 if let Some(nn) = v.normals {
-                    for k in 0..3 {
-                        out.extend_from_slice(&(nn[i][k] as f32).to_le_bytes());
+                    for c in nn[i].iter() {
+                        out.extend_from_slice(&(*c as f32).to_le_bytes());
                     }
                 }
                 if let Some(c) = v.colors {

@@ -1,0 +1,158 @@
+//! Wavefront OBJ export: `name.obj`, and with a texture `name.mtl` + `name.png` beside it.
+//!
+//! Vertices `v x y z` (with `r g b` in `[0, 1]` appended when the mesh has colours and no
+//! texture: the common extension MeshLab, Blender and CloudCompare read), `vt u v` (OBJ's `v`
+//! grows upward, so it is `1 − v` of [`TriMesh::uvs`]), `vn`, and 1-based faces `f a/t/n`.
+
+use crate::error::{Error, Result};
+use crate::mesh::TriMesh;
+use image::RgbImage;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// The OBJ text of `mesh`; `material` names the `newmtl` in `mtllib` (both written when given).
+pub fn encode_obj(mesh: &TriMesh, mtl: Option<(&str, &str)>) -> Result<String> {
+    mesh.validate()?;
+    let mut s = String::from("# written by uw\n");
+    if let Some((lib, name)) = mtl {
+        let _ = writeln!(s, "mtllib {lib}\nusemtl {name}");
+    }
+    let colored = mesh.colors.as_ref().filter(|_| mtl.is_none());
+    for (i, p) in mesh.positions.iter().enumerate() {
+        match colored {
+            Some(c) => {
+                let c = c[i].map(|v| v as f32 / 255.0);
+                let _ = writeln!(s, "v {} {} {} {} {} {}", p.x, p.y, p.z, c[0], c[1], c[2]);
+            }
+            None => {
+                let _ = writeln!(s, "v {} {} {}", p.x, p.y, p.z);
+            }
+        }
+    }
+    if let Some(uv) = &mesh.uvs {
+        for t in uv {
+            let _ = writeln!(s, "vt {} {}", t[0], 1.0 - t[1]);
+        }
+    }
+    if let Some(n) = &mesh.normals {
+        for n in n {
+            let _ = writeln!(s, "vn {} {} {}", n.x as f32, n.y as f32, n.z as f32);
+        }
+    }
+    let (has_t, has_n) = (mesh.uvs.is_some(), mesh.normals.is_some());
+    for t in &mesh.triangles {
+        s.push('f');
+        for &i in t {
+            let k = i + 1;
+            let _ = match (has_t, has_n) {
+                (true, true) => write!(s, " {k}/{k}/{k}"),
+                (true, false) => write!(s, " {k}/{k}"),
+                (false, true) => write!(s, " {k}//{k}"),
+                (false, false) => write!(s, " {k}"),
+            };
+        }
+        s.push('\n');
+    }
+    Ok(s)
+}
+
+/// The MTL text of a material with a diffuse texture map.
+pub fn encode_mtl(name: &str, texture_file: &str) -> String {
+    format!("# written by uw\nnewmtl {name}\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nd 1\nillum 1\nmap_Kd {texture_file}\n")
+}
+
+/// Writes `mesh` to `obj_path`; with `texture` (the image the mesh's UVs index, e.g. the left
+/// rectified image) also `<stem>.mtl` and `<stem>.png` beside it. Returns the written paths.
+pub fn write_obj(obj_path: impl AsRef<Path>, mesh: &TriMesh, texture: Option<&RgbImage>) -> Result<Vec<PathBuf>> {
+    let obj_path = obj_path.as_ref();
+    let io = |path: &Path, source| Error::Io { path: path.into(), source };
+    if texture.is_some() && mesh.uvs.is_none() {
+        return Err(Error::invalid(
+            "texture",
+            "the mesh has no texture coordinates; set them (e.g. TriMesh::set_uvs_by_projection) or export without a texture",
+        ));
+    }
+    let mut written = Vec::new();
+    let text = match texture {
+        None => encode_obj(mesh, None)?,
+        Some(img) => {
+            let stem = obj_path.file_stem().and_then(|s| s.to_str()).filter(|s| !s.is_empty()).ok_or_else(|| {
+                Error::invalid("obj_path", format!("{} needs a UTF-8 file name for the .mtl and .png", obj_path.display()))
+            })?;
+            let (mtl_name, png_name) = (format!("{stem}.mtl"), format!("{stem}.png"));
+            let mtl_path = obj_path.with_file_name(&mtl_name);
+            let png_path = obj_path.with_file_name(&png_name);
+            img.save(&png_path).map_err(|source| Error::Image { path: png_path.clone(), source })?;
+            std::fs::write(&mtl_path, encode_mtl("texture", &png_name)).map_err(|e| io(&mtl_path, e))?;
+            written.push(mtl_path);
+            written.push(png_path);
+            encode_obj(mesh, Some((&mtl_name, "texture")))?
+        }
+    };
+    std::fs::write(obj_path, text).map_err(|e| io(obj_path, e))?;
+    written.insert(0, obj_path.to_path_buf());
+    Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector3;
+
+    fn quad() -> TriMesh {
+        let mut m = TriMesh {
+            positions: vec![
+                Vector3::new(0.0, 0.0, 1.0),
+                Vector3::new(1.0, 0.0, 1.0),
+                Vector3::new(1.0, 1.0, 1.0),
+                Vector3::new(0.0, 1.0, 1.0),
+            ],
+            colors: Some(vec![[255, 0, 0], [0, 255, 0], [0, 0, 255], [255, 255, 255]]),
+            uvs: Some(vec![[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]),
+            triangles: vec![[0, 2, 1], [0, 3, 2]],
+            normals: None,
+        };
+        m.compute_vertex_normals();
+        m
+    }
+
+    /// Structure of the OBJ: counts of v/vt/vn/f lines match the mesh, faces are 1-based
+    /// `a/t/n` within range, `vt` flips v, and colours appear only without a texture.
+    #[test]
+    fn obj_structure() {
+        let m = quad();
+        let s = encode_obj(&m, None).unwrap();
+        let count = |p: &str| s.lines().filter(|l| l.starts_with(p)).count();
+        assert_eq!((count("v "), count("vt "), count("vn "), count("f ")), (4, 4, 4, 2));
+        assert!(s.lines().any(|l| l == "v 1 1 1 0 0 1"), "colour missing:\n{s}");
+        assert!(s.lines().any(|l| l == "vt 1 0"));
+        for l in s.lines().filter(|l| l.starts_with("f ")) {
+            for corner in l[2..].split(' ') {
+                let idx: Vec<u32> = corner.split('/').map(|x| x.parse().unwrap()).collect();
+                assert_eq!(idx.len(), 3);
+                assert!(idx.iter().all(|&i| (1..=4).contains(&i)) && idx[0] == idx[1] && idx[1] == idx[2]);
+            }
+        }
+        let textured = encode_obj(&m, Some(("q.mtl", "texture"))).unwrap();
+        assert!(textured.contains("mtllib q.mtl\nusemtl texture\n"));
+        assert!(textured.lines().filter(|l| l.starts_with("v ")).all(|l| l.split(' ').count() == 4));
+    }
+
+    /// Writing with a texture produces obj + mtl + png; the mtl names the png; the png decodes
+    /// to the same image. Without UVs a texture is refused.
+    #[test]
+    fn obj_with_texture_files() {
+        let dir = std::env::temp_dir().join(format!("uw-obj-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let img = RgbImage::from_fn(8, 4, |x, y| image::Rgb([x as u8 * 30, y as u8 * 60, 9]));
+        let paths = write_obj(dir.join("scan.obj"), &quad(), Some(&img)).unwrap();
+        assert_eq!(paths, vec![dir.join("scan.obj"), dir.join("scan.mtl"), dir.join("scan.png")]);
+        let mtl = std::fs::read_to_string(dir.join("scan.mtl")).unwrap();
+        assert!(mtl.contains("newmtl texture") && mtl.contains("map_Kd scan.png"));
+        assert_eq!(image::open(dir.join("scan.png")).unwrap().to_rgb8(), img);
+        let mut bare = quad();
+        bare.uvs = None;
+        assert!(write_obj(dir.join("bare.obj"), &bare, Some(&img)).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
