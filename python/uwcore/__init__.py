@@ -27,3 +27,33 @@ __all__ = [
     "UwError",
     "__version__",
 ]
+
+# --- geometry3d: triangulation, point clouds, meshes, export ---
+from uwcore._uwcore import (  # noqa: E402
+    estimate_normals,
+    mesh_from_disparity,
+    project_refractive,
+    radius_outlier_indices,
+    read_ply,
+    statistical_outlier_indices,
+    triangulate_disparity,
+    triangulate_refractive,
+    write_glb,
+    write_obj,
+    write_ply,
+)
+
+__all__ += [
+    "estimate_normals",
+    "mesh_from_disparity",
+    "project_refractive",
+    "radius_outlier_indices",
+    "read_ply",
+    "statistical_outlier_indices",
+    "triangulate_disparity",
+    "triangulate_refractive",
+    "write_glb",
+    "write_obj",
+    "write_ply",
+]
+# --- end geometry3d ---

@@ -79,3 +79,98 @@ class Rig:
     @property
     def has_physical(self) -> bool: ...
     def calibration_for_depth(self, depth_m: float) -> StereoCalibration: ...
+
+# --- geometry3d: triangulation, point clouds, meshes, export ------------------------------------
+
+def triangulate_disparity(
+    disparity: npt.NDArray[np.float32],
+    calibration: StereoCalibration,
+    *,
+    alpha: float = 0.0,
+    confidence: npt.NDArray[np.float32] | None = None,
+    min_confidence: float = 0.0,
+    min_depth_m: float = 0.0,
+    max_depth_m: float = float("inf"),
+    frame: str = "raw_left",
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.uint32]]:
+    """Points (N, 3) and their left rectified pixels (N, 2) from an (H, W) disparity map
+    (inf = invalid) of the pair rectified from `calibration`; frame 'raw_left' or 'rectified_left'."""
+
+def triangulate_refractive(
+    rig: Rig, left_px: npt.NDArray[np.float64], right_px: npt.NDArray[np.float64]
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Exact refractive triangulation of raw pixel matches: (points (N, 3), gap_m (N,)), NaN where none."""
+
+def project_refractive(
+    rig: Rig, points: npt.NDArray[np.float64]
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Exact projection of left-frame points (N, 3) into both raw images: (left_px, right_px)."""
+
+def statistical_outlier_indices(
+    points: npt.NDArray[np.float64], k: int = 8, std_ratio: float = 1.0
+) -> npt.NDArray[np.int64]:
+    """Indices kept by statistical outlier removal (mean kNN distance <= mean + std_ratio * std)."""
+
+def radius_outlier_indices(
+    points: npt.NDArray[np.float64], radius_m: float, min_neighbours: int = 4
+) -> npt.NDArray[np.int64]:
+    """Indices of points with more than `min_neighbours` others within `radius_m`."""
+
+def estimate_normals(
+    points: npt.NDArray[np.float64], k: int = 12, viewpoint: tuple[float, float, float] = (0.0, 0.0, 0.0)
+) -> npt.NDArray[np.float64]:
+    """PCA normals (N, 3) over k neighbours, oriented toward `viewpoint`."""
+
+def mesh_from_disparity(
+    disparity: npt.NDArray[np.float32],
+    calibration: StereoCalibration,
+    *,
+    alpha: float = 0.0,
+    mask: npt.NDArray[np.uint8] | None = None,
+    max_edge_depth_ratio: float = 0.05,
+    max_edge_px: float = 3.0,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.uint32], npt.NDArray[np.float32]]:
+    """2.5-D Delaunay mesh of a disparity map: (vertices (N, 3), triangles (M, 3), uvs (N, 2))."""
+
+def write_ply(
+    path: str | PathLike[str],
+    points: npt.NDArray[np.float64],
+    *,
+    colors: npt.NDArray[np.uint8] | None = None,
+    normals: npt.NDArray[np.float64] | None = None,
+    confidence: npt.NDArray[np.float32] | None = None,
+    triangles: npt.NDArray[np.uint32] | None = None,
+    binary: bool = True,
+    double: bool = False,
+) -> None:
+    """Writes a PLY point cloud, or a mesh when `triangles` is given."""
+
+def read_ply(path: str | PathLike[str]) -> dict[str, npt.NDArray[np.generic]]:
+    """Reads a PLY file: 'points', 'triangles' and, where present, 'normals', 'colors', 'confidence'."""
+
+def write_glb(
+    path: str | PathLike[str],
+    points: npt.NDArray[np.float64],
+    *,
+    triangles: npt.NDArray[np.uint32] | None = None,
+    normals: npt.NDArray[np.float64] | None = None,
+    colors: npt.NDArray[np.uint8] | None = None,
+    uvs: npt.NDArray[np.float32] | None = None,
+    texture: npt.NDArray[np.uint8] | None = None,
+    opencv_to_gltf: bool = True,
+) -> None:
+    """Writes a binary glTF 2.0 file (mesh, or points without triangles)."""
+
+def write_obj(
+    path: str | PathLike[str],
+    points: npt.NDArray[np.float64],
+    triangles: npt.NDArray[np.uint32],
+    *,
+    normals: npt.NDArray[np.float64] | None = None,
+    colors: npt.NDArray[np.uint8] | None = None,
+    uvs: npt.NDArray[np.float32] | None = None,
+    texture: npt.NDArray[np.uint8] | None = None,
+) -> list[PathLike[str]]:
+    """Writes an OBJ mesh (+ .mtl and .png with a texture); returns the written paths."""
+
+# --- end geometry3d -----------------------------------------------------------------------------

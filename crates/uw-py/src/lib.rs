@@ -5,6 +5,7 @@ use pyo3::prelude::*;
 
 mod camera;
 mod errors;
+mod geometry3d;
 
 /// The native module behind `import uwcore`.
 #[pymodule]
@@ -12,5 +13,6 @@ fn _uwcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     errors::register(m)?;
     camera::register(m)?;
+    geometry3d::register(m)?;
     Ok(())
 }
