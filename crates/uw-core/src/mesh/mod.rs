@@ -1,12 +1,14 @@
 //! Triangle meshes: the type, vertex normals, texture coordinates by projection into a camera,
-//! and the 2.5-D Delaunay mesh of a disparity map ([`mesh_from_disparity`]).
+//! the 2.5-D Delaunay mesh of a disparity map ([`mesh_from_disparity`]) and screened Poisson
+//! reconstruction of oriented points ([`poisson::screened_poisson`]).
 //!
-//! Screened Poisson reconstruction (Kazhdan & Hoppe 2013) is not here yet. The one maintained
-//! crate, `poisson_reconstruction` 0.4 (dimforge / Foresight Mining; it *is* the screened
-//! variant, multigrid over a hierarchical grid, CG solve, basic marching cubes), pulls in
-//! `nalgebra` 0.33 (a second copy beside our 0.35), `parry3d-f64`, `nalgebra-sparse` and `rayon`:
-//! too heavy for this workspace's 2-core CI for one function, and its mesh comes back as an
-//! unindexed triangle soup. A compact grid-based implementation of our own is the plan.
+//! Poisson is our own compact implementation (regular grid, CG, marching tetrahedra; see
+//! [`poisson`]). The one maintained crate, `poisson_reconstruction` 0.4 (Foresight Mining /
+//! dimforge; it is the screened variant, on a hierarchical grid with a CG solve and basic
+//! marching cubes), pulls in `nalgebra` 0.33 (a second copy beside our 0.35), `parry3d-f64`,
+//! `nalgebra-sparse` and `rayon`: too heavy for this workspace's 2-core CI for one function.
+
+pub mod poisson;
 
 use crate::camera::CameraModel;
 use crate::error::{Error, Result};
