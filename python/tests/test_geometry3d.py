@@ -128,3 +128,17 @@ def test_mesh_exports(tmp_path: Path) -> None:
     assert sum(line.startswith("v ") for line in lines) == len(verts)
     assert sum(line.startswith("vt ") for line in lines) == len(verts)
     assert sum(line.startswith("f ") for line in lines) == len(tris)
+
+
+def test_poisson_sphere() -> None:
+    # Property: a sphere (r = 0.3 m, 2000 oriented samples) at 32 cells (22.5 mm) is recovered
+    # with rms radial error < 0.15 cell and every vertex normal pointing outward.
+    rng = np.random.default_rng(4)
+    d = rng.standard_normal((2000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    centre = np.array([0.1, 0.0, 1.0])
+    verts, tris, normals = uwcore.poisson_reconstruct(centre + 0.3 * d, d, resolution=32, trim_distance_cells=float("inf"))
+    assert len(tris) > 500 and tris.max() < len(verts)
+    r = np.linalg.norm(verts - centre, axis=1)
+    assert np.sqrt(np.mean((r - 0.3) ** 2)) < 0.15 * 0.6 * 1.2 / 32
+    assert np.min(np.sum(normals * (verts - centre), axis=1)) > 0

@@ -32,6 +32,7 @@ __all__ = [
 from uwcore._uwcore import (  # noqa: E402
     estimate_normals,
     mesh_from_disparity,
+    poisson_reconstruct,
     project_refractive,
     radius_outlier_indices,
     read_ply,
@@ -46,6 +47,7 @@ from uwcore._uwcore import (  # noqa: E402
 __all__ += [
     "estimate_normals",
     "mesh_from_disparity",
+    "poisson_reconstruct",
     "project_refractive",
     "radius_outlier_indices",
     "read_ply",

@@ -132,6 +132,16 @@ def mesh_from_disparity(
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.uint32], npt.NDArray[np.float32]]:
     """2.5-D Delaunay mesh of a disparity map: (vertices (N, 3), triangles (M, 3), uvs (N, 2))."""
 
+def poisson_reconstruct(
+    points: npt.NDArray[np.float64],
+    normals: npt.NDArray[np.float64],
+    *,
+    resolution: int = 64,
+    screening: float = 4.0,
+    trim_distance_cells: float = 3.0,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.uint32], npt.NDArray[np.float64]]:
+    """Screened Poisson surface of oriented points: (vertices, triangles, vertex normals)."""
+
 def write_ply(
     path: str | PathLike[str],
     points: npt.NDArray[np.float64],

@@ -270,6 +270,33 @@ fn mesh_from_disparity<'py>(
     Ok((points_out(py, &m.positions), tri.into_pyarray(py), uv.into_pyarray(py)))
 }
 
+/// Screened Poisson reconstruction (Kazhdan & Hoppe 2013; compact regular-grid version) of
+/// oriented points: normals point out of the surface (for a camera cloud: toward the camera).
+/// Returns `(vertices (N, 3), triangles (M, 3) uint32, normals (N, 3))`.
+#[pyfunction]
+#[pyo3(signature = (points, normals, *, resolution=64, screening=4.0, trim_distance_cells=3.0))]
+fn poisson_reconstruct<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    normals: PyReadonlyArray2<'py, f64>,
+    resolution: usize,
+    screening: f64,
+    trim_distance_cells: f64,
+) -> PyResult<Triple<'py, PyArray2<f64>, PyArray2<u32>, PyArray2<f64>>> {
+    let p = points_in("points", &points)?;
+    let n = points_in("normals", &normals)?;
+    let opts = uw_core::mesh::poisson::PoissonOptions { resolution, screening, trim_distance_cells, ..Default::default() };
+    let m = uw_core::mesh::poisson::screened_poisson(&p, &n, &opts).py()?;
+    let mut tri = Array2::<u32>::zeros((m.triangles.len(), 3));
+    for (i, t) in m.triangles.iter().enumerate() {
+        for k in 0..3 {
+            tri[(i, k)] = t[k];
+        }
+    }
+    let normals = m.normals.unwrap_or_default();
+    Ok((points_out(py, &m.positions), tri.into_pyarray(py), points_out(py, &normals)))
+}
+
 fn mesh_in(
     points: &PyReadonlyArray2<'_, f64>,
     triangles: Option<PyReadonlyArray2<'_, u32>>,
@@ -397,6 +424,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(radius_outlier_indices, m)?)?;
     m.add_function(wrap_pyfunction!(estimate_normals, m)?)?;
     m.add_function(wrap_pyfunction!(mesh_from_disparity, m)?)?;
+    m.add_function(wrap_pyfunction!(poisson_reconstruct, m)?)?;
     m.add_function(wrap_pyfunction!(write_ply, m)?)?;
     m.add_function(wrap_pyfunction!(read_ply, m)?)?;
     m.add_function(wrap_pyfunction!(write_glb, m)?)?;

@@ -131,7 +131,7 @@ pub fn screened_poisson(points: &[Vector3<f64>], normals: &[Vector3<f64>], opts:
         hi = hi.sup(p);
     }
     let ext = (hi - lo).max();
-    if !(ext > 0.0) {
+    if ext <= 0.0 {
         return Err(Error::invalid("points", "all points coincide"));
     }
     let scale = ext * (1.0 + 2.0 * opts.padding);
@@ -281,7 +281,7 @@ fn conjugate_gradient(apply: &dyn Fn(&[f64], &mut [f64]), b: &[f64], diag: &[f64
     for _ in 0..max_it {
         apply(&p, &mut ap);
         let pap: f64 = p.iter().zip(&ap).map(|(a, b)| a * b).sum();
-        if !(pap > 0.0) {
+        if pap.is_nan() || pap <= 0.0 {
             break;
         }
         let alpha = rz / pap;
