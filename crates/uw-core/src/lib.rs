@@ -12,10 +12,13 @@
 //! - Disparity is left-to-right and positive; invalid pixels are `inf` (Middlebury PFM on disk).
 //! - Distortion coefficients follow OpenCV's model and order (`k1, k2, p1, p2, k3`).
 
-pub mod calib;
 pub mod analysis;
+pub mod calib;
 pub mod camera;
+pub mod cloud;
 pub mod error;
+pub mod export;
+pub mod mesh;
 pub mod metrics;
 pub mod optim;
 pub mod pfm;
@@ -30,6 +33,7 @@ pub mod rig_opencv;
 pub mod rng;
 pub mod stereo;
 pub mod synth;
+pub mod triangulate;
 
 pub use camera::{CameraModel, Distortion, PinholeCamera, Ray};
 pub use error::{Error, Result};

@@ -11,6 +11,7 @@ mod refraction;
 mod stereo;
 mod synth;
 mod rectify;
+mod geometry3d;
 
 /// The native module behind `import uwcore`.
 #[pymodule]
@@ -24,5 +25,6 @@ fn _uwcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     refraction::register(m)?;
     synth::register(m)?;
     rectify::register(m)?;
+    geometry3d::register(m)?;
     Ok(())
 }
