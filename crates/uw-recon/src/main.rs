@@ -14,6 +14,8 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// The main job on a built-in default: analysis, calibration and rectification of a simulated rig.
+    Demo(commands::demo::Args),
     /// Print version and build information.
     Info(commands::info::Args),
     /// Find the inner corners of a checkerboard in an image.
@@ -33,6 +35,7 @@ enum Command {
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Demo(args) => commands::demo::run(args),
         Command::Info(args) => commands::info::run(args),
         Command::Detect(args) => commands::detect::run(args),
         Command::Calibrate(args) => commands::calibrate::run(args),

@@ -87,8 +87,26 @@ fn image_pairs(dir: &Path) -> anyhow::Result<BTreeMap<String, ImagePair>> {
     Ok(pairs)
 }
 
-/// Runs the subcommand.
-pub fn run(args: Args) -> anyhow::Result<()> {
+/// What [`calibrate_dir`] found and wrote.
+#[derive(Debug)]
+pub struct Outcome {
+    /// The JSON summary that `--json` prints.
+    pub summary: serde_json::Value,
+    /// The new calibration (as stored in the rig file).
+    pub calibration: uw_core::StereoCalibration,
+    /// The full stereo fit.
+    pub result: uw_core::calib::stereo::StereoResult,
+    /// Views (or cameras of views) not used, with reasons.
+    pub rejected: Vec<serde_json::Value>,
+    /// Outlier views, kept or dropped.
+    pub outliers: Vec<serde_json::Value>,
+    /// Number of calibrations in the written rig file.
+    pub rig_calibrations: usize,
+}
+
+/// Detects the board in every pair of `args.dir`, calibrates, and writes the rig file; prints
+/// nothing (the `demo` command reuses it).
+pub fn calibrate_dir(args: &Args) -> anyhow::Result<Outcome> {
     if !(args.square_mm.is_finite() && args.square_mm > 0.0) {
         bail!("--square-mm must be a positive number of millimetres, got {}", args.square_mm);
     }
@@ -187,33 +205,39 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     rig.save(&args.out)?;
 
     let views_used: Vec<&str> = res.views.iter().map(|v| ids[v.view].as_str()).collect();
+    let per_view: Vec<_> = res
+        .views
+        .iter()
+        .map(|v| json!({"view": ids[v.view], "left_rms_px": v.left_rms_px, "right_rms_px": v.right_rms_px, "rms_px": v.rms_px}))
+        .collect();
+    let cam = |c: &uw_core::PinholeCamera| {
+        json!({"fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy, "distortion": c.distortion.to_opencv(), "width": c.width, "height": c.height})
+    };
+    let out = json!({
+        "rms_px": {"left": res.left.rms_px, "right": res.right.rms_px, "stereo": res.rms_px},
+        "views_used": views_used,
+        "views_rejected": rejected,
+        "outliers": outliers,
+        "per_view": per_view,
+        "depth_m": cal.depth_m,
+        "median_board_depth_m": res.calibration.depth_m,
+        "baseline_m": cal.baseline_m(),
+        "left": cam(&cal.left),
+        "right": cam(&cal.right),
+        "left_from_right": uw_core::pose::PoseRecord::from_isometry(&cal.left_from_right),
+        "refine_intrinsics": opts.refine_intrinsics,
+        "converged": res.converged && res.left.converged && res.right.converged,
+        "rig": args.out.display().to_string(),
+        "calibration_index": rig.calibrations.len() - 1,
+    });
+    Ok(Outcome { summary: out, calibration: cal, result: res, rejected, outliers, rig_calibrations: rig.calibrations.len() })
+}
+
+/// Runs the subcommand.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let Outcome { summary, calibration: cal, result: res, rejected, outliers, rig_calibrations } = calibrate_dir(&args)?;
     if args.json {
-        let per_view: Vec<_> = res
-            .views
-            .iter()
-            .map(|v| json!({"view": ids[v.view], "left_rms_px": v.left_rms_px, "right_rms_px": v.right_rms_px, "rms_px": v.rms_px}))
-            .collect();
-        let cam = |c: &uw_core::PinholeCamera| {
-            json!({"fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy, "distortion": c.distortion.to_opencv(), "width": c.width, "height": c.height})
-        };
-        let out = json!({
-            "rms_px": {"left": res.left.rms_px, "right": res.right.rms_px, "stereo": res.rms_px},
-            "views_used": views_used,
-            "views_rejected": rejected,
-            "outliers": outliers,
-            "per_view": per_view,
-            "depth_m": cal.depth_m,
-            "median_board_depth_m": res.calibration.depth_m,
-            "baseline_m": cal.baseline_m(),
-            "left": cam(&cal.left),
-            "right": cam(&cal.right),
-            "left_from_right": uw_core::pose::PoseRecord::from_isometry(&cal.left_from_right),
-            "refine_intrinsics": opts.refine_intrinsics,
-            "converged": res.converged && res.left.converged && res.right.converged,
-            "rig": args.out.display().to_string(),
-            "calibration_index": rig.calibrations.len() - 1,
-        });
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
         println!(
             "calibrated from {} stereo views ({} left, {} right mono views); {} rejected",
@@ -249,7 +273,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             Some(d) => println!("working depth {:.1} mm (median board distance)", d * 1000.0),
             None => println!("in-air calibration (no depth tag)"),
         }
-        println!("wrote {} (calibration {} of {})", args.out.display(), rig.calibrations.len(), rig.calibrations.len());
+        println!("wrote {} (calibration {rig_calibrations} of {rig_calibrations})", args.out.display());
     }
     Ok(())
 }

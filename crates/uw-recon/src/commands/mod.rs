@@ -1,6 +1,7 @@
 //! One module per subcommand.
 
 pub mod calibrate;
+pub mod demo;
 pub mod detect;
 pub mod info;
 pub mod rig;

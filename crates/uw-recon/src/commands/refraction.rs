@@ -123,39 +123,7 @@ fn run_analyze(args: AnalyzeArgs) -> Result<()> {
     let (free, fixed) = if args.fixed_centre { (&other, &main) } else { (&main, &other) };
 
     if let Some(dir) = &args.out {
-        std::fs::create_dir_all(dir).with_context(|| format!("--out {}", dir.display()))?;
-        let csv = dir.join("error_vs_depth.csv");
-        let mut f = std::fs::File::create(&csv).with_context(|| csv.display().to_string())?;
-        writeln!(
-            f,
-            "depth_m,free_depth_error_percent,free_depth_error_rms_percent,free_reprojection_px,free_reprojection_rms_px,\
-             free_point_error_mm,fixed_depth_error_percent,fixed_depth_error_rms_percent,fixed_reprojection_px,\
-             fixed_reprojection_rms_px,fixed_point_error_mm,num_points"
-        )?;
-        for (a, b) in free.rows.iter().zip(&fixed.rows) {
-            writeln!(
-                f,
-                "{:.4},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{}",
-                a.depth_m,
-                a.depth_error_percent,
-                a.depth_error_rms_percent,
-                a.reprojection_px,
-                a.reprojection_rms_px,
-                a.point_error_mm,
-                b.depth_error_percent,
-                b.depth_error_rms_percent,
-                b.reprojection_px,
-                b.reprojection_rms_px,
-                b.point_error_mm,
-                a.num_points
-            )?;
-        }
-        let png = dir.join("error_vs_depth.png");
-        plot(free, fixed, &rig.name).save(&png).with_context(|| png.display().to_string())?;
-        let mut calibrated = rig.clone();
-        calibrated.name = format!("{} (simulated calibration at {} m)", rig.name, opts.calib_depth_m);
-        calibrated.calibrations = vec![main.calibration.clone()];
-        calibrated.save(dir.join("calibrated_rig.json"))?;
+        write_outputs(dir, &rig, free, fixed, &main, opts.calib_depth_m)?;
     }
 
     if args.common.json {
@@ -217,6 +185,52 @@ fn run_analyze(args: AnalyzeArgs) -> Result<()> {
     if let Some(dir) = &args.out {
         println!("wrote error_vs_depth.csv, error_vs_depth.png, calibrated_rig.json to {}", dir.display());
     }
+    Ok(())
+}
+
+/// Writes `error_vs_depth.csv`, `error_vs_depth.png` (free and fixed centre) and
+/// `calibrated_rig.json` (the rig with `main`'s simulated calibration) into `dir`.
+pub(crate) fn write_outputs(
+    dir: &std::path::Path,
+    rig: &Rig,
+    free: &DepthAnalysis,
+    fixed: &DepthAnalysis,
+    main: &DepthAnalysis,
+    calib_depth_m: f64,
+) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("--out {}", dir.display()))?;
+    let csv = dir.join("error_vs_depth.csv");
+    let mut f = std::fs::File::create(&csv).with_context(|| csv.display().to_string())?;
+    writeln!(
+        f,
+        "depth_m,free_depth_error_percent,free_depth_error_rms_percent,free_reprojection_px,free_reprojection_rms_px,\
+         free_point_error_mm,fixed_depth_error_percent,fixed_depth_error_rms_percent,fixed_reprojection_px,\
+         fixed_reprojection_rms_px,fixed_point_error_mm,num_points"
+    )?;
+    for (a, b) in free.rows.iter().zip(&fixed.rows) {
+        writeln!(
+            f,
+            "{:.4},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{}",
+            a.depth_m,
+            a.depth_error_percent,
+            a.depth_error_rms_percent,
+            a.reprojection_px,
+            a.reprojection_rms_px,
+            a.point_error_mm,
+            b.depth_error_percent,
+            b.depth_error_rms_percent,
+            b.reprojection_px,
+            b.reprojection_rms_px,
+            b.point_error_mm,
+            a.num_points
+        )?;
+    }
+    let png = dir.join("error_vs_depth.png");
+    plot(free, fixed, &rig.name).save(&png).with_context(|| png.display().to_string())?;
+    let mut calibrated = rig.clone();
+    calibrated.name = format!("{} (simulated calibration at {} m)", rig.name, calib_depth_m);
+    calibrated.calibrations = vec![main.calibration.clone()];
+    calibrated.save(dir.join("calibrated_rig.json"))?;
     Ok(())
 }
 

@@ -1,0 +1,267 @@
+//! `uw-recon demo`: the main job on a built-in default, with no input files.
+//!
+//! On the built-in `housing` rig (cameras behind a flat acrylic port, in sea water) it
+//!
+//! 1. analyses the depth-dependent error of the central approximation (the paper's figure),
+//! 2. renders a checkerboard calibration set through the exact refraction model,
+//! 3. detects the board and calibrates the stereo pair from those images,
+//! 4. compares the result with what the analysis predicts and with the ground truth,
+//! 5. rectifies a pair and measures the vertical disparity left by refraction,
+//!
+//! and writes everything (PNG plots, CSV, rig file, rectified images, `report.md`,
+//! `summary.json`) into `--out`. Later stages of the pipeline (matching, reconstruction) join
+//! the demo as they land.
+
+use crate::commands::{calibrate, refraction};
+use anyhow::{Context, Result};
+use serde_json::json;
+use std::path::PathBuf;
+use std::time::Instant;
+use uw_core::analysis::{AnalysisOptions, CentreModel, analyze};
+use uw_core::presets::rig_from_name_or_path;
+use uw_core::rectify::{RectifyOptions, StereoRectifier, vertical_disparity_vs_depth};
+use uw_core::synth::board::Checkerboard;
+use uw_core::synth::calib::{CalibSetSpec, render_calibration_set};
+
+/// Arguments of `uw-recon demo`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Output directory.
+    #[arg(long, default_value = "out/demo")]
+    pub out: PathBuf,
+    /// Built-in rig (`housing`, `tank`) or a rig JSON file with a `physical` section.
+    #[arg(long, default_value = "housing")]
+    pub rig: String,
+    /// Calibration depth, metres.
+    #[arg(long, default_value_t = 0.6)]
+    pub calib_depth_m: f64,
+    /// Number of calibration views to render.
+    #[arg(long, default_value_t = 12)]
+    pub views: usize,
+    /// Image scale relative to the rig's cameras (0.5 renders 640x512 for the built-in rigs).
+    #[arg(long, default_value_t = 0.5)]
+    pub scale: f64,
+    /// Random seed of the calibration set.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Print the summary as JSON (progress still goes to stderr).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Progress on stderr, so that `--json` output stays clean.
+struct Progress {
+    total: usize,
+    step: usize,
+    start: Instant,
+    stage: Instant,
+}
+
+impl Progress {
+    fn new(total: usize) -> Self {
+        Progress { total, step: 0, start: Instant::now(), stage: Instant::now() }
+    }
+    fn begin(&mut self, what: &str) {
+        self.step += 1;
+        self.stage = Instant::now();
+        eprintln!("[{}/{}] {what} ...", self.step, self.total);
+    }
+    fn done(&self, detail: &str) -> f64 {
+        let s = self.stage.elapsed().as_secs_f64();
+        eprintln!("      {detail} ({s:.1} s)");
+        s
+    }
+}
+
+/// Runs the subcommand.
+pub fn run(args: Args) -> Result<()> {
+    if !(args.scale > 0.0 && args.scale <= 2.0) {
+        anyhow::bail!("--scale {}: must be in (0, 2]", args.scale);
+    }
+    if args.views < 4 {
+        anyhow::bail!("--views {}: a stereo calibration needs at least 4 views (10-20 advised)", args.views);
+    }
+    let out = &args.out;
+    std::fs::create_dir_all(out).with_context(|| format!("--out {}", out.display()))?;
+    let rig = rig_from_name_or_path(&args.rig).with_context(|| format!("--rig {}", args.rig))?;
+    let phys = rig.physical.with_context(|| format!("--rig {}: the demo needs a rig with a `physical` section", args.rig))?;
+    let mut p = Progress::new(4);
+
+    // 1. Depth-dependent calibration analysis.
+    p.begin(&format!("refraction analysis of `{}` calibrated at {} m", rig.name, args.calib_depth_m));
+    let opts = AnalysisOptions { calib_depth_m: args.calib_depth_m, range_m: (0.3, 1.3), ..AnalysisOptions::default() };
+    let free = analyze(&phys, &AnalysisOptions { centre: CentreModel::Free, ..opts })?;
+    let fixed = analyze(&phys, &AnalysisOptions { centre: CentreModel::Fixed, ..opts })?;
+    let analysis_dir = out.join("analysis");
+    std::fs::create_dir_all(&analysis_dir)?;
+    refraction::write_outputs(&analysis_dir, &rig, &free, &fixed, &free, args.calib_depth_m)?;
+    let working = (0.4, 0.8);
+    let a_secs = p.done(&format!(
+        "max depth error {:.3} % in {}-{} m, {:.3} % in 0.3-1.3 m (free centre); {:.3} % / {:.3} % with a fixed centre",
+        free.max_depth_error_in(working.0, working.1),
+        working.0,
+        working.1,
+        free.max_depth_error_percent,
+        fixed.max_depth_error_in(working.0, working.1),
+        fixed.max_depth_error_percent
+    ));
+
+    // 2. Calibration set through the exact model.
+    p.begin(&format!("rendering {} calibration views at scale {}", args.views, args.scale));
+    let calib_dir = out.join("calib");
+    let mut spec = CalibSetSpec::new(Checkerboard::new(9, 6, 0.025), false);
+    spec.views = args.views;
+    spec.calib_depth_m = args.calib_depth_m;
+    spec.seed = args.seed;
+    spec.image_scale = args.scale;
+    let report = render_calibration_set(&rig, &spec, &calib_dir)?;
+    let rendered = report.truth.rig.physical.context("rendered rig has a physical section")?;
+    let r_secs = p.done(&format!(
+        "{} pairs of {}x{} in {}",
+        report.truth.views.len(),
+        rendered.left.camera.width,
+        rendered.left.camera.height,
+        calib_dir.display()
+    ));
+
+    // 3. Detection and stereo calibration from the images.
+    p.begin("detecting the 9x6 board and calibrating");
+    let rig_path = out.join("rig.json");
+    let cal_args = calibrate::Args {
+        dir: calib_dir.clone(),
+        board: (9, 6),
+        square_mm: 25.0,
+        out: rig_path.clone(),
+        append: false,
+        name: format!("{} (calibrated by uw-recon demo)", rig.name),
+        drop_outliers: false,
+        outlier_factor: 3.0,
+        fix_k3: false,
+        fix_tangential: false,
+        keep_mono_intrinsics: false,
+        in_air: false,
+        json: false,
+    };
+    let cal = calibrate::calibrate_dir(&cal_args)?;
+    let c = &cal.calibration;
+    // What the analysis predicts a calibration at this depth gives (free centre), at this scale.
+    let predicted_fx = free.calibration.left.fx * args.scale;
+    let fx_dev_percent = 100.0 * (c.left.fx / predicted_fx - 1.0);
+    let in_air_fx = phys.left.camera.fx * args.scale;
+    let c_secs = p.done(&format!(
+        "{} stereo views used, {} rejected; RMS {:.3} px (left {:.3}, right {:.3}); fx {:.1} px = {:.3} x in-air, \
+         {:+.2} % from the analysis' prediction; baseline {:.2} mm",
+        cal.result.views.len(),
+        cal.rejected.len(),
+        cal.result.rms_px,
+        cal.result.left.rms_px,
+        cal.result.right.rms_px,
+        c.left.fx,
+        c.left.fx / in_air_fx,
+        fx_dev_percent,
+        c.baseline_m() * 1e3
+    ));
+
+    // 4. Rectification: images of view 0, and the vertical disparity of true correspondences.
+    p.begin("rectifying and measuring vertical disparity vs depth");
+    let rect_opts = RectifyOptions::default();
+    let rectifier = StereoRectifier::new(c, &rect_opts)?;
+    let load = |name: &str| -> Result<image::GrayImage> {
+        let path = calib_dir.join(name);
+        Ok(image::open(&path).with_context(|| format!("cannot read {}", path.display()))?.into_luma8())
+    };
+    let (rl, rr) = rectifier.rectify_pair(&load("left_000.png")?, &load("right_000.png")?)?;
+    rl.save(out.join("rectified_left_000.png"))?;
+    rr.save(out.join("rectified_right_000.png"))?;
+    let depths = [0.4, 0.5, 0.6, 0.7, 0.8];
+    let vd = vertical_disparity_vs_depth(&rendered, c, &rect_opts, &depths, (41, 33))?;
+    let worst_vd = vd.iter().map(|v| v.rms_px).fold(0.0, f64::max);
+    let v_secs = p.done(&format!(
+        "vertical disparity RMS {} px at {:?} m",
+        vd.iter().map(|v| format!("{:.3}", v.rms_px)).collect::<Vec<_>>().join(" / "),
+        depths
+    ));
+
+    let total = p.start.elapsed().as_secs_f64();
+    let summary = json!({
+        "rig": rig.name,
+        "out": out,
+        "calib_depth_m": args.calib_depth_m,
+        "analysis": {
+            "max_depth_error_percent_0_4_0_8": free.max_depth_error_in(working.0, working.1),
+            "max_depth_error_percent": free.max_depth_error_percent,
+            "max_reprojection_px": free.max_reprojection_px,
+            "fixed_centre_max_depth_error_percent": fixed.max_depth_error_percent,
+            "fixed_centre_max_reprojection_px": fixed.max_reprojection_px,
+            "range_m": [opts.range_m.0, opts.range_m.1],
+            "plot": analysis_dir.join("error_vs_depth.png"),
+            "seconds": a_secs,
+        },
+        "calibration_set": { "dir": calib_dir, "views": report.truth.views.len(),
+            "image_size": [rendered.left.camera.width, rendered.left.camera.height], "seconds": r_secs },
+        "calibration": {
+            "rig": rig_path,
+            "rms_px": cal.summary["rms_px"],
+            "views_used": cal.summary["views_used"],
+            "views_rejected": cal.summary["views_rejected"],
+            "depth_m": c.depth_m,
+            "left_fx_px": c.left.fx,
+            "predicted_left_fx_px": predicted_fx,
+            "fx_deviation_from_prediction_percent": fx_dev_percent,
+            "baseline_mm": c.baseline_m() * 1e3,
+            "seconds": c_secs,
+        },
+        "rectification": {
+            "vertical_disparity": vd,
+            "worst_rms_px": worst_vd,
+            "images": [out.join("rectified_left_000.png"), out.join("rectified_right_000.png")],
+            "seconds": v_secs,
+        },
+        "seconds": total,
+    });
+    std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
+    let md = format!(
+        "# uw demo: {rig}\n\n\
+         ## Depth-dependent calibration (central approximation vs exact refraction)\n\n\
+         Calibrated at {cd} m; worst over the image. Free centre (what a checkerboard calibration does): \
+         max depth error {a48:.3} % over 0.4-0.8 m, {a:.3} % over 0.3-1.3 m, max reprojection {ar:.2} px. \
+         Fixed centre: {f:.3} % / {fr:.2} px. Plot: `analysis/error_vs_depth.png`.\n\n\
+         ## Calibration from rendered images\n\n\
+         {nv} stereo views used, {nr} rejected (partial boards are rejected by design). \
+         RMS reprojection {rms:.3} px (left {lrms:.3}, right {rrms:.3}). Left fx {fx:.1} px: {ratio:.3} x the \
+         in-air focal length, {dev:+.2} % from the analysis' prediction. Baseline {b:.2} mm. Rig file: `rig.json`.\n\n\
+         The RMS is not zero under water because a central camera cannot represent the axial refractive \
+         camera exactly at every depth the boards span (see the analysis above).\n\n\
+         ## Rectification\n\n\
+         Vertical disparity (RMS, px) of true correspondences after rectifying with that calibration:\n\n\
+         | depth (m) | {dh} |\n|---|{sep}\n| RMS px | {dv} |\n\n\
+         Rectified view 0: `rectified_left_000.png`, `rectified_right_000.png`.\n\n\
+         Total time {total:.1} s.\n",
+        rig = rig.name,
+        cd = args.calib_depth_m,
+        a48 = free.max_depth_error_in(working.0, working.1),
+        a = free.max_depth_error_percent,
+        ar = free.max_reprojection_px,
+        f = fixed.max_depth_error_percent,
+        fr = fixed.max_reprojection_px,
+        nv = cal.result.views.len(),
+        nr = cal.rejected.len(),
+        rms = cal.result.rms_px,
+        lrms = cal.result.left.rms_px,
+        rrms = cal.result.right.rms_px,
+        fx = c.left.fx,
+        ratio = c.left.fx / in_air_fx,
+        dev = fx_dev_percent,
+        b = c.baseline_m() * 1e3,
+        dh = depths.iter().map(|d| format!("{d}")).collect::<Vec<_>>().join(" | "),
+        sep = "---|".repeat(depths.len()),
+        dv = vd.iter().map(|v| format!("{:.3}", v.rms_px)).collect::<Vec<_>>().join(" | "),
+    );
+    std::fs::write(out.join("report.md"), md)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        println!("demo finished in {total:.1} s; report: {}", out.join("report.md").display());
+    }
+    Ok(())
+}
