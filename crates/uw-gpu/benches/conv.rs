@@ -1,12 +1,13 @@
 //! One 64 -> 64 3x3 conv layer (same padding, ReLU) at 640x480 on the GPU backend (lavapipe in
 //! CI), throughput in FLOP/s (criterion's "elem/s" = FLOP/s; 2 FLOP per multiply-add).
 //! The clock stops after the device has finished (`GpuContext::wait`).
-//! `UW_BENCH_BLOCKINGS=1` also times other register blockings (px x 4*cov channels).
+//! Times the default kernel (weights in uniform buffers) and the storage-weights one;
+//! `UW_BENCH_BLOCKINGS=1x4,2x2` adds other register blockings (px x cov, 4*cov channels).
 //!
 //! Run: `XDG_RUNTIME_DIR=/tmp cargo bench -p uw-gpu --bench conv`
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use uw_gpu::{Conv2d, GpuContext, Tensor};
+use uw_gpu::{Conv2d, ConvKernel, GpuContext, Tensor};
 
 fn bench(c: &mut Criterion) {
     let g = match GpuContext::new() {
@@ -25,27 +26,26 @@ fn bench(c: &mut Criterion) {
     let xg = g.upload(&x).unwrap();
     let mut group = c.benchmark_group("conv3x3_64to64_640x480");
     group.sample_size(10).measurement_time(std::time::Duration::from_secs(8)).throughput(Throughput::Elements(flops as u64));
-    let mut blockings = vec![(uw_gpu_default_px(), uw_gpu_default_cov())];
-    if std::env::var_os("UW_BENCH_BLOCKINGS").is_some() {
-        blockings.extend([(2, 2), (4, 1), (4, 4), (8, 1), (8, 2), (2, 4), (1, 4)]);
+    let d = ConvKernel::default();
+    let mut kernels = vec![d, ConvKernel { uniform_weights: false, ..d }];
+    if let Ok(list) = std::env::var("UW_BENCH_BLOCKINGS") {
+        // e.g. "1x4,2x2,4x2": px x cov, uniform weights.
+        for item in list.split(',').filter(|s| !s.is_empty()) {
+            let (p, c) = item.split_once('x').expect("UW_BENCH_BLOCKINGS items are PXxCOV");
+            kernels.push(ConvKernel { px: p.parse().unwrap(), cov: c.parse().unwrap(), uniform_weights: true });
+        }
     }
-    for (px, cov) in blockings {
-        group.bench_function(format!("wgsl_px{px}_co{}", 4 * cov), |b| {
+    for k in kernels {
+        let name = format!("wgsl_px{}_co{}_{}", k.px, 4 * k.cov, if k.uniform_weights { "uniformw" } else { "storagew" });
+        group.bench_function(name, |b| {
             b.iter(|| {
-                let y = g.conv2d_blocked(&xg, &conv, px, cov).unwrap();
+                let y = g.conv2d_with(&xg, &conv, k).unwrap();
                 g.wait().unwrap();
                 y
             })
         });
     }
     group.finish();
-}
-
-fn uw_gpu_default_px() -> u32 {
-    uw_gpu::CONV_BLOCKING.0
-}
-fn uw_gpu_default_cov() -> u32 {
-    uw_gpu::CONV_BLOCKING.1
 }
 
 criterion_group!(benches, bench);

@@ -32,6 +32,8 @@ pub struct DeviceInfo {
     pub max_storage_buffer_binding_size: u64,
     /// Largest buffer, bytes (a whole tensor must fit).
     pub max_buffer_size: u64,
+    /// Largest uniform-buffer binding, bytes (conv weights of one channel block go there).
+    pub max_uniform_buffer_binding_size: u64,
     /// Storage buffers per shader stage.
     pub max_storage_buffers_per_shader_stage: u32,
     /// Workgroups per dispatch dimension.
@@ -78,6 +80,7 @@ pub struct GpuContext {
     info: DeviceInfo,
     pipelines: Mutex<HashMap<String, wgpu::ComputePipeline>>,
     bands_run: AtomicUsize,
+    pub(crate) uniform_align: u64,
 }
 
 /// Row geometry of one tile (mirrors `Tile` in `shaders/common/tile.wgsl`).
@@ -147,13 +150,14 @@ impl GpuContext {
             device: ai.device,
             max_storage_buffer_binding_size: limits.max_storage_buffer_binding_size,
             max_buffer_size: limits.max_buffer_size,
+            max_uniform_buffer_binding_size: limits.max_uniform_buffer_binding_size,
             max_storage_buffers_per_shader_stage: limits.max_storage_buffers_per_shader_stage,
             max_compute_workgroups_per_dimension: limits.max_compute_workgroups_per_dimension,
             max_compute_invocations_per_workgroup: limits.max_compute_invocations_per_workgroup,
             max_compute_workgroup_storage_size: limits.max_compute_workgroup_storage_size,
             tile_binding_limit,
         };
-        Ok(Self { device, queue, info, pipelines: Mutex::new(HashMap::new()), bands_run: AtomicUsize::new(0) })
+        Ok(Self { device, queue, info, pipelines: Mutex::new(HashMap::new()), bands_run: AtomicUsize::new(0), uniform_align: u64::from(limits.min_uniform_buffer_offset_alignment) })
     }
 
     /// Adapter description and limits.
@@ -296,6 +300,11 @@ impl GpuContext {
 
     /// Records one dispatch of `pipe` with `buffers` bound at bindings 0.. (params first).
     pub(crate) fn dispatch(&self, enc: &mut wgpu::CommandEncoder, pipe: &wgpu::ComputePipeline, buffers: &[&wgpu::Buffer], groups: [u32; 3]) -> Result<()> {
+        self.dispatch_res(enc, pipe, buffers.iter().map(|b| b.as_entire_binding()).collect(), groups)
+    }
+
+    /// [`dispatch`](Self::dispatch) with arbitrary buffer bindings (ranges).
+    pub(crate) fn dispatch_res(&self, enc: &mut wgpu::CommandEncoder, pipe: &wgpu::ComputePipeline, res: Vec<wgpu::BindingResource<'_>>, groups: [u32; 3]) -> Result<()> {
         let maxg = self.info.max_compute_workgroups_per_dimension;
         if groups.iter().any(|&g| g > maxg) {
             return Err(invalid("input", format!("dispatch {groups:?} exceeds {maxg} workgroups per dimension; the tensor is too large")));
@@ -304,11 +313,7 @@ impl GpuContext {
             return Ok(());
         }
         let layout = pipe.get_bind_group_layout(0);
-        let entries: Vec<wgpu::BindGroupEntry> = buffers
-            .iter()
-            .enumerate()
-            .map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.as_entire_binding() })
-            .collect();
+        let entries: Vec<wgpu::BindGroupEntry> = res.into_iter().enumerate().map(|(i, resource)| wgpu::BindGroupEntry { binding: i as u32, resource }).collect();
         let bg = self.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &layout, entries: &entries });
         let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: None });
         pass.set_pipeline(pipe);
@@ -367,9 +372,9 @@ impl GpuContext {
     }
 
     /// Runs a row-local kernel: input `x`, output of `out_shape`; output rows `[a, b)` need input
-    /// rows `in_rows(a, b)`; `extra` buffers are bound after the input; `params(tile)` gives the
-    /// words after the `Tile`; `groups(rows)` the dispatch size.
-    #[allow(clippy::too_many_arguments)]
+    /// rows `in_rows(a, b)`. Each band runs every pass of `passes` (bindings: params = tile +
+    /// the pass's words, input band, the pass's extra bindings, output band) with dispatch size
+    /// `[groups_xy(rows), pass.z]`.
     pub(crate) fn run_rows(
         &self,
         path: &str,
@@ -377,21 +382,29 @@ impl GpuContext {
         x: &GpuTensor,
         out_shape: [usize; 4],
         in_rows: impl Fn(usize, usize) -> (usize, usize),
-        extra: &[&wgpu::Buffer],
-        params: &[u32],
-        groups: impl Fn(usize) -> [u32; 3],
+        passes: &[Pass<'_>],
+        groups_xy: impl Fn(usize) -> [u32; 2],
     ) -> Result<GpuTensor> {
         let [_, cin, h, w] = x.shape;
         let [_, cout, oh, ow] = out_shape;
         let out_bytes = (cout * oh * ow * 4) as u64;
         self.check_buffer(path, out_bytes)?;
-        let extra_max = extra.iter().map(|b| b.size()).max().unwrap_or(0);
+        // Only storage bindings are limited by the storage-binding size (uniform weights have
+        // their own, fixed 64 KiB window).
+        let extra_max = passes
+            .iter()
+            .flat_map(|p| p.extra.iter())
+            .filter(|e| !e.buffer.usage().contains(wgpu::BufferUsages::UNIFORM))
+            .map(|e| e.size.map_or(e.buffer.size(), |s| s.get()))
+            .max()
+            .unwrap_or(0);
         let bands = self.plan_bands(path, oh, |a, b| {
             let (i0, i1) = in_rows(a, b);
             ((cin * (i1 - i0) * w * 4) as u64).max((cout * (b - a) * ow * 4) as u64).max(extra_max)
         })?;
         let pipe = self.pipeline(path, consts)?;
         let out = GpuTensor { buffer: self.storage("output", out_bytes), shape: out_shape };
+        let whole = bands.len() == 1;
         for &(a, b) in &bands {
             let (i0, i1) = in_rows(a, b);
             let tile = TileRows {
@@ -404,17 +417,19 @@ impl GpuContext {
                 out_y0: a as u32,
                 out_rows: (b - a) as u32,
             };
-            let mut words = tile.words();
-            words.extend_from_slice(params);
-            let ubuf = self.uniform(&words);
             let mut enc = self.device.create_command_encoder(&Default::default());
             let inb = self.band(&mut enc, x, i0, i1);
-            let whole = bands.len() == 1;
             let outb = if whole { out.buffer.clone() } else { self.storage("out band", (cout * (b - a) * ow * 4) as u64) };
-            let mut bufs: Vec<&wgpu::Buffer> = vec![&ubuf, &inb];
-            bufs.extend_from_slice(extra);
-            bufs.push(&outb);
-            self.dispatch(&mut enc, &pipe, &bufs, groups(b - a))?;
+            let [gx, gy] = groups_xy(b - a);
+            for pass in passes {
+                let mut words = tile.words();
+                words.extend_from_slice(&pass.params);
+                let ubuf = self.uniform(&words);
+                let mut res = vec![ubuf.as_entire_binding(), inb.as_entire_binding()];
+                res.extend(pass.extra.iter().map(|e| wgpu::BindingResource::Buffer(e.clone())));
+                res.push(outb.as_entire_binding());
+                self.dispatch_res(&mut enc, &pipe, res, [gx, gy, pass.z])?;
+            }
             if !whole {
                 self.unband(&mut enc, &outb, &out, a, b - a);
             }
@@ -426,6 +441,15 @@ impl GpuContext {
         }
         Ok(out)
     }
+}
+
+/// One dispatch per band of [`GpuContext::run_rows`]: parameter words after the tile, extra
+/// bindings after the input, and the dispatch's z size.
+#[derive(Debug)]
+pub(crate) struct Pass<'a> {
+    pub params: Vec<u32>,
+    pub extra: Vec<wgpu::BufferBinding<'a>>,
+    pub z: u32,
 }
 
 /// Shared handle to a context.

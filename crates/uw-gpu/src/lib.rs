@@ -22,7 +22,7 @@ pub mod cost;
 pub mod cpu;
 pub mod device;
 pub mod error;
-mod gpu;
+pub mod gpu;
 pub mod ops;
 pub mod shaders;
 pub mod tensor;
@@ -31,11 +31,9 @@ pub use backend::{BTensor, Backend};
 pub use cost::{CostVolume, CostVolumeSpec, DenseLayer, Direction, DisparityRange, HeadOutput, MatchOutput, MlpHead, Similarity};
 pub use device::{DeviceInfo, GpuContext, GpuOptions, GpuTensor};
 pub use error::{GpuError, Result};
+pub use gpu::ConvKernel;
 pub use ops::{BatchNorm, Conv2d, Upsample, fold_batch_norm};
 pub use tensor::Tensor;
-
-/// Default conv register blocking `(pixels, vec4 channel groups)` per invocation.
-pub const CONV_BLOCKING: (u32, u32) = (gpu::CONV_PX, gpu::CONV_COV);
 
 /// Adapter information for `uw-recon info`: `Ok(info)` of the GPU that [`Backend::auto`] would
 /// use, or the error saying why there is none.

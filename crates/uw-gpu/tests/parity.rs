@@ -77,18 +77,21 @@ fn conv2d_matches_cpu() {
     }
 }
 
-/// Every register blocking the kernel accepts gives the same result (|diff| <= 1e-4).
+/// Every register blocking, with weights in uniform or storage buffers, gives the CPU result
+/// (|diff| <= 1e-4); dilation 2 and 20 output channels (not a multiple of any block).
 #[test]
-fn conv2d_blockings_agree() {
+fn conv2d_kernels_agree() {
     let Some(g) = gpu() else { return };
     let mut r = Rng(2);
     let x = r.tensor([1, 8, 13, 21]);
-    let c = r.conv(8, 12, 3, 1, true, true);
+    let c = r.conv(8, 20, 3, 2, true, true);
     let want = cpu::conv2d(&x, &c).unwrap();
     let xg = g.upload(&x).unwrap();
-    for (px, cov) in [(1, 1), (2, 4), (4, 4), (8, 2), (4, 1)] {
-        let got = g.download(&g.conv2d_blocked(&xg, &c, px, cov).unwrap()).unwrap();
-        check(&format!("conv blocking px={px} cov={cov}"), &got, &want, 1e-4);
+    for uniform_weights in [true, false] {
+        for &(px, cov) in uw_gpu::gpu::CONV_VARIANTS {
+            let got = g.download(&g.conv2d_with(&xg, &c, ConvKernel { px, cov, uniform_weights }).unwrap()).unwrap();
+            check(&format!("conv px={px} cov={cov} uniform={uniform_weights}"), &got, &want, 1e-4);
+        }
     }
 }
 

@@ -45,7 +45,7 @@ fn every_wgsl_file_is_registered_and_valid() {
 }
 
 /// Binding-order rule (shaders/README.md): binding 0 is the uniform params, the last binding is
-/// the only read_write storage, everything between is read-only storage.
+/// the only read_write storage, everything between is read-only (storage or uniform).
 #[test]
 fn kernels_follow_the_binding_order_rule() {
     for (path, src) in uw_gpu::shaders::KERNELS {
@@ -66,7 +66,7 @@ fn kernels_follow_the_binding_order_rule() {
             } else if i + 1 == decls.len() {
                 assert!(l.contains("read_write"), "{path}: last binding must be the read_write output: {l}");
             } else {
-                assert!(l.contains("var<storage, read>"), "{path}: inputs are read-only storage: {l}");
+                assert!(l.contains("var<storage, read>") || l.contains("var<uniform>"), "{path}: inputs are read-only storage or uniform: {l}");
             }
         }
     }
