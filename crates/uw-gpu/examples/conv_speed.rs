@@ -1,7 +1,9 @@
 //! Quick conv timing without criterion (builds with the test profile, so it needs no release
 //! build of wgpu): one 64 -> 64 3x3 layer at 640x480, for each kernel variant given as
 //! `PXxCOV[s]` (s = storage-buffer weights), e.g. `4x2 4x2s 1x4 2x4`. Reports GFLOP/s (median of
-//! 3 runs after a warm-up). The criterion bench `benches/conv.rs` is the reference measurement.
+//! 3 runs after a warm-up), by wall clock and per CPU-second of this process (lavapipe runs on
+//! the CPU; on a shared machine the wall clock mostly measures the other jobs). The criterion
+//! bench `benches/conv.rs` is the reference measurement on an idle machine.
 //!
 //! Run: `XDG_RUNTIME_DIR=/tmp cargo run -p uw-gpu --example conv_speed -- 4x2 1x4`
 
@@ -24,14 +26,25 @@ fn main() {
         let (p, c) = a.trim_end_matches('s').split_once('x').expect("PXxCOV");
         let k = ConvKernel { px: p.parse().unwrap(), cov: c.parse().unwrap(), uniform_weights: !storage };
         let run = || {
-            let t = Instant::now();
+            let (t, c) = (Instant::now(), cpu_seconds());
             let _y = g.conv2d_with(&xg, &conv, k).unwrap();
             g.wait().unwrap();
-            t.elapsed().as_secs_f64()
+            (t.elapsed().as_secs_f64(), cpu_seconds() - c)
         };
         run();
-        let mut ts: Vec<f64> = (0..3).map(|_| run()).collect();
-        ts.sort_by(f64::total_cmp);
-        println!("{a:>6}: {:.3} s  {:.1} GFLOP/s", ts[1], flops / ts[1] / 1e9);
+        let mut ts: Vec<(f64, f64)> = (0..3).map(|_| run()).collect();
+        ts.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let (wall, cpu) = ts[1];
+        println!("{a:>6}: {wall:.3} s wall, {cpu:.2} CPU-s: {:.1} GFLOP/s wall, {:.1} GFLOP per CPU-second", flops / wall / 1e9, flops / cpu / 1e9);
     }
+}
+
+/// User + system CPU time of this process (all threads, lavapipe's included), from /proc.
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // Fields after the `(comm)`: state is field 3; utime and stime are fields 14 and 15.
+    let rest = stat.rsplit_once(')').map_or("", |r| r.1);
+    let f: Vec<u64> = rest.split_whitespace().skip(11).take(2).filter_map(|v| v.parse().ok()).collect();
+    // Clock ticks are 100 Hz on Linux x86-64.
+    f.iter().sum::<u64>() as f64 / 100.0
 }

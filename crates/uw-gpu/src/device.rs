@@ -371,6 +371,7 @@ impl GpuContext {
         Ok(b)
     }
 
+    #[allow(clippy::too_many_arguments)]
     /// Runs a row-local kernel: input `x`, output of `out_shape`; output rows `[a, b)` need input
     /// rows `in_rows(a, b)`. Each band runs every pass of `passes` (bindings: params = tile +
     /// the pass's words, input band, the pass's extra bindings, output band) with dispatch size

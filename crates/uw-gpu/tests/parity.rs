@@ -187,7 +187,10 @@ fn cost_volume_matches_cpu() {
         let (gv, wv) = (got.volume.as_ref().unwrap(), want.volume.as_ref().unwrap());
         assert_eq!((gv.num_disp, &gv.dmin), (wv.num_disp, &wv.dmin), "{name}: layout");
         let d = tensor::max_abs_diff(&gv.data, &wv.data);
-        assert!(d <= 1e-5, "{name}: volume max diff {d}");
+        if d > 1e-5 {
+            let i = (0..gv.data.len()).find(|&i| tensor::max_abs_diff(&gv.data[i..i + 1], &wv.data[i..i + 1]) > 1e-5).unwrap();
+            panic!("{name}: volume max diff {d}; first at entry {i} (pixel {}, k {}): gpu {} cpu {}", i / gv.num_disp, i % gv.num_disp, gv.data[i], wv.data[i]);
+        }
         check_wta(&name, &got);
     }
 }
