@@ -5,11 +5,13 @@
 //! the CPU; on a shared machine the wall clock mostly measures the other jobs). The criterion
 //! bench `benches/conv.rs` is the reference measurement on an idle machine.
 //!
-//! Run: `XDG_RUNTIME_DIR=/tmp cargo run -p uw-gpu --example conv_speed -- 4x2 1x4`
+//! The argument `cv` times the 640x480x128 dot cost volume + WTA (64 channels) instead.
+//!
+//! Run: `XDG_RUNTIME_DIR=/tmp cargo run -p uw-gpu --example conv_speed -- 4x2 1x4 cv`
 
 use std::time::Instant;
 
-use uw_gpu::{Conv2d, ConvKernel, GpuContext, Tensor};
+use uw_gpu::{Conv2d, ConvKernel, CostVolumeSpec, Direction, DisparityRange, GpuContext, Similarity, Tensor};
 
 fn main() {
     let g = GpuContext::new().expect("GPU adapter");
@@ -22,6 +24,10 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let args = if args.is_empty() { vec!["4x2".to_string()] } else { args };
     for a in args {
+        if a == "cv" {
+            cost_volume(&g);
+            continue;
+        }
         let storage = a.ends_with('s');
         let (p, c) = a.trim_end_matches('s').split_once('x').expect("PXxCOV");
         let k = ConvKernel { px: p.parse().unwrap(), cov: c.parse().unwrap(), uniform_weights: !storage };
@@ -47,4 +53,20 @@ fn cpu_seconds() -> f64 {
     let f: Vec<u64> = rest.split_whitespace().skip(11).take(2).filter_map(|v| v.parse().ok()).collect();
     // Clock ticks are 100 Hz on Linux x86-64.
     f.iter().sum::<u64>() as f64 / 100.0
+}
+
+fn cost_volume(g: &GpuContext) {
+    let (h, w, ch, nd) = (480, 640, 64, 128);
+    let l = Tensor::from_chw(ch, h, w, |c, y, x| ((c * 7 + y * 3 + x) % 13) as f32 / 13.0 - 0.5);
+    let r = Tensor::from_chw(ch, h, w, |c, y, x| ((c * 5 + y * 3 + x) % 11) as f32 / 11.0 - 0.5);
+    let (lg, rg) = (g.upload(&l).unwrap(), g.upload(&r).unwrap());
+    for keep in [false, true] {
+        let spec = CostVolumeSpec { similarity: Similarity::Dot, range: DisparityRange::Global { min: 0, max: nd as i32 - 1 }, direction: Direction::LeftToRight, keep_volume: keep };
+        let b0 = g.bands_run();
+        let (t, c) = (Instant::now(), cpu_seconds());
+        let _ = g.match_features(&lg, &rg, &spec).unwrap();
+        let (wall, cpu) = (t.elapsed().as_secs_f64(), cpu_seconds() - c);
+        let flops = 2.0 * (h * w * nd * ch) as f64;
+        println!("cost volume 640x480x128 (64 ch) keep_volume={keep}: {wall:.2} s wall, {cpu:.2} CPU-s, {} bands, {:.1} GFLOP per CPU-second", g.bands_run() - b0, flops / cpu / 1e9);
+    }
 }
