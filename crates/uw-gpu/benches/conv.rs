@@ -27,16 +27,16 @@ fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("conv3x3_64to64_640x480");
     group.sample_size(10).measurement_time(std::time::Duration::from_secs(8)).throughput(Throughput::Elements(flops as u64));
     let d = ConvKernel::default();
-    let mut kernels = vec![d, ConvKernel { uniform_weights: false, ..d }];
+    let mut kernels = vec![d, ConvKernel { unroll_3x3: false, ..d }, ConvKernel { uniform_weights: false, ..d }];
     if let Ok(list) = std::env::var("UW_BENCH_BLOCKINGS") {
         // e.g. "1x4,2x2,4x2": px x cov, uniform weights.
         for item in list.split(',').filter(|s| !s.is_empty()) {
             let (p, c) = item.split_once('x').expect("UW_BENCH_BLOCKINGS items are PXxCOV");
-            kernels.push(ConvKernel { px: p.parse().unwrap(), cov: c.parse().unwrap(), uniform_weights: true });
+            kernels.push(ConvKernel { px: p.parse().unwrap(), cov: c.parse().unwrap(), ..d });
         }
     }
     for k in kernels {
-        let name = format!("wgsl_px{}_co{}_{}", k.px, 4 * k.cov, if k.uniform_weights { "uniformw" } else { "storagew" });
+        let name = format!("wgsl_px{}_co{}_{}{}", k.px, 4 * k.cov, if k.uniform_weights { "uniformw" } else { "storagew" }, if k.unroll_3x3 { "_unrolled" } else { "" });
         group.bench_function(name, |b| {
             b.iter(|| {
                 let y = g.conv2d_with(&xg, &conv, k).unwrap();

@@ -1,6 +1,6 @@
 //! Quick conv timing without criterion (builds with the test profile, so it needs no release
 //! build of wgpu): one 64 -> 64 3x3 layer at 640x480, for each kernel variant given as
-//! `PXxCOV[s]` (s = storage-buffer weights), e.g. `4x2 4x2s 1x4 2x4`. Reports GFLOP/s (median of
+//! `PXxCOV[s|r]` (s = storage-buffer weights, r = 3x3 loop not unrolled), e.g. `4x2 4x2s 1x4 2x4`. Reports GFLOP/s (median of
 //! 3 runs after a warm-up), by wall clock and per CPU-second of this process (lavapipe runs on
 //! the CPU; on a shared machine the wall clock mostly measures the other jobs). The criterion
 //! bench `benches/conv.rs` is the reference measurement on an idle machine.
@@ -28,9 +28,11 @@ fn main() {
             cost_volume(&g);
             continue;
         }
+        // Suffix s: storage weights; r: uniform weights with the kx loop not unrolled.
         let storage = a.ends_with('s');
-        let (p, c) = a.trim_end_matches('s').split_once('x').expect("PXxCOV");
-        let k = ConvKernel { px: p.parse().unwrap(), cov: c.parse().unwrap(), uniform_weights: !storage };
+        let rolled = a.ends_with('r');
+        let (p, c) = a.trim_end_matches(['s', 'r']).split_once('x').expect("PXxCOV");
+        let k = ConvKernel { px: p.parse().unwrap(), cov: c.parse().unwrap(), uniform_weights: !storage, unroll_3x3: !rolled };
         let run = || {
             let (t, c) = (Instant::now(), cpu_seconds());
             let _y = g.conv2d_with(&xg, &conv, k).unwrap();

@@ -87,10 +87,10 @@ fn conv2d_kernels_agree() {
     let c = r.conv(8, 20, 3, 2, true, true);
     let want = cpu::conv2d(&x, &c).unwrap();
     let xg = g.upload(&x).unwrap();
-    for uniform_weights in [true, false] {
+    for (uniform_weights, unroll_3x3) in [(true, true), (true, false), (false, false)] {
         for &(px, cov) in uw_gpu::gpu::CONV_VARIANTS {
-            let got = g.download(&g.conv2d_with(&xg, &c, ConvKernel { px, cov, uniform_weights }).unwrap()).unwrap();
-            check(&format!("conv px={px} cov={cov} uniform={uniform_weights}"), &got, &want, 1e-4);
+            let got = g.download(&g.conv2d_with(&xg, &c, ConvKernel { px, cov, uniform_weights, unroll_3x3 }).unwrap()).unwrap();
+            check(&format!("conv px={px} cov={cov} uniform={uniform_weights} unroll={unroll_3x3}"), &got, &want, 1e-4);
         }
     }
 }
