@@ -296,6 +296,25 @@ def main() -> None:
                                 "uw_err_pct": (uw[side][key] / cam[key] - 1) * 100}
                 errs[side] = row
             report["intrinsics_error"] = errs
+    if truth:
+        # Reference: the central (pinhole) fit to the exact corners, i.e. the best any calibrator
+        # can do from these views; under water it is the only "true" pinhole model there is.
+        try:
+            import uwcore  # noqa: PLC0415
+
+            full = lambda c: np.array(c) if all(p is not None for p in c) else None  # noqa: E731
+            tl = [full(v["left"]["corners_px"]) for v in truth["views"]]
+            tr = [full(v["right"]["corners_px"]) for v in truth["views"]]
+            ref = uwcore.calibrate_stereo(obj.astype(np.float64), tl, tr, size)
+            rows_ = {}
+            for side in ("left", "right"):
+                rows_[side] = {key: {"reference": ref[side][key],
+                                     "opencv_err_pct": (cv_res[side]["K"][ki, kj] / ref[side][key] - 1) * 100,
+                                     "uw_err_pct": (uw[side][key] / ref[side][key] - 1) * 100}
+                               for key, (ki, kj) in {"fx": (0, 0), "fy": (1, 1), "cx": (0, 2), "cy": (1, 2)}.items()}
+            report["vs_fit_to_true_corners"] = {"rms_px": ref["rms_px"], "baseline_mm": ref["baseline_m"] * 1000, **rows_}
+        except ImportError:
+            pass
     if a.json:
         print(json.dumps(report, indent=1, default=float))
         return
@@ -310,7 +329,12 @@ def main() -> None:
     b = report["baseline_mm"]
     print(f"baseline: OpenCV {b['opencv']:.3f} mm, uw {b['uw']:.3f} mm" + (f", truth {b['truth']:.3f} mm" if "truth" in b else ""))
     for side, row in report.get("intrinsics_error", {}).items():
-        print(side + ": " + ", ".join(f"{k} OpenCV {v['opencv_err_pct']:+.3f} % uw {v['uw_err_pct']:+.3f} %" for k, v in row.items()))
+        print("vs true camera, " + side + ": " + ", ".join(f"{k} OpenCV {v['opencv_err_pct']:+.3f} % uw {v['uw_err_pct']:+.3f} %" for k, v in row.items()))
+    ref = report.get("vs_fit_to_true_corners")
+    if ref:
+        print(f"reference = pinhole fit to the exact corners: RMS {ref['rms_px']:.4f} px, baseline {ref['baseline_mm']:.3f} mm")
+        for side in ("left", "right"):
+            print("vs reference, " + side + ": " + ", ".join(f"{k} OpenCV {v['opencv_err_pct']:+.3f} % uw {v['uw_err_pct']:+.3f} %" for k, v in ref[side].items()))
 
 
 if __name__ == "__main__":
