@@ -142,7 +142,6 @@ fn run<T: RemapSample, const C: usize>(
         return;
     }
     let bands = band_count(rows);
-    let rows_per = rows.div_ceil(bands);
     let stride = sw * C;
     let band = |first_row: usize, dst: &mut [T]| {
         let (mut xs, mut ys) = (vec![0i32; width], vec![0i32; width]);
@@ -185,10 +184,19 @@ fn run<T: RemapSample, const C: usize>(
         band(0, out);
         return;
     }
+    // Small bands handed out on demand rather than one per thread: on a loaded machine a
+    // descheduled thread would otherwise hold up the whole remap.
+    const BAND_ROWS: usize = 16;
+    let bands_left = std::sync::Mutex::new(out.chunks_mut(BAND_ROWS * width * C).enumerate());
     std::thread::scope(|s| {
-        for (b, dst) in out.chunks_mut(rows_per * width * C).enumerate() {
-            let band = &band;
-            s.spawn(move || band(b * rows_per, dst));
+        for _ in 0..bands {
+            s.spawn(|| {
+                loop {
+                    let next = bands_left.lock().unwrap_or_else(|e| e.into_inner()).next();
+                    let Some((b, dst)) = next else { break };
+                    band(b * BAND_ROWS, dst);
+                }
+            });
         }
     });
 }
