@@ -196,7 +196,7 @@ pub fn stereo_rectify(calib: &StereoCalibration, opts: &RectifyOptions) -> Resul
     let rot: Rotation3<f64> = right_from_left.rotation.to_rotation_matrix();
     let t = right_from_left.translation.vector;
     let baseline_m = t.norm();
-    if !(baseline_m > 1e-9) {
+    if baseline_m.is_nan() || baseline_m <= 1e-9 {
         return Err(Error::invalid("left_from_right", "the two cameras coincide (baseline 0); stereo needs a baseline"));
     }
     // r = R^(1/2); the right camera turns by r⁻¹ and the left by r, meeting half way.
@@ -472,6 +472,9 @@ pub struct RemapMaps {
     pub map_y: Vec<f32>,
 }
 
+/// A left/right pair of images of pixel type `P`.
+pub type ImagePair<P> = (ImageBuffer<P, Vec<<P as Pixel>::Subpixel>>, ImageBuffer<P, Vec<<P as Pixel>::Subpixel>>);
+
 /// A rectification with both remap tables precomputed: rectifies image pairs of the calibrated
 /// raw size, frame after frame.
 #[derive(Debug, Clone)]
@@ -522,7 +525,7 @@ impl StereoRectifier {
         &self,
         left: &ImageBuffer<P, Vec<P::Subpixel>>,
         right: &ImageBuffer<P, Vec<P::Subpixel>>,
-    ) -> Result<(ImageBuffer<P, Vec<P::Subpixel>>, ImageBuffer<P, Vec<P::Subpixel>>)>
+    ) -> Result<ImagePair<P>>
     where
         P: Pixel,
         P::Subpixel: RemapSample,

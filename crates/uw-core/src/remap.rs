@@ -276,7 +276,7 @@ pub fn remap_raw<T: RemapSample>(
     width: u32,
 ) -> Result<Vec<T>> {
     let n = map_x.len();
-    if map_y.len() != n || width == 0 || n % width as usize != 0 {
+    if map_y.len() != n || width == 0 || !n.is_multiple_of(width as usize) {
         return Err(Error::Mismatch(format!(
             "remap maps hold {n} x and {} y values, which is not a whole number of rows of {width} pixels each",
             map_y.len()
