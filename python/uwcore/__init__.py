@@ -41,3 +41,6 @@ __all__ = [
     "__version__",
     "sgm",
 ]
+from uwcore._uwcore import remap, rectify_pair, rectify_points, stereo_rectify
+
+__all__ += ["remap", "rectify_pair", "rectify_points", "stereo_rectify"]

@@ -20,6 +20,8 @@ enum Command {
     Refraction(commands::refraction::Args),
     /// Render synthetic data (calibration sets) through the exact refractive model.
     Synth(commands::synth::Args),
+    /// Rectify a raw stereo pair with the rig's calibration for a working depth.
+    Rectify(commands::rectify::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -28,6 +30,7 @@ fn main() -> std::process::ExitCode {
         Command::Info(args) => commands::info::run(args),
         Command::Refraction(args) => commands::refraction::run(args),
         Command::Synth(args) => commands::synth::run(args),
+        Command::Rectify(args) => commands::rectify::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

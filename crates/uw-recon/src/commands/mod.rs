@@ -3,3 +3,4 @@
 pub mod info;
 pub mod refraction;
 pub mod synth;
+pub mod rectify;
