@@ -14,7 +14,10 @@
 
 pub mod analysis;
 pub mod camera;
+pub mod cloud;
 pub mod error;
+pub mod export;
+pub mod mesh;
 pub mod metrics;
 pub mod optim;
 pub mod pfm;
@@ -28,6 +31,7 @@ pub mod rig;
 pub mod rng;
 pub mod stereo;
 pub mod synth;
+pub mod triangulate;
 
 pub use camera::{CameraModel, Distortion, PinholeCamera, Ray};
 pub use error::{Error, Result};
