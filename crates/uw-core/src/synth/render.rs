@@ -441,7 +441,7 @@ pub fn gaussian_blur(img: &ImageBuffer<Luma<f32>, Vec<f32>>, sigma_px: f64) -> I
 }
 
 /// Runs `f(row_index, row)` over the rows of a row-major buffer on all available cores.
-fn par_rows<T: Send>(buf: &mut [T], row_len: usize, f: impl Fn(usize, &mut [T]) + Sync) {
+pub(crate) fn par_rows<T: Send>(buf: &mut [T], row_len: usize, f: impl Fn(usize, &mut [T]) + Sync) {
     let rows = buf.len() / row_len.max(1);
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(rows.max(1)).min(64);
     if threads <= 1 {

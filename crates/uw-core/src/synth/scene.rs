@@ -1,0 +1,1443 @@
+//! The scene simulator: a stereo pair of a textured object in water, seen through the rig's flat
+//! ports with every camera and projector ray refracted exactly, plus ground truth.
+//!
+//! # Scene
+//!
+//! Everything lives in the left camera frame (OpenCV axes, metres). The target is one object,
+//! centred at `(b/2, 0, depth_m)` (midway between the cameras, `b` the baseline):
+//!
+//! - `board`: a 0.30 × 0.24 m plane yawed by 15°, procedural (multi-scale noise) or image texture;
+//! - `fish`: a procedural triangle mesh, a laterally flattened ellipsoid (0.30 m long) with a
+//!   forked tail fin, yawed by 20°;
+//! - `head`: an ellipsoid deformed by a nose (towards the camera), a chin and two ears;
+//! - `seabed`: a heightfield (rocks: fractal noise; sand ripples) on a plane that recedes upwards,
+//!   30° from facing the camera; it fills the view;
+//! - `mesh:PATH`: any OBJ/PLY triangle mesh, centred and scaled to a largest extent of 0.30 m
+//!   (the scale is recorded in `scene.json`).
+//!
+//! Triangles are ray-cast through a [`Bvh`]; bubbles are analytic spheres. Textures are solid
+//! (a function of the point in the object's frame), so both views see the same texture; an image
+//! texture is projected along the object's z axis onto its bounding box.
+//!
+//! # Light and water (per colour channel `k`)
+//!
+//! For the first surface point `P` (normal `n`, albedo `ρ_k`) at ray length `t` from the port:
+//!
+//! ```text
+//! E_k   = k_s · S(P) · max(0, n·l_s) / d_s² · exp(−c_k d_s)          spotlight (rig-mounted lamp)
+//!       + k_p · π(q) · V(P) · max(0, n·l_p) / d_p² · exp(−c_k d_p)   pattern projector
+//!       + k_a · C(P) · (½ + ½ max(0, n·up))                          ambient daylight with caustics
+//! I_k   = ρ_k E_k exp(−c_k t) + B∞_k (1 − exp(−β t))                 Beer-Lambert + backscatter
+//! ```
+//!
+//! `q = ProjectorMount::pattern_pixel(P)` is the exact pattern pixel lighting `P` through the
+//! projector's port, `π(q)` the pattern there, `V(P)` the projector's visibility: the exact water
+//! ray of `q` ([`ProjectorMount::ray_in_left`]) is cast into the scene and `P` is lit only if
+//! nothing is hit before it (cast shadows). `d_p` is measured from the projector's port. `C(P)` is
+//! a seeded procedural caustic pattern over the horizontal coordinates `(x, z)` (light focused
+//! by surface waves: bright lines where two noise fields cross). The spotlight casts no shadow.
+//!
+//! Bubbles (3D spheres, the same in both views) are composited over the surface, far to near:
+//! far bubbles are in focus, with a bright rim (`1.5 (1 − |n·v|)²`, total reflection of the lamp and
+//! daylight) and a dark
+//! core (transmission `0.15 + 0.45 |n·v|²`); near bubbles are out of focus (focus at `depth_m`,
+//! aperture radius 4 mm): each is a disc of radius `r + a |z_f − z| / z_f` and opacity
+//! `0.8 (r / r')²`, a soft bright veil.
+//!
+//! The linear image then gets vignetting, forward scatter (`(1 − f) I + f G_σ * I`), and the
+//! sensor of [`finish_sensor`] per channel (optical blur, shot/read noise, gamma, 8 bits).
+//! The clean pair is the same render without pattern and bubbles (same noise), so a render with
+//! `pattern: none, bubbles: none` equals it byte for byte.
+//!
+//! # Ground truth
+//!
+//! Depth (`z` of the first target point, metres) and mask are taken at the raw left pixel
+//! centres with the exact back-projection. Disparity lives in the rectified left frame of the
+//! central calibration that [`crate::analysis::analyze`] fits at `calib_depth_m`: rectified left
+//! pixel `(x, y)` → raw left pixel (the remap) → exact ray → surface point `P` → exact projection
+//! into the raw right image → rectified right pixel `(x', y')`; disparity `x − x'`, vertical
+//! offset `y' − y` (non-zero because the central model is only an approximation of refraction).
+//! Bubbles are not part of the ground truth. Invalid pixels are `inf`.
+
+use crate::analysis::{AnalysisOptions, analyze};
+use crate::camera::{CameraModel, Ray};
+use crate::error::{Error, Result, ensure_finite, ensure_positive};
+use crate::mesh::TriMesh;
+use crate::pfm::FloatImage;
+use crate::rectify::{RectifyOptions, Side, StereoRectifier};
+use crate::refraction::Housing;
+use crate::rig::{PhysicalRig, ProjectorMount, Rig};
+use crate::rng::Rng;
+use crate::synth::bvh::{Bvh, sphere_hit};
+use crate::synth::render::{RayGrid, RenderEffects, finish_sensor, gaussian_blur, par_rows};
+use image::{GrayImage, ImageBuffer, Luma, RgbImage};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Format tag of `scene.json`.
+pub const SCENE_FORMAT: &str = "uw-synth-scene";
+/// Version of `scene.json`.
+pub const SCENE_VERSION: u32 = 1;
+
+/// The target object.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SceneKind {
+    /// A textured planar board.
+    Board,
+    /// A fish-like body with a tail fin.
+    Fish,
+    /// A head-like shape with nose and ears.
+    Head,
+    /// A seabed heightfield filling the view.
+    Seabed,
+    /// A triangle mesh from an OBJ or PLY file.
+    Mesh(PathBuf),
+}
+
+impl SceneKind {
+    /// Parses `board|fish|head|seabed|mesh:PATH`.
+    pub fn parse(s: &str) -> Result<Self> {
+        Ok(match s {
+            "board" => SceneKind::Board,
+            "fish" => SceneKind::Fish,
+            "head" => SceneKind::Head,
+            "seabed" => SceneKind::Seabed,
+            _ if s.starts_with("mesh:") && s.len() > 5 => SceneKind::Mesh(PathBuf::from(&s[5..])),
+            _ => return Err(Error::invalid("scene", format!("unknown scene {s:?}; use board, fish, head, seabed or mesh:PATH"))),
+        })
+    }
+
+    /// The name as [`SceneKind::parse`] accepts it.
+    pub fn name(&self) -> String {
+        match self {
+            SceneKind::Board => "board".into(),
+            SceneKind::Fish => "fish".into(),
+            SceneKind::Head => "head".into(),
+            SceneKind::Seabed => "seabed".into(),
+            SceneKind::Mesh(p) => format!("mesh:{}", p.display()),
+        }
+    }
+}
+
+/// The static pattern of the projector.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PatternKind {
+    /// Projector off.
+    None,
+    /// Wave grid: wavy vertical and horizontal lines with different periods (Sagawa et al.).
+    Wave,
+    /// Random dots on a jittered grid (half the cells lit).
+    Dots,
+}
+
+impl PatternKind {
+    /// Parses `none|wave|dots`.
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "none" | "off" => Ok(PatternKind::None),
+            "wave" => Ok(PatternKind::Wave),
+            "dots" => Ok(PatternKind::Dots),
+            _ => Err(Error::invalid("pattern", format!("unknown pattern {s:?}; use wave, dots or none"))),
+        }
+    }
+}
+
+/// Bubble presets of the paper: amount x place.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BubblePreset {
+    /// No bubbles.
+    None,
+    /// A few bubbles near the camera (defocused).
+    LittleNear,
+    /// A few bubbles near the target (sharp).
+    LittleFar,
+    /// Many bubbles near the camera.
+    MuchNear,
+    /// Many bubbles near the target.
+    MuchFar,
+}
+
+impl BubblePreset {
+    /// Parses `none|little-near|little-far|much-near|much-far`.
+    pub fn parse(s: &str) -> Result<Self> {
+        Ok(match s {
+            "none" => BubblePreset::None,
+            "little-near" => BubblePreset::LittleNear,
+            "little-far" => BubblePreset::LittleFar,
+            "much-near" => BubblePreset::MuchNear,
+            "much-far" => BubblePreset::MuchFar,
+            _ => {
+                return Err(Error::invalid(
+                    "bubbles",
+                    format!("unknown bubble preset {s:?}; use none, little-near, little-far, much-near or much-far"),
+                ));
+            }
+        })
+    }
+
+    /// `(count, near)`.
+    fn params(self) -> (usize, bool) {
+        match self {
+            BubblePreset::None => (0, false),
+            BubblePreset::LittleNear => (12, true),
+            BubblePreset::LittleFar => (40, false),
+            BubblePreset::MuchNear => (60, true),
+            BubblePreset::MuchFar => (250, false),
+        }
+    }
+}
+
+/// Colour of the water (channels R, G, B).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Water {
+    /// Beer-Lambert attenuation `c_k`, 1/m.
+    pub attenuation_rgb_per_m: [f64; 3],
+    /// Backscatter veil at infinity `B∞_k`, fraction of full scale.
+    pub backscatter_rgb: [f64; 3],
+    /// Forward-scatter fraction `f` (0..1).
+    pub forward_scatter: f64,
+    /// Forward-scatter blur `σ`, pixels at 640 px image width (scaled with the image).
+    pub forward_scatter_sigma_px: f64,
+    /// Strength of the caustic modulation of the ambient light (0 = none).
+    pub caustics: f64,
+}
+
+impl Default for Water {
+    /// Greenish coastal water: red is lost fastest.
+    fn default() -> Self {
+        Water {
+            attenuation_rgb_per_m: [0.60, 0.20, 0.30],
+            backscatter_rgb: [0.02, 0.09, 0.08],
+            forward_scatter: 0.25,
+            forward_scatter_sigma_px: 2.5,
+            caustics: 0.8,
+        }
+    }
+}
+
+/// Everything that defines a rendered scene (written to `scene.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SceneSpec {
+    /// The target.
+    pub scene: SceneKind,
+    /// Distance of the target centre along the left optical axis, metres.
+    pub depth_m: f64,
+    /// Depth at which the simulated calibration is fitted; `None`: `depth_m`.
+    pub calib_depth_m: Option<f64>,
+    /// Projector pattern.
+    pub pattern: PatternKind,
+    /// Bubble preset.
+    pub bubbles: BubblePreset,
+    /// Seed of everything random (texture, caustics, bubbles, sampling, noise).
+    pub seed: u64,
+    /// Output image size `(width, height)`; `None`: the rig's. The cameras are scaled by
+    /// `width / rig width` and the height is cropped (or extended) around the centre.
+    pub size: Option<(u32, u32)>,
+    /// Image texture for the target instead of the procedural one.
+    pub texture: Option<PathBuf>,
+    /// Sub-pixel samples per side.
+    pub supersample: u32,
+    /// Water colour.
+    pub water: Water,
+    /// Lighting and sensor (`attenuation_per_m` and `backscatter` are replaced by [`Water`]).
+    pub effects: RenderEffects,
+    /// Also render rectified images and the disparity ground truth.
+    pub rectify: bool,
+}
+
+impl SceneSpec {
+    /// Defaults: underwater sensor, wave pattern, no bubbles, 2x2 samples.
+    pub fn new(scene: SceneKind, depth_m: f64) -> Self {
+        SceneSpec {
+            scene,
+            depth_m,
+            calib_depth_m: None,
+            pattern: PatternKind::Wave,
+            bubbles: BubblePreset::None,
+            seed: 0,
+            size: None,
+            texture: None,
+            supersample: 2,
+            water: Water::default(),
+            effects: RenderEffects::underwater(),
+            rectify: true,
+        }
+    }
+
+    /// Checks every field; errors name it.
+    pub fn validate(&self) -> Result<()> {
+        ensure_positive("depth_m", self.depth_m)?;
+        if !(0.15..=5.0).contains(&self.depth_m) {
+            return Err(Error::invalid("depth_m", format!("{} m is outside 0.15..5 m", self.depth_m)));
+        }
+        if let Some(d) = self.calib_depth_m {
+            ensure_positive("calib_depth_m", d)?;
+        }
+        if let Some((w, h)) = self.size {
+            if !(16..=8192).contains(&w) || !(16..=8192).contains(&h) {
+                return Err(Error::invalid("size", format!("{w}x{h}: each side must be within 16..8192")));
+            }
+        }
+        if !(1..=8).contains(&self.supersample) {
+            return Err(Error::invalid("supersample", format!("must be within 1..=8, got {}", self.supersample)));
+        }
+        for k in 0..3 {
+            for (name, v) in [("water.attenuation_rgb_per_m", self.water.attenuation_rgb_per_m[k]), ("water.backscatter_rgb", self.water.backscatter_rgb[k])] {
+                ensure_finite(name, v)?;
+                if v < 0.0 {
+                    return Err(Error::invalid(name, format!("must be >= 0, got {v}")));
+                }
+            }
+        }
+        if !(0.0..=1.0).contains(&self.water.forward_scatter) {
+            return Err(Error::invalid("water.forward_scatter", format!("must be within 0..1, got {}", self.water.forward_scatter)));
+        }
+        for (name, v) in [("water.forward_scatter_sigma_px", self.water.forward_scatter_sigma_px), ("water.caustics", self.water.caustics)] {
+            ensure_finite(name, v)?;
+            if v < 0.0 {
+                return Err(Error::invalid(name, format!("must be >= 0, got {v}")));
+            }
+        }
+        self.effects.validate()
+    }
+}
+
+/// Parses `WIDTHxHEIGHT`.
+pub fn parse_size(s: &str) -> Result<(u32, u32)> {
+    let bad = || Error::invalid("size", format!("{s:?} is not WIDTHxHEIGHT (e.g. 640x480)"));
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
+    Ok((w.trim().parse().map_err(|_| bad())?, h.trim().parse().map_err(|_| bad())?))
+}
+
+/// One bubble: a sphere of air in the left camera frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Bubble {
+    /// Centre, metres, left camera frame.
+    pub centre_m: [f64; 3],
+    /// Radius, metres.
+    pub radius_m: f64,
+    /// Near the camera (rendered defocused) or near the target (sharp).
+    pub near: bool,
+}
+
+/// A rendered scene.
+#[derive(Debug, Clone)]
+pub struct SceneRender {
+    /// Raw left image (as the camera sees it).
+    pub left: RgbImage,
+    /// Raw right image.
+    pub right: RgbImage,
+    /// Left image without pattern and bubbles.
+    pub clean_left: RgbImage,
+    /// Right image without pattern and bubbles.
+    pub clean_right: RgbImage,
+    /// Rectified left and right images (with `rectify`).
+    pub rectified: Option<(RgbImage, RgbImage)>,
+    /// Ground-truth disparity, rectified left frame (`inf` where invalid).
+    pub disparity: Option<FloatImage>,
+    /// Residual vertical offset `y' − y`, rectified left frame.
+    pub vertical_offset: Option<FloatImage>,
+    /// Depth along the left optical axis at raw left pixels, metres (`inf` off the target).
+    pub depth: FloatImage,
+    /// 255 where a raw left pixel sees the target.
+    pub mask: GrayImage,
+    /// The projector pattern at the projector's pixel centres.
+    pub pattern: GrayImage,
+    /// The target mesh in the left camera frame (metres).
+    pub mesh: TriMesh,
+    /// The rig (scaled cameras) with the central calibration fitted at the calibration depth.
+    pub rig: Rig,
+    /// The rectifier of that calibration (with `rectify`).
+    pub rectifier: Option<StereoRectifier>,
+    /// The bubbles.
+    pub bubbles: Vec<Bubble>,
+    /// `scene.json` content (spec, seed, object pose, bubbles; no timings, for determinism).
+    pub scene_json: serde_json::Value,
+    /// Seconds spent rendering the two views (both variants).
+    pub render_secs: f64,
+    /// Seconds spent on ground truth (depth, mask, disparity) and rectification.
+    pub truth_secs: f64,
+}
+
+// ---------------------------------------------------------------------------------------------
+// Procedural noise.
+
+#[inline]
+fn hash(mut x: u64) -> u64 {
+    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    x ^ (x >> 31)
+}
+
+#[inline]
+fn lattice(i: i64, j: i64, k: i64, seed: u64) -> f64 {
+    let h = hash(seed ^ hash((i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ hash((j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ (k as u64).wrapping_mul(0x1656_67B1_9E37_79F9))));
+    (h >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// Value noise in `[0, 1]`: trilinear interpolation (smoothstep weights) of lattice values.
+fn value_noise(p: &Vector3<f64>, seed: u64) -> f64 {
+    let f = p.map(f64::floor);
+    let (i, j, k) = (f.x as i64, f.y as i64, f.z as i64);
+    let s = (p - f).map(|t| t * t * (3.0 - 2.0 * t));
+    let mut acc = 0.0;
+    for (dk, wz) in [(0, 1.0 - s.z), (1, s.z)] {
+        for (dj, wy) in [(0, 1.0 - s.y), (1, s.y)] {
+            for (di, wx) in [(0, 1.0 - s.x), (1, s.x)] {
+                acc += wx * wy * wz * lattice(i + di, j + dj, k + dk, seed);
+            }
+        }
+    }
+    acc
+}
+
+/// Fractal value noise (`octaves` octaves, gain ½, lacunarity 2) in `[0, 1]`.
+fn fbm(p: &Vector3<f64>, seed: u64, octaves: u32) -> f64 {
+    let (mut acc, mut amp, mut norm, mut q) = (0.0, 1.0, 0.0, *p);
+    for o in 0..octaves {
+        acc += amp * value_noise(&q, seed.wrapping_add(o as u64 * 0x51_7CC1));
+        norm += amp;
+        amp *= 0.5;
+        q *= 2.0;
+    }
+    acc / norm
+}
+
+fn smoothstep(e0: f64, e1: f64, x: f64) -> f64 {
+    let t = ((x - e0) / (e1 - e0)).clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
+/// The projector pattern at pattern pixel `q` of a projector `w` pixels wide, in `[0, 1]`.
+/// Pattern geometry is defined on a 1024-pixel-wide reference so any projector size shows the
+/// same pattern.
+pub fn pattern_value(kind: PatternKind, q: Vector2<f64>, w: u32, h: u32, seed: u64) -> f64 {
+    if q.x < -0.5 || q.y < -0.5 || q.x > w as f64 - 0.5 || q.y > h as f64 - 0.5 {
+        return 0.0;
+    }
+    let s = 1024.0 / w as f64;
+    let (u, v) = ((q.x + 0.5) * s, (q.y + 0.5) * s);
+    match kind {
+        PatternKind::None => 0.0,
+        PatternKind::Wave => {
+            let line = |c: f64, period: f64| {
+                let d = (c.rem_euclid(period) - period / 2.0).abs();
+                (-0.5 * (d / 1.6).powi(2)).exp()
+            };
+            let tau = std::f64::consts::TAU;
+            let vert = line(u + 4.0 * (tau * v / 40.0).sin() - 9.0, 18.0);
+            let horz = line(v + 4.0 * (tau * u / 34.0).sin() - 7.5, 15.0);
+            vert.max(horz)
+        }
+        PatternKind::Dots => {
+            let cell = 6.0;
+            let (ci, cj) = ((u / cell).floor(), (v / cell).floor());
+            let hsh = hash(seed ^ hash((ci as i64 as u64).wrapping_mul(0x9E37_79B9) ^ (cj as i64 as u64).wrapping_mul(0x85EB_CA6B)));
+            if hsh & 1 == 0 {
+                return 0.0;
+            }
+            let jx = ((hsh >> 8) & 0xFFFF) as f64 / 65535.0 - 0.5;
+            let jy = ((hsh >> 24) & 0xFFFF) as f64 / 65535.0 - 0.5;
+            let (dx, dy) = (u - (ci + 0.5 + 0.4 * jx) * cell, v - (cj + 0.5 + 0.4 * jy) * cell);
+            1.0 - smoothstep(1.2, 2.0, (dx * dx + dy * dy).sqrt())
+        }
+    }
+}
+
+/// The seeded caustic factor (mean about 1) at a point: bright lines where two noise fields cross.
+fn caustic(p: &Vector3<f64>, strength: f64, seed: u64) -> f64 {
+    if strength <= 0.0 {
+        return 1.0;
+    }
+    let q = Vector3::new(p.x * 14.0, p.z * 14.0, 0.37);
+    let a = fbm(&q, seed ^ 0xCA05, 2);
+    let b = fbm(&Vector3::new(q.y + 3.1, -q.x + 1.7, 0.71), seed ^ 0x71C5, 2);
+    let r = (1.0 - 6.0 * (a - b).abs()).max(0.0).powi(3);
+    1.0 + strength * (2.5 * r - 0.35)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Objects.
+
+/// A UV-sphere-like grid mesh of `rings × segs` from a surface function `f(theta, phi)`.
+fn grid_mesh(rings: usize, segs: usize, f: impl Fn(f64, f64) -> Vector3<f64>) -> TriMesh {
+    let mut m = TriMesh::default();
+    for i in 0..=rings {
+        let th = std::f64::consts::PI * i as f64 / rings as f64;
+        for j in 0..segs {
+            let ph = std::f64::consts::TAU * j as f64 / segs as f64;
+            m.positions.push(f(th, ph));
+        }
+    }
+    for i in 0..rings {
+        for j in 0..segs {
+            let (a, b) = ((i * segs + j) as u32, (i * segs + (j + 1) % segs) as u32);
+            let (c, d) = (a + segs as u32, b + segs as u32);
+            m.triangles.push([a, c, b]);
+            m.triangles.push([b, c, d]);
+        }
+    }
+    m
+}
+
+/// Fish: length 0.30 m along x (head at +x), height along y, flattened along z; forked tail fin.
+fn fish_mesh() -> TriMesh {
+    let (l, hmax) = (0.30, 0.045);
+    let mut m = grid_mesh(48, 32, |th, ph| {
+        let s = th / std::f64::consts::PI; // 0 = nose, 1 = tail
+        let x = l * (0.5 - s);
+        // Fuller towards the head, thin at the tail stem.
+        let prof = (std::f64::consts::PI * s).sin().powf(0.8) * (1.0 - 0.55 * s) + 0.0;
+        let hy = hmax * prof.max(0.0) + 0.004 * (s - 0.9).max(0.0) * 10.0 * (1.0 - s) * 10.0;
+        let hz = 0.38 * hy;
+        Vector3::new(x, hy * ph.sin(), hz * ph.cos())
+    });
+    let base = m.positions.len() as u32;
+    let tx = -l / 2.0;
+    m.positions.extend([
+        Vector3::new(tx + 0.02, 0.0, 0.0),
+        Vector3::new(tx - 0.07, -0.055, 0.0),
+        Vector3::new(tx - 0.045, 0.0, 0.0),
+        Vector3::new(tx - 0.07, 0.055, 0.0),
+        // Dorsal fin.
+        Vector3::new(0.04, -hmax * 0.92, 0.0),
+        Vector3::new(-0.03, -hmax * 0.80, 0.0),
+        Vector3::new(-0.01, -hmax - 0.035, 0.0),
+    ]);
+    m.triangles.extend([[base, base + 1, base + 2], [base, base + 2, base + 3], [base + 4, base + 5, base + 6]]);
+    m
+}
+
+/// Head: an ellipsoid (0.16 × 0.21 × 0.18 m) with a nose towards −z (the camera), a chin and
+/// two ears at ±x.
+fn head_mesh() -> TriMesh {
+    let bump = |d: &Vector3<f64>, axis: Vector3<f64>, width: f64, height: f64| {
+        let c = d.dot(&axis.normalize()).clamp(-1.0, 1.0);
+        height * (-0.5 * (c.acos() / width).powi(2)).exp()
+    };
+    grid_mesh(48, 64, |th, ph| {
+        let d = Vector3::new(th.sin() * ph.cos(), -th.cos(), th.sin() * ph.sin());
+        let base = Vector3::new(0.08 * d.x, 0.105 * d.y, 0.09 * d.z);
+        let r = bump(&d, Vector3::new(0.0, 0.1, -1.0), 0.18, 0.035)
+            + bump(&d, Vector3::new(0.0, 0.9, -0.6), 0.25, 0.012)
+            + bump(&d, Vector3::new(1.0, 0.0, 0.1), 0.16, 0.022)
+            + bump(&d, Vector3::new(-1.0, 0.0, 0.1), 0.16, 0.022)
+            - bump(&d, Vector3::new(0.35, -0.25, -1.0), 0.1, 0.008)
+            - bump(&d, Vector3::new(-0.35, -0.25, -1.0), 0.1, 0.008);
+        base + d * r
+    })
+}
+
+/// Seabed in its own frame: heightfield `z = h(x, y)` over 1.4 × 1.1 m (x, y), rocks and ripples.
+fn seabed_mesh(seed: u64) -> TriMesh {
+    let (nx, ny) = (140usize, 110usize);
+    let mut m = TriMesh::default();
+    for j in 0..=ny {
+        for i in 0..=nx {
+            let (x, y) = (-0.7 + 1.4 * i as f64 / nx as f64, -0.55 + 1.1 * j as f64 / ny as f64);
+            let rocks = fbm(&Vector3::new(x * 6.0, y * 6.0, 0.5), seed ^ 0x5EAB, 4);
+            let ripples = 0.004 * (x * 70.0 + 3.0 * fbm(&Vector3::new(x * 3.0, y * 3.0, 2.0), seed, 2)).sin();
+            m.positions.push(Vector3::new(x, y, -0.08 * (rocks - 0.5).max(-0.1) * 2.0 + ripples));
+        }
+    }
+    for j in 0..ny {
+        for i in 0..nx {
+            let a = (j * (nx + 1) + i) as u32;
+            let (b, c, d) = (a + 1, a + nx as u32 + 1, a + nx as u32 + 2);
+            m.triangles.push([a, c, b]);
+            m.triangles.push([b, c, d]);
+        }
+    }
+    m
+}
+
+fn board_mesh() -> TriMesh {
+    let (hw, hh) = (0.15, 0.12);
+    TriMesh {
+        positions: vec![Vector3::new(-hw, -hh, 0.0), Vector3::new(hw, -hh, 0.0), Vector3::new(hw, hh, 0.0), Vector3::new(-hw, hh, 0.0)],
+        triangles: vec![[0, 2, 1], [0, 3, 2]],
+        ..Default::default()
+    }
+}
+
+struct World {
+    kind: SceneKind,
+    seed: u64,
+    bvh: Bvh,
+    /// Mesh in the left frame, with vertex normals.
+    mesh: TriMesh,
+    smooth: bool,
+    object_from_left: Isometry3<f64>,
+    texture: Option<RgbImage>,
+    tex_bounds: (Vector3<f64>, Vector3<f64>),
+    mesh_scale: f64,
+}
+
+struct SurfaceHit {
+    t: f64,
+    p: Vector3<f64>,
+    /// Unit normal facing the ray's origin.
+    n: Vector3<f64>,
+    albedo: [f64; 3],
+}
+
+impl World {
+    fn build(spec: &SceneSpec, baseline_m: f64) -> Result<World> {
+        let centre = Vector3::new(baseline_m / 2.0, 0.0, spec.depth_m);
+        let yaw = |deg: f64| UnitQuaternion::from_axis_angle(&Vector3::y_axis(), deg.to_radians());
+        let (mut mesh, rot, smooth, mut scale) = match &spec.scene {
+            SceneKind::Board => (board_mesh(), yaw(15.0), false, 1.0),
+            SceneKind::Fish => (fish_mesh(), yaw(20.0), true, 1.0),
+            SceneKind::Head => (head_mesh(), yaw(-15.0), true, 1.0),
+            SceneKind::Seabed => {
+                // Tilted back by 30°: the top of the image sees farther seabed.
+                (seabed_mesh(spec.seed), UnitQuaternion::from_axis_angle(&Vector3::x_axis(), (-30f64).to_radians()), true, 1.0)
+            }
+            SceneKind::Mesh(path) => (crate::synth::mesh_io::load_mesh(path)?, UnitQuaternion::identity(), true, 0.0),
+        };
+        if scale == 0.0 {
+            let (lo, hi) = mesh.bounds().ok_or_else(|| Error::invalid("scene", "the mesh has no vertices"))?;
+            let ext = (hi - lo).max();
+            if !(ext > 0.0 && ext.is_finite()) {
+                return Err(Error::invalid("scene", format!("the mesh has a degenerate extent {ext}")));
+            }
+            scale = 0.30 / ext;
+            let c = (lo + hi) / 2.0;
+            mesh.positions.iter_mut().for_each(|p| *p = (*p - c) * scale);
+        }
+        let left_from_object = Isometry3::from_parts(Translation3::from(centre), rot);
+        let tex_bounds = mesh.bounds().unwrap_or((Vector3::zeros(), Vector3::zeros()));
+        let texture = match &spec.texture {
+            Some(p) => Some(image::open(p).map_err(|source| Error::Image { path: p.clone(), source })?.to_rgb8()),
+            None => None,
+        };
+        let mut mesh_left = mesh;
+        mesh_left.positions.iter_mut().for_each(|p| *p = left_from_object.transform_point(&(*p).into()).coords);
+        if smooth {
+            mesh_left.compute_vertex_normals();
+        }
+        mesh_left.validate()?;
+        Ok(World {
+            kind: spec.scene.clone(),
+            seed: spec.seed,
+            bvh: Bvh::new(&mesh_left),
+            mesh: mesh_left,
+            smooth,
+            object_from_left: left_from_object.inverse(),
+            texture,
+            tex_bounds,
+            mesh_scale: scale,
+        })
+    }
+
+    fn intersect(&self, ray: &Ray, t_max: f64) -> Option<SurfaceHit> {
+        let h = self.bvh.intersect(ray, 1e-9, t_max)?;
+        let tri = self.mesh.triangles[h.triangle as usize];
+        let [a, b, c] = tri.map(|i| self.mesh.positions[i as usize]);
+        let geo = (b - a).cross(&(c - a)).normalize();
+        let mut n = match (&self.mesh.normals, self.smooth) {
+            (Some(ns), true) => {
+                let (u, v) = h.uv;
+                let s = ns[tri[0] as usize] * (1.0 - u - v) + ns[tri[1] as usize] * u + ns[tri[2] as usize] * v;
+                if s.norm() > 1e-12 { s.normalize() } else { geo }
+            }
+            _ => geo,
+        };
+        if n.dot(&ray.dir) > 0.0 {
+            n = -n;
+        }
+        let p = ray.at(h.t);
+        Some(SurfaceHit { t: h.t, p, n, albedo: self.albedo(&p) })
+    }
+
+    /// Solid texture in the object frame.
+    fn albedo(&self, p_left: &Vector3<f64>) -> [f64; 3] {
+        let q = self.object_from_left.transform_point(&(*p_left).into()).coords;
+        if let Some(img) = &self.texture {
+            let (lo, hi) = self.tex_bounds;
+            let u = ((q.x - lo.x) / (hi.x - lo.x).max(1e-12)).clamp(0.0, 1.0);
+            let v = ((q.y - lo.y) / (hi.y - lo.y).max(1e-12)).clamp(0.0, 1.0);
+            let (w, h) = img.dimensions();
+            let px = img.get_pixel(((u * w as f64) as u32).min(w - 1), ((v * h as f64) as u32).min(h - 1)).0;
+            return px.map(|c| srgb_to_linear(c as f64 / 255.0));
+        }
+        let s = self.seed;
+        let n1 = fbm(&(q * 25.0), s ^ 1, 4);
+        let n2 = fbm(&(q * 140.0), s ^ 2, 2);
+        let n3 = fbm(&(q * 9.0), s ^ 3, 3);
+        match self.kind {
+            SceneKind::Board | SceneKind::Mesh(_) => {
+                let g = 0.15 + 0.75 * (0.55 * n1 + 0.45 * n2);
+                [g * (0.7 + 0.6 * n3), g, g * (1.3 - 0.6 * n3)]
+            }
+            SceneKind::Fish => {
+                let back = smoothstep(0.03, -0.03, q.y); // 1 on top (y < 0)
+                let stripes = 0.5 + 0.5 * (q.x * 90.0 + 6.0 * n3).sin();
+                let scales = 0.85 + 0.3 * n2;
+                let g = (0.75 - 0.45 * back - 0.2 * stripes * back) * scales;
+                [g * 0.9, g, g * (1.0 + 0.2 * back)]
+            }
+            SceneKind::Head => {
+                let g = 0.55 + 0.25 * n1 + 0.1 * n2;
+                [g, g * 0.75, g * 0.62]
+            }
+            SceneKind::Seabed => {
+                let pebbles = smoothstep(0.62, 0.7, fbm(&(q * 60.0), s ^ 4, 2));
+                let g = 0.35 + 0.35 * n1 + 0.15 * n2 - 0.2 * pebbles;
+                [g * 1.05, g, g * 0.8]
+            }
+        }
+    }
+}
+
+fn srgb_to_linear(c: f64) -> f64 {
+    if c <= 0.04045 { c / 12.92 } else { ((c + 0.055) / 1.055).powf(2.4) }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Rendering.
+
+struct Lights<'a> {
+    spot_pos: Vector3<f64>,
+    spot_axis: Vector3<f64>,
+    spot_sigma: f64,
+    k_s: f64,
+    k_p: f64,
+    k_a: f64,
+    projector: Option<&'a ProjectorMount>,
+    pattern: PatternKind,
+    water: Water,
+    focus_m: f64,
+    beta: f64,
+    background: f64,
+}
+
+const APERTURE_RADIUS_M: f64 = 0.004;
+
+impl Lights<'_> {
+    fn veil(&self, t: f64) -> [f64; 3] {
+        let f = if t.is_finite() { 1.0 - (-self.beta * t).exp() } else { 1.0 };
+        self.water.backscatter_rgb.map(|b| b * f)
+    }
+
+    /// `(with pattern, without pattern)` camera values of a surface point.
+    fn shade(&self, world: &World, h: &SurfaceHit) -> ([f64; 3], [f64; 3]) {
+        let c = self.water.attenuation_rgb_per_m;
+        let ls = self.spot_pos - h.p;
+        let ds = ls.norm();
+        let l = ls / ds;
+        let prof = {
+            let a = (-l).dot(&self.spot_axis).clamp(-1.0, 1.0).acos();
+            (-0.5 * (a / self.spot_sigma).powi(2)).exp()
+        };
+        let spot = self.k_s * prof * h.n.dot(&l).max(0.0) / (ds * ds);
+        let amb = self.k_a * caustic(&h.p, self.water.caustics, world.seed) * (0.5 + 0.5 * (-h.n.y).max(0.0));
+        let mut proj = 0.0;
+        let mut dp = 0.0;
+        if let (Some(pm), false) = (self.projector, self.pattern == PatternKind::None) {
+            if let Some(q) = pm.pattern_pixel(&h.p) {
+                let (w, hh) = pm.housing.image_size();
+                let pv = pattern_value(self.pattern, q, w, hh, world.seed);
+                if pv > 0.0 {
+                    if let Some(r) = pm.ray_in_left(q) {
+                        dp = (h.p - r.origin).norm();
+                        let lit = world.bvh.intersect(&r, 1e-9, dp * (1.0 - 1e-6) - 1e-5).is_none();
+                        if lit {
+                            proj = self.k_p * pv * h.n.dot(&(-r.dir)).max(0.0) / (dp * dp);
+                        }
+                    }
+                }
+            }
+        }
+        let veil = self.veil(h.t);
+        let mut full = [0.0; 3];
+        let mut clean = [0.0; 3];
+        for k in 0..3 {
+            let e0 = spot * (-c[k] * ds).exp() + amb;
+            let e1 = e0 + proj * (-c[k] * dp).exp();
+            let out = (-c[k] * h.t).exp();
+            clean[k] = h.albedo[k] * e0 * out + veil[k];
+            full[k] = h.albedo[k] * e1 * out + veil[k];
+        }
+        (full, clean)
+    }
+
+    /// Composites the candidate bubbles over `behind` (the camera value without bubbles).
+    fn bubbles(&self, world: &World, ray: &Ray, t_surf: f64, cands: &[u32], bubbles: &[Bubble], mut behind: [f64; 3]) -> [f64; 3] {
+        let c = self.water.attenuation_rgb_per_m;
+        let mut hits: Vec<(f64, usize)> = Vec::new();
+        for &bi in cands {
+            let b = &bubbles[bi as usize];
+            let cen = Vector3::from(b.centre_m);
+            if b.near {
+                let tc = (cen - ray.origin).dot(&ray.dir);
+                if tc > 0.0 && tc < t_surf {
+                    hits.push((tc, bi as usize));
+                }
+            } else if let Some(t) = sphere_hit(ray, &cen, b.radius_m, 1e-9) {
+                if t < t_surf {
+                    hits.push((t, bi as usize));
+                }
+            }
+        }
+        if hits.is_empty() {
+            return behind;
+        }
+        hits.sort_by(|a, b| b.0.total_cmp(&a.0));
+        for (t, bi) in hits {
+            let b = &bubbles[bi];
+            let cen = Vector3::from(b.centre_m);
+            let p = ray.at(t);
+            let amb = self.k_a * caustic(&p, self.water.caustics, world.seed);
+            let ls = self.spot_pos - p;
+            let ds = ls.norm();
+            let spot = self.k_s / (ds * ds);
+            let veil = self.veil(t);
+            let light = |k: usize| (2.0 * amb + spot * (-c[k] * ds).exp()) * (-c[k] * t).exp();
+            if b.near {
+                let rho = (p - cen).norm();
+                let rr = b.radius_m + APERTURE_RADIUS_M * (self.focus_m - cen.z).abs() / self.focus_m;
+                let alpha = 0.8 * (b.radius_m / rr).powi(2) * (1.0 - smoothstep(0.8, 1.0, rho / rr));
+                if alpha <= 0.0 {
+                    continue;
+                }
+                for k in 0..3 {
+                    behind[k] = (1.0 - alpha) * behind[k] + alpha * (veil[k] + 0.6 * light(k));
+                }
+            } else {
+                let n = (p - cen) / b.radius_m;
+                let mu = n.dot(&ray.dir).abs();
+                let trans = 0.15 + 0.45 * mu * mu;
+                let rim = 1.5 * (1.0 - mu).powi(2);
+                for k in 0..3 {
+                    behind[k] = trans * behind[k] + (1.0 - trans) * veil[k] + rim * light(k);
+                }
+            }
+        }
+        behind
+    }
+}
+
+/// Screen-space bins of bubble candidates for one view (tiles of 16 px).
+struct BubbleTiles {
+    tw: usize,
+    lists: Vec<Vec<u32>>,
+}
+
+const TILE: usize = 16;
+
+impl BubbleTiles {
+    fn new(bubbles: &[Bubble], cam: &Housing, cam_from_left: &Isometry3<f64>, focus_m: f64) -> Self {
+        let (w, h) = cam.image_size();
+        let (tw, th) = ((w as usize).div_ceil(TILE), (h as usize).div_ceil(TILE));
+        let mut lists = vec![Vec::new(); tw * th];
+        for (i, b) in bubbles.iter().enumerate() {
+            let c = cam_from_left.transform_point(&Vector3::from(b.centre_m).into()).coords;
+            let rr = if b.near { b.radius_m + APERTURE_RADIUS_M * (focus_m - b.centre_m[2]).abs() / focus_m } else { b.radius_m };
+            let Some(pc) = cam.project(&c) else { continue };
+            let mut rad: f64 = 0.0;
+            for d in [Vector3::x(), Vector3::y(), -Vector3::x(), -Vector3::y()] {
+                match cam.project(&(c + d * rr)) {
+                    Some(q) => rad = rad.max((q - pc).norm()),
+                    None => rad = f64::INFINITY,
+                }
+            }
+            if !rad.is_finite() {
+                continue;
+            }
+            let rad = rad * 1.5 + 2.0;
+            let x0 = ((pc.x - rad).floor().max(0.0) as usize / TILE).min(tw - 1);
+            let x1 = ((pc.x + rad).ceil().max(0.0) as usize / TILE).min(tw - 1);
+            let y0 = ((pc.y - rad).floor().max(0.0) as usize / TILE).min(th - 1);
+            let y1 = ((pc.y + rad).ceil().max(0.0) as usize / TILE).min(th - 1);
+            if pc.x + rad < 0.0 || pc.y + rad < 0.0 || pc.x - rad > w as f64 || pc.y - rad > h as f64 {
+                continue;
+            }
+            for ty in y0..=y1 {
+                for tx in x0..=x1 {
+                    lists[ty * tw + tx].push(i as u32);
+                }
+            }
+        }
+        BubbleTiles { tw, lists }
+    }
+
+    fn at(&self, x: usize, y: usize) -> &[u32] {
+        &self.lists[(y / TILE) * self.tw + x / TILE]
+    }
+}
+
+/// Scales a camera to `size` (see [`SceneSpec::size`]).
+fn resize_housing(h: &Housing, size: Option<(u32, u32)>) -> Housing {
+    let Some((w, hh)) = size else { return *h };
+    let mut cam = h.camera.scaled(w as f64 / h.camera.width as f64);
+    cam.width = w;
+    cam.cy += (hh as f64 - cam.height as f64) / 2.0;
+    cam.height = hh;
+    Housing { camera: cam, port: h.port }
+}
+
+fn place_bubbles(spec: &SceneSpec, left: &Housing) -> Vec<Bubble> {
+    let (count, near) = spec.bubbles.params();
+    let mut rng = Rng::fork(spec.seed, 0xB0B);
+    let (w, h) = left.image_size();
+    let mut out = Vec::with_capacity(count);
+    let mut tries = 0;
+    while out.len() < count && tries < 20 * count + 100 {
+        tries += 1;
+        let z = if near { rng.range(0.06, 0.20) } else { rng.range(spec.depth_m - 0.14, spec.depth_m - 0.04) };
+        let radius = (1.4e-3 * (0.4 * rng.normal()).exp()).clamp(0.4e-3, 5e-3);
+        let px = Vector2::new(rng.range(0.0, w as f64 - 1.0), rng.range(0.0, h as f64 - 1.0));
+        let Some(r) = left.backproject(px) else { continue };
+        if r.dir.z <= 0.0 || z <= r.origin.z {
+            continue;
+        }
+        let p = r.at((z - r.origin.z) / r.dir.z);
+        out.push(Bubble { centre_m: [p.x, p.y, p.z], radius_m: radius, near });
+    }
+    out
+}
+
+fn to_rgb8(channels: [GrayImage; 3]) -> RgbImage {
+    let (w, h) = channels[0].dimensions();
+    let mut data = Vec::with_capacity(w as usize * h as usize * 3);
+    for i in 0..(w * h) as usize {
+        for c in &channels {
+            data.push(c.as_raw()[i]);
+        }
+    }
+    RgbImage::from_raw(w, h, data).expect("3 channels of w*h")
+}
+
+/// Renders one view: `(full, clean)` 8-bit RGB.
+#[allow(clippy::too_many_arguments)]
+fn render_view(
+    cam: &Housing,
+    left_from_cam: &Isometry3<f64>,
+    world: &World,
+    lights: &Lights<'_>,
+    bubbles: &[Bubble],
+    spec: &SceneSpec,
+    view: u64,
+) -> (RgbImage, RgbImage) {
+    let grid = RayGrid::new(cam);
+    let tiles = BubbleTiles::new(bubbles, cam, &left_from_cam.inverse(), lights.focus_m);
+    let (w, h) = cam.image_size();
+    let s = spec.supersample as usize;
+    let inv = 1.0 / s as f64;
+    let mut buf = vec![[0f32; 6]; w as usize * h as usize];
+    let (cx, cy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
+    let half_diag2 = cx * cx + cy * cy;
+    par_rows(&mut buf, w as usize, |y, row| {
+        let mut rng = Rng::fork(spec.seed ^ 0x5CE7E, view.wrapping_mul(1 << 24).wrapping_add(y as u64));
+        for (x, o) in row.iter_mut().enumerate() {
+            let mut acc = [0.0f64; 6];
+            let cands = tiles.at(x, y);
+            for sy in 0..s {
+                for sx in 0..s {
+                    let (fx, fy) = ((sx as f64 + rng.uniform()) * inv, (sy as f64 + rng.uniform()) * inv);
+                    let ray_c = grid.ray(x as u32, y as u32, fx, fy).or_else(|| cam.backproject(Vector2::new(x as f64 - 0.5 + fx, y as f64 - 0.5 + fy)));
+                    let Some(rc) = ray_c else { continue };
+                    let ray = Ray { origin: left_from_cam.transform_point(&rc.origin.into()).coords, dir: left_from_cam.transform_vector(&rc.dir) };
+                    let (full, clean, t) = match world.intersect(&ray, f64::INFINITY) {
+                        Some(hit) => {
+                            let (f, c) = lights.shade(world, &hit);
+                            (f, c, hit.t)
+                        }
+                        None => {
+                            let v = lights.veil(f64::INFINITY).map(|b| b + lights.background);
+                            (v, v, f64::INFINITY)
+                        }
+                    };
+                    let full = if cands.is_empty() { full } else { lights.bubbles(world, &ray, t, cands, bubbles, full) };
+                    for k in 0..3 {
+                        acc[k] += full[k];
+                        acc[k + 3] += clean[k];
+                    }
+                }
+            }
+            let vig = if spec.effects.vignetting > 0.0 {
+                let (dx, dy) = (x as f64 - cx, y as f64 - cy);
+                1.0 - spec.effects.vignetting * (dx * dx + dy * dy) / half_diag2
+            } else {
+                1.0
+            };
+            let norm = vig / (s * s) as f64;
+            for k in 0..6 {
+                o[k] = (acc[k] * norm) as f32;
+            }
+        }
+    });
+    let fs_sigma = spec.water.forward_scatter_sigma_px * w as f64 / 640.0;
+    let finish = |offset: usize| -> RgbImage {
+        let chans: [GrayImage; 3] = std::array::from_fn(|k| {
+            let mut img: ImageBuffer<Luma<f32>, Vec<f32>> = ImageBuffer::from_raw(w, h, buf.iter().map(|p| p[offset + k]).collect()).expect("w*h");
+            if spec.water.forward_scatter > 0.0 && fs_sigma > 0.0 {
+                let b = gaussian_blur(&img, fs_sigma);
+                let f = spec.water.forward_scatter as f32;
+                img.pixels_mut().zip(b.pixels()).for_each(|(p, q)| p.0[0] = (1.0 - f) * p.0[0] + f * q.0[0]);
+            }
+            finish_sensor(img, &spec.effects, spec.seed, view * 3 + k as u64)
+        });
+        to_rgb8(chans)
+    };
+    (finish(0), finish(3))
+}
+
+/// Renders a scene with the rig's exact model. The rig needs a `physical` section with a
+/// projector (unless `pattern` is `none`).
+pub fn render_scene(rig: &Rig, spec: &SceneSpec) -> Result<SceneRender> {
+    spec.validate()?;
+    let phys0 = rig.physical.as_ref().ok_or_else(|| {
+        Error::invalid("rig", format!("rig {:?} has no `physical` section; the simulator needs the exact housing model", rig.name))
+    })?;
+    if spec.pattern != PatternKind::None && phys0.projector.is_none() {
+        return Err(Error::invalid("pattern", format!("rig {:?} has no projector; use --pattern none", rig.name)));
+    }
+    let phys = PhysicalRig {
+        left: resize_housing(&phys0.left, spec.size),
+        right: resize_housing(&phys0.right, spec.size),
+        left_from_right: phys0.left_from_right,
+        projector: phys0.projector,
+    };
+    let t0 = std::time::Instant::now();
+    let baseline = phys.left_from_right.translation.vector.norm();
+    let world = World::build(spec, baseline)?;
+    let bubbles = place_bubbles(spec, &phys.left);
+
+    let c = spec.water.attenuation_rgb_per_m;
+    let d = spec.depth_m;
+    let gain = spec.effects.exposure * d * d * (2.0 * c[1] * d).exp();
+    let lights = Lights {
+        spot_pos: Vector3::new(baseline / 2.0, -0.06, 0.0),
+        spot_axis: Vector3::new(0.0, 0.06, d).normalize(),
+        spot_sigma: spec.effects.light_sigma_deg.max(1.0).to_radians(),
+        k_s: 0.45 * gain,
+        k_p: 0.55 * gain,
+        k_a: 0.15 * spec.effects.exposure * (c[1] * d).exp(),
+        projector: phys.projector.as_ref(),
+        pattern: spec.pattern,
+        water: spec.water,
+        focus_m: d,
+        beta: spec.effects.backscatter_per_m,
+        background: spec.effects.background,
+    };
+    let (left, clean_left) = render_view(&phys.left, &Isometry3::identity(), &world, &lights, &bubbles, spec, 0);
+    let (right, clean_right) = render_view(&phys.right, &phys.left_from_right, &world, &lights, &bubbles, spec, 1);
+    let render_secs = t0.elapsed().as_secs_f64();
+
+    let t1 = std::time::Instant::now();
+    let (w, h) = phys.left.image_size();
+    let mut gt = vec![[f32::INFINITY; 2]; (w * h) as usize];
+    par_rows(&mut gt, w as usize, |y, row| {
+        for (x, o) in row.iter_mut().enumerate() {
+            if let Some(r) = phys.left.backproject(Vector2::new(x as f64, y as f64)) {
+                if let Some(hit) = world.intersect(&r, f64::INFINITY) {
+                    *o = [hit.p.z as f32, 1.0];
+                }
+            }
+        }
+    });
+    let depth = FloatImage::from_raw(w, h, gt.iter().map(|v| v[0]).collect()).expect("w*h");
+    let mask = GrayImage::from_raw(w, h, gt.iter().map(|v| if v[1] == 1.0 { 255 } else { 0 }).collect()).expect("w*h");
+
+    let calib_depth = spec.calib_depth_m.unwrap_or(spec.depth_m);
+    let analysis = analyze(&phys, &AnalysisOptions { calib_depth_m: calib_depth, ..Default::default() })?;
+    let mut out_rig = Rig::new(format!("{}-{}x{}", rig.name, w, h));
+    out_rig.physical = Some(phys);
+    out_rig.calibrations = vec![analysis.calibration.clone()];
+
+    let (mut rectified, mut disparity, mut vertical, mut rectifier) = (None, None, None, None);
+    if spec.rectify {
+        let rect = StereoRectifier::new(&analysis.calibration, &RectifyOptions::default())?;
+        rectified = Some(rect.rectify_pair(&left, &right)?);
+        let rr = &rect.rect;
+        let (rw, rh) = (rr.left.width, rr.left.height);
+        let right_from_left = phys.left_from_right.inverse();
+        let mut dv = vec![[f32::INFINITY; 2]; (rw * rh) as usize];
+        par_rows(&mut dv, rw as usize, |y, row| {
+            for (x, o) in row.iter_mut().enumerate() {
+                let Some(raw) = rr.unrectify_point(Side::Left, Vector2::new(x as f64, y as f64)) else { continue };
+                let Some(r) = phys.left.backproject(raw) else { continue };
+                let Some(hit) = world.intersect(&r, f64::INFINITY) else { continue };
+                let pr = right_from_left.transform_point(&hit.p.into()).coords;
+                let Some(q) = phys.right.project(&pr) else { continue };
+                let Some(qr) = rr.rectify_point(Side::Right, q) else { continue };
+                *o = [(x as f64 - qr.x) as f32, (qr.y - y as f64) as f32];
+            }
+        });
+        disparity = Some(FloatImage::from_raw(rw, rh, dv.iter().map(|v| v[0]).collect()).expect("w*h"));
+        vertical = Some(FloatImage::from_raw(rw, rh, dv.iter().map(|v| v[1]).collect()).expect("w*h"));
+        rectifier = Some(rect);
+    }
+    let pattern = match &phys.projector {
+        Some(pm) => {
+            let (pw, ph) = pm.housing.image_size();
+            GrayImage::from_fn(pw, ph, |x, y| {
+                Luma([(255.0 * pattern_value(spec.pattern, Vector2::new(x as f64, y as f64), pw, ph, spec.seed)).round() as u8])
+            })
+        }
+        None => GrayImage::new(1, 1),
+    };
+    let truth_secs = t1.elapsed().as_secs_f64();
+    let mut mesh = world.mesh.clone();
+    if !world.smooth {
+        mesh.normals = None;
+    }
+    let scene_json = serde_json::json!({
+        "format": SCENE_FORMAT,
+        "version": SCENE_VERSION,
+        "spec": spec,
+        "seed": spec.seed,
+        "rig": rig.name,
+        "image_size": [w, h],
+        "calib_depth_m": calib_depth,
+        "left_from_object": crate::pose::PoseRecord::from_isometry(&world.object_from_left.inverse()),
+        "mesh_scale": world.mesh_scale,
+        "bubbles": bubbles,
+        "ground_truth": "disparity.pfm/vertical_offset.pfm: rectified left frame (x - x', y' - y); depth.pfm, mask.png: raw left frame; bubbles excluded",
+    });
+    Ok(SceneRender {
+        left,
+        right,
+        clean_left,
+        clean_right,
+        rectified,
+        disparity,
+        vertical_offset: vertical,
+        depth,
+        mask,
+        pattern,
+        mesh,
+        rig: out_rig,
+        rectifier,
+        bubbles,
+        scene_json,
+        render_secs,
+        truth_secs,
+    })
+}
+
+/// Writes a render into `dir` (created if needed); returns the written files.
+///
+/// Layout: `left.png`, `right.png` (raw RGB), `left_rect.png`, `right_rect.png`, `clean_left.png`,
+/// `clean_right.png`, `disparity.pfm`, `vertical_offset.pfm`, `depth.pfm`, `mask.png`,
+/// `pattern.png`, `mesh.ply` (binary, left camera frame), `rig.json`, `scene.json`.
+pub fn write_scene(r: &SceneRender, dir: &Path) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).map_err(|source| Error::Io { path: dir.into(), source })?;
+    let mut files = Vec::new();
+    let mut png = |name: &str, img: &dyn Fn(&Path) -> image::ImageResult<()>| -> Result<()> {
+        let p = dir.join(name);
+        img(&p).map_err(|source| Error::Image { path: p.clone(), source })?;
+        files.push(p);
+        Ok(())
+    };
+    png("left.png", &|p| r.left.save(p))?;
+    png("right.png", &|p| r.right.save(p))?;
+    png("clean_left.png", &|p| r.clean_left.save(p))?;
+    png("clean_right.png", &|p| r.clean_right.save(p))?;
+    png("mask.png", &|p| r.mask.save(p))?;
+    png("pattern.png", &|p| r.pattern.save(p))?;
+    if let Some((l, rr)) = &r.rectified {
+        png("left_rect.png", &|p| l.save(p))?;
+        png("right_rect.png", &|p| rr.save(p))?;
+    }
+    let mut pfm = |name: &str, img: &FloatImage| -> Result<()> {
+        let p = dir.join(name);
+        crate::pfm::write_pfm(&p, img)?;
+        files.push(p);
+        Ok(())
+    };
+    pfm("depth.pfm", &r.depth)?;
+    if let Some(d) = &r.disparity {
+        pfm("disparity.pfm", d)?;
+    }
+    if let Some(v) = &r.vertical_offset {
+        pfm("vertical_offset.pfm", v)?;
+    }
+    let p = dir.join("mesh.ply");
+    crate::export::write_ply_mesh(&p, &r.mesh, &crate::export::PlyOptions::default())?;
+    files.push(p);
+    let p = dir.join("rig.json");
+    r.rig.save(&p)?;
+    files.push(p);
+    let p = dir.join("scene.json");
+    let text = serde_json::to_string_pretty(&r.scene_json).map_err(|e| Error::Format { path: p.clone(), reason: e.to_string() })?;
+    std::fs::write(&p, text + "\n").map_err(|source| Error::Io { path: p.clone(), source })?;
+    files.push(p);
+    Ok(files)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::presets::builtin_rig;
+
+    fn spec(kind: SceneKind, pattern: PatternKind, bubbles: BubblePreset, size: (u32, u32)) -> SceneSpec {
+        let mut s = SceneSpec::new(kind, 0.6);
+        s.pattern = pattern;
+        s.bubbles = bubbles;
+        s.size = Some(size);
+        s.supersample = 1;
+        s.seed = 7;
+        s
+    }
+
+    fn rig() -> Rig {
+        builtin_rig("housing").unwrap()
+    }
+
+    fn tmpdir(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("uw-scene-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    #[test]
+    fn same_seed_same_bytes_and_other_seed_differs() {
+        // Property: two renders with the same spec write byte-identical files (every output);
+        // another seed changes the images.
+        let s = spec(SceneKind::Board, PatternKind::Dots, BubblePreset::LittleFar, (96, 80));
+        let (a, b) = (tmpdir("det-a"), tmpdir("det-b"));
+        let fa = write_scene(&render_scene(&rig(), &s).unwrap(), &a).unwrap();
+        let fb = write_scene(&render_scene(&rig(), &s).unwrap(), &b).unwrap();
+        assert_eq!(fa.len(), fb.len());
+        assert!(fa.len() >= 14, "{fa:?}");
+        for (x, y) in fa.iter().zip(&fb) {
+            assert_eq!(std::fs::read(x).unwrap(), std::fs::read(y).unwrap(), "{} differs", x.display());
+        }
+        let other = render_scene(&rig(), &SceneSpec { seed: 8, ..s }).unwrap();
+        assert_ne!(other.left.as_raw(), &image::open(a.join("left.png")).unwrap().to_rgb8().into_raw());
+        let _ = std::fs::remove_dir_all(&a);
+        let _ = std::fs::remove_dir_all(&b);
+    }
+
+    /// The board plane in the left frame: `(normal, d)` with `n·p = d`, and the board frame.
+    fn board_plane(r: &SceneRender) -> (Vector3<f64>, f64, Isometry3<f64>) {
+        let pose: crate::pose::PoseRecord = serde_json::from_value(r.scene_json["left_from_object"].clone()).unwrap();
+        let left_from_object = pose.to_isometry("left_from_object").unwrap();
+        let n = left_from_object.rotation * Vector3::z();
+        (n, n.dot(&left_from_object.translation.vector), left_from_object)
+    }
+
+    #[test]
+    fn disparity_triangulates_to_the_board_plane_with_the_exact_model() {
+        // Property: for rectified pixels with ground truth, the exact left ray of (x, y) and the
+        // exact right ray of the rectified right pixel (x − d, y + v) both meet the analytic
+        // board plane at the same point (within 1e-5 m); the vertical offset is not zero
+        // everywhere (refraction vs the central calibration) but stays below 2 px.
+        let r = render_scene(&rig(), &spec(SceneKind::Board, PatternKind::None, BubblePreset::None, (160, 120))).unwrap();
+        let (n, d, _) = board_plane(&r);
+        let rect = &r.rectifier.as_ref().unwrap().rect;
+        let phys = r.rig.physical.unwrap();
+        let (disp, vert) = (r.disparity.as_ref().unwrap(), r.vertical_offset.as_ref().unwrap());
+        let (mut checked, mut max_v) = (0, 0f64);
+        for y in (0..120).step_by(7) {
+            for x in (0..160).step_by(7) {
+                let dv = disp.get_pixel(x, y).0[0];
+                if !dv.is_finite() {
+                    continue;
+                }
+                let vv = vert.get_pixel(x, y).0[0] as f64;
+                max_v = max_v.max(vv.abs());
+                let raw_l = rect.unrectify_point(Side::Left, Vector2::new(x as f64, y as f64)).unwrap();
+                let rl = phys.left.backproject(raw_l).unwrap();
+                let pl = rl.at(rl.intersect_plane(&n, d).unwrap());
+                let raw_r = rect.unrectify_point(Side::Right, Vector2::new(x as f64 - dv as f64, y as f64 + vv)).unwrap();
+                let rr = phys.right.backproject(raw_r).unwrap();
+                let rr = Ray { origin: phys.left_from_right.transform_point(&rr.origin.into()).coords, dir: phys.left_from_right.transform_vector(&rr.dir) };
+                let pr = rr.at(rr.intersect_plane(&n, d).unwrap());
+                assert!((pl - pr).norm() < 1e-5, "({x}, {y}): {pl:?} vs {pr:?}");
+                checked += 1;
+            }
+        }
+        assert!(checked > 60, "only {checked} pixels with ground truth");
+        assert!(max_v > 1e-4 && max_v < 2.0, "max vertical offset {max_v}");
+    }
+
+    #[test]
+    fn mask_and_depth_match_the_analytic_board() {
+        // Property: the mask is exactly the set of raw left pixels whose exact ray meets the
+        // 0.30 x 0.24 m board rectangle (at most 0.5 % disagreement, at the edges), and depth
+        // there is the z of that intersection (1e-5 m).
+        let r = render_scene(&rig(), &spec(SceneKind::Board, PatternKind::Wave, BubblePreset::None, (160, 120))).unwrap();
+        let (n, d, left_from_object) = board_plane(&r);
+        let phys = r.rig.physical.unwrap();
+        let mut disagree = 0;
+        for y in 0..120u32 {
+            for x in 0..160u32 {
+                let ray = phys.left.backproject(Vector2::new(x as f64, y as f64)).unwrap();
+                let hit = ray.intersect_plane(&n, d).map(|t| ray.at(t)).filter(|p| {
+                    let q = left_from_object.inverse_transform_point(&(*p).into());
+                    q.x.abs() <= 0.15 && q.y.abs() <= 0.12
+                });
+                let m = r.mask.get_pixel(x, y).0[0] == 255;
+                if m != hit.is_some() {
+                    disagree += 1;
+                } else if let Some(p) = hit {
+                    assert!((r.depth.get_pixel(x, y).0[0] as f64 - p.z).abs() < 1e-5);
+                }
+            }
+        }
+        assert!(disagree <= 96, "{disagree} pixels disagree");
+        let frac = r.mask.pixels().filter(|p| p.0[0] == 255).count() as f64 / (160.0 * 120.0);
+        assert!(frac > 0.2 && frac < 0.95, "board covers {frac}");
+    }
+
+    #[test]
+    fn pattern_off_equals_clean_and_pattern_on_adds_energy_on_the_target() {
+        // Property: with the projector off and no bubbles the image equals the clean texture
+        // byte for byte; with the wave grid the mean |image − clean| on the target is > 3 grey
+        // levels and > 5x that off the target (the pattern only lights surfaces).
+        let off = render_scene(&rig(), &spec(SceneKind::Board, PatternKind::None, BubblePreset::None, (160, 120))).unwrap();
+        assert_eq!(off.left.as_raw(), off.clean_left.as_raw());
+        assert_eq!(off.right.as_raw(), off.clean_right.as_raw());
+        let on = render_scene(&rig(), &spec(SceneKind::Board, PatternKind::Wave, BubblePreset::None, (160, 120))).unwrap();
+        assert_eq!(on.clean_left.as_raw(), off.clean_left.as_raw());
+        let (mut on_t, mut n_t, mut on_b, mut n_b) = (0.0, 0, 0.0, 0);
+        for (i, m) in on.mask.pixels().enumerate() {
+            let diff: f64 = (0..3).map(|k| (on.left.as_raw()[3 * i + k] as f64 - on.clean_left.as_raw()[3 * i + k] as f64).abs()).sum::<f64>() / 3.0;
+            if m.0[0] == 255 {
+                on_t += diff;
+                n_t += 1;
+            } else {
+                on_b += diff;
+                n_b += 1;
+            }
+        }
+        let (mt, mb) = (on_t / n_t as f64, on_b / n_b.max(1) as f64);
+        assert!(mt > 3.0 && mt > 5.0 * mb, "pattern energy on target {mt}, off target {mb}");
+    }
+
+    #[test]
+    fn bubbles_appear_in_both_views_at_their_projections() {
+        // Property: each near bubble whose centre projects (exact model) at least 8 px inside both
+        // images changes the 5x5 neighbourhood of that projection in both views (mean |diff| > 2
+        // grey levels) compared with the same render without bubbles; at least 80 % pass (near
+        // bubbles have ~100 px of disparity at 160 px width, so most are in one view only).
+        let s = spec(SceneKind::Board, PatternKind::None, BubblePreset::MuchNear, (160, 120));
+        let with = render_scene(&rig(), &s).unwrap();
+        let without = render_scene(&rig(), &SceneSpec { bubbles: BubblePreset::None, ..s.clone() }).unwrap();
+        let phys = with.rig.physical.unwrap();
+        let right_from_left = phys.left_from_right.inverse();
+        let local = |a: &RgbImage, b: &RgbImage, p: Vector2<f64>| {
+            let (cx, cy) = (p.x.round() as i64, p.y.round() as i64);
+            let mut acc = 0.0;
+            for y in cy - 2..=cy + 2 {
+                for x in cx - 2..=cx + 2 {
+                    let (pa, pb) = (a.get_pixel(x as u32, y as u32).0, b.get_pixel(x as u32, y as u32).0);
+                    acc += (0..3).map(|k| (pa[k] as f64 - pb[k] as f64).abs()).sum::<f64>() / 3.0;
+                }
+            }
+            acc / 25.0
+        };
+        let inside = |p: &Vector2<f64>| p.x > 8.0 && p.y > 8.0 && p.x < 152.0 && p.y < 112.0;
+        let (mut tested, mut passed) = (0, 0);
+        assert!(with.bubbles.len() == 60 && with.bubbles.iter().all(|b| b.near));
+        for b in &with.bubbles {
+            let c = Vector3::from(b.centre_m);
+            let (Some(pl), Some(pr)) = (phys.left.project(&c), phys.right.project(&right_from_left.transform_point(&c.into()).coords)) else { continue };
+            if !inside(&pl) || !inside(&pr) {
+                continue;
+            }
+            tested += 1;
+            if local(&with.left, &without.left, pl) > 2.0 && local(&with.right, &without.right, pr) > 2.0 {
+                passed += 1;
+            }
+        }
+        assert!(tested >= 5 && passed as f64 >= 0.8 * tested as f64, "{passed}/{tested} bubbles seen in both views");
+        // Ground truth ignores bubbles.
+        assert_eq!(with.disparity.unwrap().as_raw(), without.disparity.unwrap().as_raw());
+    }
+
+    #[test]
+    fn far_bubbles_are_sharp_with_bright_rims_in_both_views() {
+        // Property: far bubbles (near the target) of radius >= 1.2 mm (about 1 px) change pixels
+        // at their exact projections in both views of a 320x240 render (max |diff| of green over
+        // 3x3 > 4 grey levels for >= 60 % of them).
+        let s = SceneSpec { supersample: 2, ..spec(SceneKind::Board, PatternKind::None, BubblePreset::LittleFar, (320, 240)) };
+        let with = render_scene(&rig(), &s).unwrap();
+        let without = render_scene(&rig(), &SceneSpec { bubbles: BubblePreset::None, ..s.clone() }).unwrap();
+        let phys = with.rig.physical.unwrap();
+        let right_from_left = phys.left_from_right.inverse();
+        let peak = |a: &RgbImage, b: &RgbImage, p: Vector2<f64>| {
+            let mut m: f64 = 0.0;
+            for y in p.y.round() as u32 - 1..=p.y.round() as u32 + 1 {
+                for x in p.x.round() as u32 - 1..=p.x.round() as u32 + 1 {
+                    let (pa, pb) = (a.get_pixel(x, y).0, b.get_pixel(x, y).0);
+                    m = m.max((pa[1] as f64 - pb[1] as f64).abs());
+                }
+            }
+            m
+        };
+        let (mut tested, mut passed) = (0, 0);
+        for b in &with.bubbles {
+            let c = Vector3::from(b.centre_m);
+            let (Some(pl), Some(pr)) = (phys.left.project(&c), phys.right.project(&right_from_left.transform_point(&c.into()).coords)) else { continue };
+            let ok = |p: &Vector2<f64>| p.x > 3.0 && p.y > 3.0 && p.x < 316.0 && p.y < 236.0;
+            if !ok(&pl) || !ok(&pr) || b.radius_m < 1.2e-3 {
+                continue;
+            }
+            tested += 1;
+            if peak(&with.left, &without.left, pl) > 4.0 && peak(&with.right, &without.right, pr) > 4.0 {
+                passed += 1;
+            }
+        }
+        assert!(tested >= 10 && passed as f64 >= 0.6 * tested as f64, "{passed}/{tested}");
+    }
+
+    #[test]
+    fn every_builtin_object_and_a_mesh_file_render_with_a_plausible_mask() {
+        // Property: fish, head and an OBJ cube cover 2-80 % of a 96x80 left image, the seabed
+        // over 90 %; depths on the mask are within 0.3 m of depth_m (seabed: 0.2..1.2 m).
+        let dir = tmpdir("mesh");
+        std::fs::create_dir_all(&dir).unwrap();
+        let obj = dir.join("cube.obj");
+        std::fs::write(&obj, "v -1 -1 -1\nv 1 -1 -1\nv 1 1 -1\nv -1 1 -1\nv -1 -1 1\nv 1 -1 1\nv 1 1 1\nv -1 1 1\n\
+            f 1 2 3 4\nf 5 8 7 6\nf 1 5 6 2\nf 2 6 7 3\nf 3 7 8 4\nf 4 8 5 1\n").unwrap();
+        for kind in [SceneKind::Fish, SceneKind::Head, SceneKind::Seabed, SceneKind::Mesh(obj)] {
+            let mut s = spec(kind.clone(), PatternKind::Wave, BubblePreset::None, (96, 80));
+            s.rectify = false;
+            let r = render_scene(&rig(), &s).unwrap();
+            let on: Vec<f32> = r.mask.pixels().zip(r.depth.pixels()).filter(|(m, _)| m.0[0] == 255).map(|(_, d)| d.0[0]).collect();
+            let frac = on.len() as f64 / (96.0 * 80.0);
+            if kind == SceneKind::Seabed {
+                assert!(frac > 0.9, "seabed covers {frac}");
+                assert!(on.iter().all(|&d| (0.2..1.2).contains(&d)));
+            } else {
+                assert!(frac > 0.02 && frac < 0.8, "{} covers {frac}", kind.name());
+                assert!(on.iter().all(|&d| (d as f64 - 0.6).abs() < 0.3), "{}", kind.name());
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn bad_arguments_give_clear_errors() {
+        // Property: each bad input fails with an error naming the input and the accepted values.
+        let e = SceneKind::parse("cube").unwrap_err().to_string();
+        assert!(e.contains("scene") && e.contains("mesh:PATH"), "{e}");
+        assert!(PatternKind::parse("stripes").unwrap_err().to_string().contains("wave, dots or none"));
+        assert!(BubblePreset::parse("lots").unwrap_err().to_string().contains("much-near"));
+        assert!(parse_size("640").unwrap_err().to_string().contains("WIDTHxHEIGHT"));
+        assert_eq!(parse_size("640x480").unwrap(), (640, 480));
+        let mut s = spec(SceneKind::Board, PatternKind::Wave, BubblePreset::None, (96, 80));
+        s.depth_m = -1.0;
+        assert!(render_scene(&rig(), &s).unwrap_err().to_string().contains("depth_m"));
+        s.depth_m = 0.6;
+        s.size = Some((4, 4));
+        assert!(render_scene(&rig(), &s).unwrap_err().to_string().contains("size"));
+        s.size = Some((96, 80));
+        let mut bare = rig();
+        bare.physical = None;
+        assert!(render_scene(&bare, &s).unwrap_err().to_string().contains("physical"));
+        let missing = SceneSpec { scene: SceneKind::Mesh("/nonexistent/fish.ply".into()), ..s.clone() };
+        assert!(render_scene(&rig(), &missing).unwrap_err().to_string().contains("/nonexistent/fish.ply"));
+        let wrong = SceneSpec { scene: SceneKind::Mesh("model.stl".into()), ..s };
+        assert!(render_scene(&rig(), &wrong).unwrap_err().to_string().contains(".obj or .ply"));
+    }
+}
