@@ -2,6 +2,10 @@
 //!
 //! `uw-recon synth calib --rig housing --views 20 --out DIR` writes `DIR/left_000.png`,
 //! `DIR/right_000.png`, ... and `DIR/truth.json` (layout: `uw_core::synth::calib`).
+//!
+//! `uw-recon synth scene --scene fish --depth-m 0.6 --pattern wave --bubbles much-near --seed 7
+//! --rig housing --size 640x480 --out DIR` renders one stereo pair with ground truth (layout:
+//! `uw_core::synth::scene::write_scene`).
 
 use anyhow::Context;
 use std::path::PathBuf;
@@ -19,6 +23,52 @@ pub struct Args {
 pub enum What {
     /// Render a stereo checkerboard calibration set with ground truth (truth.json).
     Calib(CalibArgs),
+    /// Render a stereo pair of a scene (board, fish, head, seabed, mesh) with ground truth.
+    Scene(SceneArgs),
+}
+
+/// Arguments of `uw-recon synth scene`.
+#[derive(Debug, clap::Args)]
+pub struct SceneArgs {
+    /// Target: board, fish, head, seabed or mesh:PATH (OBJ or PLY).
+    #[arg(long, default_value = "board")]
+    pub scene: String,
+    /// Distance of the target along the left optical axis, metres.
+    #[arg(long, default_value_t = 0.6)]
+    pub depth_m: f64,
+    /// Projector pattern: wave, dots or none.
+    #[arg(long, default_value = "wave")]
+    pub pattern: String,
+    /// Bubbles: none, little-near, little-far, much-near, much-far.
+    #[arg(long, default_value = "none")]
+    pub bubbles: String,
+    /// Random seed; the same seed gives the same bytes.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Rig: a built-in name (`housing`, `tank`) or a rig JSON file with a `physical` section.
+    #[arg(long, default_value = "housing")]
+    pub rig: String,
+    /// Image size WIDTHxHEIGHT (cameras scaled by width, height cropped); default: the rig's.
+    #[arg(long)]
+    pub size: Option<String>,
+    /// Image texture for the target (PNG) instead of the procedural one.
+    #[arg(long)]
+    pub texture: Option<PathBuf>,
+    /// Depth at which the simulated calibration is fitted (default: --depth-m).
+    #[arg(long)]
+    pub calib_depth_m: Option<f64>,
+    /// Sub-pixel samples per side (S x S per pixel).
+    #[arg(long, default_value_t = 2)]
+    pub supersample: u32,
+    /// No noise (read and shot noise off).
+    #[arg(long)]
+    pub no_noise: bool,
+    /// Output directory (created if needed).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Arguments of `uw-recon synth calib`.
@@ -81,7 +131,71 @@ pub struct CalibArgs {
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.what {
         What::Calib(a) => calib(a),
+        What::Scene(a) => scene(a),
     }
+}
+
+fn scene(a: SceneArgs) -> anyhow::Result<()> {
+    use uw_core::synth::scene::{BubblePreset, PatternKind, SceneKind, SceneSpec, parse_size, render_scene, write_scene};
+    let rig = uw_core::presets::rig_from_name_or_path(&a.rig).with_context(|| format!("--rig {}", a.rig))?;
+    let mut spec = SceneSpec::new(SceneKind::parse(&a.scene)?, a.depth_m);
+    spec.pattern = PatternKind::parse(&a.pattern)?;
+    spec.bubbles = BubblePreset::parse(&a.bubbles)?;
+    spec.seed = a.seed;
+    spec.size = a.size.as_deref().map(parse_size).transpose()?;
+    spec.texture = a.texture.clone();
+    spec.calib_depth_m = a.calib_depth_m;
+    spec.supersample = a.supersample;
+    if a.no_noise {
+        spec.effects.read_noise = 0.0;
+        spec.effects.full_well_e = 0.0;
+    }
+    let t0 = std::time::Instant::now();
+    let r = render_scene(&rig, &spec)?;
+    let files = write_scene(&r, &a.out)?;
+    let total = t0.elapsed().as_secs_f64();
+    let (w, h) = r.left.dimensions();
+    let target = r.mask.pixels().filter(|p| p.0[0] == 255).count() as f64 / (w as f64 * h as f64);
+    let (mut dmin, mut dmax, mut vmax) = (f32::INFINITY, f32::NEG_INFINITY, 0f32);
+    if let (Some(d), Some(v)) = (&r.disparity, &r.vertical_offset) {
+        for (dp, vp) in d.pixels().zip(v.pixels()) {
+            if dp.0[0].is_finite() {
+                dmin = dmin.min(dp.0[0]);
+                dmax = dmax.max(dp.0[0]);
+                vmax = vmax.max(vp.0[0].abs());
+            }
+        }
+    }
+    if a.json {
+        let out = serde_json::json!({
+            "out": a.out,
+            "scene": spec.scene.name(),
+            "image_size": [w, h],
+            "pattern": spec.pattern,
+            "bubbles": spec.bubbles,
+            "bubble_count": r.bubbles.len(),
+            "seed": spec.seed,
+            "target_fraction": target,
+            "disparity_range_px": [dmin, dmax],
+            "max_abs_vertical_offset_px": vmax,
+            "files": files,
+            "render_secs": r.render_secs,
+            "truth_secs": r.truth_secs,
+            "total_secs": total,
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        println!(
+            "rendered {} ({}x{}, pattern {:?}, {} bubbles, seed {}) into {}",
+            spec.scene.name(), w, h, spec.pattern, r.bubbles.len(), spec.seed, a.out.display()
+        );
+        println!(
+            "target covers {:.1} % of the left image; disparity {dmin:.2}..{dmax:.2} px, |vertical offset| <= {vmax:.3} px",
+            100.0 * target
+        );
+        println!("render {:.2} s, ground truth {:.2} s, total {total:.2} s; {} files", r.render_secs, r.truth_secs, files.len());
+    }
+    Ok(())
 }
 
 fn calib(a: CalibArgs) -> anyhow::Result<()> {

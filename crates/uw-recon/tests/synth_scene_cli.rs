@@ -1,0 +1,68 @@
+//! End-to-end tests of `uw-recon synth scene`.
+
+use std::process::Command;
+
+fn uw_recon() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_uw-recon"))
+}
+
+fn tmpdir(tag: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("uw-recon-scene-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn synth_scene_writes_every_output_and_a_consistent_json_summary() {
+    // Property: the command writes the documented files at the requested size; the rig file
+    // loads with its physical section and one calibration at the target depth; the disparity
+    // PFM has the rectified size; scene.json records the seed.
+    let out = tmpdir("ok");
+    let o = uw_recon()
+        .args(["synth", "scene", "--scene", "fish", "--depth-m", "0.6", "--pattern", "dots", "--bubbles", "little-far"])
+        .args(["--seed", "7", "--rig", "housing", "--size", "128x96", "--supersample", "1", "--json", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(summary["image_size"], serde_json::json!([128, 96]));
+    assert_eq!(summary["bubble_count"], 40);
+    for name in ["left.png", "right.png", "left_rect.png", "right_rect.png", "clean_left.png", "mask.png"] {
+        let img = image::open(out.join(name)).unwrap();
+        assert_eq!((img.width(), img.height()), (128, 96), "{name}");
+    }
+    let d = uw_core::pfm::read_pfm(out.join("disparity.pfm")).unwrap();
+    assert_eq!(d.dimensions(), (128, 96));
+    assert!(d.pixels().any(|p| p.0[0].is_finite() && p.0[0] > 0.0));
+    uw_core::pfm::read_pfm(out.join("vertical_offset.pfm")).unwrap();
+    uw_core::pfm::read_pfm(out.join("depth.pfm")).unwrap();
+    let mesh = uw_core::export::read_ply(out.join("mesh.ply")).unwrap();
+    assert!(mesh.triangles.len() > 1000);
+    let rig = uw_core::Rig::load(out.join("rig.json")).unwrap();
+    assert!(rig.physical.is_some());
+    assert_eq!(rig.calibrations.len(), 1);
+    assert_eq!(rig.calibrations[0].depth_m, Some(0.6));
+    let scene: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("scene.json")).unwrap()).unwrap();
+    assert_eq!(scene["seed"], 7);
+    assert_eq!(scene["spec"]["scene"], "fish");
+    std::fs::remove_dir_all(&out).ok();
+}
+
+#[test]
+fn synth_scene_bad_arguments_fail_with_clear_messages() {
+    // Property: a bad --scene, --bubbles or --size fails (non-zero exit) naming the option's
+    // accepted values.
+    let out = tmpdir("bad");
+    for (args, want) in [
+        (vec!["--scene", "cube"], "mesh:PATH"),
+        (vec!["--bubbles", "lots"], "much-near"),
+        (vec!["--size", "640"], "WIDTHxHEIGHT"),
+        (vec!["--pattern", "stripes"], "wave, dots or none"),
+    ] {
+        let o = uw_recon().args(["synth", "scene"]).args(&args).arg("--out").arg(&out).output().unwrap();
+        assert!(!o.status.success(), "{args:?} succeeded");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(want), "{args:?}: {err}");
+    }
+}
