@@ -714,6 +714,7 @@ struct Lights<'a> {
     focus_m: f64,
     beta: f64,
     background: f64,
+    bubble_cap: f64,
 }
 
 const APERTURE_RADIUS_M: f64 = 0.004;
@@ -767,15 +768,17 @@ impl Lights<'_> {
     }
 
     /// Composites the candidate bubbles over `behind` (the camera value without bubbles).
-    fn bubbles(&self, world: &World, ray: &Ray, t_surf: f64, cands: &[u32], bubbles: &[Bubble], mut behind: [f64; 3]) -> [f64; 3] {
+    #[allow(clippy::too_many_arguments)]
+    fn bubbles(&self, world: &World, ray: &Ray, t_surf: f64, cands: &[u32], bubbles: &[Bubble], mut behind: [f64; 3], hits: &mut Vec<(f64, usize)>) -> [f64; 3] {
         let c = self.water.attenuation_rgb_per_m;
-        let mut hits: Vec<(f64, usize)> = Vec::new();
+        hits.clear();
         for &bi in cands {
             let b = &bubbles[bi as usize];
             let cen = Vector3::from(b.centre_m);
             if b.near {
                 let tc = (cen - ray.origin).dot(&ray.dir);
-                if tc > 0.0 && tc < t_surf {
+                let rr = b.radius_m + APERTURE_RADIUS_M * (self.focus_m - cen.z).abs() / self.focus_m;
+                if tc > 0.0 && tc < t_surf && (ray.at(tc) - cen).norm_squared() < rr * rr {
                     hits.push((tc, bi as usize));
                 }
             } else if let Some(t) = sphere_hit(ray, &cen, b.radius_m, 1e-9) {
@@ -788,7 +791,7 @@ impl Lights<'_> {
             return behind;
         }
         hits.sort_by(|a, b| b.0.total_cmp(&a.0));
-        for (t, bi) in hits {
+        for &(t, bi) in hits.iter() {
             let b = &bubbles[bi];
             let cen = Vector3::from(b.centre_m);
             let p = ray.at(t);
@@ -797,7 +800,8 @@ impl Lights<'_> {
             let ds = ls.norm();
             let spot = self.k_s / (ds * ds);
             let veil = self.veil(t);
-            let light = |k: usize| (2.0 * amb + spot * (-c[k] * ds).exp()) * (-c[k] * t).exp();
+            // Capped: a bubble right in front of the lamp would otherwise saturate the whole disc.
+            let light = |k: usize| ((2.0 * amb + spot * (-c[k] * ds).exp()) * (-c[k] * t).exp()).min(self.bubble_cap);
             if b.near {
                 let rho = (p - cen).norm();
                 let rr = b.radius_m + APERTURE_RADIUS_M * (self.focus_m - cen.z).abs() / self.focus_m;
@@ -934,6 +938,7 @@ fn render_view(
     let half_diag2 = cx * cx + cy * cy;
     par_rows(&mut buf, w as usize, |y, row| {
         let mut rng = Rng::fork(spec.seed ^ 0x5CE7E, view.wrapping_mul(1 << 24).wrapping_add(y as u64));
+        let mut scratch = Vec::new();
         for (x, o) in row.iter_mut().enumerate() {
             let mut acc = [0.0f64; 6];
             let cands = tiles.at(x, y);
@@ -953,7 +958,7 @@ fn render_view(
                             (v, v, f64::INFINITY)
                         }
                     };
-                    let full = if cands.is_empty() { full } else { lights.bubbles(world, &ray, t, cands, bubbles, full) };
+                    let full = if cands.is_empty() { full } else { lights.bubbles(world, &ray, t, cands, bubbles, full, &mut scratch) };
                     for k in 0..3 {
                         acc[k] += full[k];
                         acc[k + 3] += clean[k];
@@ -1025,6 +1030,7 @@ pub fn render_scene(rig: &Rig, spec: &SceneSpec) -> Result<SceneRender> {
         focus_m: d,
         beta: spec.effects.backscatter_per_m,
         background: spec.effects.background,
+        bubble_cap: 0.7 * spec.effects.exposure,
     };
     let (left, clean_left) = render_view(&phys.left, &Isometry3::identity(), &world, &lights, &bubbles, spec, 0);
     let (right, clean_right) = render_view(&phys.right, &phys.left_from_right, &world, &lights, &bubbles, spec, 1);
