@@ -44,3 +44,6 @@ __all__ = [
 from uwcore._uwcore import remap, rectify_pair, rectify_points, stereo_rectify
 
 __all__ += ["remap", "rectify_pair", "rectify_points", "stereo_rectify"]
+from uwcore._uwcore import render_scene
+
+__all__ += ["render_scene"]

@@ -210,3 +210,28 @@ def rectify_points(
 ) -> _npt.NDArray[_np.float64]:
     """Raw pixels (n, 2) of camera `side` ("left"/"right") -> rectified pixels; `inverse` maps back."""
 # ---- end rectify ------------------------------------------------------------------------------
+
+# ---- scene (crates/uw-py/src/scene.rs) --------------------------------------------------------
+def render_scene(
+    scene: str = "board",
+    depth_m: float = 0.6,
+    pattern: str = "wave",
+    bubbles: str = "none",
+    seed: int = 0,
+    rig: str = "housing",
+    size: tuple[int, int] | None = None,
+    supersample: int = 2,
+    texture: str | PathLike[str] | None = None,
+    calib_depth_m: float | None = None,
+    out: str | PathLike[str] | None = None,
+) -> dict[str, _Any]:
+    """Renders a stereo scene through the rig's exact refractive model (`uw-recon synth scene`).
+
+    `scene`: board, fish, head, seabed or "mesh:PATH"; `pattern`: wave, dots, none; `bubbles`:
+    none, little-near, little-far, much-near, much-far; `size`: (width, height). Returns uint8
+    (h, w, 3) `left`, `right`, `clean_left`, `clean_right`, `left_rect`, `right_rect`; float32
+    `disparity` and `vertical_offset` (rectified left frame, inf where invalid), `depth` (raw
+    left, metres); bool `mask`; `rig_json`, `scene_json` (str); `render_secs`. With `out`, also
+    writes the files. Bad arguments raise InvalidParameterError; a missing mesh file OSError.
+    """
+# ---- end scene --------------------------------------------------------------------------------

@@ -8,6 +8,7 @@ mod errors;
 mod refraction;
 mod stereo;
 mod rectify;
+mod scene;
 
 /// The native module behind `import uwcore`.
 #[pymodule]
@@ -18,5 +19,6 @@ fn _uwcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     stereo::register(m)?;
     refraction::register(m)?;
     rectify::register(m)?;
+    scene::register(m)?;
     Ok(())
 }
