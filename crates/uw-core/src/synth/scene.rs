@@ -277,11 +277,10 @@ impl SceneSpec {
         if let Some(d) = self.calib_depth_m {
             ensure_positive("calib_depth_m", d)?;
         }
-        if let Some((w, h)) = self.size {
-            if !(16..=8192).contains(&w) || !(16..=8192).contains(&h) {
+        if let Some((w, h)) = self.size
+            && (!(16..=8192).contains(&w) || !(16..=8192).contains(&h)) {
                 return Err(Error::invalid("size", format!("{w}x{h}: each side must be within 16..8192")));
             }
-        }
         if !(1..=8).contains(&self.supersample) {
             return Err(Error::invalid("supersample", format!("must be within 1..=8, got {}", self.supersample)));
         }
@@ -739,21 +738,19 @@ impl Lights<'_> {
         let amb = self.k_a * caustic(&h.p, self.water.caustics, world.seed) * (0.5 + 0.5 * (-h.n.y).max(0.0));
         let mut proj = 0.0;
         let mut dp = 0.0;
-        if let (Some(pm), false) = (self.projector, self.pattern == PatternKind::None) {
-            if let Some(q) = pm.pattern_pixel(&h.p) {
+        if let (Some(pm), false) = (self.projector, self.pattern == PatternKind::None)
+            && let Some(q) = pm.pattern_pixel(&h.p) {
                 let (w, hh) = pm.housing.image_size();
                 let pv = pattern_value(self.pattern, q, w, hh, world.seed);
-                if pv > 0.0 {
-                    if let Some(r) = pm.ray_in_left(q) {
+                if pv > 0.0
+                    && let Some(r) = pm.ray_in_left(q) {
                         dp = (h.p - r.origin).norm();
                         let lit = world.bvh.intersect(&r, 1e-9, dp * (1.0 - 1e-6) - 1e-5).is_none();
                         if lit {
                             proj = self.k_p * pv * h.n.dot(&(-r.dir)).max(0.0) / (dp * dp);
                         }
                     }
-                }
             }
-        }
         let veil = self.veil(h.t);
         let mut full = [0.0; 3];
         let mut clean = [0.0; 3];
@@ -781,11 +778,10 @@ impl Lights<'_> {
                 if tc > 0.0 && tc < t_surf && (ray.at(tc) - cen).norm_squared() < rr * rr {
                     hits.push((tc, bi as usize));
                 }
-            } else if let Some(t) = sphere_hit(ray, &cen, b.radius_m, 1e-9) {
-                if t < t_surf {
+            } else if let Some(t) = sphere_hit(ray, &cen, b.radius_m, 1e-9)
+                && t < t_surf {
                     hits.push((t, bi as usize));
                 }
-            }
         }
         if hits.is_empty() {
             return behind;
@@ -1041,11 +1037,10 @@ pub fn render_scene(rig: &Rig, spec: &SceneSpec) -> Result<SceneRender> {
     let mut gt = vec![[f32::INFINITY; 2]; (w * h) as usize];
     par_rows(&mut gt, w as usize, |y, row| {
         for (x, o) in row.iter_mut().enumerate() {
-            if let Some(r) = phys.left.backproject(Vector2::new(x as f64, y as f64)) {
-                if let Some(hit) = world.intersect(&r, f64::INFINITY) {
+            if let Some(r) = phys.left.backproject(Vector2::new(x as f64, y as f64))
+                && let Some(hit) = world.intersect(&r, f64::INFINITY) {
                     *o = [hit.p.z as f32, 1.0];
                 }
-            }
         }
     });
     let depth = FloatImage::from_raw(w, h, gt.iter().map(|v| v[0]).collect()).expect("w*h");
