@@ -1418,6 +1418,38 @@ mod tests {
     }
 
     #[test]
+    fn image_texture_is_mapped_onto_the_board() {
+        // Property: with a texture whose left half is red and right half blue, board pixels
+        // left of the board centre are redder (R > B) and right of it bluer (B > R) in the clean
+        // image, for more than 90 % of the board pixels away from the centre line.
+        let dir = tmpdir("tex");
+        std::fs::create_dir_all(&dir).unwrap();
+        let tex = dir.join("tex.png");
+        RgbImage::from_fn(64, 64, |x, _| if x < 32 { image::Rgb([250, 20, 20]) } else { image::Rgb([20, 20, 250]) }).save(&tex).unwrap();
+        let mut s = spec(SceneKind::Board, PatternKind::None, BubblePreset::None, (96, 80));
+        s.texture = Some(tex);
+        s.rectify = false;
+        s.water.attenuation_rgb_per_m = [0.2, 0.2, 0.2];
+        let r = render_scene(&rig(), &s).unwrap();
+        let (_, _, left_from_object) = board_plane(&r);
+        let phys = r.rig.physical.unwrap();
+        let cx = phys.left.project(&left_from_object.translation.vector).unwrap().x;
+        let (mut ok, mut n) = (0, 0);
+        for (x, y, m) in r.mask.enumerate_pixels() {
+            if m.0[0] != 255 || (x as f64 - cx).abs() < 4.0 {
+                continue;
+            }
+            let p = r.clean_left.get_pixel(x, y).0;
+            n += 1;
+            if (x as f64) < cx && p[0] > p[2] || (x as f64) > cx && p[2] > p[0] {
+                ok += 1;
+            }
+        }
+        assert!(n > 500 && ok as f64 > 0.9 * n as f64, "{ok}/{n}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
     fn bad_arguments_give_clear_errors() {
         // Property: each bad input fails with an error naming the input and the accepted values.
         let e = SceneKind::parse("cube").unwrap_err().to_string();
