@@ -433,7 +433,7 @@ pub fn pattern_value(kind: PatternKind, q: Vector2<f64>, w: u32, h: u32, seed: u
             vert.max(horz)
         }
         PatternKind::Dots => {
-            let cell = 6.0;
+            let cell = 8.0;
             let (ci, cj) = ((u / cell).floor(), (v / cell).floor());
             let hsh = hash(seed ^ hash((ci as i64 as u64).wrapping_mul(0x9E37_79B9) ^ (cj as i64 as u64).wrapping_mul(0x85EB_CA6B)));
             if hsh & 1 == 0 {
@@ -441,8 +441,8 @@ pub fn pattern_value(kind: PatternKind, q: Vector2<f64>, w: u32, h: u32, seed: u
             }
             let jx = ((hsh >> 8) & 0xFFFF) as f64 / 65535.0 - 0.5;
             let jy = ((hsh >> 24) & 0xFFFF) as f64 / 65535.0 - 0.5;
-            let (dx, dy) = (u - (ci + 0.5 + 0.4 * jx) * cell, v - (cj + 0.5 + 0.4 * jy) * cell);
-            1.0 - smoothstep(1.2, 2.0, (dx * dx + dy * dy).sqrt())
+            let (dx, dy) = (u - (ci + 0.5 + 0.3 * jx) * cell, v - (cj + 0.5 + 0.3 * jy) * cell);
+            1.0 - smoothstep(1.8, 2.6, (dx * dx + dy * dy).sqrt())
         }
     }
 }
