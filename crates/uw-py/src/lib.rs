@@ -12,6 +12,7 @@ mod stereo;
 mod synth;
 mod rectify;
 mod geometry3d;
+mod scene;
 
 /// The native module behind `import uwcore`.
 #[pymodule]
@@ -26,5 +27,6 @@ fn _uwcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     synth::register(m)?;
     rectify::register(m)?;
     geometry3d::register(m)?;
+    scene::register(m)?;
     Ok(())
 }
