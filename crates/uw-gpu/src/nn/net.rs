@@ -1,0 +1,752 @@
+//! Declarative network specs: a small DAG of layers with their weights, loaded from ONNX (as
+//! PyTorch exports it), written back to ONNX (so that ONNX Runtime runs exactly the same network),
+//! or built with random weights for the three learned matchers.
+//!
+//! # The matchers (fully convolutional inference form)
+//!
+//! - **MC-CNN-fast**: `layers` x [3x3 conv, `channels` ch, pad 1, ReLU except after the last],
+//!   then L2 normalisation over channels. A pixel's feature sees the 9x9 patch around it
+//!   (4 layers), as the patch network does.
+//! - **ms-cnn-lin / ms-cnn-fcn**: two branches of `layers` x [3x3 conv + BN + ReLU]: the
+//!   high-resolution branch (dilation 1, pad 1) on the image, standing for the patch's centre crop;
+//!   the low-resolution branch on a 2x2 max-pool with stride 1 of the image edge-padded by one
+//!   row and column at the bottom and right (so pixel p pools rows/columns p..p+1 and the map keeps
+//!   `H x W`) followed by dilation-2 convs (pad 2): the stride-2 pooling of the patch network
+//!   becomes stride-1 pooling plus dilation-2 convolutions. A pixel's feature equals the patch
+//!   network's feature of the 18x18 patch `[p-8, p+9]` (high branch: its 9x9 centre crop). Outputs are concatenated
+//!   (high first). `ms-cnn-lin` L2-normalises the concatenation and compares by dot product;
+//!   `ms-cnn-fcn` feeds the concatenated left and right features to a head of 1x1 convs
+//!   ([`super::volume::FcnHead`]).
+//!
+//! Batch normalisation is folded into the preceding conv at load time:
+//! `w' = w * g / sqrt(var + eps)`, `b' = (b - mean) * g / sqrt(var + eps) + beta`.
+
+use std::collections::HashMap;
+
+use super::error::{NetError as Error, Result};
+use super::onnx::{AttrValue, OnnxGraph, OnnxModel, OnnxNode, OnnxTensor, OnnxValueInfo, TensorData};
+
+/// A 2-D convolution (group 1) with its weights, optionally followed by a ReLU.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Conv {
+    /// Output channels.
+    pub out_channels: usize,
+    /// Input channels.
+    pub in_channels: usize,
+    /// Kernel height and width.
+    pub kernel: [usize; 2],
+    /// Stride (y, x).
+    pub stride: [usize; 2],
+    /// Dilation (y, x).
+    pub dilation: [usize; 2],
+    /// Zero padding: top, left, bottom, right (ONNX order `[y_begin, x_begin, y_end, x_end]`).
+    pub pads: [usize; 4],
+    /// Weights, `[out][in][ky][kx]` row-major.
+    pub weight: Vec<f32>,
+    /// Bias, one per output channel.
+    pub bias: Vec<f32>,
+    /// Apply `max(0, .)` to the output.
+    pub relu: bool,
+}
+
+/// One layer of a [`Network`].
+#[derive(Debug, Clone, PartialEq)]
+pub enum Layer {
+    /// Convolution (+ ReLU); one input.
+    Conv(Conv),
+    /// `max(0, x)`; one input.
+    Relu,
+    /// Max pooling; padding counts as `-inf`. One input.
+    MaxPool {
+        /// Window height and width.
+        kernel: [usize; 2],
+        /// Stride (y, x).
+        stride: [usize; 2],
+        /// Padding: top, left, bottom, right.
+        pads: [usize; 4],
+    },
+    /// Crop rows `[starts[0], ends[0])` and columns `[starts[1], ends[1])`, with ONNX `Slice`
+    /// semantics: negative values count from the end, out-of-range values are clamped.
+    Crop {
+        /// Start row and column.
+        starts: [i64; 2],
+        /// End row and column (exclusive).
+        ends: [i64; 2],
+    },
+    /// Nearest-neighbour upsampling by an integer factor (ONNX `Resize`, `asymmetric` + `floor`).
+    Upsample {
+        /// Factor on both axes.
+        factor: usize,
+    },
+    /// Concatenation along channels, inputs in order.
+    Concat,
+    /// Spatial padding (ONNX `Pad` on the two spatial axes): top, left, bottom, right.
+    Pad {
+        /// Rows/columns added: top, left, bottom, right.
+        pads: [usize; 4],
+        /// What the new pixels hold.
+        mode: PadMode,
+    },
+    /// `x / ||x||_2` over channels at each pixel (ONNX `LpNormalization`, `p = 2`, `axis = 1`);
+    /// a zero vector stays zero.
+    L2Normalize,
+}
+
+/// Fill of [`Layer::Pad`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PadMode {
+    /// A constant value.
+    Constant(f32),
+    /// The nearest edge pixel (ONNX `edge`, PyTorch `replicate`).
+    Edge,
+}
+
+/// A node: a layer applied to earlier values. Value 0 is the network input; node `i` produces
+/// value `i + 1`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Node {
+    /// The layer.
+    pub layer: Layer,
+    /// Value ids of its inputs (each smaller than this node's own value id).
+    pub inputs: Vec<usize>,
+}
+
+/// A feed-forward network on one `C x H x W` image (batch 1).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Network {
+    /// Name (e.g. `mc-cnn-fast`).
+    pub name: String,
+    /// Channels of the input.
+    pub input_channels: usize,
+    /// Nodes in topological order.
+    pub nodes: Vec<Node>,
+    /// Value id of the output.
+    pub output: usize,
+}
+
+/// The operators [`Network::from_onnx`] understands.
+pub const SUPPORTED_OPS: &str =
+    "Conv, BatchNormalization, Relu, MaxPool, Concat, Slice, Pad, Resize, Upsample, LpNormalization, Identity, Dropout, Constant";
+
+/// The learned matchers the project ships.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Matcher {
+    /// Siamese 4-layer CNN, L2-normalised features, dot product.
+    McCnnFast,
+    /// Multi-scale CNN, L2-normalised features, dot product.
+    MsCnnLin,
+    /// Multi-scale CNN with a 1x1-conv similarity head.
+    MsCnnFcn,
+}
+
+impl Matcher {
+    /// The CLI / file name (`mc-cnn-fast`, `ms-cnn-lin`, `ms-cnn-fcn`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Matcher::McCnnFast => "mc-cnn-fast",
+            Matcher::MsCnnLin => "ms-cnn-lin",
+            Matcher::MsCnnFcn => "ms-cnn-fcn",
+        }
+    }
+}
+
+impl std::str::FromStr for Matcher {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "mc-cnn-fast" => Ok(Matcher::McCnnFast),
+            "ms-cnn-lin" => Ok(Matcher::MsCnnLin),
+            "ms-cnn-fcn" => Ok(Matcher::MsCnnFcn),
+            _ => Err(Error::invalid("net", format!("unknown network `{s}`; use mc-cnn-fast, ms-cnn-lin or ms-cnn-fcn"))),
+        }
+    }
+}
+
+impl Network {
+    /// Number of values (input plus one per node).
+    pub fn num_values(&self) -> usize {
+        self.nodes.len() + 1
+    }
+
+    /// Checks that every node reads earlier values with the right channel counts; returns the
+    /// channel count of every value.
+    pub fn validate(&self) -> Result<Vec<usize>> {
+        let mut ch = vec![self.input_channels];
+        for (i, n) in self.nodes.iter().enumerate() {
+            let vid = i + 1;
+            if n.inputs.is_empty() || n.inputs.iter().any(|&v| v >= vid) {
+                return Err(Error::Mismatch(format!("node {i} reads value ids {:?}, not all before it", n.inputs)));
+            }
+            let arity_one = !matches!(n.layer, Layer::Concat);
+            if arity_one && n.inputs.len() != 1 {
+                return Err(Error::Mismatch(format!("node {i} ({:?}) needs exactly one input", std::mem::discriminant(&n.layer))));
+            }
+            let c_in = ch[n.inputs[0]];
+            let c = match &n.layer {
+                Layer::Conv(c) => {
+                    if c.in_channels != c_in {
+                        return Err(Error::Mismatch(format!(
+                            "conv node {i} expects {} input channels, gets {c_in}",
+                            c.in_channels
+                        )));
+                    }
+                    let k = c.out_channels * c.in_channels * c.kernel[0] * c.kernel[1];
+                    if c.weight.len() != k || c.bias.len() != c.out_channels {
+                        return Err(Error::Mismatch(format!("conv node {i}: weight/bias sizes do not match its shape")));
+                    }
+                    if c.stride.contains(&0) || c.dilation.contains(&0) || c.kernel.contains(&0) {
+                        return Err(Error::invalid(format!("node {i}"), "zero stride, dilation or kernel"));
+                    }
+                    c.out_channels
+                }
+                Layer::MaxPool { kernel, stride, .. } => {
+                    if stride.contains(&0) || kernel.contains(&0) {
+                        return Err(Error::invalid(format!("node {i}"), "zero pool stride or kernel"));
+                    }
+                    c_in
+                }
+                Layer::Upsample { factor } if *factor == 0 => {
+                    return Err(Error::invalid(format!("node {i}"), "upsample factor 0"));
+                }
+                Layer::Concat => n.inputs.iter().map(|&v| ch[v]).sum(),
+                _ => c_in,
+            };
+            ch.push(c);
+        }
+        if self.output >= ch.len() {
+            return Err(Error::Mismatch(format!("output value {} does not exist", self.output)));
+        }
+        Ok(ch)
+    }
+
+    /// Channels of the output.
+    pub fn output_channels(&self) -> Result<usize> {
+        Ok(self.validate()?[self.output])
+    }
+
+    /// Multiply-adds times two (FLOPs) of all convolutions on an `h x w` input, assuming the
+    /// convs keep the spatial size (true for the matchers).
+    pub fn conv_flops(&self, h: usize, w: usize) -> f64 {
+        self.nodes
+            .iter()
+            .filter_map(|n| match &n.layer {
+                Layer::Conv(c) => Some(2.0 * (c.out_channels * c.in_channels * c.kernel[0] * c.kernel[1]) as f64),
+                _ => None,
+            })
+            .sum::<f64>()
+            * (h * w) as f64
+    }
+
+    // ---- random-weight builders ----
+
+    /// MC-CNN-fast with random weights (He-uniform, seeded): `layers` 3x3 convs of `channels`.
+    pub fn mc_cnn_fast(input_channels: usize, channels: usize, layers: usize, seed: u64) -> Self {
+        let mut rng = uw_core::rng::Rng::new(seed);
+        let mut nodes = Vec::new();
+        let mut c_in = input_channels;
+        for l in 0..layers {
+            nodes.push(Node { layer: Layer::Conv(random_conv(&mut rng, c_in, channels, 1, l + 1 < layers)), inputs: vec![l] });
+            c_in = channels;
+        }
+        nodes.push(Node { layer: Layer::L2Normalize, inputs: vec![layers] });
+        let output = nodes.len();
+        Network { name: Matcher::McCnnFast.name().into(), input_channels, nodes, output }
+    }
+
+    /// The multi-scale feature network with random weights (seeded): two branches of `layers`
+    /// 3x3 conv + ReLU (BN already folded), concatenated; L2-normalised when `normalize`
+    /// (ms-cnn-lin), raw for ms-cnn-fcn.
+    pub fn ms_cnn(input_channels: usize, channels: usize, layers: usize, normalize: bool, seed: u64) -> Self {
+        let mut rng = uw_core::rng::Rng::new(seed);
+        let mut nodes = Vec::new();
+        let push = |nodes: &mut Vec<Node>, layer, input| {
+            nodes.push(Node { layer, inputs: vec![input] });
+            nodes.len()
+        };
+        let mut v = 0;
+        let mut c_in = input_channels;
+        for _ in 0..layers {
+            v = push(&mut nodes, Layer::Conv(random_conv(&mut rng, c_in, channels, 1, true)), v);
+            c_in = channels;
+        }
+        let high = v;
+        v = push(&mut nodes, Layer::Pad { pads: [0, 0, 1, 1], mode: PadMode::Edge }, 0);
+        v = push(&mut nodes, Layer::MaxPool { kernel: [2, 2], stride: [1, 1], pads: [0; 4] }, v);
+        c_in = input_channels;
+        for _ in 0..layers {
+            v = push(&mut nodes, Layer::Conv(random_conv(&mut rng, c_in, channels, 2, true)), v);
+            c_in = channels;
+        }
+        nodes.push(Node { layer: Layer::Concat, inputs: vec![high, v] });
+        let mut output = nodes.len();
+        if normalize {
+            output = push(&mut nodes, Layer::L2Normalize, output);
+        }
+        let name = if normalize { Matcher::MsCnnLin } else { Matcher::MsCnnFcn }.name();
+        Network { name: name.into(), input_channels, nodes, output }
+    }
+
+    // ---- ONNX import ----
+
+    /// Loads a network from an ONNX file (PyTorch export, opset 9 or later, batch 1).
+    pub fn load_onnx(path: &std::path::Path) -> Result<Self> {
+        let model = OnnxModel::load(path)?;
+        let mut net = Self::from_onnx(&model).map_err(|e| Error::Format { path: path.to_path_buf(), reason: e.to_string() })?;
+        if let Some(stem) = path.file_stem() {
+            net.name = stem.to_string_lossy().into_owned();
+        }
+        Ok(net)
+    }
+
+    /// Builds a network from a parsed ONNX model: folds BatchNormalization into the preceding
+    /// Conv and Relu into the Conv before it; refuses unknown operators, naming all of them.
+    pub fn from_onnx(model: &OnnxModel) -> Result<Self> {
+        let g = &model.graph;
+        let unknown: Vec<String> = {
+            let mut u: Vec<String> = g
+                .nodes
+                .iter()
+                .filter(|n| !(n.domain.is_empty() || n.domain == "ai.onnx"))
+                .map(|n| format!("{}::{}", n.domain, n.op_type))
+                .chain(g.nodes.iter().filter(|n| !SUPPORTED_OPS.split(", ").any(|s| s == n.op_type)).map(|n| n.op_type.clone()))
+                .collect();
+            u.sort();
+            u.dedup();
+            u
+        };
+        if !unknown.is_empty() {
+            return Err(Error::UnsupportedOps { ops: unknown, supported: SUPPORTED_OPS });
+        }
+        // `Constant` nodes (PyTorch emits them for Slice bounds and Resize scales) are read up
+        // front so that the name -> tensor map can borrow from one owner.
+        let constant_values = g
+            .nodes
+            .iter()
+            .filter(|n| n.op_type == "Constant")
+            .map(|n| match (n.attr("value"), n.outputs.first()) {
+                (Some(AttrValue::Tensor(t)), Some(out)) => Ok(OnnxTensor { name: out.clone(), ..t.clone() }),
+                _ => Err(node_err(n, "only the `value` (tensor) form of Constant is supported")),
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let consts: HashMap<&str, &OnnxTensor> =
+            g.initializers.iter().chain(&constant_values).map(|t| (t.name.as_str(), t)).collect();
+        let data_inputs: Vec<&OnnxValueInfo> = g.inputs.iter().filter(|i| !consts.contains_key(i.name.as_str())).collect();
+        let [input] = data_inputs.as_slice() else {
+            return Err(Error::onnx(format!(
+                "expected exactly one image input, found {:?}",
+                data_inputs.iter().map(|i| &i.name).collect::<Vec<_>>()
+            )));
+        };
+        let input_channels = match input.dims.as_slice() {
+            [_, Some(c), _, _] if *c > 0 => *c as usize,
+            _ => {
+                return Err(Error::onnx(format!(
+                    "input `{}` must be 4-D NCHW with a fixed channel count, has dims {:?}",
+                    input.name, input.dims
+                )));
+            }
+        };
+        let [output] = g.outputs.as_slice() else {
+            return Err(Error::onnx(format!("expected exactly one output, found {}", g.outputs.len())));
+        };
+        // Consumers of each value, to know whether a conv output may be fused with what follows.
+        let mut uses: HashMap<&str, usize> = HashMap::new();
+        for n in &g.nodes {
+            for i in n.inputs.iter().filter(|i| !i.is_empty()) {
+                *uses.entry(i.as_str()).or_default() += 1;
+            }
+        }
+        *uses.entry(output.name.as_str()).or_default() += 1;
+
+        let mut net = Network { name: g.name.clone(), input_channels, nodes: vec![], output: 0 };
+        let mut ids: HashMap<String, usize> = HashMap::from([(input.name.clone(), 0)]);
+        let value = |ids: &HashMap<String, usize>, n: &OnnxNode, k: usize| -> Result<usize> {
+            let name = n.inputs.get(k).ok_or_else(|| node_err(n, &format!("missing input {k}")))?;
+            ids.get(name).copied().ok_or_else(|| node_err(n, &format!("input `{name}` is not a computed value")))
+        };
+        for n in &g.nodes {
+            let out_name = n.outputs.first().ok_or_else(|| node_err(n, "no output"))?;
+            // The conv producing this node's input, if only this node reads it (so it may be
+            // folded or fused into that conv).
+            let x_fusable = |ids: &HashMap<String, usize>| -> Option<usize> {
+                let x = ids.get(n.inputs.first()?)?;
+                let xname = n.inputs.first()?;
+                (*x > 0 && uses.get(xname.as_str()).copied() == Some(1)).then_some(*x)
+            };
+            match n.op_type.as_str() {
+                "Constant" => continue,
+                "Identity" | "Dropout" => {
+                    let x = value(&ids, n, 0)?;
+                    ids.insert(out_name.clone(), x);
+                    continue;
+                }
+                "Conv" => {
+                    let x = value(&ids, n, 0)?;
+                    let w = const_input(&consts, n, 1)?.ok_or_else(|| node_err(n, "weight must be a constant"))?;
+                    if w.dims.len() != 4 {
+                        return Err(node_err(n, "only 2-D convolutions (4-D weights) are supported"));
+                    }
+                    if n.int("group", 1)? != 1 {
+                        return Err(node_err(n, "group != 1 is not supported"));
+                    }
+                    let auto_pad = n.string("auto_pad", "NOTSET")?;
+                    if auto_pad != "NOTSET" {
+                        return Err(node_err(n, &format!("auto_pad={auto_pad} is not supported; export with explicit pads")));
+                    }
+                    let d = |v: i64| v as usize;
+                    let (oc, ic, kh, kw) = (d(w.dims[0]), d(w.dims[1]), d(w.dims[2]), d(w.dims[3]));
+                    let ks = n.ints("kernel_shape", &[kh as i64, kw as i64])?;
+                    if ks != [kh as i64, kw as i64] {
+                        return Err(node_err(n, "kernel_shape disagrees with the weight shape"));
+                    }
+                    let bias = match const_input(&consts, n, 2)? {
+                        Some(b) => b.f32s()?.to_vec(),
+                        None => vec![0.0; oc],
+                    };
+                    let conv = Conv {
+                        out_channels: oc,
+                        in_channels: ic,
+                        kernel: [kh, kw],
+                        stride: pair(n, "strides")?,
+                        dilation: pair(n, "dilations")?,
+                        pads: quad(n)?,
+                        weight: w.f32s()?.to_vec(),
+                        bias,
+                        relu: false,
+                    };
+                    net.nodes.push(Node { layer: Layer::Conv(conv), inputs: vec![x] });
+                }
+                "BatchNormalization" => {
+                    if n.int("training_mode", 0)? != 0 || n.outputs.iter().skip(1).any(|o| !o.is_empty()) {
+                        return Err(node_err(n, "training-mode BatchNormalization; export the model in eval mode"));
+                    }
+                    let eps = n.float("epsilon", 1e-5)?;
+                    let get = |k| -> Result<Vec<f32>> {
+                        Ok(const_input(&consts, n, k)?.ok_or_else(|| node_err(n, "parameters must be constants"))?.f32s()?.to_vec())
+                    };
+                    let (scale, beta, mean, var) = (get(1)?, get(2)?, get(3)?, get(4)?);
+                    let Some(x) = x_fusable(&ids) else {
+                        return Err(node_err(n, "BatchNormalization must follow a Conv whose output it alone uses"));
+                    };
+                    let Layer::Conv(c) = &mut net.nodes[x - 1].layer else {
+                        return Err(node_err(n, "BatchNormalization must follow a Conv"));
+                    };
+                    if c.relu {
+                        return Err(node_err(n, "BatchNormalization after ReLU cannot be folded"));
+                    }
+                    let oc = c.out_channels;
+                    if [&scale, &beta, &mean, &var].iter().any(|v| v.len() != oc) {
+                        return Err(node_err(n, "parameter length differs from the conv's output channels"));
+                    }
+                    let per = c.weight.len() / oc;
+                    for o in 0..oc {
+                        let s = scale[o] / (var[o] + eps).sqrt();
+                        c.weight[o * per..(o + 1) * per].iter_mut().for_each(|w| *w *= s);
+                        c.bias[o] = (c.bias[o] - mean[o]) * s + beta[o];
+                    }
+                    ids.insert(out_name.clone(), x);
+                    continue;
+                }
+                "Relu" => {
+                    if let Some(x) = x_fusable(&ids)
+                        && let Layer::Conv(c) = &mut net.nodes[x - 1].layer
+                        && !c.relu
+                    {
+                        c.relu = true;
+                        ids.insert(out_name.clone(), x);
+                        continue;
+                    }
+                    let x = value(&ids, n, 0)?;
+                    net.nodes.push(Node { layer: Layer::Relu, inputs: vec![x] });
+                }
+                "MaxPool" => {
+                    let x = value(&ids, n, 0)?;
+                    if n.outputs.len() > 1 && !n.outputs[1].is_empty() {
+                        return Err(node_err(n, "MaxPool indices output is not supported"));
+                    }
+                    if n.int("ceil_mode", 0)? != 0 {
+                        return Err(node_err(n, "ceil_mode=1 is not supported"));
+                    }
+                    if pair(n, "dilations")? != [1, 1] {
+                        return Err(node_err(n, "dilated pooling is not supported"));
+                    }
+                    let auto_pad = n.string("auto_pad", "NOTSET")?;
+                    if auto_pad != "NOTSET" {
+                        return Err(node_err(n, &format!("auto_pad={auto_pad} is not supported")));
+                    }
+                    let k = n.ints("kernel_shape", &[])?;
+                    let [kh, kw] = k.as_slice() else { return Err(node_err(n, "kernel_shape must have 2 values")) };
+                    let layer = Layer::MaxPool { kernel: [*kh as usize, *kw as usize], stride: pair(n, "strides")?, pads: quad(n)? };
+                    net.nodes.push(Node { layer, inputs: vec![x] });
+                }
+                "Concat" => {
+                    let axis = n.int("axis", 1)?;
+                    if axis != 1 && axis != -3 {
+                        return Err(node_err(n, "only concatenation along channels (axis 1) is supported"));
+                    }
+                    let inputs = (0..n.inputs.len()).map(|k| value(&ids, n, k)).collect::<Result<Vec<_>>>()?;
+                    net.nodes.push(Node { layer: Layer::Concat, inputs });
+                }
+                "Slice" => {
+                    let x = value(&ids, n, 0)?;
+                    let ints = |k: usize, attr: &str| -> Result<Option<Vec<i64>>> {
+                        if model.default_opset() < 10 {
+                            return Ok(n.attr(attr).map(|_| n.ints(attr, &[])).transpose()?);
+                        }
+                        Ok(const_input(&consts, n, k)?.map(|t| t.i64s().map(<[i64]>::to_vec)).transpose()?)
+                    };
+                    let starts = ints(1, "starts")?.ok_or_else(|| node_err(n, "starts must be constant"))?;
+                    let ends = ints(2, "ends")?.ok_or_else(|| node_err(n, "ends must be constant"))?;
+                    let axes = ints(3, "axes")?.unwrap_or_else(|| (0..starts.len() as i64).collect());
+                    let steps = if model.default_opset() < 10 { None } else { ints(4, "steps")? };
+                    if steps.as_ref().is_some_and(|s| s.iter().any(|&s| s != 1)) {
+                        return Err(node_err(n, "Slice steps other than 1 are not supported"));
+                    }
+                    let (mut s, mut e) = ([0i64, 0], [i64::MAX, i64::MAX]);
+                    for ((&a, &st), &en) in axes.iter().zip(&starts).zip(&ends) {
+                        match a {
+                            2 | -2 => (s[0], e[0]) = (st, en),
+                            3 | -1 => (s[1], e[1]) = (st, en),
+                            _ => return Err(node_err(n, "only spatial slicing (axes 2 and 3) is supported")),
+                        }
+                    }
+                    net.nodes.push(Node { layer: Layer::Crop { starts: s, ends: e }, inputs: vec![x] });
+                }
+                "Pad" => {
+                    let x = value(&ids, n, 0)?;
+                    let mode = n.string("mode", "constant")?;
+                    let (pads, cval) = if model.default_opset() < 11 {
+                        (n.ints("pads", &[])?, n.float("value", 0.0)?)
+                    } else {
+                        let p = const_input(&consts, n, 1)?.ok_or_else(|| node_err(n, "pads must be a constant"))?.i64s()?.to_vec();
+                        let v = match const_input(&consts, n, 2)? {
+                            Some(t) => t.f32s()?.first().copied().unwrap_or(0.0),
+                            None => 0.0,
+                        };
+                        if const_input(&consts, n, 3)?.is_some() {
+                            return Err(node_err(n, "the axes input is not supported; pad all four axes"));
+                        }
+                        (p, v)
+                    };
+                    let [0, 0, t, l, 0, 0, b, r] = pads.as_slice().try_into().unwrap_or([1; 8]) else {
+                        return Err(node_err(n, &format!("pads {pads:?}: only spatial padding of a 4-D tensor is supported")));
+                    };
+                    if [t, l, b, r].iter().any(|&v| v < 0) {
+                        return Err(node_err(n, "negative pads (cropping) are not supported; use Slice"));
+                    }
+                    let mode = match mode.as_str() {
+                        "constant" => PadMode::Constant(cval),
+                        "edge" => PadMode::Edge,
+                        other => return Err(node_err(n, &format!("mode={other} is not supported (constant, edge)"))),
+                    };
+                    let pads = [t as usize, l as usize, b as usize, r as usize];
+                    net.nodes.push(Node { layer: Layer::Pad { pads, mode }, inputs: vec![x] });
+                }
+                "Resize" | "Upsample" => {
+                    let x = value(&ids, n, 0)?;
+                    let mode = n.string("mode", "nearest")?;
+                    if mode != "nearest" {
+                        return Err(node_err(n, &format!("mode={mode} is not supported; use nearest")));
+                    }
+                    if n.op_type == "Resize" {
+                        let ctm = n.string("coordinate_transformation_mode", "half_pixel")?;
+                        let nm = n.string("nearest_mode", "round_prefer_floor")?;
+                        // With an integer factor, asymmetric+floor is exact replication; so is
+                        // half_pixel with round_prefer_floor / floor for factor 2 ... but only
+                        // asymmetric is what PyTorch exports for `interpolate(mode="nearest")`.
+                        if ctm != "asymmetric" || nm != "floor" {
+                            return Err(node_err(
+                                n,
+                                &format!("coordinate_transformation_mode={ctm}, nearest_mode={nm}: only asymmetric + floor"),
+                            ));
+                        }
+                    }
+                    let scales_idx = if n.op_type == "Resize" { 2 } else { 1 };
+                    let scales = const_input(&consts, n, scales_idx)?
+                        .filter(|t| t.numel() > 0)
+                        .ok_or_else(|| node_err(n, "scales must be a constant (sizes are not supported)"))?
+                        .f32s()?
+                        .to_vec();
+                    let f = match scales.as_slice() {
+                        [1.0, 1.0, a, b] if a == b && *a >= 1.0 && a.fract() == 0.0 => *a as usize,
+                        _ => return Err(node_err(n, &format!("scales {scales:?}: only [1, 1, k, k] with integer k"))),
+                    };
+                    net.nodes.push(Node { layer: Layer::Upsample { factor: f }, inputs: vec![x] });
+                }
+                "LpNormalization" => {
+                    let x = value(&ids, n, 0)?;
+                    if n.int("p", 2)? != 2 || ![1, -3].contains(&n.int("axis", -1)?) {
+                        return Err(node_err(n, "only p=2 over axis 1 (channels) is supported"));
+                    }
+                    net.nodes.push(Node { layer: Layer::L2Normalize, inputs: vec![x] });
+                }
+                other => return Err(node_err(n, &format!("operator {other} not handled"))),
+            }
+            ids.insert(out_name.clone(), net.nodes.len());
+        }
+        net.output = *ids
+            .get(&output.name)
+            .ok_or_else(|| Error::onnx(format!("output `{}` is not produced by any node", output.name)))?;
+        net.validate()?;
+        Ok(net)
+    }
+
+    // ---- ONNX export ----
+
+    /// Writes the network as an ONNX model (opset 17): input `image` `[1, C, H, W]` with
+    /// symbolic H and W, output `features`.
+    pub fn to_onnx(&self) -> OnnxModel {
+        let mut g = OnnxGraph { name: self.name.clone(), ..Default::default() };
+        let vname = |v: usize| if v == 0 { "image".to_string() } else { format!("v{v}") };
+        let int_t = |name: String, v: Vec<i64>| OnnxTensor { name, dims: vec![v.len() as i64], data: TensorData::I64(v) };
+        for (i, n) in self.nodes.iter().enumerate() {
+            let out = vname(i + 1);
+            let ins: Vec<String> = n.inputs.iter().map(|&v| vname(v)).collect();
+            let mut node = |op: &str, inputs: Vec<String>, output: String, attributes: Vec<(String, AttrValue)>| {
+                g.nodes.push(OnnxNode {
+                    name: format!("n{}_{op}", i + 1),
+                    op_type: op.into(),
+                    domain: String::new(),
+                    inputs,
+                    outputs: vec![output],
+                    attributes,
+                })
+            };
+            let ints = |v: &[usize]| AttrValue::Ints(v.iter().map(|&x| x as i64).collect());
+            match &n.layer {
+                Layer::Conv(c) => {
+                    let (w, b) = (format!("w{}", i + 1), format!("b{}", i + 1));
+                    let conv_out = if c.relu { format!("{out}_pre") } else { out.clone() };
+                    node(
+                        "Conv",
+                        vec![ins[0].clone(), w.clone(), b.clone()],
+                        conv_out.clone(),
+                        vec![
+                            ("kernel_shape".into(), ints(&c.kernel)),
+                            ("strides".into(), ints(&c.stride)),
+                            ("dilations".into(), ints(&c.dilation)),
+                            ("pads".into(), ints(&c.pads)),
+                            ("group".into(), AttrValue::Int(1)),
+                        ],
+                    );
+                    if c.relu {
+                        node("Relu", vec![conv_out], out, vec![]);
+                    }
+                    let dims = vec![c.out_channels as i64, c.in_channels as i64, c.kernel[0] as i64, c.kernel[1] as i64];
+                    g.initializers.push(OnnxTensor { name: w, dims, data: TensorData::F32(c.weight.clone()) });
+                    g.initializers.push(OnnxTensor {
+                        name: b,
+                        dims: vec![c.out_channels as i64],
+                        data: TensorData::F32(c.bias.clone()),
+                    });
+                }
+                Layer::Relu => node("Relu", ins, out, vec![]),
+                Layer::MaxPool { kernel, stride, pads } => node(
+                    "MaxPool",
+                    ins,
+                    out,
+                    vec![("kernel_shape".into(), ints(kernel)), ("strides".into(), ints(stride)), ("pads".into(), ints(pads))],
+                ),
+                Layer::Crop { starts, ends } => {
+                    let names: Vec<String> = ["starts", "ends", "axes"].iter().map(|s| format!("{s}{}", i + 1)).collect();
+                    g.initializers.push(int_t(names[0].clone(), starts.to_vec()));
+                    g.initializers.push(int_t(names[1].clone(), ends.to_vec()));
+                    g.initializers.push(int_t(names[2].clone(), vec![2, 3]));
+                    let mut inputs = ins;
+                    inputs.extend(names);
+                    node("Slice", inputs, out, vec![]);
+                }
+                Layer::Upsample { factor } => {
+                    let s = format!("scales{}", i + 1);
+                    let f = *factor as f32;
+                    g.initializers.push(OnnxTensor { name: s.clone(), dims: vec![4], data: TensorData::F32(vec![1.0, 1.0, f, f]) });
+                    node(
+                        "Resize",
+                        vec![ins[0].clone(), String::new(), s],
+                        out,
+                        vec![
+                            ("mode".into(), AttrValue::String(b"nearest".to_vec())),
+                            ("coordinate_transformation_mode".into(), AttrValue::String(b"asymmetric".to_vec())),
+                            ("nearest_mode".into(), AttrValue::String(b"floor".to_vec())),
+                        ],
+                    );
+                }
+                Layer::Concat => node("Concat", ins, out, vec![("axis".into(), AttrValue::Int(1))]),
+                Layer::Pad { pads, mode } => {
+                    let p = format!("pads{}", i + 1);
+                    let [t, l, b, r] = pads.map(|v| v as i64);
+                    g.initializers.push(int_t(p.clone(), vec![0, 0, t, l, 0, 0, b, r]));
+                    let mut inputs = vec![ins[0].clone(), p];
+                    let mode_name = match mode {
+                        PadMode::Constant(v) => {
+                            let c = format!("pad_value{}", i + 1);
+                            g.initializers.push(OnnxTensor { name: c.clone(), dims: vec![], data: TensorData::F32(vec![*v]) });
+                            inputs.push(c);
+                            "constant"
+                        }
+                        PadMode::Edge => "edge",
+                    };
+                    node("Pad", inputs, out, vec![("mode".into(), AttrValue::String(mode_name.as_bytes().to_vec()))]);
+                }
+                Layer::L2Normalize => {
+                    node("LpNormalization", ins, out, vec![("axis".into(), AttrValue::Int(1)), ("p".into(), AttrValue::Int(2))])
+                }
+            }
+        }
+        let out_name = vname(self.output);
+        // ONNX wants the graph output to be a node output; the identity covers output = input.
+        g.nodes.push(OnnxNode {
+            name: "output".into(),
+            op_type: "Identity".into(),
+            domain: String::new(),
+            inputs: vec![out_name],
+            outputs: vec!["features".into()],
+            attributes: vec![],
+        });
+        g.inputs.push(OnnxValueInfo { name: "image".into(), elem_type: 1, dims: vec![Some(1), Some(self.input_channels as i64), None, None] });
+        g.outputs.push(OnnxValueInfo { name: "features".into(), elem_type: 1, dims: vec![Some(1), None, None, None] });
+        OnnxModel { ir_version: 8, opsets: vec![(String::new(), 17)], producer_name: "uw-gpu".into(), graph: g }
+    }
+}
+
+fn node_err(n: &OnnxNode, msg: &str) -> Error {
+    Error::onnx(format!("node `{}` ({}): {msg}", n.name, n.op_type))
+}
+
+fn const_input<'a>(consts: &HashMap<&str, &'a OnnxTensor>, n: &OnnxNode, k: usize) -> Result<Option<&'a OnnxTensor>> {
+    match n.inputs.get(k) {
+        None => Ok(None),
+        Some(name) if name.is_empty() => Ok(None),
+        Some(name) => consts.get(name.as_str()).copied().map(Some).ok_or_else(|| node_err(n, &format!("input `{name}` must be a constant"))),
+    }
+}
+
+fn pair(n: &OnnxNode, name: &str) -> Result<[usize; 2]> {
+    match n.ints(name, &[1, 1])?.as_slice() {
+        [a, b] if *a > 0 && *b > 0 => Ok([*a as usize, *b as usize]),
+        v => Err(node_err(n, &format!("{name} {v:?}: need two positive values"))),
+    }
+}
+
+fn quad(n: &OnnxNode) -> Result<[usize; 4]> {
+    match n.ints("pads", &[0, 0, 0, 0])?.as_slice() {
+        [a, b, c, d] if [a, b, c, d].iter().all(|v| **v >= 0) => Ok([*a as usize, *b as usize, *c as usize, *d as usize]),
+        v => Err(node_err(n, &format!("pads {v:?}: need four non-negative values"))),
+    }
+}
+
+fn random_conv(rng: &mut uw_core::rng::Rng, c_in: usize, c_out: usize, dilation: usize, relu: bool) -> Conv {
+    // He-uniform keeps activations of a deep random ReLU stack in a sane range.
+    let bound = (6.0 / (c_in * 9) as f64).sqrt();
+    Conv {
+        out_channels: c_out,
+        in_channels: c_in,
+        kernel: [3, 3],
+        stride: [1, 1],
+        dilation: [dilation, dilation],
+        pads: [dilation; 4],
+        weight: (0..c_out * c_in * 9).map(|_| rng.range(-bound, bound) as f32).collect(),
+        bias: (0..c_out).map(|_| rng.range(-0.1, 0.1) as f32).collect(),
+        relu,
+    }
+}
