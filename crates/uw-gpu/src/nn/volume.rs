@@ -261,15 +261,22 @@ impl CostVolume {
                 };
                 let project = |f: &FeatureMap, off: usize, with_bias: bool| {
                     let n = h * w;
-                    let mut p = vec![0.0f32; n * hid];
-                    for (px, out) in p.chunks_exact_mut(hid).enumerate() {
-                        for (o, v) in out.iter_mut().enumerate() {
-                            let wrow = &l0.weight[o * 2 * c + off..o * 2 * c + off + c];
-                            let mut s = if with_bias { l0.bias[o] } else { 0.0 };
-                            for (k, &wk) in wrow.iter().enumerate() {
-                                s += wk * f.data[k * n + px];
+                    // Channel-major accumulation (contiguous axpy per weight), then transposed to
+                    // pixel-major for the per-disparity loop.
+                    let mut planes = vec![0.0f32; hid * n];
+                    for (o, plane) in planes.chunks_exact_mut(n).enumerate() {
+                        plane.fill(if with_bias { l0.bias[o] } else { 0.0 });
+                        for k in 0..c {
+                            let wk = l0.weight[o * 2 * c + off + k];
+                            for (p, &v) in plane.iter_mut().zip(&f.data[k * n..(k + 1) * n]) {
+                                *p += wk * v;
                             }
-                            *v = s;
+                        }
+                    }
+                    let mut p = vec![0.0f32; n * hid];
+                    for (o, plane) in planes.chunks_exact(n).enumerate() {
+                        for (px, &v) in plane.iter().enumerate() {
+                            p[px * hid + o] = v;
                         }
                     }
                     p
@@ -277,28 +284,39 @@ impl CostVolume {
                 let pa = project(a, off_a, true);
                 let pb = project(b, off_b, false);
                 let max_hidden = head.layers.iter().map(|l| l.out_channels).max().unwrap_or(1);
-                let (mut cur, mut next) = (vec![0.0f32; max_hidden], vec![0.0f32; max_hidden]);
+                // For one (y, d) the valid reference pixels x0..x1 and their partners are two
+                // contiguous pixel-major runs, so the first layer is one long vector add.
+                let mut cur = vec![0.0f32; w * max_hidden];
+                let mut next = vec![0.0f32; w * max_hidden];
                 for y in 0..h {
                     for d in 0..disparities {
                         let (x0, x1) = valid(d);
-                        for x in x0..x1 {
-                            let va = &pa[(y * w + x) * hid..(y * w + x + 1) * hid];
-                            let vb = &pb[(y * w + other(x, d)) * hid..(y * w + other(x, d) + 1) * hid];
-                            for ((o, &p), &q) in cur[..hid].iter_mut().zip(va).zip(vb) {
-                                let s = p + q;
-                                *o = if l0.relu { s.max(0.0) } else { s };
-                            }
-                            let mut width = hid;
-                            for l in &head.layers[1..] {
+                        if x0 >= x1 {
+                            continue;
+                        }
+                        let n = x1 - x0;
+                        let b0 = other(x0, d);
+                        let va = &pa[(y * w + x0) * hid..(y * w + x1) * hid];
+                        let vb = &pb[(y * w + b0) * hid..(y * w + b0 + n) * hid];
+                        for ((o, &p), &q) in cur[..n * hid].iter_mut().zip(va).zip(vb) {
+                            let s = p + q;
+                            *o = if l0.relu { s.max(0.0) } else { s };
+                        }
+                        let mut width = hid;
+                        for l in &head.layers[1..] {
+                            for px in 0..n {
+                                let xin = &cur[px * width..(px + 1) * width];
                                 for o in 0..l.out_channels {
-                                    let wrow = &l.weight[o * l.in_channels..(o + 1) * l.in_channels];
-                                    let s = l.bias[o] + wrow.iter().zip(&cur[..width]).map(|(a, b)| a * b).sum::<f32>();
-                                    next[o] = if l.relu { s.max(0.0) } else { s };
+                                    let s = l.bias[o] + dot(&l.weight[o * l.in_channels..(o + 1) * l.in_channels], xin);
+                                    next[px * l.out_channels + o] = if l.relu { s.max(0.0) } else { s };
                                 }
-                                width = l.out_channels;
-                                std::mem::swap(&mut cur, &mut next);
                             }
-                            data[(d * h + y) * w + x] = -cur[0];
+                            width = l.out_channels;
+                            std::mem::swap(&mut cur, &mut next);
+                        }
+                        let row = &mut data[(d * h + y) * w + x0..(d * h + y) * w + x1];
+                        for (o, &v) in row.iter_mut().zip(&cur[..n]) {
+                            *o = -v;
                         }
                     }
                 }
@@ -329,6 +347,19 @@ impl CostVolume {
         }
         ImageBuffer::from_raw(w as u32, h as u32, disp).expect("buffer size matches")
     }
+}
+
+/// Dot product with eight partial sums (lets the compiler vectorise it).
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f32 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
+    for (x, y) in ca.zip(cb) {
+        for k in 0..8 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    acc.iter().sum::<f32>() + tail
 }
 
 #[cfg(test)]
