@@ -175,3 +175,78 @@ fn auto_backend_agrees_with_reference() {
     let d = ex.extract(&x).unwrap().max_abs_diff(&reference::forward(&sn.features, &x).unwrap());
     assert!(d < 1e-4, "{d}");
 }
+
+fn gpu() -> Option<std::sync::Arc<uw_gpu::GpuContext>> {
+    match uw_gpu::nn::wgpu::context() {
+        Ok(g) => Some(g),
+        Err(e) if std::env::var_os("CI").is_some() => panic!("a Vulkan device (lavapipe) is required under CI: {e}"),
+        Err(e) => {
+            eprintln!("skipping the wgpu comparison: {e}");
+            None
+        }
+    }
+}
+
+/// Property: the wgpu backend (lavapipe in CI) on the loaded networks equals ONNX Runtime on the
+/// PyTorch exports within 1e-4 max abs: MC-CNN-fast and ms-cnn-lin on 300x200, ms-cnn-fcn on a
+/// smaller image.
+#[test]
+fn wgpu_matches_onnx_runtime_300x200() {
+    if gpu().is_none() || !ort_present() {
+        return;
+    }
+    let img = image(300, 200, 7);
+    for (name, x) in [("mc-cnn-fast.onnx", &img), ("ms-cnn-lin.onnx", &img), ("ms-cnn-fcn.onnx", &image(64, 40, 8))] {
+        let net = Network::load_onnx(&data(name)).unwrap();
+        let want = ort_on_file(&data(name), x);
+        let mut ex = FeatureExtractor::new(net, Backend::Wgpu).unwrap();
+        let d = ex.extract(x).unwrap().max_abs_diff(&want);
+        assert!(d < 1e-4, "{name}: wgpu vs ONNX Runtime max abs {d}");
+    }
+}
+
+/// Property: the cost volume on the device equals the CPU volume (1e-4, same invalid entries)
+/// for the dot product and the FCN head, both directions; and the CPU volume equals the kernels'
+/// own CPU reference (`uw_gpu::cpu::match_features`).
+#[test]
+fn volumes_agree_across_backends() {
+    let mut rng = uw_core::rng::Rng::new(21);
+    let (c, h, w, nd) = (8, 5, 24, 7);
+    let mut map = || FeatureMap { channels: c, height: h, width: w, data: (0..c * h * w).map(|_| rng.range(-1.0, 1.0) as f32).collect() };
+    let (left, right) = (map(), map());
+    let sims = [Similarity::Dot, Similarity::Fcn(FcnHead::random(c, 16, 3, 4))];
+    for sim in &sims {
+        for dir in [Direction::LeftReference, Direction::RightReference] {
+            let cpu = CostVolume::compute(&left, &right, nd, dir, sim).unwrap();
+            // The kernels' CPU reference, [h][w][d] similarities.
+            let spec = uw_gpu::CostVolumeSpec {
+                similarity: match sim {
+                    Similarity::Dot => uw_gpu::Similarity::Dot,
+                    Similarity::Fcn(hd) => uw_gpu::Similarity::Mlp(hd.to_mlp().unwrap()),
+                },
+                range: uw_gpu::DisparityRange::Global { min: 0, max: nd as i32 - 1 },
+                direction: match dir {
+                    Direction::LeftReference => uw_gpu::Direction::LeftToRight,
+                    Direction::RightReference => uw_gpu::Direction::RightToLeft,
+                },
+                keep_volume: true,
+            };
+            let t = |m: &FeatureMap| uw_gpu::Tensor::new([1, c, h, w], m.data.clone()).unwrap();
+            let theirs = uw_gpu::cpu::match_features(&t(&left), &t(&right), &spec).unwrap().volume.unwrap();
+            for y in 0..h {
+                for x in 0..w {
+                    for d in 0..nd {
+                        let (a, s) = (cpu.at(d, y, x), theirs.pixel(x, y)[d]);
+                        assert!(a.is_infinite() == s.is_infinite() && (a.is_infinite() || (a + s).abs() < 1e-4), "{sim:?} {dir:?}");
+                    }
+                }
+            }
+            if let Some(g) = gpu() {
+                let dev = uw_gpu::nn::volume::compute_wgpu(&g, &left, &right, nd, dir, sim).unwrap();
+                for (a, b) in cpu.data.iter().zip(&dev.data) {
+                    assert!(a.is_infinite() == b.is_infinite() && (a.is_infinite() || (a - b).abs() < 1e-4), "{sim:?} {dir:?}: {a} vs {b}");
+                }
+            }
+        }
+    }
+}

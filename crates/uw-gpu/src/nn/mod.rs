@@ -2,6 +2,8 @@
 //! [`FeatureExtractor`] on a chosen [`Backend`], and matched by a cost volume ([`volume`]).
 //!
 //! Backends:
+//! - [`Backend::Wgpu`]: the WGSL kernels of this crate ([`wgpu`] maps the network onto them);
+//!   the cost volume runs on the same device.
 //! - [`Backend::Ort`]: ONNX Runtime on the CPU ([`ort`]), loaded at run time from the PyPI
 //!   wheel. The cost volume is then computed by the CPU code of [`volume`] (features are the
 //!   expensive part; the ms-cnn-fcn head is evaluated with its first layer split per image, see
@@ -16,6 +18,7 @@ pub mod onnx;
 pub mod ort;
 pub mod reference;
 pub mod volume;
+pub mod wgpu;
 
 pub use error::{NetError, Result};
 pub use net::{Conv, Layer, Matcher, Network, Node, PadMode};
@@ -50,6 +53,7 @@ impl Backend {
     /// themselves).
     pub fn resolve(self) -> Backend {
         match self {
+            Backend::Auto if wgpu::real_gpu_present() => Backend::Wgpu,
             Backend::Auto if ort::available() => Backend::Ort,
             Backend::Auto => Backend::Cpu,
             b => b,
@@ -76,6 +80,7 @@ impl std::str::FromStr for Backend {
 enum Engine {
     Cpu,
     Ort(ort::OrtNetwork),
+    Wgpu(wgpu::WgpuNetwork),
 }
 
 /// Runs a feature network on images with one backend.
@@ -104,12 +109,7 @@ impl FeatureExtractor {
         let engine = match backend {
             Backend::Cpu => Engine::Cpu,
             Backend::Ort => Engine::Ort(ort::OrtNetwork::new(&net, threads)?),
-            Backend::Wgpu => {
-                return Err(NetError::BackendUnavailable {
-                    backend: "wgpu",
-                    reason: "the wgpu network backend is not in this build; use --backend ort or cpu".into(),
-                });
-            }
+            Backend::Wgpu => Engine::Wgpu(wgpu::WgpuNetwork::new(wgpu::context()?, &net)?),
             Backend::Auto => unreachable!("resolved above"),
         };
         Ok(FeatureExtractor { net, backend, engine })
@@ -130,6 +130,24 @@ impl FeatureExtractor {
         match &mut self.engine {
             Engine::Cpu => reference::forward(&self.net, x),
             Engine::Ort(o) => o.run(x),
+            Engine::Wgpu(g) => g.run(x),
+        }
+    }
+
+    /// The matching cost volume of two feature maps from this extractor, on the same backend:
+    /// on wgpu the device's cost-volume kernels, otherwise the CPU code of [`volume`] (see there
+    /// for the definitions; the result is the same layout on every backend).
+    pub fn cost_volume(
+        &self,
+        left: &FeatureMap,
+        right: &FeatureMap,
+        disparities: usize,
+        direction: Direction,
+        similarity: &Similarity,
+    ) -> Result<CostVolume> {
+        match &self.engine {
+            Engine::Wgpu(g) => volume::compute_wgpu(g.context(), left, right, disparities, direction, similarity),
+            _ => CostVolume::compute(left, right, disparities, direction, similarity),
         }
     }
 

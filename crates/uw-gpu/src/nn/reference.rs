@@ -188,7 +188,7 @@ pub fn max_pool(x: &FeatureMap, kernel: [usize; 2], stride: [usize; 2], pads: [u
 }
 
 /// ONNX `Slice` bound resolution on one axis of length `len`.
-fn slice_bounds(start: i64, end: i64, len: usize) -> (usize, usize) {
+pub(crate) fn slice_bounds(start: i64, end: i64, len: usize) -> (usize, usize) {
     let len = len as i64;
     let clamp = |v: i64| if v < 0 { (v + len).max(0) } else { v.min(len) } as usize;
     let (s, e) = (clamp(start), clamp(end));

@@ -349,6 +349,73 @@ impl CostVolume {
     }
 }
 
+impl FcnHead {
+    /// The head in the form of the device kernels ([`crate::cost::MlpHead`], linear output):
+    /// ReLU after every layer but the last is what both forms assume.
+    pub fn to_mlp(&self) -> Result<crate::cost::MlpHead> {
+        let n = self.layers.len();
+        if self.layers.iter().enumerate().any(|(i, l)| l.relu != (i + 1 < n)) {
+            return Err(Error::Mismatch("the FCN head must have ReLU after every layer but the last".into()));
+        }
+        Ok(crate::cost::MlpHead {
+            layers: self
+                .layers
+                .iter()
+                .map(|l| crate::cost::DenseLayer {
+                    out_dim: l.out_channels,
+                    in_dim: l.in_channels,
+                    weight: l.weight.clone(),
+                    bias: l.bias.clone(),
+                })
+                .collect(),
+            output: crate::cost::HeadOutput::Linear,
+        })
+    }
+}
+
+/// [`CostVolume::compute`] on the GPU (the kernels of [`crate::gpu`]), converted to this
+/// module's layout (`[d][y][x]` costs = -similarity, `+inf` invalid).
+pub fn compute_wgpu(
+    ctx: &crate::device::GpuContext,
+    left: &FeatureMap,
+    right: &FeatureMap,
+    disparities: usize,
+    direction: Direction,
+    similarity: &Similarity,
+) -> Result<CostVolume> {
+    use crate::cost::{CostVolumeSpec, DisparityRange};
+    let err = |e: crate::error::GpuError| Error::Backend { backend: "wgpu", reason: e.to_string() };
+    if disparities == 0 {
+        return Err(Error::invalid("disparities", "must be at least 1"));
+    }
+    let spec = CostVolumeSpec {
+        similarity: match similarity {
+            Similarity::Dot => crate::cost::Similarity::Dot,
+            Similarity::Fcn(h) => crate::cost::Similarity::Mlp(h.to_mlp()?),
+        },
+        range: DisparityRange::Global { min: 0, max: disparities as i32 - 1 },
+        direction: match direction {
+            Direction::LeftReference => crate::cost::Direction::LeftToRight,
+            Direction::RightReference => crate::cost::Direction::RightToLeft,
+        },
+        keep_volume: true,
+    };
+    let l = ctx.upload(&super::wgpu::to_tensor(left)?).map_err(err)?;
+    let r = ctx.upload(&super::wgpu::to_tensor(right)?).map_err(err)?;
+    let out = ctx.match_features(&l, &r, &spec).map_err(err)?;
+    let v = out.volume.ok_or_else(|| Error::Backend { backend: "wgpu", reason: "no volume returned".into() })?;
+    let (h, w) = (v.height, v.width);
+    let mut data = vec![f32::INFINITY; disparities * h * w];
+    for p in 0..h * w {
+        for (k, &s) in v.data[p * v.num_disp..(p + 1) * v.num_disp].iter().enumerate().take(disparities) {
+            if s.is_finite() {
+                data[k * h * w + p] = -s;
+            }
+        }
+    }
+    Ok(CostVolume { disparities, height: h, width: w, direction, data })
+}
+
 /// Dot product with eight partial sums (lets the compiler vectorise it).
 fn dot(a: &[f32], b: &[f32]) -> f32 {
     let mut acc = [0.0f32; 8];
