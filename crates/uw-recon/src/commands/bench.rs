@@ -1,10 +1,12 @@
 //! `uw-recon bench`: times the learned matching path end to end on random weights: features of
 //! the left and right image, cost volume in both directions, winner-take-all in both directions.
+//! On `wgpu` the volumes are computed on the device (features are read back between the stages,
+//! as the API returns host feature maps); on `ort` and `cpu` the volumes run on the CPU.
 
 use std::time::Instant;
 
 use anyhow::Context;
-use uw_gpu::nn::{Backend, CostVolume, Direction, FeatureExtractor, FeatureMap, Matcher, StereoNet};
+use uw_gpu::nn::{Backend, Direction, FeatureExtractor, FeatureMap, Matcher, StereoNet};
 
 /// Arguments of `uw-recon bench`.
 #[derive(Debug, clap::Args)]
@@ -79,10 +81,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let fr = ex.extract(&right)?;
     time("features_right", &mut stages, t);
     let t = Instant::now();
-    let vl = CostVolume::compute(&fl, &fr, args.disparities, Direction::LeftReference, &net.similarity)?;
+    let vl = ex.cost_volume(&fl, &fr, args.disparities, Direction::LeftReference, &net.similarity)?;
     time("cost_volume_left", &mut stages, t);
     let t = Instant::now();
-    let vr = CostVolume::compute(&fl, &fr, args.disparities, Direction::RightReference, &net.similarity)?;
+    let vr = ex.cost_volume(&fl, &fr, args.disparities, Direction::RightReference, &net.similarity)?;
     time("cost_volume_right", &mut stages, t);
     let t = Instant::now();
     let dl = vl.winner_take_all();
