@@ -14,6 +14,9 @@
 //! * Large tensors are split into row bands that fit the device's storage-binding limit
 //!   (with the convolution's halo rows), transparently.
 //!
+//! * The learned matchers (network specs loaded from ONNX, the wgpu / ONNX Runtime / CPU
+//!   backends behind one `nn::FeatureExtractor`) are in [`nn`].
+//!
 //! Binding order of every kernel: see `shaders/README.md` (params uniform at binding 0, inputs,
 //! output last).
 
@@ -23,6 +26,7 @@ pub mod cpu;
 pub mod device;
 pub mod error;
 pub mod gpu;
+pub mod nn;
 pub mod ops;
 pub mod shaders;
 pub mod tensor;

@@ -30,6 +30,8 @@ enum Command {
     Synth(commands::synth::Args),
     /// Rectify a raw stereo pair with the rig's calibration for a working depth.
     Rectify(commands::rectify::Args),
+    /// Time the learned matching path (features, cost volumes, WTA) on random weights.
+    Bench(commands::bench::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -43,6 +45,7 @@ fn main() -> std::process::ExitCode {
         Command::Refraction(args) => commands::refraction::run(args),
         Command::Synth(args) => commands::synth::run(args),
         Command::Rectify(args) => commands::rectify::run(args),
+        Command::Bench(args) => commands::bench::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -3,6 +3,7 @@
 pub mod calibrate;
 pub mod demo;
 pub mod detect;
+pub mod bench;
 pub mod info;
 pub mod rig;
 pub mod refraction;
