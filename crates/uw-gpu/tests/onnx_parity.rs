@@ -81,10 +81,12 @@ fn reference_matches_onnx_runtime_300x200() {
         let want = ort_on_file(&data(name), x);
         let cpu = reference::forward(&net, x).unwrap();
         let d = cpu.max_abs_diff(&want);
+        eprintln!("{name}: CPU reference vs ONNX Runtime, max abs {d:.2e}");
         assert!(d < 1e-4, "{name}: CPU reference vs ONNX Runtime max abs {d}");
         let mut ex = FeatureExtractor::with_threads(net, Backend::Ort, 2).unwrap();
         assert_eq!(ex.backend(), Backend::Ort);
         let d = ex.extract(x).unwrap().max_abs_diff(&want);
+        eprintln!("{name}: ort backend vs ONNX Runtime on the export, max abs {d:.2e}");
         assert!(d < 1e-4, "{name}: ort backend vs ONNX Runtime on the export, max abs {d}");
     }
 }
@@ -201,6 +203,7 @@ fn wgpu_matches_onnx_runtime_300x200() {
         let want = ort_on_file(&data(name), x);
         let mut ex = FeatureExtractor::new(net, Backend::Wgpu).unwrap();
         let d = ex.extract(x).unwrap().max_abs_diff(&want);
+        eprintln!("{name}: wgpu vs ONNX Runtime, max abs {d:.2e}");
         assert!(d < 1e-4, "{name}: wgpu vs ONNX Runtime max abs {d}");
     }
 }

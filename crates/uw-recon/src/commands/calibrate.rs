@@ -16,7 +16,7 @@ pub struct Args {
     /// Directory with `left_<id>.png` / `right_<id>.png` image pairs (e.g. left_000.png).
     pub dir: PathBuf,
     /// Inner corners per row and column, `COLSxROWS` (squares minus one), e.g. `9x6`.
-    #[arg(long, value_parser = parse_board)]
+    #[arg(long, value_parser = super::parse_board)]
     pub board: (usize, usize),
     /// Side of one board square in millimetres.
     #[arg(long)]
@@ -53,17 +53,6 @@ pub struct Args {
     pub json: bool,
 }
 
-/// Parses `COLSxROWS`.
-fn parse_board(s: &str) -> Result<(usize, usize), String> {
-    let err = || format!("`{s}`: expected COLSxROWS inner corners, e.g. 9x6");
-    let (c, r) = s.split_once(['x', 'X']).ok_or_else(err)?;
-    let c: usize = c.trim().parse().map_err(|_| err())?;
-    let r: usize = r.trim().parse().map_err(|_| err())?;
-    if c < 2 || r < 2 {
-        return Err(format!("`{s}`: need at least 2x2 inner corners"));
-    }
-    Ok((c, r))
-}
 
 /// The left and right image of one view, where present.
 type ImagePair = (Option<PathBuf>, Option<PathBuf>);

@@ -10,24 +10,13 @@ pub struct Args {
     /// Image file (PNG, 8 or 16 bit, grey or colour; colour is converted to grey).
     pub image: PathBuf,
     /// Inner corners per row and column, `COLSxROWS` (squares minus one), e.g. `9x6`.
-    #[arg(long, value_parser = parse_board)]
+    #[arg(long, value_parser = super::parse_board)]
     pub board: (usize, usize),
     /// Print as JSON.
     #[arg(long)]
     pub json: bool,
 }
 
-/// Parses `COLSxROWS`.
-fn parse_board(s: &str) -> Result<(usize, usize), String> {
-    let err = || format!("`{s}`: expected COLSxROWS inner corners, e.g. 9x6");
-    let (c, r) = s.split_once(['x', 'X']).ok_or_else(err)?;
-    let c: usize = c.trim().parse().map_err(|_| err())?;
-    let r: usize = r.trim().parse().map_err(|_| err())?;
-    if c < 2 || r < 2 {
-        return Err(format!("`{s}`: need at least 2x2 inner corners"));
-    }
-    Ok((c, r))
-}
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
