@@ -10,3 +10,7 @@ from uwcore._uwcore import *  # noqa: F403  (the public API is the native module
 from uwcore._uwcore import __version__
 
 __all__ = sorted(name for name in dir(_uwcore) if not name.startswith("_"))
+
+from uwcore.calibration import board_points, calibrate_stereo_images  # noqa: E402
+
+__all__ += ["board_points", "calibrate_stereo_images"]
