@@ -5,6 +5,7 @@
 //! confidence in `[0, 1]`.
 
 pub mod census;
+pub mod semidense;
 pub mod sgm;
 
 use crate::error::{Error, Result};
