@@ -101,7 +101,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let sgm8 = SgmParams { num_disparities: nd, ..Default::default() };
     let sgm4 = SgmParams { eight_paths: false, ..sgm8 };
     let sd = SemiDenseParams { num_disparities: nd, ..Default::default() };
-    let runs: Vec<(&str, Box<dyn Fn() -> DisparityResult>)> = vec![
+    type Run<'a> = (&'static str, Box<dyn Fn() -> DisparityResult + 'a>);
+    let runs: Vec<Run> = vec![
         ("uw_sgm_8path", Box::new(|| sgm(&left, &right, &sgm8, None).expect("sgm"))),
         ("uw_sgm_4path", Box::new(|| sgm(&left, &right, &sgm4, None).expect("sgm"))),
         ("uw_semi_dense", Box::new(|| semi_dense(&left, &right, &sd, None).expect("semi_dense"))),

@@ -37,7 +37,8 @@
 //! plane, shifted to be 0 at `d = μ` and at most `ln((γ + 1)/γ)/β` far from it). Both views are
 //! matched, the right one with the prior of the support points moved to the right image; a left
 //! disparity is kept when the right view's disparity at `x − d` agrees within `lr_max_diff`. The
-//! winner is refined by a parabola through the data costs `H(d−1), H(d), H(d+1)`; small connected
+//! winner is refined by a parabola through the data costs at `d−1, d, d+1` summed over the 3×3
+//! pixels around it (one census cost alone locks to integers); small connected
 //! regions are removed ([`super::sgm::remove_speckles`]); short horizontal and vertical gaps are
 //! filled as ELAS does (linear interpolation when both ends agree, the smaller, i.e. farther,
 //! disparity across a discontinuity).
@@ -49,7 +50,7 @@
 //! A mask (e.g. the target segmentation) restricts the work to its bounding box and invalidates
 //! pixels outside it, as in [`super::sgm::sgm`].
 
-use super::census::{MAX_COST, census_transform};
+use super::census::{HALF_H, HALF_W, MAX_COST};
 use super::sgm::remove_speckles;
 use super::{DisparityResult, check_pair};
 use crate::error::{Error, Result};
@@ -78,6 +79,13 @@ pub struct SemiDenseParams {
     pub incon_threshold: f32,
     /// Agreeing neighbours a support point needs to be kept.
     pub incon_min_support: u32,
+    /// Before triangulation, a support point is dropped when its nearest remaining neighbours to
+    /// the left, right, top and bottom (within `redundant_max_dist` grid cells) all lie within
+    /// this many px of its disparity (ELAS's redundancy removal: fewer, larger triangles on
+    /// smooth surfaces); negative keeps every point. The candidate grid keeps all points.
+    pub redundant_threshold: f32,
+    /// Search distance (grid cells) of the redundancy test.
+    pub redundant_max_dist: u32,
     /// Pixels whose mean absolute horizontal grey-level gradient over 5×5 is below this are not
     /// matched (grey levels; 0 disables the texture test).
     pub min_texture: f32,
@@ -118,6 +126,8 @@ impl Default for SemiDenseParams {
             incon_window: 5,
             incon_threshold: 5.0,
             incon_min_support: 5,
+            redundant_threshold: 1.0,
+            redundant_max_dist: 5,
             min_texture: 2.0,
             grid_size: 20,
             plane_radius: 2,
@@ -144,8 +154,11 @@ impl SemiDenseParams {
         if !(self.support_ratio > 0.0 && self.support_ratio <= 1.0) {
             return bad("support_ratio", format!("{} must be within (0, 1]", self.support_ratio));
         }
-        if !(self.incon_threshold >= 0.0) {
+        if self.incon_threshold.is_nan() || self.incon_threshold < 0.0 {
             return bad("incon_threshold", format!("{} must be >= 0 px", self.incon_threshold));
+        }
+        if self.redundant_threshold.is_nan() || self.redundant_max_dist == 0 {
+            return bad("redundant_threshold", format!("{} must be a number and redundant_max_dist ({}) >= 1", self.redundant_threshold, self.redundant_max_dist));
         }
         if !(self.min_texture >= 0.0 && self.min_texture <= 255.0) {
             return bad("min_texture", format!("{} must be within [0, 255] grey levels", self.min_texture));
@@ -167,10 +180,10 @@ impl SemiDenseParams {
         if !(0.0..1.0).contains(&self.uniqueness) {
             return bad("uniqueness", format!("{} must be within [0, 1)", self.uniqueness));
         }
-        if !(self.speckle_range >= 0.0) {
+        if self.speckle_range.is_nan() || self.speckle_range < 0.0 {
             return bad("speckle_range", format!("{} must be >= 0 px", self.speckle_range));
         }
-        if !(self.gap_discontinuity >= 0.0) {
+        if self.gap_discontinuity.is_nan() || self.gap_discontinuity < 0.0 {
             return bad("gap_discontinuity", format!("{} must be >= 0 px", self.gap_discontinuity));
         }
         Ok(())
@@ -210,6 +223,8 @@ impl Region {
 struct Strip {
     /// First image row held.
     y0: usize,
+    /// One past the last image row held.
+    y1: usize,
     /// Image width.
     w: usize,
     cl: Vec<u64>,
@@ -227,17 +242,69 @@ impl Strip {
         let (c0, c1) = (y0.saturating_sub(8), (y1 + 8).min(left.height() as usize));
         let crop = |img: &GrayImage| GrayImage::from_raw(w as u32, (c1 - c0) as u32, img.as_raw()[c0 * w..c1 * w].to_vec()).expect("crop size");
         let (cl, cr) = std::thread::scope(|sc| {
-            let l = sc.spawn(|| census_transform(&crop(left)));
-            (l.join().expect("census thread"), census_transform(&crop(right)))
+            let l = sc.spawn(|| census_rows(&crop(left)));
+            (l.join().expect("census thread"), census_rows(&crop(right)))
         });
         let (tl, tr) = (texture(left, c0, c1), texture(right, c0, c1));
-        Strip { y0: c0, w, cl, cr, tl, tr }
+        Strip { y0: c0, y1: c1, w, cl, cr, tl, tr }
     }
 
     #[inline(always)]
     fn idx(&self, x: usize, y: usize) -> usize {
         (y - self.y0) * self.w + x
     }
+}
+
+/// [`super::census::census_transform`] (same bits, same clamped borders) computed one window
+/// offset at a time over whole rows of an edge-replicated copy, so that the inner loop is a
+/// branch-free compare-shift-or over contiguous memory that the compiler vectorises (several
+/// times faster than building each pixel's string in turn).
+#[inline(always)]
+fn census_rows_generic(img: &GrayImage) -> Vec<u64> {
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let (hw, hh) = (HALF_W as usize, HALF_H as usize);
+    let pw = w + 2 * hw;
+    let px = img.as_raw();
+    let padded: Vec<u8> = (0..h + 2 * hh)
+        .flat_map(|py| {
+            let row = &px[(py.saturating_sub(hh)).min(h - 1) * w..][..w];
+            (0..pw).map(move |pxx| row[pxx.saturating_sub(hw).min(w - 1)])
+        })
+        .collect();
+    let mut out = vec![0u64; w * h];
+    for y in 0..h {
+        let centre = &padded[(y + hh) * pw + hw..][..w];
+        let bits = &mut out[y * w..][..w];
+        for dy in 0..=2 * hh {
+            for dx in 0..=2 * hw {
+                if dy == hh && dx == hw {
+                    continue;
+                }
+                let nb = &padded[(y + dy) * pw + dx..][..w];
+                for ((b, &n), &c) in bits.iter_mut().zip(nb).zip(centre) {
+                    *b = (*b << 1) | u64::from(n < c);
+                }
+            }
+        }
+    }
+    out
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn census_rows_avx2(img: &GrayImage) -> Vec<u64> {
+    census_rows_generic(img)
+}
+
+/// [`census_rows_generic`] with the widest vector unit the CPU has.
+#[allow(unsafe_code)]
+fn census_rows(img: &GrayImage) -> Vec<u64> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, the only requirement of `census_rows_avx2`.
+        return unsafe { census_rows_avx2(img) };
+    }
+    census_rows_generic(img)
 }
 
 /// 5×5 box sums of the absolute central horizontal difference, over image rows `y0..y1`
@@ -296,16 +363,19 @@ pub fn semi_dense(left: &GrayImage, right: &GrayImage, params: &SemiDenseParams,
     let d_max = d_min + params.num_disparities as usize - 1;
     // The right pixels that left pixels of the ROI can land on.
     let rroi = Region { x0: roi.x0.saturating_sub(d_max), x1: roi.x1.saturating_sub(d_min).max(1), ..roi };
+    let sparse = thin_redundant(&support, roi, params);
+    let right_sparse: Vec<SupportPoint> = sparse.iter().map(|p| SupportPoint { x: p.x - p.disparity as u32, ..*p }).collect();
     let right_support: Vec<SupportPoint> =
         support.iter().map(|p| SupportPoint { x: p.x - p.disparity as u32, ..*p }).filter(|p| (p.x as usize) >= rroi.x0).collect();
     let pen = PriorTable::new(params);
     let ((dl, cl), (dr, _)) = std::thread::scope(|sc| -> Result<_> {
         let left_job = sc.spawn(|| -> Result<_> {
-            let prior = prior_map(&with_border(&support, roi, params.support_step), roi)?;
+            let pts = with_border(&sparse, roi, params.support_step);
+            let prior = prior_map(&pts, roi)?;
             let grid = CandidateGrid::new(&support, roi, params);
             Ok(dense_view(&strip, View::Left, roi, &prior, &grid, &pen, params))
         });
-        let right_prior = prior_map(&with_border(&right_support, rroi, params.support_step), rroi)?;
+        let right_prior = prior_map(&with_border(&right_sparse, rroi, params.support_step), rroi)?;
         let right_grid = CandidateGrid::new(&right_support, rroi, params);
         let r = dense_view(&strip, View::Right, rroi, &right_prior, &right_grid, &pen, params);
         Ok((left_job.join().expect("dense matching thread")?, r))
@@ -428,24 +498,23 @@ fn support_curve(s: &Strip, x: usize, y: usize, left_view: bool, d_min: usize, d
     d_min
 }
 
-/// Grid search, uniqueness and left-right check of the support candidates, then the removal of
-/// candidates their neighbourhood does not confirm.
+/// Grid search, uniqueness and left-right check of the support candidates on the grid rows
+/// `gy0..` that `can` (a band of the `gw`-wide candidate grid; −1 = none) holds.
 #[inline(always)]
-fn robust_support_generic(s: &Strip, h: usize, roi: Region, params: &SemiDenseParams) -> Vec<SupportPoint> {
+fn support_rows_generic(s: &Strip, h: usize, roi: Region, params: &SemiDenseParams, gy0: usize, can: &mut [i32]) {
     let step = params.support_step as usize;
     let d_min = params.min_disparity as usize;
     let d_max = d_min + params.num_disparities as usize - 1;
     let tex_min = (params.min_texture * 25.0).ceil() as u16;
-    let (gw, gh) = (roi.w().div_ceil(step), roi.h().div_ceil(step));
-    let mut can = vec![-1i32; gw * gh];
+    let gw = roi.w().div_ceil(step);
     let mut curve = Vec::with_capacity(d_max + 1);
     let mut back = Vec::with_capacity(d_max + 1);
-    for gy in 0..gh {
-        let y = roi.y0 + gy * step;
+    for (gyb, can_row) in can.chunks_mut(gw).enumerate() {
+        let y = roi.y0 + (gy0 + gyb) * step;
         if y < 2 || y + 2 >= h {
             continue;
         }
-        for gx in 0..gw {
+        for (gx, c) in can_row.iter_mut().enumerate() {
             let x = roi.x0 + gx * step;
             if x < 2 || x + 2 >= s.w || s.tl[s.idx(x, y)] < tex_min {
                 continue;
@@ -462,10 +531,41 @@ fn robust_support_generic(s: &Strip, h: usize, roi: Region, params: &SemiDensePa
             let r0 = support_curve(s, xr, y, false, d_min, d_max, &mut back);
             let Some((dr, _, _)) = best_two(&back, r0) else { continue };
             if dr.abs_diff(d) <= params.support_lr_max_diff as usize {
-                can[gy * gw + gx] = d as i32;
+                *c = d as i32;
             }
         }
     }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "popcnt")]
+fn support_rows_popcnt(s: &Strip, h: usize, roi: Region, params: &SemiDenseParams, gy0: usize, can: &mut [i32]) {
+    support_rows_generic(s, h, roi, params, gy0, can)
+}
+
+/// [`support_rows_generic`] with hardware popcount where the CPU has it.
+#[allow(unsafe_code)]
+fn support_rows(s: &Strip, h: usize, roi: Region, params: &SemiDenseParams, gy0: usize, can: &mut [i32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("popcnt") {
+        // SAFETY: the CPU supports popcnt, the only feature `support_rows_popcnt` needs.
+        return unsafe { support_rows_popcnt(s, h, roi, params, gy0, can) };
+    }
+    support_rows_generic(s, h, roi, params, gy0, can)
+}
+
+/// The support candidates (searched in two parallel bands of grid rows), less those their
+/// neighbourhood does not confirm.
+fn robust_support(s: &Strip, h: usize, roi: Region, params: &SemiDenseParams) -> Vec<SupportPoint> {
+    let step = params.support_step as usize;
+    let (gw, gh) = (roi.w().div_ceil(step), roi.h().div_ceil(step));
+    let mut can = vec![-1i32; gw * gh];
+    let band = gh.div_ceil(2).max(1);
+    std::thread::scope(|sc| {
+        for (b, chunk) in can.chunks_mut(band * gw).enumerate() {
+            sc.spawn(move || support_rows(s, h, roi, params, b * band, chunk));
+        }
+    });
     let win = params.incon_window as isize;
     let mut out = Vec::new();
     for gy in 0..gh {
@@ -491,21 +591,40 @@ fn robust_support_generic(s: &Strip, h: usize, roi: Region, params: &SemiDensePa
     out
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "popcnt")]
-fn robust_support_popcnt(s: &Strip, h: usize, roi: Region, params: &SemiDenseParams) -> Vec<SupportPoint> {
-    robust_support_generic(s, h, roi, params)
-}
-
-/// [`robust_support_generic`] with hardware popcount where the CPU has it.
-#[allow(unsafe_code)]
-fn robust_support(s: &Strip, h: usize, roi: Region, params: &SemiDenseParams) -> Vec<SupportPoint> {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("popcnt") {
-        // SAFETY: the CPU supports popcnt, the only feature `robust_support_popcnt` needs.
-        return unsafe { robust_support_popcnt(s, h, roi, params) };
+/// ELAS's redundancy removal (see [`SemiDenseParams::redundant_threshold`]), in place in grid
+/// order, so that a smooth surface keeps a lattice of points at most `redundant_max_dist` cells
+/// apart rather than losing its whole interior.
+fn thin_redundant(points: &[SupportPoint], roi: Region, params: &SemiDenseParams) -> Vec<SupportPoint> {
+    if params.redundant_threshold < 0.0 {
+        return points.to_vec();
     }
-    robust_support_generic(s, h, roi, params)
+    let step = params.support_step as usize;
+    let (gw, gh) = (roi.w().div_ceil(step), roi.h().div_ceil(step));
+    let cell = |p: &SupportPoint| ((p.y as usize - roi.y0) / step, (p.x as usize - roi.x0) / step);
+    let mut can = vec![f32::NAN; gw * gh];
+    for p in points {
+        let (gy, gx) = cell(p);
+        can[gy * gw + gx] = p.disparity;
+    }
+    let reach = params.redundant_max_dist as isize;
+    let mut out = Vec::with_capacity(points.len());
+    for p in points {
+        let (gy, gx) = cell(p);
+        let redundant = [(-1isize, 0isize), (1, 0), (0, -1), (0, 1)].iter().all(|&(dx, dy)| {
+            (1..=reach)
+                .map(|j| (gx as isize + dx * j, gy as isize + dy * j))
+                .take_while(|&(x, y)| x >= 0 && y >= 0 && (x as usize) < gw && (y as usize) < gh)
+                .map(|(x, y)| can[y as usize * gw + x as usize])
+                .find(|d| !d.is_nan())
+                .is_some_and(|d| (d - p.disparity).abs() <= params.redundant_threshold)
+        });
+        if redundant {
+            can[gy * gw + gx] = f32::NAN;
+        } else {
+            out.push(*p);
+        }
+    }
+    out
 }
 
 /// The support points plus points on the border of `region` (its corners and every
@@ -580,27 +699,42 @@ fn prior_map(points: &[SupportPoint], region: Region) -> Result<Vec<f32>> {
         if det.abs() < 1e-9 {
             continue;
         }
-        // d(p) = d0 + l1 (d1 − d0) + l2 (d2 − d0) with p − p0 = l1 e1 + l2 e2.
+        // d(p) = d0 + l1 (d1 − d0) + l2 (d2 − d0) with p − p0 = l1 e1 + l2 e2, i.e. the plane
+        // d = d0 + a (x − x0) + b (y − y0).
         let (dd1, dd2) = (v1.d - v0.d, v2.d - v0.d);
-        let xs = [v0.pos.x, v1.pos.x, v2.pos.x];
-        let ys = [v0.pos.y, v1.pos.y, v2.pos.y];
-        let fmin = |a: [f64; 3]| a[0].min(a[1]).min(a[2]);
-        let fmax = |a: [f64; 3]| a[0].max(a[1]).max(a[2]);
-        let bx0 = (fmin(xs).floor().max(region.x0 as f64)) as usize;
-        let bx1 = (fmax(xs).ceil().min(region.x1 as f64 - 1.0)) as usize;
-        let by0 = (fmin(ys).floor().max(region.y0 as f64)) as usize;
-        let by1 = (fmax(ys).ceil().min(region.y1 as f64 - 1.0)) as usize;
+        let a = (e2y * dd1 - e1y * dd2) / det;
+        let b = (e1x * dd2 - e2x * dd1) / det;
+        let vs = [v0.pos, v1.pos, v2.pos];
+        let y_lo = vs.iter().map(|p| p.y).fold(f64::INFINITY, f64::min).ceil().max(region.y0 as f64) as usize;
+        let y_hi = vs.iter().map(|p| p.y).fold(f64::NEG_INFINITY, f64::max).floor().min(region.y1 as f64 - 1.0);
+        if y_hi < y_lo as f64 {
+            continue;
+        }
         const EPS: f64 = 1e-9;
-        for y in by0..=by1 {
-            let py = y as f64 - v0.pos.y;
-            let row = (y - region.y0) * region.w();
-            for x in bx0..=bx1 {
-                let px = x as f64 - v0.pos.x;
-                let l1 = (px * e2y - py * e2x) / det;
-                let l2 = (e1x * py - e1y * px) / det;
-                if l1 >= -EPS && l2 >= -EPS && l1 + l2 <= 1.0 + EPS {
-                    prior[row + x - region.x0] = (v0.d + l1 * dd1 + l2 * dd2) as f32;
+        for y in y_lo..=y_hi as usize {
+            // The triangle's span on this row: where the row crosses its edges.
+            let yf = y as f64;
+            let (mut xl, mut xr) = (f64::INFINITY, f64::NEG_INFINITY);
+            for k in 0..3 {
+                let (p, q) = (vs[k], vs[(k + 1) % 3]);
+                if (p.y - yf) * (q.y - yf) > 0.0 {
+                    continue;
                 }
+                let xs = if p.y == q.y { [p.x, q.x] } else { [p.x + (yf - p.y) / (q.y - p.y) * (q.x - p.x); 2] };
+                for x in xs {
+                    xl = xl.min(x);
+                    xr = xr.max(x);
+                }
+            }
+            let x_lo = (xl - EPS).ceil().max(region.x0 as f64);
+            let x_hi = (xr + EPS).floor().min(region.x1 as f64 - 1.0);
+            if x_hi < x_lo {
+                continue;
+            }
+            let row = (y - region.y0) * region.w();
+            let base = v0.d + b * (yf - v0.pos.y);
+            for x in x_lo as usize..=x_hi as usize {
+                prior[row + x - region.x0] = (base + a * (x as f64 - v0.pos.x)) as f32;
             }
         }
     }
@@ -720,6 +854,10 @@ fn dense_view_generic(
     let d_max = d_min + params.num_disparities as i64 - 1;
     let radius = params.plane_radius as i64;
     let max_energy = MAX_COST as f32 + pen.at(1e6);
+    let sign: i64 = match view {
+        View::Left => -1,
+        View::Right => 1,
+    };
     let mut cands: Vec<(i64, f32)> = Vec::with_capacity(64);
     for y in region.y0..region.y1 {
         let row = s.idx(0, y);
@@ -739,26 +877,25 @@ fn dense_view_generic(
                 continue;
             }
             let bits = own[row + x];
-            let data = |d: i64| -> u32 {
-                let xo = match view {
-                    View::Left => x as i64 - d,
-                    View::Right => x as i64 + d,
-                };
-                (bits ^ other[row + xo as usize]).count_ones()
-            };
-            cands.clear();
-            let mut best = (f32::INFINITY, -1i64);
-            let mut eval = |d: i64, cands: &mut Vec<(i64, f32)>| {
-                let e = data(d) as f32 + pen.at(d as f32 - mu);
-                cands.push((d, e));
-                if e < best.0 {
-                    best = (e, d);
-                }
-            };
+            // The other view's pixel for disparity d is x + sign·d (inside the image for
+            // d_min..=d_hi).
+            let base = (row + x) as i64;
             let m = mu.round() as i64;
             let (lo, hi) = ((m - radius).max(d_min), (m + radius).min(d_hi));
+            cands.clear();
+            let (mut e1, mut d1) = (f32::INFINITY, -1i64);
+            macro_rules! eval {
+                ($d:expr) => {{
+                    let d: i64 = $d;
+                    let e = (bits ^ other[(base + sign * d) as usize]).count_ones() as f32 + pen.at(d as f32 - mu);
+                    cands.push((d, e));
+                    if e < e1 {
+                        (e1, d1) = (e, d);
+                    }
+                }};
+            }
             for d in lo..=hi {
-                eval(d, &mut cands);
+                eval!(d);
             }
             for (k, &word) in grid.at(x - region.x0, ry).iter().enumerate() {
                 let mut word = word;
@@ -769,11 +906,10 @@ fn dense_view_generic(
                         break;
                     }
                     if d < lo || d > hi {
-                        eval(d, &mut cands);
+                        eval!(d);
                     }
                 }
             }
-            let (e1, d1) = best;
             if d1 < 0 {
                 continue;
             }
@@ -784,7 +920,11 @@ fn dense_view_generic(
             }
             let mut d_sub = d1 as f32;
             if d1 > d_min && d1 < d_hi {
-                let (a, b, c) = (data(d1 - 1) as f32, data(d1) as f32, data(d1 + 1) as f32);
+                // The winner is picked on single census costs, but their parabola is noisy
+                // (pixel locking); the 3×3 sum of census costs around the pixel fits far better
+                // (bad-0.5 6.6 % -> 0.3 % on the random-dot bench) for 27 popcounts a pixel.
+                let [a, b, c] = box_costs(own, other, s, x, y, x as i64 + sign * d1, sign);
+                let (a, b, c) = (a as f32, b as f32, c as f32);
                 let denom = a - 2.0 * b + c;
                 if denom > 0.0 {
                     d_sub += (0.5 * (a - c) / denom).clamp(-0.5, 0.5);
@@ -795,6 +935,26 @@ fn dense_view_generic(
         }
     }
     (disp, conf)
+}
+
+/// Census costs summed over the 3×3 pixels around `(x, y)` for the other view's pixels
+/// `xo − step, xo, xo + step` (the disparities `d − 1, d, d + 1` when `xo = x + step·d`), columns
+/// clamped to the image.
+#[inline(always)]
+fn box_costs(own: &[u64], other: &[u64], s: &Strip, x: usize, y: usize, xo: i64, step: i64) -> [u32; 3] {
+    let last = s.w as i64 - 1;
+    let mut c = [0u32; 3];
+    for yy in y.saturating_sub(1).max(s.y0)..(y + 2).min(s.y1) {
+        let r = s.idx(0, yy);
+        for dx in -1i64..=1 {
+            let a = own[r + (x as i64 + dx).clamp(0, last) as usize];
+            for (k, ck) in c.iter_mut().enumerate() {
+                let xb = (xo + dx + (k as i64 - 1) * step).clamp(0, last) as usize;
+                *ck += (a ^ other[r + xb]).count_ones();
+            }
+        }
+    }
+    c
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -939,15 +1099,17 @@ mod tests {
     #[test]
     fn slanted_plane_and_box_within_one_pixel_almost_everywhere() {
         // Property: on an ideal random-dot pair (slanted plane, disparity 12..32, plus a box at
-        // 44), < 3 % of the claimed non-occluded pixels are off by > 1 px, the mean error is
-        // < 0.35 px and > 90 % of them get a disparity.
+        // 44), < 1 % of the claimed non-occluded pixels are off by > 1 px and < 2 % by > 0.5 px
+        // (the sub-pixel fit; one census cost alone gives ~7 %), the mean error is < 0.25 px and
+        // > 97 % of them get a disparity (measured: 0.28 %, 0.44 %, 0.14 px, 99.9 %).
         let (l, r, truth, occ) = scene(256, 192, 12.0, 0.08, 44.0);
         let params = SemiDenseParams { num_disparities: 64, ..Default::default() };
         let out = semi_dense(&l, &r, &params, None).unwrap();
         let m = disparity_metrics(&out.disparity, &truth, Some(&eval_mask(&occ, 64))).unwrap();
-        assert!(m.bad_1_percent < 3.0, "{m:?}");
-        assert!(m.epe_px < 0.35, "{m:?}");
-        assert!(m.density_percent > 90.0, "{m:?}");
+        assert!(m.bad_1_percent < 1.0, "{m:?}");
+        assert!(m.bad_0_5_percent < 2.0, "{m:?}");
+        assert!(m.epe_px < 0.25, "{m:?}");
+        assert!(m.density_percent > 97.0, "{m:?}");
         for (d, c) in out.disparity.as_raw().iter().zip(out.confidence.as_raw()) {
             assert!((0.0..=1.0).contains(c), "confidence {c}");
             assert!(d.is_finite() || *c == 0.0, "invalid pixel with confidence {c}");
@@ -1014,7 +1176,7 @@ mod tests {
         // Property: the 14 px background strip beside the box that the right camera cannot see
         // keeps < 15 % of its pixels with the left-right check, while without the check (and
         // without speckle removal and gap filling, which also thin it) > 50 % get a (wrong)
-        // disparity; so the check, not chance, empties it.
+        // disparity; so the check, not chance, empties it (measured: 5 % and 100 %).
         let (l, r, _, occ) = scene(240, 160, 10.0, 0.0, 24.0);
         let params = SemiDenseParams { num_disparities: 40, ..Default::default() };
         let frac = |p: &SemiDenseParams| {
@@ -1071,6 +1233,16 @@ mod tests {
             for x in 0..200 {
                 assert!(out.disparity.get_pixel(x, y).0[0].is_infinite(), "({x},{y})");
             }
+        }
+    }
+
+    #[test]
+    fn row_wise_census_equals_the_reference_census() {
+        // Property: bit-identical to `census_transform` everywhere, borders included.
+        let mut rng = Rng::new(1);
+        for (w, h) in [(37u32, 23u32), (16, 16), (9, 7)] {
+            let img = GrayImage::from_fn(w, h, |_, _| Luma([rng.below(256) as u8]));
+            assert_eq!(census_rows(&img), crate::stereo::census::census_transform(&img), "{w}x{h}");
         }
     }
 
