@@ -98,6 +98,35 @@ def sgm(
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
     """Census + semi-global matching on a rectified grey pair -> (disparity, confidence); inf = invalid."""
 
+# --- semi-dense matching (h/semidense: uw_core::stereo::semidense) -----------------------------
+
+def semi_dense(
+    left: npt.NDArray[np.uint8],
+    right: npt.NDArray[np.uint8],
+    min_disparity: int = 0,
+    num_disparities: int = 128,
+    mask: npt.NDArray[np.uint8] | None = None,
+    support_step: int = 5,
+    support_ratio: float = 0.85,
+    min_texture: float = 2.0,
+    grid_size: int = 20,
+    plane_radius: int = 2,
+    prior_sigma: float = 1.0,
+    prior_gamma: float = 3.0,
+    prior_beta: float = 0.04,
+    lr_max_diff: float = 1.0,
+    uniqueness: float = 0.0,
+    speckle_size: int = 100,
+    speckle_range: float = 1.0,
+    gap_width: int = 3,
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
+    """ELAS-like semi-dense matching on a rectified grey pair -> (disparity, confidence); inf = invalid.
+
+    Support points on a `support_step` grid, a Delaunay plane prior, and a dense search near it.
+    Pixels with a mean horizontal gradient below `min_texture` grey levels stay invalid."""
+
+# --- end semi-dense matching ---------------------------------------------------------------------
+
 # --- refraction (flat ports, built-in rigs, depth-dependent calibration analysis) ---------------
 
 class FlatPort:

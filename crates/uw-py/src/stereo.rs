@@ -3,6 +3,7 @@
 use crate::errors::{IntoPy, MismatchError};
 use numpy::{PyArray2, PyReadonlyArray2, ToPyArray};
 use pyo3::prelude::*;
+use uw_core::stereo::semidense::{SemiDenseParams, semi_dense as run_semi_dense};
 use uw_core::stereo::sgm::{SgmParams, sgm as run_sgm};
 
 pub(crate) fn gray_from_numpy(name: &str, a: &PyReadonlyArray2<'_, u8>) -> PyResult<image::GrayImage> {
@@ -46,7 +47,60 @@ fn sgm<'py>(
     Ok((float_to_numpy(py, &out.disparity), float_to_numpy(py, &out.confidence)))
 }
 
+/// ELAS-like semi-dense matching (support points, Delaunay plane prior, dense search near it)
+/// on a rectified 8-bit grey pair. Returns `(disparity, confidence)` as float32 arrays; invalid
+/// disparities are `inf`.
+#[pyfunction]
+#[pyo3(signature = (left, right, min_disparity=0, num_disparities=128, mask=None, support_step=5, support_ratio=0.85, min_texture=2.0, grid_size=20, plane_radius=2, prior_sigma=1.0, prior_gamma=3.0, prior_beta=0.04, lr_max_diff=1.0, uniqueness=0.0, speckle_size=100, speckle_range=1.0, gap_width=3))]
+#[allow(clippy::too_many_arguments)]
+fn semi_dense<'py>(
+    py: Python<'py>,
+    left: PyReadonlyArray2<'py, u8>,
+    right: PyReadonlyArray2<'py, u8>,
+    min_disparity: i32,
+    num_disparities: u32,
+    mask: Option<PyReadonlyArray2<'py, u8>>,
+    support_step: u32,
+    support_ratio: f32,
+    min_texture: f32,
+    grid_size: u32,
+    plane_radius: u32,
+    prior_sigma: f32,
+    prior_gamma: f32,
+    prior_beta: f32,
+    lr_max_diff: f32,
+    uniqueness: f32,
+    speckle_size: u32,
+    speckle_range: f32,
+    gap_width: u32,
+) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyArray2<f32>>)> {
+    let l = gray_from_numpy("left", &left)?;
+    let r = gray_from_numpy("right", &right)?;
+    let m = mask.as_ref().map(|m| gray_from_numpy("mask", m)).transpose()?;
+    let params = SemiDenseParams {
+        min_disparity,
+        num_disparities,
+        support_step,
+        support_ratio,
+        min_texture,
+        grid_size,
+        plane_radius,
+        prior_sigma,
+        prior_gamma,
+        prior_beta,
+        lr_max_diff,
+        uniqueness,
+        speckle_size,
+        speckle_range,
+        gap_width,
+        ..Default::default()
+    };
+    let out = py.detach(|| run_semi_dense(&l, &r, &params, m.as_ref())).py()?;
+    Ok((float_to_numpy(py, &out.disparity), float_to_numpy(py, &out.confidence)))
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sgm, m)?)?;
+    m.add_function(wrap_pyfunction!(semi_dense, m)?)?;
     Ok(())
 }
