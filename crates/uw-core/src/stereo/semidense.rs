@@ -36,7 +36,8 @@
 //! the ELAS energy (a data term plus the negative log of a Gaussian-plus-uniform prior around the
 //! plane, shifted to be 0 at `d = μ` and at most `ln((γ + 1)/γ)/β` far from it). Both views are
 //! matched, the right one with the prior of the support points moved to the right image; a left
-//! disparity is kept when the right view's disparity at `x − d` agrees within `lr_max_diff`. The
+//! disparity is kept when the right view's (integer) disparity at `x − d` agrees within
+//! `lr_max_diff`. The
 //! winner is refined by a parabola through the data costs at `d−1, d, d+1` summed over the 3×3
 //! pixels around it (one census cost alone locks to integers); small connected
 //! regions are removed ([`super::sgm::remove_speckles`]); short horizontal and vertical gaps are
@@ -919,7 +920,8 @@ fn dense_view_generic(
                 continue;
             }
             let mut d_sub = d1 as f32;
-            if d1 > d_min && d1 < d_hi {
+            // The right view only serves the left-right check, which integers decide as well.
+            if view == View::Left && d1 > d_min && d1 < d_hi {
                 // The winner is picked on single census costs, but their parabola is noisy
                 // (pixel locking); the 3×3 sum of census costs around the pixel fits far better
                 // (bad-0.5 6.6 % -> 0.3 % on the random-dot bench) for 27 popcounts a pixel.
@@ -944,6 +946,23 @@ fn dense_view_generic(
 fn box_costs(own: &[u64], other: &[u64], s: &Strip, x: usize, y: usize, xo: i64, step: i64) -> [u32; 3] {
     let last = s.w as i64 - 1;
     let mut c = [0u32; 3];
+    if x >= 1 && x as i64 + 1 <= last && xo - step.abs() >= 1 && xo + step.abs() < last && y > s.y0 && y + 1 < s.y1 {
+        // Interior: no clamping.
+        for yy in y - 1..=y + 1 {
+            let r = s.idx(0, yy);
+            let a = &own[r + x - 1..r + x + 2];
+            let base = (r as i64 + xo - 1) as usize;
+            let b = &other[base - 1..base + 4];
+            for dx in 0..3 {
+                // Columns xo + dx − 1 + (k − 1)·step, k = 0, 1, 2.
+                for (k, ck) in c.iter_mut().enumerate() {
+                    let off = (dx as i64 + 1 + (k as i64 - 1) * step) as usize;
+                    *ck += (a[dx] ^ b[off]).count_ones();
+                }
+            }
+        }
+        return c;
+    }
     for yy in y.saturating_sub(1).max(s.y0)..(y + 2).min(s.y1) {
         let r = s.idx(0, yy);
         for dx in -1i64..=1 {
