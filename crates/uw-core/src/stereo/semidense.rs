@@ -1136,6 +1136,27 @@ mod tests {
     }
 
     #[test]
+    fn survives_a_gain_offset_and_noise_between_the_views() {
+        // Property: with the right view darkened (gain 0.7, offset +25 grey levels, as different
+        // attenuation and backscatter give) and Gaussian noise of σ = 4 grey levels on both, the
+        // slanted scene stays within 1 px on > 98 % of the claimed non-occluded pixels, > 95 % of
+        // which get a disparity (measured: 0.5 % bad-1, 99.9 % dense).
+        let (mut l, mut r, truth, occ) = scene(256, 192, 12.0, 0.08, 44.0);
+        let mut rng = Rng::new(21);
+        for p in l.pixels_mut() {
+            p.0[0] = (p.0[0] as f64 + 4.0 * rng.normal()).round().clamp(0.0, 255.0) as u8;
+        }
+        for p in r.pixels_mut() {
+            p.0[0] = (0.7 * p.0[0] as f64 + 25.0 + 4.0 * rng.normal()).round().clamp(0.0, 255.0) as u8;
+        }
+        let params = SemiDenseParams { num_disparities: 64, ..Default::default() };
+        let out = semi_dense(&l, &r, &params, None).unwrap();
+        let m = disparity_metrics(&out.disparity, &truth, Some(&eval_mask(&occ, 64))).unwrap();
+        assert!(m.bad_1_percent < 2.0, "{m:?}");
+        assert!(m.density_percent > 95.0, "{m:?}");
+    }
+
+    #[test]
     fn support_points_are_right_and_cover_the_grid() {
         // Property: every kept support point farther than the matching window (census 9x7 plus
         // the ±2 px pattern) from a depth edge is within 1 px of the true disparity (integer
