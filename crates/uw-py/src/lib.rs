@@ -23,6 +23,7 @@ fn _uwcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
     camera::register(m)?;
     stereo::register(m)?;
+    stereo::register_semi_dense(m)?;
     refraction::register(m)?;
     synth::register(m)?;
     rectify::register(m)?;

@@ -3,7 +3,6 @@
 use crate::errors::{IntoPy, MismatchError};
 use numpy::{PyArray2, PyReadonlyArray2, ToPyArray};
 use pyo3::prelude::*;
-use uw_core::stereo::semidense::{SemiDenseParams, semi_dense as run_semi_dense};
 use uw_core::stereo::sgm::{SgmParams, sgm as run_sgm};
 
 pub(crate) fn gray_from_numpy(name: &str, a: &PyReadonlyArray2<'_, u8>) -> PyResult<image::GrayImage> {
@@ -47,6 +46,13 @@ fn sgm<'py>(
     Ok((float_to_numpy(py, &out.disparity), float_to_numpy(py, &out.confidence)))
 }
 
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(sgm, m)?)?;
+    Ok(())
+}
+
+// --- semi-dense matching (h/semidense), kept apart from the SGM bindings above ----------------
+
 /// ELAS-like semi-dense matching (support points, Delaunay plane prior, dense search near it)
 /// on a rectified 8-bit grey pair. Returns `(disparity, confidence)` as float32 arrays; invalid
 /// disparities are `inf`.
@@ -77,7 +83,7 @@ fn semi_dense<'py>(
     let l = gray_from_numpy("left", &left)?;
     let r = gray_from_numpy("right", &right)?;
     let m = mask.as_ref().map(|m| gray_from_numpy("mask", m)).transpose()?;
-    let params = SemiDenseParams {
+    let params = uw_core::stereo::semidense::SemiDenseParams {
         min_disparity,
         num_disparities,
         support_step,
@@ -95,12 +101,12 @@ fn semi_dense<'py>(
         gap_width,
         ..Default::default()
     };
-    let out = py.detach(|| run_semi_dense(&l, &r, &params, m.as_ref())).py()?;
+    let out = py.detach(|| uw_core::stereo::semidense::semi_dense(&l, &r, &params, m.as_ref())).py()?;
     Ok((float_to_numpy(py, &out.disparity), float_to_numpy(py, &out.confidence)))
 }
 
-pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    m.add_function(wrap_pyfunction!(sgm, m)?)?;
+/// Registers [`semi_dense`].
+pub fn register_semi_dense(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(semi_dense, m)?)?;
     Ok(())
 }
