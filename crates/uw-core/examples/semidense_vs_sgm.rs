@@ -7,7 +7,7 @@
 //! exact sub-pixel disparities (the right image samples the textures at the true real-valued
 //! columns). Scored on the non-occluded pixels whose columns have every searched disparity.
 //!
-//! Usage: `cargo run --release -p uw-core --example semidense_vs_sgm -- [WxH] [disparities] [repeats] [--json]`.
+//! Usage: `cargo run --release -p uw-core --example semidense_vs_sgm -- [WxH] [disparities] [repeats] [--json] [--only=NAME]`.
 
 use image::{GrayImage, Luma};
 use std::time::Instant;
@@ -107,12 +107,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("uw_sgm_4path", Box::new(|| sgm(&left, &right, &sgm4, None).expect("sgm"))),
         ("uw_semi_dense", Box::new(|| semi_dense(&left, &right, &sd, None).expect("semi_dense"))),
     ];
+    // `--only=NAME` runs one matcher (for profiling).
+    let only = args.iter().find_map(|a| a.strip_prefix("--only="));
     let mut rows: Vec<(&str, f64, DisparityMetrics)> = Vec::new();
-    for (name, f) in &runs {
+    for (name, f) in runs.iter().filter(|(n, _)| only.is_none_or(|o| o == *n)) {
         let (t, out) = timed(repeats, f.as_ref());
         rows.push((name, t, disparity_metrics(&out.disparity, &truth, Some(&score))?));
     }
-    let t_sd = rows[2].1;
+    let t_sd = rows.iter().find(|r| r.0 == "uw_semi_dense").map_or(f64::NAN, |r| r.1);
     if json {
         let entries: Vec<serde_json::Value> = rows
             .iter()

@@ -369,18 +369,32 @@ pub fn semi_dense(left: &GrayImage, right: &GrayImage, params: &SemiDenseParams,
     let right_support: Vec<SupportPoint> =
         support.iter().map(|p| SupportPoint { x: p.x - p.disparity as u32, ..*p }).filter(|p| (p.x as usize) >= rroi.x0).collect();
     let pen = PriorTable::new(params);
-    let ((dl, cl), (dr, _)) = std::thread::scope(|sc| -> Result<_> {
+    let ((prior_l, grid_l), (prior_r, grid_r)) = std::thread::scope(|sc| -> Result<_> {
         let left_job = sc.spawn(|| -> Result<_> {
-            let pts = with_border(&sparse, roi, params.support_step);
-            let prior = prior_map(&pts, roi)?;
-            let grid = CandidateGrid::new(&support, roi, params);
-            Ok(dense_view(&strip, View::Left, roi, &prior, &grid, &pen, params))
+            Ok((prior_map(&with_border(&sparse, roi, params.support_step), roi)?, CandidateGrid::new(&support, roi, params)))
         });
-        let right_prior = prior_map(&with_border(&right_sparse, rroi, params.support_step), rroi)?;
-        let right_grid = CandidateGrid::new(&right_support, rroi, params);
-        let r = dense_view(&strip, View::Right, rroi, &right_prior, &right_grid, &pen, params);
-        Ok((left_job.join().expect("dense matching thread")?, r))
+        let right = (prior_map(&with_border(&right_sparse, rroi, params.support_step), rroi)?, CandidateGrid::new(&right_support, rroi, params));
+        Ok((left_job.join().expect("prior thread")?, right))
     })?;
+    // Both views in two bands of rows, one per thread (the left view costs more: it alone gets
+    // the sub-pixel fit, so one thread per view would leave one idle).
+    let (mut dl, mut cl) = (vec![f32::INFINITY; roi.w() * roi.h()], vec![0f32; roi.w() * roi.h()]);
+    let (mut dr, mut cr) = (vec![f32::INFINITY; rroi.w() * roi.h()], vec![0f32; rroi.w() * roi.h()]);
+    let mid = roi.y0 + roi.h() / 2;
+    std::thread::scope(|sc| {
+        let (dl_a, dl_b) = dl.split_at_mut((mid - roi.y0) * roi.w());
+        let (cl_a, cl_b) = cl.split_at_mut((mid - roi.y0) * roi.w());
+        let (dr_a, dr_b) = dr.split_at_mut((mid - roi.y0) * rroi.w());
+        let (cr_a, cr_b) = cr.split_at_mut((mid - roi.y0) * rroi.w());
+        let (strip, pen) = (&strip, &pen);
+        let (prior_l, grid_l, prior_r, grid_r) = (&prior_l, &grid_l, &prior_r, &grid_r);
+        sc.spawn(move || {
+            dense_view(strip, View::Left, roi, (roi.y0, mid), prior_l, grid_l, pen, params, dl_a, cl_a);
+            dense_view(strip, View::Right, rroi, (roi.y0, mid), prior_r, grid_r, pen, params, dr_a, cr_a);
+        });
+        dense_view(strip, View::Left, roi, (mid, roi.y1), prior_l, grid_l, pen, params, dl_b, cl_b);
+        dense_view(strip, View::Right, rroi, (mid, roi.y1), prior_r, grid_r, pen, params, dr_b, cr_b);
+    });
     for y in roi.y0..roi.y1 {
         for x in roi.x0..roi.x1 {
             let i = (y - roi.y0) * roi.w() + x - roi.x0;
@@ -830,22 +844,23 @@ enum View {
     Right,
 }
 
-/// Dense matching of one view over `region`: returns region-sized (disparity, confidence), the
-/// disparity `inf` where nothing was decided.
+/// Dense matching of one view over the image rows `rows` of `region` (whose `prior` and `grid`
+/// are given): writes the band's disparity (left untouched where nothing was decided) and
+/// confidence into `disp` and `conf`, row-major over the band.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn dense_view_generic(
     s: &Strip,
     view: View,
     region: Region,
+    rows: (usize, usize),
     prior: &[f32],
     grid: &CandidateGrid,
     pen: &PriorTable,
     params: &SemiDenseParams,
-) -> (Vec<f32>, Vec<f32>) {
-    let n = region.w() * region.h();
-    let mut disp = vec![f32::INFINITY; n];
-    let mut conf = vec![0f32; n];
+    disp: &mut [f32],
+    conf: &mut [f32],
+) {
     let (own, other, tex) = match view {
         View::Left => (&s.cl, &s.cr, &s.tl),
         View::Right => (&s.cr, &s.cl, &s.tr),
@@ -860,12 +875,12 @@ fn dense_view_generic(
         View::Right => 1,
     };
     let mut cands: Vec<(i64, f32)> = Vec::with_capacity(64);
-    for y in region.y0..region.y1 {
+    for y in rows.0..rows.1 {
         let row = s.idx(0, y);
         let ry = y - region.y0;
         for x in region.x0..region.x1 {
-            let j = ry * region.w() + x - region.x0;
-            let mu = prior[j];
+            let j = (y - rows.0) * region.w() + x - region.x0;
+            let mu = prior[ry * region.w() + x - region.x0];
             if mu.is_nan() || tex[row + x] < tex_min {
                 continue;
             }
@@ -936,7 +951,6 @@ fn dense_view_generic(
             conf[j] = margin;
         }
     }
-    (disp, conf)
 }
 
 /// Census costs summed over the 3×3 pixels around `(x, y)` for the other view's pixels
@@ -977,29 +991,43 @@ fn box_costs(own: &[u64], other: &[u64], s: &Strip, x: usize, y: usize, xo: i64,
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "popcnt")]
+#[target_feature(enable = "popcnt,avx2")]
 #[allow(clippy::too_many_arguments)]
-fn dense_view_popcnt(
+fn dense_view_avx2(
     s: &Strip,
     view: View,
     region: Region,
+    rows: (usize, usize),
     prior: &[f32],
     grid: &CandidateGrid,
     pen: &PriorTable,
     params: &SemiDenseParams,
-) -> (Vec<f32>, Vec<f32>) {
-    dense_view_generic(s, view, region, prior, grid, pen, params)
+    disp: &mut [f32],
+    conf: &mut [f32],
+) {
+    dense_view_generic(s, view, region, rows, prior, grid, pen, params, disp, conf)
 }
 
-/// [`dense_view_generic`] with hardware popcount where the CPU has it.
-#[allow(unsafe_code)]
-fn dense_view(s: &Strip, view: View, region: Region, prior: &[f32], grid: &CandidateGrid, pen: &PriorTable, params: &SemiDenseParams) -> (Vec<f32>, Vec<f32>) {
+/// [`dense_view_generic`] with hardware popcount and rounding where the CPU has them.
+#[allow(unsafe_code, clippy::too_many_arguments)]
+fn dense_view(
+    s: &Strip,
+    view: View,
+    region: Region,
+    rows: (usize, usize),
+    prior: &[f32],
+    grid: &CandidateGrid,
+    pen: &PriorTable,
+    params: &SemiDenseParams,
+    disp: &mut [f32],
+    conf: &mut [f32],
+) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("popcnt") {
-        // SAFETY: the CPU supports popcnt, the only feature `dense_view_popcnt` needs.
-        return unsafe { dense_view_popcnt(s, view, region, prior, grid, pen, params) };
+    if std::arch::is_x86_feature_detected!("popcnt") && std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports both features `dense_view_avx2` is compiled for.
+        return unsafe { dense_view_avx2(s, view, region, rows, prior, grid, pen, params, disp, conf) };
     }
-    dense_view_generic(s, view, region, prior, grid, pen, params)
+    dense_view_generic(s, view, region, rows, prior, grid, pen, params, disp, conf)
 }
 
 /// ELAS's gap interpolation: along rows, then columns, runs of at most `gap_width` invalid pixels
