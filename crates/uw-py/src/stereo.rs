@@ -58,7 +58,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
 /// disparities are `inf`.
 #[pyfunction]
 #[pyo3(signature = (left, right, min_disparity=0, num_disparities=128, mask=None, support_step=5, support_ratio=0.85, min_texture=2.0, grid_size=20, plane_radius=2, prior_sigma=1.0, prior_gamma=3.0, prior_beta=0.04, lr_max_diff=1.0, uniqueness=0.0, speckle_size=100, speckle_range=1.0, gap_width=3))]
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
 fn semi_dense<'py>(
     py: Python<'py>,
     left: PyReadonlyArray2<'py, u8>,

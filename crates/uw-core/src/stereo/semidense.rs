@@ -960,18 +960,18 @@ fn dense_view_generic(
 fn box_costs(own: &[u64], other: &[u64], s: &Strip, x: usize, y: usize, xo: i64, step: i64) -> [u32; 3] {
     let last = s.w as i64 - 1;
     let mut c = [0u32; 3];
-    if x >= 1 && x as i64 + 1 <= last && xo - step.abs() >= 1 && xo + step.abs() < last && y > s.y0 && y + 1 < s.y1 {
+    if x >= 1 && (x as i64) < last && xo - step.abs() >= 1 && xo + step.abs() < last && y > s.y0 && y + 1 < s.y1 {
         // Interior: no clamping.
         for yy in y - 1..=y + 1 {
             let r = s.idx(0, yy);
             let a = &own[r + x - 1..r + x + 2];
             let base = (r as i64 + xo - 1) as usize;
             let b = &other[base - 1..base + 4];
-            for dx in 0..3 {
+            for (dx, &av) in a.iter().enumerate() {
                 // Columns xo + dx − 1 + (k − 1)·step, k = 0, 1, 2.
                 for (k, ck) in c.iter_mut().enumerate() {
                     let off = (dx as i64 + 1 + (k as i64 - 1) * step) as usize;
-                    *ck += (a[dx] ^ b[off]).count_ones();
+                    *ck += (av ^ b[off]).count_ones();
                 }
             }
         }
