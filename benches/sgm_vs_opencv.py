@@ -1,5 +1,4 @@
-"""Census+SGM (uwcore) against OpenCV StereoSGBM on the same rectified pairs, in one process
-(plus uwcore.semi_dense, the ELAS-like matcher, as one more row).
+"""Census+SGM (uwcore) against OpenCV StereoSGBM on the same rectified pairs, in one process.
 
 Usage (release build matters for timing):
     python -m venv .venv-bench && .venv-bench/bin/pip install -r python/requirements.txt -r python/requirements-bench.txt
@@ -80,13 +79,6 @@ def timed(f, repeats: int) -> tuple[float, object]:
     return best, out
 
 
-def add_semi_dense(results: dict, left: np.ndarray, right: np.ndarray, truth: np.ndarray, valid: np.ndarray, nd: int, repeats: int) -> None:
-    """Adds uwcore.semi_dense (ELAS-like) on the same pair, and uw_sgm_8path's time over its time."""
-    t, (d, _) = timed(lambda: uwcore.semi_dense(left, right, num_disparities=nd), repeats)
-    results["uw_semi_dense"] = {"seconds": t, **metrics(d, truth, valid)}
-    results["ratio_uw_8path_over_semi_dense"] = results["uw_sgm_8path"]["seconds"] / t
-
-
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--size", default="640x480")
@@ -114,7 +106,6 @@ def main() -> None:
     for name, eight in [("uw_sgm_8path", True), ("uw_sgm_4path", False)]:
         t, (d, _) = timed(lambda: uwcore.sgm(left, right, num_disparities=nd, eight_paths=eight), a.repeats)
         results[name] = {"seconds": t, **metrics(d, truth, valid)}
-    add_semi_dense(results, left, right, truth, valid, nd, a.repeats)
     results["ratio_opencv_hh8_over_uw_8path"] = results["opencv_sgbm_hh8"]["seconds"] / results["uw_sgm_8path"]["seconds"]
     results["ratio_opencv_5path_over_uw_4path"] = results["opencv_sgbm_5path"]["seconds"] / results["uw_sgm_4path"]["seconds"]
     results["size"] = a.size
