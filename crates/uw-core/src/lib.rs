@@ -17,6 +17,7 @@ pub mod calib;
 pub mod camera;
 pub mod cloud;
 pub mod error;
+pub mod eval;
 pub mod export;
 pub mod mesh;
 pub mod metrics;
