@@ -59,7 +59,9 @@ pub struct IcpOptions {
     /// Fraction in `[0, 1)` of the remaining pairs with the largest distances dropped in every
     /// iteration and in the RMSEs. Default 0.05.
     pub trim_fraction: f64,
-    /// Convergence: stop when an update moves points by less than this, metres. Default 1e-9.
+    /// Convergence: stop when an update moves points by less than this, metres. Default 1e-7
+    /// (0.1 µm, four orders below stereo errors). Much smaller values buy nothing on noisy
+    /// clouds: changes of the trimmed set make the last steps wander at the 1e-8 m level.
     pub tolerance_m: f64,
     /// Starting pose (`target_from_source`). Default identity: the cloud and the mesh are in the
     /// same frame (the left camera frame for simulator scenes).
@@ -74,7 +76,7 @@ impl Default for IcpOptions {
             max_iterations: 50,
             max_correspondence_m: 0.02,
             trim_fraction: 0.05,
-            tolerance_m: 1e-9,
+            tolerance_m: 1e-7,
             initial_target_from_source: Isometry3::identity(),
             threads: 0,
         }
@@ -141,6 +143,8 @@ pub fn icp_point_to_plane(source: &[Vector3<f64>], target: &TriMesh, opts: &IcpO
     if target.triangles.is_empty() {
         return Err(Error::invalid("target", "the ground-truth mesh has no triangles"));
     }
+    // Consecutive queries close in space reuse the same BVH nodes and triangles in cache.
+    let source = &morton_sorted(source);
     let bvh = Bvh::new(target);
     let normals: Vec<Vector3<f64>> = (0..bvh.len() as u32)
         .map(|k| {
@@ -222,6 +226,33 @@ pub fn shape_metrics(cloud: &[Vector3<f64>], truth: &TriMesh, opts: &IcpOptions)
         iterations: r.iterations,
         converged: r.converged,
     })
+}
+
+/// The points in Morton (Z-curve) order of their positions quantised to 2^21 cells per axis of
+/// their bounding box.
+fn morton_sorted(points: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
+    let lo = points.iter().fold(Vector3::repeat(f64::INFINITY), |a, p| a.inf(p));
+    let hi = points.iter().fold(Vector3::repeat(f64::NEG_INFINITY), |a, p| a.sup(p));
+    let scale = (hi - lo).map(|e| if e > 0.0 { ((1u64 << 21) - 1) as f64 / e } else { 0.0 });
+    // Spreads the low 21 bits of `v` to every third bit.
+    fn spread(v: u64) -> u64 {
+        let mut x = v & 0x1f_ffff;
+        x = (x | x << 32) & 0x1f_0000_0000_ffff;
+        x = (x | x << 16) & 0x1f_0000_ff00_00ff;
+        x = (x | x << 8) & 0x100f_00f0_0f00_f00f;
+        x = (x | x << 4) & 0x10c3_0c30_c30c_30c3;
+        (x | x << 2) & 0x1249_2492_4924_9249
+    }
+    let mut keyed: Vec<(u64, usize)> = points
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let q = (p - lo).component_mul(&scale).map(|v| v as u64);
+            (spread(q.x) | spread(q.y) << 1 | spread(q.z) << 2, i)
+        })
+        .collect();
+    keyed.sort_unstable();
+    keyed.into_iter().map(|(_, i)| points[i]).collect()
 }
 
 /// Closest-point search of all source points under a pose, with per-point hints carried over
@@ -391,7 +422,7 @@ mod tests {
         let mesh = bumpy(60);
         let truth = truth_pose();
         let src: Vec<Vector3<f64>> = sample(&mesh, 3000, 0.015, 1).iter().map(|p| truth.inverse_transform_point(&Point3::from(*p)).coords).collect();
-        let r = icp_point_to_plane(&src, &mesh, &IcpOptions { trim_fraction: 0.0, ..Default::default() }).unwrap();
+        let r = icp_point_to_plane(&src, &mesh, &IcpOptions { trim_fraction: 0.0, tolerance_m: 1e-10, ..Default::default() }).unwrap();
         let (dt, da) = pose_error(&r.target_from_source, &truth);
         assert!(dt < 1e-6 && da < 1e-6, "pose error {dt} m, {da} rad after {} iterations", r.iterations);
         assert!(r.converged && r.rmse_m < 1e-6, "{r:?}");
@@ -444,7 +475,7 @@ mod tests {
             }
         }
         let src: Vec<Vector3<f64>> = pts.iter().map(|p| truth.inverse_transform_point(&Point3::from(*p)).coords).collect();
-        let r = icp_point_to_plane(&src, &mesh, &IcpOptions { max_correspondence_m: 0.015, ..Default::default() }).unwrap();
+        let r = icp_point_to_plane(&src, &mesh, &IcpOptions { max_correspondence_m: 0.015, tolerance_m: 1e-10, ..Default::default() }).unwrap();
         let (dt, da) = pose_error(&r.target_from_source, &truth);
         assert!(dt < 1e-6 && da < 1e-6, "pose error {dt} m, {da} rad; {r:?}");
         assert!(r.rmse_m < 1e-6, "{r:?}");
