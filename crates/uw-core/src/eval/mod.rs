@@ -4,5 +4,7 @@
 //! [`crate::metrics`].
 
 pub mod icp;
+pub mod middlebury;
 
 pub use icp::{IcpOptions, IcpResult, ShapeMetrics, icp_point_to_plane, shape_metrics};
+pub use middlebury::{MiddleburyCalib, MiddleburyPair, load_middlebury, write_middlebury};
