@@ -66,3 +66,36 @@ fn synth_scene_bad_arguments_fail_with_clear_messages() {
         assert!(err.contains(want), "{args:?}: {err}");
     }
 }
+
+#[test]
+fn synth_scene_format_middlebury_writes_a_loadable_middlebury_folder() {
+    // Property: --format middlebury writes exactly the Middlebury files, which load_middlebury
+    // reads back at the requested size with a finite ground truth disparity somewhere and
+    // positive depth; --format both adds our layout beside it in the same folder.
+    let out = tmpdir("mb");
+    let o = uw_recon()
+        .args(["synth", "scene", "--scene", "board", "--size", "96x72", "--supersample", "1", "--format", "middlebury", "--json", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut names: Vec<String> = std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+    names.sort();
+    assert_eq!(names, ["calib.txt", "disp0.pfm", "im0.png", "im1.png", "mask0nocc.png"]);
+    let m = uw_core::eval::load_middlebury(&out).unwrap();
+    assert_eq!(m.left.dimensions(), (96, 72));
+    let d = m.disparity.unwrap();
+    let finite: Vec<f32> = d.pixels().map(|p| p.0[0]).filter(|v| v.is_finite()).collect();
+    assert!(!finite.is_empty());
+    assert!(finite.iter().all(|&v| m.calib.depth_from_disparity_m(v as f64) > 0.0));
+    let o = uw_recon()
+        .args(["synth", "scene", "--scene", "board", "--size", "96x72", "--supersample", "1", "--format", "both", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.join("left_rect.png").is_file() && out.join("calib.txt").is_file());
+    let bad = uw_recon().args(["synth", "scene", "--format", "kitti", "--out"]).arg(&out).output().unwrap();
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("middlebury"));
+    std::fs::remove_dir_all(&out).ok();
+}

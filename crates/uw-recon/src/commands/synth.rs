@@ -5,7 +5,9 @@
 //!
 //! `uw-recon synth scene --scene fish --depth-m 0.6 --pattern wave --bubbles much-near --seed 7
 //! --rig housing --size 640x480 --out DIR` renders one stereo pair with ground truth (layout:
-//! `uw_core::synth::scene::write_scene`).
+//! `uw_core::synth::scene::write_scene`). `--format middlebury` writes the Middlebury layout
+//! instead (`calib.txt`, `im0.png`, `im1.png`, `disp0.pfm`, `mask0nocc.png`:
+//! `uw_core::eval::middlebury`), `--format both` writes both into the same folder.
 
 use anyhow::Context;
 use std::path::PathBuf;
@@ -66,6 +68,10 @@ pub struct SceneArgs {
     /// Output directory (created if needed).
     #[arg(long)]
     pub out: PathBuf,
+    /// Output layout: uw (ours), middlebury (calib.txt, im0/im1.png, disp0.pfm, mask0nocc.png)
+    /// or both.
+    #[arg(long, default_value = "uw", value_parser = ["uw", "middlebury", "both"])]
+    pub format: String,
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
@@ -152,7 +158,13 @@ fn scene(a: SceneArgs) -> anyhow::Result<()> {
     }
     let t0 = std::time::Instant::now();
     let r = render_scene(&rig, &spec)?;
-    let files = write_scene(&r, &a.out)?;
+    let mut files = Vec::new();
+    if a.format != "middlebury" {
+        files.extend(write_scene(&r, &a.out)?);
+    }
+    if a.format != "uw" {
+        files.extend(uw_core::eval::middlebury::write_scene_middlebury(&r, &a.out)?);
+    }
     let total = t0.elapsed().as_secs_f64();
     let (w, h) = r.left.dimensions();
     let target = r.mask.pixels().filter(|p| p.0[0] == 255).count() as f64 / (w as f64 * h as f64);
@@ -175,6 +187,7 @@ fn scene(a: SceneArgs) -> anyhow::Result<()> {
             "bubbles": spec.bubbles,
             "bubble_count": r.bubbles.len(),
             "seed": spec.seed,
+            "format": a.format,
             "target_fraction": target,
             "disparity_range_px": [dmin, dmax],
             "max_abs_vertical_offset_px": vmax,
