@@ -396,3 +396,58 @@ def render_scene(
     writes the files. Bad arguments raise InvalidParameterError; a missing mesh file OSError.
     """
 # ---- end scene --------------------------------------------------------------------------------
+
+# ---- eval (crates/uw-py/src/eval.rs) ----------------------------------------------------------
+def icp_point_to_plane(
+    points: npt.NDArray[np.float64],
+    mesh_positions: npt.NDArray[np.float64],
+    mesh_triangles: npt.NDArray[np.uint32],
+    *,
+    max_iterations: int | None = None,
+    max_correspondence_m: float | None = None,
+    trim_fraction: float | None = None,
+    tolerance_m: float | None = None,
+    initial_target_from_source: npt.NDArray[np.float64] | None = None,
+    threads: int = 0,
+) -> dict[str, _Any]:
+    """Point-to-plane ICP of `points` (N, 3) onto a triangle mesh (V, 3) / (M, 3) uint32.
+
+    Exact point-to-triangle distances (BVH), pairs farther than `max_correspondence_m` (default
+    0.02 m) rejected and the worst `trim_fraction` (default 0.05) trimmed; stops when a step
+    moves points by less than `tolerance_m` (default 1e-7 m) or after `max_iterations` (default
+    50; 0 only evaluates). `initial_target_from_source`: 4x4 rigid start pose (default
+    identity). Returns `target_from_source` (4x4), `rmse_m` (inliers, after), `rmse_before_m`,
+    `inliers`, `inliers_before`, `iterations`, `converged`. Raises InvalidParameterError for bad
+    shapes or options and NumericalError when fewer than 6 points are near the mesh.
+    """
+
+def shape_metrics(
+    points: npt.NDArray[np.float64],
+    mesh_positions: npt.NDArray[np.float64],
+    mesh_triangles: npt.NDArray[np.uint32],
+    *,
+    max_iterations: int | None = None,
+    max_correspondence_m: float | None = None,
+    trim_fraction: float | None = None,
+    tolerance_m: float | None = None,
+    initial_target_from_source: npt.NDArray[np.float64] | None = None,
+    threads: int = 0,
+) -> dict[str, _Any]:
+    """RMSE (mm) of `points` to the ground-truth mesh after ICP, as the paper reports it.
+
+    Same arguments as `icp_point_to_plane`. Returns `rmse_mm`, `rmse_before_icp_mm`, `points`,
+    `inliers`, `iterations`, `converged`.
+    """
+
+def load_middlebury(dir: str | PathLike[str]) -> dict[str, _Any]:
+    """Loads a Middlebury 2014/2021/MiddEval3 folder (calib.txt, im0.png, im1.png, optional
+    disp0.pfm or disp0GT.pfm, optional mask0nocc.png).
+
+    Returns `left`, `right` (uint8 (H, W, 3)), `disparity` (float32 (H, W), inf unknown, or
+    None), `mask` (uint8 (H, W), 255 non-occluded / 128 occluded / 0 unknown, or None), `calib`
+    (dict: `cam0`, `cam1` (3, 3), `doffs`, `baseline_mm`, `width`, `height`, `ndisp`, `isint`,
+    `vmin`, `vmax`, `dyavg`, `dymax`; optional keys None), `focal_px`, `baseline_m`. Depth in
+    metres: `baseline_m * focal_px / (disparity + doffs)`. A missing file raises OSError; bad
+    content FormatError naming the file and the key.
+    """
+# ---- end eval ---------------------------------------------------------------------------------
