@@ -44,7 +44,7 @@
 use crate::error::{Error, Result, ensure_finite};
 use crate::mesh::TriMesh;
 use crate::synth::bvh::{Bvh, Closest};
-use nalgebra::{Isometry3, Matrix6, Point3, SymmetricEigen, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Isometry3, Matrix6, SymmetricEigen, Translation3, UnitQuaternion, Vector3, Vector6};
 use serde::Serialize;
 
 /// Options of [`icp_point_to_plane`].
@@ -156,7 +156,7 @@ pub fn icp_point_to_plane(source: &[Vector3<f64>], target: &TriMesh, opts: &IcpO
     let mut search = Search { bvh: &bvh, source, max_dist: opts.max_correspondence_m, threads, hints: vec![None; source.len()] };
 
     let mut pose = opts.initial_target_from_source;
-    let mut corr = search.run(&pose);
+    let (mut corr, mut moved) = search.run(&pose);
     let mut inl = inliers(&corr, opts.trim_fraction);
     let too_few = |n: usize, when: &str| {
         Error::Numerical(format!(
@@ -173,11 +173,11 @@ pub fn icp_point_to_plane(source: &[Vector3<f64>], target: &TriMesh, opts: &IcpO
     let inliers_before = inl.len();
     let (mut iterations, mut converged) = (0, false);
     while iterations < opts.max_iterations {
-        let step = update(source, &pose, &corr, &inl, &normals);
+        let step = update(&moved, &corr, &inl, &normals);
         pose = step.inc * pose;
         pose.rotation.renormalize();
         iterations += 1;
-        corr = search.run(&pose);
+        (corr, moved) = search.run(&pose);
         inl = inliers(&corr, opts.trim_fraction);
         if inl.len() < 6 {
             return Err(too_few(inl.len(), &format!("after {iterations} iterations (the alignment diverged)")));
@@ -266,17 +266,23 @@ struct Search<'a> {
 }
 
 impl Search<'_> {
-    fn run(&mut self, pose: &Isometry3<f64>) -> Vec<Option<Closest>> {
+    /// The closest points of the posed source points, and the posed points.
+    fn run(&mut self, pose: &Isometry3<f64>) -> (Vec<Option<Closest>>, Vec<Vector3<f64>>) {
         let n = self.source.len();
         let mut out = vec![None; n];
+        let mut moved = vec![Vector3::zeros(); n];
+        // One rotation matrix instead of a quaternion product per point.
+        let (rot, t) = (pose.rotation.to_rotation_matrix().into_inner(), pose.translation.vector);
         let threads = self.threads.clamp(1, 64).min(n.div_ceil(4096).max(1));
         let chunk = n.div_ceil(threads);
         let (bvh, max_dist) = (self.bvh, self.max_dist);
         std::thread::scope(|s| {
-            for ((src, hints), out) in self.source.chunks(chunk).zip(self.hints.chunks_mut(chunk)).zip(out.chunks_mut(chunk)) {
+            let parts = self.source.chunks(chunk).zip(self.hints.chunks_mut(chunk)).zip(out.chunks_mut(chunk)).zip(moved.chunks_mut(chunk));
+            for (((src, hints), out), moved) in parts {
                 s.spawn(move || {
-                    for ((p, h), o) in src.iter().zip(hints.iter_mut()).zip(out.iter_mut()) {
-                        let q = pose.transform_point(&Point3::from(*p)).coords;
+                    for (((p, h), o), m) in src.iter().zip(hints.iter_mut()).zip(out.iter_mut()).zip(moved.iter_mut()) {
+                        let q = rot * p + t;
+                        *m = q;
                         *o = bvh.closest_point(&q, max_dist, *h);
                         if let Some(c) = o {
                             *h = Some(c.triangle);
@@ -285,7 +291,7 @@ impl Search<'_> {
                 });
             }
         });
-        out
+        (out, moved)
     }
 }
 
@@ -315,10 +321,9 @@ struct Step {
 }
 
 /// One linearised point-to-plane step (module docs, step 2 and 3).
-fn update(source: &[Vector3<f64>], pose: &Isometry3<f64>, corr: &[Option<Closest>], inl: &[usize], normals: &[Vector3<f64>]) -> Step {
-    let moved = |i: usize| pose.transform_point(&Point3::from(source[i])).coords;
-    let c = inl.iter().map(|&i| moved(i)).sum::<Vector3<f64>>() / inl.len() as f64;
-    let l2 = inl.iter().map(|&i| (moved(i) - c).norm_squared()).sum::<f64>() / inl.len() as f64;
+fn update(moved: &[Vector3<f64>], corr: &[Option<Closest>], inl: &[usize], normals: &[Vector3<f64>]) -> Step {
+    let c = inl.iter().map(|&i| moved[i]).sum::<Vector3<f64>>() / inl.len() as f64;
+    let l2 = inl.iter().map(|&i| (moved[i] - c).norm_squared()).sum::<f64>() / inl.len() as f64;
     let l = if l2 > 0.0 { l2.sqrt() } else { 1.0 };
     let mut a = Matrix6::<f64>::zeros();
     let mut b = Vector6::<f64>::zeros();
@@ -328,7 +333,7 @@ fn update(source: &[Vector3<f64>], pose: &Isometry3<f64>, corr: &[Option<Closest
         if n == Vector3::zeros() {
             continue;
         }
-        let p = moved(i);
+        let p = moved[i];
         let r = n.dot(&(p - cp.point));
         let w = (p - c).cross(&n) / l;
         let j = Vector6::new(w.x, w.y, w.z, n.x, n.y, n.z);
@@ -359,6 +364,7 @@ fn update(source: &[Vector3<f64>], pose: &Isometry3<f64>, corr: &[Option<Closest
 mod tests {
     use super::*;
     use crate::rng::Rng;
+    use nalgebra::Point3;
 
     /// A bumpy, curved height field (`n × n` vertices over 0.2 m × 0.2 m at z ≈ 0.6 m) that fixes
     /// all six degrees of freedom.

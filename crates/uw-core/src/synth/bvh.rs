@@ -44,6 +44,8 @@ pub struct Bvh {
     nodes: Vec<Node>,
     order: Vec<u32>,
     tris: Vec<[Vector3<f64>; 3]>,
+    /// `tris` permuted by `order`, so a leaf's triangles are contiguous in memory.
+    packed: Vec<[Vector3<f64>; 3]>,
 }
 
 impl Bvh {
@@ -90,7 +92,8 @@ impl Bvh {
             stack.push((left, s, mid));
             stack.push((left + 1, mid, e));
         }
-        Bvh { nodes, order, tris }
+        let packed = order.iter().map(|&k| tris[k as usize]).collect();
+        Bvh { nodes, order, tris, packed }
     }
 
     /// The nearest hit with `t_min < t < t_max`, if any (both triangle sides count).
@@ -173,12 +176,12 @@ impl Bvh {
             }
             let node = &self.nodes[ni as usize];
             if node.count > 0 {
-                for &k in &self.order[node.start as usize..(node.start + node.count) as usize] {
-                    let p = closest_on_triangle(q, &self.tris[k as usize]);
+                for j in node.start as usize..(node.start + node.count) as usize {
+                    let p = closest_on_triangle(q, &self.packed[j]);
                     let d2 = (p - q).norm_squared();
                     if d2 < bound || (best.is_none() && d2 <= bound) {
                         bound = d2;
-                        best = Some(Closest { point: p, dist2: d2, triangle: k });
+                        best = Some(Closest { point: p, dist2: d2, triangle: self.order[j] });
                     }
                 }
             } else if sp + 2 <= stack.len() {
