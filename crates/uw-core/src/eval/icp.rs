@@ -497,9 +497,11 @@ mod tests {
         // Property: every point 5 mm above a plane: RMSE before ICP = 5 mm (1e-12), after ICP
         // < 1e-9 m; the plane fixes only 3 degrees of freedom and the pseudo-inverse step does
         // not slide along the others (in-plane motion stays < 1e-9 m).
-        let mut plane = TriMesh::default();
-        plane.positions = vec![Vector3::new(-1.0, -1.0, 0.5), Vector3::new(1.0, -1.0, 0.5), Vector3::new(1.0, 1.0, 0.5), Vector3::new(-1.0, 1.0, 0.5)];
-        plane.triangles = vec![[0, 1, 2], [0, 2, 3]];
+        let plane = TriMesh {
+            positions: vec![Vector3::new(-1.0, -1.0, 0.5), Vector3::new(1.0, -1.0, 0.5), Vector3::new(1.0, 1.0, 0.5), Vector3::new(-1.0, 1.0, 0.5)],
+            triangles: vec![[0, 1, 2], [0, 2, 3]],
+            ..Default::default()
+        };
         let mut rng = Rng::new(4);
         let src: Vec<Vector3<f64>> = (0..500).map(|_| Vector3::new(rng.range(-0.2, 0.2), rng.range(-0.2, 0.2), 0.505)).collect();
         let r = shape_metrics(&src, &plane, &IcpOptions::default()).unwrap();

@@ -133,7 +133,7 @@ impl MiddleburyCalib {
     /// image size, both intrinsics of the form `[f 0 cx; 0 f cy; 0 0 1]` with the same `f` and
     /// `cy` (a rectified pair), and `doffs = cx1 − cx0`.
     pub fn validate(&self) -> Result<()> {
-        if !(self.baseline_mm > 0.0) {
+        if self.baseline_mm.is_nan() || self.baseline_mm <= 0.0 {
             return Err(Error::invalid("baseline", format!("must be > 0 mm, got {}", self.baseline_mm)));
         }
         if self.width == 0 || self.height == 0 || self.width > 65_536 || self.height > 65_536 {
@@ -141,7 +141,8 @@ impl MiddleburyCalib {
         }
         for (name, k) in [("cam0", &self.cam0), ("cam1", &self.cam1)] {
             let form = k[(0, 1)] == 0.0 && k[(1, 0)] == 0.0 && k[(2, 0)] == 0.0 && k[(2, 1)] == 0.0 && k[(2, 2)] == 1.0;
-            if !form || !(k[(0, 0)] > 0.0) || !(k[(1, 1)] > 0.0) {
+            let positive = |v: f64| v.is_finite() && v > 0.0;
+            if !form || !positive(k[(0, 0)]) || !positive(k[(1, 1)]) {
                 return Err(Error::invalid(name, format!("must be `[fx 0 cx; 0 fy cy; 0 0 1]` with fx, fy > 0, got {k}")));
             }
         }

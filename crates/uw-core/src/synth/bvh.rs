@@ -151,7 +151,7 @@ impl Bvh {
     /// Branch and bound: nodes are visited nearer box first and skipped when the squared distance
     /// from `q` to their box is not below the best squared distance found so far.
     pub fn closest_point(&self, q: &Vector3<f64>, max_dist: f64, hint: Option<u32>) -> Option<Closest> {
-        if self.tris.is_empty() || !(max_dist >= 0.0) {
+        if self.tris.is_empty() || max_dist.is_nan() || max_dist < 0.0 {
             return None;
         }
         let mut bound = max_dist * max_dist;
