@@ -47,7 +47,7 @@ def test_icp_recovers_a_known_rigid_offset():
     truth = rigid(1.5, [0.3, -0.5, 0.8], [0.003, -0.002, 0.004], np.array([0, 0, 0.61]))
     p = sample(pos, tris, 3000, 1)
     src = (np.linalg.inv(truth) @ np.c_[p, np.ones(len(p))].T).T[:, :3]
-    r = uwcore.icp_point_to_plane(src, pos, tris, trim_fraction=0.0, tolerance_m=1e-10)
+    r = uwcore.icp_point_to_plane(src, pos, tris, trim_fraction=0.0, tolerance_m=1e-10, relative_rmse=0.0)
     assert r["target_from_source"].shape == (4, 4)
     assert np.abs(r["target_from_source"] - truth).max() < 1e-6
     assert r["converged"] and r["rmse_m"] < 1e-6 and r["rmse_before_m"] > 1e-3

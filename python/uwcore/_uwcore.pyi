@@ -407,6 +407,7 @@ def icp_point_to_plane(
     max_correspondence_m: float | None = None,
     trim_fraction: float | None = None,
     tolerance_m: float | None = None,
+    relative_rmse: float | None = None,
     initial_target_from_source: npt.NDArray[np.float64] | None = None,
     threads: int = 0,
 ) -> dict[str, _Any]:
@@ -414,8 +415,9 @@ def icp_point_to_plane(
 
     Exact point-to-triangle distances (BVH), pairs farther than `max_correspondence_m` (default
     0.02 m) rejected and the worst `trim_fraction` (default 0.05) trimmed; stops when a step
-    moves points by less than `tolerance_m` (default 1e-7 m) or after `max_iterations` (default
-    50; 0 only evaluates). `initial_target_from_source`: 4x4 rigid start pose (default
+    moves points by less than `tolerance_m` (default 1e-7 m) or changes the RMSE by at most
+    `relative_rmse` of it (default 1e-6), or after `max_iterations` (default 50; 0 only
+    evaluates). `initial_target_from_source`: 4x4 rigid start pose (default
     identity). Returns `target_from_source` (4x4), `rmse_m` (inliers, after), `rmse_before_m`,
     `inliers`, `inliers_before`, `iterations`, `converged`. Raises InvalidParameterError for bad
     shapes or options and NumericalError when fewer than 6 points are near the mesh.
@@ -430,6 +432,7 @@ def shape_metrics(
     max_correspondence_m: float | None = None,
     trim_fraction: float | None = None,
     tolerance_m: float | None = None,
+    relative_rmse: float | None = None,
     initial_target_from_source: npt.NDArray[np.float64] | None = None,
     threads: int = 0,
 ) -> dict[str, _Any]:

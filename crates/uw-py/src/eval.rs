@@ -53,6 +53,7 @@ fn options(
     max_correspondence_m: Option<f64>,
     trim_fraction: Option<f64>,
     tolerance_m: Option<f64>,
+    relative_rmse: Option<f64>,
     initial_target_from_source: Option<PyReadonlyArray2<'_, f64>>,
     threads: usize,
 ) -> PyResult<IcpOptions> {
@@ -62,6 +63,7 @@ fn options(
         max_correspondence_m: max_correspondence_m.unwrap_or(d.max_correspondence_m),
         trim_fraction: trim_fraction.unwrap_or(d.trim_fraction),
         tolerance_m: tolerance_m.unwrap_or(d.tolerance_m),
+        relative_rmse: relative_rmse.unwrap_or(d.relative_rmse),
         initial_target_from_source: initial_target_from_source.as_ref().map(isometry_in).transpose()?.unwrap_or(d.initial_target_from_source),
         threads,
     })
@@ -69,11 +71,11 @@ fn options(
 
 /// Point-to-plane ICP of `points` (N, 3) onto the triangle mesh (`mesh_positions` (V, 3)
 /// float64, `mesh_triangles` (M, 3) uint32), exact point-to-triangle distances, trimmed.
-/// Options left `None` take the library defaults (50 iterations, 0.02 m, 0.05, 1e-7 m,
+/// Options left `None` take the library defaults (50 iterations, 0.02 m, 0.05, 1e-7 m, 1e-6,
 /// identity). Returns a dict: `target_from_source` (4x4 float64), `rmse_m`, `rmse_before_m`,
 /// `inliers`, `inliers_before`, `iterations`, `converged`.
 #[pyfunction]
-#[pyo3(signature = (points, mesh_positions, mesh_triangles, *, max_iterations=None, max_correspondence_m=None, trim_fraction=None, tolerance_m=None, initial_target_from_source=None, threads=0))]
+#[pyo3(signature = (points, mesh_positions, mesh_triangles, *, max_iterations=None, max_correspondence_m=None, trim_fraction=None, tolerance_m=None, relative_rmse=None, initial_target_from_source=None, threads=0))]
 #[allow(clippy::too_many_arguments)]
 fn icp_point_to_plane<'py>(
     py: Python<'py>,
@@ -84,12 +86,13 @@ fn icp_point_to_plane<'py>(
     max_correspondence_m: Option<f64>,
     trim_fraction: Option<f64>,
     tolerance_m: Option<f64>,
+    relative_rmse: Option<f64>,
     initial_target_from_source: Option<PyReadonlyArray2<'py, f64>>,
     threads: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
     let pts = rows3("points", &points, Vector3::new)?;
     let mesh = mesh_in(&mesh_positions, &mesh_triangles)?;
-    let opts = options(max_iterations, max_correspondence_m, trim_fraction, tolerance_m, initial_target_from_source, threads)?;
+    let opts = options(max_iterations, max_correspondence_m, trim_fraction, tolerance_m, relative_rmse, initial_target_from_source, threads)?;
     let r = py.detach(|| uw_core::eval::icp_point_to_plane(&pts, &mesh, &opts)).py()?;
     let h = r.target_from_source.to_homogeneous();
     let d = PyDict::new(py);
@@ -107,7 +110,7 @@ fn icp_point_to_plane<'py>(
 /// ICP, and before. Same arguments as `icp_point_to_plane`. Returns a dict: `rmse_mm`,
 /// `rmse_before_icp_mm`, `points`, `inliers`, `iterations`, `converged`.
 #[pyfunction]
-#[pyo3(signature = (points, mesh_positions, mesh_triangles, *, max_iterations=None, max_correspondence_m=None, trim_fraction=None, tolerance_m=None, initial_target_from_source=None, threads=0))]
+#[pyo3(signature = (points, mesh_positions, mesh_triangles, *, max_iterations=None, max_correspondence_m=None, trim_fraction=None, tolerance_m=None, relative_rmse=None, initial_target_from_source=None, threads=0))]
 #[allow(clippy::too_many_arguments)]
 fn shape_metrics<'py>(
     py: Python<'py>,
@@ -118,12 +121,13 @@ fn shape_metrics<'py>(
     max_correspondence_m: Option<f64>,
     trim_fraction: Option<f64>,
     tolerance_m: Option<f64>,
+    relative_rmse: Option<f64>,
     initial_target_from_source: Option<PyReadonlyArray2<'py, f64>>,
     threads: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
     let pts = rows3("points", &points, Vector3::new)?;
     let mesh = mesh_in(&mesh_positions, &mesh_triangles)?;
-    let opts = options(max_iterations, max_correspondence_m, trim_fraction, tolerance_m, initial_target_from_source, threads)?;
+    let opts = options(max_iterations, max_correspondence_m, trim_fraction, tolerance_m, relative_rmse, initial_target_from_source, threads)?;
     let s = py.detach(|| uw_core::eval::shape_metrics(&pts, &mesh, &opts)).py()?;
     let d = PyDict::new(py);
     d.set_item("rmse_mm", s.rmse_mm)?;

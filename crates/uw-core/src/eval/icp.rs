@@ -33,8 +33,8 @@
 //! 3. The increment is applied as the exact rotation `exp([ω]×)` (a unit quaternion, so the pose
 //!    stays orthonormal without drift) about `c`, then `t`.
 //!
-//! Iteration stops when the increment moves points by less than `tolerance_m` (`|t| + |ω|·L`),
-//! after `max_iterations`, or fails with a clear error when fewer than 6 inliers are left.
+//! Iteration stops when the increment moves points by less than `tolerance_m` (`|t| + |ω|·L`)
+//! or changes the inlier RMSE by at most `relative_rmse` of it, after `max_iterations`, or fails with a clear error when fewer than 6 inliers are left.
 //! Point-to-plane converges in a few iterations near the solution (quadratically on a mesh,
 //! whose pieces are planes), where point-to-point ICP needs hundreds.
 //!
@@ -63,6 +63,11 @@ pub struct IcpOptions {
     /// (0.1 µm, four orders below stereo errors). Much smaller values buy nothing on noisy
     /// clouds: changes of the trimmed set make the last steps wander at the 1e-8 m level.
     pub tolerance_m: f64,
+    /// Convergence also when an update changes the inlier RMSE by at most this fraction of it
+    /// (as Open3D's `relative_rmse`). Default 1e-6. Needed for real clouds: a shape with a
+    /// nearly free direction (a head turning about its axis) lets the pose creep along it by
+    /// ~10 µm per step while the RMSE is long settled.
+    pub relative_rmse: f64,
     /// Starting pose (`target_from_source`). Default identity: the cloud and the mesh are in the
     /// same frame (the left camera frame for simulator scenes).
     pub initial_target_from_source: Isometry3<f64>,
@@ -77,6 +82,7 @@ impl Default for IcpOptions {
             max_correspondence_m: 0.02,
             trim_fraction: 0.05,
             tolerance_m: 1e-7,
+            relative_rmse: 1e-6,
             initial_target_from_source: Isometry3::identity(),
             threads: 0,
         }
@@ -96,6 +102,10 @@ impl IcpOptions {
             return Err(Error::invalid("trim_fraction", format!("must be in [0, 1), got {}", self.trim_fraction)));
         }
         ensure_finite("tolerance_m", self.tolerance_m)?;
+        ensure_finite("relative_rmse", self.relative_rmse)?;
+        if self.relative_rmse < 0.0 {
+            return Err(Error::invalid("relative_rmse", format!("must be >= 0 (0 disables it), got {}", self.relative_rmse)));
+        }
         if self.tolerance_m < 0.0 {
             return Err(Error::invalid("tolerance_m", format!("must be >= 0, got {}", self.tolerance_m)));
         }
@@ -122,7 +132,8 @@ pub struct IcpResult {
     pub inliers_before: usize,
     /// Pose updates made.
     pub iterations: usize,
-    /// Whether the last update moved points by less than `tolerance_m`.
+    /// Whether the last update moved points by less than `tolerance_m` or changed the RMSE by at
+    /// most `relative_rmse` of it.
     pub converged: bool,
 }
 
@@ -171,7 +182,7 @@ pub fn icp_point_to_plane(source: &[Vector3<f64>], target: &TriMesh, opts: &IcpO
     }
     let rmse_before_m = rmse(&corr, &inl);
     let inliers_before = inl.len();
-    let (mut iterations, mut converged) = (0, false);
+    let (mut iterations, mut converged, mut last_rmse) = (0, false, rmse_before_m);
     while iterations < opts.max_iterations {
         let step = update(&moved, &corr, &inl, &normals);
         pose = step.inc * pose;
@@ -182,10 +193,12 @@ pub fn icp_point_to_plane(source: &[Vector3<f64>], target: &TriMesh, opts: &IcpO
         if inl.len() < 6 {
             return Err(too_few(inl.len(), &format!("after {iterations} iterations (the alignment diverged)")));
         }
-        if step.motion_m < opts.tolerance_m {
+        let now = rmse(&corr, &inl);
+        if step.motion_m < opts.tolerance_m || (last_rmse - now).abs() <= opts.relative_rmse * last_rmse {
             converged = true;
             break;
         }
+        last_rmse = now;
     }
     Ok(IcpResult {
         target_from_source: pose,
@@ -428,7 +441,7 @@ mod tests {
         let mesh = bumpy(60);
         let truth = truth_pose();
         let src: Vec<Vector3<f64>> = sample(&mesh, 3000, 0.015, 1).iter().map(|p| truth.inverse_transform_point(&Point3::from(*p)).coords).collect();
-        let r = icp_point_to_plane(&src, &mesh, &IcpOptions { trim_fraction: 0.0, tolerance_m: 1e-10, ..Default::default() }).unwrap();
+        let r = icp_point_to_plane(&src, &mesh, &IcpOptions { trim_fraction: 0.0, tolerance_m: 1e-10, relative_rmse: 0.0, ..Default::default() }).unwrap();
         let (dt, da) = pose_error(&r.target_from_source, &truth);
         assert!(dt < 1e-6 && da < 1e-6, "pose error {dt} m, {da} rad after {} iterations", r.iterations);
         assert!(r.converged && r.rmse_m < 1e-6, "{r:?}");
@@ -481,7 +494,7 @@ mod tests {
             }
         }
         let src: Vec<Vector3<f64>> = pts.iter().map(|p| truth.inverse_transform_point(&Point3::from(*p)).coords).collect();
-        let r = icp_point_to_plane(&src, &mesh, &IcpOptions { max_correspondence_m: 0.015, tolerance_m: 1e-10, ..Default::default() }).unwrap();
+        let r = icp_point_to_plane(&src, &mesh, &IcpOptions { max_correspondence_m: 0.015, tolerance_m: 1e-10, relative_rmse: 0.0, ..Default::default() }).unwrap();
         let (dt, da) = pose_error(&r.target_from_source, &truth);
         assert!(dt < 1e-6 && da < 1e-6, "pose error {dt} m, {da} rad; {r:?}");
         assert!(r.rmse_m < 1e-6, "{r:?}");
@@ -527,6 +540,7 @@ mod tests {
         assert!(msg(icp_point_to_plane(&[Vector3::zeros()], &TriMesh::default(), &o)).contains("target"));
         assert!(msg(icp_point_to_plane(&[Vector3::zeros()], &mesh, &IcpOptions { trim_fraction: 1.0, ..o })).contains("trim_fraction"));
         assert!(msg(icp_point_to_plane(&[Vector3::zeros()], &mesh, &IcpOptions { max_correspondence_m: 0.0, ..o })).contains("max_correspondence_m"));
+        assert!(msg(icp_point_to_plane(&[Vector3::zeros()], &mesh, &IcpOptions { relative_rmse: -1.0, ..o })).contains("relative_rmse"));
         let far = vec![Vector3::new(0.0, 0.0, 5.0); 10];
         assert!(msg(icp_point_to_plane(&far, &mesh, &o)).contains("same frame"));
     }
