@@ -13,6 +13,7 @@ mod synth;
 mod rectify;
 mod geometry3d;
 mod scene;
+mod eval;
 
 /// The native module behind `import uwcore`.
 #[pymodule]
@@ -29,5 +30,6 @@ fn _uwcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     rectify::register(m)?;
     geometry3d::register(m)?;
     scene::register(m)?;
+    eval::register(m)?;
     Ok(())
 }
