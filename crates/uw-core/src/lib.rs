@@ -22,6 +22,7 @@ pub mod mesh;
 pub mod metrics;
 pub mod optim;
 pub mod pfm;
+pub mod pipeline;
 pub mod plot;
 pub mod pose;
 pub mod presets;
