@@ -579,9 +579,6 @@ pub fn score(recon: &Reconstruction, truth: &GroundTruth) -> Result<Scores> {
 }
 
 fn read_rgb(path: &Path) -> Result<RgbImage> {
-    if !path.exists() {
-        return Err(Error::Io { path: path.into(), source: std::io::Error::new(std::io::ErrorKind::NotFound, "file not found") });
-    }
     Ok(image::open(path).map_err(|source| Error::Image { path: path.into(), source })?.to_rgb8())
 }
 
@@ -594,26 +591,15 @@ fn read_grey(path: &Path) -> Result<GrayImage> {
 /// `scene.json` (its `spec.depth_m`), each if present. Errors name the missing or bad file.
 pub fn load_scene_dir(dir: &Path) -> Result<(Rig, StereoInput, GroundTruth)> {
     if !dir.is_dir() {
-        return Err(Error::Io {
-            path: dir.into(),
-            source: std::io::Error::new(
-                std::io::ErrorKind::NotFound,
-                "not a folder; give a folder written by `uw-recon synth scene --out DIR`",
-            ),
-        });
+        // `Format`, not `Io`: an `Io` error prints its message twice in a `{:#}` chain.
+        return Err(Error::Format { path: dir.into(), reason: "not a folder; give a folder written by `uw-recon synth scene --out DIR`".into() });
     }
     let need = |name: &str| -> Result<PathBuf> {
         let p = dir.join(name);
         if p.is_file() {
             Ok(p)
         } else {
-            Err(Error::Io {
-                path: p,
-                source: std::io::Error::new(
-                    std::io::ErrorKind::NotFound,
-                    format!("missing; a scene folder (from `uw-recon synth scene`) has {name}"),
-                ),
-            })
+            Err(Error::Format { path: p, reason: format!("missing; a scene folder (from `uw-recon synth scene`) has {name}") })
         }
     };
     let rig = Rig::load(need("rig.json")?)?;

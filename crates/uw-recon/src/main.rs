@@ -32,6 +32,8 @@ enum Command {
     Rectify(commands::rectify::Args),
     /// Time the learned matching path (features, cost volumes, WTA) on random weights.
     Bench(commands::bench::Args),
+    /// Reconstruct a raw stereo pair (or a synth scene folder, scored) into a cloud and textured mesh.
+    Reconstruct(commands::reconstruct::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -46,6 +48,7 @@ fn main() -> std::process::ExitCode {
         Command::Synth(args) => commands::synth::run(args),
         Command::Rectify(args) => commands::rectify::run(args),
         Command::Bench(args) => commands::bench::run(args),
+        Command::Reconstruct(args) => commands::reconstruct::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

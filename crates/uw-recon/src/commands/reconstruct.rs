@@ -1,0 +1,236 @@
+//! `uw-recon reconstruct`: the main job. A raw stereo pair of a calibrated rig -> disparity ->
+//! 3-D cloud -> textured mesh (`uw_core::pipeline`), with every output written into `--out`.
+//!
+//! `uw-recon reconstruct --rig rig.json --left L.png --right R.png --out DIR` reconstructs one
+//! pair; `uw-recon reconstruct --scene-dir SCENE --out DIR` takes a `uw-recon synth scene`
+//! folder (rig, pair, masks, ground truth) and also scores the result against its truth.
+//! The JSON summary always has the keys `bad_2_percent`, `bad_1_percent`, `epe_px`,
+//! `density_percent`, `rmse_mm`, `points`, `seconds` (`null` where there is no ground truth).
+
+use anyhow::{Context, Result, bail};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use uw_core::pipeline::{
+    GroundTruth, Matcher, ReconstructOptions, StereoInput, load_scene_dir, reconstruct, score, summary_json, write_outputs,
+};
+
+/// Arguments of `uw-recon reconstruct`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// A `uw-recon synth scene` output folder (rig.json, left.png, right.png, mask.png, ground
+    /// truth): reconstruct and score. Replaces --rig/--left/--right.
+    #[arg(long, conflicts_with_all = ["rig", "left", "right"])]
+    pub scene_dir: Option<PathBuf>,
+    /// Rig file (JSON) with a calibration for the working depth.
+    #[arg(long, required_unless_present = "scene_dir")]
+    pub rig: Option<PathBuf>,
+    /// Raw left image (PNG).
+    #[arg(long, required_unless_present = "scene_dir")]
+    pub left: Option<PathBuf>,
+    /// Raw right image (PNG, same size as the left one).
+    #[arg(long, required_unless_present = "scene_dir")]
+    pub right: Option<PathBuf>,
+    /// Target mask of the raw left image (PNG, non-zero = target): limits the matching to it.
+    #[arg(long)]
+    pub mask_left: Option<PathBuf>,
+    /// Target mask of the raw right image (narrows the disparity search with --mask-left).
+    #[arg(long)]
+    pub mask_right: Option<PathBuf>,
+    /// Output directory (created if needed).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Matcher: sgm or semi-dense.
+    #[arg(long, default_value = "sgm", value_parser = parse_matcher)]
+    pub matcher: Matcher,
+    /// Depth range searched, metres, MIN:MAX.
+    #[arg(long, default_value = "0.3:1.0", value_parser = parse_range)]
+    pub depth_range_m: (f64, f64),
+    /// Working depth whose calibration is used (default: the scene's depth with --scene-dir,
+    /// else the middle of --depth-range-m).
+    #[arg(long)]
+    pub working_depth_m: Option<f64>,
+    /// Triangulate every match exactly through the flat ports (needs the rig's physical section);
+    /// the summary reports both models.
+    #[arg(long)]
+    pub exact: bool,
+    /// Also mesh with screened Poisson (poisson.ply, poisson.glb).
+    #[arg(long)]
+    pub poisson: bool,
+    /// Do not narrow the per-pixel disparity search with the masks.
+    #[arg(long)]
+    pub no_mask_ranges: bool,
+    /// Print the summary as JSON on stdout (progress still goes to stderr).
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn parse_matcher(s: &str) -> Result<Matcher, String> {
+    Matcher::parse(s).map_err(|e| e.to_string())
+}
+
+/// Parses `MIN:MAX` (metres).
+fn parse_range(s: &str) -> Result<(f64, f64), String> {
+    let bad = || format!("`{s}`: expected MIN:MAX in metres, e.g. 0.3:1.0");
+    let (a, b) = s.split_once(':').ok_or_else(bad)?;
+    let a: f64 = a.trim().parse().map_err(|_| bad())?;
+    let b: f64 = b.trim().parse().map_err(|_| bad())?;
+    if !(a.is_finite() && b.is_finite() && a > 0.0 && b > a) {
+        return Err(format!("`{s}`: need 0 < MIN < MAX"));
+    }
+    Ok((a, b))
+}
+
+fn load_rgb(path: &Path, what: &str) -> Result<image::RgbImage> {
+    if !path.is_file() {
+        bail!("{what} {}: file not found; give an existing PNG image", path.display());
+    }
+    Ok(image::open(path).with_context(|| format!("{what} {}: cannot read the image (is it a PNG file?)", path.display()))?.to_rgb8())
+}
+
+fn load_mask(path: &Path, what: &str) -> Result<image::GrayImage> {
+    if !path.is_file() {
+        bail!("{what} {}: file not found; give an existing PNG mask (non-zero = target)", path.display());
+    }
+    Ok(image::open(path).with_context(|| format!("{what} {}: cannot read the mask (is it a PNG file?)", path.display()))?.to_luma8())
+}
+
+/// Progress on stderr: one line per stage with its time.
+struct Progress {
+    start: Instant,
+    step: usize,
+    total: usize,
+    /// A stage line is printed without its end.
+    open: bool,
+}
+
+impl Progress {
+    fn report(&mut self, stage: &str, fraction: f64) {
+        if fraction == 0.0 {
+            self.step += 1;
+            eprint!("[{}/{}] {stage} ...", self.step, self.total);
+            self.open = true;
+        } else {
+            self.open = false;
+            eprintln!(" done ({:.2} s elapsed)", self.start.elapsed().as_secs_f64());
+        }
+    }
+}
+
+/// Runs the subcommand.
+pub fn run(args: Args) -> Result<()> {
+    let t0 = Instant::now();
+    let (rig, mut input, truth, names) = match &args.scene_dir {
+        Some(dir) => {
+            let (rig, input, truth) = load_scene_dir(dir).with_context(|| format!("--scene-dir {}", dir.display()))?;
+            (rig, input, Some(truth), ["left.png".to_string(), "right.png".to_string()])
+        }
+        None => {
+            let rig_path = args.rig.as_ref().expect("clap requires --rig");
+            let rig = uw_core::Rig::load(rig_path).with_context(|| format!("--rig {}", rig_path.display()))?;
+            let (lp, rp) = (args.left.as_ref().expect("clap requires --left"), args.right.as_ref().expect("clap requires --right"));
+            let left = load_rgb(lp, "--left")?;
+            let right = load_rgb(rp, "--right")?;
+            (rig, StereoInput { left, right, left_mask: None, right_mask: None }, None, [lp.display().to_string(), rp.display().to_string()])
+        }
+    };
+    if let Some(p) = &args.mask_left {
+        input.left_mask = Some(load_mask(p, "--mask-left")?);
+    }
+    if let Some(p) = &args.mask_right {
+        input.right_mask = Some(load_mask(p, "--mask-right")?);
+    }
+    if input.left.dimensions() != input.right.dimensions() {
+        bail!(
+            "{} is {}x{} but {} is {}x{}; give the left and right images of one stereo pair",
+            names[0],
+            input.left.width(),
+            input.left.height(),
+            names[1],
+            input.right.width(),
+            input.right.height()
+        );
+    }
+    let working = args.working_depth_m.or(truth.as_ref().and_then(|t| t.depth_m));
+    let opts = ReconstructOptions {
+        matcher: args.matcher,
+        working_depth_m: working,
+        min_depth_m: args.depth_range_m.0,
+        max_depth_m: args.depth_range_m.1,
+        mask_ranges: !args.no_mask_ranges,
+        exact_triangulation: args.exact,
+        mesh: true,
+        poisson: args.poisson,
+        ..Default::default()
+    };
+    let calib = rig.calibration_for_depth(opts.working_depth()).context("--rig")?;
+    let (w, h) = input.left.dimensions();
+    if (calib.left.width, calib.left.height) != (w, h) {
+        bail!(
+            "{} is {w}x{h} but the rig's calibration{} is for {}x{} images; use the rig calibrated at this resolution \
+             (or resize the images to {}x{})",
+            names[0],
+            calib.depth_m.map(|d| format!(" at {d} m")).unwrap_or_default(),
+            calib.left.width,
+            calib.left.height,
+            calib.left.width,
+            calib.left.height
+        );
+    }
+    let total = 5 + usize::from(opts.mesh) + usize::from(opts.poisson);
+    let mut progress = Progress { start: t0, step: 0, total, open: false };
+    eprintln!("reconstructing {}x{} with {} (depths {}-{} m)", w, h, opts.matcher, opts.min_depth_m, opts.max_depth_m);
+    let recon = reconstruct(&rig, &input, &opts, &mut |s, f| progress.report(s, f));
+    if progress.open {
+        eprintln!(" failed");
+    }
+    let recon = recon?;
+
+    let scores = truth.as_ref().map(|t: &GroundTruth| score(&recon, t)).transpose()?;
+    let mut summary = summary_json(&recon);
+    let metric = |v: Option<f64>| v.filter(|x| x.is_finite()).map_or(serde_json::Value::Null, |x| json!(x));
+    let s = scores.as_ref();
+    for (k, v) in [
+        ("bad_0_5_percent", s.map(|s| s.bad_0_5_percent)),
+        ("bad_1_percent", s.map(|s| s.bad_1_percent)),
+        ("bad_2_percent", s.map(|s| s.bad_2_percent)),
+        ("bad_4_percent", s.map(|s| s.bad_4_percent)),
+        ("bad_2_all_percent", s.map(|s| s.bad_2_all_percent)),
+        ("epe_px", s.map(|s| s.epe_px)),
+        ("density_percent", s.map(|s| s.density_percent)),
+        ("rmse_mm", s.and_then(|s| s.rmse_mm)),
+        ("rmse_approximate_mm", s.and_then(|s| s.rmse_approximate_mm)),
+    ] {
+        summary[k] = metric(v);
+    }
+    summary["scored"] = json!(scores.is_some());
+    summary["input"] = match &args.scene_dir {
+        Some(d) => json!({ "scene_dir": d }),
+        None => json!({ "rig": args.rig, "left": args.left, "right": args.right, "mask_left": args.mask_left, "mask_right": args.mask_right }),
+    };
+    summary["depth_range_m"] = json!([opts.min_depth_m, opts.max_depth_m]);
+    summary["out"] = json!(args.out);
+    eprint!("writing outputs ...");
+    let files = write_outputs(&recon, &args.out, None).with_context(|| format!("--out {}", args.out.display()))?;
+    summary["files"] = json!(files);
+    summary["total_seconds"] = json!(t0.elapsed().as_secs_f64());
+    let p = args.out.join("summary.json");
+    std::fs::write(&p, serde_json::to_string_pretty(&summary)? + "\n").with_context(|| format!("cannot write {}", p.display()))?;
+    eprintln!(" done ({:.2} s elapsed)", t0.elapsed().as_secs_f64());
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        println!("{} points, {} triangles in {:.2} s -> {}", recon.cloud.len(), recon.mesh.as_ref().map_or(0, |m| m.triangles.len()), recon.seconds, args.out.display());
+        if let Some(s) = &scores {
+            println!(
+                "bad-2 {:.2} %  bad-1 {:.2} %  EPE {:.3} px  density {:.1} %  RMSE {}",
+                s.bad_2_percent,
+                s.bad_1_percent,
+                s.epe_px,
+                s.density_percent,
+                s.rmse_mm.map_or("n/a".into(), |r| format!("{r:.3} mm"))
+            );
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,138 @@
+//! End-to-end tests of `uw-recon reconstruct` on a small rendered scene (320x240 fish at 0.6 m).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+fn uw_recon() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_uw-recon"))
+}
+
+fn tmpdir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("uw-recon-reconstruct-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// One scene for all tests of this binary, rendered once.
+fn scene() -> &'static Path {
+    static SCENE: OnceLock<PathBuf> = OnceLock::new();
+    SCENE.get_or_init(|| {
+        let dir = tmpdir("scene");
+        let o = uw_recon()
+            .args(["synth", "scene", "--scene", "fish", "--depth-m", "0.6", "--pattern", "wave", "--seed", "5"])
+            .args(["--size", "320x240", "--supersample", "1", "--out"])
+            .arg(&dir)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        dir
+    })
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn scene_dir_reconstructs_scores_and_writes_every_output() {
+    // Property: exit 0; the JSON has the documented metric keys with sane values (SGM on this
+    // scene: EPE < 1 px, bad-2 < 5 %, density > 60 %); every output file exists and the cloud
+    // PLY has as many points as the summary says; progress went to stderr.
+    let out = tmpdir("scene-out");
+    let o = uw_recon().args(["reconstruct", "--json", "--exact", "--scene-dir"]).arg(scene()).arg("--out").arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for k in ["bad_2_percent", "bad_1_percent", "epe_px", "density_percent", "rmse_mm", "points", "seconds"] {
+        assert!(s.get(k).is_some(), "missing key {k} in {s}");
+    }
+    assert!(s["epe_px"].as_f64().unwrap() < 1.0, "{s}");
+    assert!(s["bad_2_percent"].as_f64().unwrap() < 5.0, "{s}");
+    assert!(s["density_percent"].as_f64().unwrap() > 60.0, "{s}");
+    assert!(s["exact_triangulation"]["points"].as_u64().unwrap() > 1000, "{s}");
+    for name in ["cloud.ply", "mesh.ply", "mesh.obj", "mesh.mtl", "mesh.png", "mesh.glb", "disparity.pfm", "disparity.png", "summary.json"] {
+        assert!(out.join(name).is_file(), "{name}");
+    }
+    let cloud = uw_core::export::read_ply(out.join("cloud.ply")).unwrap();
+    assert_eq!(cloud.positions.len() as u64, s["points"].as_u64().unwrap());
+    assert!(cloud.colors.is_some() && cloud.normals.is_some());
+    assert!(stderr(&o).contains("match"), "{}", stderr(&o));
+    std::fs::remove_dir_all(&out).ok();
+}
+
+#[test]
+fn explicit_files_with_a_mask_reconstruct_without_scores() {
+    // Property: the --rig/--left/--right form works on the same files; without ground truth the
+    // metric keys are present and null, `points` is a positive count.
+    let out = tmpdir("files-out");
+    let d = scene();
+    let o = uw_recon()
+        .args(["reconstruct", "--json", "--depth-range-m", "0.4:0.9"])
+        .arg("--rig")
+        .arg(d.join("rig.json"))
+        .arg("--left")
+        .arg(d.join("left.png"))
+        .arg("--right")
+        .arg(d.join("right.png"))
+        .arg("--mask-left")
+        .arg(d.join("mask.png"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(s["bad_2_percent"].is_null() && s["rmse_mm"].is_null(), "{s}");
+    assert!(s["points"].as_u64().unwrap() > 1000, "{s}");
+    assert_eq!(s["scored"], false);
+    std::fs::remove_dir_all(&out).ok();
+}
+
+#[test]
+fn bad_input_fails_with_messages_naming_the_file_and_the_fix() {
+    // Property: each bad input exits non-zero (no panic) with a message naming the culprit.
+    let d = scene();
+    let tmp = tmpdir("bad");
+    std::fs::create_dir_all(&tmp).unwrap();
+    let small = tmp.join("small.png");
+    image::RgbImage::new(160, 120).save(&small).unwrap();
+    let junk = tmp.join("junk.png");
+    std::fs::write(&junk, b"not a png").unwrap();
+    let out = tmp.join("out");
+    let run = |left: &Path, right: &Path, extra: &[&str]| {
+        uw_recon()
+            .arg("reconstruct")
+            .arg("--rig")
+            .arg(d.join("rig.json"))
+            .arg("--left")
+            .arg(left)
+            .arg("--right")
+            .arg(right)
+            .arg("--out")
+            .arg(&out)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let (l, r) = (d.join("left.png"), d.join("right.png"));
+    let missing = tmp.join("nope.png");
+    for (o, want) in [
+        (run(&missing, &r, &[]), vec!["nope.png", "not found"]),
+        (run(&junk, &r, &[]), vec!["junk.png", "cannot read"]),
+        (run(&l, &small, &[]), vec!["small.png", "160x120", "one stereo pair"]),
+        (run(&small, &small, &[]), vec!["small.png", "320x240", "resolution"]),
+        (run(&l, &r, &["--depth-range-m", "0.02:1.0"]), vec!["disparity range larger than the image", "minimum depth"]),
+        (run(&l, &r, &["--depth-range-m", "1.0:0.5"]), vec!["MIN < MAX"]),
+        (run(&l, &r, &["--mask-left", missing.to_str().unwrap()]), vec!["--mask-left", "nope.png"]),
+    ] {
+        let e = stderr(&o);
+        assert!(!o.status.success(), "should fail: {e}");
+        assert!(!e.contains("panicked"), "{e}");
+        for w in want {
+            assert!(e.contains(w), "expected {w:?} in: {e}");
+        }
+    }
+    let o = uw_recon().args(["reconstruct", "--scene-dir"]).arg(tmp.join("no-scene")).arg("--out").arg(&out).output().unwrap();
+    assert!(!o.status.success() && stderr(&o).contains("no-scene"), "{}", stderr(&o));
+    std::fs::remove_dir_all(&tmp).ok();
+}
