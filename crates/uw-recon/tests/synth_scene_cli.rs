@@ -28,7 +28,7 @@ fn synth_scene_writes_every_output_and_a_consistent_json_summary() {
     let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(summary["image_size"], serde_json::json!([128, 96]));
     assert_eq!(summary["bubble_count"], 40);
-    for name in ["left.png", "right.png", "left_rect.png", "right_rect.png", "clean_left.png", "mask.png"] {
+    for name in ["left.png", "right.png", "left_rect.png", "right_rect.png", "clean_left.png", "mask.png", "mask_right.png"] {
         let img = image::open(out.join(name)).unwrap();
         assert_eq!((img.width(), img.height()), (128, 96), "{name}");
     }

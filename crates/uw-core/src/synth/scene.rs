@@ -52,7 +52,8 @@
 //! # Ground truth
 //!
 //! Depth (`z` of the first target point, metres) and mask are taken at the raw left pixel
-//! centres with the exact back-projection. Disparity lives in the rectified left frame of the
+//! centres with the exact back-projection; the right mask (`mask_right.png`) likewise at the raw
+//! right pixel centres. Disparity lives in the rectified left frame of the
 //! central calibration that [`crate::analysis::analyze`] fits at `calib_depth_m`: rectified left
 //! pixel `(x, y)` → raw left pixel (the remap) → exact ray → surface point `P` → exact projection
 //! into the raw right image → rectified right pixel `(x', y')`; disparity `x − x'`, vertical
@@ -344,6 +345,8 @@ pub struct SceneRender {
     pub depth: FloatImage,
     /// 255 where a raw left pixel sees the target.
     pub mask: GrayImage,
+    /// 255 where a raw right pixel sees the target (raw right frame).
+    pub mask_right: GrayImage,
     /// The projector pattern at the projector's pixel centres.
     pub pattern: GrayImage,
     /// The target mesh in the left camera frame (metres).
@@ -1045,6 +1048,20 @@ pub fn render_scene(rig: &Rig, spec: &SceneSpec) -> Result<SceneRender> {
     });
     let depth = FloatImage::from_raw(w, h, gt.iter().map(|v| v[0]).collect()).expect("w*h");
     let mask = GrayImage::from_raw(w, h, gt.iter().map(|v| if v[1] == 1.0 { 255 } else { 0 }).collect()).expect("w*h");
+    // The right camera's mask, the same test through the right housing (rays into the left frame).
+    let (wr, hr) = phys.right.image_size();
+    let mut seen_right = vec![0u8; (wr * hr) as usize];
+    par_rows(&mut seen_right, wr as usize, |y, row| {
+        for (x, o) in row.iter_mut().enumerate() {
+            if let Some(rc) = phys.right.backproject(Vector2::new(x as f64, y as f64)) {
+                let r = Ray { origin: phys.left_from_right.transform_point(&rc.origin.into()).coords, dir: phys.left_from_right.transform_vector(&rc.dir) };
+                if world.intersect(&r, f64::INFINITY).is_some() {
+                    *o = 255;
+                }
+            }
+        }
+    });
+    let mask_right = GrayImage::from_raw(wr, hr, seen_right).expect("w*h");
 
     let calib_depth = spec.calib_depth_m.unwrap_or(spec.depth_m);
     let analysis = analyze(&phys, &AnalysisOptions { calib_depth_m: calib_depth, ..Default::default() })?;
@@ -1100,7 +1117,7 @@ pub fn render_scene(rig: &Rig, spec: &SceneSpec) -> Result<SceneRender> {
         "left_from_object": crate::pose::PoseRecord::from_isometry(&world.object_from_left.inverse()),
         "mesh_scale": world.mesh_scale,
         "bubbles": bubbles,
-        "ground_truth": "disparity.pfm/vertical_offset.pfm: rectified left frame (x - x', y' - y); depth.pfm, mask.png: raw left frame; bubbles excluded",
+        "ground_truth": "disparity.pfm/vertical_offset.pfm: rectified left frame (x - x', y' - y); depth.pfm, mask.png: raw left frame; mask_right.png: raw right frame; bubbles excluded",
     });
     Ok(SceneRender {
         left,
@@ -1112,6 +1129,7 @@ pub fn render_scene(rig: &Rig, spec: &SceneSpec) -> Result<SceneRender> {
         vertical_offset: vertical,
         depth,
         mask,
+        mask_right,
         pattern,
         mesh,
         rig: out_rig,
@@ -1126,7 +1144,7 @@ pub fn render_scene(rig: &Rig, spec: &SceneSpec) -> Result<SceneRender> {
 /// Writes a render into `dir` (created if needed); returns the written files.
 ///
 /// Layout: `left.png`, `right.png` (raw RGB), `left_rect.png`, `right_rect.png`, `clean_left.png`,
-/// `clean_right.png`, `disparity.pfm`, `vertical_offset.pfm`, `depth.pfm`, `mask.png`,
+/// `clean_right.png`, `disparity.pfm`, `vertical_offset.pfm`, `depth.pfm`, `mask.png`, `mask_right.png`,
 /// `pattern.png`, `mesh.ply` (binary, left camera frame), `rig.json`, `scene.json`.
 pub fn write_scene(r: &SceneRender, dir: &Path) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).map_err(|source| Error::Io { path: dir.into(), source })?;
@@ -1142,6 +1160,7 @@ pub fn write_scene(r: &SceneRender, dir: &Path) -> Result<Vec<PathBuf>> {
     png("clean_left.png", &|p| r.clean_left.save(p))?;
     png("clean_right.png", &|p| r.clean_right.save(p))?;
     png("mask.png", &|p| r.mask.save(p))?;
+    png("mask_right.png", &|p| r.mask_right.save(p))?;
     png("pattern.png", &|p| r.pattern.save(p))?;
     if let Some((l, rr)) = &r.rectified {
         png("left_rect.png", &|p| l.save(p))?;
@@ -1287,6 +1306,26 @@ mod tests {
         assert!(disagree <= 96, "{disagree} pixels disagree");
         let frac = r.mask.pixels().filter(|p| p.0[0] == 255).count() as f64 / (160.0 * 120.0);
         assert!(frac > 0.2 && frac < 0.95, "board covers {frac}");
+        // The right mask: the same property for raw right pixels (rays moved into the left frame).
+        let mut disagree_r = 0;
+        for y in 0..120u32 {
+            for x in 0..160u32 {
+                let rc = phys.right.backproject(Vector2::new(x as f64, y as f64)).unwrap();
+                let ray = Ray { origin: phys.left_from_right.transform_point(&rc.origin.into()).coords, dir: phys.left_from_right.transform_vector(&rc.dir) };
+                let hit = ray.intersect_plane(&n, d).map(|t| ray.at(t)).is_some_and(|p| {
+                    let q = left_from_object.inverse_transform_point(&p.into());
+                    q.x.abs() <= 0.15 && q.y.abs() <= 0.12
+                });
+                disagree_r += usize::from((r.mask_right.get_pixel(x, y).0[0] == 255) != hit);
+            }
+        }
+        assert!(disagree_r <= 96, "{disagree_r} right pixels disagree");
+        // The board is centred between the cameras, so it sits further left in the right view.
+        let mean_x = |m: &GrayImage| {
+            let on: Vec<f64> = m.enumerate_pixels().filter(|p| p.2.0[0] == 255).map(|p| p.0 as f64).collect();
+            on.iter().sum::<f64>() / on.len() as f64
+        };
+        assert!(mean_x(&r.mask_right) < mean_x(&r.mask) - 2.0);
     }
 
     #[test]
