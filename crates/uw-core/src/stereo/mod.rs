@@ -4,8 +4,12 @@
 //! [`DisparityResult`]: left-to-right disparity (positive, `inf` where invalid) and a per-pixel
 //! confidence in `[0, 1]`.
 
+pub mod bounds;
 pub mod census;
 pub mod sgm;
+
+pub use bounds::DisparityBounds;
+pub use sgm::sgm_bounded;
 
 use crate::error::{Error, Result};
 use crate::pfm::FloatImage;

@@ -22,11 +22,13 @@
 //! A mask (e.g. the target segmentation) restricts the work to its bounding box and invalidates
 //! pixels outside it.
 
+use super::bounds::DisparityBounds;
 use super::census::{MAX_COST, census_transform};
 use super::{DisparityResult, check_pair};
 use crate::error::{Error, Result};
 use crate::pfm::FloatImage;
 use image::{GrayImage, Luma};
+use std::sync::mpsc::{Receiver, Sender};
 
 /// Parameters of [`sgm`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -70,7 +72,7 @@ impl Default for SgmParams {
     }
 }
 
-/// Axis-aligned box `[x0, x1) × [y0, y1)`.
+/// Axis-aligned box `[x0, x0 + w) × [y0, y0 + h)`.
 #[derive(Debug, Clone, Copy)]
 struct Roi {
     x0: usize,
@@ -80,8 +82,27 @@ struct Roi {
 }
 
 /// Runs census + SGM on a rectified grey pair. With `mask`, only pixels where it is non-zero get a
-/// disparity and the work is limited to the mask's bounding box.
+/// disparity and the work is limited to the mask's bounding box. Same as
+/// [`sgm_bounded`] without bounds.
 pub fn sgm(left: &GrayImage, right: &GrayImage, params: &SgmParams, mask: Option<&GrayImage>) -> Result<DisparityResult> {
+    sgm_bounded(left, right, params, mask, None)
+}
+
+/// Census + SGM with per-pixel disparity bounds.
+///
+/// The search covers `params`' range narrowed to [`DisparityBounds::global_range`] inside the
+/// mask (fewer disparities: less work). Each pixel's costs outside its own integer window
+/// `floor(lo) ..= ceil(hi)` are set to the maximal census cost, so the paths through it carry no
+/// evidence there, and its winner, uniqueness margin and sub-pixel parabola are taken inside the
+/// window only, so it never picks a disparity outside it (sub-pixel refinement may move the result
+/// by less than half a pixel past the window). Pixels with an empty window get no disparity.
+pub fn sgm_bounded(
+    left: &GrayImage,
+    right: &GrayImage,
+    params: &SgmParams,
+    mask: Option<&GrayImage>,
+    bounds: Option<&DisparityBounds>,
+) -> Result<DisparityResult> {
     check_pair(left, right, params.min_disparity, params.num_disparities)?;
     // p2 <= 1000 keeps the sum of 8 path costs (each <= max census cost + p2) inside u16.
     if params.p1 == 0 || params.p2 <= params.p1 || params.p2 > 1000 || params.p2_gamma.is_nan() || params.p2_gamma <= 0.0 {
@@ -93,43 +114,37 @@ pub fn sgm(left: &GrayImage, right: &GrayImage, params: &SgmParams, mask: Option
     {
         return Err(Error::Mismatch(format!("mask is {}x{}, images are {w}x{h}", m.width(), m.height())));
     }
+    if let Some(b) = bounds {
+        b.check(w as u32, h as u32)?;
+    }
     let mut disparity = FloatImage::from_pixel(w as u32, h as u32, Luma([f32::INFINITY]));
     let mut confidence = FloatImage::new(w as u32, h as u32);
     let Some(roi) = mask_roi(mask, w, h) else {
         return Ok(DisparityResult { disparity, confidence });
     };
-    let d_n = params.num_disparities as usize;
+    let (mut d_min, mut d_end) = (params.min_disparity as i64, params.min_disparity as i64 + params.num_disparities as i64);
+    if let Some(b) = bounds {
+        let Some((lo, n)) = b.global_range(mask) else {
+            return Ok(DisparityResult { disparity, confidence });
+        };
+        d_min = d_min.max(lo as i64);
+        d_end = d_end.min(lo as i64 + n as i64);
+    }
+    if d_end <= d_min {
+        return Ok(DisparityResult { disparity, confidence });
+    }
+    let d_n = (d_end - d_min) as usize;
     let (cl, cr) = std::thread::scope(|sc| {
         let l = sc.spawn(|| census_transform(left));
         (l.join().expect("census thread"), census_transform(right))
     });
-    let cost = cost_volume(&cl, &cr, w, roi, params.min_disparity, d_n);
     let img: Vec<u8> = (0..roi.h).flat_map(|y| left.as_raw()[(roi.y0 + y) * w + roi.x0..][..roi.w].iter().copied()).collect();
-
-    let (s_down, s_up) = std::thread::scope(|s| {
-        let down = s.spawn(|| aggregate(&cost, roi, d_n, params, &img, true));
-        let up = aggregate(&cost, roi, d_n, params, &img, false);
-        (down.join().expect("aggregation thread"), up)
-    });
-
-    // Decide per row, in parallel bands: winner-take-all, uniqueness, sub-pixel, left-right.
-    let n = roi.w * roi.h;
-    let mut sub = vec![f32::INFINITY; n];
-    let mut conf = vec![0f32; n];
-    let band_rows = roi.h.div_ceil(2).max(1);
-    std::thread::scope(|sc| {
-        for (band, (sub_b, conf_b)) in sub.chunks_mut(band_rows * roi.w).zip(conf.chunks_mut(band_rows * roi.w)).enumerate() {
-            let (s_down, s_up) = (&s_down, &s_up);
-            sc.spawn(move || {
-                for (r, (sub_r, conf_r)) in sub_b.chunks_mut(roi.w).zip(conf_b.chunks_mut(roi.w)).enumerate() {
-                    let y = band * band_rows + r;
-                    let off = y * roi.w * d_n;
-                    let len = roi.w * d_n;
-                    decide_row(&s_down[off..off + len], &s_up[off..off + len], roi, d_n, params, sub_r, conf_r);
-                }
-            });
-        }
-    });
+    let win = windows(roi, d_min, d_n, bounds);
+    let (p1, p2_base, gamma) = (params.p1, params.p2 as f32, params.p2_gamma);
+    // P2 adapted to the grey-level step along the path, via a table over |ΔI|.
+    let p2_table: [u16; 256] = std::array::from_fn(|g| ((p2_base * gamma / (gamma + g as f32)) as u16).max(p1 + 1));
+    let pass = Pass { cl: &cl, cr: &cr, img_w: w, roi, d_min, d_n, dp: d_n.div_ceil(LANES) * LANES, img: &img, win: &win, p1, p2_table, eight: params.eight_paths };
+    let (sub, conf) = aggregate_and_decide(&pass, params);
     for y in 0..roi.h {
         for x in 0..roi.w {
             let i = y * roi.w + x;
@@ -165,241 +180,465 @@ fn mask_roi(mask: Option<&GrayImage>, w: usize, h: usize) -> Option<Roi> {
     (x1 > x0).then_some(Roi { x0, y0, w: x1 - x0, h: y1 - y0 })
 }
 
-/// Fills the rows `y0..` of the ROI that `cost` (a band of the volume) holds.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn cost_volume_generic(cl: &[u64], cr: &[u64], w: usize, roi: Roi, d_min: i32, d_n: usize, y0: usize, cost: &mut [u8]) {
-    for (yb, band_row) in cost.chunks_mut(roi.w * d_n).enumerate() {
-        let row = (roi.y0 + y0 + yb) * w;
+/// Per ROI pixel, the candidate disparities `[a, b]` (relative to `d_min`; `a > b`: none): those
+/// whose right pixel `gx − d_min − d` is inside the image, within the pixel's bounds.
+fn windows(roi: Roi, d_min: i64, d_n: usize, bounds: Option<&DisparityBounds>) -> Vec<(i16, i16)> {
+    let mut win = Vec::with_capacity(roi.w * roi.h);
+    for y in 0..roi.h {
         for x in 0..roi.w {
-            let gx = roi.x0 + x;
-            let l = cl[row + gx];
-            let out = &mut band_row[x * d_n..][..d_n];
-            // Valid disparities: gx - d_min - d >= 0.
-            let n_valid = (gx as i64 - d_min as i64 + 1).clamp(0, d_n as i64) as usize;
-            if n_valid == 0 {
-                continue;
-            }
-            let right_end = row + gx + 1 - d_min as usize; // exclusive; cr[right_end - 1 - d] pairs with d
-            let right = &cr[right_end - n_valid..right_end];
-            for (c, &r) in out[..n_valid].iter_mut().zip(right.iter().rev()) {
-                *c = (l ^ r).count_ones() as u8;
-            }
-        }
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "popcnt,avx2")]
-#[allow(clippy::too_many_arguments)]
-fn cost_volume_popcnt(cl: &[u64], cr: &[u64], w: usize, roi: Roi, d_min: i32, d_n: usize, y0: usize, cost: &mut [u8]) {
-    cost_volume_generic(cl, cr, w, roi, d_min, d_n, y0, cost)
-}
-
-/// Census cost volume `C[(y·w + x)·D + d]` over the ROI, in two parallel row bands, with
-/// hardware popcount where the CPU has it. Disparities whose right pixel is outside the image
-/// keep the maximum cost.
-#[allow(unsafe_code)]
-fn cost_volume(cl: &[u64], cr: &[u64], w: usize, roi: Roi, d_min: i32, d_n: usize) -> Vec<u8> {
-    let mut cost = vec![MAX_COST; roi.w * roi.h * d_n];
-    let band_rows = roi.h.div_ceil(2).max(1);
-    #[cfg(target_arch = "x86_64")]
-    let fast = std::arch::is_x86_feature_detected!("popcnt") && std::arch::is_x86_feature_detected!("avx2");
-    std::thread::scope(|sc| {
-        for (b, band) in cost.chunks_mut(band_rows * roi.w * d_n).enumerate() {
-            sc.spawn(move || {
-                #[cfg(target_arch = "x86_64")]
-                if fast {
-                    // SAFETY: the CPU supports both features `cost_volume_popcnt` is compiled for.
-                    return unsafe { cost_volume_popcnt(cl, cr, w, roi, d_min, d_n, b * band_rows, band) };
+            let gx = (roi.x0 + x) as i64;
+            let (mut a, mut b) = (0i64, (gx - d_min).min(d_n as i64 - 1));
+            if let Some(bd) = bounds {
+                let gi = (roi.y0 + y) * bd.width as usize + roi.x0 + x;
+                let (lo, hi) = (bd.lo[gi], bd.hi[gi]);
+                if lo <= hi {
+                    a = a.max((lo.floor() as i64).saturating_sub(d_min));
+                    b = b.min((hi.ceil() as i64).saturating_sub(d_min));
+                } else {
+                    b = -1;
                 }
-                cost_volume_generic(cl, cr, w, roi, d_min, d_n, b * band_rows, band)
-            });
+            }
+            if a > b {
+                (a, b) = (1, 0);
+            }
+            win.push((a as i16, b as i16));
         }
-    });
-    cost
-}
-
-/// Sentinel for the padded ends of a path-cost vector: large, but adding `P1` cannot overflow.
-const BIG: u16 = 0x3FFF;
-
-/// One path update on padded vectors (`prev`, `out`: `D + 2` entries, real costs at `1..=D`):
-/// `out[d] = C[d] + min(prev[d], prev[d±1] + P1, min_prev + P2) − min_prev`. Returns
-/// `min_d out[d]`. Branch-free so that it vectorises.
-#[inline(always)]
-fn path_step(cost: &[u8], prev: &[u16], min_prev: u16, p1: u16, p2: u16, out: &mut [u16]) -> u16 {
-    let d_n = cost.len();
-    let jump = min_prev + p2;
-    let (lo, mid, hi) = (&prev[..d_n], &prev[1..d_n + 1], &prev[2..d_n + 2]);
-    let o = &mut out[1..d_n + 1];
-    let mut m = BIG;
-    for d in 0..d_n {
-        let v = mid[d].min(lo[d].min(hi[d]) + p1).min(jump);
-        let v = cost[d] as u16 + v - min_prev;
-        o[d] = v;
-        m = m.min(v);
     }
-    m
+    win
 }
 
-/// Starts a path at the image border: `out = C`.
+/// Width of the vector unit in u16 lanes; path vectors are padded to a multiple of it.
+const LANES: usize = 16;
+
+/// Value of padded and missing path entries: adding `P1` saturates, so it never wins a minimum.
+const BIG: u16 = u16::MAX;
+
+/// Everything one aggregation pass reads.
+struct Pass<'a> {
+    cl: &'a [u64],
+    cr: &'a [u64],
+    img_w: usize,
+    roi: Roi,
+    d_min: i64,
+    /// Disparities searched.
+    d_n: usize,
+    /// `d_n` rounded up to a multiple of [`LANES`].
+    dp: usize,
+    /// Left grey levels of the ROI (for the adaptive P2).
+    img: &'a [u8],
+    win: &'a [(i16, i16)],
+    p1: u16,
+    p2_table: [u16; 256],
+    eight: bool,
+}
+
+/// The census costs of ROI row `y` into `out[x·dp + d]`; costs outside a pixel's window keep the
+/// maximum.
 #[inline(always)]
-fn path_start(cost: &[u8], out: &mut [u16]) -> u16 {
-    let o = &mut out[1..cost.len() + 1];
-    let mut m = BIG;
-    for (o, &c) in o.iter_mut().zip(cost) {
-        *o = c as u16;
-        m = m.min(*o);
+fn cost_row(p: &Pass, y: usize, out: &mut [u8]) {
+    let row = (p.roi.y0 + y) * p.img_w;
+    for (x, o) in out.chunks_exact_mut(p.dp).enumerate() {
+        o.fill(MAX_COST);
+        let (a, b) = p.win[y * p.roi.w + x];
+        if a > b {
+            continue;
+        }
+        let (a, b) = (a as usize, b as usize);
+        let gx = p.roi.x0 + x;
+        let l = p.cl[row + gx];
+        // Disparity d pairs with the right pixel gx - d_min - d (>= 0 for d <= b).
+        let base = row + gx - p.d_min as usize;
+        for (c, &r) in o[a..=b].iter_mut().zip(p.cr[base - b..=base - a].iter().rev()) {
+            *c = (l ^ r).count_ones() as u8;
+        }
     }
-    m
 }
 
-/// Aggregates the four paths arriving from above (`down`: left-to-right, top-left, top,
-/// top-right) or from below (the mirror images) into one sum volume `S[(y·w + x)·D + d]`.
-/// Both passes scan the rows in their own order and each row in the order of its horizontal
-/// path, so every predecessor is ready when a pixel is visited.
+/// Portable path updates; the AVX2 ones in [`avx2`] compute the same numbers.
+mod scalar {
+    use super::BIG;
+
+    /// One path update on padded vectors (`prev`, `out`: `dp + 2` entries, real costs at
+    /// `1..=d_n`): `out[d] = C[d] + min(prev[d], prev[d±1] + P1, min_prev + P2) − min_prev`,
+    /// added to (or stored into) `acc`. Padding lanes become [`BIG`]. Returns `min_d out[d]`.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    pub fn step(cost: &[u8], prev: &[u16], min_prev: u16, p1: u16, p2: u16, out: &mut [u16], acc: &mut [u16], store: bool, d_n: usize) -> u16 {
+        let dp = cost.len();
+        let jump = min_prev + p2;
+        let (lo, mid, hi) = (&prev[..dp], &prev[1..dp + 1], &prev[2..dp + 2]);
+        let o = &mut out[1..dp + 1];
+        let acc = &mut acc[..dp];
+        let mut m = BIG;
+        for d in 0..dp {
+            let v = if d < d_n { mid[d].min(lo[d].min(hi[d]).saturating_add(p1)).min(jump) + cost[d] as u16 - min_prev } else { BIG };
+            o[d] = v;
+            m = m.min(v);
+            acc[d] = if store { v } else { acc[d].saturating_add(v) };
+        }
+        m
+    }
+
+    /// Starts a path at the border: `out = C`.
+    #[inline(always)]
+    pub fn start(cost: &[u8], out: &mut [u16], acc: &mut [u16], store: bool, d_n: usize) -> u16 {
+        let dp = cost.len();
+        let o = &mut out[1..dp + 1];
+        let mut m = BIG;
+        for d in 0..dp {
+            let v = if d < d_n { cost[d] as u16 } else { BIG };
+            o[d] = v;
+            m = m.min(v);
+            acc[d] = if store { v } else { acc[d].saturating_add(v) };
+        }
+        m
+    }
+}
+
+/// AVX2 path updates: 16 disparities per instruction, the minimum by `minpos`.
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+mod avx2 {
+    use super::LANES;
+    use std::arch::x86_64::*;
+
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn hmin(v: __m256i) -> u16 {
+        let m = _mm_min_epu16(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v));
+        _mm_extract_epi16::<0>(_mm_minpos_epu16(m)) as u16
+    }
+
+    /// All-ones in the lanes of the last vector at or beyond `d_n`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn pad_mask(dp: usize, d_n: usize) -> __m256i {
+        let first_pad = (d_n + LANES - dp) as i16; // lanes >= this are padding
+        let idx = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+        _mm256_cmpgt_epi16(idx, _mm256_set1_epi16(first_pad - 1))
+    }
+
+    fn check(cost: &[u8], prev_len: usize, out: &[u16], acc: &[u16], d_n: usize) -> usize {
+        let dp = cost.len();
+        assert!(dp.is_multiple_of(LANES) && dp > 0 && prev_len >= dp + 2 && out.len() >= dp + 2 && acc.len() >= dp);
+        assert!(d_n <= dp && dp - d_n < LANES);
+        dp
+    }
+
+    /// [`super::scalar::step`], 16 lanes at a time.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    pub fn step(cost: &[u8], prev: &[u16], min_prev: u16, p1: u16, p2: u16, out: &mut [u16], acc: &mut [u16], store: bool, d_n: usize) -> u16 {
+        let dp = check(cost, prev.len(), out, acc, d_n);
+        let vp1 = _mm256_set1_epi16(p1 as i16);
+        let vmin = _mm256_set1_epi16(min_prev as i16);
+        let vjump = _mm256_set1_epi16((min_prev + p2) as i16);
+        let pad = pad_mask(dp, d_n);
+        let mut m = _mm256_set1_epi16(-1);
+        let (cp, pp, op, ap) = (cost.as_ptr(), prev.as_ptr(), out.as_mut_ptr(), acc.as_mut_ptr());
+        let mut d = 0;
+        while d < dp {
+            // SAFETY: `check` guarantees d + 16 <= dp, prev/out hold dp + 2 and acc dp entries.
+            unsafe {
+                let lo = _mm256_loadu_si256(pp.add(d) as *const __m256i);
+                let mid = _mm256_loadu_si256(pp.add(d + 1) as *const __m256i);
+                let hi = _mm256_loadu_si256(pp.add(d + 2) as *const __m256i);
+                let c = _mm256_cvtepu8_epi16(_mm_loadu_si128(cp.add(d) as *const __m128i));
+                let t = _mm256_adds_epu16(_mm256_min_epu16(lo, hi), vp1);
+                let v = _mm256_min_epu16(_mm256_min_epu16(mid, t), vjump);
+                let mut v = _mm256_sub_epi16(_mm256_add_epi16(v, c), vmin);
+                if d + LANES == dp {
+                    v = _mm256_or_si256(v, pad);
+                }
+                _mm256_storeu_si256(op.add(d + 1) as *mut __m256i, v);
+                m = _mm256_min_epu16(m, v);
+                let a = if store { v } else { _mm256_adds_epu16(_mm256_loadu_si256(ap.add(d) as *const __m256i), v) };
+                _mm256_storeu_si256(ap.add(d) as *mut __m256i, a);
+            }
+            d += LANES;
+        }
+        hmin(m)
+    }
+
+    /// [`super::scalar::start`], 16 lanes at a time.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub fn start(cost: &[u8], out: &mut [u16], acc: &mut [u16], store: bool, d_n: usize) -> u16 {
+        let dp = check(cost, out.len(), out, acc, d_n);
+        let pad = pad_mask(dp, d_n);
+        let mut m = _mm256_set1_epi16(-1);
+        let (cp, op, ap) = (cost.as_ptr(), out.as_mut_ptr(), acc.as_mut_ptr());
+        let mut d = 0;
+        while d < dp {
+            // SAFETY: as in `step`.
+            unsafe {
+                let mut v = _mm256_cvtepu8_epi16(_mm_loadu_si128(cp.add(d) as *const __m128i));
+                if d + LANES == dp {
+                    v = _mm256_or_si256(v, pad);
+                }
+                _mm256_storeu_si256(op.add(d + 1) as *mut __m256i, v);
+                m = _mm256_min_epu16(m, v);
+                let a = if store { v } else { _mm256_adds_epu16(_mm256_loadu_si256(ap.add(d) as *const __m256i), v) };
+                _mm256_storeu_si256(ap.add(d) as *mut __m256i, a);
+            }
+            d += LANES;
+        }
+        hmin(m)
+    }
+}
+
 #[inline(always)]
-fn aggregate_generic(cost: &[u8], roi: Roi, d_n: usize, params: &SgmParams, img: &[u8], down: bool) -> Vec<u16> {
-    let (w, h) = (roi.w, roi.h);
-    let stride = d_n + 2;
-    let mut s = vec![0u16; w * h * d_n];
+#[allow(clippy::too_many_arguments, unsafe_code)]
+fn step<const SIMD: bool>(cost: &[u8], prev: &[u16], min_prev: u16, p1: u16, p2: u16, out: &mut [u16], acc: &mut [u16], store: bool, d_n: usize) -> u16 {
+    #[cfg(target_arch = "x86_64")]
+    if SIMD {
+        // SAFETY: SIMD is only true inside `run_pass_avx2`, entered after detecting AVX2.
+        return unsafe { avx2::step(cost, prev, min_prev, p1, p2, out, acc, store, d_n) };
+    }
+    scalar::step(cost, prev, min_prev, p1, p2, out, acc, store, d_n)
+}
+
+#[inline(always)]
+#[allow(unsafe_code)]
+fn start<const SIMD: bool>(cost: &[u8], out: &mut [u16], acc: &mut [u16], store: bool, d_n: usize) -> u16 {
+    #[cfg(target_arch = "x86_64")]
+    if SIMD {
+        // SAFETY: as in `step`.
+        return unsafe { avx2::start(cost, out, acc, store, d_n) };
+    }
+    scalar::start(cost, out, acc, store, d_n)
+}
+
+/// One aggregation pass: the four paths arriving from above (`down`: left-to-right, top-left,
+/// top, top-right; only the first and third with 4 paths) or their mirror images from below.
+/// Rows are visited in the pass's order, each row in the order of its horizontal path, so every
+/// predecessor is ready; the costs of a row are computed when it is reached (no cost volume).
+/// `sink(y, S_row)` receives each row's summed path costs `S_row[x·dp + d]`.
+#[inline(always)]
+fn run_pass<const SIMD: bool>(p: &Pass, down: bool, sink: &mut dyn FnMut(usize, &[u16])) {
+    let (w, h, dp, d_n, p1) = (p.roi.w, p.roi.h, p.dp, p.d_n, p.p1);
+    let stride = dp + 2;
     // dx of the predecessor on the previous row, for the vertical and diagonal paths.
-    let dirs: &[isize] = if params.eight_paths { &[0, 1, -1] } else { &[0] };
-    let (p1, p2_base, gamma) = (params.p1, params.p2 as f32, params.p2_gamma);
-    // P2 adapted to the grey-level step along the path, via a table over |ΔI|.
-    let p2_table: Vec<u16> = (0..256).map(|g| ((p2_base * gamma / (gamma + g as f32)) as u16).max(p1 + 1)).collect();
-    let p2_of = |a: u8, b: u8| p2_table[a.abs_diff(b) as usize];
-    let fresh = || vec![BIG; w * stride];
-    let mut prev_rows: Vec<Vec<u16>> = dirs.iter().map(|_| fresh()).collect();
-    let mut cur_rows: Vec<Vec<u16>> = dirs.iter().map(|_| fresh()).collect();
-    let mut prev_min: Vec<Vec<u16>> = vec![vec![0; w]; dirs.len()];
-    let mut cur_min: Vec<Vec<u16>> = vec![vec![0; w]; dirs.len()];
-    let mut horiz_prev = vec![BIG; stride];
-    let mut horiz_cur = vec![BIG; stride];
-    let mut acc = vec![0u16; d_n];
-    for step in 0..h {
-        let y = if down { step } else { h - 1 - step };
+    let dirs: &[isize] = if p.eight { &[0, 1, -1] } else { &[0] };
+    let nd = dirs.len();
+    let mut prev = vec![BIG; nd * w * stride];
+    let mut cur = vec![BIG; nd * w * stride];
+    let mut prev_min = vec![0u16; nd * w];
+    let mut cur_min = vec![0u16; nd * w];
+    let mut h_prev = vec![BIG; stride];
+    let mut h_cur = vec![BIG; stride];
+    let mut cost = vec![0u8; w * dp];
+    let mut srow = vec![0u16; w * dp];
+    let p2_of = |a: u8, b: u8| p.p2_table[a.abs_diff(b) as usize];
+    for step_i in 0..h {
+        let y = if down { step_i } else { h - 1 - step_i };
         let py = if down { y.wrapping_sub(1) } else { y + 1 };
-        let mut horiz_min = 0u16;
+        cost_row(p, y, &mut cost);
+        let mut h_min = 0u16;
         for i in 0..w {
             let x = if down { i } else { w - 1 - i };
-            let c = &cost[(y * w + x) * d_n..][..d_n];
-            let here = img[y * w + x];
-            horiz_min = if i == 0 {
-                path_start(c, &mut horiz_cur)
+            let c = &cost[x * dp..][..dp];
+            let acc = &mut srow[x * dp..][..dp];
+            let here = p.img[y * w + x];
+            h_min = if i == 0 {
+                start::<SIMD>(c, &mut h_cur, acc, true, d_n)
             } else {
                 let px = if down { x - 1 } else { x + 1 };
-                path_step(c, &horiz_prev, horiz_min, p1, p2_of(here, img[y * w + px]), &mut horiz_cur)
+                step::<SIMD>(c, &h_prev, h_min, p1, p2_of(here, p.img[y * w + px]), &mut h_cur, acc, true, d_n)
             };
-            acc.copy_from_slice(&horiz_cur[1..d_n + 1]);
-            std::mem::swap(&mut horiz_prev, &mut horiz_cur);
+            std::mem::swap(&mut h_prev, &mut h_cur);
             for (k, &dx) in dirs.iter().enumerate() {
                 let px = x as isize - dx;
-                let out = &mut cur_rows[k][x * stride..][..stride];
-                let m = if step == 0 || px < 0 || px >= w as isize {
-                    path_start(c, out)
+                let out = &mut cur[(k * w + x) * stride..][..stride];
+                let m = if step_i == 0 || px < 0 || px >= w as isize {
+                    start::<SIMD>(c, out, acc, false, d_n)
                 } else {
                     let px = px as usize;
-                    let p2 = p2_of(here, img[py * w + px]);
-                    path_step(c, &prev_rows[k][px * stride..][..stride], prev_min[k][px], p1, p2, out)
+                    let p2 = p2_of(here, p.img[py * w + px]);
+                    step::<SIMD>(c, &prev[(k * w + px) * stride..][..stride], prev_min[k * w + px], p1, p2, out, acc, false, d_n)
                 };
-                cur_min[k][x] = m;
-                for (a, &o) in acc.iter_mut().zip(&out[1..d_n + 1]) {
-                    *a += o;
-                }
+                cur_min[k * w + x] = m;
             }
-            s[(y * w + x) * d_n..][..d_n].copy_from_slice(&acc);
         }
-        std::mem::swap(&mut prev_rows, &mut cur_rows);
+        sink(y, &srow);
+        std::mem::swap(&mut prev, &mut cur);
         std::mem::swap(&mut prev_min, &mut cur_min);
     }
-    s
 }
 
-/// The aggregation compiled for AVX2 (16 lanes of u16), picked at run time.
+/// [`run_pass`] compiled for AVX2 (and hardware popcount for the costs).
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn aggregate_avx2(cost: &[u8], roi: Roi, d_n: usize, params: &SgmParams, img: &[u8], down: bool) -> Vec<u16> {
-    aggregate_generic(cost, roi, d_n, params, img, down)
+#[target_feature(enable = "avx2,popcnt")]
+fn run_pass_avx2(p: &Pass, down: bool, sink: &mut dyn FnMut(usize, &[u16])) {
+    run_pass::<true>(p, down, sink)
 }
 
-/// Aggregation with the widest vector unit the CPU has.
+/// A pass with the widest vector unit the CPU has (`simd = false` forces the portable one).
 #[allow(unsafe_code)]
-fn aggregate(cost: &[u8], roi: Roi, d_n: usize, params: &SgmParams, img: &[u8], down: bool) -> Vec<u16> {
+fn pass_dispatch(p: &Pass, down: bool, simd: bool, sink: &mut dyn FnMut(usize, &[u16])) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, the only requirement of `aggregate_avx2`.
-        return unsafe { aggregate_avx2(cost, roi, d_n, params, img, down) };
+    if simd && std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("popcnt") {
+        // SAFETY: the CPU supports the features `run_pass_avx2` is compiled for.
+        return unsafe { run_pass_avx2(p, down, sink) };
     }
-    aggregate_generic(cost, roi, d_n, params, img, down)
+    let _ = simd;
+    run_pass::<false>(p, down, sink)
 }
 
-/// Decides one row: `S = S_down + S_up`, best and second-best (not adjacent) disparity, the
-/// uniqueness margin as confidence, a parabola through the best and its neighbours, and the
-/// left-right check. The right view's disparity at `xr` is `argmin_d S(xr + d, d)`, read from the
-/// same volume, so the check costs no second matching.
-fn decide_row(s_down: &[u16], s_up: &[u16], roi: Roi, d_n: usize, params: &SgmParams, sub: &mut [f32], conf: &mut [f32]) {
-    let d_min = params.min_disparity as i64;
-    // Right pixels seen from this row: xr = gx - d_min - d, indexed by x + (d_n - 1) - d.
-    let mut right_best = vec![u16::MAX; roi.w + d_n];
-    let mut right_d = vec![0u16; roi.w + d_n];
-    let mut sum = vec![0u16; d_n];
-    for x in 0..roi.w {
-        let gx = (roi.x0 + x) as i64;
-        let base = x * d_n;
-        for ((s, &a), &b) in sum.iter_mut().zip(&s_down[base..base + d_n]).zip(&s_up[base..base + d_n]) {
-            *s = a + b;
+/// Runs the downward and the upward pass on two threads with one shared half-volume each way:
+/// while in its first half of the rows, each pass stores its row sums; then the two swap halves
+/// (the channels are the barrier) and each decides the rows of its second half from its own sums
+/// plus the other pass's stored ones. So only one `S` volume is ever held and no separate
+/// decision sweep is needed. Returns the sub-pixel disparity and confidence of every ROI pixel.
+fn aggregate_and_decide(p: &Pass, params: &SgmParams) -> (Vec<f32>, Vec<f32>) {
+    aggregate_and_decide_with(p, params, true)
+}
+
+fn aggregate_and_decide_with(p: &Pass, params: &SgmParams, simd: bool) -> (Vec<f32>, Vec<f32>) {
+    let (w, h) = (p.roi.w, p.roi.h);
+    let mid = h / 2;
+    let row_len = w * p.dp;
+    let mut s = vec![0u16; h * row_len];
+    let mut sub = vec![f32::INFINITY; w * h];
+    let mut conf = vec![0f32; w * h];
+    let (s_top, s_bot) = s.split_at_mut(mid * row_len);
+    let (sub_top, sub_bot) = sub.split_at_mut(mid * w);
+    let (conf_top, conf_bot) = conf.split_at_mut(mid * w);
+    let (to_up, from_down) = std::sync::mpsc::channel::<&mut [u16]>();
+    let (to_down, from_up) = std::sync::mpsc::channel::<&mut [u16]>();
+    std::thread::scope(|sc| {
+        sc.spawn(move || pass_half(p, params, simd, true, s_top, sub_bot, conf_bot, to_up, from_up));
+        pass_half(p, params, simd, false, s_bot, sub_top, conf_top, to_down, from_down);
+    });
+    (sub, conf)
+}
+
+/// One pass of [`aggregate_and_decide_with`]: stores its first half of the rows into `mine`,
+/// hands `mine` over, receives the other pass's half and decides its second half into
+/// `out_sub`/`out_conf` (indexed like the received half).
+#[allow(clippy::too_many_arguments)]
+fn pass_half<'a>(
+    p: &Pass,
+    params: &SgmParams,
+    simd: bool,
+    down: bool,
+    mine: &'a mut [u16],
+    out_sub: &mut [f32],
+    out_conf: &mut [f32],
+    send: Sender<&'a mut [u16]>,
+    recv: Receiver<&'a mut [u16]>,
+) {
+    let (w, h, dp) = (p.roi.w, p.roi.h, p.dp);
+    let (mid, row_len) = (h / 2, w * dp);
+    let mut mine = Some(mine);
+    let mut other: Option<&'a mut [u16]> = None;
+    let mut send = Some(send);
+    let mut dec = Decider::new(w, p.d_n);
+    let first = |y: usize| if down { y < mid } else { y >= mid };
+    let mut sink = |y: usize, srow: &[u16]| {
+        if first(y) {
+            let off = if down { y } else { y - mid } * row_len;
+            mine.as_deref_mut().expect("own half")[off..off + row_len].copy_from_slice(srow);
+            return;
         }
-        // Disparities whose right pixel falls outside the image are not candidates.
-        let n_valid = (gx - d_min + 1).clamp(0, d_n as i64) as usize;
-        if n_valid == 0 {
-            continue;
+        if other.is_none() {
+            let tx = send.take().expect("sent once");
+            tx.send(mine.take().expect("own half")).expect("other pass alive");
+            other = Some(recv.recv().expect("other pass finished its half"));
         }
-        let cand = &sum[..n_valid];
-        let bv = *cand.iter().min().expect("non-empty");
-        let b = cand.iter().position(|&v| v == bv).expect("min is present");
-        let second_lo = cand[..b.saturating_sub(1)].iter().min().copied().unwrap_or(u16::MAX);
-        let second_hi = cand.get(b + 2..).and_then(|t| t.iter().min().copied()).unwrap_or(u16::MAX);
-        let second = second_lo.min(second_hi);
-        let end = x + d_n;
-        for (d, &v) in cand.iter().enumerate() {
-            let k = end - 1 - d;
-            if v < right_best[k] {
-                right_best[k] = v;
-                right_d[k] = d as u16;
-            }
-        }
-        let margin = if second == u16::MAX { 1.0 } else { (second - bv) as f32 / second.max(1) as f32 };
-        if margin < params.uniqueness {
-            continue;
-        }
-        let mut d_sub = b as f32;
-        if b > 0 && b + 1 < n_valid {
-            let (a, c) = (cand[b - 1] as f32, cand[b + 1] as f32);
-            let denom = a - 2.0 * bv as f32 + c;
-            if denom > 0.0 {
-                d_sub += 0.5 * (a - c) / denom;
-            }
-        }
-        sub[x] = d_sub + params.min_disparity as f32;
-        conf[x] = margin.min(1.0);
+        let oy = if down { y - mid } else { y };
+        let o = &other.as_deref().expect("received")[oy * row_len..][..row_len];
+        dec.row(srow, o, &p.win[y * w..][..w], dp, p.d_min, params, &mut out_sub[oy * w..][..w], &mut out_conf[oy * w..][..w]);
+    };
+    pass_dispatch(p, down, simd, &mut sink);
+    // A pass whose second half is empty still hands over its first half.
+    if let (Some(tx), Some(m)) = (send.take(), mine.take()) {
+        tx.send(m).expect("other pass alive");
     }
-    if params.lr_max_diff < 0.0 {
-        return;
+}
+
+
+/// Per-row decision state: winner-take-all, uniqueness, sub-pixel and left-right check.
+struct Decider {
+    sum: Vec<u16>,
+    right_best: Vec<u16>,
+    right_d: Vec<u16>,
+    d_n: usize,
+}
+
+impl Decider {
+    fn new(w: usize, d_n: usize) -> Self {
+        Decider { sum: vec![0; d_n], right_best: vec![0; w + d_n], right_d: vec![0; w + d_n], d_n }
     }
-    for x in 0..roi.w {
-        let d = sub[x];
-        if !d.is_finite() {
-            continue;
-        }
-        // The right pixel this match lands on, as an index of `right_best`.
-        let k = x as i64 + d_n as i64 - 1 - (d.round() as i64 - d_min);
-        let ok = (0..(roi.w + d_n) as i64).contains(&k)
-            && right_best[k as usize] != u16::MAX
-            && (right_d[k as usize] as f32 + d_min as f32 - d).abs() <= params.lr_max_diff;
-        if !ok {
+
+    /// Decides one row from `S = S_a + S_b`: best and second-best (not adjacent) disparity inside
+    /// each pixel's window, the uniqueness margin as confidence, a parabola through the best and
+    /// its neighbours, and the left-right check. The right view's disparity at `xr` is
+    /// `argmin_d S(xr + d, d)`, read from the same sums, so the check costs no second matching.
+    #[allow(clippy::too_many_arguments)]
+    fn row(&mut self, s_a: &[u16], s_b: &[u16], win: &[(i16, i16)], dp: usize, d_min: i64, params: &SgmParams, sub: &mut [f32], conf: &mut [f32]) {
+        let (w, d_n) = (win.len(), self.d_n);
+        // Right pixels seen from this row: xr = gx - d_min - d, indexed by x + (d_n - 1) - d.
+        self.right_best.fill(u16::MAX);
+        self.right_d.fill(0);
+        for x in 0..w {
             sub[x] = f32::INFINITY;
             conf[x] = 0.0;
+            let (a, b) = win[x];
+            if a > b {
+                continue;
+            }
+            let (a, b) = (a as usize, b as usize);
+            for ((s, &u), &v) in self.sum.iter_mut().zip(&s_a[x * dp..][..d_n]).zip(&s_b[x * dp..][..d_n]) {
+                *s = u.saturating_add(v);
+            }
+            let cand = &self.sum[a..=b];
+            let bv = *cand.iter().min().expect("non-empty");
+            let best = a + cand.iter().position(|&v| v == bv).expect("min is present");
+            let second_lo = if best >= a + 2 { self.sum[a..best - 1].iter().min().copied().unwrap_or(u16::MAX) } else { u16::MAX };
+            let second_hi = if best + 2 <= b { self.sum[best + 2..=b].iter().min().copied().unwrap_or(u16::MAX) } else { u16::MAX };
+            let second = second_lo.min(second_hi);
+            let end = x + d_n;
+            for (d, &v) in self.sum.iter().enumerate().take(b + 1).skip(a) {
+                let k = end - 1 - d;
+                if v < self.right_best[k] {
+                    self.right_best[k] = v;
+                    self.right_d[k] = d as u16;
+                }
+            }
+            let margin = if second == u16::MAX { 1.0 } else { (second - bv) as f32 / second.max(1) as f32 };
+            if margin < params.uniqueness {
+                continue;
+            }
+            let mut d_sub = best as f32;
+            if best > a && best < b {
+                let (l, r) = (self.sum[best - 1] as f32, self.sum[best + 1] as f32);
+                let denom = l - 2.0 * bv as f32 + r;
+                if denom > 0.0 {
+                    d_sub += 0.5 * (l - r) / denom;
+                }
+            }
+            sub[x] = d_sub + d_min as f32;
+            conf[x] = margin.min(1.0);
+        }
+        if params.lr_max_diff < 0.0 {
+            return;
+        }
+        for x in 0..w {
+            let d = sub[x];
+            if !d.is_finite() {
+                continue;
+            }
+            // The right pixel this match lands on, as an index of `right_best`.
+            let k = x as i64 + d_n as i64 - 1 - (d.round() as i64 - d_min);
+            let ok = (0..(w + d_n) as i64).contains(&k)
+                && self.right_best[k as usize] != u16::MAX
+                && (self.right_d[k as usize] as f32 + d_min as f32 - d).abs() <= params.lr_max_diff;
+            if !ok {
+                sub[x] = f32::INFINITY;
+                conf[x] = 0.0;
+            }
         }
     }
 }
@@ -526,5 +765,95 @@ mod tests {
         assert!(e.to_string().contains("does not fit"), "{e}");
         let e = sgm(&a, &a, &SgmParams { num_disparities: 16, p1: 10, p2: 5, ..Default::default() }, None).unwrap_err();
         assert!(e.to_string().contains("p1"), "{e}");
+    }
+
+    #[test]
+    fn simd_and_portable_passes_give_identical_disparities() {
+        // Property: the AVX2 path updates compute exactly the portable numbers (bit-identical
+        // disparity and confidence), with a disparity count that is not a multiple of 16.
+        let (l, r, _) = pair(120, 64, 20, 7);
+        for eight in [true, false] {
+            let params = SgmParams { num_disparities: 37, min_disparity: 3, eight_paths: eight, ..Default::default() };
+            let (cl, cr) = (census_transform(&l), census_transform(&r));
+            let roi = Roi { x0: 0, y0: 0, w: 120, h: 64 };
+            let p2_table: [u16; 256] = std::array::from_fn(|g| ((100.0 * 12.0 / (12.0 + g as f32)) as u16).max(8));
+            let win = windows(roi, 3, 37, None);
+            let pass = Pass { cl: &cl, cr: &cr, img_w: 120, roi, d_min: 3, d_n: 37, dp: 48, img: l.as_raw(), win: &win, p1: 7, p2_table, eight };
+            let fast = aggregate_and_decide_with(&pass, &params, true);
+            let slow = aggregate_and_decide_with(&pass, &params, false);
+            let same = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+            assert!(same(&fast.0, &slow.0) && same(&fast.1, &slow.1), "eight_paths = {eight}");
+            assert!(fast.0.iter().filter(|d| d.is_finite()).count() > 120 * 64 / 2);
+        }
+    }
+
+    #[test]
+    fn full_range_bounds_change_nothing_and_narrow_bounds_are_respected() {
+        // Property: bounds equal to the search range give bit-identical output; per-pixel bounds
+        // are never left by more than the 0.5 px sub-pixel step past floor(lo)..=ceil(hi).
+        let (l, r, _) = pair(160, 96, 24, 10);
+        let params = SgmParams { num_disparities: 40, ..Default::default() };
+        let plain = sgm(&l, &r, &params, None).unwrap();
+        let full = sgm_bounded(&l, &r, &params, None, Some(&DisparityBounds::uniform(160, 96, 0.0, 39.0))).unwrap();
+        assert_eq!(plain.disparity.as_raw(), full.disparity.as_raw());
+        let mut b = DisparityBounds::uniform(160, 96, 5.0, 15.5);
+        for i in 0..160 * 96 {
+            if i % 3 == 0 {
+                (b.lo[i], b.hi[i]) = (20.2, 27.0);
+            }
+        }
+        let out = sgm_bounded(&l, &r, &SgmParams { speckle_size: 0, ..params }, None, Some(&b)).unwrap();
+        let mut n = 0;
+        for (i, d) in out.disparity.as_raw().iter().enumerate() {
+            if d.is_finite() {
+                n += 1;
+                assert!(*d >= b.lo[i].floor() - 0.5 && *d <= b.hi[i].ceil() + 0.5, "pixel {i}: {d} outside [{}, {}]", b.lo[i], b.hi[i]);
+            }
+        }
+        assert!(n > 1000, "{n}");
+        let none = sgm_bounded(&l, &r, &params, None, Some(&DisparityBounds::uniform(160, 96, 3.0, 2.0))).unwrap();
+        assert!(none.disparity.as_raw().iter().all(|d| d.is_infinite()));
+        let e = sgm_bounded(&l, &r, &params, None, Some(&DisparityBounds::uniform(16, 96, 0.0, 9.0))).unwrap_err();
+        assert!(e.to_string().contains("16x96"), "{e}");
+    }
+
+    #[test]
+    fn mask_bounds_reject_a_repeated_texture_distractor() {
+        // A target (left x 80..104, rows 16..48, true disparity 34) whose texture appears twice in
+        // the right image: a noisy view at the true place (right x 46..70) and an exact copy
+        // outside the right target mask (right x 72..96, disparity 8), as a second object with the
+        // same texture would give. Property: plain SGM picks the distractor on > 50 % of the
+        // target; with bounds from the two masks > 90 % are within 1 px of the truth, at
+        // > 70 % density.
+        let (w, h) = (160u32, 64u32);
+        let mut rng = Rng::new(3);
+        let bg: Vec<u8> = (0..(w + 64) * h).map(|_| (rng.uniform() * 255.0) as u8).collect();
+        let tgt: Vec<u8> = (0..(w + 64) * h).map(|_| (rng.uniform() * 255.0) as u8).collect();
+        let noise: Vec<f64> = (0..w * h).map(|_| rng.uniform() * 60.0 - 30.0).collect();
+        let t = |x: u32, y: u32| tgt[(y * (w + 64) + x) as usize];
+        let on_target = |x: u32, y: u32| (80..104).contains(&x) && (16..48).contains(&y);
+        let left = GrayImage::from_fn(w, h, |x, y| Luma([if on_target(x, y) { t(x, y) } else { bg[(y * (w + 64) + x) as usize] }]));
+        let right = GrayImage::from_fn(w, h, |x, y| {
+            let v = if (16..48).contains(&y) && (46..70).contains(&x) {
+                (t(x + 34, y) as f64 + noise[(y * w + x) as usize]).clamp(0.0, 255.0) as u8
+            } else if (16..48).contains(&y) && (72..96).contains(&x) {
+                t(x + 8, y)
+            } else {
+                bg[(y * (w + 64) + x + 10) as usize]
+            };
+            Luma([v])
+        });
+        let left_mask = GrayImage::from_fn(w, h, |x, y| Luma([if on_target(x, y) { 255 } else { 0 }]));
+        let right_mask = GrayImage::from_fn(w, h, |x, y| Luma([if (46..70).contains(&x) && (16..48).contains(&y) { 255 } else { 0 }]));
+        let params = SgmParams { num_disparities: 48, speckle_size: 20, ..Default::default() };
+        let truth = FloatImage::from_pixel(w, h, Luma([34.0]));
+        let plain = sgm(&left, &right, &params, Some(&left_mask)).unwrap();
+        let m_plain = disparity_metrics(&plain.disparity, &truth, Some(&left_mask)).unwrap();
+        let b = DisparityBounds::from_masks(&left_mask, Some(&right_mask), 0.0, 47.0, 2.0).unwrap();
+        let bounded = sgm_bounded(&left, &right, &params, Some(&left_mask), Some(&b)).unwrap();
+        let m_b = disparity_metrics(&bounded.disparity, &truth, Some(&left_mask)).unwrap();
+        let near_8 = plain.disparity.pixels().filter(|p| (p.0[0] - 8.0).abs() <= 1.0).count();
+        assert!(near_8 as f64 > 0.5 * 24.0 * 32.0, "plain SGM picked the distractor at only {near_8} px: {m_plain:?}");
+        assert!(m_b.bad_1_percent < 10.0 && m_b.density_percent > 70.0, "{m_b:?}");
     }
 }
