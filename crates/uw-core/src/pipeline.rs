@@ -29,8 +29,10 @@ use crate::metrics::disparity_metrics;
 use crate::pfm::FloatImage;
 use crate::rectify::{RectifyOptions, Side, StereoRectification, StereoRectifier};
 use crate::rig::{PhysicalRig, Rig};
-use crate::stereo::DisparityResult;
-use crate::stereo::sgm::{SgmParams, sgm};
+use crate::eval::{IcpOptions, shape_metrics};
+use crate::stereo::semidense::{SemiDenseParams, semi_dense};
+use crate::stereo::sgm::SgmParams;
+use crate::stereo::{DisparityBounds, DisparityResult, sgm_bounded};
 use crate::triangulate::{DisparityCloud, DisparityOptions, PointFrame, triangulate_disparity, triangulate_refractive};
 use image::{GrayImage, Luma, Rgb, RgbImage};
 use nalgebra::{Vector2, Vector3};
@@ -101,6 +103,8 @@ pub struct ReconstructOptions {
     pub rectify: RectifyOptions,
     /// SGM parameters; `min_disparity` and `num_disparities` are replaced by the depth range.
     pub sgm: SgmParams,
+    /// Semi-dense parameters; `min_disparity` and `num_disparities` are replaced likewise.
+    pub semidense: SemiDenseParams,
     /// Extra disparities searched on each side of the depth range, pixels.
     pub disparity_margin_px: f64,
     /// Pixels with a matcher confidence below this are not triangulated.
@@ -131,6 +135,7 @@ impl Default for ReconstructOptions {
             poisson: false,
             rectify: RectifyOptions::default(),
             sgm: SgmParams::default(),
+            semidense: SemiDenseParams::default(),
             disparity_margin_px: 2.0,
             min_confidence: 0.0,
             outlier_k: 16,
@@ -216,8 +221,10 @@ pub struct Reconstruction {
     pub rectified_right_mask: Option<GrayImage>,
     /// Disparity and confidence, rectified left frame.
     pub disparity: DisparityResult,
-    /// `(min_disparity, num_disparities)` searched.
+    /// `(min_disparity, num_disparities)` of the depth range.
     pub disparity_range: (i32, u32),
+    /// `(min_disparity, num_disparities)` actually searched (narrowed by the masks).
+    pub searched_range: (i32, u32),
     /// The cleaned cloud with colours and normals, raw left camera frame, metres (exact points
     /// with `exact_triangulation`).
     pub cloud: PointCloud,
@@ -389,13 +396,27 @@ pub fn reconstruct(rig: &Rig, input: &StereoInput, opts: &ReconstructOptions, pr
     let disparity_range = disparity_range_for_depths(&rect, opts.min_depth_m, opts.max_depth_m, opts.disparity_margin_px)?;
 
     st.begin("match");
+    // Per-pixel bounds from the masks' row extents (the paper's mask-limited search); the
+    // semi-dense matcher takes only their global range.
+    let bounds = match (&rectified_mask, opts.mask_ranges) {
+        (Some(m), true) => {
+            let (lo, n) = disparity_range;
+            Some(DisparityBounds::from_masks(m, rectified_right_mask.as_ref(), lo as f32, (lo + n as i32 - 1) as f32, opts.disparity_margin_px as f32)?)
+        }
+        _ => None,
+    };
+    let searched = match &bounds {
+        Some(b) => b.global_range(rectified_mask.as_ref()).unwrap_or(disparity_range),
+        None => disparity_range,
+    };
     let disparity = match opts.matcher {
         Matcher::Sgm => {
             let params = SgmParams { min_disparity: disparity_range.0, num_disparities: disparity_range.1, ..opts.sgm };
-            sgm(&grey_left, &grey_right, &params, rectified_mask.as_ref())?
+            sgm_bounded(&grey_left, &grey_right, &params, rectified_mask.as_ref(), bounds.as_ref())?
         }
         Matcher::SemiDense => {
-            return Err(Error::invalid("matcher", "semi-dense matching is not built in this version; use --matcher sgm"));
+            let params = SemiDenseParams { min_disparity: searched.0, num_disparities: searched.1, ..opts.semidense };
+            semi_dense(&grey_left, &grey_right, &params, rectified_mask.as_ref())?
         }
     };
 
@@ -481,6 +502,7 @@ pub fn reconstruct(rig: &Rig, input: &StereoInput, opts: &ReconstructOptions, pr
         rectified_right_mask,
         disparity,
         disparity_range,
+        searched_range: searched,
         cloud: dc.cloud,
         pixels: dc.pixels,
         approximate_cloud,
@@ -525,21 +547,26 @@ pub struct Scores {
     pub epe_px: f64,
     /// % of ground-truth pixels (inside the mask) with an estimate.
     pub density_percent: f64,
-    /// Shape RMSE after ICP to the ground-truth mesh, mm (`None` without a truth mesh or
-    /// without the shape metrics in this build).
+    /// Shape RMSE after point-to-plane ICP to the ground-truth mesh, mm (`None` without a
+    /// truth mesh).
     pub rmse_mm: Option<f64>,
-    /// The same for the approximate-model cloud when the reconstruction was exact.
+    /// The same before ICP (the cloud where it was reconstructed), mm.
+    pub rmse_before_icp_mm: Option<f64>,
+    /// [`Self::rmse_mm`] of the approximate-model cloud when the reconstruction was exact.
     pub rmse_approximate_mm: Option<f64>,
+    /// [`Self::rmse_before_icp_mm`] of the approximate-model cloud.
+    pub rmse_approximate_before_icp_mm: Option<f64>,
     /// Points in the cloud.
     pub points: usize,
     /// Reconstruction seconds.
     pub seconds: f64,
 }
 
-/// Shape RMSE (mm) of `cloud` against `truth`, or `None` where this build cannot compute it.
-fn shape_rmse_mm(_cloud: &[Vector3<f64>], _truth: &TriMesh) -> Result<Option<f64>> {
-    // ICP point-to-plane (uw_core::eval::shape_metrics) lands with the evaluation module.
-    Ok(None)
+/// Shape RMSE after ICP (mm) and before (mm) of `cloud` against `truth`
+/// ([`shape_metrics`], default [`IcpOptions`]).
+fn shape_rmse_mm(cloud: &[Vector3<f64>], truth: &TriMesh) -> Result<(f64, f64)> {
+    let m = shape_metrics(cloud, truth, &IcpOptions::default())?;
+    Ok((m.rmse_mm, m.rmse_before_icp_mm))
 }
 
 /// Scores `recon` against `truth`: disparity metrics within the rectified target mask (where the
@@ -555,7 +582,9 @@ pub fn score(recon: &Reconstruction, truth: &GroundTruth) -> Result<Scores> {
         epe_px: nan,
         density_percent: nan,
         rmse_mm: None,
+        rmse_before_icp_mm: None,
         rmse_approximate_mm: None,
+        rmse_approximate_before_icp_mm: None,
         points: recon.cloud.len(),
         seconds: recon.seconds,
     };
@@ -570,9 +599,13 @@ pub fn score(recon: &Reconstruction, truth: &GroundTruth) -> Result<Scores> {
         s.density_percent = m.density_percent;
     }
     if let Some(mesh) = &truth.mesh {
-        s.rmse_mm = shape_rmse_mm(&recon.cloud.positions, mesh)?;
+        let (after, before) = shape_rmse_mm(&recon.cloud.positions, mesh)?;
+        s.rmse_mm = Some(after);
+        s.rmse_before_icp_mm = Some(before);
         if let Some(a) = &recon.approximate_cloud {
-            s.rmse_approximate_mm = shape_rmse_mm(&a.positions, mesh)?;
+            let (after, before) = shape_rmse_mm(&a.positions, mesh)?;
+            s.rmse_approximate_mm = Some(after);
+            s.rmse_approximate_before_icp_mm = Some(before);
         }
     }
     Ok(s)
@@ -714,6 +747,8 @@ pub fn summary_json(recon: &Reconstruction) -> serde_json::Value {
         "matcher": recon.matcher.name(),
         "min_disparity": recon.disparity_range.0,
         "num_disparities": recon.disparity_range.1,
+        "searched_min_disparity": recon.searched_range.0,
+        "searched_num_disparities": recon.searched_range.1,
         "image_size": [recon.rectified_left.width(), recon.rectified_left.height()],
         "points": recon.cloud.len(),
         "mesh_triangles": recon.mesh.as_ref().map(|m| m.triangles.len()),
@@ -788,8 +823,9 @@ mod tests {
     }
 
     /// End to end on a rendered fish: the pipeline rectifies exactly as the simulator's ground
-    /// truth does (identical rectified images), the truth disparity scores 0, SGM reaches
-    /// EPE < 1 px with bad-2 < 5 % and density > 60 % inside the mask, and every output exists.
+    /// truth does (identical rectified images), the truth disparity scores 0 and its cloud lies on the
+    /// truth mesh (RMSE < 0.5 mm), SGM reaches EPE < 1 px with bad-2 < 5 % and density > 60 %
+    /// inside the mask and RMSE < 6 mm, and every output exists.
     #[test]
     fn fish_scene_end_to_end() {
         let r = fish();
@@ -810,7 +846,17 @@ mod tests {
         assert_eq!((s0.bad_0_5_percent, s0.epe_px), (0.0, 0.0), "{s0:?}");
         assert!(s0.density_percent > 99.0, "{s0:?}");
 
+        // The truth disparity triangulated with the approximate model lies on the truth mesh
+        // (the central model fitted at the scene's depth): RMSE < 0.5 mm.
+        let dc = triangulate_disparity(r.disparity.as_ref().unwrap(), None, None, &rec.rectification, &DisparityOptions::default()).unwrap();
+        let (rmse_truth, _) = shape_rmse_mm(&dc.cloud.positions, &r.mesh).unwrap();
+        eprintln!("truth-disparity cloud: {} points, RMSE {rmse_truth:.4} mm", dc.cloud.len());
+        assert!(rmse_truth < 0.5, "{rmse_truth} mm");
+
         let s = score(&rec, &truth).unwrap();
+        eprintln!("{s:?}");
+        // 1 px of disparity is z²/(f·B) ≈ 10 mm here; EPE ~0.4 px: RMSE below 6 mm.
+        assert!(s.rmse_mm.unwrap() < 6.0, "{s:?}");
         assert!(s.epe_px < 1.0 && s.bad_2_percent < 5.0 && s.density_percent > 60.0, "{s:?}");
         assert_eq!(s.points, rec.cloud.len());
         let mesh = rec.mesh.as_ref().unwrap();
@@ -827,6 +873,19 @@ mod tests {
         assert_eq!(back.positions.len(), rec.cloud.len());
         assert!(back.colors.is_some() && back.normals.is_some());
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// The semi-dense matcher through the same pipeline: EPE < 1 px, density > 50 % inside the
+    /// mask, RMSE < 8 mm (1 px ≈ 10 mm here).
+    #[test]
+    fn semi_dense_matcher_runs_through_the_pipeline() {
+        let r = fish();
+        let o = ReconstructOptions { matcher: Matcher::SemiDense, ..opts() };
+        let rec = reconstruct(&r.rig, &input(&r), &o, &mut |_, _| {}).unwrap();
+        assert_eq!(rec.matcher, Matcher::SemiDense);
+        let truth = GroundTruth { disparity: r.disparity.clone(), mesh: Some(r.mesh.clone()), depth_m: None };
+        let s = score(&rec, &truth).unwrap();
+        assert!(s.epe_px < 1.0 && s.density_percent > 50.0 && s.rmse_mm.unwrap() < 8.0, "{s:?}");
     }
 
     /// Exact triangulation of the ground-truth disparity: the two refracted rays of each match

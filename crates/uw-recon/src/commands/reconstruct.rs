@@ -199,7 +199,9 @@ pub fn run(args: Args) -> Result<()> {
         ("epe_px", s.map(|s| s.epe_px)),
         ("density_percent", s.map(|s| s.density_percent)),
         ("rmse_mm", s.and_then(|s| s.rmse_mm)),
+        ("rmse_before_icp_mm", s.and_then(|s| s.rmse_before_icp_mm)),
         ("rmse_approximate_mm", s.and_then(|s| s.rmse_approximate_mm)),
+        ("rmse_approximate_before_icp_mm", s.and_then(|s| s.rmse_approximate_before_icp_mm)),
     ] {
         summary[k] = metric(v);
     }
