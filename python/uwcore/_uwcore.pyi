@@ -396,3 +396,50 @@ def render_scene(
     writes the files. Bad arguments raise InvalidParameterError; a missing mesh file OSError.
     """
 # ---- end scene --------------------------------------------------------------------------------
+
+# ---- pipeline (crates/uw-py/src/pipeline.rs) -----------------------------------------------------
+def reconstruct(
+    rig: Rig | str | PathLike[str],
+    left: npt.NDArray[np.uint8],
+    right: npt.NDArray[np.uint8],
+    left_mask: npt.NDArray[np.bool_] | npt.NDArray[np.uint8] | None = None,
+    right_mask: npt.NDArray[np.bool_] | npt.NDArray[np.uint8] | None = None,
+    matcher: str = "sgm",
+    *,
+    depth_range_m: tuple[float, float] = (0.3, 1.0),
+    working_depth_m: float | None = None,
+    exact: bool = False,
+    mesh: bool = True,
+    poisson: bool = False,
+    mask_ranges: bool = True,
+    out: str | PathLike[str] | None = None,
+) -> dict[str, Any]:
+    """Reconstructs a raw stereo pair of `rig` (a Rig, a rig JSON path or a built-in name), as
+    `uw-recon reconstruct` does. `left`/`right`: uint8 (H, W, 3) or (H, W); masks: non-zero =
+    target; `matcher`: "sgm" or "semi-dense".
+
+    Returns `disparity`, `confidence` (float32 (H, W), rectified left frame, inf where invalid),
+    `points` (N, 3) float64 metres in the raw left camera frame, `colors` (N, 3) uint8, `normals`
+    (N, 3), `pixels` (N, 2) uint32, `approximate_points` (with `exact`, else None), `mesh` and
+    `poisson_mesh` (dicts with `vertices`, `triangles`, `normals`, `colors`, `uvs`, or None),
+    `rectified_left`, `rectified_right` (uint8 (H, W, 3)), `rectified_mask` (bool or None),
+    `timings` (stage -> seconds), `seconds`, `summary_json` (str). With `out`, also writes the
+    output files (cloud.ply, mesh.ply/.obj/.glb, disparity.pfm/.png, summary.json).
+    """
+
+def load_scene_dir(path: str | PathLike[str]) -> dict[str, Any]:
+    """Reads a `uw-recon synth scene` folder: `rig` (Rig), `left`, `right` (uint8 (H, W, 3)),
+    `left_mask`, `right_mask` (bool or None), `disparity` (float32 truth or None), `mesh` (dict
+    with `vertices`, `triangles`, or None), `depth_m` (float or None)."""
+
+def score(
+    result: dict[str, Any],
+    truth_disparity: npt.NDArray[np.float32] | None = None,
+    truth_mesh: dict[str, Any] | None = None,
+) -> dict[str, float | int | None]:
+    """Scores a `reconstruct` result: `bad_0_5_percent`, `bad_1_percent`, `bad_2_percent`,
+    `bad_4_percent`, `bad_2_all_percent`, `epe_px`, `density_percent` (against `truth_disparity`,
+    within the rectified mask), `rmse_mm`, `rmse_before_icp_mm`, `rmse_approximate_mm`,
+    `rmse_approximate_before_icp_mm` (point-to-plane ICP to `truth_mesh`), `points`, `seconds`.
+    None where there is no truth for a metric."""
+# ---- end pipeline --------------------------------------------------------------------------------

@@ -572,6 +572,21 @@ fn shape_rmse_mm(cloud: &[Vector3<f64>], truth: &TriMesh) -> Result<(f64, f64)> 
 /// Scores `recon` against `truth`: disparity metrics within the rectified target mask (where the
 /// reconstruction has one), shape RMSE against the truth mesh.
 pub fn score(recon: &Reconstruction, truth: &GroundTruth) -> Result<Scores> {
+    let approx = recon.approximate_cloud.as_ref().map(|c| c.positions.as_slice());
+    score_parts(&recon.disparity.disparity, recon.rectified_mask.as_ref(), &recon.cloud.positions, approx, recon.seconds, truth)
+}
+
+/// [`score`] from the parts of a reconstruction: its disparity (rectified left frame), rectified
+/// target mask, cloud (raw left frame), approximate-model cloud (with exact triangulation) and
+/// seconds.
+pub fn score_parts(
+    disparity: &FloatImage,
+    rectified_mask: Option<&GrayImage>,
+    cloud: &[Vector3<f64>],
+    approximate_cloud: Option<&[Vector3<f64>]>,
+    seconds: f64,
+    truth: &GroundTruth,
+) -> Result<Scores> {
     let nan = f64::NAN;
     let mut s = Scores {
         bad_0_5_percent: nan,
@@ -585,11 +600,11 @@ pub fn score(recon: &Reconstruction, truth: &GroundTruth) -> Result<Scores> {
         rmse_before_icp_mm: None,
         rmse_approximate_mm: None,
         rmse_approximate_before_icp_mm: None,
-        points: recon.cloud.len(),
-        seconds: recon.seconds,
+        points: cloud.len(),
+        seconds,
     };
     if let Some(gt) = &truth.disparity {
-        let m = disparity_metrics(&recon.disparity.disparity, gt, recon.rectified_mask.as_ref())?;
+        let m = disparity_metrics(disparity, gt, rectified_mask)?;
         s.bad_0_5_percent = m.bad_0_5_percent;
         s.bad_1_percent = m.bad_1_percent;
         s.bad_2_percent = m.bad_2_percent;
@@ -599,11 +614,11 @@ pub fn score(recon: &Reconstruction, truth: &GroundTruth) -> Result<Scores> {
         s.density_percent = m.density_percent;
     }
     if let Some(mesh) = &truth.mesh {
-        let (after, before) = shape_rmse_mm(&recon.cloud.positions, mesh)?;
+        let (after, before) = shape_rmse_mm(cloud, mesh)?;
         s.rmse_mm = Some(after);
         s.rmse_before_icp_mm = Some(before);
-        if let Some(a) = &recon.approximate_cloud {
-            let (after, before) = shape_rmse_mm(&a.positions, mesh)?;
+        if let Some(a) = approximate_cloud {
+            let (after, before) = shape_rmse_mm(a, mesh)?;
             s.rmse_approximate_mm = Some(after);
             s.rmse_approximate_before_icp_mm = Some(before);
         }
