@@ -340,7 +340,8 @@ fn check_input(input: &StereoInput) -> Result<()> {
 /// disparity): returns per point the exact position and ray gap, `None` where the rays fail.
 fn exact_points(phys: &PhysicalRig, rect: &StereoRectification, disparity: &FloatImage, pixels: &[[u32; 2]]) -> Vec<Option<(Vector3<f64>, f64)>> {
     let mut out: Vec<Option<(Vector3<f64>, f64)>> = vec![None; pixels.len()];
-    const CHUNK: usize = 1024;
+    // Small chunks: par_rows deals blocks of 8 chunks round-robin, so this balances ~10^4 points.
+    const CHUNK: usize = 256;
     crate::synth::render::par_rows(&mut out, CHUNK, |ci, chunk| {
         for (k, o) in chunk.iter_mut().enumerate() {
             let [x, y] = pixels[ci * CHUNK + k];

@@ -186,7 +186,15 @@ pub fn run(args: Args) -> Result<()> {
     }
     let recon = recon?;
 
+    let t_score = Instant::now();
+    if truth.is_some() {
+        eprint!("scoring against the ground truth ...");
+    }
     let scores = truth.as_ref().map(|t: &GroundTruth| score(&recon, t)).transpose()?;
+    let score_seconds = t_score.elapsed().as_secs_f64();
+    if truth.is_some() {
+        eprintln!(" done ({:.2} s elapsed)", t0.elapsed().as_secs_f64());
+    }
     let mut summary = summary_json(&recon);
     let metric = |v: Option<f64>| v.filter(|x| x.is_finite()).map_or(serde_json::Value::Null, |x| json!(x));
     let s = scores.as_ref();
@@ -213,7 +221,10 @@ pub fn run(args: Args) -> Result<()> {
     summary["depth_range_m"] = json!([opts.min_depth_m, opts.max_depth_m]);
     summary["out"] = json!(args.out);
     eprint!("writing outputs ...");
+    let t_write = Instant::now();
     let files = write_outputs(&recon, &args.out, None).with_context(|| format!("--out {}", args.out.display()))?;
+    summary["score_seconds"] = json!(score_seconds);
+    summary["write_seconds"] = json!(t_write.elapsed().as_secs_f64());
     summary["files"] = json!(files);
     summary["total_seconds"] = json!(t0.elapsed().as_secs_f64());
     let p = args.out.join("summary.json");
