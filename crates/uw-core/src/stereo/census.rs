@@ -15,43 +15,64 @@ pub const HALF_H: i32 = 3;
 pub const MAX_COST: u8 = ((2 * HALF_W + 1) * (2 * HALF_H + 1) - 1) as u8;
 
 /// Census bit strings, row-major. Border pixels compare against the clamped image.
+#[allow(unsafe_code)]
 pub fn census_transform(img: &GrayImage) -> Vec<u64> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, the only feature `census_avx2` is compiled for.
+        return unsafe { census_avx2(img) };
+    }
+    census_generic(img)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn census_avx2(img: &GrayImage) -> Vec<u64> {
+    census_generic(img)
+}
+
+#[inline(always)]
+fn census_generic(img: &GrayImage) -> Vec<u64> {
     let (w, h) = (img.width() as i32, img.height() as i32);
     let px = img.as_raw();
     let mut out = vec![0u64; (w * h) as usize];
-    let interior_x = HALF_W..(w - HALF_W).max(HALF_W);
+    let (x0, x1) = (HALF_W, (w - HALF_W).max(HALF_W));
     for y in 0..h {
-        let interior_row = y >= HALF_H && y < h - HALF_H;
+        let row = &mut out[(y * w) as usize..][..w as usize];
+        if y >= HALF_H && y < h - HALF_H && x1 > x0 {
+            // Interior of the row, one neighbour offset at a time over all pixels, so the
+            // compare-shift-or runs over contiguous lanes (vectorises).
+            let n = (x1 - x0) as usize;
+            let centre = &px[(y * w + x0) as usize..][..n];
+            let bits = &mut row[x0 as usize..x1 as usize];
+            for dy in -HALF_H..=HALF_H {
+                for dx in -HALF_W..=HALF_W {
+                    if dx == 0 && dy == 0 {
+                        continue;
+                    }
+                    let nb = &px[((y + dy) * w + x0 + dx) as usize..][..n];
+                    for ((b, &v), &c) in bits.iter_mut().zip(nb).zip(centre) {
+                        *b = (*b << 1) | u64::from(v < c);
+                    }
+                }
+            }
+        }
         for x in 0..w {
-            let bits = if interior_row && interior_x.contains(&x) {
-                // Fast path: every neighbour is inside the image.
-                let c = px[(y * w + x) as usize];
-                let mut bits = 0u64;
-                for dy in -HALF_H..=HALF_H {
-                    let row = &px[((y + dy) * w + x - HALF_W) as usize..][..(2 * HALF_W + 1) as usize];
-                    for (i, &v) in row.iter().enumerate() {
-                        if dy == 0 && i as i32 == HALF_W {
-                            continue;
-                        }
-                        bits = (bits << 1) | u64::from(v < c);
+            if y >= HALF_H && y < h - HALF_H && (x0..x1).contains(&x) {
+                continue;
+            }
+            let at = |x: i32, y: i32| px[(y.clamp(0, h - 1) * w + x.clamp(0, w - 1)) as usize];
+            let c = at(x, y);
+            let mut bits = 0u64;
+            for dy in -HALF_H..=HALF_H {
+                for dx in -HALF_W..=HALF_W {
+                    if dx == 0 && dy == 0 {
+                        continue;
                     }
+                    bits = (bits << 1) | u64::from(at(x + dx, y + dy) < c);
                 }
-                bits
-            } else {
-                let at = |x: i32, y: i32| px[(y.clamp(0, h - 1) * w + x.clamp(0, w - 1)) as usize];
-                let c = at(x, y);
-                let mut bits = 0u64;
-                for dy in -HALF_H..=HALF_H {
-                    for dx in -HALF_W..=HALF_W {
-                        if dx == 0 && dy == 0 {
-                            continue;
-                        }
-                        bits = (bits << 1) | u64::from(at(x + dx, y + dy) < c);
-                    }
-                }
-                bits
-            };
-            out[(y * w + x) as usize] = bits;
+            }
+            row[x as usize] = bits;
         }
     }
     out
@@ -78,6 +99,7 @@ mod tests {
     fn interior_fast_path_agrees_with_the_clamped_definition() {
         let img = GrayImage::from_fn(23, 17, |x, y| Luma([((x * 53 + y * 29 + x * y) % 251) as u8]));
         let fast = census_transform(&img);
+        assert_eq!(fast, census_generic(&img), "runtime-dispatched and portable versions");
         let (w, h) = (23i32, 17i32);
         let at = |x: i32, y: i32| img.get_pixel(x.clamp(0, w - 1) as u32, y.clamp(0, h - 1) as u32).0[0];
         for y in 0..h {

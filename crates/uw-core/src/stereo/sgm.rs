@@ -534,7 +534,7 @@ fn pass_half<'a>(
     let mut mine = Some(mine);
     let mut other: Option<&'a mut [u16]> = None;
     let mut send = Some(send);
-    let mut dec = Decider::new(w, p.d_n);
+    let mut dec = Decider::new(w, p.d_n, simd);
     let first = |y: usize| if down { y < mid } else { y >= mid };
     let mut sink = |y: usize, srow: &[u16]| {
         if first(y) {
@@ -562,26 +562,60 @@ fn pass_half<'a>(
 /// Per-row decision state: winner-take-all, uniqueness, sub-pixel and left-right check.
 struct Decider {
     sum: Vec<u16>,
+    /// `sum` reversed (AVX2 path).
+    rev: Vec<u16>,
+    /// Best `S` per right pixel `k = x + d_n − 1 − d`, stored at `k + LANES`.
     right_best: Vec<u16>,
     right_d: Vec<u16>,
     d_n: usize,
+    /// Run [`Decider::row_avx2`] (the CPU has AVX2 and the caller allows it).
+    avx2: bool,
 }
 
 impl Decider {
-    fn new(w: usize, d_n: usize) -> Self {
-        Decider { sum: vec![0; d_n], right_best: vec![0; w + d_n], right_d: vec![0; w + d_n], d_n }
+    fn new(w: usize, d_n: usize, simd: bool) -> Self {
+        #[cfg(target_arch = "x86_64")]
+        let avx2 = simd && std::arch::is_x86_feature_detected!("avx2");
+        #[cfg(not(target_arch = "x86_64"))]
+        let avx2 = simd && false;
+        let dp = d_n.div_ceil(LANES) * LANES;
+        Decider { sum: vec![0; dp], rev: vec![0; dp], right_best: vec![0; w + d_n + 2 * LANES], right_d: vec![0; w + d_n + 2 * LANES], d_n, avx2 }
     }
 
     /// Decides one row from `S = S_a + S_b`: best and second-best (not adjacent) disparity inside
     /// each pixel's window, the uniqueness margin as confidence, a parabola through the best and
     /// its neighbours, and the left-right check. The right view's disparity at `xr` is
     /// `argmin_d S(xr + d, d)`, read from the same sums, so the check costs no second matching.
-    #[allow(clippy::too_many_arguments)]
+    #[allow(clippy::too_many_arguments, unsafe_code)]
     fn row(&mut self, s_a: &[u16], s_b: &[u16], win: &[(i16, i16)], dp: usize, d_min: i64, params: &SgmParams, sub: &mut [f32], conf: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is only set where the CPU has AVX2.
+            return unsafe { self.row_avx2(s_a, s_b, win, dp, d_min, params, sub, conf) };
+        }
+        self.row_impl(s_a, s_b, win, dp, d_min, params, sub, conf)
+    }
+
+    /// [`Decider::row`] with AVX2: window masking, sums, minimum, its position, the second
+    /// minimum and the right-view update 16 disparities at a time.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments, unsafe_code)]
+    fn row_avx2(&mut self, s_a: &[u16], s_b: &[u16], win: &[(i16, i16)], dp: usize, d_min: i64, params: &SgmParams, sub: &mut [f32], conf: &mut [f32]) {
+        use std::arch::x86_64::*;
         let (w, d_n) = (win.len(), self.d_n);
-        // Right pixels seen from this row: xr = gx - d_min - d, indexed by x + (d_n - 1) - d.
+        assert!(dp.is_multiple_of(LANES) && self.sum.len() == dp && self.rev.len() == dp && d_n <= dp && dp - d_n < LANES);
+        assert!(s_a.len() >= w * dp && s_b.len() >= w * dp && self.right_best.len() >= w + d_n + 2 * LANES && self.right_d.len() == self.right_best.len());
+        assert!(sub.len() >= w && conf.len() >= w);
         self.right_best.fill(u16::MAX);
         self.right_d.fill(0);
+        let idx = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+        let rev_bytes = _mm256_setr_epi8(14, 15, 12, 13, 10, 11, 8, 9, 6, 7, 4, 5, 2, 3, 0, 1, 14, 15, 12, 13, 10, 11, 8, 9, 6, 7, 4, 5, 2, 3, 0, 1);
+        let hmin = |v: __m256i| -> u16 {
+            let m = _mm_min_epu16(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v));
+            _mm_extract_epi16::<0>(_mm_minpos_epu16(m)) as u16
+        };
+        let (sp, rp) = (self.sum.as_mut_ptr(), self.rev.as_mut_ptr());
         for x in 0..w {
             sub[x] = f32::INFINITY;
             conf[x] = 0.0;
@@ -590,22 +624,67 @@ impl Decider {
                 continue;
             }
             let (a, b) = (a as usize, b as usize);
-            for ((s, &u), &v) in self.sum.iter_mut().zip(&s_a[x * dp..][..d_n]).zip(&s_b[x * dp..][..d_n]) {
-                *s = u.saturating_add(v);
-            }
-            let cand = &self.sum[a..=b];
-            let bv = *cand.iter().min().expect("non-empty");
-            let best = a + cand.iter().position(|&v| v == bv).expect("min is present");
-            let second_lo = if best >= a + 2 { self.sum[a..best - 1].iter().min().copied().unwrap_or(u16::MAX) } else { u16::MAX };
-            let second_hi = if best + 2 <= b { self.sum[best + 2..=b].iter().min().copied().unwrap_or(u16::MAX) } else { u16::MAX };
-            let second = second_lo.min(second_hi);
-            let end = x + d_n;
-            for (d, &v) in self.sum.iter().enumerate().take(b + 1).skip(a) {
-                let k = end - 1 - d;
-                if v < self.right_best[k] {
-                    self.right_best[k] = v;
-                    self.right_d[k] = d as u16;
+            let (pa, pb) = (s_a[x * dp..].as_ptr(), s_b[x * dp..].as_ptr());
+            let (va, vb) = (_mm256_set1_epi16(a as i16 - 1), _mm256_set1_epi16(b as i16 + 1));
+            let mut vmin = _mm256_set1_epi16(-1);
+            let mut d0 = 0;
+            while d0 < dp {
+                // SAFETY: d0 + 16 <= dp and the asserts above bound every slice.
+                unsafe {
+                    let v = _mm256_adds_epu16(_mm256_loadu_si256(pa.add(d0) as *const __m256i), _mm256_loadu_si256(pb.add(d0) as *const __m256i));
+                    // Lanes outside [a, b] become BIG, so nothing below can pick them.
+                    let i = _mm256_add_epi16(idx, _mm256_set1_epi16(d0 as i16));
+                    let inside = _mm256_and_si256(_mm256_cmpgt_epi16(i, va), _mm256_cmpgt_epi16(vb, i));
+                    let v = _mm256_or_si256(v, _mm256_andnot_si256(inside, _mm256_set1_epi16(-1)));
+                    _mm256_storeu_si256(sp.add(d0) as *mut __m256i, v);
+                    let r = _mm256_shuffle_epi8(_mm256_permute4x64_epi64::<0x4E>(v), rev_bytes);
+                    _mm256_storeu_si256(rp.add(dp - LANES - d0) as *mut __m256i, r);
+                    vmin = _mm256_min_epu16(vmin, v);
                 }
+                d0 += LANES;
+            }
+            let bv = hmin(vmin);
+            let mut best = a;
+            let mut d0 = 0;
+            while d0 < dp {
+                // SAFETY: as above.
+                let eq = unsafe { _mm256_cmpeq_epi16(_mm256_loadu_si256(sp.add(d0) as *const __m256i), _mm256_set1_epi16(bv as i16)) };
+                let m = _mm256_movemask_epi8(eq) as u32;
+                if m != 0 {
+                    best = d0 + (m.trailing_zeros() / 2) as usize;
+                    break;
+                }
+                d0 += LANES;
+            }
+            let (l, r) = (if best > 0 { self.sum[best - 1] } else { u16::MAX }, self.sum[best + 1..].first().copied().unwrap_or(u16::MAX));
+            for d in best.saturating_sub(1)..(best + 2).min(dp) {
+                self.sum[d] = u16::MAX;
+            }
+            let mut vmin = _mm256_set1_epi16(-1);
+            let mut d0 = 0;
+            while d0 < dp {
+                // SAFETY: as above.
+                vmin = unsafe { _mm256_min_epu16(vmin, _mm256_loadu_si256(sp.add(d0) as *const __m256i)) };
+                d0 += LANES;
+            }
+            let second = hmin(vmin);
+            // right_best[k] for k = x + i - (dp - d_n), lane i of the reversed sums (d = dp-1-i).
+            let (bp, dptr) = (self.right_best.as_mut_ptr(), self.right_d.as_mut_ptr());
+            let mut i0 = 0;
+            while i0 < dp {
+                let k = x + i0 + LANES - (dp - d_n);
+                // SAFETY: k >= x + 1 and k + 16 <= x + d_n + 2 * LANES <= right_best.len().
+                unsafe {
+                    let v = _mm256_loadu_si256(rp.add(i0) as *const __m256i);
+                    let old = _mm256_loadu_si256(bp.add(k) as *const __m256i);
+                    let new = _mm256_min_epu16(v, old);
+                    let better = _mm256_andnot_si256(_mm256_cmpeq_epi16(new, old), _mm256_set1_epi16(-1));
+                    let dv = _mm256_sub_epi16(_mm256_set1_epi16((dp - 1 - i0) as i16), idx);
+                    let od = _mm256_loadu_si256(dptr.add(k) as *const __m256i);
+                    _mm256_storeu_si256(bp.add(k) as *mut __m256i, new);
+                    _mm256_storeu_si256(dptr.add(k) as *mut __m256i, _mm256_blendv_epi8(od, dv, better));
+                }
+                i0 += LANES;
             }
             let margin = if second == u16::MAX { 1.0 } else { (second - bv) as f32 / second.max(1) as f32 };
             if margin < params.uniqueness {
@@ -613,7 +692,59 @@ impl Decider {
             }
             let mut d_sub = best as f32;
             if best > a && best < b {
-                let (l, r) = (self.sum[best - 1] as f32, self.sum[best + 1] as f32);
+                let denom = l as f32 - 2.0 * bv as f32 + r as f32;
+                if denom > 0.0 {
+                    d_sub += 0.5 * (l as f32 - r as f32) / denom;
+                }
+            }
+            sub[x] = d_sub + d_min as f32;
+            conf[x] = margin.min(1.0);
+        }
+        self.lr_check(w, d_min, params, sub, conf);
+    }
+
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn row_impl(&mut self, s_a: &[u16], s_b: &[u16], win: &[(i16, i16)], dp: usize, d_min: i64, params: &SgmParams, sub: &mut [f32], conf: &mut [f32]) {
+        let (w, d_n) = (win.len(), self.d_n);
+        // Right pixels seen from this row: xr = gx - d_min - d, indexed by x + (d_n - 1) - d.
+        self.right_best.fill(u16::MAX);
+        self.right_d.fill(0);
+        let min_of = |v: &[u16]| v.iter().fold(u16::MAX, |m, &x| m.min(x));
+        for x in 0..w {
+            sub[x] = f32::INFINITY;
+            conf[x] = 0.0;
+            let (a, b) = win[x];
+            if a > b {
+                continue;
+            }
+            let (a, b) = (a as usize, b as usize);
+            let sum = &mut self.sum[..d_n];
+            for ((s, &u), &v) in sum.iter_mut().zip(&s_a[x * dp..][..d_n]).zip(&s_b[x * dp..][..d_n]) {
+                *s = u.saturating_add(v);
+            }
+            let sum = &self.sum[..d_n];
+            let bv = min_of(&sum[a..=b]);
+            let best = a + sum[a..=b].iter().position(|&v| v == bv).expect("min is present");
+            let second_lo = if best >= a + 2 { min_of(&sum[a..best - 1]) } else { u16::MAX };
+            let second_hi = if best + 2 <= b { min_of(&sum[best + 2..=b]) } else { u16::MAX };
+            let second = second_lo.min(second_hi);
+            // right_best[k] for k = x + d_n - 1 - d, d = b down to a: a contiguous run, branch-free.
+            let k0 = x + d_n - 1 - b + LANES;
+            let rb = &mut self.right_best[k0..=k0 + b - a];
+            let rd = &mut self.right_d[k0..=k0 + b - a];
+            for (j, ((r, rdv), &v)) in rb.iter_mut().zip(rd.iter_mut()).zip(sum[a..=b].iter().rev()).enumerate() {
+                let better = v < *r;
+                *r = if better { v } else { *r };
+                *rdv = if better { (b - j) as u16 } else { *rdv };
+            }
+            let margin = if second == u16::MAX { 1.0 } else { (second - bv) as f32 / second.max(1) as f32 };
+            if margin < params.uniqueness {
+                continue;
+            }
+            let mut d_sub = best as f32;
+            if best > a && best < b {
+                let (l, r) = (sum[best - 1] as f32, sum[best + 1] as f32);
                 let denom = l - 2.0 * bv as f32 + r;
                 if denom > 0.0 {
                     d_sub += 0.5 * (l - r) / denom;
@@ -622,6 +753,12 @@ impl Decider {
             sub[x] = d_sub + d_min as f32;
             conf[x] = margin.min(1.0);
         }
+        self.lr_check(w, d_min, params, sub, conf);
+    }
+
+    /// Left-right check: a match survives if the right pixel it lands on picks the same disparity.
+    fn lr_check(&self, w: usize, d_min: i64, params: &SgmParams, sub: &mut [f32], conf: &mut [f32]) {
+        let d_n = self.d_n;
         if params.lr_max_diff < 0.0 {
             return;
         }
@@ -633,8 +770,8 @@ impl Decider {
             // The right pixel this match lands on, as an index of `right_best`.
             let k = x as i64 + d_n as i64 - 1 - (d.round() as i64 - d_min);
             let ok = (0..(w + d_n) as i64).contains(&k)
-                && self.right_best[k as usize] != u16::MAX
-                && (self.right_d[k as usize] as f32 + d_min as f32 - d).abs() <= params.lr_max_diff;
+                && self.right_best[k as usize + LANES] != u16::MAX
+                && (self.right_d[k as usize + LANES] as f32 + d_min as f32 - d).abs() <= params.lr_max_diff;
             if !ok {
                 sub[x] = f32::INFINITY;
                 conf[x] = 0.0;
