@@ -95,8 +95,22 @@ def sgm(
     lr_max_diff: float = 1.0,
     speckle_size: int = 100,
     mask: npt.NDArray[np.uint8] | None = None,
+    bounds_lo: npt.NDArray[np.float32] | None = None,
+    bounds_hi: npt.NDArray[np.float32] | None = None,
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
-    """Census + semi-global matching on a rectified grey pair -> (disparity, confidence); inf = invalid."""
+    """Census + semi-global matching on a rectified grey pair -> (disparity, confidence); inf = invalid.
+
+    bounds_lo/bounds_hi (float32, image size, both or neither): per-pixel disparity interval
+    [lo, hi]; the search shrinks to their union inside the mask and no pixel leaves its own."""
+
+def disparity_bounds_from_masks(
+    left_mask: npt.NDArray[np.uint8],
+    right_mask: npt.NDArray[np.uint8] | None = None,
+    lo: float = 0.0,
+    hi: float = 127.0,
+    margin_px: float = 2.0,
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
+    """Per-pixel (lo, hi) disparity bounds from rectified target masks (right mask row extents)."""
 
 # --- refraction (flat ports, built-in rigs, depth-dependent calibration analysis) ---------------
 

@@ -3,7 +3,8 @@
 use crate::errors::{IntoPy, MismatchError};
 use numpy::{PyArray2, PyReadonlyArray2, ToPyArray};
 use pyo3::prelude::*;
-use uw_core::stereo::sgm::{SgmParams, sgm as run_sgm};
+use uw_core::stereo::DisparityBounds;
+use uw_core::stereo::sgm::{SgmParams, sgm_bounded};
 
 pub(crate) fn gray_from_numpy(name: &str, a: &PyReadonlyArray2<'_, u8>) -> PyResult<image::GrayImage> {
     let v = a.as_array();
@@ -19,10 +20,17 @@ pub(crate) fn float_to_numpy<'py>(py: Python<'py>, img: &uw_core::pfm::FloatImag
         .to_pyarray(py)
 }
 
+fn float_from_numpy(a: &PyReadonlyArray2<'_, f32>) -> (u32, u32, Vec<f32>) {
+    let v = a.as_array();
+    let (h, w) = v.dim();
+    (w as u32, h as u32, v.iter().copied().collect())
+}
+
 /// Census + semi-global matching on a rectified 8-bit grey pair. Returns `(disparity, confidence)`
-/// as float32 arrays; invalid disparities are `inf`.
+/// as float32 arrays; invalid disparities are `inf`. `bounds_lo`/`bounds_hi` (float32, image
+/// size, both or neither) limit each pixel's disparity to `[lo, hi]` (`lo > hi`: no search).
 #[pyfunction]
-#[pyo3(signature = (left, right, num_disparities=128, min_disparity=0, p1=7, p2=100, eight_paths=true, uniqueness=0.03, lr_max_diff=1.0, speckle_size=100, mask=None))]
+#[pyo3(signature = (left, right, num_disparities=128, min_disparity=0, p1=7, p2=100, eight_paths=true, uniqueness=0.03, lr_max_diff=1.0, speckle_size=100, mask=None, bounds_lo=None, bounds_hi=None))]
 #[allow(clippy::too_many_arguments)]
 fn sgm<'py>(
     py: Python<'py>,
@@ -37,16 +45,56 @@ fn sgm<'py>(
     lr_max_diff: f32,
     speckle_size: u32,
     mask: Option<PyReadonlyArray2<'py, u8>>,
+    bounds_lo: Option<PyReadonlyArray2<'py, f32>>,
+    bounds_hi: Option<PyReadonlyArray2<'py, f32>>,
 ) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyArray2<f32>>)> {
     let l = gray_from_numpy("left", &left)?;
     let r = gray_from_numpy("right", &right)?;
     let m = mask.as_ref().map(|m| gray_from_numpy("mask", m)).transpose()?;
+    let bounds = match (&bounds_lo, &bounds_hi) {
+        (None, None) => None,
+        (Some(lo), Some(hi)) => {
+            let ((w, h, lo), (wh, hh, hi)) = (float_from_numpy(lo), float_from_numpy(hi));
+            if (w, h) != (wh, hh) {
+                return Err(MismatchError::new_err(format!("bounds_lo is {w}x{h} but bounds_hi is {wh}x{hh}; give both at the image size")));
+            }
+            Some(DisparityBounds { width: w, height: h, lo, hi })
+        }
+        _ => return Err(pyo3::exceptions::PyValueError::new_err("give both bounds_lo and bounds_hi, or neither")),
+    };
     let params = SgmParams { min_disparity, num_disparities, p1, p2, eight_paths, uniqueness, lr_max_diff, speckle_size, ..Default::default() };
-    let out = py.detach(|| run_sgm(&l, &r, &params, m.as_ref())).py()?;
+    let out = py.detach(|| sgm_bounded(&l, &r, &params, m.as_ref(), bounds.as_ref())).py()?;
     Ok((float_to_numpy(py, &out.disparity), float_to_numpy(py, &out.confidence)))
+}
+
+fn bounds_to_numpy<'py>(py: Python<'py>, b: &DisparityBounds) -> (Bound<'py, PyArray2<f32>>, Bound<'py, PyArray2<f32>>) {
+    let arr = |v: &Vec<f32>| {
+        numpy::ndarray::Array2::from_shape_vec((b.height as usize, b.width as usize), v.clone()).expect("shape matches").to_pyarray(py)
+    };
+    (arr(&b.lo), arr(&b.hi))
+}
+
+/// Per-pixel disparity bounds `(lo, hi)` (float32 arrays) from the rectified target masks: a left
+/// mask pixel at `x` gets `[x - xr_max - margin, x - xr_min + margin] ∩ [lo, hi]` from the right
+/// mask's row extent (rows y-1..y+1); pixels outside the left mask get `lo > hi` (no search).
+#[pyfunction]
+#[pyo3(signature = (left_mask, right_mask=None, lo=0.0, hi=127.0, margin_px=2.0))]
+fn disparity_bounds_from_masks<'py>(
+    py: Python<'py>,
+    left_mask: PyReadonlyArray2<'py, u8>,
+    right_mask: Option<PyReadonlyArray2<'py, u8>>,
+    lo: f32,
+    hi: f32,
+    margin_px: f32,
+) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyArray2<f32>>)> {
+    let l = gray_from_numpy("left_mask", &left_mask)?;
+    let r = right_mask.as_ref().map(|m| gray_from_numpy("right_mask", m)).transpose()?;
+    let b = DisparityBounds::from_masks(&l, r.as_ref(), lo, hi, margin_px).py()?;
+    Ok(bounds_to_numpy(py, &b))
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sgm, m)?)?;
+    m.add_function(wrap_pyfunction!(disparity_bounds_from_masks, m)?)?;
     Ok(())
 }

@@ -117,6 +117,15 @@ impl DisparityBounds {
         Ok(DisparityBounds::uniform(width, height, lo.min(hi), lo.max(hi)))
     }
 
+    /// Per-pixel intersection with other bounds of the same size (e.g. mask bounds and a depth
+    /// range): `[max(lo), min(hi)]`.
+    pub fn intersect(&self, other: &DisparityBounds) -> Result<Self> {
+        other.check(self.width, self.height)?;
+        let lo = self.lo.iter().zip(&other.lo).map(|(a, b)| a.max(*b)).collect();
+        let hi = self.hi.iter().zip(&other.hi).map(|(a, b)| a.min(*b)).collect();
+        Ok(DisparityBounds { width: self.width, height: self.height, lo, hi })
+    }
+
     /// The integer disparity range `(min_disparity, num_disparities)` that covers every searched
     /// interval (`floor(lo) ..= ceil(hi)`) of the pixels inside `mask` (all pixels without one);
     /// `None` if no pixel has a search.
@@ -179,6 +188,9 @@ mod tests {
         let none = DisparityBounds::from_masks(&left, None, 3.5, 9.25, 0.0).unwrap();
         assert_eq!(none.global_range(None), Some((3, 8)));
         assert_eq!(DisparityBounds::uniform(4, 4, 2.0, 1.0).global_range(None), None);
+        let both = b.intersect(&DisparityBounds::uniform(64, 20, 10.0, 14.0)).unwrap();
+        assert_eq!(((both.lo[8 * 64 + 30], both.hi[8 * 64 + 30])), (10.0, 12.0));
+        assert_eq!(both.global_range(None), Some((10, 5)));
     }
 
     #[test]
