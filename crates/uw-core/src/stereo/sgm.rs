@@ -474,9 +474,27 @@ fn run_pass_avx2(p: &Pass, down: bool, sink: &mut dyn FnMut(usize, &[u16])) {
     run_pass::<true>(p, down, sink)
 }
 
+/// [`run_pass`] with the AVX2 path updates and the costs' popcounts by AVX-512 `vpopcntq`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt,avx512f,avx512vl,avx512bw,avx512vpopcntdq")]
+fn run_pass_avx512(p: &Pass, down: bool, sink: &mut dyn FnMut(usize, &[u16])) {
+    run_pass::<true>(p, down, sink)
+}
+
 /// A pass with the widest vector unit the CPU has (`simd = false` forces the portable one).
 #[allow(unsafe_code)]
 fn pass_dispatch(p: &Pass, down: bool, simd: bool, sink: &mut dyn FnMut(usize, &[u16])) {
+    #[cfg(target_arch = "x86_64")]
+    if simd
+        && std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512vl")
+        && std::arch::is_x86_feature_detected!("avx512bw")
+        && std::arch::is_x86_feature_detected!("avx512vpopcntdq")
+    {
+        // SAFETY: the CPU supports the features `run_pass_avx512` is compiled for.
+        return unsafe { run_pass_avx512(p, down, sink) };
+    }
     #[cfg(target_arch = "x86_64")]
     if simd && std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("popcnt") {
         // SAFETY: the CPU supports the features `run_pass_avx2` is compiled for.
@@ -499,7 +517,8 @@ fn aggregate_and_decide_with(p: &Pass, params: &SgmParams, simd: bool) -> (Vec<f
     let (w, h) = (p.roi.w, p.roi.h);
     let mid = h / 2;
     let row_len = w * p.dp;
-    let mut s = vec![0u16; h * row_len];
+    let mut s_buf = take_volume(h * row_len);
+    let s = &mut s_buf[..h * row_len];
     let mut sub = vec![f32::INFINITY; w * h];
     let mut conf = vec![0f32; w * h];
     let (s_top, s_bot) = s.split_at_mut(mid * row_len);
@@ -511,7 +530,32 @@ fn aggregate_and_decide_with(p: &Pass, params: &SgmParams, simd: bool) -> (Vec<f
         sc.spawn(move || pass_half(p, params, simd, true, s_top, sub_bot, conf_bot, to_up, from_up));
         pass_half(p, params, simd, false, s_bot, sub_top, conf_top, to_down, from_down);
     });
+    give_volume(s_buf);
     (sub, conf)
+}
+
+/// Largest `S` volume kept between calls (entries of u16: 256 MiB).
+const KEEP_VOLUME: usize = 128 << 20;
+
+/// The `S` volume of the last call, kept for the next one (as OpenCV's `StereoSGBM` keeps its
+/// buffer): a fresh 78 MB volume (640x480x128) costs ~20 k page faults, a sizeable share of a
+/// whole match.
+static VOLUME: std::sync::Mutex<Vec<u16>> = std::sync::Mutex::new(Vec::new());
+
+/// A volume of at least `n` entries. Its content is stale: every row is written before it is read.
+fn take_volume(n: usize) -> Vec<u16> {
+    let mut v = std::mem::take(&mut *VOLUME.lock().unwrap_or_else(|e| e.into_inner()));
+    if v.len() < n {
+        v = Vec::new();
+        v.resize(n, 0);
+    }
+    v
+}
+
+fn give_volume(v: Vec<u16>) {
+    if v.len() <= KEEP_VOLUME {
+        *VOLUME.lock().unwrap_or_else(|e| e.into_inner()) = v;
+    }
 }
 
 /// One pass of [`aggregate_and_decide_with`]: stores its first half of the rows into `mine`,
