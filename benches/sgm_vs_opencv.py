@@ -6,8 +6,10 @@ Usage (release build matters for timing):
     .venv-bench/bin/python benches/sgm_vs_opencv.py [--size 640x480] [--disparities 128] [--repeats 5]
 
 The pair is a synthetic random-dot scene (a slanted plane plus a box in front of it, each with its
-own texture, as a projected dot pattern gives), so the ground truth is exact. Prints times, the
-ratio (OpenCV time / ours: > 1 means we are faster) and accuracy for both.
+own texture, as a projected dot pattern gives), so the ground truth is exact. Prints times (best of
+--repeats, after a warm-up call), the ratios (OpenCV time / ours: > 1 means we are faster) and
+accuracy for both. Like for like: OpenCV MODE_HH (8 paths, full volume) vs our 8 paths; MODE_SGBM
+(5 directions, one sweep) vs our 5-direction sweep (`five_paths=True`) and our 4 paths.
 """
 
 from __future__ import annotations
@@ -93,7 +95,7 @@ def main() -> None:
     valid[:, nd:] = True  # columns where every disparity has a right pixel
 
     cv2.setNumThreads(2)
-    results = {}
+    results = {"opencv_version": cv2.__version__, "opencv_num_threads": cv2.getNumThreads(), "uw_threads": 2}
     for name, mode in [("opencv_sgbm_hh8", cv2.STEREO_SGBM_MODE_HH), ("opencv_sgbm_5path", cv2.STEREO_SGBM_MODE_SGBM)]:
         sgbm = cv2.StereoSGBM_create(
             minDisparity=0, numDisparities=nd, blockSize=5, P1=8 * 25, P2=32 * 25,
@@ -103,11 +105,12 @@ def main() -> None:
         d = raw.astype(np.float32) / 16.0
         d[raw < 0] = np.inf
         results[name] = {"seconds": t, **metrics(d, truth, valid)}
-    for name, eight in [("uw_sgm_8path", True), ("uw_sgm_4path", False)]:
-        t, (d, _) = timed(lambda: uwcore.sgm(left, right, num_disparities=nd, eight_paths=eight), a.repeats)
+    for name, eight, five in [("uw_sgm_8path", True, False), ("uw_sgm_4path", False, False), ("uw_sgm_5path", False, True)]:
+        t, (d, _) = timed(lambda: uwcore.sgm(left, right, num_disparities=nd, eight_paths=eight, five_paths=five), a.repeats)
         results[name] = {"seconds": t, **metrics(d, truth, valid)}
     results["ratio_opencv_hh8_over_uw_8path"] = results["opencv_sgbm_hh8"]["seconds"] / results["uw_sgm_8path"]["seconds"]
     results["ratio_opencv_5path_over_uw_4path"] = results["opencv_sgbm_5path"]["seconds"] / results["uw_sgm_4path"]["seconds"]
+    results["ratio_opencv_5path_over_uw_5path"] = results["opencv_sgbm_5path"]["seconds"] / results["uw_sgm_5path"]["seconds"]
     results["size"] = a.size
     results["disparities"] = nd
     if a.json:

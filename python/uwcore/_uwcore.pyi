@@ -97,11 +97,13 @@ def sgm(
     mask: npt.NDArray[np.uint8] | None = None,
     bounds_lo: npt.NDArray[np.float32] | None = None,
     bounds_hi: npt.NDArray[np.float32] | None = None,
+    five_paths: bool = False,
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
     """Census + semi-global matching on a rectified grey pair -> (disparity, confidence); inf = invalid.
 
     bounds_lo/bounds_hi (float32, image size, both or neither): per-pixel disparity interval
-    [lo, hi]; the search shrinks to their union inside the mask and no pixel leaves its own."""
+    [lo, hi]; the search shrinks to their union inside the mask and no pixel leaves its own.
+    five_paths: one downward sweep over 5 directions (OpenCV's MODE_SGBM set), overrides eight_paths."""
 
 def disparity_bounds_from_masks(
     left_mask: npt.NDArray[np.uint8],

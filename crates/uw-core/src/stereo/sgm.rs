@@ -45,6 +45,12 @@ pub struct SgmParams {
     pub p2_gamma: f32,
     /// Aggregate along 8 paths (`true`) or only the 4 axis-aligned ones (`false`, faster).
     pub eight_paths: bool,
+    /// Aggregate 5 directions in one downward sweep instead (left-to-right, right-to-left,
+    /// top-left, top, top-right: OpenCV's `MODE_SGBM` set): no `S` volume, costs computed once;
+    /// overrides `eight_paths`. The two image halves run on two threads, the lower one starting
+    /// its paths [`FIVE_PATH_WARMUP`] rows above its first row, so the result is close to but
+    /// not exactly that of one sweep over the whole image.
+    pub five_paths: bool,
     /// Required margin of the second-best cost over the best, as a fraction (0.05 = 5 %).
     pub uniqueness: f32,
     /// Largest left-right disagreement (px) kept; negative disables the check.
@@ -64,6 +70,7 @@ impl Default for SgmParams {
             p2: 100,
             p2_gamma: 12.0,
             eight_paths: true,
+            five_paths: false,
             uniqueness: 0.03,
             lr_max_diff: 1.0,
             speckle_size: 100,
@@ -144,7 +151,7 @@ pub fn sgm_bounded(
     // P2 adapted to the grey-level step along the path, via a table over |ΔI|.
     let p2_table: [u16; 256] = std::array::from_fn(|g| ((p2_base * gamma / (gamma + g as f32)) as u16).max(p1 + 1));
     let pass = Pass { cl: &cl, cr: &cr, img_w: w, roi, d_min, d_n, dp: d_n.div_ceil(LANES) * LANES, img: &img, win: &win, p1, p2_table, eight: params.eight_paths };
-    let (sub, conf) = aggregate_and_decide(&pass, params);
+    let (sub, conf) = if params.five_paths { five_path_decide(&pass, params, true) } else { aggregate_and_decide(&pass, params) };
     for y in 0..roi.h {
         for x in 0..roi.w {
             let i = y * roi.w + x;
@@ -603,6 +610,125 @@ fn pass_half<'a>(
 }
 
 
+/// Rows the lower half of a [`SgmParams::five_paths`] match aggregates above its first decided
+/// row, so that its downward paths arrive there with (nearly) their full history.
+pub const FIVE_PATH_WARMUP: usize = 48;
+
+/// The 5-direction single sweep of [`SgmParams::five_paths`], in two row halves on two threads.
+fn five_path_decide(p: &Pass, params: &SgmParams, simd: bool) -> (Vec<f32>, Vec<f32>) {
+    let (w, h) = (p.roi.w, p.roi.h);
+    let mut sub = vec![f32::INFINITY; w * h];
+    let mut conf = vec![0f32; w * h];
+    let mid = if h >= 4 * FIVE_PATH_WARMUP { h / 2 } else { h };
+    let (sub_top, sub_bot) = sub.split_at_mut(mid * w);
+    let (conf_top, conf_bot) = conf.split_at_mut(mid * w);
+    std::thread::scope(|sc| {
+        if mid < h {
+            sc.spawn(move || sweep_dispatch(p, params, simd, mid - FIVE_PATH_WARMUP, mid, h, sub_bot, conf_bot));
+        }
+        sweep_dispatch(p, params, simd, 0, 0, mid, sub_top, conf_top);
+    });
+    (sub, conf)
+}
+
+#[allow(unsafe_code, clippy::too_many_arguments)]
+fn sweep_dispatch(p: &Pass, params: &SgmParams, simd: bool, y_start: usize, y_decide: usize, y_end: usize, sub: &mut [f32], conf: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if simd
+        && std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512vl")
+        && std::arch::is_x86_feature_detected!("avx512bw")
+        && std::arch::is_x86_feature_detected!("avx512vpopcntdq")
+    {
+        // SAFETY: the CPU supports the features `sweep_avx512` is compiled for.
+        return unsafe { sweep_avx512(p, params, y_start, y_decide, y_end, sub, conf) };
+    }
+    #[cfg(target_arch = "x86_64")]
+    if simd && std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("popcnt") {
+        // SAFETY: the CPU supports the features `sweep_avx2` is compiled for.
+        return unsafe { sweep_avx2(p, params, y_start, y_decide, y_end, sub, conf) };
+    }
+    sweep5::<false>(p, params, simd, y_start, y_decide, y_end, sub, conf)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt,avx512f,avx512vl,avx512bw,avx512vpopcntdq")]
+fn sweep_avx512(p: &Pass, params: &SgmParams, y_start: usize, y_decide: usize, y_end: usize, sub: &mut [f32], conf: &mut [f32]) {
+    sweep5::<true>(p, params, true, y_start, y_decide, y_end, sub, conf)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt")]
+fn sweep_avx2(p: &Pass, params: &SgmParams, y_start: usize, y_decide: usize, y_end: usize, sub: &mut [f32], conf: &mut [f32]) {
+    sweep5::<true>(p, params, true, y_start, y_decide, y_end, sub, conf)
+}
+
+/// Rows `y_start..y_end` in one downward sweep: per row the costs, then left-to-right with the
+/// three paths from above, then right-to-left; rows from `y_decide` on are decided into
+/// `sub`/`conf` (indexed from `y_decide`).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn sweep5<const SIMD: bool>(p: &Pass, params: &SgmParams, simd: bool, y_start: usize, y_decide: usize, y_end: usize, sub: &mut [f32], conf: &mut [f32]) {
+    let (w, dp, d_n, p1) = (p.roi.w, p.dp, p.d_n, p.p1);
+    let stride = dp + 2;
+    let dirs: [isize; 3] = [0, 1, -1];
+    let mut prev = vec![BIG; 3 * w * stride];
+    let mut cur = vec![BIG; 3 * w * stride];
+    let mut prev_min = vec![0u16; 3 * w];
+    let mut cur_min = vec![0u16; 3 * w];
+    let mut h_prev = vec![BIG; stride];
+    let mut h_cur = vec![BIG; stride];
+    let mut cost = vec![0u8; w * dp];
+    let mut srow = vec![0u16; w * dp];
+    let zero = vec![0u16; w * dp];
+    let mut dec = Decider::new(w, d_n, simd);
+    let p2_of = |a: u8, b: u8| p.p2_table[a.abs_diff(b) as usize];
+    for y in y_start..y_end {
+        cost_row(p, y, &mut cost);
+        let mut h_min = 0u16;
+        for x in 0..w {
+            let c = &cost[x * dp..][..dp];
+            let acc = &mut srow[x * dp..][..dp];
+            let here = p.img[y * w + x];
+            h_min = if x == 0 {
+                start::<SIMD>(c, &mut h_cur, acc, true, d_n)
+            } else {
+                step::<SIMD>(c, &h_prev, h_min, p1, p2_of(here, p.img[y * w + x - 1]), &mut h_cur, acc, true, d_n)
+            };
+            std::mem::swap(&mut h_prev, &mut h_cur);
+            for (k, &dx) in dirs.iter().enumerate() {
+                let px = x as isize - dx;
+                let out = &mut cur[(k * w + x) * stride..][..stride];
+                let m = if y == y_start || px < 0 || px >= w as isize {
+                    start::<SIMD>(c, out, acc, false, d_n)
+                } else {
+                    let px = px as usize;
+                    let p2 = p2_of(here, p.img[(y - 1) * w + px]);
+                    step::<SIMD>(c, &prev[(k * w + px) * stride..][..stride], prev_min[k * w + px], p1, p2, out, acc, false, d_n)
+                };
+                cur_min[k * w + x] = m;
+            }
+        }
+        for x in (0..w).rev() {
+            let c = &cost[x * dp..][..dp];
+            let acc = &mut srow[x * dp..][..dp];
+            h_min = if x == w - 1 {
+                start::<SIMD>(c, &mut h_cur, acc, false, d_n)
+            } else {
+                step::<SIMD>(c, &h_prev, h_min, p1, p2_of(p.img[y * w + x], p.img[y * w + x + 1]), &mut h_cur, acc, false, d_n)
+            };
+            std::mem::swap(&mut h_prev, &mut h_cur);
+        }
+        if y >= y_decide {
+            let o = (y - y_decide) * w;
+            dec.row(&srow, &zero, &p.win[y * w..][..w], dp, p.d_min, params, &mut sub[o..o + w], &mut conf[o..o + w]);
+        }
+        std::mem::swap(&mut prev, &mut cur);
+        std::mem::swap(&mut prev_min, &mut cur_min);
+    }
+}
+
 /// Per-row decision state: winner-take-all, uniqueness, sub-pixel and left-right check.
 struct Decider {
     sum: Vec<u16>,
@@ -1036,5 +1162,35 @@ mod tests {
         let near_8 = plain.disparity.pixels().filter(|p| (p.0[0] - 8.0).abs() <= 1.0).count();
         assert!(near_8 as f64 > 0.5 * 24.0 * 32.0, "plain SGM picked the distractor at only {near_8} px: {m_plain:?}");
         assert!(m_b.bad_1_percent < 10.0 && m_b.density_percent > 70.0, "{m_b:?}");
+    }
+
+    #[test]
+    fn five_path_sweep_is_accurate_and_its_split_matches_one_sweep() {
+        // Properties: on the two-plane pair the 5-direction sweep meets the same bounds as the
+        // 8-path test (bad-1 < 5 %, density > 80 %); the two-thread split with warm-up rows gives
+        // the disparity of one sweep over the whole image (within 0.01 px) on > 99 % of pixels;
+        // AVX2 and portable code agree bit for bit.
+        let (l, r, truth) = pair(160, 240, 24, 10);
+        let params = SgmParams { num_disparities: 40, five_paths: true, ..Default::default() };
+        let out = sgm(&l, &r, &params, None).unwrap();
+        let fg = |x: u32, y: u32| (160 / 3..2 * 160 / 3).contains(&x) && (240 / 4..3 * 240 / 4).contains(&y);
+        let eval_mask = GrayImage::from_fn(160, 240, |x, y| {
+            let occluded = !fg(x, y) && x >= 10 && fg(x - 10 + 24, y);
+            Luma([if x >= 40 && !occluded { 255 } else { 0 }])
+        });
+        let m = disparity_metrics(&out.disparity, &truth, Some(&eval_mask)).unwrap();
+        assert!(m.bad_1_percent < 5.0 && m.density_percent > 80.0, "{m:?}");
+        let (cl, cr) = (census_transform(&l), census_transform(&r));
+        let roi = Roi { x0: 0, y0: 0, w: 160, h: 240 };
+        let p2_table: [u16; 256] = std::array::from_fn(|g| ((100.0 * 12.0 / (12.0 + g as f32)) as u16).max(8));
+        let win = windows(roi, 0, 40, None);
+        let pass = Pass { cl: &cl, cr: &cr, img_w: 160, roi, d_min: 0, d_n: 40, dp: 48, img: l.as_raw(), win: &win, p1: 7, p2_table, eight: true };
+        let split = five_path_decide(&pass, &params, true);
+        let mut one = (vec![f32::INFINITY; 160 * 240], vec![0f32; 160 * 240]);
+        sweep_dispatch(&pass, &params, true, 0, 0, 240, &mut one.0, &mut one.1);
+        let same = split.0.iter().zip(&one.0).filter(|(a, b)| a == b || (**a - **b).abs() < 0.01).count();
+        assert!(same as f64 > 0.99 * (160.0 * 240.0), "{same}");
+        let portable = five_path_decide(&pass, &params, false);
+        assert!(split.0.iter().zip(&portable.0).all(|(a, b)| a.to_bits() == b.to_bits()));
     }
 }
