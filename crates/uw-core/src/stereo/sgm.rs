@@ -368,6 +368,61 @@ mod avx2 {
         hmin(m)
     }
 
+    /// `N` path updates of one pixel in one sweep over the disparities: the cost vector is loaded
+    /// once and the sum stays in a register ([`super::fused`] has the contract).
+    ///
+    /// # Safety
+    /// As [`super::fused`].
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    pub unsafe fn fused<const N: usize>(
+        cost: &[u8],
+        preds: [*const u16; N],
+        mins: [u16; N],
+        p1: u16,
+        p2s: [u16; N],
+        outs: [*mut u16; N],
+        acc: &mut [u16],
+        store: bool,
+        d_n: usize,
+    ) -> [u16; N] {
+        let dp = cost.len();
+        assert!(dp.is_multiple_of(LANES) && dp > 0 && acc.len() >= dp && d_n <= dp && dp - d_n < LANES);
+        let vp1 = _mm256_set1_epi16(p1 as i16);
+        let vmin: [__m256i; N] = std::array::from_fn(|k| _mm256_set1_epi16(mins[k] as i16));
+        let vjump: [__m256i; N] = std::array::from_fn(|k| _mm256_set1_epi16((mins[k] + p2s[k]) as i16));
+        let pad = pad_mask(dp, d_n);
+        let mut m = [_mm256_set1_epi16(-1); N];
+        let (cp, ap) = (cost.as_ptr(), acc.as_mut_ptr());
+        let mut d = 0;
+        while d < dp {
+            // SAFETY: d + 16 <= dp; the caller guarantees dp + 2 entries behind every pointer.
+            unsafe {
+                let c = _mm256_cvtepu8_epi16(_mm_loadu_si128(cp.add(d) as *const __m128i));
+                let mut a = if store { _mm256_setzero_si256() } else { _mm256_loadu_si256(ap.add(d) as *const __m256i) };
+                for k in 0..N {
+                    let pp = preds[k];
+                    let lo = _mm256_loadu_si256(pp.add(d) as *const __m256i);
+                    let mid = _mm256_loadu_si256(pp.add(d + 1) as *const __m256i);
+                    let hi = _mm256_loadu_si256(pp.add(d + 2) as *const __m256i);
+                    let t = _mm256_adds_epu16(_mm256_min_epu16(lo, hi), vp1);
+                    let v = _mm256_min_epu16(_mm256_min_epu16(mid, t), vjump[k]);
+                    let mut v = _mm256_sub_epi16(_mm256_add_epi16(v, c), vmin[k]);
+                    if d + LANES == dp {
+                        v = _mm256_or_si256(v, pad);
+                    }
+                    _mm256_storeu_si256(outs[k].add(d + 1) as *mut __m256i, v);
+                    m[k] = _mm256_min_epu16(m[k], v);
+                    a = _mm256_adds_epu16(a, v);
+                }
+                _mm256_storeu_si256(ap.add(d) as *mut __m256i, a);
+            }
+            d += LANES;
+        }
+        std::array::from_fn(|k| hmin(m[k]))
+    }
+
     /// [`super::scalar::start`], 16 lanes at a time.
     #[inline]
     #[target_feature(enable = "avx2")]
@@ -417,6 +472,41 @@ fn start<const SIMD: bool>(cost: &[u8], out: &mut [u16], acc: &mut [u16], store:
     scalar::start(cost, out, acc, store, d_n)
 }
 
+/// `N` path updates of one pixel, summed into `acc` (stored with `store`, else added): path `k`
+/// reads `preds[k]` and writes `outs[k]` as [`scalar::step`] does. A path start is the update
+/// from an all-[`BIG`] predecessor with `mins[k] = 0` and `p2s[k] = 0`, which gives `out = C`
+/// exactly.
+///
+/// # Safety
+/// Every `preds[k]` must be readable and every `outs[k]` writable for `cost.len() + 2` entries,
+/// and no `outs[k]` may overlap another one, a predecessor, `cost` or `acc`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments, unsafe_code)]
+unsafe fn fused<const SIMD: bool, const N: usize>(
+    cost: &[u8],
+    preds: [*const u16; N],
+    mins: [u16; N],
+    p1: u16,
+    p2s: [u16; N],
+    outs: [*mut u16; N],
+    acc: &mut [u16],
+    store: bool,
+    d_n: usize,
+) -> [u16; N] {
+    #[cfg(target_arch = "x86_64")]
+    if SIMD {
+        // SAFETY: SIMD is only true inside functions compiled for AVX2, entered after detecting
+        // it; the pointer contract is the caller's.
+        return unsafe { avx2::fused::<N>(cost, preds, mins, p1, p2s, outs, acc, store, d_n) };
+    }
+    let stride = cost.len() + 2;
+    std::array::from_fn(|k| {
+        // SAFETY: the caller's contract.
+        let (prev, out) = unsafe { (std::slice::from_raw_parts(preds[k], stride), std::slice::from_raw_parts_mut(outs[k], stride)) };
+        scalar::step(cost, prev, mins[k], p1, p2s[k], out, acc, store && k == 0, d_n)
+    })
+}
+
 /// One aggregation pass: the four paths arriving from above (`down`: left-to-right, top-left,
 /// top, top-right; only the first and third with 4 paths) or their mirror images from below.
 /// Rows are visited in the pass's order, each row in the order of its horizontal path, so every
@@ -424,17 +514,25 @@ fn start<const SIMD: bool>(cost: &[u8], out: &mut [u16], acc: &mut [u16], store:
 /// `sink(y, S_row)` receives each row's summed path costs `S_row[x·dp + d]`.
 #[inline(always)]
 fn run_pass<const SIMD: bool>(p: &Pass, down: bool, sink: &mut dyn FnMut(usize, &[u16])) {
+    if p.eight { run_pass_n::<SIMD, 4>(p, down, sink) } else { run_pass_n::<SIMD, 2>(p, down, sink) }
+}
+
+/// [`run_pass`] with `N − 1` paths from the previous row (dx = 0, 1, −1) and the horizontal one.
+#[inline(always)]
+#[allow(unsafe_code)]
+fn run_pass_n<const SIMD: bool, const N: usize>(p: &Pass, down: bool, sink: &mut dyn FnMut(usize, &[u16])) {
     let (w, h, dp, d_n, p1) = (p.roi.w, p.roi.h, p.dp, p.d_n, p.p1);
     let stride = dp + 2;
     // dx of the predecessor on the previous row, for the vertical and diagonal paths.
-    let dirs: &[isize] = if p.eight { &[0, 1, -1] } else { &[0] };
-    let nd = dirs.len();
+    const DX: [isize; 3] = [0, 1, -1];
+    let nd = N - 1;
     let mut prev = vec![BIG; nd * w * stride];
     let mut cur = vec![BIG; nd * w * stride];
     let mut prev_min = vec![0u16; nd * w];
     let mut cur_min = vec![0u16; nd * w];
     let mut h_prev = vec![BIG; stride];
     let mut h_cur = vec![BIG; stride];
+    let big = vec![BIG; stride];
     let mut cost = vec![0u8; w * dp];
     let mut srow = vec![0u16; w * dp];
     let p2_of = |a: u8, b: u8| p.p2_table[a.abs_diff(b) as usize];
@@ -448,25 +546,33 @@ fn run_pass<const SIMD: bool>(p: &Pass, down: bool, sink: &mut dyn FnMut(usize, 
             let c = &cost[x * dp..][..dp];
             let acc = &mut srow[x * dp..][..dp];
             let here = p.img[y * w + x];
-            h_min = if i == 0 {
-                start::<SIMD>(c, &mut h_cur, acc, true, d_n)
-            } else {
+            let mut preds = [big.as_ptr(); N];
+            let mut mins = [0u16; N];
+            let mut p2s = [0u16; N];
+            let mut outs = [h_cur.as_mut_ptr(); N];
+            if i > 0 {
                 let px = if down { x - 1 } else { x + 1 };
-                step::<SIMD>(c, &h_prev, h_min, p1, p2_of(here, p.img[y * w + px]), &mut h_cur, acc, true, d_n)
-            };
-            std::mem::swap(&mut h_prev, &mut h_cur);
-            for (k, &dx) in dirs.iter().enumerate() {
-                let px = x as isize - dx;
-                let out = &mut cur[(k * w + x) * stride..][..stride];
-                let m = if step_i == 0 || px < 0 || px >= w as isize {
-                    start::<SIMD>(c, out, acc, false, d_n)
-                } else {
-                    let px = px as usize;
-                    let p2 = p2_of(here, p.img[py * w + px]);
-                    step::<SIMD>(c, &prev[(k * w + px) * stride..][..stride], prev_min[k * w + px], p1, p2, out, acc, false, d_n)
-                };
-                cur_min[k * w + x] = m;
+                (preds[0], mins[0], p2s[0]) = (h_prev.as_ptr(), h_min, p2_of(here, p.img[y * w + px]));
             }
+            for k in 0..nd {
+                let px = x as isize - DX[k];
+                outs[k + 1] = cur[(k * w + x) * stride..][..stride].as_mut_ptr();
+                if step_i > 0 && px >= 0 && px < w as isize {
+                    let px = px as usize;
+                    preds[k + 1] = prev[(k * w + px) * stride..][..stride].as_ptr();
+                    mins[k + 1] = prev_min[k * w + px];
+                    p2s[k + 1] = p2_of(here, p.img[py * w + px]);
+                }
+            }
+            // SAFETY: every pointer comes from a bounds-checked slice of `stride` entries; the
+            // outputs (h_cur and row x of each direction in `cur`) are disjoint from each other
+            // and from the inputs (`h_prev`, `prev`, `big`).
+            let ms = unsafe { fused::<SIMD, N>(c, preds, mins, p1, p2s, outs, acc, true, d_n) };
+            h_min = ms[0];
+            for k in 0..nd {
+                cur_min[k * w + x] = ms[k + 1];
+            }
+            std::mem::swap(&mut h_prev, &mut h_cur);
         }
         sink(y, &srow);
         std::mem::swap(&mut prev, &mut cur);
@@ -668,7 +774,7 @@ fn sweep_avx2(p: &Pass, params: &SgmParams, y_start: usize, y_decide: usize, y_e
 /// three paths from above, then right-to-left; rows from `y_decide` on are decided into
 /// `sub`/`conf` (indexed from `y_decide`).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments, unsafe_code)]
 fn sweep5<const SIMD: bool>(p: &Pass, params: &SgmParams, simd: bool, y_start: usize, y_decide: usize, y_end: usize, sub: &mut [f32], conf: &mut [f32]) {
     let (w, dp, d_n, p1) = (p.roi.w, p.dp, p.d_n, p.p1);
     let stride = dp + 2;
@@ -682,6 +788,7 @@ fn sweep5<const SIMD: bool>(p: &Pass, params: &SgmParams, simd: bool, y_start: u
     let mut cost = vec![0u8; w * dp];
     let mut srow = vec![0u16; w * dp];
     let zero = vec![0u16; w * dp];
+    let big = vec![BIG; stride];
     let mut dec = Decider::new(w, d_n, simd);
     let p2_of = |a: u8, b: u8| p.p2_table[a.abs_diff(b) as usize];
     for y in y_start..y_end {
@@ -691,24 +798,30 @@ fn sweep5<const SIMD: bool>(p: &Pass, params: &SgmParams, simd: bool, y_start: u
             let c = &cost[x * dp..][..dp];
             let acc = &mut srow[x * dp..][..dp];
             let here = p.img[y * w + x];
-            h_min = if x == 0 {
-                start::<SIMD>(c, &mut h_cur, acc, true, d_n)
-            } else {
-                step::<SIMD>(c, &h_prev, h_min, p1, p2_of(here, p.img[y * w + x - 1]), &mut h_cur, acc, true, d_n)
-            };
-            std::mem::swap(&mut h_prev, &mut h_cur);
+            let mut preds = [big.as_ptr(); 4];
+            let mut mins = [0u16; 4];
+            let mut p2s = [0u16; 4];
+            let mut outs = [h_cur.as_mut_ptr(); 4];
+            if x > 0 {
+                (preds[0], mins[0], p2s[0]) = (h_prev.as_ptr(), h_min, p2_of(here, p.img[y * w + x - 1]));
+            }
             for (k, &dx) in dirs.iter().enumerate() {
                 let px = x as isize - dx;
-                let out = &mut cur[(k * w + x) * stride..][..stride];
-                let m = if y == y_start || px < 0 || px >= w as isize {
-                    start::<SIMD>(c, out, acc, false, d_n)
-                } else {
+                outs[k + 1] = cur[(k * w + x) * stride..][..stride].as_mut_ptr();
+                if y > y_start && px >= 0 && px < w as isize {
                     let px = px as usize;
-                    let p2 = p2_of(here, p.img[(y - 1) * w + px]);
-                    step::<SIMD>(c, &prev[(k * w + px) * stride..][..stride], prev_min[k * w + px], p1, p2, out, acc, false, d_n)
-                };
-                cur_min[k * w + x] = m;
+                    preds[k + 1] = prev[(k * w + px) * stride..][..stride].as_ptr();
+                    mins[k + 1] = prev_min[k * w + px];
+                    p2s[k + 1] = p2_of(here, p.img[(y - 1) * w + px]);
+                }
             }
+            // SAFETY: as in `run_pass_n`: checked slices of `stride` entries, disjoint outputs.
+            let ms = unsafe { fused::<SIMD, 4>(c, preds, mins, p1, p2s, outs, acc, true, d_n) };
+            h_min = ms[0];
+            for k in 0..3 {
+                cur_min[k * w + x] = ms[k + 1];
+            }
+            std::mem::swap(&mut h_prev, &mut h_cur);
         }
         for x in (0..w).rev() {
             let c = &cost[x * dp..][..dp];
