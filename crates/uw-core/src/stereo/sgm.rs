@@ -45,6 +45,12 @@ pub struct SgmParams {
     pub p2_gamma: f32,
     /// Aggregate along 8 paths (`true`) or only the 4 axis-aligned ones (`false`, faster).
     pub eight_paths: bool,
+    /// Aggregate 5 directions in one downward sweep instead (left-to-right, right-to-left,
+    /// top-left, top, top-right: OpenCV's `MODE_SGBM` set): no `S` volume, costs computed once;
+    /// overrides `eight_paths`. The two image halves run on two threads, the lower one starting
+    /// its paths [`FIVE_PATH_WARMUP`] rows above its first row, so the result is close to but
+    /// not exactly that of one sweep over the whole image.
+    pub five_paths: bool,
     /// Required margin of the second-best cost over the best, as a fraction (0.05 = 5 %).
     pub uniqueness: f32,
     /// Largest left-right disagreement (px) kept; negative disables the check.
@@ -64,6 +70,7 @@ impl Default for SgmParams {
             p2: 100,
             p2_gamma: 12.0,
             eight_paths: true,
+            five_paths: false,
             uniqueness: 0.03,
             lr_max_diff: 1.0,
             speckle_size: 100,
@@ -144,7 +151,7 @@ pub fn sgm_bounded(
     // P2 adapted to the grey-level step along the path, via a table over |ΔI|.
     let p2_table: [u16; 256] = std::array::from_fn(|g| ((p2_base * gamma / (gamma + g as f32)) as u16).max(p1 + 1));
     let pass = Pass { cl: &cl, cr: &cr, img_w: w, roi, d_min, d_n, dp: d_n.div_ceil(LANES) * LANES, img: &img, win: &win, p1, p2_table, eight: params.eight_paths };
-    let (sub, conf) = aggregate_and_decide(&pass, params);
+    let (sub, conf) = if params.five_paths { five_path_decide(&pass, params, true) } else { aggregate_and_decide(&pass, params) };
     for y in 0..roi.h {
         for x in 0..roi.w {
             let i = y * roi.w + x;
@@ -361,6 +368,61 @@ mod avx2 {
         hmin(m)
     }
 
+    /// `N` path updates of one pixel in one sweep over the disparities: the cost vector is loaded
+    /// once and the sum stays in a register ([`super::fused`] has the contract).
+    ///
+    /// # Safety
+    /// As [`super::fused`].
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    pub unsafe fn fused<const N: usize>(
+        cost: &[u8],
+        preds: [*const u16; N],
+        mins: [u16; N],
+        p1: u16,
+        p2s: [u16; N],
+        outs: [*mut u16; N],
+        acc: &mut [u16],
+        store: bool,
+        d_n: usize,
+    ) -> [u16; N] {
+        let dp = cost.len();
+        assert!(dp.is_multiple_of(LANES) && dp > 0 && acc.len() >= dp && d_n <= dp && dp - d_n < LANES);
+        let vp1 = _mm256_set1_epi16(p1 as i16);
+        let vmin: [__m256i; N] = std::array::from_fn(|k| _mm256_set1_epi16(mins[k] as i16));
+        let vjump: [__m256i; N] = std::array::from_fn(|k| _mm256_set1_epi16((mins[k] + p2s[k]) as i16));
+        let pad = pad_mask(dp, d_n);
+        let mut m = [_mm256_set1_epi16(-1); N];
+        let (cp, ap) = (cost.as_ptr(), acc.as_mut_ptr());
+        let mut d = 0;
+        while d < dp {
+            // SAFETY: d + 16 <= dp; the caller guarantees dp + 2 entries behind every pointer.
+            unsafe {
+                let c = _mm256_cvtepu8_epi16(_mm_loadu_si128(cp.add(d) as *const __m128i));
+                let mut a = if store { _mm256_setzero_si256() } else { _mm256_loadu_si256(ap.add(d) as *const __m256i) };
+                for k in 0..N {
+                    let pp = preds[k];
+                    let lo = _mm256_loadu_si256(pp.add(d) as *const __m256i);
+                    let mid = _mm256_loadu_si256(pp.add(d + 1) as *const __m256i);
+                    let hi = _mm256_loadu_si256(pp.add(d + 2) as *const __m256i);
+                    let t = _mm256_adds_epu16(_mm256_min_epu16(lo, hi), vp1);
+                    let v = _mm256_min_epu16(_mm256_min_epu16(mid, t), vjump[k]);
+                    let mut v = _mm256_sub_epi16(_mm256_add_epi16(v, c), vmin[k]);
+                    if d + LANES == dp {
+                        v = _mm256_or_si256(v, pad);
+                    }
+                    _mm256_storeu_si256(outs[k].add(d + 1) as *mut __m256i, v);
+                    m[k] = _mm256_min_epu16(m[k], v);
+                    a = _mm256_adds_epu16(a, v);
+                }
+                _mm256_storeu_si256(ap.add(d) as *mut __m256i, a);
+            }
+            d += LANES;
+        }
+        std::array::from_fn(|k| hmin(m[k]))
+    }
+
     /// [`super::scalar::start`], 16 lanes at a time.
     #[inline]
     #[target_feature(enable = "avx2")]
@@ -410,6 +472,41 @@ fn start<const SIMD: bool>(cost: &[u8], out: &mut [u16], acc: &mut [u16], store:
     scalar::start(cost, out, acc, store, d_n)
 }
 
+/// `N` path updates of one pixel, summed into `acc` (stored with `store`, else added): path `k`
+/// reads `preds[k]` and writes `outs[k]` as [`scalar::step`] does. A path start is the update
+/// from an all-[`BIG`] predecessor with `mins[k] = 0` and `p2s[k] = 0`, which gives `out = C`
+/// exactly.
+///
+/// # Safety
+/// Every `preds[k]` must be readable and every `outs[k]` writable for `cost.len() + 2` entries,
+/// and no `outs[k]` may overlap another one, a predecessor, `cost` or `acc`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments, unsafe_code)]
+unsafe fn fused<const SIMD: bool, const N: usize>(
+    cost: &[u8],
+    preds: [*const u16; N],
+    mins: [u16; N],
+    p1: u16,
+    p2s: [u16; N],
+    outs: [*mut u16; N],
+    acc: &mut [u16],
+    store: bool,
+    d_n: usize,
+) -> [u16; N] {
+    #[cfg(target_arch = "x86_64")]
+    if SIMD {
+        // SAFETY: SIMD is only true inside functions compiled for AVX2, entered after detecting
+        // it; the pointer contract is the caller's.
+        return unsafe { avx2::fused::<N>(cost, preds, mins, p1, p2s, outs, acc, store, d_n) };
+    }
+    let stride = cost.len() + 2;
+    std::array::from_fn(|k| {
+        // SAFETY: the caller's contract.
+        let (prev, out) = unsafe { (std::slice::from_raw_parts(preds[k], stride), std::slice::from_raw_parts_mut(outs[k], stride)) };
+        scalar::step(cost, prev, mins[k], p1, p2s[k], out, acc, store && k == 0, d_n)
+    })
+}
+
 /// One aggregation pass: the four paths arriving from above (`down`: left-to-right, top-left,
 /// top, top-right; only the first and third with 4 paths) or their mirror images from below.
 /// Rows are visited in the pass's order, each row in the order of its horizontal path, so every
@@ -417,17 +514,25 @@ fn start<const SIMD: bool>(cost: &[u8], out: &mut [u16], acc: &mut [u16], store:
 /// `sink(y, S_row)` receives each row's summed path costs `S_row[x·dp + d]`.
 #[inline(always)]
 fn run_pass<const SIMD: bool>(p: &Pass, down: bool, sink: &mut dyn FnMut(usize, &[u16])) {
+    if p.eight { run_pass_n::<SIMD, 4>(p, down, sink) } else { run_pass_n::<SIMD, 2>(p, down, sink) }
+}
+
+/// [`run_pass`] with `N − 1` paths from the previous row (dx = 0, 1, −1) and the horizontal one.
+#[inline(always)]
+#[allow(unsafe_code)]
+fn run_pass_n<const SIMD: bool, const N: usize>(p: &Pass, down: bool, sink: &mut dyn FnMut(usize, &[u16])) {
     let (w, h, dp, d_n, p1) = (p.roi.w, p.roi.h, p.dp, p.d_n, p.p1);
     let stride = dp + 2;
     // dx of the predecessor on the previous row, for the vertical and diagonal paths.
-    let dirs: &[isize] = if p.eight { &[0, 1, -1] } else { &[0] };
-    let nd = dirs.len();
+    const DX: [isize; 3] = [0, 1, -1];
+    let nd = N - 1;
     let mut prev = vec![BIG; nd * w * stride];
     let mut cur = vec![BIG; nd * w * stride];
     let mut prev_min = vec![0u16; nd * w];
     let mut cur_min = vec![0u16; nd * w];
     let mut h_prev = vec![BIG; stride];
     let mut h_cur = vec![BIG; stride];
+    let big = vec![BIG; stride];
     let mut cost = vec![0u8; w * dp];
     let mut srow = vec![0u16; w * dp];
     let p2_of = |a: u8, b: u8| p.p2_table[a.abs_diff(b) as usize];
@@ -441,25 +546,33 @@ fn run_pass<const SIMD: bool>(p: &Pass, down: bool, sink: &mut dyn FnMut(usize, 
             let c = &cost[x * dp..][..dp];
             let acc = &mut srow[x * dp..][..dp];
             let here = p.img[y * w + x];
-            h_min = if i == 0 {
-                start::<SIMD>(c, &mut h_cur, acc, true, d_n)
-            } else {
+            let mut preds = [big.as_ptr(); N];
+            let mut mins = [0u16; N];
+            let mut p2s = [0u16; N];
+            let mut outs = [h_cur.as_mut_ptr(); N];
+            if i > 0 {
                 let px = if down { x - 1 } else { x + 1 };
-                step::<SIMD>(c, &h_prev, h_min, p1, p2_of(here, p.img[y * w + px]), &mut h_cur, acc, true, d_n)
-            };
-            std::mem::swap(&mut h_prev, &mut h_cur);
-            for (k, &dx) in dirs.iter().enumerate() {
-                let px = x as isize - dx;
-                let out = &mut cur[(k * w + x) * stride..][..stride];
-                let m = if step_i == 0 || px < 0 || px >= w as isize {
-                    start::<SIMD>(c, out, acc, false, d_n)
-                } else {
-                    let px = px as usize;
-                    let p2 = p2_of(here, p.img[py * w + px]);
-                    step::<SIMD>(c, &prev[(k * w + px) * stride..][..stride], prev_min[k * w + px], p1, p2, out, acc, false, d_n)
-                };
-                cur_min[k * w + x] = m;
+                (preds[0], mins[0], p2s[0]) = (h_prev.as_ptr(), h_min, p2_of(here, p.img[y * w + px]));
             }
+            for k in 0..nd {
+                let px = x as isize - DX[k];
+                outs[k + 1] = cur[(k * w + x) * stride..][..stride].as_mut_ptr();
+                if step_i > 0 && px >= 0 && px < w as isize {
+                    let px = px as usize;
+                    preds[k + 1] = prev[(k * w + px) * stride..][..stride].as_ptr();
+                    mins[k + 1] = prev_min[k * w + px];
+                    p2s[k + 1] = p2_of(here, p.img[py * w + px]);
+                }
+            }
+            // SAFETY: every pointer comes from a bounds-checked slice of `stride` entries; the
+            // outputs (h_cur and row x of each direction in `cur`) are disjoint from each other
+            // and from the inputs (`h_prev`, `prev`, `big`).
+            let ms = unsafe { fused::<SIMD, N>(c, preds, mins, p1, p2s, outs, acc, true, d_n) };
+            h_min = ms[0];
+            for k in 0..nd {
+                cur_min[k * w + x] = ms[k + 1];
+            }
+            std::mem::swap(&mut h_prev, &mut h_cur);
         }
         sink(y, &srow);
         std::mem::swap(&mut prev, &mut cur);
@@ -474,9 +587,27 @@ fn run_pass_avx2(p: &Pass, down: bool, sink: &mut dyn FnMut(usize, &[u16])) {
     run_pass::<true>(p, down, sink)
 }
 
+/// [`run_pass`] with the AVX2 path updates and the costs' popcounts by AVX-512 `vpopcntq`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt,avx512f,avx512vl,avx512bw,avx512vpopcntdq")]
+fn run_pass_avx512(p: &Pass, down: bool, sink: &mut dyn FnMut(usize, &[u16])) {
+    run_pass::<true>(p, down, sink)
+}
+
 /// A pass with the widest vector unit the CPU has (`simd = false` forces the portable one).
 #[allow(unsafe_code)]
 fn pass_dispatch(p: &Pass, down: bool, simd: bool, sink: &mut dyn FnMut(usize, &[u16])) {
+    #[cfg(target_arch = "x86_64")]
+    if simd
+        && std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512vl")
+        && std::arch::is_x86_feature_detected!("avx512bw")
+        && std::arch::is_x86_feature_detected!("avx512vpopcntdq")
+    {
+        // SAFETY: the CPU supports the features `run_pass_avx512` is compiled for.
+        return unsafe { run_pass_avx512(p, down, sink) };
+    }
     #[cfg(target_arch = "x86_64")]
     if simd && std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("popcnt") {
         // SAFETY: the CPU supports the features `run_pass_avx2` is compiled for.
@@ -499,7 +630,8 @@ fn aggregate_and_decide_with(p: &Pass, params: &SgmParams, simd: bool) -> (Vec<f
     let (w, h) = (p.roi.w, p.roi.h);
     let mid = h / 2;
     let row_len = w * p.dp;
-    let mut s = vec![0u16; h * row_len];
+    let mut s_buf = take_volume(h * row_len);
+    let s = &mut s_buf[..h * row_len];
     let mut sub = vec![f32::INFINITY; w * h];
     let mut conf = vec![0f32; w * h];
     let (s_top, s_bot) = s.split_at_mut(mid * row_len);
@@ -511,7 +643,32 @@ fn aggregate_and_decide_with(p: &Pass, params: &SgmParams, simd: bool) -> (Vec<f
         sc.spawn(move || pass_half(p, params, simd, true, s_top, sub_bot, conf_bot, to_up, from_up));
         pass_half(p, params, simd, false, s_bot, sub_top, conf_top, to_down, from_down);
     });
+    give_volume(s_buf);
     (sub, conf)
+}
+
+/// Largest `S` volume kept between calls (entries of u16: 256 MiB).
+const KEEP_VOLUME: usize = 128 << 20;
+
+/// The `S` volume of the last call, kept for the next one (as OpenCV's `StereoSGBM` keeps its
+/// buffer): a fresh 78 MB volume (640x480x128) costs ~20 k page faults, a sizeable share of a
+/// whole match.
+static VOLUME: std::sync::Mutex<Vec<u16>> = std::sync::Mutex::new(Vec::new());
+
+/// A volume of at least `n` entries. Its content is stale: every row is written before it is read.
+fn take_volume(n: usize) -> Vec<u16> {
+    let mut v = std::mem::take(&mut *VOLUME.lock().unwrap_or_else(|e| e.into_inner()));
+    if v.len() < n {
+        v = Vec::new();
+        v.resize(n, 0);
+    }
+    v
+}
+
+fn give_volume(v: Vec<u16>) {
+    if v.len() <= KEEP_VOLUME {
+        *VOLUME.lock().unwrap_or_else(|e| e.into_inner()) = v;
+    }
 }
 
 /// One pass of [`aggregate_and_decide_with`]: stores its first half of the rows into `mine`,
@@ -534,7 +691,7 @@ fn pass_half<'a>(
     let mut mine = Some(mine);
     let mut other: Option<&'a mut [u16]> = None;
     let mut send = Some(send);
-    let mut dec = Decider::new(w, p.d_n);
+    let mut dec = Decider::new(w, p.d_n, simd);
     let first = |y: usize| if down { y < mid } else { y >= mid };
     let mut sink = |y: usize, srow: &[u16]| {
         if first(y) {
@@ -559,29 +716,189 @@ fn pass_half<'a>(
 }
 
 
+/// Rows the lower half of a [`SgmParams::five_paths`] match aggregates above its first decided
+/// row, so that its downward paths arrive there with (nearly) their full history.
+pub const FIVE_PATH_WARMUP: usize = 48;
+
+/// The 5-direction single sweep of [`SgmParams::five_paths`], in two row halves on two threads.
+fn five_path_decide(p: &Pass, params: &SgmParams, simd: bool) -> (Vec<f32>, Vec<f32>) {
+    let (w, h) = (p.roi.w, p.roi.h);
+    let mut sub = vec![f32::INFINITY; w * h];
+    let mut conf = vec![0f32; w * h];
+    let mid = if h >= 4 * FIVE_PATH_WARMUP { h / 2 } else { h };
+    let (sub_top, sub_bot) = sub.split_at_mut(mid * w);
+    let (conf_top, conf_bot) = conf.split_at_mut(mid * w);
+    std::thread::scope(|sc| {
+        if mid < h {
+            sc.spawn(move || sweep_dispatch(p, params, simd, mid - FIVE_PATH_WARMUP, mid, h, sub_bot, conf_bot));
+        }
+        sweep_dispatch(p, params, simd, 0, 0, mid, sub_top, conf_top);
+    });
+    (sub, conf)
+}
+
+#[allow(unsafe_code, clippy::too_many_arguments)]
+fn sweep_dispatch(p: &Pass, params: &SgmParams, simd: bool, y_start: usize, y_decide: usize, y_end: usize, sub: &mut [f32], conf: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if simd
+        && std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512vl")
+        && std::arch::is_x86_feature_detected!("avx512bw")
+        && std::arch::is_x86_feature_detected!("avx512vpopcntdq")
+    {
+        // SAFETY: the CPU supports the features `sweep_avx512` is compiled for.
+        return unsafe { sweep_avx512(p, params, y_start, y_decide, y_end, sub, conf) };
+    }
+    #[cfg(target_arch = "x86_64")]
+    if simd && std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("popcnt") {
+        // SAFETY: the CPU supports the features `sweep_avx2` is compiled for.
+        return unsafe { sweep_avx2(p, params, y_start, y_decide, y_end, sub, conf) };
+    }
+    sweep5::<false>(p, params, simd, y_start, y_decide, y_end, sub, conf)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt,avx512f,avx512vl,avx512bw,avx512vpopcntdq")]
+fn sweep_avx512(p: &Pass, params: &SgmParams, y_start: usize, y_decide: usize, y_end: usize, sub: &mut [f32], conf: &mut [f32]) {
+    sweep5::<true>(p, params, true, y_start, y_decide, y_end, sub, conf)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt")]
+fn sweep_avx2(p: &Pass, params: &SgmParams, y_start: usize, y_decide: usize, y_end: usize, sub: &mut [f32], conf: &mut [f32]) {
+    sweep5::<true>(p, params, true, y_start, y_decide, y_end, sub, conf)
+}
+
+/// Rows `y_start..y_end` in one downward sweep: per row the costs, then left-to-right with the
+/// three paths from above, then right-to-left; rows from `y_decide` on are decided into
+/// `sub`/`conf` (indexed from `y_decide`).
+#[inline(always)]
+#[allow(clippy::too_many_arguments, unsafe_code)]
+fn sweep5<const SIMD: bool>(p: &Pass, params: &SgmParams, simd: bool, y_start: usize, y_decide: usize, y_end: usize, sub: &mut [f32], conf: &mut [f32]) {
+    let (w, dp, d_n, p1) = (p.roi.w, p.dp, p.d_n, p.p1);
+    let stride = dp + 2;
+    let dirs: [isize; 3] = [0, 1, -1];
+    let mut prev = vec![BIG; 3 * w * stride];
+    let mut cur = vec![BIG; 3 * w * stride];
+    let mut prev_min = vec![0u16; 3 * w];
+    let mut cur_min = vec![0u16; 3 * w];
+    let mut h_prev = vec![BIG; stride];
+    let mut h_cur = vec![BIG; stride];
+    let mut cost = vec![0u8; w * dp];
+    let mut srow = vec![0u16; w * dp];
+    let zero = vec![0u16; w * dp];
+    let big = vec![BIG; stride];
+    let mut dec = Decider::new(w, d_n, simd);
+    let p2_of = |a: u8, b: u8| p.p2_table[a.abs_diff(b) as usize];
+    for y in y_start..y_end {
+        cost_row(p, y, &mut cost);
+        let mut h_min = 0u16;
+        for x in 0..w {
+            let c = &cost[x * dp..][..dp];
+            let acc = &mut srow[x * dp..][..dp];
+            let here = p.img[y * w + x];
+            let mut preds = [big.as_ptr(); 4];
+            let mut mins = [0u16; 4];
+            let mut p2s = [0u16; 4];
+            let mut outs = [h_cur.as_mut_ptr(); 4];
+            if x > 0 {
+                (preds[0], mins[0], p2s[0]) = (h_prev.as_ptr(), h_min, p2_of(here, p.img[y * w + x - 1]));
+            }
+            for (k, &dx) in dirs.iter().enumerate() {
+                let px = x as isize - dx;
+                outs[k + 1] = cur[(k * w + x) * stride..][..stride].as_mut_ptr();
+                if y > y_start && px >= 0 && px < w as isize {
+                    let px = px as usize;
+                    preds[k + 1] = prev[(k * w + px) * stride..][..stride].as_ptr();
+                    mins[k + 1] = prev_min[k * w + px];
+                    p2s[k + 1] = p2_of(here, p.img[(y - 1) * w + px]);
+                }
+            }
+            // SAFETY: as in `run_pass_n`: checked slices of `stride` entries, disjoint outputs.
+            let ms = unsafe { fused::<SIMD, 4>(c, preds, mins, p1, p2s, outs, acc, true, d_n) };
+            h_min = ms[0];
+            for k in 0..3 {
+                cur_min[k * w + x] = ms[k + 1];
+            }
+            std::mem::swap(&mut h_prev, &mut h_cur);
+        }
+        for x in (0..w).rev() {
+            let c = &cost[x * dp..][..dp];
+            let acc = &mut srow[x * dp..][..dp];
+            h_min = if x == w - 1 {
+                start::<SIMD>(c, &mut h_cur, acc, false, d_n)
+            } else {
+                step::<SIMD>(c, &h_prev, h_min, p1, p2_of(p.img[y * w + x], p.img[y * w + x + 1]), &mut h_cur, acc, false, d_n)
+            };
+            std::mem::swap(&mut h_prev, &mut h_cur);
+        }
+        if y >= y_decide {
+            let o = (y - y_decide) * w;
+            dec.row(&srow, &zero, &p.win[y * w..][..w], dp, p.d_min, params, &mut sub[o..o + w], &mut conf[o..o + w]);
+        }
+        std::mem::swap(&mut prev, &mut cur);
+        std::mem::swap(&mut prev_min, &mut cur_min);
+    }
+}
+
 /// Per-row decision state: winner-take-all, uniqueness, sub-pixel and left-right check.
 struct Decider {
     sum: Vec<u16>,
+    /// `sum` reversed (AVX2 path).
+    rev: Vec<u16>,
+    /// Best `S` per right pixel `k = x + d_n − 1 − d`, stored at `k + LANES`.
     right_best: Vec<u16>,
     right_d: Vec<u16>,
     d_n: usize,
+    /// Run [`Decider::row_avx2`] (the CPU has AVX2 and the caller allows it).
+    avx2: bool,
 }
 
 impl Decider {
-    fn new(w: usize, d_n: usize) -> Self {
-        Decider { sum: vec![0; d_n], right_best: vec![0; w + d_n], right_d: vec![0; w + d_n], d_n }
+    fn new(w: usize, d_n: usize, simd: bool) -> Self {
+        #[cfg(target_arch = "x86_64")]
+        let avx2 = simd && std::arch::is_x86_feature_detected!("avx2");
+        #[cfg(not(target_arch = "x86_64"))]
+        let avx2 = simd && false;
+        let dp = d_n.div_ceil(LANES) * LANES;
+        Decider { sum: vec![0; dp], rev: vec![0; dp], right_best: vec![0; w + d_n + 2 * LANES], right_d: vec![0; w + d_n + 2 * LANES], d_n, avx2 }
     }
 
     /// Decides one row from `S = S_a + S_b`: best and second-best (not adjacent) disparity inside
     /// each pixel's window, the uniqueness margin as confidence, a parabola through the best and
     /// its neighbours, and the left-right check. The right view's disparity at `xr` is
     /// `argmin_d S(xr + d, d)`, read from the same sums, so the check costs no second matching.
-    #[allow(clippy::too_many_arguments)]
+    #[allow(clippy::too_many_arguments, unsafe_code)]
     fn row(&mut self, s_a: &[u16], s_b: &[u16], win: &[(i16, i16)], dp: usize, d_min: i64, params: &SgmParams, sub: &mut [f32], conf: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is only set where the CPU has AVX2.
+            return unsafe { self.row_avx2(s_a, s_b, win, dp, d_min, params, sub, conf) };
+        }
+        self.row_impl(s_a, s_b, win, dp, d_min, params, sub, conf)
+    }
+
+    /// [`Decider::row`] with AVX2: window masking, sums, minimum, its position, the second
+    /// minimum and the right-view update 16 disparities at a time.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments, unsafe_code)]
+    fn row_avx2(&mut self, s_a: &[u16], s_b: &[u16], win: &[(i16, i16)], dp: usize, d_min: i64, params: &SgmParams, sub: &mut [f32], conf: &mut [f32]) {
+        use std::arch::x86_64::*;
         let (w, d_n) = (win.len(), self.d_n);
-        // Right pixels seen from this row: xr = gx - d_min - d, indexed by x + (d_n - 1) - d.
+        assert!(dp.is_multiple_of(LANES) && self.sum.len() == dp && self.rev.len() == dp && d_n <= dp && dp - d_n < LANES);
+        assert!(s_a.len() >= w * dp && s_b.len() >= w * dp && self.right_best.len() >= w + d_n + 2 * LANES && self.right_d.len() == self.right_best.len());
+        assert!(sub.len() >= w && conf.len() >= w);
         self.right_best.fill(u16::MAX);
         self.right_d.fill(0);
+        let idx = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+        let rev_bytes = _mm256_setr_epi8(14, 15, 12, 13, 10, 11, 8, 9, 6, 7, 4, 5, 2, 3, 0, 1, 14, 15, 12, 13, 10, 11, 8, 9, 6, 7, 4, 5, 2, 3, 0, 1);
+        let hmin = |v: __m256i| -> u16 {
+            let m = _mm_min_epu16(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v));
+            _mm_extract_epi16::<0>(_mm_minpos_epu16(m)) as u16
+        };
+        let (sp, rp) = (self.sum.as_mut_ptr(), self.rev.as_mut_ptr());
         for x in 0..w {
             sub[x] = f32::INFINITY;
             conf[x] = 0.0;
@@ -590,22 +907,67 @@ impl Decider {
                 continue;
             }
             let (a, b) = (a as usize, b as usize);
-            for ((s, &u), &v) in self.sum.iter_mut().zip(&s_a[x * dp..][..d_n]).zip(&s_b[x * dp..][..d_n]) {
-                *s = u.saturating_add(v);
-            }
-            let cand = &self.sum[a..=b];
-            let bv = *cand.iter().min().expect("non-empty");
-            let best = a + cand.iter().position(|&v| v == bv).expect("min is present");
-            let second_lo = if best >= a + 2 { self.sum[a..best - 1].iter().min().copied().unwrap_or(u16::MAX) } else { u16::MAX };
-            let second_hi = if best + 2 <= b { self.sum[best + 2..=b].iter().min().copied().unwrap_or(u16::MAX) } else { u16::MAX };
-            let second = second_lo.min(second_hi);
-            let end = x + d_n;
-            for (d, &v) in self.sum.iter().enumerate().take(b + 1).skip(a) {
-                let k = end - 1 - d;
-                if v < self.right_best[k] {
-                    self.right_best[k] = v;
-                    self.right_d[k] = d as u16;
+            let (pa, pb) = (s_a[x * dp..].as_ptr(), s_b[x * dp..].as_ptr());
+            let (va, vb) = (_mm256_set1_epi16(a as i16 - 1), _mm256_set1_epi16(b as i16 + 1));
+            let mut vmin = _mm256_set1_epi16(-1);
+            let mut d0 = 0;
+            while d0 < dp {
+                // SAFETY: d0 + 16 <= dp and the asserts above bound every slice.
+                unsafe {
+                    let v = _mm256_adds_epu16(_mm256_loadu_si256(pa.add(d0) as *const __m256i), _mm256_loadu_si256(pb.add(d0) as *const __m256i));
+                    // Lanes outside [a, b] become BIG, so nothing below can pick them.
+                    let i = _mm256_add_epi16(idx, _mm256_set1_epi16(d0 as i16));
+                    let inside = _mm256_and_si256(_mm256_cmpgt_epi16(i, va), _mm256_cmpgt_epi16(vb, i));
+                    let v = _mm256_or_si256(v, _mm256_andnot_si256(inside, _mm256_set1_epi16(-1)));
+                    _mm256_storeu_si256(sp.add(d0) as *mut __m256i, v);
+                    let r = _mm256_shuffle_epi8(_mm256_permute4x64_epi64::<0x4E>(v), rev_bytes);
+                    _mm256_storeu_si256(rp.add(dp - LANES - d0) as *mut __m256i, r);
+                    vmin = _mm256_min_epu16(vmin, v);
                 }
+                d0 += LANES;
+            }
+            let bv = hmin(vmin);
+            let mut best = a;
+            let mut d0 = 0;
+            while d0 < dp {
+                // SAFETY: as above.
+                let eq = unsafe { _mm256_cmpeq_epi16(_mm256_loadu_si256(sp.add(d0) as *const __m256i), _mm256_set1_epi16(bv as i16)) };
+                let m = _mm256_movemask_epi8(eq) as u32;
+                if m != 0 {
+                    best = d0 + (m.trailing_zeros() / 2) as usize;
+                    break;
+                }
+                d0 += LANES;
+            }
+            let (l, r) = (if best > 0 { self.sum[best - 1] } else { u16::MAX }, self.sum[best + 1..].first().copied().unwrap_or(u16::MAX));
+            for d in best.saturating_sub(1)..(best + 2).min(dp) {
+                self.sum[d] = u16::MAX;
+            }
+            let mut vmin = _mm256_set1_epi16(-1);
+            let mut d0 = 0;
+            while d0 < dp {
+                // SAFETY: as above.
+                vmin = unsafe { _mm256_min_epu16(vmin, _mm256_loadu_si256(sp.add(d0) as *const __m256i)) };
+                d0 += LANES;
+            }
+            let second = hmin(vmin);
+            // right_best[k] for k = x + i - (dp - d_n), lane i of the reversed sums (d = dp-1-i).
+            let (bp, dptr) = (self.right_best.as_mut_ptr(), self.right_d.as_mut_ptr());
+            let mut i0 = 0;
+            while i0 < dp {
+                let k = x + i0 + LANES - (dp - d_n);
+                // SAFETY: k >= x + 1 and k + 16 <= x + d_n + 2 * LANES <= right_best.len().
+                unsafe {
+                    let v = _mm256_loadu_si256(rp.add(i0) as *const __m256i);
+                    let old = _mm256_loadu_si256(bp.add(k) as *const __m256i);
+                    let new = _mm256_min_epu16(v, old);
+                    let better = _mm256_andnot_si256(_mm256_cmpeq_epi16(new, old), _mm256_set1_epi16(-1));
+                    let dv = _mm256_sub_epi16(_mm256_set1_epi16((dp - 1 - i0) as i16), idx);
+                    let od = _mm256_loadu_si256(dptr.add(k) as *const __m256i);
+                    _mm256_storeu_si256(bp.add(k) as *mut __m256i, new);
+                    _mm256_storeu_si256(dptr.add(k) as *mut __m256i, _mm256_blendv_epi8(od, dv, better));
+                }
+                i0 += LANES;
             }
             let margin = if second == u16::MAX { 1.0 } else { (second - bv) as f32 / second.max(1) as f32 };
             if margin < params.uniqueness {
@@ -613,7 +975,59 @@ impl Decider {
             }
             let mut d_sub = best as f32;
             if best > a && best < b {
-                let (l, r) = (self.sum[best - 1] as f32, self.sum[best + 1] as f32);
+                let denom = l as f32 - 2.0 * bv as f32 + r as f32;
+                if denom > 0.0 {
+                    d_sub += 0.5 * (l as f32 - r as f32) / denom;
+                }
+            }
+            sub[x] = d_sub + d_min as f32;
+            conf[x] = margin.min(1.0);
+        }
+        self.lr_check(w, d_min, params, sub, conf);
+    }
+
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn row_impl(&mut self, s_a: &[u16], s_b: &[u16], win: &[(i16, i16)], dp: usize, d_min: i64, params: &SgmParams, sub: &mut [f32], conf: &mut [f32]) {
+        let (w, d_n) = (win.len(), self.d_n);
+        // Right pixels seen from this row: xr = gx - d_min - d, indexed by x + (d_n - 1) - d.
+        self.right_best.fill(u16::MAX);
+        self.right_d.fill(0);
+        let min_of = |v: &[u16]| v.iter().fold(u16::MAX, |m, &x| m.min(x));
+        for x in 0..w {
+            sub[x] = f32::INFINITY;
+            conf[x] = 0.0;
+            let (a, b) = win[x];
+            if a > b {
+                continue;
+            }
+            let (a, b) = (a as usize, b as usize);
+            let sum = &mut self.sum[..d_n];
+            for ((s, &u), &v) in sum.iter_mut().zip(&s_a[x * dp..][..d_n]).zip(&s_b[x * dp..][..d_n]) {
+                *s = u.saturating_add(v);
+            }
+            let sum = &self.sum[..d_n];
+            let bv = min_of(&sum[a..=b]);
+            let best = a + sum[a..=b].iter().position(|&v| v == bv).expect("min is present");
+            let second_lo = if best >= a + 2 { min_of(&sum[a..best - 1]) } else { u16::MAX };
+            let second_hi = if best + 2 <= b { min_of(&sum[best + 2..=b]) } else { u16::MAX };
+            let second = second_lo.min(second_hi);
+            // right_best[k] for k = x + d_n - 1 - d, d = b down to a: a contiguous run, branch-free.
+            let k0 = x + d_n - 1 - b + LANES;
+            let rb = &mut self.right_best[k0..=k0 + b - a];
+            let rd = &mut self.right_d[k0..=k0 + b - a];
+            for (j, ((r, rdv), &v)) in rb.iter_mut().zip(rd.iter_mut()).zip(sum[a..=b].iter().rev()).enumerate() {
+                let better = v < *r;
+                *r = if better { v } else { *r };
+                *rdv = if better { (b - j) as u16 } else { *rdv };
+            }
+            let margin = if second == u16::MAX { 1.0 } else { (second - bv) as f32 / second.max(1) as f32 };
+            if margin < params.uniqueness {
+                continue;
+            }
+            let mut d_sub = best as f32;
+            if best > a && best < b {
+                let (l, r) = (sum[best - 1] as f32, sum[best + 1] as f32);
                 let denom = l - 2.0 * bv as f32 + r;
                 if denom > 0.0 {
                     d_sub += 0.5 * (l - r) / denom;
@@ -622,6 +1036,12 @@ impl Decider {
             sub[x] = d_sub + d_min as f32;
             conf[x] = margin.min(1.0);
         }
+        self.lr_check(w, d_min, params, sub, conf);
+    }
+
+    /// Left-right check: a match survives if the right pixel it lands on picks the same disparity.
+    fn lr_check(&self, w: usize, d_min: i64, params: &SgmParams, sub: &mut [f32], conf: &mut [f32]) {
+        let d_n = self.d_n;
         if params.lr_max_diff < 0.0 {
             return;
         }
@@ -633,8 +1053,8 @@ impl Decider {
             // The right pixel this match lands on, as an index of `right_best`.
             let k = x as i64 + d_n as i64 - 1 - (d.round() as i64 - d_min);
             let ok = (0..(w + d_n) as i64).contains(&k)
-                && self.right_best[k as usize] != u16::MAX
-                && (self.right_d[k as usize] as f32 + d_min as f32 - d).abs() <= params.lr_max_diff;
+                && self.right_best[k as usize + LANES] != u16::MAX
+                && (self.right_d[k as usize + LANES] as f32 + d_min as f32 - d).abs() <= params.lr_max_diff;
             if !ok {
                 sub[x] = f32::INFINITY;
                 conf[x] = 0.0;
@@ -855,5 +1275,35 @@ mod tests {
         let near_8 = plain.disparity.pixels().filter(|p| (p.0[0] - 8.0).abs() <= 1.0).count();
         assert!(near_8 as f64 > 0.5 * 24.0 * 32.0, "plain SGM picked the distractor at only {near_8} px: {m_plain:?}");
         assert!(m_b.bad_1_percent < 10.0 && m_b.density_percent > 70.0, "{m_b:?}");
+    }
+
+    #[test]
+    fn five_path_sweep_is_accurate_and_its_split_matches_one_sweep() {
+        // Properties: on the two-plane pair the 5-direction sweep meets the same bounds as the
+        // 8-path test (bad-1 < 5 %, density > 80 %); the two-thread split with warm-up rows gives
+        // the disparity of one sweep over the whole image (within 0.01 px) on > 99 % of pixels;
+        // AVX2 and portable code agree bit for bit.
+        let (l, r, truth) = pair(160, 240, 24, 10);
+        let params = SgmParams { num_disparities: 40, five_paths: true, ..Default::default() };
+        let out = sgm(&l, &r, &params, None).unwrap();
+        let fg = |x: u32, y: u32| (160 / 3..2 * 160 / 3).contains(&x) && (240 / 4..3 * 240 / 4).contains(&y);
+        let eval_mask = GrayImage::from_fn(160, 240, |x, y| {
+            let occluded = !fg(x, y) && x >= 10 && fg(x - 10 + 24, y);
+            Luma([if x >= 40 && !occluded { 255 } else { 0 }])
+        });
+        let m = disparity_metrics(&out.disparity, &truth, Some(&eval_mask)).unwrap();
+        assert!(m.bad_1_percent < 5.0 && m.density_percent > 80.0, "{m:?}");
+        let (cl, cr) = (census_transform(&l), census_transform(&r));
+        let roi = Roi { x0: 0, y0: 0, w: 160, h: 240 };
+        let p2_table: [u16; 256] = std::array::from_fn(|g| ((100.0 * 12.0 / (12.0 + g as f32)) as u16).max(8));
+        let win = windows(roi, 0, 40, None);
+        let pass = Pass { cl: &cl, cr: &cr, img_w: 160, roi, d_min: 0, d_n: 40, dp: 48, img: l.as_raw(), win: &win, p1: 7, p2_table, eight: true };
+        let split = five_path_decide(&pass, &params, true);
+        let mut one = (vec![f32::INFINITY; 160 * 240], vec![0f32; 160 * 240]);
+        sweep_dispatch(&pass, &params, true, 0, 0, 240, &mut one.0, &mut one.1);
+        let same = split.0.iter().zip(&one.0).filter(|(a, b)| a == b || (**a - **b).abs() < 0.01).count();
+        assert!(same as f64 > 0.99 * (160.0 * 240.0), "{same}");
+        let portable = five_path_decide(&pass, &params, false);
+        assert!(split.0.iter().zip(&portable.0).all(|(a, b)| a.to_bits() == b.to_bits()));
     }
 }
