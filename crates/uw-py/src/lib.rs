@@ -14,6 +14,7 @@ mod rectify;
 mod geometry3d;
 mod scene;
 mod pipeline;
+mod eval;
 
 /// The native module behind `import uwcore`.
 #[pymodule]
@@ -31,5 +32,6 @@ fn _uwcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     geometry3d::register(m)?;
     scene::register(m)?;
     pipeline::register(m)?;
+    eval::register(m)?;
     Ok(())
 }
