@@ -38,9 +38,9 @@ fn stderr(o: &Output) -> String {
 fn scene_dir_reconstructs_scores_and_writes_every_output() {
     // Property: exit 0; the JSON has the documented metric keys with sane values (SGM on this
     // scene: EPE < 1 px, bad-2 < 5 %, density > 60 %); every output file exists and the cloud
-    // PLY has as many points as the summary says; progress went to stderr.
+    // PLY has as many points as the summary says (Poisson mesh too); progress went to stderr.
     let out = tmpdir("scene-out");
-    let o = uw_recon().args(["reconstruct", "--json", "--exact", "--scene-dir"]).arg(scene()).arg("--out").arg(&out).output().unwrap();
+    let o = uw_recon().args(["reconstruct", "--json", "--exact", "--poisson", "--scene-dir"]).arg(scene()).arg("--out").arg(&out).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     for k in ["bad_2_percent", "bad_1_percent", "epe_px", "density_percent", "rmse_mm", "points", "seconds"] {
@@ -50,9 +50,10 @@ fn scene_dir_reconstructs_scores_and_writes_every_output() {
     assert!(s["bad_2_percent"].as_f64().unwrap() < 5.0, "{s}");
     assert!(s["density_percent"].as_f64().unwrap() > 60.0, "{s}");
     assert!(s["exact_triangulation"]["points"].as_u64().unwrap() > 1000, "{s}");
-    for name in ["cloud.ply", "mesh.ply", "mesh.obj", "mesh.mtl", "mesh.png", "mesh.glb", "disparity.pfm", "disparity.png", "summary.json"] {
+    for name in ["cloud.ply", "mesh.ply", "mesh.obj", "mesh.mtl", "mesh.png", "mesh.glb", "poisson.ply", "disparity.pfm", "disparity.png", "summary.json"] {
         assert!(out.join(name).is_file(), "{name}");
     }
+    assert!(s["poisson_triangles"].as_u64().unwrap() > 1000, "{s}");
     let cloud = uw_core::export::read_ply(out.join("cloud.ply")).unwrap();
     assert_eq!(cloud.positions.len() as u64, s["points"].as_u64().unwrap());
     assert!(cloud.colors.is_some() && cloud.normals.is_some());
