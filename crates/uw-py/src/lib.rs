@@ -13,6 +13,7 @@ mod synth;
 mod rectify;
 mod geometry3d;
 mod scene;
+mod pipeline;
 mod eval;
 
 /// The native module behind `import uwcore`.
@@ -30,6 +31,7 @@ fn _uwcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     rectify::register(m)?;
     geometry3d::register(m)?;
     scene::register(m)?;
+    pipeline::register(m)?;
     eval::register(m)?;
     Ok(())
 }
