@@ -14,7 +14,7 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// The main job on a built-in default: analysis, calibration and rectification of a simulated rig.
+    /// The main job on a built-in default: analysis, calibration, rectification and reconstruction of a simulated rig and scene.
     Demo(commands::demo::Args),
     /// Print version and build information.
     Info(commands::info::Args),

@@ -7,10 +7,14 @@
 //! 3. detects the board and calibrates the stereo pair from those images,
 //! 4. compares the result with what the analysis predicts and with the ground truth,
 //! 5. rectifies a pair and measures the vertical disparity left by refraction,
+//! 6. renders the built-in scene (a fish at 0.6 m lit by the wave pattern) with ground truth,
+//!    reconstructs it with every matcher (rectify, match, triangulate exactly through the ports,
+//!    clean, mesh) and scores disparity and shape (RMSE after ICP) against the truth, once with
+//!    the calibration the simulator's analysis fits and once with the calibration of step 3,
 //!
-//! and writes everything (PNG plots, CSV, rig file, rectified images, `report.md`,
-//! `summary.json`) into `--out`. Later stages of the pipeline (matching, reconstruction) join
-//! the demo as they land.
+//! and writes everything (PNG plots, CSV, rig file, rectified images, the scene with its truth,
+//! point clouds and textured meshes as PLY/OBJ/GLB, `report.md`, `summary.json`) into `--out`.
+//! The target masks are the simulator's (the U-Net segmentation is not built yet).
 
 use crate::commands::{calibrate, refraction};
 use anyhow::{Context, Result};
@@ -18,10 +22,12 @@ use serde_json::json;
 use std::path::PathBuf;
 use std::time::Instant;
 use uw_core::analysis::{AnalysisOptions, CentreModel, analyze};
+use uw_core::pipeline::{GroundTruth, Matcher, ReconstructOptions, Scores, load_scene_dir, reconstruct, score, write_outputs};
 use uw_core::presets::rig_from_name_or_path;
 use uw_core::rectify::{RectifyOptions, StereoRectifier, vertical_disparity_vs_depth};
 use uw_core::synth::board::Checkerboard;
 use uw_core::synth::calib::{CalibSetSpec, render_calibration_set};
+use uw_core::synth::scene::{PatternKind, SceneKind, SceneSpec, render_scene, write_scene};
 
 /// Arguments of `uw-recon demo`.
 #[derive(Debug, clap::Args)]
@@ -44,6 +50,9 @@ pub struct Args {
     /// Random seed of the calibration set.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Depth of the built-in scene's target (a fish), metres.
+    #[arg(long, default_value_t = 0.6)]
+    pub scene_depth_m: f64,
     /// Print the summary as JSON (progress still goes to stderr).
     #[arg(long)]
     pub json: bool,
@@ -78,6 +87,9 @@ pub fn run(args: Args) -> Result<()> {
     if !(args.scale > 0.0 && args.scale <= 2.0) {
         anyhow::bail!("--scale {}: must be in (0, 2]", args.scale);
     }
+    if !(args.scene_depth_m >= 0.3 && args.scene_depth_m <= 1.0) {
+        anyhow::bail!("--scene-depth-m {}: the built-in scene is reconstructed over 0.3-1.0 m; give a depth in it", args.scene_depth_m);
+    }
     if args.views < 4 {
         anyhow::bail!("--views {}: a stereo calibration needs at least 4 views (10-20 advised)", args.views);
     }
@@ -85,7 +97,7 @@ pub fn run(args: Args) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("--out {}", out.display()))?;
     let rig = rig_from_name_or_path(&args.rig).with_context(|| format!("--rig {}", args.rig))?;
     let phys = rig.physical.with_context(|| format!("--rig {}: the demo needs a rig with a `physical` section", args.rig))?;
-    let mut p = Progress::new(4);
+    let mut p = Progress::new(5);
 
     // 1. Depth-dependent calibration analysis.
     p.begin(&format!("refraction analysis of `{}` calibrated at {} m", rig.name, args.calib_depth_m));
@@ -182,6 +194,57 @@ pub fn run(args: Args) -> Result<()> {
         depths
     ));
 
+    // 5. The built-in scene: render with truth, reconstruct with every matcher, score.
+    p.begin(&format!("rendering a fish at {} m (wave pattern) and reconstructing it", args.scene_depth_m));
+    let scene_dir = out.join("scene");
+    let mut spec = SceneSpec::new(SceneKind::Fish, args.scene_depth_m);
+    spec.pattern = PatternKind::Wave;
+    spec.calib_depth_m = Some(args.calib_depth_m);
+    spec.size = Some((rendered.left.camera.width, rendered.left.camera.height));
+    // Demo scenes use seeds 100+; the suite's evaluation seeds start at 10 000, tests use < 100.
+    spec.seed = 100 + args.seed;
+    let scene = render_scene(&rig, &spec)?;
+    write_scene(&scene, &scene_dir)?;
+    let (scene_rig, input, truth) = load_scene_dir(&scene_dir)?;
+    let depth_range = (0.3_f64.max(args.scene_depth_m - 0.25), 1.0_f64.min(args.scene_depth_m + 0.3));
+    let ropts = ReconstructOptions {
+        working_depth_m: Some(args.scene_depth_m),
+        min_depth_m: depth_range.0,
+        max_depth_m: depth_range.1,
+        exact_triangulation: true,
+        ..ReconstructOptions::default()
+    };
+    let mut runs: Vec<(Matcher, Scores, PathBuf)> = Vec::new();
+    for matcher in Matcher::ALL {
+        let recon = reconstruct(&scene_rig, &input, &ReconstructOptions { matcher, ..ropts.clone() }, &mut |_, _| {})?;
+        let s = score(&recon, &truth)?;
+        let dir = out.join(format!("reconstruction_{}", matcher.name()));
+        write_outputs(&recon, &dir, None)?;
+        runs.push((matcher, s, dir));
+    }
+    // The same pair with the rig calibrated from images in step 3 (its rectification differs from
+    // the one the truth disparity is in, so only the shape is scored).
+    let own_rig = uw_core::Rig::load(&rig_path)?;
+    let own = reconstruct(&own_rig, &input, &ReconstructOptions { exact_triangulation: false, ..ropts.clone() }, &mut |_, _| {})?;
+    let own_scores = score(&own, &GroundTruth { disparity: None, ..truth.clone() })?;
+    let mm = |v: Option<f64>| v.map_or("n/a".to_string(), |r| format!("{r:.2} mm"));
+    let s_secs = p.done(&format!(
+        "{}; own calibration (sgm, approximate): RMSE {}",
+        runs.iter()
+            .map(|(m, s, _)| format!(
+                "{m}: bad-2 {:.2} %, density {:.1} %, RMSE {} exact / {} approximate, {} points, {:.2} s",
+                s.bad_2_percent,
+                s.density_percent,
+                mm(s.rmse_mm),
+                mm(s.rmse_approximate_mm),
+                s.points,
+                s.seconds
+            ))
+            .collect::<Vec<_>>()
+            .join("; "),
+        mm(own_scores.rmse_mm)
+    ));
+
     let total = p.start.elapsed().as_secs_f64();
     let summary = json!({
         "rig": rig.name,
@@ -217,6 +280,14 @@ pub fn run(args: Args) -> Result<()> {
             "images": [out.join("rectified_left_000.png"), out.join("rectified_right_000.png")],
             "seconds": v_secs,
         },
+        "reconstruction": {
+            "scene": { "dir": scene_dir, "object": "fish", "depth_m": args.scene_depth_m, "pattern": "wave", "seed": spec.seed,
+                "image_size": [input.left.width(), input.left.height()] },
+            "depth_range_m": [depth_range.0, depth_range.1],
+            "matchers": runs.iter().map(|(m, s, dir)| json!({ "matcher": m.name(), "out": dir, "scores": s })).collect::<Vec<_>>(),
+            "own_calibration": { "matcher": "sgm", "triangulation": "approximate", "scores": own_scores },
+            "seconds": s_secs,
+        },
         "seconds": total,
     });
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
@@ -236,6 +307,15 @@ pub fn run(args: Args) -> Result<()> {
          Vertical disparity (RMS, px) of true correspondences after rectifying with that calibration:\n\n\
          | depth (m) | {dh} |\n|---|{sep}\n| RMS px | {dv} |\n\n\
          Rectified view 0: `rectified_left_000.png`, `rectified_right_000.png`.\n\n\
+         ## Reconstruction of the built-in scene\n\n\
+         A fish at {sd} m under the wave pattern (`scene/`: raw pair, truth disparity, depth, masks, mesh), \
+         reconstructed over {r0:.2}-{r1:.2} m with the simulator's calibration, triangulated exactly through the \
+         ports; masks from the simulator. Disparity scores inside the target mask; RMSE after point-to-plane ICP \
+         to the true surface.\n\n\
+         | matcher | bad-1 % | bad-2 % | EPE px | density % | RMSE exact mm | RMSE approximate mm | points | seconds | outputs |\n\
+         |---|---|---|---|---|---|---|---|---|---|\n{rows}\n\
+         With the rig calibrated from the rendered checkerboards above (SGM, approximate triangulation): \
+         RMSE {own}, {ownp} points.\n\n\
          Total time {total:.1} s.\n",
         rig = rig.name,
         cd = args.calib_depth_m,
@@ -256,6 +336,27 @@ pub fn run(args: Args) -> Result<()> {
         dh = depths.iter().map(|d| format!("{d}")).collect::<Vec<_>>().join(" | "),
         sep = "---|".repeat(depths.len()),
         dv = vd.iter().map(|v| format!("{:.3}", v.rms_px)).collect::<Vec<_>>().join(" | "),
+        sd = args.scene_depth_m,
+        r0 = depth_range.0,
+        r1 = depth_range.1,
+        rows = runs
+            .iter()
+            .map(|(m, s, dir)| format!(
+                "| {m} | {:.2} | {:.2} | {:.3} | {:.1} | {} | {} | {} | {:.2} | `{}/` (cloud.ply, mesh.glb, mesh.obj) |",
+                s.bad_1_percent,
+                s.bad_2_percent,
+                s.epe_px,
+                s.density_percent,
+                mm(s.rmse_mm),
+                mm(s.rmse_approximate_mm),
+                s.points,
+                s.seconds,
+                dir.file_name().map(|f| f.to_string_lossy().to_string()).unwrap_or_default()
+            ))
+            .collect::<Vec<_>>()
+            .join("\n"),
+        own = mm(own_scores.rmse_mm),
+        ownp = own_scores.points,
     );
     std::fs::write(out.join("report.md"), md)?;
     if args.json {
