@@ -7,8 +7,12 @@ fn demo_calibrates_the_simulated_rig_close_to_the_analysis_prediction() {
     // Properties (small, fast settings): the calibration from rendered images has an RMS below
     // 0.5 px, its focal length is within 1 % of what the refraction analysis predicts for a
     // calibration at that depth, the baseline within 1 % of the true 100 mm, and rectification
-    // leaves under 0.5 px RMS vertical disparity over 0.4-0.8 m. A broken detector, calibration,
-    // analysis or rectification breaks at least one of these.
+    // leaves under 0.5 px RMS vertical disparity over 0.4-0.8 m. The built-in fish at 0.6 m is
+    // reconstructed by every matcher with bad-2 below 5 % (SGM) / 10 % (semi-dense) inside the
+    // mask, density above 80 % / 70 %, and a shape RMSE after ICP below 5 mm (7.6 mm per pixel of
+    // disparity at this depth and scale: measured 1.5 / 2.0 mm); with the rig calibrated from
+    // the images, below 5 mm too. A broken detector, calibration, analysis, rectification,
+    // matcher, triangulation or ICP breaks at least one of these.
     let out = std::env::temp_dir().join(format!("uw-demo-test-{}", std::process::id()));
     let o = Command::new(env!("CARGO_BIN_EXE_uw-recon"))
         .args(["demo", "--views", "8", "--scale", "0.35", "--json", "--out"])
@@ -23,7 +27,27 @@ fn demo_calibrates_the_simulated_rig_close_to_the_analysis_prediction() {
     assert!((cal["baseline_mm"].as_f64().unwrap() - 100.0).abs() < 1.0, "{cal}");
     assert!(s["rectification"]["worst_rms_px"].as_f64().unwrap() < 0.5, "{s}");
     assert!(s["analysis"]["max_depth_error_percent"].as_f64().unwrap() < 0.8, "{s}");
-    for f in ["report.md", "summary.json", "rig.json", "analysis/error_vs_depth.png", "rectified_left_000.png"] {
+    let rec = &s["reconstruction"];
+    for (m, max_bad2, min_density) in [("sgm", 5.0, 80.0), ("semi-dense", 10.0, 70.0)] {
+        let run = rec["matchers"].as_array().unwrap().iter().find(|r| r["matcher"] == m).unwrap_or_else(|| panic!("no {m} run: {rec}"));
+        let sc = &run["scores"];
+        assert!(sc["bad_2_percent"].as_f64().unwrap() < max_bad2, "{m}: {sc}");
+        assert!(sc["density_percent"].as_f64().unwrap() > min_density, "{m}: {sc}");
+        assert!(sc["rmse_mm"].as_f64().unwrap() < 5.0, "{m}: {sc}");
+        assert!(sc["points"].as_u64().unwrap() > 1000, "{m}: {sc}");
+    }
+    assert!(rec["own_calibration"]["scores"]["rmse_mm"].as_f64().unwrap() < 5.0, "{rec}");
+    for f in [
+        "report.md",
+        "summary.json",
+        "rig.json",
+        "analysis/error_vs_depth.png",
+        "rectified_left_000.png",
+        "scene/disparity.pfm",
+        "reconstruction_sgm/cloud.ply",
+        "reconstruction_sgm/mesh.glb",
+        "reconstruction_semi-dense/mesh.obj",
+    ] {
         assert!(out.join(f).is_file(), "missing {f}");
     }
     std::fs::remove_dir_all(&out).ok();

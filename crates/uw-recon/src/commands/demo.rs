@@ -313,7 +313,7 @@ pub fn run(args: Args) -> Result<()> {
          ports; masks from the simulator. Disparity scores inside the target mask; RMSE after point-to-plane ICP \
          to the true surface.\n\n\
          | matcher | bad-1 % | bad-2 % | EPE px | density % | RMSE exact mm | RMSE approximate mm | points | seconds | outputs |\n\
-         |---|---|---|---|---|---|---|---|---|---|\n{rows}\n\
+         |---|---|---|---|---|---|---|---|---|---|\n{rows}\n\n\
          With the rig calibrated from the rendered checkerboards above (SGM, approximate triangulation): \
          RMSE {own}, {ownp} points.\n\n\
          Total time {total:.1} s.\n",
@@ -347,8 +347,8 @@ pub fn run(args: Args) -> Result<()> {
                 s.bad_2_percent,
                 s.epe_px,
                 s.density_percent,
-                mm(s.rmse_mm),
-                mm(s.rmse_approximate_mm),
+                s.rmse_mm.map_or("n/a".into(), |r| format!("{r:.2}")),
+                s.rmse_approximate_mm.map_or("n/a".into(), |r| format!("{r:.2}")),
                 s.points,
                 s.seconds,
                 dir.file_name().map(|f| f.to_string_lossy().to_string()).unwrap_or_default()
