@@ -396,3 +396,20 @@ def render_scene(
     writes the files. Bad arguments raise InvalidParameterError; a missing mesh file OSError.
     """
 # ---- end scene --------------------------------------------------------------------------------
+
+# --- metrics and PFM (uw_core::metrics, uw_core::pfm) ---------------------------------------------
+
+def disparity_metrics(
+    estimate: npt.NDArray[np.float32],
+    truth: npt.NDArray[np.float32],
+    mask: Optional[npt.NDArray[np.uint8]] = None,
+) -> dict[str, float]:
+    """Middlebury-style scores (invalid = non-finite): bad_0_5_percent, bad_1_percent,
+    bad_2_percent, bad_4_percent, bad_2_all_percent, epe_px, density_percent, gt_pixels,
+    evaluated_pixels. Errors are over pixels where both maps are finite (inside the mask)."""
+
+def read_pfm(path: str | PathLike[str]) -> npt.NDArray[np.float32]:
+    """Reads a grey PFM as a float32 (H, W) array, top row first."""
+
+def write_pfm(path: str | PathLike[str], image: npt.NDArray[np.float32]) -> None:
+    """Writes a float32 (H, W) array as a grey little-endian PFM."""

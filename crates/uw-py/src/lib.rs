@@ -13,6 +13,7 @@ mod synth;
 mod rectify;
 mod geometry3d;
 mod scene;
+mod metrics;
 
 /// The native module behind `import uwcore`.
 #[pymodule]
@@ -28,5 +29,6 @@ fn _uwcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     rectify::register(m)?;
     geometry3d::register(m)?;
     scene::register(m)?;
+    metrics::register(m)?;
     Ok(())
 }
