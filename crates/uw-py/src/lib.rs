@@ -15,6 +15,7 @@ mod geometry3d;
 mod scene;
 mod pipeline;
 mod eval;
+mod metrics;
 
 /// The native module behind `import uwcore`.
 #[pymodule]
@@ -33,5 +34,6 @@ fn _uwcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     scene::register(m)?;
     pipeline::register(m)?;
     eval::register(m)?;
+    metrics::register(m)?;
     Ok(())
 }
