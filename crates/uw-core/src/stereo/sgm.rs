@@ -845,8 +845,6 @@ fn sweep5<const SIMD: bool>(p: &Pass, params: &SgmParams, simd: bool, y_start: u
 /// Per-row decision state: winner-take-all, uniqueness, sub-pixel and left-right check.
 struct Decider {
     sum: Vec<u16>,
-    /// `sum` reversed (AVX2 path).
-    rev: Vec<u16>,
     /// Best `S` per right pixel `k = x + d_n − 1 − d`, stored at `k + LANES`.
     right_best: Vec<u16>,
     right_d: Vec<u16>,
@@ -862,7 +860,7 @@ impl Decider {
         #[cfg(not(target_arch = "x86_64"))]
         let avx2 = simd && false;
         let dp = d_n.div_ceil(LANES) * LANES;
-        Decider { sum: vec![0; dp], rev: vec![0; dp], right_best: vec![0; w + d_n + 2 * LANES], right_d: vec![0; w + d_n + 2 * LANES], d_n, avx2 }
+        Decider { sum: vec![0; dp], right_best: vec![0; w + d_n + 2 * LANES], right_d: vec![0; w + d_n + 2 * LANES], d_n, avx2 }
     }
 
     /// Decides one row from `S = S_a + S_b`: best and second-best (not adjacent) disparity inside
@@ -887,7 +885,7 @@ impl Decider {
     fn row_avx2(&mut self, s_a: &[u16], s_b: &[u16], win: &[(i16, i16)], dp: usize, d_min: i64, params: &SgmParams, sub: &mut [f32], conf: &mut [f32]) {
         use std::arch::x86_64::*;
         let (w, d_n) = (win.len(), self.d_n);
-        assert!(dp.is_multiple_of(LANES) && self.sum.len() == dp && self.rev.len() == dp && d_n <= dp && dp - d_n < LANES);
+        assert!(dp.is_multiple_of(LANES) && self.sum.len() == dp && d_n <= dp && dp - d_n < LANES);
         assert!(s_a.len() >= w * dp && s_b.len() >= w * dp && self.right_best.len() >= w + d_n + 2 * LANES && self.right_d.len() == self.right_best.len());
         assert!(sub.len() >= w && conf.len() >= w);
         self.right_best.fill(u16::MAX);
@@ -898,7 +896,7 @@ impl Decider {
             let m = _mm_min_epu16(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v));
             _mm_extract_epi16::<0>(_mm_minpos_epu16(m)) as u16
         };
-        let (sp, rp) = (self.sum.as_mut_ptr(), self.rev.as_mut_ptr());
+        let sp = self.sum.as_mut_ptr();
         for x in 0..w {
             sub[x] = f32::INFINITY;
             conf[x] = 0.0;
@@ -910,19 +908,35 @@ impl Decider {
             let (pa, pb) = (s_a[x * dp..].as_ptr(), s_b[x * dp..].as_ptr());
             let (va, vb) = (_mm256_set1_epi16(a as i16 - 1), _mm256_set1_epi16(b as i16 + 1));
             let mut vmin = _mm256_set1_epi16(-1);
+            // Without bounds most windows are the whole range, whose padding lanes are BIG already.
+            let full = a == 0 && b + 1 == d_n;
+            let (bp, dptr) = (self.right_best.as_mut_ptr(), self.right_d.as_mut_ptr());
             let mut d0 = 0;
             while d0 < dp {
-                // SAFETY: d0 + 16 <= dp and the asserts above bound every slice.
+                // SAFETY: d0 + 16 <= dp and the asserts above bound every slice; for the right
+                // view, k >= x + 1 and k + 16 <= x + d_n + 2 * LANES <= right_best.len().
                 unsafe {
-                    let v = _mm256_adds_epu16(_mm256_loadu_si256(pa.add(d0) as *const __m256i), _mm256_loadu_si256(pb.add(d0) as *const __m256i));
-                    // Lanes outside [a, b] become BIG, so nothing below can pick them.
-                    let i = _mm256_add_epi16(idx, _mm256_set1_epi16(d0 as i16));
-                    let inside = _mm256_and_si256(_mm256_cmpgt_epi16(i, va), _mm256_cmpgt_epi16(vb, i));
-                    let v = _mm256_or_si256(v, _mm256_andnot_si256(inside, _mm256_set1_epi16(-1)));
+                    let mut v = _mm256_adds_epu16(_mm256_loadu_si256(pa.add(d0) as *const __m256i), _mm256_loadu_si256(pb.add(d0) as *const __m256i));
+                    if !full {
+                        // Lanes outside [a, b] become BIG, so nothing below can pick them.
+                        let i = _mm256_add_epi16(idx, _mm256_set1_epi16(d0 as i16));
+                        let inside = _mm256_and_si256(_mm256_cmpgt_epi16(i, va), _mm256_cmpgt_epi16(vb, i));
+                        v = _mm256_or_si256(v, _mm256_andnot_si256(inside, _mm256_set1_epi16(-1)));
+                    }
                     _mm256_storeu_si256(sp.add(d0) as *mut __m256i, v);
-                    let r = _mm256_shuffle_epi8(_mm256_permute4x64_epi64::<0x4E>(v), rev_bytes);
-                    _mm256_storeu_si256(rp.add(dp - LANES - d0) as *mut __m256i, r);
                     vmin = _mm256_min_epu16(vmin, v);
+                    // Right view: lane i of the reversed chunk is d = dp - 1 - (i0 + i), at
+                    // k = x + d_n - 1 - d (stored at k + LANES).
+                    let r = _mm256_shuffle_epi8(_mm256_permute4x64_epi64::<0x4E>(v), rev_bytes);
+                    let i0 = dp - LANES - d0;
+                    let k = x + i0 + LANES - (dp - d_n);
+                    let old = _mm256_loadu_si256(bp.add(k) as *const __m256i);
+                    let new = _mm256_min_epu16(r, old);
+                    let better = _mm256_andnot_si256(_mm256_cmpeq_epi16(new, old), _mm256_set1_epi16(-1));
+                    let dv = _mm256_sub_epi16(_mm256_set1_epi16((dp - 1 - i0) as i16), idx);
+                    let od = _mm256_loadu_si256(dptr.add(k) as *const __m256i);
+                    _mm256_storeu_si256(bp.add(k) as *mut __m256i, new);
+                    _mm256_storeu_si256(dptr.add(k) as *mut __m256i, _mm256_blendv_epi8(od, dv, better));
                 }
                 d0 += LANES;
             }
@@ -951,24 +965,6 @@ impl Decider {
                 d0 += LANES;
             }
             let second = hmin(vmin);
-            // right_best[k] for k = x + i - (dp - d_n), lane i of the reversed sums (d = dp-1-i).
-            let (bp, dptr) = (self.right_best.as_mut_ptr(), self.right_d.as_mut_ptr());
-            let mut i0 = 0;
-            while i0 < dp {
-                let k = x + i0 + LANES - (dp - d_n);
-                // SAFETY: k >= x + 1 and k + 16 <= x + d_n + 2 * LANES <= right_best.len().
-                unsafe {
-                    let v = _mm256_loadu_si256(rp.add(i0) as *const __m256i);
-                    let old = _mm256_loadu_si256(bp.add(k) as *const __m256i);
-                    let new = _mm256_min_epu16(v, old);
-                    let better = _mm256_andnot_si256(_mm256_cmpeq_epi16(new, old), _mm256_set1_epi16(-1));
-                    let dv = _mm256_sub_epi16(_mm256_set1_epi16((dp - 1 - i0) as i16), idx);
-                    let od = _mm256_loadu_si256(dptr.add(k) as *const __m256i);
-                    _mm256_storeu_si256(bp.add(k) as *mut __m256i, new);
-                    _mm256_storeu_si256(dptr.add(k) as *mut __m256i, _mm256_blendv_epi8(od, dv, better));
-                }
-                i0 += LANES;
-            }
             let margin = if second == u16::MAX { 1.0 } else { (second - bv) as f32 / second.max(1) as f32 };
             if margin < params.uniqueness {
                 continue;
