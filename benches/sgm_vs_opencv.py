@@ -71,14 +71,17 @@ def metrics(d: np.ndarray, truth: np.ndarray, valid_eval: np.ndarray) -> dict:
     }
 
 
-def timed(f, repeats: int) -> tuple[float, object]:
+def timed(f, repeats: int) -> tuple[float, float, object]:
+    """Best wall time over `repeats` calls after a warm-up, and the least process CPU time (all
+    threads) of a call: on a loaded machine the CPU time says more about the work done."""
     out = f()  # warm-up
-    best = float("inf")
+    best, best_cpu = float("inf"), float("inf")
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         out = f()
         best = min(best, time.perf_counter() - t)
-    return best, out
+        best_cpu = min(best_cpu, time.process_time() - c)
+    return best, best_cpu, out
 
 
 def main() -> None:
@@ -101,16 +104,18 @@ def main() -> None:
             minDisparity=0, numDisparities=nd, blockSize=5, P1=8 * 25, P2=32 * 25,
             uniquenessRatio=5, disp12MaxDiff=1, speckleWindowSize=100, speckleRange=2, mode=mode,
         )
-        t, raw = timed(lambda: sgbm.compute(left, right), a.repeats)
+        t, cpu, raw = timed(lambda: sgbm.compute(left, right), a.repeats)
         d = raw.astype(np.float32) / 16.0
         d[raw < 0] = np.inf
-        results[name] = {"seconds": t, **metrics(d, truth, valid)}
+        results[name] = {"seconds": t, "cpu_seconds": cpu, **metrics(d, truth, valid)}
     for name, eight, five in [("uw_sgm_8path", True, False), ("uw_sgm_4path", False, False), ("uw_sgm_5path", False, True)]:
-        t, (d, _) = timed(lambda: uwcore.sgm(left, right, num_disparities=nd, eight_paths=eight, five_paths=five), a.repeats)
-        results[name] = {"seconds": t, **metrics(d, truth, valid)}
+        t, cpu, (d, _) = timed(lambda: uwcore.sgm(left, right, num_disparities=nd, eight_paths=eight, five_paths=five), a.repeats)
+        results[name] = {"seconds": t, "cpu_seconds": cpu, **metrics(d, truth, valid)}
     results["ratio_opencv_hh8_over_uw_8path"] = results["opencv_sgbm_hh8"]["seconds"] / results["uw_sgm_8path"]["seconds"]
     results["ratio_opencv_5path_over_uw_4path"] = results["opencv_sgbm_5path"]["seconds"] / results["uw_sgm_4path"]["seconds"]
     results["ratio_opencv_5path_over_uw_5path"] = results["opencv_sgbm_5path"]["seconds"] / results["uw_sgm_5path"]["seconds"]
+    results["cpu_ratio_opencv_hh8_over_uw_8path"] = results["opencv_sgbm_hh8"]["cpu_seconds"] / results["uw_sgm_8path"]["cpu_seconds"]
+    results["cpu_ratio_opencv_5path_over_uw_5path"] = results["opencv_sgbm_5path"]["cpu_seconds"] / results["uw_sgm_5path"]["cpu_seconds"]
     results["size"] = a.size
     results["disparities"] = nd
     if a.json:
