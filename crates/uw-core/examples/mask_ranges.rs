@@ -73,7 +73,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         Ok((best, out))
     };
-    let variants: Vec<(&str, Box<dyn Fn() -> uw_core::error::Result<DisparityResult>>)> = vec![
+    type Variant<'a> = (&'a str, Box<dyn Fn() -> uw_core::error::Result<DisparityResult> + 'a>);
+    let variants: Vec<Variant> = vec![
         ("plain", Box::new(|| sgm(&left, &right, &params, None))),
         ("mask_roi", Box::new(|| sgm(&left, &right, &params, Some(&mask_l)))),
         ("mask_bounds", Box::new(|| sgm_bounded(&left, &right, &params, Some(&mask_l), Some(&bounds)))),

@@ -189,7 +189,7 @@ mod tests {
         assert_eq!(none.global_range(None), Some((3, 8)));
         assert_eq!(DisparityBounds::uniform(4, 4, 2.0, 1.0).global_range(None), None);
         let both = b.intersect(&DisparityBounds::uniform(64, 20, 10.0, 14.0)).unwrap();
-        assert_eq!(((both.lo[8 * 64 + 30], both.hi[8 * 64 + 30])), (10.0, 12.0));
+        assert_eq!((both.lo[8 * 64 + 30], both.hi[8 * 64 + 30]), (10.0, 12.0));
         assert_eq!(both.global_range(None), Some((10, 5)));
     }
 

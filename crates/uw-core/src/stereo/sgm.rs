@@ -659,8 +659,7 @@ static VOLUME: std::sync::Mutex<Vec<u16>> = std::sync::Mutex::new(Vec::new());
 fn take_volume(n: usize) -> Vec<u16> {
     let mut v = std::mem::take(&mut *VOLUME.lock().unwrap_or_else(|e| e.into_inner()));
     if v.len() < n {
-        v = Vec::new();
-        v.resize(n, 0);
+        v = vec![0; n];
     }
     v
 }
