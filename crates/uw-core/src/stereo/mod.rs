@@ -6,6 +6,7 @@
 
 pub mod bounds;
 pub mod census;
+pub mod semidense;
 pub mod sgm;
 
 pub use bounds::DisparityBounds;
