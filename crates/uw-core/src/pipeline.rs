@@ -388,10 +388,85 @@ pub fn reconstruct(rig: &Rig, input: &StereoInput, opts: &ReconstructOptions, pr
     st.begin("rectify");
     let rectifier = StereoRectifier::new(calib, &opts.rectify)?;
     let rect = rectifier.rect.clone();
-    let rectified_left = rectifier.rectify(Side::Left, &input.left, "left image")?;
-    let rectified_right = rectifier.rectify(Side::Right, &input.right, "right image")?;
-    let rectified_mask = input.left_mask.as_ref().map(|m| rectify_mask(&rectifier, Side::Left, m, "left mask")).transpose()?;
-    let rectified_right_mask = input.right_mask.as_ref().map(|m| rectify_mask(&rectifier, Side::Right, m, "right mask")).transpose()?;
+    let rectified = RectifiedInput {
+        left: rectifier.rectify(Side::Left, &input.left, "left image")?,
+        right: rectifier.rectify(Side::Right, &input.right, "right image")?,
+        left_mask: input.left_mask.as_ref().map(|m| rectify_mask(&rectifier, Side::Left, m, "left mask")).transpose()?,
+        right_mask: input.right_mask.as_ref().map(|m| rectify_mask(&rectifier, Side::Right, m, "right mask")).transpose()?,
+    };
+    from_rectified(rect, rectified, phys, calib.depth_m, opts, st, t0)
+}
+
+/// A pair that is already rectified (e.g. a Middlebury folder), with optional target masks in
+/// the rectified frames.
+#[derive(Debug, Clone)]
+pub struct RectifiedInput {
+    /// Rectified left image.
+    pub left: RgbImage,
+    /// Rectified right image (same size).
+    pub right: RgbImage,
+    /// Target mask of the rectified left image (non-zero = target).
+    pub left_mask: Option<GrayImage>,
+    /// Target mask of the rectified right image.
+    pub right_mask: Option<GrayImage>,
+}
+
+/// [`reconstruct`] for a pair that is already rectified in `rect` (e.g. Middlebury data, whose
+/// `calib.txt` gives the rectified cameras): stages 2-5 only, approximate triangulation (the
+/// points are in the rectified left frame when `rect` has no rotation). `exact_triangulation`
+/// is refused: it needs the raw images' rig.
+pub fn reconstruct_rectified(
+    rect: &StereoRectification,
+    input: &RectifiedInput,
+    opts: &ReconstructOptions,
+    progress: &mut dyn FnMut(&str, f64),
+) -> Result<Reconstruction> {
+    let t0 = Instant::now();
+    opts.validate()?;
+    if opts.exact_triangulation {
+        return Err(Error::invalid(
+            "exact triangulation",
+            "a rectified pair has no raw images and ports to trace rays through; triangulate without --exact",
+        ));
+    }
+    let (w, h) = input.left.dimensions();
+    let check = |img: (u32, u32), what: &str| -> Result<()> {
+        if img != (w, h) {
+            return Err(Error::Mismatch(format!(
+                "{what} is {}x{} but the left image is {w}x{h}; give the rectified images and masks of one pair",
+                img.0, img.1
+            )));
+        }
+        Ok(())
+    };
+    check(input.right.dimensions(), "right image")?;
+    if let Some(m) = &input.left_mask {
+        check(m.dimensions(), "left mask")?;
+    }
+    if let Some(m) = &input.right_mask {
+        check(m.dimensions(), "right mask")?;
+    }
+    if (rect.left.width, rect.left.height) != (w, h) {
+        return Err(Error::Mismatch(format!(
+            "the images are {w}x{h} but the rectified cameras are {}x{}; use the calibration of these images",
+            rect.left.width, rect.left.height
+        )));
+    }
+    let st = Stages { progress, timings: Vec::new(), current: None };
+    from_rectified(rect.clone(), input.clone(), None, None, opts, st, t0)
+}
+
+/// Stages 2-5 of [`reconstruct`] on a rectified pair.
+fn from_rectified(
+    rect: StereoRectification,
+    input: RectifiedInput,
+    phys: Option<&PhysicalRig>,
+    calibration_depth_m: Option<f64>,
+    opts: &ReconstructOptions,
+    mut st: Stages<'_>,
+    t0: Instant,
+) -> Result<Reconstruction> {
+    let RectifiedInput { left: rectified_left, right: rectified_right, left_mask: rectified_mask, right_mask: rectified_right_mask } = input;
     let grey_left = image::imageops::grayscale(&rectified_left);
     let grey_right = image::imageops::grayscale(&rectified_right);
     let disparity_range = disparity_range_for_depths(&rect, opts.min_depth_m, opts.max_depth_m, opts.disparity_margin_px)?;
@@ -511,7 +586,7 @@ pub fn reconstruct(rig: &Rig, input: &StereoInput, opts: &ReconstructOptions, pr
         mesh,
         poisson_mesh,
         rectification: rect,
-        calibration_depth_m: calib.depth_m,
+        calibration_depth_m,
         matcher: opts.matcher,
         timings,
         seconds: t0.elapsed().as_secs_f64(),

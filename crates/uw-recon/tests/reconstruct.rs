@@ -137,3 +137,36 @@ fn bad_input_fails_with_messages_naming_the_file_and_the_fix() {
     assert!(!o.status.success() && stderr(&o).contains("no-scene"), "{}", stderr(&o));
     std::fs::remove_dir_all(&tmp).ok();
 }
+
+#[test]
+fn middlebury_folder_reconstructs_and_scores_like_its_scene() {
+    // Property: a simulator render written as a Middlebury folder (calib.txt, im0/im1, disp0.pfm,
+    // mask0nocc.png) reconstructs from the rectified pair alone, with the depth range taken from
+    // calib.txt's vmin/vmax, scores bad-2 < 5 % and density > 60 % (the scene-dir route on the
+    // same pair measures bad-2 0.6 %, density 91 %), writes its cloud, and reports no shape RMSE
+    // (Middlebury has no surface); a folder without calib.txt is an error naming the file.
+    let dir = tmpdir("mb-scene");
+    let o = uw_recon()
+        .args(["synth", "scene", "--scene", "head", "--depth-m", "0.6", "--pattern", "wave", "--seed", "5"])
+        .args(["--size", "320x240", "--supersample", "1", "--format", "middlebury", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = tmpdir("mb-out");
+    let o = uw_recon().args(["reconstruct", "--json", "--middlebury"]).arg(&dir).arg("--out").arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(s["bad_2_percent"].as_f64().unwrap() < 5.0, "{s}");
+    assert!(s["density_percent"].as_f64().unwrap() > 60.0, "{s}");
+    assert!(s["rmse_mm"].is_null(), "{s}");
+    assert!(s["points"].as_u64().unwrap() > 1000, "{s}");
+    assert!(out.join("cloud.ply").is_file());
+
+    std::fs::remove_file(dir.join("calib.txt")).unwrap();
+    let o = uw_recon().args(["reconstruct", "--middlebury"]).arg(&dir).arg("--out").arg(&out).output().unwrap();
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("calib.txt"), "{}", stderr(&o));
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::remove_dir_all(&out).ok();
+}

@@ -20,16 +20,22 @@ use uw_core::pipeline::{
 pub struct Args {
     /// A `uw-recon synth scene` output folder (rig.json, left.png, right.png, mask.png, ground
     /// truth): reconstruct and score. Replaces --rig/--left/--right.
-    #[arg(long, conflicts_with_all = ["rig", "left", "right"])]
+    #[arg(long, conflicts_with_all = ["rig", "left", "right", "middlebury"])]
     pub scene_dir: Option<PathBuf>,
+    /// A Middlebury stereo folder (calib.txt, im0.png, im1.png, disp0.pfm or disp0GT.pfm,
+    /// mask0nocc.png): already rectified; reconstruct and score against its disparity (within
+    /// the non-occluded mask when present). The depth range comes from calib.txt's vmin/vmax (or
+    /// ndisp) unless --depth-range-m is given. Replaces --rig/--left/--right.
+    #[arg(long, conflicts_with_all = ["rig", "left", "right", "mask_left", "mask_right", "exact"])]
+    pub middlebury: Option<PathBuf>,
     /// Rig file (JSON) with a calibration for the working depth.
-    #[arg(long, required_unless_present = "scene_dir")]
+    #[arg(long, required_unless_present_any = ["scene_dir", "middlebury"])]
     pub rig: Option<PathBuf>,
     /// Raw left image (PNG).
-    #[arg(long, required_unless_present = "scene_dir")]
+    #[arg(long, required_unless_present_any = ["scene_dir", "middlebury"])]
     pub left: Option<PathBuf>,
     /// Raw right image (PNG, same size as the left one).
-    #[arg(long, required_unless_present = "scene_dir")]
+    #[arg(long, required_unless_present_any = ["scene_dir", "middlebury"])]
     pub right: Option<PathBuf>,
     /// Target mask of the raw left image (PNG, non-zero = target): limits the matching to it.
     #[arg(long)]
@@ -43,9 +49,9 @@ pub struct Args {
     /// Matcher: sgm or semi-dense.
     #[arg(long, default_value = "sgm", value_parser = parse_matcher)]
     pub matcher: Matcher,
-    /// Depth range searched, metres, MIN:MAX.
-    #[arg(long, default_value = "0.3:1.0", value_parser = parse_range)]
-    pub depth_range_m: (f64, f64),
+    /// Depth range searched, metres, MIN:MAX (default 0.3:1.0; with --middlebury: from calib.txt).
+    #[arg(long, value_parser = parse_range)]
+    pub depth_range_m: Option<(f64, f64)>,
     /// Working depth whose calibration is used (default: the scene's depth with --scene-dir,
     /// else the middle of --depth-range-m).
     #[arg(long)]
@@ -117,8 +123,14 @@ impl Progress {
     }
 }
 
+/// Default depth range searched, metres.
+const DEFAULT_DEPTH_RANGE_M: (f64, f64) = (0.3, 1.0);
+
 /// Runs the subcommand.
 pub fn run(args: Args) -> Result<()> {
+    if let Some(dir) = &args.middlebury {
+        return run_middlebury(&args, dir);
+    }
     let t0 = Instant::now();
     let (rig, mut input, truth, names) = match &args.scene_dir {
         Some(dir) => {
@@ -155,8 +167,8 @@ pub fn run(args: Args) -> Result<()> {
     let opts = ReconstructOptions {
         matcher: args.matcher,
         working_depth_m: working,
-        min_depth_m: args.depth_range_m.0,
-        max_depth_m: args.depth_range_m.1,
+        min_depth_m: args.depth_range_m.unwrap_or(DEFAULT_DEPTH_RANGE_M).0,
+        max_depth_m: args.depth_range_m.unwrap_or(DEFAULT_DEPTH_RANGE_M).1,
         mask_ranges: !args.no_mask_ranges,
         exact_triangulation: args.exact,
         mesh: true,
@@ -244,6 +256,81 @@ pub fn run(args: Args) -> Result<()> {
                 s.rmse_mm.map_or("n/a".into(), |r| format!("{r:.3} mm"))
             );
         }
+    }
+    Ok(())
+}
+
+/// `--middlebury DIR`: an already rectified pair with its calibration and ground truth.
+fn run_middlebury(args: &Args, dir: &Path) -> Result<()> {
+    use uw_core::eval::middlebury::load_middlebury;
+    use uw_core::pipeline::{RectifiedInput, reconstruct_rectified, score_parts};
+    let t0 = Instant::now();
+    let pair = load_middlebury(dir).with_context(|| format!("--middlebury {}", dir.display()))?;
+    let c = &pair.calib;
+    // Disparity interval of the scene -> depths (z = B f / (d + doffs)); a 2 px margin as the
+    // pipeline adds its own on top.
+    let (d_lo, d_hi) = match (c.vmin, c.vmax) {
+        (Some(a), Some(b)) if b > a => ((a - 2.0).max(0.0), b + 2.0),
+        _ => (0.0, c.ndisp as f64),
+    };
+    // Keep d + doffs >= 1 px so the far end is a finite depth.
+    let d_lo = d_lo.max(1.0 - c.doffs);
+    let (min_depth_m, max_depth_m) = args.depth_range_m.unwrap_or((c.depth_from_disparity_m(d_hi), c.depth_from_disparity_m(d_lo)));
+    let opts = ReconstructOptions { matcher: args.matcher, min_depth_m, max_depth_m, mesh: true, poisson: args.poisson, ..Default::default() };
+    let (w, h) = pair.left.dimensions();
+    eprintln!("reconstructing Middlebury {} ({w}x{h}) with {} (depths {min_depth_m:.3}-{max_depth_m:.3} m)", dir.display(), opts.matcher);
+    let total = 4 + usize::from(opts.mesh) + usize::from(opts.poisson);
+    let mut progress = Progress { start: t0, step: 0, total, open: false };
+    let input = RectifiedInput { left: pair.left.clone(), right: pair.right.clone(), left_mask: None, right_mask: None };
+    let recon = reconstruct_rectified(&pair.rectification, &input, &opts, &mut |s, f| progress.report(s, f));
+    if progress.open {
+        eprintln!(" failed");
+    }
+    let recon = recon.with_context(|| format!("--middlebury {}", dir.display()))?;
+    // Middlebury scores non-occluded pixels: 255 in mask0nocc.png.
+    let nocc = pair.mask.as_ref().map(|m| image::GrayImage::from_fn(m.width(), m.height(), |x, y| image::Luma([if m.get_pixel(x, y).0[0] == 255 { 255 } else { 0 }])));
+    let truth = GroundTruth { disparity: pair.disparity.clone(), mesh: None, depth_m: None };
+    let s = score_parts(&recon.disparity.disparity, nocc.as_ref(), &recon.cloud.positions, None, recon.seconds, &truth)?;
+    let mut summary = summary_json(&recon);
+    let metric = |v: f64| if v.is_finite() { json!(v) } else { serde_json::Value::Null };
+    for (k, v) in [
+        ("bad_0_5_percent", s.bad_0_5_percent),
+        ("bad_1_percent", s.bad_1_percent),
+        ("bad_2_percent", s.bad_2_percent),
+        ("bad_4_percent", s.bad_4_percent),
+        ("bad_2_all_percent", s.bad_2_all_percent),
+        ("epe_px", s.epe_px),
+        ("density_percent", s.density_percent),
+    ] {
+        summary[k] = metric(v);
+    }
+    // No ground-truth surface in a Middlebury folder: no shape RMSE.
+    summary["rmse_mm"] = serde_json::Value::Null;
+    summary["scored"] = json!(pair.disparity.is_some());
+    summary["evaluation_mask"] = json!(if nocc.is_some() { "mask0nocc.png == 255" } else { "all pixels with finite truth" });
+    summary["input"] = json!({ "middlebury": dir });
+    summary["depth_range_m"] = json!([min_depth_m, max_depth_m]);
+    summary["out"] = json!(args.out);
+    eprint!("writing outputs ...");
+    let files = write_outputs(&recon, &args.out, None).with_context(|| format!("--out {}", args.out.display()))?;
+    summary["files"] = json!(files);
+    summary["total_seconds"] = json!(t0.elapsed().as_secs_f64());
+    let p = args.out.join("summary.json");
+    std::fs::write(&p, serde_json::to_string_pretty(&summary)? + "\n").with_context(|| format!("cannot write {}", p.display()))?;
+    eprintln!(" done ({:.2} s elapsed)", t0.elapsed().as_secs_f64());
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        println!(
+            "{} points in {:.2} s -> {}; bad-2 {:.2} %  bad-1 {:.2} %  EPE {:.3} px  density {:.1} %",
+            recon.cloud.len(),
+            recon.seconds,
+            args.out.display(),
+            s.bad_2_percent,
+            s.bad_1_percent,
+            s.epe_px,
+            s.density_percent
+        );
     }
     Ok(())
 }
