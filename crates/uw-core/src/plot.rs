@@ -114,6 +114,7 @@ pub struct LinePlot {
     y_range: Option<(f64, f64)>,
     legend: bool,
     series: Vec<Series>,
+    x_categories: Option<Vec<String>>,
 }
 
 /// Where the data lands in the image: the plot area in pixels and the axis ranges mapped onto it.
@@ -156,6 +157,7 @@ impl LinePlot {
             y_range: None,
             legend: true,
             series: Vec::new(),
+            x_categories: None,
         }
     }
 
@@ -187,6 +189,13 @@ impl LinePlot {
     /// Fixes the y axis range instead of fitting it to the data; points outside are clipped.
     pub fn y_range(mut self, min: f64, max: f64) -> Self {
         self.y_range = Some((min, max));
+        self
+    }
+
+    /// Makes the x axis categorical: category `i` sits at `x = i` (ticks labelled with the
+    /// names, axis from `-0.5` to `n - 0.5`), for values per condition rather than per number.
+    pub fn x_categories<S: AsRef<str>>(mut self, names: &[S]) -> Self {
+        self.x_categories = Some(names.iter().map(|n| n.as_ref().to_string()).collect());
         self
     }
 
@@ -235,6 +244,9 @@ impl LinePlot {
                 return Err(Error::invalid(name, "style draws neither a line nor markers"));
             }
         }
+        if self.x_categories.as_ref().is_some_and(|c| c.is_empty()) {
+            return Err(Error::invalid("x_categories", "needs at least one category name"));
+        }
         for (axis, r) in [("x_range", self.x_range), ("y_range", self.y_range)] {
             if let Some((lo, hi)) = r
                 && !(lo.is_finite() && hi.is_finite() && lo < hi)
@@ -259,7 +271,10 @@ impl LinePlot {
             }
             (lo, hi)
         };
-        let xt = Ticks::new(self.x_range.unwrap_or_else(|| data(|s| &s.xs)), self.x_range.is_some(), 8);
+        let xt = match &self.x_categories {
+            Some(c) => Ticks { min: -0.5, max: c.len() as f64 - 0.5, step: 1.0 },
+            None => Ticks::new(self.x_range.unwrap_or_else(|| data(|s| &s.xs)), self.x_range.is_some(), 8),
+        };
         let yt = Ticks::new(self.y_range.unwrap_or_else(|| data(|s| &s.ys)), self.y_range.is_some(), 7);
         (xt, yt)
     }
@@ -303,12 +318,16 @@ impl LinePlot {
 
         // Grid, then frame and ticks.
         let tick_len = 4 * s as i64;
-        for (v, label) in xt.values().iter().zip(xt.labels()) {
+        let x_ticks: Vec<(f64, String)> = match &self.x_categories {
+            Some(c) => c.iter().enumerate().map(|(i, n)| (i as f64, n.clone())).collect(),
+            None => xt.values().into_iter().zip(xt.labels()).collect(),
+        };
+        for (v, label) in &x_ticks {
             let u = f.to_pixel(*v, f.y_range.0).0.round() as i64;
             fill_rect(&mut img, &clip, u, t, u, b, GRID);
             fill_rect(&mut img, &full, u, b, u, b + tick_len, FRAME);
-            let tw = text_width(&label, s) as i64;
-            draw_text(&mut img, &full, u - tw / 2, b + tick_len + 3 * s as i64, &label, s, TEXT);
+            let tw = text_width(label, s) as i64;
+            draw_text(&mut img, &full, u - tw / 2, b + tick_len + 3 * s as i64, label, s, TEXT);
         }
         for (v, label) in yt.values().iter().zip(yt.labels()) {
             let y = f.to_pixel(f.x_range.0, *v).1.round() as i64;
@@ -796,6 +815,27 @@ mod tests {
             assert!(e.contains(want), "{e:?} should mention {want:?}");
             assert!(plot.save_png("/nonexistent-dir/never.png").is_err());
         }
+    }
+
+    #[test]
+    fn categorical_x_axis_puts_category_i_at_x_i() {
+        // Property: with x_categories the x axis runs from -0.5 to n - 0.5 whatever the data, so
+        // the point of category i is drawn at x = i (series colour within 1 px of it); an empty
+        // category list is an error.
+        let names = ["none", "little-near", "much-far"];
+        let plot = LinePlot::new("per condition")
+            .x_categories(&names)
+            .series("a", &[0.0, 1.0, 2.0], &[3.0, 1.0, 2.0], SeriesStyle::line_markers());
+        let f = plot.frame().unwrap();
+        assert_eq!(f.x_range, (-0.5, 2.5));
+        let img = plot.render().unwrap();
+        for (x, y) in [(0.0, 3.0), (1.0, 1.0), (2.0, 2.0)] {
+            let (u, v) = f.to_pixel(x, y);
+            assert!(color_near(&img, u, v, 1, PALETTE[0]), "category {x} missing");
+        }
+        let empty: [&str; 0] = [];
+        let e = LinePlot::new("p").x_categories(&empty).series("a", &[0.0], &[1.0], SeriesStyle::markers()).render().unwrap_err();
+        assert!(e.to_string().contains("x_categories"), "{e}");
     }
 
     #[test]
