@@ -32,6 +32,8 @@ enum Command {
     Rectify(commands::rectify::Args),
     /// Time the learned matching path (features, cost volumes, WTA) on random weights.
     Bench(commands::bench::Args),
+    /// The paper's experiment matrix on the simulator, every matcher: CSV, summary and plots.
+    Suite(commands::suite::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -46,6 +48,7 @@ fn main() -> std::process::ExitCode {
         Command::Synth(args) => commands::synth::run(args),
         Command::Rectify(args) => commands::rectify::run(args),
         Command::Bench(args) => commands::bench::run(args),
+        Command::Suite(args) => commands::suite::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

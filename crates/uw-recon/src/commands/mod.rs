@@ -9,6 +9,7 @@ pub mod rig;
 pub mod refraction;
 pub mod synth;
 pub mod rectify;
+pub mod suite;
 
 /// Parses a `--board COLSxROWS` value (inner corners, at least 2x2) for clap.
 pub fn parse_board(s: &str) -> Result<(usize, usize), String> {

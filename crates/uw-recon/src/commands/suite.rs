@@ -1,0 +1,523 @@
+//! `uw-recon suite --out DIR`: the paper's experiment matrix on the simulator, for every matcher.
+//!
+//! # Matrix
+//!
+//! - **Base**: objects (board, fish, head) × depths 0.4, 0.5, 0.6, 0.7, 0.8 m × projector pattern
+//!   (wave grid on / off), no bubbles.
+//! - **Bubbles**: the paper's four bubble environments (little / much × near the camera / near the
+//!   target, [`BubblePreset`]) at 0.5, 0.6 and 0.7 m with the pattern on, for every object. Their
+//!   reference "no bubbles" cases are the base cases at the same depths (the same scene, rendered
+//!   once).
+//!
+//! Each case is rendered once into `DIR/scenes/<case>/` ([`write_scene`] layout); a later run
+//! with the same settings finds the folder's `scene.json` identical to the one it would write and
+//! reuses it (so a rerun only matches and scores). Every matcher then reconstructs the case with
+//! [`pipeline::reconstruct`] and is scored against the ground truth with [`pipeline::score`]
+//! (disparity metrics in the rectified left frame within the target; shape RMSE after
+//! point-to-plane ICP against the ground-truth mesh).
+//!
+//! # Seeds
+//!
+//! Evaluation seeds are `10_000 + k`, `k` the case's position in the canonical matrix (objects in
+//! the order board, fish, head, seabed; per object the 10 base cases by depth then pattern, then
+//! the 12 bubble cases by depth then preset), so a case keeps its seed whatever `--objects`
+//! selects. Tests and tuning use small seeds (0..100, e.g. 7); no evaluation seed is below 10 000.
+//!
+//! # Outputs
+//!
+//! `results.csv` (one row per case × matcher), `matches/<case>/<matcher>.pfm` (the disparity
+//! map each row was scored on) with `matches/<case>/mask_rect.png` (the rectified target mask), `summary.md` (tables: per matcher, pattern on/off,
+//! per depth, per bubble condition, per object, worst cases), `summary.json` (the same plus every
+//! row), `cases.json` (each case's folder, seed and the disparity search range each matcher
+//! used, for `benches/suite_vs_opencv.py`), and PNG plots: `points_vs_rmse.png` (the paper's
+//! scatter), `rmse_per_bubbles.png`, `bad2_per_bubbles.png`, `bad2_vs_depth.png`.
+
+mod report;
+
+use anyhow::{Context, Result, bail};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+use uw_core::Rig;
+use uw_core::pipeline::{self, Matcher, ReconstructOptions};
+use uw_core::synth::scene::{BubblePreset, PatternKind, SceneKind, SceneSpec, parse_size, render_scene, write_scene};
+
+/// Arguments of `uw-recon suite`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Output directory (scenes are cached in DIR/scenes and reused by later runs).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Image size WIDTHxHEIGHT (default 640x480; 320x240 with --quick).
+    #[arg(long)]
+    pub size: Option<String>,
+    /// Matchers, comma-separated: sgm, semi-dense, sgm+mask-ranges (default: all).
+    #[arg(long)]
+    pub matchers: Option<String>,
+    /// Objects, comma-separated: board, fish, head, seabed.
+    #[arg(long, default_value = "board,fish,head")]
+    pub objects: String,
+    /// A tiny matrix for smoke tests: the first object only, 0.5 and 0.7 m with the pattern, and
+    /// one bubble case (much-far at 0.6 m).
+    #[arg(long)]
+    pub quick: bool,
+    /// Built-in rig (`housing`, `tank`) or a rig JSON file with a `physical` section.
+    #[arg(long, default_value = "housing")]
+    pub rig: String,
+    /// Sub-pixel samples per side when rendering.
+    #[arg(long, default_value_t = 2)]
+    pub supersample: u32,
+    /// Cases evaluated in parallel (timings are only comparable with 1).
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
+    /// Print the summary as JSON on stdout (progress goes to stderr).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Objects of the canonical matrix, in seed order (append new ones at the end: seeds stay put).
+const OBJECTS: [&str; 4] = ["board", "fish", "head", "seabed"];
+/// Depths of the base matrix, decimetres (exact tenths via `/ 10.0`).
+const BASE_DEPTHS_DM: [u32; 5] = [4, 5, 6, 7, 8];
+/// Depths of the bubble matrix, decimetres.
+const BUBBLE_DEPTHS_DM: [u32; 3] = [5, 6, 7];
+/// The bubble conditions of the paper besides "none".
+const BUBBLES: [BubblePreset; 4] = [BubblePreset::LittleNear, BubblePreset::LittleFar, BubblePreset::MuchNear, BubblePreset::MuchFar];
+/// First evaluation seed; see the module docs.
+pub const EVAL_SEED_BASE: u64 = 10_000;
+
+/// One scene of the matrix.
+#[derive(Debug, Clone, Serialize)]
+pub struct Case {
+    /// Position in the canonical matrix (the seed is `EVAL_SEED_BASE + index`).
+    pub index: usize,
+    /// Folder name under `DIR/scenes`.
+    pub name: String,
+    /// `board`, `fish`, `head` or `seabed`.
+    pub object: String,
+    /// Target distance, metres.
+    pub depth_m: f64,
+    /// Projector pattern.
+    pub pattern: PatternKind,
+    /// Bubble preset.
+    pub bubbles: BubblePreset,
+    /// Render seed.
+    pub seed: u64,
+}
+
+/// Name of a pattern as the CLI and the CSV write it.
+pub fn pattern_name(p: PatternKind) -> &'static str {
+    match p {
+        PatternKind::None => "none",
+        PatternKind::Wave => "wave",
+        PatternKind::Dots => "dots",
+    }
+}
+
+/// Name of a bubble preset as the CLI and the CSV write it.
+pub fn bubbles_name(b: BubblePreset) -> &'static str {
+    match b {
+        BubblePreset::None => "none",
+        BubblePreset::LittleNear => "little-near",
+        BubblePreset::LittleFar => "little-far",
+        BubblePreset::MuchNear => "much-near",
+        BubblePreset::MuchFar => "much-far",
+    }
+}
+
+/// The full canonical matrix (all objects), in seed order.
+pub fn canonical_matrix() -> Vec<Case> {
+    let mut out = Vec::new();
+    let mut push = |object: &str, dm: u32, pattern: PatternKind, bubbles: BubblePreset| {
+        let index = out.len();
+        let depth_m = dm as f64 / 10.0;
+        out.push(Case {
+            index,
+            name: format!("{object}_{depth_m:.2}m_{}_{}", pattern_name(pattern), bubbles_name(bubbles)),
+            object: object.to_string(),
+            depth_m,
+            pattern,
+            bubbles,
+            seed: EVAL_SEED_BASE + index as u64,
+        });
+    };
+    for o in OBJECTS {
+        for dm in BASE_DEPTHS_DM {
+            for p in [PatternKind::Wave, PatternKind::None] {
+                push(o, dm, p, BubblePreset::None);
+            }
+        }
+        for dm in BUBBLE_DEPTHS_DM {
+            for b in BUBBLES {
+                push(o, dm, PatternKind::Wave, b);
+            }
+        }
+    }
+    out
+}
+
+/// The cases to run: the canonical matrix restricted to `objects` (or the quick subset).
+pub fn select_cases(objects: &[String], quick: bool) -> Vec<Case> {
+    let all = canonical_matrix();
+    if quick {
+        let o = &objects[0];
+        return all
+            .into_iter()
+            .filter(|c| &c.object == o && c.pattern == PatternKind::Wave)
+            .filter(|c| {
+                (c.bubbles == BubblePreset::None && (c.depth_m == 0.5 || c.depth_m == 0.7))
+                    || (c.bubbles == BubblePreset::MuchFar && c.depth_m == 0.6)
+            })
+            .collect();
+    }
+    all.into_iter().filter(|c| objects.contains(&c.object)).collect()
+}
+
+/// A matcher configuration evaluated as its own row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Variant {
+    /// The matcher.
+    pub matcher: Matcher,
+    /// Per-pixel disparity ranges from the target masks ([`ReconstructOptions::mask_ranges`]).
+    pub mask_ranges: bool,
+}
+
+impl Variant {
+    /// `sgm`, `semi-dense`, `sgm+mask-ranges`, ...
+    pub fn name(&self) -> String {
+        if self.mask_ranges { format!("{}+mask-ranges", self.matcher.name()) } else { self.matcher.name().to_string() }
+    }
+
+    /// Every matcher, and SGM with mask ranges.
+    pub fn all() -> Vec<Variant> {
+        let mut v: Vec<Variant> = Matcher::ALL.iter().map(|&matcher| Variant { matcher, mask_ranges: false }).collect();
+        v.push(Variant { matcher: Matcher::Sgm, mask_ranges: true });
+        v
+    }
+
+    /// Parses a comma-separated list of [`Variant::name`]s.
+    pub fn parse_list(s: &str) -> Result<Vec<Variant>> {
+        let all = Variant::all();
+        let mut out = Vec::new();
+        for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+            let Some(v) = all.iter().find(|v| v.name() == part) else {
+                let names: Vec<String> = all.iter().map(Variant::name).collect();
+                bail!("--matchers: unknown matcher {part:?}; use a comma-separated list of {}", names.join(", "));
+            };
+            if !out.contains(v) {
+                out.push(*v);
+            }
+        }
+        if out.is_empty() {
+            bail!("--matchers: empty list; use e.g. sgm,semi-dense");
+        }
+        Ok(out)
+    }
+
+    fn options(&self) -> ReconstructOptions {
+        ReconstructOptions { matcher: self.matcher, mask_ranges: self.mask_ranges, mesh: false, poisson: false, ..Default::default() }
+    }
+}
+
+/// One result row: a case scored for one matcher. Metric fields are `None` when the matcher
+/// failed on the case (`error` says why).
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    /// Case folder name.
+    pub case: String,
+    /// Object.
+    pub object: String,
+    /// Target distance, metres.
+    pub depth_m: f64,
+    /// `wave` or `none`.
+    pub pattern: String,
+    /// Bubble preset name.
+    pub bubbles: String,
+    /// Variant name.
+    pub matcher: String,
+    /// % of evaluated pixels off by more than 0.5 px.
+    pub bad_0_5_percent: Option<f64>,
+    /// ... 1 px.
+    pub bad_1_percent: Option<f64>,
+    /// ... 2 px.
+    pub bad_2_percent: Option<f64>,
+    /// ... 4 px.
+    pub bad_4_percent: Option<f64>,
+    /// Mean absolute disparity error, px.
+    pub epe_px: Option<f64>,
+    /// % of ground-truth pixels with an estimate.
+    pub density_percent: Option<f64>,
+    /// Shape RMSE after ICP, mm.
+    pub rmse_mm: Option<f64>,
+    /// Reconstructed points.
+    pub points: Option<usize>,
+    /// Reconstruction time, s.
+    pub seconds: Option<f64>,
+    /// Render seed of the case.
+    pub seed: u64,
+    /// Why the matcher failed, if it did.
+    pub error: Option<String>,
+}
+
+/// Per-case record for `cases.json`.
+#[derive(Debug, Clone, Serialize)]
+struct CaseRecord {
+    #[serde(flatten)]
+    case: Case,
+    dir: PathBuf,
+    reused: bool,
+    render_seconds: f64,
+    /// Per variant: the disparity search range `[min_disparity, num_disparities]` used.
+    disparity_range: Vec<(String, Option<(i32, u32)>)>,
+}
+
+/// Renders `case` into `dir` unless `dir/scene.json` already describes exactly this render.
+/// Returns whether the folder was reused.
+fn prepare_scene(rig: &Rig, spec: &SceneSpec, dir: &Path) -> Result<bool> {
+    let want_spec = serde_json::to_value(spec)?;
+    if let Ok(text) = std::fs::read_to_string(dir.join("scene.json"))
+        && let Ok(have) = serde_json::from_str::<serde_json::Value>(&text)
+        && have["spec"] == want_spec
+        && have["rig"] == serde_json::Value::String(rig.name.clone())
+        && ["left.png", "right.png", "left_rect.png", "right_rect.png", "disparity.pfm", "mask.png", "mesh.ply", "rig.json"]
+            .iter()
+            .all(|f| dir.join(f).is_file())
+    {
+        return Ok(true);
+    }
+    let r = render_scene(rig, spec).with_context(|| format!("rendering {}", dir.display()))?;
+    // Write into a temporary folder and rename, so an interrupted run leaves no half scene that a
+    // later run could mistake for a complete one.
+    let tmp = dir.with_extension("partial");
+    let _ = std::fs::remove_dir_all(&tmp);
+    write_scene(&r, &tmp)?;
+    let _ = std::fs::remove_dir_all(dir);
+    std::fs::rename(&tmp, dir).with_context(|| format!("moving {} to {}", tmp.display(), dir.display()))?;
+    Ok(false)
+}
+
+fn spec_for(case: &Case, size: (u32, u32), supersample: u32) -> Result<SceneSpec> {
+    let mut spec = SceneSpec::new(SceneKind::parse(&case.object)?, case.depth_m);
+    spec.pattern = case.pattern;
+    spec.bubbles = case.bubbles;
+    spec.seed = case.seed;
+    spec.size = Some(size);
+    spec.supersample = supersample;
+    Ok(spec)
+}
+
+/// Reconstructs and scores one case with one variant; writes the disparity map it was scored on
+/// (`match_dir/<variant>.pfm`) and the rectified target mask (`match_dir/mask_rect.png`), so
+/// other tools can score the same maps (`benches/suite_vs_opencv.py` checks its metrics on them).
+fn evaluate(
+    rig: &Rig,
+    input: &pipeline::StereoInput,
+    truth: &pipeline::GroundTruth,
+    v: &Variant,
+    match_dir: &Path,
+) -> Result<(pipeline::Scores, Option<(i32, u32)>)> {
+    let recon = pipeline::reconstruct(rig, input, &v.options(), &mut |_, _| {})?;
+    let range = Some(recon.disparity_range);
+    let scores = pipeline::score(&recon, truth)?;
+    std::fs::create_dir_all(match_dir).with_context(|| format!("creating {}", match_dir.display()))?;
+    uw_core::pfm::write_pfm(match_dir.join(format!("{}.pfm", v.name())), &recon.disparity.disparity)?;
+    if let Some(m) = &recon.rectified_mask {
+        let p = match_dir.join("mask_rect.png");
+        m.save(&p).with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok((scores, range))
+}
+
+fn row_for(case: &Case, v: &Variant, r: &Result<(pipeline::Scores, Option<(i32, u32)>)>) -> Row {
+    let s = r.as_ref().ok().map(|(s, _)| s);
+    Row {
+        case: case.name.clone(),
+        object: case.object.clone(),
+        depth_m: case.depth_m,
+        pattern: pattern_name(case.pattern).into(),
+        bubbles: bubbles_name(case.bubbles).into(),
+        matcher: v.name(),
+        bad_0_5_percent: s.map(|s| s.bad_0_5_percent),
+        bad_1_percent: s.map(|s| s.bad_1_percent),
+        bad_2_percent: s.map(|s| s.bad_2_percent),
+        bad_4_percent: s.map(|s| s.bad_4_percent),
+        epe_px: s.map(|s| s.epe_px),
+        density_percent: s.map(|s| s.density_percent),
+        rmse_mm: s.and_then(|s| s.rmse_mm),
+        points: s.map(|s| s.points),
+        seconds: s.map(|s| s.seconds),
+        seed: case.seed,
+        error: r.as_ref().err().map(|e| format!("{e:#}")),
+    }
+}
+
+/// Runs the subcommand.
+pub fn run(args: Args) -> Result<()> {
+    let t_start = Instant::now();
+    let size = match &args.size {
+        Some(s) => parse_size(s).with_context(|| format!("--size {s}"))?,
+        None if args.quick => (320, 240),
+        None => (640, 480),
+    };
+    let variants = match &args.matchers {
+        Some(s) => Variant::parse_list(s)?,
+        None => Variant::all(),
+    };
+    let objects: Vec<String> = args.objects.split(',').map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect();
+    if objects.is_empty() {
+        bail!("--objects: empty list; use e.g. board,fish,head");
+    }
+    for o in &objects {
+        if !OBJECTS.contains(&o.as_str()) {
+            bail!("--objects: unknown object {o:?}; use a comma-separated list of {}", OBJECTS.join(", "));
+        }
+    }
+    if args.jobs == 0 {
+        bail!("--jobs 0: need at least 1");
+    }
+    let rig = uw_core::presets::rig_from_name_or_path(&args.rig).with_context(|| format!("--rig {}", args.rig))?;
+    let cases = select_cases(&objects, args.quick);
+    let specs: Vec<SceneSpec> = cases.iter().map(|c| spec_for(c, size, args.supersample)).collect::<Result<_>>()?;
+    for s in &specs {
+        s.validate().context("--size / --supersample")?;
+    }
+    let scenes = args.out.join("scenes");
+    std::fs::create_dir_all(&scenes).with_context(|| format!("creating {}", scenes.display()))?;
+
+    let total_steps = cases.len() * (1 + variants.len());
+    eprintln!(
+        "suite: {} cases x {} matchers ({}) at {}x{}, {} job(s); scenes in {}",
+        cases.len(),
+        variants.len(),
+        variants.iter().map(Variant::name).collect::<Vec<_>>().join(", "),
+        size.0,
+        size.1,
+        args.jobs,
+        scenes.display()
+    );
+    let next = AtomicUsize::new(0);
+    let done_steps = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<(CaseRecord, Vec<Row>)>>> = Mutex::new(vec![None; cases.len()]);
+    let first_error: Mutex<Option<anyhow::Error>> = Mutex::new(None);
+    let progress = |i: usize, what: &str| {
+        let d = done_steps.fetch_add(1, Ordering::SeqCst) + 1;
+        let el = t_start.elapsed().as_secs_f64();
+        let eta = el / d as f64 * (total_steps - d) as f64;
+        eprintln!("[case {}/{}] {} {what} ({:.0} s elapsed, ETA {:.0} s)", i + 1, cases.len(), cases[i].name, el, eta);
+    };
+    let worker = || {
+        loop {
+            let i = next.fetch_add(1, Ordering::SeqCst);
+            if i >= cases.len() || first_error.lock().expect("lock").is_some() {
+                return;
+            }
+            let case = &cases[i];
+            let dir = scenes.join(&case.name);
+            let t0 = Instant::now();
+            let reused = match prepare_scene(&rig, &specs[i], &dir) {
+                Ok(r) => r,
+                Err(e) => {
+                    first_error.lock().expect("lock").get_or_insert(e);
+                    return;
+                }
+            };
+            let render_seconds = t0.elapsed().as_secs_f64();
+            progress(i, if reused { "scene reused" } else { "rendered" });
+            let loaded = pipeline::load_scene_dir(&dir).with_context(|| format!("loading {}", dir.display()));
+            let (case_rig, input, truth) = match loaded {
+                Ok(x) => x,
+                Err(e) => {
+                    first_error.lock().expect("lock").get_or_insert(e);
+                    return;
+                }
+            };
+            let mut rows = Vec::new();
+            let mut ranges = Vec::new();
+            for v in &variants {
+                let r = evaluate(&case_rig, &input, &truth, v, &args.out.join("matches").join(&case.name));
+                let row = row_for(case, v, &r);
+                let what = match (&row.bad_2_percent, &row.error) {
+                    (Some(b2), _) => format!(
+                        "{}: bad-2 {b2:.2} %, RMSE {} mm, {} points, {:.2} s",
+                        v.name(),
+                        row.rmse_mm.map_or("-".into(), |r| format!("{r:.2}")),
+                        row.points.unwrap_or(0),
+                        row.seconds.unwrap_or(f64::NAN)
+                    ),
+                    (None, e) => format!("{}: FAILED: {}", v.name(), e.as_deref().unwrap_or("?")),
+                };
+                progress(i, &what);
+                ranges.push((v.name(), r.as_ref().ok().and_then(|(_, range)| *range)));
+                rows.push(row);
+            }
+            let rec = CaseRecord { case: case.clone(), dir: dir.clone(), reused, render_seconds, disparity_range: ranges };
+            results.lock().expect("lock")[i] = Some((rec, rows));
+        }
+    };
+    std::thread::scope(|s| {
+        for _ in 0..args.jobs.min(cases.len()).max(1) {
+            s.spawn(worker);
+        }
+    });
+    if let Some(e) = first_error.into_inner().expect("lock") {
+        return Err(e);
+    }
+    let (records, rows): (Vec<CaseRecord>, Vec<Vec<Row>>) = results.into_inner().expect("lock").into_iter().map(|r| r.expect("every case ran")).unzip();
+    let rows: Vec<Row> = rows.into_iter().flatten().collect();
+    let wall = t_start.elapsed().as_secs_f64();
+
+    let variant_names: Vec<String> = variants.iter().map(Variant::name).collect();
+    let meta = report::Meta {
+        size,
+        rig: rig.name.clone(),
+        cases: cases.len(),
+        matchers: variant_names.clone(),
+        quick: args.quick,
+        jobs: args.jobs,
+        wall_seconds: wall,
+        rendered: records.iter().filter(|r| !r.reused).count(),
+        render_seconds: records.iter().map(|r| r.render_seconds).sum(),
+        seed_rule: format!(
+            "seed = {EVAL_SEED_BASE} + position in the canonical matrix (board, fish, head, seabed; per object 10 base cases by depth then pattern, then 12 bubble cases by depth then preset); tests and tuning use seeds below 100"
+        ),
+    };
+    let files = report::write_all(&args.out, &meta, &rows)?;
+    let cases_path = args.out.join("cases.json");
+    std::fs::write(&cases_path, serde_json::to_string_pretty(&serde_json::json!({ "size": [size.0, size.1], "cases": records }))? + "\n")
+        .with_context(|| format!("writing {}", cases_path.display()))?;
+
+    let summary = report::summary_json(&meta, &rows);
+    if args.json {
+        let mut s = summary;
+        s["files"] = serde_json::to_value(files.iter().chain([&cases_path]).collect::<Vec<_>>())?;
+        println!("{}", serde_json::to_string_pretty(&s)?);
+    } else {
+        println!(
+            "suite: {} cases x {} matchers at {}x{} in {:.0} s ({} rendered, {} reused); results in {}",
+            cases.len(),
+            variants.len(),
+            size.0,
+            size.1,
+            wall,
+            meta.rendered,
+            cases.len() - meta.rendered,
+            args.out.display()
+        );
+        for m in report::per_group(&rows, |r| r.matcher.clone()) {
+            println!(
+                "  {:<18} bad-2 {:>6} %  EPE {:>6} px  density {:>6} %  RMSE {:>6} mm  points {:>7}  {:>6} s/case  ({} failed)",
+                m.key,
+                report::fmt(m.bad_2_percent, 2),
+                report::fmt(m.epe_px, 3),
+                report::fmt(m.density_percent, 1),
+                report::fmt(m.rmse_mm, 2),
+                report::fmt(m.points, 0),
+                report::fmt(m.seconds, 2),
+                m.failed
+            );
+        }
+    }
+    Ok(())
+}

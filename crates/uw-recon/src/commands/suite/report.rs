@@ -1,0 +1,430 @@
+//! Suite outputs: `results.csv`, `summary.md`, `summary.json` and the PNG plots.
+
+use super::Row;
+use anyhow::{Context, Result};
+use serde::Serialize;
+use serde_json::json;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use uw_core::plot::{LinePlot, Marker, PALETTE, SeriesStyle};
+
+/// Run-wide facts written with the results.
+#[derive(Debug, Clone, Serialize)]
+pub struct Meta {
+    /// Image size.
+    pub size: (u32, u32),
+    /// Rig name.
+    pub rig: String,
+    /// Number of cases.
+    pub cases: usize,
+    /// Variant names, in order.
+    pub matchers: Vec<String>,
+    /// `--quick`.
+    pub quick: bool,
+    /// `--jobs`.
+    pub jobs: usize,
+    /// Wall time of the whole run, s.
+    pub wall_seconds: f64,
+    /// Cases rendered by this run (the others were reused).
+    pub rendered: usize,
+    /// Time spent rendering or checking scenes, s.
+    pub render_seconds: f64,
+    /// How the evaluation seeds are chosen.
+    pub seed_rule: String,
+}
+
+/// The CSV columns, in order.
+pub const CSV_HEADER: [&str; 15] = [
+    "object",
+    "depth_m",
+    "pattern",
+    "bubbles",
+    "matcher",
+    "bad_0_5_percent",
+    "bad_1_percent",
+    "bad_2_percent",
+    "bad_4_percent",
+    "epe_px",
+    "density_percent",
+    "rmse_mm",
+    "points",
+    "seconds",
+    "seed",
+];
+
+fn opt(v: Option<f64>, decimals: usize) -> String {
+    v.filter(|x| x.is_finite()).map_or(String::new(), |x| format!("{x:.decimals$}"))
+}
+
+/// `v` with `decimals` decimals, or `-` when missing.
+pub fn fmt(v: Option<f64>, decimals: usize) -> String {
+    v.filter(|x| x.is_finite()).map_or("-".into(), |x| format!("{x:.decimals$}"))
+}
+
+/// The CSV text (header and one line per row; a failed row has empty metric fields).
+pub fn csv(rows: &[Row]) -> String {
+    let mut s = CSV_HEADER.join(",") + "\n";
+    for r in rows {
+        let fields = [
+            r.object.clone(),
+            format!("{:.2}", r.depth_m),
+            r.pattern.clone(),
+            r.bubbles.clone(),
+            r.matcher.clone(),
+            opt(r.bad_0_5_percent, 4),
+            opt(r.bad_1_percent, 4),
+            opt(r.bad_2_percent, 4),
+            opt(r.bad_4_percent, 4),
+            opt(r.epe_px, 4),
+            opt(r.density_percent, 4),
+            opt(r.rmse_mm, 4),
+            r.points.map_or(String::new(), |p| p.to_string()),
+            opt(r.seconds, 4),
+            r.seed.to_string(),
+        ];
+        s += &fields.join(",");
+        s.push('\n');
+    }
+    s
+}
+
+/// Means of the metrics over a group of rows (failed rows count in `failed` only).
+#[derive(Debug, Clone, Serialize)]
+pub struct GroupMean {
+    /// The group's key.
+    pub key: String,
+    /// Rows in the group.
+    pub rows: usize,
+    /// Rows whose matcher failed.
+    pub failed: usize,
+    /// Mean bad-0.5 %.
+    pub bad_0_5_percent: Option<f64>,
+    /// Mean bad-1 %.
+    pub bad_1_percent: Option<f64>,
+    /// Mean bad-2 %.
+    pub bad_2_percent: Option<f64>,
+    /// Mean bad-4 %.
+    pub bad_4_percent: Option<f64>,
+    /// Mean EPE, px.
+    pub epe_px: Option<f64>,
+    /// Mean density %.
+    pub density_percent: Option<f64>,
+    /// Mean RMSE over the rows that have one, mm.
+    pub rmse_mm: Option<f64>,
+    /// Mean number of points.
+    pub points: Option<f64>,
+    /// Mean reconstruction time, s.
+    pub seconds: Option<f64>,
+}
+
+fn mean(it: impl Iterator<Item = Option<f64>>) -> Option<f64> {
+    let (mut s, mut n) = (0.0, 0usize);
+    for v in it.flatten().filter(|v| v.is_finite()) {
+        s += v;
+        n += 1;
+    }
+    (n > 0).then(|| s / n as f64)
+}
+
+fn group_mean(key: String, rows: &[&Row]) -> GroupMean {
+    let m = |f: fn(&Row) -> Option<f64>| mean(rows.iter().map(|r| f(r)));
+    GroupMean {
+        key,
+        rows: rows.len(),
+        failed: rows.iter().filter(|r| r.error.is_some()).count(),
+        bad_0_5_percent: m(|r| r.bad_0_5_percent),
+        bad_1_percent: m(|r| r.bad_1_percent),
+        bad_2_percent: m(|r| r.bad_2_percent),
+        bad_4_percent: m(|r| r.bad_4_percent),
+        epe_px: m(|r| r.epe_px),
+        density_percent: m(|r| r.density_percent),
+        rmse_mm: m(|r| r.rmse_mm),
+        points: m(|r| r.points.map(|p| p as f64)),
+        seconds: m(|r| r.seconds),
+    }
+}
+
+/// Group means by `key`, groups in order of first appearance.
+pub fn per_group(rows: &[Row], key: impl Fn(&Row) -> String) -> Vec<GroupMean> {
+    per_group_refs(&rows.iter().collect::<Vec<_>>(), key)
+}
+
+fn per_group_refs(rows: &[&Row], key: impl Fn(&Row) -> String) -> Vec<GroupMean> {
+    let mut order: Vec<String> = Vec::new();
+    let mut groups: BTreeMap<String, Vec<&Row>> = BTreeMap::new();
+    for r in rows {
+        let k = key(r);
+        if !groups.contains_key(&k) {
+            order.push(k.clone());
+        }
+        groups.entry(k).or_default().push(r);
+    }
+    order.into_iter().map(|k| group_mean(k.clone(), &groups[&k])).collect()
+}
+
+/// Rows of the base matrix (no bubbles).
+fn base(rows: &[Row]) -> Vec<&Row> {
+    rows.iter().filter(|r| r.bubbles == "none").collect()
+}
+
+/// Rows of the bubble comparison: pattern on, 0.5-0.7 m (the "none" condition included).
+fn bubble_set(rows: &[Row]) -> Vec<&Row> {
+    rows.iter().filter(|r| r.pattern == "wave" && r.depth_m > 0.45 && r.depth_m < 0.75).collect()
+}
+
+/// The order bubble conditions are shown in.
+const BUBBLE_ORDER: [&str; 5] = ["none", "little-near", "little-far", "much-near", "much-far"];
+
+fn md_table(header: &[&str], body: &[Vec<String>]) -> String {
+    let mut s = format!("| {} |\n|{}|\n", header.join(" | "), header.iter().map(|_| "---").collect::<Vec<_>>().join("|"));
+    for r in body {
+        s += &format!("| {} |\n", r.join(" | "));
+    }
+    s
+}
+
+fn metric_cells(g: &GroupMean) -> Vec<String> {
+    vec![
+        fmt(g.bad_2_percent, 2),
+        fmt(g.bad_1_percent, 2),
+        fmt(g.epe_px, 3),
+        fmt(g.density_percent, 1),
+        fmt(g.rmse_mm, 2),
+        fmt(g.points, 0),
+        fmt(g.seconds, 2),
+    ]
+}
+
+const METRIC_HEADER: [&str; 7] = ["bad-2 %", "bad-1 %", "EPE px", "density %", "RMSE mm", "points", "s"];
+
+/// Splits a `a\u{1}b` two-part key.
+fn split2(k: &str) -> (&str, &str) {
+    k.split_once('\u{1}').unwrap_or((k, ""))
+}
+
+fn two_key_table(first: &str, groups: &[GroupMean]) -> String {
+    let mut h = vec![first, "matcher", "cases"];
+    h.extend(METRIC_HEADER);
+    let body: Vec<Vec<String>> = groups
+        .iter()
+        .map(|g| {
+            let (a, b) = split2(&g.key);
+            let mut r = vec![a.to_string(), b.to_string(), g.rows.to_string()];
+            r.extend(metric_cells(g));
+            r
+        })
+        .collect();
+    md_table(&h, &body)
+}
+
+/// The markdown summary.
+pub fn markdown(meta: &Meta, rows: &[Row]) -> String {
+    let mut s = String::new();
+    s += "# uw scene suite\n\n";
+    s += &format!(
+        "{} cases x {} matchers ({}) at {}x{} on rig `{}`{}; wall time {:.0} s ({} scenes rendered by this run, the others reused), {} job(s).\n\n",
+        meta.cases,
+        meta.matchers.len(),
+        meta.matchers.join(", "),
+        meta.size.0,
+        meta.size.1,
+        meta.rig,
+        if meta.quick { " (--quick)" } else { "" },
+        meta.wall_seconds,
+        meta.rendered,
+        meta.jobs
+    );
+    s += &format!("Seeds: {}.\n\n", meta.seed_rule);
+    s += "Disparity metrics (Middlebury definitions) are over ground-truth pixels of the target in the rectified left frame that the matcher estimated; \
+          density is the share of those pixels with an estimate. RMSE: point-to-plane ICP of the reconstructed cloud to the ground-truth mesh, mm. \
+          Means are over cases; `s` is the reconstruction time per case.\n\n";
+
+    s += "## Per matcher (all cases)\n\n";
+    let mut h = vec!["matcher", "cases", "failed"];
+    h.extend(METRIC_HEADER);
+    let body: Vec<Vec<String>> = per_group(rows, |r| r.matcher.clone())
+        .iter()
+        .map(|g| {
+            let mut r = vec![g.key.clone(), g.rows.to_string(), g.failed.to_string()];
+            r.extend(metric_cells(g));
+            r
+        })
+        .collect();
+    s += &md_table(&h, &body);
+
+    let b = base(rows);
+    if !b.is_empty() {
+        s += "\n## Pattern on / off (no bubbles, every depth)\n\n";
+        s += &two_key_table("pattern", &per_group_refs(&b, |r| format!("{}\u{1}{}", r.pattern, r.matcher)));
+        s += "\n## Per depth (no bubbles, pattern on)\n\n";
+        let on: Vec<&Row> = b.iter().copied().filter(|r| r.pattern == "wave").collect();
+        s += &two_key_table("depth m", &per_group_refs(&on, |r| format!("{:.1}\u{1}{}", r.depth_m, r.matcher)));
+        s += "\n## Per object (no bubbles, pattern on)\n\n";
+        s += &two_key_table("object", &per_group_refs(&on, |r| format!("{}\u{1}{}", r.object, r.matcher)));
+    }
+    let bs = bubble_set(rows);
+    if bs.iter().any(|r| r.bubbles != "none") {
+        s += "\n## Per bubble condition (pattern on, 0.5-0.7 m)\n\n";
+        let mut groups = per_group_refs(&bs, |r| format!("{}\u{1}{}", r.bubbles, r.matcher));
+        groups.sort_by_key(|g| BUBBLE_ORDER.iter().position(|b| *b == split2(&g.key).0).unwrap_or(99));
+        s += &two_key_table("bubbles", &groups);
+    }
+
+    s += "\n## Worst cases (highest bad-2)\n\n";
+    let mut worst: Vec<&Row> = rows.iter().filter(|r| r.bad_2_percent.is_some()).collect();
+    worst.sort_by(|a, b| b.bad_2_percent.partial_cmp(&a.bad_2_percent).unwrap_or(std::cmp::Ordering::Equal));
+    let body: Vec<Vec<String>> = worst
+        .iter()
+        .take(10)
+        .map(|r| {
+            vec![
+                r.case.clone(),
+                r.matcher.clone(),
+                fmt(r.bad_2_percent, 2),
+                fmt(r.epe_px, 3),
+                fmt(r.density_percent, 1),
+                fmt(r.rmse_mm, 2),
+                r.points.map_or("-".into(), |p| p.to_string()),
+            ]
+        })
+        .collect();
+    s += &md_table(&["case", "matcher", "bad-2 %", "EPE px", "density %", "RMSE mm", "points"], &body);
+    let failed: Vec<&Row> = rows.iter().filter(|r| r.error.is_some()).collect();
+    if !failed.is_empty() {
+        s += "\n## Failures\n\n";
+        for r in failed {
+            s += &format!("- `{}` with {}: {}\n", r.case, r.matcher, r.error.as_deref().unwrap_or("?").replace('\n', " "));
+        }
+    }
+    s += "\nPlots: `points_vs_rmse.png`, `rmse_per_bubbles.png`, `bad2_per_bubbles.png`, `bad2_vs_depth.png`; every row: `results.csv`.\n";
+    s
+}
+
+/// The JSON summary: meta, the group tables and every row.
+pub fn summary_json(meta: &Meta, rows: &[Row]) -> serde_json::Value {
+    let b = base(rows);
+    let on: Vec<&Row> = b.iter().copied().filter(|r| r.pattern == "wave").collect();
+    let two = |g: Vec<GroupMean>, name: &str| -> serde_json::Value {
+        g.into_iter()
+            .map(|g| {
+                let (a, m) = split2(&g.key);
+                let mut v = serde_json::to_value(&g).expect("serialisable");
+                v[name] = json!(a);
+                v["matcher"] = json!(m);
+                v.as_object_mut().expect("object").remove("key");
+                v
+            })
+            .collect()
+    };
+    json!({
+        "meta": meta,
+        "per_matcher": per_group(rows, |r| r.matcher.clone()),
+        "per_pattern": two(per_group_refs(&b, |r| format!("{}\u{1}{}", r.pattern, r.matcher)), "pattern"),
+        "per_depth": two(per_group_refs(&on, |r| format!("{:.1}\u{1}{}", r.depth_m, r.matcher)), "depth_m"),
+        "per_object": two(per_group_refs(&on, |r| format!("{}\u{1}{}", r.object, r.matcher)), "object"),
+        "per_bubbles": two(per_group_refs(&bubble_set(rows), |r| format!("{}\u{1}{}", r.bubbles, r.matcher)), "bubbles"),
+        "rows": rows,
+    })
+}
+
+/// Writes the plots; returns the files written. A plot with no data (e.g. no bubble cases) is
+/// skipped.
+pub fn plots(dir: &Path, meta: &Meta, rows: &[Row]) -> Result<Vec<PathBuf>> {
+    let mut files = Vec::new();
+    let colour = |m: &str| PALETTE[meta.matchers.iter().position(|x| x == m).unwrap_or(0) % PALETTE.len()];
+    let (w, h) = (960, 640);
+
+    // The paper's figure: points (x) vs RMSE (y) per method; lower right is better.
+    let mut p = LinePlot::new("Points vs shape RMSE (no bubbles)").size(w, h).x_label("reconstructed points").y_label("RMSE after ICP (mm)");
+    let mut any = false;
+    for m in &meta.matchers {
+        for (pat, marker, label) in [("wave", Marker::Circle, "pattern on"), ("none", Marker::Cross, "pattern off")] {
+            let pts: Vec<(f64, f64)> = base(rows)
+                .into_iter()
+                .filter(|r| &r.matcher == m && r.pattern == pat)
+                .filter_map(|r| Some((r.points? as f64, r.rmse_mm.filter(|v| v.is_finite())?)))
+                .collect();
+            if !pts.is_empty() {
+                let (xs, ys): (Vec<f64>, Vec<f64>) = pts.into_iter().unzip();
+                p = p.series(format!("{m}, {label}"), &xs, &ys, SeriesStyle::markers().marker(marker).color(colour(m)));
+                any = true;
+            }
+        }
+    }
+    if any {
+        let f = dir.join("points_vs_rmse.png");
+        p.save_png(&f)?;
+        files.push(f);
+    }
+
+    // Per bubble condition: mean over objects and depths 0.5-0.7 m, pattern on.
+    let bs = bubble_set(rows);
+    let present: Vec<&str> = BUBBLE_ORDER.iter().copied().filter(|b| bs.iter().any(|r| r.bubbles == *b)).collect();
+    if present.len() > 1 {
+        for (file, title, ylabel, get) in [
+            ("rmse_per_bubbles.png", "Shape RMSE per bubble condition (pattern on, 0.5-0.7 m)", "mean RMSE (mm)", (|r: &Row| r.rmse_mm) as fn(&Row) -> Option<f64>),
+            ("bad2_per_bubbles.png", "Bad-2 per bubble condition (pattern on, 0.5-0.7 m)", "mean bad-2 (%)", |r: &Row| r.bad_2_percent),
+        ] {
+            let mut p = LinePlot::new(title).size(w, h).x_categories(&present).x_label("bubbles").y_label(ylabel);
+            let mut any = false;
+            for m in &meta.matchers {
+                let pts: Vec<(f64, f64)> = present
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(i, b)| Some((i as f64, mean(bs.iter().filter(|r| &r.matcher == m && r.bubbles == *b).map(|r| get(r)))?)))
+                    .collect();
+                if !pts.is_empty() {
+                    let (xs, ys): (Vec<f64>, Vec<f64>) = pts.into_iter().unzip();
+                    p = p.series(m.clone(), &xs, &ys, SeriesStyle::line_markers().color(colour(m)));
+                    any = true;
+                }
+            }
+            if any {
+                let f = dir.join(file);
+                p.save_png(&f)?;
+                files.push(f);
+            }
+        }
+    }
+
+    // Bad-2 vs depth: mean over objects, no bubbles.
+    let mut p = LinePlot::new("Bad-2 vs depth (no bubbles, mean over objects)").size(w, h).x_label("depth (m)").y_label("bad-2 (%)");
+    let mut any = false;
+    for m in &meta.matchers {
+        for (pat, marker, label) in [("wave", Marker::Circle, "pattern on"), ("none", Marker::Cross, "pattern off")] {
+            let sel: Vec<&Row> = base(rows).into_iter().filter(|r| &r.matcher == m && r.pattern == pat).collect();
+            let mut depths: Vec<f64> = sel.iter().map(|r| r.depth_m).collect();
+            depths.sort_by(f64::total_cmp);
+            depths.dedup();
+            let pts: Vec<(f64, f64)> =
+                depths.iter().filter_map(|&d| Some((d, mean(sel.iter().filter(|r| r.depth_m == d).map(|r| r.bad_2_percent))?))).collect();
+            if !pts.is_empty() {
+                let (xs, ys): (Vec<f64>, Vec<f64>) = pts.into_iter().unzip();
+                p = p.series(format!("{m}, {label}"), &xs, &ys, SeriesStyle::line_markers().marker(marker).color(colour(m)));
+                any = true;
+            }
+        }
+    }
+    if any {
+        let f = dir.join("bad2_vs_depth.png");
+        p.save_png(&f)?;
+        files.push(f);
+    }
+    Ok(files)
+}
+
+/// Writes `results.csv`, `summary.md`, `summary.json` and the plots into `dir`.
+pub fn write_all(dir: &Path, meta: &Meta, rows: &[Row]) -> Result<Vec<PathBuf>> {
+    let mut files = Vec::new();
+    for (name, text) in [
+        ("results.csv", csv(rows)),
+        ("summary.md", markdown(meta, rows)),
+        ("summary.json", serde_json::to_string_pretty(&summary_json(meta, rows))? + "\n"),
+    ] {
+        let p = dir.join(name);
+        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
+        files.push(p);
+    }
+    files.extend(plots(dir, meta, rows)?);
+    Ok(files)
+}

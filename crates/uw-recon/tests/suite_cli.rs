@@ -1,0 +1,121 @@
+//! End-to-end tests of `uw-recon suite` on a tiny matrix.
+
+use std::process::Command;
+
+fn uw_recon() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_uw-recon"))
+}
+
+fn tmpdir(tag: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("uw-recon-suite-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// Column index of `name` in the CSV header.
+fn col(header: &[&str], name: &str) -> usize {
+    header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name} in {header:?}"))
+}
+
+#[test]
+fn quick_suite_writes_csv_summary_and_png_plots_with_plausible_scores() {
+    // Properties: --quick at 160x120 runs 3 cases (board 0.5/0.7 m, pattern on; much-far bubbles
+    // at 0.6 m) x every matcher; results.csv has the documented header and one row per case x
+    // matcher with evaluation seeds >= 10000; SGM on the patterned board without bubbles has
+    // bad-2 below 25 % and density above 50 %, every row has points > 0; the plots decode as
+    // PNG; a second run reuses every scene (scene.json unchanged) and gives the same disparity
+    // scores (the pipeline is deterministic).
+    let out = tmpdir("quick");
+    let run = || {
+        let o = uw_recon()
+            .args(["suite", "--quick", "--size", "160x120", "--supersample", "1", "--json", "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        (v, String::from_utf8_lossy(&o.stderr).to_string())
+    };
+    let (summary, stderr) = run();
+    assert!(stderr.contains("[case 3/3]") && stderr.contains("ETA"), "progress: {stderr}");
+    assert_eq!(summary["meta"]["cases"], 3);
+    assert_eq!(summary["meta"]["rendered"], 3);
+    let matchers = summary["meta"]["matchers"].as_array().unwrap().len();
+    assert!(matchers >= 2, "{summary}");
+
+    let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(
+        header,
+        [
+            "object", "depth_m", "pattern", "bubbles", "matcher", "bad_0_5_percent", "bad_1_percent", "bad_2_percent",
+            "bad_4_percent", "epe_px", "density_percent", "rmse_mm", "points", "seconds", "seed"
+        ]
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 3 * matchers);
+    let mut sgm_clean = 0;
+    for r in &rows {
+        assert_eq!(r.len(), header.len(), "{r:?}");
+        assert_eq!(r[col(&header, "object")], "board");
+        let seed: u64 = r[col(&header, "seed")].parse().unwrap();
+        assert!(seed >= 10_000, "evaluation seed {seed}");
+        let points: usize = r[col(&header, "points")].parse().unwrap_or_else(|_| panic!("row failed: {r:?}"));
+        assert!(points > 0, "{r:?}");
+        let b2: f64 = r[col(&header, "bad_2_percent")].parse().unwrap();
+        let density: f64 = r[col(&header, "density_percent")].parse().unwrap();
+        assert!((0.0..=100.0).contains(&b2) && (0.0..=100.0).contains(&density), "{r:?}");
+        if r[col(&header, "matcher")] == "sgm" && r[col(&header, "bubbles")] == "none" {
+            sgm_clean += 1;
+            assert!(b2 < 25.0, "SGM bad-2 {b2} % on the patterned board: {r:?}");
+            assert!(density > 50.0, "SGM density {density} %: {r:?}");
+        }
+    }
+    assert_eq!(sgm_clean, 2);
+    for name in ["points_vs_rmse.png", "bad2_vs_depth.png", "rmse_per_bubbles.png", "bad2_per_bubbles.png"] {
+        let p = out.join(name);
+        if name == "points_vs_rmse.png" || name == "rmse_per_bubbles.png" {
+            // Needs shape RMSE, which only exists when the build has the ICP metrics.
+            if !p.exists() {
+                assert!(rows.iter().all(|r| r[col(&header, "rmse_mm")].is_empty()), "{name} missing");
+                continue;
+            }
+        }
+        let img = image::open(&p).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(img.width() >= 200 && img.height() >= 150);
+    }
+    let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(md.contains("## Per matcher") && md.contains("## Per bubble condition") && md.contains("much-far"), "{md}");
+    let cases: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("cases.json")).unwrap()).unwrap();
+    assert_eq!(cases["cases"].as_array().unwrap().len(), 3);
+    assert!(cases["cases"][0]["disparity_range"][0][1][1].as_u64().unwrap() > 0, "{cases}");
+
+    let scene_json = std::fs::read(out.join("scenes/board_0.50m_wave_none/scene.json")).unwrap();
+    let (again, _) = run();
+    assert_eq!(again["meta"]["rendered"], 0, "scenes should be reused");
+    assert_eq!(std::fs::read(out.join("scenes/board_0.50m_wave_none/scene.json")).unwrap(), scene_json);
+    let b2 = |v: &serde_json::Value| v["rows"].as_array().unwrap().iter().map(|r| r["bad_2_percent"].as_f64()).collect::<Vec<_>>();
+    assert_eq!(b2(&summary), b2(&again));
+    std::fs::remove_dir_all(&out).ok();
+}
+
+#[test]
+fn suite_bad_arguments_fail_naming_the_option() {
+    // Property: an unknown matcher, object or a bad size fails (non-zero exit) before any work,
+    // naming the option and what it accepts.
+    let out = tmpdir("bad");
+    for (args, want) in [
+        (vec!["--matchers", "sgbm"], "semi-dense"),
+        (vec!["--objects", "cube"], "board, fish, head"),
+        (vec!["--size", "640"], "WIDTHxHEIGHT"),
+        (vec!["--jobs", "0"], "--jobs"),
+    ] {
+        let o = uw_recon().arg("suite").args(&args).arg("--out").arg(&out).output().unwrap();
+        assert!(!o.status.success(), "{args:?} should fail");
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(e.contains(want), "{args:?}: {e}");
+    }
+    assert!(!out.join("results.csv").exists());
+    std::fs::remove_dir_all(&out).ok();
+}
