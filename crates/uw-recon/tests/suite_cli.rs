@@ -55,12 +55,29 @@ fn quick_suite_writes_csv_summary_and_png_plots_with_plausible_scores() {
     );
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert_eq!(rows.len(), 3 * matchers);
+    // A matcher this build lacks (its row says why in summary.json) has empty metric fields;
+    // SGM must always work.
+    let failed: Vec<(String, String)> = summary["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| !r["error"].is_null())
+        .map(|r| (r["matcher"].as_str().unwrap().to_string(), r["error"].as_str().unwrap().to_string()))
+        .collect();
+    for (m, e) in &failed {
+        assert!(!m.starts_with("sgm"), "{m} failed: {e}");
+        assert!(e.contains("not built"), "{m} failed: {e}");
+    }
     let mut sgm_clean = 0;
     for r in &rows {
         assert_eq!(r.len(), header.len(), "{r:?}");
         assert_eq!(r[col(&header, "object")], "board");
         let seed: u64 = r[col(&header, "seed")].parse().unwrap();
         assert!(seed >= 10_000, "evaluation seed {seed}");
+        if failed.iter().any(|(m, _)| m == r[col(&header, "matcher")]) {
+            assert!(r[col(&header, "bad_2_percent")].is_empty(), "{r:?}");
+            continue;
+        }
         let points: usize = r[col(&header, "points")].parse().unwrap_or_else(|_| panic!("row failed: {r:?}"));
         assert!(points > 0, "{r:?}");
         let b2: f64 = r[col(&header, "bad_2_percent")].parse().unwrap();

@@ -190,16 +190,23 @@ impl Variant {
         if self.mask_ranges { format!("{}+mask-ranges", self.matcher.name()) } else { self.matcher.name().to_string() }
     }
 
-    /// Every matcher, and SGM with mask ranges.
+    /// The default rows: every matcher without mask ranges.
+    // `sgm+mask-ranges` joins the default once the pipeline narrows the search per pixel
+    // (h/sgm's DisparityBounds); until then it would only repeat the `sgm` row.
     pub fn all() -> Vec<Variant> {
-        let mut v: Vec<Variant> = Matcher::ALL.iter().map(|&matcher| Variant { matcher, mask_ranges: false }).collect();
+        Matcher::ALL.iter().map(|&matcher| Variant { matcher, mask_ranges: false }).collect()
+    }
+
+    /// Every variant `--matchers` accepts: the default ones and SGM with mask ranges.
+    pub fn accepted() -> Vec<Variant> {
+        let mut v = Variant::all();
         v.push(Variant { matcher: Matcher::Sgm, mask_ranges: true });
         v
     }
 
     /// Parses a comma-separated list of [`Variant::name`]s.
     pub fn parse_list(s: &str) -> Result<Vec<Variant>> {
-        let all = Variant::all();
+        let all = Variant::accepted();
         let mut out = Vec::new();
         for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
             let Some(v) = all.iter().find(|v| v.name() == part) else {
