@@ -32,6 +32,8 @@ enum Command {
     Rectify(commands::rectify::Args),
     /// Time the learned matching path (features, cost volumes, WTA) on random weights.
     Bench(commands::bench::Args),
+    /// Reconstruct a raw stereo pair (or a synth scene folder, scored) into a cloud and textured mesh.
+    Reconstruct(commands::reconstruct::Args),
     /// The paper's experiment matrix on the simulator, every matcher: CSV, summary and plots.
     Suite(commands::suite::Args),
 }
@@ -48,6 +50,7 @@ fn main() -> std::process::ExitCode {
         Command::Synth(args) => commands::synth::run(args),
         Command::Rectify(args) => commands::rectify::run(args),
         Command::Bench(args) => commands::bench::run(args),
+        Command::Reconstruct(args) => commands::reconstruct::run(args),
         Command::Suite(args) => commands::suite::run(args),
     };
     match result {

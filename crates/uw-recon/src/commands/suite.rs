@@ -288,7 +288,8 @@ fn prepare_scene(rig: &Rig, spec: &SceneSpec, dir: &Path) -> Result<bool> {
         && let Ok(have) = serde_json::from_str::<serde_json::Value>(&text)
         && have["spec"] == want_spec
         && have["rig"] == serde_json::Value::String(rig.name.clone())
-        && ["left.png", "right.png", "left_rect.png", "right_rect.png", "disparity.pfm", "mask.png", "mesh.ply", "rig.json"]
+        && have["version"] == serde_json::json!(uw_core::synth::scene::SCENE_VERSION)
+        && ["left.png", "right.png", "left_rect.png", "right_rect.png", "disparity.pfm", "mask.png", "mask_right.png", "mesh.ply", "rig.json"]
             .iter()
             .all(|f| dir.join(f).is_file())
     {
