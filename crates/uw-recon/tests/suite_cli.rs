@@ -19,16 +19,17 @@ fn col(header: &[&str], name: &str) -> usize {
 
 #[test]
 fn quick_suite_writes_csv_summary_and_png_plots_with_plausible_scores() {
-    // Properties: --quick at 160x120 runs 3 cases (board 0.5/0.7 m, pattern on; much-far bubbles
-    // at 0.6 m) x every matcher; results.csv has the documented header and one row per case x
-    // matcher with evaluation seeds >= 10000; SGM on the patterned board without bubbles has
-    // bad-2 below 25 % and density above 50 %, every row has points > 0; the plots decode as
-    // PNG; a second run reuses every scene (scene.json unchanged) and gives the same disparity
-    // scores (the pipeline is deterministic).
+    // Properties: --quick at 320x240 (1 sample per pixel) runs 3 cases (board 0.5/0.7 m, pattern
+    // on; much-far bubbles at 0.6 m) x every matcher, none failing; results.csv has the
+    // documented header and one row per case x matcher with evaluation seeds >= 10000; SGM on
+    // the patterned board without bubbles has bad-2 below 3 % and density above 70 % (measured
+    // 0.05-0.4 % and 87-89 %), every row has > 1000 points and a shape RMSE in (0, 10) mm
+    // (measured 2.5-5.5 mm); the plots decode as PNG; a second run reuses every scene
+    // (scene.json unchanged) and gives the same disparity scores (the pipeline is deterministic).
     let out = tmpdir("quick");
     let run = || {
         let o = uw_recon()
-            .args(["suite", "--quick", "--size", "160x120", "--supersample", "1", "--json", "--out"])
+            .args(["suite", "--quick", "--size", "320x240", "--supersample", "1", "--json", "--out"])
             .arg(&out)
             .output()
             .unwrap();
@@ -55,50 +56,29 @@ fn quick_suite_writes_csv_summary_and_png_plots_with_plausible_scores() {
     );
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert_eq!(rows.len(), 3 * matchers);
-    // A matcher this build lacks (its row says why in summary.json) has empty metric fields;
-    // SGM must always work.
-    let failed: Vec<(String, String)> = summary["rows"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|r| !r["error"].is_null())
-        .map(|r| (r["matcher"].as_str().unwrap().to_string(), r["error"].as_str().unwrap().to_string()))
-        .collect();
-    for (m, e) in &failed {
-        assert!(!m.starts_with("sgm"), "{m} failed: {e}");
-        assert!(e.contains("not built"), "{m} failed: {e}");
-    }
+    assert!(summary["rows"].as_array().unwrap().iter().all(|r| r["error"].is_null()), "a matcher failed: {summary}");
     let mut sgm_clean = 0;
     for r in &rows {
         assert_eq!(r.len(), header.len(), "{r:?}");
         assert_eq!(r[col(&header, "object")], "board");
         let seed: u64 = r[col(&header, "seed")].parse().unwrap();
         assert!(seed >= 10_000, "evaluation seed {seed}");
-        if failed.iter().any(|(m, _)| m == r[col(&header, "matcher")]) {
-            assert!(r[col(&header, "bad_2_percent")].is_empty(), "{r:?}");
-            continue;
-        }
-        let points: usize = r[col(&header, "points")].parse().unwrap_or_else(|_| panic!("row failed: {r:?}"));
-        assert!(points > 0, "{r:?}");
+        let points: usize = r[col(&header, "points")].parse().unwrap();
+        assert!(points > 1000, "{r:?}");
+        let rmse: f64 = r[col(&header, "rmse_mm")].parse().unwrap();
+        assert!(rmse > 0.0 && rmse < 10.0, "shape RMSE {rmse} mm: {r:?}");
         let b2: f64 = r[col(&header, "bad_2_percent")].parse().unwrap();
         let density: f64 = r[col(&header, "density_percent")].parse().unwrap();
         assert!((0.0..=100.0).contains(&b2) && (0.0..=100.0).contains(&density), "{r:?}");
         if r[col(&header, "matcher")] == "sgm" && r[col(&header, "bubbles")] == "none" {
             sgm_clean += 1;
-            assert!(b2 < 25.0, "SGM bad-2 {b2} % on the patterned board: {r:?}");
-            assert!(density > 50.0, "SGM density {density} %: {r:?}");
+            assert!(b2 < 3.0, "SGM bad-2 {b2} % on the patterned board: {r:?}");
+            assert!(density > 70.0, "SGM density {density} %: {r:?}");
         }
     }
     assert_eq!(sgm_clean, 2);
     for name in ["points_vs_rmse.png", "bad2_vs_depth.png", "rmse_per_bubbles.png", "bad2_per_bubbles.png"] {
         let p = out.join(name);
-        if name == "points_vs_rmse.png" || name == "rmse_per_bubbles.png" {
-            // Needs shape RMSE, which only exists when the build has the ICP metrics.
-            if !p.exists() {
-                assert!(rows.iter().all(|r| r[col(&header, "rmse_mm")].is_empty()), "{name} missing");
-                continue;
-            }
-        }
         let img = image::open(&p).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert!(img.width() >= 200 && img.height() >= 150);
     }

@@ -190,17 +190,23 @@ impl Variant {
         if self.mask_ranges { format!("{}+mask-ranges", self.matcher.name()) } else { self.matcher.name().to_string() }
     }
 
-    /// The default rows: every matcher without mask ranges.
-    // `sgm+mask-ranges` joins the default once the pipeline narrows the search per pixel
-    // (h/sgm's DisparityBounds); until then it would only repeat the `sgm` row.
+    /// The default rows: every matcher on the depth range's disparities, and SGM with per-pixel
+    /// ranges from the target masks (the paper's mask-limited search).
     pub fn all() -> Vec<Variant> {
-        Matcher::ALL.iter().map(|&matcher| Variant { matcher, mask_ranges: false }).collect()
+        let mut v: Vec<Variant> = Matcher::ALL.iter().map(|&matcher| Variant { matcher, mask_ranges: false }).collect();
+        v.push(Variant { matcher: Matcher::Sgm, mask_ranges: true });
+        v
     }
 
-    /// Every variant `--matchers` accepts: the default ones and SGM with mask ranges.
+    /// Every variant `--matchers` accepts: each matcher with and without mask ranges.
     pub fn accepted() -> Vec<Variant> {
         let mut v = Variant::all();
-        v.push(Variant { matcher: Matcher::Sgm, mask_ranges: true });
+        for &matcher in &Matcher::ALL {
+            let m = Variant { matcher, mask_ranges: true };
+            if !v.contains(&m) {
+                v.push(m);
+            }
+        }
         v
     }
 
