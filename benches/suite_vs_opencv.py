@@ -15,7 +15,8 @@ row searched (cases.json `disparity_range`; OpenCV's count rounded up to a multi
   target mask);
 - uwcore.sgm on the whole image, and with the rectified target mask (matches/<case>/mask_rect.png)
   cropping the work, as the pipeline runs it;
-- uwcore.semi_dense, when this build of uwcore has it.
+- uwcore.semi_dense, when this build of uwcore has it;
+- and, for accuracy only, the suite's own maps of every matcher (rows `suite_<matcher>`).
 
 Every map is scored against scenes/<case>/disparity.pfm within the rectified target mask with the
 Middlebury definitions, re-implemented here in numpy (pixels with finite ground truth inside the
@@ -168,7 +169,10 @@ def main() -> int:
         mask_path = match_dir / "mask_rect.png"
         mask = cv2.imread(str(mask_path), cv2.IMREAD_GRAYSCALE) if mask_path.is_file() else None
 
-        # Definitions check: our metrics on the maps the Rust suite scored vs results.csv.
+        # Definitions check: our metrics on the maps the Rust suite scored vs results.csv. The
+        # maps also give every suite matcher's accuracy on this pair (no time: they ran in the
+        # suite's process, where `seconds` is the whole reconstruction).
+        suite_maps = []
         for m in ranges:
             p = match_dir / f"{m}.pfm"
             r = suite_rows.get((name, m))
@@ -177,6 +181,8 @@ def main() -> int:
                 for k, v in ours.items():
                     max_diff = max(max_diff, abs(v - float(r[k])))
                 checked += 1
+                suite_maps.append({"case": name, "object": c["object"], "depth_m": c["depth_m"], "pattern": c["pattern"], "bubbles": c["bubbles"],
+                                   "method": f"suite_{m}", "min_disparity": min_d, "num_disparities": num_d, "seconds": float("nan"), **ours})
 
         methods = {
             "opencv_sgbm_8path": opencv_sgbm(left, right, min_d, num_d, cv2.STEREO_SGBM_MODE_HH),
@@ -194,10 +200,11 @@ def main() -> int:
             secs, d = timed(f, a.repeats)
             rows.append({"case": name, "object": c["object"], "depth_m": c["depth_m"], "pattern": c["pattern"], "bubbles": c["bubbles"],
                          "method": method, "min_disparity": min_d, "num_disparities": num_d, "seconds": secs, **metrics(d, truth, mask)})
+        rows.extend(suite_maps)
         el = time.perf_counter() - t_start
         eta = el / (i + 1) * (len(cases) - i - 1)
         print(f"[{i + 1}/{len(cases)}] {name}: " + ", ".join(f"{r['method']} bad-2 {r['bad_2_percent']:.2f} % {r['seconds']:.3f} s"
-              for r in rows[-len(methods):]) + f" (ETA {eta:.0f} s)", file=sys.stderr)
+              for r in rows[-len(methods) - len(suite_maps):-len(suite_maps) or None]) + f" (ETA {eta:.0f} s)", file=sys.stderr)
 
     if not rows:
         print("error: no case could be compared", file=sys.stderr)
@@ -226,10 +233,12 @@ def main() -> int:
     }
     md = [f"# OpenCV StereoSGBM vs uw on the scene suite ({out['cases']} cases, {size[0]}x{size[1]})", "",
           f"OpenCV {cv2.__version__} with {a.threads} threads; best of {a.repeats} run(s) per case; disparity range of the suite's SGM row. "
-          "Metrics within the rectified target mask (OpenCV matches the whole image; `uw_sgm_masked` crops the work to the mask as the pipeline does).", "",
+          "Metrics within the rectified target mask (OpenCV matches the whole image; `uw_sgm_masked` crops the work to the mask as the pipeline does). "
+          "`suite_*` rows score the maps the Rust suite wrote (every matcher; timed only in the suite, as whole reconstructions).", "",
           "| method | cases | bad-2 % | bad-1 % | bad-4 % | EPE px | density % | s/case |", "|---|---|---|---|---|---|---|---|"]
     for m, s in summary.items():
-        md.append(f"| {m} | {s['cases']} | {s['bad_2_percent']:.2f} | {s['bad_1_percent']:.2f} | {s['bad_4_percent']:.2f} | {s['epe_px']:.3f} | {s['density_percent']:.1f} | {s['seconds']:.3f} |")
+        secs = "-" if not np.isfinite(s["seconds"]) else f"{s['seconds']:.3f}"
+        md.append(f"| {m} | {s['cases']} | {s['bad_2_percent']:.2f} | {s['bad_1_percent']:.2f} | {s['bad_4_percent']:.2f} | {s['epe_px']:.3f} | {s['density_percent']:.1f} | {secs} |")
     md += ["", "| time ratio (OpenCV / ours; > 1: ours faster) | |", "|---|---|"]
     md += [f"| {k} | {v:.2f} |" for k, v in ratios.items()]
     md += ["", f"Metric definitions checked on {checked} maps of the Rust suite: largest |numpy - results.csv| = {max_diff:.2e}.", ""]

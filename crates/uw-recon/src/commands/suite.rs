@@ -535,3 +535,56 @@ pub fn run(args: Args) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn matrix_has_the_papers_cases_and_seeds_that_do_not_depend_on_the_selection() {
+        // Properties: the default objects give 3 x (5 depths x 2 patterns + 3 depths x 4 bubble
+        // presets) = 66 cases with unique names and unique seeds >= 10000; selecting one object
+        // gives that object's cases with the same seeds as in the full run; --quick is 3 cases of
+        // the first object (two without bubbles, one with).
+        let objs = |s: &[&str]| s.iter().map(|o| o.to_string()).collect::<Vec<_>>();
+        let all = select_cases(&objs(&["board", "fish", "head"]), false);
+        assert_eq!(all.len(), 66);
+        let mut names: Vec<&str> = all.iter().map(|c| c.name.as_str()).collect();
+        names.sort();
+        names.dedup();
+        assert_eq!(names.len(), 66);
+        let mut seeds: Vec<u64> = all.iter().map(|c| c.seed).collect();
+        seeds.sort();
+        seeds.dedup();
+        assert_eq!(seeds.len(), 66);
+        assert!(seeds[0] >= EVAL_SEED_BASE);
+        assert_eq!(all.iter().filter(|c| c.bubbles == BubblePreset::None).count(), 30);
+        assert_eq!(all.iter().filter(|c| c.bubbles != BubblePreset::None && c.pattern == PatternKind::Wave).count(), 36);
+        let fish = select_cases(&objs(&["fish"]), false);
+        assert_eq!(fish.len(), 22);
+        for c in &fish {
+            let same = all.iter().find(|a| a.name == c.name).unwrap();
+            assert_eq!(same.seed, c.seed, "{}", c.name);
+        }
+        let quick = select_cases(&objs(&["head", "board"]), true);
+        assert_eq!(quick.len(), 3);
+        assert!(quick.iter().all(|c| c.object == "head"));
+        assert_eq!(quick.iter().filter(|c| c.bubbles != BubblePreset::None).count(), 1);
+        // Depths are exact tenths (no 0.30000000000000004 in folder names or CSV).
+        assert!(all.iter().any(|c| c.name == "board_0.70m_none_none"));
+    }
+
+    #[test]
+    fn matcher_lists_parse_by_name_and_reject_unknown_names() {
+        // Property: every accepted variant parses back from its name; duplicates collapse;
+        // an unknown name is an error listing the accepted ones.
+        for v in Variant::accepted() {
+            assert_eq!(Variant::parse_list(&v.name()).unwrap(), vec![v]);
+        }
+        let v = Variant::parse_list("sgm, sgm+mask-ranges,sgm").unwrap();
+        assert_eq!(v.len(), 2);
+        let e = Variant::parse_list("sgbm").unwrap_err().to_string();
+        assert!(e.contains("semi-dense") && e.contains("sgm+mask-ranges"), "{e}");
+        assert!(Variant::parse_list(",").is_err());
+    }
+}

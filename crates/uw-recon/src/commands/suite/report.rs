@@ -428,3 +428,77 @@ pub fn write_all(dir: &Path, meta: &Meta, rows: &[Row]) -> Result<Vec<PathBuf>> 
     files.extend(plots(dir, meta, rows)?);
     Ok(files)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(matcher: &str, bubbles: &str, b2: Option<f64>, rmse: Option<f64>) -> Row {
+        Row {
+            case: format!("board_0.60m_wave_{bubbles}"),
+            object: "board".into(),
+            depth_m: 0.6,
+            pattern: "wave".into(),
+            bubbles: bubbles.into(),
+            matcher: matcher.into(),
+            bad_0_5_percent: b2,
+            bad_1_percent: b2,
+            bad_2_percent: b2,
+            bad_4_percent: b2,
+            epe_px: b2,
+            density_percent: b2.map(|_| 90.0),
+            rmse_mm: rmse,
+            points: b2.map(|_| 100),
+            seconds: b2.map(|_| 1.0),
+            seed: 10_017,
+            error: b2.is_none().then(|| "no points".to_string()),
+        }
+    }
+
+    #[test]
+    fn csv_has_the_header_and_empty_fields_for_a_failed_row() {
+        // Property: every line has the header's 15 fields; a failed row keeps its identity and
+        // seed and leaves the metrics empty; a missing RMSE is an empty field.
+        let text = csv(&[row("sgm", "none", Some(1.5), None), row("semi-dense", "none", None, None)]);
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines[0], CSV_HEADER.join(","));
+        assert_eq!(lines.len(), 3);
+        for l in &lines {
+            assert_eq!(l.split(',').count(), 15, "{l}");
+        }
+        assert_eq!(lines[1], "board,0.60,wave,none,sgm,1.5000,1.5000,1.5000,1.5000,1.5000,90.0000,,100,1.0000,10017");
+        assert_eq!(lines[2], "board,0.60,wave,none,semi-dense,,,,,,,,,,10017");
+    }
+
+    #[test]
+    fn group_means_skip_failed_rows_and_missing_values() {
+        // Property: the mean over a group uses only the rows that have the value (exact), and
+        // counts failures; groups keep the order of first appearance.
+        let rows = [
+            row("sgm", "none", Some(1.0), Some(2.0)),
+            row("semi-dense", "none", None, None),
+            row("sgm", "much-far", Some(3.0), None),
+            row("semi-dense", "much-far", Some(5.0), Some(4.0)),
+        ];
+        let g = per_group(&rows, |r| r.matcher.clone());
+        assert_eq!(g.iter().map(|g| g.key.as_str()).collect::<Vec<_>>(), ["sgm", "semi-dense"]);
+        assert_eq!((g[0].rows, g[0].failed, g[0].bad_2_percent, g[0].rmse_mm), (2, 0, Some(2.0), Some(2.0)));
+        assert_eq!((g[1].rows, g[1].failed, g[1].bad_2_percent, g[1].rmse_mm), (2, 1, Some(5.0), Some(4.0)));
+        let md = markdown(
+            &Meta {
+                size: (64, 48),
+                rig: "housing".into(),
+                cases: 2,
+                matchers: vec!["sgm".into(), "semi-dense".into()],
+                quick: false,
+                jobs: 1,
+                wall_seconds: 1.0,
+                rendered: 2,
+                render_seconds: 1.0,
+                seed_rule: "test".into(),
+            },
+            &rows,
+        );
+        assert!(md.contains("## Per bubble condition") && md.contains("## Failures") && md.contains("no points"), "{md}");
+    }
+}
