@@ -25,7 +25,8 @@ fn quick_suite_writes_csv_summary_and_png_plots_with_plausible_scores() {
     // the patterned board without bubbles has bad-2 below 3 % and density above 70 % (measured
     // 0.05-0.4 % and 87-89 %), every row has > 1000 points and a shape RMSE in (0, 10) mm
     // (measured 2.5-5.5 mm); the plots decode as PNG; a second run reuses every scene
-    // (scene.json unchanged) and gives the same disparity scores (the pipeline is deterministic).
+    // (scene.json unchanged) and gives the same disparity scores (the pipeline is deterministic);
+    // --report-only rewrites results.csv (same bytes) and the plots from summary.json.
     let out = tmpdir("quick");
     let run = || {
         let o = uw_recon()
@@ -94,6 +95,15 @@ fn quick_suite_writes_csv_summary_and_png_plots_with_plausible_scores() {
     assert_eq!(std::fs::read(out.join("scenes/board_0.50m_wave_none/scene.json")).unwrap(), scene_json);
     let b2 = |v: &serde_json::Value| v["rows"].as_array().unwrap().iter().map(|r| r["bad_2_percent"].as_f64()).collect::<Vec<_>>();
     assert_eq!(b2(&summary), b2(&again));
+
+    // --report-only rebuilds the CSV and plots from summary.json alone, byte-identical CSV.
+    let csv_again = std::fs::read(out.join("results.csv")).unwrap();
+    std::fs::remove_file(out.join("results.csv")).unwrap();
+    std::fs::remove_file(out.join("bad2_vs_depth.png")).unwrap();
+    let o = uw_recon().args(["suite", "--report-only", "--out"]).arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(std::fs::read(out.join("results.csv")).unwrap(), csv_again);
+    image::open(out.join("bad2_vs_depth.png")).unwrap();
     std::fs::remove_dir_all(&out).ok();
 }
 

@@ -35,7 +35,7 @@
 mod report;
 
 use anyhow::{Context, Result, bail};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -75,6 +75,10 @@ pub struct Args {
     /// Print the summary as JSON on stdout (progress goes to stderr).
     #[arg(long)]
     pub json: bool,
+    /// Only rewrite summary.md, results.csv and the plots from DIR/summary.json of an earlier
+    /// run (no rendering or matching).
+    #[arg(long)]
+    pub report_only: bool,
 }
 
 /// Objects of the canonical matrix, in seed order (append new ones at the end: seeds stay put).
@@ -236,7 +240,7 @@ impl Variant {
 
 /// One result row: a case scored for one matcher. Metric fields are `None` when the matcher
 /// failed on the case (`error` says why).
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Row {
     /// Case folder name.
     pub case: String,
@@ -367,8 +371,29 @@ fn row_for(case: &Case, v: &Variant, r: &Result<(pipeline::Scores, Option<(i32, 
     }
 }
 
+/// `--report-only`: the outputs again from an earlier run's `summary.json`.
+fn report_only(args: &Args) -> Result<()> {
+    let path = args.out.join("summary.json");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("{}: run `uw-recon suite --out {}` first", path.display(), args.out.display()))?;
+    let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    let meta: report::Meta = serde_json::from_value(v["meta"].clone()).with_context(|| format!("{}: field `meta`", path.display()))?;
+    let rows: Vec<Row> = serde_json::from_value(v["rows"].clone()).with_context(|| format!("{}: field `rows`", path.display()))?;
+    let files = report::write_all(&args.out, &meta, &rows)?;
+    if args.json {
+        let mut s = report::summary_json(&meta, &rows);
+        s["files"] = serde_json::to_value(&files)?;
+        println!("{}", serde_json::to_string_pretty(&s)?);
+    } else {
+        println!("rewrote {} files from {} ({} rows)", files.len(), path.display(), rows.len());
+    }
+    Ok(())
+}
+
 /// Runs the subcommand.
 pub fn run(args: Args) -> Result<()> {
+    if args.report_only {
+        return report_only(&args);
+    }
     let t_start = Instant::now();
     let size = match &args.size {
         Some(s) => parse_size(s).with_context(|| format!("--size {s}"))?,

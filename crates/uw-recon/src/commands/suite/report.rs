@@ -2,14 +2,14 @@
 
 use super::Row;
 use anyhow::{Context, Result};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use uw_core::plot::{LinePlot, Marker, PALETTE, SeriesStyle};
 
 /// Run-wide facts written with the results.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Meta {
     /// Image size.
     pub size: (u32, u32),
@@ -327,6 +327,13 @@ pub fn summary_json(meta: &Meta, rows: &[Row]) -> serde_json::Value {
     })
 }
 
+/// The top of a y axis from 0 that keeps the data below the legend box (top right, one row per
+/// series, about 4 % of the plot height each at the suite's figure size).
+fn y_top(ymax: f64, series: usize) -> f64 {
+    let legend = 0.06 + 0.041 * series as f64;
+    if ymax > 0.0 { ymax / (1.0 - legend) } else { 1.0 }
+}
+
 /// Writes the plots; returns the files written. A plot with no data (e.g. no bubble cases) is
 /// skipped.
 pub fn plots(dir: &Path, meta: &Meta, rows: &[Row]) -> Result<Vec<PathBuf>> {
@@ -336,7 +343,7 @@ pub fn plots(dir: &Path, meta: &Meta, rows: &[Row]) -> Result<Vec<PathBuf>> {
 
     // The paper's figure: points (x) vs RMSE (y) per method; lower right is better.
     let mut p = LinePlot::new("Points vs shape RMSE (no bubbles)").size(w, h).x_label("reconstructed points").y_label("RMSE after ICP (mm)");
-    let mut any = false;
+    let (mut n, mut ymax) = (0usize, 0f64);
     for m in &meta.matchers {
         for (pat, marker, label) in [("wave", Marker::Circle, "pattern on"), ("none", Marker::Cross, "pattern off")] {
             let pts: Vec<(f64, f64)> = base(rows)
@@ -346,14 +353,15 @@ pub fn plots(dir: &Path, meta: &Meta, rows: &[Row]) -> Result<Vec<PathBuf>> {
                 .collect();
             if !pts.is_empty() {
                 let (xs, ys): (Vec<f64>, Vec<f64>) = pts.into_iter().unzip();
+                ymax = ys.iter().fold(ymax, |a, &b| a.max(b));
                 p = p.series(format!("{m}, {label}"), &xs, &ys, SeriesStyle::markers().marker(marker).color(colour(m)));
-                any = true;
+                n += 1;
             }
         }
     }
-    if any {
+    if n > 0 {
         let f = dir.join("points_vs_rmse.png");
-        p.save_png(&f)?;
+        p.y_range(0.0, y_top(ymax, n)).save_png(&f)?;
         files.push(f);
     }
 
@@ -362,11 +370,11 @@ pub fn plots(dir: &Path, meta: &Meta, rows: &[Row]) -> Result<Vec<PathBuf>> {
     let present: Vec<&str> = BUBBLE_ORDER.iter().copied().filter(|b| bs.iter().any(|r| r.bubbles == *b)).collect();
     if present.len() > 1 {
         for (file, title, ylabel, get) in [
-            ("rmse_per_bubbles.png", "Shape RMSE per bubble condition (pattern on, 0.5-0.7 m)", "mean RMSE (mm)", (|r: &Row| r.rmse_mm) as fn(&Row) -> Option<f64>),
-            ("bad2_per_bubbles.png", "Bad-2 per bubble condition (pattern on, 0.5-0.7 m)", "mean bad-2 (%)", |r: &Row| r.bad_2_percent),
+            ("rmse_per_bubbles.png", "Shape RMSE per bubble condition", "mean RMSE after ICP (mm)", (|r: &Row| r.rmse_mm) as fn(&Row) -> Option<f64>),
+            ("bad2_per_bubbles.png", "Bad-2 per bubble condition", "mean bad-2 (%)", |r: &Row| r.bad_2_percent),
         ] {
-            let mut p = LinePlot::new(title).size(w, h).x_categories(&present).x_label("bubbles").y_label(ylabel);
-            let mut any = false;
+            let mut p = LinePlot::new(title).size(w, h).x_categories(&present).x_label("bubbles (pattern on, 0.5-0.7 m, mean over objects)").y_label(ylabel);
+            let (mut n, mut ymax) = (0usize, 0f64);
             for m in &meta.matchers {
                 let pts: Vec<(f64, f64)> = present
                     .iter()
@@ -375,21 +383,22 @@ pub fn plots(dir: &Path, meta: &Meta, rows: &[Row]) -> Result<Vec<PathBuf>> {
                     .collect();
                 if !pts.is_empty() {
                     let (xs, ys): (Vec<f64>, Vec<f64>) = pts.into_iter().unzip();
+                    ymax = ys.iter().fold(ymax, |a, &b| a.max(b));
                     p = p.series(m.clone(), &xs, &ys, SeriesStyle::line_markers().color(colour(m)));
-                    any = true;
+                    n += 1;
                 }
             }
-            if any {
+            if n > 0 {
                 let f = dir.join(file);
-                p.save_png(&f)?;
+                p.y_range(0.0, y_top(ymax, n)).save_png(&f)?;
                 files.push(f);
             }
         }
     }
 
     // Bad-2 vs depth: mean over objects, no bubbles.
-    let mut p = LinePlot::new("Bad-2 vs depth (no bubbles, mean over objects)").size(w, h).x_label("depth (m)").y_label("bad-2 (%)");
-    let mut any = false;
+    let mut p = LinePlot::new("Bad-2 vs depth (no bubbles)").size(w, h).x_label("depth (m), mean over objects").y_label("mean bad-2 (%)");
+    let (mut n, mut ymax) = (0usize, 0f64);
     for m in &meta.matchers {
         for (pat, marker, label) in [("wave", Marker::Circle, "pattern on"), ("none", Marker::Cross, "pattern off")] {
             let sel: Vec<&Row> = base(rows).into_iter().filter(|r| &r.matcher == m && r.pattern == pat).collect();
@@ -400,14 +409,15 @@ pub fn plots(dir: &Path, meta: &Meta, rows: &[Row]) -> Result<Vec<PathBuf>> {
                 depths.iter().filter_map(|&d| Some((d, mean(sel.iter().filter(|r| r.depth_m == d).map(|r| r.bad_2_percent))?))).collect();
             if !pts.is_empty() {
                 let (xs, ys): (Vec<f64>, Vec<f64>) = pts.into_iter().unzip();
+                ymax = ys.iter().fold(ymax, |a, &b| a.max(b));
                 p = p.series(format!("{m}, {label}"), &xs, &ys, SeriesStyle::line_markers().marker(marker).color(colour(m)));
-                any = true;
+                n += 1;
             }
         }
     }
-    if any {
+    if n > 0 {
         let f = dir.join("bad2_vs_depth.png");
-        p.save_png(&f)?;
+        p.y_range(0.0, y_top(ymax, n)).save_png(&f)?;
         files.push(f);
     }
     Ok(files)
