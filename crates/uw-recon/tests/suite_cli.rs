@@ -117,6 +117,7 @@ fn suite_bad_arguments_fail_naming_the_option() {
         (vec!["--objects", "cube"], "board, fish, head"),
         (vec!["--size", "640"], "WIDTHxHEIGHT"),
         (vec!["--jobs", "0"], "--jobs"),
+        (vec!["--depth-range-m", "1.0:0.3"], "MIN:MAX"),
     ] {
         let o = uw_recon().arg("suite").args(&args).arg("--out").arg(&out).output().unwrap();
         assert!(!o.status.success(), "{args:?} should fail");

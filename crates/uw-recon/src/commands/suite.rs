@@ -69,6 +69,10 @@ pub struct Args {
     /// Sub-pixel samples per side when rendering.
     #[arg(long, default_value_t = 2)]
     pub supersample: u32,
+    /// Depth range every matcher searches, metres, MIN:MAX (the same for every case, as a user
+    /// with one rig would set it; the head's nose is at 0.28 m in the 0.4 m case).
+    #[arg(long, default_value = "0.25:1.0", value_parser = parse_depth_range)]
+    pub depth_range_m: (f64, f64),
     /// Cases evaluated in parallel (timings are only comparable with 1).
     #[arg(long, default_value_t = 1)]
     pub jobs: usize,
@@ -79,6 +83,13 @@ pub struct Args {
     /// run (no rendering or matching).
     #[arg(long)]
     pub report_only: bool,
+}
+
+fn parse_depth_range(s: &str) -> Result<(f64, f64), String> {
+    let bad = || format!("`{s}`: expected MIN:MAX in metres with 0 < MIN < MAX, e.g. 0.25:1.0");
+    let (a, b) = s.split_once(':').ok_or_else(bad)?;
+    let (a, b): (f64, f64) = (a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?);
+    if a.is_finite() && b.is_finite() && a > 0.0 && b > a { Ok((a, b)) } else { Err(bad()) }
 }
 
 /// Objects of the canonical matrix, in seed order (append new ones at the end: seeds stay put).
@@ -233,8 +244,19 @@ impl Variant {
         Ok(out)
     }
 
-    fn options(&self) -> ReconstructOptions {
-        ReconstructOptions { matcher: self.matcher, mask_ranges: self.mask_ranges, mesh: false, poisson: false, ..Default::default() }
+    /// Pipeline options: this variant over `depth_range_m`, with the scene's calibration
+    /// (`working_depth_m`); no mesh (the scores do not use it).
+    fn options(&self, depth_range_m: (f64, f64), working_depth_m: Option<f64>) -> ReconstructOptions {
+        ReconstructOptions {
+            matcher: self.matcher,
+            mask_ranges: self.mask_ranges,
+            min_depth_m: depth_range_m.0,
+            max_depth_m: depth_range_m.1,
+            working_depth_m,
+            mesh: false,
+            poisson: false,
+            ..Default::default()
+        }
     }
 }
 
@@ -334,9 +356,10 @@ fn evaluate(
     input: &pipeline::StereoInput,
     truth: &pipeline::GroundTruth,
     v: &Variant,
+    depth_range_m: (f64, f64),
     match_dir: &Path,
 ) -> Result<(pipeline::Scores, Option<(i32, u32)>)> {
-    let recon = pipeline::reconstruct(rig, input, &v.options(), &mut |_, _| {})?;
+    let recon = pipeline::reconstruct(rig, input, &v.options(depth_range_m, truth.depth_m), &mut |_, _| {})?;
     let range = Some(recon.disparity_range);
     let scores = pipeline::score(&recon, truth)?;
     std::fs::create_dir_all(match_dir).with_context(|| format!("creating {}", match_dir.display()))?;
@@ -475,7 +498,7 @@ pub fn run(args: Args) -> Result<()> {
             let mut rows = Vec::new();
             let mut ranges = Vec::new();
             for v in &variants {
-                let r = evaluate(&case_rig, &input, &truth, v, &args.out.join("matches").join(&case.name));
+                let r = evaluate(&case_rig, &input, &truth, v, args.depth_range_m, &args.out.join("matches").join(&case.name));
                 let row = row_for(case, v, &r);
                 let what = match (&row.bad_2_percent, &row.error) {
                     (Some(b2), _) => format!(
@@ -515,6 +538,7 @@ pub fn run(args: Args) -> Result<()> {
         matchers: variant_names.clone(),
         quick: args.quick,
         jobs: args.jobs,
+        depth_range_m: args.depth_range_m,
         wall_seconds: wall,
         rendered: records.iter().filter(|r| !r.reused).count(),
         render_seconds: records.iter().map(|r| r.render_seconds).sum(),

@@ -23,6 +23,8 @@ pub struct Meta {
     pub quick: bool,
     /// `--jobs`.
     pub jobs: usize,
+    /// `--depth-range-m`: the depths every matcher searched, metres.
+    pub depth_range_m: (f64, f64),
     /// Wall time of the whole run, s.
     pub wall_seconds: f64,
     /// Cases rendered by this run (the others were reused).
@@ -222,7 +224,7 @@ pub fn markdown(meta: &Meta, rows: &[Row]) -> String {
     let mut s = String::new();
     s += "# uw scene suite\n\n";
     s += &format!(
-        "{} cases x {} matchers ({}) at {}x{} on rig `{}`{}; wall time {:.0} s ({} scenes rendered by this run, the others reused), {} job(s).\n\n",
+        "{} cases x {} matchers ({}) at {}x{} on rig `{}`{}, searching depths {}-{} m; wall time {:.0} s ({} scenes rendered by this run, the others reused), {} job(s).\n\n",
         meta.cases,
         meta.matchers.len(),
         meta.matchers.join(", "),
@@ -230,6 +232,8 @@ pub fn markdown(meta: &Meta, rows: &[Row]) -> String {
         meta.size.1,
         meta.rig,
         if meta.quick { " (--quick)" } else { "" },
+        meta.depth_range_m.0,
+        meta.depth_range_m.1,
         meta.wall_seconds,
         meta.rendered,
         meta.jobs
@@ -502,6 +506,7 @@ mod tests {
                 matchers: vec!["sgm".into(), "semi-dense".into()],
                 quick: false,
                 jobs: 1,
+                depth_range_m: (0.25, 1.0),
                 wall_seconds: 1.0,
                 rendered: 2,
                 render_seconds: 1.0,
