@@ -12,9 +12,16 @@
 //! Each case is rendered once into `DIR/scenes/<case>/` ([`write_scene`] layout); a later run
 //! with the same settings finds the folder's `scene.json` identical to the one it would write and
 //! reuses it (so a rerun only matches and scores). Every matcher then reconstructs the case with
-//! [`pipeline::reconstruct`] and is scored against the ground truth with [`pipeline::score`]
-//! (disparity metrics in the rectified left frame within the target; shape RMSE after
-//! point-to-plane ICP against the ground-truth mesh).
+//! [`pipeline::reconstruct`] (the scene's calibration, one depth range for every case,
+//! `--depth-range-m`, default 0.25-1.0 m; no mesh) and is scored against the ground truth with
+//! [`pipeline::score`] (disparity metrics in the rectified left frame within the rectified target
+//! mask; shape RMSE after point-to-plane ICP against the ground-truth mesh). The rows are `sgm`
+//! and `semi-dense` over the depth range's disparities, and `sgm+mask-ranges`, SGM with
+//! per-pixel ranges from both target masks (`ReconstructOptions::mask_ranges`).
+//!
+//! Timings (`seconds`: the whole reconstruction, without scoring) are comparable only with
+//! `--jobs 1` on an otherwise idle machine. `--report-only` rewrites the tables and plots from
+//! `summary.json`.
 //!
 //! # Seeds
 //!
@@ -312,6 +319,9 @@ struct CaseRecord {
     disparity_range: Vec<(String, Option<(i32, u32)>)>,
 }
 
+/// A finished case: its record and one row per variant.
+type CaseOutcome = (CaseRecord, Vec<Row>);
+
 /// Renders `case` into `dir` unless `dir/scene.json` already describes exactly this render.
 /// Returns whether the folder was reused.
 fn prepare_scene(rig: &Rig, spec: &SceneSpec, dir: &Path) -> Result<bool> {
@@ -461,7 +471,7 @@ pub fn run(args: Args) -> Result<()> {
     );
     let next = AtomicUsize::new(0);
     let done_steps = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<(CaseRecord, Vec<Row>)>>> = Mutex::new(vec![None; cases.len()]);
+    let results: Mutex<Vec<Option<CaseOutcome>>> = Mutex::new(vec![None; cases.len()]);
     let first_error: Mutex<Option<anyhow::Error>> = Mutex::new(None);
     let progress = |i: usize, what: &str| {
         let d = done_steps.fetch_add(1, Ordering::SeqCst) + 1;
