@@ -95,8 +95,53 @@ def sgm(
     lr_max_diff: float = 1.0,
     speckle_size: int = 100,
     mask: npt.NDArray[np.uint8] | None = None,
+    bounds_lo: npt.NDArray[np.float32] | None = None,
+    bounds_hi: npt.NDArray[np.float32] | None = None,
+    five_paths: bool = False,
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
-    """Census + semi-global matching on a rectified grey pair -> (disparity, confidence); inf = invalid."""
+    """Census + semi-global matching on a rectified grey pair -> (disparity, confidence); inf = invalid.
+
+    bounds_lo/bounds_hi (float32, image size, both or neither): per-pixel disparity interval
+    [lo, hi]; the search shrinks to their union inside the mask and no pixel leaves its own.
+    five_paths: one downward sweep over 5 directions (OpenCV's MODE_SGBM set), overrides eight_paths."""
+
+def disparity_bounds_from_masks(
+    left_mask: npt.NDArray[np.uint8],
+    right_mask: npt.NDArray[np.uint8] | None = None,
+    lo: float = 0.0,
+    hi: float = 127.0,
+    margin_px: float = 2.0,
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
+    """Per-pixel (lo, hi) disparity bounds from rectified target masks (right mask row extents)."""
+
+# --- semi-dense matching (h/semidense: uw_core::stereo::semidense) -----------------------------
+
+def semi_dense(
+    left: npt.NDArray[np.uint8],
+    right: npt.NDArray[np.uint8],
+    min_disparity: int = 0,
+    num_disparities: int = 128,
+    mask: npt.NDArray[np.uint8] | None = None,
+    support_step: int = 5,
+    support_ratio: float = 0.85,
+    min_texture: float = 2.0,
+    grid_size: int = 20,
+    plane_radius: int = 2,
+    prior_sigma: float = 1.0,
+    prior_gamma: float = 3.0,
+    prior_beta: float = 0.04,
+    lr_max_diff: float = 1.0,
+    uniqueness: float = 0.0,
+    speckle_size: int = 100,
+    speckle_range: float = 1.0,
+    gap_width: int = 3,
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
+    """ELAS-like semi-dense matching on a rectified grey pair -> (disparity, confidence); inf = invalid.
+
+    Support points on a `support_step` grid, a Delaunay plane prior, and a dense search near it.
+    Pixels with a mean horizontal gradient below `min_texture` grey levels stay invalid."""
+
+# --- end semi-dense matching ---------------------------------------------------------------------
 
 # --- refraction (flat ports, built-in rigs, depth-dependent calibration analysis) ---------------
 
@@ -396,3 +441,105 @@ def render_scene(
     writes the files. Bad arguments raise InvalidParameterError; a missing mesh file OSError.
     """
 # ---- end scene --------------------------------------------------------------------------------
+
+# ---- pipeline (crates/uw-py/src/pipeline.rs) -----------------------------------------------------
+def reconstruct(
+    rig: Rig | str | PathLike[str],
+    left: npt.NDArray[np.uint8],
+    right: npt.NDArray[np.uint8],
+    left_mask: npt.NDArray[np.bool_] | npt.NDArray[np.uint8] | None = None,
+    right_mask: npt.NDArray[np.bool_] | npt.NDArray[np.uint8] | None = None,
+    matcher: str = "sgm",
+    *,
+    depth_range_m: tuple[float, float] = (0.3, 1.0),
+    working_depth_m: float | None = None,
+    exact: bool = False,
+    mesh: bool = True,
+    poisson: bool = False,
+    mask_ranges: bool = True,
+    out: str | PathLike[str] | None = None,
+) -> dict[str, Any]:
+    """Reconstructs a raw stereo pair of `rig` (a Rig, a rig JSON path or a built-in name), as
+    `uw-recon reconstruct` does. `left`/`right`: uint8 (H, W, 3) or (H, W); masks: non-zero =
+    target; `matcher`: "sgm" or "semi-dense".
+
+    Returns `disparity`, `confidence` (float32 (H, W), rectified left frame, inf where invalid),
+    `points` (N, 3) float64 metres in the raw left camera frame, `colors` (N, 3) uint8, `normals`
+    (N, 3), `pixels` (N, 2) uint32, `approximate_points` (with `exact`, else None), `mesh` and
+    `poisson_mesh` (dicts with `vertices`, `triangles`, `normals`, `colors`, `uvs`, or None),
+    `rectified_left`, `rectified_right` (uint8 (H, W, 3)), `rectified_mask` (bool or None),
+    `timings` (stage -> seconds), `seconds`, `summary_json` (str). With `out`, also writes the
+    output files (cloud.ply, mesh.ply/.obj/.glb, disparity.pfm/.png, summary.json).
+    """
+
+def load_scene_dir(path: str | PathLike[str]) -> dict[str, Any]:
+    """Reads a `uw-recon synth scene` folder: `rig` (Rig), `left`, `right` (uint8 (H, W, 3)),
+    `left_mask`, `right_mask` (bool or None), `disparity` (float32 truth or None), `mesh` (dict
+    with `vertices`, `triangles`, or None), `depth_m` (float or None)."""
+
+def score(
+    result: dict[str, Any],
+    truth_disparity: npt.NDArray[np.float32] | None = None,
+    truth_mesh: dict[str, Any] | None = None,
+) -> dict[str, float | int | None]:
+    """Scores a `reconstruct` result: `bad_0_5_percent`, `bad_1_percent`, `bad_2_percent`,
+    `bad_4_percent`, `bad_2_all_percent`, `epe_px`, `density_percent` (against `truth_disparity`,
+    within the rectified mask), `rmse_mm`, `rmse_before_icp_mm`, `rmse_approximate_mm`,
+    `rmse_approximate_before_icp_mm` (point-to-plane ICP to `truth_mesh`), `points`, `seconds`.
+    None where there is no truth for a metric."""
+# ---- end pipeline --------------------------------------------------------------------------------
+
+# ---- eval (crates/uw-py/src/eval.rs) ----------------------------------------------------------
+def icp_point_to_plane(
+    points: npt.NDArray[np.float64],
+    mesh_positions: npt.NDArray[np.float64],
+    mesh_triangles: npt.NDArray[np.uint32],
+    *,
+    max_iterations: int | None = None,
+    max_correspondence_m: float | None = None,
+    trim_fraction: float | None = None,
+    tolerance_m: float | None = None,
+    initial_target_from_source: npt.NDArray[np.float64] | None = None,
+    threads: int = 0,
+) -> dict[str, _Any]:
+    """Point-to-plane ICP of `points` (N, 3) onto a triangle mesh (V, 3) / (M, 3) uint32.
+
+    Exact point-to-triangle distances (BVH), pairs farther than `max_correspondence_m` (default
+    0.02 m) rejected and the worst `trim_fraction` (default 0.05) trimmed; stops when a step
+    moves points by less than `tolerance_m` (default 1e-7 m) or after `max_iterations` (default
+    50; 0 only evaluates). `initial_target_from_source`: 4x4 rigid start pose (default
+    identity). Returns `target_from_source` (4x4), `rmse_m` (inliers, after), `rmse_before_m`,
+    `inliers`, `inliers_before`, `iterations`, `converged`. Raises InvalidParameterError for bad
+    shapes or options and NumericalError when fewer than 6 points are near the mesh.
+    """
+
+def shape_metrics(
+    points: npt.NDArray[np.float64],
+    mesh_positions: npt.NDArray[np.float64],
+    mesh_triangles: npt.NDArray[np.uint32],
+    *,
+    max_iterations: int | None = None,
+    max_correspondence_m: float | None = None,
+    trim_fraction: float | None = None,
+    tolerance_m: float | None = None,
+    initial_target_from_source: npt.NDArray[np.float64] | None = None,
+    threads: int = 0,
+) -> dict[str, _Any]:
+    """RMSE (mm) of `points` to the ground-truth mesh after ICP, as the paper reports it.
+
+    Same arguments as `icp_point_to_plane`. Returns `rmse_mm`, `rmse_before_icp_mm`, `points`,
+    `inliers`, `iterations`, `converged`.
+    """
+
+def load_middlebury(dir: str | PathLike[str]) -> dict[str, _Any]:
+    """Loads a Middlebury 2014/2021/MiddEval3 folder (calib.txt, im0.png, im1.png, optional
+    disp0.pfm or disp0GT.pfm, optional mask0nocc.png).
+
+    Returns `left`, `right` (uint8 (H, W, 3)), `disparity` (float32 (H, W), inf unknown, or
+    None), `mask` (uint8 (H, W), 255 non-occluded / 128 occluded / 0 unknown, or None), `calib`
+    (dict: `cam0`, `cam1` (3, 3), `doffs`, `baseline_mm`, `width`, `height`, `ndisp`, `isint`,
+    `vmin`, `vmax`, `dyavg`, `dymax`; optional keys None), `focal_px`, `baseline_m`. Depth in
+    metres: `baseline_m * focal_px / (disparity + doffs)`. A missing file raises OSError; bad
+    content FormatError naming the file and the key.
+    """
+# ---- end eval ---------------------------------------------------------------------------------

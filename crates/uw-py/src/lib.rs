@@ -13,6 +13,8 @@ mod synth;
 mod rectify;
 mod geometry3d;
 mod scene;
+mod pipeline;
+mod eval;
 
 /// The native module behind `import uwcore`.
 #[pymodule]
@@ -23,10 +25,13 @@ fn _uwcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
     camera::register(m)?;
     stereo::register(m)?;
+    stereo::register_semi_dense(m)?;
     refraction::register(m)?;
     synth::register(m)?;
     rectify::register(m)?;
     geometry3d::register(m)?;
     scene::register(m)?;
+    pipeline::register(m)?;
+    eval::register(m)?;
     Ok(())
 }
