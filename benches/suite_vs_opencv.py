@@ -13,8 +13,9 @@ row searched (cases.json `disparity_range`; OpenCV's count rounded up to a multi
 
 - OpenCV StereoSGBM, 8 paths (MODE_HH) and 5 paths (MODE_SGBM), the whole image (OpenCV has no
   target mask);
-- uwcore.sgm on the whole image, and with the rectified target mask (matches/<case>/mask_rect.png)
-  cropping the work, as the pipeline runs it;
+- uwcore.sgm (8 paths) on the whole image, and with the rectified target mask
+  (matches/<case>/mask_rect.png) cropping the work, as the pipeline runs it; the same with
+  `five_paths=True` (OpenCV MODE_SGBM's directions) when this build has it;
 - uwcore.semi_dense, when this build of uwcore has it;
 - and, for accuracy only, the suite's own maps of every matcher (rows `suite_<matcher>`).
 
@@ -150,6 +151,7 @@ def main() -> int:
             suite_rows[key] = r
     cv2.setNumThreads(a.threads)
     has_semi = hasattr(uwcore, "semi_dense")
+    has_five = "five_paths" in (uwcore.sgm.__text_signature__ or "")
 
     rows = []
     max_diff = 0.0
@@ -191,6 +193,10 @@ def main() -> int:
         }
         if mask is not None:
             methods["uw_sgm_masked"] = lambda: uwcore.sgm(left, right, num_disparities=num_d, min_disparity=min_d, mask=mask)[0]
+        if has_five:
+            methods["uw_sgm5_full"] = lambda: uwcore.sgm(left, right, num_disparities=num_d, min_disparity=min_d, five_paths=True)[0]
+            if mask is not None:
+                methods["uw_sgm5_masked"] = lambda: uwcore.sgm(left, right, num_disparities=num_d, min_disparity=min_d, mask=mask, five_paths=True)[0]
         if has_semi:
             if mask is not None:
                 methods["uw_semi_dense_masked"] = lambda: uwcore.semi_dense(left, right, num_disparities=num_d, min_disparity=min_d, mask=mask)[0]
@@ -221,7 +227,8 @@ def main() -> int:
         summary[m] = {k: mean(r[k] for r in sel) for k in ("bad_0_5_percent", "bad_1_percent", "bad_2_percent", "bad_4_percent", "epe_px", "density_percent", "seconds")}
         summary[m]["cases"] = len(sel)
     ratios = {}
-    for cvm, ours in [("opencv_sgbm_8path", "uw_sgm_full"), ("opencv_sgbm_8path", "uw_sgm_masked"), ("opencv_sgbm_5path", "uw_sgm_full"), ("opencv_sgbm_5path", "uw_sgm_masked")]:
+    for cvm, ours in [("opencv_sgbm_8path", "uw_sgm_full"), ("opencv_sgbm_8path", "uw_sgm_masked"), ("opencv_sgbm_5path", "uw_sgm5_full"),
+                      ("opencv_sgbm_5path", "uw_sgm5_masked"), ("opencv_sgbm_5path", "uw_sgm_masked")]:
         if cvm in summary and ours in summary:
             # Ratio of total times over the same cases: > 1 means ours is faster.
             ratios[f"{cvm}/{ours}"] = summary[cvm]["seconds"] / summary[ours]["seconds"]
