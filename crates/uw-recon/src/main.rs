@@ -34,6 +34,8 @@ enum Command {
     Bench(commands::bench::Args),
     /// Reconstruct a raw stereo pair (or a synth scene folder, scored) into a cloud and textured mesh.
     Reconstruct(commands::reconstruct::Args),
+    /// The paper's experiment matrix on the simulator, every matcher: CSV, summary and plots.
+    Suite(commands::suite::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -49,6 +51,7 @@ fn main() -> std::process::ExitCode {
         Command::Rectify(args) => commands::rectify::run(args),
         Command::Bench(args) => commands::bench::run(args),
         Command::Reconstruct(args) => commands::reconstruct::run(args),
+        Command::Suite(args) => commands::suite::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

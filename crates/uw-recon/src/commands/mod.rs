@@ -10,6 +10,7 @@ pub mod refraction;
 pub mod synth;
 pub mod rectify;
 pub mod reconstruct;
+pub mod suite;
 
 /// Parses a `--board COLSxROWS` value (inner corners, at least 2x2) for clap.
 pub fn parse_board(s: &str) -> Result<(usize, usize), String> {
