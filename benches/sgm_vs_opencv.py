@@ -9,7 +9,8 @@ The pair is a synthetic random-dot scene (a slanted plane plus a box in front of
 own texture, as a projected dot pattern gives), so the ground truth is exact. Prints times (best of
 --repeats, after a warm-up call), the ratios (OpenCV time / ours: > 1 means we are faster) and
 accuracy for both. Like for like: OpenCV MODE_HH (8 paths, full volume) vs our 8 paths; MODE_SGBM
-(5 directions, one sweep) vs our 5-direction sweep (`five_paths=True`) and our 4 paths.
+(5 directions, one sweep) vs our 5-direction sweep (`five_paths=True`) and our 4 paths; and
+MODE_SGBM_3WAY (OpenCV's multi-threaded 3-direction variant, its fastest) vs our fastest (5 directions).
 """
 
 from __future__ import annotations
@@ -99,7 +100,14 @@ def main() -> None:
 
     cv2.setNumThreads(2)
     results = {"opencv_version": cv2.__version__, "opencv_num_threads": cv2.getNumThreads(), "uw_threads": 2}
-    for name, mode in [("opencv_sgbm_hh8", cv2.STEREO_SGBM_MODE_HH), ("opencv_sgbm_5path", cv2.STEREO_SGBM_MODE_SGBM)]:
+    # MODE_SGBM_3WAY is OpenCV's parallel variant (3 directions per row band, multi-threaded):
+    # the fastest SGBM a user would pick.
+    modes = [
+        ("opencv_sgbm_hh8", cv2.STEREO_SGBM_MODE_HH),
+        ("opencv_sgbm_5path", cv2.STEREO_SGBM_MODE_SGBM),
+        ("opencv_sgbm_3way", cv2.STEREO_SGBM_MODE_SGBM_3WAY),
+    ]
+    for name, mode in modes:
         sgbm = cv2.StereoSGBM_create(
             minDisparity=0, numDisparities=nd, blockSize=5, P1=8 * 25, P2=32 * 25,
             uniquenessRatio=5, disp12MaxDiff=1, speckleWindowSize=100, speckleRange=2, mode=mode,
@@ -114,6 +122,7 @@ def main() -> None:
     results["ratio_opencv_hh8_over_uw_8path"] = results["opencv_sgbm_hh8"]["seconds"] / results["uw_sgm_8path"]["seconds"]
     results["ratio_opencv_5path_over_uw_4path"] = results["opencv_sgbm_5path"]["seconds"] / results["uw_sgm_4path"]["seconds"]
     results["ratio_opencv_5path_over_uw_5path"] = results["opencv_sgbm_5path"]["seconds"] / results["uw_sgm_5path"]["seconds"]
+    results["ratio_opencv_3way_over_uw_5path"] = results["opencv_sgbm_3way"]["seconds"] / results["uw_sgm_5path"]["seconds"]
     results["cpu_ratio_opencv_hh8_over_uw_8path"] = results["opencv_sgbm_hh8"]["cpu_seconds"] / results["uw_sgm_8path"]["cpu_seconds"]
     results["cpu_ratio_opencv_5path_over_uw_5path"] = results["opencv_sgbm_5path"]["cpu_seconds"] / results["uw_sgm_5path"]["cpu_seconds"]
     results["size"] = a.size

@@ -11,8 +11,8 @@ right_rect.png), converts it to grey exactly as the pipeline does (Rec. 709 inte
 `image` crate's `grayscale`), and runs on the same pair, with the disparity range the suite's SGM
 row searched (cases.json `disparity_range`; OpenCV's count rounded up to a multiple of 16):
 
-- OpenCV StereoSGBM, 8 paths (MODE_HH) and 5 paths (MODE_SGBM), the whole image (OpenCV has no
-  target mask);
+- OpenCV StereoSGBM, 8 paths (MODE_HH), 5 paths (MODE_SGBM) and its multi-threaded 3-direction
+  MODE_SGBM_3WAY (OpenCV's fastest), the whole image (OpenCV has no target mask);
 - uwcore.sgm (8 paths) on the whole image, and with the rectified target mask
   (matches/<case>/mask_rect.png) cropping the work, as the pipeline runs it; the same with
   `five_paths=True` (OpenCV MODE_SGBM's directions) when this build has it;
@@ -189,6 +189,7 @@ def main() -> int:
         methods = {
             "opencv_sgbm_8path": opencv_sgbm(left, right, min_d, num_d, cv2.STEREO_SGBM_MODE_HH),
             "opencv_sgbm_5path": opencv_sgbm(left, right, min_d, num_d, cv2.STEREO_SGBM_MODE_SGBM),
+            "opencv_sgbm_3way": opencv_sgbm(left, right, min_d, num_d, cv2.STEREO_SGBM_MODE_SGBM_3WAY),
             "uw_sgm_full": lambda: uwcore.sgm(left, right, num_disparities=num_d, min_disparity=min_d)[0],
         }
         if mask is not None:
@@ -228,7 +229,8 @@ def main() -> int:
         summary[m]["cases"] = len(sel)
     ratios = {}
     for cvm, ours in [("opencv_sgbm_8path", "uw_sgm_full"), ("opencv_sgbm_8path", "uw_sgm_masked"), ("opencv_sgbm_5path", "uw_sgm5_full"),
-                      ("opencv_sgbm_5path", "uw_sgm5_masked"), ("opencv_sgbm_5path", "uw_sgm_masked")]:
+                      ("opencv_sgbm_5path", "uw_sgm5_masked"), ("opencv_sgbm_5path", "uw_sgm_masked"),
+                      ("opencv_sgbm_3way", "uw_sgm5_full"), ("opencv_sgbm_3way", "uw_sgm5_masked")]:
         if cvm in summary and ours in summary:
             # Ratio of total times over the same cases: > 1 means ours is faster.
             ratios[f"{cvm}/{ours}"] = summary[cvm]["seconds"] / summary[ours]["seconds"]
