@@ -51,7 +51,7 @@
 //! A mask (e.g. the target segmentation) restricts the work to its bounding box and invalidates
 //! pixels outside it, as in [`super::sgm::sgm`].
 
-use super::census::{HALF_H, HALF_W, MAX_COST};
+use super::census::{MAX_COST, census_transform};
 use super::sgm::remove_speckles;
 use super::{DisparityResult, check_pair};
 use crate::error::{Error, Result};
@@ -243,8 +243,8 @@ impl Strip {
         let (c0, c1) = (y0.saturating_sub(8), (y1 + 8).min(left.height() as usize));
         let crop = |img: &GrayImage| GrayImage::from_raw(w as u32, (c1 - c0) as u32, img.as_raw()[c0 * w..c1 * w].to_vec()).expect("crop size");
         let (cl, cr) = std::thread::scope(|sc| {
-            let l = sc.spawn(|| census_rows(&crop(left)));
-            (l.join().expect("census thread"), census_rows(&crop(right)))
+            let l = sc.spawn(|| census_transform(&crop(left)));
+            (l.join().expect("census thread"), census_transform(&crop(right)))
         });
         let (tl, tr) = (texture(left, c0, c1), texture(right, c0, c1));
         Strip { y0: c0, y1: c1, w, cl, cr, tl, tr }
@@ -254,58 +254,6 @@ impl Strip {
     fn idx(&self, x: usize, y: usize) -> usize {
         (y - self.y0) * self.w + x
     }
-}
-
-/// [`super::census::census_transform`] (same bits, same clamped borders) computed one window
-/// offset at a time over whole rows of an edge-replicated copy, so that the inner loop is a
-/// branch-free compare-shift-or over contiguous memory that the compiler vectorises (several
-/// times faster than building each pixel's string in turn).
-#[inline(always)]
-fn census_rows_generic(img: &GrayImage) -> Vec<u64> {
-    let (w, h) = (img.width() as usize, img.height() as usize);
-    let (hw, hh) = (HALF_W as usize, HALF_H as usize);
-    let pw = w + 2 * hw;
-    let px = img.as_raw();
-    let padded: Vec<u8> = (0..h + 2 * hh)
-        .flat_map(|py| {
-            let row = &px[(py.saturating_sub(hh)).min(h - 1) * w..][..w];
-            (0..pw).map(move |pxx| row[pxx.saturating_sub(hw).min(w - 1)])
-        })
-        .collect();
-    let mut out = vec![0u64; w * h];
-    for y in 0..h {
-        let centre = &padded[(y + hh) * pw + hw..][..w];
-        let bits = &mut out[y * w..][..w];
-        for dy in 0..=2 * hh {
-            for dx in 0..=2 * hw {
-                if dy == hh && dx == hw {
-                    continue;
-                }
-                let nb = &padded[(y + dy) * pw + dx..][..w];
-                for ((b, &n), &c) in bits.iter_mut().zip(nb).zip(centre) {
-                    *b = (*b << 1) | u64::from(n < c);
-                }
-            }
-        }
-    }
-    out
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn census_rows_avx2(img: &GrayImage) -> Vec<u64> {
-    census_rows_generic(img)
-}
-
-/// [`census_rows_generic`] with the widest vector unit the CPU has.
-#[allow(unsafe_code)]
-fn census_rows(img: &GrayImage) -> Vec<u64> {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, the only requirement of `census_rows_avx2`.
-        return unsafe { census_rows_avx2(img) };
-    }
-    census_rows_generic(img)
 }
 
 /// 5×5 box sums of the absolute central horizontal difference, over image rows `y0..y1`
@@ -1301,16 +1249,6 @@ mod tests {
             for x in 0..200 {
                 assert!(out.disparity.get_pixel(x, y).0[0].is_infinite(), "({x},{y})");
             }
-        }
-    }
-
-    #[test]
-    fn row_wise_census_equals_the_reference_census() {
-        // Property: bit-identical to `census_transform` everywhere, borders included.
-        let mut rng = Rng::new(1);
-        for (w, h) in [(37u32, 23u32), (16, 16), (9, 7)] {
-            let img = GrayImage::from_fn(w, h, |_, _| Luma([rng.below(256) as u8]));
-            assert_eq!(census_rows(&img), crate::stereo::census::census_transform(&img), "{w}x{h}");
         }
     }
 
