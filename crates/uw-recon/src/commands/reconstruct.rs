@@ -12,7 +12,8 @@ use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use uw_core::pipeline::{
-    GroundTruth, Matcher, ReconstructOptions, StereoInput, load_scene_dir, reconstruct, score, summary_json, write_outputs,
+    GroundTruth, Matcher, ReconstructOptions, Reconstruction, Scores, StereoInput, load_scene_dir, reconstruct, score, summary_json,
+    write_outputs,
 };
 
 /// Arguments of `uw-recon reconstruct`.
@@ -128,8 +129,9 @@ const DEFAULT_DEPTH_RANGE_M: (f64, f64) = (0.3, 1.0);
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> Result<()> {
+    let args = &args;
     if let Some(dir) = &args.middlebury {
-        return run_middlebury(&args, dir);
+        return run_middlebury(args, dir);
     }
     let t0 = Instant::now();
     let (rig, mut input, truth, names) = match &args.scene_dir {
@@ -208,8 +210,20 @@ pub fn run(args: Args) -> Result<()> {
         eprintln!(" done ({:.2} s elapsed)", t0.elapsed().as_secs_f64());
     }
     let mut summary = summary_json(&recon);
+    summary["input"] = match &args.scene_dir {
+        Some(d) => json!({ "scene_dir": d }),
+        None => json!({ "rig": args.rig, "left": args.left, "right": args.right, "mask_left": args.mask_left, "mask_right": args.mask_right }),
+    };
+    summary["depth_range_m"] = json!([opts.min_depth_m, opts.max_depth_m]);
+    summary["score_seconds"] = json!(score_seconds);
+    finish(args, &recon, scores.as_ref(), summary, t0)
+}
+
+/// Adds the scores to `summary` (the documented keys, `null` where unknown), writes the outputs
+/// and `summary.json` into `--out`, and prints the summary.
+fn finish(args: &Args, recon: &Reconstruction, scores: Option<&Scores>, mut summary: serde_json::Value, t0: Instant) -> Result<()> {
     let metric = |v: Option<f64>| v.filter(|x| x.is_finite()).map_or(serde_json::Value::Null, |x| json!(x));
-    let s = scores.as_ref();
+    let s = scores;
     for (k, v) in [
         ("bad_0_5_percent", s.map(|s| s.bad_0_5_percent)),
         ("bad_1_percent", s.map(|s| s.bad_1_percent)),
@@ -226,16 +240,10 @@ pub fn run(args: Args) -> Result<()> {
         summary[k] = metric(v);
     }
     summary["scored"] = json!(scores.is_some());
-    summary["input"] = match &args.scene_dir {
-        Some(d) => json!({ "scene_dir": d }),
-        None => json!({ "rig": args.rig, "left": args.left, "right": args.right, "mask_left": args.mask_left, "mask_right": args.mask_right }),
-    };
-    summary["depth_range_m"] = json!([opts.min_depth_m, opts.max_depth_m]);
     summary["out"] = json!(args.out);
     eprint!("writing outputs ...");
     let t_write = Instant::now();
-    let files = write_outputs(&recon, &args.out, None).with_context(|| format!("--out {}", args.out.display()))?;
-    summary["score_seconds"] = json!(score_seconds);
+    let files = write_outputs(recon, &args.out, None).with_context(|| format!("--out {}", args.out.display()))?;
     summary["write_seconds"] = json!(t_write.elapsed().as_secs_f64());
     summary["files"] = json!(files);
     summary["total_seconds"] = json!(t0.elapsed().as_secs_f64());
@@ -246,7 +254,7 @@ pub fn run(args: Args) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
         println!("{} points, {} triangles in {:.2} s -> {}", recon.cloud.len(), recon.mesh.as_ref().map_or(0, |m| m.triangles.len()), recon.seconds, args.out.display());
-        if let Some(s) = &scores {
+        if let Some(s) = scores {
             println!(
                 "bad-2 {:.2} %  bad-1 {:.2} %  EPE {:.3} px  density {:.1} %  RMSE {}",
                 s.bad_2_percent,
@@ -292,45 +300,9 @@ fn run_middlebury(args: &Args, dir: &Path) -> Result<()> {
     let truth = GroundTruth { disparity: pair.disparity.clone(), mesh: None, depth_m: None };
     let s = score_parts(&recon.disparity.disparity, nocc.as_ref(), &recon.cloud.positions, None, recon.seconds, &truth)?;
     let mut summary = summary_json(&recon);
-    let metric = |v: f64| if v.is_finite() { json!(v) } else { serde_json::Value::Null };
-    for (k, v) in [
-        ("bad_0_5_percent", s.bad_0_5_percent),
-        ("bad_1_percent", s.bad_1_percent),
-        ("bad_2_percent", s.bad_2_percent),
-        ("bad_4_percent", s.bad_4_percent),
-        ("bad_2_all_percent", s.bad_2_all_percent),
-        ("epe_px", s.epe_px),
-        ("density_percent", s.density_percent),
-    ] {
-        summary[k] = metric(v);
-    }
-    // No ground-truth surface in a Middlebury folder: no shape RMSE.
-    summary["rmse_mm"] = serde_json::Value::Null;
-    summary["scored"] = json!(pair.disparity.is_some());
     summary["evaluation_mask"] = json!(if nocc.is_some() { "mask0nocc.png == 255" } else { "all pixels with finite truth" });
     summary["input"] = json!({ "middlebury": dir });
     summary["depth_range_m"] = json!([min_depth_m, max_depth_m]);
-    summary["out"] = json!(args.out);
-    eprint!("writing outputs ...");
-    let files = write_outputs(&recon, &args.out, None).with_context(|| format!("--out {}", args.out.display()))?;
-    summary["files"] = json!(files);
-    summary["total_seconds"] = json!(t0.elapsed().as_secs_f64());
-    let p = args.out.join("summary.json");
-    std::fs::write(&p, serde_json::to_string_pretty(&summary)? + "\n").with_context(|| format!("cannot write {}", p.display()))?;
-    eprintln!(" done ({:.2} s elapsed)", t0.elapsed().as_secs_f64());
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
-    } else {
-        println!(
-            "{} points in {:.2} s -> {}; bad-2 {:.2} %  bad-1 {:.2} %  EPE {:.3} px  density {:.1} %",
-            recon.cloud.len(),
-            recon.seconds,
-            args.out.display(),
-            s.bad_2_percent,
-            s.bad_1_percent,
-            s.epe_px,
-            s.density_percent
-        );
-    }
-    Ok(())
+    // No ground-truth surface in a Middlebury folder: `rmse_mm` stays null.
+    finish(args, &recon, pair.disparity.is_some().then_some(&s), summary, t0)
 }
