@@ -13,7 +13,7 @@ moved off by a known rigid offset (1.5 deg about the patch centre + (3, -2, 4) m
   iterations, then the true distances to the mesh at the found pose with
   `RaycastingScene.compute_distance` (Embree, float32) and the same 5 % trimming for the RMSE.
 
-Both run in this process, interleaved, on all cores (Open3D: OpenMP; uwcore: std threads).
+Both run in this process, interleaved, on all cores (Open3D: OpenMP; uwcore: its rayon pool).
 Reports median times, their ratio, pose errors against the truth, both RMSEs, and Open3D's
 distance RMSE at uwcore's pose (an independent check of our exact distances).
 

@@ -501,7 +501,6 @@ def icp_point_to_plane(
     tolerance_m: float | None = None,
     relative_rmse: float | None = None,
     initial_target_from_source: npt.NDArray[np.float64] | None = None,
-    threads: int = 0,
 ) -> dict[str, _Any]:
     """Point-to-plane ICP of `points` (N, 3) onto a triangle mesh (V, 3) / (M, 3) uint32.
 
@@ -526,7 +525,6 @@ def shape_metrics(
     tolerance_m: float | None = None,
     relative_rmse: float | None = None,
     initial_target_from_source: npt.NDArray[np.float64] | None = None,
-    threads: int = 0,
 ) -> dict[str, _Any]:
     """RMSE (mm) of `points` to the ground-truth mesh after ICP, as the paper reports it.
 

@@ -1,4 +1,4 @@
-//! Corner accuracy of `detect_checkerboard` on `uw_core::synth` calibration sets, against blur
+//! Corner accuracy of `detect_checkerboard` on `uw_sim` calibration sets, against blur
 //! and noise. Writes each set (PNGs + truth.json) under `OUT_DIR/<condition>/` so that
 //! `benches/checkerboard_vs_opencv.py --synth-dir OUT_DIR` can run OpenCV on the same images.
 //!
@@ -8,7 +8,7 @@
 use nalgebra::Vector2;
 use uw_core::calib::checkerboard::{DetectOptions, detect_checkerboard};
 use uw_core::presets::builtin_rig;
-use uw_core::synth::{
+use uw_sim::{
     CalibSetSpec, CalibTruth, Checkerboard, RenderEffects, render_calibration_set,
 };
 

@@ -17,12 +17,12 @@
 
 use image::{GrayImage, Luma};
 use std::time::Instant;
-use uw_core::metrics::disparity_metrics;
+use uw_core::stereo::metrics::disparity_metrics;
 use uw_core::presets::builtin_rig;
 use uw_core::rectify::Side;
 use uw_core::stereo::sgm::{SgmParams, sgm};
 use uw_core::stereo::{DisparityBounds, DisparityResult, sgm_bounded};
-use uw_core::synth::scene::{SceneKind, SceneSpec, render_scene};
+use uw_sim::scene::{SceneKind, SceneSpec, render_scene};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();

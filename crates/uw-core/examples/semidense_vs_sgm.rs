@@ -11,7 +11,7 @@
 
 use image::{GrayImage, Luma};
 use std::time::Instant;
-use uw_core::metrics::{DisparityMetrics, disparity_metrics};
+use uw_core::stereo::metrics::{DisparityMetrics, disparity_metrics};
 use uw_core::pfm::FloatImage;
 use uw_core::rng::Rng;
 use uw_core::stereo::DisparityResult;

@@ -1,4 +1,15 @@
-//! `uw-core`: underwater stereo geometry, calibration, matching and reconstruction.
+//! `uw-core`: underwater stereo geometry, calibration, classical matching and 3-D.
+//!
+//! # Room
+//!
+//! The foundation every other `uw-*` crate builds on; it depends on none of them. It owns the
+//! camera and refraction models ([`camera`], [`refraction`], [`presets`], [`analysis`]),
+//! calibration ([`calib`], with the board model, [`rig`], [`rig_opencv`]), rectification and
+//! remapping ([`rectify`], [`remap`]), classical matching and cost aggregation ([`stereo`]),
+//! triangulation ([`triangulate`]), point clouds ([`cloud`]), meshes ([`mesh`]), ray casting
+//! ([`geometry`]), file formats ([`export`], [`pfm`]) and the shared thread pool ([`par`]).
+//! The simulator (`uw-sim`), evaluation (`uw-eval`), learned kernels (`uw-gpu`) and the
+//! pipeline (`uw-pipeline`) live in their own crates above this one.
 //!
 //! # Conventions
 //!
@@ -17,14 +28,12 @@ pub mod calib;
 pub mod camera;
 pub mod cloud;
 pub mod error;
-pub mod eval;
 pub mod export;
+pub mod geometry;
 pub mod mesh;
-pub mod metrics;
 pub mod optim;
+pub mod par;
 pub mod pfm;
-pub mod pipeline;
-pub mod plot;
 pub mod pose;
 pub mod presets;
 pub mod rectify;
@@ -34,7 +43,6 @@ pub mod rig;
 pub mod rig_opencv;
 pub mod rng;
 pub mod stereo;
-pub mod synth;
 pub mod triangulate;
 
 pub use camera::{CameraModel, Distortion, PinholeCamera, Ray};

@@ -376,18 +376,7 @@ impl StereoRectification {
                 my[x] = v;
             }
         };
-        let bands = crate::remap::band_count(h);
-        let rows_per = h.div_ceil(bands);
-        std::thread::scope(|s| {
-            for (bi, (bx, by)) in map_x.chunks_mut(rows_per * w).zip(map_y.chunks_mut(rows_per * w)).enumerate() {
-                let row = &row;
-                s.spawn(move || {
-                    for (k, (rx, ry)) in bx.chunks_mut(w).zip(by.chunks_mut(w)).enumerate() {
-                        row(bi * rows_per + k, rx, ry);
-                    }
-                });
-            }
-        });
+        crate::par::par_rows2(&mut map_x, &mut map_y, w, row);
         RemapMaps { width: rect.width, height: rect.height, src_width: raw.width, src_height: raw.height, map_x, map_y }
     }
 

@@ -17,7 +17,7 @@
 //!
 //! [`RemapTable`] precomputes the integer offsets and fixed-point weights once, for remapping
 //! many frames with the same maps (rectification); [`remap`] converts on the fly. Both split
-//! the output rows into bands, one thread each (`std::thread::scope`).
+//! the output rows into bands of 16 rows on the shared pool ([`crate::par`]).
 
 use crate::error::{Error, Result};
 pub use crate::rectify::RemapMaps;
@@ -119,13 +119,6 @@ fn classify(xs: i32, ys: i32, sw: usize, sh: usize) -> Src {
     }
 }
 
-/// How many row bands (threads) to split `rows` output rows into.
-pub(crate) fn band_count(rows: usize) -> usize {
-    let cores = std::thread::available_parallelism()
-        .map_or(1, |n| n.get())
-        .min(16);
-    cores.min(rows / 16).max(1)
-}
 
 /// Remaps into `out` (`C` channels) over row bands in parallel; `fill_row(i, xs, ys)` writes the
 /// quantised source positions of the output pixels `i..i + width` (one row).
@@ -141,7 +134,7 @@ fn run<T: RemapSample, const C: usize>(
     if rows == 0 || width == 0 {
         return;
     }
-    let bands = band_count(rows);
+    let bands = crate::par::threads().min(rows / 16).max(1);
     let stride = sw * C;
     let band = |first_row: usize, dst: &mut [T]| {
         let (mut xs, mut ys) = (vec![0i32; width], vec![0i32; width]);
@@ -184,21 +177,10 @@ fn run<T: RemapSample, const C: usize>(
         band(0, out);
         return;
     }
-    // Small bands handed out on demand rather than one per thread: on a loaded machine a
-    // descheduled thread would otherwise hold up the whole remap.
+    // Small bands handed out on demand (work stealing) rather than one per thread: on a loaded
+    // machine a descheduled thread would otherwise hold up the whole remap.
     const BAND_ROWS: usize = 16;
-    let bands_left = std::sync::Mutex::new(out.chunks_mut(BAND_ROWS * width * C).enumerate());
-    std::thread::scope(|s| {
-        for _ in 0..bands {
-            s.spawn(|| {
-                loop {
-                    let next = bands_left.lock().unwrap_or_else(|e| e.into_inner()).next();
-                    let Some((b, dst)) = next else { break };
-                    band(b * BAND_ROWS, dst);
-                }
-            });
-        }
-    });
+    crate::par::par_rows(out, BAND_ROWS * width * C, |b, dst| band(b * BAND_ROWS, dst));
 }
 
 fn dispatch<T: RemapSample>(

@@ -1,4 +1,4 @@
-//! Bindings of `uw_core::eval`: shape accuracy by point-to-plane ICP onto a ground-truth mesh,
+//! Bindings of `uw_eval`: shape accuracy by point-to-plane ICP onto a ground-truth mesh,
 //! and Middlebury dataset folders as numpy arrays.
 
 use crate::errors::{IntoPy, InvalidParameterError};
@@ -8,7 +8,7 @@ use numpy::{IntoPyArray, PyReadonlyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
-use uw_core::eval::{IcpOptions, middlebury};
+use uw_eval::{IcpOptions, middlebury};
 use uw_core::mesh::TriMesh;
 
 fn bad(msg: String) -> PyErr {
@@ -55,7 +55,6 @@ fn options(
     tolerance_m: Option<f64>,
     relative_rmse: Option<f64>,
     initial_target_from_source: Option<PyReadonlyArray2<'_, f64>>,
-    threads: usize,
 ) -> PyResult<IcpOptions> {
     let d = IcpOptions::default();
     Ok(IcpOptions {
@@ -65,7 +64,6 @@ fn options(
         tolerance_m: tolerance_m.unwrap_or(d.tolerance_m),
         relative_rmse: relative_rmse.unwrap_or(d.relative_rmse),
         initial_target_from_source: initial_target_from_source.as_ref().map(isometry_in).transpose()?.unwrap_or(d.initial_target_from_source),
-        threads,
     })
 }
 
@@ -75,7 +73,7 @@ fn options(
 /// identity). Returns a dict: `target_from_source` (4x4 float64), `rmse_m`, `rmse_before_m`,
 /// `inliers`, `inliers_before`, `iterations`, `converged`.
 #[pyfunction]
-#[pyo3(signature = (points, mesh_positions, mesh_triangles, *, max_iterations=None, max_correspondence_m=None, trim_fraction=None, tolerance_m=None, relative_rmse=None, initial_target_from_source=None, threads=0))]
+#[pyo3(signature = (points, mesh_positions, mesh_triangles, *, max_iterations=None, max_correspondence_m=None, trim_fraction=None, tolerance_m=None, relative_rmse=None, initial_target_from_source=None))]
 #[allow(clippy::too_many_arguments)]
 fn icp_point_to_plane<'py>(
     py: Python<'py>,
@@ -88,12 +86,11 @@ fn icp_point_to_plane<'py>(
     tolerance_m: Option<f64>,
     relative_rmse: Option<f64>,
     initial_target_from_source: Option<PyReadonlyArray2<'py, f64>>,
-    threads: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
     let pts = rows3("points", &points, Vector3::new)?;
     let mesh = mesh_in(&mesh_positions, &mesh_triangles)?;
-    let opts = options(max_iterations, max_correspondence_m, trim_fraction, tolerance_m, relative_rmse, initial_target_from_source, threads)?;
-    let r = py.detach(|| uw_core::eval::icp_point_to_plane(&pts, &mesh, &opts)).py()?;
+    let opts = options(max_iterations, max_correspondence_m, trim_fraction, tolerance_m, relative_rmse, initial_target_from_source)?;
+    let r = py.detach(|| uw_eval::icp_point_to_plane(&pts, &mesh, &opts)).py()?;
     let h = r.target_from_source.to_homogeneous();
     let d = PyDict::new(py);
     d.set_item("target_from_source", Array2::from_shape_fn((4, 4), |(i, j)| h[(i, j)]).into_pyarray(py))?;
@@ -110,7 +107,7 @@ fn icp_point_to_plane<'py>(
 /// ICP, and before. Same arguments as `icp_point_to_plane`. Returns a dict: `rmse_mm`,
 /// `rmse_before_icp_mm`, `points`, `inliers`, `iterations`, `converged`.
 #[pyfunction]
-#[pyo3(signature = (points, mesh_positions, mesh_triangles, *, max_iterations=None, max_correspondence_m=None, trim_fraction=None, tolerance_m=None, relative_rmse=None, initial_target_from_source=None, threads=0))]
+#[pyo3(signature = (points, mesh_positions, mesh_triangles, *, max_iterations=None, max_correspondence_m=None, trim_fraction=None, tolerance_m=None, relative_rmse=None, initial_target_from_source=None))]
 #[allow(clippy::too_many_arguments)]
 fn shape_metrics<'py>(
     py: Python<'py>,
@@ -123,12 +120,11 @@ fn shape_metrics<'py>(
     tolerance_m: Option<f64>,
     relative_rmse: Option<f64>,
     initial_target_from_source: Option<PyReadonlyArray2<'py, f64>>,
-    threads: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
     let pts = rows3("points", &points, Vector3::new)?;
     let mesh = mesh_in(&mesh_positions, &mesh_triangles)?;
-    let opts = options(max_iterations, max_correspondence_m, trim_fraction, tolerance_m, relative_rmse, initial_target_from_source, threads)?;
-    let s = py.detach(|| uw_core::eval::shape_metrics(&pts, &mesh, &opts)).py()?;
+    let opts = options(max_iterations, max_correspondence_m, trim_fraction, tolerance_m, relative_rmse, initial_target_from_source)?;
+    let s = py.detach(|| uw_eval::shape_metrics(&pts, &mesh, &opts)).py()?;
     let d = PyDict::new(py);
     d.set_item("rmse_mm", s.rmse_mm)?;
     d.set_item("rmse_before_icp_mm", s.rmse_before_icp_mm)?;

@@ -1,5 +1,12 @@
-//! pyo3 glue for `uwcore._uwcore`. Only conversions live here; all behaviour is in `uw-core`.
-//! One file per area; each registers its classes and functions from [`_uwcore`].
+//! pyo3 glue for `uwcore._uwcore`.
+//!
+//! # Room
+//!
+//! The top of the stack beside `uw-recon`: only conversions between numpy / Python objects and
+//! the Rust types live here; all behaviour is in the crates below (`uw-core`, `uw-sim`,
+//! `uw-pipeline`, `uw-eval`). Reconstruction goes through the same `uw_pipeline::Pipeline` as
+//! the command line. One file per area; each registers its classes and functions from
+//! [`_uwcore`].
 
 use pyo3::prelude::*;
 

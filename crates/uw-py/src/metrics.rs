@@ -30,7 +30,7 @@ fn disparity_metrics<'py>(
     let e = float_in("estimate", &estimate)?;
     let t = float_in("truth", &truth)?;
     let m = mask.as_ref().map(|m| gray_from_numpy("mask", m)).transpose()?;
-    let r = uw_core::metrics::disparity_metrics(&e, &t, m.as_ref()).py()?;
+    let r = uw_core::stereo::metrics::disparity_metrics(&e, &t, m.as_ref()).py()?;
     let d = PyDict::new(py);
     d.set_item("bad_0_5_percent", r.bad_0_5_percent)?;
     d.set_item("bad_1_percent", r.bad_1_percent)?;

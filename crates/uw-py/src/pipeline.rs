@@ -1,4 +1,4 @@
-//! The reconstruction pipeline (`uw_core::pipeline`) for Python: a raw stereo pair of a rig in,
+//! The reconstruction pipeline (`uw_pipeline`) for Python: a raw stereo pair of a rig in,
 //! a dict of numpy arrays out; scene folders and scoring.
 
 use crate::camera::PyRig;
@@ -10,7 +10,8 @@ use pyo3::types::PyDict;
 use std::path::PathBuf;
 use uw_core::mesh::TriMesh;
 use uw_core::pfm::FloatImage;
-use uw_core::pipeline::{GroundTruth, Matcher, ReconstructOptions, StereoInput, Scores};
+use uw_eval::{GroundTruth, Scores};
+use uw_pipeline::{Pipeline, ReconstructOptions, StereoInput};
 
 fn bad(msg: String) -> PyErr {
     InvalidParameterError::new_err(msg)
@@ -178,8 +179,8 @@ fn reconstruct<'py>(
         left_mask: left_mask.map(|m| mask_in("left_mask", m)).transpose()?,
         right_mask: right_mask.map(|m| mask_in("right_mask", m)).transpose()?,
     };
+    let estimator = uw_pipeline::estimate::by_name(matcher).py()?;
     let opts = ReconstructOptions {
-        matcher: Matcher::parse(matcher).py()?,
         working_depth_m,
         min_depth_m: depth_range_m.0,
         max_depth_m: depth_range_m.1,
@@ -189,10 +190,11 @@ fn reconstruct<'py>(
         poisson,
         ..Default::default()
     };
-    let r = py.detach(|| uw_core::pipeline::reconstruct(&rig, &input, &opts, &mut |_, _| {})).py()?;
-    let summary = uw_core::pipeline::summary_json(&r);
+    let pipeline = Pipeline::new(opts).with_estimator(estimator);
+    let r = py.detach(|| pipeline.reconstruct(&rig, &input, &mut |_, _| {})).py()?;
+    let summary = uw_pipeline::summary_json(&r);
     if let Some(dir) = &out {
-        py.detach(|| uw_core::pipeline::write_outputs(&r, dir, Some(&summary))).py()?;
+        py.detach(|| uw_pipeline::write_outputs(&r, dir, Some(&summary))).py()?;
     }
     let d = PyDict::new(py);
     d.set_item("disparity", float_out(py, &r.disparity.disparity))?;
@@ -222,7 +224,7 @@ fn reconstruct<'py>(
 /// rectified left frame, or None), `mesh` (dict with vertices, triangles, or None), `depth_m`.
 #[pyfunction]
 fn load_scene_dir<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
-    let (rig, input, truth) = py.detach(|| uw_core::pipeline::load_scene_dir(&path)).py()?;
+    let (rig, input, truth) = py.detach(|| uw_eval::load_scene_dir(&path)).py()?;
     let d = PyDict::new(py);
     d.set_item("rig", PyRig { inner: rig })?;
     d.set_item("left", rgb_out(py, &input.left))?;
@@ -271,7 +273,7 @@ fn score<'py>(
         depth_m: None,
     };
     let s = py
-        .detach(|| uw_core::pipeline::score_parts(&disparity, mask.as_ref(), &cloud, approx.as_deref(), seconds, &truth))
+        .detach(|| uw_eval::score_parts(&disparity, mask.as_ref(), &cloud, approx.as_deref(), seconds, &truth))
         .py()?;
     scores_out(py, &s)
 }

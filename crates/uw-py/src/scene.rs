@@ -1,11 +1,11 @@
-//! Bindings of `uw_core::synth::scene`: render a scene to numpy arrays.
+//! Bindings of `uw_sim::scene`: render a scene to numpy arrays.
 
 use crate::errors::IntoPy;
 use numpy::IntoPyArray;
 use numpy::ndarray::{Array2, Array3};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use uw_core::synth::scene::{BubblePreset, PatternKind, SceneKind, SceneSpec, render_scene as render, write_scene};
+use uw_sim::scene::{BubblePreset, PatternKind, SceneKind, SceneSpec, render_scene as render, write_scene};
 
 fn rgb(py: Python<'_>, img: &image::RgbImage) -> PyResult<Py<PyAny>> {
     let (w, h) = img.dimensions();

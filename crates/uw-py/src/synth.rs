@@ -1,11 +1,11 @@
-//! Synthetic calibration views (`uw_core::synth`) for Python.
+//! Synthetic calibration views (`uw_sim`) for Python.
 
 use crate::camera::{PyRig, iso_to_numpy};
 use crate::errors::{IntoPy, InvalidParameterError};
 use numpy::{PyArray2, ToPyArray};
 use pyo3::prelude::*;
-use uw_core::synth::calib::render_single_view;
-use uw_core::synth::{CalibSetSpec, Checkerboard, RenderEffects};
+use uw_sim::calib::render_single_view;
+use uw_sim::{CalibSetSpec, Checkerboard, RenderEffects};
 
 fn rig_of(rig: &Bound<'_, PyAny>) -> PyResult<uw_core::Rig> {
     if let Ok(name) = rig.extract::<String>() {

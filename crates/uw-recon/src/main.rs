@@ -1,6 +1,15 @@
 //! `uw-recon`: the uw command line.
+//!
+//! # Room
+//!
+//! The top of the stack: one module per subcommand in `commands/`, plots (`plot`), and (issue
+//! 11) the ingest server. Every subcommand that reconstructs builds a `uw_pipeline::Pipeline`;
+//! none keeps its own copy of a stage. Its end-to-end tests are in the workspace's `tests/cli/`.
 
 mod commands;
+// A small plotting library (tested on its own); not every option is used by today's commands.
+#[allow(dead_code)]
+mod plot;
 
 use clap::{Parser, Subcommand};
 

@@ -92,7 +92,7 @@ pub fn statistical_outlier_indices(positions: &[Vector3<f64>], k: usize, std_rat
         return Err(Error::invalid("k", format!("{k} neighbours need a cloud of more than {k} points, got {n}")));
     }
     let tree = KdTree::new(positions);
-    let mean_dist: Vec<f64> = par_map(positions, 0.0, |p| {
+    let mean_dist: Vec<f64> = crate::par::par_map(positions, |p| {
         let nb = tree.knn(p, k + 1);
         // The nearest is the point itself (distance 0) unless duplicates tie with it; either
         // way dropping the first leaves k neighbours at the right distances.
@@ -144,7 +144,7 @@ pub fn estimate_normals(positions: &[Vector3<f64>], k: usize, viewpoint: &Vector
         return Err(Error::invalid("positions", format!("normals need at least 3 points, got {}", positions.len())));
     }
     let tree = KdTree::new(positions);
-    Ok(par_map(positions, Vector3::zeros(), |p| {
+    Ok(crate::par::par_map(positions, |p| {
         let nb = tree.knn(p, k);
         let mean = nb.iter().map(|x| positions[x.index]).sum::<Vector3<f64>>() / nb.len() as f64;
         let cov = nb.iter().fold(Matrix3::zeros(), |acc, x| {
@@ -160,19 +160,6 @@ pub fn estimate_normals(positions: &[Vector3<f64>], k: usize, viewpoint: &Vector
         }
         n
     }))
-}
-
-/// `f` of every point, on all cores (each value depends on its point only, so the result does
-/// not depend on the thread count).
-fn par_map<T: Copy + Send>(positions: &[Vector3<f64>], zero: T, f: impl Fn(&Vector3<f64>) -> T + Sync) -> Vec<T> {
-    const CHUNK: usize = 256;
-    let mut out = vec![zero; positions.len()];
-    crate::synth::render::par_rows(&mut out, CHUNK, |ci, chunk| {
-        for (k, o) in chunk.iter_mut().enumerate() {
-            *o = f(&positions[ci * CHUNK + k]);
-        }
-    });
-    out
 }
 
 #[cfg(test)]

@@ -2,15 +2,19 @@
 //!
 //! All matchers take a rectified left/right pair and a disparity search range and return a
 //! [`DisparityResult`]: left-to-right disparity (positive, `inf` where invalid) and a per-pixel
-//! confidence in `[0, 1]`.
+//! confidence in `[0, 1]`. [`metrics`] scores a disparity map against the truth (Middlebury's
+//! bad-pixel rates, end-point error, density).
 
 pub mod bounds;
 pub mod census;
+pub mod cost;
+pub mod metrics;
 pub mod semidense;
 pub mod sgm;
 
 pub use bounds::DisparityBounds;
-pub use sgm::sgm_bounded;
+pub use cost::CostVolume;
+pub use sgm::{sgm_bounded, sgm_volume};
 
 use crate::error::{Error, Result};
 use crate::pfm::FloatImage;

@@ -242,10 +242,7 @@ impl Strip {
         // as the whole image on the rows used.
         let (c0, c1) = (y0.saturating_sub(8), (y1 + 8).min(left.height() as usize));
         let crop = |img: &GrayImage| GrayImage::from_raw(w as u32, (c1 - c0) as u32, img.as_raw()[c0 * w..c1 * w].to_vec()).expect("crop size");
-        let (cl, cr) = std::thread::scope(|sc| {
-            let l = sc.spawn(|| census_transform(&crop(left)));
-            (l.join().expect("census thread"), census_transform(&crop(right)))
-        });
+        let (cl, cr) = crate::par::join(|| census_transform(&crop(left)), || census_transform(&crop(right)));
         let (tl, tr) = (texture(left, c0, c1), texture(right, c0, c1));
         Strip { y0: c0, y1: c1, w, cl, cr, tl, tr }
     }
@@ -317,32 +314,34 @@ pub fn semi_dense(left: &GrayImage, right: &GrayImage, params: &SemiDenseParams,
     let right_support: Vec<SupportPoint> =
         support.iter().map(|p| SupportPoint { x: p.x - p.disparity as u32, ..*p }).filter(|p| (p.x as usize) >= rroi.x0).collect();
     let pen = PriorTable::new(params);
-    let ((prior_l, grid_l), (prior_r, grid_r)) = std::thread::scope(|sc| -> Result<_> {
-        let left_job = sc.spawn(|| -> Result<_> {
-            Ok((prior_map(&with_border(&sparse, roi, params.support_step), roi)?, CandidateGrid::new(&support, roi, params)))
-        });
-        let right = (prior_map(&with_border(&right_sparse, rroi, params.support_step), rroi)?, CandidateGrid::new(&right_support, rroi, params));
-        Ok((left_job.join().expect("prior thread")?, right))
-    })?;
+    let (left_job, right_job) = crate::par::join(
+        || -> Result<_> { Ok((prior_map(&with_border(&sparse, roi, params.support_step), roi)?, CandidateGrid::new(&support, roi, params))) },
+        || -> Result<_> { Ok((prior_map(&with_border(&right_sparse, rroi, params.support_step), rroi)?, CandidateGrid::new(&right_support, rroi, params))) },
+    );
+    let ((prior_l, grid_l), (prior_r, grid_r)) = (left_job?, right_job?);
     // Both views in two bands of rows, one per thread (the left view costs more: it alone gets
     // the sub-pixel fit, so one thread per view would leave one idle).
     let (mut dl, mut cl) = (vec![f32::INFINITY; roi.w() * roi.h()], vec![0f32; roi.w() * roi.h()]);
     let (mut dr, mut cr) = (vec![f32::INFINITY; rroi.w() * roi.h()], vec![0f32; rroi.w() * roi.h()]);
     let mid = roi.y0 + roi.h() / 2;
-    std::thread::scope(|sc| {
+    {
         let (dl_a, dl_b) = dl.split_at_mut((mid - roi.y0) * roi.w());
         let (cl_a, cl_b) = cl.split_at_mut((mid - roi.y0) * roi.w());
         let (dr_a, dr_b) = dr.split_at_mut((mid - roi.y0) * rroi.w());
         let (cr_a, cr_b) = cr.split_at_mut((mid - roi.y0) * rroi.w());
         let (strip, pen) = (&strip, &pen);
         let (prior_l, grid_l, prior_r, grid_r) = (&prior_l, &grid_l, &prior_r, &grid_r);
-        sc.spawn(move || {
-            dense_view(strip, View::Left, roi, (roi.y0, mid), prior_l, grid_l, pen, params, dl_a, cl_a);
-            dense_view(strip, View::Right, rroi, (roi.y0, mid), prior_r, grid_r, pen, params, dr_a, cr_a);
-        });
-        dense_view(strip, View::Left, roi, (mid, roi.y1), prior_l, grid_l, pen, params, dl_b, cl_b);
-        dense_view(strip, View::Right, rroi, (mid, roi.y1), prior_r, grid_r, pen, params, dr_b, cr_b);
-    });
+        crate::par::join(
+            move || {
+                dense_view(strip, View::Left, roi, (roi.y0, mid), prior_l, grid_l, pen, params, dl_a, cl_a);
+                dense_view(strip, View::Right, rroi, (roi.y0, mid), prior_r, grid_r, pen, params, dr_a, cr_a);
+            },
+            move || {
+                dense_view(strip, View::Left, roi, (mid, roi.y1), prior_l, grid_l, pen, params, dl_b, cl_b);
+                dense_view(strip, View::Right, rroi, (mid, roi.y1), prior_r, grid_r, pen, params, dr_b, cr_b);
+            },
+        );
+    }
     for y in roi.y0..roi.y1 {
         for x in roi.x0..roi.x1 {
             let i = (y - roi.y0) * roi.w() + x - roi.x0;
@@ -524,11 +523,7 @@ fn robust_support(s: &Strip, h: usize, roi: Region, params: &SemiDenseParams) ->
     let (gw, gh) = (roi.w().div_ceil(step), roi.h().div_ceil(step));
     let mut can = vec![-1i32; gw * gh];
     let band = gh.div_ceil(2).max(1);
-    std::thread::scope(|sc| {
-        for (b, chunk) in can.chunks_mut(band * gw).enumerate() {
-            sc.spawn(move || support_rows(s, h, roi, params, b * band, chunk));
-        }
-    });
+    crate::par::par_rows(&mut can, band * gw, |b, chunk| support_rows(s, h, roi, params, b * band, chunk));
     let win = params.incon_window as isize;
     let mut out = Vec::new();
     for gy in 0..gh {
@@ -1022,7 +1017,7 @@ fn fill_gaps(disp: &mut FloatImage, conf: &mut FloatImage, roi: Region, mask: Op
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::metrics::disparity_metrics;
+    use crate::stereo::metrics::disparity_metrics;
     use crate::rng::Rng;
 
     /// Random-dot texture (two grey levels, as a projected dot pattern), smoothed with
@@ -1273,5 +1268,20 @@ mod tests {
         }
         let e = semi_dense(&a, &a, &p, Some(&GrayImage::new(10, 10))).unwrap_err();
         assert!(e.to_string().contains("mask"), "{e}");
+    }
+
+    #[test]
+    fn pools_of_one_and_three_threads_give_the_same_bits() {
+        // Property: the bands and views run through joins on the shared pool; the result does
+        // not depend on the pool size (bit-identical disparity and confidence).
+        let (l, r, _, _) = scene(256, 192, 12.0, 0.08, 44.0);
+        let params = SemiDenseParams { num_disparities: 64, ..Default::default() };
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| semi_dense(&l, &r, &params, None).unwrap())
+        };
+        let (a, b) = (run(1), run(3));
+        assert!(a.disparity.as_raw().iter().zip(b.disparity.as_raw()).all(|(x, y)| x.to_bits() == y.to_bits()));
+        assert!(a.confidence.as_raw().iter().zip(b.confidence.as_raw()).all(|(x, y)| x.to_bits() == y.to_bits()));
     }
 }

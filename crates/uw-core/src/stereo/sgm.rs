@@ -24,11 +24,12 @@
 
 use super::bounds::DisparityBounds;
 use super::census::{MAX_COST, census_transform};
+use super::cost::CostVolume;
 use super::{DisparityResult, check_pair};
 use crate::error::{Error, Result};
 use crate::pfm::FloatImage;
 use image::{GrayImage, Luma};
-use std::sync::mpsc::{Receiver, Sender};
+use std::ops::Range;
 
 /// Parameters of [`sgm`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -111,7 +112,54 @@ pub fn sgm_bounded(
     bounds: Option<&DisparityBounds>,
 ) -> Result<DisparityResult> {
     check_pair(left, right, params.min_disparity, params.num_disparities)?;
-    // p2 <= 1000 keeps the sum of 8 path costs (each <= max census cost + p2) inside u16.
+    run(left, Source::Census(right), params, mask, bounds)
+}
+
+/// SGM aggregation, decision and post-processing (as [`sgm_bounded`]) over a cost volume from
+/// any source (a CNN's similarities quantised by [`CostVolume::from_similarity`], a volume of
+/// another cost), instead of census costs. `guide` is the rectified left grey image: it gives
+/// the size and adapts `P2` to its gradient. `params`' disparity range must equal the volume's;
+/// `P1`/`P2` are in the volume's cost units.
+pub fn sgm_volume(
+    volume: &CostVolume,
+    guide: &GrayImage,
+    params: &SgmParams,
+    mask: Option<&GrayImage>,
+    bounds: Option<&DisparityBounds>,
+) -> Result<DisparityResult> {
+    volume.validate()?;
+    if (volume.width, volume.height) != guide.dimensions() {
+        return Err(Error::Mismatch(format!(
+            "cost volume is {}x{} but the guide image is {}x{}; build the volume from this pair",
+            volume.width,
+            volume.height,
+            guide.width(),
+            guide.height()
+        )));
+    }
+    if (volume.min_disparity, volume.num_disparities) != (params.min_disparity, params.num_disparities) {
+        return Err(Error::Mismatch(format!(
+            "cost volume covers disparities {}..{} but the parameters ask for {}..{}; give the volume's range",
+            volume.min_disparity,
+            volume.min_disparity as i64 + volume.num_disparities as i64,
+            params.min_disparity,
+            params.min_disparity as i64 + params.num_disparities as i64
+        )));
+    }
+    check_pair(guide, guide, params.min_disparity, params.num_disparities)?;
+    run(guide, Source::Volume(volume), params, mask, bounds)
+}
+
+/// Where the matching costs come from.
+enum Source<'a> {
+    /// Census of the left image against this right image.
+    Census(&'a GrayImage),
+    /// A precomputed volume.
+    Volume(&'a CostVolume),
+}
+
+fn run(left: &GrayImage, source: Source<'_>, params: &SgmParams, mask: Option<&GrayImage>, bounds: Option<&DisparityBounds>) -> Result<DisparityResult> {
+    // p2 <= 1000 keeps the sum of 8 path costs (each <= max cost 255 + p2) inside u16.
     if params.p1 == 0 || params.p2 <= params.p1 || params.p2 > 1000 || params.p2_gamma.is_nan() || params.p2_gamma <= 0.0 {
         return Err(Error::invalid("p1/p2", format!("need 0 < p1 < p2 <= 1000 and p2_gamma > 0, got {params:?}")));
     }
@@ -141,16 +189,21 @@ pub fn sgm_bounded(
         return Ok(DisparityResult { disparity, confidence });
     }
     let d_n = (d_end - d_min) as usize;
-    let (cl, cr) = std::thread::scope(|sc| {
-        let l = sc.spawn(|| census_transform(left));
-        (l.join().expect("census thread"), census_transform(right))
-    });
+    let census = match source {
+        Source::Census(right) => Some(crate::par::join(|| census_transform(left), || census_transform(right))),
+        Source::Volume(_) => None,
+    };
+    let costs = match (&census, &source) {
+        (Some((cl, cr)), _) => Costs::Census { cl, cr },
+        (None, Source::Volume(v)) => Costs::Volume { data: &v.data, n: v.num_disparities as usize, offset: (d_min - v.min_disparity as i64) as usize, max: v.max_cost },
+        (None, Source::Census(_)) => unreachable!("census computed above"),
+    };
     let img: Vec<u8> = (0..roi.h).flat_map(|y| left.as_raw()[(roi.y0 + y) * w + roi.x0..][..roi.w].iter().copied()).collect();
     let win = windows(roi, d_min, d_n, bounds);
     let (p1, p2_base, gamma) = (params.p1, params.p2 as f32, params.p2_gamma);
     // P2 adapted to the grey-level step along the path, via a table over |ΔI|.
     let p2_table: [u16; 256] = std::array::from_fn(|g| ((p2_base * gamma / (gamma + g as f32)) as u16).max(p1 + 1));
-    let pass = Pass { cl: &cl, cr: &cr, img_w: w, roi, d_min, d_n, dp: d_n.div_ceil(LANES) * LANES, img: &img, win: &win, p1, p2_table, eight: params.eight_paths };
+    let pass = Pass { costs, img_w: w, roi, d_min, d_n, dp: d_n.div_ceil(LANES) * LANES, img: &img, win: &win, p1, p2_table, eight: params.eight_paths };
     let (sub, conf) = if params.five_paths { five_path_decide(&pass, params, true) } else { aggregate_and_decide(&pass, params) };
     for y in 0..roi.h {
         for x in 0..roi.w {
@@ -220,10 +273,18 @@ const LANES: usize = 16;
 /// Value of padded and missing path entries: adding `P1` saturates, so it never wins a minimum.
 const BIG: u16 = u16::MAX;
 
+/// The costs a pass reads.
+#[derive(Clone, Copy)]
+enum Costs<'a> {
+    /// Census strings of both images (Hamming distance per disparity).
+    Census { cl: &'a [u64], cr: &'a [u64] },
+    /// A [`CostVolume`]'s data; `offset` = searched `d_min` − the volume's `min_disparity`.
+    Volume { data: &'a [u8], n: usize, offset: usize, max: u8 },
+}
+
 /// Everything one aggregation pass reads.
 struct Pass<'a> {
-    cl: &'a [u64],
-    cr: &'a [u64],
+    costs: Costs<'a>,
     img_w: usize,
     roi: Roi,
     d_min: i64,
@@ -239,24 +300,40 @@ struct Pass<'a> {
     eight: bool,
 }
 
-/// The census costs of ROI row `y` into `out[x·dp + d]`; costs outside a pixel's window keep the
-/// maximum.
+/// The matching costs of ROI row `y` into `out[x·dp + d]`; costs outside a pixel's window keep
+/// the maximum.
 #[inline(always)]
 fn cost_row(p: &Pass, y: usize, out: &mut [u8]) {
     let row = (p.roi.y0 + y) * p.img_w;
-    for (x, o) in out.chunks_exact_mut(p.dp).enumerate() {
-        o.fill(MAX_COST);
-        let (a, b) = p.win[y * p.roi.w + x];
-        if a > b {
-            continue;
+    match p.costs {
+        Costs::Census { cl, cr } => {
+            for (x, o) in out.chunks_exact_mut(p.dp).enumerate() {
+                o.fill(MAX_COST);
+                let (a, b) = p.win[y * p.roi.w + x];
+                if a > b {
+                    continue;
+                }
+                let (a, b) = (a as usize, b as usize);
+                let gx = p.roi.x0 + x;
+                let l = cl[row + gx];
+                // Disparity d pairs with the right pixel gx - d_min - d (>= 0 for d <= b).
+                let base = row + gx - p.d_min as usize;
+                for (c, &r) in o[a..=b].iter_mut().zip(cr[base - b..=base - a].iter().rev()) {
+                    *c = (l ^ r).count_ones() as u8;
+                }
+            }
         }
-        let (a, b) = (a as usize, b as usize);
-        let gx = p.roi.x0 + x;
-        let l = p.cl[row + gx];
-        // Disparity d pairs with the right pixel gx - d_min - d (>= 0 for d <= b).
-        let base = row + gx - p.d_min as usize;
-        for (c, &r) in o[a..=b].iter_mut().zip(p.cr[base - b..=base - a].iter().rev()) {
-            *c = (l ^ r).count_ones() as u8;
+        Costs::Volume { data, n, offset, max } => {
+            for (x, o) in out.chunks_exact_mut(p.dp).enumerate() {
+                o.fill(max);
+                let (a, b) = p.win[y * p.roi.w + x];
+                if a > b {
+                    continue;
+                }
+                let (a, b) = (a as usize, b as usize);
+                let src = &data[(row + p.roi.x0 + x) * n + offset..];
+                o[a..=b].copy_from_slice(&src[a..=b]);
+            }
         }
     }
 }
@@ -513,33 +590,59 @@ unsafe fn fused<const SIMD: bool, const N: usize>(
 /// predecessor is ready; the costs of a row are computed when it is reached (no cost volume).
 /// `sink(y, S_row)` receives each row's summed path costs `S_row[x·dp + d]`.
 #[inline(always)]
-fn run_pass<const SIMD: bool>(p: &Pass, down: bool, sink: &mut dyn FnMut(usize, &[u16])) {
-    if p.eight { run_pass_n::<SIMD, 4>(p, down, sink) } else { run_pass_n::<SIMD, 2>(p, down, sink) }
+fn run_pass<const SIMD: bool>(p: &Pass, down: bool, st: &mut PassState, steps: Range<usize>, sink: &mut dyn FnMut(usize, &[u16])) {
+    if p.eight { run_pass_n::<SIMD, 4>(p, down, st, steps, sink) } else { run_pass_n::<SIMD, 2>(p, down, st, steps, sink) }
+}
+
+/// The path state a pass carries from row to row, so that a pass can stop after some rows and
+/// resume where it stopped (the two passes of [`aggregate_and_decide_with`] meet half way).
+struct PassState {
+    prev: Vec<u16>,
+    cur: Vec<u16>,
+    prev_min: Vec<u16>,
+    cur_min: Vec<u16>,
+    h_prev: Vec<u16>,
+    h_cur: Vec<u16>,
+    big: Vec<u16>,
+    cost: Vec<u8>,
+    srow: Vec<u16>,
+}
+
+impl PassState {
+    fn new(p: &Pass) -> Self {
+        let (w, dp) = (p.roi.w, p.dp);
+        let stride = dp + 2;
+        // Paths from the previous row: vertical and two diagonals with 8 paths, vertical with 4.
+        let nd = if p.eight { 3 } else { 1 };
+        PassState {
+            prev: vec![BIG; nd * w * stride],
+            cur: vec![BIG; nd * w * stride],
+            prev_min: vec![0u16; nd * w],
+            cur_min: vec![0u16; nd * w],
+            h_prev: vec![BIG; stride],
+            h_cur: vec![BIG; stride],
+            big: vec![BIG; stride],
+            cost: vec![0u8; w * dp],
+            srow: vec![0u16; w * dp],
+        }
+    }
 }
 
 /// [`run_pass`] with `N − 1` paths from the previous row (dx = 0, 1, −1) and the horizontal one.
 #[inline(always)]
 #[allow(unsafe_code)]
-fn run_pass_n<const SIMD: bool, const N: usize>(p: &Pass, down: bool, sink: &mut dyn FnMut(usize, &[u16])) {
+fn run_pass_n<const SIMD: bool, const N: usize>(p: &Pass, down: bool, st: &mut PassState, steps: Range<usize>, sink: &mut dyn FnMut(usize, &[u16])) {
     let (w, h, dp, d_n, p1) = (p.roi.w, p.roi.h, p.dp, p.d_n, p.p1);
     let stride = dp + 2;
     // dx of the predecessor on the previous row, for the vertical and diagonal paths.
     const DX: [isize; 3] = [0, 1, -1];
     let nd = N - 1;
-    let mut prev = vec![BIG; nd * w * stride];
-    let mut cur = vec![BIG; nd * w * stride];
-    let mut prev_min = vec![0u16; nd * w];
-    let mut cur_min = vec![0u16; nd * w];
-    let mut h_prev = vec![BIG; stride];
-    let mut h_cur = vec![BIG; stride];
-    let big = vec![BIG; stride];
-    let mut cost = vec![0u8; w * dp];
-    let mut srow = vec![0u16; w * dp];
+    let PassState { prev, cur, prev_min, cur_min, h_prev, h_cur, big, cost, srow } = st;
     let p2_of = |a: u8, b: u8| p.p2_table[a.abs_diff(b) as usize];
-    for step_i in 0..h {
+    for step_i in steps.start.min(h)..steps.end.min(h) {
         let y = if down { step_i } else { h - 1 - step_i };
         let py = if down { y.wrapping_sub(1) } else { y + 1 };
-        cost_row(p, y, &mut cost);
+        cost_row(p, y, cost);
         let mut h_min = 0u16;
         for i in 0..w {
             let x = if down { i } else { w - 1 - i };
@@ -572,31 +675,31 @@ fn run_pass_n<const SIMD: bool, const N: usize>(p: &Pass, down: bool, sink: &mut
             for k in 0..nd {
                 cur_min[k * w + x] = ms[k + 1];
             }
-            std::mem::swap(&mut h_prev, &mut h_cur);
+            std::mem::swap(h_prev, h_cur);
         }
-        sink(y, &srow);
-        std::mem::swap(&mut prev, &mut cur);
-        std::mem::swap(&mut prev_min, &mut cur_min);
+        sink(y, srow);
+        std::mem::swap(prev, cur);
+        std::mem::swap(prev_min, cur_min);
     }
 }
 
 /// [`run_pass`] compiled for AVX2 (and hardware popcount for the costs).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,popcnt")]
-fn run_pass_avx2(p: &Pass, down: bool, sink: &mut dyn FnMut(usize, &[u16])) {
-    run_pass::<true>(p, down, sink)
+fn run_pass_avx2(p: &Pass, down: bool, st: &mut PassState, steps: Range<usize>, sink: &mut dyn FnMut(usize, &[u16])) {
+    run_pass::<true>(p, down, st, steps, sink)
 }
 
 /// [`run_pass`] with the AVX2 path updates and the costs' popcounts by AVX-512 `vpopcntq`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,popcnt,avx512f,avx512vl,avx512bw,avx512vpopcntdq")]
-fn run_pass_avx512(p: &Pass, down: bool, sink: &mut dyn FnMut(usize, &[u16])) {
-    run_pass::<true>(p, down, sink)
+fn run_pass_avx512(p: &Pass, down: bool, st: &mut PassState, steps: Range<usize>, sink: &mut dyn FnMut(usize, &[u16])) {
+    run_pass::<true>(p, down, st, steps, sink)
 }
 
 /// A pass with the widest vector unit the CPU has (`simd = false` forces the portable one).
 #[allow(unsafe_code)]
-fn pass_dispatch(p: &Pass, down: bool, simd: bool, sink: &mut dyn FnMut(usize, &[u16])) {
+fn pass_dispatch(p: &Pass, down: bool, simd: bool, st: &mut PassState, steps: Range<usize>, sink: &mut dyn FnMut(usize, &[u16])) {
     #[cfg(target_arch = "x86_64")]
     if simd
         && std::arch::is_x86_feature_detected!("avx2")
@@ -606,22 +709,25 @@ fn pass_dispatch(p: &Pass, down: bool, simd: bool, sink: &mut dyn FnMut(usize, &
         && std::arch::is_x86_feature_detected!("avx512vpopcntdq")
     {
         // SAFETY: the CPU supports the features `run_pass_avx512` is compiled for.
-        return unsafe { run_pass_avx512(p, down, sink) };
+        return unsafe { run_pass_avx512(p, down, st, steps, sink) };
     }
     #[cfg(target_arch = "x86_64")]
     if simd && std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("popcnt") {
         // SAFETY: the CPU supports the features `run_pass_avx2` is compiled for.
-        return unsafe { run_pass_avx2(p, down, sink) };
+        return unsafe { run_pass_avx2(p, down, st, steps, sink) };
     }
     let _ = simd;
-    run_pass::<false>(p, down, sink)
+    run_pass::<false>(p, down, st, steps, sink)
 }
 
-/// Runs the downward and the upward pass on two threads with one shared half-volume each way:
-/// while in its first half of the rows, each pass stores its row sums; then the two swap halves
-/// (the channels are the barrier) and each decides the rows of its second half from its own sums
-/// plus the other pass's stored ones. So only one `S` volume is ever held and no separate
-/// decision sweep is needed. Returns the sub-pixel disparity and confidence of every ROI pixel.
+/// Runs the downward and the upward pass in parallel with one shared `S` volume: in a first
+/// phase each pass stores the row sums of its first half of the rows (the downward pass the top
+/// half, the upward pass the bottom half); in a second phase each resumes where it stopped and
+/// decides the rows of its second half from its own sums plus the other pass's stored ones. So
+/// only one `S` volume is ever held and no separate decision sweep is needed. The phases are
+/// two `join`s on the shared pool, which never block each other (a pool of one thread runs them
+/// one after the other with the same result). Returns the sub-pixel disparity and confidence of
+/// every ROI pixel.
 fn aggregate_and_decide(p: &Pass, params: &SgmParams) -> (Vec<f32>, Vec<f32>) {
     aggregate_and_decide_with(p, params, true)
 }
@@ -637,12 +743,29 @@ fn aggregate_and_decide_with(p: &Pass, params: &SgmParams, simd: bool) -> (Vec<f
     let (s_top, s_bot) = s.split_at_mut(mid * row_len);
     let (sub_top, sub_bot) = sub.split_at_mut(mid * w);
     let (conf_top, conf_bot) = conf.split_at_mut(mid * w);
-    let (to_up, from_down) = std::sync::mpsc::channel::<&mut [u16]>();
-    let (to_down, from_up) = std::sync::mpsc::channel::<&mut [u16]>();
-    std::thread::scope(|sc| {
-        sc.spawn(move || pass_half(p, params, simd, true, s_top, sub_bot, conf_bot, to_up, from_up));
-        pass_half(p, params, simd, false, s_bot, sub_top, conf_top, to_down, from_down);
-    });
+    let (mut down, mut up) = (PassState::new(p), PassState::new(p));
+    crate::par::join(
+        || pass_dispatch(p, true, simd, &mut down, 0..mid, &mut |y, srow| s_top[y * row_len..][..row_len].copy_from_slice(srow)),
+        || pass_dispatch(p, false, simd, &mut up, 0..h - mid, &mut |y, srow| s_bot[(y - mid) * row_len..][..row_len].copy_from_slice(srow)),
+    );
+    let (s_top, s_bot) = (&*s_top, &*s_bot);
+    crate::par::join(
+        || {
+            let mut dec = Decider::new(w, p.d_n, simd);
+            pass_dispatch(p, true, simd, &mut down, mid..h, &mut |y, srow| {
+                let oy = y - mid;
+                let o = &s_bot[oy * row_len..][..row_len];
+                dec.row(srow, o, &p.win[y * w..][..w], p.dp, p.d_min, params, &mut sub_bot[oy * w..][..w], &mut conf_bot[oy * w..][..w]);
+            })
+        },
+        || {
+            let mut dec = Decider::new(w, p.d_n, simd);
+            pass_dispatch(p, false, simd, &mut up, h - mid..h, &mut |y, srow| {
+                let o = &s_top[y * row_len..][..row_len];
+                dec.row(srow, o, &p.win[y * w..][..w], p.dp, p.d_min, params, &mut sub_top[y * w..][..w], &mut conf_top[y * w..][..w]);
+            })
+        },
+    );
     give_volume(s_buf);
     (sub, conf)
 }
@@ -670,51 +793,6 @@ fn give_volume(v: Vec<u16>) {
     }
 }
 
-/// One pass of [`aggregate_and_decide_with`]: stores its first half of the rows into `mine`,
-/// hands `mine` over, receives the other pass's half and decides its second half into
-/// `out_sub`/`out_conf` (indexed like the received half).
-#[allow(clippy::too_many_arguments)]
-fn pass_half<'a>(
-    p: &Pass,
-    params: &SgmParams,
-    simd: bool,
-    down: bool,
-    mine: &'a mut [u16],
-    out_sub: &mut [f32],
-    out_conf: &mut [f32],
-    send: Sender<&'a mut [u16]>,
-    recv: Receiver<&'a mut [u16]>,
-) {
-    let (w, h, dp) = (p.roi.w, p.roi.h, p.dp);
-    let (mid, row_len) = (h / 2, w * dp);
-    let mut mine = Some(mine);
-    let mut other: Option<&'a mut [u16]> = None;
-    let mut send = Some(send);
-    let mut dec = Decider::new(w, p.d_n, simd);
-    let first = |y: usize| if down { y < mid } else { y >= mid };
-    let mut sink = |y: usize, srow: &[u16]| {
-        if first(y) {
-            let off = if down { y } else { y - mid } * row_len;
-            mine.as_deref_mut().expect("own half")[off..off + row_len].copy_from_slice(srow);
-            return;
-        }
-        if other.is_none() {
-            let tx = send.take().expect("sent once");
-            tx.send(mine.take().expect("own half")).expect("other pass alive");
-            other = Some(recv.recv().expect("other pass finished its half"));
-        }
-        let oy = if down { y - mid } else { y };
-        let o = &other.as_deref().expect("received")[oy * row_len..][..row_len];
-        dec.row(srow, o, &p.win[y * w..][..w], dp, p.d_min, params, &mut out_sub[oy * w..][..w], &mut out_conf[oy * w..][..w]);
-    };
-    pass_dispatch(p, down, simd, &mut sink);
-    // A pass whose second half is empty still hands over its first half.
-    if let (Some(tx), Some(m)) = (send.take(), mine.take()) {
-        tx.send(m).expect("other pass alive");
-    }
-}
-
-
 /// Rows the lower half of a [`SgmParams::five_paths`] match aggregates above its first decided
 /// row, so that its downward paths arrive there with (nearly) their full history.
 pub const FIVE_PATH_WARMUP: usize = 48;
@@ -727,12 +805,14 @@ fn five_path_decide(p: &Pass, params: &SgmParams, simd: bool) -> (Vec<f32>, Vec<
     let mid = if h >= 4 * FIVE_PATH_WARMUP { h / 2 } else { h };
     let (sub_top, sub_bot) = sub.split_at_mut(mid * w);
     let (conf_top, conf_bot) = conf.split_at_mut(mid * w);
-    std::thread::scope(|sc| {
-        if mid < h {
-            sc.spawn(move || sweep_dispatch(p, params, simd, mid - FIVE_PATH_WARMUP, mid, h, sub_bot, conf_bot));
-        }
-        sweep_dispatch(p, params, simd, 0, 0, mid, sub_top, conf_top);
-    });
+    crate::par::join(
+        || sweep_dispatch(p, params, simd, 0, 0, mid, sub_top, conf_top),
+        || {
+            if mid < h {
+                sweep_dispatch(p, params, simd, mid - FIVE_PATH_WARMUP, mid, h, sub_bot, conf_bot);
+            }
+        },
+    );
     (sub, conf)
 }
 
@@ -1109,7 +1189,7 @@ pub fn remove_speckles(disp: &mut FloatImage, conf: &mut FloatImage, max_size: u
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::metrics::disparity_metrics;
+    use crate::stereo::metrics::disparity_metrics;
     use crate::rng::Rng;
 
     /// A random-dot pair (like a projected dot pattern) of a fronto-parallel plane in front of a
@@ -1193,7 +1273,7 @@ mod tests {
             let roi = Roi { x0: 0, y0: 0, w: 120, h: 64 };
             let p2_table: [u16; 256] = std::array::from_fn(|g| ((100.0 * 12.0 / (12.0 + g as f32)) as u16).max(8));
             let win = windows(roi, 3, 37, None);
-            let pass = Pass { cl: &cl, cr: &cr, img_w: 120, roi, d_min: 3, d_n: 37, dp: 48, img: l.as_raw(), win: &win, p1: 7, p2_table, eight };
+            let pass = Pass { costs: Costs::Census { cl: &cl, cr: &cr }, img_w: 120, roi, d_min: 3, d_n: 37, dp: 48, img: l.as_raw(), win: &win, p1: 7, p2_table, eight };
             let fast = aggregate_and_decide_with(&pass, &params, true);
             let slow = aggregate_and_decide_with(&pass, &params, false);
             let same = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
@@ -1292,7 +1372,7 @@ mod tests {
         let roi = Roi { x0: 0, y0: 0, w: 160, h: 240 };
         let p2_table: [u16; 256] = std::array::from_fn(|g| ((100.0 * 12.0 / (12.0 + g as f32)) as u16).max(8));
         let win = windows(roi, 0, 40, None);
-        let pass = Pass { cl: &cl, cr: &cr, img_w: 160, roi, d_min: 0, d_n: 40, dp: 48, img: l.as_raw(), win: &win, p1: 7, p2_table, eight: true };
+        let pass = Pass { costs: Costs::Census { cl: &cl, cr: &cr }, img_w: 160, roi, d_min: 0, d_n: 40, dp: 48, img: l.as_raw(), win: &win, p1: 7, p2_table, eight: true };
         let split = five_path_decide(&pass, &params, true);
         let mut one = (vec![f32::INFINITY; 160 * 240], vec![0f32; 160 * 240]);
         sweep_dispatch(&pass, &params, true, 0, 0, 240, &mut one.0, &mut one.1);
@@ -1300,5 +1380,81 @@ mod tests {
         assert!(same as f64 > 0.99 * (160.0 * 240.0), "{same}");
         let portable = five_path_decide(&pass, &params, false);
         assert!(split.0.iter().zip(&portable.0).all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
+
+    #[test]
+    fn aggregating_a_census_volume_equals_census_sgm_bit_for_bit() {
+        // Property: SGM over a cost volume (any cost source) runs the same aggregation as the
+        // built-in census costs: with the census volume of the pair it gives bit-identical
+        // disparity and confidence for 8 paths, 4 paths and 5 directions, with and without a
+        // mask and per-pixel bounds.
+        let (l, r, _) = pair(160, 96, 24, 10);
+        let vol = CostVolume::census(&l, &r, 2, 40).unwrap();
+        let mask = GrayImage::from_fn(160, 96, |x, y| Luma([if (30..140).contains(&x) && (10..90).contains(&y) { 255 } else { 0 }]));
+        let mut b = DisparityBounds::uniform(160, 96, 4.0, 30.0);
+        for i in (0..160 * 96).step_by(5) {
+            (b.lo[i], b.hi[i]) = (20.0, 27.0);
+        }
+        for (eight, five) in [(true, false), (false, false), (true, true)] {
+            let params = SgmParams { min_disparity: 2, num_disparities: 40, eight_paths: eight, five_paths: five, ..Default::default() };
+            for (m, bd) in [(None, None), (Some(&mask), None), (Some(&mask), Some(&b))] {
+                let a = sgm_bounded(&l, &r, &params, m, bd).unwrap();
+                let v = sgm_volume(&vol, &l, &params, m, bd).unwrap();
+                let same = |x: &FloatImage, y: &FloatImage| x.as_raw().iter().zip(y.as_raw()).all(|(p, q)| p.to_bits() == q.to_bits());
+                assert!(same(&a.disparity, &v.disparity) && same(&a.confidence, &v.confidence), "eight {eight} five {five} mask {} bounds {}", m.is_some(), bd.is_some());
+            }
+        }
+        let e = sgm_volume(&vol, &l, &SgmParams { num_disparities: 39, ..Default::default() }, None, None).unwrap_err();
+        assert!(e.to_string().contains("covers disparities"), "{e}");
+    }
+
+    #[test]
+    fn a_volume_with_one_clear_minimum_per_pixel_is_decided_there() {
+        // Property: a synthetic volume whose costs are |d - d*(x)| scaled (d* a ramp 8..24 px)
+        // is decided at d* within 0.5 px on > 95 % of the pixels that have a partner.
+        let (w, h) = (96u32, 48u32);
+        let truth = |x: u32| 8.0 + 16.0 * x as f32 / w as f32;
+        let mut vol = CostVolume::new(w, h, 0, 32, 62).unwrap();
+        for y in 0..h {
+            for x in 0..w {
+                let t = truth(x);
+                for (k, c) in vol.pixel_mut(x, y).iter_mut().enumerate() {
+                    if (x as i64 - k as i64) >= 0 {
+                        *c = ((k as f32 - t).abs() * 6.0).min(62.0) as u8;
+                    }
+                }
+            }
+        }
+        let guide = GrayImage::from_pixel(w, h, Luma([128]));
+        let out = sgm_volume(&vol, &guide, &SgmParams { num_disparities: 32, speckle_size: 0, ..Default::default() }, None, None).unwrap();
+        let (mut good, mut n) = (0, 0);
+        for y in 0..h {
+            for x in 32..w {
+                n += 1;
+                let d = out.disparity.get_pixel(x, y).0[0];
+                if (d - truth(x)).abs() <= 0.5 {
+                    good += 1;
+                }
+            }
+        }
+        assert!(good * 100 > n * 95, "{good} of {n}");
+    }
+
+    #[test]
+    fn pools_of_one_and_three_threads_give_the_same_bits() {
+        // Property: the result does not depend on the pool size (the two passes meet through
+        // joins, never by blocking, so one thread runs them in turn): 8 paths, 4 paths and 5
+        // directions are bit-identical in pools of 1 and 3 threads.
+        let (l, r, _) = pair(160, 240, 24, 10);
+        for (eight, five) in [(true, false), (false, false), (true, true)] {
+            let params = SgmParams { num_disparities: 40, eight_paths: eight, five_paths: five, ..Default::default() };
+            let run = |threads: usize| {
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+                pool.install(|| sgm(&l, &r, &params, None).unwrap())
+            };
+            let (a, b) = (run(1), run(3));
+            assert!(a.disparity.as_raw().iter().zip(b.disparity.as_raw()).all(|(x, y)| x.to_bits() == y.to_bits()), "eight {eight} five {five}");
+            assert!(a.confidence.as_raw().iter().zip(b.confidence.as_raw()).all(|(x, y)| x.to_bits() == y.to_bits()));
+        }
     }
 }

@@ -22,12 +22,13 @@ use serde_json::json;
 use std::path::PathBuf;
 use std::time::Instant;
 use uw_core::analysis::{AnalysisOptions, CentreModel, analyze};
-use uw_core::pipeline::{GroundTruth, Matcher, ReconstructOptions, Scores, load_scene_dir, reconstruct, score, write_outputs};
+use uw_eval::{GroundTruth, Scores, load_scene_dir, score};
+use uw_pipeline::{Pipeline, ReconstructOptions, reconstruct, write_outputs};
 use uw_core::presets::rig_from_name_or_path;
 use uw_core::rectify::{RectifyOptions, StereoRectifier, vertical_disparity_vs_depth};
-use uw_core::synth::board::Checkerboard;
-use uw_core::synth::calib::{CalibSetSpec, render_calibration_set};
-use uw_core::synth::scene::{PatternKind, SceneKind, SceneSpec, render_scene, write_scene};
+use uw_core::calib::board::Checkerboard;
+use uw_sim::calib::{CalibSetSpec, render_calibration_set};
+use uw_sim::scene::{PatternKind, SceneKind, SceneSpec, render_scene, write_scene};
 
 /// Arguments of `uw-recon demo`.
 #[derive(Debug, clap::Args)]
@@ -214,13 +215,14 @@ pub fn run(args: Args) -> Result<()> {
         exact_triangulation: true,
         ..ReconstructOptions::default()
     };
-    let mut runs: Vec<(Matcher, Scores, PathBuf)> = Vec::new();
-    for matcher in Matcher::ALL {
-        let recon = reconstruct(&scene_rig, &input, &ReconstructOptions { matcher, ..ropts.clone() }, &mut |_, _| {})?;
+    let mut runs: Vec<(String, Scores, PathBuf)> = Vec::new();
+    for matcher in ["sgm", "semi-dense"] {
+        let pipeline = Pipeline::new(ropts.clone()).with_estimator(uw_pipeline::estimate::by_name(matcher)?);
+        let recon = pipeline.reconstruct(&scene_rig, &input, &mut |_, _| {})?;
         let s = score(&recon, &truth)?;
-        let dir = out.join(format!("reconstruction_{}", matcher.name()));
+        let dir = out.join(format!("reconstruction_{matcher}"));
         write_outputs(&recon, &dir, None)?;
-        runs.push((matcher, s, dir));
+        runs.push((matcher.to_string(), s, dir));
     }
     // The same pair with the rig calibrated from images in step 3 (its rectification differs from
     // the one the truth disparity is in, so only the shape is scored).
@@ -284,7 +286,7 @@ pub fn run(args: Args) -> Result<()> {
             "scene": { "dir": scene_dir, "object": "fish", "depth_m": args.scene_depth_m, "pattern": "wave", "seed": spec.seed,
                 "image_size": [input.left.width(), input.left.height()] },
             "depth_range_m": [depth_range.0, depth_range.1],
-            "matchers": runs.iter().map(|(m, s, dir)| json!({ "matcher": m.name(), "out": dir, "scores": s })).collect::<Vec<_>>(),
+            "matchers": runs.iter().map(|(m, s, dir)| json!({ "matcher": m, "out": dir, "scores": s })).collect::<Vec<_>>(),
             "own_calibration": { "matcher": "sgm", "triangulation": "approximate", "scores": own_scores },
             "seconds": s_secs,
         },

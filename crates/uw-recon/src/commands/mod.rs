@@ -14,7 +14,7 @@ pub mod suite;
 
 /// Parses a `--board COLSxROWS` value (inner corners, at least 2x2) for clap.
 pub fn parse_board(s: &str) -> Result<(usize, usize), String> {
-    let (c, r) = uw_core::synth::board::Checkerboard::parse_size(s).map_err(|e| e.to_string())?;
+    let (c, r) = uw_core::calib::board::Checkerboard::parse_size(s).map_err(|e| e.to_string())?;
     if c < 2 || r < 2 {
         return Err(format!("`{s}`: need at least 2x2 inner corners"));
     }

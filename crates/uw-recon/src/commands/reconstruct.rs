@@ -1,5 +1,5 @@
 //! `uw-recon reconstruct`: the main job. A raw stereo pair of a calibrated rig -> disparity ->
-//! 3-D cloud -> textured mesh (`uw_core::pipeline`), with every output written into `--out`.
+//! 3-D cloud -> textured mesh (`uw_pipeline`), with every output written into `--out`.
 //!
 //! `uw-recon reconstruct --rig rig.json --left L.png --right R.png --out DIR` reconstructs one
 //! pair; `uw-recon reconstruct --scene-dir SCENE --out DIR` takes a `uw-recon synth scene`
@@ -10,11 +10,11 @@
 use anyhow::{Context, Result, bail};
 use serde_json::json;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
-use uw_core::pipeline::{
-    GroundTruth, Matcher, ReconstructOptions, Reconstruction, Scores, StereoInput, load_scene_dir, reconstruct, score, summary_json,
-    write_outputs,
-};
+use uw_eval::{GroundTruth, Scores, load_scene_dir, score, score_parts};
+use uw_pipeline::load::{read_grey, read_rgb};
+use uw_pipeline::{DisparityEstimator, Pipeline, ReconstructOptions, Reconstruction, StereoInput, summary_json, write_outputs};
 
 /// Arguments of `uw-recon reconstruct`.
 #[derive(Debug, clap::Args)]
@@ -47,9 +47,9 @@ pub struct Args {
     /// Output directory (created if needed).
     #[arg(long)]
     pub out: PathBuf,
-    /// Matcher: sgm or semi-dense.
+    /// Matcher: sgm (8 paths), sgm-5 (OpenCV MODE_SGBM's 5 directions) or semi-dense.
     #[arg(long, default_value = "sgm", value_parser = parse_matcher)]
-    pub matcher: Matcher,
+    pub matcher: MatcherArg,
     /// Depth range searched, metres, MIN:MAX (default 0.3:1.0; with --middlebury: from calib.txt).
     #[arg(long, value_parser = parse_range)]
     pub depth_range_m: Option<(f64, f64)>,
@@ -72,8 +72,12 @@ pub struct Args {
     pub json: bool,
 }
 
-fn parse_matcher(s: &str) -> Result<Matcher, String> {
-    Matcher::parse(s).map_err(|e| e.to_string())
+/// A matcher named on the command line.
+#[derive(Debug, Clone)]
+pub struct MatcherArg(pub Arc<dyn DisparityEstimator>);
+
+fn parse_matcher(s: &str) -> Result<MatcherArg, String> {
+    uw_pipeline::estimate::by_name(s).map(MatcherArg).map_err(|e| e.to_string())
 }
 
 /// Parses `MIN:MAX` (metres).
@@ -92,14 +96,14 @@ fn load_rgb(path: &Path, what: &str) -> Result<image::RgbImage> {
     if !path.is_file() {
         bail!("{what} {}: file not found; give an existing PNG image", path.display());
     }
-    Ok(image::open(path).with_context(|| format!("{what} {}: cannot read the image (is it a PNG file?)", path.display()))?.to_rgb8())
+    read_rgb(path).with_context(|| format!("{what} {}: cannot read the image (is it a PNG file?)", path.display()))
 }
 
 fn load_mask(path: &Path, what: &str) -> Result<image::GrayImage> {
     if !path.is_file() {
         bail!("{what} {}: file not found; give an existing PNG mask (non-zero = target)", path.display());
     }
-    Ok(image::open(path).with_context(|| format!("{what} {}: cannot read the mask (is it a PNG file?)", path.display()))?.to_luma8())
+    read_grey(path).with_context(|| format!("{what} {}: cannot read the mask (is it a PNG file?)", path.display()))
 }
 
 /// Progress on stderr: one line per stage with its time.
@@ -165,9 +169,9 @@ pub fn run(args: Args) -> Result<()> {
             input.right.height()
         );
     }
+    let load_seconds = t0.elapsed().as_secs_f64();
     let working = args.working_depth_m.or(truth.as_ref().and_then(|t| t.depth_m));
     let opts = ReconstructOptions {
-        matcher: args.matcher,
         working_depth_m: working,
         min_depth_m: args.depth_range_m.unwrap_or(DEFAULT_DEPTH_RANGE_M).0,
         max_depth_m: args.depth_range_m.unwrap_or(DEFAULT_DEPTH_RANGE_M).1,
@@ -191,14 +195,16 @@ pub fn run(args: Args) -> Result<()> {
             calib.left.height
         );
     }
-    let total = 5 + usize::from(opts.mesh) + usize::from(opts.poisson);
+    let pipeline = Pipeline::new(opts.clone()).with_estimator(args.matcher.0.clone());
+    let total = pipeline.planned_stages(false).len();
     let mut progress = Progress { start: t0, step: 0, total, open: false };
-    eprintln!("reconstructing {}x{} with {} (depths {}-{} m)", w, h, opts.matcher, opts.min_depth_m, opts.max_depth_m);
-    let recon = reconstruct(&rig, &input, &opts, &mut |s, f| progress.report(s, f));
+    eprintln!("reconstructing {}x{} with {} (depths {}-{} m)", w, h, pipeline.estimator.name(), opts.min_depth_m, opts.max_depth_m);
+    let recon = pipeline.reconstruct(&rig, &input, &mut |s, f| progress.report(s, f));
     if progress.open {
         eprintln!(" failed");
     }
-    let recon = recon?;
+    let mut recon = recon?;
+    recon.timings.insert(0, ("load".to_string(), load_seconds));
 
     let t_score = Instant::now();
     if truth.is_some() {
@@ -244,7 +250,9 @@ fn finish(args: &Args, recon: &Reconstruction, scores: Option<&Scores>, mut summ
     eprint!("writing outputs ...");
     let t_write = Instant::now();
     let files = write_outputs(recon, &args.out, None).with_context(|| format!("--out {}", args.out.display()))?;
-    summary["write_seconds"] = json!(t_write.elapsed().as_secs_f64());
+    let write_seconds = t_write.elapsed().as_secs_f64();
+    summary["write_seconds"] = json!(write_seconds);
+    summary["stage_seconds"]["write"] = json!(write_seconds);
     summary["files"] = json!(files);
     summary["total_seconds"] = json!(t0.elapsed().as_secs_f64());
     let p = args.out.join("summary.json");
@@ -270,8 +278,8 @@ fn finish(args: &Args, recon: &Reconstruction, scores: Option<&Scores>, mut summ
 
 /// `--middlebury DIR`: an already rectified pair with its calibration and ground truth.
 fn run_middlebury(args: &Args, dir: &Path) -> Result<()> {
-    use uw_core::eval::middlebury::load_middlebury;
-    use uw_core::pipeline::{RectifiedInput, reconstruct_rectified, score_parts};
+    use uw_eval::middlebury::load_middlebury;
+    use uw_pipeline::RectifiedInput;
     let t0 = Instant::now();
     let pair = load_middlebury(dir).with_context(|| format!("--middlebury {}", dir.display()))?;
     let c = &pair.calib;
@@ -284,13 +292,14 @@ fn run_middlebury(args: &Args, dir: &Path) -> Result<()> {
     // Keep d + doffs >= 1 px so the far end is a finite depth.
     let d_lo = d_lo.max(1.0 - c.doffs);
     let (min_depth_m, max_depth_m) = args.depth_range_m.unwrap_or((c.depth_from_disparity_m(d_hi), c.depth_from_disparity_m(d_lo)));
-    let opts = ReconstructOptions { matcher: args.matcher, min_depth_m, max_depth_m, mesh: true, poisson: args.poisson, ..Default::default() };
+    let opts = ReconstructOptions { min_depth_m, max_depth_m, mesh: true, poisson: args.poisson, ..Default::default() };
+    let pipeline = Pipeline::new(opts).with_estimator(args.matcher.0.clone());
     let (w, h) = pair.left.dimensions();
-    eprintln!("reconstructing Middlebury {} ({w}x{h}) with {} (depths {min_depth_m:.3}-{max_depth_m:.3} m)", dir.display(), opts.matcher);
-    let total = 4 + usize::from(opts.mesh) + usize::from(opts.poisson);
+    eprintln!("reconstructing Middlebury {} ({w}x{h}) with {} (depths {min_depth_m:.3}-{max_depth_m:.3} m)", dir.display(), pipeline.estimator.name());
+    let total = pipeline.planned_stages(true).len();
     let mut progress = Progress { start: t0, step: 0, total, open: false };
     let input = RectifiedInput { left: pair.left.clone(), right: pair.right.clone(), left_mask: None, right_mask: None };
-    let recon = reconstruct_rectified(&pair.rectification, &input, &opts, &mut |s, f| progress.report(s, f));
+    let recon = pipeline.reconstruct_rectified(&pair.rectification, &input, &mut |s, f| progress.report(s, f));
     if progress.open {
         eprintln!(" failed");
     }

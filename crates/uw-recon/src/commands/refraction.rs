@@ -9,7 +9,7 @@ use anyhow::{Context, Result, bail};
 use std::io::Write;
 use std::path::PathBuf;
 use uw_core::analysis::{AnalysisOptions, CentreModel, DepthAnalysis, air_gap_sweep, analyze, recommend_calib_depth};
-use uw_core::plot::{LinePlot, SeriesStyle};
+use crate::plot::{LinePlot, SeriesStyle};
 use uw_core::presets::rig_from_name_or_path;
 use uw_core::rig::{PhysicalRig, Rig};
 

@@ -12,9 +12,9 @@
 //! Each case is rendered once into `DIR/scenes/<case>/` ([`write_scene`] layout); a later run
 //! with the same settings finds the folder's `scene.json` identical to the one it would write and
 //! reuses it (so a rerun only matches and scores). Every matcher then reconstructs the case with
-//! [`pipeline::reconstruct`] (the scene's calibration, one depth range for every case,
+//! [`uw_pipeline::Pipeline::reconstruct`] (the scene's calibration, one depth range for every case,
 //! `--depth-range-m`, default 0.25-1.0 m; no mesh) and is scored against the ground truth with
-//! [`pipeline::score`] (disparity metrics in the rectified left frame within the rectified target
+//! [`uw_eval::score`] (disparity metrics in the rectified left frame within the rectified target
 //! mask; shape RMSE after point-to-plane ICP against the ground-truth mesh). The rows are `sgm`
 //! and `semi-dense` over the depth range's disparities, and `sgm+mask-ranges`, SGM with
 //! per-pixel ranges from both target masks (`ReconstructOptions::mask_ranges`).
@@ -48,8 +48,9 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 use uw_core::Rig;
-use uw_core::pipeline::{self, Matcher, ReconstructOptions};
-use uw_core::synth::scene::{BubblePreset, PatternKind, SceneKind, SceneSpec, parse_size, render_scene, write_scene};
+use uw_eval::{GroundTruth, Scores, load_scene_dir, score};
+use uw_pipeline::{Pipeline, ReconstructOptions, StereoInput};
+use uw_sim::scene::{BubblePreset, PatternKind, SceneKind, SceneSpec, parse_size, render_scene, write_scene};
 
 /// Arguments of `uw-recon suite`.
 #[derive(Debug, clap::Args)]
@@ -197,11 +198,14 @@ pub fn select_cases(objects: &[String], quick: bool) -> Vec<Case> {
     all.into_iter().filter(|c| objects.contains(&c.object)).collect()
 }
 
+/// The matchers of the default rows, in report order.
+const DEFAULT_MATCHERS: [&str; 2] = ["sgm", "semi-dense"];
+
 /// A matcher configuration evaluated as its own row.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Variant {
-    /// The matcher.
-    pub matcher: Matcher,
+    /// The matcher: a built-in name ([`uw_pipeline::estimate::BUILTIN`]).
+    pub matcher: &'static str,
     /// Per-pixel disparity ranges from the target masks ([`ReconstructOptions::mask_ranges`]).
     pub mask_ranges: bool,
 }
@@ -209,24 +213,26 @@ pub struct Variant {
 impl Variant {
     /// `sgm`, `semi-dense`, `sgm+mask-ranges`, ...
     pub fn name(&self) -> String {
-        if self.mask_ranges { format!("{}+mask-ranges", self.matcher.name()) } else { self.matcher.name().to_string() }
+        if self.mask_ranges { format!("{}+mask-ranges", self.matcher) } else { self.matcher.to_string() }
     }
 
     /// The default rows: every matcher on the depth range's disparities, and SGM with per-pixel
     /// ranges from the target masks (the paper's mask-limited search).
     pub fn all() -> Vec<Variant> {
-        let mut v: Vec<Variant> = Matcher::ALL.iter().map(|&matcher| Variant { matcher, mask_ranges: false }).collect();
-        v.push(Variant { matcher: Matcher::Sgm, mask_ranges: true });
+        let mut v: Vec<Variant> = DEFAULT_MATCHERS.iter().map(|&matcher| Variant { matcher, mask_ranges: false }).collect();
+        v.push(Variant { matcher: "sgm", mask_ranges: true });
         v
     }
 
     /// Every variant `--matchers` accepts: each matcher with and without mask ranges.
     pub fn accepted() -> Vec<Variant> {
         let mut v = Variant::all();
-        for &matcher in &Matcher::ALL {
-            let m = Variant { matcher, mask_ranges: true };
-            if !v.contains(&m) {
-                v.push(m);
+        for matcher in uw_pipeline::estimate::BUILTIN {
+            for mask_ranges in [false, true] {
+                let m = Variant { matcher, mask_ranges };
+                if !v.contains(&m) {
+                    v.push(m);
+                }
             }
         }
         v
@@ -255,7 +261,6 @@ impl Variant {
     /// (`working_depth_m`); no mesh (the scores do not use it).
     fn options(&self, depth_range_m: (f64, f64), working_depth_m: Option<f64>) -> ReconstructOptions {
         ReconstructOptions {
-            matcher: self.matcher,
             mask_ranges: self.mask_ranges,
             min_depth_m: depth_range_m.0,
             max_depth_m: depth_range_m.1,
@@ -330,7 +335,7 @@ fn prepare_scene(rig: &Rig, spec: &SceneSpec, dir: &Path) -> Result<bool> {
         && let Ok(have) = serde_json::from_str::<serde_json::Value>(&text)
         && have["spec"] == want_spec
         && have["rig"] == serde_json::Value::String(rig.name.clone())
-        && have["version"] == serde_json::json!(uw_core::synth::scene::SCENE_VERSION)
+        && have["version"] == serde_json::json!(uw_sim::scene::SCENE_VERSION)
         && ["left.png", "right.png", "left_rect.png", "right_rect.png", "disparity.pfm", "mask.png", "mask_right.png", "mesh.ply", "rig.json"]
             .iter()
             .all(|f| dir.join(f).is_file())
@@ -363,15 +368,16 @@ fn spec_for(case: &Case, size: (u32, u32), supersample: u32) -> Result<SceneSpec
 /// other tools can score the same maps (`benches/suite_vs_opencv.py` checks its metrics on them).
 fn evaluate(
     rig: &Rig,
-    input: &pipeline::StereoInput,
-    truth: &pipeline::GroundTruth,
+    input: &StereoInput,
+    truth: &GroundTruth,
     v: &Variant,
     depth_range_m: (f64, f64),
     match_dir: &Path,
-) -> Result<(pipeline::Scores, Option<(i32, u32)>)> {
-    let recon = pipeline::reconstruct(rig, input, &v.options(depth_range_m, truth.depth_m), &mut |_, _| {})?;
+) -> Result<(Scores, Option<(i32, u32)>)> {
+    let pipeline = Pipeline::new(v.options(depth_range_m, truth.depth_m)).with_estimator(uw_pipeline::estimate::by_name(v.matcher)?);
+    let recon = pipeline.reconstruct(rig, input, &mut |_, _| {})?;
     let range = Some(recon.disparity_range);
-    let scores = pipeline::score(&recon, truth)?;
+    let scores = score(&recon, truth)?;
     std::fs::create_dir_all(match_dir).with_context(|| format!("creating {}", match_dir.display()))?;
     uw_core::pfm::write_pfm(match_dir.join(format!("{}.pfm", v.name())), &recon.disparity.disparity)?;
     if let Some(m) = &recon.rectified_mask {
@@ -381,7 +387,7 @@ fn evaluate(
     Ok((scores, range))
 }
 
-fn row_for(case: &Case, v: &Variant, r: &Result<(pipeline::Scores, Option<(i32, u32)>)>) -> Row {
+fn row_for(case: &Case, v: &Variant, r: &Result<(Scores, Option<(i32, u32)>)>) -> Row {
     let s = r.as_ref().ok().map(|(s, _)| s);
     Row {
         case: case.name.clone(),
@@ -497,7 +503,7 @@ pub fn run(args: Args) -> Result<()> {
             };
             let render_seconds = t0.elapsed().as_secs_f64();
             progress(i, if reused { "scene reused" } else { "rendered" });
-            let loaded = pipeline::load_scene_dir(&dir).with_context(|| format!("loading {}", dir.display()));
+            let loaded = load_scene_dir(&dir).with_context(|| format!("loading {}", dir.display()));
             let (case_rig, input, truth) = match loaded {
                 Ok(x) => x,
                 Err(e) => {

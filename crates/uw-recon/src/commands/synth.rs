@@ -1,17 +1,17 @@
 //! `uw-recon synth`: synthetic data rendered through the exact refractive model.
 //!
 //! `uw-recon synth calib --rig housing --views 20 --out DIR` writes `DIR/left_000.png`,
-//! `DIR/right_000.png`, ... and `DIR/truth.json` (layout: `uw_core::synth::calib`).
+//! `DIR/right_000.png`, ... and `DIR/truth.json` (layout: `uw_sim::calib`).
 //!
 //! `uw-recon synth scene --scene fish --depth-m 0.6 --pattern wave --bubbles much-near --seed 7
 //! --rig housing --size 640x480 --out DIR` renders one stereo pair with ground truth (layout:
-//! `uw_core::synth::scene::write_scene`). `--format middlebury` writes the Middlebury layout
+//! `uw_sim::scene::write_scene`). `--format middlebury` writes the Middlebury layout
 //! instead (`calib.txt`, `im0.png`, `im1.png`, `disp0.pfm`, `mask0nocc.png`:
-//! `uw_core::eval::middlebury`), `--format both` writes both into the same folder.
+//! `uw_eval::middlebury`), `--format both` writes both into the same folder.
 
 use anyhow::Context;
 use std::path::PathBuf;
-use uw_core::synth::{CalibSetSpec, Checkerboard, RenderEffects, render_calibration_set};
+use uw_sim::{CalibSetSpec, Checkerboard, RenderEffects, render_calibration_set};
 
 /// Arguments of `uw-recon synth`.
 #[derive(Debug, clap::Args)]
@@ -142,7 +142,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn scene(a: SceneArgs) -> anyhow::Result<()> {
-    use uw_core::synth::scene::{BubblePreset, PatternKind, SceneKind, SceneSpec, parse_size, render_scene, write_scene};
+    use uw_sim::scene::{BubblePreset, PatternKind, SceneKind, SceneSpec, parse_size, render_scene, write_scene};
     let rig = uw_core::presets::rig_from_name_or_path(&a.rig).with_context(|| format!("--rig {}", a.rig))?;
     let mut spec = SceneSpec::new(SceneKind::parse(&a.scene)?, a.depth_m);
     spec.pattern = PatternKind::parse(&a.pattern)?;
@@ -163,7 +163,7 @@ fn scene(a: SceneArgs) -> anyhow::Result<()> {
         files.extend(write_scene(&r, &a.out)?);
     }
     if a.format != "uw" {
-        files.extend(uw_core::eval::middlebury::write_scene_middlebury(&r, &a.out)?);
+        files.extend(uw_eval::middlebury::write_scene_middlebury(&r, &a.out)?);
     }
     let total = t0.elapsed().as_secs_f64();
     let (w, h) = r.left.dimensions();

@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use uw_core::plot::{LinePlot, Marker, PALETTE, SeriesStyle};
+use crate::plot::{LinePlot, Marker, PALETTE, SeriesStyle};
 
 /// Run-wide facts written with the results.
 #[derive(Debug, Clone, Serialize, Deserialize)]

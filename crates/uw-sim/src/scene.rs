@@ -54,23 +54,24 @@
 //! Depth (`z` of the first target point, metres) and mask are taken at the raw left pixel
 //! centres with the exact back-projection; the right mask (`mask_right.png`) likewise at the raw
 //! right pixel centres. Disparity lives in the rectified left frame of the
-//! central calibration that [`crate::analysis::analyze`] fits at `calib_depth_m`: rectified left
+//! central calibration that [`uw_core::analysis::analyze`] fits at `calib_depth_m`: rectified left
 //! pixel `(x, y)` → raw left pixel (the remap) → exact ray → surface point `P` → exact projection
 //! into the raw right image → rectified right pixel `(x', y')`; disparity `x − x'`, vertical
 //! offset `y' − y` (non-zero because the central model is only an approximation of refraction).
 //! Bubbles are not part of the ground truth. Invalid pixels are `inf`.
 
-use crate::analysis::{AnalysisOptions, analyze};
-use crate::camera::{CameraModel, Ray};
-use crate::error::{Error, Result, ensure_finite, ensure_positive};
-use crate::mesh::TriMesh;
-use crate::pfm::FloatImage;
-use crate::rectify::{RectifyOptions, Side, StereoRectifier};
-use crate::refraction::Housing;
-use crate::rig::{PhysicalRig, ProjectorMount, Rig};
-use crate::rng::Rng;
-use crate::synth::bvh::{Bvh, sphere_hit};
-use crate::synth::render::{RayGrid, RenderEffects, finish_sensor, gaussian_blur, par_rows};
+use uw_core::analysis::{AnalysisOptions, analyze};
+use uw_core::camera::{CameraModel, Ray};
+use uw_core::error::{Error, Result, ensure_finite, ensure_positive};
+use uw_core::mesh::TriMesh;
+use uw_core::pfm::FloatImage;
+use uw_core::rectify::{RectifyOptions, Side, StereoRectifier};
+use uw_core::refraction::Housing;
+use uw_core::rig::{PhysicalRig, ProjectorMount, Rig};
+use uw_core::rng::Rng;
+use uw_core::geometry::bvh::{Bvh, sphere_hit};
+use crate::render::{RayGrid, RenderEffects, finish_sensor, gaussian_blur};
+use uw_core::par::par_rows;
 use image::{GrayImage, ImageBuffer, Luma, RgbImage};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
@@ -599,7 +600,7 @@ impl World {
                 // Tilted back by 30°: the top of the image sees farther seabed.
                 (seabed_mesh(spec.seed), UnitQuaternion::from_axis_angle(&Vector3::x_axis(), (-30f64).to_radians()), true, 1.0)
             }
-            SceneKind::Mesh(path) => (crate::synth::mesh_io::load_mesh(path)?, UnitQuaternion::identity(), true, 0.0),
+            SceneKind::Mesh(path) => (uw_core::export::mesh_io::load_mesh(path)?, UnitQuaternion::identity(), true, 0.0),
         };
         if scale == 0.0 {
             let (lo, hi) = mesh.bounds().ok_or_else(|| Error::invalid("scene", "the mesh has no vertices"))?;
@@ -1114,7 +1115,7 @@ pub fn render_scene(rig: &Rig, spec: &SceneSpec) -> Result<SceneRender> {
         "rig": rig.name,
         "image_size": [w, h],
         "calib_depth_m": calib_depth,
-        "left_from_object": crate::pose::PoseRecord::from_isometry(&world.object_from_left.inverse()),
+        "left_from_object": uw_core::pose::PoseRecord::from_isometry(&world.object_from_left.inverse()),
         "mesh_scale": world.mesh_scale,
         "bubbles": bubbles,
         "ground_truth": "disparity.pfm/vertical_offset.pfm: rectified left frame (x - x', y' - y); depth.pfm, mask.png: raw left frame; mask_right.png: raw right frame; bubbles excluded",
@@ -1168,7 +1169,7 @@ pub fn write_scene(r: &SceneRender, dir: &Path) -> Result<Vec<PathBuf>> {
     }
     let mut pfm = |name: &str, img: &FloatImage| -> Result<()> {
         let p = dir.join(name);
-        crate::pfm::write_pfm(&p, img)?;
+        uw_core::pfm::write_pfm(&p, img)?;
         files.push(p);
         Ok(())
     };
@@ -1180,7 +1181,7 @@ pub fn write_scene(r: &SceneRender, dir: &Path) -> Result<Vec<PathBuf>> {
         pfm("vertical_offset.pfm", v)?;
     }
     let p = dir.join("mesh.ply");
-    crate::export::write_ply_mesh(&p, &r.mesh, &crate::export::PlyOptions::default())?;
+    uw_core::export::write_ply_mesh(&p, &r.mesh, &uw_core::export::PlyOptions::default())?;
     files.push(p);
     let p = dir.join("rig.json");
     r.rig.save(&p)?;
@@ -1195,7 +1196,7 @@ pub fn write_scene(r: &SceneRender, dir: &Path) -> Result<Vec<PathBuf>> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::presets::builtin_rig;
+    use uw_core::presets::builtin_rig;
 
     fn spec(kind: SceneKind, pattern: PatternKind, bubbles: BubblePreset, size: (u32, u32)) -> SceneSpec {
         let mut s = SceneSpec::new(kind, 0.6);
@@ -1238,7 +1239,7 @@ mod tests {
 
     /// The board plane in the left frame: `(normal, d)` with `n·p = d`, and the board frame.
     fn board_plane(r: &SceneRender) -> (Vector3<f64>, f64, Isometry3<f64>) {
-        let pose: crate::pose::PoseRecord = serde_json::from_value(r.scene_json["left_from_object"].clone()).unwrap();
+        let pose: uw_core::pose::PoseRecord = serde_json::from_value(r.scene_json["left_from_object"].clone()).unwrap();
         let left_from_object = pose.to_isometry("left_from_object").unwrap();
         let n = left_from_object.rotation * Vector3::z();
         (n, n.dot(&left_from_object.translation.vector), left_from_object)

@@ -7,7 +7,7 @@
 //! characters draw as `?`) scaled by an integer factor chosen from the figure size.
 //!
 //! ```no_run
-//! use uw_core::plot::{LinePlot, SeriesStyle};
+//! use crate::plot::{LinePlot, SeriesStyle};
 //! let xs = [0.5, 1.0, 1.5, 2.0];
 //! let err_mm = [0.4, 1.1, 2.3, 4.0];
 //! LinePlot::new("Depth error of the pinhole approximation")
@@ -21,7 +21,7 @@
 //! All checks happen when rendering: a plot without series, an empty series, `xs`/`ys` of
 //! different lengths or a non-finite value give [`Error::InvalidParameter`] naming the series.
 
-use crate::error::{Error, Result};
+use uw_core::error::{Error, Result};
 use image::{Rgb, RgbImage};
 use std::path::Path;
 

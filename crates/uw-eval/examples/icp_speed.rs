@@ -1,12 +1,12 @@
 //! Speed of `eval::icp_point_to_plane`: 100 000 points against a 20 000-triangle mesh (a bumpy,
 //! curved 0.2 m × 0.2 m height field), starting 5 mm / 1.5° off.
 //!
-//! `cargo run --release -p uw-core --example icp_speed [points] [threads]`
-//! (threads 0 = all available). Prints the median of 5 runs, the iterations and the pose error.
+//! `cargo run --release -p uw-eval --example icp_speed [points] [threads]`
+//! (threads 0 = the shared pool's size; otherwise a pool of that many threads). Prints the median of 5 runs, the iterations and the pose error.
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use std::time::Instant;
-use uw_core::eval::{IcpOptions, icp_point_to_plane};
+use uw_eval::{IcpOptions, icp_point_to_plane};
 use uw_core::mesh::TriMesh;
 use uw_core::rng::Rng;
 
@@ -48,12 +48,13 @@ fn main() -> anyhow::Result<()> {
             src.push(truth.inverse_transform_point(&Point3::from(p)).coords);
         }
     }
-    let opts = IcpOptions { threads, ..Default::default() };
+    let opts = IcpOptions::default();
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     let mut secs = Vec::new();
     let mut last = None;
     for _ in 0..5 {
         let t0 = Instant::now();
-        last = Some(icp_point_to_plane(&src, &mesh, &opts)?);
+        last = Some(pool.install(|| icp_point_to_plane(&src, &mesh, &opts))?);
         secs.push(t0.elapsed().as_secs_f64());
     }
     secs.sort_by(f64::total_cmp);

@@ -82,7 +82,7 @@ fn synth_scene_format_middlebury_writes_a_loadable_middlebury_folder() {
     let mut names: Vec<String> = std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
     names.sort();
     assert_eq!(names, ["calib.txt", "disp0.pfm", "im0.png", "im1.png", "mask0nocc.png"]);
-    let m = uw_core::eval::load_middlebury(&out).unwrap();
+    let m = uw_eval::load_middlebury(&out).unwrap();
     assert_eq!(m.left.dimensions(), (96, 72));
     let d = m.disparity.unwrap();
     let finite: Vec<f32> = d.pixels().map(|p| p.0[0]).filter(|v| v.is_finite()).collect();

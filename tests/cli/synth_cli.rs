@@ -31,7 +31,7 @@ fn synth_calib_writes_the_documented_files_and_json_summary() {
         let img = image::open(out.join(name)).unwrap();
         assert_eq!((img.width(), img.height()), (320, 256), "{name}");
     }
-    let truth = uw_core::synth::CalibTruth::load(out.join("truth.json")).unwrap();
+    let truth = uw_sim::CalibTruth::load(out.join("truth.json")).unwrap();
     assert_eq!(truth.views.len(), 2);
     assert_eq!(summary["visible_corners"][0][0], truth.views[0].left.visible());
     std::fs::remove_dir_all(&out).ok();

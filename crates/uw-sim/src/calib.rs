@@ -45,14 +45,14 @@
 //! that 35–90 % of the corners are in the left image and at least 30 % in the right one, as in
 //! real sets.
 
-use crate::camera::CameraModel;
-use crate::error::{Error, Result};
-use crate::pose::serde_isometry;
-use crate::refraction::Housing;
-use crate::rig::{PhysicalRig, Rig};
-use crate::rng::Rng;
-use crate::synth::board::Checkerboard;
-use crate::synth::render::{BoardScene, RayGrid, RenderEffects, SpotLight, render_board};
+use uw_core::camera::CameraModel;
+use uw_core::error::{Error, Result};
+use uw_core::pose::serde_isometry;
+use uw_core::refraction::Housing;
+use uw_core::rig::{PhysicalRig, Rig};
+use uw_core::rng::Rng;
+use uw_core::calib::board::Checkerboard;
+use crate::render::{BoardScene, RayGrid, RenderEffects, SpotLight, render_board};
 use image::GrayImage;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
@@ -117,8 +117,8 @@ impl CalibSetSpec {
         if self.views == 0 || self.views > 10_000 {
             return Err(Error::invalid("views", format!("must be within 1..=10000, got {}", self.views)));
         }
-        crate::error::ensure_positive("calib_depth_m", self.calib_depth_m)?;
-        crate::error::ensure_positive("image_scale", self.image_scale)?;
+        uw_core::error::ensure_positive("calib_depth_m", self.calib_depth_m)?;
+        uw_core::error::ensure_positive("image_scale", self.image_scale)?;
         if !(0.0..=80.0).contains(&self.max_tilt_deg) {
             return Err(Error::invalid("max_tilt_deg", format!("must be within 0..=80, got {}", self.max_tilt_deg)));
         }
@@ -455,7 +455,7 @@ pub fn render_single_view(rig: &Rig, spec: &CalibSetSpec, index: usize, right: b
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::presets::builtin_rig;
+    use uw_core::presets::builtin_rig;
 
     fn small_spec(in_air: bool) -> CalibSetSpec {
         let mut s = CalibSetSpec::new(Checkerboard::new(9, 6, 0.025), in_air);

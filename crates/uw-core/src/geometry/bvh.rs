@@ -1,6 +1,6 @@
 //! Ray casting against triangle meshes through a bounding-volume hierarchy (axis-aligned boxes,
 //! median split on the longest axis of the centroids, leaves of at most 4 triangles) and
-//! against spheres; exact closest-point queries on the same hierarchy (for ICP, [`crate::eval`]).
+//! against spheres; exact closest-point queries on the same hierarchy (for ICP in `uw-eval`).
 
 use crate::camera::Ray;
 use crate::mesh::TriMesh;

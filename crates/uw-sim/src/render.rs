@@ -40,13 +40,14 @@
 //! size (checked by a test). Where a grid ray does not
 //! exist (e.g. total internal reflection) samples fall back to the exact back-projection.
 //!
-//! Rows are rendered in parallel with `std::thread::scope`; the result does not depend on the
+//! Rows are rendered in parallel on the shared pool ([`uw_core::par`]); the result does not depend on the
 //! number of threads (each row has its own random stream).
 
-use crate::camera::{CameraModel, Ray};
-use crate::error::{Error, Result, ensure_finite};
-use crate::rng::Rng;
-use crate::synth::board::Checkerboard;
+use uw_core::camera::{CameraModel, Ray};
+use uw_core::error::{Error, Result, ensure_finite};
+use uw_core::par::par_rows;
+use uw_core::rng::Rng;
+use uw_core::calib::board::Checkerboard;
 use image::{GrayImage, ImageBuffer, Luma};
 use nalgebra::{Isometry3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
@@ -152,8 +153,8 @@ impl RenderEffects {
         if self.blur_sigma_px > 50.0 {
             return Err(Error::invalid("effects.blur_sigma_px", format!("{} px is beyond 50 px", self.blur_sigma_px)));
         }
-        crate::error::ensure_positive("effects.gamma", self.gamma)?;
-        crate::error::ensure_positive("effects.exposure", self.exposure)?;
+        uw_core::error::ensure_positive("effects.gamma", self.gamma)?;
+        uw_core::error::ensure_positive("effects.exposure", self.exposure)?;
         Ok(())
     }
 }
@@ -296,7 +297,7 @@ pub fn render_board_linear<M: CameraModel + Sync + ?Sized>(
             rays.image_size()
         )));
     }
-    crate::error::ensure_positive("reference_distance_m", scene.reference_distance_m)?;
+    uw_core::error::ensure_positive("reference_distance_m", scene.reference_distance_m)?;
     let c = effects.attenuation_per_m;
     let sigma_l = effects.light_sigma_deg.to_radians();
     let dref = scene.reference_distance_m;
@@ -461,41 +462,11 @@ pub fn gaussian_blur(img: &ImageBuffer<Luma<f32>, Vec<f32>>, sigma_px: f64) -> I
     ImageBuffer::from_raw(w as u32, h as u32, out).expect("buffer has w*h values")
 }
 
-/// Runs `f(row_index, row)` over the rows of a row-major buffer on all available cores.
-pub(crate) fn par_rows<T: Send>(buf: &mut [T], row_len: usize, f: impl Fn(usize, &mut [T]) + Sync) {
-    let rows = buf.len() / row_len.max(1);
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(rows.max(1)).min(64);
-    if threads <= 1 {
-        for (y, row) in buf.chunks_mut(row_len).enumerate() {
-            f(y, row);
-        }
-        return;
-    }
-    // Interleaved blocks of rows balance the load (the board covers only part of the image).
-    let block = 8usize;
-    let mut per_thread: Vec<Vec<(usize, &mut [T])>> = (0..threads).map(|_| Vec::new()).collect();
-    for (b, chunk) in buf.chunks_mut(row_len * block).enumerate() {
-        per_thread[b % threads].push((b * block, chunk));
-    }
-    let f = &f;
-    std::thread::scope(|scope| {
-        for work in per_thread {
-            scope.spawn(move || {
-                for (y0, chunk) in work {
-                    for (dy, row) in chunk.chunks_mut(row_len).enumerate() {
-                        f(y0 + dy, row);
-                    }
-                }
-            });
-        }
-    });
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::camera::PinholeCamera;
-    use crate::presets::builtin_rig;
+    use uw_core::camera::PinholeCamera;
+    use uw_core::presets::builtin_rig;
 
     #[test]
     fn ray_grid_interpolation_matches_exact_backprojection() {
@@ -504,7 +475,7 @@ mod tests {
         // exact ray. The error scales with the square of the pixel's angle: 16x less at 1280x1024.
         let rig = builtin_rig("housing").unwrap();
         let cam = rig.physical.unwrap().left;
-        let cam = crate::Housing { camera: cam.camera.scaled(0.25), port: cam.port };
+        let cam = uw_core::Housing { camera: cam.camera.scaled(0.25), port: cam.port };
         let grid = RayGrid::new(&cam);
         let mut rng = Rng::new(3);
         for _ in 0..300 {

@@ -15,7 +15,7 @@
 //!
 //! Distances are exact point-to-triangle distances (closest point on the mesh surface, Ericson's
 //! Voronoi-region test) found by branch and bound in a bounding-volume hierarchy of the triangles
-//! ([`crate::synth::bvh::Bvh::closest_point`]), each point's previous closest triangle serving as
+//! ([`uw_core::geometry::bvh::Bvh::closest_point`]), each point's previous closest triangle serving as
 //! the first bound. One iteration, with `p_i` the source points under the current pose `T`:
 //!
 //! 1. Correspondences: `q_i` = closest point of the mesh to `p_i`, `n_i` the unit normal of its
@@ -41,10 +41,11 @@
 //! [`IcpResult::rmse_m`] is `sqrt(mean |p_i − q_i|²)` over the inliers at the final pose (true
 //! distances to the surface, not the linearised plane residuals).
 
-use crate::error::{Error, Result, ensure_finite};
-use crate::mesh::TriMesh;
-use crate::synth::bvh::{Bvh, Closest};
+use uw_core::error::{Error, Result, ensure_finite};
+use uw_core::mesh::TriMesh;
+use uw_core::geometry::bvh::{Bvh, Closest};
 use nalgebra::{Isometry3, Matrix6, SymmetricEigen, Translation3, UnitQuaternion, Vector3, Vector6};
+use rayon::prelude::*;
 use serde::Serialize;
 
 /// Options of [`icp_point_to_plane`].
@@ -71,8 +72,6 @@ pub struct IcpOptions {
     /// Starting pose (`target_from_source`). Default identity: the cloud and the mesh are in the
     /// same frame (the left camera frame for simulator scenes).
     pub initial_target_from_source: Isometry3<f64>,
-    /// Threads for the correspondence search; 0 = all available. Results do not depend on it.
-    pub threads: usize,
 }
 
 impl Default for IcpOptions {
@@ -84,7 +83,6 @@ impl Default for IcpOptions {
             tolerance_m: 1e-7,
             relative_rmse: 1e-6,
             initial_target_from_source: Isometry3::identity(),
-            threads: 0,
         }
     }
 }
@@ -163,8 +161,7 @@ pub fn icp_point_to_plane(source: &[Vector3<f64>], target: &TriMesh, opts: &IcpO
             (b - a).cross(&(c - a)).try_normalize(0.0).unwrap_or_else(Vector3::zeros)
         })
         .collect();
-    let threads = if opts.threads == 0 { std::thread::available_parallelism().map_or(1, |n| n.get()) } else { opts.threads };
-    let mut search = Search { bvh: &bvh, source, max_dist: opts.max_correspondence_m, threads, hints: vec![None; source.len()] };
+    let mut search = Search { bvh: &bvh, source, max_dist: opts.max_correspondence_m, hints: vec![None; source.len()] };
 
     let mut pose = opts.initial_target_from_source;
     let (mut corr, mut moved) = search.run(&pose);
@@ -274,7 +271,6 @@ struct Search<'a> {
     bvh: &'a Bvh,
     source: &'a [Vector3<f64>],
     max_dist: f64,
-    threads: usize,
     hints: Vec<Option<u32>>,
 }
 
@@ -286,24 +282,25 @@ impl Search<'_> {
         let mut moved = vec![Vector3::zeros(); n];
         // One rotation matrix instead of a quaternion product per point.
         let (rot, t) = (pose.rotation.to_rotation_matrix().into_inner(), pose.translation.vector);
-        let threads = self.threads.clamp(1, 64).min(n.div_ceil(4096).max(1));
-        let chunk = n.div_ceil(threads);
+        // Chunks of a fixed size on the shared pool: each point's result depends only on the
+        // point and its own hint, so the split does not change anything.
+        const CHUNK: usize = 2048;
         let (bvh, max_dist) = (self.bvh, self.max_dist);
-        std::thread::scope(|s| {
-            let parts = self.source.chunks(chunk).zip(self.hints.chunks_mut(chunk)).zip(out.chunks_mut(chunk)).zip(moved.chunks_mut(chunk));
-            for (((src, hints), out), moved) in parts {
-                s.spawn(move || {
-                    for (((p, h), o), m) in src.iter().zip(hints.iter_mut()).zip(out.iter_mut()).zip(moved.iter_mut()) {
-                        let q = rot * p + t;
-                        *m = q;
-                        *o = bvh.closest_point(&q, max_dist, *h);
-                        if let Some(c) = o {
-                            *h = Some(c.triangle);
-                        }
+        self.source
+            .par_chunks(CHUNK)
+            .zip(self.hints.par_chunks_mut(CHUNK))
+            .zip(out.par_chunks_mut(CHUNK))
+            .zip(moved.par_chunks_mut(CHUNK))
+            .for_each(|(((src, hints), out), moved)| {
+                for (((p, h), o), m) in src.iter().zip(hints.iter_mut()).zip(out.iter_mut()).zip(moved.iter_mut()) {
+                    let q = rot * p + t;
+                    *m = q;
+                    *o = bvh.closest_point(&q, max_dist, *h);
+                    if let Some(c) = o {
+                        *h = Some(c.triangle);
                     }
-                });
-            }
-        });
+                }
+            });
         (out, moved)
     }
 }
@@ -376,7 +373,7 @@ fn update(moved: &[Vector3<f64>], corr: &[Option<Closest>], inl: &[usize], norma
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng::Rng;
+    use uw_core::rng::Rng;
     use nalgebra::Point3;
 
     /// A bumpy, curved height field (`n × n` vertices over 0.2 m × 0.2 m at z ≈ 0.6 m) that fixes
@@ -547,12 +544,15 @@ mod tests {
 
     #[test]
     fn thread_count_does_not_change_the_result() {
-        // Property: 1 thread and 3 threads give bit-identical results.
+        // Property: pools of 1 and 3 threads give bit-identical results.
         let mesh = bumpy(30);
         let truth = truth_pose();
         let src: Vec<Vector3<f64>> = sample(&mesh, 9000, 0.015, 6).iter().map(|p| truth.inverse_transform_point(&Point3::from(*p)).coords).collect();
-        let a = icp_point_to_plane(&src, &mesh, &IcpOptions { threads: 1, ..Default::default() }).unwrap();
-        let b = icp_point_to_plane(&src, &mesh, &IcpOptions { threads: 3, ..Default::default() }).unwrap();
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| icp_point_to_plane(&src, &mesh, &IcpOptions::default()).unwrap())
+        };
+        let (a, b) = (run(1), run(3));
         assert_eq!(a, b);
     }
 }

@@ -8,7 +8,7 @@
 //!                  (optional) isint= vmin= vmax= dyavg= dymax=
 //! im0.png im1.png  left and right rectified images
 //! disp0.pfm        optional left ground-truth disparity (`disp0GT.pfm` in MiddEval3), PFM with
-//!                  inf = unknown (read by crate::pfm: scale sign = byte order, bottom row first)
+//!                  inf = unknown (read by uw_core::pfm: scale sign = byte order, bottom row first)
 //! mask0nocc.png    optional (MiddEval3): 255 non-occluded, 128 occluded, 0 no ground truth
 //! ```
 //!
@@ -22,11 +22,11 @@
 //! [`write_middlebury`] writes the same layout, so simulator renders become Middlebury datasets
 //! ([`write_scene_middlebury`]) that any Middlebury tool can score.
 
-use crate::camera::PinholeCamera;
-use crate::error::{Error, Result};
-use crate::pfm::{FloatImage, read_pfm, write_pfm};
-use crate::rectify::{RectifyOptions, StereoRectification};
-use crate::synth::scene::SceneRender;
+use uw_core::camera::PinholeCamera;
+use uw_core::error::{Error, Result};
+use uw_core::pfm::{FloatImage, read_pfm, write_pfm};
+use uw_core::rectify::{RectifyOptions, StereoRectification};
+use uw_sim::scene::SceneRender;
 use image::{GrayImage, RgbImage};
 use nalgebra::{Matrix3, Rotation3};
 use std::path::{Path, PathBuf};
@@ -528,7 +528,7 @@ dymax=1.516\n";
         let (left, right, calib, _, _) = small_pair();
         let dir = tmpdir("bad");
         write_middlebury(&dir, &left, &right, &calib, None, None).unwrap();
-        crate::pfm::write_pfm(dir.join(DISP_FILE), &FloatImage::new(10, 10)).unwrap();
+        uw_core::pfm::write_pfm(dir.join(DISP_FILE), &FloatImage::new(10, 10)).unwrap();
         let e = load_middlebury(&dir).unwrap_err().to_string();
         assert!(e.contains("disp0.pfm") && e.contains("10x10") && e.contains("width=64"), "{e}");
         std::fs::remove_file(dir.join(RIGHT_FILE)).unwrap();
@@ -549,13 +549,13 @@ dymax=1.516\n";
         // left frame they lie on the ground-truth mesh: RMSE before any ICP < 2 mm at 0.6 m
         // (measured 1.0 mm: the central model of the refractive rig at 160x120, where 0.04 px
         // of disparity is 1 mm of depth).
-        use crate::synth::scene::{SceneKind, SceneSpec, render_scene};
+        use uw_sim::scene::{SceneKind, SceneSpec, render_scene};
         use nalgebra::{Point3, Vector3};
         let mut spec = SceneSpec::new(SceneKind::Fish, 0.6);
         spec.size = Some((160, 120));
         spec.supersample = 1;
         spec.seed = 3;
-        let r = render_scene(&crate::presets::builtin_rig("housing").unwrap(), &spec).unwrap();
+        let r = render_scene(&uw_core::presets::builtin_rig("housing").unwrap(), &spec).unwrap();
         let dir = tmpdir("scene");
         let files = write_scene_middlebury(&r, &dir).unwrap();
         assert_eq!(files.len(), 5);
@@ -577,14 +577,14 @@ dymax=1.516\n";
             if d.is_finite() {
                 let z = c.depth_from_disparity_m(d);
                 let p = Vector3::new((x as f64 - cx) * z / f, (y as f64 - cy) * z / f, z);
-                let ours = crate::triangulate::point_from_disparity(rect, x as f64, y as f64, d).unwrap();
+                let ours = uw_core::triangulate::point_from_disparity(rect, x as f64, y as f64, d).unwrap();
                 assert!((p - ours).norm() < 1e-9, "{p:?} vs {ours:?}");
                 pts.push(left_from_rect.transform_point(&Point3::from(p)).coords);
             }
         }
         assert!(pts.len() > 1000, "{} points", pts.len());
-        let opts = crate::eval::IcpOptions { max_iterations: 0, trim_fraction: 0.0, ..Default::default() };
-        let s = crate::eval::shape_metrics(&pts, &r.mesh, &opts).unwrap();
+        let opts = crate::IcpOptions { max_iterations: 0, trim_fraction: 0.0, ..Default::default() };
+        let s = crate::shape_metrics(&pts, &r.mesh, &opts).unwrap();
         assert!(s.rmse_before_icp_mm < 2.0 && s.inliers == pts.len(), "{s:?}");
         let _ = std::fs::remove_dir_all(&dir);
     }
@@ -597,7 +597,7 @@ dymax=1.516\n";
         for v in [3.0f32, f32::INFINITY, 1.0, 2.0] {
             bytes.extend_from_slice(&v.to_le_bytes());
         }
-        let img = crate::pfm::decode_pfm(&bytes, Path::new("disp0.pfm")).unwrap();
+        let img = uw_core::pfm::decode_pfm(&bytes, Path::new("disp0.pfm")).unwrap();
         assert_eq!(img.as_raw(), &vec![1.0, 2.0, 3.0, f32::INFINITY]);
     }
 }

@@ -1,0 +1,45 @@
+//! Scene folders: what `uw-recon synth scene` writes (a raw pair, its rig, masks and ground
+//! truth), read back as pipeline input plus [`GroundTruth`].
+
+use crate::score::GroundTruth;
+use std::path::{Path, PathBuf};
+use uw_core::error::{Error, Result};
+use uw_core::rig::Rig;
+use uw_pipeline::StereoInput;
+use uw_pipeline::load::{read_grey, read_rgb};
+
+/// Reads a `uw-recon synth scene` folder: `left.png`, `right.png`, `rig.json` (required),
+/// `mask.png` and `mask_right.png` (raw target masks), `disparity.pfm`, `mesh.ply` and
+/// `scene.json` (its `spec.depth_m`), each if present. Errors name the missing or bad file.
+pub fn load_scene_dir(dir: &Path) -> Result<(Rig, StereoInput, GroundTruth)> {
+    if !dir.is_dir() {
+        // `Format`, not `Io`: an `Io` error prints its message twice in a `{:#}` chain.
+        return Err(Error::Format { path: dir.into(), reason: "not a folder; give a folder written by `uw-recon synth scene --out DIR`".into() });
+    }
+    let need = |name: &str| -> Result<PathBuf> {
+        let p = dir.join(name);
+        if p.is_file() {
+            Ok(p)
+        } else {
+            Err(Error::Format { path: p, reason: format!("missing; a scene folder (from `uw-recon synth scene`) has {name}") })
+        }
+    };
+    let rig = Rig::load(need("rig.json")?)?;
+    let left = read_rgb(&need("left.png")?)?;
+    let right = read_rgb(&need("right.png")?)?;
+    let opt = |name: &str| Some(dir.join(name)).filter(|p| p.is_file());
+    let left_mask = opt("mask.png").map(|p| read_grey(&p)).transpose()?;
+    let right_mask = opt("mask_right.png").map(|p| read_grey(&p)).transpose()?;
+    let disparity = opt("disparity.pfm").map(uw_core::pfm::read_pfm).transpose()?;
+    let mesh = opt("mesh.ply").map(|p| uw_core::export::read_ply(p).map(|d| d.into_mesh())).transpose()?;
+    let depth_m = match opt("scene.json") {
+        Some(p) => {
+            let text = std::fs::read_to_string(&p).map_err(|source| Error::Io { path: p.clone(), source })?;
+            let v: serde_json::Value =
+                serde_json::from_str(&text).map_err(|e| Error::Format { path: p.clone(), reason: format!("not JSON: {e}") })?;
+            v.pointer("/spec/depth_m").and_then(|d| d.as_f64())
+        }
+        None => None,
+    };
+    Ok((rig, StereoInput { left, right, left_mask, right_mask }, GroundTruth { disparity, mesh, depth_m }))
+}

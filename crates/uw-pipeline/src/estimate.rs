@@ -1,0 +1,123 @@
+//! The match stage: [`DisparityEstimator`] and the classical estimators.
+//!
+//! An estimator turns a rectified pair into a disparity map with a confidence. The pipeline
+//! hands it the grey and colour images, the disparity range that the depth range gives, and —
+//! when the target masks are known — the rectified left mask and per-pixel disparity windows
+//! ([`DisparityBounds`]); an estimator that cannot use the windows may take only their global
+//! range ([`MatchPair::searched_range`]). A new matcher is one type implementing the trait
+//! (see `ARCHITECTURE.md`); [`by_name`] maps the command-line names of the built-in ones.
+
+use image::{GrayImage, RgbImage};
+use std::sync::Arc;
+use uw_core::error::{Error, Result};
+use uw_core::stereo::semidense::{SemiDenseParams, semi_dense};
+use uw_core::stereo::sgm::SgmParams;
+use uw_core::stereo::{DisparityBounds, DisparityResult, sgm_bounded};
+
+/// A rectified pair as the match stage sees it.
+#[derive(Debug, Clone, Copy)]
+pub struct MatchPair<'a> {
+    /// Rectified left image, grey.
+    pub left: &'a GrayImage,
+    /// Rectified right image, grey.
+    pub right: &'a GrayImage,
+    /// Rectified left image, colour.
+    pub left_rgb: &'a RgbImage,
+    /// Rectified right image, colour.
+    pub right_rgb: &'a RgbImage,
+    /// `(min_disparity, num_disparities)` of the depth range.
+    pub range: (i32, u32),
+    /// Rectified left target mask (non-zero = target): pixels outside get no disparity.
+    pub mask: Option<&'a GrayImage>,
+    /// Per-pixel disparity windows inside [`Self::range`] (from both target masks).
+    pub bounds: Option<&'a DisparityBounds>,
+}
+
+impl MatchPair<'_> {
+    /// The range actually worth searching: [`Self::range`] narrowed to the bounds' union inside
+    /// the mask (the whole range without bounds).
+    pub fn searched_range(&self) -> (i32, u32) {
+        match self.bounds {
+            Some(b) => b.global_range(self.mask).unwrap_or(self.range),
+            None => self.range,
+        }
+    }
+}
+
+/// A stereo matcher: one job, `estimate(pair) -> disparity + confidence`.
+///
+/// Implementations must be deterministic for a given input and safe to share between threads
+/// (a server runs several pairs at once through one pipeline).
+pub trait DisparityEstimator: Send + Sync + std::fmt::Debug {
+    /// The name in reports and on the command line (`sgm`, `semi-dense`, ...).
+    fn name(&self) -> &str;
+    /// Disparity (left-to-right, positive, `inf` where invalid) and confidence in `[0, 1]` of
+    /// the rectified left image.
+    fn estimate(&self, pair: &MatchPair<'_>) -> Result<DisparityResult>;
+}
+
+/// Census + semi-global matching ([`uw_core::stereo::sgm`]) with the per-pixel windows.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Sgm {
+    /// SGM parameters; `min_disparity` and `num_disparities` are replaced by the pair's range.
+    pub params: SgmParams,
+}
+
+impl DisparityEstimator for Sgm {
+    fn name(&self) -> &str {
+        if self.params.five_paths { "sgm-5" } else { "sgm" }
+    }
+    fn estimate(&self, pair: &MatchPair<'_>) -> Result<DisparityResult> {
+        let params = SgmParams { min_disparity: pair.range.0, num_disparities: pair.range.1, ..self.params };
+        sgm_bounded(pair.left, pair.right, &params, pair.mask, pair.bounds)
+    }
+}
+
+/// The ELAS-like semi-dense matcher ([`uw_core::stereo::semidense`]) over the searched range.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SemiDense {
+    /// Semi-dense parameters; the disparity range is replaced by the pair's searched range.
+    pub params: SemiDenseParams,
+}
+
+impl DisparityEstimator for SemiDense {
+    fn name(&self) -> &str {
+        "semi-dense"
+    }
+    fn estimate(&self, pair: &MatchPair<'_>) -> Result<DisparityResult> {
+        let (lo, n) = pair.searched_range();
+        let params = SemiDenseParams { min_disparity: lo, num_disparities: n, ..self.params };
+        semi_dense(pair.left, pair.right, &params, pair.mask)
+    }
+}
+
+/// Names of the built-in estimators that [`by_name`] knows, in the order reports list them.
+pub const BUILTIN: [&str; 3] = ["sgm", "sgm-5", "semi-dense"];
+
+/// The built-in estimator called `name` with default parameters: `sgm` (8 paths), `sgm-5`
+/// (OpenCV `MODE_SGBM`'s five directions in one sweep), `semi-dense` (also `semidense`).
+pub fn by_name(name: &str) -> Result<Arc<dyn DisparityEstimator>> {
+    Ok(match name.to_ascii_lowercase().as_str() {
+        "sgm" => Arc::new(Sgm::default()),
+        "sgm-5" | "sgm5" => Arc::new(Sgm { params: SgmParams { five_paths: true, ..Default::default() } }),
+        "semi-dense" | "semidense" | "semi_dense" => Arc::new(SemiDense::default()),
+        _ => return Err(Error::invalid("matcher", format!("unknown matcher {name:?}; use one of {}", BUILTIN.join(", ")))),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every built-in name gives an estimator that reports that name back; an unknown name's
+    /// error lists the known ones.
+    #[test]
+    fn builtin_names_round_trip() {
+        for n in BUILTIN {
+            assert_eq!(by_name(n).unwrap().name(), n);
+        }
+        assert_eq!(by_name("SemiDense").unwrap().name(), "semi-dense");
+        let e = by_name("bm").unwrap_err().to_string();
+        assert!(e.contains("sgm, sgm-5, semi-dense"), "{e}");
+    }
+}

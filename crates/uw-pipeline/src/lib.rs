@@ -1,0 +1,71 @@
+//! `uw-pipeline`: the one reconstruction pipeline that the command line, the Python package and
+//! the server all call.
+//!
+//! # Room
+//!
+//! Above `uw-core` (geometry, classical matching, 3-D); below `uw-eval`, `uw-capture`,
+//! `uw-recon` and `uw-py`. It owns the order of the stages, their small traits, timing and
+//! progress, decoding inputs and writing outputs; it holds no algorithm of its own. Scoring
+//! against ground truth and scene folders belong to `uw-eval`.
+//!
+//! # Stages
+//!
+//! A [`Pipeline`] runs, in order ([`STAGES`]):
+//!
+//! 1. **load** ([`load`], timed by callers that read files): PNG pairs and masks, bounded decode.
+//! 2. **rectify**: the calibration for the working depth ([`uw_core::rig::Rig::calibration_for_depth`];
+//!    by default the middle of the depth range) is rectified with
+//!    [`uw_core::rectify::RectifyOptions`] (default: `alpha = 0`, zero disparity, the same
+//!    rectification the simulator makes its ground truth in); both images and both masks are
+//!    remapped (masks bilinearly, then thresholded at 128).
+//! 3. **segment** ([`Segmenter`], optional): target masks of both rectified views; without a
+//!    segmenter the masks given with the input are used.
+//! 4. **match** ([`DisparityEstimator`]): disparity + confidence of the rectified pair. The search
+//!    range comes from the depth range: a point at depth `z` has disparity
+//!    `d = f·B / z + (cx1 − cx2)`, so `[min_depth_m, max_depth_m]` maps to
+//!    `[d(max_depth_m), d(min_depth_m)]`, widened by [`ReconstructOptions::disparity_margin_px`];
+//!    with masks, each pixel's window is narrowed to where the right mask lies on its row
+//!    ([`uw_core::stereo::DisparityBounds`]).
+//! 5. **triangulate**: approximate model (the paper's central camera,
+//!    [`uw_core::triangulate::triangulate_disparity`]) into the raw left camera frame, or exactly
+//!    ([`ReconstructOptions::exact_triangulation`]): the rectified left pixel `(x, y)` and right
+//!    pixel `(x − d, y)` are taken back to raw pixels and their rays through the flat ports are
+//!    intersected ([`uw_core::triangulate::triangulate_refractive`]).
+//! 6. **outliers** (statistical) and **normals** (PCA, facing the camera).
+//! 7. **mesh**: the 2.5-D Delaunay mesh of the disparity map (UVs index the texture);
+//!    **poisson** (optional): screened Poisson on the oriented cloud.
+//! 8. **texture** ([`TextureRestorer`], optional): the clean texture the mesh and the point
+//!    colours carry.
+//! 9. **write** ([`write_outputs`]): PLY, OBJ + MTL + PNG, GLB, PFM, PNGs, `summary.json`.
+//!
+//! Each stage reports `(stage, 0.0)` and `(stage, 1.0)` to the progress callback and is timed
+//! ([`Reconstruction::timings`]). CPU work runs on the shared pool ([`uw_core::par`]).
+//!
+//! # Adding a stage implementation
+//!
+//! A matcher is a type implementing [`DisparityEstimator`] (`name`, `estimate`); plug it in with
+//! [`Pipeline::with_estimator`]. A segmentation network implements [`Segmenter`], a texture
+//! recovery network [`TextureRestorer`]. Nothing else changes.
+//!
+//! # Conventions
+//!
+//! As `uw-core`: metres, OpenCV camera frame, disparity left-to-right and `inf` where invalid.
+//! Clouds are in the raw left camera frame.
+
+pub mod estimate;
+pub mod load;
+pub mod options;
+pub mod output;
+pub mod reconstruct;
+pub mod segment;
+pub mod stage;
+pub mod texture;
+
+pub use estimate::{DisparityEstimator, MatchPair, SemiDense, Sgm};
+pub use options::ReconstructOptions;
+pub use output::{colorize_disparity, summary_json, write_outputs};
+pub use reconstruct::{ExactStats, Pipeline, Reconstruction, RectifiedInput, StereoInput, disparity_range_for_depths, reconstruct};
+pub use segment::{Segmenter, TargetMasks};
+pub use stage::{Progress, STAGES, StageTimer};
+pub use texture::TextureRestorer;
+pub use uw_core::error::{Error, Result};

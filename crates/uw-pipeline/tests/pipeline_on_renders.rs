@@ -1,0 +1,183 @@
+//! The pipeline end to end on simulator renders (`uw-sim`), scored with `uw-eval`: the same
+//! rectification as the ground truth, accuracy bounds per matcher, exact triangulation, outputs,
+//! bad input.
+
+use image::{GrayImage, RgbImage};
+use std::sync::Arc;
+use uw_core::triangulate::{DisparityOptions, triangulate_disparity};
+use uw_eval::{GroundTruth, load_scene_dir, score, shape_rmse_mm};
+use uw_pipeline::reconstruct::exact_points;
+use uw_pipeline::{Pipeline, ReconstructOptions, SemiDense, StereoInput, reconstruct, summary_json, write_outputs};
+use uw_sim::scene::{PatternKind, SceneKind, SceneRender, SceneSpec, render_scene};
+
+/// A 320x240 fish at 0.6 m with the wave pattern, 1 sample per pixel (fast in debug).
+fn fish() -> SceneRender {
+    let mut spec = SceneSpec::new(SceneKind::Fish, 0.6);
+    spec.pattern = PatternKind::Wave;
+    spec.size = Some((320, 240));
+    spec.supersample = 1;
+    spec.seed = 3;
+    render_scene(&uw_core::presets::builtin_rig("housing").unwrap(), &spec).unwrap()
+}
+
+fn input(r: &SceneRender) -> StereoInput {
+    StereoInput { left: r.left.clone(), right: r.right.clone(), left_mask: Some(r.mask.clone()), right_mask: None }
+}
+
+fn opts() -> ReconstructOptions {
+    ReconstructOptions { min_depth_m: 0.4, max_depth_m: 0.9, ..Default::default() }
+}
+
+/// End to end on a rendered fish: the pipeline rectifies exactly as the simulator's ground
+/// truth does (identical rectified images), the truth disparity scores 0 and its cloud lies on the
+/// truth mesh (RMSE < 0.5 mm), SGM reaches EPE < 1 px with bad-2 < 5 % and density > 60 %
+/// inside the mask and RMSE < 6 mm, and every output exists.
+#[test]
+fn fish_scene_end_to_end() {
+    let r = fish();
+    let rig = &r.rig;
+    let mut seen = Vec::new();
+    let rec = reconstruct(rig, &input(&r), &opts(), &mut |s, f| seen.push((s.to_string(), f))).unwrap();
+    let (sl, sr) = r.rectified.as_ref().unwrap();
+    assert_eq!(rec.rectified_left.as_raw(), sl.as_raw(), "pipeline and ground truth must use the same rectification");
+    assert_eq!(rec.rectified_right.as_raw(), sr.as_raw());
+    let stages: Vec<&str> = rec.timings.iter().map(|(s, _)| s.as_str()).collect();
+    assert_eq!(stages, ["rectify", "match", "triangulate", "outliers", "normals", "mesh"]);
+    assert_eq!(seen.len(), 2 * stages.len());
+
+    let truth = GroundTruth { disparity: r.disparity.clone(), mesh: Some(r.mesh.clone()), depth_m: Some(0.6) };
+    let mut perfect = rec.clone();
+    perfect.disparity.disparity = r.disparity.clone().unwrap();
+    let s0 = score(&perfect, &truth).unwrap();
+    assert_eq!((s0.bad_0_5_percent, s0.epe_px), (0.0, 0.0), "{s0:?}");
+    assert!(s0.density_percent > 99.0, "{s0:?}");
+
+    // The truth disparity triangulated with the approximate model lies on the truth mesh
+    // (the central model fitted at the scene's depth): RMSE < 0.5 mm.
+    let dc = triangulate_disparity(r.disparity.as_ref().unwrap(), None, None, &rec.rectification, &DisparityOptions::default()).unwrap();
+    let (rmse_truth, _) = shape_rmse_mm(&dc.cloud.positions, &r.mesh).unwrap();
+    eprintln!("truth-disparity cloud: {} points, RMSE {rmse_truth:.4} mm", dc.cloud.len());
+    assert!(rmse_truth < 0.5, "{rmse_truth} mm");
+
+    let s = score(&rec, &truth).unwrap();
+    eprintln!("{s:?}");
+    // 1 px of disparity is z²/(f·B) ≈ 10 mm here; EPE ~0.4 px: RMSE below 6 mm.
+    assert!(s.rmse_mm.unwrap() < 6.0, "{s:?}");
+    assert!(s.epe_px < 1.0 && s.bad_2_percent < 5.0 && s.density_percent > 60.0, "{s:?}");
+    assert_eq!(s.points, rec.cloud.len());
+    let mesh = rec.mesh.as_ref().unwrap();
+    assert!(mesh.triangles.len() > rec.cloud.len(), "{} triangles", mesh.triangles.len());
+    // Every point is in front of the camera, near the fish (0.6 m ± its size).
+    assert!(rec.cloud.positions.iter().all(|p| (0.4..0.9).contains(&p.z)));
+
+    let dir = std::env::temp_dir().join(format!("uw-pipeline-out-{}", std::process::id()));
+    let files = write_outputs(&rec, &dir, Some(&summary_json(&rec))).unwrap();
+    for name in ["cloud.ply", "mesh.ply", "mesh.obj", "mesh.mtl", "mesh.png", "mesh.glb", "disparity.pfm", "disparity.png", "summary.json"] {
+        assert!(files.contains(&dir.join(name)) && dir.join(name).is_file(), "{name}");
+    }
+    let back = uw_core::export::read_ply(dir.join("cloud.ply")).unwrap();
+    assert_eq!(back.positions.len(), rec.cloud.len());
+    assert!(back.colors.is_some() && back.normals.is_some());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The semi-dense matcher through the same pipeline: EPE < 1 px, density > 50 % inside the
+/// mask, RMSE < 8 mm (1 px ≈ 10 mm here).
+#[test]
+fn semi_dense_matcher_runs_through_the_pipeline() {
+    let r = fish();
+    let p = Pipeline::new(opts()).with_estimator(Arc::new(SemiDense::default()));
+    let rec = p.reconstruct(&r.rig, &input(&r), &mut |_, _| {}).unwrap();
+    assert_eq!(rec.matcher, "semi-dense");
+    let truth = GroundTruth { disparity: r.disparity.clone(), mesh: Some(r.mesh.clone()), depth_m: None };
+    let s = score(&rec, &truth).unwrap();
+    assert!(s.epe_px < 1.0 && s.density_percent > 50.0 && s.rmse_mm.unwrap() < 8.0, "{s:?}");
+}
+
+/// Exact triangulation of the ground-truth disparity: the two refracted rays of each match
+/// nearly meet (mean gap < 0.5 mm; the only model error left is the ignored vertical offset),
+/// and the approximate cloud of the same matches is kept for comparison.
+#[test]
+fn exact_triangulation_of_true_matches_closes_the_rays() {
+    let r = fish();
+    let o = ReconstructOptions { exact_triangulation: true, mesh: false, outlier_k: 0, ..opts() };
+    // Run the pipeline, then re-triangulate the truth through the same rectification.
+    let rec = reconstruct(&r.rig, &input(&r), &o, &mut |_, _| {}).unwrap();
+    let ex = rec.exact.unwrap();
+    assert!(ex.points > 1000 && ex.failed * 100 < ex.points, "{ex:?}");
+    assert_eq!(rec.approximate_cloud.as_ref().unwrap().len(), rec.cloud.len());
+    let gt = r.disparity.as_ref().unwrap();
+    let pixels: Vec<[u32; 2]> = (0..gt.height())
+        .flat_map(|y| (0..gt.width()).map(move |x| [x, y]))
+        .filter(|&[x, y]| gt.get_pixel(x, y).0[0].is_finite())
+        .collect();
+    let pts = exact_points(r.rig.physical.as_ref().unwrap(), &rec.rectification, gt, &pixels);
+    let gaps: Vec<f64> = pts.iter().flatten().map(|(_, g)| *g).collect();
+    assert!(gaps.len() * 100 > pixels.len() * 99);
+    let mean_gap = gaps.iter().sum::<f64>() / gaps.len() as f64;
+    assert!(mean_gap < 5e-4, "mean gap {} mm", mean_gap * 1e3);
+}
+
+/// Bad input fails with errors that say what to fix: size mismatch between the images, a
+/// rig for another resolution, a mask of the wrong size, an unbuilt matcher... never a panic.
+#[test]
+fn bad_input_errors_name_the_problem() {
+    let r = fish();
+    let mut i = input(&r);
+    i.right = RgbImage::new(160, 120);
+    let e = reconstruct(&r.rig, &i, &opts(), &mut |_, _| {}).unwrap_err().to_string();
+    assert!(e.contains("right image is 160x120"), "{e}");
+    let small = StereoInput { left: RgbImage::new(160, 120), right: RgbImage::new(160, 120), left_mask: None, right_mask: None };
+    let e = reconstruct(&r.rig, &small, &opts(), &mut |_, _| {}).unwrap_err().to_string();
+    assert!(e.contains("left image is 160x120") && e.contains("calibration"), "{e}");
+    let mut i = input(&r);
+    i.left_mask = Some(GrayImage::new(10, 10));
+    assert!(reconstruct(&r.rig, &i, &opts(), &mut |_, _| {}).unwrap_err().to_string().contains("left mask is 10x10"));
+    let o = ReconstructOptions { min_depth_m: 0.01, ..opts() };
+    let e = reconstruct(&r.rig, &input(&r), &o, &mut |_, _| {}).unwrap_err().to_string();
+    assert!(e.contains("disparity range larger than the image"), "{e}");
+}
+
+/// `load_scene_dir` reads what `write_scene` writes (same pixels and rig) and names a missing
+/// file in its error.
+#[test]
+fn scene_dir_round_trip_and_missing_file() {
+    let r = fish();
+    let dir = std::env::temp_dir().join(format!("uw-pipeline-scene-{}", std::process::id()));
+    uw_sim::scene::write_scene(&r, &dir).unwrap();
+    let (rig, inp, gt) = load_scene_dir(&dir).unwrap();
+    // serde_json (without `float_roundtrip`) may parse a float 1 ulp off: compare to 1e-12.
+    fn close(a: &serde_json::Value, b: &serde_json::Value) -> bool {
+        match (a, b) {
+            (serde_json::Value::Number(x), serde_json::Value::Number(y)) => {
+                let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+                (x - y).abs() <= 1e-12 * x.abs().max(1.0)
+            }
+            (serde_json::Value::Array(x), serde_json::Value::Array(y)) => x.len() == y.len() && x.iter().zip(y).all(|(a, b)| close(a, b)),
+            (serde_json::Value::Object(x), serde_json::Value::Object(y)) => x.len() == y.len() && x.iter().all(|(k, v)| y.get(k).is_some_and(|w| close(v, w))),
+            _ => a == b,
+        }
+    }
+    let (a, b) = (serde_json::to_value(&rig.calibrations).unwrap(), serde_json::to_value(&r.rig.calibrations).unwrap());
+    assert!(close(&a, &b), "{a} vs {b}");
+    assert_eq!(inp.left.as_raw(), r.left.as_raw());
+    assert_eq!(inp.left_mask.as_ref().unwrap().as_raw(), r.mask.as_raw());
+    assert_eq!(gt.depth_m, Some(0.6));
+    assert_eq!(gt.mesh.as_ref().unwrap().triangles.len(), r.mesh.triangles.len());
+    let a = gt.disparity.unwrap();
+    let b = r.disparity.as_ref().unwrap();
+    assert!(a.as_raw().iter().zip(b.as_raw()).all(|(x, y)| x == y || (x.is_infinite() && y.is_infinite())));
+    // The loaded rig.json with default options rectifies as the ground truth was made: the
+    // pipeline's rectified images equal the scene's left_rect.png / right_rect.png (at most
+    // 0.1 % of the values 1 grey level off, from the 1-ulp JSON parse).
+    let rec = reconstruct(&rig, &inp, &opts(), &mut |_, _| {}).unwrap();
+    for (mine, file) in [(&rec.rectified_left, "left_rect.png"), (&rec.rectified_right, "right_rect.png")] {
+        let theirs = image::open(dir.join(file)).unwrap().to_rgb8();
+        let diff: Vec<i16> = mine.as_raw().iter().zip(theirs.as_raw()).map(|(a, b)| *a as i16 - *b as i16).filter(|d| *d != 0).collect();
+        assert!(diff.len() * 1000 <= mine.as_raw().len() && diff.iter().all(|d| d.abs() <= 1), "{file}: {} values differ", diff.len());
+    }
+    std::fs::remove_file(dir.join("right.png")).unwrap();
+    let e = load_scene_dir(&dir).unwrap_err().to_string();
+    assert!(e.contains("right.png") && e.contains("missing"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -1,0 +1,34 @@
+//! `uw-sim`: the simulator that stands in for a water tank. It renders images through the exact
+//! (refractive) camera and projector models of `uw-core`, with ground truth, for tests,
+//! evaluation and training data.
+//!
+//! # Room
+//!
+//! Depends on `uw-core` only; nothing in `uw-core` or the pipeline imports it (the evaluation
+//! crate and the tools do).
+//!
+//! - [`render`]: per-pixel rendering of a plane through any [`uw_core::CameraModel`], with water
+//!   (attenuation, backscatter, spotlight) and sensor (vignetting, blur, noise, gamma) effects.
+//! - [`scene`]: the scene simulator (`uw-recon synth scene`): board, fish, head, seabed or any
+//!   mesh ([`uw_core::geometry::bvh`], [`uw_core::export::mesh_io`]) with a pattern projector,
+//!   bubbles and exact ground truth.
+//! - [`calib`]: calibration sets (`uw-recon synth calib`) of the checkerboard
+//!   ([`uw_core::calib::board`]): stereo views plus a `truth.json` with the board poses and exact
+//!   corner pixels; its module documentation fixes the on-disk layout.
+//!
+//! # Conventions
+//!
+//! As `uw-core` (metres, OpenCV camera frame, `b_from_a` transforms, disparity `inf` where
+//! invalid). Renders are grey (one channel: a single attenuation coefficient stands for the
+//! band the camera sees), deterministic for a seed (own RNG streams per row and per image,
+//! independent of the thread count), and parallel over image rows on the shared pool
+//! ([`uw_core::par`]).
+
+pub mod calib;
+pub mod render;
+pub mod scene;
+
+pub use calib::{CalibSetSpec, CalibTruth, render_calibration_set};
+pub use render::{RayGrid, RenderEffects};
+pub use scene::{BubblePreset, PatternKind, SceneKind, SceneRender, SceneSpec, render_scene, write_scene};
+pub use uw_core::calib::board::Checkerboard;
