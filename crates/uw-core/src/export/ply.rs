@@ -202,12 +202,18 @@ pub fn write_ply_mesh(path: impl AsRef<Path>, mesh: &TriMesh, opts: &PlyOptions)
     write_file(path.as_ref(), &encode_ply_mesh(mesh, opts)?)
 }
 
-/// Reads a PLY file (see the module documentation for what is understood).
+/// Reads a PLY file (see the module documentation for what is understood, and
+/// [`decode_ply`] for the limits that keep hostile files from exhausting memory).
 pub fn read_ply(path: impl AsRef<Path>) -> Result<PlyData> {
     let path = path.as_ref();
     let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.into(), source })?;
     decode_ply(&bytes, path)
 }
+
+/// Bound on the decoded size: [`decode_ply`]'s output holds at most this many bytes per byte of
+/// input (a list of one-byte vertex indices is the worst case: each index byte yields one
+/// 12-byte triangle), plus the growth slack of the triangle list (at most as much again).
+pub const PLY_MAX_EXPANSION: usize = 12;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Scalar {
@@ -243,12 +249,27 @@ impl Scalar {
             Scalar::F64 => 8,
         }
     }
+    fn is_float(self) -> bool {
+        matches!(self, Scalar::F32 | Scalar::F64)
+    }
+    /// The range of an integer type, with its PLY name; `None` for a float type.
+    fn int_range(self) -> Option<(f64, f64, &'static str)> {
+        Some(match self {
+            Scalar::I8 => (i8::MIN as f64, i8::MAX as f64, "char"),
+            Scalar::U8 => (0.0, u8::MAX as f64, "uchar"),
+            Scalar::I16 => (i16::MIN as f64, i16::MAX as f64, "short"),
+            Scalar::U16 => (0.0, u16::MAX as f64, "ushort"),
+            Scalar::I32 => (i32::MIN as f64, i32::MAX as f64, "int"),
+            Scalar::U32 => (0.0, u32::MAX as f64, "uint"),
+            Scalar::F32 | Scalar::F64 => return None,
+        })
+    }
 }
 
 #[derive(Debug)]
 struct Property {
     name: String,
-    /// `Some(count type)` for a list property.
+    /// `Some(count type)` for a list property (always an integer type).
     list: Option<Scalar>,
     ty: Scalar,
 }
@@ -267,17 +288,70 @@ enum Encoding {
     Be,
 }
 
+impl Encoding {
+    /// The fewest bytes one value of type `ty` takes (an ASCII value is at least one character).
+    fn min_bytes(self, ty: Scalar) -> usize {
+        if self == Encoding::Ascii { 1 } else { ty.size() }
+    }
+}
+
+impl Element {
+    /// The fewest bytes one entry takes (a list at least its length field).
+    fn min_entry_bytes(&self, enc: Encoding) -> usize {
+        self.props.iter().map(|p| enc.min_bytes(p.list.unwrap_or(p.ty))).sum()
+    }
+}
+
 /// Sequential reader of property values in any of the three encodings.
 struct Values<'a> {
     data: &'a [u8],
     pos: usize,
     enc: Encoding,
     name: &'a Path,
+    /// Offset of `data` in the file, for error messages.
+    base: usize,
 }
 
 impl Values<'_> {
     fn bad(&self, reason: String) -> Error {
         Error::Format { path: self.name.into(), reason }
+    }
+
+    fn remaining(&self) -> usize {
+        self.data.len().saturating_sub(self.pos)
+    }
+
+    /// Fails unless `el`'s declared count can fit in the bytes that are left, so that a header
+    /// such as `element vertex 18446744073709551615` is refused before anything is allocated.
+    fn check_count(&self, el: &Element) -> Result<()> {
+        let min = el.min_entry_bytes(self.enc);
+        let left = self.remaining();
+        if el.count.checked_mul(min).is_none_or(|need| need > left) {
+            return Err(self.bad(format!(
+                "element {} declares {} entries of at least {min} bytes each, but only {left} bytes of \
+                 data are left: the count in the header is wrong or the file is truncated",
+                el.name, el.count
+            )));
+        }
+        Ok(())
+    }
+
+    /// Reads a list length (type `ct`) and checks that `ty` values of that many fit in the rest.
+    fn list_len(&mut self, ct: Scalar, ty: Scalar, prop: &str) -> Result<usize> {
+        let at = self.base + self.pos;
+        let v = self.next(ct)?;
+        if v < 0.0 {
+            return Err(self.bad(format!("byte {at}: list `{prop}` has negative length {v}")));
+        }
+        let k = v as usize;
+        let left = self.remaining();
+        if k.checked_mul(self.enc.min_bytes(ty)).is_none_or(|need| need > left) {
+            return Err(self.bad(format!(
+                "byte {at}: list `{prop}` declares {k} items but only {left} bytes of data are left: \
+                 the file is truncated or corrupt"
+            )));
+        }
+        Ok(k)
     }
 
     fn next(&mut self, ty: Scalar) -> Result<f64> {
@@ -292,13 +366,22 @@ impl Values<'_> {
             if start == self.pos {
                 return Err(self.bad("unexpected end of data: fewer values than the header declares".into()));
             }
-            let tok = std::str::from_utf8(&self.data[start..self.pos]).unwrap_or("");
+            let raw = &self.data[start..self.pos];
+            let at = self.base + start;
+            let not_a = |what: &str| self.bad(format!("byte {at}: {:?} is not {what}", String::from_utf8_lossy(raw)));
+            let tok = std::str::from_utf8(raw).map_err(|_| not_a("a number"))?;
             // A `float` written in shortest round-trip form reads back exactly only as f32.
             let v = if ty == Scalar::F32 { tok.parse::<f32>().map(f64::from) } else { tok.parse::<f64>() };
-            return v.map_err(|_| self.bad(format!("{tok:?} is not a number")));
+            let v = v.map_err(|_| not_a("a number"))?;
+            if let Some((lo, hi, name)) = ty.int_range() {
+                if !(v.fract() == 0.0 && (lo..=hi).contains(&v)) {
+                    return Err(not_a(&format!("a `{name}` (an integer in {lo}..={hi})")));
+                }
+            }
+            return Ok(v);
         }
         let n = ty.size();
-        if self.pos + n > self.data.len() {
+        if n > self.remaining() {
             return Err(self.bad("unexpected end of data: file is shorter than the header declares".into()));
         }
         let b = &self.data[self.pos..self.pos + n];
@@ -306,7 +389,8 @@ impl Values<'_> {
         let le = self.enc == Encoding::Le;
         macro_rules! num {
             ($t:ty) => {{
-                let a = b.try_into().expect("size checked");
+                let mut a = [0u8; std::mem::size_of::<$t>()];
+                a.copy_from_slice(b);
                 (if le { <$t>::from_le_bytes(a) } else { <$t>::from_be_bytes(a) }) as f64
             }};
         }
@@ -323,29 +407,34 @@ impl Values<'_> {
     }
 }
 
-/// Decodes PLY bytes; `name` labels the input in errors.
-pub fn decode_ply(bytes: &[u8], name: &Path) -> Result<PlyData> {
+/// Parses the header up to `end_header`; returns the encoding, the elements and the offset of
+/// the first data byte.
+fn parse_header(bytes: &[u8], name: &Path) -> Result<(Encoding, Vec<Element>, usize)> {
     let bad = |reason: String| Error::Format { path: name.into(), reason };
-    const END: &[u8] = b"end_header";
-    let end = bytes
-        .windows(END.len())
-        .position(|w| w == END)
-        .ok_or_else(|| bad("no `end_header` line: not a PLY file or truncated header".into()))?;
-    let mut body = end + END.len();
-    // The header ends at the newline after `end_header` (accept \r\n).
-    while body < bytes.len() && bytes[body] != b'\n' {
-        body += 1;
-    }
-    body += 1;
-    let header = std::str::from_utf8(&bytes[..end]).map_err(|_| bad("header is not text".into()))?;
-    let mut lines = header.lines().map(str::trim);
-    if lines.next() != Some("ply") {
-        return Err(bad("missing `ply` magic on the first line".into()));
-    }
     let mut enc = None;
     let mut elements: Vec<Element> = Vec::new();
-    for line in lines {
+    let mut pos = 0;
+    let mut line_no = 0;
+    loop {
+        if pos >= bytes.len() {
+            return Err(bad("no `end_header` line: not a PLY file or truncated header".into()));
+        }
+        let end = bytes[pos..].iter().position(|&b| b == b'\n').map_or(bytes.len(), |i| pos + i);
+        let raw = &bytes[pos..end];
+        pos = end + 1;
+        line_no += 1;
+        let line = std::str::from_utf8(raw).map_err(|_| bad(format!("header line {line_no} is not text")))?.trim();
+        if line_no == 1 {
+            if line != "ply" {
+                return Err(bad("missing `ply` magic on the first line".into()));
+            }
+            continue;
+        }
+        if line == "end_header" {
+            break;
+        }
         let t: Vec<&str> = line.split_whitespace().collect();
+        let at = |reason: String| bad(format!("header line {line_no}: {reason}"));
         match t.as_slice() {
             [] | ["comment", ..] | ["obj_info", ..] => {}
             ["format", f, _] => {
@@ -353,30 +442,60 @@ pub fn decode_ply(bytes: &[u8], name: &Path) -> Result<PlyData> {
                     "ascii" => Encoding::Ascii,
                     "binary_little_endian" => Encoding::Le,
                     "binary_big_endian" => Encoding::Be,
-                    _ => return Err(bad(format!("unknown format {f:?}"))),
+                    _ => return Err(at(format!("unknown format {f:?} (expected ascii, binary_little_endian or binary_big_endian)"))),
                 })
             }
             ["element", n, c] => {
-                let count = c.parse().map_err(|_| bad(format!("element {n}: count {c:?} is not an integer")))?;
+                let count = c.parse().map_err(|_| at(format!("element {n}: count {c:?} is not a non-negative integer")))?;
+                if elements.iter().any(|e| e.name == *n && (*n == "vertex" || *n == "face")) {
+                    return Err(at(format!("a second `{n}` element; a file holds one")));
+                }
                 elements.push(Element { name: n.to_string(), count, props: Vec::new() });
             }
-            ["property", "list", ct, ty, n] => {
-                let el = elements.last_mut().ok_or_else(|| bad("property before any element".into()))?;
-                let (Some(ct), Some(ty)) = (Scalar::parse(ct), Scalar::parse(ty)) else {
-                    return Err(bad(format!("property {n}: unknown list types {ct:?} {ty:?}")));
+            ["property", "list", ct_name, ty, n] => {
+                let el = elements.last_mut().ok_or_else(|| at("property before any element".into()))?;
+                let (Some(ct), Some(ty)) = (Scalar::parse(ct_name), Scalar::parse(ty)) else {
+                    return Err(at(format!("property {n}: unknown list types {ct_name:?} {ty:?}")));
                 };
+                if ct.is_float() {
+                    return Err(at(format!(
+                        "property {n}: a list length must have an integer type (uchar, ushort, uint), not {ct_name}"
+                    )));
+                }
                 el.props.push(Property { name: n.to_string(), list: Some(ct), ty });
             }
             ["property", ty, n] => {
-                let el = elements.last_mut().ok_or_else(|| bad("property before any element".into()))?;
-                let ty = Scalar::parse(ty).ok_or_else(|| bad(format!("property {n}: unknown type {ty:?}")))?;
+                let el = elements.last_mut().ok_or_else(|| at("property before any element".into()))?;
+                let ty = Scalar::parse(ty).ok_or_else(|| at(format!("property {n}: unknown type {ty:?}")))?;
                 el.props.push(Property { name: n.to_string(), list: None, ty });
             }
-            _ => return Err(bad(format!("cannot parse header line {line:?}"))),
+            _ => return Err(at(format!("cannot parse {line:?}"))),
         }
     }
     let enc = enc.ok_or_else(|| bad("missing `format` line".into()))?;
-    let mut vals = Values { data: bytes.get(body..).unwrap_or(&[]), pos: 0, enc, name };
+    Ok((enc, elements, pos.min(bytes.len())))
+}
+
+/// Decodes PLY bytes; `name` labels the input in errors.
+///
+/// # Limits
+///
+/// Broken or hostile input gives an [`Error::Format`] naming `name` (and the header line or
+/// byte offset), never a panic, a hang or an allocation beyond the input's size: before an
+/// element is read, its declared count times the fewest bytes one entry can take (binary: the
+/// sizes of its scalars, a list counting its length field; ASCII: one byte per value) must fit in
+/// the data left, and so must every list's declared length. Elements without properties take no
+/// bytes and are skipped whatever their count. The decoded [`PlyData`] therefore takes at most
+/// [`PLY_MAX_EXPANSION`] bytes per input byte (twice that while the triangle list grows).
+///
+/// Also refused: positions that are not finite (the writers refuse them too), integer
+/// properties whose ASCII value is not an integer of that type, negative list lengths, list
+/// lengths of a float type, a second `vertex` or `face` element, and faces that index past the
+/// vertices.
+pub fn decode_ply(bytes: &[u8], name: &Path) -> Result<PlyData> {
+    let bad = |reason: String| Error::Format { path: name.into(), reason };
+    let (enc, elements, body) = parse_header(bytes, name)?;
+    let mut vals = Values { data: &bytes[body..], pos: 0, enc, name, base: body };
     let mut out = PlyData::default();
     let mut seen_vertex = false;
     for el in &elements {
@@ -386,7 +505,9 @@ pub fn decode_ply(bytes: &[u8], name: &Path) -> Result<PlyData> {
                 read_vertices(el, &mut vals, &mut out)?;
             }
             "face" => read_faces(el, &mut vals, &mut out)?,
+            _ if el.props.is_empty() => {}
             _ => {
+                vals.check_count(el)?;
                 for _ in 0..el.count {
                     for p in &el.props {
                         skip_property(p, &mut vals)?;
@@ -400,7 +521,7 @@ pub fn decode_ply(bytes: &[u8], name: &Path) -> Result<PlyData> {
     }
     let n = out.positions.len();
     if let Some(t) = out.triangles.iter().find(|t| t.iter().any(|&i| i as usize >= n)) {
-        return Err(bad(format!("face {t:?} indexes past the {n} vertices")));
+        return Err(bad(format!("face {t:?} indexes past the {n} vertices; the face list does not belong to these vertices")));
     }
     Ok(out)
 }
@@ -411,7 +532,7 @@ fn skip_property(p: &Property, vals: &mut Values) -> Result<()> {
             vals.next(p.ty)?;
         }
         Some(ct) => {
-            let k = vals.next(ct)? as usize;
+            let k = vals.list_len(ct, p.ty, &p.name)?;
             for _ in 0..k {
                 vals.next(p.ty)?;
             }
@@ -425,6 +546,7 @@ fn read_vertices(el: &Element, vals: &mut Values, out: &mut PlyData) -> Result<(
     let (Some(ix), Some(iy), Some(iz)) = (find(&["x"]), find(&["y"]), find(&["z"])) else {
         return Err(vals.bad("vertex element lacks x, y or z".into()));
     };
+    vals.check_count(el)?;
     let normal = match (find(&["nx"]), find(&["ny"]), find(&["nz"])) {
         (Some(a), Some(b), Some(c)) => Some([a, b, c]),
         _ => None,
@@ -439,11 +561,13 @@ fn read_vertices(el: &Element, vals: &mut Values, out: &mut PlyData) -> Result<(
     };
     let conf = find(&["confidence", "quality"]);
     let mut row = vec![0.0; el.props.len()];
-    let mut normals = Vec::new();
-    let mut colors = Vec::new();
-    let mut confs = Vec::new();
-    out.positions.reserve(el.count);
-    for _ in 0..el.count {
+    // The count was checked against the data left, so these are bounded by the input size.
+    let n = el.count;
+    let mut normals = Vec::with_capacity(if normal.is_some() { n } else { 0 });
+    let mut colors = Vec::with_capacity(if color.is_some() { n } else { 0 });
+    let mut confs = Vec::with_capacity(if conf.is_some() { n } else { 0 });
+    out.positions.reserve(n);
+    for i in 0..n {
         for (k, p) in el.props.iter().enumerate() {
             if p.list.is_some() {
                 skip_property(p, vals)?;
@@ -451,13 +575,20 @@ fn read_vertices(el: &Element, vals: &mut Values, out: &mut PlyData) -> Result<(
                 row[k] = vals.next(p.ty)?;
             }
         }
-        out.positions.push(Vector3::new(row[ix], row[iy], row[iz]));
+        let pos = Vector3::new(row[ix], row[iy], row[iz]);
+        if !pos.iter().all(|v| v.is_finite()) {
+            return Err(vals.bad(format!(
+                "vertex {i} has a non-finite position ({}, {}, {}); remove the point or fix the program that wrote the file",
+                pos.x, pos.y, pos.z
+            )));
+        }
+        out.positions.push(pos);
         if let Some([a, b, c]) = normal {
             normals.push(Vector3::new(row[a], row[b], row[c]));
         }
         if let Some(ch) = color {
             // Float colours (0..1) are scaled; integer ones taken as 0..255.
-            let float = el.props[ch[0]].ty == Scalar::F32 || el.props[ch[0]].ty == Scalar::F64;
+            let float = el.props[ch[0]].ty.is_float();
             colors.push(ch.map(|i| if float { (row[i] * 255.0).round().clamp(0.0, 255.0) as u8 } else { row[i].clamp(0.0, 255.0) as u8 }));
         }
         if let Some(i) = conf {
@@ -471,20 +602,25 @@ fn read_vertices(el: &Element, vals: &mut Values, out: &mut PlyData) -> Result<(
 }
 
 fn read_faces(el: &Element, vals: &mut Values, out: &mut PlyData) -> Result<()> {
+    if el.props.is_empty() {
+        return Ok(());
+    }
+    vals.check_count(el)?;
     let fi = el.props.iter().position(|p| p.list.is_some() && (p.name == "vertex_indices" || p.name == "vertex_index"));
     let mut poly = Vec::new();
     for _ in 0..el.count {
         for (k, p) in el.props.iter().enumerate() {
-            if Some(k) != fi {
+            let (Some(ct), true) = (p.list, Some(k) == fi) else {
                 skip_property(p, vals)?;
                 continue;
-            }
-            let n = vals.next(p.list.expect("list checked"))? as usize;
+            };
+            let n = vals.list_len(ct, p.ty, &p.name)?;
             poly.clear();
             for _ in 0..n {
+                let at = vals.base + vals.pos;
                 let v = vals.next(p.ty)?;
                 if !(v >= 0.0 && v <= u32::MAX as f64) {
-                    return Err(vals.bad(format!("face vertex index {v} is out of range")));
+                    return Err(vals.bad(format!("byte {at}: face vertex index {v} is out of range")));
                 }
                 poly.push(v as u32);
             }

@@ -1,0 +1,218 @@
+//! One test per hostile input found in the audit of `uw-core`'s parsers (issue 8, "a hardened
+//! edge"). Each builds the hostile bytes itself and checks the property it names: a descriptive
+//! error naming the input (and, where there is one, the fix), never a panic, a hang or an
+//! allocation driven by a number in the file. The randomised counterpart is `parsers_fuzz.rs`.
+
+use std::path::Path;
+
+/// The error message, asserting the call failed and that the message names `name`.
+fn message<T: std::fmt::Debug>(r: uw_core::Result<T>, name: &str) -> String {
+    let e = r.expect_err("hostile input must be refused").to_string();
+    assert!(e.contains(name), "error {e:?} does not name the input {name:?}");
+    e
+}
+
+fn assert_has(e: &str, needles: &[&str]) {
+    for n in needles {
+        assert!(e.contains(n), "error {e:?} lacks {n:?}");
+    }
+}
+
+mod ply {
+    use super::*;
+    use uw_core::export::ply::decode_ply;
+
+    const XYZ: &str = "property float x\nproperty float y\nproperty float z\n";
+
+    fn decode(bytes: &[u8]) -> uw_core::Result<uw_core::export::PlyData> {
+        decode_ply(bytes, Path::new("hostile.ply"))
+    }
+
+    fn binary(header_elements: &str, body: &[u8]) -> Vec<u8> {
+        let mut b = format!("ply\nformat binary_little_endian 1.0\n{header_elements}end_header\n").into_bytes();
+        b.extend_from_slice(body);
+        b
+    }
+
+    fn ascii(header_elements: &str, body: &str) -> Vec<u8> {
+        format!("ply\nformat ascii 1.0\n{header_elements}end_header\n{body}").into_bytes()
+    }
+
+    /// `element vertex 18446744073709551615` is refused from the header, before any allocation
+    /// (it used to `reserve` that many vertices: capacity-overflow panic).
+    #[test]
+    fn absurd_vertex_count_is_refused_before_allocating() {
+        let e = message(decode(&binary(&format!("element vertex 18446744073709551615\n{XYZ}"), &[0; 12])), "hostile.ply");
+        assert_has(&e, &["element vertex", "18446744073709551615", "12 bytes", "truncated"]);
+    }
+
+    /// A count that fits in memory arithmetic but not in the file (10¹² vertices in 12 bytes)
+    /// is refused too (it used to reserve 24 TB: allocation failure, process abort).
+    #[test]
+    fn count_larger_than_the_file_is_refused() {
+        for body in [&[0u8; 12][..], &[]] {
+            let e = message(decode(&binary(&format!("element vertex 1000000000000\n{XYZ}"), body)), "hostile.ply");
+            assert_has(&e, &["1000000000000 entries", &format!("only {} bytes", body.len())]);
+        }
+        let e = message(decode(&ascii(&format!("element vertex 3\n{XYZ}"), "0 0 0\n")), "hostile.ply");
+        assert_has(&e, &["element vertex declares 3 entries"]);
+    }
+
+    /// Elements without properties take no bytes: a huge count is skipped, not looped over
+    /// (a `face` or unknown element with 2⁶⁴−1 entries and no properties used to spin for ever).
+    #[test]
+    fn huge_counts_of_empty_elements_do_not_hang() {
+        for el in ["face", "junk"] {
+            let header = format!("element vertex 1\n{XYZ}element {el} 18446744073709551615\n");
+            let d = decode(&binary(&header, &[0; 12])).unwrap();
+            assert_eq!((d.positions.len(), d.triangles.len()), (1, 0));
+        }
+    }
+
+    /// A list that claims more items than the file holds is refused at its length field, with
+    /// the byte offset (before: read until the data ran out).
+    #[test]
+    fn huge_list_length_is_refused() {
+        let header = format!("element vertex 1\n{XYZ}element face 1\nproperty list uint int vertex_indices\n");
+        let mut body = vec![0u8; 12];
+        body.extend_from_slice(&u32::MAX.to_le_bytes());
+        body.extend_from_slice(&[0; 12]);
+        let e = message(decode(&binary(&header, &body)), "hostile.ply");
+        assert_has(&e, &["byte ", "vertex_indices", "4294967295 items", "only 12 bytes"]);
+    }
+
+    /// A negative list length (signed count type) is an error; it used to be cast to 0, which
+    /// silently misaligned every value after it.
+    #[test]
+    fn negative_list_length_is_refused() {
+        let header = format!("element vertex 3\n{XYZ}element face 1\nproperty list char int vertex_indices\n");
+        let mut body = vec![0u8; 36];
+        body.push(0xff); // -1
+        body.extend_from_slice(&[0; 12]);
+        let e = message(decode(&binary(&header, &body)), "hostile.ply");
+        assert_has(&e, &["negative length -1"]);
+    }
+
+    /// A float list-length type is refused in the header (a length of 2.7 or NaN has no meaning;
+    /// it used to be truncated or cast to 0).
+    #[test]
+    fn float_list_length_type_is_refused() {
+        let header = format!("element vertex 1\n{XYZ}element face 1\nproperty list float int vertex_indices\n");
+        let e = message(decode(&ascii(&header, "0 0 0\n2.7 0 0 0\n")), "hostile.ply");
+        assert_has(&e, &["header line 8", "integer type (uchar, ushort, uint), not float"]);
+    }
+
+    /// Unknown scalar and list types and formats name the header line.
+    #[test]
+    fn unknown_types_and_formats_are_refused() {
+        let e = message(decode(&ascii("element vertex 1\nproperty float128 x\n", "")), "hostile.ply");
+        assert_has(&e, &["header line 4", "unknown type \"float128\""]);
+        let e = message(decode(&ascii("element face 1\nproperty list uchar int128 vertex_indices\n", "")), "hostile.ply");
+        assert_has(&e, &["unknown list types"]);
+        let e = message(decode(b"ply\nformat binary_middle_endian 1.0\nend_header\n"), "hostile.ply");
+        assert_has(&e, &["unknown format", "binary_little_endian"]);
+    }
+
+    /// A truncated binary body is an error at the first missing value (this worked before; kept).
+    #[test]
+    fn truncated_binary_body_is_refused() {
+        let e = message(decode(&binary(&format!("element vertex 2\n{XYZ}"), &[0; 23])), "hostile.ply");
+        assert_has(&e, &["only 23 bytes"]);
+        let header = format!("element vertex 1\n{XYZ}element face 1\nproperty list uchar int vertex_indices\n");
+        let mut body = vec![0u8; 12];
+        body.extend_from_slice(&[3, 0, 0, 0, 0]);
+        let e = message(decode(&binary(&header, &body)), "hostile.ply");
+        assert_has(&e, &["3 items but only 4 bytes"]);
+    }
+
+    /// ASCII garbage is reported with its byte offset and its text, also when it is not UTF-8
+    /// (the message used to show `""` for such bytes).
+    #[test]
+    fn ascii_garbage_is_shown_with_its_offset() {
+        let header = format!("element vertex 1\n{XYZ}");
+        let e = message(decode(&ascii(&header, "0 0 zz\n")), "hostile.ply");
+        let offset = ascii(&header, "0 0 ").len();
+        assert_has(&e, &[&format!("byte {offset}"), "\"zz\" is not a number"]);
+        let mut bytes = ascii(&header, "0 0 ");
+        bytes.extend_from_slice(&[0xff, 0xfe, b'\n']);
+        let e = message(decode(&bytes), "hostile.ply");
+        assert_has(&e, &["\"\u{fffd}\u{fffd}\" is not a number"]);
+    }
+
+    /// Integer properties must hold integers of their type in ASCII: a face index `1.5` used to
+    /// be truncated to 1 and a `uchar` colour of 300 clamped to 255, silently.
+    #[test]
+    fn ascii_integers_must_fit_their_type() {
+        let faces = format!("element vertex 3\n{XYZ}element face 1\nproperty list uchar int vertex_indices\n");
+        let e = message(decode(&ascii(&faces, "0 0 0\n0 0 1\n0 1 0\n3 0 1.5 2\n")), "hostile.ply");
+        assert_has(&e, &["\"1.5\" is not a `int`"]);
+        let e = message(decode(&ascii(&faces, "0 0 0\n0 0 1\n0 1 0\n300 0 1 2\n")), "hostile.ply");
+        assert_has(&e, &["\"300\" is not a `uchar` (an integer in 0..=255)"]);
+        let colour = format!("element vertex 1\n{XYZ}property uchar red\nproperty uchar green\nproperty uchar blue\n");
+        let e = message(decode(&ascii(&colour, "0 0 0 300 0 0\n")), "hostile.ply");
+        assert_has(&e, &["\"300\" is not a `uchar`"]);
+        // Integral floats are fine (some writers print `255.0`).
+        let d = decode(&ascii(&colour, "0 0 0 255.0 0 7\n")).unwrap();
+        assert_eq!(d.colors.unwrap(), vec![[255, 0, 7]]);
+    }
+
+    /// Non-finite positions are refused, naming the vertex (they used to be returned, and the
+    /// PLY writers themselves refuse them).
+    #[test]
+    fn nan_and_inf_positions_are_refused() {
+        let header = format!("element vertex 2\n{XYZ}");
+        let e = message(decode(&ascii(&header, "0 0 0\n1 nan 2\n")), "hostile.ply");
+        assert_has(&e, &["vertex 1", "non-finite position (1, NaN, 2)"]);
+        let e = message(decode(&ascii(&header, "0 0 0\n1 1e39 2\n")), "hostile.ply");
+        assert_has(&e, &["vertex 1", "inf"]);
+        let mut body = Vec::new();
+        for v in [0.0f32, 0.0, 0.0, f32::INFINITY, 0.0, 0.0] {
+            body.extend_from_slice(&v.to_le_bytes());
+        }
+        let e = message(decode(&binary(&header, &body)), "hostile.ply");
+        assert_has(&e, &["vertex 1", "non-finite"]);
+    }
+
+    /// Faces that index past the vertices (or below 0) are refused (this worked before; kept).
+    #[test]
+    fn out_of_range_face_indices_are_refused() {
+        let faces = format!("element vertex 3\n{XYZ}element face 1\nproperty list uchar int vertex_indices\n");
+        let e = message(decode(&ascii(&faces, "0 0 0\n0 0 1\n0 1 0\n3 0 1 3\n")), "hostile.ply");
+        assert_has(&e, &["indexes past the 3 vertices"]);
+        let e = message(decode(&ascii(&faces, "0 0 0\n0 0 1\n0 1 0\n3 0 1 -1\n")), "hostile.ply");
+        assert_has(&e, &["index -1 is out of range"]);
+    }
+
+    /// A second `vertex` element is refused: it used to append positions while replacing the
+    /// normals, so the result had 2n positions and n normals.
+    #[test]
+    fn second_vertex_element_is_refused() {
+        let header = format!("element vertex 1\n{XYZ}element vertex 1\n{XYZ}");
+        let e = message(decode(&ascii(&header, "0 0 0\n1 1 1\n")), "hostile.ply");
+        assert_has(&e, &["header line 7", "second `vertex` element"]);
+    }
+
+    /// `end_header` inside a comment does not end the header (the header used to be cut at the
+    /// first occurrence of the text `end_header` anywhere).
+    #[test]
+    fn end_header_inside_a_comment_is_a_comment() {
+        let plain = ascii(&format!("element vertex 1\n{XYZ}"), "1 2 3\n");
+        let tricky = ascii(&format!("comment see end_header below\nelement vertex 1\n{XYZ}"), "1 2 3\n");
+        assert_eq!(decode(&tricky).unwrap(), decode(&plain).unwrap());
+    }
+
+    /// Empty input, a missing magic and a missing `end_header` are errors (kept).
+    #[test]
+    fn not_a_ply_file_is_refused() {
+        assert_has(&message(decode(b""), "hostile.ply"), &["no `end_header`"]);
+        assert_has(&message(decode(b"plx\nformat ascii 1.0\nend_header\n"), "hostile.ply"), &["`ply` magic"]);
+        assert_has(&message(decode(b"ply\nformat ascii 1.0\nelement vertex 1\n"), "hostile.ply"), &["no `end_header`"]);
+        assert_has(&message(decode(b"ply\n\xff\nend_header\n"), "hostile.ply"), &["header line 2 is not text"]);
+    }
+
+    /// `read_ply` names the path of a file it cannot read.
+    #[test]
+    fn missing_file_names_the_path() {
+        message(uw_core::export::read_ply("/nonexistent/dir/scan.ply"), "/nonexistent/dir/scan.ply");
+    }
+}
