@@ -12,8 +12,8 @@ use std::path::Path;
 /// A single-channel `f32` image (disparity, depth, confidence).
 pub type FloatImage = ImageBuffer<Luma<f32>, Vec<f32>>;
 
-/// Largest side we accept when reading, to refuse absurd headers before allocating.
-const MAX_SIDE: usize = 1 << 16;
+/// Largest width or height [`decode_pfm`] accepts, to refuse absurd headers before allocating.
+pub const PFM_MAX_SIDE: usize = 1 << 16;
 
 /// Encodes a single-channel float image as little-endian PFM.
 pub fn encode_pfm(img: &FloatImage) -> Vec<u8> {
@@ -30,6 +30,13 @@ pub fn encode_pfm(img: &FloatImage) -> Vec<u8> {
 
 /// Decodes a PFM file's bytes; three-channel files are refused (we only store scalar maps).
 /// `name` labels the input in errors.
+///
+/// # Limits
+///
+/// Width and height must be integers in `1..=`[`PFM_MAX_SIDE`]; the scale a finite, non-zero
+/// number. The image is allocated only after the data are known to hold all `width·height·4`
+/// bytes, so the decoded image is never larger than the input (bytes after the samples are
+/// ignored). Broken input gives an [`Error::Format`] naming `name` and the field, never a panic.
 pub fn decode_pfm(bytes: &[u8], name: &Path) -> Result<FloatImage> {
     let bad = |reason: String| Error::Format { path: name.into(), reason };
     let mut pos = 0;
@@ -58,8 +65,8 @@ pub fn decode_pfm(bytes: &[u8], name: &Path) -> Result<FloatImage> {
     let scale_s = num("scale")?;
     let parse_side = |s: &str, what: &str| -> Result<usize> {
         let v: usize = s.parse().map_err(|_| bad(format!("{what} {s:?} is not a positive integer")))?;
-        if v == 0 || v > MAX_SIDE {
-            return Err(bad(format!("{what} {v} is outside 1..={MAX_SIDE}")));
+        if v == 0 || v > PFM_MAX_SIDE {
+            return Err(bad(format!("{what} {v} is outside 1..={PFM_MAX_SIDE}")));
         }
         Ok(v)
     };
@@ -71,7 +78,10 @@ pub fn decode_pfm(bytes: &[u8], name: &Path) -> Result<FloatImage> {
     }
     // Exactly one whitespace byte separates the header from the data.
     let data = &bytes[(pos + 1).min(bytes.len())..];
-    let need = w * h * 4;
+    // Cannot overflow on 64-bit targets (2^34 at most), but is checked for 32-bit ones.
+    let need = w.checked_mul(h).and_then(|n| n.checked_mul(4)).ok_or_else(|| {
+        bad(format!("{w}x{h} samples do not fit in memory on this machine; is the header corrupt?"))
+    })?;
     if data.len() < need {
         return Err(bad(format!("truncated data: {w}x{h} needs {need} bytes, found {}", data.len())));
     }

@@ -216,3 +216,41 @@ mod ply {
         message(uw_core::export::read_ply("/nonexistent/dir/scan.ply"), "/nonexistent/dir/scan.ply");
     }
 }
+
+mod pfm {
+    use super::*;
+    use uw_core::pfm::{PFM_MAX_SIDE, decode_pfm};
+
+    fn decode(bytes: &[u8]) -> uw_core::Result<uw_core::pfm::FloatImage> {
+        decode_pfm(bytes, Path::new("hostile.pfm"))
+    }
+
+    /// Sides at the cap whose product (×4 bytes) is 16 GiB are refused as truncated, before
+    /// any allocation; sides above the cap, negative or beyond u64 are refused by name.
+    #[test]
+    fn absurd_sizes_are_refused_before_allocating() {
+        let e = message(decode(format!("Pf\n{PFM_MAX_SIDE} {PFM_MAX_SIDE}\n-1\n\0\0\0\0").as_bytes()), "hostile.pfm");
+        assert_has(&e, &["65536x65536 needs 17179869184 bytes, found 4"]);
+        for (w, want) in [("65537", "width 65537 is outside"), ("-5", "width \"-5\""), ("18446744073709551616", "width \"18446744073709551616\"")] {
+            assert_has(&message(decode(format!("Pf\n{w} 2\n-1\n").as_bytes()), "hostile.pfm"), &[want]);
+        }
+    }
+
+    /// The scale must be a finite, non-zero number: NaN, inf, zero (either sign) and garbage
+    /// tokens are refused by name.
+    #[test]
+    fn bad_scale_tokens_are_refused() {
+        for scale in ["nan", "NaN", "inf", "-inf", "0", "-0.0", "1.0abc", "--1", "0x1"] {
+            let e = message(decode(format!("Pf\n1 1\n{scale}\n\0\0\0\0").as_bytes()), "hostile.pfm");
+            assert_has(&e, &["scale"]);
+        }
+    }
+
+    /// Truncated headers and data are errors naming what is missing.
+    #[test]
+    fn truncation_is_refused() {
+        assert_has(&message(decode(b"Pf\n3"), "hostile.pfm"), &["missing height"]);
+        assert_has(&message(decode(b"Pf\n3 2\n"), "hostile.pfm"), &["missing scale"]);
+        assert_has(&message(decode(b"Pf\n3 2\n-1\n\0\0\0"), "hostile.pfm"), &["3x2 needs 24 bytes, found 3"]);
+    }
+}
