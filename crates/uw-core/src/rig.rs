@@ -28,6 +28,8 @@ use std::path::Path;
 pub const RIG_FORMAT: &str = "uw-rig";
 /// The rig file version this build writes and reads.
 pub const RIG_VERSION: u32 = 1;
+/// Largest rig file [`Rig::load`] and [`Rig::from_json`] accept, bytes.
+pub const MAX_RIG_FILE_BYTES: usize = 4 << 20;
 
 /// A projector mounted on the rig.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -98,6 +100,99 @@ impl StereoCalibration {
     pub fn baseline_m(&self) -> f64 {
         self.left_from_right.translation.vector.norm()
     }
+
+    /// Checks every field; `prefix` names the calibration in errors (`calibrations[1]` gives
+    /// `calibrations[1].left.fx`). Beyond [`PinholeCamera::validate`] each camera must pass
+    /// [`validate_camera_extent`]; the depth must be `> 0`, the RMS error `>= 0` and the
+    /// baseline `> 0`.
+    pub fn validate(&self, prefix: &str) -> Result<()> {
+        let p = |f: &str| if prefix.is_empty() { f.to_string() } else { format!("{prefix}.{f}") };
+        if let Some(d) = self.depth_m {
+            crate::error::ensure_positive(&p("depth_m"), d)?;
+        }
+        validate_camera_extent(&self.left, &p("left"))?;
+        validate_camera_extent(&self.right, &p("right"))?;
+        if let Some(rms) = self.rms_px {
+            crate::error::ensure_finite(&p("rms_px"), rms)?;
+            if rms < 0.0 {
+                return Err(Error::invalid(p("rms_px"), format!("an RMS error is >= 0, got {rms}")));
+            }
+        }
+        validate_baseline(&self.left_from_right, &p("left_from_right"))
+    }
+}
+
+/// Most pixels a camera of a rig may have (2²⁸, e.g. 16384 × 16384): more is a broken file,
+/// and would make every per-pixel map (rectification, disparity) take gigabytes.
+pub const MAX_CAMERA_PIXELS: u64 = 1 << 28;
+
+/// Largest focal length accepted, in multiples of the image's larger side (a field of view of
+/// about 0.06°): a bigger one is a unit mistake (millimetres for pixels) or a broken file.
+pub const MAX_FOCAL_IN_SIDES: f64 = 1000.0;
+
+/// [`PinholeCamera::validate`], plus the checks that catch numbers which are finite but absurd:
+/// at most [`MAX_CAMERA_PIXELS`] pixels, focal lengths at most [`MAX_FOCAL_IN_SIDES`] times the
+/// larger image side, and the principal point within one image size of the image (a point
+/// further out means the calibration was made at another resolution or is broken). `prefix`
+/// names the camera in errors.
+pub fn validate_camera_extent(cam: &PinholeCamera, prefix: &str) -> Result<()> {
+    cam.validate(prefix)?;
+    let p = |f: &str| if prefix.is_empty() { f.to_string() } else { format!("{prefix}.{f}") };
+    let (w, h) = (cam.width as f64, cam.height as f64);
+    if cam.width as u64 * cam.height as u64 > MAX_CAMERA_PIXELS {
+        return Err(Error::invalid(
+            p("width/height"),
+            format!("image size {}x{} is more than {MAX_CAMERA_PIXELS} pixels; is the file corrupt?", cam.width, cam.height),
+        ));
+    }
+    let max_f = MAX_FOCAL_IN_SIDES * w.max(h);
+    for (name, f) in [("fx", cam.fx), ("fy", cam.fy)] {
+        if f > max_f {
+            return Err(Error::invalid(
+                p(name),
+                format!(
+                    "focal length {f} px is more than {MAX_FOCAL_IN_SIDES} times the {}x{} image's larger side;                      focal lengths are in pixels (not millimetres)",
+                    cam.width, cam.height
+                ),
+            ));
+        }
+    }
+    for (name, c, side) in [("cx", cam.cx, w), ("cy", cam.cy, h)] {
+        if !(-side..=2.0 * side).contains(&c) {
+            return Err(Error::invalid(
+                p(name),
+                format!(
+                    "principal point {c} px is more than one image size ({side} px) outside the image;                      was the calibration made at another image size?"
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Reads at most `cap` bytes of `path`; a longer file is refused (naming the cap and `hint`)
+/// without reading the rest, so a wrong or hostile path cannot exhaust memory.
+pub(crate) fn read_capped(path: &Path, cap: usize, hint: &str) -> Result<Vec<u8>> {
+    use std::io::Read as _;
+    let io = |source| Error::Io { path: path.into(), source };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let mut bytes = Vec::new();
+    file.take(cap as u64 + 1).read_to_end(&mut bytes).map_err(io)?;
+    if bytes.len() > cap {
+        return Err(Error::Format { path: path.into(), reason: format!("more than {cap} bytes; {hint}") });
+    }
+    Ok(bytes)
+}
+
+fn validate_baseline(left_from_right: &Isometry3<f64>, name: &str) -> Result<()> {
+    let b = left_from_right.translation.vector.norm();
+    if b.is_nan() || b <= 0.0 {
+        return Err(Error::invalid(
+            name,
+            format!("the two cameras are at the same place (baseline {b} m); a stereo pair needs a baseline > 0"),
+        ));
+    }
+    Ok(())
 }
 
 /// A stereo rig file.
@@ -148,7 +243,9 @@ impl Rig {
             })
     }
 
-    /// Checks versions and every numeric field; errors name the field (`calibrations[1].left.fx`).
+    /// Checks versions and every numeric field (see [`StereoCalibration::validate`]) and that
+    /// all calibrations and the physical description agree on the image sizes; errors name the
+    /// field (`calibrations[1].left.fx`).
     pub fn validate(&self) -> Result<()> {
         if self.format != RIG_FORMAT {
             return Err(Error::invalid("format", format!("expected \"{RIG_FORMAT}\", got {:?}", self.format)));
@@ -165,29 +262,71 @@ impl Rig {
         if let Some(p) = &self.physical {
             p.left.validate("physical.left")?;
             p.right.validate("physical.right")?;
+            validate_camera_extent(&p.left.camera, "physical.left.camera")?;
+            validate_camera_extent(&p.right.camera, "physical.right.camera")?;
+            validate_baseline(&p.left_from_right, "physical.left_from_right")?;
             if let Some(pr) = &p.projector {
                 pr.housing.validate("physical.projector.housing")?;
+                validate_camera_extent(&pr.housing.camera, "physical.projector.housing.camera")?;
             }
         }
         for (i, c) in self.calibrations.iter().enumerate() {
-            if let Some(d) = c.depth_m {
-                crate::error::ensure_positive(&format!("calibrations[{i}].depth_m"), d)?;
+            c.validate(&format!("calibrations[{i}]"))?;
+        }
+        // One rig is one camera pair at one resolution: every description must agree on the
+        // image sizes (the first one given is the reference).
+        let size = |c: &PinholeCamera| (c.width, c.height);
+        let mut sizes = self.physical.iter().map(|p| ("physical", size(&p.left.camera), size(&p.right.camera)));
+        let reference = sizes.next().or_else(|| self.calibrations.first().map(|c| ("calibrations[0]", size(&c.left), size(&c.right))));
+        if let Some((ref_name, ref_l, ref_r)) = reference {
+            for (i, c) in self.calibrations.iter().enumerate() {
+                for (side, got, want) in [("left", size(&c.left), ref_l), ("right", size(&c.right), ref_r)] {
+                    if got != want {
+                        return Err(Error::invalid(
+                            format!("calibrations[{i}].{side}.width/height"),
+                            format!(
+                                "image size {}x{} differs from {ref_name}'s {side} camera ({}x{}); a rig holds one camera \
+                                 pair at one resolution: put calibrations made at another image size in their own rig file",
+                                got.0, got.1, want.0, want.1
+                            ),
+                        ));
+                    }
+                }
             }
-            c.left.validate(&format!("calibrations[{i}].left"))?;
-            c.right.validate(&format!("calibrations[{i}].right"))?;
         }
         Ok(())
     }
 
-    /// Reads and validates a rig file.
+    /// Reads and validates a rig file (at most [`MAX_RIG_FILE_BYTES`]; see [`Rig::from_json`]).
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.into(), source })?;
-        let rig: Rig = serde_json::from_str(&text).map_err(|e| Error::Format {
-            path: path.into(),
-            reason: format!("not a valid uw rig file: {e}"),
+        let bytes = read_capped(path, MAX_RIG_FILE_BYTES, "a rig file is a few kilobytes: is this the right file?")?;
+        let text = String::from_utf8(bytes)
+            .map_err(|e| Error::Format { path: path.into(), reason: format!("not UTF-8 text ({e}); a rig file is JSON") })?;
+        Self::from_json(&text, path)
+    }
+
+    /// Parses and validates rig JSON; `source` names the input in errors.
+    ///
+    /// # Limits
+    ///
+    /// Text longer than [`MAX_RIG_FILE_BYTES`] is refused unparsed (rig files are a few
+    /// kilobytes). A syntax or type error names the line, column and the text of that line; a
+    /// bad value names its field (see [`Rig::validate`]).
+    pub fn from_json(text: &str, source: &Path) -> Result<Self> {
+        let fail = |reason: String| Error::Format { path: source.into(), reason };
+        if text.len() > MAX_RIG_FILE_BYTES {
+            return Err(fail(format!(
+                "more than {MAX_RIG_FILE_BYTES} bytes; a rig file is a few kilobytes: is this the right file?"
+            )));
+        }
+        let rig: Rig = serde_json::from_str(text).map_err(|e| {
+            let line = text.lines().nth(e.line().saturating_sub(1)).unwrap_or("").trim();
+            let shown: String = line.chars().take(80).collect();
+            let more = if shown.len() < line.len() { "..." } else { "" };
+            fail(format!("not a valid uw rig file: {e} (`{shown}{more}`)"))
         })?;
-        rig.validate().map_err(|e| Error::Format { path: path.into(), reason: e.to_string() })?;
+        rig.validate().map_err(|e| fail(e.to_string()))?;
         Ok(rig)
     }
 

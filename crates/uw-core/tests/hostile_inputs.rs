@@ -254,3 +254,122 @@ mod pfm {
         assert_has(&message(decode(b"Pf\n3 2\n-1\n\0\0\0"), "hostile.pfm"), &["3x2 needs 24 bytes, found 3"]);
     }
 }
+
+mod rig_json {
+    use super::*;
+    use nalgebra::{Isometry3, Vector3};
+    use serde_json::{Value, json};
+    use uw_core::rig::{MAX_RIG_FILE_BYTES, StereoCalibration};
+    use uw_core::{PinholeCamera, Rig};
+
+    fn valid() -> Rig {
+        let cam = PinholeCamera::ideal(640, 480, 500.0);
+        let mut rig = Rig::new("hostile");
+        for depth_m in [0.5, 0.9] {
+            rig.calibrations.push(StereoCalibration {
+                depth_m: Some(depth_m),
+                left: cam,
+                right: cam,
+                left_from_right: Isometry3::new(Vector3::new(0.1, 0.0, 0.0), Vector3::zeros()),
+                rms_px: Some(0.2),
+            });
+        }
+        rig
+    }
+
+    fn parse(text: &str) -> uw_core::Result<Rig> {
+        Rig::from_json(text, Path::new("hostile_rig.json"))
+    }
+
+    /// The rig JSON with `edit` applied to its value tree.
+    fn edited(edit: impl FnOnce(&mut Value)) -> String {
+        let mut v = serde_json::to_value(valid()).unwrap();
+        edit(&mut v);
+        serde_json::to_string_pretty(&v).unwrap()
+    }
+
+    /// The valid rig parses (the baseline for the cases below).
+    #[test]
+    fn valid_rig_parses() {
+        assert_eq!(parse(&serde_json::to_string_pretty(&valid()).unwrap()).unwrap(), valid());
+    }
+
+    /// JSON has no NaN or infinity: such tokens are syntax errors that show the offending line,
+    /// so the field is visible (the message used to give only line and column).
+    #[test]
+    fn nan_and_overflowing_numbers_show_the_line() {
+        let text = serde_json::to_string_pretty(&valid()).unwrap();
+        let nan = text.replacen("\"fx\": 500.0", "\"fx\": NaN", 1);
+        assert_has(&message(parse(&nan), "hostile_rig.json"), &["\"fx\": NaN"]);
+        let huge = text.replacen("\"fy\": 500.0", "\"fy\": 1e400", 1);
+        assert_has(&message(parse(&huge), "hostile_rig.json"), &["out of range", "\"fy\": 1e400"]);
+        let string = text.replacen("\"cx\": 319.5", "\"cx\": \"319.5\"", 1);
+        assert_has(&message(parse(&string), "hostile_rig.json"), &["invalid type", "\"cx\": \"319.5\""]);
+    }
+
+    /// Values that are numbers but wrong name their field and say what is accepted.
+    #[test]
+    fn absurd_values_name_their_field() {
+        let cases: Vec<(Box<dyn FnOnce(&mut Value)>, &[&str])> = vec![
+            (Box::new(|v| v["calibrations"][0]["left"]["fx"] = json!(-500.0)), &["calibrations[0].left.fx", "> 0"]),
+            (Box::new(|v| v["calibrations"][1]["right"]["width"] = json!(0)), &["calibrations[1].right.width/height", "1..=65536"]),
+            (Box::new(|v| v["calibrations"][0]["left"]["width"] = json!(70000)), &["calibrations[0].left.width/height"]),
+            // Each side within 65536, but 2^32 pixels: every per-pixel map would take gigabytes.
+            (
+                Box::new(|v| {
+                    for side in ["left", "right"] {
+                        v["calibrations"][0][side]["width"] = json!(65536);
+                        v["calibrations"][0][side]["height"] = json!(65536);
+                    }
+                }),
+                &["calibrations[0].left.width/height", "more than 268435456 pixels"],
+            ),
+            (Box::new(|v| v["calibrations"][0]["left"]["fx"] = json!(1e300)), &["calibrations[0].left.fx", "not millimetres"]),
+            (Box::new(|v| v["calibrations"][1]["right"]["cy"] = json!(1e9)), &["calibrations[1].right.cy", "another image size"]),
+            (Box::new(|v| v["calibrations"][0]["rms_px"] = json!(-0.5)), &["calibrations[0].rms_px", ">= 0"]),
+            (Box::new(|v| v["calibrations"][0]["depth_m"] = json!(0.0)), &["calibrations[0].depth_m", "> 0"]),
+            (
+                Box::new(|v| v["calibrations"][1]["left_from_right"]["translation_m"] = json!([0.0, 0.0, 0.0])),
+                &["calibrations[1].left_from_right", "baseline"],
+            ),
+            (Box::new(|v| v["calibrations"][0]["left"]["distortion"]["k1"] = json!(1e308 * 10.0)), &["k1"]),
+        ];
+        for (edit, needles) in cases {
+            assert_has(&message(parse(&edited(edit)), "hostile_rig.json"), needles);
+        }
+    }
+
+    /// Calibrations of one rig must agree on the image sizes, with each other and with the
+    /// physical description (a calibration at another resolution used to be accepted, and then
+    /// rectified images of the wrong size).
+    #[test]
+    fn mismatched_calibrations_are_refused() {
+        let text = edited(|v| {
+            v["calibrations"][1]["left"]["width"] = json!(1280);
+            v["calibrations"][1]["left"]["cx"] = json!(639.5);
+        });
+        assert_has(&message(parse(&text), "hostile_rig.json"), &["calibrations[1].left.width/height", "1280x480", "calibrations[0]'s left camera (640x480)"]);
+        let mut rig = uw_core::presets::builtin_rig("housing").unwrap();
+        rig.calibrations = valid().calibrations;
+        let e = message(parse(&serde_json::to_string(&rig).unwrap()), "hostile_rig.json");
+        assert_has(&e, &["calibrations[0].left.width/height", "physical's left camera (1280x1024)", "own rig file"]);
+    }
+
+    /// Text above the cap is refused unparsed, from memory and from a file (the file is not read
+    /// past the cap).
+    #[test]
+    fn oversized_input_is_refused() {
+        let mut text = serde_json::to_string(&valid()).unwrap();
+        text.push_str(&" ".repeat(MAX_RIG_FILE_BYTES));
+        assert_has(&message(parse(&text), "hostile_rig.json"), &["more than 4194304 bytes"]);
+        let dir = std::env::temp_dir().join(format!("uw-hostile-rig-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("big_rig.json");
+        std::fs::write(&path, &text).unwrap();
+        assert_has(&message(Rig::load(&path), "big_rig.json"), &["more than 4194304 bytes"]);
+        std::fs::write(&path, b"\xff\xfe{}").unwrap();
+        assert_has(&message(Rig::load(&path), "big_rig.json"), &["not UTF-8"]);
+        std::fs::remove_dir_all(&dir).ok();
+        message(Rig::load("/nonexistent/rig.json"), "/nonexistent/rig.json");
+    }
+}
