@@ -96,17 +96,21 @@ fn flow_sequence<'a>(
     what: &str,
 ) -> std::result::Result<Vec<String>, String> {
     let mut text = first.trim().to_string();
-    while !text.contains(']') {
+    // Only the newest line can hold the `]` (re-scanning all of `text` would be quadratic).
+    let mut closed = text.contains(']');
+    while !closed {
         match lines.next() {
             Some((_, l)) => {
+                let l = strip_comment(l).trim();
+                closed = l.contains(']');
                 text.push(' ');
-                text.push_str(strip_comment(l).trim());
+                text.push_str(l);
             }
             None => return Err(format!("line {start_line}: `{what}`: `[` is never closed with `]`")),
         }
     }
     let open = text.find('[').ok_or_else(|| format!("line {start_line}: `{what}`: expected `[`"))?;
-    let close = text.rfind(']').unwrap_or(text.len());
+    let close = text.rfind(']').filter(|&c| c > open).unwrap_or(text.len());
     Ok(text[open + 1..close].split(',').map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect())
 }
 
@@ -122,7 +126,7 @@ fn parse_document(text: &str) -> std::result::Result<Document, String> {
                 .into());
         }
     }
-    let mut entries = HashMap::new();
+    let mut entries: HashMap<String, Entry> = HashMap::new();
     while let Some((ln, raw)) = lines.next() {
         let line = strip_comment(raw);
         if line.trim().is_empty() || line.trim() == "---" || line.trim() == "..." {
@@ -167,6 +171,12 @@ fn parse_document(text: &str) -> std::result::Result<Document, String> {
         } else {
             Node::Scalar(rest.trim_matches('"').to_string())
         };
+        if let Some(first) = entries.get(&key) {
+            return Err(format!(
+                "line {ln}: key `{key}` appears again (first on line {}); keep one of them",
+                first.line
+            ));
+        }
         entries.insert(key, Entry { line: ln, node });
     }
     Ok(Document { entries })
@@ -230,11 +240,11 @@ impl Document {
             .enumerate()
             .map(|(i, s)| parse_number(s, &format!("{key}.data[{i}]"), *l))
             .collect::<std::result::Result<_, _>>()?;
-        if data.len() != rows * cols {
+        if rows.checked_mul(cols) != Some(data.len()) {
+            let product = rows.checked_mul(cols).map_or("more than this machine can count".to_string(), |n| n.to_string());
             return Err(format!(
-                "line {l}: `{key}.data` has {} numbers but rows x cols = {rows} x {cols} = {}",
+                "line {l}: `{key}.data` has {} numbers but rows x cols = {rows} x {cols} = {product}",
                 data.len(),
-                rows * cols
             ));
         }
         Ok((key.to_string(), Mat { rows, cols, data }))
@@ -263,8 +273,9 @@ impl Document {
             if items.len() != 2 {
                 return Err(format!("line {}: `{k}` must be [width, height], got {} values", e.line, items.len()));
             }
-            let w = items[0].parse::<f64>().ok().filter(|v| *v >= 1.0 && v.fract() == 0.0);
-            let h = items[1].parse::<f64>().ok().filter(|v| *v >= 1.0 && v.fract() == 0.0);
+            // `as u32` below is exact: the filter keeps integers in 1..=u32::MAX only.
+            let side = |s: &str| s.parse::<f64>().ok().filter(|v| (1.0..=u32::MAX as f64).contains(v) && v.fract() == 0.0);
+            let (w, h) = (side(&items[0]), side(&items[1]));
             return match (w, h) {
                 (Some(w), Some(h)) => Ok(Some((w as u32, h as u32))),
                 _ => Err(format!("line {}: `{k}`: [{}, {}] is not a positive integer size", e.line, items[0], items[1])),
@@ -298,13 +309,29 @@ fn camera_from(doc: &Document, k_names: &[&str], d_names: &[&str], side: &str, s
     }
     let dist = Distortion::from_opencv(&d.data).map_err(|e| format!("`{dk}`: {e}"))?;
     let cam = PinholeCamera { width: size.0, height: size.1, fx: m[0], fy: m[4], cx: m[2], cy: m[5], distortion: dist };
-    cam.validate(&kk).map_err(|e| e.to_string())?;
+    crate::rig::validate_camera_extent(&cam, &kk).map_err(|e| e.to_string())?;
     Ok(cam)
 }
 
+/// Largest OpenCV calibration file [`load_opencv_stereo`] and
+/// [`stereo_calibration_from_opencv_yaml`] accept, bytes (a stereo calibration is a few
+/// kilobytes; files that also hold rectification maps are refused).
+pub const MAX_OPENCV_FILE_BYTES: usize = 16 << 20;
+
 /// Parses an OpenCV stereo calibration (FileStorage YAML text). `source` names the file in errors.
+///
+/// # Limits
+///
+/// Text longer than [`MAX_OPENCV_FILE_BYTES`] is refused unparsed; parsing takes time and
+/// memory linear in the text. Errors name the key and line: missing keys, duplicate keys,
+/// `rows x cols` that does not match the number of values (or overflows), non-numbers, `.nan`
+/// / `.inf`. The result must pass [`StereoCalibration::validate`] (finite, in-range intrinsics;
+/// see [`crate::rig::validate_camera_extent`] for the bounds on absurd values).
 pub fn stereo_calibration_from_opencv_yaml(text: &str, source: &Path, opts: &OpenCvImportOptions) -> Result<StereoCalibration> {
     let fail = |reason: String| Error::Format { path: source.into(), reason };
+    if text.len() > MAX_OPENCV_FILE_BYTES {
+        return Err(fail(format!("more than {MAX_OPENCV_FILE_BYTES} bytes; {TOO_BIG_HINT}")));
+    }
     let doc = parse_document(text).map_err(fail)?;
     let size = match opts.image_size {
         Some(s) => s,
@@ -329,6 +356,9 @@ pub fn stereo_calibration_from_opencv_yaml(text: &str, source: &Path, opts: &Ope
     crate::error::ensure_positive("translation_unit_m", opts.translation_unit_m)?;
     let rot = Matrix3::from_row_slice(&r.data);
     let tr = Vector3::from_column_slice(&t.data) * opts.translation_unit_m;
+    if tr.norm() == 0.0 {
+        return Err(fail(format!("`{tk}` is zero: the two cameras are at the same place; a stereo calibration needs a baseline")));
+    }
     let right_from_left = isometry_from_rt(&rot, &tr, "R/T").map_err(|e| fail(e.to_string()))?;
     if let Some(d) = opts.depth_m {
         crate::error::ensure_positive("depth_m", d)?;
@@ -337,13 +367,20 @@ pub fn stereo_calibration_from_opencv_yaml(text: &str, source: &Path, opts: &Ope
         Node::Scalar(s) => s.parse::<f64>().ok().filter(|v| v.is_finite() && *v >= 0.0),
         _ => None,
     });
-    Ok(StereoCalibration { depth_m: opts.depth_m, left, right, left_from_right: right_from_left.inverse(), rms_px: rms })
+    let cal = StereoCalibration { depth_m: opts.depth_m, left, right, left_from_right: right_from_left.inverse(), rms_px: rms };
+    cal.validate("").map_err(|e| fail(e.to_string()))?;
+    Ok(cal)
 }
 
-/// Reads an OpenCV stereo calibration file (see the module docs).
+const TOO_BIG_HINT: &str = "an OpenCV stereo calibration is a few kilobytes: save only M1 D1 M2 D2 R T (and the image size)";
+
+/// Reads an OpenCV stereo calibration file (see the module docs and
+/// [`stereo_calibration_from_opencv_yaml`] for the limits).
 pub fn load_opencv_stereo(path: impl AsRef<Path>, opts: &OpenCvImportOptions) -> Result<StereoCalibration> {
     let path = path.as_ref();
-    let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.into(), source })?;
+    let bytes = crate::rig::read_capped(path, MAX_OPENCV_FILE_BYTES, TOO_BIG_HINT)?;
+    let text = String::from_utf8(bytes)
+        .map_err(|e| Error::Format { path: path.into(), reason: format!("not UTF-8 text ({e}); expected OpenCV FileStorage YAML") })?;
     stereo_calibration_from_opencv_yaml(&text, path, opts)
 }
 

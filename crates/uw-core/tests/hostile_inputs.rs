@@ -373,3 +373,102 @@ mod rig_json {
         message(Rig::load("/nonexistent/rig.json"), "/nonexistent/rig.json");
     }
 }
+
+mod opencv_yaml {
+    use super::*;
+    use uw_core::rig_opencv::{MAX_OPENCV_FILE_BYTES, OpenCvImportOptions, load_opencv_stereo, stereo_calibration_from_opencv_yaml};
+
+    const FIXTURE: &str = include_str!("data/opencv_stereo.yml");
+    const M1_HEADER: &str = "M1: !!opencv-matrix\n   rows: 3\n   cols: 3\n";
+
+    fn parse(text: &str) -> uw_core::Result<uw_core::rig::StereoCalibration> {
+        let opts = OpenCvImportOptions { translation_unit_m: 0.001, ..Default::default() };
+        stereo_calibration_from_opencv_yaml(text, Path::new("hostile.yml"), &opts)
+    }
+
+    fn err(text: &str) -> String {
+        message(parse(text), "hostile.yml")
+    }
+
+    /// The fixture parses (the baseline for the cases below).
+    #[test]
+    fn fixture_parses() {
+        parse(FIXTURE).unwrap();
+    }
+
+    /// `rows x cols` that overflows is an error naming the matrix (it used to panic with
+    /// "attempt to multiply with overflow" in debug builds, and wrap in release builds, where
+    /// 2^62 x 4 = 0 matched an empty `data`).
+    #[test]
+    fn overflowing_rows_times_cols_is_refused() {
+        for (rows, cols) in [("18446744073709551615", "2"), ("4611686018427387904", "4")] {
+            let text = FIXTURE.replacen(M1_HEADER, &format!("M1: !!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n"), 1);
+            assert_has(&err(&text), &["`M1.data` has 9 numbers", &format!("{rows} x {cols} = more than")]);
+        }
+        let text = FIXTURE.replacen("   rows: 3\n   cols: 3\n", "   rows: -3\n   cols: 3\n", 1);
+        assert_has(&err(&text), &["`M1.rows`: `-3` is not a non-negative integer"]);
+    }
+
+    /// Missing keys name the key, its meaning and the accepted aliases.
+    #[test]
+    fn missing_keys_are_named() {
+        assert_has(&err(&FIXTURE.replace("M1:", "X1:")), &["missing key `M1`", "K1, cameraMatrix1"]);
+        assert_has(&err(&FIXTURE.replace("R:", "X:")), &["missing key `R`"]);
+        let no_size = FIXTURE.replace("image_width: 1280\nimage_height: 1024\n", "");
+        assert_has(&err(&no_size), &["missing image size", "--image-size"]);
+        assert_has(&err(&FIXTURE.replacen("   dt: d\n", "", 1)), &["`M1` has no `dt` field"]);
+    }
+
+    /// A key given twice is refused with both lines (the last one used to win silently).
+    #[test]
+    fn duplicate_keys_are_refused() {
+        let text = format!("{FIXTURE}M1: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1., 0., 0., 0., 1., 0., 0., 0., 1. ]\n");
+        assert_has(&err(&text), &["key `M1` appears again (first on line 6)"]);
+    }
+
+    /// Finite but absurd intrinsics and sizes are refused, naming the matrix entry.
+    #[test]
+    fn absurd_values_are_refused() {
+        assert_has(&err(&FIXTURE.replacen("1.1056000000000000e+03", "1e300", 1)), &["M1.fx", "not millimetres"]);
+        assert_has(&err(&FIXTURE.replacen("6.4125000000000000e+02", "-9e9", 1)), &["M1.cx", "another image size"]);
+        assert_has(&err(&FIXTURE.replacen("image_width: 1280", "image_width: 70000", 1)), &["M1.width/height", "1..=65536"]);
+        assert_has(&err(&FIXTURE.replacen("image_width: 1280", "image_width: -1280", 1)), &["`image_width`: `-1280`"]);
+        let sized = FIXTURE.replacen("image_width: 1280\nimage_height: 1024\n", "image_size: [ 1e20, 1024 ]\n", 1);
+        assert_has(&err(&sized), &["`image_size`: [1e20, 1024] is not a positive integer size"]);
+        let t = "   data: [ -1.2034000000000000e+02, 5.1000000000000001e-01,\n       1.0200000000000000e+00 ]";
+        assert_has(&err(&FIXTURE.replacen(t, "   data: [ 0., 0., 0. ]", 1)), &["`T` is zero", "baseline"]);
+    }
+
+    /// A `[` that is never closed, followed by many lines, fails in linear time (every line
+    /// used to re-scan the whole sequence so far for `]`: quadratic).
+    #[test]
+    fn unclosed_sequence_fails_fast() {
+        let mut text = FIXTURE.replacen("1.0200000000000000e+00 ]", "1.0200000000000000e+00", 1);
+        text.push_str(&"       1.0000000000000000e+00,\n".repeat(200_000));
+        let t0 = std::time::Instant::now();
+        assert_has(&err(&text), &["never closed"]);
+        let secs = t0.elapsed().as_secs_f64();
+        assert!(secs < 10.0, "{secs} s for 6 MB");
+    }
+
+    /// Text above the cap is refused unparsed, in memory and from a file.
+    #[test]
+    fn oversized_input_is_refused() {
+        let mut text = FIXTURE.to_string();
+        text.push_str(&"#".repeat(MAX_OPENCV_FILE_BYTES));
+        assert_has(&err(&text), &["more than 16777216 bytes", "M1 D1 M2 D2 R T"]);
+        let dir = std::env::temp_dir().join(format!("uw-hostile-yml-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("big.yml");
+        std::fs::write(&path, &text).unwrap();
+        assert_has(&message(load_opencv_stereo(&path, &OpenCvImportOptions::default()), "big.yml"), &["more than 16777216 bytes"]);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// Lines that are not `key: value` name their line.
+    #[test]
+    fn garbage_lines_are_named() {
+        assert_has(&err(&format!("{FIXTURE}just some words\n")), &["expected `key: value`", "just some words"]);
+        assert_has(&err("not yaml at all"), &["line 1", "%YAML:1.0"]);
+    }
+}
