@@ -472,3 +472,67 @@ mod opencv_yaml {
         assert_has(&err("not yaml at all"), &["line 1", "%YAML:1.0"]);
     }
 }
+
+mod checkerboard {
+    use image::{GrayImage, Luma};
+    use uw_core::calib::checkerboard::{DetectFailure, DetectOptions, detect_checkerboard};
+
+    fn noise(w: u32, h: u32) -> GrayImage {
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        GrayImage::from_fn(w, h, |_, _| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            Luma([(state >> 56) as u8])
+        })
+    }
+
+    fn invalid(r: Result<uw_core::calib::checkerboard::Corners, DetectFailure>, needle: &str) {
+        match r {
+            Err(e @ DetectFailure::InvalidInput(_)) => assert!(e.to_string().contains(needle), "{e} lacks {needle:?}"),
+            other => panic!("expected InvalidInput mentioning {needle:?}, got {other:?}"),
+        }
+    }
+
+    /// Images of 0, 1 or 15 px on a side are refused with the size and the minimum.
+    #[test]
+    fn tiny_images_are_refused() {
+        for (w, h) in [(0, 0), (1, 1), (1, 1000), (1000, 0), (15, 16)] {
+            invalid(detect_checkerboard(&GrayImage::new(w, h), (9, 6), &DetectOptions::default()), &format!("{w}x{h} pixels; need at least 16x16"));
+        }
+    }
+
+    /// All-black and all-white images are reported as low contrast, with the fix.
+    #[test]
+    fn uniform_images_are_low_contrast() {
+        for v in [0u8, 255] {
+            let e = detect_checkerboard(&GrayImage::from_pixel(640, 480, Luma([v])), (9, 6), &DetectOptions::default()).unwrap_err();
+            assert!(matches!(e, DetectFailure::LowContrast { low, high } if low == v && high == v), "{e:?}");
+            assert!(e.to_string().contains("increase exposure"), "{e}");
+        }
+    }
+
+    /// A pattern that cannot fit the image is refused up front; `usize::MAX` columns used to
+    /// overflow `cols * rows` (a panic in debug builds) on any image with contrast.
+    #[test]
+    fn absurd_patterns_are_refused() {
+        let img = noise(64, 48);
+        invalid(detect_checkerboard(&img, (usize::MAX, 2), &DetectOptions::default()), "cannot fit a 64x48 image (at most 28");
+        invalid(detect_checkerboard(&img, (2, 29), &DetectOptions::default()), "pattern 2x29");
+        invalid(detect_checkerboard(&img, (1, 6), &DetectOptions::default()), "at least 2x2");
+    }
+
+    /// Blur scales beyond half the image, and a non-finite contrast threshold, are refused (a
+    /// scale of 1e9 used to allocate a 6e9-tap kernel: 24 GB, abort; a NaN threshold passed
+    /// every contrast test).
+    #[test]
+    fn absurd_options_are_refused() {
+        let img = noise(64, 48);
+        for scales in [vec![1e9], vec![1.0, 24.5], vec![f64::NAN], vec![]] {
+            invalid(detect_checkerboard(&img, (9, 6), &DetectOptions { scales, ..Default::default() }), "scales must be positive numbers up to 24");
+        }
+        for min_contrast in [f32::NAN, f32::INFINITY, -1.0] {
+            invalid(detect_checkerboard(&img, (9, 6), &DetectOptions { min_contrast, ..Default::default() }), "min_contrast");
+        }
+    }
+}

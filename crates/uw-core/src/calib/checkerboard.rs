@@ -140,6 +140,18 @@ pub enum DetectFailure {
         /// Extent of the grid found.
         grid_rows: usize,
     },
+    /// A complete grid of the pattern's size was found but its outer corners are collinear, so
+    /// it has no orientation: it is not the image of a board.
+    #[error(
+        "the {grid_cols}x{grid_rows} corner grid found has collinear outer corners (no \
+         orientation): it is not a board; is the board seen edge-on, or the image synthetic?"
+    )]
+    DegenerateGrid {
+        /// Extent of the grid found.
+        grid_cols: usize,
+        /// Extent of the grid found.
+        grid_rows: usize,
+    },
     /// A complete grid of a different size was found.
     #[error(
         "found a {grid_cols}x{grid_rows} corner grid but the pattern is {cols}x{rows}: give the \
@@ -179,10 +191,30 @@ pub fn detect_checkerboard(
             "image is {w}x{h} pixels; need at least 16x16"
         )));
     }
-    if opts.scales.is_empty() || opts.scales.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+    // Corners closer than 4 px are never linked (see `neighbour_along`), so a row or column of
+    // more than (w + h) / 4 corners cannot be in the image; this also keeps `cols * rows` from
+    // overflowing.
+    let max_side = (w as usize + h as usize) / 4;
+    if cols > max_side || rows > max_side {
         return Err(DetectFailure::InvalidInput(format!(
-            "DetectOptions::scales must be positive numbers, got {:?}",
+            "pattern {cols}x{rows} cannot fit a {w}x{h} image (at most {max_side} corners per row or \
+             column); give the number of inner corners (squares minus one)"
+        )));
+    }
+    // A σ above half the smaller side only flattens the image, and would make the blur kernel
+    // (6σ + 1 taps) as large as the caller asked.
+    let max_scale = 0.5 * w.min(h) as f64;
+    if opts.scales.is_empty() || opts.scales.iter().any(|s| !(s.is_finite() && *s > 0.0 && *s <= max_scale)) {
+        return Err(DetectFailure::InvalidInput(format!(
+            "DetectOptions::scales must be positive numbers up to {max_scale} (half the image's smaller \
+             side), got {:?}",
             opts.scales
+        )));
+    }
+    if !(opts.min_contrast.is_finite() && opts.min_contrast >= 0.0) {
+        return Err(DetectFailure::InvalidInput(format!(
+            "DetectOptions::min_contrast must be a number >= 0 (grey levels), got {}",
+            opts.min_contrast
         )));
     }
     let (low, high) = percentiles(img);
@@ -226,7 +258,8 @@ pub fn detect_checkerboard(
 
     // Dense grid of integer-accurate positions, indexed [j][i] from the bbox corner.
     let pos = |i: usize, j: usize| cands[grid.cells[&(gi0 + i as i32, gj0 + j as i32)]].p;
-    let order = choose_order(&smooth, (nx, ny), (cols, rows), &pos);
+    let order = choose_order(&smooth, (nx, ny), (cols, rows), &pos)
+        .ok_or(DetectFailure::DegenerateGrid { grid_cols: nx, grid_rows: ny })?;
     let mut points = Vec::with_capacity(cols * rows);
     for r in 0..rows {
         for c in 0..cols {
@@ -687,13 +720,21 @@ impl Order {
     }
 }
 
-/// Picks the ordering of the module docs among the grid's symmetries.
+/// Picks the ordering of the module docs among the grid's symmetries; `None` if none is
+/// right-handed.
+///
+/// With `A, B, C, D` the grid's corners `(0,0), (cols-1,0), (0,rows-1), (cols-1,rows-1)`, the
+/// four flips' handedness tests are the signed areas `ABC, BAD, CDA, DCB`, whose sum is zero
+/// (the alternating sum of the four triangles of any four points vanishes). So one of them is
+/// positive unless all are zero, i.e. unless the four corners are collinear: `None` happens
+/// exactly for such a degenerate grid, which grid growing does not rule out. (The positions are
+/// integer pixels, so the areas are exact and "zero" means zero.)
 fn choose_order(
     img: &GrayF32,
     (nx, ny): (usize, usize),
     (cols, rows): (usize, usize),
     pos: &dyn Fn(usize, usize) -> Vector2<f64>,
-) -> Order {
+) -> Option<Order> {
     let mut options = Vec::new();
     for swap in [false, true] {
         let dims_ok = if swap { nx == rows && ny == cols } else { nx == cols && ny == rows };
@@ -720,10 +761,7 @@ fn choose_order(
         pos(i, j)
     };
     let nearest_top_left = |opts: &[Order]| {
-        *opts
-            .iter()
-            .min_by(|a, b| first(a).norm_squared().total_cmp(&first(b).norm_squared()))
-            .expect("a grid of the pattern's size has a right-handed ordering")
+        opts.iter().min_by(|a, b| first(a).norm_squared().total_cmp(&first(b).norm_squared())).copied()
     };
     if (cols + rows) % 2 == 1 {
         for o in &options {
@@ -743,7 +781,7 @@ fn choose_order(
                 }
             }
             if s < 0.0 {
-                return *o;
+                return Some(*o);
             }
         }
     }
@@ -1027,6 +1065,20 @@ mod tests {
         let noise = GrayImage::from_fn(320, 240, |_, _| Luma([(rng.uniform() * 256.0) as u8]));
         let err = detect_checkerboard(&noise, (9, 6), &DetectOptions::default()).unwrap_err();
         assert!(matches!(err, DetectFailure::NoStructure { .. }), "{err:?}");
+    }
+
+    /// A grid whose four outer corners are collinear has no right-handed ordering, so
+    /// `choose_order` gives `None` (it used to panic in an `expect`); moving one corner off the
+    /// line gives an ordering.
+    #[test]
+    fn collinear_grid_has_no_order_and_a_bent_one_has() {
+        let img = GrayF32::new(64, 64);
+        for pattern in [(3, 2), (3, 3)] {
+            let line = |i: usize, j: usize| Vector2::new((i + 3 * j) as f64, (i + 3 * j) as f64);
+            assert!(choose_order(&img, pattern, pattern, &line).is_none());
+            let bent = |i: usize, j: usize| if (i, j) == (0, 0) { Vector2::new(1.0, 0.0) } else { line(i, j) };
+            assert!(choose_order(&img, pattern, pattern, &bent).is_some());
+        }
     }
 
     #[test]
