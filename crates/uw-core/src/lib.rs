@@ -19,6 +19,7 @@ pub mod cloud;
 pub mod error;
 pub mod eval;
 pub mod export;
+pub mod image_io;
 pub mod mesh;
 pub mod metrics;
 pub mod optim;

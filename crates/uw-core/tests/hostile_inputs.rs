@@ -536,3 +536,86 @@ mod checkerboard {
         }
     }
 }
+
+mod png {
+    use super::*;
+    use image::{DynamicImage, GrayImage};
+    use uw_core::image_io::{PngLimits, decode_png, read_png};
+
+    fn crc32(bytes: &[u8]) -> u32 {
+        let mut c = !0u32;
+        for &b in bytes {
+            c ^= b as u32;
+            for _ in 0..8 {
+                c = if c & 1 != 0 { 0xedb8_8320 ^ (c >> 1) } else { c >> 1 };
+            }
+        }
+        !c
+    }
+
+    /// A valid 1x1 grey PNG whose IHDR is rewritten to claim `w`x`h` (with a correct CRC, so
+    /// only the size is hostile).
+    fn claiming(w: u32, h: u32) -> Vec<u8> {
+        let mut out = std::io::Cursor::new(Vec::new());
+        DynamicImage::ImageLuma8(GrayImage::new(1, 1)).write_to(&mut out, image::ImageFormat::Png).unwrap();
+        let mut b = out.into_inner();
+        assert_eq!(&b[12..16], b"IHDR");
+        b[16..20].copy_from_slice(&w.to_be_bytes());
+        b[20..24].copy_from_slice(&h.to_be_bytes());
+        let crc = crc32(&b[12..29]);
+        b[29..33].copy_from_slice(&crc.to_be_bytes());
+        b
+    }
+
+    fn decode(bytes: &[u8]) -> uw_core::Result<DynamicImage> {
+        decode_png(bytes, Path::new("hostile.png"), &PngLimits::default())
+    }
+
+    /// A 67-byte PNG claiming 100000x100000 pixels is refused from its header with the claimed
+    /// size and the limit (`image`'s own default limit refuses it too, but without saying why).
+    #[test]
+    fn huge_claimed_size_is_refused_before_allocating() {
+        let bytes = claiming(100_000, 100_000);
+        assert!(bytes.len() < 100);
+        let e = message(decode(&bytes), "hostile.png");
+        assert_has(&e, &["100000x100000 pixels (9536 MiB decoded)", "65536 px per side and 512 MiB", "PngLimits"]);
+        assert!(image::load_from_memory(&bytes).is_err());
+        // Each side within the cap but 2^32 bytes in all; one side beyond the cap.
+        assert_has(&message(decode(&claiming(65_536, 65_536)), "hostile.png"), &["65536x65536"]);
+        assert_has(&message(decode(&claiming(65_537, 1)), "hostile.png"), &["65537x1"]);
+        assert_has(&message(decode(&claiming(u32::MAX, u32::MAX)), "hostile.png"), &["4294967295x4294967295"]);
+    }
+
+    /// A size within the limits but not backed by data is a decode error, not a panic.
+    #[test]
+    fn claimed_size_without_data_is_a_decode_error() {
+        message(decode(&claiming(4000, 3000)), "hostile.png");
+    }
+
+    /// Non-PNG bytes, truncation and a bad CRC are errors naming the input.
+    #[test]
+    fn broken_files_are_refused() {
+        assert_has(&message(decode(b"\xff\xd8\xff\xe0 a JPEG"), "hostile.png"), &["not a PNG file", "convert it to PNG"]);
+        assert_has(&message(decode(b""), "hostile.png"), &["not a PNG file"]);
+        let good = claiming(1, 1);
+        // (A PNG cut inside its final IEND chunk still decodes: the image data are complete.)
+        for cut in [8, 20, 33, 40] {
+            message(decode(&good[..cut]), "hostile.png");
+        }
+        let mut bad_crc = good.clone();
+        bad_crc[30] ^= 1;
+        message(decode(&bad_crc), "hostile.png");
+    }
+
+    /// `read_png` names the path, for a missing file and for a hostile one.
+    #[test]
+    fn files_are_named() {
+        message(read_png("/nonexistent/left.png", &PngLimits::default()), "/nonexistent/left.png");
+        let dir = std::env::temp_dir().join(format!("uw-hostile-png-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("left_000.png");
+        std::fs::write(&path, claiming(100_000, 100_000)).unwrap();
+        assert_has(&message(read_png(&path, &PngLimits::default()), "left_000.png"), &["100000x100000"]);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
