@@ -522,14 +522,19 @@ mod checkerboard {
         invalid(detect_checkerboard(&img, (1, 6), &DetectOptions::default()), "at least 2x2");
     }
 
-    /// Blur scales beyond half the image, and a non-finite contrast threshold, are refused (a
-    /// scale of 1e9 used to allocate a 6e9-tap kernel: 24 GB, abort; a NaN threshold passed
-    /// every contrast test).
+    /// Blur scales or refinement windows beyond half the image, and a non-finite contrast
+    /// threshold, are refused (a scale of 1e9 used to allocate a 6e9-tap kernel: 24 GB, abort;
+    /// a NaN threshold passed every contrast test).
     #[test]
     fn absurd_options_are_refused() {
         let img = noise(64, 48);
         for scales in [vec![1e9], vec![1.0, 24.5], vec![f64::NAN], vec![]] {
             invalid(detect_checkerboard(&img, (9, 6), &DetectOptions { scales, ..Default::default() }), "scales must be positive numbers up to 24");
+        }
+        // On a detected board, a half window of usize::MAX / 2 overflowed i64 pixel arithmetic
+        // (a panic in debug builds) and 0 silently gave up sub-pixel refinement.
+        for refine_half_window in [Some(0), Some(25), Some(usize::MAX / 2)] {
+            invalid(detect_checkerboard(&img, (9, 6), &DetectOptions { refine_half_window, ..Default::default() }), "refine_half_window must be within 1..=24");
         }
         for min_contrast in [f32::NAN, f32::INFINITY, -1.0] {
             invalid(detect_checkerboard(&img, (9, 6), &DetectOptions { min_contrast, ..Default::default() }), "min_contrast");

@@ -211,6 +211,13 @@ pub fn detect_checkerboard(
             opts.scales
         )));
     }
+    // A window beyond half the smaller side cannot hold one corner only (and `half` feeds i64
+    // pixel arithmetic in `refine_corner`).
+    if let Some(hw) = opts.refine_half_window.filter(|&hw| hw == 0 || hw as f64 > max_scale) {
+        return Err(DetectFailure::InvalidInput(format!(
+            "DetectOptions::refine_half_window must be within 1..={max_scale} (half the image's smaller side), got {hw}"
+        )));
+    }
     if !(opts.min_contrast.is_finite() && opts.min_contrast >= 0.0) {
         return Err(DetectFailure::InvalidInput(format!(
             "DetectOptions::min_contrast must be a number >= 0 (grey levels), got {}",
