@@ -310,7 +310,8 @@ mod rig_json {
     /// Values that are numbers but wrong name their field and say what is accepted.
     #[test]
     fn absurd_values_name_their_field() {
-        let cases: Vec<(Box<dyn FnOnce(&mut Value)>, &[&str])> = vec![
+        type Edit = Box<dyn FnOnce(&mut Value)>;
+        let cases: Vec<(Edit, &[&str])> = vec![
             (Box::new(|v| v["calibrations"][0]["left"]["fx"] = json!(-500.0)), &["calibrations[0].left.fx", "> 0"]),
             (Box::new(|v| v["calibrations"][1]["right"]["width"] = json!(0)), &["calibrations[1].right.width/height", "1..=65536"]),
             (Box::new(|v| v["calibrations"][0]["left"]["width"] = json!(70000)), &["calibrations[0].left.width/height"]),

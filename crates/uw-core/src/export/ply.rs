@@ -373,10 +373,10 @@ impl Values<'_> {
             // A `float` written in shortest round-trip form reads back exactly only as f32.
             let v = if ty == Scalar::F32 { tok.parse::<f32>().map(f64::from) } else { tok.parse::<f64>() };
             let v = v.map_err(|_| not_a("a number"))?;
-            if let Some((lo, hi, name)) = ty.int_range() {
-                if !(v.fract() == 0.0 && (lo..=hi).contains(&v)) {
-                    return Err(not_a(&format!("a `{name}` (an integer in {lo}..={hi})")));
-                }
+            if let Some((lo, hi, name)) = ty.int_range()
+                && !(v.fract() == 0.0 && (lo..=hi).contains(&v))
+            {
+                return Err(not_a(&format!("a `{name}` (an integer in {lo}..={hi})")));
             }
             return Ok(v);
         }
