@@ -3,6 +3,8 @@
 //! error naming the input (and, where there is one, the fix), never a panic, a hang or an
 //! allocation driven by a number in the file. The randomised counterpart is `parsers_fuzz.rs`.
 
+mod common;
+
 use std::path::Path;
 
 /// The error message, asserting the call failed and that the message names `name`.
@@ -548,17 +550,6 @@ mod png {
     use image::{DynamicImage, GrayImage};
     use uw_core::image_io::{PngLimits, decode_png, read_png};
 
-    fn crc32(bytes: &[u8]) -> u32 {
-        let mut c = !0u32;
-        for &b in bytes {
-            c ^= b as u32;
-            for _ in 0..8 {
-                c = if c & 1 != 0 { 0xedb8_8320 ^ (c >> 1) } else { c >> 1 };
-            }
-        }
-        !c
-    }
-
     /// A valid 1x1 grey PNG whose IHDR is rewritten to claim `w`x`h` (with a correct CRC, so
     /// only the size is hostile).
     fn claiming(w: u32, h: u32) -> Vec<u8> {
@@ -568,8 +559,7 @@ mod png {
         assert_eq!(&b[12..16], b"IHDR");
         b[16..20].copy_from_slice(&w.to_be_bytes());
         b[20..24].copy_from_slice(&h.to_be_bytes());
-        let crc = crc32(&b[12..29]);
-        b[29..33].copy_from_slice(&crc.to_be_bytes());
+        crate::common::fix_png_crcs(&mut b);
         b
     }
 

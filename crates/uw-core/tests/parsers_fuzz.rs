@@ -18,6 +18,9 @@
 // does nothing else unsafe.
 #![allow(unsafe_code)]
 
+mod common;
+
+use common::fix_png_crcs;
 use image::DynamicImage;
 use nalgebra::{Isometry3, Vector3};
 use proptest::prelude::*;
@@ -345,30 +348,6 @@ fn valid_png() -> impl Strategy<Value = Vec<u8>> {
         img.write_to(&mut out, image::ImageFormat::Png).unwrap();
         out.into_inner()
     })
-}
-
-fn crc32(bytes: &[u8]) -> u32 {
-    let mut c = !0u32;
-    for &b in bytes {
-        c ^= b as u32;
-        for _ in 0..8 {
-            c = if c & 1 != 0 { 0xedb8_8320 ^ (c >> 1) } else { c >> 1 };
-        }
-    }
-    !c
-}
-
-/// Recomputes the CRC of every whole chunk, so that mutations reach the decoder's checks past
-/// the CRC.
-fn fix_png_crcs(b: &mut [u8]) {
-    let mut i = 8;
-    while i + 12 <= b.len() {
-        let len = u32::from_be_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]]) as usize;
-        let Some(end) = (i + 8).checked_add(len).filter(|&e| e + 4 <= b.len()) else { break };
-        let crc = crc32(&b[i + 4..end]);
-        b[end..end + 4].copy_from_slice(&crc.to_be_bytes());
-        i = end + 4;
-    }
 }
 
 // ---------------------------------------------------------------------------------------------
