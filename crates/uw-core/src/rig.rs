@@ -151,7 +151,8 @@ pub fn validate_camera_extent(cam: &PinholeCamera, prefix: &str) -> Result<()> {
             return Err(Error::invalid(
                 p(name),
                 format!(
-                    "focal length {f} px is more than {MAX_FOCAL_IN_SIDES} times the {}x{} image's larger side;                      focal lengths are in pixels (not millimetres)",
+                    "focal length {f} px is more than {MAX_FOCAL_IN_SIDES} times the {}x{} image's larger side; \
+                     focal lengths are in pixels (not millimetres)",
                     cam.width, cam.height
                 ),
             ));
@@ -162,7 +163,8 @@ pub fn validate_camera_extent(cam: &PinholeCamera, prefix: &str) -> Result<()> {
             return Err(Error::invalid(
                 p(name),
                 format!(
-                    "principal point {c} px is more than one image size ({side} px) outside the image;                      was the calibration made at another image size?"
+                    "principal point {c} px is more than one image size ({side} px) outside the image; \
+                     was the calibration made at another image size?"
                 ),
             ));
         }
@@ -322,8 +324,9 @@ impl Rig {
         }
         let rig: Rig = serde_json::from_str(text).map_err(|e| {
             let line = text.lines().nth(e.line().saturating_sub(1)).unwrap_or("").trim();
-            let shown: String = line.chars().take(80).collect();
-            let more = if shown.len() < line.len() { "..." } else { "" };
+            // Control characters of a broken file must not reach the terminal.
+            let shown: String = line.chars().take(80).map(|c| if c.is_control() { '\u{fffd}' } else { c }).collect();
+            let more = if line.chars().nth(80).is_some() { "..." } else { "" };
             fail(format!("not a valid uw rig file: {e} (`{shown}{more}`)"))
         })?;
         rig.validate().map_err(|e| fail(e.to_string()))?;

@@ -7,10 +7,12 @@ mod common;
 
 use std::path::Path;
 
-/// The error message, asserting the call failed and that the message names `name`.
+/// The error message, asserting the call failed, that the message names `name` and that it is
+/// one line with single spaces (a string literal broken without `\` leaves a run of spaces).
 fn message<T: std::fmt::Debug>(r: uw_core::Result<T>, name: &str) -> String {
     let e = r.expect_err("hostile input must be refused").to_string();
     assert!(e.contains(name), "error {e:?} does not name the input {name:?}");
+    assert!(!e.contains("  ") && !e.contains('\n'), "error {e:?} has a run of spaces or a line break");
     e
 }
 
