@@ -7,7 +7,7 @@
 //! calibration ([`calib`], with the board model, [`rig`], [`rig_opencv`]), rectification and
 //! remapping ([`rectify`], [`remap`]), classical matching and cost aggregation ([`stereo`]),
 //! triangulation ([`triangulate`]), point clouds ([`cloud`]), meshes ([`mesh`]), ray casting
-//! ([`geometry`]), file formats ([`export`], [`pfm`]) and the shared thread pool ([`par`]).
+//! ([`geometry`]), file formats ([`export`], [`pfm`], bounded PNG decoding in [`image_io`]) and the shared thread pool ([`par`]).
 //! The simulator (`uw-sim`), evaluation (`uw-eval`), learned kernels (`uw-gpu`) and the
 //! pipeline (`uw-pipeline`) live in their own crates above this one.
 //!
@@ -30,6 +30,7 @@ pub mod cloud;
 pub mod error;
 pub mod export;
 pub mod geometry;
+pub mod image_io;
 pub mod mesh;
 pub mod optim;
 pub mod par;

@@ -76,7 +76,11 @@ impl MiddleburyCalib {
             let (k, v) = line
                 .split_once('=')
                 .ok_or_else(|| bad(format!("line {}: expected `key=value`, got {line:?}", n + 1)))?;
-            kv.push((k.trim().to_string(), v.trim().to_string(), n + 1));
+            let k = k.trim();
+            if let Some((_, _, first)) = kv.iter().find(|(key, _, _)| key == k) {
+                return Err(bad(format!("line {}: key `{k}` given twice (first on line {first}); keep one", n + 1)));
+            }
+            kv.push((k.to_string(), v.trim().to_string(), n + 1));
         }
         let get = |key: &str| kv.iter().find(|(k, _, _)| k == key).map(|(_, v, n)| (v.as_str(), *n));
         let need = |key: &str| get(key).ok_or_else(|| bad(format!("missing key `{key}` (Middlebury calib.txt needs cam0, cam1, doffs, baseline, width, height, ndisp)")));
@@ -138,6 +142,9 @@ impl MiddleburyCalib {
         }
         if self.width == 0 || self.height == 0 || self.width > 65_536 || self.height > 65_536 {
             return Err(Error::invalid("width/height", format!("image size {}x{} must be within 1..=65536 per side", self.width, self.height)));
+        }
+        if self.ndisp == 0 || self.ndisp > self.width {
+            return Err(Error::invalid("ndisp", format!("must be within 1..=width ({}), got {}", self.width, self.ndisp)));
         }
         for (name, k) in [("cam0", &self.cam0), ("cam1", &self.cam1)] {
             let form = k[(0, 1)] == 0.0 && k[(1, 0)] == 0.0 && k[(2, 0)] == 0.0 && k[(2, 1)] == 0.0 && k[(2, 2)] == 1.0;
@@ -276,12 +283,14 @@ pub const DISP_FILE: &str = "disp0.pfm";
 pub const DISP_GT_FILE: &str = "disp0GT.pfm";
 /// Non-occlusion mask (MiddEval3).
 pub const MASK_FILE: &str = "mask0nocc.png";
+/// Largest `calib.txt` read (bytes).
+pub const MAX_CALIB_BYTES: usize = 64 << 10;
 
 fn open_image(path: &Path) -> Result<image::DynamicImage> {
     if !path.is_file() {
         return Err(Error::Io { path: path.into(), source: std::io::Error::new(std::io::ErrorKind::NotFound, "file not found (a Middlebury folder needs calib.txt, im0.png, im1.png)") });
     }
-    image::open(path).map_err(|source| Error::Image { path: path.into(), source })
+    uw_core::image_io::read_png(path, &uw_core::image_io::PngLimits::default())
 }
 
 fn check_size(path: &Path, (w, h): (u32, u32), calib: &MiddleburyCalib) -> Result<()> {
@@ -302,8 +311,8 @@ pub fn load_middlebury(dir: &Path) -> Result<MiddleburyPair> {
         return Err(Error::Io { path: dir.into(), source: std::io::Error::new(std::io::ErrorKind::NotFound, "not a folder (expected a Middlebury dataset folder with calib.txt, im0.png, im1.png)") });
     }
     let cp = dir.join(CALIB_FILE);
-    let text = std::fs::read_to_string(&cp).map_err(|source| Error::Io { path: cp.clone(), source })?;
-    let calib = MiddleburyCalib::parse(&text, &cp)?;
+    let bytes = uw_core::rig::read_capped(&cp, MAX_CALIB_BYTES, "a Middlebury calib.txt is a few lines of key=value")?;
+    let calib = MiddleburyCalib::parse(&String::from_utf8_lossy(&bytes), &cp)?;
     let rectification = calib.rectification().map_err(|e| Error::Format { path: cp.clone(), reason: e.to_string() })?;
     let (lp, rp) = (dir.join(LEFT_FILE), dir.join(RIGHT_FILE));
     let left = open_image(&lp)?.to_rgb8();
@@ -475,6 +484,9 @@ dymax=1.516\n";
             (SCENE_2014.replace("isint=0", "isint=2"), "`isint`"),
             (SCENE_2014.replace("ndisp=280", "ndisp 280"), "line 7"),
             (SCENE_2014.replace("baseline=193.001", "baseline=-1"), "baseline"),
+            (SCENE_2014.replace("ndisp=280", "ndisp=99999"), "`ndisp`"),
+            (SCENE_2014.replace("ndisp=280", "ndisp=0"), "`ndisp`"),
+            (format!("{SCENE_2014}width=12\n"), "given twice"),
         ];
         for (text, want) in cases {
             let e = MiddleburyCalib::parse(&text, p).unwrap_err().to_string();

@@ -34,7 +34,8 @@ pub fn load_scene_dir(dir: &Path) -> Result<(Rig, StereoInput, GroundTruth)> {
     let mesh = opt("mesh.ply").map(|p| uw_core::export::read_ply(p).map(|d| d.into_mesh())).transpose()?;
     let depth_m = match opt("scene.json") {
         Some(p) => {
-            let text = std::fs::read_to_string(&p).map_err(|source| Error::Io { path: p.clone(), source })?;
+            let bytes = uw_core::rig::read_capped(&p, 16 << 20, "scene.json is a small record of the scene spec")?;
+            let text = String::from_utf8_lossy(&bytes);
             let v: serde_json::Value =
                 serde_json::from_str(&text).map_err(|e| Error::Format { path: p.clone(), reason: format!("not JSON: {e}") })?;
             v.pointer("/spec/depth_m").and_then(|d| d.as_f64())

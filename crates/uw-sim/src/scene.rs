@@ -615,7 +615,7 @@ impl World {
         let left_from_object = Isometry3::from_parts(Translation3::from(centre), rot);
         let tex_bounds = mesh.bounds().unwrap_or((Vector3::zeros(), Vector3::zeros()));
         let texture = match &spec.texture {
-            Some(p) => Some(image::open(p).map_err(|source| Error::Image { path: p.clone(), source })?.to_rgb8()),
+            Some(p) => Some(uw_core::image_io::read_png(p, &uw_core::image_io::PngLimits::default())?.to_rgb8()),
             None => None,
         };
         let mut mesh_left = mesh;

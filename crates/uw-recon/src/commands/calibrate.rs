@@ -116,7 +116,7 @@ pub fn calibrate_dir(args: &Args) -> anyhow::Result<Outcome> {
                 rejected.push(json!({"view": id, "camera": camera, "reason": format!("no {camera}_{id}.png")}));
                 continue;
             };
-            let img = image::open(path).with_context(|| format!("cannot read image {}", path.display()))?.into_luma8();
+            let img = uw_pipeline::load::read_image(path).with_context(|| format!("cannot read image {}", path.display()))?.into_luma8();
             let size = img.dimensions();
             match sizes[ci] {
                 None => sizes[ci] = Some(size),

@@ -181,7 +181,7 @@ pub fn run(args: Args) -> Result<()> {
     let rectifier = StereoRectifier::new(c, &rect_opts)?;
     let load = |name: &str| -> Result<image::GrayImage> {
         let path = calib_dir.join(name);
-        Ok(image::open(&path).with_context(|| format!("cannot read {}", path.display()))?.into_luma8())
+        Ok(uw_pipeline::load::read_image(&path).with_context(|| format!("cannot read {}", path.display()))?.into_luma8())
     };
     let (rl, rr) = rectifier.rectify_pair(&load("left_000.png")?, &load("right_000.png")?)?;
     rl.save(out.join("rectified_left_000.png"))?;

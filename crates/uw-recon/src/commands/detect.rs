@@ -20,7 +20,7 @@ pub struct Args {
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let img = image::open(&args.image)
+    let img = uw_pipeline::load::read_image(&args.image)
         .with_context(|| format!("cannot read image {}", args.image.display()))?
         .into_luma8();
     let (cols, rows) = args.board;

@@ -35,7 +35,7 @@ pub struct Args {
 }
 
 fn load(path: &Path) -> Result<DynamicImage> {
-    image::open(path).with_context(|| format!("{}: cannot read the image (is it a PNG file?)", path.display()))
+    uw_pipeline::load::read_image(path).with_context(|| format!("{}: cannot read the image (is it a PNG file?)", path.display()))
 }
 
 fn write<P>(img: &ImageBuffer<P, Vec<P::Subpixel>>, path: &Path) -> Result<()>
