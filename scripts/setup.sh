@@ -31,6 +31,14 @@ if [ ! -f "$stamp" ] || ! cmp -s python/requirements.txt "$stamp"; then
   .venv/bin/python -m pip install -q -r python/requirements.txt
   cp python/requirements.txt "$stamp"
 fi
+# Training dependencies (torch, onnx, matplotlib): the training package and its tests need them.
+# torch from PyPI is the CUDA build, about 3 GB to download (minutes) the first time.
+train_stamp=.venv/.requirements-train.stamp
+if [ ! -f "$train_stamp" ] || ! cat python/requirements.txt python/requirements-train.txt | cmp -s - "$train_stamp"; then
+  echo "setup: installing python/requirements-train.txt (torch: about 3 GB the first time)" >&2
+  .venv/bin/python -m pip install -q -r python/requirements-train.txt
+  cat python/requirements.txt python/requirements-train.txt > "$train_stamp"
+fi
 
 # Build the extension into the virtualenv (incremental after the first time).
 echo "setup: building uwcore (maturin develop)" >&2

@@ -560,3 +560,179 @@ def read_pfm(path: str | PathLike[str]) -> npt.NDArray[np.float32]:
 
 def write_pfm(path: str | PathLike[str], image: npt.NDArray[np.float32]) -> None:
     """Writes a float32 (H, W) array as a grey little-endian PFM."""
+
+# --- training data generators (h/data: uw_sim::datagen, uw_sim::random) ------------------------
+# Seed splits (disjoint; generators refuse seeds of another split): test 0-99, demo 100-9999,
+# evaluation 10000-999999 (the suite), train 1000000-1999999, validation 2000000-2999999.
+
+def split_range(split: str) -> tuple[int, int]:
+    """(first, end) seeds of a split: "train", "validation", "evaluation", "test" or "demo"."""
+
+def split_seeds(split: str, start: int, count: int) -> list[int]:
+    """`count` consecutive seeds of a split from its `start`-th; InvalidParameterError beyond it."""
+
+def split_of_seed(seed: int) -> str | None:
+    """The split a seed belongs to (None beyond all of them)."""
+
+def random_scene_spec(split: str, seed: int, config: SceneConfig | None = None, rig: str | Rig | None = None) -> str:
+    """The random scene of `seed` (checked against `split`) as SceneSpec JSON."""
+
+class SceneConfig:
+    """Ranges and frequencies of random training scenes (uw_sim::random::RandomSceneConfig).
+
+    kind_weights keys: board, fish, head, seabed, blob, terrain, screen; bubble_weights keys:
+    none, little-near, little-far, much-near, much-far (missing keys weigh 0). texture_images:
+    PNG files picked with probability image_texture. turbidity multiplies the default water's
+    attenuation (and, by its square root, backscatter and forward scatter), log-uniform."""
+
+    def __init__(
+        self,
+        size: tuple[int, int] = (320, 240),
+        supersample: int = 2,
+        depth_m: tuple[float, float] = (0.35, 1.0),
+        kind_weights: dict[str, float] | None = None,
+        pattern_on: float = 0.7,
+        bubble_weights: dict[str, float] | None = None,
+        bubble_amount: tuple[float, float] = (0.5, 1.5),
+        clutter: float = 0.6,
+        texture_images: Sequence[str | PathLike[str]] = (),
+        image_texture: float = 0.3,
+        turbidity: tuple[float, float] = (0.5, 2.5),
+        caustics: tuple[float, float] = (0.0, 1.2),
+    ) -> None: ...
+    @staticmethod
+    def stereo() -> SceneConfig:
+        """Every target kind, pattern on 70 %, every bubble preset (the default)."""
+    @staticmethod
+    def segmentation() -> SceneConfig:
+        """Bodies (fish, head, blob, board, terrain) before clutter lit by the same pattern."""
+    @staticmethod
+    def restoration() -> SceneConfig:
+        """Pattern on 85 %, bubbles in 80 % of the scenes, screens and bodies."""
+    def to_json(self) -> str: ...
+    @staticmethod
+    def from_json(text: str) -> SceneConfig: ...
+    @property
+    def size(self) -> tuple[int, int]: ...
+
+class Augment:
+    """MC-CNN patch augmentation: common rotation (± degrees), scale and horizontal-scale ranges,
+    ± shear, ± brightness and contrast factor (1/c..c) of the normalised values; `d_*` is the
+    extra variation of the right patches (d_vtrans in pixels)."""
+
+    def __init__(
+        self,
+        rotate_deg: float = 0.0,
+        scale: tuple[float, float] = (1.0, 1.0),
+        hscale: tuple[float, float] = (1.0, 1.0),
+        hshear: float = 0.0,
+        brightness: float = 0.0,
+        contrast: float = 1.0,
+        d_rotate_deg: float = 0.0,
+        d_scale: float = 1.0,
+        d_hscale: float = 1.0,
+        d_hshear: float = 0.0,
+        d_vtrans: float = 0.0,
+        d_brightness: float = 0.0,
+        d_contrast: float = 1.0,
+    ) -> None: ...
+    @staticmethod
+    def mc_cnn_middlebury() -> Augment:
+        """Zbontar & LeCun's MC-CNN-fast Middlebury values."""
+    def to_json(self) -> str: ...
+
+class TripletBatch:
+    """B MC-CNN triplets; patches (B, 1, P, P) float32 cover offsets -(P-1)//2 ..= P//2."""
+
+    patch_size: int
+    left: npt.NDArray[np.float32]
+    positive: npt.NDArray[np.float32]
+    negative: npt.NDArray[np.float32]
+    disparity: npt.NDArray[np.float32]
+    pos_offset: npt.NDArray[np.float32]
+    neg_offset: npt.NDArray[np.float32]
+    scene: npt.NDArray[np.uint32]
+    x: npt.NDArray[np.uint32]
+    y: npt.NDArray[np.uint32]
+    def __len__(self) -> int: ...
+
+class StereoPair:
+    """One scene of a StereoSet, rectified: RGB (H, W, 3) uint8, normalised grey (H, W) float32,
+    disparity x - x' and vertical offset y' - y (float32, inf without truth), target mask and
+    non-occlusion mask (bool)."""
+
+    seed: int
+    spec_json: str
+    left: npt.NDArray[np.uint8]
+    right: npt.NDArray[np.uint8]
+    left_grey: npt.NDArray[np.float32]
+    right_grey: npt.NDArray[np.float32]
+    disparity: npt.NDArray[np.float32]
+    vertical_offset: npt.NDArray[np.float32]
+    mask: npt.NDArray[np.bool_]
+    nonocc: npt.NDArray[np.bool_]
+
+class StereoSet:
+    """Random scenes rendered once (all seeds in `split`, others refused) for stereo training.
+
+    normalize: "image" (zero mean, unit variance per image, MC-CNN) or "unit" (0..1)."""
+
+    def __init__(
+        self,
+        split: str,
+        seeds: Sequence[int],
+        config: SceneConfig | None = None,
+        rig: str | Rig | None = None,
+        normalize: str = "image",
+    ) -> None: ...
+    def __len__(self) -> int: ...
+    @property
+    def split(self) -> str: ...
+    @property
+    def seeds(self) -> list[int]: ...
+    @property
+    def config(self) -> SceneConfig: ...
+    def pair(self, index: int) -> StereoPair: ...
+    def sample_triplets(
+        self,
+        batch_size: int,
+        seed: int,
+        patch_size: int = 11,
+        neg_low: float = 1.5,
+        neg_high: float = 6.0,
+        pos_max: float = 0.5,
+        subpixel: bool = False,
+        vertical_offset: bool = True,
+        target_only: bool = False,
+        augment: Augment | str | None = None,
+    ) -> TripletBatch:
+        """Triplets deterministic for `seed`: reference at a visible left pixel with truth,
+        positive within pos_max px of the true match, negative neg_low..neg_high px from it on
+        either side along the epipolar line. augment: an Augment, "mc-cnn" or None."""
+
+class ImageBatch:
+    """Left views of random scenes: images / clean / no_bubbles (B, H, W, 3) uint8, masks (B, H, W)
+    bool, bubble_alpha (B, H, W) float32 in 0..1 (threshold it for an inpainting mask)."""
+
+    seeds: list[int]
+    specs: list[str]
+    frame: str
+    images: npt.NDArray[np.uint8]
+    clean: npt.NDArray[np.uint8]
+    no_bubbles: npt.NDArray[np.uint8] | None
+    masks: npt.NDArray[np.bool_]
+    bubble_alpha: npt.NDArray[np.float32]
+    def __len__(self) -> int: ...
+
+def render_images(
+    split: str,
+    seeds: Sequence[int],
+    config: SceneConfig | None = None,
+    rig: str | Rig | None = None,
+    frame: str = "rectified",
+    without_bubbles: bool = False,
+) -> ImageBatch:
+    """Renders the left views of random scenes (segmentation: images + masks; restoration: images,
+    clean textures (no pattern, no bubbles; same geometry, light, noise), bubble coverage)."""
+
+# --- end training data generators ---------------------------------------------------------------

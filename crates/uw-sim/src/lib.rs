@@ -12,6 +12,12 @@
 //! - [`scene`]: the scene simulator (`uw-recon synth scene`): board, fish, head, seabed or any
 //!   mesh ([`uw_core::geometry::bvh`], [`uw_core::export::mesh_io`]) with a pattern projector,
 //!   bubbles and exact ground truth.
+//! - [`bubbles`]: air-stone plumes, the optics of an air bubble in water, defocus, motion blur
+//!   and the shadows bubbles cast.
+//! - [`objects`]: random bodies, relief patches, screens and walls, poses and procedural textures.
+//! - [`random`]: random training scenes, a whole [`SceneSpec`] from a seed.
+//! - [`datagen`]: seed splits (train / validation / evaluation / test / demo), stereo sets with
+//!   MC-CNN patch triplets, and image samples for segmentation and texture restoration.
 //! - [`calib`]: calibration sets (`uw-recon synth calib`) of the checkerboard
 //!   ([`uw_core::calib::board`]): stereo views plus a `truth.json` with the board poses and exact
 //!   corner pixels; its module documentation fixes the on-disk layout.
@@ -24,11 +30,18 @@
 //! independent of the thread count), and parallel over image rows on the shared pool
 //! ([`uw_core::par`]).
 
+pub mod bubbles;
 pub mod calib;
+pub mod datagen;
+pub mod objects;
+pub mod random;
 pub mod render;
 pub mod scene;
 
 pub use calib::{CalibSetSpec, CalibTruth, render_calibration_set};
 pub use render::{RayGrid, RenderEffects};
-pub use scene::{BubblePreset, PatternKind, SceneKind, SceneRender, SceneSpec, render_scene, write_scene};
+pub use datagen::{Split, StereoSet, TripletOptions};
+pub use objects::{ClutterObject, ObjectPose, TextureFamily, TextureSpec};
+pub use random::{RandomSceneConfig, random_scene};
+pub use scene::{Bubble, BubblePreset, PatternKind, SceneKind, SceneRender, SceneSpec, render_scene, write_scene};
 pub use uw_core::calib::board::Checkerboard;

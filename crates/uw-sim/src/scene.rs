@@ -13,7 +13,14 @@
 //! - `seabed`: a heightfield (rocks: fractal noise; sand ripples) on a plane that recedes upwards,
 //!   30° from facing the camera; it fills the view;
 //! - `mesh:PATH`: any OBJ/PLY triangle mesh, centred and scaled to a largest extent of 0.30 m
-//!   (the scale is recorded in `scene.json`).
+//!   (the scale is recorded in `scene.json`);
+//! - `blob`, `terrain`, `screen`: a random body, a relief patch and a plane facing the camera
+//!   ([`crate::objects`]).
+//!
+//! [`SceneSpec::pose`] places the target anywhere (default: the centre above, the kind's yaw),
+//! [`SceneSpec::target_texture`] gives it a procedural texture family, and
+//! [`SceneSpec::clutter`] adds objects around it (floors, tank walls, other bodies), lit by the
+//! same lamp and pattern but outside the target mask.
 //!
 //! Triangles are ray-cast through a [`Bvh`]; bubbles are analytic spheres. Textures are solid
 //! (a function of the point in the object's frame), so both views see the same texture; an image
@@ -37,28 +44,34 @@
 //! a seeded procedural caustic pattern over the horizontal coordinates `(x, z)` (light focused
 //! by surface waves: bright lines where two noise fields cross). The spotlight casts no shadow.
 //!
-//! Bubbles (3D spheres, the same in both views) are composited over the surface, far to near:
-//! far bubbles are in focus, with a bright rim (`1.5 (1 − |n·v|)²`, total reflection of the lamp and
-//! daylight) and a dark
-//! core (transmission `0.15 + 0.45 |n·v|²`); near bubbles are out of focus (focus at `depth_m`,
-//! aperture radius 4 mm): each is a disc of radius `r + a |z_f − z| / z_f` and opacity
-//! `0.8 (r / r')²`, a soft bright veil.
+//! Bubbles (3-D spheres of air rising from air stones, the same in both views; placement, optics,
+//! defocus, motion and shadows in [`crate::bubbles`]) are composited over the surface far to
+//! near: a bubble in focus replaces what is behind it by its exact optics (Fresnel reflection and
+//! two refractions, traced into the scene), one out of focus covers a disc with the fraction of
+//! the lens aperture it blocks. Each sub-pixel sample has its own time within the exposure, so
+//! bubbles and their shadows are motion-blurred. In the full render the lamp and projector light
+//! reaching a surface point is reduced by the bubbles in its way, and the projector light a
+//! bubble bends lands around its shadow, carrying the pattern.
 //!
 //! The linear image then gets vignetting, forward scatter (`(1 − f) I + f G_σ * I`), and the
 //! sensor of [`finish_sensor`] per channel (optical blur, shot/read noise, gamma, 8 bits).
-//! The clean pair is the same render without pattern and bubbles (same noise), so a render with
-//! `pattern: none, bubbles: none` equals it byte for byte.
+//! The clean pair is the same render without pattern and bubbles (and their shadows; same
+//! geometry, light and noise), so a render with `pattern: none, bubbles: none` equals it byte for
+//! byte.
 //!
 //! # Ground truth
 //!
-//! Depth (`z` of the first target point, metres) and mask are taken at the raw left pixel
-//! centres with the exact back-projection; the right mask (`mask_right.png`) likewise at the raw
-//! right pixel centres. Disparity lives in the rectified left frame of the
+//! Depth (`z` of the first surface point, target or clutter, metres) and the target mask are
+//! taken at the raw left pixel centres with the exact back-projection; the right mask
+//! (`mask_right.png`) likewise at the raw right pixel centres. Disparity lives in the rectified left frame of the
 //! central calibration that [`uw_core::analysis::analyze`] fits at `calib_depth_m`: rectified left
 //! pixel `(x, y)` → raw left pixel (the remap) → exact ray → surface point `P` → exact projection
 //! into the raw right image → rectified right pixel `(x', y')`; disparity `x − x'`, vertical
-//! offset `y' − y` (non-zero because the central model is only an approximation of refraction).
-//! Bubbles are not part of the ground truth. Invalid pixels are `inf`.
+//! offset `y' − y` (non-zero because the central model is only an approximation of refraction),
+//! for the first surface (target or clutter); `mask_rect` marks the target there.
+//! Bubbles are not part of the ground truth; their coverage per pixel (the fraction of a pixel's
+//! samples that see a bubble, before optics and sensor) is (`bubble_alpha_*`). Invalid pixels are
+//! `inf`.
 
 use uw_core::analysis::{AnalysisOptions, analyze};
 use uw_core::camera::{CameraModel, Ray};
@@ -72,6 +85,9 @@ use uw_core::rng::Rng;
 use uw_core::geometry::bvh::{Bvh, sphere_hit};
 use crate::render::{RayGrid, RenderEffects, finish_sensor, gaussian_blur};
 use uw_core::par::par_rows;
+use crate::bubbles::{self, Tiles};
+pub use crate::bubbles::Bubble;
+use crate::objects::{ClutterObject, ObjectPose, TextureFamily, TextureSpec, fbm, grid_mesh, hash, smoothstep};
 use image::{GrayImage, ImageBuffer, Luma, RgbImage};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
@@ -96,18 +112,32 @@ pub enum SceneKind {
     Seabed,
     /// A triangle mesh from an OBJ or PLY file.
     Mesh(PathBuf),
+    /// A random star-shaped body ([`crate::objects`]), shaped by the seed.
+    Blob,
+    /// A relief patch facing the camera, shaped by the seed.
+    Terrain,
+    /// A 1.2 × 0.9 m plane facing the camera (a screen behind the tank, a wall).
+    Screen,
 }
 
 impl SceneKind {
-    /// Parses `board|fish|head|seabed|mesh:PATH`.
+    /// Parses `board|fish|head|seabed|blob|terrain|screen|mesh:PATH`.
     pub fn parse(s: &str) -> Result<Self> {
         Ok(match s {
             "board" => SceneKind::Board,
             "fish" => SceneKind::Fish,
             "head" => SceneKind::Head,
             "seabed" => SceneKind::Seabed,
+            "blob" => SceneKind::Blob,
+            "terrain" => SceneKind::Terrain,
+            "screen" => SceneKind::Screen,
             _ if s.starts_with("mesh:") && s.len() > 5 => SceneKind::Mesh(PathBuf::from(&s[5..])),
-            _ => return Err(Error::invalid("scene", format!("unknown scene {s:?}; use board, fish, head, seabed or mesh:PATH"))),
+            _ => {
+                return Err(Error::invalid(
+                    "scene",
+                    format!("unknown scene {s:?}; use board, fish, head, seabed, blob, terrain, screen or mesh:PATH"),
+                ));
+            }
         })
     }
 
@@ -118,6 +148,9 @@ impl SceneKind {
             SceneKind::Fish => "fish".into(),
             SceneKind::Head => "head".into(),
             SceneKind::Seabed => "seabed".into(),
+            SceneKind::Blob => "blob".into(),
+            SceneKind::Terrain => "terrain".into(),
+            SceneKind::Screen => "screen".into(),
             SceneKind::Mesh(p) => format!("mesh:{}", p.display()),
         }
     }
@@ -180,17 +213,6 @@ impl BubblePreset {
             }
         })
     }
-
-    /// `(count, near)`.
-    fn params(self) -> (usize, bool) {
-        match self {
-            BubblePreset::None => (0, false),
-            BubblePreset::LittleNear => (12, true),
-            BubblePreset::LittleFar => (40, false),
-            BubblePreset::MuchNear => (60, true),
-            BubblePreset::MuchFar => (250, false),
-        }
-    }
 }
 
 /// Colour of the water (channels R, G, B).
@@ -249,6 +271,37 @@ pub struct SceneSpec {
     pub effects: RenderEffects,
     /// Also render rectified images and the disparity ground truth.
     pub rectify: bool,
+    /// Pose and scale of the target; `None`: centred between the cameras at `depth_m` with the
+    /// kind's own yaw.
+    #[serde(default)]
+    pub pose: Option<ObjectPose>,
+    /// Procedural texture of the target (ignored when `texture` gives an image); `None`: the
+    /// kind's own texture.
+    #[serde(default)]
+    pub target_texture: Option<TextureSpec>,
+    /// Objects besides the target (not in the target mask).
+    #[serde(default)]
+    pub clutter: Vec<ClutterObject>,
+    /// Multiplies the preset's number of bubbles (0..20).
+    #[serde(default = "one")]
+    pub bubble_amount: f64,
+    /// Bubbles in addition to the preset's (e.g. placed by hand), at mid-exposure.
+    #[serde(default)]
+    pub extra_bubbles: Vec<Bubble>,
+    /// Exposure time, milliseconds (how far bubbles move while the shutter is open).
+    #[serde(default = "default_exposure_ms")]
+    pub exposure_ms: f64,
+    /// Also render the pair with the pattern but without bubbles ([`SceneRender::no_bubbles`]).
+    #[serde(default)]
+    pub also_without_bubbles: bool,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+fn default_exposure_ms() -> f64 {
+    4.0
 }
 
 impl SceneSpec {
@@ -267,6 +320,13 @@ impl SceneSpec {
             water: Water::default(),
             effects: RenderEffects::underwater(),
             rectify: true,
+            pose: None,
+            target_texture: None,
+            clutter: Vec::new(),
+            bubble_amount: 1.0,
+            extra_bubbles: Vec::new(),
+            exposure_ms: default_exposure_ms(),
+            also_without_bubbles: false,
         }
     }
 
@@ -303,6 +363,34 @@ impl SceneSpec {
                 return Err(Error::invalid(name, format!("must be >= 0, got {v}")));
             }
         }
+        if !(0.0..=20.0).contains(&self.bubble_amount) {
+            return Err(Error::invalid("bubble_amount", format!("must be within 0..20, got {}", self.bubble_amount)));
+        }
+        if !(0.0..=100.0).contains(&self.exposure_ms) {
+            return Err(Error::invalid("exposure_ms", format!("must be within 0..100 ms, got {}", self.exposure_ms)));
+        }
+        if let Some(p) = &self.pose {
+            p.validate("pose")?;
+        }
+        if let Some(t) = &self.target_texture {
+            t.validate("target_texture")?;
+        }
+        if self.clutter.len() > 64 {
+            return Err(Error::invalid("clutter", format!("{} objects; at most 64", self.clutter.len())));
+        }
+        for (i, c) in self.clutter.iter().enumerate() {
+            c.pose.validate(&format!("clutter[{i}].pose"))?;
+            c.texture.validate(&format!("clutter[{i}].texture"))?;
+        }
+        if self.extra_bubbles.len() > 200_000 {
+            return Err(Error::invalid("extra_bubbles", format!("{} bubbles; at most 200000", self.extra_bubbles.len())));
+        }
+        for (i, b) in self.extra_bubbles.iter().enumerate() {
+            let ok = b.centre_m.iter().chain(&b.velocity_m_s).all(|v| v.is_finite()) && b.radius_m > 0.0 && b.radius_m < 0.05;
+            if !ok {
+                return Err(Error::invalid(format!("extra_bubbles[{i}]"), format!("needs a finite centre and velocity and a radius within 0..0.05 m, got {b:?}")));
+            }
+        }
         self.effects.validate()
     }
 }
@@ -312,17 +400,6 @@ pub fn parse_size(s: &str) -> Result<(u32, u32)> {
     let bad = || Error::invalid("size", format!("{s:?} is not WIDTHxHEIGHT (e.g. 640x480)"));
     let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
     Ok((w.trim().parse().map_err(|_| bad())?, h.trim().parse().map_err(|_| bad())?))
-}
-
-/// One bubble: a sphere of air in the left camera frame.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Bubble {
-    /// Centre, metres, left camera frame.
-    pub centre_m: [f64; 3],
-    /// Radius, metres.
-    pub radius_m: f64,
-    /// Near the camera (rendered defocused) or near the target (sharp).
-    pub near: bool,
 }
 
 /// A rendered scene.
@@ -338,6 +415,11 @@ pub struct SceneRender {
     pub clean_right: RgbImage,
     /// Rectified left and right images (with `rectify`).
     pub rectified: Option<(RgbImage, RgbImage)>,
+    /// Rectified clean left and right images (with `rectify`).
+    pub clean_rectified: Option<(RgbImage, RgbImage)>,
+    /// Raw left and right images with the pattern but without bubbles (and their shadows), same
+    /// noise (with [`SceneSpec::also_without_bubbles`]).
+    pub no_bubbles: Option<(RgbImage, RgbImage)>,
     /// Ground-truth disparity, rectified left frame (`inf` where invalid).
     pub disparity: Option<FloatImage>,
     /// Residual vertical offset `y' − y`, rectified left frame.
@@ -348,9 +430,20 @@ pub struct SceneRender {
     pub mask: GrayImage,
     /// 255 where a raw right pixel sees the target (raw right frame).
     pub mask_right: GrayImage,
+    /// 255 where a rectified left pixel sees the target (with `rectify`).
+    pub mask_rect: Option<GrayImage>,
+    /// 255 where the surface point of a rectified left pixel is also visible to the right camera
+    /// (not occluded), 0 elsewhere (with `rectify`).
+    pub nonocc_rect: Option<GrayImage>,
+    /// Bubble coverage of the raw left pixels, 0..255 (fraction of the samples that see a bubble).
+    pub bubble_alpha: GrayImage,
+    /// Bubble coverage of the raw right pixels.
+    pub bubble_alpha_right: GrayImage,
+    /// Bubble coverage in the rectified left frame (with `rectify`).
+    pub bubble_alpha_rect: Option<GrayImage>,
     /// The projector pattern at the projector's pixel centres.
     pub pattern: GrayImage,
-    /// The target mesh in the left camera frame (metres).
+    /// The target mesh in the left camera frame (metres); clutter is not part of it.
     pub mesh: TriMesh,
     /// The rig (scaled cameras) with the central calibration fitted at the calibration depth.
     pub rig: Rig,
@@ -358,61 +451,12 @@ pub struct SceneRender {
     pub rectifier: Option<StereoRectifier>,
     /// The bubbles.
     pub bubbles: Vec<Bubble>,
-    /// `scene.json` content (spec, seed, object pose, bubbles; no timings, for determinism).
+    /// `scene.json` content (spec, seed, object pose, bubble count; no timings, for determinism).
     pub scene_json: serde_json::Value,
     /// Seconds spent rendering the two views (both variants).
     pub render_secs: f64,
     /// Seconds spent on ground truth (depth, mask, disparity) and rectification.
     pub truth_secs: f64,
-}
-
-// ---------------------------------------------------------------------------------------------
-// Procedural noise.
-
-#[inline]
-fn hash(mut x: u64) -> u64 {
-    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    x ^ (x >> 31)
-}
-
-#[inline]
-fn lattice(i: i64, j: i64, k: i64, seed: u64) -> f64 {
-    let h = hash(seed ^ hash((i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ hash((j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ (k as u64).wrapping_mul(0x1656_67B1_9E37_79F9))));
-    (h >> 11) as f64 / (1u64 << 53) as f64
-}
-
-/// Value noise in `[0, 1]`: trilinear interpolation (smoothstep weights) of lattice values.
-fn value_noise(p: &Vector3<f64>, seed: u64) -> f64 {
-    let f = p.map(f64::floor);
-    let (i, j, k) = (f.x as i64, f.y as i64, f.z as i64);
-    let s = (p - f).map(|t| t * t * (3.0 - 2.0 * t));
-    let mut acc = 0.0;
-    for (dk, wz) in [(0, 1.0 - s.z), (1, s.z)] {
-        for (dj, wy) in [(0, 1.0 - s.y), (1, s.y)] {
-            for (di, wx) in [(0, 1.0 - s.x), (1, s.x)] {
-                acc += wx * wy * wz * lattice(i + di, j + dj, k + dk, seed);
-            }
-        }
-    }
-    acc
-}
-
-/// Fractal value noise (`octaves` octaves, gain ½, lacunarity 2) in `[0, 1]`.
-fn fbm(p: &Vector3<f64>, seed: u64, octaves: u32) -> f64 {
-    let (mut acc, mut amp, mut norm, mut q) = (0.0, 1.0, 0.0, *p);
-    for o in 0..octaves {
-        acc += amp * value_noise(&q, seed.wrapping_add(o as u64 * 0x51_7CC1));
-        norm += amp;
-        amp *= 0.5;
-        q *= 2.0;
-    }
-    acc / norm
-}
-
-fn smoothstep(e0: f64, e1: f64, x: f64) -> f64 {
-    let t = ((x - e0) / (e1 - e0)).clamp(0.0, 1.0);
-    t * t * (3.0 - 2.0 * t)
 }
 
 /// The projector pattern at pattern pixel `q` of a projector `w` pixels wide, in `[0, 1]`.
@@ -465,27 +509,6 @@ fn caustic(p: &Vector3<f64>, strength: f64, seed: u64) -> f64 {
 
 // ---------------------------------------------------------------------------------------------
 // Objects.
-
-/// A UV-sphere-like grid mesh of `rings × segs` from a surface function `f(theta, phi)`.
-fn grid_mesh(rings: usize, segs: usize, f: impl Fn(f64, f64) -> Vector3<f64>) -> TriMesh {
-    let mut m = TriMesh::default();
-    for i in 0..=rings {
-        let th = std::f64::consts::PI * i as f64 / rings as f64;
-        for j in 0..segs {
-            let ph = std::f64::consts::TAU * j as f64 / segs as f64;
-            m.positions.push(f(th, ph));
-        }
-    }
-    for i in 0..rings {
-        for j in 0..segs {
-            let (a, b) = ((i * segs + j) as u32, (i * segs + (j + 1) % segs) as u32);
-            let (c, d) = (a + segs as u32, b + segs as u32);
-            m.triangles.push([a, c, b]);
-            m.triangles.push([b, c, d]);
-        }
-    }
-    m
-}
 
 /// Fish: length 0.30 m along x (head at +x), height along y, flattened along z; forked tail fin.
 fn fish_mesh() -> TriMesh {
@@ -567,16 +590,35 @@ fn board_mesh() -> TriMesh {
     }
 }
 
-struct World {
+/// One object of the world: its kind (for the built-in textures), texture, pose.
+struct Object {
     kind: SceneKind,
+    /// Seed of its built-in texture.
     seed: u64,
-    bvh: Bvh,
-    /// Mesh in the left frame, with vertex normals.
-    mesh: TriMesh,
+    texture: TextureSpec,
+    image: Option<RgbImage>,
     smooth: bool,
     object_from_left: Isometry3<f64>,
-    texture: Option<RgbImage>,
+    /// Scale applied to the mesh (object frame coordinates are divided by it for textures, so a
+    /// scaled object keeps its texture's look).
+    scale: f64,
     tex_bounds: (Vector3<f64>, Vector3<f64>),
+}
+
+struct World {
+    seed: u64,
+    bvh: Bvh,
+    /// All objects' triangles in the left frame, with vertex normals for smooth objects.
+    mesh: TriMesh,
+    /// Object of each triangle (0: the target).
+    tri_object: Vec<u16>,
+    objects: Vec<Object>,
+    /// The target's triangles only (left frame).
+    target_mesh: TriMesh,
+    /// Smallest z of the target, metres.
+    target_front_z: f64,
+    /// Horizontal extent of the target, metres.
+    target_x: (f64, f64),
     mesh_scale: f64,
 }
 
@@ -586,63 +628,111 @@ struct SurfaceHit {
     /// Unit normal facing the ray's origin.
     n: Vector3<f64>,
     albedo: [f64; 3],
+    /// Whether the hit is on the target.
+    target: bool,
+}
+
+/// A built-in object's mesh in its own frame, its default rotation, whether it is smooth, and
+/// the scale that brings a mesh file to 0.30 m.
+fn object_mesh(kind: &SceneKind, seed: u64) -> Result<(TriMesh, UnitQuaternion<f64>, bool, f64)> {
+    let yaw = |deg: f64| UnitQuaternion::from_axis_angle(&Vector3::y_axis(), deg.to_radians());
+    Ok(match kind {
+        SceneKind::Board => (board_mesh(), yaw(15.0), false, 1.0),
+        SceneKind::Fish => (fish_mesh(), yaw(20.0), true, 1.0),
+        SceneKind::Head => (head_mesh(), yaw(-15.0), true, 1.0),
+        // Tilted back by 30°: the top of the image sees farther seabed.
+        SceneKind::Seabed => (seabed_mesh(seed), UnitQuaternion::from_axis_angle(&Vector3::x_axis(), (-30f64).to_radians()), true, 1.0),
+        SceneKind::Blob => (crate::objects::blob_mesh(seed), UnitQuaternion::identity(), true, 1.0),
+        SceneKind::Terrain => (crate::objects::terrain_mesh(seed), UnitQuaternion::identity(), true, 1.0),
+        SceneKind::Screen => (crate::objects::screen_mesh(), UnitQuaternion::identity(), false, 1.0),
+        SceneKind::Mesh(path) => {
+            let mut mesh = uw_core::export::mesh_io::load_mesh(path)?;
+            let (lo, hi) = mesh.bounds().ok_or_else(|| Error::invalid("scene", format!("the mesh {} has no vertices", path.display())))?;
+            let ext = (hi - lo).max();
+            if !(ext > 0.0 && ext.is_finite()) {
+                return Err(Error::invalid("scene", format!("the mesh {} has a degenerate extent {ext}", path.display())));
+            }
+            let scale = 0.30 / ext;
+            let c = (lo + hi) / 2.0;
+            mesh.positions.iter_mut().for_each(|p| *p = (*p - c) * scale);
+            (mesh, UnitQuaternion::identity(), true, scale)
+        }
+    })
+}
+
+fn load_texture_image(path: &Path) -> Result<RgbImage> {
+    Ok(uw_core::image_io::read_png(path, &uw_core::image_io::PngLimits::default())?.to_rgb8())
 }
 
 impl World {
     fn build(spec: &SceneSpec, baseline_m: f64) -> Result<World> {
-        let centre = Vector3::new(baseline_m / 2.0, 0.0, spec.depth_m);
-        let yaw = |deg: f64| UnitQuaternion::from_axis_angle(&Vector3::y_axis(), deg.to_radians());
-        let (mut mesh, rot, smooth, mut scale) = match &spec.scene {
-            SceneKind::Board => (board_mesh(), yaw(15.0), false, 1.0),
-            SceneKind::Fish => (fish_mesh(), yaw(20.0), true, 1.0),
-            SceneKind::Head => (head_mesh(), yaw(-15.0), true, 1.0),
-            SceneKind::Seabed => {
-                // Tilted back by 30°: the top of the image sees farther seabed.
-                (seabed_mesh(spec.seed), UnitQuaternion::from_axis_angle(&Vector3::x_axis(), (-30f64).to_radians()), true, 1.0)
-            }
-            SceneKind::Mesh(path) => (uw_core::export::mesh_io::load_mesh(path)?, UnitQuaternion::identity(), true, 0.0),
+        let mut parts: Vec<(TriMesh, Object)> = Vec::new();
+        // The target.
+        let (mesh, rot, smooth, file_scale) = object_mesh(&spec.scene, spec.seed)?;
+        let (left_from_object, pose_scale) = match &spec.pose {
+            Some(p) => (p.isometry(), p.scale),
+            None => (Isometry3::from_parts(Translation3::new(baseline_m / 2.0, 0.0, spec.depth_m), rot), 1.0),
         };
-        if scale == 0.0 {
-            let (lo, hi) = mesh.bounds().ok_or_else(|| Error::invalid("scene", "the mesh has no vertices"))?;
-            let ext = (hi - lo).max();
-            if !(ext > 0.0 && ext.is_finite()) {
-                return Err(Error::invalid("scene", format!("the mesh has a degenerate extent {ext}")));
-            }
-            scale = 0.30 / ext;
-            let c = (lo + hi) / 2.0;
-            mesh.positions.iter_mut().for_each(|p| *p = (*p - c) * scale);
-        }
-        let left_from_object = Isometry3::from_parts(Translation3::from(centre), rot);
-        let tex_bounds = mesh.bounds().unwrap_or((Vector3::zeros(), Vector3::zeros()));
-        let texture = match &spec.texture {
-            Some(p) => Some(uw_core::image_io::read_png(p, &uw_core::image_io::PngLimits::default())?.to_rgb8()),
-            None => None,
+        let texture = match (&spec.texture, &spec.target_texture) {
+            (Some(path), _) => TextureSpec { family: TextureFamily::Image, image: Some(path.clone()), ..TextureSpec::default_for_kind() },
+            (None, Some(t)) => t.clone(),
+            (None, None) => TextureSpec::default_for_kind(),
         };
-        let mut mesh_left = mesh;
-        mesh_left.positions.iter_mut().for_each(|p| *p = left_from_object.transform_point(&(*p).into()).coords);
-        if smooth {
-            mesh_left.compute_vertex_normals();
+        parts.push((mesh, Object::new(spec.scene.clone(), spec.seed, texture, smooth, left_from_object, pose_scale)?));
+        for (i, c) in spec.clutter.iter().enumerate() {
+            let (mesh, _, smooth, _) = object_mesh(&c.kind, c.seed)?;
+            let obj = Object::new(c.kind.clone(), c.seed, c.texture.clone(), smooth, c.pose.isometry(), c.pose.scale)
+                .map_err(|e| Error::invalid(format!("clutter[{i}]"), e.to_string()))?;
+            parts.push((mesh, obj));
         }
-        mesh_left.validate()?;
+        let mut all = TriMesh::default();
+        let mut normals = Vec::new();
+        let mut tri_object = Vec::new();
+        let mut objects = Vec::new();
+        let mut target_mesh = TriMesh::default();
+        for (k, (mut mesh, mut obj)) in parts.into_iter().enumerate() {
+            obj.tex_bounds = mesh.bounds().unwrap_or((Vector3::zeros(), Vector3::zeros()));
+            let left_from_object = obj.object_from_left.inverse();
+            mesh.positions.iter_mut().for_each(|p| *p = left_from_object.transform_point(&(*p * obj.scale).into()).coords);
+            mesh.normals = None;
+            mesh.compute_vertex_normals();
+            mesh.validate().map_err(|e| if k == 0 { e } else { Error::invalid(format!("clutter[{}]", k - 1), e.to_string()) })?;
+            if k == 0 {
+                target_mesh = mesh.clone();
+                if !obj.smooth {
+                    target_mesh.normals = None;
+                }
+            }
+            let base = all.positions.len() as u32;
+            all.positions.extend(&mesh.positions);
+            normals.extend(mesh.normals.unwrap_or_default());
+            all.triangles.extend(mesh.triangles.iter().map(|t| t.map(|i| i + base)));
+            tri_object.extend(std::iter::repeat_n(k as u16, mesh.triangles.len()));
+            objects.push(obj);
+        }
+        all.normals = Some(normals);
+        let (lo, hi) = target_mesh.bounds().unwrap_or((Vector3::zeros(), Vector3::zeros()));
         Ok(World {
-            kind: spec.scene.clone(),
             seed: spec.seed,
-            bvh: Bvh::new(&mesh_left),
-            mesh: mesh_left,
-            smooth,
-            object_from_left: left_from_object.inverse(),
-            texture,
-            tex_bounds,
-            mesh_scale: scale,
+            bvh: Bvh::new(&all),
+            mesh: all,
+            tri_object,
+            objects,
+            target_mesh,
+            target_front_z: lo.z,
+            target_x: (lo.x, hi.x),
+            mesh_scale: file_scale * pose_scale,
         })
     }
 
     fn intersect(&self, ray: &Ray, t_max: f64) -> Option<SurfaceHit> {
         let h = self.bvh.intersect(ray, 1e-9, t_max)?;
         let tri = self.mesh.triangles[h.triangle as usize];
+        let k = self.tri_object[h.triangle as usize] as usize;
+        let obj = &self.objects[k];
         let [a, b, c] = tri.map(|i| self.mesh.positions[i as usize]);
         let geo = (b - a).cross(&(c - a)).normalize();
-        let mut n = match (&self.mesh.normals, self.smooth) {
+        let mut n = match (&self.mesh.normals, obj.smooth) {
             (Some(ns), true) => {
                 let (u, v) = h.uv;
                 let s = ns[tri[0] as usize] * (1.0 - u - v) + ns[tri[1] as usize] * u + ns[tri[2] as usize] * v;
@@ -654,13 +744,33 @@ impl World {
             n = -n;
         }
         let p = ray.at(h.t);
-        Some(SurfaceHit { t: h.t, p, n, albedo: self.albedo(&p) })
+        Some(SurfaceHit { t: h.t, p, n, albedo: obj.albedo(&p), target: k == 0 })
+    }
+}
+
+impl Object {
+    fn new(kind: SceneKind, seed: u64, texture: TextureSpec, smooth: bool, left_from_object: Isometry3<f64>, scale: f64) -> Result<Object> {
+        texture.validate("texture")?;
+        let image = match (&texture.family, &texture.image) {
+            (TextureFamily::Image, Some(p)) => Some(load_texture_image(p)?),
+            _ => None,
+        };
+        Ok(Object {
+            kind,
+            seed,
+            texture,
+            image,
+            smooth,
+            object_from_left: left_from_object.inverse(),
+            scale,
+            tex_bounds: (Vector3::zeros(), Vector3::zeros()),
+        })
     }
 
-    /// Solid texture in the object frame.
+    /// Solid texture in the object frame (unscaled coordinates).
     fn albedo(&self, p_left: &Vector3<f64>) -> [f64; 3] {
-        let q = self.object_from_left.transform_point(&(*p_left).into()).coords;
-        if let Some(img) = &self.texture {
+        let q = self.object_from_left.transform_point(&(*p_left).into()).coords / self.scale;
+        if let Some(img) = &self.image {
             let (lo, hi) = self.tex_bounds;
             let u = ((q.x - lo.x) / (hi.x - lo.x).max(1e-12)).clamp(0.0, 1.0);
             let v = ((q.y - lo.y) / (hi.y - lo.y).max(1e-12)).clamp(0.0, 1.0);
@@ -668,12 +778,15 @@ impl World {
             let px = img.get_pixel(((u * w as f64) as u32).min(w - 1), ((v * h as f64) as u32).min(h - 1)).0;
             return px.map(|c| srgb_to_linear(c as f64 / 255.0));
         }
+        if self.texture.family != TextureFamily::Default {
+            return crate::objects::procedural_albedo(&self.texture, &q);
+        }
         let s = self.seed;
         let n1 = fbm(&(q * 25.0), s ^ 1, 4);
         let n2 = fbm(&(q * 140.0), s ^ 2, 2);
         let n3 = fbm(&(q * 9.0), s ^ 3, 3);
         match self.kind {
-            SceneKind::Board | SceneKind::Mesh(_) => {
+            SceneKind::Board | SceneKind::Mesh(_) | SceneKind::Blob | SceneKind::Terrain | SceneKind::Screen => {
                 let g = 0.15 + 0.75 * (0.55 * n1 + 0.45 * n2);
                 [g * (0.7 + 0.6 * n3), g, g * (1.3 - 0.6 * n3)]
             }
@@ -704,6 +817,24 @@ fn srgb_to_linear(c: f64) -> f64 {
 // ---------------------------------------------------------------------------------------------
 // Rendering.
 
+/// Aperture radius of the camera lens (thin-lens defocus of bubbles), metres.
+const APERTURE_RADIUS_M: f64 = 0.004;
+/// Aperture radius of the projector lens (soft bubble shadows), metres.
+const PROJECTOR_APERTURE_M: f64 = 0.003;
+/// Radius of the lamp's emitting disc (soft bubble shadows), metres.
+const LAMP_RADIUS_M: f64 = 0.02;
+
+/// The bubbles of a render and their candidate lists in the projector's and the lamp's light.
+struct BubbleScene<'a> {
+    bubbles: &'a [Bubble],
+    exposure_s: f64,
+    n_water: f64,
+    /// Bubbles by projector pixel (16 px tiles).
+    proj: Option<Tiles>,
+    /// Bubbles by direction from the lamp (tangent space, 0.01 tiles).
+    lamp: Tiles,
+}
+
 struct Lights<'a> {
     spot_pos: Vector3<f64>,
     spot_axis: Vector3<f64>,
@@ -717,10 +848,24 @@ struct Lights<'a> {
     focus_m: f64,
     beta: f64,
     background: f64,
-    bubble_cap: f64,
+    bubbles: Option<BubbleScene<'a>>,
 }
 
-const APERTURE_RADIUS_M: f64 = 0.004;
+/// What the bubbles of one view need: candidates per 16 px tile, and each bubble's mean
+/// radiance for the defocused branch (black where not needed).
+struct ViewBubbles {
+    tiles: Tiles,
+    mean: Vec<[f64; 3]>,
+}
+
+/// One bubble along a camera sample's ray.
+#[derive(Debug, Clone, Copy)]
+enum BubbleHit {
+    /// In focus: the exact optics at the entry point of the (lens-jittered) ray.
+    Sharp { t: f64 },
+    /// Out of focus: a disc of this opacity with the bubble's mean radiance.
+    Soft { alpha: f64 },
+}
 
 impl Lights<'_> {
     fn veil(&self, t: f64) -> [f64; 3] {
@@ -728,8 +873,16 @@ impl Lights<'_> {
         self.water.backscatter_rgb.map(|b| b * f)
     }
 
-    /// `(with pattern, without pattern)` camera values of a surface point.
-    fn shade(&self, world: &World, h: &SurfaceHit) -> ([f64; 3], [f64; 3]) {
+    /// What a ray sees where it leaves the scene: the veil, the background and daylight from
+    /// the surface above.
+    fn environment(&self, dir: &Vector3<f64>) -> [f64; 3] {
+        let sky = self.k_a * (-dir.y).max(0.0).powf(1.5);
+        self.veil(f64::INFINITY).map(|b| b + self.background + sky)
+    }
+
+    /// `(with pattern and bubbles, clean, with pattern but without bubbles)` camera values of a
+    /// surface point; the bubbles (their shadows and bent pattern) at time `tau_s`, if given.
+    fn shade(&self, world: &World, h: &SurfaceHit, tau_s: Option<f64>) -> ([f64; 3], [f64; 3], [f64; 3]) {
         let c = self.water.attenuation_rgb_per_m;
         let ls = self.spot_pos - h.p;
         let ds = ls.norm();
@@ -739,139 +892,197 @@ impl Lights<'_> {
             (-0.5 * (a / self.spot_sigma).powi(2)).exp()
         };
         let spot = self.k_s * prof * h.n.dot(&l).max(0.0) / (ds * ds);
+        let bub = self.bubbles.as_ref().zip(tau_s);
+        // The lamp's light left by the bubbles between it and the point.
+        let mut spot_keep = 1.0;
+        if let Some((b, tau)) = bub
+            && spot > 0.0 {
+                let d = -ls;
+                if d.z > 1e-9 {
+                    for &bi in b.lamp.at(Vector2::new(d.x / d.z, d.y / d.z)) {
+                        let bb = &b.bubbles[bi as usize];
+                        spot_keep *= 1.0 - bubbles::light_occlusion(&h.p, &l, ds, LAMP_RADIUS_M, &bb.centre_at(tau), bb.radius_m);
+                    }
+                }
+            }
         let amb = self.k_a * caustic(&h.p, self.water.caustics, world.seed) * (0.5 + 0.5 * (-h.n.y).max(0.0));
-        let mut proj = 0.0;
-        let mut dp = 0.0;
+        // Projector light per channel (attenuated), direct and bent by bubbles.
+        let mut proj = [0.0; 3];
+        let mut proj_free = [0.0; 3];
         if let (Some(pm), false) = (self.projector, self.pattern == PatternKind::None)
             && let Some(q) = pm.pattern_pixel(&h.p) {
                 let (w, hh) = pm.housing.image_size();
                 let pv = pattern_value(self.pattern, q, w, hh, world.seed);
-                if pv > 0.0
+                let cands: &[u32] = match (bub, self.bubbles.as_ref().and_then(|b| b.proj.as_ref())) {
+                    (Some(_), Some(t)) => t.at(q),
+                    _ => &[],
+                };
+                if (pv > 0.0 || !cands.is_empty())
                     && let Some(r) = pm.ray_in_left(q) {
-                        dp = (h.p - r.origin).norm();
+                        let dp = (h.p - r.origin).norm();
                         let lit = world.bvh.intersect(&r, 1e-9, dp * (1.0 - 1e-6) - 1e-5).is_none();
                         if lit {
-                            proj = self.k_p * pv * h.n.dot(&(-r.dir)).max(0.0) / (dp * dp);
+                            let free = self.k_p * pv * h.n.dot(&(-r.dir)).max(0.0) / (dp * dp);
+                            let mut direct = free;
+                            if let Some((b, tau)) = bub {
+                                for &bi in cands {
+                                    let bb = &b.bubbles[bi as usize];
+                                    let cen = bb.centre_at(tau);
+                                    let to_light = -r.dir;
+                                    direct *= 1.0 - bubbles::light_occlusion(&h.p, &to_light, dp, PROJECTOR_APERTURE_M, &cen, bb.radius_m);
+                                    self.bent_pattern(pm, world, h, &r, &cen, bb.radius_m, b.n_water, &mut proj);
+                                }
+                            }
+                            for k in 0..3 {
+                                let att = (-c[k] * dp).exp();
+                                proj[k] += direct * att;
+                                proj_free[k] = free * att;
+                            }
                         }
                     }
             }
         let veil = self.veil(h.t);
         let mut full = [0.0; 3];
         let mut clean = [0.0; 3];
+        let mut free = [0.0; 3];
         for k in 0..3 {
-            let e0 = spot * (-c[k] * ds).exp() + amb;
-            let e1 = e0 + proj * (-c[k] * dp).exp();
+            let s = spot * (-c[k] * ds).exp();
             let out = (-c[k] * h.t).exp();
-            clean[k] = h.albedo[k] * e0 * out + veil[k];
-            full[k] = h.albedo[k] * e1 * out + veil[k];
+            clean[k] = h.albedo[k] * (s + amb) * out + veil[k];
+            full[k] = h.albedo[k] * (s * spot_keep + amb + proj[k]) * out + veil[k];
+            free[k] = h.albedo[k] * (s + amb + proj_free[k]) * out + veil[k];
         }
-        (full, clean)
+        (full, clean, free)
     }
 
-    /// Composites the candidate bubbles over `behind` (the camera value without bubbles).
+    /// Adds the projector light that the bubble `(cen, r)` bends onto the surface point (see
+    /// [`crate::bubbles`]); `ray` is the projector's exact ray towards the point.
     #[allow(clippy::too_many_arguments)]
-    fn bubbles(&self, world: &World, ray: &Ray, t_surf: f64, cands: &[u32], bubbles: &[Bubble], mut behind: [f64; 3], hits: &mut Vec<(f64, usize)>) -> [f64; 3] {
+    fn bent_pattern(&self, pm: &ProjectorMount, world: &World, h: &SurfaceHit, ray: &Ray, cen: &Vector3<f64>, r: f64, n_w: f64, proj: &mut [f64; 3]) {
+        let axis = cen - ray.origin;
+        let lb = axis.norm();
+        let u = axis / lb;
+        let rel = h.p - cen;
+        let s = rel.dot(&u);
+        let lat = rel - u * s;
+        let rho = lat.norm();
+        // Only in and around the shadow, and only where the projector sees the bubble sharply.
+        if s <= r || rho > 2.0 * r || PROJECTOR_APERTURE_M * s / (s + lb) > 0.5 * r {
+            return;
+        }
+        let Some((b, gain, dev)) = bubbles::bent_light(s, rho, r, n_w) else { return };
+        let e = if rho > 1e-12 { lat / rho } else { u.cross(&Vector3::x()).try_normalize(1e-12).unwrap_or_else(Vector3::y) };
+        let Some(qb) = pm.pattern_pixel(&(cen + e * b)) else { return };
+        let (w, hh) = pm.housing.image_size();
+        let pv = pattern_value(self.pattern, qb, w, hh, world.seed);
+        if pv <= 0.0 {
+            return;
+        }
+        let d_exit = u * dev.cos() + e * dev.sin();
+        let irr = self.k_p * pv / (lb * lb) * gain * h.n.dot(&(-d_exit)).max(0.0);
+        let path = lb + s / dev.cos().max(0.1);
+        for k in 0..3 {
+            proj[k] += irr * (-self.water.attenuation_rgb_per_m[k] * path).exp();
+        }
+    }
+
+    /// What a secondary ray (leaving a bubble) sees: the first object, lit (with the bubbles'
+    /// shadows at `tau`), or the environment.
+    fn trace(&self, world: &World, ray: &Ray, tau_s: f64) -> [f64; 3] {
+        match world.intersect(ray, f64::INFINITY) {
+            Some(hit) => self.shade(world, &hit, Some(tau_s)).0,
+            None => self.environment(&ray.dir),
+        }
+    }
+
+    /// Camera value of a bubble seen along `ray` entering it at `t` (attenuation and veil of the
+    /// water between camera and bubble included).
+    fn bubble_radiance(&self, world: &World, ray: &Ray, t: f64, cen: &Vector3<f64>, r: f64, tau_s: f64, n_w: f64) -> [f64; 3] {
+        let p = bubbles::bubble_paths(ray, t, cen, r, n_w);
+        let refl = self.trace(world, &p.reflected, tau_s);
+        let trans = p.transmitted.map_or([0.0; 3], |tr| self.trace(world, &tr, tau_s));
+        let w_t = (1.0 - p.reflectance).powi(2);
+        let veil = self.veil(t);
         let c = self.water.attenuation_rgb_per_m;
+        std::array::from_fn(|k| (p.reflectance * refl[k] + w_t * trans[k]) * (-c[k] * t).exp() + veil[k])
+    }
+
+    /// Defocus radius (object space) at ray distance `t` of a ray with focus distance `t_f`.
+    #[inline]
+    fn coc(t: f64, t_f: f64) -> f64 {
+        APERTURE_RADIUS_M * (t_f - t).abs() / t_f
+    }
+
+    /// Composites the candidate bubbles over `behind` (the camera value without bubbles) for one
+    /// sample at time `tau_s` with lens offset `lens` (unit disc); returns the value and the
+    /// fraction of the sample covered by bubbles.
+    #[allow(clippy::too_many_arguments)]
+    fn composite(
+        &self,
+        world: &World,
+        view: &ViewBubbles,
+        ray: &Ray,
+        t_surf: f64,
+        cands: &[u32],
+        tau_s: f64,
+        lens: (f64, f64),
+        mut value: [f64; 3],
+        hits: &mut Vec<(f64, u32, BubbleHit)>,
+    ) -> ([f64; 3], f64) {
+        let Some(bs) = &self.bubbles else { return (value, 0.0) };
         hits.clear();
+        let t_f = if ray.dir.z > 1e-9 { ((self.focus_m - ray.origin.z) / ray.dir.z).max(1e-3) } else { f64::INFINITY };
+        let e1 = ray.dir.cross(&Vector3::y()).try_normalize(1e-12).unwrap_or_else(Vector3::x);
+        let e2 = ray.dir.cross(&e1);
+        let lens_off = (e1 * lens.0 + e2 * lens.1) * APERTURE_RADIUS_M;
+        let focus = ray.at(t_f.min(1e3));
+        let lens_ray = Ray { origin: ray.origin + lens_off, dir: (focus - ray.origin - lens_off).normalize() };
         for &bi in cands {
-            let b = &bubbles[bi as usize];
-            let cen = Vector3::from(b.centre_m);
-            if b.near {
-                let tc = (cen - ray.origin).dot(&ray.dir);
-                let rr = b.radius_m + APERTURE_RADIUS_M * (self.focus_m - cen.z).abs() / self.focus_m;
-                if tc > 0.0 && tc < t_surf && (ray.at(tc) - cen).norm_squared() < rr * rr {
-                    hits.push((tc, bi as usize));
+            let b = &bs.bubbles[bi as usize];
+            let c = b.centre_at(tau_s);
+            let tc = (c - ray.origin).dot(&ray.dir);
+            if tc <= 0.0 {
+                continue;
+            }
+            let a = Self::coc(tc, t_f);
+            let rho = (ray.at(tc) - c).norm();
+            if rho > b.radius_m + a {
+                continue;
+            }
+            if a <= b.radius_m {
+                if let Some(t) = sphere_hit(&lens_ray, &c, b.radius_m, 1e-9)
+                    && t < t_surf {
+                        hits.push((t, bi, BubbleHit::Sharp { t }));
+                    }
+            } else if tc < t_surf {
+                let alpha = bubbles::disc_overlap(b.radius_m, a, rho) / (std::f64::consts::PI * a * a);
+                if alpha > 1e-4 {
+                    hits.push((tc, bi, BubbleHit::Soft { alpha }));
                 }
-            } else if let Some(t) = sphere_hit(ray, &cen, b.radius_m, 1e-9)
-                && t < t_surf {
-                    hits.push((t, bi as usize));
-                }
+            }
         }
         if hits.is_empty() {
-            return behind;
+            return (value, 0.0);
         }
         hits.sort_by(|a, b| b.0.total_cmp(&a.0));
-        for &(t, bi) in hits.iter() {
-            let b = &bubbles[bi];
-            let cen = Vector3::from(b.centre_m);
-            let p = ray.at(t);
-            let amb = self.k_a * caustic(&p, self.water.caustics, world.seed);
-            let ls = self.spot_pos - p;
-            let ds = ls.norm();
-            let spot = self.k_s / (ds * ds);
-            let veil = self.veil(t);
-            // Capped: a bubble right in front of the lamp would otherwise saturate the whole disc.
-            let light = |k: usize| ((2.0 * amb + spot * (-c[k] * ds).exp()) * (-c[k] * t).exp()).min(self.bubble_cap);
-            if b.near {
-                let rho = (p - cen).norm();
-                let rr = b.radius_m + APERTURE_RADIUS_M * (self.focus_m - cen.z).abs() / self.focus_m;
-                let alpha = 0.8 * (b.radius_m / rr).powi(2) * (1.0 - smoothstep(0.8, 1.0, rho / rr));
-                if alpha <= 0.0 {
-                    continue;
+        let mut keep = 1.0;
+        for &(_, bi, hit) in hits.iter() {
+            match hit {
+                BubbleHit::Sharp { t } => {
+                    let b = &bs.bubbles[bi as usize];
+                    value = self.bubble_radiance(world, &lens_ray, t, &b.centre_at(tau_s), b.radius_m, tau_s, bs.n_water);
+                    keep = 0.0;
                 }
-                for k in 0..3 {
-                    behind[k] = (1.0 - alpha) * behind[k] + alpha * (veil[k] + 0.6 * light(k));
-                }
-            } else {
-                let n = (p - cen) / b.radius_m;
-                let mu = n.dot(&ray.dir).abs();
-                let trans = 0.15 + 0.45 * mu * mu;
-                let rim = 1.5 * (1.0 - mu).powi(2);
-                for k in 0..3 {
-                    behind[k] = trans * behind[k] + (1.0 - trans) * veil[k] + rim * light(k);
+                BubbleHit::Soft { alpha } => {
+                    let m = view.mean[bi as usize];
+                    for k in 0..3 {
+                        value[k] = (1.0 - alpha) * value[k] + alpha * m[k];
+                    }
+                    keep *= 1.0 - alpha;
                 }
             }
         }
-        behind
-    }
-}
-
-/// Screen-space bins of bubble candidates for one view (tiles of 16 px).
-struct BubbleTiles {
-    tw: usize,
-    lists: Vec<Vec<u32>>,
-}
-
-const TILE: usize = 16;
-
-impl BubbleTiles {
-    fn new(bubbles: &[Bubble], cam: &Housing, cam_from_left: &Isometry3<f64>, focus_m: f64) -> Self {
-        let (w, h) = cam.image_size();
-        let (tw, th) = ((w as usize).div_ceil(TILE), (h as usize).div_ceil(TILE));
-        let mut lists = vec![Vec::new(); tw * th];
-        for (i, b) in bubbles.iter().enumerate() {
-            let c = cam_from_left.transform_point(&Vector3::from(b.centre_m).into()).coords;
-            let rr = if b.near { b.radius_m + APERTURE_RADIUS_M * (focus_m - b.centre_m[2]).abs() / focus_m } else { b.radius_m };
-            let Some(pc) = cam.project(&c) else { continue };
-            let mut rad: f64 = 0.0;
-            for d in [Vector3::x(), Vector3::y(), -Vector3::x(), -Vector3::y()] {
-                match cam.project(&(c + d * rr)) {
-                    Some(q) => rad = rad.max((q - pc).norm()),
-                    None => rad = f64::INFINITY,
-                }
-            }
-            if !rad.is_finite() {
-                continue;
-            }
-            let rad = rad * 1.5 + 2.0;
-            let x0 = ((pc.x - rad).floor().max(0.0) as usize / TILE).min(tw - 1);
-            let x1 = ((pc.x + rad).ceil().max(0.0) as usize / TILE).min(tw - 1);
-            let y0 = ((pc.y - rad).floor().max(0.0) as usize / TILE).min(th - 1);
-            let y1 = ((pc.y + rad).ceil().max(0.0) as usize / TILE).min(th - 1);
-            if pc.x + rad < 0.0 || pc.y + rad < 0.0 || pc.x - rad > w as f64 || pc.y - rad > h as f64 {
-                continue;
-            }
-            for ty in y0..=y1 {
-                for tx in x0..=x1 {
-                    lists[ty * tw + tx].push(i as u32);
-                }
-            }
-        }
-        BubbleTiles { tw, lists }
-    }
-
-    fn at(&self, x: usize, y: usize) -> &[u32] {
-        &self.lists[(y / TILE) * self.tw + x / TILE]
+        (value, 1.0 - keep)
     }
 }
 
@@ -885,27 +1096,6 @@ fn resize_housing(h: &Housing, size: Option<(u32, u32)>) -> Housing {
     Housing { camera: cam, port: h.port }
 }
 
-fn place_bubbles(spec: &SceneSpec, left: &Housing) -> Vec<Bubble> {
-    let (count, near) = spec.bubbles.params();
-    let mut rng = Rng::fork(spec.seed, 0xB0B);
-    let (w, h) = left.image_size();
-    let mut out = Vec::with_capacity(count);
-    let mut tries = 0;
-    while out.len() < count && tries < 20 * count + 100 {
-        tries += 1;
-        let z = if near { rng.range(0.06, 0.20) } else { rng.range(spec.depth_m - 0.14, spec.depth_m - 0.04) };
-        let radius = (1.4e-3 * (0.4 * rng.normal()).exp()).clamp(0.4e-3, 5e-3);
-        let px = Vector2::new(rng.range(0.0, w as f64 - 1.0), rng.range(0.0, h as f64 - 1.0));
-        let Some(r) = left.backproject(px) else { continue };
-        if r.dir.z <= 0.0 || z <= r.origin.z {
-            continue;
-        }
-        let p = r.at((z - r.origin.z) / r.dir.z);
-        out.push(Bubble { centre_m: [p.x, p.y, p.z], radius_m: radius, near });
-    }
-    out
-}
-
 fn to_rgb8(channels: [GrayImage; 3]) -> RgbImage {
     let (w, h) = channels[0].dimensions();
     let mut data = Vec::with_capacity(w as usize * h as usize * 3);
@@ -917,52 +1107,124 @@ fn to_rgb8(channels: [GrayImage; 3]) -> RgbImage {
     RgbImage::from_raw(w, h, data).expect("3 channels of w*h")
 }
 
-/// Renders one view: `(full, clean)` 8-bit RGB.
-#[allow(clippy::too_many_arguments)]
-fn render_view(
-    cam: &Housing,
-    left_from_cam: &Isometry3<f64>,
-    world: &World,
-    lights: &Lights<'_>,
-    bubbles: &[Bubble],
-    spec: &SceneSpec,
-    view: u64,
-) -> (RgbImage, RgbImage) {
+/// The bubbles' candidates and mean radiances for one view.
+fn view_bubbles(cam: &Housing, left_from_cam: &Isometry3<f64>, world: &World, lights: &Lights<'_>) -> Option<ViewBubbles> {
+    let bs = lights.bubbles.as_ref()?;
+    let cam_from_left = left_from_cam.inverse();
+    let (w, h) = cam.image_size();
+    let focus = lights.focus_m;
+    let coc_z = |z: f64| APERTURE_RADIUS_M * (focus - z).abs() / focus;
+    let tiles = Tiles::new(bs.bubbles.len(), Vector2::zeros(), Vector2::new(w as f64, h as f64), 16.0, |i| {
+        let b = &bs.bubbles[i];
+        bubbles::projected_box(b, bs.exposure_s, coc_z(b.centre_m[2]), |p| cam.project(&cam_from_left.transform_point(&(*p).into()).coords))
+    });
+    // Mean radiance of the bubbles that are out of focus somewhere in this view: stratified rays
+    // from the camera centre through the bubble's disc.
+    let eye = left_from_cam.translation.vector;
+    let idx: Vec<usize> = (0..bs.bubbles.len()).collect();
+    let mean = uw_core::par::par_map(&idx, |&i| {
+        let b = &bs.bubbles[i];
+        let c = Vector3::from(b.centre_m);
+        if coc_z(c.z) <= b.radius_m * 0.8 {
+            return [0.0; 3];
+        }
+        let dir0 = (c - eye).normalize();
+        let e1 = dir0.cross(&Vector3::y()).try_normalize(1e-12).unwrap_or_else(Vector3::x);
+        let e2 = dir0.cross(&e1);
+        let m = if b.radius_m > 1e-3 { 16 } else { 8 };
+        let mut acc = [0.0; 3];
+        let mut n = 0;
+        for k in 0..m {
+            let rad = b.radius_m * 0.999 * ((k as f64 + 0.5) / m as f64).sqrt();
+            let ang = k as f64 * 2.399_963_229_728_653;
+            let x = c + (e1 * ang.cos() + e2 * ang.sin()) * rad;
+            let ray = Ray { origin: eye, dir: (x - eye).normalize() };
+            if let Some(t) = sphere_hit(&ray, &c, b.radius_m, 1e-9) {
+                let v = lights.bubble_radiance(world, &ray, t, &c, b.radius_m, 0.0, bs.n_water);
+                for j in 0..3 {
+                    acc[j] += v[j];
+                }
+                n += 1;
+            }
+        }
+        acc.map(|v| v / n.max(1) as f64)
+    });
+    Some(ViewBubbles { tiles, mean })
+}
+
+/// One rendered view: 8-bit RGB with and without pattern and bubbles, and the bubble coverage
+/// (0..1 per pixel, before the optics and sensor).
+struct View {
+    full: RgbImage,
+    clean: RgbImage,
+    no_bubbles: Option<RgbImage>,
+    coverage: FloatImage,
+}
+
+/// Renders one view.
+fn render_view(cam: &Housing, left_from_cam: &Isometry3<f64>, world: &World, lights: &Lights<'_>, spec: &SceneSpec, view: u64) -> View {
     let grid = RayGrid::new(cam);
-    let tiles = BubbleTiles::new(bubbles, cam, &left_from_cam.inverse(), lights.focus_m);
+    let vb = view_bubbles(cam, left_from_cam, world, lights);
+    let exposure_s = lights.bubbles.as_ref().map_or(0.0, |b| b.exposure_s);
+    let has_bubbles = lights.bubbles.is_some();
     let (w, h) = cam.image_size();
     let s = spec.supersample as usize;
     let inv = 1.0 / s as f64;
-    let mut buf = vec![[0f32; 6]; w as usize * h as usize];
+    let mut buf = vec![[0f32; 10]; w as usize * h as usize];
     let (cx, cy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
     let half_diag2 = cx * cx + cy * cy;
     par_rows(&mut buf, w as usize, |y, row| {
         let mut rng = Rng::fork(spec.seed ^ 0x5CE7E, view.wrapping_mul(1 << 24).wrapping_add(y as u64));
+        // Times and lens points come from their own stream, so that a render without bubbles
+        // uses exactly the same sub-pixel jitter as before bubbles were moving.
+        let mut trng = Rng::fork(spec.seed ^ 0x71AE, view.wrapping_mul(1 << 24).wrapping_add(y as u64));
         let mut scratch = Vec::new();
+        let mut order: Vec<usize> = (0..s * s).collect();
         for (x, o) in row.iter_mut().enumerate() {
-            let mut acc = [0.0f64; 6];
-            let cands = tiles.at(x, y);
+            let mut acc = [0.0f64; 10];
+            let cands: &[u32] = vb.as_ref().map_or(&[], |v| v.tiles.at(Vector2::new(x as f64, y as f64)));
+            if has_bubbles {
+                // Stratified times, in an order shuffled against the sub-pixel positions.
+                for i in (1..order.len()).rev() {
+                    order.swap(i, trng.below(i as u64 + 1) as usize);
+                }
+            }
             for sy in 0..s {
                 for sx in 0..s {
                     let (fx, fy) = ((sx as f64 + rng.uniform()) * inv, (sy as f64 + rng.uniform()) * inv);
                     let ray_c = grid.ray(x as u32, y as u32, fx, fy).or_else(|| cam.backproject(Vector2::new(x as f64 - 0.5 + fx, y as f64 - 0.5 + fy)));
                     let Some(rc) = ray_c else { continue };
                     let ray = Ray { origin: left_from_cam.transform_point(&rc.origin.into()).coords, dir: left_from_cam.transform_vector(&rc.dir) };
-                    let (full, clean, t) = match world.intersect(&ray, f64::INFINITY) {
+                    // One time in the exposure per sample (the bubbles and their shadows move).
+                    let tau = has_bubbles.then(|| exposure_s * ((order[sy * s + sx] as f64 + trng.uniform()) / (s * s) as f64 - 0.5));
+                    let (full, clean, free, t) = match world.intersect(&ray, f64::INFINITY) {
                         Some(hit) => {
-                            let (f, c) = lights.shade(world, &hit);
-                            (f, c, hit.t)
+                            let (f, c, fr) = lights.shade(world, &hit, tau);
+                            (f, c, fr, hit.t)
                         }
                         None => {
                             let v = lights.veil(f64::INFINITY).map(|b| b + lights.background);
-                            (v, v, f64::INFINITY)
+                            (v, v, v, f64::INFINITY)
                         }
                     };
-                    let full = if cands.is_empty() { full } else { lights.bubbles(world, &ray, t, cands, bubbles, full, &mut scratch) };
+                    let (full, cov) = match (tau, &vb) {
+                        (Some(tau), Some(v)) if !cands.is_empty() => {
+                            let (ux, uy) = loop {
+                                let (a, b) = (trng.range(-1.0, 1.0), trng.range(-1.0, 1.0));
+                                if a * a + b * b <= 1.0 {
+                                    break (a, b);
+                                }
+                            };
+                            lights.composite(world, v, &ray, t, cands, tau, (ux, uy), full, &mut scratch)
+                        }
+                        _ => (full, 0.0),
+                    };
                     for k in 0..3 {
                         acc[k] += full[k];
                         acc[k + 3] += clean[k];
+                        acc[k + 6] += free[k];
                     }
+                    acc[9] += cov;
                 }
             }
             let vig = if spec.effects.vignetting > 0.0 {
@@ -972,9 +1234,10 @@ fn render_view(
                 1.0
             };
             let norm = vig / (s * s) as f64;
-            for k in 0..6 {
+            for k in 0..9 {
                 o[k] = (acc[k] * norm) as f32;
             }
+            o[9] = (acc[9] / (s * s) as f64) as f32;
         }
     });
     let fs_sigma = spec.water.forward_scatter_sigma_px * w as f64 / 640.0;
@@ -990,7 +1253,36 @@ fn render_view(
         });
         to_rgb8(chans)
     };
-    (finish(0), finish(3))
+    let coverage = FloatImage::from_raw(w, h, buf.iter().map(|p| p[9]).collect()).expect("w*h");
+    let no_bubbles = spec.also_without_bubbles.then(|| finish(6));
+    View { full: finish(0), clean: finish(3), no_bubbles, coverage }
+}
+
+/// Coverage (0..1) as an 8-bit image.
+fn coverage_u8(c: &FloatImage) -> GrayImage {
+    GrayImage::from_raw(c.width(), c.height(), c.as_raw().iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect()).expect("w*h")
+}
+
+/// The calibration the simulator fits for a rig at a depth (memoised: the fit depends only on
+/// the housings and the depth, and takes longer than a small render).
+fn fit_calibration(phys: &PhysicalRig, calib_depth_m: f64) -> Result<uw_core::rig::StereoCalibration> {
+    use std::sync::{Mutex, OnceLock};
+    type Key = (String, u64);
+    static CACHE: OnceLock<Mutex<Vec<(Key, uw_core::rig::StereoCalibration)>>> = OnceLock::new();
+    let key = (serde_json::to_string(phys).unwrap_or_default(), calib_depth_m.to_bits());
+    let cache = CACHE.get_or_init(|| Mutex::new(Vec::new()));
+    if let Some((_, c)) = cache.lock().map_err(|_| Error::Numerical("calibration cache poisoned".into()))?.iter().find(|(k, _)| *k == key) {
+        return Ok(c.clone());
+    }
+    // Only the fit is needed: evaluate the approximation at the calibration depth alone.
+    let opts = AnalysisOptions { calib_depth_m, range_m: (calib_depth_m, calib_depth_m), eval_grid: (3, 3), ..Default::default() };
+    let calib = analyze(phys, &opts)?.calibration;
+    let mut c = cache.lock().map_err(|_| Error::Numerical("calibration cache poisoned".into()))?;
+    if c.len() >= 64 {
+        c.remove(0);
+    }
+    c.push((key, calib.clone()));
+    Ok(calib)
 }
 
 /// Renders a scene with the rig's exact model. The rig needs a `physical` section with a
@@ -1012,13 +1304,39 @@ pub fn render_scene(rig: &Rig, spec: &SceneSpec) -> Result<SceneRender> {
     let t0 = std::time::Instant::now();
     let baseline = phys.left_from_right.translation.vector.norm();
     let world = World::build(spec, baseline)?;
-    let bubbles = place_bubbles(spec, &phys.left);
+    let site = bubbles::PlumeSite::new(&phys.left, world.target_front_z, world.target_x);
+    let mut bubble_list = bubbles::place_plumes(spec.bubbles, spec.bubble_amount, spec.seed, &site);
+    bubble_list.extend_from_slice(&spec.extra_bubbles);
+    let n_water = phys.left.port.map_or(1.333, |p| p.n_water);
 
     let c = spec.water.attenuation_rgb_per_m;
     let d = spec.depth_m;
     let gain = spec.effects.exposure * d * d * (2.0 * c[1] * d).exp();
+    let spot_pos = Vector3::new(baseline / 2.0, -0.06, 0.0);
+    let exposure_s = spec.exposure_ms * 1e-3;
+    let bubble_scene = (!bubble_list.is_empty()).then(|| {
+        let proj = phys.projector.as_ref().map(|pm| {
+            let (pw, ph) = pm.housing.image_size();
+            Tiles::new(bubble_list.len(), Vector2::zeros(), Vector2::new(pw as f64, ph as f64), 16.0, |i| {
+                let b = &bubble_list[i];
+                bubbles::projected_box(b, exposure_s, b.radius_m.max(PROJECTOR_APERTURE_M), |p| pm.pattern_pixel(p))
+            })
+        });
+        // Lamp shadows of bubbles near a surface only (those near the lamp block < 1 % of it).
+        let lamp = Tiles::new(bubble_list.len(), Vector2::new(-2.0, -2.0), Vector2::new(4.0, 4.0), 0.01, |i| {
+            let b = &bubble_list[i];
+            if b.centre_m[2] < world.target_front_z - 0.2 || b.centre_m[2] < spot_pos.z + 0.05 {
+                return None;
+            }
+            bubbles::projected_box(b, exposure_s, 0.3 * LAMP_RADIUS_M, |p| {
+                let v = p - spot_pos;
+                (v.z > 1e-6).then(|| Vector2::new(v.x / v.z, v.y / v.z))
+            })
+        });
+        BubbleScene { bubbles: &bubble_list, exposure_s, n_water, proj: proj.filter(|t| !t.is_empty()), lamp }
+    });
     let lights = Lights {
-        spot_pos: Vector3::new(baseline / 2.0, -0.06, 0.0),
+        spot_pos,
         spot_axis: Vector3::new(0.0, 0.06, d).normalize(),
         spot_sigma: spec.effects.light_sigma_deg.max(1.0).to_radians(),
         k_s: 0.45 * gain,
@@ -1030,10 +1348,10 @@ pub fn render_scene(rig: &Rig, spec: &SceneSpec) -> Result<SceneRender> {
         focus_m: d,
         beta: spec.effects.backscatter_per_m,
         background: spec.effects.background,
-        bubble_cap: 0.7 * spec.effects.exposure,
+        bubbles: bubble_scene,
     };
-    let (left, clean_left) = render_view(&phys.left, &Isometry3::identity(), &world, &lights, &bubbles, spec, 0);
-    let (right, clean_right) = render_view(&phys.right, &phys.left_from_right, &world, &lights, &bubbles, spec, 1);
+    let lv = render_view(&phys.left, &Isometry3::identity(), &world, &lights, spec, 0);
+    let rv = render_view(&phys.right, &phys.left_from_right, &world, &lights, spec, 1);
     let render_secs = t0.elapsed().as_secs_f64();
 
     let t1 = std::time::Instant::now();
@@ -1043,7 +1361,7 @@ pub fn render_scene(rig: &Rig, spec: &SceneSpec) -> Result<SceneRender> {
         for (x, o) in row.iter_mut().enumerate() {
             if let Some(r) = phys.left.backproject(Vector2::new(x as f64, y as f64))
                 && let Some(hit) = world.intersect(&r, f64::INFINITY) {
-                    *o = [hit.p.z as f32, 1.0];
+                    *o = [hit.p.z as f32, if hit.target { 1.0 } else { 0.0 }];
                 }
         }
     });
@@ -1056,7 +1374,7 @@ pub fn render_scene(rig: &Rig, spec: &SceneSpec) -> Result<SceneRender> {
         for (x, o) in row.iter_mut().enumerate() {
             if let Some(rc) = phys.right.backproject(Vector2::new(x as f64, y as f64)) {
                 let r = Ray { origin: phys.left_from_right.transform_point(&rc.origin.into()).coords, dir: phys.left_from_right.transform_vector(&rc.dir) };
-                if world.intersect(&r, f64::INFINITY).is_some() {
+                if world.intersect(&r, f64::INFINITY).is_some_and(|h| h.target) {
                     *o = 255;
                 }
             }
@@ -1065,32 +1383,47 @@ pub fn render_scene(rig: &Rig, spec: &SceneSpec) -> Result<SceneRender> {
     let mask_right = GrayImage::from_raw(wr, hr, seen_right).expect("w*h");
 
     let calib_depth = spec.calib_depth_m.unwrap_or(spec.depth_m);
-    let analysis = analyze(&phys, &AnalysisOptions { calib_depth_m: calib_depth, ..Default::default() })?;
+    let calibration = fit_calibration(&phys, calib_depth)?;
     let mut out_rig = Rig::new(format!("{}-{}x{}", rig.name, w, h));
     out_rig.physical = Some(phys);
-    out_rig.calibrations = vec![analysis.calibration.clone()];
+    out_rig.calibrations = vec![calibration.clone()];
 
-    let (mut rectified, mut disparity, mut vertical, mut rectifier) = (None, None, None, None);
+    let (mut rectified, mut clean_rectified, mut disparity, mut vertical_offset, mut mask_rect, mut nonocc_rect, mut bubble_alpha_rect, mut rectifier) =
+        (None, None, None, None, None, None, None, None);
     if spec.rectify {
-        let rect = StereoRectifier::new(&analysis.calibration, &RectifyOptions::default())?;
-        rectified = Some(rect.rectify_pair(&left, &right)?);
+        let rect = StereoRectifier::new(&calibration, &RectifyOptions::default())?;
+        rectified = Some(rect.rectify_pair(&lv.full, &rv.full)?);
+        clean_rectified = Some(rect.rectify_pair(&lv.clean, &rv.clean)?);
+        bubble_alpha_rect = Some(rect.rectify(Side::Left, &coverage_u8(&lv.coverage), "bubble coverage")?);
         let rr = &rect.rect;
         let (rw, rh) = (rr.left.width, rr.left.height);
         let right_from_left = phys.left_from_right.inverse();
-        let mut dv = vec![[f32::INFINITY; 2]; (rw * rh) as usize];
+        let mut dv = vec![[f32::INFINITY, f32::INFINITY, 0.0, 0.0]; (rw * rh) as usize];
         par_rows(&mut dv, rw as usize, |y, row| {
             for (x, o) in row.iter_mut().enumerate() {
                 let Some(raw) = rr.unrectify_point(Side::Left, Vector2::new(x as f64, y as f64)) else { continue };
                 let Some(r) = phys.left.backproject(raw) else { continue };
                 let Some(hit) = world.intersect(&r, f64::INFINITY) else { continue };
+                o[2] = if hit.target { 1.0 } else { 0.0 };
                 let pr = right_from_left.transform_point(&hit.p.into()).coords;
                 let Some(q) = phys.right.project(&pr) else { continue };
                 let Some(qr) = rr.rectify_point(Side::Right, q) else { continue };
-                *o = [(x as f64 - qr.x) as f32, (qr.y - y as f64) as f32];
+                o[0] = (x as f64 - qr.x) as f32;
+                o[1] = (qr.y - y as f64) as f32;
+                // Visible to the right camera: its exact ray to the point meets nothing before.
+                if let Some(rc) = phys.right.backproject(q) {
+                    let ray = Ray { origin: phys.left_from_right.transform_point(&rc.origin.into()).coords, dir: phys.left_from_right.transform_vector(&rc.dir) };
+                    let dist = (hit.p - ray.origin).norm();
+                    if world.bvh.intersect(&ray, 1e-9, dist - 1e-4).is_none() {
+                        o[3] = 1.0;
+                    }
+                }
             }
         });
         disparity = Some(FloatImage::from_raw(rw, rh, dv.iter().map(|v| v[0]).collect()).expect("w*h"));
-        vertical = Some(FloatImage::from_raw(rw, rh, dv.iter().map(|v| v[1]).collect()).expect("w*h"));
+        vertical_offset = Some(FloatImage::from_raw(rw, rh, dv.iter().map(|v| v[1]).collect()).expect("w*h"));
+        mask_rect = Some(GrayImage::from_raw(rw, rh, dv.iter().map(|v| if v[2] == 1.0 { 255 } else { 0 }).collect()).expect("w*h"));
+        nonocc_rect = Some(GrayImage::from_raw(rw, rh, dv.iter().map(|v| if v[3] == 1.0 { 255 } else { 0 }).collect()).expect("w*h"));
         rectifier = Some(rect);
     }
     let pattern = match &phys.projector {
@@ -1103,10 +1436,17 @@ pub fn render_scene(rig: &Rig, spec: &SceneSpec) -> Result<SceneRender> {
         None => GrayImage::new(1, 1),
     };
     let truth_secs = t1.elapsed().as_secs_f64();
-    let mut mesh = world.mesh.clone();
-    if !world.smooth {
-        mesh.normals = None;
-    }
+    let mesh = world.target_mesh.clone();
+    let coverage_of_target = {
+        let (mut on, mut n) = (0usize, 0usize);
+        for (m, c) in mask.as_raw().iter().zip(lv.coverage.as_raw()) {
+            if *m == 255 {
+                n += 1;
+                on += usize::from(*c >= 0.5);
+            }
+        }
+        if n > 0 { on as f64 / n as f64 } else { 0.0 }
+    };
     let scene_json = serde_json::json!({
         "format": SCENE_FORMAT,
         "version": SCENE_VERSION,
@@ -1115,27 +1455,35 @@ pub fn render_scene(rig: &Rig, spec: &SceneSpec) -> Result<SceneRender> {
         "rig": rig.name,
         "image_size": [w, h],
         "calib_depth_m": calib_depth,
-        "left_from_object": uw_core::pose::PoseRecord::from_isometry(&world.object_from_left.inverse()),
+        "left_from_object": uw_core::pose::PoseRecord::from_isometry(&world.objects[0].object_from_left.inverse()),
         "mesh_scale": world.mesh_scale,
-        "bubbles": bubbles,
-        "ground_truth": "disparity.pfm/vertical_offset.pfm: rectified left frame (x - x', y' - y); depth.pfm, mask.png: raw left frame; mask_right.png: raw right frame; bubbles excluded",
+        "bubble_count": bubble_list.len(),
+        "bubble_coverage_of_target": coverage_of_target,
+        "ground_truth": "disparity.pfm/vertical_offset.pfm: rectified left frame (x - x', y' - y), first surface (target or clutter); depth.pfm: raw left frame, first surface; mask.png, mask_rect.png: the target, raw / rectified left frame; mask_right.png: raw right frame; bubbles excluded (bubbles.json, bubble_alpha_*.png: their coverage)",
     });
     Ok(SceneRender {
-        left,
-        right,
-        clean_left,
-        clean_right,
+        left: lv.full,
+        right: rv.full,
+        clean_left: lv.clean,
+        clean_right: rv.clean,
         rectified,
+        clean_rectified,
+        no_bubbles: lv.no_bubbles.zip(rv.no_bubbles),
         disparity,
-        vertical_offset: vertical,
+        vertical_offset,
         depth,
         mask,
         mask_right,
+        mask_rect,
+        nonocc_rect,
+        bubble_alpha: coverage_u8(&lv.coverage),
+        bubble_alpha_right: coverage_u8(&rv.coverage),
+        bubble_alpha_rect,
         pattern,
         mesh,
         rig: out_rig,
         rectifier,
-        bubbles,
+        bubbles: bubble_list,
         scene_json,
         render_secs,
         truth_secs,
@@ -1146,7 +1494,12 @@ pub fn render_scene(rig: &Rig, spec: &SceneSpec) -> Result<SceneRender> {
 ///
 /// Layout: `left.png`, `right.png` (raw RGB), `left_rect.png`, `right_rect.png`, `clean_left.png`,
 /// `clean_right.png`, `disparity.pfm`, `vertical_offset.pfm`, `depth.pfm`, `mask.png`, `mask_right.png`,
-/// `pattern.png`, `mesh.ply` (binary, left camera frame), `rig.json`, `scene.json`.
+/// `mask_rect.png` (the target in the rectified left frame), `nonocc_rect.png` (rectified left
+/// pixels whose surface point the right camera sees), `bubble_alpha_left.png`,
+/// `bubble_alpha_right.png` (raw frames) and `bubble_alpha_rect.png` (rectified left): the
+/// fraction of each pixel's samples that see a bubble, 0..255; `bubbles.json` (every bubble),
+/// `pattern.png`, `mesh.ply` (binary, left camera frame), `rig.json`, `scene.json`; with
+/// [`SceneSpec::also_without_bubbles`] also `no_bubbles_left.png`, `no_bubbles_right.png`.
 pub fn write_scene(r: &SceneRender, dir: &Path) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).map_err(|source| Error::Io { path: dir.into(), source })?;
     let mut files = Vec::new();
@@ -1163,9 +1516,24 @@ pub fn write_scene(r: &SceneRender, dir: &Path) -> Result<Vec<PathBuf>> {
     png("mask.png", &|p| r.mask.save(p))?;
     png("mask_right.png", &|p| r.mask_right.save(p))?;
     png("pattern.png", &|p| r.pattern.save(p))?;
+    png("bubble_alpha_left.png", &|p| r.bubble_alpha.save(p))?;
+    png("bubble_alpha_right.png", &|p| r.bubble_alpha_right.save(p))?;
     if let Some((l, rr)) = &r.rectified {
         png("left_rect.png", &|p| l.save(p))?;
         png("right_rect.png", &|p| rr.save(p))?;
+    }
+    if let Some(m) = &r.mask_rect {
+        png("mask_rect.png", &|p| m.save(p))?;
+    }
+    if let Some(m) = &r.nonocc_rect {
+        png("nonocc_rect.png", &|p| m.save(p))?;
+    }
+    if let Some((l, rr)) = &r.no_bubbles {
+        png("no_bubbles_left.png", &|p| l.save(p))?;
+        png("no_bubbles_right.png", &|p| rr.save(p))?;
+    }
+    if let Some(a) = &r.bubble_alpha_rect {
+        png("bubble_alpha_rect.png", &|p| a.save(p))?;
     }
     let mut pfm = |name: &str, img: &FloatImage| -> Result<()> {
         let p = dir.join(name);
@@ -1186,10 +1554,16 @@ pub fn write_scene(r: &SceneRender, dir: &Path) -> Result<Vec<PathBuf>> {
     let p = dir.join("rig.json");
     r.rig.save(&p)?;
     files.push(p);
-    let p = dir.join("scene.json");
-    let text = serde_json::to_string_pretty(&r.scene_json).map_err(|e| Error::Format { path: p.clone(), reason: e.to_string() })?;
-    std::fs::write(&p, text + "\n").map_err(|source| Error::Io { path: p.clone(), source })?;
-    files.push(p);
+    let mut json = |name: &str, v: &serde_json::Value, pretty: bool| -> Result<()> {
+        let p = dir.join(name);
+        let text = if pretty { serde_json::to_string_pretty(v) } else { serde_json::to_string(v) }
+            .map_err(|e| Error::Format { path: p.clone(), reason: e.to_string() })?;
+        std::fs::write(&p, text + "\n").map_err(|source| Error::Io { path: p.clone(), source })?;
+        files.push(p);
+        Ok(())
+    };
+    json("bubbles.json", &serde_json::json!({ "bubbles": r.bubbles }), false)?;
+    json("scene.json", &r.scene_json, true)?;
     Ok(files)
 }
 
