@@ -12,6 +12,9 @@
 //! - [`scene`]: the scene simulator (`uw-recon synth scene`): board, fish, head, seabed or any
 //!   mesh ([`uw_core::geometry::bvh`], [`uw_core::export::mesh_io`]) with a pattern projector,
 //!   bubbles and exact ground truth.
+//! - [`sequence`]: a fish swimming through the view (`uw-recon synth sequence`), frame by frame
+//!   through [`scene::render_scene_with`], with per-camera timestamp jitter, dropped frames and
+//!   per-frame ground truth.
 //! - [`calib`]: calibration sets (`uw-recon synth calib`) of the checkerboard
 //!   ([`uw_core::calib::board`]): stereo views plus a `truth.json` with the board poses and exact
 //!   corner pixels; its module documentation fixes the on-disk layout.
@@ -27,8 +30,10 @@
 pub mod calib;
 pub mod render;
 pub mod scene;
+pub mod sequence;
 
 pub use calib::{CalibSetSpec, CalibTruth, render_calibration_set};
 pub use render::{RayGrid, RenderEffects};
-pub use scene::{BubblePreset, PatternKind, SceneKind, SceneRender, SceneSpec, render_scene, write_scene};
+pub use scene::{BubblePreset, ObjectOverride, PatternKind, SceneKind, SceneRender, SceneSpec, render_scene, render_scene_with, write_scene};
+pub use sequence::{FrameStamps, SequenceFrame, SequenceSpec};
 pub use uw_core::calib::board::Checkerboard;

@@ -488,7 +488,7 @@ fn grid_mesh(rings: usize, segs: usize, f: impl Fn(f64, f64) -> Vector3<f64>) ->
 }
 
 /// Fish: length 0.30 m along x (head at +x), height along y, flattened along z; forked tail fin.
-fn fish_mesh() -> TriMesh {
+pub(crate) fn fish_mesh() -> TriMesh {
     let (l, hmax) = (0.30, 0.045);
     let mut m = grid_mesh(48, 32, |th, ph| {
         let s = th / std::f64::consts::PI; // 0 = nose, 1 = tail
@@ -589,10 +589,12 @@ struct SurfaceHit {
 }
 
 impl World {
-    fn build(spec: &SceneSpec, baseline_m: f64) -> Result<World> {
+    fn build(spec: &SceneSpec, baseline_m: f64, object: Option<&ObjectOverride>) -> Result<World> {
         let centre = Vector3::new(baseline_m / 2.0, 0.0, spec.depth_m);
         let yaw = |deg: f64| UnitQuaternion::from_axis_angle(&Vector3::y_axis(), deg.to_radians());
-        let (mut mesh, rot, smooth, mut scale) = match &spec.scene {
+        let (mut mesh, rot, smooth, mut scale) = match (&spec.scene, object) {
+            (_, Some(o)) => (o.mesh.clone(), o.left_from_object.rotation, true, 1.0),
+            (scene, None) => match scene {
             SceneKind::Board => (board_mesh(), yaw(15.0), false, 1.0),
             SceneKind::Fish => (fish_mesh(), yaw(20.0), true, 1.0),
             SceneKind::Head => (head_mesh(), yaw(-15.0), true, 1.0),
@@ -601,7 +603,9 @@ impl World {
                 (seabed_mesh(spec.seed), UnitQuaternion::from_axis_angle(&Vector3::x_axis(), (-30f64).to_radians()), true, 1.0)
             }
             SceneKind::Mesh(path) => (uw_core::export::mesh_io::load_mesh(path)?, UnitQuaternion::identity(), true, 0.0),
+            },
         };
+        let centre = object.map_or(centre, |o| o.left_from_object.translation.vector);
         if scale == 0.0 {
             let (lo, hi) = mesh.bounds().ok_or_else(|| Error::invalid("scene", "the mesh has no vertices"))?;
             let ext = (hi - lo).max();
@@ -993,9 +997,28 @@ fn render_view(
     (finish(0), finish(3))
 }
 
+/// The target of one frame of a sequence ([`crate::sequence`]), replacing the built-in object
+/// of [`SceneSpec::scene`] and its placement: a mesh in its own frame (not rescaled) at a pose,
+/// and optionally the bubbles of that frame.
+#[derive(Debug, Clone)]
+pub struct ObjectOverride {
+    /// The target mesh in its own frame, metres.
+    pub mesh: TriMesh,
+    /// Pose of the object in the left camera frame.
+    pub left_from_object: Isometry3<f64>,
+    /// The bubbles of this frame (`None`: placed from [`SceneSpec::bubbles`] as usual).
+    pub bubbles: Option<Vec<Bubble>>,
+}
+
 /// Renders a scene with the rig's exact model. The rig needs a `physical` section with a
 /// projector (unless `pattern` is `none`).
 pub fn render_scene(rig: &Rig, spec: &SceneSpec) -> Result<SceneRender> {
+    render_scene_with(rig, spec, None)
+}
+
+/// [`render_scene`] with the target (and bubbles) given by `object` instead of the spec's
+/// built-in placement; the texture, lights, water and sensor still come from `spec`.
+pub fn render_scene_with(rig: &Rig, spec: &SceneSpec, object: Option<&ObjectOverride>) -> Result<SceneRender> {
     spec.validate()?;
     let phys0 = rig.physical.as_ref().ok_or_else(|| {
         Error::invalid("rig", format!("rig {:?} has no `physical` section; the simulator needs the exact housing model", rig.name))
@@ -1011,8 +1034,11 @@ pub fn render_scene(rig: &Rig, spec: &SceneSpec) -> Result<SceneRender> {
     };
     let t0 = std::time::Instant::now();
     let baseline = phys.left_from_right.translation.vector.norm();
-    let world = World::build(spec, baseline)?;
-    let bubbles = place_bubbles(spec, &phys.left);
+    let world = World::build(spec, baseline, object)?;
+    let bubbles = match object.and_then(|o| o.bubbles.clone()) {
+        Some(b) => b,
+        None => place_bubbles(spec, &phys.left),
+    };
 
     let c = spec.water.attenuation_rgb_per_m;
     let d = spec.depth_m;

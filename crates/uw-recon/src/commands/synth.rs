@@ -8,6 +8,9 @@
 //! `uw_sim::scene::write_scene`). `--format middlebury` writes the Middlebury layout
 //! instead (`calib.txt`, `im0.png`, `im1.png`, `disp0.pfm`, `mask0nocc.png`:
 //! `uw_eval::middlebury`), `--format both` writes both into the same folder.
+//!
+//! `uw-recon synth sequence --frames 360 --fps 30 --out seq.mcap` renders a swimming fish as an
+//! MCAP recording (`commands::sequence`).
 
 use anyhow::Context;
 use std::path::PathBuf;
@@ -27,6 +30,8 @@ pub enum What {
     Calib(CalibArgs),
     /// Render a stereo pair of a scene (board, fish, head, seabed, mesh) with ground truth.
     Scene(SceneArgs),
+    /// Render a swimming fish as an MCAP recording of two cameras (jitter, drops, ground truth).
+    Sequence(super::sequence::SequenceArgs),
 }
 
 /// Arguments of `uw-recon synth scene`.
@@ -138,6 +143,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     match args.what {
         What::Calib(a) => calib(a),
         What::Scene(a) => scene(a),
+        What::Sequence(a) => super::sequence::run(a),
     }
 }
 
