@@ -1,7 +1,57 @@
-//! `uw-capture`: frame pairs in and results out (images, MCAP with Foxglove schemas).
+//! `uw-capture`: frame pairs in, results out.
 //!
 //! # Room
 //!
-//! Above the pipeline: it turns recordings, folders and pushed frames into the pipeline's
-//! `StereoInput`s and writes reconstructions out. The server in `uw-recon` and the batch tools
-//! use it; nothing below it imports it. (Issue 11 fills it in.)
+//! Above the pipeline (`uw-pipeline`), the evaluation (`uw-eval`, for scoring against ground
+//! truth) and the simulator (`uw-sim`, whose sequences it records); below `uw-recon` (the command line and the ingest server) and `uw-py`. It turns
+//! recordings, folders and pushed frames into the pipeline's [`uw_pipeline::StereoInput`]s and
+//! writes reconstructions out. It holds no reconstruction stage of its own: every pair goes
+//! through [`uw_pipeline::Pipeline`].
+//!
+//! - [`reader`]: MCAP recordings, message by message with bounded memory, read up to the first
+//!   damage with a report of where it is (sans-io: `mcap`'s `LinearReader` over any `Read`).
+//! - [`msgs`]: Foxglove schemas (`RawImage`, `CompressedImage`, `CameraCalibration`,
+//!   `PointCloud`, `SceneUpdate`, `FrameTransform`) and ROS 2 `sensor_msgs/msg/Image`.
+//! - [`source`]: frame sources (MCAP recordings, PNG folders) yielding frames, masks, truth, rig.
+//! - [`pairing`]: left/right pairing by timestamp within a tolerance; unpaired and duplicate
+//!   frames counted with reasons.
+//! - [`sink`]: results as an MCAP recording with Foxglove schemas, or `reconstruct`'s folders.
+//! - [`process`]: offline processing with the stages overlapped across frames.
+//! - [`http`]: the HTTP/1.1 request parser and `multipart/form-data` bodies of the ingest
+//!   server, and [`ingest`]: a pushed pair from such a request.
+//! - [`record_sequence`]: a simulated swimming fish written as a two-camera recording with
+//!   ground truth (`uw-recon synth sequence`).
+//! - [`fuzz`]: the mutation fuzzer used by the tests and `examples/fuzz.rs`.
+//!
+//! # Crate choice
+//!
+//! `foxglove` (the Foxglove SDK, default features off; `websocket`, `lz4`, `zstd`) provides the
+//! message schemas as protobuf types with the descriptors the Foxglove app reads, and the live
+//! WebSocket server that `uw-recon serve` uses. Recordings are read and written with `mcap`
+//! directly (the version `foxglove` itself uses, so it is built once): its sans-io reader and a
+//! writer whose chunks we close and fsync ourselves.
+//!
+//! # Conventions
+//!
+//! Stamps are nanoseconds since the Unix epoch; a pair's stamp is its left frame's. Frames as
+//! `uw-core`: `camera_left` is the raw left camera frame (OpenCV axes, metres).
+
+pub mod error;
+pub mod fuzz;
+pub mod http;
+pub mod ingest;
+pub mod msgs;
+pub mod pairing;
+pub mod process;
+pub mod reader;
+pub mod record_sequence;
+pub mod recover;
+pub mod sink;
+pub mod source;
+
+pub use error::{CaptureError, Result};
+pub use pairing::{Pairer, PairingOptions, PairingStats, Unpaired};
+pub use process::{FrameRecord, ProcessOptions, ProcessProgress, ProcessSummary, process, process_file};
+pub use reader::{Damage, ReadOptions, RecordingReader};
+pub use sink::{FolderSink, FrameOutput, McapSink, SinkOptions};
+pub use source::{Frame, FolderSource, ImagePayload, McapSource, SourceEvent, SourceOptions};

@@ -1,0 +1,610 @@
+//! Offline processing of a recording: frames in, pairs reconstructed by the one
+//! [`uw_pipeline::Pipeline`], results out ([`crate::sink`]), with a summary.
+//!
+//! # Stages overlapped across frames
+//!
+//! Three threads, each holding at most [`ProcessOptions::queue`] pairs in flight: the **reader**
+//! streams the recording (decompression, message decoding), pairs frames by time and attaches
+//! masks and ground truth; the **compute** thread decodes the images of a pair and runs the
+//! pipeline; the **writer** (the calling thread) scores the pair against its truth and writes it.
+//! While pair `i` is reconstructed, pair `i + 1` is read and pair `i − 1` is scored and written.
+//! The CPU-heavy parts (pipeline stages, ICP) run on the shared pool ([`uw_core::par`]); the
+//! threads themselves are fixed (three per run, never one per pair).
+//!
+//! # Segments
+//!
+//! [`ProcessOptions::first_pair`] and [`ProcessOptions::max_pairs`] select a range of pair
+//! indices (pairing is deterministic, so every run pairs the same way); pairs outside it are
+//! never decoded. A batch splits a recording into such segments and runs them anywhere (see
+//! `python -m uwcore.batch`): the per-frame results are the same as one run over the whole
+//! recording.
+
+use crate::error::{CaptureError, Result};
+use crate::msgs::{Decoded, ImageLimits};
+use crate::pairing::{Pairer, Paired, PairingOptions, PairingStats};
+use crate::sink::{FolderSink, FrameOutput, McapSink, SinkOptions};
+use crate::source::{Frame, McapSource, SourceEvent, SourceOptions, Truth};
+use image::GrayImage;
+use serde::Serialize;
+use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
+use std::time::Instant;
+use uw_core::mesh::TriMesh;
+use uw_core::pfm::FloatImage;
+use uw_core::rectify::Side;
+use uw_core::rig::Rig;
+use uw_eval::{GroundTruth, Scores};
+use uw_pipeline::{Pipeline, Reconstruction, StereoInput};
+
+/// Options of [`process`].
+#[derive(Debug, Clone)]
+pub struct ProcessOptions {
+    /// The reconstruction pipeline (matcher, depth range, ...).
+    pub pipeline: Pipeline,
+    /// Left/right pairing.
+    pub pairing: PairingOptions,
+    /// Topics and reader limits.
+    pub source: SourceOptions,
+    /// The recording sink.
+    pub sink: SinkOptions,
+    /// The rig; `None`: the recording's (`rig.json` attachment or calibration messages).
+    pub rig: Option<Rig>,
+    /// Score pairs that have ground truth (disparity metrics, shape RMSE after ICP).
+    pub score: bool,
+    /// First pair index processed.
+    pub first_pair: u64,
+    /// Pairs processed from `first_pair` on (`None`: all).
+    pub max_pairs: Option<u64>,
+    /// Image size limits.
+    pub limits: ImageLimits,
+    /// Also write each pair in `reconstruct`'s folder layout under this folder.
+    pub folder_out: Option<PathBuf>,
+    /// Pairs in flight between two stages.
+    pub queue: usize,
+}
+
+impl Default for ProcessOptions {
+    fn default() -> Self {
+        ProcessOptions {
+            pipeline: Pipeline::default(),
+            pairing: PairingOptions::default(),
+            source: SourceOptions::default(),
+            sink: SinkOptions::default(),
+            rig: None,
+            score: true,
+            first_pair: 0,
+            max_pairs: None,
+            limits: ImageLimits::default(),
+            folder_out: None,
+            queue: 2,
+        }
+    }
+}
+
+/// One pair ready for the compute stage: its frames (still encoded), masks and truth.
+#[derive(Debug, Clone)]
+pub struct PairJob {
+    /// Pair index.
+    pub index: u64,
+    /// Left stamp, ns.
+    pub left_ns: u64,
+    /// Right stamp, ns.
+    pub right_ns: u64,
+    /// Left frame.
+    pub left: Frame,
+    /// Right frame.
+    pub right: Frame,
+    /// Left target mask.
+    pub left_mask: Option<Frame>,
+    /// Right target mask.
+    pub right_mask: Option<Frame>,
+    /// Ground-truth disparity (rectified left frame).
+    pub truth_disparity: Option<FloatImage>,
+    /// Ground-truth surface (left camera frame).
+    pub truth_mesh: Option<TriMesh>,
+    /// The rig.
+    pub rig: Option<Arc<Rig>>,
+}
+
+/// What became of one pair.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FrameRecord {
+    /// Pair index.
+    pub index: u64,
+    /// Left stamp, ns.
+    pub left_stamp_ns: u64,
+    /// Right stamp, ns.
+    pub right_stamp_ns: u64,
+    /// Points in the cleaned cloud.
+    pub points: usize,
+    /// Triangles of the 2.5-D mesh.
+    pub triangles: usize,
+    /// FNV-1a digest of the disparity map's bits (equal maps, equal digests).
+    pub disparity_digest: String,
+    /// Shape RMSE after ICP to the truth mesh, mm.
+    pub rmse_mm: Option<f64>,
+    /// bad-2 % against the truth disparity.
+    pub bad_2_percent: Option<f64>,
+    /// EPE against the truth disparity, px.
+    pub epe_px: Option<f64>,
+    /// Density within the target mask, %.
+    pub density_percent: Option<f64>,
+    /// Seconds per stage (decode, the pipeline's stages, score, write).
+    pub stage_seconds: BTreeMap<String, f64>,
+    /// Why the pair failed (`None`: processed).
+    pub error: Option<String>,
+}
+
+/// Progress of a run, reported after every pair.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProcessProgress {
+    /// Pairs done (processed or failed).
+    pub done: u64,
+    /// Of those, failed.
+    pub failed: u64,
+    /// Pairs expected in the selected range, once known (`None` while reading).
+    pub expected: Option<u64>,
+    /// Seconds since the start.
+    pub elapsed_s: f64,
+}
+
+/// The result of [`process`]. `to_json` gives the documented summary keys.
+#[derive(Debug, Clone, Default)]
+pub struct ProcessSummary {
+    /// Camera frames read (left + right).
+    pub frames_read: u64,
+    /// Pairing counts.
+    pub pairing: PairingStats,
+    /// Pairs in the selected range.
+    pub selected: u64,
+    /// Per-pair records of the selected range, in order.
+    pub frames: Vec<FrameRecord>,
+    /// Messages skipped (corrupt frames, unknown channels), with the first reasons.
+    pub skipped: u64,
+    /// The first skipped messages' reasons.
+    pub skipped_examples: Vec<String>,
+    /// Where the recording was damaged, if it was.
+    pub damage: Option<String>,
+    /// Wall seconds from the first byte to the last pair written.
+    pub seconds: f64,
+    /// The recording written.
+    pub output: Option<PathBuf>,
+    /// The matcher's name.
+    pub matcher: String,
+}
+
+impl ProcessSummary {
+    /// Pairs processed.
+    pub fn processed(&self) -> u64 {
+        self.frames.iter().filter(|f| f.error.is_none()).count() as u64
+    }
+
+    /// Pairs failed.
+    pub fn failed(&self) -> u64 {
+        self.frames.iter().filter(|f| f.error.is_some()).count() as u64
+    }
+
+    /// The summary: `frames_read`, `pairs`, `processed`, `failed` (count) with `failures`
+    /// (index, stamp, reason), `pairs_per_second` (pairs done per wall second), `rmse_mm` (mean
+    /// over the pairs with truth, `null` without), the pairing counts with reasons, skipped
+    /// messages, damage, mean seconds per stage and every pair's record.
+    pub fn to_json(&self) -> serde_json::Value {
+        let done = self.frames.len() as f64;
+        let rmse: Vec<f64> = self.frames.iter().filter_map(|f| f.rmse_mm).collect();
+        let mean = |v: &[f64]| if v.is_empty() { None } else { Some(v.iter().sum::<f64>() / v.len() as f64) };
+        let median = |v: &[f64]| {
+            let mut s = v.to_vec();
+            s.sort_by(f64::total_cmp);
+            s.get(s.len() / 2).copied()
+        };
+        let mut stage: BTreeMap<String, (f64, usize)> = BTreeMap::new();
+        for f in self.frames.iter().filter(|f| f.error.is_none()) {
+            for (k, v) in &f.stage_seconds {
+                let e = stage.entry(k.clone()).or_default();
+                e.0 += v;
+                e.1 += 1;
+            }
+        }
+        let stage_mean: serde_json::Map<String, serde_json::Value> = stage.into_iter().map(|(k, (s, n))| (k, serde_json::json!(s / n as f64))).collect();
+        let failures: Vec<_> = self
+            .frames
+            .iter()
+            .filter_map(|f| f.error.as_ref().map(|e| serde_json::json!({"index": f.index, "left_stamp_ns": f.left_stamp_ns, "reason": e})))
+            .collect();
+        let bad2: Vec<f64> = self.frames.iter().filter_map(|f| f.bad_2_percent).collect();
+        serde_json::json!({
+            "frames_read": self.frames_read,
+            "pairs": self.pairing.pairs,
+            "selected_pairs": self.selected,
+            "processed": self.processed(),
+            "failed": self.failed(),
+            "failures": failures,
+            "pairs_per_second": if self.seconds > 0.0 { done / self.seconds } else { 0.0 },
+            "seconds": self.seconds,
+            "rmse_mm": mean(&rmse),
+            "rmse_mm_median": median(&rmse),
+            "scored_pairs": rmse.len(),
+            "bad_2_percent": mean(&bad2),
+            "pairing": self.pairing.to_json(),
+            "skipped_messages": self.skipped,
+            "skipped_examples": self.skipped_examples,
+            "damage": self.damage,
+            "stage_seconds_mean": stage_mean,
+            "matcher": self.matcher,
+            "output": self.output,
+            "frames": self.frames,
+        })
+    }
+}
+
+/// FNV-1a over the disparity's f32 bits, as 16 hex digits.
+pub fn disparity_digest(d: &FloatImage) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for v in d.as_raw() {
+        for b in v.to_bits().to_le_bytes() {
+            h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    format!("{h:016x}")
+}
+
+/// A mask (non-zero = target) of any decoded image.
+fn mask_of(d: Decoded, what: &str) -> Result<GrayImage> {
+    d.into_grey(what)
+}
+
+/// Decodes a job's images and masks into the pipeline's input.
+pub fn decode_job(job: &PairJob, limits: &ImageLimits) -> Result<StereoInput> {
+    let img = |f: &Frame| f.image.decode(limits, &f.origin).and_then(|d| d.into_rgb(&f.origin));
+    let mask = |f: &Option<Frame>| f.as_ref().map(|f| f.image.decode(limits, &f.origin).and_then(|d| mask_of(d, &f.origin))).transpose();
+    Ok(StereoInput { left: img(&job.left)?, right: img(&job.right)?, left_mask: mask(&job.left_mask)?, right_mask: mask(&job.right_mask)? })
+}
+
+/// The per-frame figures written to `/metrics` and kept in [`FrameRecord`].
+pub fn frame_record(job_index: u64, left_ns: u64, right_ns: u64, recon: &Reconstruction, scores: Option<&Scores>, extra: &[(&str, f64)]) -> FrameRecord {
+    let mut stage_seconds: BTreeMap<String, f64> = recon.timings.iter().cloned().collect();
+    for (k, v) in extra {
+        stage_seconds.insert(k.to_string(), *v);
+    }
+    let fin = |v: f64| v.is_finite().then_some(v);
+    FrameRecord {
+        index: job_index,
+        left_stamp_ns: left_ns,
+        right_stamp_ns: right_ns,
+        points: recon.cloud.len(),
+        triangles: recon.mesh.as_ref().map_or(0, |m| m.triangles.len()),
+        disparity_digest: disparity_digest(&recon.disparity.disparity),
+        rmse_mm: scores.and_then(|s| s.rmse_mm),
+        bad_2_percent: scores.and_then(|s| fin(s.bad_2_percent)),
+        epe_px: scores.and_then(|s| fin(s.epe_px)),
+        density_percent: scores.and_then(|s| fin(s.density_percent)),
+        stage_seconds,
+        error: None,
+    }
+}
+
+/// Scores a reconstruction against the job's truth (`None` without truth).
+pub fn score_job(recon: &Reconstruction, truth_disparity: Option<&FloatImage>, truth_mesh: Option<&TriMesh>) -> Result<Option<Scores>> {
+    if truth_disparity.is_none() && truth_mesh.is_none() {
+        return Ok(None);
+    }
+    let gt = GroundTruth { disparity: truth_disparity.cloned(), mesh: truth_mesh.cloned(), depth_m: None };
+    Ok(Some(uw_eval::score(recon, &gt)?))
+}
+
+/// Bounded map: keeps the newest `cap` entries by insertion.
+#[derive(Debug)]
+struct Recent<K, V> {
+    map: HashMap<K, V>,
+    order: VecDeque<K>,
+    cap: usize,
+}
+
+impl<K: std::hash::Hash + Eq + Clone, V> Recent<K, V> {
+    fn new(cap: usize) -> Self {
+        Recent { map: HashMap::new(), order: VecDeque::new(), cap }
+    }
+    fn get_mut_or(&mut self, k: K, make: impl FnOnce() -> V) -> &mut V {
+        if !self.map.contains_key(&k) {
+            if self.order.len() >= self.cap
+                && let Some(old) = self.order.pop_front()
+            {
+                self.map.remove(&old);
+            }
+            self.order.push_back(k.clone());
+            self.map.insert(k.clone(), make());
+        }
+        self.map.get_mut(&k).expect("inserted")
+    }
+    fn insert(&mut self, k: K, v: V) {
+        if self.map.contains_key(&k) {
+            self.map.insert(k, v);
+        } else {
+            self.get_mut_or(k, || v);
+        }
+    }
+    fn take(&mut self, k: &K) -> Option<V> {
+        self.map.remove(k)
+    }
+}
+
+/// What the reader thread reports at the end.
+#[derive(Debug, Default)]
+struct ReadReport {
+    frames_read: u64,
+    pairing: PairingStats,
+    selected: u64,
+    skipped: u64,
+    skipped_examples: Vec<String>,
+    damage: Option<String>,
+}
+
+/// Pairs frames, attaches masks and truth, and sends the selected pairs on.
+struct Assembler {
+    pairer: Pairer<Frame>,
+    masks: Recent<(u8, u64), Frame>,
+    truth: Recent<u64, (Option<FloatImage>, Option<TriMesh>)>,
+    pending: VecDeque<Paired<Frame>>,
+    rig: Option<Arc<Rig>>,
+    fixed_rig: bool,
+    tolerance: u64,
+    first: u64,
+    end: u64,
+    report: ReadReport,
+}
+
+impl Assembler {
+    fn event(&mut self, e: SourceEvent, tx: &SyncSender<PairJob>) -> bool {
+        let stamp = match &e {
+            SourceEvent::Frame(f) | SourceEvent::Mask(f) => Some(f.stamp_ns),
+            SourceEvent::Truth { stamp_ns, .. } => Some(*stamp_ns),
+            _ => None,
+        };
+        match e {
+            SourceEvent::Frame(f) => {
+                self.report.frames_read += 1;
+                let paired = self.pairer.push(f.side, f.stamp_ns, f);
+                self.pending.extend(paired);
+            }
+            SourceEvent::Mask(f) => {
+                let k = (if f.side == Side::Left { 0 } else { 1 }, f.stamp_ns);
+                self.masks.insert(k, f);
+            }
+            SourceEvent::Truth { stamp_ns, truth } => {
+                let slot = self.truth.get_mut_or(stamp_ns, || (None, None));
+                match *truth {
+                    Truth::Disparity(d) => slot.0 = Some(d),
+                    Truth::Mesh(m) => slot.1 = Some(m),
+                }
+            }
+            SourceEvent::Rig(r) => {
+                if !self.fixed_rig {
+                    self.rig = Some(Arc::new(*r));
+                }
+            }
+            SourceEvent::Skipped(reason) => {
+                self.report.skipped += 1;
+                if self.report.skipped_examples.len() < 100 {
+                    self.report.skipped_examples.push(reason);
+                }
+            }
+        }
+        // A pair is complete once the stream has moved past it (its masks and truth, written
+        // around its images, have been seen).
+        if let Some(s) = stamp {
+            while self.pending.front().is_some_and(|p| p.left_ns.max(p.right_ns).saturating_add(self.tolerance) < s) {
+                let p = self.pending.pop_front().expect("front");
+                if !self.send(p, tx) {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+
+    /// Sends a settled pair on if it is in the selected range; `false` when the consumer hung up.
+    fn send(&mut self, p: Paired<Frame>, tx: &SyncSender<PairJob>) -> bool {
+        if p.index < self.first || p.index >= self.end {
+            return true;
+        }
+        self.report.selected += 1;
+        let (td, tm) = self.truth.take(&p.left_ns).unwrap_or((None, None));
+        let job = PairJob {
+            index: p.index,
+            left_ns: p.left_ns,
+            right_ns: p.right_ns,
+            left_mask: self.masks.take(&(0, p.left_ns)),
+            right_mask: self.masks.take(&(1, p.right_ns)),
+            left: p.left,
+            right: p.right,
+            truth_disparity: td,
+            truth_mesh: tm,
+            rig: self.rig.clone(),
+        };
+        tx.send(job).is_ok()
+    }
+}
+
+/// Processes the frames of `events` (any source) with `opts`, writing into `sink` (and the
+/// folder layout with [`ProcessOptions::folder_out`]); `name` names the input in messages and
+/// `damage` is asked at the end for where the input was damaged. See the module documentation.
+pub fn process<I>(
+    events: I,
+    damage: impl FnOnce(&I) -> Option<String> + Send,
+    mut sink: Option<&mut McapSink>,
+    opts: &ProcessOptions,
+    progress: &mut dyn FnMut(&ProcessProgress, Option<&FrameRecord>),
+) -> Result<ProcessSummary>
+where
+    I: Iterator<Item = SourceEvent> + Send,
+{
+    let t0 = Instant::now();
+    let q = opts.queue.max(1);
+    let (job_tx, job_rx) = sync_channel::<PairJob>(q);
+    let (res_tx, res_rx) = sync_channel::<(PairJob, Result<(Reconstruction, f64)>)>(q);
+    let end = opts.max_pairs.map_or(u64::MAX, |n| opts.first_pair.saturating_add(n));
+    let mut summary = ProcessSummary { matcher: opts.pipeline.estimator.name().to_string(), ..Default::default() };
+    let mut rig_attached = false;
+    let mut first_error: Option<CaptureError> = None;
+    let report = std::thread::scope(|scope| -> Result<ReadReport> {
+        let reader = std::thread::Builder::new()
+            .name("uw-process-read".into())
+            .spawn_scoped(scope, move || {
+                let mut a = Assembler {
+                    pairer: Pairer::new(opts.pairing),
+                    masks: Recent::new(256),
+                    truth: Recent::new(64),
+                    pending: VecDeque::new(),
+                    rig: opts.rig.clone().map(Arc::new),
+                    fixed_rig: opts.rig.is_some(),
+                    tolerance: opts.pairing.tolerance_ns,
+                    first: opts.first_pair,
+                    end,
+                    report: ReadReport::default(),
+                };
+                let mut events = events;
+                let mut open = true;
+                for e in events.by_ref() {
+                    if !a.event(e, &job_tx) {
+                        open = false;
+                        break;
+                    }
+                }
+                if open {
+                    let (rest, stats) = std::mem::replace(&mut a.pairer, Pairer::new(opts.pairing)).finish();
+                    a.pending.extend(rest);
+                    a.report.pairing = stats;
+                    while let Some(p) = a.pending.pop_front() {
+                        if !a.send(p, &job_tx) {
+                            break;
+                        }
+                    }
+                } else {
+                    a.report.pairing = a.pairer.stats().clone();
+                }
+                a.report.damage = damage(&events);
+                a.report
+            })
+            .map_err(|e| CaptureError::Input(format!("cannot start the reader thread: {e}")))?;
+        let compute = std::thread::Builder::new()
+            .name("uw-process-compute".into())
+            .spawn_scoped(scope, move || compute_loop(job_rx, res_tx, opts))
+            .map_err(|e| CaptureError::Input(format!("cannot start the compute thread: {e}")))?;
+        // The writer: this thread.
+        let folder = opts.folder_out.as_ref().map(|d| FolderSink { dir: d.clone() });
+        for (job, res) in res_rx.iter() {
+            let rec = match res {
+                Ok((recon, decode_s)) => {
+                    let ts = Instant::now();
+                    let scores = if opts.score { score_job(&recon, job.truth_disparity.as_ref(), job.truth_mesh.as_ref()) } else { Ok(None) };
+                    let score_s = ts.elapsed().as_secs_f64();
+                    match scores {
+                        Ok(scores) => {
+                            let mut rec = frame_record(job.index, job.left_ns, job.right_ns, &recon, scores.as_ref(), &[("decode", decode_s), ("score", score_s)]);
+                            let tw = Instant::now();
+                            let metrics = serde_json::to_value(&rec).unwrap_or_default();
+                            let out = FrameOutput { index: job.index, stamp_ns: job.left_ns, recon: &recon, metrics: &metrics };
+                            let written = (|| -> Result<()> {
+                                if let Some(s) = sink.as_deref_mut() {
+                                    if !rig_attached && let Some(rig) = &job.rig {
+                                        s.attach_rig(rig, job.left_ns)?;
+                                        rig_attached = true;
+                                    }
+                                    s.write_frame(&out)?;
+                                }
+                                if let Some(f) = &folder {
+                                    f.write_frame(&out)?;
+                                }
+                                Ok(())
+                            })();
+                            rec.stage_seconds.insert("write".into(), tw.elapsed().as_secs_f64());
+                            if let Err(e) = written {
+                                // The output is broken: stop reading, report what was done.
+                                first_error.get_or_insert(e);
+                                break;
+                            }
+                            rec
+                        }
+                        Err(e) => failed_record(&job, format!("scoring failed: {e}")),
+                    }
+                }
+                Err(e) => failed_record(&job, e.to_string()),
+            };
+            let p = ProcessProgress { done: summary.frames.len() as u64 + 1, failed: summary.failed() + rec.error.is_some() as u64, expected: None, elapsed_s: t0.elapsed().as_secs_f64() };
+            progress(&p, Some(&rec));
+            summary.frames.push(rec);
+        }
+        drop(res_rx);
+        compute.join().map_err(|_| CaptureError::Input("the compute thread panicked".into()))??;
+        reader.join().map_err(|_| CaptureError::Input("the reader thread panicked".into()))
+    })?;
+    if let Some(e) = first_error {
+        return Err(e);
+    }
+    summary.frames_read = report.frames_read;
+    summary.pairing = report.pairing;
+    summary.selected = report.selected;
+    summary.skipped = report.skipped;
+    summary.skipped_examples = report.skipped_examples;
+    summary.damage = report.damage;
+    summary.seconds = t0.elapsed().as_secs_f64();
+    summary.output = sink.map(|s| s.path().to_path_buf());
+    Ok(summary)
+}
+
+fn failed_record(job: &PairJob, reason: String) -> FrameRecord {
+    FrameRecord {
+        index: job.index,
+        left_stamp_ns: job.left_ns,
+        right_stamp_ns: job.right_ns,
+        points: 0,
+        triangles: 0,
+        disparity_digest: String::new(),
+        rmse_mm: None,
+        bad_2_percent: None,
+        epe_px: None,
+        density_percent: None,
+        stage_seconds: BTreeMap::new(),
+        error: Some(reason),
+    }
+}
+
+/// The compute stage: decode, check the rig, reconstruct. A pair without a rig fails the run
+/// (nothing can be reconstructed without one).
+fn compute_loop(rx: Receiver<PairJob>, tx: SyncSender<(PairJob, Result<(Reconstruction, f64)>)>, opts: &ProcessOptions) -> Result<()> {
+    for job in rx.iter() {
+        let Some(rig) = job.rig.clone() else {
+            return Err(CaptureError::Input(
+                "no rig: the recording has no rig.json attachment and no left/right foxglove.CameraCalibration messages before its first pair; give one with --rig".into(),
+            ));
+        };
+        let t = Instant::now();
+        let res = decode_job(&job, &opts.limits).and_then(|input| {
+            let decode_s = t.elapsed().as_secs_f64();
+            let recon = opts.pipeline.reconstruct(&rig, &input, &mut |_, _| {})?;
+            Ok((recon, decode_s))
+        });
+        if tx.send((job, res)).is_err() {
+            break;
+        }
+    }
+    Ok(())
+}
+
+/// [`process`] of an MCAP file into an MCAP file (`output`, `None`: no recording).
+pub fn process_file(
+    input: &Path,
+    output: Option<&Path>,
+    opts: &ProcessOptions,
+    progress: &mut dyn FnMut(&ProcessProgress, Option<&FrameRecord>),
+) -> Result<ProcessSummary> {
+    let source = McapSource::open(input, opts.source.clone())?;
+    let mut sink = output.map(|p| McapSink::create(p, opts.sink)).transpose()?;
+    let summary = process(source, |s| s.reader().damage().map(|d| d.to_string()), sink.as_mut(), opts, progress)?;
+    if let Some(s) = sink {
+        s.finish()?;
+    }
+    Ok(summary)
+}
