@@ -2,11 +2,12 @@
 //!
 //! # Room
 //!
-//! The top of the stack: one module per subcommand in `commands/`, plots (`plot`), and (issue
-//! 11) the ingest server. Every subcommand that reconstructs builds a `uw_pipeline::Pipeline`;
+//! The top of the stack: one module per subcommand in `commands/`, plots (`plot`), and the
+//! ingest server (`server`, `uw-recon serve`). Every subcommand that reconstructs builds a `uw_pipeline::Pipeline`;
 //! none keeps its own copy of a stage. Its end-to-end tests are in the workspace's `tests/cli/`.
 
 mod commands;
+mod server;
 // A small plotting library (tested on its own); not every option is used by today's commands.
 #[allow(dead_code)]
 mod plot;
@@ -45,6 +46,12 @@ enum Command {
     Reconstruct(commands::reconstruct::Args),
     /// The paper's experiment matrix on the simulator, every matcher: CSV, summary and plots.
     Suite(commands::suite::Args),
+    /// Reconstruct every pair of a recording (MCAP or PNG folder) into an MCAP recording.
+    Process(commands::process::Args),
+    /// The ingest server: frame pairs over HTTP (or a replayed recording) into rolling MCAP recordings and a live view.
+    Serve(commands::serve::Args),
+    /// Draw one frame of a result recording: rectified image, disparity and point cloud.
+    View(commands::view::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -61,6 +68,9 @@ fn main() -> std::process::ExitCode {
         Command::Bench(args) => commands::bench::run(args),
         Command::Reconstruct(args) => commands::reconstruct::run(args),
         Command::Suite(args) => commands::suite::run(args),
+        Command::Process(args) => commands::process::run(args),
+        Command::Serve(args) => commands::serve::run(args),
+        Command::View(args) => commands::view::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

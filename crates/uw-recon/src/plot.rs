@@ -546,6 +546,13 @@ fn draw_marker(img: &mut RgbImage, c: &Clip, p: (f64, f64), r: f64, m: Marker, c
     }
 }
 
+/// Draws a label (the plots' font at scale `s`) with its top-left corner at `(x, y)` anywhere
+/// on `img`.
+pub fn label(img: &mut RgbImage, x: i64, y: i64, text: &str, s: u32, col: Rgb<u8>) {
+    let c = Clip { x0: 0, y0: 0, x1: img.width() as i64 - 1, y1: img.height() as i64 - 1 };
+    draw_text(img, &c, x, y, text, s, col);
+}
+
 /// Width in pixels of `text` at scale `s` (6 columns per character: 5 of glyph, 1 of space).
 fn text_width(text: &str, s: u32) -> u32 {
     (text.chars().count() as u32 * 6).saturating_sub(1) * s

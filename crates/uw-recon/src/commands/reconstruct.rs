@@ -80,6 +80,16 @@ fn parse_matcher(s: &str) -> Result<MatcherArg, String> {
     uw_pipeline::estimate::by_name(s).map(MatcherArg).map_err(|e| e.to_string())
 }
 
+/// `--matcher` for other subcommands.
+pub fn parse_matcher_arg(s: &str) -> Result<MatcherArg, String> {
+    parse_matcher(s)
+}
+
+/// `--depth-range-m MIN:MAX` for other subcommands.
+pub fn parse_range_arg(s: &str) -> Result<(f64, f64), String> {
+    parse_range(s)
+}
+
 /// Parses `MIN:MAX` (metres).
 fn parse_range(s: &str) -> Result<(f64, f64), String> {
     let bad = || format!("`{s}`: expected MIN:MAX in metres, e.g. 0.3:1.0");
