@@ -24,12 +24,14 @@ if [ ! -x .venv/bin/python ]; then
   echo "setup: creating .venv" >&2
   python3 -m venv .venv
 fi
+# The stamp is every requirements file requirements.txt includes, so a change to any reinstalls.
 stamp=.venv/.requirements.stamp
-if [ ! -f "$stamp" ] || ! cmp -s python/requirements.txt "$stamp"; then
+reqs=$(cat python/requirements.txt python/requirements-server.txt)
+if [ ! -f "$stamp" ] || [ "$reqs" != "$(cat "$stamp")" ]; then
   echo "setup: installing python/requirements.txt" >&2
   .venv/bin/python -m pip install -q --upgrade pip
   .venv/bin/python -m pip install -q -r python/requirements.txt
-  cp python/requirements.txt "$stamp"
+  printf '%s' "$reqs" > "$stamp"
 fi
 
 # Build the extension into the virtualenv (incremental after the first time).

@@ -560,3 +560,34 @@ def read_pfm(path: str | PathLike[str]) -> npt.NDArray[np.float32]:
 
 def write_pfm(path: str | PathLike[str], image: npt.NDArray[np.float32]) -> None:
     """Writes a float32 (H, W) array as a grey little-endian PFM."""
+
+def process_recording_json(
+    input: str | PathLike[str],
+    output: str | PathLike[str] | None = None,
+    *,
+    first_pair: int = 0,
+    max_pairs: int | None = None,
+    matcher: str = "sgm",
+    depth_range_m: tuple[float, float] = (0.3, 1.0),
+    score: bool = True,
+    rig: str | PathLike[str] | None = None,
+) -> str:
+    """Processes pairs first_pair..first_pair+max_pairs of an MCAP recording (as `uw-recon
+    process`); writes their results to `output` (MCAP) and returns the summary as JSON text
+    (`frames_read`, `pairs`, `processed`, `failed`, `pairs_per_second`, `rmse_mm`, `frames`)."""
+
+def synth_sequence(
+    out: str | PathLike[str],
+    frames: int,
+    *,
+    size: tuple[int, int] = (640, 480),
+    fps: float = 30.0,
+    seed: int = 0,
+    depth_m: float = 0.6,
+    jitter_ms: float = 1.0,
+    drop_probability: float = 0.02,
+    supersample: int = 2,
+    rig: str = "housing",
+) -> tuple[int, int, int]:
+    """Renders a swimming fish into an MCAP recording (as `uw-recon synth sequence`); returns
+    (frames, dropped_left, dropped_right)."""

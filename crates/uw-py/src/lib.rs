@@ -23,6 +23,7 @@ mod scene;
 mod pipeline;
 mod eval;
 mod metrics;
+mod capture;
 
 /// The native module behind `import uwcore`.
 #[pymodule]
@@ -42,5 +43,6 @@ fn _uwcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     pipeline::register(m)?;
     eval::register(m)?;
     metrics::register(m)?;
+    capture::register(m)?;
     Ok(())
 }
