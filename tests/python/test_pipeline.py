@@ -60,7 +60,7 @@ def test_bad_input_raises_clear_errors(scene):
     # Property: size mismatch and an unknown matcher raise uw errors that say what is wrong.
     with pytest.raises(uwcore.MismatchError, match="right image is 100x80"):
         uwcore.reconstruct(scene["rig"], scene["left"], np.zeros((80, 100, 3), np.uint8))
-    with pytest.raises(uwcore.InvalidParameterError, match="sgm or semi-dense"):
+    with pytest.raises(uwcore.InvalidParameterError, match="use one of sgm, sgm-5, semi-dense"):
         uwcore.reconstruct(scene["rig"], scene["left"], scene["right"], matcher="bm")
     with pytest.raises(uwcore.InvalidParameterError, match="disparity range larger than the image"):
         uwcore.reconstruct(scene["rig"], scene["left"], scene["right"], depth_range_m=(0.02, 1.0))

@@ -31,6 +31,7 @@ use std::cell::Cell;
 use std::path::Path;
 use uw_core::cloud::PointCloud;
 use uw_core::export::ply::{PLY_MAX_EXPANSION, decode_ply, encode_ply_cloud, encode_ply_mesh};
+use uw_core::export::mesh_io::parse_obj;
 use uw_core::export::{PlyFormat, PlyOptions};
 use uw_core::image_io::{PngLimits, decode_png};
 use uw_core::mesh::TriMesh;
@@ -365,6 +366,47 @@ fn ply_mutations_are_handled() {
         let bytes = apply(base, &muts, if ascii { usize::MAX } else { header_len });
         let (r, peak) = peak_during(|| decode_ply(&bytes, Path::new("fuzz.ply")));
         Outcome::of(&r, peak, 2 * PLY_MAX_EXPANSION * bytes.len() + SLACK, muts.is_empty())
+    });
+}
+
+/// An OBJ text: 0-12 vertices, then faces of 3-5 corners in the four corner spellings (`v`,
+/// `v/vt`, `v//vn`, `v/vt/vn`), positive or negative indices, comments and other records.
+fn valid_obj() -> impl Strategy<Value = Vec<u8>> {
+    (prop::collection::vec(vec3(-2.0..2.0), 0..12), prop::collection::vec((3usize..6, any::<u64>()), 0..8)).prop_map(|(vs, faces)| {
+        let mut t = String::from("# fuzz\nmtllib none.mtl\no thing\n");
+        for v in &vs {
+            t += &format!("v {} {} {}\nvt 0.5 0.5\nvn 0 0 1\n", v.x, v.y, v.z);
+        }
+        if vs.len() >= 3 {
+            for (corners, bits) in faces {
+                t += "f";
+                for c in 0..corners {
+                    let k = (bits >> (4 * c)) as usize % vs.len();
+                    let idx = if bits >> (40 + c) & 1 == 1 { -((vs.len() - k) as i64) } else { k as i64 + 1 };
+                    t += &match (bits >> (50 + 2 * c)) & 3 {
+                        0 => format!(" {idx}"),
+                        1 => format!(" {idx}/1"),
+                        2 => format!(" {idx}//1"),
+                        _ => format!(" {idx}/1/1"),
+                    };
+                }
+                t += "\n";
+            }
+        }
+        t.into_bytes()
+    })
+}
+
+/// OBJ (the mesh reader of `export::mesh_io`): no panic, descriptive errors, peak memory within
+/// 32 bytes per input byte (positions take 24 bytes per `v` record of at least 7 bytes;
+/// fan-triangulated faces 12 bytes per extra corner of at least 2; vectors grow by doubling).
+#[test]
+fn obj_mutations_are_handled() {
+    fuzz("fuzz.obj", 0x5eed_0006, (valid_obj(), mutations()), |(base, muts)| {
+        let bytes = apply(base, &muts, usize::MAX);
+        let text = String::from_utf8_lossy(&bytes);
+        let (r, peak) = peak_during(|| parse_obj(&text, Path::new("fuzz.obj")));
+        Outcome::of(&r, peak, 32 * text.len() + SLACK, muts.is_empty())
     });
 }
 

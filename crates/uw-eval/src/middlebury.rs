@@ -143,8 +143,10 @@ impl MiddleburyCalib {
         if self.width == 0 || self.height == 0 || self.width > 65_536 || self.height > 65_536 {
             return Err(Error::invalid("width/height", format!("image size {}x{} must be within 1..=65536 per side", self.width, self.height)));
         }
-        if self.ndisp == 0 || self.ndisp > self.width {
-            return Err(Error::invalid("ndisp", format!("must be within 1..=width ({}), got {}", self.width, self.ndisp)));
+        // Middlebury calls ndisp "a conservative bound", so it may exceed a cropped image's
+        // width; only values no matcher could allocate are refused.
+        if self.ndisp == 0 || self.ndisp > 65_536 {
+            return Err(Error::invalid("ndisp", format!("must be within 1..=65536, got {}", self.ndisp)));
         }
         for (name, k) in [("cam0", &self.cam0), ("cam1", &self.cam1)] {
             let form = k[(0, 1)] == 0.0 && k[(1, 0)] == 0.0 && k[(2, 0)] == 0.0 && k[(2, 1)] == 0.0 && k[(2, 2)] == 1.0;
