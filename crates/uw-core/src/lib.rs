@@ -4,8 +4,8 @@
 //!
 //! The foundation every other `uw-*` crate builds on; it depends on none of them. It owns the
 //! camera and refraction models ([`camera`], [`refraction`], [`presets`], [`analysis`]),
-//! calibration ([`calib`], with the board model, [`rig`], [`rig_opencv`]), rectification and
-//! remapping ([`rectify`], [`remap`]), classical matching and cost aggregation ([`stereo`]),
+//! calibration ([`calib`], with the board model and calibration from image folders, [`rig`],
+//! [`rig_opencv`]), rectification and remapping ([`rectify`], [`remap`]), classical matching and cost aggregation ([`stereo`]),
 //! triangulation ([`triangulate`]), point clouds ([`cloud`]), meshes ([`mesh`]), ray casting
 //! ([`geometry`]), file formats ([`export`], [`pfm`], bounded PNG decoding in [`image_io`]) and the shared thread pool ([`par`]).
 //! The simulator (`uw-sim`), evaluation (`uw-eval`), learned kernels (`uw-gpu`) and the

@@ -1,7 +1,9 @@
-//! Calibration: the checkerboard target ([`board`]), its detection and camera/rig calibration.
+//! Calibration: the checkerboard target ([`board`]), its detection, camera/rig calibration, and
+//! calibration straight from image folders ([`folder`]).
 
 pub mod board;
 pub mod checkerboard;
+pub mod folder;
 pub mod stereo;
 pub mod zhang;
 

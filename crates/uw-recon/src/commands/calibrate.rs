@@ -1,14 +1,13 @@
 //! `uw-recon calibrate`: stereo calibration from checkerboard image pairs in a directory.
 
 use anyhow::{Context, bail};
-use nalgebra::{Vector2, Vector3};
 use serde_json::json;
-use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use uw_core::Rig;
-use uw_core::calib::checkerboard::{DetectOptions, detect_checkerboard};
-use uw_core::calib::stereo::{StereoOptions, calibrate_stereo};
-use uw_core::calib::zhang::{CalibrationOptions, ViewObservations};
+use uw_core::calib::Checkerboard;
+use uw_core::calib::folder::{ImageCalibration, RejectedView, ReportedOutlier, calibrate_stereo_folder};
+use uw_core::calib::stereo::StereoOptions;
+use uw_core::calib::zhang::CalibrationOptions;
 
 /// Arguments of `uw-recon calibrate`.
 #[derive(Debug, clap::Args)]
@@ -54,28 +53,6 @@ pub struct Args {
 }
 
 
-/// The left and right image of one view, where present.
-type ImagePair = (Option<PathBuf>, Option<PathBuf>);
-
-/// `left_<id>.png` / `right_<id>.png` files of `dir`, by id.
-fn image_pairs(dir: &Path) -> anyhow::Result<BTreeMap<String, ImagePair>> {
-    let mut pairs: BTreeMap<String, ImagePair> = BTreeMap::new();
-    for entry in std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))? {
-        let path = entry?.path();
-        let Some(name) = path.file_name().and_then(|n| n.to_str()) else { continue };
-        let Some(stem) = name.strip_suffix(".png") else { continue };
-        if let Some(id) = stem.strip_prefix("left_") {
-            pairs.entry(id.to_string()).or_default().0 = Some(path.clone());
-        } else if let Some(id) = stem.strip_prefix("right_") {
-            pairs.entry(id.to_string()).or_default().1 = Some(path.clone());
-        }
-    }
-    if pairs.is_empty() {
-        bail!("{}: no left_*.png / right_*.png images found", dir.display());
-    }
-    Ok(pairs)
-}
-
 /// What [`calibrate_dir`] found and wrote.
 #[derive(Debug)]
 pub struct Outcome {
@@ -86,74 +63,22 @@ pub struct Outcome {
     /// The full stereo fit.
     pub result: uw_core::calib::stereo::StereoResult,
     /// Views (or cameras of views) not used, with reasons.
-    pub rejected: Vec<serde_json::Value>,
+    pub rejected: Vec<RejectedView>,
     /// Outlier views, kept or dropped.
-    pub outliers: Vec<serde_json::Value>,
+    pub outliers: Vec<ReportedOutlier>,
     /// Number of calibrations in the written rig file.
     pub rig_calibrations: usize,
 }
 
-/// Detects the board in every pair of `args.dir`, calibrates, and writes the rig file; prints
+/// Detects the board in every pair of `args.dir` and calibrates
+/// ([`uw_core::calib::folder::calibrate_stereo_folder`]), then writes the rig file; prints
 /// nothing (the `demo` command reuses it).
 pub fn calibrate_dir(args: &Args) -> anyhow::Result<Outcome> {
     if !(args.square_mm.is_finite() && args.square_mm > 0.0) {
         bail!("--square-mm must be a positive number of millimetres, got {}", args.square_mm);
     }
     let (cols, rows) = args.board;
-    let sq = args.square_mm / 1000.0;
-    let object_points: Vec<Vector3<f64>> =
-        (0..rows).flat_map(|r| (0..cols).map(move |c| Vector3::new(c as f64 * sq, r as f64 * sq, 0.0))).collect();
-    let pairs = image_pairs(&args.dir)?;
-    let ids: Vec<String> = pairs.keys().cloned().collect();
-    let mut rejected = Vec::new();
-    let mut obs: [Vec<ViewObservations>; 2] = [Vec::new(), Vec::new()];
-    let mut sizes: [Option<(u32, u32)>; 2] = [None, None];
-    let detect_opts = DetectOptions::default();
-    for (vi, id) in ids.iter().enumerate() {
-        let (l, r) = &pairs[id];
-        for (ci, (camera, path)) in [("left", l), ("right", r)].into_iter().enumerate() {
-            let Some(path) = path else {
-                rejected.push(json!({"view": id, "camera": camera, "reason": format!("no {camera}_{id}.png")}));
-                continue;
-            };
-            let img = uw_pipeline::load::read_image(path).with_context(|| format!("cannot read image {}", path.display()))?.into_luma8();
-            let size = img.dimensions();
-            match sizes[ci] {
-                None => sizes[ci] = Some(size),
-                Some(s) if s != size => bail!(
-                    "{}: image is {}x{} but the other {camera} images are {}x{}; all images of one camera must match",
-                    path.display(),
-                    size.0,
-                    size.1,
-                    s.0,
-                    s.1
-                ),
-                Some(_) => {}
-            }
-            match detect_checkerboard(&img, args.board, &detect_opts) {
-                Ok(c) => obs[ci].push(ViewObservations {
-                    view: vi,
-                    object_points: object_points.clone(),
-                    image_points: c.points.iter().map(|p| Vector2::new(p.x, p.y)).collect(),
-                }),
-                Err(reason) => rejected.push(json!({"view": id, "camera": camera, "reason": reason.to_string()})),
-            }
-        }
-    }
-    let [left_obs, right_obs] = obs;
-    let (Some(left_size), Some(right_size)) = (sizes[0], sizes[1]) else {
-        bail!("{}: need both left_*.png and right_*.png images", args.dir.display());
-    };
-    for (camera, o) in [("left", &left_obs), ("right", &right_obs)] {
-        if o.len() < 3 {
-            bail!(
-                "only {} {camera} image(s) with a complete {cols}x{rows} board (3 or more needed, 10-20 advised); \
-                 rejected views: {}",
-                o.len(),
-                serde_json::to_string(&rejected)?
-            );
-        }
-    }
+    let board = Checkerboard::new(u32::try_from(cols)?, u32::try_from(rows)?, args.square_mm / 1000.0);
     let opts = StereoOptions {
         mono: CalibrationOptions {
             fix_k3: args.fix_k3,
@@ -164,24 +89,10 @@ pub fn calibrate_dir(args: &Args) -> anyhow::Result<Outcome> {
         },
         refine_intrinsics: !args.keep_mono_intrinsics,
     };
-    let res = calibrate_stereo(&left_obs, &right_obs, left_size, right_size, &opts)?;
+    let ImageCalibration { result: res, view_ids: ids, rejected, outliers } = calibrate_stereo_folder(&args.dir, &board, &opts)?;
     let mut cal = res.calibration.clone();
     if args.in_air {
         cal.depth_m = None;
-    }
-    let mut outliers = Vec::new();
-    for (camera, list, dropped) in [
-        ("left", &res.left.outliers, &res.left.dropped_views),
-        ("right", &res.right.outliers, &res.right.dropped_views),
-        ("stereo", &res.outliers, &res.dropped_views),
-    ] {
-        for o in list {
-            let is_dropped = dropped.contains(&o.view);
-            outliers.push(json!({"view": ids[o.view], "camera": camera, "rms_px": o.rms_px, "reason": o.reason, "dropped": is_dropped}));
-            if is_dropped {
-                rejected.push(json!({"view": ids[o.view], "camera": camera, "reason": format!("outlier: {}", o.reason)}));
-            }
-        }
     }
 
     let mut rig = if args.append && args.out.exists() {
@@ -236,10 +147,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             rejected.len()
         );
         for r in &rejected {
-            println!("  rejected {} {}: {}", r["camera"].as_str().unwrap_or(""), r["view"].as_str().unwrap_or(""), r["reason"].as_str().unwrap_or(""));
+            println!("  rejected {} {}: {}", r.camera, r.id, r.reason);
         }
-        for o in outliers.iter().filter(|o| o["dropped"] == false) {
-            println!("  outlier (kept) {} {}: {}", o["camera"].as_str().unwrap_or(""), o["view"].as_str().unwrap_or(""), o["reason"].as_str().unwrap_or(""));
+        for o in outliers.iter().filter(|o| !o.dropped) {
+            println!("  outlier (kept) {} {}: {}", o.camera, o.id, o.reason);
         }
         println!("RMS reprojection error: left {:.3} px, right {:.3} px, stereo {:.3} px", res.left.rms_px, res.right.rms_px, res.rms_px);
         for (name, c) in [("left", &cal.left), ("right", &cal.right)] {
