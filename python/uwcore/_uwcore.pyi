@@ -1,12 +1,28 @@
-"""Type stubs for the native module `uwcore._uwcore`."""
+"""Type stubs for the native module `uwcore._uwcore`.
+
+Every function that returns more than one value returns a record: a frozen class whose
+attributes (read-only properties here) are numpy arrays, numbers, strings, other records or
+lists of them, with `to_dict()`. `tests/python/test_stubs.py` runs `mypy.stubtest` on this file
+against the compiled module: a function, class or attribute added or renamed without its stub
+fails the tests.
+"""
 
 from os import PathLike
-from typing import Any, Optional, Sequence
+from typing import Any, Optional, Sequence, final
+
+from typing_extensions import Self
 
 import numpy as np
 import numpy.typing as npt
 
 __version__: str
+
+_F32 = npt.NDArray[np.float32]
+_F64 = npt.NDArray[np.float64]
+_U8 = npt.NDArray[np.uint8]
+_U32 = npt.NDArray[np.uint32]
+_Bool = npt.NDArray[np.bool_]
+_Path = str | PathLike[str]
 
 # --- errors -------------------------------------------------------------------------------------
 
@@ -18,11 +34,12 @@ class NumericalError(UwError): ...
 
 # --- cameras and rigs ---------------------------------------------------------------------------
 
+@final
 class PinholeCamera:
     """Central camera: pinhole intrinsics plus OpenCV distortion (k1, k2, p1, p2, k3)."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         width: int,
         height: int,
         fx: float,
@@ -30,7 +47,7 @@ class PinholeCamera:
         cx: float,
         cy: float,
         distortion: list[float] | None = None,
-    ) -> None: ...
+    ) -> Self: ...
     @property
     def width(self) -> int: ...
     @property
@@ -51,6 +68,7 @@ class PinholeCamera:
     def backproject(self, pixels: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """(N, 2) pixels -> (N, 3) unit ray directions."""
 
+@final
 class StereoCalibration:
     @property
     def depth_m(self) -> float | None: ...
@@ -66,6 +84,7 @@ class StereoCalibration:
     @property
     def rms_px(self) -> float | None: ...
 
+@final
 class Rig:
     @staticmethod
     def load(path: str | PathLike[str]) -> Rig: ...
@@ -83,9 +102,31 @@ class Rig:
 
 # --- stereo matching ----------------------------------------------------------------------------
 
+@final
+class DisparityResult:
+    """`sgm` / `semi_dense` output: float32 (H, W) maps, rectified left frame."""
+
+    @property
+    def disparity(self) -> _F32:
+        """x_left - x_right, inf where invalid."""
+    @property
+    def confidence(self) -> _F32:
+        """In [0, 1], 0 where invalid."""
+    def to_dict(self) -> dict[str, Any]: ...
+
+@final
+class DisparityBounds:
+    """Per-pixel disparity interval [lo, hi] (lo > hi: no search), float32 (H, W)."""
+
+    @property
+    def lo(self) -> _F32: ...
+    @property
+    def hi(self) -> _F32: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
 def sgm(
-    left: npt.NDArray[np.uint8],
-    right: npt.NDArray[np.uint8],
+    left: _U8,
+    right: _U8,
     num_disparities: int = 128,
     min_disparity: int = 0,
     p1: int = 7,
@@ -94,34 +135,35 @@ def sgm(
     uniqueness: float = 0.03,
     lr_max_diff: float = 1.0,
     speckle_size: int = 100,
-    mask: npt.NDArray[np.uint8] | None = None,
-    bounds_lo: npt.NDArray[np.float32] | None = None,
-    bounds_hi: npt.NDArray[np.float32] | None = None,
+    mask: _U8 | None = None,
+    bounds_lo: _F32 | None = None,
+    bounds_hi: _F32 | None = None,
     five_paths: bool = False,
-) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
-    """Census + semi-global matching on a rectified grey pair -> (disparity, confidence); inf = invalid.
+) -> DisparityResult:
+    """Census + semi-global matching on a rectified grey pair; inf = invalid.
 
-    bounds_lo/bounds_hi (float32, image size, both or neither): per-pixel disparity interval
-    [lo, hi]; the search shrinks to their union inside the mask and no pixel leaves its own.
-    five_paths: one downward sweep over 5 directions (OpenCV's MODE_SGBM set), overrides eight_paths."""
+    bounds_lo/bounds_hi (float32, image size, both or neither; e.g. a `DisparityBounds`' lo and
+    hi): per-pixel disparity interval [lo, hi]; the search shrinks to their union inside the mask
+    and no pixel leaves its own. five_paths: one downward sweep over 5 directions (OpenCV's
+    MODE_SGBM set), overrides eight_paths."""
 
 def disparity_bounds_from_masks(
-    left_mask: npt.NDArray[np.uint8],
-    right_mask: npt.NDArray[np.uint8] | None = None,
+    left_mask: _U8,
+    right_mask: _U8 | None = None,
     lo: float = 0.0,
     hi: float = 127.0,
     margin_px: float = 2.0,
-) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
-    """Per-pixel (lo, hi) disparity bounds from rectified target masks (right mask row extents)."""
+) -> DisparityBounds:
+    """Per-pixel disparity bounds from rectified target masks (right mask row extents)."""
 
 # --- semi-dense matching (h/semidense: uw_core::stereo::semidense) -----------------------------
 
 def semi_dense(
-    left: npt.NDArray[np.uint8],
-    right: npt.NDArray[np.uint8],
+    left: _U8,
+    right: _U8,
     min_disparity: int = 0,
     num_disparities: int = 128,
-    mask: npt.NDArray[np.uint8] | None = None,
+    mask: _U8 | None = None,
     support_step: int = 5,
     support_ratio: float = 0.85,
     min_texture: float = 2.0,
@@ -135,8 +177,8 @@ def semi_dense(
     speckle_size: int = 100,
     speckle_range: float = 1.0,
     gap_width: int = 3,
-) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
-    """ELAS-like semi-dense matching on a rectified grey pair -> (disparity, confidence); inf = invalid.
+) -> DisparityResult:
+    """ELAS-like semi-dense matching on a rectified grey pair; inf = invalid.
 
     Support points on a `support_step` grid, a Delaunay plane prior, and a dense search near it.
     Pixels with a mean horizontal gradient below `min_texture` grey levels stay invalid."""
@@ -145,18 +187,20 @@ def semi_dense(
 
 # --- refraction (flat ports, built-in rigs, depth-dependent calibration analysis) ---------------
 
+@final
 class FlatPort:
-    """Planar port in the camera frame: air gap, glass slab, water (metres, refractive indices)."""
+    """Planar port in the camera frame: air gap, glass slab, water (metres, refractive indices);
+    `n_air` defaults to 1.000277, `normal` to the optical axis (0, 0, 1)."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         lens_to_glass_m: float,
         glass_thickness_m: float,
         n_glass: float,
         n_water: float,
-        n_air: float = 1.000277,
-        normal: tuple[float, float, float] | list[float] = (0.0, 0.0, 1.0),
-    ) -> None: ...
+        n_air: float = ...,
+        normal: tuple[float, float, float] | list[float] = ...,
+    ) -> Self: ...
     @property
     def lens_to_glass_m(self) -> float: ...
     @property
@@ -170,20 +214,114 @@ class FlatPort:
     @property
     def normal(self) -> list[float]: ...
 
+@final
 class Housing:
     """Camera (or projector) behind an optional flat port; exact refractive projection."""
 
-    def __init__(self, camera: PinholeCamera, port: FlatPort | None = None) -> None: ...
+    def __new__(cls, camera: PinholeCamera, port: FlatPort | None = None) -> Self: ...
     @property
     def camera(self) -> PinholeCamera: ...
     @property
     def port(self) -> FlatPort | None: ...
     def project(self, points: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """(N, 3) water points (housing frame) -> (N, 2) pixels; NaN rows where no path exists."""
-    def backproject(
-        self, pixels: npt.NDArray[np.float64]
-    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-        """(N, 2) pixels -> (origins, unit directions), each (N, 3), rays in water; NaN for TIR."""
+    def backproject(self, pixels: _F64) -> Rays:
+        """(N, 2) pixels -> rays in water from the outer port surface; NaN rows for TIR."""
+
+@final
+class Rays:
+    """`Housing.backproject` output, one row per pixel."""
+
+    @property
+    def origins(self) -> _F64:
+        """(N, 3) metres, housing frame, on the outer port surface."""
+    @property
+    def directions(self) -> _F64:
+        """(N, 3) unit directions in water."""
+    def to_dict(self) -> dict[str, Any]: ...
+
+@final
+class PhysicalRig:
+    """`rig_physical` output: the housings and their poses in the left frame."""
+
+    @property
+    def left(self) -> Housing: ...
+    @property
+    def right(self) -> Housing: ...
+    @property
+    def left_from_right(self) -> _F64:
+        """4x4."""
+    @property
+    def projector(self) -> Housing | None: ...
+    @property
+    def left_from_projector(self) -> _F64 | None:
+        """4x4, or None without a projector."""
+    def to_dict(self) -> dict[str, Any]: ...
+
+@final
+class CentralFit:
+    """The pinhole camera fitted to one refractive camera at the calibration depth."""
+
+    @property
+    def camera(self) -> PinholeCamera: ...
+    @property
+    def centre_offset_m(self) -> float: ...
+    @property
+    def rms_px(self) -> float: ...
+    @property
+    def max_px(self) -> float: ...
+    @property
+    def num_points(self) -> int: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
+@final
+class DepthRow:
+    """One depth of `analyze_refraction`: errors of the central approximation there."""
+
+    @property
+    def depth_m(self) -> float: ...
+    @property
+    def depth_error_percent(self) -> float: ...
+    @property
+    def depth_error_rms_percent(self) -> float: ...
+    @property
+    def reprojection_px(self) -> float: ...
+    @property
+    def reprojection_rms_px(self) -> float: ...
+    @property
+    def point_error_mm(self) -> float:
+        """A report figure, millimetres."""
+    @property
+    def num_points(self) -> int: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
+@final
+class RefractionAnalysis:
+    """`analyze_refraction` output (the fields of `uw-recon refraction analyze --json`)."""
+
+    @property
+    def calib_depth_m(self) -> float: ...
+    @property
+    def centre(self) -> str:
+        """"free" or "fixed"."""
+    @property
+    def left(self) -> CentralFit: ...
+    @property
+    def right(self) -> CentralFit: ...
+    @property
+    def rows(self) -> list[DepthRow]: ...
+    @property
+    def max_depth_error_percent(self) -> float: ...
+    @property
+    def max_reprojection_px(self) -> float: ...
+    @property
+    def calibration(self) -> StereoCalibration: ...
+    @property
+    def recommended_calib_depth_m(self) -> float | None:
+        """With `recommend`: the calibration depth with the smallest worst depth error."""
+    @property
+    def recommended_max_depth_error_percent(self) -> float | None: ...
+    def to_dict(self) -> dict[str, Any]: ...
 
 def water_index(salinity_psu: float, temperature_c: float, wavelength_nm: float) -> float:
     """Refractive index of water, Quan & Fry (1995)."""
@@ -191,79 +329,247 @@ def water_index(salinity_psu: float, temperature_c: float, wavelength_nm: float)
 def builtin_rig(name: str) -> Rig:
     """Built-in rig: "housing" (lens 5 mm behind a 10 mm acrylic port) or "tank" (50 mm air gap)."""
 
-def rig_physical(rig: Rig | str) -> dict[str, Housing | npt.NDArray[np.float64]]:
-    """{"left", "right": Housing, "left_from_right": 4x4[, "projector", "left_from_projector"]}."""
+def rig_physical(rig: Rig | str) -> PhysicalRig:
+    """The physical (exact refractive) description of a rig; InvalidParameterError without one."""
 
 def analyze_refraction(
     rig: Rig | str,
     calib_depth_m: float = 0.6,
-    range_m: tuple[float, float] = (0.3, 1.3),
+    range_m: tuple[float, float] = ...,
     depth_step_m: float = 0.05,
     fixed_centre: bool = False,
     recommend: bool = True,
-) -> dict[str, object]:
-    """Error of the central approximation vs depth; keys as `uw-recon refraction analyze --json`
-    ("rows", "max_depth_error_percent", "max_reprojection_px", "left", "right",
-    "recommended_calib_depth_m", ...) plus "calibration" (StereoCalibration)."""
+) -> RefractionAnalysis:
+    """Error of the central approximation vs depth (`uw-recon refraction analyze`); `range_m`
+    defaults to (0.3, 1.3) m."""
 
-# --- calib (uw_core::calib::zhang / stereo) -------------------------------------------------
+# --- calib (uw_core::calib::zhang / stereo / folder) --------------------------------------------
+
+@final
+class OutlierView:
+    """A view whose reprojection error is far above the others'."""
+
+    @property
+    def view(self) -> int: ...
+    @property
+    def rms_px(self) -> float: ...
+    @property
+    def reason(self) -> str: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
+@final
+class MonoCalibration:
+    """`calibrate_camera` output."""
+
+    @property
+    def camera(self) -> PinholeCamera:
+        """The calibrated camera: `k_matrix()`, `distortion` (k1 k2 p1 p2 k3), fx, fy, cx, cy."""
+    @property
+    def rms_px(self) -> float: ...
+    @property
+    def views(self) -> list[int]:
+        """Indices of the views used."""
+    @property
+    def per_view_rms_px(self) -> list[float]: ...
+    @property
+    def cam_from_board(self) -> _F64:
+        """(V, 4, 4) board pose in the camera for each used view."""
+    @property
+    def outliers(self) -> list[OutlierView]: ...
+    @property
+    def dropped_views(self) -> list[int]: ...
+    @property
+    def iterations(self) -> int: ...
+    @property
+    def converged(self) -> bool: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
+@final
+class StereoCalibrationResult:
+    """`calibrate_stereo` output."""
+
+    @property
+    def calibration(self) -> StereoCalibration:
+        """Depth tag: the median board distance along the left optical axis."""
+    @property
+    def left(self) -> MonoCalibration: ...
+    @property
+    def right(self) -> MonoCalibration: ...
+    @property
+    def left_from_right(self) -> _F64:
+        """4x4 right camera pose in the left frame."""
+    @property
+    def right_from_left(self) -> _F64:
+        """4x4 inverse: OpenCV's [R T; 0 0 0 1] (x_right = R x_left + T, metres)."""
+    @property
+    def baseline_m(self) -> float: ...
+    @property
+    def depth_m(self) -> float | None: ...
+    @property
+    def rms_px(self) -> float: ...
+    @property
+    def views(self) -> list[int]: ...
+    @property
+    def per_view_rms_px(self) -> list[float]: ...
+    @property
+    def outliers(self) -> list[OutlierView]: ...
+    @property
+    def dropped_views(self) -> list[int]: ...
+    @property
+    def converged(self) -> bool: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
+@final
+class RejectedView:
+    """A view (or one camera of it) that an image calibration did not use."""
+
+    @property
+    def view(self) -> int:
+        """Index in the input (sorted by id for a folder)."""
+    @property
+    def id(self) -> str:
+        """The <id> of left_<id>.png, or the index as text."""
+    @property
+    def camera(self) -> str:
+        """"left", "right" or "stereo"."""
+    @property
+    def reason(self) -> str: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
+@final
+class ReportedOutlier:
+    """An outlier of the mono ("left", "right") or joint ("stereo") fit, kept or dropped."""
+
+    @property
+    def view(self) -> int: ...
+    @property
+    def id(self) -> str: ...
+    @property
+    def camera(self) -> str: ...
+    @property
+    def rms_px(self) -> float: ...
+    @property
+    def reason(self) -> str: ...
+    @property
+    def dropped(self) -> bool: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
+@final
+class ImageCalibration:
+    """`calibrate_stereo_images` / `calibrate_stereo_folder` output."""
+
+    @property
+    def stereo(self) -> StereoCalibrationResult:
+        """The fit; its view indices index `view_ids`."""
+    @property
+    def view_ids(self) -> list[str]: ...
+    @property
+    def rejected(self) -> list[RejectedView]: ...
+    @property
+    def outliers(self) -> list[ReportedOutlier]: ...
+    def to_dict(self) -> dict[str, Any]: ...
 
 def calibrate_camera(
-    object_points: npt.NDArray[np.float64],
-    image_points_per_view: Sequence[Optional[npt.NDArray[np.float64]]],
+    object_points: _F64,
+    image_points_per_view: Sequence[Optional[_F64]],
     image_size: tuple[int, int],
     *,
     fix_k3: bool = False,
     fix_tangential: bool = False,
     drop_outliers: bool = False,
-) -> dict[str, Any]:
+) -> MonoCalibration:
     """Zhang + LM mono calibration. `object_points` (N, 3) metres, z = 0; views (N, 2) pixels or
-    None. Keys: camera_matrix, dist_coeffs (k1 k2 p1 p2 k3), fx, fy, cx, cy, image_size, rms_px,
-    views, per_view_rms_px, rvecs, tvecs, outliers, dropped_views, converged."""
+    None; `image_size` (width, height)."""
 
 def calibrate_stereo(
-    object_points: npt.NDArray[np.float64],
-    left_image_points: Sequence[Optional[npt.NDArray[np.float64]]],
-    right_image_points: Sequence[Optional[npt.NDArray[np.float64]]],
+    object_points: _F64,
+    left_image_points: Sequence[Optional[_F64]],
+    right_image_points: Sequence[Optional[_F64]],
     image_size: tuple[int, int],
     *,
     refine_intrinsics: bool = True,
     fix_k3: bool = False,
     fix_tangential: bool = False,
     drop_outliers: bool = False,
-) -> dict[str, Any]:
-    """Stereo calibration. Keys: left, right, left_mono, right_mono, R, T (x_right = R x_left + T,
-    metres), left_from_right {rotation, translation_m}, baseline_m, rms_px, depth_m, views,
-    per_view_rms_px, outliers, dropped_views, converged."""
+) -> StereoCalibrationResult:
+    """Stereo calibration from corners: each camera alone, then the joint fit."""
+
+def calibrate_stereo_images(
+    left_images: Sequence[_U8],
+    right_images: Sequence[_U8],
+    cols: int,
+    rows: int,
+    square_m: float,
+    *,
+    refine_intrinsics: bool = True,
+    fix_k3: bool = False,
+    fix_tangential: bool = False,
+    drop_outliers: bool = False,
+) -> ImageCalibration:
+    """Stereo calibration from pairs of 8-bit grey (H, W) images of a `cols x rows` inner-corner
+    board with `square_m` squares (the code behind `uw-recon calibrate`). Views whose board is not
+    found whole are rejected with the detector's reason. MismatchError for unpaired lists or
+    images of one camera with different sizes."""
+
+def calibrate_stereo_folder(
+    dir: _Path,
+    cols: int,
+    rows: int,
+    square_m: float,
+    *,
+    refine_intrinsics: bool = True,
+    fix_k3: bool = False,
+    fix_tangential: bool = False,
+    drop_outliers: bool = False,
+) -> ImageCalibration:
+    """`calibrate_stereo_images` on a folder of left_<id>.png / right_<id>.png pairs, exactly as
+    `uw-recon calibrate DIR` (without writing a rig file); a view missing a file is rejected."""
+
+def board_points(cols: int, rows: int, square_m: float) -> _F64:
+    """Inner-corner positions (cols*rows, 3), metres, z = 0, in the detector's row-major order."""
+
 # --- end calib ------------------------------------------------------------------------------
 
 # --- synthetic data (synth) ---------------------------------------------------------------------
+
+@final
+class CalibView:
+    """`render_calib_view` output: one camera's image of a calibration view and its truth."""
+
+    @property
+    def image(self) -> _U8:
+        """(H, W) grey."""
+    @property
+    def corners_px(self) -> _F64:
+        """(cols*rows, 2) true inner corners, row-major, NaN rows outside the image."""
+    @property
+    def cam_from_board(self) -> _F64:
+        """4x4 board pose in this camera."""
+    def to_dict(self) -> dict[str, Any]: ...
 
 def render_calib_view(
     rig: Rig | str | None = None,
     index: int = 0,
     camera: str = "left",
-    board: tuple[int, int] = (9, 6),
-    square_mm: float = 25.0,
+    board: tuple[int, int] = ...,
+    square_m: float = 0.025,
     calib_depth_m: float = 0.6,
     seed: int = 0,
     in_air: bool = False,
     clean: bool = False,
     scale: float = 0.25,
     supersample: int = 4,
-) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """View `index` of a synthetic calibration set, as `uw-recon synth calib` renders it:
-    (image (H, W) uint8, true inner corners (cols*rows, 2) row-major with NaN rows outside the
-    image, cam_from_board 4x4). `rig` defaults to the built-in "housing"; `camera` is "left" or
-    "right"; `scale` shrinks the rig's images."""
+) -> CalibView:
+    """View `index` of a synthetic calibration set, as `uw-recon synth calib` renders it. `rig`
+    defaults to the built-in "housing"; `camera` is "left" or "right"; `board` (inner corners)
+    defaults to (9, 6); `scale` shrinks the rig's images."""
+
 # --- checkerboard (crates/uw-py/src/checkerboard.rs) ---------------------------------------------
-import numpy as np
-import numpy.typing as npt
 
 class CheckerboardNotFound(ValueError):
     """No complete checkerboard was found; the message says why and what to change."""
 
-def detect_checkerboard(img: npt.NDArray[np.uint8], cols: int, rows: int) -> npt.NDArray[np.float64]:
+def detect_checkerboard(img: _U8, cols: int, rows: int) -> _F64:
     """Inner corners of a `cols x rows` checkerboard (e.g. 9, 6) in an 8-bit grey `(h, w)` image.
 
     Returns `(cols*rows, 2)` float64 `(x, y)` pixel positions, centre of the top-left pixel at
@@ -272,152 +578,330 @@ def detect_checkerboard(img: npt.NDArray[np.uint8], cols: int, rows: int) -> npt
     board), else the one nearest the image's top-left. Raises `CheckerboardNotFound` with the
     reason (incomplete board, no structure, low contrast).
     """
+
 # --- end checkerboard ----------------------------------------------------------------------------
+
 # ---- rectify (crates/uw-py/src/rectify.rs) ----------------------------------------------------
-import numpy as _np
-import numpy.typing as _npt
-from typing import Any as _Any
+
+@final
+class StereoRectification:
+    """`stereo_rectify` output (Bouguet, as OpenCV's stereoRectify)."""
+
+    @property
+    def left(self) -> PinholeCamera:
+        """Rectified left camera (no distortion)."""
+    @property
+    def right(self) -> PinholeCamera: ...
+    @property
+    def focal_px(self) -> float: ...
+    @property
+    def baseline_m(self) -> float: ...
+    @property
+    def alpha(self) -> float: ...
+    @property
+    def rect_from_left(self) -> _F64:
+        """R1, 3x3."""
+    @property
+    def rect_from_right(self) -> _F64:
+        """R2, 3x3."""
+    @property
+    def p1(self) -> _F64:
+        """3x4."""
+    @property
+    def p2(self) -> _F64:
+        """3x4."""
+    @property
+    def q(self) -> _F64:
+        """4x4 disparity-to-depth."""
+    @property
+    def left_map_x(self) -> _F32 | None:
+        """With `maps`: raw-image x per rectified pixel, (h, w)."""
+    @property
+    def left_map_y(self) -> _F32 | None: ...
+    @property
+    def right_map_x(self) -> _F32 | None: ...
+    @property
+    def right_map_y(self) -> _F32 | None: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
+@final
+class RectifiedPair:
+    """`rectify_pair` output, the dtype and channels of the input."""
+
+    @property
+    def rectified_left(self) -> npt.NDArray[Any]: ...
+    @property
+    def rectified_right(self) -> npt.NDArray[Any]: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
+_Calib = StereoCalibration | dict[str, Any] | str
 
 def stereo_rectify(
-    calib: dict[str, _Any] | str,
+    calib: _Calib,
     alpha: float = 0.0,
     depth_m: float | None = None,
     zero_disparity: bool = True,
     new_size: tuple[int, int] | None = None,
     maps: bool = True,
-) -> dict[str, _Any]:
+) -> StereoRectification:
     """Bouguet stereo rectification (as OpenCV's stereoRectify).
 
-    `calib` is a stereo calibration dict (the rig file's `calibrations[i]` form: `left`, `right`,
-    `left_from_right`, `depth_m`) or a rig file path / built-in rig name (then `depth_m` picks the
-    calibration, or fits one from the physical model when the rig has none). `alpha`: 0 keeps only
-    valid pixels, 1 keeps every source pixel. Returns `left`, `right` (rectified cameras),
-    `focal_px`, `baseline_m`, `alpha`, and float64 arrays `rect_from_left` (R1), `rect_from_right`
-    (R2), `p1`, `p2` (3x4), `q` (4x4); with `maps`, float32 `(h, w)` arrays `left_map_x`,
-    `left_map_y`, `right_map_x`, `right_map_y` (raw-image coordinates per rectified pixel).
+    `calib` is a StereoCalibration, a stereo calibration dict (the rig file's `calibrations[i]`
+    form: `left`, `right`, `left_from_right`, `depth_m`) or a rig file path / built-in rig name
+    (then `depth_m` picks the calibration, or fits one from the physical model when the rig has
+    none). `alpha`: 0 keeps only valid pixels, 1 keeps every source pixel."""
 
-def remap(img: _npt.NDArray[_Any], map_x: _npt.NDArray[_np.float32], map_y: _npt.NDArray[_np.float32]) -> _npt.NDArray[_Any]:
+def remap(img: npt.NDArray[Any], map_x: _F32, map_y: _F32) -> npt.NDArray[Any]:
     """Bilinear remap with a zero border, like cv2.remap(img, map_x, map_y, cv2.INTER_LINEAR).
 
     `img`: uint8, uint16 or float32, shape (h, w) or (h, w, c) with c <= 4. Output has the maps'
-    shape (plus the channels) and the input dtype. Runs without the GIL on all cores.
+    shape (plus the channels) and the input dtype. Runs without the GIL on all cores."""
 
 def rectify_pair(
-    calib: dict[str, _Any] | str,
-    left: _npt.NDArray[_Any],
-    right: _npt.NDArray[_Any],
+    calib: _Calib,
+    left: npt.NDArray[Any],
+    right: npt.NDArray[Any],
     alpha: float = 0.0,
     depth_m: float | None = None,
-) -> tuple[_npt.NDArray[_Any], _npt.NDArray[_Any]]:
+) -> RectifiedPair:
     """Rectifies a raw pair (sizes must match the calibration; ValueError names both)."""
 
 def rectify_points(
-    calib: dict[str, _Any] | str,
+    calib: _Calib,
     side: str,
-    points: _npt.NDArray[_np.float64],
+    points: _F64,
     alpha: float = 0.0,
     depth_m: float | None = None,
     inverse: bool = False,
-) -> _npt.NDArray[_np.float64]:
+) -> _F64:
     """Raw pixels (n, 2) of camera `side` ("left"/"right") -> rectified pixels; `inverse` maps back."""
+
 # ---- end rectify ------------------------------------------------------------------------------
 # --- geometry3d: triangulation, point clouds, meshes, export ------------------------------------
 
+@final
+class Mesh:
+    """A triangle mesh (`uw_core::mesh::TriMesh`), metres."""
+
+    def __new__(
+        cls,
+        positions: _F64,
+        triangles: _U32,
+        normals: _F64 | None = None,
+        colors: _U8 | None = None,
+        uvs: _F32 | None = None,
+    ) -> Self:
+        """Checks shapes and that every index is in range."""
+    @property
+    def positions(self) -> _F64:
+        """(N, 3) vertex positions."""
+    @property
+    def triangles(self) -> _U32:
+        """(M, 3) vertex indices."""
+    @property
+    def normals(self) -> _F64 | None: ...
+    @property
+    def colors(self) -> _U8 | None: ...
+    @property
+    def uvs(self) -> _F32 | None:
+        """(N, 2), origin at the texture's top-left corner."""
+    def to_dict(self) -> dict[str, Any]: ...
+
+@final
+class DisparityCloud:
+    """`triangulate_disparity` output."""
+
+    @property
+    def points(self) -> _F64:
+        """(N, 3) metres in the requested frame."""
+    @property
+    def pixels(self) -> _U32:
+        """(N, 2) rectified left pixel (x, y) of each point."""
+    def to_dict(self) -> dict[str, Any]: ...
+
+@final
+class RefractivePoints:
+    """`triangulate_refractive` output, NaN rows where a match has no solution."""
+
+    @property
+    def points(self) -> _F64:
+        """(N, 3) ray midpoints, metres, left camera frame."""
+    @property
+    def gap_m(self) -> _F64:
+        """(N,) closest distance between the two rays."""
+    def to_dict(self) -> dict[str, Any]: ...
+
+@final
+class StereoPixels:
+    """`project_refractive` output, NaN where a point does not image."""
+
+    @property
+    def left_px(self) -> _F64: ...
+    @property
+    def right_px(self) -> _F64: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
+@final
+class PlyData:
+    """`read_ply` output."""
+
+    @property
+    def positions(self) -> _F64: ...
+    @property
+    def triangles(self) -> _U32:
+        """(M, 3); (0, 3) for a point cloud."""
+    @property
+    def normals(self) -> _F64 | None: ...
+    @property
+    def colors(self) -> _U8 | None: ...
+    @property
+    def confidence(self) -> _F32 | None: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
 def triangulate_disparity(
-    disparity: npt.NDArray[np.float32],
+    disparity: _F32,
     calibration: StereoCalibration,
-    confidence: npt.NDArray[np.float32] | None = None,
+    *,
+    alpha: float = 0.0,
+    confidence: _F32 | None = None,
     min_confidence: float = 0.0,
     min_depth_m: float = 0.0,
     max_depth_m: float = float("inf"),
     frame: str = "raw_left",
-) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.uint32]]:
-    """Points (N, 3) and their left rectified pixels (N, 2) from an (H, W) disparity map
-    (inf = invalid) of the pair rectified from `calibration`; frame 'raw_left' or 'rectified_left'."""
+) -> DisparityCloud:
+    """Points of an (H, W) disparity map (inf = invalid) of the pair rectified from
+    `calibration`; frame 'raw_left' or 'rectified_left'."""
 
-def triangulate_refractive(
-    rig: Rig, left_px: npt.NDArray[np.float64], right_px: npt.NDArray[np.float64]
-) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """Exact refractive triangulation of raw pixel matches: (points (N, 3), gap_m (N,)), NaN where none."""
+def triangulate_refractive(rig: Rig, left_px: _F64, right_px: _F64) -> RefractivePoints:
+    """Exact refractive triangulation of raw pixel matches through the rig's housings."""
 
-def project_refractive(
-    rig: Rig, points: npt.NDArray[np.float64]
-) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """Exact projection of left-frame points (N, 3) into both raw images: (left_px, right_px)."""
+def project_refractive(rig: Rig, points: _F64) -> StereoPixels:
+    """Exact projection of left-frame points (N, 3) into both raw images."""
 
-def statistical_outlier_indices(
-    points: npt.NDArray[np.float64], k: int = 8, std_ratio: float = 1.0
-) -> npt.NDArray[np.int64]:
+def statistical_outlier_indices(points: _F64, k: int = 8, std_ratio: float = 1.0) -> npt.NDArray[np.int64]:
     """Indices kept by statistical outlier removal (mean kNN distance <= mean + std_ratio * std)."""
 
-def radius_outlier_indices(
-    points: npt.NDArray[np.float64], radius_m: float, min_neighbours: int = 4
-) -> npt.NDArray[np.int64]:
+def radius_outlier_indices(points: _F64, radius_m: float, min_neighbours: int = 4) -> npt.NDArray[np.int64]:
     """Indices of points with more than `min_neighbours` others within `radius_m`."""
 
-def estimate_normals(
-    points: npt.NDArray[np.float64], k: int = 12, viewpoint: tuple[float, float, float] = (0.0, 0.0, 0.0)
-) -> npt.NDArray[np.float64]:
-    """PCA normals (N, 3) over k neighbours, oriented toward `viewpoint`."""
+def estimate_normals(points: _F64, k: int = 12, viewpoint: tuple[float, float, float] = ...) -> _F64:
+    """PCA normals (N, 3) over k neighbours, oriented toward `viewpoint` (default: the origin)."""
 
 def mesh_from_disparity(
-    disparity: npt.NDArray[np.float32],
+    disparity: _F32,
     calibration: StereoCalibration,
+    *,
+    alpha: float = 0.0,
+    mask: _U8 | None = None,
     max_edge_depth_ratio: float = 0.05,
     max_edge_px: float = 3.0,
-) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.uint32], npt.NDArray[np.float32]]:
-    """2.5-D Delaunay mesh of a disparity map: (vertices (N, 3), triangles (M, 3), uvs (N, 2))."""
+) -> Mesh:
+    """2.5-D Delaunay mesh of a disparity map, with `uvs` into the left rectified image."""
 
 def poisson_reconstruct(
-    points: npt.NDArray[np.float64],
-    normals: npt.NDArray[np.float64],
+    points: _F64,
+    normals: _F64,
+    *,
     resolution: int = 64,
     screening: float = 4.0,
     trim_distance_cells: float = 3.0,
-) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.uint32], npt.NDArray[np.float64]]:
-    """Screened Poisson surface of oriented points: (vertices, triangles, vertex normals)."""
+) -> Mesh:
+    """Screened Poisson surface of oriented points, with vertex normals."""
 
 def write_ply(
-    path: str | PathLike[str],
-    points: npt.NDArray[np.float64],
-    colors: npt.NDArray[np.uint8] | None = None,
-    normals: npt.NDArray[np.float64] | None = None,
-    confidence: npt.NDArray[np.float32] | None = None,
-    triangles: npt.NDArray[np.uint32] | None = None,
+    path: _Path,
+    points: _F64,
+    *,
+    colors: _U8 | None = None,
+    normals: _F64 | None = None,
+    confidence: _F32 | None = None,
+    triangles: _U32 | None = None,
     binary: bool = True,
     double: bool = False,
 ) -> None:
     """Writes a PLY point cloud, or a mesh when `triangles` is given."""
 
-def read_ply(path: str | PathLike[str]) -> dict[str, npt.NDArray[np.generic]]:
-    """Reads a PLY file: 'points', 'triangles' and, where present, 'normals', 'colors', 'confidence'."""
+def read_ply(path: _Path) -> PlyData:
+    """Reads a PLY file (ASCII or binary)."""
 
 def write_glb(
-    path: str | PathLike[str],
-    points: npt.NDArray[np.float64],
-    triangles: npt.NDArray[np.uint32] | None = None,
-    normals: npt.NDArray[np.float64] | None = None,
-    colors: npt.NDArray[np.uint8] | None = None,
-    uvs: npt.NDArray[np.float32] | None = None,
-    texture: npt.NDArray[np.uint8] | None = None,
+    path: _Path,
+    points: _F64,
+    *,
+    triangles: _U32 | None = None,
+    normals: _F64 | None = None,
+    colors: _U8 | None = None,
+    uvs: _F32 | None = None,
+    texture: _U8 | None = None,
     opencv_to_gltf: bool = True,
 ) -> None:
     """Writes a binary glTF 2.0 file (mesh, or points without triangles)."""
 
 def write_obj(
-    path: str | PathLike[str],
-    points: npt.NDArray[np.float64],
-    triangles: npt.NDArray[np.uint32],
-    normals: npt.NDArray[np.float64] | None = None,
-    colors: npt.NDArray[np.uint8] | None = None,
-    uvs: npt.NDArray[np.float32] | None = None,
-    texture: npt.NDArray[np.uint8] | None = None,
+    path: _Path,
+    points: _F64,
+    triangles: _U32,
+    *,
+    normals: _F64 | None = None,
+    colors: _U8 | None = None,
+    uvs: _F32 | None = None,
+    texture: _U8 | None = None,
 ) -> list[PathLike[str]]:
     """Writes an OBJ mesh (+ .mtl and .png with a texture); returns the written paths."""
 
 # --- end geometry3d -----------------------------------------------------------------------------
 
 # ---- scene (crates/uw-py/src/scene.rs) --------------------------------------------------------
+
+@final
+class SceneRender:
+    """`render_scene` output; names as in `SceneDir`, which `load_scene_dir` reads back."""
+
+    @property
+    def rig(self) -> Rig:
+        """Scaled cameras, with the central calibration fitted at the calibration depth."""
+    @property
+    def left(self) -> _U8:
+        """Raw left image, (H, W, 3)."""
+    @property
+    def right(self) -> _U8: ...
+    @property
+    def clean_left(self) -> _U8:
+        """Without pattern and bubbles."""
+    @property
+    def clean_right(self) -> _U8: ...
+    @property
+    def rectified_left(self) -> _U8 | None: ...
+    @property
+    def rectified_right(self) -> _U8 | None: ...
+    @property
+    def disparity(self) -> _F32 | None:
+        """Ground truth, rectified left frame, inf where invalid."""
+    @property
+    def vertical_offset(self) -> _F32 | None:
+        """Residual y' - y of true matches, rectified left frame."""
+    @property
+    def depth(self) -> _F32:
+        """Metres along the left optical axis, raw left frame, inf off the target."""
+    @property
+    def left_mask(self) -> _Bool:
+        """Raw left pixels that see the target."""
+    @property
+    def right_mask(self) -> _Bool:
+        """Raw right pixels that see the target."""
+    @property
+    def mesh(self) -> Mesh:
+        """The target surface, left camera frame."""
+    @property
+    def depth_m(self) -> float: ...
+    @property
+    def scene_json(self) -> str: ...
+    @property
+    def render_secs(self) -> float: ...
+    @property
+    def truth_secs(self) -> float: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
 def render_scene(
     scene: str = "board",
     depth_m: float = 0.6,
@@ -427,136 +911,338 @@ def render_scene(
     rig: str = "housing",
     size: tuple[int, int] | None = None,
     supersample: int = 2,
-    texture: str | PathLike[str] | None = None,
+    texture: _Path | None = None,
     calib_depth_m: float | None = None,
-    out: str | PathLike[str] | None = None,
-) -> dict[str, _Any]:
+    out: _Path | None = None,
+) -> SceneRender:
     """Renders a stereo scene through the rig's exact refractive model (`uw-recon synth scene`).
 
     `scene`: board, fish, head, seabed or "mesh:PATH"; `pattern`: wave, dots, none; `bubbles`:
-    none, little-near, little-far, much-near, much-far; `size`: (width, height). Returns uint8
-    (h, w, 3) `left`, `right`, `clean_left`, `clean_right`, `left_rect`, `right_rect`; float32
-    `disparity` and `vertical_offset` (rectified left frame, inf where invalid), `depth` (raw
-    left, metres); bool `mask`; `rig_json`, `scene_json` (str); `render_secs`. With `out`, also
+    none, little-near, little-far, much-near, much-far; `size`: (width, height). With `out`, also
     writes the files. Bad arguments raise InvalidParameterError; a missing mesh file OSError.
     """
+
 # ---- end scene --------------------------------------------------------------------------------
 
 # ---- pipeline (crates/uw-py/src/pipeline.rs) -----------------------------------------------------
+
+@final
+class Reconstruction:
+    """`reconstruct` output: the fields of `uw_pipeline::Reconstruction`."""
+
+    @property
+    def disparity(self) -> _F32:
+        """(H, W), rectified left frame, inf where invalid."""
+    @property
+    def confidence(self) -> _F32: ...
+    @property
+    def points(self) -> _F64:
+        """(N, 3) metres, raw left camera frame."""
+    @property
+    def colors(self) -> _U8 | None: ...
+    @property
+    def normals(self) -> _F64 | None: ...
+    @property
+    def pixels(self) -> _U32:
+        """(N, 2) rectified left pixel (x, y) of each point."""
+    @property
+    def approximate_points(self) -> _F64 | None:
+        """With `exact`: the approximate-model points of the same matches."""
+    @property
+    def mesh(self) -> Mesh | None: ...
+    @property
+    def poisson_mesh(self) -> Mesh | None: ...
+    @property
+    def rectified_left(self) -> _U8: ...
+    @property
+    def rectified_right(self) -> _U8: ...
+    @property
+    def rectified_mask(self) -> _Bool | None: ...
+    @property
+    def rectified_right_mask(self) -> _Bool | None: ...
+    @property
+    def texture(self) -> _U8:
+        """The mesh texture and cloud colours (the rectified left image)."""
+    @property
+    def disparity_range(self) -> tuple[int, int]:
+        """(min_disparity, num_disparities) of the depth range."""
+    @property
+    def searched_range(self) -> tuple[int, int]:
+        """(min_disparity, num_disparities) searched."""
+    @property
+    def calibration_depth_m(self) -> float | None: ...
+    @property
+    def matcher(self) -> str: ...
+    @property
+    def timings(self) -> dict[str, float]:
+        """Seconds per stage, in pipeline order."""
+    @property
+    def seconds(self) -> float: ...
+    @property
+    def summary_json(self) -> str: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
+@final
+class SceneDir:
+    """`load_scene_dir` output: a `uw-recon synth scene` folder."""
+
+    @property
+    def rig(self) -> Rig: ...
+    @property
+    def left(self) -> _U8: ...
+    @property
+    def right(self) -> _U8: ...
+    @property
+    def left_mask(self) -> _Bool | None: ...
+    @property
+    def right_mask(self) -> _Bool | None: ...
+    @property
+    def disparity(self) -> _F32 | None: ...
+    @property
+    def mesh(self) -> Mesh | None: ...
+    @property
+    def depth_m(self) -> float | None: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
+@final
+class Scores:
+    """`score` output; None where there is no truth for a metric. Millimetres only in `*_mm`."""
+
+    @property
+    def bad_0_5_percent(self) -> float | None: ...
+    @property
+    def bad_1_percent(self) -> float | None: ...
+    @property
+    def bad_2_percent(self) -> float | None: ...
+    @property
+    def bad_4_percent(self) -> float | None: ...
+    @property
+    def bad_2_all_percent(self) -> float | None: ...
+    @property
+    def epe_px(self) -> float | None: ...
+    @property
+    def density_percent(self) -> float | None: ...
+    @property
+    def rmse_mm(self) -> float | None: ...
+    @property
+    def rmse_before_icp_mm(self) -> float | None: ...
+    @property
+    def rmse_approximate_mm(self) -> float | None: ...
+    @property
+    def rmse_approximate_before_icp_mm(self) -> float | None: ...
+    @property
+    def points(self) -> int: ...
+    @property
+    def seconds(self) -> float: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
 def reconstruct(
     rig: Rig | str | PathLike[str],
-    left: npt.NDArray[np.uint8],
-    right: npt.NDArray[np.uint8],
-    left_mask: npt.NDArray[np.bool_] | npt.NDArray[np.uint8] | None = None,
-    right_mask: npt.NDArray[np.bool_] | npt.NDArray[np.uint8] | None = None,
+    left: _U8,
+    right: _U8,
+    left_mask: _Bool | _U8 | None = None,
+    right_mask: _Bool | _U8 | None = None,
     matcher: str = "sgm",
     *,
-    depth_range_m: tuple[float, float] = (0.3, 1.0),
+    depth_range_m: tuple[float, float] = ...,
     working_depth_m: float | None = None,
     exact: bool = False,
     mesh: bool = True,
     poisson: bool = False,
     mask_ranges: bool = True,
-    out: str | PathLike[str] | None = None,
-) -> dict[str, Any]:
+    out: _Path | None = None,
+) -> Reconstruction:
     """Reconstructs a raw stereo pair of `rig` (a Rig, a rig JSON path or a built-in name), as
     `uw-recon reconstruct` does. `left`/`right`: uint8 (H, W, 3) or (H, W); masks: non-zero =
-    target; `matcher`: "sgm" or "semi-dense".
-
-    Returns `disparity`, `confidence` (float32 (H, W), rectified left frame, inf where invalid),
-    `points` (N, 3) float64 metres in the raw left camera frame, `colors` (N, 3) uint8, `normals`
-    (N, 3), `pixels` (N, 2) uint32, `approximate_points` (with `exact`, else None), `mesh` and
-    `poisson_mesh` (dicts with `vertices`, `triangles`, `normals`, `colors`, `uvs`, or None),
-    `rectified_left`, `rectified_right` (uint8 (H, W, 3)), `rectified_mask` (bool or None),
-    `timings` (stage -> seconds), `seconds`, `summary_json` (str). With `out`, also writes the
-    output files (cloud.ply, mesh.ply/.obj/.glb, disparity.pfm/.png, summary.json).
+    target; `depth_range_m` defaults to (0.3, 1.0) m; `matcher`: a name of `uw_pipeline::estimate::by_name` ("sgm", "sgm-5", "semi-dense"). With
+    `out`, also writes the output files (cloud.ply, mesh.ply/.obj/.glb, disparity.pfm/.png,
+    summary.json).
     """
 
-def load_scene_dir(path: str | PathLike[str]) -> dict[str, Any]:
-    """Reads a `uw-recon synth scene` folder: `rig` (Rig), `left`, `right` (uint8 (H, W, 3)),
-    `left_mask`, `right_mask` (bool or None), `disparity` (float32 truth or None), `mesh` (dict
-    with `vertices`, `triangles`, or None), `depth_m` (float or None)."""
+def load_scene_dir(path: _Path) -> SceneDir:
+    """Reads a `uw-recon synth scene` folder."""
 
 def score(
-    result: dict[str, Any],
-    truth_disparity: npt.NDArray[np.float32] | None = None,
-    truth_mesh: dict[str, Any] | None = None,
-) -> dict[str, float | int | None]:
-    """Scores a `reconstruct` result: `bad_0_5_percent`, `bad_1_percent`, `bad_2_percent`,
-    `bad_4_percent`, `bad_2_all_percent`, `epe_px`, `density_percent` (against `truth_disparity`,
-    within the rectified mask), `rmse_mm`, `rmse_before_icp_mm`, `rmse_approximate_mm`,
-    `rmse_approximate_before_icp_mm` (point-to-plane ICP to `truth_mesh`), `points`, `seconds`.
-    None where there is no truth for a metric."""
+    result: Reconstruction,
+    truth_disparity: _F32 | None = None,
+    truth_mesh: Mesh | None = None,
+) -> Scores:
+    """Scores a `reconstruct` result: disparity metrics against `truth_disparity` (within the
+    rectified mask), point-to-plane ICP shape RMSE against `truth_mesh`."""
+
 # ---- end pipeline --------------------------------------------------------------------------------
 
 # ---- eval (crates/uw-py/src/eval.rs) ----------------------------------------------------------
+
+@final
+class IcpResult:
+    """`icp_point_to_plane` output."""
+
+    @property
+    def target_from_source(self) -> _F64:
+        """4x4 rigid transform of the points onto the mesh."""
+    @property
+    def rmse_m(self) -> float:
+        """Inlier RMS distance after ICP."""
+    @property
+    def rmse_before_m(self) -> float: ...
+    @property
+    def inliers(self) -> int: ...
+    @property
+    def inliers_before(self) -> int: ...
+    @property
+    def iterations(self) -> int: ...
+    @property
+    def converged(self) -> bool: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
+@final
+class ShapeMetrics:
+    """`shape_metrics` output: report figures in millimetres."""
+
+    @property
+    def rmse_mm(self) -> float: ...
+    @property
+    def rmse_before_icp_mm(self) -> float: ...
+    @property
+    def points(self) -> int: ...
+    @property
+    def inliers(self) -> int: ...
+    @property
+    def iterations(self) -> int: ...
+    @property
+    def converged(self) -> bool: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
+@final
+class MiddleburyCalib:
+    """A Middlebury calib.txt; `baseline_mm` as in the file (`MiddleburyPair.baseline_m`: metres)."""
+
+    @property
+    def cam0(self) -> _F64: ...
+    @property
+    def cam1(self) -> _F64: ...
+    @property
+    def doffs(self) -> float: ...
+    @property
+    def baseline_mm(self) -> float: ...
+    @property
+    def width(self) -> int: ...
+    @property
+    def height(self) -> int: ...
+    @property
+    def ndisp(self) -> int: ...
+    @property
+    def isint(self) -> bool | None: ...
+    @property
+    def vmin(self) -> float | None: ...
+    @property
+    def vmax(self) -> float | None: ...
+    @property
+    def dyavg(self) -> float | None: ...
+    @property
+    def dymax(self) -> float | None: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
+@final
+class MiddleburyPair:
+    """`load_middlebury` output. Depth in metres: baseline_m * focal_px / (disparity + calib.doffs)."""
+
+    @property
+    def left(self) -> _U8: ...
+    @property
+    def right(self) -> _U8: ...
+    @property
+    def disparity(self) -> _F32 | None:
+        """inf where unknown."""
+    @property
+    def mask(self) -> _U8 | None:
+        """mask0nocc.png: 255 non-occluded, 128 occluded, 0 no truth."""
+    @property
+    def calib(self) -> MiddleburyCalib: ...
+    @property
+    def focal_px(self) -> float: ...
+    @property
+    def baseline_m(self) -> float: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
 def icp_point_to_plane(
-    points: npt.NDArray[np.float64],
-    mesh_positions: npt.NDArray[np.float64],
-    mesh_triangles: npt.NDArray[np.uint32],
+    points: _F64,
+    mesh_positions: _F64,
+    mesh_triangles: _U32,
     *,
     max_iterations: int | None = None,
     max_correspondence_m: float | None = None,
     trim_fraction: float | None = None,
     tolerance_m: float | None = None,
     relative_rmse: float | None = None,
-    initial_target_from_source: npt.NDArray[np.float64] | None = None,
-) -> dict[str, _Any]:
+    initial_target_from_source: _F64 | None = None,
+) -> IcpResult:
     """Point-to-plane ICP of `points` (N, 3) onto a triangle mesh (V, 3) / (M, 3) uint32.
 
     Exact point-to-triangle distances (BVH), pairs farther than `max_correspondence_m` (default
     0.02 m) rejected and the worst `trim_fraction` (default 0.05) trimmed; stops when a step
     moves points by less than `tolerance_m` (default 1e-7 m) or changes the RMSE by at most
     `relative_rmse` of it (default 1e-6), or after `max_iterations` (default 50; 0 only
-    evaluates). `initial_target_from_source`: 4x4 rigid start pose (default
-    identity). Returns `target_from_source` (4x4), `rmse_m` (inliers, after), `rmse_before_m`,
-    `inliers`, `inliers_before`, `iterations`, `converged`. Raises InvalidParameterError for bad
-    shapes or options and NumericalError when fewer than 6 points are near the mesh.
+    evaluates). `initial_target_from_source`: 4x4 rigid start pose (default identity). Raises
+    InvalidParameterError for bad shapes or options and NumericalError when fewer than 6 points
+    are near the mesh.
     """
 
 def shape_metrics(
-    points: npt.NDArray[np.float64],
-    mesh_positions: npt.NDArray[np.float64],
-    mesh_triangles: npt.NDArray[np.uint32],
+    points: _F64,
+    mesh_positions: _F64,
+    mesh_triangles: _U32,
     *,
     max_iterations: int | None = None,
     max_correspondence_m: float | None = None,
     trim_fraction: float | None = None,
     tolerance_m: float | None = None,
     relative_rmse: float | None = None,
-    initial_target_from_source: npt.NDArray[np.float64] | None = None,
-) -> dict[str, _Any]:
-    """RMSE (mm) of `points` to the ground-truth mesh after ICP, as the paper reports it.
+    initial_target_from_source: _F64 | None = None,
+) -> ShapeMetrics:
+    """RMSE (mm) of `points` to the ground-truth mesh after ICP, as the paper reports it; same
+    arguments as `icp_point_to_plane`."""
 
-    Same arguments as `icp_point_to_plane`. Returns `rmse_mm`, `rmse_before_icp_mm`, `points`,
-    `inliers`, `iterations`, `converged`.
-    """
-
-def load_middlebury(dir: str | PathLike[str]) -> dict[str, _Any]:
+def load_middlebury(dir: _Path) -> MiddleburyPair:
     """Loads a Middlebury 2014/2021/MiddEval3 folder (calib.txt, im0.png, im1.png, optional
-    disp0.pfm or disp0GT.pfm, optional mask0nocc.png).
+    disp0.pfm or disp0GT.pfm, optional mask0nocc.png). A missing file raises OSError; bad
+    content FormatError naming the file and the key."""
 
-    Returns `left`, `right` (uint8 (H, W, 3)), `disparity` (float32 (H, W), inf unknown, or
-    None), `mask` (uint8 (H, W), 255 non-occluded / 128 occluded / 0 unknown, or None), `calib`
-    (dict: `cam0`, `cam1` (3, 3), `doffs`, `baseline_mm`, `width`, `height`, `ndisp`, `isint`,
-    `vmin`, `vmax`, `dyavg`, `dymax`; optional keys None), `focal_px`, `baseline_m`. Depth in
-    metres: `baseline_m * focal_px / (disparity + doffs)`. A missing file raises OSError; bad
-    content FormatError naming the file and the key.
-    """
 # ---- end eval ---------------------------------------------------------------------------------
-# --- metrics and PFM (uw_core::metrics, uw_core::pfm) ---------------------------------------------
 
-def disparity_metrics(
-    estimate: npt.NDArray[np.float32],
-    truth: npt.NDArray[np.float32],
-    mask: Optional[npt.NDArray[np.uint8]] = None,
-) -> dict[str, float]:
-    """Middlebury-style scores (invalid = non-finite): bad_0_5_percent, bad_1_percent,
-    bad_2_percent, bad_4_percent, bad_2_all_percent, epe_px, density_percent, gt_pixels,
-    evaluated_pixels. Errors are over pixels where both maps are finite (inside the mask)."""
+# --- metrics and PFM (uw_core::stereo::metrics, uw_core::pfm) -------------------------------------
 
-def read_pfm(path: str | PathLike[str]) -> npt.NDArray[np.float32]:
+@final
+class DisparityMetrics:
+    """`disparity_metrics` output (the names of every uw JSON summary)."""
+
+    @property
+    def bad_0_5_percent(self) -> float: ...
+    @property
+    def bad_1_percent(self) -> float: ...
+    @property
+    def bad_2_percent(self) -> float: ...
+    @property
+    def bad_4_percent(self) -> float: ...
+    @property
+    def bad_2_all_percent(self) -> float: ...
+    @property
+    def epe_px(self) -> float: ...
+    @property
+    def density_percent(self) -> float: ...
+    @property
+    def gt_pixels(self) -> int: ...
+    @property
+    def evaluated_pixels(self) -> int: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
+def disparity_metrics(estimate: _F32, truth: _F32, mask: Optional[_U8] = None) -> DisparityMetrics:
+    """Middlebury-style scores (invalid = non-finite); errors are over pixels where both maps
+    are finite (inside the mask)."""
+
+def read_pfm(path: _Path) -> _F32:
     """Reads a grey PFM as a float32 (H, W) array, top row first."""
 
-def write_pfm(path: str | PathLike[str], image: npt.NDArray[np.float32]) -> None:
+def write_pfm(path: _Path, image: _F32) -> None:
     """Writes a float32 (H, W) array as a grey little-endian PFM."""

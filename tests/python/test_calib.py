@@ -59,17 +59,19 @@ def test_mono_recovers_intrinsics_and_reports_a_missing_view() -> None:
     views = [project(obj @ r.T + t) + rng.normal(0, 0.1, (54, 2)) for r, t in poses(12, rng)]
     views[4] = None
     res = uwcore.calibrate_camera(obj, views, (640, 480))
-    for key, true in [("fx", FX), ("fy", FY), ("cx", CX), ("cy", CY)]:
-        assert abs(res[key] / true - 1) < 0.005, (key, res[key])
-    assert res["camera_matrix"].shape == (3, 3)
-    assert len(res["dist_coeffs"]) == 5
-    assert 0.11 < res["rms_px"] < 0.17
-    assert 4 not in res["views"] and len(res["views"]) == 11
-    assert res["rvecs"].shape == (11, 3) and res["tvecs"].shape == (11, 3)
+    cam = res.camera
+    for key, got, true in [("fx", cam.fx, FX), ("fy", cam.fy, FY), ("cx", cam.cx, CX), ("cy", cam.cy, CY)]:
+        assert abs(got / true - 1) < 0.005, (key, got)
+    assert cam.k_matrix().shape == (3, 3)
+    assert len(cam.distortion) == 5
+    assert 0.11 < res.rms_px < 0.17
+    assert 4 not in res.views and len(res.views) == 11
+    assert res.cam_from_board.shape == (11, 4, 4)
+    assert np.allclose(res.cam_from_board[:, 3], [0, 0, 0, 1])
 
 
 def test_stereo_recovers_opencv_style_r_and_t() -> None:
-    # Property: exact corners -> R, T (x_right = R x_left + T) within 1e-7 and baseline within
+    # Property: exact corners -> right_from_left = OpenCV R, T (x_right = R x_left + T) within 1e-7 and baseline within
     # 1e-7 m; depth_m is the median board distance within 1 mm.
     rng = np.random.default_rng(2)
     r_true = rodrigues(np.array([0.01, -0.05, 0.004]))
@@ -79,12 +81,14 @@ def test_stereo_recovers_opencv_style_r_and_t() -> None:
     left = [project(obj @ r.T + t) for r, t in ps]
     right = [project((obj @ r.T + t) @ r_true.T + t_true) for r, t in ps]
     res = uwcore.calibrate_stereo(obj, left, right, (640, 480))
-    assert np.abs(res["R"] - r_true).max() < 1e-7
-    assert np.abs(np.array(res["T"]) - t_true).max() < 1e-7
-    assert abs(res["baseline_m"] - np.linalg.norm(t_true)) < 1e-7
+    assert np.abs(res.right_from_left[:3, :3] - r_true).max() < 1e-7
+    assert np.abs(res.right_from_left[:3, 3] - t_true).max() < 1e-7
+    assert np.allclose(res.left_from_right @ res.right_from_left, np.eye(4), atol=1e-12)
+    assert abs(res.baseline_m - np.linalg.norm(t_true)) < 1e-7
     depths = sorted((r @ np.array([0.1, 0.0625, 0.0]) + t)[2] for r, t in ps)
-    assert abs(res["depth_m"] - 0.5 * (depths[3] + depths[4])) < 1e-3
-    assert res["rms_px"] < 1e-6
+    assert res.depth_m is not None and abs(res.depth_m - 0.5 * (depths[3] + depths[4])) < 1e-3
+    assert res.calibration.depth_m == res.depth_m
+    assert res.rms_px < 1e-6
 
 
 def test_bad_shapes_raise_value_error_naming_the_argument() -> None:

@@ -1,10 +1,8 @@
 """Tests of the evaluation bindings: ICP shape metrics and Middlebury folders."""
 
-import struct
-import zlib
-
 import numpy as np
 import pytest
+from pngs import write_png
 
 import uwcore
 
@@ -48,13 +46,13 @@ def test_icp_recovers_a_known_rigid_offset():
     p = sample(pos, tris, 3000, 1)
     src = (np.linalg.inv(truth) @ np.c_[p, np.ones(len(p))].T).T[:, :3]
     r = uwcore.icp_point_to_plane(src, pos, tris, trim_fraction=0.0, tolerance_m=1e-10, relative_rmse=0.0)
-    assert r["target_from_source"].shape == (4, 4)
-    assert np.abs(r["target_from_source"] - truth).max() < 1e-6
-    assert r["converged"] and r["rmse_m"] < 1e-6 and r["rmse_before_m"] > 1e-3
-    assert r["inliers"] == len(src)
+    assert r.target_from_source.shape == (4, 4)
+    assert np.abs(r.target_from_source - truth).max() < 1e-6
+    assert r.converged and r.rmse_m < 1e-6 and r.rmse_before_m > 1e-3
+    assert r.inliers == len(src)
     # Starting at the truth, no iteration is needed to reach the same RMSE.
     r0 = uwcore.icp_point_to_plane(src, pos, tris, max_iterations=0, initial_target_from_source=truth)
-    assert r0["iterations"] == 0 and r0["rmse_before_m"] < 1e-9
+    assert r0.iterations == 0 and r0.rmse_before_m < 1e-9
 
 
 def test_shape_metrics_of_a_cloud_5_mm_off_a_plane():
@@ -65,8 +63,8 @@ def test_shape_metrics_of_a_cloud_5_mm_off_a_plane():
     rng = np.random.default_rng(4)
     pts = np.c_[rng.uniform(-0.2, 0.2, (500, 2)), np.full(500, 0.505)]
     s = uwcore.shape_metrics(pts, pos, tris)
-    assert abs(s["rmse_before_icp_mm"] - 5.0) < 1e-9
-    assert s["rmse_mm"] < 1e-6 and s["points"] == 500 and s["inliers"] == 475
+    assert abs(s.rmse_before_icp_mm - 5.0) < 1e-9
+    assert s.rmse_mm < 1e-6 and s.points == 500 and s.inliers == 475
 
 
 def test_icp_bad_input_raises():
@@ -85,19 +83,6 @@ def test_icp_bad_input_raises():
 # --- Middlebury folders written byte by byte the way the dataset's files are --------------------
 
 
-def write_png(path, img):
-    """Minimal PNG encoder (8-bit grey or RGB, no filter), independent of uwcore."""
-    h, w = img.shape[:2]
-    colour = 2 if img.ndim == 3 else 0
-    raw = b"".join(b"\x00" + img[y].tobytes() for y in range(h))
-
-    def chunk(kind, data):
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
-
-    ihdr = struct.pack(">IIBBBBB", w, h, 8, colour, 0, 0, 0)
-    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b""))
-
-
 def write_pfm(path, disp):
     """Middlebury PFM: 'Pf', size, scale -1 (little-endian), rows bottom to top."""
     h, w = disp.shape
@@ -110,7 +95,7 @@ doffs=131.111
 baseline=193.001
 width=32
 height=24
-ndisp=280
+ndisp=28
 isint=0
 vmin=31
 vmax=257
@@ -140,16 +125,16 @@ def test_load_middlebury_reads_every_file(tmp_path):
     # exactly; depth from the returned values is Middlebury's baseline*f/(d + doffs).
     left, right, disp, mask = middlebury_folder(tmp_path)
     m = uwcore.load_middlebury(tmp_path)
-    assert np.array_equal(m["left"], left)
-    assert np.array_equal(m["right"], np.repeat(right[:, :, None], 3, axis=2))
-    assert m["disparity"].dtype == np.float32 and np.array_equal(m["disparity"], disp)
-    assert np.array_equal(m["mask"], mask)
-    c = m["calib"]
-    assert c["cam1"][0, 2] == 1307.839 and c["doffs"] == 131.111 and c["baseline_mm"] == 193.001
-    assert (c["width"], c["height"], c["ndisp"], c["isint"]) == (32, 24, 280, False)
-    assert (c["vmin"], c["vmax"], c["dyavg"], c["dymax"]) == (31, 257, 0.918, 1.516)
-    assert m["focal_px"] == 3997.684 and m["baseline_m"] == pytest.approx(0.193001, rel=1e-15)
-    z = m["baseline_m"] * m["focal_px"] / (m["disparity"][5, 5] + c["doffs"])
+    assert np.array_equal(m.left, left)
+    assert np.array_equal(m.right, np.repeat(right[:, :, None], 3, axis=2))
+    assert m.disparity.dtype == np.float32 and np.array_equal(m.disparity, disp)
+    assert np.array_equal(m.mask, mask)
+    c = m.calib
+    assert c.cam1[0, 2] == 1307.839 and c.doffs == 131.111 and c.baseline_mm == 193.001
+    assert (c.width, c.height, c.ndisp, c.isint) == (32, 24, 28, False)
+    assert (c.vmin, c.vmax, c.dyavg, c.dymax) == (31, 257, 0.918, 1.516)
+    assert m.focal_px == 3997.684 and m.baseline_m == pytest.approx(0.193001, rel=1e-15)
+    z = m.baseline_m * m.focal_px / (m.disparity[5, 5] + c.doffs)
     assert z == pytest.approx(0.193001 * 3997.684 / (disp[5, 5] + 131.111), rel=1e-12)
 
 
@@ -160,7 +145,7 @@ def test_load_middlebury_optional_files_and_errors(tmp_path):
     (tmp_path / "disp0.pfm").unlink()
     (tmp_path / "mask0nocc.png").unlink()
     m = uwcore.load_middlebury(tmp_path)
-    assert m["disparity"] is None and m["mask"] is None
+    assert m.disparity is None and m.mask is None
     (tmp_path / "calib.txt").write_text(CALIB.replace("baseline=193.001\n", ""))
     with pytest.raises(uwcore.FormatError, match="calib.txt.*baseline"):
         uwcore.load_middlebury(tmp_path)

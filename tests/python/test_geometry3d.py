@@ -30,7 +30,8 @@ def test_disparity_of_a_plane_triangulates_to_its_depth() -> None:
     # Property: a constant disparity gives Z = f B / d within 1e-5 m (f32 disparity); inf pixels drop.
     d = plane_disparity(0.75)
     d[0, 0] = np.inf
-    pts, px = uwcore.triangulate_disparity(d, ideal_calibration())
+    c = uwcore.triangulate_disparity(d, ideal_calibration())
+    pts, px = c.points, c.pixels
     assert pts.shape == (64 * 48 - 1, 3) and px.shape == (64 * 48 - 1, 2)
     assert np.max(np.abs(pts[:, 2] - 0.75)) < 1e-5
     x_expect = (px[:, 0] - 31.5) * pts[:, 2] / 60.0
@@ -44,8 +45,10 @@ def test_exact_refractive_triangulation_recovers_points() -> None:
     rig = uwcore.Rig.load(RIGS / "housing.json")
     rng = np.random.default_rng(5)
     pts = np.column_stack([rng.uniform(-0.1, 0.2, 200), rng.uniform(-0.1, 0.1, 200), rng.uniform(0.4, 1.0, 200)])
-    left, right = uwcore.project_refractive(rig, pts)
-    est, gap = uwcore.triangulate_refractive(rig, left, right)
+    proj = uwcore.project_refractive(rig, pts)
+    left, right = proj.left_px, proj.right_px
+    tri = uwcore.triangulate_refractive(rig, left, right)
+    est, gap = tri.points, tri.gap_m
     assert np.max(np.linalg.norm(est - pts, axis=1)) < 1e-9
     assert np.max(gap) < 1e-9
     with pytest.raises(uwcore.MismatchError):
@@ -87,22 +90,24 @@ def test_ply_round_trip(tmp_path: Path, binary: bool) -> None:
     p = tmp_path / "c.ply"
     uwcore.write_ply(p, pts, colors=cols, normals=nrm, confidence=conf, binary=binary, double=True)
     back = uwcore.read_ply(p)
-    assert np.array_equal(back["points"], pts)
-    assert np.array_equal(back["colors"], cols)
-    assert np.array_equal(back["normals"], nrm.astype(np.float32).astype(np.float64))
-    assert np.array_equal(back["confidence"], conf)
-    assert back["triangles"].shape == (0, 3)
+    assert np.array_equal(back.positions, pts)
+    assert np.array_equal(back.colors, cols)
+    assert np.array_equal(back.normals, nrm.astype(np.float32).astype(np.float64))
+    assert np.array_equal(back.confidence, conf)
+    assert back.triangles.shape == (0, 3)
 
 
 def test_mesh_exports(tmp_path: Path) -> None:
     # Structure: the plane's 2.5-D mesh covers the grid; PLY mesh round-trips; GLB header, chunk
     # alignment and POSITION count / min / max are right; OBJ has one v/vt line per vertex and
     # its texture files exist.
-    verts, tris, uvs = uwcore.mesh_from_disparity(plane_disparity(0.6), ideal_calibration())
+    m = uwcore.mesh_from_disparity(plane_disparity(0.6), ideal_calibration())
+    verts, tris, uvs = m.positions, m.triangles, m.uvs
+    assert uvs is not None
     assert tris.shape == (2 * 63 * 47, 3) and uvs.shape == (len(verts), 2)
     uwcore.write_ply(tmp_path / "m.ply", verts, triangles=tris, double=True)
     back = uwcore.read_ply(tmp_path / "m.ply")
-    assert np.array_equal(back["points"], verts) and np.array_equal(back["triangles"], tris)
+    assert np.array_equal(back.positions, verts) and np.array_equal(back.triangles, tris)
 
     glb = tmp_path / "m.glb"
     tex = np.zeros((48, 64, 3), dtype=np.uint8)
@@ -137,7 +142,9 @@ def test_poisson_sphere() -> None:
     d = rng.standard_normal((2000, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     centre = np.array([0.1, 0.0, 1.0])
-    verts, tris, normals = uwcore.poisson_reconstruct(centre + 0.3 * d, d, resolution=32, trim_distance_cells=float("inf"))
+    m = uwcore.poisson_reconstruct(centre + 0.3 * d, d, resolution=32, trim_distance_cells=float("inf"))
+    verts, tris, normals = m.positions, m.triangles, m.normals
+    assert normals is not None
     assert len(tris) > 500 and tris.max() < len(verts)
     r = np.linalg.norm(verts - centre, axis=1)
     assert np.sqrt(np.mean((r - 0.3) ** 2)) < 0.15 * 0.6 * 1.2 / 32

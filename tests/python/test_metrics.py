@@ -14,12 +14,12 @@ def test_disparity_metrics_count_errors_by_threshold_and_density():
     est = np.array([[np.inf, 10.75, 13, 10, 0]], np.float32)
     mask = np.array([[255, 255, 255, 255, 0]], np.uint8)
     m = uwcore.disparity_metrics(est, truth, mask)
-    assert m["density_percent"] == pytest.approx(75.0)
-    assert m["bad_0_5_percent"] == pytest.approx(200 / 3)
-    assert m["bad_2_percent"] == pytest.approx(100 / 3)
-    assert m["bad_4_percent"] == 0.0
-    assert m["epe_px"] == pytest.approx(3.75 / 3, abs=1e-9)
-    assert m["gt_pixels"] == 4 and m["evaluated_pixels"] == 3
+    assert m.density_percent == pytest.approx(75.0)
+    assert m.bad_0_5_percent == pytest.approx(200 / 3)
+    assert m.bad_2_percent == pytest.approx(100 / 3)
+    assert m.bad_4_percent == 0.0
+    assert m.epe_px == pytest.approx(3.75 / 3, abs=1e-9)
+    assert m.gt_pixels == 4 and m.evaluated_pixels == 3
 
 
 def test_disparity_metrics_reject_mismatched_sizes():

@@ -20,38 +20,42 @@ def test_reconstruct_returns_consistent_arrays_and_scores(scene):
     # Property: shapes and dtypes as documented; every point lies in front of the camera within
     # the depth range; SGM on this scene scores EPE < 1 px, density > 60 % and shape RMSE < 6 mm
     # (1 px of disparity is ~10 mm here).
-    r = uwcore.reconstruct(scene["rig"], scene["left"], scene["right"], scene["left_mask"], scene["right_mask"], depth_range_m=(0.4, 0.9))
-    h, w = scene["left"].shape[:2]
-    assert r["disparity"].shape == (h, w) and r["disparity"].dtype == np.float32
-    n = r["points"].shape[0]
-    assert n > 1000 and r["points"].shape == (n, 3) and r["colors"].shape == (n, 3) and r["normals"].shape == (n, 3)
-    assert r["pixels"].shape == (n, 2) and r["pixels"].dtype == np.uint32
-    z = r["points"][:, 2]
+    r = uwcore.reconstruct(scene.rig, scene.left, scene.right, scene.left_mask, scene.right_mask, depth_range_m=(0.4, 0.9))
+    h, w = scene.left.shape[:2]
+    assert r.disparity.shape == (h, w) and r.disparity.dtype == np.float32
+    n = r.points.shape[0]
+    assert r.colors is not None and r.normals is not None
+    assert n > 1000 and r.points.shape == (n, 3) and r.colors.shape == (n, 3) and r.normals.shape == (n, 3)
+    assert r.pixels.shape == (n, 2) and r.pixels.dtype == np.uint32
+    z = r.points[:, 2]
     assert z.min() >= 0.4 and z.max() <= 0.9
-    assert r["mesh"]["triangles"].shape[1] == 3 and r["mesh"]["triangles"].max() < r["mesh"]["vertices"].shape[0]
-    assert set(r["timings"]) >= {"rectify", "match", "triangulate", "normals", "mesh"}
-    s = uwcore.score(r, scene["disparity"], scene["mesh"])
-    assert s["epe_px"] < 1.0 and s["density_percent"] > 60.0 and s["rmse_mm"] < 6.0, s
-    assert s["points"] == n
-    assert json.loads(r["summary_json"])["points"] == n
+    assert r.mesh is not None
+    assert r.mesh.triangles.shape[1] == 3 and r.mesh.triangles.max() < r.mesh.positions.shape[0]
+    assert set(r.timings) >= {"rectify", "match", "triangulate", "normals", "mesh"}
+    s = uwcore.score(r, scene.disparity, scene.mesh)
+    assert s.epe_px is not None and s.density_percent is not None and s.rmse_mm is not None
+    assert s.epe_px < 1.0 and s.density_percent > 60.0 and s.rmse_mm < 6.0, s
+    assert s.points == n
+    assert json.loads(r.summary_json)["points"] == n
 
 
 def test_truth_disparity_scores_zero(scene):
     # Property: scoring the ground truth against itself gives 0 % bad pixels and 0 px EPE.
-    r = uwcore.reconstruct(scene["rig"], scene["left"], scene["right"], scene["left_mask"], depth_range_m=(0.4, 0.9), mesh=False)
-    r["disparity"] = scene["disparity"]
-    s = uwcore.score(r, scene["disparity"])
-    assert s["bad_0_5_percent"] == 0.0 and s["epe_px"] == 0.0 and s["rmse_mm"] is None
+    r = uwcore.reconstruct(scene.rig, scene.left, scene.right, scene.left_mask, depth_range_m=(0.4, 0.9), mesh=False)
+    assert scene.disparity is not None
+    r.disparity[...] = scene.disparity  # records are frozen; their arrays are writable
+    s = uwcore.score(r, scene.disparity)
+    assert s.bad_0_5_percent == 0.0 and s.epe_px == 0.0 and s.rmse_mm is None
 
 
 def test_exact_and_semi_dense_and_outputs(scene, tmp_path):
     # Property: exact triangulation keeps the approximate points of the same matches (same count,
     # within 5 mm of each other at the calibration depth); the semi-dense matcher runs; `out`
     # writes the mesh files.
-    r = uwcore.reconstruct(scene["rig"], scene["left"], scene["right"], scene["left_mask"], matcher="semi-dense", exact=True, out=tmp_path)
-    a = r["approximate_points"]
-    assert a.shape == r["points"].shape
-    assert np.median(np.linalg.norm(a - r["points"], axis=1)) < 5e-3
+    r = uwcore.reconstruct(scene.rig, scene.left, scene.right, scene.left_mask, matcher="semi-dense", exact=True, out=tmp_path)
+    a = r.approximate_points
+    assert a is not None and a.shape == r.points.shape
+    assert np.median(np.linalg.norm(a - r.points, axis=1)) < 5e-3
     for name in ("cloud.ply", "mesh.glb", "mesh.obj", "disparity.pfm", "summary.json"):
         assert (tmp_path / name).is_file(), name
 
@@ -59,10 +63,10 @@ def test_exact_and_semi_dense_and_outputs(scene, tmp_path):
 def test_bad_input_raises_clear_errors(scene):
     # Property: size mismatch and an unknown matcher raise uw errors that say what is wrong.
     with pytest.raises(uwcore.MismatchError, match="right image is 100x80"):
-        uwcore.reconstruct(scene["rig"], scene["left"], np.zeros((80, 100, 3), np.uint8))
-    with pytest.raises(uwcore.InvalidParameterError, match="sgm or semi-dense"):
-        uwcore.reconstruct(scene["rig"], scene["left"], scene["right"], matcher="bm")
+        uwcore.reconstruct(scene.rig, scene.left, np.zeros((80, 100, 3), np.uint8))
+    with pytest.raises(uwcore.InvalidParameterError, match=r"unknown matcher \"bm\"; use one of sgm, .*semi-dense"):
+        uwcore.reconstruct(scene.rig, scene.left, scene.right, matcher="bm")
     with pytest.raises(uwcore.InvalidParameterError, match="disparity range larger than the image"):
-        uwcore.reconstruct(scene["rig"], scene["left"], scene["right"], depth_range_m=(0.02, 1.0))
+        uwcore.reconstruct(scene.rig, scene.left, scene.right, depth_range_m=(0.02, 1.0))
     with pytest.raises(uwcore.FormatError, match="not a folder"):
         uwcore.load_scene_dir("/nonexistent-uw-scene")

@@ -47,11 +47,12 @@ def test_true_correspondences_share_rows_and_q_gives_depth() -> None:
     qr = uwcore.rectify_points(c, "right", pr)
     assert np.abs(ql[:, 1] - qr[:, 1]).max() < 1e-6
     d = ql[:, 0] - qr[:, 0]
-    h = np.column_stack([ql, d, np.ones(len(d))]) @ r["q"].T
-    x_rect = pts @ r["rect_from_left"].T
+    h = np.column_stack([ql, d, np.ones(len(d))]) @ r.q.T
+    x_rect = pts @ r.rect_from_left.T
     assert np.allclose(h[:, :3] / h[:, 3:], x_rect, rtol=1e-8)
-    for key in ("rect_from_left", "rect_from_right"):
-        assert np.allclose(r[key] @ r[key].T, np.eye(3), atol=1e-12)
+    for m in (r.rect_from_left, r.rect_from_right):
+        assert np.allclose(m @ m.T, np.eye(3), atol=1e-12)
+    assert r.left_map_x is None
 
 
 def test_rectify_points_round_trips() -> None:
@@ -105,12 +106,13 @@ def test_rectify_pair_and_errors() -> None:
     rng = np.random.default_rng(3)
     left = rng.integers(0, 256, (240, 320, 3), dtype=np.uint8)
     right = rng.integers(0, 256, (240, 320, 3), dtype=np.uint8)
-    lr, rr = uwcore.rectify_pair(c, left, right)
-    assert np.array_equal(lr, uwcore.remap(left, r["left_map_x"], r["left_map_y"]))
-    assert np.array_equal(rr, uwcore.remap(right, r["right_map_x"], r["right_map_y"]))
+    pair = uwcore.rectify_pair(c, left, right)
+    assert r.left_map_x is not None and r.left_map_y is not None and r.right_map_x is not None and r.right_map_y is not None
+    assert np.array_equal(pair.rectified_left, uwcore.remap(left, r.left_map_x, r.left_map_y))
+    assert np.array_equal(pair.rectified_right, uwcore.remap(right, r.right_map_x, r.right_map_y))
     with pytest.raises(ValueError, match="640x480.*320x240"):
         uwcore.rectify_pair(c, left, np.zeros((480, 640), np.uint8))
     with pytest.raises(ValueError, match="uint8, uint16 or float32"):
-        uwcore.remap(np.zeros((4, 4), np.int32), r["left_map_x"], r["left_map_y"])
+        uwcore.remap(np.zeros((4, 4), np.int32), r.left_map_x, r.left_map_y)
     with pytest.raises(ValueError, match="alpha"):
         uwcore.stereo_rectify(c, alpha=2.0)

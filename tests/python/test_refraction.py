@@ -17,7 +17,8 @@ def test_project_of_backproject_returns_the_pixel() -> None:
     h = housing()
     rng = np.random.default_rng(1)
     px = np.vstack([rng.uniform([0, 0], [639, 479], size=(300, 2)), [[0, 0], [639, 479]]])
-    origins, dirs = h.backproject(px)
+    rays = h.backproject(px)
+    origins, dirs = rays.origins, rays.directions
     depth = rng.uniform(0.2, 3.0, size=(len(px), 1))
     points = origins + dirs * (depth - origins[:, 2:]) / dirs[:, 2:]
     assert np.max(np.abs(h.project(points) - px)) < 1e-6
@@ -48,12 +49,12 @@ def test_builtin_rigs_and_analysis() -> None:
     # error, grows away from it, and yields a depth-tagged calibration; the tank rig (50 mm air
     # gap) is worse than the housing rig (5 mm).
     phys = uwcore.rig_physical("housing")
-    assert phys["left"].port.lens_to_glass_m == pytest.approx(0.005)
+    assert phys.left.port.lens_to_glass_m == pytest.approx(0.005)
     a = uwcore.analyze_refraction(uwcore.builtin_rig("housing"), 0.6, (0.4, 0.8), 0.2, recommend=False)
-    rows = {round(r["depth_m"], 3): r for r in a["rows"]}
-    assert rows[0.6]["depth_error_percent"] < 0.05
-    assert rows[0.4]["depth_error_percent"] > 2 * rows[0.6]["depth_error_percent"]
-    assert a["calibration"].depth_m == 0.6
+    rows = {round(r.depth_m, 3): r for r in a.rows}
+    assert rows[0.6].depth_error_percent < 0.05
+    assert rows[0.4].depth_error_percent > 2 * rows[0.6].depth_error_percent
+    assert a.calibration.depth_m == 0.6 and a.recommended_calib_depth_m is None
     t = uwcore.analyze_refraction("tank", 0.6, (0.4, 0.8), 0.2, recommend=True)
-    assert t["max_depth_error_percent"] > 3 * a["max_depth_error_percent"]
-    assert 0.4 <= t["recommended_calib_depth_m"] <= 0.8
+    assert t.max_depth_error_percent > 3 * a.max_depth_error_percent
+    assert t.recommended_calib_depth_m is not None and 0.4 <= t.recommended_calib_depth_m <= 0.8

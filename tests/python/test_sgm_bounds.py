@@ -31,12 +31,14 @@ def test_mask_bounds_reject_a_repeated_texture_distractor() -> None:
     # from both masks > 90 % of the target is within 1 px of 34, at > 70 % density.
     left, right, lm, rm = distractor_pair()
     on = lm > 0
-    plain, _ = uwcore.sgm(left, right, num_disparities=48, mask=lm, speckle_size=20)
+    plain = uwcore.sgm(left, right, num_disparities=48, mask=lm, speckle_size=20).disparity
     assert np.mean(np.abs(plain[on] - 8) <= 1) > 0.5
-    lo, hi = uwcore.disparity_bounds_from_masks(lm, rm, lo=0.0, hi=47.0, margin_px=2.0)
+    b = uwcore.disparity_bounds_from_masks(lm, rm, lo=0.0, hi=47.0, margin_px=2.0)
+    lo, hi = b.lo, b.hi
     assert lo.shape == left.shape and lo.dtype == np.float32
     assert np.all(lo[~on] > hi[~on])  # no search outside the left mask
-    disp, conf = uwcore.sgm(left, right, num_disparities=48, mask=lm, speckle_size=20, bounds_lo=lo, bounds_hi=hi)
+    r = uwcore.sgm(left, right, num_disparities=48, mask=lm, speckle_size=20, bounds_lo=lo, bounds_hi=hi)
+    disp, conf = r.disparity, r.confidence
     d = disp[on]
     assert np.mean(np.isfinite(d)) > 0.7
     assert np.mean(np.abs(d[np.isfinite(d)] - 34) <= 1) > 0.9
@@ -51,5 +53,5 @@ def test_bounds_need_both_arrays_at_the_image_size() -> None:
     with pytest.raises(uwcore.MismatchError):
         uwcore.sgm(left, right, num_disparities=48, bounds_lo=lo[:, :100], bounds_hi=lo[:, :100] + 40)
     # lo > hi everywhere: nothing is searched, nothing is returned.
-    disp, _ = uwcore.sgm(left, right, num_disparities=48, bounds_lo=lo + 5, bounds_hi=lo + 4)
+    disp = uwcore.sgm(left, right, num_disparities=48, bounds_lo=lo + 5, bounds_hi=lo + 4).disparity
     assert np.all(np.isinf(disp))

@@ -20,7 +20,8 @@ def test_sgm_recovers_a_constant_shift() -> None:
     # parabola fit on census costs has some pixel-locking bias, so a tighter bound per pixel
     # would not hold).
     left, right = shifted_pair(13)
-    disp, conf = uwcore.sgm(left, right, num_disparities=32)
+    r = uwcore.sgm(left, right, num_disparities=32)
+    disp, conf = r.disparity, r.confidence
     assert disp.shape == left.shape and disp.dtype == np.float32
     region = disp[:, 32:]
     good = np.isfinite(region) & (np.abs(region - 13) < 1.0)
@@ -57,7 +58,8 @@ def test_semi_dense_recovers_a_slanted_plane() -> None:
     # whose every searched disparity has a right pixel are within 1 px, the median error is
     # below 0.2 px, and invalid pixels have confidence 0.
     left, right, truth = slanted_pair()
-    disp, conf = uwcore.semi_dense(left, right, num_disparities=32)
+    r = uwcore.semi_dense(left, right, num_disparities=32)
+    disp, conf = r.disparity, r.confidence
     assert disp.shape == left.shape and disp.dtype == np.float32 and conf.dtype == np.float32
     region, t = disp[:, 32:], truth[:, 32:]
     assert (np.isfinite(region) & (np.abs(region - t) < 1.0)).mean() > 0.97
@@ -70,7 +72,7 @@ def test_semi_dense_mask_and_errors() -> None:
     left, right, _ = slanted_pair()
     mask = np.zeros(left.shape, np.uint8)
     mask[20:70, 60:150] = 255
-    disp, _ = uwcore.semi_dense(left, right, num_disparities=32, mask=mask)
+    disp = uwcore.semi_dense(left, right, num_disparities=32, mask=mask).disparity
     assert np.all(np.isinf(disp[mask == 0]))
     assert np.isfinite(disp[mask != 0]).mean() > 0.9
     with pytest.raises(uwcore.MismatchError):

@@ -1,29 +1,137 @@
-//! Bindings of `uw_core::calib::{zhang, stereo}`: mono and stereo calibration from corners.
+//! Bindings of `uw_core::calib::{zhang, stereo, folder}`: mono and stereo calibration from
+//! corners, and stereo calibration straight from images or a folder of image pairs.
 
+use crate::camera::{PyPinholeCamera, PyStereoCalibration};
+use crate::errors::{IntoPy, MismatchError};
+use crate::records::{isometry, record};
 use nalgebra::{Isometry3, Vector2, Vector3};
-use numpy::{PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::ndarray::Array3;
+use numpy::{IntoPyArray, PyArray2, PyArray3, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
-use uw_core::PinholeCamera;
-use uw_core::calib::stereo::{StereoOptions, calibrate_stereo as stereo};
+use std::path::PathBuf;
+use uw_core::calib::Checkerboard;
+use uw_core::calib::folder::{ImageCalibration, StereoViewImages, ViewImage, calibrate_stereo_folder as folder, calibrate_stereo_images as images};
+use uw_core::calib::stereo::{StereoOptions, StereoResult, calibrate_stereo as stereo};
 use uw_core::calib::zhang::{CalibrationOptions, MonoCalibration, OutlierView, ViewObservations, calibrate_camera as mono};
 
-fn array2<'py>(py: Python<'py>, rows: usize, cols: usize, data: impl Fn(usize, usize) -> f64) -> Bound<'py, PyArray2<f64>> {
-    let out = PyArray2::<f64>::zeros(py, [rows, cols], false);
-    {
-        let mut rw = out.readwrite();
-        let mut a = rw.as_array_mut();
-        for i in 0..rows {
-            for j in 0..cols {
-                a[[i, j]] = data(i, j);
-            }
-        }
+record! {
+    /// A view whose reprojection error was far above the others' (`uw_core::calib::zhang::OutlierView`).
+    PyOutlierView => "OutlierView" {
+        /// Index of the view in the input lists.
+        view: usize,
+        /// Its RMS reprojection error, px.
+        rms_px: f64,
+        /// The explanation.
+        reason: String,
     }
-    out
 }
 
-fn board_points(a: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<Vector3<f64>>> {
+record! {
+    /// What `calibrate_camera` returns (`uw_core::calib::zhang::MonoCalibration`).
+    PyMonoCalibration => "MonoCalibration" {
+        /// The calibrated camera (`k_matrix()`, `distortion` in OpenCV order k1 k2 p1 p2 k3).
+        camera: PyPinholeCamera,
+        /// RMS reprojection error over the used views, px.
+        rms_px: f64,
+        /// Indices of the views used.
+        views: Vec<usize>,
+        /// RMS reprojection error of each used view, px.
+        per_view_rms_px: Vec<f64>,
+        /// Board pose in the camera for each used view, (V, 4, 4) float64.
+        cam_from_board: Py<PyArray3<f64>>,
+        /// Views much worse than the others.
+        outliers: Vec<Py<PyOutlierView>>,
+        /// Views dropped as outliers (with `drop_outliers`).
+        dropped_views: Vec<usize>,
+        /// Levenberg-Marquardt iterations.
+        iterations: usize,
+        /// Whether the fit converged.
+        converged: bool,
+    }
+}
+
+record! {
+    /// What `calibrate_stereo` returns (`uw_core::calib::stereo::StereoResult`).
+    PyStereoCalibrationResult => "StereoCalibrationResult" {
+        /// The stereo calibration (depth tag: the median board distance along the left axis).
+        calibration: PyStereoCalibration,
+        /// The left camera's own calibration.
+        left: Py<PyMonoCalibration>,
+        /// The right camera's own calibration.
+        right: Py<PyMonoCalibration>,
+        /// Right camera pose in the left frame, 4x4 float64.
+        left_from_right: Py<PyArray2<f64>>,
+        /// Its inverse: OpenCV's `[R T; 0 0 0 1]` (`x_right = R x_left + T`, metres).
+        right_from_left: Py<PyArray2<f64>>,
+        /// Baseline, metres.
+        baseline_m: f64,
+        /// Median board distance along the left optical axis, metres.
+        depth_m: Option<f64>,
+        /// RMS reprojection error of the joint fit, px.
+        rms_px: f64,
+        /// Indices of the views used by the joint fit.
+        views: Vec<usize>,
+        /// RMS reprojection error of each of those views (both cameras), px.
+        per_view_rms_px: Vec<f64>,
+        /// Outliers of the joint fit.
+        outliers: Vec<Py<PyOutlierView>>,
+        /// Views dropped from the joint fit.
+        dropped_views: Vec<usize>,
+        /// Whether the joint fit converged.
+        converged: bool,
+    }
+}
+
+record! {
+    /// A view (or one camera of it) that `calibrate_stereo_images` / `calibrate_stereo_folder`
+    /// did not use (`uw_core::calib::folder::RejectedView`).
+    PyRejectedView => "RejectedView" {
+        /// Index of the view in the input (sorted by id for a folder).
+        view: usize,
+        /// The view's id: the `<id>` of `left_<id>.png`, or the index as text.
+        id: String,
+        /// "left", "right" or "stereo".
+        camera: String,
+        /// Why: the detector's reason, the missing file, or `outlier: ...`.
+        reason: String,
+    }
+}
+
+record! {
+    /// An outlier view of the mono or joint fits (`uw_core::calib::folder::ReportedOutlier`).
+    PyReportedOutlier => "ReportedOutlier" {
+        /// Index of the view in the input.
+        view: usize,
+        /// The view's id.
+        id: String,
+        /// "left", "right" (mono fits) or "stereo" (joint fit).
+        camera: String,
+        /// RMS reprojection error of the view, px.
+        rms_px: f64,
+        /// The explanation.
+        reason: String,
+        /// Whether the view was dropped and the fit repeated.
+        dropped: bool,
+    }
+}
+
+record! {
+    /// What `calibrate_stereo_images` and `calibrate_stereo_folder` return
+    /// (`uw_core::calib::folder::ImageCalibration`).
+    PyImageCalibration => "ImageCalibration" {
+        /// The stereo fit; its view indices index `view_ids`.
+        stereo: Py<PyStereoCalibrationResult>,
+        /// The id of every input view, by index.
+        view_ids: Vec<String>,
+        /// Views or cameras not used, with reasons (dropped outliers included).
+        rejected: Vec<Py<PyRejectedView>>,
+        /// Outliers of the mono and joint fits, kept or dropped.
+        outliers: Vec<Py<PyReportedOutlier>>,
+    }
+}
+
+fn board_points_in(a: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<Vector3<f64>>> {
     let s = a.shape();
     if s[1] != 3 && s[1] != 2 {
         return Err(PyValueError::new_err(format!("object_points: expected shape (N, 3) or (N, 2), got ({}, {})", s[0], s[1])));
@@ -56,66 +164,85 @@ fn observations(obj: &[Vector3<f64>], views: &[Option<PyReadonlyArray2<'_, f64>>
     Ok(out)
 }
 
-fn err(e: uw_core::Error) -> PyErr {
-    crate::errors::to_py(e)
+fn outliers_out(py: Python<'_>, o: &[OutlierView]) -> PyResult<Vec<Py<PyOutlierView>>> {
+    o.iter().map(|o| Py::new(py, PyOutlierView { view: o.view, rms_px: o.rms_px, reason: o.reason.clone() })).collect()
 }
 
-fn camera_dict<'py>(py: Python<'py>, c: &PinholeCamera) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    let k = c.k_matrix();
-    d.set_item("camera_matrix", array2(py, 3, 3, |i, j| k[(i, j)]))?;
-    d.set_item("dist_coeffs", c.distortion.to_opencv().to_vec())?;
-    for (name, v) in [("fx", c.fx), ("fy", c.fy), ("cx", c.cx), ("cy", c.cy)] {
-        d.set_item(name, v)?;
+fn poses_out(py: Python<'_>, poses: &[Isometry3<f64>]) -> Py<PyArray3<f64>> {
+    let mut a = Array3::<f64>::zeros((poses.len(), 4, 4));
+    for (k, p) in poses.iter().enumerate() {
+        let h = p.to_homogeneous();
+        for i in 0..4 {
+            for j in 0..4 {
+                a[(k, i, j)] = h[(i, j)];
+            }
+        }
     }
-    d.set_item("image_size", (c.width, c.height))?;
-    Ok(d)
+    a.into_pyarray(py).unbind()
 }
 
-fn outliers_list<'py>(py: Python<'py>, o: &[OutlierView]) -> PyResult<Vec<Bound<'py, PyDict>>> {
-    o.iter()
-        .map(|o| {
-            let d = PyDict::new(py);
-            d.set_item("view", o.view)?;
-            d.set_item("rms_px", o.rms_px)?;
-            d.set_item("reason", &o.reason)?;
-            Ok(d)
-        })
-        .collect()
+fn mono_out(py: Python<'_>, m: &MonoCalibration) -> PyResult<PyMonoCalibration> {
+    Ok(PyMonoCalibration {
+        camera: PyPinholeCamera { inner: m.camera },
+        rms_px: m.rms_px,
+        views: m.views.iter().map(|v| v.view).collect(),
+        per_view_rms_px: m.views.iter().map(|v| v.rms_px).collect(),
+        cam_from_board: poses_out(py, &m.views.iter().map(|v| v.cam_from_board).collect::<Vec<_>>()),
+        outliers: outliers_out(py, &m.outliers)?,
+        dropped_views: m.dropped_views.clone(),
+        iterations: m.iterations,
+        converged: m.converged,
+    })
 }
 
-fn poses_arrays<'py>(py: Python<'py>, poses: &[Isometry3<f64>]) -> (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>) {
-    let r: Vec<Vector3<f64>> = poses.iter().map(|p| p.rotation.scaled_axis()).collect();
-    let t: Vec<Vector3<f64>> = poses.iter().map(|p| p.translation.vector).collect();
-    (array2(py, r.len(), 3, |i, j| r[i][j]), array2(py, t.len(), 3, |i, j| t[i][j]))
+fn stereo_out(py: Python<'_>, res: &StereoResult) -> PyResult<PyStereoCalibrationResult> {
+    let c = &res.calibration;
+    Ok(PyStereoCalibrationResult {
+        calibration: PyStereoCalibration { inner: c.clone() },
+        left: Py::new(py, mono_out(py, &res.left)?)?,
+        right: Py::new(py, mono_out(py, &res.right)?)?,
+        left_from_right: isometry(py, &c.left_from_right),
+        right_from_left: isometry(py, &c.left_from_right.inverse()),
+        baseline_m: c.baseline_m(),
+        depth_m: c.depth_m,
+        rms_px: res.rms_px,
+        views: res.views.iter().map(|v| v.view).collect(),
+        per_view_rms_px: res.views.iter().map(|v| v.rms_px).collect(),
+        outliers: outliers_out(py, &res.outliers)?,
+        dropped_views: res.dropped_views.clone(),
+        converged: res.converged,
+    })
 }
 
-fn mono_dict<'py>(py: Python<'py>, m: &MonoCalibration) -> PyResult<Bound<'py, PyDict>> {
-    let d = camera_dict(py, &m.camera)?;
-    d.set_item("rms_px", m.rms_px)?;
-    d.set_item("views", m.views.iter().map(|v| v.view).collect::<Vec<_>>())?;
-    d.set_item("per_view_rms_px", m.views.iter().map(|v| v.rms_px).collect::<Vec<_>>())?;
-    let poses: Vec<Isometry3<f64>> = m.views.iter().map(|v| v.cam_from_board).collect();
-    let (r, t) = poses_arrays(py, &poses);
-    d.set_item("rvecs", r)?;
-    d.set_item("tvecs", t)?;
-    d.set_item("outliers", outliers_list(py, &m.outliers)?)?;
-    d.set_item("dropped_views", m.dropped_views.clone())?;
-    d.set_item("converged", m.converged)?;
-    Ok(d)
+fn image_calibration_out(py: Python<'_>, r: &ImageCalibration) -> PyResult<PyImageCalibration> {
+    Ok(PyImageCalibration {
+        stereo: Py::new(py, stereo_out(py, &r.result)?)?,
+        view_ids: r.view_ids.clone(),
+        rejected: r
+            .rejected
+            .iter()
+            .map(|v| Py::new(py, PyRejectedView { view: v.view, id: v.id.clone(), camera: v.camera.into(), reason: v.reason.clone() }))
+            .collect::<PyResult<_>>()?,
+        outliers: r
+            .outliers
+            .iter()
+            .map(|o| {
+                let camera = o.camera.into();
+                Py::new(py, PyReportedOutlier { view: o.view, id: o.id.clone(), camera, rms_px: o.rms_px, reason: o.reason.clone(), dropped: o.dropped })
+            })
+            .collect::<PyResult<_>>()?,
+    })
 }
 
-fn mono_options(fix_k3: bool, fix_tangential: bool, drop_outliers: bool) -> CalibrationOptions {
-    CalibrationOptions { fix_k3, fix_tangential, drop_outliers, ..Default::default() }
+fn stereo_options(refine_intrinsics: bool, fix_k3: bool, fix_tangential: bool, drop_outliers: bool) -> StereoOptions {
+    StereoOptions { mono: CalibrationOptions { fix_k3, fix_tangential, drop_outliers, ..Default::default() }, refine_intrinsics }
 }
 
 /// Calibrates one camera from views of a planar board (Zhang's closed form + Levenberg-Marquardt).
 ///
 /// `object_points`: `(N, 3)` board points in metres with z = 0 (or `(N, 2)`), shared by all views.
 /// `image_points_per_view`: list of `(N, 2)` pixel arrays, `None` for views without a detection.
-/// `image_size`: `(width, height)`. Returns a dict with `camera_matrix`, `dist_coeffs` (OpenCV
-/// order k1 k2 p1 p2 k3), `fx fy cx cy`, `rms_px`, `views`, `per_view_rms_px`, `rvecs`, `tvecs`
-/// (board in camera, per used view), `outliers`, `dropped_views`, `converged`.
+/// `image_size`: `(width, height)`. Returns a `MonoCalibration`.
 #[pyfunction]
 #[pyo3(signature = (object_points, image_points_per_view, image_size, *, fix_k3=false, fix_tangential=false, drop_outliers=false))]
 fn calibrate_camera<'py>(
@@ -126,21 +253,18 @@ fn calibrate_camera<'py>(
     fix_k3: bool,
     fix_tangential: bool,
     drop_outliers: bool,
-) -> PyResult<Bound<'py, PyDict>> {
-    let obj = board_points(&object_points)?;
+) -> PyResult<PyMonoCalibration> {
+    let obj = board_points_in(&object_points)?;
     let views = observations(&obj, &image_points_per_view, "image_points_per_view")?;
-    let opts = mono_options(fix_k3, fix_tangential, drop_outliers);
-    let res = py.detach(|| mono(&views, image_size.0, image_size.1, &opts)).map_err(err)?;
-    mono_dict(py, &res)
+    let opts = CalibrationOptions { fix_k3, fix_tangential, drop_outliers, ..Default::default() };
+    let res = py.detach(|| mono(&views, image_size.0, image_size.1, &opts)).py()?;
+    mono_out(py, &res)
 }
 
 /// Calibrates a stereo pair: each camera alone, then the right camera's pose in the left one
 /// (joint LM over the pose and the board poses, and the intrinsics unless
 /// `refine_intrinsics=False`). Lists are per view; `None` where a camera did not see the board
-/// (stereo uses views seen by both). Returns a dict with `left`, `right` (as
-/// [`calibrate_camera`]), `R`, `T` (OpenCV's convention: `x_right = R x_left + T`, metres),
-/// `left_from_right` (`rotation` 3x3, `translation_m`), `baseline_m`, `rms_px`, `depth_m`
-/// (median board distance along the left optical axis), `views`, `per_view_rms_px`, `outliers`.
+/// (stereo uses views seen by both). Returns a `StereoCalibrationResult`.
 #[pyfunction]
 #[pyo3(signature = (object_points, left_image_points, right_image_points, image_size, *, refine_intrinsics=true, fix_k3=false, fix_tangential=false, drop_outliers=false))]
 #[allow(clippy::too_many_arguments)]
@@ -154,45 +278,102 @@ fn calibrate_stereo<'py>(
     fix_k3: bool,
     fix_tangential: bool,
     drop_outliers: bool,
-) -> PyResult<Bound<'py, PyDict>> {
-    let obj = board_points(&object_points)?;
+) -> PyResult<PyStereoCalibrationResult> {
+    let obj = board_points_in(&object_points)?;
     let l = observations(&obj, &left_image_points, "left_image_points")?;
     let r = observations(&obj, &right_image_points, "right_image_points")?;
-    let opts = StereoOptions { mono: mono_options(fix_k3, fix_tangential, drop_outliers), refine_intrinsics };
-    let res = py.detach(|| stereo(&l, &r, image_size, image_size, &opts)).map_err(err)?;
-    let c = &res.calibration;
-    let d = PyDict::new(py);
-    let left = camera_dict(py, &c.left)?;
-    left.set_item("rms_px", res.left.rms_px)?;
-    let right = camera_dict(py, &c.right)?;
-    right.set_item("rms_px", res.right.rms_px)?;
-    d.set_item("left", left)?;
-    d.set_item("right", right)?;
-    d.set_item("left_mono", mono_dict(py, &res.left)?)?;
-    d.set_item("right_mono", mono_dict(py, &res.right)?)?;
-    let rl = c.left_from_right.inverse();
-    let rr = rl.rotation.to_rotation_matrix();
-    d.set_item("R", array2(py, 3, 3, |i, j| rr[(i, j)]))?;
-    d.set_item("T", rl.translation.vector.as_slice().to_vec())?;
-    let lr = c.left_from_right.rotation.to_rotation_matrix();
-    let pose = PyDict::new(py);
-    pose.set_item("rotation", array2(py, 3, 3, |i, j| lr[(i, j)]))?;
-    pose.set_item("translation_m", c.left_from_right.translation.vector.as_slice().to_vec())?;
-    d.set_item("left_from_right", pose)?;
-    d.set_item("baseline_m", c.baseline_m())?;
-    d.set_item("rms_px", res.rms_px)?;
-    d.set_item("depth_m", c.depth_m)?;
-    d.set_item("views", res.views.iter().map(|v| v.view).collect::<Vec<_>>())?;
-    d.set_item("per_view_rms_px", res.views.iter().map(|v| v.rms_px).collect::<Vec<_>>())?;
-    d.set_item("outliers", outliers_list(py, &res.outliers)?)?;
-    d.set_item("dropped_views", res.dropped_views.clone())?;
-    d.set_item("converged", res.converged)?;
-    Ok(d)
+    let opts = stereo_options(refine_intrinsics, fix_k3, fix_tangential, drop_outliers);
+    let res = py.detach(|| stereo(&l, &r, image_size, image_size, &opts)).py()?;
+    stereo_out(py, &res)
 }
 
-/// Adds this module's functions to `m`.
+fn grey_in(name: String, a: &PyReadonlyArray2<'_, u8>) -> PyResult<ViewImage> {
+    let v = a.as_array();
+    let (h, w) = v.dim();
+    let image = image::GrayImage::from_vec(w as u32, h as u32, v.iter().copied().collect())
+        .ok_or_else(|| MismatchError::new_err(format!("{name}: cannot make a {w}x{h} image")))?;
+    Ok(ViewImage { name, image: Some(image) })
+}
+
+/// Stereo calibration from pairs of 8-bit grey `(H, W)` images of a `cols x rows` inner-corner
+/// board with `square_m` squares (`uw_core::calib::folder::calibrate_stereo_images`, the code
+/// behind `uw-recon calibrate`). Views whose board is not found whole are rejected with the
+/// detector's reason instead of failing the calibration. Returns an `ImageCalibration` (view ids
+/// are the indices as text).
+#[pyfunction]
+#[pyo3(signature = (left_images, right_images, cols, rows, square_m, *, refine_intrinsics=true, fix_k3=false, fix_tangential=false, drop_outliers=false))]
+#[allow(clippy::too_many_arguments)]
+fn calibrate_stereo_images<'py>(
+    py: Python<'py>,
+    left_images: Vec<PyReadonlyArray2<'py, u8>>,
+    right_images: Vec<PyReadonlyArray2<'py, u8>>,
+    cols: u32,
+    rows: u32,
+    square_m: f64,
+    refine_intrinsics: bool,
+    fix_k3: bool,
+    fix_tangential: bool,
+    drop_outliers: bool,
+) -> PyResult<PyImageCalibration> {
+    if left_images.len() != right_images.len() {
+        return Err(MismatchError::new_err(format!("{} left images but {} right images; pass pairs", left_images.len(), right_images.len())));
+    }
+    let views = left_images
+        .iter()
+        .zip(&right_images)
+        .enumerate()
+        .map(|(i, (l, r))| Ok(StereoViewImages { id: i.to_string(), left: grey_in(format!("left image {i}"), l)?, right: grey_in(format!("right image {i}"), r)? }))
+        .collect::<PyResult<Vec<_>>>()?;
+    let board = Checkerboard::new(cols, rows, square_m);
+    let opts = stereo_options(refine_intrinsics, fix_k3, fix_tangential, drop_outliers);
+    let r = py.detach(|| images(&views, &board, &opts)).py()?;
+    image_calibration_out(py, &r)
+}
+
+/// Stereo calibration from a folder of `left_<id>.png` / `right_<id>.png` pairs, exactly as
+/// `uw-recon calibrate DIR` does it (`uw_core::calib::folder::calibrate_stereo_folder`); a view
+/// missing one of its files is rejected, not fatal. Returns an `ImageCalibration`.
+#[pyfunction]
+#[pyo3(signature = (dir, cols, rows, square_m, *, refine_intrinsics=true, fix_k3=false, fix_tangential=false, drop_outliers=false))]
+#[allow(clippy::too_many_arguments)]
+fn calibrate_stereo_folder(
+    py: Python<'_>,
+    dir: PathBuf,
+    cols: u32,
+    rows: u32,
+    square_m: f64,
+    refine_intrinsics: bool,
+    fix_k3: bool,
+    fix_tangential: bool,
+    drop_outliers: bool,
+) -> PyResult<PyImageCalibration> {
+    let board = Checkerboard::new(cols, rows, square_m);
+    let opts = stereo_options(refine_intrinsics, fix_k3, fix_tangential, drop_outliers);
+    let r = py.detach(|| folder(&dir, &board, &opts)).py()?;
+    image_calibration_out(py, &r)
+}
+
+/// Inner-corner positions `(cols*rows, 3)` of a board with `square_m` squares, metres, z = 0, in
+/// the detector's row-major order (`uw_core::calib::Checkerboard::corners`).
+#[pyfunction]
+fn board_points(py: Python<'_>, cols: u32, rows: u32, square_m: f64) -> PyResult<Py<PyArray2<f64>>> {
+    let board = Checkerboard::new(cols, rows, square_m);
+    board.validate().py()?;
+    Ok(crate::records::vectors(py, &board.corners()))
+}
+
+/// Adds this module's classes and functions to `m`.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyOutlierView>()?;
+    m.add_class::<PyMonoCalibration>()?;
+    m.add_class::<PyStereoCalibrationResult>()?;
+    m.add_class::<PyRejectedView>()?;
+    m.add_class::<PyReportedOutlier>()?;
+    m.add_class::<PyImageCalibration>()?;
     m.add_function(wrap_pyfunction!(calibrate_camera, m)?)?;
     m.add_function(wrap_pyfunction!(calibrate_stereo, m)?)?;
+    m.add_function(wrap_pyfunction!(calibrate_stereo_images, m)?)?;
+    m.add_function(wrap_pyfunction!(calibrate_stereo_folder, m)?)?;
+    m.add_function(wrap_pyfunction!(board_points, m)?)?;
     Ok(())
 }

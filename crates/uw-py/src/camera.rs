@@ -109,12 +109,6 @@ pub struct PyStereoCalibration {
     pub inner: uw_core::StereoCalibration,
 }
 
-pub(crate) fn iso_to_numpy<'py>(py: Python<'py>, iso: &nalgebra::Isometry3<f64>) -> Bound<'py, PyArray2<f64>> {
-    let m = iso.to_homogeneous();
-    let rows: Vec<Vec<f64>> = (0..4).map(|i| (0..4).map(|j| m[(i, j)]).collect()).collect();
-    PyArray2::from_vec2(py, &rows).expect("4x4")
-}
-
 #[pymethods]
 impl PyStereoCalibration {
     /// Working depth in metres, or None for an in-air calibration.
@@ -132,8 +126,8 @@ impl PyStereoCalibration {
     }
     /// 4x4 homogeneous transform mapping right-camera points into the left camera frame.
     #[getter]
-    fn left_from_right<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        iso_to_numpy(py, &self.inner.left_from_right)
+    fn left_from_right(&self, py: Python<'_>) -> Py<PyArray2<f64>> {
+        crate::records::isometry(py, &self.inner.left_from_right)
     }
     #[getter]
     fn baseline_m(&self) -> f64 {

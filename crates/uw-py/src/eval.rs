@@ -2,17 +2,105 @@
 //! and Middlebury dataset folders as numpy arrays.
 
 use crate::errors::{IntoPy, InvalidParameterError};
+use crate::records::{float_image, grey_image, isometry, matrix, record, rgb_image};
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion, Vector3};
-use numpy::ndarray::{Array2, Array3};
-use numpy::{IntoPyArray, PyReadonlyArray2};
+use numpy::{PyArray2, PyArray3, PyReadonlyArray2};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
 use std::path::PathBuf;
 use uw_eval::{IcpOptions, middlebury};
 use uw_core::mesh::TriMesh;
 
 fn bad(msg: String) -> PyErr {
     InvalidParameterError::new_err(msg)
+}
+
+record! {
+    /// What `icp_point_to_plane` returns (`uw_eval::IcpResult`).
+    PyIcpResult => "IcpResult" {
+        /// The rigid transform found, 4x4 float64 (source points into the mesh frame).
+        target_from_source: Py<PyArray2<f64>>,
+        /// RMS point-to-mesh distance of the inliers after ICP, metres.
+        rmse_m: f64,
+        /// The same at the initial pose, metres.
+        rmse_before_m: f64,
+        /// Inlier pairs after ICP.
+        inliers: usize,
+        /// Inlier pairs at the initial pose.
+        inliers_before: usize,
+        /// Iterations run.
+        iterations: usize,
+        /// Whether a stopping tolerance was reached.
+        converged: bool,
+    }
+}
+
+record! {
+    /// What `shape_metrics` returns (`uw_eval::ShapeMetrics`): report figures in millimetres.
+    PyShapeMetrics => "ShapeMetrics" {
+        /// RMSE after ICP, mm.
+        rmse_mm: f64,
+        /// RMSE before ICP, mm.
+        rmse_before_icp_mm: f64,
+        /// Points given.
+        points: usize,
+        /// Inliers after ICP.
+        inliers: usize,
+        /// ICP iterations.
+        iterations: usize,
+        /// Whether ICP converged.
+        converged: bool,
+    }
+}
+
+record! {
+    /// A Middlebury `calib.txt` (`uw_eval::middlebury::MiddleburyCalib`); `baseline_mm` is the
+    /// file's own field (the file is in millimetres); `MiddleburyPair.baseline_m` is metres.
+    PyMiddleburyCalib => "MiddleburyCalib" {
+        /// Left intrinsic matrix, 3x3 float64.
+        cam0: Py<PyArray2<f64>>,
+        /// Right intrinsic matrix, 3x3 float64.
+        cam1: Py<PyArray2<f64>>,
+        /// `cx1 - cx0`, px.
+        doffs: f64,
+        /// Baseline as in the file, mm.
+        baseline_mm: f64,
+        /// Image width, px.
+        width: u32,
+        /// Image height, px.
+        height: u32,
+        /// Disparity search bound, px.
+        ndisp: u32,
+        /// Whether the ground truth is integer.
+        isint: Option<bool>,
+        /// Lowest disparity of the truth.
+        vmin: Option<f64>,
+        /// Highest disparity of the truth.
+        vmax: Option<f64>,
+        /// Mean vertical disparity of the pair.
+        dyavg: Option<f64>,
+        /// Largest vertical disparity of the pair.
+        dymax: Option<f64>,
+    }
+}
+
+record! {
+    /// What `load_middlebury` returns (`uw_eval::middlebury::MiddleburyPair`).
+    PyMiddleburyPair => "MiddleburyPair" {
+        /// Left image `im0.png`, uint8 (H, W, 3).
+        left: Py<PyArray3<u8>>,
+        /// Right image `im1.png`, uint8 (H, W, 3).
+        right: Py<PyArray3<u8>>,
+        /// Ground-truth disparity, float32 (H, W), `inf` unknown.
+        disparity: Option<Py<PyArray2<f32>>>,
+        /// `mask0nocc.png`, uint8 (H, W): 255 non-occluded, 128 occluded, 0 no truth.
+        mask: Option<Py<PyArray2<u8>>>,
+        /// The calibration file.
+        calib: Py<PyMiddleburyCalib>,
+        /// Focal length, px.
+        focal_px: f64,
+        /// Baseline, metres.
+        baseline_m: f64,
+    }
 }
 
 fn rows3<T: Copy + numpy::Element, U>(name: &str, a: &PyReadonlyArray2<'_, T>, f: impl Fn(T, T, T) -> U) -> PyResult<Vec<U>> {
@@ -70,8 +158,7 @@ fn options(
 /// Point-to-plane ICP of `points` (N, 3) onto the triangle mesh (`mesh_positions` (V, 3)
 /// float64, `mesh_triangles` (M, 3) uint32), exact point-to-triangle distances, trimmed.
 /// Options left `None` take the library defaults (50 iterations, 0.02 m, 0.05, 1e-7 m, 1e-6,
-/// identity). Returns a dict: `target_from_source` (4x4 float64), `rmse_m`, `rmse_before_m`,
-/// `inliers`, `inliers_before`, `iterations`, `converged`.
+/// identity). Returns an `IcpResult`.
 #[pyfunction]
 #[pyo3(signature = (points, mesh_positions, mesh_triangles, *, max_iterations=None, max_correspondence_m=None, trim_fraction=None, tolerance_m=None, relative_rmse=None, initial_target_from_source=None))]
 #[allow(clippy::too_many_arguments)]
@@ -86,26 +173,24 @@ fn icp_point_to_plane<'py>(
     tolerance_m: Option<f64>,
     relative_rmse: Option<f64>,
     initial_target_from_source: Option<PyReadonlyArray2<'py, f64>>,
-) -> PyResult<Bound<'py, PyDict>> {
+) -> PyResult<PyIcpResult> {
     let pts = rows3("points", &points, Vector3::new)?;
     let mesh = mesh_in(&mesh_positions, &mesh_triangles)?;
     let opts = options(max_iterations, max_correspondence_m, trim_fraction, tolerance_m, relative_rmse, initial_target_from_source)?;
     let r = py.detach(|| uw_eval::icp_point_to_plane(&pts, &mesh, &opts)).py()?;
-    let h = r.target_from_source.to_homogeneous();
-    let d = PyDict::new(py);
-    d.set_item("target_from_source", Array2::from_shape_fn((4, 4), |(i, j)| h[(i, j)]).into_pyarray(py))?;
-    d.set_item("rmse_m", r.rmse_m)?;
-    d.set_item("rmse_before_m", r.rmse_before_m)?;
-    d.set_item("inliers", r.inliers)?;
-    d.set_item("inliers_before", r.inliers_before)?;
-    d.set_item("iterations", r.iterations)?;
-    d.set_item("converged", r.converged)?;
-    Ok(d)
+    Ok(PyIcpResult {
+        target_from_source: isometry(py, &r.target_from_source),
+        rmse_m: r.rmse_m,
+        rmse_before_m: r.rmse_before_m,
+        inliers: r.inliers,
+        inliers_before: r.inliers_before,
+        iterations: r.iterations,
+        converged: r.converged,
+    })
 }
 
 /// Shape accuracy as the paper reports it: RMSE (mm) of `points` to the ground-truth mesh after
-/// ICP, and before. Same arguments as `icp_point_to_plane`. Returns a dict: `rmse_mm`,
-/// `rmse_before_icp_mm`, `points`, `inliers`, `iterations`, `converged`.
+/// ICP, and before. Same arguments as `icp_point_to_plane`. Returns `ShapeMetrics`.
 #[pyfunction]
 #[pyo3(signature = (points, mesh_positions, mesh_triangles, *, max_iterations=None, max_correspondence_m=None, trim_fraction=None, tolerance_m=None, relative_rmse=None, initial_target_from_source=None))]
 #[allow(clippy::too_many_arguments)]
@@ -120,69 +205,59 @@ fn shape_metrics<'py>(
     tolerance_m: Option<f64>,
     relative_rmse: Option<f64>,
     initial_target_from_source: Option<PyReadonlyArray2<'py, f64>>,
-) -> PyResult<Bound<'py, PyDict>> {
+) -> PyResult<PyShapeMetrics> {
     let pts = rows3("points", &points, Vector3::new)?;
     let mesh = mesh_in(&mesh_positions, &mesh_triangles)?;
     let opts = options(max_iterations, max_correspondence_m, trim_fraction, tolerance_m, relative_rmse, initial_target_from_source)?;
     let s = py.detach(|| uw_eval::shape_metrics(&pts, &mesh, &opts)).py()?;
-    let d = PyDict::new(py);
-    d.set_item("rmse_mm", s.rmse_mm)?;
-    d.set_item("rmse_before_icp_mm", s.rmse_before_icp_mm)?;
-    d.set_item("points", s.points)?;
-    d.set_item("inliers", s.inliers)?;
-    d.set_item("iterations", s.iterations)?;
-    d.set_item("converged", s.converged)?;
-    Ok(d)
-}
-
-fn matrix3_out<'py>(py: Python<'py>, m: &Matrix3<f64>) -> Bound<'py, numpy::PyArray2<f64>> {
-    Array2::from_shape_fn((3, 3), |(i, j)| m[(i, j)]).into_pyarray(py)
+    Ok(PyShapeMetrics {
+        rmse_mm: s.rmse_mm,
+        rmse_before_icp_mm: s.rmse_before_icp_mm,
+        points: s.points,
+        inliers: s.inliers,
+        iterations: s.iterations,
+        converged: s.converged,
+    })
 }
 
 /// Loads a Middlebury folder (`calib.txt`, `im0.png`, `im1.png`, optional `disp0.pfm` /
-/// `disp0GT.pfm` and `mask0nocc.png`). Returns a dict: `left`, `right` (uint8 (H, W, 3)),
-/// `disparity` (float32 (H, W), inf unknown, or None), `mask` (uint8 (H, W): 255 non-occluded,
-/// 128 occluded, 0 no ground truth; or None), `calib` (dict: `cam0`, `cam1` 3x3 float64,
-/// `doffs`, `baseline_mm`, `width`, `height`, `ndisp`, and `isint`, `vmin`, `vmax`, `dyavg`,
-/// `dymax` or None), `focal_px`, `baseline_m`. Depth: `baseline_m * focal_px / (d + doffs)`.
+/// `disp0GT.pfm` and `mask0nocc.png`) into a `MiddleburyPair`. Depth in metres:
+/// `baseline_m * focal_px / (disparity + calib.doffs)`.
 #[pyfunction]
-fn load_middlebury(py: Python<'_>, dir: PathBuf) -> PyResult<Bound<'_, PyDict>> {
+fn load_middlebury(py: Python<'_>, dir: PathBuf) -> PyResult<PyMiddleburyPair> {
     let m = py.detach(|| middlebury::load_middlebury(&dir)).py()?;
-    let (w, h) = (m.calib.width as usize, m.calib.height as usize);
-    let rgb = |img: image::RgbImage| Array3::from_shape_vec((h, w, 3), img.into_raw()).map_err(|e| bad(e.to_string()));
-    let d = PyDict::new(py);
-    d.set_item("left", rgb(m.left)?.into_pyarray(py))?;
-    d.set_item("right", rgb(m.right)?.into_pyarray(py))?;
-    match m.disparity {
-        Some(disp) => d.set_item("disparity", Array2::from_shape_vec((h, w), disp.into_raw()).map_err(|e| bad(e.to_string()))?.into_pyarray(py))?,
-        None => d.set_item("disparity", py.None())?,
-    }
-    match m.mask {
-        Some(mask) => d.set_item("mask", Array2::from_shape_vec((h, w), mask.into_raw()).map_err(|e| bad(e.to_string()))?.into_pyarray(py))?,
-        None => d.set_item("mask", py.None())?,
-    }
     let c = &m.calib;
-    let cd = PyDict::new(py);
-    cd.set_item("cam0", matrix3_out(py, &c.cam0))?;
-    cd.set_item("cam1", matrix3_out(py, &c.cam1))?;
-    cd.set_item("doffs", c.doffs)?;
-    cd.set_item("baseline_mm", c.baseline_mm)?;
-    cd.set_item("width", c.width)?;
-    cd.set_item("height", c.height)?;
-    cd.set_item("ndisp", c.ndisp)?;
-    cd.set_item("isint", c.isint)?;
-    cd.set_item("vmin", c.vmin)?;
-    cd.set_item("vmax", c.vmax)?;
-    cd.set_item("dyavg", c.dyavg)?;
-    cd.set_item("dymax", c.dymax)?;
-    d.set_item("calib", cd)?;
-    d.set_item("focal_px", c.focal_px())?;
-    d.set_item("baseline_m", c.baseline_mm * 1e-3)?;
-    Ok(d)
+    let calib = PyMiddleburyCalib {
+        cam0: matrix(py, &c.cam0),
+        cam1: matrix(py, &c.cam1),
+        doffs: c.doffs,
+        baseline_mm: c.baseline_mm,
+        width: c.width,
+        height: c.height,
+        ndisp: c.ndisp,
+        isint: c.isint,
+        vmin: c.vmin,
+        vmax: c.vmax,
+        dyavg: c.dyavg,
+        dymax: c.dymax,
+    };
+    Ok(PyMiddleburyPair {
+        left: rgb_image(py, &m.left),
+        right: rgb_image(py, &m.right),
+        disparity: m.disparity.as_ref().map(|d| float_image(py, d)),
+        mask: m.mask.as_ref().map(|g| grey_image(py, g)),
+        calib: Py::new(py, calib)?,
+        focal_px: c.focal_px(),
+        baseline_m: c.baseline_mm * 1e-3,
+    })
 }
 
 /// Registers the functions on the module.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyIcpResult>()?;
+    m.add_class::<PyShapeMetrics>()?;
+    m.add_class::<PyMiddleburyCalib>()?;
+    m.add_class::<PyMiddleburyPair>()?;
     m.add_function(wrap_pyfunction!(icp_point_to_plane, m)?)?;
     m.add_function(wrap_pyfunction!(shape_metrics, m)?)?;
     m.add_function(wrap_pyfunction!(load_middlebury, m)?)?;

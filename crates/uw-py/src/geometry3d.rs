@@ -1,14 +1,14 @@
 //! Triangulation, point-cloud filters, normals, the 2.5-D mesh and PLY/OBJ/GLB export for
 //! Python. Arrays in, arrays out: points `(N, 3)` float64, colours `(N, 3)` uint8, triangles
-//! `(M, 3)` uint32, images `(H, W)` / `(H, W, 3)`.
+//! `(M, 3)` uint32, images `(H, W)` / `(H, W, 3)`. Meshes are [`PyMesh`] records.
 
 use crate::camera::{PyRig, PyStereoCalibration};
 use crate::errors::{IntoPy, InvalidParameterError};
+use crate::records::{record, rows, vectors};
 use nalgebra::{Vector2, Vector3};
 use numpy::ndarray::{Array1, Array2};
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2, PyReadonlyArray3};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
 use std::path::PathBuf;
 use uw_core::CameraModel;
 use uw_core::cloud::PointCloud;
@@ -17,10 +17,6 @@ use uw_core::mesh::{DisparityMeshOptions, TriMesh};
 use uw_core::pfm::FloatImage;
 use uw_core::rectify::{RectifyOptions, StereoRectification, stereo_rectify};
 use uw_core::triangulate::{DisparityOptions, PointFrame};
-
-/// Two / three arrays returned together.
-type Pair<'py, A, B> = (Bound<'py, A>, Bound<'py, B>);
-type Triple<'py, A, B, C> = (Bound<'py, A>, Bound<'py, B>, Bound<'py, C>);
 
 fn bad(msg: String) -> PyErr {
     InvalidParameterError::new_err(msg)
@@ -85,18 +81,115 @@ fn rgb_in(name: &str, a: Option<PyReadonlyArray3<'_, u8>>) -> PyResult<Option<im
     Ok(Some(image::RgbImage::from_vec(w, h, v.iter().copied().collect()).ok_or_else(|| bad(format!("{name}: bad size")))?))
 }
 
-fn points_out<'py>(py: Python<'py>, pts: &[Vector3<f64>]) -> Bound<'py, PyArray2<f64>> {
-    let mut a = Array2::<f64>::zeros((pts.len(), 3));
-    for (i, p) in pts.iter().enumerate() {
-        for k in 0..3 {
-            a[(i, k)] = p[k];
-        }
-    }
-    a.into_pyarray(py)
-}
-
 fn indices_out<'py>(py: Python<'py>, idx: Vec<usize>) -> Bound<'py, PyArray1<i64>> {
     Array1::from_vec(idx.into_iter().map(|i| i as i64).collect()).into_pyarray(py)
+}
+
+record! {
+    /// A triangle mesh (`uw_core::mesh::TriMesh`): `positions` (N, 3) float64 metres,
+    /// `triangles` (M, 3) uint32 indices into them, optional per-vertex `normals` (N, 3),
+    /// `colors` (N, 3) uint8 and `uvs` (N, 2) float32 (origin at the texture's top-left corner).
+    PyMesh => "Mesh" {
+        /// Vertex positions, (N, 3) float64.
+        positions: Py<PyArray2<f64>>,
+        /// Triangles, (M, 3) uint32.
+        triangles: Py<PyArray2<u32>>,
+        /// Vertex normals, (N, 3) float64.
+        normals: Option<Py<PyArray2<f64>>>,
+        /// Vertex colours, (N, 3) uint8.
+        colors: Option<Py<PyArray2<u8>>>,
+        /// Texture coordinates, (N, 2) float32.
+        uvs: Option<Py<PyArray2<f32>>>,
+    }
+
+    /// A mesh from arrays; checks shapes and that every index is in range.
+    #[new]
+    #[pyo3(signature = (positions, triangles, normals=None, colors=None, uvs=None))]
+    fn new(
+        py: Python<'_>,
+        positions: PyReadonlyArray2<'_, f64>,
+        triangles: PyReadonlyArray2<'_, u32>,
+        normals: Option<PyReadonlyArray2<'_, f64>>,
+        colors: Option<PyReadonlyArray2<'_, u8>>,
+        uvs: Option<PyReadonlyArray2<'_, f32>>,
+    ) -> PyResult<Self> {
+        let m = mesh_in(&positions, Some(triangles), normals, colors, uvs)?;
+        m.validate().py()?;
+        Ok(PyMesh::from_mesh(py, &m))
+    }
+}
+
+impl PyMesh {
+    /// The record of a Rust mesh.
+    pub fn from_mesh(py: Python<'_>, m: &TriMesh) -> Self {
+        PyMesh {
+            positions: vectors(py, &m.positions),
+            triangles: rows(py, &m.triangles),
+            normals: m.normals.as_ref().map(|n| vectors(py, n)),
+            colors: m.colors.as_ref().map(|c| rows(py, c)),
+            uvs: m.uvs.as_ref().map(|u| rows(py, u)),
+        }
+    }
+
+    /// The Rust mesh of this record (validated).
+    pub fn to_mesh(&self, py: Python<'_>) -> PyResult<TriMesh> {
+        let m = mesh_in(
+            &self.positions.bind(py).readonly(),
+            Some(self.triangles.bind(py).readonly()),
+            self.normals.as_ref().map(|a| a.bind(py).readonly()),
+            self.colors.as_ref().map(|a| a.bind(py).readonly()),
+            self.uvs.as_ref().map(|a| a.bind(py).readonly()),
+        )?;
+        m.validate().py()?;
+        Ok(m)
+    }
+}
+
+record! {
+    /// What `triangulate_disparity` returns (`uw_core::triangulate::DisparityCloud`).
+    PyDisparityCloud => "DisparityCloud" {
+        /// Points, (N, 3) float64 metres, in the requested frame.
+        points: Py<PyArray2<f64>>,
+        /// Rectified left pixel (x, y) of each point, (N, 2) uint32.
+        pixels: Py<PyArray2<u32>>,
+    }
+}
+
+record! {
+    /// What `triangulate_refractive` returns: one row per match, NaN where it has no solution.
+    PyRefractivePoints => "RefractivePoints" {
+        /// Midpoints of the two rays in water, (N, 3) float64 metres, left camera frame.
+        points: Py<PyArray2<f64>>,
+        /// Closest distance between the two rays, (N,) float64 metres.
+        gap_m: Py<PyArray1<f64>>,
+    }
+}
+
+record! {
+    /// What `project_refractive` returns: raw pixels in both cameras, NaN where a point does not
+    /// image.
+    PyStereoPixels => "StereoPixels" {
+        /// Left raw pixels, (N, 2) float64.
+        left_px: Py<PyArray2<f64>>,
+        /// Right raw pixels, (N, 2) float64.
+        right_px: Py<PyArray2<f64>>,
+    }
+}
+
+record! {
+    /// What `read_ply` returns (`uw_core::export::PlyData`).
+    PyPlyData => "PlyData" {
+        /// Vertex positions, (N, 3) float64.
+        positions: Py<PyArray2<f64>>,
+        /// Triangles, (M, 3) uint32 (empty for a point cloud).
+        triangles: Py<PyArray2<u32>>,
+        /// Vertex normals, (N, 3) float64, if the file has them.
+        normals: Option<Py<PyArray2<f64>>>,
+        /// Vertex colours, (N, 3) uint8, if the file has them.
+        colors: Option<Py<PyArray2<u8>>>,
+        /// Per-vertex confidence, (N,) float32, if the file has it.
+        confidence: Option<Py<PyArray1<f32>>>,
+    }
 }
 
 fn rectification(calibration: &PyStereoCalibration, alpha: f64) -> PyResult<StereoRectification> {
@@ -113,7 +206,7 @@ fn frame_in(frame: &str) -> PyResult<PointFrame> {
 
 /// Triangulates a left-to-right disparity map of the pair rectified from `calibration` (Bouguet,
 /// `alpha`): `Z = f·B / (d − (cx1 − cx2))`; points in the left raw camera frame (or the left
-/// rectified one), one per valid pixel in row-major order. Returns `(points (N, 3), pixels (N, 2))`.
+/// rectified one), one per valid pixel in row-major order. Returns a `DisparityCloud`.
 #[pyfunction]
 #[pyo3(signature = (disparity, calibration, *, alpha=0.0, confidence=None, min_confidence=0.0, min_depth_m=0.0, max_depth_m=f64::INFINITY, frame="raw_left"))]
 #[allow(clippy::too_many_arguments)]
@@ -127,30 +220,24 @@ fn triangulate_disparity<'py>(
     min_depth_m: f64,
     max_depth_m: f64,
     frame: &str,
-) -> PyResult<Pair<'py, PyArray2<f64>, PyArray2<u32>>> {
+) -> PyResult<PyDisparityCloud> {
     let rect = rectification(&calibration, alpha)?;
     let disp = float_image_in("disparity", &disparity)?;
     let conf = confidence.as_ref().map(|c| float_image_in("confidence", c)).transpose()?;
     let opts = DisparityOptions { frame: frame_in(frame)?, min_depth_m, max_depth_m, min_confidence };
     let r = uw_core::triangulate::triangulate_disparity(&disp, conf.as_ref(), None, &rect, &opts).py()?;
-    let mut px = Array2::<u32>::zeros((r.pixels.len(), 2));
-    for (i, p) in r.pixels.iter().enumerate() {
-        px[(i, 0)] = p[0];
-        px[(i, 1)] = p[1];
-    }
-    Ok((points_out(py, &r.cloud.positions), px.into_pyarray(py)))
+    Ok(PyDisparityCloud { points: vectors(py, &r.cloud.positions), pixels: rows(py, &r.pixels) })
 }
 
 /// Exact refractive triangulation of raw pixel matches through the rig's housings (midpoint of
-/// the two rays in water). Returns `(points (N, 3), gap_m (N,))`, NaN where a match has no
-/// solution.
+/// the two rays in water). Returns `RefractivePoints`, NaN rows where a match has no solution.
 #[pyfunction]
 fn triangulate_refractive<'py>(
     py: Python<'py>,
     rig: PyRig,
     left_px: PyReadonlyArray2<'py, f64>,
     right_px: PyReadonlyArray2<'py, f64>,
-) -> PyResult<Pair<'py, PyArray2<f64>, PyArray1<f64>>> {
+) -> PyResult<PyRefractivePoints> {
     let phys = physical(&rig)?;
     let l = pixels_in("left_px", &left_px)?;
     let r = pixels_in("right_px", &right_px)?;
@@ -167,7 +254,7 @@ fn triangulate_refractive<'py>(
             gap[i] = x.gap_m;
         }
     }
-    Ok((pts.into_pyarray(py), gap.into_pyarray(py)))
+    Ok(PyRefractivePoints { points: pts.into_pyarray(py).unbind(), gap_m: gap.into_pyarray(py).unbind() })
 }
 
 fn physical(rig: &PyRig) -> PyResult<&uw_core::PhysicalRig> {
@@ -178,13 +265,13 @@ fn physical(rig: &PyRig) -> PyResult<&uw_core::PhysicalRig> {
 }
 
 /// Exact projection of left-camera-frame points `(N, 3)` into both raw images through the rig's
-/// housings. Returns `(left_px (N, 2), right_px (N, 2))`, NaN where a point does not image.
+/// housings. Returns `StereoPixels`, NaN where a point does not image.
 #[pyfunction]
 fn project_refractive<'py>(
     py: Python<'py>,
     rig: PyRig,
     points: PyReadonlyArray2<'py, f64>,
-) -> PyResult<Pair<'py, PyArray2<f64>, PyArray2<f64>>> {
+) -> PyResult<PyStereoPixels> {
     let phys = physical(&rig)?;
     let pts = points_in("points", &points)?;
     let right_from_left = phys.left_from_right.inverse();
@@ -201,7 +288,7 @@ fn project_refractive<'py>(
             r[(i, 1)] = q.y;
         }
     }
-    Ok((l.into_pyarray(py), r.into_pyarray(py)))
+    Ok(PyStereoPixels { left_px: l.into_pyarray(py).unbind(), right_px: r.into_pyarray(py).unbind() })
 }
 
 /// Indices of the points kept by statistical outlier removal (mean distance to the `k` nearest
@@ -224,15 +311,14 @@ fn radius_outlier_indices<'py>(py: Python<'py>, points: PyReadonlyArray2<'py, f6
 /// Unit normals `(N, 3)` by PCA over the `k` nearest neighbours, oriented toward `viewpoint`.
 #[pyfunction]
 #[pyo3(signature = (points, k=12, viewpoint=(0.0, 0.0, 0.0)))]
-fn estimate_normals<'py>(py: Python<'py>, points: PyReadonlyArray2<'py, f64>, k: usize, viewpoint: (f64, f64, f64)) -> PyResult<Bound<'py, PyArray2<f64>>> {
+fn estimate_normals(py: Python<'_>, points: PyReadonlyArray2<'_, f64>, k: usize, viewpoint: (f64, f64, f64)) -> PyResult<Py<PyArray2<f64>>> {
     let pts = points_in("points", &points)?;
     let v = Vector3::new(viewpoint.0, viewpoint.1, viewpoint.2);
-    Ok(points_out(py, &uw_core::cloud::estimate_normals(&pts, k, &v).py()?))
+    Ok(vectors(py, &uw_core::cloud::estimate_normals(&pts, k, &v).py()?))
 }
 
 /// 2.5-D Delaunay mesh of a disparity map (see `triangulate_disparity` for the geometry).
-/// Returns `(vertices (N, 3), triangles (M, 3) uint32, uvs (N, 2) float32)`; UVs index the left
-/// rectified image with the origin at its top-left corner.
+/// Returns a `Mesh` with `uvs` indexing the left rectified image (origin at its top-left corner).
 #[pyfunction]
 #[pyo3(signature = (disparity, calibration, *, alpha=0.0, mask=None, max_edge_depth_ratio=0.05, max_edge_px=3.0))]
 fn mesh_from_disparity<'py>(
@@ -243,7 +329,7 @@ fn mesh_from_disparity<'py>(
     mask: Option<PyReadonlyArray2<'py, u8>>,
     max_edge_depth_ratio: f64,
     max_edge_px: f64,
-) -> PyResult<Triple<'py, PyArray2<f64>, PyArray2<u32>, PyArray2<f32>>> {
+) -> PyResult<PyMesh> {
     let rect = rectification(&calibration, alpha)?;
     let disp = float_image_in("disparity", &disparity)?;
     let mask = mask
@@ -255,24 +341,12 @@ fn mesh_from_disparity<'py>(
     let dc = uw_core::triangulate::triangulate_disparity(&disp, None, None, &rect, &DisparityOptions::default()).py()?;
     let opts = DisparityMeshOptions { max_edge_depth_ratio, max_edge_px };
     let m = uw_core::mesh::mesh_from_disparity(&dc, disp.dimensions(), mask.as_ref(), &opts).py()?;
-    let mut tri = Array2::<u32>::zeros((m.triangles.len(), 3));
-    for (i, t) in m.triangles.iter().enumerate() {
-        for k in 0..3 {
-            tri[(i, k)] = t[k];
-        }
-    }
-    let uvs = m.uvs.unwrap_or_default();
-    let mut uv = Array2::<f32>::zeros((uvs.len(), 2));
-    for (i, t) in uvs.iter().enumerate() {
-        uv[(i, 0)] = t[0];
-        uv[(i, 1)] = t[1];
-    }
-    Ok((points_out(py, &m.positions), tri.into_pyarray(py), uv.into_pyarray(py)))
+    Ok(PyMesh::from_mesh(py, &m))
 }
 
 /// Screened Poisson reconstruction (Kazhdan & Hoppe 2013; compact regular-grid version) of
 /// oriented points: normals point out of the surface (for a camera cloud: toward the camera).
-/// Returns `(vertices (N, 3), triangles (M, 3) uint32, normals (N, 3))`.
+/// Returns a `Mesh` with vertex normals.
 #[pyfunction]
 #[pyo3(signature = (points, normals, *, resolution=64, screening=4.0, trim_distance_cells=3.0))]
 fn poisson_reconstruct<'py>(
@@ -282,19 +356,12 @@ fn poisson_reconstruct<'py>(
     resolution: usize,
     screening: f64,
     trim_distance_cells: f64,
-) -> PyResult<Triple<'py, PyArray2<f64>, PyArray2<u32>, PyArray2<f64>>> {
+) -> PyResult<PyMesh> {
     let p = points_in("points", &points)?;
     let n = points_in("normals", &normals)?;
     let opts = uw_core::mesh::poisson::PoissonOptions { resolution, screening, trim_distance_cells, ..Default::default() };
     let m = uw_core::mesh::poisson::screened_poisson(&p, &n, &opts).py()?;
-    let mut tri = Array2::<u32>::zeros((m.triangles.len(), 3));
-    for (i, t) in m.triangles.iter().enumerate() {
-        for k in 0..3 {
-            tri[(i, k)] = t[k];
-        }
-    }
-    let normals = m.normals.unwrap_or_default();
-    Ok((points_out(py, &m.positions), tri.into_pyarray(py), points_out(py, &normals)))
+    Ok(PyMesh::from_mesh(py, &m))
 }
 
 fn mesh_in(
@@ -345,36 +412,17 @@ fn write_ply(
     uw_core::export::write_ply_cloud(path, &cloud, &opts).py()
 }
 
-/// Reads a PLY file (ASCII or binary). Returns a dict with `points`, `triangles` (M, 3) uint32
-/// and, where present, `normals`, `colors` (N, 3) uint8 and `confidence` (N,) float32.
+/// Reads a PLY file (ASCII or binary) into a `PlyData`.
 #[pyfunction]
-fn read_ply<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
+fn read_ply(py: Python<'_>, path: PathBuf) -> PyResult<PyPlyData> {
     let d = uw_core::export::read_ply(path).py()?;
-    let out = PyDict::new(py);
-    out.set_item("points", points_out(py, &d.positions))?;
-    let mut tri = Array2::<u32>::zeros((d.triangles.len(), 3));
-    for (i, t) in d.triangles.iter().enumerate() {
-        for k in 0..3 {
-            tri[(i, k)] = t[k];
-        }
-    }
-    out.set_item("triangles", tri.into_pyarray(py))?;
-    if let Some(n) = &d.normals {
-        out.set_item("normals", points_out(py, n))?;
-    }
-    if let Some(c) = &d.colors {
-        let mut a = Array2::<u8>::zeros((c.len(), 3));
-        for (i, v) in c.iter().enumerate() {
-            for k in 0..3 {
-                a[(i, k)] = v[k];
-            }
-        }
-        out.set_item("colors", a.into_pyarray(py))?;
-    }
-    if let Some(c) = d.confidence {
-        out.set_item("confidence", Array1::from_vec(c).into_pyarray(py))?;
-    }
-    Ok(out)
+    Ok(PyPlyData {
+        positions: vectors(py, &d.positions),
+        triangles: rows(py, &d.triangles),
+        normals: d.normals.as_ref().map(|n| vectors(py, n)),
+        colors: d.colors.as_ref().map(|c| rows(py, c)),
+        confidence: d.confidence.map(|c| Array1::from_vec(c).into_pyarray(py).unbind()),
+    })
 }
 
 /// Writes a binary glTF (`.glb`): a mesh, or points when `triangles` is None. Coordinates are
@@ -417,6 +465,11 @@ fn write_obj(
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyMesh>()?;
+    m.add_class::<PyDisparityCloud>()?;
+    m.add_class::<PyRefractivePoints>()?;
+    m.add_class::<PyStereoPixels>()?;
+    m.add_class::<PyPlyData>()?;
     m.add_function(wrap_pyfunction!(triangulate_disparity, m)?)?;
     m.add_function(wrap_pyfunction!(triangulate_refractive, m)?)?;
     m.add_function(wrap_pyfunction!(project_refractive, m)?)?;

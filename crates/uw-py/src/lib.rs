@@ -6,10 +6,11 @@
 //! the Rust types live here; all behaviour is in the crates below (`uw-core`, `uw-sim`,
 //! `uw-pipeline`, `uw-eval`). Reconstruction goes through the same `uw_pipeline::Pipeline` as
 //! the command line. One file per area; each registers its classes and functions from
-//! [`_uwcore`].
+//! [`_uwcore`]. Results with more than one value are typed record classes ([`records`]).
 
 use pyo3::prelude::*;
 
+mod records;
 mod calib;
 mod checkerboard;
 mod camera;

@@ -1,10 +1,10 @@
 //! Disparity metrics and PFM files for Python.
 
 use crate::errors::{IntoPy, MismatchError};
-use crate::stereo::{float_to_numpy, gray_from_numpy};
+use crate::records::{float_image, record};
+use crate::stereo::gray_from_numpy;
 use numpy::{PyArray2, PyReadonlyArray2};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
 use std::path::PathBuf;
 use uw_core::pfm::FloatImage;
 
@@ -15,40 +15,62 @@ fn float_in(name: &str, a: &PyReadonlyArray2<'_, f32>) -> PyResult<FloatImage> {
         .ok_or_else(|| MismatchError::new_err(format!("{name}: cannot make a {w}x{h} image")))
 }
 
+record! {
+    /// What `disparity_metrics` returns (`uw_core::stereo::metrics::DisparityMetrics`); the
+    /// field names are those of every uw JSON summary.
+    PyDisparityMetrics => "DisparityMetrics" {
+        /// % of evaluated pixels with error > 0.5 px.
+        bad_0_5_percent: f64,
+        /// % with error > 1 px.
+        bad_1_percent: f64,
+        /// % with error > 2 px.
+        bad_2_percent: f64,
+        /// % with error > 4 px.
+        bad_4_percent: f64,
+        /// % of ground-truth pixels missing or off by > 2 px.
+        bad_2_all_percent: f64,
+        /// Mean absolute error, px.
+        epe_px: f64,
+        /// % of ground-truth pixels with an estimate.
+        density_percent: f64,
+        /// Pixels with finite ground truth (inside the mask).
+        gt_pixels: u64,
+        /// Pixels where both maps are finite.
+        evaluated_pixels: u64,
+    }
+}
+
 /// Middlebury-style scores of `estimate` against `truth` (float32 disparity maps of one size,
-/// invalid = non-finite), optionally only where `mask` (uint8) is non-zero. Keys as in every uw
-/// JSON summary: bad_0_5_percent, bad_1_percent, bad_2_percent, bad_4_percent, bad_2_all_percent,
-/// epe_px, density_percent, gt_pixels, evaluated_pixels.
+/// invalid = non-finite), optionally only where `mask` (uint8) is non-zero: `DisparityMetrics`.
 #[pyfunction]
 #[pyo3(signature = (estimate, truth, mask=None))]
 fn disparity_metrics<'py>(
-    py: Python<'py>,
     estimate: PyReadonlyArray2<'py, f32>,
     truth: PyReadonlyArray2<'py, f32>,
     mask: Option<PyReadonlyArray2<'py, u8>>,
-) -> PyResult<Bound<'py, PyDict>> {
+) -> PyResult<PyDisparityMetrics> {
     let e = float_in("estimate", &estimate)?;
     let t = float_in("truth", &truth)?;
     let m = mask.as_ref().map(|m| gray_from_numpy("mask", m)).transpose()?;
     let r = uw_core::stereo::metrics::disparity_metrics(&e, &t, m.as_ref()).py()?;
-    let d = PyDict::new(py);
-    d.set_item("bad_0_5_percent", r.bad_0_5_percent)?;
-    d.set_item("bad_1_percent", r.bad_1_percent)?;
-    d.set_item("bad_2_percent", r.bad_2_percent)?;
-    d.set_item("bad_4_percent", r.bad_4_percent)?;
-    d.set_item("bad_2_all_percent", r.bad_2_all_percent)?;
-    d.set_item("epe_px", r.epe_px)?;
-    d.set_item("density_percent", r.density_percent)?;
-    d.set_item("gt_pixels", r.gt_pixels)?;
-    d.set_item("evaluated_pixels", r.evaluated_pixels)?;
-    Ok(d)
+    Ok(PyDisparityMetrics {
+        bad_0_5_percent: r.bad_0_5_percent,
+        bad_1_percent: r.bad_1_percent,
+        bad_2_percent: r.bad_2_percent,
+        bad_4_percent: r.bad_4_percent,
+        bad_2_all_percent: r.bad_2_all_percent,
+        epe_px: r.epe_px,
+        density_percent: r.density_percent,
+        gt_pixels: r.gt_pixels,
+        evaluated_pixels: r.evaluated_pixels,
+    })
 }
 
 /// Reads a PFM file (grey, either endianness; rows top-down in the result) as float32 (H, W).
 #[pyfunction]
-fn read_pfm<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyArray2<f32>>> {
+fn read_pfm(py: Python<'_>, path: PathBuf) -> PyResult<Py<PyArray2<f32>>> {
     let img = uw_core::pfm::read_pfm(&path).py()?;
-    Ok(float_to_numpy(py, &img))
+    Ok(float_image(py, &img))
 }
 
 /// Writes a float32 (H, W) array as a grey little-endian PFM (`inf` stays `inf`).
@@ -59,6 +81,7 @@ fn write_pfm(path: PathBuf, image: PyReadonlyArray2<'_, f32>) -> PyResult<()> {
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyDisparityMetrics>()?;
     m.add_function(wrap_pyfunction!(disparity_metrics, m)?)?;
     m.add_function(wrap_pyfunction!(read_pfm, m)?)?;
     m.add_function(wrap_pyfunction!(write_pfm, m)?)?;

@@ -1,16 +1,16 @@
-//! The reconstruction pipeline (`uw_pipeline`) for Python: a raw stereo pair of a rig in,
-//! a dict of numpy arrays out; scene folders and scoring.
+//! The reconstruction pipeline (`uw_pipeline`) for Python: a raw stereo pair of a rig in, a
+//! [`PyReconstruction`] record out; scene folders ([`PySceneDir`]) and scoring ([`PyScores`]).
 
 use crate::camera::PyRig;
 use crate::errors::{IntoPy, InvalidParameterError, MismatchError};
-use numpy::ndarray::{Array2, Array3};
-use numpy::{IntoPyArray, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
+use crate::geometry3d::PyMesh;
+use crate::records::{float_image, mask_image, record, rgb_image, rows, vectors};
+use numpy::{PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
-use uw_core::mesh::TriMesh;
 use uw_core::pfm::FloatImage;
-use uw_eval::{GroundTruth, Scores};
+use uw_eval::GroundTruth;
 use uw_pipeline::{Pipeline, ReconstructOptions, StereoInput};
 
 fn bad(msg: String) -> PyErr {
@@ -64,95 +64,118 @@ fn mask_in(name: &str, a: &Bound<'_, PyAny>) -> PyResult<image::GrayImage> {
     image::GrayImage::from_vec(w as u32, h as u32, data).ok_or_else(|| MismatchError::new_err(format!("{name}: bad size")))
 }
 
-fn float_out(py: Python<'_>, img: &FloatImage) -> Py<PyAny> {
-    let (w, h) = img.dimensions();
-    Array2::from_shape_vec((h as usize, w as usize), img.as_raw().clone()).expect("shape").into_pyarray(py).into_any().unbind()
-}
-
-fn rgb_out(py: Python<'_>, img: &image::RgbImage) -> Py<PyAny> {
-    let (w, h) = img.dimensions();
-    Array3::from_shape_vec((h as usize, w as usize, 3), img.as_raw().clone()).expect("shape").into_pyarray(py).into_any().unbind()
-}
-
-fn mask_out(py: Python<'_>, m: &image::GrayImage) -> Py<PyAny> {
-    let (w, h) = m.dimensions();
-    Array2::from_shape_vec((h as usize, w as usize), m.as_raw().iter().map(|&v| v != 0).collect()).expect("shape").into_pyarray(py).into_any().unbind()
-}
-
-fn rows_out<T: Copy + numpy::Element, const N: usize>(py: Python<'_>, rows: &[[T; N]], zero: T) -> Py<PyAny> {
-    let mut a = Array2::from_elem((rows.len(), N), zero);
-    for (i, r) in rows.iter().enumerate() {
-        for k in 0..N {
-            a[(i, k)] = r[k];
-        }
+record! {
+    /// What `reconstruct` returns: the fields of `uw_pipeline::Reconstruction` as numpy arrays.
+    PyReconstruction => "Reconstruction" {
+        /// Disparity, float32 (H, W), rectified left frame, `inf` where invalid.
+        disparity: Py<PyArray2<f32>>,
+        /// Matching confidence in [0, 1], float32 (H, W).
+        confidence: Py<PyArray2<f32>>,
+        /// The cleaned cloud, (N, 3) float64 metres, raw left camera frame.
+        points: Py<PyArray2<f64>>,
+        /// Colour of each point, (N, 3) uint8.
+        colors: Option<Py<PyArray2<u8>>>,
+        /// Unit normal of each point, (N, 3) float64.
+        normals: Option<Py<PyArray2<f64>>>,
+        /// Rectified left pixel (x, y) of each point, (N, 2) uint32.
+        pixels: Py<PyArray2<u32>>,
+        /// With `exact=True`: the approximate-model points of the same matches.
+        approximate_points: Option<Py<PyArray2<f64>>>,
+        /// The 2.5-D mesh (UVs index `texture`).
+        mesh: Option<Py<PyMesh>>,
+        /// The screened Poisson mesh (with `poisson=True`).
+        poisson_mesh: Option<Py<PyMesh>>,
+        /// Rectified left image, uint8 (H, W, 3).
+        rectified_left: Py<PyArray3<u8>>,
+        /// Rectified right image, uint8 (H, W, 3).
+        rectified_right: Py<PyArray3<u8>>,
+        /// Rectified left target mask, bool (H, W).
+        rectified_mask: Option<Py<PyArray2<bool>>>,
+        /// Rectified right target mask, bool (H, W).
+        rectified_right_mask: Option<Py<PyArray2<bool>>>,
+        /// The mesh texture and cloud colours (the rectified left image, restored when the
+        /// pipeline has a texture stage), uint8 (H, W, 3).
+        texture: Py<PyArray3<u8>>,
+        /// `(min_disparity, num_disparities)` of the depth range.
+        disparity_range: (i32, u32),
+        /// `(min_disparity, num_disparities)` searched (narrowed by the masks).
+        searched_range: (i32, u32),
+        /// Depth tag of the calibration used (None: in air).
+        calibration_depth_m: Option<f64>,
+        /// Name of the disparity estimator.
+        matcher: String,
+        /// Seconds per stage, in pipeline order.
+        timings: Py<PyDict>,
+        /// Total seconds.
+        seconds: f64,
+        /// `summary.json` as text.
+        summary_json: String,
     }
-    a.into_pyarray(py).into_any().unbind()
 }
 
-fn points_out(py: Python<'_>, pts: &[nalgebra::Vector3<f64>]) -> Py<PyAny> {
-    rows_out(py, &pts.iter().map(|p| [p.x, p.y, p.z]).collect::<Vec<_>>(), 0.0)
-}
-
-fn points_in(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<nalgebra::Vector3<f64>>> {
-    let v = a.as_array();
-    if v.ncols() != 3 {
-        return Err(MismatchError::new_err(format!("{name}: expected shape (N, 3), got {:?}", a.shape())));
+record! {
+    /// What `load_scene_dir` returns: a `uw-recon synth scene` folder.
+    PySceneDir => "SceneDir" {
+        /// The rig (`rig.json`).
+        rig: PyRig,
+        /// Raw left image, uint8 (H, W, 3).
+        left: Py<PyArray3<u8>>,
+        /// Raw right image, uint8 (H, W, 3).
+        right: Py<PyArray3<u8>>,
+        /// Raw left target mask, bool (H, W) (`mask.png`).
+        left_mask: Option<Py<PyArray2<bool>>>,
+        /// Raw right target mask, bool (H, W) (`mask_right.png`).
+        right_mask: Option<Py<PyArray2<bool>>>,
+        /// Ground-truth disparity, float32 (H, W), rectified left frame, `inf` where invalid.
+        disparity: Option<Py<PyArray2<f32>>>,
+        /// The target surface, raw left camera frame (`mesh.ply`).
+        mesh: Option<Py<PyMesh>>,
+        /// The scene's target depth, metres (`scene.json`).
+        depth_m: Option<f64>,
     }
-    Ok(v.rows().into_iter().map(|r| nalgebra::Vector3::new(r[0], r[1], r[2])).collect())
 }
 
-/// A mesh as a dict: `vertices (N, 3)`, `triangles (M, 3)` uint32, `normals`, `colors`, `uvs`.
-fn mesh_out<'py>(py: Python<'py>, m: &TriMesh) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("vertices", points_out(py, &m.positions))?;
-    d.set_item("triangles", rows_out(py, &m.triangles, 0u32))?;
-    d.set_item("normals", m.normals.as_ref().map(|n| points_out(py, n)))?;
-    d.set_item("colors", m.colors.as_ref().map(|c| rows_out(py, c, 0u8)))?;
-    d.set_item("uvs", m.uvs.as_ref().map(|u| rows_out(py, u, 0f32)))?;
-    Ok(d)
-}
-
-fn mesh_in(d: &Bound<'_, PyAny>) -> PyResult<TriMesh> {
-    let v: PyReadonlyArray2<'_, f64> = d.get_item("vertices")?.extract()?;
-    let t: PyReadonlyArray2<'_, u32> = d.get_item("triangles")?.extract()?;
-    let tv = t.as_array();
-    if tv.ncols() != 3 {
-        return Err(MismatchError::new_err("mesh triangles: expected shape (M, 3)"));
+record! {
+    /// What `score` returns: `uw_eval::Scores` (None where there is no truth for a metric).
+    PyScores => "Scores" {
+        /// % of evaluated pixels off by more than 0.5 px.
+        bad_0_5_percent: Option<f64>,
+        /// % off by more than 1 px.
+        bad_1_percent: Option<f64>,
+        /// % off by more than 2 px.
+        bad_2_percent: Option<f64>,
+        /// % off by more than 4 px.
+        bad_4_percent: Option<f64>,
+        /// % of ground-truth pixels missing or off by more than 2 px.
+        bad_2_all_percent: Option<f64>,
+        /// Mean absolute disparity error, px.
+        epe_px: Option<f64>,
+        /// % of ground-truth pixels (inside the mask) with an estimate.
+        density_percent: Option<f64>,
+        /// Shape RMSE after point-to-plane ICP to the truth mesh, mm.
+        rmse_mm: Option<f64>,
+        /// The same before ICP, mm.
+        rmse_before_icp_mm: Option<f64>,
+        /// `rmse_mm` of the approximate-model cloud (exact reconstructions).
+        rmse_approximate_mm: Option<f64>,
+        /// `rmse_before_icp_mm` of the approximate-model cloud.
+        rmse_approximate_before_icp_mm: Option<f64>,
+        /// Points in the cloud.
+        points: usize,
+        /// Reconstruction seconds.
+        seconds: f64,
     }
-    let m = TriMesh {
-        positions: points_in("mesh vertices", &v)?,
-        triangles: tv.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect(),
-        ..Default::default()
-    };
-    m.validate().py()?;
-    Ok(m)
 }
 
-fn scores_out<'py>(py: Python<'py>, s: &Scores) -> PyResult<Bound<'py, PyDict>> {
-    let v = serde_json::to_value(s).map_err(|e| bad(e.to_string()))?;
-    let d = PyDict::new(py);
-    for (k, x) in v.as_object().expect("Scores is a struct") {
-        match x {
-            serde_json::Value::Number(n) if n.is_u64() => d.set_item(k, n.as_u64())?,
-            serde_json::Value::Number(n) => d.set_item(k, n.as_f64())?,
-            // NaN serialises as null: no ground truth for that metric.
-            _ => d.set_item(k, py.None())?,
-        }
-    }
-    Ok(d)
+fn finite(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
 }
 
 /// Reconstructs a raw stereo pair of `rig` (see `uw-recon reconstruct`): rectification for the
 /// working depth, matching over the depth range's disparities, triangulation into the raw left
 /// camera frame (exactly through the flat ports with `exact=True`), outlier removal, normals and
-/// the 2.5-D mesh (plus screened Poisson with `poisson=True`).
-///
-/// Returns a dict: `disparity`, `confidence` (float32 (H, W), rectified left frame, inf where
-/// invalid), `points` (N, 3) float64 metres, `colors` (N, 3) uint8, `normals` (N, 3), `pixels`
-/// (N, 2) uint32 rectified left pixel of each point, `mesh` (dict: vertices, triangles, normals,
-/// colors, uvs) or None, `poisson_mesh`, `approximate_points` (with `exact`), `rectified_left`,
-/// `rectified_right` (uint8 (H, W, 3)), `rectified_mask` (bool or None), `timings` (stage ->
-/// seconds), `seconds`, `summary_json` (str). With `out`, also writes every output file.
+/// the 2.5-D mesh (plus screened Poisson with `poisson=True`). Returns a `Reconstruction`; with
+/// `out`, also writes every output file.
 #[pyfunction]
 #[pyo3(signature = (rig, left, right, left_mask=None, right_mask=None, matcher="sgm", *, depth_range_m=(0.3, 1.0), working_depth_m=None, exact=false, mesh=true, poisson=false, mask_ranges=true, out=None))]
 #[allow(clippy::too_many_arguments)]
@@ -171,7 +194,7 @@ fn reconstruct<'py>(
     poisson: bool,
     mask_ranges: bool,
     out: Option<PathBuf>,
-) -> PyResult<Bound<'py, PyDict>> {
+) -> PyResult<PyReconstruction> {
     let rig = rig_in(rig)?;
     let input = StereoInput {
         left: rgb_in("left", left)?,
@@ -196,89 +219,112 @@ fn reconstruct<'py>(
     if let Some(dir) = &out {
         py.detach(|| uw_pipeline::write_outputs(&r, dir, Some(&summary))).py()?;
     }
-    let d = PyDict::new(py);
-    d.set_item("disparity", float_out(py, &r.disparity.disparity))?;
-    d.set_item("confidence", float_out(py, &r.disparity.confidence))?;
-    d.set_item("points", points_out(py, &r.cloud.positions))?;
-    d.set_item("colors", r.cloud.colors.as_ref().map(|c| rows_out(py, c, 0u8)))?;
-    d.set_item("normals", r.cloud.normals.as_ref().map(|n| points_out(py, n)))?;
-    d.set_item("pixels", rows_out(py, &r.pixels, 0u32))?;
-    d.set_item("approximate_points", r.approximate_cloud.as_ref().map(|c| points_out(py, &c.positions)))?;
-    d.set_item("mesh", r.mesh.as_ref().map(|m| mesh_out(py, m)).transpose()?)?;
-    d.set_item("poisson_mesh", r.poisson_mesh.as_ref().map(|m| mesh_out(py, m)).transpose()?)?;
-    d.set_item("rectified_left", rgb_out(py, &r.rectified_left))?;
-    d.set_item("rectified_right", rgb_out(py, &r.rectified_right))?;
-    d.set_item("rectified_mask", r.rectified_mask.as_ref().map(|m| mask_out(py, m)))?;
-    let t = PyDict::new(py);
+    let timings = PyDict::new(py);
     for (k, v) in &r.timings {
-        t.set_item(k, v)?;
+        timings.set_item(k, v)?;
     }
-    d.set_item("timings", t)?;
-    d.set_item("seconds", r.seconds)?;
-    d.set_item("summary_json", serde_json::to_string_pretty(&summary).map_err(|e| bad(e.to_string()))?)?;
-    Ok(d)
+    let mesh_of = |m: &Option<uw_core::mesh::TriMesh>| m.as_ref().map(|m| Py::new(py, PyMesh::from_mesh(py, m))).transpose();
+    Ok(PyReconstruction {
+        disparity: float_image(py, &r.disparity.disparity),
+        confidence: float_image(py, &r.disparity.confidence),
+        points: vectors(py, &r.cloud.positions),
+        colors: r.cloud.colors.as_ref().map(|c| rows(py, c)),
+        normals: r.cloud.normals.as_ref().map(|n| vectors(py, n)),
+        pixels: rows(py, &r.pixels),
+        approximate_points: r.approximate_cloud.as_ref().map(|c| vectors(py, &c.positions)),
+        mesh: mesh_of(&r.mesh)?,
+        poisson_mesh: mesh_of(&r.poisson_mesh)?,
+        rectified_left: rgb_image(py, &r.rectified_left),
+        rectified_right: rgb_image(py, &r.rectified_right),
+        rectified_mask: r.rectified_mask.as_ref().map(|m| mask_image(py, m)),
+        rectified_right_mask: r.rectified_right_mask.as_ref().map(|m| mask_image(py, m)),
+        texture: rgb_image(py, &r.texture),
+        disparity_range: r.disparity_range,
+        searched_range: r.searched_range,
+        calibration_depth_m: r.calibration_depth_m,
+        matcher: r.matcher.clone(),
+        timings: timings.unbind(),
+        seconds: r.seconds,
+        summary_json: serde_json::to_string_pretty(&summary).map_err(|e| bad(e.to_string()))?,
+    })
 }
 
-/// Reads a `uw-recon synth scene` folder. Returns a dict: `rig` (Rig), `left`, `right` (uint8
-/// (H, W, 3)), `left_mask`, `right_mask` (bool or None), `disparity` (float32 ground truth,
-/// rectified left frame, or None), `mesh` (dict with vertices, triangles, or None), `depth_m`.
+/// Reads a `uw-recon synth scene` folder into a `SceneDir`.
 #[pyfunction]
-fn load_scene_dir<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
+fn load_scene_dir(py: Python<'_>, path: PathBuf) -> PyResult<PySceneDir> {
     let (rig, input, truth) = py.detach(|| uw_eval::load_scene_dir(&path)).py()?;
-    let d = PyDict::new(py);
-    d.set_item("rig", PyRig { inner: rig })?;
-    d.set_item("left", rgb_out(py, &input.left))?;
-    d.set_item("right", rgb_out(py, &input.right))?;
-    d.set_item("left_mask", input.left_mask.as_ref().map(|m| mask_out(py, m)))?;
-    d.set_item("right_mask", input.right_mask.as_ref().map(|m| mask_out(py, m)))?;
-    d.set_item("disparity", truth.disparity.as_ref().map(|x| float_out(py, x)))?;
-    d.set_item("mesh", truth.mesh.as_ref().map(|m| mesh_out(py, m)).transpose()?)?;
-    d.set_item("depth_m", truth.depth_m)?;
-    Ok(d)
+    Ok(PySceneDir {
+        rig: PyRig { inner: rig },
+        left: rgb_image(py, &input.left),
+        right: rgb_image(py, &input.right),
+        left_mask: input.left_mask.as_ref().map(|m| mask_image(py, m)),
+        right_mask: input.right_mask.as_ref().map(|m| mask_image(py, m)),
+        disparity: truth.disparity.as_ref().map(|x| float_image(py, x)),
+        mesh: truth.mesh.as_ref().map(|m| Py::new(py, PyMesh::from_mesh(py, m))).transpose()?,
+        depth_m: truth.depth_m,
+    })
 }
 
-/// Scores a `reconstruct` result against ground truth: disparity metrics (within the rectified
-/// mask) against `truth_disparity`, shape RMSE (point-to-plane ICP) against `truth_mesh` (a dict
-/// with `vertices`, `triangles`, as `load_scene_dir` returns). Returns a dict with
-/// `bad_0_5_percent`, `bad_1_percent`, `bad_2_percent`, `bad_4_percent`, `bad_2_all_percent`,
-/// `epe_px`, `density_percent`, `rmse_mm`, `rmse_before_icp_mm`, `rmse_approximate_mm`,
-/// `rmse_approximate_before_icp_mm`, `points`, `seconds` (None where there is no truth).
+fn float_in(name: &str, a: &PyReadonlyArray2<'_, f32>) -> PyResult<FloatImage> {
+    let v = a.as_array();
+    FloatImage::from_vec(v.ncols() as u32, v.nrows() as u32, v.iter().copied().collect()).ok_or_else(|| bad(format!("{name}: bad size")))
+}
+
+fn points_in(name: &str, a: &Bound<'_, PyArray2<f64>>) -> PyResult<Vec<nalgebra::Vector3<f64>>> {
+    let a: PyReadonlyArray2<'_, f64> = a.readonly();
+    let v = a.as_array();
+    if v.ncols() != 3 {
+        return Err(MismatchError::new_err(format!("{name}: expected shape (N, 3), got {:?}", a.shape())));
+    }
+    Ok(v.rows().into_iter().map(|r| nalgebra::Vector3::new(r[0], r[1], r[2])).collect())
+}
+
+/// Scores a `Reconstruction` against ground truth: disparity metrics (within the rectified mask)
+/// against `truth_disparity`, shape RMSE (point-to-plane ICP) against `truth_mesh` (a `Mesh`, as
+/// `load_scene_dir` returns). Returns `Scores`.
 #[pyfunction]
 #[pyo3(signature = (result, truth_disparity=None, truth_mesh=None))]
 fn score<'py>(
     py: Python<'py>,
-    result: &Bound<'py, PyDict>,
+    result: &Bound<'py, PyReconstruction>,
     truth_disparity: Option<PyReadonlyArray2<'py, f32>>,
-    truth_mesh: Option<&Bound<'py, PyAny>>,
-) -> PyResult<Bound<'py, PyDict>> {
-    let item = |k: &str| result.get_item(k)?.ok_or_else(|| bad(format!("result: no key {k:?}; pass what reconstruct returned")));
-    let float_in = |a: PyReadonlyArray2<'_, f32>| -> PyResult<FloatImage> {
-        let v = a.as_array();
-        FloatImage::from_vec(v.ncols() as u32, v.nrows() as u32, v.iter().copied().collect()).ok_or_else(|| bad("bad disparity size".into()))
-    };
-    let disparity = float_in(item("disparity")?.extract()?)?;
-    let mask = match result.get_item("rectified_mask")? {
-        Some(m) if !m.is_none() => Some(mask_in("rectified_mask", &m)?),
-        _ => None,
-    };
-    let cloud = points_in("points", &item("points")?.extract()?)?;
-    let approx = match result.get_item("approximate_points")? {
-        Some(a) if !a.is_none() => Some(points_in("approximate_points", &a.extract()?)?),
-        _ => None,
-    };
-    let seconds: f64 = item("seconds")?.extract()?;
+    truth_mesh: Option<&Bound<'py, PyMesh>>,
+) -> PyResult<PyScores> {
+    let r = result.get();
+    let disparity = float_in("result.disparity", &r.disparity.bind(py).readonly())?;
+    let mask = r.rectified_mask.as_ref().map(|m| mask_in("result.rectified_mask", m.bind(py).as_any())).transpose()?;
+    let cloud = points_in("result.points", r.points.bind(py))?;
+    let approx = r.approximate_points.as_ref().map(|a| points_in("result.approximate_points", a.bind(py))).transpose()?;
     let truth = GroundTruth {
-        disparity: truth_disparity.map(float_in).transpose()?,
-        mesh: truth_mesh.map(mesh_in).transpose()?,
+        disparity: truth_disparity.map(|a| float_in("truth_disparity", &a)).transpose()?,
+        mesh: truth_mesh.map(|m| m.get().to_mesh(py)).transpose()?,
         depth_m: None,
     };
+    let seconds = r.seconds;
     let s = py
         .detach(|| uw_eval::score_parts(&disparity, mask.as_ref(), &cloud, approx.as_deref(), seconds, &truth))
         .py()?;
-    scores_out(py, &s)
+    Ok(PyScores {
+        bad_0_5_percent: finite(s.bad_0_5_percent),
+        bad_1_percent: finite(s.bad_1_percent),
+        bad_2_percent: finite(s.bad_2_percent),
+        bad_4_percent: finite(s.bad_4_percent),
+        bad_2_all_percent: finite(s.bad_2_all_percent),
+        epe_px: finite(s.epe_px),
+        density_percent: finite(s.density_percent),
+        rmse_mm: s.rmse_mm,
+        rmse_before_icp_mm: s.rmse_before_icp_mm,
+        rmse_approximate_mm: s.rmse_approximate_mm,
+        rmse_approximate_before_icp_mm: s.rmse_approximate_before_icp_mm,
+        points: s.points,
+        seconds: s.seconds,
+    })
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyReconstruction>()?;
+    m.add_class::<PySceneDir>()?;
+    m.add_class::<PyScores>()?;
     m.add_function(wrap_pyfunction!(reconstruct, m)?)?;
     m.add_function(wrap_pyfunction!(load_scene_dir, m)?)?;
     m.add_function(wrap_pyfunction!(score, m)?)?;

@@ -1,10 +1,56 @@
 //! Bindings of `uw_core::rectify` and `uw_core::remap`.
 
+use crate::camera::{PyPinholeCamera, PyStereoCalibration};
+use crate::records::{matrix, record};
 use numpy::ndarray::{Array2, ArrayD, IxDyn};
 use numpy::{Element, IntoPyArray, PyArray2, PyArrayDyn, PyReadonlyArray2, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
+
+record! {
+    /// What `stereo_rectify` returns (`uw_core::rectify::StereoRectification`).
+    PyStereoRectification => "StereoRectification" {
+        /// Rectified left camera (no distortion).
+        left: PyPinholeCamera,
+        /// Rectified right camera.
+        right: PyPinholeCamera,
+        /// Common focal length, px.
+        focal_px: f64,
+        /// Baseline, metres.
+        baseline_m: f64,
+        /// The `alpha` used.
+        alpha: f64,
+        /// Rotation from the raw left to the rectified left frame (OpenCV's R1), 3x3.
+        rect_from_left: Py<PyArray2<f64>>,
+        /// Rotation from the raw right to the rectified right frame (R2), 3x3.
+        rect_from_right: Py<PyArray2<f64>>,
+        /// Left projection matrix (P1), 3x4.
+        p1: Py<PyArray2<f64>>,
+        /// Right projection matrix (P2), 3x4.
+        p2: Py<PyArray2<f64>>,
+        /// Disparity-to-depth matrix (Q), 4x4.
+        q: Py<PyArray2<f64>>,
+        /// With `maps`: raw left x per rectified pixel, float32 (h, w).
+        left_map_x: Option<Py<PyArray2<f32>>>,
+        /// Raw left y per rectified pixel.
+        left_map_y: Option<Py<PyArray2<f32>>>,
+        /// Raw right x per rectified pixel.
+        right_map_x: Option<Py<PyArray2<f32>>>,
+        /// Raw right y per rectified pixel.
+        right_map_y: Option<Py<PyArray2<f32>>>,
+    }
+}
+
+record! {
+    /// What `rectify_pair` returns: both images rectified, the dtype and channels of the input.
+    PyRectifiedPair => "RectifiedPair" {
+        /// The rectified left image.
+        rectified_left: Py<PyAny>,
+        /// The rectified right image.
+        rectified_right: Py<PyAny>,
+    }
+}
 use uw_core::StereoCalibration;
 use uw_core::rectify::{RectifyOptions, RemapMaps, Side, StereoRectification, StereoRectifier, stereo_rectify as rectify};
 use uw_core::remap::{RemapSample, remap_raw};
@@ -17,6 +63,9 @@ fn err(e: impl std::fmt::Display) -> PyErr {
 /// built-in rig name, choosing the calibration for `depth_m` (or fitting one from the physical
 /// model when the rig has none).
 fn calibration(py: Python<'_>, calib: &Bound<'_, PyAny>, depth_m: Option<f64>) -> PyResult<StereoCalibration> {
+    if let Ok(c) = calib.extract::<PyStereoCalibration>() {
+        return Ok(c.inner);
+    }
     if let Ok(s) = calib.cast::<PyString>() {
         let name = s.to_str()?;
         let rig = uw_core::presets::rig_from_name_or_path(name).map_err(err)?;
@@ -34,7 +83,7 @@ fn calibration(py: Python<'_>, calib: &Bound<'_, PyAny>, depth_m: Option<f64>) -
         };
     }
     if calib.cast::<PyDict>().is_err() {
-        return Err(PyValueError::new_err("calib: expected a calibration dict or a rig file path / built-in rig name"));
+        return Err(PyValueError::new_err("calib: expected a StereoCalibration, a calibration dict or a rig file path / built-in rig name"));
     }
     let text: String = py.import("json")?.call_method1("dumps", (calib,))?.extract()?;
     let c: StereoCalibration = serde_json::from_str(&text).map_err(|e| PyValueError::new_err(format!("calib: not a valid stereo calibration: {e}")))?;
@@ -47,33 +96,40 @@ fn options(alpha: f64, zero_disparity: bool, new_size: Option<(u32, u32)>) -> Re
     RectifyOptions { alpha, zero_disparity, new_size }
 }
 
-fn map_arrays<'py>(py: Python<'py>, m: RemapMaps) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyArray2<f32>>)> {
+fn map_arrays(py: Python<'_>, m: RemapMaps) -> PyResult<(Py<PyArray2<f32>>, Py<PyArray2<f32>>)> {
     let shape = (m.height as usize, m.width as usize);
     let x = Array2::from_shape_vec(shape, m.map_x).map_err(err)?;
     let y = Array2::from_shape_vec(shape, m.map_y).map_err(err)?;
-    Ok((x.into_pyarray(py), y.into_pyarray(py)))
+    Ok((x.into_pyarray(py).unbind(), y.into_pyarray(py).unbind()))
 }
 
-fn result_dict<'py>(py: Python<'py>, r: &StereoRectification, with_maps: bool) -> PyResult<Bound<'py, PyDict>> {
-    let text = serde_json::to_string(&r.record()).map_err(err)?;
-    let d: Bound<'py, PyDict> = py.import("json")?.call_method1("loads", (text,))?.cast_into()?;
-    let np = py.import("numpy")?;
-    for key in ["rect_from_left", "rect_from_right", "p1", "p2", "q"] {
-        let v = d.get_item(key)?.expect("record has the key");
-        d.set_item(key, np.call_method1("asarray", (v,))?)?;
-    }
-    if with_maps {
+fn rectification_out(py: Python<'_>, r: &StereoRectification, with_maps: bool) -> PyResult<PyStereoRectification> {
+    let (lx, ly, rx, ry) = if with_maps {
         let (lx, ly) = map_arrays(py, r.maps(Side::Left))?;
         let (rx, ry) = map_arrays(py, r.maps(Side::Right))?;
-        d.set_item("left_map_x", lx)?;
-        d.set_item("left_map_y", ly)?;
-        d.set_item("right_map_x", rx)?;
-        d.set_item("right_map_y", ry)?;
-    }
-    Ok(d)
+        (Some(lx), Some(ly), Some(rx), Some(ry))
+    } else {
+        (None, None, None, None)
+    };
+    Ok(PyStereoRectification {
+        left: PyPinholeCamera { inner: r.left },
+        right: PyPinholeCamera { inner: r.right },
+        focal_px: r.focal_px(),
+        baseline_m: r.baseline_m,
+        alpha: r.options.alpha,
+        rect_from_left: matrix(py, r.rect_from_left.matrix()),
+        rect_from_right: matrix(py, r.rect_from_right.matrix()),
+        p1: matrix(py, &r.p1()),
+        p2: matrix(py, &r.p2()),
+        q: matrix(py, &r.q()),
+        left_map_x: lx,
+        left_map_y: ly,
+        right_map_x: rx,
+        right_map_y: ry,
+    })
 }
 
-/// Bouguet stereo rectification of a calibration; see the stub for the returned keys.
+/// Bouguet stereo rectification of a calibration: a `StereoRectification`.
 #[pyfunction]
 #[pyo3(signature = (calib, alpha=0.0, depth_m=None, zero_disparity=true, new_size=None, maps=true))]
 fn stereo_rectify<'py>(
@@ -84,10 +140,10 @@ fn stereo_rectify<'py>(
     zero_disparity: bool,
     new_size: Option<(u32, u32)>,
     maps: bool,
-) -> PyResult<Bound<'py, PyDict>> {
+) -> PyResult<PyStereoRectification> {
     let c = calibration(py, calib, depth_m)?;
     let r = rectify(&c, &options(alpha, zero_disparity, new_size)).map_err(err)?;
-    result_dict(py, &r, maps)
+    rectification_out(py, &r, maps)
 }
 
 /// Image (h, w) or (h, w, c) of one dtype, borrowed, with its contiguous data.
@@ -165,7 +221,7 @@ fn remap<'py>(
     Err(PyValueError::new_err("img: expected a numpy array of dtype uint8, uint16 or float32"))
 }
 
-/// Rectifies a raw pair with a calibration; returns `(left_rect, right_rect)`.
+/// Rectifies a raw pair with a calibration: a `RectifiedPair`.
 #[pyfunction]
 #[pyo3(signature = (calib, left, right, alpha=0.0, depth_m=None))]
 fn rectify_pair<'py>(
@@ -175,7 +231,7 @@ fn rectify_pair<'py>(
     right: &Bound<'py, PyAny>,
     alpha: f64,
     depth_m: Option<f64>,
-) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+) -> PyResult<PyRectifiedPair> {
     let c = calibration(py, calib, depth_m)?;
     let rect = py.detach(|| StereoRectifier::new(&c, &options(alpha, true, None))).map_err(err)?;
     let one = |img: &Bound<'py, PyAny>, side: Side| -> PyResult<Bound<'py, PyAny>> {
@@ -199,7 +255,7 @@ fn rectify_pair<'py>(
         go!(f32);
         Err(PyValueError::new_err(format!("{}: expected a numpy array of dtype uint8, uint16 or float32", side.name())))
     };
-    Ok((one(left, Side::Left)?, one(right, Side::Right)?))
+    Ok(PyRectifiedPair { rectified_left: one(left, Side::Left)?.unbind(), rectified_right: one(right, Side::Right)?.unbind() })
 }
 
 /// Raw pixels `(n, 2)` of one camera -> rectified pixels `(n, 2)` (`inverse=True`: the other way);
@@ -236,6 +292,8 @@ fn rectify_points<'py>(
 
 /// Adds this module's functions to `m`.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyStereoRectification>()?;
+    m.add_class::<PyRectifiedPair>()?;
     m.add_function(wrap_pyfunction!(stereo_rectify, m)?)?;
     m.add_function(wrap_pyfunction!(remap, m)?)?;
     m.add_function(wrap_pyfunction!(rectify_pair, m)?)?;

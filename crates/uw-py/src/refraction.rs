@@ -1,13 +1,103 @@
 //! Flat-port refraction (`FlatPort`, `Housing`), the built-in rigs and the depth-dependent
 //! calibration analysis for Python.
 
-use crate::camera::{PyPinholeCamera, PyRig, PyStereoCalibration, iso_to_numpy};
+use crate::camera::{PyPinholeCamera, PyRig, PyStereoCalibration};
 use crate::errors::{IntoPy, InvalidParameterError};
+use crate::records::{isometry, record};
 use numpy::{PyArray2, PyReadonlyArray2, ToPyArray};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
 use uw_core::CameraModel;
-use uw_core::analysis::{AnalysisOptions, CentreModel};
+use uw_core::analysis::{AnalysisOptions, CentralFit, CentreModel};
+
+record! {
+    /// Rays of `Housing.backproject`: one row per pixel, NaN rows for total internal reflection.
+    PyRays => "Rays" {
+        /// Start of each ray on the outer port surface, (N, 3) float64 metres, housing frame.
+        origins: Py<PyArray2<f64>>,
+        /// Unit direction of each ray in water, (N, 3) float64.
+        directions: Py<PyArray2<f64>>,
+    }
+}
+
+record! {
+    /// What `rig_physical` returns (`uw_core::PhysicalRig`).
+    PyPhysicalRig => "PhysicalRig" {
+        /// Left camera behind its port.
+        left: PyHousing,
+        /// Right camera behind its port.
+        right: PyHousing,
+        /// Right housing pose in the left frame, 4x4 float64.
+        left_from_right: Py<PyArray2<f64>>,
+        /// The pattern projector behind its port, if the rig has one.
+        projector: Option<PyHousing>,
+        /// Projector pose in the left frame, 4x4 float64.
+        left_from_projector: Option<Py<PyArray2<f64>>>,
+    }
+}
+
+record! {
+    /// The central (pinhole) camera fitted to one refractive camera at the calibration depth
+    /// (`uw_core::analysis::CentralFit`).
+    PyCentralFit => "CentralFit" {
+        /// The fitted camera.
+        camera: PyPinholeCamera,
+        /// Offset of the fitted centre along the axis (fixed-centre model: 0), metres.
+        centre_offset_m: f64,
+        /// RMS reprojection error of the fit, px.
+        rms_px: f64,
+        /// Largest reprojection error of the fit, px.
+        max_px: f64,
+        /// Points used.
+        num_points: usize,
+    }
+}
+
+record! {
+    /// One depth of the analysis (`uw_core::analysis::DepthRow`).
+    PyDepthRow => "DepthRow" {
+        /// Depth, metres.
+        depth_m: f64,
+        /// Largest relative depth error of the central approximation, %.
+        depth_error_percent: f64,
+        /// RMS relative depth error, %.
+        depth_error_rms_percent: f64,
+        /// Largest reprojection error, px.
+        reprojection_px: f64,
+        /// RMS reprojection error, px.
+        reprojection_rms_px: f64,
+        /// Largest 3-D point error, mm (a report figure).
+        point_error_mm: f64,
+        /// Points evaluated.
+        num_points: usize,
+    }
+}
+
+record! {
+    /// What `analyze_refraction` returns (`uw_core::analysis::DepthAnalysis` and, with
+    /// `recommend`, `uw_core::analysis::Recommendation`).
+    PyRefractionAnalysis => "RefractionAnalysis" {
+        /// Depth of the calibration analysed, metres.
+        calib_depth_m: f64,
+        /// "free" or "fixed" centre model.
+        centre: String,
+        /// Left camera fit.
+        left: Py<PyCentralFit>,
+        /// Right camera fit.
+        right: Py<PyCentralFit>,
+        /// One row per depth of the range.
+        rows: Vec<Py<PyDepthRow>>,
+        /// Largest depth error over the range, %.
+        max_depth_error_percent: f64,
+        /// Largest reprojection error over the range, px.
+        max_reprojection_px: f64,
+        /// The central stereo calibration at `calib_depth_m`.
+        calibration: PyStereoCalibration,
+        /// Calibration depth that minimises the largest depth error over the range, metres.
+        recommended_calib_depth_m: Option<f64>,
+        /// That smallest largest depth error, %.
+        recommended_max_depth_error_percent: Option<f64>,
+    }
+}
 
 /// A planar port: air gap, glass slab, water (lengths in metres, camera frame).
 #[pyclass(name = "FlatPort", module = "uwcore", from_py_object)]
@@ -105,14 +195,9 @@ impl PyHousing {
         Ok(out.to_pyarray(py))
     }
 
-    /// Exact back-projection of `(N, 2)` pixels: `(origins, directions)`, both `(N, 3)`, the rays
-    /// in water starting on the outer port surface; NaN rows for total internal reflection.
-    #[allow(clippy::type_complexity)]
-    fn backproject<'py>(
-        &self,
-        py: Python<'py>,
-        pixels: PyReadonlyArray2<'py, f64>,
-    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+    /// Exact back-projection of `(N, 2)` pixels into `Rays` in water, starting on the outer port
+    /// surface; NaN rows for total internal reflection.
+    fn backproject(&self, py: Python<'_>, pixels: PyReadonlyArray2<'_, f64>) -> PyResult<PyRays> {
         let px = pixels.as_array();
         check_cols("pixels", &px, 2)?;
         let mut o = numpy::ndarray::Array2::<f64>::from_elem((px.nrows(), 3), f64::NAN);
@@ -125,7 +210,7 @@ impl PyHousing {
                 }
             }
         }
-        Ok((o.to_pyarray(py), d.to_pyarray(py)))
+        Ok(PyRays { origins: o.to_pyarray(py).unbind(), directions: d.to_pyarray(py).unbind() })
     }
 
     fn __repr__(&self) -> String {
@@ -156,58 +241,88 @@ fn physical_of(rig: &Bound<'_, PyAny>) -> PyResult<uw_core::PhysicalRig> {
     r.physical.ok_or_else(|| InvalidParameterError::new_err("rig: it has no physical (exact refractive) description"))
 }
 
-/// The physical description of a rig: `{"left": Housing, "right": Housing, "left_from_right": 4x4}`
-/// (and `"projector"`, `"left_from_projector"` when it has one).
+/// The physical description of a rig as a `PhysicalRig`.
 #[pyfunction]
-fn rig_physical<'py>(py: Python<'py>, rig: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
+fn rig_physical(py: Python<'_>, rig: &Bound<'_, PyAny>) -> PyResult<PyPhysicalRig> {
     let p = physical_of(rig)?;
-    let d = PyDict::new(py);
-    d.set_item("left", PyHousing { inner: p.left })?;
-    d.set_item("right", PyHousing { inner: p.right })?;
-    d.set_item("left_from_right", iso_to_numpy(py, &p.left_from_right))?;
-    if let Some(pr) = p.projector {
-        d.set_item("projector", PyHousing { inner: pr.housing })?;
-        d.set_item("left_from_projector", iso_to_numpy(py, &pr.left_from_projector))?;
-    }
-    Ok(d)
+    Ok(PyPhysicalRig {
+        left: PyHousing { inner: p.left },
+        right: PyHousing { inner: p.right },
+        left_from_right: isometry(py, &p.left_from_right),
+        projector: p.projector.as_ref().map(|pr| PyHousing { inner: pr.housing.clone() }),
+        left_from_projector: p.projector.as_ref().map(|pr| isometry(py, &pr.left_from_projector)),
+    })
 }
 
-/// Depth-dependent calibration analysis (see `uw_core::analysis`). Returns the same fields as
-/// `uw-recon refraction analyze --json` plus `"calibration"` (a `StereoCalibration`).
+fn central_fit(py: Python<'_>, f: &CentralFit) -> PyResult<Py<PyCentralFit>> {
+    Py::new(
+        py,
+        PyCentralFit { camera: PyPinholeCamera { inner: f.camera }, centre_offset_m: f.centre_offset_m, rms_px: f.rms_px, max_px: f.max_px, num_points: f.num_points },
+    )
+}
+
+/// Depth-dependent calibration analysis (see `uw_core::analysis`, `uw-recon refraction analyze`):
+/// a `RefractionAnalysis`.
 #[pyfunction]
 #[pyo3(signature = (rig, calib_depth_m=0.6, range_m=(0.3, 1.3), depth_step_m=0.05, fixed_centre=false, recommend=true))]
-fn analyze_refraction<'py>(
-    py: Python<'py>,
-    rig: &Bound<'py, PyAny>,
+fn analyze_refraction(
+    py: Python<'_>,
+    rig: &Bound<'_, PyAny>,
     calib_depth_m: f64,
     range_m: (f64, f64),
     depth_step_m: f64,
     fixed_centre: bool,
     recommend: bool,
-) -> PyResult<Bound<'py, PyAny>> {
+) -> PyResult<PyRefractionAnalysis> {
     let phys = physical_of(rig)?;
     let centre = if fixed_centre { CentreModel::Fixed } else { CentreModel::Free };
     let opts = AnalysisOptions { calib_depth_m, range_m, depth_step_m, centre, ..AnalysisOptions::default() };
     let a = py.detach(|| uw_core::analysis::analyze(&phys, &opts)).py()?;
-    let rec = if recommend {
-        Some(py.detach(|| uw_core::analysis::recommend_calib_depth(&phys, &opts, &[])).py()?)
-    } else {
-        None
-    };
-    let mut v = serde_json::to_value(&a).expect("analysis serialises");
-    if let Some(r) = rec {
-        v["recommended_calib_depth_m"] = r.calib_depth_m.into();
-        v["recommended_max_depth_error_percent"] = r.max_depth_error_percent.into();
-    }
-    let json = py.import("json")?;
-    let d = json.call_method1("loads", (v.to_string(),))?;
-    d.set_item("calibration", PyStereoCalibration { inner: a.calibration })?;
-    Ok(d)
+    let rec = if recommend { Some(py.detach(|| uw_core::analysis::recommend_calib_depth(&phys, &opts, &[])).py()?) } else { None };
+    let rows = a
+        .rows
+        .iter()
+        .map(|r| {
+            Py::new(
+                py,
+                PyDepthRow {
+                    depth_m: r.depth_m,
+                    depth_error_percent: r.depth_error_percent,
+                    depth_error_rms_percent: r.depth_error_rms_percent,
+                    reprojection_px: r.reprojection_px,
+                    reprojection_rms_px: r.reprojection_rms_px,
+                    point_error_mm: r.point_error_mm,
+                    num_points: r.num_points,
+                },
+            )
+        })
+        .collect::<PyResult<_>>()?;
+    Ok(PyRefractionAnalysis {
+        calib_depth_m: a.calib_depth_m,
+        centre: match a.centre {
+            CentreModel::Free => "free",
+            CentreModel::Fixed => "fixed",
+        }
+        .into(),
+        left: central_fit(py, &a.left)?,
+        right: central_fit(py, &a.right)?,
+        rows,
+        max_depth_error_percent: a.max_depth_error_percent,
+        max_reprojection_px: a.max_reprojection_px,
+        calibration: PyStereoCalibration { inner: a.calibration.clone() },
+        recommended_calib_depth_m: rec.as_ref().map(|r| r.calib_depth_m),
+        recommended_max_depth_error_percent: rec.as_ref().map(|r| r.max_depth_error_percent),
+    })
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyFlatPort>()?;
     m.add_class::<PyHousing>()?;
+    m.add_class::<PyRays>()?;
+    m.add_class::<PyPhysicalRig>()?;
+    m.add_class::<PyCentralFit>()?;
+    m.add_class::<PyDepthRow>()?;
+    m.add_class::<PyRefractionAnalysis>()?;
     m.add_function(wrap_pyfunction!(water_index, m)?)?;
     m.add_function(wrap_pyfunction!(builtin_rig, m)?)?;
     m.add_function(wrap_pyfunction!(rig_physical, m)?)?;

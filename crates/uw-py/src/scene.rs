@@ -1,28 +1,57 @@
 //! Bindings of `uw_sim::scene`: render a scene to numpy arrays.
 
+use crate::camera::PyRig;
 use crate::errors::IntoPy;
-use numpy::IntoPyArray;
-use numpy::ndarray::{Array2, Array3};
+use crate::geometry3d::PyMesh;
+use crate::records::{float_image, mask_image, record, rgb_image};
+use numpy::{PyArray2, PyArray3};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
 use uw_sim::scene::{BubblePreset, PatternKind, SceneKind, SceneSpec, render_scene as render, write_scene};
 
-fn rgb(py: Python<'_>, img: &image::RgbImage) -> PyResult<Py<PyAny>> {
-    let (w, h) = img.dimensions();
-    let a = Array3::from_shape_vec((h as usize, w as usize, 3), img.as_raw().clone()).map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
-    Ok(a.into_pyarray(py).into_any().unbind())
-}
-
-fn gray<T: Clone + numpy::Element>(py: Python<'_>, w: u32, h: u32, data: &[T]) -> PyResult<Py<PyAny>> {
-    let a = Array2::from_shape_vec((h as usize, w as usize), data.to_vec()).map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
-    Ok(a.into_pyarray(py).into_any().unbind())
+record! {
+    /// What `render_scene` returns: the fields of `uw_sim::scene::SceneRender` as numpy arrays.
+    /// Names as in `SceneDir` (what `load_scene_dir` reads back from the written folder).
+    PySceneRender => "SceneRender" {
+        /// The rig (scaled cameras) with the central calibration fitted at the calibration depth.
+        rig: PyRig,
+        /// Raw left image, uint8 (H, W, 3).
+        left: Py<PyArray3<u8>>,
+        /// Raw right image, uint8 (H, W, 3).
+        right: Py<PyArray3<u8>>,
+        /// Left image without pattern and bubbles, uint8 (H, W, 3).
+        clean_left: Py<PyArray3<u8>>,
+        /// Right image without pattern and bubbles, uint8 (H, W, 3).
+        clean_right: Py<PyArray3<u8>>,
+        /// Rectified left image, uint8 (H, W, 3).
+        rectified_left: Option<Py<PyArray3<u8>>>,
+        /// Rectified right image, uint8 (H, W, 3).
+        rectified_right: Option<Py<PyArray3<u8>>>,
+        /// Ground-truth disparity, float32 (H, W), rectified left frame, `inf` where invalid.
+        disparity: Option<Py<PyArray2<f32>>>,
+        /// Residual vertical offset `y' - y` of true matches, float32, rectified left frame.
+        vertical_offset: Option<Py<PyArray2<f32>>>,
+        /// Depth along the left optical axis, float32 (H, W) metres, raw left frame (`inf` off
+        /// the target).
+        depth: Py<PyArray2<f32>>,
+        /// Where a raw left pixel sees the target, bool (H, W).
+        left_mask: Py<PyArray2<bool>>,
+        /// Where a raw right pixel sees the target, bool (H, W), raw right frame.
+        right_mask: Py<PyArray2<bool>>,
+        /// The target surface, left camera frame, metres.
+        mesh: Py<PyMesh>,
+        /// The scene's target depth, metres (the `depth_m` argument).
+        depth_m: f64,
+        /// `scene.json` content as text (spec, seed, object pose, bubbles).
+        scene_json: String,
+        /// Seconds spent rendering the two views.
+        render_secs: f64,
+        /// Seconds spent on ground truth and rectification.
+        truth_secs: f64,
+    }
 }
 
 /// Renders a stereo scene through the rig's exact refractive model (see `uw-recon synth scene`).
-/// Returns a dict of numpy arrays: `left`, `right`, `clean_left`, `clean_right`, `left_rect`,
-/// `right_rect` (uint8 (h, w, 3)); `disparity`, `vertical_offset` (float32, rectified left frame,
-/// inf where invalid); `depth` (float32, raw left frame, metres); `mask` (bool); plus `rig_json`
-/// and `scene_json` (str). With `out`, also writes the files.
+/// Returns a `SceneRender`; with `out`, also writes the files (`uw-recon synth scene --out`).
 #[pyfunction]
 #[pyo3(signature = (scene="board", depth_m=0.6, pattern="wave", bubbles="none", seed=0, rig="housing", size=None, supersample=2, texture=None, calib_depth_m=None, out=None))]
 #[allow(clippy::too_many_arguments)]
@@ -39,7 +68,7 @@ fn render_scene<'py>(
     texture: Option<std::path::PathBuf>,
     calib_depth_m: Option<f64>,
     out: Option<std::path::PathBuf>,
-) -> PyResult<Bound<'py, PyDict>> {
+) -> PyResult<PySceneRender> {
     let rig = uw_core::presets::rig_from_name_or_path(rig).py()?;
     let mut spec = SceneSpec::new(SceneKind::parse(scene).py()?, depth_m);
     spec.pattern = PatternKind::parse(pattern).py()?;
@@ -53,31 +82,34 @@ fn render_scene<'py>(
     if let Some(dir) = &out {
         py.detach(|| write_scene(&r, dir)).py()?;
     }
-    let d = PyDict::new(py);
-    d.set_item("left", rgb(py, &r.left)?)?;
-    d.set_item("right", rgb(py, &r.right)?)?;
-    d.set_item("clean_left", rgb(py, &r.clean_left)?)?;
-    d.set_item("clean_right", rgb(py, &r.clean_right)?)?;
-    if let Some((l, rr)) = &r.rectified {
-        d.set_item("left_rect", rgb(py, l)?)?;
-        d.set_item("right_rect", rgb(py, rr)?)?;
-    }
-    if let (Some(disp), Some(v)) = (&r.disparity, &r.vertical_offset) {
-        d.set_item("disparity", gray(py, disp.width(), disp.height(), disp.as_raw())?)?;
-        d.set_item("vertical_offset", gray(py, v.width(), v.height(), v.as_raw())?)?;
-    }
-    d.set_item("depth", gray(py, r.depth.width(), r.depth.height(), r.depth.as_raw())?)?;
-    let mask: Vec<bool> = r.mask.as_raw().iter().map(|&m| m == 255).collect();
-    d.set_item("mask", gray(py, r.mask.width(), r.mask.height(), &mask)?)?;
-    let rig_json = serde_json::to_string_pretty(&r.rig).map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
-    d.set_item("rig_json", rig_json)?;
-    d.set_item("scene_json", r.scene_json.to_string())?;
-    d.set_item("render_secs", r.render_secs)?;
-    Ok(d)
+    let (rectified_left, rectified_right) = match &r.rectified {
+        Some((l, rr)) => (Some(rgb_image(py, l)), Some(rgb_image(py, rr))),
+        None => (None, None),
+    };
+    Ok(PySceneRender {
+        rig: PyRig { inner: r.rig.clone() },
+        left: rgb_image(py, &r.left),
+        right: rgb_image(py, &r.right),
+        clean_left: rgb_image(py, &r.clean_left),
+        clean_right: rgb_image(py, &r.clean_right),
+        rectified_left,
+        rectified_right,
+        disparity: r.disparity.as_ref().map(|d| float_image(py, d)),
+        vertical_offset: r.vertical_offset.as_ref().map(|v| float_image(py, v)),
+        depth: float_image(py, &r.depth),
+        left_mask: mask_image(py, &r.mask),
+        right_mask: mask_image(py, &r.mask_right),
+        mesh: Py::new(py, PyMesh::from_mesh(py, &r.mesh))?,
+        depth_m,
+        scene_json: r.scene_json.to_string(),
+        render_secs: r.render_secs,
+        truth_secs: r.truth_secs,
+    })
 }
 
 /// Registers the scene functions.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PySceneRender>()?;
     m.add_function(wrap_pyfunction!(render_scene, m)?)?;
     Ok(())
 }

@@ -1,6 +1,7 @@
-//! Stereo matchers for Python.
+//! Stereo matchers for Python; results are [`PyDisparityResult`] / [`PyDisparityBounds`] records.
 
 use crate::errors::{IntoPy, MismatchError};
+use crate::records::{float_image, record};
 use numpy::{PyArray2, PyReadonlyArray2, ToPyArray};
 use pyo3::prelude::*;
 use uw_core::stereo::DisparityBounds;
@@ -13,11 +14,31 @@ pub(crate) fn gray_from_numpy(name: &str, a: &PyReadonlyArray2<'_, u8>) -> PyRes
         .ok_or_else(|| MismatchError::new_err(format!("{name}: cannot make a {w}x{h} image")))
 }
 
-pub(crate) fn float_to_numpy<'py>(py: Python<'py>, img: &uw_core::pfm::FloatImage) -> Bound<'py, PyArray2<f32>> {
-    let (w, h) = img.dimensions();
-    numpy::ndarray::Array2::from_shape_vec((h as usize, w as usize), img.as_raw().clone())
-        .expect("shape matches")
-        .to_pyarray(py)
+record! {
+    /// What `sgm` and `semi_dense` return (`uw_core::stereo::DisparityResult`).
+    PyDisparityResult => "DisparityResult" {
+        /// Disparity x_left - x_right, float32 (H, W), `inf` where invalid.
+        disparity: Py<PyArray2<f32>>,
+        /// Confidence in [0, 1], float32 (H, W) (0 where invalid).
+        confidence: Py<PyArray2<f32>>,
+    }
+}
+
+impl PyDisparityResult {
+    fn new(py: Python<'_>, r: &uw_core::stereo::DisparityResult) -> Self {
+        PyDisparityResult { disparity: float_image(py, &r.disparity), confidence: float_image(py, &r.confidence) }
+    }
+}
+
+record! {
+    /// What `disparity_bounds_from_masks` returns (`uw_core::stereo::DisparityBounds`): each
+    /// pixel's disparity interval `[lo, hi]` (`lo > hi`: no search), float32 (H, W).
+    PyDisparityBounds => "DisparityBounds" {
+        /// Lowest disparity of each pixel.
+        lo: Py<PyArray2<f32>>,
+        /// Highest disparity of each pixel.
+        hi: Py<PyArray2<f32>>,
+    }
 }
 
 fn float_from_numpy(a: &PyReadonlyArray2<'_, f32>) -> (u32, u32, Vec<f32>) {
@@ -26,8 +47,8 @@ fn float_from_numpy(a: &PyReadonlyArray2<'_, f32>) -> (u32, u32, Vec<f32>) {
     (w as u32, h as u32, v.iter().copied().collect())
 }
 
-/// Census + semi-global matching on a rectified 8-bit grey pair. Returns `(disparity, confidence)`
-/// as float32 arrays; invalid disparities are `inf`. `bounds_lo`/`bounds_hi` (float32, image
+/// Census + semi-global matching on a rectified 8-bit grey pair. Returns a `DisparityResult`;
+/// invalid disparities are `inf`. `bounds_lo`/`bounds_hi` (float32, image
 /// size, both or neither) limit each pixel's disparity to `[lo, hi]` (`lo > hi`: no search).
 /// `five_paths`: one downward sweep over 5 directions (OpenCV's MODE_SGBM set), overrides
 /// `eight_paths`.
@@ -50,7 +71,7 @@ fn sgm<'py>(
     bounds_lo: Option<PyReadonlyArray2<'py, f32>>,
     bounds_hi: Option<PyReadonlyArray2<'py, f32>>,
     five_paths: bool,
-) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyArray2<f32>>)> {
+) -> PyResult<PyDisparityResult> {
     let l = gray_from_numpy("left", &left)?;
     let r = gray_from_numpy("right", &right)?;
     let m = mask.as_ref().map(|m| gray_from_numpy("mask", m)).transpose()?;
@@ -67,17 +88,10 @@ fn sgm<'py>(
     };
     let params = SgmParams { min_disparity, num_disparities, p1, p2, eight_paths, five_paths, uniqueness, lr_max_diff, speckle_size, ..Default::default() };
     let out = py.detach(|| sgm_bounded(&l, &r, &params, m.as_ref(), bounds.as_ref())).py()?;
-    Ok((float_to_numpy(py, &out.disparity), float_to_numpy(py, &out.confidence)))
+    Ok(PyDisparityResult::new(py, &out))
 }
 
-fn bounds_to_numpy<'py>(py: Python<'py>, b: &DisparityBounds) -> (Bound<'py, PyArray2<f32>>, Bound<'py, PyArray2<f32>>) {
-    let arr = |v: &Vec<f32>| {
-        numpy::ndarray::Array2::from_shape_vec((b.height as usize, b.width as usize), v.clone()).expect("shape matches").to_pyarray(py)
-    };
-    (arr(&b.lo), arr(&b.hi))
-}
-
-/// Per-pixel disparity bounds `(lo, hi)` (float32 arrays) from the rectified target masks: a left
+/// Per-pixel disparity bounds (`DisparityBounds`) from the rectified target masks: a left
 /// mask pixel at `x` gets `[x - xr_max - margin, x - xr_min + margin] ∩ [lo, hi]` from the right
 /// mask's row extent (rows y-1..y+1); pixels outside the left mask get `lo > hi` (no search).
 #[pyfunction]
@@ -89,14 +103,19 @@ fn disparity_bounds_from_masks<'py>(
     lo: f32,
     hi: f32,
     margin_px: f32,
-) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyArray2<f32>>)> {
+) -> PyResult<PyDisparityBounds> {
     let l = gray_from_numpy("left_mask", &left_mask)?;
     let r = right_mask.as_ref().map(|m| gray_from_numpy("right_mask", m)).transpose()?;
     let b = DisparityBounds::from_masks(&l, r.as_ref(), lo, hi, margin_px).py()?;
-    Ok(bounds_to_numpy(py, &b))
+    let arr = |v: &Vec<f32>| {
+        numpy::ndarray::Array2::from_shape_vec((b.height as usize, b.width as usize), v.clone()).expect("shape matches").to_pyarray(py).unbind()
+    };
+    Ok(PyDisparityBounds { lo: arr(&b.lo), hi: arr(&b.hi) })
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyDisparityResult>()?;
+    m.add_class::<PyDisparityBounds>()?;
     m.add_function(wrap_pyfunction!(sgm, m)?)?;
     m.add_function(wrap_pyfunction!(disparity_bounds_from_masks, m)?)?;
     Ok(())
@@ -105,11 +124,10 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
 // --- semi-dense matching (h/semidense), kept apart from the SGM bindings above ----------------
 
 /// ELAS-like semi-dense matching (support points, Delaunay plane prior, dense search near it)
-/// on a rectified 8-bit grey pair. Returns `(disparity, confidence)` as float32 arrays; invalid
-/// disparities are `inf`.
+/// on a rectified 8-bit grey pair. Returns a `DisparityResult`; invalid disparities are `inf`.
 #[pyfunction]
 #[pyo3(signature = (left, right, min_disparity=0, num_disparities=128, mask=None, support_step=5, support_ratio=0.85, min_texture=2.0, grid_size=20, plane_radius=2, prior_sigma=1.0, prior_gamma=3.0, prior_beta=0.04, lr_max_diff=1.0, uniqueness=0.0, speckle_size=100, speckle_range=1.0, gap_width=3))]
-#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+#[allow(clippy::too_many_arguments)]
 fn semi_dense<'py>(
     py: Python<'py>,
     left: PyReadonlyArray2<'py, u8>,
@@ -130,7 +148,7 @@ fn semi_dense<'py>(
     speckle_size: u32,
     speckle_range: f32,
     gap_width: u32,
-) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyArray2<f32>>)> {
+) -> PyResult<PyDisparityResult> {
     let l = gray_from_numpy("left", &left)?;
     let r = gray_from_numpy("right", &right)?;
     let m = mask.as_ref().map(|m| gray_from_numpy("mask", m)).transpose()?;
@@ -153,7 +171,7 @@ fn semi_dense<'py>(
         ..Default::default()
     };
     let out = py.detach(|| uw_core::stereo::semidense::semi_dense(&l, &r, &params, m.as_ref())).py()?;
-    Ok((float_to_numpy(py, &out.disparity), float_to_numpy(py, &out.confidence)))
+    Ok(PyDisparityResult::new(py, &out))
 }
 
 /// Registers [`semi_dense`].
