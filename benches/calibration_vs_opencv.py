@@ -308,11 +308,12 @@ def main() -> None:
             ref = uwcore.calibrate_stereo(obj.astype(np.float64), tl, tr, size)
             rows_ = {}
             for side in ("left", "right"):
-                rows_[side] = {key: {"reference": ref[side][key],
-                                     "opencv_err_pct": (cv_res[side]["K"][ki, kj] / ref[side][key] - 1) * 100,
-                                     "uw_err_pct": (uw[side][key] / ref[side][key] - 1) * 100}
+                cam = getattr(ref.calibration, side)
+                rows_[side] = {key: {"reference": getattr(cam, key),
+                                     "opencv_err_pct": (cv_res[side]["K"][ki, kj] / getattr(cam, key) - 1) * 100,
+                                     "uw_err_pct": (uw[side][key] / getattr(cam, key) - 1) * 100}
                                for key, (ki, kj) in {"fx": (0, 0), "fy": (1, 1), "cx": (0, 2), "cy": (1, 2)}.items()}
-            report["vs_fit_to_true_corners"] = {"rms_px": ref["rms_px"], "baseline_mm": ref["baseline_m"] * 1000, **rows_}
+            report["vs_fit_to_true_corners"] = {"rms_px": ref.rms_px, "baseline_mm": ref.baseline_m * 1000, **rows_}
         except ImportError:
             pass
     if a.json:

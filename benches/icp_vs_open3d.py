@@ -124,8 +124,8 @@ def main() -> None:
         r_o3d, rmse_o3d = run_o3d()
         t_o3d.append(time.perf_counter() - t0)
 
-    d_at_uw = scene.compute_distance(o3d.core.Tensor(transform(r_uw["target_from_source"], src).astype(np.float32))).numpy()
-    uw_dt, uw_da = pose_error(r_uw["target_from_source"], truth)
+    d_at_uw = scene.compute_distance(o3d.core.Tensor(transform(r_uw.target_from_source, src).astype(np.float32))).numpy()
+    uw_dt, uw_da = pose_error(r_uw.target_from_source, truth)
     o3_dt, o3_da = pose_error(np.asarray(r_o3d.transformation), truth)
     out = {
         "points": len(src),
@@ -133,9 +133,9 @@ def main() -> None:
         "uwcore_median_s": statistics.median(t_uw),
         "open3d_median_s": statistics.median(t_o3d),
         "open3d_over_uwcore": statistics.median(t_o3d) / statistics.median(t_uw),
-        "uwcore_iterations": r_uw["iterations"],
-        "uwcore_rmse_mm": 1e3 * r_uw["rmse_m"],
-        "uwcore_rmse_before_mm": 1e3 * r_uw["rmse_before_m"],
+        "uwcore_iterations": r_uw.iterations,
+        "uwcore_rmse_mm": 1e3 * r_uw.rmse_m,
+        "uwcore_rmse_before_mm": 1e3 * r_uw.rmse_before_m,
         "open3d_rmse_mm": 1e3 * rmse_o3d,
         "open3d_distance_rmse_at_uwcore_pose_mm": 1e3 * trimmed_rmse(d_at_uw.astype(np.float64), max_d, trim),
         "uwcore_pose_error_mm_deg": [1e3 * uw_dt, np.degrees(uw_da)],

@@ -59,7 +59,7 @@ def main() -> None:
         cv2.setNumThreads(args.threads)
 
     r = uwcore.stereo_rectify("housing", depth_m=0.6)
-    maps = [(r["left_map_x"], r["left_map_y"]), (r["right_map_x"], r["right_map_y"])]
+    maps = [(r.left_map_x, r.left_map_y), (r.right_map_x, r.right_map_y)]
     h, w = maps[0][0].shape
     left, right = _pair(h, w)
     imgs = [left, right]

@@ -55,9 +55,9 @@ def main() -> None:
 
     cv2.setNumThreads(2)
     runs = {
-        "uw_semi_dense": lambda: uwcore.semi_dense(left, right, num_disparities=nd)[0],
-        "uw_sgm_8path": lambda: uwcore.sgm(left, right, num_disparities=nd, eight_paths=True)[0],
-        "uw_sgm_4path": lambda: uwcore.sgm(left, right, num_disparities=nd, eight_paths=False)[0],
+        "uw_semi_dense": lambda: uwcore.semi_dense(left, right, num_disparities=nd).disparity,
+        "uw_sgm_8path": lambda: uwcore.sgm(left, right, num_disparities=nd, eight_paths=True).disparity,
+        "uw_sgm_4path": lambda: uwcore.sgm(left, right, num_disparities=nd, eight_paths=False).disparity,
     }
     for name, mode in [("opencv_sgbm_hh8", cv2.STEREO_SGBM_MODE_HH), ("opencv_sgbm_5path", cv2.STEREO_SGBM_MODE_SGBM)]:
         sgbm = cv2.StereoSGBM_create(

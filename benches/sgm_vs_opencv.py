@@ -117,7 +117,8 @@ def main() -> None:
         d[raw < 0] = np.inf
         results[name] = {"seconds": t, "cpu_seconds": cpu, **metrics(d, truth, valid)}
     for name, eight, five in [("uw_sgm_8path", True, False), ("uw_sgm_4path", False, False), ("uw_sgm_5path", False, True)]:
-        t, cpu, (d, _) = timed(lambda: uwcore.sgm(left, right, num_disparities=nd, eight_paths=eight, five_paths=five), a.repeats)
+        t, cpu, r = timed(lambda: uwcore.sgm(left, right, num_disparities=nd, eight_paths=eight, five_paths=five), a.repeats)
+        d = r.disparity
         results[name] = {"seconds": t, "cpu_seconds": cpu, **metrics(d, truth, valid)}
     results["ratio_opencv_hh8_over_uw_8path"] = results["opencv_sgbm_hh8"]["seconds"] / results["uw_sgm_8path"]["seconds"]
     results["ratio_opencv_5path_over_uw_4path"] = results["opencv_sgbm_5path"]["seconds"] / results["uw_sgm_4path"]["seconds"]

@@ -190,19 +190,19 @@ def main() -> int:
             "opencv_sgbm_8path": opencv_sgbm(left, right, min_d, num_d, cv2.STEREO_SGBM_MODE_HH),
             "opencv_sgbm_5path": opencv_sgbm(left, right, min_d, num_d, cv2.STEREO_SGBM_MODE_SGBM),
             "opencv_sgbm_3way": opencv_sgbm(left, right, min_d, num_d, cv2.STEREO_SGBM_MODE_SGBM_3WAY),
-            "uw_sgm_full": lambda: uwcore.sgm(left, right, num_disparities=num_d, min_disparity=min_d)[0],
+            "uw_sgm_full": lambda: uwcore.sgm(left, right, num_disparities=num_d, min_disparity=min_d).disparity,
         }
         if mask is not None:
-            methods["uw_sgm_masked"] = lambda: uwcore.sgm(left, right, num_disparities=num_d, min_disparity=min_d, mask=mask)[0]
+            methods["uw_sgm_masked"] = lambda: uwcore.sgm(left, right, num_disparities=num_d, min_disparity=min_d, mask=mask).disparity
         if has_five:
-            methods["uw_sgm5_full"] = lambda: uwcore.sgm(left, right, num_disparities=num_d, min_disparity=min_d, five_paths=True)[0]
+            methods["uw_sgm5_full"] = lambda: uwcore.sgm(left, right, num_disparities=num_d, min_disparity=min_d, five_paths=True).disparity
             if mask is not None:
-                methods["uw_sgm5_masked"] = lambda: uwcore.sgm(left, right, num_disparities=num_d, min_disparity=min_d, mask=mask, five_paths=True)[0]
+                methods["uw_sgm5_masked"] = lambda: uwcore.sgm(left, right, num_disparities=num_d, min_disparity=min_d, mask=mask, five_paths=True).disparity
         if has_semi:
             if mask is not None:
-                methods["uw_semi_dense_masked"] = lambda: uwcore.semi_dense(left, right, num_disparities=num_d, min_disparity=min_d, mask=mask)[0]
+                methods["uw_semi_dense_masked"] = lambda: uwcore.semi_dense(left, right, num_disparities=num_d, min_disparity=min_d, mask=mask).disparity
             else:
-                methods["uw_semi_dense_full"] = lambda: uwcore.semi_dense(left, right, num_disparities=num_d, min_disparity=min_d)[0]
+                methods["uw_semi_dense_full"] = lambda: uwcore.semi_dense(left, right, num_disparities=num_d, min_disparity=min_d).disparity
         for method, f in methods.items():
             secs, d = timed(f, a.repeats)
             rows.append({"case": name, "object": c["object"], "depth_m": c["depth_m"], "pattern": c["pattern"], "bubbles": c["bubbles"],
