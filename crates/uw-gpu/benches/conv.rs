@@ -2,12 +2,14 @@
 //! CI), throughput in FLOP/s (criterion's "elem/s" = FLOP/s; 2 FLOP per multiply-add).
 //! The clock stops after the device has finished (`GpuContext::wait`).
 //! Times the default kernel (weights in uniform buffers) and the storage-weights one;
-//! `UW_BENCH_BLOCKINGS=1x4,2x2` adds other register blockings (px x cov, 4*cov channels).
+//! `UW_BENCH_BLOCKINGS=4x2,8x2,16x2` adds other register blockings (px x cov, 4*cov channels; the
+//! 3x3-unrolled variants in `uw_gpu::shaders::CONV_VARIANTS`).
 //!
 //! Run: `XDG_RUNTIME_DIR=/tmp cargo bench -p uw-gpu --bench conv`
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use uw_gpu::{Conv2d, ConvKernel, GpuContext, Tensor};
+use uw_gpu::gpu::{ConvKernel, GpuContext};
+use uw_gpu::{Conv2d, Tensor};
 
 fn bench(c: &mut Criterion) {
     let g = match GpuContext::new() {

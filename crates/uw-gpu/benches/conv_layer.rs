@@ -3,37 +3,29 @@
 //! feature extractors (random weights) at 640x480. Criterion's "elem/s" is FLOP/s (2 FLOP per
 //! multiply-add); a summary line per case prints GFLOP/s of both and the ratio wgpu / ort.
 //! The wgpu timings include the upload of the input and the read-back of the output (what a
-//! caller of `FeatureExtractor::extract` pays).
+//! caller of `FeatureExtractor::extract` pays). ONNX Runtime runs the networks as
+//! `Network::to_onnx` writes them (they are built here, there is no user file).
 //!
 //! Run: `XDG_RUNTIME_DIR=/tmp cargo bench -p uw-gpu --bench conv_layer`
 
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use uw_gpu::nn::{Backend, Conv, FeatureExtractor, FeatureMap, Layer, Matcher, Network, Node, StereoNet};
+use uw_gpu::{Backend, BackendOptions, Conv2d, FeatureExtractor, Layer, Matcher, Network, Node, StereoNet, Tensor};
 
 fn conv_layer_net() -> Network {
     let mut rng = uw_core::rng::Rng::new(5);
-    let conv = Conv {
-        out_channels: 64,
-        in_channels: 64,
-        kernel: [3, 3],
-        stride: [1, 1],
-        dilation: [1, 1],
-        pads: [1; 4],
-        weight: (0..64 * 64 * 9).map(|_| rng.range(-0.05, 0.05) as f32).collect(),
-        bias: vec![0.01; 64],
-        relu: true,
-    };
-    Network { name: "conv3x3_64to64".into(), input_channels: 64, nodes: vec![Node { layer: Layer::Conv(conv), inputs: vec![0] }], output: 1 }
+    let weight = Tensor::from_fn([64, 64, 3, 3], |_, _, _, _| rng.range(-0.05, 0.05) as f32);
+    let conv = Conv2d::same(weight, vec![0.01; 64], 1, true);
+    Network { name: "conv3x3_64to64".into(), input_channels: 64, nodes: vec![Node { layer: Layer::Conv(conv), inputs: vec![0] }], output: 1, onnx: None }
 }
 
-fn input(c: usize, h: usize, w: usize) -> FeatureMap {
+fn input(c: usize, h: usize, w: usize) -> Tensor {
     let mut rng = uw_core::rng::Rng::new(9);
-    FeatureMap { channels: c, height: h, width: w, data: (0..c * h * w).map(|_| rng.uniform() as f32).collect() }
+    Tensor::from_chw(c, h, w, |_, _, _| rng.uniform() as f32)
 }
 
-fn mean_seconds(ex: &mut FeatureExtractor, x: &FeatureMap, reps: usize) -> f64 {
+fn mean_seconds(ex: &mut FeatureExtractor, x: &Tensor, reps: usize) -> f64 {
     ex.extract(x).unwrap();
     let t = Instant::now();
     for _ in 0..reps {
@@ -56,7 +48,8 @@ fn bench(c: &mut Criterion) {
         group.sample_size(10).measurement_time(Duration::from_secs(10)).throughput(Throughput::Elements(flops as u64));
         let mut secs = Vec::new();
         for backend in [Backend::Ort, Backend::Wgpu] {
-            let mut ex = match FeatureExtractor::with_threads(net.clone(), backend, 2) {
+            let opts = BackendOptions { ort_threads: 2, ..Default::default() };
+            let mut ex = match FeatureExtractor::with_options(net.clone(), backend, &opts) {
                 Ok(ex) => ex,
                 Err(e) => {
                     eprintln!("SKIP {name} on {}: {e}", backend.name());
@@ -76,8 +69,8 @@ fn bench(c: &mut Criterion) {
             ));
         }
     }
-    if let Ok(g) = uw_gpu::nn::wgpu::context() {
-        eprintln!("wgpu device: {} ({})", g.info().name, g.info().device_type);
+    if let Ok(g) = uw_gpu::adapter_info() {
+        eprintln!("wgpu device: {} ({})", g.name, g.device_type);
     }
     for s in summary {
         eprintln!("{s}");

@@ -5,7 +5,8 @@
 //! Run: `XDG_RUNTIME_DIR=/tmp cargo bench -p uw-gpu --bench cost_volume`
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use uw_gpu::{CostVolumeSpec, Direction, DisparityRange, GpuContext, Similarity, Tensor};
+use uw_gpu::gpu::GpuContext;
+use uw_gpu::{CostVolumeSpec, Direction, DisparityRange, Similarity, Tensor};
 
 fn bench(c: &mut Criterion) {
     let g = match GpuContext::new() {
@@ -22,8 +23,8 @@ fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("cost_volume_640x480x128_64ch");
     group.sample_size(10).measurement_time(std::time::Duration::from_secs(10)).throughput(Throughput::Elements((h * w * nd) as u64));
     for keep in [false, true] {
-        let spec = CostVolumeSpec { similarity: Similarity::Dot, range: DisparityRange::Global { min: 0, max: nd as i32 - 1 }, direction: Direction::LeftToRight, keep_volume: keep };
-        group.bench_function(if keep { "dot_wta_readback" } else { "dot_wta" }, |b| b.iter(|| g.match_features(&lg, &rg, &spec).unwrap()));
+        let spec = CostVolumeSpec { similarity: Similarity::Dot, range: DisparityRange::zero_to(nd), direction: Direction::LeftToRight };
+        group.bench_function(if keep { "dot_wta_readback" } else { "dot_wta" }, |b| b.iter(|| g.match_features(&lg, &rg, &spec, keep).unwrap()));
     }
     group.finish();
 }

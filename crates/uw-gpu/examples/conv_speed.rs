@@ -1,17 +1,19 @@
 //! Quick conv timing without criterion (builds with the test profile, so it needs no release
 //! build of wgpu): one 64 -> 64 3x3 layer at 640x480, for each kernel variant given as
-//! `PXxCOV[s|r]` (s = storage-buffer weights, r = 3x3 loop not unrolled), e.g. `4x2 4x2s 1x4 2x4`. Reports GFLOP/s (median of
+//! `PXxCOV[s|r]` (s = storage-buffer weights, r = 3x3 loop not unrolled), e.g. `8x4 4x2s 2x4r`
+//! (the generated variants are `uw_gpu::shaders::CONV_VARIANTS`). Reports GFLOP/s (median of
 //! 3 runs after a warm-up), by wall clock and per CPU-second of this process (lavapipe runs on
 //! the CPU; on a shared machine the wall clock mostly measures the other jobs). The criterion
 //! bench `benches/conv.rs` is the reference measurement on an idle machine.
 //!
 //! The argument `cv` times the 640x480x128 dot cost volume + WTA (64 channels) instead.
 //!
-//! Run: `XDG_RUNTIME_DIR=/tmp cargo run -p uw-gpu --example conv_speed -- 4x2 1x4 cv`
+//! Run: `XDG_RUNTIME_DIR=/tmp cargo run -p uw-gpu --example conv_speed -- 8x4 4x2s cv`
 
 use std::time::Instant;
 
-use uw_gpu::{Conv2d, ConvKernel, CostVolumeSpec, Direction, DisparityRange, GpuContext, Similarity, Tensor};
+use uw_gpu::gpu::{ConvKernel, GpuContext};
+use uw_gpu::{Conv2d, CostVolumeSpec, Direction, DisparityRange, Similarity, Tensor};
 
 fn main() {
     let g = GpuContext::new().expect("GPU adapter");
@@ -63,10 +65,10 @@ fn cost_volume(g: &GpuContext) {
     let r = Tensor::from_chw(ch, h, w, |c, y, x| ((c * 5 + y * 3 + x) % 11) as f32 / 11.0 - 0.5);
     let (lg, rg) = (g.upload(&l).unwrap(), g.upload(&r).unwrap());
     for keep in [false, true] {
-        let spec = CostVolumeSpec { similarity: Similarity::Dot, range: DisparityRange::Global { min: 0, max: nd as i32 - 1 }, direction: Direction::LeftToRight, keep_volume: keep };
+        let spec = CostVolumeSpec { similarity: Similarity::Dot, range: DisparityRange::zero_to(nd), direction: Direction::LeftToRight };
         let b0 = g.bands_run();
         let (t, c) = (Instant::now(), cpu_seconds());
-        let _ = g.match_features(&lg, &rg, &spec).unwrap();
+        let _ = g.match_features(&lg, &rg, &spec, keep).unwrap();
         let (wall, cpu) = (t.elapsed().as_secs_f64(), cpu_seconds() - c);
         let flops = 2.0 * (h * w * nd * ch) as f64;
         println!("cost volume 640x480x128 (64 ch) keep_volume={keep}: {wall:.2} s wall, {cpu:.2} CPU-s, {} bands, {:.1} GFLOP per CPU-second", g.bands_run() - b0, flops / cpu / 1e9);

@@ -8,7 +8,8 @@
 
 use std::time::Instant;
 
-use uw_gpu::{Conv2d, CostVolumeSpec, Direction, DisparityRange, GpuContext, Similarity, Tensor};
+use uw_gpu::gpu::GpuContext;
+use uw_gpu::{Conv2d, CostVolumeSpec, Direction, DisparityRange, Similarity, Tensor};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let ch: usize = std::env::args().nth(1).map_or(Ok(32), |s| s.parse()).map_err(|e| format!("channels: {e}"))?;
@@ -29,14 +30,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let t1 = Instant::now();
     println!("upload + 2 conv layers ({ch}->{ch}, 3x3) + L2 norm: {:.2} s, {} bands so far", (t1 - t0).as_secs_f64(), g.bands_run());
     for dir in [Direction::LeftToRight, Direction::RightToLeft] {
-        let spec = CostVolumeSpec { similarity: Similarity::Dot, range: DisparityRange::Global { min: 0, max: nd as i32 - 1 }, direction: dir, keep_volume: false };
+        let spec = CostVolumeSpec { similarity: Similarity::Dot, range: DisparityRange::zero_to(nd), direction: dir };
         let b0 = g.bands_run();
         let t = Instant::now();
-        let out = g.match_features(&lg, &rg, &spec)?;
+        let out = g.match_features(&lg, &rg, &spec, false)?;
         let el = t.elapsed().as_secs_f64();
         // The identity conv keeps the features, so the true disparity is `shift` everywhere the
         // partner is inside the image.
-        let ok = out.disparity.data().iter().filter(|d| (**d - shift as f32).abs() < 0.5).count();
+        let ok = out.wta.disparity.iter().filter(|d| (**d - shift as f32).abs() < 0.5).count();
         println!("{dir:?}: {nd} disparities, {:.2} s, {} bands, {:.1}% pixels at the true disparity", el, g.bands_run() - b0, 100.0 * ok as f64 / (h * w) as f64);
     }
     Ok(())

@@ -1,152 +1,243 @@
-//! One entry point for both backends: the GPU when an adapter exists, else the CPU reference.
+//! The one backend choice ([`Backend`]) and a network prepared on it ([`FeatureExtractor`]):
+//! features of an image, and the cost volume of two feature maps, on the same backend.
 
 use std::sync::Arc;
 
-use crate::cost::{CostVolumeSpec, MatchOutput};
+use crate::cost::{CostVolume, CostVolumeSpec, MatchOutput};
 use crate::cpu;
-use crate::device::{GpuContext, GpuTensor};
-use crate::error::{GpuError, Result};
-use crate::ops::{Conv2d, Upsample};
+use crate::error::{Error, Result, invalid};
+use crate::net::Network;
 use crate::tensor::Tensor;
 
-/// Where the kernels run.
-#[derive(Clone, Debug)]
+/// Where the work runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Backend {
-    /// The CPU reference implementations ([`crate::cpu`]); `reason` says why the GPU is not
-    /// used (the adapter error), if it was requested.
-    Cpu {
-        /// Why there is no GPU (`None` when the CPU was chosen explicitly).
-        reason: Option<String>,
-    },
-    /// WGSL kernels on a wgpu device.
-    Gpu(Arc<GpuContext>),
-}
-
-/// A tensor living where its backend computes.
-#[derive(Clone, Debug)]
-pub enum BTensor {
-    /// Host memory.
-    Host(Tensor),
-    /// Device memory.
-    Device(GpuTensor),
-}
-
-impl BTensor {
-    /// Shape `[1, c, h, w]`.
-    pub fn shape(&self) -> [usize; 4] {
-        match self {
-            Self::Host(t) => t.shape(),
-            Self::Device(t) => t.shape(),
-        }
-    }
+    /// Pick on this machine: a hardware GPU -> `Wgpu`; else ONNX Runtime if its library loads
+    /// -> `Ort`; else `Cpu`. A software Vulkan device (lavapipe) is never picked: ONNX Runtime
+    /// is several times faster on the same CPU.
+    Auto,
+    /// The WGSL kernels on wgpu (Vulkan: a GPU or lavapipe); cargo feature `wgpu`. Features and
+    /// cost volume both run on the device.
+    Wgpu,
+    /// ONNX Runtime on the CPU (cargo feature `ort`), running the network's ONNX file as given;
+    /// the cost volume runs on the CPU reference.
+    Ort,
+    /// The CPU reference ([`crate::cpu`]).
+    Cpu,
 }
 
 impl Backend {
-    /// The GPU if an adapter opens, else the CPU with the adapter error as `reason`.
-    pub fn auto() -> Self {
-        match GpuContext::new() {
-            Ok(g) => Self::Gpu(Arc::new(g)),
-            Err(e) => Self::Cpu { reason: Some(e.to_string()) },
-        }
-    }
+    /// All backends, in the order of [`Backend::name`]s in messages.
+    pub const ALL: [Backend; 4] = [Backend::Auto, Backend::Wgpu, Backend::Ort, Backend::Cpu];
 
-    /// The CPU backend.
-    pub fn cpu() -> Self {
-        Self::Cpu { reason: None }
-    }
-
-    /// The GPU backend, or the error (e.g. [`GpuError::NoAdapter`]).
-    pub fn gpu() -> Result<Self> {
-        Ok(Self::Gpu(Arc::new(GpuContext::new()?)))
-    }
-
-    /// `"gpu"` or `"cpu"`.
-    pub fn name(&self) -> &'static str {
+    /// `auto`, `wgpu`, `ort` or `cpu`.
+    pub fn name(self) -> &'static str {
         match self {
-            Self::Cpu { .. } => "cpu",
-            Self::Gpu(_) => "gpu",
+            Backend::Auto => "auto",
+            Backend::Wgpu => "wgpu",
+            Backend::Ort => "ort",
+            Backend::Cpu => "cpu",
         }
     }
 
-    /// Puts a host tensor where this backend computes.
-    pub fn upload(&self, t: &Tensor) -> Result<BTensor> {
+    /// Whether this build contains the backend (`Auto` and `Cpu` always).
+    pub fn compiled(self) -> bool {
         match self {
-            Self::Cpu { .. } => Ok(BTensor::Host(t.clone())),
-            Self::Gpu(g) => Ok(BTensor::Device(g.upload(t)?)),
+            Backend::Wgpu => cfg!(feature = "wgpu"),
+            Backend::Ort => cfg!(feature = "ort"),
+            Backend::Auto | Backend::Cpu => true,
         }
     }
 
-    /// Brings a tensor back to the host.
-    pub fn download(&self, t: &BTensor) -> Result<Tensor> {
-        match (self, t) {
-            (_, BTensor::Host(t)) => Ok(t.clone()),
-            (Self::Gpu(g), BTensor::Device(t)) => g.download(t),
-            (Self::Cpu { .. }, BTensor::Device(_)) => Err(mismatch()),
-        }
-    }
-
-    fn host<'a>(&self, t: &'a BTensor) -> Result<&'a Tensor> {
-        match t {
-            BTensor::Host(t) => Ok(t),
-            BTensor::Device(_) => Err(mismatch()),
-        }
-    }
-
-    fn dev<'a>(&self, t: &'a BTensor) -> Result<&'a GpuTensor> {
-        match t {
-            BTensor::Device(t) => Ok(t),
-            BTensor::Host(_) => Err(mismatch()),
-        }
-    }
-
-    fn unary(
-        &self,
-        x: &BTensor,
-        c: impl FnOnce(&Tensor) -> Result<Tensor>,
-        g: impl FnOnce(&GpuContext, &GpuTensor) -> Result<GpuTensor>,
-    ) -> Result<BTensor> {
+    /// `Ok` if this build contains the backend, else [`Error::NotCompiled`] naming the feature.
+    pub fn check_compiled(self) -> Result<()> {
         match self {
-            Self::Cpu { .. } => Ok(BTensor::Host(c(self.host(x)?)?)),
-            Self::Gpu(ctx) => Ok(BTensor::Device(g(ctx, self.dev(x)?)?)),
+            Backend::Wgpu | Backend::Ort if !self.compiled() => Err(Error::NotCompiled { backend: self.name(), feature: self.name() }),
+            _ => Ok(()),
         }
     }
 
-    /// 2-D convolution (3x3 or 1x1 etc., see [`Conv2d`]).
-    pub fn conv2d(&self, x: &BTensor, conv: &Conv2d) -> Result<BTensor> {
-        self.unary(x, |t| cpu::conv2d(t, conv), |g, t| g.conv2d(t, conv))
-    }
-    /// 2x2 max pooling, stride 1 or 2.
-    pub fn maxpool2x2(&self, x: &BTensor, stride: usize) -> Result<BTensor> {
-        self.unary(x, |t| cpu::maxpool2x2(t, stride), |g, t| g.maxpool2x2(t, stride))
-    }
-    /// Centre crop to `h` x `w`.
-    pub fn center_crop(&self, x: &BTensor, h: usize, w: usize) -> Result<BTensor> {
-        self.unary(x, |t| cpu::center_crop(t, h, w), |g, t| g.center_crop(t, h, w))
-    }
-    /// Integer-factor upsampling.
-    pub fn upsample(&self, x: &BTensor, factor: usize, mode: Upsample) -> Result<BTensor> {
-        self.unary(x, |t| cpu::upsample(t, factor, mode), |g, t| g.upsample(t, factor, mode))
-    }
-    /// Per-pixel L2 normalisation over channels.
-    pub fn l2_normalize(&self, x: &BTensor, eps: f32) -> Result<BTensor> {
-        self.unary(x, |t| cpu::l2_normalize(t, eps), |g, t| g.l2_normalize(t, eps))
-    }
-    /// Channel concatenation (`a` first).
-    pub fn concat(&self, a: &BTensor, b: &BTensor) -> Result<BTensor> {
+    /// The concrete backend [`Backend::Auto`] stands for on this machine (others map to
+    /// themselves). Opens a GPU adapter and loads ONNX Runtime to decide.
+    pub fn resolve(self) -> Backend {
         match self {
-            Self::Cpu { .. } => Ok(BTensor::Host(cpu::concat(self.host(a)?, self.host(b)?)?)),
-            Self::Gpu(g) => Ok(BTensor::Device(g.concat(self.dev(a)?, self.dev(b)?)?)),
-        }
-    }
-    /// Cost volume + winner-take-all (see [`crate::cost`]).
-    pub fn match_features(&self, left: &BTensor, right: &BTensor, spec: &CostVolumeSpec) -> Result<MatchOutput> {
-        match self {
-            Self::Cpu { .. } => cpu::match_features(self.host(left)?, self.host(right)?, spec),
-            Self::Gpu(g) => g.match_features(self.dev(left)?, self.dev(right)?, spec),
+            Backend::Auto if hardware_gpu_present() => Backend::Wgpu,
+            Backend::Auto if ort_available() => Backend::Ort,
+            Backend::Auto => Backend::Cpu,
+            b => b,
         }
     }
 }
 
-fn mismatch() -> GpuError {
-    crate::error::invalid("tensor", "the tensor lives on another backend; upload it with this backend's `upload`")
+impl std::fmt::Display for Backend {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Backend {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        Backend::ALL
+            .into_iter()
+            .find(|b| b.name() == s)
+            .ok_or_else(|| invalid("backend", format!("unknown backend `{s}`; use auto, wgpu, ort or cpu")))
+    }
+}
+
+#[cfg(feature = "wgpu")]
+fn hardware_gpu_present() -> bool {
+    crate::gpu::GpuContext::new().is_ok_and(|g| g.info().device_type != "Cpu")
+}
+#[cfg(not(feature = "wgpu"))]
+fn hardware_gpu_present() -> bool {
+    false
+}
+
+#[cfg(feature = "ort")]
+fn ort_available() -> bool {
+    crate::ort::available()
+}
+#[cfg(not(feature = "ort"))]
+fn ort_available() -> bool {
+    false
+}
+
+/// Options of [`FeatureExtractor::with_options`].
+#[derive(Clone, Debug, Default)]
+pub struct BackendOptions {
+    /// Intra-op CPU threads of ONNX Runtime (0: its default, all cores).
+    pub ort_threads: usize,
+    /// An already opened GPU to use (shares its compiled pipelines); `None` opens the default
+    /// adapter.
+    #[cfg(feature = "wgpu")]
+    pub gpu: Option<Arc<crate::gpu::GpuContext>>,
+}
+
+enum Engine {
+    Cpu,
+    #[cfg(feature = "ort")]
+    Ort(crate::ort::OrtSession),
+    #[cfg(feature = "wgpu")]
+    Wgpu(crate::gpu::WgpuNetwork),
+}
+
+/// A feature network prepared on one backend.
+pub struct FeatureExtractor {
+    net: Arc<Network>,
+    backend: Backend,
+    engine: Engine,
+}
+
+impl std::fmt::Debug for FeatureExtractor {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FeatureExtractor").field("net", &self.net.name).field("backend", &self.backend).finish_non_exhaustive()
+    }
+}
+
+impl FeatureExtractor {
+    /// Prepares `net` on `backend` with default options.
+    pub fn new(net: Network, backend: Backend) -> Result<Self> {
+        Self::with_options(net, backend, &BackendOptions::default())
+    }
+
+    /// Prepares `net` on `backend` (`Auto` is resolved first). On `ort` the session runs the
+    /// ONNX bytes the network was loaded from ([`Network::onnx`]), or, for a network built in
+    /// Rust, the ONNX that [`Network::to_onnx`] writes.
+    pub fn with_options(net: Network, backend: Backend, opts: &BackendOptions) -> Result<Self> {
+        backend.check_compiled()?;
+        net.validate()?;
+        let backend = backend.resolve();
+        let engine = match backend {
+            Backend::Cpu => Engine::Cpu,
+            #[cfg(feature = "ort")]
+            Backend::Ort => {
+                let bytes = match &net.onnx {
+                    Some(b) => b.to_vec(),
+                    None => net.to_onnx().encode(),
+                };
+                Engine::Ort(crate::ort::OrtSession::from_bytes(&bytes, net.input_channels, opts.ort_threads)?)
+            }
+            #[cfg(feature = "wgpu")]
+            Backend::Wgpu => {
+                let ctx = match &opts.gpu {
+                    Some(g) => g.clone(),
+                    None => Arc::new(crate::gpu::GpuContext::new()?),
+                };
+                Engine::Wgpu(crate::gpu::WgpuNetwork::new(ctx, &net)?)
+            }
+            other => {
+                other.check_compiled()?;
+                unreachable!("`{other}` is compiled in but has no engine")
+            }
+        };
+        let _ = opts;
+        Ok(FeatureExtractor { net: Arc::new(net), backend, engine })
+    }
+
+    /// The backend in use (never `Auto`).
+    pub fn backend(&self) -> Backend {
+        self.backend
+    }
+
+    /// The network.
+    pub fn network(&self) -> &Network {
+        &self.net
+    }
+
+    /// The GPU this extractor runs on (`wgpu` backend only).
+    #[cfg(feature = "wgpu")]
+    pub fn gpu(&self) -> Option<&Arc<crate::gpu::GpuContext>> {
+        match &self.engine {
+            Engine::Wgpu(g) => Some(g.context()),
+            _ => None,
+        }
+    }
+
+    /// Features of a `[1, C, H, W]` input, on the host.
+    pub fn extract(&mut self, x: &Tensor) -> Result<Tensor> {
+        match &mut self.engine {
+            Engine::Cpu => cpu::forward(&self.net, x),
+            #[cfg(feature = "ort")]
+            Engine::Ort(o) => o.run(x),
+            #[cfg(feature = "wgpu")]
+            Engine::Wgpu(g) => g.run(x),
+        }
+    }
+
+    /// Cost volume and winner-take-all of two feature maps on this backend (wgpu: the device
+    /// kernels; ort and cpu: [`cpu::match_features`]); the same convention everywhere
+    /// ([`crate::cost`]). The volume is returned when `keep_volume`.
+    pub fn match_features(&self, left: &Tensor, right: &Tensor, spec: &CostVolumeSpec, keep_volume: bool) -> Result<MatchOutput> {
+        match &self.engine {
+            #[cfg(feature = "wgpu")]
+            Engine::Wgpu(g) => {
+                let ctx = g.context();
+                cpu::check_pair(left, right)?;
+                ctx.match_features(&ctx.upload(left)?, &ctx.upload(right)?, spec, keep_volume)
+            }
+            _ => cpu::match_features(left, right, spec, keep_volume),
+        }
+    }
+
+    /// Features of two images and their cost volume (and WTA). On wgpu the features never leave
+    /// the device.
+    pub(crate) fn match_images(&mut self, left: &Tensor, right: &Tensor, spec: &CostVolumeSpec, keep_volume: bool) -> Result<MatchOutput> {
+        match &self.engine {
+            #[cfg(feature = "wgpu")]
+            Engine::Wgpu(g) => {
+                let (fl, fr) = (g.run_on_device(left)?, g.run_on_device(right)?);
+                g.context().match_features(&fl, &fr, spec, keep_volume)
+            }
+            _ => {
+                let (fl, fr) = (self.extract(left)?, self.extract(right)?);
+                cpu::match_features(&fl, &fr, spec, keep_volume)
+            }
+        }
+    }
+
+    /// [`match_features`](Self::match_features) returning only the volume.
+    pub fn cost_volume(&self, left: &Tensor, right: &Tensor, spec: &CostVolumeSpec) -> Result<CostVolume> {
+        Ok(self.match_features(left, right, spec, true)?.volume.expect("volume kept"))
+    }
 }

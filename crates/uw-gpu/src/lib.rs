@@ -1,46 +1,72 @@
-//! `uw-gpu`: CNN feature extraction and cost volumes as WGSL compute shaders on `wgpu`, with a
-//! CPU reference for every kernel and an ONNX Runtime backend.
+//! `uw-gpu`: the learned matchers of `uw` and everything they run on.
 //!
-//! * Tensors are NCHW `f32` ([`Tensor`] on the host, [`GpuTensor`] on the device), batch 1 (a
-//!   stereo pipeline runs one image at a time), the layout of PyTorch/ONNX so weights load as
-//!   they are.
-//! * Kernels ([`ops`] describes them): conv2d (any odd square kernel, stride 1, dilation, zero
-//!   padding or valid, bias, ReLU; [`fold_batch_norm`]), 2x2 max-pool (stride 1/2), centre
-//!   crop, channel concat, nearest/bilinear upsampling, per-pixel L2 normalisation, cost volume
-//!   (dot product or the ms-cnn-fcn MLP head, both directions, global or per-pixel ranges) and
-//!   winner-take-all with a sub-pixel parabola.
-//! * [`Backend::auto`] uses the GPU (Vulkan: a real driver or Mesa's lavapipe) and falls back to
-//!   the CPU reference ([`cpu`]) when there is no adapter.
-//! * Large tensors are split into row bands that fit the device's storage-binding limit
-//!   (with the convolution's halo rows), transparently.
+//! # What this crate owns
+//! * **Networks**: feature networks loaded from ONNX as PyTorch exports them ([`Network`],
+//!   [`onnx`]; MC-CNN-fast, ms-cnn-lin, ms-cnn-fcn and its head [`MlpHead`]), or built with
+//!   random weights; batch norm folded at load.
+//! * **Backends** behind one choice, [`Backend`] (`auto | wgpu | ort | cpu`):
+//!   - `wgpu` (cargo feature `wgpu`): WGSL compute kernels on any Vulkan device (lavapipe in
+//!     CI), [`gpu::GpuContext`]: conv2d, max-pool, crop, concat, upsample, L2 normalisation,
+//!     cost volume (dot or MLP head, both directions, global or per-pixel ranges) fused with
+//!     winner-take-all; tensors above the device's storage-binding limit are split into row
+//!     bands with their halo, transparently.
+//!   - `ort` (cargo feature `ort`): ONNX Runtime on the CPU, running the user's ONNX file as
+//!     given; `libonnxruntime` is found at run time ([`ort_library`]).
+//!   - `cpu`: the one CPU reference ([`cpu`]), ground truth of every parity test.
+//! * **Cost volumes and their decision**: one type, [`CostVolume`], one convention (below),
+//!   [`CostVolume::wta`] with a sub-pixel parabola.
+//! * **The pipeline's entry point**: [`LearnedMatcher`]: two grey images and a disparity
+//!   range in, a [`CostVolume`] out.
 //!
-//! * The learned matchers (network specs loaded from ONNX, the wgpu / ONNX Runtime / CPU
-//!   backends behind one `nn::FeatureExtractor`) are in [`nn`].
+//! Not here: classical matching, SGM and everything geometric (`uw-core`), the pipeline's
+//! stages (the pipeline crate), training (`python/uwcore`).
 //!
-//! Binding order of every kernel: see `shaders/README.md` (params uniform at binding 0, inputs,
-//! output last).
+//! With `--no-default-features` the crate builds the CPU reference and ONNX loading only;
+//! asking for a backend that is not compiled in gives [`Error::NotCompiled`] naming the
+//! feature (`cargo build -p uw-gpu --no-default-features`).
+//!
+//! # Conventions
+//! * Tensors ([`Tensor`], the one host type; [`gpu::GpuTensor`] is a device buffer of one): NCHW
+//!   `f32`, feature maps batch 1 `[1, C, H, W]`, conv weights `[out, in, kh, kw]`, as
+//!   PyTorch/ONNX.
+//! * L2 normalisation, every backend: `v / max(|v|_2, eps)`, networks with [`ops::L2_EPS`].
+//! * **Cost volume** ([`cost`] has the details): **costs, lower is better**, `cost =
+//!   -similarity` (dot product, or the MLP head's output); layout `data[(y*w + x)*num_disp +
+//!   k]` over the reference image's pixels, entry `k` = disparity `dmin[y*w + x] + k`;
+//!   left-to-right compares left `x` with right `x - d`, right-to-left right `x` with left
+//!   `x + d`; entries without a match are [`cost::INVALID`] = `+inf`.
+//! * Winner-take-all: first minimum, parabola fit clamped to `+-0.5`; disparity `+inf` where a
+//!   pixel has no finite entry (the project's invalid-disparity value).
+//! * Binding order of every kernel: `shaders/README.md` (params uniform at binding 0, inputs,
+//!   output last).
 
 pub mod backend;
 pub mod cost;
 pub mod cpu;
-pub mod device;
 pub mod error;
 pub mod gpu;
-pub mod nn;
+pub mod matcher;
+pub mod net;
+pub mod onnx;
 pub mod ops;
+pub mod ort;
 pub mod shaders;
 pub mod tensor;
 
-pub use backend::{BTensor, Backend};
-pub use cost::{CostVolume, CostVolumeSpec, DenseLayer, Direction, DisparityRange, HeadOutput, MatchOutput, MlpHead, Similarity};
-pub use device::{DeviceInfo, GpuContext, GpuOptions, GpuTensor};
-pub use error::{GpuError, Result};
-pub use gpu::ConvKernel;
-pub use ops::{BatchNorm, Conv2d, Upsample, fold_batch_norm};
-pub use tensor::Tensor;
+pub use backend::{Backend, BackendOptions, FeatureExtractor};
+pub use cost::{CostVolume, CostVolumeSpec, DenseLayer, Direction, DisparityRange, HeadOutput, MatchOutput, MlpHead, Similarity, Wta};
+pub use error::{Error, Result};
+pub use matcher::{LearnedMatcher, StereoNet};
+pub use net::{Layer, Matcher, Network, Node};
+pub use ops::{BatchNorm, Conv2d, MaxPool, PadMode, Upsample, fold_batch_norm};
+pub use ort::{OrtSource, ort_library};
+pub use tensor::{GreyImage, Tensor};
 
-/// Adapter information for `uw-recon info`: `Ok(info)` of the GPU that [`Backend::auto`] would
-/// use, or the error saying why there is none.
-pub fn adapter_info() -> Result<DeviceInfo> {
-    GpuContext::new().map(|g| g.info().clone())
+/// The GPU adapter that the `wgpu` backend opens (for `uw-recon info`), or the error saying why
+/// there is none (no adapter, or the `wgpu` feature is off).
+pub fn adapter_info() -> Result<gpu::DeviceInfo> {
+    #[cfg(feature = "wgpu")]
+    return gpu::GpuContext::new().map(|g| g.info().clone());
+    #[cfg(not(feature = "wgpu"))]
+    Err(Error::NotCompiled { backend: "wgpu", feature: "wgpu" })
 }

@@ -1,6 +1,12 @@
-//! Host tensors: NCHW `f32`, the layout of PyTorch and ONNX, so weights load without transposes.
+//! The one host tensor type: NCHW `f32`, the layout of PyTorch and ONNX, so weights load
+//! without transposes. Feature maps are batch-1 tensors `[1, C, H, W]`; conv weights are
+//! `[out, in, kh, kw]`.
 
 use crate::error::{Result, invalid};
+
+/// A grey `f32` image (what the learned matchers take; `uw_core::pfm::FloatImage` is the same
+/// type).
+pub type GreyImage = image::ImageBuffer<image::Luma<f32>, Vec<f32>>;
 
 /// A dense host tensor in NCHW order (`data[((n*C + c)*H + y)*W + x]`), `f32`.
 ///
@@ -15,8 +21,9 @@ pub struct Tensor {
 impl Tensor {
     /// Wraps `data` with `shape` (`[n, c, h, w]`); errors if the lengths disagree.
     pub fn new(shape: [usize; 4], data: Vec<f32>) -> Result<Self> {
-        let n: usize = shape.iter().product();
-        if n != data.len() {
+        let n = shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
+        if n != Some(data.len()) {
+            let n = n.map_or_else(|| "more than usize::MAX".to_string(), |n| n.to_string());
             return Err(invalid(
                 "data",
                 format!("shape {shape:?} needs {n} values but {} were given", data.len()),
@@ -50,6 +57,11 @@ impl Tensor {
         Self::from_fn([1, c, h, w], |_, c, y, x| f(c, y, x))
     }
 
+    /// A one-channel feature map `[1, 1, h, w]` holding a grey image.
+    pub fn from_image(img: &GreyImage) -> Self {
+        Self { shape: [1, 1, img.height() as usize, img.width() as usize], data: img.as_raw().clone() }
+    }
+
     /// Shape `[n, c, h, w]`.
     pub fn shape(&self) -> [usize; 4] {
         self.shape
@@ -77,6 +89,11 @@ impl Tensor {
     /// Consumes the tensor, returning its values.
     pub fn into_data(self) -> Vec<f32> {
         self.data
+    }
+    /// The `h x w` plane of channel `c` (batch 0).
+    pub fn plane(&self, c: usize) -> &[f32] {
+        let n = self.shape[2] * self.shape[3];
+        &self.data[c * n..(c + 1) * n]
     }
     /// Value at batch 0, channel `c`, row `y`, column `x`.
     pub fn at(&self, c: usize, y: usize, x: usize) -> f32 {

@@ -1,55 +1,29 @@
 //! GPU kernels against the CPU reference (`uw_gpu::cpu`), each within a stated tolerance, on
 //! small tensors (lavapipe is slow), plus tiling with a forced small binding limit.
 //!
-//! Skips (with a printed reason) only when no adapter exists at all; any other device error,
-//! or a wrong kernel, fails.
+//! Without a Vulkan adapter these tests print `SKIP` and pass, except under CI (`CI` set),
+//! where that fails (`tests/common`); any other device error, or a wrong kernel, fails.
+#![cfg(feature = "wgpu")]
 
-use std::sync::OnceLock;
+mod common;
 
+use std::sync::{Arc, OnceLock};
+
+use common::Rng;
 use uw_gpu::cost::wta_pixel;
+use uw_gpu::gpu::{CONV_VARIANTS, ConvKernel, ConvWeights, GpuContext, GpuOptions, GpuTensor};
+use uw_gpu::tensor::max_abs_diff;
 use uw_gpu::*;
 
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f32 {
-        // SplitMix64 -> uniform in [-1, 1).
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        (z >> 40) as f32 / (1u64 << 23) as f32 - 1.0
-    }
-    fn tensor(&mut self, shape: [usize; 4]) -> Tensor {
-        Tensor::from_fn(shape, |_, _, _, _| self.next())
-    }
-    fn conv(&mut self, cin: usize, cout: usize, k: usize, dil: usize, same: bool, relu: bool) -> Conv2d {
-        let w = self.tensor([cout, cin, k, k]);
-        let b = (0..cout).map(|_| self.next()).collect();
-        if same { Conv2d::same(w, b, dil, relu) } else { Conv2d::valid(w, b, dil, relu) }
-    }
-}
-
-fn gpu_with(limit: Option<u64>) -> Option<GpuContext> {
-    match GpuContext::with_options(&GpuOptions { max_binding_bytes: limit }) {
-        Ok(g) => Some(g),
-        Err(GpuError::NoAdapter { details }) => {
-            eprintln!("SKIP: no GPU adapter at all ({details}); install mesa-vulkan-drivers libvulkan1");
-            None
-        }
-        Err(e) => panic!("an adapter exists but the device failed: {e}"),
-    }
-}
-
 fn gpu() -> Option<&'static GpuContext> {
-    static G: OnceLock<Option<GpuContext>> = OnceLock::new();
-    G.get_or_init(|| gpu_with(None)).as_ref()
+    static G: OnceLock<Option<Arc<GpuContext>>> = OnceLock::new();
+    G.get_or_init(common::gpu).as_deref()
 }
 
 /// A context that tiles as if bindings were limited to 8 KiB.
 fn tiny() -> Option<&'static GpuContext> {
     static G: OnceLock<Option<GpuContext>> = OnceLock::new();
-    G.get_or_init(|| gpu_with(Some(8192))).as_ref()
+    G.get_or_init(|| common::required("Vulkan adapter", GpuContext::with_options(&GpuOptions { max_binding_bytes: Some(8192) }))).as_ref()
 }
 
 fn check(name: &str, got: &Tensor, want: &Tensor, tol: f32) {
@@ -77,8 +51,9 @@ fn conv2d_matches_cpu() {
     }
 }
 
-/// Every register blocking, with weights in uniform or storage buffers, gives the CPU result
-/// (|diff| <= 1e-4); dilation 2 and 20 output channels (not a multiple of any block).
+/// Every generated conv variant (`CONV_VARIANTS`: register blockings, uniform or storage
+/// weights, 3x3 unrolled or not) gives the CPU result (|diff| <= 1e-4); dilation 2 and 20
+/// output channels (not a multiple of any block).
 #[test]
 fn conv2d_kernels_agree() {
     let Some(g) = gpu() else { return };
@@ -87,12 +62,18 @@ fn conv2d_kernels_agree() {
     let c = r.conv(8, 20, 3, 2, true, true);
     let want = cpu::conv2d(&x, &c).unwrap();
     let xg = g.upload(&x).unwrap();
-    for (uniform_weights, unroll_3x3) in [(true, true), (true, false), (false, false)] {
-        for &(px, cov) in uw_gpu::gpu::CONV_VARIANTS {
-            let got = g.download(&g.conv2d_with(&xg, &c, ConvKernel { px, cov, uniform_weights, unroll_3x3 }).unwrap()).unwrap();
-            check(&format!("conv px={px} cov={cov} uniform={uniform_weights} unroll={unroll_3x3}"), &got, &want, 1e-4);
-        }
+    for &(form, px, cov) in CONV_VARIANTS {
+        let (uniform_weights, unroll_3x3) = match form {
+            ConvWeights::Uniform3x3 => (true, true),
+            ConvWeights::Uniform => (true, false),
+            ConvWeights::Storage => (false, false),
+        };
+        let got = g.download(&g.conv2d_with(&xg, &c, ConvKernel { px, cov, uniform_weights, unroll_3x3 }).unwrap()).unwrap();
+        check(&format!("conv {form:?} px={px} cov={cov}"), &got, &want, 1e-4);
     }
+    // A blocking that is not generated is an error, not a silent fallback.
+    let e = g.conv2d_with(&xg, &c, ConvKernel { px: 1, cov: 1, ..ConvKernel::default() }).unwrap_err().to_string();
+    assert!(e.contains("not generated"), "{e}");
 }
 
 /// A larger case: 32 -> 32 channels, 3x3 dilation 2, 48x64 pixels: |diff| <= 2e-4 (288 terms).
@@ -116,10 +97,11 @@ fn layout_and_pool_ops_match_cpu() {
     let (xg, yg) = (g.upload(&x).unwrap(), g.upload(&y).unwrap());
     let dl = |t: &GpuTensor| g.download(t).unwrap();
     for s in [1, 2] {
-        check(&format!("maxpool s{s}"), &dl(&g.maxpool2x2(&xg, s).unwrap()), &cpu::maxpool2x2(&x, s).unwrap(), 0.0);
+        check(&format!("maxpool s{s}"), &dl(&g.max_pool(&xg, &MaxPool::k2(s)).unwrap()), &cpu::max_pool(&x, &MaxPool::k2(s)).unwrap(), 0.0);
     }
-    check("crop", &dl(&g.center_crop(&xg, 10, 16).unwrap()), &cpu::center_crop(&x, 10, 16).unwrap(), 0.0);
-    check("concat", &dl(&g.concat(&xg, &yg).unwrap()), &cpu::concat(&x, &y).unwrap(), 0.0);
+    check("centre crop", &dl(&g.center_crop(&xg, 10, 16).unwrap()), &cpu::center_crop(&x, 10, 16).unwrap(), 0.0);
+    check("crop", &dl(&g.crop(&xg, 1, 6, 13, 9).unwrap()), &cpu::crop(&x, 1, 6, 13, 9).unwrap(), 0.0);
+    check("concat", &dl(&g.concat(&[&xg, &yg, &xg]).unwrap()), &cpu::concat(&[&x, &y, &x]).unwrap(), 0.0);
     for f in [2, 3] {
         check(&format!("nearest x{f}"), &dl(&g.upsample(&xg, f, Upsample::Nearest).unwrap()), &cpu::upsample(&x, f, Upsample::Nearest).unwrap(), 0.0);
         check(&format!("bilinear x{f}"), &dl(&g.upsample(&xg, f, Upsample::Bilinear).unwrap()), &cpu::upsample(&x, f, Upsample::Bilinear).unwrap(), 1e-6);
@@ -138,15 +120,16 @@ fn head(r: &mut Rng, c: usize, hidden: &[usize], output: HeadOutput) -> MlpHead 
     MlpHead { layers, output }
 }
 
-/// GPU WTA equals the CPU WTA applied to the GPU's own volume (same inputs): |diff| <= 1e-5.
+/// GPU WTA equals the CPU WTA applied to the GPU's own volume (same inputs): |diff| <= 1e-5,
+/// `+inf` (no finite entry) at the same pixels.
 fn check_wta(name: &str, out: &MatchOutput) {
     let v = out.volume.as_ref().expect("volume kept");
     for p in 0..v.height * v.width {
-        let (k, s) = wta_pixel(&v.data[p * v.num_disp..(p + 1) * v.num_disp]);
-        let (gd, gs) = (out.disparity.data()[p], out.score.data()[p]);
+        let (k, c) = wta_pixel(&v.data[p * v.num_disp..(p + 1) * v.num_disp]);
+        let (gd, gc) = (out.wta.disparity[p], out.wta.cost[p]);
         let want = k + v.dmin[p] as f32;
-        assert!((gd.is_nan() && want.is_nan()) || (gd - want).abs() <= 1e-5, "{name}: pixel {p}: disparity {gd} vs {want}");
-        assert!(gs == s || (gs - s).abs() <= 1e-5, "{name}: pixel {p}: score {gs} vs {s}");
+        assert!(gd == want || (gd - want).abs() <= 1e-5, "{name}: pixel {p}: disparity {gd} vs {want}");
+        assert!(gc == c || (gc - c).abs() <= 1e-5, "{name}: pixel {p}: cost {gc} vs {c}");
     }
 }
 
@@ -163,7 +146,7 @@ fn specs(r: &mut Rng, c: usize, h: usize, w: usize) -> Vec<(String, CostVolumeSp
                 ("mlp-sigmoid", Similarity::Mlp(head(r, c, &[16, 8], HeadOutput::Sigmoid))),
                 ("mlp-linear-1layer", Similarity::Mlp(head(r, c, &[], HeadOutput::Linear))),
             ] {
-                out.push((format!("{sn} {rn} {dir:?}"), CostVolumeSpec { similarity: sim, range: range.clone(), direction: dir, keep_volume: true }));
+                out.push((format!("{sn} {rn} {dir:?}"), CostVolumeSpec { similarity: sim, range: range.clone(), direction: dir }));
             }
         }
     }
@@ -172,7 +155,7 @@ fn specs(r: &mut Rng, c: usize, h: usize, w: usize) -> Vec<(String, CostVolumeSp
 
 /// Cost volumes (dot and MLP head, both directions, global and per-pixel ranges, empty ranges,
 /// out-of-image partners) match the CPU: finite entries within 1e-5, invalid entries exactly
-/// -inf at the same places; WTA as in `check_wta`.
+/// +inf at the same places; WTA as in `check_wta`.
 #[test]
 fn cost_volume_matches_cpu() {
     let Some(g) = gpu() else { return };
@@ -182,13 +165,13 @@ fn cost_volume_matches_cpu() {
     let rt = r.tensor([1, c, h, w]);
     let (lg, rg) = (g.upload(&l).unwrap(), g.upload(&rt).unwrap());
     for (name, spec) in specs(&mut r, c, h, w) {
-        let got = g.match_features(&lg, &rg, &spec).unwrap();
-        let want = cpu::match_features(&l, &rt, &spec).unwrap();
+        let got = g.match_features(&lg, &rg, &spec, true).unwrap();
+        let want = cpu::match_features(&l, &rt, &spec, true).unwrap();
         let (gv, wv) = (got.volume.as_ref().unwrap(), want.volume.as_ref().unwrap());
-        assert_eq!((gv.num_disp, &gv.dmin), (wv.num_disp, &wv.dmin), "{name}: layout");
-        let d = tensor::max_abs_diff(&gv.data, &wv.data);
+        assert_eq!((gv.num_disp, &gv.dmin, gv.direction), (wv.num_disp, &wv.dmin, wv.direction), "{name}: layout");
+        let d = max_abs_diff(&gv.data, &wv.data);
         if d > 1e-5 {
-            let i = (0..gv.data.len()).find(|&i| tensor::max_abs_diff(&gv.data[i..i + 1], &wv.data[i..i + 1]) > 1e-5).unwrap();
+            let i = (0..gv.data.len()).find(|&i| max_abs_diff(&gv.data[i..i + 1], &wv.data[i..i + 1]) > 1e-5).unwrap();
             panic!("{name}: volume max diff {d}; first at entry {i} (pixel {}, k {}): gpu {} cpu {}", i / gv.num_disp, i % gv.num_disp, gv.data[i], wv.data[i]);
         }
         check_wta(&name, &got);
@@ -196,8 +179,9 @@ fn cost_volume_matches_cpu() {
 }
 
 /// A right image that is the left shifted by 3 px (right(x) = left(x + 3)): dot-product WTA on
-/// normalised features picks disparity 3 (the sub-pixel fit stays within 0.5 of it) with score
-/// 1 (|1 - s| <= 1e-5, the cosine of identical vectors), wherever the partner is in the image.
+/// normalised features picks disparity 3 (the sub-pixel fit stays within 0.5 of it) with cost
+/// -1 (|1 + c| <= 1e-5, minus the cosine of identical vectors), wherever the partner is in the
+/// image.
 #[test]
 fn wta_recovers_a_known_shift() {
     let Some(g) = gpu() else { return };
@@ -208,8 +192,8 @@ fn wta_recovers_a_known_shift() {
     let right = cpu::l2_normalize(&Tensor::from_chw(c, h, w, |ch, y, x| base.at(ch, y, x + shift)), 1e-6).unwrap();
     let (lg, rg) = (g.upload(&left).unwrap(), g.upload(&right).unwrap());
     for dir in [Direction::LeftToRight, Direction::RightToLeft] {
-        let spec = CostVolumeSpec { similarity: Similarity::Dot, range: DisparityRange::Global { min: 0, max: 7 }, direction: dir, keep_volume: false };
-        let out = g.match_features(&lg, &rg, &spec).unwrap();
+        let spec = CostVolumeSpec { similarity: Similarity::Dot, range: DisparityRange::Global { min: 0, max: 7 }, direction: dir };
+        let out = g.match_features(&lg, &rg, &spec, false).unwrap();
         assert!(out.volume.is_none());
         for y in 0..h {
             let xs: Vec<usize> = match dir {
@@ -217,9 +201,9 @@ fn wta_recovers_a_known_shift() {
                 Direction::RightToLeft => (0..w - shift - 4).collect(),
             };
             for x in xs {
-                let (d, sc) = (out.disparity.data()[y * w + x], out.score.data()[y * w + x]);
+                let (d, c) = (out.wta.disparity[y * w + x], out.wta.cost[y * w + x]);
                 assert!((d - shift as f32).abs() <= 0.5, "{dir:?} ({x},{y}): disparity {d}");
-                assert!((sc - 1.0).abs() <= 1e-5, "{dir:?} ({x},{y}): score {sc}");
+                assert!((c + 1.0).abs() <= 1e-5, "{dir:?} ({x},{y}): cost {c}");
             }
         }
     }
@@ -241,7 +225,7 @@ fn tiled_ops_match_cpu() {
         check(&format!("tiled conv d{dil} same={same}"), &dl(&g.conv2d(&xg, &c).unwrap()), &cpu::conv2d(&x, &c).unwrap(), 1e-4);
     }
     for s in [1, 2] {
-        check(&format!("tiled maxpool s{s}"), &dl(&g.maxpool2x2(&xg, s).unwrap()), &cpu::maxpool2x2(&x, s).unwrap(), 0.0);
+        check(&format!("tiled maxpool s{s}"), &dl(&g.max_pool(&xg, &MaxPool::k2(s)).unwrap()), &cpu::max_pool(&x, &MaxPool::k2(s)).unwrap(), 0.0);
     }
     check("tiled crop", &dl(&g.center_crop(&xg, 21, 20).unwrap()), &cpu::center_crop(&x, 21, 20).unwrap(), 0.0);
     check("tiled bilinear", &dl(&g.upsample(&xg, 2, Upsample::Bilinear).unwrap()), &cpu::upsample(&x, 2, Upsample::Bilinear).unwrap(), 1e-6);
@@ -253,9 +237,9 @@ fn tiled_ops_match_cpu() {
     let rt = r.tensor([1, c, h, w]);
     let (lg, rg) = (g.upload(&l).unwrap(), g.upload(&rt).unwrap());
     for (name, spec) in specs(&mut r, c, h, w).into_iter().step_by(2) {
-        let got = g.match_features(&lg, &rg, &spec).unwrap();
-        let want = cpu::match_features(&l, &rt, &spec).unwrap();
-        let d = tensor::max_abs_diff(&got.volume.as_ref().unwrap().data, &want.volume.as_ref().unwrap().data);
+        let got = g.match_features(&lg, &rg, &spec, true).unwrap();
+        let want = cpu::match_features(&l, &rt, &spec, true).unwrap();
+        let d = max_abs_diff(&got.volume.as_ref().unwrap().data, &want.volume.as_ref().unwrap().data);
         assert!(d <= 1e-5, "tiled {name}: volume max diff {d}");
         check_wta(&format!("tiled {name}"), &got);
     }
@@ -273,8 +257,11 @@ fn bad_inputs_are_errors() {
     let c = r.conv(4, 4, 3, 1, true, false);
     let e = g.conv2d(&x, &c).unwrap_err().to_string();
     assert!(e.contains("conv.weight"), "{e}");
-    assert!(g.maxpool2x2(&x, 3).is_err());
+    assert!(g.max_pool(&x, &MaxPool::k2(3)).unwrap_err().to_string().contains("2x2, stride 1 or 2"));
     assert!(g.center_crop(&x, 7, 2).is_err());
+    let strided = Conv2d { stride: [2, 2], ..r.conv(8, 4, 3, 1, true, false) };
+    let e = g.conv2d(&x, &strided).unwrap_err().to_string();
+    assert!(e.contains("stride 1"), "{e}");
     let y = g.upload(&r.tensor([1, 8, 5, 6])).unwrap();
-    assert!(g.match_features(&x, &y, &CostVolumeSpec { similarity: Similarity::Dot, range: DisparityRange::Global { min: 0, max: 3 }, direction: Direction::LeftToRight, keep_volume: false }).is_err());
+    assert!(g.match_features(&x, &y, &CostVolumeSpec { similarity: Similarity::Dot, range: DisparityRange::Global { min: 0, max: 3 }, direction: Direction::LeftToRight }, false).is_err());
 }

@@ -15,7 +15,8 @@ fn band_index(c: u32, y: u32, x: u32, y0: u32, rows: u32, w: u32) -> u32 {
     return (c * rows + (y - y0)) * w + x;
 }
 
-// -inf: the similarity of volume entries without a match (WGSL has no infinite literal).
-fn neg_inf() -> f32 {
-    return bitcast<f32>(0xff800000u);
+// +inf: the cost of volume entries without a match, and the disparity of pixels without any
+// (WGSL has no infinite literal).
+fn pos_inf() -> f32 {
+    return bitcast<f32>(0x7f800000u);
 }

@@ -1,7 +1,7 @@
-// Dot-product similarity volume, [rows][w][num_disp] for a band of reference rows.
+// Dot-product cost volume (cost = -similarity), [rows][w][num_disp] for a band of reference rows.
 // DIR 0: left reference, partner right x - d; DIR 1: right reference, partner left x + d.
 // Entry k is disparity d = dmin(y, x) + k; entries with d > dmax or the partner outside the
-// image are -inf. Each invocation computes 8 consecutive entries k0..k0+7 of one pixel, so the
+// image are +inf. Each invocation computes 8 consecutive entries k0..k0+7 of one pixel, so the
 // reference value is loaded once per channel (named accumulators: lavapipe keeps indexed
 // private arrays in memory).
 override DIR: u32 = 0u;
@@ -41,12 +41,12 @@ fn partner(x: i32, dmin: i32, k: u32) -> i32 {
     return x - d;
 }
 
-// Writes entry k: the sum, or -inf when k is past the volume, above dmax, or the partner is
+// Writes entry k: minus the sum, or +inf when k is past the volume, above dmax, or the partner is
 // outside the image. (Non-short-circuit `&`: plain comparisons, no control flow.)
 fn store(base: u32, k: u32, v: f32, xo: i32, dmin: i32, dmax: i32, w: i32) {
     if (k < p.num_disp) {
         let ok = (dmin + i32(k) <= dmax) & (xo >= 0) & (xo < w);
-        vol[base + k] = select(neg_inf(), v, ok);
+        vol[base + k] = select(pos_inf(), -v, ok);
     }
 }
 

@@ -1,9 +1,10 @@
-// ms-cnn-fcn matching head volume, [rows][w][num_disp] for a band of reference rows.
+// ms-cnn-fcn matching head cost volume (cost = -head output), [rows][w][num_disp] for a band of
+// reference rows.
 // The first layer W1 [h1][2C] acts on the pair [left; right], so it splits into
 // a = W1_left * left + b1 and b = W1_right * right, computed once per pixel as 1x1 convs on the
 // host side of this kernel; here h1 = a(xl) + b(xr), then ReLU and the remaining layers
 // (weights packed as W [out][in] then b, per layer; sizes in `dims`), then sigmoid or linear.
-// DIR as in dot.wgsl. Invalid entries are -inf.
+// DIR as in dot.wgsl. Invalid entries are +inf.
 override DIR: u32 = 0u;
 override SIGMOID: u32 = 1u;
 const MAXH: u32 = 128u;
@@ -44,7 +45,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let out_i = pix * p.num_disp + k;
     if (d > range[plane + pix] || xl < 0 || xl >= w || xr < 0 || xr >= w) {
-        vol[out_i] = neg_inf();
+        vol[out_i] = pos_inf();
         return;
     }
     let row = yl * t.out_w;
@@ -77,5 +78,5 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (SIGMOID == 1u) {
         s = 1.0 / (1.0 + exp(-s));
     }
-    vol[out_i] = s;
+    vol[out_i] = -s;
 }

@@ -1,7 +1,7 @@
-// Winner-take-all with a sub-pixel parabola over each pixel's entries (matches cost::wta_pixel):
-// k = first maximum; delta = (s[k-1] - s[k+1]) / (2 (s[k-1] - 2 s[k] + s[k+1])) clamped to
-// [-0.5, 0.5] when both neighbours are valid and the parabola is concave. Output band
-// [2][rows][w]: channel 0 disparity dmin + k + delta (NaN if no valid entry), 1 the best score.
+// Winner-take-all with a sub-pixel parabola over each pixel's costs (matches cost::wta_pixel):
+// k = first minimum; delta = (c[k-1] - c[k+1]) / (2 (c[k-1] - 2 c[k] + c[k+1])) clamped to
+// [-0.5, 0.5] when both neighbours are finite and the parabola is convex. Output band
+// [2][rows][w]: channel 0 disparity dmin + k + delta (+inf if no finite entry), 1 the best cost.
 struct Params {
     t: Tile,
     num_disp: u32,
@@ -23,24 +23,24 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let plane = t.out_rows * t.out_w;
     let pix = yl * t.out_w + x;
     let base = pix * p.num_disp;
-    let ninf = neg_inf();
-    var best = ninf;
+    let inf = pos_inf();
+    var best = inf;
     var k = p.num_disp;
     for (var i = 0u; i < p.num_disp; i++) {
         let v = vol[base + i];
-        if (v > best) {
+        if (v < best) {
             best = v;
             k = i;
         }
     }
-    var disp = bitcast<f32>(0x7fc00000u);
+    var disp = inf;
     if (k < p.num_disp) {
         var delta = 0.0;
         if (k > 0u && k + 1u < p.num_disp) {
             let a = vol[base + k - 1u];
             let c = vol[base + k + 1u];
             let den = a - 2.0 * best + c;
-            if (a > ninf && c > ninf && den < 0.0) {
+            if (a < inf && c < inf && den > 0.0) {
                 delta = clamp(0.5 * (a - c) / den, -0.5, 0.5);
             }
         }

@@ -1,12 +1,13 @@
 //! `uw-recon bench`: times the learned matching path end to end on random weights: features of
-//! the left and right image, cost volume in both directions, winner-take-all in both directions.
-//! On `wgpu` the volumes are computed on the device (features are read back between the stages,
-//! as the API returns host feature maps); on `ort` and `cpu` the volumes run on the CPU.
+//! the left and right image, cost volume in both directions (read back, as SGM needs it),
+//! winner-take-all in both directions (`uw_gpu::CostVolume::wta`). On `wgpu` the volumes are
+//! computed on the device (features are read back between the stages so that each stage is
+//! timed on its own); on `ort` and `cpu` the volumes run on the CPU reference.
 
 use std::time::Instant;
 
 use anyhow::Context;
-use uw_gpu::nn::{Backend, Direction, FeatureExtractor, FeatureMap, Matcher, StereoNet};
+use uw_gpu::{Backend, BackendOptions, CostVolumeSpec, Direction, DisparityRange, FeatureExtractor, Matcher, StereoNet, Tensor, Wta};
 
 /// Arguments of `uw-recon bench`.
 #[derive(Debug, clap::Args)]
@@ -42,19 +43,13 @@ fn parse_size(s: &str) -> anyhow::Result<(usize, usize)> {
 }
 
 /// A random textured left image and the right image seeing it `shift` pixels to the left
-/// (left pixel `x` is right pixel `x - shift`).
-fn stereo_pair(w: usize, h: usize, shift: usize, seed: u64) -> (FeatureMap, FeatureMap) {
+/// (left pixel `x` is right pixel `x - shift`), as `[1, 1, h, w]` tensors.
+fn stereo_pair(w: usize, h: usize, shift: usize, seed: u64) -> (Tensor, Tensor) {
     let mut rng = uw_core::rng::Rng::new(seed);
     let ww = w + shift;
     let scene: Vec<f32> = (0..ww * h).map(|_| rng.uniform() as f32).collect();
-    let mut left = FeatureMap::zeros(1, h, w);
-    let mut right = FeatureMap::zeros(1, h, w);
-    for y in 0..h {
-        for x in 0..w {
-            left.data[y * w + x] = scene[y * ww + x];
-            right.data[y * w + x] = scene[y * ww + x + shift];
-        }
-    }
+    let left = Tensor::from_chw(1, h, w, |_, y, x| scene[y * ww + x]);
+    let right = Tensor::from_chw(1, h, w, |_, y, x| scene[y * ww + x + shift]);
     (left, right)
 }
 
@@ -72,7 +67,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut stages: Vec<(&str, f64)> = Vec::new();
     let time = |name: &'static str, stages: &mut Vec<(&str, f64)>, t: Instant| stages.push((name, t.elapsed().as_secs_f64()));
     let t = Instant::now();
-    let mut ex = FeatureExtractor::with_threads(net.features.clone(), backend, args.threads)?;
+    let opts = BackendOptions { ort_threads: args.threads, ..Default::default() };
+    let mut ex = FeatureExtractor::with_options(net.features.clone(), backend, &opts)?;
     let setup = t.elapsed().as_secs_f64();
     let t = Instant::now();
     let fl = ex.extract(&left)?;
@@ -80,24 +76,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let t = Instant::now();
     let fr = ex.extract(&right)?;
     time("features_right", &mut stages, t);
+    let spec = |direction| CostVolumeSpec { similarity: net.similarity.clone(), range: DisparityRange::zero_to(args.disparities), direction };
     let t = Instant::now();
-    let vl = ex.cost_volume(&fl, &fr, args.disparities, Direction::LeftReference, &net.similarity)?;
+    let vl = ex.cost_volume(&fl, &fr, &spec(Direction::LeftToRight))?;
     time("cost_volume_left", &mut stages, t);
     let t = Instant::now();
-    let vr = ex.cost_volume(&fl, &fr, args.disparities, Direction::RightReference, &net.similarity)?;
+    let vr = ex.cost_volume(&fl, &fr, &spec(Direction::RightToLeft))?;
     time("cost_volume_right", &mut stages, t);
     let t = Instant::now();
-    let dl = vl.winner_take_all();
-    let dr = vr.winner_take_all();
+    let dl = vl.wta();
+    let dr = vr.wta();
     time("wta", &mut stages, t);
     let total: f64 = stages.iter().map(|(_, s)| s).sum();
     // Sanity, not accuracy: random weights still match a pure shift of random texture mostly.
-    let inside = |d: &image::ImageBuffer<image::Luma<f32>, Vec<f32>>, lo: usize, hi: usize| {
+    let inside = |d: &Wta, lo: usize, hi: usize| {
         let mut n = (0, 0);
-        for y in 0..h as u32 {
-            for x in lo as u32..hi as u32 {
+        for y in 0..h {
+            for x in lo..hi {
                 n.1 += 1;
-                n.0 += usize::from(d.get_pixel(x, y).0[0] == shift as f32);
+                n.0 += usize::from((d.disparity[y * w + x] - shift as f32).abs() <= 0.5);
             }
         }
         n.0 as f64 / n.1.max(1) as f64

@@ -2,49 +2,14 @@
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Mutex;
 
 use wgpu::util::DeviceExt;
 
-use crate::error::{GpuError, Result, invalid};
+use super::DeviceInfo;
+use crate::error::{Error, Result, invalid};
 use crate::shaders;
 use crate::tensor::{Tensor, check_feature_shape};
-
-/// What the adapter is and the limits the kernels depend on; serialisable for
-/// `uw-recon info --json`.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct DeviceInfo {
-    /// Adapter name (e.g. `llvmpipe (LLVM 15.0.6, 256 bits)` for lavapipe).
-    pub name: String,
-    /// `Cpu` (software, e.g. lavapipe), `DiscreteGpu`, `IntegratedGpu`, `VirtualGpu`, `Other`.
-    pub device_type: String,
-    /// Driver name.
-    pub driver: String,
-    /// Driver version / details.
-    pub driver_info: String,
-    /// Graphics API backend (`Vulkan`).
-    pub backend: String,
-    /// PCI vendor id.
-    pub vendor: u32,
-    /// PCI device id.
-    pub device: u32,
-    /// Largest storage-buffer binding, bytes (tiles are sized to fit it).
-    pub max_storage_buffer_binding_size: u64,
-    /// Largest buffer, bytes (a whole tensor must fit).
-    pub max_buffer_size: u64,
-    /// Largest uniform-buffer binding, bytes (conv weights of one channel block go there).
-    pub max_uniform_buffer_binding_size: u64,
-    /// Storage buffers per shader stage.
-    pub max_storage_buffers_per_shader_stage: u32,
-    /// Workgroups per dispatch dimension.
-    pub max_compute_workgroups_per_dimension: u32,
-    /// Invocations per workgroup.
-    pub max_compute_invocations_per_workgroup: u32,
-    /// Workgroup shared memory, bytes.
-    pub max_compute_workgroup_storage_size: u32,
-    /// The binding limit the tiling actually uses (smaller when forced by [`GpuOptions`]).
-    pub tile_binding_limit: u64,
-}
 
 /// Options of [`GpuContext::with_options`].
 #[derive(Clone, Debug, Default)]
@@ -107,7 +72,7 @@ pub(crate) type Band = wgpu::Buffer;
 
 impl GpuContext {
     /// Opens the first Vulkan adapter (a hardware GPU if there is one, else lavapipe).
-    /// Errors with [`GpuError::NoAdapter`] (saying what to install) if there is none.
+    /// Errors with [`Error::NoAdapter`] (saying what to install) if there is none.
     pub fn new() -> Result<Self> {
         Self::with_options(&GpuOptions::default())
     }
@@ -126,7 +91,7 @@ impl GpuContext {
             // We want the real limits (tiling depends on them), not privacy buckets.
             apply_limit_buckets: false,
         }))
-        .map_err(|e| GpuError::NoAdapter { details: e.to_string() })?;
+        .map_err(|e| Error::NoAdapter { details: e.to_string() })?;
         let ai = adapter.get_info();
         let limits = adapter.limits();
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
@@ -137,7 +102,7 @@ impl GpuContext {
             memory_hints: wgpu::MemoryHints::Performance,
             trace: wgpu::Trace::Off,
         }))
-        .map_err(|e| GpuError::RequestDevice { adapter: ai.name.clone(), details: e.to_string() })?;
+        .map_err(|e| Error::RequestDevice { adapter: ai.name.clone(), details: e.to_string() })?;
         let dev_limit = limits.max_storage_buffer_binding_size.min(limits.max_buffer_size);
         let tile_binding_limit = opts.max_binding_bytes.map_or(dev_limit, |m| m.min(dev_limit)).max(1024);
         let info = DeviceInfo {
@@ -181,12 +146,12 @@ impl GpuContext {
         self.device
             .poll(wgpu::PollType::Wait { submission_index: None, timeout: None })
             .map(|_| ())
-            .map_err(|e| GpuError::Readback(e.to_string()))
+            .map_err(|e| Error::Readback(e.to_string()))
     }
 
     pub(crate) fn check_buffer(&self, what: &str, bytes: u64) -> Result<()> {
         if bytes > self.info.max_buffer_size {
-            return Err(GpuError::TooLarge { what: what.to_string(), bytes, limit: self.info.max_buffer_size });
+            return Err(Error::TooLarge { what: what.to_string(), bytes, limit: self.info.max_buffer_size });
         }
         Ok(())
     }
@@ -264,10 +229,10 @@ impl GpuContext {
         });
         self.wait()?;
         rx.recv()
-            .map_err(|e| GpuError::Readback(e.to_string()))?
-            .map_err(|e| GpuError::Readback(e.to_string()))?;
+            .map_err(|e| Error::Readback(e.to_string()))?
+            .map_err(|e| Error::Readback(e.to_string()))?;
         let out = {
-            let view = staging.get_mapped_range(..).map_err(|e| GpuError::Readback(format!("{e:?}")))?;
+            let view = staging.get_mapped_range(..).map_err(|e| Error::Readback(format!("{e:?}")))?;
             bytemuck::cast_slice::<u8, f32>(&view[..bytes as usize]).to_vec()
         };
         staging.unmap();
@@ -277,7 +242,7 @@ impl GpuContext {
     /// The pipeline of kernel `path` with pipeline-overridable constants `consts`, compiled once.
     pub(crate) fn pipeline(&self, path: &str, consts: &[(&str, f64)]) -> Result<wgpu::ComputePipeline> {
         let key = format!("{path}{consts:?}");
-        let mut cache = self.pipelines.lock().map_err(|_| GpuError::Readback("pipeline cache poisoned".into()))?;
+        let mut cache = self.pipelines.lock().map_err(|_| Error::Readback("pipeline cache poisoned".into()))?;
         if let Some(p) = cache.get(&key) {
             return Ok(p.clone());
         }
@@ -363,7 +328,7 @@ impl GpuContext {
                 r = (r * 7 / 8).min(r - 1);
             }
             if !fits(r) {
-                return Err(GpuError::TooLarge { what: format!("{what} (one row)"), bytes: bytes(0, 1), limit });
+                return Err(Error::TooLarge { what: format!("{what} (one row)"), bytes: bytes(0, 1), limit });
             }
         }
         let b = bands(r);
@@ -453,5 +418,3 @@ pub(crate) struct Pass<'a> {
     pub z: u32,
 }
 
-/// Shared handle to a context.
-pub type SharedGpu = Arc<GpuContext>;

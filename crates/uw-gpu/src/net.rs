@@ -21,50 +21,50 @@
 //! Batch normalisation is folded into the preceding conv at load time:
 //! `w' = w * g / sqrt(var + eps)`, `b' = (b - mean) * g / sqrt(var + eps) + beta`.
 
+//! Declarative network specs: a small DAG of layers with their weights, loaded from ONNX (as
+//! PyTorch exports it) or built with random weights for the three learned matchers. A network
+//! loaded from ONNX keeps the bytes it was read from, so the ONNX Runtime backend runs the
+//! user's file as given; one built here is written out by [`Network::to_onnx`] for it.
+//!
+//! # The matchers (fully convolutional inference form)
+//!
+//! - **MC-CNN-fast**: `layers` x [3x3 conv, `channels` ch, pad 1, ReLU except after the last],
+//!   then L2 normalisation over channels. A pixel's feature sees the 9x9 patch around it
+//!   (4 layers), as the patch network does.
+//! - **ms-cnn-lin / ms-cnn-fcn**: two branches of `layers` x [3x3 conv + BN + ReLU]: the
+//!   high-resolution branch (dilation 1, pad 1) on the image, standing for the patch's centre crop;
+//!   the low-resolution branch on a 2x2 max-pool with stride 1 of the image edge-padded by one
+//!   row and column at the bottom and right (so pixel p pools rows/columns p..p+1 and the map keeps
+//!   `H x W`) followed by dilation-2 convs (pad 2): the stride-2 pooling of the patch network
+//!   becomes stride-1 pooling plus dilation-2 convolutions. A pixel's feature equals the patch
+//!   network's feature of the 18x18 patch `[p-8, p+9]` (high branch: its 9x9 centre crop). Outputs are concatenated
+//!   (high first). `ms-cnn-lin` L2-normalises the concatenation and compares by dot product;
+//!   `ms-cnn-fcn` feeds the concatenated left and right features to a head of 1x1 convs
+//!   ([`crate::MlpHead`]).
+//!
+//! Batch normalisation is folded into the preceding conv at load time
+//! ([`crate::fold_batch_norm`]): `w' = w * g / sqrt(var + eps)`, `b' = (b - mean) * g / sqrt(var + eps) + beta`.
+//!
+//! Import is bounded ([`crate::onnx::limits`]): kernels, strides, dilations, pads, resize
+//! scales and channel counts outside the limits are refused with an error naming the node.
+
 use std::collections::HashMap;
+use std::sync::Arc;
 
-use super::error::{NetError as Error, Result};
-use super::onnx::{AttrValue, OnnxGraph, OnnxModel, OnnxNode, OnnxTensor, OnnxValueInfo, TensorData};
-
-/// A 2-D convolution (group 1) with its weights, optionally followed by a ReLU.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Conv {
-    /// Output channels.
-    pub out_channels: usize,
-    /// Input channels.
-    pub in_channels: usize,
-    /// Kernel height and width.
-    pub kernel: [usize; 2],
-    /// Stride (y, x).
-    pub stride: [usize; 2],
-    /// Dilation (y, x).
-    pub dilation: [usize; 2],
-    /// Zero padding: top, left, bottom, right (ONNX order `[y_begin, x_begin, y_end, x_end]`).
-    pub pads: [usize; 4],
-    /// Weights, `[out][in][ky][kx]` row-major.
-    pub weight: Vec<f32>,
-    /// Bias, one per output channel.
-    pub bias: Vec<f32>,
-    /// Apply `max(0, .)` to the output.
-    pub relu: bool,
-}
+use crate::error::{Error, Result, invalid, onnx as err};
+use crate::onnx::{AttrValue, OnnxGraph, OnnxModel, OnnxNode, OnnxTensor, OnnxValueInfo, TensorData, limits};
+use crate::ops::{BatchNorm, Conv2d, MAX_UPSAMPLE, MaxPool, PadMode, Upsample, fold_batch_norm};
+use crate::tensor::Tensor;
 
 /// One layer of a [`Network`].
 #[derive(Debug, Clone, PartialEq)]
 pub enum Layer {
     /// Convolution (+ ReLU); one input.
-    Conv(Conv),
+    Conv(Conv2d),
     /// `max(0, x)`; one input.
     Relu,
     /// Max pooling; padding counts as `-inf`. One input.
-    MaxPool {
-        /// Window height and width.
-        kernel: [usize; 2],
-        /// Stride (y, x).
-        stride: [usize; 2],
-        /// Padding: top, left, bottom, right.
-        pads: [usize; 4],
-    },
+    MaxPool(MaxPool),
     /// Crop rows `[starts[0], ends[0])` and columns `[starts[1], ends[1])`, with ONNX `Slice`
     /// semantics: negative values count from the end, out-of-range values are clamped.
     Crop {
@@ -73,10 +73,13 @@ pub enum Layer {
         /// End row and column (exclusive).
         ends: [i64; 2],
     },
-    /// Nearest-neighbour upsampling by an integer factor (ONNX `Resize`, `asymmetric` + `floor`).
+    /// Upsampling by an integer factor (ONNX `Resize`: nearest with `asymmetric` + `floor`, or
+    /// linear with `half_pixel`).
     Upsample {
-        /// Factor on both axes.
+        /// Factor on both axes (1..=16).
         factor: usize,
+        /// Nearest or bilinear.
+        mode: Upsample,
     },
     /// Concatenation along channels, inputs in order.
     Concat,
@@ -87,18 +90,9 @@ pub enum Layer {
         /// What the new pixels hold.
         mode: PadMode,
     },
-    /// `x / ||x||_2` over channels at each pixel (ONNX `LpNormalization`, `p = 2`, `axis = 1`);
-    /// a zero vector stays zero.
+    /// `x / max(||x||_2, L2_EPS)` over channels at each pixel (ONNX `LpNormalization`, `p = 2`,
+    /// `axis = 1`; [`crate::ops::L2_EPS`]).
     L2Normalize,
-}
-
-/// Fill of [`Layer::Pad`].
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum PadMode {
-    /// A constant value.
-    Constant(f32),
-    /// The nearest edge pixel (ONNX `edge`, PyTorch `replicate`).
-    Edge,
 }
 
 /// A node: a layer applied to earlier values. Value 0 is the network input; node `i` produces
@@ -122,6 +116,9 @@ pub struct Network {
     pub nodes: Vec<Node>,
     /// Value id of the output.
     pub output: usize,
+    /// The ONNX bytes this network was loaded from, exactly as given (the ONNX Runtime backend
+    /// runs these); `None` for a network built in Rust.
+    pub onnx: Option<Arc<[u8]>>,
 }
 
 /// The operators [`Network::from_onnx`] understands.
@@ -157,7 +154,7 @@ impl std::str::FromStr for Matcher {
             "mc-cnn-fast" => Ok(Matcher::McCnnFast),
             "ms-cnn-lin" => Ok(Matcher::MsCnnLin),
             "ms-cnn-fcn" => Ok(Matcher::MsCnnFcn),
-            _ => Err(Error::invalid("net", format!("unknown network `{s}`; use mc-cnn-fast, ms-cnn-lin or ms-cnn-fcn"))),
+            _ => Err(invalid("net", format!("unknown network `{s}`; use mc-cnn-fast, ms-cnn-lin or ms-cnn-fcn"))),
         }
     }
 }
@@ -168,53 +165,54 @@ impl Network {
         self.nodes.len() + 1
     }
 
-    /// Checks that every node reads earlier values with the right channel counts; returns the
-    /// channel count of every value.
+    /// Checks that every node reads earlier values with the right channel counts and that the
+    /// layer parameters are usable; returns the channel count of every value. Never panics,
+    /// whatever the fields hold.
     pub fn validate(&self) -> Result<Vec<usize>> {
         let mut ch = vec![self.input_channels];
+        if self.input_channels == 0 {
+            return Err(invalid(&self.name, "the network input has zero channels"));
+        }
         for (i, n) in self.nodes.iter().enumerate() {
             let vid = i + 1;
+            let node = || format!("{} node {i}", self.name);
             if n.inputs.is_empty() || n.inputs.iter().any(|&v| v >= vid) {
-                return Err(Error::Mismatch(format!("node {i} reads value ids {:?}, not all before it", n.inputs)));
+                return Err(invalid(node(), format!("reads value ids {:?}, not all before it", n.inputs)));
             }
-            let arity_one = !matches!(n.layer, Layer::Concat);
-            if arity_one && n.inputs.len() != 1 {
-                return Err(Error::Mismatch(format!("node {i} ({:?}) needs exactly one input", std::mem::discriminant(&n.layer))));
+            if !matches!(n.layer, Layer::Concat) && n.inputs.len() != 1 {
+                return Err(invalid(node(), "needs exactly one input"));
             }
             let c_in = ch[n.inputs[0]];
             let c = match &n.layer {
                 Layer::Conv(c) => {
-                    if c.in_channels != c_in {
-                        return Err(Error::Mismatch(format!(
-                            "conv node {i} expects {} input channels, gets {c_in}",
-                            c.in_channels
-                        )));
+                    let [o, ci, kh, kw] = c.weight.shape();
+                    if ci != c_in {
+                        return Err(invalid(node(), format!("conv expects {ci} input channels, gets {c_in}")));
                     }
-                    let k = c.out_channels * c.in_channels * c.kernel[0] * c.kernel[1];
-                    if c.weight.len() != k || c.bias.len() != c.out_channels {
-                        return Err(Error::Mismatch(format!("conv node {i}: weight/bias sizes do not match its shape")));
+                    if c.bias.len() != o || [o, ci, kh, kw].contains(&0) {
+                        return Err(invalid(node(), format!("conv weight {:?} / {} biases do not fit", c.weight.shape(), c.bias.len())));
                     }
-                    if c.stride.contains(&0) || c.dilation.contains(&0) || c.kernel.contains(&0) {
-                        return Err(Error::invalid(format!("node {i}"), "zero stride, dilation or kernel"));
+                    if c.stride.contains(&0) || c.dilation.contains(&0) {
+                        return Err(invalid(node(), "zero stride or dilation"));
                     }
-                    c.out_channels
+                    o
                 }
-                Layer::MaxPool { kernel, stride, .. } => {
-                    if stride.contains(&0) || kernel.contains(&0) {
-                        return Err(Error::invalid(format!("node {i}"), "zero pool stride or kernel"));
+                Layer::MaxPool(p) => {
+                    if p.stride.contains(&0) || p.kernel.contains(&0) {
+                        return Err(invalid(node(), "zero pool stride or kernel"));
                     }
                     c_in
                 }
-                Layer::Upsample { factor } if *factor == 0 => {
-                    return Err(Error::invalid(format!("node {i}"), "upsample factor 0"));
+                Layer::Upsample { factor, .. } if *factor == 0 || *factor > MAX_UPSAMPLE => {
+                    return Err(invalid(node(), format!("upsample factor {factor} (1..={MAX_UPSAMPLE})")));
                 }
-                Layer::Concat => n.inputs.iter().map(|&v| ch[v]).sum(),
+                Layer::Concat => n.inputs.iter().try_fold(0usize, |a, &v| a.checked_add(ch[v])).ok_or_else(|| invalid(node(), "channel count overflows"))?,
                 _ => c_in,
             };
             ch.push(c);
         }
         if self.output >= ch.len() {
-            return Err(Error::Mismatch(format!("output value {} does not exist", self.output)));
+            return Err(invalid(&self.name, format!("output value {} does not exist", self.output)));
         }
         Ok(ch)
     }
@@ -230,7 +228,7 @@ impl Network {
         self.nodes
             .iter()
             .filter_map(|n| match &n.layer {
-                Layer::Conv(c) => Some(2.0 * (c.out_channels * c.in_channels * c.kernel[0] * c.kernel[1]) as f64),
+                Layer::Conv(c) => Some(2.0 * c.weight.data().len() as f64),
                 _ => None,
             })
             .sum::<f64>()
@@ -250,7 +248,7 @@ impl Network {
         }
         nodes.push(Node { layer: Layer::L2Normalize, inputs: vec![layers] });
         let output = nodes.len();
-        Network { name: Matcher::McCnnFast.name().into(), input_channels, nodes, output }
+        Network { name: Matcher::McCnnFast.name().into(), input_channels, nodes, output, onnx: None }
     }
 
     /// The multi-scale feature network with random weights (seeded): two branches of `layers`
@@ -271,7 +269,7 @@ impl Network {
         }
         let high = v;
         v = push(&mut nodes, Layer::Pad { pads: [0, 0, 1, 1], mode: PadMode::Edge }, 0);
-        v = push(&mut nodes, Layer::MaxPool { kernel: [2, 2], stride: [1, 1], pads: [0; 4] }, v);
+        v = push(&mut nodes, Layer::MaxPool(MaxPool::k2(1)), v);
         c_in = input_channels;
         for _ in 0..layers {
             v = push(&mut nodes, Layer::Conv(random_conv(&mut rng, c_in, channels, 2, true)), v);
@@ -283,23 +281,37 @@ impl Network {
             output = push(&mut nodes, Layer::L2Normalize, output);
         }
         let name = if normalize { Matcher::MsCnnLin } else { Matcher::MsCnnFcn }.name();
-        Network { name: name.into(), input_channels, nodes, output }
+        Network { name: name.into(), input_channels, nodes, output, onnx: None }
     }
 
     // ---- ONNX import ----
 
-    /// Loads a network from an ONNX file (PyTorch export, opset 9 or later, batch 1).
+    /// Loads a network from an ONNX file (PyTorch export, opset 9 or later, batch 1); named after
+    /// the file stem. Errors name the file.
     pub fn load_onnx(path: &std::path::Path) -> Result<Self> {
-        let model = OnnxModel::load(path)?;
-        let mut net = Self::from_onnx(&model).map_err(|e| Error::Format { path: path.to_path_buf(), reason: e.to_string() })?;
+        let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+        let mut net = Self::from_onnx_bytes(bytes).map_err(|e| match e {
+            Error::UnsupportedOps { .. } => e,
+            e => Error::Format { path: path.to_path_buf(), reason: e.to_string() },
+        })?;
         if let Some(stem) = path.file_stem() {
             net.name = stem.to_string_lossy().into_owned();
         }
         Ok(net)
     }
 
+    /// Loads a network from ONNX bytes; the network keeps them ([`Network::onnx`]) for the ONNX
+    /// Runtime backend.
+    pub fn from_onnx_bytes(bytes: impl Into<Arc<[u8]>>) -> Result<Self> {
+        let bytes: Arc<[u8]> = bytes.into();
+        let mut net = Self::from_onnx(&OnnxModel::parse(&bytes)?)?;
+        net.onnx = Some(bytes);
+        Ok(net)
+    }
+
     /// Builds a network from a parsed ONNX model: folds BatchNormalization into the preceding
-    /// Conv and Relu into the Conv before it; refuses unknown operators, naming all of them.
+    /// Conv and Relu into the Conv before it; refuses unknown operators, naming all of them, and
+    /// parameters outside [`limits`], naming the node.
     pub fn from_onnx(model: &OnnxModel) -> Result<Self> {
         let g = &model.graph;
         let unknown: Vec<String> = {
@@ -332,22 +344,24 @@ impl Network {
             g.initializers.iter().chain(&constant_values).map(|t| (t.name.as_str(), t)).collect();
         let data_inputs: Vec<&OnnxValueInfo> = g.inputs.iter().filter(|i| !consts.contains_key(i.name.as_str())).collect();
         let [input] = data_inputs.as_slice() else {
-            return Err(Error::onnx(format!(
+            return Err(err(format!(
                 "expected exactly one image input, found {:?}",
                 data_inputs.iter().map(|i| &i.name).collect::<Vec<_>>()
             )));
         };
         let input_channels = match input.dims.as_slice() {
-            [_, Some(c), _, _] if *c > 0 => *c as usize,
+            [_, Some(c), _, _] if *c > 0 && *c as u64 <= limits::MAX_CHANNELS as u64 => *c as usize,
             _ => {
-                return Err(Error::onnx(format!(
-                    "input `{}` must be 4-D NCHW with a fixed channel count, has dims {:?}",
-                    input.name, input.dims
+                return Err(err(format!(
+                    "input `{}` must be 4-D NCHW with a fixed channel count (1..={}), has dims {:?}",
+                    input.name,
+                    limits::MAX_CHANNELS,
+                    input.dims
                 )));
             }
         };
         let [output] = g.outputs.as_slice() else {
-            return Err(Error::onnx(format!("expected exactly one output, found {}", g.outputs.len())));
+            return Err(err(format!("expected exactly one output, found {}", g.outputs.len())));
         };
         // Consumers of each value, to know whether a conv output may be fused with what follows.
         let mut uses: HashMap<&str, usize> = HashMap::new();
@@ -358,7 +372,7 @@ impl Network {
         }
         *uses.entry(output.name.as_str()).or_default() += 1;
 
-        let mut net = Network { name: g.name.clone(), input_channels, nodes: vec![], output: 0 };
+        let mut net = Network { name: g.name.clone(), input_channels, nodes: vec![], output: 0, onnx: None };
         let mut ids: HashMap<String, usize> = HashMap::from([(input.name.clone(), 0)]);
         let value = |ids: &HashMap<String, usize>, n: &OnnxNode, k: usize| -> Result<usize> {
             let name = n.inputs.get(k).ok_or_else(|| node_err(n, &format!("missing input {k}")))?;
@@ -383,8 +397,15 @@ impl Network {
                 "Conv" => {
                     let x = value(&ids, n, 0)?;
                     let w = const_input(&consts, n, 1)?.ok_or_else(|| node_err(n, "weight must be a constant"))?;
-                    if w.dims.len() != 4 {
-                        return Err(node_err(n, "only 2-D convolutions (4-D weights) are supported"));
+                    let [oc, ic, kh, kw] = match w.dims.as_slice() {
+                        &[a, b, c, d] => [a, b, c, d].map(|v| usize::try_from(v).unwrap_or(0)),
+                        _ => return Err(node_err(n, "only 2-D convolutions (4-D weights) are supported")),
+                    };
+                    if !(1..=limits::MAX_CHANNELS).contains(&oc) || !(1..=limits::MAX_CHANNELS).contains(&ic) {
+                        return Err(node_err(n, &format!("weight dims {:?}: channels must be 1..={}", w.dims, limits::MAX_CHANNELS)));
+                    }
+                    if !(1..=limits::MAX_KERNEL).contains(&kh) || !(1..=limits::MAX_KERNEL).contains(&kw) {
+                        return Err(node_err(n, &format!("weight dims {:?}: kernel must be 1..={} on each axis", w.dims, limits::MAX_KERNEL)));
                     }
                     if n.int("group", 1)? != 1 {
                         return Err(node_err(n, "group != 1 is not supported"));
@@ -393,25 +414,21 @@ impl Network {
                     if auto_pad != "NOTSET" {
                         return Err(node_err(n, &format!("auto_pad={auto_pad} is not supported; export with explicit pads")));
                     }
-                    let d = |v: i64| v as usize;
-                    let (oc, ic, kh, kw) = (d(w.dims[0]), d(w.dims[1]), d(w.dims[2]), d(w.dims[3]));
                     let ks = n.ints("kernel_shape", &[kh as i64, kw as i64])?;
                     if ks != [kh as i64, kw as i64] {
-                        return Err(node_err(n, "kernel_shape disagrees with the weight shape"));
+                        return Err(node_err(n, &format!("kernel_shape {ks:?} disagrees with the weight shape {:?}", w.dims)));
                     }
                     let bias = match const_input(&consts, n, 2)? {
-                        Some(b) => b.f32s()?.to_vec(),
+                        Some(b) if b.numel() == oc => b.f32s()?.to_vec(),
+                        Some(b) => return Err(node_err(n, &format!("bias `{}` has {} values for {oc} output channels", b.name, b.numel()))),
                         None => vec![0.0; oc],
                     };
-                    let conv = Conv {
-                        out_channels: oc,
-                        in_channels: ic,
-                        kernel: [kh, kw],
-                        stride: pair(n, "strides")?,
-                        dilation: pair(n, "dilations")?,
-                        pads: quad(n)?,
-                        weight: w.f32s()?.to_vec(),
+                    let conv = Conv2d {
+                        weight: Tensor::new([oc, ic, kh, kw], w.f32s()?.to_vec())?,
                         bias,
+                        stride: pair(n, "strides", limits::MAX_STRIDE)?,
+                        dilation: pair(n, "dilations", limits::MAX_DILATION)?,
+                        pads: quad(n)?,
                         relu: false,
                     };
                     net.nodes.push(Node { layer: Layer::Conv(conv), inputs: vec![x] });
@@ -420,11 +437,10 @@ impl Network {
                     if n.int("training_mode", 0)? != 0 || n.outputs.iter().skip(1).any(|o| !o.is_empty()) {
                         return Err(node_err(n, "training-mode BatchNormalization; export the model in eval mode"));
                     }
-                    let eps = n.float("epsilon", 1e-5)?;
                     let get = |k| -> Result<Vec<f32>> {
                         Ok(const_input(&consts, n, k)?.ok_or_else(|| node_err(n, "parameters must be constants"))?.f32s()?.to_vec())
                     };
-                    let (scale, beta, mean, var) = (get(1)?, get(2)?, get(3)?, get(4)?);
+                    let bn = BatchNorm { gamma: get(1)?, beta: get(2)?, mean: get(3)?, var: get(4)?, eps: n.float("epsilon", 1e-5)? };
                     let Some(x) = x_fusable(&ids) else {
                         return Err(node_err(n, "BatchNormalization must follow a Conv whose output it alone uses"));
                     };
@@ -434,16 +450,7 @@ impl Network {
                     if c.relu {
                         return Err(node_err(n, "BatchNormalization after ReLU cannot be folded"));
                     }
-                    let oc = c.out_channels;
-                    if [&scale, &beta, &mean, &var].iter().any(|v| v.len() != oc) {
-                        return Err(node_err(n, "parameter length differs from the conv's output channels"));
-                    }
-                    let per = c.weight.len() / oc;
-                    for o in 0..oc {
-                        let s = scale[o] / (var[o] + eps).sqrt();
-                        c.weight[o * per..(o + 1) * per].iter_mut().for_each(|w| *w *= s);
-                        c.bias[o] = (c.bias[o] - mean[o]) * s + beta[o];
-                    }
+                    *c = fold_batch_norm(c, &bn).map_err(|e| node_err(n, &e.to_string()))?;
                     ids.insert(out_name.clone(), x);
                     continue;
                 }
@@ -467,17 +474,21 @@ impl Network {
                     if n.int("ceil_mode", 0)? != 0 {
                         return Err(node_err(n, "ceil_mode=1 is not supported"));
                     }
-                    if pair(n, "dilations")? != [1, 1] {
+                    if pair(n, "dilations", limits::MAX_DILATION)? != [1, 1] {
                         return Err(node_err(n, "dilated pooling is not supported"));
                     }
                     let auto_pad = n.string("auto_pad", "NOTSET")?;
                     if auto_pad != "NOTSET" {
                         return Err(node_err(n, &format!("auto_pad={auto_pad} is not supported")));
                     }
-                    let k = n.ints("kernel_shape", &[])?;
-                    let [kh, kw] = k.as_slice() else { return Err(node_err(n, "kernel_shape must have 2 values")) };
-                    let layer = Layer::MaxPool { kernel: [*kh as usize, *kw as usize], stride: pair(n, "strides")?, pads: quad(n)? };
-                    net.nodes.push(Node { layer, inputs: vec![x] });
+                    if n.attr("kernel_shape").is_none() {
+                        return Err(node_err(n, "kernel_shape is required"));
+                    }
+                    let pool = MaxPool { kernel: pair(n, "kernel_shape", limits::MAX_KERNEL)?, stride: pair(n, "strides", limits::MAX_STRIDE)?, pads: quad(n)? };
+                    if pool.pads[0].max(pool.pads[2]) >= pool.kernel[0] || pool.pads[1].max(pool.pads[3]) >= pool.kernel[1] {
+                        return Err(node_err(n, &format!("pads {:?} must be smaller than the window {:?}", pool.pads, pool.kernel)));
+                    }
+                    net.nodes.push(Node { layer: Layer::MaxPool(pool), inputs: vec![x] });
                 }
                 "Concat" => {
                     let axis = n.int("axis", 1)?;
@@ -491,9 +502,9 @@ impl Network {
                     let x = value(&ids, n, 0)?;
                     let ints = |k: usize, attr: &str| -> Result<Option<Vec<i64>>> {
                         if model.default_opset() < 10 {
-                            return Ok(n.attr(attr).map(|_| n.ints(attr, &[])).transpose()?);
+                            return n.attr(attr).map(|_| n.ints(attr, &[])).transpose();
                         }
-                        Ok(const_input(&consts, n, k)?.map(|t| t.i64s().map(<[i64]>::to_vec)).transpose()?)
+                        const_input(&consts, n, k)?.map(|t| t.i64s().map(<[i64]>::to_vec)).transpose()
                     };
                     let starts = ints(1, "starts")?.ok_or_else(|| node_err(n, "starts must be constant"))?;
                     let ends = ints(2, "ends")?.ok_or_else(|| node_err(n, "ends must be constant"))?;
@@ -501,6 +512,9 @@ impl Network {
                     let steps = if model.default_opset() < 10 { None } else { ints(4, "steps")? };
                     if steps.as_ref().is_some_and(|s| s.iter().any(|&s| s != 1)) {
                         return Err(node_err(n, "Slice steps other than 1 are not supported"));
+                    }
+                    if axes.len() != starts.len() || ends.len() != starts.len() {
+                        return Err(node_err(n, "starts, ends and axes must have the same length"));
                     }
                     let (mut s, mut e) = ([0i64, 0], [i64::MAX, i64::MAX]);
                     for ((&a, &st), &en) in axes.iter().zip(&starts).zip(&ends) {
@@ -531,33 +545,39 @@ impl Network {
                     let [0, 0, t, l, 0, 0, b, r] = pads.as_slice().try_into().unwrap_or([1; 8]) else {
                         return Err(node_err(n, &format!("pads {pads:?}: only spatial padding of a 4-D tensor is supported")));
                     };
-                    if [t, l, b, r].iter().any(|&v| v < 0) {
-                        return Err(node_err(n, "negative pads (cropping) are not supported; use Slice"));
-                    }
+                    let pads = [t, l, b, r].map(|v| usize::try_from(v).ok().filter(|&v| v <= limits::MAX_PAD));
+                    let [Some(t), Some(l), Some(b), Some(r)] = pads else {
+                        return Err(node_err(n, &format!("pads {:?}: each must be 0..={} (negative pads crop; use Slice)", [t, l, b, r], limits::MAX_PAD)));
+                    };
                     let mode = match mode.as_str() {
                         "constant" => PadMode::Constant(cval),
                         "edge" => PadMode::Edge,
                         other => return Err(node_err(n, &format!("mode={other} is not supported (constant, edge)"))),
                     };
-                    let pads = [t as usize, l as usize, b as usize, r as usize];
-                    net.nodes.push(Node { layer: Layer::Pad { pads, mode }, inputs: vec![x] });
+                    net.nodes.push(Node { layer: Layer::Pad { pads: [t, l, b, r], mode }, inputs: vec![x] });
                 }
                 "Resize" | "Upsample" => {
                     let x = value(&ids, n, 0)?;
-                    let mode = n.string("mode", "nearest")?;
-                    if mode != "nearest" {
-                        return Err(node_err(n, &format!("mode={mode} is not supported; use nearest")));
-                    }
+                    let mode = match n.string("mode", "nearest")?.as_str() {
+                        "nearest" => Upsample::Nearest,
+                        "linear" | "bilinear" => Upsample::Bilinear,
+                        other => return Err(node_err(n, &format!("mode={other} is not supported; use nearest or linear"))),
+                    };
                     if n.op_type == "Resize" {
                         let ctm = n.string("coordinate_transformation_mode", "half_pixel")?;
                         let nm = n.string("nearest_mode", "round_prefer_floor")?;
-                        // With an integer factor, asymmetric+floor is exact replication; so is
-                        // half_pixel with round_prefer_floor / floor for factor 2 ... but only
-                        // asymmetric is what PyTorch exports for `interpolate(mode="nearest")`.
-                        if ctm != "asymmetric" || nm != "floor" {
+                        // With an integer factor, nearest asymmetric+floor is exact replication
+                        // (what PyTorch exports for `interpolate(mode="nearest")`); linear
+                        // half_pixel is `align_corners=False` (pytorch_half_pixel equals it
+                        // for outputs longer than one pixel, always the case for factor >= 2).
+                        let ok = match mode {
+                            Upsample::Nearest => ctm == "asymmetric" && nm == "floor",
+                            Upsample::Bilinear => ctm == "half_pixel" || ctm == "pytorch_half_pixel",
+                        };
+                        if !ok {
                             return Err(node_err(
                                 n,
-                                &format!("coordinate_transformation_mode={ctm}, nearest_mode={nm}: only asymmetric + floor"),
+                                &format!("coordinate_transformation_mode={ctm}, nearest_mode={nm}: only nearest asymmetric + floor, or linear half_pixel"),
                             ));
                         }
                     }
@@ -568,10 +588,10 @@ impl Network {
                         .f32s()?
                         .to_vec();
                     let f = match scales.as_slice() {
-                        [1.0, 1.0, a, b] if a == b && *a >= 1.0 && a.fract() == 0.0 => *a as usize,
-                        _ => return Err(node_err(n, &format!("scales {scales:?}: only [1, 1, k, k] with integer k"))),
+                        [1.0, 1.0, a, b] if a == b && (1.0..=MAX_UPSAMPLE as f32).contains(a) && a.fract() == 0.0 => *a as usize,
+                        _ => return Err(node_err(n, &format!("scales {scales:?}: only [1, 1, k, k] with integer k in 1..={MAX_UPSAMPLE}"))),
                     };
-                    net.nodes.push(Node { layer: Layer::Upsample { factor: f }, inputs: vec![x] });
+                    net.nodes.push(Node { layer: Layer::Upsample { factor: f, mode }, inputs: vec![x] });
                 }
                 "LpNormalization" => {
                     let x = value(&ids, n, 0)?;
@@ -586,7 +606,7 @@ impl Network {
         }
         net.output = *ids
             .get(&output.name)
-            .ok_or_else(|| Error::onnx(format!("output `{}` is not produced by any node", output.name)))?;
+            .ok_or_else(|| err(format!("output `{}` is not produced by any node", output.name)))?;
         net.validate()?;
         Ok(net)
     }
@@ -622,7 +642,7 @@ impl Network {
                         vec![ins[0].clone(), w.clone(), b.clone()],
                         conv_out.clone(),
                         vec![
-                            ("kernel_shape".into(), ints(&c.kernel)),
+                            ("kernel_shape".into(), ints(&c.kernel())),
                             ("strides".into(), ints(&c.stride)),
                             ("dilations".into(), ints(&c.dilation)),
                             ("pads".into(), ints(&c.pads)),
@@ -632,20 +652,16 @@ impl Network {
                     if c.relu {
                         node("Relu", vec![conv_out], out, vec![]);
                     }
-                    let dims = vec![c.out_channels as i64, c.in_channels as i64, c.kernel[0] as i64, c.kernel[1] as i64];
-                    g.initializers.push(OnnxTensor { name: w, dims, data: TensorData::F32(c.weight.clone()) });
-                    g.initializers.push(OnnxTensor {
-                        name: b,
-                        dims: vec![c.out_channels as i64],
-                        data: TensorData::F32(c.bias.clone()),
-                    });
+                    let dims = c.weight.shape().iter().map(|&d| d as i64).collect();
+                    g.initializers.push(OnnxTensor { name: w, dims, data: TensorData::F32(c.weight.data().to_vec()) });
+                    g.initializers.push(OnnxTensor { name: b, dims: vec![c.bias.len() as i64], data: TensorData::F32(c.bias.clone()) });
                 }
                 Layer::Relu => node("Relu", ins, out, vec![]),
-                Layer::MaxPool { kernel, stride, pads } => node(
+                Layer::MaxPool(p) => node(
                     "MaxPool",
                     ins,
                     out,
-                    vec![("kernel_shape".into(), ints(kernel)), ("strides".into(), ints(stride)), ("pads".into(), ints(pads))],
+                    vec![("kernel_shape".into(), ints(&p.kernel)), ("strides".into(), ints(&p.stride)), ("pads".into(), ints(&p.pads))],
                 ),
                 Layer::Crop { starts, ends } => {
                     let names: Vec<String> = ["starts", "ends", "axes"].iter().map(|s| format!("{s}{}", i + 1)).collect();
@@ -656,20 +672,20 @@ impl Network {
                     inputs.extend(names);
                     node("Slice", inputs, out, vec![]);
                 }
-                Layer::Upsample { factor } => {
+                Layer::Upsample { factor, mode } => {
                     let s = format!("scales{}", i + 1);
                     let f = *factor as f32;
                     g.initializers.push(OnnxTensor { name: s.clone(), dims: vec![4], data: TensorData::F32(vec![1.0, 1.0, f, f]) });
-                    node(
-                        "Resize",
-                        vec![ins[0].clone(), String::new(), s],
-                        out,
-                        vec![
-                            ("mode".into(), AttrValue::String(b"nearest".to_vec())),
-                            ("coordinate_transformation_mode".into(), AttrValue::String(b"asymmetric".to_vec())),
-                            ("nearest_mode".into(), AttrValue::String(b"floor".to_vec())),
+                    let text = |v: &str| AttrValue::String(v.as_bytes().to_vec());
+                    let attributes = match mode {
+                        Upsample::Nearest => vec![
+                            ("mode".into(), text("nearest")),
+                            ("coordinate_transformation_mode".into(), text("asymmetric")),
+                            ("nearest_mode".into(), text("floor")),
                         ],
-                    );
+                        Upsample::Bilinear => vec![("mode".into(), text("linear")), ("coordinate_transformation_mode".into(), text("half_pixel"))],
+                    };
+                    node("Resize", vec![ins[0].clone(), String::new(), s], out, attributes);
                 }
                 Layer::Concat => node("Concat", ins, out, vec![("axis".into(), AttrValue::Int(1))]),
                 Layer::Pad { pads, mode } => {
@@ -710,7 +726,7 @@ impl Network {
 }
 
 fn node_err(n: &OnnxNode, msg: &str) -> Error {
-    Error::onnx(format!("node `{}` ({}): {msg}", n.name, n.op_type))
+    err(format!("node `{}` ({}): {msg}", n.name, n.op_type))
 }
 
 fn const_input<'a>(consts: &HashMap<&str, &'a OnnxTensor>, n: &OnnxNode, k: usize) -> Result<Option<&'a OnnxTensor>> {
@@ -721,32 +737,27 @@ fn const_input<'a>(consts: &HashMap<&str, &'a OnnxTensor>, n: &OnnxNode, k: usiz
     }
 }
 
-fn pair(n: &OnnxNode, name: &str) -> Result<[usize; 2]> {
+/// A two-value attribute (default `[1, 1]`), each in `1..=max`.
+fn pair(n: &OnnxNode, name: &str, max: usize) -> Result<[usize; 2]> {
     match n.ints(name, &[1, 1])?.as_slice() {
-        [a, b] if *a > 0 && *b > 0 => Ok([*a as usize, *b as usize]),
-        v => Err(node_err(n, &format!("{name} {v:?}: need two positive values"))),
+        &[a, b] if (1..=max as i64).contains(&a) && (1..=max as i64).contains(&b) => Ok([a as usize, b as usize]),
+        v => Err(node_err(n, &format!("{name} {v:?}: need two values in 1..={max}"))),
     }
 }
 
+/// The `pads` attribute (default zeros), each in `0..=MAX_PAD`.
 fn quad(n: &OnnxNode) -> Result<[usize; 4]> {
+    let max = limits::MAX_PAD as i64;
     match n.ints("pads", &[0, 0, 0, 0])?.as_slice() {
-        [a, b, c, d] if [a, b, c, d].iter().all(|v| **v >= 0) => Ok([*a as usize, *b as usize, *c as usize, *d as usize]),
-        v => Err(node_err(n, &format!("pads {v:?}: need four non-negative values"))),
+        &[a, b, c, d] if [a, b, c, d].iter().all(|v| (0..=max).contains(v)) => Ok([a, b, c, d].map(|v| v as usize)),
+        v => Err(node_err(n, &format!("pads {v:?}: need four values in 0..={max}"))),
     }
 }
 
-fn random_conv(rng: &mut uw_core::rng::Rng, c_in: usize, c_out: usize, dilation: usize, relu: bool) -> Conv {
+fn random_conv(rng: &mut uw_core::rng::Rng, c_in: usize, c_out: usize, dilation: usize, relu: bool) -> Conv2d {
     // He-uniform keeps activations of a deep random ReLU stack in a sane range.
     let bound = (6.0 / (c_in * 9) as f64).sqrt();
-    Conv {
-        out_channels: c_out,
-        in_channels: c_in,
-        kernel: [3, 3],
-        stride: [1, 1],
-        dilation: [dilation, dilation],
-        pads: [dilation; 4],
-        weight: (0..c_out * c_in * 9).map(|_| rng.range(-bound, bound) as f32).collect(),
-        bias: (0..c_out).map(|_| rng.range(-0.1, 0.1) as f32).collect(),
-        relu,
-    }
+    let weight = Tensor::from_fn([c_out, c_in, 3, 3], |_, _, _, _| rng.range(-bound, bound) as f32);
+    let bias = (0..c_out).map(|_| rng.range(-0.1, 0.1) as f32).collect();
+    Conv2d::same(weight, bias, dilation, relu)
 }

@@ -5,8 +5,35 @@
 //! Hand-written instead of generated (`prost`/`protoc`) to keep the build free of code generation:
 //! the subset is a handful of messages, and everything else in a file is skipped by wire type.
 //! Field numbers are those of `onnx/onnx.proto` (IR version 3 and later).
+//!
+//! The reader treats its input as hostile: every length is checked against the bytes that are
+//! there, every tensor's dims against [`limits`] before anything is allocated, and a tensor must
+//! carry exactly the values its dims describe, so no allocation is larger than a small multiple
+//! of the input. Truncated or garbage bytes give [`Error::Onnx`](crate::Error::Onnx), never a
+//! panic (`tests/onnx_hostile.rs` and the property test `tests/onnx_fuzz.rs`).
 
-use super::error::{NetError as Error, Result};
+use crate::error::{Error, Result, onnx as err};
+
+/// Bounds the ONNX loader enforces before allocating (tensors here) or building a network
+/// ([`crate::Network::from_onnx`]: kernels, strides, dilations, pads, scales, channels).
+pub mod limits {
+    /// Elements of one tensor (256 Mi, 1 GiB of `f32`).
+    pub const MAX_TENSOR_ELEMENTS: usize = 1 << 28;
+    /// Dimensions of one tensor.
+    pub const MAX_RANK: usize = 8;
+    /// Kernel size (conv or pool window) on either axis.
+    pub const MAX_KERNEL: usize = 31;
+    /// Stride on either axis.
+    pub const MAX_STRIDE: usize = 16;
+    /// Dilation on either axis.
+    pub const MAX_DILATION: usize = 32;
+    /// Padding on any side.
+    pub const MAX_PAD: usize = 256;
+    /// Channels of any value (network input, conv output).
+    pub const MAX_CHANNELS: usize = 1 << 16;
+    /// Nodes of one graph.
+    pub const MAX_NODES: usize = 1 << 16;
+}
 
 /// ONNX `TensorProto.DataType` codes we read.
 const DT_FLOAT: i32 = 1;
@@ -35,16 +62,16 @@ pub enum TensorData {
 }
 
 impl OnnxTensor {
-    /// Number of elements the dims describe.
+    /// Number of elements the dims describe (negative dims count as 0; saturating).
     pub fn numel(&self) -> usize {
-        self.dims.iter().map(|&d| d.max(0) as usize).product()
+        self.dims.iter().map(|&d| usize::try_from(d).unwrap_or(0)).fold(1usize, usize::saturating_mul)
     }
 
     /// The values as `f32`, or an error naming the tensor.
     pub fn f32s(&self) -> Result<&[f32]> {
         match &self.data {
             TensorData::F32(v) => Ok(v),
-            TensorData::I64(_) => Err(Error::onnx(format!("tensor `{}` is integer where floats are needed", self.name))),
+            TensorData::I64(_) => Err(err(format!("tensor `{}` is integer where floats are needed", self.name))),
         }
     }
 
@@ -52,7 +79,7 @@ impl OnnxTensor {
     pub fn i64s(&self) -> Result<&[i64]> {
         match &self.data {
             TensorData::I64(v) => Ok(v),
-            TensorData::F32(_) => Err(Error::onnx(format!("tensor `{}` is float where integers are needed", self.name))),
+            TensorData::F32(_) => Err(err(format!("tensor `{}` is float where integers are needed", self.name))),
         }
     }
 }
@@ -137,7 +164,7 @@ impl OnnxNode {
     }
 
     fn bad_attr(&self, name: &str, v: &AttrValue) -> Error {
-        Error::onnx(format!("node `{}` ({}): attribute `{name}` has unexpected type {v:?}", self.name, self.op_type))
+        err(format!("node `{}` ({}): attribute `{name}` has unexpected type {v:?}", self.name, self.op_type))
     }
 }
 
@@ -209,7 +236,7 @@ impl OnnxModel {
             }
         }
         if !have_graph {
-            return Err(Error::onnx("no graph in the file (is it an ONNX model?)".into()));
+            return Err(err("no graph in the file (is it an ONNX model?)"));
         }
         Ok(m)
     }
@@ -256,6 +283,9 @@ fn parse_graph(bytes: &[u8]) -> Result<OnnxGraph> {
             (11, Wire::Bytes(b)) => g.inputs.push(parse_value_info(b)?),
             (12, Wire::Bytes(b)) => g.outputs.push(parse_value_info(b)?),
             _ => {}
+        }
+        if g.nodes.len() > limits::MAX_NODES {
+            return Err(err(format!("the graph has more than {} nodes", limits::MAX_NODES)));
         }
     }
     Ok(g)
@@ -312,7 +342,7 @@ fn parse_attribute(bytes: &[u8]) -> Result<(String, AttrValue)> {
         3 => AttrValue::String(sv.unwrap_or_default()),
         4 => match tv {
             Some(t) => AttrValue::Tensor(t),
-            None => return Err(Error::onnx(format!("attribute `{name}` of type TENSOR has no tensor"))),
+            None => return Err(err(format!("attribute `{name}` of type TENSOR has no tensor"))),
         },
         6 => AttrValue::Floats(floats),
         7 => AttrValue::Ints(ints),
@@ -351,43 +381,70 @@ fn parse_tensor(bytes: &[u8]) -> Result<OnnxTensor> {
         }
     }
     if external {
-        return Err(Error::onnx(format!(
+        return Err(err(format!(
             "tensor `{name}` is stored in an external data file; export with weights embedded (files under 2 GB need no external data)"
         )));
     }
-    let numel: usize = dims.iter().map(|&d| d.max(0) as usize).product();
+    let numel = checked_numel(&name, &dims)?;
+    let elem_bytes = match dtype {
+        DT_FLOAT | DT_INT32 => 4,
+        DT_DOUBLE | DT_INT64 => 8,
+        other => {
+            return Err(err(format!(
+                "tensor `{name}` has data type {other}; only float, double, int32 and int64 are supported"
+            )));
+        }
+    };
+    if let Some(r) = raw
+        && Some(r.len()) != numel.checked_mul(elem_bytes)
+    {
+        return Err(err(format!("tensor `{name}`: dims {dims:?} need {numel} values ({elem_bytes} bytes each), raw_data has {} bytes", r.len())));
+    }
+    let typed_len = match dtype {
+        DT_FLOAT => floats.len(),
+        DT_DOUBLE => doubles.len(),
+        _ => ints.len(),
+    };
+    if raw.is_none() && typed_len != numel {
+        return Err(err(format!("tensor `{name}`: dims {dims:?} need {numel} values, found {typed_len}")));
+    }
     let data = match dtype {
         DT_FLOAT => TensorData::F32(match raw {
             Some(r) => r.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect(),
             None => floats,
         }),
         DT_DOUBLE => TensorData::F32(match raw {
-            Some(r) => r.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")) as f32).collect(),
+            Some(r) => r.chunks_exact(8).map(|c| f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]) as f32).collect(),
             None => doubles.into_iter().map(|v| v as f32).collect(),
         }),
         DT_INT64 => TensorData::I64(match raw {
-            Some(r) => r.chunks_exact(8).map(|c| i64::from_le_bytes(c.try_into().expect("8 bytes"))).collect(),
+            Some(r) => r.chunks_exact(8).map(|c| i64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]])).collect(),
             None => ints,
         }),
-        DT_INT32 => TensorData::I64(match raw {
-            Some(r) => r.chunks_exact(4).map(|c| i32::from_le_bytes([c[0], c[1], c[2], c[3]]) as i64).collect(),
+        // DT_INT32 (the only other type left).
+        _ => TensorData::I64(match raw {
+            Some(r) => r.chunks_exact(4).map(|c| i64::from(i32::from_le_bytes([c[0], c[1], c[2], c[3]]))).collect(),
             // int32_data holds sign-extended varints; truncation restores negative values.
-            None => ints.into_iter().map(|v| v as i32 as i64).collect(),
+            None => ints.into_iter().map(|v| i64::from(v as i32)).collect(),
         }),
-        other => {
-            return Err(Error::onnx(format!(
-                "tensor `{name}` has data type {other}; only float, double, int32 and int64 are supported"
-            )));
-        }
     };
-    let len = match &data {
-        TensorData::F32(v) => v.len(),
-        TensorData::I64(v) => v.len(),
-    };
-    if len != numel {
-        return Err(Error::onnx(format!("tensor `{name}`: dims {dims:?} need {numel} values, found {len}")));
-    }
     Ok(OnnxTensor { name, dims, data })
+}
+
+/// The element count of `dims`, or an error naming the tensor when a dim is negative, the rank
+/// exceeds [`limits::MAX_RANK`] or the count exceeds [`limits::MAX_TENSOR_ELEMENTS`].
+pub(crate) fn checked_numel(name: &str, dims: &[i64]) -> Result<usize> {
+    if dims.len() > limits::MAX_RANK {
+        return Err(err(format!("tensor `{name}` has rank {}; at most {} is supported", dims.len(), limits::MAX_RANK)));
+    }
+    let mut n = 1usize;
+    for &d in dims {
+        let d = usize::try_from(d).map_err(|_| err(format!("tensor `{name}` has a negative dimension in {dims:?}")))?;
+        n = n.checked_mul(d).filter(|&n| n <= limits::MAX_TENSOR_ELEMENTS).ok_or_else(|| {
+            err(format!("tensor `{name}` with dims {dims:?} exceeds the loader's limit of {} elements", limits::MAX_TENSOR_ELEMENTS))
+        })?;
+    }
+    Ok(n)
 }
 
 fn parse_value_info(bytes: &[u8]) -> Result<OnnxValueInfo> {
@@ -434,7 +491,7 @@ fn push_varints(out: &mut Vec<i64>, w: Wire<'_>) -> Result<()> {
                 out.push(read_varint(&mut b)? as i64);
             }
         }
-        _ => return Err(Error::onnx("integer list with unexpected wire type".into())),
+        _ => return Err(err("integer list with unexpected wire type")),
     }
     Ok(())
 }
@@ -445,7 +502,7 @@ fn push_f32s(out: &mut Vec<f32>, w: Wire<'_>) -> Result<()> {
         Wire::Bytes(b) if b.len() % 4 == 0 => {
             out.extend(b.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])))
         }
-        _ => return Err(Error::onnx("float list with unexpected wire type or length".into())),
+        _ => return Err(err("float list with unexpected wire type or length")),
     }
     Ok(())
 }
@@ -456,7 +513,7 @@ fn push_f64s(out: &mut Vec<f64>, w: Wire<'_>) -> Result<()> {
         Wire::Bytes(b) if b.len() % 8 == 0 => {
             out.extend(b.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes"))))
         }
-        _ => return Err(Error::onnx("double list with unexpected wire type or length".into())),
+        _ => return Err(err("double list with unexpected wire type or length")),
     }
     Ok(())
 }
@@ -499,7 +556,7 @@ impl<'a> Fields<'a> {
                 Wire::Bytes(take(&mut self.rest, len)?)
             }
             5 => Wire::Fixed32(u32::from_le_bytes(take(&mut self.rest, 4)?.try_into().expect("4 bytes"))),
-            other => return Err(Error::onnx(format!("protobuf: unsupported wire type {other} (field {number})"))),
+            other => return Err(err(format!("protobuf: unsupported wire type {other} (field {number})"))),
         };
         Ok(Field { number, value })
     }
@@ -518,7 +575,7 @@ impl<'a> Iterator for Fields<'a> {
 }
 
 fn truncated() -> Error {
-    Error::onnx("protobuf: truncated or corrupt message".into())
+    err("protobuf: truncated or corrupt message")
 }
 
 fn take<'a>(b: &mut &'a [u8], n: usize) -> Result<&'a [u8]> {
@@ -653,7 +710,9 @@ fn encode_tensor(t: &OnnxTensor) -> Vec<u8> {
     };
     put_varint_field(&mut out, 2, dtype as u64);
     put_bytes_field(&mut out, 8, t.name.as_bytes());
-    put_bytes_field(&mut out, 9, &raw);
+    if !raw.is_empty() {
+        put_bytes_field(&mut out, 9, &raw);
+    }
     out
 }
 
