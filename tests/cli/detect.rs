@@ -47,8 +47,8 @@ fn json_output_has_54_corners_starting_at_the_top_left_within_0_1_px() {
     assert_eq!(c.len(), 54);
     // Corner 0 is inner corner (0,0); corner 1 is one square to the right (row-major).
     let (cx, cy) = (c[0][0].as_f64().unwrap(), c[0][1].as_f64().unwrap());
-    assert!((cx - x).abs() < 0.1 && (cy - y).abs() < 0.1, "{cx} {cy} vs {x} {y}");
-    assert!((c[1][0].as_f64().unwrap() - (x + 30.0)).abs() < 0.1);
+    assert!((cx - x).abs() < 0.01 && (cy - y).abs() < 0.01, "{cx} {cy} vs {x} {y}");
+    assert!((c[1][0].as_f64().unwrap() - (x + 30.0)).abs() < 0.01);
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -37,7 +37,7 @@ fn stderr(o: &Output) -> String {
 #[test]
 fn scene_dir_reconstructs_scores_and_writes_every_output() {
     // Property: exit 0; the JSON has the documented metric keys with sane values (SGM on this
-    // scene: EPE < 1 px, bad-2 < 5 %, density > 60 %); every output file exists and the cloud
+    // scene: EPE < 1 px, bad-2 < 1 %, density > 72 %; measured 0.39 px, 0.17 %, 82 %); every output file exists and the cloud
     // PLY has as many points as the summary says (Poisson mesh too); progress went to stderr.
     let out = tmpdir("scene-out");
     let o = uw_recon().args(["reconstruct", "--json", "--exact", "--poisson", "--scene-dir"]).arg(scene()).arg("--out").arg(&out).output().unwrap();
@@ -47,13 +47,13 @@ fn scene_dir_reconstructs_scores_and_writes_every_output() {
         assert!(s.get(k).is_some(), "missing key {k} in {s}");
     }
     assert!(s["epe_px"].as_f64().unwrap() < 1.0, "{s}");
-    assert!(s["bad_2_percent"].as_f64().unwrap() < 5.0, "{s}");
-    assert!(s["density_percent"].as_f64().unwrap() > 60.0, "{s}");
-    assert!(s["exact_triangulation"]["points"].as_u64().unwrap() > 1000, "{s}");
+    assert!(s["bad_2_percent"].as_f64().unwrap() < 1.0, "{s}");
+    assert!(s["density_percent"].as_f64().unwrap() > 72.0, "{s}");
+    assert!(s["exact_triangulation"]["points"].as_u64().unwrap() > 4000, "{s}");
     for name in ["cloud.ply", "mesh.ply", "mesh.obj", "mesh.mtl", "mesh.png", "mesh.glb", "poisson.ply", "disparity.pfm", "disparity.png", "summary.json"] {
         assert!(out.join(name).is_file(), "{name}");
     }
-    assert!(s["poisson_triangles"].as_u64().unwrap() > 1000, "{s}");
+    assert!(s["poisson_triangles"].as_u64().unwrap() > 7000, "{s}");
     let cloud = uw_core::export::read_ply(out.join("cloud.ply")).unwrap();
     assert_eq!(cloud.positions.len() as u64, s["points"].as_u64().unwrap());
     assert!(cloud.colors.is_some() && cloud.normals.is_some());
@@ -142,8 +142,7 @@ fn bad_input_fails_with_messages_naming_the_file_and_the_fix() {
 fn middlebury_folder_reconstructs_and_scores_like_its_scene() {
     // Property: a simulator render written as a Middlebury folder (calib.txt, im0/im1, disp0.pfm,
     // mask0nocc.png) reconstructs from the rectified pair alone, with the depth range taken from
-    // calib.txt's vmin/vmax, scores bad-2 < 5 % and density > 60 % (the scene-dir route on the
-    // same pair measures bad-2 0.6 %, density 91 %), writes its cloud, and reports no shape RMSE
+    // calib.txt's vmin/vmax, scores bad-2 < 2 % and density > 60 % (measured 0.9 %, 67 %), writes its cloud, and reports no shape RMSE
     // (Middlebury has no surface); a folder without calib.txt is an error naming the file.
     let dir = tmpdir("mb-scene");
     let o = uw_recon()
@@ -157,7 +156,7 @@ fn middlebury_folder_reconstructs_and_scores_like_its_scene() {
     let o = uw_recon().args(["reconstruct", "--json", "--middlebury"]).arg(&dir).arg("--out").arg(&out).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    assert!(s["bad_2_percent"].as_f64().unwrap() < 5.0, "{s}");
+    assert!(s["bad_2_percent"].as_f64().unwrap() < 2.0, "{s}");
     assert!(s["density_percent"].as_f64().unwrap() > 60.0, "{s}");
     assert!(s["rmse_mm"].is_null(), "{s}");
     assert!(s["points"].as_u64().unwrap() > 1000, "{s}");

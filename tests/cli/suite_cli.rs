@@ -22,8 +22,8 @@ fn quick_suite_writes_csv_summary_and_png_plots_with_plausible_scores() {
     // Properties: --quick at 320x240 (1 sample per pixel) runs 3 cases (board 0.5/0.7 m, pattern
     // on; much-far bubbles at 0.6 m) x every matcher, none failing; results.csv has the
     // documented header and one row per case x matcher with evaluation seeds >= 10000; SGM on
-    // the patterned board without bubbles has bad-2 below 3 % and density above 70 % (measured
-    // 0.05-0.4 % and 87-89 %), every row has > 1000 points and a shape RMSE in (0, 10) mm
+    // the patterned board without bubbles has bad-2 below 1 % and density above 80 % (measured
+    // 0.05-0.4 % and 86-89 %), every row has > 10 000 points and a shape RMSE in (0, 7) mm
     // (measured 2.5-5.5 mm); the plots decode as PNG; a second run reuses every scene
     // (scene.json unchanged) and gives the same disparity scores (the pipeline is deterministic);
     // --report-only rewrites results.csv (same bytes) and the plots from summary.json.
@@ -65,16 +65,16 @@ fn quick_suite_writes_csv_summary_and_png_plots_with_plausible_scores() {
         let seed: u64 = r[col(&header, "seed")].parse().unwrap();
         assert!(seed >= 10_000, "evaluation seed {seed}");
         let points: usize = r[col(&header, "points")].parse().unwrap();
-        assert!(points > 1000, "{r:?}");
+        assert!(points > 10_000, "{r:?}");
         let rmse: f64 = r[col(&header, "rmse_mm")].parse().unwrap();
-        assert!(rmse > 0.0 && rmse < 10.0, "shape RMSE {rmse} mm: {r:?}");
+        assert!(rmse > 0.0 && rmse < 7.0, "shape RMSE {rmse} mm: {r:?}");
         let b2: f64 = r[col(&header, "bad_2_percent")].parse().unwrap();
         let density: f64 = r[col(&header, "density_percent")].parse().unwrap();
         assert!((0.0..=100.0).contains(&b2) && (0.0..=100.0).contains(&density), "{r:?}");
         if r[col(&header, "matcher")] == "sgm" && r[col(&header, "bubbles")] == "none" {
             sgm_clean += 1;
-            assert!(b2 < 3.0, "SGM bad-2 {b2} % on the patterned board: {r:?}");
-            assert!(density > 70.0, "SGM density {density} %: {r:?}");
+            assert!(b2 < 1.0, "SGM bad-2 {b2} % on the patterned board: {r:?}");
+            assert!(density > 80.0, "SGM density {density} %: {r:?}");
         }
     }
     assert_eq!(sgm_clean, 2);

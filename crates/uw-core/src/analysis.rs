@@ -541,15 +541,15 @@ mod tests {
     }
 
     /// Away from the calibration depth the error grows: on the tank rig calibrated at 0.6 m, the
-    /// depth and reprojection errors at 0.3 m and 1.3 m both exceed those at 0.6 m by 3x.
+    /// depth and reprojection errors at 0.3 m and 1.3 m both exceed those at 0.6 m by 50x (measured 130-260x).
     #[test]
     fn error_grows_away_from_calibration_depth() {
         let a = analyze(&phys("tank"), &small(CentreModel::Free, 0.6, (0.3, 1.3))).unwrap();
         let at = |d: f64| a.rows.iter().find(|r| (r.depth_m - d).abs() < 1e-9).unwrap();
         let (near, mid, far) = (at(0.3), at(0.6), at(1.3));
         for r in [near, far] {
-            assert!(r.depth_error_percent > 3.0 * mid.depth_error_percent, "{r:?} vs {mid:?}");
-            assert!(r.reprojection_px > 3.0 * mid.reprojection_px, "{r:?} vs {mid:?}");
+            assert!(r.depth_error_percent > 50.0 * mid.depth_error_percent, "{r:?} vs {mid:?}");
+            assert!(r.reprojection_px > 50.0 * mid.reprojection_px, "{r:?} vs {mid:?}");
         }
     }
 

@@ -821,7 +821,7 @@ mod tests {
     }
 
     /// Under water (built-in `housing` rig, exact refraction) rectified with the central fit at
-    /// 0.6 m: vertical disparity is small at the calibration depth (< 0.5 px max) and larger away
+    /// 0.6 m: vertical disparity is small at the calibration depth (< 0.05 px max; measured 0.02) and larger away
     /// from it (1.2 m > 0.6 m); with the port removed (exact pinhole, in air) and the in-air
     /// cameras as calibration it is zero (< 1e-6 px).
     #[test]
@@ -837,7 +837,7 @@ mod tests {
         };
         let approx = crate::analysis::analyze(&phys, &opts).unwrap().calibration;
         let v = vertical_disparity_vs_depth(&phys, &approx, &RectifyOptions::default(), &[0.6, 1.2], (9, 7)).unwrap();
-        assert!(v[0].max_px < 0.5 && v[1].rms_px > v[0].rms_px, "{v:?}");
+        assert!(v[0].max_px < 0.05 && v[1].rms_px > v[0].rms_px, "{v:?}");
         let mut air = phys;
         air.left.port = None;
         air.right.port = None;

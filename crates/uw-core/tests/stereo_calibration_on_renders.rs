@@ -49,13 +49,13 @@ fn simulator_corners_in_air_give_the_rig_back_exactly() {
 #[test]
 fn simulator_corners_under_water_fit_a_pinhole_at_the_calibration_depth() {
     // Property: refracted corners (flat ports, boards at 0.85-1.2 x 0.6 m) are fitted by the
-    // central approximation to RMS < 0.05 px (measured: 0.0015 px at 640x512), with a longer
+    // central approximation to RMS < 0.005 px (measured: 0.0015 px at 640x512), with a longer
     // focal length than in air
     // (water magnifies by ~1.33) and a depth tag within the planned 0.51-0.72 m.
     let (l, r, phys, size) = synth_views(false, 12);
     let res = calibrate_stereo(&l, &r, size, size, &StereoOptions::default()).unwrap();
     let c = &res.calibration;
-    assert!(res.rms_px < 0.05, "rms {}", res.rms_px);
+    assert!(res.rms_px < 0.005, "rms {}", res.rms_px);
     assert!(c.left.fx / phys.left.camera.fx > 1.2);
     let d = c.depth_m.unwrap();
     assert!((0.51..0.72).contains(&d), "depth {d}");

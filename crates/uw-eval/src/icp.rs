@@ -449,10 +449,10 @@ mod tests {
     #[test]
     fn noisy_points_give_rmse_of_the_noise() {
         // Property: with isotropic Gaussian noise σ = 0.5 mm per axis the distance to the surface
-        // is ≈ the normal component, N(0, σ): RMSE within 5 % of σ without trimming. The pose
+        // is ≈ the normal component, N(0, σ): RMSE within 2 % of σ without trimming (measured 0.5 %). The pose
         // found fits at least as well as the true one (it is the least-squares optimum; the
         // gentle bumps fix in-plane motion only weakly, so noise moves it by ~0.15 mm / 0.04°
-        // here) and is within 0.5 mm / 0.1° of the truth.
+        // here) and is within 0.3 mm / 0.1° of the truth.
         let mesh = bumpy(60);
         let truth = truth_pose();
         let sigma = 0.0005;
@@ -465,11 +465,11 @@ mod tests {
             })
             .collect();
         let r = icp_point_to_plane(&src, &mesh, &IcpOptions { trim_fraction: 0.0, ..Default::default() }).unwrap();
-        assert!((r.rmse_m / sigma - 1.0).abs() < 0.05, "rmse {} vs sigma {sigma}", r.rmse_m);
+        let (dt, da) = pose_error(&r.target_from_source, &truth);
+        assert!((r.rmse_m / sigma - 1.0).abs() < 0.02, "rmse {} vs sigma {sigma}", r.rmse_m);
         let at_truth = icp_point_to_plane(&src, &mesh, &IcpOptions { trim_fraction: 0.0, max_iterations: 0, initial_target_from_source: truth, ..Default::default() }).unwrap();
         assert!(r.rmse_m <= at_truth.rmse_m + 1e-12, "found {} worse than the true pose {}", r.rmse_m, at_truth.rmse_m);
-        let (dt, da) = pose_error(&r.target_from_source, &truth);
-        assert!(dt < 5e-4 && da < 0.1f64.to_radians(), "pose error {dt} m, {da} rad, {r:?}");
+        assert!(dt < 3e-4 && da < 0.1f64.to_radians(), "pose error {dt} m, {da} rad, {r:?}");
     }
 
     #[test]
@@ -478,7 +478,7 @@ mod tests {
         // not move the pose: error < 1e-6 m / rad with the distance bound and 5 % trimming, and
         // the inliers are exactly the clean points (157 near outliers: 5 % of 3157 trimmed leaves
         // 3000). Without rejection (bound inf, no trimming)
-        // the same data give a pose error > 1e-4 m, so the test can fail.
+        // the same data give a pose error > 2 mm (measured 5.8 mm), so the test can fail.
         let mesh = bumpy(60);
         let truth = truth_pose();
         let clean = sample(&mesh, 3000, 0.015, 3);
@@ -499,7 +499,7 @@ mod tests {
         let loose = IcpOptions { max_correspondence_m: f64::INFINITY, trim_fraction: 0.0, ..Default::default() };
         let bad = icp_point_to_plane(&src, &mesh, &loose).unwrap();
         let (dt, _) = pose_error(&bad.target_from_source, &truth);
-        assert!(dt > 1e-4, "outliers should bias the untrimmed fit, error {dt}");
+        assert!(dt > 2e-3, "outliers should bias the untrimmed fit, error {dt}");
     }
 
     #[test]

@@ -30,7 +30,7 @@ fn opts() -> ReconstructOptions {
 
 /// End to end on a rendered fish: the pipeline rectifies exactly as the simulator's ground
 /// truth does (identical rectified images), the truth disparity scores 0 and its cloud lies on the
-/// truth mesh (RMSE < 0.5 mm), SGM reaches EPE < 1 px with bad-2 < 5 % and density > 60 %
+/// truth mesh (RMSE < 0.1 mm), SGM reaches EPE < 1 px with bad-2 < 1.5 % and density > 70 %
 /// inside the mask and RMSE < 6 mm, and every output exists.
 #[test]
 fn fish_scene_end_to_end() {
@@ -53,17 +53,17 @@ fn fish_scene_end_to_end() {
     assert!(s0.density_percent > 99.0, "{s0:?}");
 
     // The truth disparity triangulated with the approximate model lies on the truth mesh
-    // (the central model fitted at the scene's depth): RMSE < 0.5 mm.
+    // (the central model fitted at the scene's depth): RMSE < 0.1 mm (measured 0.03 mm).
     let dc = triangulate_disparity(r.disparity.as_ref().unwrap(), None, None, &rec.rectification, &DisparityOptions::default()).unwrap();
     let (rmse_truth, _) = shape_rmse_mm(&dc.cloud.positions, &r.mesh).unwrap();
     eprintln!("truth-disparity cloud: {} points, RMSE {rmse_truth:.4} mm", dc.cloud.len());
-    assert!(rmse_truth < 0.5, "{rmse_truth} mm");
+    assert!(rmse_truth < 0.1, "{rmse_truth} mm");
 
     let s = score(&rec, &truth).unwrap();
     eprintln!("{s:?}");
     // 1 px of disparity is z²/(f·B) ≈ 10 mm here; EPE ~0.4 px: RMSE below 6 mm.
     assert!(s.rmse_mm.unwrap() < 6.0, "{s:?}");
-    assert!(s.epe_px < 1.0 && s.bad_2_percent < 5.0 && s.density_percent > 60.0, "{s:?}");
+    assert!(s.epe_px < 1.0 && s.bad_2_percent < 1.5 && s.density_percent > 70.0, "{s:?}");
     assert_eq!(s.points, rec.cloud.len());
     let mesh = rec.mesh.as_ref().unwrap();
     assert!(mesh.triangles.len() > rec.cloud.len(), "{} triangles", mesh.triangles.len());
@@ -81,7 +81,7 @@ fn fish_scene_end_to_end() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-/// The semi-dense matcher through the same pipeline: EPE < 1 px, density > 50 % inside the
+/// The semi-dense matcher through the same pipeline: EPE < 1 px, density > 75 % inside the
 /// mask, RMSE < 8 mm (1 px ≈ 10 mm here).
 #[test]
 fn semi_dense_matcher_runs_through_the_pipeline() {
@@ -91,11 +91,11 @@ fn semi_dense_matcher_runs_through_the_pipeline() {
     assert_eq!(rec.matcher, "semi-dense");
     let truth = GroundTruth { disparity: r.disparity.clone(), mesh: Some(r.mesh.clone()), depth_m: None };
     let s = score(&rec, &truth).unwrap();
-    assert!(s.epe_px < 1.0 && s.density_percent > 50.0 && s.rmse_mm.unwrap() < 8.0, "{s:?}");
+    assert!(s.epe_px < 1.0 && s.density_percent > 75.0 && s.rmse_mm.unwrap() < 8.0, "{s:?}");
 }
 
 /// Exact triangulation of the ground-truth disparity: the two refracted rays of each match
-/// nearly meet (mean gap < 0.5 mm; the only model error left is the ignored vertical offset),
+/// nearly meet (mean gap < 5 µm, measured 1 µm; the only model error left is the ignored vertical offset),
 /// and the approximate cloud of the same matches is kept for comparison.
 #[test]
 fn exact_triangulation_of_true_matches_closes_the_rays() {
@@ -115,7 +115,7 @@ fn exact_triangulation_of_true_matches_closes_the_rays() {
     let gaps: Vec<f64> = pts.iter().flatten().map(|(_, g)| *g).collect();
     assert!(gaps.len() * 100 > pixels.len() * 99);
     let mean_gap = gaps.iter().sum::<f64>() / gaps.len() as f64;
-    assert!(mean_gap < 5e-4, "mean gap {} mm", mean_gap * 1e3);
+    assert!(mean_gap < 5e-6, "mean gap {} mm", mean_gap * 1e3);
 }
 
 /// Bad input fails with errors that say what to fix: size mismatch between the images, a

@@ -508,7 +508,7 @@ mod tests {
     #[test]
     fn sensor_noise_has_the_shot_plus_read_standard_deviation() {
         // Property: on a flat linear 0.5 image (gamma 1, no blur) the 8-bit noise has standard
-        // deviation 255·sqrt(0.5/full_well + read²) = 3.12 within 5 % (40 000 pixels: the
+        // deviation 255·sqrt(0.5/full_well + read²) = 3.12 within 2 % (40 000 pixels: the
         // sampling error of the estimate is 0.35 %), and mean 127.5 within 0.1.
         let fx = RenderEffects { blur_sigma_px: 0.0, gamma: 1.0, read_noise: 0.01, full_well_e: 10_000.0, ..RenderEffects::underwater() };
         let img = finish_sensor(ImageBuffer::from_pixel(200, 200, Luma([0.5f32])), &fx, 9, 0);
@@ -516,7 +516,7 @@ mod tests {
         let mean = v.iter().sum::<f64>() / v.len() as f64;
         let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len() as f64).sqrt();
         let want = 255.0 * (0.5f64 / 10_000.0 + 1e-4).sqrt();
-        assert!((sd - want).abs() < 0.05 * want, "sd {sd} vs {want}");
+        assert!((sd - want).abs() < 0.02 * want, "sd {sd} vs {want}");
         assert!((mean - 127.5).abs() < 0.1, "mean {mean}");
     }
 
@@ -538,7 +538,7 @@ mod tests {
             img.get_pixel(p.x.round() as u32, p.y.round() as u32).0[0]
         };
         let (near, far) = (mean_at(0.5), mean_at(1.0));
-        assert!(near > 1.5 * far, "white at 0.5 m {near} vs 1.0 m {far}");
+        assert!(near > 3.0 * far, "white at 0.5 m {near} vs 1.0 m {far}");
         let pose = Isometry3::translation(-board.centre().x, -board.centre().y, 0.6);
         let scene = BoardScene { board: &board, cam_from_board: pose, light, reference_distance_m: 0.6 };
         let img = render_board_linear(&cam, &grid, &scene, &fx, 2, 1, 0).unwrap();

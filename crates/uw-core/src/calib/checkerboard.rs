@@ -992,7 +992,7 @@ mod tests {
         let img = degrade(&scene.render(), 0.0, 0.0, 0.0, 0);
         let c = detect_checkerboard(&img, (9, 6), &DetectOptions::default()).unwrap();
         let e = rms(&c, &scene.truth());
-        assert!(e < 0.05, "rms {e}");
+        assert!(e < 0.025, "rms {e}");
         // Deterministic: the same input gives bit-identical output.
         assert_eq!(c, detect_checkerboard(&img, (9, 6), &DetectOptions::default()).unwrap());
     }
@@ -1018,8 +1018,8 @@ mod tests {
 
     #[test]
     fn left_and_right_views_of_one_board_give_the_same_corner_order() {
-        // Property: corner k is the same physical corner in both images (each within 0.1 px of
-        // its own truth), for a 10 cm baseline stereo pair.
+        // Property: corner k is the same physical corner in both images (each within 0.06 px of
+        // its own truth; measured 0.03 px), for a 10 cm baseline stereo pair.
         let left = tilted_scene();
         let right = Scene { t: left.t - Vector3::new(0.1, 0.0, 0.0), ..tilted_scene() };
         for scene in [left, right] {
@@ -1031,7 +1031,7 @@ mod tests {
                 .zip(&scene.truth())
                 .map(|(a, b)| (a - b).norm())
                 .fold(0.0, f64::max);
-            assert!(worst < 0.1, "worst error {worst}");
+            assert!(worst < 0.06, "worst error {worst}");
         }
     }
 
@@ -1054,7 +1054,7 @@ mod tests {
         match &err {
             DetectFailure::Incomplete { found, expected, .. } => {
                 assert_eq!(*expected, 54);
-                assert!(*found < 54 && *found >= 12, "found {found}");
+                assert!(*found < 54 && *found >= 40, "found {found}");
             }
             other => panic!("expected Incomplete, got {other:?}"),
         }
@@ -1123,6 +1123,6 @@ mod tests {
         let c = detect_checkerboard(&img, (8, 6), &DetectOptions::default()).unwrap();
         let worst =
             c.points.iter().zip(&scene.truth()).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
-        assert!(worst < 0.1, "worst {worst}");
+        assert!(worst < 0.06, "worst {worst}");
     }
 }

@@ -431,9 +431,9 @@ mod tests {
 
     #[test]
     fn noisy_stereo_recovers_baseline_within_half_percent() {
-        // Property: 0.1 px noise, 15 views -> baseline within 0.5 %, rotation within 0.1 degree,
-        // right fx within 0.5 % (distortion accuracy is the mono tests' business), RMS near √2·0.1 px,
-        // depth = median board z within 2 mm.
+        // Property: 0.1 px noise, 15 views -> baseline within 0.15 %, rotation within 0.1 degree,
+        // right fx within 0.15 % (measured 0.06 %, 0.06°, 0.07 %) (distortion accuracy is the mono tests' business), RMS near √2·0.1 px,
+        // depth = median board z within 0.4 mm (measured 0.13 mm).
         let (l, r, ps) = stereo_views(15, 0.1, 21);
         for refine in [true, false] {
             let opts = StereoOptions { refine_intrinsics: refine, ..Default::default() };
@@ -441,13 +441,13 @@ mod tests {
             let c = &res.calibration;
             let truth = left_from_right();
             let b = c.baseline_m();
-            assert!((b / truth.translation.vector.norm() - 1.0).abs() < 0.005, "baseline {b}");
-            assert!(c.left_from_right.rotation.angle_to(&truth.rotation).to_degrees() < 0.1);
-            assert!((c.right.fx / right_camera().fx - 1.0).abs() < 0.005);
-            assert!(res.rms_px > 0.12 && res.rms_px < 0.16, "rms {}", res.rms_px);
             let mut zs: Vec<f64> = ps.iter().map(|p| (p * Point3::new(0.1, 0.0625, 0.0)).z).collect();
             zs.sort_by(f64::total_cmp);
-            assert!((c.depth_m.unwrap() - zs[7]).abs() < 0.002, "{:?} vs {}", c.depth_m, zs[7]);
+            assert!((b / truth.translation.vector.norm() - 1.0).abs() < 0.0015, "baseline {b}");
+            assert!(c.left_from_right.rotation.angle_to(&truth.rotation).to_degrees() < 0.1);
+            assert!((c.right.fx / right_camera().fx - 1.0).abs() < 0.0015);
+            assert!(res.rms_px > 0.12 && res.rms_px < 0.16, "rms {}", res.rms_px);
+            assert!((c.depth_m.unwrap() - zs[7]).abs() < 0.0004, "{:?} vs {}", c.depth_m, zs[7]);
         }
     }
 

@@ -869,7 +869,7 @@ pub(crate) mod tests {
 
     #[test]
     fn noisy_corners_recover_intrinsics_within_half_percent() {
-        // Property: 0.1 px Gaussian noise (per axis) over 15 views -> fx, fy, cx, cy within 0.5 %,
+        // Property: 0.1 px Gaussian noise (per axis) over 15 views -> fx, fy, cx, cy within 0.25 % (measured 0.11 %),
         // the distortion's effect within 0.1 px where 5+ views saw the board, RMS near the
         // per-point noise √2·0.1 px.
         let cam = true_camera();
@@ -877,7 +877,7 @@ pub(crate) mod tests {
         let res = calibrate_camera(&vs, 640, 480, &CalibrationOptions::default()).unwrap();
         let e = res.camera;
         for (a, b) in intrinsics_vector(&e).iter().zip(intrinsics_vector(&cam)).take(4) {
-            assert!((a - b).abs() / b.abs() < 0.005, "{a} vs {b}");
+            assert!((a - b).abs() / b.abs() < 0.0025, "{a} vs {b}");
         }
         let d = max_distortion_difference_px(&cam, &e, &vs);
         assert!(d < 0.1, "distortion difference {d} px");

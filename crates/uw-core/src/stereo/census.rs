@@ -5,6 +5,7 @@
 //! of their strings. Census is invariant to monotonic brightness changes, which suits underwater
 //! images whose two views see different attenuation, backscatter and vignetting.
 
+use super::simd::SimdLevel;
 use image::GrayImage;
 
 /// Half window width (9 columns).
@@ -15,13 +16,19 @@ pub const HALF_H: i32 = 3;
 pub const MAX_COST: u8 = ((2 * HALF_W + 1) * (2 * HALF_H + 1) - 1) as u8;
 
 /// Census bit strings, row-major. Border pixels compare against the clamped image.
-#[allow(unsafe_code)]
 pub fn census_transform(img: &GrayImage) -> Vec<u64> {
+    census_transform_at(img, SimdLevel::default())
+}
+
+/// [`census_transform`] with vector code up to `level`.
+#[allow(unsafe_code)]
+pub(crate) fn census_transform_at(img: &GrayImage, level: SimdLevel) -> Vec<u64> {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
+    if level.allows(SimdLevel::Avx2) {
         // SAFETY: the CPU supports AVX2, the only feature `census_avx2` is compiled for.
         return unsafe { census_avx2(img) };
     }
+    let _ = level;
     census_generic(img)
 }
 
@@ -100,6 +107,13 @@ mod tests {
         let img = GrayImage::from_fn(23, 17, |x, y| Luma([((x * 53 + y * 29 + x * y) % 251) as u8]));
         let fast = census_transform(&img);
         assert_eq!(fast, census_generic(&img), "runtime-dispatched and portable versions");
+        // Every vector level the CPU has gives the portable strings, also on an image whose
+        // interior rows are many vectors long.
+        let wide = GrayImage::from_fn(101, 19, |x, y| Luma([((x * 53 + y * 29 + x * y) % 251) as u8]));
+        for level in crate::stereo::simd::levels_to_test("census") {
+            assert_eq!(census_transform_at(&img, level), fast, "{level:?}");
+            assert_eq!(census_transform_at(&wide, level), census_transform_at(&wide, SimdLevel::Portable), "{level:?}");
+        }
         let (w, h) = (23i32, 17i32);
         let at = |x: i32, y: i32| img.get_pixel(x.clamp(0, w - 1) as u32, y.clamp(0, h - 1) as u32).0[0];
         for y in 0..h {

@@ -11,6 +11,7 @@ pub mod cost;
 pub mod metrics;
 pub mod semidense;
 pub mod sgm;
+pub(crate) mod simd;
 
 pub use bounds::DisparityBounds;
 pub use cost::CostVolume;

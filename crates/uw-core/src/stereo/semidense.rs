@@ -51,7 +51,8 @@
 //! A mask (e.g. the target segmentation) restricts the work to its bounding box and invalidates
 //! pixels outside it, as in [`super::sgm::sgm`].
 
-use super::census::{MAX_COST, census_transform};
+use super::census::{MAX_COST, census_transform_at};
+use super::simd::SimdLevel;
 use super::sgm::remove_speckles;
 use super::{DisparityResult, check_pair};
 use crate::error::{Error, Result};
@@ -236,13 +237,13 @@ struct Strip {
 }
 
 impl Strip {
-    fn new(left: &GrayImage, right: &GrayImage, y0: usize, y1: usize) -> Strip {
+    fn new(left: &GrayImage, right: &GrayImage, y0: usize, y1: usize, level: SimdLevel) -> Strip {
         let w = left.width() as usize;
         // Census needs ±HALF_H rows of context; a crop with that margin gives the same strings
         // as the whole image on the rows used.
         let (c0, c1) = (y0.saturating_sub(8), (y1 + 8).min(left.height() as usize));
         let crop = |img: &GrayImage| GrayImage::from_raw(w as u32, (c1 - c0) as u32, img.as_raw()[c0 * w..c1 * w].to_vec()).expect("crop size");
-        let (cl, cr) = crate::par::join(|| census_transform(&crop(left)), || census_transform(&crop(right)));
+        let (cl, cr) = crate::par::join(|| census_transform_at(&crop(left), level), || census_transform_at(&crop(right), level));
         let (tl, tr) = (texture(left, c0, c1), texture(right, c0, c1));
         Strip { y0: c0, y1: c1, w, cl, cr, tl, tr }
     }
@@ -291,6 +292,11 @@ fn texture(img: &GrayImage, y0: usize, y1: usize) -> Vec<u16> {
 /// Runs the ELAS-like matcher on a rectified grey pair. With `mask`, only pixels where it is
 /// non-zero get a disparity and the work is limited to the mask's bounding box.
 pub fn semi_dense(left: &GrayImage, right: &GrayImage, params: &SemiDenseParams, mask: Option<&GrayImage>) -> Result<DisparityResult> {
+    semi_dense_at(left, right, params, mask, SimdLevel::default())
+}
+
+/// [`semi_dense`] with vector code up to `level`.
+fn semi_dense_at(left: &GrayImage, right: &GrayImage, params: &SemiDenseParams, mask: Option<&GrayImage>, level: SimdLevel) -> Result<DisparityResult> {
     check_pair(left, right, params.min_disparity, params.num_disparities)?;
     params.validate()?;
     let (w, h) = (left.width() as usize, left.height() as usize);
@@ -300,8 +306,8 @@ pub fn semi_dense(left: &GrayImage, right: &GrayImage, params: &SemiDenseParams,
     let Some(roi) = mask_roi(mask, w, h) else {
         return Ok(DisparityResult { disparity, confidence });
     };
-    let strip = Strip::new(left, right, roi.y0, roi.y1);
-    let support = robust_support(&strip, h, roi, params);
+    let strip = Strip::new(left, right, roi.y0, roi.y1, level);
+    let support = robust_support(&strip, h, roi, params, level);
     if support.is_empty() {
         return Ok(DisparityResult { disparity, confidence });
     }
@@ -333,12 +339,12 @@ pub fn semi_dense(left: &GrayImage, right: &GrayImage, params: &SemiDenseParams,
         let (prior_l, grid_l, prior_r, grid_r) = (&prior_l, &grid_l, &prior_r, &grid_r);
         crate::par::join(
             move || {
-                dense_view(strip, View::Left, roi, (roi.y0, mid), prior_l, grid_l, pen, params, dl_a, cl_a);
-                dense_view(strip, View::Right, rroi, (roi.y0, mid), prior_r, grid_r, pen, params, dr_a, cr_a);
+                dense_view(strip, View::Left, roi, (roi.y0, mid), prior_l, grid_l, pen, params, dl_a, cl_a, level);
+                dense_view(strip, View::Right, rroi, (roi.y0, mid), prior_r, grid_r, pen, params, dr_a, cr_a, level);
             },
             move || {
-                dense_view(strip, View::Left, roi, (mid, roi.y1), prior_l, grid_l, pen, params, dl_b, cl_b);
-                dense_view(strip, View::Right, rroi, (mid, roi.y1), prior_r, grid_r, pen, params, dr_b, cr_b);
+                dense_view(strip, View::Left, roi, (mid, roi.y1), prior_l, grid_l, pen, params, dl_b, cl_b, level);
+                dense_view(strip, View::Right, rroi, (mid, roi.y1), prior_r, grid_r, pen, params, dr_b, cr_b, level);
             },
         );
     }
@@ -380,8 +386,8 @@ pub fn support_points(left: &GrayImage, right: &GrayImage, params: &SemiDensePar
     let Some(roi) = mask_roi(mask, w, h) else {
         return Ok(Vec::new());
     };
-    let strip = Strip::new(left, right, roi.y0, roi.y1);
-    Ok(robust_support(&strip, h, roi, params))
+    let strip = Strip::new(left, right, roi.y0, roi.y1, SimdLevel::default());
+    Ok(robust_support(&strip, h, roi, params, SimdLevel::default()))
 }
 
 /// The piecewise-planar prior of a set of support points: each pixel of a `width`×`height` image
@@ -505,25 +511,27 @@ fn support_rows_popcnt(s: &Strip, h: usize, roi: Region, params: &SemiDenseParam
     support_rows_generic(s, h, roi, params, gy0, can)
 }
 
-/// [`support_rows_generic`] with hardware popcount where the CPU has it.
+/// [`support_rows_generic`] with hardware popcount where the CPU has it and `level` allows it.
 #[allow(unsafe_code)]
-fn support_rows(s: &Strip, h: usize, roi: Region, params: &SemiDenseParams, gy0: usize, can: &mut [i32]) {
+fn support_rows(s: &Strip, h: usize, roi: Region, params: &SemiDenseParams, gy0: usize, can: &mut [i32], level: SimdLevel) {
+    // Popcount alone belongs to the AVX2 level but is older: a CPU without AVX2 may still run it.
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("popcnt") {
+    if level >= SimdLevel::Avx2 && std::arch::is_x86_feature_detected!("popcnt") {
         // SAFETY: the CPU supports popcnt, the only feature `support_rows_popcnt` needs.
         return unsafe { support_rows_popcnt(s, h, roi, params, gy0, can) };
     }
+    let _ = level;
     support_rows_generic(s, h, roi, params, gy0, can)
 }
 
 /// The support candidates (searched in two parallel bands of grid rows), less those their
 /// neighbourhood does not confirm.
-fn robust_support(s: &Strip, h: usize, roi: Region, params: &SemiDenseParams) -> Vec<SupportPoint> {
+fn robust_support(s: &Strip, h: usize, roi: Region, params: &SemiDenseParams, level: SimdLevel) -> Vec<SupportPoint> {
     let step = params.support_step as usize;
     let (gw, gh) = (roi.w().div_ceil(step), roi.h().div_ceil(step));
     let mut can = vec![-1i32; gw * gh];
     let band = gh.div_ceil(2).max(1);
-    crate::par::par_rows(&mut can, band * gw, |b, chunk| support_rows(s, h, roi, params, b * band, chunk));
+    crate::par::par_rows(&mut can, band * gw, |b, chunk| support_rows(s, h, roi, params, b * band, chunk, level));
     let win = params.incon_window as isize;
     let mut out = Vec::new();
     for gy in 0..gh {
@@ -951,7 +959,8 @@ fn dense_view_avx2(
     dense_view_generic(s, view, region, rows, prior, grid, pen, params, disp, conf)
 }
 
-/// [`dense_view_generic`] with hardware popcount and rounding where the CPU has them.
+/// [`dense_view_generic`] with hardware popcount and rounding where the CPU has them and `level`
+/// allows them.
 #[allow(unsafe_code, clippy::too_many_arguments)]
 fn dense_view(
     s: &Strip,
@@ -964,12 +973,14 @@ fn dense_view(
     params: &SemiDenseParams,
     disp: &mut [f32],
     conf: &mut [f32],
+    level: SimdLevel,
 ) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("popcnt") && std::arch::is_x86_feature_detected!("avx2") {
+    if level.allows(SimdLevel::Avx2) {
         // SAFETY: the CPU supports both features `dense_view_avx2` is compiled for.
         return unsafe { dense_view_avx2(s, view, region, rows, prior, grid, pen, params, disp, conf) };
     }
+    let _ = level;
     dense_view_generic(s, view, region, rows, prior, grid, pen, params, disp, conf)
 }
 
@@ -1089,17 +1100,17 @@ mod tests {
     #[test]
     fn slanted_plane_and_box_within_one_pixel_almost_everywhere() {
         // Property: on an ideal random-dot pair (slanted plane, disparity 12..32, plus a box at
-        // 44), < 1 % of the claimed non-occluded pixels are off by > 1 px and < 2 % by > 0.5 px
+        // 44), < 0.6 % of the claimed non-occluded pixels are off by > 1 px and < 1.1 % by > 0.5 px
         // (the sub-pixel fit; one census cost alone gives ~7 %), the mean error is < 0.25 px and
-        // > 97 % of them get a disparity (measured: 0.28 %, 0.44 %, 0.14 px, 99.9 %).
+        // > 99 % of them get a disparity (measured: 0.28 %, 0.55 %, 0.14 px, 99.9 %).
         let (l, r, truth, occ) = scene(256, 192, 12.0, 0.08, 44.0);
         let params = SemiDenseParams { num_disparities: 64, ..Default::default() };
         let out = semi_dense(&l, &r, &params, None).unwrap();
         let m = disparity_metrics(&out.disparity, &truth, Some(&eval_mask(&occ, 64))).unwrap();
-        assert!(m.bad_1_percent < 1.0, "{m:?}");
-        assert!(m.bad_0_5_percent < 2.0, "{m:?}");
+        assert!(m.bad_1_percent < 0.6, "{m:?}");
+        assert!(m.bad_0_5_percent < 1.1, "{m:?}");
         assert!(m.epe_px < 0.25, "{m:?}");
-        assert!(m.density_percent > 97.0, "{m:?}");
+        assert!(m.density_percent > 99.0, "{m:?}");
         for (d, c) in out.disparity.as_raw().iter().zip(out.confidence.as_raw()) {
             assert!((0.0..=1.0).contains(c), "confidence {c}");
             assert!(d.is_finite() || *c == 0.0, "invalid pixel with confidence {c}");
@@ -1110,7 +1121,7 @@ mod tests {
     fn survives_a_gain_offset_and_noise_between_the_views() {
         // Property: with the right view darkened (gain 0.7, offset +25 grey levels, as different
         // attenuation and backscatter give) and Gaussian noise of σ = 4 grey levels on both, the
-        // slanted scene stays within 1 px on > 98 % of the claimed non-occluded pixels, > 95 % of
+        // slanted scene stays within 1 px on > 99 % of the claimed non-occluded pixels, > 99 % of
         // which get a disparity (measured: 0.5 % bad-1, 99.9 % dense).
         let (mut l, mut r, truth, occ) = scene(256, 192, 12.0, 0.08, 44.0);
         let mut rng = Rng::new(21);
@@ -1123,16 +1134,16 @@ mod tests {
         let params = SemiDenseParams { num_disparities: 64, ..Default::default() };
         let out = semi_dense(&l, &r, &params, None).unwrap();
         let m = disparity_metrics(&out.disparity, &truth, Some(&eval_mask(&occ, 64))).unwrap();
-        assert!(m.bad_1_percent < 2.0, "{m:?}");
-        assert!(m.density_percent > 95.0, "{m:?}");
+        assert!(m.bad_1_percent < 1.0, "{m:?}");
+        assert!(m.density_percent > 99.0, "{m:?}");
     }
 
     #[test]
     fn support_points_are_right_and_cover_the_grid() {
         // Property: every kept support point farther than the matching window (census 9x7 plus
         // the ±2 px pattern) from a depth edge is within 1 px of the true disparity (integer
-        // disparities of a slanted plane), > 98 % of all are, and at least 40 % of the grid nodes
-        // with a full disparity range keep one.
+        // disparities of a slanted plane), > 99 % of all are, and at least 80 % of the grid nodes
+        // with a full disparity range keep one (measured 99.5 %, 90 %).
         let (l, r, truth, _) = scene(256, 192, 12.0, 0.08, 44.0);
         let params = SemiDenseParams { num_disparities: 64, ..Default::default() };
         let pts = support_points(&l, &r, &params, None).unwrap();
@@ -1149,10 +1160,10 @@ mod tests {
                 assert!(near_edge(p.x, p.y), "{p:?} vs truth {t}");
             }
         }
-        assert!((wrong as f64) < 0.02 * pts.len() as f64, "{wrong} of {}", pts.len());
+        assert!((wrong as f64) < 0.01 * pts.len() as f64, "{wrong} of {}", pts.len());
         let nodes = (64..254).step_by(5).count() * (2..190).step_by(5).count();
         let kept = pts.iter().filter(|p| p.x >= 64).count();
-        assert!(kept as f64 > 0.4 * nodes as f64, "{kept} of {nodes}");
+        assert!(kept as f64 > 0.8 * nodes as f64, "{kept} of {nodes}");
     }
 
     #[test]
@@ -1186,8 +1197,8 @@ mod tests {
     fn left_right_check_removes_the_occluded_strip() {
         // Property: the 14 px background strip beside the box that the right camera cannot see
         // keeps < 15 % of its pixels with the left-right check, while without the check (and
-        // without speckle removal and gap filling, which also thin it) > 50 % get a (wrong)
-        // disparity; so the check, not chance, empties it (measured: 5 % and 100 %).
+        // without speckle removal and gap filling, which also thin it) > 90 % get a (wrong)
+        // disparity; so the check, not chance, empties it (measured: 6 % and 100 %).
         let (l, r, _, occ) = scene(240, 160, 10.0, 0.0, 24.0);
         let params = SemiDenseParams { num_disparities: 40, ..Default::default() };
         let frac = |p: &SemiDenseParams| {
@@ -1205,12 +1216,12 @@ mod tests {
         let with = frac(&params);
         let without = frac(&SemiDenseParams { lr_max_diff: -1.0, speckle_size: 0, gap_width: 0, ..params });
         assert!(with < 0.15, "with the check {with}");
-        assert!(without > 0.5, "without the check {without}");
+        assert!(without > 0.9, "without the check {without}");
     }
 
     #[test]
     fn mask_limits_output_to_the_mask() {
-        // Property: nothing outside the mask gets a disparity; > 85 % of the mask is within 1 px.
+        // Property: nothing outside the mask gets a disparity; > 97 % of the mask is within 1 px (measured 99.1 %).
         let (l, r, truth, _) = scene(240, 160, 10.0, 0.05, 30.0);
         let mask = GrayImage::from_fn(240, 160, |x, y| Luma([if (90..170).contains(&x) && (30..120).contains(&y) { 255 } else { 0 }]));
         let params = SemiDenseParams { num_disparities: 40, ..Default::default() };
@@ -1223,7 +1234,7 @@ mod tests {
                 good += usize::from((p.0[0] - truth.get_pixel(x, y).0[0]).abs() <= 1.0);
             }
         }
-        assert!(good as f64 > 0.85 * 80.0 * 90.0, "{good}");
+        assert!(good as f64 > 0.97 * 80.0 * 90.0, "{good}");
         let empty = semi_dense(&l, &r, &params, Some(&GrayImage::new(240, 160))).unwrap();
         assert!(empty.disparity.as_raw().iter().all(|d| d.is_infinite()));
     }
@@ -1268,6 +1279,41 @@ mod tests {
         }
         let e = semi_dense(&a, &a, &p, Some(&GrayImage::new(10, 10))).unwrap_err();
         assert!(e.to_string().contains("mask"), "{e}");
+    }
+
+    #[test]
+    fn every_simd_level_gives_the_portable_disparities() {
+        // Property: at every vector level the CPU has, the census, the support search and the
+        // dense matching compute exactly the portable numbers: identical support points and
+        // bit-identical disparity and confidence, on a noisy pair with a gain change between the
+        // views, with and without a mask.
+        let levels = crate::stereo::simd::levels_to_test("semi-dense");
+        let (mut l, mut r, _, _) = scene(256, 160, 12.0, 0.08, 44.0);
+        let mut rng = Rng::new(5);
+        for p in l.pixels_mut() {
+            p.0[0] = (p.0[0] as f64 + 3.0 * rng.normal()).round().clamp(0.0, 255.0) as u8;
+        }
+        for p in r.pixels_mut() {
+            p.0[0] = (0.8 * p.0[0] as f64 + 20.0 + 3.0 * rng.normal()).round().clamp(0.0, 255.0) as u8;
+        }
+        let mask = GrayImage::from_fn(256, 160, |x, y| Luma([if (70..230).contains(&x) && (20..150).contains(&y) { 255 } else { 0 }]));
+        let params = SemiDenseParams { num_disparities: 64, ..Default::default() };
+        let same = |a: &FloatImage, b: &FloatImage| a.as_raw().iter().zip(b.as_raw()).all(|(x, y)| x.to_bits() == y.to_bits());
+        let roi = Region { x0: 0, x1: 256, y0: 0, y1: 160 };
+        let support = |level| robust_support(&Strip::new(&l, &r, 0, 160, level), 160, roi, &params, level);
+        let support_slow = support(SimdLevel::Portable);
+        assert!(support_slow.len() > 500, "{}", support_slow.len());
+        for m in [None, Some(&mask)] {
+            let slow = semi_dense_at(&l, &r, &params, m, SimdLevel::Portable).unwrap();
+            assert!(slow.disparity.as_raw().iter().filter(|d| d.is_finite()).count() > 256 * 160 / 3);
+            for &level in &levels {
+                let fast = semi_dense_at(&l, &r, &params, m, level).unwrap();
+                assert!(same(&fast.disparity, &slow.disparity) && same(&fast.confidence, &slow.confidence), "{level:?}, mask {}", m.is_some());
+            }
+        }
+        for &level in &levels {
+            assert_eq!(support(level), support_slow, "{level:?}");
+        }
     }
 
     #[test]

@@ -23,7 +23,8 @@
 //! pixels outside it.
 
 use super::bounds::DisparityBounds;
-use super::census::{MAX_COST, census_transform};
+use super::census::{MAX_COST, census_transform_at};
+use super::simd::SimdLevel;
 use super::cost::CostVolume;
 use super::{DisparityResult, check_pair};
 use crate::error::{Error, Result};
@@ -112,7 +113,7 @@ pub fn sgm_bounded(
     bounds: Option<&DisparityBounds>,
 ) -> Result<DisparityResult> {
     check_pair(left, right, params.min_disparity, params.num_disparities)?;
-    run(left, Source::Census(right), params, mask, bounds)
+    run(left, Source::Census(right), params, mask, bounds, SimdLevel::default())
 }
 
 /// SGM aggregation, decision and post-processing (as [`sgm_bounded`]) over a cost volume from
@@ -147,10 +148,11 @@ pub fn sgm_volume(
         )));
     }
     check_pair(guide, guide, params.min_disparity, params.num_disparities)?;
-    run(guide, Source::Volume(volume), params, mask, bounds)
+    run(guide, Source::Volume(volume), params, mask, bounds, SimdLevel::default())
 }
 
 /// Where the matching costs come from.
+#[derive(Clone, Copy)]
 enum Source<'a> {
     /// Census of the left image against this right image.
     Census(&'a GrayImage),
@@ -158,7 +160,15 @@ enum Source<'a> {
     Volume(&'a CostVolume),
 }
 
-fn run(left: &GrayImage, source: Source<'_>, params: &SgmParams, mask: Option<&GrayImage>, bounds: Option<&DisparityBounds>) -> Result<DisparityResult> {
+/// The match behind [`sgm_bounded`] and [`sgm_volume`], with vector code up to `level`.
+fn run(
+    left: &GrayImage,
+    source: Source<'_>,
+    params: &SgmParams,
+    mask: Option<&GrayImage>,
+    bounds: Option<&DisparityBounds>,
+    level: SimdLevel,
+) -> Result<DisparityResult> {
     // p2 <= 1000 keeps the sum of 8 path costs (each <= max cost 255 + p2) inside u16.
     if params.p1 == 0 || params.p2 <= params.p1 || params.p2 > 1000 || params.p2_gamma.is_nan() || params.p2_gamma <= 0.0 {
         return Err(Error::invalid("p1/p2", format!("need 0 < p1 < p2 <= 1000 and p2_gamma > 0, got {params:?}")));
@@ -190,7 +200,7 @@ fn run(left: &GrayImage, source: Source<'_>, params: &SgmParams, mask: Option<&G
     }
     let d_n = (d_end - d_min) as usize;
     let census = match source {
-        Source::Census(right) => Some(crate::par::join(|| census_transform(left), || census_transform(right))),
+        Source::Census(right) => Some(crate::par::join(|| census_transform_at(left, level), || census_transform_at(right, level))),
         Source::Volume(_) => None,
     };
     let costs = match (&census, &source) {
@@ -204,7 +214,7 @@ fn run(left: &GrayImage, source: Source<'_>, params: &SgmParams, mask: Option<&G
     // P2 adapted to the grey-level step along the path, via a table over |ΔI|.
     let p2_table: [u16; 256] = std::array::from_fn(|g| ((p2_base * gamma / (gamma + g as f32)) as u16).max(p1 + 1));
     let pass = Pass { costs, img_w: w, roi, d_min, d_n, dp: d_n.div_ceil(LANES) * LANES, img: &img, win: &win, p1, p2_table, eight: params.eight_paths };
-    let (sub, conf) = if params.five_paths { five_path_decide(&pass, params, true) } else { aggregate_and_decide(&pass, params) };
+    let (sub, conf) = if params.five_paths { five_path_decide(&pass, params, level) } else { aggregate_and_decide(&pass, params, level) };
     for y in 0..roi.h {
         for x in 0..roi.w {
             let i = y * roi.w + x;
@@ -697,26 +707,20 @@ fn run_pass_avx512(p: &Pass, down: bool, st: &mut PassState, steps: Range<usize>
     run_pass::<true>(p, down, st, steps, sink)
 }
 
-/// A pass with the widest vector unit the CPU has (`simd = false` forces the portable one).
+/// A pass with the widest vector unit the CPU has and `level` allows.
 #[allow(unsafe_code)]
-fn pass_dispatch(p: &Pass, down: bool, simd: bool, st: &mut PassState, steps: Range<usize>, sink: &mut dyn FnMut(usize, &[u16])) {
+fn pass_dispatch(p: &Pass, down: bool, level: SimdLevel, st: &mut PassState, steps: Range<usize>, sink: &mut dyn FnMut(usize, &[u16])) {
     #[cfg(target_arch = "x86_64")]
-    if simd
-        && std::arch::is_x86_feature_detected!("avx2")
-        && std::arch::is_x86_feature_detected!("avx512f")
-        && std::arch::is_x86_feature_detected!("avx512vl")
-        && std::arch::is_x86_feature_detected!("avx512bw")
-        && std::arch::is_x86_feature_detected!("avx512vpopcntdq")
-    {
+    if level.allows(SimdLevel::Avx512) {
         // SAFETY: the CPU supports the features `run_pass_avx512` is compiled for.
         return unsafe { run_pass_avx512(p, down, st, steps, sink) };
     }
     #[cfg(target_arch = "x86_64")]
-    if simd && std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("popcnt") {
+    if level.allows(SimdLevel::Avx2) {
         // SAFETY: the CPU supports the features `run_pass_avx2` is compiled for.
         return unsafe { run_pass_avx2(p, down, st, steps, sink) };
     }
-    let _ = simd;
+    let _ = level;
     run_pass::<false>(p, down, st, steps, sink)
 }
 
@@ -728,11 +732,7 @@ fn pass_dispatch(p: &Pass, down: bool, simd: bool, st: &mut PassState, steps: Ra
 /// two `join`s on the shared pool, which never block each other (a pool of one thread runs them
 /// one after the other with the same result). Returns the sub-pixel disparity and confidence of
 /// every ROI pixel.
-fn aggregate_and_decide(p: &Pass, params: &SgmParams) -> (Vec<f32>, Vec<f32>) {
-    aggregate_and_decide_with(p, params, true)
-}
-
-fn aggregate_and_decide_with(p: &Pass, params: &SgmParams, simd: bool) -> (Vec<f32>, Vec<f32>) {
+fn aggregate_and_decide(p: &Pass, params: &SgmParams, level: SimdLevel) -> (Vec<f32>, Vec<f32>) {
     let (w, h) = (p.roi.w, p.roi.h);
     let mid = h / 2;
     let row_len = w * p.dp;
@@ -745,22 +745,22 @@ fn aggregate_and_decide_with(p: &Pass, params: &SgmParams, simd: bool) -> (Vec<f
     let (conf_top, conf_bot) = conf.split_at_mut(mid * w);
     let (mut down, mut up) = (PassState::new(p), PassState::new(p));
     crate::par::join(
-        || pass_dispatch(p, true, simd, &mut down, 0..mid, &mut |y, srow| s_top[y * row_len..][..row_len].copy_from_slice(srow)),
-        || pass_dispatch(p, false, simd, &mut up, 0..h - mid, &mut |y, srow| s_bot[(y - mid) * row_len..][..row_len].copy_from_slice(srow)),
+        || pass_dispatch(p, true, level, &mut down, 0..mid, &mut |y, srow| s_top[y * row_len..][..row_len].copy_from_slice(srow)),
+        || pass_dispatch(p, false, level, &mut up, 0..h - mid, &mut |y, srow| s_bot[(y - mid) * row_len..][..row_len].copy_from_slice(srow)),
     );
     let (s_top, s_bot) = (&*s_top, &*s_bot);
     crate::par::join(
         || {
-            let mut dec = Decider::new(w, p.d_n, simd);
-            pass_dispatch(p, true, simd, &mut down, mid..h, &mut |y, srow| {
+            let mut dec = Decider::new(w, p.d_n, level);
+            pass_dispatch(p, true, level, &mut down, mid..h, &mut |y, srow| {
                 let oy = y - mid;
                 let o = &s_bot[oy * row_len..][..row_len];
                 dec.row(srow, o, &p.win[y * w..][..w], p.dp, p.d_min, params, &mut sub_bot[oy * w..][..w], &mut conf_bot[oy * w..][..w]);
             })
         },
         || {
-            let mut dec = Decider::new(w, p.d_n, simd);
-            pass_dispatch(p, false, simd, &mut up, h - mid..h, &mut |y, srow| {
+            let mut dec = Decider::new(w, p.d_n, level);
+            pass_dispatch(p, false, level, &mut up, h - mid..h, &mut |y, srow| {
                 let o = &s_top[y * row_len..][..row_len];
                 dec.row(srow, o, &p.win[y * w..][..w], p.dp, p.d_min, params, &mut sub_top[y * w..][..w], &mut conf_top[y * w..][..w]);
             })
@@ -798,7 +798,7 @@ fn give_volume(v: Vec<u16>) {
 pub const FIVE_PATH_WARMUP: usize = 48;
 
 /// The 5-direction single sweep of [`SgmParams::five_paths`], in two row halves on two threads.
-fn five_path_decide(p: &Pass, params: &SgmParams, simd: bool) -> (Vec<f32>, Vec<f32>) {
+fn five_path_decide(p: &Pass, params: &SgmParams, level: SimdLevel) -> (Vec<f32>, Vec<f32>) {
     let (w, h) = (p.roi.w, p.roi.h);
     let mut sub = vec![f32::INFINITY; w * h];
     let mut conf = vec![0f32; w * h];
@@ -806,10 +806,10 @@ fn five_path_decide(p: &Pass, params: &SgmParams, simd: bool) -> (Vec<f32>, Vec<
     let (sub_top, sub_bot) = sub.split_at_mut(mid * w);
     let (conf_top, conf_bot) = conf.split_at_mut(mid * w);
     crate::par::join(
-        || sweep_dispatch(p, params, simd, 0, 0, mid, sub_top, conf_top),
+        || sweep_dispatch(p, params, level, 0, 0, mid, sub_top, conf_top),
         || {
             if mid < h {
-                sweep_dispatch(p, params, simd, mid - FIVE_PATH_WARMUP, mid, h, sub_bot, conf_bot);
+                sweep_dispatch(p, params, level, mid - FIVE_PATH_WARMUP, mid, h, sub_bot, conf_bot);
             }
         },
     );
@@ -817,36 +817,30 @@ fn five_path_decide(p: &Pass, params: &SgmParams, simd: bool) -> (Vec<f32>, Vec<
 }
 
 #[allow(unsafe_code, clippy::too_many_arguments)]
-fn sweep_dispatch(p: &Pass, params: &SgmParams, simd: bool, y_start: usize, y_decide: usize, y_end: usize, sub: &mut [f32], conf: &mut [f32]) {
+fn sweep_dispatch(p: &Pass, params: &SgmParams, level: SimdLevel, y_start: usize, y_decide: usize, y_end: usize, sub: &mut [f32], conf: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
-    if simd
-        && std::arch::is_x86_feature_detected!("avx2")
-        && std::arch::is_x86_feature_detected!("avx512f")
-        && std::arch::is_x86_feature_detected!("avx512vl")
-        && std::arch::is_x86_feature_detected!("avx512bw")
-        && std::arch::is_x86_feature_detected!("avx512vpopcntdq")
-    {
+    if level.allows(SimdLevel::Avx512) {
         // SAFETY: the CPU supports the features `sweep_avx512` is compiled for.
         return unsafe { sweep_avx512(p, params, y_start, y_decide, y_end, sub, conf) };
     }
     #[cfg(target_arch = "x86_64")]
-    if simd && std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("popcnt") {
+    if level.allows(SimdLevel::Avx2) {
         // SAFETY: the CPU supports the features `sweep_avx2` is compiled for.
         return unsafe { sweep_avx2(p, params, y_start, y_decide, y_end, sub, conf) };
     }
-    sweep5::<false>(p, params, simd, y_start, y_decide, y_end, sub, conf)
+    sweep5::<false>(p, params, level, y_start, y_decide, y_end, sub, conf)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,popcnt,avx512f,avx512vl,avx512bw,avx512vpopcntdq")]
 fn sweep_avx512(p: &Pass, params: &SgmParams, y_start: usize, y_decide: usize, y_end: usize, sub: &mut [f32], conf: &mut [f32]) {
-    sweep5::<true>(p, params, true, y_start, y_decide, y_end, sub, conf)
+    sweep5::<true>(p, params, SimdLevel::Avx512, y_start, y_decide, y_end, sub, conf)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,popcnt")]
 fn sweep_avx2(p: &Pass, params: &SgmParams, y_start: usize, y_decide: usize, y_end: usize, sub: &mut [f32], conf: &mut [f32]) {
-    sweep5::<true>(p, params, true, y_start, y_decide, y_end, sub, conf)
+    sweep5::<true>(p, params, SimdLevel::Avx2, y_start, y_decide, y_end, sub, conf)
 }
 
 /// Rows `y_start..y_end` in one downward sweep: per row the costs, then left-to-right with the
@@ -854,7 +848,7 @@ fn sweep_avx2(p: &Pass, params: &SgmParams, y_start: usize, y_decide: usize, y_e
 /// `sub`/`conf` (indexed from `y_decide`).
 #[inline(always)]
 #[allow(clippy::too_many_arguments, unsafe_code)]
-fn sweep5<const SIMD: bool>(p: &Pass, params: &SgmParams, simd: bool, y_start: usize, y_decide: usize, y_end: usize, sub: &mut [f32], conf: &mut [f32]) {
+fn sweep5<const SIMD: bool>(p: &Pass, params: &SgmParams, level: SimdLevel, y_start: usize, y_decide: usize, y_end: usize, sub: &mut [f32], conf: &mut [f32]) {
     let (w, dp, d_n, p1) = (p.roi.w, p.dp, p.d_n, p.p1);
     let stride = dp + 2;
     let dirs: [isize; 3] = [0, 1, -1];
@@ -868,7 +862,7 @@ fn sweep5<const SIMD: bool>(p: &Pass, params: &SgmParams, simd: bool, y_start: u
     let mut srow = vec![0u16; w * dp];
     let zero = vec![0u16; w * dp];
     let big = vec![BIG; stride];
-    let mut dec = Decider::new(w, d_n, simd);
+    let mut dec = Decider::new(w, d_n, level);
     let p2_of = |a: u8, b: u8| p.p2_table[a.abs_diff(b) as usize];
     for y in y_start..y_end {
         cost_row(p, y, &mut cost);
@@ -928,16 +922,13 @@ struct Decider {
     right_best: Vec<u16>,
     right_d: Vec<u16>,
     d_n: usize,
-    /// Run [`Decider::row_avx2`] (the CPU has AVX2 and the caller allows it).
+    /// Run [`Decider::row_avx2`] (the CPU has AVX2 and the caller's level allows it).
     avx2: bool,
 }
 
 impl Decider {
-    fn new(w: usize, d_n: usize, simd: bool) -> Self {
-        #[cfg(target_arch = "x86_64")]
-        let avx2 = simd && std::arch::is_x86_feature_detected!("avx2");
-        #[cfg(not(target_arch = "x86_64"))]
-        let avx2 = simd && false;
+    fn new(w: usize, d_n: usize, level: SimdLevel) -> Self {
+        let avx2 = cfg!(target_arch = "x86_64") && level.allows(SimdLevel::Avx2);
         let dp = d_n.div_ceil(LANES) * LANES;
         Decider { sum: vec![0; dp], right_best: vec![0; w + d_n + 2 * LANES], right_d: vec![0; w + d_n + 2 * LANES], d_n, avx2 }
     }
@@ -1218,8 +1209,8 @@ mod tests {
 
     #[test]
     fn recovers_a_two_plane_scene_almost_everywhere() {
-        // Property: on an ideal random-dot pair, > 95 % of the non-occluded pixels that get a
-        // disparity are within 1 px, and the map covers > 80 % of them.
+        // Property: on an ideal random-dot pair, > 99.5 % of the non-occluded pixels that get a
+        // disparity are within 1 px, and the map covers > 97 % of them (measured 99.85 %, 99.4 %).
         let (l, r, truth) = pair(160, 96, 24, 10);
         let params = SgmParams { num_disparities: 40, ..Default::default() };
         let out = sgm(&l, &r, &params, None).unwrap();
@@ -1231,9 +1222,9 @@ mod tests {
             Luma([if x >= 40 && !occluded { 255 } else { 0 }])
         });
         let m = disparity_metrics(&out.disparity, &truth, Some(&eval_mask)).unwrap();
-        assert!(m.bad_1_percent < 5.0, "{m:?}");
-        assert!(m.density_percent > 80.0, "{m:?}");
-        assert!(m.epe_px < 0.5, "{m:?}");
+        assert!(m.bad_1_percent < 0.5, "{m:?}");
+        assert!(m.density_percent > 97.0, "{m:?}");
+        assert!(m.epe_px < 0.25, "{m:?}");
     }
 
     #[test]
@@ -1248,7 +1239,7 @@ mod tests {
             }
         }
         let inside = out.disparity.enumerate_pixels().filter(|&(x, y, p)| mask.get_pixel(x, y).0[0] != 0 && (p.0[0] - 24.0).abs() < 1.0).count();
-        assert!(inside as f64 > 0.8 * 40.0 * 30.0, "{inside}");
+        assert!(inside as f64 > 0.97 * 40.0 * 30.0, "{inside}");
     }
 
     #[test]
@@ -1262,23 +1253,61 @@ mod tests {
         assert!(e.to_string().contains("p1"), "{e}");
     }
 
+    fn same_bits(a: &[f32], b: &[f32]) -> bool {
+        a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+    }
+
     #[test]
-    fn simd_and_portable_passes_give_identical_disparities() {
-        // Property: the AVX2 path updates compute exactly the portable numbers (bit-identical
-        // disparity and confidence), with a disparity count that is not a multiple of 16.
+    fn every_simd_level_gives_the_portable_disparities() {
+        // Property: at every vector level the CPU has (AVX2, AVX-512), the path updates, the
+        // decision and the census compute exactly the portable numbers: bit-identical raw
+        // disparity and confidence of the aggregation (disparity count 37, not a multiple of 16),
+        // and of whole matches for 8 paths, 4 paths and 5 directions, census and volume costs,
+        // with and without a mask and per-pixel bounds.
+        let levels = crate::stereo::simd::levels_to_test("sgm");
         let (l, r, _) = pair(120, 64, 20, 7);
+        let (cl, cr) = (census_transform_at(&l, SimdLevel::Portable), census_transform_at(&r, SimdLevel::Portable));
         for eight in [true, false] {
             let params = SgmParams { num_disparities: 37, min_disparity: 3, eight_paths: eight, ..Default::default() };
-            let (cl, cr) = (census_transform(&l), census_transform(&r));
             let roi = Roi { x0: 0, y0: 0, w: 120, h: 64 };
             let p2_table: [u16; 256] = std::array::from_fn(|g| ((100.0 * 12.0 / (12.0 + g as f32)) as u16).max(8));
             let win = windows(roi, 3, 37, None);
             let pass = Pass { costs: Costs::Census { cl: &cl, cr: &cr }, img_w: 120, roi, d_min: 3, d_n: 37, dp: 48, img: l.as_raw(), win: &win, p1: 7, p2_table, eight };
-            let fast = aggregate_and_decide_with(&pass, &params, true);
-            let slow = aggregate_and_decide_with(&pass, &params, false);
-            let same = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
-            assert!(same(&fast.0, &slow.0) && same(&fast.1, &slow.1), "eight_paths = {eight}");
-            assert!(fast.0.iter().filter(|d| d.is_finite()).count() > 120 * 64 / 2);
+            let slow = aggregate_and_decide(&pass, &params, SimdLevel::Portable);
+            assert!(slow.0.iter().filter(|d| d.is_finite()).count() > 120 * 64 / 2);
+            for &level in &levels {
+                let fast = aggregate_and_decide(&pass, &params, level);
+                assert!(same_bits(&fast.0, &slow.0) && same_bits(&fast.1, &slow.1), "{level:?}, eight_paths = {eight}");
+            }
+        }
+        let (l, r, _) = pair(160, 200, 24, 10);
+        let vol = CostVolume::census(&l, &r, 2, 43).unwrap();
+        let mask = GrayImage::from_fn(160, 200, |x, y| Luma([if (30..140).contains(&x) && (10..190).contains(&y) { 255 } else { 0 }]));
+        let mut b = DisparityBounds::uniform(160, 200, 4.0, 30.0);
+        for i in (0..160 * 200).step_by(5) {
+            (b.lo[i], b.hi[i]) = (20.0, 27.0);
+        }
+        for (eight, five) in [(true, false), (false, false), (true, true)] {
+            let params = SgmParams { min_disparity: 2, num_disparities: 43, eight_paths: eight, five_paths: five, ..Default::default() };
+            for (m, bd) in [(None, None), (Some(&mask), Some(&b))] {
+                for (k, src) in [Source::Census(&r), Source::Volume(&vol)].into_iter().enumerate() {
+                    let slow = run(&l, src, &params, m, bd, SimdLevel::Portable).unwrap();
+                    // Not vacuous: without a mask most pixels get a disparity (measured 89 %); with
+                    // the mask (110x180 px) and the bounds (every fifth pixel held to 20..27 px)
+                    // about a third of the mask does (measured 32 %).
+                    let valid = slow.disparity.as_raw().iter().filter(|d| d.is_finite()).count();
+                    let need = if m.is_some() { 110 * 180 / 4 } else { 160 * 200 * 3 / 4 };
+                    assert!(valid > need, "{valid} valid: eight {eight} five {five} source {k} mask {}", m.is_some());
+                    for &level in &levels {
+                        let fast = run(&l, src, &params, m, bd, level).unwrap();
+                        assert!(
+                            same_bits(fast.disparity.as_raw(), slow.disparity.as_raw()) && same_bits(fast.confidence.as_raw(), slow.confidence.as_raw()),
+                            "{level:?}: eight {eight} five {five} source {k} mask {}",
+                            m.is_some()
+                        );
+                    }
+                }
+            }
         }
     }
 
@@ -1305,7 +1334,7 @@ mod tests {
                 assert!(*d >= b.lo[i].floor() - 0.5 && *d <= b.hi[i].ceil() + 0.5, "pixel {i}: {d} outside [{}, {}]", b.lo[i], b.hi[i]);
             }
         }
-        assert!(n > 1000, "{n}");
+        assert!(n > 6000, "{n}");
         let none = sgm_bounded(&l, &r, &params, None, Some(&DisparityBounds::uniform(160, 96, 3.0, 2.0))).unwrap();
         assert!(none.disparity.as_raw().iter().all(|d| d.is_infinite()));
         let e = sgm_bounded(&l, &r, &params, None, Some(&DisparityBounds::uniform(16, 96, 0.0, 9.0))).unwrap_err();
@@ -1317,9 +1346,9 @@ mod tests {
         // A target (left x 80..104, rows 16..48, true disparity 34) whose texture appears twice in
         // the right image: a noisy view at the true place (right x 46..70) and an exact copy
         // outside the right target mask (right x 72..96, disparity 8), as a second object with the
-        // same texture would give. Property: plain SGM picks the distractor on > 50 % of the
-        // target; with bounds from the two masks > 90 % are within 1 px of the truth, at
-        // > 70 % density.
+        // same texture would give. Property: plain SGM picks the distractor on > 90 % of the
+        // target; with bounds from the two masks > 99 % are within 1 px of the truth, at
+        // > 95 % density (measured 98.4 %; 99.9 % and 99.3 %).
         let (w, h) = (160u32, 64u32);
         let mut rng = Rng::new(3);
         let bg: Vec<u8> = (0..(w + 64) * h).map(|_| (rng.uniform() * 255.0) as u8).collect();
@@ -1348,16 +1377,16 @@ mod tests {
         let bounded = sgm_bounded(&left, &right, &params, Some(&left_mask), Some(&b)).unwrap();
         let m_b = disparity_metrics(&bounded.disparity, &truth, Some(&left_mask)).unwrap();
         let near_8 = plain.disparity.pixels().filter(|p| (p.0[0] - 8.0).abs() <= 1.0).count();
-        assert!(near_8 as f64 > 0.5 * 24.0 * 32.0, "plain SGM picked the distractor at only {near_8} px: {m_plain:?}");
-        assert!(m_b.bad_1_percent < 10.0 && m_b.density_percent > 70.0, "{m_b:?}");
+        assert!(near_8 as f64 > 0.9 * 24.0 * 32.0, "plain SGM picked the distractor at only {near_8} px: {m_plain:?}");
+        assert!(m_b.bad_1_percent < 1.0 && m_b.density_percent > 95.0, "{m_b:?}");
     }
 
     #[test]
     fn five_path_sweep_is_accurate_and_its_split_matches_one_sweep() {
         // Properties: on the two-plane pair the 5-direction sweep meets the same bounds as the
-        // 8-path test (bad-1 < 5 %, density > 80 %); the two-thread split with warm-up rows gives
+        // 8-path test (bad-1 < 0.5 %, density > 97 %); the two-thread split with warm-up rows gives
         // the disparity of one sweep over the whole image (within 0.01 px) on > 99 % of pixels;
-        // AVX2 and portable code agree bit for bit.
+        // every vector level the CPU has agrees with the portable code bit for bit.
         let (l, r, truth) = pair(160, 240, 24, 10);
         let params = SgmParams { num_disparities: 40, five_paths: true, ..Default::default() };
         let out = sgm(&l, &r, &params, None).unwrap();
@@ -1367,19 +1396,22 @@ mod tests {
             Luma([if x >= 40 && !occluded { 255 } else { 0 }])
         });
         let m = disparity_metrics(&out.disparity, &truth, Some(&eval_mask)).unwrap();
-        assert!(m.bad_1_percent < 5.0 && m.density_percent > 80.0, "{m:?}");
-        let (cl, cr) = (census_transform(&l), census_transform(&r));
+        assert!(m.bad_1_percent < 0.5 && m.density_percent > 97.0, "{m:?}");
+        let (cl, cr) = (census_transform_at(&l, SimdLevel::Portable), census_transform_at(&r, SimdLevel::Portable));
         let roi = Roi { x0: 0, y0: 0, w: 160, h: 240 };
         let p2_table: [u16; 256] = std::array::from_fn(|g| ((100.0 * 12.0 / (12.0 + g as f32)) as u16).max(8));
         let win = windows(roi, 0, 40, None);
         let pass = Pass { costs: Costs::Census { cl: &cl, cr: &cr }, img_w: 160, roi, d_min: 0, d_n: 40, dp: 48, img: l.as_raw(), win: &win, p1: 7, p2_table, eight: true };
-        let split = five_path_decide(&pass, &params, true);
+        let split = five_path_decide(&pass, &params, SimdLevel::default());
         let mut one = (vec![f32::INFINITY; 160 * 240], vec![0f32; 160 * 240]);
-        sweep_dispatch(&pass, &params, true, 0, 0, 240, &mut one.0, &mut one.1);
+        sweep_dispatch(&pass, &params, SimdLevel::default(), 0, 0, 240, &mut one.0, &mut one.1);
         let same = split.0.iter().zip(&one.0).filter(|(a, b)| a == b || (**a - **b).abs() < 0.01).count();
         assert!(same as f64 > 0.99 * (160.0 * 240.0), "{same}");
-        let portable = five_path_decide(&pass, &params, false);
-        assert!(split.0.iter().zip(&portable.0).all(|(a, b)| a.to_bits() == b.to_bits()));
+        let portable = five_path_decide(&pass, &params, SimdLevel::Portable);
+        for level in crate::stereo::simd::levels_to_test("sgm five paths") {
+            let fast = five_path_decide(&pass, &params, level);
+            assert!(same_bits(&fast.0, &portable.0) && same_bits(&fast.1, &portable.1), "{level:?}");
+        }
     }
 
     #[test]
@@ -1411,7 +1443,7 @@ mod tests {
     #[test]
     fn a_volume_with_one_clear_minimum_per_pixel_is_decided_there() {
         // Property: a synthetic volume whose costs are |d - d*(x)| scaled (d* a ramp 8..24 px)
-        // is decided at d* within 0.5 px on > 95 % of the pixels that have a partner.
+        // is decided at d* within 0.5 px on > 99 % of the pixels that have a partner (measured 100 %).
         let (w, h) = (96u32, 48u32);
         let truth = |x: u32| 8.0 + 16.0 * x as f32 / w as f32;
         let mut vol = CostVolume::new(w, h, 0, 32, 62).unwrap();
@@ -1437,7 +1469,7 @@ mod tests {
                 }
             }
         }
-        assert!(good * 100 > n * 95, "{good} of {n}");
+        assert!(good * 100 > n * 99, "{good} of {n}");
     }
 
     #[test]
