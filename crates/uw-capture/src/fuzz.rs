@@ -281,8 +281,7 @@ fn mcap_seeds(img: &image::RgbImage) -> Vec<Vec<u8>> {
             let cm = chan(&mut w, "/left/mask", foxglove::messages::RawImage::get_schema());
             let ct = chan(&mut w, "/truth/mesh", foxglove::messages::SceneUpdate::get_schema());
             let cc = chan(&mut w, "/left/calibration", foxglove::messages::CameraCalibration::get_schema());
-            let rig = uw_core::presets::builtin_rig("housing").expect("rig");
-            let rect = uw_core::rectify::stereo_rectify(&rig.calibrations[0], &Default::default()).expect("rect");
+            let rect = uw_core::rectify::stereo_rectify(&housing_calibration(), &Default::default()).expect("rect");
             let (cal, _) = msgs::calibration_messages(&rect, 1);
             let mesh = uw_core::mesh::TriMesh {
                 positions: vec![nalgebra::Vector3::new(0.0, 0.0, 0.5), nalgebra::Vector3::new(0.1, 0.0, 0.5), nalgebra::Vector3::new(0.0, 0.1, 0.5)],
@@ -311,6 +310,9 @@ fn mcap_seeds(img: &image::RgbImage) -> Vec<Vec<u8>> {
 /// growth while it ran (a counting global allocator does this; see `examples/fuzz.rs`).
 pub type Measure<'a> = &'a dyn Fn(&mut dyn FnMut() -> bool) -> (bool, usize);
 
+/// Where the last caught panic happened (file:line), set by [`run`]'s panic hook.
+static PANIC_AT: std::sync::Mutex<String> = std::sync::Mutex::new(String::new());
+
 /// Runs `opts.inputs` mutated inputs through `target`; `tick` is called every 10000 inputs;
 /// `measure` wraps each input (`&|f| (f(), 0)` to measure nothing).
 pub fn run(target: Target, opts: &FuzzOptions, tick: &mut dyn FnMut(u64), measure: Measure<'_>) -> FuzzReport {
@@ -319,8 +321,12 @@ pub fn run(target: Target, opts: &FuzzOptions, tick: &mut dyn FnMut(u64), measur
     let t0 = Instant::now();
     let mut r = FuzzReport { target: target.name(), inputs: 0, accepted: 0, refused: 0, findings: Vec::new(), panics: 0, slowest_s: 0.0, peak_bytes: 0, seconds: 0.0 };
     // Panics are findings, reported by the run; keep the default hook from printing each one.
+    // The hook keeps where the last panic happened, so that a finding names the line.
     let hook = std::panic::take_hook();
-    std::panic::set_hook(Box::new(|_| {}));
+    std::panic::set_hook(Box::new(|info| {
+        let at = info.location().map(|l| format!("{}:{}", l.file(), l.line())).unwrap_or_default();
+        *PANIC_AT.lock().unwrap_or_else(|p| p.into_inner()) = at;
+    }));
     for i in 0..opts.inputs {
         let a = &seeds[rng.below(seeds.len() as u64) as usize];
         let b = &seeds[rng.below(seeds.len() as u64) as usize];
@@ -342,7 +348,8 @@ pub fn run(target: Target, opts: &FuzzOptions, tick: &mut dyn FnMut(u64), measur
                 r.panics += 1;
                 let msg = p.downcast_ref::<String>().cloned().or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_default();
                 if r.findings.len() < 20 {
-                    r.findings.push(Finding { index: i, what: format!("panic: {msg}"), input: input.clone() });
+                    let at = PANIC_AT.lock().unwrap_or_else(|p| p.into_inner()).clone();
+                    r.findings.push(Finding { index: i, what: format!("panic: {msg} at {at}"), input: input.clone() });
                 }
             }
         }
@@ -357,4 +364,12 @@ pub fn run(target: Target, opts: &FuzzOptions, tick: &mut dyn FnMut(u64), measur
     std::panic::set_hook(hook);
     r.seconds = t0.elapsed().as_secs_f64();
     r
+}
+
+/// The built-in `housing` rig's calibration at 0.6 m, fitted from its physical model as a
+/// checkerboard calibration there would give (the built-in rigs carry no fitted calibration).
+pub fn housing_calibration() -> uw_core::rig::StereoCalibration {
+    let rig = uw_core::presets::builtin_rig("housing").expect("built-in rig");
+    let opts = uw_core::analysis::AnalysisOptions { calib_depth_m: 0.6, range_m: (0.6, 0.6), ..Default::default() };
+    uw_core::analysis::analyze(rig.physical.as_ref().expect("physical"), &opts).expect("analysis").calibration
 }

@@ -633,8 +633,7 @@ mod tests {
     /// right projection's `Tx`) comes back with the same cameras and `left_from_right` (1e-9).
     #[test]
     fn stereo_calibration_round_trips_through_camera_calibrations() {
-        let rig = uw_core::presets::builtin_rig("housing").unwrap();
-        let calib = rig.calibrations[0].clone();
+        let calib = crate::fuzz::housing_calibration();
         let rect = uw_core::rectify::stereo_rectify(&calib, &Default::default()).unwrap();
         let (msg_l, msg_r) = calibration_messages(&rect, 0);
         let back = stereo_from_calibrations(&msg_l, &msg_r, calib.depth_m).unwrap();

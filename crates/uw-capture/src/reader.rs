@@ -310,12 +310,21 @@ impl<R: Read> Iterator for RecordingReader<R> {
             return None;
         }
         loop {
-            let event = match self.reader.next_event() {
-                None => {
+            // `mcap` 0.26's reader panics on some malformed chunks (an uncompressed chunk whose
+            // record runs past the chunk's end: "attempt to subtract with overflow" in
+            // linear_reader.rs, found by our fuzzer; release builds wrap instead). Such a panic
+            // is the damage of this recording: reading stops there and says so.
+            let reader = &mut self.reader;
+            let event = match std::panic::catch_unwind(std::panic::AssertUnwindSafe(move || { let r = reader; r.next_event() })) {
+                Ok(None) => {
                     self.done = true;
                     return None;
                 }
-                Some(e) => e,
+                Ok(Some(e)) => e,
+                Err(_) => {
+                    self.fail("a malformed chunk (a record runs past the end of its chunk)".into());
+                    return None;
+                }
             };
             match event {
                 Ok(LinearReadEvent::ReadRequest(need)) => {
