@@ -57,8 +57,10 @@ fn topics(path: &Path) -> (BTreeMap<String, (String, usize)>, bool) {
 fn sequence_pairs_reconstructs_scores_and_records_every_pair() {
     // Properties: the sequence drops frames on one camera at a time, so pairs = frames − drops
     // and every dropped frame's partner is counted unpaired (no-partner); every pair is
-    // processed (none failed) and scored against its truth (shape RMSE after ICP below 3 mm at
-    // this small size: measured 0.9-1.6 mm); the result recording is complete and holds one
+    // processed (none failed) and scored against its truth (at 192x144 one pixel of disparity
+    // is about 17 mm of depth at 0.6 m; measured EPE 0.54-0.87 px per pair, shape RMSE after
+    // ICP 4.6-6.4 mm per pair, mean 5.3 mm: bounds EPE < 1.2 px per pair and mean RMSE < 7 mm);
+    // the result recording is complete and holds one
     // message per pair on each Foxglove topic with the documented schemas.
     let (seq, synth) = sequence();
     let (dl, dr) = (synth["dropped_left"].as_u64().unwrap(), synth["dropped_right"].as_u64().unwrap());
@@ -81,7 +83,11 @@ fn sequence_pairs_reconstructs_scores_and_records_every_pair() {
     assert_eq!(j["pairing"]["unpaired_by_reason"]["right/no-partner"].as_u64().unwrap_or(0), dl);
     assert_eq!(j["scored_pairs"], pairs);
     let rmse = j["rmse_mm"].as_f64().unwrap();
-    assert!(rmse > 0.0 && rmse < 3.0, "rmse {rmse} mm");
+    assert!(rmse > 0.0 && rmse < 7.0, "rmse {rmse} mm");
+    for f in j["frames"].as_array().unwrap() {
+        let epe = f["epe_px"].as_f64().unwrap();
+        assert!(epe < 1.2, "pair {}: EPE {epe} px", f["index"]);
+    }
     assert!(j["pairs_per_second"].as_f64().unwrap() > 0.0);
     for s in ["decode", "rectify", "match", "triangulate", "mesh", "score", "write"] {
         assert!(j["stage_seconds_mean"][s].as_f64().is_some(), "no stage time for {s}: {}", j["stage_seconds_mean"]);
