@@ -1254,7 +1254,7 @@ def process_recording_json(
     first_pair: int = 0,
     max_pairs: int | None = None,
     matcher: str = "sgm",
-    depth_range_m: tuple[float, float] = (0.3, 1.0),
+    depth_range_m: tuple[float, float] = ...,
     score: bool = True,
     rig: str | PathLike[str] | None = None,
 ) -> str:
@@ -1262,11 +1262,33 @@ def process_recording_json(
     process`); writes their results to `output` (MCAP) and returns the summary as JSON text
     (`frames_read`, `pairs`, `processed`, `failed`, `pairs_per_second`, `rmse_mm`, `frames`)."""
 
+@final
+class SequenceSummary:
+    """What `synth_sequence` wrote."""
+
+    @property
+    def path(self) -> str: ...
+    @property
+    def frames(self) -> int: ...
+    @property
+    def dropped_left(self) -> int: ...
+    @property
+    def dropped_right(self) -> int: ...
+    @property
+    def messages(self) -> int: ...
+    @property
+    def bytes(self) -> int: ...
+    @property
+    def render_seconds(self) -> float: ...
+    @property
+    def seconds(self) -> float: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
 def synth_sequence(
     out: str | PathLike[str],
     frames: int,
     *,
-    size: tuple[int, int] = (640, 480),
+    size: tuple[int, int] = ...,
     fps: float = 30.0,
     seed: int = 0,
     depth_m: float = 0.6,
@@ -1274,6 +1296,6 @@ def synth_sequence(
     drop_probability: float = 0.02,
     supersample: int = 2,
     rig: str = "housing",
-) -> tuple[int, int, int]:
+) -> SequenceSummary:
     """Renders a swimming fish into an MCAP recording (as `uw-recon synth sequence`); returns
-    (frames, dropped_left, dropped_right)."""
+    what it wrote."""

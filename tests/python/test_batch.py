@@ -8,7 +8,7 @@ import pytest
 import uwcore
 from uwcore import batch
 
-ray = pytest.importorskip("ray")  # installed by scripts/setup.sh (python/requirements-server.txt)
+import ray  # noqa: F401  installed by scripts/setup.sh (python/requirements-server.txt); a missing ray fails, not skips
 
 
 def frames(summary_dir, rec):

@@ -31,8 +31,9 @@ def read(path: Path):
 def sequence(tmp_path_factory):
     d = tmp_path_factory.mktemp("seq")
     seq = d / "seq.mcap"
-    frames, dl, dr = uwcore.synth_sequence(str(seq), 6, size=(160, 120), supersample=1, seed=4, drop_probability=0.0)
-    assert (frames, dl, dr) == (6, 0, 0)
+    s = uwcore.synth_sequence(str(seq), 6, size=(160, 120), supersample=1, seed=4, drop_probability=0.0)
+    assert (s.frames, s.dropped_left, s.dropped_right) == (6, 0, 0)
+    assert s.bytes == seq.stat().st_size and s.to_dict()["frames"] == 6
     return seq
 
 

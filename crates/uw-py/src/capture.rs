@@ -2,6 +2,7 @@
 //! through the same pipeline and processor as `uw-recon process` (used by `uwcore.batch`).
 
 use crate::errors::{FormatError, InvalidParameterError};
+use crate::records::record;
 use pyo3::exceptions::PyOSError;
 use pyo3::prelude::*;
 use std::path::PathBuf;
@@ -46,8 +47,30 @@ fn process_recording_json(
     Ok(json.to_string())
 }
 
+record! {
+    /// What `synth_sequence` wrote (`uw_capture::record_sequence::SequenceSummary`).
+    PySequenceSummary => "SequenceSummary" {
+        /// The recording.
+        path: String,
+        /// Frames rendered.
+        frames: usize,
+        /// Frames the left camera dropped.
+        dropped_left: usize,
+        /// Frames the right camera dropped.
+        dropped_right: usize,
+        /// Messages written.
+        messages: u64,
+        /// Bytes of the recording.
+        bytes: u64,
+        /// Seconds spent rendering.
+        render_seconds: f64,
+        /// Seconds in all.
+        seconds: f64,
+    }
+}
+
 /// Renders a swimming fish (`uw-recon synth sequence`) into the MCAP recording `out`; returns
-/// `(frames, dropped_left, dropped_right)`.
+/// what it wrote.
 #[pyfunction]
 #[pyo3(signature = (out, frames, *, size=(640, 480), fps=30.0, seed=0, depth_m=0.6, jitter_ms=1.0, drop_probability=0.02, supersample=2, rig="housing"))]
 #[allow(clippy::too_many_arguments)]
@@ -63,7 +86,7 @@ fn synth_sequence(
     drop_probability: f64,
     supersample: u32,
     rig: &str,
-) -> PyResult<(usize, usize, usize)> {
+) -> PyResult<PySequenceSummary> {
     use uw_sim::scene::{SceneKind, SceneSpec};
     let rig = uw_core::presets::rig_from_name_or_path(rig).map_err(crate::errors::to_py)?;
     let mut scene = SceneSpec::new(SceneKind::Fish, depth_m);
@@ -75,12 +98,22 @@ fn synth_sequence(
     spec.jitter_s = jitter_ms * 1e-3;
     spec.drop_probability = drop_probability;
     let s = py.detach(|| uw_capture::record_sequence::write_sequence(&spec, &rig, &out, &mut |_| {})).map_err(err)?;
-    Ok((s.frames, s.dropped_left, s.dropped_right))
+    Ok(PySequenceSummary {
+        path: s.path.display().to_string(),
+        frames: s.frames,
+        dropped_left: s.dropped_left,
+        dropped_right: s.dropped_right,
+        messages: s.messages,
+        bytes: s.bytes,
+        render_seconds: s.render_seconds,
+        seconds: s.seconds,
+    })
 }
 
 /// Registers the functions.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(process_recording_json, m)?)?;
     m.add_function(wrap_pyfunction!(synth_sequence, m)?)?;
+    m.add_class::<PySequenceSummary>()?;
     Ok(())
 }
