@@ -106,6 +106,21 @@ fn sequence_pairs_reconstructs_scores_and_records_every_pair() {
     ] {
         assert_eq!(t.get(topic), Some(&(schema.to_string(), pairs as usize)), "{topic}: {t:?}");
     }
+    // `view` draws pair 1 of the result: three panels of the rectified size side by side, the
+    // disparity panel coloured where the fish is, the cloud panel with points drawn on its
+    // background; a pair the recording lacks is an error naming it.
+    let png = dir.join("frame.png");
+    let v = uw_recon().args(["view"]).arg(&out).args(["--frame", "1", "--out"]).arg(&png).output().unwrap();
+    assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
+    let img = image::open(&png).unwrap().to_rgb8();
+    let (w, h) = ((img.width() - 20) / 3, img.height() - 22);
+    assert_eq!(img.width(), 3 * w + 20);
+    let count = |x0: u32, keep: &dyn Fn(&image::Rgb<u8>) -> bool| (0..h).flat_map(|y| (0..w).map(move |x| (x, y))).filter(|&(x, y)| keep(img.get_pixel(x0 + x, 22 + y))).count();
+    let coloured = count(w + 10, &|p| p.0.iter().max().unwrap() - p.0.iter().min().unwrap() > 60);
+    let splats = count(2 * (w + 10), &|p| p.0 != [235, 238, 242]);
+    assert!(coloured > 300 && splats > 300, "disparity panel {coloured} coloured pixels, cloud panel {splats} points drawn");
+    let v = uw_recon().args(["view"]).arg(&out).args(["--frame", "99", "--out"]).arg(dir.join("no.png")).output().unwrap();
+    assert!(!v.status.success() && String::from_utf8_lossy(&v.stderr).contains("no pair 99"), "{}", String::from_utf8_lossy(&v.stderr));
     // The same input again gives the same disparities (deterministic pipeline).
     let (o2, j2) = process(seq, &dir.join("again.mcap"), &["--matcher", "sgm", "--no-score"]);
     assert!(o2.status.success());
