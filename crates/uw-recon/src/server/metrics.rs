@@ -69,7 +69,8 @@ impl Metrics {
         l.seconds_count += 1;
     }
 
-    /// Count of bad requests with `reason`.
+    /// Count of bad requests with `reason` (the tests read it; the server renders them all).
+    #[cfg(test)]
     pub fn bad_count(&self, reason: &str) -> u64 {
         self.labelled.lock().unwrap_or_else(|e| e.into_inner()).bad.get(reason).copied().unwrap_or(0)
     }
