@@ -374,7 +374,7 @@ pub fn stereo_from_calibrations(left: &CameraCalibration, right: &CameraCalibrat
         return Err(CaptureError::decode("right calibration", "P must hold 12 finite numbers with P[0] = f' > 0"));
     }
     let b = -right.p[3] / right.p[0];
-    if !(b > 0.0) {
+    if b.is_nan() || b <= 0.0 {
         return Err(CaptureError::Input(format!(
             "the right camera's P[3] = {} gives no baseline: the calibration messages carry no stereo extrinsics; give a rig file (--rig)",
             right.p[3]
@@ -554,6 +554,15 @@ pub fn mesh_from_scene_update(u: &SceneUpdate, what: &str) -> Result<TriMesh> {
     Ok(mesh)
 }
 
+/// The two `CameraCalibration` messages of a rectification (raw cameras, `R1`/`R2`, rectified
+/// projections with the right `Tx = −f·B`).
+pub fn calibration_messages(rect: &uw_core::rectify::StereoRectification, stamp_ns: u64) -> (CameraCalibration, CameraCalibration) {
+    let p = |c: &PinholeCamera, tx: f64| [c.fx, 0.0, c.cx, tx, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0];
+    let l = camera_calibration(&rect.raw_left, rect.rect_from_left.matrix(), p(&rect.left, 0.0), stamp_ns, "camera_left");
+    let r = camera_calibration(&rect.raw_right, rect.rect_from_right.matrix(), p(&rect.right, -rect.right.fx * rect.baseline_m), stamp_ns, "camera_right");
+    (l, r)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -602,12 +611,13 @@ mod tests {
     fn ros2_image_cdr_decodes() {
         let mut b = vec![0u8, 1, 0, 0];
         let mut body = Vec::new();
-        let pad = |v: &mut Vec<u8>, n: usize| while v.len() % n != 0 {
+        let pad = |v: &mut Vec<u8>, n: usize| while !v.len().is_multiple_of(n) {
             v.push(0)
         };
         body.extend_from_slice(&12i32.to_le_bytes());
         body.extend_from_slice(&5u32.to_le_bytes());
-        for s in ["cam\0"] {
+        {
+            let s = "cam\0";
             body.extend_from_slice(&(s.len() as u32).to_le_bytes());
             body.extend_from_slice(s.as_bytes());
         }
@@ -661,13 +671,4 @@ mod tests {
         assert_eq!(pts.len(), 3);
         assert_eq!(pts[2], ([0.0, 0.1, 0.6], [7, 8, 9]));
     }
-}
-
-/// The two `CameraCalibration` messages of a rectification (raw cameras, `R1`/`R2`, rectified
-/// projections with the right `Tx = −f·B`).
-pub fn calibration_messages(rect: &uw_core::rectify::StereoRectification, stamp_ns: u64) -> (CameraCalibration, CameraCalibration) {
-    let p = |c: &PinholeCamera, tx: f64| [c.fx, 0.0, c.cx, tx, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0];
-    let l = camera_calibration(&rect.raw_left, rect.rect_from_left.matrix(), p(&rect.left, 0.0), stamp_ns, "camera_left");
-    let r = camera_calibration(&rect.raw_right, rect.rect_from_right.matrix(), p(&rect.right, -rect.right.fx * rect.baseline_m), stamp_ns, "camera_right");
-    (l, r)
 }

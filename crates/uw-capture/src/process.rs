@@ -319,8 +319,8 @@ impl<K: std::hash::Hash + Eq + Clone, V> Recent<K, V> {
         self.map.get_mut(&k).expect("inserted")
     }
     fn insert(&mut self, k: K, v: V) {
-        if self.map.contains_key(&k) {
-            self.map.insert(k, v);
+        if let Some(slot) = self.map.get_mut(&k) {
+            *slot = v;
         } else {
             self.get_mut_or(k, || v);
         }

@@ -352,7 +352,7 @@ pub fn recorded_mesh(r: &Reconstruction, step: u32) -> Option<TriMesh> {
     if step <= 1 {
         return Some(full.clone());
     }
-    let keep: Vec<usize> = (0..r.pixels.len()).filter(|&i| r.pixels[i][0] % step == 0 && r.pixels[i][1] % step == 0).collect();
+    let keep: Vec<usize> = (0..r.pixels.len()).filter(|&i| r.pixels[i][0].is_multiple_of(step) && r.pixels[i][1].is_multiple_of(step)).collect();
     let dc = DisparityCloud { cloud: r.cloud.select(&keep), pixels: keep.iter().map(|&i| r.pixels[i]).collect() };
     let d = DisparityMeshOptions::default();
     let opts = DisparityMeshOptions { max_edge_px: d.max_edge_px * step as f64, max_edge_depth_ratio: d.max_edge_depth_ratio * step as f64 };

@@ -169,11 +169,10 @@ impl<R: Read> McapSource<R> {
     fn role(&self, topic: &str) -> Option<Role> {
         let t = topic.to_ascii_lowercase();
         for (side, explicit) in [(Side::Left, &self.options.left_topic), (Side::Right, &self.options.right_topic)] {
-            if let Some(name) = explicit {
-                if topic == name {
+            if let Some(name) = explicit
+                && topic == name {
                     return Some(Role::Image(side));
                 }
-            }
         }
         let side = if t.contains("left") {
             Side::Left
@@ -219,7 +218,7 @@ impl<R: Read> McapSource<R> {
             let side = self.role(&topic).map(|r| match r {
                 Role::Image(s) | Role::Mask(s) => s,
             });
-            let Some(side) = side else { return None };
+            let side = side?;
             match msgs::decode::<CameraCalibration>(&m.data, &what) {
                 Ok(c) => {
                     self.calibrations[if side == Side::Left { 0 } else { 1 }] = Some(c);

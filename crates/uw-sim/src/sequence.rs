@@ -184,8 +184,8 @@ impl SequenceSpec {
                 let drop = rng.uniform() < self.drop_probability;
                 let right_drops = rng.uniform() < 0.5;
                 FrameStamps {
-                    left_ns: (!(drop && !right_drops)).then_some((nominal + el).round() as u64),
-                    right_ns: (!(drop && right_drops)).then_some((nominal + er).round() as u64),
+                    left_ns: (!drop || right_drops).then_some((nominal + el).round() as u64),
+                    right_ns: (!drop || !right_drops).then_some((nominal + er).round() as u64),
                 }
             })
             .collect()
