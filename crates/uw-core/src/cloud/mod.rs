@@ -212,7 +212,6 @@ mod tests {
         let (pts, _) = plane_with_outliers(0, 0.0003);
         let normals = estimate_normals(&pts, 12, &Vector3::zeros()).unwrap();
         let truth = Vector3::new(0.1, 0.0, -1.0).normalize(); // toward the origin
-        let worst = normals.iter().map(|n| n.dot(&truth).clamp(-1.0, 1.0).acos().to_degrees()).fold(0.0, f64::max);
         for n in &normals {
             assert!((n.norm() - 1.0).abs() < 1e-12);
             assert!(n.dot(&truth) > 2f64.to_radians().cos(), "normal {n:?}");
