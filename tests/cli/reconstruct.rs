@@ -37,8 +37,9 @@ fn stderr(o: &Output) -> String {
 #[test]
 fn scene_dir_reconstructs_scores_and_writes_every_output() {
     // Property: exit 0; the JSON has the documented metric keys with sane values (SGM on this
-    // scene: EPE < 1 px, bad-2 < 1 %, density > 72 %; measured 0.39 px, 0.17 %, 82 %); every output file exists and the cloud
-    // PLY has as many points as the summary says (Poisson mesh too); progress went to stderr.
+    // scene: EPE < 1 px, bad-2 < 1 %, density > 72 %; measured 0.39 px, 0.17 %, 82 %); every output
+    // file exists and the cloud PLY has as many points as the summary says (Poisson mesh too);
+    // progress went to stderr.
     let out = tmpdir("scene-out");
     let o = uw_recon().args(["reconstruct", "--json", "--exact", "--poisson", "--scene-dir"]).arg(scene()).arg("--out").arg(&out).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
@@ -142,8 +143,9 @@ fn bad_input_fails_with_messages_naming_the_file_and_the_fix() {
 fn middlebury_folder_reconstructs_and_scores_like_its_scene() {
     // Property: a simulator render written as a Middlebury folder (calib.txt, im0/im1, disp0.pfm,
     // mask0nocc.png) reconstructs from the rectified pair alone, with the depth range taken from
-    // calib.txt's vmin/vmax, scores bad-2 < 2 % and density > 60 % (measured 0.9 %, 67 %), writes its cloud, and reports no shape RMSE
-    // (Middlebury has no surface); a folder without calib.txt is an error naming the file.
+    // calib.txt's vmin/vmax, scores bad-2 < 2 % and density > 60 % (measured 0.9 %, 67 %), writes
+    // its cloud, and reports no shape RMSE (Middlebury has no surface); a folder without calib.txt
+    // is an error naming the file.
     let dir = tmpdir("mb-scene");
     let o = uw_recon()
         .args(["synth", "scene", "--scene", "head", "--depth-m", "0.6", "--pattern", "wave", "--seed", "5"])

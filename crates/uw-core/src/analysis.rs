@@ -541,7 +541,8 @@ mod tests {
     }
 
     /// Away from the calibration depth the error grows: on the tank rig calibrated at 0.6 m, the
-    /// depth and reprojection errors at 0.3 m and 1.3 m both exceed those at 0.6 m by 50x (measured 130-260x).
+    /// depth and reprojection errors at 0.3 m and 1.3 m both exceed those at 0.6 m by 50x (measured
+    /// 130-260x).
     #[test]
     fn error_grows_away_from_calibration_depth() {
         let a = analyze(&phys("tank"), &small(CentreModel::Free, 0.6, (0.3, 1.3))).unwrap();

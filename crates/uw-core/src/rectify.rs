@@ -820,10 +820,10 @@ mod tests {
         assert_eq!(remap(&img, &rect.rect.maps(Side::Left)).unwrap(), rect.rectify(Side::Left, &img, "x").unwrap());
     }
 
-    /// Under water (built-in `housing` rig, exact refraction) rectified with the central fit at
-    /// 0.6 m: vertical disparity is small at the calibration depth (< 0.05 px max; measured 0.02) and larger away
-    /// from it (1.2 m > 0.6 m); with the port removed (exact pinhole, in air) and the in-air
-    /// cameras as calibration it is zero (< 1e-6 px).
+    /// Under water (built-in `housing` rig, exact refraction) rectified with the central fit at 0.6
+    /// m: vertical disparity is small at the calibration depth (< 0.05 px max; measured 0.02) and
+    /// larger away from it (1.2 m > 0.6 m); with the port removed (exact pinhole, in air) and the
+    /// in-air cameras as calibration it is zero (< 1e-6 px).
     #[test]
     fn underwater_vertical_disparity_grows_away_from_calibration_depth() {
         let rig = crate::presets::builtin_rig("housing").unwrap();

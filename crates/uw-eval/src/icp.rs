@@ -449,10 +449,10 @@ mod tests {
     #[test]
     fn noisy_points_give_rmse_of_the_noise() {
         // Property: with isotropic Gaussian noise σ = 0.5 mm per axis the distance to the surface
-        // is ≈ the normal component, N(0, σ): RMSE within 2 % of σ without trimming (measured 0.5 %). The pose
-        // found fits at least as well as the true one (it is the least-squares optimum; the
-        // gentle bumps fix in-plane motion only weakly, so noise moves it by ~0.15 mm / 0.04°
-        // here) and is within 0.3 mm / 0.1° of the truth.
+        // is ≈ the normal component, N(0, σ): RMSE within 2 % of σ without trimming (measured 0.5
+        // %). The pose found fits at least as well as the true one (it is the least-squares
+        // optimum; the gentle bumps fix in-plane motion only weakly, so noise moves it by ~0.15 mm
+        // / 0.04° here) and is within 0.3 mm / 0.1° of the truth.
         let mesh = bumpy(60);
         let truth = truth_pose();
         let sigma = 0.0005;

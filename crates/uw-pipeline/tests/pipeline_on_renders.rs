@@ -94,8 +94,8 @@ fn semi_dense_matcher_runs_through_the_pipeline() {
     assert!(s.epe_px < 1.0 && s.density_percent > 75.0 && s.rmse_mm.unwrap() < 8.0, "{s:?}");
 }
 
-/// Exact triangulation of the ground-truth disparity: the two refracted rays of each match
-/// nearly meet (mean gap < 5 µm, measured 1 µm; the only model error left is the ignored vertical offset),
+/// Exact triangulation of the ground-truth disparity: the two refracted rays of each match nearly
+/// meet (mean gap < 5 µm, measured 1 µm; the only model error left is the ignored vertical offset),
 /// and the approximate cloud of the same matches is kept for comparison.
 #[test]
 fn exact_triangulation_of_true_matches_closes_the_rays() {

@@ -432,8 +432,9 @@ mod tests {
     #[test]
     fn noisy_stereo_recovers_baseline_within_half_percent() {
         // Property: 0.1 px noise, 15 views -> baseline within 0.15 %, rotation within 0.1 degree,
-        // right fx within 0.15 % (measured 0.06 %, 0.06°, 0.07 %) (distortion accuracy is the mono tests' business), RMS near √2·0.1 px,
-        // depth = median board z within 0.4 mm (measured 0.13 mm).
+        // right fx within 0.15 % (measured 0.06 %, 0.06°, 0.07 %) (distortion accuracy is the mono
+        // tests' business), RMS near √2·0.1 px, depth = median board z within 0.4 mm (measured 0.13
+        // mm).
         let (l, r, ps) = stereo_views(15, 0.1, 21);
         for refine in [true, false] {
             let opts = StereoOptions { refine_intrinsics: refine, ..Default::default() };

@@ -869,9 +869,9 @@ pub(crate) mod tests {
 
     #[test]
     fn noisy_corners_recover_intrinsics_within_half_percent() {
-        // Property: 0.1 px Gaussian noise (per axis) over 15 views -> fx, fy, cx, cy within 0.25 % (measured 0.11 %),
-        // the distortion's effect within 0.1 px where 5+ views saw the board, RMS near the
-        // per-point noise √2·0.1 px.
+        // Property: 0.1 px Gaussian noise (per axis) over 15 views -> fx, fy, cx, cy within 0.25 %
+        // (measured 0.11 %), the distortion's effect within 0.1 px where 5+ views saw the board,
+        // RMS near the per-point noise √2·0.1 px.
         let cam = true_camera();
         let vs = views(&cam, &poses(15, 9), 0.1, 10);
         let res = calibrate_camera(&vs, 640, 480, &CalibrationOptions::default()).unwrap();

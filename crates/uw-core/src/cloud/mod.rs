@@ -206,7 +206,8 @@ mod tests {
         assert_eq!(kept, (0..n_in).collect::<Vec<_>>());
     }
 
-    /// Normals of the plane (0.3 mm noise, 2 cm spacing) are within 2° of the true normal (measured 1.04°) and face the viewpoint.
+    /// Normals of the plane (0.3 mm noise, 2 cm spacing) are within 2° of the true normal (measured
+    /// 1.04°) and face the viewpoint.
     #[test]
     fn pca_normals_of_a_plane_face_the_camera() {
         let (pts, _) = plane_with_outliers(0, 0.0003);

@@ -1221,7 +1221,8 @@ mod tests {
 
     #[test]
     fn mask_limits_output_to_the_mask() {
-        // Property: nothing outside the mask gets a disparity; > 97 % of the mask is within 1 px (measured 99.1 %).
+        // Property: nothing outside the mask gets a disparity; > 97 % of the mask is within 1 px
+        // (measured 99.1 %).
         let (l, r, truth, _) = scene(240, 160, 10.0, 0.05, 30.0);
         let mask = GrayImage::from_fn(240, 160, |x, y| Luma([if (90..170).contains(&x) && (30..120).contains(&y) { 255 } else { 0 }]));
         let params = SemiDenseParams { num_disparities: 40, ..Default::default() };

@@ -1442,8 +1442,8 @@ mod tests {
 
     #[test]
     fn a_volume_with_one_clear_minimum_per_pixel_is_decided_there() {
-        // Property: a synthetic volume whose costs are |d - d*(x)| scaled (d* a ramp 8..24 px)
-        // is decided at d* within 0.5 px on > 99 % of the pixels that have a partner (measured 100 %).
+        // Property: a synthetic volume whose costs are |d - d*(x)| scaled (d* a ramp 8..24 px) is
+        // decided at d* within 0.5 px on > 99 % of the pixels that have a partner (measured 100 %).
         let (w, h) = (96u32, 48u32);
         let truth = |x: u32| 8.0 + 16.0 * x as f32 / w as f32;
         let mut vol = CostVolume::new(w, h, 0, 32, 62).unwrap();
