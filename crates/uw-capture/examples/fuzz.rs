@@ -13,7 +13,7 @@
 
 #![allow(unsafe_code)] // the counting global allocator
 
-#[path = "../tests/common/alloc.rs"]
+#[path = "../../../tests/support/peak_alloc.rs"]
 mod alloc;
 
 use uw_capture::fuzz::{FuzzOptions, Target, run};
@@ -35,7 +35,7 @@ fn main() {
         if n % 100_000 == 0 {
             eprintln!("{}: {n} inputs, {:.0} s", target.name(), t0.elapsed().as_secs_f64());
         }
-    }, &alloc::peak_during);
+    }, &|f: &mut dyn FnMut() -> bool| alloc::peak_during(f));
     let mut j = r.to_json();
     j["seed"] = serde_json::json!(seed);
     println!("{}", serde_json::to_string_pretty(&j).expect("json"));

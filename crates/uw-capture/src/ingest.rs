@@ -17,7 +17,7 @@
 //! 4xx status, a label (for `/metrics`) and a message that names the part and the fix.
 
 use crate::http::{Head, HttpLimits, multipart_boundary, parse_multipart};
-use crate::msgs::{Decoded, ImageLimits, decode_png, decode_raw};
+use crate::msgs::{Decoded, ImageLimits, RawLayout, decode_png, decode_raw};
 use image::{GrayImage, RgbImage};
 
 /// A request refused, with the status to answer.
@@ -140,7 +140,7 @@ pub fn parse_pair(head: &Head, body: &[u8], rules: &IngestRules) -> Result<Pushe
                     _ => 1,
                 };
                 let step = w.saturating_mul(bpp_step(enc.as_str()));
-                decode_raw(*w, *h, enc, step, bytes, false, &rules.limits, &what).map_err(classify)
+                decode_raw(&RawLayout { width: *w, height: *h, encoding: enc, step, big_endian: false }, bytes, &rules.limits, &what).map_err(classify)
             }
             _ => {
                 if !bytes.starts_with(&[0x89, b'P', b'N', b'G']) {

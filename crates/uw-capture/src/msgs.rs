@@ -184,9 +184,25 @@ fn bytes_per_pixel(encoding: &str) -> Option<usize> {
     })
 }
 
+/// How raw pixel rows are laid out (the header fields of a `RawImage` or ROS `Image`).
+#[derive(Debug, Clone, Copy)]
+pub struct RawLayout<'a> {
+    /// Width, px.
+    pub width: u32,
+    /// Height, px.
+    pub height: u32,
+    /// Pixel encoding (`rgb8`, `mono16`, `32FC1`, ...).
+    pub encoding: &'a str,
+    /// Bytes from one row's start to the next.
+    pub step: u32,
+    /// Byte order of 16-bit and float data.
+    pub big_endian: bool,
+}
+
 /// Decodes raw pixel rows (`RawImage` or ROS `Image`): checks the encoding, size, step and data
-/// length first. `big_endian` applies to 16-bit and float data.
-pub fn decode_raw(width: u32, height: u32, encoding: &str, step: u32, data: &[u8], big_endian: bool, limits: &ImageLimits, what: &str) -> Result<Decoded> {
+/// length first.
+pub fn decode_raw(layout: &RawLayout<'_>, data: &[u8], limits: &ImageLimits, what: &str) -> Result<Decoded> {
+    let RawLayout { width, height, encoding, step, big_endian } = *layout;
     let bpp = bytes_per_pixel(encoding).ok_or_else(|| {
         CaptureError::decode(what, format!("unsupported raw encoding {encoding:?}; use rgb8, bgr8, rgba8, bgra8, mono8, mono16 or 32FC1"))
     })?;
@@ -238,7 +254,7 @@ pub fn decode_raw(width: u32, height: u32, encoding: &str, step: u32, data: &[u8
 
 /// Decodes a `RawImage`.
 pub fn decode_raw_image(m: &RawImage, limits: &ImageLimits, what: &str) -> Result<Decoded> {
-    decode_raw(m.width, m.height, &m.encoding, m.step, &m.data, false, limits, what)
+    decode_raw(&RawLayout { width: m.width, height: m.height, encoding: &m.encoding, step: m.step, big_endian: false }, &m.data, limits, what)
 }
 
 /// Decodes a `CompressedImage` (PNG only; bounded as [`uw_pipeline::load::decode_image`]).
@@ -312,7 +328,7 @@ pub fn decode_ros2_image(cdr: &[u8], limits: &ImageLimits, what: &str) -> Result
     let n = u32_at(&mut pos)? as usize;
     let data = body.get(pos..pos.saturating_add(n)).ok_or_else(|| bad("pixel data shorter than its length"))?;
     let stamp = if sec < 0 { 0 } else { sec as u64 * 1_000_000_000 + nsec.min(999_999_999) as u64 };
-    let img = decode_raw(width, height, &encoding, step, data, is_big, limits, what)?;
+    let img = decode_raw(&RawLayout { width, height, encoding: &encoding, step, big_endian: is_big }, data, limits, what)?;
     Ok((stamp, frame_id, img))
 }
 

@@ -3,16 +3,17 @@
 
 #![allow(unsafe_code)] // the counting global allocator
 
-mod common;
+#[path = "../../../tests/support/peak_alloc.rs"]
+mod peak_alloc;
 
-use common::alloc::{Counting, peak_during};
+use peak_alloc::{Counting, peak_during};
 use uw_capture::fuzz::{FuzzOptions, Target, run};
 
 #[global_allocator]
 static ALLOC: Counting = Counting;
 
 fn check(target: Target, cap_bytes: usize) {
-    let r = run(target, &FuzzOptions { inputs: 3000, seed: 7, slow_s: 2.0 }, &mut |_| {}, &peak_during);
+    let r = run(target, &FuzzOptions { inputs: 3000, seed: 7, slow_s: 2.0 }, &mut |_| {}, &|f: &mut dyn FnMut() -> bool| peak_during(f));
     assert_eq!(r.panics, 0, "{:?}", r.findings.iter().map(|f| &f.what).collect::<Vec<_>>());
     assert!(r.findings.is_empty(), "{:?}", r.findings.iter().map(|f| &f.what).collect::<Vec<_>>());
     assert!(r.accepted > 0 && r.refused > 0, "the seeds pass and mutations are refused: {:?}", r.to_json());

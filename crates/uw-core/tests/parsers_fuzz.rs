@@ -26,7 +26,6 @@ use nalgebra::{Isometry3, Vector3};
 use proptest::prelude::*;
 use proptest::sample::Index;
 use proptest::test_runner::RngSeed;
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::path::Path;
 use uw_core::cloud::PointCloud;
@@ -43,61 +42,12 @@ use uw_core::{PinholeCamera, Rig};
 // ---------------------------------------------------------------------------------------------
 // Peak-memory accounting, per thread (the test harness runs each test on its own thread).
 
-struct Counting;
-
-thread_local! {
-    static LIVE: Cell<isize> = const { Cell::new(0) };
-    static PEAK: Cell<isize> = const { Cell::new(0) };
-}
-
-fn note(delta: isize) {
-    let _ = LIVE.try_with(|live| {
-        let v = live.get() + delta;
-        live.set(v);
-        let _ = PEAK.try_with(|p| p.set(p.get().max(v)));
-    });
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        let p = unsafe { System.alloc(l) };
-        if !p.is_null() {
-            note(l.size() as isize);
-        }
-        p
-    }
-    unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
-        let p = unsafe { System.alloc_zeroed(l) };
-        if !p.is_null() {
-            note(l.size() as isize);
-        }
-        p
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) };
-        note(-(l.size() as isize));
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, new_size: usize) -> *mut u8 {
-        let q = unsafe { System.realloc(p, l, new_size) };
-        if !q.is_null() {
-            note(new_size as isize - l.size() as isize);
-        }
-        q
-    }
-}
+#[path = "../../../tests/support/peak_alloc.rs"]
+mod peak_alloc;
+use peak_alloc::{Counting, peak_during};
 
 #[global_allocator]
 static ALLOC: Counting = Counting;
-
-/// Runs `f` and returns its result with the peak heap growth (bytes) while it ran, counting the
-/// result itself.
-fn peak_during<T>(f: impl FnOnce() -> T) -> (T, usize) {
-    let base = LIVE.with(Cell::get);
-    PEAK.with(|p| p.set(base));
-    let r = f();
-    let peak = PEAK.with(Cell::get) - base;
-    (r, peak.max(0) as usize)
-}
 
 // ---------------------------------------------------------------------------------------------
 // Mutations.
