@@ -7,7 +7,7 @@
 
 use anyhow::{Context, Result};
 use std::path::PathBuf;
-use uw_sim::scene::{BubblePreset, PatternKind, SceneKind, SceneSpec, parse_size};
+use uw_sim::scene::parse_size;
 use uw_sim::sequence::SequenceSpec;
 
 /// Arguments of `uw-recon synth sequence`.
@@ -25,30 +25,15 @@ pub struct SequenceArgs {
     /// Image size WIDTHxHEIGHT.
     #[arg(long, default_value = "640x480")]
     pub size: String,
-    /// Centre depth of the swimming loop, metres.
-    #[arg(long, default_value_t = 0.6)]
-    pub depth_m: f64,
-    /// Projector pattern: wave, dots or none.
-    #[arg(long, default_value = "wave")]
-    pub pattern: String,
-    /// Bubbles rising through the view: none, little-near, little-far, much-near, much-far.
-    #[arg(long, default_value = "none")]
-    pub bubbles: String,
+    /// Where the fish swims, how it is lit, the rig and the seed.
+    #[command(flatten)]
+    pub look: super::synth::LookArgs,
     /// Standard deviation of each camera's timestamp error, milliseconds.
     #[arg(long, default_value_t = 1.0)]
     pub jitter_ms: f64,
     /// Probability that one camera drops a frame.
     #[arg(long, default_value_t = 0.02)]
     pub drop_probability: f64,
-    /// Random seed (texture, bubbles, noise, jitter, drops).
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Rig: a built-in name or a rig JSON file with a `physical` section.
-    #[arg(long, default_value = "housing")]
-    pub rig: String,
-    /// Sub-pixel samples per side.
-    #[arg(long, default_value_t = 2)]
-    pub supersample: u32,
     /// Output recording (.mcap).
     #[arg(long)]
     pub out: PathBuf,
@@ -59,15 +44,13 @@ pub struct SequenceArgs {
 
 /// Runs `synth sequence`.
 pub fn run(a: SequenceArgs) -> Result<()> {
-    let rig = uw_core::presets::rig_from_name_or_path(&a.rig).with_context(|| format!("--rig {}", a.rig))?;
-    let mut scene = SceneSpec::new(SceneKind::parse(&a.scene)?, a.depth_m);
-    scene.pattern = PatternKind::parse(&a.pattern)?;
-    scene.seed = a.seed;
+    let (rig, mut scene) = a.look.build(&a.scene)?;
     scene.size = Some(parse_size(&a.size)?);
-    scene.supersample = a.supersample;
+    // The sequence places its own rising bubbles frame by frame (`SequenceSpec::bubbles`).
+    let bubbles = std::mem::replace(&mut scene.bubbles, uw_sim::scene::BubblePreset::None);
     let mut spec = SequenceSpec::fish(scene, a.frames);
     spec.fps = a.fps;
-    spec.bubbles = BubblePreset::parse(&a.bubbles)?;
+    spec.bubbles = bubbles;
     spec.jitter_s = a.jitter_ms * 1e-3;
     spec.drop_probability = a.drop_probability;
     let t0 = std::time::Instant::now();

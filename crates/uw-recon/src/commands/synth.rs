@@ -40,21 +40,9 @@ pub struct SceneArgs {
     /// Target: board, fish, head, seabed or mesh:PATH (OBJ or PLY).
     #[arg(long, default_value = "board")]
     pub scene: String,
-    /// Distance of the target along the left optical axis, metres.
-    #[arg(long, default_value_t = 0.6)]
-    pub depth_m: f64,
-    /// Projector pattern: wave, dots or none.
-    #[arg(long, default_value = "wave")]
-    pub pattern: String,
-    /// Bubbles: none, little-near, little-far, much-near, much-far.
-    #[arg(long, default_value = "none")]
-    pub bubbles: String,
-    /// Random seed; the same seed gives the same bytes.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Rig: a built-in name (`housing`, `tank`) or a rig JSON file with a `physical` section.
-    #[arg(long, default_value = "housing")]
-    pub rig: String,
+    /// Where the target is, how it is lit, the rig and the seed.
+    #[command(flatten)]
+    pub look: LookArgs,
     /// Image size WIDTHxHEIGHT (cameras scaled by width, height cropped); default: the rig's.
     #[arg(long)]
     pub size: Option<String>,
@@ -64,9 +52,6 @@ pub struct SceneArgs {
     /// Depth at which the simulated calibration is fitted (default: --depth-m).
     #[arg(long)]
     pub calib_depth_m: Option<f64>,
-    /// Sub-pixel samples per side (S x S per pixel).
-    #[arg(long, default_value_t = 2)]
-    pub supersample: u32,
     /// No noise (read and shot noise off).
     #[arg(long)]
     pub no_noise: bool,
@@ -80,6 +65,47 @@ pub struct SceneArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+}
+
+/// The options `synth scene` and `synth sequence` share: the target's depth, the light on it,
+/// the rig, the seed and the sampling.
+#[derive(Debug, clap::Args)]
+pub struct LookArgs {
+    /// Distance of the target along the left optical axis, metres (for a sequence: the centre
+    /// of the swimming loop).
+    #[arg(long, default_value_t = 0.6)]
+    pub depth_m: f64,
+    /// Projector pattern: wave, dots or none.
+    #[arg(long, default_value = "wave")]
+    pub pattern: String,
+    /// Bubbles: none, little-near, little-far, much-near, much-far (in a sequence they rise
+    /// through the view).
+    #[arg(long, default_value = "none")]
+    pub bubbles: String,
+    /// Random seed (texture, bubbles, noise; in a sequence also jitter and drops); the same seed
+    /// gives the same bytes.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Rig: a built-in name (`housing`, `tank`) or a rig JSON file with a `physical` section.
+    #[arg(long, default_value = "housing")]
+    pub rig: String,
+    /// Sub-pixel samples per side (S x S per pixel).
+    #[arg(long, default_value_t = 2)]
+    pub supersample: u32,
+}
+
+impl LookArgs {
+    /// The rig, and a scene of `scene` (a `--scene` value) with these options.
+    pub fn build(&self, scene: &str) -> anyhow::Result<(uw_core::Rig, uw_sim::scene::SceneSpec)> {
+        use uw_sim::scene::{BubblePreset, PatternKind, SceneKind, SceneSpec};
+        let rig = uw_core::presets::rig_from_name_or_path(&self.rig).with_context(|| format!("--rig {}", self.rig))?;
+        let mut spec = SceneSpec::new(SceneKind::parse(scene)?, self.depth_m);
+        spec.pattern = PatternKind::parse(&self.pattern)?;
+        spec.bubbles = BubblePreset::parse(&self.bubbles)?;
+        spec.seed = self.seed;
+        spec.supersample = self.supersample;
+        Ok((rig, spec))
+    }
 }
 
 /// Arguments of `uw-recon synth calib`.
@@ -148,16 +174,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn scene(a: SceneArgs) -> anyhow::Result<()> {
-    use uw_sim::scene::{BubblePreset, PatternKind, SceneKind, SceneSpec, parse_size, render_scene, write_scene};
-    let rig = uw_core::presets::rig_from_name_or_path(&a.rig).with_context(|| format!("--rig {}", a.rig))?;
-    let mut spec = SceneSpec::new(SceneKind::parse(&a.scene)?, a.depth_m);
-    spec.pattern = PatternKind::parse(&a.pattern)?;
-    spec.bubbles = BubblePreset::parse(&a.bubbles)?;
-    spec.seed = a.seed;
+    use uw_sim::scene::{parse_size, render_scene, write_scene};
+    let (rig, mut spec) = a.look.build(&a.scene)?;
     spec.size = a.size.as_deref().map(parse_size).transpose()?;
     spec.texture = a.texture.clone();
     spec.calib_depth_m = a.calib_depth_m;
-    spec.supersample = a.supersample;
     if a.no_noise {
         spec.effects.read_noise = 0.0;
         spec.effects.full_well_e = 0.0;
