@@ -128,7 +128,10 @@ fn request(addr: &str, method: &str, path: &str, headers: &[(&str, String)], bod
     (status, hs, resp[end + 4..].to_vec())
 }
 
-fn post_pair(addr: &str, token: Option<&str>, stamp: u64, fields: Option<Vec<(&str, Option<&str>, Vec<u8>)>>) -> (u16, Vec<(String, String)>, serde_json::Value) {
+/// A multipart form field: name, file name, bytes.
+type Field<'a> = (&'a str, Option<&'a str>, Vec<u8>);
+
+fn post_pair(addr: &str, token: Option<&str>, stamp: u64, fields: Option<Vec<Field<'_>>>) -> (u16, Vec<(String, String)>, serde_json::Value) {
     let sc = scene();
     let l = stamp.to_string();
     let r = (stamp + 300_000).to_string();

@@ -157,8 +157,8 @@ fn run<T: RemapSample, const C: usize>(
                                 T::ZERO
                             }
                         };
-                        for c in 0..C {
-                            px[c] = T::blend(
+                        for (c, out) in px.iter_mut().enumerate() {
+                            *out = T::blend(
                                 tap(x0, y0, c),
                                 tap(x0 + 1, y0, c),
                                 tap(x0, y0 + 1, c),

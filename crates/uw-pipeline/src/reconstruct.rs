@@ -210,7 +210,7 @@ impl Pipeline {
             left_mask: input.left_mask.as_ref().map(|m| rectify_mask(&rectifier, Side::Left, m, "left mask")).transpose()?,
             right_mask: input.right_mask.as_ref().map(|m| rectify_mask(&rectifier, Side::Right, m, "right mask")).transpose()?,
         };
-        self.from_rectified(rect, rectified, phys, calib.depth_m, st, t0)
+        self.run_rectified(rect, rectified, phys, calib.depth_m, st, t0)
     }
 
     /// The stages after rectification, for a pair that is already rectified in `rect` (e.g.
@@ -227,10 +227,10 @@ impl Pipeline {
             ));
         }
         check_rectified_input(rect, input)?;
-        self.from_rectified(rect.clone(), input.clone(), None, None, StageTimer::new(progress), t0)
+        self.run_rectified(rect.clone(), input.clone(), None, None, StageTimer::new(progress), t0)
     }
 
-    fn from_rectified(
+    fn run_rectified(
         &self,
         rect: StereoRectification,
         input: RectifiedInput,

@@ -96,7 +96,10 @@ fn options(alpha: f64, zero_disparity: bool, new_size: Option<(u32, u32)>) -> Re
     RectifyOptions { alpha, zero_disparity, new_size }
 }
 
-fn map_arrays(py: Python<'_>, m: RemapMaps) -> PyResult<(Py<PyArray2<f32>>, Py<PyArray2<f32>>)> {
+/// A remap's `(map_x, map_y)` as numpy arrays.
+type MapPair = (Py<PyArray2<f32>>, Py<PyArray2<f32>>);
+
+fn map_arrays(py: Python<'_>, m: RemapMaps) -> PyResult<MapPair> {
     let shape = (m.height as usize, m.width as usize);
     let x = Array2::from_shape_vec(shape, m.map_x).map_err(err)?;
     let y = Array2::from_shape_vec(shape, m.map_y).map_err(err)?;

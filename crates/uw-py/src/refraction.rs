@@ -249,7 +249,7 @@ fn rig_physical(py: Python<'_>, rig: &Bound<'_, PyAny>) -> PyResult<PyPhysicalRi
         left: PyHousing { inner: p.left },
         right: PyHousing { inner: p.right },
         left_from_right: isometry(py, &p.left_from_right),
-        projector: p.projector.as_ref().map(|pr| PyHousing { inner: pr.housing.clone() }),
+        projector: p.projector.as_ref().map(|pr| PyHousing { inner: pr.housing }),
         left_from_projector: p.projector.as_ref().map(|pr| isometry(py, &pr.left_from_projector)),
     })
 }

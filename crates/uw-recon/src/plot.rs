@@ -137,7 +137,7 @@ pub struct PlotFrame {
 
 impl PlotFrame {
     /// The pixel `(column, row)` at which the data point `(x, y)` is drawn.
-    pub fn to_pixel(&self, x: f64, y: f64) -> (f64, f64) {
+    pub fn to_pixel(self, x: f64, y: f64) -> (f64, f64) {
         let u = self.left + (x - self.x_range.0) / (self.x_range.1 - self.x_range.0) * (self.right - self.left);
         let v = self.bottom - (y - self.y_range.0) / (self.y_range.1 - self.y_range.0) * (self.bottom - self.top);
         (u, v)
