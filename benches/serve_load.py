@@ -170,8 +170,8 @@ def main() -> int:
         # Let the warm-up's queue drain before the measured run.
         while status(host, port)["queue_depth"] > 0:
             time.sleep(0.2)
-        load.accepted += warm.accepted
     else:
+        warm = None
         rate = float(a.rate)
     t_run = time.monotonic()
     load.run(rate=rate, duration=a.duration)
@@ -185,8 +185,11 @@ def main() -> int:
             for _, ch, m in make_reader(f).iter_messages(topics=["/metrics"]):
                 d = json.loads(m.data)
                 recorded[d["index"]] = d.get("latency_s")
-    lost = sorted(set(load.accepted) - set(recorded))
+    warm_ids = warm.accepted if warm else []
+    lost = sorted(set(load.accepted + warm_ids) - set(recorded))
+    # Latency of the measured run only: the warm-up fills the queue on purpose.
     lat = [recorded[i] for i in load.accepted if recorded.get(i) is not None]
+    warm_lat = [recorded[i] for i in warm_ids if recorded.get(i) is not None]
     report = {
         "matcher": a.matcher,
         "size": a.size,
@@ -194,6 +197,11 @@ def main() -> int:
         "duration_s": run_s,
         "requests_by_status": {str(k): v for k, v in sorted(load.statuses.items())},
         "accepted": len(load.accepted),
+        "warmup": {
+            "requests_by_status": {str(k): v for k, v in sorted(warm.statuses.items())} if warm else {},
+            "accepted": len(warm_ids),
+            "latency_s": {"p50": percentile(warm_lat, 0.5), "p99": percentile(warm_lat, 0.99)},
+        },
         "rejected_429": load.statuses.get(429, 0),
         "processed": len(recorded),
         "lost": len(lost),
