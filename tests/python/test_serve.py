@@ -1,10 +1,15 @@
 """`uw-recon serve` under a short sustained load and a kill -9, checked with the Python `mcap`
 package (the binary is the one `cargo test` builds: target/debug/uw-recon, or $UW_RECON)."""
 
+import http.client
 import json
 import os
+import signal
+import struct
 import subprocess
 import sys
+import time
+import uuid
 from pathlib import Path
 
 import pytest
@@ -57,3 +62,78 @@ def test_kill_9_restart_and_mcap_readability(uw_recon, tmp_path):
     assert t["exit_code"] == 0 and t["damage"] and 0 < t["processed"] < 12, t
     u = rep["unwritable_journal"]
     assert (u["before"], u["while_unwritable"], u["after"]) == (202, 503, 202) and "cannot journal" in u["reason"], u
+
+
+def test_live_view_speaks_the_foxglove_websocket_protocol(uw_recon, tmp_path):
+    # Property: what the Foxglove app sees. A client that offers the Foxglove SDK subprotocol is
+    # accepted with it, is told the server's name, is advertised the recording's topics
+    # (/rectified/left, /disparity, /cloud, /metrics, ...) with their schemas once pairs flow,
+    # and after subscribing receives each processed pair's messages as binary MessageData
+    # frames (opcode 1, subscription id, log time): the /metrics payload is the JSON of a pair
+    # the server acknowledged, and its log time is that pair's left stamp.
+    from websockets.sync.client import connect
+
+    scene = tmp_path / "scene"
+    subprocess.run([uw_recon, "synth", "scene", "--scene", "fish", "--size", "160x120", "--out", str(scene)], check=True, stdout=subprocess.DEVNULL)
+    srv = subprocess.Popen(
+        [uw_recon, "serve", "--listen", "127.0.0.1:0", "--live", "127.0.0.1:0", "--rig", str(scene / "rig.json"), "--out", str(tmp_path / "srv")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    try:
+        first = json.loads(srv.stdout.readline())
+        host, port = first["listening"].rsplit(":", 1)
+        files = {k: (scene / f).read_bytes() for k, f in [("left", "left.png"), ("right", "right.png"), ("left_mask", "mask.png"), ("right_mask", "mask_right.png")]}
+
+        def post(stamp: int) -> int:
+            b = "uwlive" + uuid.uuid4().hex
+            body = bytearray()
+            for name, data in list(files.items()) + [("left_stamp_ns", str(stamp).encode()), ("right_stamp_ns", str(stamp).encode())]:
+                body += f'--{b}\r\nContent-Disposition: form-data; name="{name}"; filename="{name}"\r\n\r\n'.encode() + data + b"\r\n"
+            body += f"--{b}--\r\n".encode()
+            c = http.client.HTTPConnection(host, int(port), timeout=60)
+            c.request("POST", "/v1/pairs", body=bytes(body), headers={"Content-Type": f"multipart/form-data; boundary={b}"})
+            r = c.getresponse()
+            assert r.status == 202, r.read()
+            return json.loads(r.read())["id"]
+
+        with connect(f"ws://{first['live']}/", subprotocols=["foxglove.sdk.v1"], open_timeout=30) as ws:
+            assert ws.subprotocol == "foxglove.sdk.v1"
+            info = json.loads(ws.recv(timeout=30))
+            assert info["op"] == "serverInfo" and info["name"] == "uw-recon serve", info
+            # Channels appear with the first pair processed while a client is connected.
+            channels: dict[str, dict] = {}
+            stamp = 1_767_225_600_000_000_000
+            deadline = time.monotonic() + 120
+            post(stamp)
+            while "/metrics" not in channels:
+                assert time.monotonic() < deadline, f"no /metrics channel advertised; got {sorted(channels)}"
+                m = ws.recv(timeout=120)
+                if isinstance(m, str) and json.loads(m)["op"] == "advertise":
+                    for ch in json.loads(m)["channels"]:
+                        channels[ch["topic"]] = ch
+            for topic in ["/rectified/left", "/rectified/right", "/disparity", "/cloud", "/mesh", "/tf"]:
+                assert topic in channels, (topic, sorted(channels))
+            assert channels["/cloud"]["schemaName"] == "foxglove.PointCloud" and channels["/disparity"]["schemaName"] == "foxglove.RawImage", channels
+            subs = {i: ch["topic"] for i, ch in enumerate(channels.values(), start=1)}
+            ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": i, "channelId": channels[t]["id"]} for i, t in subs.items()]}))
+            time.sleep(0.5)
+            stamp2 = stamp + 33_333_333
+            pid = post(stamp2)
+            got: dict[str, int] = {}
+            while "/metrics" not in got or "/cloud" not in got:
+                assert time.monotonic() < deadline, f"no messages on /metrics and /cloud; got {got}"
+                m = ws.recv(timeout=120)
+                if isinstance(m, bytes):
+                    op, sub, log_time = struct.unpack_from("<BIQ", m)
+                    assert op == 1, op
+                    topic = subs[sub]
+                    got[topic] = len(m) - 13
+                    if topic == "/metrics":
+                        d = json.loads(m[13:])
+                        assert d["index"] == pid and log_time == stamp2, (d, log_time)
+            assert got["/cloud"] > 1000, got
+    finally:
+        srv.send_signal(signal.SIGTERM)
+        srv.wait(timeout=300)
