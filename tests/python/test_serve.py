@@ -95,8 +95,10 @@ def test_live_view_speaks_the_foxglove_websocket_protocol(uw_recon, tmp_path):
             c = http.client.HTTPConnection(host, int(port), timeout=60)
             c.request("POST", "/v1/pairs", body=bytes(body), headers={"Content-Type": f"multipart/form-data; boundary={b}"})
             r = c.getresponse()
-            assert r.status == 202, r.read()
-            return json.loads(r.read())["id"]
+            status, data = r.status, r.read()
+            c.close()
+            assert status == 202, data
+            return json.loads(data)["id"]
 
         with connect(f"ws://{first['live']}/", subprotocols=["foxglove.sdk.v1"], open_timeout=30) as ws:
             assert ws.subprotocol == "foxglove.sdk.v1"
@@ -137,3 +139,4 @@ def test_live_view_speaks_the_foxglove_websocket_protocol(uw_recon, tmp_path):
     finally:
         srv.send_signal(signal.SIGTERM)
         srv.wait(timeout=300)
+        srv.stdout.close()
