@@ -1246,3 +1246,56 @@ def read_pfm(path: _Path) -> _F32:
 
 def write_pfm(path: _Path, image: _F32) -> None:
     """Writes a float32 (H, W) array as a grey little-endian PFM."""
+
+def process_recording_json(
+    input: str | PathLike[str],
+    output: str | PathLike[str] | None = None,
+    *,
+    first_pair: int = 0,
+    max_pairs: int | None = None,
+    matcher: str = "sgm",
+    depth_range_m: tuple[float, float] = ...,
+    score: bool = True,
+    rig: str | PathLike[str] | None = None,
+) -> str:
+    """Processes pairs first_pair..first_pair+max_pairs of an MCAP recording (as `uw-recon
+    process`); writes their results to `output` (MCAP) and returns the summary as JSON text
+    (`frames_read`, `pairs`, `processed`, `failed`, `pairs_per_second`, `rmse_mm`, `frames`)."""
+
+@final
+class SequenceSummary:
+    """What `synth_sequence` wrote."""
+
+    @property
+    def path(self) -> str: ...
+    @property
+    def frames(self) -> int: ...
+    @property
+    def dropped_left(self) -> int: ...
+    @property
+    def dropped_right(self) -> int: ...
+    @property
+    def messages(self) -> int: ...
+    @property
+    def bytes(self) -> int: ...
+    @property
+    def render_seconds(self) -> float: ...
+    @property
+    def seconds(self) -> float: ...
+    def to_dict(self) -> dict[str, Any]: ...
+
+def synth_sequence(
+    out: str | PathLike[str],
+    frames: int,
+    *,
+    size: tuple[int, int] = ...,
+    fps: float = 30.0,
+    seed: int = 0,
+    depth_m: float = 0.6,
+    jitter_ms: float = 1.0,
+    drop_probability: float = 0.02,
+    supersample: int = 2,
+    rig: str = "housing",
+) -> SequenceSummary:
+    """Renders a swimming fish into an MCAP recording (as `uw-recon synth sequence`); returns
+    what it wrote."""

@@ -8,6 +8,9 @@
 //! `uw_sim::scene::write_scene`). `--format middlebury` writes the Middlebury layout
 //! instead (`calib.txt`, `im0.png`, `im1.png`, `disp0.pfm`, `mask0nocc.png`:
 //! `uw_eval::middlebury`), `--format both` writes both into the same folder.
+//!
+//! `uw-recon synth sequence --frames 360 --fps 30 --out seq.mcap` renders a swimming fish as an
+//! MCAP recording (`commands::sequence`).
 
 use anyhow::Context;
 use std::path::PathBuf;
@@ -27,6 +30,8 @@ pub enum What {
     Calib(CalibArgs),
     /// Render a stereo pair of a scene (board, fish, head, seabed, mesh) with ground truth.
     Scene(SceneArgs),
+    /// Render a swimming fish as an MCAP recording of two cameras (jitter, drops, ground truth).
+    Sequence(super::sequence::SequenceArgs),
 }
 
 /// Arguments of `uw-recon synth scene`.
@@ -35,21 +40,9 @@ pub struct SceneArgs {
     /// Target: board, fish, head, seabed or mesh:PATH (OBJ or PLY).
     #[arg(long, default_value = "board")]
     pub scene: String,
-    /// Distance of the target along the left optical axis, metres.
-    #[arg(long, default_value_t = 0.6)]
-    pub depth_m: f64,
-    /// Projector pattern: wave, dots or none.
-    #[arg(long, default_value = "wave")]
-    pub pattern: String,
-    /// Bubbles: none, little-near, little-far, much-near, much-far.
-    #[arg(long, default_value = "none")]
-    pub bubbles: String,
-    /// Random seed; the same seed gives the same bytes.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Rig: a built-in name (`housing`, `tank`) or a rig JSON file with a `physical` section.
-    #[arg(long, default_value = "housing")]
-    pub rig: String,
+    /// Where the target is, how it is lit, the rig and the seed.
+    #[command(flatten)]
+    pub look: LookArgs,
     /// Image size WIDTHxHEIGHT (cameras scaled by width, height cropped); default: the rig's.
     #[arg(long)]
     pub size: Option<String>,
@@ -59,9 +52,6 @@ pub struct SceneArgs {
     /// Depth at which the simulated calibration is fitted (default: --depth-m).
     #[arg(long)]
     pub calib_depth_m: Option<f64>,
-    /// Sub-pixel samples per side (S x S per pixel).
-    #[arg(long, default_value_t = 2)]
-    pub supersample: u32,
     /// No noise (read and shot noise off).
     #[arg(long)]
     pub no_noise: bool,
@@ -75,6 +65,47 @@ pub struct SceneArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+}
+
+/// The options `synth scene` and `synth sequence` share: the target's depth, the light on it,
+/// the rig, the seed and the sampling.
+#[derive(Debug, clap::Args)]
+pub struct LookArgs {
+    /// Distance of the target along the left optical axis, metres (for a sequence: the centre
+    /// of the swimming loop).
+    #[arg(long, default_value_t = 0.6)]
+    pub depth_m: f64,
+    /// Projector pattern: wave, dots or none.
+    #[arg(long, default_value = "wave")]
+    pub pattern: String,
+    /// Bubbles: none, little-near, little-far, much-near, much-far (in a sequence they rise
+    /// through the view).
+    #[arg(long, default_value = "none")]
+    pub bubbles: String,
+    /// Random seed (texture, bubbles, noise; in a sequence also jitter and drops); the same seed
+    /// gives the same bytes.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Rig: a built-in name (`housing`, `tank`) or a rig JSON file with a `physical` section.
+    #[arg(long, default_value = "housing")]
+    pub rig: String,
+    /// Sub-pixel samples per side (S x S per pixel).
+    #[arg(long, default_value_t = 2)]
+    pub supersample: u32,
+}
+
+impl LookArgs {
+    /// The rig, and a scene of `scene` (a `--scene` value) with these options.
+    pub fn build(&self, scene: &str) -> anyhow::Result<(uw_core::Rig, uw_sim::scene::SceneSpec)> {
+        use uw_sim::scene::{BubblePreset, PatternKind, SceneKind, SceneSpec};
+        let rig = uw_core::presets::rig_from_name_or_path(&self.rig).with_context(|| format!("--rig {}", self.rig))?;
+        let mut spec = SceneSpec::new(SceneKind::parse(scene)?, self.depth_m);
+        spec.pattern = PatternKind::parse(&self.pattern)?;
+        spec.bubbles = BubblePreset::parse(&self.bubbles)?;
+        spec.seed = self.seed;
+        spec.supersample = self.supersample;
+        Ok((rig, spec))
+    }
 }
 
 /// Arguments of `uw-recon synth calib`.
@@ -138,20 +169,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     match args.what {
         What::Calib(a) => calib(a),
         What::Scene(a) => scene(a),
+        What::Sequence(a) => super::sequence::run(a),
     }
 }
 
 fn scene(a: SceneArgs) -> anyhow::Result<()> {
-    use uw_sim::scene::{BubblePreset, PatternKind, SceneKind, SceneSpec, parse_size, render_scene, write_scene};
-    let rig = uw_core::presets::rig_from_name_or_path(&a.rig).with_context(|| format!("--rig {}", a.rig))?;
-    let mut spec = SceneSpec::new(SceneKind::parse(&a.scene)?, a.depth_m);
-    spec.pattern = PatternKind::parse(&a.pattern)?;
-    spec.bubbles = BubblePreset::parse(&a.bubbles)?;
-    spec.seed = a.seed;
+    use uw_sim::scene::{parse_size, render_scene, write_scene};
+    let (rig, mut spec) = a.look.build(&a.scene)?;
     spec.size = a.size.as_deref().map(parse_size).transpose()?;
     spec.texture = a.texture.clone();
     spec.calib_depth_m = a.calib_depth_m;
-    spec.supersample = a.supersample;
     if a.no_noise {
         spec.effects.read_noise = 0.0;
         spec.effects.full_well_e = 0.0;
