@@ -1,8 +1,10 @@
 //! Point clouds: positions with optional colours, normals and per-point confidence; statistical
 //! and radius outlier removal; normals by local PCA. Neighbour queries use the small k-d tree in
-//! [`kdtree`].
+//! [`kdtree`]; clouds from an image grid (a disparity map) can use the image neighbours instead,
+//! with [`organised`].
 
 pub mod kdtree;
+pub mod organised;
 
 use crate::error::{Error, Result};
 use kdtree::KdTree;

@@ -1,0 +1,411 @@
+//! Organised clouds: points that came from an image grid (a disparity map), so that the image
+//! neighbours of a point are its candidate 3-D neighbours and no k-d tree is needed.
+//!
+//! [`OrganisedCloud`] is the view: a `width x height` grid whose cells hold the index of the point
+//! seen through that pixel, or nothing. On it:
+//!
+//! - [`OrganisedCloud::statistical_outlier_indices`]: statistical outlier removal with the
+//!   `(2r+1)²` image window in place of the `k` nearest neighbours;
+//! - [`OrganisedCloud::normals`]: PCA normals over the window, without the neighbours across a
+//!   depth discontinuity.
+//!
+//! Both visit each window directly (`(2r+1)²` grid lookups per point, in parallel on
+//! [`crate::par`]), which is O(n·r²) with no tree to build. The k-d tree functions of
+//! [`crate::cloud`] stay the choice for unorganised input.
+//!
+//! # Window and k
+//!
+//! A full window of radius `r` holds `(2r+1)² − 1` neighbours: 8 for `r = 1`, 24 for `r = 2`,
+//! 48 for `r = 3`. [`window_radius_for_k`] gives the smallest `r` whose full window holds at least
+//! `k` neighbours (k = 16 or 24 → r = 2), which is how the pipeline maps its `k` options.
+
+use super::PointCloud;
+use crate::error::{Error, Result};
+use nalgebra::{Matrix3, SymmetricEigen, Vector3};
+
+/// Grid cell without a point.
+const EMPTY: u32 = u32::MAX;
+
+/// Largest grid accepted (cells): 2²⁸, e.g. 16384 x 16384, far beyond any camera here; it bounds
+/// the allocation a corrupt size could ask for.
+const MAX_CELLS: usize = 1 << 28;
+
+/// Default depth-discontinuity bound of [`OrganisedCloud::normals`]: a neighbour is used when its
+/// range from the viewpoint differs from the centre's by at most 2 % of the centre's range (the
+/// value of PCL's `max_depth_change_factor` default, 0.02, used here as a relative bound).
+pub const DEFAULT_MAX_DEPTH_CHANGE: f64 = 0.02;
+
+/// The smallest window radius `r` whose full `(2r+1)²` window holds at least `k` neighbours
+/// (itself excluded): 1 for k ≤ 8, 2 for k ≤ 24, 3 for k ≤ 48. At least 1.
+pub fn window_radius_for_k(k: usize) -> usize {
+    let mut r = 1;
+    while (2 * r + 1) * (2 * r + 1) - 1 < k {
+        r += 1;
+    }
+    r
+}
+
+/// An organised view of a cloud: which point each pixel of a `width x height` grid sees.
+#[derive(Debug, Clone)]
+pub struct OrganisedCloud<'a> {
+    positions: &'a [Vector3<f64>],
+    pixels: &'a [[u32; 2]],
+    width: usize,
+    height: usize,
+    grid: Vec<u32>,
+}
+
+impl<'a> OrganisedCloud<'a> {
+    /// The view of `positions`, point `i` seen through pixel `pixels[i] = [x, y]` of a
+    /// `(width, height)` grid (for a [`crate::triangulate::DisparityCloud`]: its `pixels` and the
+    /// rectified left image's size).
+    ///
+    /// Errors when the lengths differ, a pixel lies outside the grid, two points share a pixel,
+    /// a position is not finite, or the grid is empty or absurdly large.
+    pub fn new(positions: &'a [Vector3<f64>], pixels: &'a [[u32; 2]], (width, height): (u32, u32)) -> Result<Self> {
+        if positions.len() != pixels.len() {
+            return Err(Error::Mismatch(format!(
+                "organised cloud: {} positions but {} pixels; give one pixel per point (DisparityCloud::pixels)",
+                positions.len(),
+                pixels.len()
+            )));
+        }
+        let (w, h) = (width as usize, height as usize);
+        let cells = w.checked_mul(h).filter(|&c| c > 0 && c <= MAX_CELLS).ok_or_else(|| {
+            Error::invalid("grid size", format!("{width}x{height} is not a usable image size; give the size of the image the pixels index"))
+        })?;
+        if positions.len() >= EMPTY as usize {
+            return Err(Error::invalid("positions", format!("{} points do not fit a 32-bit index", positions.len())));
+        }
+        let mut grid = vec![EMPTY; cells];
+        for (i, &[x, y]) in pixels.iter().enumerate() {
+            if x >= width || y >= height {
+                return Err(Error::invalid("pixels", format!("point {i} has pixel ({x}, {y}), outside the {width}x{height} grid")));
+            }
+            let cell = &mut grid[y as usize * w + x as usize];
+            if *cell != EMPTY {
+                return Err(Error::invalid("pixels", format!("points {} and {i} share pixel ({x}, {y}); an organised cloud has one point per pixel", *cell)));
+            }
+            *cell = i as u32;
+        }
+        if let Some(i) = positions.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
+            return Err(Error::invalid("positions", format!("point {i} is not finite ({:?})", positions[i])));
+        }
+        Ok(OrganisedCloud { positions, pixels, width: w, height: h, grid })
+    }
+
+    /// The view of a [`PointCloud`]'s positions.
+    pub fn of_cloud(cloud: &'a PointCloud, pixels: &'a [[u32; 2]], size: (u32, u32)) -> Result<Self> {
+        Self::new(&cloud.positions, pixels, size)
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.positions.len()
+    }
+
+    /// Whether the view has no points.
+    pub fn is_empty(&self) -> bool {
+        self.positions.is_empty()
+    }
+
+    /// Grid size `(width, height)`.
+    pub fn size(&self) -> (usize, usize) {
+        (self.width, self.height)
+    }
+
+    /// The point seen through pixel `(x, y)`, if any (`None` also outside the grid).
+    pub fn point_at(&self, x: usize, y: usize) -> Option<usize> {
+        if x >= self.width || y >= self.height {
+            return None;
+        }
+        let c = self.grid[y * self.width + x];
+        (c != EMPTY).then_some(c as usize)
+    }
+
+    /// Calls `f(j)` for every point `j ≠ i` in the `(2r+1)²` window around point `i`'s pixel.
+    #[inline]
+    fn for_window(&self, i: usize, r: usize, mut f: impl FnMut(usize)) {
+        let [x, y] = self.pixels[i];
+        let (x, y) = (x as usize, y as usize);
+        let (x0, x1) = (x.saturating_sub(r), (x + r).min(self.width - 1));
+        let (y0, y1) = (y.saturating_sub(r), (y + r).min(self.height - 1));
+        for yy in y0..=y1 {
+            let row = &self.grid[yy * self.width + x0..=yy * self.width + x1];
+            for &c in row {
+                if c != EMPTY && c as usize != i {
+                    f(c as usize);
+                }
+            }
+        }
+    }
+
+    /// Statistical outlier removal on the grid: for each point the mean distance `m_i` to the
+    /// points in its `(2·radius_px+1)²` image window (itself excluded); with `μ`, `σ` the mean
+    /// and standard deviation of the `m_i`, a point is kept when `m_i ≤ μ + std_ratio·σ` (the rule
+    /// of [`super::statistical_outlier_indices`]). Returns the kept indices, ascending.
+    ///
+    /// What differs from the k-d tree version: the window neighbours are the image neighbours,
+    /// not exactly the `k` nearest in 3-D (across a depth edge they include the far side, so
+    /// points along depth edges score higher); their number varies with the valid pixels around
+    /// (`m_i` is the mean over those present); and a point with no valid window neighbour is an
+    /// outlier (removed, and left out of `μ` and `σ`).
+    pub fn statistical_outlier_indices(&self, radius_px: usize, std_ratio: f64) -> Result<Vec<usize>> {
+        check_radius(radius_px)?;
+        if !std_ratio.is_finite() {
+            return Err(Error::invalid("std_ratio", format!("must be finite, got {std_ratio}")));
+        }
+        let idx: Vec<usize> = (0..self.len()).collect();
+        let mean_dist: Vec<f64> = crate::par::par_map(&idx, |&i| {
+            let p = self.positions[i];
+            let (mut sum, mut n) = (0.0, 0usize);
+            self.for_window(i, radius_px, |j| {
+                sum += (self.positions[j] - p).norm();
+                n += 1;
+            });
+            if n == 0 { f64::INFINITY } else { sum / n as f64 }
+        });
+        let finite: Vec<f64> = mean_dist.iter().copied().filter(|m| m.is_finite()).collect();
+        if finite.is_empty() {
+            return Ok(Vec::new());
+        }
+        let mu = finite.iter().sum::<f64>() / finite.len() as f64;
+        let var = finite.iter().map(|m| (m - mu).powi(2)).sum::<f64>() / finite.len() as f64;
+        let limit = mu + std_ratio * var.sqrt();
+        Ok((0..self.len()).filter(|&i| mean_dist[i] <= limit).collect())
+    }
+
+    /// [`Self::statistical_outlier_indices`] applied to `cloud` (the cloud this view was built
+    /// on), with its pixels: the cloud and pixels without the outliers.
+    pub fn remove_statistical_outliers(&self, cloud: &PointCloud, radius_px: usize, std_ratio: f64) -> Result<(PointCloud, Vec<[u32; 2]>)> {
+        if cloud.positions.len() != self.len() {
+            return Err(Error::Mismatch(format!("cloud has {} points, the organised view {}", cloud.len(), self.len())));
+        }
+        let keep = self.statistical_outlier_indices(radius_px, std_ratio)?;
+        Ok((cloud.select(&keep), keep.iter().map(|&i| self.pixels[i]).collect()))
+    }
+
+    /// Normals by PCA over the image window: for each point, the covariance of itself and the
+    /// points of its `(2·radius_px+1)²` window whose range from `viewpoint` is within
+    /// `max_depth_change` (relative: `|‖q − v‖ − ‖p − v‖| ≤ max_depth_change·‖p − v‖`) of the
+    /// centre's; the normal is the eigenvector of the smallest eigenvalue, flipped toward
+    /// `viewpoint` (`n·(v − p) ≥ 0`), as [`super::estimate_normals`] does.
+    ///
+    /// This is the covariance method of PCL's organised normal estimation
+    /// (`IntegralImageNormalEstimation` with `COVARIANCE_MATRIX`), but with the depth check made per
+    /// neighbour against the centre instead of through PCL's depth-change map and adaptive window;
+    /// that check is why the window is visited directly rather than summed from integral images
+    /// (a summed-area table cannot leave out the neighbours beyond a depth edge).
+    ///
+    /// Fallback: a point with fewer than 3 usable neighbours, or whose usable neighbours are
+    /// collinear with it (second-smallest eigenvalue ≤ 1e-12 of the largest), gets the unit view
+    /// direction `(v − p)/‖v − p‖` (`(0, 0, −1)` if `p = v`). Never NaN.
+    pub fn normals(&self, radius_px: usize, max_depth_change: f64, viewpoint: &Vector3<f64>) -> Result<Vec<Vector3<f64>>> {
+        check_radius(radius_px)?;
+        if !(max_depth_change.is_finite() && max_depth_change > 0.0) {
+            return Err(Error::invalid("max_depth_change", format!("must be a finite fraction > 0 (e.g. 0.02), got {max_depth_change}")));
+        }
+        if !viewpoint.iter().all(|v| v.is_finite()) {
+            return Err(Error::invalid("viewpoint", format!("must be finite, got {viewpoint:?}")));
+        }
+        let idx: Vec<usize> = (0..self.len()).collect();
+        Ok(crate::par::par_map(&idx, |&i| {
+            let p = self.positions[i];
+            let view = viewpoint - p;
+            let range = view.norm();
+            let bound = max_depth_change * range;
+            // Moments about the centre point: the offsets are millimetres, so the covariance
+            // E[dd^T] - E[d]E[d]^T loses nothing to cancellation.
+            let (mut s1, mut s2, mut n) = (Vector3::zeros(), Matrix3::zeros(), 1usize);
+            self.for_window(i, radius_px, |j| {
+                let q = self.positions[j];
+                if ((viewpoint - q).norm() - range).abs() <= bound {
+                    let d = q - p;
+                    s1 += d;
+                    s2 += d * d.transpose();
+                    n += 1;
+                }
+            });
+            let fallback = || if range > 0.0 { view / range } else { -Vector3::z() };
+            if n < 4 {
+                return fallback();
+            }
+            let mean = s1 / n as f64;
+            let cov = s2 / n as f64 - mean * mean.transpose();
+            let eig = SymmetricEigen::new(cov);
+            let mut order = [0, 1, 2];
+            order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+            let (l_mid, l_max) = (eig.eigenvalues[order[1]], eig.eigenvalues[order[2]]);
+            if !(l_max > 0.0) || l_mid <= 1e-12 * l_max {
+                return fallback();
+            }
+            let mut nrm: Vector3<f64> = eig.eigenvectors.column(order[0]).into_owned();
+            nrm.normalize_mut();
+            if !nrm.iter().all(|v| v.is_finite()) {
+                return fallback();
+            }
+            if nrm.dot(&view) < 0.0 {
+                nrm = -nrm;
+            }
+            nrm
+        }))
+    }
+}
+
+fn check_radius(radius_px: usize) -> Result<()> {
+    if radius_px == 0 {
+        return Err(Error::invalid("radius_px", "the window radius must be at least 1 pixel (a 3x3 window)"));
+    }
+    if radius_px > 64 {
+        return Err(Error::invalid("radius_px", format!("{radius_px} px is an absurd window radius; give 1 to 64 (k = 24 is r = 2)")));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+
+    /// A `w x h` grid seeing the plane `n·p = 0.6 m` (n = (0.1, −0.05, 1) normalised) through a
+    /// pinhole with f = 500 px at the origin: every pixel has a point. Returns points, pixels, n.
+    fn plane_grid(w: u32, h: u32) -> (Vec<Vector3<f64>>, Vec<[u32; 2]>, Vector3<f64>) {
+        let n = Vector3::new(0.1, -0.05, 1.0).normalize();
+        let d = 0.6; // n·p = d
+        let (mut pts, mut px) = (Vec::new(), Vec::new());
+        for y in 0..h {
+            for x in 0..w {
+                let ray = Vector3::new((x as f64 - w as f64 / 2.0) / 500.0, (y as f64 - h as f64 / 2.0) / 500.0, 1.0);
+                pts.push(ray * (d / n.dot(&ray)));
+                px.push([x, y]);
+            }
+        }
+        (pts, px, n)
+    }
+
+    #[test]
+    fn window_radius_matches_k() {
+        assert_eq!([1, 8, 9, 16, 24, 25, 48].map(window_radius_for_k), [1, 1, 2, 2, 2, 3, 3]);
+    }
+
+    /// Property: on an exact plane every normal equals the plane's normal, facing the origin, to
+    /// 1e-9 (also at the grid border and next to holes in the grid), for r = 1, 2, 3.
+    #[test]
+    fn normals_of_an_exact_plane_are_exact() {
+        let (pts, px, n) = plane_grid(40, 30);
+        // Holes: drop every 7th point two pixels or more inside the border (so that even a corner
+        // keeps its 3 neighbours at r = 1).
+        let inside = |[x, y]: [u32; 2]| (2..38).contains(&x) && (2..28).contains(&y);
+        let keep: Vec<usize> = (0..pts.len()).filter(|&i| !(inside(px[i]) && i % 7 == 3)).collect();
+        let pts: Vec<_> = keep.iter().map(|&i| pts[i]).collect();
+        let px: Vec<_> = keep.iter().map(|&i| px[i]).collect();
+        let org = OrganisedCloud::new(&pts, &px, (40, 30)).unwrap();
+        for r in [1, 2, 3] {
+            let normals = org.normals(r, DEFAULT_MAX_DEPTH_CHANGE, &Vector3::zeros()).unwrap();
+            for (i, m) in normals.iter().enumerate() {
+                // n points away from the origin (n·p = d > 0); the normal faces the origin.
+                assert!((m + n).norm() < 1e-9, "r {r} point {i}: {m:?} vs {:?}", -n);
+            }
+        }
+    }
+
+    /// Property: a step in depth (two planes, 0.5 m and 0.7 m) does not bend the normals next
+    /// to the step: with the depth bound every normal is the plane's (within 1e-9); without it
+    /// (bound 1.0 lets everything in) the points along the step tilt by more than 10°.
+    #[test]
+    fn depth_bound_keeps_normals_sharp_at_a_step() {
+        let (w, h) = (30u32, 20u32);
+        let (mut pts, mut px) = (Vec::new(), Vec::new());
+        for y in 0..h {
+            for x in 0..w {
+                let z = if x < w / 2 { 0.5 } else { 0.7 };
+                pts.push(Vector3::new((x as f64 - 15.0) / 500.0 * z, (y as f64 - 10.0) / 500.0 * z, z));
+                px.push([x, y]);
+            }
+        }
+        let org = OrganisedCloud::new(&pts, &px, (w, h)).unwrap();
+        let sharp = org.normals(2, DEFAULT_MAX_DEPTH_CHANGE, &Vector3::zeros()).unwrap();
+        assert!(sharp.iter().all(|m| (m - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-9));
+        let blurred = org.normals(2, 1.0, &Vector3::zeros()).unwrap();
+        let tilted = blurred.iter().filter(|m| m.z > -10f64.to_radians().cos()).count();
+        assert!(tilted >= 2 * h as usize, "only {tilted} normals tilted at the step");
+    }
+
+    /// Property: isolated points (no window neighbour) and points with too few or collinear
+    /// neighbours get the unit view direction, never NaN; an isolated point is an outlier.
+    #[test]
+    fn sparse_points_fall_back_to_the_view_direction() {
+        // A lone point, and a row of five (collinear; the ends have 2 neighbours in the window).
+        let mut pts = vec![Vector3::new(0.1, 0.0, 1.0)];
+        let mut px = vec![[0, 0]];
+        for k in 0..5 {
+            pts.push(Vector3::new(0.002 * k as f64, 0.0, 1.0));
+            px.push([10 + k, 10]);
+        }
+        let org = OrganisedCloud::new(&pts, &px, (20, 20)).unwrap();
+        let normals = org.normals(2, DEFAULT_MAX_DEPTH_CHANGE, &Vector3::zeros()).unwrap();
+        for (p, m) in pts.iter().zip(&normals) {
+            assert!((m + p.normalize()).norm() < 1e-12, "{m:?}");
+        }
+        let kept = org.statistical_outlier_indices(2, 1.0).unwrap();
+        assert_eq!(kept, vec![1, 2, 3, 4, 5], "the isolated point must be the only outlier");
+    }
+
+    /// Property: far outliers injected into a noisy organised plane (each replacing the point of
+    /// its pixel, 5–30 cm off the surface) are all removed with r = 2, α = 1, and at least 99 % of
+    /// the clean points are kept (measured 2936 of 2940, 99.86 %).
+    #[test]
+    fn organised_removal_drops_injected_outliers() {
+        let (mut pts, px, n) = plane_grid(60, 50);
+        let mut rng = Rng::new(11);
+        for p in &mut pts {
+            *p += n * (0.0005 * rng.normal());
+        }
+        let mut bad = Vec::new();
+        while bad.len() < 60 {
+            let i = (rng.uniform() * pts.len() as f64) as usize % pts.len();
+            if !bad.contains(&i) {
+                bad.push(i);
+                let off = rng.range(0.05, 0.3) * if rng.uniform() < 0.5 { -1.0 } else { 1.0 };
+                let range = pts[i].norm();
+                pts[i] *= 1.0 + off / range;
+            }
+        }
+        let org = OrganisedCloud::new(&pts, &px, (60, 50)).unwrap();
+        let kept = org.statistical_outlier_indices(2, 1.0).unwrap();
+        assert!(kept.iter().all(|i| !bad.contains(i)), "an outlier survived");
+        let clean = pts.len() - bad.len();
+        eprintln!("kept {} of {clean} clean points", kept.len());
+        assert!(kept.len() as f64 >= 0.99 * clean as f64, "kept only {} of {clean}", kept.len());
+    }
+
+    /// Bad input gets an error naming it, never a panic.
+    #[test]
+    fn bad_input_is_an_error() {
+        let pts = vec![Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.01, 0.0, 1.0)];
+        let msg = |r: Result<OrganisedCloud<'_>>| r.unwrap_err().to_string();
+        assert!(msg(OrganisedCloud::new(&pts, &[[0, 0]], (4, 4))).contains("1 pixels"));
+        assert!(msg(OrganisedCloud::new(&pts, &[[0, 0], [4, 0]], (4, 4))).contains("outside the 4x4 grid"));
+        assert!(msg(OrganisedCloud::new(&pts, &[[0, 0], [0, 4]], (4, 4))).contains("outside"));
+        assert!(msg(OrganisedCloud::new(&pts, &[[1, 1], [1, 1]], (4, 4))).contains("share pixel (1, 1)"));
+        assert!(msg(OrganisedCloud::new(&pts, &[[0, 0], [1, 0]], (0, 4))).contains("grid size"));
+        assert!(msg(OrganisedCloud::new(&pts, &[[0, 0], [1, 0]], (u32::MAX, u32::MAX))).contains("grid size"));
+        let nan = vec![Vector3::new(0.0, 0.0, 1.0), Vector3::new(f64::NAN, 0.0, 1.0)];
+        assert!(msg(OrganisedCloud::new(&nan, &[[0, 0], [1, 0]], (4, 4))).contains("point 1 is not finite"));
+        let org = OrganisedCloud::new(&pts, &[[0, 0], [1, 0]], (4, 4)).unwrap();
+        assert!(org.statistical_outlier_indices(0, 1.0).unwrap_err().to_string().contains("radius_px"));
+        assert!(org.statistical_outlier_indices(2, f64::NAN).unwrap_err().to_string().contains("std_ratio"));
+        assert!(org.statistical_outlier_indices(2, f64::INFINITY).is_err());
+        assert!(org.normals(0, 0.02, &Vector3::zeros()).is_err());
+        assert!(org.normals(1000, 0.02, &Vector3::zeros()).is_err());
+        assert!(org.normals(1, f64::NAN, &Vector3::zeros()).is_err());
+        assert!(org.normals(1, 0.0, &Vector3::zeros()).is_err());
+        assert!(org.normals(1, 0.02, &Vector3::new(f64::NAN, 0.0, 0.0)).is_err());
+        let other = PointCloud::from_positions(vec![Vector3::zeros()]);
+        assert!(matches!(org.remove_statistical_outliers(&other, 1, 1.0), Err(Error::Mismatch(_))));
+        // An empty view is fine and yields nothing.
+        let empty = OrganisedCloud::new(&[], &[], (4, 4)).unwrap();
+        assert!(empty.statistical_outlier_indices(1, 1.0).unwrap().is_empty());
+        assert!(empty.normals(1, 0.02, &Vector3::zeros()).unwrap().is_empty());
+    }
+}
