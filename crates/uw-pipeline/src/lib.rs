@@ -31,7 +31,9 @@
 //!    ([`ReconstructOptions::exact_triangulation`]): the rectified left pixel `(x, y)` and right
 //!    pixel `(x − d, y)` are taken back to raw pixels and their rays through the flat ports are
 //!    intersected ([`uw_core::triangulate::triangulate_refractive`]).
-//! 6. **outliers** (statistical) and **normals** (PCA, facing the camera).
+//! 6. **outliers** (statistical) and **normals** (PCA, facing the camera), over each point's
+//!    image window in the disparity grid ([`NeighbourSearch::Organised`], the default) or its
+//!    k nearest neighbours by k-d tree ([`NeighbourSearch::KdTree`]).
 //! 7. **mesh**: the 2.5-D Delaunay mesh of the disparity map (UVs index the texture);
 //!    **poisson** (optional): screened Poisson on the oriented cloud.
 //! 8. **texture** ([`TextureRestorer`], optional): the clean texture the mesh and the point
@@ -62,7 +64,7 @@ pub mod stage;
 pub mod texture;
 
 pub use estimate::{DisparityEstimator, MatchPair, SemiDense, Sgm};
-pub use options::ReconstructOptions;
+pub use options::{NeighbourSearch, ReconstructOptions};
 pub use output::{colorize_disparity, summary_json, write_outputs};
 pub use reconstruct::{ExactStats, Pipeline, Reconstruction, RectifiedInput, StereoInput, disparity_range_for_depths, reconstruct};
 pub use segment::{Segmenter, TargetMasks};

@@ -1,10 +1,27 @@
 //! Options of the pipeline's geometric stages (the estimator, segmenter and restorer carry their
 //! own parameters).
 
+use uw_core::cloud::organised::DEFAULT_MAX_DEPTH_CHANGE;
 use uw_core::error::{Error, Result, ensure_positive};
 use uw_core::mesh::DisparityMeshOptions;
 use uw_core::mesh::poisson::PoissonOptions;
 use uw_core::rectify::RectifyOptions;
+
+/// How the outliers and normals stages find each point's neighbours.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum NeighbourSearch {
+    /// The image window of the point's pixel in the disparity grid
+    /// ([`uw_core::cloud::organised`]): for the outliers of radius
+    /// [`uw_core::cloud::organised::window_radius_for_k`]`(outlier_k)` (k = 16 → a 5x5
+    /// window, 24 neighbours); the normals leave out the neighbours beyond
+    /// [`ReconstructOptions::normals_max_depth_change`], in a window of radius
+    /// [`ReconstructOptions::normals_window_radius_px`]. No k-d tree: several times faster.
+    #[default]
+    Organised,
+    /// The `k` nearest neighbours in 3-D by k-d tree ([`uw_core::cloud::statistical_outlier_indices`],
+    /// [`uw_core::cloud::estimate_normals`]): the behaviour before the organised path.
+    KdTree,
+}
 
 /// Options of [`crate::Pipeline`]; `Default` is what the command line uses.
 #[derive(Debug, Clone, PartialEq)]
@@ -31,13 +48,27 @@ pub struct ReconstructOptions {
     pub disparity_margin_px: f64,
     /// Pixels with a matcher confidence below this are not triangulated.
     pub min_confidence: f32,
-    /// Statistical outlier removal: neighbours per point (0 disables the stage).
+    /// Statistical outlier removal: neighbours per point (0 disables the stage). With
+    /// [`NeighbourSearch::Organised`] the image window of radius
+    /// [`uw_core::cloud::organised::window_radius_for_k`]`(outlier_k)` (16 → 5x5).
     pub outlier_k: usize,
     /// Statistical outlier removal: kept when the mean neighbour distance is at most
     /// `mean + outlier_std_ratio · std`.
     pub outlier_std_ratio: f64,
-    /// Neighbours for the PCA normals.
+    /// Neighbours for the PCA normals of the k-d tree path.
     pub normals_k: usize,
+    /// Window radius of the organised normals, pixels (4: a 9x9 window). Wider than the k = 16
+    /// of the k-d tree (a 5x5 window would match it in count) because stereo depth noise
+    /// dominates a small window: on SGM clouds of simulator renders the median angle to the true
+    /// normals was 27.1° (seabed, 640x480) and 52.7° (fish, 320x240) with r = 2, 12.9° and 29.5°
+    /// with r = 4, against 24.0° and 36.4° for the k-d tree with k = 16.
+    pub normals_window_radius_px: usize,
+    /// Neighbour search of the outliers and normals stages ([`NeighbourSearch::Organised`] by
+    /// default; [`NeighbourSearch::KdTree`] for the k-nearest behaviour).
+    pub neighbours: NeighbourSearch,
+    /// Organised normals: a window neighbour is used when its range from the camera differs from
+    /// the centre's by at most this fraction of the centre's range (a depth-discontinuity bound).
+    pub normals_max_depth_change: f64,
     /// Options of the 2.5-D mesh.
     pub mesh_options: DisparityMeshOptions,
     /// Options of screened Poisson.
@@ -60,6 +91,9 @@ impl Default for ReconstructOptions {
             outlier_k: 16,
             outlier_std_ratio: 2.0,
             normals_k: 16,
+            normals_window_radius_px: 4,
+            neighbours: NeighbourSearch::Organised,
+            normals_max_depth_change: DEFAULT_MAX_DEPTH_CHANGE,
             mesh_options: DisparityMeshOptions::default(),
             poisson_options: PoissonOptions::default(),
         }
@@ -90,6 +124,18 @@ impl ReconstructOptions {
         }
         if !self.outlier_std_ratio.is_finite() {
             return Err(Error::invalid("outlier_std_ratio", "must be finite"));
+        }
+        if !(self.normals_max_depth_change.is_finite() && self.normals_max_depth_change > 0.0) {
+            return Err(Error::invalid(
+                "normals_max_depth_change",
+                format!("must be a finite fraction > 0 (e.g. 0.02), got {}", self.normals_max_depth_change),
+            ));
+        }
+        if !(1..=64).contains(&self.normals_window_radius_px) {
+            return Err(Error::invalid(
+                "normals_window_radius_px",
+                format!("must be 1 to 64 pixels (4 is a 9x9 window), got {}", self.normals_window_radius_px),
+            ));
         }
         if self.normals_k < 3 {
             return Err(Error::invalid("normals_k", format!("a plane needs at least 3 neighbours, got {}", self.normals_k)));

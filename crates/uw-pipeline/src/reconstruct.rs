@@ -2,7 +2,7 @@
 //! reconstruction.
 
 use crate::estimate::{DisparityEstimator, MatchPair, Sgm};
-use crate::options::ReconstructOptions;
+use crate::options::{NeighbourSearch, ReconstructOptions};
 use crate::segment::{Segmenter, TargetMasks};
 use crate::stage::{Progress, StageTimer};
 use crate::texture::TextureRestorer;
@@ -11,6 +11,7 @@ use nalgebra::{Vector2, Vector3};
 use serde::Serialize;
 use std::sync::Arc;
 use std::time::Instant;
+use uw_core::cloud::organised::{OrganisedCloud, window_radius_for_k};
 use uw_core::cloud::{PointCloud, statistical_outlier_indices};
 use uw_core::error::{Error, Result};
 use uw_core::mesh::poisson::screened_poisson;
@@ -305,15 +306,28 @@ impl Pipeline {
 
         if opts.outlier_k > 0 && dc.cloud.len() > opts.outlier_k {
             st.begin("outliers");
-            let keep = statistical_outlier_indices(&dc.cloud.positions, opts.outlier_k, opts.outlier_std_ratio)?;
+            let keep = match opts.neighbours {
+                NeighbourSearch::Organised => OrganisedCloud::new(&dc.cloud.positions, &dc.pixels, rectified_left.dimensions())?
+                    .statistical_outlier_indices(window_radius_for_k(opts.outlier_k), opts.outlier_std_ratio)?,
+                NeighbourSearch::KdTree => statistical_outlier_indices(&dc.cloud.positions, opts.outlier_k, opts.outlier_std_ratio)?,
+            };
             dc.cloud = dc.cloud.select(&keep);
             dc.pixels = keep.iter().map(|&i| dc.pixels[i]).collect();
             approximate_cloud = approximate_cloud.map(|c| c.select(&keep));
         }
 
         st.begin("normals");
-        let k = opts.normals_k.min(dc.cloud.len());
-        dc.cloud.estimate_normals(k.max(3), &Vector3::zeros())?;
+        match opts.neighbours {
+            NeighbourSearch::Organised => {
+                let org = OrganisedCloud::new(&dc.cloud.positions, &dc.pixels, rectified_left.dimensions())?;
+                let normals = org.normals(opts.normals_window_radius_px, opts.normals_max_depth_change, &Vector3::zeros())?;
+                dc.cloud.normals = Some(normals);
+            }
+            NeighbourSearch::KdTree => {
+                let k = opts.normals_k.min(dc.cloud.len());
+                dc.cloud.estimate_normals(k.max(3), &Vector3::zeros())?;
+            }
+        }
 
         let mut mesh = None;
         if opts.mesh {

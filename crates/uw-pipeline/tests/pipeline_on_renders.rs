@@ -7,7 +7,7 @@ use std::sync::Arc;
 use uw_core::triangulate::{DisparityOptions, triangulate_disparity};
 use uw_eval::{GroundTruth, load_scene_dir, score, shape_rmse_mm};
 use uw_pipeline::reconstruct::exact_points;
-use uw_pipeline::{Pipeline, ReconstructOptions, SemiDense, StereoInput, reconstruct, summary_json, write_outputs};
+use uw_pipeline::{NeighbourSearch, Pipeline, ReconstructOptions, SemiDense, StereoInput, reconstruct, summary_json, write_outputs};
 use uw_sim::scene::{PatternKind, SceneKind, SceneRender, SceneSpec, render_scene};
 
 /// A 320x240 fish at 0.6 m with the wave pattern, 1 sample per pixel (fast in debug).
@@ -116,6 +116,60 @@ fn exact_triangulation_of_true_matches_closes_the_rays() {
     assert!(gaps.len() * 100 > pixels.len() * 99);
     let mean_gap = gaps.iter().sum::<f64>() / gaps.len() as f64;
     assert!(mean_gap < 5e-6, "mean gap {} mm", mean_gap * 1e3);
+}
+
+/// The organised outliers and normals (the default) against the k-d tree path on the rendered
+/// fish (320x240, SGM):
+/// - on the noise-free cloud of the true disparity, the organised normals (the default 9x9
+///   window) are within 5° of the k-d tree PCA normals (k = 16) for at least 85 % of the points
+///   (measured 90.1 %; the rest is curvature the wider window smooths);
+/// - on the SGM cloud, measured against those true normals at the same pixel, the organised
+///   median error is below the k-d tree's (measured 29.5° against 36.4°) and below 35°;
+/// - the k-d tree run ([`NeighbourSearch::KdTree`]) and the organised one keep point counts
+///   within 1.5 % (measured 4812 and 4839, 0.6 %) and both clouds score RMSE < 6 mm against the
+///   truth mesh (measured 3.33 and 3.36 mm).
+#[test]
+fn organised_neighbours_agree_with_the_kd_tree() {
+    use nalgebra::Vector3;
+    use uw_core::cloud::organised::{DEFAULT_MAX_DEPTH_CHANGE, OrganisedCloud};
+    let r = fish();
+    let rec = reconstruct(&r.rig, &input(&r), &opts(), &mut |_, _| {}).unwrap();
+    let size = rec.rectified_left.dimensions();
+    let tc = triangulate_disparity(r.disparity.as_ref().unwrap(), None, None, &rec.rectification, &DisparityOptions::default()).unwrap();
+    let torg = OrganisedCloud::new(&tc.cloud.positions, &tc.pixels, size).unwrap();
+    let tn = torg.normals(opts().normals_window_radius_px, DEFAULT_MAX_DEPTH_CHANGE, &Vector3::zeros()).unwrap();
+    let tn_kd = uw_core::cloud::estimate_normals(&tc.cloud.positions, 16, &Vector3::zeros()).unwrap();
+    let agree5 = tn.iter().zip(&tn_kd).filter(|(a, b)| a.dot(b) >= 5f64.to_radians().cos()).count() as f64 / tn.len() as f64;
+
+    let org = rec.cloud.normals.as_ref().unwrap();
+    assert!(org.iter().all(|n| (n.norm() - 1.0).abs() < 1e-9), "normals must be unit, never NaN");
+    let kd = uw_core::cloud::estimate_normals(&rec.cloud.positions, 16, &Vector3::zeros()).unwrap();
+    let median_err = |normals: &[Vector3<f64>]| {
+        let mut e: Vec<f64> = rec
+            .pixels
+            .iter()
+            .zip(normals)
+            .filter_map(|(&[x, y], n)| torg.point_at(x as usize, y as usize).map(|j| n.dot(&tn[j]).clamp(-1.0, 1.0).acos().to_degrees()))
+            .collect();
+        e.sort_by(f64::total_cmp);
+        e[e.len() / 2]
+    };
+    let (e_org, e_kd) = (median_err(org), median_err(&kd));
+    eprintln!("truth cloud {} points: within 5 deg {agree5:.4}; SGM cloud median error organised {e_org:.2} deg, k-d tree {e_kd:.2} deg", tn.len());
+
+    let kd_opts = ReconstructOptions { neighbours: NeighbourSearch::KdTree, ..opts() };
+    let rec_kd = reconstruct(&r.rig, &input(&r), &kd_opts, &mut |_, _| {}).unwrap();
+    let (a, b) = (rec.cloud.len() as f64, rec_kd.cloud.len() as f64);
+    eprintln!("kept: organised {a}, k-d tree {b}");
+    let truth = GroundTruth { disparity: r.disparity.clone(), mesh: Some(r.mesh.clone()), depth_m: Some(0.6) };
+    for rc in [&rec, &rec_kd] {
+        let s = score(rc, &truth).unwrap();
+        eprintln!("{s:?}");
+        assert!(s.rmse_mm.unwrap() < 6.0, "{s:?}");
+    }
+    assert!(agree5 >= 0.85, "only {agree5} of the true-cloud normals agree within 5 deg");
+    assert!(e_org < e_kd && e_org < 35.0, "organised median error {e_org} deg vs k-d tree {e_kd} deg");
+    assert!((a - b).abs() <= 0.015 * b, "organised kept {a}, k-d tree {b}");
 }
 
 /// Bad input fails with errors that say what to fix: size mismatch between the images, a
