@@ -12,7 +12,8 @@ those points with the same neighbourhood size k:
   `orient_normals_towards_camera_location([0, 0, 0])` (uw orients toward the camera too).
 
 uw: k nearest by k-d tree, or the 5x5 image window (k = 16 -> r = 2, 24 neighbours) of the
-organised path. All on every core (Open3D: OpenMP; uw: its rayon pool). Reports median times and
+organised path; the organised normals also with the pipeline's default 9x9 window (r = 4). The
+example also runs the whole pipeline on the SGM cloud both ways and reports its stage times. All on every core (Open3D: OpenMP; uw: its rayon pool). Reports median times and
 the ratios Open3D / uw.
 
 Usage (release build; needs `pip install numpy open3d==0.20.0`, Open3D needs libusb-1.0-0):
@@ -82,6 +83,7 @@ def main() -> None:
         open3d_over_kdtree_normals=o3d_n_s / uw["kdtree_normals_s"],
         kdtree_over_organised_outliers=uw["kdtree_outliers_s"] / uw["organised_outliers_s"],
         kdtree_over_organised_normals=uw["kdtree_normals_s"] / uw["organised_normals_s"],
+        open3d_over_organised_normals_pipeline_radius=o3d_n_s / uw["organised_normals_pipeline_radius_s"],
     )
     if a.json:
         print(json.dumps(res, indent=2))
@@ -92,7 +94,14 @@ def main() -> None:
     for stage in ("outliers", "normals"):
         kd, org, o3 = res[f"kdtree_{stage}_s"], res[f"organised_{stage}_s"], res[f"open3d_{stage}_s"]
         print(f"{stage:12}{kd:10.3f}{org:11.3f}{o3:9.3f}{o3 / org:9.2f}{kd / org:8.2f}")
+    kd, org, o3 = res["kdtree_normals_s"], res["organised_normals_pipeline_radius_s"], res["open3d_normals_s"]
+    print(f"{'normals r=' + str(res['pipeline_normals_radius_px']):12}{kd:10.3f}{org:11.3f}{o3:9.3f}{o3 / org:9.2f}{kd / org:8.2f}"
+          "  (the pipeline's default window)")
     print(f"kept: k-d tree {res['kdtree_kept']}, organised {res['organised_kept']}, both {res['kept_by_both']}, Open3D {res['open3d_kept']}")
+    for name in ("kdtree", "organised"):
+        p = res[f"pipeline_{name}"]
+        st = ", ".join(f"{s} {t:.3f}" for s, t in p["stage_seconds"])
+        print(f"pipeline ({name}, SGM cloud, {p['points']} points kept): {st}")
     print(f"organised normals within 5/10/20 deg of the k-d tree ones: "
           f"{res['normals_within_5deg']:.3f} / {res['normals_within_10deg']:.3f} / {res['normals_within_20deg']:.3f}")
 

@@ -19,7 +19,7 @@ use std::time::Instant;
 use uw_core::cloud::organised::{DEFAULT_MAX_DEPTH_CHANGE, OrganisedCloud, window_radius_for_k};
 use uw_core::cloud::{estimate_normals, statistical_outlier_indices};
 use uw_core::triangulate::{DisparityOptions, triangulate_disparity};
-use uw_pipeline::{Pipeline, ReconstructOptions, StereoInput};
+use uw_pipeline::{NeighbourSearch, Pipeline, ReconstructOptions, StereoInput};
 use uw_sim::scene::{SceneKind, SceneSpec, render_scene};
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -71,7 +71,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (org_sor_s, org_keep) = timed(reps, || OrganisedCloud::new(pts, pixels, size)?.statistical_outlier_indices(r, std_ratio));
     let (kd_n_s, kd_n) = timed(reps, || estimate_normals(pts, k, &Vector3::zeros()));
     let (org_n_s, org_n) = timed(reps, || OrganisedCloud::new(pts, pixels, size)?.normals(r, DEFAULT_MAX_DEPTH_CHANGE, &Vector3::zeros()));
-    let (kd_keep, org_keep, kd_n, org_n) = (kd_keep?, org_keep?, kd_n?, org_n?);
+    let rp = ReconstructOptions::default().normals_window_radius_px;
+    let (org_np_s, org_np) = timed(reps, || OrganisedCloud::new(pts, pixels, size)?.normals(rp, DEFAULT_MAX_DEPTH_CHANGE, &Vector3::zeros()));
+    let (kd_keep, org_keep, kd_n, org_n, org_np) = (kd_keep?, org_keep?, kd_n?, org_n?, org_np?);
     let within = |deg: f64| kd_n.iter().zip(&org_n).filter(|(a, b)| a.dot(b) >= deg.to_radians().cos()).count() as f64 / pts.len() as f64;
     let both = {
         let set: std::collections::HashSet<usize> = kd_keep.iter().copied().collect();
@@ -88,7 +90,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .collect();
         median(errs)
     };
-    let (kd_err, org_err) = if use_truth { (None, None) } else { (Some(median_err(&kd_n)), Some(median_err(&org_n))) };
+    let (kd_err, org_err, org_p_err) =
+        if use_truth { (None, None, None) } else { (Some(median_err(&kd_n)), Some(median_err(&org_n)), Some(median_err(&org_np))) };
+
+    // The pipeline's stages on the SGM cloud, default options (outliers on, mesh on), both ways.
+    let stages = |neighbours| -> Result<serde_json::Value, Box<dyn std::error::Error>> {
+        let o = ReconstructOptions { neighbours, min_depth_m: depth_m - 0.2, max_depth_m: depth_m + 0.3, ..Default::default() };
+        let rec = Pipeline::new(o).reconstruct(&scene.rig, &input, &mut |_, _| {})?;
+        Ok(serde_json::json!({ "points": rec.cloud.len(), "stage_seconds": rec.timings }))
+    };
+    let pipeline_kdtree = stages(NeighbourSearch::KdTree)?;
+    let pipeline_organised = stages(NeighbourSearch::Organised)?;
 
     if let Some(path) = arg("--points") {
         let bytes: Vec<u8> = pts.iter().flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>()).collect();
@@ -117,6 +129,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "sgm_points": rec.cloud.len(),
         "kdtree_normal_median_error_deg": kd_err,
         "organised_normal_median_error_deg": org_err,
+        "pipeline_normals_radius_px": rp,
+        "organised_normals_pipeline_radius_s": org_np_s,
+        "organised_pipeline_radius_normal_median_error_deg": org_p_err,
+        "pipeline_kdtree": pipeline_kdtree,
+        "pipeline_organised": pipeline_organised,
     });
     println!("{}", serde_json::to_string_pretty(&json)?);
     Ok(())

@@ -236,7 +236,7 @@ impl<'a> OrganisedCloud<'a> {
             let mut order = [0, 1, 2];
             order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
             let (l_mid, l_max) = (eig.eigenvalues[order[1]], eig.eigenvalues[order[2]]);
-            if !(l_max > 0.0) || l_mid <= 1e-12 * l_max {
+            if l_max.is_nan() || l_max <= 0.0 || l_mid <= 1e-12 * l_max {
                 return fallback();
             }
             let mut nrm: Vector3<f64> = eig.eigenvectors.column(order[0]).into_owned();
