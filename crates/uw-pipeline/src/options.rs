@@ -60,7 +60,7 @@ pub struct ReconstructOptions {
     /// Window radius of the organised normals, pixels (4: a 9x9 window). Wider than the k = 16
     /// of the k-d tree (a 5x5 window would match it in count) because stereo depth noise
     /// dominates a small window: on SGM clouds of simulator renders the median angle to the true
-    /// normals was 27.1° (seabed, 640x480) and 52.7° (fish, 320x240) with r = 2, 12.9° and 29.5°
+    /// normals was 27.1° (seabed, 640x480) and 52.7° (fish, 320x240) with r = 2, 13.2° and 29.5°
     /// with r = 4, against 24.0° and 36.4° for the k-d tree with k = 16.
     pub normals_window_radius_px: usize,
     /// Neighbour search of the outliers and normals stages ([`NeighbourSearch::Organised`] by

@@ -198,7 +198,7 @@ impl<'a> OrganisedCloud<'a> {
     /// (a summed-area table cannot leave out the neighbours beyond a depth edge).
     ///
     /// Fallback: a point with fewer than 3 usable neighbours, or whose usable neighbours are
-    /// collinear with it (second-smallest eigenvalue ≤ 1e-12 of the largest), gets the unit view
+    /// collinear with it (second-smallest eigenvalue about ≤ 1e-12 of the largest), gets the unit view
     /// direction `(v − p)/‖v − p‖` (`(0, 0, −1)` if `p = v`). Never NaN.
     pub fn normals(&self, radius_px: usize, max_depth_change: f64, viewpoint: &Vector3<f64>) -> Result<Vec<Vector3<f64>>> {
         check_radius(radius_px)?;
@@ -232,24 +232,59 @@ impl<'a> OrganisedCloud<'a> {
             }
             let mean = s1 / n as f64;
             let cov = s2 / n as f64 - mean * mean.transpose();
-            let eig = SymmetricEigen::new(cov);
-            let mut order = [0, 1, 2];
-            order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
-            let (l_mid, l_max) = (eig.eigenvalues[order[1]], eig.eigenvalues[order[2]]);
-            if l_max.is_nan() || l_max <= 0.0 || l_mid <= 1e-12 * l_max {
-                return fallback();
-            }
-            let mut nrm: Vector3<f64> = eig.eigenvectors.column(order[0]).into_owned();
-            nrm.normalize_mut();
-            if !nrm.iter().all(|v| v.is_finite()) {
-                return fallback();
-            }
+            let Some(mut nrm) = plane_normal(&cov) else { return fallback() };
             if nrm.dot(&view) < 0.0 {
                 nrm = -nrm;
             }
             nrm
         }))
     }
+}
+
+/// The unit eigenvector of the smallest eigenvalue of the symmetric covariance `cov` (sign
+/// arbitrary), or `None` when the points do not span a plane (collinear: the second invariant
+/// λ_max·λ_mid + … ≤ 1e-12·trace², about λ_mid ≤ 1e-12·λ_max; or no finite result).
+///
+/// Eigenvalues in closed form (the trigonometric solution of the characteristic cubic, as PCL's
+/// `eigen33` does), then the eigenvector as the longest cross product of two rows of
+/// `cov − λ_min·I`; when those are all tiny (λ_min nearly repeated, or a badly conditioned
+/// cubic) nalgebra's iterative `SymmetricEigen` decides. Several times faster than calling
+/// `SymmetricEigen` for every point.
+fn plane_normal(cov: &Matrix3<f64>) -> Option<Vector3<f64>> {
+    let (a00, a01, a02, a11, a12, a22) = (cov[(0, 0)], cov[(0, 1)], cov[(0, 2)], cov[(1, 1)], cov[(1, 2)], cov[(2, 2)]);
+    let q = (a00 + a11 + a22) / 3.0;
+    let p1 = a01 * a01 + a02 * a02 + a12 * a12;
+    let p2 = (a00 - q).powi(2) + (a11 - q).powi(2) + (a22 - q).powi(2) + 2.0 * p1;
+    let p = (p2 / 6.0).sqrt();
+    if !(p.is_finite() && p > 0.0) {
+        return None; // isotropic or a single point: no plane
+    }
+    let b = (cov - Matrix3::identity() * q) / p;
+    let phi = (0.5 * b.determinant()).clamp(-1.0, 1.0).acos() / 3.0;
+    let l_max = q + 2.0 * p * phi.cos();
+    let l_min = q + 2.0 * p * (phi + 2.0 * std::f64::consts::FRAC_PI_3).cos();
+    // Collinear points: λ_mid ≈ 0. The cubic cannot tell (near a double root acos loses half
+    // the digits), but the sum of the principal 2x2 minors, λ_max·λ_mid + λ_max·λ_min +
+    // λ_mid·λ_min, computed from the entries, can.
+    let minors = a00 * a11 - a01 * a01 + a00 * a22 - a02 * a02 + a11 * a22 - a12 * a12;
+    let trace = 3.0 * q;
+    if l_max <= 0.0 || minors <= 1e-12 * trace * trace {
+        return None;
+    }
+    let m = cov - Matrix3::identity() * l_min;
+    let (r0, r1, r2) = (m.row(0).transpose(), m.row(1).transpose(), m.row(2).transpose());
+    let c = [r0.cross(&r1), r0.cross(&r2), r1.cross(&r2)];
+    let best = c.iter().max_by(|a, b| a.norm_squared().total_cmp(&b.norm_squared()))?;
+    // The longest cross product is at least (λ_max − λ_min)(λ_mid − λ_min)/√3 (the adjugate of
+    // the shifted matrix); far below λ_max·λ_mid, λ_min's eigenspace is not one-dimensional to
+    // working precision.
+    if best.norm() > 1e-6 * minors {
+        let n = best.normalize();
+        return n.iter().all(|v| v.is_finite()).then_some(n);
+    }
+    let eig = SymmetricEigen::new(*cov);
+    let n: Vector3<f64> = eig.eigenvectors.column(eig.eigenvalues.imin()).normalize();
+    n.iter().all(|v| v.is_finite()).then_some(n)
 }
 
 fn check_radius(radius_px: usize) -> Result<()> {
@@ -281,6 +316,30 @@ mod tests {
             }
         }
         (pts, px, n)
+    }
+
+    /// Property: the closed-form plane normal equals nalgebra's `SymmetricEigen` smallest
+    /// eigenvector (up to sign) to 1e-7 on 2000 random covariances of flattened point sets
+    /// (eigenvalue ratios from 1e-6 to 0.5), and declines collinear and isotropic ones.
+    #[test]
+    fn closed_form_normal_matches_symmetric_eigen() {
+        let mut rng = Rng::new(5);
+        for _ in 0..2000 {
+            // A random rotation times diag(1, s, t) with t < s ≤ 1.
+            let axis = Vector3::new(rng.normal(), rng.normal(), rng.normal()).normalize();
+            let rot = nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(axis), rng.range(0.0, 3.1));
+            let s = rng.range(0.05, 1.0);
+            let t = s * 10f64.powf(rng.range(-6.0, -0.3));
+            let cov = rot.matrix() * Matrix3::from_diagonal(&Vector3::new(1.0, s, t)) * rot.matrix().transpose() * 1e-6;
+            let n = plane_normal(&cov).expect("a plane");
+            let e = SymmetricEigen::new(cov);
+            let m: Vector3<f64> = e.eigenvectors.column(e.eigenvalues.imin()).into_owned();
+            assert!(n.dot(&m).abs() > 1.0 - 1e-7, "{n:?} vs {m:?} (s {s}, t {t})");
+        }
+        let d = Vector3::new(1.0, 2.0, 3.0);
+        assert!(plane_normal(&(d * d.transpose())).is_none(), "collinear");
+        assert!(plane_normal(&Matrix3::identity()).is_none(), "isotropic");
+        assert!(plane_normal(&Matrix3::zeros()).is_none(), "one point");
     }
 
     #[test]
