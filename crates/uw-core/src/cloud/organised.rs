@@ -36,14 +36,19 @@ const MAX_CELLS: usize = 1 << 28;
 pub const DEFAULT_MAX_DEPTH_CHANGE: f64 = 0.02;
 
 /// The smallest window radius `r` whose full `(2r+1)²` window holds at least `k` neighbours
-/// (itself excluded): 1 for k ≤ 8, 2 for k ≤ 24, 3 for k ≤ 48. At least 1.
+/// (itself excluded): 1 for k ≤ 8, 2 for k ≤ 24, 3 for k ≤ 48. At least 1; a `k` beyond the
+/// largest accepted window gives [`MAX_RADIUS_PX`]` + 1`, which the window functions refuse
+/// with a clear error (no overflow for any `k`).
 pub fn window_radius_for_k(k: usize) -> usize {
     let mut r = 1;
-    while (2 * r + 1) * (2 * r + 1) - 1 < k {
+    while r <= MAX_RADIUS_PX && (2 * r + 1) * (2 * r + 1) - 1 < k {
         r += 1;
     }
     r
 }
+
+/// The largest window radius accepted, px.
+pub const MAX_RADIUS_PX: usize = 64;
 
 /// An organised view of a cloud: which point each pixel of a `width x height` grid sees.
 #[derive(Debug, Clone)]
@@ -291,8 +296,8 @@ fn check_radius(radius_px: usize) -> Result<()> {
     if radius_px == 0 {
         return Err(Error::invalid("radius_px", "the window radius must be at least 1 pixel (a 3x3 window)"));
     }
-    if radius_px > 64 {
-        return Err(Error::invalid("radius_px", format!("{radius_px} px is an absurd window radius; give 1 to 64 (k = 24 is r = 2)")));
+    if radius_px > MAX_RADIUS_PX {
+        return Err(Error::invalid("radius_px", format!("{radius_px} px is an absurd window radius; give 1 to {MAX_RADIUS_PX} (k = 24 is r = 2)")));
     }
     Ok(())
 }
@@ -345,6 +350,11 @@ mod tests {
     #[test]
     fn window_radius_matches_k() {
         assert_eq!([1, 8, 9, 16, 24, 25, 48].map(window_radius_for_k), [1, 1, 2, 2, 2, 3, 3]);
+        // Property: any k terminates without overflow, and one too large for the largest window
+        // maps to a radius the window functions refuse.
+        assert_eq!(window_radius_for_k(usize::MAX), MAX_RADIUS_PX + 1);
+        assert!(check_radius(window_radius_for_k(usize::MAX)).is_err());
+        assert!(check_radius(window_radius_for_k((2 * MAX_RADIUS_PX + 1).pow(2) - 1)).is_ok());
     }
 
     /// Property: on an exact plane every normal equals the plane's normal, facing the origin, to
