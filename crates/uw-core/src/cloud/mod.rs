@@ -100,10 +100,22 @@ pub fn statistical_outlier_indices(positions: &[Vector3<f64>], k: usize, std_rat
         // way dropping the first leaves k neighbours at the right distances.
         nb[1..].iter().map(|x| x.dist2.sqrt()).sum::<f64>() / k as f64
     });
-    let mu = mean_dist.iter().sum::<f64>() / n as f64;
-    let var = mean_dist.iter().map(|m| (m - mu).powi(2)).sum::<f64>() / n as f64;
+    Ok(keep_within_mean_plus_std(&mean_dist, std_ratio))
+}
+
+/// The rule of statistical outlier removal, shared by the k-d tree and the organised versions:
+/// with `μ`, `σ` the mean and standard deviation of the finite `mean_dist`, the indices `i` with
+/// `mean_dist[i] ≤ μ + std_ratio·σ`, ascending (an infinite entry, a point without neighbours,
+/// is never kept; none finite: nothing kept).
+fn keep_within_mean_plus_std(mean_dist: &[f64], std_ratio: f64) -> Vec<usize> {
+    let finite: Vec<f64> = mean_dist.iter().copied().filter(|m| m.is_finite()).collect();
+    if finite.is_empty() {
+        return Vec::new();
+    }
+    let mu = finite.iter().sum::<f64>() / finite.len() as f64;
+    let var = finite.iter().map(|m| (m - mu).powi(2)).sum::<f64>() / finite.len() as f64;
     let limit = mu + std_ratio * var.sqrt();
-    Ok((0..n).filter(|&i| mean_dist[i] <= limit).collect())
+    (0..mean_dist.len()).filter(|&i| mean_dist[i] <= limit).collect()
 }
 
 /// Radius outlier removal: a point is kept when at least `min_neighbours` other points lie

@@ -19,7 +19,6 @@
 //! 48 for `r = 3`. [`window_radius_for_k`] gives the smallest `r` whose full window holds at least
 //! `k` neighbours (k = 16 or 24 → r = 2), which is how the pipeline maps its `k` options.
 
-use super::PointCloud;
 use crate::error::{Error, Result};
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
@@ -99,11 +98,6 @@ impl<'a> OrganisedCloud<'a> {
         Ok(OrganisedCloud { positions, pixels, width: w, height: h, grid })
     }
 
-    /// The view of a [`PointCloud`]'s positions.
-    pub fn of_cloud(cloud: &'a PointCloud, pixels: &'a [[u32; 2]], size: (u32, u32)) -> Result<Self> {
-        Self::new(&cloud.positions, pixels, size)
-    }
-
     /// Number of points.
     pub fn len(&self) -> usize {
         self.positions.len()
@@ -170,24 +164,7 @@ impl<'a> OrganisedCloud<'a> {
             });
             if n == 0 { f64::INFINITY } else { sum / n as f64 }
         });
-        let finite: Vec<f64> = mean_dist.iter().copied().filter(|m| m.is_finite()).collect();
-        if finite.is_empty() {
-            return Ok(Vec::new());
-        }
-        let mu = finite.iter().sum::<f64>() / finite.len() as f64;
-        let var = finite.iter().map(|m| (m - mu).powi(2)).sum::<f64>() / finite.len() as f64;
-        let limit = mu + std_ratio * var.sqrt();
-        Ok((0..self.len()).filter(|&i| mean_dist[i] <= limit).collect())
-    }
-
-    /// [`Self::statistical_outlier_indices`] applied to `cloud` (the cloud this view was built
-    /// on), with its pixels: the cloud and pixels without the outliers.
-    pub fn remove_statistical_outliers(&self, cloud: &PointCloud, radius_px: usize, std_ratio: f64) -> Result<(PointCloud, Vec<[u32; 2]>)> {
-        if cloud.positions.len() != self.len() {
-            return Err(Error::Mismatch(format!("cloud has {} points, the organised view {}", cloud.len(), self.len())));
-        }
-        let keep = self.statistical_outlier_indices(radius_px, std_ratio)?;
-        Ok((cloud.select(&keep), keep.iter().map(|&i| self.pixels[i]).collect()))
+        Ok(super::keep_within_mean_plus_std(&mean_dist, std_ratio))
     }
 
     /// Normals by PCA over the image window: for each point, the covariance of itself and the
@@ -470,8 +447,6 @@ mod tests {
         assert!(org.normals(1, f64::NAN, &Vector3::zeros()).is_err());
         assert!(org.normals(1, 0.0, &Vector3::zeros()).is_err());
         assert!(org.normals(1, 0.02, &Vector3::new(f64::NAN, 0.0, 0.0)).is_err());
-        let other = PointCloud::from_positions(vec![Vector3::zeros()]);
-        assert!(matches!(org.remove_statistical_outliers(&other, 1, 1.0), Err(Error::Mismatch(_))));
         // An empty view is fine and yields nothing.
         let empty = OrganisedCloud::new(&[], &[], (4, 4)).unwrap();
         assert!(empty.statistical_outlier_indices(1, 1.0).unwrap().is_empty());
