@@ -6,7 +6,7 @@
 use crate::camera::PyRig;
 use crate::errors::{IntoPy, InvalidParameterError, MismatchError};
 use numpy::ndarray::{Array1, Array3, Array4};
-use numpy::{IntoPyArray, PyArray1, PyArray3, PyArray4};
+use numpy::{IntoPyArray, PyArray1, PyArray3, PyArray4, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use uw_sim::datagen::{self, Augment, Frame, Normalize, Split, StereoSet, TripletOptions};
 use uw_sim::random::{RandomSceneConfig, random_scene};
@@ -234,6 +234,7 @@ impl PyAugment {
 
 /// A batch of MC-CNN triplets.
 #[pyclass(name = "TripletBatch", module = "uwcore", frozen)]
+#[derive(Debug)]
 pub struct PyTripletBatch {
     #[pyo3(get)]
     patch_size: usize,
@@ -331,6 +332,7 @@ pub struct PyStereoPair {
 
 /// Rendered random scenes for stereo training (`uw_sim::datagen::StereoSet`).
 #[pyclass(name = "StereoSet", module = "uwcore", frozen)]
+#[derive(Debug)]
 pub struct PyStereoSet {
     inner: StereoSet,
     config: RandomSceneConfig,
@@ -449,6 +451,7 @@ impl PyStereoSet {
 
 /// Left views of random scenes for segmentation and restoration.
 #[pyclass(name = "ImageBatch", module = "uwcore", frozen)]
+#[derive(Debug)]
 pub struct PyImageBatch {
     /// The seeds, in order.
     #[pyo3(get)]

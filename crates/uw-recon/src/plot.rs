@@ -137,7 +137,7 @@ pub struct PlotFrame {
 
 impl PlotFrame {
     /// The pixel `(column, row)` at which the data point `(x, y)` is drawn.
-    pub fn to_pixel(&self, x: f64, y: f64) -> (f64, f64) {
+    pub fn to_pixel(self, x: f64, y: f64) -> (f64, f64) {
         let u = self.left + (x - self.x_range.0) / (self.x_range.1 - self.x_range.0) * (self.right - self.left);
         let v = self.bottom - (y - self.y_range.0) / (self.y_range.1 - self.y_range.0) * (self.bottom - self.top);
         (u, v)
@@ -544,6 +544,13 @@ fn draw_marker(img: &mut RgbImage, c: &Clip, p: (f64, f64), r: f64, m: Marker, c
             draw_segment(img, c, (p.0 - r, p.1 + r), (p.0 + r, p.1 - r), w, col);
         }
     }
+}
+
+/// Draws a label (the plots' font at scale `s`) with its top-left corner at `(x, y)` anywhere
+/// on `img`.
+pub fn label(img: &mut RgbImage, x: i64, y: i64, text: &str, s: u32, col: Rgb<u8>) {
+    let c = Clip { x0: 0, y0: 0, x1: img.width() as i64 - 1, y1: img.height() as i64 - 1 };
+    draw_text(img, &c, x, y, text, s, col);
 }
 
 /// Width in pixels of `text` at scale `s` (6 columns per character: 5 of glyph, 1 of space).

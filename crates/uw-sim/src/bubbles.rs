@@ -436,11 +436,14 @@ impl Tiles {
 }
 
 /// The footprint of bubble `b` in a camera-like projection: the bounding box of its projected
-/// silhouette grown by `extra_m` (metres at the bubble), over the exposure.
+/// silhouette grown by `extra_m` (metres at the bubble), over the exposure, plus a margin of
+/// `pad` in the projection's own units (a pixel and a half for the image domains; none for the
+/// lamp's tangent plane, where a fixed pad of 1.5 would list every bubble in 90 000 bins).
 pub(crate) fn projected_box(
     b: &Bubble,
     exposure_s: f64,
     extra_m: f64,
+    pad: f64,
     project: impl Fn(&Vector3<f64>) -> Option<Vector2<f64>>,
 ) -> Option<(Vector2<f64>, Vector2<f64>)> {
     let rr = b.radius_m + extra_m;
@@ -453,7 +456,7 @@ pub(crate) fn projected_box(
         for d in [Vector3::x(), Vector3::y(), -Vector3::x(), -Vector3::y(), Vector3::z(), -Vector3::z()] {
             rad = rad.max((project(&(c + d * rr))? - pc).norm());
         }
-        let rad = rad * 1.25 + 1.5;
+        let rad = rad * 1.25 + pad;
         lo = lo.inf(&(pc - Vector2::repeat(rad)));
         hi = hi.sup(&(pc + Vector2::repeat(rad)));
     }
@@ -485,7 +488,8 @@ mod tests {
     fn bubble_paths_obey_snell_and_diverge() {
         // Property: for rays parallel to z at impact parameter b < r/n through an air sphere, the
         // transmitted ray leaves deviated away from the axis by exactly 2(θt − θi) (1e-9 rad)
-        // and from a point on the sphere (1e-9 m); the reflected ray's angle of reflection equals
+        // and from a point on the sphere (within the outward nudge of 1e-9 + 1e-6 r that keeps the
+        // next intersection off the surface, plus 1e-12 m); the reflected ray's angle of reflection equals
         // the angle of incidence.
         let (c, r, n) = (Vector3::new(0.0, 0.0, 1.0), 0.002, 1.333);
         for beta in [0.05, 0.3, 0.6, 0.74] {
@@ -493,7 +497,7 @@ mod tests {
             let t = uw_core::geometry::bvh::sphere_hit(&ray, &c, r, 0.0).unwrap();
             let p = bubble_paths(&ray, t, &c, r, n);
             let out = p.transmitted.unwrap();
-            assert!(((out.origin - c).norm() - r).abs() < 1e-9);
+            assert!(((out.origin - c).norm() - r - (1e-9 + 1e-6 * r)).abs() < 1e-12);
             let dev = out.dir.z.acos();
             let want = 2.0 * ((n * beta).asin() - beta.asin());
             assert!((dev - want).abs() < 1e-9, "beta {beta}: {dev} vs {want}");

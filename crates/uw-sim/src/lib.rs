@@ -18,6 +18,9 @@
 //! - [`random`]: random training scenes, a whole [`SceneSpec`] from a seed.
 //! - [`datagen`]: seed splits (train / validation / evaluation / test / demo), stereo sets with
 //!   MC-CNN patch triplets, and image samples for segmentation and texture restoration.
+//! - [`sequence`]: a fish swimming through the view (`uw-recon synth sequence`), frame by frame
+//!   through [`scene::render_scene_with`], with per-camera timestamp jitter, dropped frames and
+//!   per-frame ground truth.
 //! - [`calib`]: calibration sets (`uw-recon synth calib`) of the checkerboard
 //!   ([`uw_core::calib::board`]): stereo views plus a `truth.json` with the board poses and exact
 //!   corner pixels; its module documentation fixes the on-disk layout.
@@ -37,11 +40,13 @@ pub mod objects;
 pub mod random;
 pub mod render;
 pub mod scene;
+pub mod sequence;
 
 pub use calib::{CalibSetSpec, CalibTruth, render_calibration_set};
 pub use render::{RayGrid, RenderEffects};
 pub use datagen::{Split, StereoSet, TripletOptions};
 pub use objects::{ClutterObject, ObjectPose, TextureFamily, TextureSpec};
 pub use random::{RandomSceneConfig, random_scene};
-pub use scene::{Bubble, BubblePreset, PatternKind, SceneKind, SceneRender, SceneSpec, render_scene, write_scene};
+pub use scene::{Bubble, BubblePreset, ObjectOverride, PatternKind, SceneKind, SceneRender, SceneSpec, render_scene, render_scene_with, write_scene};
+pub use sequence::{FrameStamps, SequenceFrame, SequenceSpec};
 pub use uw_core::calib::board::Checkerboard;

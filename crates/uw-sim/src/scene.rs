@@ -511,7 +511,7 @@ fn caustic(p: &Vector3<f64>, strength: f64, seed: u64) -> f64 {
 // Objects.
 
 /// Fish: length 0.30 m along x (head at +x), height along y, flattened along z; forked tail fin.
-fn fish_mesh() -> TriMesh {
+pub(crate) fn fish_mesh() -> TriMesh {
     let (l, hmax) = (0.30, 0.045);
     let mut m = grid_mesh(48, 32, |th, ph| {
         let s = th / std::f64::consts::PI; // 0 = nose, 1 = tail
@@ -665,13 +665,19 @@ fn load_texture_image(path: &Path) -> Result<RgbImage> {
 }
 
 impl World {
-    fn build(spec: &SceneSpec, baseline_m: f64) -> Result<World> {
+    fn build(spec: &SceneSpec, baseline_m: f64, object: Option<&ObjectOverride>) -> Result<World> {
         let mut parts: Vec<(TriMesh, Object)> = Vec::new();
-        // The target.
-        let (mesh, rot, smooth, file_scale) = object_mesh(&spec.scene, spec.seed)?;
-        let (left_from_object, pose_scale) = match &spec.pose {
-            Some(p) => (p.isometry(), p.scale),
-            None => (Isometry3::from_parts(Translation3::new(baseline_m / 2.0, 0.0, spec.depth_m), rot), 1.0),
+        // The target: its own mesh and pose, or the frame's override (a sequence's fish).
+        let (mesh, left_from_object, smooth, file_scale, pose_scale) = match object {
+            Some(o) => (o.mesh.clone(), o.left_from_object, true, 1.0, 1.0),
+            None => {
+                let (mesh, rot, smooth, file_scale) = object_mesh(&spec.scene, spec.seed)?;
+                let (left_from_object, pose_scale) = match &spec.pose {
+                    Some(p) => (p.isometry(), p.scale),
+                    None => (Isometry3::from_parts(Translation3::new(baseline_m / 2.0, 0.0, spec.depth_m), rot), 1.0),
+                };
+                (mesh, left_from_object, smooth, file_scale, pose_scale)
+            }
         };
         let texture = match (&spec.texture, &spec.target_texture) {
             (Some(path), _) => TextureSpec { family: TextureFamily::Image, image: Some(path.clone()), ..TextureSpec::default_for_kind() },
@@ -1116,7 +1122,7 @@ fn view_bubbles(cam: &Housing, left_from_cam: &Isometry3<f64>, world: &World, li
     let coc_z = |z: f64| APERTURE_RADIUS_M * (focus - z).abs() / focus;
     let tiles = Tiles::new(bs.bubbles.len(), Vector2::zeros(), Vector2::new(w as f64, h as f64), 16.0, |i| {
         let b = &bs.bubbles[i];
-        bubbles::projected_box(b, bs.exposure_s, coc_z(b.centre_m[2]), |p| cam.project(&cam_from_left.transform_point(&(*p).into()).coords))
+        bubbles::projected_box(b, bs.exposure_s, coc_z(b.centre_m[2]), 1.5, |p| cam.project(&cam_from_left.transform_point(&(*p).into()).coords))
     });
     // Mean radiance of the bubbles that are out of focus somewhere in this view: stratified rays
     // from the camera centre through the bubble's disc.
@@ -1285,9 +1291,28 @@ fn fit_calibration(phys: &PhysicalRig, calib_depth_m: f64) -> Result<uw_core::ri
     Ok(calib)
 }
 
+/// The target of one frame of a sequence ([`crate::sequence`]), replacing the built-in object
+/// of [`SceneSpec::scene`] and its placement: a mesh in its own frame (not rescaled) at a pose,
+/// and optionally the bubbles of that frame.
+#[derive(Debug, Clone)]
+pub struct ObjectOverride {
+    /// The target mesh in its own frame, metres.
+    pub mesh: TriMesh,
+    /// Pose of the object in the left camera frame.
+    pub left_from_object: Isometry3<f64>,
+    /// The bubbles of this frame (`None`: placed from [`SceneSpec::bubbles`] as usual).
+    pub bubbles: Option<Vec<Bubble>>,
+}
+
 /// Renders a scene with the rig's exact model. The rig needs a `physical` section with a
 /// projector (unless `pattern` is `none`).
 pub fn render_scene(rig: &Rig, spec: &SceneSpec) -> Result<SceneRender> {
+    render_scene_with(rig, spec, None)
+}
+
+/// [`render_scene`] with the target (and bubbles) given by `object` instead of the spec's
+/// built-in placement; the texture, lights, water and sensor still come from `spec`.
+pub fn render_scene_with(rig: &Rig, spec: &SceneSpec, object: Option<&ObjectOverride>) -> Result<SceneRender> {
     spec.validate()?;
     let phys0 = rig.physical.as_ref().ok_or_else(|| {
         Error::invalid("rig", format!("rig {:?} has no `physical` section; the simulator needs the exact housing model", rig.name))
@@ -1303,9 +1328,14 @@ pub fn render_scene(rig: &Rig, spec: &SceneSpec) -> Result<SceneRender> {
     };
     let t0 = std::time::Instant::now();
     let baseline = phys.left_from_right.translation.vector.norm();
-    let world = World::build(spec, baseline)?;
-    let site = bubbles::PlumeSite::new(&phys.left, world.target_front_z, world.target_x);
-    let mut bubble_list = bubbles::place_plumes(spec.bubbles, spec.bubble_amount, spec.seed, &site);
+    let world = World::build(spec, baseline, object)?;
+    let mut bubble_list = match object.and_then(|o| o.bubbles.clone()) {
+        Some(b) => b,
+        None => {
+            let site = bubbles::PlumeSite::new(&phys.left, world.target_front_z, world.target_x);
+            bubbles::place_plumes(spec.bubbles, spec.bubble_amount, spec.seed, &site)
+        }
+    };
     bubble_list.extend_from_slice(&spec.extra_bubbles);
     let n_water = phys.left.port.map_or(1.333, |p| p.n_water);
 
@@ -1319,7 +1349,7 @@ pub fn render_scene(rig: &Rig, spec: &SceneSpec) -> Result<SceneRender> {
             let (pw, ph) = pm.housing.image_size();
             Tiles::new(bubble_list.len(), Vector2::zeros(), Vector2::new(pw as f64, ph as f64), 16.0, |i| {
                 let b = &bubble_list[i];
-                bubbles::projected_box(b, exposure_s, b.radius_m.max(PROJECTOR_APERTURE_M), |p| pm.pattern_pixel(p))
+                bubbles::projected_box(b, exposure_s, b.radius_m.max(PROJECTOR_APERTURE_M), 1.5, |p| pm.pattern_pixel(p))
             })
         });
         // Lamp shadows of bubbles near a surface only (those near the lamp block < 1 % of it).
@@ -1328,7 +1358,7 @@ pub fn render_scene(rig: &Rig, spec: &SceneSpec) -> Result<SceneRender> {
             if b.centre_m[2] < world.target_front_z - 0.2 || b.centre_m[2] < spot_pos.z + 0.05 {
                 return None;
             }
-            bubbles::projected_box(b, exposure_s, 0.3 * LAMP_RADIUS_M, |p| {
+            bubbles::projected_box(b, exposure_s, 0.3 * LAMP_RADIUS_M, 0.0, |p| {
                 let v = p - spot_pos;
                 (v.z > 1e-6).then(|| Vector2::new(v.x / v.z, v.y / v.z))
             })
@@ -1752,7 +1782,7 @@ mod tests {
         };
         let inside = |p: &Vector2<f64>| p.x > 8.0 && p.y > 8.0 && p.x < 152.0 && p.y < 112.0;
         let (mut tested, mut passed) = (0, 0);
-        assert!(with.bubbles.len() == 60 && with.bubbles.iter().all(|b| b.near));
+        assert!(with.bubbles.len() >= 60 && with.bubbles.iter().all(|b| b.near), "{} bubbles", with.bubbles.len());
         for b in &with.bubbles {
             let c = Vector3::from(b.centre_m);
             let (Some(pl), Some(pr)) = (phys.left.project(&c), phys.right.project(&right_from_left.transform_point(&c.into()).coords)) else { continue };
@@ -1767,6 +1797,52 @@ mod tests {
         assert!(tested >= 5 && passed as f64 >= 0.8 * tested as f64, "{passed}/{tested} bubbles seen in both views");
         // Ground truth ignores bubbles.
         assert_eq!(with.disparity.unwrap().as_raw(), without.disparity.unwrap().as_raw());
+    }
+
+    #[test]
+    fn a_bubble_in_front_of_the_target_occludes_it_in_both_views_at_its_own_disparity() {
+        // Property: one still 4 mm bubble 15 cm in front of the board, on the line of sight of a
+        // board pixel, covers that pixel in the left view and its own projection in the right
+        // view (coverage >= 50 %, mean |diff| over 3x3 > 4 grey levels against no bubble), while
+        // the right pixel where the board point behind it is seen (its projection through the
+        // exact model, > 6 px away: the bubble is nearer, so its disparity is larger) keeps no
+        // coverage and changes by < 2 grey levels. Fails if bubbles are composited behind the
+        // target, placed only off it, or drawn in one view only.
+        let mut s = spec(SceneKind::Board, PatternKind::None, BubblePreset::None, (320, 240));
+        s.supersample = 2;
+        let base = render_scene(&rig(), &s).unwrap();
+        let phys = base.rig.physical.clone().unwrap();
+        let right_from_left = phys.left_from_right.inverse();
+        // A board pixel near the image centre and the board point it sees.
+        let pl = Vector2::new(160.0, 120.0);
+        assert_eq!(base.mask.get_pixel(160, 120).0[0], 255, "the board covers the image centre");
+        let z_board = base.depth.get_pixel(160, 120).0[0] as f64;
+        let ray = phys.left.backproject(pl).unwrap();
+        let at_z = |z: f64| ray.at((z - ray.origin.z) / ray.dir.z);
+        let bubble_c = at_z(z_board - 0.15);
+        let board_p = at_z(z_board);
+        s.extra_bubbles = vec![Bubble { centre_m: bubble_c.into(), radius_m: 4e-3, velocity_m_s: [0.0; 3], near: false }];
+        let with = render_scene(&rig(), &s).unwrap();
+        let to_right = |p: &Vector3<f64>| phys.right.project(&right_from_left.transform_point(&(*p).into()).coords).unwrap();
+        let (pr, qr) = (to_right(&bubble_c), to_right(&board_p));
+        assert!((pr - qr).norm() > 6.0 && pr.x < qr.x, "bubble at {pr:?}, board point at {qr:?} in the right view");
+        let diff = |a: &RgbImage, b: &RgbImage, p: Vector2<f64>| {
+            let (cx, cy) = (p.x.round() as u32, p.y.round() as u32);
+            let mut acc = 0.0;
+            for y in cy - 1..=cy + 1 {
+                for x in cx - 1..=cx + 1 {
+                    let (pa, pb) = (a.get_pixel(x, y).0, b.get_pixel(x, y).0);
+                    acc += (0..3).map(|k| (pa[k] as f64 - pb[k] as f64).abs()).sum::<f64>() / 27.0;
+                }
+            }
+            acc
+        };
+        let alpha = |img: &GrayImage, p: Vector2<f64>| img.get_pixel(p.x.round() as u32, p.y.round() as u32).0[0];
+        assert!(alpha(&with.bubble_alpha, pl) >= 128 && diff(&with.left, &base.left, pl) > 4.0, "left view: the bubble hides the board pixel");
+        assert!(alpha(&with.bubble_alpha_right, pr) >= 128 && diff(&with.right, &base.right, pr) > 4.0, "right view: the bubble at its own projection");
+        assert!(alpha(&with.bubble_alpha_right, qr) == 0 && diff(&with.right, &base.right, qr) < 2.0, "right view: the board point behind the bubble stays visible");
+        // Ground truth ignores bubbles.
+        assert_eq!(with.disparity.unwrap().as_raw(), base.disparity.unwrap().as_raw());
     }
 
     #[test]

@@ -1,8 +1,10 @@
 //! Point clouds: positions with optional colours, normals and per-point confidence; statistical
 //! and radius outlier removal; normals by local PCA. Neighbour queries use the small k-d tree in
-//! [`kdtree`].
+//! [`kdtree`]; clouds from an image grid (a disparity map) can use the image neighbours instead,
+//! with [`organised`].
 
 pub mod kdtree;
+pub mod organised;
 
 use crate::error::{Error, Result};
 use kdtree::KdTree;
@@ -98,10 +100,22 @@ pub fn statistical_outlier_indices(positions: &[Vector3<f64>], k: usize, std_rat
         // way dropping the first leaves k neighbours at the right distances.
         nb[1..].iter().map(|x| x.dist2.sqrt()).sum::<f64>() / k as f64
     });
-    let mu = mean_dist.iter().sum::<f64>() / n as f64;
-    let var = mean_dist.iter().map(|m| (m - mu).powi(2)).sum::<f64>() / n as f64;
+    Ok(keep_within_mean_plus_std(&mean_dist, std_ratio))
+}
+
+/// The rule of statistical outlier removal, shared by the k-d tree and the organised versions:
+/// with `μ`, `σ` the mean and standard deviation of the finite `mean_dist`, the indices `i` with
+/// `mean_dist[i] ≤ μ + std_ratio·σ`, ascending (an infinite entry, a point without neighbours,
+/// is never kept; none finite: nothing kept).
+fn keep_within_mean_plus_std(mean_dist: &[f64], std_ratio: f64) -> Vec<usize> {
+    let finite: Vec<f64> = mean_dist.iter().copied().filter(|m| m.is_finite()).collect();
+    if finite.is_empty() {
+        return Vec::new();
+    }
+    let mu = finite.iter().sum::<f64>() / finite.len() as f64;
+    let var = finite.iter().map(|m| (m - mu).powi(2)).sum::<f64>() / finite.len() as f64;
     let limit = mu + std_ratio * var.sqrt();
-    Ok((0..n).filter(|&i| mean_dist[i] <= limit).collect())
+    (0..mean_dist.len()).filter(|&i| mean_dist[i] <= limit).collect()
 }
 
 /// Radius outlier removal: a point is kept when at least `min_neighbours` other points lie
@@ -206,7 +220,8 @@ mod tests {
         assert_eq!(kept, (0..n_in).collect::<Vec<_>>());
     }
 
-    /// Normals of the plane (0.3 mm noise, 2 cm spacing) are within 3° of the true normal and face the viewpoint.
+    /// Normals of the plane (0.3 mm noise, 2 cm spacing) are within 2° of the true normal (measured
+    /// 1.04°) and face the viewpoint.
     #[test]
     fn pca_normals_of_a_plane_face_the_camera() {
         let (pts, _) = plane_with_outliers(0, 0.0003);
@@ -214,7 +229,7 @@ mod tests {
         let truth = Vector3::new(0.1, 0.0, -1.0).normalize(); // toward the origin
         for n in &normals {
             assert!((n.norm() - 1.0).abs() < 1e-12);
-            assert!(n.dot(&truth) > 3f64.to_radians().cos(), "normal {n:?}");
+            assert!(n.dot(&truth) > 2f64.to_radians().cos(), "normal {n:?}");
         }
     }
 

@@ -47,7 +47,7 @@ pub struct Args {
     /// Output directory (created if needed).
     #[arg(long)]
     pub out: PathBuf,
-    /// Matcher: sgm (8 paths), sgm-5 (OpenCV MODE_SGBM's 5 directions) or semi-dense.
+    /// Matcher: sgm (8 paths), sgm-5 (OpenCV MODE_SGBM's 5 directions), sgm-3 (MODE_SGBM_3WAY's 3, fastest) or semi-dense.
     #[arg(long, default_value = "sgm", value_parser = parse_matcher)]
     pub matcher: MatcherArg,
     /// Depth range searched, metres, MIN:MAX (default 0.3:1.0; with --middlebury: from calib.txt).
@@ -78,6 +78,16 @@ pub struct MatcherArg(pub Arc<dyn DisparityEstimator>);
 
 fn parse_matcher(s: &str) -> Result<MatcherArg, String> {
     uw_pipeline::estimate::by_name(s).map(MatcherArg).map_err(|e| e.to_string())
+}
+
+/// `--matcher` for other subcommands.
+pub fn parse_matcher_arg(s: &str) -> Result<MatcherArg, String> {
+    parse_matcher(s)
+}
+
+/// `--depth-range-m MIN:MAX` for other subcommands.
+pub fn parse_range_arg(s: &str) -> Result<(f64, f64), String> {
+    parse_range(s)
 }
 
 /// Parses `MIN:MAX` (metres).
