@@ -82,6 +82,12 @@ pub struct LookArgs {
     /// through the view).
     #[arg(long, default_value = "none")]
     pub bubbles: String,
+    /// Multiplies the preset's bubble count (0-20; the plume's shape and sizes stay).
+    #[arg(long, default_value_t = 1.0)]
+    pub bubble_amount: f64,
+    /// Exposure time, ms: bubbles move by their velocity within it (motion blur).
+    #[arg(long)]
+    pub exposure_ms: Option<f64>,
     /// Random seed (texture, bubbles, noise; in a sequence also jitter and drops); the same seed
     /// gives the same bytes.
     #[arg(long, default_value_t = 0)]
@@ -102,6 +108,10 @@ impl LookArgs {
         let mut spec = SceneSpec::new(SceneKind::parse(scene)?, self.depth_m);
         spec.pattern = PatternKind::parse(&self.pattern)?;
         spec.bubbles = BubblePreset::parse(&self.bubbles)?;
+        spec.bubble_amount = self.bubble_amount;
+        if let Some(ms) = self.exposure_ms {
+            spec.exposure_ms = ms;
+        }
         spec.seed = self.seed;
         spec.supersample = self.supersample;
         Ok((rig, spec))
