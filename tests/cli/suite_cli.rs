@@ -61,10 +61,13 @@ fn quick_suite_writes_csv_summary_and_png_plots_with_plausible_scores() {
         assert_eq!(r[col(&header, "object")], "board");
         let seed: u64 = r[col(&header, "seed")].parse().unwrap();
         assert!(seed >= 10_000, "evaluation seed {seed}");
+        // The much-far plume covers about half of the board (README, "Bubbles"): fewer points
+        // and a worse shape are expected there; without bubbles the board must come out whole.
+        let clean = r[col(&header, "bubbles")] == "none";
         let points: usize = r[col(&header, "points")].parse().unwrap();
-        assert!(points > 10_000, "{r:?}");
+        assert!(points > if clean { 10_000 } else { 1_000 }, "{r:?}");
         let rmse: f64 = r[col(&header, "rmse_mm")].parse().unwrap();
-        assert!(rmse > 0.0 && rmse < 7.0, "shape RMSE {rmse} mm: {r:?}");
+        assert!(rmse > 0.0 && rmse < if clean { 7.0 } else { 20.0 }, "shape RMSE {rmse} mm: {r:?}");
         let b2: f64 = r[col(&header, "bad_2_percent")].parse().unwrap();
         let density: f64 = r[col(&header, "density_percent")].parse().unwrap();
         assert!((0.0..=100.0).contains(&b2) && (0.0..=100.0).contains(&density), "{r:?}");
