@@ -7,6 +7,8 @@
 //! range ([`MatchPair::searched_range`]). A new matcher is one type implementing the trait
 //! (see `ARCHITECTURE.md`); [`by_name`] maps the command-line names of the built-in ones.
 
+pub mod cnn;
+
 use image::{GrayImage, RgbImage};
 use std::sync::Arc;
 use uw_core::error::{Error, Result};
@@ -54,6 +56,11 @@ pub trait DisparityEstimator: Send + Sync + std::fmt::Debug {
     /// Disparity (left-to-right, positive, `inf` where invalid) and confidence in `[0, 1]` of
     /// the rectified left image.
     fn estimate(&self, pair: &MatchPair<'_>) -> Result<DisparityResult>;
+    /// What a report should say about the configuration beyond the name (the learned matchers:
+    /// model, backend in use, aggregation); `null` for none.
+    fn details(&self) -> serde_json::Value {
+        serde_json::Value::Null
+    }
 }
 
 /// Census + semi-global matching ([`uw_core::stereo::sgm`]) with the per-pixel windows.
@@ -97,19 +104,31 @@ impl DisparityEstimator for SemiDense {
     }
 }
 
-/// Names of the built-in estimators that [`by_name`] knows, in the order reports list them.
+/// Names of the built-in classical estimators that [`by_name`] knows, in the order reports list
+/// them.
 pub const BUILTIN: [&str; 4] = ["sgm", "sgm-5", "sgm-3", "semi-dense"];
+
+/// Names of the learned (CNN) estimators that [`by_name`] knows ([`cnn`]).
+pub const LEARNED: [&str; 3] = cnn::NAMES;
 
 /// The built-in estimator called `name` with default parameters: `sgm` (8 paths), `sgm-5`
 /// (OpenCV `MODE_SGBM`'s five directions in one sweep), `sgm-3` (`MODE_SGBM_3WAY`'s three, the
-/// fastest), `semi-dense` (also `semidense`).
+/// fastest), `semi-dense` (also `semidense`), and the learned `mc-cnn-fast`, `ms-cnn-lin`,
+/// `ms-cnn-fcn` with their shipped default weights ([`cnn::default_model`]), backend `auto`
+/// and aggregation [`cnn::default_aggregate`] (other weights, backends or aggregations:
+/// [`cnn::CnnEstimator::new`]).
 pub fn by_name(name: &str) -> Result<Arc<dyn DisparityEstimator>> {
+    if let Ok(kind) = cnn::parse_kind(name) {
+        return Ok(Arc::new(cnn::CnnEstimator::new(&cnn::CnnConfig::new(kind))?));
+    }
     Ok(match name.to_ascii_lowercase().as_str() {
         "sgm" => Arc::new(Sgm::default()),
         "sgm-5" | "sgm5" => Arc::new(Sgm { params: SgmParams { five_paths: true, ..Default::default() } }),
         "sgm-3" | "sgm3" => Arc::new(Sgm { params: SgmParams { three_way: true, ..Default::default() } }),
         "semi-dense" | "semidense" | "semi_dense" => Arc::new(SemiDense::default()),
-        _ => return Err(Error::invalid("matcher", format!("unknown matcher {name:?}; use one of {}", BUILTIN.join(", ")))),
+        _ => {
+            return Err(Error::invalid("matcher", format!("unknown matcher {name:?}; use one of {}, {}", BUILTIN.join(", "), LEARNED.join(", "))));
+        }
     })
 }
 
@@ -126,6 +145,27 @@ mod tests {
         }
         assert_eq!(by_name("SemiDense").unwrap().name(), "semi-dense");
         let e = by_name("bm").unwrap_err().to_string();
-        assert!(e.contains("sgm, sgm-5, sgm-3, semi-dense"), "{e}");
+        assert!(e.contains("sgm, sgm-5, sgm-3, semi-dense, mc-cnn-fast, ms-cnn-lin, ms-cnn-fcn"), "{e}");
+    }
+
+    /// The learned names give an estimator of that name whose details name the shipped model
+    /// and the backend in use, or, in a build without `models/<name>/`, an error naming the
+    /// missing folder and the fix (--model).
+    #[test]
+    fn learned_names_round_trip_or_name_the_missing_weights() {
+        for n in LEARNED {
+            match by_name(n) {
+                Ok(e) => {
+                    assert_eq!(e.name(), n);
+                    let d = e.details();
+                    assert!(d["model"].as_str().unwrap().starts_with("shipped:"), "{d}");
+                    assert!(["wgpu", "ort", "cpu"].contains(&d["backend"].as_str().unwrap()), "{d}");
+                }
+                Err(e) => {
+                    let e = e.to_string();
+                    assert!(e.contains("models/") && e.contains("--model"), "{e}");
+                }
+            }
+        }
     }
 }

@@ -116,11 +116,12 @@ pub fn write_outputs(recon: &Reconstruction, dir: &Path, summary: Option<&serde_
     Ok(files)
 }
 
-/// A JSON record of a reconstruction (no arrays): matcher, range, sizes, stage timings, exact
+/// A JSON record of a reconstruction (no arrays): matcher (and for the learned ones `model`,
+/// `backend`, `backend_requested`, `aggregate`), range, sizes, stage timings, exact
 /// triangulation figures.
 pub fn summary_json(recon: &Reconstruction) -> serde_json::Value {
     let timings: serde_json::Map<String, serde_json::Value> = recon.timings.iter().map(|(k, v)| (k.clone(), serde_json::json!(v))).collect();
-    serde_json::json!({
+    let mut s = serde_json::json!({
         "matcher": recon.matcher,
         "segmenter": recon.segmenter,
         "restorer": recon.restorer,
@@ -138,5 +139,13 @@ pub fn summary_json(recon: &Reconstruction) -> serde_json::Value {
         "calibration_depth_m": recon.calibration_depth_m,
         "stage_seconds": timings,
         "seconds": recon.seconds,
-    })
+    });
+    if let Some(d) = recon.matcher_details.as_object() {
+        for (k, v) in d {
+            if k != "matcher" {
+                s[k.as_str()] = v.clone();
+            }
+        }
+    }
+    s
 }

@@ -103,6 +103,9 @@ pub struct Reconstruction {
     pub calibration_depth_m: Option<f64>,
     /// Name of the disparity estimator.
     pub matcher: String,
+    /// The estimator's [`DisparityEstimator::details`] (learned matchers: model, backend,
+    /// aggregation; `null` for the classical ones).
+    pub matcher_details: serde_json::Value,
     /// Name of the segmenter (`None`: the masks given with the input).
     pub segmenter: Option<String>,
     /// Name of the texture restorer (`None`: the captured texture).
@@ -390,6 +393,7 @@ impl Pipeline {
             rectification: rect,
             calibration_depth_m,
             matcher: self.estimator.name().to_string(),
+            matcher_details: self.estimator.details(),
             segmenter: self.segmenter.as_ref().map(|s| s.name().to_string()),
             restorer: self.restorer.as_ref().map(|r| r.name().to_string()),
             timings,
