@@ -69,7 +69,10 @@ pub const NAMES: [&str; 3] = ["mc-cnn-fast", "ms-cnn-lin", "ms-cnn-fcn"];
 /// costs). The quantised volume spans the census scale that SGM's defaults are made for, so the
 /// census defaults carry over: `P1 = 7` (one ninth of the scale), `P2 = 100` before SGM's
 /// gradient adaptation (above the largest single cost, so a jump needs the evidence of more
-/// than one pixel).
+/// than one pixel). On the simulator fish of [`default_aggregate`] (random MC-CNN-fast),
+/// bad-1 / density: 7/100 0.06 % / 99.7 %, 4/60 0.19 % / 99.1 %, 10/150 0.09 % / 99.6 %,
+/// 7/200 0.06 % / 99.7 %. (On a 320x240 seabed at the same depths every setting stayed poor,
+/// 38-47 % bad-1, winner-take-all 28 %; not investigated.)
 pub const CNN_SGM_P1: u16 = 7;
 /// SGM's large-jump penalty on the quantised CNN cost; see [`CNN_SGM_P1`].
 pub const CNN_SGM_P2: u16 = 100;
@@ -226,9 +229,12 @@ impl CnnConfig {
     }
 }
 
-/// The aggregation [`super::by_name`] uses: SGM for every net. With random MC-CNN-fast weights
-/// on the random-dot pair of `tests/cnn.rs`, SGM gives bad-1 0.55 % at 96.8 % density against
-/// winner-take-all's 2.23 % at 97.7 %.
+/// The aggregation [`super::by_name`] uses: SGM for every net. Measured with random
+/// MC-CNN-fast weights (the trained ones did not exist yet), bad-1 / density inside the mask:
+/// simulator fish (320x240, 0.6 m, wave pattern, seed 3, depths 0.4-0.9 m) SGM 0.06 % / 99.7 %
+/// against winner-take-all's 31.4 % / 70.1 %; the default `uw-recon synth scene` board
+/// (1280x1024) SGM 0.00 % / 100 % against 2.77 % / 89.3 %; the random-dot pair of
+/// `tests/cnn.rs` 0.55 % / 96.8 % against 2.23 % / 97.7 %.
 pub fn default_aggregate(_kind: Matcher) -> Aggregate {
     Aggregate::Sgm
 }
