@@ -168,3 +168,45 @@ fn middlebury_folder_reconstructs_and_scores_like_its_scene() {
     std::fs::remove_dir_all(&dir).ok();
     std::fs::remove_dir_all(&out).ok();
 }
+
+#[test]
+fn learned_matcher_with_a_model_file_reconstructs_and_names_model_and_backend() {
+    // Property: `--matcher mc-cnn-fast --model F.onnx --backend cpu` (random weights written
+    // here, so no shipped or trained file is needed) exits 0 and its JSON names the matcher, the
+    // model file, the backend in use and the aggregation; the match is usable (bad-2 < 10 %,
+    // density > 50 %: random MC-CNN-fast features are a usable descriptor on this textured
+    // scene). The learned options are refused with a classical matcher, a head for a
+    // dot-product net names the head, and an unknown backend lists the backends.
+    let dir = scratch::scratch_path("cnn-model");
+    std::fs::create_dir_all(&dir).unwrap();
+    let model = dir.join("features.onnx");
+    let net = uw_gpu::StereoNet::random(uw_gpu::Matcher::McCnnFast, 3);
+    std::fs::write(&model, net.features.to_onnx().encode()).unwrap();
+    let out = dir.join("out");
+    let o = uw_recon()
+        .args(["reconstruct", "--json", "--matcher", "mc-cnn-fast", "--backend", "cpu", "--aggregate", "sgm", "--model"])
+        .arg(&model)
+        .arg("--scene-dir")
+        .arg(scene())
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(s["matcher"], "mc-cnn-fast", "{s}");
+    assert_eq!(s["backend"], "cpu", "{s}");
+    assert_eq!(s["aggregate"], "sgm", "{s}");
+    assert_eq!(s["model"].as_str().unwrap(), model.display().to_string(), "{s}");
+    assert!(s["bad_2_percent"].as_f64().unwrap() < 10.0 && s["density_percent"].as_f64().unwrap() > 50.0, "{s}");
+
+    let run = |args: &[&str]| uw_recon().arg("reconstruct").args(args).arg("--scene-dir").arg(scene()).arg("--out").arg(&out).output().unwrap();
+    let o = run(&["--matcher", "sgm", "--backend", "cpu"]);
+    assert!(!o.status.success() && stderr(&o).contains("--backend is for the learned matchers"), "{}", stderr(&o));
+    let m = model.display().to_string();
+    let o = run(&["--matcher", "mc-cnn-fast", "--model", &m, "--head", &m]);
+    assert!(!o.status.success() && stderr(&o).contains("dot product") && stderr(&o).contains(&m), "{}", stderr(&o));
+    let o = run(&["--matcher", "mc-cnn-fast", "--model", &m, "--backend", "cuda"]);
+    assert!(!o.status.success() && stderr(&o).contains("auto, wgpu, ort or cpu"), "{}", stderr(&o));
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -29,7 +29,8 @@ pub struct Args {
     /// Also write every pair in `reconstruct`'s folder layout under this folder.
     #[arg(long)]
     pub folders: Option<PathBuf>,
-    /// Matcher: sgm (8 paths), sgm-5, sgm-3 or semi-dense.
+    /// Matcher: sgm (8 paths), sgm-5, sgm-3, semi-dense, or a learned one with its shipped weights: mc-cnn-fast,
+    /// ms-cnn-lin, ms-cnn-fcn.
     #[arg(long, default_value = "sgm", value_parser = super::reconstruct::parse_matcher_arg)]
     pub matcher: super::reconstruct::MatcherArg,
     /// Rig file (default: the recording's rig.json attachment or its calibration messages).

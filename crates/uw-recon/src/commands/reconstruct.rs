@@ -47,9 +47,24 @@ pub struct Args {
     /// Output directory (created if needed).
     #[arg(long)]
     pub out: PathBuf,
-    /// Matcher: sgm (8 paths), sgm-5 (OpenCV MODE_SGBM's 5 directions), sgm-3 (MODE_SGBM_3WAY's 3, fastest) or semi-dense.
-    #[arg(long, default_value = "sgm", value_parser = parse_matcher)]
-    pub matcher: MatcherArg,
+    /// Matcher: sgm (8 paths), sgm-5 (OpenCV MODE_SGBM's 5 directions), sgm-3 (MODE_SGBM_3WAY's 3, fastest), semi-dense,
+    /// or a learned CNN: mc-cnn-fast, ms-cnn-lin, ms-cnn-fcn (shipped weights unless --model).
+    #[arg(long, default_value = "sgm")]
+    pub matcher: String,
+    /// Learned matchers: the feature network's ONNX file (instead of the shipped weights).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// ms-cnn-fcn with --model: the similarity head's ONNX file (1x1 convs on [left; right]).
+    #[arg(long, requires = "model")]
+    pub head: Option<PathBuf>,
+    /// Learned matchers: where the network runs: auto (GPU if a hardware one, else ONNX Runtime,
+    /// else the CPU reference), wgpu, ort or cpu.
+    #[arg(long)]
+    pub backend: Option<String>,
+    /// Learned matchers: none (winner-take-all, left-right check) or sgm (SGM on the CNN cost;
+    /// the default).
+    #[arg(long)]
+    pub aggregate: Option<String>,
     /// Depth range searched, metres, MIN:MAX (default 0.3:1.0; with --middlebury: from calib.txt).
     #[arg(long, value_parser = parse_range)]
     pub depth_range_m: Option<(f64, f64)>,
@@ -78,6 +93,32 @@ pub struct MatcherArg(pub Arc<dyn DisparityEstimator>);
 
 fn parse_matcher(s: &str) -> Result<MatcherArg, String> {
     uw_pipeline::estimate::by_name(s).map(MatcherArg).map_err(|e| e.to_string())
+}
+
+/// The estimator that `--matcher`, `--model`, `--head`, `--backend` and `--aggregate` name.
+/// The learned options are refused with a classical matcher.
+pub fn estimator_from_args(matcher: &str, model: Option<&Path>, head: Option<&Path>, backend: Option<&str>, aggregate: Option<&str>) -> Result<Arc<dyn DisparityEstimator>> {
+    use uw_pipeline::estimate::cnn::{CnnConfig, CnnEstimator, ModelSource, parse_backend, parse_kind};
+    let Ok(kind) = parse_kind(matcher) else {
+        for (flag, given) in [("--model", model.is_some()), ("--head", head.is_some()), ("--backend", backend.is_some()), ("--aggregate", aggregate.is_some())] {
+            if given {
+                bail!("{flag} is for the learned matchers ({}); --matcher {matcher} takes none", uw_pipeline::estimate::LEARNED.join(", "));
+            }
+        }
+        return uw_pipeline::estimate::by_name(matcher).map_err(|e| anyhow::anyhow!("--matcher: {e}"));
+    };
+    let mut cfg = CnnConfig::new(kind);
+    if let Some(m) = model {
+        cfg.model = ModelSource::Files { features: m.to_path_buf(), head: head.map(Path::to_path_buf) };
+    }
+    if let Some(b) = backend {
+        cfg.backend = parse_backend(b).map_err(|e| anyhow::anyhow!("--backend: {e}"))?;
+    }
+    if let Some(a) = aggregate {
+        cfg.aggregate = a.parse().map_err(|e| anyhow::anyhow!("--aggregate: {e}"))?;
+    }
+    let e = CnnEstimator::new(&cfg).map_err(|e| anyhow::anyhow!("--matcher {matcher}: {e}"))?;
+    Ok(Arc::new(e))
 }
 
 /// `--matcher` for other subcommands.
@@ -144,8 +185,10 @@ const DEFAULT_DEPTH_RANGE_M: (f64, f64) = (0.3, 1.0);
 /// Runs the subcommand.
 pub fn run(args: Args) -> Result<()> {
     let args = &args;
+    // Built first: a bad matcher, model or backend fails before any image is read.
+    let est = estimator(args)?;
     if let Some(dir) = &args.middlebury {
-        return run_middlebury(args, dir);
+        return run_middlebury(args, dir, est);
     }
     let t0 = Instant::now();
     let (rig, mut input, truth, names) = match &args.scene_dir {
@@ -205,7 +248,7 @@ pub fn run(args: Args) -> Result<()> {
             calib.left.height
         );
     }
-    let pipeline = Pipeline::new(opts.clone()).with_estimator(args.matcher.0.clone());
+    let pipeline = Pipeline::new(opts.clone()).with_estimator(est);
     let total = pipeline.planned_stages(false).len();
     let mut progress = Progress { start: t0, step: 0, total, open: false };
     eprintln!("reconstructing {}x{} with {} (depths {}-{} m)", w, h, pipeline.estimator.name(), opts.min_depth_m, opts.max_depth_m);
@@ -233,6 +276,10 @@ pub fn run(args: Args) -> Result<()> {
     summary["depth_range_m"] = json!([opts.min_depth_m, opts.max_depth_m]);
     summary["score_seconds"] = json!(score_seconds);
     finish(args, &recon, scores.as_ref(), summary, t0)
+}
+
+fn estimator(args: &Args) -> Result<Arc<dyn DisparityEstimator>> {
+    estimator_from_args(&args.matcher, args.model.as_deref(), args.head.as_deref(), args.backend.as_deref(), args.aggregate.as_deref())
 }
 
 /// Adds the scores to `summary` (the documented keys, `null` where unknown), writes the outputs
@@ -287,7 +334,7 @@ fn finish(args: &Args, recon: &Reconstruction, scores: Option<&Scores>, mut summ
 }
 
 /// `--middlebury DIR`: an already rectified pair with its calibration and ground truth.
-fn run_middlebury(args: &Args, dir: &Path) -> Result<()> {
+fn run_middlebury(args: &Args, dir: &Path, est: Arc<dyn DisparityEstimator>) -> Result<()> {
     use uw_eval::middlebury::load_middlebury;
     use uw_pipeline::RectifiedInput;
     let t0 = Instant::now();
@@ -303,7 +350,7 @@ fn run_middlebury(args: &Args, dir: &Path) -> Result<()> {
     let d_lo = d_lo.max(1.0 - c.doffs);
     let (min_depth_m, max_depth_m) = args.depth_range_m.unwrap_or((c.depth_from_disparity_m(d_hi), c.depth_from_disparity_m(d_lo)));
     let opts = ReconstructOptions { min_depth_m, max_depth_m, mesh: true, poisson: args.poisson, ..Default::default() };
-    let pipeline = Pipeline::new(opts).with_estimator(args.matcher.0.clone());
+    let pipeline = Pipeline::new(opts).with_estimator(est);
     let (w, h) = pair.left.dimensions();
     eprintln!("reconstructing Middlebury {} ({w}x{h}) with {} (depths {min_depth_m:.3}-{max_depth_m:.3} m)", dir.display(), pipeline.estimator.name());
     let total = pipeline.planned_stages(true).len();

@@ -35,7 +35,8 @@ pub struct Args {
     /// Rig file (default: the --replay recording's rig; else required).
     #[arg(long)]
     pub rig: Option<PathBuf>,
-    /// Matcher: sgm, sgm-5, sgm-3 or semi-dense.
+    /// Matcher: sgm, sgm-5, sgm-3, semi-dense, or a learned one with its shipped weights: mc-cnn-fast, ms-cnn-lin,
+    /// ms-cnn-fcn.
     #[arg(long, default_value = "sgm", value_parser = super::reconstruct::parse_matcher_arg)]
     pub matcher: super::reconstruct::MatcherArg,
     /// Depth range searched, metres, MIN:MAX.

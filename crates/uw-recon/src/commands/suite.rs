@@ -61,7 +61,8 @@ pub struct Args {
     /// Image size WIDTHxHEIGHT (default 640x480; 320x240 with --quick).
     #[arg(long)]
     pub size: Option<String>,
-    /// Matchers, comma-separated: sgm, semi-dense, sgm+mask-ranges (default: all).
+    /// Matchers, comma-separated: sgm, semi-dense, sgm+mask-ranges (default: these three); also sgm-5, sgm-3, mc-cnn-fast,
+    /// ms-cnn-lin, ms-cnn-fcn (shipped weights), each with or without +mask-ranges.
     #[arg(long)]
     pub matchers: Option<String>,
     /// Objects, comma-separated: board, fish, head, seabed.
@@ -204,7 +205,8 @@ const DEFAULT_MATCHERS: [&str; 2] = ["sgm", "semi-dense"];
 /// A matcher configuration evaluated as its own row.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Variant {
-    /// The matcher: a built-in name ([`uw_pipeline::estimate::BUILTIN`]).
+    /// The matcher: a built-in name ([`uw_pipeline::estimate::BUILTIN`] or
+    /// [`uw_pipeline::estimate::LEARNED`], with its shipped weights).
     pub matcher: &'static str,
     /// Per-pixel disparity ranges from the target masks ([`ReconstructOptions::mask_ranges`]).
     pub mask_ranges: bool,
@@ -227,7 +229,7 @@ impl Variant {
     /// Every variant `--matchers` accepts: each matcher with and without mask ranges.
     pub fn accepted() -> Vec<Variant> {
         let mut v = Variant::all();
-        for matcher in uw_pipeline::estimate::BUILTIN {
+        for matcher in uw_pipeline::estimate::BUILTIN.into_iter().chain(uw_pipeline::estimate::LEARNED) {
             for mask_ranges in [false, true] {
                 let m = Variant { matcher, mask_ranges };
                 if !v.contains(&m) {
