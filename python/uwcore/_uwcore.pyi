@@ -150,6 +150,50 @@ def sgm(
     (left-to-right, right-to-left, top: OpenCV's MODE_SGBM_3WAY set), the fastest; overrides
     both."""
 
+# --- learned (CNN) matchers -------------------------------------------------------------------
+
+def cnn_features(
+    image: _U8,
+    matcher: str = "ms-cnn-fcn",
+    model: str | None = None,
+    backend: str = "auto",
+) -> _F32:
+    """Features (C, H, W) float32 of a grey uint8 image (H, W) by a learned matcher's feature
+    network ("mc-cnn-fast", "ms-cnn-lin", "ms-cnn-fcn"); the network sees the image / 255.
+    `model`: None (the shipped default weights), a shipped model's name ("ms-cnn-lin",
+    "ms-cnn-lin-trans", ...) or a features ONNX file; `backend`: auto, wgpu, ort or cpu."""
+
+def cost_volume(
+    left_features: _F32,
+    right_features: _F32,
+    min_disparity: int = 0,
+    num_disparities: int = 128,
+    head: str | None = None,
+) -> _F32:
+    """Cost volume (H, W, num_disparities) float32 of two (C, H, W) feature maps, left to
+    right: entry k of pixel (y, x) is the cost of disparity min_disparity + k (left x against
+    right x - d); lower is better, inf where the right pixel is outside the image. `head`: None
+    (dot product: cost = -similarity), a matcher name ("ms-cnn-fcn": its shipped head), a
+    shipped model's name, or a head ONNX file."""
+
+def match_cnn(
+    left: _U8,
+    right: _U8,
+    matcher: str = "ms-cnn-fcn",
+    min_disparity: int = 0,
+    num_disparities: int = 128,
+    model: str | None = None,
+    head: str | None = None,
+    backend: str = "auto",
+    aggregate: str = "sgm",
+    mask: _U8 | None = None,
+) -> tuple[_F32, _F32]:
+    """Matches a rectified grey pair with a learned matcher: (disparity, confidence) float32
+    (H, W), disparity left-to-right, inf where invalid. `aggregate`: "sgm" (SGM on the
+    quantised CNN cost) or "none" (winner-take-all, sub-pixel parabola, left-right check,
+    confidence from the cost margin); `mask` (non-zero = target) crops the work. `head` goes
+    with a features file in `model` (ms-cnn-fcn)."""
+
 def disparity_bounds_from_masks(
     left_mask: _U8,
     right_mask: _U8 | None = None,
@@ -1054,10 +1098,17 @@ def reconstruct(
     poisson: bool = False,
     mask_ranges: bool = True,
     out: _Path | None = None,
+    model: str | None = None,
+    head: str | None = None,
+    backend: str | None = None,
+    aggregate: str | None = None,
 ) -> Reconstruction:
     """Reconstructs a raw stereo pair of `rig` (a Rig, a rig JSON path or a built-in name), as
     `uw-recon reconstruct` does. `left`/`right`: uint8 (H, W, 3) or (H, W); masks: non-zero =
-    target; `depth_range_m` defaults to (0.3, 1.0) m; `matcher`: a name of `uw_pipeline::estimate::by_name` ("sgm", "sgm-5", "sgm-3", "semi-dense"). With
+    target; `depth_range_m` defaults to (0.3, 1.0) m; `matcher`: a name of `uw_pipeline::estimate::by_name` ("sgm", "sgm-5", "sgm-3", "semi-dense",
+    or the learned "mc-cnn-fast", "ms-cnn-lin", "ms-cnn-fcn", which also take `model` (a
+    shipped model's name or a features ONNX file), `head` (ms-cnn-fcn's head ONNX file),
+    `backend` ("auto", "wgpu", "ort", "cpu") and `aggregate` ("sgm", "none")). With
     `out`, also writes the output files (cloud.ply, mesh.ply/.obj/.glb, disparity.pfm/.png,
     summary.json).
     """

@@ -25,6 +25,7 @@ mod pipeline;
 mod eval;
 mod metrics;
 mod capture;
+mod cnn;
 
 /// The native module behind `import uwcore`.
 #[pymodule]
@@ -45,5 +46,6 @@ fn _uwcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     eval::register(m)?;
     metrics::register(m)?;
     capture::register(m)?;
+    cnn::register(m)?;
     Ok(())
 }

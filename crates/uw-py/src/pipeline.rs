@@ -175,9 +175,12 @@ fn finite(x: f64) -> Option<f64> {
 /// working depth, matching over the depth range's disparities, triangulation into the raw left
 /// camera frame (exactly through the flat ports with `exact=True`), outlier removal, normals and
 /// the 2.5-D mesh (plus screened Poisson with `poisson=True`). Returns a `Reconstruction`; with
-/// `out`, also writes every output file.
+/// `out`, also writes every output file. `matcher`: sgm, sgm-5, sgm-3, semi-dense, or a learned
+/// one (mc-cnn-fast, ms-cnn-lin, ms-cnn-fcn), which also takes `model` (a shipped model's name
+/// or a features ONNX file), `head` (ms-cnn-fcn: the head ONNX file), `backend` (auto, wgpu,
+/// ort, cpu) and `aggregate` (sgm, none).
 #[pyfunction]
-#[pyo3(signature = (rig, left, right, left_mask=None, right_mask=None, matcher="sgm", *, depth_range_m=(0.3, 1.0), working_depth_m=None, exact=false, mesh=true, poisson=false, mask_ranges=true, out=None))]
+#[pyo3(signature = (rig, left, right, left_mask=None, right_mask=None, matcher="sgm", *, depth_range_m=(0.3, 1.0), working_depth_m=None, exact=false, mesh=true, poisson=false, mask_ranges=true, out=None, model=None, head=None, backend=None, aggregate=None))]
 #[allow(clippy::too_many_arguments)]
 fn reconstruct<'py>(
     py: Python<'py>,
@@ -194,6 +197,10 @@ fn reconstruct<'py>(
     poisson: bool,
     mask_ranges: bool,
     out: Option<PathBuf>,
+    model: Option<&str>,
+    head: Option<&str>,
+    backend: Option<&str>,
+    aggregate: Option<&str>,
 ) -> PyResult<PyReconstruction> {
     let rig = rig_in(rig)?;
     let input = StereoInput {
@@ -202,7 +209,17 @@ fn reconstruct<'py>(
         left_mask: left_mask.map(|m| mask_in("left_mask", m)).transpose()?,
         right_mask: right_mask.map(|m| mask_in("right_mask", m)).transpose()?,
     };
-    let estimator = uw_pipeline::estimate::by_name(matcher).py()?;
+    let learned = uw_pipeline::estimate::cnn::parse_kind(matcher).is_ok();
+    let estimator: std::sync::Arc<dyn uw_pipeline::DisparityEstimator> = if learned {
+        std::sync::Arc::new(uw_pipeline::estimate::cnn::estimator_named(matcher, model, head, backend.unwrap_or("auto"), aggregate).py()?)
+    } else if model.is_some() || head.is_some() || backend.is_some() || aggregate.is_some() {
+        return Err(crate::errors::InvalidParameterError::new_err(format!(
+            "model, head, backend and aggregate are for the learned matchers ({}); matcher={matcher:?} takes none",
+            uw_pipeline::estimate::LEARNED.join(", ")
+        )));
+    } else {
+        uw_pipeline::estimate::by_name(matcher).py()?
+    };
     let opts = ReconstructOptions {
         working_depth_m,
         min_depth_m: depth_range_m.0,
