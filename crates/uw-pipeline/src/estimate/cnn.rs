@@ -697,6 +697,19 @@ fn crop_tensor(img: &GrayImage, x0: usize, y0: usize, w: usize, h: usize) -> Ten
     Tensor::new([1, 1, h, w], data).expect("h*w values")
 }
 
+/// Rows `[a, b)` of a `[1, C, H, W]` map.
+fn rows(t: &Tensor, a: usize, b: usize) -> Tensor {
+    let [_, c, h, w] = t.shape();
+    if (a, b) == (0, h) {
+        return t.clone();
+    }
+    let mut data = Vec::with_capacity(c * (b - a) * w);
+    for ch in 0..c {
+        data.extend_from_slice(&t.data()[(ch * h + a) * w..(ch * h + b) * w]);
+    }
+    Tensor::new([1, c, b - a, w], data).expect("c*(b-a)*w values")
+}
+
 /// Copies `src` (`[1, C, h, sw]`) into columns `[x0, x0 + sw)` of a zero `[1, C, h, w]` map.
 fn embed(src: &Tensor, w: usize, x0: usize) -> Tensor {
     let [_, c, h, sw] = src.shape();
@@ -888,40 +901,70 @@ impl CnnEstimator {
         let rt = crop_tensor(pair.right, rx0, cy0, rx1 - rx0, ch);
         let (fl, fr) = self.with_extractor(|x| Ok((x.extract(&lt)?, x.extract(&rt)?)))?;
         let (fl, fr) = (embed(&fl, uw, lx0 - ux0), embed(&fr, uw, rx0 - ux0));
-        // Per-pixel ranges over the union crop: the box pixels' windows, none elsewhere.
-        let (mut dmin, mut dmax) = (vec![0i32; uw * ch], vec![-1i32; uw * ch]);
-        for y in y0..y1 {
-            for x in x0..x1 {
-                let (a, b) = win[(y - y0) * bw + x - x0];
-                if a <= b {
-                    let p = (y - cy0) * uw + x - ux0;
-                    (dmin[p], dmax[p]) = (a as i32, b as i32);
-                }
-            }
-        }
-        let spec = CostVolumeSpec {
-            similarity: self.net.similarity.clone(),
-            range: DisparityRange::PerPixel {
-                min: dmin,
-                max: dmax,
-            },
-            direction: Direction::LeftToRight,
-        };
-        let vol = self.with_extractor(|x| x.cost_volume(&fl, &fr, &spec))?;
+        // The cost of row y reads row y of both feature maps only, so the box's rows split into
+        // bands that run on the shared pool (the CPU reference is one thread per call; each
+        // entry is computed alone, so the bands give the same bits as one call). On wgpu the
+        // device takes the whole box at once.
         let n = n as usize;
-        let mut cost = vec![f32::INFINITY; bw * bh * n];
-        for y in 0..bh {
-            for x in 0..bw {
-                let (a, b) = win[y * bw + x];
-                if a > b {
-                    continue;
+        let bands: Vec<(usize, usize)> = if self.backend == Backend::Wgpu {
+            vec![(0, bh)]
+        } else {
+            let step = bh.div_ceil(4 * uw_core::par::threads().max(1)).max(1);
+            (0..bh)
+                .step_by(step)
+                .map(|a| (a, (a + step).min(bh)))
+                .collect()
+        };
+        let band_cost = |&(ya, yb): &(usize, usize)| -> Result<Vec<f32>> {
+            let bandh = yb - ya;
+            // Per-pixel ranges over the band of the union crop: the box pixels' windows, none
+            // elsewhere.
+            let (mut dmin, mut dmax) = (vec![0i32; uw * bandh], vec![-1i32; uw * bandh]);
+            for y in 0..bandh {
+                for x in x0..x1 {
+                    let (a, b) = win[(ya + y) * bw + x - x0];
+                    if a <= b {
+                        (dmin[y * uw + x - ux0], dmax[y * uw + x - ux0]) = (a as i32, b as i32);
+                    }
                 }
-                let src = vol.pixel(x0 + x - ux0, y0 + y - cy0);
-                let dst = &mut cost[(y * bw + x) * n..][..n];
-                let k0 = (a - i64::from(lo)) as usize;
-                let len = (b - a + 1) as usize;
-                dst[k0..k0 + len].copy_from_slice(&src[..len]);
             }
+            let spec = CostVolumeSpec {
+                similarity: self.net.similarity.clone(),
+                range: DisparityRange::PerPixel {
+                    min: dmin,
+                    max: dmax,
+                },
+                direction: Direction::LeftToRight,
+            };
+            let r0 = y0 - cy0 + ya;
+            let (bl, br) = (rows(&fl, r0, r0 + bandh), rows(&fr, r0, r0 + bandh));
+            let vol = if self.backend == Backend::Wgpu {
+                self.with_extractor(|x| x.cost_volume(&bl, &br, &spec))?
+            } else {
+                uw_gpu::cpu::cost_volume(&bl, &br, &spec).map_err(|e| {
+                    Error::Numerical(format!("{} cost volume: {e}", self.kind.name()))
+                })?
+            };
+            let mut cost = vec![f32::INFINITY; bandh * bw * n];
+            for y in 0..bandh {
+                for x in 0..bw {
+                    let (a, b) = win[(ya + y) * bw + x];
+                    if a > b {
+                        continue;
+                    }
+                    let src = vol.pixel(x0 + x - ux0, y);
+                    let dst = &mut cost[(y * bw + x) * n..][..n];
+                    let k0 = (a - i64::from(lo)) as usize;
+                    let len = (b - a + 1) as usize;
+                    dst[k0..k0 + len].copy_from_slice(&src[..len]);
+                }
+            }
+            Ok(cost)
+        };
+        let parts = uw_core::par::par_map(&bands, band_cost);
+        let mut cost = Vec::with_capacity(bw * bh * n);
+        for p in parts {
+            cost.extend(p?);
         }
         Ok(Some(BoxCosts {
             x0,
