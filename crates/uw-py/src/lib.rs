@@ -26,6 +26,7 @@ mod eval;
 mod metrics;
 mod datagen;
 mod capture;
+mod cnn;
 
 /// The native module behind `import uwcore`.
 #[pymodule]
@@ -47,5 +48,6 @@ fn _uwcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     metrics::register(m)?;
     datagen::register(m)?;
     capture::register(m)?;
+    cnn::register(m)?;
     Ok(())
 }
