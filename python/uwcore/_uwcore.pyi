@@ -159,7 +159,8 @@ def cnn_features(
     backend: str = "auto",
 ) -> _F32:
     """Features (C, H, W) float32 of a grey uint8 image (H, W) by a learned matcher's feature
-    network ("mc-cnn-fast", "ms-cnn-lin", "ms-cnn-fcn"); the network sees the image / 255.
+    network ("mc-cnn-fast", "ms-cnn-lin", "ms-cnn-fcn"); the network sees the image / 255 at
+    zero mean and unit variance over the image (as in training).
     `model`: None (the shipped default weights), a shipped model's name ("ms-cnn-lin",
     "ms-cnn-lin-trans", ...) or a features ONNX file; `backend`: auto, wgpu, ort or cpu."""
 

@@ -30,7 +30,7 @@ fn cnn_features<'py>(
     let backend = parse_backend(backend).py()?;
     let (net, _) = feature_network(kind, &model_source(model, None)).py()?;
     let (w, h) = (img.width() as usize, img.height() as usize);
-    let data: Vec<f32> = img.as_raw().iter().map(|&v| f32::from(v) / 255.0).collect();
+    let data: Vec<f32> = uw_core::stereo::Standardiser::of(&img).apply_all(img.as_raw());
     let t = py
         .detach(|| -> uw_pipeline::estimate::cnn::uw_gpu::Result<Tensor> {
             let x = Tensor::new([1, 1, h, w], data)?;

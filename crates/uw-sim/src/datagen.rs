@@ -182,15 +182,10 @@ impl Normalize {
     /// scaled.
     pub fn grey(self, rgb: &RgbImage) -> Vec<f32> {
         let g = image::imageops::grayscale(rgb);
-        let v: Vec<f32> = g.as_raw().iter().map(|&x| x as f32 / 255.0).collect();
         match self {
-            Normalize::Unit => v,
-            Normalize::Image => {
-                let n = v.len().max(1) as f64;
-                let mean = v.iter().map(|&x| x as f64).sum::<f64>() / n;
-                let sd = (v.iter().map(|&x| (x as f64 - mean).powi(2)).sum::<f64>() / n).sqrt().max(1e-6);
-                v.iter().map(|&x| ((x as f64 - mean) / sd) as f32).collect()
-            }
+            Normalize::Unit => g.as_raw().iter().map(|&x| x as f32 / 255.0).collect(),
+            // The same map as inference ([`uw_core::stereo::Standardiser`]).
+            Normalize::Image => uw_core::stereo::Standardiser::of(&g).apply_all(g.as_raw()),
         }
     }
 }

@@ -11,11 +11,13 @@ pub mod cost;
 pub mod metrics;
 pub mod semidense;
 pub mod sgm;
+pub mod standardise;
 pub(crate) mod simd;
 
 pub use bounds::DisparityBounds;
 pub use cost::CostVolume;
 pub use sgm::{sgm_bounded, sgm_volume};
+pub use standardise::Standardiser;
 
 use crate::error::{Error, Result};
 use crate::pfm::FloatImage;

@@ -32,7 +32,9 @@
 //! Pixels outside the mask, and pixels without a candidate or failing the checks, get `inf`.
 //!
 //! # Input convention
-//! The networks take the grey image scaled to `[0, 1]` (`u8 / 255`), one channel.
+//! The networks take one channel: the grey image's `v / 255` at zero mean and unit standard
+//! deviation over the whole image ([`uw_core::stereo::Standardiser`], what the training data
+//! uses); a crop is scaled with its whole image's statistics, so cropping changes no value.
 //!
 //! # Threads
 //! A backend's feature extractor needs `&mut` (ONNX Runtime sessions and GPU buffers are
@@ -52,7 +54,7 @@ use uw_core::error::{Error, Result};
 use uw_core::pfm::FloatImage;
 use uw_core::stereo::census::MAX_COST;
 use uw_core::stereo::sgm::SgmParams;
-use uw_core::stereo::{CostVolume as SgmVolume, DisparityResult, sgm_volume};
+use uw_core::stereo::{CostVolume as SgmVolume, DisparityResult, Standardiser, sgm_volume};
 pub use uw_gpu;
 use uw_gpu::cost::wta_pixel;
 use uw_gpu::{
@@ -313,9 +315,10 @@ impl CnnEstimator {
         &self.net
     }
 
-    /// Features `[1, C, H, W]` of a grey image (scaled to `[0, 1]`), whole image.
+    /// Features `[1, C, H, W]` of a grey image (standardised, see the module documentation),
+    /// whole image.
     pub fn features(&self, image: &GrayImage) -> Result<Tensor> {
-        let t = crop_tensor(image, 0, 0, image.width() as usize, image.height() as usize);
+        let t = crop_tensor(image, &Standardiser::of(image), 0, 0, image.width() as usize, image.height() as usize);
         self.with_extractor(|x| x.extract(&t))
     }
 
@@ -682,17 +685,15 @@ pub fn receptive_radius(net: &Network) -> Option<usize> {
     r.get(net.output).map(|v| v + 1)
 }
 
-/// Columns `[x0, x0 + w)`, rows `[y0, y0 + h)` of `img` as a `[1, 1, h, w]` tensor, grey / 255.
-fn crop_tensor(img: &GrayImage, x0: usize, y0: usize, w: usize, h: usize) -> Tensor {
+/// Columns `[x0, x0 + w)`, rows `[y0, y0 + h)` of `img` as a `[1, 1, h, w]` tensor, mapped
+/// by `norm` (the statistics of the whole image).
+fn crop_tensor(img: &GrayImage, norm: &Standardiser, x0: usize, y0: usize, w: usize, h: usize) -> Tensor {
     let iw = img.width() as usize;
     let raw = img.as_raw();
+    let lut: Vec<f32> = (0..=255u8).map(|v| norm.apply(v)).collect();
     let mut data = Vec::with_capacity(w * h);
     for y in 0..h {
-        data.extend(
-            raw[(y0 + y) * iw + x0..][..w]
-                .iter()
-                .map(|&v| f32::from(v) / 255.0),
-        );
+        data.extend(raw[(y0 + y) * iw + x0..][..w].iter().map(|&v| lut[v as usize]));
     }
     Tensor::new([1, 1, h, w], data).expect("h*w values")
 }
@@ -897,8 +898,8 @@ impl CnnEstimator {
         );
         let (ux0, ux1) = (lx0.min(rx0), lx1.max(rx1));
         let (uw, ch) = (ux1 - ux0, cy1 - cy0);
-        let lt = crop_tensor(pair.left, lx0, cy0, lx1 - lx0, ch);
-        let rt = crop_tensor(pair.right, rx0, cy0, rx1 - rx0, ch);
+        let lt = crop_tensor(pair.left, &Standardiser::of(pair.left), lx0, cy0, lx1 - lx0, ch);
+        let rt = crop_tensor(pair.right, &Standardiser::of(pair.right), rx0, cy0, rx1 - rx0, ch);
         let (fl, fr) = self.with_extractor(|x| Ok((x.extract(&lt)?, x.extract(&rt)?)))?;
         let (fl, fr) = (embed(&fl, uw, lx0 - ux0), embed(&fr, uw, rx0 - ux0));
         // The cost of row y reads row y of both feature maps only, so the box's rows split into
