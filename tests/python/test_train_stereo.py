@@ -1,0 +1,122 @@
+"""Stereo training (python -m uwcore.train stereo): a short real training whose loss falls, exact
+resume, ONNX export with parity and uw-gpu's operator set, shipping with a model card, and the
+refusal of evaluation seeds. Skipped without torch (python/requirements-train.txt)."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch", reason="training needs torch (pip install -r python/requirements-train.txt)")
+pytest.importorskip("onnx", reason="ONNX export needs onnx (python/requirements-train.txt)")
+ort = pytest.importorskip("onnxruntime", reason="the parity check needs onnxruntime")
+
+import uwcore  # noqa: E402
+from uwcore.train import stereo  # noqa: E402
+from uwcore.train.cli import main  # noqa: E402
+
+# Small renders; validation seed 2000001 (index 1) is a quick little-far scene in the bubble set.
+SMALL = ["--size", "128", "96", "--train-scenes", "3", "--val-start", "1", "--val-scenes", "1", "--val-triplets", "400", "--threads", "1"]
+
+
+def _train(out: pathlib.Path, *extra: str) -> int:
+    return main(["stereo", "--out", str(out), *SMALL, *extra])
+
+
+def _rows(out: pathlib.Path, key: str) -> list[float]:
+    return [json.loads(line)[key] for line in (out / "log.jsonl").read_text().splitlines() if key in json.loads(line)]
+
+
+def test_short_training_lowers_the_loss_exports_and_ships(tmp_path: pathlib.Path) -> None:
+    # Property: 60 steps of ms-cnn-fcn (16 channels) on 3 renders lower the mean hinge loss of
+    # the last 10 logged steps to at most 80 % of the first 10 (measured: about 0.1 vs 0.2); the
+    # exported features.onnx and head.onnx agree with PyTorch within 1e-4 (check_onnx, two sizes),
+    # use only uw-gpu's operators, and a pixel's whole-image feature equals the patch network's
+    # feature of the 18x18 patch around it (1e-4); --ship writes the files and a model card with
+    # the data seeds and the validation accuracies.
+    out = tmp_path / "run"
+    models = tmp_path / "models"
+    rc = _train(out, "--net", "ms-cnn-fcn", "--channels", "16", "--epochs", "2", "--steps-per-epoch", "30", "--batch-size", "64", "--log-every", "3", "--lr", "2e-3", "--ship", "t-fcn", "--models-dir", str(models))
+    assert rc == 0
+    loss = _rows(out, "train_loss")
+    assert len(loss) == 20
+    first, last = float(np.mean(loss[:5])), float(np.mean(loss[-5:]))
+    assert last <= 0.8 * first, (first, last, loss)
+    assert (out / "curves.png").stat().st_size > 1000 and (out / "last.pt").is_file()
+    s = json.loads((out / "summary.json").read_text())
+    assert s["step"] == 60 and s["finished"]
+    assert s["parity"]["features_max_abs_diff"] <= 1e-4 and s["parity"]["head_max_abs_diff"] <= 1e-4
+    assert set(s["parity"]["features_ops"]) <= stereo.UW_GPU_OPS and set(s["parity"]["head_ops"]) <= {"Conv", "Relu"}
+    m = s["metrics"]
+    assert 0.0 <= m["val_acc_none"] <= 1.0 and m["chance"] == 0.5 and "val_ncc9_bubbles" in m
+    # Shipped files and card.
+    dest = models / "t-fcn"
+    card = json.loads((dest / "MODEL_CARD.card.json").read_text())
+    assert (dest / "features.onnx").is_file() and (dest / "head.onnx").is_file() and (dest / "MODEL_CARD.md").is_file()
+    assert card["steps"] == 60 and card["data"]["train"]["first"] == 1_000_000 and card["data"]["validation"]["first"] == 2_000_001
+    assert card["data"]["evaluation"] == "none used" and "val_acc_bubbles" in card["metrics"] and "--net ms-cnn-fcn" in card["command"]
+    # --export-only ships the run's last checkpoint again, with a note on the card.
+    assert main(["stereo", "--out", str(out), "--export-only", "--ship", "t-again", "--models-dir", str(models), "--card-note", "picked by hand"]) == 0
+    again = json.loads((models / "t-again" / "MODEL_CARD.card.json").read_text())
+    assert again["steps"] == 60 and again["notes"].startswith("picked by hand") and (models / "t-again" / "head.onnx").is_file()
+    # The whole-image network is the patch network at every pixel (away from the border).
+    cfg = stereo.StereoConfig(net="ms-cnn-fcn", channels=16)
+    patch = stereo.build_model(cfg, fcn=False)
+    patch.load_state_dict(torch.load(out / "last.pt", weights_only=True)["model"], strict=True)
+    patch.eval()
+    img = np.random.default_rng(0).standard_normal((1, 1, 40, 44)).astype(np.float32)
+    feats = ort.InferenceSession(str(dest / "features.onnx"), providers=["CPUExecutionProvider"]).run(None, {"image": img})[0]
+    head = ort.InferenceSession(str(dest / "head.onnx"), providers=["CPUExecutionProvider"])
+    assert [i.name for i in head.get_inputs()] == ["features"] and head.get_inputs()[0].shape[1] == 64
+    with torch.no_grad():
+        for y, x in ((12, 15), (25, 30)):
+            want = patch.features(torch.from_numpy(img[:, :, y - 8 : y + 10, x - 8 : x + 10]))[0, :, 0, 0].numpy()
+            assert np.allclose(feats[0, :, y, x], want, atol=1e-4), (y, x)
+
+
+def test_resume_is_exact_and_evaluation_seeds_are_refused(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # Property: a run stopped after its first step (--max-minutes tiny) and resumed ends with the
+    # same weights as an uninterrupted run (batches are drawn with seeds from the step number,
+    # RNG and optimiser state are restored); evaluation seeds (the suite's, 10000+) are refused
+    # for training and validation before any rendering, naming the reason; a resumed run with
+    # other training settings is refused.
+    args = ["--net", "mc-cnn-fast", "--channels", "8", "--epochs", "2", "--steps-per-epoch", "4", "--batch-size", "16", "--log-every", "2", "--val-triplets", "100"]
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert _train(a, *args) == 0
+    assert _train(b, *args, "--max-minutes", "1e-9") == 0
+    assert json.loads((b / "summary.json").read_text())["step"] == 1
+    assert _train(b, *args) == 0
+    wa = torch.load(a / "last.pt", weights_only=True)["model"]
+    wb = torch.load(b / "last.pt", weights_only=True)["model"]
+    assert json.loads((b / "summary.json").read_text())["step"] == 8
+    for k in wa:
+        assert torch.equal(wa[k], wb[k]), k
+    assert _train(b, *args, "--lr", "0.5") == 2
+    assert "other settings" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="evaluation"):
+        stereo.check_seeds([1_000_000, 10_000], "train")
+    with pytest.raises(ValueError, match="validation split"):
+        stereo.check_seeds([2_000_000], "train")
+    assert _train(tmp_path / "c", *args, "--train-seeds", "10000..10002") == 2
+    assert "evaluation seed" in capsys.readouterr().err
+    assert _train(tmp_path / "d", *args, "--val-seeds", "12345") == 2
+    assert "evaluation seed" in capsys.readouterr().err
+    assert not (tmp_path / "c" / "last.pt").exists() and uwcore.split_of_seed(10_000) == "evaluation"
+
+
+def test_diff_head_init_is_a_distance() -> None:
+    # Property: with --head-init diff the ms-cnn-fcn head starts as minus an L1 distance of
+    # projections: 0 for a patch against itself, negative against another patch, and it keeps
+    # the 1x1-conv form the export needs.
+    cfg = stereo.StereoConfig(net="ms-cnn-fcn", channels=8, head_hidden=16)
+    m = stereo.build_model(cfg, fcn=False)
+    stereo.diff_init_head(m.head, 0)
+    m.eval()
+    g = torch.Generator().manual_seed(0)
+    a, b = torch.randn(6, 1, 18, 18, generator=g), torch.randn(6, 1, 18, 18, generator=g)
+    with torch.no_grad():
+        same, other = m(a, a, b)
+    assert torch.allclose(same, torch.zeros(6), atol=1e-6) and bool((other < 0).all())
