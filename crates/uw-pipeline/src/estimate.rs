@@ -111,15 +111,29 @@ pub const BUILTIN: [&str; 4] = ["sgm", "sgm-5", "sgm-3", "semi-dense"];
 /// Names of the learned (CNN) estimators that [`by_name`] knows ([`cnn`]).
 pub const LEARNED: [&str; 3] = cnn::NAMES;
 
+/// Each learned matcher with each of its shipped models, as [`by_name`] takes them
+/// (`matcher@model`: the suite's ablation of the bubble transfer).
+pub const LEARNED_WITH_MODEL: [&str; 5] =
+    ["mc-cnn-fast@mc-cnn-fast", "ms-cnn-lin@ms-cnn-lin", "ms-cnn-lin@ms-cnn-lin-trans", "ms-cnn-fcn@ms-cnn-fcn", "ms-cnn-fcn@ms-cnn-fcn-trans"];
+
 /// The built-in estimator called `name` with default parameters: `sgm` (8 paths), `sgm-5`
 /// (OpenCV `MODE_SGBM`'s five directions in one sweep), `sgm-3` (`MODE_SGBM_3WAY`'s three, the
 /// fastest), `semi-dense` (also `semidense`), and the learned `mc-cnn-fast`, `ms-cnn-lin`,
 /// `ms-cnn-fcn` with their shipped default weights ([`cnn::default_model`]), backend `auto`
 /// and aggregation [`cnn::default_aggregate`] (other weights, backends or aggregations:
-/// [`cnn::CnnEstimator::new`]).
+/// [`cnn::CnnEstimator::new`]). `matcher@model` picks another shipped model
+/// ([`LEARNED_WITH_MODEL`], e.g. `ms-cnn-lin@ms-cnn-lin`, the weights before the bubble
+/// transfer).
 pub fn by_name(name: &str) -> Result<Arc<dyn DisparityEstimator>> {
     if let Ok(kind) = cnn::parse_kind(name) {
         return Ok(Arc::new(cnn::CnnEstimator::new(&cnn::CnnConfig::new(kind))?));
+    }
+    if let Some((matcher, model)) = name.split_once('@') {
+        if !cnn::SHIPPED.iter().any(|(n, _)| *n == model) {
+            let names: Vec<&str> = cnn::SHIPPED.iter().map(|(n, _)| *n).collect();
+            return Err(Error::invalid("matcher", format!("{name:?}: no shipped model {model:?}; after @ give one of {}", names.join(", "))));
+        }
+        return Ok(Arc::new(cnn::estimator_named(matcher, Some(model), None, "auto", None)?));
     }
     Ok(match name.to_ascii_lowercase().as_str() {
         "sgm" => Arc::new(Sgm::default()),
@@ -167,5 +181,25 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Property: `LEARNED_WITH_MODEL` lists every shipped model once, each under its own
+    /// matcher, and `by_name` builds them (or names the missing weights); an unknown model
+    /// after `@` is refused with the list of shipped ones.
+    #[test]
+    fn matcher_at_model_names_every_shipped_model() {
+        let listed: Vec<(&str, &str)> = LEARNED_WITH_MODEL.iter().map(|n| n.split_once('@').unwrap()).collect();
+        assert_eq!(listed.len(), cnn::SHIPPED.len());
+        for (name, kind) in cnn::SHIPPED {
+            assert!(listed.contains(&(kind.name(), name)), "{name} missing");
+        }
+        for n in LEARNED_WITH_MODEL {
+            if let Ok(e) = by_name(n) {
+                let model = e.details()["model"].as_str().unwrap().to_string();
+                assert!(model.ends_with(n.split_once('@').unwrap().1), "{n}: {model}");
+            }
+        }
+        let e = by_name("ms-cnn-lin@dragon").unwrap_err().to_string();
+        assert!(e.contains("ms-cnn-lin-trans"), "{e}");
     }
 }

@@ -62,7 +62,8 @@ pub struct Args {
     #[arg(long)]
     pub size: Option<String>,
     /// Matchers, comma-separated: sgm, semi-dense, sgm+mask-ranges (default: these three); also sgm-5, sgm-3, mc-cnn-fast,
-    /// ms-cnn-lin, ms-cnn-fcn (shipped weights), each with or without +mask-ranges.
+    /// ms-cnn-lin, ms-cnn-fcn (shipped default weights), matcher@model for another shipped
+    /// model (ms-cnn-lin@ms-cnn-lin: before the bubble transfer), each with or without +mask-ranges.
     #[arg(long)]
     pub matchers: Option<String>,
     /// Objects, comma-separated: board, fish, head, seabed.
@@ -229,7 +230,7 @@ impl Variant {
     /// Every variant `--matchers` accepts: each matcher with and without mask ranges.
     pub fn accepted() -> Vec<Variant> {
         let mut v = Variant::all();
-        for matcher in uw_pipeline::estimate::BUILTIN.into_iter().chain(uw_pipeline::estimate::LEARNED) {
+        for matcher in uw_pipeline::estimate::BUILTIN.into_iter().chain(uw_pipeline::estimate::LEARNED).chain(uw_pipeline::estimate::LEARNED_WITH_MODEL) {
             for mask_ranges in [false, true] {
                 let m = Variant { matcher, mask_ranges };
                 if !v.contains(&m) {
