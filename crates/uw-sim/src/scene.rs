@@ -560,25 +560,11 @@ fn head_mesh() -> TriMesh {
 
 /// Seabed in its own frame: heightfield `z = h(x, y)` over 1.4 × 1.1 m (x, y), rocks and ripples.
 fn seabed_mesh(seed: u64) -> TriMesh {
-    let (nx, ny) = (140usize, 110usize);
-    let mut m = TriMesh::default();
-    for j in 0..=ny {
-        for i in 0..=nx {
-            let (x, y) = (-0.7 + 1.4 * i as f64 / nx as f64, -0.55 + 1.1 * j as f64 / ny as f64);
-            let rocks = fbm(&Vector3::new(x * 6.0, y * 6.0, 0.5), seed ^ 0x5EAB, 4);
-            let ripples = 0.004 * (x * 70.0 + 3.0 * fbm(&Vector3::new(x * 3.0, y * 3.0, 2.0), seed, 2)).sin();
-            m.positions.push(Vector3::new(x, y, -0.08 * (rocks - 0.5).max(-0.1) * 2.0 + ripples));
-        }
-    }
-    for j in 0..ny {
-        for i in 0..nx {
-            let a = (j * (nx + 1) + i) as u32;
-            let (b, c, d) = (a + 1, a + nx as u32 + 1, a + nx as u32 + 2);
-            m.triangles.push([a, c, b]);
-            m.triangles.push([b, c, d]);
-        }
-    }
-    m
+    crate::objects::heightfield(140, 110, 1.4, 1.1, |x, y| {
+        let rocks = fbm(&Vector3::new(x * 6.0, y * 6.0, 0.5), seed ^ 0x5EAB, 4);
+        let ripples = 0.004 * (x * 70.0 + 3.0 * fbm(&Vector3::new(x * 3.0, y * 3.0, 2.0), seed, 2)).sin();
+        -0.08 * (rocks - 0.5).max(-0.1) * 2.0 + ripples
+    })
 }
 
 fn board_mesh() -> TriMesh {
