@@ -24,7 +24,11 @@ fn synth_scene_writes_every_output_and_a_consistent_json_summary() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(summary["image_size"], serde_json::json!([128, 96]));
-    assert_eq!(summary["bubble_count"], 40);
+    // The little-far plume's count depends on the view and the target (hundreds here); the
+    // summary's count is the number of bubbles written to bubbles.json.
+    let written: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("bubbles.json")).unwrap()).unwrap();
+    let n = written["bubbles"].as_array().unwrap().len();
+    assert!(n > 0 && summary["bubble_count"] == n, "{} vs {n}", summary["bubble_count"]);
     for name in ["left.png", "right.png", "left_rect.png", "right_rect.png", "clean_left.png", "mask.png", "mask_right.png"] {
         let img = image::open(out.join(name)).unwrap();
         assert_eq!((img.width(), img.height()), (128, 96), "{name}");
