@@ -1318,6 +1318,7 @@ def split_of_seed(seed: int) -> str | None:
 def random_scene_spec(split: str, seed: int, config: SceneConfig | None = None, rig: str | Rig | None = None) -> str:
     """The random scene of `seed` (checked against `split`) as SceneSpec JSON."""
 
+@final
 class SceneConfig:
     """Ranges and frequencies of random training scenes (uw_sim::random::RandomSceneConfig).
 
@@ -1326,21 +1327,21 @@ class SceneConfig:
     PNG files picked with probability image_texture. turbidity multiplies the default water's
     attenuation (and, by its square root, backscatter and forward scatter), log-uniform."""
 
-    def __init__(
-        self,
-        size: tuple[int, int] = (320, 240),
+    def __new__(
+        cls,
+        size: tuple[int, int] = ...,  # default (320, 240)
         supersample: int = 2,
-        depth_m: tuple[float, float] = (0.35, 1.0),
+        depth_m: tuple[float, float] = ...,  # default (0.35, 1.0)
         kind_weights: dict[str, float] | None = None,
         pattern_on: float = 0.7,
         bubble_weights: dict[str, float] | None = None,
-        bubble_amount: tuple[float, float] = (0.5, 1.5),
+        bubble_amount: tuple[float, float] = ...,  # default (0.5, 1.5)
         clutter: float = 0.6,
-        texture_images: Sequence[str | PathLike[str]] = (),
+        texture_images: Sequence[str | PathLike[str]] = ...,  # default ()
         image_texture: float = 0.3,
-        turbidity: tuple[float, float] = (0.5, 2.5),
-        caustics: tuple[float, float] = (0.0, 1.2),
-    ) -> None: ...
+        turbidity: tuple[float, float] = ...,  # default (0.5, 2.5)
+        caustics: tuple[float, float] = ...,  # default (0.0, 1.2)
+    ) -> SceneConfig: ...
     @staticmethod
     def stereo() -> SceneConfig:
         """Every target kind, pattern on 70 %, every bubble preset (the default)."""
@@ -1356,16 +1357,17 @@ class SceneConfig:
     @property
     def size(self) -> tuple[int, int]: ...
 
+@final
 class Augment:
     """MC-CNN patch augmentation: common rotation (± degrees), scale and horizontal-scale ranges,
     ± shear, ± brightness and contrast factor (1/c..c) of the normalised values; `d_*` is the
     extra variation of the right patches (d_vtrans in pixels)."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         rotate_deg: float = 0.0,
-        scale: tuple[float, float] = (1.0, 1.0),
-        hscale: tuple[float, float] = (1.0, 1.0),
+        scale: tuple[float, float] = ...,  # default (1.0, 1.0)
+        hscale: tuple[float, float] = ...,  # default (1.0, 1.0)
         hshear: float = 0.0,
         brightness: float = 0.0,
         contrast: float = 1.0,
@@ -1376,12 +1378,13 @@ class Augment:
         d_vtrans: float = 0.0,
         d_brightness: float = 0.0,
         d_contrast: float = 1.0,
-    ) -> None: ...
+    ) -> Augment: ...
     @staticmethod
     def mc_cnn_middlebury() -> Augment:
         """Zbontar & LeCun's MC-CNN-fast Middlebury values."""
     def to_json(self) -> str: ...
 
+@final
 class TripletBatch:
     """B MC-CNN triplets; patches (B, 1, P, P) float32 cover offsets -(P-1)//2 ..= P//2."""
 
@@ -1397,6 +1400,7 @@ class TripletBatch:
     y: npt.NDArray[np.uint32]
     def __len__(self) -> int: ...
 
+@final
 class StereoPair:
     """One scene of a StereoSet, rectified: RGB (H, W, 3) uint8, normalised grey (H, W) float32,
     disparity x - x' and vertical offset y' - y (float32, inf without truth), target mask and
@@ -1413,19 +1417,20 @@ class StereoPair:
     mask: npt.NDArray[np.bool_]
     nonocc: npt.NDArray[np.bool_]
 
+@final
 class StereoSet:
     """Random scenes rendered once (all seeds in `split`, others refused) for stereo training.
 
     normalize: "image" (zero mean, unit variance per image, MC-CNN) or "unit" (0..1)."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         split: str,
         seeds: Sequence[int],
         config: SceneConfig | None = None,
         rig: str | Rig | None = None,
         normalize: str = "image",
-    ) -> None: ...
+    ) -> StereoSet: ...
     def __len__(self) -> int: ...
     @property
     def split(self) -> str: ...
@@ -1451,6 +1456,7 @@ class StereoSet:
         positive within pos_max px of the true match, negative neg_low..neg_high px from it on
         either side along the epipolar line. augment: an Augment, "mc-cnn" or None."""
 
+@final
 class ImageBatch:
     """Left views of random scenes: images / clean / no_bubbles (B, H, W, 3) uint8, masks (B, H, W)
     bool, bubble_alpha (B, H, W) float32 in 0..1 (threshold it for an inpainting mask)."""
