@@ -264,12 +264,10 @@ pub(crate) fn procedural_albedo(t: &TextureSpec, q: &Vector3<f64>) -> [f64; 3] {
     };
     let tone = fbm(&(u * 0.25), s ^ 18, 2);
     let g = t.mean + t.contrast * (v - 0.5) * 2.0 * 0.5;
-    let mut out = [0.0; 3];
-    for k in 0..3 {
+    std::array::from_fn(|k| {
         let shift = 1.0 + 0.25 * (tone - 0.5) * if k == 1 { -1.0 } else { 1.0 };
-        out[k] = (g * t.tint[k] * shift).clamp(0.02, 0.95);
-    }
-    out
+        (g * t.tint[k] * shift).clamp(0.02, 0.95)
+    })
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -973,8 +973,8 @@ impl Lights<'_> {
         let d_exit = u * dev.cos() + e * dev.sin();
         let irr = self.k_p * pv / (lb * lb) * gain * h.n.dot(&(-d_exit)).max(0.0);
         let path = lb + s / dev.cos().max(0.1);
-        for k in 0..3 {
-            proj[k] += irr * (-self.water.attenuation_rgb_per_m[k] * path).exp();
+        for (p, c) in proj.iter_mut().zip(self.water.attenuation_rgb_per_m) {
+            *p += irr * (-c * path).exp();
         }
     }
 
@@ -989,6 +989,7 @@ impl Lights<'_> {
 
     /// Camera value of a bubble seen along `ray` entering it at `t` (attenuation and veil of the
     /// water between camera and bubble included).
+    #[allow(clippy::too_many_arguments)]
     fn bubble_radiance(&self, world: &World, ray: &Ray, t: f64, cen: &Vector3<f64>, r: f64, tau_s: f64, n_w: f64) -> [f64; 3] {
         let p = bubbles::bubble_paths(ray, t, cen, r, n_w);
         let refl = self.trace(world, &p.reflected, tau_s);
@@ -1797,7 +1798,7 @@ mod tests {
         let mut s = spec(SceneKind::Board, PatternKind::None, BubblePreset::None, (320, 240));
         s.supersample = 2;
         let base = render_scene(&rig(), &s).unwrap();
-        let phys = base.rig.physical.clone().unwrap();
+        let phys = base.rig.physical.unwrap();
         let right_from_left = phys.left_from_right.inverse();
         // A board pixel near the image centre and the board point it sees.
         let pl = Vector2::new(160.0, 120.0);
