@@ -342,7 +342,10 @@ fn y_top(ymax: f64, series: usize) -> f64 {
 /// skipped.
 pub fn plots(dir: &Path, meta: &Meta, rows: &[Row]) -> Result<Vec<PathBuf>> {
     let mut files = Vec::new();
-    let colour = |m: &str| PALETTE[meta.matchers.iter().position(|x| x == m).unwrap_or(0) % PALETTE.len()];
+    let index = |m: &str| meta.matchers.iter().position(|x| x == m).unwrap_or(0);
+    let colour = |m: &str| PALETTE[index(m) % PALETTE.len()];
+    // Past the palette's 7 colours the per-bubble lines keep apart by their marker.
+    let cycle_marker = |m: &str| [Marker::Circle, Marker::Square, Marker::Cross][(index(m) / PALETTE.len()) % 3];
     let (w, h) = (960, 640);
 
     // The paper's figure: points (x) vs RMSE (y) per method; lower right is better.
@@ -388,7 +391,7 @@ pub fn plots(dir: &Path, meta: &Meta, rows: &[Row]) -> Result<Vec<PathBuf>> {
                 if !pts.is_empty() {
                     let (xs, ys): (Vec<f64>, Vec<f64>) = pts.into_iter().unzip();
                     ymax = ys.iter().fold(ymax, |a, &b| a.max(b));
-                    p = p.series(m.clone(), &xs, &ys, SeriesStyle::line_markers().color(colour(m)));
+                    p = p.series(m.clone(), &xs, &ys, SeriesStyle::line_markers().marker(cycle_marker(m)).color(colour(m)));
                     n += 1;
                 }
             }
