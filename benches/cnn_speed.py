@@ -21,15 +21,9 @@ import argparse
 import json
 import os
 import pathlib
-import subprocess
 import sys
 
-
-def run(cmd: list[str]) -> str:
-    r = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if r.returncode != 0:
-        sys.exit(f"{' '.join(cmd)} failed:\n{r.stderr[-2000:]}")
-    return r.stdout
+from bubble_presets import run  # the same command runner (benches/ is on sys.path when run as a script)
 
 
 def main() -> None:

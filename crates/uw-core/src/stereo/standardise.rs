@@ -39,9 +39,14 @@ impl Standardiser {
         (((v as f32 / 255.0) as f64 - self.mean) / self.sd) as f32
     }
 
+    /// [`Self::apply`] of every grey value, indexed by the value.
+    pub fn lut(&self) -> [f32; 256] {
+        std::array::from_fn(|v| self.apply(v as u8))
+    }
+
     /// The network input of every value of `values`.
     pub fn apply_all(&self, values: &[u8]) -> Vec<f32> {
-        let lut: Vec<f32> = (0..=255u8).map(|v| self.apply(v)).collect();
+        let lut = self.lut();
         values.iter().map(|&v| lut[v as usize]).collect()
     }
 }

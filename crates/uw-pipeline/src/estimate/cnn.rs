@@ -690,7 +690,7 @@ pub fn receptive_radius(net: &Network) -> Option<usize> {
 fn crop_tensor(img: &GrayImage, norm: &Standardiser, x0: usize, y0: usize, w: usize, h: usize) -> Tensor {
     let iw = img.width() as usize;
     let raw = img.as_raw();
-    let lut: Vec<f32> = (0..=255u8).map(|v| norm.apply(v)).collect();
+    let lut = norm.lut();
     let mut data = Vec::with_capacity(w * h);
     for y in 0..h {
         data.extend(raw[(y0 + y) * iw + x0..][..w].iter().map(|&v| lut[v as usize]));
