@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 #: Modules of this package that are shared utilities, not commands.
-UTILITY_MODULES = frozenset({"checkpoint", "cli", "config", "export", "log", "model_card", "progress", "seeds"})
+UTILITY_MODULES = frozenset({"checkpoint", "cli", "config", "export", "images", "log", "model_card", "progress", "seeds"})
 
 
 @dataclass(frozen=True)

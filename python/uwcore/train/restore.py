@@ -1,0 +1,195 @@
+"""``python -m uwcore.train restore``: trains the multi-scale texture restoration network (bubble and
+pattern removal, one model for both) on simulator renders.
+
+Data: left rectified views of ``uwcore.SceneConfig.restoration()`` scenes (pattern on in 85 %,
+bubbles in 80 %, screens and bodies, procedural textures) at 320x240 (supersample 2) and their
+clean textures: the same scene rendered with the pattern off and without bubbles, same geometry,
+light and noise. Training seeds: ``train`` split from index 200 000 (seeds 1 200 000+);
+validation: ``validation`` split from index 200 000. Augmentation (the same transform on the
+degraded image and its clean texture): rotation, scale, translation (random crops), flips,
+colour gain and brightness.
+
+Loss: L1 between the output and the clean texture, pixels of the target weighted ``1 +
+--target-weight``. Validation: PSNR (8-bit) inside the target mask of the input and of the
+output against the clean texture, per frame, averaged; the gain is the network's worth.
+
+The exported ONNX (``export/model.onnx``): input ``image`` (1, 3, H, W) = RGB / 255 - 0.5, output
+``restored`` (1, 3, H, W) in the same encoding; H, W multiples of 4. ``--ship restore`` copies it
+to ``models/restore/`` with a model card.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import shutil
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from uwcore.train import images as im
+from uwcore.train.cli import Command
+from uwcore.train.config import add_config_arguments, config_dict
+from uwcore.train.segment import run_command
+
+
+@dataclass
+class RestoreConfig:
+    """One restoration training run."""
+
+    channels: int = field(default=16, metadata={"help": "channels of the full-resolution branch"})
+    coarse_channels: int = field(default=32, metadata={"help": "channels of the 1/2 and 1/4 branches"})
+    layers: int = field(default=4, metadata={"help": "3x3 conv + BN + ReLU layers per branch"})
+    train_start: int = field(default=200000, metadata={"help": "first training seed, index into the train split"})
+    train_scenes: int = 120
+    val_start: int = field(default=200000, metadata={"help": "first validation seed, index into the validation split"})
+    val_scenes: int = 24
+    size: tuple[int, int] = field(default=(320, 240), metadata={"help": "render size W H (multiples of 4)"})
+    crop: tuple[int, int] = field(default=(96, 96), metadata={"help": "training crop W H (multiples of 4)"})
+    batch_size: int = 8
+    steps: int = 1500
+    eval_every: int = 250
+    lr: float = 2e-3
+    lr_final_frac: float = 0.05
+    weight_decay: float = 0.0
+    rotate_deg: float = 10.0
+    scale: tuple[float, float] = (0.8, 1.25)
+    color: float = 0.2
+    target_weight: float = field(default=4.0, metadata={"help": "extra L1 weight of target pixels"})
+    seed: int = 0
+    threads: int = 1
+    log_every: int = 25
+    max_minutes: float = 0.0
+    data_cache: str = ""
+
+
+def psnr(a: np.ndarray, b: np.ndarray, mask: np.ndarray | None = None) -> float:
+    """PSNR in dB (peak 255) of two uint8 images over ``mask`` (all pixels when None); inf if equal."""
+    d = a.astype(np.float64) - b.astype(np.float64)
+    if mask is not None:
+        d = d[mask]
+    mse = float(np.mean(d * d)) if d.size else 0.0
+    return float("inf") if mse == 0 else 10 * np.log10(255.0**2 / mse)
+
+
+def restore_images(model: Any, images_u8: np.ndarray, chunk: int = 4) -> np.ndarray:
+    """Runs the model on (B, H, W, 3) uint8 images (H, W multiples of 4); uint8 out."""
+    import torch  # noqa: PLC0415
+
+    out = []
+    for i in range(0, len(images_u8), chunk):
+        out.append(im.decode(model(torch.from_numpy(im.encode(images_u8[i : i + chunk]))).numpy()))
+    return np.concatenate(out)
+
+
+def train(cfg: RestoreConfig, out: pathlib.Path) -> dict[str, Any]:
+    import torch  # noqa: PLC0415
+
+    import uwcore  # noqa: PLC0415
+    from uwcore.imagenets import make_restore_net  # noqa: PLC0415
+
+    if cfg.crop[0] % 4 or cfg.crop[1] % 4:
+        raise ValueError(f"--crop {cfg.crop}: both sides must be multiples of 4")
+    tseeds = list(uwcore.split_seeds("train", cfg.train_start, cfg.train_scenes))
+    vseeds = list(uwcore.split_seeds("validation", cfg.val_start, cfg.val_scenes))
+    im.prepare_run(RestoreConfig, cfg, out)
+    torch.set_num_threads(cfg.threads)
+    cache = pathlib.Path(cfg.data_cache) if cfg.data_cache else out / "data"
+    sc = im.scene_config("restoration", cfg.size)
+    tset = im.render_set("train", tseeds, sc, cache, "restore")
+    vset = im.render_set("validation", vseeds, sc, cache, "restore")
+    vh, vw = vset.images.shape[1:3]
+    torch.manual_seed(cfg.seed)
+    model = make_restore_net(cfg.channels, cfg.layers, cfg.coarse_channels)
+    x_all = torch.from_numpy(im.encode(tset.images))
+    c_all = torch.from_numpy(im.encode(tset.clean))
+    m_all = torch.from_numpy(tset.masks[:, None].astype(np.float32))
+    vmask = vset.masks
+    psnr_in = np.array([psnr(a, c, m) for a, c, m in zip(vset.images, vset.clean, vmask)])
+
+    def step_fn(step: int) -> tuple[Any, dict[str, float]]:
+        rng = np.random.default_rng([cfg.seed, step])
+        idx = torch.from_numpy(rng.integers(0, len(tset), cfg.batch_size))
+        x, c, m = im.augment_batch(rng, [x_all[idx], c_all[idx], m_all[idx]], ["bilinear", "bilinear", "nearest"], cfg.crop, cfg.rotate_deg, cfg.scale)
+        x, gain, off = im.photometric(rng, x, cfg.color)
+        c = im.apply_photometric(c, gain, off)
+        y = model(x)
+        w = 1 + cfg.target_weight * m
+        l1 = ((y - c).abs() * w).sum() / (w.sum() * 3)
+        return l1, {}
+
+    def evaluate() -> dict[str, float]:
+        r = restore_images(model, vset.images)
+        p = np.array([psnr(a, c, mk) for a, c, mk in zip(r, vset.clean, vmask)])
+        return {"val_psnr_db": float(p.mean()), "val_psnr_input_db": float(psnr_in.mean()), "val_psnr_gain_db": float((p - psnr_in).mean())}
+
+    t0 = time.monotonic()
+    res = im.train_loop(cfg, out, model, step_fn, evaluate, f"restore ({out.name})", [["train_loss"], ["val_psnr_db", "val_psnr_input_db"]])
+    model.eval()
+    with torch.no_grad():
+        metrics = evaluate()
+    parity = im.export_image_net(model, out / "export", "model.onnx", (vw, vh), "restored")
+    summary = {
+        **res,
+        "total_steps": cfg.steps,
+        "train_render_s": tset.render_s,
+        "val_render_s": vset.render_s,
+        "run_s": time.monotonic() - t0,
+        "metrics": metrics,
+        "parity": parity,
+        "data": {"train": im.describe(tseeds, "train"), "validation": im.describe(vseeds, "validation"), "evaluation": "none used", "scenes": "uwcore.SceneConfig.restoration() at " + "x".join(map(str, sc.size))},
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    im.say(json.dumps({"step": res["step"], "wall_s": res["wall_s"], "metrics": metrics, "ort_diff": parity["ort_max_abs_diff"]}))
+    return summary
+
+
+def ship(cfg: RestoreConfig, out: pathlib.Path, summary: dict[str, Any], name: str, command: str, models_dir: pathlib.Path, note: str = "") -> pathlib.Path:
+    """Copies ``export/model.onnx`` to ``models_dir/name/`` with a model card."""
+    from uwcore.train.export import sha256  # noqa: PLC0415
+    from uwcore.train.model_card import ModelCard, write_model_card  # noqa: PLC0415
+
+    dest = models_dir / name
+    dest.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(out / "export" / "model.onnx", dest / "model.onnx")
+    notes = (
+        "Input `image` (1, 3, H, W) = RGB / 255 - 0.5 of a rectified view as captured (pattern, bubbles); output `restored` (1, 3, H, W), same encoding: the clean texture (no pattern, no bubbles)."
+        " H and W must be multiples of 4; the network runs at the image's own resolution."
+        f" Validation PSNR: inside the target mask against the clean texture, mean over {cfg.val_scenes} frames; `val_psnr_input_db` is the degraded input's."
+        f" Wall time = training {summary['wall_s']:.0f} s + rendering {summary['train_render_s']:.0f} s."
+        + ("" if summary["finished"] else f" NOTE: stopped at step {summary['step']} of {summary['total_steps']}.")
+    )
+    card = ModelCard(
+        name=name,
+        task="texture restoration (multi-scale bubble and pattern removal CNN)",
+        command=command,
+        data=summary["data"],
+        epochs=summary["step"] * cfg.batch_size / cfg.train_scenes,
+        steps=int(summary["step"]),
+        wall_time_s=float(summary["wall_s"] + summary["train_render_s"]),
+        metrics={**summary["metrics"], "ort_max_abs_diff": summary["parity"]["ort_max_abs_diff"]},
+        config=config_dict(cfg),
+        files={"model.onnx": sha256(dest / "model.onnx")},
+        notes=(note.strip() + "\n\n" if note.strip() else "") + notes,
+    )
+    write_model_card(card, dest, stem="MODEL_CARD")
+    im.say(f"shipped {dest}")
+    return dest
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", required=True, type=pathlib.Path, help="run folder (checkpoints, log, curves, export); an existing run resumes")
+    p.add_argument("--ship", default="", metavar="NAME", help="copy the exported ONNX to models/NAME/ with a model card")
+    p.add_argument("--models-dir", type=pathlib.Path, default=None, help="where --ship writes (default: the repository's models/)")
+    p.add_argument("--card-note", default="", metavar="TEXT", help="a note for the model card")
+    add_config_arguments(p, RestoreConfig)
+
+
+def run(args: argparse.Namespace) -> int:
+    return run_command("restore", RestoreConfig, train, ship, args)
+
+
+COMMAND = Command(name="restore", help="train the texture restoration (bubble and pattern removal) network on simulator renders", add_arguments=add_arguments, run=run)
