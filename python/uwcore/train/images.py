@@ -60,6 +60,7 @@ class ImageSet:
     alpha: np.ndarray
     specs: list[str]
     render_s: float
+    no_bubbles: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.seeds)
@@ -73,25 +74,28 @@ class ImageSet:
         return [json.loads(s).get("bubbles", "?") for s in self.specs]
 
 
-def render_set(split: str, seeds: list[int], config: Any, cache: pathlib.Path | None, label: str, chunk: int = 8) -> ImageSet:
+def render_set(split: str, seeds: list[int], config: Any, cache: pathlib.Path | None, label: str, chunk: int = 8, without_bubbles: bool = False) -> ImageSet:
     """Renders (or loads from ``cache``) the left views of ``seeds`` with ``config`` (a
     ``uwcore.SceneConfig``); shows progress. The cache file's name holds the split, the seed range
-    and a hash of the config, so a changed config never reads stale data."""
+    and a hash of the config, so a changed config never reads stale data. ``without_bubbles``
+    also renders each scene without its bubbles (pattern kept): ``ImageSet.no_bubbles``."""
     import hashlib  # noqa: PLC0415
 
     import uwcore  # noqa: PLC0415
 
     key = hashlib.sha256((config.to_json() + json.dumps(seeds)).encode()).hexdigest()[:12]
-    path = None if cache is None else cache / f"{label}_{split}_{seeds[0]}_{len(seeds)}_{key}.npz"
+    tag = "_nb" if without_bubbles else ""
+    path = None if cache is None else cache / f"{label}_{split}_{seeds[0]}_{len(seeds)}_{key}{tag}.npz"
     if path is not None and path.is_file():
         z = np.load(path, allow_pickle=False)
         say(f"{label}: {len(seeds)} {split} scenes from {path}")
-        return ImageSet(list(map(int, z["seeds"])), z["images"], z["clean"], z["masks"], z["alpha"], [str(s) for s in z["specs"]], float(z["render_s"]))
+        nb = z["no_bubbles"] if "no_bubbles" in z.files else None
+        return ImageSet(list(map(int, z["seeds"])), z["images"], z["clean"], z["masks"], z["alpha"], [str(s) for s in z["specs"]], float(z["render_s"]), nb)
     parts: list[Any] = []
     t0 = time.monotonic()
     with Progress(len(seeds), f"render {label} ({split})", log_every_s=30.0) as bar:
         for i in range(0, len(seeds), chunk):
-            b = uwcore.render_images(split, seeds[i : i + chunk], config=config)
+            b = uwcore.render_images(split, seeds[i : i + chunk], config=config, without_bubbles=without_bubbles)
             parts.append(b)
             bar.update(len(b))
     r = time.monotonic() - t0
@@ -103,12 +107,14 @@ def render_set(split: str, seeds: list[int], config: Any, cache: pathlib.Path | 
         alpha=np.concatenate([b.bubble_alpha for b in parts]),
         specs=[sp for b in parts for sp in b.specs],
         render_s=r,
+        no_bubbles=np.concatenate([b.no_bubbles for b in parts]) if without_bubbles else None,
     )
     say(f"{label}: rendered {len(seeds)} {split} scenes in {r:.0f} s")
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.stem + ".tmp.npz")
-        np.savez_compressed(tmp, seeds=np.array(s.seeds), images=s.images, clean=s.clean, masks=s.masks, alpha=s.alpha, specs=np.array(s.specs), render_s=r)
+        extra = {"no_bubbles": s.no_bubbles} if s.no_bubbles is not None else {}
+        np.savez_compressed(tmp, seeds=np.array(s.seeds), images=s.images, clean=s.clean, masks=s.masks, alpha=s.alpha, specs=np.array(s.specs), render_s=r, **extra)
         tmp.replace(path)
     return s
 

@@ -9,7 +9,10 @@ validation: ``validation`` split from index 200 000. Augmentation (the same tran
 degraded image and its clean texture): rotation, scale, translation (random crops), flips,
 colour gain and brightness.
 
-Loss: L1 between the output and the clean texture, pixels of the target weighted ``1 +
+``--target no-bubbles`` trains the bubble-only variant instead (output: the render without bubbles,
+pattern kept; the suite matches on such "erased" images).
+
+Loss: L1 between the output and the target image, pixels of the target weighted ``1 +
 --target-weight``. Validation: PSNR (8-bit) inside the target mask of the input and of the
 output against the clean texture, per frame, averaged; the gain is the network's worth.
 
@@ -59,6 +62,7 @@ class RestoreConfig:
     scale: tuple[float, float] = (0.8, 1.25)
     color: float = 0.2
     target_weight: float = field(default=4.0, metadata={"help": "extra L1 weight of target pixels"})
+    target: str = field(default="clean", metadata={"help": "what the network learns to output: clean (no pattern, no bubbles: the mesh texture) | no-bubbles (bubbles removed, pattern kept: 'erased' images to match on)"})
     seed: int = 0
     threads: int = 1
     log_every: int = 25
@@ -91,6 +95,8 @@ def train(cfg: RestoreConfig, out: pathlib.Path) -> dict[str, Any]:
     import uwcore  # noqa: PLC0415
     from uwcore.imagenets import make_restore_net  # noqa: PLC0415
 
+    if cfg.target not in ("clean", "no-bubbles"):
+        raise ValueError(f"--target {cfg.target!r}: use clean or no-bubbles")
     if cfg.crop[0] % 4 or cfg.crop[1] % 4:
         raise ValueError(f"--crop {cfg.crop}: both sides must be multiples of 4")
     tseeds = list(uwcore.split_seeds("train", cfg.train_start, cfg.train_scenes))
@@ -99,16 +105,20 @@ def train(cfg: RestoreConfig, out: pathlib.Path) -> dict[str, Any]:
     torch.set_num_threads(cfg.threads)
     cache = pathlib.Path(cfg.data_cache) if cfg.data_cache else out / "data"
     sc = im.scene_config("restoration", cfg.size)
-    tset = im.render_set("train", tseeds, sc, cache, "restore")
-    vset = im.render_set("validation", vseeds, sc, cache, "restore")
+    nb = cfg.target == "no-bubbles"
+    tset = im.render_set("train", tseeds, sc, cache, "restore", without_bubbles=nb)
+    vset = im.render_set("validation", vseeds, sc, cache, "restore", without_bubbles=nb)
+    t_target = tset.no_bubbles if nb else tset.clean
+    v_target = vset.no_bubbles if nb else vset.clean
+    assert t_target is not None and v_target is not None
     vh, vw = vset.images.shape[1:3]
     torch.manual_seed(cfg.seed)
     model = make_restore_net(cfg.channels, cfg.layers, cfg.coarse_channels)
     x_all = torch.from_numpy(im.encode(tset.images))
-    c_all = torch.from_numpy(im.encode(tset.clean))
+    c_all = torch.from_numpy(im.encode(t_target))
     m_all = torch.from_numpy(tset.masks[:, None].astype(np.float32))
     vmask = vset.masks
-    psnr_in = np.array([psnr(a, c, m) for a, c, m in zip(vset.images, vset.clean, vmask)])
+    psnr_in = np.array([psnr(a, c, m) for a, c, m in zip(vset.images, v_target, vmask)])
 
     def step_fn(step: int) -> tuple[Any, dict[str, float]]:
         rng = np.random.default_rng([cfg.seed, step])
@@ -123,7 +133,7 @@ def train(cfg: RestoreConfig, out: pathlib.Path) -> dict[str, Any]:
 
     def evaluate() -> dict[str, float]:
         r = restore_images(model, vset.images)
-        p = np.array([psnr(a, c, mk) for a, c, mk in zip(r, vset.clean, vmask)])
+        p = np.array([psnr(a, c, mk) for a, c, mk in zip(r, v_target, vmask)])
         return {"val_psnr_db": float(p.mean()), "val_psnr_input_db": float(psnr_in.mean()), "val_psnr_gain_db": float((p - psnr_in).mean())}
 
     t0 = time.monotonic()
@@ -156,15 +166,16 @@ def ship(cfg: RestoreConfig, out: pathlib.Path, summary: dict[str, Any], name: s
     dest.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(out / "export" / "model.onnx", dest / "model.onnx")
     notes = (
-        "Input `image` (1, 3, H, W) = RGB / 255 - 0.5 of a rectified view as captured (pattern, bubbles); output `restored` (1, 3, H, W), same encoding: the clean texture (no pattern, no bubbles)."
-        " H and W must be multiples of 4; the network runs at the image's own resolution."
-        f" Validation PSNR: inside the target mask against the clean texture, mean over {cfg.val_scenes} frames; `val_psnr_input_db` is the degraded input's."
+        "Input `image` (1, 3, H, W) = RGB / 255 - 0.5 of a rectified view as captured (pattern, bubbles); output `restored` (1, 3, H, W), same encoding: "
+        + ("the clean texture (no pattern, no bubbles)." if cfg.target == "clean" else "the view without its bubbles (the pattern kept: 'erased' images for matching).")
+        + " H and W must be multiples of 4; the network runs at the image's own resolution."
+        f" Validation PSNR: inside the target mask against the {'clean texture' if cfg.target == 'clean' else 'render without bubbles'}, mean over {cfg.val_scenes} frames; `val_psnr_input_db` is the degraded input's."
         f" Wall time = training {summary['wall_s']:.0f} s + rendering {summary['train_render_s']:.0f} s."
         + ("" if summary["finished"] else f" NOTE: stopped at step {summary['step']} of {summary['total_steps']}.")
     )
     card = ModelCard(
         name=name,
-        task="texture restoration (multi-scale bubble and pattern removal CNN)",
+        task="texture restoration (multi-scale " + ("bubble and pattern" if cfg.target == "clean" else "bubble") + " removal CNN)",
         command=command,
         data=summary["data"],
         epochs=summary["step"] * cfg.batch_size / cfg.train_scenes,
