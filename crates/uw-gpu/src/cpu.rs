@@ -7,7 +7,7 @@
 use crate::cost::{CostVolume, CostVolumeSpec, Direction, HeadOutput, INVALID, MatchOutput, Similarity};
 use crate::error::{Result, invalid};
 use crate::net::{Layer, Network};
-use crate::ops::{Conv2d, L2_EPS, MaxPool, PadMode, Upsample, center_offset, crop_output_shape, upsample_output_shape};
+use crate::ops::{AvgPool, Conv2d, L2_EPS, MaxPool, PadMode, Upsample, center_offset, crop_output_shape, upsample_output_shape};
 use crate::tensor::Tensor;
 
 /// 2-D convolution ([`Conv2d`] gives the equation): any kernel, strides, dilations, asymmetric
@@ -100,6 +100,68 @@ pub fn max_pool(x: &Tensor, p: &MaxPool) -> Result<Tensor> {
         }
         m
     }))
+}
+
+/// Average pooling without padding ([`AvgPool`]): the mean of each full `kh x kw` window.
+pub fn avg_pool(x: &Tensor, p: &AvgPool) -> Result<Tensor> {
+    x.check_feature_map("input")?;
+    let os = p.output_shape(x.shape())?;
+    let w = x.width();
+    let inv = 1.0 / (p.kernel[0] * p.kernel[1]) as f32;
+    Ok(Tensor::from_chw(os[1], os[2], os[3], |ch, oy, ox| {
+        let inp = x.plane(ch);
+        let mut s = 0.0f32;
+        for ky in 0..p.kernel[0] {
+            let row = &inp[(oy * p.stride[0] + ky) * w..];
+            s += row[ox * p.stride[1]..ox * p.stride[1] + p.kernel[1]].iter().sum::<f32>();
+        }
+        s * inv
+    }))
+}
+
+/// Softmax over channels at each pixel: `exp(x[c] - m) / sum_k exp(x[k] - m)`, `m` the pixel's
+/// maximum (so no `exp` overflows); every pixel's outputs are in `[0, 1]` and sum to 1.
+pub fn softmax(x: &Tensor) -> Result<Tensor> {
+    x.check_feature_map("input")?;
+    let (c, hw) = (x.channels(), x.height() * x.width());
+    let mut m = vec![f32::NEG_INFINITY; hw];
+    for ch in 0..c {
+        for (m, &v) in m.iter_mut().zip(x.plane(ch)) {
+            *m = m.max(v);
+        }
+    }
+    let mut out = x.clone();
+    let mut sum = vec![0.0f32; hw];
+    for plane in out.data_mut().chunks_exact_mut(hw) {
+        for ((v, s), &m) in plane.iter_mut().zip(&mut sum).zip(&m) {
+            *v = (*v - m).exp();
+            *s += *v;
+        }
+    }
+    for plane in out.data_mut().chunks_exact_mut(hw) {
+        for (v, s) in plane.iter_mut().zip(&sum) {
+            *v /= s;
+        }
+    }
+    Ok(out)
+}
+
+/// `1 / (1 + exp(-x))`, element-wise.
+pub fn sigmoid(x: &Tensor) -> Tensor {
+    let mut y = x.clone();
+    y.data_mut().iter_mut().for_each(|v| *v = 1.0 / (1.0 + (-*v).exp()));
+    y
+}
+
+/// Element-wise `a + b`; the shapes must be equal (no broadcasting).
+pub fn add(a: &Tensor, b: &Tensor) -> Result<Tensor> {
+    a.check_feature_map("add input")?;
+    if a.shape() != b.shape() {
+        return Err(invalid("add", format!("inputs differ in shape: {:?} vs {:?} (no broadcasting)", a.shape(), b.shape())));
+    }
+    let mut y = a.clone();
+    y.data_mut().iter_mut().zip(b.data()).for_each(|(v, &u)| *v += u);
+    Ok(y)
 }
 
 /// ONNX `Slice` bound resolution on one axis of length `len`: negative values count from the
@@ -240,6 +302,10 @@ pub fn forward(net: &Network, input: &Tensor) -> Result<Tensor> {
             Layer::Concat => concat(&n.inputs.iter().map(|&v| get(v)).collect::<Vec<_>>())?,
             Layer::L2Normalize => l2_normalize(x, L2_EPS)?,
             Layer::Pad { pads, mode } => pad(x, *pads, *mode)?,
+            Layer::AvgPool(p) => avg_pool(x, p)?,
+            Layer::Softmax => softmax(x)?,
+            Layer::Sigmoid => sigmoid(x),
+            Layer::Add => add(x, get(n.inputs[1]))?,
         };
         values[i + 1] = Some(y);
         for &v in &n.inputs {

@@ -58,7 +58,7 @@ pub use cost::{CostVolume, CostVolumeSpec, DenseLayer, Direction, DisparityRange
 pub use error::{Error, Result};
 pub use matcher::{LearnedMatcher, StereoNet};
 pub use net::{Layer, Matcher, Network, Node};
-pub use ops::{BatchNorm, Conv2d, MaxPool, PadMode, Upsample, fold_batch_norm};
+pub use ops::{AvgPool, BatchNorm, Conv2d, MaxPool, PadMode, Upsample, fold_batch_norm};
 pub use ort::{OrtSource, ort_library};
 pub use tensor::{GreyImage, Tensor};
 

@@ -53,7 +53,7 @@ use std::sync::Arc;
 
 use crate::error::{Error, Result, invalid, onnx as err};
 use crate::onnx::{AttrValue, OnnxGraph, OnnxModel, OnnxNode, OnnxTensor, OnnxValueInfo, TensorData, limits};
-use crate::ops::{BatchNorm, Conv2d, MAX_UPSAMPLE, MaxPool, PadMode, Upsample, fold_batch_norm};
+use crate::ops::{AvgPool, BatchNorm, Conv2d, MAX_UPSAMPLE, MaxPool, PadMode, Upsample, fold_batch_norm};
 use crate::tensor::Tensor;
 
 /// One layer of a [`Network`].
@@ -93,6 +93,18 @@ pub enum Layer {
     /// `x / max(||x||_2, L2_EPS)` over channels at each pixel (ONNX `LpNormalization`, `p = 2`,
     /// `axis = 1`; [`crate::ops::L2_EPS`]).
     L2Normalize,
+    /// Average pooling without padding ([`AvgPool`] gives the formula; ONNX `AveragePool`).
+    /// One input.
+    AvgPool(AvgPool),
+    /// Softmax over channels at each pixel (ONNX `Softmax` with `axis = 1`, opset >= 13;
+    /// PyTorch `torch.softmax(x, 1)`): `out[c] = exp(x[c] - m) / sum_k exp(x[k] - m)` with
+    /// `m = max_k x[k]` (the maximum cancels; it keeps `exp` finite). One input.
+    Softmax,
+    /// `1 / (1 + exp(-x))`, element-wise (ONNX `Sigmoid`). One input.
+    Sigmoid,
+    /// Element-wise sum of two values of the same shape (ONNX `Add` of two computed values,
+    /// e.g. the residual `x + net(x)`; no broadcasting). Two inputs.
+    Add,
 }
 
 /// A node: a layer applied to earlier values. Value 0 is the network input; node `i` produces
@@ -123,7 +135,7 @@ pub struct Network {
 
 /// The operators [`Network::from_onnx`] understands.
 pub const SUPPORTED_OPS: &str =
-    "Conv, BatchNormalization, Relu, MaxPool, Concat, Slice, Pad, Resize, Upsample, LpNormalization, Identity, Dropout, Constant";
+    "Conv, BatchNormalization, Relu, MaxPool, AveragePool, Concat, Slice, Pad, Resize, Upsample, LpNormalization, Softmax, Sigmoid, Add, Identity, Dropout, Constant";
 
 /// The learned matchers the project ships.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -179,8 +191,12 @@ impl Network {
             if n.inputs.is_empty() || n.inputs.iter().any(|&v| v >= vid) {
                 return Err(invalid(node(), format!("reads value ids {:?}, not all before it", n.inputs)));
             }
-            if !matches!(n.layer, Layer::Concat) && n.inputs.len() != 1 {
-                return Err(invalid(node(), "needs exactly one input"));
+            match n.layer {
+                Layer::Concat => {}
+                Layer::Add if n.inputs.len() != 2 => return Err(invalid(node(), "Add needs exactly two inputs")),
+                Layer::Add => {}
+                _ if n.inputs.len() != 1 => return Err(invalid(node(), "needs exactly one input")),
+                _ => {}
             }
             let c_in = ch[n.inputs[0]];
             let c = match &n.layer {
@@ -205,6 +221,13 @@ impl Network {
                 }
                 Layer::Upsample { factor, .. } if *factor == 0 || *factor > MAX_UPSAMPLE => {
                     return Err(invalid(node(), format!("upsample factor {factor} (1..={MAX_UPSAMPLE})")));
+                }
+                Layer::AvgPool(p) => {
+                    p.output_shape([1, c_in, usize::MAX, usize::MAX]).map_err(|e| invalid(node(), e.to_string()))?;
+                    c_in
+                }
+                Layer::Add if ch[n.inputs[1]] != c_in => {
+                    return Err(invalid(node(), format!("Add of {c_in} and {} channels (no broadcasting)", ch[n.inputs[1]])));
                 }
                 Layer::Concat => n.inputs.iter().try_fold(0usize, |a, &v| a.checked_add(ch[v])).ok_or_else(|| invalid(node(), "channel count overflows"))?,
                 _ => c_in,
@@ -490,6 +513,53 @@ impl Network {
                     }
                     net.nodes.push(Node { layer: Layer::MaxPool(pool), inputs: vec![x] });
                 }
+                "AveragePool" => {
+                    let x = value(&ids, n, 0)?;
+                    if n.int("ceil_mode", 0)? != 0 {
+                        return Err(node_err(n, "ceil_mode=1 is not supported"));
+                    }
+                    if pair(n, "dilations", limits::MAX_DILATION)? != [1, 1] {
+                        return Err(node_err(n, "dilated pooling is not supported"));
+                    }
+                    let auto_pad = n.string("auto_pad", "NOTSET")?;
+                    if auto_pad != "NOTSET" && auto_pad != "VALID" {
+                        return Err(node_err(n, &format!("auto_pad={auto_pad} is not supported (NOTSET with zero pads, or VALID)")));
+                    }
+                    if n.attr("kernel_shape").is_none() {
+                        return Err(node_err(n, "kernel_shape is required"));
+                    }
+                    // Without padding every window is full, so count_include_pad changes nothing.
+                    if quad(n)? != [0; 4] {
+                        return Err(node_err(n, "padded AveragePool is not supported (pads must be 0; count_include_pad is then irrelevant)"));
+                    }
+                    let pool = AvgPool { kernel: pair(n, "kernel_shape", limits::MAX_KERNEL)?, stride: pair(n, "strides", limits::MAX_STRIDE)? };
+                    net.nodes.push(Node { layer: Layer::AvgPool(pool), inputs: vec![x] });
+                }
+                "Softmax" => {
+                    let x = value(&ids, n, 0)?;
+                    if model.default_opset() < 13 {
+                        return Err(node_err(n, "Softmax before opset 13 normalises over all axes from `axis` on; export with opset >= 13"));
+                    }
+                    let axis = n.int("axis", -1)?;
+                    if axis != 1 && axis != -3 {
+                        return Err(node_err(n, &format!("axis={axis}: only softmax over channels (axis 1) is supported")));
+                    }
+                    net.nodes.push(Node { layer: Layer::Softmax, inputs: vec![x] });
+                }
+                "Sigmoid" => {
+                    let x = value(&ids, n, 0)?;
+                    net.nodes.push(Node { layer: Layer::Sigmoid, inputs: vec![x] });
+                }
+                "Add" => {
+                    if n.inputs.len() != 2 {
+                        return Err(node_err(n, "Add needs two inputs"));
+                    }
+                    if let Some(c) = n.inputs.iter().find(|i| consts.contains_key(i.as_str())) {
+                        return Err(node_err(n, &format!("Add of the constant `{c}` is not supported; only the sum of two computed values of the same shape")));
+                    }
+                    let inputs = vec![value(&ids, n, 0)?, value(&ids, n, 1)?];
+                    net.nodes.push(Node { layer: Layer::Add, inputs });
+                }
                 "Concat" => {
                     let axis = n.int("axis", 1)?;
                     if axis != 1 && axis != -3 {
@@ -707,6 +777,15 @@ impl Network {
                 Layer::L2Normalize => {
                     node("LpNormalization", ins, out, vec![("axis".into(), AttrValue::Int(1)), ("p".into(), AttrValue::Int(2))])
                 }
+                Layer::AvgPool(p) => node(
+                    "AveragePool",
+                    ins,
+                    out,
+                    vec![("kernel_shape".into(), ints(&p.kernel)), ("strides".into(), ints(&p.stride)), ("pads".into(), ints(&[0; 4]))],
+                ),
+                Layer::Softmax => node("Softmax", ins, out, vec![("axis".into(), AttrValue::Int(1))]),
+                Layer::Sigmoid => node("Sigmoid", ins, out, vec![]),
+                Layer::Add => node("Add", ins, out, vec![]),
             }
         }
         let out_name = vname(self.output);

@@ -181,6 +181,45 @@ impl MaxPool {
     }
 }
 
+/// Average pooling without padding (ONNX `AveragePool` with zero `pads` and `ceil_mode = 0`,
+/// PyTorch `F.avg_pool2d(x, k, s)`):
+///
+/// `out[c,y,x] = (1 / (kh*kw)) * sum_{ky<kh, kx<kw} in[c, y*sy + ky, x*sx + kx]`
+///
+/// Output rows `(H - kh) / sy + 1` (floor: trailing rows that do not fill a window are dropped),
+/// columns likewise. Every window lies inside the image, so `count_include_pad` does not matter.
+/// GPU kernel: any kernel up to [`crate::onnx::limits::MAX_KERNEL`] and stride up to
+/// [`crate::onnx::limits::MAX_STRIDE`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct AvgPool {
+    /// Window (rows, columns).
+    pub kernel: [usize; 2],
+    /// Stride (rows, columns).
+    pub stride: [usize; 2],
+}
+
+impl AvgPool {
+    /// `k x k` window, stride `k` (`F.avg_pool2d(x, k)`).
+    pub fn square(k: usize) -> Self {
+        Self { kernel: [k, k], stride: [k, k] }
+    }
+
+    /// Output shape on an input of `shape`; an error (naming the limit) for a zero or oversized
+    /// kernel or stride, or an input smaller than the window.
+    pub fn output_shape(&self, shape: [usize; 4]) -> Result<[usize; 4]> {
+        let (kmax, smax) = (crate::onnx::limits::MAX_KERNEL, crate::onnx::limits::MAX_STRIDE);
+        if self.kernel.iter().any(|k| !(1..=kmax).contains(k)) || self.stride.iter().any(|s| !(1..=smax).contains(s)) {
+            return Err(invalid(
+                "avgpool",
+                format!("kernel {:?} must be 1..={kmax} and stride {:?} 1..={smax} on each axis", self.kernel, self.stride),
+            ));
+        }
+        let oh = window_output(shape[2], 0, 0, self.kernel[0], self.stride[0], 1, "avgpool rows")?;
+        let ow = window_output(shape[3], 0, 0, self.kernel[1], self.stride[1], 1, "avgpool columns")?;
+        Ok([1, shape[1], oh, ow])
+    }
+}
+
 /// Upsampling mode (integer factor, ONNX `Resize` semantics with `half_pixel` coordinates for
 /// bilinear: source `(x + 0.5)/f - 0.5`, clamped at the border; nearest: source `floor(x / f)`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -280,3 +280,103 @@ fn disparity_range_limits() {
     let (lo, hi, n) = m.expand(1, 2).unwrap();
     assert_eq!((lo, hi, n), (vec![0, 0], vec![3, -1], 4));
 }
+
+/// Softmax over channels: at every pixel the outputs equal `exp(x_c) / sum_k exp(x_k)`
+/// computed directly in f64 (|diff| <= 1e-6) and sum to 1 (|1 - sum| <= 1e-6), also for logits
+/// of +-80 (where a plain `exp` would overflow f32 without the max shift); hand value: logits
+/// (0, ln 3) give (1/4, 3/4).
+#[test]
+fn softmax_values() {
+    let mut r = Rng(21);
+    let x = r.tensor([1, 5, 4, 6]);
+    let big = Tensor::from_chw(3, 2, 3, |c, y, xx| [80.0, -80.0, 79.0][c] + (y + xx) as f32);
+    for x in [&x, &big] {
+        let s = cpu::softmax(x).unwrap();
+        assert_eq!(s.shape(), x.shape());
+        for y in 0..x.height() {
+            for xx in 0..x.width() {
+                let e: Vec<f64> = (0..x.channels()).map(|c| f64::from(x.at(c, y, xx))).collect();
+                let m = e.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                let z: f64 = e.iter().map(|v| (v - m).exp()).sum();
+                let sum: f32 = (0..x.channels()).map(|c| s.at(c, y, xx)).sum();
+                assert!((sum - 1.0).abs() <= 1e-6, "sum {sum}");
+                for (c, e) in e.iter().enumerate() {
+                    let want = (e - m).exp() / z;
+                    assert!((f64::from(s.at(c, y, xx)) - want).abs() <= 1e-6, "({c},{y},{xx})");
+                }
+            }
+        }
+    }
+    let two = cpu::softmax(&t(2, 1, 1, |c, _, _| if c == 0 { 0.0 } else { 3f32.ln() })).unwrap();
+    assert!((two.at(0, 0, 0) - 0.25).abs() < 1e-7 && (two.at(1, 0, 0) - 0.75).abs() < 1e-7);
+}
+
+/// Average pooling of the ramp `v = 10*y + x`: a 2x2 stride-2 window at (oy, ox) averages
+/// rows 2oy..2oy+1, columns 2ox..2ox+1, i.e. `10*(2oy + 0.5) + 2ox + 0.5` (exact); an odd
+/// 5x7 input drops the last row and column (floor); 3x3 stride 1 gives the centre value;
+/// the second channel is scaled by -2. Zero, oversized kernels and strides and windows
+/// larger than the input are errors naming the limit.
+#[test]
+fn avg_pool_of_a_ramp() {
+    let x = t(2, 5, 7, |c, y, x| (10 * y + x) as f32 * if c == 0 { 1.0 } else { -2.0 });
+    let p = cpu::avg_pool(&x, &AvgPool::square(2)).unwrap();
+    assert_eq!(p.shape(), [1, 2, 2, 3]);
+    for oy in 0..2 {
+        for ox in 0..3 {
+            let want = 10.0 * (2 * oy) as f32 + 5.0 + (2 * ox) as f32 + 0.5;
+            assert_eq!(p.at(0, oy, ox), want);
+            assert_eq!(p.at(1, oy, ox), -2.0 * want);
+        }
+    }
+    let q = cpu::avg_pool(&x, &AvgPool { kernel: [3, 3], stride: [1, 1] }).unwrap();
+    assert_eq!(q.shape(), [1, 2, 3, 5]);
+    assert_eq!(q.at(0, 1, 2), x.at(0, 2, 3));
+    for bad in [AvgPool { kernel: [0, 2], stride: [2, 2] }, AvgPool { kernel: [2, 2], stride: [17, 1] }, AvgPool { kernel: [32, 2], stride: [1, 1] }] {
+        let e = cpu::avg_pool(&x, &bad).unwrap_err().to_string();
+        assert!(e.contains("1..=31") && e.contains("1..=16"), "{e}");
+    }
+    let e = cpu::avg_pool(&x, &AvgPool::square(6)).unwrap_err().to_string();
+    assert!(e.contains("smaller than the window"), "{e}");
+}
+
+/// Add is element-wise (hand values) and refuses different shapes (no broadcasting); sigmoid
+/// is `1 / (1 + e^-x)`: 0.5 at 0, `1/(1+e^-2)` at 2, 0 and 1 (not NaN) at -+200.
+#[test]
+fn add_and_sigmoid_values() {
+    let a = t(2, 2, 3, |c, y, x| (c * 100 + y * 10 + x) as f32);
+    let b = t(2, 2, 3, |c, y, x| -((c + y + x) as f32) * 0.5);
+    let s = cpu::add(&a, &b).unwrap();
+    assert_eq!(s.at(1, 1, 2), 112.0 - 2.0);
+    assert_eq!(s.at(0, 0, 0), 0.0);
+    let e = cpu::add(&a, &t(1, 2, 3, |_, _, _| 0.0)).unwrap_err().to_string();
+    assert!(e.contains("no broadcasting"), "{e}");
+    let g = cpu::sigmoid(&t(1, 1, 4, |_, _, x| [0.0, 2.0, -200.0, 200.0][x]));
+    assert_eq!(g.at(0, 0, 0), 0.5);
+    assert!((g.at(0, 0, 1) - 1.0 / (1.0 + (-2f32).exp())).abs() < 1e-7);
+    assert_eq!((g.at(0, 0, 2), g.at(0, 0, 3)), (0.0, 1.0));
+}
+
+/// A residual block through `cpu::forward`: `y = x + relu(conv(x))` as an `Add` node of the
+/// network input and a node output equals the sum computed op by op (exact); a network whose
+/// Add reads values of different channel counts is refused by `validate`.
+#[test]
+fn forward_residual_add() {
+    let mut r = Rng(22);
+    let x = r.tensor([1, 3, 6, 5]);
+    let conv = r.conv(3, 3, 3, 1, true, true);
+    let net = Network {
+        name: "res".into(),
+        input_channels: 3,
+        nodes: vec![Node { layer: Layer::Conv(conv.clone()), inputs: vec![0] }, Node { layer: Layer::Add, inputs: vec![0, 1] }],
+        output: 2,
+        onnx: None,
+    };
+    let want = cpu::add(&x, &cpu::conv2d(&x, &conv).unwrap()).unwrap();
+    assert_eq!(cpu::forward(&net, &x).unwrap().max_abs_diff(&want), 0.0);
+    let mut bad = net.clone();
+    if let Layer::Conv(c) = &mut bad.nodes[0].layer {
+        *c = r.conv(3, 2, 1, 1, true, false);
+    }
+    let e = bad.validate().unwrap_err().to_string();
+    assert!(e.contains("Add of 3 and 2 channels"), "{e}");
+}

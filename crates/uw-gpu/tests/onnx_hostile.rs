@@ -189,3 +189,47 @@ fn truncated_and_garbage() {
         assert!(matches!(Network::from_onnx_bytes(garbage.to_vec()), Err(Error::Onnx(_))), "{garbage:?}");
     }
 }
+
+/// The new operators in the forms the GPU and CPU implement load (AveragePool 2x2/2 with
+/// `count_include_pad` and zero pads as PyTorch writes it, Softmax axis 1 or -3, Sigmoid, Add
+/// of the input and a value); every other form is refused naming the node and what is
+/// unsupported: Softmax on another axis (or the default, -1) or before opset 13 (where axis 1
+/// normalises over C*H*W), AveragePool with pads, ceil_mode, auto_pad SAME_*, dilations, a
+/// kernel or stride above the limits, no kernel_shape; Add with a constant.
+#[test]
+fn new_operators_accept_only_their_supported_forms() {
+    let ints = |v: &[i64]| AttrValue::Ints(v.to_vec());
+    let avg = |extra: Vec<(&str, AttrValue)>| {
+        let mut a = vec![("kernel_shape", ints(&[2, 2])), ("strides", ints(&[2, 2]))];
+        a.extend(extra);
+        model(vec![node("AveragePool", &["x"], "y", a)], vec![])
+    };
+    let softmax = |axis: Option<i64>| model(vec![node("Softmax", &["x"], "y", axis.map(|a| vec![("axis", AttrValue::Int(a))]).unwrap_or_default())], vec![]);
+    for ok in [
+        avg(vec![("pads", ints(&[0; 4])), ("count_include_pad", AttrValue::Int(1)), ("ceil_mode", AttrValue::Int(0))]),
+        avg(vec![("auto_pad", AttrValue::String(b"VALID".to_vec()))]),
+        softmax(Some(1)),
+        softmax(Some(-3)),
+        model(vec![node("Sigmoid", &["x"], "y", vec![])], vec![]),
+        model(vec![node("Sigmoid", &["x"], "s", vec![]), node("Add", &["x", "s"], "y", vec![])], vec![]),
+    ] {
+        Network::from_onnx_bytes(ok).unwrap();
+    }
+    for (bytes, words) in [
+        (softmax(Some(2)), &["Softmax_0", "axis=2", "channels"][..]),
+        (softmax(None), &["Softmax_0", "axis=-1"]),
+        (avg(vec![("pads", ints(&[1, 1, 1, 1]))]), &["AveragePool_0", "pads"]),
+        (avg(vec![("ceil_mode", AttrValue::Int(1))]), &["AveragePool_0", "ceil_mode"]),
+        (avg(vec![("auto_pad", AttrValue::String(b"SAME_UPPER".to_vec()))]), &["AveragePool_0", "auto_pad=SAME_UPPER"]),
+        (avg(vec![("dilations", ints(&[2, 2]))]), &["AveragePool_0", "dilated"]),
+        (model(vec![node("AveragePool", &["x"], "y", vec![("kernel_shape", ints(&[64, 2]))])], vec![]), &["kernel_shape", &limits::MAX_KERNEL.to_string()]),
+        (model(vec![node("AveragePool", &["x"], "y", vec![("kernel_shape", ints(&[2, 2])), ("strides", ints(&[1 << 40, 2]))])], vec![]), &["strides", &limits::MAX_STRIDE.to_string()]),
+        (model(vec![node("AveragePool", &["x"], "y", vec![])], vec![]), &["kernel_shape is required"]),
+        (model(vec![node("Add", &["x", "c"], "y", vec![])], vec![f32s("c", &[1], vec![1.0])]), &["Add_0", "constant `c`"]),
+    ] {
+        assert_mentions(&refused(&bytes), words);
+    }
+    let mut m = OnnxModel::parse(&softmax(Some(1))).unwrap();
+    m.opsets = vec![(String::new(), 11)];
+    assert_mentions(&refused(&m.encode()), &["Softmax_0", "opset 13"]);
+}

@@ -40,7 +40,7 @@ fn fixtures_load_with_bn_folded() {
 #[test]
 fn unknown_operators_are_named() {
     let mut model = StereoNet::random(Matcher::McCnnFast, 1).features.to_onnx();
-    for (op, out) in [("Softmax", "s1"), ("Gemm", "s2"), ("Softmax", "s3")] {
+    for (op, out) in [("Tanh", "s1"), ("Gemm", "s2"), ("Tanh", "s3")] {
         model.graph.nodes.push(OnnxNode {
             name: out.into(),
             op_type: op.into(),
@@ -51,7 +51,7 @@ fn unknown_operators_are_named() {
         });
     }
     match Network::from_onnx_bytes(model.encode()) {
-        Err(Error::UnsupportedOps { ops, .. }) => assert_eq!(ops, ["Gemm", "Softmax"]),
+        Err(Error::UnsupportedOps { ops, .. }) => assert_eq!(ops, ["Gemm", "Tanh"]),
         other => panic!("expected UnsupportedOps, got {other:?}"),
     }
 }

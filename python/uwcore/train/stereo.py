@@ -66,7 +66,12 @@ VAL_PATCH = 18
 CENTRE9 = slice(4, 13)  # offsets -4..4 of an 18x18 patch covering -8..9
 VAL_TRIPLET_SEED = 777
 #: Operators the uw-gpu loader handles that our exports may use (crates/uw-gpu/src/net.rs).
-UW_GPU_OPS = frozenset({"Conv", "BatchNormalization", "Relu", "Pad", "MaxPool", "Concat", "LpNormalization", "Constant"})
+UW_GPU_OPS = frozenset(
+    {"Conv", "BatchNormalization", "Relu", "Pad", "MaxPool", "Concat", "LpNormalization", "Constant"}
+    # The segmentation U-Net and the restoration net: ``F.avg_pool2d(x, k)``, ``torch.softmax(x, 1)``,
+    # ``torch.sigmoid``, ``a + b`` of two computed values, ``F.interpolate(scale_factor=k)``.
+    | {"AveragePool", "Softmax", "Sigmoid", "Add", "Resize"}
+)
 #: Fields that may change when a run is resumed (they do not change what is trained).
 RESUMABLE_CHANGES = frozenset({"threads", "log_every", "val_cache", "max_minutes"})
 
@@ -400,8 +405,10 @@ def evaluate(model: Any, cfg: StereoConfig, val: dict[str, dict[str, Any]], chun
 def check_uw_gpu_ops(path: str | pathlib.Path, head: bool = False) -> list[str]:
     """Raises ``AssertionError`` unless the file uses only what ``uw-gpu`` loads: Conv,
     BatchNormalization (inference mode), Relu, Pad (edge or constant, constant pads), MaxPool,
-    Concat, LpNormalization (and Constant feeding them); a head only 1x1, stride-1, unpadded Conv
-    and Relu. Returns the sorted operator names."""
+    Concat, LpNormalization, and for the segmentation / restoration nets AveragePool (no pads,
+    ``ceil_mode=0``), Softmax over channels (axis 1), Sigmoid, Add of two computed values and
+    Resize by a constant integer scale (and Constant feeding them); a head only 1x1, stride-1,
+    unpadded Conv and Relu. Returns the sorted operator names."""
     import onnx  # noqa: PLC0415
 
     m = onnx.load(str(path))
@@ -422,6 +429,14 @@ def check_uw_gpu_ops(path: str | pathlib.Path, head: bool = False) -> list[str]:
             mode = mode.decode() if isinstance(mode, bytes) else mode
             if mode not in ("edge", "constant") or len(n.input) < 2 or n.input[1] not in consts or (len(n.input) > 3 and n.input[3]):
                 raise AssertionError(f"{path}: Pad {n.name}: mode {mode}, pads must be a constant over all axes")
+        if n.op_type == "AveragePool" and (any(attrs.get("pads", [0])) or attrs.get("ceil_mode", 0) != 0):
+            raise AssertionError(f"{path}: AveragePool {n.name}: pads and ceil_mode must be 0")
+        if n.op_type == "Softmax" and attrs.get("axis", -1) not in (1, -3):
+            raise AssertionError(f"{path}: Softmax {n.name}: only over channels (axis 1)")
+        if n.op_type == "Add" and any(i in consts for i in n.input):
+            raise AssertionError(f"{path}: Add {n.name}: only the sum of two computed values (no constant)")
+        if n.op_type == "Resize" and (len(n.input) < 3 or n.input[2] not in consts):
+            raise AssertionError(f"{path}: Resize {n.name}: scales must be a constant (scale_factor=, not size=)")
         if n.op_type == "BatchNormalization" and (attrs.get("training_mode", 0) != 0 or any(o for o in n.output[1:])):
             raise AssertionError(f"{path}: BatchNormalization {n.name} in training mode")
         if n.op_type == "Conv" and head:

@@ -50,6 +50,7 @@ impl WgpuNetwork {
                 }
                 Layer::Pad { .. } if n.inputs != [0] => return Err(unsupported(net, i, "padding of an intermediate value")),
                 Layer::Relu => return Err(unsupported(net, i, "a ReLU not after a conv")),
+                Layer::AvgPool(_) | Layer::Softmax | Layer::Sigmoid | Layer::Add => return Err(unsupported(net, i, "this layer")),
                 _ => {}
             }
         }
@@ -101,7 +102,7 @@ impl WgpuNetwork {
                 Layer::Concat => g.concat(&n.inputs.iter().map(|&v| get(v)).collect::<Vec<_>>())?,
                 Layer::L2Normalize => g.l2_normalize(a, L2_EPS)?,
                 Layer::Pad { .. } => padded[i + 1].take().expect("uploaded above"),
-                Layer::Relu => unreachable!("refused in new"),
+                Layer::Relu | Layer::AvgPool(_) | Layer::Softmax | Layer::Sigmoid | Layer::Add => unreachable!("refused in new"),
             };
             values[i + 1] = Some(y);
             for &v in &n.inputs {

@@ -676,8 +676,14 @@ pub fn receptive_radius(net: &Network) -> Option<usize> {
                 }
                 reach(p.kernel[0], 1, p.pads[0]).max(reach(p.kernel[1], 1, p.pads[1]))
             }
+            Layer::AvgPool(p) => {
+                if p.stride != [1, 1] {
+                    return None;
+                }
+                p.kernel[0].saturating_sub(1).max(p.kernel[1].saturating_sub(1))
+            }
             Layer::Pad { pads, .. } => pads.iter().copied().max().unwrap_or(0),
-            Layer::Relu | Layer::Concat | Layer::L2Normalize => 0,
+            Layer::Relu | Layer::Concat | Layer::L2Normalize | Layer::Softmax | Layer::Sigmoid | Layer::Add => 0,
             Layer::Crop { .. } | Layer::Upsample { .. } => return None,
         };
         r[i + 1] = inp + add;
