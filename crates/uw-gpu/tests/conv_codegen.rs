@@ -65,7 +65,7 @@ fn variants() -> Vec<(&'static str, u32, u32)> {
 fn tap(px: u32, cov: u32, indent: &str, ixe: &str, wbe: &str, sfx: &str) -> Vec<String> {
     let mut out = Vec::new();
     for p in 0..px {
-        out.push(format!("{indent}let v{p}{sfx} = vec4<f32>(ld(rbase, {ixe} + {p}, row_ok));"));
+        out.push(format!("{indent}let v{p}{sfx} = vec4<f32>(ld(rbase, {ixe} + i32({p}u * STRIDE), row_ok));"));
     }
     for j in 0..cov {
         out.push(format!("{indent}let w{j}{sfx} = wts[{wbe} + {j}u];"));

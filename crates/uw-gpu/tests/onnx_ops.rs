@@ -198,3 +198,63 @@ mod ort {
         }
     }
 }
+
+#[cfg(feature = "wgpu")]
+mod wgpu {
+    use std::sync::Arc;
+
+    use super::*;
+    use uw_gpu::gpu::{GpuContext, GpuOptions};
+
+    fn extractor(net: Network, g: &Arc<GpuContext>) -> FeatureExtractor {
+        let opts = BackendOptions { gpu: Some(g.clone()), ..Default::default() };
+        FeatureExtractor::with_options(net, Backend::Wgpu, &opts).unwrap()
+    }
+
+    /// The wgpu backend on the loaded PyTorch exports reproduces PyTorch's outputs within 1e-4
+    /// max abs, with whole tensors and with every op split into row bands (8 KiB binding limit;
+    /// checked by the band count).
+    #[test]
+    fn wgpu_matches_pytorch_on_fixtures() {
+        let Some(g) = common::gpu() else { return };
+        let Some(t) = common::required("Vulkan adapter", GpuContext::with_options(&GpuOptions { max_binding_bytes: Some(8192) })) else { return };
+        let t = Arc::new(t);
+        for name in FIXTURES {
+            let (net, x, want) = fixture(name);
+            for (what, ctx) in [("whole", &g), ("banded", &t)] {
+                let before = ctx.bands_run();
+                let d = extractor(net.clone(), ctx).extract(&x).unwrap().max_abs_diff(&want);
+                let bands = ctx.bands_run() - before;
+                eprintln!("{name} ({what}): wgpu vs PyTorch, max abs {d:.2e}, {bands} bands for {} nodes", net.nodes.len());
+                assert!(d <= 1e-4, "{name} ({what}): wgpu vs PyTorch, max abs {d}");
+                if what == "banded" {
+                    assert!(bands > net.nodes.len(), "{name}: {bands} bands for {} nodes: banding did not happen", net.nodes.len());
+                }
+            }
+        }
+    }
+
+    /// The Rust-built 3-level U-Net (softmax output) and 3-scale restoration net (average-pool
+    /// pyramid, stride-2 conv, upsampling, concat, sigmoid, residual add) on the wgpu backend
+    /// equal the CPU reference within 1e-4 max abs, whole and row-banded (8 KiB), at 24x32 and
+    /// 40x56 (U-Net, 16 channels at level 2) and 24x32 with 3 channels (restoration).
+    #[test]
+    fn rust_built_nets_wgpu_equal_reference() {
+        let Some(g) = common::gpu() else { return };
+        let Some(t) = common::required("Vulkan adapter", GpuContext::with_options(&GpuOptions { max_binding_bytes: Some(8192) })) else { return };
+        let t = Arc::new(t);
+        for (net, x) in [(unet(3, 1, 4, 3, 1), input(1, 24, 32, 1)), (unet(3, 1, 4, 3, 7), input(1, 40, 56, 4)), (restore(3, 3, 2), input(3, 24, 32, 3))] {
+            let want = cpu::forward(&net, &x).unwrap();
+            for (what, ctx) in [("whole", &g), ("banded", &t)] {
+                let before = ctx.bands_run();
+                let d = extractor(net.clone(), ctx).extract(&x).unwrap().max_abs_diff(&want);
+                let bands = ctx.bands_run() - before;
+                eprintln!("{} {:?} ({what}): wgpu vs CPU reference, max abs {d:.2e}, {bands} bands for {} nodes", net.name, x.shape(), net.nodes.len());
+                assert!(d <= 1e-4, "{} {:?} ({what}): wgpu vs CPU reference, max abs {d}", net.name, x.shape());
+                if what == "banded" {
+                    assert!(bands > net.nodes.len(), "{}: {bands} bands for {} nodes: banding did not happen", net.name, net.nodes.len());
+                }
+            }
+        }
+    }
+}

@@ -223,14 +223,14 @@ mod wgpu {
         }
     }
 
-    /// A network the GPU kernels cannot run (a strided conv) is refused when prepared, with an
-    /// error naming the node and the backends that can.
+    /// A network the GPU kernels cannot run (a conv with different strides on the two axes)
+    /// is refused when prepared, with an error naming the node and the backends that can.
     #[test]
     fn wgpu_refuses_unsupported_layers() {
         let Some(g) = gpu() else { return };
         let mut net = Network::mc_cnn_fast(1, 4, 2, 1);
         if let Layer::Conv(c) = &mut net.nodes[1].layer {
-            c.stride = [2, 2];
+            c.stride = [2, 1];
         }
         let opts = BackendOptions { gpu: Some(g), ..Default::default() };
         let e = FeatureExtractor::with_options(net, Backend::Wgpu, &opts).unwrap_err().to_string();

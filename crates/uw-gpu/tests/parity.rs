@@ -266,9 +266,96 @@ fn bad_inputs_are_errors() {
     assert!(e.contains("conv.weight"), "{e}");
     assert!(g.max_pool(&x, &MaxPool::k2(3)).unwrap_err().to_string().contains("2x2, stride 1 or 2"));
     assert!(g.center_crop(&x, 7, 2).is_err());
-    let strided = Conv2d { stride: [2, 2], ..r.conv(8, 4, 3, 1, true, false) };
-    let e = g.conv2d(&x, &strided).unwrap_err().to_string();
-    assert!(e.contains("stride 1"), "{e}");
+    // Strides differing between the axes, or above the limit, are refused naming it.
+    for stride in [[2, 1], [17, 17]] {
+        let strided = Conv2d { stride, ..r.conv(8, 4, 3, 1, true, false) };
+        let e = g.conv2d(&x, &strided).unwrap_err().to_string();
+        assert!(e.contains("same stride (1..=16)"), "{e}");
+    }
+    let e = g.add(&x, &g.upload(&r.tensor([1, 8, 6, 5])).unwrap()).unwrap_err().to_string();
+    assert!(e.contains("no broadcasting"), "{e}");
+    let e = g.avg_pool(&x, &AvgPool::square(7)).unwrap_err().to_string();
+    assert!(e.contains("smaller than the window"), "{e}");
     let y = g.upload(&r.tensor([1, 8, 5, 6])).unwrap();
     assert!(g.match_features(&x, &y, &CostVolumeSpec { similarity: Similarity::Dot, range: DisparityRange::Global { min: 0, max: 3 }, direction: Direction::LeftToRight }, false).is_err());
+}
+
+/// Strided convolution on every generated kernel form (3x3 unrolled, generic, storage
+/// weights) and on the default kernel for strides 2, 3 and 16, kernels 1, 3, 5 (pads 0..2),
+/// dilation 2, odd input sizes (the last output column / row reads the bottom-right padding):
+/// |gpu - cpu| <= 1e-4 (<= 200 products of values in [-1, 1]); and row-banded (8 KiB binding
+/// limit: the input band of output rows [y0, y1) is rows [y0*s - p, (y1-1)*s - p + dil*(k-1)])
+/// with the same tolerance, on a taller map; the banded runs must have been split.
+#[test]
+fn strided_conv_matches_cpu() {
+    let Some(g) = gpu() else { return };
+    let mut r = Rng(31);
+    let x = r.tensor([1, 6, 19, 23]);
+    let xg = g.upload(&x).unwrap();
+    let strided = |r: &mut Rng, cout: usize, k: usize, dil: usize, pad: usize, s: usize| Conv2d {
+        stride: [s, s],
+        pads: [pad; 4],
+        ..r.conv(6, cout, k, dil, false, true)
+    };
+    for (k, dil, pad, s, cout) in [(3, 1, 1, 2, 20), (3, 1, 0, 2, 8), (3, 2, 2, 2, 5), (1, 1, 0, 2, 16), (5, 1, 2, 3, 12), (3, 1, 1, 16, 4), (7, 2, 1, 2, 3)] {
+        let c = strided(&mut r, cout, k, dil, pad, s);
+        let want = cpu::conv2d(&x, &c).unwrap();
+        check(&format!("conv k{k} d{dil} p{pad} s{s}"), &g.download(&g.conv2d(&xg, &c).unwrap()).unwrap(), &want, 1e-4);
+        for &(form, px, cov) in CONV_VARIANTS.iter().take(3) {
+            if form == ConvWeights::Uniform3x3 && k != 3 {
+                continue;
+            }
+            let (uniform_weights, unroll_3x3) = (form != ConvWeights::Storage, form == ConvWeights::Uniform3x3);
+            let got = g.download(&g.conv2d_with(&xg, &c, ConvKernel { px, cov, uniform_weights, unroll_3x3 }).unwrap()).unwrap();
+            check(&format!("conv {form:?} k{k} d{dil} p{pad} s{s}"), &got, &want, 1e-4);
+        }
+    }
+    let Some(t) = tiny() else { return };
+    let before = t.bands_run();
+    let x = r.tensor([1, 8, 45, 21]);
+    let xt = t.upload(&x).unwrap();
+    let mut ops = 0;
+    for (k, dil, pad, s) in [(3, 1, 1, 2), (3, 2, 2, 2), (5, 1, 2, 3), (1, 1, 0, 2), (3, 1, 0, 4)] {
+        let c = Conv2d { stride: [s, s], pads: [pad; 4], ..r.conv(8, 12, k, dil, false, true) };
+        check(&format!("tiled conv k{k} d{dil} p{pad} s{s}"), &t.download(&t.conv2d(&xt, &c).unwrap()).unwrap(), &cpu::conv2d(&x, &c).unwrap(), 1e-4);
+        ops += 1;
+    }
+    let bands = t.bands_run() - before;
+    assert!(bands >= 2 * ops, "only {bands} bands for {ops} strided convs: tiling did not happen");
+}
+
+/// Average pooling (2x2/2, 3x3/1, 3x2 window with strides 2x1, 4x4/4), softmax over channels,
+/// ReLU, sigmoid and add against the CPU reference on odd sizes (2x2/2 drops the last row and
+/// column), untiled and tiled (8 KiB binding limit, every op split into bands): pooling and
+/// add |diff| <= 1e-6 (sums of <= 16 values), ReLU exact, softmax and sigmoid <= 1e-5
+/// (`exp` of lavapipe vs Rust's); softmax on logits of +-80 stays finite and sums to 1.
+#[test]
+fn pool_softmax_pointwise_match_cpu() {
+    let mut r = Rng(32);
+    let x = r.tensor([1, 5, 41, 23]);
+    let y = r.tensor([1, 5, 41, 23]);
+    let z = Tensor::from_fn([1, 4, 41, 23], |_, c, _, _| [80.0, -80.0, 79.5, 0.0][c] * r.next().signum());
+    for (tiled, g) in [(false, gpu()), (true, tiny())] {
+        let Some(g) = g else { return };
+        let before = g.bands_run();
+        let (xg, yg, zg) = (g.upload(&x).unwrap(), g.upload(&y).unwrap(), g.upload(&z).unwrap());
+        let dl = |t: GpuTensor| g.download(&t).unwrap();
+        let pools = [AvgPool::square(2), AvgPool { kernel: [3, 3], stride: [1, 1] }, AvgPool { kernel: [3, 2], stride: [2, 1] }, AvgPool::square(4)];
+        for p in &pools {
+            check(&format!("tiled={tiled} avgpool {p:?}"), &dl(g.avg_pool(&xg, p).unwrap()), &cpu::avg_pool(&x, p).unwrap(), 1e-6);
+        }
+        check(&format!("tiled={tiled} softmax"), &dl(g.softmax(&xg).unwrap()), &cpu::softmax(&x).unwrap(), 1e-5);
+        let big = dl(g.softmax(&zg).unwrap());
+        check(&format!("tiled={tiled} softmax +-80"), &big, &cpu::softmax(&z).unwrap(), 1e-5);
+        let hw = 41 * 23;
+        assert!((0..hw).all(|p| ((0..4).map(|c| big.data()[c * hw + p]).sum::<f32>() - 1.0).abs() <= 1e-5));
+        check(&format!("tiled={tiled} relu"), &dl(g.relu(&xg).unwrap()), &cpu::relu(&x), 0.0);
+        check(&format!("tiled={tiled} sigmoid"), &dl(g.sigmoid(&zg).unwrap()), &cpu::sigmoid(&z), 1e-5);
+        check(&format!("tiled={tiled} sigmoid"), &dl(g.sigmoid(&xg).unwrap()), &cpu::sigmoid(&x), 1e-5);
+        check(&format!("tiled={tiled} add"), &dl(g.add(&xg, &yg).unwrap()), &cpu::add(&x, &y).unwrap(), 1e-6);
+        let bands = g.bands_run() - before;
+        if tiled {
+            assert!(bands >= 2 * 11, "only {bands} bands for 11 ops: tiling did not happen");
+        }
+    }
 }

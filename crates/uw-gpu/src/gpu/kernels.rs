@@ -7,7 +7,7 @@ use wgpu::util::DeviceExt;
 use crate::cost::{CostVolume, CostVolumeSpec, Direction, DisparityRange, HeadOutput, MatchOutput, Similarity, Wta};
 use crate::error::{Result, invalid};
 use crate::gpu::device::{GpuContext, GpuTensor, Pass, TileRows};
-use crate::ops::{Conv2d, MaxPool, Upsample, center_offset, crop_output_shape, upsample_output_shape};
+use crate::ops::{AvgPool, Conv2d, MaxPool, Upsample, center_offset, crop_output_shape, upsample_output_shape};
 use crate::shaders::{CONV_VARIANTS, ConvWeights, conv_shader_path};
 use crate::tensor::Tensor;
 
@@ -25,6 +25,8 @@ pub const GPU_MAX_KERNEL: usize = 7;
 pub const GPU_MAX_DILATION: usize = 8;
 /// Largest `dilation * (k - 1)` of the GPU conv (rows of halo a tile carries).
 pub const GPU_MAX_HALO: usize = 12;
+/// Largest stride of the GPU conv (the importer's limit, [`crate::onnx::limits::MAX_STRIDE`]).
+pub const GPU_MAX_STRIDE: usize = crate::onnx::limits::MAX_STRIDE;
 
 fn div_up(a: usize, b: u32) -> u32 {
     a.div_ceil(b as usize) as u32
@@ -51,20 +53,22 @@ impl Default for ConvKernel {
     }
 }
 
-/// `(k, dilation, pad)` of a conv the GPU kernel runs: square kernel up to 7, stride 1, equal
-/// dilation (<= 8) and padding on all sides, `dilation*(k-1) <= 12`; else an error naming the
-/// limit (the `cpu` and `ort` backends run any conv).
-pub fn gpu_conv_shape(conv: &Conv2d) -> Result<(usize, usize, usize)> {
+/// `(k, dilation, pad, stride)` of a conv the GPU kernel runs: square kernel up to 7, equal
+/// stride (1..=16) on both axes, equal dilation (<= 8) and padding on all sides,
+/// `dilation*(k-1) <= 12`; else an error naming the limit (the `cpu` and `ort` backends run any
+/// conv).
+pub fn gpu_conv_shape(conv: &Conv2d) -> Result<(usize, usize, usize, usize)> {
     let [kh, kw] = conv.kernel();
     let [p, ..] = conv.pads;
     if kh != kw || kh == 0 || kh > GPU_MAX_KERNEL {
         return Err(invalid("conv", format!("the GPU conv needs a square kernel of at most {GPU_MAX_KERNEL}x{GPU_MAX_KERNEL}, got {kh}x{kw}")));
     }
-    if conv.stride != [1, 1] || conv.dilation[0] != conv.dilation[1] || conv.pads.iter().any(|&q| q != p) {
+    let s = conv.stride[0];
+    if conv.stride[1] != s || !(1..=GPU_MAX_STRIDE).contains(&s) || conv.dilation[0] != conv.dilation[1] || conv.pads.iter().any(|&q| q != p) {
         return Err(invalid(
             "conv",
             format!(
-                "the GPU conv needs stride 1 and equal dilation and padding on all sides, got stride {:?}, dilation {:?}, pads {:?}",
+                "the GPU conv needs the same stride (1..={GPU_MAX_STRIDE}) on both axes and equal dilation and padding on all sides, got stride {:?}, dilation {:?}, pads {:?}",
                 conv.stride, conv.dilation, conv.pads
             ),
         ));
@@ -73,7 +77,7 @@ pub fn gpu_conv_shape(conv: &Conv2d) -> Result<(usize, usize, usize)> {
     if dil == 0 || dil > GPU_MAX_DILATION || dil * (kh - 1) > GPU_MAX_HALO {
         return Err(invalid("conv", format!("dilation {dil} with a {kh}x{kh} kernel exceeds the GPU conv's limits (dilation <= {GPU_MAX_DILATION}, dilation*(k-1) <= {GPU_MAX_HALO})")));
     }
-    Ok((kh, dil, p))
+    Ok((kh, dil, p, s))
 }
 
 impl GpuContext {
@@ -86,7 +90,7 @@ impl GpuContext {
     pub fn conv2d_with(&self, x: &GpuTensor, conv: &Conv2d, kern: ConvKernel) -> Result<GpuTensor> {
         let ConvKernel { px, cov, .. } = kern;
         let os = conv.output_shape(x.shape)?;
-        let (k, dil, pad) = gpu_conv_shape(conv)?;
+        let (k, dil, pad, stride) = gpu_conv_shape(conv)?;
         let (cin, cout) = (conv.in_channels(), conv.out_channels());
         let cblock = (4 * cov) as usize;
         let nblocks = cout.div_ceil(cblock);
@@ -112,9 +116,15 @@ impl GpuContext {
                 format!("{form:?} px={px} cov={cov} is not generated (see CONV_VARIANTS; add it to shaders/conv/gen_conv.py to time it)"),
             ));
         }
-        let consts_all = [("DIL", dil as f64), ("K", k as f64)];
-        let consts = if form == ConvWeights::Uniform3x3 { &consts_all[..1] } else { &consts_all[..] };
-        let in_rows = |a: usize, b: usize| (a.saturating_sub(pad), (b + halo).saturating_sub(pad).min(h));
+        let consts_all = [("DIL", dil as f64), ("STRIDE", stride as f64), ("K", k as f64)];
+        let consts = if form == ConvWeights::Uniform3x3 { &consts_all[..2] } else { &consts_all[..] };
+        // Output rows [a, b) read input rows [a*s - pad, (b-1)*s - pad + halo] (clamped to the
+        // image; at least one row, so that a band lying wholly in the bottom padding still binds
+        // something: the kernel reads it as zeros).
+        let in_rows = |a: usize, b: usize| {
+            let i0 = (a * stride).saturating_sub(pad).min(h - 1);
+            (i0, ((b - 1) * stride + halo + 1).saturating_sub(pad).min(h).max(i0 + 1))
+        };
         let groups = |rows: usize| [div_up(ow, px * CONV_WG[0]), div_up(rows, CONV_WG[1])];
         // Weights as [block][i][ky][kx][cblock]; for uniform weights each block starts at an
         // aligned offset with a full 64 KiB window behind it (the shader's array size).
@@ -249,6 +259,91 @@ impl GpuContext {
         let [_, c, _, w] = x.shape;
         let pass = Pass { params: vec![c as u32, eps.to_bits()], extra: vec![], z: 1 };
         self.run_rows("norm/l2_normalize.wgsl", &[], x, x.shape, |a, b| (a, b), &[pass], |rows| [div_up(w, 64), rows as u32])
+    }
+
+    /// Average pooling without padding ([`AvgPool`]: any window and stride within its limits);
+    /// the same result as [`crate::cpu::avg_pool`] up to rounding. Output rows `[a, b)` read
+    /// input rows `[a*sy, (b-1)*sy + kh)`.
+    pub fn avg_pool(&self, x: &GpuTensor, pool: &AvgPool) -> Result<GpuTensor> {
+        let os = pool.output_shape(x.shape)?;
+        let ([kh, kw], [sy, sx]) = (pool.kernel, pool.stride);
+        let (c, ow) = (os[1], os[3]);
+        self.run_rows(
+            "pool/avgpool.wgsl",
+            &[],
+            x,
+            os,
+            |a, b| (a * sy, (b - 1) * sy + kh),
+            &[Pass { params: vec![c as u32, kh as u32, kw as u32, sy as u32, sx as u32], extra: vec![], z: c as u32 }],
+            |rows| [div_up(ow, 64), rows as u32],
+        )
+    }
+
+    /// Softmax over channels at each pixel (the same as [`crate::cpu::softmax`] up to `exp`'s
+    /// rounding).
+    pub fn softmax(&self, x: &GpuTensor) -> Result<GpuTensor> {
+        let [_, c, _, w] = x.shape;
+        let pass = Pass { params: vec![c as u32], extra: vec![], z: 1 };
+        self.run_rows("norm/softmax.wgsl", &[], x, x.shape, |a, b| (a, b), &[pass], |rows| [div_up(w, 64), rows as u32])
+    }
+
+    fn unary(&self, x: &GpuTensor, op: u32) -> Result<GpuTensor> {
+        let [_, c, _, w] = x.shape;
+        let pass = Pass { params: vec![c as u32], extra: vec![], z: c as u32 };
+        self.run_rows("pointwise/unary.wgsl", &[("OP", f64::from(op))], x, x.shape, |a, b| (a, b), &[pass], |rows| [div_up(w, 64), rows as u32])
+    }
+
+    /// `max(0, x)`, element-wise.
+    pub fn relu(&self, x: &GpuTensor) -> Result<GpuTensor> {
+        self.unary(x, 0)
+    }
+
+    /// `1 / (1 + exp(-x))`, element-wise.
+    pub fn sigmoid(&self, x: &GpuTensor) -> Result<GpuTensor> {
+        self.unary(x, 1)
+    }
+
+    /// Element-wise `a + b` of two tensors of the same shape (no broadcasting); tiled by row
+    /// bands of both inputs like every kernel.
+    pub fn add(&self, a: &GpuTensor, b: &GpuTensor) -> Result<GpuTensor> {
+        const PATH: &str = "pointwise/add.wgsl";
+        if a.shape != b.shape {
+            return Err(invalid("add", format!("inputs differ in shape: {:?} vs {:?} (no broadcasting)", a.shape, b.shape)));
+        }
+        let [_, c, h, w] = a.shape;
+        self.check_buffer(PATH, a.byte_len())?;
+        let bands = self.plan_bands(PATH, h, |y0, y1| (c * (y1 - y0) * w * 4) as u64)?;
+        let pipe = self.pipeline(PATH, &[])?;
+        let out = GpuTensor { buffer: self.storage("add", a.byte_len()), shape: a.shape };
+        let whole = bands.len() == 1;
+        for &(y0, y1) in &bands {
+            let rows = y1 - y0;
+            let tile = TileRows {
+                in_w: w as u32,
+                in_h: h as u32,
+                in_y0: y0 as u32,
+                in_rows: rows as u32,
+                out_w: w as u32,
+                out_h: h as u32,
+                out_y0: y0 as u32,
+                out_rows: rows as u32,
+            };
+            let mut words = tile.words();
+            words.push(c as u32);
+            let ubuf = self.uniform(&words);
+            let mut enc = self.device.create_command_encoder(&Default::default());
+            let (ab, bb) = (self.band(&mut enc, a, y0, y1), self.band(&mut enc, b, y0, y1));
+            let outb = if whole { out.buffer.clone() } else { self.storage("out band", (c * rows * w * 4) as u64) };
+            self.dispatch(&mut enc, &pipe, &[&ubuf, &ab, &bb, &outb], [div_up(w, 64), rows as u32, c as u32])?;
+            if !whole {
+                self.unband(&mut enc, &outb, &out, y0, rows);
+            }
+            self.queue.submit([enc.finish()]);
+            if !whole {
+                self.wait()?;
+            }
+        }
+        Ok(out)
     }
 
     /// Cost volume + winner-take-all on the GPU, the same result as

@@ -1,5 +1,6 @@
-//! A [`Network`] mapped onto the WGSL kernels (conv2d, 2x2 max-pool, crop, concat, upsample,
-//! L2 normalisation); the wgpu engine of [`crate::FeatureExtractor`].
+//! A [`Network`] mapped onto the WGSL kernels (conv2d, 2x2 max-pool, average pool, crop, concat,
+//! upsample, L2 normalisation, softmax over channels, ReLU, sigmoid, add); the wgpu engine of
+//! [`crate::FeatureExtractor`].
 //!
 //! The mapping is checked when the network is prepared: convs the GPU conv runs
 //! ([`super::kernels::gpu_conv_shape`]), 2x2 max-pools with stride 1 or 2 and no padding, and
@@ -49,8 +50,6 @@ impl WgpuNetwork {
                     return Err(unsupported(net, i, "a max-pool other than 2x2, stride 1 or 2, unpadded"));
                 }
                 Layer::Pad { .. } if n.inputs != [0] => return Err(unsupported(net, i, "padding of an intermediate value")),
-                Layer::Relu => return Err(unsupported(net, i, "a ReLU not after a conv")),
-                Layer::AvgPool(_) | Layer::Softmax | Layer::Sigmoid | Layer::Add => return Err(unsupported(net, i, "this layer")),
                 _ => {}
             }
         }
@@ -102,7 +101,11 @@ impl WgpuNetwork {
                 Layer::Concat => g.concat(&n.inputs.iter().map(|&v| get(v)).collect::<Vec<_>>())?,
                 Layer::L2Normalize => g.l2_normalize(a, L2_EPS)?,
                 Layer::Pad { .. } => padded[i + 1].take().expect("uploaded above"),
-                Layer::Relu | Layer::AvgPool(_) | Layer::Softmax | Layer::Sigmoid | Layer::Add => unreachable!("refused in new"),
+                Layer::Relu => g.relu(a)?,
+                Layer::AvgPool(p) => g.avg_pool(a, p)?,
+                Layer::Softmax => g.softmax(a)?,
+                Layer::Sigmoid => g.sigmoid(a)?,
+                Layer::Add => g.add(a, get(n.inputs[1]))?,
             };
             values[i + 1] = Some(y);
             for &v in &n.inputs {
