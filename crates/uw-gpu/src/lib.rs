@@ -3,11 +3,13 @@
 //! # What this crate owns
 //! * **Networks**: feature networks loaded from ONNX as PyTorch exports them ([`Network`],
 //!   [`onnx`]; MC-CNN-fast, ms-cnn-lin, ms-cnn-fcn and its head [`MlpHead`]), or built with
-//!   random weights; batch norm folded at load.
+//!   random weights; batch norm folded at load. The same layers (plus average pooling, softmax
+//!   over channels, sigmoid and residual adds) run a segmentation U-Net and a multi-scale
+//!   restoration net ([`Layer`] has each one's formula).
 //! * **Backends** behind one choice, [`Backend`] (`auto | wgpu | ort | cpu`):
 //!   - `wgpu` (cargo feature `wgpu`): WGSL compute kernels on any Vulkan device (lavapipe in
-//!     CI), [`gpu::GpuContext`]: conv2d, max-pool, crop, concat, upsample, L2 normalisation,
-//!     cost volume (dot or MLP head, both directions, global or per-pixel ranges) fused with
+//!     CI), [`gpu::GpuContext`]: conv2d (strided too), max-pool, average pool, crop, concat,
+//!     upsample, L2 normalisation, softmax over channels, ReLU, sigmoid, add, cost volume (dot or MLP head, both directions, global or per-pixel ranges) fused with
 //!     winner-take-all; tensors above the device's storage-binding limit are split into row
 //!     bands with their halo, transparently.
 //!   - `ort` (cargo feature `ort`): ONNX Runtime on the CPU, running the user's ONNX file as

@@ -13,8 +13,8 @@ use crate::tensor::Tensor;
 ///
 /// with `in` = 0 outside the image. Output rows `(H + pt + pb - dy*(kh-1) - 1) / sy + 1`, columns
 /// likewise. [`Conv2d::same`] keeps the size for odd kernels, [`Conv2d::valid`] pads nothing.
-/// GPU kernel: square kernel up to 7x7, stride 1, equal dilation and equal padding on all sides,
-/// `dilation*(k-1) <= 12`.
+/// GPU kernel: square kernel up to 7x7, the same stride (1..=16) on both axes, equal dilation
+/// and equal padding on all sides, `dilation*(k-1) <= 12`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Conv2d {
     /// Weights `[out, in, kh, kw]` (ONNX / PyTorch order).
