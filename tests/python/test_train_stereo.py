@@ -120,3 +120,26 @@ def test_diff_head_init_is_a_distance() -> None:
     with torch.no_grad():
         same, other = m(a, a, b)
     assert torch.allclose(same, torch.zeros(6), atol=1e-6) and bool((other < 0).all())
+
+
+def test_uw_gpu_ops_accept_the_segmentation_and_restoration_exports(tmp_path: pathlib.Path) -> None:
+    """``check_uw_gpu_ops`` accepts the PyTorch exports of the tiny U-Net and restoration net
+    (crates/uw-gpu/tests/data, scripts/export_onnx_op_fixtures.py: AveragePool, Softmax, Add,
+    Resize besides the stereo operators), still refuses them as a head, and refuses a Softmax
+    over another axis and an Add of a constant (forms uw-gpu does not load)."""
+    import onnx  # noqa: PLC0415
+
+    data = pathlib.Path(__file__).resolve().parents[2] / "crates/uw-gpu/tests/data"
+    assert stereo.check_uw_gpu_ops(data / "unet-tiny.onnx") == ["Add", "BatchNormalization", "Concat", "Constant", "Conv", "MaxPool", "Relu", "Resize", "Softmax"]
+    assert stereo.check_uw_gpu_ops(data / "restore-tiny.onnx") == ["Add", "AveragePool", "Concat", "Constant", "Conv", "Relu", "Resize"]
+    with pytest.raises(AssertionError, match="heads"):
+        stereo.check_uw_gpu_ops(data / "unet-tiny.onnx", head=True)
+    h = onnx.helper
+    x = h.make_tensor_value_info("x", onnx.TensorProto.FLOAT, [1, 3, None, None])
+    y = h.make_tensor_value_info("y", onnx.TensorProto.FLOAT, [1, 3, None, None])
+    c = h.make_tensor("c", onnx.TensorProto.FLOAT, [1], [1.0])
+    for node, inits, msg in [(h.make_node("Softmax", ["x"], ["y"], axis=2), [], "axis 1"), (h.make_node("Add", ["x", "c"], ["y"]), [c], "no constant")]:
+        path = tmp_path / f"bad-{node.op_type}.onnx"
+        onnx.save(h.make_model(h.make_graph([node], "g", [x], [y], inits)), str(path))
+        with pytest.raises(AssertionError, match=msg):
+            stereo.check_uw_gpu_ops(path)

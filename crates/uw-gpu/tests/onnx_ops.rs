@@ -160,15 +160,21 @@ fn cpu_matches_pytorch_on_fixtures() {
     }
 }
 
-/// The Rust-built U-Net (3 levels) and restoration net (3 scales) survive `to_onnx` ->
-/// `from_onnx` layer for layer (the importer maps every new operator back to its layer).
+/// The Rust-built U-Nets (3 and 5 levels) and restoration net (3 scales) survive `to_onnx` ->
+/// `from_onnx` layer for layer (the importer maps every new operator back to its layer), and
+/// the CPU forward pass of the 5-level U-Net on 32x48 gives a per-pixel distribution over its
+/// 4 classes (sums to 1 within 1e-5).
 #[test]
 fn rust_built_nets_round_trip_through_onnx() {
-    for net in [unet(3, 1, 4, 3, 1), restore(3, 3, 2)] {
+    for net in [unet(3, 1, 4, 3, 1), unet(5, 1, 4, 4, 3), restore(3, 3, 2)] {
         let back = Network::from_onnx_bytes(net.to_onnx().encode()).unwrap();
         assert_eq!(back.nodes, net.nodes, "{}", net.name);
         assert_eq!(back.output, net.output);
     }
+    let s = cpu::forward(&unet(5, 1, 4, 4, 3), &input(1, 32, 48, 9)).unwrap();
+    assert_eq!(s.shape(), [1, 4, 32, 48]);
+    let hw = 32 * 48;
+    assert!((0..hw).all(|p| ((0..4).map(|c| s.data()[c * hw + p]).sum::<f32>() - 1.0).abs() <= 1e-5));
 }
 
 #[cfg(feature = "ort")]
@@ -176,8 +182,8 @@ mod ort {
     use super::*;
 
     /// ONNX Runtime runs the exports as given (the `ort` backend) with PyTorch's outputs
-    /// (1e-4), and the Rust-built U-Nets (24x32, 16x40) and restoration net (24x32, 3
-    /// channels) written by `to_onnx` with the CPU reference's (1e-4).
+    /// (1e-4), and the Rust-built U-Nets (3 levels at 24x32, 5 levels at 32x48) and
+    /// restoration net (24x32, 3 channels) written by `to_onnx` with the CPU reference's (1e-4).
     #[test]
     fn ort_matches_pytorch_and_reference() {
         if !common::ort_present() {
@@ -189,7 +195,7 @@ mod ort {
             let d = FeatureExtractor::with_options(net, Backend::Ort, &opts).unwrap().extract(&x).unwrap().max_abs_diff(&want);
             assert!(d <= 1e-4, "{name}: ort vs PyTorch, max abs {d}");
         }
-        for (net, x) in [(unet(3, 1, 4, 3, 1), input(1, 24, 32, 1)), (unet(3, 1, 4, 3, 5), input(1, 16, 40, 2)), (restore(3, 3, 2), input(3, 24, 32, 3))] {
+        for (net, x) in [(unet(3, 1, 4, 3, 1), input(1, 24, 32, 1)), (unet(5, 1, 4, 4, 5), input(1, 32, 48, 2)), (restore(3, 3, 2), input(3, 24, 32, 3))] {
             let want = cpu::forward(&net, &x).unwrap();
             let name = net.name.clone();
             let d = FeatureExtractor::with_options(net, Backend::Ort, &opts).unwrap().extract(&x).unwrap().max_abs_diff(&want);
@@ -237,13 +243,15 @@ mod wgpu {
     /// The Rust-built 3-level U-Net (softmax output) and 3-scale restoration net (average-pool
     /// pyramid, stride-2 conv, upsampling, concat, sigmoid, residual add) on the wgpu backend
     /// equal the CPU reference within 1e-4 max abs, whole and row-banded (8 KiB), at 24x32 and
-    /// 40x56 (U-Net, 16 channels at level 2) and 24x32 with 3 channels (restoration).
+    /// 40x56 (U-Net, 16 channels at level 2), a 5-level U-Net (4..64 channels, down to 2x3) at
+    /// 32x48, and 24x32 with 3 channels (restoration).
     #[test]
     fn rust_built_nets_wgpu_equal_reference() {
         let Some(g) = common::gpu() else { return };
         let Some(t) = common::required("Vulkan adapter", GpuContext::with_options(&GpuOptions { max_binding_bytes: Some(8192) })) else { return };
         let t = Arc::new(t);
-        for (net, x) in [(unet(3, 1, 4, 3, 1), input(1, 24, 32, 1)), (unet(3, 1, 4, 3, 7), input(1, 40, 56, 4)), (restore(3, 3, 2), input(3, 24, 32, 3))] {
+        let nets = [(unet(3, 1, 4, 3, 1), input(1, 24, 32, 1)), (unet(3, 1, 4, 3, 7), input(1, 40, 56, 4)), (unet(5, 1, 4, 4, 5), input(1, 32, 48, 2)), (restore(3, 3, 2), input(3, 24, 32, 3))];
+        for (net, x) in nets {
             let want = cpu::forward(&net, &x).unwrap();
             for (what, ctx) in [("whole", &g), ("banded", &t)] {
                 let before = ctx.bands_run();
