@@ -40,7 +40,7 @@ fn fixtures_load_with_bn_folded() {
 #[test]
 fn unknown_operators_are_named() {
     let mut model = StereoNet::random(Matcher::McCnnFast, 1).features.to_onnx();
-    for (op, out) in [("Softmax", "s1"), ("Gemm", "s2"), ("Softmax", "s3")] {
+    for (op, out) in [("Tanh", "s1"), ("Gemm", "s2"), ("Tanh", "s3")] {
         model.graph.nodes.push(OnnxNode {
             name: out.into(),
             op_type: op.into(),
@@ -51,7 +51,7 @@ fn unknown_operators_are_named() {
         });
     }
     match Network::from_onnx_bytes(model.encode()) {
-        Err(Error::UnsupportedOps { ops, .. }) => assert_eq!(ops, ["Gemm", "Softmax"]),
+        Err(Error::UnsupportedOps { ops, .. }) => assert_eq!(ops, ["Gemm", "Tanh"]),
         other => panic!("expected UnsupportedOps, got {other:?}"),
     }
 }
@@ -223,14 +223,14 @@ mod wgpu {
         }
     }
 
-    /// A network the GPU kernels cannot run (a strided conv) is refused when prepared, with an
-    /// error naming the node and the backends that can.
+    /// A network the GPU kernels cannot run (a conv with different strides on the two axes)
+    /// is refused when prepared, with an error naming the node and the backends that can.
     #[test]
     fn wgpu_refuses_unsupported_layers() {
         let Some(g) = gpu() else { return };
         let mut net = Network::mc_cnn_fast(1, 4, 2, 1);
         if let Layer::Conv(c) = &mut net.nodes[1].layer {
-            c.stride = [2, 2];
+            c.stride = [2, 1];
         }
         let opts = BackendOptions { gpu: Some(g), ..Default::default() };
         let e = FeatureExtractor::with_options(net, Backend::Wgpu, &opts).unwrap_err().to_string();
