@@ -1,17 +1,22 @@
-//! Finds the shipped CNN weights under the repository's `models/` folder
-//! (`models/<name>/features.onnx`, and `head.onnx` for the fcn nets). Each model found sets
-//! `cfg(uw_model_<name>)` (dashes as underscores), and `estimate::cnn` embeds it with
-//! `include_bytes!`; a model not found is not embedded, and asking for it as the shipped default
-//! is an error naming the missing file (a build never fails for want of weights).
+//! Finds the shipped network weights under the repository's `models/` folder: the matchers'
+//! `models/<name>/features.onnx` (and `head.onnx` for the fcn nets), the segmentation U-Net's
+//! `models/unet/model.onnx` and the texture restorer's `models/restore/model.onnx`. Each model
+//! found sets `cfg(uw_model_<name>)` (dashes as underscores), and `estimate::cnn`, `segment`
+//! and `texture` embed it with `include_bytes!`; a model not found is not embedded, and asking
+//! for it as the shipped default is an error naming the missing file (a build never fails for
+//! want of weights).
 
 use std::path::Path;
 
-const MODELS: [(&str, bool); 5] = [
-    ("mc-cnn-fast", false),
-    ("ms-cnn-lin", false),
-    ("ms-cnn-lin-trans", false),
-    ("ms-cnn-fcn", true),
-    ("ms-cnn-fcn-trans", true),
+/// `(folder, files)` of every shipped model.
+const MODELS: [(&str, &[&str]); 7] = [
+    ("mc-cnn-fast", &["features.onnx"]),
+    ("ms-cnn-lin", &["features.onnx"]),
+    ("ms-cnn-lin-trans", &["features.onnx"]),
+    ("ms-cnn-fcn", &["features.onnx", "head.onnx"]),
+    ("ms-cnn-fcn-trans", &["features.onnx", "head.onnx"]),
+    ("unet", &["model.onnx"]),
+    ("restore", &["model.onnx"]),
 ];
 
 fn main() {
@@ -30,13 +35,8 @@ fn main() {
         return;
     }
     println!("cargo::rerun-if-changed={}", root.display());
-    for (name, head) in MODELS {
+    for (name, files) in MODELS {
         let dir = root.join(name);
-        let files: &[&str] = if head {
-            &["features.onnx", "head.onnx"]
-        } else {
-            &["features.onnx"]
-        };
         if files.iter().all(|f| dir.join(f).is_file()) {
             println!("cargo::rustc-cfg=uw_model_{}", name.replace('-', "_"));
         }

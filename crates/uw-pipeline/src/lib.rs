@@ -18,8 +18,10 @@
 //!    [`uw_core::rectify::RectifyOptions`] (default: `alpha = 0`, zero disparity, the same
 //!    rectification the simulator makes its ground truth in); both images and both masks are
 //!    remapped (masks bilinearly, then thresholded at 128).
-//! 3. **segment** ([`Segmenter`], optional): target masks of both rectified views; without a
-//!    segmenter the masks given with the input are used.
+//! 3. **segment** ([`Segmenter`], optional; [`UnetSegmenter`]: the U-Net): target masks of both
+//!    rectified views; without a segmenter the masks given with the input are used. Masks given
+//!    as truth ([`Pipeline::reconstruct_with_truth`]) are rectified too: the report compares the
+//!    masks used with them ([`Reconstruction::mask_iou`]) and scoring counts pixels inside them.
 //! 4. **match** ([`DisparityEstimator`]): disparity + confidence of the rectified pair. The search
 //!    range comes from the depth range: a point at depth `z` has disparity
 //!    `d = f·B / z + (cx1 − cx2)`, so `[min_depth_m, max_depth_m]` maps to
@@ -36,8 +38,8 @@
 //!    k nearest neighbours by k-d tree ([`NeighbourSearch::KdTree`]).
 //! 7. **mesh**: the 2.5-D Delaunay mesh of the disparity map (UVs index the texture);
 //!    **poisson** (optional): screened Poisson on the oriented cloud.
-//! 8. **texture** ([`TextureRestorer`], optional): the clean texture the mesh and the point
-//!    colours carry.
+//! 8. **texture** ([`TextureRestorer`], optional; [`CnnRestorer`]: the restoration CNN): the
+//!    clean texture the mesh and the point colours carry.
 //! 9. **write** ([`write_outputs`]): PLY, OBJ + MTL + PNG, GLB, PFM, PNGs, `summary.json`.
 //!
 //! Each stage reports `(stage, 0.0)` and `(stage, 1.0)` to the progress callback and is timed
@@ -55,6 +57,7 @@
 //! Clouds are in the raw left camera frame.
 
 pub mod estimate;
+pub mod image_net;
 pub mod load;
 pub mod options;
 pub mod output;
@@ -67,7 +70,7 @@ pub use estimate::{DisparityEstimator, MatchPair, SemiDense, Sgm};
 pub use options::{MeshMethod, NeighbourSearch, ReconstructOptions};
 pub use output::{colorize_disparity, summary_json, write_outputs};
 pub use reconstruct::{ExactStats, Pipeline, Reconstruction, RectifiedInput, StereoInput, disparity_range_for_depths, reconstruct};
-pub use segment::{Segmenter, TargetMasks};
+pub use segment::{Segmenter, TargetMasks, UnetSegmenter};
 pub use stage::{Progress, STAGES, StageTimer};
-pub use texture::TextureRestorer;
+pub use texture::{CnnRestorer, TextureRestorer};
 pub use uw_core::error::{Error, Result};

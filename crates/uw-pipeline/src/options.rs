@@ -46,6 +46,10 @@ pub struct ReconstructOptions {
     pub min_depth_m: f64,
     /// Farthest depth searched, metres.
     pub max_depth_m: f64,
+    /// Use the masks given with the input in the match stage when there is no segmenter
+    /// (`false`: the whole image is matched; the input's left mask still serves as the truth of
+    /// [`crate::Reconstruction::mask_iou`] and of scoring).
+    pub input_masks: bool,
     /// Narrow each pixel's disparity search with the target masks (needs masks; without them it
     /// has no effect).
     pub mask_ranges: bool,
@@ -97,6 +101,7 @@ impl Default for ReconstructOptions {
             working_depth_m: None,
             min_depth_m: 0.3,
             max_depth_m: 1.0,
+            input_masks: true,
             mask_ranges: true,
             exact_triangulation: false,
             mesh: true,

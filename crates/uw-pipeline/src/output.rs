@@ -117,14 +117,19 @@ pub fn write_outputs(recon: &Reconstruction, dir: &Path, summary: Option<&serde_
 }
 
 /// A JSON record of a reconstruction (no arrays): matcher (and for the learned ones `model`,
-/// `backend`, `backend_requested`, `aggregate`), range, sizes, stage timings, exact
-/// triangulation figures.
+/// `backend`, `backend_requested`, `aggregate`), segmenter and restorer (with their `model`,
+/// `backend`, ... under `segmenter_details` / `restorer_details`), `mask_iou` (mask used
+/// against the true mask, `null` without either), range, sizes, stage timings (`segment`,
+/// `texture` when they ran), exact triangulation figures.
 pub fn summary_json(recon: &Reconstruction) -> serde_json::Value {
     let timings: serde_json::Map<String, serde_json::Value> = recon.timings.iter().map(|(k, v)| (k.clone(), serde_json::json!(v))).collect();
     let mut s = serde_json::json!({
         "matcher": recon.matcher,
         "segmenter": recon.segmenter,
         "restorer": recon.restorer,
+        "segmenter_details": recon.segmenter_details,
+        "restorer_details": recon.restorer_details,
+        "mask_iou": recon.mask_iou,
         "min_disparity": recon.disparity_range.0,
         "num_disparities": recon.disparity_range.1,
         "searched_min_disparity": recon.searched_range.0,

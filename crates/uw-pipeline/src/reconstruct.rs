@@ -70,10 +70,16 @@ pub struct Reconstruction {
     pub rectified_left: RgbImage,
     /// Rectified right image.
     pub rectified_right: RgbImage,
-    /// Rectified left target mask.
+    /// Rectified left target mask: the one used (the segmenter's, or the input's).
     pub rectified_mask: Option<GrayImage>,
-    /// Rectified right target mask.
+    /// Rectified right target mask used.
     pub rectified_right_mask: Option<GrayImage>,
+    /// The rectified true left target mask when one was given
+    /// ([`Pipeline::reconstruct_with_truth`]); scoring counts the pixels inside it.
+    pub truth_mask: Option<GrayImage>,
+    /// Intersection over union of [`Self::rectified_mask`] and [`Self::truth_mask`] (rectified
+    /// left frame; `None` without either).
+    pub mask_iou: Option<f64>,
     /// The texture of the mesh and the colours of the cloud: the rectified left image, restored
     /// by the texture stage when the pipeline has one.
     pub texture: RgbImage,
@@ -108,8 +114,12 @@ pub struct Reconstruction {
     pub matcher_details: serde_json::Value,
     /// Name of the segmenter (`None`: the masks given with the input).
     pub segmenter: Option<String>,
+    /// The segmenter's [`Segmenter::details`] (`null` without one).
+    pub segmenter_details: serde_json::Value,
     /// Name of the texture restorer (`None`: the captured texture).
     pub restorer: Option<String>,
+    /// The restorer's [`TextureRestorer::details`] (`null` without one).
+    pub restorer_details: serde_json::Value,
     /// Seconds per stage, in order.
     pub timings: Vec<(String, f64)>,
     /// Total seconds.
@@ -197,10 +207,30 @@ impl Pipeline {
     /// mesh, poisson, texture (those that are configured). `progress` gets `(stage, 0.0)` and
     /// `(stage, 1.0)` around each.
     pub fn reconstruct(&self, rig: &Rig, input: &StereoInput, progress: &mut Progress<'_>) -> Result<Reconstruction> {
+        self.reconstruct_with_truth(rig, input, input.left_mask.as_ref(), progress)
+    }
+
+    /// [`Self::reconstruct`] with the true target mask of the raw left image (e.g. a scene
+    /// folder's `mask.png`), which need not be the mask used (`input.left_mask`, or the
+    /// segmenter's): it is rectified with the images, kept in [`Reconstruction::truth_mask`]
+    /// and compared with the mask used ([`Reconstruction::mask_iou`]). [`Self::reconstruct`]
+    /// takes the input's left mask as the truth.
+    pub fn reconstruct_with_truth(&self, rig: &Rig, input: &StereoInput, truth_mask: Option<&GrayImage>, progress: &mut Progress<'_>) -> Result<Reconstruction> {
         let t0 = Instant::now();
         let opts = &self.options;
         opts.validate()?;
         check_input(input)?;
+        if let Some(m) = truth_mask
+            && m.dimensions() != input.left.dimensions()
+        {
+            return Err(Error::Mismatch(format!(
+                "the true left mask is {}x{} but the images are {}x{}; give the mask of the left image",
+                m.width(),
+                m.height(),
+                input.left.width(),
+                input.left.height()
+            )));
+        }
         let phys = if opts.exact_triangulation { Some(physical_for(rig, input.left.dimensions())?) } else { None };
         let calib = rig.calibration_for_depth(opts.working_depth())?;
         let mut st = StageTimer::new(progress);
@@ -214,7 +244,13 @@ impl Pipeline {
             left_mask: input.left_mask.as_ref().map(|m| rectify_mask(&rectifier, Side::Left, m, "left mask")).transpose()?,
             right_mask: input.right_mask.as_ref().map(|m| rectify_mask(&rectifier, Side::Right, m, "right mask")).transpose()?,
         };
-        self.run_rectified(rect, rectified, phys, calib.depth_m, st, t0)
+        // The truth is often the mask used (`--mask truth`): rectified once.
+        let truth = match (truth_mask, &input.left_mask) {
+            (Some(t), Some(l)) if t == l => rectified.left_mask.clone(),
+            (Some(t), _) => Some(rectify_mask(&rectifier, Side::Left, t, "true left mask")?),
+            (None, _) => None,
+        };
+        self.run_rectified(rect, rectified, truth, phys, calib.depth_m, st, t0)
     }
 
     /// The stages after rectification, for a pair that is already rectified in `rect` (e.g.
@@ -231,13 +267,15 @@ impl Pipeline {
             ));
         }
         check_rectified_input(rect, input)?;
-        self.run_rectified(rect.clone(), input.clone(), None, None, StageTimer::new(progress), t0)
+        self.run_rectified(rect.clone(), input.clone(), None, None, None, StageTimer::new(progress), t0)
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn run_rectified(
         &self,
         rect: StereoRectification,
         input: RectifiedInput,
+        truth_mask: Option<GrayImage>,
         phys: Option<&PhysicalRig>,
         calibration_depth_m: Option<f64>,
         mut st: StageTimer<'_>,
@@ -254,7 +292,8 @@ impl Pipeline {
                 check_masks(seg.name(), &m, rectified_left.dimensions())?;
                 m
             }
-            None => TargetMasks { left: left_mask, right: right_mask },
+            None if opts.input_masks => TargetMasks { left: left_mask, right: right_mask },
+            None => TargetMasks::default(),
         };
 
         st.begin("match");
@@ -370,16 +409,30 @@ impl Pipeline {
                     )));
                 }
                 recolor(&mut dc.cloud, &dc.pixels, &t);
+                // The 2.5-D mesh's vertices are the cloud's points in order: the PLY's vertex
+                // colours follow the restored texture too (OBJ and GLB sample it by UV).
+                if let Some(m) = &mut mesh
+                    && m.colors.is_some()
+                    && m.positions.len() == dc.pixels.len()
+                {
+                    m.colors.clone_from(&dc.cloud.colors);
+                }
                 t
             }
             None => rectified_left.clone(),
         };
         let timings = st.finish();
+        let mask_iou = match (&masks.left, &truth_mask) {
+            (Some(m), Some(t)) => Some(crate::segment::mask_iou(m, t)?),
+            _ => None,
+        };
         Ok(Reconstruction {
             rectified_left,
             rectified_right,
             rectified_mask: masks.left,
             rectified_right_mask: masks.right,
+            truth_mask,
+            mask_iou,
             texture,
             disparity,
             disparity_range,
@@ -395,7 +448,9 @@ impl Pipeline {
             matcher: self.estimator.name().to_string(),
             matcher_details: self.estimator.details(),
             segmenter: self.segmenter.as_ref().map(|s| s.name().to_string()),
+            segmenter_details: self.segmenter.as_ref().map_or(serde_json::Value::Null, |s| s.details()),
             restorer: self.restorer.as_ref().map(|r| r.name().to_string()),
+            restorer_details: self.restorer.as_ref().map_or(serde_json::Value::Null, |r| r.details()),
             timings,
             seconds: t0.elapsed().as_secs_f64(),
         })
