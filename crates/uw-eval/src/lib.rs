@@ -1,6 +1,7 @@
 //! `uw-eval`: evaluation of reconstructions against ground truth, as in the paper: the number of
 //! reconstructed points and the RMSE to the true shape after ICP ([`icp`]), Middlebury-style
-//! disparity metrics ([`metrics`]), scoring a reconstruction ([`score`]), and the data sets we
+//! disparity metrics ([`metrics`]), image metrics of the segment and texture stages (mask IoU,
+//! boundary F-score, PSNR, SSIM: [`image_metrics`]), scoring a reconstruction ([`score`]), and the data sets we
 //! evaluate on: simulator scene folders ([`scene_dir`]) and the Middlebury stereo format
 //! ([`middlebury`]).
 //!
@@ -15,6 +16,7 @@
 //! the truth is finite and, with a mask, inside it.
 
 pub mod icp;
+pub mod image_metrics;
 pub mod middlebury;
 pub mod scene_dir;
 pub mod score;

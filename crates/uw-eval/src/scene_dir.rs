@@ -1,5 +1,12 @@
 //! Scene folders: what `uw-recon synth scene` writes (a raw pair, its rig, masks and ground
 //! truth), read back as pipeline input plus [`GroundTruth`].
+//!
+//! The files the reader and the segment / restore scoring use (the full layout:
+//! `uw_sim::scene::write_scene`): `rig.json`, `left.png`, `right.png` (raw RGB pair),
+//! `mask.png`, `mask_right.png` (raw target masks, 255 = target), [`CLEAN_TEXTURE`]
+//! (`clean_left.png`: the raw left view rendered in the same pass with the pattern off and no
+//! bubbles: same geometry, light and sensor noise; what `uw-recon restore --scene-dir` scores
+//! against), `disparity.pfm` (rectified left frame), `mesh.ply`, `scene.json`.
 
 use crate::score::GroundTruth;
 use std::path::{Path, PathBuf};
@@ -8,6 +15,11 @@ use uw_core::par::join;
 use uw_core::rig::Rig;
 use uw_pipeline::StereoInput;
 use uw_pipeline::load::{read_grey, read_rgb};
+
+/// The raw left target mask of a scene folder.
+pub const TARGET_MASK: &str = "mask.png";
+/// The clean texture of a scene folder's raw left view (pattern off, no bubbles).
+pub const CLEAN_TEXTURE: &str = "clean_left.png";
 
 /// Reads a `uw-recon synth scene` folder: `left.png`, `right.png`, `rig.json` (required),
 /// `mask.png` and `mask_right.png` (raw target masks), `disparity.pfm`, `mesh.ply` and

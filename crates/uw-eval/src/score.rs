@@ -63,11 +63,13 @@ pub fn shape_rmse_mm(cloud: &[Vector3<f64>], truth: &TriMesh) -> Result<(f64, f6
     Ok((m.rmse_mm, m.rmse_before_icp_mm))
 }
 
-/// Scores `recon` against `truth`: disparity metrics within the rectified target mask (where the
-/// reconstruction has one), shape RMSE against the truth mesh.
+/// Scores `recon` against `truth`: disparity metrics within the rectified true target mask
+/// ([`Reconstruction::truth_mask`]; without one the mask used, where the reconstruction has
+/// one), shape RMSE against the truth mesh.
 pub fn score(recon: &Reconstruction, truth: &GroundTruth) -> Result<Scores> {
     let approx = recon.approximate_cloud.as_ref().map(|c| c.positions.as_slice());
-    score_parts(&recon.disparity.disparity, recon.rectified_mask.as_ref(), &recon.cloud.positions, approx, recon.seconds, truth)
+    let mask = recon.truth_mask.as_ref().or(recon.rectified_mask.as_ref());
+    score_parts(&recon.disparity.disparity, mask, &recon.cloud.positions, approx, recon.seconds, truth)
 }
 
 /// [`score`] from the parts of a reconstruction: its disparity (rectified left frame), rectified
