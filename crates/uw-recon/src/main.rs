@@ -44,6 +44,10 @@ enum Command {
     Bench(commands::bench::Args),
     /// Reconstruct a raw stereo pair (or a synth scene folder, scored) into a cloud and textured mesh.
     Reconstruct(commands::reconstruct::Args),
+    /// Segment the target of an image with the U-Net (scored against a synth scene's mask with --scene-dir).
+    Segment(commands::segment::SegmentArgs),
+    /// Remove the pattern and bubbles from an image with the restoration CNN (scored against a synth scene's clean texture).
+    Restore(commands::segment::RestoreArgs),
     /// The paper's experiment matrix on the simulator, every matcher: CSV, summary and plots.
     Suite(commands::suite::Args),
     /// Reconstruct every pair of a recording (MCAP or PNG folder) into an MCAP recording.
@@ -67,6 +71,8 @@ fn main() -> std::process::ExitCode {
         Command::Rectify(args) => commands::rectify::run(args),
         Command::Bench(args) => commands::bench::run(args),
         Command::Reconstruct(args) => commands::reconstruct::run(args),
+        Command::Segment(args) => commands::segment::run_segment(args),
+        Command::Restore(args) => commands::segment::run_restore(args),
         Command::Suite(args) => commands::suite::run(args),
         Command::Process(args) => commands::process::run(args),
         Command::Serve(args) => commands::serve::run(args),

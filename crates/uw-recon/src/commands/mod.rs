@@ -6,6 +6,8 @@ pub mod detect;
 pub mod bench;
 pub mod info;
 pub mod rig;
+pub mod nets;
+pub mod segment;
 pub mod refraction;
 pub mod synth;
 pub mod sequence;

@@ -5,7 +5,11 @@
 //! pair; `uw-recon reconstruct --scene-dir SCENE --out DIR` takes a `uw-recon synth scene`
 //! folder (rig, pair, masks, ground truth) and also scores the result against its truth.
 //! The JSON summary always has the keys `bad_2_percent`, `bad_1_percent`, `epe_px`,
-//! `density_percent`, `rmse_mm`, `points`, `seconds` (`null` where there is no ground truth).
+//! `density_percent`, `rmse_mm`, `points`, `seconds` (`null` where there is no ground truth),
+//! `mask` (where the masks came from: `unet`, `truth`, `none` or the PNG given), `mask_iou`
+//! (the left mask used against the true one in the rectified frame; `null` without either) and
+//! `texture` (`raw` or `recovered`). Masks and texture: [`super::nets`]. The disparity scores
+//! count the pixels inside the true mask whatever `--mask` is.
 
 use anyhow::{Context, Result, bail};
 use serde_json::json;
@@ -82,6 +86,9 @@ pub struct Args {
     /// Do not narrow the per-pixel disparity search with the masks.
     #[arg(long)]
     pub no_mask_ranges: bool,
+    /// Segment and texture stages (--mask, --texture, their models and backend).
+    #[command(flatten)]
+    pub stages: super::nets::StageArgs,
     /// Print the summary as JSON on stdout (progress still goes to stderr).
     #[arg(long)]
     pub json: bool,
@@ -248,11 +255,25 @@ pub fn run(args: Args) -> Result<()> {
             calib.left.height
         );
     }
-    let pipeline = Pipeline::new(opts.clone()).with_estimator(est);
+    let truth_mask = input.left_mask.clone();
+    let mask = args.stages.mask(truth_mask.is_some());
+    match &mask {
+        super::nets::MaskArg::Truth if truth_mask.is_none() => {
+            bail!("--mask truth: no masks came with the input; give --mask-left (and --mask-right) or --scene-dir, or use --mask unet|none")
+        }
+        super::nets::MaskArg::Path(p) => {
+            let m = load_mask(p, "--mask")?;
+            uw_eval::image_metrics::check_binary_mask(&m, p, (w, h)).map_err(|e| anyhow::anyhow!("--mask: {e}"))?;
+            input.left_mask = Some(m);
+            input.right_mask = None;
+        }
+        _ => {}
+    }
+    let pipeline = args.stages.configure(Pipeline::new(opts.clone()).with_estimator(est), &mask)?;
     let total = pipeline.planned_stages(false).len();
     let mut progress = Progress { start: t0, step: 0, total, open: false };
     eprintln!("reconstructing {}x{} with {} (depths {}-{} m)", w, h, pipeline.estimator.name(), opts.min_depth_m, opts.max_depth_m);
-    let recon = pipeline.reconstruct(&rig, &input, &mut |s, f| progress.report(s, f));
+    let recon = pipeline.reconstruct_with_truth(&rig, &input, truth_mask.as_ref(), &mut |s, f| progress.report(s, f));
     if progress.open {
         eprintln!(" failed");
     }
@@ -275,6 +296,8 @@ pub fn run(args: Args) -> Result<()> {
     };
     summary["depth_range_m"] = json!([opts.min_depth_m, opts.max_depth_m]);
     summary["score_seconds"] = json!(score_seconds);
+    summary["mask"] = json!(mask.name());
+    summary["texture"] = json!(args.stages.texture().name());
     finish(args, &recon, scores.as_ref(), summary, t0)
 }
 
@@ -350,7 +373,11 @@ fn run_middlebury(args: &Args, dir: &Path, est: Arc<dyn DisparityEstimator>) -> 
     let d_lo = d_lo.max(1.0 - c.doffs);
     let (min_depth_m, max_depth_m) = args.depth_range_m.unwrap_or((c.depth_from_disparity_m(d_hi), c.depth_from_disparity_m(d_lo)));
     let opts = ReconstructOptions { min_depth_m, max_depth_m, mesh: true, poisson: args.poisson, ..Default::default() };
-    let pipeline = Pipeline::new(opts).with_estimator(est);
+    let mask = args.stages.mask(false);
+    if matches!(mask, super::nets::MaskArg::Path(_) | super::nets::MaskArg::Truth) {
+        bail!("--mask {}: a Middlebury folder has no target masks and its images are already rectified; use --mask unet or none", mask.name());
+    }
+    let pipeline = args.stages.configure(Pipeline::new(opts).with_estimator(est), &mask)?;
     let (w, h) = pair.left.dimensions();
     eprintln!("reconstructing Middlebury {} ({w}x{h}) with {} (depths {min_depth_m:.3}-{max_depth_m:.3} m)", dir.display(), pipeline.estimator.name());
     let total = pipeline.planned_stages(true).len();
@@ -368,6 +395,8 @@ fn run_middlebury(args: &Args, dir: &Path, est: Arc<dyn DisparityEstimator>) -> 
     let mut summary = summary_json(&recon);
     summary["evaluation_mask"] = json!(if nocc.is_some() { "mask0nocc.png == 255" } else { "all pixels with finite truth" });
     summary["input"] = json!({ "middlebury": dir });
+    summary["mask"] = json!(mask.name());
+    summary["texture"] = json!(args.stages.texture().name());
     summary["depth_range_m"] = json!([min_depth_m, max_depth_m]);
     // No ground-truth surface in a Middlebury folder: `rmse_mm` stays null.
     finish(args, &recon, pair.disparity.is_some().then_some(&s), summary, t0)
