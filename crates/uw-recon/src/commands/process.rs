@@ -69,6 +69,10 @@ pub struct Args {
     /// Print the summary as JSON on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Segment and texture stages: --mask unet|truth|none (truth: the mask frames that come with
+    /// the pairs, where there are any), --texture raw|recovered, their models and backend.
+    #[command(flatten)]
+    pub stages: super::nets::StageArgs,
 }
 
 /// Runs the subcommand.
@@ -86,8 +90,13 @@ pub fn run(a: Args) -> Result<()> {
         max_depth_m: a.depth_range_m.1,
         ..Default::default()
     };
+    let mask = super::nets::StageArgs::mask(&a.stages, true);
+    if let super::nets::MaskArg::Path(p) = &mask {
+        bail!("--mask {}: a mask file is for one pair (uw-recon reconstruct); use unet, truth or none", p.display());
+    }
+    let pipeline = a.stages.configure(Pipeline::new(ropts).with_estimator(a.matcher.0.clone()), &mask)?;
     let opts = ProcessOptions {
-        pipeline: Pipeline::new(ropts).with_estimator(a.matcher.0.clone()),
+        pipeline,
         pairing: PairingOptions { tolerance_ns: (a.tolerance_ms * 1e6).round() as u64, ..Default::default() },
         source: SourceOptions { left_topic: a.left_topic.clone(), right_topic: a.right_topic.clone(), ..Default::default() },
         sink: SinkOptions { mesh_step: a.mesh_step.max(1), ..Default::default() },

@@ -78,6 +78,10 @@ pub struct Args {
     /// The recorded mesh keeps every n-th pixel.
     #[arg(long, default_value_t = 2)]
     pub mesh_step: u32,
+    /// Segment and texture stages: --mask unet|truth|none (truth: the mask frames that come with
+    /// the pairs, where there are any), --texture raw|recovered, their models and backend.
+    #[command(flatten)]
+    pub stages: super::nets::StageArgs,
 }
 
 /// Runs the subcommand.
@@ -101,13 +105,18 @@ pub fn run(a: Args) -> Result<()> {
     };
     let ropts = ReconstructOptions { min_depth_m: a.depth_range_m.0, max_depth_m: a.depth_range_m.1, ..Default::default() };
     ropts.validate()?;
+    let mask = super::nets::StageArgs::mask(&a.stages, true);
+    if let super::nets::MaskArg::Path(p) = &mask {
+        bail!("--mask {}: a mask file is for one pair (uw-recon reconstruct); use unet, truth or none", p.display());
+    }
+    let pipeline = a.stages.configure(Pipeline::new(ropts).with_estimator(a.matcher.0.clone()), &mask)?;
     let cfg = crate::server::Config {
         listen: a.listen,
         token: a.token,
         out: a.out,
         queue: a.queue,
         rig,
-        pipeline: Pipeline::new(ropts).with_estimator(a.matcher.0.clone()),
+        pipeline,
         workers: a.workers.max(1),
         tolerance_ns: (a.tolerance_ms.max(0.0) * 1e6) as u64,
         roll_pairs: a.roll_pairs,
