@@ -5,7 +5,10 @@
 //!
 //! `uw-recon synth scene --scene fish --depth-m 0.6 --pattern wave --bubbles much-near --seed 7
 //! --rig housing --size 640x480 --out DIR` renders one stereo pair with ground truth (layout:
-//! `uw_sim::scene::write_scene`). `--format middlebury` writes the Middlebury layout
+//! `uw_sim::scene::write_scene`; among them `clean_left.png` / `clean_right.png`, the same views
+//! rendered in the same pass with the pattern off and no bubbles (same geometry, light and
+//! noise): the clean texture that `uw-recon restore --scene-dir` scores against, at no extra
+//! render cost). `--format middlebury` writes the Middlebury layout
 //! instead (`calib.txt`, `im0.png`, `im1.png`, `disp0.pfm`, `mask0nocc.png`:
 //! `uw_eval::middlebury`), `--format both` writes both into the same folder.
 //!
