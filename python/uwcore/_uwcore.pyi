@@ -152,6 +152,34 @@ def sgm(
 
 # --- learned (CNN) matchers -------------------------------------------------------------------
 
+def segment(
+    image: _U8,
+    model: str | PathLike[str] | None = None,
+    backend: str = "auto",
+    *,
+    working_width: int | None = ...,  # 320 (the training width)
+    probabilities: bool = False,
+) -> _Bool | _F32:
+    """The target of an RGB uint8 image (H, W, 3) by the segmentation U-Net: bool (H, W), or
+    with `probabilities=True` P(target) float32 (H, W). The network runs at `working_width` px
+    (the image resized keeping its aspect; None: the native size), edge-padded to its multiple;
+    P(target) is upsampled bilinearly and thresholded at 0.5, components under 5 % of the
+    largest dropped. `model`: None (the shipped models/unet/model.onnx) or an ONNX file
+    (input RGB / 255 - 0.5, output the softmax over (background, target)); `backend`: auto,
+    wgpu, ort or cpu."""
+
+def restore(
+    image: _U8,
+    mask: _Bool | _U8 | None = None,
+    model: str | PathLike[str] | None = None,
+    backend: str = "auto",
+) -> _U8:
+    """The clean texture (pattern and bubbles removed) of an RGB uint8 image (H, W, 3) by the
+    restoration CNN: uint8 (H, W, 3). With `mask` (non-zero = target) only the mask's bounding
+    box plus a 16 px margin is restored, the rest stays as given. `model`: None (the shipped
+    models/restore/model.onnx) or an ONNX file (input and output RGB / 255 - 0.5); `backend`:
+    auto, wgpu, ort or cpu."""
+
 def cnn_features(
     image: _U8,
     matcher: str = "ms-cnn-fcn",
@@ -1010,7 +1038,11 @@ class Reconstruction:
     def rectified_right_mask(self) -> _Bool | None: ...
     @property
     def texture(self) -> _U8:
-        """The mesh texture and cloud colours (the rectified left image)."""
+        """The mesh texture and cloud colours (the rectified left image, restored with
+        texture="recovered")."""
+    @property
+    def mask_iou(self) -> float | None:
+        """IoU of the left mask used with the masks given (rectified left frame)."""
     @property
     def disparity_range(self) -> tuple[int, int]:
         """(min_disparity, num_disparities) of the depth range."""
@@ -1103,6 +1135,11 @@ def reconstruct(
     head: str | None = None,
     backend: str | None = None,
     aggregate: str | None = None,
+    mask: str | None = None,
+    texture: str | None = None,
+    unet_model: str | PathLike[str] | None = None,
+    restore_model: str | PathLike[str] | None = None,
+    net_backend: str = "auto",
 ) -> Reconstruction:
     """Reconstructs a raw stereo pair of `rig` (a Rig, a rig JSON path or a built-in name), as
     `uw-recon reconstruct` does. `left`/`right`: uint8 (H, W, 3) or (H, W); masks: non-zero =

@@ -141,7 +141,83 @@ fn match_cnn<'py>(
     ))
 }
 
+/// `(H, W, 3)` uint8 as an RGB image.
+fn rgb_from_numpy(name: &str, a: &PyReadonlyArray3<'_, u8>) -> PyResult<image::RgbImage> {
+    let v = a.as_array();
+    let (h, w, c) = v.dim();
+    if c != 3 || h == 0 || w == 0 {
+        return Err(MismatchError::new_err(format!("{name}: expected a non-empty (H, W, 3) uint8 RGB array, got ({h}, {w}, {c})")));
+    }
+    image::RgbImage::from_vec(w as u32, h as u32, v.iter().copied().collect())
+        .ok_or_else(|| MismatchError::new_err(format!("{name}: cannot make a {w}x{h} image")))
+}
+
+/// The target of an RGB uint8 image (H, W, 3) by the segmentation U-Net
+/// (`uw_pipeline::UnetSegmenter`): bool (H, W), or with `probabilities=True` P(target) float32
+/// (H, W). `model`: None (the shipped models/unet/model.onnx) or an ONNX file; `backend`: auto,
+/// wgpu, ort or cpu; `working_width`: the width the network runs at (None: the native size).
+#[pyfunction]
+#[pyo3(signature = (image, model=None, backend="auto", *, working_width=Some(uw_pipeline::segment::UNET_WORKING_WIDTH), probabilities=false))]
+fn segment<'py>(
+    py: Python<'py>,
+    image: PyReadonlyArray3<'py, u8>,
+    model: Option<std::path::PathBuf>,
+    backend: &str,
+    working_width: Option<u32>,
+    probabilities: bool,
+) -> PyResult<Py<PyAny>> {
+    let img = rgb_from_numpy("image", &image)?;
+    let backend = parse_backend(backend).py()?;
+    let mut seg = uw_pipeline::UnetSegmenter::new(&uw_pipeline::image_net::ImageModel::from_path(model.as_deref()), backend).py()?;
+    seg.working_width = working_width;
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    if probabilities {
+        let p = py.detach(|| seg.probabilities(&img)).py()?;
+        let a = numpy::ndarray::Array2::from_shape_vec((h, w), p).expect("shape matches");
+        return Ok(a.into_pyarray(py).into_any().unbind());
+    }
+    let m = py.detach(|| seg.mask(&img)).py()?;
+    let a = numpy::ndarray::Array2::from_shape_vec((h, w), m.as_raw().iter().map(|&v| v != 0).collect()).expect("shape matches");
+    Ok(a.into_pyarray(py).into_any().unbind())
+}
+
+/// The clean texture of an RGB uint8 image (H, W, 3) by the restoration CNN
+/// (`uw_pipeline::CnnRestorer`): uint8 (H, W, 3). With `mask` (bool or uint8 (H, W), non-zero
+/// = target) only the mask's bounding box plus a 16 px margin is restored. `model`: None (the
+/// shipped models/restore/model.onnx) or an ONNX file; `backend`: auto, wgpu, ort or cpu.
+#[pyfunction]
+#[pyo3(signature = (image, mask=None, model=None, backend="auto"))]
+fn restore<'py>(
+    py: Python<'py>,
+    image: PyReadonlyArray3<'py, u8>,
+    mask: Option<&Bound<'py, PyAny>>,
+    model: Option<std::path::PathBuf>,
+    backend: &str,
+) -> PyResult<Py<PyArray3<u8>>> {
+    use uw_pipeline::TextureRestorer;
+    let img = rgb_from_numpy("image", &image)?;
+    let mask = mask.map(|m| crate::pipeline::mask_in("mask", m)).transpose()?;
+    if let Some(m) = &mask
+        && m.dimensions() != img.dimensions()
+    {
+        return Err(MismatchError::new_err(format!(
+            "mask: ({}, {}) but the image is ({}, {}); give the mask of this image",
+            m.height(),
+            m.width(),
+            img.height(),
+            img.width()
+        )));
+    }
+    let backend = parse_backend(backend).py()?;
+    let r = uw_pipeline::CnnRestorer::new(&uw_pipeline::image_net::ImageModel::from_path(model.as_deref()), backend).py()?;
+    let out = py.detach(|| r.restore(&img, mask.as_ref())).py()?;
+    let (w, h) = (out.width() as usize, out.height() as usize);
+    Ok(Array3::from_shape_vec((h, w, 3), out.into_raw()).expect("shape matches").into_pyarray(py).unbind())
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(segment, m)?)?;
+    m.add_function(wrap_pyfunction!(restore, m)?)?;
     m.add_function(wrap_pyfunction!(cnn_features, m)?)?;
     m.add_function(wrap_pyfunction!(cost_volume, m)?)?;
     m.add_function(wrap_pyfunction!(match_cnn, m)?)?;

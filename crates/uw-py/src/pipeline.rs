@@ -51,7 +51,7 @@ fn rgb_in(name: &str, a: &Bound<'_, PyAny>) -> PyResult<image::RgbImage> {
 }
 
 /// `(H, W)` bool or uint8 (non-zero = target).
-fn mask_in(name: &str, a: &Bound<'_, PyAny>) -> PyResult<image::GrayImage> {
+pub(crate) fn mask_in(name: &str, a: &Bound<'_, PyAny>) -> PyResult<image::GrayImage> {
     let (w, h, data): (usize, usize, Vec<u8>) = if let Ok(a) = a.extract::<PyReadonlyArray2<'_, bool>>() {
         let v = a.as_array();
         (v.ncols(), v.nrows(), v.iter().map(|&b| if b { 255 } else { 0 }).collect())
@@ -96,6 +96,9 @@ record! {
         /// The mesh texture and cloud colours (the rectified left image, restored when the
         /// pipeline has a texture stage), uint8 (H, W, 3).
         texture: Py<PyArray3<u8>>,
+        /// IoU of the left mask used with the masks given (rectified left frame; `None`
+        /// without either).
+        mask_iou: Option<f64>,
         /// `(min_disparity, num_disparities)` of the depth range.
         disparity_range: (i32, u32),
         /// `(min_disparity, num_disparities)` searched (narrowed by the masks).
@@ -178,9 +181,14 @@ fn finite(x: f64) -> Option<f64> {
 /// `out`, also writes every output file. `matcher`: sgm, sgm-5, sgm-3, semi-dense, or a learned
 /// one (mc-cnn-fast, ms-cnn-lin, ms-cnn-fcn), which also takes `model` (a shipped model's name
 /// or a features ONNX file), `head` (ms-cnn-fcn: the head ONNX file), `backend` (auto, wgpu,
-/// ort, cpu) and `aggregate` (sgm, none).
+/// ort, cpu) and `aggregate` (sgm, none). `mask`: "unet" (the U-Net on both rectified views;
+/// `unet_model`: its ONNX file instead of the shipped one), "truth" (the masks given), "none";
+/// default: unet when its weights are shipped, else truth when masks are given, else none; the
+/// masks given are the truth of `mask_iou` whatever `mask` is. `texture`: "recovered" (the
+/// restoration CNN; `restore_model`: its ONNX file) or "raw"; default: recovered when its
+/// weights are shipped, else raw. `net_backend`: where both networks run.
 #[pyfunction]
-#[pyo3(signature = (rig, left, right, left_mask=None, right_mask=None, matcher="sgm", *, depth_range_m=(0.3, 1.0), working_depth_m=None, exact=false, mesh=true, poisson=false, mask_ranges=true, out=None, model=None, head=None, backend=None, aggregate=None))]
+#[pyo3(signature = (rig, left, right, left_mask=None, right_mask=None, matcher="sgm", *, depth_range_m=(0.3, 1.0), working_depth_m=None, exact=false, mesh=true, poisson=false, mask_ranges=true, out=None, model=None, head=None, backend=None, aggregate=None, mask=None, texture=None, unet_model=None, restore_model=None, net_backend="auto"))]
 #[allow(clippy::too_many_arguments)]
 fn reconstruct<'py>(
     py: Python<'py>,
@@ -201,6 +209,11 @@ fn reconstruct<'py>(
     head: Option<&str>,
     backend: Option<&str>,
     aggregate: Option<&str>,
+    mask: Option<&str>,
+    texture: Option<&str>,
+    unet_model: Option<PathBuf>,
+    restore_model: Option<PathBuf>,
+    net_backend: &str,
 ) -> PyResult<PyReconstruction> {
     let rig = rig_in(rig)?;
     let input = StereoInput {
@@ -230,9 +243,40 @@ fn reconstruct<'py>(
         poisson,
         ..Default::default()
     };
-    let pipeline = Pipeline::new(opts).with_estimator(estimator);
+    let mut pipeline = Pipeline::new(opts).with_estimator(estimator);
+    let net_backend = uw_pipeline::estimate::cnn::parse_backend(net_backend).py()?;
+    let mask = match mask {
+        Some(m @ ("unet" | "truth" | "none")) => m,
+        Some(m) => return Err(bad(format!("mask: unknown {m:?}; use \"unet\", \"truth\" or \"none\""))),
+        None if uw_pipeline::segment::UNET_SHIPPED || unet_model.is_some() => "unet",
+        None if input.left_mask.is_some() => "truth",
+        None => "none",
+    };
+    match mask {
+        "unet" => {
+            let seg = uw_pipeline::UnetSegmenter::new(&uw_pipeline::image_net::ImageModel::from_path(unet_model.as_deref()), net_backend).py()?;
+            pipeline = pipeline.with_segmenter(std::sync::Arc::new(seg));
+        }
+        _ if unet_model.is_some() => return Err(bad("unet_model is for mask=\"unet\"".into())),
+        "none" => pipeline.options.input_masks = false,
+        _ => {}
+    }
+    let texture = match texture {
+        Some(t @ ("raw" | "recovered")) => t,
+        Some(t) => return Err(bad(format!("texture: unknown {t:?}; use \"raw\" or \"recovered\""))),
+        None if uw_pipeline::texture::RESTORE_SHIPPED || restore_model.is_some() => "recovered",
+        None => "raw",
+    };
+    if texture == "recovered" {
+        let r = uw_pipeline::CnnRestorer::new(&uw_pipeline::image_net::ImageModel::from_path(restore_model.as_deref()), net_backend).py()?;
+        pipeline = pipeline.with_restorer(std::sync::Arc::new(r));
+    } else if restore_model.is_some() {
+        return Err(bad("restore_model is for texture=\"recovered\"".into()));
+    }
     let r = py.detach(|| pipeline.reconstruct(&rig, &input, &mut |_, _| {})).py()?;
-    let summary = uw_pipeline::summary_json(&r);
+    let mut summary = uw_pipeline::summary_json(&r);
+    summary["mask"] = serde_json::json!(mask);
+    summary["texture"] = serde_json::json!(texture);
     if let Some(dir) = &out {
         py.detach(|| uw_pipeline::write_outputs(&r, dir, Some(&summary))).py()?;
     }
@@ -256,6 +300,7 @@ fn reconstruct<'py>(
         rectified_mask: r.rectified_mask.as_ref().map(|m| mask_image(py, m)),
         rectified_right_mask: r.rectified_right_mask.as_ref().map(|m| mask_image(py, m)),
         texture: rgb_image(py, &r.texture),
+        mask_iou: r.mask_iou,
         disparity_range: r.disparity_range,
         searched_range: r.searched_range,
         calibration_depth_m: r.calibration_depth_m,
