@@ -78,3 +78,35 @@ def test_restore_round_trip_is_exact_and_errors_are_clear(tmp_path: Path) -> Non
         uwcore.segment(img, backend="cpu")
     except uwcore.InvalidParameterError as e:
         assert "models/unet/model.onnx" in str(e)
+
+
+def test_reconstruct_takes_masks_and_texture_from_the_arguments(tmp_path: Path) -> None:
+    # Property: mask="truth" reports mask_iou 1 (the given masks are the truth), mask="none"
+    # None; mask="unet" with a model runs the segment stage (IoU in [0, 1]); texture="raw" keeps
+    # the rectified left image as the texture, texture="recovered" with an inverting restorer
+    # changes it and the point colours follow it; the summary names mask and texture.
+    import json
+
+    uwcore.render_scene("fish", depth_m=0.6, pattern="wave", seed=4, size=(320, 240), supersample=1, out=tmp_path / "scene")
+    s = uwcore.load_scene_dir(tmp_path / "scene")
+    unet = conv1x1_model(tmp_path / "unet.onnx", np.array([[-1.0, 0, 0], [1.0, 0, 0]]), np.array([0.5, 0.5]))
+    invert = conv1x1_model(tmp_path / "invert.onnx", -np.eye(3), np.zeros(3))
+    args = (s.rig, s.left, s.right, s.left_mask, s.right_mask)
+    r = uwcore.reconstruct(*args, depth_range_m=(0.4, 0.9), mask="truth", texture="raw")
+    assert r.mask_iou == 1.0 and np.array_equal(r.texture, r.rectified_left)
+    assert json.loads(r.summary_json)["mask"] == "truth"
+    r = uwcore.reconstruct(*args, depth_range_m=(0.4, 0.9), mask="none", texture="raw", mesh=False)
+    assert r.mask_iou is None and r.rectified_mask is None
+    r = uwcore.reconstruct(
+        *args, depth_range_m=(0.4, 0.9), mask="unet", unet_model=unet, texture="recovered", restore_model=invert, net_backend="cpu"
+    )
+    assert r.mask_iou is not None and 0.0 <= r.mask_iou <= 1.0
+    assert {"segment", "texture"} <= set(r.timings)
+    assert not np.array_equal(r.texture, r.rectified_left)
+    assert r.colors is not None
+    x, y = r.pixels[0]
+    assert np.array_equal(r.colors[0], r.texture[y, x])
+    summary = json.loads(r.summary_json)
+    assert summary["texture"] == "recovered" and summary["restorer_details"]["backend"] == "cpu"
+    with pytest.raises(uwcore.InvalidParameterError, match="mask"):
+        uwcore.reconstruct(*args, mask="bogus")
