@@ -6,9 +6,10 @@
 //!   folder's `mask.png` / `mask_right.png`, `--mask-left` / `--mask-right`, or the recording's
 //!   mask frames); `none` matches the whole image; a PNG path (`reconstruct` only) is the raw
 //!   left view's mask: the left view's work is cropped to it, the right view gets none (each
-//!   pixel's disparity window then comes from the depth range alone). Default: `unet` when this
-//!   build ships the U-Net weights (`models/unet/model.onnx`), else `truth` when masks came with
-//!   the input, else `none`.
+//!   pixel's disparity window then comes from the depth range alone). Default: `truth` when
+//!   `--mask-left` is given (masks named on the command line are meant to be used), else `unet`
+//!   when this build ships the U-Net weights (`models/unet/model.onnx`), else `truth` when masks
+//!   came with the input, else `none`.
 //! * `--texture raw|recovered`: `recovered` runs the restoration CNN
 //!   ([`uw_pipeline::CnnRestorer`]) on the rectified left view (inside the mask's box when there
 //!   is a mask) and its output is the mesh texture (OBJ, GLB) and the colours of the PLY cloud
@@ -86,8 +87,8 @@ impl TextureArg {
 pub struct StageArgs {
     /// Target masks: unet (the U-Net on both rectified views), truth (the masks given with the
     /// input), none, or a PNG (reconstruct: the raw left view's mask; the right view gets none).
-    /// Default: unet when the U-Net weights are shipped, else truth when masks came with the
-    /// input, else none.
+    /// Default: truth when --mask-left is given, else unet when the U-Net weights are shipped,
+    /// else truth when masks came with the input (a scene folder, mask frames), else none.
     #[arg(long, value_parser = parse_mask)]
     pub mask: Option<MaskArg>,
     /// The texture of the mesh and the colours of the cloud: recovered (the restoration CNN's

@@ -256,7 +256,8 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     let truth_mask = input.left_mask.clone();
-    let mask = args.stages.mask(truth_mask.is_some());
+    // Masks named on the command line are meant to be used: they make `truth` the default.
+    let mask = if args.stages.mask.is_none() && args.mask_left.is_some() { super::nets::MaskArg::Truth } else { args.stages.mask(truth_mask.is_some()) };
     match &mask {
         super::nets::MaskArg::Truth if truth_mask.is_none() => {
             bail!("--mask truth: no masks came with the input; give --mask-left (and --mask-right) or --scene-dir, or use --mask unet|none")
