@@ -212,6 +212,17 @@ fn reconstruct_takes_its_masks_and_texture_from_the_flags() {
     let tex = image::open(out.join("mesh.png")).unwrap().to_rgb8();
     assert_ne!(tex, image::open(out.join("rectified_left.png")).unwrap().to_rgb8());
 
+    // A U-Net that sees no target (P(target) = 0 everywhere) is an error that says so.
+    let blind = dir.join("blind.onnx");
+    let mut net = tiny_unet(1, 2, 3);
+    if let Some(Node { layer: Layer::Conv(c), .. }) = net.nodes.last_mut() {
+        c.weight = Tensor::zeros(c.weight.shape());
+        c.bias = vec![1.0, 0.0];
+    }
+    std::fs::write(&blind, net.to_onnx().encode()).unwrap();
+    let o = uw_recon().args(["reconstruct", "--mask", "unet", "--unet-model"]).arg(&blind).arg("--scene-dir").arg(scene()).arg("--out").arg(&out).output().unwrap();
+    assert!(!o.status.success() && stderr(&o).contains("found no target"), "{}", stderr(&o));
+
     let o = uw_recon().args(["reconstruct", "--mask", "truth", "--rig"]).arg(scene().join("rig.json")).arg("--left").arg(scene().join("left.png")).arg("--right").arg(scene().join("right.png")).arg("--out").arg(&out).output().unwrap();
     assert!(!o.status.success() && stderr(&o).contains("--mask truth") && stderr(&o).contains("--mask-left"), "{}", stderr(&o));
     std::fs::remove_dir_all(&dir).ok();

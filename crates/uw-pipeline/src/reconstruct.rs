@@ -290,6 +290,13 @@ impl Pipeline {
                 st.begin("segment");
                 let m = seg.segment(&rectified_left, &rectified_right)?;
                 check_masks(seg.name(), &m, rectified_left.dimensions())?;
+                if m.left.as_ref().is_some_and(|l| l.as_raw().iter().all(|&v| v == 0)) {
+                    return Err(Error::Numerical(format!(
+                        "segmenter {} found no target in the rectified left view, so there is nothing to match; check its model, \
+                         or take the masks from elsewhere (--mask truth|none|PATH)",
+                        seg.name()
+                    )));
+                }
                 m
             }
             None if opts.input_masks => TargetMasks { left: left_mask, right: right_mask },
