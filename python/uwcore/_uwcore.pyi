@@ -1041,6 +1041,9 @@ class Reconstruction:
         """The mesh texture and cloud colours (the rectified left image, restored with
         texture="recovered")."""
     @property
+    def truth_mask(self) -> _Bool | None:
+        """The rectified left mask given with the input: the truth of `mask_iou` and `score`."""
+    @property
     def mask_iou(self) -> float | None:
         """IoU of the left mask used with the masks given (rectified left frame)."""
     @property
@@ -1160,7 +1163,8 @@ def score(
     truth_mesh: Mesh | None = None,
 ) -> Scores:
     """Scores a `reconstruct` result: disparity metrics against `truth_disparity` (within the
-    rectified mask), point-to-plane ICP shape RMSE against `truth_mesh`."""
+    result's `truth_mask`, else its rectified mask), point-to-plane ICP shape RMSE against
+    `truth_mesh`."""
 
 # ---- end pipeline --------------------------------------------------------------------------------
 

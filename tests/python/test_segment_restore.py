@@ -97,6 +97,8 @@ def test_reconstruct_takes_masks_and_texture_from_the_arguments(tmp_path: Path) 
     assert json.loads(r.summary_json)["mask"] == "truth"
     r = uwcore.reconstruct(*args, depth_range_m=(0.4, 0.9), mask="none", texture="raw", mesh=False)
     assert r.mask_iou is None and r.rectified_mask is None
+    assert r.truth_mask is not None and r.truth_mask.shape == s.left.shape[:2]
+    assert uwcore.score(r, s.disparity).density_percent is not None  # inside the truth mask
     r = uwcore.reconstruct(
         *args, depth_range_m=(0.4, 0.9), mask="unet", unet_model=unet, texture="recovered", restore_model=invert, net_backend="cpu"
     )

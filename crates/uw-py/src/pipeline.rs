@@ -96,6 +96,9 @@ record! {
         /// The mesh texture and cloud colours (the rectified left image, restored when the
         /// pipeline has a texture stage), uint8 (H, W, 3).
         texture: Py<PyArray3<u8>>,
+        /// The rectified left mask given with the input (the truth of `mask_iou` and `score`),
+        /// bool (H, W).
+        truth_mask: Option<Py<PyArray2<bool>>>,
         /// IoU of the left mask used with the masks given (rectified left frame; `None`
         /// without either).
         mask_iou: Option<f64>,
@@ -300,6 +303,7 @@ fn reconstruct<'py>(
         rectified_mask: r.rectified_mask.as_ref().map(|m| mask_image(py, m)),
         rectified_right_mask: r.rectified_right_mask.as_ref().map(|m| mask_image(py, m)),
         texture: rgb_image(py, &r.texture),
+        truth_mask: r.truth_mask.as_ref().map(|m| mask_image(py, m)),
         mask_iou: r.mask_iou,
         disparity_range: r.disparity_range,
         searched_range: r.searched_range,
@@ -341,7 +345,8 @@ fn points_in(name: &str, a: &Bound<'_, PyArray2<f64>>) -> PyResult<Vec<nalgebra:
     Ok(v.rows().into_iter().map(|r| nalgebra::Vector3::new(r[0], r[1], r[2])).collect())
 }
 
-/// Scores a `Reconstruction` against ground truth: disparity metrics (within the rectified mask)
+/// Scores a `Reconstruction` against ground truth: disparity metrics (within its `truth_mask`,
+/// else its rectified mask)
 /// against `truth_disparity`, shape RMSE (point-to-plane ICP) against `truth_mesh` (a `Mesh`, as
 /// `load_scene_dir` returns). Returns `Scores`.
 #[pyfunction]
@@ -354,7 +359,12 @@ fn score<'py>(
 ) -> PyResult<PyScores> {
     let r = result.get();
     let disparity = float_in("result.disparity", &r.disparity.bind(py).readonly())?;
-    let mask = r.rectified_mask.as_ref().map(|m| mask_in("result.rectified_mask", m.bind(py).as_any())).transpose()?;
+    // Inside the true mask when the input had one (whatever mask the matching used).
+    let mask = match (&r.truth_mask, &r.rectified_mask) {
+        (Some(m), _) => Some(mask_in("result.truth_mask", m.bind(py).as_any())?),
+        (None, Some(m)) => Some(mask_in("result.rectified_mask", m.bind(py).as_any())?),
+        (None, None) => None,
+    };
     let cloud = points_in("result.points", r.points.bind(py))?;
     let approx = r.approximate_points.as_ref().map(|a| points_in("result.approximate_points", a.bind(py))).transpose()?;
     let truth = GroundTruth {
