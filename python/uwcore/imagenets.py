@@ -69,19 +69,21 @@ def make_unet(levels: int = 5, base: int = 12, cap: int = 96, softmax: bool = Fa
     return UNet()
 
 
-def make_restore_net(channels: int = 24, layers: int = 4, coarse_channels: int = 24) -> Any:
-    """The multi-scale restoration network (see the module doc)."""
+def make_restore_net(channels: int = 24, layers: int = 4, coarse_channels: int = 24, coarse_layers: int | None = None) -> Any:
+    """The multi-scale restoration network (see the module doc); ``coarse_layers`` (default
+    ``layers``) is the depth of the 1/4 branch, whose receptive field sees the context (is the
+    pattern on, how much light did it add)."""
     import torch  # noqa: PLC0415
     import torch.nn.functional as F  # noqa: N812, PLC0415
     from torch import nn  # noqa: PLC0415
 
-    def branch(c_in: int, c: int) -> Any:
-        return _block(nn, c_in, c, layers)
+    def branch(c_in: int, c: int, n: int = layers) -> Any:
+        return _block(nn, c_in, c, n)
 
     class RestoreNet(nn.Module):
         def __init__(self) -> None:
             super().__init__()
-            self.b4 = branch(3, coarse_channels)
+            self.b4 = branch(3, coarse_channels, layers if coarse_layers is None else coarse_layers)
             self.b2 = branch(3 + coarse_channels, coarse_channels)
             self.b1 = branch(3 + coarse_channels, channels)
             self.out = nn.Conv2d(channels, 3, 3, padding=1)

@@ -14,7 +14,9 @@ pattern kept; the suite matches on such "erased" images).
 
 Loss: L1 between the output and the target image, pixels of the target weighted ``1 +
 --target-weight``. Validation: PSNR (8-bit) inside the target mask of the input and of the
-output against the clean texture, per frame, averaged; the gain is the network's worth.
+output against the clean texture, per frame, averaged over the frames that have something to
+restore (an input equal to the target inside the mask has an infinite PSNR and is left out); the
+gain is the network's worth.
 
 The exported ONNX (``export/model.onnx``): input ``image`` (1, 3, H, W) = RGB / 255 - 0.5, output
 ``restored`` (1, 3, H, W) in the same encoding; H, W multiples of 4. ``--ship restore`` copies it
@@ -46,6 +48,7 @@ class RestoreConfig:
     channels: int = field(default=16, metadata={"help": "channels of the full-resolution branch"})
     coarse_channels: int = field(default=32, metadata={"help": "channels of the 1/2 and 1/4 branches"})
     layers: int = field(default=4, metadata={"help": "3x3 conv + BN + ReLU layers per branch"})
+    coarse_layers: int = field(default=0, metadata={"help": "layers of the 1/4 branch (0: --layers)"})
     train_start: int = field(default=200000, metadata={"help": "first training seed, index into the train split"})
     train_scenes: int = 120
     val_start: int = field(default=200000, metadata={"help": "first validation seed, index into the validation split"})
@@ -113,12 +116,17 @@ def train(cfg: RestoreConfig, out: pathlib.Path) -> dict[str, Any]:
     assert t_target is not None and v_target is not None
     vh, vw = vset.images.shape[1:3]
     torch.manual_seed(cfg.seed)
-    model = make_restore_net(cfg.channels, cfg.layers, cfg.coarse_channels)
+    model = make_restore_net(cfg.channels, cfg.layers, cfg.coarse_channels, cfg.coarse_layers or None)
     x_all = torch.from_numpy(im.encode(tset.images))
     c_all = torch.from_numpy(im.encode(t_target))
     m_all = torch.from_numpy(tset.masks[:, None].astype(np.float32))
     vmask = vset.masks
     psnr_in = np.array([psnr(a, c, m) for a, c, m in zip(vset.images, v_target, vmask)])
+    # Frames whose input already equals the target inside the mask (no pattern, no bubbles on
+    # the target) have an infinite PSNR and nothing to restore: left out of the means.
+    degraded = np.isfinite(psnr_in)
+    if not degraded.any():
+        raise ValueError("no validation frame has anything to restore; use more --val-scenes")
 
     def step_fn(step: int) -> tuple[Any, dict[str, float]]:
         rng = np.random.default_rng([cfg.seed, step])
@@ -133,8 +141,9 @@ def train(cfg: RestoreConfig, out: pathlib.Path) -> dict[str, Any]:
 
     def evaluate() -> dict[str, float]:
         r = restore_images(model, vset.images)
-        p = np.array([psnr(a, c, mk) for a, c, mk in zip(r, v_target, vmask)])
-        return {"val_psnr_db": float(p.mean()), "val_psnr_input_db": float(psnr_in.mean()), "val_psnr_gain_db": float((p - psnr_in).mean())}
+        p = np.array([psnr(a, c, mk) for a, c, mk in zip(r, v_target, vmask)])[degraded]
+        pin = psnr_in[degraded]
+        return {"val_psnr_db": float(p.mean()), "val_psnr_input_db": float(pin.mean()), "val_psnr_gain_db": float((p - pin).mean()), "val_frames": float(degraded.sum())}
 
     t0 = time.monotonic()
     res = im.train_loop(cfg, out, model, step_fn, evaluate, f"restore ({out.name})", [["train_loss"], ["val_psnr_db", "val_psnr_input_db"]])
