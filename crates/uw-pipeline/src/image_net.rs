@@ -53,8 +53,9 @@ pub fn downsampling_factor(net: &Network) -> Result<[usize; 2]> {
         let s = match &n.layer {
             Layer::Conv(c) => [inp[0] * c.stride[0] as f64, inp[1] * c.stride[1] as f64],
             Layer::MaxPool(p) => [inp[0] * p.stride[0] as f64, inp[1] * p.stride[1] as f64],
+            Layer::AvgPool(p) => [inp[0] * p.stride[0] as f64, inp[1] * p.stride[1] as f64],
             Layer::Upsample { factor, .. } => [inp[0] / *factor as f64, inp[1] / *factor as f64],
-            Layer::Relu | Layer::Concat | Layer::Crop { .. } | Layer::Pad { .. } | Layer::L2Normalize => inp,
+            Layer::Relu | Layer::Sigmoid | Layer::Softmax | Layer::Add | Layer::Concat | Layer::Crop { .. } | Layer::Pad { .. } | Layer::L2Normalize => inp,
         };
         most = [most[0].max(s[0]), most[1].max(s[1])];
         scale[i + 1] = s;
