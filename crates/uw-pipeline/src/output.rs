@@ -127,6 +127,7 @@ pub fn summary_json(recon: &Reconstruction) -> serde_json::Value {
         "matcher": recon.matcher,
         "segmenter": recon.segmenter,
         "restorer": recon.restorer,
+        "eraser": recon.eraser,
         "segmenter_details": recon.segmenter_details,
         "restorer_details": recon.restorer_details,
         "mask_iou": recon.mask_iou,

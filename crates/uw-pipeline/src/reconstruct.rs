@@ -120,6 +120,8 @@ pub struct Reconstruction {
     pub restorer: Option<String>,
     /// The restorer's [`TextureRestorer::details`] (`null` without one).
     pub restorer_details: serde_json::Value,
+    /// Name of the eraser the match stage saw images from (`None`: the images as captured).
+    pub eraser: Option<String>,
     /// Seconds per stage, in order.
     pub timings: Vec<(String, f64)>,
     /// Total seconds.
@@ -140,6 +142,10 @@ pub struct Pipeline {
     pub segmenter: Option<Arc<dyn Segmenter>>,
     /// The texture stage; `None`: the texture is the rectified left image.
     pub restorer: Option<Arc<dyn TextureRestorer>>,
+    /// The erase stage (the paper's matching on "erased" images): a restorer applied to both
+    /// rectified views before the match stage; the texture stage still starts from the captured
+    /// left view. `None`: match the images as captured.
+    pub eraser: Option<Arc<dyn TextureRestorer>>,
 }
 
 impl Default for Pipeline {
@@ -152,7 +158,7 @@ impl Pipeline {
     /// A pipeline with `options`, SGM as the estimator, the input's masks and the captured
     /// texture.
     pub fn new(options: ReconstructOptions) -> Self {
-        Pipeline { options, estimator: Arc::new(Sgm::default()), segmenter: None, restorer: None }
+        Pipeline { options, estimator: Arc::new(Sgm::default()), segmenter: None, restorer: None, eraser: None }
     }
 
     /// The same pipeline with another match stage.
@@ -173,6 +179,13 @@ impl Pipeline {
         self
     }
 
+    /// The same pipeline matching on images restored by `eraser` (an erase stage before the
+    /// match stage; masks, when known, limit its work as in the texture stage).
+    pub fn with_eraser(mut self, eraser: Arc<dyn TextureRestorer>) -> Self {
+        self.eraser = Some(eraser);
+        self
+    }
+
     /// The stages [`Self::reconstruct`] will run, in order (`rectified`: for
     /// [`Self::reconstruct_rectified`], without `rectify`), for progress bars. `outliers` is
     /// skipped at run time when the cloud has no more points than `outlier_k`.
@@ -184,6 +197,9 @@ impl Pipeline {
         }
         if self.segmenter.is_some() {
             v.push("segment");
+        }
+        if self.eraser.is_some() {
+            v.push("erase");
         }
         v.extend(["match", "triangulate"]);
         if o.outlier_k > 0 {
@@ -303,9 +319,34 @@ impl Pipeline {
             None => TargetMasks::default(),
         };
 
+        let erased = match &self.eraser {
+            Some(er) => {
+                st.begin("erase");
+                let (l, r) = uw_core::par::join(|| er.restore(&rectified_left, masks.left.as_ref()), || er.restore(&rectified_right, masks.right.as_ref()));
+                let (l, r) = (l?, r?);
+                for (what, img) in [("left", &l), ("right", &r)] {
+                    if img.dimensions() != rectified_left.dimensions() {
+                        return Err(Error::Mismatch(format!(
+                            "eraser {} returned a {}x{} {what} image for a {}x{} one",
+                            er.name(),
+                            img.width(),
+                            img.height(),
+                            rectified_left.width(),
+                            rectified_left.height()
+                        )));
+                    }
+                }
+                Some((l, r))
+            }
+            None => None,
+        };
+        let (match_left, match_right) = match &erased {
+            Some((l, r)) => (l, r),
+            None => (&rectified_left, &rectified_right),
+        };
         st.begin("match");
-        let grey_left = image::imageops::grayscale(&rectified_left);
-        let grey_right = image::imageops::grayscale(&rectified_right);
+        let grey_left = image::imageops::grayscale(match_left);
+        let grey_right = image::imageops::grayscale(match_right);
         // Per-pixel windows from the masks' row extents (the paper's mask-limited search).
         let bounds = match (&masks.left, opts.mask_ranges) {
             (Some(m), true) => {
@@ -317,8 +358,8 @@ impl Pipeline {
         let pair = MatchPair {
             left: &grey_left,
             right: &grey_right,
-            left_rgb: &rectified_left,
-            right_rgb: &rectified_right,
+            left_rgb: match_left,
+            right_rgb: match_right,
             range: disparity_range,
             mask: masks.left.as_ref(),
             bounds: bounds.as_ref(),
@@ -457,6 +498,7 @@ impl Pipeline {
             segmenter: self.segmenter.as_ref().map(|s| s.name().to_string()),
             segmenter_details: self.segmenter.as_ref().map_or(serde_json::Value::Null, |s| s.details()),
             restorer: self.restorer.as_ref().map(|r| r.name().to_string()),
+            eraser: self.eraser.as_ref().map(|r| r.name().to_string()),
             restorer_details: self.restorer.as_ref().map_or(serde_json::Value::Null, |r| r.details()),
             timings,
             seconds: t0.elapsed().as_secs_f64(),

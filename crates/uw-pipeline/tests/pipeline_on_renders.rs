@@ -235,3 +235,41 @@ fn scene_dir_round_trip_and_missing_file() {
     assert!(e.contains("right.png") && e.contains("missing"), "{e}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// An eraser that returns a flat grey image: nothing left to match.
+#[derive(Debug)]
+struct Flatten;
+
+impl uw_pipeline::texture::TextureRestorer for Flatten {
+    fn name(&self) -> &str {
+        "flatten"
+    }
+    fn restore(&self, image: &RgbImage, _mask: Option<&GrayImage>) -> uw_core::error::Result<RgbImage> {
+        Ok(RgbImage::from_pixel(image.width(), image.height(), image::Rgb([90, 90, 90])))
+    }
+}
+
+/// The erase stage feeds the match stage and nothing else: with an eraser that flattens both
+/// views, SGM finds (almost) nothing inside the mask (density < 5 %, against > 70 % on the
+/// captured views), the stage is timed as `erase`, the report names the eraser, and the texture
+/// is still the captured rectified left view (no texture stage configured).
+#[test]
+fn the_erase_stage_feeds_only_the_matcher() {
+    let r = fish();
+    let truth = GroundTruth { disparity: r.disparity.clone(), mesh: Some(r.mesh.clone()), depth_m: None };
+    let plain = Pipeline::new(opts()).reconstruct(&r.rig, &input(&r), &mut |_, _| {}).unwrap();
+    let erased = Pipeline::new(opts()).with_eraser(Arc::new(Flatten)).reconstruct(&r.rig, &input(&r), &mut |_, _| {});
+    let dens_plain = score(&plain, &truth).unwrap().density_percent;
+    assert!(dens_plain > 70.0, "{dens_plain}");
+    match erased {
+        // Nothing matched is a clear error of the triangulation: that is the property too.
+        Err(e) => assert!(e.to_string().contains("points"), "{e}"),
+        Ok(rec) => {
+            let d = score(&rec, &truth).map(|s| s.density_percent).unwrap_or(0.0);
+            assert!(d < 5.0, "density on flattened views {d}");
+            assert!(rec.timings.iter().any(|(s, _)| s == "erase"));
+            assert_eq!(rec.eraser.as_deref(), Some("flatten"));
+            assert_eq!(rec.texture.as_raw(), rec.rectified_left.as_raw());
+        }
+    }
+}

@@ -105,6 +105,20 @@ pub struct StageArgs {
     /// Where the U-Net and the restoration network run: auto, wgpu, ort or cpu.
     #[arg(long, default_value = "auto")]
     pub net_backend: String,
+    /// What the matcher sees: raw (the rectified views as captured) or erased (both views
+    /// through the restoration network first: the paper's matching on erased images; the
+    /// shipped network removes the pattern as well as the bubbles).
+    #[arg(long, value_enum, default_value = "raw")]
+    pub match_on: MatchOn,
+}
+
+/// The images the match stage sees.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum MatchOn {
+    /// The rectified views as captured.
+    Raw,
+    /// The rectified views through the restoration network.
+    Erased,
 }
 
 impl StageArgs {
@@ -130,8 +144,8 @@ impl StageArgs {
         if self.unet_model.is_some() && *mask != MaskArg::Unet {
             bail!("--unet-model is for --mask unet; drop it or ask for the U-Net's masks");
         }
-        if self.restore_model.is_some() && self.texture() == TextureArg::Raw {
-            bail!("--restore-model is for --texture recovered; drop it or ask for the recovered texture");
+        if self.restore_model.is_some() && self.texture() == TextureArg::Raw && self.match_on == MatchOn::Raw {
+            bail!("--restore-model is for --texture recovered or --match-on erased; drop it or ask for one of them");
         }
         match mask {
             MaskArg::Unet => {
@@ -144,6 +158,10 @@ impl StageArgs {
         if self.texture() == TextureArg::Recovered {
             let r = restorer(self.restore_model.as_deref(), backend).map_err(|e| anyhow!("--texture recovered: {e}"))?;
             pipeline = pipeline.with_restorer(Arc::new(r));
+        }
+        if self.match_on == MatchOn::Erased {
+            let r = restorer(self.restore_model.as_deref(), backend).map_err(|e| anyhow!("--match-on erased: {e}"))?;
+            pipeline = pipeline.with_eraser(Arc::new(r));
         }
         Ok(pipeline)
     }
