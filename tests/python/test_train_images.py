@@ -99,3 +99,36 @@ def test_networks_keep_the_size_and_restore_starts_as_identity() -> None:
     r = make_restore_net(8, 2, 8).eval()
     with torch.no_grad():
         assert torch.equal(r(x), x)
+
+
+#: Every uw-gpu backend: the CPU reference, ONNX Runtime (the onnxruntime wheel of
+#: requirements.txt) and the wgpu kernels (lavapipe, which scripts/setup.sh installs).
+BACKENDS = ("cpu", "ort", "wgpu")
+
+
+def test_trained_exports_run_on_every_uw_gpu_backend_as_in_pytorch(tmp_path: pathlib.Path) -> None:
+    # Property: the exports of short real trainings, run through uw-gpu (cpu reference, ONNX
+    # Runtime and the wgpu kernels) by uwcore.segment / uwcore.restore, reproduce PyTorch: the
+    # U-Net's P(target) within 1e-4 (native size: no resizing), the restored image within 1
+    # grey level (uint8 rounding of the same float output), on a 72x104 image (not the
+    # training size).
+    import uwcore  # noqa: PLC0415
+    from uwcore.train.checkpoint import Checkpointer  # noqa: PLC0415
+
+    seg, res = tmp_path / "seg", tmp_path / "res"
+    assert main(["segment", "--out", str(seg), *SMALL, "--levels", "3", "--base", "8", "--crop", "64", "64", "--batch-size", "2", "--steps", "10", "--eval-every", "10"]) == 0
+    assert main(["restore", "--out", str(res), *SMALL, "--channels", "8", "--coarse-channels", "8", "--layers", "2", "--crop", "64", "64", "--batch-size", "2", "--steps", "10", "--eval-every", "10"]) == 0
+    img = np.random.default_rng(4).integers(0, 256, (72, 104, 3), dtype=np.uint8)
+    x = torch.from_numpy(images.encode(img[None]))
+    unet = make_unet(3, 8, 96, softmax=True).eval()
+    unet.load_state_dict(Checkpointer(seg).load()["model"])
+    rnet = make_restore_net(8, 2, 8).eval()
+    rnet.load_state_dict(Checkpointer(res).load()["model"])
+    with torch.no_grad():
+        p_torch = unet(x)[0, 1].numpy()
+        r_torch = images.decode(rnet(x).numpy())[0]
+    for b in BACKENDS:
+        p = uwcore.segment(img, model=seg / "export" / "model.onnx", backend=b, working_width=None, probabilities=True)
+        assert np.abs(p - p_torch).max() <= 1e-4, (b, np.abs(p - p_torch).max())
+        r = uwcore.restore(img, model=res / "export" / "model.onnx", backend=b)
+        assert np.abs(r.astype(int) - r_torch.astype(int)).max() <= 1, b

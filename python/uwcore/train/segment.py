@@ -64,6 +64,7 @@ class SegmentConfig:
     log_every: int = 25
     max_minutes: float = field(default=0.0, metadata={"help": "stop (checkpoint, export) after this much training time; 0: no limit"})
     data_cache: str = field(default="", metadata={"help": "folder caching rendered frames (default: RUN/data)"})
+    init: str = field(default="", metadata={"help": "run folder whose last weights start this run (same levels/base/cap)"})
 
 
 def seeds_of(cfg: SegmentConfig) -> tuple[list[int], list[int]]:
@@ -112,6 +113,10 @@ def train(cfg: SegmentConfig, out: pathlib.Path) -> dict[str, Any]:
         raise ValueError(f"validation renders {vw}x{vh} are not multiples of {m}")
     torch.manual_seed(cfg.seed)
     model = make_unet(cfg.levels, cfg.base, cfg.cap)
+    if cfg.init and not (out / "last.pt").is_file():
+        state = torch.load(pathlib.Path(cfg.init) / "last.pt", map_location="cpu", weights_only=False)
+        model.load_state_dict(state["model"], strict=True)
+        im.say(f"initialised from {cfg.init} (step {state['step']})")
     x_all = torch.from_numpy(im.encode(tset.images))
     y_all = torch.from_numpy(tset.masks[:, None].astype(np.float32))
     kinds = np.array(vset.kinds())

@@ -14,7 +14,10 @@
 //!
 //! and writes everything (PNG plots, CSV, rig file, rectified images, the scene with its truth,
 //! point clouds and textured meshes as PLY/OBJ/GLB, `report.md`, `summary.json`) into `--out`.
-//! The target masks are the simulator's (the U-Net segmentation is not built yet).
+//! 7. runs the trained networks on the same pair: the U-Net's masks (against the true ones, in
+//!    `segmentation.png`), the restored texture (before/after in `texture_before_after.png`,
+//!    PSNR/SSIM inside the true mask against the clean render) and the mesh textured with it
+//!    (`reconstruction_sgm_unet/`); skipped with a note when the weights were not built in.
 
 use crate::commands::{calibrate, refraction};
 use anyhow::{Context, Result};
@@ -98,7 +101,7 @@ pub fn run(args: Args) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("--out {}", out.display()))?;
     let rig = rig_from_name_or_path(&args.rig).with_context(|| format!("--rig {}", args.rig))?;
     let phys = rig.physical.with_context(|| format!("--rig {}: the demo needs a rig with a `physical` section", args.rig))?;
-    let mut p = Progress::new(5);
+    let mut p = Progress::new(6);
 
     // 1. Depth-dependent calibration analysis.
     p.begin(&format!("refraction analysis of `{}` calibrated at {} m", rig.name, args.calib_depth_m));
@@ -247,6 +250,12 @@ pub fn run(args: Args) -> Result<()> {
         mm(own_scores.rmse_mm)
     ));
 
+    // 6. The trained networks on the same pair.
+    p.begin("U-Net masks and the recovered texture (the trained networks)");
+    let nets = networks(&scene_rig, &input, &truth, &ropts, &scene_dir, out)?;
+    p.done(&nets.1);
+    let (nets_json, nets_md) = (nets.0, nets.2);
+
     let total = p.start.elapsed().as_secs_f64();
     let summary = json!({
         "rig": rig.name,
@@ -288,6 +297,7 @@ pub fn run(args: Args) -> Result<()> {
             "depth_range_m": [depth_range.0, depth_range.1],
             "matchers": runs.iter().map(|(m, s, dir)| json!({ "matcher": m, "out": dir, "scores": s })).collect::<Vec<_>>(),
             "own_calibration": { "matcher": "sgm", "triangulation": "approximate", "scores": own_scores },
+            "networks": nets_json,
             "seconds": s_secs,
         },
         "seconds": total,
@@ -318,6 +328,7 @@ pub fn run(args: Args) -> Result<()> {
          |---|---|---|---|---|---|---|---|---|---|\n{rows}\n\n\
          With the rig calibrated from the rendered checkerboards above (SGM, approximate triangulation): \
          RMSE {own}, {ownp} points.\n\n\
+         {nets_md}\n\n\
          Total time {total:.1} s.\n",
         rig = rig.name,
         cd = args.calib_depth_m,
@@ -367,4 +378,92 @@ pub fn run(args: Args) -> Result<()> {
         println!("demo finished in {total:.1} s; report: {}", out.join("report.md").display());
     }
     Ok(())
+}
+
+/// Step 6: the U-Net's masks instead of the simulator's and the restored texture, SGM, on the
+/// demo pair. Returns the JSON, a one-line summary and the report's section.
+fn networks(rig: &uw_core::Rig, input: &uw_pipeline::StereoInput, truth: &GroundTruth, ropts: &ReconstructOptions, scene_dir: &std::path::Path, out: &std::path::Path) -> Result<(serde_json::Value, String, String)> {
+    use std::sync::Arc;
+    use uw_eval::image_metrics::{psnr_db, ssim};
+    use uw_pipeline::image_net::ImageModel;
+    use uw_pipeline::segment::UNET_SHIPPED;
+    use uw_pipeline::texture::RESTORE_SHIPPED;
+    use uw_pipeline::{CnnRestorer, TextureRestorer, UnetSegmenter};
+
+    if !(UNET_SHIPPED && RESTORE_SHIPPED) {
+        let why = "the U-Net or the restoration weights (models/unet, models/restore) were not in this build";
+        return Ok((json!({ "skipped": why }), format!("skipped: {why}"), format!("## Trained networks\n\nSkipped: {why}.")));
+    }
+    let backend = uw_gpu::Backend::Auto;
+    let unet = UnetSegmenter::new(&ImageModel::Shipped, backend)?;
+    let restorer = Arc::new(CnnRestorer::new(&ImageModel::Shipped, backend)?);
+    let seg_backend = unet.net().backend().name().to_string();
+    let pipeline = Pipeline::new(ropts.clone()).with_estimator(uw_pipeline::estimate::by_name("sgm")?).with_segmenter(Arc::new(unet)).with_restorer(restorer.clone());
+    let recon = pipeline.reconstruct(rig, input, &mut |_, _| {})?;
+    let s = score(&recon, truth)?;
+    let dir = out.join("reconstruction_sgm_unet");
+    write_outputs(&recon, &dir, None)?;
+    // The masks: true boundary green, the U-Net's magenta, on the rectified left view.
+    let mut over = recon.rectified_left.clone();
+    let edge = |m: &image::GrayImage, x: u32, y: u32| {
+        let v = m.get_pixel(x, y)[0] > 0;
+        let (w, h) = m.dimensions();
+        v && [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)].iter().any(|&(dx, dy)| {
+            let (nx, ny) = (x as i64 + dx, y as i64 + dy);
+            nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 || m.get_pixel(nx as u32, ny as u32)[0] == 0
+        })
+    };
+    for (mask, colour) in [(&recon.truth_mask, [0u8, 255, 0]), (&recon.rectified_mask, [255, 0, 255])] {
+        if let Some(m) = mask {
+            for y in 0..m.height() {
+                for x in 0..m.width() {
+                    if edge(m, x, y) {
+                        over.put_pixel(x, y, image::Rgb(colour));
+                    }
+                }
+            }
+        }
+    }
+    over.save(out.join("segmentation.png"))?;
+    // Texture before / after, side by side (rectified left view).
+    let (w, h) = recon.rectified_left.dimensions();
+    let mut ba = image::RgbImage::new(2 * w, h);
+    image::imageops::replace(&mut ba, &recon.rectified_left, 0, 0);
+    image::imageops::replace(&mut ba, &recon.texture, w as i64, 0);
+    ba.save(out.join("texture_before_after.png"))?;
+    // Restoration scored on the raw left view against the clean render, inside the true mask.
+    let clean = image::open(scene_dir.join("clean_left.png")).with_context(|| format!("reading {}", scene_dir.join("clean_left.png").display()))?.to_rgb8();
+    let restored = restorer.restore(&input.left, input.left_mask.as_ref())?;
+    let m = input.left_mask.as_ref();
+    let (pin, pout) = (psnr_db(&input.left, &clean, m)?, psnr_db(&restored, &clean, m)?);
+    let (sin, sout) = (ssim(&input.left, &clean, m)?, ssim(&restored, &clean, m)?);
+    let iou = recon.mask_iou;
+    let seg_s = recon.timings.iter().find(|(n, _)| n == "segment").map_or(0.0, |t| t.1);
+    let tex_s = recon.timings.iter().find(|(n, _)| n == "texture").map_or(0.0, |t| t.1);
+    let line = format!(
+        "U-Net mask IoU {} ({seg_s:.2} s, {seg_backend}); texture PSNR {pin:.2} -> {pout:.2} dB, SSIM {sin:.3} -> {sout:.3} ({tex_s:.2} s); SGM with the U-Net's masks: bad-2 {:.2} %, RMSE {}",
+        iou.map_or("n/a".into(), |v| format!("{v:.3}")),
+        s.bad_2_percent,
+        s.rmse_mm.map_or("n/a".into(), |r| format!("{r:.2} mm"))
+    );
+    let md = format!(
+        "## Trained networks\n\n\
+         The same pair with the U-Net's masks (both views, {seg_s:.2} s on `{seg_backend}`) instead of the simulator's, and the \
+         texture restored by the bubble and pattern removal network ({tex_s:.2} s). `segmentation.png`: the true \
+         boundary in green, the U-Net's in magenta (mask IoU {iou}, rectified left view). `texture_before_after.png`: \
+         the rectified left view as captured and restored. Restoration inside the true mask against the clean render \
+         (pattern off, no bubbles): PSNR {pin:.2} -> {pout:.2} dB, SSIM {sin:.3} -> {sout:.3}. SGM with the U-Net's masks \
+         (scored inside the true mask): bad-2 {b2:.2} %, density {dens:.1} %, RMSE {rmse}; the mesh with the recovered \
+         texture is in `reconstruction_sgm_unet/`.",
+        iou = iou.map_or("n/a".into(), |v| format!("{v:.3}")),
+        b2 = s.bad_2_percent,
+        dens = s.density_percent,
+        rmse = s.rmse_mm.map_or("n/a".into(), |r| format!("{r:.2} mm")),
+    );
+    let j = json!({
+        "mask_iou": iou, "segment_seconds": seg_s, "segment_backend": seg_backend, "texture_seconds": tex_s,
+        "psnr_input_db": pin, "psnr_db": pout, "ssim_input": sin, "ssim": sout,
+        "sgm_unet_scores": s, "out": dir, "segmentation": out.join("segmentation.png"), "texture_before_after": out.join("texture_before_after.png"),
+    });
+    Ok((j, line, md))
 }
