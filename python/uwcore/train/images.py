@@ -119,12 +119,17 @@ def render_set(split: str, seeds: list[int], config: Any, cache: pathlib.Path | 
     return s
 
 
-def scene_config(name: str, size: tuple[int, int]) -> Any:
-    """``uwcore.SceneConfig.<name>()`` (``segmentation``, ``restoration``) rendered at ``size``."""
+def scene_config(name: str, size: tuple[int, int], clutter: float | None = None) -> Any:
+    """``uwcore.SceneConfig.<name>()`` (``segmentation``, ``restoration``) rendered at ``size``
+    (and with another probability of clutter behind the target)."""
     import uwcore  # noqa: PLC0415
 
     c = json.loads(getattr(uwcore.SceneConfig, name)().to_json())
     c["size"] = list(size)
+    if clutter is not None:
+        if not 0.0 <= clutter <= 1.0:
+            raise ValueError(f"clutter {clutter}: a probability, 0..1")
+        c["clutter"] = clutter
     return uwcore.SceneConfig.from_json(json.dumps(c))
 
 

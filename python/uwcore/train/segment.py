@@ -48,6 +48,7 @@ class SegmentConfig:
     val_start: int = field(default=100000, metadata={"help": "first validation seed, index into the validation split"})
     val_scenes: int = field(default=24, metadata={"help": "validation frames"})
     size: tuple[int, int] = field(default=(320, 240), metadata={"help": "render size W H (multiples of 2**(levels-1))"})
+    clutter: float = field(default=-1.0, metadata={"help": "probability of other objects behind the target (-1: the segmentation config's 0.9)"})
     crop: tuple[int, int] = field(default=(160, 128), metadata={"help": "training crop W H (multiples of 2**(levels-1))"})
     batch_size: int = 8
     steps: int = 1500
@@ -105,7 +106,7 @@ def train(cfg: SegmentConfig, out: pathlib.Path) -> dict[str, Any]:
     im.prepare_run(SegmentConfig, cfg, out)
     torch.set_num_threads(cfg.threads)
     cache = pathlib.Path(cfg.data_cache) if cfg.data_cache else out / "data"
-    sc = im.scene_config("segmentation", cfg.size)
+    sc = im.scene_config("segmentation", cfg.size, None if cfg.clutter < 0 else cfg.clutter)
     tset = im.render_set("train", tseeds, sc, cache, "segment")
     vset = im.render_set("validation", vseeds, sc, cache, "segment")
     vh, vw = vset.images.shape[1:3]
