@@ -17,7 +17,9 @@
 //! [`uw_eval::score`] (disparity metrics in the rectified left frame within the rectified target
 //! mask; shape RMSE after point-to-plane ICP against the ground-truth mesh). The rows are `sgm`
 //! and `semi-dense` over the depth range's disparities, and `sgm+mask-ranges`, SGM with
-//! per-pixel ranges from both target masks (`ReconstructOptions::mask_ranges`).
+//! per-pixel ranges from both target masks (`ReconstructOptions::mask_ranges`). `+erased`
+//! matches on both views restored by the shipped restoration network first (the paper's
+//! "erased" images), e.g. `--matchers sgm,sgm+erased,mc-cnn-fast,mc-cnn-fast+erased`.
 //!
 //! Timings (`seconds`: the whole reconstruction, without scoring) are comparable only with
 //! `--jobs 1` on an otherwise idle machine. `--report-only` rewrites the tables and plots from
@@ -211,30 +213,43 @@ pub struct Variant {
     pub matcher: &'static str,
     /// Per-pixel disparity ranges from the target masks ([`ReconstructOptions::mask_ranges`]).
     pub mask_ranges: bool,
+    /// Match on "erased" views: both rectified images through the shipped restoration network
+    /// first ([`Pipeline::with_eraser`]; the paper's bubble-removed matching).
+    pub erased: bool,
 }
 
 impl Variant {
     /// `sgm`, `semi-dense`, `sgm+mask-ranges`, ...
     pub fn name(&self) -> String {
-        if self.mask_ranges { format!("{}+mask-ranges", self.matcher) } else { self.matcher.to_string() }
+        let mut n = self.matcher.to_string();
+        if self.mask_ranges {
+            n.push_str("+mask-ranges");
+        }
+        if self.erased {
+            n.push_str("+erased");
+        }
+        n
     }
 
     /// The default rows: every matcher on the depth range's disparities, and SGM with per-pixel
     /// ranges from the target masks (the paper's mask-limited search).
     pub fn all() -> Vec<Variant> {
-        let mut v: Vec<Variant> = DEFAULT_MATCHERS.iter().map(|&matcher| Variant { matcher, mask_ranges: false }).collect();
-        v.push(Variant { matcher: "sgm", mask_ranges: true });
+        let mut v: Vec<Variant> = DEFAULT_MATCHERS.iter().map(|&matcher| Variant { matcher, mask_ranges: false, erased: false }).collect();
+        v.push(Variant { matcher: "sgm", mask_ranges: true, erased: false });
         v
     }
 
-    /// Every variant `--matchers` accepts: each matcher with and without mask ranges.
+    /// Every variant `--matchers` accepts: each matcher with and without mask ranges, on the
+    /// views as captured or erased.
     pub fn accepted() -> Vec<Variant> {
         let mut v = Variant::all();
         for matcher in uw_pipeline::estimate::BUILTIN.into_iter().chain(uw_pipeline::estimate::LEARNED).chain(uw_pipeline::estimate::LEARNED_WITH_MODEL) {
             for mask_ranges in [false, true] {
-                let m = Variant { matcher, mask_ranges };
-                if !v.contains(&m) {
-                    v.push(m);
+                for erased in [false, true] {
+                    let m = Variant { matcher, mask_ranges, erased };
+                    if !v.contains(&m) {
+                        v.push(m);
+                    }
                 }
             }
         }
@@ -377,7 +392,11 @@ fn evaluate(
     depth_range_m: (f64, f64),
     match_dir: &Path,
 ) -> Result<(Scores, Option<(i32, u32)>)> {
-    let pipeline = Pipeline::new(v.options(depth_range_m, truth.depth_m)).with_estimator(uw_pipeline::estimate::by_name(v.matcher)?);
+    let mut pipeline = Pipeline::new(v.options(depth_range_m, truth.depth_m)).with_estimator(uw_pipeline::estimate::by_name(v.matcher)?);
+    if v.erased {
+        let eraser = uw_pipeline::CnnRestorer::new(&uw_pipeline::image_net::ImageModel::Shipped, uw_gpu::Backend::Auto)?;
+        pipeline = pipeline.with_eraser(std::sync::Arc::new(eraser));
+    }
     let recon = pipeline.reconstruct(rig, input, &mut |_, _| {})?;
     let range = Some(recon.disparity_range);
     let scores = score(&recon, truth)?;
@@ -651,6 +670,8 @@ mod tests {
         }
         let v = Variant::parse_list("sgm, sgm+mask-ranges,sgm").unwrap();
         assert_eq!(v.len(), 2);
+        let e = Variant::parse_list("mc-cnn-fast+erased,sgm+mask-ranges+erased").unwrap();
+        assert!(e[0].erased && !e[0].mask_ranges && e[1].erased && e[1].mask_ranges, "{e:?}");
         let e = Variant::parse_list("sgbm").unwrap_err().to_string();
         assert!(e.contains("semi-dense") && e.contains("sgm+mask-ranges"), "{e}");
         assert!(Variant::parse_list(",").is_err());
