@@ -111,3 +111,25 @@ def differences(a: Any, b: Any) -> dict[str, tuple[Any, Any]]:
     """Fields whose values differ between two configs of the same class."""
     da, db = dataclasses.asdict(a), dataclasses.asdict(b)
     return {k: (da[k], db.get(k)) for k in da if da[k] != db.get(k)}
+
+
+def command_line(prog: str, cfg: Any, out: str | pathlib.Path, ship_name: str = "", always: tuple[str, ...] = (), skip: tuple[str, ...] = ("threads", "log_every")) -> str:
+    """The command that makes a run (for model cards): ``prog --out OUT``, the fields in
+    ``always``, then every other field that differs from its default (``skip``: fields that do
+    not change what is trained), and ``--ship NAME``."""
+    parts = [prog, f"--out {out}"]
+    fields = dataclasses.fields(cfg)
+    for f in sorted(fields, key=lambda f: f.name not in always):
+        v, d = getattr(cfg, f.name), f.default
+        if f.name in skip or (v == d and f.name not in always):
+            continue
+        flag = _flag(f.name)
+        if isinstance(v, bool):
+            parts.append(flag if v else "--no-" + flag[2:])
+        elif isinstance(v, tuple):
+            parts.append(f"{flag} " + " ".join(str(x) for x in v))
+        else:
+            parts.append(f"{flag} {v}")
+    if ship_name:
+        parts.append(f"--ship {ship_name}")
+    return " ".join(parts)

@@ -320,3 +320,55 @@ def export_image_net(model: Any, out_dir: pathlib.Path, file: str, size: tuple[i
     d2 = check_onnx(path, model, ex2)
     ops = sorted({n.op_type for n in onnx.load(str(path)).graph.node})
     return {"file": str(path), "ort_max_abs_diff": max(d1, d2), "sizes": [[w, h], [w + 48, h + 32]], "ops": ops}
+
+
+def finish_run(out: pathlib.Path, cfg: Any, res: dict[str, Any], tset: ImageSet, vset: ImageSet, tseeds: list[int], vseeds: list[int], run_s: float, metrics: dict[str, float], parity: dict[str, Any], scenes: str) -> dict[str, Any]:
+    """The run's summary (also ``out/summary.json``): steps and times, metrics, export parity,
+    the data seeds (evaluation seeds are never used here)."""
+    summary = {
+        **res,
+        "total_steps": cfg.steps,
+        "train_render_s": tset.render_s,
+        "val_render_s": vset.render_s,
+        "run_s": run_s,
+        "metrics": metrics,
+        "parity": parity,
+        "data": {"train": describe(tseeds, "train"), "validation": describe(vseeds, "validation"), "evaluation": "none used", "scenes": scenes},
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    say(json.dumps({"step": res["step"], "wall_s": res["wall_s"], "metrics": metrics, "ort_diff": parity["ort_max_abs_diff"]}))
+    return summary
+
+
+def ship_model(cfg: Any, out: pathlib.Path, summary: dict[str, Any], name: str, command: str, models_dir: pathlib.Path, task: str, notes: str, note: str = "") -> pathlib.Path:
+    """Copies ``out/export/model.onnx`` to ``models_dir/name/`` and writes ``MODEL_CARD.md`` /
+    ``MODEL_CARD.card.json`` (data seeds, command, steps, wall time = training + rendering,
+    metrics, config; ``notes`` describe the model's I/O, ``note`` is the user's)."""
+    import shutil  # noqa: PLC0415
+
+    from uwcore.train.config import config_dict  # noqa: PLC0415
+    from uwcore.train.export import sha256  # noqa: PLC0415
+    from uwcore.train.model_card import ModelCard, write_model_card  # noqa: PLC0415
+
+    dest = models_dir / name
+    dest.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(out / "export" / "model.onnx", dest / "model.onnx")
+    notes += f" Wall time = training {summary['wall_s']:.0f} s + rendering {summary['train_render_s']:.0f} s."
+    if not summary["finished"]:
+        notes += f" NOTE: stopped at step {summary['step']} of {summary['total_steps']}."
+    card = ModelCard(
+        name=name,
+        task=task,
+        command=command,
+        data=summary["data"],
+        epochs=summary["step"] * cfg.batch_size / cfg.train_scenes,
+        steps=int(summary["step"]),
+        wall_time_s=float(summary["wall_s"] + summary["train_render_s"]),
+        metrics={**summary["metrics"], "ort_max_abs_diff": summary["parity"]["ort_max_abs_diff"]},
+        config=config_dict(cfg),
+        files={"model.onnx": sha256(dest / "model.onnx")},
+        notes=(note.strip() + "\n\n" if note.strip() else "") + notes,
+    )
+    write_model_card(card, dest, stem="MODEL_CARD")
+    say(f"shipped {dest}")
+    return dest

@@ -26,9 +26,7 @@ to ``models/restore/`` with a model card.
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
-import shutil
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -37,7 +35,7 @@ import numpy as np
 
 from uwcore.train import images as im
 from uwcore.train.cli import Command
-from uwcore.train.config import add_config_arguments, config_dict
+from uwcore.train.config import add_config_arguments
 from uwcore.train.segment import run_command
 
 
@@ -151,53 +149,18 @@ def train(cfg: RestoreConfig, out: pathlib.Path) -> dict[str, Any]:
     with torch.no_grad():
         metrics = evaluate()
     parity = im.export_image_net(model, out / "export", "model.onnx", (vw, vh), "restored")
-    summary = {
-        **res,
-        "total_steps": cfg.steps,
-        "train_render_s": tset.render_s,
-        "val_render_s": vset.render_s,
-        "run_s": time.monotonic() - t0,
-        "metrics": metrics,
-        "parity": parity,
-        "data": {"train": im.describe(tseeds, "train"), "validation": im.describe(vseeds, "validation"), "evaluation": "none used", "scenes": "uwcore.SceneConfig.restoration() at " + "x".join(map(str, sc.size))},
-    }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
-    im.say(json.dumps({"step": res["step"], "wall_s": res["wall_s"], "metrics": metrics, "ort_diff": parity["ort_max_abs_diff"]}))
-    return summary
+    return im.finish_run(out, cfg, res, tset, vset, tseeds, vseeds, time.monotonic() - t0, metrics, parity, "uwcore.SceneConfig.restoration() at " + "x".join(map(str, sc.size)))
 
 
 def ship(cfg: RestoreConfig, out: pathlib.Path, summary: dict[str, Any], name: str, command: str, models_dir: pathlib.Path, note: str = "") -> pathlib.Path:
     """Copies ``export/model.onnx`` to ``models_dir/name/`` with a model card."""
-    from uwcore.train.export import sha256  # noqa: PLC0415
-    from uwcore.train.model_card import ModelCard, write_model_card  # noqa: PLC0415
-
-    dest = models_dir / name
-    dest.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(out / "export" / "model.onnx", dest / "model.onnx")
     notes = (
         "Input `image` (1, 3, H, W) = RGB / 255 - 0.5 of a rectified view as captured (pattern, bubbles); output `restored` (1, 3, H, W), same encoding: "
         + ("the clean texture (no pattern, no bubbles)." if cfg.target == "clean" else "the view without its bubbles (the pattern kept: 'erased' images for matching).")
         + " H and W must be multiples of 4; the network runs at the image's own resolution."
         f" Validation PSNR: inside the target mask against the {'clean texture' if cfg.target == 'clean' else 'render without bubbles'}, mean over {cfg.val_scenes} frames; `val_psnr_input_db` is the degraded input's."
-        f" Wall time = training {summary['wall_s']:.0f} s + rendering {summary['train_render_s']:.0f} s."
-        + ("" if summary["finished"] else f" NOTE: stopped at step {summary['step']} of {summary['total_steps']}.")
     )
-    card = ModelCard(
-        name=name,
-        task="texture restoration (multi-scale " + ("bubble and pattern" if cfg.target == "clean" else "bubble") + " removal CNN)",
-        command=command,
-        data=summary["data"],
-        epochs=summary["step"] * cfg.batch_size / cfg.train_scenes,
-        steps=int(summary["step"]),
-        wall_time_s=float(summary["wall_s"] + summary["train_render_s"]),
-        metrics={**summary["metrics"], "ort_max_abs_diff": summary["parity"]["ort_max_abs_diff"]},
-        config=config_dict(cfg),
-        files={"model.onnx": sha256(dest / "model.onnx")},
-        notes=(note.strip() + "\n\n" if note.strip() else "") + notes,
-    )
-    write_model_card(card, dest, stem="MODEL_CARD")
-    im.say(f"shipped {dest}")
-    return dest
+    return im.ship_model(cfg, out, summary, name, command, models_dir, "texture restoration (multi-scale " + ("bubble and pattern" if cfg.target == "clean" else "bubble") + " removal CNN)", notes, note)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -20,10 +20,7 @@ The exported ONNX (``export/model.onnx``): input ``image`` (1, 3, H, W) = RGB / 
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
 import pathlib
-import shutil
 import sys
 import time
 from dataclasses import dataclass, field
@@ -33,7 +30,7 @@ import numpy as np
 
 from uwcore.train import images as im
 from uwcore.train.cli import Command
-from uwcore.train.config import add_config_arguments, config_dict, config_from_args
+from uwcore.train.config import add_config_arguments, command_line, config_from_args
 
 
 @dataclass
@@ -150,71 +147,17 @@ def train(cfg: SegmentConfig, out: pathlib.Path) -> dict[str, Any]:
     exp = make_unet(cfg.levels, cfg.base, cfg.cap, softmax=True)
     exp.load_state_dict(model.state_dict())
     parity = im.export_image_net(exp, out / "export", "model.onnx", (vw, vh), "probabilities")
-    summary = {
-        **res,
-        "total_steps": cfg.steps,
-        "train_render_s": tset.render_s,
-        "val_render_s": vset.render_s,
-        "run_s": time.monotonic() - t0,
-        "metrics": metrics,
-        "parity": parity,
-        "data": {"train": im.describe(tseeds, "train"), "validation": im.describe(vseeds, "validation"), "evaluation": "none used", "scenes": "uwcore.SceneConfig.segmentation() at " + "x".join(map(str, sc.size))},
-    }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
-    im.say(json.dumps({"step": res["step"], "wall_s": res["wall_s"], "metrics": metrics, "ort_diff": parity["ort_max_abs_diff"]}))
-    return summary
+    return im.finish_run(out, cfg, res, tset, vset, tseeds, vseeds, time.monotonic() - t0, metrics, parity, "uwcore.SceneConfig.segmentation() at " + "x".join(map(str, sc.size)))
 
 
 def ship(cfg: SegmentConfig, out: pathlib.Path, summary: dict[str, Any], name: str, command: str, models_dir: pathlib.Path, note: str = "") -> pathlib.Path:
-    """Copies ``export/model.onnx`` to ``models_dir/name/`` with ``MODEL_CARD.md`` / ``.card.json``."""
-    from uwcore.train.export import sha256  # noqa: PLC0415
-    from uwcore.train.model_card import ModelCard, write_model_card  # noqa: PLC0415
-
-    dest = models_dir / name
-    dest.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(out / "export" / "model.onnx", dest / "model.onnx")
+    """Copies ``export/model.onnx`` to ``models_dir/name/`` with a model card."""
     notes = (
         f"Input `image` (1, 3, H, W) = RGB / 255 - 0.5 of the rectified left or right view; output `probabilities` (1, 2, H, W), softmax, channel 1 = target."
         f" H and W must be multiples of {2 ** (cfg.levels - 1)}; trained on {summary['data']['scenes']} renders, so the pipeline runs it at 320 px width and upsamples the probabilities."
         f" Validation IoU: target (P > 0.5) vs the true mask per validation frame, mean ({cfg.val_scenes} frames) and over the fish and head frames."
-        f" Wall time = training {summary['wall_s']:.0f} s + rendering {summary['train_render_s']:.0f} s."
-        + ("" if summary["finished"] else f" NOTE: stopped at step {summary['step']} of {summary['total_steps']}.")
     )
-    card = ModelCard(
-        name=name,
-        task=f"target segmentation (U-Net, {cfg.levels} levels)",
-        command=command,
-        data=summary["data"],
-        epochs=summary["step"] * cfg.batch_size / cfg.train_scenes,
-        steps=int(summary["step"]),
-        wall_time_s=float(summary["wall_s"] + summary["train_render_s"]),
-        metrics={**summary["metrics"], "ort_max_abs_diff": summary["parity"]["ort_max_abs_diff"]},
-        config=config_dict(cfg),
-        files={"model.onnx": sha256(dest / "model.onnx")},
-        notes=(note.strip() + "\n\n" if note.strip() else "") + notes,
-    )
-    write_model_card(card, dest, stem="MODEL_CARD")
-    im.say(f"shipped {dest}")
-    return dest
-
-
-def command_line(name: str, cls: type, cfg: Any, out: pathlib.Path, ship_name: str = "") -> str:
-    """The command that makes a run: ``--out`` and the fields that differ from the defaults."""
-    parts = [f"python -m uwcore.train {name}", f"--out {out}"]
-    for f in dataclasses.fields(cls):
-        v, d = getattr(cfg, f.name), f.default
-        if f.name in ("threads", "log_every", "data_cache") or v == d:
-            continue
-        flag = "--" + f.name.replace("_", "-")
-        if isinstance(v, bool):
-            parts.append(flag if v else "--no-" + flag[2:])
-        elif isinstance(v, tuple):
-            parts.append(f"{flag} " + " ".join(str(x) for x in v))
-        else:
-            parts.append(f"{flag} {v}")
-    if ship_name:
-        parts.append(f"--ship {ship_name}")
-    return " ".join(parts)
+    return im.ship_model(cfg, out, summary, name, command, models_dir, f"target segmentation (U-Net, {cfg.levels} levels)", notes, note)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -237,7 +180,8 @@ def run_command(name: str, cls: type, train_fn: Any, ship_fn: Any, args: argpars
         print(f"error: {e}", file=sys.stderr)
         return 2
     if args.ship:
-        ship_fn(cfg, out, summary, args.ship, command_line(name, cls, cfg, out, args.ship), args.models_dir or (repo_root() / "models"), note=args.card_note)
+        command = command_line(f"python -m uwcore.train {name}", cfg, out, args.ship, skip=("threads", "log_every", "data_cache"))
+        ship_fn(cfg, out, summary, args.ship, command, args.models_dir or (repo_root() / "models"), note=args.card_note)
     return 0
 
 

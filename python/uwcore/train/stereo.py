@@ -49,6 +49,7 @@ import numpy as np
 
 from uwcore.train.checkpoint import Checkpointer
 from uwcore.train.cli import Command
+from uwcore.train.config import command_line as shared_command_line
 from uwcore.train.config import add_config_arguments, config_dict, config_from_args, differences, load_config, print_config, save_config
 from uwcore.train.log import MetricsLog, plot_curves
 from uwcore.train.model_card import ModelCard, write_model_card
@@ -719,22 +720,8 @@ def ship(cfg: StereoConfig, out: pathlib.Path, summary: dict[str, Any], name: st
 
 
 def command_line(cfg: StereoConfig, out: pathlib.Path, ship_name: str = "") -> str:
-    """The command that makes this run: ``--out``, the fields that differ from the defaults."""
-    parts = ["python -m uwcore.train stereo", f"--out {out}", f"--net {cfg.net}"]
-    for f in dataclasses.fields(StereoConfig):
-        v, d = getattr(cfg, f.name), f.default
-        if f.name in ("net", "threads", "log_every") or v == d:
-            continue
-        flag = "--" + f.name.replace("_", "-")
-        if isinstance(v, bool):
-            parts.append(flag if v else "--no-" + flag[2:])
-        elif isinstance(v, tuple):
-            parts.append(f"{flag} " + " ".join(str(x) for x in v))
-        else:
-            parts.append(f"{flag} {v}")
-    if ship_name:
-        parts.append(f"--ship {ship_name}")
-    return " ".join(parts)
+    """The command that makes this run: ``--out``, ``--net``, the fields that differ from the defaults."""
+    return shared_command_line("python -m uwcore.train stereo", cfg, out, ship_name, always=("net",))
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
