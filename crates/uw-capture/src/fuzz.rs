@@ -313,9 +313,16 @@ pub type Measure<'a> = &'a dyn Fn(&mut dyn FnMut() -> bool) -> (bool, usize);
 /// Where the last caught panic happened (file:line), set by [`run`]'s panic hook.
 static PANIC_AT: std::sync::Mutex<String> = std::sync::Mutex::new(String::new());
 
+/// One [`run`] at a time per process: the panic hook is process-global, and two runs swapping
+/// it concurrently left one run's quiet hook in place while another thread failed (its message
+/// was swallowed: a test failed with no reason shown) or restored the default hook under a
+/// running fuzzer.
+static RUN_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// Runs `opts.inputs` mutated inputs through `target`; `tick` is called every 10000 inputs;
 /// `measure` wraps each input (`&|f| (f(), 0)` to measure nothing).
 pub fn run(target: Target, opts: &FuzzOptions, tick: &mut dyn FnMut(u64), measure: Measure<'_>) -> FuzzReport {
+    let _one_at_a_time = RUN_LOCK.lock().unwrap_or_else(|p| p.into_inner());
     let seeds = seeds(target);
     let mut rng = Rng::new(opts.seed);
     let t0 = Instant::now();
