@@ -41,6 +41,8 @@ from typing import Any
 import numpy as np
 
 import uwcore
+from uwcore.train.restore import psnr
+from uwcore.train.segment import iou
 
 KINDS = ("fish", "head", "blob")
 #: Scene sets of the segmentation table: `plain` (the target before the water, no other
@@ -52,12 +54,6 @@ PRESETS = ("none", "little-near", "little-far", "much-near", "much-far")
 
 
 # ------------------------------------------------------------------------------------ metrics
-
-
-def psnr(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
-    d = (a.astype(np.float64) - b.astype(np.float64))[mask]
-    mse = float(np.mean(d * d)) if d.size else 0.0
-    return float("inf") if mse == 0 else 10 * np.log10(255.0**2 / mse)
 
 
 def _gauss(x: np.ndarray, sigma: float = 1.5) -> np.ndarray:
@@ -85,11 +81,6 @@ def ssim_map(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def ssim(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
     return float(ssim_map(a, b)[mask].mean())
-
-
-def iou(p: np.ndarray, t: np.ndarray) -> float:
-    u = np.logical_or(p, t).sum()
-    return 1.0 if u == 0 else float(np.logical_and(p, t).sum() / u)
 
 
 def _boundary(m: np.ndarray) -> np.ndarray:

@@ -170,8 +170,9 @@ pub fn ssim(a: &RgbImage, b: &RgbImage, mask: Option<&GrayImage>) -> Result<f64>
     Ok(sum / n as f64)
 }
 
-/// Boundary pixels of a mask (see the module documentation).
-fn boundary(m: &GrayImage) -> Vec<(u32, u32)> {
+/// Boundary pixels of a mask (see the module documentation): non-zero pixels with a zero or
+/// out-of-image 4-neighbour.
+pub fn boundary(m: &GrayImage) -> Vec<(u32, u32)> {
     let (w, h) = m.dimensions();
     let on = |x: i64, y: i64| x >= 0 && y >= 0 && x < w as i64 && y < h as i64 && m.get_pixel(x as u32, y as u32).0[0] != 0;
     m.enumerate_pixels()

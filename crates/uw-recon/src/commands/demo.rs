@@ -405,23 +405,9 @@ fn networks(rig: &uw_core::Rig, input: &uw_pipeline::StereoInput, truth: &Ground
     write_outputs(&recon, &dir, None)?;
     // The masks: true boundary green, the U-Net's magenta, on the rectified left view.
     let mut over = recon.rectified_left.clone();
-    let edge = |m: &image::GrayImage, x: u32, y: u32| {
-        let v = m.get_pixel(x, y)[0] > 0;
-        let (w, h) = m.dimensions();
-        v && [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)].iter().any(|&(dx, dy)| {
-            let (nx, ny) = (x as i64 + dx, y as i64 + dy);
-            nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 || m.get_pixel(nx as u32, ny as u32)[0] == 0
-        })
-    };
     for (mask, colour) in [(&recon.truth_mask, [0u8, 255, 0]), (&recon.rectified_mask, [255, 0, 255])] {
-        if let Some(m) = mask {
-            for y in 0..m.height() {
-                for x in 0..m.width() {
-                    if edge(m, x, y) {
-                        over.put_pixel(x, y, image::Rgb(colour));
-                    }
-                }
-            }
+        for (x, y) in mask.iter().flat_map(uw_eval::image_metrics::boundary) {
+            over.put_pixel(x, y, image::Rgb(colour));
         }
     }
     over.save(out.join("segmentation.png"))?;

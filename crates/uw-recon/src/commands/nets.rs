@@ -25,7 +25,7 @@ use std::sync::Arc;
 use uw_pipeline::image_net::ImageModel;
 use uw_pipeline::segment::UNET_SHIPPED;
 use uw_pipeline::texture::RESTORE_SHIPPED;
-use uw_pipeline::{CnnRestorer, Pipeline, UnetSegmenter};
+use uw_pipeline::{CnnRestorer, Pipeline, TextureRestorer, UnetSegmenter};
 
 /// Where the masks come from.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -155,13 +155,21 @@ impl StageArgs {
             MaskArg::None => pipeline.options.input_masks = false,
             MaskArg::Truth | MaskArg::Path(_) => {}
         }
+        // One restorer serves both stages when both ask for it (one network loaded, one session).
+        let mut loaded: Option<Arc<dyn TextureRestorer>> = None;
+        let mut shared = |flag: &str| -> Result<Arc<dyn TextureRestorer>> {
+            if let Some(r) = &loaded {
+                return Ok(r.clone());
+            }
+            let r: Arc<dyn TextureRestorer> = Arc::new(restorer(self.restore_model.as_deref(), backend).map_err(|e| anyhow!("{flag}: {e}"))?);
+            loaded = Some(r.clone());
+            Ok(r)
+        };
         if self.texture() == TextureArg::Recovered {
-            let r = restorer(self.restore_model.as_deref(), backend).map_err(|e| anyhow!("--texture recovered: {e}"))?;
-            pipeline = pipeline.with_restorer(Arc::new(r));
+            pipeline = pipeline.with_restorer(shared("--texture recovered")?);
         }
         if self.match_on == MatchOn::Erased {
-            let r = restorer(self.restore_model.as_deref(), backend).map_err(|e| anyhow!("--match-on erased: {e}"))?;
-            pipeline = pipeline.with_eraser(Arc::new(r));
+            pipeline = pipeline.with_eraser(shared("--match-on erased")?);
         }
         Ok(pipeline)
     }
