@@ -59,7 +59,7 @@ reqs=$(cat python/requirements.txt python/requirements-server.txt)
 if [ ! -f "$stamp" ] || [ "$reqs" != "$(cat "$stamp")" ]; then
   echo "setup: installing python/requirements.txt" >&2
   .venv/bin/python -m pip install -q --upgrade pip
-  .venv/bin/python -m pip install -q -r python/requirements.txt
+  .venv/bin/python -m pip install -q --no-cache-dir -r python/requirements.txt
   printf '%s' "$reqs" > "$stamp"
 fi
 # Training dependencies (torch, onnx, matplotlib): the training package and its tests need them.
@@ -67,7 +67,14 @@ fi
 train_stamp=.venv/.requirements-train.stamp
 if [ ! -f "$train_stamp" ] || ! cat python/requirements.txt python/requirements-train.txt | cmp -s - "$train_stamp"; then
   echo "setup: installing python/requirements-train.txt (torch: about 3 GB the first time)" >&2
-  .venv/bin/python -m pip install -q -r python/requirements-train.txt
+  # --no-cache-dir: pip's cache would keep another ~3 GB of wheels on disk.
+  .venv/bin/python -m pip install -q --no-cache-dir -r python/requirements-train.txt
+  # triton (1 GB) only serves torch.compile and GPU kernels, which uw never uses; `import torch`,
+  # training and export work without it (checked with torch 2.16: the training tests pass).
+  # Removing it keeps a CI machine's disk use down (the venv is ~6.3 GB with it, ~5.3 without).
+  if .venv/bin/python -m pip show -q triton >/dev/null 2>&1; then
+    .venv/bin/python -m pip uninstall -q -y triton
+  fi
   cat python/requirements.txt python/requirements-train.txt > "$train_stamp"
 fi
 
