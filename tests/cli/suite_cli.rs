@@ -109,8 +109,8 @@ fn quick_suite_writes_csv_summary_and_png_plots_with_plausible_scores() {
 
 #[test]
 fn suite_bad_arguments_fail_naming_the_option() {
-    // Property: an unknown matcher, object or a bad size fails (non-zero exit) before any work,
-    // naming the option and what it accepts.
+    // Property: an unknown matcher, object or a bad size, or an eraser that is not asked for or
+    // does not load, fails (non-zero exit) before any work, naming the option and what it accepts.
     let out = scratch::scratch_path("bad");
     for (args, want) in [
         (vec!["--matchers", "sgbm"], "semi-dense"),
@@ -118,6 +118,8 @@ fn suite_bad_arguments_fail_naming_the_option() {
         (vec!["--size", "640"], "WIDTHxHEIGHT"),
         (vec!["--jobs", "0"], "--jobs"),
         (vec!["--depth-range-m", "1.0:0.3"], "MIN:MAX"),
+        (vec!["--erase-model", "erase.onnx"], "+erased"),
+        (vec!["--matchers", "sgm+erased", "--erase-model", "/nonexistent/erase.onnx"], "--erase-model /nonexistent/erase.onnx"),
     ] {
         let o = uw_recon().arg("suite").args(&args).arg("--out").arg(&out).output().unwrap();
         assert!(!o.status.success(), "{args:?} should fail");

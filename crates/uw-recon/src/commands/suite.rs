@@ -43,15 +43,15 @@
 
 mod report;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result, anyhow, bail};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 use uw_core::Rig;
 use uw_eval::{GroundTruth, Scores, load_scene_dir, score};
-use uw_pipeline::{Pipeline, ReconstructOptions, StereoInput};
+use uw_pipeline::{Pipeline, ReconstructOptions, StereoInput, TextureRestorer};
 use uw_sim::scene::{BubblePreset, PatternKind, SceneKind, SceneSpec, parse_size, render_scene, write_scene};
 
 /// Arguments of `uw-recon suite`.
@@ -88,6 +88,10 @@ pub struct Args {
     /// Cases evaluated in parallel (timings are only comparable with 1).
     #[arg(long, default_value_t = 1)]
     pub jobs: usize,
+    /// The eraser of `+erased` variants: an ONNX restoration model (default: the shipped
+    /// `models/restore`, which removes bubbles and the pattern); loaded once for the whole run.
+    #[arg(long)]
+    pub erase_model: Option<PathBuf>,
     /// Print the summary as JSON on stdout (progress goes to stderr).
     #[arg(long)]
     pub json: bool,
@@ -389,13 +393,14 @@ fn evaluate(
     input: &StereoInput,
     truth: &GroundTruth,
     v: &Variant,
+    eraser: Option<&Arc<dyn TextureRestorer>>,
     depth_range_m: (f64, f64),
     match_dir: &Path,
 ) -> Result<(Scores, Option<(i32, u32)>)> {
     let mut pipeline = Pipeline::new(v.options(depth_range_m, truth.depth_m)).with_estimator(uw_pipeline::estimate::by_name(v.matcher)?);
     if v.erased {
-        let eraser = uw_pipeline::CnnRestorer::new(&uw_pipeline::image_net::ImageModel::Shipped, uw_gpu::Backend::Auto)?;
-        pipeline = pipeline.with_eraser(std::sync::Arc::new(eraser));
+        let eraser = eraser.ok_or_else(|| anyhow!("variant {}: no eraser loaded", v.name()))?;
+        pipeline = pipeline.with_eraser(Arc::clone(eraser));
     }
     let recon = pipeline.reconstruct(rig, input, &mut |_, _| {})?;
     let range = Some(recon.disparity_range);
@@ -477,6 +482,16 @@ pub fn run(args: Args) -> Result<()> {
     if args.jobs == 0 {
         bail!("--jobs 0: need at least 1");
     }
+    if args.erase_model.is_some() && !variants.iter().any(|v| v.erased) {
+        bail!("--erase-model is for +erased variants; add one to --matchers (e.g. sgm+erased) or drop it");
+    }
+    let eraser: Option<Arc<dyn TextureRestorer>> = if variants.iter().any(|v| v.erased) {
+        let model = uw_pipeline::image_net::ImageModel::from_path(args.erase_model.as_deref());
+        let flag = args.erase_model.as_ref().map_or("the shipped restoration model (+erased)".to_string(), |p| format!("--erase-model {}", p.display()));
+        Some(Arc::new(uw_pipeline::CnnRestorer::new(&model, uw_gpu::Backend::Auto).with_context(|| flag)?))
+    } else {
+        None
+    };
     let rig = uw_core::presets::rig_from_name_or_path(&args.rig).with_context(|| format!("--rig {}", args.rig))?;
     let cases = select_cases(&objects, args.quick);
     let specs: Vec<SceneSpec> = cases.iter().map(|c| spec_for(c, size, args.supersample)).collect::<Result<_>>()?;
@@ -536,7 +551,7 @@ pub fn run(args: Args) -> Result<()> {
             let mut rows = Vec::new();
             let mut ranges = Vec::new();
             for v in &variants {
-                let r = evaluate(&case_rig, &input, &truth, v, args.depth_range_m, &args.out.join("matches").join(&case.name));
+                let r = evaluate(&case_rig, &input, &truth, v, eraser.as_ref(), args.depth_range_m, &args.out.join("matches").join(&case.name));
                 let row = row_for(case, v, &r);
                 let what = match (&row.bad_2_percent, &row.error) {
                     (Some(b2), _) => format!(
@@ -580,6 +595,10 @@ pub fn run(args: Args) -> Result<()> {
         wall_seconds: wall,
         rendered: records.iter().filter(|r| !r.reused).count(),
         render_seconds: records.iter().map(|r| r.render_seconds).sum(),
+        eraser: eraser.as_ref().map(|_| match &args.erase_model {
+            Some(p) => format!("the restoration model {}", p.display()),
+            None => "the shipped restoration model (models/restore)".to_string(),
+        }),
         seed_rule: format!(
             "seed = {EVAL_SEED_BASE} + position in the canonical matrix (board, fish, head, seabed; per object 10 base cases by depth then pattern, then 12 bubble cases by depth then preset); tests and tuning use seeds below 100"
         ),

@@ -33,6 +33,10 @@ pub struct Meta {
     pub render_seconds: f64,
     /// How the evaluation seeds are chosen.
     pub seed_rule: String,
+    /// The eraser of the `+erased` variants (`--erase-model`, or the shipped restorer); `None`
+    /// when no variant erases (and in summaries written before it was recorded).
+    #[serde(default)]
+    pub eraser: Option<String>,
 }
 
 /// The CSV columns, in order.
@@ -239,6 +243,9 @@ pub fn markdown(meta: &Meta, rows: &[Row]) -> String {
         meta.jobs
     );
     s += &format!("Seeds: {}.\n\n", meta.seed_rule);
+    if let Some(e) = &meta.eraser {
+        s += &format!("`+erased` variants match on both views through {e}.\n\n");
+    }
     s += "Disparity metrics (Middlebury definitions) are over ground-truth pixels of the target in the rectified left frame that the matcher estimated; \
           density is the share of those pixels with an estimate. RMSE: point-to-plane ICP of the reconstructed cloud to the ground-truth mesh, mm. \
           Means are over cases; `s` is the reconstruction time per case.\n\n";
@@ -514,6 +521,7 @@ mod tests {
                 rendered: 2,
                 render_seconds: 1.0,
                 seed_rule: "test".into(),
+                eraser: None,
             },
             &rows,
         );
