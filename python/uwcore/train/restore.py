@@ -13,7 +13,8 @@ colour gain and brightness.
 pattern kept; the suite matches on such "erased" images).
 
 Loss: L1 between the output and the target image, pixels of the target weighted ``1 +
---target-weight``. Validation: PSNR (8-bit) inside the target mask of the input and of the
+--target-weight``, pixels where the input differs from the target a further ``--change-weight``
+(default 0). Validation: PSNR (8-bit) inside the target mask of the input and of the
 output against the clean texture, per frame, averaged over the frames that have something to
 restore (an input equal to the target inside the mask has an infinite PSNR and is left out); the
 gain is the network's worth.
@@ -63,6 +64,7 @@ class RestoreConfig:
     scale: tuple[float, float] = (0.8, 1.25)
     color: float = 0.2
     target_weight: float = field(default=4.0, metadata={"help": "extra L1 weight of target pixels"})
+    change_weight: float = field(default=0.0, metadata={"help": "extra L1 weight of pixels where the input differs from the target (> 8 grey levels summed over RGB): with --target no-bubbles these are what the bubbles change (0-10 %% of the target in most frames, 70-99 %% under dense plumes), which an unweighted L1 learned to leave alone; 20 made it act on them at a cost elsewhere (README)"})
     target: str = field(default="clean", metadata={"help": "what the network learns to output: clean (no pattern, no bubbles: the mesh texture) | no-bubbles (bubbles removed, pattern kept: 'erased' images to match on)"})
     seed: int = 0
     threads: int = 1
@@ -134,6 +136,10 @@ def train(cfg: RestoreConfig, out: pathlib.Path) -> dict[str, Any]:
         c = im.apply_photometric(c, gain, off)
         y = model(x)
         w = 1 + cfg.target_weight * m
+        if cfg.change_weight > 0:
+            # 8 grey levels summed over RGB, in the RGB / 255 - 0.5 encoding (gain-scaled like both).
+            changed = ((x - c).abs().sum(1, keepdim=True) > 8 / 255).float()
+            w = w + cfg.change_weight * changed
         l1 = ((y - c).abs() * w).sum() / (w.sum() * 3)
         return l1, {}
 
