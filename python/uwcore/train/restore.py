@@ -64,7 +64,7 @@ class RestoreConfig:
     scale: tuple[float, float] = (0.8, 1.25)
     color: float = 0.2
     target_weight: float = field(default=4.0, metadata={"help": "extra L1 weight of target pixels"})
-    change_weight: float = field(default=0.0, metadata={"help": "extra L1 weight of pixels where the input differs from the target (> 8 grey levels summed over RGB): with --target no-bubbles these are what the bubbles change (0-10 %% of the target in most frames, 70-99 %% under dense plumes), which an unweighted L1 learned to leave alone; 20 made it act on them at a cost elsewhere (README)"})
+    change_weight: float = field(default=0.0, metadata={"help": "extra L1 weight of pixels where the input differs from the target (> 8 grey levels summed over RGB): with --target no-bubbles these are what the bubbles change (a few %% of the target under little bubbles, nearly all of it under dense plumes; the README has the figures and the outcome of a bubble-only run)"})
     target: str = field(default="clean", metadata={"help": "what the network learns to output: clean (no pattern, no bubbles: the mesh texture) | no-bubbles (bubbles removed, pattern kept: 'erased' images to match on)"})
     seed: int = 0
     threads: int = 1

@@ -43,7 +43,7 @@
 
 mod report;
 
-use anyhow::{Context, Result, anyhow, bail};
+use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
@@ -398,9 +398,8 @@ fn evaluate(
     match_dir: &Path,
 ) -> Result<(Scores, Option<(i32, u32)>)> {
     let mut pipeline = Pipeline::new(v.options(depth_range_m, truth.depth_m)).with_estimator(uw_pipeline::estimate::by_name(v.matcher)?);
-    if v.erased {
-        let eraser = eraser.ok_or_else(|| anyhow!("variant {}: no eraser loaded", v.name()))?;
-        pipeline = pipeline.with_eraser(Arc::clone(eraser));
+    if let Some(e) = eraser {
+        pipeline = pipeline.with_eraser(Arc::clone(e));
     }
     let recon = pipeline.reconstruct(rig, input, &mut |_, _| {})?;
     let range = Some(recon.disparity_range);
@@ -482,15 +481,18 @@ pub fn run(args: Args) -> Result<()> {
     if args.jobs == 0 {
         bail!("--jobs 0: need at least 1");
     }
-    if args.erase_model.is_some() && !variants.iter().any(|v| v.erased) {
-        bail!("--erase-model is for +erased variants; add one to --matchers (e.g. sgm+erased) or drop it");
-    }
-    let eraser: Option<Arc<dyn TextureRestorer>> = if variants.iter().any(|v| v.erased) {
-        let model = uw_pipeline::image_net::ImageModel::from_path(args.erase_model.as_deref());
-        let flag = args.erase_model.as_ref().map_or("the shipped restoration model (+erased)".to_string(), |p| format!("--erase-model {}", p.display()));
-        Some(Arc::new(uw_pipeline::CnnRestorer::new(&model, uw_gpu::Backend::Auto).with_context(|| flag)?))
-    } else {
-        None
+    // The eraser of the +erased variants, loaded once, and how the report names it.
+    let eraser: Option<(Arc<dyn TextureRestorer>, String)> = match (variants.iter().any(|v| v.erased), &args.erase_model) {
+        (false, Some(_)) => bail!("--erase-model is for +erased variants; add one to --matchers (e.g. sgm+erased) or drop it"),
+        (false, None) => None,
+        (true, model) => {
+            let name = model.as_ref().map_or("the shipped restoration model (models/restore)".to_string(), |p| format!("the restoration model {}", p.display()));
+            let r = super::nets::restorer(model.as_deref(), uw_gpu::Backend::Auto).with_context(|| match model {
+                Some(p) => format!("--erase-model {}", p.display()),
+                None => format!("{name} (+erased)"),
+            })?;
+            Some((Arc::new(r), name))
+        }
     };
     let rig = uw_core::presets::rig_from_name_or_path(&args.rig).with_context(|| format!("--rig {}", args.rig))?;
     let cases = select_cases(&objects, args.quick);
@@ -551,7 +553,7 @@ pub fn run(args: Args) -> Result<()> {
             let mut rows = Vec::new();
             let mut ranges = Vec::new();
             for v in &variants {
-                let r = evaluate(&case_rig, &input, &truth, v, eraser.as_ref(), args.depth_range_m, &args.out.join("matches").join(&case.name));
+                let r = evaluate(&case_rig, &input, &truth, v, eraser.as_ref().filter(|_| v.erased).map(|(e, _)| e), args.depth_range_m, &args.out.join("matches").join(&case.name));
                 let row = row_for(case, v, &r);
                 let what = match (&row.bad_2_percent, &row.error) {
                     (Some(b2), _) => format!(
@@ -595,10 +597,7 @@ pub fn run(args: Args) -> Result<()> {
         wall_seconds: wall,
         rendered: records.iter().filter(|r| !r.reused).count(),
         render_seconds: records.iter().map(|r| r.render_seconds).sum(),
-        eraser: eraser.as_ref().map(|_| match &args.erase_model {
-            Some(p) => format!("the restoration model {}", p.display()),
-            None => "the shipped restoration model (models/restore)".to_string(),
-        }),
+        eraser: eraser.as_ref().map(|(_, name)| name.clone()),
         seed_rule: format!(
             "seed = {EVAL_SEED_BASE} + position in the canonical matrix (board, fish, head, seabed; per object 10 base cases by depth then pattern, then 12 bubble cases by depth then preset); tests and tuning use seeds below 100"
         ),
