@@ -21,10 +21,7 @@ const MODELS: [(&str, &[&str]); 7] = [
 
 fn main() {
     for (name, _) in MODELS {
-        println!(
-            "cargo::rustc-check-cfg=cfg(uw_model_{})",
-            name.replace('-', "_")
-        );
+        println!("cargo::rustc-check-cfg=cfg(uw_model_{})", name.replace('-', "_"));
     }
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models");
     // Cargo scans a watched folder recursively. A missing path would count as changed on every

@@ -32,13 +32,17 @@ fn info_reports_the_onnxruntime_library_and_its_source() {
     let lib = d.join("libonnxruntime.so.1.32.0");
     std::fs::write(&lib, b"stand-in").unwrap();
     let json = |envs: &[(&str, &Path)]| -> serde_json::Value {
-        serde_json::from_str(&ok(uw_recon(envs).args(["info", "--json"]).output().unwrap())).unwrap()
+        serde_json::from_str(&ok(uw_recon(envs).args(["info", "--json"]).output().unwrap()))
+            .unwrap()
     };
     let v = json(&[("ORT_DYLIB_PATH", &lib)]);
     assert_eq!(v["onnxruntime"]["available"], true, "{v}");
     assert_eq!(v["onnxruntime"]["found_via"], "env_var");
     assert_eq!(v["onnxruntime"]["library"], lib.to_str().unwrap());
-    assert!(v["gpu"]["available"].is_boolean() && v["backends_compiled"].as_array().unwrap().contains(&"cpu".into()));
+    assert!(
+        v["gpu"]["available"].is_boolean()
+            && v["backends_compiled"].as_array().unwrap().contains(&"cpu".into())
+    );
     assert!(["wgpu", "ort", "cpu"].contains(&v["auto_backend"].as_str().unwrap()), "{v}");
 
     let venv = d.join("venv");
@@ -46,14 +50,20 @@ fn info_reports_the_onnxruntime_library_and_its_source() {
     std::fs::create_dir_all(wheel.parent().unwrap()).unwrap();
     std::fs::write(&wheel, b"stand-in").unwrap();
     let v = json(&[("VIRTUAL_ENV", &venv)]);
-    assert_eq!((v["onnxruntime"]["found_via"].as_str(), v["onnxruntime"]["library"].as_str()), (Some("virtual_env"), wheel.to_str()));
+    assert_eq!(
+        (v["onnxruntime"]["found_via"].as_str(), v["onnxruntime"]["library"].as_str()),
+        (Some("virtual_env"), wheel.to_str())
+    );
 
     let v = json(&[("ORT_DYLIB_PATH", &d.join("missing.so"))]);
     assert_eq!(v["onnxruntime"]["available"], false);
     assert!(v["onnxruntime"]["error"].as_str().unwrap().contains("missing.so"), "{v}");
 
     let text = ok(uw_recon(&[("ORT_DYLIB_PATH", &lib)]).arg("info").output().unwrap());
-    assert!(text.contains(&format!("onnxruntime: {} (found via ORT_DYLIB_PATH)", lib.display())), "{text}");
+    assert!(
+        text.contains(&format!("onnxruntime: {} (found via ORT_DYLIB_PATH)", lib.display())),
+        "{text}"
+    );
     std::fs::remove_dir_all(&d).unwrap();
 }
 
@@ -63,7 +73,10 @@ fn info_reports_the_onnxruntime_library_and_its_source() {
 /// almost none).
 #[test]
 fn bench_on_the_cpu_backend() {
-    let out = ok(uw_recon(&[]).args(["bench", "--backend", "cpu", "--size", "64x24", "--disparities", "12", "--json"]).output().unwrap());
+    let out = ok(uw_recon(&[])
+        .args(["bench", "--backend", "cpu", "--size", "64x24", "--disparities", "12", "--json"])
+        .output()
+        .unwrap());
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert_eq!((v["backend"].as_str(), v["true_shift_px"].as_u64()), (Some("cpu"), Some(4)), "{v}");
     for s in ["features_left", "features_right", "cost_volume_left", "cost_volume_right", "wta"] {

@@ -30,7 +30,10 @@ fn right_camera() -> PinholeCamera {
 }
 
 fn left_from_right() -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::new(0.1, 0.001, -0.002), UnitQuaternion::from_scaled_axis(Vector3::new(0.005, -0.03, 0.002)))
+    Isometry3::from_parts(
+        Translation3::new(0.1, 0.001, -0.002),
+        UnitQuaternion::from_scaled_axis(Vector3::new(0.005, -0.03, 0.002)),
+    )
 }
 
 const SQ: f64 = 0.025;
@@ -53,7 +56,11 @@ fn board_shade(x: f64, y: f64) -> f64 {
 
 /// Renders the board at `cam_from_board` with 3x3 supersampling; `rays[k]` holds the normalised
 /// rays of the camera's subpixels (computed once per camera).
-fn render(cam: &PinholeCamera, rays: &[Vector2<f64>], cam_from_board: &Isometry3<f64>) -> image::GrayImage {
+fn render(
+    cam: &PinholeCamera,
+    rays: &[Vector2<f64>],
+    cam_from_board: &Isometry3<f64>,
+) -> image::GrayImage {
     let board_from_cam = cam_from_board.inverse();
     let o = board_from_cam * Point3::origin();
     image::GrayImage::from_fn(cam.width, cam.height, |x, y| {
@@ -73,7 +80,10 @@ fn subpixel_rays(cam: &PinholeCamera) -> Vec<Vector2<f64>> {
     for y in 0..cam.height {
         for x in 0..cam.width {
             for s in 0..9 {
-                let px = Vector2::new(x as f64 + ((s % 3) as f64 - 1.0) / 3.0, y as f64 + ((s / 3) as f64 - 1.0) / 3.0);
+                let px = Vector2::new(
+                    x as f64 + ((s % 3) as f64 - 1.0) / 3.0,
+                    y as f64 + ((s / 3) as f64 - 1.0) / 3.0,
+                );
                 v.push(cam.pixel_to_normalized(px).unwrap());
             }
         }
@@ -111,7 +121,11 @@ fn write_set(dir: &Path) {
     let right_from_left = left_from_right().inverse();
     for (i, p) in poses().iter().enumerate() {
         render(&lc, &lr, p).save(dir.join(format!("left_{i:03}.png"))).unwrap();
-        let right = if i == 3 { image::GrayImage::from_pixel(rc.width, rc.height, image::Luma([120])) } else { render(&rc, &rr, &(right_from_left * p)) };
+        let right = if i == 3 {
+            image::GrayImage::from_pixel(rc.width, rc.height, image::Luma([120]))
+        } else {
+            render(&rc, &rr, &(right_from_left * p))
+        };
         right.save(dir.join(format!("right_{i:03}.png"))).unwrap();
     }
 }
@@ -127,7 +141,10 @@ fn calibrates_rendered_pairs_and_appends_to_the_rig() {
     let rig = dir.join("rig.json");
     let run = |append: bool| {
         let mut cmd = uw_recon();
-        cmd.args(["calibrate"]).arg(&dir).args(["--board", "9x6", "--square-mm", "25", "--json", "--out"]).arg(&rig);
+        cmd.args(["calibrate"])
+            .arg(&dir)
+            .args(["--board", "9x6", "--square-mm", "25", "--json", "--out"])
+            .arg(&rig);
         if append {
             cmd.arg("--append");
         }
@@ -150,7 +167,8 @@ fn calibrates_rendered_pairs_and_appends_to_the_rig() {
     assert!((fx / left_camera().fx - 1.0).abs() < 0.01, "fx {fx}");
     let b = j["baseline_m"].as_f64().unwrap();
     assert!((b / left_from_right().translation.vector.norm() - 1.0).abs() < 0.01, "baseline {b}");
-    let mut zs: Vec<f64> = poses().iter().map(|p| (p * Point3::new(4.0 * SQ, 2.5 * SQ, 0.0)).z).collect();
+    let mut zs: Vec<f64> =
+        poses().iter().map(|p| (p * Point3::new(4.0 * SQ, 2.5 * SQ, 0.0)).z).collect();
     zs.remove(3);
     zs.sort_by(f64::total_cmp);
     let median = zs[3];
@@ -169,16 +187,30 @@ fn imports_an_opencv_file_and_names_the_broken_field() {
     // 120.35 mm baseline (within 0.01 mm); a file without `T` fails naming `T`.
     let dir = scratch::scratch_path("rig-import");
     std::fs::create_dir_all(&dir).unwrap();
-    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../uw-core/tests/data/opencv_stereo.yml");
+    let fixture =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../uw-core/tests/data/opencv_stereo.yml");
     let rig = dir.join("rig.json");
-    let out = uw_recon().args(["rig", "import-opencv"]).arg(&fixture).args(["--depth-m", "0.8", "--json", "--out"]).arg(&rig).output().unwrap();
+    let out = uw_recon()
+        .args(["rig", "import-opencv"])
+        .arg(&fixture)
+        .args(["--depth-m", "0.8", "--json", "--out"])
+        .arg(&rig)
+        .output()
+        .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let r = uw_core::Rig::load(&rig).unwrap();
     assert_eq!(r.calibrations[0].depth_m, Some(0.8));
     assert!((r.calibrations[0].baseline_m() * 1000.0 - 120.3454).abs() < 0.01);
     let broken = dir.join("broken.yml");
-    std::fs::write(&broken, std::fs::read_to_string(&fixture).unwrap().replace("T: !!", "X: !!")).unwrap();
-    let out = uw_recon().args(["rig", "import-opencv"]).arg(&broken).arg("--out").arg(dir.join("x.json")).output().unwrap();
+    std::fs::write(&broken, std::fs::read_to_string(&fixture).unwrap().replace("T: !!", "X: !!"))
+        .unwrap();
+    let out = uw_recon()
+        .args(["rig", "import-opencv"])
+        .arg(&broken)
+        .arg("--out")
+        .arg(dir.join("x.json"))
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("`T`") && err.contains("broken.yml"), "{err}");

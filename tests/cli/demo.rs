@@ -34,7 +34,12 @@ fn demo_calibrates_the_simulated_rig_close_to_the_analysis_prediction() {
     assert!(s["analysis"]["max_depth_error_percent"].as_f64().unwrap() < 0.3, "{s}");
     let rec = &s["reconstruction"];
     for (m, max_bad2, min_density) in [("sgm", 1.0, 90.0), ("semi-dense", 1.0, 93.0)] {
-        let run = rec["matchers"].as_array().unwrap().iter().find(|r| r["matcher"] == m).unwrap_or_else(|| panic!("no {m} run: {rec}"));
+        let run = rec["matchers"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["matcher"] == m)
+            .unwrap_or_else(|| panic!("no {m} run: {rec}"));
         let sc = &run["scores"];
         assert!(sc["bad_2_percent"].as_f64().unwrap() < max_bad2, "{m}: {sc}");
         assert!(sc["density_percent"].as_f64().unwrap() > min_density, "{m}: {sc}");

@@ -23,7 +23,22 @@ fn sequence() -> &'static (PathBuf, serde_json::Value) {
         let dir = scratch::scratch_dir("seq");
         let out = dir.join("seq.mcap");
         let o = uw_recon()
-            .args(["synth", "sequence", "--frames", "10", "--size", "192x144", "--supersample", "1", "--seed", "5", "--drop-probability", "0.2", "--json", "--out"])
+            .args([
+                "synth",
+                "sequence",
+                "--frames",
+                "10",
+                "--size",
+                "192x144",
+                "--supersample",
+                "1",
+                "--seed",
+                "5",
+                "--drop-probability",
+                "0.2",
+                "--json",
+                "--out",
+            ])
             .arg(&out)
             .output()
             .unwrap();
@@ -32,8 +47,20 @@ fn sequence() -> &'static (PathBuf, serde_json::Value) {
     })
 }
 
-fn process(input: &Path, out: &Path, extra: &[&str]) -> (std::process::Output, Option<serde_json::Value>) {
-    let o = uw_recon().arg("process").arg(input).arg("--out").arg(out).arg("--json").args(extra).output().unwrap();
+fn process(
+    input: &Path,
+    out: &Path,
+    extra: &[&str],
+) -> (std::process::Output, Option<serde_json::Value>) {
+    let o = uw_recon()
+        .arg("process")
+        .arg(input)
+        .arg("--out")
+        .arg(out)
+        .arg("--json")
+        .args(extra)
+        .output()
+        .unwrap();
     let j = serde_json::from_slice(&o.stdout).ok();
     (o, j)
 }
@@ -59,7 +86,8 @@ fn sequence_pairs_reconstructs_scores_and_records_every_pair() {
     // the result recording is complete and holds one
     // message per pair on each Foxglove topic with the documented schemas.
     let (seq, synth) = sequence();
-    let (dl, dr) = (synth["dropped_left"].as_u64().unwrap(), synth["dropped_right"].as_u64().unwrap());
+    let (dl, dr) =
+        (synth["dropped_left"].as_u64().unwrap(), synth["dropped_right"].as_u64().unwrap());
     assert!(dl + dr >= 1, "seed 5 drops frames: {synth}");
     let dir = scratch::scratch_dir("ok");
     let out = dir.join("result.mcap");
@@ -86,7 +114,11 @@ fn sequence_pairs_reconstructs_scores_and_records_every_pair() {
     }
     assert!(j["pairs_per_second"].as_f64().unwrap() > 0.0);
     for s in ["decode", "rectify", "match", "triangulate", "mesh", "score", "write"] {
-        assert!(j["stage_seconds_mean"][s].as_f64().is_some(), "no stage time for {s}: {}", j["stage_seconds_mean"]);
+        assert!(
+            j["stage_seconds_mean"][s].as_f64().is_some(),
+            "no stage time for {s}: {}",
+            j["stage_seconds_mean"]
+        );
     }
     let (t, complete) = topics(&out);
     assert!(complete, "the result recording has its summary and footer");
@@ -106,21 +138,52 @@ fn sequence_pairs_reconstructs_scores_and_records_every_pair() {
     // disparity panel coloured where the fish is, the cloud panel with points drawn on its
     // background; a pair the recording lacks is an error naming it.
     let png = dir.join("frame.png");
-    let v = uw_recon().args(["view"]).arg(&out).args(["--frame", "1", "--out"]).arg(&png).output().unwrap();
+    let v = uw_recon()
+        .args(["view"])
+        .arg(&out)
+        .args(["--frame", "1", "--out"])
+        .arg(&png)
+        .output()
+        .unwrap();
     assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
     let img = image::open(&png).unwrap().to_rgb8();
     let (w, h) = ((img.width() - 20) / 3, img.height() - 22);
     assert_eq!(img.width(), 3 * w + 20);
-    let count = |x0: u32, keep: &dyn Fn(&image::Rgb<u8>) -> bool| (0..h).flat_map(|y| (0..w).map(move |x| (x, y))).filter(|&(x, y)| keep(img.get_pixel(x0 + x, 22 + y))).count();
+    let count = |x0: u32, keep: &dyn Fn(&image::Rgb<u8>) -> bool| {
+        (0..h)
+            .flat_map(|y| (0..w).map(move |x| (x, y)))
+            .filter(|&(x, y)| keep(img.get_pixel(x0 + x, 22 + y)))
+            .count()
+    };
     let coloured = count(w + 10, &|p| p.0.iter().max().unwrap() - p.0.iter().min().unwrap() > 60);
     let splats = count(2 * (w + 10), &|p| p.0 != [235, 238, 242]);
-    assert!(coloured > 300 && splats > 300, "disparity panel {coloured} coloured pixels, cloud panel {splats} points drawn");
-    let v = uw_recon().args(["view"]).arg(&out).args(["--frame", "99", "--out"]).arg(dir.join("no.png")).output().unwrap();
-    assert!(!v.status.success() && String::from_utf8_lossy(&v.stderr).contains("no pair 99"), "{}", String::from_utf8_lossy(&v.stderr));
+    assert!(
+        coloured > 300 && splats > 300,
+        "disparity panel {coloured} coloured pixels, cloud panel {splats} points drawn"
+    );
+    let v = uw_recon()
+        .args(["view"])
+        .arg(&out)
+        .args(["--frame", "99", "--out"])
+        .arg(dir.join("no.png"))
+        .output()
+        .unwrap();
+    assert!(
+        !v.status.success() && String::from_utf8_lossy(&v.stderr).contains("no pair 99"),
+        "{}",
+        String::from_utf8_lossy(&v.stderr)
+    );
     // The same input again gives the same disparities (deterministic pipeline).
     let (o2, j2) = process(seq, &dir.join("again.mcap"), &["--matcher", "sgm", "--no-score"]);
     assert!(o2.status.success());
-    let digests = |j: &serde_json::Value| j["frames"].as_array().unwrap().iter().map(|f| f["disparity_digest"].clone()).collect::<Vec<_>>();
+    let digests = |j: &serde_json::Value| {
+        j["frames"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| f["disparity_digest"].clone())
+            .collect::<Vec<_>>()
+    };
     assert_eq!(digests(&j), digests(&j2.unwrap()));
     std::fs::remove_dir_all(&dir).ok();
 }
@@ -131,11 +194,20 @@ fn segments_select_pair_ranges() {
     let (seq, _) = sequence();
     let dir = scratch::scratch_dir("seg");
     let (_, full) = process(seq, &dir.join("a.mcap"), &["--no-score"]);
-    let (o, part) = process(seq, &dir.join("b.mcap"), &["--no-score", "--first-pair", "2", "--max-pairs", "3"]);
+    let (o, part) =
+        process(seq, &dir.join("b.mcap"), &["--no-score", "--first-pair", "2", "--max-pairs", "3"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let (full, part) = (full.unwrap(), part.unwrap());
-    let f: Vec<_> = full["frames"].as_array().unwrap()[2..5].iter().map(|f| (f["index"].clone(), f["disparity_digest"].clone())).collect();
-    let p: Vec<_> = part["frames"].as_array().unwrap().iter().map(|f| (f["index"].clone(), f["disparity_digest"].clone())).collect();
+    let f: Vec<_> = full["frames"].as_array().unwrap()[2..5]
+        .iter()
+        .map(|f| (f["index"].clone(), f["disparity_digest"].clone()))
+        .collect();
+    let p: Vec<_> = part["frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| (f["index"].clone(), f["disparity_digest"].clone()))
+        .collect();
     assert_eq!(f, p);
     std::fs::remove_dir_all(&dir).ok();
 }
@@ -155,8 +227,12 @@ fn truncated_and_corrupt_recordings_are_read_up_to_the_damage() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let j = j.unwrap();
     let damage = j["damage"].as_str().expect("damage reported");
-    assert!(damage.contains("damaged at about byte") && damage.contains("intact messages"), "{damage}");
-    let all = 10 - synth["dropped_left"].as_u64().unwrap() - synth["dropped_right"].as_u64().unwrap();
+    assert!(
+        damage.contains("damaged at about byte") && damage.contains("intact messages"),
+        "{damage}"
+    );
+    let all =
+        10 - synth["dropped_left"].as_u64().unwrap() - synth["dropped_right"].as_u64().unwrap();
     let done = j["processed"].as_u64().unwrap();
     assert!(done >= 1 && done < all, "{done} of {all}");
     assert!(String::from_utf8_lossy(&o.stderr).contains("warning:"));
@@ -186,7 +262,11 @@ fn truncated_and_corrupt_recordings_are_read_up_to_the_damage() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let j = j.unwrap();
     assert_eq!(j["skipped_messages"], 1);
-    assert!(j["skipped_examples"][0].as_str().unwrap().contains("corrupt frame skipped"), "{}", j["skipped_examples"]);
+    assert!(
+        j["skipped_examples"][0].as_str().unwrap().contains("corrupt frame skipped"),
+        "{}",
+        j["skipped_examples"]
+    );
     assert_eq!(j["processed"].as_u64().unwrap(), all - 1);
     std::fs::remove_dir_all(&dir).ok();
 }
@@ -196,15 +276,26 @@ fn bad_inputs_fail_with_clear_messages() {
     // Properties: a missing input, a file that is not MCAP, and a recording without any rig
     // fail (non-zero exit) with a message naming the problem and the fix.
     let dir = scratch::scratch_dir("bad");
-    let o = uw_recon().args(["process", "/nonexistent/x.mcap", "--out"]).arg(dir.join("o.mcap")).output().unwrap();
+    let o = uw_recon()
+        .args(["process", "/nonexistent/x.mcap", "--out"])
+        .arg(dir.join("o.mcap"))
+        .output()
+        .unwrap();
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("no such file"), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("no such file"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let junk = dir.join("junk.mcap");
     std::fs::write(&junk, b"this is not an mcap file at all").unwrap();
     let (o, _) = process(&junk, &dir.join("o.mcap"), &[]);
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("damaged at about byte 8") && err.contains("is this an MCAP recording"), "{err}");
+    assert!(
+        err.contains("damaged at about byte 8") && err.contains("is this an MCAP recording"),
+        "{err}"
+    );
     // Images without a rig.
     let norig = dir.join("norig.mcap");
     {
@@ -221,6 +312,10 @@ fn bad_inputs_fail_with_clear_messages() {
     }
     let (o, _) = process(&norig, &dir.join("o2.mcap"), &[]);
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--rig"), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("--rig"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     std::fs::remove_dir_all(&dir).ok();
 }

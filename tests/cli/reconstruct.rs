@@ -17,7 +17,18 @@ fn scene() -> &'static Path {
     SCENE.get_or_init(|| {
         let dir = scratch::scratch_path("scene");
         let o = uw_recon()
-            .args(["synth", "scene", "--scene", "fish", "--depth-m", "0.6", "--pattern", "wave", "--seed", "5"])
+            .args([
+                "synth",
+                "scene",
+                "--scene",
+                "fish",
+                "--depth-m",
+                "0.6",
+                "--pattern",
+                "wave",
+                "--seed",
+                "5",
+            ])
             .args(["--size", "320x240", "--supersample", "1", "--out"])
             .arg(&dir)
             .output()
@@ -38,17 +49,42 @@ fn scene_dir_reconstructs_scores_and_writes_every_output() {
     // file exists and the cloud PLY has as many points as the summary says (Poisson mesh too);
     // progress went to stderr.
     let out = scratch::scratch_path("scene-out");
-    let o = uw_recon().args(["reconstruct", "--json", "--exact", "--poisson", "--scene-dir"]).arg(scene()).arg("--out").arg(&out).output().unwrap();
+    let o = uw_recon()
+        .args(["reconstruct", "--json", "--exact", "--poisson", "--scene-dir"])
+        .arg(scene())
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    for k in ["bad_2_percent", "bad_1_percent", "epe_px", "density_percent", "rmse_mm", "points", "seconds"] {
+    for k in [
+        "bad_2_percent",
+        "bad_1_percent",
+        "epe_px",
+        "density_percent",
+        "rmse_mm",
+        "points",
+        "seconds",
+    ] {
         assert!(s.get(k).is_some(), "missing key {k} in {s}");
     }
     assert!(s["epe_px"].as_f64().unwrap() < 1.0, "{s}");
     assert!(s["bad_2_percent"].as_f64().unwrap() < 1.0, "{s}");
     assert!(s["density_percent"].as_f64().unwrap() > 72.0, "{s}");
     assert!(s["exact_triangulation"]["points"].as_u64().unwrap() > 4000, "{s}");
-    for name in ["cloud.ply", "mesh.ply", "mesh.obj", "mesh.mtl", "mesh.png", "mesh.glb", "poisson.ply", "disparity.pfm", "disparity.png", "summary.json"] {
+    for name in [
+        "cloud.ply",
+        "mesh.ply",
+        "mesh.obj",
+        "mesh.mtl",
+        "mesh.png",
+        "mesh.glb",
+        "poisson.ply",
+        "disparity.pfm",
+        "disparity.png",
+        "summary.json",
+    ] {
         assert!(out.join(name).is_file(), "{name}");
     }
     assert!(s["poisson_triangles"].as_u64().unwrap() > 7000, "{s}");
@@ -120,7 +156,10 @@ fn bad_input_fails_with_messages_naming_the_file_and_the_fix() {
         (run(&junk, &r, &[]), vec!["junk.png", "cannot read"]),
         (run(&l, &small, &[]), vec!["small.png", "160x120", "one stereo pair"]),
         (run(&small, &small, &[]), vec!["small.png", "320x240", "resolution"]),
-        (run(&l, &r, &["--depth-range-m", "0.02:1.0"]), vec!["disparity range larger than the image", "minimum depth"]),
+        (
+            run(&l, &r, &["--depth-range-m", "0.02:1.0"]),
+            vec!["disparity range larger than the image", "minimum depth"],
+        ),
         (run(&l, &r, &["--depth-range-m", "1.0:0.5"]), vec!["MIN < MAX"]),
         (run(&l, &r, &["--mask-left", missing.to_str().unwrap()]), vec!["--mask-left", "nope.png"]),
     ] {
@@ -131,7 +170,13 @@ fn bad_input_fails_with_messages_naming_the_file_and_the_fix() {
             assert!(e.contains(w), "expected {w:?} in: {e}");
         }
     }
-    let o = uw_recon().args(["reconstruct", "--scene-dir"]).arg(tmp.join("no-scene")).arg("--out").arg(&out).output().unwrap();
+    let o = uw_recon()
+        .args(["reconstruct", "--scene-dir"])
+        .arg(tmp.join("no-scene"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
     assert!(!o.status.success() && stderr(&o).contains("no-scene"), "{}", stderr(&o));
     std::fs::remove_dir_all(&tmp).ok();
 }
@@ -145,14 +190,31 @@ fn middlebury_folder_reconstructs_and_scores_like_its_scene() {
     // is an error naming the file.
     let dir = scratch::scratch_path("mb-scene");
     let o = uw_recon()
-        .args(["synth", "scene", "--scene", "head", "--depth-m", "0.6", "--pattern", "wave", "--seed", "5"])
+        .args([
+            "synth",
+            "scene",
+            "--scene",
+            "head",
+            "--depth-m",
+            "0.6",
+            "--pattern",
+            "wave",
+            "--seed",
+            "5",
+        ])
         .args(["--size", "320x240", "--supersample", "1", "--format", "middlebury", "--out"])
         .arg(&dir)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let out = scratch::scratch_path("mb-out");
-    let o = uw_recon().args(["reconstruct", "--json", "--middlebury"]).arg(&dir).arg("--out").arg(&out).output().unwrap();
+    let o = uw_recon()
+        .args(["reconstruct", "--json", "--middlebury"])
+        .arg(&dir)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(s["bad_2_percent"].as_f64().unwrap() < 2.0, "{s}");
@@ -162,7 +224,13 @@ fn middlebury_folder_reconstructs_and_scores_like_its_scene() {
     assert!(out.join("cloud.ply").is_file());
 
     std::fs::remove_file(dir.join("calib.txt")).unwrap();
-    let o = uw_recon().args(["reconstruct", "--middlebury"]).arg(&dir).arg("--out").arg(&out).output().unwrap();
+    let o = uw_recon()
+        .args(["reconstruct", "--middlebury"])
+        .arg(&dir)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
     assert!(!o.status.success());
     assert!(stderr(&o).contains("calib.txt"), "{}", stderr(&o));
     std::fs::remove_dir_all(&dir).ok();
@@ -184,7 +252,17 @@ fn learned_matcher_with_a_model_file_reconstructs_and_names_model_and_backend() 
     std::fs::write(&model, net.features.to_onnx().encode()).unwrap();
     let out = dir.join("out");
     let o = uw_recon()
-        .args(["reconstruct", "--json", "--matcher", "mc-cnn-fast", "--backend", "cpu", "--aggregate", "sgm", "--model"])
+        .args([
+            "reconstruct",
+            "--json",
+            "--matcher",
+            "mc-cnn-fast",
+            "--backend",
+            "cpu",
+            "--aggregate",
+            "sgm",
+            "--model",
+        ])
         .arg(&model)
         .arg("--scene-dir")
         .arg(scene())
@@ -198,14 +276,36 @@ fn learned_matcher_with_a_model_file_reconstructs_and_names_model_and_backend() 
     assert_eq!(s["backend"], "cpu", "{s}");
     assert_eq!(s["aggregate"], "sgm", "{s}");
     assert_eq!(s["model"].as_str().unwrap(), model.display().to_string(), "{s}");
-    assert!(s["bad_2_percent"].as_f64().unwrap() < 10.0 && s["density_percent"].as_f64().unwrap() > 50.0, "{s}");
+    assert!(
+        s["bad_2_percent"].as_f64().unwrap() < 10.0
+            && s["density_percent"].as_f64().unwrap() > 50.0,
+        "{s}"
+    );
 
-    let run = |args: &[&str]| uw_recon().arg("reconstruct").args(args).arg("--scene-dir").arg(scene()).arg("--out").arg(&out).output().unwrap();
+    let run = |args: &[&str]| {
+        uw_recon()
+            .arg("reconstruct")
+            .args(args)
+            .arg("--scene-dir")
+            .arg(scene())
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
     let o = run(&["--matcher", "sgm", "--backend", "cpu"]);
-    assert!(!o.status.success() && stderr(&o).contains("--backend is for the learned matchers"), "{}", stderr(&o));
+    assert!(
+        !o.status.success() && stderr(&o).contains("--backend is for the learned matchers"),
+        "{}",
+        stderr(&o)
+    );
     let m = model.display().to_string();
     let o = run(&["--matcher", "mc-cnn-fast", "--model", &m, "--head", &m]);
-    assert!(!o.status.success() && stderr(&o).contains("dot product") && stderr(&o).contains(&m), "{}", stderr(&o));
+    assert!(
+        !o.status.success() && stderr(&o).contains("dot product") && stderr(&o).contains(&m),
+        "{}",
+        stderr(&o)
+    );
     let o = run(&["--matcher", "mc-cnn-fast", "--model", &m, "--backend", "cuda"]);
     assert!(!o.status.success() && stderr(&o).contains("auto, wgpu, ort or cpu"), "{}", stderr(&o));
     std::fs::remove_dir_all(&dir).ok();

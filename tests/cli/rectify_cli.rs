@@ -16,7 +16,10 @@ fn rig_file(dir: &std::path::Path) -> PathBuf {
         depth_m: Some(0.6),
         left: cam,
         right: cam,
-        left_from_right: Isometry3::from_parts(Translation3::new(0.1, 0.0, 0.0), UnitQuaternion::from_euler_angles(0.0, -0.03, 0.0)),
+        left_from_right: Isometry3::from_parts(
+            Translation3::new(0.1, 0.0, 0.0),
+            UnitQuaternion::from_euler_angles(0.0, -0.03, 0.0),
+        ),
         rms_px: None,
     });
     let p = dir.join("rig.json");
@@ -35,7 +38,8 @@ fn rectify_writes_pngs_of_the_input_format_and_json() {
     let dir = scratch::scratch_dir("ok");
     let rig = rig_file(&dir);
     let rgb = RgbImage::from_fn(320, 240, |x, y| Rgb([x as u8, y as u8, (x ^ y) as u8]));
-    let g16 = ImageBuffer::<Luma<u16>, Vec<u16>>::from_fn(320, 240, |x, y| Luma([(x * 200 + y) as u16]));
+    let g16 =
+        ImageBuffer::<Luma<u16>, Vec<u16>>::from_fn(320, 240, |x, y| Luma([(x * 200 + y) as u16]));
     for (tag, save) in [("rgb", 0), ("g16", 1)] {
         let (l, r) = (dir.join(format!("{tag}_l.png")), dir.join(format!("{tag}_r.png")));
         if save == 0 {
@@ -47,7 +51,15 @@ fn rectify_writes_pngs_of_the_input_format_and_json() {
         }
         let out = dir.join(format!("out_{tag}"));
         let o = uw()
-            .args(["rectify", "--rig", rig.to_str().unwrap(), "--left", l.to_str().unwrap(), "--right", r.to_str().unwrap()])
+            .args([
+                "rectify",
+                "--rig",
+                rig.to_str().unwrap(),
+                "--left",
+                l.to_str().unwrap(),
+                "--right",
+                r.to_str().unwrap(),
+            ])
             .args(["--out", out.to_str().unwrap(), "--depth-m", "0.7", "--json"])
             .output()
             .unwrap();
@@ -56,7 +68,10 @@ fn rectify_writes_pngs_of_the_input_format_and_json() {
         assert!((v["rectification"]["baseline_m"].as_f64().unwrap() - 0.1).abs() < 1e-12);
         assert_eq!(v["rectification"]["q"].as_array().unwrap().len(), 4);
         let img = image::open(out.join("left_rect.png")).unwrap();
-        assert_eq!(img.color(), if save == 0 { image::ColorType::Rgb8 } else { image::ColorType::L16 });
+        assert_eq!(
+            img.color(),
+            if save == 0 { image::ColorType::Rgb8 } else { image::ColorType::L16 }
+        );
         assert_eq!((img.width(), img.height()), (320, 240));
         assert!(out.join("rectification.json").exists());
     }
@@ -74,7 +89,15 @@ fn rectify_errors_name_the_file() {
     std::fs::write(&bad, b"not a png").unwrap();
     let run = |right: &PathBuf| {
         let o = uw()
-            .args(["rectify", "--rig", rig.to_str().unwrap(), "--left", l.to_str().unwrap(), "--right", right.to_str().unwrap()])
+            .args([
+                "rectify",
+                "--rig",
+                rig.to_str().unwrap(),
+                "--left",
+                l.to_str().unwrap(),
+                "--right",
+                right.to_str().unwrap(),
+            ])
             .args(["--out", dir.join("out").to_str().unwrap()])
             .output()
             .unwrap();

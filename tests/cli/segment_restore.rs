@@ -29,7 +29,18 @@ fn scene() -> &'static Path {
     SCENE.get_or_init(|| {
         let dir = scratch::scratch_path("scene");
         let o = uw_recon()
-            .args(["synth", "scene", "--scene", "fish", "--depth-m", "0.6", "--pattern", "wave", "--seed", "5"])
+            .args([
+                "synth",
+                "scene",
+                "--scene",
+                "fish",
+                "--depth-m",
+                "0.6",
+                "--pattern",
+                "wave",
+                "--seed",
+                "5",
+            ])
             .args(["--size", "320x240", "--supersample", "1", "--out"])
             .arg(&dir)
             .output()
@@ -57,7 +68,10 @@ fn tiny_unet(pools: usize, out: usize, seed: u64) -> Network {
     }
     nodes.push(Node { layer: conv(4, 4, 3, true), inputs: vec![v] });
     v = nodes.len();
-    nodes.push(Node { layer: Layer::Upsample { factor: 1 << pools, mode: Upsample::Nearest }, inputs: vec![v] });
+    nodes.push(Node {
+        layer: Layer::Upsample { factor: 1 << pools, mode: Upsample::Nearest },
+        inputs: vec![v],
+    });
     v = nodes.len();
     nodes.push(Node { layer: Layer::Concat, inputs: vec![1, v] });
     v = nodes.len();
@@ -114,11 +128,22 @@ fn segment_and_restore_score_a_scene_folder() {
     assert_eq!(s["multiple"], serde_json::json!([16, 16]), "{s}");
     assert!(finite(&s["stage_seconds"], "segment") >= 0.0);
     assert_eq!(image::open(&out).unwrap().to_luma8().dimensions(), (320, 240));
-    assert_eq!(image::open(dir.join("mask_right.png")).unwrap().to_luma8().dimensions(), (320, 240));
+    assert_eq!(
+        image::open(dir.join("mask_right.png")).unwrap().to_luma8().dimensions(),
+        (320, 240)
+    );
 
     let out = dir.join("restored.png");
     let s = json(
-        &uw_recon().args(["restore", "--json", "--backend", "cpu", "--model"]).arg(&restore).arg("--scene-dir").arg(scene()).arg("-o").arg(&out).output().unwrap(),
+        &uw_recon()
+            .args(["restore", "--json", "--backend", "cpu", "--model"])
+            .arg(&restore)
+            .arg("--scene-dir")
+            .arg(scene())
+            .arg("-o")
+            .arg(&out)
+            .output()
+            .unwrap(),
     );
     for k in ["psnr_input_db", "psnr_db"] {
         assert!(finite(&s, k) > 0.0, "{k} in {s}");
@@ -144,27 +169,87 @@ fn bad_inputs_fail_with_messages_naming_the_file_and_the_fix() {
     let garbage = dir.join("garbage.png");
     std::fs::write(&garbage, b"not a png").unwrap();
     let out = dir.join("o.png");
-    let o = run(&[&os("segment"), garbage.as_os_str(), &os("--model"), unet.as_os_str(), &os("-o"), out.as_os_str()]);
-    assert!(!o.status.success() && stderr(&o).contains("garbage.png") && stderr(&o).contains("PNG"), "{}", stderr(&o));
+    let o = run(&[
+        &os("segment"),
+        garbage.as_os_str(),
+        &os("--model"),
+        unet.as_os_str(),
+        &os("-o"),
+        out.as_os_str(),
+    ]);
+    assert!(
+        !o.status.success() && stderr(&o).contains("garbage.png") && stderr(&o).contains("PNG"),
+        "{}",
+        stderr(&o)
+    );
     assert!(!stderr(&o).contains("panicked"), "{}", stderr(&o));
 
     let small = dir.join("small_mask.png");
     image::GrayImage::new(10, 10).save(&small).unwrap();
     let left = scene().join("left.png");
-    let o = run(&[&os("restore"), left.as_os_str(), &os("--model"), restore.as_os_str(), &os("--mask"), small.as_os_str(), &os("-o"), out.as_os_str()]);
-    assert!(!o.status.success() && stderr(&o).contains("small_mask.png") && stderr(&o).contains("10x10"), "{}", stderr(&o));
+    let o = run(&[
+        &os("restore"),
+        left.as_os_str(),
+        &os("--model"),
+        restore.as_os_str(),
+        &os("--mask"),
+        small.as_os_str(),
+        &os("-o"),
+        out.as_os_str(),
+    ]);
+    assert!(
+        !o.status.success()
+            && stderr(&o).contains("small_mask.png")
+            && stderr(&o).contains("10x10"),
+        "{}",
+        stderr(&o)
+    );
 
     let grey = dir.join("grey_mask.png");
     image::GrayImage::from_fn(320, 240, |x, _| image::Luma([(x % 256) as u8])).save(&grey).unwrap();
-    let o = run(&[&os("restore"), left.as_os_str(), &os("--model"), restore.as_os_str(), &os("--mask"), grey.as_os_str(), &os("-o"), out.as_os_str()]);
-    assert!(!o.status.success() && stderr(&o).contains("grey_mask.png") && stderr(&o).contains("not a binary mask"), "{}", stderr(&o));
+    let o = run(&[
+        &os("restore"),
+        left.as_os_str(),
+        &os("--model"),
+        restore.as_os_str(),
+        &os("--mask"),
+        grey.as_os_str(),
+        &os("-o"),
+        out.as_os_str(),
+    ]);
+    assert!(
+        !o.status.success()
+            && stderr(&o).contains("grey_mask.png")
+            && stderr(&o).contains("not a binary mask"),
+        "{}",
+        stderr(&o)
+    );
 
     // The restorer (3 outputs) given as the U-Net.
-    let o = run(&[&os("segment"), left.as_os_str(), &os("--model"), restore.as_os_str(), &os("-o"), out.as_os_str()]);
-    assert!(!o.status.success() && stderr(&o).contains("restore.onnx") && stderr(&o).contains("outputs 3 channels"), "{}", stderr(&o));
+    let o = run(&[
+        &os("segment"),
+        left.as_os_str(),
+        &os("--model"),
+        restore.as_os_str(),
+        &os("-o"),
+        out.as_os_str(),
+    ]);
+    assert!(
+        !o.status.success()
+            && stderr(&o).contains("restore.onnx")
+            && stderr(&o).contains("outputs 3 channels"),
+        "{}",
+        stderr(&o)
+    );
     if !uw_pipeline::segment::UNET_SHIPPED {
         let o = run(&[&os("segment"), left.as_os_str(), &os("-o"), out.as_os_str()]);
-        assert!(!o.status.success() && stderr(&o).contains("models/unet/model.onnx") && stderr(&o).contains("--model"), "{}", stderr(&o));
+        assert!(
+            !o.status.success()
+                && stderr(&o).contains("models/unet/model.onnx")
+                && stderr(&o).contains("--model"),
+            "{}",
+            stderr(&o)
+        );
     }
     std::fs::remove_dir_all(&dir).ok();
 }
@@ -180,7 +265,16 @@ fn reconstruct_takes_its_masks_and_texture_from_the_flags() {
     let (unet, restore) = models(&dir);
     let out = dir.join("out");
     let run = |extra: &[&std::ffi::OsStr]| {
-        json(&uw_recon().args(["reconstruct", "--json", "--depth-range-m", "0.4:0.9", "--scene-dir"]).arg(scene()).arg("--out").arg(&out).args(extra).output().unwrap())
+        json(
+            &uw_recon()
+                .args(["reconstruct", "--json", "--depth-range-m", "0.4:0.9", "--scene-dir"])
+                .arg(scene())
+                .arg("--out")
+                .arg(&out)
+                .args(extra)
+                .output()
+                .unwrap(),
+        )
     };
     let os = std::ffi::OsStr::new;
     let s = run(&[os("--mask"), os("truth"), os("--texture"), os("raw")]);
@@ -201,13 +295,28 @@ fn reconstruct_takes_its_masks_and_texture_from_the_flags() {
     assert_eq!(s["mask"].as_str().unwrap(), path.display().to_string());
     assert_eq!(s["mask_iou"].as_f64(), Some(1.0), "{s}");
 
-    let s = run(&[os("--mask"), os("unet"), os("--unet-model"), unet.as_os_str(), os("--net-backend"), os("cpu"), os("--texture"), os("recovered"), os("--restore-model"), restore.as_os_str()]);
+    let s = run(&[
+        os("--mask"),
+        os("unet"),
+        os("--unet-model"),
+        unet.as_os_str(),
+        os("--net-backend"),
+        os("cpu"),
+        os("--texture"),
+        os("recovered"),
+        os("--restore-model"),
+        restore.as_os_str(),
+    ]);
     assert_eq!(s["mask"], "unet", "{s}");
     assert_eq!(s["segmenter"], "unet", "{s}");
     assert_eq!(s["restorer"], "cnn", "{s}");
     let iou = finite(&s, "mask_iou");
     assert!((0.0..=1.0).contains(&iou), "{iou}");
-    assert!(finite(&s["stage_seconds"], "segment") >= 0.0 && finite(&s["stage_seconds"], "texture") >= 0.0, "{s}");
+    assert!(
+        finite(&s["stage_seconds"], "segment") >= 0.0
+            && finite(&s["stage_seconds"], "texture") >= 0.0,
+        "{s}"
+    );
     assert_eq!(s["restorer_details"]["backend"], "cpu", "{s}");
     let tex = image::open(out.join("mesh.png")).unwrap().to_rgb8();
     assert_ne!(tex, image::open(out.join("rectified_left.png")).unwrap().to_rgb8());
@@ -220,10 +329,34 @@ fn reconstruct_takes_its_masks_and_texture_from_the_flags() {
         c.bias = vec![1.0, 0.0];
     }
     std::fs::write(&blind, net.to_onnx().encode()).unwrap();
-    let o = uw_recon().args(["reconstruct", "--mask", "unet", "--unet-model"]).arg(&blind).arg("--scene-dir").arg(scene()).arg("--out").arg(&out).output().unwrap();
+    let o = uw_recon()
+        .args(["reconstruct", "--mask", "unet", "--unet-model"])
+        .arg(&blind)
+        .arg("--scene-dir")
+        .arg(scene())
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
     assert!(!o.status.success() && stderr(&o).contains("found no target"), "{}", stderr(&o));
 
-    let o = uw_recon().args(["reconstruct", "--mask", "truth", "--rig"]).arg(scene().join("rig.json")).arg("--left").arg(scene().join("left.png")).arg("--right").arg(scene().join("right.png")).arg("--out").arg(&out).output().unwrap();
-    assert!(!o.status.success() && stderr(&o).contains("--mask truth") && stderr(&o).contains("--mask-left"), "{}", stderr(&o));
+    let o = uw_recon()
+        .args(["reconstruct", "--mask", "truth", "--rig"])
+        .arg(scene().join("rig.json"))
+        .arg("--left")
+        .arg(scene().join("left.png"))
+        .arg("--right")
+        .arg(scene().join("right.png"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        !o.status.success()
+            && stderr(&o).contains("--mask truth")
+            && stderr(&o).contains("--mask-left"),
+        "{}",
+        stderr(&o)
+    );
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -78,7 +78,8 @@ impl Server {
             let _ = tx.send(line);
         });
         let line = rx.recv_timeout(Duration::from_secs(60)).expect("the server prints its address");
-        let v: serde_json::Value = serde_json::from_str(&line).unwrap_or_else(|e| panic!("{e}: {line:?}"));
+        let v: serde_json::Value =
+            serde_json::from_str(&line).unwrap_or_else(|e| panic!("{e}: {line:?}"));
         Server { child, addr: v["listening"].as_str().unwrap().to_string(), out: out.to_path_buf() }
     }
 
@@ -104,10 +105,19 @@ impl Drop for Server {
 }
 
 /// One HTTP request (Connection: close): status, headers, body.
-fn request(addr: &str, method: &str, path: &str, headers: &[(&str, String)], body: &[u8]) -> (u16, Vec<(String, String)>, Vec<u8>) {
+fn request(
+    addr: &str,
+    method: &str,
+    path: &str,
+    headers: &[(&str, String)],
+    body: &[u8],
+) -> (u16, Vec<(String, String)>, Vec<u8>) {
     let mut s = TcpStream::connect(addr).unwrap();
     s.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
-    let mut req = format!("{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Length: {}\r\n", body.len());
+    let mut req = format!(
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Length: {}\r\n",
+        body.len()
+    );
     for (k, v) in headers {
         req.push_str(&format!("{k}: {v}\r\n"));
     }
@@ -120,14 +130,22 @@ fn request(addr: &str, method: &str, path: &str, headers: &[(&str, String)], bod
     let head = String::from_utf8_lossy(&resp[..end]).to_string();
     let mut lines = head.lines();
     let status = lines.next().unwrap().split(' ').nth(1).unwrap().parse().unwrap();
-    let hs = lines.filter_map(|l| l.split_once(':')).map(|(k, v)| (k.trim().to_ascii_lowercase(), v.trim().to_string())).collect();
+    let hs = lines
+        .filter_map(|l| l.split_once(':'))
+        .map(|(k, v)| (k.trim().to_ascii_lowercase(), v.trim().to_string()))
+        .collect();
     (status, hs, resp[end + 4..].to_vec())
 }
 
 /// A multipart form field: name, file name, bytes.
 type Field<'a> = (&'a str, Option<&'a str>, Vec<u8>);
 
-fn post_pair(addr: &str, token: Option<&str>, stamp: u64, fields: Option<Vec<Field<'_>>>) -> (u16, Vec<(String, String)>, serde_json::Value) {
+fn post_pair(
+    addr: &str,
+    token: Option<&str>,
+    stamp: u64,
+    fields: Option<Vec<Field<'_>>>,
+) -> (u16, Vec<(String, String)>, serde_json::Value) {
     let sc = scene();
     let l = stamp.to_string();
     let r = (stamp + 300_000).to_string();
@@ -141,7 +159,8 @@ fn post_pair(addr: &str, token: Option<&str>, stamp: u64, fields: Option<Vec<Fie
             ("right_stamp_ns", None, r.into_bytes()),
         ]
     });
-    let refs: Vec<(&str, Option<&str>, &[u8])> = fields.iter().map(|(a, b, c)| (*a, *b, c.as_slice())).collect();
+    let refs: Vec<(&str, Option<&str>, &[u8])> =
+        fields.iter().map(|(a, b, c)| (*a, *b, c.as_slice())).collect();
     let (ct, body) = multipart_body(&refs);
     let mut h = vec![("Content-Type", ct)];
     if let Some(t) = token {
@@ -158,7 +177,11 @@ fn get_json(addr: &str, path: &str) -> (u16, serde_json::Value) {
 
 fn metric(addr: &str, line_start: &str) -> u64 {
     let (_, _, b) = request(addr, "GET", "/metrics", &[], b"");
-    String::from_utf8_lossy(&b).lines().find(|l| l.starts_with(line_start)).and_then(|l| l.rsplit(' ').next()?.parse().ok()).unwrap_or(0)
+    String::from_utf8_lossy(&b)
+        .lines()
+        .find(|l| l.starts_with(line_start))
+        .and_then(|l| l.rsplit(' ').next()?.parse().ok())
+        .unwrap_or(0)
 }
 
 fn wait_done(addr: &str, ids: &[u64]) {
@@ -230,9 +253,17 @@ fn serve_accepts_processes_and_refuses_bad_input_clearly() {
     let mut huge = sc.left.clone();
     huge[16..20].copy_from_slice(&100_000u32.to_be_bytes());
     huge[20..24].copy_from_slice(&100_000u32.to_be_bytes());
-    let stamps = |l: &str, r: &str| vec![("left_stamp_ns", None, l.as_bytes().to_vec()), ("right_stamp_ns", None, r.as_bytes().to_vec())];
-    let with = |left: &[u8], right: &[u8], st: Vec<(&'static str, Option<&'static str>, Vec<u8>)>| {
-        let mut v = vec![("left", Some("l.png"), left.to_vec()), ("right", Some("r.png"), right.to_vec())];
+    let stamps = |l: &str, r: &str| {
+        vec![
+            ("left_stamp_ns", None, l.as_bytes().to_vec()),
+            ("right_stamp_ns", None, r.as_bytes().to_vec()),
+        ]
+    };
+    let with = |left: &[u8],
+                right: &[u8],
+                st: Vec<(&'static str, Option<&'static str>, Vec<u8>)>| {
+        let mut v =
+            vec![("left", Some("l.png"), left.to_vec()), ("right", Some("r.png"), right.to_vec())];
         v.extend(st);
         v
     };
@@ -246,10 +277,20 @@ fn serve_accepts_processes_and_refuses_bad_input_clearly() {
         let (s, _, j) = post_pair(&a, None, 0, Some(fields));
         assert_eq!(s, status, "{reason}: {j}");
         assert!(j["error"].as_str().unwrap().contains(words), "{reason}: {j}");
-        assert_eq!(metric(&a, &format!("uw_bad_requests_total{{reason=\"{reason}\"}}")), 1, "{reason}");
+        assert_eq!(
+            metric(&a, &format!("uw_bad_requests_total{{reason=\"{reason}\"}}")),
+            1,
+            "{reason}"
+        );
     }
     // Above --max-body-mb: refused from the header, before the body is read.
-    let (s, _, _) = request(&a, "POST", "/v1/pairs", &[("Content-Type", "multipart/form-data; boundary=x".into())], &vec![b'x'; 3 << 20]);
+    let (s, _, _) = request(
+        &a,
+        "POST",
+        "/v1/pairs",
+        &[("Content-Type", "multipart/form-data; boundary=x".into())],
+        &vec![b'x'; 3 << 20],
+    );
     assert_eq!(s, 413);
     assert_eq!(metric(&a, "uw_bad_requests_total{reason=\"too_large\"}"), 1);
     assert_eq!(get_json(&a, "/v1/pairs/999999").0, 404);
@@ -271,18 +312,36 @@ fn token_is_required_off_loopback_and_checked_on_every_request() {
     // Properties: a non-loopback --listen without --token is refused at start; with a token,
     // requests without it or with a wrong one get 401 (counted), with it they pass.
     let out = scratch::scratch_dir("token");
-    let o = Command::new(env!("CARGO_BIN_EXE_uw-recon")).args(["serve", "--listen", "0.0.0.0:0", "--rig"]).arg(&scene().rig).arg("--out").arg(&out).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_uw-recon"))
+        .args(["serve", "--listen", "0.0.0.0:0", "--rig"])
+        .arg(&scene().rig)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--token"), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("--token"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let srv = Server::start(&out, &["--token", "s3cret-token", "--no-live"]);
     let a = srv.addr.clone();
     assert_eq!(request(&a, "GET", "/v1/status", &[], b"").0, 401);
-    assert_eq!(request(&a, "GET", "/healthz", &[("Authorization", "Bearer wrong-token!".into())], b"").0, 401);
+    assert_eq!(
+        request(&a, "GET", "/healthz", &[("Authorization", "Bearer wrong-token!".into())], b"").0,
+        401
+    );
     assert_eq!(post_pair(&a, Some("nope"), T0, None).0, 401);
     let (s, _, j) = post_pair(&a, Some("s3cret-token"), T0, None);
     assert_eq!(s, 202, "{j}");
-    let (_, _, m) = request(&a, "GET", "/metrics", &[("Authorization", "Bearer s3cret-token".into())], b"");
-    assert!(String::from_utf8_lossy(&m).contains("uw_bad_requests_total{reason=\"unauthorized\"} 3"), "{}", String::from_utf8_lossy(&m));
+    let (_, _, m) =
+        request(&a, "GET", "/metrics", &[("Authorization", "Bearer s3cret-token".into())], b"");
+    assert!(
+        String::from_utf8_lossy(&m).contains("uw_bad_requests_total{reason=\"unauthorized\"} 3"),
+        "{}",
+        String::from_utf8_lossy(&m)
+    );
     drop(srv);
     std::fs::remove_dir_all(&out).ok();
 }
@@ -294,16 +353,24 @@ fn a_full_queue_answers_429_with_retry_after_and_accepted_pairs_all_finish() {
     let out = scratch::scratch_dir("full");
     let srv = Server::start(&out, &["--queue", "1", "--workers", "1", "--no-live"]);
     let a = srv.addr.clone();
-    let handles: Vec<_> = (0..8).map(|i| {
-        let a = a.clone();
-        std::thread::spawn(move || post_pair(&a, None, T0 + i * 33_000_000, None))
-    }).collect();
+    let handles: Vec<_> = (0..8)
+        .map(|i| {
+            let a = a.clone();
+            std::thread::spawn(move || post_pair(&a, None, T0 + i * 33_000_000, None))
+        })
+        .collect();
     let res: Vec<_> = handles.into_iter().map(|h| h.join().unwrap()).collect();
-    let accepted: Vec<u64> = res.iter().filter(|r| r.0 == 202).map(|r| r.2["id"].as_u64().unwrap()).collect();
+    let accepted: Vec<u64> =
+        res.iter().filter(|r| r.0 == 202).map(|r| r.2["id"].as_u64().unwrap()).collect();
     let refused: Vec<_> = res.iter().filter(|r| r.0 == 429).collect();
-    assert!(!accepted.is_empty() && !refused.is_empty(), "{:?}", res.iter().map(|r| r.0).collect::<Vec<_>>());
+    assert!(
+        !accepted.is_empty() && !refused.is_empty(),
+        "{:?}",
+        res.iter().map(|r| r.0).collect::<Vec<_>>()
+    );
     for r in &refused {
-        let ra = r.1.iter().find(|(k, _)| k == "retry-after").map(|(_, v)| v.parse::<u64>().unwrap());
+        let ra =
+            r.1.iter().find(|(k, _)| k == "retry-after").map(|(_, v)| v.parse::<u64>().unwrap());
         assert!(ra.is_some_and(|s| (1..=60).contains(&s)), "{:?}", r.1);
     }
     wait_done(&a, &accepted);
@@ -370,13 +437,27 @@ fn replay_submits_a_recording_as_if_live() {
     let dir = scratch::scratch_dir("replay");
     let seq = dir.join("seq.mcap");
     let o = Command::new(env!("CARGO_BIN_EXE_uw-recon"))
-        .args(["synth", "sequence", "--frames", "6", "--size", "160x120", "--supersample", "1", "--seed", "2", "--json", "--out"])
+        .args([
+            "synth",
+            "sequence",
+            "--frames",
+            "6",
+            "--size",
+            "160x120",
+            "--supersample",
+            "1",
+            "--seed",
+            "2",
+            "--json",
+            "--out",
+        ])
         .arg(&seq)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let synth: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    let pairs = 6 - synth["dropped_left"].as_u64().unwrap() - synth["dropped_right"].as_u64().unwrap();
+    let pairs =
+        6 - synth["dropped_left"].as_u64().unwrap() - synth["dropped_right"].as_u64().unwrap();
     let out = dir.join("srv");
     let srv = Server::start(&out, &["--replay", seq.to_str().unwrap(), "--rate", "0", "--no-live"]);
     let t = Instant::now();

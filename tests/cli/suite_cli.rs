@@ -11,7 +11,10 @@ fn uw_recon() -> Command {
 
 /// Column index of `name` in the CSV header.
 fn col(header: &[&str], name: &str) -> usize {
-    header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name} in {header:?}"))
+    header
+        .iter()
+        .position(|h| *h == name)
+        .unwrap_or_else(|| panic!("no column {name} in {header:?}"))
 }
 
 #[test]
@@ -27,7 +30,16 @@ fn quick_suite_writes_csv_summary_and_png_plots_with_plausible_scores() {
     let out = scratch::scratch_path("quick");
     let run = || {
         let o = uw_recon()
-            .args(["suite", "--quick", "--size", "320x240", "--supersample", "1", "--json", "--out"])
+            .args([
+                "suite",
+                "--quick",
+                "--size",
+                "320x240",
+                "--supersample",
+                "1",
+                "--json",
+                "--out",
+            ])
             .arg(&out)
             .output()
             .unwrap();
@@ -48,13 +60,29 @@ fn quick_suite_writes_csv_summary_and_png_plots_with_plausible_scores() {
     assert_eq!(
         header,
         [
-            "object", "depth_m", "pattern", "bubbles", "matcher", "bad_0_5_percent", "bad_1_percent", "bad_2_percent",
-            "bad_4_percent", "epe_px", "density_percent", "rmse_mm", "points", "seconds", "seed"
+            "object",
+            "depth_m",
+            "pattern",
+            "bubbles",
+            "matcher",
+            "bad_0_5_percent",
+            "bad_1_percent",
+            "bad_2_percent",
+            "bad_4_percent",
+            "epe_px",
+            "density_percent",
+            "rmse_mm",
+            "points",
+            "seconds",
+            "seed"
         ]
     );
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert_eq!(rows.len(), 3 * matchers);
-    assert!(summary["rows"].as_array().unwrap().iter().all(|r| r["error"].is_null()), "a matcher failed: {summary}");
+    assert!(
+        summary["rows"].as_array().unwrap().iter().all(|r| r["error"].is_null()),
+        "a matcher failed: {summary}"
+    );
     let mut sgm_clean = 0;
     for r in &rows {
         assert_eq!(r.len(), header.len(), "{r:?}");
@@ -78,22 +106,40 @@ fn quick_suite_writes_csv_summary_and_png_plots_with_plausible_scores() {
         }
     }
     assert_eq!(sgm_clean, 2);
-    for name in ["points_vs_rmse.png", "bad2_vs_depth.png", "rmse_per_bubbles.png", "bad2_per_bubbles.png"] {
+    for name in
+        ["points_vs_rmse.png", "bad2_vs_depth.png", "rmse_per_bubbles.png", "bad2_per_bubbles.png"]
+    {
         let p = out.join(name);
         let img = image::open(&p).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert!(img.width() >= 200 && img.height() >= 150);
     }
     let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
-    assert!(md.contains("## Per matcher") && md.contains("## Per bubble condition") && md.contains("much-far"), "{md}");
-    let cases: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("cases.json")).unwrap()).unwrap();
+    assert!(
+        md.contains("## Per matcher")
+            && md.contains("## Per bubble condition")
+            && md.contains("much-far"),
+        "{md}"
+    );
+    let cases: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("cases.json")).unwrap()).unwrap();
     assert_eq!(cases["cases"].as_array().unwrap().len(), 3);
     assert!(cases["cases"][0]["disparity_range"][0][1][1].as_u64().unwrap() > 0, "{cases}");
 
     let scene_json = std::fs::read(out.join("scenes/board_0.50m_wave_none/scene.json")).unwrap();
     let (again, _) = run();
     assert_eq!(again["meta"]["rendered"], 0, "scenes should be reused");
-    assert_eq!(std::fs::read(out.join("scenes/board_0.50m_wave_none/scene.json")).unwrap(), scene_json);
-    let b2 = |v: &serde_json::Value| v["rows"].as_array().unwrap().iter().map(|r| r["bad_2_percent"].as_f64()).collect::<Vec<_>>();
+    assert_eq!(
+        std::fs::read(out.join("scenes/board_0.50m_wave_none/scene.json")).unwrap(),
+        scene_json
+    );
+    let b2 = |v: &serde_json::Value| {
+        v["rows"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r["bad_2_percent"].as_f64())
+            .collect::<Vec<_>>()
+    };
     assert_eq!(b2(&summary), b2(&again));
 
     // --report-only rebuilds the CSV and plots from summary.json alone, byte-identical CSV.
@@ -119,7 +165,10 @@ fn suite_bad_arguments_fail_naming_the_option() {
         (vec!["--jobs", "0"], "--jobs"),
         (vec!["--depth-range-m", "1.0:0.3"], "MIN:MAX"),
         (vec!["--erase-model", "erase.onnx"], "+erased"),
-        (vec!["--matchers", "sgm+erased", "--erase-model", "/nonexistent/erase.onnx"], "--erase-model /nonexistent/erase.onnx"),
+        (
+            vec!["--matchers", "sgm+erased", "--erase-model", "/nonexistent/erase.onnx"],
+            "--erase-model /nonexistent/erase.onnx",
+        ),
     ] {
         let o = uw_recon().arg("suite").args(&args).arg("--out").arg(&out).output().unwrap();
         assert!(!o.status.success(), "{args:?} should fail");

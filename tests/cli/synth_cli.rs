@@ -15,7 +15,19 @@ fn synth_calib_writes_the_documented_files_and_json_summary() {
     // --json summary agrees with them (views, image size, corner counts).
     let out = scratch::scratch_path("ok");
     let o = uw_recon()
-        .args(["synth", "calib", "--rig", "tank", "--views", "2", "--scale", "0.25", "--supersample", "1", "--json"])
+        .args([
+            "synth",
+            "calib",
+            "--rig",
+            "tank",
+            "--views",
+            "2",
+            "--scale",
+            "0.25",
+            "--supersample",
+            "1",
+            "--json",
+        ])
         .arg("--out")
         .arg(&out)
         .output()
@@ -40,11 +52,21 @@ fn synth_calib_bad_rig_file_fails_with_a_message_naming_it() {
     std::fs::create_dir_all(&dir).unwrap();
     let rig = dir.join("broken.json");
     std::fs::write(&rig, "{ not json").unwrap();
-    let o = uw_recon().args(["synth", "calib", "--rig"]).arg(&rig).arg("--out").arg(dir.join("o")).output().unwrap();
+    let o = uw_recon()
+        .args(["synth", "calib", "--rig"])
+        .arg(&rig)
+        .arg("--out")
+        .arg(dir.join("o"))
+        .output()
+        .unwrap();
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("broken.json") && err.contains("rig"), "{err}");
-    let o = uw_recon().args(["synth", "calib", "--rig", "no-such-rig", "--out"]).arg(dir.join("o")).output().unwrap();
+    let o = uw_recon()
+        .args(["synth", "calib", "--rig", "no-such-rig", "--out"])
+        .arg(dir.join("o"))
+        .output()
+        .unwrap();
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("neither a built-in rig"));
     std::fs::remove_dir_all(&dir).ok();

@@ -16,8 +16,30 @@ fn synth_scene_writes_every_output_and_a_consistent_json_summary() {
     // PFM has the rectified size; scene.json records the seed.
     let out = scratch::scratch_path("ok");
     let o = uw_recon()
-        .args(["synth", "scene", "--scene", "fish", "--depth-m", "0.6", "--pattern", "dots", "--bubbles", "little-far"])
-        .args(["--seed", "7", "--rig", "housing", "--size", "128x96", "--supersample", "1", "--json", "--out"])
+        .args([
+            "synth",
+            "scene",
+            "--scene",
+            "fish",
+            "--depth-m",
+            "0.6",
+            "--pattern",
+            "dots",
+            "--bubbles",
+            "little-far",
+        ])
+        .args([
+            "--seed",
+            "7",
+            "--rig",
+            "housing",
+            "--size",
+            "128x96",
+            "--supersample",
+            "1",
+            "--json",
+            "--out",
+        ])
         .arg(&out)
         .output()
         .unwrap();
@@ -26,10 +48,19 @@ fn synth_scene_writes_every_output_and_a_consistent_json_summary() {
     assert_eq!(summary["image_size"], serde_json::json!([128, 96]));
     // The little-far plume's count depends on the view and the target (hundreds here); the
     // summary's count is the number of bubbles written to bubbles.json.
-    let written: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("bubbles.json")).unwrap()).unwrap();
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("bubbles.json")).unwrap()).unwrap();
     let n = written["bubbles"].as_array().unwrap().len();
     assert!(n > 0 && summary["bubble_count"] == n, "{} vs {n}", summary["bubble_count"]);
-    for name in ["left.png", "right.png", "left_rect.png", "right_rect.png", "clean_left.png", "mask.png", "mask_right.png"] {
+    for name in [
+        "left.png",
+        "right.png",
+        "left_rect.png",
+        "right_rect.png",
+        "clean_left.png",
+        "mask.png",
+        "mask_right.png",
+    ] {
         let img = image::open(out.join(name)).unwrap();
         assert_eq!((img.width(), img.height()), (128, 96), "{name}");
     }
@@ -44,7 +75,8 @@ fn synth_scene_writes_every_output_and_a_consistent_json_summary() {
     assert!(rig.physical.is_some());
     assert_eq!(rig.calibrations.len(), 1);
     assert_eq!(rig.calibrations[0].depth_m, Some(0.6));
-    let scene: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("scene.json")).unwrap()).unwrap();
+    let scene: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("scene.json")).unwrap()).unwrap();
     assert_eq!(scene["seed"], 7);
     assert_eq!(scene["spec"]["scene"], "fish");
     std::fs::remove_dir_all(&out).ok();
@@ -61,7 +93,13 @@ fn synth_scene_bad_arguments_fail_with_clear_messages() {
         (vec!["--size", "640"], "WIDTHxHEIGHT"),
         (vec!["--pattern", "stripes"], "wave, dots or none"),
     ] {
-        let o = uw_recon().args(["synth", "scene"]).args(&args).arg("--out").arg(&out).output().unwrap();
+        let o = uw_recon()
+            .args(["synth", "scene"])
+            .args(&args)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
         assert!(!o.status.success(), "{args:?} succeeded");
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(err.contains(want), "{args:?}: {err}");
@@ -75,12 +113,28 @@ fn synth_scene_format_middlebury_writes_a_loadable_middlebury_folder() {
     // positive depth; --format both adds our layout beside it in the same folder.
     let out = scratch::scratch_path("mb");
     let o = uw_recon()
-        .args(["synth", "scene", "--scene", "board", "--size", "96x72", "--supersample", "1", "--format", "middlebury", "--json", "--out"])
+        .args([
+            "synth",
+            "scene",
+            "--scene",
+            "board",
+            "--size",
+            "96x72",
+            "--supersample",
+            "1",
+            "--format",
+            "middlebury",
+            "--json",
+            "--out",
+        ])
         .arg(&out)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let mut names: Vec<String> = std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+    let mut names: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
     names.sort();
     assert_eq!(names, ["calib.txt", "disp0.pfm", "im0.png", "im1.png", "mask0nocc.png"]);
     let m = uw_eval::load_middlebury(&out).unwrap();
@@ -90,13 +144,29 @@ fn synth_scene_format_middlebury_writes_a_loadable_middlebury_folder() {
     assert!(!finite.is_empty());
     assert!(finite.iter().all(|&v| m.calib.depth_from_disparity_m(v as f64) > 0.0));
     let o = uw_recon()
-        .args(["synth", "scene", "--scene", "board", "--size", "96x72", "--supersample", "1", "--format", "both", "--out"])
+        .args([
+            "synth",
+            "scene",
+            "--scene",
+            "board",
+            "--size",
+            "96x72",
+            "--supersample",
+            "1",
+            "--format",
+            "both",
+            "--out",
+        ])
         .arg(&out)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(out.join("left_rect.png").is_file() && out.join("calib.txt").is_file());
-    let bad = uw_recon().args(["synth", "scene", "--format", "kitti", "--out"]).arg(&out).output().unwrap();
+    let bad = uw_recon()
+        .args(["synth", "scene", "--format", "kitti", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("middlebury"));
     std::fs::remove_dir_all(&out).ok();
 }

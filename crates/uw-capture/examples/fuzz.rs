@@ -31,18 +31,26 @@ fn main() {
     let seed = args.get(3).and_then(|n| n.parse().ok()).unwrap_or(1u64);
     let opts = FuzzOptions { inputs, seed, slow_s: 2.0 };
     let t0 = std::time::Instant::now();
-    let r = run(target, &opts, &mut |n| {
-        if n % 100_000 == 0 {
-            eprintln!("{}: {n} inputs, {:.0} s", target.name(), t0.elapsed().as_secs_f64());
-        }
-    }, &|f: &mut dyn FnMut() -> bool| alloc::peak_during(f));
+    let r = run(
+        target,
+        &opts,
+        &mut |n| {
+            if n % 100_000 == 0 {
+                eprintln!("{}: {n} inputs, {:.0} s", target.name(), t0.elapsed().as_secs_f64());
+            }
+        },
+        &|f: &mut dyn FnMut() -> bool| alloc::peak_during(f),
+    );
     let mut j = r.to_json();
     j["seed"] = serde_json::json!(seed);
     println!("{}", serde_json::to_string_pretty(&j).expect("json"));
     if !r.findings.is_empty() {
         let _ = std::fs::create_dir_all("fuzz-findings");
         for f in &r.findings {
-            let _ = std::fs::write(format!("fuzz-findings/{}-{}.bin", target.name(), f.index), &f.input);
+            let _ = std::fs::write(
+                format!("fuzz-findings/{}-{}.bin", target.name(), f.index),
+                &f.input,
+            );
             eprintln!("finding at input {}: {}", f.index, f.what);
         }
         std::process::exit(1);

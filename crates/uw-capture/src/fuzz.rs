@@ -114,7 +114,8 @@ impl FuzzReport {
     }
 }
 
-const INTERESTING: [u64; 12] = [0, 1, 2, 0x7F, 0x80, 0xFF, 0x7FFF, 0xFFFF, 0x7FFF_FFFF, 0xFFFF_FFFF, 0x1_0000_0000, u64::MAX];
+const INTERESTING: [u64; 12] =
+    [0, 1, 2, 0x7F, 0x80, 0xFF, 0x7FFF, 0xFFFF, 0x7FFF_FFFF, 0xFFFF_FFFF, 0x1_0000_0000, u64::MAX];
 
 /// Mutates `seed` (splicing with `other` sometimes) into a new input.
 pub fn mutate(rng: &mut Rng, seed: &[u8], other: &[u8]) -> Vec<u8> {
@@ -186,27 +187,41 @@ pub fn mutate(rng: &mut Rng, seed: &[u8], other: &[u8]) -> Vec<u8> {
 /// Runs the target on one input: `Ok(true)` accepted, `Ok(false)` refused with an error.
 pub fn run_one(target: Target, input: &[u8]) -> bool {
     match target {
-        Target::Png => crate::msgs::decode_png(input, &ImageLimits { max_side_px: 4096, max_pixels: 1 << 22 }, "fuzz.png").is_ok(),
+        Target::Png => crate::msgs::decode_png(
+            input,
+            &ImageLimits { max_side_px: 4096, max_pixels: 1 << 22 },
+            "fuzz.png",
+        )
+        .is_ok(),
         Target::Http => {
             let limits = HttpLimits { max_body_bytes: 4 << 20, ..Default::default() };
             let mut c = Cursor::new(input);
             let Ok(head) = read_head(&mut c, &limits) else { return false };
             let Ok(body) = read_body(&mut c, &head) else { return false };
             if head.method == "POST" {
-                let rules = IngestRules { limits: ImageLimits { max_side_px: 4096, max_pixels: 1 << 22 }, http: limits, ..Default::default() };
+                let rules = IngestRules {
+                    limits: ImageLimits { max_side_px: 4096, max_pixels: 1 << 22 },
+                    http: limits,
+                    ..Default::default()
+                };
                 parse_pair(&head, &body, &rules).is_ok()
             } else {
                 true
             }
         }
         Target::Mcap => {
-            let opts = SourceOptions { read: ReadOptions { max_record_bytes: 8 << 20, max_attachment_bytes: 1 << 20 }, ..Default::default() };
+            let opts = SourceOptions {
+                read: ReadOptions { max_record_bytes: 8 << 20, max_attachment_bytes: 1 << 20 },
+                ..Default::default()
+            };
             let mut src = McapSource::new(Cursor::new(input), Path::new("fuzz.mcap"), opts);
             let limits = ImageLimits { max_side_px: 4096, max_pixels: 1 << 22 };
             let mut ok = true;
             for e in src.by_ref() {
                 match e {
-                    SourceEvent::Frame(f) | SourceEvent::Mask(f) => ok &= f.image.decode(&limits, &f.origin).is_ok(),
+                    SourceEvent::Frame(f) | SourceEvent::Mask(f) => {
+                        ok &= f.image.decode(&limits, &f.origin).is_ok()
+                    }
                     SourceEvent::Skipped(_) => ok = false,
                     _ => {}
                 }
@@ -218,7 +233,9 @@ pub fn run_one(target: Target, input: &[u8]) -> bool {
 
 /// Valid inputs of a target to start mutating from.
 pub fn seeds(target: Target) -> Vec<Vec<u8>> {
-    let img = image::RgbImage::from_fn(12, 9, |x, y| image::Rgb([(x * 20) as u8, (y * 25) as u8, ((x + y) * 7) as u8]));
+    let img = image::RgbImage::from_fn(12, 9, |x, y| {
+        image::Rgb([(x * 20) as u8, (y * 25) as u8, ((x + y) * 7) as u8])
+    });
     let png = |d: image::DynamicImage| {
         let mut b = Vec::new();
         d.write_to(&mut Cursor::new(&mut b), image::ImageFormat::Png).expect("encode");
@@ -228,9 +245,15 @@ pub fn seeds(target: Target) -> Vec<Vec<u8>> {
     match target {
         Target::Png => vec![
             rgb.clone(),
-            png(image::DynamicImage::ImageLuma8(image::DynamicImage::ImageRgb8(img.clone()).to_luma8())),
-            png(image::DynamicImage::ImageRgba16(image::DynamicImage::ImageRgb8(img.clone()).to_rgba16())),
-            png(image::DynamicImage::ImageLumaA8(image::DynamicImage::ImageRgb8(img.clone()).to_luma_alpha8())),
+            png(image::DynamicImage::ImageLuma8(
+                image::DynamicImage::ImageRgb8(img.clone()).to_luma8(),
+            )),
+            png(image::DynamicImage::ImageRgba16(
+                image::DynamicImage::ImageRgb8(img.clone()).to_rgba16(),
+            )),
+            png(image::DynamicImage::ImageLumaA8(
+                image::DynamicImage::ImageRgb8(img.clone()).to_luma_alpha8(),
+            )),
         ],
         Target::Http => {
             let (ct, body) = multipart_body(&[
@@ -253,7 +276,13 @@ pub fn seeds(target: Target) -> Vec<Vec<u8>> {
             ]);
             let mut post2 = format!("POST /v1/pairs HTTP/1.1\r\nContent-Type: {ct2}\r\nContent-Length: {}\r\nExpect: 100-continue\r\n\r\n", body2.len()).into_bytes();
             post2.extend_from_slice(&body2);
-            vec![post, post2, b"GET /v1/pairs/42?verbose=1 HTTP/1.1\r\nHost: x\r\nConnection: keep-alive\r\n\r\n".to_vec(), b"GET /metrics HTTP/1.0\n\n".to_vec()]
+            vec![
+                post,
+                post2,
+                b"GET /v1/pairs/42?verbose=1 HTTP/1.1\r\nHost: x\r\nConnection: keep-alive\r\n\r\n"
+                    .to_vec(),
+                b"GET /metrics HTTP/1.0\n\n".to_vec(),
+            ]
         }
         Target::Mcap => mcap_seeds(&img),
     }
@@ -269,7 +298,10 @@ fn mcap_seeds(img: &image::RgbImage) -> Vec<Vec<u8>> {
     for compression in [Some(mcap::Compression::Zstd), Some(mcap::Compression::Lz4), None] {
         let mut buf = Cursor::new(Vec::new());
         {
-            let opts = mcap::WriteOptions::new().compression(compression).chunk_size(Some(2048)).compression_threads(0);
+            let opts = mcap::WriteOptions::new()
+                .compression(compression)
+                .chunk_size(Some(2048))
+                .compression_threads(0);
             let mut w = mcap::Writer::with_options(&mut buf, opts).expect("writer");
             let chan = |w: &mut mcap::Writer<_>, topic: &str, schema: Option<foxglove::Schema>| {
                 let s = schema.expect("schema");
@@ -280,23 +312,52 @@ fn mcap_seeds(img: &image::RgbImage) -> Vec<Vec<u8>> {
             let cr = chan(&mut w, "/right/image", foxglove::messages::RawImage::get_schema());
             let cm = chan(&mut w, "/left/mask", foxglove::messages::RawImage::get_schema());
             let ct = chan(&mut w, "/truth/mesh", foxglove::messages::SceneUpdate::get_schema());
-            let cc = chan(&mut w, "/left/calibration", foxglove::messages::CameraCalibration::get_schema());
-            let rect = uw_core::rectify::stereo_rectify(&housing_calibration(), &Default::default()).expect("rect");
+            let cc = chan(
+                &mut w,
+                "/left/calibration",
+                foxglove::messages::CameraCalibration::get_schema(),
+            );
+            let rect =
+                uw_core::rectify::stereo_rectify(&housing_calibration(), &Default::default())
+                    .expect("rect");
             let (cal, _) = msgs::calibration_messages(&rect, 1);
             let mesh = uw_core::mesh::TriMesh {
-                positions: vec![nalgebra::Vector3::new(0.0, 0.0, 0.5), nalgebra::Vector3::new(0.1, 0.0, 0.5), nalgebra::Vector3::new(0.0, 0.1, 0.5)],
+                positions: vec![
+                    nalgebra::Vector3::new(0.0, 0.0, 0.5),
+                    nalgebra::Vector3::new(0.1, 0.0, 0.5),
+                    nalgebra::Vector3::new(0.0, 0.1, 0.5),
+                ],
                 triangles: vec![[0, 1, 2]],
                 ..Default::default()
             };
             let grey = image::DynamicImage::ImageRgb8(img.clone()).to_luma8();
             for i in 0..3u64 {
                 let t = 1_000_000_000 + i * 33_000_000;
-                let hdr = |c: u16| mcap::records::MessageHeader { channel_id: c, sequence: i as u32, log_time: t, publish_time: t };
-                let png = msgs::png_image(&image::DynamicImage::ImageRgb8(img.clone()), t, "camera_left").expect("png");
+                let hdr = |c: u16| mcap::records::MessageHeader {
+                    channel_id: c,
+                    sequence: i as u32,
+                    log_time: t,
+                    publish_time: t,
+                };
+                let png =
+                    msgs::png_image(&image::DynamicImage::ImageRgb8(img.clone()), t, "camera_left")
+                        .expect("png");
                 w.write_to_known_channel(&hdr(cl), &msgs::encode(&png)).expect("write");
-                w.write_to_known_channel(&hdr(cr), &msgs::encode(&msgs::raw_rgb(img, t + 1000, "camera_right"))).expect("write");
-                w.write_to_known_channel(&hdr(cm), &msgs::encode(&msgs::raw_mono(&grey, t, "camera_left"))).expect("write");
-                w.write_to_known_channel(&hdr(ct), &msgs::encode(&msgs::scene_update(&mesh, "m", t, "camera_left", [1.0; 4]))).expect("write");
+                w.write_to_known_channel(
+                    &hdr(cr),
+                    &msgs::encode(&msgs::raw_rgb(img, t + 1000, "camera_right")),
+                )
+                .expect("write");
+                w.write_to_known_channel(
+                    &hdr(cm),
+                    &msgs::encode(&msgs::raw_mono(&grey, t, "camera_left")),
+                )
+                .expect("write");
+                w.write_to_known_channel(
+                    &hdr(ct),
+                    &msgs::encode(&msgs::scene_update(&mesh, "m", t, "camera_left", [1.0; 4])),
+                )
+                .expect("write");
                 w.write_to_known_channel(&hdr(cc), &msgs::encode(&cal)).expect("write");
             }
             w.finish().expect("finish");
@@ -321,12 +382,27 @@ static RUN_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 /// Runs `opts.inputs` mutated inputs through `target`; `tick` is called every 10000 inputs;
 /// `measure` wraps each input (`&|f| (f(), 0)` to measure nothing).
-pub fn run(target: Target, opts: &FuzzOptions, tick: &mut dyn FnMut(u64), measure: Measure<'_>) -> FuzzReport {
+pub fn run(
+    target: Target,
+    opts: &FuzzOptions,
+    tick: &mut dyn FnMut(u64),
+    measure: Measure<'_>,
+) -> FuzzReport {
     let _one_at_a_time = RUN_LOCK.lock().unwrap_or_else(|p| p.into_inner());
     let seeds = seeds(target);
     let mut rng = Rng::new(opts.seed);
     let t0 = Instant::now();
-    let mut r = FuzzReport { target: target.name(), inputs: 0, accepted: 0, refused: 0, findings: Vec::new(), panics: 0, slowest_s: 0.0, peak_bytes: 0, seconds: 0.0 };
+    let mut r = FuzzReport {
+        target: target.name(),
+        inputs: 0,
+        accepted: 0,
+        refused: 0,
+        findings: Vec::new(),
+        panics: 0,
+        slowest_s: 0.0,
+        peak_bytes: 0,
+        seconds: 0.0,
+    };
     // Panics are findings, reported by the run; keep the default hook from printing each one.
     // The hook keeps where the last panic happened, so that a finding names the line.
     let hook = std::panic::take_hook();
@@ -337,26 +413,33 @@ pub fn run(target: Target, opts: &FuzzOptions, tick: &mut dyn FnMut(u64), measur
     for i in 0..opts.inputs {
         let a = &seeds[rng.below(seeds.len() as u64) as usize];
         let b = &seeds[rng.below(seeds.len() as u64) as usize];
-        let input = if i < seeds.len() as u64 { seeds[i as usize].clone() } else { mutate(&mut rng, a, b) };
+        let input =
+            if i < seeds.len() as u64 { seeds[i as usize].clone() } else { mutate(&mut rng, a, b) };
         let t = Instant::now();
-        let res = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| measure(&mut || run_one(target, &input))));
+        let res = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            measure(&mut || run_one(target, &input))
+        }));
         let dt = t.elapsed().as_secs_f64();
         r.slowest_s = r.slowest_s.max(dt);
         match res {
             Ok((ok, peak)) => {
                 r.peak_bytes = r.peak_bytes.max(peak);
-                if ok {
-                    r.accepted += 1
-                } else {
-                    r.refused += 1
-                }
+                if ok { r.accepted += 1 } else { r.refused += 1 }
             }
             Err(p) => {
                 r.panics += 1;
-                let msg = p.downcast_ref::<String>().cloned().or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_default();
+                let msg = p
+                    .downcast_ref::<String>()
+                    .cloned()
+                    .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+                    .unwrap_or_default();
                 if r.findings.len() < 20 {
                     let at = PANIC_AT.lock().unwrap_or_else(|p| p.into_inner()).clone();
-                    r.findings.push(Finding { index: i, what: format!("panic: {msg} at {at}"), input: input.clone() });
+                    r.findings.push(Finding {
+                        index: i,
+                        what: format!("panic: {msg} at {at}"),
+                        input: input.clone(),
+                    });
                 }
             }
         }
@@ -377,6 +460,12 @@ pub fn run(target: Target, opts: &FuzzOptions, tick: &mut dyn FnMut(u64), measur
 /// checkerboard calibration there would give (the built-in rigs carry no fitted calibration).
 pub fn housing_calibration() -> uw_core::rig::StereoCalibration {
     let rig = uw_core::presets::builtin_rig("housing").expect("built-in rig");
-    let opts = uw_core::analysis::AnalysisOptions { calib_depth_m: 0.6, range_m: (0.6, 0.6), ..Default::default() };
-    uw_core::analysis::analyze(rig.physical.as_ref().expect("physical"), &opts).expect("analysis").calibration
+    let opts = uw_core::analysis::AnalysisOptions {
+        calib_depth_m: 0.6,
+        range_m: (0.6, 0.6),
+        ..Default::default()
+    };
+    uw_core::analysis::analyze(rig.physical.as_ref().expect("physical"), &opts)
+        .expect("analysis")
+        .calibration
 }

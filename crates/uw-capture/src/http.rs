@@ -32,7 +32,12 @@ pub struct HttpLimits {
 impl Default for HttpLimits {
     /// 16 KiB head, 64 headers, 64 MiB body, 16 parts.
     fn default() -> Self {
-        HttpLimits { max_head_bytes: 16 << 10, max_headers: 64, max_body_bytes: 64 << 20, max_parts: 16 }
+        HttpLimits {
+            max_head_bytes: 16 << 10,
+            max_headers: 64,
+            max_body_bytes: 64 << 20,
+            max_parts: 16,
+        }
     }
 }
 
@@ -94,7 +99,10 @@ impl std::fmt::Display for HttpError {
             HttpError::Closed => write!(f, "connection closed"),
             HttpError::BadRequest(r) => write!(f, "bad request: {r}"),
             HttpError::HeadTooLarge(n) => write!(f, "request head is larger than {n} bytes"),
-            HttpError::BodyTooLarge { length, limit } => write!(f, "request body of {length} bytes is larger than the limit of {limit} bytes"),
+            HttpError::BodyTooLarge { length, limit } => write!(
+                f,
+                "request body of {length} bytes is larger than the limit of {limit} bytes"
+            ),
             HttpError::LengthRequired => write!(f, "a request body needs a Content-Length header"),
             HttpError::NotImplemented(r) => write!(f, "not implemented: {r}"),
             HttpError::Io(r) => write!(f, "connection error: {r}"),
@@ -144,7 +152,8 @@ impl Head {
 
     /// Whether the client waits for `100 Continue` before sending the body.
     pub fn expects_continue(&self) -> bool {
-        self.minor >= 1 && self.header("expect").is_some_and(|v| v.eq_ignore_ascii_case("100-continue"))
+        self.minor >= 1
+            && self.header("expect").is_some_and(|v| v.eq_ignore_ascii_case("100-continue"))
     }
 }
 
@@ -185,7 +194,9 @@ pub fn parse_head(head: &[u8], limits: &HttpLimits) -> Result<Head, HttpError> {
     let mut lines = text.split('\n').map(|l| l.strip_suffix('\r').unwrap_or(l));
     let request_line = lines.next().ok_or_else(|| bad("empty request"))?;
     let mut parts = request_line.split(' ');
-    let (Some(method), Some(target), Some(version), None) = (parts.next(), parts.next(), parts.next(), parts.next()) else {
+    let (Some(method), Some(target), Some(version), None) =
+        (parts.next(), parts.next(), parts.next(), parts.next())
+    else {
         return Err(bad("the request line must be `METHOD /path HTTP/1.1`"));
     };
     if method.is_empty() || !method.bytes().all(is_tchar) {
@@ -194,7 +205,12 @@ pub fn parse_head(head: &[u8], limits: &HttpLimits) -> Result<Head, HttpError> {
     let minor = match version {
         "HTTP/1.1" => 1,
         "HTTP/1.0" => 0,
-        v if v.starts_with("HTTP/") => return Err(HttpError::NotImplemented(format!("HTTP version {:?}; use HTTP/1.1", v.chars().take(16).collect::<String>()))),
+        v if v.starts_with("HTTP/") => {
+            return Err(HttpError::NotImplemented(format!(
+                "HTTP version {:?}; use HTTP/1.1",
+                v.chars().take(16).collect::<String>()
+            )));
+        }
         _ => return Err(bad("the request line must end in HTTP/1.1")),
     };
     if !target.starts_with('/') || !target.bytes().all(|b| b.is_ascii_graphic()) {
@@ -218,7 +234,8 @@ pub fn parse_head(head: &[u8], limits: &HttpLimits) -> Result<Head, HttpError> {
         if headers.len() >= limits.max_headers {
             return Err(HttpError::HeadTooLarge(limits.max_head_bytes));
         }
-        let (name, value) = line.split_once(':').ok_or_else(|| bad("a header line has no colon"))?;
+        let (name, value) =
+            line.split_once(':').ok_or_else(|| bad("a header line has no colon"))?;
         if name.is_empty() || !name.bytes().all(is_tchar) {
             return Err(bad("a header name is not a token (no spaces before the colon)"));
         }
@@ -238,15 +255,27 @@ pub fn parse_head(head: &[u8], limits: &HttpLimits) -> Result<Head, HttpError> {
             content_length = Some(n);
         }
         if name == "transfer-encoding" {
-            return Err(HttpError::NotImplemented("Transfer-Encoding (chunked bodies); send the body with a Content-Length".into()));
+            return Err(HttpError::NotImplemented(
+                "Transfer-Encoding (chunked bodies); send the body with a Content-Length".into(),
+            ));
         }
         headers.push((name, value.to_string()));
     }
     let content_length = content_length.unwrap_or(0);
     if content_length > limits.max_body_bytes as u64 {
-        return Err(HttpError::BodyTooLarge { length: content_length, limit: limits.max_body_bytes });
+        return Err(HttpError::BodyTooLarge {
+            length: content_length,
+            limit: limits.max_body_bytes,
+        });
     }
-    Ok(Head { method: method.to_string(), path: path.to_string(), query: q, minor, headers, content_length })
+    Ok(Head {
+        method: method.to_string(),
+        path: path.to_string(),
+        query: q,
+        minor,
+        headers,
+        content_length,
+    })
 }
 
 /// Reads a head from `r`: bytes up to the blank line, at most `max_head_bytes`. Leading empty
@@ -257,10 +286,20 @@ pub fn read_head<R: BufRead>(r: &mut R, limits: &HttpLimits) -> Result<Head, Htt
         let buf = match r.fill_buf() {
             Ok(b) => b,
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
-            Err(e) => return Err(if head.is_empty() { HttpError::Closed } else { HttpError::Io(e.to_string()) }),
+            Err(e) => {
+                return Err(if head.is_empty() {
+                    HttpError::Closed
+                } else {
+                    HttpError::Io(e.to_string())
+                });
+            }
         };
         if buf.is_empty() {
-            return Err(if head.is_empty() { HttpError::Closed } else { HttpError::BadRequest("the connection closed inside the request head".into()) });
+            return Err(if head.is_empty() {
+                HttpError::Closed
+            } else {
+                HttpError::BadRequest("the connection closed inside the request head".into())
+            });
         }
         // Take bytes up to the end of the head, if it is in this buffer.
         let mut used = 0;
@@ -321,7 +360,9 @@ pub fn multipart_boundary(content_type: &str) -> Result<String, HttpError> {
     let bad = |r: &str| HttpError::BadRequest(r.to_string());
     let mut it = content_type.split(';');
     if !it.next().unwrap_or("").trim().eq_ignore_ascii_case("multipart/form-data") {
-        return Err(bad("the body must be multipart/form-data (e.g. curl -F left=@left.png -F right=@right.png)"));
+        return Err(bad(
+            "the body must be multipart/form-data (e.g. curl -F left=@left.png -F right=@right.png)",
+        ));
     }
     for p in it {
         if let Some((k, v)) = p.split_once('=')
@@ -353,7 +394,11 @@ fn disposition_param(v: &str, key: &str) -> Option<String> {
 }
 
 /// Splits a `multipart/form-data` body into its parts (at most `limits.max_parts`).
-pub fn parse_multipart(body: &[u8], boundary: &str, limits: &HttpLimits) -> Result<Vec<Part>, HttpError> {
+pub fn parse_multipart(
+    body: &[u8],
+    boundary: &str,
+    limits: &HttpLimits,
+) -> Result<Vec<Part>, HttpError> {
     let bad = |r: String| HttpError::BadRequest(format!("multipart body: {r}"));
     let delim = format!("--{boundary}");
     let d = delim.as_bytes();
@@ -365,7 +410,8 @@ pub fn parse_multipart(body: &[u8], boundary: &str, limits: &HttpLimits) -> Resu
             return Ok(parts); // closing delimiter
         }
         // The rest of the delimiter line.
-        let eol = find(body, b"\n", pos).ok_or_else(|| bad("a boundary line does not end".into()))?;
+        let eol =
+            find(body, b"\n", pos).ok_or_else(|| bad("a boundary line does not end".into()))?;
         pos = eol + 1;
         if parts.len() >= limits.max_parts {
             return Err(bad(format!("more than {} parts", limits.max_parts)));
@@ -376,7 +422,8 @@ pub fn parse_multipart(body: &[u8], boundary: &str, limits: &HttpLimits) -> Resu
         let mut content_type = None;
         let mut headers = 0;
         loop {
-            let eol = find(body, b"\n", pos).ok_or_else(|| bad("part headers do not end".into()))?;
+            let eol =
+                find(body, b"\n", pos).ok_or_else(|| bad("part headers do not end".into()))?;
             let line = &body[pos..eol];
             let line = line.strip_suffix(b"\r").unwrap_or(line);
             pos = eol + 1;
@@ -387,8 +434,10 @@ pub fn parse_multipart(body: &[u8], boundary: &str, limits: &HttpLimits) -> Resu
             if headers > 16 || line.len() > 4096 {
                 return Err(bad("part headers too long".into()));
             }
-            let line = std::str::from_utf8(line).map_err(|_| bad("a part header is not text".into()))?;
-            let (k, v) = line.split_once(':').ok_or_else(|| bad("a part header has no colon".into()))?;
+            let line =
+                std::str::from_utf8(line).map_err(|_| bad("a part header is not text".into()))?;
+            let (k, v) =
+                line.split_once(':').ok_or_else(|| bad("a part header has no colon".into()))?;
             if k.trim().eq_ignore_ascii_case("content-disposition") {
                 name = disposition_param(v, "name");
                 filename = disposition_param(v, "filename");
@@ -431,12 +480,27 @@ pub fn reason_phrase(status: u16) -> &'static str {
 }
 
 /// Writes a complete response with `Content-Length`.
-pub fn write_response<W: Write>(w: &mut W, status: u16, content_type: &str, extra: &[(&str, String)], body: &[u8], keep_alive: bool) -> std::io::Result<()> {
-    let mut head = format!("HTTP/1.1 {status} {}\r\nContent-Type: {content_type}\r\nContent-Length: {}\r\n", reason_phrase(status), body.len());
+pub fn write_response<W: Write>(
+    w: &mut W,
+    status: u16,
+    content_type: &str,
+    extra: &[(&str, String)],
+    body: &[u8],
+    keep_alive: bool,
+) -> std::io::Result<()> {
+    let mut head = format!(
+        "HTTP/1.1 {status} {}\r\nContent-Type: {content_type}\r\nContent-Length: {}\r\n",
+        reason_phrase(status),
+        body.len()
+    );
     for (k, v) in extra {
         head.push_str(&format!("{k}: {v}\r\n"));
     }
-    head.push_str(if keep_alive { "Connection: keep-alive\r\n\r\n" } else { "Connection: close\r\n\r\n" });
+    head.push_str(if keep_alive {
+        "Connection: keep-alive\r\n\r\n"
+    } else {
+        "Connection: close\r\n\r\n"
+    });
     w.write_all(head.as_bytes())?;
     w.write_all(body)?;
     w.flush()
@@ -501,7 +565,19 @@ mod tests {
         assert_eq!((parts[0].name.as_str(), parts[0].filename.as_deref()), ("left", Some("l.png")));
         assert_eq!(&body[parts[1].range.clone()], b"42");
         assert!(parse_multipart(b"nothing", "XyZ", &HttpLimits::default()).is_err());
-        assert!(parse_multipart(b"--XyZ\r\nContent-Disposition: form-data; name=\"a\"\r\n\r\nno end", "XyZ", &HttpLimits::default()).is_err());
-        assert!(multipart_boundary("application/json").unwrap_err().to_string().contains("multipart/form-data"));
+        assert!(
+            parse_multipart(
+                b"--XyZ\r\nContent-Disposition: form-data; name=\"a\"\r\n\r\nno end",
+                "XyZ",
+                &HttpLimits::default()
+            )
+            .is_err()
+        );
+        assert!(
+            multipart_boundary("application/json")
+                .unwrap_err()
+                .to_string()
+                .contains("multipart/form-data")
+        );
     }
 }

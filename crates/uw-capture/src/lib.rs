@@ -51,7 +51,9 @@ pub mod source;
 
 pub use error::{CaptureError, Result};
 pub use pairing::{Pairer, PairingOptions, PairingStats, Unpaired};
-pub use process::{FrameRecord, ProcessOptions, ProcessProgress, ProcessSummary, process, process_file};
+pub use process::{
+    FrameRecord, ProcessOptions, ProcessProgress, ProcessSummary, process, process_file,
+};
 pub use reader::{Damage, ReadOptions, RecordingReader};
 pub use sink::{FolderSink, FrameOutput, McapSink, SinkOptions};
-pub use source::{Frame, FolderSource, ImagePayload, McapSource, SourceEvent, SourceOptions};
+pub use source::{FolderSource, Frame, ImagePayload, McapSource, SourceEvent, SourceOptions};

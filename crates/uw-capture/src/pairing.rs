@@ -105,7 +105,11 @@ impl PairingStats {
     /// As JSON: `{"left_frames", "right_frames", "pairs", "unpaired", "unpaired_by_reason":
     /// {"left/no-partner": n, ...}, "unpaired_examples": [...]}`.
     pub fn to_json(&self) -> serde_json::Value {
-        let by: serde_json::Map<String, serde_json::Value> = self.unpaired.iter().map(|((s, r), n)| (format!("{s}/{r}"), serde_json::json!(n))).collect();
+        let by: serde_json::Map<String, serde_json::Value> = self
+            .unpaired
+            .iter()
+            .map(|((s, r), n)| (format!("{s}/{r}"), serde_json::json!(n)))
+            .collect();
         let ex: Vec<_> = self.examples.iter().map(|f| serde_json::json!({"camera": f.side.name(), "stamp_ns": f.stamp_ns, "reason": f.reason.name()})).collect();
         serde_json::json!({
             "left_frames": self.left_frames,
@@ -146,7 +150,13 @@ pub struct Pairer<T> {
 impl<T> Pairer<T> {
     /// An empty pairer.
     pub fn new(options: PairingOptions) -> Self {
-        Pairer { options, left: VecDeque::new(), right: VecDeque::new(), last: [None, None], stats: PairingStats::default() }
+        Pairer {
+            options,
+            left: VecDeque::new(),
+            right: VecDeque::new(),
+            last: [None, None],
+            stats: PairingStats::default(),
+        }
     }
 
     /// The counts so far.
@@ -188,7 +198,10 @@ impl<T> Pairer<T> {
     /// No more frames: pairs what can still be paired and counts the rest as unpaired.
     pub fn finish(mut self) -> (Vec<Paired<T>>, PairingStats) {
         let pairs = self.settle(true);
-        for (side, q) in [(Side::Left, std::mem::take(&mut self.left)), (Side::Right, std::mem::take(&mut self.right))] {
+        for (side, q) in [
+            (Side::Left, std::mem::take(&mut self.left)),
+            (Side::Right, std::mem::take(&mut self.right)),
+        ] {
             for (s, _) in q {
                 self.stats.count(UnpairedFrame { side, stamp_ns: s, reason: Unpaired::NoPartner });
             }
@@ -223,13 +236,21 @@ impl<T> Pairer<T> {
             }
             // A later frame can only be nearer if it is stamped before `partner + d`; the next
             // frame of a camera comes after its current last stamp.
-            let may_improve = |last: Option<u64>, next: Option<u64>, partner: u64| next.is_none() && !at_end && last.is_none_or(|x| x < partner + d);
+            let may_improve = |last: Option<u64>, next: Option<u64>, partner: u64| {
+                next.is_none() && !at_end && last.is_none_or(|x| x < partner + d)
+            };
             if may_improve(self.last[0], next_l, r) || may_improve(self.last[1], next_r, l) {
                 break;
             }
             let (l, lf) = self.left.pop_front().expect("front");
             let (r, rf) = self.right.pop_front().expect("front");
-            out.push(Paired { index: self.stats.pairs, left_ns: l, right_ns: r, left: lf, right: rf });
+            out.push(Paired {
+                index: self.stats.pairs,
+                left_ns: l,
+                right_ns: r,
+                left: lf,
+                right: rf,
+            });
             self.stats.pairs += 1;
         }
         out
@@ -266,7 +287,18 @@ mod tests {
     fn pairs_jittered_streams_and_counts_the_rest() {
         use Side::{Left as L, Right as R};
         let ms = 1_000_000;
-        let frames = [(L, 0), (R, 2 * ms), (L, 33 * ms), (L, 66 * ms), (R, 65 * ms), (R, 99 * ms), (R, 99 * ms), (L, 100 * ms), (L, 90 * ms), (R, 140 * ms)];
+        let frames = [
+            (L, 0),
+            (R, 2 * ms),
+            (L, 33 * ms),
+            (L, 66 * ms),
+            (R, 65 * ms),
+            (R, 99 * ms),
+            (R, 99 * ms),
+            (L, 100 * ms),
+            (L, 90 * ms),
+            (R, 140 * ms),
+        ];
         let (pairs, st) = run(&frames, 10 * ms);
         assert_eq!(pairs, vec![(0, 2 * ms), (66 * ms, 65 * ms), (100 * ms, 99 * ms)]);
         assert_eq!(st.pairs, 3);

@@ -21,7 +21,7 @@
 
 use crate::error::{CaptureError, Result};
 use crate::msgs::{Decoded, ImageLimits};
-use crate::pairing::{Pairer, Paired, PairingOptions, PairingStats};
+use crate::pairing::{Paired, Pairer, PairingOptions, PairingStats};
 use crate::sink::{FolderSink, FrameOutput, McapSink, SinkOptions};
 use crate::source::{Frame, McapSource, SourceEvent, SourceOptions, Truth};
 use image::GrayImage;
@@ -193,7 +193,9 @@ impl ProcessSummary {
     pub fn to_json(&self) -> serde_json::Value {
         let done = self.frames.len() as f64;
         let rmse: Vec<f64> = self.frames.iter().filter_map(|f| f.rmse_mm).collect();
-        let mean = |v: &[f64]| if v.is_empty() { None } else { Some(v.iter().sum::<f64>() / v.len() as f64) };
+        let mean = |v: &[f64]| {
+            if v.is_empty() { None } else { Some(v.iter().sum::<f64>() / v.len() as f64) }
+        };
         let median = |v: &[f64]| {
             let mut s = v.to_vec();
             s.sort_by(f64::total_cmp);
@@ -207,7 +209,8 @@ impl ProcessSummary {
                 e.1 += 1;
             }
         }
-        let stage_mean: serde_json::Map<String, serde_json::Value> = stage.into_iter().map(|(k, (s, n))| (k, serde_json::json!(s / n as f64))).collect();
+        let stage_mean: serde_json::Map<String, serde_json::Value> =
+            stage.into_iter().map(|(k, (s, n))| (k, serde_json::json!(s / n as f64))).collect();
         let failures: Vec<_> = self
             .frames
             .iter()
@@ -258,12 +261,28 @@ fn mask_of(d: Decoded, what: &str) -> Result<GrayImage> {
 /// Decodes a job's images and masks into the pipeline's input.
 pub fn decode_job(job: &PairJob, limits: &ImageLimits) -> Result<StereoInput> {
     let img = |f: &Frame| f.image.decode(limits, &f.origin).and_then(|d| d.into_rgb(&f.origin));
-    let mask = |f: &Option<Frame>| f.as_ref().map(|f| f.image.decode(limits, &f.origin).and_then(|d| mask_of(d, &f.origin))).transpose();
-    Ok(StereoInput { left: img(&job.left)?, right: img(&job.right)?, left_mask: mask(&job.left_mask)?, right_mask: mask(&job.right_mask)? })
+    let mask = |f: &Option<Frame>| {
+        f.as_ref()
+            .map(|f| f.image.decode(limits, &f.origin).and_then(|d| mask_of(d, &f.origin)))
+            .transpose()
+    };
+    Ok(StereoInput {
+        left: img(&job.left)?,
+        right: img(&job.right)?,
+        left_mask: mask(&job.left_mask)?,
+        right_mask: mask(&job.right_mask)?,
+    })
 }
 
 /// The per-frame figures written to `/metrics` and kept in [`FrameRecord`].
-pub fn frame_record(job_index: u64, left_ns: u64, right_ns: u64, recon: &Reconstruction, scores: Option<&Scores>, extra: &[(&str, f64)]) -> FrameRecord {
+pub fn frame_record(
+    job_index: u64,
+    left_ns: u64,
+    right_ns: u64,
+    recon: &Reconstruction,
+    scores: Option<&Scores>,
+    extra: &[(&str, f64)],
+) -> FrameRecord {
     let mut stage_seconds: BTreeMap<String, f64> = recon.timings.iter().cloned().collect();
     for (k, v) in extra {
         stage_seconds.insert(k.to_string(), *v);
@@ -286,11 +305,19 @@ pub fn frame_record(job_index: u64, left_ns: u64, right_ns: u64, recon: &Reconst
 }
 
 /// Scores a reconstruction against the job's truth (`None` without truth).
-pub fn score_job(recon: &Reconstruction, truth_disparity: Option<&FloatImage>, truth_mesh: Option<&TriMesh>) -> Result<Option<Scores>> {
+pub fn score_job(
+    recon: &Reconstruction,
+    truth_disparity: Option<&FloatImage>,
+    truth_mesh: Option<&TriMesh>,
+) -> Result<Option<Scores>> {
     if truth_disparity.is_none() && truth_mesh.is_none() {
         return Ok(None);
     }
-    let gt = GroundTruth { disparity: truth_disparity.cloned(), mesh: truth_mesh.cloned(), depth_m: None };
+    let gt = GroundTruth {
+        disparity: truth_disparity.cloned(),
+        mesh: truth_mesh.cloned(),
+        depth_m: None,
+    };
     Ok(Some(uw_eval::score(recon, &gt)?))
 }
 
@@ -394,7 +421,11 @@ impl Assembler {
         // A pair is complete once the stream has moved past it (its masks and truth, written
         // around its images, have been seen).
         if let Some(s) = stamp {
-            while self.pending.front().is_some_and(|p| p.left_ns.max(p.right_ns).saturating_add(self.tolerance) < s) {
+            while self
+                .pending
+                .front()
+                .is_some_and(|p| p.left_ns.max(p.right_ns).saturating_add(self.tolerance) < s)
+            {
                 let p = self.pending.pop_front().expect("front");
                 if !self.send(p, tx) {
                     return false;
@@ -445,7 +476,10 @@ where
     let (job_tx, job_rx) = sync_channel::<PairJob>(q);
     let (res_tx, res_rx) = sync_channel::<(PairJob, Result<(Reconstruction, f64)>)>(q);
     let end = opts.max_pairs.map_or(u64::MAX, |n| opts.first_pair.saturating_add(n));
-    let mut summary = ProcessSummary { matcher: opts.pipeline.estimator.name().to_string(), ..Default::default() };
+    let mut summary = ProcessSummary {
+        matcher: opts.pipeline.estimator.name().to_string(),
+        ..Default::default()
+    };
     let mut rig_attached = false;
     let mut first_error: Option<CaptureError> = None;
     let report = std::thread::scope(|scope| -> Result<ReadReport> {
@@ -473,7 +507,8 @@ where
                     }
                 }
                 if open {
-                    let (rest, stats) = std::mem::replace(&mut a.pairer, Pairer::new(opts.pairing)).finish();
+                    let (rest, stats) =
+                        std::mem::replace(&mut a.pairer, Pairer::new(opts.pairing)).finish();
                     a.pending.extend(rest);
                     a.report.pairing = stats;
                     while let Some(p) = a.pending.pop_front() {
@@ -498,14 +533,30 @@ where
             let rec = match res {
                 Ok((recon, decode_s)) => {
                     let ts = Instant::now();
-                    let scores = if opts.score { score_job(&recon, job.truth_disparity.as_ref(), job.truth_mesh.as_ref()) } else { Ok(None) };
+                    let scores = if opts.score {
+                        score_job(&recon, job.truth_disparity.as_ref(), job.truth_mesh.as_ref())
+                    } else {
+                        Ok(None)
+                    };
                     let score_s = ts.elapsed().as_secs_f64();
                     match scores {
                         Ok(scores) => {
-                            let mut rec = frame_record(job.index, job.left_ns, job.right_ns, &recon, scores.as_ref(), &[("decode", decode_s), ("score", score_s)]);
+                            let mut rec = frame_record(
+                                job.index,
+                                job.left_ns,
+                                job.right_ns,
+                                &recon,
+                                scores.as_ref(),
+                                &[("decode", decode_s), ("score", score_s)],
+                            );
                             let tw = Instant::now();
                             let metrics = serde_json::to_value(&rec).unwrap_or_default();
-                            let out = FrameOutput { index: job.index, stamp_ns: job.left_ns, recon: &recon, metrics: &metrics };
+                            let out = FrameOutput {
+                                index: job.index,
+                                stamp_ns: job.left_ns,
+                                recon: &recon,
+                                metrics: &metrics,
+                            };
                             let written = (|| -> Result<()> {
                                 if let Some(s) = sink.as_deref_mut() {
                                     if !rig_attached && let Some(rig) = &job.rig {
@@ -532,7 +583,12 @@ where
                 }
                 Err(e) => failed_record(&job, e.to_string()),
             };
-            let p = ProcessProgress { done: summary.frames.len() as u64 + 1, failed: summary.failed() + rec.error.is_some() as u64, expected: None, elapsed_s: t0.elapsed().as_secs_f64() };
+            let p = ProcessProgress {
+                done: summary.frames.len() as u64 + 1,
+                failed: summary.failed() + rec.error.is_some() as u64,
+                expected: None,
+                elapsed_s: t0.elapsed().as_secs_f64(),
+            };
             progress(&p, Some(&rec));
             summary.frames.push(rec);
         }
@@ -573,7 +629,11 @@ fn failed_record(job: &PairJob, reason: String) -> FrameRecord {
 
 /// The compute stage: decode, check the rig, reconstruct. A pair without a rig fails the run
 /// (nothing can be reconstructed without one).
-fn compute_loop(rx: Receiver<PairJob>, tx: SyncSender<(PairJob, Result<(Reconstruction, f64)>)>, opts: &ProcessOptions) -> Result<()> {
+fn compute_loop(
+    rx: Receiver<PairJob>,
+    tx: SyncSender<(PairJob, Result<(Reconstruction, f64)>)>,
+    opts: &ProcessOptions,
+) -> Result<()> {
     for job in rx.iter() {
         let Some(rig) = job.rig.clone() else {
             return Err(CaptureError::Input(
@@ -602,7 +662,13 @@ pub fn process_file(
 ) -> Result<ProcessSummary> {
     let source = McapSource::open(input, opts.source.clone())?;
     let mut sink = output.map(|p| McapSink::create(p, opts.sink)).transpose()?;
-    let summary = process(source, |s| s.reader().damage().map(|d| d.to_string()), sink.as_mut(), opts, progress)?;
+    let summary = process(
+        source,
+        |s| s.reader().damage().map(|d| d.to_string()),
+        sink.as_mut(),
+        opts,
+        progress,
+    )?;
     if let Some(s) = sink {
         s.finish()?;
     }

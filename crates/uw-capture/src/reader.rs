@@ -119,7 +119,11 @@ impl fmt::Display for Damage {
         if let Some(n) = self.file_len {
             write!(f, " of {n}")?;
         }
-        write!(f, " ({}); read up to there: {} intact messages", self.reason, self.messages_before)?;
+        write!(
+            f,
+            " ({}); read up to there: {} intact messages",
+            self.reason, self.messages_before
+        )?;
         if let Some((topic, t)) = &self.last_message {
             write!(f, ", the last on {topic} at {t} ns")?;
         }
@@ -151,7 +155,11 @@ pub struct RecordingReader<R> {
 
 impl<R> fmt::Debug for RecordingReader<R> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.debug_struct("RecordingReader").field("path", &self.path).field("messages", &self.messages).field("damage", &self.damage).finish()
+        f.debug_struct("RecordingReader")
+            .field("path", &self.path)
+            .field("messages", &self.messages)
+            .field("damage", &self.damage)
+            .finish()
     }
 }
 
@@ -160,7 +168,8 @@ impl RecordingReader<std::io::BufReader<std::fs::File>> {
     pub fn open(path: &Path, options: ReadOptions) -> Result<Self> {
         let f = std::fs::File::open(path).map_err(|e| CaptureError::io(path, e))?;
         let len = f.metadata().ok().map(|m| m.len());
-        let mut r = RecordingReader::new(std::io::BufReader::with_capacity(1 << 20, f), path, options);
+        let mut r =
+            RecordingReader::new(std::io::BufReader::with_capacity(1 << 20, f), path, options);
         r.file_len = len;
         Ok(r)
     }
@@ -222,15 +231,23 @@ impl<R: Read> RecordingReader<R> {
             return Ok(None);
         }
         check_string_lengths(opcode, data)?;
-        let rec = mcap::parse_record(opcode, data).map_err(|e| format!("a corrupt record (opcode {opcode:#04x}): {e}"))?;
+        let rec = mcap::parse_record(opcode, data)
+            .map_err(|e| format!("a corrupt record (opcode {opcode:#04x}): {e}"))?;
         Ok(match rec {
             Record::Schema { header, data } => {
                 self.schemas.insert(header.id, (header.name, header.encoding, data.into_owned()));
                 None
             }
             Record::Channel(c) => {
-                let (schema_name, schema_encoding, schema_data) = self.schemas.get(&c.schema_id).cloned().unwrap_or_default();
-                let info = ChannelInfo { topic: c.topic, message_encoding: c.message_encoding, schema_name, schema_encoding, schema_data };
+                let (schema_name, schema_encoding, schema_data) =
+                    self.schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                let info = ChannelInfo {
+                    topic: c.topic,
+                    message_encoding: c.message_encoding,
+                    schema_name,
+                    schema_encoding,
+                    schema_data,
+                };
                 self.channels.insert(c.id, Arc::new(info));
                 None
             }
@@ -238,15 +255,36 @@ impl<R: Read> RecordingReader<R> {
                 Some(ch) => {
                     self.messages += 1;
                     self.last = Some((ch.topic.clone(), header.log_time));
-                    Some(Item::Message(McapMessage { channel: ch.clone(), log_time: header.log_time, publish_time: header.publish_time, data: data.into_owned() }))
+                    Some(Item::Message(McapMessage {
+                        channel: ch.clone(),
+                        log_time: header.log_time,
+                        publish_time: header.publish_time,
+                        data: data.into_owned(),
+                    }))
                 }
-                None => Some(Item::Skipped { reason: format!("a message at {} ns on channel {} that was never declared", header.log_time, header.channel_id) }),
+                None => Some(Item::Skipped {
+                    reason: format!(
+                        "a message at {} ns on channel {} that was never declared",
+                        header.log_time, header.channel_id
+                    ),
+                }),
             },
             Record::Attachment { header, data, .. } => {
                 if data.len() > self.options.max_attachment_bytes {
-                    Some(Item::Skipped { reason: format!("attachment {:?} of {} bytes is above the {} byte limit", header.name, data.len(), self.options.max_attachment_bytes) })
+                    Some(Item::Skipped {
+                        reason: format!(
+                            "attachment {:?} of {} bytes is above the {} byte limit",
+                            header.name,
+                            data.len(),
+                            self.options.max_attachment_bytes
+                        ),
+                    })
                 } else {
-                    Some(Item::Attachment(Attachment { name: header.name, media_type: header.media_type, data: data.into_owned() }))
+                    Some(Item::Attachment(Attachment {
+                        name: header.name,
+                        media_type: header.media_type,
+                        data: data.into_owned(),
+                    }))
                 }
             }
             Record::DataEnd(_) => {
@@ -262,8 +300,17 @@ impl<R: Read> RecordingReader<R> {
 /// against the record's size before the record is parsed: `mcap`'s parser reserves a string's
 /// claimed length before reading it, so a corrupt length must not get that far.
 fn check_string_lengths(opcode: u8, data: &[u8]) -> std::result::Result<(), String> {
-    let too_long = || format!("a corrupt record (opcode {opcode:#04x}): a length field runs past the record's {} bytes", data.len());
-    let u32_at = |o: usize| data.get(o..o + 4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize).ok_or_else(too_long);
+    let too_long = || {
+        format!(
+            "a corrupt record (opcode {opcode:#04x}): a length field runs past the record's {} bytes",
+            data.len()
+        )
+    };
+    let u32_at = |o: usize| {
+        data.get(o..o + 4)
+            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize)
+            .ok_or_else(too_long)
+    };
     // Skips a u32-length-prefixed field at `o` that must end by `end`; returns its end.
     let field = |o: usize, end: usize| -> std::result::Result<usize, String> {
         let n = u32_at(o)?;
@@ -315,7 +362,10 @@ impl<R: Read> Iterator for RecordingReader<R> {
             // linear_reader.rs, found by our fuzzer; release builds wrap instead). Such a panic
             // is the damage of this recording: reading stops there and says so.
             let reader = &mut self.reader;
-            let event = match std::panic::catch_unwind(std::panic::AssertUnwindSafe(move || { let r = reader; r.next_event() })) {
+            let event = match std::panic::catch_unwind(std::panic::AssertUnwindSafe(move || {
+                let r = reader;
+                r.next_event()
+            })) {
                 Ok(None) => {
                     self.done = true;
                     return None;
@@ -376,18 +426,34 @@ mod tests {
     pub(crate) fn sample(n: u64, chunk: u64) -> Vec<u8> {
         let mut out = Cursor::new(Vec::new());
         {
-            let opts = mcap::WriteOptions::new().compression(Some(mcap::Compression::Zstd)).chunk_size(Some(chunk));
+            let opts = mcap::WriteOptions::new()
+                .compression(Some(mcap::Compression::Zstd))
+                .chunk_size(Some(chunk));
             let mut w = mcap::Writer::with_options(&mut out, opts).unwrap();
             let s = w.add_schema("test.Thing", "jsonschema", b"{}").unwrap();
             let a = w.add_channel(s, "/a", "json", &BTreeMap::new()).unwrap();
             let b = w.add_channel(s, "/b", "json", &BTreeMap::new()).unwrap();
-            w.attach(&mcap::Attachment { log_time: 0, create_time: 0, name: "rig.json".into(), media_type: "application/json".into(), data: b"{}".as_slice().into() })
-                .unwrap();
+            w.attach(&mcap::Attachment {
+                log_time: 0,
+                create_time: 0,
+                name: "rig.json".into(),
+                media_type: "application/json".into(),
+                data: b"{}".as_slice().into(),
+            })
+            .unwrap();
             for i in 0..n {
                 let ch = if i % 2 == 0 { a } else { b };
                 let payload = format!("{{\"i\":{i},\"pad\":\"{}\"}}", "x".repeat(200));
-                w.write_to_known_channel(&mcap::records::MessageHeader { channel_id: ch, sequence: i as u32, log_time: 1000 + i, publish_time: 1000 + i }, payload.as_bytes())
-                    .unwrap();
+                w.write_to_known_channel(
+                    &mcap::records::MessageHeader {
+                        channel_id: ch,
+                        sequence: i as u32,
+                        log_time: 1000 + i,
+                        publish_time: 1000 + i,
+                    },
+                    payload.as_bytes(),
+                )
+                .unwrap();
             }
             w.finish().unwrap();
         }
@@ -395,7 +461,8 @@ mod tests {
     }
 
     fn read_all(bytes: &[u8]) -> (Vec<Item>, Option<Damage>, bool) {
-        let mut r = RecordingReader::new(Cursor::new(bytes), Path::new("t.mcap"), ReadOptions::default());
+        let mut r =
+            RecordingReader::new(Cursor::new(bytes), Path::new("t.mcap"), ReadOptions::default());
         let items: Vec<Item> = r.by_ref().collect();
         (items, r.damage().cloned(), r.complete())
     }
@@ -405,9 +472,13 @@ mod tests {
     fn reads_every_message_and_attachment() {
         let (items, damage, complete) = read_all(&sample(50, 2000));
         assert!(damage.is_none() && complete);
-        let msgs: Vec<&McapMessage> = items.iter().filter_map(|i| if let Item::Message(m) = i { Some(m) } else { None }).collect();
+        let msgs: Vec<&McapMessage> = items
+            .iter()
+            .filter_map(|i| if let Item::Message(m) = i { Some(m) } else { None })
+            .collect();
         assert_eq!(msgs.len(), 50);
-        assert!(msgs.iter().enumerate().all(|(i, m)| m.log_time == 1000 + i as u64 && m.channel.topic == if i % 2 == 0 { "/a" } else { "/b" }));
+        assert!(msgs.iter().enumerate().all(|(i, m)| m.log_time == 1000 + i as u64
+            && m.channel.topic == if i % 2 == 0 { "/a" } else { "/b" }));
         assert!(items.iter().any(|i| matches!(i, Item::Attachment(a) if a.name == "rig.json")));
     }
 
@@ -420,10 +491,21 @@ mod tests {
         let (all, _, _) = read_all(&full);
         for cut in (9..full.len()).step_by(997) {
             let (items, damage, _) = read_all(&full[..cut]);
-            assert!(items.len() <= all.len() && items[..] == all[..items.len()], "cut {cut}: not a prefix");
-            let d = damage.unwrap_or_else(|| panic!("cut {cut} of {}: no damage reported", full.len()));
-            assert!(d.offset <= cut as u64 && d.offset + 4000 + 65536 >= cut as u64, "cut {cut}: offset {}", d.offset);
-            assert_eq!(d.messages_before as usize, items.iter().filter(|i| matches!(i, Item::Message(_))).count());
+            assert!(
+                items.len() <= all.len() && items[..] == all[..items.len()],
+                "cut {cut}: not a prefix"
+            );
+            let d =
+                damage.unwrap_or_else(|| panic!("cut {cut} of {}: no damage reported", full.len()));
+            assert!(
+                d.offset <= cut as u64 && d.offset + 4000 + 65536 >= cut as u64,
+                "cut {cut}: offset {}",
+                d.offset
+            );
+            assert_eq!(
+                d.messages_before as usize,
+                items.iter().filter(|i| matches!(i, Item::Message(_))).count()
+            );
             assert!(d.to_string().contains("damaged at about byte"), "{d}");
         }
     }

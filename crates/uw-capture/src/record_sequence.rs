@@ -43,7 +43,12 @@ pub struct SequenceSummary {
 
 /// Renders every frame of `spec` with `rig` and writes the recording to `path`; `progress`
 /// gets the number of frames done.
-pub fn write_sequence(spec: &SequenceSpec, rig: &Rig, path: &Path, progress: &mut dyn FnMut(usize)) -> Result<SequenceSummary> {
+pub fn write_sequence(
+    spec: &SequenceSpec,
+    rig: &Rig,
+    path: &Path,
+    progress: &mut dyn FnMut(usize),
+) -> Result<SequenceSummary> {
     spec.validate()?;
     let stamps = spec.stamps();
     let t0 = Instant::now();
@@ -59,28 +64,57 @@ pub fn write_sequence(spec: &SequenceSpec, rig: &Rig, path: &Path, progress: &mu
         let nominal = spec.start_ns + (i as f64 * 1e9 / spec.fps).round() as u64;
         if i == 0 {
             sink.attach_rig(&r.rig, nominal)?;
-            let rect = r.rectifier.as_ref().ok_or_else(|| CaptureError::Input("the simulator did not rectify its render".into()))?;
+            let rect = r.rectifier.as_ref().ok_or_else(|| {
+                CaptureError::Input("the simulator did not rectify its render".into())
+            })?;
             let (cl, cr) = msgs::calibration_messages(&rect.rect, nominal);
             sink.log("/left/calibration", &cl, nominal)?;
             sink.log("/right/calibration", &cr, nominal)?;
         }
         if let Some(t) = st.left_ns {
-            sink.log("/left/mask", &png(DynamicImage::ImageLuma8(r.mask.clone()), t, "camera_left")?, t)?;
+            sink.log(
+                "/left/mask",
+                &png(DynamicImage::ImageLuma8(r.mask.clone()), t, "camera_left")?,
+                t,
+            )?;
             if let Some(d) = &r.disparity {
                 sink.log("/truth/disparity", &msgs::raw_f32(d, t, "rectified_left"), t)?;
             }
-            sink.log("/truth/mesh", &msgs::scene_update(&r.mesh, "fish_truth", t, "camera_left", [0.3, 0.8, 0.4, 0.6]), t)?;
-            let tf = FrameTransforms { transforms: vec![msgs::frame_transform("camera_left", "fish", &f.left_from_fish, t)] };
+            sink.log(
+                "/truth/mesh",
+                &msgs::scene_update(&r.mesh, "fish_truth", t, "camera_left", [0.3, 0.8, 0.4, 0.6]),
+                t,
+            )?;
+            let tf = FrameTransforms {
+                transforms: vec![msgs::frame_transform(
+                    "camera_left",
+                    "fish",
+                    &f.left_from_fish,
+                    t,
+                )],
+            };
             sink.log("/truth/pose", &tf, t)?;
             let meta = serde_json::json!({"index": i, "time_s": f.time_s, "wave_phase": f.wave_phase, "left_stamp_ns": st.left_ns, "right_stamp_ns": st.right_ns});
             sink.log_json("/truth/frame", "uw.SequenceFrame", &meta, t)?;
-            sink.log("/left/image", &png(DynamicImage::ImageRgb8(r.left.clone()), t, "camera_left")?, t)?;
+            sink.log(
+                "/left/image",
+                &png(DynamicImage::ImageRgb8(r.left.clone()), t, "camera_left")?,
+                t,
+            )?;
         } else {
             dropped_left += 1;
         }
         if let Some(t) = st.right_ns {
-            sink.log("/right/mask", &png(DynamicImage::ImageLuma8(r.mask_right.clone()), t, "camera_right")?, t)?;
-            sink.log("/right/image", &png(DynamicImage::ImageRgb8(r.right.clone()), t, "camera_right")?, t)?;
+            sink.log(
+                "/right/mask",
+                &png(DynamicImage::ImageLuma8(r.mask_right.clone()), t, "camera_right")?,
+                t,
+            )?;
+            sink.log(
+                "/right/image",
+                &png(DynamicImage::ImageRgb8(r.right.clone()), t, "camera_right")?,
+                t,
+            )?;
         } else {
             dropped_right += 1;
         }
@@ -89,5 +123,14 @@ pub fn write_sequence(spec: &SequenceSpec, rig: &Rig, path: &Path, progress: &mu
     let messages = sink.messages();
     let path = sink.finish()?;
     let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
-    Ok(SequenceSummary { path, frames: stamps.len(), dropped_left, dropped_right, messages, bytes, render_seconds, seconds: t0.elapsed().as_secs_f64() })
+    Ok(SequenceSummary {
+        path,
+        frames: stamps.len(),
+        dropped_left,
+        dropped_right,
+        messages,
+        bytes,
+        render_seconds,
+        seconds: t0.elapsed().as_secs_f64(),
+    })
 }

@@ -24,7 +24,9 @@ pub fn recover(path: &Path) -> Result<Option<Recovery>> {
     if r.complete() {
         return Ok(None);
     }
-    let damage = r.damage().map(|d| d.to_string()).unwrap_or_else(|| format!("{}: the recording ends without its data end record", path.display()));
+    let damage = r.damage().map(|d| d.to_string()).unwrap_or_else(|| {
+        format!("{}: the recording ends without its data end record", path.display())
+    });
     let tmp = path.with_extension("mcap.recovering");
     let mut sink = McapSink::create(&tmp, SinkOptions::default())?;
     let mut reader = RecordingReader::open(path, ReadOptions::default())?;
@@ -55,7 +57,8 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("uw-recover-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("a.mcap");
-        let mut s = McapSink::create(&p, SinkOptions { chunk_bytes: 1000, ..Default::default() }).unwrap();
+        let mut s =
+            McapSink::create(&p, SinkOptions { chunk_bytes: 1000, ..Default::default() }).unwrap();
         for i in 0..100u64 {
             s.log_json("/m", "t", &serde_json::json!({"i": i, "pad": "x".repeat(100)}), i).unwrap();
         }

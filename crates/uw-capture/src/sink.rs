@@ -102,7 +102,10 @@ pub struct McapSink {
 
 impl std::fmt::Debug for McapSink {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("McapSink").field("path", &self.path).field("messages", &self.messages).finish()
+        f.debug_struct("McapSink")
+            .field("path", &self.path)
+            .field("messages", &self.messages)
+            .finish()
     }
 }
 
@@ -122,8 +125,11 @@ impl McapSink {
             .chunk_size(Some(options.chunk_bytes))
             .profile("")
             .library(concat!("uw-capture ", env!("CARGO_PKG_VERSION")));
-        let writer = mcap::Writer::with_options(std::io::BufWriter::with_capacity(1 << 20, SyncedFile { file }), opts)
-            .map_err(|e| mcap_err(path, "cannot start the recording", e))?;
+        let writer = mcap::Writer::with_options(
+            std::io::BufWriter::with_capacity(1 << 20, SyncedFile { file }),
+            opts,
+        )
+        .map_err(|e| mcap_err(path, "cannot start the recording", e))?;
         Ok(McapSink {
             writer,
             sync_handle,
@@ -149,14 +155,26 @@ impl McapSink {
 
     /// Attaches the rig (`rig.json`, a uw rig file) so the recording can be processed again.
     pub fn attach_rig(&mut self, rig: &Rig, log_time: u64) -> Result<()> {
-        let text = serde_json::to_vec_pretty(rig).map_err(|e| CaptureError::Input(format!("rig does not serialise: {e}")))?;
+        let text = serde_json::to_vec_pretty(rig)
+            .map_err(|e| CaptureError::Input(format!("rig does not serialise: {e}")))?;
         let path = self.path.clone();
         self.writer
-            .attach(&mcap::Attachment { log_time, create_time: log_time, name: "rig.json".into(), media_type: "application/json".into(), data: text.into() })
+            .attach(&mcap::Attachment {
+                log_time,
+                create_time: log_time,
+                name: "rig.json".into(),
+                media_type: "application/json".into(),
+                data: text.into(),
+            })
             .map_err(|e| mcap_err(&path, "cannot write the rig attachment", e))
     }
 
-    fn channel_for(&mut self, topic: &str, schema: (String, String, Vec<u8>), encoding: &str) -> Result<u16> {
+    fn channel_for(
+        &mut self,
+        topic: &str,
+        schema: (String, String, Vec<u8>),
+        encoding: &str,
+    ) -> Result<u16> {
         if let Some(&c) = self.channels.get(topic) {
             return Ok(c);
         }
@@ -165,22 +183,36 @@ impl McapSink {
         let sid = match self.schemas.get(&name) {
             Some(&s) => s,
             None => {
-                let s = self.writer.add_schema(&name, &senc, &data).map_err(|e| mcap_err(&path, "cannot add a schema", e))?;
+                let s = self
+                    .writer
+                    .add_schema(&name, &senc, &data)
+                    .map_err(|e| mcap_err(&path, "cannot add a schema", e))?;
                 self.schemas.insert(name, s);
                 s
             }
         };
-        let c = self.writer.add_channel(sid, topic, encoding, &BTreeMap::new()).map_err(|e| mcap_err(&path, "cannot add a channel", e))?;
+        let c = self
+            .writer
+            .add_channel(sid, topic, encoding, &BTreeMap::new())
+            .map_err(|e| mcap_err(&path, "cannot add a channel", e))?;
         self.channels.insert(topic.to_string(), c);
         Ok(c)
     }
 
     fn write_raw(&mut self, channel: u16, data: &[u8], log_time: u64) -> Result<()> {
         if self.failed {
-            return Err(CaptureError::Mcap { path: self.path.clone(), reason: "an earlier write failed; the recording is closed".into() });
+            return Err(CaptureError::Mcap {
+                path: self.path.clone(),
+                reason: "an earlier write failed; the recording is closed".into(),
+            });
         }
         self.sequence = self.sequence.wrapping_add(1);
-        let header = mcap::records::MessageHeader { channel_id: channel, sequence: self.sequence, log_time, publish_time: log_time };
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: self.sequence,
+            log_time,
+            publish_time: log_time,
+        };
         let path = self.path.clone();
         if let Err(e) = self.writer.write_to_known_channel(&header, data) {
             self.failed = true;
@@ -192,23 +224,36 @@ impl McapSink {
 
     /// Writes one Foxglove message on `topic` (schema from its type).
     pub fn log<T: Encode>(&mut self, topic: &'static str, msg: &T, log_time: u64) -> Result<()> {
-        let schema = T::get_schema().map(|s| (s.name, s.encoding, s.data.into_owned())).unwrap_or_default();
+        let schema =
+            T::get_schema().map(|s| (s.name, s.encoding, s.data.into_owned())).unwrap_or_default();
         let c = self.channel_for(topic, schema, &T::get_message_encoding())?;
         self.write_raw(c, &msgs::encode(msg), log_time)
     }
 
     /// Writes a JSON value on `topic` (schema `schema_name`, an open JSON schema).
-    pub fn log_json(&mut self, topic: &'static str, schema_name: &str, value: &serde_json::Value, log_time: u64) -> Result<()> {
-        let schema = (schema_name.to_string(), "jsonschema".to_string(), br#"{"type":"object"}"#.to_vec());
+    pub fn log_json(
+        &mut self,
+        topic: &'static str,
+        schema_name: &str,
+        value: &serde_json::Value,
+        log_time: u64,
+    ) -> Result<()> {
+        let schema =
+            (schema_name.to_string(), "jsonschema".to_string(), br#"{"type":"object"}"#.to_vec());
         let c = self.channel_for(topic, schema, "json")?;
-        let bytes = serde_json::to_vec(value).map_err(|e| CaptureError::Input(format!("metrics do not serialise: {e}")))?;
+        let bytes = serde_json::to_vec(value)
+            .map_err(|e| CaptureError::Input(format!("metrics do not serialise: {e}")))?;
         self.write_raw(c, &bytes, log_time)
     }
 
     /// Copies a message read from another recording (same topic, schema and time).
     pub fn copy_message(&mut self, m: &crate::reader::McapMessage) -> Result<()> {
         let ch = &m.channel;
-        let c = self.channel_for(&ch.topic, (ch.schema_name.clone(), ch.schema_encoding.clone(), ch.schema_data.clone()), &ch.message_encoding)?;
+        let c = self.channel_for(
+            &ch.topic,
+            (ch.schema_name.clone(), ch.schema_encoding.clone(), ch.schema_data.clone()),
+            &ch.message_encoding,
+        )?;
         self.write_raw(c, &m.data, m.log_time)
     }
 
@@ -216,7 +261,13 @@ impl McapSink {
     pub fn copy_attachment(&mut self, a: &crate::reader::Attachment) -> Result<()> {
         let path = self.path.clone();
         self.writer
-            .attach(&mcap::Attachment { log_time: 0, create_time: 0, name: a.name.clone(), media_type: a.media_type.clone(), data: a.data.clone().into() })
+            .attach(&mcap::Attachment {
+                log_time: 0,
+                create_time: 0,
+                name: a.name.clone(),
+                media_type: a.media_type.clone(),
+                data: a.data.clone().into(),
+            })
             .map_err(|e| mcap_err(&path, "cannot copy an attachment", e))
     }
 
@@ -227,7 +278,11 @@ impl McapSink {
 
     /// Writes an encoded message on its topic.
     pub fn write_encoded(&mut self, m: &Encoded) -> Result<()> {
-        let c = self.channel_for(m.topic, (m.schema_name.clone(), m.schema_encoding.clone(), m.schema_data.clone()), &m.message_encoding)?;
+        let c = self.channel_for(
+            m.topic,
+            (m.schema_name.clone(), m.schema_encoding.clone(), m.schema_data.clone()),
+            &m.message_encoding,
+        )?;
         self.write_raw(c, &m.data, m.log_time)
     }
 
@@ -282,12 +337,26 @@ pub struct Encoded {
 impl Encoded {
     /// A Foxglove message.
     pub fn of<T: Encode>(topic: &'static str, msg: &T, log_time: u64) -> Self {
-        let (schema_name, schema_encoding, schema_data) = T::get_schema().map(|s| (s.name, s.encoding, s.data.into_owned())).unwrap_or_default();
-        Encoded { topic, schema_name, schema_encoding, schema_data, message_encoding: T::get_message_encoding(), data: msgs::encode(msg), log_time }
+        let (schema_name, schema_encoding, schema_data) =
+            T::get_schema().map(|s| (s.name, s.encoding, s.data.into_owned())).unwrap_or_default();
+        Encoded {
+            topic,
+            schema_name,
+            schema_encoding,
+            schema_data,
+            message_encoding: T::get_message_encoding(),
+            data: msgs::encode(msg),
+            log_time,
+        }
     }
 
     /// A JSON message with an open schema named `schema_name`.
-    pub fn json(topic: &'static str, schema_name: &str, value: &serde_json::Value, log_time: u64) -> Self {
+    pub fn json(
+        topic: &'static str,
+        schema_name: &str,
+        value: &serde_json::Value,
+        log_time: u64,
+    ) -> Self {
         Encoded {
             topic,
             schema_name: schema_name.into(),
@@ -308,22 +377,46 @@ pub fn encode_frame(f: &FrameOutput<'_>, options: &SinkOptions) -> Vec<Encoded> 
     let rect = &r.rectification;
     let mut out = Vec::with_capacity(10);
     if options.images {
-        out.push(Encoded::of("/rectified/left", &msgs::raw_rgb(&r.rectified_left, t, "rectified_left"), t));
-        out.push(Encoded::of("/rectified/right", &msgs::raw_rgb(&r.rectified_right, t, "rectified_right"), t));
+        out.push(Encoded::of(
+            "/rectified/left",
+            &msgs::raw_rgb(&r.rectified_left, t, "rectified_left"),
+            t,
+        ));
+        out.push(Encoded::of(
+            "/rectified/right",
+            &msgs::raw_rgb(&r.rectified_right, t, "rectified_right"),
+            t,
+        ));
     }
-    out.push(Encoded::of("/disparity", &msgs::raw_f32(&r.disparity.disparity, t, "rectified_left"), t));
+    out.push(Encoded::of(
+        "/disparity",
+        &msgs::raw_f32(&r.disparity.disparity, t, "rectified_left"),
+        t,
+    ));
     out.push(Encoded::of("/cloud", &msgs::point_cloud(&r.cloud, t, "camera_left"), t));
     if let Some(mesh) = recorded_mesh(r, options.mesh_step) {
-        out.push(Encoded::of("/mesh", &msgs::scene_update(&mesh, "reconstruction", t, "camera_left", [0.8, 0.8, 0.8, 1.0]), t));
+        out.push(Encoded::of(
+            "/mesh",
+            &msgs::scene_update(&mesh, "reconstruction", t, "camera_left", [0.8, 0.8, 0.8, 1.0]),
+            t,
+        ));
     }
     let left_from_rect = UnitQuaternion::from_rotation_matrix(&rect.rect_from_left.inverse());
     let right_rot = UnitQuaternion::from_rotation_matrix(&rect.rect_from_right);
-    let left_from_right = Isometry3::from_parts(Translation3::from(left_from_rect * Vector3::new(rect.baseline_m, 0.0, 0.0)), left_from_rect * right_rot);
+    let left_from_right = Isometry3::from_parts(
+        Translation3::from(left_from_rect * Vector3::new(rect.baseline_m, 0.0, 0.0)),
+        left_from_rect * right_rot,
+    );
     let tf = FrameTransforms {
         transforms: vec![
             msgs::frame_transform("world", "camera_left", &Isometry3::identity(), t),
             msgs::frame_transform("camera_left", "camera_right", &left_from_right, t),
-            msgs::frame_transform("camera_left", "rectified_left", &Isometry3::from_parts(Translation3::identity(), left_from_rect), t),
+            msgs::frame_transform(
+                "camera_left",
+                "rectified_left",
+                &Isometry3::from_parts(Translation3::identity(), left_from_rect),
+                t,
+            ),
         ],
     };
     out.push(Encoded::of("/tf", &tf, t));
@@ -338,7 +431,9 @@ pub fn encode_frame(f: &FrameOutput<'_>, options: &SinkOptions) -> Vec<Encoded> 
 
 fn mcap_err(path: &Path, what: &str, e: mcap::McapError) -> CaptureError {
     let reason = match &e {
-        mcap::McapError::Io(io) if io.raw_os_error() == Some(28) => format!("{what}: the disk is full ({io}); free space or give another output directory"),
+        mcap::McapError::Io(io) if io.raw_os_error() == Some(28) => {
+            format!("{what}: the disk is full ({io}); free space or give another output directory")
+        }
         _ => format!("{what}: {e}"),
     };
     CaptureError::Mcap { path: path.into(), reason }
@@ -352,11 +447,21 @@ pub fn recorded_mesh(r: &Reconstruction, step: u32) -> Option<TriMesh> {
     if step <= 1 {
         return Some(full.clone());
     }
-    let keep: Vec<usize> = (0..r.pixels.len()).filter(|&i| r.pixels[i][0].is_multiple_of(step) && r.pixels[i][1].is_multiple_of(step)).collect();
-    let dc = DisparityCloud { cloud: r.cloud.select(&keep), pixels: keep.iter().map(|&i| r.pixels[i]).collect() };
+    let keep: Vec<usize> = (0..r.pixels.len())
+        .filter(|&i| r.pixels[i][0].is_multiple_of(step) && r.pixels[i][1].is_multiple_of(step))
+        .collect();
+    let dc = DisparityCloud {
+        cloud: r.cloud.select(&keep),
+        pixels: keep.iter().map(|&i| r.pixels[i]).collect(),
+    };
     let d = DisparityMeshOptions::default();
-    let opts = DisparityMeshOptions { max_edge_px: d.max_edge_px * step as f64, max_edge_depth_ratio: d.max_edge_depth_ratio * step as f64 };
-    let mut mesh = mesh_from_disparity(&dc, r.rectified_left.dimensions(), r.rectified_mask.as_ref(), &opts).ok()?;
+    let opts = DisparityMeshOptions {
+        max_edge_px: d.max_edge_px * step as f64,
+        max_edge_depth_ratio: d.max_edge_depth_ratio * step as f64,
+    };
+    let mut mesh =
+        mesh_from_disparity(&dc, r.rectified_left.dimensions(), r.rectified_mask.as_ref(), &opts)
+            .ok()?;
     // Vertices on no triangle are not worth recording.
     let mut used = vec![u32::MAX; mesh.positions.len()];
     let mut next = 0u32;

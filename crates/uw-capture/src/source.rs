@@ -158,7 +158,12 @@ impl McapSource<std::io::BufReader<std::fs::File>> {
 impl<R: Read> McapSource<R> {
     /// A source over any reader (`name` names it in messages).
     pub fn new(source: R, name: &Path, options: SourceOptions) -> Self {
-        McapSource { reader: RecordingReader::new(source, name, options.read), options, calibrations: [None, None], rig_sent: false }
+        McapSource {
+            reader: RecordingReader::new(source, name, options.read),
+            options,
+            calibrations: [None, None],
+            rig_sent: false,
+        }
     }
 
     /// The underlying reader (its damage report once the source is exhausted).
@@ -168,11 +173,14 @@ impl<R: Read> McapSource<R> {
 
     fn role(&self, topic: &str) -> Option<Role> {
         let t = topic.to_ascii_lowercase();
-        for (side, explicit) in [(Side::Left, &self.options.left_topic), (Side::Right, &self.options.right_topic)] {
+        for (side, explicit) in
+            [(Side::Left, &self.options.left_topic), (Side::Right, &self.options.right_topic)]
+        {
             if let Some(name) = explicit
-                && topic == name {
-                    return Some(Role::Image(side));
-                }
+                && topic == name
+            {
+                return Some(Role::Image(side));
+            }
         }
         let side = if t.contains("left") {
             Side::Left
@@ -184,7 +192,8 @@ impl<R: Read> McapSource<R> {
         if t.contains("mask") {
             return Some(Role::Mask(side));
         }
-        let explicit = if side == Side::Left { &self.options.left_topic } else { &self.options.right_topic };
+        let explicit =
+            if side == Side::Left { &self.options.left_topic } else { &self.options.right_topic };
         match explicit {
             Some(_) => None, // another topic is that camera's
             None => Some(Role::Image(side)),
@@ -193,16 +202,24 @@ impl<R: Read> McapSource<R> {
 
     fn image(&self, m: &McapMessage) -> Option<Result<(u64, ImagePayload)>> {
         let what = m.describe();
-        let stamp = |t: Option<&foxglove::messages::Timestamp>| t.map(msgs::nanos).filter(|&n| n > 0).unwrap_or(m.log_time);
+        let stamp = |t: Option<&foxglove::messages::Timestamp>| {
+            t.map(msgs::nanos).filter(|&n| n > 0).unwrap_or(m.log_time)
+        };
         Some(match m.channel.schema_name.as_str() {
-            "foxglove.RawImage" => msgs::decode::<RawImage>(&m.data, &what).map(|r| (stamp(r.timestamp.as_ref()), ImagePayload::Raw(r))),
-            "foxglove.CompressedImage" => {
-                msgs::decode::<CompressedImage>(&m.data, &what).map(|c| (stamp(c.timestamp.as_ref()), ImagePayload::Compressed(c)))
-            }
+            "foxglove.RawImage" => msgs::decode::<RawImage>(&m.data, &what)
+                .map(|r| (stamp(r.timestamp.as_ref()), ImagePayload::Raw(r))),
+            "foxglove.CompressedImage" => msgs::decode::<CompressedImage>(&m.data, &what)
+                .map(|c| (stamp(c.timestamp.as_ref()), ImagePayload::Compressed(c))),
             "sensor_msgs/msg/Image" => {
                 // The stamp is in the header; parse it without decoding the pixels.
-                match msgs::decode_ros2_image(&m.data, &ImageLimits { max_side_px: u32::MAX, max_pixels: u64::MAX }, &what) {
-                    Ok((s, _, _)) => Ok((if s > 0 { s } else { m.log_time }, ImagePayload::Ros2(m.data.clone()))),
+                match msgs::decode_ros2_image(
+                    &m.data,
+                    &ImageLimits { max_side_px: u32::MAX, max_pixels: u64::MAX },
+                    &what,
+                ) {
+                    Ok((s, _, _)) => {
+                        Ok((if s > 0 { s } else { m.log_time }, ImagePayload::Ros2(m.data.clone())))
+                    }
                     Err(e) => Err(e),
                 }
             }
@@ -238,11 +255,19 @@ impl<R: Read> McapSource<R> {
                 })
             } else if schema == "foxglove.SceneUpdate" {
                 msgs::decode::<SceneUpdate>(&m.data, &what).and_then(|u| {
-                    let stamp = u.entities.first().and_then(|e| e.timestamp.as_ref()).map(msgs::nanos).unwrap_or(m.log_time);
+                    let stamp = u
+                        .entities
+                        .first()
+                        .and_then(|e| e.timestamp.as_ref())
+                        .map(msgs::nanos)
+                        .unwrap_or(m.log_time);
                     Ok((stamp, Truth::Mesh(msgs::mesh_from_scene_update(&u, &what)?)))
                 })
             } else {
-                Err(CaptureError::decode(&what, format!("unexpected schema {schema:?} for ground truth")))
+                Err(CaptureError::decode(
+                    &what,
+                    format!("unexpected schema {schema:?} for ground truth"),
+                ))
             };
             return Some(match truth {
                 Ok((stamp_ns, truth)) => SourceEvent::Truth { stamp_ns, truth: Box::new(truth) },
@@ -264,7 +289,9 @@ impl<R: Read> McapSource<R> {
         if self.rig_sent {
             return None;
         }
-        let (Some(l), Some(r)) = (&self.calibrations[0], &self.calibrations[1]) else { return None };
+        let (Some(l), Some(r)) = (&self.calibrations[0], &self.calibrations[1]) else {
+            return None;
+        };
         Some(match msgs::stereo_from_calibrations(l, r, None) {
             Ok(c) => {
                 self.rig_sent = true;
@@ -328,7 +355,9 @@ impl FolderSource {
             let p = e.map_err(|e| CaptureError::io(dir, e))?.path();
             let Some(name) = p.file_name().and_then(|n| n.to_str()) else { continue };
             let Some(stem) = name.strip_suffix(".png") else { continue };
-            for (prefix, kind) in [("mask_left_", 2u8), ("mask_right_", 3), ("left_", 0), ("right_", 1)] {
+            for (prefix, kind) in
+                [("mask_left_", 2u8), ("mask_right_", 3), ("left_", 0), ("right_", 1)]
+            {
                 if let Some(num) = stem.strip_prefix(prefix) {
                     if let Ok(n) = num.parse::<u64>() {
                         files.push((n, kind, p.clone()));
@@ -338,7 +367,10 @@ impl FolderSource {
             }
         }
         if !files.iter().any(|f| f.1 == 0) {
-            return Err(CaptureError::Input(format!("{}: no left_NNN.png images; a folder source holds left_NNN.png / right_NNN.png pairs", dir.display())));
+            return Err(CaptureError::Input(format!(
+                "{}: no left_NNN.png images; a folder source holds left_NNN.png / right_NNN.png pairs",
+                dir.display()
+            )));
         }
         // Masks before their images, left before right, in frame order.
         files.sort_by_key(|f| (f.0, [2, 3, 0, 1][f.1 as usize]));
@@ -361,7 +393,12 @@ impl Iterator for FolderSource {
         };
         let side = if kind % 2 == 0 { Side::Left } else { Side::Right };
         let stamp_ns = (n as f64 * 1e9 / self.fps).round() as u64;
-        let f = Frame { side, stamp_ns, origin: path.display().to_string(), image: ImagePayload::Png(bytes) };
+        let f = Frame {
+            side,
+            stamp_ns,
+            origin: path.display().to_string(),
+            image: ImagePayload::Png(bytes),
+        };
         Some(if kind >= 2 { SourceEvent::Mask(f) } else { SourceEvent::Frame(f) })
     }
 }

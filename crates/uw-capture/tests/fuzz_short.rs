@@ -13,11 +13,25 @@ use uw_capture::fuzz::{FuzzOptions, Target, run};
 static ALLOC: Counting = Counting;
 
 fn check(target: Target, cap_bytes: usize) {
-    let r = run(target, &FuzzOptions { inputs: 3000, seed: 7, slow_s: 2.0 }, &mut |_| {}, &|f: &mut dyn FnMut() -> bool| peak_during(f));
+    let r = run(
+        target,
+        &FuzzOptions { inputs: 3000, seed: 7, slow_s: 2.0 },
+        &mut |_| {},
+        &|f: &mut dyn FnMut() -> bool| peak_during(f),
+    );
     assert_eq!(r.panics, 0, "{:?}", r.findings.iter().map(|f| &f.what).collect::<Vec<_>>());
     assert!(r.findings.is_empty(), "{:?}", r.findings.iter().map(|f| &f.what).collect::<Vec<_>>());
-    assert!(r.accepted > 0 && r.refused > 0, "the seeds pass and mutations are refused: {:?}", r.to_json());
-    assert!(r.peak_bytes < cap_bytes, "{}: peak heap growth {} bytes per input", target.name(), r.peak_bytes);
+    assert!(
+        r.accepted > 0 && r.refused > 0,
+        "the seeds pass and mutations are refused: {:?}",
+        r.to_json()
+    );
+    assert!(
+        r.peak_bytes < cap_bytes,
+        "{}: peak heap growth {} bytes per input",
+        target.name(),
+        r.peak_bytes
+    );
 }
 
 /// The MCAP reader with message and image decoding: no panic, at most 32 MiB per input (the

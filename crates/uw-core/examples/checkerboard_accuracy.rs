@@ -8,9 +8,7 @@
 use nalgebra::Vector2;
 use uw_core::calib::checkerboard::{DetectOptions, detect_checkerboard};
 use uw_core::presets::builtin_rig;
-use uw_sim::{
-    CalibSetSpec, CalibTruth, Checkerboard, RenderEffects, render_calibration_set,
-};
+use uw_sim::{CalibSetSpec, CalibTruth, Checkerboard, RenderEffects, render_calibration_set};
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();

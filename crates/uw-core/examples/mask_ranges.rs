@@ -17,9 +17,9 @@
 
 use image::{GrayImage, Luma};
 use std::time::Instant;
-use uw_core::stereo::metrics::disparity_metrics;
 use uw_core::presets::builtin_rig;
 use uw_core::rectify::Side;
+use uw_core::stereo::metrics::disparity_metrics;
 use uw_core::stereo::sgm::{SgmParams, sgm};
 use uw_core::stereo::{DisparityBounds, DisparityResult, sgm_bounded};
 use uw_sim::scene::{SceneKind, SceneSpec, render_scene};
@@ -43,7 +43,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let rect = r.rectifier.as_ref().ok_or("the scene was rendered without rectification")?;
     let (l_rgb, r_rgb) = r.rectified.as_ref().ok_or("no rectified pair")?;
     let (left, right) = (image::imageops::grayscale(l_rgb), image::imageops::grayscale(r_rgb));
-    let binarise = |m: GrayImage| GrayImage::from_fn(m.width(), m.height(), |x, y| Luma([if m.get_pixel(x, y).0[0] >= 128 { 255 } else { 0 }]));
+    let binarise = |m: GrayImage| {
+        GrayImage::from_fn(m.width(), m.height(), |x, y| {
+            Luma([if m.get_pixel(x, y).0[0] >= 128 { 255 } else { 0 }])
+        })
+    };
     let mask_l = binarise(rect.rectify(Side::Left, &r.mask, "left mask")?);
     let mask_r = binarise(rect.rectify(Side::Right, &r.mask_right, "right mask")?);
     let truth = r.disparity.as_ref().ok_or("no ground-truth disparity")?;
@@ -56,10 +60,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let num_disparities = (n - (min_disparity - lo) as u32).div_ceil(16) * 16;
     let params = SgmParams { min_disparity, num_disparities, ..Default::default() };
     let hi = (min_disparity + num_disparities as i32 - 1) as f32;
-    let bounds = DisparityBounds::from_masks(&mask_l, Some(&mask_r), min_disparity as f32, hi, 3.0)?;
+    let bounds =
+        DisparityBounds::from_masks(&mask_l, Some(&mask_r), min_disparity as f32, hi, 3.0)?;
     let searched = bounds.global_range(Some(&mask_l));
     // Mask bounds within a depth interval around the target (known working depth ± 0.25 m).
-    let near = DisparityBounds::from_depth_range(&rect.rect, w, h, (depth_m - 0.25).max(0.05), depth_m + 0.25)?;
+    let near = DisparityBounds::from_depth_range(
+        &rect.rect,
+        w,
+        h,
+        (depth_m - 0.25).max(0.05),
+        depth_m + 0.25,
+    )?;
     let bounds_depth = bounds.intersect(&near)?;
     let searched_depth = bounds_depth.global_range(Some(&mask_l));
 
@@ -77,8 +88,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let variants: Vec<Variant> = vec![
         ("plain", Box::new(|| sgm(&left, &right, &params, None))),
         ("mask_roi", Box::new(|| sgm(&left, &right, &params, Some(&mask_l)))),
-        ("mask_bounds", Box::new(|| sgm_bounded(&left, &right, &params, Some(&mask_l), Some(&bounds)))),
-        ("mask_bounds_depth", Box::new(|| sgm_bounded(&left, &right, &params, Some(&mask_l), Some(&bounds_depth)))),
+        (
+            "mask_bounds",
+            Box::new(|| sgm_bounded(&left, &right, &params, Some(&mask_l), Some(&bounds))),
+        ),
+        (
+            "mask_bounds_depth",
+            Box::new(|| sgm_bounded(&left, &right, &params, Some(&mask_l), Some(&bounds_depth))),
+        ),
     ];
     let mut results = serde_json::Map::new();
     let mut plain_s = f64::NAN;

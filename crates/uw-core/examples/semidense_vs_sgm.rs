@@ -11,10 +11,10 @@
 
 use image::{GrayImage, Luma};
 use std::time::Instant;
-use uw_core::stereo::metrics::{DisparityMetrics, disparity_metrics};
 use uw_core::pfm::FloatImage;
 use uw_core::rng::Rng;
 use uw_core::stereo::DisparityResult;
+use uw_core::stereo::metrics::{DisparityMetrics, disparity_metrics};
 use uw_core::stereo::semidense::{SemiDenseParams, semi_dense};
 use uw_core::stereo::sgm::{SgmParams, sgm};
 
@@ -28,7 +28,9 @@ impl Texture {
     fn new(seed: u64, w: usize, h: usize, lo: f32, hi: f32) -> Texture {
         let mut rng = Rng::new(seed);
         let raw: Vec<f32> = (0..w * h).map(|_| if rng.uniform() < 0.5 { lo } else { hi }).collect();
-        let at = |x: isize, y: isize| raw[y.clamp(0, h as isize - 1) as usize * w + x.clamp(0, w as isize - 1) as usize];
+        let at = |x: isize, y: isize| {
+            raw[y.clamp(0, h as isize - 1) as usize * w + x.clamp(0, w as isize - 1) as usize]
+        };
         let mut v = vec![0f32; w * h];
         for y in 0..h as isize {
             for x in 0..w as isize {
@@ -59,12 +61,25 @@ fn scene(w: u32, h: u32, nd: u32) -> (GrayImage, GrayImage, FloatImage, GrayImag
     let tw = 2 * w as usize + 2 * nd as usize + 16;
     let bg = Texture::new(5, tw, h as usize, 40.0, 210.0);
     let fg = Texture::new(6, tw, h as usize, 30.0, 220.0);
-    let in_box = |x: f64, y: u32| (w as f64 / 3.0..2.0 * w as f64 / 3.0).contains(&x) && (h / 4..3 * h / 4).contains(&y);
-    let truth = FloatImage::from_fn(w, h, |x, y| Luma([if in_box(x as f64, y) { d_box } else { d0 + slope * x as f64 } as f32]));
-    let left = GrayImage::from_fn(w, h, |x, y| Luma([if in_box(x as f64, y) { fg.at(x as f64, y) } else { bg.at(x as f64, y) }.round() as u8]));
+    let in_box = |x: f64, y: u32| {
+        (w as f64 / 3.0..2.0 * w as f64 / 3.0).contains(&x) && (h / 4..3 * h / 4).contains(&y)
+    };
+    let truth = FloatImage::from_fn(w, h, |x, y| {
+        Luma([if in_box(x as f64, y) { d_box } else { d0 + slope * x as f64 } as f32])
+    });
+    let left = GrayImage::from_fn(w, h, |x, y| {
+        Luma([
+            if in_box(x as f64, y) { fg.at(x as f64, y) } else { bg.at(x as f64, y) }.round() as u8
+        ])
+    });
     let right = GrayImage::from_fn(w, h, |xr, y| {
         let xr = xr as f64;
-        Luma([if in_box(xr + d_box, y) { fg.at(xr + d_box, y) } else { bg.at((xr + d0) / (1.0 - slope), y) }.round() as u8])
+        Luma([if in_box(xr + d_box, y) {
+            fg.at(xr + d_box, y)
+        } else {
+            bg.at((xr + d0) / (1.0 - slope), y)
+        }
+        .round() as u8])
     });
     let score = GrayImage::from_fn(w, h, |x, y| {
         let hidden = !in_box(x as f64, y) && in_box(x as f64 - (d0 + slope * x as f64) + d_box, y);
@@ -120,10 +135,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .iter()
             .map(|(n, t, m)| serde_json::json!({"matcher": n, "seconds": t, "metrics": m, "ratio_over_semi_dense": t / t_sd}))
             .collect();
-        println!("{}", serde_json::to_string_pretty(&serde_json::json!({"size": format!("{w}x{h}"), "disparities": nd, "repeats": repeats, "results": entries}))?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(
+                &serde_json::json!({"size": format!("{w}x{h}"), "disparities": nd, "repeats": repeats, "results": entries})
+            )?
+        );
     } else {
-        println!("{w}x{h}, {nd} disparities, best of {repeats}, {} threads available", std::thread::available_parallelism().map_or(1, |n| n.get()));
-        println!("{:15} {:>9} {:>8} {:>7} {:>7} {:>7} {:>9} {:>14}", "matcher", "ms", "bad0.5%", "bad1%", "bad2%", "epe_px", "density%", "time/semidense");
+        println!(
+            "{w}x{h}, {nd} disparities, best of {repeats}, {} threads available",
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        );
+        println!(
+            "{:15} {:>9} {:>8} {:>7} {:>7} {:>7} {:>9} {:>14}",
+            "matcher", "ms", "bad0.5%", "bad1%", "bad2%", "epe_px", "density%", "time/semidense"
+        );
         for (n, t, m) in &rows {
             println!(
                 "{n:15} {:9.1} {:8.2} {:7.2} {:7.2} {:7.3} {:9.2} {:14.2}",

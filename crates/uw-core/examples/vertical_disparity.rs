@@ -14,10 +14,23 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let depths: Vec<f64> = (3..=13).map(|i| i as f64 / 10.0).collect();
     for name in BUILTIN_RIGS {
         let phys = builtin_rig(name)?.physical.expect("built-in rigs have a physical description");
-        let opts = AnalysisOptions { calib_depth_m, range_m: (calib_depth_m, calib_depth_m), ..Default::default() };
+        let opts = AnalysisOptions {
+            calib_depth_m,
+            range_m: (calib_depth_m, calib_depth_m),
+            ..Default::default()
+        };
         let approx = analyze(&phys, &opts)?.calibration;
-        let rows = vertical_disparity_vs_depth(&phys, &approx, &RectifyOptions::default(), &depths, (33, 27))?;
-        println!("rig {name}: calibration at {calib_depth_m} m (fit RMS {:.3} px)", approx.rms_px.unwrap_or(f64::NAN));
+        let rows = vertical_disparity_vs_depth(
+            &phys,
+            &approx,
+            &RectifyOptions::default(),
+            &depths,
+            (33, 27),
+        )?;
+        println!(
+            "rig {name}: calibration at {calib_depth_m} m (fit RMS {:.3} px)",
+            approx.rms_px.unwrap_or(f64::NAN)
+        );
         println!("  depth_m  points  vdisp_rms_px  vdisp_max_px");
         for r in &rows {
             println!("  {:7.2}  {:6}  {:12.4}  {:12.4}", r.depth_m, r.points, r.rms_px, r.max_px);

@@ -85,15 +85,24 @@ impl AnalysisOptions {
         ensure_positive("range_m.start", self.range_m.0)?;
         ensure_positive("range_m.end", self.range_m.1)?;
         if self.range_m.1 < self.range_m.0 {
-            return Err(Error::invalid("range_m", format!("end {} is before start {}", self.range_m.1, self.range_m.0)));
+            return Err(Error::invalid(
+                "range_m",
+                format!("end {} is before start {}", self.range_m.1, self.range_m.0),
+            ));
         }
         ensure_positive("depth_step_m", self.depth_step_m)?;
         if !(0.0..80.0).contains(&self.board_tilt_deg) {
-            return Err(Error::invalid("board_tilt_deg", format!("must be in 0..80, got {}", self.board_tilt_deg)));
+            return Err(Error::invalid(
+                "board_tilt_deg",
+                format!("must be in 0..80, got {}", self.board_tilt_deg),
+            ));
         }
         for (name, (c, r)) in [("fit_grid", self.fit_grid), ("eval_grid", self.eval_grid)] {
             if c < 3 || r < 3 || c * r > 100_000 {
-                return Err(Error::invalid(name, format!("{c}x{r}: need at least 3x3 and at most 100000 pixels")));
+                return Err(Error::invalid(
+                    name,
+                    format!("{c}x{r}: need at least 3x3 and at most 100000 pixels"),
+                ));
             }
         }
         Ok(())
@@ -203,19 +212,29 @@ fn pixel_grid(cam: &PinholeCamera, (cols, rows): (usize, usize)) -> Vec<Vector2<
     let mut out = Vec::with_capacity(cols * rows);
     for j in 0..rows {
         for i in 0..cols {
-            out.push(Vector2::new(w * i as f64 / (cols - 1) as f64, h * j as f64 / (rows - 1) as f64));
+            out.push(Vector2::new(
+                w * i as f64 / (cols - 1) as f64,
+                h * j as f64 / (rows - 1) as f64,
+            ));
         }
     }
     out
 }
 
 fn in_image(cam: &PinholeCamera, px: &Vector2<f64>) -> bool {
-    px.x >= -0.5 && px.y >= -0.5 && px.x <= cam.width as f64 - 0.5 && px.y <= cam.height as f64 - 0.5
+    px.x >= -0.5
+        && px.y >= -0.5
+        && px.x <= cam.width as f64 - 0.5
+        && px.y <= cam.height as f64 - 0.5
 }
 
 /// Exact (pixel, point) pairs: the grid pixels of `h` back-projected onto each board plane
 /// (`normal·X = offset`, in the camera frame).
-fn board_points(h: &Housing, boards: &[(Vector3<f64>, f64)], grid: (usize, usize)) -> Vec<(Vector2<f64>, Vector3<f64>)> {
+fn board_points(
+    h: &Housing,
+    boards: &[(Vector3<f64>, f64)],
+    grid: (usize, usize),
+) -> Vec<(Vector2<f64>, Vector3<f64>)> {
     let mut out = Vec::new();
     for px in pixel_grid(&h.camera, grid) {
         let Some(ray) = h.backproject(px) else { continue };
@@ -243,7 +262,13 @@ impl FitProblem<'_> {
         camera.distortion.k2 = x[2];
         camera.distortion.k3 = x[3];
         let centre_offset_m = if self.free_centre { x[4] } else { 0.0 };
-        CentralFit { camera, centre_offset_m, rms_px: 0.0, max_px: 0.0, num_points: self.points.len() }
+        CentralFit {
+            camera,
+            centre_offset_m,
+            rms_px: 0.0,
+            max_px: 0.0,
+            num_points: self.points.len(),
+        }
     }
 }
 
@@ -268,7 +293,12 @@ impl LeastSquares for FitProblem<'_> {
 
 /// Fits the central approximation of `h` to exact projections on `boards` (planes in the
 /// housing frame). See the module documentation for the model.
-pub fn fit_central(h: &Housing, boards: &[(Vector3<f64>, f64)], grid: (usize, usize), centre: CentreModel) -> Result<CentralFit> {
+pub fn fit_central(
+    h: &Housing,
+    boards: &[(Vector3<f64>, f64)],
+    grid: (usize, usize),
+    centre: CentreModel,
+) -> Result<CentralFit> {
     let points = board_points(h, boards, grid);
     if points.len() < 10 {
         return Err(Error::Numerical(format!(
@@ -323,7 +353,12 @@ fn plane_to_frame(b_from_a: &Isometry3<f64>, (n, d): &(Vector3<f64>, f64)) -> (V
 }
 
 /// Midpoint of the shortest segment between two rays; `None` for (nearly) parallel rays.
-fn triangulate_midpoint(o1: &Vector3<f64>, d1: &Vector3<f64>, o2: &Vector3<f64>, d2: &Vector3<f64>) -> Option<Vector3<f64>> {
+fn triangulate_midpoint(
+    o1: &Vector3<f64>,
+    d1: &Vector3<f64>,
+    o2: &Vector3<f64>,
+    d2: &Vector3<f64>,
+) -> Option<Vector3<f64>> {
     let w = o1 - o2;
     let (a, b, c) = (d1.dot(d1), d1.dot(d2), d2.dot(d2));
     let (d, e) = (d1.dot(&w), d2.dot(&w));
@@ -343,7 +378,8 @@ pub fn analyze(phys: &PhysicalRig, opts: &AnalysisOptions) -> Result<DepthAnalys
     phys.right.validate("physical.right")?;
     let boards_left = calibration_boards(phys, opts.calib_depth_m, opts.board_tilt_deg);
     let right_from_left = phys.left_from_right.inverse();
-    let boards_right: Vec<_> = boards_left.iter().map(|b| plane_to_frame(&right_from_left, b)).collect();
+    let boards_right: Vec<_> =
+        boards_left.iter().map(|b| plane_to_frame(&right_from_left, b)).collect();
     let left = fit_central(&phys.left, &boards_left, opts.fit_grid, opts.centre)?;
     let right = fit_central(&phys.right, &boards_right, opts.fit_grid, opts.centre)?;
 
@@ -384,7 +420,9 @@ pub fn analyze(phys: &PhysicalRig, opts: &AnalysisOptions) -> Result<DepthAnalys
             if let Some(q) = right.project(&p_r) {
                 rep((q - px_r).norm());
             }
-            let (Some(rl), Some(rr)) = (left.backproject(*px_l), right.backproject(px_r)) else { continue };
+            let (Some(rl), Some(rr)) = (left.backproject(*px_l), right.backproject(px_r)) else {
+                continue;
+            };
             let o_r = phys.left_from_right.transform_point(&rr.origin.into()).coords;
             let d_r = phys.left_from_right.transform_vector(&rr.dir);
             let Some(x) = triangulate_midpoint(&rl.origin, &rl.dir, &o_r, &d_r) else { continue };
@@ -436,15 +474,24 @@ pub struct Recommendation {
 
 /// Scans candidate calibration depths (`candidates`, or when empty, the evaluated depths of
 /// `opts`) and returns the one minimising the worst depth error over `opts.range_m`.
-pub fn recommend_calib_depth(phys: &PhysicalRig, opts: &AnalysisOptions, candidates: &[f64]) -> Result<Recommendation> {
+pub fn recommend_calib_depth(
+    phys: &PhysicalRig,
+    opts: &AnalysisOptions,
+    candidates: &[f64],
+) -> Result<Recommendation> {
     let cands = if candidates.is_empty() { opts.depths() } else { candidates.to_vec() };
     let mut scores = Vec::with_capacity(cands.len());
     for d in cands {
         let a = analyze(phys, &AnalysisOptions { calib_depth_m: d, ..*opts })?;
         scores.push((d, a.max_depth_error_percent));
     }
-    let best = scores.iter().copied().min_by(|a, b| a.1.total_cmp(&b.1)).expect("at least one candidate");
-    Ok(Recommendation { calib_depth_m: best.0, max_depth_error_percent: best.1, candidates: scores })
+    let best =
+        scores.iter().copied().min_by(|a, b| a.1.total_cmp(&b.1)).expect("at least one candidate");
+    Ok(Recommendation {
+        calib_depth_m: best.0,
+        max_depth_error_percent: best.1,
+        candidates: scores,
+    })
 }
 
 /// One row of [`air_gap_sweep`].
@@ -466,13 +513,20 @@ pub struct AirGapRow {
 
 /// Repeats [`analyze`] (both centre models) with the lens-to-glass distance of both cameras set
 /// to each of `air_gaps_m`.
-pub fn air_gap_sweep(phys: &PhysicalRig, air_gaps_m: &[f64], opts: &AnalysisOptions) -> Result<Vec<AirGapRow>> {
+pub fn air_gap_sweep(
+    phys: &PhysicalRig,
+    air_gaps_m: &[f64],
+    opts: &AnalysisOptions,
+) -> Result<Vec<AirGapRow>> {
     let mut out = Vec::new();
     for &gap in air_gaps_m {
         let mut p = *phys;
         for h in [&mut p.left, &mut p.right] {
             let port = h.port.as_mut().ok_or_else(|| {
-                Error::invalid("physical.left.port", "the air-gap sweep needs cameras behind a port")
+                Error::invalid(
+                    "physical.left.port",
+                    "the air-gap sweep needs cameras behind a port",
+                )
             })?;
             port.lens_to_glass_m = gap;
         }
@@ -489,7 +543,6 @@ pub fn air_gap_sweep(phys: &PhysicalRig, air_gaps_m: &[f64], opts: &AnalysisOpti
     }
     Ok(out)
 }
-
 
 #[cfg(test)]
 mod tests {
@@ -589,8 +642,14 @@ mod tests {
         let p = phys("housing");
         let o = small(CentreModel::Free, 0.6, (0.4, 0.8));
         let rows = air_gap_sweep(&p, &[0.005, 0.05], &o).unwrap();
-        assert!(rows[1].free_max_depth_error_percent > 5.0 * rows[0].free_max_depth_error_percent, "{rows:?}");
-        assert!(rows[1].fixed_max_depth_error_percent > 5.0 * rows[0].fixed_max_depth_error_percent, "{rows:?}");
+        assert!(
+            rows[1].free_max_depth_error_percent > 5.0 * rows[0].free_max_depth_error_percent,
+            "{rows:?}"
+        );
+        assert!(
+            rows[1].fixed_max_depth_error_percent > 5.0 * rows[0].fixed_max_depth_error_percent,
+            "{rows:?}"
+        );
         let rec = recommend_calib_depth(&p, &o, &[]).unwrap();
         assert!(rec.calib_depth_m > 0.4 && rec.calib_depth_m < 0.8, "{rec:?}");
         let at_end = rec.candidates.last().unwrap().1;

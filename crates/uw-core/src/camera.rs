@@ -91,7 +91,13 @@ impl Distortion {
                 "coefficients beyond k3 (rational, thin-prism, tilt models) are not supported",
             ));
         }
-        Ok(Distortion { k1: d[0], k2: d[1], p1: d[2], p2: d[3], k3: d.get(4).copied().unwrap_or(0.0) })
+        Ok(Distortion {
+            k1: d[0],
+            k2: d[1],
+            p1: d[2],
+            p2: d[3],
+            k3: d.get(4).copied().unwrap_or(0.0),
+        })
     }
 
     /// True when all coefficients are zero.
@@ -193,7 +199,10 @@ impl PinholeCamera {
         if self.width == 0 || self.height == 0 || self.width > 65_536 || self.height > 65_536 {
             return Err(crate::Error::invalid(
                 p("width/height"),
-                format!("image size {}x{} must be within 1..=65536 per side", self.width, self.height),
+                format!(
+                    "image size {}x{} must be within 1..=65536 per side",
+                    self.width, self.height
+                ),
             ));
         }
         ensure_positive(&p("fx"), self.fx)?;

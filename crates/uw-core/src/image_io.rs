@@ -72,12 +72,19 @@ fn parse_header(head: &[u8], name: &Path) -> Result<Option<Header>> {
         _ => return Ok(None),
     };
     let sample: u128 = if depth == 16 { 2 } else { 1 };
-    Ok(Some(Header { width, height, decoded_bytes: width as u128 * height as u128 * channels * sample }))
+    Ok(Some(Header {
+        width,
+        height,
+        decoded_bytes: width as u128 * height as u128 * channels * sample,
+    }))
 }
 
 fn check(header: &Header, limits: &PngLimits, name: &Path) -> Result<()> {
     let Header { width: w, height: h, decoded_bytes } = *header;
-    if w > limits.max_side_px || h > limits.max_side_px || decoded_bytes > limits.max_decoded_bytes as u128 {
+    if w > limits.max_side_px
+        || h > limits.max_side_px
+        || decoded_bytes > limits.max_decoded_bytes as u128
+    {
         return Err(Error::Format {
             path: name.into(),
             reason: format!(
@@ -92,7 +99,11 @@ fn check(header: &Header, limits: &PngLimits, name: &Path) -> Result<()> {
     Ok(())
 }
 
-fn decode_from<R: BufRead + Seek>(mut r: R, name: &Path, limits: &PngLimits) -> Result<DynamicImage> {
+fn decode_from<R: BufRead + Seek>(
+    mut r: R,
+    name: &Path,
+    limits: &PngLimits,
+) -> Result<DynamicImage> {
     let io = |source| Error::Io { path: name.into(), source };
     let mut head = Vec::with_capacity(26);
     r.by_ref().take(26).read_to_end(&mut head).map_err(io)?;
@@ -126,7 +137,8 @@ pub fn decode_png(bytes: &[u8], name: &Path, limits: &PngLimits) -> Result<Dynam
 /// [`decode_png`].
 pub fn read_png(path: impl AsRef<Path>, limits: &PngLimits) -> Result<DynamicImage> {
     let path = path.as_ref();
-    let file = std::fs::File::open(path).map_err(|source| Error::Io { path: path.into(), source })?;
+    let file =
+        std::fs::File::open(path).map_err(|source| Error::Io { path: path.into(), source })?;
     decode_from(std::io::BufReader::new(file), path, limits)
 }
 
@@ -143,9 +155,15 @@ mod tests {
     /// Valid images decode to exactly what `image` itself decodes, for grey, RGB and 16-bit.
     #[test]
     fn valid_images_decode_as_image_does() {
-        let grey = DynamicImage::ImageLuma8(image::GrayImage::from_fn(7, 5, |x, y| image::Luma([(x * 30 + y) as u8])));
-        let rgb = DynamicImage::ImageRgb8(image::RgbImage::from_fn(4, 3, |x, y| image::Rgb([x as u8, y as u8, 9])));
-        let g16 = DynamicImage::ImageLuma16(image::ImageBuffer::from_fn(3, 3, |x, y| image::Luma([(x * 9000 + y) as u16])));
+        let grey = DynamicImage::ImageLuma8(image::GrayImage::from_fn(7, 5, |x, y| {
+            image::Luma([(x * 30 + y) as u8])
+        }));
+        let rgb = DynamicImage::ImageRgb8(image::RgbImage::from_fn(4, 3, |x, y| {
+            image::Rgb([x as u8, y as u8, 9])
+        }));
+        let g16 = DynamicImage::ImageLuma16(image::ImageBuffer::from_fn(3, 3, |x, y| {
+            image::Luma([(x * 9000 + y) as u16])
+        }));
         for img in [grey, rgb, g16] {
             let bytes = png(&img);
             let ours = decode_png(&bytes, Path::new("m.png"), &PngLimits::default()).unwrap();
@@ -160,8 +178,13 @@ mod tests {
     fn limits_apply_to_the_claimed_size() {
         let bytes = png(&DynamicImage::ImageLuma8(image::GrayImage::new(7, 5)));
         let p = Path::new("small.png");
-        assert!(decode_png(&bytes, p, &PngLimits { max_side_px: 7, max_decoded_bytes: 35 }).is_ok());
-        for limits in [PngLimits { max_side_px: 6, ..Default::default() }, PngLimits { max_decoded_bytes: 34, ..Default::default() }] {
+        assert!(
+            decode_png(&bytes, p, &PngLimits { max_side_px: 7, max_decoded_bytes: 35 }).is_ok()
+        );
+        for limits in [
+            PngLimits { max_side_px: 6, ..Default::default() },
+            PngLimits { max_decoded_bytes: 34, ..Default::default() },
+        ] {
             let e = decode_png(&bytes, p, &limits).unwrap_err().to_string();
             assert!(e.contains("small.png") && e.contains("7x5") && e.contains("PngLimits"), "{e}");
         }

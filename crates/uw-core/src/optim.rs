@@ -58,7 +58,13 @@ pub struct LmOptions {
 
 impl Default for LmOptions {
     fn default() -> Self {
-        LmOptions { max_iterations: 200, ftol: 1e-15, xtol: 1e-12, gtol: 1e-14, initial_lambda: 1e-3 }
+        LmOptions {
+            max_iterations: 200,
+            ftol: 1e-15,
+            xtol: 1e-12,
+            gtol: 1e-14,
+            initial_lambda: 1e-3,
+        }
     }
 }
 
@@ -97,7 +103,11 @@ pub struct LmReport {
 }
 
 /// Minimises `½‖r(x)‖²` from `x0`. Never returns a point worse than `x0`.
-pub fn levenberg_marquardt<P: LeastSquares + ?Sized>(p: &P, x0: DVector<f64>, opts: &LmOptions) -> LmReport {
+pub fn levenberg_marquardt<P: LeastSquares + ?Sized>(
+    p: &P,
+    x0: DVector<f64>,
+    opts: &LmOptions,
+) -> LmReport {
     let (n, m) = (p.num_params(), p.num_residuals());
     assert_eq!(x0.len(), n, "x0 has {} entries, the problem {n} parameters", x0.len());
     let mut x = x0;
@@ -226,7 +236,11 @@ mod tests {
 
     #[test]
     fn rosenbrock_converges_to_the_minimum() {
-        let rep = levenberg_marquardt(&Rosenbrock, DVector::from_vec(vec![-1.2, 1.0]), &LmOptions::default());
+        let rep = levenberg_marquardt(
+            &Rosenbrock,
+            DVector::from_vec(vec![-1.2, 1.0]),
+            &LmOptions::default(),
+        );
         assert!(rep.converged, "{rep:?}");
         assert!((rep.x[0] - 1.0).abs() < 1e-8 && (rep.x[1] - 1.0).abs() < 1e-8, "{rep:?}");
     }
@@ -235,7 +249,11 @@ mod tests {
     fn exponential_fit_recovers_true_parameters() {
         let t: Vec<f64> = (0..40).map(|i| i as f64 * 0.1).collect();
         let y = t.iter().map(|&t| 2.5 * (-0.7 * t).exp() + 0.3).collect();
-        let rep = levenberg_marquardt(&ExpFit { t, y }, DVector::from_vec(vec![1.0, -0.1, 0.0]), &LmOptions::default());
+        let rep = levenberg_marquardt(
+            &ExpFit { t, y },
+            DVector::from_vec(vec![1.0, -0.1, 0.0]),
+            &LmOptions::default(),
+        );
         assert!(rep.rms < 1e-10, "{rep:?}");
         for (got, want) in rep.x.iter().zip([2.5, -0.7, 0.3]) {
             assert!((got - want).abs() < 1e-9, "{got} vs {want}");

@@ -19,7 +19,12 @@ pub fn par_rows<T: Send>(buf: &mut [T], row_len: usize, f: impl Fn(usize, &mut [
 }
 
 /// [`par_rows`] over two buffers of the same shape at once: `f(row_index, row_a, row_b)`.
-pub fn par_rows2<A: Send, B: Send>(a: &mut [A], b: &mut [B], row_len: usize, f: impl Fn(usize, &mut [A], &mut [B]) + Sync + Send) {
+pub fn par_rows2<A: Send, B: Send>(
+    a: &mut [A],
+    b: &mut [B],
+    row_len: usize,
+    f: impl Fn(usize, &mut [A], &mut [B]) + Sync + Send,
+) {
     let n = row_len.max(1);
     a.par_chunks_mut(n).zip(b.par_chunks_mut(n)).enumerate().for_each(|(y, (ra, rb))| f(y, ra, rb));
 }

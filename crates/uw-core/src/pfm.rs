@@ -54,7 +54,12 @@ pub fn decode_pfm(bytes: &[u8], name: &Path) -> Result<FloatImage> {
     match magic {
         b"Pf" => {}
         b"PF" => return Err(bad("three-channel PFM; expected a single-channel map (Pf)".into())),
-        _ => return Err(bad(format!("not a PFM file (header {:?})", String::from_utf8_lossy(magic)))),
+        _ => {
+            return Err(bad(format!(
+                "not a PFM file (header {:?})",
+                String::from_utf8_lossy(magic)
+            )));
+        }
     }
     let mut num = |what: &str| -> Result<String> {
         let t = token().ok_or_else(|| bad(format!("truncated header: missing {what}")))?;
@@ -64,7 +69,8 @@ pub fn decode_pfm(bytes: &[u8], name: &Path) -> Result<FloatImage> {
     let h_s = num("height")?;
     let scale_s = num("scale")?;
     let parse_side = |s: &str, what: &str| -> Result<usize> {
-        let v: usize = s.parse().map_err(|_| bad(format!("{what} {s:?} is not a positive integer")))?;
+        let v: usize =
+            s.parse().map_err(|_| bad(format!("{what} {s:?} is not a positive integer")))?;
         if v == 0 || v > PFM_MAX_SIDE {
             return Err(bad(format!("{what} {v} is outside 1..={PFM_MAX_SIDE}")));
         }
@@ -72,9 +78,12 @@ pub fn decode_pfm(bytes: &[u8], name: &Path) -> Result<FloatImage> {
     };
     let w = parse_side(&w_s, "width")?;
     let h = parse_side(&h_s, "height")?;
-    let scale: f64 = scale_s.parse().map_err(|_| bad(format!("scale {scale_s:?} is not a number")))?;
+    let scale: f64 =
+        scale_s.parse().map_err(|_| bad(format!("scale {scale_s:?} is not a number")))?;
     if scale == 0.0 || !scale.is_finite() {
-        return Err(bad(format!("scale {scale} must be a non-zero number (its sign gives the byte order)")));
+        return Err(bad(format!(
+            "scale {scale} must be a non-zero number (its sign gives the byte order)"
+        )));
     }
     // Exactly one whitespace byte separates the header from the data.
     let data = &bytes[(pos + 1).min(bytes.len())..];
@@ -83,7 +92,10 @@ pub fn decode_pfm(bytes: &[u8], name: &Path) -> Result<FloatImage> {
         bad(format!("{w}x{h} samples do not fit in memory on this machine; is the header corrupt?"))
     })?;
     if data.len() < need {
-        return Err(bad(format!("truncated data: {w}x{h} needs {need} bytes, found {}", data.len())));
+        return Err(bad(format!(
+            "truncated data: {w}x{h} needs {need} bytes, found {}",
+            data.len()
+        )));
     }
     let little = scale < 0.0;
     let mut img = FloatImage::new(w as u32, h as u32);

@@ -44,12 +44,18 @@ pub fn builtin_projector() -> PinholeCamera {
 /// A built-in rig by name (see the module documentation): `housing` or `tank`.
 pub fn builtin_rig(name: &str) -> Result<Rig> {
     let port = match name {
-        "housing" => FlatPort::perpendicular(0.005, 0.010, N_ACRYLIC, water_index(35.0, 15.0, 550.0)?),
-        "tank" => FlatPort::perpendicular(0.050, 0.010, N_SODA_LIME_GLASS, water_index(0.0, 20.0, 550.0)?),
+        "housing" => {
+            FlatPort::perpendicular(0.005, 0.010, N_ACRYLIC, water_index(35.0, 15.0, 550.0)?)
+        }
+        "tank" => {
+            FlatPort::perpendicular(0.050, 0.010, N_SODA_LIME_GLASS, water_index(0.0, 20.0, 550.0)?)
+        }
         _ => {
             return Err(Error::invalid(
                 "rig",
-                format!("unknown built-in rig {name:?}; choose one of {BUILTIN_RIGS:?} or give a rig JSON path"),
+                format!(
+                    "unknown built-in rig {name:?}; choose one of {BUILTIN_RIGS:?} or give a rig JSON path"
+                ),
             ));
         }
     };
@@ -62,7 +68,10 @@ pub fn builtin_rig(name: &str) -> Result<Rig> {
     rig.physical = Some(PhysicalRig {
         left: cam,
         right: cam,
-        left_from_right: Isometry3::from_parts(Vector3::new(BUILTIN_BASELINE_M, 0.0, 0.0).into(), Default::default()),
+        left_from_right: Isometry3::from_parts(
+            Vector3::new(BUILTIN_BASELINE_M, 0.0, 0.0).into(),
+            Default::default(),
+        ),
         projector: Some(projector),
     });
     Ok(rig)
@@ -77,7 +86,9 @@ pub fn rig_from_name_or_path(name_or_path: &str) -> Result<Rig> {
     } else {
         Err(Error::invalid(
             "rig",
-            format!("{name_or_path:?} is neither a built-in rig ({BUILTIN_RIGS:?}) nor an existing file"),
+            format!(
+                "{name_or_path:?} is neither a built-in rig ({BUILTIN_RIGS:?}) nor an existing file"
+            ),
         ))
     }
 }
@@ -103,7 +114,12 @@ mod tests {
                 std::fs::write(&path, &text).unwrap();
             }
             let on_disk = std::fs::read_to_string(&path).unwrap();
-            assert_eq!(on_disk, text, "{} differs from builtin_rig({name:?}); regenerate it", path.display());
+            assert_eq!(
+                on_disk,
+                text,
+                "{} differs from builtin_rig({name:?}); regenerate it",
+                path.display()
+            );
             assert_eq!(Rig::load(&path).unwrap(), rig);
         }
     }
@@ -113,7 +129,9 @@ mod tests {
     #[test]
     fn projector_ray_and_pattern_pixel_round_trip() {
         let pr = builtin_rig("housing").unwrap().physical.unwrap().projector.unwrap();
-        for (i, q) in [(0.0, 0.0), (1023.0, 767.0), (511.5, 383.5), (100.0, 700.0)].into_iter().enumerate() {
+        for (i, q) in
+            [(0.0, 0.0), (1023.0, 767.0), (511.5, 383.5), (100.0, 700.0)].into_iter().enumerate()
+        {
             let q = Vector2::new(q.0, q.1);
             let ray = pr.ray_in_left(q).unwrap();
             let depth = 0.4 + 0.1 * i as f64;
@@ -133,12 +151,21 @@ mod tests {
                 let p = Vector3::new(BUILTIN_BASELINE_M / 2.0, 0.0, depth);
                 let inside = |h: &Housing, q: Vector3<f64>| {
                     let px: Vector2<f64> = h.project(&q).unwrap();
-                    px.x >= 0.0 && px.y >= 0.0 && px.x < h.camera.width as f64 && px.y < h.camera.height as f64
+                    px.x >= 0.0
+                        && px.y >= 0.0
+                        && px.x < h.camera.width as f64
+                        && px.y < h.camera.height as f64
                 };
                 assert!(inside(&phys.left, p));
-                assert!(inside(&phys.right, phys.left_from_right.inverse_transform_point(&p.into()).coords));
+                assert!(inside(
+                    &phys.right,
+                    phys.left_from_right.inverse_transform_point(&p.into()).coords
+                ));
                 let pr = phys.projector.unwrap();
-                assert!(inside(&pr.housing, pr.left_from_projector.inverse_transform_point(&p.into()).coords));
+                assert!(inside(
+                    &pr.housing,
+                    pr.left_from_projector.inverse_transform_point(&p.into()).coords
+                ));
             }
         }
         let err = builtin_rig("pool").unwrap_err().to_string();

@@ -29,10 +29,10 @@
 
 use crate::camera::{CameraModel, PinholeCamera};
 use crate::error::{Error, Result};
-use crate::rig::{PhysicalRig, StereoCalibration};
-use nalgebra::{Isometry3, Matrix3x4, Matrix4, Rotation3, Vector2, Vector3};
 use crate::remap::{RemapSample, RemapTable};
+use crate::rig::{PhysicalRig, StereoCalibration};
 use image::{ImageBuffer, Pixel};
+use nalgebra::{Isometry3, Matrix3x4, Matrix4, Rotation3, Vector2, Vector3};
 use serde::Serialize;
 
 /// Map value written where a rectified pixel has no source pixel (its ray cannot be projected
@@ -114,10 +114,20 @@ struct NormBox {
 
 impl NormBox {
     fn intersect(&self, o: &NormBox) -> NormBox {
-        NormBox { x0: self.x0.max(o.x0), x1: self.x1.min(o.x1), y0: self.y0.max(o.y0), y1: self.y1.min(o.y1) }
+        NormBox {
+            x0: self.x0.max(o.x0),
+            x1: self.x1.min(o.x1),
+            y0: self.y0.max(o.y0),
+            y1: self.y1.min(o.y1),
+        }
     }
     fn union(&self, o: &NormBox) -> NormBox {
-        NormBox { x0: self.x0.min(o.x0), x1: self.x1.max(o.x1), y0: self.y0.min(o.y0), y1: self.y1.max(o.y1) }
+        NormBox {
+            x0: self.x0.min(o.x0),
+            x1: self.x1.max(o.x1),
+            y0: self.y0.min(o.y0),
+            y1: self.y1.max(o.y1),
+        }
     }
     fn width(&self) -> f64 {
         self.x1 - self.x0
@@ -134,7 +144,11 @@ impl NormBox {
 }
 
 /// Raw pixel -> normalised rectified coordinates, for a camera and its `rect_from_cam`.
-fn raw_to_rect_normalized(cam: &PinholeCamera, rect_from_cam: &Rotation3<f64>, px: Vector2<f64>) -> Option<Vector2<f64>> {
+fn raw_to_rect_normalized(
+    cam: &PinholeCamera,
+    rect_from_cam: &Rotation3<f64>,
+    px: Vector2<f64>,
+) -> Option<Vector2<f64>> {
     let n = cam.pixel_to_normalized(px)?;
     let r = rect_from_cam * Vector3::new(n.x, n.y, 1.0);
     (r.z > 1e-9).then(|| Vector2::new(r.x / r.z, r.y / r.z))
@@ -143,11 +157,25 @@ fn raw_to_rect_normalized(cam: &PinholeCamera, rect_from_cam: &Rotation3<f64>, p
 /// Inner (inscribed, approximately) and outer (bounding) boxes of where the raw image lands in
 /// normalised rectified coordinates, from samples along the raw image border (as OpenCV's
 /// `icvGetRectangles`). The inner box takes the innermost sample of each side.
-fn valid_boxes(cam: &PinholeCamera, rect_from_cam: &Rotation3<f64>, side: Side) -> Result<(NormBox, NormBox)> {
+fn valid_boxes(
+    cam: &PinholeCamera,
+    rect_from_cam: &Rotation3<f64>,
+    side: Side,
+) -> Result<(NormBox, NormBox)> {
     const N: usize = 64;
     let (w, h) = ((cam.width as f64) - 1.0, (cam.height as f64) - 1.0);
-    let mut inner = NormBox { x0: f64::NEG_INFINITY, x1: f64::INFINITY, y0: f64::NEG_INFINITY, y1: f64::INFINITY };
-    let mut outer = NormBox { x0: f64::INFINITY, x1: f64::NEG_INFINITY, y0: f64::INFINITY, y1: f64::NEG_INFINITY };
+    let mut inner = NormBox {
+        x0: f64::NEG_INFINITY,
+        x1: f64::INFINITY,
+        y0: f64::NEG_INFINITY,
+        y1: f64::INFINITY,
+    };
+    let mut outer = NormBox {
+        x0: f64::INFINITY,
+        x1: f64::NEG_INFINITY,
+        y0: f64::INFINITY,
+        y1: f64::NEG_INFINITY,
+    };
     let fail = || {
         Error::Numerical(format!(
             "rectification: the {} camera's image border cannot be mapped into the rectified frame \
@@ -158,7 +186,12 @@ fn valid_boxes(cam: &PinholeCamera, rect_from_cam: &Rotation3<f64>, side: Side) 
     };
     let mut add = |px: Vector2<f64>, edge: usize| -> Result<()> {
         let q = raw_to_rect_normalized(cam, rect_from_cam, px).ok_or_else(fail)?;
-        outer = NormBox { x0: outer.x0.min(q.x), x1: outer.x1.max(q.x), y0: outer.y0.min(q.y), y1: outer.y1.max(q.y) };
+        outer = NormBox {
+            x0: outer.x0.min(q.x),
+            x1: outer.x1.max(q.x),
+            y0: outer.y0.min(q.y),
+            y1: outer.y1.max(q.y),
+        };
         match edge {
             0 => inner.y0 = inner.y0.max(q.y),
             1 => inner.y1 = inner.y1.min(q.y),
@@ -182,22 +215,37 @@ fn valid_boxes(cam: &PinholeCamera, rect_from_cam: &Rotation3<f64>, side: Side) 
 /// Fails if the right camera is not to the right of the left one (the baseline, expressed in the
 /// half-rotated frame, must point mostly along +x: swap the cameras otherwise), if `alpha` is not
 /// in `[0, 1]`, or if the cameras' valid regions do not overlap.
-pub fn stereo_rectify(calib: &StereoCalibration, opts: &RectifyOptions) -> Result<StereoRectification> {
+pub fn stereo_rectify(
+    calib: &StereoCalibration,
+    opts: &RectifyOptions,
+) -> Result<StereoRectification> {
     calib.left.validate("left")?;
     calib.right.validate("right")?;
     if !(0.0..=1.0).contains(&opts.alpha) {
-        return Err(Error::invalid("alpha", format!("must be in [0, 1] (0 = only valid pixels, 1 = all source pixels), got {}", opts.alpha)));
+        return Err(Error::invalid(
+            "alpha",
+            format!(
+                "must be in [0, 1] (0 = only valid pixels, 1 = all source pixels), got {}",
+                opts.alpha
+            ),
+        ));
     }
     let (out_w, out_h) = opts.new_size.unwrap_or((calib.left.width, calib.left.height));
     if out_w < 2 || out_h < 2 || out_w > 65_536 || out_h > 65_536 {
-        return Err(Error::invalid("new_size", format!("rectified size {out_w}x{out_h} must be within 2..=65536 per side")));
+        return Err(Error::invalid(
+            "new_size",
+            format!("rectified size {out_w}x{out_h} must be within 2..=65536 per side"),
+        ));
     }
     let right_from_left = calib.left_from_right.inverse();
     let rot: Rotation3<f64> = right_from_left.rotation.to_rotation_matrix();
     let t = right_from_left.translation.vector;
     let baseline_m = t.norm();
     if baseline_m.is_nan() || baseline_m <= 1e-9 {
-        return Err(Error::invalid("left_from_right", "the two cameras coincide (baseline 0); stereo needs a baseline"));
+        return Err(Error::invalid(
+            "left_from_right",
+            "the two cameras coincide (baseline 0); stereo needs a baseline",
+        ));
     }
     // r = R^(1/2); the right camera turns by r⁻¹ and the left by r, meeting half way.
     let half = Rotation3::new(rot.scaled_axis() * 0.5);
@@ -224,8 +272,11 @@ pub fn stereo_rectify(calib: &StereoCalibration, opts: &RectifyOptions) -> Resul
     let inner_v = in_l.intersect(&in_r);
     let outer_v = out_l.union(&out_r);
     // Horizontal boxes per camera: shared when the principal points must agree.
-    let (hl_in, hr_in, hl_out, hr_out) =
-        if opts.zero_disparity { (inner_v, inner_v, outer_v, outer_v) } else { (in_l, in_r, out_l, out_r) };
+    let (hl_in, hr_in, hl_out, hr_out) = if opts.zero_disparity {
+        (inner_v, inner_v, outer_v, outer_v)
+    } else {
+        (in_l, in_r, out_l, out_r)
+    };
     if !(inner_v.height() > 0.0 && hl_in.width() > 0.0 && hr_in.width() > 0.0) {
         return Err(Error::Numerical(
             "rectification: the valid regions of the two rectified images do not overlap \
@@ -244,7 +295,9 @@ pub fn stereo_rectify(calib: &StereoCalibration, opts: &RectifyOptions) -> Resul
     let cx2 = wm / 2.0 - f * lerp(hr_in.mid_x(), hr_out.mid_x());
     let cy = hm / 2.0 - f * lerp(inner_v.mid_y(), outer_v.mid_y());
     if !(f.is_finite() && f > 0.0 && cx1.is_finite() && cx2.is_finite() && cy.is_finite()) {
-        return Err(Error::Numerical(format!("rectification produced a degenerate camera (f = {f}, cx = {cx1}/{cx2}, cy = {cy})")));
+        return Err(Error::Numerical(format!(
+            "rectification produced a degenerate camera (f = {f}, cx = {cx1}/{cx2}, cy = {cy})"
+        )));
     }
     let rect_cam = |cx: f64| PinholeCamera {
         width: out_w,
@@ -307,18 +360,44 @@ impl StereoRectification {
     /// (`P2[0,3] = −f·B`).
     pub fn p2(&self) -> Matrix3x4<f64> {
         let c = &self.right;
-        Matrix3x4::new(c.fx, 0.0, c.cx, -c.fx * self.baseline_m, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0)
+        Matrix3x4::new(
+            c.fx,
+            0.0,
+            c.cx,
+            -c.fx * self.baseline_m,
+            0.0,
+            c.fy,
+            c.cy,
+            0.0,
+            0.0,
+            0.0,
+            1.0,
+            0.0,
+        )
     }
 
     /// `Q`: maps `(u, v, d, 1)` (left rectified pixel and left-to-right disparity) to homogeneous
     /// coordinates of the point in the rectified left frame.
     pub fn q(&self) -> Matrix4<f64> {
-        let (f, cx1, cx2, cy, b) = (self.left.fx, self.left.cx, self.right.cx, self.left.cy, self.baseline_m);
+        let (f, cx1, cx2, cy, b) =
+            (self.left.fx, self.left.cx, self.right.cx, self.left.cy, self.baseline_m);
         Matrix4::new(
-            1.0, 0.0, 0.0, -cx1, //
-            0.0, 1.0, 0.0, -cy, //
-            0.0, 0.0, 0.0, f, //
-            0.0, 0.0, 1.0 / b, -(cx1 - cx2) / b,
+            1.0,
+            0.0,
+            0.0,
+            -cx1, //
+            0.0,
+            1.0,
+            0.0,
+            -cy, //
+            0.0,
+            0.0,
+            0.0,
+            f, //
+            0.0,
+            0.0,
+            1.0 / b,
+            -(cx1 - cx2) / b,
         )
     }
 
@@ -368,7 +447,11 @@ impl StereoRectification {
                 let p = m * Vector3::new(a, b, 1.0);
                 let (u, v) = if p.z > 1e-12 {
                     let px = raw.normalized_to_pixel(Vector2::new(p.x / p.z, p.y / p.z));
-                    if px.x.is_finite() && px.y.is_finite() { (px.x as f32, px.y as f32) } else { (MAP_INVALID, MAP_INVALID) }
+                    if px.x.is_finite() && px.y.is_finite() {
+                        (px.x as f32, px.y as f32)
+                    } else {
+                        (MAP_INVALID, MAP_INVALID)
+                    }
                 } else {
                     (MAP_INVALID, MAP_INVALID)
                 };
@@ -377,7 +460,14 @@ impl StereoRectification {
             }
         };
         crate::par::par_rows2(&mut map_x, &mut map_y, w, row);
-        RemapMaps { width: rect.width, height: rect.height, src_width: raw.width, src_height: raw.height, map_x, map_y }
+        RemapMaps {
+            width: rect.width,
+            height: rect.height,
+            src_width: raw.width,
+            src_height: raw.height,
+            map_x,
+            map_y,
+        }
     }
 
     /// Fails with a clear [`Error::Mismatch`] unless `(width, height)` (of `what`, e.g. a file
@@ -462,7 +552,8 @@ pub struct RemapMaps {
 }
 
 /// A left/right pair of images of pixel type `P`.
-pub type ImagePair<P> = (ImageBuffer<P, Vec<<P as Pixel>::Subpixel>>, ImageBuffer<P, Vec<<P as Pixel>::Subpixel>>);
+pub type ImagePair<P> =
+    (ImageBuffer<P, Vec<<P as Pixel>::Subpixel>>, ImageBuffer<P, Vec<<P as Pixel>::Subpixel>>);
 
 /// A rectification with both remap tables precomputed: rectifies image pairs of the calibrated
 /// raw size, frame after frame.
@@ -497,7 +588,12 @@ impl StereoRectifier {
     }
 
     /// Rectifies one raw image of `side`; `what` names it in errors (e.g. the file name).
-    pub fn rectify<P>(&self, side: Side, img: &ImageBuffer<P, Vec<P::Subpixel>>, what: &str) -> Result<ImageBuffer<P, Vec<P::Subpixel>>>
+    pub fn rectify<P>(
+        &self,
+        side: Side,
+        img: &ImageBuffer<P, Vec<P::Subpixel>>,
+        what: &str,
+    ) -> Result<ImageBuffer<P, Vec<P::Subpixel>>>
     where
         P: Pixel,
         P::Subpixel: RemapSample,
@@ -519,7 +615,10 @@ impl StereoRectifier {
         P: Pixel,
         P::Subpixel: RemapSample,
     {
-        Ok((self.rectify(Side::Left, left, "left image")?, self.rectify(Side::Right, right, "right image")?))
+        Ok((
+            self.rectify(Side::Left, left, "left image")?,
+            self.rectify(Side::Right, right, "right image")?,
+        ))
     }
 }
 
@@ -557,20 +656,31 @@ pub fn vertical_disparity(
     let (lw, lh) = left_exact.image_size();
     let (rw, rh) = right_exact.image_size();
     let right_from_left = left_from_right_exact.inverse();
-    let inside = |p: &Vector2<f64>, w: u32, h: u32| p.x >= 0.0 && p.y >= 0.0 && p.x <= (w - 1) as f64 && p.y <= (h - 1) as f64;
+    let inside = |p: &Vector2<f64>, w: u32, h: u32| {
+        p.x >= 0.0 && p.y >= 0.0 && p.x <= (w - 1) as f64 && p.y <= (h - 1) as f64
+    };
     let (gx, gy) = (grid.0.max(2), grid.1.max(2));
     let (mut n, mut sum2, mut max) = (0usize, 0.0f64, 0.0f64);
     for j in 0..gy {
         for i in 0..gx {
-            let pl = Vector2::new(i as f64 / (gx - 1) as f64 * (lw - 1) as f64, j as f64 / (gy - 1) as f64 * (lh - 1) as f64);
+            let pl = Vector2::new(
+                i as f64 / (gx - 1) as f64 * (lw - 1) as f64,
+                j as f64 / (gy - 1) as f64 * (lh - 1) as f64,
+            );
             let Some(ray) = left_exact.backproject(pl) else { continue };
             let Some(t) = ray.intersect_plane(&Vector3::z(), depth_m) else { continue };
             let x = ray.at(t);
-            let Some(pr) = right_exact.project(&(right_from_left * nalgebra::Point3::from(x)).coords) else { continue };
+            let Some(pr) =
+                right_exact.project(&(right_from_left * nalgebra::Point3::from(x)).coords)
+            else {
+                continue;
+            };
             if !inside(&pr, rw, rh) {
                 continue;
             }
-            let (Some(ql), Some(qr)) = (rect.rectify_point(Side::Left, pl), rect.rectify_point(Side::Right, pr)) else {
+            let (Some(ql), Some(qr)) =
+                (rect.rectify_point(Side::Left, pl), rect.rectify_point(Side::Right, pr))
+            else {
                 continue;
             };
             let dv = ql.y - qr.y;
@@ -580,7 +690,9 @@ pub fn vertical_disparity(
         }
     }
     if n == 0 {
-        return Err(Error::Numerical(format!("no grid point at depth {depth_m} m is seen by both cameras")));
+        return Err(Error::Numerical(format!(
+            "no grid point at depth {depth_m} m is seen by both cameras"
+        )));
     }
     Ok(VerticalDisparity { depth_m, points: n, rms_px: (sum2 / n as f64).sqrt(), max_px: max })
 }
@@ -596,7 +708,12 @@ pub fn vertical_disparity_vs_depth(
     grid: (usize, usize),
 ) -> Result<Vec<VerticalDisparity>> {
     let rect = stereo_rectify(approx, opts)?;
-    depths_m.iter().map(|&d| vertical_disparity(&phys.left, &phys.right, &phys.left_from_right, &rect, d, grid)).collect()
+    depths_m
+        .iter()
+        .map(|&d| {
+            vertical_disparity(&phys.left, &phys.right, &phys.left_from_right, &rect, d, grid)
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -639,7 +756,10 @@ pub(crate) mod tests {
     }
 
     /// Random points in front of the rig that both raw cameras see.
-    fn visible_points(c: &StereoCalibration, n: usize) -> Vec<(Vector3<f64>, Vector2<f64>, Vector2<f64>)> {
+    fn visible_points(
+        c: &StereoCalibration,
+        n: usize,
+    ) -> Vec<(Vector3<f64>, Vector2<f64>, Vector2<f64>)> {
         let mut rng = Rng::new(7);
         let right_from_left = c.left_from_right.inverse();
         let inside = |p: &Vector2<f64>| p.x >= 0.0 && p.y >= 0.0 && p.x <= 319.0 && p.y <= 239.0;
@@ -648,7 +768,9 @@ pub(crate) mod tests {
             let z = rng.range(0.4, 4.0);
             let x = Vector3::new(rng.range(-0.6, 0.6) * z, rng.range(-0.45, 0.45) * z, z);
             let pl = c.left.project(&x).unwrap();
-            let Some(pr) = c.right.project(&(right_from_left * Point3::from(x)).coords) else { continue };
+            let Some(pr) = c.right.project(&(right_from_left * Point3::from(x)).coords) else {
+                continue;
+            };
             if inside(&pl) && inside(&pr) {
                 out.push((x, pl, pr));
             }
@@ -679,7 +801,8 @@ pub(crate) mod tests {
     fn exact_correspondences_have_no_vertical_disparity_and_q_gives_depth() {
         let c = calib();
         for zero_disparity in [true, false] {
-            let r = stereo_rectify(&c, &RectifyOptions { zero_disparity, ..Default::default() }).unwrap();
+            let r = stereo_rectify(&c, &RectifyOptions { zero_disparity, ..Default::default() })
+                .unwrap();
             let mut sum2 = 0.0;
             let pts = visible_points(&c, 200);
             for (x, pl, pr) in &pts {
@@ -703,7 +826,8 @@ pub(crate) mod tests {
             let rms = (sum2 / pts.len() as f64).sqrt();
             assert!(rms < 1e-6, "vertical disparity RMS {rms}");
             // The measuring function agrees when the exact model is the calibration itself.
-            let v = vertical_disparity(&c.left, &c.right, &c.left_from_right, &r, 1.2, (15, 11)).unwrap();
+            let v = vertical_disparity(&c.left, &c.right, &c.left_from_right, &r, 1.2, (15, 11))
+                .unwrap();
             assert!(v.points > 50 && v.rms_px < 1e-6 && v.max_px < 1e-5, "{v:?}");
         }
     }
@@ -725,7 +849,8 @@ pub(crate) mod tests {
             }
             let maps = r.maps(side);
             for &(x, y) in &[(0usize, 0usize), (100, 50), (319, 239), (200, 170)] {
-                let m = Vector2::new(maps.map_x[y * 320 + x] as f64, maps.map_y[y * 320 + x] as f64);
+                let m =
+                    Vector2::new(maps.map_x[y * 320 + x] as f64, maps.map_y[y * 320 + x] as f64);
                 let u = r.unrectify_point(side, Vector2::new(x as f64, y as f64)).unwrap();
                 assert!((m - u).norm() < 1e-3);
             }
@@ -750,9 +875,17 @@ pub(crate) mod tests {
         for side in [Side::Left, Side::Right] {
             for k in 0..=200 {
                 let t = k as f64 / 200.0;
-                for p in [Vector2::new(t * 319.0, 0.0), Vector2::new(t * 319.0, 239.0), Vector2::new(0.0, t * 239.0), Vector2::new(319.0, t * 239.0)] {
+                for p in [
+                    Vector2::new(t * 319.0, 0.0),
+                    Vector2::new(t * 319.0, 239.0),
+                    Vector2::new(0.0, t * 239.0),
+                    Vector2::new(319.0, t * 239.0),
+                ] {
                     let q = r1.rectify_point(side, p).unwrap();
-                    assert!(q.x > -1.0 && q.y > -1.0 && q.x < 320.0 && q.y < 240.0, "{side:?}: {p:?} -> {q:?}");
+                    assert!(
+                        q.x > -1.0 && q.y > -1.0 && q.x < 320.0 && q.y < 240.0,
+                        "{side:?}: {p:?} -> {q:?}"
+                    );
                 }
             }
         }
@@ -763,7 +896,9 @@ pub(crate) mod tests {
     #[test]
     fn errors_name_the_input_and_the_fix() {
         let mut c = calib();
-        let e = stereo_rectify(&c, &RectifyOptions { alpha: 1.5, ..Default::default() }).unwrap_err().to_string();
+        let e = stereo_rectify(&c, &RectifyOptions { alpha: 1.5, ..Default::default() })
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("alpha"), "{e}");
         let r = stereo_rectify(&c, &RectifyOptions::default()).unwrap();
         let e = r.check_raw_size(Side::Right, 640, 480, "R.png").unwrap_err().to_string();
@@ -817,7 +952,10 @@ pub(crate) mod tests {
         assert!(pts.len() == 6 && rms < 0.05, "vertical disparity of rectified dots {rms} px RMS");
         // Plain float-map remap gives the same images as the precomputed table.
         let img = render(pts[0].1);
-        assert_eq!(remap(&img, &rect.rect.maps(Side::Left)).unwrap(), rect.rectify(Side::Left, &img, "x").unwrap());
+        assert_eq!(
+            remap(&img, &rect.rect.maps(Side::Left)).unwrap(),
+            rect.rectify(Side::Left, &img, "x").unwrap()
+        );
     }
 
     /// Under water (built-in `housing` rig, exact refraction) rectified with the central fit at 0.6
@@ -836,7 +974,14 @@ pub(crate) mod tests {
             ..Default::default()
         };
         let approx = crate::analysis::analyze(&phys, &opts).unwrap().calibration;
-        let v = vertical_disparity_vs_depth(&phys, &approx, &RectifyOptions::default(), &[0.6, 1.2], (9, 7)).unwrap();
+        let v = vertical_disparity_vs_depth(
+            &phys,
+            &approx,
+            &RectifyOptions::default(),
+            &[0.6, 1.2],
+            (9, 7),
+        )
+        .unwrap();
         assert!(v[0].max_px < 0.05 && v[1].rms_px > v[0].rms_px, "{v:?}");
         let mut air = phys;
         air.left.port = None;
@@ -848,7 +993,14 @@ pub(crate) mod tests {
             left_from_right: air.left_from_right,
             rms_px: None,
         };
-        let v = vertical_disparity_vs_depth(&air, &calib, &RectifyOptions::default(), &[0.5, 2.0], (9, 7)).unwrap();
+        let v = vertical_disparity_vs_depth(
+            &air,
+            &calib,
+            &RectifyOptions::default(),
+            &[0.5, 2.0],
+            (9, 7),
+        )
+        .unwrap();
         assert!(v.iter().all(|r| r.max_px < 1e-6 && r.points > 20), "{v:?}");
     }
 }

@@ -109,8 +109,20 @@ pub struct FlatPort {
 
 impl FlatPort {
     /// A port perpendicular to the optical axis.
-    pub fn perpendicular(lens_to_glass_m: f64, glass_thickness_m: f64, n_glass: f64, n_water: f64) -> Self {
-        FlatPort { lens_to_glass_m, glass_thickness_m, n_air: N_AIR, n_glass, n_water, normal: [0.0, 0.0, 1.0] }
+    pub fn perpendicular(
+        lens_to_glass_m: f64,
+        glass_thickness_m: f64,
+        n_glass: f64,
+        n_water: f64,
+    ) -> Self {
+        FlatPort {
+            lens_to_glass_m,
+            glass_thickness_m,
+            n_air: N_AIR,
+            n_glass,
+            n_water,
+            normal: [0.0, 0.0, 1.0],
+        }
     }
 
     /// The same port with its normal tilted from the optical axis by `tilt_x_rad` about the
@@ -131,18 +143,25 @@ impl FlatPort {
     /// `physical.left.port.n_glass`).
     pub fn validate(&self, prefix: &str) -> Result<()> {
         let p = |f: &str| if prefix.is_empty() { f.to_string() } else { format!("{prefix}.{f}") };
-        for (name, v) in [("lens_to_glass_m", self.lens_to_glass_m), ("glass_thickness_m", self.glass_thickness_m)] {
+        for (name, v) in [
+            ("lens_to_glass_m", self.lens_to_glass_m),
+            ("glass_thickness_m", self.glass_thickness_m),
+        ] {
             ensure_finite(&p(name), v)?;
             if v < 0.0 {
                 return Err(Error::invalid(p(name), format!("must be >= 0 metres, got {v}")));
             }
         }
-        for (name, v) in [("n_air", self.n_air), ("n_glass", self.n_glass), ("n_water", self.n_water)] {
+        for (name, v) in
+            [("n_air", self.n_air), ("n_glass", self.n_glass), ("n_water", self.n_water)]
+        {
             ensure_finite(&p(name), v)?;
             if !(1.0..=4.0).contains(&v) {
                 return Err(Error::invalid(
                     p(name),
-                    format!("a refractive index must be in 1..4 (air 1.0003, water 1.333, glass 1.5), got {v}"),
+                    format!(
+                        "a refractive index must be in 1..4 (air 1.0003, water 1.333, glass 1.5), got {v}"
+                    ),
                 ));
             }
         }
@@ -249,7 +268,8 @@ fn solve_radius(k: &[f64; 3], l: &[f64; 3], r: f64) -> Option<f64> {
         }
         (f, df)
     };
-    let s_max = k.iter().zip(l).filter(|&(_, &li)| li > 0.0).fold(1.0f64, |m, (&ki, _)| m.min(1.0 / ki));
+    let s_max =
+        k.iter().zip(l).filter(|&(_, &li)| li > 0.0).fold(1.0f64, |m, (&ki, _)| m.min(1.0 / ki));
     let (f_max, _) = eval(s_max);
     if f_max <= 0.0 {
         return None;
@@ -367,7 +387,10 @@ mod tests {
     }
 
     fn housing(gap: f64, thick: f64, ng: f64, nw: f64, tx: f64, ty: f64) -> Housing {
-        Housing { camera: camera(), port: Some(FlatPort::perpendicular(gap, thick, ng, nw).tilted(tx, ty)) }
+        Housing {
+            camera: camera(),
+            port: Some(FlatPort::perpendicular(gap, thick, ng, nw).tilted(tx, ty)),
+        }
     }
 
     proptest! {
@@ -414,7 +437,13 @@ mod tests {
             let th_w = (N_AIR / nw * th_a.sin()).asin();
             gap * th_a.tan() + thick * th_g.tan() + (z - gap - thick) * th_w.tan()
         };
-        for &(x, y, z) in &[(0.1f64, 0.05f64, 0.5f64), (-0.3, 0.2, 0.6), (0.01, -0.002, 2.0), (0.5, -0.4, 0.8), (0.0, 0.3, 1.2)] {
+        for &(x, y, z) in &[
+            (0.1f64, 0.05f64, 0.5f64),
+            (-0.3, 0.2, 0.6),
+            (0.01, -0.002, 2.0),
+            (0.5, -0.4, 0.8),
+            (0.0, 0.3, 1.2),
+        ] {
             let p = Vector3::new(x, y, z);
             let r = (x * x + y * y).sqrt();
             let (mut lo, mut hi) = (0.0, 2000.0);
@@ -441,7 +470,11 @@ mod tests {
             let d = p - r.origin;
             (d - r.dir * d.dot(&r.dir)).norm()
         };
-        for p in [Vector3::new(0.2, 0.1, 0.5), Vector3::new(-0.4, -0.3, 0.7), Vector3::new(0.05, -0.5, 1.5)] {
+        for p in [
+            Vector3::new(0.2, 0.1, 0.5),
+            Vector3::new(-0.4, -0.3, 0.7),
+            Vector3::new(0.05, -0.5, 1.5),
+        ] {
             let (mut best, mut half) = (Vector2::new(640.0, 512.0), 700.0);
             while half > 1e-9 {
                 let mut cand = (f64::INFINITY, best);
@@ -475,7 +508,9 @@ mod tests {
             let ta = (air - n * n.dot(&air)) * port.n_air;
             let tw = (w.dir - n * n.dot(&w.dir)) * port.n_water;
             assert!((ta - tw).norm() < 1e-12, "{ta:?} vs {tw:?}");
-            assert!((n.dot(&w.origin) - port.lens_to_glass_m - port.glass_thickness_m).abs() < 1e-12);
+            assert!(
+                (n.dot(&w.origin) - port.lens_to_glass_m - port.glass_thickness_m).abs() < 1e-12
+            );
         }
     }
 
@@ -485,7 +520,10 @@ mod tests {
         let h = Housing::in_air(camera());
         let p = Vector3::new(0.2, -0.1, 0.9);
         assert_eq!(h.project(&p), h.camera.project(&p));
-        assert_eq!(h.backproject(Vector2::new(3.0, 4.0)), h.camera.backproject(Vector2::new(3.0, 4.0)));
+        assert_eq!(
+            h.backproject(Vector2::new(3.0, 4.0)),
+            h.camera.backproject(Vector2::new(3.0, 4.0))
+        );
     }
 
     /// Points on the port axis project to the pixel of the normal (exactly undeviated), points

@@ -155,14 +155,28 @@ fn tap(xs: i32, ys: i32, sw: u32, sh: u32) -> (u32, u16) {
     let inside = ((x0 as u32) < sw.saturating_sub(1)) & ((y0 as u32) < sh.saturating_sub(1));
     let border = ((x0.wrapping_add(1) as u32) <= sw) & ((y0.wrapping_add(1) as u32) <= sh);
     let ofs = (y0 as u32).wrapping_mul(sw).wrapping_add(x0 as u32);
-    let code = BORDER | (y0.wrapping_add(1) as u32).wrapping_mul(sw + 1).wrapping_add(x0.wrapping_add(1) as u32);
-    let t = if inside { ofs } else if border { code } else { OUTSIDE };
+    let code = BORDER
+        | (y0.wrapping_add(1) as u32).wrapping_mul(sw + 1).wrapping_add(x0.wrapping_add(1) as u32);
+    let t = if inside {
+        ofs
+    } else if border {
+        code
+    } else {
+        OUTSIDE
+    };
     (t, frac)
 }
 
 /// The taps and fractions of a row of float map values.
 #[inline(always)]
-fn taps_of_row_body(mx: &[f32], my: &[f32], sw: usize, sh: usize, taps: &mut [u32], fracs: &mut [u16]) {
+fn taps_of_row_body(
+    mx: &[f32],
+    my: &[f32],
+    sw: usize,
+    sh: usize,
+    taps: &mut [u32],
+    fracs: &mut [u16],
+) {
     let (lx, ly) = (sw as f32 + 1.0, sh as f32 + 1.0);
     let (sw, sh) = (sw as u32, sh as u32);
     for (((&x, &y), t), f) in mx.iter().zip(my).zip(taps.iter_mut()).zip(fracs.iter_mut()) {
@@ -188,7 +202,9 @@ fn check_src_size(sw: u32, sh: u32) -> Result<()> {
     if (sw as u64 + 1) * (sh as u64 + 1) >= (BORDER - 1) as u64 {
         return Err(Error::invalid(
             "src size",
-            format!("{sw}x{sh} is too large to remap (at most about 2³¹ pixels); split the image into tiles"),
+            format!(
+                "{sw}x{sh} is too large to remap (at most about 2³¹ pixels); split the image into tiles"
+            ),
         ));
     }
     Ok(())
@@ -197,7 +213,15 @@ fn check_src_size(sw: u32, sh: u32) -> Result<()> {
 /// The blend of a pixel whose taps are not all inside (a [`BORDER`] or [`OUTSIDE`] tap); taps
 /// outside the source read 0.
 #[inline(never)]
-fn border_pixel<T: RemapSample>(src: &[T], sw: usize, sh: usize, c_count: usize, t: u32, frac: u16, px: &mut [T]) {
+fn border_pixel<T: RemapSample>(
+    src: &[T],
+    sw: usize,
+    sh: usize,
+    c_count: usize,
+    t: u32,
+    frac: u16,
+    px: &mut [T],
+) {
     if t == OUTSIDE {
         px.fill(T::ZERO);
         return;
@@ -213,7 +237,14 @@ fn border_pixel<T: RemapSample>(src: &[T], sw: usize, sh: usize, c_count: usize,
         }
     };
     for (c, out) in px.iter_mut().enumerate() {
-        *out = T::blend(at(x0, y0, c), at(x0 + 1, y0, c), at(x0, y0 + 1, c), at(x0 + 1, y0 + 1, c), wx, wy);
+        *out = T::blend(
+            at(x0, y0, c),
+            at(x0 + 1, y0, c),
+            at(x0, y0 + 1, c),
+            at(x0 + 1, y0 + 1, c),
+            wx,
+            wy,
+        );
     }
 }
 
@@ -261,7 +292,8 @@ fn grey_row(row: Row<'_, u8>) {
             let (a, b) = (a as u32, b as u32);
             let hi = (a & 0xff) * (ONE - wx) + (a >> 8) * wx;
             let lo = (b & 0xff) * (ONE - wx) + (b >> 8) * wx;
-            *o = ((hi * (ONE - wy) + lo * wy + (1 << (2 * FRAC_BITS - 1))) >> (2 * FRAC_BITS)) as u8;
+            *o =
+                ((hi * (ONE - wy) + lo * wy + (1 << (2 * FRAC_BITS - 1))) >> (2 * FRAC_BITS)) as u8;
         }
         if border {
             for ((o, &t), &f) in d.iter_mut().zip(t).zip(f) {
@@ -287,7 +319,14 @@ mod x86 {
     /// # Safety
     /// The CPU must have AVX2.
     #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn taps_of_row_avx2(mx: &[f32], my: &[f32], sw: usize, sh: usize, taps: &mut [u32], fracs: &mut [u16]) {
+    pub(super) unsafe fn taps_of_row_avx2(
+        mx: &[f32],
+        my: &[f32],
+        sw: usize,
+        sh: usize,
+        taps: &mut [u32],
+        fracs: &mut [u16],
+    ) {
         let n = mx.len().min(my.len()).min(taps.len()).min(fracs.len());
         let (lx, ly) = (sw as f32 + 1.0, sh as f32 + 1.0);
         let (lo, limx, limy) = (_mm256_set1_ps(-2.0), _mm256_set1_ps(lx), _mm256_set1_ps(ly));
@@ -295,19 +334,29 @@ mod x86 {
         let off = _mm256_set1_epi32(2 * ONE as i32);
         let (swv, shv) = (_mm256_set1_epi32(sw as i32), _mm256_set1_epi32(sh as i32));
         let (sw1, sh1) = (_mm256_set1_epi32(sw as i32 - 1), _mm256_set1_epi32(sh as i32 - 1));
-        let (m1, m2, swp1) = (_mm256_set1_epi32(-1), _mm256_set1_epi32(-2), _mm256_set1_epi32(sw as i32 + 1));
+        let (m1, m2, swp1) =
+            (_mm256_set1_epi32(-1), _mm256_set1_epi32(-2), _mm256_set1_epi32(sw as i32 + 1));
         let (border, low) = (_mm256_set1_epi32(BORDER as i32), _mm256_set1_epi32(ONE as i32 - 1));
         let q = |v: __m256, lim: __m256| {
-            let v = _mm256_add_ps(_mm256_mul_ps(_mm256_min_ps(_mm256_max_ps(v, lo), lim), scale), bias);
+            let v =
+                _mm256_add_ps(_mm256_mul_ps(_mm256_min_ps(_mm256_max_ps(v, lo), lim), scale), bias);
             _mm256_sub_epi32(_mm256_cvttps_epi32(v), off)
         };
         let mut i = 0;
         while i + 8 <= n {
             // SAFETY: i + 8 <= n, the length of every slice.
-            let (x, y) = unsafe { (_mm256_loadu_ps(mx.as_ptr().add(i)), _mm256_loadu_ps(my.as_ptr().add(i))) };
+            let (x, y) = unsafe {
+                (_mm256_loadu_ps(mx.as_ptr().add(i)), _mm256_loadu_ps(my.as_ptr().add(i)))
+            };
             let (xs, ys) = (q(x, limx), q(y, limy));
-            let (x0, y0) = (_mm256_srai_epi32::<{ FRAC_BITS as i32 }>(xs), _mm256_srai_epi32::<{ FRAC_BITS as i32 }>(ys));
-            let frac = _mm256_or_si256(_mm256_and_si256(xs, low), _mm256_slli_epi32::<8>(_mm256_and_si256(ys, low)));
+            let (x0, y0) = (
+                _mm256_srai_epi32::<{ FRAC_BITS as i32 }>(xs),
+                _mm256_srai_epi32::<{ FRAC_BITS as i32 }>(ys),
+            );
+            let frac = _mm256_or_si256(
+                _mm256_and_si256(xs, low),
+                _mm256_slli_epi32::<8>(_mm256_and_si256(ys, low)),
+            );
             let inside = _mm256_and_si256(
                 _mm256_and_si256(_mm256_cmpgt_epi32(x0, m1), _mm256_cmpgt_epi32(sw1, x0)),
                 _mm256_and_si256(_mm256_cmpgt_epi32(y0, m1), _mm256_cmpgt_epi32(sh1, y0)),
@@ -317,7 +366,10 @@ mod x86 {
                 _mm256_and_si256(_mm256_cmpgt_epi32(y0, m2), _mm256_cmpgt_epi32(shv, y0)),
             );
             let ofs = _mm256_add_epi32(_mm256_mullo_epi32(y0, swv), x0);
-            let code = _mm256_sub_epi32(_mm256_mullo_epi32(_mm256_sub_epi32(y0, m1), swp1), _mm256_sub_epi32(m1, x0));
+            let code = _mm256_sub_epi32(
+                _mm256_mullo_epi32(_mm256_sub_epi32(y0, m1), swp1),
+                _mm256_sub_epi32(m1, x0),
+            );
             let code = _mm256_or_si256(border, code);
             let t = _mm256_blendv_epi8(_mm256_blendv_epi8(m1, code, near), ofs, inside);
             // fracs fit 16 bits: pack, then bring the two lanes' halves together.
@@ -330,7 +382,8 @@ mod x86 {
             i += 8;
         }
         for k in i..n {
-            (taps[k], fracs[k]) = tap(quantize(mx[k], lx), quantize(my[k], ly), sw as u32, sh as u32);
+            (taps[k], fracs[k]) =
+                tap(quantize(mx[k], lx), quantize(my[k], ly), sw as u32, sh as u32);
         }
     }
 
@@ -361,11 +414,14 @@ mod x86 {
         let px = _mm256_blend_epi16::<0b1010_1010>(g0, g1);
         let (wxp, wyp) = weights(f);
         // unpacklo/hi split pixels (0, 1 | 4, 5) and (2, 3 | 6, 7); the weights follow them.
-        let h_lo = _mm256_madd_epi16(_mm256_unpacklo_epi8(px, zero), _mm256_unpacklo_epi32(wxp, wxp));
-        let h_hi = _mm256_madd_epi16(_mm256_unpackhi_epi8(px, zero), _mm256_unpackhi_epi32(wxp, wxp));
+        let h_lo =
+            _mm256_madd_epi16(_mm256_unpacklo_epi8(px, zero), _mm256_unpacklo_epi32(wxp, wxp));
+        let h_hi =
+            _mm256_madd_epi16(_mm256_unpackhi_epi8(px, zero), _mm256_unpackhi_epi32(wxp, wxp));
         // (top, bot) pairs of pixels 0..8 in order, shifted to signed.
         let tb = _mm256_xor_si256(_mm256_packus_epi32(h_lo, h_hi), _mm256_set1_epi16(-0x8000));
-        let s = _mm256_add_epi32(_mm256_madd_epi16(tb, wyp), _mm256_set1_epi32((1 << 23) + (1 << 15)));
+        let s =
+            _mm256_add_epi32(_mm256_madd_epi16(tb, wyp), _mm256_set1_epi32((1 << 23) + (1 << 15)));
         _mm256_srli_epi32::<16>(s)
     }
 
@@ -387,7 +443,8 @@ mod x86 {
                 // those without the BORDER bit are inside offsets (grey8's contract).
                 let (t0, t1) = unsafe {
                     let (tp, fp) = (taps.as_ptr().add(i), fracs.as_ptr().add(i));
-                    let (t0, t1) = (_mm256_loadu_si256(tp.cast()), _mm256_loadu_si256(tp.add(8).cast()));
+                    let (t0, t1) =
+                        (_mm256_loadu_si256(tp.cast()), _mm256_loadu_si256(tp.add(8).cast()));
                     let (f0, f1) = (_mm_loadu_si128(fp.cast()), _mm_loadu_si128(fp.add(8).cast()));
                     let a = grey8(src, sw, t0, _mm256_cvtepu16_epi32(f0));
                     let b = grey8(src, sw, t1, _mm256_cvtepu16_epi32(f1));
@@ -400,7 +457,9 @@ mod x86 {
                 // Border taps (BORDER bit set, not OUTSIDE, which the gathers' zeros got right).
                 let out = _mm256_set1_epi32(OUTSIDE as i32);
                 let bits = |t: __m256i| {
-                    (_mm256_movemask_ps(_mm256_castsi256_ps(t)) & !_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(t, out)))) as u32
+                    (_mm256_movemask_ps(_mm256_castsi256_ps(t))
+                        & !_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(t, out))))
+                        as u32
                 };
                 let mut m = bits(t0) | bits(t1) << 8;
                 while m != 0 {
@@ -411,7 +470,14 @@ mod x86 {
                 i += 16;
             }
         }
-        super::portable_row::<u8, 1>(Row { src, sw, sh, taps: &taps[i..n], fracs: &fracs[i..n], dst: &mut dst[i..n] });
+        super::portable_row::<u8, 1>(Row {
+            src,
+            sw,
+            sh,
+            taps: &taps[i..n],
+            fracs: &fracs[i..n],
+            dst: &mut dst[i..n],
+        });
     }
 
     /// The horizontal weights `256 − wx | wx << 16` and vertical `256 − wy | wy << 16` of 8
@@ -440,14 +506,25 @@ mod x86 {
     /// bytes) with `C·t + stride + 8 <= src.len()`, and `C·t` fits in an `i32`.
     #[inline]
     #[target_feature(enable = "avx2")]
-    unsafe fn pixels8<const C: usize>(src: &[u8], stride: usize, t: __m256i, mask: __m256i, f: __m256i, sh: &[__m256i; C]) -> __m256i {
+    unsafe fn pixels8<const C: usize>(
+        src: &[u8],
+        stride: usize,
+        t: __m256i,
+        mask: __m256i,
+        f: __m256i,
+        sh: &[__m256i; C],
+    ) -> __m256i {
         let zero = _mm256_setzero_si256();
         let o = _mm256_mullo_epi32(t, _mm256_set1_epi32(C as i32));
         let (wxp, wyp) = weights(f);
         let split = _mm256_setr_epi32(0, 1, 4, 5, 2, 3, 6, 7);
-        let (o2, m2) = (_mm256_permutevar8x32_epi32(o, split), _mm256_permutevar8x32_epi32(mask, split));
+        let (o2, m2) =
+            (_mm256_permutevar8x32_epi32(o, split), _mm256_permutevar8x32_epi32(mask, split));
         let (o_lo, o_hi) = (_mm256_castsi256_si128(o2), _mm256_extracti128_si256::<1>(o2));
-        let (m_lo, m_hi) = (_mm256_cvtepi32_epi64(_mm256_castsi256_si128(m2)), _mm256_cvtepi32_epi64(_mm256_extracti128_si256::<1>(m2)));
+        let (m_lo, m_hi) = (
+            _mm256_cvtepi32_epi64(_mm256_castsi256_si128(m2)),
+            _mm256_cvtepi32_epi64(_mm256_extracti128_si256::<1>(m2)),
+        );
         let mut hor = [zero; 8];
         for (r, h) in hor.chunks_exact_mut(4).enumerate() {
             let p = src.as_ptr().wrapping_add(r * stride);
@@ -467,16 +544,29 @@ mod x86 {
                     )
                 };
                 for c in 0..C {
-                    h[c] = _mm256_madd_epi16(_mm256_unpacklo_epi64(_mm256_shuffle_epi8(a, sh[c]), _mm256_shuffle_epi8(b, sh[c])), wxp);
+                    h[c] = _mm256_madd_epi16(
+                        _mm256_unpacklo_epi64(
+                            _mm256_shuffle_epi8(a, sh[c]),
+                            _mm256_shuffle_epi8(b, sh[c]),
+                        ),
+                        wxp,
+                    );
                 }
             }
         }
-        let (flip, round) = (_mm256_set1_epi32(0x8000_8000u32 as i32), _mm256_set1_epi32((1 << 23) + (1 << 15)));
+        let (flip, round) =
+            (_mm256_set1_epi32(0x8000_8000u32 as i32), _mm256_set1_epi32((1 << 23) + (1 << 15)));
         let mut v = zero;
         for c in 0..C {
-            let tb = _mm256_xor_si256(_mm256_or_si256(hor[c], _mm256_slli_epi32::<16>(hor[4 + c])), flip);
+            let tb = _mm256_xor_si256(
+                _mm256_or_si256(hor[c], _mm256_slli_epi32::<16>(hor[4 + c])),
+                flip,
+            );
             let out = _mm256_srli_epi32::<16>(_mm256_add_epi32(_mm256_madd_epi16(tb, wyp), round));
-            v = _mm256_or_si256(v, _mm256_sllv_epi32(out, _mm256_set1_epi64x((8 * c) as i64 * 0x1_0000_0001)));
+            v = _mm256_or_si256(
+                v,
+                _mm256_sllv_epi32(out, _mm256_set1_epi64x((8 * c) as i64 * 0x1_0000_0001)),
+            );
         }
         v
     }
@@ -487,7 +577,13 @@ mod x86 {
     fn pair_shuffle<const C: usize>(c: usize) -> __m256i {
         let mut m = [-1i8; 32];
         for k in 0..8 {
-            let (at, from) = if C == 2 { (k * 4, k * 4) } else if k % 4 < 2 { ((k / 4) * 16 + (k % 4) * 4, (k / 4) * 16 + (k % 4) * 8) } else { continue };
+            let (at, from) = if C == 2 {
+                (k * 4, k * 4)
+            } else if k % 4 < 2 {
+                ((k / 4) * 16 + (k % 4) * 4, (k / 4) * 16 + (k % 4) * 8)
+            } else {
+                continue;
+            };
             m[at] = (from % 16 + c) as i8;
             m[at + 2] = (from % 16 + C + c) as i8;
         }
@@ -508,7 +604,9 @@ mod x86 {
         let sh_: [__m256i; C] = std::array::from_fn(pair_shuffle::<C>);
         // Taps beyond this byte offset would read past the source's end (8 bytes at C·t
         // and a row below): they are blended singly, as the border taps.
-        let last = _mm256_set1_epi32((src.len() as i64 - stride as i64 - 8).clamp(-1, i32::MAX as i64) as i32);
+        let last = _mm256_set1_epi32(
+            (src.len() as i64 - stride as i64 - 8).clamp(-1, i32::MAX as i64) as i32,
+        );
         let c_v = _mm256_set1_epi32(C as i32);
         // Packs each lane's C bytes together (4C bytes per 128-bit lane).
         let mut pk = [-1i8; 32];
@@ -530,25 +628,49 @@ mod x86 {
                     let t = _mm256_loadu_si256(taps.as_ptr().add(i).cast());
                     let f = _mm256_cvtepu16_epi32(_mm_loadu_si128(fracs.as_ptr().add(i).cast()));
                     let inside = _mm256_xor_si256(t, _mm256_set1_epi32(-1));
-                    let end = _mm256_and_si256(inside, _mm256_cmpgt_epi32(_mm256_mullo_epi32(t, c_v), last));
-                    let v = _mm256_shuffle_epi8(pixels8::<C>(src, stride, t, _mm256_andnot_si256(end, inside), f, &sh_), pk);
+                    let end = _mm256_and_si256(
+                        inside,
+                        _mm256_cmpgt_epi32(_mm256_mullo_epi32(t, c_v), last),
+                    );
+                    let v = _mm256_shuffle_epi8(
+                        pixels8::<C>(src, stride, t, _mm256_andnot_si256(end, inside), f, &sh_),
+                        pk,
+                    );
                     let d = dst.as_mut_ptr().add(C * i);
                     _mm_storeu_si128(d.cast(), _mm256_castsi256_si128(v));
                     _mm_storeu_si128(d.add(4 * C).cast(), _mm256_extracti128_si256::<1>(v));
                     (t, end)
                 };
-                let mut m = (_mm256_movemask_ps(_mm256_castsi256_ps(t)) & !_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(t, out)))) as u32;
+                let mut m = (_mm256_movemask_ps(_mm256_castsi256_ps(t))
+                    & !_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(t, out))))
+                    as u32;
                 m |= _mm256_movemask_ps(_mm256_castsi256_ps(end)) as u32;
                 while m != 0 {
                     let k = i + m.trailing_zeros() as usize;
-                    super::portable_row::<u8, C>(Row { src, sw, sh, taps: &taps[k..k + 1], fracs: &fracs[k..k + 1], dst: &mut dst[C * k..C * k + C] });
+                    super::portable_row::<u8, C>(Row {
+                        src,
+                        sw,
+                        sh,
+                        taps: &taps[k..k + 1],
+                        fracs: &fracs[k..k + 1],
+                        dst: &mut dst[C * k..C * k + C],
+                    });
                     m &= m - 1;
                 }
                 i += 8;
             }
         }
         // SAFETY: SSE4.1 is part of AVX2; C is 2 to 4.
-        unsafe { pixel_row_sse41::<C>(Row { src, sw, sh, taps: &taps[i..n], fracs: &fracs[i..n], dst: &mut dst[C * i..C * n] }) };
+        unsafe {
+            pixel_row_sse41::<C>(Row {
+                src,
+                sw,
+                sh,
+                taps: &taps[i..n],
+                fracs: &fracs[i..n],
+                dst: &mut dst[C * i..C * n],
+            })
+        };
     }
 
     /// 8-bit images of `C` = 2 to 4 channels, one pixel per register: the two source rows' 8
@@ -574,7 +696,11 @@ mod x86 {
         }
         // SAFETY: each array is 16 bytes.
         let (flip, add, down) = unsafe {
-            (_mm_loadu_si128(flip.as_ptr().cast()), _mm_loadu_si128(add.as_ptr().cast()), _mm_loadu_si128(down.as_ptr().cast()))
+            (
+                _mm_loadu_si128(flip.as_ptr().cast()),
+                _mm_loadu_si128(add.as_ptr().cast()),
+                _mm_loadu_si128(down.as_ptr().cast()),
+            )
         };
         let bytes = _mm_setr_epi8(0, 4, 8, 12, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1);
         let half = _mm_set1_epi32(1 << 15);
@@ -591,7 +717,14 @@ mod x86 {
                 let (r0, r1) = (&src[o..o + 2 * C], &src[o + stride..o + stride + 2 * C]);
                 let (wx, wy) = ((f & 0xff) as u32, (f >> 8) as u32);
                 for c in 0..C {
-                    px[c] = <u8 as super::RemapSample>::blend(r0[c], r0[C + c], r1[c], r1[C + c], wx, wy);
+                    px[c] = <u8 as super::RemapSample>::blend(
+                        r0[c],
+                        r0[C + c],
+                        r1[c],
+                        r1[C + c],
+                        wx,
+                        wy,
+                    );
                 }
                 continue;
             }
@@ -607,7 +740,8 @@ mod x86 {
             let bot = _mm_cvtepu16_epi32(_mm_add_epi16(b, _mm_shuffle_epi8(b, down)));
             // top·(256 − wy) + bot·wy = top·256 + (bot − top)·wy, rounded, / 2¹⁶.
             let wy = _mm_set1_epi32((f >> 8) as i32);
-            let s = _mm_add_epi32(_mm_slli_epi32(top, 8), _mm_mullo_epi32(_mm_sub_epi32(bot, top), wy));
+            let s =
+                _mm_add_epi32(_mm_slli_epi32(top, 8), _mm_mullo_epi32(_mm_sub_epi32(bot, top), wy));
             let s = _mm_srli_epi32(_mm_add_epi32(s, half), 16);
             let v = _mm_cvtsi128_si32(_mm_shuffle_epi8(s, bytes)) as u32;
             px.copy_from_slice(&v.to_le_bytes()[..C]);
@@ -619,7 +753,13 @@ mod x86 {
 trait TapRows: Sync {
     /// The taps and fractions of output row `y` (`width` pixels), computed into the scratch
     /// buffers or borrowed.
-    fn row<'a>(&'a self, y: usize, width: usize, taps: &'a mut [u32], fracs: &'a mut [u16]) -> (&'a [u32], &'a [u16]);
+    fn row<'a>(
+        &'a self,
+        y: usize,
+        width: usize,
+        taps: &'a mut [u32],
+        fracs: &'a mut [u16],
+    ) -> (&'a [u32], &'a [u16]);
 }
 
 /// Taps computed from float maps, row by row.
@@ -631,7 +771,13 @@ struct FloatMaps<'m> {
 }
 
 impl TapRows for FloatMaps<'_> {
-    fn row<'a>(&'a self, y: usize, width: usize, taps: &'a mut [u32], fracs: &'a mut [u16]) -> (&'a [u32], &'a [u16]) {
+    fn row<'a>(
+        &'a self,
+        y: usize,
+        width: usize,
+        taps: &'a mut [u32],
+        fracs: &'a mut [u16],
+    ) -> (&'a [u32], &'a [u16]) {
         let r = y * width..(y + 1) * width;
         taps_of_row(&self.map_x[r.clone()], &self.map_y[r], self.sw, self.sh, taps, fracs);
         (taps, fracs)
@@ -639,14 +785,28 @@ impl TapRows for FloatMaps<'_> {
 }
 
 impl TapRows for RemapTable {
-    fn row<'a>(&'a self, y: usize, width: usize, _: &'a mut [u32], _: &'a mut [u16]) -> (&'a [u32], &'a [u16]) {
+    fn row<'a>(
+        &'a self,
+        y: usize,
+        width: usize,
+        _: &'a mut [u32],
+        _: &'a mut [u16],
+    ) -> (&'a [u32], &'a [u16]) {
         let r = y * width..(y + 1) * width;
         (&self.taps[r.clone()], &self.fracs[r])
     }
 }
 
 /// Remaps into `out` (`C` channels, rows of `width` pixels) over row bands in parallel.
-fn run<T: RemapSample, const C: usize>(src: &[T], sw: usize, sh: usize, out: &mut [T], width: usize, rows: &impl TapRows, vector: bool) {
+fn run<T: RemapSample, const C: usize>(
+    src: &[T],
+    sw: usize,
+    sh: usize,
+    out: &mut [T],
+    width: usize,
+    rows: &impl TapRows,
+    vector: bool,
+) {
     let n_rows = out.len() / (width * C).max(1);
     if n_rows == 0 || width == 0 {
         return;
@@ -669,7 +829,16 @@ fn run<T: RemapSample, const C: usize>(src: &[T], sw: usize, sh: usize, out: &mu
 }
 
 #[allow(clippy::too_many_arguments)]
-fn dispatch<T: RemapSample>(src: &[T], sw: usize, sh: usize, channels: usize, out: &mut [T], width: usize, rows: &impl TapRows, vector: bool) -> Result<()> {
+fn dispatch<T: RemapSample>(
+    src: &[T],
+    sw: usize,
+    sh: usize,
+    channels: usize,
+    out: &mut [T],
+    width: usize,
+    rows: &impl TapRows,
+    vector: bool,
+) -> Result<()> {
     match channels {
         1 => run::<T, 1>(src, sw, sh, out, width, rows, vector),
         2 => run::<T, 2>(src, sw, sh, out, width, rows, vector),
@@ -740,7 +909,16 @@ pub fn remap_raw<T: RemapSample>(
 
 /// [`remap_raw`]; `vector: false` forces the portable blend (for the parity tests).
 #[allow(clippy::too_many_arguments)]
-fn remap_raw_with<T: RemapSample>(src: &[T], sw: u32, sh: u32, channels: usize, map_x: &[f32], map_y: &[f32], width: u32, vector: bool) -> Result<Vec<T>> {
+fn remap_raw_with<T: RemapSample>(
+    src: &[T],
+    sw: u32,
+    sh: u32,
+    channels: usize,
+    map_x: &[f32],
+    map_y: &[f32],
+    width: u32,
+    vector: bool,
+) -> Result<Vec<T>> {
     let n = map_x.len();
     if map_y.len() != n || width == 0 || !n.is_multiple_of(width as usize) {
         return Err(Error::Mismatch(format!(
@@ -766,13 +944,8 @@ where
     P: Pixel,
     P::Subpixel: RemapSample,
 {
-    let out = remap_slice(
-        src.as_raw(),
-        src.width(),
-        src.height(),
-        P::CHANNEL_COUNT as usize,
-        maps,
-    )?;
+    let out =
+        remap_slice(src.as_raw(), src.width(), src.height(), P::CHANNEL_COUNT as usize, maps)?;
     Ok(ImageBuffer::from_raw(maps.width, maps.height, out)
         .expect("remap output has the maps' size"))
 }
@@ -825,7 +998,12 @@ impl RemapTable {
     }
 
     /// [`Self::apply_slice`]; `vector: false` forces the portable blend (for the parity tests).
-    fn apply_slice_with<T: RemapSample>(&self, src: &[T], channels: usize, vector: bool) -> Result<Vec<T>> {
+    fn apply_slice_with<T: RemapSample>(
+        &self,
+        src: &[T],
+        channels: usize,
+        vector: bool,
+    ) -> Result<Vec<T>> {
         let (sw, sh) = (self.src_width as usize, self.src_height as usize);
         check_src(src, sw, sh, channels)?;
         let mut out = vec![T::ZERO; self.taps.len() * channels];
@@ -876,14 +1054,7 @@ mod tests {
                 my.push((-0.05 * u + 0.9 * v + 8.0) as f32);
             }
         }
-        RemapMaps {
-            width: w,
-            height: h,
-            src_width: 160,
-            src_height: 120,
-            map_x: mx,
-            map_y: my,
-        }
+        RemapMaps { width: w, height: h, src_width: 160, src_height: 120, map_x: mx, map_y: my }
     }
 
     /// Property (c): remapping a smooth image by a known affine map matches the analytic
@@ -891,9 +1062,8 @@ mod tests {
     /// bilinear error h²/8·|I''| ≈ 0.3), f32 within 0.35 max.
     #[test]
     fn affine_remap_of_smooth_image_matches_analytic() {
-        let src8 = GrayImage::from_fn(160, 120, |x, y| {
-            Luma([smooth(x as f64, y as f64).round() as u8])
-        });
+        let src8 =
+            GrayImage::from_fn(160, 120, |x, y| Luma([smooth(x as f64, y as f64).round() as u8]));
         let srcf = ImageBuffer::<Luma<f32>, Vec<f32>>::from_fn(160, 120, |x, y| {
             Luma([smooth(x as f64, y as f64) as f32])
         });
@@ -909,10 +1079,7 @@ mod tests {
             maxf = maxf.max((pf[0] as f64 - want).abs());
         }
         let rms = (sum2 / (120.0 * 100.0)).sqrt();
-        assert!(
-            max8 < 1.5 && rms < 0.6 && maxf < 0.35,
-            "u8 max {max8} rms {rms}, f32 max {maxf}"
-        );
+        assert!(max8 < 1.5 && rms < 0.6 && maxf < 0.35, "u8 max {max8} rms {rms}, f32 max {maxf}");
     }
 
     /// Integer shifts copy pixels exactly; taps outside read 0; a half-pixel step off the left
@@ -937,11 +1104,7 @@ mod tests {
         }
         let out = remap(&src, &maps).unwrap();
         for (x, y, p) in out.enumerate_pixels() {
-            let want = if x + 3 < w && y >= 2 {
-                src.get_pixel(x + 3, y - 2)[0]
-            } else {
-                0
-            };
+            let want = if x + 3 < w && y >= 2 { src.get_pixel(x + 3, y - 2)[0] } else { 0 };
             assert_eq!(p[0], want, "({x}, {y})");
         }
         maps.map_x.iter_mut().for_each(|v| *v = -0.5);
@@ -965,11 +1128,7 @@ mod tests {
         };
         let (g0, g1, g2) = (g(0), g(1), g(2));
         let rgb = RgbImage::from_fn(160, 120, |x, y| {
-            Rgb([
-                g0.get_pixel(x, y)[0],
-                g1.get_pixel(x, y)[0],
-                g2.get_pixel(x, y)[0],
-            ])
+            Rgb([g0.get_pixel(x, y)[0], g1.get_pixel(x, y)[0], g2.get_pixel(x, y)[0]])
         });
         let g16 = ImageBuffer::<Luma<u16>, Vec<u16>>::from_fn(160, 120, |x, y| {
             Luma([g0.get_pixel(x, y)[0] as u16 * 257])
@@ -977,21 +1136,14 @@ mod tests {
         let mut maps = affine_maps(150, 110);
         // Push part of the output over the border so both code paths are compared.
         maps.map_x.iter_mut().for_each(|v| *v = *v * 1.3 - 12.0);
-        let (o0, o1, o2) = (
-            remap(&g0, &maps).unwrap(),
-            remap(&g1, &maps).unwrap(),
-            remap(&g2, &maps).unwrap(),
-        );
+        let (o0, o1, o2) =
+            (remap(&g0, &maps).unwrap(), remap(&g1, &maps).unwrap(), remap(&g2, &maps).unwrap());
         let orgb = remap(&rgb, &maps).unwrap();
         let o16 = remap(&g16, &maps).unwrap();
         for (x, y, p) in orgb.enumerate_pixels() {
             assert_eq!(
                 p.0,
-                [
-                    o0.get_pixel(x, y)[0],
-                    o1.get_pixel(x, y)[0],
-                    o2.get_pixel(x, y)[0]
-                ],
+                [o0.get_pixel(x, y)[0], o1.get_pixel(x, y)[0], o2.get_pixel(x, y)[0]],
                 "({x}, {y})"
             );
             let q = (o16.get_pixel(x, y)[0] as f64 / 257.0).round() as i32;
@@ -1001,10 +1153,7 @@ mod tests {
         let table = RemapTable::new(&maps, 160, 120).unwrap();
         assert_eq!(table.apply(&rgb).unwrap(), orgb);
         assert_eq!(table.apply(&g16).unwrap(), o16);
-        let e = table
-            .apply(&GrayImage::new(100, 100))
-            .unwrap_err()
-            .to_string();
+        let e = table.apply(&GrayImage::new(100, 100)).unwrap_err().to_string();
         assert!(e.contains("100x100") && e.contains("160x120"), "{e}");
     }
 
@@ -1048,7 +1197,10 @@ mod tests {
                 0.0
             }
         };
-        (1.0 - a) * (1.0 - b) * at(x0, y0) + a * (1.0 - b) * at(x0 + 1.0, y0) + (1.0 - a) * b * at(x0, y0 + 1.0) + a * b * at(x0 + 1.0, y0 + 1.0)
+        (1.0 - a) * (1.0 - b) * at(x0, y0)
+            + a * (1.0 - b) * at(x0 + 1.0, y0)
+            + (1.0 - a) * b * at(x0, y0 + 1.0)
+            + a * b * at(x0 + 1.0, y0 + 1.0)
     }
 
     /// The vector blends (AVX2 grey, SSE4.1 for 2-4 channels, whatever this CPU has) give the
@@ -1069,11 +1221,19 @@ mod tests {
             let table = RemapTable::new(&maps, sw, sh).unwrap();
             for ch in 1..=4 {
                 let src = random_bytes((sw * sh) as usize * ch, 7 + k as u64);
-                let want = remap_raw_with(&src, sw, sh, ch, &maps.map_x, &maps.map_y, 53, false).unwrap();
-                let got = remap_raw_with(&src, sw, sh, ch, &maps.map_x, &maps.map_y, 53, true).unwrap();
+                let want =
+                    remap_raw_with(&src, sw, sh, ch, &maps.map_x, &maps.map_y, 53, false).unwrap();
+                let got =
+                    remap_raw_with(&src, sw, sh, ch, &maps.map_x, &maps.map_y, 53, true).unwrap();
                 assert!(want == got, "float maps, {sw}x{sh} source, {ch} channel(s)");
-                assert!(table.apply_slice_with(&src, ch, true).unwrap() == want, "table, {sw}x{sh}, {ch} channel(s)");
-                assert!(table.apply_slice_with(&src, ch, false).unwrap() == want, "portable table, {sw}x{sh}, {ch} channel(s)");
+                assert!(
+                    table.apply_slice_with(&src, ch, true).unwrap() == want,
+                    "table, {sw}x{sh}, {ch} channel(s)"
+                );
+                assert!(
+                    table.apply_slice_with(&src, ch, false).unwrap() == want,
+                    "portable table, {sw}x{sh}, {ch} channel(s)"
+                );
             }
         }
     }
@@ -1089,19 +1249,35 @@ mod tests {
             eprintln!("no AVX2: nothing to compare");
             return;
         }
-        for (k, &(sw, sh)) in [(1u32, 1u32), (2, 2), (9, 1), (37, 23), (160, 97)].iter().enumerate() {
+        for (k, &(sw, sh)) in [(1u32, 1u32), (2, 2), (9, 1), (37, 23), (160, 97)].iter().enumerate()
+        {
             let mut maps = random_maps(61, 13, sw, sh, 300 + k as u64);
             // Positions on 1/512 px steps around both edges of each axis.
-            for (i, (x, y)) in maps.map_x.iter_mut().zip(maps.map_y.iter_mut()).enumerate().step_by(3) {
+            for (i, (x, y)) in
+                maps.map_x.iter_mut().zip(maps.map_y.iter_mut()).enumerate().step_by(3)
+            {
                 let s = (i % 64) as f32 / 512.0 - 1.0 / 16.0;
-                (*x, *y) = if i % 2 == 0 { (s - 1.0, sh as f32 - 1.0 + s) } else { (sw as f32 - 1.0 + s, s) };
+                (*x, *y) = if i % 2 == 0 {
+                    (s - 1.0, sh as f32 - 1.0 + s)
+                } else {
+                    (sw as f32 - 1.0 + s, s)
+                };
             }
             let n = maps.map_x.len();
             let (mut t0, mut f0, mut t1, mut f1) = (vec![0; n], vec![0; n], vec![1; n], vec![1; n]);
             taps_of_row_body(&maps.map_x, &maps.map_y, sw as usize, sh as usize, &mut t0, &mut f0);
             // SAFETY: the CPU has AVX2 (checked above).
             #[allow(unsafe_code)]
-            unsafe { x86::taps_of_row_avx2(&maps.map_x, &maps.map_y, sw as usize, sh as usize, &mut t1, &mut f1) };
+            unsafe {
+                x86::taps_of_row_avx2(
+                    &maps.map_x,
+                    &maps.map_y,
+                    sw as usize,
+                    sh as usize,
+                    &mut t1,
+                    &mut f1,
+                )
+            };
             assert!(t0 == t1 && f0 == f1, "{sw}x{sh} source");
         }
     }
@@ -1131,9 +1307,13 @@ mod tests {
                     let (u, v) = (maps.map_x[p], maps.map_y[p]);
                     let e = exact(src, sw as usize, sh as usize, ch, c, u, v);
                     // Next to the border the zero taps make the gradient steep: the general bound.
-                    let inside = u >= 0.01 && v >= 0.01 && u < sw as f32 - 1.01 && v < sh as f32 - 1.01;
+                    let inside =
+                        u >= 0.01 && v >= 0.01 && u < sw as f32 - 1.01 && v < sh as f32 - 1.01;
                     let tol = if inside { tol } else { 1.5 };
-                    assert!((o as f64 - e).abs() <= tol + 1e-9, "pixel {p} channel {c} of {ch}: {o} vs exact {e:.3} (tolerance {tol})");
+                    assert!(
+                        (o as f64 - e).abs() <= tol + 1e-9,
+                        "pixel {p} channel {c} of {ch}: {o} vs exact {e:.3} (tolerance {tol})"
+                    );
                 }
             }
         }
@@ -1144,13 +1324,19 @@ mod tests {
     /// 16-bit (portable only) agree with the exact bilinear within 1.5 levels (16-bit: 1.5·257).
     #[test]
     fn rectification_map_vector_equals_portable_and_exact() {
-        let rect = crate::rectify::stereo_rectify(&crate::rectify::tests::calib(), &crate::rectify::RectifyOptions { alpha: 1.0, ..Default::default() }).unwrap();
+        let rect = crate::rectify::stereo_rectify(
+            &crate::rectify::tests::calib(),
+            &crate::rectify::RectifyOptions { alpha: 1.0, ..Default::default() },
+        )
+        .unwrap();
         let maps = rect.maps(crate::rectify::Side::Right);
         let (sw, sh) = (maps.src_width, maps.src_height);
         let table = RemapTable::new(&maps, sw, sh).unwrap();
         for ch in [1, 3] {
             let src = random_bytes((sw * sh) as usize * ch, 21);
-            let want = remap_raw_with(&src, sw, sh, ch, &maps.map_x, &maps.map_y, maps.width, false).unwrap();
+            let want =
+                remap_raw_with(&src, sw, sh, ch, &maps.map_x, &maps.map_y, maps.width, false)
+                    .unwrap();
             assert!(table.apply_slice(&src, ch).unwrap() == want, "{ch} channel(s)");
             let src16: Vec<u16> = src.iter().map(|&v| v as u16 * 257).collect();
             let out16 = table.apply_slice(&src16, ch).unwrap();
@@ -1159,7 +1345,11 @@ mod tests {
                 let (p, c) = (i / ch, i % ch);
                 let e = exact(&src, sw as usize, sh as usize, ch, c, maps.map_x[p], maps.map_y[p]);
                 assert!((o as f64 - e).abs() <= 1.5, "pixel {p}: {o} vs {e:.3}");
-                assert!((o16 as f64 / 257.0 - e).abs() <= 1.5, "16-bit pixel {p}: {o16} vs {:.1}", e * 257.0);
+                assert!(
+                    (o16 as f64 / 257.0 - e).abs() <= 1.5,
+                    "16-bit pixel {p}: {o16} vs {:.1}",
+                    e * 257.0
+                );
                 border += usize::from(o == 0 && e == 0.0);
             }
             // The map sends the corners outside the raw image, so the border cases are exercised.
@@ -1173,7 +1363,9 @@ mod tests {
         let maps = random_maps(4, 4, 10, 10, 1);
         let e = RemapTable::new(&maps, 50_000, 50_000).unwrap_err().to_string();
         assert!(e.contains("50000x50000") && e.contains("tiles"), "{e}");
-        let e = remap_raw(&[0u8; 4], 50_000, 50_000, 1, &maps.map_x, &maps.map_y, 4).unwrap_err().to_string();
+        let e = remap_raw(&[0u8; 4], 50_000, 50_000, 1, &maps.map_x, &maps.map_y, 4)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("50000x50000"), "{e}");
     }
 }

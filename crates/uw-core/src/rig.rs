@@ -115,7 +115,10 @@ impl StereoCalibration {
         if let Some(rms) = self.rms_px {
             crate::error::ensure_finite(&p("rms_px"), rms)?;
             if rms < 0.0 {
-                return Err(Error::invalid(p("rms_px"), format!("an RMS error is >= 0, got {rms}")));
+                return Err(Error::invalid(
+                    p("rms_px"),
+                    format!("an RMS error is >= 0, got {rms}"),
+                ));
             }
         }
         validate_baseline(&self.left_from_right, &p("left_from_right"))
@@ -142,7 +145,10 @@ pub fn validate_camera_extent(cam: &PinholeCamera, prefix: &str) -> Result<()> {
     if cam.width as u64 * cam.height as u64 > MAX_CAMERA_PIXELS {
         return Err(Error::invalid(
             p("width/height"),
-            format!("image size {}x{} is more than {MAX_CAMERA_PIXELS} pixels; is the file corrupt?", cam.width, cam.height),
+            format!(
+                "image size {}x{} is more than {MAX_CAMERA_PIXELS} pixels; is the file corrupt?",
+                cam.width, cam.height
+            ),
         ));
     }
     let max_f = MAX_FOCAL_IN_SIDES * w.max(h);
@@ -181,7 +187,10 @@ pub fn read_capped(path: &Path, cap: usize, hint: &str) -> Result<Vec<u8>> {
     let mut bytes = Vec::new();
     file.take(cap as u64 + 1).read_to_end(&mut bytes).map_err(io)?;
     if bytes.len() > cap {
-        return Err(Error::Format { path: path.into(), reason: format!("more than {cap} bytes; {hint}") });
+        return Err(Error::Format {
+            path: path.into(),
+            reason: format!("more than {cap} bytes; {hint}"),
+        });
     }
     Ok(bytes)
 }
@@ -191,7 +200,9 @@ fn validate_baseline(left_from_right: &Isometry3<f64>, name: &str) -> Result<()>
     if b.is_nan() || b <= 0.0 {
         return Err(Error::invalid(
             name,
-            format!("the two cameras are at the same place (baseline {b} m); a stereo pair needs a baseline > 0"),
+            format!(
+                "the two cameras are at the same place (baseline {b} m); a stereo pair needs a baseline > 0"
+            ),
         ));
     }
     Ok(())
@@ -250,16 +261,25 @@ impl Rig {
     /// field (`calibrations[1].left.fx`).
     pub fn validate(&self) -> Result<()> {
         if self.format != RIG_FORMAT {
-            return Err(Error::invalid("format", format!("expected \"{RIG_FORMAT}\", got {:?}", self.format)));
+            return Err(Error::invalid(
+                "format",
+                format!("expected \"{RIG_FORMAT}\", got {:?}", self.format),
+            ));
         }
         if self.version != RIG_VERSION {
             return Err(Error::invalid(
                 "version",
-                format!("this build reads rig version {RIG_VERSION}, the file has {}", self.version),
+                format!(
+                    "this build reads rig version {RIG_VERSION}, the file has {}",
+                    self.version
+                ),
             ));
         }
         if self.physical.is_none() && self.calibrations.is_empty() {
-            return Err(Error::invalid("physical/calibrations", "a rig needs a physical description or a calibration"));
+            return Err(Error::invalid(
+                "physical/calibrations",
+                "a rig needs a physical description or a calibration",
+            ));
         }
         if let Some(p) = &self.physical {
             p.left.validate("physical.left")?;
@@ -278,11 +298,16 @@ impl Rig {
         // One rig is one camera pair at one resolution: every description must agree on the
         // image sizes (the first one given is the reference).
         let size = |c: &PinholeCamera| (c.width, c.height);
-        let mut sizes = self.physical.iter().map(|p| ("physical", size(&p.left.camera), size(&p.right.camera)));
-        let reference = sizes.next().or_else(|| self.calibrations.first().map(|c| ("calibrations[0]", size(&c.left), size(&c.right))));
+        let mut sizes =
+            self.physical.iter().map(|p| ("physical", size(&p.left.camera), size(&p.right.camera)));
+        let reference = sizes.next().or_else(|| {
+            self.calibrations.first().map(|c| ("calibrations[0]", size(&c.left), size(&c.right)))
+        });
         if let Some((ref_name, ref_l, ref_r)) = reference {
             for (i, c) in self.calibrations.iter().enumerate() {
-                for (side, got, want) in [("left", size(&c.left), ref_l), ("right", size(&c.right), ref_r)] {
+                for (side, got, want) in
+                    [("left", size(&c.left), ref_l), ("right", size(&c.right), ref_r)]
+                {
                     if got != want {
                         return Err(Error::invalid(
                             format!("calibrations[{i}].{side}.width/height"),
@@ -302,9 +327,15 @@ impl Rig {
     /// Reads and validates a rig file (at most [`MAX_RIG_FILE_BYTES`]; see [`Rig::from_json`]).
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
-        let bytes = read_capped(path, MAX_RIG_FILE_BYTES, "a rig file is a few kilobytes: is this the right file?")?;
-        let text = String::from_utf8(bytes)
-            .map_err(|e| Error::Format { path: path.into(), reason: format!("not UTF-8 text ({e}); a rig file is JSON") })?;
+        let bytes = read_capped(
+            path,
+            MAX_RIG_FILE_BYTES,
+            "a rig file is a few kilobytes: is this the right file?",
+        )?;
+        let text = String::from_utf8(bytes).map_err(|e| Error::Format {
+            path: path.into(),
+            reason: format!("not UTF-8 text ({e}); a rig file is JSON"),
+        })?;
         Self::from_json(&text, path)
     }
 
@@ -325,7 +356,11 @@ impl Rig {
         let rig: Rig = serde_json::from_str(text).map_err(|e| {
             let line = text.lines().nth(e.line().saturating_sub(1)).unwrap_or("").trim();
             // Control characters of a broken file must not reach the terminal.
-            let shown: String = line.chars().take(80).map(|c| if c.is_control() { '\u{fffd}' } else { c }).collect();
+            let shown: String = line
+                .chars()
+                .take(80)
+                .map(|c| if c.is_control() { '\u{fffd}' } else { c })
+                .collect();
             let more = if line.chars().nth(80).is_some() { "..." } else { "" };
             fail(format!("not a valid uw rig file: {e} (`{shown}{more}`)"))
         })?;

@@ -106,12 +106,19 @@ fn flow_sequence<'a>(
                 text.push(' ');
                 text.push_str(l);
             }
-            None => return Err(format!("line {start_line}: `{what}`: `[` is never closed with `]`")),
+            None => {
+                return Err(format!("line {start_line}: `{what}`: `[` is never closed with `]`"));
+            }
         }
     }
-    let open = text.find('[').ok_or_else(|| format!("line {start_line}: `{what}`: expected `[`"))?;
+    let open =
+        text.find('[').ok_or_else(|| format!("line {start_line}: `{what}`: expected `[`"))?;
     let close = text.rfind(']').filter(|&c| c > open).unwrap_or(text.len());
-    Ok(text[open + 1..close].split(',').map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect())
+    Ok(text[open + 1..close]
+        .split(',')
+        .map(|s| s.trim().to_string())
+        .filter(|s| !s.is_empty())
+        .collect())
 }
 
 fn parse_document(text: &str) -> std::result::Result<Document, String> {
@@ -188,7 +195,9 @@ fn parse_number(s: &str, what: &str, line: usize) -> std::result::Result<f64, St
         ".nan" | ".NaN" | ".NAN" => f64::NAN,
         ".inf" | ".Inf" | "+.inf" => f64::INFINITY,
         "-.inf" | "-.Inf" => f64::NEG_INFINITY,
-        t => t.parse::<f64>().map_err(|_| format!("line {line}: `{what}`: `{t}` is not a number"))?,
+        t => {
+            t.parse::<f64>().map_err(|_| format!("line {line}: `{what}`: `{t}` is not a number"))?
+        }
     };
     if v.is_finite() {
         Ok(v)
@@ -211,26 +220,39 @@ impl Document {
 
     fn matrix(&self, names: &[&str], meaning: &str) -> std::result::Result<(String, Mat), String> {
         let (key, entry) = self.find(names).ok_or_else(|| {
-            format!("missing key `{}` ({meaning}); also accepted: {}", names[0], names[1..].join(", "))
+            format!(
+                "missing key `{}` ({meaning}); also accepted: {}",
+                names[0],
+                names[1..].join(", ")
+            )
         })?;
         let Node::Map { tag, fields } = &entry.node else {
-            return Err(format!("line {}: `{key}` must be a `!!opencv-matrix` with rows, cols, dt, data", entry.line));
+            return Err(format!(
+                "line {}: `{key}` must be a `!!opencv-matrix` with rows, cols, dt, data",
+                entry.line
+            ));
         };
         if tag != "opencv-matrix" {
-            return Err(format!("line {}: `{key}` has tag `!!{tag}`, expected `!!opencv-matrix`", entry.line));
+            return Err(format!(
+                "line {}: `{key}` has tag `!!{tag}`, expected `!!opencv-matrix`",
+                entry.line
+            ));
         }
         let field = |f: &str| {
             fields.get(f).ok_or_else(|| format!("line {}: `{key}` has no `{f}` field", entry.line))
         };
         let int = |f: &str| -> std::result::Result<usize, String> {
             let (l, v) = field(f)?;
-            v.parse::<usize>().map_err(|_| format!("line {l}: `{key}.{f}`: `{v}` is not a non-negative integer"))
+            v.parse::<usize>()
+                .map_err(|_| format!("line {l}: `{key}.{f}`: `{v}` is not a non-negative integer"))
         };
         let rows = int("rows")?;
         let cols = int("cols")?;
         let (dl, dt) = field("dt")?;
         if !matches!(dt.as_str(), "d" | "f" | "i" | "s" | "u" | "c" | "w") {
-            return Err(format!("line {dl}: `{key}.dt`: unsupported element type `{dt}` (expected d or f)"));
+            return Err(format!(
+                "line {dl}: `{key}.dt`: unsupported element type `{dt}` (expected d or f)"
+            ));
         }
         let (l, data) = field("data")?;
         let data: Vec<f64> = data
@@ -241,7 +263,9 @@ impl Document {
             .map(|(i, s)| parse_number(s, &format!("{key}.data[{i}]"), *l))
             .collect::<std::result::Result<_, _>>()?;
         if rows.checked_mul(cols) != Some(data.len()) {
-            let product = rows.checked_mul(cols).map_or("more than this machine can count".to_string(), |n| n.to_string());
+            let product = rows
+                .checked_mul(cols)
+                .map_or("more than this machine can count".to_string(), |n| n.to_string());
             return Err(format!(
                 "line {l}: `{key}.data` has {} numbers but rows x cols = {rows} x {cols} = {product}",
                 data.len(),
@@ -254,10 +278,9 @@ impl Document {
         match self.find(names) {
             None => Ok(None),
             Some((k, e)) => match &e.node {
-                Node::Scalar(s) => s
-                    .parse::<u32>()
-                    .map(Some)
-                    .map_err(|_| format!("line {}: `{k}`: `{s}` is not a positive integer", e.line)),
+                Node::Scalar(s) => s.parse::<u32>().map(Some).map_err(|_| {
+                    format!("line {}: `{k}`: `{s}` is not a positive integer", e.line)
+                }),
                 _ => Err(format!("line {}: `{k}` must be an integer", e.line)),
             },
         }
@@ -267,18 +290,32 @@ impl Document {
         if let Some((k, e)) = self.find(&["image_size", "imageSize", "image_Size", "img_size"]) {
             let items: Vec<String> = match &e.node {
                 Node::Seq(v) => v.clone(),
-                Node::Map { fields, .. } => fields.get("data").map(|d| d.1.split(',').map(|s| s.trim().to_string()).collect()).unwrap_or_default(),
+                Node::Map { fields, .. } => fields
+                    .get("data")
+                    .map(|d| d.1.split(',').map(|s| s.trim().to_string()).collect())
+                    .unwrap_or_default(),
                 Node::Scalar(s) => vec![s.clone()],
             };
             if items.len() != 2 {
-                return Err(format!("line {}: `{k}` must be [width, height], got {} values", e.line, items.len()));
+                return Err(format!(
+                    "line {}: `{k}` must be [width, height], got {} values",
+                    e.line,
+                    items.len()
+                ));
             }
             // `as u32` below is exact: the filter keeps integers in 1..=u32::MAX only.
-            let side = |s: &str| s.parse::<f64>().ok().filter(|v| (1.0..=u32::MAX as f64).contains(v) && v.fract() == 0.0);
+            let side = |s: &str| {
+                s.parse::<f64>()
+                    .ok()
+                    .filter(|v| (1.0..=u32::MAX as f64).contains(v) && v.fract() == 0.0)
+            };
             let (w, h) = (side(&items[0]), side(&items[1]));
             return match (w, h) {
                 (Some(w), Some(h)) => Ok(Some((w as u32, h as u32))),
-                _ => Err(format!("line {}: `{k}`: [{}, {}] is not a positive integer size", e.line, items[0], items[1])),
+                _ => Err(format!(
+                    "line {}: `{k}`: [{}, {}] is not a positive integer size",
+                    e.line, items[0], items[1]
+                )),
             };
         }
         let w = self.integer(&["image_width", "imageWidth", "width"])?;
@@ -291,24 +328,42 @@ impl Document {
     }
 }
 
-fn camera_from(doc: &Document, k_names: &[&str], d_names: &[&str], side: &str, size: (u32, u32)) -> std::result::Result<PinholeCamera, String> {
+fn camera_from(
+    doc: &Document,
+    k_names: &[&str],
+    d_names: &[&str],
+    side: &str,
+    size: (u32, u32),
+) -> std::result::Result<PinholeCamera, String> {
     let (kk, k) = doc.matrix(k_names, &format!("{side} camera matrix, 3x3"))?;
     if k.rows != 3 || k.cols != 3 {
         return Err(format!("`{kk}` must be 3x3, got {}x{}", k.rows, k.cols));
     }
     let m = &k.data;
     if m[1].abs() > 1e-9 * m[0].abs() {
-        return Err(format!("`{kk}` has skew {} (element [0][1]); skewed pixels are not supported", m[1]));
+        return Err(format!(
+            "`{kk}` has skew {} (element [0][1]); skewed pixels are not supported",
+            m[1]
+        ));
     }
     if m[3] != 0.0 || m[6] != 0.0 || m[7] != 0.0 || (m[8] - 1.0).abs() > 1e-12 {
         return Err(format!("`{kk}` is not a camera matrix [fx 0 cx; 0 fy cy; 0 0 1]"));
     }
-    let (dk, d) = doc.matrix(d_names, &format!("{side} distortion coefficients k1 k2 p1 p2 [k3 ...]"))?;
+    let (dk, d) =
+        doc.matrix(d_names, &format!("{side} distortion coefficients k1 k2 p1 p2 [k3 ...]"))?;
     if d.rows != 1 && d.cols != 1 {
         return Err(format!("`{dk}` must be a row or column vector, got {}x{}", d.rows, d.cols));
     }
     let dist = Distortion::from_opencv(&d.data).map_err(|e| format!("`{dk}`: {e}"))?;
-    let cam = PinholeCamera { width: size.0, height: size.1, fx: m[0], fy: m[4], cx: m[2], cy: m[5], distortion: dist };
+    let cam = PinholeCamera {
+        width: size.0,
+        height: size.1,
+        fx: m[0],
+        fy: m[4],
+        cx: m[2],
+        cy: m[5],
+        distortion: dist,
+    };
     crate::rig::validate_camera_extent(&cam, &kk).map_err(|e| e.to_string())?;
     Ok(cam)
 }
@@ -327,7 +382,11 @@ pub const MAX_OPENCV_FILE_BYTES: usize = 16 << 20;
 /// `rows x cols` that does not match the number of values (or overflows), non-numbers, `.nan`
 /// / `.inf`. The result must pass [`StereoCalibration::validate`] (finite, in-range intrinsics;
 /// see [`crate::rig::validate_camera_extent`] for the bounds on absurd values).
-pub fn stereo_calibration_from_opencv_yaml(text: &str, source: &Path, opts: &OpenCvImportOptions) -> Result<StereoCalibration> {
+pub fn stereo_calibration_from_opencv_yaml(
+    text: &str,
+    source: &Path,
+    opts: &OpenCvImportOptions,
+) -> Result<StereoCalibration> {
     let fail = |reason: String| Error::Format { path: source.into(), reason };
     if text.len() > MAX_OPENCV_FILE_BYTES {
         return Err(fail(format!("more than {MAX_OPENCV_FILE_BYTES} bytes; {TOO_BIG_HINT}")));
@@ -341,10 +400,22 @@ pub fn stereo_calibration_from_opencv_yaml(text: &str, source: &Path, opts: &Ope
                 .into())
         })?,
     };
-    let left = camera_from(&doc, &["M1", "K1", "cameraMatrix1", "camera_matrix_1"], &["D1", "distCoeffs1", "dist_coeffs_1"], "left", size)
-        .map_err(fail)?;
-    let right = camera_from(&doc, &["M2", "K2", "cameraMatrix2", "camera_matrix_2"], &["D2", "distCoeffs2", "dist_coeffs_2"], "right", size)
-        .map_err(fail)?;
+    let left = camera_from(
+        &doc,
+        &["M1", "K1", "cameraMatrix1", "camera_matrix_1"],
+        &["D1", "distCoeffs1", "dist_coeffs_1"],
+        "left",
+        size,
+    )
+    .map_err(fail)?;
+    let right = camera_from(
+        &doc,
+        &["M2", "K2", "cameraMatrix2", "camera_matrix_2"],
+        &["D2", "distCoeffs2", "dist_coeffs_2"],
+        "right",
+        size,
+    )
+    .map_err(fail)?;
     let (rk, r) = doc.matrix(&["R"], "rotation right_from_left, 3x3").map_err(fail)?;
     if r.rows != 3 || r.cols != 3 {
         return Err(fail(format!("`{rk}` must be 3x3, got {}x{}", r.rows, r.cols)));
@@ -357,17 +428,27 @@ pub fn stereo_calibration_from_opencv_yaml(text: &str, source: &Path, opts: &Ope
     let rot = Matrix3::from_row_slice(&r.data);
     let tr = Vector3::from_column_slice(&t.data) * opts.translation_unit_m;
     if tr.norm() == 0.0 {
-        return Err(fail(format!("`{tk}` is zero: the two cameras are at the same place; a stereo calibration needs a baseline")));
+        return Err(fail(format!(
+            "`{tk}` is zero: the two cameras are at the same place; a stereo calibration needs a baseline"
+        )));
     }
     let right_from_left = isometry_from_rt(&rot, &tr, "R/T").map_err(|e| fail(e.to_string()))?;
     if let Some(d) = opts.depth_m {
         crate::error::ensure_positive("depth_m", d)?;
     }
-    let rms = doc.find(&["rms", "RMS", "reprojection_error", "avg_reprojection_error"]).and_then(|(_, e)| match &e.node {
-        Node::Scalar(s) => s.parse::<f64>().ok().filter(|v| v.is_finite() && *v >= 0.0),
-        _ => None,
-    });
-    let cal = StereoCalibration { depth_m: opts.depth_m, left, right, left_from_right: right_from_left.inverse(), rms_px: rms };
+    let rms = doc.find(&["rms", "RMS", "reprojection_error", "avg_reprojection_error"]).and_then(
+        |(_, e)| match &e.node {
+            Node::Scalar(s) => s.parse::<f64>().ok().filter(|v| v.is_finite() && *v >= 0.0),
+            _ => None,
+        },
+    );
+    let cal = StereoCalibration {
+        depth_m: opts.depth_m,
+        left,
+        right,
+        left_from_right: right_from_left.inverse(),
+        rms_px: rms,
+    };
     cal.validate("").map_err(|e| fail(e.to_string()))?;
     Ok(cal)
 }
@@ -376,11 +457,16 @@ const TOO_BIG_HINT: &str = "an OpenCV stereo calibration is a few kilobytes: sav
 
 /// Reads an OpenCV stereo calibration file (see the module docs and
 /// [`stereo_calibration_from_opencv_yaml`] for the limits).
-pub fn load_opencv_stereo(path: impl AsRef<Path>, opts: &OpenCvImportOptions) -> Result<StereoCalibration> {
+pub fn load_opencv_stereo(
+    path: impl AsRef<Path>,
+    opts: &OpenCvImportOptions,
+) -> Result<StereoCalibration> {
     let path = path.as_ref();
     let bytes = crate::rig::read_capped(path, MAX_OPENCV_FILE_BYTES, TOO_BIG_HINT)?;
-    let text = String::from_utf8(bytes)
-        .map_err(|e| Error::Format { path: path.into(), reason: format!("not UTF-8 text ({e}); expected OpenCV FileStorage YAML") })?;
+    let text = String::from_utf8(bytes).map_err(|e| Error::Format {
+        path: path.into(),
+        reason: format!("not UTF-8 text ({e}); expected OpenCV FileStorage YAML"),
+    })?;
     stereo_calibration_from_opencv_yaml(&text, path, opts)
 }
 
@@ -398,7 +484,11 @@ pub fn stereo_calibration_to_opencv_yaml(cal: &StereoCalibration) -> Result<Stri
     let _ = writeln!(s, "image_width: {}\nimage_height: {}", cal.left.width, cal.left.height);
     let mat = |s: &mut String, name: &str, rows: usize, cols: usize, data: &[f64]| {
         let items: Vec<String> = data.iter().map(|v| format!("{v:e}")).collect();
-        let _ = writeln!(s, "{name}: !!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n   dt: d\n   data: [ {} ]", items.join(", "));
+        let _ = writeln!(
+            s,
+            "{name}: !!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n   dt: d\n   data: [ {} ]",
+            items.join(", ")
+        );
     };
     for (m, d, cam) in [("M1", "D1", &cal.left), ("M2", "D2", &cal.right)] {
         let k = cam.k_matrix();
@@ -424,7 +514,11 @@ mod tests {
     const FIXTURE: &str = include_str!("../tests/data/opencv_stereo.yml");
 
     fn load(text: &str) -> Result<StereoCalibration> {
-        stereo_calibration_from_opencv_yaml(text, Path::new("stereo.yml"), &OpenCvImportOptions { translation_unit_m: 0.001, ..Default::default() })
+        stereo_calibration_from_opencv_yaml(
+            text,
+            Path::new("stereo.yml"),
+            &OpenCvImportOptions { translation_unit_m: 0.001, ..Default::default() },
+        )
     }
 
     #[test]
@@ -438,7 +532,10 @@ mod tests {
         assert_eq!(c.left.distortion.k3, -1.2e-2);
         assert_eq!(c.right.distortion.p2, 3.1e-4);
         let right_from_left = c.left_from_right.inverse();
-        assert!((right_from_left.translation.vector - Vector3::new(-0.12034, 0.00051, 0.00102)).norm() < 1e-12);
+        assert!(
+            (right_from_left.translation.vector - Vector3::new(-0.12034, 0.00051, 0.00102)).norm()
+                < 1e-12
+        );
         assert!((c.baseline_m() - 0.120_35).abs() < 1e-4);
         assert_eq!(c.rms_px, Some(0.2314));
     }
@@ -448,7 +545,12 @@ mod tests {
         // Property: import -> export -> import reproduces every parameter to 1e-12 relative.
         let c = load(FIXTURE).unwrap();
         let text = stereo_calibration_to_opencv_yaml(&c).unwrap();
-        let back = stereo_calibration_from_opencv_yaml(&text, Path::new("x.yml"), &OpenCvImportOptions::default()).unwrap();
+        let back = stereo_calibration_from_opencv_yaml(
+            &text,
+            Path::new("x.yml"),
+            &OpenCvImportOptions::default(),
+        )
+        .unwrap();
         for (a, b) in [(&c.left, &back.left), (&c.right, &back.right)] {
             assert_eq!((a.width, a.height), (b.width, b.height));
             let va = crate::calib::zhang::intrinsics_vector(a);
@@ -457,7 +559,12 @@ mod tests {
                 assert!((x - y).abs() <= 1e-12 * x.abs().max(1e-3), "{x} vs {y}");
             }
         }
-        assert!((c.left_from_right.to_homogeneous() - back.left_from_right.to_homogeneous()).abs().max() < 1e-12);
+        assert!(
+            (c.left_from_right.to_homogeneous() - back.left_from_right.to_homogeneous())
+                .abs()
+                .max()
+                < 1e-12
+        );
         assert_eq!(c.rms_px, back.rms_px);
     }
 
@@ -466,7 +573,13 @@ mod tests {
         // Property: each kind of damage yields an error naming the key (and line where there is one).
         let cases: [(String, &[&str]); 7] = [
             (FIXTURE.replace("D2:", "X2:"), &["missing key `D2`", "right distortion"]),
-            (FIXTURE.replace("rows: 3\n   cols: 3\n   dt: d\n   data: [ 9.99", "rows: 3\n   cols: 2\n   dt: d\n   data: [ 9.99"), &["R.data", "3 x 2"]),
+            (
+                FIXTURE.replace(
+                    "rows: 3\n   cols: 3\n   dt: d\n   data: [ 9.99",
+                    "rows: 3\n   cols: 2\n   dt: d\n   data: [ 9.99",
+                ),
+                &["R.data", "3 x 2"],
+            ),
             (FIXTURE.replace("5.1043e+02", ".nan"), &["M2.data[5]", "NaN"]),
             (FIXTURE.replace("-1.2034000000000000e+02", "abc"), &["T.data[0]", "not a number"]),
             (FIXTURE.replace("%YAML:1.0", "{"), &["line 1", "%YAML"]),
@@ -481,7 +594,9 @@ mod tests {
             assert!(err.contains("stereo.yml"), "{err}");
         }
         // A data list that runs past its line still parses; one that never closes is an error.
-        let err = load(&FIXTURE.replace("1.0200000000000000e+00 ]", "1.0200000000000000e+00")).unwrap_err().to_string();
+        let err = load(&FIXTURE.replace("1.0200000000000000e+00 ]", "1.0200000000000000e+00"))
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("never closed"), "{err}");
     }
 }

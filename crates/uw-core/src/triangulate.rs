@@ -58,7 +58,12 @@ pub struct DisparityOptions {
 
 impl Default for DisparityOptions {
     fn default() -> Self {
-        DisparityOptions { frame: PointFrame::RawLeft, min_depth_m: 0.0, max_depth_m: f64::INFINITY, min_confidence: 0.0 }
+        DisparityOptions {
+            frame: PointFrame::RawLeft,
+            min_depth_m: 0.0,
+            max_depth_m: f64::INFINITY,
+            min_confidence: 0.0,
+        }
     }
 }
 
@@ -73,7 +78,12 @@ pub struct DisparityCloud {
 
 /// The point of left rectified pixel `(u, v)` with disparity `d`, in the left rectified frame
 /// (see the module documentation). `None` where `d` is not finite or gives `Z ≤ 0`.
-pub fn point_from_disparity(rect: &StereoRectification, u: f64, v: f64, d: f64) -> Option<Vector3<f64>> {
+pub fn point_from_disparity(
+    rect: &StereoRectification,
+    u: f64,
+    v: f64,
+    d: f64,
+) -> Option<Vector3<f64>> {
     if !d.is_finite() {
         return None;
     }
@@ -107,17 +117,29 @@ pub fn triangulate_disparity(
     if let Some(c) = confidence
         && c.dimensions() != (w, h)
     {
-        return Err(Error::Mismatch(format!("confidence map is {}x{} but the disparity map is {w}x{h}", c.width(), c.height())));
+        return Err(Error::Mismatch(format!(
+            "confidence map is {}x{} but the disparity map is {w}x{h}",
+            c.width(),
+            c.height()
+        )));
     }
     if let Some(c) = colors
         && c.dimensions() != (w, h)
     {
-        return Err(Error::Mismatch(format!("colour image is {}x{} but the disparity map is {w}x{h}", c.width(), c.height())));
+        return Err(Error::Mismatch(format!(
+            "colour image is {}x{} but the disparity map is {w}x{h}",
+            c.width(),
+            c.height()
+        )));
     }
-    if opts.min_depth_m.is_nan() || opts.max_depth_m.is_nan() || opts.min_depth_m > opts.max_depth_m {
+    if opts.min_depth_m.is_nan() || opts.max_depth_m.is_nan() || opts.min_depth_m > opts.max_depth_m
+    {
         return Err(Error::invalid(
             "depth range",
-            format!("[{}, {}] m is empty; min_depth_m must be <= max_depth_m", opts.min_depth_m, opts.max_depth_m),
+            format!(
+                "[{}, {}] m is empty; min_depth_m must be <= max_depth_m",
+                opts.min_depth_m, opts.max_depth_m
+            ),
         ));
     }
     let left_from_rect = rect.left_from_rect();
@@ -190,27 +212,46 @@ pub fn intersect_rays(a: &Ray, b: &Ray) -> Option<RayIntersection> {
     }
     let pa = a.at(s);
     let pb = b.at(t);
-    Some(RayIntersection { point: (pa + pb) * 0.5, gap_m: (pa - pb).norm(), range_a_m: s, range_b_m: t })
+    Some(RayIntersection {
+        point: (pa + pb) * 0.5,
+        gap_m: (pa - pb).norm(),
+        range_a_m: s,
+        range_b_m: t,
+    })
 }
 
 /// A ray of `housing`, moved into another frame with `to_from_housing`.
-fn ray_in_frame(housing: &Housing, px: Vector2<f64>, to_from_housing: &Isometry3<f64>) -> Option<Ray> {
+fn ray_in_frame(
+    housing: &Housing,
+    px: Vector2<f64>,
+    to_from_housing: &Isometry3<f64>,
+) -> Option<Ray> {
     let r = housing.backproject(px)?;
     // Isometry * Vector3 only rotates; the origin is a point and must be translated too.
-    Some(Ray { origin: to_from_housing.transform_point(&r.origin.into()).coords, dir: to_from_housing.rotation * r.dir })
+    Some(Ray {
+        origin: to_from_housing.transform_point(&r.origin.into()).coords,
+        dir: to_from_housing.rotation * r.dir,
+    })
 }
 
 /// Exact refractive triangulation of one match (left raw pixel, right raw pixel) of the rig:
 /// both pixels back-projected through their housings into water, intersected in the left
 /// camera frame. `None` if either pixel has no ray in water or the rays diverge.
-pub fn triangulate_refractive(phys: &PhysicalRig, left_px: Vector2<f64>, right_px: Vector2<f64>) -> Option<RayIntersection> {
+pub fn triangulate_refractive(
+    phys: &PhysicalRig,
+    left_px: Vector2<f64>,
+    right_px: Vector2<f64>,
+) -> Option<RayIntersection> {
     let a = phys.left.backproject(left_px)?;
     let b = ray_in_frame(&phys.right, right_px, &phys.left_from_right)?;
     intersect_rays(&a, &b)
 }
 
 /// [`triangulate_refractive`] for many matches.
-pub fn triangulate_refractive_matches(phys: &PhysicalRig, matches: &[(Vector2<f64>, Vector2<f64>)]) -> Vec<Option<RayIntersection>> {
+pub fn triangulate_refractive_matches(
+    phys: &PhysicalRig,
+    matches: &[(Vector2<f64>, Vector2<f64>)],
+) -> Vec<Option<RayIntersection>> {
     matches.iter().map(|(l, r)| triangulate_refractive(phys, *l, *r)).collect()
 }
 
@@ -233,9 +274,16 @@ pub struct PointErrorStats {
 }
 
 /// Compares estimates with ground truth point by point.
-pub fn compare_to_truth(estimated: &[Option<Vector3<f64>>], truth: &[Vector3<f64>]) -> Result<PointErrorStats> {
+pub fn compare_to_truth(
+    estimated: &[Option<Vector3<f64>>],
+    truth: &[Vector3<f64>],
+) -> Result<PointErrorStats> {
     if estimated.len() != truth.len() {
-        return Err(Error::Mismatch(format!("{} estimates for {} ground-truth points", estimated.len(), truth.len())));
+        return Err(Error::Mismatch(format!(
+            "{} estimates for {} ground-truth points",
+            estimated.len(),
+            truth.len()
+        )));
     }
     let mut s = PointErrorStats::default();
     let (mut sq, mut sqz) = (0.0, 0.0);
@@ -287,7 +335,10 @@ mod tests {
     /// Exact projections of a left-frame point into both raw images.
     fn project_pair(phys: &PhysicalRig, p: &Vector3<f64>) -> (Vector2<f64>, Vector2<f64>) {
         let pl = phys.left.project(p).unwrap();
-        let pr = phys.right.project(&phys.left_from_right.inverse().transform_point(&(*p).into()).coords).unwrap();
+        let pr = phys
+            .right
+            .project(&phys.left_from_right.inverse().transform_point(&(*p).into()).coords)
+            .unwrap();
         (pl, pr)
     }
 
@@ -354,13 +405,20 @@ mod tests {
                     let (pl, pr) = project_pair(&phys, p);
                     let ql = rect.rectify_point(Side::Left, pl)?;
                     let qr = rect.rectify_point(Side::Right, pr)?;
-                    point_from_disparity(&rect, ql.x, ql.y, ql.x - qr.x).map(|q| left_from_rect * nalgebra::Point3::from(q)).map(|q| q.coords)
+                    point_from_disparity(&rect, ql.x, ql.y, ql.x - qr.x)
+                        .map(|q| left_from_rect * nalgebra::Point3::from(q))
+                        .map(|q| q.coords)
                 })
                 .collect();
             compare_to_truth(&est, &truth).unwrap()
         };
         let (e03, e06, e12) = (err_at(0.3), err_at(0.6), err_at(1.2));
-        eprintln!("approximate model rms error: 0.3 m {:.3} mm, 0.6 m {:.3} mm, 1.2 m {:.3} mm", e03.rms_m * 1e3, e06.rms_m * 1e3, e12.rms_m * 1e3);
+        eprintln!(
+            "approximate model rms error: 0.3 m {:.3} mm, 0.6 m {:.3} mm, 1.2 m {:.3} mm",
+            e03.rms_m * 1e3,
+            e06.rms_m * 1e3,
+            e12.rms_m * 1e3
+        );
         assert_eq!(e06.missing, 0, "{e06:?}");
         assert!(e06.rms_m < 3e-3, "at 0.6 m: {e06:?}");
         assert!(e12.rms_m > 3.0 * e06.rms_m, "0.6 m: {} m, 1.2 m: {} m", e06.rms_m, e12.rms_m);
@@ -377,7 +435,10 @@ mod tests {
             depth_m: None,
             left: crate::camera::PinholeCamera::ideal(64, 48, 60.0),
             right: crate::camera::PinholeCamera::ideal(64, 48, 60.0),
-            left_from_right: Isometry3::new(Vector3::new(0.1, 0.0, 0.005), Vector3::new(0.0, 0.02, 0.0)),
+            left_from_right: Isometry3::new(
+                Vector3::new(0.1, 0.0, 0.005),
+                Vector3::new(0.0, 0.02, 0.0),
+            ),
             rms_px: None,
         };
         let rect = stereo_rectify(&calib, &RectifyOptions::default()).unwrap();
@@ -388,7 +449,11 @@ mod tests {
         let mut conf = FloatImage::from_pixel(64, 48, image::Luma([0.9]));
         conf.put_pixel(5, 5, image::Luma([0.1]));
         let colors = RgbImage::from_fn(64, 48, |x, y| image::Rgb([x as u8, y as u8, 7]));
-        let o = DisparityOptions { frame: PointFrame::RectifiedLeft, min_confidence: 0.5, ..Default::default() };
+        let o = DisparityOptions {
+            frame: PointFrame::RectifiedLeft,
+            min_confidence: 0.5,
+            ..Default::default()
+        };
         let r = triangulate_disparity(&disp, Some(&conf), Some(&colors), &rect, &o).unwrap();
         assert_eq!(r.cloud.len(), 64 * 48 - 2);
         r.cloud.validate().unwrap();
@@ -401,15 +466,22 @@ mod tests {
         assert!(r.cloud.confidence.as_ref().unwrap().iter().all(|&c| c == 0.9));
         assert!(!r.pixels.contains(&[3, 4]) && !r.pixels.contains(&[5, 5]));
 
-        let raw = triangulate_disparity(&disp, None, None, &rect, &DisparityOptions::default()).unwrap();
+        let raw =
+            triangulate_disparity(&disp, None, None, &rect, &DisparityOptions::default()).unwrap();
         assert_eq!(raw.cloud.len(), 64 * 48 - 1);
         let i = raw.pixels.iter().position(|p| *p == [10, 10]).unwrap();
         let j = r.pixels.iter().position(|p| *p == [10, 10]).unwrap();
-        assert!((raw.cloud.positions[i] - rect.left_from_rect().rotation * r.cloud.positions[j]).norm() < 1e-12);
+        assert!(
+            (raw.cloud.positions[i] - rect.left_from_rect().rotation * r.cloud.positions[j]).norm()
+                < 1e-12
+        );
 
         let window = DisparityOptions { min_depth_m: 0.8, ..Default::default() };
         assert!(triangulate_disparity(&disp, None, None, &rect, &window).unwrap().cloud.is_empty());
         let small = FloatImage::new(10, 10);
-        assert!(matches!(triangulate_disparity(&small, None, None, &rect, &o), Err(Error::Mismatch(_))));
+        assert!(matches!(
+            triangulate_disparity(&small, None, None, &rect, &o),
+            Err(Error::Mismatch(_))
+        ));
     }
 }

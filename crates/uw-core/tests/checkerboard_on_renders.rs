@@ -8,7 +8,6 @@ use uw_core::presets::builtin_rig;
 use uw_sim::RenderEffects;
 use uw_sim::calib::{CalibSetSpec, CameraTruth, render_single_view};
 
-
 /// 640x512 views of a 9x6 board of 25 mm squares at ~0.6 m behind the flat port.
 fn spec(effects: RenderEffects) -> CalibSetSpec {
     let mut s = CalibSetSpec::new(Checkerboard::new(9, 6, 0.025), false);

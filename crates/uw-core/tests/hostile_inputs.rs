@@ -12,7 +12,10 @@ use std::path::Path;
 fn message<T: std::fmt::Debug>(r: uw_core::Result<T>, name: &str) -> String {
     let e = r.expect_err("hostile input must be refused").to_string();
     assert!(e.contains(name), "error {e:?} does not name the input {name:?}");
-    assert!(!e.contains("  ") && !e.contains('\n'), "error {e:?} has a run of spaces or a line break");
+    assert!(
+        !e.contains("  ") && !e.contains('\n'),
+        "error {e:?} has a run of spaces or a line break"
+    );
     e
 }
 
@@ -33,7 +36,8 @@ mod ply {
     }
 
     fn binary(header_elements: &str, body: &[u8]) -> Vec<u8> {
-        let mut b = format!("ply\nformat binary_little_endian 1.0\n{header_elements}end_header\n").into_bytes();
+        let mut b = format!("ply\nformat binary_little_endian 1.0\n{header_elements}end_header\n")
+            .into_bytes();
         b.extend_from_slice(body);
         b
     }
@@ -46,7 +50,10 @@ mod ply {
     /// (it used to `reserve` that many vertices: capacity-overflow panic).
     #[test]
     fn absurd_vertex_count_is_refused_before_allocating() {
-        let e = message(decode(&binary(&format!("element vertex 18446744073709551615\n{XYZ}"), &[0; 12])), "hostile.ply");
+        let e = message(
+            decode(&binary(&format!("element vertex 18446744073709551615\n{XYZ}"), &[0; 12])),
+            "hostile.ply",
+        );
         assert_has(&e, &["element vertex", "18446744073709551615", "12 bytes", "truncated"]);
     }
 
@@ -55,10 +62,14 @@ mod ply {
     #[test]
     fn count_larger_than_the_file_is_refused() {
         for body in [&[0u8; 12][..], &[]] {
-            let e = message(decode(&binary(&format!("element vertex 1000000000000\n{XYZ}"), body)), "hostile.ply");
+            let e = message(
+                decode(&binary(&format!("element vertex 1000000000000\n{XYZ}"), body)),
+                "hostile.ply",
+            );
             assert_has(&e, &["1000000000000 entries", &format!("only {} bytes", body.len())]);
         }
-        let e = message(decode(&ascii(&format!("element vertex 3\n{XYZ}"), "0 0 0\n")), "hostile.ply");
+        let e =
+            message(decode(&ascii(&format!("element vertex 3\n{XYZ}"), "0 0 0\n")), "hostile.ply");
         assert_has(&e, &["element vertex declares 3 entries"]);
     }
 
@@ -77,7 +88,9 @@ mod ply {
     /// the byte offset (before: read until the data ran out).
     #[test]
     fn huge_list_length_is_refused() {
-        let header = format!("element vertex 1\n{XYZ}element face 1\nproperty list uint int vertex_indices\n");
+        let header = format!(
+            "element vertex 1\n{XYZ}element face 1\nproperty list uint int vertex_indices\n"
+        );
         let mut body = vec![0u8; 12];
         body.extend_from_slice(&u32::MAX.to_le_bytes());
         body.extend_from_slice(&[0; 12]);
@@ -89,7 +102,9 @@ mod ply {
     /// silently misaligned every value after it.
     #[test]
     fn negative_list_length_is_refused() {
-        let header = format!("element vertex 3\n{XYZ}element face 1\nproperty list char int vertex_indices\n");
+        let header = format!(
+            "element vertex 3\n{XYZ}element face 1\nproperty list char int vertex_indices\n"
+        );
         let mut body = vec![0u8; 36];
         body.push(0xff); // -1
         body.extend_from_slice(&[0; 12]);
@@ -101,7 +116,9 @@ mod ply {
     /// it used to be truncated or cast to 0).
     #[test]
     fn float_list_length_type_is_refused() {
-        let header = format!("element vertex 1\n{XYZ}element face 1\nproperty list float int vertex_indices\n");
+        let header = format!(
+            "element vertex 1\n{XYZ}element face 1\nproperty list float int vertex_indices\n"
+        );
         let e = message(decode(&ascii(&header, "0 0 0\n2.7 0 0 0\n")), "hostile.ply");
         assert_has(&e, &["header line 8", "integer type (uchar, ushort, uint), not float"]);
     }
@@ -109,20 +126,28 @@ mod ply {
     /// Unknown scalar and list types and formats name the header line.
     #[test]
     fn unknown_types_and_formats_are_refused() {
-        let e = message(decode(&ascii("element vertex 1\nproperty float128 x\n", "")), "hostile.ply");
+        let e =
+            message(decode(&ascii("element vertex 1\nproperty float128 x\n", "")), "hostile.ply");
         assert_has(&e, &["header line 4", "unknown type \"float128\""]);
-        let e = message(decode(&ascii("element face 1\nproperty list uchar int128 vertex_indices\n", "")), "hostile.ply");
+        let e = message(
+            decode(&ascii("element face 1\nproperty list uchar int128 vertex_indices\n", "")),
+            "hostile.ply",
+        );
         assert_has(&e, &["unknown list types"]);
-        let e = message(decode(b"ply\nformat binary_middle_endian 1.0\nend_header\n"), "hostile.ply");
+        let e =
+            message(decode(b"ply\nformat binary_middle_endian 1.0\nend_header\n"), "hostile.ply");
         assert_has(&e, &["unknown format", "binary_little_endian"]);
     }
 
     /// A truncated binary body is an error at the first missing value (this worked before; kept).
     #[test]
     fn truncated_binary_body_is_refused() {
-        let e = message(decode(&binary(&format!("element vertex 2\n{XYZ}"), &[0; 23])), "hostile.ply");
+        let e =
+            message(decode(&binary(&format!("element vertex 2\n{XYZ}"), &[0; 23])), "hostile.ply");
         assert_has(&e, &["only 23 bytes"]);
-        let header = format!("element vertex 1\n{XYZ}element face 1\nproperty list uchar int vertex_indices\n");
+        let header = format!(
+            "element vertex 1\n{XYZ}element face 1\nproperty list uchar int vertex_indices\n"
+        );
         let mut body = vec![0u8; 12];
         body.extend_from_slice(&[3, 0, 0, 0, 0]);
         let e = message(decode(&binary(&header, &body)), "hostile.ply");
@@ -147,12 +172,16 @@ mod ply {
     /// be truncated to 1 and a `uchar` colour of 300 clamped to 255, silently.
     #[test]
     fn ascii_integers_must_fit_their_type() {
-        let faces = format!("element vertex 3\n{XYZ}element face 1\nproperty list uchar int vertex_indices\n");
+        let faces = format!(
+            "element vertex 3\n{XYZ}element face 1\nproperty list uchar int vertex_indices\n"
+        );
         let e = message(decode(&ascii(&faces, "0 0 0\n0 0 1\n0 1 0\n3 0 1.5 2\n")), "hostile.ply");
         assert_has(&e, &["\"1.5\" is not a `int`"]);
         let e = message(decode(&ascii(&faces, "0 0 0\n0 0 1\n0 1 0\n300 0 1 2\n")), "hostile.ply");
         assert_has(&e, &["\"300\" is not a `uchar` (an integer in 0..=255)"]);
-        let colour = format!("element vertex 1\n{XYZ}property uchar red\nproperty uchar green\nproperty uchar blue\n");
+        let colour = format!(
+            "element vertex 1\n{XYZ}property uchar red\nproperty uchar green\nproperty uchar blue\n"
+        );
         let e = message(decode(&ascii(&colour, "0 0 0 300 0 0\n")), "hostile.ply");
         assert_has(&e, &["\"300\" is not a `uchar`"]);
         // Integral floats are fine (some writers print `255.0`).
@@ -180,7 +209,9 @@ mod ply {
     /// Faces that index past the vertices (or below 0) are refused (this worked before; kept).
     #[test]
     fn out_of_range_face_indices_are_refused() {
-        let faces = format!("element vertex 3\n{XYZ}element face 1\nproperty list uchar int vertex_indices\n");
+        let faces = format!(
+            "element vertex 3\n{XYZ}element face 1\nproperty list uchar int vertex_indices\n"
+        );
         let e = message(decode(&ascii(&faces, "0 0 0\n0 0 1\n0 1 0\n3 0 1 3\n")), "hostile.ply");
         assert_has(&e, &["indexes past the 3 vertices"]);
         let e = message(decode(&ascii(&faces, "0 0 0\n0 0 1\n0 1 0\n3 0 1 -1\n")), "hostile.ply");
@@ -201,7 +232,8 @@ mod ply {
     #[test]
     fn end_header_inside_a_comment_is_a_comment() {
         let plain = ascii(&format!("element vertex 1\n{XYZ}"), "1 2 3\n");
-        let tricky = ascii(&format!("comment see end_header below\nelement vertex 1\n{XYZ}"), "1 2 3\n");
+        let tricky =
+            ascii(&format!("comment see end_header below\nelement vertex 1\n{XYZ}"), "1 2 3\n");
         assert_eq!(decode(&tricky).unwrap(), decode(&plain).unwrap());
     }
 
@@ -209,15 +241,27 @@ mod ply {
     #[test]
     fn not_a_ply_file_is_refused() {
         assert_has(&message(decode(b""), "hostile.ply"), &["no `end_header`"]);
-        assert_has(&message(decode(b"plx\nformat ascii 1.0\nend_header\n"), "hostile.ply"), &["`ply` magic"]);
-        assert_has(&message(decode(b"ply\nformat ascii 1.0\nelement vertex 1\n"), "hostile.ply"), &["no `end_header`"]);
-        assert_has(&message(decode(b"ply\n\xff\nend_header\n"), "hostile.ply"), &["header line 2 is not text"]);
+        assert_has(
+            &message(decode(b"plx\nformat ascii 1.0\nend_header\n"), "hostile.ply"),
+            &["`ply` magic"],
+        );
+        assert_has(
+            &message(decode(b"ply\nformat ascii 1.0\nelement vertex 1\n"), "hostile.ply"),
+            &["no `end_header`"],
+        );
+        assert_has(
+            &message(decode(b"ply\n\xff\nend_header\n"), "hostile.ply"),
+            &["header line 2 is not text"],
+        );
     }
 
     /// `read_ply` names the path of a file it cannot read.
     #[test]
     fn missing_file_names_the_path() {
-        message(uw_core::export::read_ply("/nonexistent/dir/scan.ply"), "/nonexistent/dir/scan.ply");
+        message(
+            uw_core::export::read_ply("/nonexistent/dir/scan.ply"),
+            "/nonexistent/dir/scan.ply",
+        );
     }
 }
 
@@ -233,10 +277,20 @@ mod pfm {
     /// any allocation; sides above the cap, negative or beyond u64 are refused by name.
     #[test]
     fn absurd_sizes_are_refused_before_allocating() {
-        let e = message(decode(format!("Pf\n{PFM_MAX_SIDE} {PFM_MAX_SIDE}\n-1\n\0\0\0\0").as_bytes()), "hostile.pfm");
+        let e = message(
+            decode(format!("Pf\n{PFM_MAX_SIDE} {PFM_MAX_SIDE}\n-1\n\0\0\0\0").as_bytes()),
+            "hostile.pfm",
+        );
         assert_has(&e, &["65536x65536 needs 17179869184 bytes, found 4"]);
-        for (w, want) in [("65537", "width 65537 is outside"), ("-5", "width \"-5\""), ("18446744073709551616", "width \"18446744073709551616\"")] {
-            assert_has(&message(decode(format!("Pf\n{w} 2\n-1\n").as_bytes()), "hostile.pfm"), &[want]);
+        for (w, want) in [
+            ("65537", "width 65537 is outside"),
+            ("-5", "width \"-5\""),
+            ("18446744073709551616", "width \"18446744073709551616\""),
+        ] {
+            assert_has(
+                &message(decode(format!("Pf\n{w} 2\n-1\n").as_bytes()), "hostile.pfm"),
+                &[want],
+            );
         }
     }
 
@@ -245,7 +299,8 @@ mod pfm {
     #[test]
     fn bad_scale_tokens_are_refused() {
         for scale in ["nan", "NaN", "inf", "-inf", "0", "-0.0", "1.0abc", "--1", "0x1"] {
-            let e = message(decode(format!("Pf\n1 1\n{scale}\n\0\0\0\0").as_bytes()), "hostile.pfm");
+            let e =
+                message(decode(format!("Pf\n1 1\n{scale}\n\0\0\0\0").as_bytes()), "hostile.pfm");
             assert_has(&e, &["scale"]);
         }
     }
@@ -255,7 +310,10 @@ mod pfm {
     fn truncation_is_refused() {
         assert_has(&message(decode(b"Pf\n3"), "hostile.pfm"), &["missing height"]);
         assert_has(&message(decode(b"Pf\n3 2\n"), "hostile.pfm"), &["missing scale"]);
-        assert_has(&message(decode(b"Pf\n3 2\n-1\n\0\0\0"), "hostile.pfm"), &["3x2 needs 24 bytes, found 3"]);
+        assert_has(
+            &message(decode(b"Pf\n3 2\n-1\n\0\0\0"), "hostile.pfm"),
+            &["3x2 needs 24 bytes, found 3"],
+        );
     }
 }
 
@@ -308,7 +366,10 @@ mod rig_json {
         let huge = text.replacen("\"fy\": 500.0", "\"fy\": 1e400", 1);
         assert_has(&message(parse(&huge), "hostile_rig.json"), &["out of range", "\"fy\": 1e400"]);
         let string = text.replacen("\"cx\": 319.5", "\"cx\": \"319.5\"", 1);
-        assert_has(&message(parse(&string), "hostile_rig.json"), &["invalid type", "\"cx\": \"319.5\""]);
+        assert_has(
+            &message(parse(&string), "hostile_rig.json"),
+            &["invalid type", "\"cx\": \"319.5\""],
+        );
     }
 
     /// Values that are numbers but wrong name their field and say what is accepted.
@@ -316,9 +377,18 @@ mod rig_json {
     fn absurd_values_name_their_field() {
         type Edit = Box<dyn FnOnce(&mut Value)>;
         let cases: Vec<(Edit, &[&str])> = vec![
-            (Box::new(|v| v["calibrations"][0]["left"]["fx"] = json!(-500.0)), &["calibrations[0].left.fx", "> 0"]),
-            (Box::new(|v| v["calibrations"][1]["right"]["width"] = json!(0)), &["calibrations[1].right.width/height", "1..=65536"]),
-            (Box::new(|v| v["calibrations"][0]["left"]["width"] = json!(70000)), &["calibrations[0].left.width/height"]),
+            (
+                Box::new(|v| v["calibrations"][0]["left"]["fx"] = json!(-500.0)),
+                &["calibrations[0].left.fx", "> 0"],
+            ),
+            (
+                Box::new(|v| v["calibrations"][1]["right"]["width"] = json!(0)),
+                &["calibrations[1].right.width/height", "1..=65536"],
+            ),
+            (
+                Box::new(|v| v["calibrations"][0]["left"]["width"] = json!(70000)),
+                &["calibrations[0].left.width/height"],
+            ),
             // Each side within 65536, but 2^32 pixels: every per-pixel map would take gigabytes.
             (
                 Box::new(|v| {
@@ -329,15 +399,35 @@ mod rig_json {
                 }),
                 &["calibrations[0].left.width/height", "more than 268435456 pixels"],
             ),
-            (Box::new(|v| v["calibrations"][0]["left"]["fx"] = json!(1e300)), &["calibrations[0].left.fx", "not millimetres"]),
-            (Box::new(|v| v["calibrations"][1]["right"]["cy"] = json!(1e9)), &["calibrations[1].right.cy", "another image size"]),
-            (Box::new(|v| v["calibrations"][0]["rms_px"] = json!(-0.5)), &["calibrations[0].rms_px", ">= 0"]),
-            (Box::new(|v| v["calibrations"][0]["depth_m"] = json!(0.0)), &["calibrations[0].depth_m", "> 0"]),
             (
-                Box::new(|v| v["calibrations"][1]["left_from_right"]["translation_m"] = json!([0.0, 0.0, 0.0])),
+                Box::new(|v| v["calibrations"][0]["left"]["fx"] = json!(1e300)),
+                &["calibrations[0].left.fx", "not millimetres"],
+            ),
+            (
+                Box::new(|v| v["calibrations"][1]["right"]["cy"] = json!(1e9)),
+                &["calibrations[1].right.cy", "another image size"],
+            ),
+            (
+                Box::new(|v| v["calibrations"][0]["rms_px"] = json!(-0.5)),
+                &["calibrations[0].rms_px", ">= 0"],
+            ),
+            (
+                Box::new(|v| v["calibrations"][0]["depth_m"] = json!(0.0)),
+                &["calibrations[0].depth_m", "> 0"],
+            ),
+            (
+                Box::new(|v| {
+                    v["calibrations"][1]["left_from_right"]["translation_m"] =
+                        json!([0.0, 0.0, 0.0])
+                }),
                 &["calibrations[1].left_from_right", "baseline"],
             ),
-            (Box::new(|v| v["calibrations"][0]["left"]["distortion"]["k1"] = json!(1e308 * 10.0)), &["k1"]),
+            (
+                Box::new(|v| {
+                    v["calibrations"][0]["left"]["distortion"]["k1"] = json!(1e308 * 10.0)
+                }),
+                &["k1"],
+            ),
         ];
         for (edit, needles) in cases {
             assert_has(&message(parse(&edited(edit)), "hostile_rig.json"), needles);
@@ -353,11 +443,25 @@ mod rig_json {
             v["calibrations"][1]["left"]["width"] = json!(1280);
             v["calibrations"][1]["left"]["cx"] = json!(639.5);
         });
-        assert_has(&message(parse(&text), "hostile_rig.json"), &["calibrations[1].left.width/height", "1280x480", "calibrations[0]'s left camera (640x480)"]);
+        assert_has(
+            &message(parse(&text), "hostile_rig.json"),
+            &[
+                "calibrations[1].left.width/height",
+                "1280x480",
+                "calibrations[0]'s left camera (640x480)",
+            ],
+        );
         let mut rig = uw_core::presets::builtin_rig("housing").unwrap();
         rig.calibrations = valid().calibrations;
         let e = message(parse(&serde_json::to_string(&rig).unwrap()), "hostile_rig.json");
-        assert_has(&e, &["calibrations[0].left.width/height", "physical's left camera (1280x1024)", "own rig file"]);
+        assert_has(
+            &e,
+            &[
+                "calibrations[0].left.width/height",
+                "physical's left camera (1280x1024)",
+                "own rig file",
+            ],
+        );
     }
 
     /// Text above the cap is refused unparsed, from memory and from a file (the file is not read
@@ -381,7 +485,10 @@ mod rig_json {
 
 mod opencv_yaml {
     use super::*;
-    use uw_core::rig_opencv::{MAX_OPENCV_FILE_BYTES, OpenCvImportOptions, load_opencv_stereo, stereo_calibration_from_opencv_yaml};
+    use uw_core::rig_opencv::{
+        MAX_OPENCV_FILE_BYTES, OpenCvImportOptions, load_opencv_stereo,
+        stereo_calibration_from_opencv_yaml,
+    };
 
     const FIXTURE: &str = include_str!("data/opencv_stereo.yml");
     const M1_HEADER: &str = "M1: !!opencv-matrix\n   rows: 3\n   cols: 3\n";
@@ -407,8 +514,15 @@ mod opencv_yaml {
     #[test]
     fn overflowing_rows_times_cols_is_refused() {
         for (rows, cols) in [("18446744073709551615", "2"), ("4611686018427387904", "4")] {
-            let text = FIXTURE.replacen(M1_HEADER, &format!("M1: !!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n"), 1);
-            assert_has(&err(&text), &["`M1.data` has 9 numbers", &format!("{rows} x {cols} = more than")]);
+            let text = FIXTURE.replacen(
+                M1_HEADER,
+                &format!("M1: !!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n"),
+                1,
+            );
+            assert_has(
+                &err(&text),
+                &["`M1.data` has 9 numbers", &format!("{rows} x {cols} = more than")],
+            );
         }
         let text = FIXTURE.replacen("   rows: 3\n   cols: 3\n", "   rows: -3\n   cols: 3\n", 1);
         assert_has(&err(&text), &["`M1.rows`: `-3` is not a non-negative integer"]);
@@ -417,7 +531,10 @@ mod opencv_yaml {
     /// Missing keys name the key, its meaning and the accepted aliases.
     #[test]
     fn missing_keys_are_named() {
-        assert_has(&err(&FIXTURE.replace("M1:", "X1:")), &["missing key `M1`", "K1, cameraMatrix1"]);
+        assert_has(
+            &err(&FIXTURE.replace("M1:", "X1:")),
+            &["missing key `M1`", "K1, cameraMatrix1"],
+        );
         assert_has(&err(&FIXTURE.replace("R:", "X:")), &["missing key `R`"]);
         let no_size = FIXTURE.replace("image_width: 1280\nimage_height: 1024\n", "");
         assert_has(&err(&no_size), &["missing image size", "--image-size"]);
@@ -427,21 +544,42 @@ mod opencv_yaml {
     /// A key given twice is refused with both lines (the last one used to win silently).
     #[test]
     fn duplicate_keys_are_refused() {
-        let text = format!("{FIXTURE}M1: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1., 0., 0., 0., 1., 0., 0., 0., 1. ]\n");
+        let text = format!(
+            "{FIXTURE}M1: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1., 0., 0., 0., 1., 0., 0., 0., 1. ]\n"
+        );
         assert_has(&err(&text), &["key `M1` appears again (first on line 6)"]);
     }
 
     /// Finite but absurd intrinsics and sizes are refused, naming the matrix entry.
     #[test]
     fn absurd_values_are_refused() {
-        assert_has(&err(&FIXTURE.replacen("1.1056000000000000e+03", "1e300", 1)), &["M1.fx", "not millimetres"]);
-        assert_has(&err(&FIXTURE.replacen("6.4125000000000000e+02", "-9e9", 1)), &["M1.cx", "another image size"]);
-        assert_has(&err(&FIXTURE.replacen("image_width: 1280", "image_width: 70000", 1)), &["M1.width/height", "1..=65536"]);
-        assert_has(&err(&FIXTURE.replacen("image_width: 1280", "image_width: -1280", 1)), &["`image_width`: `-1280`"]);
-        let sized = FIXTURE.replacen("image_width: 1280\nimage_height: 1024\n", "image_size: [ 1e20, 1024 ]\n", 1);
+        assert_has(
+            &err(&FIXTURE.replacen("1.1056000000000000e+03", "1e300", 1)),
+            &["M1.fx", "not millimetres"],
+        );
+        assert_has(
+            &err(&FIXTURE.replacen("6.4125000000000000e+02", "-9e9", 1)),
+            &["M1.cx", "another image size"],
+        );
+        assert_has(
+            &err(&FIXTURE.replacen("image_width: 1280", "image_width: 70000", 1)),
+            &["M1.width/height", "1..=65536"],
+        );
+        assert_has(
+            &err(&FIXTURE.replacen("image_width: 1280", "image_width: -1280", 1)),
+            &["`image_width`: `-1280`"],
+        );
+        let sized = FIXTURE.replacen(
+            "image_width: 1280\nimage_height: 1024\n",
+            "image_size: [ 1e20, 1024 ]\n",
+            1,
+        );
         assert_has(&err(&sized), &["`image_size`: [1e20, 1024] is not a positive integer size"]);
         let t = "   data: [ -1.2034000000000000e+02, 5.1000000000000001e-01,\n       1.0200000000000000e+00 ]";
-        assert_has(&err(&FIXTURE.replacen(t, "   data: [ 0., 0., 0. ]", 1)), &["`T` is zero", "baseline"]);
+        assert_has(
+            &err(&FIXTURE.replacen(t, "   data: [ 0., 0., 0. ]", 1)),
+            &["`T` is zero", "baseline"],
+        );
     }
 
     /// A `[` that is never closed, followed by many lines, fails in linear time (every line
@@ -466,14 +604,20 @@ mod opencv_yaml {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("big.yml");
         std::fs::write(&path, &text).unwrap();
-        assert_has(&message(load_opencv_stereo(&path, &OpenCvImportOptions::default()), "big.yml"), &["more than 16777216 bytes"]);
+        assert_has(
+            &message(load_opencv_stereo(&path, &OpenCvImportOptions::default()), "big.yml"),
+            &["more than 16777216 bytes"],
+        );
         std::fs::remove_dir_all(&dir).ok();
     }
 
     /// Lines that are not `key: value` name their line.
     #[test]
     fn garbage_lines_are_named() {
-        assert_has(&err(&format!("{FIXTURE}just some words\n")), &["expected `key: value`", "just some words"]);
+        assert_has(
+            &err(&format!("{FIXTURE}just some words\n")),
+            &["expected `key: value`", "just some words"],
+        );
         assert_has(&err("not yaml at all"), &["line 1", "%YAML:1.0"]);
     }
 }
@@ -494,7 +638,9 @@ mod checkerboard {
 
     fn invalid(r: Result<uw_core::calib::checkerboard::Corners, DetectFailure>, needle: &str) {
         match r {
-            Err(e @ DetectFailure::InvalidInput(_)) => assert!(e.to_string().contains(needle), "{e} lacks {needle:?}"),
+            Err(e @ DetectFailure::InvalidInput(_)) => {
+                assert!(e.to_string().contains(needle), "{e} lacks {needle:?}")
+            }
             other => panic!("expected InvalidInput mentioning {needle:?}, got {other:?}"),
         }
     }
@@ -503,7 +649,10 @@ mod checkerboard {
     #[test]
     fn tiny_images_are_refused() {
         for (w, h) in [(0, 0), (1, 1), (1, 1000), (1000, 0), (15, 16)] {
-            invalid(detect_checkerboard(&GrayImage::new(w, h), (9, 6), &DetectOptions::default()), &format!("{w}x{h} pixels; need at least 16x16"));
+            invalid(
+                detect_checkerboard(&GrayImage::new(w, h), (9, 6), &DetectOptions::default()),
+                &format!("{w}x{h} pixels; need at least 16x16"),
+            );
         }
     }
 
@@ -511,8 +660,16 @@ mod checkerboard {
     #[test]
     fn uniform_images_are_low_contrast() {
         for v in [0u8, 255] {
-            let e = detect_checkerboard(&GrayImage::from_pixel(640, 480, Luma([v])), (9, 6), &DetectOptions::default()).unwrap_err();
-            assert!(matches!(e, DetectFailure::LowContrast { low, high } if low == v && high == v), "{e:?}");
+            let e = detect_checkerboard(
+                &GrayImage::from_pixel(640, 480, Luma([v])),
+                (9, 6),
+                &DetectOptions::default(),
+            )
+            .unwrap_err();
+            assert!(
+                matches!(e, DetectFailure::LowContrast { low, high } if low == v && high == v),
+                "{e:?}"
+            );
             assert!(e.to_string().contains("increase exposure"), "{e}");
         }
     }
@@ -522,7 +679,10 @@ mod checkerboard {
     #[test]
     fn absurd_patterns_are_refused() {
         let img = noise(64, 48);
-        invalid(detect_checkerboard(&img, (usize::MAX, 2), &DetectOptions::default()), "cannot fit a 64x48 image (at most 28");
+        invalid(
+            detect_checkerboard(&img, (usize::MAX, 2), &DetectOptions::default()),
+            "cannot fit a 64x48 image (at most 28",
+        );
         invalid(detect_checkerboard(&img, (2, 29), &DetectOptions::default()), "pattern 2x29");
         invalid(detect_checkerboard(&img, (1, 6), &DetectOptions::default()), "at least 2x2");
     }
@@ -534,15 +694,32 @@ mod checkerboard {
     fn absurd_options_are_refused() {
         let img = noise(64, 48);
         for scales in [vec![1e9], vec![1.0, 24.5], vec![f64::NAN], vec![]] {
-            invalid(detect_checkerboard(&img, (9, 6), &DetectOptions { scales, ..Default::default() }), "scales must be positive numbers up to 24");
+            invalid(
+                detect_checkerboard(&img, (9, 6), &DetectOptions { scales, ..Default::default() }),
+                "scales must be positive numbers up to 24",
+            );
         }
         // On a detected board, a half window of usize::MAX / 2 overflowed i64 pixel arithmetic
         // (a panic in debug builds) and 0 silently gave up sub-pixel refinement.
         for refine_half_window in [Some(0), Some(25), Some(usize::MAX / 2)] {
-            invalid(detect_checkerboard(&img, (9, 6), &DetectOptions { refine_half_window, ..Default::default() }), "refine_half_window must be within 1..=24");
+            invalid(
+                detect_checkerboard(
+                    &img,
+                    (9, 6),
+                    &DetectOptions { refine_half_window, ..Default::default() },
+                ),
+                "refine_half_window must be within 1..=24",
+            );
         }
         for min_contrast in [f32::NAN, f32::INFINITY, -1.0] {
-            invalid(detect_checkerboard(&img, (9, 6), &DetectOptions { min_contrast, ..Default::default() }), "min_contrast");
+            invalid(
+                detect_checkerboard(
+                    &img,
+                    (9, 6),
+                    &DetectOptions { min_contrast, ..Default::default() },
+                ),
+                "min_contrast",
+            );
         }
     }
 }
@@ -556,7 +733,9 @@ mod png {
     /// only the size is hostile).
     fn claiming(w: u32, h: u32) -> Vec<u8> {
         let mut out = std::io::Cursor::new(Vec::new());
-        DynamicImage::ImageLuma8(GrayImage::new(1, 1)).write_to(&mut out, image::ImageFormat::Png).unwrap();
+        DynamicImage::ImageLuma8(GrayImage::new(1, 1))
+            .write_to(&mut out, image::ImageFormat::Png)
+            .unwrap();
         let mut b = out.into_inner();
         assert_eq!(&b[12..16], b"IHDR");
         b[16..20].copy_from_slice(&w.to_be_bytes());
@@ -576,12 +755,22 @@ mod png {
         let bytes = claiming(100_000, 100_000);
         assert!(bytes.len() < 100);
         let e = message(decode(&bytes), "hostile.png");
-        assert_has(&e, &["100000x100000 pixels (9536 MiB decoded)", "65536 px per side and 512 MiB", "PngLimits"]);
+        assert_has(
+            &e,
+            &[
+                "100000x100000 pixels (9536 MiB decoded)",
+                "65536 px per side and 512 MiB",
+                "PngLimits",
+            ],
+        );
         assert!(image::load_from_memory(&bytes).is_err());
         // Each side within the cap but 2^32 bytes in all; one side beyond the cap.
         assert_has(&message(decode(&claiming(65_536, 65_536)), "hostile.png"), &["65536x65536"]);
         assert_has(&message(decode(&claiming(65_537, 1)), "hostile.png"), &["65537x1"]);
-        assert_has(&message(decode(&claiming(u32::MAX, u32::MAX)), "hostile.png"), &["4294967295x4294967295"]);
+        assert_has(
+            &message(decode(&claiming(u32::MAX, u32::MAX)), "hostile.png"),
+            &["4294967295x4294967295"],
+        );
     }
 
     /// A size within the limits but not backed by data is a decode error, not a panic.
@@ -593,7 +782,10 @@ mod png {
     /// Non-PNG bytes, truncation and a bad CRC are errors naming the input.
     #[test]
     fn broken_files_are_refused() {
-        assert_has(&message(decode(b"\xff\xd8\xff\xe0 a JPEG"), "hostile.png"), &["not a PNG file", "convert it to PNG"]);
+        assert_has(
+            &message(decode(b"\xff\xd8\xff\xe0 a JPEG"), "hostile.png"),
+            &["not a PNG file", "convert it to PNG"],
+        );
         assert_has(&message(decode(b""), "hostile.png"), &["not a PNG file"]);
         let good = claiming(1, 1);
         // (A PNG cut inside its final IEND chunk still decodes: the image data are complete.)
@@ -613,7 +805,10 @@ mod png {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("left_000.png");
         std::fs::write(&path, claiming(100_000, 100_000)).unwrap();
-        assert_has(&message(read_png(&path, &PngLimits::default()), "left_000.png"), &["100000x100000"]);
+        assert_has(
+            &message(read_png(&path, &PngLimits::default()), "left_000.png"),
+            &["100000x100000"],
+        );
         std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -10,7 +10,10 @@ use uw_sim::calib::{CalibSetSpec, plan_view, rendered_rig};
 
 /// Views of the built-in `housing` rig planned by the simulator (exact corner projections),
 /// whole boards only, as mono observations per camera.
-fn synth_views(in_air: bool, n: usize) -> (Vec<ViewObservations>, Vec<ViewObservations>, PhysicalRig, (u32, u32)) {
+fn synth_views(
+    in_air: bool,
+    n: usize,
+) -> (Vec<ViewObservations>, Vec<ViewObservations>, PhysicalRig, (u32, u32)) {
     let rig = builtin_rig("housing").unwrap();
     let mut spec = CalibSetSpec::new(Checkerboard::new(9, 6, 0.025), in_air);
     spec.views = n;
@@ -22,7 +25,8 @@ fn synth_views(in_air: bool, n: usize) -> (Vec<ViewObservations>, Vec<ViewObserv
         let v = plan_view(&phys, &spec, i).unwrap();
         for (truth, out) in [(&v.left, &mut l), (&v.right, &mut r)] {
             if truth.corners_px.iter().all(|c| c.is_some()) {
-                let image_points = truth.corners_px.iter().map(|c| nalgebra::Vector2::from(c.unwrap())).collect();
+                let image_points =
+                    truth.corners_px.iter().map(|c| nalgebra::Vector2::from(c.unwrap())).collect();
                 out.push(ViewObservations { view: i, object_points: obj.clone(), image_points });
             }
         }

@@ -6,9 +6,9 @@
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use std::time::Instant;
-use uw_eval::{IcpOptions, icp_point_to_plane};
 use uw_core::mesh::TriMesh;
 use uw_core::rng::Rng;
+use uw_eval::{IcpOptions, icp_point_to_plane};
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
@@ -18,7 +18,8 @@ fn main() -> anyhow::Result<()> {
     let mut mesh = TriMesh::default();
     for j in 0..n {
         for i in 0..n {
-            let (x, y) = (-0.1 + 0.2 * i as f64 / (n - 1) as f64, -0.1 + 0.2 * j as f64 / (n - 1) as f64);
+            let (x, y) =
+                (-0.1 + 0.2 * i as f64 / (n - 1) as f64, -0.1 + 0.2 * j as f64 / (n - 1) as f64);
             let z = 0.6 + 0.01 * (40.0 * x).sin() * (30.0 * y).cos() + 0.5 * (x * x + 2.0 * y * y);
             mesh.positions.push(Vector3::new(x, y, z));
         }
@@ -31,19 +32,25 @@ fn main() -> anyhow::Result<()> {
         }
     }
     let c = Vector3::new(0.0, 0.0, 0.61);
-    let rot = UnitQuaternion::from_scaled_axis(Vector3::new(0.3, -0.5, 0.8).normalize() * 1.5f64.to_radians());
+    let rot = UnitQuaternion::from_scaled_axis(
+        Vector3::new(0.3, -0.5, 0.8).normalize() * 1.5f64.to_radians(),
+    );
     let truth: Isometry3<f64> = Translation3::from(c + Vector3::new(0.003, -0.002, 0.004))
         * Isometry3::from_parts(Translation3::identity(), rot)
         * Translation3::from(-c);
     let mut rng = Rng::new(1);
     let mut src = Vec::with_capacity(count);
     while src.len() < count {
-        let t = mesh.triangles[rng.below(mesh.triangles.len() as u64) as usize].map(|i| mesh.positions[i as usize]);
+        let t = mesh.triangles[rng.below(mesh.triangles.len() as u64) as usize]
+            .map(|i| mesh.positions[i as usize]);
         let (mut u, mut v) = (rng.uniform(), rng.uniform());
         if u + v > 1.0 {
             (u, v) = (1.0 - u, 1.0 - v);
         }
-        let p = t[0] + (t[1] - t[0]) * u + (t[2] - t[0]) * v + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 0.0005;
+        let p = t[0]
+            + (t[1] - t[0]) * u
+            + (t[2] - t[0]) * v
+            + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 0.0005;
         if p.x.abs() < 0.085 && p.y.abs() < 0.085 {
             src.push(truth.inverse_transform_point(&Point3::from(p)).coords);
         }

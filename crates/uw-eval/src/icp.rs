@@ -41,12 +41,14 @@
 //! [`IcpResult::rmse_m`] is `sqrt(mean |p_i − q_i|²)` over the inliers at the final pose (true
 //! distances to the surface, not the linearised plane residuals).
 
-use uw_core::error::{Error, Result, ensure_finite};
-use uw_core::mesh::TriMesh;
-use uw_core::geometry::bvh::{Bvh, Closest};
-use nalgebra::{Isometry3, Matrix6, SymmetricEigen, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{
+    Isometry3, Matrix6, SymmetricEigen, Translation3, UnitQuaternion, Vector3, Vector6,
+};
 use rayon::prelude::*;
 use serde::Serialize;
+use uw_core::error::{Error, Result, ensure_finite};
+use uw_core::geometry::bvh::{Bvh, Closest};
+use uw_core::mesh::TriMesh;
 
 /// Options of [`icp_point_to_plane`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -93,22 +95,35 @@ impl IcpOptions {
         if self.max_correspondence_m.is_nan() || self.max_correspondence_m <= 0.0 {
             return Err(Error::invalid(
                 "max_correspondence_m",
-                format!("must be > 0 (metres; inf disables the test), got {}", self.max_correspondence_m),
+                format!(
+                    "must be > 0 (metres; inf disables the test), got {}",
+                    self.max_correspondence_m
+                ),
             ));
         }
         if !(0.0..1.0).contains(&self.trim_fraction) {
-            return Err(Error::invalid("trim_fraction", format!("must be in [0, 1), got {}", self.trim_fraction)));
+            return Err(Error::invalid(
+                "trim_fraction",
+                format!("must be in [0, 1), got {}", self.trim_fraction),
+            ));
         }
         ensure_finite("tolerance_m", self.tolerance_m)?;
         ensure_finite("relative_rmse", self.relative_rmse)?;
         if self.relative_rmse < 0.0 {
-            return Err(Error::invalid("relative_rmse", format!("must be >= 0 (0 disables it), got {}", self.relative_rmse)));
+            return Err(Error::invalid(
+                "relative_rmse",
+                format!("must be >= 0 (0 disables it), got {}", self.relative_rmse),
+            ));
         }
         if self.tolerance_m < 0.0 {
-            return Err(Error::invalid("tolerance_m", format!("must be >= 0, got {}", self.tolerance_m)));
+            return Err(Error::invalid(
+                "tolerance_m",
+                format!("must be >= 0, got {}", self.tolerance_m),
+            ));
         }
         let iso = &self.initial_target_from_source;
-        if !(iso.translation.vector.iter().chain(iso.rotation.coords.iter()).all(|v| v.is_finite())) {
+        if !(iso.translation.vector.iter().chain(iso.rotation.coords.iter()).all(|v| v.is_finite()))
+        {
             return Err(Error::invalid("initial_target_from_source", "pose is not finite"));
         }
         Ok(())
@@ -140,13 +155,20 @@ pub struct IcpResult {
 ///
 /// Fails when the inputs are empty or not finite, the options are out of range, or fewer than 6
 /// source points lie within `max_correspondence_m` of the mesh (the message says how many).
-pub fn icp_point_to_plane(source: &[Vector3<f64>], target: &TriMesh, opts: &IcpOptions) -> Result<IcpResult> {
+pub fn icp_point_to_plane(
+    source: &[Vector3<f64>],
+    target: &TriMesh,
+    opts: &IcpOptions,
+) -> Result<IcpResult> {
     opts.validate()?;
     if source.is_empty() {
         return Err(Error::invalid("source", "the point cloud is empty; nothing to align"));
     }
     if let Some(i) = source.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
-        return Err(Error::invalid("source", format!("point {i} is not finite ({:?}); drop invalid points first", source[i])));
+        return Err(Error::invalid(
+            "source",
+            format!("point {i} is not finite ({:?}); drop invalid points first", source[i]),
+        ));
     }
     target.validate()?;
     if target.triangles.is_empty() {
@@ -161,7 +183,12 @@ pub fn icp_point_to_plane(source: &[Vector3<f64>], target: &TriMesh, opts: &IcpO
             (b - a).cross(&(c - a)).try_normalize(0.0).unwrap_or_else(Vector3::zeros)
         })
         .collect();
-    let mut search = Search { bvh: &bvh, source, max_dist: opts.max_correspondence_m, hints: vec![None; source.len()] };
+    let mut search = Search {
+        bvh: &bvh,
+        source,
+        max_dist: opts.max_correspondence_m,
+        hints: vec![None; source.len()],
+    };
 
     let mut pose = opts.initial_target_from_source;
     let (mut corr, mut moved) = search.run(&pose);
@@ -188,10 +215,15 @@ pub fn icp_point_to_plane(source: &[Vector3<f64>], target: &TriMesh, opts: &IcpO
         (corr, moved) = search.run(&pose);
         inl = inliers(&corr, opts.trim_fraction);
         if inl.len() < 6 {
-            return Err(too_few(inl.len(), &format!("after {iterations} iterations (the alignment diverged)")));
+            return Err(too_few(
+                inl.len(),
+                &format!("after {iterations} iterations (the alignment diverged)"),
+            ));
         }
         let now = rmse(&corr, &inl);
-        if step.motion_m < opts.tolerance_m || (last_rmse - now).abs() <= opts.relative_rmse * last_rmse {
+        if step.motion_m < opts.tolerance_m
+            || (last_rmse - now).abs() <= opts.relative_rmse * last_rmse
+        {
             converged = true;
             break;
         }
@@ -226,7 +258,11 @@ pub struct ShapeMetrics {
 }
 
 /// [`icp_point_to_plane`] of `cloud` onto `truth`, reported in millimetres.
-pub fn shape_metrics(cloud: &[Vector3<f64>], truth: &TriMesh, opts: &IcpOptions) -> Result<ShapeMetrics> {
+pub fn shape_metrics(
+    cloud: &[Vector3<f64>],
+    truth: &TriMesh,
+    opts: &IcpOptions,
+) -> Result<ShapeMetrics> {
     let r = icp_point_to_plane(cloud, truth, opts)?;
     Ok(ShapeMetrics {
         rmse_mm: r.rmse_m * 1e3,
@@ -292,7 +328,9 @@ impl Search<'_> {
             .zip(out.par_chunks_mut(CHUNK))
             .zip(moved.par_chunks_mut(CHUNK))
             .for_each(|(((src, hints), out), moved)| {
-                for (((p, h), o), m) in src.iter().zip(hints.iter_mut()).zip(out.iter_mut()).zip(moved.iter_mut()) {
+                for (((p, h), o), m) in
+                    src.iter().zip(hints.iter_mut()).zip(out.iter_mut()).zip(moved.iter_mut())
+                {
                     let q = rot * p + t;
                     *m = q;
                     *o = bvh.closest_point(&q, max_dist, *h);
@@ -331,7 +369,12 @@ struct Step {
 }
 
 /// One linearised point-to-plane step (module docs, step 2 and 3).
-fn update(moved: &[Vector3<f64>], corr: &[Option<Closest>], inl: &[usize], normals: &[Vector3<f64>]) -> Step {
+fn update(
+    moved: &[Vector3<f64>],
+    corr: &[Option<Closest>],
+    inl: &[usize],
+    normals: &[Vector3<f64>],
+) -> Step {
     let c = inl.iter().map(|&i| moved[i]).sum::<Vector3<f64>>() / inl.len() as f64;
     let l2 = inl.iter().map(|&i| (moved[i] - c).norm_squared()).sum::<f64>() / inl.len() as f64;
     let l = if l2 > 0.0 { l2.sqrt() } else { 1.0 };
@@ -366,15 +409,17 @@ fn update(moved: &[Vector3<f64>], corr: &[Option<Closest>], inl: &[usize], norma
     let t = Vector3::new(x[3], x[4], x[5]);
     let rot = UnitQuaternion::from_scaled_axis(omega);
     // x ↦ R (x − c) + c + t
-    let inc = Translation3::from(c + t) * Isometry3::from_parts(Translation3::identity(), rot) * Translation3::from(-c);
+    let inc = Translation3::from(c + t)
+        * Isometry3::from_parts(Translation3::identity(), rot)
+        * Translation3::from(-c);
     Step { inc, motion_m: t.norm() + omega.norm() * l }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use uw_core::rng::Rng;
     use nalgebra::Point3;
+    use uw_core::rng::Rng;
 
     /// A bumpy, curved height field (`n × n` vertices over 0.2 m × 0.2 m at z ≈ 0.6 m) that fixes
     /// all six degrees of freedom.
@@ -382,8 +427,12 @@ mod tests {
         let mut m = TriMesh::default();
         for j in 0..n {
             for i in 0..n {
-                let (x, y) = (-0.1 + 0.2 * i as f64 / (n - 1) as f64, -0.1 + 0.2 * j as f64 / (n - 1) as f64);
-                let z = 0.6 + 0.01 * (40.0 * x).sin() * (30.0 * y).cos() + 0.5 * (x * x + 2.0 * y * y);
+                let (x, y) = (
+                    -0.1 + 0.2 * i as f64 / (n - 1) as f64,
+                    -0.1 + 0.2 * j as f64 / (n - 1) as f64,
+                );
+                let z =
+                    0.6 + 0.01 * (40.0 * x).sin() * (30.0 * y).cos() + 0.5 * (x * x + 2.0 * y * y);
                 m.positions.push(Vector3::new(x, y, z));
             }
         }
@@ -404,7 +453,8 @@ mod tests {
         let mut rng = Rng::new(seed);
         let mut out = Vec::with_capacity(count);
         while out.len() < count {
-            let t = m.triangles[rng.below(m.triangles.len() as u64) as usize].map(|i| m.positions[i as usize]);
+            let t = m.triangles[rng.below(m.triangles.len() as u64) as usize]
+                .map(|i| m.positions[i as usize]);
             let (mut u, mut v) = (rng.uniform(), rng.uniform());
             if u + v > 1.0 {
                 (u, v) = (1.0 - u, 1.0 - v);
@@ -421,8 +471,12 @@ mod tests {
     /// (3, −2, 4) mm shift.
     fn truth_pose() -> Isometry3<f64> {
         let c = Vector3::new(0.0, 0.0, 0.61);
-        let rot = UnitQuaternion::from_scaled_axis(Vector3::new(0.3, -0.5, 0.8).normalize() * 1.5f64.to_radians());
-        Translation3::from(c + Vector3::new(0.003, -0.002, 0.004)) * Isometry3::from_parts(Translation3::identity(), rot) * Translation3::from(-c)
+        let rot = UnitQuaternion::from_scaled_axis(
+            Vector3::new(0.3, -0.5, 0.8).normalize() * 1.5f64.to_radians(),
+        );
+        Translation3::from(c + Vector3::new(0.003, -0.002, 0.004))
+            * Isometry3::from_parts(Translation3::identity(), rot)
+            * Translation3::from(-c)
     }
 
     fn pose_error(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
@@ -437,10 +491,27 @@ mod tests {
         // before of the order of the offset (> 1 mm).
         let mesh = bumpy(60);
         let truth = truth_pose();
-        let src: Vec<Vector3<f64>> = sample(&mesh, 3000, 0.015, 1).iter().map(|p| truth.inverse_transform_point(&Point3::from(*p)).coords).collect();
-        let r = icp_point_to_plane(&src, &mesh, &IcpOptions { trim_fraction: 0.0, tolerance_m: 1e-10, relative_rmse: 0.0, ..Default::default() }).unwrap();
+        let src: Vec<Vector3<f64>> = sample(&mesh, 3000, 0.015, 1)
+            .iter()
+            .map(|p| truth.inverse_transform_point(&Point3::from(*p)).coords)
+            .collect();
+        let r = icp_point_to_plane(
+            &src,
+            &mesh,
+            &IcpOptions {
+                trim_fraction: 0.0,
+                tolerance_m: 1e-10,
+                relative_rmse: 0.0,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         let (dt, da) = pose_error(&r.target_from_source, &truth);
-        assert!(dt < 1e-6 && da < 1e-6, "pose error {dt} m, {da} rad after {} iterations", r.iterations);
+        assert!(
+            dt < 1e-6 && da < 1e-6,
+            "pose error {dt} m, {da} rad after {} iterations",
+            r.iterations
+        );
         assert!(r.converged && r.rmse_m < 1e-6, "{r:?}");
         assert!(r.rmse_before_m > 1e-3, "{r:?}");
         assert_eq!(r.inliers, 3000);
@@ -464,11 +535,31 @@ mod tests {
                 truth.inverse_transform_point(&Point3::from(noisy)).coords
             })
             .collect();
-        let r = icp_point_to_plane(&src, &mesh, &IcpOptions { trim_fraction: 0.0, ..Default::default() }).unwrap();
+        let r = icp_point_to_plane(
+            &src,
+            &mesh,
+            &IcpOptions { trim_fraction: 0.0, ..Default::default() },
+        )
+        .unwrap();
         let (dt, da) = pose_error(&r.target_from_source, &truth);
         assert!((r.rmse_m / sigma - 1.0).abs() < 0.02, "rmse {} vs sigma {sigma}", r.rmse_m);
-        let at_truth = icp_point_to_plane(&src, &mesh, &IcpOptions { trim_fraction: 0.0, max_iterations: 0, initial_target_from_source: truth, ..Default::default() }).unwrap();
-        assert!(r.rmse_m <= at_truth.rmse_m + 1e-12, "found {} worse than the true pose {}", r.rmse_m, at_truth.rmse_m);
+        let at_truth = icp_point_to_plane(
+            &src,
+            &mesh,
+            &IcpOptions {
+                trim_fraction: 0.0,
+                max_iterations: 0,
+                initial_target_from_source: truth,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert!(
+            r.rmse_m <= at_truth.rmse_m + 1e-12,
+            "found {} worse than the true pose {}",
+            r.rmse_m,
+            at_truth.rmse_m
+        );
         assert!(dt < 3e-4 && da < 0.1f64.to_radians(), "pose error {dt} m, {da} rad, {r:?}");
     }
 
@@ -490,13 +581,28 @@ mod tests {
                 pts.push(p + Vector3::new(0.0, 0.0, rng.range(off.0, off.1)));
             }
         }
-        let src: Vec<Vector3<f64>> = pts.iter().map(|p| truth.inverse_transform_point(&Point3::from(*p)).coords).collect();
-        let r = icp_point_to_plane(&src, &mesh, &IcpOptions { max_correspondence_m: 0.015, tolerance_m: 1e-10, relative_rmse: 0.0, ..Default::default() }).unwrap();
+        let src: Vec<Vector3<f64>> =
+            pts.iter().map(|p| truth.inverse_transform_point(&Point3::from(*p)).coords).collect();
+        let r = icp_point_to_plane(
+            &src,
+            &mesh,
+            &IcpOptions {
+                max_correspondence_m: 0.015,
+                tolerance_m: 1e-10,
+                relative_rmse: 0.0,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         let (dt, da) = pose_error(&r.target_from_source, &truth);
         assert!(dt < 1e-6 && da < 1e-6, "pose error {dt} m, {da} rad; {r:?}");
         assert!(r.rmse_m < 1e-6, "{r:?}");
         assert_eq!(r.inliers, 3000, "the kept points are the clean ones");
-        let loose = IcpOptions { max_correspondence_m: f64::INFINITY, trim_fraction: 0.0, ..Default::default() };
+        let loose = IcpOptions {
+            max_correspondence_m: f64::INFINITY,
+            trim_fraction: 0.0,
+            ..Default::default()
+        };
         let bad = icp_point_to_plane(&src, &mesh, &loose).unwrap();
         let (dt, _) = pose_error(&bad.target_from_source, &truth);
         assert!(dt > 2e-3, "outliers should bias the untrimmed fit, error {dt}");
@@ -508,16 +614,25 @@ mod tests {
         // < 1e-9 m; the plane fixes only 3 degrees of freedom and the pseudo-inverse step does
         // not slide along the others (in-plane motion stays < 1e-9 m).
         let plane = TriMesh {
-            positions: vec![Vector3::new(-1.0, -1.0, 0.5), Vector3::new(1.0, -1.0, 0.5), Vector3::new(1.0, 1.0, 0.5), Vector3::new(-1.0, 1.0, 0.5)],
+            positions: vec![
+                Vector3::new(-1.0, -1.0, 0.5),
+                Vector3::new(1.0, -1.0, 0.5),
+                Vector3::new(1.0, 1.0, 0.5),
+                Vector3::new(-1.0, 1.0, 0.5),
+            ],
             triangles: vec![[0, 1, 2], [0, 2, 3]],
             ..Default::default()
         };
         let mut rng = Rng::new(4);
-        let src: Vec<Vector3<f64>> = (0..500).map(|_| Vector3::new(rng.range(-0.2, 0.2), rng.range(-0.2, 0.2), 0.505)).collect();
+        let src: Vec<Vector3<f64>> = (0..500)
+            .map(|_| Vector3::new(rng.range(-0.2, 0.2), rng.range(-0.2, 0.2), 0.505))
+            .collect();
         let r = shape_metrics(&src, &plane, &IcpOptions::default()).unwrap();
         assert!((r.rmse_before_icp_mm - 5.0).abs() < 1e-9, "{r:?}");
         assert!(r.rmse_mm < 1e-6, "{r:?}");
-        let no_icp = shape_metrics(&src, &plane, &IcpOptions { max_iterations: 0, ..Default::default() }).unwrap();
+        let no_icp =
+            shape_metrics(&src, &plane, &IcpOptions { max_iterations: 0, ..Default::default() })
+                .unwrap();
         assert!((no_icp.rmse_mm - 5.0).abs() < 1e-9 && no_icp.iterations == 0);
         let full = icp_point_to_plane(&src, &plane, &IcpOptions::default()).unwrap();
         let t = full.target_from_source.translation.vector;
@@ -533,11 +648,38 @@ mod tests {
         let o = IcpOptions::default();
         let msg = |r: Result<IcpResult>| r.unwrap_err().to_string();
         assert!(msg(icp_point_to_plane(&[], &mesh, &o)).contains("source"));
-        assert!(msg(icp_point_to_plane(&[Vector3::new(f64::NAN, 0.0, 0.0)], &mesh, &o)).contains("point 0"));
-        assert!(msg(icp_point_to_plane(&[Vector3::zeros()], &TriMesh::default(), &o)).contains("target"));
-        assert!(msg(icp_point_to_plane(&[Vector3::zeros()], &mesh, &IcpOptions { trim_fraction: 1.0, ..o })).contains("trim_fraction"));
-        assert!(msg(icp_point_to_plane(&[Vector3::zeros()], &mesh, &IcpOptions { max_correspondence_m: 0.0, ..o })).contains("max_correspondence_m"));
-        assert!(msg(icp_point_to_plane(&[Vector3::zeros()], &mesh, &IcpOptions { relative_rmse: -1.0, ..o })).contains("relative_rmse"));
+        assert!(
+            msg(icp_point_to_plane(&[Vector3::new(f64::NAN, 0.0, 0.0)], &mesh, &o))
+                .contains("point 0")
+        );
+        assert!(
+            msg(icp_point_to_plane(&[Vector3::zeros()], &TriMesh::default(), &o))
+                .contains("target")
+        );
+        assert!(
+            msg(icp_point_to_plane(
+                &[Vector3::zeros()],
+                &mesh,
+                &IcpOptions { trim_fraction: 1.0, ..o }
+            ))
+            .contains("trim_fraction")
+        );
+        assert!(
+            msg(icp_point_to_plane(
+                &[Vector3::zeros()],
+                &mesh,
+                &IcpOptions { max_correspondence_m: 0.0, ..o }
+            ))
+            .contains("max_correspondence_m")
+        );
+        assert!(
+            msg(icp_point_to_plane(
+                &[Vector3::zeros()],
+                &mesh,
+                &IcpOptions { relative_rmse: -1.0, ..o }
+            ))
+            .contains("relative_rmse")
+        );
         let far = vec![Vector3::new(0.0, 0.0, 5.0); 10];
         assert!(msg(icp_point_to_plane(&far, &mesh, &o)).contains("same frame"));
     }
@@ -547,7 +689,10 @@ mod tests {
         // Property: pools of 1 and 3 threads give bit-identical results.
         let mesh = bumpy(30);
         let truth = truth_pose();
-        let src: Vec<Vector3<f64>> = sample(&mesh, 9000, 0.015, 6).iter().map(|p| truth.inverse_transform_point(&Point3::from(*p)).coords).collect();
+        let src: Vec<Vector3<f64>> = sample(&mesh, 9000, 0.015, 6)
+            .iter()
+            .map(|p| truth.inverse_transform_point(&Point3::from(*p)).coords)
+            .collect();
         let run = |threads: usize| {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
             pool.install(|| icp_point_to_plane(&src, &mesh, &IcpOptions::default()).unwrap())

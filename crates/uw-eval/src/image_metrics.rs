@@ -76,7 +76,10 @@ fn check_pair(a: &RgbImage, b: &RgbImage, mask: Option<&GrayImage>) -> Result<us
         Some(m) => {
             let n = m.as_raw().iter().filter(|&&v| v != 0).count();
             if n == 0 {
-                return Err(Error::invalid("mask", "has no target pixels; give a mask with the target non-zero"));
+                return Err(Error::invalid(
+                    "mask",
+                    "has no target pixels; give a mask with the target non-zero",
+                ));
             }
             Ok(n)
         }
@@ -122,7 +125,11 @@ fn blur(src: &[f64], w: usize, h: usize, g: &[f64; 11]) -> Vec<f64> {
                 let (mut s, mut ws) = (0.0, 0.0);
                 for (k, &gk) in g.iter().enumerate() {
                     let o = k as i64 - 5;
-                    let (sx, sy) = if horizontal { (x as i64 + o, y as i64) } else { (x as i64, y as i64 + o) };
+                    let (sx, sy) = if horizontal {
+                        (x as i64 + o, y as i64)
+                    } else {
+                        (x as i64, y as i64 + o)
+                    };
                     if sx < 0 || sy < 0 || sx >= w as i64 || sy >= h as i64 {
                         continue;
                     }
@@ -148,11 +155,17 @@ pub fn ssim_map(a: &RgbImage, b: &RgbImage) -> Result<Vec<f64>> {
         let y: Vec<f64> = b.pixels().map(|p| p.0[c] as f64).collect();
         let prod = |u: &[f64], v: &[f64]| u.iter().zip(v).map(|(p, q)| p * q).collect::<Vec<_>>();
         let (mx, my) = (blur(&x, w, h, &g), blur(&y, w, h, &g));
-        let (sxx, syy, sxy) = (blur(&prod(&x, &x), w, h, &g), blur(&prod(&y, &y), w, h, &g), blur(&prod(&x, &y), w, h, &g));
+        let (sxx, syy, sxy) = (
+            blur(&prod(&x, &x), w, h, &g),
+            blur(&prod(&y, &y), w, h, &g),
+            blur(&prod(&x, &y), w, h, &g),
+        );
         (0..w * h)
             .map(|i| {
-                let (vx, vy, cxy) = (sxx[i] - mx[i] * mx[i], syy[i] - my[i] * my[i], sxy[i] - mx[i] * my[i]);
-                ((2.0 * mx[i] * my[i] + c1) * (2.0 * cxy + c2)) / ((mx[i] * mx[i] + my[i] * my[i] + c1) * (vx + vy + c2))
+                let (vx, vy, cxy) =
+                    (sxx[i] - mx[i] * mx[i], syy[i] - my[i] * my[i], sxy[i] - mx[i] * my[i]);
+                ((2.0 * mx[i] * my[i] + c1) * (2.0 * cxy + c2))
+                    / ((mx[i] * mx[i] + my[i] * my[i] + c1) * (vx + vy + c2))
             })
             .collect()
     });
@@ -174,7 +187,13 @@ pub fn ssim(a: &RgbImage, b: &RgbImage, mask: Option<&GrayImage>) -> Result<f64>
 /// out-of-image 4-neighbour.
 pub fn boundary(m: &GrayImage) -> Vec<(u32, u32)> {
     let (w, h) = m.dimensions();
-    let on = |x: i64, y: i64| x >= 0 && y >= 0 && x < w as i64 && y < h as i64 && m.get_pixel(x as u32, y as u32).0[0] != 0;
+    let on = |x: i64, y: i64| {
+        x >= 0
+            && y >= 0
+            && x < w as i64
+            && y < h as i64
+            && m.get_pixel(x as u32, y as u32).0[0] != 0
+    };
     m.enumerate_pixels()
         .filter(|(x, y, p)| {
             let (x, y) = (*x as i64, *y as i64);
@@ -186,7 +205,11 @@ pub fn boundary(m: &GrayImage) -> Vec<(u32, u32)> {
 
 /// Boundary F-score of `predicted` against `truth` with a tolerance of `tolerance_px` (1 when
 /// both masks are empty, 0 when one is).
-pub fn boundary_f_score(predicted: &GrayImage, truth: &GrayImage, tolerance_px: u32) -> Result<f64> {
+pub fn boundary_f_score(
+    predicted: &GrayImage,
+    truth: &GrayImage,
+    tolerance_px: u32,
+) -> Result<f64> {
     if predicted.dimensions() != truth.dimensions() {
         return Err(Error::Mismatch(format!(
             "masks of {}x{} and {}x{} pixels; compare masks of the same image",
@@ -217,9 +240,15 @@ pub fn boundary_f_score(predicted: &GrayImage, truth: &GrayImage, tolerance_px: 
         d
     };
     let (near_t, near_p) = (near(&bt), near(&bp));
-    let precision = bp.iter().filter(|&&(x, y)| near_t[(y * w + x) as usize]).count() as f64 / bp.len() as f64;
-    let recall = bt.iter().filter(|&&(x, y)| near_p[(y * w + x) as usize]).count() as f64 / bt.len() as f64;
-    Ok(if precision + recall == 0.0 { 0.0 } else { 2.0 * precision * recall / (precision + recall) })
+    let precision =
+        bp.iter().filter(|&&(x, y)| near_t[(y * w + x) as usize]).count() as f64 / bp.len() as f64;
+    let recall =
+        bt.iter().filter(|&&(x, y)| near_p[(y * w + x) as usize]).count() as f64 / bt.len() as f64;
+    Ok(if precision + recall == 0.0 {
+        0.0
+    } else {
+        2.0 * precision * recall / (precision + recall)
+    })
 }
 
 #[cfg(test)]
@@ -228,7 +257,9 @@ mod tests {
     use image::{Luma, Rgb};
 
     fn textured(w: u32, h: u32) -> RgbImage {
-        RgbImage::from_fn(w, h, |x, y| Rgb([((x * 37 + y * 11) % 200) as u8, ((x * 5 + y * 3) % 200) as u8, 60]))
+        RgbImage::from_fn(w, h, |x, y| {
+            Rgb([((x * 37 + y * 11) % 200) as u8, ((x * 5 + y * 3) % 200) as u8, 60])
+        })
     }
 
     /// Identical images: PSNR inf, SSIM 1 (with and without a mask).
@@ -249,7 +280,11 @@ mod tests {
         let a = RgbImage::from_pixel(16, 16, Rgb([100; 3]));
         let b = RgbImage::from_pixel(16, 16, Rgb([110; 3]));
         let psnr = psnr_db(&a, &b, None).unwrap();
-        assert!((psnr - 10.0 * (65025.0f64 / 100.0).log10()).abs() < 1e-9 && (psnr - 28.1308).abs() < 1e-4, "{psnr}");
+        assert!(
+            (psnr - 10.0 * (65025.0f64 / 100.0).log10()).abs() < 1e-9
+                && (psnr - 28.1308).abs() < 1e-4,
+            "{psnr}"
+        );
         let expect = (2.0 * 100.0 * 110.0 + 6.5025) / (100.0f64 * 100.0 + 110.0 * 110.0 + 6.5025);
         let s = ssim(&a, &b, None).unwrap();
         assert!((s - expect).abs() < 1e-9 && (s - 0.995477).abs() < 1e-6, "{s}");
@@ -277,7 +312,9 @@ mod tests {
         let e = check_binary_mask(&grey, Path::new("m.png"), (10, 10)).unwrap_err().to_string();
         assert!(e.contains("m.png") && e.contains("not a binary mask"), "{e}");
         assert!(check_binary_mask(&GrayImage::new(10, 10), Path::new("m.png"), (10, 10)).is_ok());
-        let e = check_binary_mask(&GrayImage::new(5, 10), Path::new("m.png"), (10, 10)).unwrap_err().to_string();
+        let e = check_binary_mask(&GrayImage::new(5, 10), Path::new("m.png"), (10, 10))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("5x10"), "{e}");
     }
 
@@ -285,7 +322,11 @@ mod tests {
     /// within 0.
     #[test]
     fn boundary_f_score_tolerates_small_shifts() {
-        let sq = |o: u32| GrayImage::from_fn(30, 30, |x, y| Luma([if (5 + o..20 + o).contains(&x) && (5..20).contains(&y) { 255 } else { 0 }]));
+        let sq = |o: u32| {
+            GrayImage::from_fn(30, 30, |x, y| {
+                Luma([if (5 + o..20 + o).contains(&x) && (5..20).contains(&y) { 255 } else { 0 }])
+            })
+        };
         assert_eq!(boundary_f_score(&sq(0), &sq(0), 0).unwrap(), 1.0);
         assert_eq!(boundary_f_score(&sq(1), &sq(0), 2).unwrap(), 1.0);
         assert!(boundary_f_score(&sq(1), &sq(0), 0).unwrap() < 1.0);

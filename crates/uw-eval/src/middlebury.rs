@@ -22,14 +22,14 @@
 //! [`write_middlebury`] writes the same layout, so simulator renders become Middlebury datasets
 //! ([`write_scene_middlebury`]) that any Middlebury tool can score.
 
+use image::{GrayImage, RgbImage};
+use nalgebra::{Matrix3, Rotation3};
+use std::path::{Path, PathBuf};
 use uw_core::camera::PinholeCamera;
 use uw_core::error::{Error, Result};
 use uw_core::pfm::{FloatImage, read_pfm, write_pfm};
 use uw_core::rectify::{RectifyOptions, StereoRectification};
 use uw_sim::scene::SceneRender;
-use image::{GrayImage, RgbImage};
-use nalgebra::{Matrix3, Rotation3};
-use std::path::{Path, PathBuf};
 
 /// The content of a Middlebury `calib.txt`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -73,17 +73,23 @@ impl MiddleburyCalib {
             if line.is_empty() {
                 continue;
             }
-            let (k, v) = line
-                .split_once('=')
-                .ok_or_else(|| bad(format!("line {}: expected `key=value`, got {line:?}", n + 1)))?;
+            let (k, v) = line.split_once('=').ok_or_else(|| {
+                bad(format!("line {}: expected `key=value`, got {line:?}", n + 1))
+            })?;
             let k = k.trim();
             if let Some((_, _, first)) = kv.iter().find(|(key, _, _)| key == k) {
-                return Err(bad(format!("line {}: key `{k}` given twice (first on line {first}); keep one", n + 1)));
+                return Err(bad(format!(
+                    "line {}: key `{k}` given twice (first on line {first}); keep one",
+                    n + 1
+                )));
             }
             kv.push((k.to_string(), v.trim().to_string(), n + 1));
         }
-        let get = |key: &str| kv.iter().find(|(k, _, _)| k == key).map(|(_, v, n)| (v.as_str(), *n));
-        let need = |key: &str| get(key).ok_or_else(|| bad(format!("missing key `{key}` (Middlebury calib.txt needs cam0, cam1, doffs, baseline, width, height, ndisp)")));
+        let get =
+            |key: &str| kv.iter().find(|(k, _, _)| k == key).map(|(_, v, n)| (v.as_str(), *n));
+        let need = |key: &str| {
+            get(key).ok_or_else(|| bad(format!("missing key `{key}` (Middlebury calib.txt needs cam0, cam1, doffs, baseline, width, height, ndisp)")))
+        };
         let num = |key: &str, (v, n): (&str, usize)| -> Result<f64> {
             v.parse::<f64>()
                 .ok()
@@ -91,15 +97,16 @@ impl MiddleburyCalib {
                 .ok_or_else(|| bad(format!("line {n}: `{key}` = {v:?} is not a finite number")))
         };
         let uint = |key: &str, (v, n): (&str, usize)| -> Result<u32> {
-            v.parse::<u32>().map_err(|_| bad(format!("line {n}: `{key}` = {v:?} is not a non-negative integer")))
+            v.parse::<u32>().map_err(|_| {
+                bad(format!("line {n}: `{key}` = {v:?} is not a non-negative integer"))
+            })
         };
         let opt_num = |key: &str| get(key).map(|e| num(key, e)).transpose();
         let matrix = |key: &str| -> Result<Matrix3<f64>> {
             let (v, n) = need(key)?;
-            let inner = v
-                .strip_prefix('[')
-                .and_then(|s| s.strip_suffix(']'))
-                .ok_or_else(|| bad(format!("line {n}: `{key}` = {v:?} must be a matrix `[f 0 cx; 0 f cy; 0 0 1]`")))?;
+            let inner = v.strip_prefix('[').and_then(|s| s.strip_suffix(']')).ok_or_else(|| {
+                bad(format!("line {n}: `{key}` = {v:?} must be a matrix `[f 0 cx; 0 f cy; 0 0 1]`"))
+            })?;
             let vals: Vec<f64> = inner
                 .split(|c: char| c == ';' || c.is_whitespace() || c == ',')
                 .filter(|s| !s.is_empty())
@@ -138,33 +145,64 @@ impl MiddleburyCalib {
     /// `cy` (a rectified pair), and `doffs = cx1 − cx0`.
     pub fn validate(&self) -> Result<()> {
         if self.baseline_mm.is_nan() || self.baseline_mm <= 0.0 {
-            return Err(Error::invalid("baseline", format!("must be > 0 mm, got {}", self.baseline_mm)));
+            return Err(Error::invalid(
+                "baseline",
+                format!("must be > 0 mm, got {}", self.baseline_mm),
+            ));
         }
         if self.width == 0 || self.height == 0 || self.width > 65_536 || self.height > 65_536 {
-            return Err(Error::invalid("width/height", format!("image size {}x{} must be within 1..=65536 per side", self.width, self.height)));
+            return Err(Error::invalid(
+                "width/height",
+                format!(
+                    "image size {}x{} must be within 1..=65536 per side",
+                    self.width, self.height
+                ),
+            ));
         }
         // Middlebury calls ndisp "a conservative bound", so it may exceed a cropped image's
         // width; only values no matcher could allocate are refused.
         if self.ndisp == 0 || self.ndisp > 65_536 {
-            return Err(Error::invalid("ndisp", format!("must be within 1..=65536, got {}", self.ndisp)));
+            return Err(Error::invalid(
+                "ndisp",
+                format!("must be within 1..=65536, got {}", self.ndisp),
+            ));
         }
         for (name, k) in [("cam0", &self.cam0), ("cam1", &self.cam1)] {
-            let form = k[(0, 1)] == 0.0 && k[(1, 0)] == 0.0 && k[(2, 0)] == 0.0 && k[(2, 1)] == 0.0 && k[(2, 2)] == 1.0;
+            let form = k[(0, 1)] == 0.0
+                && k[(1, 0)] == 0.0
+                && k[(2, 0)] == 0.0
+                && k[(2, 1)] == 0.0
+                && k[(2, 2)] == 1.0;
             let positive = |v: f64| v.is_finite() && v > 0.0;
             if !form || !positive(k[(0, 0)]) || !positive(k[(1, 1)]) {
-                return Err(Error::invalid(name, format!("must be `[fx 0 cx; 0 fy cy; 0 0 1]` with fx, fy > 0, got {k}")));
+                return Err(Error::invalid(
+                    name,
+                    format!("must be `[fx 0 cx; 0 fy cy; 0 0 1]` with fx, fy > 0, got {k}"),
+                ));
             }
         }
         let tol = |a: f64, b: f64| (a - b).abs() <= 1e-6 * a.abs().max(b.abs()).max(1.0);
         let (c0, c1) = (&self.cam0, &self.cam1);
-        if !(tol(c0[(0, 0)], c0[(1, 1)]) && tol(c0[(0, 0)], c1[(0, 0)]) && tol(c1[(0, 0)], c1[(1, 1)])) {
-            return Err(Error::invalid("cam0/cam1", "a rectified pair needs one focal length f for both axes of both cameras"));
+        if !(tol(c0[(0, 0)], c0[(1, 1)])
+            && tol(c0[(0, 0)], c1[(0, 0)])
+            && tol(c1[(0, 0)], c1[(1, 1)]))
+        {
+            return Err(Error::invalid(
+                "cam0/cam1",
+                "a rectified pair needs one focal length f for both axes of both cameras",
+            ));
         }
         if !tol(c0[(1, 2)], c1[(1, 2)]) {
-            return Err(Error::invalid("cam0/cam1", format!("a rectified pair needs one cy, got {} and {}", c0[(1, 2)], c1[(1, 2)])));
+            return Err(Error::invalid(
+                "cam0/cam1",
+                format!("a rectified pair needs one cy, got {} and {}", c0[(1, 2)], c1[(1, 2)]),
+            ));
         }
         if !tol(self.doffs, c1[(0, 2)] - c0[(0, 2)]) {
-            return Err(Error::invalid("doffs", format!("must equal cx1 − cx0 = {}, got {}", c1[(0, 2)] - c0[(0, 2)], self.doffs)));
+            return Err(Error::invalid(
+                "doffs",
+                format!("must equal cx1 − cx0 = {}, got {}", c1[(0, 2)] - c0[(0, 2)], self.doffs),
+            ));
         }
         Ok(())
     }
@@ -202,7 +240,11 @@ impl MiddleburyCalib {
             rect_from_left: Rotation3::identity(),
             rect_from_right: Rotation3::identity(),
             baseline_m: self.baseline_mm * 1e-3,
-            options: RectifyOptions { alpha: 0.0, new_size: Some((self.width, self.height)), zero_disparity: self.doffs == 0.0 },
+            options: RectifyOptions {
+                alpha: 0.0,
+                new_size: Some((self.width, self.height)),
+                zero_disparity: self.doffs == 0.0,
+            },
         })
     }
 
@@ -230,7 +272,18 @@ impl MiddleburyCalib {
     /// same values).
     pub fn to_text(&self) -> String {
         let m = |k: &Matrix3<f64>| {
-            format!("[{} {} {}; {} {} {}; {} {} {}]", k[(0, 0)], k[(0, 1)], k[(0, 2)], k[(1, 0)], k[(1, 1)], k[(1, 2)], k[(2, 0)], k[(2, 1)], k[(2, 2)])
+            format!(
+                "[{} {} {}; {} {} {}; {} {} {}]",
+                k[(0, 0)],
+                k[(0, 1)],
+                k[(0, 2)],
+                k[(1, 0)],
+                k[(1, 1)],
+                k[(1, 2)],
+                k[(2, 0)],
+                k[(2, 1)],
+                k[(2, 2)]
+            )
         };
         let mut s = format!(
             "cam0={}\ncam1={}\ndoffs={}\nbaseline={}\nwidth={}\nheight={}\nndisp={}\n",
@@ -245,7 +298,9 @@ impl MiddleburyCalib {
         if let Some(i) = self.isint {
             s += &format!("isint={}\n", i as u8);
         }
-        for (k, v) in [("vmin", self.vmin), ("vmax", self.vmax), ("dyavg", self.dyavg), ("dymax", self.dymax)] {
+        for (k, v) in
+            [("vmin", self.vmin), ("vmax", self.vmax), ("dyavg", self.dyavg), ("dymax", self.dymax)]
+        {
             if let Some(v) = v {
                 s += &format!("{k}={v}\n");
             }
@@ -290,7 +345,13 @@ pub const MAX_CALIB_BYTES: usize = 64 << 10;
 
 fn open_image(path: &Path) -> Result<image::DynamicImage> {
     if !path.is_file() {
-        return Err(Error::Io { path: path.into(), source: std::io::Error::new(std::io::ErrorKind::NotFound, "file not found (a Middlebury folder needs calib.txt, im0.png, im1.png)") });
+        return Err(Error::Io {
+            path: path.into(),
+            source: std::io::Error::new(
+                std::io::ErrorKind::NotFound,
+                "file not found (a Middlebury folder needs calib.txt, im0.png, im1.png)",
+            ),
+        });
     }
     uw_core::image_io::read_png(path, &uw_core::image_io::PngLimits::default())
 }
@@ -299,7 +360,10 @@ fn check_size(path: &Path, (w, h): (u32, u32), calib: &MiddleburyCalib) -> Resul
     if (w, h) != (calib.width, calib.height) {
         return Err(Error::Format {
             path: path.into(),
-            reason: format!("image is {w}x{h} but calib.txt says width={} height={}", calib.width, calib.height),
+            reason: format!(
+                "image is {w}x{h} but calib.txt says width={} height={}",
+                calib.width, calib.height
+            ),
         });
     }
     Ok(())
@@ -310,25 +374,38 @@ fn check_size(path: &Path, (w, h): (u32, u32), calib: &MiddleburyCalib) -> Resul
 /// name the file and the key.
 pub fn load_middlebury(dir: &Path) -> Result<MiddleburyPair> {
     if !dir.is_dir() {
-        return Err(Error::Io { path: dir.into(), source: std::io::Error::new(std::io::ErrorKind::NotFound, "not a folder (expected a Middlebury dataset folder with calib.txt, im0.png, im1.png)") });
+        return Err(Error::Io {
+            path: dir.into(),
+            source: std::io::Error::new(
+                std::io::ErrorKind::NotFound,
+                "not a folder (expected a Middlebury dataset folder with calib.txt, im0.png, im1.png)",
+            ),
+        });
     }
     let cp = dir.join(CALIB_FILE);
-    let bytes = uw_core::rig::read_capped(&cp, MAX_CALIB_BYTES, "a Middlebury calib.txt is a few lines of key=value")?;
+    let bytes = uw_core::rig::read_capped(
+        &cp,
+        MAX_CALIB_BYTES,
+        "a Middlebury calib.txt is a few lines of key=value",
+    )?;
     let calib = MiddleburyCalib::parse(&String::from_utf8_lossy(&bytes), &cp)?;
-    let rectification = calib.rectification().map_err(|e| Error::Format { path: cp.clone(), reason: e.to_string() })?;
+    let rectification = calib
+        .rectification()
+        .map_err(|e| Error::Format { path: cp.clone(), reason: e.to_string() })?;
     let (lp, rp) = (dir.join(LEFT_FILE), dir.join(RIGHT_FILE));
     let left = open_image(&lp)?.to_rgb8();
     check_size(&lp, left.dimensions(), &calib)?;
     let right = open_image(&rp)?.to_rgb8();
     check_size(&rp, right.dimensions(), &calib)?;
-    let disparity = match [DISP_FILE, DISP_GT_FILE].iter().map(|f| dir.join(f)).find(|p| p.is_file()) {
-        Some(p) => {
-            let d = read_pfm(&p)?;
-            check_size(&p, d.dimensions(), &calib)?;
-            Some(d)
-        }
-        None => None,
-    };
+    let disparity =
+        match [DISP_FILE, DISP_GT_FILE].iter().map(|f| dir.join(f)).find(|p| p.is_file()) {
+            Some(p) => {
+                let d = read_pfm(&p)?;
+                check_size(&p, d.dimensions(), &calib)?;
+                Some(d)
+            }
+            None => None,
+        };
     let mp = dir.join(MASK_FILE);
     let mask = if mp.is_file() {
         let m = open_image(&mp)?.to_luma8();
@@ -355,7 +432,10 @@ pub fn write_middlebury(
     let size = (calib.width, calib.height);
     let check = |what: &str, dims: (u32, u32)| {
         if dims != size {
-            return Err(Error::Mismatch(format!("{what} is {}x{} but the calibration says {}x{}", dims.0, dims.1, size.0, size.1)));
+            return Err(Error::Mismatch(format!(
+                "{what} is {}x{} but the calibration says {}x{}",
+                dims.0, dims.1, size.0, size.1
+            )));
         }
         Ok(())
     };
@@ -396,10 +476,14 @@ pub fn write_middlebury(
 /// vertical offset (refraction is not a central camera, so rectification leaves some).
 pub fn scene_calib(r: &SceneRender) -> Result<MiddleburyCalib> {
     let (Some(rect), Some(disp)) = (&r.rectifier, &r.disparity) else {
-        return Err(Error::invalid("rectify", "the render has no rectified pair and disparity; render with rectify on"));
+        return Err(Error::invalid(
+            "rectify",
+            "the render has no rectified pair and disparity; render with rectify on",
+        ));
     };
     let finite: Vec<f32> = disp.as_raw().iter().copied().filter(|v| v.is_finite()).collect();
-    let (lo, hi) = finite.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    let (lo, hi) =
+        finite.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
     let ndisp = if hi.is_finite() { (hi.max(0.0).ceil() as u32).saturating_add(1) } else { 1 };
     let mut calib = MiddleburyCalib::from_rectification(&rect.rect, ndisp);
     calib.isint = Some(false);
@@ -408,7 +492,8 @@ pub fn scene_calib(r: &SceneRender) -> Result<MiddleburyCalib> {
         calib.vmax = Some(hi.ceil() as f64);
     }
     if let Some(v) = &r.vertical_offset {
-        let dy: Vec<f64> = v.as_raw().iter().filter(|x| x.is_finite()).map(|x| x.abs() as f64).collect();
+        let dy: Vec<f64> =
+            v.as_raw().iter().filter(|x| x.is_finite()).map(|x| x.abs() as f64).collect();
         if !dy.is_empty() {
             calib.dyavg = Some(dy.iter().sum::<f64>() / dy.len() as f64);
             calib.dymax = Some(dy.iter().copied().fold(0.0, f64::max));
@@ -424,9 +509,14 @@ pub fn scene_calib(r: &SceneRender) -> Result<MiddleburyCalib> {
 pub fn write_scene_middlebury(r: &SceneRender, dir: &Path) -> Result<Vec<PathBuf>> {
     let calib = scene_calib(r)?;
     let (Some((l, rr)), Some(disp)) = (&r.rectified, &r.disparity) else {
-        return Err(Error::invalid("rectify", "the render has no rectified pair and disparity; render with rectify on"));
+        return Err(Error::invalid(
+            "rectify",
+            "the render has no rectified pair and disparity; render with rectify on",
+        ));
     };
-    let mask = GrayImage::from_fn(disp.width(), disp.height(), |x, y| image::Luma([if disp.get_pixel(x, y).0[0].is_finite() { 255 } else { 0 }]));
+    let mask = GrayImage::from_fn(disp.width(), disp.height(), |x, y| {
+        image::Luma([if disp.get_pixel(x, y).0[0].is_finite() { 255 } else { 0 }])
+    });
     write_middlebury(dir, l, rr, &calib, Some(disp), Some(&mask))
 }
 
@@ -461,8 +551,14 @@ dymax=1.516\n";
         // depth equals Middlebury's z = baseline·f/(d + doffs) (relative 1e-12) at several d.
         let c = MiddleburyCalib::parse(SCENE_2014, Path::new("calib.txt")).unwrap();
         assert_eq!((c.width, c.height, c.ndisp), (2964, 1988, 280));
-        assert_eq!((c.focal_px(), c.cam1[(0, 2)], c.doffs, c.baseline_mm), (3997.684, 1307.839, 131.111, 193.001));
-        assert_eq!((c.isint, c.vmin, c.vmax, c.dyavg, c.dymax), (Some(false), Some(31.0), Some(257.0), Some(0.918), Some(1.516)));
+        assert_eq!(
+            (c.focal_px(), c.cam1[(0, 2)], c.doffs, c.baseline_mm),
+            (3997.684, 1307.839, 131.111, 193.001)
+        );
+        assert_eq!(
+            (c.isint, c.vmin, c.vmax, c.dyavg, c.dymax),
+            (Some(false), Some(31.0), Some(257.0), Some(0.918), Some(1.516))
+        );
         let rect = c.rectification().unwrap();
         for d in [31.0, 100.5, 257.0] {
             let want = 193.001e-3 * 3997.684 / (d + 131.111);
@@ -492,15 +588,21 @@ dymax=1.516\n";
         ];
         for (text, want) in cases {
             let e = MiddleburyCalib::parse(&text, p).unwrap_err().to_string();
-            assert!(e.contains("scene/calib.txt") && e.contains(want), "{e:?} should name {want:?}");
+            assert!(
+                e.contains("scene/calib.txt") && e.contains(want),
+                "{e:?} should name {want:?}"
+            );
         }
     }
 
     fn small_pair() -> (RgbImage, RgbImage, MiddleburyCalib, FloatImage, GrayImage) {
         let (w, h) = (64, 48);
-        let left = RgbImage::from_fn(w, h, |x, y| Rgb([(x * 4) as u8, (y * 5) as u8, ((x + y) * 2) as u8]));
+        let left = RgbImage::from_fn(w, h, |x, y| {
+            Rgb([(x * 4) as u8, (y * 5) as u8, ((x + y) * 2) as u8])
+        });
         let right = RgbImage::from_fn(w, h, |x, y| Rgb([(y * 3) as u8, (x * 2) as u8, 7]));
-        let mut disp = FloatImage::from_fn(w, h, |x, y| Luma([10.0 + x as f32 * 0.125 + y as f32 * 0.5]));
+        let mut disp =
+            FloatImage::from_fn(w, h, |x, y| Luma([10.0 + x as f32 * 0.125 + y as f32 * 0.5]));
         disp.put_pixel(3, 2, Luma([f32::INFINITY]));
         let mask = GrayImage::from_fn(w, h, |x, _| Luma([if x < 8 { 128 } else { 255 }]));
         let mut calib = MiddleburyCalib::parse(SCENE_2014, Path::new("calib.txt")).unwrap();
@@ -516,7 +618,8 @@ dymax=1.516\n";
         // calibration, disparity (inf included, rows in order) and mask.
         let (left, right, calib, disp, mask) = small_pair();
         let dir = tmpdir("rt");
-        let files = write_middlebury(&dir, &left, &right, &calib, Some(&disp), Some(&mask)).unwrap();
+        let files =
+            write_middlebury(&dir, &left, &right, &calib, Some(&disp), Some(&mask)).unwrap();
         assert_eq!(files.len(), 5);
         let back = load_middlebury(&dir).unwrap();
         assert_eq!(back.left, left);
@@ -550,7 +653,12 @@ dymax=1.516\n";
         assert!(e.contains("im1.png"), "{e}");
         let e = load_middlebury(&dir.join("nope")).unwrap_err().to_string();
         assert!(e.contains("nope") && e.contains("calib.txt"), "{e}");
-        assert!(write_middlebury(&dir, &left, &right, &calib, Some(&FloatImage::new(3, 3)), None).unwrap_err().to_string().contains("disparity"));
+        assert!(
+            write_middlebury(&dir, &left, &right, &calib, Some(&FloatImage::new(3, 3)), None)
+                .unwrap_err()
+                .to_string()
+                .contains("disparity")
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 
@@ -563,8 +671,8 @@ dymax=1.516\n";
         // left frame they lie on the ground-truth mesh: RMSE before any ICP < 2 mm at 0.6 m
         // (measured 1.0 mm: the central model of the refractive rig at 160x120, where 0.04 px
         // of disparity is 1 mm of depth).
-        use uw_sim::scene::{SceneKind, SceneSpec, render_scene};
         use nalgebra::{Point3, Vector3};
+        use uw_sim::scene::{SceneKind, SceneSpec, render_scene};
         let mut spec = SceneSpec::new(SceneKind::Fish, 0.6);
         spec.size = Some((160, 120));
         spec.supersample = 1;
@@ -579,9 +687,15 @@ dymax=1.516\n";
         let disp = m.disparity.as_ref().unwrap();
         assert_eq!(disp.as_raw(), r.disparity.as_ref().unwrap().as_raw());
         let mask = m.mask.as_ref().unwrap();
-        assert!(disp.pixels().zip(mask.pixels()).all(|(d, k)| d.0[0].is_finite() == (k.0[0] == 255)));
+        assert!(
+            disp.pixels().zip(mask.pixels()).all(|(d, k)| d.0[0].is_finite() == (k.0[0] == 255))
+        );
         let c = &m.calib;
-        assert!(c.vmin.unwrap() <= c.vmax.unwrap() && c.vmax.unwrap() < c.ndisp as f64 && c.dymax.unwrap() >= c.dyavg.unwrap());
+        assert!(
+            c.vmin.unwrap() <= c.vmax.unwrap()
+                && c.vmax.unwrap() < c.ndisp as f64
+                && c.dymax.unwrap() >= c.dyavg.unwrap()
+        );
         let rect = &r.rectifier.as_ref().unwrap().rect;
         let left_from_rect = rect.left_from_rect();
         let (f, cx, cy) = (c.focal_px(), c.cam0[(0, 2)], c.cam0[(1, 2)]);
@@ -591,13 +705,15 @@ dymax=1.516\n";
             if d.is_finite() {
                 let z = c.depth_from_disparity_m(d);
                 let p = Vector3::new((x as f64 - cx) * z / f, (y as f64 - cy) * z / f, z);
-                let ours = uw_core::triangulate::point_from_disparity(rect, x as f64, y as f64, d).unwrap();
+                let ours = uw_core::triangulate::point_from_disparity(rect, x as f64, y as f64, d)
+                    .unwrap();
                 assert!((p - ours).norm() < 1e-9, "{p:?} vs {ours:?}");
                 pts.push(left_from_rect.transform_point(&Point3::from(p)).coords);
             }
         }
         assert!(pts.len() > 1000, "{} points", pts.len());
-        let opts = crate::IcpOptions { max_iterations: 0, trim_fraction: 0.0, ..Default::default() };
+        let opts =
+            crate::IcpOptions { max_iterations: 0, trim_fraction: 0.0, ..Default::default() };
         let s = crate::shape_metrics(&pts, &r.mesh, &opts).unwrap();
         assert!(s.rmse_before_icp_mm < 2.0 && s.inliers == pts.len(), "{s:?}");
         let _ = std::fs::remove_dir_all(&dir);

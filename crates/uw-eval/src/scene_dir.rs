@@ -27,14 +27,21 @@ pub const CLEAN_TEXTURE: &str = "clean_left.png";
 pub fn load_scene_dir(dir: &Path) -> Result<(Rig, StereoInput, GroundTruth)> {
     if !dir.is_dir() {
         // `Format`, not `Io`: an `Io` error prints its message twice in a `{:#}` chain.
-        return Err(Error::Format { path: dir.into(), reason: "not a folder; give a folder written by `uw-recon synth scene --out DIR`".into() });
+        return Err(Error::Format {
+            path: dir.into(),
+            reason: "not a folder; give a folder written by `uw-recon synth scene --out DIR`"
+                .into(),
+        });
     }
     let need = |name: &str| -> Result<PathBuf> {
         let p = dir.join(name);
         if p.is_file() {
             Ok(p)
         } else {
-            Err(Error::Format { path: p, reason: format!("missing; a scene folder (from `uw-recon synth scene`) has {name}") })
+            Err(Error::Format {
+                path: p,
+                reason: format!("missing; a scene folder (from `uw-recon synth scene`) has {name}"),
+            })
         }
     };
     let rig = Rig::load(need("rig.json")?)?;
@@ -45,26 +52,44 @@ pub fn load_scene_dir(dir: &Path) -> Result<(Rig, StereoInput, GroundTruth)> {
         || join(|| read_rgb(&left_path), || read_rgb(&right_path)),
         || {
             join(
-                || join(|| opt("mask.png").map(|p| read_grey(&p)).transpose(), || opt("mask_right.png").map(|p| read_grey(&p)).transpose()),
+                || {
+                    join(
+                        || opt("mask.png").map(|p| read_grey(&p)).transpose(),
+                        || opt("mask_right.png").map(|p| read_grey(&p)).transpose(),
+                    )
+                },
                 || {
                     join(
                         || opt("disparity.pfm").map(uw_core::pfm::read_pfm).transpose(),
-                        || opt("mesh.ply").map(|p| uw_core::export::read_ply(p).map(|d| d.into_mesh())).transpose(),
+                        || {
+                            opt("mesh.ply")
+                                .map(|p| uw_core::export::read_ply(p).map(|d| d.into_mesh()))
+                                .transpose()
+                        },
                     )
                 },
             )
         },
     );
-    let (left, right, left_mask, right_mask, disparity, mesh) = (left?, right?, left_mask?, right_mask?, disparity?, mesh?);
+    let (left, right, left_mask, right_mask, disparity, mesh) =
+        (left?, right?, left_mask?, right_mask?, disparity?, mesh?);
     let depth_m = match opt("scene.json") {
         Some(p) => {
-            let bytes = uw_core::rig::read_capped(&p, 16 << 20, "scene.json is a small record of the scene spec")?;
+            let bytes = uw_core::rig::read_capped(
+                &p,
+                16 << 20,
+                "scene.json is a small record of the scene spec",
+            )?;
             let text = String::from_utf8_lossy(&bytes);
-            let v: serde_json::Value =
-                serde_json::from_str(&text).map_err(|e| Error::Format { path: p.clone(), reason: format!("not JSON: {e}") })?;
+            let v: serde_json::Value = serde_json::from_str(&text)
+                .map_err(|e| Error::Format { path: p.clone(), reason: format!("not JSON: {e}") })?;
             v.pointer("/spec/depth_m").and_then(|d| d.as_f64())
         }
         None => None,
     };
-    Ok((rig, StereoInput { left, right, left_mask, right_mask }, GroundTruth { disparity, mesh, depth_m }))
+    Ok((
+        rig,
+        StereoInput { left, right, left_mask, right_mask },
+        GroundTruth { disparity, mesh, depth_m },
+    ))
 }

@@ -69,7 +69,14 @@ pub fn shape_rmse_mm(cloud: &[Vector3<f64>], truth: &TriMesh) -> Result<(f64, f6
 pub fn score(recon: &Reconstruction, truth: &GroundTruth) -> Result<Scores> {
     let approx = recon.approximate_cloud.as_ref().map(|c| c.positions.as_slice());
     let mask = recon.truth_mask.as_ref().or(recon.rectified_mask.as_ref());
-    score_parts(&recon.disparity.disparity, mask, &recon.cloud.positions, approx, recon.seconds, truth)
+    score_parts(
+        &recon.disparity.disparity,
+        mask,
+        &recon.cloud.positions,
+        approx,
+        recon.seconds,
+        truth,
+    )
 }
 
 /// [`score`] from the parts of a reconstruction: its disparity (rectified left frame), rectified

@@ -13,7 +13,8 @@ const VALID: &str = "cam0=[3997.684 0 1176.728; 0 3997.684 1011.728; 0 0 1]\n\
 cam1=[3997.684 0 1307.839; 0 3997.684 1011.728; 0 0 1]\n\
 doffs=131.111\nbaseline=193.001\nwidth=2964\nheight=1988\nndisp=280\nisint=0\nvmin=31\nvmax=257\ndyavg=0.918\ndymax=1.516\n";
 
-const HOSTILE: [&str; 8] = ["18446744073709551615", "-1", "nan", "inf", "1e400", "0", "-0", "4294967296"];
+const HOSTILE: [&str; 8] =
+    ["18446744073709551615", "-1", "nan", "inf", "1e400", "0", "-0", "4294967296"];
 
 #[derive(Debug, Clone)]
 enum Mutation {
@@ -77,19 +78,37 @@ fn apply(text: &str, muts: &[Mutation]) -> Vec<u8> {
 /// nothing panics; the unmutated file parses.
 #[test]
 fn calib_txt_mutations_are_handled() {
-    let cases = if std::env::var_os("PROPTEST_CASES").is_some() { ProptestConfig::default().cases } else { 3000 };
-    let seed = if std::env::var_os("PROPTEST_RNG_SEED").is_some() { ProptestConfig::default().rng_seed } else { RngSeed::Fixed(0x5eed_0101) };
-    let mut runner = TestRunner::new(ProptestConfig { cases, rng_seed: seed, failure_persistence: None, ..ProptestConfig::default() });
+    let cases = if std::env::var_os("PROPTEST_CASES").is_some() {
+        ProptestConfig::default().cases
+    } else {
+        3000
+    };
+    let seed = if std::env::var_os("PROPTEST_RNG_SEED").is_some() {
+        ProptestConfig::default().rng_seed
+    } else {
+        RngSeed::Fixed(0x5eed_0101)
+    };
+    let mut runner = TestRunner::new(ProptestConfig {
+        cases,
+        rng_seed: seed,
+        failure_persistence: None,
+        ..ProptestConfig::default()
+    });
     let path = Path::new("fuzz/calib.txt");
     runner
         .run(&prop::collection::vec(mutation(), 0..4), |muts| {
             let bytes = apply(VALID, &muts);
             match MiddleburyCalib::parse(&String::from_utf8_lossy(&bytes), path) {
-                Ok(c) => prop_assert!(c.width >= 1 && c.ndisp >= 1 && c.ndisp <= 65_536 && c.baseline_mm > 0.0),
+                Ok(c) => prop_assert!(
+                    c.width >= 1 && c.ndisp >= 1 && c.ndisp <= 65_536 && c.baseline_mm > 0.0
+                ),
                 Err(e) => {
                     let msg = e.to_string();
                     prop_assert!(!muts.is_empty(), "the valid file was refused: {msg}");
-                    prop_assert!(msg.contains("fuzz/calib.txt") && msg.len() > 30, "undescriptive error {msg:?}");
+                    prop_assert!(
+                        msg.contains("fuzz/calib.txt") && msg.len() > 30,
+                        "undescriptive error {msg:?}"
+                    );
                 }
             }
             Ok(())

@@ -11,13 +11,22 @@
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use uw_gpu::{Backend, BackendOptions, Conv2d, FeatureExtractor, Layer, Matcher, Network, Node, StereoNet, Tensor};
+use uw_gpu::{
+    Backend, BackendOptions, Conv2d, FeatureExtractor, Layer, Matcher, Network, Node, StereoNet,
+    Tensor,
+};
 
 fn conv_layer_net() -> Network {
     let mut rng = uw_core::rng::Rng::new(5);
     let weight = Tensor::from_fn([64, 64, 3, 3], |_, _, _, _| rng.range(-0.05, 0.05) as f32);
     let conv = Conv2d::same(weight, vec![0.01; 64], 1, true);
-    Network { name: "conv3x3_64to64".into(), input_channels: 64, nodes: vec![Node { layer: Layer::Conv(conv), inputs: vec![0] }], output: 1, onnx: None }
+    Network {
+        name: "conv3x3_64to64".into(),
+        input_channels: 64,
+        nodes: vec![Node { layer: Layer::Conv(conv), inputs: vec![0] }],
+        output: 1,
+        onnx: None,
+    }
 }
 
 fn input(c: usize, h: usize, w: usize) -> Tensor {
@@ -45,7 +54,10 @@ fn bench(c: &mut Criterion) {
     for (name, net, x) in cases {
         let flops = net.conv_flops(h, w);
         let mut group = c.benchmark_group(name);
-        group.sample_size(10).measurement_time(Duration::from_secs(10)).throughput(Throughput::Elements(flops as u64));
+        group
+            .sample_size(10)
+            .measurement_time(Duration::from_secs(10))
+            .throughput(Throughput::Elements(flops as u64));
         let mut secs = Vec::new();
         for backend in [Backend::Ort, Backend::Wgpu] {
             let opts = BackendOptions { ort_threads: 2, ..Default::default() };

@@ -23,16 +23,24 @@ fn bench(c: &mut Criterion) {
     let r = Tensor::from_chw(ch, h, w, |c, y, x| ((c * 5 + y * 3 + x) % 11) as f32 / 11.0 - 0.5);
     let (lg, rg) = (g.upload(&l).unwrap(), g.upload(&r).unwrap());
     let mut group = c.benchmark_group("cost_volume_640x480x128_64ch");
-    group.sample_size(10).measurement_time(std::time::Duration::from_secs(10)).throughput(Throughput::Elements((h * w * nd) as u64));
+    group
+        .sample_size(10)
+        .measurement_time(std::time::Duration::from_secs(10))
+        .throughput(Throughput::Elements((h * w * nd) as u64));
     // The same range 0..=127 as a global range (cost/dot_global.wgsl) and spelled out per pixel
     // (cost/dot.wgsl, the kernel every range used before dot_global): the same volume.
-    let per_pixel = DisparityRange::PerPixel { min: vec![0; h * w], max: vec![nd as i32 - 1; h * w] };
+    let per_pixel =
+        DisparityRange::PerPixel { min: vec![0; h * w], max: vec![nd as i32 - 1; h * w] };
     for (name, range, keep) in [
         ("dot_wta", DisparityRange::zero_to(nd), false),
         ("dot_wta_readback", DisparityRange::zero_to(nd), true),
         ("dot_wta_per_pixel_kernel", per_pixel, false),
     ] {
-        let spec = CostVolumeSpec { similarity: Similarity::Dot, range, direction: Direction::LeftToRight };
+        let spec = CostVolumeSpec {
+            similarity: Similarity::Dot,
+            range,
+            direction: Direction::LeftToRight,
+        };
         group.bench_function(name, |b| b.iter(|| g.match_features(&lg, &rg, &spec, keep).unwrap()));
     }
     group.finish();

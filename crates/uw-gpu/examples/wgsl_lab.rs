@@ -10,7 +10,10 @@ use wgpu::util::DeviceExt;
 fn main() {
     let a: Vec<String> = std::env::args().skip(1).collect();
     let usage = "usage: wgsl_lab FILE.wgsl GX GY GZ [p:w0,w1,..|u:N|s:N|o:N|t:W,H,L]... (see the file's doc)";
-    let Some(g) = a.get(1..4).and_then(|g| g.iter().map(|s| s.parse::<u32>().ok()).collect::<Option<Vec<u32>>>()) else {
+    let Some(g) = a
+        .get(1..4)
+        .and_then(|g| g.iter().map(|s| s.parse::<u32>().ok()).collect::<Option<Vec<u32>>>())
+    else {
         eprintln!("{usage}");
         std::process::exit(2);
     };
@@ -21,11 +24,20 @@ fn main() {
     let mut idesc = wgpu::InstanceDescriptor::new_without_display_handle();
     idesc.backends = wgpu::Backends::VULKAN;
     let instance = wgpu::Instance::new(idesc);
-    let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default())).unwrap();
-    let feats = if std::env::var("SUBGROUP").is_ok() { wgpu::Features::SUBGROUP } else { wgpu::Features::empty() };
+    let adapter =
+        pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
+            .unwrap();
+    let feats = if std::env::var("SUBGROUP").is_ok() {
+        wgpu::Features::SUBGROUP
+    } else {
+        wgpu::Features::empty()
+    };
     let info = adapter.get_info();
     eprintln!("adapter: {} ({}, {})", info.name, info.driver, info.driver_info);
-    eprintln!("adapter features subgroup: {}", adapter.features().contains(wgpu::Features::SUBGROUP));
+    eprintln!(
+        "adapter features subgroup: {}",
+        adapter.features().contains(wgpu::Features::SUBGROUP)
+    );
     let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
         label: None,
         required_features: feats,
@@ -35,7 +47,10 @@ fn main() {
         trace: wgpu::Trace::Off,
     }))
     .unwrap();
-    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor { label: None, source: wgpu::ShaderSource::Wgsl(src.into()) });
+    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: None,
+        source: wgpu::ShaderSource::Wgsl(src.into()),
+    });
     let pipe = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
         label: None,
         layout: None,
@@ -61,19 +76,37 @@ fn main() {
                 usage: wgpu::TextureUsages::TEXTURE_BINDING,
                 view_formats: &[],
             });
-            views.push((bufs.len() + views.len(), tex.create_view(&wgpu::TextureViewDescriptor { dimension: Some(wgpu::TextureViewDimension::D2Array), ..Default::default() })));
+            views.push((
+                bufs.len() + views.len(),
+                tex.create_view(&wgpu::TextureViewDescriptor {
+                    dimension: Some(wgpu::TextureViewDimension::D2Array),
+                    ..Default::default()
+                }),
+            ));
             continue;
         }
         let b = match k {
             "p" => {
                 let w: Vec<u32> = v.split(',').map(|s| s.parse().unwrap()).collect();
-                device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: None, contents: bytemuck::cast_slice(&w), usage: wgpu::BufferUsages::UNIFORM })
+                device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: None,
+                    contents: bytemuck::cast_slice(&w),
+                    usage: wgpu::BufferUsages::UNIFORM,
+                })
             }
             _ => {
                 let n: usize = v.parse().unwrap();
                 let d: Vec<f32> = (0..n).map(|i| ((i * 7) % 13) as f32 / 13.0 - 0.5).collect();
-                let usage = if k == "u" { wgpu::BufferUsages::UNIFORM } else { wgpu::BufferUsages::STORAGE };
-                device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: None, contents: bytemuck::cast_slice(&d), usage })
+                let usage = if k == "u" {
+                    wgpu::BufferUsages::UNIFORM
+                } else {
+                    wgpu::BufferUsages::STORAGE
+                };
+                device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: None,
+                    contents: bytemuck::cast_slice(&d),
+                    usage,
+                })
             }
         };
         bufs.push(b);
@@ -89,7 +122,11 @@ fn main() {
         };
         entries.push(wgpu::BindGroupEntry { binding: i as u32, resource });
     }
-    let bg = device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &layout, entries: &entries });
+    let bg = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: None,
+        layout: &layout,
+        entries: &entries,
+    });
     let reps: usize = std::env::var("REPS").ok().and_then(|s| s.parse().ok()).unwrap_or(3);
     for r in 0..reps + 1 {
         let t = Instant::now();

@@ -52,7 +52,9 @@ impl Backend {
     /// `Ok` if this build contains the backend, else [`Error::NotCompiled`] naming the feature.
     pub fn check_compiled(self) -> Result<()> {
         match self {
-            Backend::Wgpu | Backend::Ort if !self.compiled() => Err(Error::NotCompiled { backend: self.name(), feature: self.name() }),
+            Backend::Wgpu | Backend::Ort if !self.compiled() => {
+                Err(Error::NotCompiled { backend: self.name(), feature: self.name() })
+            }
             _ => Ok(()),
         }
     }
@@ -78,10 +80,9 @@ impl std::fmt::Display for Backend {
 impl std::str::FromStr for Backend {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
-        Backend::ALL
-            .into_iter()
-            .find(|b| b.name() == s)
-            .ok_or_else(|| invalid("backend", format!("unknown backend `{s}`; use auto, wgpu, ort or cpu")))
+        Backend::ALL.into_iter().find(|b| b.name() == s).ok_or_else(|| {
+            invalid("backend", format!("unknown backend `{s}`; use auto, wgpu, ort or cpu"))
+        })
     }
 }
 
@@ -131,7 +132,10 @@ pub struct FeatureExtractor {
 
 impl std::fmt::Debug for FeatureExtractor {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("FeatureExtractor").field("net", &self.net.name).field("backend", &self.backend).finish_non_exhaustive()
+        f.debug_struct("FeatureExtractor")
+            .field("net", &self.net.name)
+            .field("backend", &self.backend)
+            .finish_non_exhaustive()
     }
 }
 
@@ -156,7 +160,11 @@ impl FeatureExtractor {
                     Some(b) => b.to_vec(),
                     None => net.to_onnx().encode(),
                 };
-                Engine::Ort(crate::ort::OrtSession::from_bytes(&bytes, net.input_channels, opts.ort_threads)?)
+                Engine::Ort(crate::ort::OrtSession::from_bytes(
+                    &bytes,
+                    net.input_channels,
+                    opts.ort_threads,
+                )?)
             }
             #[cfg(feature = "wgpu")]
             Backend::Wgpu => {
@@ -208,7 +216,13 @@ impl FeatureExtractor {
     /// Cost volume and winner-take-all of two feature maps on this backend (wgpu: the device
     /// kernels; ort and cpu: [`cpu::match_features`]); the same convention everywhere
     /// ([`crate::cost`]). The volume is returned when `keep_volume`.
-    pub fn match_features(&self, left: &Tensor, right: &Tensor, spec: &CostVolumeSpec, keep_volume: bool) -> Result<MatchOutput> {
+    pub fn match_features(
+        &self,
+        left: &Tensor,
+        right: &Tensor,
+        spec: &CostVolumeSpec,
+        keep_volume: bool,
+    ) -> Result<MatchOutput> {
         match &self.engine {
             #[cfg(feature = "wgpu")]
             Engine::Wgpu(g) => {
@@ -222,7 +236,13 @@ impl FeatureExtractor {
 
     /// Features of two images and their cost volume (and WTA). On wgpu the features never leave
     /// the device.
-    pub(crate) fn match_images(&mut self, left: &Tensor, right: &Tensor, spec: &CostVolumeSpec, keep_volume: bool) -> Result<MatchOutput> {
+    pub(crate) fn match_images(
+        &mut self,
+        left: &Tensor,
+        right: &Tensor,
+        spec: &CostVolumeSpec,
+        keep_volume: bool,
+    ) -> Result<MatchOutput> {
         match &self.engine {
             #[cfg(feature = "wgpu")]
             Engine::Wgpu(g) => {
@@ -237,7 +257,12 @@ impl FeatureExtractor {
     }
 
     /// [`match_features`](Self::match_features) returning only the volume.
-    pub fn cost_volume(&self, left: &Tensor, right: &Tensor, spec: &CostVolumeSpec) -> Result<CostVolume> {
+    pub fn cost_volume(
+        &self,
+        left: &Tensor,
+        right: &Tensor,
+        spec: &CostVolumeSpec,
+    ) -> Result<CostVolume> {
         Ok(self.match_features(left, right, spec, true)?.volume.expect("volume kept"))
     }
 }

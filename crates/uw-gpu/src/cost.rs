@@ -86,7 +86,10 @@ impl DisparityRange {
         let (min, max) = match self {
             Self::Global { min, max } => {
                 if max < min {
-                    return Err(invalid("range", format!("global disparity range [{min}, {max}] is empty")));
+                    return Err(invalid(
+                        "range",
+                        format!("global disparity range [{min}, {max}] is empty"),
+                    ));
                 }
                 (vec![*min; h * w], vec![*max; h * w])
             }
@@ -94,18 +97,34 @@ impl DisparityRange {
                 if min.len() != h * w || max.len() != h * w {
                     return Err(invalid(
                         "range",
-                        format!("per-pixel ranges need {} values each ({w}x{h}), got {} and {}", h * w, min.len(), max.len()),
+                        format!(
+                            "per-pixel ranges need {} values each ({w}x{h}), got {} and {}",
+                            h * w,
+                            min.len(),
+                            max.len()
+                        ),
                     ));
                 }
                 (min.clone(), max.clone())
             }
         };
-        if let Some(v) = min.iter().chain(&max).find(|v| v.unsigned_abs() > MAX_ABS_DISPARITY as u32) {
+        if let Some(v) =
+            min.iter().chain(&max).find(|v| v.unsigned_abs() > MAX_ABS_DISPARITY as u32)
+        {
             return Err(invalid("range", format!("disparity {v} is beyond +-{MAX_ABS_DISPARITY}")));
         }
-        let n = min.iter().zip(&max).map(|(&a, &b)| (i64::from(b) - i64::from(a) + 1).max(0)).max().unwrap_or(0).max(1) as usize;
+        let n = min
+            .iter()
+            .zip(&max)
+            .map(|(&a, &b)| (i64::from(b) - i64::from(a) + 1).max(0))
+            .max()
+            .unwrap_or(0)
+            .max(1) as usize;
         if n > MAX_DISPARITIES {
-            return Err(invalid("range", format!("{n} disparities per pixel is more than the {MAX_DISPARITIES} supported")));
+            return Err(invalid(
+                "range",
+                format!("{n} disparities per pixel is more than the {MAX_DISPARITIES} supported"),
+            ));
         }
         Ok((min, max, n))
     }
@@ -158,17 +177,40 @@ impl MlpHead {
             return Err(invalid("head.layers", "the matching head needs at least one layer"));
         };
         if Some(first.in_dim) != c.checked_mul(2) {
-            return Err(invalid("head.layers[0]", format!("input size must be 2*C = 2*{c}, is {}", first.in_dim)));
+            return Err(invalid(
+                "head.layers[0]",
+                format!("input size must be 2*C = 2*{c}, is {}", first.in_dim),
+            ));
         }
         for (i, l) in self.layers.iter().enumerate() {
-            if Some(l.weight.len()) != l.out_dim.checked_mul(l.in_dim) || l.bias.len() != l.out_dim || l.out_dim == 0 {
-                return Err(invalid("head.layers", format!("layer {i}: weight/bias sizes do not match {}x{}", l.out_dim, l.in_dim)));
+            if Some(l.weight.len()) != l.out_dim.checked_mul(l.in_dim)
+                || l.bias.len() != l.out_dim
+                || l.out_dim == 0
+            {
+                return Err(invalid(
+                    "head.layers",
+                    format!("layer {i}: weight/bias sizes do not match {}x{}", l.out_dim, l.in_dim),
+                ));
             }
             if i > 0 && l.in_dim != self.layers[i - 1].out_dim {
-                return Err(invalid("head.layers", format!("layer {i} takes {} inputs, layer {} gives {}", l.in_dim, i - 1, self.layers[i - 1].out_dim)));
+                return Err(invalid(
+                    "head.layers",
+                    format!(
+                        "layer {i} takes {} inputs, layer {} gives {}",
+                        l.in_dim,
+                        i - 1,
+                        self.layers[i - 1].out_dim
+                    ),
+                ));
             }
             if i + 1 < self.layers.len() && l.out_dim > MAX_HIDDEN {
-                return Err(invalid("head.layers", format!("layer {i} has {} outputs; at most {MAX_HIDDEN} are supported", l.out_dim)));
+                return Err(invalid(
+                    "head.layers",
+                    format!(
+                        "layer {i} has {} outputs; at most {MAX_HIDDEN} are supported",
+                        l.out_dim
+                    ),
+                ));
             }
         }
         if self.layers.last().map(|l| l.out_dim) != Some(1) {
@@ -190,7 +232,12 @@ impl MlpHead {
             let last = i + 1 == self.layers.len();
             v = (0..layer.out_dim)
                 .map(|o| {
-                    let z = layer.bias[o] + layer.weight[o * layer.in_dim..][..layer.in_dim].iter().zip(&v).map(|(a, b)| a * b).sum::<f32>();
+                    let z = layer.bias[o]
+                        + layer.weight[o * layer.in_dim..][..layer.in_dim]
+                            .iter()
+                            .zip(&v)
+                            .map(|(a, b)| a * b)
+                            .sum::<f32>();
                     if last { z } else { z.max(0.0) }
                 })
                 .collect();
@@ -210,9 +257,18 @@ impl MlpHead {
         for (i, node) in net.nodes.iter().enumerate() {
             match &node.layer {
                 Layer::Conv(c)
-                    if node.inputs == [i] && c.kernel() == [1, 1] && c.stride == [1, 1] && c.pads == [0; 4] && c.relu == (i + 1 < n) =>
+                    if node.inputs == [i]
+                        && c.kernel() == [1, 1]
+                        && c.stride == [1, 1]
+                        && c.pads == [0; 4]
+                        && c.relu == (i + 1 < n) =>
                 {
-                    layers.push(DenseLayer { out_dim: c.out_channels(), in_dim: c.in_channels(), weight: c.weight.data().to_vec(), bias: c.bias.clone() })
+                    layers.push(DenseLayer {
+                        out_dim: c.out_channels(),
+                        in_dim: c.in_channels(),
+                        weight: c.weight.data().to_vec(),
+                        bias: c.bias.clone(),
+                    })
                 }
                 _ => {
                     return Err(invalid(
@@ -234,7 +290,10 @@ impl MlpHead {
     /// concatenated features (tests against ONNX Runtime). Only for linear heads.
     pub fn to_network(&self) -> Result<Network> {
         if self.output != HeadOutput::Linear {
-            return Err(invalid("head.output", "only a linear head is a plain network (the sigmoid is not a supported layer)"));
+            return Err(invalid(
+                "head.output",
+                "only a linear head is a plain network (the sigmoid is not a supported layer)",
+            ));
         }
         let n = self.layers.len();
         let nodes = self
@@ -243,10 +302,19 @@ impl MlpHead {
             .enumerate()
             .map(|(i, l)| {
                 let weight = Tensor::new([l.out_dim, l.in_dim, 1, 1], l.weight.clone())?;
-                Ok(crate::net::Node { layer: Layer::Conv(Conv2d::valid(weight, l.bias.clone(), 1, i + 1 < n)), inputs: vec![i] })
+                Ok(crate::net::Node {
+                    layer: Layer::Conv(Conv2d::valid(weight, l.bias.clone(), 1, i + 1 < n)),
+                    inputs: vec![i],
+                })
             })
             .collect::<Result<Vec<_>>>()?;
-        Ok(Network { name: "head".into(), input_channels: 2 * self.feature_channels(), output: nodes.len(), nodes, onnx: None })
+        Ok(Network {
+            name: "head".into(),
+            input_channels: 2 * self.feature_channels(),
+            output: nodes.len(),
+            nodes,
+            onnx: None,
+        })
     }
 
     /// A random linear head (seeded, He-uniform): `2C -> hidden -> ... -> 1`, `layers` layers.
@@ -354,7 +422,8 @@ pub struct Wta {
 impl Wta {
     /// The disparity as a grey image (`+inf` invalid, as the project writes PFM).
     pub fn disparity_image(&self) -> GreyImage {
-        GreyImage::from_raw(self.width as u32, self.height as u32, self.disparity.clone()).expect("w*h values")
+        GreyImage::from_raw(self.width as u32, self.height as u32, self.disparity.clone())
+            .expect("w*h values")
     }
 }
 

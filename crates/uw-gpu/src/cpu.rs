@@ -4,10 +4,15 @@
 //!
 //! All feature maps are batch-1 NCHW [`Tensor`]s; [`crate::ops`] defines each operation.
 
-use crate::cost::{CostVolume, CostVolumeSpec, Direction, HeadOutput, INVALID, MatchOutput, Similarity};
+use crate::cost::{
+    CostVolume, CostVolumeSpec, Direction, HeadOutput, INVALID, MatchOutput, Similarity,
+};
 use crate::error::{Result, invalid};
 use crate::net::{Layer, Network};
-use crate::ops::{AvgPool, Conv2d, L2_EPS, MaxPool, PadMode, Upsample, center_offset, crop_output_shape, upsample_output_shape};
+use crate::ops::{
+    AvgPool, Conv2d, L2_EPS, MaxPool, PadMode, Upsample, center_offset, crop_output_shape,
+    upsample_output_shape,
+};
 use crate::tensor::Tensor;
 
 /// 2-D convolution ([`Conv2d`] gives the equation): any kernel, strides, dilations, asymmetric
@@ -34,7 +39,11 @@ pub fn conv2d(x: &Tensor, c: &Conv2d) -> Result<Tensor> {
                     // Output columns whose input column `ox*sx + kx*dx - pl` lies inside the image.
                     let off_x = (kx * dx) as isize - pl as isize;
                     let x0 = if off_x >= 0 { 0 } else { ((-off_x) as usize).div_ceil(sx) };
-                    let x_end = if (w as isize) <= off_x { 0 } else { ((w as isize - off_x) as usize).div_ceil(sx).min(ow) };
+                    let x_end = if (w as isize) <= off_x {
+                        0
+                    } else {
+                        ((w as isize - off_x) as usize).div_ceil(sx).min(ow)
+                    };
                     if x0 >= x_end {
                         continue;
                     }
@@ -47,7 +56,9 @@ pub fn conv2d(x: &Tensor, c: &Conv2d) -> Result<Tensor> {
                         let orow = &mut out[oy * ow..(oy + 1) * ow];
                         if sx == 1 {
                             let start = (x0 as isize + off_x) as usize;
-                            for (o, &v) in orow[x0..x_end].iter_mut().zip(&row[start..start + (x_end - x0)]) {
+                            for (o, &v) in
+                                orow[x0..x_end].iter_mut().zip(&row[start..start + (x_end - x0)])
+                            {
                                 *o += wv * v;
                             }
                         } else {
@@ -157,7 +168,10 @@ pub fn sigmoid(x: &Tensor) -> Tensor {
 pub fn add(a: &Tensor, b: &Tensor) -> Result<Tensor> {
     a.check_feature_map("add input")?;
     if a.shape() != b.shape() {
-        return Err(invalid("add", format!("inputs differ in shape: {:?} vs {:?} (no broadcasting)", a.shape(), b.shape())));
+        return Err(invalid(
+            "add",
+            format!("inputs differ in shape: {:?} vs {:?} (no broadcasting)", a.shape(), b.shape()),
+        ));
     }
     let mut y = a.clone();
     y.data_mut().iter_mut().zip(b.data()).for_each(|(v, &u)| *v += u);
@@ -193,7 +207,10 @@ pub fn concat(xs: &[&Tensor]) -> Result<Tensor> {
     for x in xs {
         x.check_feature_map("concat input")?;
         if (x.height(), x.width()) != (h, w) {
-            return Err(invalid("concat", format!("inputs differ in size: {:?} vs {:?}", first.shape(), x.shape())));
+            return Err(invalid(
+                "concat",
+                format!("inputs differ in size: {:?} vs {:?}", first.shape(), x.shape()),
+            ));
         }
     }
     let mut data = Vec::with_capacity(xs.iter().map(|x| x.data().len()).sum());
@@ -214,7 +231,9 @@ pub fn pad(x: &Tensor, pads: [usize; 4], mode: PadMode) -> Result<Tensor> {
         match (inside, mode) {
             (true, _) => x.at(ch, ri as usize, ci as usize),
             (false, PadMode::Constant(v)) => v,
-            (false, PadMode::Edge) => x.at(ch, ri.clamp(0, h as isize - 1) as usize, ci.clamp(0, w as isize - 1) as usize),
+            (false, PadMode::Edge) => {
+                x.at(ch, ri.clamp(0, h as isize - 1) as usize, ci.clamp(0, w as isize - 1) as usize)
+            }
         }
     }))
 }
@@ -273,7 +292,12 @@ pub fn forward(net: &Network, input: &Tensor) -> Result<Tensor> {
     if input.channels() != net.input_channels {
         return Err(invalid(
             "input",
-            format!("network `{}` takes {} input channels, the image has {}", net.name, net.input_channels, input.channels()),
+            format!(
+                "network `{}` takes {} input channels, the image has {}",
+                net.name,
+                net.input_channels,
+                input.channels()
+            ),
         ));
     }
     // Free each value after its last use: the multi-scale net keeps only a few maps alive.
@@ -321,7 +345,14 @@ pub(crate) fn check_pair(left: &Tensor, right: &Tensor) -> Result<()> {
     left.check_feature_map("left")?;
     right.check_feature_map("right")?;
     if left.shape() != right.shape() {
-        return Err(invalid("right", format!("left and right features differ in shape: {:?} vs {:?}", left.shape(), right.shape())));
+        return Err(invalid(
+            "right",
+            format!(
+                "left and right features differ in shape: {:?} vs {:?}",
+                left.shape(),
+                right.shape()
+            ),
+        ));
     }
     Ok(())
 }
@@ -374,7 +405,8 @@ pub fn cost_volume(left: &Tensor, right: &Tensor, spec: &CostVolumeSpec) -> Resu
                 for (px, out) in p.chunks_exact_mut(hid).enumerate() {
                     let v = &fm[px * c..(px + 1) * c];
                     for (o, e) in out.iter_mut().enumerate() {
-                        *e = dot(&l0.weight[o * 2 * c + off..o * 2 * c + off + c], v) + if with_bias { l0.bias[o] } else { 0.0 };
+                        *e = dot(&l0.weight[o * 2 * c + off..o * 2 * c + off + c], v)
+                            + if with_bias { l0.bias[o] } else { 0.0 };
                     }
                 }
                 p
@@ -416,7 +448,11 @@ pub fn cost_volume(left: &Tensor, right: &Tensor, spec: &CostVolumeSpec) -> Resu
                         for l in &head.layers[1..] {
                             cur[..width].iter_mut().for_each(|v| *v = v.max(0.0));
                             for (o, e) in next[..l.out_dim].iter_mut().enumerate() {
-                                *e = l.bias[o] + dot(&l.weight[o * l.in_dim..(o + 1) * l.in_dim], &cur[..width]);
+                                *e = l.bias[o]
+                                    + dot(
+                                        &l.weight[o * l.in_dim..(o + 1) * l.in_dim],
+                                        &cur[..width],
+                                    );
                             }
                             width = l.out_dim;
                             std::mem::swap(&mut cur, &mut next);
@@ -436,7 +472,12 @@ pub fn cost_volume(left: &Tensor, right: &Tensor, spec: &CostVolumeSpec) -> Resu
 
 /// [`cost_volume`] and its winner-take-all ([`CostVolume::wta`]); the volume is kept when
 /// `keep_volume`.
-pub fn match_features(left: &Tensor, right: &Tensor, spec: &CostVolumeSpec, keep_volume: bool) -> Result<MatchOutput> {
+pub fn match_features(
+    left: &Tensor,
+    right: &Tensor,
+    spec: &CostVolumeSpec,
+    keep_volume: bool,
+) -> Result<MatchOutput> {
     let v = cost_volume(left, right, spec)?;
     Ok(MatchOutput { wta: v.wta(), volume: keep_volume.then_some(v) })
 }

@@ -56,7 +56,10 @@ pub mod shaders;
 pub mod tensor;
 
 pub use backend::{Backend, BackendOptions, FeatureExtractor};
-pub use cost::{CostVolume, CostVolumeSpec, DenseLayer, Direction, DisparityRange, HeadOutput, MatchOutput, MlpHead, Similarity, Wta};
+pub use cost::{
+    CostVolume, CostVolumeSpec, DenseLayer, Direction, DisparityRange, HeadOutput, MatchOutput,
+    MlpHead, Similarity, Wta,
+};
 pub use error::{Error, Result};
 pub use matcher::{LearnedMatcher, StereoNet};
 pub use net::{Layer, Matcher, Network, Node};

@@ -15,7 +15,9 @@
 use std::path::Path;
 
 use crate::backend::{Backend, BackendOptions, FeatureExtractor};
-use crate::cost::{CostVolume, CostVolumeSpec, Direction, DisparityRange, MatchOutput, MlpHead, Similarity};
+use crate::cost::{
+    CostVolume, CostVolumeSpec, Direction, DisparityRange, MatchOutput, MlpHead, Similarity,
+};
 use crate::error::{Result, invalid};
 use crate::net::{Matcher, Network};
 use crate::tensor::{GreyImage, Tensor};
@@ -36,7 +38,10 @@ impl StereoNet {
         let (features, similarity) = match kind {
             Matcher::McCnnFast => (Network::mc_cnn_fast(1, 64, 4, seed), Similarity::Dot),
             Matcher::MsCnnLin => (Network::ms_cnn(1, 64, 4, true, seed), Similarity::Dot),
-            Matcher::MsCnnFcn => (Network::ms_cnn(1, 64, 4, false, seed), Similarity::Mlp(MlpHead::random(128, 64, 2, seed ^ 1))),
+            Matcher::MsCnnFcn => (
+                Network::ms_cnn(1, 64, 4, false, seed),
+                Similarity::Mlp(MlpHead::random(128, 64, 2, seed ^ 1)),
+            ),
         };
         StereoNet { features, similarity }
     }
@@ -65,7 +70,13 @@ impl StereoNet {
 
     fn checked(features: Network, similarity: Similarity) -> Result<Self> {
         if features.input_channels != 1 {
-            return Err(invalid(&features.name, format!("a matcher takes grey images (1 input channel), this network takes {}", features.input_channels)));
+            return Err(invalid(
+                &features.name,
+                format!(
+                    "a matcher takes grey images (1 input channel), this network takes {}",
+                    features.input_channels
+                ),
+            ));
         }
         if let Similarity::Mlp(h) = &similarity {
             h.validate(features.output_channels()?)?;
@@ -90,7 +101,10 @@ impl LearnedMatcher {
     /// [`new`](Self::new) with options (ONNX Runtime threads, a shared GPU).
     pub fn with_options(net: StereoNet, backend: Backend, opts: &BackendOptions) -> Result<Self> {
         let StereoNet { features, similarity } = net;
-        Ok(LearnedMatcher { extractor: FeatureExtractor::with_options(features, backend, opts)?, similarity })
+        Ok(LearnedMatcher {
+            extractor: FeatureExtractor::with_options(features, backend, opts)?,
+            similarity,
+        })
     }
 
     /// The backend in use (never `Auto`).
@@ -106,27 +120,54 @@ impl LearnedMatcher {
     /// The features (`[1, C, H, W]`) of the left and the right image.
     pub fn features(&mut self, left: &GreyImage, right: &GreyImage) -> Result<(Tensor, Tensor)> {
         check_images(left, right)?;
-        Ok((self.extractor.extract(&Tensor::from_image(left))?, self.extractor.extract(&Tensor::from_image(right))?))
+        Ok((
+            self.extractor.extract(&Tensor::from_image(left))?,
+            self.extractor.extract(&Tensor::from_image(right))?,
+        ))
     }
 
     /// The cost volume of features from [`features`](Self::features) over `range` (of the
     /// reference image's pixels) in `direction`; the module docs give the convention.
-    pub fn cost_volume_of_features(&self, left: &Tensor, right: &Tensor, range: &DisparityRange, direction: Direction) -> Result<CostVolume> {
+    pub fn cost_volume_of_features(
+        &self,
+        left: &Tensor,
+        right: &Tensor,
+        range: &DisparityRange,
+        direction: Direction,
+    ) -> Result<CostVolume> {
         self.extractor.cost_volume(left, right, &self.spec(range, direction))
     }
 
     /// Features of both images and their cost volume over `range` in `direction` (on wgpu the
     /// features stay on the device).
-    pub fn cost_volume(&mut self, left: &GreyImage, right: &GreyImage, range: &DisparityRange, direction: Direction) -> Result<CostVolume> {
+    pub fn cost_volume(
+        &mut self,
+        left: &GreyImage,
+        right: &GreyImage,
+        range: &DisparityRange,
+        direction: Direction,
+    ) -> Result<CostVolume> {
         Ok(self.match_images(left, right, range, direction, true)?.volume.expect("volume kept"))
     }
 
     /// [`cost_volume`](Self::cost_volume) decided by winner-take-all (fused on the device on
     /// wgpu); the volume is returned too when `keep_volume`.
-    pub fn match_images(&mut self, left: &GreyImage, right: &GreyImage, range: &DisparityRange, direction: Direction, keep_volume: bool) -> Result<MatchOutput> {
+    pub fn match_images(
+        &mut self,
+        left: &GreyImage,
+        right: &GreyImage,
+        range: &DisparityRange,
+        direction: Direction,
+        keep_volume: bool,
+    ) -> Result<MatchOutput> {
         check_images(left, right)?;
         let spec = self.spec(range, direction);
-        self.extractor.match_images(&Tensor::from_image(left), &Tensor::from_image(right), &spec, keep_volume)
+        self.extractor.match_images(
+            &Tensor::from_image(left),
+            &Tensor::from_image(right),
+            &spec,
+            keep_volume,
+        )
     }
 
     fn spec(&self, range: &DisparityRange, direction: Direction) -> CostVolumeSpec {
@@ -136,7 +177,14 @@ impl LearnedMatcher {
 
 fn check_images(left: &GreyImage, right: &GreyImage) -> Result<()> {
     if left.dimensions() != right.dimensions() || left.width() == 0 || left.height() == 0 {
-        return Err(invalid("right", format!("left {:?} and right {:?} images must have the same, non-empty size", left.dimensions(), right.dimensions())));
+        return Err(invalid(
+            "right",
+            format!(
+                "left {:?} and right {:?} images must have the same, non-empty size",
+                left.dimensions(),
+                right.dimensions()
+            ),
+        ));
     }
     Ok(())
 }

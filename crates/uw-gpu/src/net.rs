@@ -52,8 +52,12 @@ use std::collections::HashMap;
 use std::sync::Arc;
 
 use crate::error::{Error, Result, invalid, onnx as err};
-use crate::onnx::{AttrValue, OnnxGraph, OnnxModel, OnnxNode, OnnxTensor, OnnxValueInfo, TensorData, limits};
-use crate::ops::{AvgPool, BatchNorm, Conv2d, MAX_UPSAMPLE, MaxPool, PadMode, Upsample, fold_batch_norm};
+use crate::onnx::{
+    AttrValue, OnnxGraph, OnnxModel, OnnxNode, OnnxTensor, OnnxValueInfo, TensorData, limits,
+};
+use crate::ops::{
+    AvgPool, BatchNorm, Conv2d, MAX_UPSAMPLE, MaxPool, PadMode, Upsample, fold_batch_norm,
+};
 use crate::tensor::Tensor;
 
 /// One layer of a [`Network`].
@@ -134,8 +138,7 @@ pub struct Network {
 }
 
 /// The operators [`Network::from_onnx`] understands.
-pub const SUPPORTED_OPS: &str =
-    "Conv, BatchNormalization, Relu, MaxPool, AveragePool, Concat, Slice, Pad, Resize, Upsample, LpNormalization, Softmax, Sigmoid, Add, Identity, Dropout, Constant";
+pub const SUPPORTED_OPS: &str = "Conv, BatchNormalization, Relu, MaxPool, AveragePool, Concat, Slice, Pad, Resize, Upsample, LpNormalization, Softmax, Sigmoid, Add, Identity, Dropout, Constant";
 
 /// The learned matchers the project ships.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -166,7 +169,10 @@ impl std::str::FromStr for Matcher {
             "mc-cnn-fast" => Ok(Matcher::McCnnFast),
             "ms-cnn-lin" => Ok(Matcher::MsCnnLin),
             "ms-cnn-fcn" => Ok(Matcher::MsCnnFcn),
-            _ => Err(invalid("net", format!("unknown network `{s}`; use mc-cnn-fast, ms-cnn-lin or ms-cnn-fcn"))),
+            _ => Err(invalid(
+                "net",
+                format!("unknown network `{s}`; use mc-cnn-fast, ms-cnn-lin or ms-cnn-fcn"),
+            )),
         }
     }
 }
@@ -189,11 +195,16 @@ impl Network {
             let vid = i + 1;
             let node = || format!("{} node {i}", self.name);
             if n.inputs.is_empty() || n.inputs.iter().any(|&v| v >= vid) {
-                return Err(invalid(node(), format!("reads value ids {:?}, not all before it", n.inputs)));
+                return Err(invalid(
+                    node(),
+                    format!("reads value ids {:?}, not all before it", n.inputs),
+                ));
             }
             match n.layer {
                 Layer::Concat => {}
-                Layer::Add if n.inputs.len() != 2 => return Err(invalid(node(), "Add needs exactly two inputs")),
+                Layer::Add if n.inputs.len() != 2 => {
+                    return Err(invalid(node(), "Add needs exactly two inputs"));
+                }
                 Layer::Add => {}
                 _ if n.inputs.len() != 1 => return Err(invalid(node(), "needs exactly one input")),
                 _ => {}
@@ -203,10 +214,20 @@ impl Network {
                 Layer::Conv(c) => {
                     let [o, ci, kh, kw] = c.weight.shape();
                     if ci != c_in {
-                        return Err(invalid(node(), format!("conv expects {ci} input channels, gets {c_in}")));
+                        return Err(invalid(
+                            node(),
+                            format!("conv expects {ci} input channels, gets {c_in}"),
+                        ));
                     }
                     if c.bias.len() != o || [o, ci, kh, kw].contains(&0) {
-                        return Err(invalid(node(), format!("conv weight {:?} / {} biases do not fit", c.weight.shape(), c.bias.len())));
+                        return Err(invalid(
+                            node(),
+                            format!(
+                                "conv weight {:?} / {} biases do not fit",
+                                c.weight.shape(),
+                                c.bias.len()
+                            ),
+                        ));
                     }
                     if c.stride.contains(&0) || c.dilation.contains(&0) {
                         return Err(invalid(node(), "zero stride or dilation"));
@@ -220,22 +241,36 @@ impl Network {
                     c_in
                 }
                 Layer::Upsample { factor, .. } if *factor == 0 || *factor > MAX_UPSAMPLE => {
-                    return Err(invalid(node(), format!("upsample factor {factor} (1..={MAX_UPSAMPLE})")));
+                    return Err(invalid(
+                        node(),
+                        format!("upsample factor {factor} (1..={MAX_UPSAMPLE})"),
+                    ));
                 }
                 Layer::AvgPool(p) => {
-                    p.output_shape([1, c_in, usize::MAX, usize::MAX]).map_err(|e| invalid(node(), e.to_string()))?;
+                    p.output_shape([1, c_in, usize::MAX, usize::MAX])
+                        .map_err(|e| invalid(node(), e.to_string()))?;
                     c_in
                 }
                 Layer::Add if ch[n.inputs[1]] != c_in => {
-                    return Err(invalid(node(), format!("Add of {c_in} and {} channels (no broadcasting)", ch[n.inputs[1]])));
+                    return Err(invalid(
+                        node(),
+                        format!("Add of {c_in} and {} channels (no broadcasting)", ch[n.inputs[1]]),
+                    ));
                 }
-                Layer::Concat => n.inputs.iter().try_fold(0usize, |a, &v| a.checked_add(ch[v])).ok_or_else(|| invalid(node(), "channel count overflows"))?,
+                Layer::Concat => n
+                    .inputs
+                    .iter()
+                    .try_fold(0usize, |a, &v| a.checked_add(ch[v]))
+                    .ok_or_else(|| invalid(node(), "channel count overflows"))?,
                 _ => c_in,
             };
             ch.push(c);
         }
         if self.output >= ch.len() {
-            return Err(invalid(&self.name, format!("output value {} does not exist", self.output)));
+            return Err(invalid(
+                &self.name,
+                format!("output value {} does not exist", self.output),
+            ));
         }
         Ok(ch)
     }
@@ -266,18 +301,33 @@ impl Network {
         let mut nodes = Vec::new();
         let mut c_in = input_channels;
         for l in 0..layers {
-            nodes.push(Node { layer: Layer::Conv(random_conv(&mut rng, c_in, channels, 1, l + 1 < layers)), inputs: vec![l] });
+            nodes.push(Node {
+                layer: Layer::Conv(random_conv(&mut rng, c_in, channels, 1, l + 1 < layers)),
+                inputs: vec![l],
+            });
             c_in = channels;
         }
         nodes.push(Node { layer: Layer::L2Normalize, inputs: vec![layers] });
         let output = nodes.len();
-        Network { name: Matcher::McCnnFast.name().into(), input_channels, nodes, output, onnx: None }
+        Network {
+            name: Matcher::McCnnFast.name().into(),
+            input_channels,
+            nodes,
+            output,
+            onnx: None,
+        }
     }
 
     /// The multi-scale feature network with random weights (seeded): two branches of `layers`
     /// 3x3 conv + ReLU (BN already folded), concatenated; L2-normalised when `normalize`
     /// (ms-cnn-lin), raw for ms-cnn-fcn.
-    pub fn ms_cnn(input_channels: usize, channels: usize, layers: usize, normalize: bool, seed: u64) -> Self {
+    pub fn ms_cnn(
+        input_channels: usize,
+        channels: usize,
+        layers: usize,
+        normalize: bool,
+        seed: u64,
+    ) -> Self {
         let mut rng = uw_core::rng::Rng::new(seed);
         let mut nodes = Vec::new();
         let push = |nodes: &mut Vec<Node>, layer, input| {
@@ -312,7 +362,8 @@ impl Network {
     /// Loads a network from an ONNX file (PyTorch export, opset 9 or later, batch 1); named after
     /// the file stem. Errors name the file.
     pub fn load_onnx(path: &std::path::Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+        let bytes =
+            std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
         let mut net = Self::from_onnx_bytes(bytes).map_err(|e| match e {
             Error::UnsupportedOps { .. } => e,
             e => Error::Format { path: path.to_path_buf(), reason: e.to_string() },
@@ -343,7 +394,12 @@ impl Network {
                 .iter()
                 .filter(|n| !(n.domain.is_empty() || n.domain == "ai.onnx"))
                 .map(|n| format!("{}::{}", n.domain, n.op_type))
-                .chain(g.nodes.iter().filter(|n| !SUPPORTED_OPS.split(", ").any(|s| s == n.op_type)).map(|n| n.op_type.clone()))
+                .chain(
+                    g.nodes
+                        .iter()
+                        .filter(|n| !SUPPORTED_OPS.split(", ").any(|s| s == n.op_type))
+                        .map(|n| n.op_type.clone()),
+                )
                 .collect();
             u.sort();
             u.dedup();
@@ -359,13 +415,16 @@ impl Network {
             .iter()
             .filter(|n| n.op_type == "Constant")
             .map(|n| match (n.attr("value"), n.outputs.first()) {
-                (Some(AttrValue::Tensor(t)), Some(out)) => Ok(OnnxTensor { name: out.clone(), ..t.clone() }),
+                (Some(AttrValue::Tensor(t)), Some(out)) => {
+                    Ok(OnnxTensor { name: out.clone(), ..t.clone() })
+                }
                 _ => Err(node_err(n, "only the `value` (tensor) form of Constant is supported")),
             })
             .collect::<Result<Vec<_>>>()?;
         let consts: HashMap<&str, &OnnxTensor> =
             g.initializers.iter().chain(&constant_values).map(|t| (t.name.as_str(), t)).collect();
-        let data_inputs: Vec<&OnnxValueInfo> = g.inputs.iter().filter(|i| !consts.contains_key(i.name.as_str())).collect();
+        let data_inputs: Vec<&OnnxValueInfo> =
+            g.inputs.iter().filter(|i| !consts.contains_key(i.name.as_str())).collect();
         let [input] = data_inputs.as_slice() else {
             return Err(err(format!(
                 "expected exactly one image input, found {:?}",
@@ -395,11 +454,14 @@ impl Network {
         }
         *uses.entry(output.name.as_str()).or_default() += 1;
 
-        let mut net = Network { name: g.name.clone(), input_channels, nodes: vec![], output: 0, onnx: None };
+        let mut net =
+            Network { name: g.name.clone(), input_channels, nodes: vec![], output: 0, onnx: None };
         let mut ids: HashMap<String, usize> = HashMap::from([(input.name.clone(), 0)]);
         let value = |ids: &HashMap<String, usize>, n: &OnnxNode, k: usize| -> Result<usize> {
             let name = n.inputs.get(k).ok_or_else(|| node_err(n, &format!("missing input {k}")))?;
-            ids.get(name).copied().ok_or_else(|| node_err(n, &format!("input `{name}` is not a computed value")))
+            ids.get(name)
+                .copied()
+                .ok_or_else(|| node_err(n, &format!("input `{name}` is not a computed value")))
         };
         for n in &g.nodes {
             let out_name = n.outputs.first().ok_or_else(|| node_err(n, "no output"))?;
@@ -419,31 +481,75 @@ impl Network {
                 }
                 "Conv" => {
                     let x = value(&ids, n, 0)?;
-                    let w = const_input(&consts, n, 1)?.ok_or_else(|| node_err(n, "weight must be a constant"))?;
+                    let w = const_input(&consts, n, 1)?
+                        .ok_or_else(|| node_err(n, "weight must be a constant"))?;
                     let [oc, ic, kh, kw] = match w.dims.as_slice() {
                         &[a, b, c, d] => [a, b, c, d].map(|v| usize::try_from(v).unwrap_or(0)),
-                        _ => return Err(node_err(n, "only 2-D convolutions (4-D weights) are supported")),
+                        _ => {
+                            return Err(node_err(
+                                n,
+                                "only 2-D convolutions (4-D weights) are supported",
+                            ));
+                        }
                     };
-                    if !(1..=limits::MAX_CHANNELS).contains(&oc) || !(1..=limits::MAX_CHANNELS).contains(&ic) {
-                        return Err(node_err(n, &format!("weight dims {:?}: channels must be 1..={}", w.dims, limits::MAX_CHANNELS)));
+                    if !(1..=limits::MAX_CHANNELS).contains(&oc)
+                        || !(1..=limits::MAX_CHANNELS).contains(&ic)
+                    {
+                        return Err(node_err(
+                            n,
+                            &format!(
+                                "weight dims {:?}: channels must be 1..={}",
+                                w.dims,
+                                limits::MAX_CHANNELS
+                            ),
+                        ));
                     }
-                    if !(1..=limits::MAX_KERNEL).contains(&kh) || !(1..=limits::MAX_KERNEL).contains(&kw) {
-                        return Err(node_err(n, &format!("weight dims {:?}: kernel must be 1..={} on each axis", w.dims, limits::MAX_KERNEL)));
+                    if !(1..=limits::MAX_KERNEL).contains(&kh)
+                        || !(1..=limits::MAX_KERNEL).contains(&kw)
+                    {
+                        return Err(node_err(
+                            n,
+                            &format!(
+                                "weight dims {:?}: kernel must be 1..={} on each axis",
+                                w.dims,
+                                limits::MAX_KERNEL
+                            ),
+                        ));
                     }
                     if n.int("group", 1)? != 1 {
                         return Err(node_err(n, "group != 1 is not supported"));
                     }
                     let auto_pad = n.string("auto_pad", "NOTSET")?;
                     if auto_pad != "NOTSET" {
-                        return Err(node_err(n, &format!("auto_pad={auto_pad} is not supported; export with explicit pads")));
+                        return Err(node_err(
+                            n,
+                            &format!(
+                                "auto_pad={auto_pad} is not supported; export with explicit pads"
+                            ),
+                        ));
                     }
                     let ks = n.ints("kernel_shape", &[kh as i64, kw as i64])?;
                     if ks != [kh as i64, kw as i64] {
-                        return Err(node_err(n, &format!("kernel_shape {ks:?} disagrees with the weight shape {:?}", w.dims)));
+                        return Err(node_err(
+                            n,
+                            &format!(
+                                "kernel_shape {ks:?} disagrees with the weight shape {:?}",
+                                w.dims
+                            ),
+                        ));
                     }
                     let bias = match const_input(&consts, n, 2)? {
                         Some(b) if b.numel() == oc => b.f32s()?.to_vec(),
-                        Some(b) => return Err(node_err(n, &format!("bias `{}` has {} values for {oc} output channels", b.name, b.numel()))),
+                        Some(b) => {
+                            return Err(node_err(
+                                n,
+                                &format!(
+                                    "bias `{}` has {} values for {oc} output channels",
+                                    b.name,
+                                    b.numel()
+                                ),
+                            ));
+                        }
                         None => vec![0.0; oc],
                     };
                     let conv = Conv2d {
@@ -457,15 +563,32 @@ impl Network {
                     net.nodes.push(Node { layer: Layer::Conv(conv), inputs: vec![x] });
                 }
                 "BatchNormalization" => {
-                    if n.int("training_mode", 0)? != 0 || n.outputs.iter().skip(1).any(|o| !o.is_empty()) {
-                        return Err(node_err(n, "training-mode BatchNormalization; export the model in eval mode"));
+                    if n.int("training_mode", 0)? != 0
+                        || n.outputs.iter().skip(1).any(|o| !o.is_empty())
+                    {
+                        return Err(node_err(
+                            n,
+                            "training-mode BatchNormalization; export the model in eval mode",
+                        ));
                     }
                     let get = |k| -> Result<Vec<f32>> {
-                        Ok(const_input(&consts, n, k)?.ok_or_else(|| node_err(n, "parameters must be constants"))?.f32s()?.to_vec())
+                        Ok(const_input(&consts, n, k)?
+                            .ok_or_else(|| node_err(n, "parameters must be constants"))?
+                            .f32s()?
+                            .to_vec())
                     };
-                    let bn = BatchNorm { gamma: get(1)?, beta: get(2)?, mean: get(3)?, var: get(4)?, eps: n.float("epsilon", 1e-5)? };
+                    let bn = BatchNorm {
+                        gamma: get(1)?,
+                        beta: get(2)?,
+                        mean: get(3)?,
+                        var: get(4)?,
+                        eps: n.float("epsilon", 1e-5)?,
+                    };
                     let Some(x) = x_fusable(&ids) else {
-                        return Err(node_err(n, "BatchNormalization must follow a Conv whose output it alone uses"));
+                        return Err(node_err(
+                            n,
+                            "BatchNormalization must follow a Conv whose output it alone uses",
+                        ));
                     };
                     let Layer::Conv(c) = &mut net.nodes[x - 1].layer else {
                         return Err(node_err(n, "BatchNormalization must follow a Conv"));
@@ -507,9 +630,21 @@ impl Network {
                     if n.attr("kernel_shape").is_none() {
                         return Err(node_err(n, "kernel_shape is required"));
                     }
-                    let pool = MaxPool { kernel: pair(n, "kernel_shape", limits::MAX_KERNEL)?, stride: pair(n, "strides", limits::MAX_STRIDE)?, pads: quad(n)? };
-                    if pool.pads[0].max(pool.pads[2]) >= pool.kernel[0] || pool.pads[1].max(pool.pads[3]) >= pool.kernel[1] {
-                        return Err(node_err(n, &format!("pads {:?} must be smaller than the window {:?}", pool.pads, pool.kernel)));
+                    let pool = MaxPool {
+                        kernel: pair(n, "kernel_shape", limits::MAX_KERNEL)?,
+                        stride: pair(n, "strides", limits::MAX_STRIDE)?,
+                        pads: quad(n)?,
+                    };
+                    if pool.pads[0].max(pool.pads[2]) >= pool.kernel[0]
+                        || pool.pads[1].max(pool.pads[3]) >= pool.kernel[1]
+                    {
+                        return Err(node_err(
+                            n,
+                            &format!(
+                                "pads {:?} must be smaller than the window {:?}",
+                                pool.pads, pool.kernel
+                            ),
+                        ));
                     }
                     net.nodes.push(Node { layer: Layer::MaxPool(pool), inputs: vec![x] });
                 }
@@ -523,26 +658,45 @@ impl Network {
                     }
                     let auto_pad = n.string("auto_pad", "NOTSET")?;
                     if auto_pad != "NOTSET" && auto_pad != "VALID" {
-                        return Err(node_err(n, &format!("auto_pad={auto_pad} is not supported (NOTSET with zero pads, or VALID)")));
+                        return Err(node_err(
+                            n,
+                            &format!(
+                                "auto_pad={auto_pad} is not supported (NOTSET with zero pads, or VALID)"
+                            ),
+                        ));
                     }
                     if n.attr("kernel_shape").is_none() {
                         return Err(node_err(n, "kernel_shape is required"));
                     }
                     // Without padding every window is full, so count_include_pad changes nothing.
                     if quad(n)? != [0; 4] {
-                        return Err(node_err(n, "padded AveragePool is not supported (pads must be 0; count_include_pad is then irrelevant)"));
+                        return Err(node_err(
+                            n,
+                            "padded AveragePool is not supported (pads must be 0; count_include_pad is then irrelevant)",
+                        ));
                     }
-                    let pool = AvgPool { kernel: pair(n, "kernel_shape", limits::MAX_KERNEL)?, stride: pair(n, "strides", limits::MAX_STRIDE)? };
+                    let pool = AvgPool {
+                        kernel: pair(n, "kernel_shape", limits::MAX_KERNEL)?,
+                        stride: pair(n, "strides", limits::MAX_STRIDE)?,
+                    };
                     net.nodes.push(Node { layer: Layer::AvgPool(pool), inputs: vec![x] });
                 }
                 "Softmax" => {
                     let x = value(&ids, n, 0)?;
                     if model.default_opset() < 13 {
-                        return Err(node_err(n, "Softmax before opset 13 normalises over all axes from `axis` on; export with opset >= 13"));
+                        return Err(node_err(
+                            n,
+                            "Softmax before opset 13 normalises over all axes from `axis` on; export with opset >= 13",
+                        ));
                     }
                     let axis = n.int("axis", -1)?;
                     if axis != 1 && axis != -3 {
-                        return Err(node_err(n, &format!("axis={axis}: only softmax over channels (axis 1) is supported")));
+                        return Err(node_err(
+                            n,
+                            &format!(
+                                "axis={axis}: only softmax over channels (axis 1) is supported"
+                            ),
+                        ));
                     }
                     net.nodes.push(Node { layer: Layer::Softmax, inputs: vec![x] });
                 }
@@ -555,7 +709,12 @@ impl Network {
                         return Err(node_err(n, "Add needs two inputs"));
                     }
                     if let Some(c) = n.inputs.iter().find(|i| consts.contains_key(i.as_str())) {
-                        return Err(node_err(n, &format!("Add of the constant `{c}` is not supported; only the sum of two computed values of the same shape")));
+                        return Err(node_err(
+                            n,
+                            &format!(
+                                "Add of the constant `{c}` is not supported; only the sum of two computed values of the same shape"
+                            ),
+                        ));
                     }
                     let inputs = vec![value(&ids, n, 0)?, value(&ids, n, 1)?];
                     net.nodes.push(Node { layer: Layer::Add, inputs });
@@ -563,9 +722,14 @@ impl Network {
                 "Concat" => {
                     let axis = n.int("axis", 1)?;
                     if axis != 1 && axis != -3 {
-                        return Err(node_err(n, "only concatenation along channels (axis 1) is supported"));
+                        return Err(node_err(
+                            n,
+                            "only concatenation along channels (axis 1) is supported",
+                        ));
                     }
-                    let inputs = (0..n.inputs.len()).map(|k| value(&ids, n, k)).collect::<Result<Vec<_>>>()?;
+                    let inputs = (0..n.inputs.len())
+                        .map(|k| value(&ids, n, k))
+                        .collect::<Result<Vec<_>>>()?;
                     net.nodes.push(Node { layer: Layer::Concat, inputs });
                 }
                 "Slice" => {
@@ -574,11 +738,16 @@ impl Network {
                         if model.default_opset() < 10 {
                             return n.attr(attr).map(|_| n.ints(attr, &[])).transpose();
                         }
-                        const_input(&consts, n, k)?.map(|t| t.i64s().map(<[i64]>::to_vec)).transpose()
+                        const_input(&consts, n, k)?
+                            .map(|t| t.i64s().map(<[i64]>::to_vec))
+                            .transpose()
                     };
-                    let starts = ints(1, "starts")?.ok_or_else(|| node_err(n, "starts must be constant"))?;
-                    let ends = ints(2, "ends")?.ok_or_else(|| node_err(n, "ends must be constant"))?;
-                    let axes = ints(3, "axes")?.unwrap_or_else(|| (0..starts.len() as i64).collect());
+                    let starts =
+                        ints(1, "starts")?.ok_or_else(|| node_err(n, "starts must be constant"))?;
+                    let ends =
+                        ints(2, "ends")?.ok_or_else(|| node_err(n, "ends must be constant"))?;
+                    let axes =
+                        ints(3, "axes")?.unwrap_or_else(|| (0..starts.len() as i64).collect());
                     let steps = if model.default_opset() < 10 { None } else { ints(4, "steps")? };
                     if steps.as_ref().is_some_and(|s| s.iter().any(|&s| s != 1)) {
                         return Err(node_err(n, "Slice steps other than 1 are not supported"));
@@ -591,10 +760,16 @@ impl Network {
                         match a {
                             2 | -2 => (s[0], e[0]) = (st, en),
                             3 | -1 => (s[1], e[1]) = (st, en),
-                            _ => return Err(node_err(n, "only spatial slicing (axes 2 and 3) is supported")),
+                            _ => {
+                                return Err(node_err(
+                                    n,
+                                    "only spatial slicing (axes 2 and 3) is supported",
+                                ));
+                            }
                         }
                     }
-                    net.nodes.push(Node { layer: Layer::Crop { starts: s, ends: e }, inputs: vec![x] });
+                    net.nodes
+                        .push(Node { layer: Layer::Crop { starts: s, ends: e }, inputs: vec![x] });
                 }
                 "Pad" => {
                     let x = value(&ids, n, 0)?;
@@ -602,36 +777,69 @@ impl Network {
                     let (pads, cval) = if model.default_opset() < 11 {
                         (n.ints("pads", &[])?, n.float("value", 0.0)?)
                     } else {
-                        let p = const_input(&consts, n, 1)?.ok_or_else(|| node_err(n, "pads must be a constant"))?.i64s()?.to_vec();
+                        let p = const_input(&consts, n, 1)?
+                            .ok_or_else(|| node_err(n, "pads must be a constant"))?
+                            .i64s()?
+                            .to_vec();
                         let v = match const_input(&consts, n, 2)? {
                             Some(t) => t.f32s()?.first().copied().unwrap_or(0.0),
                             None => 0.0,
                         };
                         if const_input(&consts, n, 3)?.is_some() {
-                            return Err(node_err(n, "the axes input is not supported; pad all four axes"));
+                            return Err(node_err(
+                                n,
+                                "the axes input is not supported; pad all four axes",
+                            ));
                         }
                         (p, v)
                     };
-                    let [0, 0, t, l, 0, 0, b, r] = pads.as_slice().try_into().unwrap_or([1; 8]) else {
-                        return Err(node_err(n, &format!("pads {pads:?}: only spatial padding of a 4-D tensor is supported")));
+                    let [0, 0, t, l, 0, 0, b, r] = pads.as_slice().try_into().unwrap_or([1; 8])
+                    else {
+                        return Err(node_err(
+                            n,
+                            &format!(
+                                "pads {pads:?}: only spatial padding of a 4-D tensor is supported"
+                            ),
+                        ));
                     };
-                    let pads = [t, l, b, r].map(|v| usize::try_from(v).ok().filter(|&v| v <= limits::MAX_PAD));
+                    let pads = [t, l, b, r]
+                        .map(|v| usize::try_from(v).ok().filter(|&v| v <= limits::MAX_PAD));
                     let [Some(t), Some(l), Some(b), Some(r)] = pads else {
-                        return Err(node_err(n, &format!("pads {:?}: each must be 0..={} (negative pads crop; use Slice)", [t, l, b, r], limits::MAX_PAD)));
+                        return Err(node_err(
+                            n,
+                            &format!(
+                                "pads {:?}: each must be 0..={} (negative pads crop; use Slice)",
+                                [t, l, b, r],
+                                limits::MAX_PAD
+                            ),
+                        ));
                     };
                     let mode = match mode.as_str() {
                         "constant" => PadMode::Constant(cval),
                         "edge" => PadMode::Edge,
-                        other => return Err(node_err(n, &format!("mode={other} is not supported (constant, edge)"))),
+                        other => {
+                            return Err(node_err(
+                                n,
+                                &format!("mode={other} is not supported (constant, edge)"),
+                            ));
+                        }
                     };
-                    net.nodes.push(Node { layer: Layer::Pad { pads: [t, l, b, r], mode }, inputs: vec![x] });
+                    net.nodes.push(Node {
+                        layer: Layer::Pad { pads: [t, l, b, r], mode },
+                        inputs: vec![x],
+                    });
                 }
                 "Resize" | "Upsample" => {
                     let x = value(&ids, n, 0)?;
                     let mode = match n.string("mode", "nearest")?.as_str() {
                         "nearest" => Upsample::Nearest,
                         "linear" | "bilinear" => Upsample::Bilinear,
-                        other => return Err(node_err(n, &format!("mode={other} is not supported; use nearest or linear"))),
+                        other => {
+                            return Err(node_err(
+                                n,
+                                &format!("mode={other} is not supported; use nearest or linear"),
+                            ));
+                        }
                     };
                     if n.op_type == "Resize" {
                         let ctm = n.string("coordinate_transformation_mode", "half_pixel")?;
@@ -642,26 +850,46 @@ impl Network {
                         // for outputs longer than one pixel, always the case for factor >= 2).
                         let ok = match mode {
                             Upsample::Nearest => ctm == "asymmetric" && nm == "floor",
-                            Upsample::Bilinear => ctm == "half_pixel" || ctm == "pytorch_half_pixel",
+                            Upsample::Bilinear => {
+                                ctm == "half_pixel" || ctm == "pytorch_half_pixel"
+                            }
                         };
                         if !ok {
                             return Err(node_err(
                                 n,
-                                &format!("coordinate_transformation_mode={ctm}, nearest_mode={nm}: only nearest asymmetric + floor, or linear half_pixel"),
+                                &format!(
+                                    "coordinate_transformation_mode={ctm}, nearest_mode={nm}: only nearest asymmetric + floor, or linear half_pixel"
+                                ),
                             ));
                         }
                     }
                     let scales_idx = if n.op_type == "Resize" { 2 } else { 1 };
                     let scales = const_input(&consts, n, scales_idx)?
                         .filter(|t| t.numel() > 0)
-                        .ok_or_else(|| node_err(n, "scales must be a constant (sizes are not supported)"))?
+                        .ok_or_else(|| {
+                            node_err(n, "scales must be a constant (sizes are not supported)")
+                        })?
                         .f32s()?
                         .to_vec();
                     let f = match scales.as_slice() {
-                        [1.0, 1.0, a, b] if a == b && (1.0..=MAX_UPSAMPLE as f32).contains(a) && a.fract() == 0.0 => *a as usize,
-                        _ => return Err(node_err(n, &format!("scales {scales:?}: only [1, 1, k, k] with integer k in 1..={MAX_UPSAMPLE}"))),
+                        [1.0, 1.0, a, b]
+                            if a == b
+                                && (1.0..=MAX_UPSAMPLE as f32).contains(a)
+                                && a.fract() == 0.0 =>
+                        {
+                            *a as usize
+                        }
+                        _ => {
+                            return Err(node_err(
+                                n,
+                                &format!(
+                                    "scales {scales:?}: only [1, 1, k, k] with integer k in 1..={MAX_UPSAMPLE}"
+                                ),
+                            ));
+                        }
                     };
-                    net.nodes.push(Node { layer: Layer::Upsample { factor: f, mode }, inputs: vec![x] });
+                    net.nodes
+                        .push(Node { layer: Layer::Upsample { factor: f, mode }, inputs: vec![x] });
                 }
                 "LpNormalization" => {
                     let x = value(&ids, n, 0)?;
@@ -688,11 +916,18 @@ impl Network {
     pub fn to_onnx(&self) -> OnnxModel {
         let mut g = OnnxGraph { name: self.name.clone(), ..Default::default() };
         let vname = |v: usize| if v == 0 { "image".to_string() } else { format!("v{v}") };
-        let int_t = |name: String, v: Vec<i64>| OnnxTensor { name, dims: vec![v.len() as i64], data: TensorData::I64(v) };
+        let int_t = |name: String, v: Vec<i64>| OnnxTensor {
+            name,
+            dims: vec![v.len() as i64],
+            data: TensorData::I64(v),
+        };
         for (i, n) in self.nodes.iter().enumerate() {
             let out = vname(i + 1);
             let ins: Vec<String> = n.inputs.iter().map(|&v| vname(v)).collect();
-            let mut node = |op: &str, inputs: Vec<String>, output: String, attributes: Vec<(String, AttrValue)>| {
+            let mut node = |op: &str,
+                            inputs: Vec<String>,
+                            output: String,
+                            attributes: Vec<(String, AttrValue)>| {
                 g.nodes.push(OnnxNode {
                     name: format!("n{}_{op}", i + 1),
                     op_type: op.into(),
@@ -723,18 +958,33 @@ impl Network {
                         node("Relu", vec![conv_out], out, vec![]);
                     }
                     let dims = c.weight.shape().iter().map(|&d| d as i64).collect();
-                    g.initializers.push(OnnxTensor { name: w, dims, data: TensorData::F32(c.weight.data().to_vec()) });
-                    g.initializers.push(OnnxTensor { name: b, dims: vec![c.bias.len() as i64], data: TensorData::F32(c.bias.clone()) });
+                    g.initializers.push(OnnxTensor {
+                        name: w,
+                        dims,
+                        data: TensorData::F32(c.weight.data().to_vec()),
+                    });
+                    g.initializers.push(OnnxTensor {
+                        name: b,
+                        dims: vec![c.bias.len() as i64],
+                        data: TensorData::F32(c.bias.clone()),
+                    });
                 }
                 Layer::Relu => node("Relu", ins, out, vec![]),
                 Layer::MaxPool(p) => node(
                     "MaxPool",
                     ins,
                     out,
-                    vec![("kernel_shape".into(), ints(&p.kernel)), ("strides".into(), ints(&p.stride)), ("pads".into(), ints(&p.pads))],
+                    vec![
+                        ("kernel_shape".into(), ints(&p.kernel)),
+                        ("strides".into(), ints(&p.stride)),
+                        ("pads".into(), ints(&p.pads)),
+                    ],
                 ),
                 Layer::Crop { starts, ends } => {
-                    let names: Vec<String> = ["starts", "ends", "axes"].iter().map(|s| format!("{s}{}", i + 1)).collect();
+                    let names: Vec<String> = ["starts", "ends", "axes"]
+                        .iter()
+                        .map(|s| format!("{s}{}", i + 1))
+                        .collect();
                     g.initializers.push(int_t(names[0].clone(), starts.to_vec()));
                     g.initializers.push(int_t(names[1].clone(), ends.to_vec()));
                     g.initializers.push(int_t(names[2].clone(), vec![2, 3]));
@@ -745,7 +995,11 @@ impl Network {
                 Layer::Upsample { factor, mode } => {
                     let s = format!("scales{}", i + 1);
                     let f = *factor as f32;
-                    g.initializers.push(OnnxTensor { name: s.clone(), dims: vec![4], data: TensorData::F32(vec![1.0, 1.0, f, f]) });
+                    g.initializers.push(OnnxTensor {
+                        name: s.clone(),
+                        dims: vec![4],
+                        data: TensorData::F32(vec![1.0, 1.0, f, f]),
+                    });
                     let text = |v: &str| AttrValue::String(v.as_bytes().to_vec());
                     let attributes = match mode {
                         Upsample::Nearest => vec![
@@ -753,7 +1007,10 @@ impl Network {
                             ("coordinate_transformation_mode".into(), text("asymmetric")),
                             ("nearest_mode".into(), text("floor")),
                         ],
-                        Upsample::Bilinear => vec![("mode".into(), text("linear")), ("coordinate_transformation_mode".into(), text("half_pixel"))],
+                        Upsample::Bilinear => vec![
+                            ("mode".into(), text("linear")),
+                            ("coordinate_transformation_mode".into(), text("half_pixel")),
+                        ],
                     };
                     node("Resize", vec![ins[0].clone(), String::new(), s], out, attributes);
                 }
@@ -766,24 +1023,42 @@ impl Network {
                     let mode_name = match mode {
                         PadMode::Constant(v) => {
                             let c = format!("pad_value{}", i + 1);
-                            g.initializers.push(OnnxTensor { name: c.clone(), dims: vec![], data: TensorData::F32(vec![*v]) });
+                            g.initializers.push(OnnxTensor {
+                                name: c.clone(),
+                                dims: vec![],
+                                data: TensorData::F32(vec![*v]),
+                            });
                             inputs.push(c);
                             "constant"
                         }
                         PadMode::Edge => "edge",
                     };
-                    node("Pad", inputs, out, vec![("mode".into(), AttrValue::String(mode_name.as_bytes().to_vec()))]);
+                    node(
+                        "Pad",
+                        inputs,
+                        out,
+                        vec![("mode".into(), AttrValue::String(mode_name.as_bytes().to_vec()))],
+                    );
                 }
-                Layer::L2Normalize => {
-                    node("LpNormalization", ins, out, vec![("axis".into(), AttrValue::Int(1)), ("p".into(), AttrValue::Int(2))])
-                }
+                Layer::L2Normalize => node(
+                    "LpNormalization",
+                    ins,
+                    out,
+                    vec![("axis".into(), AttrValue::Int(1)), ("p".into(), AttrValue::Int(2))],
+                ),
                 Layer::AvgPool(p) => node(
                     "AveragePool",
                     ins,
                     out,
-                    vec![("kernel_shape".into(), ints(&p.kernel)), ("strides".into(), ints(&p.stride)), ("pads".into(), ints(&[0; 4]))],
+                    vec![
+                        ("kernel_shape".into(), ints(&p.kernel)),
+                        ("strides".into(), ints(&p.stride)),
+                        ("pads".into(), ints(&[0; 4])),
+                    ],
                 ),
-                Layer::Softmax => node("Softmax", ins, out, vec![("axis".into(), AttrValue::Int(1))]),
+                Layer::Softmax => {
+                    node("Softmax", ins, out, vec![("axis".into(), AttrValue::Int(1))])
+                }
                 Layer::Sigmoid => node("Sigmoid", ins, out, vec![]),
                 Layer::Add => node("Add", ins, out, vec![]),
             }
@@ -798,9 +1073,22 @@ impl Network {
             outputs: vec!["features".into()],
             attributes: vec![],
         });
-        g.inputs.push(OnnxValueInfo { name: "image".into(), elem_type: 1, dims: vec![Some(1), Some(self.input_channels as i64), None, None] });
-        g.outputs.push(OnnxValueInfo { name: "features".into(), elem_type: 1, dims: vec![Some(1), None, None, None] });
-        OnnxModel { ir_version: 8, opsets: vec![(String::new(), 17)], producer_name: "uw-gpu".into(), graph: g }
+        g.inputs.push(OnnxValueInfo {
+            name: "image".into(),
+            elem_type: 1,
+            dims: vec![Some(1), Some(self.input_channels as i64), None, None],
+        });
+        g.outputs.push(OnnxValueInfo {
+            name: "features".into(),
+            elem_type: 1,
+            dims: vec![Some(1), None, None, None],
+        });
+        OnnxModel {
+            ir_version: 8,
+            opsets: vec![(String::new(), 17)],
+            producer_name: "uw-gpu".into(),
+            graph: g,
+        }
     }
 }
 
@@ -808,18 +1096,28 @@ fn node_err(n: &OnnxNode, msg: &str) -> Error {
     err(format!("node `{}` ({}): {msg}", n.name, n.op_type))
 }
 
-fn const_input<'a>(consts: &HashMap<&str, &'a OnnxTensor>, n: &OnnxNode, k: usize) -> Result<Option<&'a OnnxTensor>> {
+fn const_input<'a>(
+    consts: &HashMap<&str, &'a OnnxTensor>,
+    n: &OnnxNode,
+    k: usize,
+) -> Result<Option<&'a OnnxTensor>> {
     match n.inputs.get(k) {
         None => Ok(None),
         Some(name) if name.is_empty() => Ok(None),
-        Some(name) => consts.get(name.as_str()).copied().map(Some).ok_or_else(|| node_err(n, &format!("input `{name}` must be a constant"))),
+        Some(name) => consts
+            .get(name.as_str())
+            .copied()
+            .map(Some)
+            .ok_or_else(|| node_err(n, &format!("input `{name}` must be a constant"))),
     }
 }
 
 /// A two-value attribute (default `[1, 1]`), each in `1..=max`.
 fn pair(n: &OnnxNode, name: &str, max: usize) -> Result<[usize; 2]> {
     match n.ints(name, &[1, 1])?.as_slice() {
-        &[a, b] if (1..=max as i64).contains(&a) && (1..=max as i64).contains(&b) => Ok([a as usize, b as usize]),
+        &[a, b] if (1..=max as i64).contains(&a) && (1..=max as i64).contains(&b) => {
+            Ok([a as usize, b as usize])
+        }
         v => Err(node_err(n, &format!("{name} {v:?}: need two values in 1..={max}"))),
     }
 }
@@ -828,12 +1126,20 @@ fn pair(n: &OnnxNode, name: &str, max: usize) -> Result<[usize; 2]> {
 fn quad(n: &OnnxNode) -> Result<[usize; 4]> {
     let max = limits::MAX_PAD as i64;
     match n.ints("pads", &[0, 0, 0, 0])?.as_slice() {
-        &[a, b, c, d] if [a, b, c, d].iter().all(|v| (0..=max).contains(v)) => Ok([a, b, c, d].map(|v| v as usize)),
+        &[a, b, c, d] if [a, b, c, d].iter().all(|v| (0..=max).contains(v)) => {
+            Ok([a, b, c, d].map(|v| v as usize))
+        }
         v => Err(node_err(n, &format!("pads {v:?}: need four values in 0..={max}"))),
     }
 }
 
-fn random_conv(rng: &mut uw_core::rng::Rng, c_in: usize, c_out: usize, dilation: usize, relu: bool) -> Conv2d {
+fn random_conv(
+    rng: &mut uw_core::rng::Rng,
+    c_in: usize,
+    c_out: usize,
+    dilation: usize,
+    relu: bool,
+) -> Conv2d {
     // He-uniform keeps activations of a deep random ReLU stack in a sane range.
     let bound = (6.0 / (c_in * 9) as f64).sqrt();
     let weight = Tensor::from_fn([c_out, c_in, 3, 3], |_, _, _, _| rng.range(-bound, bound) as f32);

@@ -64,14 +64,19 @@ pub enum TensorData {
 impl OnnxTensor {
     /// Number of elements the dims describe (negative dims count as 0; saturating).
     pub fn numel(&self) -> usize {
-        self.dims.iter().map(|&d| usize::try_from(d).unwrap_or(0)).fold(1usize, usize::saturating_mul)
+        self.dims
+            .iter()
+            .map(|&d| usize::try_from(d).unwrap_or(0))
+            .fold(1usize, usize::saturating_mul)
     }
 
     /// The values as `f32`, or an error naming the tensor.
     pub fn f32s(&self) -> Result<&[f32]> {
         match &self.data {
             TensorData::F32(v) => Ok(v),
-            TensorData::I64(_) => Err(err(format!("tensor `{}` is integer where floats are needed", self.name))),
+            TensorData::I64(_) => {
+                Err(err(format!("tensor `{}` is integer where floats are needed", self.name)))
+            }
         }
     }
 
@@ -79,7 +84,9 @@ impl OnnxTensor {
     pub fn i64s(&self) -> Result<&[i64]> {
         match &self.data {
             TensorData::I64(v) => Ok(v),
-            TensorData::F32(_) => Err(err(format!("tensor `{}` is float where integers are needed", self.name))),
+            TensorData::F32(_) => {
+                Err(err(format!("tensor `{}` is float where integers are needed", self.name)))
+            }
         }
     }
 }
@@ -164,7 +171,10 @@ impl OnnxNode {
     }
 
     fn bad_attr(&self, name: &str, v: &AttrValue) -> Error {
-        err(format!("node `{}` ({}): attribute `{name}` has unexpected type {v:?}", self.name, self.op_type))
+        err(format!(
+            "node `{}` ({}): attribute `{name}` has unexpected type {v:?}",
+            self.name, self.op_type
+        ))
     }
 }
 
@@ -243,8 +253,10 @@ impl OnnxModel {
 
     /// Reads and parses a model file.
     pub fn load(path: &std::path::Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
-        Self::parse(&bytes).map_err(|e| Error::Format { path: path.to_path_buf(), reason: e.to_string() })
+        let bytes =
+            std::fs::read(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+        Self::parse(&bytes)
+            .map_err(|e| Error::Format { path: path.to_path_buf(), reason: e.to_string() })
     }
 
     /// Version of the default (`ai.onnx`) operator set, 0 if not imported.
@@ -398,7 +410,10 @@ fn parse_tensor(bytes: &[u8]) -> Result<OnnxTensor> {
     if let Some(r) = raw
         && Some(r.len()) != numel.checked_mul(elem_bytes)
     {
-        return Err(err(format!("tensor `{name}`: dims {dims:?} need {numel} values ({elem_bytes} bytes each), raw_data has {} bytes", r.len())));
+        return Err(err(format!(
+            "tensor `{name}`: dims {dims:?} need {numel} values ({elem_bytes} bytes each), raw_data has {} bytes",
+            r.len()
+        )));
     }
     let typed_len = match dtype {
         DT_FLOAT => floats.len(),
@@ -406,24 +421,39 @@ fn parse_tensor(bytes: &[u8]) -> Result<OnnxTensor> {
         _ => ints.len(),
     };
     if raw.is_none() && typed_len != numel {
-        return Err(err(format!("tensor `{name}`: dims {dims:?} need {numel} values, found {typed_len}")));
+        return Err(err(format!(
+            "tensor `{name}`: dims {dims:?} need {numel} values, found {typed_len}"
+        )));
     }
     let data = match dtype {
         DT_FLOAT => TensorData::F32(match raw {
-            Some(r) => r.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect(),
+            Some(r) => {
+                r.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
+            }
             None => floats,
         }),
         DT_DOUBLE => TensorData::F32(match raw {
-            Some(r) => r.chunks_exact(8).map(|c| f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]) as f32).collect(),
+            Some(r) => r
+                .chunks_exact(8)
+                .map(|c| {
+                    f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]) as f32
+                })
+                .collect(),
             None => doubles.into_iter().map(|v| v as f32).collect(),
         }),
         DT_INT64 => TensorData::I64(match raw {
-            Some(r) => r.chunks_exact(8).map(|c| i64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]])).collect(),
+            Some(r) => r
+                .chunks_exact(8)
+                .map(|c| i64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
+                .collect(),
             None => ints,
         }),
         // DT_INT32 (the only other type left).
         _ => TensorData::I64(match raw {
-            Some(r) => r.chunks_exact(4).map(|c| i64::from(i32::from_le_bytes([c[0], c[1], c[2], c[3]]))).collect(),
+            Some(r) => r
+                .chunks_exact(4)
+                .map(|c| i64::from(i32::from_le_bytes([c[0], c[1], c[2], c[3]])))
+                .collect(),
             // int32_data holds sign-extended varints; truncation restores negative values.
             None => ints.into_iter().map(|v| i64::from(v as i32)).collect(),
         }),
@@ -435,13 +465,21 @@ fn parse_tensor(bytes: &[u8]) -> Result<OnnxTensor> {
 /// exceeds [`limits::MAX_RANK`] or the count exceeds [`limits::MAX_TENSOR_ELEMENTS`].
 pub(crate) fn checked_numel(name: &str, dims: &[i64]) -> Result<usize> {
     if dims.len() > limits::MAX_RANK {
-        return Err(err(format!("tensor `{name}` has rank {}; at most {} is supported", dims.len(), limits::MAX_RANK)));
+        return Err(err(format!(
+            "tensor `{name}` has rank {}; at most {} is supported",
+            dims.len(),
+            limits::MAX_RANK
+        )));
     }
     let mut n = 1usize;
     for &d in dims {
-        let d = usize::try_from(d).map_err(|_| err(format!("tensor `{name}` has a negative dimension in {dims:?}")))?;
+        let d = usize::try_from(d)
+            .map_err(|_| err(format!("tensor `{name}` has a negative dimension in {dims:?}")))?;
         n = n.checked_mul(d).filter(|&n| n <= limits::MAX_TENSOR_ELEMENTS).ok_or_else(|| {
-            err(format!("tensor `{name}` with dims {dims:?} exceeds the loader's limit of {} elements", limits::MAX_TENSOR_ELEMENTS))
+            err(format!(
+                "tensor `{name}` with dims {dims:?} exceeds the loader's limit of {} elements",
+                limits::MAX_TENSOR_ELEMENTS
+            ))
         })?;
     }
     Ok(n)
@@ -457,13 +495,17 @@ fn parse_value_info(bytes: &[u8]) -> Result<OnnxValueInfo> {
                     if let Field { number: 1, value: Wire::Bytes(tensor_type) } = f? {
                         for f in Fields::new(tensor_type) {
                             match f? {
-                                Field { number: 1, value: Wire::Varint(v) } => vi.elem_type = v as i32,
+                                Field { number: 1, value: Wire::Varint(v) } => {
+                                    vi.elem_type = v as i32
+                                }
                                 Field { number: 2, value: Wire::Bytes(shape) } => {
                                     for f in Fields::new(shape) {
                                         if let Field { number: 1, value: Wire::Bytes(dim) } = f? {
                                             let mut d = None;
                                             for f in Fields::new(dim) {
-                                                if let Field { number: 1, value: Wire::Varint(v) } = f? {
+                                                if let Field { number: 1, value: Wire::Varint(v) } =
+                                                    f?
+                                                {
                                                     d = Some(v as i64);
                                                 }
                                             }
@@ -510,9 +552,8 @@ fn push_f32s(out: &mut Vec<f32>, w: Wire<'_>) -> Result<()> {
 fn push_f64s(out: &mut Vec<f64>, w: Wire<'_>) -> Result<()> {
     match w {
         Wire::Fixed64(v) => out.push(f64::from_bits(v)),
-        Wire::Bytes(b) if b.len() % 8 == 0 => {
-            out.extend(b.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes"))))
-        }
+        Wire::Bytes(b) if b.len() % 8 == 0 => out
+            .extend(b.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))),
         _ => return Err(err("double list with unexpected wire type or length")),
     }
     Ok(())
@@ -549,14 +590,22 @@ impl<'a> Fields<'a> {
         let number = key >> 3;
         let value = match key & 7 {
             0 => Wire::Varint(read_varint(&mut self.rest)?),
-            1 => Wire::Fixed64(u64::from_le_bytes(take(&mut self.rest, 8)?.try_into().expect("8 bytes"))),
+            1 => Wire::Fixed64(u64::from_le_bytes(
+                take(&mut self.rest, 8)?.try_into().expect("8 bytes"),
+            )),
             2 => {
                 let len = read_varint(&mut self.rest)?;
                 let len = usize::try_from(len).map_err(|_| truncated())?;
                 Wire::Bytes(take(&mut self.rest, len)?)
             }
-            5 => Wire::Fixed32(u32::from_le_bytes(take(&mut self.rest, 4)?.try_into().expect("4 bytes"))),
-            other => return Err(err(format!("protobuf: unsupported wire type {other} (field {number})"))),
+            5 => Wire::Fixed32(u32::from_le_bytes(
+                take(&mut self.rest, 4)?.try_into().expect("4 bytes"),
+            )),
+            other => {
+                return Err(err(format!(
+                    "protobuf: unsupported wire type {other} (field {number})"
+                )));
+            }
         };
         Ok(Field { number, value })
     }
@@ -766,10 +815,22 @@ mod tests {
                 name: "g".into(),
                 nodes: vec![node],
                 initializers: vec![
-                    OnnxTensor { name: "w".into(), dims: vec![2, 1, 1, 1], data: TensorData::F32(vec![0.5, -3.25]) },
-                    OnnxTensor { name: "i".into(), dims: vec![2], data: TensorData::I64(vec![-7, i64::MAX]) },
+                    OnnxTensor {
+                        name: "w".into(),
+                        dims: vec![2, 1, 1, 1],
+                        data: TensorData::F32(vec![0.5, -3.25]),
+                    },
+                    OnnxTensor {
+                        name: "i".into(),
+                        dims: vec![2],
+                        data: TensorData::I64(vec![-7, i64::MAX]),
+                    },
                 ],
-                inputs: vec![OnnxValueInfo { name: "x".into(), elem_type: 1, dims: vec![Some(1), Some(1), None, None] }],
+                inputs: vec![OnnxValueInfo {
+                    name: "x".into(),
+                    elem_type: 1,
+                    dims: vec![Some(1), Some(1), None, None],
+                }],
                 outputs: vec![OnnxValueInfo { name: "y".into(), elem_type: 1, dims: vec![] }],
             },
         };
@@ -780,7 +841,11 @@ mod tests {
     /// Property: a truncated file is an error, not a panic or a silently shorter graph.
     #[test]
     fn truncated_is_error() {
-        let model = OnnxModel { ir_version: 8, graph: OnnxGraph { name: "g".into(), ..Default::default() }, ..Default::default() };
+        let model = OnnxModel {
+            ir_version: 8,
+            graph: OnnxGraph { name: "g".into(), ..Default::default() },
+            ..Default::default()
+        };
         let bytes = model.encode();
         assert!(OnnxModel::parse(&bytes[..bytes.len() - 1]).is_err());
         assert!(OnnxModel::parse(b"not a model at all").is_err());

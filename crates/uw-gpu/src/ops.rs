@@ -63,17 +63,35 @@ impl Conv2d {
             return Err(invalid("conv.weight", format!("shape {ws:?} has an empty dimension")));
         }
         if self.stride.contains(&0) || self.dilation.contains(&0) {
-            return Err(invalid("conv", format!("stride {:?} and dilation {:?} must be >= 1", self.stride, self.dilation)));
+            return Err(invalid(
+                "conv",
+                format!("stride {:?} and dilation {:?} must be >= 1", self.stride, self.dilation),
+            ));
         }
         if ws[1] != shape[1] {
-            return Err(invalid("conv.weight", format!("expects {} input channels, input has {}", ws[1], shape[1])));
+            return Err(invalid(
+                "conv.weight",
+                format!("expects {} input channels, input has {}", ws[1], shape[1]),
+            ));
         }
         if self.bias.len() != ws[0] {
-            return Err(invalid("conv.bias", format!("needs {} values, has {}", ws[0], self.bias.len())));
+            return Err(invalid(
+                "conv.bias",
+                format!("needs {} values, has {}", ws[0], self.bias.len()),
+            ));
         }
         let [pt, pl, pb, pr] = self.pads;
-        let oh = window_output(shape[2], pt, pb, ws[2], self.stride[0], self.dilation[0], "conv rows")?;
-        let ow = window_output(shape[3], pl, pr, ws[3], self.stride[1], self.dilation[1], "conv columns")?;
+        let oh =
+            window_output(shape[2], pt, pb, ws[2], self.stride[0], self.dilation[0], "conv rows")?;
+        let ow = window_output(
+            shape[3],
+            pl,
+            pr,
+            ws[3],
+            self.stride[1],
+            self.dilation[1],
+            "conv columns",
+        )?;
         Ok([1, ws[0], oh, ow])
     }
 
@@ -88,14 +106,26 @@ impl Conv2d {
 
 /// Output length of a sliding window: `(len + p0 + p1 - (dil*(k-1) + 1)) / stride + 1`, with
 /// checked arithmetic (an error, never an overflow, for absurd parameters).
-pub(crate) fn window_output(len: usize, p0: usize, p1: usize, k: usize, stride: usize, dil: usize, what: &str) -> Result<usize> {
+pub(crate) fn window_output(
+    len: usize,
+    p0: usize,
+    p1: usize,
+    k: usize,
+    stride: usize,
+    dil: usize,
+    what: &str,
+) -> Result<usize> {
     let span = k.checked_sub(1).and_then(|k1| dil.checked_mul(k1)).and_then(|s| s.checked_add(1));
     let padded = len.checked_add(p0).and_then(|v| v.checked_add(p1));
     match (span, padded) {
-        (Some(span), Some(padded)) if padded >= span && stride > 0 => Ok((padded - span) / stride + 1),
+        (Some(span), Some(padded)) if padded >= span && stride > 0 => {
+            Ok((padded - span) / stride + 1)
+        }
         _ => Err(invalid(
             what,
-            format!("input of {len} (+{p0}+{p1} padding) is smaller than the window ({k} taps, dilation {dil}) or the stride is 0"),
+            format!(
+                "input of {len} (+{p0}+{p1} padding) is smaller than the window ({k} taps, dilation {dil}) or the stride is 0"
+            ),
         )),
     }
 }
@@ -122,11 +152,19 @@ pub struct BatchNorm {
 pub fn fold_batch_norm(conv: &Conv2d, bn: &BatchNorm) -> Result<Conv2d> {
     let o = conv.out_channels();
     if o == 0 {
-        return Err(invalid("conv.weight", "a conv with zero output channels cannot take a batch norm"));
+        return Err(invalid(
+            "conv.weight",
+            "a conv with zero output channels cannot take a batch norm",
+        ));
     }
-    for (name, v) in [("bn.gamma", &bn.gamma), ("bn.beta", &bn.beta), ("bn.mean", &bn.mean), ("bn.var", &bn.var)] {
+    for (name, v) in
+        [("bn.gamma", &bn.gamma), ("bn.beta", &bn.beta), ("bn.mean", &bn.mean), ("bn.var", &bn.var)]
+    {
         if v.len() != o {
-            return Err(invalid(name, format!("needs {o} values (conv output channels), has {}", v.len())));
+            return Err(invalid(
+                name,
+                format!("needs {o} values (conv output channels), has {}", v.len()),
+            ));
         }
     }
     let not_positive = |v: f32| {
@@ -134,7 +172,10 @@ pub fn fold_batch_norm(conv: &Conv2d, bn: &BatchNorm) -> Result<Conv2d> {
         s.is_nan() || s <= 0.0
     };
     if let Some((i, v)) = bn.var.iter().enumerate().find(|(_, v)| not_positive(**v)) {
-        return Err(invalid("bn.var", format!("var[{i}] + eps = {v} + {} is not positive", bn.eps)));
+        return Err(invalid(
+            "bn.var",
+            format!("var[{i}] + eps = {v} + {} is not positive", bn.eps),
+        ));
     }
     let mut out = conv.clone();
     let per_o = conv.weight.data().len() / o;
@@ -169,14 +210,25 @@ impl MaxPool {
     /// Output shape on an input of `shape`.
     pub fn output_shape(&self, shape: [usize; 4]) -> Result<[usize; 4]> {
         if self.kernel.contains(&0) || self.stride.contains(&0) {
-            return Err(invalid("pool", format!("kernel {:?} and stride {:?} must be >= 1", self.kernel, self.stride)));
+            return Err(invalid(
+                "pool",
+                format!("kernel {:?} and stride {:?} must be >= 1", self.kernel, self.stride),
+            ));
         }
-        if self.pads[0] >= self.kernel[0] || self.pads[2] >= self.kernel[0] || self.pads[1] >= self.kernel[1] || self.pads[3] >= self.kernel[1] {
-            return Err(invalid("pool.pads", format!("pads {:?} must be smaller than the window {:?}", self.pads, self.kernel)));
+        if self.pads[0] >= self.kernel[0]
+            || self.pads[2] >= self.kernel[0]
+            || self.pads[1] >= self.kernel[1]
+            || self.pads[3] >= self.kernel[1]
+        {
+            return Err(invalid(
+                "pool.pads",
+                format!("pads {:?} must be smaller than the window {:?}", self.pads, self.kernel),
+            ));
         }
         let [pt, pl, pb, pr] = self.pads;
         let oh = window_output(shape[2], pt, pb, self.kernel[0], self.stride[0], 1, "pool rows")?;
-        let ow = window_output(shape[3], pl, pr, self.kernel[1], self.stride[1], 1, "pool columns")?;
+        let ow =
+            window_output(shape[3], pl, pr, self.kernel[1], self.stride[1], 1, "pool columns")?;
         Ok([1, shape[1], oh, ow])
     }
 }
@@ -208,14 +260,20 @@ impl AvgPool {
     /// kernel or stride, or an input smaller than the window.
     pub fn output_shape(&self, shape: [usize; 4]) -> Result<[usize; 4]> {
         let (kmax, smax) = (crate::onnx::limits::MAX_KERNEL, crate::onnx::limits::MAX_STRIDE);
-        if self.kernel.iter().any(|k| !(1..=kmax).contains(k)) || self.stride.iter().any(|s| !(1..=smax).contains(s)) {
+        if self.kernel.iter().any(|k| !(1..=kmax).contains(k))
+            || self.stride.iter().any(|s| !(1..=smax).contains(s))
+        {
             return Err(invalid(
                 "avgpool",
-                format!("kernel {:?} must be 1..={kmax} and stride {:?} 1..={smax} on each axis", self.kernel, self.stride),
+                format!(
+                    "kernel {:?} must be 1..={kmax} and stride {:?} 1..={smax} on each axis",
+                    self.kernel, self.stride
+                ),
             ));
         }
         let oh = window_output(shape[2], 0, 0, self.kernel[0], self.stride[0], 1, "avgpool rows")?;
-        let ow = window_output(shape[3], 0, 0, self.kernel[1], self.stride[1], 1, "avgpool columns")?;
+        let ow =
+            window_output(shape[3], 0, 0, self.kernel[1], self.stride[1], 1, "avgpool columns")?;
         Ok([1, shape[1], oh, ow])
     }
 }
@@ -236,7 +294,10 @@ pub const MAX_UPSAMPLE: usize = 16;
 /// Output shape of upsampling `shape` by `factor` (1..=[`MAX_UPSAMPLE`]).
 pub fn upsample_output_shape(shape: [usize; 4], factor: usize) -> Result<[usize; 4]> {
     if factor == 0 || factor > MAX_UPSAMPLE {
-        return Err(invalid("factor", format!("upsampling factor must be 1..={MAX_UPSAMPLE}, got {factor}")));
+        return Err(invalid(
+            "factor",
+            format!("upsampling factor must be 1..={MAX_UPSAMPLE}, got {factor}"),
+        ));
     }
     Ok([1, shape[1], shape[2] * factor, shape[3] * factor])
 }
@@ -251,9 +312,18 @@ pub enum PadMode {
 }
 
 /// Checks a crop window `[y0, y0+h) x [x0, x0+w)` against `shape`.
-pub fn crop_output_shape(shape: [usize; 4], y0: usize, x0: usize, h: usize, w: usize) -> Result<[usize; 4]> {
+pub fn crop_output_shape(
+    shape: [usize; 4],
+    y0: usize,
+    x0: usize,
+    h: usize,
+    w: usize,
+) -> Result<[usize; 4]> {
     if h == 0 || w == 0 || y0.saturating_add(h) > shape[2] || x0.saturating_add(w) > shape[3] {
-        return Err(invalid("crop", format!("{w}x{h} at ({x0}, {y0}) does not fit in the {}x{} input", shape[3], shape[2])));
+        return Err(invalid(
+            "crop",
+            format!("{w}x{h} at ({x0}, {y0}) does not fit in the {}x{} input", shape[3], shape[2]),
+        ));
     }
     Ok([1, shape[1], h, w])
 }

@@ -74,7 +74,9 @@ impl OrtSearch {
 /// Whether `name` is the ONNX Runtime library (`libonnxruntime.so`, `libonnxruntime.so.1.32.0`;
 /// `libonnxruntime.dylib` on macOS, `onnxruntime.dll` on Windows), not a provider library.
 fn is_ort_library(name: &str) -> bool {
-    name.starts_with("libonnxruntime.so") || (name.starts_with("libonnxruntime") && name.ends_with(".dylib")) || name == "onnxruntime.dll"
+    name.starts_with("libonnxruntime.so")
+        || (name.starts_with("libonnxruntime") && name.ends_with(".dylib"))
+        || name == "onnxruntime.dll"
 }
 
 /// The library in `dir`, preferring the most specific (versioned) name.
@@ -83,7 +85,9 @@ fn library_in(dir: &Path) -> Option<PathBuf> {
         .ok()?
         .flatten()
         .map(|e| e.path())
-        .filter(|p| p.is_file() && p.file_name().and_then(|n| n.to_str()).is_some_and(is_ort_library))
+        .filter(|p| {
+            p.is_file() && p.file_name().and_then(|n| n.to_str()).is_some_and(is_ort_library)
+        })
         .collect();
     found.sort();
     found.pop()
@@ -95,7 +99,9 @@ fn library_in_venv(venv: &Path) -> Option<PathBuf> {
         .ok()?
         .flatten()
         .map(|e| e.path())
-        .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("python3")))
+        .filter(|p| {
+            p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("python3"))
+        })
         .collect();
     pythons.sort();
     pythons.iter().rev().find_map(|py| library_in(&py.join("site-packages/onnxruntime/capi")))
@@ -109,7 +115,10 @@ pub fn find_ort_library(s: &OrtSearch) -> Result<(PathBuf, OrtSource)> {
         } else {
             Err(Error::BackendUnavailable {
                 backend: "ort",
-                reason: format!("ORT_DYLIB_PATH={} is not a file; point it at libonnxruntime.so.* or unset it", p.display()),
+                reason: format!(
+                    "ORT_DYLIB_PATH={} is not a file; point it at libonnxruntime.so.* or unset it",
+                    p.display()
+                ),
             })
         };
     }
@@ -119,7 +128,10 @@ pub fn find_ort_library(s: &OrtSearch) -> Result<(PathBuf, OrtSource)> {
             if let Some(p) = library_in_venv(venv) {
                 return Ok((p, OrtSource::VirtualEnv));
             }
-            searched.push(format!("VIRTUAL_ENV={} (no onnxruntime wheel in lib/python3*/site-packages)", venv.display()));
+            searched.push(format!(
+                "VIRTUAL_ENV={} (no onnxruntime wheel in lib/python3*/site-packages)",
+                venv.display()
+            ));
         }
         None => searched.push("VIRTUAL_ENV (unset)".to_string()),
     }
@@ -145,7 +157,12 @@ pub fn find_ort_library(s: &OrtSearch) -> Result<(PathBuf, OrtSource)> {
         }
     }
     if let (Some(first), Some(last)) = (venvs.first(), venvs.last()) {
-        searched.push(format!("{} .venv directories from {} up to {}", venvs.len(), first.display(), last.display()));
+        searched.push(format!(
+            "{} .venv directories from {} up to {}",
+            venvs.len(),
+            first.display(),
+            last.display()
+        ));
     }
     Err(Error::OrtNotFound { searched: searched.join("; ") })
 }
@@ -182,11 +199,17 @@ mod session {
     /// The process-wide ONNX Runtime environment (ONNX Runtime allows one per process), with
     /// the library it was loaded from.
     pub fn environment() -> Result<&'static (Environment, PathBuf, OrtSource)> {
-        static ENV: OnceLock<std::result::Result<(Environment, PathBuf, OrtSource), String>> = OnceLock::new();
+        static ENV: OnceLock<std::result::Result<(Environment, PathBuf, OrtSource), String>> =
+            OnceLock::new();
         ENV.get_or_init(|| {
             let (lib, source) = ort_library().map_err(|e| e.to_string())?;
-            let builder = ort::init_from(&lib).map_err(|e| format!("loading {} (found via {}): {e}", lib.display(), source.describe()))?;
-            let env = builder.with_name("uw").build().map_err(|e| format!("creating the environment: {e}"))?;
+            let builder = ort::init_from(&lib).map_err(|e| {
+                format!("loading {} (found via {}): {e}", lib.display(), source.describe())
+            })?;
+            let env = builder
+                .with_name("uw")
+                .build()
+                .map_err(|e| format!("creating the environment: {e}"))?;
             Ok((env, lib, source))
         })
         .as_ref()
@@ -207,7 +230,9 @@ mod session {
 
     impl std::fmt::Debug for OrtSession {
         fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-            f.debug_struct("OrtSession").field("input_channels", &self.input_channels).finish_non_exhaustive()
+            f.debug_struct("OrtSession")
+                .field("input_channels", &self.input_channels)
+                .finish_non_exhaustive()
         }
     }
 
@@ -229,14 +254,23 @@ mod session {
         pub fn run(&mut self, x: &Tensor) -> Result<Tensor> {
             x.check_feature_map("input")?;
             if x.channels() != self.input_channels {
-                return Err(invalid("input", format!("the model takes {} channels, the input has {}", self.input_channels, x.channels())));
+                return Err(invalid(
+                    "input",
+                    format!(
+                        "the model takes {} channels, the input has {}",
+                        self.input_channels,
+                        x.channels()
+                    ),
+                ));
             }
             let input = TensorRef::from_array_view((x.shape(), x.data())).map_err(backend_err)?;
             let outputs = self.session.run(ort::inputs![input]).map_err(backend_err)?;
             let (shape, data) = outputs[0].try_extract_tensor::<f32>().map_err(backend_err)?;
             let dims: &[i64] = shape;
             let &[1, c, h, w] = dims else {
-                return Err(backend_err(format!("unexpected output shape {dims:?} (expected [1, C, H, W])")));
+                return Err(backend_err(format!(
+                    "unexpected output shape {dims:?} (expected [1, C, H, W])"
+                )));
             };
             Tensor::new([1, c as usize, h as usize, w as usize], data.to_vec())
         }

@@ -6,7 +6,8 @@
 //! row `Tile` geometry (`shaders/common/tile.wgsl`)), then the read-only inputs, then the output last.
 
 /// Shared snippets, `(path relative to shaders/, source)`.
-pub const COMMON: &[(&str, &str)] = &[("common/tile.wgsl", include_str!("../shaders/common/tile.wgsl"))];
+pub const COMMON: &[(&str, &str)] =
+    &[("common/tile.wgsl", include_str!("../shaders/common/tile.wgsl"))];
 
 /// Kernels, `(path relative to shaders/, source without the common snippets)`.
 pub const KERNELS: &[(&str, &str)] = &[

@@ -38,7 +38,10 @@ impl Tensor {
     }
 
     /// Tensor whose value at `(n, c, y, x)` is `f(n, c, y, x)`.
-    pub fn from_fn(shape: [usize; 4], mut f: impl FnMut(usize, usize, usize, usize) -> f32) -> Self {
+    pub fn from_fn(
+        shape: [usize; 4],
+        mut f: impl FnMut(usize, usize, usize, usize) -> f32,
+    ) -> Self {
         let mut data = Vec::with_capacity(shape.iter().product());
         for n in 0..shape[0] {
             for c in 0..shape[1] {
@@ -53,13 +56,21 @@ impl Tensor {
     }
 
     /// A batch-1 feature map `[1, c, h, w]` from a closure of `(c, y, x)`.
-    pub fn from_chw(c: usize, h: usize, w: usize, mut f: impl FnMut(usize, usize, usize) -> f32) -> Self {
+    pub fn from_chw(
+        c: usize,
+        h: usize,
+        w: usize,
+        mut f: impl FnMut(usize, usize, usize) -> f32,
+    ) -> Self {
         Self::from_fn([1, c, h, w], |_, c, y, x| f(c, y, x))
     }
 
     /// A one-channel feature map `[1, 1, h, w]` holding a grey image.
     pub fn from_image(img: &GreyImage) -> Self {
-        Self { shape: [1, 1, img.height() as usize, img.width() as usize], data: img.as_raw().clone() }
+        Self {
+            shape: [1, 1, img.height() as usize, img.width() as usize],
+            data: img.as_raw().clone(),
+        }
     }
 
     /// Shape `[n, c, h, w]`.

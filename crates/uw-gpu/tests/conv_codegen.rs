@@ -16,7 +16,10 @@ fn script_literals() -> Vec<String> {
     // The module docstring is the first literal.
     parts.remove(0);
     let header_at = py.find("HEADER = \"\"\"").expect("gen_conv.py defines HEADER");
-    assert!(py[..header_at].matches("\"\"\"").count() == 2, "HEADER must be the first literal after the docstring");
+    assert!(
+        py[..header_at].matches("\"\"\"").count() == 2,
+        "HEADER must be the first literal after the docstring"
+    );
     assert!(parts.len() >= 3, "gen_conv.py: expected HEADER and the two 3x3 replacement literals");
     parts
 }
@@ -34,7 +37,10 @@ fn format(template: &str, fields: &[(&str, String)]) -> String {
         } else if rest.starts_with('{') {
             let end = rest.find('}').expect("unclosed {field}");
             let name = &rest[1..end];
-            let v = fields.iter().find(|(n, _)| *n == name).unwrap_or_else(|| panic!("unknown field {{{name}}}"));
+            let v = fields
+                .iter()
+                .find(|(n, _)| *n == name)
+                .unwrap_or_else(|| panic!("unknown field {{{name}}}"));
             out.push_str(&v.1);
             rest = &rest[end + 1..];
         } else {
@@ -65,7 +71,9 @@ fn variants() -> Vec<(&'static str, u32, u32)> {
 fn tap(px: u32, cov: u32, indent: &str, ixe: &str, wbe: &str, sfx: &str) -> Vec<String> {
     let mut out = Vec::new();
     for p in 0..px {
-        out.push(format!("{indent}let v{p}{sfx} = vec4<f32>(ld(rbase, {ixe} + i32({p}u * STRIDE), row_ok));"));
+        out.push(format!(
+            "{indent}let v{p}{sfx} = vec4<f32>(ld(rbase, {ixe} + i32({p}u * STRIDE), row_ok));"
+        ));
     }
     for j in 0..cov {
         out.push(format!("{indent}let w{j}{sfx} = wts[{wbe} + {j}u];"));
@@ -96,21 +104,40 @@ fn generate(px: u32, cov: u32, uniform: bool, k3: bool) -> String {
             format!("(cb * p.cin * K * K + (ci * K + ky) * K + kx) * {cov}u"),
         )
     };
-    let accs: Vec<String> = (0..px).flat_map(|p| (0..cov).map(move |j| format!("    var a{p}_{j} = vec4<f32>(0.0);"))).collect();
+    let accs: Vec<String> = (0..px)
+        .flat_map(|p| (0..cov).map(move |j| format!("    var a{p}_{j} = vec4<f32>(0.0);")))
+        .collect();
     let mut body = tap(px, cov, "                ", "ix", "wb", "");
-    let mut stores: Vec<String> = (0..cov).map(|j| format!("    let b{j} = bias[cb * {cov}u + {j}u];")).collect();
+    let mut stores: Vec<String> =
+        (0..cov).map(|j| format!("    let b{j} = bias[cb * {cov}u + {j}u];")).collect();
     for p in 0..px {
         for j in 0..cov {
-            stores.push(format!("    st(ox0 + {p}u, oyl, (cb * {cov}u + {j}u) * 4u, a{p}_{j} + b{j});"));
+            stores.push(format!(
+                "    st(ox0 + {p}u, oyl, (cb * {cov}u + {j}u) * 4u, a{p}_{j} + b{j});"
+            ));
         }
     }
     let lits = script_literals();
     let mut src = lits[0].clone();
     if k3 {
         src = src.replace(&lits[1], &lits[2]);
-        src = src.replace("override K: u32 = 3u;      // kernel size", "const K: u32 = 3u;         // kernel size (this variant: 3x3 only)");
+        src = src.replace(
+            "override K: u32 = 3u;      // kernel size",
+            "const K: u32 = 3u;         // kernel size (this variant: 3x3 only)",
+        );
         wbexpr = wbexpr.replace(" + kx)", ")");
-        body = (0..3u32).flat_map(|kx| tap(px, cov, "            ", &format!("x0 + i32({kx}u * DIL)"), &format!("wb + {}u", kx * cov), &format!("_{kx}"))).collect();
+        body = (0..3u32)
+            .flat_map(|kx| {
+                tap(
+                    px,
+                    cov,
+                    "            ",
+                    &format!("x0 + i32({kx}u * DIL)"),
+                    &format!("wb + {}u", kx * cov),
+                    &format!("_{kx}"),
+                )
+            })
+            .collect();
     }
     let fields = [
         ("px", px.to_string()),
@@ -136,7 +163,12 @@ fn conv_dir() -> PathBuf {
 }
 
 fn wgsl_names(dir: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(dir).unwrap().flatten().filter_map(|e| e.file_name().into_string().ok()).filter(|n| n.ends_with(".wgsl")).collect();
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .filter_map(|e| e.file_name().into_string().ok())
+        .filter(|n| n.ends_with(".wgsl"))
+        .collect();
     v.sort();
     v
 }
@@ -149,17 +181,31 @@ fn committed_conv_kernels_equal_the_generator() {
     let mut want: Vec<String> = Vec::new();
     for (form, px, cov) in variants() {
         let name = format!("conv2d_{form}_p{px}c{cov}.wgsl");
-        let on_disk = std::fs::read_to_string(conv_dir().join(&name)).unwrap_or_else(|e| panic!("{name}: {e}; run `python3 gen_conv.py` in shaders/conv"));
+        let on_disk = std::fs::read_to_string(conv_dir().join(&name))
+            .unwrap_or_else(|e| panic!("{name}: {e}; run `python3 gen_conv.py` in shaders/conv"));
         let generated = generate(px, cov, form != "sw", form == "uw3");
         if on_disk != generated {
-            let line = on_disk.lines().zip(generated.lines()).position(|(a, b)| a != b).map_or(0, |i| i + 1);
-            panic!("{name} differs from gen_conv.py's output (first at line {line}); regenerate with `python3 gen_conv.py` in shaders/conv");
+            let line = on_disk
+                .lines()
+                .zip(generated.lines())
+                .position(|(a, b)| a != b)
+                .map_or(0, |i| i + 1);
+            panic!(
+                "{name} differs from gen_conv.py's output (first at line {line}); regenerate with `python3 gen_conv.py` in shaders/conv"
+            );
         }
-        assert!(uw_gpu::shaders::KERNELS.iter().any(|(p, _)| *p == format!("conv/{name}")), "{name} not in shaders::KERNELS");
+        assert!(
+            uw_gpu::shaders::KERNELS.iter().any(|(p, _)| *p == format!("conv/{name}")),
+            "{name} not in shaders::KERNELS"
+        );
         want.push(name);
     }
     want.sort();
-    assert_eq!(wgsl_names(&conv_dir()), want, "conv files on disk vs CONV_VARIANTS (delete unused ones, or add them to both)");
+    assert_eq!(
+        wgsl_names(&conv_dir()),
+        want,
+        "conv files on disk vs CONV_VARIANTS (delete unused ones, or add them to both)"
+    );
 }
 
 /// Where `python3` is installed: `gen_conv.py OUTDIR` writes exactly the committed files.
@@ -167,7 +213,10 @@ fn committed_conv_kernels_equal_the_generator() {
 fn python_generator_writes_the_committed_files() {
     let out = std::env::temp_dir().join(format!("uw-gen-conv-{}", std::process::id()));
     std::fs::create_dir_all(&out).unwrap();
-    let run = std::process::Command::new("python3").arg(conv_dir().join("gen_conv.py")).arg(&out).output();
+    let run = std::process::Command::new("python3")
+        .arg(conv_dir().join("gen_conv.py"))
+        .arg(&out)
+        .output();
     let Ok(run) = run else {
         eprintln!("SKIP: python3 not found; the Rust port above still checks the files");
         return;
@@ -176,7 +225,11 @@ fn python_generator_writes_the_committed_files() {
     let names = wgsl_names(&out);
     assert_eq!(names, wgsl_names(&conv_dir()));
     for n in names {
-        assert_eq!(std::fs::read(out.join(&n)).unwrap(), std::fs::read(conv_dir().join(&n)).unwrap(), "{n}");
+        assert_eq!(
+            std::fs::read(out.join(&n)).unwrap(),
+            std::fs::read(conv_dir().join(&n)).unwrap(),
+            "{n}"
+        );
     }
     std::fs::remove_dir_all(&out).unwrap();
 }
@@ -189,12 +242,21 @@ fn dot_global_kernel_equals_its_generator() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders/cost");
     let out = std::env::temp_dir().join(format!("uw-gen-dot-{}", std::process::id()));
     std::fs::create_dir_all(&out).unwrap();
-    let Ok(run) = std::process::Command::new("python3").arg(dir.join("gen_dot_global.py")).arg(&out).output() else {
+    let Ok(run) =
+        std::process::Command::new("python3").arg(dir.join("gen_dot_global.py")).arg(&out).output()
+    else {
         eprintln!("SKIP: python3 not found");
         return;
     };
-    assert!(run.status.success(), "gen_dot_global.py failed: {}", String::from_utf8_lossy(&run.stderr));
+    assert!(
+        run.status.success(),
+        "gen_dot_global.py failed: {}",
+        String::from_utf8_lossy(&run.stderr)
+    );
     let generated = std::fs::read_to_string(out.join("dot_global.wgsl")).unwrap();
     std::fs::remove_dir_all(&out).ok();
-    assert!(generated == std::fs::read_to_string(dir.join("dot_global.wgsl")).unwrap(), "shaders/cost/dot_global.wgsl differs from gen_dot_global.py's output; regenerate with `python3 gen_dot_global.py` in shaders/cost");
+    assert!(
+        generated == std::fs::read_to_string(dir.join("dot_global.wgsl")).unwrap(),
+        "shaders/cost/dot_global.wgsl differs from gen_dot_global.py's output; regenerate with `python3 gen_dot_global.py` in shaders/cost"
+    );
 }

@@ -38,11 +38,28 @@ fn conv_box_sums() {
 fn conv_matches_direct_definition() {
     let mut r = Rng(3);
     let x = r.tensor([1, 2, 7, 9]);
-    for (stride, dil, pads) in [([1, 1], [1, 1], [1, 1, 1, 1]), ([2, 1], [1, 2], [0, 2, 1, 0]), ([1, 3], [2, 2], [2, 0, 2, 3])] {
-        let c = Conv2d { weight: r.tensor([3, 2, 3, 2]), bias: vec![0.1, -0.2, 0.3], stride, dilation: dil, pads, relu: false };
+    for (stride, dil, pads) in [
+        ([1, 1], [1, 1], [1, 1, 1, 1]),
+        ([2, 1], [1, 2], [0, 2, 1, 0]),
+        ([1, 3], [2, 2], [2, 0, 2, 3]),
+    ] {
+        let c = Conv2d {
+            weight: r.tensor([3, 2, 3, 2]),
+            bias: vec![0.1, -0.2, 0.3],
+            stride,
+            dilation: dil,
+            pads,
+            relu: false,
+        };
         let y = cpu::conv2d(&x, &c).unwrap();
         let [_, _, oh, ow] = y.shape();
-        assert_eq!([oh, ow], [(7 + pads[0] + pads[2] - (2 * dil[0] + 1)) / stride[0] + 1, (9 + pads[1] + pads[3] - (dil[1] + 1)) / stride[1] + 1]);
+        assert_eq!(
+            [oh, ow],
+            [
+                (7 + pads[0] + pads[2] - (2 * dil[0] + 1)) / stride[0] + 1,
+                (9 + pads[1] + pads[3] - (dil[1] + 1)) / stride[1] + 1
+            ]
+        );
         for o in 0..3 {
             for oy in 0..oh {
                 for ox in 0..ow {
@@ -53,13 +70,17 @@ fn conv_matches_direct_definition() {
                                 let iy = (oy * stride[0] + ky * dil[0]) as isize - pads[0] as isize;
                                 let ix = (ox * stride[1] + kx * dil[1]) as isize - pads[1] as isize;
                                 if iy >= 0 && ix >= 0 && (iy as usize) < 7 && (ix as usize) < 9 {
-                                    s += c.weight.data()[((o * 2 + i) * 3 + ky) * 2 + kx] * x.at(i, iy as usize, ix as usize);
+                                    s += c.weight.data()[((o * 2 + i) * 3 + ky) * 2 + kx]
+                                        * x.at(i, iy as usize, ix as usize);
                                 }
                             }
                         }
                     }
                     let got = y.at(o, oy, ox);
-                    assert!((got - s).abs() <= 1e-5, "{stride:?} {dil:?} {pads:?} at {o},{oy},{ox}: {got} vs {s}");
+                    assert!(
+                        (got - s).abs() <= 1e-5,
+                        "{stride:?} {dil:?} {pads:?} at {o},{oy},{ox}: {got} vs {s}"
+                    );
                 }
             }
         }
@@ -71,9 +92,17 @@ fn conv_matches_direct_definition() {
 #[test]
 fn batch_norm_folding_is_exact() {
     let x = t(3, 6, 7, |c, y, x| ((c * 31 + y * 7 + x * 3) % 11) as f32 / 5.0 - 1.0);
-    let w = Tensor::from_fn([4, 3, 3, 3], |o, i, y, x| ((o * 5 + i * 3 + y * 2 + x) % 7) as f32 / 3.0 - 1.0);
+    let w = Tensor::from_fn([4, 3, 3, 3], |o, i, y, x| {
+        ((o * 5 + i * 3 + y * 2 + x) % 7) as f32 / 3.0 - 1.0
+    });
     let conv = Conv2d::same(w, vec![0.1, -0.2, 0.3, 0.0], 1, false);
-    let bn = BatchNorm { gamma: vec![1.5, 0.5, -1.0, 2.0], beta: vec![0.0, 1.0, -0.5, 0.25], mean: vec![0.1, 0.2, -0.3, 0.0], var: vec![1.0, 0.25, 4.0, 0.01], eps: 1e-5 };
+    let bn = BatchNorm {
+        gamma: vec![1.5, 0.5, -1.0, 2.0],
+        beta: vec![0.0, 1.0, -0.5, 0.25],
+        mean: vec![0.1, 0.2, -0.3, 0.0],
+        var: vec![1.0, 0.25, 4.0, 0.01],
+        eps: 1e-5,
+    };
     let plain = cpu::conv2d(&x, &conv).unwrap();
     let hw = plain.height() * plain.width();
     let mut want = plain.clone();
@@ -86,7 +115,9 @@ fn batch_norm_folding_is_exact() {
     let folded = cpu::conv2d(&x, &fold_batch_norm(&conv, &bn).unwrap()).unwrap();
     assert!(folded.max_abs_diff(&want) <= 1e-5, "diff {}", folded.max_abs_diff(&want));
     assert!(fold_batch_norm(&conv, &BatchNorm { gamma: vec![1.0], ..bn.clone() }).is_err());
-    let e = fold_batch_norm(&conv, &BatchNorm { var: vec![1.0, -1.0, 1.0, 1.0], ..bn }).unwrap_err().to_string();
+    let e = fold_batch_norm(&conv, &BatchNorm { var: vec![1.0, -1.0, 1.0, 1.0], ..bn })
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("bn.var"), "{e}");
 }
 
@@ -107,10 +138,15 @@ fn upsampling_values() {
 fn pool_crop_pad_norm_values() {
     let x = t(1, 3, 4, |_, y, x| (y * 4 + x) as f32);
     assert_eq!(cpu::max_pool(&x, &MaxPool::k2(2)).unwrap().data(), &[5.0, 7.0]);
-    assert_eq!(cpu::max_pool(&x, &MaxPool::k2(1)).unwrap().data(), &[5.0, 6.0, 7.0, 9.0, 10.0, 11.0]);
+    assert_eq!(
+        cpu::max_pool(&x, &MaxPool::k2(1)).unwrap().data(),
+        &[5.0, 6.0, 7.0, 9.0, 10.0, 11.0]
+    );
     // Padding top/left by 1 with a 2x2 window: output (y, x) is the max of rows y-1..y, cols x-1..x.
     let neg = t(1, 3, 4, |_, y, x| -((y * 4 + x) as f32));
-    let padded = cpu::max_pool(&neg, &MaxPool { kernel: [2, 2], stride: [1, 1], pads: [1, 1, 0, 0] }).unwrap();
+    let padded =
+        cpu::max_pool(&neg, &MaxPool { kernel: [2, 2], stride: [1, 1], pads: [1, 1, 0, 0] })
+            .unwrap();
     assert_eq!(padded.shape(), [1, 1, 3, 4]);
     assert_eq!(padded.at(0, 0, 0), 0.0, "the only real pixel of the corner window is (0,0) = -0");
     assert_eq!(padded.at(0, 2, 3), -6.0, "max of -6, -7, -10, -11");
@@ -149,7 +185,10 @@ fn cost_volume_layout_and_invalid_entries() {
     let right = t(1, h, w, |_, _, x| x as f32);
     let spec = CostVolumeSpec {
         similarity: Similarity::Dot,
-        range: DisparityRange::PerPixel { min: vec![1; h * w], max: (0..h * w).map(|p| if p == 5 { 2 } else { 3 }).collect() },
+        range: DisparityRange::PerPixel {
+            min: vec![1; h * w],
+            max: (0..h * w).map(|p| if p == 5 { 2 } else { 3 }).collect(),
+        },
         direction: Direction::LeftToRight,
     };
     let out = cpu::match_features(&left, &right, &spec, true).unwrap();
@@ -163,7 +202,12 @@ fn cost_volume_layout_and_invalid_entries() {
     // Pixel x=0 has no partner at all.
     assert_eq!((out.wta.disparity[0], out.wta.cost[0]), (f32::INFINITY, INVALID));
     // Right-to-left: right pixel x meets left x + d.
-    let rl = cpu::cost_volume(&left, &right, &CostVolumeSpec { direction: Direction::RightToLeft, ..spec }).unwrap();
+    let rl = cpu::cost_volume(
+        &left,
+        &right,
+        &CostVolumeSpec { direction: Direction::RightToLeft, ..spec },
+    )
+    .unwrap();
     assert_eq!(rl.pixel(5, 0), &[-30.0, -35.0, INVALID]);
     assert_eq!(rl.pixel(6, 0), &[-42.0, INVALID, INVALID]);
 }
@@ -176,15 +220,31 @@ fn dot_wta_recovers_shift() {
     let mut r = Rng(1);
     let base = r.tensor([1, 8, 4, 23]);
     // right(x) = left(x + 3): left pixel x is right pixel x - 3.
-    let left = cpu::l2_normalize(&Tensor::from_chw(8, 4, 20, |c, y, x| base.at(c, y, x)), L2_EPS).unwrap();
-    let right = cpu::l2_normalize(&Tensor::from_chw(8, 4, 20, |c, y, x| base.at(c, y, x + 3)), L2_EPS).unwrap();
-    let spec = CostVolumeSpec { similarity: Similarity::Dot, range: DisparityRange::zero_to(6), direction: Direction::LeftToRight };
+    let left =
+        cpu::l2_normalize(&Tensor::from_chw(8, 4, 20, |c, y, x| base.at(c, y, x)), L2_EPS).unwrap();
+    let right =
+        cpu::l2_normalize(&Tensor::from_chw(8, 4, 20, |c, y, x| base.at(c, y, x + 3)), L2_EPS)
+            .unwrap();
+    let spec = CostVolumeSpec {
+        similarity: Similarity::Dot,
+        range: DisparityRange::zero_to(6),
+        direction: Direction::LeftToRight,
+    };
     let vl = cpu::cost_volume(&left, &right, &spec).unwrap();
-    let vr = cpu::cost_volume(&left, &right, &CostVolumeSpec { direction: Direction::RightToLeft, ..spec }).unwrap();
+    let vr = cpu::cost_volume(
+        &left,
+        &right,
+        &CostVolumeSpec { direction: Direction::RightToLeft, ..spec },
+    )
+    .unwrap();
     let (wl, wr) = (vl.wta(), vr.wta());
     for y in 0..4 {
         for x in 3..20 {
-            assert!((wl.disparity[y * 20 + x] - 3.0).abs() <= 0.5, "left ({x},{y}): {}", wl.disparity[y * 20 + x]);
+            assert!(
+                (wl.disparity[y * 20 + x] - 3.0).abs() <= 0.5,
+                "left ({x},{y}): {}",
+                wl.disparity[y * 20 + x]
+            );
             assert!((wl.cost[y * 20 + x] + 1.0).abs() <= 1e-5, "cosine of identical vectors is 1");
         }
         for x in 0..17 {
@@ -208,12 +268,20 @@ fn mlp_volume_matches_unsplit_head() {
     sig.output = HeadOutput::Sigmoid;
     for head in [sig, MlpHead::random(c, 1, 1, 2)] {
         for dir in [Direction::LeftToRight, Direction::RightToLeft] {
-            let spec = CostVolumeSpec { similarity: Similarity::Mlp(head.clone()), range: DisparityRange::Global { min: -1, max: 3 }, direction: dir };
+            let spec = CostVolumeSpec {
+                similarity: Similarity::Mlp(head.clone()),
+                range: DisparityRange::Global { min: -1, max: 3 },
+                direction: dir,
+            };
             let v = cpu::cost_volume(&left, &right, &spec).unwrap();
             for y in 0..h {
                 for x in 0..w {
                     for d in -1..=3i32 {
-                        let (xl, xr) = if dir == Direction::LeftToRight { (x as i32, x as i32 - d) } else { (x as i32 + d, x as i32) };
+                        let (xl, xr) = if dir == Direction::LeftToRight {
+                            (x as i32, x as i32 - d)
+                        } else {
+                            (x as i32 + d, x as i32)
+                        };
                         let got = v.at(x, y, d);
                         if xl < 0 || xr < 0 || xl >= w as i32 || xr >= w as i32 {
                             assert_eq!(got, INVALID);
@@ -222,7 +290,10 @@ fn mlp_volume_matches_unsplit_head() {
                         let lv: Vec<f32> = (0..c).map(|i| left.at(i, y, xl as usize)).collect();
                         let rv: Vec<f32> = (0..c).map(|i| right.at(i, y, xr as usize)).collect();
                         let want = -head.eval(&lv, &rv);
-                        assert!((got - want).abs() <= 1e-5, "{dir:?} ({x},{y}) d={d}: {got} vs {want}");
+                        assert!(
+                            (got - want).abs() <= 1e-5,
+                            "{dir:?} ({x},{y}) d={d}: {got} vs {want}"
+                        );
                     }
                 }
             }
@@ -231,9 +302,19 @@ fn mlp_volume_matches_unsplit_head() {
     // The linear head as a network on the concatenation.
     let head = MlpHead::random(c, 6, 3, 4);
     let net = head.to_network().unwrap();
-    let v = cpu::cost_volume(&left, &right, &CostVolumeSpec { similarity: Similarity::Mlp(head), range: DisparityRange::zero_to(4), direction: Direction::LeftToRight }).unwrap();
+    let v = cpu::cost_volume(
+        &left,
+        &right,
+        &CostVolumeSpec {
+            similarity: Similarity::Mlp(head),
+            range: DisparityRange::zero_to(4),
+            direction: Direction::LeftToRight,
+        },
+    )
+    .unwrap();
     for d in 0..4usize {
-        let shifted = Tensor::from_chw(c, h, w, |ch, y, x| if x >= d { right.at(ch, y, x - d) } else { 0.0 });
+        let shifted =
+            Tensor::from_chw(c, h, w, |ch, y, x| if x >= d { right.at(ch, y, x - d) } else { 0.0 });
         let s = cpu::forward(&net, &cpu::concat(&[&left, &shifted]).unwrap()).unwrap();
         for y in 0..h {
             for x in d..w {
@@ -253,7 +334,11 @@ fn cpu_backend_runs() {
     let img = common::image(16, 12, 1);
     let f = ex.extract(&img).unwrap();
     assert_eq!(f, cpu::forward(&net, &img).unwrap());
-    let spec = CostVolumeSpec { similarity: Similarity::Dot, range: DisparityRange::zero_to(4), direction: Direction::LeftToRight };
+    let spec = CostVolumeSpec {
+        similarity: Similarity::Dot,
+        range: DisparityRange::zero_to(4),
+        direction: Direction::LeftToRight,
+    };
     assert_eq!(ex.cost_volume(&f, &f, &spec).unwrap(), cpu::cost_volume(&f, &f, &spec).unwrap());
 }
 
@@ -273,7 +358,13 @@ fn backend_names() {
 #[test]
 fn disparity_range_limits() {
     assert_eq!(DisparityRange::Global { min: -2, max: 5 }.expand(1, 1).unwrap().2, 8);
-    assert!(DisparityRange::Global { min: 0, max: 5000 }.expand(1, 1).unwrap_err().to_string().contains("4096"));
+    assert!(
+        DisparityRange::Global { min: 0, max: 5000 }
+            .expand(1, 1)
+            .unwrap_err()
+            .to_string()
+            .contains("4096")
+    );
     assert!(DisparityRange::Global { min: i32::MIN, max: i32::MAX }.expand(1, 1).is_err());
     assert!(DisparityRange::Global { min: 3, max: 2 }.expand(1, 1).is_err());
     let m = DisparityRange::from_mask(0, 3, &[true, false]);
@@ -331,7 +422,11 @@ fn avg_pool_of_a_ramp() {
     let q = cpu::avg_pool(&x, &AvgPool { kernel: [3, 3], stride: [1, 1] }).unwrap();
     assert_eq!(q.shape(), [1, 2, 3, 5]);
     assert_eq!(q.at(0, 1, 2), x.at(0, 2, 3));
-    for bad in [AvgPool { kernel: [0, 2], stride: [2, 2] }, AvgPool { kernel: [2, 2], stride: [17, 1] }, AvgPool { kernel: [32, 2], stride: [1, 1] }] {
+    for bad in [
+        AvgPool { kernel: [0, 2], stride: [2, 2] },
+        AvgPool { kernel: [2, 2], stride: [17, 1] },
+        AvgPool { kernel: [32, 2], stride: [1, 1] },
+    ] {
         let e = cpu::avg_pool(&x, &bad).unwrap_err().to_string();
         assert!(e.contains("1..=31") && e.contains("1..=16"), "{e}");
     }
@@ -367,7 +462,10 @@ fn forward_residual_add() {
     let net = Network {
         name: "res".into(),
         input_channels: 3,
-        nodes: vec![Node { layer: Layer::Conv(conv.clone()), inputs: vec![0] }, Node { layer: Layer::Add, inputs: vec![0, 1] }],
+        nodes: vec![
+            Node { layer: Layer::Conv(conv.clone()), inputs: vec![0] },
+            Node { layer: Layer::Add, inputs: vec![0, 1] },
+        ],
         output: 2,
         onnx: None,
     };

@@ -12,8 +12,12 @@ fn pair(w: usize, h: usize, shift: usize, seed: u64) -> (GreyImage, GreyImage) {
     let mut rng = uw_core::rng::Rng::new(seed);
     let ww = w + shift;
     let scene: Vec<f32> = (0..ww * h).map(|_| rng.uniform() as f32).collect();
-    let left = GreyImage::from_fn(w as u32, h as u32, |x, y| image::Luma([scene[y as usize * ww + x as usize]]));
-    let right = GreyImage::from_fn(w as u32, h as u32, |x, y| image::Luma([scene[y as usize * ww + x as usize + shift]]));
+    let left = GreyImage::from_fn(w as u32, h as u32, |x, y| {
+        image::Luma([scene[y as usize * ww + x as usize]])
+    });
+    let right = GreyImage::from_fn(w as u32, h as u32, |x, y| {
+        image::Luma([scene[y as usize * ww + x as usize + shift]])
+    });
     (left, right)
 }
 
@@ -27,7 +31,8 @@ fn pair(w: usize, h: usize, shift: usize, seed: u64) -> (GreyImage, GreyImage) {
 fn convention_on_the_cpu_backend() {
     let (w, h, shift) = (48, 20, 5);
     let (left, right) = pair(w, h, shift, 3);
-    let net = StereoNet { features: Network::mc_cnn_fast(1, 16, 3, 7), similarity: Similarity::Dot };
+    let net =
+        StereoNet { features: Network::mc_cnn_fast(1, 16, 3, 7), similarity: Similarity::Dot };
     let mut m = LearnedMatcher::new(net, Backend::Cpu).unwrap();
     let range = DisparityRange::Global { min: 2, max: 9 };
     let v = m.cost_volume(&left, &right, &range, Direction::LeftToRight).unwrap();
@@ -49,7 +54,10 @@ fn convention_on_the_cpu_backend() {
     let inside: Vec<usize> = (0..h).flat_map(|y| (9..w).map(move |x| y * w + x)).collect();
     let hits = inside.iter().filter(|&&p| (wta.disparity[p] - shift as f32).abs() <= 0.5).count();
     assert!(hits as f64 >= 0.95 * inside.len() as f64, "{hits} of {}", inside.len());
-    assert!(wta.disparity_image().get_pixel(1, 0).0[0].is_infinite(), "no partner for any d at x = 1");
+    assert!(
+        wta.disparity_image().get_pixel(1, 0).0[0].is_infinite(),
+        "no partner for any d at x = 1"
+    );
     let (fl, fr) = m.features(&left, &right).unwrap();
     assert_eq!(m.cost_volume_of_features(&fl, &fr, &range, Direction::LeftToRight).unwrap(), v);
 }
@@ -62,7 +70,11 @@ fn per_pixel_ranges_and_directions() {
     let (w, h) = (24, 6);
     let (left, right) = pair(w, h, 3, 4);
     let net = StereoNet::random(Matcher::McCnnFast, 1);
-    let mut m = LearnedMatcher::new(StereoNet { features: Network::mc_cnn_fast(1, 8, 2, 1), ..net }, Backend::Cpu).unwrap();
+    let mut m = LearnedMatcher::new(
+        StereoNet { features: Network::mc_cnn_fast(1, 8, 2, 1), ..net },
+        Backend::Cpu,
+    )
+    .unwrap();
     let min: Vec<i32> = (0..w * h).map(|p| (p % 4) as i32).collect();
     let max: Vec<i32> = (0..w * h).map(|p| if p == 30 { -1 } else { (p % 4) as i32 + 3 }).collect();
     let range = DisparityRange::PerPixel { min: min.clone(), max };
@@ -81,7 +93,11 @@ fn per_pixel_ranges_and_directions() {
             }
             let p = y * w + x;
             if p != 30 {
-                assert_eq!(v.at(x, y, min[p]), l.at(x, y, min[p]), "per-pixel entry 0 is disparity dmin");
+                assert_eq!(
+                    v.at(x, y, min[p]),
+                    l.at(x, y, min[p]),
+                    "per-pixel entry 0 is disparity dmin"
+                );
             }
         }
     }
@@ -96,15 +112,24 @@ fn backends_give_the_cpu_volume() {
     let feat = std::fs::read(common::data("ms-cnn-fcn.onnx")).unwrap();
     let head = std::fs::read(common::data("ms-cnn-fcn-head.onnx")).unwrap();
     let from_bytes = StereoNet::from_onnx_bytes(&feat, Some(&head)).unwrap();
-    let from_files = StereoNet::from_onnx_files(&common::data("ms-cnn-fcn.onnx"), Some(&common::data("ms-cnn-fcn-head.onnx"))).unwrap();
+    let from_files = StereoNet::from_onnx_files(
+        &common::data("ms-cnn-fcn.onnx"),
+        Some(&common::data("ms-cnn-fcn-head.onnx")),
+    )
+    .unwrap();
     assert_eq!(from_bytes.similarity, from_files.similarity);
     assert_eq!(from_bytes.features.nodes, from_files.features.nodes);
     let (left, right) = pair(40, 12, 4, 9);
     let range = DisparityRange::Global { min: 0, max: 7 };
-    let want = LearnedMatcher::new(from_bytes.clone(), Backend::Cpu).unwrap().match_images(&left, &right, &range, Direction::LeftToRight, true).unwrap();
+    let want = LearnedMatcher::new(from_bytes.clone(), Backend::Cpu)
+        .unwrap()
+        .match_images(&left, &right, &range, Direction::LeftToRight, true)
+        .unwrap();
     let wv = want.volume.as_ref().unwrap();
     let mut backends = vec![];
-    if cfg!(feature = "wgpu") && common::required("Vulkan adapter", uw_gpu::adapter_info()).is_some() {
+    if cfg!(feature = "wgpu")
+        && common::required("Vulkan adapter", uw_gpu::adapter_info()).is_some()
+    {
         backends.push(Backend::Wgpu);
     }
     #[cfg(feature = "ort")]
@@ -123,7 +148,10 @@ fn backends_give_the_cpu_volume() {
             let mut cell: Vec<f32> = wv.data[p * 8..(p + 1) * 8].to_vec();
             cell.sort_by(f32::total_cmp);
             if cell[1] - cell[0] > 1e-3 {
-                assert!((got.wta.disparity[p] - want.wta.disparity[p]).abs() <= 1e-3, "{b}: pixel {p}");
+                assert!(
+                    (got.wta.disparity[p] - want.wta.disparity[p]).abs() <= 1e-3,
+                    "{b}: pixel {p}"
+                );
             }
         }
     }
@@ -137,7 +165,10 @@ fn bad_inputs_are_errors() {
     let mut m = LearnedMatcher::new(net, Backend::Cpu).unwrap();
     let (a, _) = pair(10, 8, 1, 1);
     let (b, _) = pair(11, 8, 1, 1);
-    let e = m.cost_volume(&a, &b, &DisparityRange::zero_to(4), Direction::LeftToRight).unwrap_err().to_string();
+    let e = m
+        .cost_volume(&a, &b, &DisparityRange::zero_to(4), Direction::LeftToRight)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("`right`"), "{e}");
     let rgb = Network::mc_cnn_fast(3, 4, 1, 1).to_onnx().encode();
     let e = StereoNet::from_onnx_bytes(&rgb, None).unwrap_err().to_string();

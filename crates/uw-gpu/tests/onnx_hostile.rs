@@ -1,7 +1,9 @@
 //! Hostile ONNX models, each built here byte for byte: the loader must return an error naming
 //! the problem (never panic, never allocate what the dims ask for), within `onnx::limits`.
 
-use uw_gpu::onnx::{AttrValue, OnnxGraph, OnnxModel, OnnxNode, OnnxTensor, OnnxValueInfo, TensorData, limits};
+use uw_gpu::onnx::{
+    AttrValue, OnnxGraph, OnnxModel, OnnxNode, OnnxTensor, OnnxValueInfo, TensorData, limits,
+};
 use uw_gpu::{Error, Network};
 
 fn node(op: &str, inputs: &[&str], output: &str, attributes: Vec<(&str, AttrValue)>) -> OnnxNode {
@@ -29,7 +31,11 @@ fn model(nodes: Vec<OnnxNode>, initializers: Vec<OnnxTensor>) -> Vec<u8> {
             name: "g".into(),
             nodes,
             initializers,
-            inputs: vec![OnnxValueInfo { name: "x".into(), elem_type: 1, dims: vec![Some(1), Some(1), None, None] }],
+            inputs: vec![OnnxValueInfo {
+                name: "x".into(),
+                elem_type: 1,
+                dims: vec![Some(1), Some(1), None, None],
+            }],
             outputs: vec![OnnxValueInfo { name: "y".into(), elem_type: 1, dims: vec![] }],
         },
     }
@@ -38,7 +44,10 @@ fn model(nodes: Vec<OnnxNode>, initializers: Vec<OnnxTensor>) -> Vec<u8> {
 
 /// A 3x3 conv `x -> y` (1 -> 1 channel) with extra attributes.
 fn conv(attributes: Vec<(&str, AttrValue)>) -> Vec<u8> {
-    model(vec![node("Conv", &["x", "w"], "y", attributes)], vec![f32s("w", &[1, 1, 3, 3], vec![0.5; 9])])
+    model(
+        vec![node("Conv", &["x", "w"], "y", attributes)],
+        vec![f32s("w", &[1, 1, 3, 3], vec![0.5; 9])],
+    )
 }
 
 /// Loads `bytes` and returns the error message; panics if the model loads.
@@ -67,7 +76,10 @@ fn the_sane_model_loads() {
 /// error naming the tensor and the negative dimension.
 #[test]
 fn negative_weight_dims() {
-    let bytes = model(vec![node("Conv", &["x", "w"], "y", vec![])], vec![f32s("w", &[-1, 1, 3, 3], vec![])]);
+    let bytes = model(
+        vec![node("Conv", &["x", "w"], "y", vec![])],
+        vec![f32s("w", &[-1, 1, 3, 3], vec![])],
+    );
     assert_mentions(&refused(&bytes), &["`w`", "negative"]);
 }
 
@@ -76,7 +88,8 @@ fn negative_weight_dims() {
 #[test]
 fn huge_weight_dims() {
     for dims in [[1i64 << 20, 1 << 20, 1, 1], [1 << 40, 1 << 40, 3, 3]] {
-        let bytes = model(vec![node("Conv", &["x", "w"], "y", vec![])], vec![f32s("w", &dims, vec![])]);
+        let bytes =
+            model(vec![node("Conv", &["x", "w"], "y", vec![])], vec![f32s("w", &dims, vec![])]);
         assert_mentions(&refused(&bytes), &["`w`", &limits::MAX_TENSOR_ELEMENTS.to_string()]);
     }
     let rank9 = model(vec![], vec![f32s("w", &[1; 9], vec![0.0])]);
@@ -87,7 +100,10 @@ fn huge_weight_dims() {
 /// short tensor.
 #[test]
 fn dims_disagree_with_data() {
-    let bytes = model(vec![node("Conv", &["x", "w"], "y", vec![])], vec![f32s("w", &[2, 1, 3, 3], vec![0.5; 9])]);
+    let bytes = model(
+        vec![node("Conv", &["x", "w"], "y", vec![])],
+        vec![f32s("w", &[2, 1, 3, 3], vec![0.5; 9])],
+    );
     assert_mentions(&refused(&bytes), &["`w`", "18 values"]);
 }
 
@@ -95,28 +111,57 @@ fn dims_disagree_with_data() {
 #[test]
 fn bad_kernel_shapes() {
     for ks in [vec![-3, -3], vec![1 << 40, 3], vec![0, 0]] {
-        assert_mentions(&refused(&conv(vec![("kernel_shape", AttrValue::Ints(ks))])), &["Conv_0", "kernel_shape"]);
-        let pool = model(vec![node("MaxPool", &["x"], "y", vec![("kernel_shape", AttrValue::Ints(vec![-2, 1 << 40]))])], vec![]);
+        assert_mentions(
+            &refused(&conv(vec![("kernel_shape", AttrValue::Ints(ks))])),
+            &["Conv_0", "kernel_shape"],
+        );
+        let pool = model(
+            vec![node(
+                "MaxPool",
+                &["x"],
+                "y",
+                vec![("kernel_shape", AttrValue::Ints(vec![-2, 1 << 40]))],
+            )],
+            vec![],
+        );
         assert_mentions(&refused(&pool), &["MaxPool_0", "kernel_shape"]);
     }
     // A weight whose own kernel is beyond the limit.
     let k = (limits::MAX_KERNEL + 1) as i64;
-    let big = model(vec![node("Conv", &["x", "w"], "y", vec![])], vec![f32s("w", &[1, 1, k, 1], vec![0.0; k as usize])]);
+    let big = model(
+        vec![node("Conv", &["x", "w"], "y", vec![])],
+        vec![f32s("w", &[1, 1, k, 1], vec![0.0; k as usize])],
+    );
     assert_mentions(&refused(&big), &["Conv_0", "kernel"]);
 }
 
 /// Huge or negative pads, strides and dilations on Conv and MaxPool: refused naming the field.
 #[test]
 fn bad_pads_strides_dilations() {
-    for (field, v) in [("pads", vec![0, 0, 1 << 40, 1]), ("pads", vec![-1, 0, 0, 0]), ("strides", vec![1 << 33, 1]), ("strides", vec![0, 1]), ("dilations", vec![1 << 40, 1]), ("dilations", vec![-2, 1])] {
-        assert_mentions(&refused(&conv(vec![(field, AttrValue::Ints(v.clone()))])), &["Conv_0", field]);
-        let attrs = vec![("kernel_shape", AttrValue::Ints(vec![2, 2])), (field, AttrValue::Ints(v))];
+    for (field, v) in [
+        ("pads", vec![0, 0, 1 << 40, 1]),
+        ("pads", vec![-1, 0, 0, 0]),
+        ("strides", vec![1 << 33, 1]),
+        ("strides", vec![0, 1]),
+        ("dilations", vec![1 << 40, 1]),
+        ("dilations", vec![-2, 1]),
+    ] {
+        assert_mentions(
+            &refused(&conv(vec![(field, AttrValue::Ints(v.clone()))])),
+            &["Conv_0", field],
+        );
+        let attrs =
+            vec![("kernel_shape", AttrValue::Ints(vec![2, 2])), (field, AttrValue::Ints(v))];
         let msg = refused(&model(vec![node("MaxPool", &["x"], "y", attrs)], vec![]));
         assert_mentions(&msg, &["MaxPool_0"]);
     }
     let pad = model(
         vec![node("Pad", &["x", "p"], "y", vec![("mode", AttrValue::String(b"edge".to_vec()))])],
-        vec![OnnxTensor { name: "p".into(), dims: vec![8], data: TensorData::I64(vec![0, 0, 1 << 50, 0, 0, 0, 0, 0]) }],
+        vec![OnnxTensor {
+            name: "p".into(),
+            dims: vec![8],
+            data: TensorData::I64(vec![0, 0, 1 << 50, 0, 0, 0, 0, 0]),
+        }],
     );
     assert_mentions(&refused(&pad), &["Pad_0", "pads"]);
 }
@@ -151,14 +196,31 @@ fn bad_resize_scales() {
 #[test]
 fn batch_norm_after_empty_conv() {
     let bn_inputs = ["c", "g", "b", "m", "v"];
-    let params = |n: usize, var: f32| ["g", "b", "m", "v"].iter().map(|p| f32s(p, &[n as i64], vec![if *p == "v" { var } else { 1.0 }; n])).collect::<Vec<_>>();
+    let params = |n: usize, var: f32| {
+        ["g", "b", "m", "v"]
+            .iter()
+            .map(|p| f32s(p, &[n as i64], vec![if *p == "v" { var } else { 1.0 }; n]))
+            .collect::<Vec<_>>()
+    };
     let mut inits = vec![f32s("w", &[0, 1, 3, 3], vec![])];
     inits.extend(params(0, 1.0));
-    let bytes = model(vec![node("Conv", &["x", "w"], "c", vec![]), node("BatchNormalization", &bn_inputs, "y", vec![])], inits);
+    let bytes = model(
+        vec![
+            node("Conv", &["x", "w"], "c", vec![]),
+            node("BatchNormalization", &bn_inputs, "y", vec![]),
+        ],
+        inits,
+    );
     assert_mentions(&refused(&bytes), &["Conv_0", "channels"]);
     let mut inits = vec![f32s("w", &[1, 1, 3, 3], vec![0.1; 9])];
     inits.extend(params(1, -1.0));
-    let bytes = model(vec![node("Conv", &["x", "w"], "c", vec![]), node("BatchNormalization", &bn_inputs, "y", vec![])], inits);
+    let bytes = model(
+        vec![
+            node("Conv", &["x", "w"], "c", vec![]),
+            node("BatchNormalization", &bn_inputs, "y", vec![]),
+        ],
+        inits,
+    );
     assert_mentions(&refused(&bytes), &["BatchNormalization_0", "var"]);
 }
 
@@ -185,8 +247,16 @@ fn truncated_and_garbage() {
         let r = Network::from_onnx_bytes(bytes[..n].to_vec());
         assert!(n >= graph_end || r.is_err(), "prefix of {n} of {} bytes loaded", bytes.len());
     }
-    for garbage in [&b"not a model at all"[..], &[0xff; 64], &[0x0a, 0xff, 0xff, 0xff, 0xff, 0x0f], &[0x3a, 0x80, 0x80, 0x80, 0x80, 0x80, 0x80, 0x80, 0x80, 0x80, 0x01]] {
-        assert!(matches!(Network::from_onnx_bytes(garbage.to_vec()), Err(Error::Onnx(_))), "{garbage:?}");
+    for garbage in [
+        &b"not a model at all"[..],
+        &[0xff; 64],
+        &[0x0a, 0xff, 0xff, 0xff, 0xff, 0x0f],
+        &[0x3a, 0x80, 0x80, 0x80, 0x80, 0x80, 0x80, 0x80, 0x80, 0x80, 0x01],
+    ] {
+        assert!(
+            matches!(Network::from_onnx_bytes(garbage.to_vec()), Err(Error::Onnx(_))),
+            "{garbage:?}"
+        );
     }
 }
 
@@ -204,14 +274,31 @@ fn new_operators_accept_only_their_supported_forms() {
         a.extend(extra);
         model(vec![node("AveragePool", &["x"], "y", a)], vec![])
     };
-    let softmax = |axis: Option<i64>| model(vec![node("Softmax", &["x"], "y", axis.map(|a| vec![("axis", AttrValue::Int(a))]).unwrap_or_default())], vec![]);
+    let softmax = |axis: Option<i64>| {
+        model(
+            vec![node(
+                "Softmax",
+                &["x"],
+                "y",
+                axis.map(|a| vec![("axis", AttrValue::Int(a))]).unwrap_or_default(),
+            )],
+            vec![],
+        )
+    };
     for ok in [
-        avg(vec![("pads", ints(&[0; 4])), ("count_include_pad", AttrValue::Int(1)), ("ceil_mode", AttrValue::Int(0))]),
+        avg(vec![
+            ("pads", ints(&[0; 4])),
+            ("count_include_pad", AttrValue::Int(1)),
+            ("ceil_mode", AttrValue::Int(0)),
+        ]),
         avg(vec![("auto_pad", AttrValue::String(b"VALID".to_vec()))]),
         softmax(Some(1)),
         softmax(Some(-3)),
         model(vec![node("Sigmoid", &["x"], "y", vec![])], vec![]),
-        model(vec![node("Sigmoid", &["x"], "s", vec![]), node("Add", &["x", "s"], "y", vec![])], vec![]),
+        model(
+            vec![node("Sigmoid", &["x"], "s", vec![]), node("Add", &["x", "s"], "y", vec![])],
+            vec![],
+        ),
     ] {
         Network::from_onnx_bytes(ok).unwrap();
     }
@@ -220,12 +307,38 @@ fn new_operators_accept_only_their_supported_forms() {
         (softmax(None), &["Softmax_0", "axis=-1"]),
         (avg(vec![("pads", ints(&[1, 1, 1, 1]))]), &["AveragePool_0", "pads"]),
         (avg(vec![("ceil_mode", AttrValue::Int(1))]), &["AveragePool_0", "ceil_mode"]),
-        (avg(vec![("auto_pad", AttrValue::String(b"SAME_UPPER".to_vec()))]), &["AveragePool_0", "auto_pad=SAME_UPPER"]),
+        (
+            avg(vec![("auto_pad", AttrValue::String(b"SAME_UPPER".to_vec()))]),
+            &["AveragePool_0", "auto_pad=SAME_UPPER"],
+        ),
         (avg(vec![("dilations", ints(&[2, 2]))]), &["AveragePool_0", "dilated"]),
-        (model(vec![node("AveragePool", &["x"], "y", vec![("kernel_shape", ints(&[64, 2]))])], vec![]), &["kernel_shape", &limits::MAX_KERNEL.to_string()]),
-        (model(vec![node("AveragePool", &["x"], "y", vec![("kernel_shape", ints(&[2, 2])), ("strides", ints(&[1 << 40, 2]))])], vec![]), &["strides", &limits::MAX_STRIDE.to_string()]),
-        (model(vec![node("AveragePool", &["x"], "y", vec![])], vec![]), &["kernel_shape is required"]),
-        (model(vec![node("Add", &["x", "c"], "y", vec![])], vec![f32s("c", &[1], vec![1.0])]), &["Add_0", "constant `c`"]),
+        (
+            model(
+                vec![node("AveragePool", &["x"], "y", vec![("kernel_shape", ints(&[64, 2]))])],
+                vec![],
+            ),
+            &["kernel_shape", &limits::MAX_KERNEL.to_string()],
+        ),
+        (
+            model(
+                vec![node(
+                    "AveragePool",
+                    &["x"],
+                    "y",
+                    vec![("kernel_shape", ints(&[2, 2])), ("strides", ints(&[1 << 40, 2]))],
+                )],
+                vec![],
+            ),
+            &["strides", &limits::MAX_STRIDE.to_string()],
+        ),
+        (
+            model(vec![node("AveragePool", &["x"], "y", vec![])], vec![]),
+            &["kernel_shape is required"],
+        ),
+        (
+            model(vec![node("Add", &["x", "c"], "y", vec![])], vec![f32s("c", &[1], vec![1.0])]),
+            &["Add_0", "constant `c`"],
+        ),
     ] {
         assert_mentions(&refused(&bytes), words);
     }

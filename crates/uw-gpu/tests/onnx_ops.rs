@@ -27,7 +27,11 @@ fn read_bin(name: &str) -> Tensor {
 const FIXTURES: [&str; 2] = ["unet-tiny", "restore-tiny"];
 
 fn fixture(name: &str) -> (Network, Tensor, Tensor) {
-    (Network::load_onnx(&common::data(&format!("{name}.onnx"))).unwrap(), read_bin(&format!("{name}.in.bin")), read_bin(&format!("{name}.out.bin")))
+    (
+        Network::load_onnx(&common::data(&format!("{name}.onnx"))).unwrap(),
+        read_bin(&format!("{name}.in.bin")),
+        read_bin(&format!("{name}.out.bin")),
+    )
 }
 
 /// He-uniform conv `cin -> cout`, `k x k`, stride `s`, padding `k/2`, seeded.
@@ -69,7 +73,8 @@ fn unet(levels: usize, cin: usize, base: usize, classes: usize, seed: u64) -> Ne
     let c2 = b.push(conv(&mut r, ch(levels - 1), ch(levels - 1), 3, 1, true), &[deep]);
     let mut v = b.push(Layer::Add, &[deep, c2]);
     for l in (0..levels - 1).rev() {
-        let mode = if (levels - 2 - l).is_multiple_of(2) { Upsample::Bilinear } else { Upsample::Nearest };
+        let mode =
+            if (levels - 2 - l).is_multiple_of(2) { Upsample::Bilinear } else { Upsample::Nearest };
         let u = b.push(Layer::Upsample { factor: 2, mode }, &[v]);
         let c = b.push(Layer::Concat, &[u, skips[l]]);
         v = b.push(conv(&mut r, ch(l + 1) + ch(l), ch(l), 3, 1, true), &[c]);
@@ -94,7 +99,8 @@ fn restore(scales: usize, c: usize, seed: u64) -> Network {
     let ch = 6;
     let mut f = b.push(conv(&mut r, c, ch, 3, 1, true), &[pyr[scales - 1]]);
     for l in (0..scales - 1).rev() {
-        let mode = if (scales - 2 - l).is_multiple_of(2) { Upsample::Bilinear } else { Upsample::Nearest };
+        let mode =
+            if (scales - 2 - l).is_multiple_of(2) { Upsample::Bilinear } else { Upsample::Nearest };
         let u = b.push(Layer::Upsample { factor: 2, mode }, &[f]);
         let mut parts = vec![pyr[l], u];
         let mut cin = c + ch;
@@ -128,14 +134,23 @@ fn fixtures_load_with_the_new_layers() {
     assert_eq!(count(&u, |l| matches!(l, Layer::Conv(c) if c.relu)), 7);
     assert_eq!(count(&u, |l| matches!(l, Layer::Relu)), 0);
     assert_eq!(count(&u, |l| matches!(l, Layer::MaxPool(p) if *p == MaxPool::k2(2))), 2);
-    assert_eq!(count(&u, |l| matches!(l, Layer::Upsample { factor: 2, mode: Upsample::Bilinear })), 1);
-    assert_eq!(count(&u, |l| matches!(l, Layer::Upsample { factor: 2, mode: Upsample::Nearest })), 1);
+    assert_eq!(
+        count(&u, |l| matches!(l, Layer::Upsample { factor: 2, mode: Upsample::Bilinear })),
+        1
+    );
+    assert_eq!(
+        count(&u, |l| matches!(l, Layer::Upsample { factor: 2, mode: Upsample::Nearest })),
+        1
+    );
     assert_eq!(count(&u, |l| matches!(l, Layer::Add)), 1);
     assert!(matches!(u.nodes[u.output - 1].layer, Layer::Softmax));
     assert_eq!(u.output_channels().unwrap(), 3);
     let (r, ..) = fixture("restore-tiny");
     assert_eq!(count(&r, |l| matches!(l, Layer::AvgPool(p) if *p == AvgPool::square(2))), 2);
-    assert_eq!(count(&r, |l| matches!(l, Layer::Conv(c) if c.stride == [2, 2] && c.pads == [1; 4])), 1);
+    assert_eq!(
+        count(&r, |l| matches!(l, Layer::Conv(c) if c.stride == [2, 2] && c.pads == [1; 4])),
+        1
+    );
     let last = &r.nodes[r.output - 1];
     assert!(matches!(last.layer, Layer::Add) && last.inputs[0] == 0, "{last:?}");
 }
@@ -174,7 +189,9 @@ fn rust_built_nets_round_trip_through_onnx() {
     let s = cpu::forward(&unet(5, 1, 4, 4, 3), &input(1, 32, 48, 9)).unwrap();
     assert_eq!(s.shape(), [1, 4, 32, 48]);
     let hw = 32 * 48;
-    assert!((0..hw).all(|p| ((0..4).map(|c| s.data()[c * hw + p]).sum::<f32>() - 1.0).abs() <= 1e-5));
+    assert!(
+        (0..hw).all(|p| ((0..4).map(|c| s.data()[c * hw + p]).sum::<f32>() - 1.0).abs() <= 1e-5)
+    );
 }
 
 #[cfg(feature = "ort")]
@@ -192,13 +209,25 @@ mod ort {
         let opts = BackendOptions { ort_threads: 1, ..Default::default() };
         for name in FIXTURES {
             let (net, x, want) = fixture(name);
-            let d = FeatureExtractor::with_options(net, Backend::Ort, &opts).unwrap().extract(&x).unwrap().max_abs_diff(&want);
+            let d = FeatureExtractor::with_options(net, Backend::Ort, &opts)
+                .unwrap()
+                .extract(&x)
+                .unwrap()
+                .max_abs_diff(&want);
             assert!(d <= 1e-4, "{name}: ort vs PyTorch, max abs {d}");
         }
-        for (net, x) in [(unet(3, 1, 4, 3, 1), input(1, 24, 32, 1)), (unet(5, 1, 4, 4, 5), input(1, 32, 48, 2)), (restore(3, 3, 2), input(3, 24, 32, 3))] {
+        for (net, x) in [
+            (unet(3, 1, 4, 3, 1), input(1, 24, 32, 1)),
+            (unet(5, 1, 4, 4, 5), input(1, 32, 48, 2)),
+            (restore(3, 3, 2), input(3, 24, 32, 3)),
+        ] {
             let want = cpu::forward(&net, &x).unwrap();
             let name = net.name.clone();
-            let d = FeatureExtractor::with_options(net, Backend::Ort, &opts).unwrap().extract(&x).unwrap().max_abs_diff(&want);
+            let d = FeatureExtractor::with_options(net, Backend::Ort, &opts)
+                .unwrap()
+                .extract(&x)
+                .unwrap()
+                .max_abs_diff(&want);
             eprintln!("{name}: ort vs CPU reference, max abs {d:.2e}");
             assert!(d <= 1e-4, "{name}: ort vs CPU reference, max abs {d}");
         }
@@ -223,7 +252,12 @@ mod wgpu {
     #[test]
     fn wgpu_matches_pytorch_on_fixtures() {
         let Some(g) = common::gpu() else { return };
-        let Some(t) = common::required("Vulkan adapter", GpuContext::with_options(&GpuOptions { max_binding_bytes: Some(8192) })) else { return };
+        let Some(t) = common::required(
+            "Vulkan adapter",
+            GpuContext::with_options(&GpuOptions { max_binding_bytes: Some(8192) }),
+        ) else {
+            return;
+        };
         let t = Arc::new(t);
         for name in FIXTURES {
             let (net, x, want) = fixture(name);
@@ -231,10 +265,17 @@ mod wgpu {
                 let before = ctx.bands_run();
                 let d = extractor(net.clone(), ctx).extract(&x).unwrap().max_abs_diff(&want);
                 let bands = ctx.bands_run() - before;
-                eprintln!("{name} ({what}): wgpu vs PyTorch, max abs {d:.2e}, {bands} bands for {} nodes", net.nodes.len());
+                eprintln!(
+                    "{name} ({what}): wgpu vs PyTorch, max abs {d:.2e}, {bands} bands for {} nodes",
+                    net.nodes.len()
+                );
                 assert!(d <= 1e-4, "{name} ({what}): wgpu vs PyTorch, max abs {d}");
                 if what == "banded" {
-                    assert!(bands > net.nodes.len(), "{name}: {bands} bands for {} nodes: banding did not happen", net.nodes.len());
+                    assert!(
+                        bands > net.nodes.len(),
+                        "{name}: {bands} bands for {} nodes: banding did not happen",
+                        net.nodes.len()
+                    );
                 }
             }
         }
@@ -248,19 +289,44 @@ mod wgpu {
     #[test]
     fn rust_built_nets_wgpu_equal_reference() {
         let Some(g) = common::gpu() else { return };
-        let Some(t) = common::required("Vulkan adapter", GpuContext::with_options(&GpuOptions { max_binding_bytes: Some(8192) })) else { return };
+        let Some(t) = common::required(
+            "Vulkan adapter",
+            GpuContext::with_options(&GpuOptions { max_binding_bytes: Some(8192) }),
+        ) else {
+            return;
+        };
         let t = Arc::new(t);
-        let nets = [(unet(3, 1, 4, 3, 1), input(1, 24, 32, 1)), (unet(3, 1, 4, 3, 7), input(1, 40, 56, 4)), (unet(5, 1, 4, 4, 5), input(1, 32, 48, 2)), (restore(3, 3, 2), input(3, 24, 32, 3))];
+        let nets = [
+            (unet(3, 1, 4, 3, 1), input(1, 24, 32, 1)),
+            (unet(3, 1, 4, 3, 7), input(1, 40, 56, 4)),
+            (unet(5, 1, 4, 4, 5), input(1, 32, 48, 2)),
+            (restore(3, 3, 2), input(3, 24, 32, 3)),
+        ];
         for (net, x) in nets {
             let want = cpu::forward(&net, &x).unwrap();
             for (what, ctx) in [("whole", &g), ("banded", &t)] {
                 let before = ctx.bands_run();
                 let d = extractor(net.clone(), ctx).extract(&x).unwrap().max_abs_diff(&want);
                 let bands = ctx.bands_run() - before;
-                eprintln!("{} {:?} ({what}): wgpu vs CPU reference, max abs {d:.2e}, {bands} bands for {} nodes", net.name, x.shape(), net.nodes.len());
-                assert!(d <= 1e-4, "{} {:?} ({what}): wgpu vs CPU reference, max abs {d}", net.name, x.shape());
+                eprintln!(
+                    "{} {:?} ({what}): wgpu vs CPU reference, max abs {d:.2e}, {bands} bands for {} nodes",
+                    net.name,
+                    x.shape(),
+                    net.nodes.len()
+                );
+                assert!(
+                    d <= 1e-4,
+                    "{} {:?} ({what}): wgpu vs CPU reference, max abs {d}",
+                    net.name,
+                    x.shape()
+                );
                 if what == "banded" {
-                    assert!(bands > net.nodes.len(), "{}: {bands} bands for {} nodes: banding did not happen", net.name, net.nodes.len());
+                    assert!(
+                        bands > net.nodes.len(),
+                        "{}: {bands} bands for {} nodes: banding did not happen",
+                        net.name,
+                        net.nodes.len()
+                    );
                 }
             }
         }

@@ -18,7 +18,11 @@ use uw_gpu::*;
 #[test]
 fn fixtures_load_with_bn_folded() {
     let ms = Network::load_onnx(&data("ms-cnn-lin.onnx")).unwrap();
-    let convs: Vec<_> = ms.nodes.iter().filter_map(|n| if let Layer::Conv(c) = &n.layer { Some(c) } else { None }).collect();
+    let convs: Vec<_> = ms
+        .nodes
+        .iter()
+        .filter_map(|n| if let Layer::Conv(c) = &n.layer { Some(c) } else { None })
+        .collect();
     assert_eq!(convs.len(), 8);
     assert!(convs.iter().all(|c| c.relu && c.out_channels() == 32));
     assert!(ms.nodes.iter().all(|n| !matches!(n.layer, Layer::Relu)));
@@ -26,12 +30,19 @@ fn fixtures_load_with_bn_folded() {
     assert_eq!(ms.name, "ms-cnn-lin");
     assert_eq!(ms.onnx.as_deref(), Some(&std::fs::read(data("ms-cnn-lin.onnx")).unwrap()[..]));
     let mc = Network::load_onnx(&data("mc-cnn-fast.onnx")).unwrap();
-    let relus: Vec<bool> = mc.nodes.iter().filter_map(|n| if let Layer::Conv(c) = &n.layer { Some(c.relu) } else { None }).collect();
+    let relus: Vec<bool> = mc
+        .nodes
+        .iter()
+        .filter_map(|n| if let Layer::Conv(c) = &n.layer { Some(c.relu) } else { None })
+        .collect();
     assert_eq!(relus, [true, true, true, false]);
-    let head = MlpHead::from_network(&Network::load_onnx(&data("ms-cnn-fcn-head.onnx")).unwrap()).unwrap();
+    let head =
+        MlpHead::from_network(&Network::load_onnx(&data("ms-cnn-fcn-head.onnx")).unwrap()).unwrap();
     assert_eq!(head.layers.len(), 3);
     assert_eq!(head.feature_channels(), 64);
-    let sn = StereoNet::from_onnx_files(&data("ms-cnn-fcn.onnx"), Some(&data("ms-cnn-fcn-head.onnx"))).unwrap();
+    let sn =
+        StereoNet::from_onnx_files(&data("ms-cnn-fcn.onnx"), Some(&data("ms-cnn-fcn-head.onnx")))
+            .unwrap();
     assert_eq!(sn.similarity, Similarity::Mlp(head));
 }
 
@@ -90,7 +101,11 @@ mod ort {
             return;
         }
         let img = image(300, 200, 7);
-        for (name, x) in [("mc-cnn-fast.onnx", &img), ("ms-cnn-lin.onnx", &img), ("ms-cnn-fcn.onnx", &image(64, 40, 8))] {
+        for (name, x) in [
+            ("mc-cnn-fast.onnx", &img),
+            ("ms-cnn-lin.onnx", &img),
+            ("ms-cnn-fcn.onnx", &image(64, 40, 8)),
+        ] {
             let net = Network::load_onnx(&data(name)).unwrap();
             let want = ort_on_file(name, x);
             let cpu = cpu::forward(&net, x).unwrap();
@@ -119,7 +134,8 @@ mod ort {
         let mc = cpu::forward(&net, &x).unwrap();
         net.onnx = Some(std::fs::read(data("ms-cnn-lin.onnx")).unwrap().into());
         let opts = BackendOptions { ort_threads: 2, ..Default::default() };
-        let got = FeatureExtractor::with_options(net, Backend::Ort, &opts).unwrap().extract(&x).unwrap();
+        let got =
+            FeatureExtractor::with_options(net, Backend::Ort, &opts).unwrap().extract(&x).unwrap();
         let d = got.max_abs_diff(&ort_on_file("ms-cnn-lin.onnx", &x));
         assert!(d <= 1e-6, "{d}");
         assert!(got.max_abs_diff(&mc) > 1e-2);
@@ -133,18 +149,30 @@ mod ort {
         if !ort_present() {
             return;
         }
-        let head = MlpHead::from_network(&Network::load_onnx(&data("ms-cnn-fcn-head.onnx")).unwrap()).unwrap();
+        let head =
+            MlpHead::from_network(&Network::load_onnx(&data("ms-cnn-fcn-head.onnx")).unwrap())
+                .unwrap();
         let c = head.feature_channels();
         let mut rng = uw_core::rng::Rng::new(5);
         let (h, w, nd) = (6, 16, 5);
         let mut map = || Tensor::from_chw(c, h, w, |_, _, _| rng.range(0.0, 1.0) as f32);
         let (left, right) = (map(), map());
-        let spec = CostVolumeSpec { similarity: Similarity::Mlp(head), range: DisparityRange::zero_to(nd), direction: Direction::LeftToRight };
+        let spec = CostVolumeSpec {
+            similarity: Similarity::Mlp(head),
+            range: DisparityRange::zero_to(nd),
+            direction: Direction::LeftToRight,
+        };
         let vol = cpu::cost_volume(&left, &right, &spec).unwrap();
         let bytes = std::fs::read(data("ms-cnn-fcn-head.onnx")).unwrap();
         let mut ort_head = OrtSession::from_bytes(&bytes, 2 * c, 1).unwrap();
         for d in 0..nd {
-            let shifted = Tensor::from_chw(c, h, w, |ch, y, x| if x >= d { right.at(ch, y, x - d) } else { 0.0 });
+            let shifted =
+                Tensor::from_chw(
+                    c,
+                    h,
+                    w,
+                    |ch, y, x| if x >= d { right.at(ch, y, x - d) } else { 0.0 },
+                );
             let s = ort_head.run(&cpu::concat(&[&left, &shifted]).unwrap()).unwrap();
             for y in 0..h {
                 for x in d..w {
@@ -168,7 +196,8 @@ mod ort {
             let sn = StereoNet::random(kind, 11);
             let cpu = cpu::forward(&sn.features, &x).unwrap();
             let opts = BackendOptions { ort_threads: 1, ..Default::default() };
-            let mut ex = FeatureExtractor::with_options(sn.features.clone(), Backend::Ort, &opts).unwrap();
+            let mut ex =
+                FeatureExtractor::with_options(sn.features.clone(), Backend::Ort, &opts).unwrap();
             let d = ex.extract(&x).unwrap().max_abs_diff(&cpu);
             assert!(d < 1e-4, "{}: {d}", kind.name());
         }
@@ -212,7 +241,11 @@ mod wgpu {
     fn wgpu_matches_reference_300x200() {
         let Some(g) = gpu() else { return };
         let img = image(300, 200, 7);
-        for (name, x) in [("mc-cnn-fast.onnx", &img), ("ms-cnn-lin.onnx", &img), ("ms-cnn-fcn.onnx", &image(64, 40, 8))] {
+        for (name, x) in [
+            ("mc-cnn-fast.onnx", &img),
+            ("ms-cnn-lin.onnx", &img),
+            ("ms-cnn-fcn.onnx", &image(64, 40, 8)),
+        ] {
             let net = Network::load_onnx(&data(name)).unwrap();
             let want = cpu::forward(&net, x).unwrap();
             let opts = BackendOptions { gpu: Some(g.clone()), ..Default::default() };

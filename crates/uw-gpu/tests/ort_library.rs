@@ -65,10 +65,25 @@ fn errors_name_the_places_and_the_fix() {
     let d = scratch("errors");
     let s = OrtSearch { ort_dylib_path: Some(d.join("missing.so")), ..Default::default() };
     let e = find_ort_library(&s).unwrap_err().to_string();
-    assert!(e.contains("ORT_DYLIB_PATH=") && e.contains("missing.so") && e.contains("not a file"), "{e}");
-    let s = OrtSearch { ort_dylib_path: None, virtual_env: Some(d.join("empty-venv")), exe: Some(d.join("bin/uw-recon")), cwd: Some(d.clone()) };
+    assert!(
+        e.contains("ORT_DYLIB_PATH=") && e.contains("missing.so") && e.contains("not a file"),
+        "{e}"
+    );
+    let s = OrtSearch {
+        ort_dylib_path: None,
+        virtual_env: Some(d.join("empty-venv")),
+        exe: Some(d.join("bin/uw-recon")),
+        cwd: Some(d.clone()),
+    };
     let e = find_ort_library(&s).unwrap_err().to_string();
-    for needle in ["ORT_DYLIB_PATH", "VIRTUAL_ENV=", "empty-venv", "beside the executable", ".venv", "pip install onnxruntime==1.32.0"] {
+    for needle in [
+        "ORT_DYLIB_PATH",
+        "VIRTUAL_ENV=",
+        "empty-venv",
+        "beside the executable",
+        ".venv",
+        "pip install onnxruntime==1.32.0",
+    ] {
         assert!(e.contains(needle), "`{needle}` missing from: {e}");
     }
     std::fs::remove_dir_all(&d).unwrap();
@@ -81,5 +96,8 @@ fn nothing_is_baked_in() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     assert!(!root.join("build.rs").exists());
     let src = std::fs::read_to_string(root.join("src/ort.rs")).unwrap();
-    assert!(!src.contains("env!(") && !src.contains("CARGO_MANIFEST_DIR"), "src/ort.rs must search at run time only");
+    assert!(
+        !src.contains("env!(") && !src.contains("CARGO_MANIFEST_DIR"),
+        "src/ort.rs must search at run time only"
+    );
 }

@@ -23,7 +23,13 @@ fn gpu() -> Option<&'static GpuContext> {
 /// A context that tiles as if bindings were limited to 8 KiB.
 fn tiny() -> Option<&'static GpuContext> {
     static G: OnceLock<Option<GpuContext>> = OnceLock::new();
-    G.get_or_init(|| common::required("Vulkan adapter", GpuContext::with_options(&GpuOptions { max_binding_bytes: Some(8192) }))).as_ref()
+    G.get_or_init(|| {
+        common::required(
+            "Vulkan adapter",
+            GpuContext::with_options(&GpuOptions { max_binding_bytes: Some(8192) }),
+        )
+    })
+    .as_ref()
 }
 
 fn check(name: &str, got: &Tensor, want: &Tensor, tol: f32) {
@@ -44,10 +50,22 @@ fn conv2d_matches_cpu() {
     let Some(g) = gpu() else { return };
     let mut r = Rng(1);
     let x = r.tensor([1, 16, 16, 24]);
-    for (k, dil, same, relu, cout) in [(3, 1, true, true, 16), (3, 2, true, false, 12), (3, 1, false, false, 8), (3, 2, false, true, 5), (1, 1, true, true, 8), (1, 1, false, false, 20)] {
+    for (k, dil, same, relu, cout) in [
+        (3, 1, true, true, 16),
+        (3, 2, true, false, 12),
+        (3, 1, false, false, 8),
+        (3, 2, false, true, 5),
+        (1, 1, true, true, 8),
+        (1, 1, false, false, 20),
+    ] {
         let c = r.conv(16, cout, k, dil, same, relu);
         let want = cpu::conv2d(&x, &c).unwrap();
-        check(&format!("conv k{k} d{dil} same={same} relu={relu} cout={cout}"), &run_conv(g, &x, &c), &want, 1e-4);
+        check(
+            &format!("conv k{k} d{dil} same={same} relu={relu} cout={cout}"),
+            &run_conv(g, &x, &c),
+            &want,
+            1e-4,
+        );
     }
 }
 
@@ -68,11 +86,19 @@ fn conv2d_kernels_agree() {
             ConvWeights::Uniform => (true, false),
             ConvWeights::Storage => (false, false),
         };
-        let got = g.download(&g.conv2d_with(&xg, &c, ConvKernel { px, cov, uniform_weights, unroll_3x3 }).unwrap()).unwrap();
+        let got = g
+            .download(
+                &g.conv2d_with(&xg, &c, ConvKernel { px, cov, uniform_weights, unroll_3x3 })
+                    .unwrap(),
+            )
+            .unwrap();
         check(&format!("conv {form:?} px={px} cov={cov}"), &got, &want, 1e-4);
     }
     // A blocking that is not generated is an error, not a silent fallback.
-    let e = g.conv2d_with(&xg, &c, ConvKernel { px: 1, cov: 1, ..ConvKernel::default() }).unwrap_err().to_string();
+    let e = g
+        .conv2d_with(&xg, &c, ConvKernel { px: 1, cov: 1, ..ConvKernel::default() })
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("not generated"), "{e}");
 }
 
@@ -97,16 +123,51 @@ fn layout_and_pool_ops_match_cpu() {
     let (xg, yg) = (g.upload(&x).unwrap(), g.upload(&y).unwrap());
     let dl = |t: &GpuTensor| g.download(t).unwrap();
     for s in [1, 2] {
-        check(&format!("maxpool s{s}"), &dl(&g.max_pool(&xg, &MaxPool::k2(s)).unwrap()), &cpu::max_pool(&x, &MaxPool::k2(s)).unwrap(), 0.0);
+        check(
+            &format!("maxpool s{s}"),
+            &dl(&g.max_pool(&xg, &MaxPool::k2(s)).unwrap()),
+            &cpu::max_pool(&x, &MaxPool::k2(s)).unwrap(),
+            0.0,
+        );
     }
-    check("centre crop", &dl(&g.center_crop(&xg, 10, 16).unwrap()), &cpu::center_crop(&x, 10, 16).unwrap(), 0.0);
-    check("crop", &dl(&g.crop(&xg, 1, 6, 13, 9).unwrap()), &cpu::crop(&x, 1, 6, 13, 9).unwrap(), 0.0);
-    check("concat", &dl(&g.concat(&[&xg, &yg, &xg]).unwrap()), &cpu::concat(&[&x, &y, &x]).unwrap(), 0.0);
+    check(
+        "centre crop",
+        &dl(&g.center_crop(&xg, 10, 16).unwrap()),
+        &cpu::center_crop(&x, 10, 16).unwrap(),
+        0.0,
+    );
+    check(
+        "crop",
+        &dl(&g.crop(&xg, 1, 6, 13, 9).unwrap()),
+        &cpu::crop(&x, 1, 6, 13, 9).unwrap(),
+        0.0,
+    );
+    check(
+        "concat",
+        &dl(&g.concat(&[&xg, &yg, &xg]).unwrap()),
+        &cpu::concat(&[&x, &y, &x]).unwrap(),
+        0.0,
+    );
     for f in [2, 3] {
-        check(&format!("nearest x{f}"), &dl(&g.upsample(&xg, f, Upsample::Nearest).unwrap()), &cpu::upsample(&x, f, Upsample::Nearest).unwrap(), 0.0);
-        check(&format!("bilinear x{f}"), &dl(&g.upsample(&xg, f, Upsample::Bilinear).unwrap()), &cpu::upsample(&x, f, Upsample::Bilinear).unwrap(), 1e-6);
+        check(
+            &format!("nearest x{f}"),
+            &dl(&g.upsample(&xg, f, Upsample::Nearest).unwrap()),
+            &cpu::upsample(&x, f, Upsample::Nearest).unwrap(),
+            0.0,
+        );
+        check(
+            &format!("bilinear x{f}"),
+            &dl(&g.upsample(&xg, f, Upsample::Bilinear).unwrap()),
+            &cpu::upsample(&x, f, Upsample::Bilinear).unwrap(),
+            1e-6,
+        );
     }
-    check("l2norm", &dl(&g.l2_normalize(&xg, 1e-6).unwrap()), &cpu::l2_normalize(&x, 1e-6).unwrap(), 1e-6);
+    check(
+        "l2norm",
+        &dl(&g.l2_normalize(&xg, 1e-6).unwrap()),
+        &cpu::l2_normalize(&x, 1e-6).unwrap(),
+        1e-6,
+    );
 }
 
 fn head(r: &mut Rng, c: usize, hidden: &[usize], output: HeadOutput) -> MlpHead {
@@ -115,7 +176,12 @@ fn head(r: &mut Rng, c: usize, hidden: &[usize], output: HeadOutput) -> MlpHead 
     dims.push(1);
     let layers = dims
         .windows(2)
-        .map(|d| DenseLayer { out_dim: d[1], in_dim: d[0], weight: (0..d[0] * d[1]).map(|_| r.next() * 0.5).collect(), bias: (0..d[1]).map(|_| r.next()).collect() })
+        .map(|d| DenseLayer {
+            out_dim: d[1],
+            in_dim: d[0],
+            weight: (0..d[0] * d[1]).map(|_| r.next() * 0.5).collect(),
+            bias: (0..d[1]).map(|_| r.next()).collect(),
+        })
         .collect();
     MlpHead { layers, output }
 }
@@ -128,7 +194,10 @@ fn check_wta(name: &str, out: &MatchOutput) {
         let (k, c) = wta_pixel(&v.data[p * v.num_disp..(p + 1) * v.num_disp]);
         let (gd, gc) = (out.wta.disparity[p], out.wta.cost[p]);
         let want = k + v.dmin[p] as f32;
-        assert!(gd == want || (gd - want).abs() <= 1e-5, "{name}: pixel {p}: disparity {gd} vs {want}");
+        assert!(
+            gd == want || (gd - want).abs() <= 1e-5,
+            "{name}: pixel {p}: disparity {gd} vs {want}"
+        );
         assert!(gc == c || (gc - c).abs() <= 1e-5, "{name}: pixel {p}: cost {gc} vs {c}");
     }
 }
@@ -136,7 +205,9 @@ fn check_wta(name: &str, out: &MatchOutput) {
 fn specs(r: &mut Rng, c: usize, h: usize, w: usize) -> Vec<(String, CostVolumeSpec)> {
     let per_pixel = DisparityRange::PerPixel {
         min: (0..h * w).map(|p| (p % 5) as i32 - 2).collect(),
-        max: (0..h * w).map(|p| if p % 7 == 3 { -10 } else { (p % 5) as i32 + 2 + (p % 3) as i32 * 3 }).collect(),
+        max: (0..h * w)
+            .map(|p| if p % 7 == 3 { -10 } else { (p % 5) as i32 + 2 + (p % 3) as i32 * 3 })
+            .collect(),
     };
     let mut out = Vec::new();
     for dir in [Direction::LeftToRight, Direction::RightToLeft] {
@@ -153,7 +224,10 @@ fn specs(r: &mut Rng, c: usize, h: usize, w: usize) -> Vec<(String, CostVolumeSp
                 ("mlp-sigmoid", Similarity::Mlp(head(r, c, &[16, 8], HeadOutput::Sigmoid))),
                 ("mlp-linear-1layer", Similarity::Mlp(head(r, c, &[], HeadOutput::Linear))),
             ] {
-                out.push((format!("{sn} {rn} {dir:?}"), CostVolumeSpec { similarity: sim, range: range.clone(), direction: dir }));
+                out.push((
+                    format!("{sn} {rn} {dir:?}"),
+                    CostVolumeSpec { similarity: sim, range: range.clone(), direction: dir },
+                ));
             }
         }
     }
@@ -175,11 +249,23 @@ fn cost_volume_matches_cpu() {
         let got = g.match_features(&lg, &rg, &spec, true).unwrap();
         let want = cpu::match_features(&l, &rt, &spec, true).unwrap();
         let (gv, wv) = (got.volume.as_ref().unwrap(), want.volume.as_ref().unwrap());
-        assert_eq!((gv.num_disp, &gv.dmin, gv.direction), (wv.num_disp, &wv.dmin, wv.direction), "{name}: layout");
+        assert_eq!(
+            (gv.num_disp, &gv.dmin, gv.direction),
+            (wv.num_disp, &wv.dmin, wv.direction),
+            "{name}: layout"
+        );
         let d = max_abs_diff(&gv.data, &wv.data);
         if d > 1e-5 {
-            let i = (0..gv.data.len()).find(|&i| max_abs_diff(&gv.data[i..i + 1], &wv.data[i..i + 1]) > 1e-5).unwrap();
-            panic!("{name}: volume max diff {d}; first at entry {i} (pixel {}, k {}): gpu {} cpu {}", i / gv.num_disp, i % gv.num_disp, gv.data[i], wv.data[i]);
+            let i = (0..gv.data.len())
+                .find(|&i| max_abs_diff(&gv.data[i..i + 1], &wv.data[i..i + 1]) > 1e-5)
+                .unwrap();
+            panic!(
+                "{name}: volume max diff {d}; first at entry {i} (pixel {}, k {}): gpu {} cpu {}",
+                i / gv.num_disp,
+                i % gv.num_disp,
+                gv.data[i],
+                wv.data[i]
+            );
         }
         check_wta(&name, &got);
     }
@@ -195,11 +281,18 @@ fn wta_recovers_a_known_shift() {
     let mut r = Rng(6);
     let (c, h, w, shift) = (16, 6, 32, 3usize);
     let base = r.tensor([1, c, h, w + shift]);
-    let left = cpu::l2_normalize(&Tensor::from_chw(c, h, w, |ch, y, x| base.at(ch, y, x)), 1e-6).unwrap();
-    let right = cpu::l2_normalize(&Tensor::from_chw(c, h, w, |ch, y, x| base.at(ch, y, x + shift)), 1e-6).unwrap();
+    let left =
+        cpu::l2_normalize(&Tensor::from_chw(c, h, w, |ch, y, x| base.at(ch, y, x)), 1e-6).unwrap();
+    let right =
+        cpu::l2_normalize(&Tensor::from_chw(c, h, w, |ch, y, x| base.at(ch, y, x + shift)), 1e-6)
+            .unwrap();
     let (lg, rg) = (g.upload(&left).unwrap(), g.upload(&right).unwrap());
     for dir in [Direction::LeftToRight, Direction::RightToLeft] {
-        let spec = CostVolumeSpec { similarity: Similarity::Dot, range: DisparityRange::Global { min: 0, max: 7 }, direction: dir };
+        let spec = CostVolumeSpec {
+            similarity: Similarity::Dot,
+            range: DisparityRange::Global { min: 0, max: 7 },
+            direction: dir,
+        };
         let out = g.match_features(&lg, &rg, &spec, false).unwrap();
         assert!(out.volume.is_none());
         for y in 0..h {
@@ -229,15 +322,45 @@ fn tiled_ops_match_cpu() {
     let dl = |t: &GpuTensor| g.download(t).unwrap();
     for (dil, same) in [(1, true), (2, true), (2, false)] {
         let c = r.conv(8, 12, 3, dil, same, true);
-        check(&format!("tiled conv d{dil} same={same}"), &dl(&g.conv2d(&xg, &c).unwrap()), &cpu::conv2d(&x, &c).unwrap(), 1e-4);
+        check(
+            &format!("tiled conv d{dil} same={same}"),
+            &dl(&g.conv2d(&xg, &c).unwrap()),
+            &cpu::conv2d(&x, &c).unwrap(),
+            1e-4,
+        );
     }
     for s in [1, 2] {
-        check(&format!("tiled maxpool s{s}"), &dl(&g.max_pool(&xg, &MaxPool::k2(s)).unwrap()), &cpu::max_pool(&x, &MaxPool::k2(s)).unwrap(), 0.0);
+        check(
+            &format!("tiled maxpool s{s}"),
+            &dl(&g.max_pool(&xg, &MaxPool::k2(s)).unwrap()),
+            &cpu::max_pool(&x, &MaxPool::k2(s)).unwrap(),
+            0.0,
+        );
     }
-    check("tiled crop", &dl(&g.center_crop(&xg, 21, 20).unwrap()), &cpu::center_crop(&x, 21, 20).unwrap(), 0.0);
-    check("tiled bilinear", &dl(&g.upsample(&xg, 2, Upsample::Bilinear).unwrap()), &cpu::upsample(&x, 2, Upsample::Bilinear).unwrap(), 1e-6);
-    check("tiled nearest", &dl(&g.upsample(&xg, 3, Upsample::Nearest).unwrap()), &cpu::upsample(&x, 3, Upsample::Nearest).unwrap(), 0.0);
-    check("tiled l2norm", &dl(&g.l2_normalize(&xg, 1e-6).unwrap()), &cpu::l2_normalize(&x, 1e-6).unwrap(), 1e-6);
+    check(
+        "tiled crop",
+        &dl(&g.center_crop(&xg, 21, 20).unwrap()),
+        &cpu::center_crop(&x, 21, 20).unwrap(),
+        0.0,
+    );
+    check(
+        "tiled bilinear",
+        &dl(&g.upsample(&xg, 2, Upsample::Bilinear).unwrap()),
+        &cpu::upsample(&x, 2, Upsample::Bilinear).unwrap(),
+        1e-6,
+    );
+    check(
+        "tiled nearest",
+        &dl(&g.upsample(&xg, 3, Upsample::Nearest).unwrap()),
+        &cpu::upsample(&x, 3, Upsample::Nearest).unwrap(),
+        0.0,
+    );
+    check(
+        "tiled l2norm",
+        &dl(&g.l2_normalize(&xg, 1e-6).unwrap()),
+        &cpu::l2_normalize(&x, 1e-6).unwrap(),
+        1e-6,
+    );
 
     let (c, h, w) = (8, 17, 20);
     let l = r.tensor([1, c, h, w]);
@@ -246,7 +369,8 @@ fn tiled_ops_match_cpu() {
     for (name, spec) in specs(&mut r, c, h, w).into_iter().step_by(2) {
         let got = g.match_features(&lg, &rg, &spec, true).unwrap();
         let want = cpu::match_features(&l, &rt, &spec, true).unwrap();
-        let d = max_abs_diff(&got.volume.as_ref().unwrap().data, &want.volume.as_ref().unwrap().data);
+        let d =
+            max_abs_diff(&got.volume.as_ref().unwrap().data, &want.volume.as_ref().unwrap().data);
         assert!(d <= 1e-5, "tiled {name}: volume max diff {d}");
         check_wta(&format!("tiled {name}"), &got);
     }
@@ -264,7 +388,9 @@ fn bad_inputs_are_errors() {
     let c = r.conv(4, 4, 3, 1, true, false);
     let e = g.conv2d(&x, &c).unwrap_err().to_string();
     assert!(e.contains("conv.weight"), "{e}");
-    assert!(g.max_pool(&x, &MaxPool::k2(3)).unwrap_err().to_string().contains("2x2, stride 1 or 2"));
+    assert!(
+        g.max_pool(&x, &MaxPool::k2(3)).unwrap_err().to_string().contains("2x2, stride 1 or 2")
+    );
     assert!(g.center_crop(&x, 7, 2).is_err());
     // Strides differing between the axes, or above the limit, are refused naming it.
     for stride in [[2, 1], [17, 17]] {
@@ -277,7 +403,19 @@ fn bad_inputs_are_errors() {
     let e = g.avg_pool(&x, &AvgPool::square(7)).unwrap_err().to_string();
     assert!(e.contains("smaller than the window"), "{e}");
     let y = g.upload(&r.tensor([1, 8, 5, 6])).unwrap();
-    assert!(g.match_features(&x, &y, &CostVolumeSpec { similarity: Similarity::Dot, range: DisparityRange::Global { min: 0, max: 3 }, direction: Direction::LeftToRight }, false).is_err());
+    assert!(
+        g.match_features(
+            &x,
+            &y,
+            &CostVolumeSpec {
+                similarity: Similarity::Dot,
+                range: DisparityRange::Global { min: 0, max: 3 },
+                direction: Direction::LeftToRight
+            },
+            false
+        )
+        .is_err()
+    );
 }
 
 /// Strided convolution on every generated kernel form (3x3 unrolled, generic, storage
@@ -297,16 +435,35 @@ fn strided_conv_matches_cpu() {
         pads: [pad; 4],
         ..r.conv(6, cout, k, dil, false, true)
     };
-    for (k, dil, pad, s, cout) in [(3, 1, 1, 2, 20), (3, 1, 0, 2, 8), (3, 2, 2, 2, 5), (1, 1, 0, 2, 16), (5, 1, 2, 3, 12), (3, 1, 1, 16, 4), (7, 2, 1, 2, 3)] {
+    for (k, dil, pad, s, cout) in [
+        (3, 1, 1, 2, 20),
+        (3, 1, 0, 2, 8),
+        (3, 2, 2, 2, 5),
+        (1, 1, 0, 2, 16),
+        (5, 1, 2, 3, 12),
+        (3, 1, 1, 16, 4),
+        (7, 2, 1, 2, 3),
+    ] {
         let c = strided(&mut r, cout, k, dil, pad, s);
         let want = cpu::conv2d(&x, &c).unwrap();
-        check(&format!("conv k{k} d{dil} p{pad} s{s}"), &g.download(&g.conv2d(&xg, &c).unwrap()).unwrap(), &want, 1e-4);
+        check(
+            &format!("conv k{k} d{dil} p{pad} s{s}"),
+            &g.download(&g.conv2d(&xg, &c).unwrap()).unwrap(),
+            &want,
+            1e-4,
+        );
         for &(form, px, cov) in CONV_VARIANTS.iter().take(3) {
             if form == ConvWeights::Uniform3x3 && k != 3 {
                 continue;
             }
-            let (uniform_weights, unroll_3x3) = (form != ConvWeights::Storage, form == ConvWeights::Uniform3x3);
-            let got = g.download(&g.conv2d_with(&xg, &c, ConvKernel { px, cov, uniform_weights, unroll_3x3 }).unwrap()).unwrap();
+            let (uniform_weights, unroll_3x3) =
+                (form != ConvWeights::Storage, form == ConvWeights::Uniform3x3);
+            let got = g
+                .download(
+                    &g.conv2d_with(&xg, &c, ConvKernel { px, cov, uniform_weights, unroll_3x3 })
+                        .unwrap(),
+                )
+                .unwrap();
             check(&format!("conv {form:?} k{k} d{dil} p{pad} s{s}"), &got, &want, 1e-4);
         }
     }
@@ -317,7 +474,12 @@ fn strided_conv_matches_cpu() {
     let mut ops = 0;
     for (k, dil, pad, s) in [(3, 1, 1, 2), (3, 2, 2, 2), (5, 1, 2, 3), (1, 1, 0, 2), (3, 1, 0, 4)] {
         let c = Conv2d { stride: [s, s], pads: [pad; 4], ..r.conv(8, 12, k, dil, false, true) };
-        check(&format!("tiled conv k{k} d{dil} p{pad} s{s}"), &t.download(&t.conv2d(&xt, &c).unwrap()).unwrap(), &cpu::conv2d(&x, &c).unwrap(), 1e-4);
+        check(
+            &format!("tiled conv k{k} d{dil} p{pad} s{s}"),
+            &t.download(&t.conv2d(&xt, &c).unwrap()).unwrap(),
+            &cpu::conv2d(&x, &c).unwrap(),
+            1e-4,
+        );
         ops += 1;
     }
     let bands = t.bands_run() - before;
@@ -334,25 +496,60 @@ fn pool_softmax_pointwise_match_cpu() {
     let mut r = Rng(32);
     let x = r.tensor([1, 5, 41, 23]);
     let y = r.tensor([1, 5, 41, 23]);
-    let z = Tensor::from_fn([1, 4, 41, 23], |_, c, _, _| [80.0, -80.0, 79.5, 0.0][c] * r.next().signum());
+    let z = Tensor::from_fn([1, 4, 41, 23], |_, c, _, _| {
+        [80.0, -80.0, 79.5, 0.0][c] * r.next().signum()
+    });
     for (tiled, g) in [(false, gpu()), (true, tiny())] {
         let Some(g) = g else { return };
         let before = g.bands_run();
         let (xg, yg, zg) = (g.upload(&x).unwrap(), g.upload(&y).unwrap(), g.upload(&z).unwrap());
         let dl = |t: GpuTensor| g.download(&t).unwrap();
-        let pools = [AvgPool::square(2), AvgPool { kernel: [3, 3], stride: [1, 1] }, AvgPool { kernel: [3, 2], stride: [2, 1] }, AvgPool::square(4)];
+        let pools = [
+            AvgPool::square(2),
+            AvgPool { kernel: [3, 3], stride: [1, 1] },
+            AvgPool { kernel: [3, 2], stride: [2, 1] },
+            AvgPool::square(4),
+        ];
         for p in &pools {
-            check(&format!("tiled={tiled} avgpool {p:?}"), &dl(g.avg_pool(&xg, p).unwrap()), &cpu::avg_pool(&x, p).unwrap(), 1e-6);
+            check(
+                &format!("tiled={tiled} avgpool {p:?}"),
+                &dl(g.avg_pool(&xg, p).unwrap()),
+                &cpu::avg_pool(&x, p).unwrap(),
+                1e-6,
+            );
         }
-        check(&format!("tiled={tiled} softmax"), &dl(g.softmax(&xg).unwrap()), &cpu::softmax(&x).unwrap(), 1e-5);
+        check(
+            &format!("tiled={tiled} softmax"),
+            &dl(g.softmax(&xg).unwrap()),
+            &cpu::softmax(&x).unwrap(),
+            1e-5,
+        );
         let big = dl(g.softmax(&zg).unwrap());
         check(&format!("tiled={tiled} softmax +-80"), &big, &cpu::softmax(&z).unwrap(), 1e-5);
         let hw = 41 * 23;
-        assert!((0..hw).all(|p| ((0..4).map(|c| big.data()[c * hw + p]).sum::<f32>() - 1.0).abs() <= 1e-5));
+        assert!(
+            (0..hw)
+                .all(|p| ((0..4).map(|c| big.data()[c * hw + p]).sum::<f32>() - 1.0).abs() <= 1e-5)
+        );
         check(&format!("tiled={tiled} relu"), &dl(g.relu(&xg).unwrap()), &cpu::relu(&x), 0.0);
-        check(&format!("tiled={tiled} sigmoid"), &dl(g.sigmoid(&zg).unwrap()), &cpu::sigmoid(&z), 1e-5);
-        check(&format!("tiled={tiled} sigmoid"), &dl(g.sigmoid(&xg).unwrap()), &cpu::sigmoid(&x), 1e-5);
-        check(&format!("tiled={tiled} add"), &dl(g.add(&xg, &yg).unwrap()), &cpu::add(&x, &y).unwrap(), 1e-6);
+        check(
+            &format!("tiled={tiled} sigmoid"),
+            &dl(g.sigmoid(&zg).unwrap()),
+            &cpu::sigmoid(&z),
+            1e-5,
+        );
+        check(
+            &format!("tiled={tiled} sigmoid"),
+            &dl(g.sigmoid(&xg).unwrap()),
+            &cpu::sigmoid(&x),
+            1e-5,
+        );
+        check(
+            &format!("tiled={tiled} add"),
+            &dl(g.add(&xg, &yg).unwrap()),
+            &cpu::add(&x, &y).unwrap(),
+            1e-6,
+        );
         let bands = g.bands_run() - before;
         if tiled {
             assert!(bands >= 2 * 11, "only {bands} bands for 11 ops: tiling did not happen");

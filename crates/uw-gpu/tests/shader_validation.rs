@@ -15,10 +15,14 @@ fn wgsl_files(dir: &Path, out: &mut Vec<PathBuf>) {
 }
 
 fn validate(name: &str, src: &str) {
-    let module = naga::front::wgsl::parse_str(src).unwrap_or_else(|e| panic!("{name}: parse error:\n{}", e.emit_to_string(src)));
-    naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::empty())
-        .validate(&module)
-        .unwrap_or_else(|e| panic!("{name}: validation error:\n{}", e.emit_to_string(src)));
+    let module = naga::front::wgsl::parse_str(src)
+        .unwrap_or_else(|e| panic!("{name}: parse error:\n{}", e.emit_to_string(src)));
+    naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::empty(),
+    )
+    .validate(&module)
+    .unwrap_or_else(|e| panic!("{name}: validation error:\n{}", e.emit_to_string(src)));
 }
 
 #[test]
@@ -31,11 +35,17 @@ fn every_wgsl_file_is_registered_and_valid() {
         let rel = f.strip_prefix(&root).unwrap().to_string_lossy().replace('\\', "/");
         let on_disk = std::fs::read_to_string(&f).unwrap();
         if rel.starts_with("common/") {
-            let (_, src) = uw_gpu::shaders::COMMON.iter().find(|(p, _)| *p == rel).unwrap_or_else(|| panic!("{rel} not listed in shaders::COMMON"));
+            let (_, src) = uw_gpu::shaders::COMMON
+                .iter()
+                .find(|(p, _)| *p == rel)
+                .unwrap_or_else(|| panic!("{rel} not listed in shaders::COMMON"));
             assert_eq!(*src, on_disk, "{rel}: include_str! content differs");
             validate(&rel, src);
         } else {
-            let (_, src) = uw_gpu::shaders::KERNELS.iter().find(|(p, _)| *p == rel).unwrap_or_else(|| panic!("{rel} not listed in shaders::KERNELS"));
+            let (_, src) = uw_gpu::shaders::KERNELS
+                .iter()
+                .find(|(p, _)| *p == rel)
+                .unwrap_or_else(|| panic!("{rel} not listed in shaders::KERNELS"));
             assert_eq!(*src, on_disk, "{rel}: include_str! content differs");
             let full = uw_gpu::shaders::kernel_source(&rel).unwrap();
             assert!(full.contains("fn main("), "{rel}: kernels have entry point `main`");
@@ -53,7 +63,15 @@ fn kernels_follow_the_binding_order_rule() {
             .lines()
             .filter(|l| l.contains("@binding("))
             .map(|l| {
-                let n: u32 = l.split("@binding(").nth(1).unwrap().split(')').next().unwrap().parse().unwrap();
+                let n: u32 = l
+                    .split("@binding(")
+                    .nth(1)
+                    .unwrap()
+                    .split(')')
+                    .next()
+                    .unwrap()
+                    .parse()
+                    .unwrap();
                 (n, l.to_string())
             })
             .collect();
@@ -62,11 +80,20 @@ fn kernels_follow_the_binding_order_rule() {
         for (i, (n, l)) in decls.iter().enumerate() {
             assert_eq!(*n as usize, i, "{path}: bindings must be contiguous from 0");
             if i == 0 {
-                assert!(l.contains("var<uniform> p: Params"), "{path}: binding 0 must be the params uniform: {l}");
+                assert!(
+                    l.contains("var<uniform> p: Params"),
+                    "{path}: binding 0 must be the params uniform: {l}"
+                );
             } else if i + 1 == decls.len() {
-                assert!(l.contains("read_write"), "{path}: last binding must be the read_write output: {l}");
+                assert!(
+                    l.contains("read_write"),
+                    "{path}: last binding must be the read_write output: {l}"
+                );
             } else {
-                assert!(l.contains("var<storage, read>") || l.contains("var<uniform>"), "{path}: inputs are read-only storage or uniform: {l}");
+                assert!(
+                    l.contains("var<storage, read>") || l.contains("var<uniform>"),
+                    "{path}: inputs are read-only storage or uniform: {l}"
+                );
             }
         }
     }

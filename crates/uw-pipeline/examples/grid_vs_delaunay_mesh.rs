@@ -27,12 +27,20 @@ mod common;
 use common::{post_match_figures, timed};
 
 /// Figures of one mesh of the cloud seen through `pixels`.
-fn mesh_figures(m: &TriMesh, pixels: &[[u32; 2]], mask_px: usize, truth: &TriMesh) -> Result<serde_json::Value, Box<dyn std::error::Error>> {
+fn mesh_figures(
+    m: &TriMesh,
+    pixels: &[[u32; 2]],
+    mask_px: usize,
+    truth: &TriMesh,
+) -> Result<serde_json::Value, Box<dyn std::error::Error>> {
     let (mut px_area, mut area) = (0.0, 0.0);
     let mut edges: HashMap<(u32, u32), u32> = HashMap::new();
     for t in &m.triangles {
         let q = t.map(|i| pixels[i as usize].map(|v| v as f64));
-        px_area += 0.5 * ((q[1][0] - q[0][0]) * (q[2][1] - q[0][1]) - (q[2][0] - q[0][0]) * (q[1][1] - q[0][1])).abs();
+        px_area += 0.5
+            * ((q[1][0] - q[0][0]) * (q[2][1] - q[0][1])
+                - (q[2][0] - q[0][0]) * (q[1][1] - q[0][1]))
+                .abs();
         let p = t.map(|i| m.positions[i as usize]);
         area += 0.5 * (p[1] - p[0]).cross(&(p[2] - p[0])).norm();
         for k in 0..3 {
@@ -41,7 +49,12 @@ fn mesh_figures(m: &TriMesh, pixels: &[[u32; 2]], mask_px: usize, truth: &TriMes
         }
     }
     let stride = m.triangles.len().div_ceil(60_000).max(1);
-    let centroids: Vec<_> = m.triangles.iter().step_by(stride).map(|t| t.iter().map(|&i| m.positions[i as usize]).sum::<nalgebra::Vector3<f64>>() / 3.0).collect();
+    let centroids: Vec<_> = m
+        .triangles
+        .iter()
+        .step_by(stride)
+        .map(|t| t.iter().map(|&i| m.positions[i as usize]).sum::<nalgebra::Vector3<f64>>() / 3.0)
+        .collect();
     let shape = shape_metrics(&centroids, truth, &IcpOptions::default())?;
     Ok(serde_json::json!({
         "triangles": m.triangles.len(),
@@ -58,7 +71,8 @@ fn mesh_figures(m: &TriMesh, pixels: &[[u32; 2]], mask_px: usize, truth: &TriMes
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
-    let arg = |name: &str| args.iter().position(|a| a == name).and_then(|i| args.get(i + 1)).cloned();
+    let arg =
+        |name: &str| args.iter().position(|a| a == name).and_then(|i| args.get(i + 1)).cloned();
     let reps: usize = arg("--reps").map(|s| s.parse()).transpose()?.unwrap_or(5).max(1);
     let rig = uw_core::presets::builtin_rig("housing")?;
     let mut out = serde_json::Map::new();
@@ -74,14 +88,26 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             right_mask: Some(scene.mask_right.clone()),
         };
         let mask_px = scene.mask.pixels().filter(|p| p.0[0] != 0).count();
-        let opts = ReconstructOptions { mesh: false, min_depth_m: 0.4, max_depth_m: 0.9, ..Default::default() };
+        let opts = ReconstructOptions {
+            mesh: false,
+            min_depth_m: 0.4,
+            max_depth_m: 0.9,
+            ..Default::default()
+        };
         let rec = Pipeline::new(opts.clone()).reconstruct(&scene.rig, &input, &mut |_, _| {})?;
         let size = rec.rectified_left.dimensions();
         let dc = DisparityCloud { cloud: rec.cloud.clone(), pixels: rec.pixels.clone() };
         let mopts = DisparityMeshOptions::default();
         let mask = rec.rectified_mask.as_ref();
         let (delaunay_s, delaunay) = timed(reps, || mesh_from_disparity(&dc, size, mask, &mopts));
-        let (grid_s, grid) = timed(reps, || mesh_from_grid(&OrganisedCloud::new(&dc.cloud.positions, &dc.pixels, size)?, dc.cloud.colors.as_deref(), mask, &mopts));
+        let (grid_s, grid) = timed(reps, || {
+            mesh_from_grid(
+                &OrganisedCloud::new(&dc.cloud.positions, &dc.pixels, size)?,
+                dc.cloud.colors.as_deref(),
+                mask,
+                &mopts,
+            )
+        });
         let (delaunay, grid) = (delaunay?, grid?);
         let vertices = shape_metrics(&dc.cloud.positions, &scene.mesh, &IcpOptions::default())?;
 
@@ -91,7 +117,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let o = ReconstructOptions { mesh_method: method, ..opts.clone() };
             let o = ReconstructOptions { mesh: true, ..o };
             let rec = Pipeline::new(o).reconstruct(&scene.rig, &input, &mut |_, _| {})?;
-            pipeline.insert(label.into(), post_match_figures(&rec, reps, &format!("{name}-{label}"))?);
+            pipeline
+                .insert(label.into(), post_match_figures(&rec, reps, &format!("{name}-{label}"))?);
         }
         out.insert(
             name.into(),

@@ -81,7 +81,8 @@ impl DisparityEstimator for Sgm {
         }
     }
     fn estimate(&self, pair: &MatchPair<'_>) -> Result<DisparityResult> {
-        let params = SgmParams { min_disparity: pair.range.0, num_disparities: pair.range.1, ..self.params };
+        let params =
+            SgmParams { min_disparity: pair.range.0, num_disparities: pair.range.1, ..self.params };
         sgm_bounded(pair.left, pair.right, &params, pair.mask, pair.bounds)
     }
 }
@@ -113,8 +114,13 @@ pub const LEARNED: [&str; 3] = cnn::NAMES;
 
 /// Each learned matcher with each of its shipped models, as [`by_name`] takes them
 /// (`matcher@model`: the suite's ablation of the bubble transfer).
-pub const LEARNED_WITH_MODEL: [&str; 5] =
-    ["mc-cnn-fast@mc-cnn-fast", "ms-cnn-lin@ms-cnn-lin", "ms-cnn-lin@ms-cnn-lin-trans", "ms-cnn-fcn@ms-cnn-fcn", "ms-cnn-fcn@ms-cnn-fcn-trans"];
+pub const LEARNED_WITH_MODEL: [&str; 5] = [
+    "mc-cnn-fast@mc-cnn-fast",
+    "ms-cnn-lin@ms-cnn-lin",
+    "ms-cnn-lin@ms-cnn-lin-trans",
+    "ms-cnn-fcn@ms-cnn-fcn",
+    "ms-cnn-fcn@ms-cnn-fcn-trans",
+];
 
 /// The built-in estimator called `name` with default parameters: `sgm` (8 paths), `sgm-5`
 /// (OpenCV `MODE_SGBM`'s five directions in one sweep), `sgm-3` (`MODE_SGBM_3WAY`'s three, the
@@ -131,17 +137,34 @@ pub fn by_name(name: &str) -> Result<Arc<dyn DisparityEstimator>> {
     if let Some((matcher, model)) = name.split_once('@') {
         if !cnn::SHIPPED.iter().any(|(n, _)| *n == model) {
             let names: Vec<&str> = cnn::SHIPPED.iter().map(|(n, _)| *n).collect();
-            return Err(Error::invalid("matcher", format!("{name:?}: no shipped model {model:?}; after @ give one of {}", names.join(", "))));
+            return Err(Error::invalid(
+                "matcher",
+                format!(
+                    "{name:?}: no shipped model {model:?}; after @ give one of {}",
+                    names.join(", ")
+                ),
+            ));
         }
         return Ok(Arc::new(cnn::estimator_named(matcher, Some(model), None, "auto", None)?));
     }
     Ok(match name.to_ascii_lowercase().as_str() {
         "sgm" => Arc::new(Sgm::default()),
-        "sgm-5" | "sgm5" => Arc::new(Sgm { params: SgmParams { five_paths: true, ..Default::default() } }),
-        "sgm-3" | "sgm3" => Arc::new(Sgm { params: SgmParams { three_way: true, ..Default::default() } }),
+        "sgm-5" | "sgm5" => {
+            Arc::new(Sgm { params: SgmParams { five_paths: true, ..Default::default() } })
+        }
+        "sgm-3" | "sgm3" => {
+            Arc::new(Sgm { params: SgmParams { three_way: true, ..Default::default() } })
+        }
         "semi-dense" | "semidense" | "semi_dense" => Arc::new(SemiDense::default()),
         _ => {
-            return Err(Error::invalid("matcher", format!("unknown matcher {name:?}; use one of {}, {}", BUILTIN.join(", "), LEARNED.join(", "))));
+            return Err(Error::invalid(
+                "matcher",
+                format!(
+                    "unknown matcher {name:?}; use one of {}, {}",
+                    BUILTIN.join(", "),
+                    LEARNED.join(", ")
+                ),
+            ));
         }
     })
 }
@@ -159,7 +182,10 @@ mod tests {
         }
         assert_eq!(by_name("SemiDense").unwrap().name(), "semi-dense");
         let e = by_name("bm").unwrap_err().to_string();
-        assert!(e.contains("sgm, sgm-5, sgm-3, semi-dense, mc-cnn-fast, ms-cnn-lin, ms-cnn-fcn"), "{e}");
+        assert!(
+            e.contains("sgm, sgm-5, sgm-3, semi-dense, mc-cnn-fast, ms-cnn-lin, ms-cnn-fcn"),
+            "{e}"
+        );
     }
 
     /// The learned names give an estimator of that name whose details name the shipped model
@@ -173,7 +199,10 @@ mod tests {
                     assert_eq!(e.name(), n);
                     let d = e.details();
                     assert!(d["model"].as_str().unwrap().starts_with("shipped:"), "{d}");
-                    assert!(["wgpu", "ort", "cpu"].contains(&d["backend"].as_str().unwrap()), "{d}");
+                    assert!(
+                        ["wgpu", "ort", "cpu"].contains(&d["backend"].as_str().unwrap()),
+                        "{d}"
+                    );
                 }
                 Err(e) => {
                     let e = e.to_string();
@@ -188,7 +217,8 @@ mod tests {
     /// after `@` is refused with the list of shipped ones.
     #[test]
     fn matcher_at_model_names_every_shipped_model() {
-        let listed: Vec<(&str, &str)> = LEARNED_WITH_MODEL.iter().map(|n| n.split_once('@').unwrap()).collect();
+        let listed: Vec<(&str, &str)> =
+            LEARNED_WITH_MODEL.iter().map(|n| n.split_once('@').unwrap()).collect();
         assert_eq!(listed.len(), cnn::SHIPPED.len());
         for (name, kind) in cnn::SHIPPED {
             assert!(listed.contains(&(kind.name(), name)), "{name} missing");

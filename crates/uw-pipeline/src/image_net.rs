@@ -49,13 +49,24 @@ pub fn downsampling_factor(net: &Network) -> Result<[usize; 2]> {
     let mut scale = vec![[1.0f64; 2]; net.num_values()];
     let mut most = [1.0f64; 2];
     for (i, n) in net.nodes.iter().enumerate() {
-        let inp = n.inputs.iter().map(|&v| scale[v]).fold([0.0f64; 2], |a, s| [a[0].max(s[0]), a[1].max(s[1])]);
+        let inp = n
+            .inputs
+            .iter()
+            .map(|&v| scale[v])
+            .fold([0.0f64; 2], |a, s| [a[0].max(s[0]), a[1].max(s[1])]);
         let s = match &n.layer {
             Layer::Conv(c) => [inp[0] * c.stride[0] as f64, inp[1] * c.stride[1] as f64],
             Layer::MaxPool(p) => [inp[0] * p.stride[0] as f64, inp[1] * p.stride[1] as f64],
             Layer::AvgPool(p) => [inp[0] * p.stride[0] as f64, inp[1] * p.stride[1] as f64],
             Layer::Upsample { factor, .. } => [inp[0] / *factor as f64, inp[1] / *factor as f64],
-            Layer::Relu | Layer::Sigmoid | Layer::Softmax | Layer::Add | Layer::Concat | Layer::Crop { .. } | Layer::Pad { .. } | Layer::L2Normalize => inp,
+            Layer::Relu
+            | Layer::Sigmoid
+            | Layer::Softmax
+            | Layer::Add
+            | Layer::Concat
+            | Layer::Crop { .. }
+            | Layer::Pad { .. }
+            | Layer::L2Normalize => inp,
         };
         most = [most[0].max(s[0]), most[1].max(s[1])];
         scale[i + 1] = s;
@@ -131,14 +142,33 @@ impl ImageNet {
                         ),
                     ));
                 };
-                let net = Network::from_onnx_bytes(bytes)
-                    .map_err(|e| Error::invalid("model", format!("shipped {} models/{}/model.onnx: {e}; rebuild with a valid file", spec.what, spec.shipped)))?;
+                let net = Network::from_onnx_bytes(bytes).map_err(|e| {
+                    Error::invalid(
+                        "model",
+                        format!(
+                            "shipped {} models/{}/model.onnx: {e}; rebuild with a valid file",
+                            spec.what, spec.shipped
+                        ),
+                    )
+                })?;
                 (net, format!("shipped:{}", spec.shipped))
             }
             ImageModel::File(p) => {
-                let bytes = std::fs::read(p)
-                    .map_err(|e| Error::invalid("model", format!("{}: cannot read the ONNX file ({e}); give an existing file", p.display())))?;
-                let mut net = Network::from_onnx_bytes(bytes).map_err(|e| Error::invalid("model", format!("{}: not a usable {} ({e})", p.display(), spec.what)))?;
+                let bytes = std::fs::read(p).map_err(|e| {
+                    Error::invalid(
+                        "model",
+                        format!(
+                            "{}: cannot read the ONNX file ({e}); give an existing file",
+                            p.display()
+                        ),
+                    )
+                })?;
+                let mut net = Network::from_onnx_bytes(bytes).map_err(|e| {
+                    Error::invalid(
+                        "model",
+                        format!("{}: not a usable {} ({e})", p.display(), spec.what),
+                    )
+                })?;
                 if let Some(stem) = p.file_stem() {
                     net.name = stem.to_string_lossy().into_owned();
                 }
@@ -150,23 +180,38 @@ impl ImageNet {
     }
 
     fn new(spec: &NetSpec, net: Network, label: String, backend: Backend) -> Result<Self> {
-        let channels = net.validate().map_err(|e| Error::invalid("model", format!("{label}: {e}")))?;
+        let channels =
+            net.validate().map_err(|e| Error::invalid("model", format!("{label}: {e}")))?;
         if net.input_channels != 3 {
             return Err(Error::invalid(
                 "model",
-                format!("{label}: takes {} input channels; a {} takes RGB images (3 channels, RGB / 255 - 0.5)", net.input_channels, spec.what),
+                format!(
+                    "{label}: takes {} input channels; a {} takes RGB images (3 channels, RGB / 255 - 0.5)",
+                    net.input_channels, spec.what
+                ),
             ));
         }
         let out = channels[net.output];
         if out != spec.out_channels {
             return Err(Error::invalid(
                 "model",
-                format!("{label}: outputs {out} channels; a {} outputs {} ({})", spec.what, spec.out_channels, spec.out_meaning),
+                format!(
+                    "{label}: outputs {out} channels; a {} outputs {} ({})",
+                    spec.what, spec.out_channels, spec.out_meaning
+                ),
             ));
         }
         let factor = downsampling_factor(&net)?;
-        let first = FeatureExtractor::new(net.clone(), backend).map_err(|e| Error::invalid("backend", format!("`{backend}`: {e}")))?;
-        Ok(ImageNet { backend: first.backend(), requested: backend, net, label, factor, pool: Mutex::new(vec![first]) })
+        let first = FeatureExtractor::new(net.clone(), backend)
+            .map_err(|e| Error::invalid("backend", format!("`{backend}`: {e}")))?;
+        Ok(ImageNet {
+            backend: first.backend(),
+            requested: backend,
+            net,
+            label,
+            factor,
+            pool: Mutex::new(vec![first]),
+        })
     }
 
     /// What the weights are: `shipped:<name>`, the file path, or `network:<name>`.
@@ -200,9 +245,12 @@ impl ImageNet {
         let taken = self.pool.lock().unwrap_or_else(|e| e.into_inner()).pop();
         let mut ex = match taken {
             Some(ex) => ex,
-            None => FeatureExtractor::new(self.net.clone(), self.backend).map_err(|e| Error::invalid("backend", format!("`{}`: {e}", self.backend)))?,
+            None => FeatureExtractor::new(self.net.clone(), self.backend)
+                .map_err(|e| Error::invalid("backend", format!("`{}`: {e}", self.backend)))?,
         };
-        let out = ex.extract(x).map_err(|e| Error::Numerical(format!("{} on {}: {e}", self.label, self.backend)));
+        let out = ex
+            .extract(x)
+            .map_err(|e| Error::Numerical(format!("{} on {}: {e}", self.label, self.backend)));
         self.pool.lock().unwrap_or_else(|e| e.into_inner()).push(ex);
         let out = out?;
         let [_, _, h, w] = x.shape();
@@ -233,28 +281,52 @@ pub(crate) mod test_nets {
     //! Small networks built from the layers uw-gpu has, for the stages' tests.
     use uw_gpu::{Conv2d, Layer, MaxPool, Network, Node, Tensor, Upsample};
 
-    fn conv1x1(c_in: usize, c_out: usize, f: impl Fn(usize, usize) -> f32, bias: Vec<f32>) -> Layer {
-        Layer::Conv(Conv2d::same(Tensor::from_fn([c_out, c_in, 1, 1], |o, i, _, _| f(o, i)), bias, 1, false))
+    fn conv1x1(
+        c_in: usize,
+        c_out: usize,
+        f: impl Fn(usize, usize) -> f32,
+        bias: Vec<f32>,
+    ) -> Layer {
+        Layer::Conv(Conv2d::same(
+            Tensor::from_fn([c_out, c_in, 1, 1], |o, i, _, _| f(o, i)),
+            bias,
+            1,
+            false,
+        ))
     }
 
     /// A network whose output is `head(identity(x), pooled branch · 0)`: `pools` stride-2 max
     /// pools, upsampled back and concatenated with zero weight, so the factor is `2^pools` and the
     /// output is `head` applied to the input pixel alone. `head` maps the 3 input channels to
     /// `out` channels (weights `head(o, i)`, biases `bias`).
-    pub fn pooled_identity(pools: usize, out: usize, head: impl Fn(usize, usize) -> f32, bias: Vec<f32>) -> Network {
-        let mut nodes = vec![Node { layer: conv1x1(3, 3, |o, i| (o == i) as u8 as f32, vec![0.0; 3]), inputs: vec![0] }];
+    pub fn pooled_identity(
+        pools: usize,
+        out: usize,
+        head: impl Fn(usize, usize) -> f32,
+        bias: Vec<f32>,
+    ) -> Network {
+        let mut nodes = vec![Node {
+            layer: conv1x1(3, 3, |o, i| (o == i) as u8 as f32, vec![0.0; 3]),
+            inputs: vec![0],
+        }];
         let mut v = 0;
         for _ in 0..pools {
             nodes.push(Node { layer: Layer::MaxPool(MaxPool::k2(2)), inputs: vec![v] });
             v = nodes.len();
         }
         for _ in 0..pools {
-            nodes.push(Node { layer: Layer::Upsample { factor: 2, mode: Upsample::Nearest }, inputs: vec![v] });
+            nodes.push(Node {
+                layer: Layer::Upsample { factor: 2, mode: Upsample::Nearest },
+                inputs: vec![v],
+            });
             v = nodes.len();
         }
         nodes.push(Node { layer: Layer::Concat, inputs: vec![1, v] });
         let cat = nodes.len();
-        nodes.push(Node { layer: conv1x1(6, out, |o, i| if i < 3 { head(o, i) } else { 0.0 }, bias), inputs: vec![cat] });
+        nodes.push(Node {
+            layer: conv1x1(6, out, |o, i| if i < 3 { head(o, i) } else { 0.0 }, bias),
+            inputs: vec![cat],
+        });
         let output = nodes.len();
         Network { name: "pooled-identity".into(), input_channels: 3, nodes, output, onnx: None }
     }

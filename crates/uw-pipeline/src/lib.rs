@@ -69,7 +69,10 @@ pub mod texture;
 pub use estimate::{DisparityEstimator, MatchPair, SemiDense, Sgm};
 pub use options::{MeshMethod, NeighbourSearch, ReconstructOptions};
 pub use output::{colorize_disparity, summary_json, write_outputs};
-pub use reconstruct::{ExactStats, Pipeline, Reconstruction, RectifiedInput, StereoInput, disparity_range_for_depths, reconstruct};
+pub use reconstruct::{
+    ExactStats, Pipeline, Reconstruction, RectifiedInput, StereoInput, disparity_range_for_depths,
+    reconstruct,
+};
 pub use segment::{Segmenter, TargetMasks, UnetSegmenter};
 pub use stage::{Progress, STAGES, StageTimer};
 pub use texture::{CnnRestorer, TextureRestorer};

@@ -29,7 +29,12 @@ pub fn read_grey(path: &Path) -> Result<GrayImage> {
 }
 
 /// Reads a raw stereo pair and optional raw target masks from files.
-pub fn load_pair(left: &Path, right: &Path, left_mask: Option<&Path>, right_mask: Option<&Path>) -> Result<StereoInput> {
+pub fn load_pair(
+    left: &Path,
+    right: &Path,
+    left_mask: Option<&Path>,
+    right_mask: Option<&Path>,
+) -> Result<StereoInput> {
     Ok(StereoInput {
         left: read_rgb(left)?,
         right: read_rgb(right)?,

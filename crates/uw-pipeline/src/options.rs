@@ -129,17 +129,27 @@ impl ReconstructOptions {
         if !(a.is_finite() && b.is_finite() && a > 0.0 && b > a) {
             return Err(Error::invalid(
                 "depth range",
-                format!("[{a}, {b}] m is not a range of positive depths; give min < max, both > 0 (e.g. 0.3:1.0)"),
+                format!(
+                    "[{a}, {b}] m is not a range of positive depths; give min < max, both > 0 (e.g. 0.3:1.0)"
+                ),
             ));
         }
         if b > 100.0 {
-            return Err(Error::invalid("depth range", format!("max depth {b} m is absurd for an underwater stereo rig; give at most 100 m")));
+            return Err(Error::invalid(
+                "depth range",
+                format!(
+                    "max depth {b} m is absurd for an underwater stereo rig; give at most 100 m"
+                ),
+            ));
         }
         if let Some(d) = self.working_depth_m {
             ensure_positive("working_depth_m", d)?;
         }
         if !(self.disparity_margin_px.is_finite() && self.disparity_margin_px >= 0.0) {
-            return Err(Error::invalid("disparity_margin_px", format!("must be finite and >= 0, got {}", self.disparity_margin_px)));
+            return Err(Error::invalid(
+                "disparity_margin_px",
+                format!("must be finite and >= 0, got {}", self.disparity_margin_px),
+            ));
         }
         if self.min_confidence.is_nan() {
             return Err(Error::invalid("min_confidence", "must be a number in [0, 1], got NaN"));
@@ -150,17 +160,26 @@ impl ReconstructOptions {
         if !(self.normals_max_depth_change.is_finite() && self.normals_max_depth_change > 0.0) {
             return Err(Error::invalid(
                 "normals_max_depth_change",
-                format!("must be a finite fraction > 0 (e.g. 0.02), got {}", self.normals_max_depth_change),
+                format!(
+                    "must be a finite fraction > 0 (e.g. 0.02), got {}",
+                    self.normals_max_depth_change
+                ),
             ));
         }
         if !(1..=64).contains(&self.normals_window_radius_px) {
             return Err(Error::invalid(
                 "normals_window_radius_px",
-                format!("must be 1 to 64 pixels (4 is a 9x9 window), got {}", self.normals_window_radius_px),
+                format!(
+                    "must be 1 to 64 pixels (4 is a 9x9 window), got {}",
+                    self.normals_window_radius_px
+                ),
             ));
         }
         if self.normals_k < 3 {
-            return Err(Error::invalid("normals_k", format!("a plane needs at least 3 neighbours, got {}", self.normals_k)));
+            return Err(Error::invalid(
+                "normals_k",
+                format!("a plane needs at least 3 neighbours, got {}", self.normals_k),
+            ));
         }
         Ok(())
     }

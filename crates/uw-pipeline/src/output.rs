@@ -11,9 +11,15 @@ use uw_core::pfm::FloatImage;
 /// Colour map for disparity images (Google's Turbo, polynomial approximation), `t` in `[0, 1]`.
 fn turbo(t: f64) -> [u8; 3] {
     let t = t.clamp(0.0, 1.0);
-    let r = 0.13572138 + t * (4.61539260 + t * (-42.66032258 + t * (132.13108234 + t * (-152.94239396 + t * 59.28637943))));
-    let g = 0.09140261 + t * (2.19418839 + t * (4.84296658 + t * (-14.18503333 + t * (4.27729857 + t * 2.82956604))));
-    let b = 0.10667330 + t * (12.64194608 + t * (-60.58204836 + t * (110.36276771 + t * (-89.90310912 + t * 27.34824973))));
+    let r = 0.13572138
+        + t * (4.61539260
+            + t * (-42.66032258 + t * (132.13108234 + t * (-152.94239396 + t * 59.28637943))));
+    let g = 0.09140261
+        + t * (2.19418839
+            + t * (4.84296658 + t * (-14.18503333 + t * (4.27729857 + t * 2.82956604))));
+    let b = 0.10667330
+        + t * (12.64194608
+            + t * (-60.58204836 + t * (110.36276771 + t * (-89.90310912 + t * 27.34824973))));
     [r, g, b].map(|c| (255.0 * c.clamp(0.0, 1.0)).round() as u8)
 }
 
@@ -45,10 +51,15 @@ pub fn colorize_disparity(disparity: &FloatImage) -> RgbImage {
 /// Both threads work throughout: the PNGs are encoded in parallel (the texture once, and not
 /// at all when it is the rectified left image, for `mesh.png` and both GLBs), then the files
 /// are written in parallel, each encoder itself parallel over its records.
-pub fn write_outputs(recon: &Reconstruction, dir: &Path, summary: Option<&serde_json::Value>) -> Result<Vec<PathBuf>> {
+pub fn write_outputs(
+    recon: &Reconstruction,
+    dir: &Path,
+    summary: Option<&serde_json::Value>,
+) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).map_err(|source| Error::Io { path: dir.into(), source })?;
     let conf = &recon.disparity.confidence;
-    let textured = recon.mesh.is_some() || recon.poisson_mesh.as_ref().is_some_and(|m| !m.positions.is_empty());
+    let textured = recon.mesh.is_some()
+        || recon.poisson_mesh.as_ref().is_some_and(|m| !m.positions.is_empty());
     let texture_is_left = recon.texture == recon.rectified_left;
     // The PNGs: 0 disparity, 1 confidence, 2 rectified left, 3 rectified right, 4 the texture
     // (when it is needed and is not the rectified left image).
@@ -72,7 +83,11 @@ pub fn write_outputs(recon: &Reconstruction, dir: &Path, summary: Option<&serde_
         std::fs::write(&p, bytes).map_err(|source| Error::Io { path: p.clone(), source })?;
         Ok(vec![p])
     };
-    let glb = GlbOptions { texture: Some(&recon.texture), texture_png: Some(texture_png), ..Default::default() };
+    let glb = GlbOptions {
+        texture: Some(&recon.texture),
+        texture_png: Some(texture_png),
+        ..Default::default()
+    };
     // Each file (group), in the order the paths are returned; written in parallel.
     let jobs: Vec<usize> = (0..8).collect();
     let files = uw_core::par::par_map(&jobs, |&j| match j {
@@ -109,7 +124,8 @@ pub fn write_outputs(recon: &Reconstruction, dir: &Path, summary: Option<&serde_
     let mut files = files.into_iter().collect::<Result<Vec<_>>>()?.concat();
     if let Some(s) = summary {
         let p = dir.join("summary.json");
-        let text = serde_json::to_string_pretty(s).map_err(|e| Error::Format { path: p.clone(), reason: e.to_string() })?;
+        let text = serde_json::to_string_pretty(s)
+            .map_err(|e| Error::Format { path: p.clone(), reason: e.to_string() })?;
         std::fs::write(&p, text + "\n").map_err(|source| Error::Io { path: p.clone(), source })?;
         files.push(p);
     }
@@ -122,7 +138,8 @@ pub fn write_outputs(recon: &Reconstruction, dir: &Path, summary: Option<&serde_
 /// against the true mask, `null` without either), range, sizes, stage timings (`segment`,
 /// `texture` when they ran), exact triangulation figures.
 pub fn summary_json(recon: &Reconstruction) -> serde_json::Value {
-    let timings: serde_json::Map<String, serde_json::Value> = recon.timings.iter().map(|(k, v)| (k.clone(), serde_json::json!(v))).collect();
+    let timings: serde_json::Map<String, serde_json::Value> =
+        recon.timings.iter().map(|(k, v)| (k.clone(), serde_json::json!(v))).collect();
     let mut s = serde_json::json!({
         "matcher": recon.matcher,
         "segmenter": recon.segmenter,

@@ -20,7 +20,9 @@ use uw_core::pfm::FloatImage;
 use uw_core::rectify::{Side, StereoRectification, StereoRectifier};
 use uw_core::rig::{PhysicalRig, Rig};
 use uw_core::stereo::{DisparityBounds, DisparityResult};
-use uw_core::triangulate::{DisparityCloud, DisparityOptions, PointFrame, triangulate_disparity, triangulate_refractive};
+use uw_core::triangulate::{
+    DisparityCloud, DisparityOptions, PointFrame, triangulate_disparity, triangulate_refractive,
+};
 
 /// A raw (unrectified) stereo pair with optional target masks (non-zero = target), as the
 /// cameras of the rig see them.
@@ -158,7 +160,13 @@ impl Pipeline {
     /// A pipeline with `options`, SGM as the estimator, the input's masks and the captured
     /// texture.
     pub fn new(options: ReconstructOptions) -> Self {
-        Pipeline { options, estimator: Arc::new(Sgm::default()), segmenter: None, restorer: None, eraser: None }
+        Pipeline {
+            options,
+            estimator: Arc::new(Sgm::default()),
+            segmenter: None,
+            restorer: None,
+            eraser: None,
+        }
     }
 
     /// The same pipeline with another match stage.
@@ -222,7 +230,12 @@ impl Pipeline {
     /// images and masks), segment, match, triangulate (approximate or exact), outliers, normals,
     /// mesh, poisson, texture (those that are configured). `progress` gets `(stage, 0.0)` and
     /// `(stage, 1.0)` around each.
-    pub fn reconstruct(&self, rig: &Rig, input: &StereoInput, progress: &mut Progress<'_>) -> Result<Reconstruction> {
+    pub fn reconstruct(
+        &self,
+        rig: &Rig,
+        input: &StereoInput,
+        progress: &mut Progress<'_>,
+    ) -> Result<Reconstruction> {
         self.reconstruct_with_truth(rig, input, input.left_mask.as_ref(), progress)
     }
 
@@ -231,7 +244,13 @@ impl Pipeline {
     /// segmenter's): it is rectified with the images, kept in [`Reconstruction::truth_mask`]
     /// and compared with the mask used ([`Reconstruction::mask_iou`]). [`Self::reconstruct`]
     /// takes the input's left mask as the truth.
-    pub fn reconstruct_with_truth(&self, rig: &Rig, input: &StereoInput, truth_mask: Option<&GrayImage>, progress: &mut Progress<'_>) -> Result<Reconstruction> {
+    pub fn reconstruct_with_truth(
+        &self,
+        rig: &Rig,
+        input: &StereoInput,
+        truth_mask: Option<&GrayImage>,
+        progress: &mut Progress<'_>,
+    ) -> Result<Reconstruction> {
         let t0 = Instant::now();
         let opts = &self.options;
         opts.validate()?;
@@ -247,7 +266,11 @@ impl Pipeline {
                 input.left.height()
             )));
         }
-        let phys = if opts.exact_triangulation { Some(physical_for(rig, input.left.dimensions())?) } else { None };
+        let phys = if opts.exact_triangulation {
+            Some(physical_for(rig, input.left.dimensions())?)
+        } else {
+            None
+        };
         let calib = rig.calibration_for_depth(opts.working_depth())?;
         let mut st = StageTimer::new(progress);
 
@@ -257,8 +280,16 @@ impl Pipeline {
         let rectified = RectifiedInput {
             left: rectifier.rectify(Side::Left, &input.left, "left image")?,
             right: rectifier.rectify(Side::Right, &input.right, "right image")?,
-            left_mask: input.left_mask.as_ref().map(|m| rectify_mask(&rectifier, Side::Left, m, "left mask")).transpose()?,
-            right_mask: input.right_mask.as_ref().map(|m| rectify_mask(&rectifier, Side::Right, m, "right mask")).transpose()?,
+            left_mask: input
+                .left_mask
+                .as_ref()
+                .map(|m| rectify_mask(&rectifier, Side::Left, m, "left mask"))
+                .transpose()?,
+            right_mask: input
+                .right_mask
+                .as_ref()
+                .map(|m| rectify_mask(&rectifier, Side::Right, m, "right mask"))
+                .transpose()?,
         };
         // The truth is often the mask used (`--mask truth`): rectified once.
         let truth = match (truth_mask, &input.left_mask) {
@@ -273,7 +304,12 @@ impl Pipeline {
     /// Middlebury data, whose `calib.txt` gives the rectified cameras); approximate
     /// triangulation only (the points are in the rectified left frame when `rect` has no
     /// rotation). `exact_triangulation` is refused: it needs the raw images' rig.
-    pub fn reconstruct_rectified(&self, rect: &StereoRectification, input: &RectifiedInput, progress: &mut Progress<'_>) -> Result<Reconstruction> {
+    pub fn reconstruct_rectified(
+        &self,
+        rect: &StereoRectification,
+        input: &RectifiedInput,
+        progress: &mut Progress<'_>,
+    ) -> Result<Reconstruction> {
         let t0 = Instant::now();
         self.options.validate()?;
         if self.options.exact_triangulation {
@@ -283,7 +319,15 @@ impl Pipeline {
             ));
         }
         check_rectified_input(rect, input)?;
-        self.run_rectified(rect.clone(), input.clone(), None, None, None, StageTimer::new(progress), t0)
+        self.run_rectified(
+            rect.clone(),
+            input.clone(),
+            None,
+            None,
+            None,
+            StageTimer::new(progress),
+            t0,
+        )
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -298,8 +342,14 @@ impl Pipeline {
         t0: Instant,
     ) -> Result<Reconstruction> {
         let opts = &self.options;
-        let RectifiedInput { left: rectified_left, right: rectified_right, left_mask, right_mask } = input;
-        let disparity_range = disparity_range_for_depths(&rect, opts.min_depth_m, opts.max_depth_m, opts.disparity_margin_px)?;
+        let RectifiedInput { left: rectified_left, right: rectified_right, left_mask, right_mask } =
+            input;
+        let disparity_range = disparity_range_for_depths(
+            &rect,
+            opts.min_depth_m,
+            opts.max_depth_m,
+            opts.disparity_margin_px,
+        )?;
 
         let masks = match &self.segmenter {
             Some(seg) => {
@@ -322,7 +372,10 @@ impl Pipeline {
         let erased = match &self.eraser {
             Some(er) => {
                 st.begin("erase");
-                let (l, r) = uw_core::par::join(|| er.restore(&rectified_left, masks.left.as_ref()), || er.restore(&rectified_right, masks.right.as_ref()));
+                let (l, r) = uw_core::par::join(
+                    || er.restore(&rectified_left, masks.left.as_ref()),
+                    || er.restore(&rectified_right, masks.right.as_ref()),
+                );
                 let (l, r) = (l?, r?);
                 for (what, img) in [("left", &l), ("right", &r)] {
                     if img.dimensions() != rectified_left.dimensions() {
@@ -351,7 +404,13 @@ impl Pipeline {
         let bounds = match (&masks.left, opts.mask_ranges) {
             (Some(m), true) => {
                 let (lo, n) = disparity_range;
-                Some(DisparityBounds::from_masks(m, masks.right.as_ref(), lo as f32, (lo + n as i32 - 1) as f32, opts.disparity_margin_px as f32)?)
+                Some(DisparityBounds::from_masks(
+                    m,
+                    masks.right.as_ref(),
+                    lo as f32,
+                    (lo + n as i32 - 1) as f32,
+                    opts.disparity_margin_px as f32,
+                )?)
             }
             _ => None,
         };
@@ -375,7 +434,13 @@ impl Pipeline {
             max_depth_m: opts.max_depth_m,
             min_confidence: opts.min_confidence,
         };
-        let mut dc = triangulate_disparity(&disparity.disparity, Some(&disparity.confidence), Some(&rectified_left), &rect, &topts)?;
+        let mut dc = triangulate_disparity(
+            &disparity.disparity,
+            Some(&disparity.confidence),
+            Some(&rectified_left),
+            &rect,
+            &topts,
+        )?;
         let mut approximate_cloud = None;
         let mut exact = None;
         if let Some(phys) = phys {
@@ -397,25 +462,43 @@ impl Pipeline {
         // One organised view of the grid for the outliers, normals and mesh stages (remapped,
         // not rebuilt, after outlier removal).
         let size = rectified_left.dimensions();
-        let organised = opts.neighbours == NeighbourSearch::Organised || (opts.mesh && opts.mesh_method == MeshMethod::Grid);
-        let mut org = if organised { Some(OrganisedCloud::new(&dc.cloud.positions, &dc.pixels, size)?) } else { None };
+        let organised = opts.neighbours == NeighbourSearch::Organised
+            || (opts.mesh && opts.mesh_method == MeshMethod::Grid);
+        let mut org = if organised {
+            Some(OrganisedCloud::new(&dc.cloud.positions, &dc.pixels, size)?)
+        } else {
+            None
+        };
         if opts.outlier_k > 0 && dc.cloud.len() > opts.outlier_k {
             st.begin("outliers");
             let keep = match (&org, opts.neighbours) {
-                (Some(o), NeighbourSearch::Organised) => o.statistical_outlier_indices(window_radius_for_k(opts.outlier_k), opts.outlier_std_ratio)?,
-                _ => statistical_outlier_indices(&dc.cloud.positions, opts.outlier_k, opts.outlier_std_ratio)?,
+                (Some(o), NeighbourSearch::Organised) => o.statistical_outlier_indices(
+                    window_radius_for_k(opts.outlier_k),
+                    opts.outlier_std_ratio,
+                )?,
+                _ => statistical_outlier_indices(
+                    &dc.cloud.positions,
+                    opts.outlier_k,
+                    opts.outlier_std_ratio,
+                )?,
             };
             // The view borrows the old arrays: remap its grid, select the arrays, view them again.
             let grid = org.take().map(|o| o.retain(&keep)).transpose()?;
             dc.cloud = dc.cloud.select(&keep);
             dc.pixels = keep.iter().map(|&i| dc.pixels[i]).collect();
-            org = grid.map(|g| OrganisedCloud::with_grid(&dc.cloud.positions, &dc.pixels, g)).transpose()?;
+            org = grid
+                .map(|g| OrganisedCloud::with_grid(&dc.cloud.positions, &dc.pixels, g))
+                .transpose()?;
             approximate_cloud = approximate_cloud.map(|c| c.select(&keep));
         }
 
         st.begin("normals");
         dc.cloud.normals = Some(match (&org, opts.neighbours) {
-            (Some(o), NeighbourSearch::Organised) => o.normals(opts.normals_window_radius_px, opts.normals_max_depth_change, &Vector3::zeros())?,
+            (Some(o), NeighbourSearch::Organised) => o.normals(
+                opts.normals_window_radius_px,
+                opts.normals_max_depth_change,
+                &Vector3::zeros(),
+            )?,
             _ => {
                 let k = opts.normals_k.min(dc.cloud.len());
                 estimate_normals(&dc.cloud.positions, k.max(3), &Vector3::zeros())?
@@ -426,7 +509,12 @@ impl Pipeline {
         if opts.mesh {
             st.begin("mesh");
             mesh = Some(match (&org, opts.mesh_method) {
-                (Some(o), MeshMethod::Grid) => mesh_from_grid(o, dc.cloud.colors.as_deref(), masks.left.as_ref(), &opts.mesh_options)?,
+                (Some(o), MeshMethod::Grid) => mesh_from_grid(
+                    o,
+                    dc.cloud.colors.as_deref(),
+                    masks.left.as_ref(),
+                    &opts.mesh_options,
+                )?,
                 _ => mesh_from_disparity(&dc, size, masks.left.as_ref(), &opts.mesh_options)?,
             });
         }
@@ -434,10 +522,15 @@ impl Pipeline {
         let mut poisson_mesh = None;
         if opts.poisson {
             st.begin("poisson");
-            let normals = dc.cloud.normals.as_ref().ok_or_else(|| Error::Numerical("normals missing before Poisson".into()))?;
+            let normals = dc
+                .cloud
+                .normals
+                .as_ref()
+                .ok_or_else(|| Error::Numerical("normals missing before Poisson".into()))?;
             let mut pm = screened_poisson(&dc.cloud.positions, normals, &opts.poisson_options)?;
             // Texture coordinates by projection into the rectified left camera, as the 2.5-D mesh has.
-            let rect_from_left = nalgebra::Isometry3::from_parts(Default::default(), rect.rect_from_left.into());
+            let rect_from_left =
+                nalgebra::Isometry3::from_parts(Default::default(), rect.rect_from_left.into());
             pm.set_uvs_by_projection(&rect.left, &rect_from_left);
             poisson_mesh = Some(pm);
         }
@@ -496,10 +589,16 @@ impl Pipeline {
             matcher: self.estimator.name().to_string(),
             matcher_details: self.estimator.details(),
             segmenter: self.segmenter.as_ref().map(|s| s.name().to_string()),
-            segmenter_details: self.segmenter.as_ref().map_or(serde_json::Value::Null, |s| s.details()),
+            segmenter_details: self
+                .segmenter
+                .as_ref()
+                .map_or(serde_json::Value::Null, |s| s.details()),
             restorer: self.restorer.as_ref().map(|r| r.name().to_string()),
             eraser: self.eraser.as_ref().map(|r| r.name().to_string()),
-            restorer_details: self.restorer.as_ref().map_or(serde_json::Value::Null, |r| r.details()),
+            restorer_details: self
+                .restorer
+                .as_ref()
+                .map_or(serde_json::Value::Null, |r| r.details()),
             timings,
             seconds: t0.elapsed().as_secs_f64(),
         })
@@ -507,7 +606,12 @@ impl Pipeline {
 }
 
 /// [`Pipeline::reconstruct`] with SGM and `opts`.
-pub fn reconstruct(rig: &Rig, input: &StereoInput, opts: &ReconstructOptions, progress: &mut Progress<'_>) -> Result<Reconstruction> {
+pub fn reconstruct(
+    rig: &Rig,
+    input: &StereoInput,
+    opts: &ReconstructOptions,
+    progress: &mut Progress<'_>,
+) -> Result<Reconstruction> {
     Pipeline::new(opts.clone()).reconstruct(rig, input, progress)
 }
 
@@ -519,7 +623,9 @@ fn physical_for(rig: &Rig, (w, h): (u32, u32)) -> Result<&PhysicalRig> {
             format!("rig {:?} has no `physical` section (housing and port description); add it or triangulate without --exact", rig.name),
         )
     })?;
-    if (p.left.camera.width, p.left.camera.height) != (w, h) || (p.right.camera.width, p.right.camera.height) != (w, h) {
+    if (p.left.camera.width, p.left.camera.height) != (w, h)
+        || (p.right.camera.width, p.right.camera.height) != (w, h)
+    {
         return Err(Error::Mismatch(format!(
             "the rig's physical cameras are {}x{} / {}x{} but the images are {w}x{h}; use the rig made for this resolution",
             p.left.camera.width, p.left.camera.height, p.right.camera.width, p.right.camera.height
@@ -529,7 +635,12 @@ fn physical_for(rig: &Rig, (w, h): (u32, u32)) -> Result<&PhysicalRig> {
 }
 
 /// Rectifies a raw mask: bilinear remap, then `>= 128` is inside (255).
-fn rectify_mask(rectifier: &StereoRectifier, side: Side, mask: &GrayImage, what: &str) -> Result<GrayImage> {
+fn rectify_mask(
+    rectifier: &StereoRectifier,
+    side: Side,
+    mask: &GrayImage,
+    what: &str,
+) -> Result<GrayImage> {
     let mut m = rectifier.rectify(side, mask, what)?;
     for v in m.iter_mut() {
         *v = if *v >= 128 { 255 } else { 0 };
@@ -540,7 +651,12 @@ fn rectify_mask(rectifier: &StereoRectifier, side: Side, mask: &GrayImage, what:
 /// The disparity search range `(min_disparity, num_disparities)` for depths
 /// `[min_depth_m, max_depth_m]` in rectification `rect`: `d = f·B / z + (cx1 − cx2)`, widened by
 /// `margin_px`. Fails with a clear error when it does not fit the rectified image.
-pub fn disparity_range_for_depths(rect: &StereoRectification, min_depth_m: f64, max_depth_m: f64, margin_px: f64) -> Result<(i32, u32)> {
+pub fn disparity_range_for_depths(
+    rect: &StereoRectification,
+    min_depth_m: f64,
+    max_depth_m: f64,
+    margin_px: f64,
+) -> Result<(i32, u32)> {
     let (f, b) = (rect.focal_px(), rect.baseline_m);
     let offs = rect.left.cx - rect.right.cx;
     let d_of = |z: f64| f * b / z + offs;
@@ -548,7 +664,13 @@ pub fn disparity_range_for_depths(rect: &StereoRectification, min_depth_m: f64, 
     let hi = (d_of(min_depth_m) + margin_px).ceil();
     let w = rect.left.width as f64;
     if !(hi.is_finite() && hi > lo) {
-        return Err(Error::invalid("depth range", format!("[{min_depth_m}, {max_depth_m}] m gives no disparity range (f = {f:.1} px, B = {:.1} mm)", b * 1e3)));
+        return Err(Error::invalid(
+            "depth range",
+            format!(
+                "[{min_depth_m}, {max_depth_m}] m gives no disparity range (f = {f:.1} px, B = {:.1} mm)",
+                b * 1e3
+            ),
+        ));
     }
     if hi >= w || hi - lo + 1.0 > 1024.0 {
         // The nearest depth whose disparity (plus margin) still fits the image.
@@ -660,7 +782,12 @@ fn recolor(cloud: &mut PointCloud, pixels: &[[u32; 2]], texture: &RgbImage) {
 /// Exact refractive triangulation of the matches of `dc` (rectified left pixel and its
 /// disparity): replaces its points by the exact ones, drops the matches whose rays fail, and
 /// returns the statistics and the approximate-model cloud of the kept matches.
-fn exact_cloud(phys: &PhysicalRig, rect: &StereoRectification, disparity: &FloatImage, dc: &mut DisparityCloud) -> (ExactStats, PointCloud) {
+fn exact_cloud(
+    phys: &PhysicalRig,
+    rect: &StereoRectification,
+    disparity: &FloatImage,
+    dc: &mut DisparityCloud,
+) -> (ExactStats, PointCloud) {
     let ex = exact_points(phys, rect, disparity, &dc.pixels);
     let keep: Vec<usize> = (0..ex.len()).filter(|&i| ex[i].is_some()).collect();
     let n = keep.len();
@@ -687,7 +814,12 @@ fn exact_cloud(phys: &PhysicalRig, rect: &StereoRectification, disparity: &Float
 
 /// Per pixel of `pixels` (rectified left, with its disparity), the exact position and ray gap,
 /// `None` where the rays fail.
-pub fn exact_points(phys: &PhysicalRig, rect: &StereoRectification, disparity: &FloatImage, pixels: &[[u32; 2]]) -> Vec<Option<(Vector3<f64>, f64)>> {
+pub fn exact_points(
+    phys: &PhysicalRig,
+    rect: &StereoRectification,
+    disparity: &FloatImage,
+    pixels: &[[u32; 2]],
+) -> Vec<Option<(Vector3<f64>, f64)>> {
     uw_core::par::par_map(pixels, |&[x, y]| {
         let d = disparity.get_pixel(x, y).0[0] as f64;
         let (xf, yf) = (x as f64, y as f64);
@@ -726,7 +858,11 @@ mod tests {
         assert!((lo as f64) <= d_far - 2.0 && (lo as f64) > d_far - 3.0, "{lo} vs {d_far}");
         assert!((hi as f64) >= d_near + 2.0 && (hi as f64) < d_near + 3.0, "{hi} vs {d_near}");
         let e = disparity_range_for_depths(&rect, 0.05, 0.9, 2.0).unwrap_err().to_string();
-        assert!(e.contains("disparity range larger than the image") && e.contains("raise the minimum depth"), "{e}");
+        assert!(
+            e.contains("disparity range larger than the image")
+                && e.contains("raise the minimum depth"),
+            "{e}"
+        );
         let bad = ReconstructOptions { min_depth_m: 1.0, max_depth_m: 0.5, ..Default::default() };
         assert!(bad.validate().unwrap_err().to_string().contains("depth range"));
     }

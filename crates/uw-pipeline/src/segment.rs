@@ -88,7 +88,11 @@ impl UnetSegmenter {
             out_channels: 2,
             out_meaning: "softmax over background, target",
         };
-        Ok(UnetSegmenter { net: ImageNet::load(&spec, model, backend)?, working_width: Some(UNET_WORKING_WIDTH), min_component_fraction: 0.05 })
+        Ok(UnetSegmenter {
+            net: ImageNet::load(&spec, model, backend)?,
+            working_width: Some(UNET_WORKING_WIDTH),
+            min_component_fraction: 0.05,
+        })
     }
 
     /// The network and its backend.
@@ -109,19 +113,34 @@ impl UnetSegmenter {
             }
             _ => (w, h),
         };
-        let work = if (ww, wh) == (w, h) { std::borrow::Cow::Borrowed(image) } else { std::borrow::Cow::Owned(image::imageops::resize(image, ww, wh, image::imageops::FilterType::Triangle)) };
+        let work = if (ww, wh) == (w, h) {
+            std::borrow::Cow::Borrowed(image)
+        } else {
+            std::borrow::Cow::Owned(image::imageops::resize(
+                image,
+                ww,
+                wh,
+                image::imageops::FilterType::Triangle,
+            ))
+        };
         let [fy, fx] = self.net.factor();
         let (pw, ph) = (round_up(ww as usize, fx), round_up(wh as usize, fy));
         let out = self.net.run(&rgb_tensor(&work, 0, 0, pw, ph))?;
         let p = target_probability(&out, ww as usize, wh as usize);
-        Ok(if (ww, wh) == (w, h) { p } else { resize_bilinear(&p, ww as usize, wh as usize, w as usize, h as usize) })
+        Ok(if (ww, wh) == (w, h) {
+            p
+        } else {
+            resize_bilinear(&p, ww as usize, wh as usize, w as usize, h as usize)
+        })
     }
 
     /// The 255/0 mask of one view (see the module documentation).
     pub fn mask(&self, image: &RgbImage) -> Result<GrayImage> {
         let p = self.probabilities(image)?;
         let (w, h) = image.dimensions();
-        let mut m = GrayImage::from_fn(w, h, |x, y| Luma([if p[(y * w + x) as usize] > 0.5 { 255 } else { 0 }]));
+        let mut m = GrayImage::from_fn(w, h, |x, y| {
+            Luma([if p[(y * w + x) as usize] > 0.5 { 255 } else { 0 }])
+        });
         if self.min_component_fraction > 0.0 {
             drop_small_components(&mut m, self.min_component_fraction);
         }
@@ -154,7 +173,8 @@ fn target_probability(out: &Tensor, w: usize, h: usize) -> Vec<f32> {
     for y in 0..h {
         for x in 0..w {
             let (a, b) = (out.at(0, y, x), out.at(1, y, x));
-            let dist = (0.0..=1.0).contains(&a) && (0.0..=1.0).contains(&b) && (a + b - 1.0).abs() <= 1e-3;
+            let dist =
+                (0.0..=1.0).contains(&a) && (0.0..=1.0).contains(&b) && (a + b - 1.0).abs() <= 1e-3;
             p.push(if dist {
                 b
             } else {
@@ -259,12 +279,23 @@ mod tests {
 
     /// P(target) = R / 255 (channel 0 = 1 - R / 255): a softmax-shaped output.
     fn red_is_target(pools: usize) -> UnetSegmenter {
-        let net = pooled_identity(pools, 2, |o, i| if i == 0 { if o == 1 { 1.0 } else { -1.0 } } else { 0.0 }, vec![0.5, 0.5]);
+        let net = pooled_identity(
+            pools,
+            2,
+            |o, i| if i == 0 { if o == 1 { 1.0 } else { -1.0 } } else { 0.0 },
+            vec![0.5, 0.5],
+        );
         UnetSegmenter::new(&ImageModel::Network(Box::new(net)), Backend::Cpu).unwrap()
     }
 
     fn scene(w: u32, h: u32) -> RgbImage {
-        RgbImage::from_fn(w, h, |x, y| image::Rgb([if (40..200).contains(&x) && (30..150).contains(&y) { 255 } else { 0 }, 90, 30]))
+        RgbImage::from_fn(w, h, |x, y| {
+            image::Rgb([
+                if (40..200).contains(&x) && (30..150).contains(&y) { 255 } else { 0 },
+                90,
+                30,
+            ])
+        })
     }
 
     /// At the native size on an odd 333x251 image with 16-multiples the mask is exactly the red
@@ -275,7 +306,9 @@ mod tests {
         let mut seg = red_is_target(4);
         assert_eq!(seg.net().factor(), [16, 16]);
         let img = scene(333, 251);
-        let expect = GrayImage::from_fn(333, 251, |x, y| Luma([if img.get_pixel(x, y).0[0] == 255 { 255 } else { 0 }]));
+        let expect = GrayImage::from_fn(333, 251, |x, y| {
+            Luma([if img.get_pixel(x, y).0[0] == 255 { 255 } else { 0 }])
+        });
         seg.working_width = None;
         let m = seg.mask(&img).unwrap();
         assert_eq!(m, expect);
@@ -290,8 +323,14 @@ mod tests {
     /// Logits (not a distribution) are softmaxed: the same mask.
     #[test]
     fn logits_are_softmaxed() {
-        let net = pooled_identity(1, 2, |o, i| if i == 0 { if o == 1 { 8.0 } else { -8.0 } } else { 0.0 }, vec![0.0, 0.0]);
-        let mut seg = UnetSegmenter::new(&ImageModel::Network(Box::new(net)), Backend::Cpu).unwrap();
+        let net = pooled_identity(
+            1,
+            2,
+            |o, i| if i == 0 { if o == 1 { 8.0 } else { -8.0 } } else { 0.0 },
+            vec![0.0, 0.0],
+        );
+        let mut seg =
+            UnetSegmenter::new(&ImageModel::Network(Box::new(net)), Backend::Cpu).unwrap();
         seg.working_width = None;
         let img = scene(101, 77);
         let m = seg.mask(&img).unwrap();
@@ -303,9 +342,14 @@ mod tests {
     #[test]
     fn bad_models_are_clear_errors() {
         let net = pooled_identity(1, 3, |o, i| (o == i) as u8 as f32, vec![0.0; 3]);
-        let e = UnetSegmenter::new(&ImageModel::Network(Box::new(net)), Backend::Cpu).unwrap_err().to_string();
+        let e = UnetSegmenter::new(&ImageModel::Network(Box::new(net)), Backend::Cpu)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("outputs 3 channels") && e.contains("outputs 2"), "{e}");
-        let e = UnetSegmenter::new(&ImageModel::File("/nonexistent/unet.onnx".into()), Backend::Cpu).unwrap_err().to_string();
+        let e =
+            UnetSegmenter::new(&ImageModel::File("/nonexistent/unet.onnx".into()), Backend::Cpu)
+                .unwrap_err()
+                .to_string();
         assert!(e.contains("/nonexistent/unet.onnx") && e.contains("cannot read"), "{e}");
         if !UNET_SHIPPED {
             let e = UnetSegmenter::new(&ImageModel::Shipped, Backend::Cpu).unwrap_err().to_string();
@@ -316,7 +360,9 @@ mod tests {
     /// Specks under 5 % of the largest component go; IoU counts non-zero pixels.
     #[test]
     fn small_components_are_dropped_and_iou_counts() {
-        let mut m = GrayImage::from_fn(50, 50, |x, y| Luma([if (x < 20 && y < 20) || (x == 40 && y == 40) { 255 } else { 0 }]));
+        let mut m = GrayImage::from_fn(50, 50, |x, y| {
+            Luma([if (x < 20 && y < 20) || (x == 40 && y == 40) { 255 } else { 0 }])
+        });
         drop_small_components(&mut m, 0.05);
         assert_eq!(m.get_pixel(40, 40).0[0], 0);
         assert_eq!(m.get_pixel(5, 5).0[0], 255);

@@ -11,7 +11,19 @@ use std::time::Instant;
 /// The stages in the order they run (those that run: `segment`, `outliers`, `mesh`, `poisson`
 /// and `texture` depend on the options and the configured stages; `load` and `write` are timed
 /// by callers that read files or write outputs).
-pub const STAGES: [&str; 11] = ["load", "rectify", "segment", "match", "triangulate", "outliers", "normals", "mesh", "poisson", "texture", "write"];
+pub const STAGES: [&str; 11] = [
+    "load",
+    "rectify",
+    "segment",
+    "match",
+    "triangulate",
+    "outliers",
+    "normals",
+    "mesh",
+    "poisson",
+    "texture",
+    "write",
+];
 
 /// A progress callback: `(stage, fraction)` with fraction `0.0` at the start and `1.0` at the end
 /// of a stage.
@@ -26,7 +38,10 @@ pub struct StageTimer<'a> {
 
 impl std::fmt::Debug for StageTimer<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("StageTimer").field("timings", &self.timings).field("current", &self.current.map(|c| c.0)).finish()
+        f.debug_struct("StageTimer")
+            .field("timings", &self.timings)
+            .field("current", &self.current.map(|c| c.0))
+            .finish()
     }
 }
 
@@ -73,9 +88,16 @@ mod tests {
         t.end();
         t.end();
         let timings = t.finish();
-        assert_eq!(timings.iter().map(|(s, _)| s.as_str()).collect::<Vec<_>>(), ["load", "rectify"]);
+        assert_eq!(
+            timings.iter().map(|(s, _)| s.as_str()).collect::<Vec<_>>(),
+            ["load", "rectify"]
+        );
         assert!(timings.iter().all(|(_, s)| *s >= 0.0));
-        let expect: Vec<(String, f64)> = [("load", 0.0), ("load", 1.0), ("rectify", 0.0), ("rectify", 1.0)].iter().map(|(s, f)| (s.to_string(), *f)).collect();
+        let expect: Vec<(String, f64)> =
+            [("load", 0.0), ("load", 1.0), ("rectify", 0.0), ("rectify", 1.0)]
+                .iter()
+                .map(|(s, f)| (s.to_string(), *f))
+                .collect();
         assert_eq!(seen, expect);
     }
 }

@@ -90,7 +90,12 @@ impl CnnRestorer {
         }
         let [fy, fx] = self.net.factor();
         let margin = round_up(self.margin_px, fx.max(fy)) as u32;
-        Some([x0.saturating_sub(margin), y0.saturating_sub(margin), (x1 + margin).min(w), (y1 + margin).min(h)])
+        Some([
+            x0.saturating_sub(margin),
+            y0.saturating_sub(margin),
+            (x1 + margin).min(w),
+            (y1 + margin).min(h),
+        ])
     }
 }
 
@@ -128,7 +133,15 @@ impl TextureRestorer for CnnRestorer {
             let ty = (y as i64 - ty0) as usize;
             for x in x0..x1 {
                 let tx = (x as i64 - tx0) as usize;
-                out.put_pixel(x, y, image::Rgb([to_u8(t.at(0, ty, tx)), to_u8(t.at(1, ty, tx)), to_u8(t.at(2, ty, tx))]));
+                out.put_pixel(
+                    x,
+                    y,
+                    image::Rgb([
+                        to_u8(t.at(0, ty, tx)),
+                        to_u8(t.at(1, ty, tx)),
+                        to_u8(t.at(2, ty, tx)),
+                    ]),
+                );
             }
         }
         Ok(out)
@@ -148,7 +161,11 @@ mod tests {
     use image::Luma;
 
     fn restorer(head: impl Fn(usize, usize) -> f32, bias: Vec<f32>) -> CnnRestorer {
-        CnnRestorer::new(&ImageModel::Network(Box::new(pooled_identity(2, 3, head, bias))), Backend::Cpu).unwrap()
+        CnnRestorer::new(
+            &ImageModel::Network(Box::new(pooled_identity(2, 3, head, bias))),
+            Backend::Cpu,
+        )
+        .unwrap()
     }
 
     fn noise(w: u32, h: u32) -> RgbImage {
@@ -164,7 +181,9 @@ mod tests {
         assert_eq!(r.net().factor(), [4, 4]);
         let img = noise(333, 251);
         assert_eq!(r.restore(&img, None).unwrap(), img);
-        let mask = GrayImage::from_fn(333, 251, |x, y| Luma([if (300..333).contains(&x) && (3..9).contains(&y) { 255 } else { 0 }]));
+        let mask = GrayImage::from_fn(333, 251, |x, y| {
+            Luma([if (300..333).contains(&x) && (3..9).contains(&y) { 255 } else { 0 }])
+        });
         assert_eq!(r.restore(&img, Some(&mask)).unwrap(), img);
     }
 
@@ -174,7 +193,9 @@ mod tests {
     fn mask_limits_the_work_to_its_box_and_margin() {
         let r = restorer(|o, i| if o == i { -1.0 } else { 0.0 }, vec![0.0; 3]);
         let img = noise(101, 67);
-        let mask = GrayImage::from_fn(101, 67, |x, y| Luma([if (40..50).contains(&x) && (5..10).contains(&y) { 255 } else { 0 }]));
+        let mask = GrayImage::from_fn(101, 67, |x, y| {
+            Luma([if (40..50).contains(&x) && (5..10).contains(&y) { 255 } else { 0 }])
+        });
         assert_eq!(r.work_box(Some(&mask), 101, 67), Some([24, 0, 66, 26]));
         let out = r.restore(&img, Some(&mask)).unwrap();
         for (x, y, p) in out.enumerate_pixels() {
@@ -194,7 +215,9 @@ mod tests {
     #[test]
     fn bad_models_and_masks_are_clear_errors() {
         let net = pooled_identity(1, 2, |o, i| (o == i) as u8 as f32, vec![0.0; 2]);
-        let e = CnnRestorer::new(&ImageModel::Network(Box::new(net)), Backend::Cpu).unwrap_err().to_string();
+        let e = CnnRestorer::new(&ImageModel::Network(Box::new(net)), Backend::Cpu)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("outputs 2 channels") && e.contains("outputs 3"), "{e}");
         let r = restorer(|o, i| (o == i) as u8 as f32, vec![0.0; 3]);
         let e = r.restore(&noise(20, 20), Some(&GrayImage::new(10, 20))).unwrap_err().to_string();

@@ -36,11 +36,7 @@ fn dot_pair() -> (GrayImage, GrayImage, Vec<f32>) {
     let at = |t: &[u8], x: i64, y: i64| t[(y as usize / 2) * tw + (x.max(0) as usize / 2)];
     let left = GrayImage::from_fn(W, H, |x, y| {
         let (x, y) = (x as i64, y as i64);
-        Luma([if in_square(x, y) {
-            at(&ts, x, y)
-        } else {
-            at(&tb, x, y)
-        }])
+        Luma([if in_square(x, y) { at(&ts, x, y) } else { at(&tb, x, y) }])
     });
     // Right pixel xr sees the square where xr + 15 is in it, else the plane at xr + 8.
     let right = GrayImage::from_fn(W, H, |x, y| {
@@ -83,19 +79,9 @@ fn run(
     mask: Option<&GrayImage>,
     bounds: Option<&DisparityBounds>,
 ) -> DisparityResult {
-    let (lc, rc) = (
-        RgbImage::new(l.width(), l.height()),
-        RgbImage::new(l.width(), l.height()),
-    );
-    let pair = MatchPair {
-        left: l,
-        right: r,
-        left_rgb: &lc,
-        right_rgb: &rc,
-        range: RANGE,
-        mask,
-        bounds,
-    };
+    let (lc, rc) = (RgbImage::new(l.width(), l.height()), RgbImage::new(l.width(), l.height()));
+    let pair =
+        MatchPair { left: l, right: r, left_rgb: &lc, right_rgb: &rc, range: RANGE, mask, bounds };
     e.estimate(&pair).unwrap()
 }
 
@@ -114,10 +100,7 @@ fn score(d: &DisparityResult, truth: &[f32]) -> (f64, f64) {
             bad += usize::from((v - t).abs() > 1.0);
         }
     }
-    (
-        100.0 * bad as f64 / est.max(1) as f64,
-        100.0 * est as f64 / n as f64,
-    )
+    (100.0 * bad as f64 / est.max(1) as f64, 100.0 * est as f64 / n as f64)
 }
 
 /// Random MC-CNN-fast convolutions are a usable descriptor: on the random-dot pair, both
@@ -131,27 +114,15 @@ fn random_mc_cnn_fast_finds_the_known_disparity_with_both_aggregations() {
         let d = run(&estimator(Matcher::McCnnFast, agg), &l, &r, None, None);
         let (bad1, density) = score(&d, &truth);
         eprintln!("{agg:?}: bad-1 {bad1:.2} %, density {density:.1} %");
-        assert!(
-            bad1 < 5.0 && density > 60.0,
-            "{agg:?}: bad-1 {bad1:.2} %, density {density:.1} %"
-        );
-        assert!(
-            d.confidence
-                .as_raw()
-                .iter()
-                .all(|c| (0.0..=1.0).contains(c))
-        );
+        assert!(bad1 < 5.0 && density > 60.0, "{agg:?}: bad-1 {bad1:.2} %, density {density:.1} %");
+        assert!(d.confidence.as_raw().iter().all(|c| (0.0..=1.0).contains(c)));
     }
 }
 
 fn disc_mask() -> GrayImage {
     GrayImage::from_fn(W, H, |x, y| {
         let (dx, dy) = (x as f32 - 66.0, y as f32 - 36.0);
-        Luma([if dx * dx + dy * dy < 22.0 * 22.0 {
-            255
-        } else {
-            0
-        }])
+        Luma([if dx * dx + dy * dy < 22.0 * 22.0 { 255 } else { 0 }])
     })
 }
 
@@ -173,10 +144,8 @@ fn mask_crop_equals_the_uncropped_run_inside_the_mask() {
             let mut whole = estimator(kind, agg);
             whole.sgm.speckle_size = 0;
             whole.crop = false;
-            let (a, b) = (
-                run(&cropped, &l, &r, Some(&mask), None),
-                run(&whole, &l, &r, Some(&mask), None),
-            );
+            let (a, b) =
+                (run(&cropped, &l, &r, Some(&mask), None), run(&whole, &l, &r, Some(&mask), None));
             let mut finite = 0;
             for (i, &m) in mask.as_raw().iter().enumerate() {
                 let (da, db) = (a.disparity.as_raw()[i], b.disparity.as_raw()[i]);
@@ -196,10 +165,7 @@ fn mask_crop_equals_the_uncropped_run_inside_the_mask() {
             }
             // Not a vacuous comparison (a random fcn head with winner-take-all keeps the fewest:
             // about 250 of the disc's 1500 pixels).
-            assert!(
-                finite > 100,
-                "{kind:?} {agg:?}: only {finite} pixels matched in the mask"
-            );
+            assert!(finite > 100, "{kind:?} {agg:?}: only {finite} pixels matched in the mask");
         }
     }
 }
@@ -250,9 +216,7 @@ fn shared_between_threads_and_deterministic() {
     let e = estimator(Matcher::McCnnFast, Aggregate::Sgm);
     let alone = run(&e, &l, &r, None, None);
     let results: Vec<DisparityResult> = std::thread::scope(|s| {
-        let hs: Vec<_> = (0..4)
-            .map(|_| s.spawn(|| run(&e, &l, &r, None, None)))
-            .collect();
+        let hs: Vec<_> = (0..4).map(|_| s.spawn(|| run(&e, &l, &r, None, None))).collect();
         hs.into_iter().map(|h| h.join().unwrap()).collect()
     });
     for d in results {
@@ -286,10 +250,7 @@ fn files(kind: Matcher, features: PathBuf, head: Option<PathBuf>) -> Result<CnnE
 fn bad_models_are_refused_naming_the_file_and_the_fix() {
     let missing = tmp("no-such.onnx");
     let e = files(Matcher::McCnnFast, missing.clone(), None).unwrap_err();
-    assert!(
-        e.contains(&missing.display().to_string()) && e.contains("existing file"),
-        "{e}"
-    );
+    assert!(e.contains(&missing.display().to_string()) && e.contains("existing file"), "{e}");
     let garbage = tmp("garbage.onnx");
     std::fs::write(&garbage, b"not an onnx file").unwrap();
     let e = files(Matcher::McCnnFast, garbage.clone(), None).unwrap_err();
@@ -319,18 +280,12 @@ fn bad_models_are_refused_naming_the_file_and_the_fix() {
     let e = files(Matcher::MsCnnFcn, feat.clone(), None).unwrap_err();
     assert!(e.contains("--head"), "{e}");
     let e = files(Matcher::MsCnnFcn, feat.clone(), Some(feat.clone())).unwrap_err();
-    assert!(
-        e.contains("`head`") && e.contains(&feat.display().to_string()),
-        "{e}"
-    );
+    assert!(e.contains("`head`") && e.contains(&feat.display().to_string()), "{e}");
     // A 3-channel network is not a grey-image matcher.
     let rgb = tmp("rgb.onnx");
     std::fs::write(&rgb, Network::mc_cnn_fast(3, 8, 2, 1).to_onnx().encode()).unwrap();
     let e = files(Matcher::McCnnFast, rgb.clone(), None).unwrap_err();
-    assert!(
-        e.contains(&rgb.display().to_string()) && e.contains("grey"),
-        "{e}"
-    );
+    assert!(e.contains(&rgb.display().to_string()) && e.contains("grey"), "{e}");
 
     let e = parse_backend("cuda").unwrap_err().to_string();
     assert!(e.contains("auto, wgpu, ort or cpu"), "{e}");

@@ -7,7 +7,10 @@ use std::sync::Arc;
 use uw_core::triangulate::{DisparityOptions, triangulate_disparity};
 use uw_eval::{GroundTruth, load_scene_dir, score, shape_rmse_mm};
 use uw_pipeline::reconstruct::exact_points;
-use uw_pipeline::{NeighbourSearch, Pipeline, ReconstructOptions, SemiDense, StereoInput, reconstruct, summary_json, write_outputs};
+use uw_pipeline::{
+    NeighbourSearch, Pipeline, ReconstructOptions, SemiDense, StereoInput, reconstruct,
+    summary_json, write_outputs,
+};
 use uw_sim::scene::{PatternKind, SceneKind, SceneRender, SceneSpec, render_scene};
 
 /// A 320x240 fish at 0.6 m with the wave pattern, 1 sample per pixel (fast in debug).
@@ -21,7 +24,12 @@ fn fish() -> SceneRender {
 }
 
 fn input(r: &SceneRender) -> StereoInput {
-    StereoInput { left: r.left.clone(), right: r.right.clone(), left_mask: Some(r.mask.clone()), right_mask: None }
+    StereoInput {
+        left: r.left.clone(),
+        right: r.right.clone(),
+        left_mask: Some(r.mask.clone()),
+        right_mask: None,
+    }
 }
 
 fn opts() -> ReconstructOptions {
@@ -37,15 +45,24 @@ fn fish_scene_end_to_end() {
     let r = fish();
     let rig = &r.rig;
     let mut seen = Vec::new();
-    let rec = reconstruct(rig, &input(&r), &opts(), &mut |s, f| seen.push((s.to_string(), f))).unwrap();
+    let rec =
+        reconstruct(rig, &input(&r), &opts(), &mut |s, f| seen.push((s.to_string(), f))).unwrap();
     let (sl, sr) = r.rectified.as_ref().unwrap();
-    assert_eq!(rec.rectified_left.as_raw(), sl.as_raw(), "pipeline and ground truth must use the same rectification");
+    assert_eq!(
+        rec.rectified_left.as_raw(),
+        sl.as_raw(),
+        "pipeline and ground truth must use the same rectification"
+    );
     assert_eq!(rec.rectified_right.as_raw(), sr.as_raw());
     let stages: Vec<&str> = rec.timings.iter().map(|(s, _)| s.as_str()).collect();
     assert_eq!(stages, ["rectify", "match", "triangulate", "outliers", "normals", "mesh"]);
     assert_eq!(seen.len(), 2 * stages.len());
 
-    let truth = GroundTruth { disparity: r.disparity.clone(), mesh: Some(r.mesh.clone()), depth_m: Some(0.6) };
+    let truth = GroundTruth {
+        disparity: r.disparity.clone(),
+        mesh: Some(r.mesh.clone()),
+        depth_m: Some(0.6),
+    };
     let mut perfect = rec.clone();
     perfect.disparity.disparity = r.disparity.clone().unwrap();
     let s0 = score(&perfect, &truth).unwrap();
@@ -54,7 +71,14 @@ fn fish_scene_end_to_end() {
 
     // The truth disparity triangulated with the approximate model lies on the truth mesh
     // (the central model fitted at the scene's depth): RMSE < 0.1 mm (measured 0.03 mm).
-    let dc = triangulate_disparity(r.disparity.as_ref().unwrap(), None, None, &rec.rectification, &DisparityOptions::default()).unwrap();
+    let dc = triangulate_disparity(
+        r.disparity.as_ref().unwrap(),
+        None,
+        None,
+        &rec.rectification,
+        &DisparityOptions::default(),
+    )
+    .unwrap();
     let (rmse_truth, _) = shape_rmse_mm(&dc.cloud.positions, &r.mesh).unwrap();
     eprintln!("truth-disparity cloud: {} points, RMSE {rmse_truth:.4} mm", dc.cloud.len());
     assert!(rmse_truth < 0.1, "{rmse_truth} mm");
@@ -72,7 +96,17 @@ fn fish_scene_end_to_end() {
 
     let dir = std::env::temp_dir().join(format!("uw-pipeline-out-{}", std::process::id()));
     let files = write_outputs(&rec, &dir, Some(&summary_json(&rec))).unwrap();
-    for name in ["cloud.ply", "mesh.ply", "mesh.obj", "mesh.mtl", "mesh.png", "mesh.glb", "disparity.pfm", "disparity.png", "summary.json"] {
+    for name in [
+        "cloud.ply",
+        "mesh.ply",
+        "mesh.obj",
+        "mesh.mtl",
+        "mesh.png",
+        "mesh.glb",
+        "disparity.pfm",
+        "disparity.png",
+        "summary.json",
+    ] {
         assert!(files.contains(&dir.join(name)) && dir.join(name).is_file(), "{name}");
     }
     let back = uw_core::export::read_ply(dir.join("cloud.ply")).unwrap();
@@ -89,7 +123,8 @@ fn semi_dense_matcher_runs_through_the_pipeline() {
     let p = Pipeline::new(opts()).with_estimator(Arc::new(SemiDense::default()));
     let rec = p.reconstruct(&r.rig, &input(&r), &mut |_, _| {}).unwrap();
     assert_eq!(rec.matcher, "semi-dense");
-    let truth = GroundTruth { disparity: r.disparity.clone(), mesh: Some(r.mesh.clone()), depth_m: None };
+    let truth =
+        GroundTruth { disparity: r.disparity.clone(), mesh: Some(r.mesh.clone()), depth_m: None };
     let s = score(&rec, &truth).unwrap();
     assert!(s.epe_px < 1.0 && s.density_percent > 75.0 && s.rmse_mm.unwrap() < 8.0, "{s:?}");
 }
@@ -135,11 +170,23 @@ fn organised_neighbours_agree_with_the_kd_tree() {
     let r = fish();
     let rec = reconstruct(&r.rig, &input(&r), &opts(), &mut |_, _| {}).unwrap();
     let size = rec.rectified_left.dimensions();
-    let tc = triangulate_disparity(r.disparity.as_ref().unwrap(), None, None, &rec.rectification, &DisparityOptions::default()).unwrap();
+    let tc = triangulate_disparity(
+        r.disparity.as_ref().unwrap(),
+        None,
+        None,
+        &rec.rectification,
+        &DisparityOptions::default(),
+    )
+    .unwrap();
     let torg = OrganisedCloud::new(&tc.cloud.positions, &tc.pixels, size).unwrap();
-    let tn = torg.normals(opts().normals_window_radius_px, DEFAULT_MAX_DEPTH_CHANGE, &Vector3::zeros()).unwrap();
-    let tn_kd = uw_core::cloud::estimate_normals(&tc.cloud.positions, 16, &Vector3::zeros()).unwrap();
-    let agree5 = tn.iter().zip(&tn_kd).filter(|(a, b)| a.dot(b) >= 5f64.to_radians().cos()).count() as f64 / tn.len() as f64;
+    let tn = torg
+        .normals(opts().normals_window_radius_px, DEFAULT_MAX_DEPTH_CHANGE, &Vector3::zeros())
+        .unwrap();
+    let tn_kd =
+        uw_core::cloud::estimate_normals(&tc.cloud.positions, 16, &Vector3::zeros()).unwrap();
+    let agree5 = tn.iter().zip(&tn_kd).filter(|(a, b)| a.dot(b) >= 5f64.to_radians().cos()).count()
+        as f64
+        / tn.len() as f64;
 
     let org = rec.cloud.normals.as_ref().unwrap();
     assert!(org.iter().all(|n| (n.norm() - 1.0).abs() < 1e-9), "normals must be unit, never NaN");
@@ -149,26 +196,39 @@ fn organised_neighbours_agree_with_the_kd_tree() {
             .pixels
             .iter()
             .zip(normals)
-            .filter_map(|(&[x, y], n)| torg.point_at(x as usize, y as usize).map(|j| n.dot(&tn[j]).clamp(-1.0, 1.0).acos().to_degrees()))
+            .filter_map(|(&[x, y], n)| {
+                torg.point_at(x as usize, y as usize)
+                    .map(|j| n.dot(&tn[j]).clamp(-1.0, 1.0).acos().to_degrees())
+            })
             .collect();
         e.sort_by(f64::total_cmp);
         e[e.len() / 2]
     };
     let (e_org, e_kd) = (median_err(org), median_err(&kd));
-    eprintln!("truth cloud {} points: within 5 deg {agree5:.4}; SGM cloud median error organised {e_org:.2} deg, k-d tree {e_kd:.2} deg", tn.len());
+    eprintln!(
+        "truth cloud {} points: within 5 deg {agree5:.4}; SGM cloud median error organised {e_org:.2} deg, k-d tree {e_kd:.2} deg",
+        tn.len()
+    );
 
     let kd_opts = ReconstructOptions { neighbours: NeighbourSearch::KdTree, ..opts() };
     let rec_kd = reconstruct(&r.rig, &input(&r), &kd_opts, &mut |_, _| {}).unwrap();
     let (a, b) = (rec.cloud.len() as f64, rec_kd.cloud.len() as f64);
     eprintln!("kept: organised {a}, k-d tree {b}");
-    let truth = GroundTruth { disparity: r.disparity.clone(), mesh: Some(r.mesh.clone()), depth_m: Some(0.6) };
+    let truth = GroundTruth {
+        disparity: r.disparity.clone(),
+        mesh: Some(r.mesh.clone()),
+        depth_m: Some(0.6),
+    };
     for rc in [&rec, &rec_kd] {
         let s = score(rc, &truth).unwrap();
         eprintln!("{s:?}");
         assert!(s.rmse_mm.unwrap() < 6.0, "{s:?}");
     }
     assert!(agree5 >= 0.85, "only {agree5} of the true-cloud normals agree within 5 deg");
-    assert!(e_org < e_kd && e_org < 35.0, "organised median error {e_org} deg vs k-d tree {e_kd} deg");
+    assert!(
+        e_org < e_kd && e_org < 35.0,
+        "organised median error {e_org} deg vs k-d tree {e_kd} deg"
+    );
     assert!((a - b).abs() <= 0.015 * b, "organised kept {a}, k-d tree {b}");
 }
 
@@ -181,12 +241,22 @@ fn bad_input_errors_name_the_problem() {
     i.right = RgbImage::new(160, 120);
     let e = reconstruct(&r.rig, &i, &opts(), &mut |_, _| {}).unwrap_err().to_string();
     assert!(e.contains("right image is 160x120"), "{e}");
-    let small = StereoInput { left: RgbImage::new(160, 120), right: RgbImage::new(160, 120), left_mask: None, right_mask: None };
+    let small = StereoInput {
+        left: RgbImage::new(160, 120),
+        right: RgbImage::new(160, 120),
+        left_mask: None,
+        right_mask: None,
+    };
     let e = reconstruct(&r.rig, &small, &opts(), &mut |_, _| {}).unwrap_err().to_string();
     assert!(e.contains("left image is 160x120") && e.contains("calibration"), "{e}");
     let mut i = input(&r);
     i.left_mask = Some(GrayImage::new(10, 10));
-    assert!(reconstruct(&r.rig, &i, &opts(), &mut |_, _| {}).unwrap_err().to_string().contains("left mask is 10x10"));
+    assert!(
+        reconstruct(&r.rig, &i, &opts(), &mut |_, _| {})
+            .unwrap_err()
+            .to_string()
+            .contains("left mask is 10x10")
+    );
     let o = ReconstructOptions { min_depth_m: 0.01, ..opts() };
     let e = reconstruct(&r.rig, &input(&r), &o, &mut |_, _| {}).unwrap_err().to_string();
     assert!(e.contains("disparity range larger than the image"), "{e}");
@@ -207,12 +277,19 @@ fn scene_dir_round_trip_and_missing_file() {
                 let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
                 (x - y).abs() <= 1e-12 * x.abs().max(1.0)
             }
-            (serde_json::Value::Array(x), serde_json::Value::Array(y)) => x.len() == y.len() && x.iter().zip(y).all(|(a, b)| close(a, b)),
-            (serde_json::Value::Object(x), serde_json::Value::Object(y)) => x.len() == y.len() && x.iter().all(|(k, v)| y.get(k).is_some_and(|w| close(v, w))),
+            (serde_json::Value::Array(x), serde_json::Value::Array(y)) => {
+                x.len() == y.len() && x.iter().zip(y).all(|(a, b)| close(a, b))
+            }
+            (serde_json::Value::Object(x), serde_json::Value::Object(y)) => {
+                x.len() == y.len() && x.iter().all(|(k, v)| y.get(k).is_some_and(|w| close(v, w)))
+            }
             _ => a == b,
         }
     }
-    let (a, b) = (serde_json::to_value(&rig.calibrations).unwrap(), serde_json::to_value(&r.rig.calibrations).unwrap());
+    let (a, b) = (
+        serde_json::to_value(&rig.calibrations).unwrap(),
+        serde_json::to_value(&r.rig.calibrations).unwrap(),
+    );
     assert!(close(&a, &b), "{a} vs {b}");
     assert_eq!(inp.left.as_raw(), r.left.as_raw());
     assert_eq!(inp.left_mask.as_ref().unwrap().as_raw(), r.mask.as_raw());
@@ -220,15 +297,32 @@ fn scene_dir_round_trip_and_missing_file() {
     assert_eq!(gt.mesh.as_ref().unwrap().triangles.len(), r.mesh.triangles.len());
     let a = gt.disparity.unwrap();
     let b = r.disparity.as_ref().unwrap();
-    assert!(a.as_raw().iter().zip(b.as_raw()).all(|(x, y)| x == y || (x.is_infinite() && y.is_infinite())));
+    assert!(
+        a.as_raw()
+            .iter()
+            .zip(b.as_raw())
+            .all(|(x, y)| x == y || (x.is_infinite() && y.is_infinite()))
+    );
     // The loaded rig.json with default options rectifies as the ground truth was made: the
     // pipeline's rectified images equal the scene's left_rect.png / right_rect.png (at most
     // 0.1 % of the values 1 grey level off, from the 1-ulp JSON parse).
     let rec = reconstruct(&rig, &inp, &opts(), &mut |_, _| {}).unwrap();
-    for (mine, file) in [(&rec.rectified_left, "left_rect.png"), (&rec.rectified_right, "right_rect.png")] {
+    for (mine, file) in
+        [(&rec.rectified_left, "left_rect.png"), (&rec.rectified_right, "right_rect.png")]
+    {
         let theirs = image::open(dir.join(file)).unwrap().to_rgb8();
-        let diff: Vec<i16> = mine.as_raw().iter().zip(theirs.as_raw()).map(|(a, b)| *a as i16 - *b as i16).filter(|d| *d != 0).collect();
-        assert!(diff.len() * 1000 <= mine.as_raw().len() && diff.iter().all(|d| d.abs() <= 1), "{file}: {} values differ", diff.len());
+        let diff: Vec<i16> = mine
+            .as_raw()
+            .iter()
+            .zip(theirs.as_raw())
+            .map(|(a, b)| *a as i16 - *b as i16)
+            .filter(|d| *d != 0)
+            .collect();
+        assert!(
+            diff.len() * 1000 <= mine.as_raw().len() && diff.iter().all(|d| d.abs() <= 1),
+            "{file}: {} values differ",
+            diff.len()
+        );
     }
     std::fs::remove_file(dir.join("right.png")).unwrap();
     let e = load_scene_dir(&dir).unwrap_err().to_string();
@@ -244,7 +338,11 @@ impl uw_pipeline::texture::TextureRestorer for Flatten {
     fn name(&self) -> &str {
         "flatten"
     }
-    fn restore(&self, image: &RgbImage, _mask: Option<&GrayImage>) -> uw_core::error::Result<RgbImage> {
+    fn restore(
+        &self,
+        image: &RgbImage,
+        _mask: Option<&GrayImage>,
+    ) -> uw_core::error::Result<RgbImage> {
         Ok(RgbImage::from_pixel(image.width(), image.height(), image::Rgb([90, 90, 90])))
     }
 }
@@ -256,9 +354,14 @@ impl uw_pipeline::texture::TextureRestorer for Flatten {
 #[test]
 fn the_erase_stage_feeds_only_the_matcher() {
     let r = fish();
-    let truth = GroundTruth { disparity: r.disparity.clone(), mesh: Some(r.mesh.clone()), depth_m: None };
+    let truth =
+        GroundTruth { disparity: r.disparity.clone(), mesh: Some(r.mesh.clone()), depth_m: None };
     let plain = Pipeline::new(opts()).reconstruct(&r.rig, &input(&r), &mut |_, _| {}).unwrap();
-    let erased = Pipeline::new(opts()).with_eraser(Arc::new(Flatten)).reconstruct(&r.rig, &input(&r), &mut |_, _| {});
+    let erased = Pipeline::new(opts()).with_eraser(Arc::new(Flatten)).reconstruct(
+        &r.rig,
+        &input(&r),
+        &mut |_, _| {},
+    );
     let dens_plain = score(&plain, &truth).unwrap().density_percent;
     assert!(dens_plain > 70.0, "{dens_plain}");
     match erased {

@@ -11,9 +11,14 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use std::path::PathBuf;
 use uw_core::calib::Checkerboard;
-use uw_core::calib::folder::{ImageCalibration, StereoViewImages, ViewImage, calibrate_stereo_folder as folder, calibrate_stereo_images as images};
+use uw_core::calib::folder::{
+    ImageCalibration, StereoViewImages, ViewImage, calibrate_stereo_folder as folder,
+    calibrate_stereo_images as images,
+};
 use uw_core::calib::stereo::{StereoOptions, StereoResult, calibrate_stereo as stereo};
-use uw_core::calib::zhang::{CalibrationOptions, MonoCalibration, OutlierView, ViewObservations, calibrate_camera as mono};
+use uw_core::calib::zhang::{
+    CalibrationOptions, MonoCalibration, OutlierView, ViewObservations, calibrate_camera as mono,
+};
 
 record! {
     /// A view whose reprojection error was far above the others' (`uw_core::calib::zhang::OutlierView`).
@@ -134,14 +139,23 @@ record! {
 fn board_points_in(a: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<Vector3<f64>>> {
     let s = a.shape();
     if s[1] != 3 && s[1] != 2 {
-        return Err(PyValueError::new_err(format!("object_points: expected shape (N, 3) or (N, 2), got ({}, {})", s[0], s[1])));
+        return Err(PyValueError::new_err(format!(
+            "object_points: expected shape (N, 3) or (N, 2), got ({}, {})",
+            s[0], s[1]
+        )));
     }
     let v = a.as_array();
-    Ok((0..s[0]).map(|i| Vector3::new(v[[i, 0]], v[[i, 1]], if s[1] == 3 { v[[i, 2]] } else { 0.0 })).collect())
+    Ok((0..s[0])
+        .map(|i| Vector3::new(v[[i, 0]], v[[i, 1]], if s[1] == 3 { v[[i, 2]] } else { 0.0 }))
+        .collect())
 }
 
 /// Per-view observations of one camera; `None` entries (board not detected) are skipped.
-fn observations(obj: &[Vector3<f64>], views: &[Option<PyReadonlyArray2<'_, f64>>], what: &str) -> PyResult<Vec<ViewObservations>> {
+fn observations(
+    obj: &[Vector3<f64>],
+    views: &[Option<PyReadonlyArray2<'_, f64>>],
+    what: &str,
+) -> PyResult<Vec<ViewObservations>> {
     let mut out = Vec::new();
     for (i, v) in views.iter().enumerate() {
         let Some(v) = v else { continue };
@@ -165,7 +179,11 @@ fn observations(obj: &[Vector3<f64>], views: &[Option<PyReadonlyArray2<'_, f64>>
 }
 
 fn outliers_out(py: Python<'_>, o: &[OutlierView]) -> PyResult<Vec<Py<PyOutlierView>>> {
-    o.iter().map(|o| Py::new(py, PyOutlierView { view: o.view, rms_px: o.rms_px, reason: o.reason.clone() })).collect()
+    o.iter()
+        .map(|o| {
+            Py::new(py, PyOutlierView { view: o.view, rms_px: o.rms_px, reason: o.reason.clone() })
+        })
+        .collect()
 }
 
 fn poses_out(py: Python<'_>, poses: &[Isometry3<f64>]) -> Py<PyArray3<f64>> {
@@ -187,7 +205,10 @@ fn mono_out(py: Python<'_>, m: &MonoCalibration) -> PyResult<PyMonoCalibration> 
         rms_px: m.rms_px,
         views: m.views.iter().map(|v| v.view).collect(),
         per_view_rms_px: m.views.iter().map(|v| v.rms_px).collect(),
-        cam_from_board: poses_out(py, &m.views.iter().map(|v| v.cam_from_board).collect::<Vec<_>>()),
+        cam_from_board: poses_out(
+            py,
+            &m.views.iter().map(|v| v.cam_from_board).collect::<Vec<_>>(),
+        ),
         outliers: outliers_out(py, &m.outliers)?,
         dropped_views: m.dropped_views.clone(),
         iterations: m.iterations,
@@ -221,21 +242,49 @@ fn image_calibration_out(py: Python<'_>, r: &ImageCalibration) -> PyResult<PyIma
         rejected: r
             .rejected
             .iter()
-            .map(|v| Py::new(py, PyRejectedView { view: v.view, id: v.id.clone(), camera: v.camera.into(), reason: v.reason.clone() }))
+            .map(|v| {
+                Py::new(
+                    py,
+                    PyRejectedView {
+                        view: v.view,
+                        id: v.id.clone(),
+                        camera: v.camera.into(),
+                        reason: v.reason.clone(),
+                    },
+                )
+            })
             .collect::<PyResult<_>>()?,
         outliers: r
             .outliers
             .iter()
             .map(|o| {
                 let camera = o.camera.into();
-                Py::new(py, PyReportedOutlier { view: o.view, id: o.id.clone(), camera, rms_px: o.rms_px, reason: o.reason.clone(), dropped: o.dropped })
+                Py::new(
+                    py,
+                    PyReportedOutlier {
+                        view: o.view,
+                        id: o.id.clone(),
+                        camera,
+                        rms_px: o.rms_px,
+                        reason: o.reason.clone(),
+                        dropped: o.dropped,
+                    },
+                )
             })
             .collect::<PyResult<_>>()?,
     })
 }
 
-fn stereo_options(refine_intrinsics: bool, fix_k3: bool, fix_tangential: bool, drop_outliers: bool) -> StereoOptions {
-    StereoOptions { mono: CalibrationOptions { fix_k3, fix_tangential, drop_outliers, ..Default::default() }, refine_intrinsics }
+fn stereo_options(
+    refine_intrinsics: bool,
+    fix_k3: bool,
+    fix_tangential: bool,
+    drop_outliers: bool,
+) -> StereoOptions {
+    StereoOptions {
+        mono: CalibrationOptions { fix_k3, fix_tangential, drop_outliers, ..Default::default() },
+        refine_intrinsics,
+    }
 }
 
 /// Calibrates one camera from views of a planar board (Zhang's closed form + Levenberg-Marquardt).
@@ -316,13 +365,23 @@ fn calibrate_stereo_images<'py>(
     drop_outliers: bool,
 ) -> PyResult<PyImageCalibration> {
     if left_images.len() != right_images.len() {
-        return Err(MismatchError::new_err(format!("{} left images but {} right images; pass pairs", left_images.len(), right_images.len())));
+        return Err(MismatchError::new_err(format!(
+            "{} left images but {} right images; pass pairs",
+            left_images.len(),
+            right_images.len()
+        )));
     }
     let views = left_images
         .iter()
         .zip(&right_images)
         .enumerate()
-        .map(|(i, (l, r))| Ok(StereoViewImages { id: i.to_string(), left: grey_in(format!("left image {i}"), l)?, right: grey_in(format!("right image {i}"), r)? }))
+        .map(|(i, (l, r))| {
+            Ok(StereoViewImages {
+                id: i.to_string(),
+                left: grey_in(format!("left image {i}"), l)?,
+                right: grey_in(format!("right image {i}"), r)?,
+            })
+        })
         .collect::<PyResult<Vec<_>>>()?;
     let board = Checkerboard::new(cols, rows, square_m);
     let opts = stereo_options(refine_intrinsics, fix_k3, fix_tangential, drop_outliers);
@@ -356,7 +415,12 @@ fn calibrate_stereo_folder(
 /// Inner-corner positions `(cols*rows, 3)` of a board with `square_m` squares, metres, z = 0, in
 /// the detector's row-major order (`uw_core::calib::Checkerboard::corners`).
 #[pyfunction]
-fn board_points(py: Python<'_>, cols: u32, rows: u32, square_m: f64) -> PyResult<Py<PyArray2<f64>>> {
+fn board_points(
+    py: Python<'_>,
+    cols: u32,
+    rows: u32,
+    square_m: f64,
+) -> PyResult<Py<PyArray2<f64>>> {
     let board = Checkerboard::new(cols, rows, square_m);
     board.validate().py()?;
     Ok(crate::records::vectors(py, &board.corners()))

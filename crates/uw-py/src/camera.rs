@@ -16,7 +16,15 @@ pub struct PyPinholeCamera {
 impl PyPinholeCamera {
     #[new]
     #[pyo3(signature = (width, height, fx, fy, cx, cy, distortion=None))]
-    fn new(width: u32, height: u32, fx: f64, fy: f64, cx: f64, cy: f64, distortion: Option<Vec<f64>>) -> PyResult<Self> {
+    fn new(
+        width: u32,
+        height: u32,
+        fx: f64,
+        fy: f64,
+        cx: f64,
+        cy: f64,
+        distortion: Option<Vec<f64>>,
+    ) -> PyResult<Self> {
         let distortion = match distortion {
             Some(d) => uw_core::Distortion::from_opencv(&d).py()?,
             None => uw_core::Distortion::default(),
@@ -64,10 +72,17 @@ impl PyPinholeCamera {
     }
 
     /// Projects `(N, 3)` camera-frame points to `(N, 2)` pixels; rows behind the camera are NaN.
-    fn project<'py>(&self, py: Python<'py>, points: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn project<'py>(
+        &self,
+        py: Python<'py>,
+        points: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let pts = points.as_array();
         if pts.ncols() != 3 {
-            return Err(InvalidParameterError::new_err(format!("points must have shape (N, 3), got {:?}", pts.shape())));
+            return Err(InvalidParameterError::new_err(format!(
+                "points must have shape (N, 3), got {:?}",
+                pts.shape()
+            )));
         }
         let mut out = numpy::ndarray::Array2::<f64>::from_elem((pts.nrows(), 2), f64::NAN);
         for (i, row) in pts.outer_iter().enumerate() {
@@ -80,10 +95,17 @@ impl PyPinholeCamera {
     }
 
     /// Unit ray directions `(N, 3)` for `(N, 2)` pixels; NaN where undistortion fails.
-    fn backproject<'py>(&self, py: Python<'py>, pixels: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn backproject<'py>(
+        &self,
+        py: Python<'py>,
+        pixels: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let px = pixels.as_array();
         if px.ncols() != 2 {
-            return Err(InvalidParameterError::new_err(format!("pixels must have shape (N, 2), got {:?}", px.shape())));
+            return Err(InvalidParameterError::new_err(format!(
+                "pixels must have shape (N, 2), got {:?}",
+                px.shape()
+            )));
         }
         let mut out = numpy::ndarray::Array2::<f64>::from_elem((px.nrows(), 3), f64::NAN);
         for (i, row) in px.outer_iter().enumerate() {
@@ -98,7 +120,16 @@ impl PyPinholeCamera {
 
     fn __repr__(&self) -> String {
         let c = &self.inner;
-        format!("PinholeCamera({}x{}, fx={:.3}, fy={:.3}, cx={:.3}, cy={:.3}, distortion={:?})", c.width, c.height, c.fx, c.fy, c.cx, c.cy, c.distortion.to_opencv())
+        format!(
+            "PinholeCamera({}x{}, fx={:.3}, fy={:.3}, cx={:.3}, cy={:.3}, distortion={:?})",
+            c.width,
+            c.height,
+            c.fx,
+            c.fy,
+            c.cx,
+            c.cy,
+            c.distortion.to_opencv()
+        )
     }
 }
 
@@ -138,7 +169,11 @@ impl PyStereoCalibration {
         self.inner.rms_px
     }
     fn __repr__(&self) -> String {
-        format!("StereoCalibration(depth_m={:?}, baseline_m={:.4})", self.inner.depth_m, self.inner.baseline_m())
+        format!(
+            "StereoCalibration(depth_m={:?}, baseline_m={:.4})",
+            self.inner.depth_m,
+            self.inner.baseline_m()
+        )
     }
 }
 
@@ -199,7 +234,12 @@ impl PyRig {
     }
 
     fn __repr__(&self) -> String {
-        format!("Rig(name={:?}, physical={}, calibrations={})", self.inner.name, self.inner.physical.is_some(), self.inner.calibrations.len())
+        format!(
+            "Rig(name={:?}, physical={}, calibrations={})",
+            self.inner.name,
+            self.inner.physical.is_some(),
+            self.inner.calibrations.len()
+        )
     }
 }
 

@@ -36,12 +36,26 @@ fn process_recording_json(
     score: bool,
     rig: Option<PathBuf>,
 ) -> PyResult<String> {
-    let estimator = uw_pipeline::estimate::by_name(matcher).map_err(|e| InvalidParameterError::new_err(e.to_string()))?;
-    let ropts = ReconstructOptions { min_depth_m: depth_range_m.0, max_depth_m: depth_range_m.1, ..Default::default() };
+    let estimator = uw_pipeline::estimate::by_name(matcher)
+        .map_err(|e| InvalidParameterError::new_err(e.to_string()))?;
+    let ropts = ReconstructOptions {
+        min_depth_m: depth_range_m.0,
+        max_depth_m: depth_range_m.1,
+        ..Default::default()
+    };
     ropts.validate().map_err(crate::errors::to_py)?;
     let rig = rig.map(|p| uw_core::Rig::load(&p)).transpose().map_err(crate::errors::to_py)?;
-    let opts = ProcessOptions { pipeline: Pipeline::new(ropts).with_estimator(estimator), rig, score, first_pair, max_pairs, ..Default::default() };
-    let summary = py.detach(|| uw_capture::process_file(&input, output.as_deref(), &opts, &mut |_, _| {})).map_err(err)?;
+    let opts = ProcessOptions {
+        pipeline: Pipeline::new(ropts).with_estimator(estimator),
+        rig,
+        score,
+        first_pair,
+        max_pairs,
+        ..Default::default()
+    };
+    let summary = py
+        .detach(|| uw_capture::process_file(&input, output.as_deref(), &opts, &mut |_, _| {}))
+        .map_err(err)?;
     let mut json = summary.to_json();
     json["input"] = serde_json::json!(input);
     Ok(json.to_string())
@@ -97,7 +111,9 @@ fn synth_sequence(
     spec.fps = fps;
     spec.jitter_s = jitter_ms * 1e-3;
     spec.drop_probability = drop_probability;
-    let s = py.detach(|| uw_capture::record_sequence::write_sequence(&spec, &rig, &out, &mut |_| {})).map_err(err)?;
+    let s = py
+        .detach(|| uw_capture::record_sequence::write_sequence(&spec, &rig, &out, &mut |_| {}))
+        .map_err(err)?;
     Ok(PySequenceSummary {
         path: s.path.display().to_string(),
         frames: s.frames,

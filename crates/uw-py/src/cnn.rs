@@ -80,15 +80,11 @@ fn cost_volume<'py>(
         )));
     }
     let sim = similarity_named(head).py()?;
-    let v = py
-        .detach(|| cost_volume_of(&sim, &l, &r, min_disparity, num_disparities))
-        .py()?;
-    Ok(
-        Array3::from_shape_vec((v.height, v.width, v.num_disp), v.data)
-            .expect("shape matches")
-            .into_pyarray(py)
-            .unbind(),
-    )
+    let v = py.detach(|| cost_volume_of(&sim, &l, &r, min_disparity, num_disparities)).py()?;
+    Ok(Array3::from_shape_vec((v.height, v.width, v.num_disp), v.data)
+        .expect("shape matches")
+        .into_pyarray(py)
+        .unbind())
 }
 
 /// Matches a rectified grey uint8 pair with a learned matcher over disparities
@@ -113,14 +109,8 @@ fn match_cnn<'py>(
     aggregate: &str,
     mask: Option<PyReadonlyArray2<'py, u8>>,
 ) -> PyResult<(Py<PyArray2<f32>>, Py<PyArray2<f32>>)> {
-    let (l, r) = (
-        gray_from_numpy("left", &left)?,
-        gray_from_numpy("right", &right)?,
-    );
-    let m = mask
-        .as_ref()
-        .map(|m| gray_from_numpy("mask", m))
-        .transpose()?;
+    let (l, r) = (gray_from_numpy("left", &left)?, gray_from_numpy("right", &right)?);
+    let m = mask.as_ref().map(|m| gray_from_numpy("mask", m)).transpose()?;
     let e =
         uw_pipeline::estimate::cnn::estimator_named(matcher, model, head, backend, Some(aggregate))
             .py()?;
@@ -135,10 +125,7 @@ fn match_cnn<'py>(
         bounds: None,
     };
     let out = py.detach(|| e.estimate(&pair)).py()?;
-    Ok((
-        float_image(py, &out.disparity),
-        float_image(py, &out.confidence),
-    ))
+    Ok((float_image(py, &out.disparity), float_image(py, &out.confidence)))
 }
 
 /// `(H, W, 3)` uint8 as an RGB image.
@@ -146,7 +133,9 @@ fn rgb_from_numpy(name: &str, a: &PyReadonlyArray3<'_, u8>) -> PyResult<image::R
     let v = a.as_array();
     let (h, w, c) = v.dim();
     if c != 3 || h == 0 || w == 0 {
-        return Err(MismatchError::new_err(format!("{name}: expected a non-empty (H, W, 3) uint8 RGB array, got ({h}, {w}, {c})")));
+        return Err(MismatchError::new_err(format!(
+            "{name}: expected a non-empty (H, W, 3) uint8 RGB array, got ({h}, {w}, {c})"
+        )));
     }
     image::RgbImage::from_vec(w as u32, h as u32, v.iter().copied().collect())
         .ok_or_else(|| MismatchError::new_err(format!("{name}: cannot make a {w}x{h} image")))
@@ -168,7 +157,11 @@ fn segment<'py>(
 ) -> PyResult<Py<PyAny>> {
     let img = rgb_from_numpy("image", &image)?;
     let backend = parse_backend(backend).py()?;
-    let mut seg = uw_pipeline::UnetSegmenter::new(&uw_pipeline::image_net::ImageModel::from_path(model.as_deref()), backend).py()?;
+    let mut seg = uw_pipeline::UnetSegmenter::new(
+        &uw_pipeline::image_net::ImageModel::from_path(model.as_deref()),
+        backend,
+    )
+    .py()?;
     seg.working_width = working_width;
     let (w, h) = (img.width() as usize, img.height() as usize);
     if probabilities {
@@ -177,7 +170,11 @@ fn segment<'py>(
         return Ok(a.into_pyarray(py).into_any().unbind());
     }
     let m = py.detach(|| seg.mask(&img)).py()?;
-    let a = numpy::ndarray::Array2::from_shape_vec((h, w), m.as_raw().iter().map(|&v| v != 0).collect()).expect("shape matches");
+    let a = numpy::ndarray::Array2::from_shape_vec(
+        (h, w),
+        m.as_raw().iter().map(|&v| v != 0).collect(),
+    )
+    .expect("shape matches");
     Ok(a.into_pyarray(py).into_any().unbind())
 }
 
@@ -209,10 +206,17 @@ fn restore<'py>(
         )));
     }
     let backend = parse_backend(backend).py()?;
-    let r = uw_pipeline::CnnRestorer::new(&uw_pipeline::image_net::ImageModel::from_path(model.as_deref()), backend).py()?;
+    let r = uw_pipeline::CnnRestorer::new(
+        &uw_pipeline::image_net::ImageModel::from_path(model.as_deref()),
+        backend,
+    )
+    .py()?;
     let out = py.detach(|| r.restore(&img, mask.as_ref())).py()?;
     let (w, h) = (out.width() as usize, out.height() as usize);
-    Ok(Array3::from_shape_vec((h, w, 3), out.into_raw()).expect("shape matches").into_pyarray(py).unbind())
+    Ok(Array3::from_shape_vec((h, w, 3), out.into_raw())
+        .expect("shape matches")
+        .into_pyarray(py)
+        .unbind())
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {

@@ -40,11 +40,19 @@ fn split_arg(split: &str) -> PyResult<Split> {
 const KIND_NAMES: [&str; 7] = ["board", "fish", "head", "seabed", "blob", "terrain", "screen"];
 const PRESET_NAMES: [&str; 5] = ["none", "little-near", "little-far", "much-near", "much-far"];
 
-fn weights_arg<const N: usize>(what: &str, names: &[&str; N], given: Option<std::collections::HashMap<String, f64>>, default: [f64; N]) -> PyResult<[f64; N]> {
+fn weights_arg<const N: usize>(
+    what: &str,
+    names: &[&str; N],
+    given: Option<std::collections::HashMap<String, f64>>,
+    default: [f64; N],
+) -> PyResult<[f64; N]> {
     let Some(map) = given else { return Ok(default) };
     let mut w = [0.0; N];
     for (k, v) in map {
-        let i = names.iter().position(|n| *n == k).ok_or_else(|| bad(format!("{what}: unknown key {k:?}; use {}", names.join(", "))))?;
+        let i = names
+            .iter()
+            .position(|n| *n == k)
+            .ok_or_else(|| bad(format!("{what}: unknown key {k:?}; use {}", names.join(", "))))?;
         w[i] = v;
     }
     Ok(w)
@@ -83,7 +91,12 @@ impl PySceneConfig {
             depth_m,
             kind_weights: weights_arg("kind_weights", &KIND_NAMES, kind_weights, d.kind_weights)?,
             pattern_on,
-            bubble_weights: weights_arg("bubble_weights", &PRESET_NAMES, bubble_weights, d.bubble_weights)?,
+            bubble_weights: weights_arg(
+                "bubble_weights",
+                &PRESET_NAMES,
+                bubble_weights,
+                d.bubble_weights,
+            )?,
             bubble_amount,
             clutter,
             texture_images,
@@ -94,7 +107,10 @@ impl PySceneConfig {
         inner.validate().py()?;
         for p in &inner.texture_images {
             if !p.is_file() {
-                return Err(bad(format!("texture_images: {} is not a file (give PNG images)", p.display())));
+                return Err(bad(format!(
+                    "texture_images: {} is not a file (give PNG images)",
+                    p.display()
+                )));
             }
         }
         Ok(PySceneConfig { inner })
@@ -128,7 +144,8 @@ impl PySceneConfig {
     /// A config from [`SceneConfig.to_json`] text.
     #[staticmethod]
     fn from_json(text: &str) -> PyResult<Self> {
-        let inner: RandomSceneConfig = serde_json::from_str(text).map_err(|e| crate::errors::FormatError::new_err(format!("not a SceneConfig: {e}")))?;
+        let inner: RandomSceneConfig = serde_json::from_str(text)
+            .map_err(|e| crate::errors::FormatError::new_err(format!("not a SceneConfig: {e}")))?;
         inner.validate().py()?;
         Ok(PySceneConfig { inner })
     }
@@ -177,10 +194,16 @@ fn split_of_seed(seed: u64) -> Option<&'static str> {
 /// `uw-recon`-compatible tools or inspect what a seed holds.
 #[pyfunction]
 #[pyo3(signature = (split, seed, config=None, rig=None))]
-fn random_scene_spec(split: &str, seed: u64, config: Option<PySceneConfig>, rig: Option<&Bound<'_, PyAny>>) -> PyResult<String> {
+fn random_scene_spec(
+    split: &str,
+    seed: u64,
+    config: Option<PySceneConfig>,
+    rig: Option<&Bound<'_, PyAny>>,
+) -> PyResult<String> {
     split_arg(split)?.check(seed).py()?;
     let rig = rig_or_default(rig)?;
-    let baseline = rig.physical.as_ref().map_or(0.1, |p| p.left_from_right.translation.vector.norm());
+    let baseline =
+        rig.physical.as_ref().map_or(0.1, |p| p.left_from_right.translation.vector.norm());
     let spec = random_scene(seed, &config_or_default(config), baseline).py()?;
     Ok(serde_json::to_string(&spec).expect("spec serialises"))
 }
@@ -212,7 +235,21 @@ impl PyAugment {
         d_brightness: f64,
         d_contrast: f64,
     ) -> PyResult<Self> {
-        let inner = Augment { rotate_deg, scale, hscale, hshear, brightness, contrast, d_rotate_deg, d_scale, d_hscale, d_hshear, d_vtrans, d_brightness, d_contrast };
+        let inner = Augment {
+            rotate_deg,
+            scale,
+            hscale,
+            hshear,
+            brightness,
+            contrast,
+            d_rotate_deg,
+            d_scale,
+            d_hscale,
+            d_hshear,
+            d_vtrans,
+            d_brightness,
+            d_contrast,
+        };
         inner.validate().py()?;
         Ok(PyAugment { inner })
     }
@@ -283,15 +320,26 @@ fn vec1<T: numpy::Element>(py: Python<'_>, v: Vec<T>) -> Py<PyArray1<T>> {
 }
 
 fn patches(py: Python<'_>, v: Vec<f32>, b: usize, p: usize) -> PyResult<Py<PyArray4<f32>>> {
-    Ok(Array4::from_shape_vec((b, 1, p, p), v).map_err(|e| MismatchError::new_err(e.to_string()))?.into_pyarray(py).unbind())
+    Ok(Array4::from_shape_vec((b, 1, p, p), v)
+        .map_err(|e| MismatchError::new_err(e.to_string()))?
+        .into_pyarray(py)
+        .unbind())
 }
 
 fn rgb3(py: Python<'_>, img: &image::RgbImage) -> Py<PyArray3<u8>> {
     let (w, h) = img.dimensions();
-    Array3::from_shape_vec((h as usize, w as usize, 3), img.as_raw().clone()).expect("h*w*3").into_pyarray(py).unbind()
+    Array3::from_shape_vec((h as usize, w as usize, 3), img.as_raw().clone())
+        .expect("h*w*3")
+        .into_pyarray(py)
+        .unbind()
 }
 
-fn plane<T: numpy::Element + Clone>(py: Python<'_>, w: usize, h: usize, v: Vec<T>) -> Py<numpy::PyArray2<T>> {
+fn plane<T: numpy::Element + Clone>(
+    py: Python<'_>,
+    w: usize,
+    h: usize,
+    v: Vec<T>,
+) -> Py<numpy::PyArray2<T>> {
     numpy::ndarray::Array2::from_shape_vec((h, w), v).expect("h*w").into_pyarray(py).unbind()
 }
 
@@ -345,7 +393,14 @@ impl PyStereoSet {
     /// `normalize`: `image` (zero mean, unit variance per image, MC-CNN) or `unit` (0..1).
     #[new]
     #[pyo3(signature = (split, seeds, config=None, rig=None, normalize="image"))]
-    fn new(py: Python<'_>, split: &str, seeds: Vec<u64>, config: Option<PySceneConfig>, rig: Option<&Bound<'_, PyAny>>, normalize: &str) -> PyResult<Self> {
+    fn new(
+        py: Python<'_>,
+        split: &str,
+        seeds: Vec<u64>,
+        config: Option<PySceneConfig>,
+        rig: Option<&Bound<'_, PyAny>>,
+        normalize: &str,
+    ) -> PyResult<Self> {
         let split = split_arg(split)?;
         let norm = Normalize::parse(normalize).py()?;
         let rig = rig_or_default(rig)?;
@@ -381,7 +436,9 @@ impl PyStereoSet {
         let n = self.inner.scenes.len() as isize;
         let i = if index < 0 { index + n } else { index };
         if !(0..n).contains(&i) {
-            return Err(pyo3::exceptions::PyIndexError::new_err(format!("scene {index} of a set of {n}")));
+            return Err(pyo3::exceptions::PyIndexError::new_err(format!(
+                "scene {index} of a set of {n}"
+            )));
         }
         let s = &self.inner.scenes[i as usize];
         let (w, h) = (s.width, s.height);
@@ -423,10 +480,25 @@ impl PyStereoSet {
     ) -> PyResult<PyTripletBatch> {
         let augment = match augment {
             None => None,
-            Some(a) if a.extract::<String>().is_ok_and(|s| s == "mc-cnn") => Some(Augment::mc_cnn_middlebury()),
-            Some(a) => Some(a.extract::<PyAugment>().map_err(|_| bad("augment: give a uwcore.Augment, \"mc-cnn\" or None"))?.inner),
+            Some(a) if a.extract::<String>().is_ok_and(|s| s == "mc-cnn") => {
+                Some(Augment::mc_cnn_middlebury())
+            }
+            Some(a) => Some(
+                a.extract::<PyAugment>()
+                    .map_err(|_| bad("augment: give a uwcore.Augment, \"mc-cnn\" or None"))?
+                    .inner,
+            ),
         };
-        let opts = TripletOptions { patch_size, neg_low, neg_high, pos_max, subpixel, vertical_offset, target_only, augment };
+        let opts = TripletOptions {
+            patch_size,
+            neg_low,
+            neg_high,
+            pos_max,
+            subpixel,
+            vertical_offset,
+            target_only,
+            augment,
+        };
         let b = py.detach(|| self.inner.sample_triplets(&opts, batch_size, seed)).py()?;
         let (n, p) = (b.disparity.len(), b.patch_size);
         Ok(PyTripletBatch {
@@ -445,7 +517,11 @@ impl PyStereoSet {
 
     fn __repr__(&self) -> String {
         let (w, h) = self.config.size;
-        format!("StereoSet(split={:?}, scenes={}, size={w}x{h})", self.inner.split.name(), self.inner.scenes.len())
+        format!(
+            "StereoSet(split={:?}, scenes={}, size={w}x{h})",
+            self.inner.split.name(),
+            self.inner.scenes.len()
+        )
     }
 }
 
@@ -509,26 +585,50 @@ fn render_images(
     let frame = Frame::parse(frame).py()?;
     let rig = rig_or_default(rig)?;
     let config = config_or_default(config);
-    let samples = py.detach(|| datagen::render_images(&rig, split, &seeds, &config, frame, without_bubbles)).py()?;
+    let samples = py
+        .detach(|| datagen::render_images(&rig, split, &seeds, &config, frame, without_bubbles))
+        .py()?;
     let (w, h) = samples[0].image.dimensions();
     if samples.iter().any(|s| s.image.dimensions() != (w, h)) {
-        return Err(MismatchError::new_err("the scenes' images differ in size; use one size per batch"));
+        return Err(MismatchError::new_err(
+            "the scenes' images differ in size; use one size per batch",
+        ));
     }
     let (b, wu, hu) = (samples.len(), w as usize, h as usize);
-    let stack = |f: &dyn Fn(&datagen::ImageSample) -> &[u8]| -> Vec<u8> { samples.iter().flat_map(|s| f(s).iter().copied()).collect() };
-    let images = Array4::from_shape_vec((b, hu, wu, 3), stack(&|s| s.image.as_raw())).expect("b*h*w*3");
-    let clean = Array4::from_shape_vec((b, hu, wu, 3), stack(&|s| s.clean.as_raw())).expect("b*h*w*3");
+    let stack = |f: &dyn Fn(&datagen::ImageSample) -> &[u8]| -> Vec<u8> {
+        samples.iter().flat_map(|s| f(s).iter().copied()).collect()
+    };
+    let images =
+        Array4::from_shape_vec((b, hu, wu, 3), stack(&|s| s.image.as_raw())).expect("b*h*w*3");
+    let clean =
+        Array4::from_shape_vec((b, hu, wu, 3), stack(&|s| s.clean.as_raw())).expect("b*h*w*3");
     let no_bubbles = if without_bubbles {
-        let v: Vec<u8> = samples.iter().flat_map(|s| s.no_bubbles.as_ref().expect("rendered without bubbles").as_raw().iter().copied()).collect();
+        let v: Vec<u8> = samples
+            .iter()
+            .flat_map(|s| {
+                s.no_bubbles.as_ref().expect("rendered without bubbles").as_raw().iter().copied()
+            })
+            .collect();
         Some(Array4::from_shape_vec((b, hu, wu, 3), v).expect("b*h*w*3").into_pyarray(py).unbind())
     } else {
         None
     };
-    let masks = Array3::from_shape_vec((b, hu, wu), samples.iter().flat_map(|s| s.mask.iter().map(|&m| m == 255)).collect()).expect("b*h*w");
-    let alpha = Array3::from_shape_vec((b, hu, wu), samples.iter().flat_map(|s| s.bubble_alpha.iter().map(|&a| a as f32 / 255.0)).collect()).expect("b*h*w");
+    let masks = Array3::from_shape_vec(
+        (b, hu, wu),
+        samples.iter().flat_map(|s| s.mask.iter().map(|&m| m == 255)).collect(),
+    )
+    .expect("b*h*w");
+    let alpha = Array3::from_shape_vec(
+        (b, hu, wu),
+        samples.iter().flat_map(|s| s.bubble_alpha.iter().map(|&a| a as f32 / 255.0)).collect(),
+    )
+    .expect("b*h*w");
     Ok(PyImageBatch {
         seeds: samples.iter().map(|s| s.seed).collect(),
-        specs: samples.iter().map(|s| serde_json::to_string(&s.spec).expect("spec serialises")).collect(),
+        specs: samples
+            .iter()
+            .map(|s| serde_json::to_string(&s.spec).expect("spec serialises"))
+            .collect(),
         frame: match frame {
             Frame::Raw => "raw",
             Frame::Rectified => "rectified",

@@ -6,9 +6,19 @@ use pyo3::exceptions::{PyException, PyOSError};
 use pyo3::prelude::*;
 
 create_exception!(_uwcore, UwError, PyException, "Base class of every uw error.");
-create_exception!(_uwcore, InvalidParameterError, UwError, "A parameter is out of range or not finite.");
+create_exception!(
+    _uwcore,
+    InvalidParameterError,
+    UwError,
+    "A parameter is out of range or not finite."
+);
 create_exception!(_uwcore, FormatError, UwError, "A file's content is not what was expected.");
-create_exception!(_uwcore, MismatchError, UwError, "Inputs that must agree do not (sizes, counts).");
+create_exception!(
+    _uwcore,
+    MismatchError,
+    UwError,
+    "Inputs that must agree do not (sizes, counts)."
+);
 create_exception!(_uwcore, NumericalError, UwError, "A numerical method did not reach its goal.");
 
 /// Converts a core error into the matching Python exception.

@@ -7,8 +7,8 @@ use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuatern
 use numpy::{PyArray2, PyArray3, PyReadonlyArray2};
 use pyo3::prelude::*;
 use std::path::PathBuf;
-use uw_eval::{IcpOptions, middlebury};
 use uw_core::mesh::TriMesh;
+use uw_eval::{IcpOptions, middlebury};
 
 fn bad(msg: String) -> PyErr {
     InvalidParameterError::new_err(msg)
@@ -103,7 +103,11 @@ record! {
     }
 }
 
-fn rows3<T: Copy + numpy::Element, U>(name: &str, a: &PyReadonlyArray2<'_, T>, f: impl Fn(T, T, T) -> U) -> PyResult<Vec<U>> {
+fn rows3<T: Copy + numpy::Element, U>(
+    name: &str,
+    a: &PyReadonlyArray2<'_, T>,
+    f: impl Fn(T, T, T) -> U,
+) -> PyResult<Vec<U>> {
     let a = a.as_array();
     if a.ncols() != 3 {
         return Err(bad(format!("{name} must have shape (N, 3), got {:?}", a.shape())));
@@ -111,7 +115,10 @@ fn rows3<T: Copy + numpy::Element, U>(name: &str, a: &PyReadonlyArray2<'_, T>, f
     Ok(a.outer_iter().map(|r| f(r[0], r[1], r[2])).collect())
 }
 
-fn mesh_in(positions: &PyReadonlyArray2<'_, f64>, triangles: &PyReadonlyArray2<'_, u32>) -> PyResult<TriMesh> {
+fn mesh_in(
+    positions: &PyReadonlyArray2<'_, f64>,
+    triangles: &PyReadonlyArray2<'_, u32>,
+) -> PyResult<TriMesh> {
     Ok(TriMesh {
         positions: rows3("mesh_positions", positions, Vector3::new)?,
         triangles: rows3("mesh_triangles", triangles, |a, b, c| [a, b, c])?,
@@ -123,13 +130,23 @@ fn mesh_in(positions: &PyReadonlyArray2<'_, f64>, triangles: &PyReadonlyArray2<'
 fn isometry_in(a: &PyReadonlyArray2<'_, f64>) -> PyResult<Isometry3<f64>> {
     let v = a.as_array();
     if v.shape() != [4, 4] {
-        return Err(bad(format!("initial_target_from_source must be a 4x4 matrix, got shape {:?}", v.shape())));
+        return Err(bad(format!(
+            "initial_target_from_source must be a 4x4 matrix, got shape {:?}",
+            v.shape()
+        )));
     }
     let m = Matrix4::from_fn(|i, j| v[(i, j)]);
     let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into();
     let last = [m[(3, 0)], m[(3, 1)], m[(3, 2)], m[(3, 3)]];
-    if !m.iter().all(|x| x.is_finite()) || (r.transpose() * r - Matrix3::identity()).norm() > 1e-6 || r.determinant() <= 0.0 || last != [0.0, 0.0, 0.0, 1.0] {
-        return Err(bad("initial_target_from_source must be a rigid transform [R t; 0 0 0 1] with R a rotation".into()));
+    if !m.iter().all(|x| x.is_finite())
+        || (r.transpose() * r - Matrix3::identity()).norm() > 1e-6
+        || r.determinant() <= 0.0
+        || last != [0.0, 0.0, 0.0, 1.0]
+    {
+        return Err(bad(
+            "initial_target_from_source must be a rigid transform [R t; 0 0 0 1] with R a rotation"
+                .into(),
+        ));
     }
     let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
     Ok(Isometry3::from_parts(Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]), rot))
@@ -151,7 +168,11 @@ fn options(
         trim_fraction: trim_fraction.unwrap_or(d.trim_fraction),
         tolerance_m: tolerance_m.unwrap_or(d.tolerance_m),
         relative_rmse: relative_rmse.unwrap_or(d.relative_rmse),
-        initial_target_from_source: initial_target_from_source.as_ref().map(isometry_in).transpose()?.unwrap_or(d.initial_target_from_source),
+        initial_target_from_source: initial_target_from_source
+            .as_ref()
+            .map(isometry_in)
+            .transpose()?
+            .unwrap_or(d.initial_target_from_source),
     })
 }
 
@@ -176,7 +197,14 @@ fn icp_point_to_plane<'py>(
 ) -> PyResult<PyIcpResult> {
     let pts = rows3("points", &points, Vector3::new)?;
     let mesh = mesh_in(&mesh_positions, &mesh_triangles)?;
-    let opts = options(max_iterations, max_correspondence_m, trim_fraction, tolerance_m, relative_rmse, initial_target_from_source)?;
+    let opts = options(
+        max_iterations,
+        max_correspondence_m,
+        trim_fraction,
+        tolerance_m,
+        relative_rmse,
+        initial_target_from_source,
+    )?;
     let r = py.detach(|| uw_eval::icp_point_to_plane(&pts, &mesh, &opts)).py()?;
     Ok(PyIcpResult {
         target_from_source: isometry(py, &r.target_from_source),
@@ -208,7 +236,14 @@ fn shape_metrics<'py>(
 ) -> PyResult<PyShapeMetrics> {
     let pts = rows3("points", &points, Vector3::new)?;
     let mesh = mesh_in(&mesh_positions, &mesh_triangles)?;
-    let opts = options(max_iterations, max_correspondence_m, trim_fraction, tolerance_m, relative_rmse, initial_target_from_source)?;
+    let opts = options(
+        max_iterations,
+        max_correspondence_m,
+        trim_fraction,
+        tolerance_m,
+        relative_rmse,
+        initial_target_from_source,
+    )?;
     let s = py.detach(|| uw_eval::shape_metrics(&pts, &mesh, &opts)).py()?;
     Ok(PyShapeMetrics {
         rmse_mm: s.rmse_mm,

@@ -68,7 +68,8 @@ fn uvs_in(a: Option<PyReadonlyArray2<'_, f32>>) -> PyResult<Option<Vec<[f32; 2]>
 fn float_image_in(name: &str, a: &PyReadonlyArray2<'_, f32>) -> PyResult<FloatImage> {
     let v = a.as_array();
     let (h, w) = (v.nrows() as u32, v.ncols() as u32);
-    FloatImage::from_vec(w, h, v.iter().copied().collect()).ok_or_else(|| bad(format!("{name}: cannot make a {w}x{h} image")))
+    FloatImage::from_vec(w, h, v.iter().copied().collect())
+        .ok_or_else(|| bad(format!("{name}: cannot make a {w}x{h} image")))
 }
 
 fn rgb_in(name: &str, a: Option<PyReadonlyArray3<'_, u8>>) -> PyResult<Option<image::RgbImage>> {
@@ -78,7 +79,10 @@ fn rgb_in(name: &str, a: Option<PyReadonlyArray3<'_, u8>>) -> PyResult<Option<im
         return Err(bad(format!("{name} must have shape (H, W, 3) uint8, got {:?}", v.shape())));
     }
     let (h, w) = (v.shape()[0] as u32, v.shape()[1] as u32);
-    Ok(Some(image::RgbImage::from_vec(w, h, v.iter().copied().collect()).ok_or_else(|| bad(format!("{name}: bad size")))?))
+    Ok(Some(
+        image::RgbImage::from_vec(w, h, v.iter().copied().collect())
+            .ok_or_else(|| bad(format!("{name}: bad size")))?,
+    ))
 }
 
 fn indices_out<'py>(py: Python<'py>, idx: Vec<usize>) -> Bound<'py, PyArray1<i64>> {
@@ -224,8 +228,10 @@ fn triangulate_disparity<'py>(
     let rect = rectification(&calibration, alpha)?;
     let disp = float_image_in("disparity", &disparity)?;
     let conf = confidence.as_ref().map(|c| float_image_in("confidence", c)).transpose()?;
-    let opts = DisparityOptions { frame: frame_in(frame)?, min_depth_m, max_depth_m, min_confidence };
-    let r = uw_core::triangulate::triangulate_disparity(&disp, conf.as_ref(), None, &rect, &opts).py()?;
+    let opts =
+        DisparityOptions { frame: frame_in(frame)?, min_depth_m, max_depth_m, min_confidence };
+    let r = uw_core::triangulate::triangulate_disparity(&disp, conf.as_ref(), None, &rect, &opts)
+        .py()?;
     Ok(PyDisparityCloud { points: vectors(py, &r.cloud.positions), pixels: rows(py, &r.pixels) })
 }
 
@@ -242,7 +248,11 @@ fn triangulate_refractive<'py>(
     let l = pixels_in("left_px", &left_px)?;
     let r = pixels_in("right_px", &right_px)?;
     if l.len() != r.len() {
-        return Err(crate::errors::MismatchError::new_err(format!("{} left pixels but {} right pixels", l.len(), r.len())));
+        return Err(crate::errors::MismatchError::new_err(format!(
+            "{} left pixels but {} right pixels",
+            l.len(),
+            r.len()
+        )));
     }
     let mut pts = Array2::<f64>::from_elem((l.len(), 3), f64::NAN);
     let mut gap = Array1::<f64>::from_elem(l.len(), f64::NAN);
@@ -254,14 +264,19 @@ fn triangulate_refractive<'py>(
             gap[i] = x.gap_m;
         }
     }
-    Ok(PyRefractivePoints { points: pts.into_pyarray(py).unbind(), gap_m: gap.into_pyarray(py).unbind() })
+    Ok(PyRefractivePoints {
+        points: pts.into_pyarray(py).unbind(),
+        gap_m: gap.into_pyarray(py).unbind(),
+    })
 }
 
 fn physical(rig: &PyRig) -> PyResult<&uw_core::PhysicalRig> {
-    rig.inner
-        .physical
-        .as_ref()
-        .ok_or_else(|| bad(format!("rig {:?} has no physical (refractive) description; exact triangulation needs one", rig.inner.name)))
+    rig.inner.physical.as_ref().ok_or_else(|| {
+        bad(format!(
+            "rig {:?} has no physical (refractive) description; exact triangulation needs one",
+            rig.inner.name
+        ))
+    })
 }
 
 /// Exact projection of left-camera-frame points `(N, 3)` into both raw images through the rig's
@@ -288,14 +303,22 @@ fn project_refractive<'py>(
             r[(i, 1)] = q.y;
         }
     }
-    Ok(PyStereoPixels { left_px: l.into_pyarray(py).unbind(), right_px: r.into_pyarray(py).unbind() })
+    Ok(PyStereoPixels {
+        left_px: l.into_pyarray(py).unbind(),
+        right_px: r.into_pyarray(py).unbind(),
+    })
 }
 
 /// Indices of the points kept by statistical outlier removal (mean distance to the `k` nearest
 /// neighbours ≤ mean + `std_ratio`·std over the cloud).
 #[pyfunction]
 #[pyo3(signature = (points, k=8, std_ratio=1.0))]
-fn statistical_outlier_indices<'py>(py: Python<'py>, points: PyReadonlyArray2<'py, f64>, k: usize, std_ratio: f64) -> PyResult<Bound<'py, PyArray1<i64>>> {
+fn statistical_outlier_indices<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    k: usize,
+    std_ratio: f64,
+) -> PyResult<Bound<'py, PyArray1<i64>>> {
     let pts = points_in("points", &points)?;
     Ok(indices_out(py, uw_core::cloud::statistical_outlier_indices(&pts, k, std_ratio).py()?))
 }
@@ -303,15 +326,28 @@ fn statistical_outlier_indices<'py>(py: Python<'py>, points: PyReadonlyArray2<'p
 /// Indices of the points with more than `min_neighbours` other points within `radius_m`.
 #[pyfunction]
 #[pyo3(signature = (points, radius_m, min_neighbours=4))]
-fn radius_outlier_indices<'py>(py: Python<'py>, points: PyReadonlyArray2<'py, f64>, radius_m: f64, min_neighbours: usize) -> PyResult<Bound<'py, PyArray1<i64>>> {
+fn radius_outlier_indices<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    radius_m: f64,
+    min_neighbours: usize,
+) -> PyResult<Bound<'py, PyArray1<i64>>> {
     let pts = points_in("points", &points)?;
-    Ok(indices_out(py, uw_core::cloud::radius_outlier_indices(&pts, radius_m, min_neighbours).py()?))
+    Ok(indices_out(
+        py,
+        uw_core::cloud::radius_outlier_indices(&pts, radius_m, min_neighbours).py()?,
+    ))
 }
 
 /// Unit normals `(N, 3)` by PCA over the `k` nearest neighbours, oriented toward `viewpoint`.
 #[pyfunction]
 #[pyo3(signature = (points, k=12, viewpoint=(0.0, 0.0, 0.0)))]
-fn estimate_normals(py: Python<'_>, points: PyReadonlyArray2<'_, f64>, k: usize, viewpoint: (f64, f64, f64)) -> PyResult<Py<PyArray2<f64>>> {
+fn estimate_normals(
+    py: Python<'_>,
+    points: PyReadonlyArray2<'_, f64>,
+    k: usize,
+    viewpoint: (f64, f64, f64),
+) -> PyResult<Py<PyArray2<f64>>> {
     let pts = points_in("points", &points)?;
     let v = Vector3::new(viewpoint.0, viewpoint.1, viewpoint.2);
     Ok(vectors(py, &uw_core::cloud::estimate_normals(&pts, k, &v).py()?))
@@ -335,12 +371,25 @@ fn mesh_from_disparity<'py>(
     let mask = mask
         .map(|m| {
             let v = m.as_array();
-            image::GrayImage::from_vec(v.ncols() as u32, v.nrows() as u32, v.iter().copied().collect()).ok_or_else(|| bad("mask: bad size".into()))
+            image::GrayImage::from_vec(
+                v.ncols() as u32,
+                v.nrows() as u32,
+                v.iter().copied().collect(),
+            )
+            .ok_or_else(|| bad("mask: bad size".into()))
         })
         .transpose()?;
-    let dc = uw_core::triangulate::triangulate_disparity(&disp, None, None, &rect, &DisparityOptions::default()).py()?;
+    let dc = uw_core::triangulate::triangulate_disparity(
+        &disp,
+        None,
+        None,
+        &rect,
+        &DisparityOptions::default(),
+    )
+    .py()?;
     let opts = DisparityMeshOptions { max_edge_depth_ratio, max_edge_px };
-    let m = uw_core::mesh::mesh_from_disparity(&dc, disp.dimensions(), mask.as_ref(), &opts).py()?;
+    let m =
+        uw_core::mesh::mesh_from_disparity(&dc, disp.dimensions(), mask.as_ref(), &opts).py()?;
     Ok(PyMesh::from_mesh(py, &m))
 }
 
@@ -359,7 +408,12 @@ fn poisson_reconstruct<'py>(
 ) -> PyResult<PyMesh> {
     let p = points_in("points", &points)?;
     let n = points_in("normals", &normals)?;
-    let opts = uw_core::mesh::poisson::PoissonOptions { resolution, screening, trim_distance_cells, ..Default::default() };
+    let opts = uw_core::mesh::poisson::PoissonOptions {
+        resolution,
+        screening,
+        trim_distance_cells,
+        ..Default::default()
+    };
     let m = uw_core::mesh::poisson::screened_poisson(&p, &n, &opts).py()?;
     Ok(PyMesh::from_mesh(py, &m))
 }
@@ -395,10 +449,15 @@ fn write_ply(
     binary: bool,
     double: bool,
 ) -> PyResult<()> {
-    let opts = PlyOptions { format: if binary { PlyFormat::BinaryLittleEndian } else { PlyFormat::Ascii }, double_positions: double };
+    let opts = PlyOptions {
+        format: if binary { PlyFormat::BinaryLittleEndian } else { PlyFormat::Ascii },
+        double_positions: double,
+    };
     if triangles.is_some() {
         if confidence.is_some() {
-            return Err(bad("confidence is written for point clouds only; drop it or the triangles".into()));
+            return Err(bad(
+                "confidence is written for point clouds only; drop it or the triangles".into(),
+            ));
         }
         let mesh = mesh_in(&points, triangles, normals, colors, None)?;
         return uw_core::export::write_ply_mesh(path, &mesh, &opts).py();
@@ -442,7 +501,12 @@ fn write_glb(
 ) -> PyResult<()> {
     let mesh = mesh_in(&points, triangles, normals, colors, uvs)?;
     let tex = rgb_in("texture", texture)?;
-    uw_core::export::write_glb(path, &mesh, &GlbOptions { opencv_to_gltf, texture: tex.as_ref(), texture_png: None }).py()
+    uw_core::export::write_glb(
+        path,
+        &mesh,
+        &GlbOptions { opencv_to_gltf, texture: tex.as_ref(), texture_png: None },
+    )
+    .py()
 }
 
 /// Writes a Wavefront OBJ mesh; with `texture` (H, W, 3) uint8 also `<stem>.mtl` and

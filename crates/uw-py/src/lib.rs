@@ -10,23 +10,23 @@
 
 use pyo3::prelude::*;
 
-mod records;
 mod calib;
-mod checkerboard;
 mod camera;
+mod capture;
+mod checkerboard;
+mod cnn;
+mod datagen;
 mod errors;
+mod eval;
+mod geometry3d;
+mod metrics;
+mod pipeline;
+mod records;
+mod rectify;
 mod refraction;
+mod scene;
 mod stereo;
 mod synth;
-mod rectify;
-mod geometry3d;
-mod scene;
-mod pipeline;
-mod eval;
-mod metrics;
-mod datagen;
-mod capture;
-mod cnn;
 
 /// The native module behind `import uwcore`.
 #[pymodule]

@@ -5,7 +5,9 @@ use crate::camera::PyRig;
 use crate::errors::{IntoPy, InvalidParameterError, MismatchError};
 use crate::geometry3d::PyMesh;
 use crate::records::{float_image, mask_image, record, rgb_image, rows, vectors};
-use numpy::{PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
+use numpy::{
+    PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods,
+};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
@@ -34,7 +36,9 @@ fn rgb_in(name: &str, a: &Bound<'_, PyAny>) -> PyResult<image::RgbImage> {
         let v = a.as_array();
         let (h, w, c) = v.dim();
         if c != 3 {
-            return Err(MismatchError::new_err(format!("{name}: expected (H, W, 3) uint8, got (H, W, {c})")));
+            return Err(MismatchError::new_err(format!(
+                "{name}: expected (H, W, 3) uint8, got (H, W, {c})"
+            )));
         }
         return image::RgbImage::from_vec(w as u32, h as u32, v.iter().copied().collect())
             .ok_or_else(|| MismatchError::new_err(format!("{name}: cannot make a {w}x{h} image")));
@@ -52,16 +56,18 @@ fn rgb_in(name: &str, a: &Bound<'_, PyAny>) -> PyResult<image::RgbImage> {
 
 /// `(H, W)` bool or uint8 (non-zero = target).
 pub(crate) fn mask_in(name: &str, a: &Bound<'_, PyAny>) -> PyResult<image::GrayImage> {
-    let (w, h, data): (usize, usize, Vec<u8>) = if let Ok(a) = a.extract::<PyReadonlyArray2<'_, bool>>() {
-        let v = a.as_array();
-        (v.ncols(), v.nrows(), v.iter().map(|&b| if b { 255 } else { 0 }).collect())
-    } else if let Ok(a) = a.extract::<PyReadonlyArray2<'_, u8>>() {
-        let v = a.as_array();
-        (v.ncols(), v.nrows(), v.iter().map(|&b| if b != 0 { 255 } else { 0 }).collect())
-    } else {
-        return Err(bad(format!("{name}: expected a bool or uint8 array of shape (H, W)")));
-    };
-    image::GrayImage::from_vec(w as u32, h as u32, data).ok_or_else(|| MismatchError::new_err(format!("{name}: bad size")))
+    let (w, h, data): (usize, usize, Vec<u8>) =
+        if let Ok(a) = a.extract::<PyReadonlyArray2<'_, bool>>() {
+            let v = a.as_array();
+            (v.ncols(), v.nrows(), v.iter().map(|&b| if b { 255 } else { 0 }).collect())
+        } else if let Ok(a) = a.extract::<PyReadonlyArray2<'_, u8>>() {
+            let v = a.as_array();
+            (v.ncols(), v.nrows(), v.iter().map(|&b| if b != 0 { 255 } else { 0 }).collect())
+        } else {
+            return Err(bad(format!("{name}: expected a bool or uint8 array of shape (H, W)")));
+        };
+    image::GrayImage::from_vec(w as u32, h as u32, data)
+        .ok_or_else(|| MismatchError::new_err(format!("{name}: bad size")))
 }
 
 record! {
@@ -227,7 +233,16 @@ fn reconstruct<'py>(
     };
     let learned = uw_pipeline::estimate::cnn::parse_kind(matcher).is_ok();
     let estimator: std::sync::Arc<dyn uw_pipeline::DisparityEstimator> = if learned {
-        std::sync::Arc::new(uw_pipeline::estimate::cnn::estimator_named(matcher, model, head, backend.unwrap_or("auto"), aggregate).py()?)
+        std::sync::Arc::new(
+            uw_pipeline::estimate::cnn::estimator_named(
+                matcher,
+                model,
+                head,
+                backend.unwrap_or("auto"),
+                aggregate,
+            )
+            .py()?,
+        )
     } else if model.is_some() || head.is_some() || backend.is_some() || aggregate.is_some() {
         return Err(crate::errors::InvalidParameterError::new_err(format!(
             "model, head, backend and aggregate are for the learned matchers ({}); matcher={matcher:?} takes none",
@@ -250,14 +265,20 @@ fn reconstruct<'py>(
     let net_backend = uw_pipeline::estimate::cnn::parse_backend(net_backend).py()?;
     let mask = match mask {
         Some(m @ ("unet" | "truth" | "none")) => m,
-        Some(m) => return Err(bad(format!("mask: unknown {m:?}; use \"unet\", \"truth\" or \"none\""))),
+        Some(m) => {
+            return Err(bad(format!("mask: unknown {m:?}; use \"unet\", \"truth\" or \"none\"")));
+        }
         None if uw_pipeline::segment::UNET_SHIPPED || unet_model.is_some() => "unet",
         None if input.left_mask.is_some() => "truth",
         None => "none",
     };
     match mask {
         "unet" => {
-            let seg = uw_pipeline::UnetSegmenter::new(&uw_pipeline::image_net::ImageModel::from_path(unet_model.as_deref()), net_backend).py()?;
+            let seg = uw_pipeline::UnetSegmenter::new(
+                &uw_pipeline::image_net::ImageModel::from_path(unet_model.as_deref()),
+                net_backend,
+            )
+            .py()?;
             pipeline = pipeline.with_segmenter(std::sync::Arc::new(seg));
         }
         _ if unet_model.is_some() => return Err(bad("unet_model is for mask=\"unet\"".into())),
@@ -266,12 +287,18 @@ fn reconstruct<'py>(
     }
     let texture = match texture {
         Some(t @ ("raw" | "recovered")) => t,
-        Some(t) => return Err(bad(format!("texture: unknown {t:?}; use \"raw\" or \"recovered\""))),
+        Some(t) => {
+            return Err(bad(format!("texture: unknown {t:?}; use \"raw\" or \"recovered\"")));
+        }
         None if uw_pipeline::texture::RESTORE_SHIPPED || restore_model.is_some() => "recovered",
         None => "raw",
     };
     if texture == "recovered" {
-        let r = uw_pipeline::CnnRestorer::new(&uw_pipeline::image_net::ImageModel::from_path(restore_model.as_deref()), net_backend).py()?;
+        let r = uw_pipeline::CnnRestorer::new(
+            &uw_pipeline::image_net::ImageModel::from_path(restore_model.as_deref()),
+            net_backend,
+        )
+        .py()?;
         pipeline = pipeline.with_restorer(std::sync::Arc::new(r));
     } else if restore_model.is_some() {
         return Err(bad("restore_model is for texture=\"recovered\"".into()));
@@ -287,7 +314,9 @@ fn reconstruct<'py>(
     for (k, v) in &r.timings {
         timings.set_item(k, v)?;
     }
-    let mesh_of = |m: &Option<uw_core::mesh::TriMesh>| m.as_ref().map(|m| Py::new(py, PyMesh::from_mesh(py, m))).transpose();
+    let mesh_of = |m: &Option<uw_core::mesh::TriMesh>| {
+        m.as_ref().map(|m| Py::new(py, PyMesh::from_mesh(py, m))).transpose()
+    };
     Ok(PyReconstruction {
         disparity: float_image(py, &r.disparity.disparity),
         confidence: float_image(py, &r.disparity.confidence),
@@ -333,14 +362,18 @@ fn load_scene_dir(py: Python<'_>, path: PathBuf) -> PyResult<PySceneDir> {
 
 fn float_in(name: &str, a: &PyReadonlyArray2<'_, f32>) -> PyResult<FloatImage> {
     let v = a.as_array();
-    FloatImage::from_vec(v.ncols() as u32, v.nrows() as u32, v.iter().copied().collect()).ok_or_else(|| bad(format!("{name}: bad size")))
+    FloatImage::from_vec(v.ncols() as u32, v.nrows() as u32, v.iter().copied().collect())
+        .ok_or_else(|| bad(format!("{name}: bad size")))
 }
 
 fn points_in(name: &str, a: &Bound<'_, PyArray2<f64>>) -> PyResult<Vec<nalgebra::Vector3<f64>>> {
     let a: PyReadonlyArray2<'_, f64> = a.readonly();
     let v = a.as_array();
     if v.ncols() != 3 {
-        return Err(MismatchError::new_err(format!("{name}: expected shape (N, 3), got {:?}", a.shape())));
+        return Err(MismatchError::new_err(format!(
+            "{name}: expected shape (N, 3), got {:?}",
+            a.shape()
+        )));
     }
     Ok(v.rows().into_iter().map(|r| nalgebra::Vector3::new(r[0], r[1], r[2])).collect())
 }
@@ -366,7 +399,11 @@ fn score<'py>(
         (None, None) => None,
     };
     let cloud = points_in("result.points", r.points.bind(py))?;
-    let approx = r.approximate_points.as_ref().map(|a| points_in("result.approximate_points", a.bind(py))).transpose()?;
+    let approx = r
+        .approximate_points
+        .as_ref()
+        .map(|a| points_in("result.approximate_points", a.bind(py)))
+        .transpose()?;
     let truth = GroundTruth {
         disparity: truth_disparity.map(|a| float_in("truth_disparity", &a)).transpose()?,
         mesh: truth_mesh.map(|m| m.get().to_mesh(py)).transpose()?,
@@ -374,7 +411,16 @@ fn score<'py>(
     };
     let seconds = r.seconds;
     let s = py
-        .detach(|| uw_eval::score_parts(&disparity, mask.as_ref(), &cloud, approx.as_deref(), seconds, &truth))
+        .detach(|| {
+            uw_eval::score_parts(
+                &disparity,
+                mask.as_ref(),
+                &cloud,
+                approx.as_deref(),
+                seconds,
+                &truth,
+            )
+        })
         .py()?;
     Ok(PyScores {
         bad_0_5_percent: finite(s.bad_0_5_percent),

@@ -55,7 +55,11 @@ fn plain<'py>(v: Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
     let py = v.py();
     if v.is_instance_of::<PyList>() || v.is_instance_of::<PyTuple>() {
         let items = v.try_iter()?.map(|x| plain(x?)).collect::<PyResult<Vec<_>>>()?;
-        return Ok(if v.is_instance_of::<PyList>() { PyList::new(py, items)?.into_any() } else { PyTuple::new(py, items)?.into_any() });
+        return Ok(if v.is_instance_of::<PyList>() {
+            PyList::new(py, items)?.into_any()
+        } else {
+            PyTuple::new(py, items)?.into_any()
+        });
     }
     if let Ok(d) = v.cast::<PyDict>() {
         let out = PyDict::new(py);
@@ -91,12 +95,22 @@ fn short(v: &Bound<'_, PyAny>) -> PyResult<String> {
         return Ok(format!("[{} items]", l.len()));
     }
     let r = v.repr()?.to_string();
-    Ok(if r.len() > 80 { format!("{}...", &r[..r.char_indices().take(77).last().map_or(0, |(i, c)| i + c.len_utf8())]) } else { r })
+    Ok(if r.len() > 80 {
+        format!(
+            "{}...",
+            &r[..r.char_indices().take(77).last().map_or(0, |(i, c)| i + c.len_utf8())]
+        )
+    } else {
+        r
+    })
 }
 
 /// `__repr__` of a record: `Name(field=value, ...)` with [`short`] values.
 pub fn repr(obj: &Bound<'_, PyAny>, name: &str, fields: &[&str]) -> PyResult<String> {
-    let parts = fields.iter().map(|f| Ok(format!("{f}={}", short(&obj.getattr(*f)?)?))).collect::<PyResult<Vec<_>>>()?;
+    let parts = fields
+        .iter()
+        .map(|f| Ok(format!("{f}={}", short(&obj.getattr(*f)?)?)))
+        .collect::<PyResult<Vec<_>>>()?;
     Ok(format!("{name}({})", parts.join(", ")))
 }
 
@@ -105,19 +119,28 @@ pub fn repr(obj: &Bound<'_, PyAny>, name: &str, fields: &[&str]) -> PyResult<Str
 /// `(H, W)` float32 of a float image.
 pub fn float_image(py: Python<'_>, img: &FloatImage) -> Py<PyArray2<f32>> {
     let (w, h) = img.dimensions();
-    Array2::from_shape_vec((h as usize, w as usize), img.as_raw().clone()).expect("image buffer is w*h").into_pyarray(py).unbind()
+    Array2::from_shape_vec((h as usize, w as usize), img.as_raw().clone())
+        .expect("image buffer is w*h")
+        .into_pyarray(py)
+        .unbind()
 }
 
 /// `(H, W, 3)` uint8 of an RGB image.
 pub fn rgb_image(py: Python<'_>, img: &image::RgbImage) -> Py<PyArray3<u8>> {
     let (w, h) = img.dimensions();
-    Array3::from_shape_vec((h as usize, w as usize, 3), img.as_raw().clone()).expect("image buffer is w*h*3").into_pyarray(py).unbind()
+    Array3::from_shape_vec((h as usize, w as usize, 3), img.as_raw().clone())
+        .expect("image buffer is w*h*3")
+        .into_pyarray(py)
+        .unbind()
 }
 
 /// `(H, W)` uint8 of a grey image.
 pub fn grey_image(py: Python<'_>, img: &image::GrayImage) -> Py<PyArray2<u8>> {
     let (w, h) = img.dimensions();
-    Array2::from_shape_vec((h as usize, w as usize), img.as_raw().clone()).expect("image buffer is w*h").into_pyarray(py).unbind()
+    Array2::from_shape_vec((h as usize, w as usize), img.as_raw().clone())
+        .expect("image buffer is w*h")
+        .into_pyarray(py)
+        .unbind()
 }
 
 /// `(H, W)` bool of a mask (non-zero = true).
@@ -130,7 +153,10 @@ pub fn mask_image(py: Python<'_>, m: &image::GrayImage) -> Py<PyArray2<bool>> {
 }
 
 /// `(N, K)` array of fixed-size rows.
-pub fn rows<T: Copy + Element + Default, const K: usize>(py: Python<'_>, rows: &[[T; K]]) -> Py<PyArray2<T>> {
+pub fn rows<T: Copy + Element + Default, const K: usize>(
+    py: Python<'_>,
+    rows: &[[T; K]],
+) -> Py<PyArray2<T>> {
     let mut a = Array2::from_elem((rows.len(), K), T::default());
     for (i, r) in rows.iter().enumerate() {
         for k in 0..K {
@@ -152,7 +178,10 @@ pub fn vectors(py: Python<'_>, v: &[Vector3<f64>]) -> Py<PyArray2<f64>> {
 }
 
 /// A matrix as a float64 array of its shape.
-pub fn matrix<const R: usize, const C: usize>(py: Python<'_>, m: &SMatrix<f64, R, C>) -> Py<PyArray2<f64>> {
+pub fn matrix<const R: usize, const C: usize>(
+    py: Python<'_>,
+    m: &SMatrix<f64, R, C>,
+) -> Py<PyArray2<f64>> {
     Array2::from_shape_fn((R, C), |(i, j)| m[(i, j)]).into_pyarray(py).unbind()
 }
 

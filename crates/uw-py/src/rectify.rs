@@ -3,7 +3,10 @@
 use crate::camera::{PyPinholeCamera, PyStereoCalibration};
 use crate::records::{matrix, record};
 use numpy::ndarray::{Array2, ArrayD, IxDyn};
-use numpy::{Element, IntoPyArray, PyArray2, PyArrayDyn, PyReadonlyArray2, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use numpy::{
+    Element, IntoPyArray, PyArray2, PyArrayDyn, PyReadonlyArray2, PyReadonlyArrayDyn,
+    PyUntypedArrayMethods,
+};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
@@ -52,7 +55,10 @@ record! {
     }
 }
 use uw_core::StereoCalibration;
-use uw_core::rectify::{RectifyOptions, RemapMaps, Side, StereoRectification, StereoRectifier, stereo_rectify as rectify};
+use uw_core::rectify::{
+    RectifyOptions, RemapMaps, Side, StereoRectification, StereoRectifier,
+    stereo_rectify as rectify,
+};
 use uw_core::remap::{RemapSample, remap_raw};
 
 fn err(e: impl std::fmt::Display) -> PyErr {
@@ -62,7 +68,11 @@ fn err(e: impl std::fmt::Display) -> PyErr {
 /// A calibration from a dict (the rig file's `calibrations[i]` form) or from a rig file path /
 /// built-in rig name, choosing the calibration for `depth_m` (or fitting one from the physical
 /// model when the rig has none).
-fn calibration(py: Python<'_>, calib: &Bound<'_, PyAny>, depth_m: Option<f64>) -> PyResult<StereoCalibration> {
+fn calibration(
+    py: Python<'_>,
+    calib: &Bound<'_, PyAny>,
+    depth_m: Option<f64>,
+) -> PyResult<StereoCalibration> {
     if let Ok(c) = calib.extract::<PyStereoCalibration>() {
         return Ok(c.inner);
     }
@@ -71,22 +81,35 @@ fn calibration(py: Python<'_>, calib: &Bound<'_, PyAny>, depth_m: Option<f64>) -
         let rig = uw_core::presets::rig_from_name_or_path(name).map_err(err)?;
         if rig.calibrations.is_empty() {
             let (Some(phys), Some(d)) = (rig.physical.as_ref(), depth_m) else {
-                return Err(PyValueError::new_err(format!("{name}: the rig has no calibration; pass depth_m to fit one from its physical model")));
+                return Err(PyValueError::new_err(format!(
+                    "{name}: the rig has no calibration; pass depth_m to fit one from its physical model"
+                )));
             };
-            let opts = uw_core::analysis::AnalysisOptions { calib_depth_m: d, range_m: (d, d), ..Default::default() };
+            let opts = uw_core::analysis::AnalysisOptions {
+                calib_depth_m: d,
+                range_m: (d, d),
+                ..Default::default()
+            };
             return Ok(uw_core::analysis::analyze(phys, &opts).map_err(err)?.calibration);
         }
         return match depth_m {
             Some(d) => rig.calibration_for_depth(d).cloned().map_err(err),
             None if rig.calibrations.len() == 1 => Ok(rig.calibrations[0].clone()),
-            None => Err(PyValueError::new_err(format!("{name}: the rig has {} calibrations; pass depth_m to choose one", rig.calibrations.len()))),
+            None => Err(PyValueError::new_err(format!(
+                "{name}: the rig has {} calibrations; pass depth_m to choose one",
+                rig.calibrations.len()
+            ))),
         };
     }
     if calib.cast::<PyDict>().is_err() {
-        return Err(PyValueError::new_err("calib: expected a StereoCalibration, a calibration dict or a rig file path / built-in rig name"));
+        return Err(PyValueError::new_err(
+            "calib: expected a StereoCalibration, a calibration dict or a rig file path / built-in rig name",
+        ));
     }
     let text: String = py.import("json")?.call_method1("dumps", (calib,))?.extract()?;
-    let c: StereoCalibration = serde_json::from_str(&text).map_err(|e| PyValueError::new_err(format!("calib: not a valid stereo calibration: {e}")))?;
+    let c: StereoCalibration = serde_json::from_str(&text).map_err(|e| {
+        PyValueError::new_err(format!("calib: not a valid stereo calibration: {e}"))
+    })?;
     c.left.validate("calib.left").map_err(err)?;
     c.right.validate("calib.right").map_err(err)?;
     Ok(c)
@@ -106,7 +129,11 @@ fn map_arrays(py: Python<'_>, m: RemapMaps) -> PyResult<MapPair> {
     Ok((x.into_pyarray(py).unbind(), y.into_pyarray(py).unbind()))
 }
 
-fn rectification_out(py: Python<'_>, r: &StereoRectification, with_maps: bool) -> PyResult<PyStereoRectification> {
+fn rectification_out(
+    py: Python<'_>,
+    r: &StereoRectification,
+    with_maps: bool,
+) -> PyResult<PyStereoRectification> {
     let (lx, ly, rx, ry) = if with_maps {
         let (lx, ly) = map_arrays(py, r.maps(Side::Left))?;
         let (rx, ry) = map_arrays(py, r.maps(Side::Right))?;
@@ -159,7 +186,11 @@ fn with_image<'py, T: Element + RemapSample + Clone>(
     let (h, w, c) = match shape.as_slice() {
         [h, w] => (*h, *w, 1),
         [h, w, c] => (*h, *w, *c),
-        _ => return Err(PyValueError::new_err(format!("img: expected shape (h, w) or (h, w, c), got {shape:?}"))),
+        _ => {
+            return Err(PyValueError::new_err(format!(
+                "img: expected shape (h, w) or (h, w, c), got {shape:?}"
+            )));
+        }
     };
     if w > 65_536 || h > 65_536 {
         return Err(PyValueError::new_err(format!("img: {h}x{w} is larger than 65536 per side")));
@@ -188,7 +219,11 @@ fn remap<'py>(
     map_y: PyReadonlyArray2<'py, f32>,
 ) -> PyResult<Bound<'py, PyAny>> {
     if map_x.shape() != map_y.shape() {
-        return Err(PyValueError::new_err(format!("map_x has shape {:?} but map_y {:?}; they must match", map_x.shape(), map_y.shape())));
+        return Err(PyValueError::new_err(format!(
+            "map_x has shape {:?} but map_y {:?}; they must match",
+            map_x.shape(),
+            map_y.shape()
+        )));
     }
     let shape = map_x.shape().to_vec();
     let owned = |m: &PyReadonlyArray2<'_, f32>| m.as_array().iter().copied().collect::<Vec<f32>>();
@@ -211,7 +246,9 @@ fn remap<'py>(
         ($t:ty) => {
             if let Ok(a) = img.extract::<PyReadonlyArrayDyn<'py, $t>>() {
                 return Ok(with_image(py, a, |data, w, h, c| {
-                    let out = py.detach(|| remap_raw(data, w, h, c, mx, my, shape[1] as u32)).map_err(err)?;
+                    let out = py
+                        .detach(|| remap_raw(data, w, h, c, mx, my, shape[1] as u32))
+                        .map_err(err)?;
                     Ok((out, shape.clone()))
                 })?
                 .into_any());
@@ -244,7 +281,9 @@ fn rectify_pair<'py>(
                 if let Ok(a) = img.extract::<PyReadonlyArrayDyn<'py, $t>>() {
                     let shape = shape.clone();
                     return Ok(with_image(py, a, |data, w, h, ch| {
-                        rect.rect.check_raw_size(side, w, h, &format!("{} image", side.name())).map_err(err)?;
+                        rect.rect
+                            .check_raw_size(side, w, h, &format!("{} image", side.name()))
+                            .map_err(err)?;
                         let table = rect.table(side);
                         let out = py.detach(|| table.apply_slice(data, ch)).map_err(err)?;
                         Ok((out, shape))
@@ -256,9 +295,15 @@ fn rectify_pair<'py>(
         go!(u8);
         go!(u16);
         go!(f32);
-        Err(PyValueError::new_err(format!("{}: expected a numpy array of dtype uint8, uint16 or float32", side.name())))
+        Err(PyValueError::new_err(format!(
+            "{}: expected a numpy array of dtype uint8, uint16 or float32",
+            side.name()
+        )))
     };
-    Ok(PyRectifiedPair { rectified_left: one(left, Side::Left)?.unbind(), rectified_right: one(right, Side::Right)?.unbind() })
+    Ok(PyRectifiedPair {
+        rectified_left: one(left, Side::Left)?.unbind(),
+        rectified_right: one(right, Side::Right)?.unbind(),
+    })
 }
 
 /// Raw pixels `(n, 2)` of one camera -> rectified pixels `(n, 2)` (`inverse=True`: the other way);
@@ -277,10 +322,17 @@ fn rectify_points<'py>(
     let side = match side {
         "left" => Side::Left,
         "right" => Side::Right,
-        s => return Err(PyValueError::new_err(format!("side: expected \"left\" or \"right\", got {s:?}"))),
+        s => {
+            return Err(PyValueError::new_err(format!(
+                "side: expected \"left\" or \"right\", got {s:?}"
+            )));
+        }
     };
     if points.shape()[1] != 2 {
-        return Err(PyValueError::new_err(format!("points: expected shape (n, 2), got {:?}", points.shape())));
+        return Err(PyValueError::new_err(format!(
+            "points: expected shape (n, 2), got {:?}",
+            points.shape()
+        )));
     }
     let c = calibration(py, calib, depth_m)?;
     let r = rectify(&c, &options(alpha, true, None)).map_err(err)?;

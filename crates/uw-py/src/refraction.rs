@@ -110,8 +110,22 @@ pub struct PyFlatPort {
 impl PyFlatPort {
     #[new]
     #[pyo3(signature = (lens_to_glass_m, glass_thickness_m, n_glass, n_water, n_air=uw_core::refraction::N_AIR, normal=[0.0, 0.0, 1.0]))]
-    fn new(lens_to_glass_m: f64, glass_thickness_m: f64, n_glass: f64, n_water: f64, n_air: f64, normal: [f64; 3]) -> PyResult<Self> {
-        let inner = uw_core::FlatPort { lens_to_glass_m, glass_thickness_m, n_air, n_glass, n_water, normal };
+    fn new(
+        lens_to_glass_m: f64,
+        glass_thickness_m: f64,
+        n_glass: f64,
+        n_water: f64,
+        n_air: f64,
+        normal: [f64; 3],
+    ) -> PyResult<Self> {
+        let inner = uw_core::FlatPort {
+            lens_to_glass_m,
+            glass_thickness_m,
+            n_air,
+            n_glass,
+            n_water,
+            normal,
+        };
         inner.validate("port").py()?;
         Ok(PyFlatPort { inner })
     }
@@ -157,7 +171,10 @@ pub struct PyHousing {
 
 fn check_cols(name: &str, a: &numpy::ndarray::ArrayView2<'_, f64>, cols: usize) -> PyResult<()> {
     if a.ncols() != cols {
-        return Err(InvalidParameterError::new_err(format!("{name} must have shape (N, {cols}), got {:?}", a.shape())));
+        return Err(InvalidParameterError::new_err(format!(
+            "{name} must have shape (N, {cols}), got {:?}",
+            a.shape()
+        )));
     }
     Ok(())
 }
@@ -182,7 +199,11 @@ impl PyHousing {
 
     /// Exact projection of `(N, 3)` water points (housing frame) to `(N, 2)` pixels; NaN rows
     /// where no light path exists.
-    fn project<'py>(&self, py: Python<'py>, points: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn project<'py>(
+        &self,
+        py: Python<'py>,
+        points: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let pts = points.as_array();
         check_cols("points", &pts, 3)?;
         let mut out = numpy::ndarray::Array2::<f64>::from_elem((pts.nrows(), 2), f64::NAN);
@@ -214,7 +235,12 @@ impl PyHousing {
     }
 
     fn __repr__(&self) -> String {
-        format!("Housing({}x{}, port={:?})", self.inner.camera.width, self.inner.camera.height, self.inner.port.is_some())
+        format!(
+            "Housing({}x{}, port={:?})",
+            self.inner.camera.width,
+            self.inner.camera.height,
+            self.inner.port.is_some()
+        )
     }
 }
 
@@ -236,9 +262,13 @@ fn physical_of(rig: &Bound<'_, PyAny>) -> PyResult<uw_core::PhysicalRig> {
     } else if let Ok(r) = rig.extract::<PyRig>() {
         r.inner
     } else {
-        return Err(InvalidParameterError::new_err("rig must be a Rig, a built-in rig name or a rig file path"));
+        return Err(InvalidParameterError::new_err(
+            "rig must be a Rig, a built-in rig name or a rig file path",
+        ));
     };
-    r.physical.ok_or_else(|| InvalidParameterError::new_err("rig: it has no physical (exact refractive) description"))
+    r.physical.ok_or_else(|| {
+        InvalidParameterError::new_err("rig: it has no physical (exact refractive) description")
+    })
 }
 
 /// The physical description of a rig as a `PhysicalRig`.
@@ -257,7 +287,13 @@ fn rig_physical(py: Python<'_>, rig: &Bound<'_, PyAny>) -> PyResult<PyPhysicalRi
 fn central_fit(py: Python<'_>, f: &CentralFit) -> PyResult<Py<PyCentralFit>> {
     Py::new(
         py,
-        PyCentralFit { camera: PyPinholeCamera { inner: f.camera }, centre_offset_m: f.centre_offset_m, rms_px: f.rms_px, max_px: f.max_px, num_points: f.num_points },
+        PyCentralFit {
+            camera: PyPinholeCamera { inner: f.camera },
+            centre_offset_m: f.centre_offset_m,
+            rms_px: f.rms_px,
+            max_px: f.max_px,
+            num_points: f.num_points,
+        },
     )
 }
 
@@ -276,9 +312,19 @@ fn analyze_refraction(
 ) -> PyResult<PyRefractionAnalysis> {
     let phys = physical_of(rig)?;
     let centre = if fixed_centre { CentreModel::Fixed } else { CentreModel::Free };
-    let opts = AnalysisOptions { calib_depth_m, range_m, depth_step_m, centre, ..AnalysisOptions::default() };
+    let opts = AnalysisOptions {
+        calib_depth_m,
+        range_m,
+        depth_step_m,
+        centre,
+        ..AnalysisOptions::default()
+    };
     let a = py.detach(|| uw_core::analysis::analyze(&phys, &opts)).py()?;
-    let rec = if recommend { Some(py.detach(|| uw_core::analysis::recommend_calib_depth(&phys, &opts, &[])).py()?) } else { None };
+    let rec = if recommend {
+        Some(py.detach(|| uw_core::analysis::recommend_calib_depth(&phys, &opts, &[])).py()?)
+    } else {
+        None
+    };
     let rows = a
         .rows
         .iter()

@@ -6,7 +6,9 @@ use crate::geometry3d::PyMesh;
 use crate::records::{float_image, mask_image, record, rgb_image};
 use numpy::{PyArray2, PyArray3};
 use pyo3::prelude::*;
-use uw_sim::scene::{BubblePreset, PatternKind, SceneKind, SceneSpec, render_scene as render, write_scene};
+use uw_sim::scene::{
+    BubblePreset, PatternKind, SceneKind, SceneSpec, render_scene as render, write_scene,
+};
 
 record! {
     /// What `render_scene` returns: the fields of `uw_sim::scene::SceneRender` as numpy arrays.

@@ -7,7 +7,10 @@ use pyo3::prelude::*;
 use uw_core::stereo::DisparityBounds;
 use uw_core::stereo::sgm::{SgmParams, sgm_bounded};
 
-pub(crate) fn gray_from_numpy(name: &str, a: &PyReadonlyArray2<'_, u8>) -> PyResult<image::GrayImage> {
+pub(crate) fn gray_from_numpy(
+    name: &str,
+    a: &PyReadonlyArray2<'_, u8>,
+) -> PyResult<image::GrayImage> {
     let v = a.as_array();
     let (h, w) = v.dim();
     image::GrayImage::from_vec(w as u32, h as u32, v.iter().copied().collect())
@@ -26,7 +29,10 @@ record! {
 
 impl PyDisparityResult {
     fn new(py: Python<'_>, r: &uw_core::stereo::DisparityResult) -> Self {
-        PyDisparityResult { disparity: float_image(py, &r.disparity), confidence: float_image(py, &r.confidence) }
+        PyDisparityResult {
+            disparity: float_image(py, &r.disparity),
+            confidence: float_image(py, &r.confidence),
+        }
     }
 }
 
@@ -82,13 +88,31 @@ fn sgm<'py>(
         (Some(lo), Some(hi)) => {
             let ((w, h, lo), (wh, hh, hi)) = (float_from_numpy(lo), float_from_numpy(hi));
             if (w, h) != (wh, hh) {
-                return Err(MismatchError::new_err(format!("bounds_lo is {w}x{h} but bounds_hi is {wh}x{hh}; give both at the image size")));
+                return Err(MismatchError::new_err(format!(
+                    "bounds_lo is {w}x{h} but bounds_hi is {wh}x{hh}; give both at the image size"
+                )));
             }
             Some(DisparityBounds { width: w, height: h, lo, hi })
         }
-        _ => return Err(pyo3::exceptions::PyValueError::new_err("give both bounds_lo and bounds_hi, or neither")),
+        _ => {
+            return Err(pyo3::exceptions::PyValueError::new_err(
+                "give both bounds_lo and bounds_hi, or neither",
+            ));
+        }
     };
-    let params = SgmParams { min_disparity, num_disparities, p1, p2, eight_paths, five_paths, three_way, uniqueness, lr_max_diff, speckle_size, ..Default::default() };
+    let params = SgmParams {
+        min_disparity,
+        num_disparities,
+        p1,
+        p2,
+        eight_paths,
+        five_paths,
+        three_way,
+        uniqueness,
+        lr_max_diff,
+        speckle_size,
+        ..Default::default()
+    };
     let out = py.detach(|| sgm_bounded(&l, &r, &params, m.as_ref(), bounds.as_ref())).py()?;
     Ok(PyDisparityResult::new(py, &out))
 }
@@ -110,7 +134,10 @@ fn disparity_bounds_from_masks<'py>(
     let r = right_mask.as_ref().map(|m| gray_from_numpy("right_mask", m)).transpose()?;
     let b = DisparityBounds::from_masks(&l, r.as_ref(), lo, hi, margin_px).py()?;
     let arr = |v: &Vec<f32>| {
-        numpy::ndarray::Array2::from_shape_vec((b.height as usize, b.width as usize), v.clone()).expect("shape matches").to_pyarray(py).unbind()
+        numpy::ndarray::Array2::from_shape_vec((b.height as usize, b.width as usize), v.clone())
+            .expect("shape matches")
+            .to_pyarray(py)
+            .unbind()
     };
     Ok(PyDisparityBounds { lo: arr(&b.lo), hi: arr(&b.hi) })
 }
@@ -172,7 +199,8 @@ fn semi_dense<'py>(
         gap_width,
         ..Default::default()
     };
-    let out = py.detach(|| uw_core::stereo::semidense::semi_dense(&l, &r, &params, m.as_ref())).py()?;
+    let out =
+        py.detach(|| uw_core::stereo::semidense::semi_dense(&l, &r, &params, m.as_ref())).py()?;
     Ok(PyDisparityResult::new(py, &out))
 }
 

@@ -14,7 +14,9 @@ fn rig_of(rig: &Bound<'_, PyAny>) -> PyResult<uw_core::Rig> {
     } else if let Ok(r) = rig.extract::<PyRig>() {
         Ok(r.inner)
     } else {
-        Err(InvalidParameterError::new_err("rig must be a Rig, a built-in rig name or a rig file path"))
+        Err(InvalidParameterError::new_err(
+            "rig must be a Rig, a built-in rig name or a rig file path",
+        ))
     }
 }
 
@@ -58,7 +60,11 @@ fn render_calib_view<'py>(
     let right = match camera {
         "left" => false,
         "right" => true,
-        _ => return Err(InvalidParameterError::new_err(format!("camera must be \"left\" or \"right\", got {camera:?}"))),
+        _ => {
+            return Err(InvalidParameterError::new_err(format!(
+                "camera must be \"left\" or \"right\", got {camera:?}"
+            )));
+        }
     };
     let mut spec = CalibSetSpec::new(Checkerboard::new(board.0, board.1, square_m), in_air);
     spec.calib_depth_m = calib_depth_m;
@@ -70,8 +76,13 @@ fn render_calib_view<'py>(
     }
     spec.views = index + 1;
     let (img, truth) = py.detach(|| render_single_view(&rig, &spec, index, right)).py()?;
-    let corners: Vec<[f64; 2]> = truth.corners_px.iter().map(|c| c.map_or([f64::NAN, f64::NAN], |p| [p[0], p[1]])).collect();
-    Ok(PyCalibView { image: grey_image(py, &img), corners_px: crate::records::rows(py, &corners), cam_from_board: isometry(py, &truth.cam_from_board) })
+    let corners: Vec<[f64; 2]> =
+        truth.corners_px.iter().map(|c| c.map_or([f64::NAN, f64::NAN], |p| [p[0], p[1]])).collect();
+    Ok(PyCalibView {
+        image: grey_image(py, &img),
+        corners_px: crate::records::rows(py, &corners),
+        cam_from_board: isometry(py, &truth.cam_from_board),
+    })
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {

@@ -21,9 +21,9 @@
 //! All checks happen when rendering: a plot without series, an empty series, `xs`/`ys` of
 //! different lengths or a non-finite value give [`Error::InvalidParameter`] naming the series.
 
-use uw_core::error::{Error, Result};
 use image::{Rgb, RgbImage};
 use std::path::Path;
+use uw_core::error::{Error, Result};
 
 /// Colours given to series in order when their style names none (a colour-blind-safe palette,
 /// Okabe & Ito 2008, without its yellow, which is hard to see on white).
@@ -138,8 +138,10 @@ pub struct PlotFrame {
 impl PlotFrame {
     /// The pixel `(column, row)` at which the data point `(x, y)` is drawn.
     pub fn to_pixel(self, x: f64, y: f64) -> (f64, f64) {
-        let u = self.left + (x - self.x_range.0) / (self.x_range.1 - self.x_range.0) * (self.right - self.left);
-        let v = self.bottom - (y - self.y_range.0) / (self.y_range.1 - self.y_range.0) * (self.bottom - self.top);
+        let u = self.left
+            + (x - self.x_range.0) / (self.x_range.1 - self.x_range.0) * (self.right - self.left);
+        let v = self.bottom
+            - (y - self.y_range.0) / (self.y_range.1 - self.y_range.0) * (self.bottom - self.top);
         (u, v)
     }
 }
@@ -206,7 +208,13 @@ impl LinePlot {
     }
 
     /// Adds a series; `xs` and `ys` must have the same, non-zero length (checked when rendering).
-    pub fn series(mut self, name: impl Into<String>, xs: &[f64], ys: &[f64], style: SeriesStyle) -> Self {
+    pub fn series(
+        mut self,
+        name: impl Into<String>,
+        xs: &[f64],
+        ys: &[f64],
+        style: SeriesStyle,
+    ) -> Self {
         self.series.push(Series { name: name.into(), xs: xs.to_vec(), ys: ys.to_vec(), style });
         self
     }
@@ -220,24 +228,38 @@ impl LinePlot {
         if self.width < 200 || self.height < 150 || self.width > 16_384 || self.height > 16_384 {
             return Err(Error::invalid(
                 "plot size",
-                format!("{}x{} must be within 200x150 ..= 16384x16384 pixels", self.width, self.height),
+                format!(
+                    "{}x{} must be within 200x150 ..= 16384x16384 pixels",
+                    self.width, self.height
+                ),
             ));
         }
         if self.series.is_empty() {
-            return Err(Error::invalid("plot series", format!("plot {:?} has no series; add one with .series()", self.title)));
+            return Err(Error::invalid(
+                "plot series",
+                format!("plot {:?} has no series; add one with .series()", self.title),
+            ));
         }
         for (i, s) in self.series.iter().enumerate() {
             let name = format!("series[{i}] {:?}", s.name);
             if s.xs.len() != s.ys.len() {
-                return Err(Error::invalid(name, format!("xs has {} values but ys has {}", s.xs.len(), s.ys.len())));
+                return Err(Error::invalid(
+                    name,
+                    format!("xs has {} values but ys has {}", s.xs.len(), s.ys.len()),
+                ));
             }
             if s.xs.is_empty() {
                 return Err(Error::invalid(name, "has no points"));
             }
-            if let Some(k) = s.xs.iter().zip(&s.ys).position(|(x, y)| !x.is_finite() || !y.is_finite()) {
+            if let Some(k) =
+                s.xs.iter().zip(&s.ys).position(|(x, y)| !x.is_finite() || !y.is_finite())
+            {
                 return Err(Error::invalid(
                     name,
-                    format!("point {k} is ({}, {}); values must be finite (drop NaN/inf points first)", s.xs[k], s.ys[k]),
+                    format!(
+                        "point {k} is ({}, {}); values must be finite (drop NaN/inf points first)",
+                        s.xs[k], s.ys[k]
+                    ),
                 ));
             }
             if !s.style.line && s.style.marker.is_none() {
@@ -251,7 +273,10 @@ impl LinePlot {
             if let Some((lo, hi)) = r
                 && !(lo.is_finite() && hi.is_finite() && lo < hi)
             {
-                return Err(Error::invalid(axis, format!("({lo}, {hi}) must be finite with min < max")));
+                return Err(Error::invalid(
+                    axis,
+                    format!("({lo}, {hi}) must be finite with min < max"),
+                ));
             }
         }
         Ok(())
@@ -273,9 +298,14 @@ impl LinePlot {
         };
         let xt = match &self.x_categories {
             Some(c) => Ticks { min: -0.5, max: c.len() as f64 - 0.5, step: 1.0 },
-            None => Ticks::new(self.x_range.unwrap_or_else(|| data(|s| &s.xs)), self.x_range.is_some(), 8),
+            None => Ticks::new(
+                self.x_range.unwrap_or_else(|| data(|s| &s.xs)),
+                self.x_range.is_some(),
+                8,
+            ),
         };
-        let yt = Ticks::new(self.y_range.unwrap_or_else(|| data(|s| &s.ys)), self.y_range.is_some(), 7);
+        let yt =
+            Ticks::new(self.y_range.unwrap_or_else(|| data(|s| &s.ys)), self.y_range.is_some(), 7);
         (xt, yt)
     }
 
@@ -290,7 +320,9 @@ impl LinePlot {
         let s = self.text_scale() as f64;
         let (cw, ch) = (6.0 * s, 9.0 * s);
         let y_tick_chars = yt.labels().iter().map(|l| l.chars().count()).max().unwrap_or(1) as f64;
-        let left = (if self.y_label.is_empty() { 0.0 } else { ch + 4.0 * s }) + y_tick_chars * cw + 12.0 * s;
+        let left = (if self.y_label.is_empty() { 0.0 } else { ch + 4.0 * s })
+            + y_tick_chars * cw
+            + 12.0 * s;
         let top = if self.title.is_empty() { 8.0 * s } else { 2.0 * ch + 8.0 * s };
         let bottom_margin = ch + 8.0 * s + if self.x_label.is_empty() { 0.0 } else { ch + 4.0 * s };
         let right_margin = 3.0 * cw;
@@ -334,7 +366,15 @@ impl LinePlot {
             fill_rect(&mut img, &clip, l, y, r, y, GRID);
             fill_rect(&mut img, &full, l - tick_len, y, l, y, FRAME);
             let tw = text_width(&label, s) as i64;
-            draw_text(&mut img, &full, l - tick_len - 3 * s as i64 - tw, y - 3 * s as i64, &label, s, TEXT);
+            draw_text(
+                &mut img,
+                &full,
+                l - tick_len - 3 * s as i64 - tw,
+                y - 3 * s as i64,
+                &label,
+                s,
+                TEXT,
+            );
         }
         for (x0, y0, x1, y1) in [(l, t, r, t), (l, b, r, b), (l, t, l, b), (r, t, r, b)] {
             fill_rect(&mut img, &full, x0, y0, x1, y1, FRAME);
@@ -345,7 +385,8 @@ impl LinePlot {
         let mr = 3.0 * s as f64 + 0.5; // marker radius
         for (i, ser) in self.series.iter().enumerate() {
             let col = self.series_color(i).expect("index in range");
-            let pts: Vec<(f64, f64)> = ser.xs.iter().zip(&ser.ys).map(|(x, y)| f.to_pixel(*x, *y)).collect();
+            let pts: Vec<(f64, f64)> =
+                ser.xs.iter().zip(&ser.ys).map(|(x, y)| f.to_pixel(*x, *y)).collect();
             if ser.style.line {
                 for p in pts.windows(2) {
                     draw_segment(&mut img, &clip, p[0], p[1], lw, col);
@@ -366,13 +407,19 @@ impl LinePlot {
             let cw = 6 * s as i64;
             let row_h = 11 * s as i64;
             let sample = 4 * cw;
-            let name_w = self.series.iter().map(|ser| text_width(&ser.name, s) as i64).max().unwrap_or(0);
+            let name_w =
+                self.series.iter().map(|ser| text_width(&ser.name, s) as i64).max().unwrap_or(0);
             let bw = sample + name_w + 2 * cw;
             let bh = row_h * self.series.len() as i64 + row_h / 2;
             let (bx1, by0) = (r - cw, t + cw);
             let bx0 = (bx1 - bw).max(l + 2);
             fill_rect(&mut img, &clip, bx0, by0, bx1, by0 + bh, WHITE);
-            for (x0, y0, x1, y1) in [(bx0, by0, bx1, by0), (bx0, by0 + bh, bx1, by0 + bh), (bx0, by0, bx0, by0 + bh), (bx1, by0, bx1, by0 + bh)] {
+            for (x0, y0, x1, y1) in [
+                (bx0, by0, bx1, by0),
+                (bx0, by0 + bh, bx1, by0 + bh),
+                (bx0, by0, bx0, by0 + bh),
+                (bx1, by0, bx1, by0 + bh),
+            ] {
                 fill_rect(&mut img, &clip, x0, y0, x1, y1, FRAME);
             }
             for (i, ser) in self.series.iter().enumerate() {
@@ -385,7 +432,15 @@ impl LinePlot {
                 if let Some(m) = ser.style.marker {
                     draw_marker(&mut img, &clip, ((sx0 + sx1) / 2.0, cy as f64), mr, m, col);
                 }
-                draw_text(&mut img, &clip, bx0 + cw + sample, cy - 3 * s as i64, &ser.name, s, TEXT);
+                draw_text(
+                    &mut img,
+                    &clip,
+                    bx0 + cw + sample,
+                    cy - 3 * s as i64,
+                    &ser.name,
+                    s,
+                    TEXT,
+                );
             }
         }
 
@@ -403,7 +458,15 @@ impl LinePlot {
         }
         if !self.y_label.is_empty() {
             let tw = text_width(&self.y_label, s) as i64;
-            draw_text_vertical(&mut img, &full, 4 * s as i64, (t + b) / 2 + tw / 2, &self.y_label, s, TEXT);
+            draw_text_vertical(
+                &mut img,
+                &full,
+                4 * s as i64,
+                (t + b) / 2 + tw / 2,
+                &self.y_label,
+                s,
+                TEXT,
+            );
         }
         Ok(img)
     }
@@ -489,7 +552,15 @@ struct Clip {
 }
 
 fn put(img: &mut RgbImage, c: &Clip, x: i64, y: i64, col: Rgb<u8>) {
-    if x >= c.x0 && x <= c.x1 && y >= c.y0 && y <= c.y1 && x >= 0 && y >= 0 && (x as u32) < img.width() && (y as u32) < img.height() {
+    if x >= c.x0
+        && x <= c.x1
+        && y >= c.y0
+        && y <= c.y1
+        && x >= 0
+        && y >= 0
+        && (x as u32) < img.width()
+        && (y as u32) < img.height()
+    {
         img.put_pixel(x as u32, y as u32, col);
     }
 }
@@ -503,7 +574,14 @@ fn fill_rect(img: &mut RgbImage, c: &Clip, x0: i64, y0: i64, x1: i64, y1: i64, c
 }
 
 /// Pixels within `radius` of the segment `a`–`b` (a thick line with round caps).
-fn draw_segment(img: &mut RgbImage, c: &Clip, a: (f64, f64), b: (f64, f64), radius: f64, col: Rgb<u8>) {
+fn draw_segment(
+    img: &mut RgbImage,
+    c: &Clip,
+    a: (f64, f64),
+    b: (f64, f64),
+    radius: f64,
+    col: Rgb<u8>,
+) {
     let (xmin, xmax) = (a.0.min(b.0) - radius, a.0.max(b.0) + radius);
     let (ymin, ymax) = (a.1.min(b.1) - radius, a.1.max(b.1) + radius);
     // Segments far outside the image (a fixed range that clips data) are skipped cheaply.
@@ -536,7 +614,15 @@ fn draw_marker(img: &mut RgbImage, c: &Clip, p: (f64, f64), r: f64, m: Marker, c
         Marker::Circle => draw_disc(img, c, p, r, col),
         Marker::Square => {
             let h = r * 0.85;
-            fill_rect(img, c, (p.0 - h).round() as i64, (p.1 - h).round() as i64, (p.0 + h).round() as i64, (p.1 + h).round() as i64, col)
+            fill_rect(
+                img,
+                c,
+                (p.0 - h).round() as i64,
+                (p.1 - h).round() as i64,
+                (p.0 + h).round() as i64,
+                (p.1 + h).round() as i64,
+                col,
+            )
         }
         Marker::Cross => {
             let w = (r / 3.0).max(0.8);
@@ -567,7 +653,15 @@ fn draw_text(img: &mut RgbImage, c: &Clip, x: i64, y: i64, text: &str, s: u32, c
         for (row, bits) in g.iter().enumerate() {
             for colm in 0..5 {
                 if bits & (0x10 >> colm) != 0 {
-                    fill_rect(img, c, gx + colm * s, y + row as i64 * s, gx + colm * s + s - 1, y + row as i64 * s + s - 1, col);
+                    fill_rect(
+                        img,
+                        c,
+                        gx + colm * s,
+                        y + row as i64 * s,
+                        gx + colm * s + s - 1,
+                        y + row as i64 * s + s - 1,
+                        col,
+                    );
                 }
             }
         }
@@ -576,7 +670,15 @@ fn draw_text(img: &mut RgbImage, c: &Clip, x: i64, y: i64, text: &str, s: u32, c
 
 /// Draws `text` rotated 90° counter-clockwise (reading bottom to top), starting at `(x, y)`,
 /// which is the bottom-left corner of the first glyph.
-fn draw_text_vertical(img: &mut RgbImage, c: &Clip, x: i64, y: i64, text: &str, s: u32, col: Rgb<u8>) {
+fn draw_text_vertical(
+    img: &mut RgbImage,
+    c: &Clip,
+    x: i64,
+    y: i64,
+    text: &str,
+    s: u32,
+    col: Rgb<u8>,
+) {
     let s = s as i64;
     for (i, ch) in text.chars().enumerate() {
         let g = glyph(ch);
@@ -744,7 +846,11 @@ mod tests {
         let (u, v) = (u.round() as i64, v.round() as i64);
         (v - r..=v + r).any(|y| {
             (u - r..=u + r).any(|x| {
-                x >= 0 && y >= 0 && (x as u32) < img.width() && (y as u32) < img.height() && *img.get_pixel(x as u32, y as u32) == col
+                x >= 0
+                    && y >= 0
+                    && (x as u32) < img.width()
+                    && (y as u32) < img.height()
+                    && *img.get_pixel(x as u32, y as u32) == col
             })
         })
     }
@@ -769,7 +875,10 @@ mod tests {
             assert_eq!(col, PALETTE[i]);
             for (x, y) in xs.iter().zip(ys) {
                 let (u, v) = f.to_pixel(*x, *y);
-                assert!(color_near(&img, u, v, 1, col), "series {i} missing at ({x}, {y}) -> ({u:.1}, {v:.1})");
+                assert!(
+                    color_near(&img, u, v, 1, col),
+                    "series {i} missing at ({x}, {y}) -> ({u:.1}, {v:.1})"
+                );
             }
         }
         assert_eq!(count_color(&img, PALETTE[2]), 0);
@@ -780,7 +889,9 @@ mod tests {
     #[test]
     fn a_line_connects_points_between_markers() {
         // Property: the midpoint of a drawn segment has the series colour (within 1 px).
-        let plot = LinePlot::new("").series("", &[0.0, 10.0], &[0.0, 10.0], SeriesStyle::line()).legend(false);
+        let plot = LinePlot::new("")
+            .series("", &[0.0, 10.0], &[0.0, 10.0], SeriesStyle::line())
+            .legend(false);
         let img = plot.render().unwrap();
         let f = plot.frame().unwrap();
         let (u, v) = f.to_pixel(5.0, 5.0);
@@ -798,10 +909,17 @@ mod tests {
         let t = Ticks::new((0.0, 0.03), false, 7);
         assert_eq!(t.step, 0.005);
         assert_eq!(t.labels()[1], "0.005");
-        let f = LinePlot::new("t").series("a", &[1.0, 2.0], &[5.0, 5.0], SeriesStyle::line()).y_range(0.0, 7.5).frame().unwrap();
+        let f = LinePlot::new("t")
+            .series("a", &[1.0, 2.0], &[5.0, 5.0], SeriesStyle::line())
+            .y_range(0.0, 7.5)
+            .frame()
+            .unwrap();
         assert_eq!(f.y_range, (0.0, 7.5));
         // A flat series still has a non-degenerate axis.
-        let f = LinePlot::new("t").series("a", &[1.0, 2.0], &[5.0, 5.0], SeriesStyle::line()).frame().unwrap();
+        let f = LinePlot::new("t")
+            .series("a", &[1.0, 2.0], &[5.0, 5.0], SeriesStyle::line())
+            .frame()
+            .unwrap();
         assert!(f.y_range.0 < 5.0 && f.y_range.1 > 5.0);
     }
 
@@ -812,9 +930,15 @@ mod tests {
         let cases = [
             (LinePlot::new("p"), "no series"),
             (LinePlot::new("p").series("s", &[], &[], SeriesStyle::line()), "no points"),
-            (LinePlot::new("p").series("s", &ok, &[1.0], SeriesStyle::line()), "xs has 2 values but ys has 1"),
+            (
+                LinePlot::new("p").series("s", &ok, &[1.0], SeriesStyle::line()),
+                "xs has 2 values but ys has 1",
+            ),
             (LinePlot::new("p").series("s", &ok, &nan, SeriesStyle::line()), "finite"),
-            (LinePlot::new("p").series("s", &ok, &ok, SeriesStyle::line()).x_range(1.0, 1.0), "x_range"),
+            (
+                LinePlot::new("p").series("s", &ok, &ok, SeriesStyle::line()).x_range(1.0, 1.0),
+                "x_range",
+            ),
             (LinePlot::new("p").series("s", &ok, &ok, SeriesStyle::line()).size(10, 10), "size"),
         ];
         for (plot, want) in cases {
@@ -830,9 +954,12 @@ mod tests {
         // the point of category i is drawn at x = i (series colour within 1 px of it); an empty
         // category list is an error.
         let names = ["none", "little-near", "much-far"];
-        let plot = LinePlot::new("per condition")
-            .x_categories(&names)
-            .series("a", &[0.0, 1.0, 2.0], &[3.0, 1.0, 2.0], SeriesStyle::line_markers());
+        let plot = LinePlot::new("per condition").x_categories(&names).series(
+            "a",
+            &[0.0, 1.0, 2.0],
+            &[3.0, 1.0, 2.0],
+            SeriesStyle::line_markers(),
+        );
         let f = plot.frame().unwrap();
         assert_eq!(f.x_range, (-0.5, 2.5));
         let img = plot.render().unwrap();
@@ -841,7 +968,11 @@ mod tests {
             assert!(color_near(&img, u, v, 1, PALETTE[0]), "category {x} missing");
         }
         let empty: [&str; 0] = [];
-        let e = LinePlot::new("p").x_categories(&empty).series("a", &[0.0], &[1.0], SeriesStyle::markers()).render().unwrap_err();
+        let e = LinePlot::new("p")
+            .x_categories(&empty)
+            .series("a", &[0.0], &[1.0], SeriesStyle::markers())
+            .render()
+            .unwrap_err();
         assert!(e.to_string().contains("x_categories"), "{e}");
     }
 
@@ -850,7 +981,11 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("uw-plot-test-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("p.png");
-        LinePlot::new("x").size(320, 240).series("a", &[0.0, 1.0], &[1.0, 0.0], SeriesStyle::line()).save_png(&path).unwrap();
+        LinePlot::new("x")
+            .size(320, 240)
+            .series("a", &[0.0, 1.0], &[1.0, 0.0], SeriesStyle::line())
+            .save_png(&path)
+            .unwrap();
         let back = image::open(&path).unwrap();
         assert_eq!((back.width(), back.height()), (320, 240));
         std::fs::remove_dir_all(&dir).ok();

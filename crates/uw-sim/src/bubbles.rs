@@ -155,7 +155,8 @@ impl PlumeSite {
     /// The view of `left` (the image edges through the exact back-projection).
     pub(crate) fn new(left: &Housing, target_front_z: f64, target_x: (f64, f64)) -> Self {
         let (w, h) = left.image_size();
-        let tan = |px: Vector2<f64>| left.backproject(px).map(|r| (r.dir.x / r.dir.z, r.dir.y / r.dir.z));
+        let tan =
+            |px: Vector2<f64>| left.backproject(px).map(|r| (r.dir.x / r.dir.z, r.dir.y / r.dir.z));
         let (cx, cy) = (w as f64 / 2.0, h as f64 / 2.0);
         let l = tan(Vector2::new(-0.5, cy)).map_or(-0.5, |t| t.0);
         let r = tan(Vector2::new(w as f64 - 0.5, cy)).map_or(0.5, |t| t.0);
@@ -166,7 +167,12 @@ impl PlumeSite {
 }
 
 /// Places the bubbles of `preset` (scaled by `amount`), deterministically for `seed`.
-pub(crate) fn place_plumes(preset: BubblePreset, amount: f64, seed: u64, site: &PlumeSite) -> Vec<Bubble> {
+pub(crate) fn place_plumes(
+    preset: BubblePreset,
+    amount: f64,
+    seed: u64,
+    site: &PlumeSite,
+) -> Vec<Bubble> {
     let Some(p) = preset.plume() else { return Vec::new() };
     let mut rng = Rng::fork(seed, 0xB0B_B1E5);
     let mut out = Vec::new();
@@ -214,8 +220,14 @@ pub(crate) fn place_plumes(preset: BubblePreset, amount: f64, seed: u64, site: &
             }
             z = z.max(0.04 + r);
             let wobble = if d > 1.5e-3 { 0.04 } else { 0.0 };
-            let v = [wobble * rng.range(-1.0, 1.0), -rise_speed_m_s(d), wobble * rng.range(-1.0, 1.0)];
-            out.push(Bubble { centre_m: [x, y_src - h, z], radius_m: r, velocity_m_s: v, near: p.near });
+            let v =
+                [wobble * rng.range(-1.0, 1.0), -rise_speed_m_s(d), wobble * rng.range(-1.0, 1.0)];
+            out.push(Bubble {
+                centre_m: [x, y_src - h, z],
+                radius_m: r,
+                velocity_m_s: v,
+                near: p.near,
+            });
         }
     }
     out
@@ -267,13 +279,15 @@ pub(crate) fn bubble_paths(ray: &Ray, t: f64, c: &Vector3<f64>, r: f64, n_w: f64
     let n = (p - c) / r;
     let cos_i = (-n.dot(&ray.dir)).max(0.0);
     let reflectance = fresnel(cos_i, n_w, 1.0);
-    let reflected = Ray { origin: p + n * (1e-9 + 1e-6 * r), dir: (ray.dir + n * (2.0 * cos_i)).normalize() };
+    let reflected =
+        Ray { origin: p + n * (1e-9 + 1e-6 * r), dir: (ray.dir + n * (2.0 * cos_i)).normalize() };
     let transmitted = if reflectance < 1.0 {
         refract(&ray.dir, &n, n_w).and_then(|dt| {
             let cos_t = -n.dot(&dt);
             let p2 = p + dt * (2.0 * r * cos_t);
             let n2 = (p2 - c) / r;
-            refract(&dt, &(-n2), 1.0 / n_w).map(|d_out| Ray { origin: p2 + n2 * (1e-9 + 1e-6 * r), dir: d_out })
+            refract(&dt, &(-n2), 1.0 / n_w)
+                .map(|d_out| Ray { origin: p2 + n2 * (1e-9 + 1e-6 * r), dir: d_out })
         })
     } else {
         None
@@ -300,7 +314,14 @@ pub fn disc_overlap(r1: f64, r2: f64, d: f64) -> f64 {
 /// radius `light_r` at distance `light_d` along unit `to_light`; the bubble blocks the part of the
 /// cone from `p` to the light that its disc covers.
 #[inline]
-pub(crate) fn light_occlusion(p: &Vector3<f64>, to_light: &Vector3<f64>, light_d: f64, light_r: f64, c: &Vector3<f64>, r: f64) -> f64 {
+pub(crate) fn light_occlusion(
+    p: &Vector3<f64>,
+    to_light: &Vector3<f64>,
+    light_d: f64,
+    light_r: f64,
+    c: &Vector3<f64>,
+    r: f64,
+) -> f64 {
     let t = (c - p).dot(to_light);
     if t <= r || t >= light_d {
         return 0.0;
@@ -453,7 +474,9 @@ pub(crate) fn projected_box(
         let c = b.centre_at(tau);
         let pc = project(&c)?;
         let mut rad: f64 = 0.0;
-        for d in [Vector3::x(), Vector3::y(), -Vector3::x(), -Vector3::y(), Vector3::z(), -Vector3::z()] {
+        for d in
+            [Vector3::x(), Vector3::y(), -Vector3::x(), -Vector3::y(), Vector3::z(), -Vector3::z()]
+        {
             rad = rad.max((project(&(c + d * rr))? - pc).norm());
         }
         let rad = rad * 1.25 + pad;
@@ -559,7 +582,11 @@ mod tests {
         for k in 0..nb {
             let b = (k as f64 + 0.5) / nb as f64 * bmax;
             let cos_i = (1.0 - (b / r).powi(2)).sqrt();
-            want += (1.0 - fresnel(cos_i, n, 1.0)).powi(2) * 2.0 * std::f64::consts::PI * b * (bmax / nb as f64);
+            want += (1.0 - fresnel(cos_i, n, 1.0)).powi(2)
+                * 2.0
+                * std::f64::consts::PI
+                * b
+                * (bmax / nb as f64);
         }
         assert!((flux - want).abs() < 0.02 * want, "{flux} vs {want}");
     }
@@ -569,7 +596,12 @@ mod tests {
         // Property: a much-far plume's bubbles have diameters within 0.5-6 mm, all lie in front of
         // the target, rise (negative y velocity) at 0.03-0.25 m/s, and the lower third of the
         // plume's height holds more bubbles per unit volume of their spread than the upper third.
-        let site = PlumeSite { tan_x: (-0.45, 0.45), tan_y: (-0.35, 0.35), target_front_z: 0.55, target_x: (-0.1, 0.2) };
+        let site = PlumeSite {
+            tan_x: (-0.45, 0.45),
+            tan_y: (-0.35, 0.35),
+            target_front_z: 0.55,
+            target_x: (-0.1, 0.2),
+        };
         let b = place_plumes(BubblePreset::MuchFar, 1.0, 3, &site);
         assert!(b.len() > 1000, "{}", b.len());
         for x in &b {
@@ -582,7 +614,10 @@ mod tests {
         // upper thirds of its height (y grows downwards: the source is at the largest y).
         let one = place_plumes(BubblePreset::LittleFar, 1.0, 3, &site);
         let ys: Vec<f64> = one.iter().map(|x| x.centre_m[1]).collect();
-        let (lo, hi) = (ys.iter().cloned().fold(f64::INFINITY, f64::min), ys.iter().cloned().fold(f64::NEG_INFINITY, f64::max));
+        let (lo, hi) = (
+            ys.iter().cloned().fold(f64::INFINITY, f64::min),
+            ys.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
+        );
         let third = (hi - lo) / 3.0;
         let density = |sel: &dyn Fn(f64) -> bool| {
             let xs: Vec<&Bubble> = one.iter().filter(|x| sel(x.centre_m[1])).collect();
@@ -597,6 +632,9 @@ mod tests {
         let top = density(&|y| y < lo + third);
         assert!(bottom > 2.0 * top, "density near source {bottom} vs top {top}");
         assert!(place_plumes(BubblePreset::None, 1.0, 3, &site).is_empty());
-        assert_eq!(place_plumes(BubblePreset::LittleFar, 1.0, 3, &site), place_plumes(BubblePreset::LittleFar, 1.0, 3, &site));
+        assert_eq!(
+            place_plumes(BubblePreset::LittleFar, 1.0, 3, &site),
+            place_plumes(BubblePreset::LittleFar, 1.0, 3, &site)
+        );
     }
 }

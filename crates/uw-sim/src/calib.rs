@@ -45,18 +45,18 @@
 //! that 35–90 % of the corners are in the left image and at least 30 % in the right one, as in
 //! real sets.
 
+use crate::render::{BoardScene, RayGrid, RenderEffects, SpotLight, render_board};
+use image::GrayImage;
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use uw_core::calib::board::Checkerboard;
 use uw_core::camera::CameraModel;
 use uw_core::error::{Error, Result};
 use uw_core::pose::serde_isometry;
 use uw_core::refraction::Housing;
 use uw_core::rig::{PhysicalRig, Rig};
 use uw_core::rng::Rng;
-use uw_core::calib::board::Checkerboard;
-use crate::render::{BoardScene, RayGrid, RenderEffects, SpotLight, render_board};
-use image::GrayImage;
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector2, Vector3};
-use serde::{Deserialize, Serialize};
-use std::path::Path;
 
 /// Format tag of `truth.json`.
 pub const TRUTH_FORMAT: &str = "uw-synth-calib";
@@ -115,15 +115,24 @@ impl CalibSetSpec {
         self.board.validate()?;
         self.effects.validate()?;
         if self.views == 0 || self.views > 10_000 {
-            return Err(Error::invalid("views", format!("must be within 1..=10000, got {}", self.views)));
+            return Err(Error::invalid(
+                "views",
+                format!("must be within 1..=10000, got {}", self.views),
+            ));
         }
         uw_core::error::ensure_positive("calib_depth_m", self.calib_depth_m)?;
         uw_core::error::ensure_positive("image_scale", self.image_scale)?;
         if !(0.0..=80.0).contains(&self.max_tilt_deg) {
-            return Err(Error::invalid("max_tilt_deg", format!("must be within 0..=80, got {}", self.max_tilt_deg)));
+            return Err(Error::invalid(
+                "max_tilt_deg",
+                format!("must be within 0..=80, got {}", self.max_tilt_deg),
+            ));
         }
         if !(1..=16).contains(&self.supersample) {
-            return Err(Error::invalid("supersample", format!("must be within 1..=16, got {}", self.supersample)));
+            return Err(Error::invalid(
+                "supersample",
+                format!("must be within 1..=16, got {}", self.supersample),
+            ));
         }
         Ok(())
     }
@@ -192,9 +201,12 @@ impl CalibTruth {
     /// Reads a `truth.json`, checking its format tag, version and corner counts.
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.into(), source })?;
-        let t: CalibTruth = serde_json::from_str(&text)
-            .map_err(|e| Error::Format { path: path.into(), reason: format!("not a uw calibration truth file: {e}") })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| Error::Io { path: path.into(), source })?;
+        let t: CalibTruth = serde_json::from_str(&text).map_err(|e| Error::Format {
+            path: path.into(),
+            reason: format!("not a uw calibration truth file: {e}"),
+        })?;
         let bad = |reason: String| Error::Format { path: path.into(), reason };
         if t.format != TRUTH_FORMAT || t.version != TRUTH_VERSION {
             return Err(bad(format!(
@@ -272,13 +284,18 @@ pub fn project_corners<M: CameraModel + ?Sized>(
                 return None;
             }
             let px = model.project(&p.coords)?;
-            let inside = px.x >= 0.0 && px.y >= 0.0 && px.x <= (w - 1) as f64 && px.y <= (h - 1) as f64;
+            let inside =
+                px.x >= 0.0 && px.y >= 0.0 && px.x <= (w - 1) as f64 && px.y <= (h - 1) as f64;
             inside.then_some([px.x, px.y])
         })
         .collect()
 }
 
-fn min_inside_margin<M: CameraModel + ?Sized>(model: &M, board: &Checkerboard, cam_from_board: &Isometry3<f64>) -> Option<f64> {
+fn min_inside_margin<M: CameraModel + ?Sized>(
+    model: &M,
+    board: &Checkerboard,
+    cam_from_board: &Isometry3<f64>,
+) -> Option<f64> {
     let (w, h) = model.image_size();
     let n = cam_from_board.rotation * Vector3::z();
     let mut m = f64::INFINITY;
@@ -332,20 +349,29 @@ pub fn plan_view(rig: &PhysicalRig, spec: &CalibSetSpec, index: usize) -> Result
         let ok = if partial {
             let fl = project_corners(&rig.left, board, &left_from_board);
             let fr = project_corners(&rig.right, board, &right_from_board);
-            let frac = |v: &[Option<[f64; 2]>]| v.iter().filter(|c| c.is_some()).count() as f64 / v.len() as f64;
+            let frac = |v: &[Option<[f64; 2]>]| {
+                v.iter().filter(|c| c.is_some()).count() as f64 / v.len() as f64
+            };
             (0.35..=0.9).contains(&frac(&fl)) && frac(&fr) >= 0.3
         } else {
             let need = 0.02 * w;
             min_inside_margin(&rig.left, board, &left_from_board).is_some_and(|m| m >= need)
-                && min_inside_margin(&rig.right, board, &right_from_board).is_some_and(|m| m >= need)
+                && min_inside_margin(&rig.right, board, &right_from_board)
+                    .is_some_and(|m| m >= need)
         };
         if ok {
             return Ok(ViewTruth {
                 index,
                 left_image: format!("left_{index:03}.png"),
                 right_image: format!("right_{index:03}.png"),
-                left: CameraTruth { cam_from_board: left_from_board, corners_px: project_corners(&rig.left, board, &left_from_board) },
-                right: CameraTruth { cam_from_board: right_from_board, corners_px: project_corners(&rig.right, board, &right_from_board) },
+                left: CameraTruth {
+                    cam_from_board: left_from_board,
+                    corners_px: project_corners(&rig.left, board, &left_from_board),
+                },
+                right: CameraTruth {
+                    cam_from_board: right_from_board,
+                    corners_px: project_corners(&rig.right, board, &right_from_board),
+                },
             });
         }
     }
@@ -393,13 +419,19 @@ pub struct CalibSetReport {
 
 /// Renders a calibration set of `rig` into `out_dir` (created if needed); see the module
 /// documentation for the files.
-pub fn render_calibration_set(rig: &Rig, spec: &CalibSetSpec, out_dir: impl AsRef<Path>) -> Result<CalibSetReport> {
+pub fn render_calibration_set(
+    rig: &Rig,
+    spec: &CalibSetSpec,
+    out_dir: impl AsRef<Path>,
+) -> Result<CalibSetReport> {
     let start = std::time::Instant::now();
     spec.validate()?;
     let out_dir = out_dir.as_ref();
     let phys = rendered_rig(rig, spec)?;
-    let views: Vec<ViewTruth> = (0..spec.views).map(|k| plan_view(&phys, spec, k)).collect::<Result<_>>()?;
-    std::fs::create_dir_all(out_dir).map_err(|source| Error::Io { path: out_dir.into(), source })?;
+    let views: Vec<ViewTruth> =
+        (0..spec.views).map(|k| plan_view(&phys, spec, k)).collect::<Result<_>>()?;
+    std::fs::create_dir_all(out_dir)
+        .map_err(|source| Error::Io { path: out_dir.into(), source })?;
     let light_left = rig_light(&phys);
     let light_right = light_left.transformed(&phys.left_from_right.inverse());
     let mut render_secs = 0.0;
@@ -408,12 +440,15 @@ pub fn render_calibration_set(rig: &Rig, spec: &CalibSetSpec, out_dir: impl AsRe
         let rays = RayGrid::new(housing);
         render_secs += t0.elapsed().as_secs_f64();
         for v in &views {
-            let (truth, name) = if side == 0 { (&v.left, &v.left_image) } else { (&v.right, &v.right_image) };
+            let (truth, name) =
+                if side == 0 { (&v.left, &v.left_image) } else { (&v.right, &v.right_image) };
             let t0 = std::time::Instant::now();
-            let img = render_camera_view(housing, &rays, truth, light, spec, 2 * v.index as u64 + side)?;
+            let img =
+                render_camera_view(housing, &rays, truth, light, spec, 2 * v.index as u64 + side)?;
             render_secs += t0.elapsed().as_secs_f64();
             let path = out_dir.join(name);
-            img.save_with_format(&path, image::ImageFormat::Png).map_err(|source| Error::Image { path, source })?;
+            img.save_with_format(&path, image::ImageFormat::Png)
+                .map_err(|source| Error::Image { path, source })?;
         }
     }
     let mut rendered = Rig::new(rig.name.clone());
@@ -438,7 +473,12 @@ pub fn render_calibration_set(rig: &Rig, spec: &CalibSetSpec, out_dir: impl AsRe
 /// Renders view `index` of a set for one camera (`right = false`: left) without writing files:
 /// the image and its truth. Deterministic and independent of the other views; used by the Python
 /// binding and for quick looks.
-pub fn render_single_view(rig: &Rig, spec: &CalibSetSpec, index: usize, right: bool) -> Result<(GrayImage, CameraTruth)> {
+pub fn render_single_view(
+    rig: &Rig,
+    spec: &CalibSetSpec,
+    index: usize,
+    right: bool,
+) -> Result<(GrayImage, CameraTruth)> {
     let phys = rendered_rig(rig, spec)?;
     let view = plan_view(&phys, spec, index)?;
     let light_left = rig_light(&phys);
@@ -448,7 +488,8 @@ pub fn render_single_view(rig: &Rig, spec: &CalibSetSpec, index: usize, right: b
         (&phys.left, view.left, light_left)
     };
     let rays = RayGrid::new(housing);
-    let img = render_camera_view(housing, &rays, &truth, light, spec, 2 * index as u64 + right as u64)?;
+    let img =
+        render_camera_view(housing, &rays, &truth, light, spec, 2 * index as u64 + right as u64)?;
     Ok((img, truth))
 }
 
@@ -480,18 +521,28 @@ mod tests {
         render_calibration_set(&rig, &spec, &a).unwrap();
         render_calibration_set(&rig, &spec, &b).unwrap();
         for name in ["left_000.png", "right_002.png", "truth.json"] {
-            assert_eq!(std::fs::read(a.join(name)).unwrap(), std::fs::read(b.join(name)).unwrap(), "{name}");
+            assert_eq!(
+                std::fs::read(a.join(name)).unwrap(),
+                std::fs::read(b.join(name)).unwrap(),
+                "{name}"
+            );
         }
         let t = CalibTruth::load(a.join("truth.json")).unwrap();
         assert_eq!(t.views.len(), 3);
-        let (img0, _) = render_single_view(&rig, &CalibSetSpec { seed: 1, ..spec }, 0, false).unwrap();
+        let (img0, _) =
+            render_single_view(&rig, &CalibSetSpec { seed: 1, ..spec }, 0, false).unwrap();
         assert_ne!(img0.as_raw(), image::open(a.join("left_000.png")).unwrap().to_luma8().as_raw());
         // A single view renders the same as inside the set.
         let (img, truth) = render_single_view(&rig, &spec, 2, true).unwrap();
         assert_eq!(img.as_raw(), image::open(a.join("right_002.png")).unwrap().to_luma8().as_raw());
         // JSON keeps the corners to ~1 ulp (serde_json's fast float parser) and the pose to 1e-12.
         let back = &t.views[2].right;
-        assert!((truth.cam_from_board.to_homogeneous() - back.cam_from_board.to_homogeneous()).abs().max() < 1e-12);
+        assert!(
+            (truth.cam_from_board.to_homogeneous() - back.cam_from_board.to_homogeneous())
+                .abs()
+                .max()
+                < 1e-12
+        );
         for (p, q) in truth.corners_px.iter().zip(&back.corners_px) {
             let (p, q) = (p.unwrap(), q.unwrap());
             assert!((p[0] - q[0]).abs() < 1e-9 && (p[1] - q[1]).abs() < 1e-9);
@@ -525,7 +576,10 @@ mod tests {
             for (k, c) in truth.corners_px.iter().enumerate() {
                 let [u, v] = c.unwrap();
                 let q = quadrants(&img, u, v, 2.5);
-                assert!((q[0] - q[3]).abs() < 40.0 && (q[1] - q[2]).abs() < 40.0, "corner {k} {q:?}");
+                assert!(
+                    (q[0] - q[3]).abs() < 40.0 && (q[1] - q[2]).abs() < 40.0,
+                    "corner {k} {q:?}"
+                );
                 assert!((q[0] - q[1]).abs() > 120.0, "corner {k} {q:?}");
             }
         }
@@ -599,7 +653,11 @@ mod tests {
         let phys = rendered_rig(&rig, &spec).unwrap();
         let v = plan_view(&phys, &spec, 4).unwrap();
         let n = spec.board.num_corners();
-        assert!(v.left.visible() < n && v.left.visible() as f64 >= 0.35 * n as f64, "{}", v.left.visible());
+        assert!(
+            v.left.visible() < n && v.left.visible() as f64 >= 0.35 * n as f64,
+            "{}",
+            v.left.visible()
+        );
         for (k, c) in v.left.corners_px.iter().enumerate() {
             if c.is_none() {
                 let p = v.left.cam_from_board * Point3::from(spec.board.corners()[k]);
@@ -649,7 +707,9 @@ mod tests {
         let big = CalibSetSpec { board: Checkerboard::new(9, 6, 0.2), ..spec };
         let e = render_calibration_set(&rig, &big, &dir).unwrap_err().to_string();
         assert!(e.contains("could not place") && e.contains("--square-mm"), "{e}");
-        let e = render_calibration_set(&rig, &CalibSetSpec { views: 0, ..spec }, &dir).unwrap_err().to_string();
+        let e = render_calibration_set(&rig, &CalibSetSpec { views: 0, ..spec }, &dir)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("views"), "{e}");
         std::fs::remove_dir_all(&dir).ok();
     }

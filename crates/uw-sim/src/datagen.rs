@@ -65,7 +65,8 @@ pub enum Split {
 
 impl Split {
     /// Every split, in seed order.
-    pub const ALL: [Split; 5] = [Split::Test, Split::Demo, Split::Evaluation, Split::Train, Split::Validation];
+    pub const ALL: [Split; 5] =
+        [Split::Test, Split::Demo, Split::Evaluation, Split::Train, Split::Validation];
 
     /// Parses `test|demo|evaluation|train|validation` (`eval`, `val` also accepted).
     pub fn parse(s: &str) -> Result<Split> {
@@ -75,7 +76,12 @@ impl Split {
             "evaluation" | "eval" => Split::Evaluation,
             "train" | "training" => Split::Train,
             "validation" | "val" => Split::Validation,
-            _ => return Err(Error::invalid("split", format!("unknown split {s:?}; use train, validation, evaluation, test or demo"))),
+            _ => {
+                return Err(Error::invalid(
+                    "split",
+                    format!("unknown split {s:?}; use train, validation, evaluation, test or demo"),
+                ));
+            }
         })
     }
 
@@ -112,10 +118,16 @@ impl Split {
             return Ok(());
         }
         let r = self.seeds();
-        let other = Split::of(seed).map_or("no split".to_string(), |s| format!("the {} split", s.name()));
+        let other =
+            Split::of(seed).map_or("no split".to_string(), |s| format!("the {} split", s.name()));
         Err(Error::invalid(
             "seed",
-            format!("seed {seed} belongs to {other}, not to the {} split (seeds {}..{}); splits stay disjoint", self.name(), r.start, r.end),
+            format!(
+                "seed {seed} belongs to {other}, not to the {} split (seeds {}..{}); splits stay disjoint",
+                self.name(),
+                r.start,
+                r.end
+            ),
         ))
     }
 
@@ -123,36 +135,58 @@ impl Split {
     pub fn seed(self, index: u64) -> Result<u64> {
         let r = self.seeds();
         let s = r.start.checked_add(index).filter(|s| r.contains(s));
-        s.ok_or_else(|| Error::invalid("index", format!("{index} is beyond the {} split's {} seeds", self.name(), r.end - r.start)))
+        s.ok_or_else(|| {
+            Error::invalid(
+                "index",
+                format!("{index} is beyond the {} split's {} seeds", self.name(), r.end - r.start),
+            )
+        })
     }
 }
 
 /// The random scene of a seed of a split, rendered (rectified) with the rig.
-pub fn render_random(rig: &Rig, split: Split, seed: u64, cfg: &RandomSceneConfig) -> Result<(SceneSpec, SceneRender)> {
+pub fn render_random(
+    rig: &Rig,
+    split: Split,
+    seed: u64,
+    cfg: &RandomSceneConfig,
+) -> Result<(SceneSpec, SceneRender)> {
     split.check(seed)?;
-    let baseline = rig.physical.as_ref().map_or(0.1, |p| p.left_from_right.translation.vector.norm());
+    let baseline =
+        rig.physical.as_ref().map_or(0.1, |p| p.left_from_right.translation.vector.norm());
     let spec = random_scene(seed, cfg, baseline)?;
     let r = render_scene(rig, &spec)?;
     Ok((spec, r))
 }
 
 /// Renders many seeds in parallel (each render is itself parallel over rows).
-fn render_many(rig: &Rig, split: Split, seeds: &[u64], cfg: &RandomSceneConfig, tweak: impl Fn(&mut SceneSpec) + Sync) -> Result<Vec<(SceneSpec, SceneRender)>> {
+fn render_many(
+    rig: &Rig,
+    split: Split,
+    seeds: &[u64],
+    cfg: &RandomSceneConfig,
+    tweak: impl Fn(&mut SceneSpec) + Sync,
+) -> Result<Vec<(SceneSpec, SceneRender)>> {
     cfg.validate()?;
     if seeds.is_empty() {
         return Err(Error::invalid("seeds", "no seeds given"));
     }
     if seeds.len() > 1_000_000 {
-        return Err(Error::invalid("seeds", format!("{} seeds in one call; at most 1000000", seeds.len())));
+        return Err(Error::invalid(
+            "seeds",
+            format!("{} seeds in one call; at most 1000000", seeds.len()),
+        ));
     }
     for &s in seeds {
         split.check(s)?;
     }
-    let baseline = rig.physical.as_ref().map_or(0.1, |p| p.left_from_right.translation.vector.norm());
+    let baseline =
+        rig.physical.as_ref().map_or(0.1, |p| p.left_from_right.translation.vector.norm());
     let out = uw_core::par::par_map(seeds, |&seed| -> Result<(SceneSpec, SceneRender)> {
         let mut spec = random_scene(seed, cfg, baseline)?;
         tweak(&mut spec);
-        let r = render_scene(rig, &spec).map_err(|e| Error::invalid("seed", format!("rendering seed {seed}: {e}")))?;
+        let r = render_scene(rig, &spec)
+            .map_err(|e| Error::invalid("seed", format!("rendering seed {seed}: {e}")))?;
         Ok((spec, r))
     });
     out.into_iter().collect()
@@ -174,7 +208,12 @@ impl Normalize {
         match s {
             "unit" => Ok(Normalize::Unit),
             "image" => Ok(Normalize::Image),
-            _ => Err(Error::invalid("normalize", format!("unknown normalisation {s:?}; use image (zero mean, unit variance) or unit (0..1)"))),
+            _ => Err(Error::invalid(
+                "normalize",
+                format!(
+                    "unknown normalisation {s:?}; use image (zero mean, unit variance) or unit (0..1)"
+                ),
+            )),
         }
     }
 
@@ -292,14 +331,22 @@ impl Augment {
                 return Err(Error::invalid(name, format!("must be within 0..180, got {v}")));
             }
         }
-        for (name, v) in [("augment.contrast", self.contrast), ("augment.d_scale", self.d_scale), ("augment.d_hscale", self.d_hscale), ("augment.d_contrast", self.d_contrast)] {
+        for (name, v) in [
+            ("augment.contrast", self.contrast),
+            ("augment.d_scale", self.d_scale),
+            ("augment.d_hscale", self.d_hscale),
+            ("augment.d_contrast", self.d_contrast),
+        ] {
             if !(v.is_finite() && (1.0..=4.0).contains(&v)) {
                 return Err(Error::invalid(name, format!("a factor within 1..4, got {v}")));
             }
         }
         for (name, (lo, hi)) in [("augment.scale", self.scale), ("augment.hscale", self.hscale)] {
             if !(lo.is_finite() && hi.is_finite() && 0.1 <= lo && lo <= hi && hi <= 4.0) {
-                return Err(Error::invalid(name, format!("({lo}, {hi}) must be an ordered range within 0.1..4")));
+                return Err(Error::invalid(
+                    name,
+                    format!("({lo}, {hi}) must be an ordered range within 0.1..4"),
+                ));
             }
         }
         Ok(())
@@ -332,7 +379,16 @@ impl Default for TripletOptions {
     /// Middlebury settings), rounded positions, vertical offset followed, whole image, no
     /// augmentation.
     fn default() -> Self {
-        TripletOptions { patch_size: 11, neg_low: 1.5, neg_high: 6.0, pos_max: 0.5, subpixel: false, vertical_offset: true, target_only: false, augment: None }
+        TripletOptions {
+            patch_size: 11,
+            neg_low: 1.5,
+            neg_high: 6.0,
+            pos_max: 0.5,
+            subpixel: false,
+            vertical_offset: true,
+            target_only: false,
+            augment: None,
+        }
     }
 }
 
@@ -340,13 +396,30 @@ impl TripletOptions {
     /// Checks the fields; errors name them.
     pub fn validate(&self) -> Result<()> {
         if !(1..=129).contains(&self.patch_size) {
-            return Err(Error::invalid("patch_size", format!("must be within 1..=129, got {}", self.patch_size)));
+            return Err(Error::invalid(
+                "patch_size",
+                format!("must be within 1..=129, got {}", self.patch_size),
+            ));
         }
-        if !(self.neg_low.is_finite() && self.neg_high.is_finite() && 0.0 < self.neg_low && self.neg_low <= self.neg_high && self.neg_high <= 256.0) {
-            return Err(Error::invalid("neg_low/neg_high", format!("need 0 < neg_low <= neg_high <= 256, got {} and {}", self.neg_low, self.neg_high)));
+        if !(self.neg_low.is_finite()
+            && self.neg_high.is_finite()
+            && 0.0 < self.neg_low
+            && self.neg_low <= self.neg_high
+            && self.neg_high <= 256.0)
+        {
+            return Err(Error::invalid(
+                "neg_low/neg_high",
+                format!(
+                    "need 0 < neg_low <= neg_high <= 256, got {} and {}",
+                    self.neg_low, self.neg_high
+                ),
+            ));
         }
         if !(self.pos_max.is_finite() && 0.0 <= self.pos_max && self.pos_max < self.neg_low) {
-            return Err(Error::invalid("pos_max", format!("need 0 <= pos_max < neg_low ({}), got {}", self.neg_low, self.pos_max)));
+            return Err(Error::invalid(
+                "pos_max",
+                format!("need 0 <= pos_max < neg_low ({}), got {}", self.neg_low, self.pos_max),
+            ));
         }
         if let Some(a) = &self.augment {
             a.validate()?;
@@ -397,7 +470,13 @@ fn gray_u8(img: &image::GrayImage) -> Vec<u8> {
 
 impl StereoSet {
     /// Renders the random scenes of `seeds` (all in `split`) with `cfg`.
-    pub fn render(rig: &Rig, split: Split, seeds: &[u64], cfg: &RandomSceneConfig, normalize: Normalize) -> Result<StereoSet> {
+    pub fn render(
+        rig: &Rig,
+        split: Split,
+        seeds: &[u64],
+        cfg: &RandomSceneConfig,
+        normalize: Normalize,
+    ) -> Result<StereoSet> {
         let renders = render_many(rig, split, seeds, cfg, |s| s.rectify = true)?;
         let scenes = renders
             .into_iter()
@@ -425,10 +504,18 @@ impl StereoSet {
     }
 
     /// Draws `batch` triplets deterministically for `seed` (see the module documentation).
-    pub fn sample_triplets(&self, opts: &TripletOptions, batch: usize, seed: u64) -> Result<TripletBatch> {
+    pub fn sample_triplets(
+        &self,
+        opts: &TripletOptions,
+        batch: usize,
+        seed: u64,
+    ) -> Result<TripletBatch> {
         opts.validate()?;
         if !(1..=1_000_000).contains(&batch) {
-            return Err(Error::invalid("batch_size", format!("must be within 1..=1000000, got {batch}")));
+            return Err(Error::invalid(
+                "batch_size",
+                format!("must be within 1..=1000000, got {batch}"),
+            ));
         }
         if self.scenes.is_empty() {
             return Err(Error::invalid("scenes", "the set has no scenes"));
@@ -462,7 +549,14 @@ impl StereoSet {
         let lo = ((p - 1) / 2) as f64;
         let hi = (p / 2) as f64;
         // Room needed around a centre: the patch, grown by augmentation.
-        let grow = o.augment.map_or(1.0, |a| a.scale.1 * a.hscale.1 * a.d_scale * a.d_hscale * (1.0 + a.hshear + a.d_hshear) * std::f64::consts::SQRT_2);
+        let grow = o.augment.map_or(1.0, |a| {
+            a.scale.1
+                * a.hscale.1
+                * a.d_scale
+                * a.d_hscale
+                * (1.0 + a.hshear + a.d_hshear)
+                * std::f64::consts::SQRT_2
+        });
         let margin = (hi.max(lo) * grow).ceil() + 2.0 + o.augment.map_or(0.0, |a| a.d_vtrans);
         for _attempt in 0..64 {
             let k = rng.below(self.scenes.len() as u64) as usize;
@@ -482,12 +576,21 @@ impl StereoSet {
                 }
                 let (xf, yf) = (x as f64, y as f64);
                 let xr = xf - d as f64;
-                let inside = |cx: f64, cy: f64| cx - margin >= 0.0 && cx + margin <= w - 1.0 && cy - margin >= 0.0 && cy + margin <= h - 1.0;
-                if !inside(xf, yf) || !inside(xr - o.neg_high, yf + v) || !inside(xr + o.neg_high, yf + v) {
+                let inside = |cx: f64, cy: f64| {
+                    cx - margin >= 0.0
+                        && cx + margin <= w - 1.0
+                        && cy - margin >= 0.0
+                        && cy + margin <= h - 1.0
+                };
+                if !inside(xf, yf)
+                    || !inside(xr - o.neg_high, yf + v)
+                    || !inside(xr + o.neg_high, yf + v)
+                {
                     continue;
                 }
                 let pos = rng.range(-o.pos_max, o.pos_max);
-                let neg = rng.range(o.neg_low, o.neg_high) * if rng.uniform() < 0.5 { -1.0 } else { 1.0 };
+                let neg =
+                    rng.range(o.neg_low, o.neg_high) * if rng.uniform() < 0.5 { -1.0 } else { 1.0 };
                 let place = |c: f64| if o.subpixel { c } else { c.round() };
                 let (py, ny) = (place(yf + v), place(yf + v));
                 let (px, nx) = (place(xr + pos), place(xr + neg));
@@ -496,9 +599,36 @@ impl StereoSet {
                 let (pp, pn) = rest.split_at_mut(p * p);
                 match &o.augment {
                     None => {
-                        sample_patch(&sc.left, sc.width, sc.height, xf, yf, &Warp::identity(), pl, p);
-                        sample_patch(&sc.right, sc.width, sc.height, px, py, &Warp::identity(), pp, p);
-                        sample_patch(&sc.right, sc.width, sc.height, nx, ny, &Warp::identity(), pn, p);
+                        sample_patch(
+                            &sc.left,
+                            sc.width,
+                            sc.height,
+                            xf,
+                            yf,
+                            &Warp::identity(),
+                            pl,
+                            p,
+                        );
+                        sample_patch(
+                            &sc.right,
+                            sc.width,
+                            sc.height,
+                            px,
+                            py,
+                            &Warp::identity(),
+                            pp,
+                            p,
+                        );
+                        sample_patch(
+                            &sc.right,
+                            sc.width,
+                            sc.height,
+                            nx,
+                            ny,
+                            &Warp::identity(),
+                            pn,
+                            p,
+                        );
                     }
                     Some(a) => {
                         let common = Warp::random(&mut rng, a);
@@ -506,8 +636,26 @@ impl StereoSet {
                         // One extra right-view warp for both right patches: they differ only in
                         // their position along the line.
                         let right = common.then_right(&mut rng, a);
-                        sample_patch(&sc.right, sc.width, sc.height, px, py + right.vshift, &right, pp, p);
-                        sample_patch(&sc.right, sc.width, sc.height, nx, ny + right.vshift, &right, pn, p);
+                        sample_patch(
+                            &sc.right,
+                            sc.width,
+                            sc.height,
+                            px,
+                            py + right.vshift,
+                            &right,
+                            pp,
+                            p,
+                        );
+                        sample_patch(
+                            &sc.right,
+                            sc.width,
+                            sc.height,
+                            nx,
+                            ny + right.vshift,
+                            &right,
+                            pn,
+                            p,
+                        );
                     }
                 }
                 return Ok(OneTriplet {
@@ -523,7 +671,10 @@ impl StereoSet {
         }
         Err(Error::invalid(
             "scenes",
-            format!("no pixel with ground truth and room for {p}x{p} patches and negatives up to {} px in 4096 tries; use larger images, smaller patches or fewer constraints", o.neg_high),
+            format!(
+                "no pixel with ground truth and room for {p}x{p} patches and negatives up to {} px in 4096 tries; use larger images, smaller patches or fewer constraints",
+                o.neg_high
+            ),
         ))
     }
 }
@@ -560,7 +711,10 @@ impl Warp {
     fn affine(theta: f64, s: f64, hs: f64, sh: f64) -> [[f64; 2]; 2] {
         let (c, si) = (theta.cos(), theta.sin());
         let m = [[s * hs, s * sh], [0.0, s]];
-        [[c * m[0][0] - si * m[1][0], c * m[0][1] - si * m[1][1]], [si * m[0][0] + c * m[1][0], si * m[0][1] + c * m[1][1]]]
+        [
+            [c * m[0][0] - si * m[1][0], c * m[0][1] - si * m[1][1]],
+            [si * m[0][0] + c * m[1][0], si * m[0][1] + c * m[1][1]],
+        ]
     }
 
     fn random(rng: &mut Rng, a: &Augment) -> Self {
@@ -606,7 +760,16 @@ fn bilinear(img: &[f32], w: usize, h: usize, x: f64, y: f64) -> f32 {
 
 /// Fills `out` (`p × p`) with the patch centred at `(cx, cy)` under `warp`.
 #[allow(clippy::too_many_arguments)]
-fn sample_patch(img: &[f32], w: usize, h: usize, cx: f64, cy: f64, warp: &Warp, out: &mut [f32], p: usize) {
+fn sample_patch(
+    img: &[f32],
+    w: usize,
+    h: usize,
+    cx: f64,
+    cy: f64,
+    warp: &Warp,
+    out: &mut [f32],
+    p: usize,
+) {
     let c0 = ((p - 1) / 2) as f64;
     let integral = cx.fract() == 0.0 && cy.fract() == 0.0 && warp.is_identity();
     for i in 0..p {
@@ -667,7 +830,14 @@ pub struct ImageSample {
 }
 
 /// Renders the left views of the random scenes of `seeds` (all in `split`).
-pub fn render_images(rig: &Rig, split: Split, seeds: &[u64], cfg: &RandomSceneConfig, frame: Frame, without_bubbles: bool) -> Result<Vec<ImageSample>> {
+pub fn render_images(
+    rig: &Rig,
+    split: Split,
+    seeds: &[u64],
+    cfg: &RandomSceneConfig,
+    frame: Frame,
+    without_bubbles: bool,
+) -> Result<Vec<ImageSample>> {
     let renders = render_many(rig, split, seeds, cfg, |s| {
         s.rectify = frame == Frame::Rectified;
         s.also_without_bubbles = without_bubbles;
@@ -688,7 +858,11 @@ pub fn render_images(rig: &Rig, split: Split, seeds: &[u64], cfg: &RandomSceneCo
                 Frame::Rectified => {
                     let rect = r.rectifier.as_ref().expect("rendered with rectify");
                     let no_bubbles = match &r.no_bubbles {
-                        Some((l, _)) => Some(rect.rectify(uw_core::rectify::Side::Left, l, "no-bubble image")?),
+                        Some((l, _)) => Some(rect.rectify(
+                            uw_core::rectify::Side::Left,
+                            l,
+                            "no-bubble image",
+                        )?),
                         None => None,
                     };
                     ImageSample {
@@ -697,7 +871,9 @@ pub fn render_images(rig: &Rig, split: Split, seeds: &[u64], cfg: &RandomSceneCo
                         clean: r.clean_rectified.expect("rendered with rectify").0,
                         no_bubbles,
                         mask: gray_u8(r.mask_rect.as_ref().expect("rendered with rectify")),
-                        bubble_alpha: gray_u8(r.bubble_alpha_rect.as_ref().expect("rendered with rectify")),
+                        bubble_alpha: gray_u8(
+                            r.bubble_alpha_rect.as_ref().expect("rendered with rectify"),
+                        ),
                         spec,
                     }
                 }

@@ -43,10 +43,13 @@ pub mod scene;
 pub mod sequence;
 
 pub use calib::{CalibSetSpec, CalibTruth, render_calibration_set};
-pub use render::{RayGrid, RenderEffects};
 pub use datagen::{Split, StereoSet, TripletOptions};
 pub use objects::{ClutterObject, ObjectPose, TextureFamily, TextureSpec};
 pub use random::{RandomSceneConfig, random_scene};
-pub use scene::{Bubble, BubblePreset, ObjectOverride, PatternKind, SceneKind, SceneRender, SceneSpec, render_scene, render_scene_with, write_scene};
+pub use render::{RayGrid, RenderEffects};
+pub use scene::{
+    Bubble, BubblePreset, ObjectOverride, PatternKind, SceneKind, SceneRender, SceneSpec,
+    render_scene, render_scene_with, write_scene,
+};
 pub use sequence::{FrameStamps, SequenceFrame, SequenceSpec};
 pub use uw_core::calib::board::Checkerboard;

@@ -56,10 +56,16 @@ impl ObjectPose {
     /// Checks the fields; errors name `what`.
     pub fn validate(&self, what: &str) -> uw_core::Result<()> {
         for (i, v) in self.centre_m.iter().chain(&self.rotation_deg).enumerate() {
-            uw_core::error::ensure_finite(&format!("{what}.{}", if i < 3 { "centre_m" } else { "rotation_deg" }), *v)?;
+            uw_core::error::ensure_finite(
+                &format!("{what}.{}", if i < 3 { "centre_m" } else { "rotation_deg" }),
+                *v,
+            )?;
         }
         if !(self.scale > 0.01 && self.scale < 100.0) {
-            return Err(uw_core::Error::invalid(format!("{what}.scale"), format!("must be within 0.01..100, got {}", self.scale)));
+            return Err(uw_core::Error::invalid(
+                format!("{what}.scale"),
+                format!("must be within 0.01..100, got {}", self.scale),
+            ));
         }
         Ok(())
     }
@@ -89,8 +95,14 @@ pub enum TextureFamily {
 
 impl TextureFamily {
     /// All procedural families (not `Default` or `Image`).
-    pub const PROCEDURAL: [TextureFamily; 6] =
-        [TextureFamily::Noise, TextureFamily::Marble, TextureFamily::Stripes, TextureFamily::Checker, TextureFamily::Cells, TextureFamily::Spots];
+    pub const PROCEDURAL: [TextureFamily; 6] = [
+        TextureFamily::Noise,
+        TextureFamily::Marble,
+        TextureFamily::Stripes,
+        TextureFamily::Checker,
+        TextureFamily::Cells,
+        TextureFamily::Spots,
+    ];
 }
 
 /// A texture (see the module documentation).
@@ -116,21 +128,42 @@ pub struct TextureSpec {
 impl TextureSpec {
     /// The object kind's own texture.
     pub fn default_for_kind() -> Self {
-        TextureSpec { family: TextureFamily::Default, scale_m: 0.02, mean: 0.5, contrast: 0.5, tint: [1.0; 3], seed: 0, image: None }
+        TextureSpec {
+            family: TextureFamily::Default,
+            scale_m: 0.02,
+            mean: 0.5,
+            contrast: 0.5,
+            tint: [1.0; 3],
+            seed: 0,
+            image: None,
+        }
     }
 
     /// Checks the fields; errors name `what`.
     pub fn validate(&self, what: &str) -> uw_core::Result<()> {
-        for (name, v, lo, hi) in [("scale_m", self.scale_m, 1e-4, 10.0), ("mean", self.mean, 0.0, 1.0), ("contrast", self.contrast, 0.0, 1.0)] {
+        for (name, v, lo, hi) in [
+            ("scale_m", self.scale_m, 1e-4, 10.0),
+            ("mean", self.mean, 0.0, 1.0),
+            ("contrast", self.contrast, 0.0, 1.0),
+        ] {
             if !(v.is_finite() && v >= lo && v <= hi) {
-                return Err(uw_core::Error::invalid(format!("{what}.{name}"), format!("must be within {lo}..{hi}, got {v}")));
+                return Err(uw_core::Error::invalid(
+                    format!("{what}.{name}"),
+                    format!("must be within {lo}..{hi}, got {v}"),
+                ));
             }
         }
         if self.tint.iter().any(|t| !(t.is_finite() && (0.0..=2.0).contains(t))) {
-            return Err(uw_core::Error::invalid(format!("{what}.tint"), format!("each channel must be within 0..2, got {:?}", self.tint)));
+            return Err(uw_core::Error::invalid(
+                format!("{what}.tint"),
+                format!("each channel must be within 0..2, got {:?}", self.tint),
+            ));
         }
         if self.family == TextureFamily::Image && self.image.is_none() {
-            return Err(uw_core::Error::invalid(format!("{what}.image"), "family `image` needs an image path"));
+            return Err(uw_core::Error::invalid(
+                format!("{what}.image"),
+                "family `image` needs an image path",
+            ));
         }
         Ok(())
     }
@@ -162,7 +195,15 @@ pub(crate) fn hash(mut x: u64) -> u64 {
 
 #[inline]
 fn lattice_hash(i: i64, j: i64, k: i64, seed: u64) -> u64 {
-    hash(seed ^ hash((i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ hash((j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ (k as u64).wrapping_mul(0x1656_67B1_9E37_79F9))))
+    hash(
+        seed ^ hash(
+            (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                ^ hash(
+                    (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
+                        ^ (k as u64).wrapping_mul(0x1656_67B1_9E37_79F9),
+                ),
+        ),
+    )
 }
 
 #[inline]
@@ -213,8 +254,13 @@ fn worley(p: &Vector3<f64>, seed: u64) -> (f64, f64, u64) {
             for di in -1..=1i64 {
                 let (i, j, k) = (f.x as i64 + di, f.y as i64 + dj, f.z as i64 + dk);
                 let h = lattice_hash(i, j, k, seed);
-                let jit = Vector3::new((h & 0xFFFF) as f64 / 65535.0, ((h >> 16) & 0xFFFF) as f64 / 65535.0, ((h >> 32) & 0xFFFF) as f64 / 65535.0);
-                let q = Vector3::new(i as f64, j as f64, k as f64) + jit * 0.9 + Vector3::repeat(0.05);
+                let jit = Vector3::new(
+                    (h & 0xFFFF) as f64 / 65535.0,
+                    ((h >> 16) & 0xFFFF) as f64 / 65535.0,
+                    ((h >> 32) & 0xFFFF) as f64 / 65535.0,
+                );
+                let q =
+                    Vector3::new(i as f64, j as f64, k as f64) + jit * 0.9 + Vector3::repeat(0.05);
                 let d = (q - p).norm();
                 if d < d1 {
                     (d2, d1, id) = (d1, d, h);
@@ -274,7 +320,11 @@ pub(crate) fn procedural_albedo(t: &TextureSpec, q: &Vector3<f64>) -> [f64; 3] {
 // Meshes.
 
 /// A UV-sphere-like grid mesh of `rings × segs` from a surface function `f(theta, phi)`.
-pub(crate) fn grid_mesh(rings: usize, segs: usize, f: impl Fn(f64, f64) -> Vector3<f64>) -> TriMesh {
+pub(crate) fn grid_mesh(
+    rings: usize,
+    segs: usize,
+    f: impl Fn(f64, f64) -> Vector3<f64>,
+) -> TriMesh {
     let mut m = TriMesh::default();
     for i in 0..=rings {
         let th = std::f64::consts::PI * i as f64 / rings as f64;
@@ -295,7 +345,13 @@ pub(crate) fn grid_mesh(rings: usize, segs: usize, f: impl Fn(f64, f64) -> Vecto
 }
 
 /// A heightfield `z = h(x, y)` over `nx × ny` cells of a `w × h` rectangle centred at the origin.
-pub(crate) fn heightfield(nx: usize, ny: usize, w: f64, h: f64, height: impl Fn(f64, f64) -> f64) -> TriMesh {
+pub(crate) fn heightfield(
+    nx: usize,
+    ny: usize,
+    w: f64,
+    h: f64,
+    height: impl Fn(f64, f64) -> f64,
+) -> TriMesh {
     let mut m = TriMesh::default();
     for j in 0..=ny {
         for i in 0..=nx {
@@ -342,7 +398,12 @@ pub(crate) fn terrain_mesh(seed: u64) -> TriMesh {
 pub(crate) fn screen_mesh() -> TriMesh {
     let (hw, hh) = (0.6, 0.45);
     TriMesh {
-        positions: vec![Vector3::new(-hw, -hh, 0.0), Vector3::new(hw, -hh, 0.0), Vector3::new(hw, hh, 0.0), Vector3::new(-hw, hh, 0.0)],
+        positions: vec![
+            Vector3::new(-hw, -hh, 0.0),
+            Vector3::new(hw, -hh, 0.0),
+            Vector3::new(hw, hh, 0.0),
+            Vector3::new(-hw, hh, 0.0),
+        ],
         triangles: vec![[0, 2, 1], [0, 3, 2]],
         ..Default::default()
     }
@@ -358,9 +419,19 @@ mod tests {
         // deviation of the green albedo over 2000 random points above 0.03 (a visible texture);
         // the same spec gives the same values, another seed other values.
         let mut rng = uw_core::rng::Rng::new(1);
-        let pts: Vec<Vector3<f64>> = (0..2000).map(|_| Vector3::new(rng.range(-0.1, 0.1), rng.range(-0.1, 0.1), rng.range(-0.1, 0.1))).collect();
+        let pts: Vec<Vector3<f64>> = (0..2000)
+            .map(|_| Vector3::new(rng.range(-0.1, 0.1), rng.range(-0.1, 0.1), rng.range(-0.1, 0.1)))
+            .collect();
         for fam in TextureFamily::PROCEDURAL {
-            let t = TextureSpec { family: fam, scale_m: 0.015, mean: 0.5, contrast: 0.7, tint: [1.0, 0.9, 0.8], seed: 4, image: None };
+            let t = TextureSpec {
+                family: fam,
+                scale_m: 0.015,
+                mean: 0.5,
+                contrast: 0.7,
+                tint: [1.0, 0.9, 0.8],
+                seed: 4,
+                image: None,
+            };
             let g: Vec<f64> = pts.iter().map(|p| procedural_albedo(&t, p)[1]).collect();
             assert!(g.iter().all(|v| (0.02..=0.95).contains(v)), "{fam:?}");
             let m = g.iter().sum::<f64>() / g.len() as f64;
@@ -368,7 +439,12 @@ mod tests {
             assert!(sd > 0.03, "{fam:?}: sd {sd}");
             assert_eq!(procedural_albedo(&t, &pts[0]), procedural_albedo(&t, &pts[0]));
             let other = TextureSpec { seed: 5, ..t.clone() };
-            assert!(pts.iter().take(50).any(|p| procedural_albedo(&other, p) != procedural_albedo(&t, p)), "{fam:?}");
+            assert!(
+                pts.iter()
+                    .take(50)
+                    .any(|p| procedural_albedo(&other, p) != procedural_albedo(&t, p)),
+                "{fam:?}"
+            );
         }
     }
 
@@ -381,7 +457,8 @@ mod tests {
         assert_ne!(a.positions, b.positions);
         a.validate().unwrap();
         terrain_mesh(3).validate().unwrap();
-        let p = ObjectPose { centre_m: [0.0, 0.0, 0.5], rotation_deg: [90.0, 0.0, 0.0], scale: 1.0 };
+        let p =
+            ObjectPose { centre_m: [0.0, 0.0, 0.5], rotation_deg: [90.0, 0.0, 0.0], scale: 1.0 };
         // Yaw 90° maps the object's x axis onto −z of the left frame.
         let v = p.isometry().rotation * Vector3::x();
         assert!((v - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-12, "{v:?}");

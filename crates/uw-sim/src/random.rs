@@ -76,16 +76,32 @@ impl Default for RandomSceneConfig {
     }
 }
 
-const KINDS: [SceneKind; 7] =
-    [SceneKind::Board, SceneKind::Fish, SceneKind::Head, SceneKind::Seabed, SceneKind::Blob, SceneKind::Terrain, SceneKind::Screen];
-const PRESETS: [BubblePreset; 5] =
-    [BubblePreset::None, BubblePreset::LittleNear, BubblePreset::LittleFar, BubblePreset::MuchNear, BubblePreset::MuchFar];
+const KINDS: [SceneKind; 7] = [
+    SceneKind::Board,
+    SceneKind::Fish,
+    SceneKind::Head,
+    SceneKind::Seabed,
+    SceneKind::Blob,
+    SceneKind::Terrain,
+    SceneKind::Screen,
+];
+const PRESETS: [BubblePreset; 5] = [
+    BubblePreset::None,
+    BubblePreset::LittleNear,
+    BubblePreset::LittleFar,
+    BubblePreset::MuchNear,
+    BubblePreset::MuchFar,
+];
 
 impl RandomSceneConfig {
     /// For segmentation: bodies (fish, head, blob, board, terrain; no view-filling targets)
     /// before clutter lit by the same pattern in 90 % of the scenes.
     pub fn segmentation() -> Self {
-        RandomSceneConfig { kind_weights: [0.5, 2.0, 2.0, 0.0, 1.5, 0.5, 0.0], clutter: 0.9, ..Default::default() }
+        RandomSceneConfig {
+            kind_weights: [0.5, 2.0, 2.0, 0.0, 1.5, 0.5, 0.0],
+            clutter: 0.9,
+            ..Default::default()
+        }
     }
 
     /// For texture restoration: pattern on in 85 % of the scenes, bubbles in 80 %, screens and
@@ -105,16 +121,25 @@ impl RandomSceneConfig {
     pub fn validate(&self) -> Result<()> {
         let (w, h) = self.size;
         if !(16..=4096).contains(&w) || !(16..=4096).contains(&h) {
-            return Err(Error::invalid("size", format!("{w}x{h}: each side must be within 16..4096")));
+            return Err(Error::invalid(
+                "size",
+                format!("{w}x{h}: each side must be within 16..4096"),
+            ));
         }
         if !(1..=8).contains(&self.supersample) {
-            return Err(Error::invalid("supersample", format!("must be within 1..=8, got {}", self.supersample)));
+            return Err(Error::invalid(
+                "supersample",
+                format!("must be within 1..=8, got {}", self.supersample),
+            ));
         }
         let range = |name: &str, (lo, hi): (f64, f64), min: f64, max: f64| -> Result<()> {
             if lo.is_finite() && hi.is_finite() && min <= lo && lo <= hi && hi <= max {
                 Ok(())
             } else {
-                Err(Error::invalid(name, format!("({lo}, {hi}) must be an ordered range within {min}..{max}")))
+                Err(Error::invalid(
+                    name,
+                    format!("({lo}, {hi}) must be an ordered range within {min}..{max}"),
+                ))
             }
         };
         range("depth_m", self.depth_m, 0.2, 3.0)?;
@@ -130,7 +155,11 @@ impl RandomSceneConfig {
         };
         weights("kind_weights", &self.kind_weights)?;
         weights("bubble_weights", &self.bubble_weights)?;
-        for (name, p) in [("pattern_on", self.pattern_on), ("clutter", self.clutter), ("image_texture", self.image_texture)] {
+        for (name, p) in [
+            ("pattern_on", self.pattern_on),
+            ("clutter", self.clutter),
+            ("image_texture", self.image_texture),
+        ] {
             if !(0.0..=1.0).contains(&p) {
                 return Err(Error::invalid(name, format!("a probability within 0..1, got {p}")));
             }
@@ -160,14 +189,28 @@ fn random_texture(rng: &mut Rng, cfg: &RandomSceneConfig, allow_default: bool) -
     let seed = rng.next_u64();
     if !cfg.texture_images.is_empty() && rng.uniform() < cfg.image_texture {
         let path = cfg.texture_images[rng.below(cfg.texture_images.len() as u64) as usize].clone();
-        return TextureSpec { family: TextureFamily::Image, image: Some(path), seed, ..TextureSpec::default_for_kind() };
+        return TextureSpec {
+            family: TextureFamily::Image,
+            image: Some(path),
+            seed,
+            ..TextureSpec::default_for_kind()
+        };
     }
     if allow_default && rng.uniform() < 0.35 {
         return TextureSpec { seed, ..TextureSpec::default_for_kind() };
     }
-    let family = TextureFamily::PROCEDURAL[rng.below(TextureFamily::PROCEDURAL.len() as u64) as usize];
+    let family =
+        TextureFamily::PROCEDURAL[rng.below(TextureFamily::PROCEDURAL.len() as u64) as usize];
     let tint = [rng.range(0.6, 1.2), rng.range(0.6, 1.2), rng.range(0.6, 1.2)];
-    TextureSpec { family, scale_m: log_uniform(rng, 0.003, 0.04), mean: rng.range(0.25, 0.7), contrast: rng.range(0.3, 0.95), tint, seed, image: None }
+    TextureSpec {
+        family,
+        scale_m: log_uniform(rng, 0.003, 0.04),
+        mean: rng.range(0.25, 0.7),
+        contrast: rng.range(0.3, 0.95),
+        tint,
+        seed,
+        image: None,
+    }
 }
 
 /// The random scene of `seed` (see the module documentation). `baseline_m` places the target
@@ -182,19 +225,32 @@ pub fn random_scene(seed: u64, cfg: &RandomSceneConfig, baseline_m: f64) -> Resu
     spec.size = Some(cfg.size);
     spec.supersample = cfg.supersample;
     // Calibrated near the working distance, on a 5 cm grid (calibrations are cached).
-    spec.calib_depth_m = Some(((depth + rng.range(-0.05, 0.05)) / 0.05).round().clamp(4.0, 40.0) * 0.05);
+    spec.calib_depth_m =
+        Some(((depth + rng.range(-0.05, 0.05)) / 0.05).round().clamp(4.0, 40.0) * 0.05);
 
     // The view is about ±0.36 (x/z) by ±0.27 (y/z) in water for the built-in cameras.
     let (tx, ty) = (0.36 * depth, 0.27 * depth);
     let (off, rot, scale) = match kind {
-        SceneKind::Board | SceneKind::Terrain => {
-            ([rng.range(-0.3, 0.3) * tx, rng.range(-0.3, 0.3) * ty], [rng.range(-40.0, 40.0), rng.range(-30.0, 30.0), rng.range(-30.0, 30.0)], rng.range(0.7, 1.5))
-        }
-        SceneKind::Fish | SceneKind::Head | SceneKind::Blob => {
-            ([rng.range(-0.4, 0.4) * tx, rng.range(-0.4, 0.4) * ty], [rng.range(-60.0, 60.0), rng.range(-25.0, 25.0), rng.range(-30.0, 30.0)], rng.range(0.7, 1.3))
-        }
-        SceneKind::Seabed => ([0.0, 0.0], [rng.range(-15.0, 15.0), rng.range(-45.0, -15.0), rng.range(-10.0, 10.0)], rng.range(1.0, 1.4)),
-        SceneKind::Screen => ([0.0, 0.0], [rng.range(-20.0, 20.0), rng.range(-15.0, 15.0), rng.range(-5.0, 5.0)], rng.range(1.0, 1.4).max(depth * 1.1)),
+        SceneKind::Board | SceneKind::Terrain => (
+            [rng.range(-0.3, 0.3) * tx, rng.range(-0.3, 0.3) * ty],
+            [rng.range(-40.0, 40.0), rng.range(-30.0, 30.0), rng.range(-30.0, 30.0)],
+            rng.range(0.7, 1.5),
+        ),
+        SceneKind::Fish | SceneKind::Head | SceneKind::Blob => (
+            [rng.range(-0.4, 0.4) * tx, rng.range(-0.4, 0.4) * ty],
+            [rng.range(-60.0, 60.0), rng.range(-25.0, 25.0), rng.range(-30.0, 30.0)],
+            rng.range(0.7, 1.3),
+        ),
+        SceneKind::Seabed => (
+            [0.0, 0.0],
+            [rng.range(-15.0, 15.0), rng.range(-45.0, -15.0), rng.range(-10.0, 10.0)],
+            rng.range(1.0, 1.4),
+        ),
+        SceneKind::Screen => (
+            [0.0, 0.0],
+            [rng.range(-20.0, 20.0), rng.range(-15.0, 15.0), rng.range(-5.0, 5.0)],
+            rng.range(1.0, 1.4).max(depth * 1.1),
+        ),
         SceneKind::Mesh(_) => ([0.0, 0.0], [0.0; 3], 1.0),
     };
     // Keep the built-in default yaw of the body kinds as the centre of their yaw range.
@@ -204,9 +260,15 @@ pub fn random_scene(seed: u64, cfg: &RandomSceneConfig, baseline_m: f64) -> Resu
         SceneKind::Board => 15.0,
         _ => 0.0,
     };
-    let rotation = if kind == SceneKind::Seabed { rot } else { [rot[0] + base_yaw, rot[1], rot[2]] };
-    spec.pose = Some(ObjectPose { centre_m: [baseline_m / 2.0 + off[0], off[1], depth], rotation_deg: rotation, scale });
-    let body = matches!(kind, SceneKind::Fish | SceneKind::Head | SceneKind::Seabed | SceneKind::Board);
+    let rotation =
+        if kind == SceneKind::Seabed { rot } else { [rot[0] + base_yaw, rot[1], rot[2]] };
+    spec.pose = Some(ObjectPose {
+        centre_m: [baseline_m / 2.0 + off[0], off[1], depth],
+        rotation_deg: rotation,
+        scale,
+    });
+    let body =
+        matches!(kind, SceneKind::Fish | SceneKind::Head | SceneKind::Seabed | SceneKind::Board);
     let tex = random_texture(&mut rng, cfg, body);
     match (&tex.family, &tex.image) {
         (TextureFamily::Image, Some(p)) => spec.texture = Some(p.clone()),
@@ -221,7 +283,11 @@ pub fn random_scene(seed: u64, cfg: &RandomSceneConfig, baseline_m: f64) -> Resu
             spec.clutter.push(ClutterObject {
                 kind: SceneKind::Screen,
                 pose: ObjectPose {
-                    centre_m: [baseline_m / 2.0 + rng.range(-0.1, 0.1) * z, rng.range(-0.1, 0.1) * z, z],
+                    centre_m: [
+                        baseline_m / 2.0 + rng.range(-0.1, 0.1) * z,
+                        rng.range(-0.1, 0.1) * z,
+                        z,
+                    ],
                     rotation_deg: [rng.range(-35.0, 35.0), rng.range(-20.0, 20.0), 0.0],
                     scale: (1.3 * z).max(1.0),
                 },
@@ -239,19 +305,38 @@ pub fn random_scene(seed: u64, cfg: &RandomSceneConfig, baseline_m: f64) -> Resu
                     rotation_deg: [rng.range(-20.0, 20.0), rng.range(-85.0, -60.0), 0.0],
                     scale: rng.range(0.9, 1.4),
                 },
-                texture: if rng.uniform() < 0.5 { TextureSpec { seed: rng.next_u64(), ..TextureSpec::default_for_kind() } } else { random_texture(&mut rng, cfg, false) },
+                texture: if rng.uniform() < 0.5 {
+                    TextureSpec { seed: rng.next_u64(), ..TextureSpec::default_for_kind() }
+                } else {
+                    random_texture(&mut rng, cfg, false)
+                },
                 seed: rng.next_u64(),
             });
         }
         let others = rng.below(4) as usize;
         for _ in 0..others {
-            let k = [SceneKind::Blob, SceneKind::Fish, SceneKind::Head, SceneKind::Terrain, SceneKind::Board][rng.below(5) as usize].clone();
+            let k = [
+                SceneKind::Blob,
+                SceneKind::Fish,
+                SceneKind::Head,
+                SceneKind::Terrain,
+                SceneKind::Board,
+            ][rng.below(5) as usize]
+                .clone();
             let z = depth + rng.range(0.15, 0.45);
             spec.clutter.push(ClutterObject {
                 kind: k,
                 pose: ObjectPose {
-                    centre_m: [baseline_m / 2.0 + rng.range(-0.9, 0.9) * 0.36 * z, rng.range(-0.8, 0.8) * 0.27 * z, z],
-                    rotation_deg: [rng.range(-90.0, 90.0), rng.range(-30.0, 30.0), rng.range(-30.0, 30.0)],
+                    centre_m: [
+                        baseline_m / 2.0 + rng.range(-0.9, 0.9) * 0.36 * z,
+                        rng.range(-0.8, 0.8) * 0.27 * z,
+                        z,
+                    ],
+                    rotation_deg: [
+                        rng.range(-90.0, 90.0),
+                        rng.range(-30.0, 30.0),
+                        rng.range(-30.0, 30.0),
+                    ],
                     scale: rng.range(0.6, 1.3),
                 },
                 texture: random_texture(&mut rng, cfg, true),
@@ -274,7 +359,9 @@ pub fn random_scene(seed: u64, cfg: &RandomSceneConfig, baseline_m: f64) -> Resu
     let jitter = |rng: &mut Rng| rng.range(0.8, 1.25);
     spec.water = Water {
         attenuation_rgb_per_m: base.attenuation_rgb_per_m.map(|c| c * turb * jitter(&mut rng)),
-        backscatter_rgb: base.backscatter_rgb.map(|b| (b * turb.sqrt() * jitter(&mut rng)).min(0.4)),
+        backscatter_rgb: base
+            .backscatter_rgb
+            .map(|b| (b * turb.sqrt() * jitter(&mut rng)).min(0.4)),
         forward_scatter: (base.forward_scatter * turb.sqrt()).min(0.7),
         forward_scatter_sigma_px: base.forward_scatter_sigma_px * rng.range(0.7, 1.5),
         caustics: rng.range(cfg.caustics.0, cfg.caustics.1),
@@ -299,7 +386,8 @@ mod tests {
         // configured range, and a zero weight removes its choice.
         let cfg = RandomSceneConfig::default();
         assert_eq!(random_scene(7, &cfg, 0.1).unwrap(), random_scene(7, &cfg, 0.1).unwrap());
-        let specs: Vec<SceneSpec> = (0..400).map(|s| random_scene(1_000_000 + s, &cfg, 0.1).unwrap()).collect();
+        let specs: Vec<SceneSpec> =
+            (0..400).map(|s| random_scene(1_000_000 + s, &cfg, 0.1).unwrap()).collect();
         for k in KINDS {
             assert!(specs.iter().any(|s| s.scene == k), "{k:?}");
         }
@@ -307,10 +395,16 @@ mod tests {
             assert!(specs.iter().any(|s| s.bubbles == p), "{p:?}");
         }
         assert!(specs.iter().any(|s| !s.clutter.is_empty()));
-        assert!(specs.iter().any(|s| s.pattern == PatternKind::None) && specs.iter().any(|s| s.pattern == PatternKind::Wave));
+        assert!(
+            specs.iter().any(|s| s.pattern == PatternKind::None)
+                && specs.iter().any(|s| s.pattern == PatternKind::Wave)
+        );
         assert!(specs.iter().all(|s| (0.35..=1.0).contains(&s.depth_m)));
-        let fish_only = RandomSceneConfig { kind_weights: [0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0], ..cfg };
-        assert!((0..50).all(|s| random_scene(s, &fish_only, 0.1).unwrap().scene == SceneKind::Fish));
+        let fish_only =
+            RandomSceneConfig { kind_weights: [0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0], ..cfg };
+        assert!(
+            (0..50).all(|s| random_scene(s, &fish_only, 0.1).unwrap().scene == SceneKind::Fish)
+        );
     }
 
     #[test]

@@ -43,14 +43,14 @@
 //! Rows are rendered in parallel on the shared pool ([`uw_core::par`]); the result does not depend on the
 //! number of threads (each row has its own random stream).
 
+use image::{GrayImage, ImageBuffer, Luma};
+use nalgebra::{Isometry3, Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+use uw_core::calib::board::Checkerboard;
 use uw_core::camera::{CameraModel, Ray};
 use uw_core::error::{Error, Result, ensure_finite};
 use uw_core::par::par_rows;
 use uw_core::rng::Rng;
-use uw_core::calib::board::Checkerboard;
-use image::{GrayImage, ImageBuffer, Luma};
-use nalgebra::{Isometry3, Vector2, Vector3};
-use serde::{Deserialize, Serialize};
 
 /// Water and sensor effects of a render (see the module documentation for the model).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -124,7 +124,13 @@ impl RenderEffects {
     /// In air: the same light, optics and sensor as [`RenderEffects::underwater`] without
     /// attenuation and veil, in front of a dim wall.
     pub fn in_air() -> Self {
-        RenderEffects { attenuation_per_m: 0.0, backscatter: 0.0, background: 0.1, light_sigma_deg: 40.0, ..Self::underwater() }
+        RenderEffects {
+            attenuation_per_m: 0.0,
+            backscatter: 0.0,
+            background: 0.1,
+            light_sigma_deg: 40.0,
+            ..Self::underwater()
+        }
     }
 
     /// Checks every field; errors name it.
@@ -148,10 +154,16 @@ impl RenderEffects {
             }
         }
         if self.vignetting >= 1.0 {
-            return Err(Error::invalid("effects.vignetting", format!("must be < 1, got {}", self.vignetting)));
+            return Err(Error::invalid(
+                "effects.vignetting",
+                format!("must be < 1, got {}", self.vignetting),
+            ));
         }
         if self.blur_sigma_px > 50.0 {
-            return Err(Error::invalid("effects.blur_sigma_px", format!("{} px is beyond 50 px", self.blur_sigma_px)));
+            return Err(Error::invalid(
+                "effects.blur_sigma_px",
+                format!("{} px is beyond 50 px", self.blur_sigma_px),
+            ));
         }
         uw_core::error::ensure_positive("effects.gamma", self.gamma)?;
         uw_core::error::ensure_positive("effects.exposure", self.exposure)?;
@@ -171,8 +183,11 @@ pub struct SpotLight {
 impl SpotLight {
     /// The light expressed in another frame: `b_from_a` maps this light's frame `a` to `b`.
     pub fn transformed(&self, b_from_a: &Isometry3<f64>) -> Self {
-        SpotLight { position: (b_from_a * nalgebra::Point3::from(self.position)).coords, axis: b_from_a.rotation * self.axis }
-            .fix()
+        SpotLight {
+            position: (b_from_a * nalgebra::Point3::from(self.position)).coords,
+            axis: b_from_a.rotation * self.axis,
+        }
+        .fix()
     }
 
     fn fix(self) -> Self {
@@ -229,7 +244,8 @@ impl RayGrid {
     pub fn ray(&self, x: u32, y: u32, fx: f64, fy: f64) -> Option<Ray> {
         let gw = self.width as usize + 1;
         let k = y as usize * gw + x as usize;
-        let (a, b, c, d) = (&self.rays[k], &self.rays[k + 1], &self.rays[k + gw], &self.rays[k + gw + 1]);
+        let (a, b, c, d) =
+            (&self.rays[k], &self.rays[k + 1], &self.rays[k + gw], &self.rays[k + gw + 1]);
         let (wa, wb, wc, wd) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy);
         let mut v = [0.0; 6];
         for m in 0..6 {
@@ -288,7 +304,10 @@ pub fn render_board_linear<M: CameraModel + Sync + ?Sized>(
     effects.validate()?;
     scene.board.validate()?;
     if !(1..=16).contains(&supersample) {
-        return Err(Error::invalid("supersample", format!("must be within 1..=16, got {supersample}")));
+        return Err(Error::invalid(
+            "supersample",
+            format!("must be within 1..=16, got {supersample}"),
+        ));
     }
     let (w, h) = model.image_size();
     if rays.image_size() != (w, h) {
@@ -307,7 +326,10 @@ pub fn render_board_linear<M: CameraModel + Sync + ?Sized>(
         if lit <= 0.0 || scene.board.white <= 0.0 {
             return Err(Error::invalid(
                 "effects.backscatter",
-                format!("the veil ({veil_ref:.3}) reaches the exposure ({}): lower backscatter or raise exposure", effects.exposure),
+                format!(
+                    "the veil ({veil_ref:.3}) reaches the exposure ({}): lower backscatter or raise exposure",
+                    effects.exposure
+                ),
             ));
         }
         lit * dref * dref * (2.0 * c * dref).exp() / scene.board.white
@@ -331,7 +353,11 @@ pub fn render_board_linear<M: CameraModel + Sync + ?Sized>(
     }
     let pixel_shading = |ray: &Ray| -> PixelShading {
         if !effects.lighting {
-            return PixelShading { lit: effects.exposure, veil_hit: 0.0, miss: effects.exposure * effects.background };
+            return PixelShading {
+                lit: effects.exposure,
+                veil_hit: 0.0,
+                miss: effects.exposure * effects.background,
+            };
         }
         let veil_dir = (ray.at(dref) - light.position).normalize();
         let veil_inf = effects.backscatter * light.profile(&veil_dir, sigma_l);
@@ -368,8 +394,9 @@ pub fn render_board_linear<M: CameraModel + Sync + ?Sized>(
         let mut rng = Rng::fork(jitter_seed, stream.wrapping_mul(1 << 20).wrapping_add(y as u64));
         for (x, o) in row.iter_mut().enumerate() {
             let ray_at = |fx: f64, fy: f64| {
-                rays.ray(x as u32, y as u32, fx, fy)
-                    .or_else(|| model.backproject(Vector2::new(x as f64 - 0.5 + fx, y as f64 - 0.5 + fy)))
+                rays.ray(x as u32, y as u32, fx, fy).or_else(|| {
+                    model.backproject(Vector2::new(x as f64 - 0.5 + fx, y as f64 - 0.5 + fy))
+                })
             };
             let Some(shading) = ray_at(0.5, 0.5).map(|r| pixel_shading(&r)) else {
                 *o = 0.0;
@@ -417,7 +444,8 @@ pub fn finish_sensor(
         .map(|v| {
             let mut v = v as f64;
             if noisy {
-                let shot = if effects.full_well_e > 0.0 { v.max(0.0) / effects.full_well_e } else { 0.0 };
+                let shot =
+                    if effects.full_well_e > 0.0 { v.max(0.0) / effects.full_well_e } else { 0.0 };
                 v += rng.normal() * (shot + effects.read_noise * effects.read_noise).sqrt();
             }
             let v = v.clamp(0.0, 1.0);
@@ -429,11 +457,15 @@ pub fn finish_sensor(
 }
 
 /// Separable Gaussian blur with clamp-to-edge borders; kernel radius `ceil(3σ)`.
-pub fn gaussian_blur(img: &ImageBuffer<Luma<f32>, Vec<f32>>, sigma_px: f64) -> ImageBuffer<Luma<f32>, Vec<f32>> {
+pub fn gaussian_blur(
+    img: &ImageBuffer<Luma<f32>, Vec<f32>>,
+    sigma_px: f64,
+) -> ImageBuffer<Luma<f32>, Vec<f32>> {
     let (w, h) = img.dimensions();
     let (w, h) = (w as usize, h as usize);
     let r = (3.0 * sigma_px).ceil() as isize;
-    let mut k: Vec<f32> = (-r..=r).map(|i| (-0.5 * (i as f64 / sigma_px).powi(2)).exp() as f32).collect();
+    let mut k: Vec<f32> =
+        (-r..=r).map(|i| (-0.5 * (i as f64 / sigma_px).powi(2)).exp() as f32).collect();
     let sum: f32 = k.iter().sum();
     k.iter_mut().for_each(|v| *v /= sum);
     let src = img.as_raw();
@@ -510,7 +542,13 @@ mod tests {
         // Property: on a flat linear 0.5 image (gamma 1, no blur) the 8-bit noise has standard
         // deviation 255·sqrt(0.5/full_well + read²) = 3.12 within 2 % (40 000 pixels: the
         // sampling error of the estimate is 0.35 %), and mean 127.5 within 0.1.
-        let fx = RenderEffects { blur_sigma_px: 0.0, gamma: 1.0, read_noise: 0.01, full_well_e: 10_000.0, ..RenderEffects::underwater() };
+        let fx = RenderEffects {
+            blur_sigma_px: 0.0,
+            gamma: 1.0,
+            read_noise: 0.01,
+            full_well_e: 10_000.0,
+            ..RenderEffects::underwater()
+        };
         let img = finish_sensor(ImageBuffer::from_pixel(200, 200, Luma([0.5f32])), &fx, 9, 0);
         let v: Vec<f64> = img.pixels().map(|p| p.0[0] as f64).collect();
         let mean = v.iter().sum::<f64>() / v.len() as f64;
@@ -527,11 +565,23 @@ mod tests {
         let cam = PinholeCamera::from_hfov(160, 120, 60.0);
         let grid = RayGrid::new(&cam);
         let board = Checkerboard::new(3, 2, 0.05);
-        let fx = RenderEffects { blur_sigma_px: 0.0, read_noise: 0.0, full_well_e: 0.0, vignetting: 0.0, gamma: 1.0, ..RenderEffects::underwater() };
+        let fx = RenderEffects {
+            blur_sigma_px: 0.0,
+            read_noise: 0.0,
+            full_well_e: 0.0,
+            vignetting: 0.0,
+            gamma: 1.0,
+            ..RenderEffects::underwater()
+        };
         let light = SpotLight { position: Vector3::zeros(), axis: Vector3::z() };
         let mean_at = |z: f64| {
             let pose = Isometry3::translation(-board.centre().x, -board.centre().y, z);
-            let scene = BoardScene { board: &board, cam_from_board: pose, light, reference_distance_m: 0.6 };
+            let scene = BoardScene {
+                board: &board,
+                cam_from_board: pose,
+                light,
+                reference_distance_m: 0.6,
+            };
             let img = render_board_linear(&cam, &grid, &scene, &fx, 2, 1, 0).unwrap();
             // Margin pixel just left of the first square column is white; centre is a corner.
             let p = cam.project(&Vector3::new(-board.centre().x - 0.06, 0.0, z)).unwrap();
@@ -540,7 +590,8 @@ mod tests {
         let (near, far) = (mean_at(0.5), mean_at(1.0));
         assert!(near > 3.0 * far, "white at 0.5 m {near} vs 1.0 m {far}");
         let pose = Isometry3::translation(-board.centre().x, -board.centre().y, 0.6);
-        let scene = BoardScene { board: &board, cam_from_board: pose, light, reference_distance_m: 0.6 };
+        let scene =
+            BoardScene { board: &board, cam_from_board: pose, light, reference_distance_m: 0.6 };
         let img = render_board_linear(&cam, &grid, &scene, &fx, 2, 1, 0).unwrap();
         // Centre of the square at board (0.5 s, 0.5 s) is black (squares alternate from (-,-)).
         let p = cam.project(&(pose * nalgebra::Point3::new(0.025, 0.025, 0.0)).coords).unwrap();

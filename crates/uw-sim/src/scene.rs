@@ -73,25 +73,27 @@
 //! samples that see a bubble, before optics and sensor) is (`bubble_alpha_*`). Invalid pixels are
 //! `inf`.
 
+pub use crate::bubbles::Bubble;
+use crate::bubbles::{self, Tiles};
+use crate::objects::{
+    ClutterObject, ObjectPose, TextureFamily, TextureSpec, fbm, grid_mesh, hash, smoothstep,
+};
+use crate::render::{RayGrid, RenderEffects, finish_sensor, gaussian_blur};
+use image::{GrayImage, ImageBuffer, Luma, RgbImage};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
 use uw_core::analysis::{AnalysisOptions, analyze};
 use uw_core::camera::{CameraModel, Ray};
 use uw_core::error::{Error, Result, ensure_finite, ensure_positive};
+use uw_core::geometry::bvh::{Bvh, sphere_hit};
 use uw_core::mesh::TriMesh;
+use uw_core::par::par_rows;
 use uw_core::pfm::FloatImage;
 use uw_core::rectify::{RectifyOptions, Side, StereoRectifier};
 use uw_core::refraction::Housing;
 use uw_core::rig::{PhysicalRig, ProjectorMount, Rig};
 use uw_core::rng::Rng;
-use uw_core::geometry::bvh::{Bvh, sphere_hit};
-use crate::render::{RayGrid, RenderEffects, finish_sensor, gaussian_blur};
-use uw_core::par::par_rows;
-use crate::bubbles::{self, Tiles};
-pub use crate::bubbles::Bubble;
-use crate::objects::{ClutterObject, ObjectPose, TextureFamily, TextureSpec, fbm, grid_mesh, hash, smoothstep};
-use image::{GrayImage, ImageBuffer, Luma, RgbImage};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector2, Vector3};
-use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
 
 /// Format tag of `scene.json`.
 pub const SCENE_FORMAT: &str = "uw-synth-scene";
@@ -135,7 +137,9 @@ impl SceneKind {
             _ => {
                 return Err(Error::invalid(
                     "scene",
-                    format!("unknown scene {s:?}; use board, fish, head, seabed, blob, terrain, screen or mesh:PATH"),
+                    format!(
+                        "unknown scene {s:?}; use board, fish, head, seabed, blob, terrain, screen or mesh:PATH"
+                    ),
                 ));
             }
         })
@@ -175,7 +179,10 @@ impl PatternKind {
             "none" | "off" => Ok(PatternKind::None),
             "wave" => Ok(PatternKind::Wave),
             "dots" => Ok(PatternKind::Dots),
-            _ => Err(Error::invalid("pattern", format!("unknown pattern {s:?}; use wave, dots or none"))),
+            _ => Err(Error::invalid(
+                "pattern",
+                format!("unknown pattern {s:?}; use wave, dots or none"),
+            )),
         }
     }
 }
@@ -208,7 +215,9 @@ impl BubblePreset {
             _ => {
                 return Err(Error::invalid(
                     "bubbles",
-                    format!("unknown bubble preset {s:?}; use none, little-near, little-far, much-near or much-far"),
+                    format!(
+                        "unknown bubble preset {s:?}; use none, little-near, little-far, much-near or much-far"
+                    ),
                 ));
             }
         })
@@ -334,20 +343,33 @@ impl SceneSpec {
     pub fn validate(&self) -> Result<()> {
         ensure_positive("depth_m", self.depth_m)?;
         if !(0.15..=5.0).contains(&self.depth_m) {
-            return Err(Error::invalid("depth_m", format!("{} m is outside 0.15..5 m", self.depth_m)));
+            return Err(Error::invalid(
+                "depth_m",
+                format!("{} m is outside 0.15..5 m", self.depth_m),
+            ));
         }
         if let Some(d) = self.calib_depth_m {
             ensure_positive("calib_depth_m", d)?;
         }
         if let Some((w, h)) = self.size
-            && (!(16..=8192).contains(&w) || !(16..=8192).contains(&h)) {
-                return Err(Error::invalid("size", format!("{w}x{h}: each side must be within 16..8192")));
-            }
+            && (!(16..=8192).contains(&w) || !(16..=8192).contains(&h))
+        {
+            return Err(Error::invalid(
+                "size",
+                format!("{w}x{h}: each side must be within 16..8192"),
+            ));
+        }
         if !(1..=8).contains(&self.supersample) {
-            return Err(Error::invalid("supersample", format!("must be within 1..=8, got {}", self.supersample)));
+            return Err(Error::invalid(
+                "supersample",
+                format!("must be within 1..=8, got {}", self.supersample),
+            ));
         }
         for k in 0..3 {
-            for (name, v) in [("water.attenuation_rgb_per_m", self.water.attenuation_rgb_per_m[k]), ("water.backscatter_rgb", self.water.backscatter_rgb[k])] {
+            for (name, v) in [
+                ("water.attenuation_rgb_per_m", self.water.attenuation_rgb_per_m[k]),
+                ("water.backscatter_rgb", self.water.backscatter_rgb[k]),
+            ] {
                 ensure_finite(name, v)?;
                 if v < 0.0 {
                     return Err(Error::invalid(name, format!("must be >= 0, got {v}")));
@@ -355,19 +377,31 @@ impl SceneSpec {
             }
         }
         if !(0.0..=1.0).contains(&self.water.forward_scatter) {
-            return Err(Error::invalid("water.forward_scatter", format!("must be within 0..1, got {}", self.water.forward_scatter)));
+            return Err(Error::invalid(
+                "water.forward_scatter",
+                format!("must be within 0..1, got {}", self.water.forward_scatter),
+            ));
         }
-        for (name, v) in [("water.forward_scatter_sigma_px", self.water.forward_scatter_sigma_px), ("water.caustics", self.water.caustics)] {
+        for (name, v) in [
+            ("water.forward_scatter_sigma_px", self.water.forward_scatter_sigma_px),
+            ("water.caustics", self.water.caustics),
+        ] {
             ensure_finite(name, v)?;
             if v < 0.0 {
                 return Err(Error::invalid(name, format!("must be >= 0, got {v}")));
             }
         }
         if !(0.0..=20.0).contains(&self.bubble_amount) {
-            return Err(Error::invalid("bubble_amount", format!("must be within 0..20, got {}", self.bubble_amount)));
+            return Err(Error::invalid(
+                "bubble_amount",
+                format!("must be within 0..20, got {}", self.bubble_amount),
+            ));
         }
         if !(0.0..=100.0).contains(&self.exposure_ms) {
-            return Err(Error::invalid("exposure_ms", format!("must be within 0..100 ms, got {}", self.exposure_ms)));
+            return Err(Error::invalid(
+                "exposure_ms",
+                format!("must be within 0..100 ms, got {}", self.exposure_ms),
+            ));
         }
         if let Some(p) = &self.pose {
             p.validate("pose")?;
@@ -376,19 +410,32 @@ impl SceneSpec {
             t.validate("target_texture")?;
         }
         if self.clutter.len() > 64 {
-            return Err(Error::invalid("clutter", format!("{} objects; at most 64", self.clutter.len())));
+            return Err(Error::invalid(
+                "clutter",
+                format!("{} objects; at most 64", self.clutter.len()),
+            ));
         }
         for (i, c) in self.clutter.iter().enumerate() {
             c.pose.validate(&format!("clutter[{i}].pose"))?;
             c.texture.validate(&format!("clutter[{i}].texture"))?;
         }
         if self.extra_bubbles.len() > 200_000 {
-            return Err(Error::invalid("extra_bubbles", format!("{} bubbles; at most 200000", self.extra_bubbles.len())));
+            return Err(Error::invalid(
+                "extra_bubbles",
+                format!("{} bubbles; at most 200000", self.extra_bubbles.len()),
+            ));
         }
         for (i, b) in self.extra_bubbles.iter().enumerate() {
-            let ok = b.centre_m.iter().chain(&b.velocity_m_s).all(|v| v.is_finite()) && b.radius_m > 0.0 && b.radius_m < 0.05;
+            let ok = b.centre_m.iter().chain(&b.velocity_m_s).all(|v| v.is_finite())
+                && b.radius_m > 0.0
+                && b.radius_m < 0.05;
             if !ok {
-                return Err(Error::invalid(format!("extra_bubbles[{i}]"), format!("needs a finite centre and velocity and a radius within 0..0.05 m, got {b:?}")));
+                return Err(Error::invalid(
+                    format!("extra_bubbles[{i}]"),
+                    format!(
+                        "needs a finite centre and velocity and a radius within 0..0.05 m, got {b:?}"
+                    ),
+                ));
             }
         }
         self.effects.validate()
@@ -483,7 +530,12 @@ pub fn pattern_value(kind: PatternKind, q: Vector2<f64>, w: u32, h: u32, seed: u
         PatternKind::Dots => {
             let cell = 8.0;
             let (ci, cj) = ((u / cell).floor(), (v / cell).floor());
-            let hsh = hash(seed ^ hash((ci as i64 as u64).wrapping_mul(0x9E37_79B9) ^ (cj as i64 as u64).wrapping_mul(0x85EB_CA6B)));
+            let hsh = hash(
+                seed ^ hash(
+                    (ci as i64 as u64).wrapping_mul(0x9E37_79B9)
+                        ^ (cj as i64 as u64).wrapping_mul(0x85EB_CA6B),
+                ),
+            );
             if hsh & 1 == 0 {
                 return 0.0;
             }
@@ -534,7 +586,11 @@ pub(crate) fn fish_mesh() -> TriMesh {
         Vector3::new(-0.03, -hmax * 0.80, 0.0),
         Vector3::new(-0.01, -hmax - 0.035, 0.0),
     ]);
-    m.triangles.extend([[base, base + 1, base + 2], [base, base + 2, base + 3], [base + 4, base + 5, base + 6]]);
+    m.triangles.extend([
+        [base, base + 1, base + 2],
+        [base, base + 2, base + 3],
+        [base + 4, base + 5, base + 6],
+    ]);
     m
 }
 
@@ -562,7 +618,8 @@ fn head_mesh() -> TriMesh {
 fn seabed_mesh(seed: u64) -> TriMesh {
     crate::objects::heightfield(140, 110, 1.4, 1.1, |x, y| {
         let rocks = fbm(&Vector3::new(x * 6.0, y * 6.0, 0.5), seed ^ 0x5EAB, 4);
-        let ripples = 0.004 * (x * 70.0 + 3.0 * fbm(&Vector3::new(x * 3.0, y * 3.0, 2.0), seed, 2)).sin();
+        let ripples =
+            0.004 * (x * 70.0 + 3.0 * fbm(&Vector3::new(x * 3.0, y * 3.0, 2.0), seed, 2)).sin();
         -0.08 * (rocks - 0.5).max(-0.1) * 2.0 + ripples
     })
 }
@@ -570,7 +627,12 @@ fn seabed_mesh(seed: u64) -> TriMesh {
 fn board_mesh() -> TriMesh {
     let (hw, hh) = (0.15, 0.12);
     TriMesh {
-        positions: vec![Vector3::new(-hw, -hh, 0.0), Vector3::new(hw, -hh, 0.0), Vector3::new(hw, hh, 0.0), Vector3::new(-hw, hh, 0.0)],
+        positions: vec![
+            Vector3::new(-hw, -hh, 0.0),
+            Vector3::new(hw, -hh, 0.0),
+            Vector3::new(hw, hh, 0.0),
+            Vector3::new(-hw, hh, 0.0),
+        ],
         triangles: vec![[0, 2, 1], [0, 3, 2]],
         ..Default::default()
     }
@@ -627,16 +689,30 @@ fn object_mesh(kind: &SceneKind, seed: u64) -> Result<(TriMesh, UnitQuaternion<f
         SceneKind::Fish => (fish_mesh(), yaw(20.0), true, 1.0),
         SceneKind::Head => (head_mesh(), yaw(-15.0), true, 1.0),
         // Tilted back by 30°: the top of the image sees farther seabed.
-        SceneKind::Seabed => (seabed_mesh(seed), UnitQuaternion::from_axis_angle(&Vector3::x_axis(), (-30f64).to_radians()), true, 1.0),
+        SceneKind::Seabed => (
+            seabed_mesh(seed),
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), (-30f64).to_radians()),
+            true,
+            1.0,
+        ),
         SceneKind::Blob => (crate::objects::blob_mesh(seed), UnitQuaternion::identity(), true, 1.0),
-        SceneKind::Terrain => (crate::objects::terrain_mesh(seed), UnitQuaternion::identity(), true, 1.0),
-        SceneKind::Screen => (crate::objects::screen_mesh(), UnitQuaternion::identity(), false, 1.0),
+        SceneKind::Terrain => {
+            (crate::objects::terrain_mesh(seed), UnitQuaternion::identity(), true, 1.0)
+        }
+        SceneKind::Screen => {
+            (crate::objects::screen_mesh(), UnitQuaternion::identity(), false, 1.0)
+        }
         SceneKind::Mesh(path) => {
             let mut mesh = uw_core::export::mesh_io::load_mesh(path)?;
-            let (lo, hi) = mesh.bounds().ok_or_else(|| Error::invalid("scene", format!("the mesh {} has no vertices", path.display())))?;
+            let (lo, hi) = mesh.bounds().ok_or_else(|| {
+                Error::invalid("scene", format!("the mesh {} has no vertices", path.display()))
+            })?;
             let ext = (hi - lo).max();
             if !(ext > 0.0 && ext.is_finite()) {
-                return Err(Error::invalid("scene", format!("the mesh {} has a degenerate extent {ext}", path.display())));
+                return Err(Error::invalid(
+                    "scene",
+                    format!("the mesh {} has a degenerate extent {ext}", path.display()),
+                ));
             }
             let scale = 0.30 / ext;
             let c = (lo + hi) / 2.0;
@@ -660,21 +736,48 @@ impl World {
                 let (mesh, rot, smooth, file_scale) = object_mesh(&spec.scene, spec.seed)?;
                 let (left_from_object, pose_scale) = match &spec.pose {
                     Some(p) => (p.isometry(), p.scale),
-                    None => (Isometry3::from_parts(Translation3::new(baseline_m / 2.0, 0.0, spec.depth_m), rot), 1.0),
+                    None => (
+                        Isometry3::from_parts(
+                            Translation3::new(baseline_m / 2.0, 0.0, spec.depth_m),
+                            rot,
+                        ),
+                        1.0,
+                    ),
                 };
                 (mesh, left_from_object, smooth, file_scale, pose_scale)
             }
         };
         let texture = match (&spec.texture, &spec.target_texture) {
-            (Some(path), _) => TextureSpec { family: TextureFamily::Image, image: Some(path.clone()), ..TextureSpec::default_for_kind() },
+            (Some(path), _) => TextureSpec {
+                family: TextureFamily::Image,
+                image: Some(path.clone()),
+                ..TextureSpec::default_for_kind()
+            },
             (None, Some(t)) => t.clone(),
             (None, None) => TextureSpec::default_for_kind(),
         };
-        parts.push((mesh, Object::new(spec.scene.clone(), spec.seed, texture, smooth, left_from_object, pose_scale)?));
+        parts.push((
+            mesh,
+            Object::new(
+                spec.scene.clone(),
+                spec.seed,
+                texture,
+                smooth,
+                left_from_object,
+                pose_scale,
+            )?,
+        ));
         for (i, c) in spec.clutter.iter().enumerate() {
             let (mesh, _, smooth, _) = object_mesh(&c.kind, c.seed)?;
-            let obj = Object::new(c.kind.clone(), c.seed, c.texture.clone(), smooth, c.pose.isometry(), c.pose.scale)
-                .map_err(|e| Error::invalid(format!("clutter[{i}]"), e.to_string()))?;
+            let obj = Object::new(
+                c.kind.clone(),
+                c.seed,
+                c.texture.clone(),
+                smooth,
+                c.pose.isometry(),
+                c.pose.scale,
+            )
+            .map_err(|e| Error::invalid(format!("clutter[{i}]"), e.to_string()))?;
             parts.push((mesh, obj));
         }
         let mut all = TriMesh::default();
@@ -685,10 +788,18 @@ impl World {
         for (k, (mut mesh, mut obj)) in parts.into_iter().enumerate() {
             obj.tex_bounds = mesh.bounds().unwrap_or((Vector3::zeros(), Vector3::zeros()));
             let left_from_object = obj.object_from_left.inverse();
-            mesh.positions.iter_mut().for_each(|p| *p = left_from_object.transform_point(&(*p * obj.scale).into()).coords);
+            mesh.positions.iter_mut().for_each(|p| {
+                *p = left_from_object.transform_point(&(*p * obj.scale).into()).coords
+            });
             mesh.normals = None;
             mesh.compute_vertex_normals();
-            mesh.validate().map_err(|e| if k == 0 { e } else { Error::invalid(format!("clutter[{}]", k - 1), e.to_string()) })?;
+            mesh.validate().map_err(|e| {
+                if k == 0 {
+                    e
+                } else {
+                    Error::invalid(format!("clutter[{}]", k - 1), e.to_string())
+                }
+            })?;
             if k == 0 {
                 target_mesh = mesh.clone();
                 if !obj.smooth {
@@ -727,7 +838,9 @@ impl World {
         let mut n = match (&self.mesh.normals, obj.smooth) {
             (Some(ns), true) => {
                 let (u, v) = h.uv;
-                let s = ns[tri[0] as usize] * (1.0 - u - v) + ns[tri[1] as usize] * u + ns[tri[2] as usize] * v;
+                let s = ns[tri[0] as usize] * (1.0 - u - v)
+                    + ns[tri[1] as usize] * u
+                    + ns[tri[2] as usize] * v;
                 if s.norm() > 1e-12 { s.normalize() } else { geo }
             }
             _ => geo,
@@ -741,7 +854,14 @@ impl World {
 }
 
 impl Object {
-    fn new(kind: SceneKind, seed: u64, texture: TextureSpec, smooth: bool, left_from_object: Isometry3<f64>, scale: f64) -> Result<Object> {
+    fn new(
+        kind: SceneKind,
+        seed: u64,
+        texture: TextureSpec,
+        smooth: bool,
+        left_from_object: Isometry3<f64>,
+        scale: f64,
+    ) -> Result<Object> {
         texture.validate("texture")?;
         let image = match (&texture.family, &texture.image) {
             (TextureFamily::Image, Some(p)) => Some(load_texture_image(p)?),
@@ -767,7 +887,9 @@ impl Object {
             let u = ((q.x - lo.x) / (hi.x - lo.x).max(1e-12)).clamp(0.0, 1.0);
             let v = ((q.y - lo.y) / (hi.y - lo.y).max(1e-12)).clamp(0.0, 1.0);
             let (w, h) = img.dimensions();
-            let px = img.get_pixel(((u * w as f64) as u32).min(w - 1), ((v * h as f64) as u32).min(h - 1)).0;
+            let px = img
+                .get_pixel(((u * w as f64) as u32).min(w - 1), ((v * h as f64) as u32).min(h - 1))
+                .0;
             return px.map(|c| srgb_to_linear(c as f64 / 255.0));
         }
         if self.texture.family != TextureFamily::Default {
@@ -778,7 +900,11 @@ impl Object {
         let n2 = fbm(&(q * 140.0), s ^ 2, 2);
         let n3 = fbm(&(q * 9.0), s ^ 3, 3);
         match self.kind {
-            SceneKind::Board | SceneKind::Mesh(_) | SceneKind::Blob | SceneKind::Terrain | SceneKind::Screen => {
+            SceneKind::Board
+            | SceneKind::Mesh(_)
+            | SceneKind::Blob
+            | SceneKind::Terrain
+            | SceneKind::Screen => {
                 let g = 0.15 + 0.75 * (0.55 * n1 + 0.45 * n2);
                 [g * (0.7 + 0.6 * n3), g, g * (1.3 - 0.6 * n3)]
             }
@@ -874,7 +1000,12 @@ impl Lights<'_> {
 
     /// `(with pattern and bubbles, clean, with pattern but without bubbles)` camera values of a
     /// surface point; the bubbles (their shadows and bent pattern) at time `tau_s`, if given.
-    fn shade(&self, world: &World, h: &SurfaceHit, tau_s: Option<f64>) -> ([f64; 3], [f64; 3], [f64; 3]) {
+    fn shade(
+        &self,
+        world: &World,
+        h: &SurfaceHit,
+        tau_s: Option<f64>,
+    ) -> ([f64; 3], [f64; 3], [f64; 3]) {
         let c = self.water.attenuation_rgb_per_m;
         let ls = self.spot_pos - h.p;
         let ds = ls.norm();
@@ -888,51 +1019,81 @@ impl Lights<'_> {
         // The lamp's light left by the bubbles between it and the point.
         let mut spot_keep = 1.0;
         if let Some((b, tau)) = bub
-            && spot > 0.0 {
-                let d = -ls;
-                if d.z > 1e-9 {
-                    for &bi in b.lamp.at(Vector2::new(d.x / d.z, d.y / d.z)) {
-                        let bb = &b.bubbles[bi as usize];
-                        spot_keep *= 1.0 - bubbles::light_occlusion(&h.p, &l, ds, LAMP_RADIUS_M, &bb.centre_at(tau), bb.radius_m);
-                    }
+            && spot > 0.0
+        {
+            let d = -ls;
+            if d.z > 1e-9 {
+                for &bi in b.lamp.at(Vector2::new(d.x / d.z, d.y / d.z)) {
+                    let bb = &b.bubbles[bi as usize];
+                    spot_keep *= 1.0
+                        - bubbles::light_occlusion(
+                            &h.p,
+                            &l,
+                            ds,
+                            LAMP_RADIUS_M,
+                            &bb.centre_at(tau),
+                            bb.radius_m,
+                        );
                 }
             }
-        let amb = self.k_a * caustic(&h.p, self.water.caustics, world.seed) * (0.5 + 0.5 * (-h.n.y).max(0.0));
+        }
+        let amb = self.k_a
+            * caustic(&h.p, self.water.caustics, world.seed)
+            * (0.5 + 0.5 * (-h.n.y).max(0.0));
         // Projector light per channel (attenuated), direct and bent by bubbles.
         let mut proj = [0.0; 3];
         let mut proj_free = [0.0; 3];
         if let (Some(pm), false) = (self.projector, self.pattern == PatternKind::None)
-            && let Some(q) = pm.pattern_pixel(&h.p) {
-                let (w, hh) = pm.housing.image_size();
-                let pv = pattern_value(self.pattern, q, w, hh, world.seed);
-                let cands: &[u32] = match (bub, self.bubbles.as_ref().and_then(|b| b.proj.as_ref())) {
-                    (Some(_), Some(t)) => t.at(q),
-                    _ => &[],
-                };
-                if (pv > 0.0 || !cands.is_empty())
-                    && let Some(r) = pm.ray_in_left(q) {
-                        let dp = (h.p - r.origin).norm();
-                        let lit = world.bvh.intersect(&r, 1e-9, dp * (1.0 - 1e-6) - 1e-5).is_none();
-                        if lit {
-                            let free = self.k_p * pv * h.n.dot(&(-r.dir)).max(0.0) / (dp * dp);
-                            let mut direct = free;
-                            if let Some((b, tau)) = bub {
-                                for &bi in cands {
-                                    let bb = &b.bubbles[bi as usize];
-                                    let cen = bb.centre_at(tau);
-                                    let to_light = -r.dir;
-                                    direct *= 1.0 - bubbles::light_occlusion(&h.p, &to_light, dp, PROJECTOR_APERTURE_M, &cen, bb.radius_m);
-                                    self.bent_pattern(pm, world, h, &r, &cen, bb.radius_m, b.n_water, &mut proj);
-                                }
-                            }
-                            for k in 0..3 {
-                                let att = (-c[k] * dp).exp();
-                                proj[k] += direct * att;
-                                proj_free[k] = free * att;
-                            }
+            && let Some(q) = pm.pattern_pixel(&h.p)
+        {
+            let (w, hh) = pm.housing.image_size();
+            let pv = pattern_value(self.pattern, q, w, hh, world.seed);
+            let cands: &[u32] = match (bub, self.bubbles.as_ref().and_then(|b| b.proj.as_ref())) {
+                (Some(_), Some(t)) => t.at(q),
+                _ => &[],
+            };
+            if (pv > 0.0 || !cands.is_empty())
+                && let Some(r) = pm.ray_in_left(q)
+            {
+                let dp = (h.p - r.origin).norm();
+                let lit = world.bvh.intersect(&r, 1e-9, dp * (1.0 - 1e-6) - 1e-5).is_none();
+                if lit {
+                    let free = self.k_p * pv * h.n.dot(&(-r.dir)).max(0.0) / (dp * dp);
+                    let mut direct = free;
+                    if let Some((b, tau)) = bub {
+                        for &bi in cands {
+                            let bb = &b.bubbles[bi as usize];
+                            let cen = bb.centre_at(tau);
+                            let to_light = -r.dir;
+                            direct *= 1.0
+                                - bubbles::light_occlusion(
+                                    &h.p,
+                                    &to_light,
+                                    dp,
+                                    PROJECTOR_APERTURE_M,
+                                    &cen,
+                                    bb.radius_m,
+                                );
+                            self.bent_pattern(
+                                pm,
+                                world,
+                                h,
+                                &r,
+                                &cen,
+                                bb.radius_m,
+                                b.n_water,
+                                &mut proj,
+                            );
                         }
                     }
+                    for k in 0..3 {
+                        let att = (-c[k] * dp).exp();
+                        proj[k] += direct * att;
+                        proj_free[k] = free * att;
+                    }
+                }
             }
+        }
         let veil = self.veil(h.t);
         let mut full = [0.0; 3];
         let mut clean = [0.0; 3];
@@ -950,7 +1111,17 @@ impl Lights<'_> {
     /// Adds the projector light that the bubble `(cen, r)` bends onto the surface point (see
     /// [`crate::bubbles`]); `ray` is the projector's exact ray towards the point.
     #[allow(clippy::too_many_arguments)]
-    fn bent_pattern(&self, pm: &ProjectorMount, world: &World, h: &SurfaceHit, ray: &Ray, cen: &Vector3<f64>, r: f64, n_w: f64, proj: &mut [f64; 3]) {
+    fn bent_pattern(
+        &self,
+        pm: &ProjectorMount,
+        world: &World,
+        h: &SurfaceHit,
+        ray: &Ray,
+        cen: &Vector3<f64>,
+        r: f64,
+        n_w: f64,
+        proj: &mut [f64; 3],
+    ) {
         let axis = cen - ray.origin;
         let lb = axis.norm();
         let u = axis / lb;
@@ -963,7 +1134,11 @@ impl Lights<'_> {
             return;
         }
         let Some((b, gain, dev)) = bubbles::bent_light(s, rho, r, n_w) else { return };
-        let e = if rho > 1e-12 { lat / rho } else { u.cross(&Vector3::x()).try_normalize(1e-12).unwrap_or_else(Vector3::y) };
+        let e = if rho > 1e-12 {
+            lat / rho
+        } else {
+            u.cross(&Vector3::x()).try_normalize(1e-12).unwrap_or_else(Vector3::y)
+        };
         let Some(qb) = pm.pattern_pixel(&(cen + e * b)) else { return };
         let (w, hh) = pm.housing.image_size();
         let pv = pattern_value(self.pattern, qb, w, hh, world.seed);
@@ -990,14 +1165,25 @@ impl Lights<'_> {
     /// Camera value of a bubble seen along `ray` entering it at `t` (attenuation and veil of the
     /// water between camera and bubble included).
     #[allow(clippy::too_many_arguments)]
-    fn bubble_radiance(&self, world: &World, ray: &Ray, t: f64, cen: &Vector3<f64>, r: f64, tau_s: f64, n_w: f64) -> [f64; 3] {
+    fn bubble_radiance(
+        &self,
+        world: &World,
+        ray: &Ray,
+        t: f64,
+        cen: &Vector3<f64>,
+        r: f64,
+        tau_s: f64,
+        n_w: f64,
+    ) -> [f64; 3] {
         let p = bubbles::bubble_paths(ray, t, cen, r, n_w);
         let refl = self.trace(world, &p.reflected, tau_s);
         let trans = p.transmitted.map_or([0.0; 3], |tr| self.trace(world, &tr, tau_s));
         let w_t = (1.0 - p.reflectance).powi(2);
         let veil = self.veil(t);
         let c = self.water.attenuation_rgb_per_m;
-        std::array::from_fn(|k| (p.reflectance * refl[k] + w_t * trans[k]) * (-c[k] * t).exp() + veil[k])
+        std::array::from_fn(|k| {
+            (p.reflectance * refl[k] + w_t * trans[k]) * (-c[k] * t).exp() + veil[k]
+        })
     }
 
     /// Defocus radius (object space) at ray distance `t` of a ray with focus distance `t_f`.
@@ -1024,12 +1210,17 @@ impl Lights<'_> {
     ) -> ([f64; 3], f64) {
         let Some(bs) = &self.bubbles else { return (value, 0.0) };
         hits.clear();
-        let t_f = if ray.dir.z > 1e-9 { ((self.focus_m - ray.origin.z) / ray.dir.z).max(1e-3) } else { f64::INFINITY };
+        let t_f = if ray.dir.z > 1e-9 {
+            ((self.focus_m - ray.origin.z) / ray.dir.z).max(1e-3)
+        } else {
+            f64::INFINITY
+        };
         let e1 = ray.dir.cross(&Vector3::y()).try_normalize(1e-12).unwrap_or_else(Vector3::x);
         let e2 = ray.dir.cross(&e1);
         let lens_off = (e1 * lens.0 + e2 * lens.1) * APERTURE_RADIUS_M;
         let focus = ray.at(t_f.min(1e3));
-        let lens_ray = Ray { origin: ray.origin + lens_off, dir: (focus - ray.origin - lens_off).normalize() };
+        let lens_ray =
+            Ray { origin: ray.origin + lens_off, dir: (focus - ray.origin - lens_off).normalize() };
         for &bi in cands {
             let b = &bs.bubbles[bi as usize];
             let c = b.centre_at(tau_s);
@@ -1044,11 +1235,13 @@ impl Lights<'_> {
             }
             if a <= b.radius_m {
                 if let Some(t) = sphere_hit(&lens_ray, &c, b.radius_m, 1e-9)
-                    && t < t_surf {
-                        hits.push((t, bi, BubbleHit::Sharp { t }));
-                    }
+                    && t < t_surf
+                {
+                    hits.push((t, bi, BubbleHit::Sharp { t }));
+                }
             } else if tc < t_surf {
-                let alpha = bubbles::disc_overlap(b.radius_m, a, rho) / (std::f64::consts::PI * a * a);
+                let alpha =
+                    bubbles::disc_overlap(b.radius_m, a, rho) / (std::f64::consts::PI * a * a);
                 if alpha > 1e-4 {
                     hits.push((tc, bi, BubbleHit::Soft { alpha }));
                 }
@@ -1063,7 +1256,15 @@ impl Lights<'_> {
             match hit {
                 BubbleHit::Sharp { t } => {
                     let b = &bs.bubbles[bi as usize];
-                    value = self.bubble_radiance(world, &lens_ray, t, &b.centre_at(tau_s), b.radius_m, tau_s, bs.n_water);
+                    value = self.bubble_radiance(
+                        world,
+                        &lens_ray,
+                        t,
+                        &b.centre_at(tau_s),
+                        b.radius_m,
+                        tau_s,
+                        bs.n_water,
+                    );
                     keep = 0.0;
                 }
                 BubbleHit::Soft { alpha } => {
@@ -1101,16 +1302,29 @@ fn to_rgb8(channels: [GrayImage; 3]) -> RgbImage {
 }
 
 /// The bubbles' candidates and mean radiances for one view.
-fn view_bubbles(cam: &Housing, left_from_cam: &Isometry3<f64>, world: &World, lights: &Lights<'_>) -> Option<ViewBubbles> {
+fn view_bubbles(
+    cam: &Housing,
+    left_from_cam: &Isometry3<f64>,
+    world: &World,
+    lights: &Lights<'_>,
+) -> Option<ViewBubbles> {
     let bs = lights.bubbles.as_ref()?;
     let cam_from_left = left_from_cam.inverse();
     let (w, h) = cam.image_size();
     let focus = lights.focus_m;
     let coc_z = |z: f64| APERTURE_RADIUS_M * (focus - z).abs() / focus;
-    let tiles = Tiles::new(bs.bubbles.len(), Vector2::zeros(), Vector2::new(w as f64, h as f64), 16.0, |i| {
-        let b = &bs.bubbles[i];
-        bubbles::projected_box(b, bs.exposure_s, coc_z(b.centre_m[2]), 1.5, |p| cam.project(&cam_from_left.transform_point(&(*p).into()).coords))
-    });
+    let tiles = Tiles::new(
+        bs.bubbles.len(),
+        Vector2::zeros(),
+        Vector2::new(w as f64, h as f64),
+        16.0,
+        |i| {
+            let b = &bs.bubbles[i];
+            bubbles::projected_box(b, bs.exposure_s, coc_z(b.centre_m[2]), 1.5, |p| {
+                cam.project(&cam_from_left.transform_point(&(*p).into()).coords)
+            })
+        },
+    );
     // Mean radiance of the bubbles that are out of focus somewhere in this view: stratified rays
     // from the camera centre through the bubble's disc.
     let eye = left_from_cam.translation.vector;
@@ -1155,7 +1369,14 @@ struct View {
 }
 
 /// Renders one view.
-fn render_view(cam: &Housing, left_from_cam: &Isometry3<f64>, world: &World, lights: &Lights<'_>, spec: &SceneSpec, view: u64) -> View {
+fn render_view(
+    cam: &Housing,
+    left_from_cam: &Isometry3<f64>,
+    world: &World,
+    lights: &Lights<'_>,
+    spec: &SceneSpec,
+    view: u64,
+) -> View {
     let grid = RayGrid::new(cam);
     let vb = view_bubbles(cam, left_from_cam, world, lights);
     let exposure_s = lights.bubbles.as_ref().map_or(0.0, |b| b.exposure_s);
@@ -1167,15 +1388,18 @@ fn render_view(cam: &Housing, left_from_cam: &Isometry3<f64>, world: &World, lig
     let (cx, cy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
     let half_diag2 = cx * cx + cy * cy;
     par_rows(&mut buf, w as usize, |y, row| {
-        let mut rng = Rng::fork(spec.seed ^ 0x5CE7E, view.wrapping_mul(1 << 24).wrapping_add(y as u64));
+        let mut rng =
+            Rng::fork(spec.seed ^ 0x5CE7E, view.wrapping_mul(1 << 24).wrapping_add(y as u64));
         // Times and lens points come from their own stream, so that a render without bubbles
         // uses exactly the same sub-pixel jitter as before bubbles were moving.
-        let mut trng = Rng::fork(spec.seed ^ 0x71AE, view.wrapping_mul(1 << 24).wrapping_add(y as u64));
+        let mut trng =
+            Rng::fork(spec.seed ^ 0x71AE, view.wrapping_mul(1 << 24).wrapping_add(y as u64));
         let mut scratch = Vec::new();
         let mut order: Vec<usize> = (0..s * s).collect();
         for (x, o) in row.iter_mut().enumerate() {
             let mut acc = [0.0f64; 10];
-            let cands: &[u32] = vb.as_ref().map_or(&[], |v| v.tiles.at(Vector2::new(x as f64, y as f64)));
+            let cands: &[u32] =
+                vb.as_ref().map_or(&[], |v| v.tiles.at(Vector2::new(x as f64, y as f64)));
             if has_bubbles {
                 // Stratified times, in an order shuffled against the sub-pixel positions.
                 for i in (1..order.len()).rev() {
@@ -1184,12 +1408,21 @@ fn render_view(cam: &Housing, left_from_cam: &Isometry3<f64>, world: &World, lig
             }
             for sy in 0..s {
                 for sx in 0..s {
-                    let (fx, fy) = ((sx as f64 + rng.uniform()) * inv, (sy as f64 + rng.uniform()) * inv);
-                    let ray_c = grid.ray(x as u32, y as u32, fx, fy).or_else(|| cam.backproject(Vector2::new(x as f64 - 0.5 + fx, y as f64 - 0.5 + fy)));
+                    let (fx, fy) =
+                        ((sx as f64 + rng.uniform()) * inv, (sy as f64 + rng.uniform()) * inv);
+                    let ray_c = grid.ray(x as u32, y as u32, fx, fy).or_else(|| {
+                        cam.backproject(Vector2::new(x as f64 - 0.5 + fx, y as f64 - 0.5 + fy))
+                    });
                     let Some(rc) = ray_c else { continue };
-                    let ray = Ray { origin: left_from_cam.transform_point(&rc.origin.into()).coords, dir: left_from_cam.transform_vector(&rc.dir) };
+                    let ray = Ray {
+                        origin: left_from_cam.transform_point(&rc.origin.into()).coords,
+                        dir: left_from_cam.transform_vector(&rc.dir),
+                    };
                     // One time in the exposure per sample (the bubbles and their shadows move).
-                    let tau = has_bubbles.then(|| exposure_s * ((order[sy * s + sx] as f64 + trng.uniform()) / (s * s) as f64 - 0.5));
+                    let tau = has_bubbles.then(|| {
+                        exposure_s
+                            * ((order[sy * s + sx] as f64 + trng.uniform()) / (s * s) as f64 - 0.5)
+                    });
                     let (full, clean, free, t) = match world.intersect(&ray, f64::INFINITY) {
                         Some(hit) => {
                             let (f, c, fr) = lights.shade(world, &hit, tau);
@@ -1208,7 +1441,17 @@ fn render_view(cam: &Housing, left_from_cam: &Isometry3<f64>, world: &World, lig
                                     break (a, b);
                                 }
                             };
-                            lights.composite(world, v, &ray, t, cands, tau, (ux, uy), full, &mut scratch)
+                            lights.composite(
+                                world,
+                                v,
+                                &ray,
+                                t,
+                                cands,
+                                tau,
+                                (ux, uy),
+                                full,
+                                &mut scratch,
+                            )
                         }
                         _ => (full, 0.0),
                     };
@@ -1236,11 +1479,15 @@ fn render_view(cam: &Housing, left_from_cam: &Isometry3<f64>, world: &World, lig
     let fs_sigma = spec.water.forward_scatter_sigma_px * w as f64 / 640.0;
     let finish = |offset: usize| -> RgbImage {
         let chans: [GrayImage; 3] = std::array::from_fn(|k| {
-            let mut img: ImageBuffer<Luma<f32>, Vec<f32>> = ImageBuffer::from_raw(w, h, buf.iter().map(|p| p[offset + k]).collect()).expect("w*h");
+            let mut img: ImageBuffer<Luma<f32>, Vec<f32>> =
+                ImageBuffer::from_raw(w, h, buf.iter().map(|p| p[offset + k]).collect())
+                    .expect("w*h");
             if spec.water.forward_scatter > 0.0 && fs_sigma > 0.0 {
                 let b = gaussian_blur(&img, fs_sigma);
                 let f = spec.water.forward_scatter as f32;
-                img.pixels_mut().zip(b.pixels()).for_each(|(p, q)| p.0[0] = (1.0 - f) * p.0[0] + f * q.0[0]);
+                img.pixels_mut()
+                    .zip(b.pixels())
+                    .for_each(|(p, q)| p.0[0] = (1.0 - f) * p.0[0] + f * q.0[0]);
             }
             finish_sensor(img, &spec.effects, spec.seed, view * 3 + k as u64)
         });
@@ -1253,22 +1500,40 @@ fn render_view(cam: &Housing, left_from_cam: &Isometry3<f64>, world: &World, lig
 
 /// Coverage (0..1) as an 8-bit image.
 fn coverage_u8(c: &FloatImage) -> GrayImage {
-    GrayImage::from_raw(c.width(), c.height(), c.as_raw().iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect()).expect("w*h")
+    GrayImage::from_raw(
+        c.width(),
+        c.height(),
+        c.as_raw().iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect(),
+    )
+    .expect("w*h")
 }
 
 /// The calibration the simulator fits for a rig at a depth (memoised: the fit depends only on
 /// the housings and the depth, and takes longer than a small render).
-fn fit_calibration(phys: &PhysicalRig, calib_depth_m: f64) -> Result<uw_core::rig::StereoCalibration> {
+fn fit_calibration(
+    phys: &PhysicalRig,
+    calib_depth_m: f64,
+) -> Result<uw_core::rig::StereoCalibration> {
     use std::sync::{Mutex, OnceLock};
     type Key = (String, u64);
     static CACHE: OnceLock<Mutex<Vec<(Key, uw_core::rig::StereoCalibration)>>> = OnceLock::new();
     let key = (serde_json::to_string(phys).unwrap_or_default(), calib_depth_m.to_bits());
     let cache = CACHE.get_or_init(|| Mutex::new(Vec::new()));
-    if let Some((_, c)) = cache.lock().map_err(|_| Error::Numerical("calibration cache poisoned".into()))?.iter().find(|(k, _)| *k == key) {
+    if let Some((_, c)) = cache
+        .lock()
+        .map_err(|_| Error::Numerical("calibration cache poisoned".into()))?
+        .iter()
+        .find(|(k, _)| *k == key)
+    {
         return Ok(c.clone());
     }
     // Only the fit is needed: evaluate the approximation at the calibration depth alone.
-    let opts = AnalysisOptions { calib_depth_m, range_m: (calib_depth_m, calib_depth_m), eval_grid: (3, 3), ..Default::default() };
+    let opts = AnalysisOptions {
+        calib_depth_m,
+        range_m: (calib_depth_m, calib_depth_m),
+        eval_grid: (3, 3),
+        ..Default::default()
+    };
     let calib = analyze(phys, &opts)?.calibration;
     let mut c = cache.lock().map_err(|_| Error::Numerical("calibration cache poisoned".into()))?;
     if c.len() >= 64 {
@@ -1299,13 +1564,26 @@ pub fn render_scene(rig: &Rig, spec: &SceneSpec) -> Result<SceneRender> {
 
 /// [`render_scene`] with the target (and bubbles) given by `object` instead of the spec's
 /// built-in placement; the texture, lights, water and sensor still come from `spec`.
-pub fn render_scene_with(rig: &Rig, spec: &SceneSpec, object: Option<&ObjectOverride>) -> Result<SceneRender> {
+pub fn render_scene_with(
+    rig: &Rig,
+    spec: &SceneSpec,
+    object: Option<&ObjectOverride>,
+) -> Result<SceneRender> {
     spec.validate()?;
     let phys0 = rig.physical.as_ref().ok_or_else(|| {
-        Error::invalid("rig", format!("rig {:?} has no `physical` section; the simulator needs the exact housing model", rig.name))
+        Error::invalid(
+            "rig",
+            format!(
+                "rig {:?} has no `physical` section; the simulator needs the exact housing model",
+                rig.name
+            ),
+        )
     })?;
     if spec.pattern != PatternKind::None && phys0.projector.is_none() {
-        return Err(Error::invalid("pattern", format!("rig {:?} has no projector; use --pattern none", rig.name)));
+        return Err(Error::invalid(
+            "pattern",
+            format!("rig {:?} has no projector; use --pattern none", rig.name),
+        ));
     }
     let phys = PhysicalRig {
         left: resize_housing(&phys0.left, spec.size),
@@ -1334,23 +1612,47 @@ pub fn render_scene_with(rig: &Rig, spec: &SceneSpec, object: Option<&ObjectOver
     let bubble_scene = (!bubble_list.is_empty()).then(|| {
         let proj = phys.projector.as_ref().map(|pm| {
             let (pw, ph) = pm.housing.image_size();
-            Tiles::new(bubble_list.len(), Vector2::zeros(), Vector2::new(pw as f64, ph as f64), 16.0, |i| {
-                let b = &bubble_list[i];
-                bubbles::projected_box(b, exposure_s, b.radius_m.max(PROJECTOR_APERTURE_M), 1.5, |p| pm.pattern_pixel(p))
-            })
+            Tiles::new(
+                bubble_list.len(),
+                Vector2::zeros(),
+                Vector2::new(pw as f64, ph as f64),
+                16.0,
+                |i| {
+                    let b = &bubble_list[i];
+                    bubbles::projected_box(
+                        b,
+                        exposure_s,
+                        b.radius_m.max(PROJECTOR_APERTURE_M),
+                        1.5,
+                        |p| pm.pattern_pixel(p),
+                    )
+                },
+            )
         });
         // Lamp shadows of bubbles near a surface only (those near the lamp block < 1 % of it).
-        let lamp = Tiles::new(bubble_list.len(), Vector2::new(-2.0, -2.0), Vector2::new(4.0, 4.0), 0.01, |i| {
-            let b = &bubble_list[i];
-            if b.centre_m[2] < world.target_front_z - 0.2 || b.centre_m[2] < spot_pos.z + 0.05 {
-                return None;
-            }
-            bubbles::projected_box(b, exposure_s, 0.3 * LAMP_RADIUS_M, 0.0, |p| {
-                let v = p - spot_pos;
-                (v.z > 1e-6).then(|| Vector2::new(v.x / v.z, v.y / v.z))
-            })
-        });
-        BubbleScene { bubbles: &bubble_list, exposure_s, n_water, proj: proj.filter(|t| !t.is_empty()), lamp }
+        let lamp = Tiles::new(
+            bubble_list.len(),
+            Vector2::new(-2.0, -2.0),
+            Vector2::new(4.0, 4.0),
+            0.01,
+            |i| {
+                let b = &bubble_list[i];
+                if b.centre_m[2] < world.target_front_z - 0.2 || b.centre_m[2] < spot_pos.z + 0.05 {
+                    return None;
+                }
+                bubbles::projected_box(b, exposure_s, 0.3 * LAMP_RADIUS_M, 0.0, |p| {
+                    let v = p - spot_pos;
+                    (v.z > 1e-6).then(|| Vector2::new(v.x / v.z, v.y / v.z))
+                })
+            },
+        );
+        BubbleScene {
+            bubbles: &bubble_list,
+            exposure_s,
+            n_water,
+            proj: proj.filter(|t| !t.is_empty()),
+            lamp,
+        }
     });
     let lights = Lights {
         spot_pos,
@@ -1377,20 +1679,26 @@ pub fn render_scene_with(rig: &Rig, spec: &SceneSpec, object: Option<&ObjectOver
     par_rows(&mut gt, w as usize, |y, row| {
         for (x, o) in row.iter_mut().enumerate() {
             if let Some(r) = phys.left.backproject(Vector2::new(x as f64, y as f64))
-                && let Some(hit) = world.intersect(&r, f64::INFINITY) {
-                    *o = [hit.p.z as f32, if hit.target { 1.0 } else { 0.0 }];
-                }
+                && let Some(hit) = world.intersect(&r, f64::INFINITY)
+            {
+                *o = [hit.p.z as f32, if hit.target { 1.0 } else { 0.0 }];
+            }
         }
     });
     let depth = FloatImage::from_raw(w, h, gt.iter().map(|v| v[0]).collect()).expect("w*h");
-    let mask = GrayImage::from_raw(w, h, gt.iter().map(|v| if v[1] == 1.0 { 255 } else { 0 }).collect()).expect("w*h");
+    let mask =
+        GrayImage::from_raw(w, h, gt.iter().map(|v| if v[1] == 1.0 { 255 } else { 0 }).collect())
+            .expect("w*h");
     // The right camera's mask, the same test through the right housing (rays into the left frame).
     let (wr, hr) = phys.right.image_size();
     let mut seen_right = vec![0u8; (wr * hr) as usize];
     par_rows(&mut seen_right, wr as usize, |y, row| {
         for (x, o) in row.iter_mut().enumerate() {
             if let Some(rc) = phys.right.backproject(Vector2::new(x as f64, y as f64)) {
-                let r = Ray { origin: phys.left_from_right.transform_point(&rc.origin.into()).coords, dir: phys.left_from_right.transform_vector(&rc.dir) };
+                let r = Ray {
+                    origin: phys.left_from_right.transform_point(&rc.origin.into()).coords,
+                    dir: phys.left_from_right.transform_vector(&rc.dir),
+                };
                 if world.intersect(&r, f64::INFINITY).is_some_and(|h| h.target) {
                     *o = 255;
                 }
@@ -1405,20 +1713,32 @@ pub fn render_scene_with(rig: &Rig, spec: &SceneSpec, object: Option<&ObjectOver
     out_rig.physical = Some(phys);
     out_rig.calibrations = vec![calibration.clone()];
 
-    let (mut rectified, mut clean_rectified, mut disparity, mut vertical_offset, mut mask_rect, mut nonocc_rect, mut bubble_alpha_rect, mut rectifier) =
-        (None, None, None, None, None, None, None, None);
+    let (
+        mut rectified,
+        mut clean_rectified,
+        mut disparity,
+        mut vertical_offset,
+        mut mask_rect,
+        mut nonocc_rect,
+        mut bubble_alpha_rect,
+        mut rectifier,
+    ) = (None, None, None, None, None, None, None, None);
     if spec.rectify {
         let rect = StereoRectifier::new(&calibration, &RectifyOptions::default())?;
         rectified = Some(rect.rectify_pair(&lv.full, &rv.full)?);
         clean_rectified = Some(rect.rectify_pair(&lv.clean, &rv.clean)?);
-        bubble_alpha_rect = Some(rect.rectify(Side::Left, &coverage_u8(&lv.coverage), "bubble coverage")?);
+        bubble_alpha_rect =
+            Some(rect.rectify(Side::Left, &coverage_u8(&lv.coverage), "bubble coverage")?);
         let rr = &rect.rect;
         let (rw, rh) = (rr.left.width, rr.left.height);
         let right_from_left = phys.left_from_right.inverse();
         let mut dv = vec![[f32::INFINITY, f32::INFINITY, 0.0, 0.0]; (rw * rh) as usize];
         par_rows(&mut dv, rw as usize, |y, row| {
             for (x, o) in row.iter_mut().enumerate() {
-                let Some(raw) = rr.unrectify_point(Side::Left, Vector2::new(x as f64, y as f64)) else { continue };
+                let Some(raw) = rr.unrectify_point(Side::Left, Vector2::new(x as f64, y as f64))
+                else {
+                    continue;
+                };
                 let Some(r) = phys.left.backproject(raw) else { continue };
                 let Some(hit) = world.intersect(&r, f64::INFINITY) else { continue };
                 o[2] = if hit.target { 1.0 } else { 0.0 };
@@ -1429,7 +1749,10 @@ pub fn render_scene_with(rig: &Rig, spec: &SceneSpec, object: Option<&ObjectOver
                 o[1] = (qr.y - y as f64) as f32;
                 // Visible to the right camera: its exact ray to the point meets nothing before.
                 if let Some(rc) = phys.right.backproject(q) {
-                    let ray = Ray { origin: phys.left_from_right.transform_point(&rc.origin.into()).coords, dir: phys.left_from_right.transform_vector(&rc.dir) };
+                    let ray = Ray {
+                        origin: phys.left_from_right.transform_point(&rc.origin.into()).coords,
+                        dir: phys.left_from_right.transform_vector(&rc.dir),
+                    };
                     let dist = (hit.p - ray.origin).norm();
                     if world.bvh.intersect(&ray, 1e-9, dist - 1e-4).is_none() {
                         o[3] = 1.0;
@@ -1437,17 +1760,41 @@ pub fn render_scene_with(rig: &Rig, spec: &SceneSpec, object: Option<&ObjectOver
                 }
             }
         });
-        disparity = Some(FloatImage::from_raw(rw, rh, dv.iter().map(|v| v[0]).collect()).expect("w*h"));
-        vertical_offset = Some(FloatImage::from_raw(rw, rh, dv.iter().map(|v| v[1]).collect()).expect("w*h"));
-        mask_rect = Some(GrayImage::from_raw(rw, rh, dv.iter().map(|v| if v[2] == 1.0 { 255 } else { 0 }).collect()).expect("w*h"));
-        nonocc_rect = Some(GrayImage::from_raw(rw, rh, dv.iter().map(|v| if v[3] == 1.0 { 255 } else { 0 }).collect()).expect("w*h"));
+        disparity =
+            Some(FloatImage::from_raw(rw, rh, dv.iter().map(|v| v[0]).collect()).expect("w*h"));
+        vertical_offset =
+            Some(FloatImage::from_raw(rw, rh, dv.iter().map(|v| v[1]).collect()).expect("w*h"));
+        mask_rect = Some(
+            GrayImage::from_raw(
+                rw,
+                rh,
+                dv.iter().map(|v| if v[2] == 1.0 { 255 } else { 0 }).collect(),
+            )
+            .expect("w*h"),
+        );
+        nonocc_rect = Some(
+            GrayImage::from_raw(
+                rw,
+                rh,
+                dv.iter().map(|v| if v[3] == 1.0 { 255 } else { 0 }).collect(),
+            )
+            .expect("w*h"),
+        );
         rectifier = Some(rect);
     }
     let pattern = match &phys.projector {
         Some(pm) => {
             let (pw, ph) = pm.housing.image_size();
             GrayImage::from_fn(pw, ph, |x, y| {
-                Luma([(255.0 * pattern_value(spec.pattern, Vector2::new(x as f64, y as f64), pw, ph, spec.seed)).round() as u8])
+                Luma([(255.0
+                    * pattern_value(
+                        spec.pattern,
+                        Vector2::new(x as f64, y as f64),
+                        pw,
+                        ph,
+                        spec.seed,
+                    ))
+                .round() as u8])
             })
         }
         None => GrayImage::new(1, 1),
@@ -1589,7 +1936,12 @@ mod tests {
     use super::*;
     use uw_core::presets::builtin_rig;
 
-    fn spec(kind: SceneKind, pattern: PatternKind, bubbles: BubblePreset, size: (u32, u32)) -> SceneSpec {
+    fn spec(
+        kind: SceneKind,
+        pattern: PatternKind,
+        bubbles: BubblePreset,
+        size: (u32, u32),
+    ) -> SceneSpec {
         let mut s = SceneSpec::new(kind, 0.6);
         s.pattern = pattern;
         s.bubbles = bubbles;
@@ -1620,17 +1972,26 @@ mod tests {
         assert_eq!(fa.len(), fb.len());
         assert!(fa.len() >= 14, "{fa:?}");
         for (x, y) in fa.iter().zip(&fb) {
-            assert_eq!(std::fs::read(x).unwrap(), std::fs::read(y).unwrap(), "{} differs", x.display());
+            assert_eq!(
+                std::fs::read(x).unwrap(),
+                std::fs::read(y).unwrap(),
+                "{} differs",
+                x.display()
+            );
         }
         let other = render_scene(&rig(), &SceneSpec { seed: 8, ..s }).unwrap();
-        assert_ne!(other.left.as_raw(), &image::open(a.join("left.png")).unwrap().to_rgb8().into_raw());
+        assert_ne!(
+            other.left.as_raw(),
+            &image::open(a.join("left.png")).unwrap().to_rgb8().into_raw()
+        );
         let _ = std::fs::remove_dir_all(&a);
         let _ = std::fs::remove_dir_all(&b);
     }
 
     /// The board plane in the left frame: `(normal, d)` with `n·p = d`, and the board frame.
     fn board_plane(r: &SceneRender) -> (Vector3<f64>, f64, Isometry3<f64>) {
-        let pose: uw_core::pose::PoseRecord = serde_json::from_value(r.scene_json["left_from_object"].clone()).unwrap();
+        let pose: uw_core::pose::PoseRecord =
+            serde_json::from_value(r.scene_json["left_from_object"].clone()).unwrap();
         let left_from_object = pose.to_isometry("left_from_object").unwrap();
         let n = left_from_object.rotation * Vector3::z();
         (n, n.dot(&left_from_object.translation.vector), left_from_object)
@@ -1642,7 +2003,11 @@ mod tests {
         // exact right ray of the rectified right pixel (x − d, y + v) both meet the analytic
         // board plane at the same point (within 1e-5 m); the vertical offset is not zero
         // everywhere (refraction vs the central calibration) but stays below 2 px.
-        let r = render_scene(&rig(), &spec(SceneKind::Board, PatternKind::None, BubblePreset::None, (160, 120))).unwrap();
+        let r = render_scene(
+            &rig(),
+            &spec(SceneKind::Board, PatternKind::None, BubblePreset::None, (160, 120)),
+        )
+        .unwrap();
         let (n, d, _) = board_plane(&r);
         let rect = &r.rectifier.as_ref().unwrap().rect;
         let phys = r.rig.physical.unwrap();
@@ -1656,12 +2021,18 @@ mod tests {
                 }
                 let vv = vert.get_pixel(x, y).0[0] as f64;
                 max_v = max_v.max(vv.abs());
-                let raw_l = rect.unrectify_point(Side::Left, Vector2::new(x as f64, y as f64)).unwrap();
+                let raw_l =
+                    rect.unrectify_point(Side::Left, Vector2::new(x as f64, y as f64)).unwrap();
                 let rl = phys.left.backproject(raw_l).unwrap();
                 let pl = rl.at(rl.intersect_plane(&n, d).unwrap());
-                let raw_r = rect.unrectify_point(Side::Right, Vector2::new(x as f64 - dv as f64, y as f64 + vv)).unwrap();
+                let raw_r = rect
+                    .unrectify_point(Side::Right, Vector2::new(x as f64 - dv as f64, y as f64 + vv))
+                    .unwrap();
                 let rr = phys.right.backproject(raw_r).unwrap();
-                let rr = Ray { origin: phys.left_from_right.transform_point(&rr.origin.into()).coords, dir: phys.left_from_right.transform_vector(&rr.dir) };
+                let rr = Ray {
+                    origin: phys.left_from_right.transform_point(&rr.origin.into()).coords,
+                    dir: phys.left_from_right.transform_vector(&rr.dir),
+                };
                 let pr = rr.at(rr.intersect_plane(&n, d).unwrap());
                 assert!((pl - pr).norm() < 1e-5, "({x}, {y}): {pl:?} vs {pr:?}");
                 checked += 1;
@@ -1676,7 +2047,11 @@ mod tests {
         // Property: the mask is exactly the set of raw left pixels whose exact ray meets the
         // 0.30 x 0.24 m board rectangle (at most 0.5 % disagreement, at the edges), and depth
         // there is the z of that intersection (1e-5 m).
-        let r = render_scene(&rig(), &spec(SceneKind::Board, PatternKind::Wave, BubblePreset::None, (160, 120))).unwrap();
+        let r = render_scene(
+            &rig(),
+            &spec(SceneKind::Board, PatternKind::Wave, BubblePreset::None, (160, 120)),
+        )
+        .unwrap();
         let (n, d, left_from_object) = board_plane(&r);
         let phys = r.rig.physical.unwrap();
         let mut disagree = 0;
@@ -1703,7 +2078,10 @@ mod tests {
         for y in 0..120u32 {
             for x in 0..160u32 {
                 let rc = phys.right.backproject(Vector2::new(x as f64, y as f64)).unwrap();
-                let ray = Ray { origin: phys.left_from_right.transform_point(&rc.origin.into()).coords, dir: phys.left_from_right.transform_vector(&rc.dir) };
+                let ray = Ray {
+                    origin: phys.left_from_right.transform_point(&rc.origin.into()).coords,
+                    dir: phys.left_from_right.transform_vector(&rc.dir),
+                };
                 let hit = ray.intersect_plane(&n, d).map(|t| ray.at(t)).is_some_and(|p| {
                     let q = left_from_object.inverse_transform_point(&p.into());
                     q.x.abs() <= 0.15 && q.y.abs() <= 0.12
@@ -1714,7 +2092,8 @@ mod tests {
         assert!(disagree_r <= 96, "{disagree_r} right pixels disagree");
         // The board is centred between the cameras, so it sits further left in the right view.
         let mean_x = |m: &GrayImage| {
-            let on: Vec<f64> = m.enumerate_pixels().filter(|p| p.2.0[0] == 255).map(|p| p.0 as f64).collect();
+            let on: Vec<f64> =
+                m.enumerate_pixels().filter(|p| p.2.0[0] == 255).map(|p| p.0 as f64).collect();
             on.iter().sum::<f64>() / on.len() as f64
         };
         assert!(mean_x(&r.mask_right) < mean_x(&r.mask) - 2.0);
@@ -1725,14 +2104,28 @@ mod tests {
         // Property: with the projector off and no bubbles the image equals the clean texture
         // byte for byte; with the wave grid the mean |image − clean| on the target is > 3 grey
         // levels and > 5x that off the target (the pattern only lights surfaces).
-        let off = render_scene(&rig(), &spec(SceneKind::Board, PatternKind::None, BubblePreset::None, (160, 120))).unwrap();
+        let off = render_scene(
+            &rig(),
+            &spec(SceneKind::Board, PatternKind::None, BubblePreset::None, (160, 120)),
+        )
+        .unwrap();
         assert_eq!(off.left.as_raw(), off.clean_left.as_raw());
         assert_eq!(off.right.as_raw(), off.clean_right.as_raw());
-        let on = render_scene(&rig(), &spec(SceneKind::Board, PatternKind::Wave, BubblePreset::None, (160, 120))).unwrap();
+        let on = render_scene(
+            &rig(),
+            &spec(SceneKind::Board, PatternKind::Wave, BubblePreset::None, (160, 120)),
+        )
+        .unwrap();
         assert_eq!(on.clean_left.as_raw(), off.clean_left.as_raw());
         let (mut on_t, mut n_t, mut on_b, mut n_b) = (0.0, 0, 0.0, 0);
         for (i, m) in on.mask.pixels().enumerate() {
-            let diff: f64 = (0..3).map(|k| (on.left.as_raw()[3 * i + k] as f64 - on.clean_left.as_raw()[3 * i + k] as f64).abs()).sum::<f64>() / 3.0;
+            let diff: f64 = (0..3)
+                .map(|k| {
+                    (on.left.as_raw()[3 * i + k] as f64 - on.clean_left.as_raw()[3 * i + k] as f64)
+                        .abs()
+                })
+                .sum::<f64>()
+                / 3.0;
             if m.0[0] == 255 {
                 on_t += diff;
                 n_t += 1;
@@ -1753,7 +2146,8 @@ mod tests {
         // bubbles have ~100 px of disparity at 160 px width, so most are in one view only).
         let s = spec(SceneKind::Board, PatternKind::None, BubblePreset::MuchNear, (160, 120));
         let with = render_scene(&rig(), &s).unwrap();
-        let without = render_scene(&rig(), &SceneSpec { bubbles: BubblePreset::None, ..s.clone() }).unwrap();
+        let without =
+            render_scene(&rig(), &SceneSpec { bubbles: BubblePreset::None, ..s.clone() }).unwrap();
         let phys = with.rig.physical.unwrap();
         let right_from_left = phys.left_from_right.inverse();
         let local = |a: &RgbImage, b: &RgbImage, p: Vector2<f64>| {
@@ -1761,7 +2155,8 @@ mod tests {
             let mut acc = 0.0;
             for y in cy - 2..=cy + 2 {
                 for x in cx - 2..=cx + 2 {
-                    let (pa, pb) = (a.get_pixel(x as u32, y as u32).0, b.get_pixel(x as u32, y as u32).0);
+                    let (pa, pb) =
+                        (a.get_pixel(x as u32, y as u32).0, b.get_pixel(x as u32, y as u32).0);
                     acc += (0..3).map(|k| (pa[k] as f64 - pb[k] as f64).abs()).sum::<f64>() / 3.0;
                 }
             }
@@ -1769,19 +2164,33 @@ mod tests {
         };
         let inside = |p: &Vector2<f64>| p.x > 8.0 && p.y > 8.0 && p.x < 152.0 && p.y < 112.0;
         let (mut tested, mut passed) = (0, 0);
-        assert!(with.bubbles.len() >= 60 && with.bubbles.iter().all(|b| b.near), "{} bubbles", with.bubbles.len());
+        assert!(
+            with.bubbles.len() >= 60 && with.bubbles.iter().all(|b| b.near),
+            "{} bubbles",
+            with.bubbles.len()
+        );
         for b in &with.bubbles {
             let c = Vector3::from(b.centre_m);
-            let (Some(pl), Some(pr)) = (phys.left.project(&c), phys.right.project(&right_from_left.transform_point(&c.into()).coords)) else { continue };
+            let (Some(pl), Some(pr)) = (
+                phys.left.project(&c),
+                phys.right.project(&right_from_left.transform_point(&c.into()).coords),
+            ) else {
+                continue;
+            };
             if !inside(&pl) || !inside(&pr) {
                 continue;
             }
             tested += 1;
-            if local(&with.left, &without.left, pl) > 2.0 && local(&with.right, &without.right, pr) > 2.0 {
+            if local(&with.left, &without.left, pl) > 2.0
+                && local(&with.right, &without.right, pr) > 2.0
+            {
                 passed += 1;
             }
         }
-        assert!(tested >= 5 && passed as f64 >= 0.8 * tested as f64, "{passed}/{tested} bubbles seen in both views");
+        assert!(
+            tested >= 5 && passed as f64 >= 0.8 * tested as f64,
+            "{passed}/{tested} bubbles seen in both views"
+        );
         // Ground truth ignores bubbles.
         assert_eq!(with.disparity.unwrap().as_raw(), without.disparity.unwrap().as_raw());
     }
@@ -1808,11 +2217,21 @@ mod tests {
         let at_z = |z: f64| ray.at((z - ray.origin.z) / ray.dir.z);
         let bubble_c = at_z(z_board - 0.15);
         let board_p = at_z(z_board);
-        s.extra_bubbles = vec![Bubble { centre_m: bubble_c.into(), radius_m: 4e-3, velocity_m_s: [0.0; 3], near: false }];
+        s.extra_bubbles = vec![Bubble {
+            centre_m: bubble_c.into(),
+            radius_m: 4e-3,
+            velocity_m_s: [0.0; 3],
+            near: false,
+        }];
         let with = render_scene(&rig(), &s).unwrap();
-        let to_right = |p: &Vector3<f64>| phys.right.project(&right_from_left.transform_point(&(*p).into()).coords).unwrap();
+        let to_right = |p: &Vector3<f64>| {
+            phys.right.project(&right_from_left.transform_point(&(*p).into()).coords).unwrap()
+        };
         let (pr, qr) = (to_right(&bubble_c), to_right(&board_p));
-        assert!((pr - qr).norm() > 6.0 && pr.x < qr.x, "bubble at {pr:?}, board point at {qr:?} in the right view");
+        assert!(
+            (pr - qr).norm() > 6.0 && pr.x < qr.x,
+            "bubble at {pr:?}, board point at {qr:?} in the right view"
+        );
         let diff = |a: &RgbImage, b: &RgbImage, p: Vector2<f64>| {
             let (cx, cy) = (p.x.round() as u32, p.y.round() as u32);
             let mut acc = 0.0;
@@ -1824,10 +2243,21 @@ mod tests {
             }
             acc
         };
-        let alpha = |img: &GrayImage, p: Vector2<f64>| img.get_pixel(p.x.round() as u32, p.y.round() as u32).0[0];
-        assert!(alpha(&with.bubble_alpha, pl) >= 128 && diff(&with.left, &base.left, pl) > 4.0, "left view: the bubble hides the board pixel");
-        assert!(alpha(&with.bubble_alpha_right, pr) >= 128 && diff(&with.right, &base.right, pr) > 4.0, "right view: the bubble at its own projection");
-        assert!(alpha(&with.bubble_alpha_right, qr) == 0 && diff(&with.right, &base.right, qr) < 2.0, "right view: the board point behind the bubble stays visible");
+        let alpha = |img: &GrayImage, p: Vector2<f64>| {
+            img.get_pixel(p.x.round() as u32, p.y.round() as u32).0[0]
+        };
+        assert!(
+            alpha(&with.bubble_alpha, pl) >= 128 && diff(&with.left, &base.left, pl) > 4.0,
+            "left view: the bubble hides the board pixel"
+        );
+        assert!(
+            alpha(&with.bubble_alpha_right, pr) >= 128 && diff(&with.right, &base.right, pr) > 4.0,
+            "right view: the bubble at its own projection"
+        );
+        assert!(
+            alpha(&with.bubble_alpha_right, qr) == 0 && diff(&with.right, &base.right, qr) < 2.0,
+            "right view: the board point behind the bubble stays visible"
+        );
         // Ground truth ignores bubbles.
         assert_eq!(with.disparity.unwrap().as_raw(), base.disparity.unwrap().as_raw());
     }
@@ -1837,9 +2267,13 @@ mod tests {
         // Property: far bubbles (near the target) of radius >= 1.2 mm (about 1 px) change pixels
         // at their exact projections in both views of a 320x240 render (max |diff| of green over
         // 3x3 > 4 grey levels for >= 60 % of them).
-        let s = SceneSpec { supersample: 2, ..spec(SceneKind::Board, PatternKind::None, BubblePreset::LittleFar, (320, 240)) };
+        let s = SceneSpec {
+            supersample: 2,
+            ..spec(SceneKind::Board, PatternKind::None, BubblePreset::LittleFar, (320, 240))
+        };
         let with = render_scene(&rig(), &s).unwrap();
-        let without = render_scene(&rig(), &SceneSpec { bubbles: BubblePreset::None, ..s.clone() }).unwrap();
+        let without =
+            render_scene(&rig(), &SceneSpec { bubbles: BubblePreset::None, ..s.clone() }).unwrap();
         let phys = with.rig.physical.unwrap();
         let right_from_left = phys.left_from_right.inverse();
         let peak = |a: &RgbImage, b: &RgbImage, p: Vector2<f64>| {
@@ -1855,13 +2289,20 @@ mod tests {
         let (mut tested, mut passed) = (0, 0);
         for b in &with.bubbles {
             let c = Vector3::from(b.centre_m);
-            let (Some(pl), Some(pr)) = (phys.left.project(&c), phys.right.project(&right_from_left.transform_point(&c.into()).coords)) else { continue };
+            let (Some(pl), Some(pr)) = (
+                phys.left.project(&c),
+                phys.right.project(&right_from_left.transform_point(&c.into()).coords),
+            ) else {
+                continue;
+            };
             let ok = |p: &Vector2<f64>| p.x > 3.0 && p.y > 3.0 && p.x < 316.0 && p.y < 236.0;
             if !ok(&pl) || !ok(&pr) || b.radius_m < 1.2e-3 {
                 continue;
             }
             tested += 1;
-            if peak(&with.left, &without.left, pl) > 4.0 && peak(&with.right, &without.right, pr) > 4.0 {
+            if peak(&with.left, &without.left, pl) > 4.0
+                && peak(&with.right, &without.right, pr) > 4.0
+            {
                 passed += 1;
             }
         }
@@ -1875,13 +2316,23 @@ mod tests {
         let dir = tmpdir("mesh");
         std::fs::create_dir_all(&dir).unwrap();
         let obj = dir.join("cube.obj");
-        std::fs::write(&obj, "v -1 -1 -1\nv 1 -1 -1\nv 1 1 -1\nv -1 1 -1\nv -1 -1 1\nv 1 -1 1\nv 1 1 1\nv -1 1 1\n\
-            f 1 2 3 4\nf 5 8 7 6\nf 1 5 6 2\nf 2 6 7 3\nf 3 7 8 4\nf 4 8 5 1\n").unwrap();
+        std::fs::write(
+            &obj,
+            "v -1 -1 -1\nv 1 -1 -1\nv 1 1 -1\nv -1 1 -1\nv -1 -1 1\nv 1 -1 1\nv 1 1 1\nv -1 1 1\n\
+            f 1 2 3 4\nf 5 8 7 6\nf 1 5 6 2\nf 2 6 7 3\nf 3 7 8 4\nf 4 8 5 1\n",
+        )
+        .unwrap();
         for kind in [SceneKind::Fish, SceneKind::Head, SceneKind::Seabed, SceneKind::Mesh(obj)] {
             let mut s = spec(kind.clone(), PatternKind::Wave, BubblePreset::None, (96, 80));
             s.rectify = false;
             let r = render_scene(&rig(), &s).unwrap();
-            let on: Vec<f32> = r.mask.pixels().zip(r.depth.pixels()).filter(|(m, _)| m.0[0] == 255).map(|(_, d)| d.0[0]).collect();
+            let on: Vec<f32> = r
+                .mask
+                .pixels()
+                .zip(r.depth.pixels())
+                .filter(|(m, _)| m.0[0] == 255)
+                .map(|(_, d)| d.0[0])
+                .collect();
             let frac = on.len() as f64 / (96.0 * 80.0);
             if kind == SceneKind::Seabed {
                 assert!(frac > 0.9, "seabed covers {frac}");
@@ -1902,7 +2353,11 @@ mod tests {
         let dir = tmpdir("tex");
         std::fs::create_dir_all(&dir).unwrap();
         let tex = dir.join("tex.png");
-        RgbImage::from_fn(64, 64, |x, _| if x < 32 { image::Rgb([250, 20, 20]) } else { image::Rgb([20, 20, 250]) }).save(&tex).unwrap();
+        RgbImage::from_fn(64, 64, |x, _| {
+            if x < 32 { image::Rgb([250, 20, 20]) } else { image::Rgb([20, 20, 250]) }
+        })
+        .save(&tex)
+        .unwrap();
         let mut s = spec(SceneKind::Board, PatternKind::None, BubblePreset::None, (96, 80));
         s.texture = Some(tex);
         s.rectify = false;
@@ -1931,7 +2386,9 @@ mod tests {
         // Property: each bad input fails with an error naming the input and the accepted values.
         let e = SceneKind::parse("cube").unwrap_err().to_string();
         assert!(e.contains("scene") && e.contains("mesh:PATH"), "{e}");
-        assert!(PatternKind::parse("stripes").unwrap_err().to_string().contains("wave, dots or none"));
+        assert!(
+            PatternKind::parse("stripes").unwrap_err().to_string().contains("wave, dots or none")
+        );
         assert!(BubblePreset::parse("lots").unwrap_err().to_string().contains("much-near"));
         assert!(parse_size("640").unwrap_err().to_string().contains("WIDTHxHEIGHT"));
         assert_eq!(parse_size("640x480").unwrap(), (640, 480));
@@ -1945,8 +2402,14 @@ mod tests {
         let mut bare = rig();
         bare.physical = None;
         assert!(render_scene(&bare, &s).unwrap_err().to_string().contains("physical"));
-        let missing = SceneSpec { scene: SceneKind::Mesh("/nonexistent/fish.ply".into()), ..s.clone() };
-        assert!(render_scene(&rig(), &missing).unwrap_err().to_string().contains("/nonexistent/fish.ply"));
+        let missing =
+            SceneSpec { scene: SceneKind::Mesh("/nonexistent/fish.ply".into()), ..s.clone() };
+        assert!(
+            render_scene(&rig(), &missing)
+                .unwrap_err()
+                .to_string()
+                .contains("/nonexistent/fish.ply")
+        );
         let wrong = SceneSpec { scene: SceneKind::Mesh("model.stl".into()), ..s };
         assert!(render_scene(&rig(), &wrong).unwrap_err().to_string().contains(".obj or .ply"));
     }

@@ -34,7 +34,9 @@
 //! The render's disparity (rectified left frame), masks, mesh (left camera frame) and the fish's
 //! pose ([`SequenceFrame::left_from_fish`]) and wave phase.
 
-use crate::scene::{BubblePreset, ObjectOverride, SceneKind, SceneRender, SceneSpec, render_scene_with};
+use crate::scene::{
+    BubblePreset, ObjectOverride, SceneKind, SceneRender, SceneSpec, render_scene_with,
+};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use uw_core::error::{Error, Result, ensure_finite, ensure_positive};
 use uw_core::mesh::TriMesh;
@@ -105,11 +107,20 @@ impl SequenceSpec {
     /// Checks every field; errors name it.
     pub fn validate(&self) -> Result<()> {
         if self.scene.scene != SceneKind::Fish {
-            return Err(Error::invalid("scene", format!("sequences swim a fish; got {:?} (use --scene fish)", self.scene.scene.name())));
+            return Err(Error::invalid(
+                "scene",
+                format!(
+                    "sequences swim a fish; got {:?} (use --scene fish)",
+                    self.scene.scene.name()
+                ),
+            ));
         }
         self.scene.validate()?;
         if !(1..=100_000).contains(&self.frames) {
-            return Err(Error::invalid("frames", format!("must be within 1..=100000, got {}", self.frames)));
+            return Err(Error::invalid(
+                "frames",
+                format!("must be within 1..=100000, got {}", self.frames),
+            ));
         }
         ensure_positive("fps", self.fps)?;
         if self.fps > 1000.0 {
@@ -134,14 +145,24 @@ impl SequenceSpec {
         if self.jitter_s * 3.0 >= 0.5 / self.fps {
             return Err(Error::invalid(
                 "jitter_s",
-                format!("{} s: three jitters must stay below half a frame period ({:.4} s) or frames change order", self.jitter_s, 0.5 / self.fps),
+                format!(
+                    "{} s: three jitters must stay below half a frame period ({:.4} s) or frames change order",
+                    self.jitter_s,
+                    0.5 / self.fps
+                ),
             ));
         }
         if !(0.0..=0.5).contains(&self.drop_probability) {
-            return Err(Error::invalid("drop_probability", format!("must be within 0..0.5, got {}", self.drop_probability)));
+            return Err(Error::invalid(
+                "drop_probability",
+                format!("must be within 0..0.5, got {}", self.drop_probability),
+            ));
         }
         if self.scene.depth_m - self.loop_m[2] < 0.2 {
-            return Err(Error::invalid("loop_m.z", "the loop comes nearer than 0.2 m to the cameras"));
+            return Err(Error::invalid(
+                "loop_m.z",
+                "the loop comes nearer than 0.2 m to the cameras",
+            ));
         }
         Ok(())
     }
@@ -155,9 +176,16 @@ impl SequenceSpec {
     pub fn left_from_fish(&self, t: f64, baseline_m: f64) -> Isometry3<f64> {
         let w = std::f64::consts::TAU / self.loop_s;
         let [ax, ay, az] = self.loop_m;
-        let c = Vector3::new(baseline_m / 2.0 + ax * (w * t).sin(), ay * (2.0 * w * t).sin(), self.scene.depth_m + az * (w * t).cos());
+        let c = Vector3::new(
+            baseline_m / 2.0 + ax * (w * t).sin(),
+            ay * (2.0 * w * t).sin(),
+            self.scene.depth_m + az * (w * t).cos(),
+        );
         let yaw = (self.yaw_deg.0 + self.yaw_deg.1 * (w * t).cos()).to_radians();
-        Isometry3::from_parts(Translation3::from(c), UnitQuaternion::from_axis_angle(&Vector3::y_axis(), yaw))
+        Isometry3::from_parts(
+            Translation3::from(c),
+            UnitQuaternion::from_axis_angle(&Vector3::y_axis(), yaw),
+        )
     }
 
     /// The fish mesh (its own frame) bent by the body wave at time `t`.
@@ -167,7 +195,10 @@ impl SequenceSpec {
         for p in &mut m.positions {
             // Nose at x = +L/2, tail fork at about x = -L/2 - 0.07.
             let s = ((FISH_LENGTH_M / 2.0 - p.x) / FISH_LENGTH_M).max(0.0);
-            p.z += self.tail_amplitude_m * s * s * (tau * (s / self.wavelength - self.beat_hz * t)).sin();
+            p.z += self.tail_amplitude_m
+                * s
+                * s
+                * (tau * (s / self.wavelength - self.beat_hz * t)).sin();
         }
         m
     }
@@ -180,13 +211,18 @@ impl SequenceSpec {
             .map(|i| {
                 // Integer nanoseconds: an epoch stamp (~1.8e18 ns) in f64 is only good to 256 ns.
                 let nominal = self.start_ns + (i as f64 * period_ns).round() as u64;
-                let mut err = || (rng.normal() * self.jitter_s).clamp(-3.0 * self.jitter_s, 3.0 * self.jitter_s) * 1e9;
+                let mut err = || {
+                    (rng.normal() * self.jitter_s).clamp(-3.0 * self.jitter_s, 3.0 * self.jitter_s)
+                        * 1e9
+                };
                 let (el, er) = (err(), err());
                 let drop = rng.uniform() < self.drop_probability;
                 let right_drops = rng.uniform() < 0.5;
                 FrameStamps {
-                    left_ns: (!drop || right_drops).then_some(nominal.saturating_add_signed(el.round() as i64)),
-                    right_ns: (!drop || !right_drops).then_some(nominal.saturating_add_signed(er.round() as i64)),
+                    left_ns: (!drop || right_drops)
+                        .then_some(nominal.saturating_add_signed(el.round() as i64)),
+                    right_ns: (!drop || !right_drops)
+                        .then_some(nominal.saturating_add_signed(er.round() as i64)),
                 }
             })
             .collect()
@@ -215,14 +251,20 @@ impl SequenceSpec {
                 let radius = (1.4e-3 * (0.4 * rng.normal()).exp()).clamp(0.4e-3, 5e-3);
                 // Rise (towards -y), wrapping within [-half, half].
                 let y = (y0 + half - speed * t).rem_euclid(2.0 * half) - half;
-                crate::scene::Bubble { centre_m: [x, y, z], radius_m: radius, velocity_m_s: [0.0, -speed, 0.0], near }
+                crate::scene::Bubble {
+                    centre_m: [x, y, z],
+                    radius_m: radius,
+                    velocity_m_s: [0.0, -speed, 0.0],
+                    near,
+                }
             })
             .collect()
     }
 
     /// Renders frame `i` (both views at its nominal time) with its ground truth.
     pub fn render_frame(&self, rig: &Rig, i: usize) -> Result<SequenceFrame> {
-        let baseline = rig.physical.as_ref().map_or(0.1, |p| p.left_from_right.translation.vector.norm());
+        let baseline =
+            rig.physical.as_ref().map_or(0.1, |p| p.left_from_right.translation.vector.norm());
         let t = self.time_s(i);
         let left_from_fish = self.left_from_fish(t, baseline);
         let object = ObjectOverride {
@@ -235,7 +277,13 @@ impl SequenceSpec {
         spec.calib_depth_m = Some(spec.calib_depth_m.unwrap_or(spec.depth_m));
         let render = render_scene_with(rig, &spec, Some(&object))?;
         let phase = self.beat_hz * t;
-        Ok(SequenceFrame { index: i, time_s: t, left_from_fish, wave_phase: phase - phase.floor(), render })
+        Ok(SequenceFrame {
+            index: i,
+            time_s: t,
+            left_from_fish,
+            wave_phase: phase - phase.floor(),
+            render,
+        })
     }
 }
 
@@ -290,7 +338,12 @@ mod tests {
         assert!((a.translation.vector - b.translation.vector).norm() > 5e-3);
         let (m0, m1) = (s.fish_at(0.0), s.fish_at(0.125));
         let moved = |pick: &dyn Fn(f64) -> bool| {
-            m0.positions.iter().zip(&m1.positions).filter(|(p, _)| pick(p.x)).map(|(p, q)| (p - q).norm()).fold(0.0, f64::max)
+            m0.positions
+                .iter()
+                .zip(&m1.positions)
+                .filter(|(p, _)| pick(p.x))
+                .map(|(p, q)| (p - q).norm())
+                .fold(0.0, f64::max)
         };
         let (tail, head) = (moved(&|x| x < -0.12), moved(&|x| x > 0.12));
         assert!(tail > 0.01 && tail > 5.0 * head, "tail {tail} head {head}");
@@ -304,7 +357,10 @@ mod tests {
             drops += (f.left_ns.is_none() || f.right_ns.is_none()) as usize;
             for (st, last) in [(f.left_ns, &mut last_l), (f.right_ns, &mut last_r)] {
                 if let Some(v) = st {
-                    assert!(((v as i64 - nominal) as f64).abs() <= 3.0 * s.jitter_s * 1e9 + 1.0, "frame {i}: {v} vs {nominal}");
+                    assert!(
+                        ((v as i64 - nominal) as f64).abs() <= 3.0 * s.jitter_s * 1e9 + 1.0,
+                        "frame {i}: {v} vs {nominal}"
+                    );
                     assert!(v > *last);
                     *last = v;
                 }
@@ -325,8 +381,17 @@ mod tests {
         let f = s.render_frame(&rig, 2).unwrap();
         let on = f.render.mask.pixels().filter(|p| p.0[0] > 0).count() as f64 / (96.0 * 72.0);
         assert!(on > 0.03, "mask coverage {on}");
-        let expect: Vec<_> = s.fish_at(f.time_s).positions.iter().map(|p| f.left_from_fish.transform_point(&(*p).into()).coords).collect();
-        let err = expect.iter().zip(&f.render.mesh.positions).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
+        let expect: Vec<_> = s
+            .fish_at(f.time_s)
+            .positions
+            .iter()
+            .map(|p| f.left_from_fish.transform_point(&(*p).into()).coords)
+            .collect();
+        let err = expect
+            .iter()
+            .zip(&f.render.mesh.positions)
+            .map(|(a, b)| (a - b).norm())
+            .fold(0.0, f64::max);
         assert!(err < 1e-12, "truth mesh off by {err} m");
         let g = s.render_frame(&rig, 2).unwrap();
         assert_eq!(f.render.left, g.render.left);

@@ -40,7 +40,9 @@ impl Checkerboard {
 
     /// Parses `"9x6"` (inner corners, cols x rows).
     pub fn parse_size(s: &str) -> Result<(u32, u32)> {
-        let bad = || Error::invalid("board", format!("{s:?} is not COLSxROWS inner corners, e.g. \"9x6\""));
+        let bad = || {
+            Error::invalid("board", format!("{s:?} is not COLSxROWS inner corners, e.g. \"9x6\""))
+        };
         let (a, b) = s.split_once(['x', 'X']).ok_or_else(bad)?;
         let cols: u32 = a.trim().parse().map_err(|_| bad())?;
         let rows: u32 = b.trim().parse().map_err(|_| bad())?;
@@ -58,11 +60,17 @@ impl Checkerboard {
         ensure_positive("board.square_m", self.square_m)?;
         crate::error::ensure_finite("board.margin_m", self.margin_m)?;
         if self.margin_m < 0.0 {
-            return Err(Error::invalid("board.margin_m", format!("must be >= 0, got {}", self.margin_m)));
+            return Err(Error::invalid(
+                "board.margin_m",
+                format!("must be >= 0, got {}", self.margin_m),
+            ));
         }
         for (name, v) in [("board.black", self.black), ("board.white", self.white)] {
             if !(0.0..=1.0).contains(&v) {
-                return Err(Error::invalid(name, format!("reflectance must be within 0..=1, got {v}")));
+                return Err(Error::invalid(
+                    name,
+                    format!("reflectance must be within 0..=1, got {v}"),
+                ));
             }
         }
         Ok(())
@@ -109,7 +117,11 @@ impl Checkerboard {
         let i = (x / s).floor() + 1.0;
         let j = (y / s).floor() + 1.0;
         let in_squares = i >= 0.0 && j >= 0.0 && i <= self.cols as f64 && j <= self.rows as f64;
-        if in_squares && (i as i64 + j as i64) % 2 == 0 { Some(self.black) } else { Some(self.white) }
+        if in_squares && (i as i64 + j as i64) % 2 == 0 {
+            Some(self.black)
+        } else {
+            Some(self.white)
+        }
     }
 }
 
@@ -144,6 +156,8 @@ mod tests {
         assert_eq!(Checkerboard::parse_size("9x6").unwrap(), (9, 6));
         assert!(Checkerboard::parse_size("9by6").unwrap_err().to_string().contains("COLSxROWS"));
         assert!(Checkerboard::new(1, 6, 0.02).validate().is_err());
-        assert!(Checkerboard::new(9, 6, -0.02).validate().unwrap_err().to_string().contains("square_m"));
+        assert!(
+            Checkerboard::new(9, 6, -0.02).validate().unwrap_err().to_string().contains("square_m")
+        );
     }
 }

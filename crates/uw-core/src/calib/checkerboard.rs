@@ -204,7 +204,9 @@ pub fn detect_checkerboard(
     // A σ above half the smaller side only flattens the image, and would make the blur kernel
     // (6σ + 1 taps) as large as the caller asked.
     let max_scale = 0.5 * w.min(h) as f64;
-    if opts.scales.is_empty() || opts.scales.iter().any(|s| !(s.is_finite() && *s > 0.0 && *s <= max_scale)) {
+    if opts.scales.is_empty()
+        || opts.scales.iter().any(|s| !(s.is_finite() && *s > 0.0 && *s <= max_scale))
+    {
         return Err(DetectFailure::InvalidInput(format!(
             "DetectOptions::scales must be positive numbers up to {max_scale} (half the image's smaller \
              side), got {:?}",
@@ -768,7 +770,9 @@ fn choose_order(
         pos(i, j)
     };
     let nearest_top_left = |opts: &[Order]| {
-        opts.iter().min_by(|a, b| first(a).norm_squared().total_cmp(&first(b).norm_squared())).copied()
+        opts.iter()
+            .min_by(|a, b| first(a).norm_squared().total_cmp(&first(b).norm_squared()))
+            .copied()
     };
     if (cols + rows) % 2 == 1 {
         for o in &options {
@@ -1083,7 +1087,9 @@ mod tests {
         for pattern in [(3, 2), (3, 3)] {
             let line = |i: usize, j: usize| Vector2::new((i + 3 * j) as f64, (i + 3 * j) as f64);
             assert!(choose_order(&img, pattern, pattern, &line).is_none());
-            let bent = |i: usize, j: usize| if (i, j) == (0, 0) { Vector2::new(1.0, 0.0) } else { line(i, j) };
+            let bent = |i: usize, j: usize| {
+                if (i, j) == (0, 0) { Vector2::new(1.0, 0.0) } else { line(i, j) }
+            };
             assert!(choose_order(&img, pattern, pattern, &bent).is_some());
         }
     }

@@ -113,7 +113,10 @@ pub fn image_pairs(dir: &Path) -> Result<BTreeMap<String, ImagePair>> {
         }
     }
     if pairs.is_empty() {
-        return Err(Error::Format { path: dir.into(), reason: "no left_*.png / right_*.png images found".into() });
+        return Err(Error::Format {
+            path: dir.into(),
+            reason: "no left_*.png / right_*.png images found".into(),
+        });
     }
     Ok(pairs)
 }
@@ -121,22 +124,38 @@ pub fn image_pairs(dir: &Path) -> Result<BTreeMap<String, ImagePair>> {
 /// Reads every pair of `dir` ([`image_pairs`], PNG under default [`PngLimits`], converted to
 /// grey) and calibrates it with [`calibrate_stereo_images`]. A view missing one of its files is
 /// rejected with `no left_<id>.png`; a file that cannot be read is an error naming it.
-pub fn calibrate_stereo_folder(dir: &Path, board: &Checkerboard, opts: &StereoOptions) -> Result<ImageCalibration> {
+pub fn calibrate_stereo_folder(
+    dir: &Path,
+    board: &Checkerboard,
+    opts: &StereoOptions,
+) -> Result<ImageCalibration> {
     board.validate()?;
     let pairs = image_pairs(dir)?;
     if !pairs.values().any(|p| p.0.is_some()) || !pairs.values().any(|p| p.1.is_some()) {
-        return Err(Error::Format { path: dir.into(), reason: "need both left_*.png and right_*.png images".into() });
+        return Err(Error::Format {
+            path: dir.into(),
+            reason: "need both left_*.png and right_*.png images".into(),
+        });
     }
     let limits = PngLimits::default();
     let read = |camera: &str, id: &str, path: &Option<PathBuf>| -> Result<ViewImage> {
         Ok(match path {
-            Some(p) => ViewImage { name: p.display().to_string(), image: Some(read_png(p, &limits)?.into_luma8()) },
+            Some(p) => ViewImage {
+                name: p.display().to_string(),
+                image: Some(read_png(p, &limits)?.into_luma8()),
+            },
             None => ViewImage { name: format!("{camera}_{id}.png"), image: None },
         })
     };
     let views = pairs
         .iter()
-        .map(|(id, (l, r))| Ok(StereoViewImages { id: id.clone(), left: read("left", id, l)?, right: read("right", id, r)? }))
+        .map(|(id, (l, r))| {
+            Ok(StereoViewImages {
+                id: id.clone(),
+                left: read("left", id, l)?,
+                right: read("right", id, r)?,
+            })
+        })
         .collect::<Result<Vec<_>>>()?;
     calibrate_stereo_images(&views, board, opts)
 }
@@ -149,10 +168,17 @@ pub fn calibrate_stereo_folder(dir: &Path, board: &Checkerboard, opts: &StereoOp
 /// size (the two cameras may differ). Errors: no views, a camera without any image, a size
 /// mismatch (naming the image), fewer than 3 detections for a camera (listing the rejected
 /// views), or a failed fit.
-pub fn calibrate_stereo_images(views: &[StereoViewImages], board: &Checkerboard, opts: &StereoOptions) -> Result<ImageCalibration> {
+pub fn calibrate_stereo_images(
+    views: &[StereoViewImages],
+    board: &Checkerboard,
+    opts: &StereoOptions,
+) -> Result<ImageCalibration> {
     board.validate()?;
     if views.is_empty() {
-        return Err(Error::invalid("views", "no images given; pass at least 3 stereo pairs (10-20 advised)"));
+        return Err(Error::invalid(
+            "views",
+            "no images given; pass at least 3 stereo pairs (10-20 advised)",
+        ));
     }
     let (cols, rows) = (board.cols as usize, board.rows as usize);
     let object_points = board.corners();
@@ -161,9 +187,15 @@ pub fn calibrate_stereo_images(views: &[StereoViewImages], board: &Checkerboard,
     let mut obs: [Vec<ViewObservations>; 2] = [Vec::new(), Vec::new()];
     let mut sizes: [Option<(u32, u32)>; 2] = [None, None];
     for (vi, v) in views.iter().enumerate() {
-        for (ci, (camera, img)) in [("left", &v.left), ("right", &v.right)].into_iter().enumerate() {
+        for (ci, (camera, img)) in [("left", &v.left), ("right", &v.right)].into_iter().enumerate()
+        {
             let Some(image) = &img.image else {
-                rejected.push(RejectedView { view: vi, id: v.id.clone(), camera, reason: format!("no {}", img.name) });
+                rejected.push(RejectedView {
+                    view: vi,
+                    id: v.id.clone(),
+                    camera,
+                    reason: format!("no {}", img.name),
+                });
                 continue;
             };
             let size = image.dimensions();
@@ -183,14 +215,25 @@ pub fn calibrate_stereo_images(views: &[StereoViewImages], board: &Checkerboard,
                     object_points: object_points.clone(),
                     image_points: c.points.iter().map(|p| Vector2::new(p.x, p.y)).collect(),
                 }),
-                Err(reason) => rejected.push(RejectedView { view: vi, id: v.id.clone(), camera, reason: reason.to_string() }),
+                Err(reason) => rejected.push(RejectedView {
+                    view: vi,
+                    id: v.id.clone(),
+                    camera,
+                    reason: reason.to_string(),
+                }),
             }
         }
     }
     let [left_obs, right_obs] = obs;
     let (Some(left_size), Some(right_size)) = (sizes[0], sizes[1]) else {
         let camera = if sizes[0].is_none() { "left" } else { "right" };
-        return Err(Error::invalid("views", format!("no {camera} image in any of the {} views; need both left and right images", views.len())));
+        return Err(Error::invalid(
+            "views",
+            format!(
+                "no {camera} image in any of the {} views; need both left and right images",
+                views.len()
+            ),
+        ));
     };
     for (camera, o) in [("left", &left_obs), ("right", &right_obs)] {
         if o.len() < 3 {
@@ -215,12 +258,29 @@ pub fn calibrate_stereo_images(views: &[StereoViewImages], board: &Checkerboard,
             let id = views[o.view].id.clone();
             let is_dropped = dropped.contains(&o.view);
             if is_dropped {
-                rejected.push(RejectedView { view: o.view, id: id.clone(), camera, reason: format!("outlier: {}", o.reason) });
+                rejected.push(RejectedView {
+                    view: o.view,
+                    id: id.clone(),
+                    camera,
+                    reason: format!("outlier: {}", o.reason),
+                });
             }
-            outliers.push(ReportedOutlier { view: o.view, id, camera, rms_px: o.rms_px, reason: o.reason.clone(), dropped: is_dropped });
+            outliers.push(ReportedOutlier {
+                view: o.view,
+                id,
+                camera,
+                rms_px: o.rms_px,
+                reason: o.reason.clone(),
+                dropped: is_dropped,
+            });
         }
     }
-    Ok(ImageCalibration { result, view_ids: views.iter().map(|v| v.id.clone()).collect(), rejected, outliers })
+    Ok(ImageCalibration {
+        result,
+        view_ids: views.iter().map(|v| v.id.clone()).collect(),
+        rejected,
+        outliers,
+    })
 }
 
 #[cfg(test)]
@@ -228,7 +288,10 @@ mod tests {
     use super::*;
 
     fn blank(name: &str, w: u32, h: u32) -> ViewImage {
-        ViewImage { name: name.into(), image: Some(GrayImage::from_pixel(w, h, image::Luma([120]))) }
+        ViewImage {
+            name: name.into(),
+            image: Some(GrayImage::from_pixel(w, h, image::Luma([120]))),
+        }
     }
 
     #[test]
@@ -239,12 +302,25 @@ mod tests {
             .map(|i| StereoViewImages {
                 id: format!("{i:03}"),
                 left: blank(&format!("left_{i:03}.png"), 64, 48),
-                right: if i == 1 { ViewImage { name: "right_001.png".into(), image: None } } else { blank("right_000.png", 64, 48) },
+                right: if i == 1 {
+                    ViewImage { name: "right_001.png".into(), image: None }
+                } else {
+                    blank("right_000.png", 64, 48)
+                },
             })
             .collect();
-        let err = calibrate_stereo_images(&views, &Checkerboard::new(9, 6, 0.025), &StereoOptions::default()).unwrap_err().to_string();
+        let err = calibrate_stereo_images(
+            &views,
+            &Checkerboard::new(9, 6, 0.025),
+            &StereoOptions::default(),
+        )
+        .unwrap_err()
+        .to_string();
         assert!(err.contains("only 0 left image(s) with a complete 9x6 board"), "{err}");
-        assert!(err.contains(r#""view":"001","camera":"right","reason":"no right_001.png""#), "{err}");
+        assert!(
+            err.contains(r#""view":"001","camera":"right","reason":"no right_001.png""#),
+            "{err}"
+        );
         assert!(err.contains(r#""view":"000","camera":"left""#), "{err}");
     }
 
@@ -252,12 +328,29 @@ mod tests {
     fn size_mismatch_within_a_camera_names_the_image() {
         // Property: two left images of different sizes fail with a mismatch naming the second.
         let views = vec![
-            StereoViewImages { id: "0".into(), left: blank("left image 0", 64, 48), right: blank("right image 0", 64, 48) },
-            StereoViewImages { id: "1".into(), left: blank("left image 1", 60, 48), right: blank("right image 1", 64, 48) },
+            StereoViewImages {
+                id: "0".into(),
+                left: blank("left image 0", 64, 48),
+                right: blank("right image 0", 64, 48),
+            },
+            StereoViewImages {
+                id: "1".into(),
+                left: blank("left image 1", 60, 48),
+                right: blank("right image 1", 64, 48),
+            },
         ];
-        let err = calibrate_stereo_images(&views, &Checkerboard::new(9, 6, 0.025), &StereoOptions::default()).unwrap_err();
+        let err = calibrate_stereo_images(
+            &views,
+            &Checkerboard::new(9, 6, 0.025),
+            &StereoOptions::default(),
+        )
+        .unwrap_err();
         assert!(matches!(err, Error::Mismatch(_)), "{err}");
-        assert!(err.to_string().contains("left image 1: image is 60x48 but the other left images are 64x48"), "{err}");
+        assert!(
+            err.to_string()
+                .contains("left image 1: image is 60x48 but the other left images are 64x48"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -266,10 +359,14 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("uw-calib-folder-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let board = Checkerboard::new(9, 6, 0.025);
-        let err = calibrate_stereo_folder(&dir, &board, &StereoOptions::default()).unwrap_err().to_string();
+        let err = calibrate_stereo_folder(&dir, &board, &StereoOptions::default())
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("no left_*.png / right_*.png images found"), "{err}");
         GrayImage::new(8, 8).save(dir.join("left_000.png")).unwrap();
-        let err = calibrate_stereo_folder(&dir, &board, &StereoOptions::default()).unwrap_err().to_string();
+        let err = calibrate_stereo_folder(&dir, &board, &StereoOptions::default())
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("need both left_*.png and right_*.png images"), "{err}");
         std::fs::remove_dir_all(&dir).ok();
     }

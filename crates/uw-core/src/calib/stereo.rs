@@ -8,9 +8,10 @@
 //! of the board centre's distance along the left optical axis.
 
 use super::zhang::{
-    CalibrationOptions, MonoCalibration, NUM_INTRINSICS, OutlierView, ViewObservations, calibrate_camera,
-    camera_from_intrinsics, find_outliers, intrinsics_vector, isometry_from_params, isometry_to_params, lm_options,
-    per_view_errors, project_with_jacobian, rms_of, rotate_with_jacobian, rotation,
+    CalibrationOptions, MonoCalibration, NUM_INTRINSICS, OutlierView, ViewObservations,
+    calibrate_camera, camera_from_intrinsics, find_outliers, intrinsics_vector,
+    isometry_from_params, isometry_to_params, lm_options, per_view_errors, project_with_jacobian,
+    rms_of, rotate_with_jacobian, rotation,
 };
 use crate::camera::PinholeCamera;
 use crate::error::{Error, Result};
@@ -105,7 +106,10 @@ impl StereoProblem<'_> {
         2 * self.free.len() + 6 + 6 * v
     }
     fn counts(&self) -> Vec<usize> {
-        self.views.iter().flat_map(|v| [v.left.object_points.len(), v.right.object_points.len()]).collect()
+        self.views
+            .iter()
+            .flat_map(|v| [v.left.object_points.len(), v.right.object_points.len()])
+            .collect()
     }
 
     /// Residuals and (if `jac`) the Jacobian, in one pass so both stay in step.
@@ -203,7 +207,8 @@ pub fn robust_mean_isometry(isos: &[Isometry3<f64>]) -> Option<Isometry3<f64>> {
         d[n / 2].max(1e-9)
     };
     let dist = |a: &Isometry3<f64>, b: &Isometry3<f64>| {
-        a.rotation.angle_to(&b.rotation) + (a.translation.vector - b.translation.vector).norm() / tscale
+        a.rotation.angle_to(&b.rotation)
+            + (a.translation.vector - b.translation.vector).norm() / tscale
     };
     let medoid = (0..n)
         .min_by(|&i, &j| {
@@ -214,7 +219,8 @@ pub fn robust_mean_isometry(isos: &[Isometry3<f64>]) -> Option<Isometry3<f64>> {
         .unwrap();
     let m = isos[medoid];
     let ang: Vec<f64> = isos.iter().map(|b| m.rotation.angle_to(&b.rotation)).collect();
-    let tr: Vec<f64> = isos.iter().map(|b| (m.translation.vector - b.translation.vector).norm()).collect();
+    let tr: Vec<f64> =
+        isos.iter().map(|b| (m.translation.vector - b.translation.vector).norm()).collect();
     let median = |v: &[f64]| {
         let mut s = v.to_vec();
         s.sort_by(f64::total_cmp);
@@ -257,7 +263,10 @@ fn run_joint_fit<'a>(
         free: free.clone(),
         left_fixed: intrinsics_vector(&lm.camera),
         right_fixed: intrinsics_vector(&rm.camera),
-        num_residuals: 2 * pairs.iter().map(|(_, l, r)| l.object_points.len() + r.object_points.len()).sum::<usize>(),
+        num_residuals: 2 * pairs
+            .iter()
+            .map(|(_, l, r)| l.object_points.len() + r.object_points.len())
+            .sum::<usize>(),
     };
     let mut x0 = DVector::zeros(problem.num_params());
     for (slot, &i) in free.iter().enumerate() {
@@ -266,7 +275,8 @@ fn run_joint_fit<'a>(
     }
     x0.rows_mut(problem.rl_offset(), 6).copy_from_slice(&isometry_to_params(right_from_left0));
     for (vi, (v, _, _)) in pairs.iter().enumerate() {
-        let p = pose_of(lm, *v).ok_or_else(|| Error::Numerical(format!("view {v}: no left pose")))?;
+        let p =
+            pose_of(lm, *v).ok_or_else(|| Error::Numerical(format!("view {v}: no left pose")))?;
         x0.rows_mut(problem.view_offset(vi), 6).copy_from_slice(&isometry_to_params(&p));
     }
     let report = levenberg_marquardt(&problem, x0, &lm_options(opts.mono.max_iterations));
@@ -328,7 +338,8 @@ pub fn calibrate_stereo(
         (views, rms_of(&r))
     };
 
-    let (mut x, mut problem, mut converged) = run_joint_fit(&pairs, &lm, &rm, &right_from_left0, opts)?;
+    let (mut x, mut problem, mut converged) =
+        run_joint_fit(&pairs, &lm, &rm, &right_from_left0, opts)?;
     let (mut views, mut rms) = summarise(&x, &problem, &pairs);
     let outliers = find_outliers(
         &views.iter().map(|v| (v.view, v.rms_px)).collect::<Vec<_>>(),
@@ -336,7 +347,8 @@ pub fn calibrate_stereo(
         opts.mono.outlier_min_rms_px,
     );
     let mut dropped_views = Vec::new();
-    let kept: Vec<_> = pairs.iter().filter(|(v, _, _)| !outliers.iter().any(|o| o.view == *v)).cloned().collect();
+    let kept: Vec<_> =
+        pairs.iter().filter(|(v, _, _)| !outliers.iter().any(|o| o.view == *v)).cloned().collect();
     if opts.mono.drop_outliers && !outliers.is_empty() && !kept.is_empty() {
         dropped_views = outliers.iter().map(|o| o.view).collect();
         (x, problem, converged) = run_joint_fit(&kept, &lm, &rm, &right_from_left0, opts)?;
@@ -346,7 +358,9 @@ pub fn calibrate_stereo(
     let left_cam: PinholeCamera = camera_from_intrinsics(left_size.0, left_size.1, &kl);
     let right_cam: PinholeCamera = camera_from_intrinsics(right_size.0, right_size.1, &kr);
     left_cam.validate("left").map_err(|e| Error::Numerical(format!("stereo fit diverged: {e}")))?;
-    right_cam.validate("right").map_err(|e| Error::Numerical(format!("stereo fit diverged: {e}")))?;
+    right_cam
+        .validate("right")
+        .map_err(|e| Error::Numerical(format!("stereo fit diverged: {e}")))?;
     let o = problem.rl_offset();
     let right_from_left = isometry_from_params(&x.as_slice()[o..o + 6]);
     let depth_m = median_board_depth(&views, &problem);
@@ -412,18 +426,36 @@ mod tests {
     }
 
     /// Stereo observations: `n` board poses in the left camera, seen by both cameras.
-    fn stereo_views(n: usize, noise: f64, seed: u64) -> (Vec<ViewObservations>, Vec<ViewObservations>, Vec<Isometry3<f64>>) {
+    fn stereo_views(
+        n: usize,
+        noise: f64,
+        seed: u64,
+    ) -> (Vec<ViewObservations>, Vec<ViewObservations>, Vec<Isometry3<f64>>) {
         let obj = board(9, 6, 0.025);
         let right_from_left = left_from_right().inverse();
-        let ps = poses_seen_by(n, seed, &[(true_camera(), Isometry3::identity()), (right_camera(), right_from_left)]);
+        let ps = poses_seen_by(
+            n,
+            seed,
+            &[(true_camera(), Isometry3::identity()), (right_camera(), right_from_left)],
+        );
         let mut rng = Rng::new(seed + 1);
         let (mut l, mut r) = (Vec::new(), Vec::new());
         for (i, p) in ps.iter().enumerate() {
-            l.push(ViewObservations { view: i, object_points: obj.clone(), image_points: observe(&true_camera(), p, &obj, noise, &mut rng) });
+            l.push(ViewObservations {
+                view: i,
+                object_points: obj.clone(),
+                image_points: observe(&true_camera(), p, &obj, noise, &mut rng),
+            });
             r.push(ViewObservations {
                 view: i,
                 object_points: obj.clone(),
-                image_points: observe(&right_camera(), &(right_from_left * p), &obj, noise, &mut rng),
+                image_points: observe(
+                    &right_camera(),
+                    &(right_from_left * p),
+                    &obj,
+                    noise,
+                    &mut rng,
+                ),
             });
         }
         (l, r, ps)
@@ -442,7 +474,8 @@ mod tests {
             let c = &res.calibration;
             let truth = left_from_right();
             let b = c.baseline_m();
-            let mut zs: Vec<f64> = ps.iter().map(|p| (p * Point3::new(0.1, 0.0625, 0.0)).z).collect();
+            let mut zs: Vec<f64> =
+                ps.iter().map(|p| (p * Point3::new(0.1, 0.0625, 0.0)).z).collect();
             zs.sort_by(f64::total_cmp);
             assert!((b / truth.translation.vector.norm() - 1.0).abs() < 0.0015, "baseline {b}");
             assert!(c.left_from_right.rotation.angle_to(&truth.rotation).to_degrees() < 0.1);
@@ -458,7 +491,8 @@ mod tests {
         // right camera is used by the left mono fit but not by the stereo fit.
         let (l, mut r, _) = stereo_views(8, 0.0, 31);
         r.remove(2);
-        let res = calibrate_stereo(&l, &r, (640, 480), (640, 480), &StereoOptions::default()).unwrap();
+        let res =
+            calibrate_stereo(&l, &r, (640, 480), (640, 480), &StereoOptions::default()).unwrap();
         let c = &res.calibration;
         let truth = left_from_right();
         assert!((c.left_from_right.translation.vector - truth.translation.vector).norm() < 1e-7);
@@ -483,7 +517,10 @@ mod tests {
                 )
             })
             .collect();
-        v.push(Isometry3::from_parts(Translation3::new(0.5, 0.0, 0.0), UnitQuaternion::from_scaled_axis(Vector3::new(0.5, 0.0, 0.0))));
+        v.push(Isometry3::from_parts(
+            Translation3::new(0.5, 0.0, 0.0),
+            UnitQuaternion::from_scaled_axis(Vector3::new(0.5, 0.0, 0.0)),
+        ));
         let m = robust_mean_isometry(&v).unwrap();
         assert!(m.rotation.angle_to(&truth.rotation) < 1e-3);
         assert!((m.translation.vector - truth.translation.vector).norm() < 1e-3);
@@ -493,7 +530,9 @@ mod tests {
     fn stereo_without_shared_views_is_an_error() {
         // Property: disjoint view sets -> an error naming the cause, not a panic.
         let (l, r, _) = stereo_views(6, 0.0, 41);
-        let err = calibrate_stereo(&l[..3], &r[3..], (640, 480), (640, 480), &StereoOptions::default()).unwrap_err();
+        let err =
+            calibrate_stereo(&l[..3], &r[3..], (640, 480), (640, 480), &StereoOptions::default())
+                .unwrap_err();
         assert!(err.to_string().contains("both cameras"), "{err}");
     }
 }

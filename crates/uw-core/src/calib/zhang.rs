@@ -25,14 +25,15 @@ use crate::camera::{Distortion, PinholeCamera};
 use crate::error::{Error, Result};
 use crate::optim::{LeastSquares, LmOptions, levenberg_marquardt};
 use nalgebra::{
-    DMatrix, DVector, Isometry3, Matrix2x3, Matrix3, Rotation3, SMatrix, Translation3, UnitQuaternion,
-    Vector2, Vector3,
+    DMatrix, DVector, Isometry3, Matrix2x3, Matrix3, Rotation3, SMatrix, Translation3,
+    UnitQuaternion, Vector2, Vector3,
 };
 
 /// Number of intrinsic parameters in the order used throughout: `fx, fy, cx, cy, k1, k2, p1, p2, k3`.
 pub const NUM_INTRINSICS: usize = 9;
 /// Names of the intrinsic parameters, in parameter order.
-pub const INTRINSIC_NAMES: [&str; NUM_INTRINSICS] = ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"];
+pub const INTRINSIC_NAMES: [&str; NUM_INTRINSICS] =
+    ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"];
 
 /// The corners of a planar board found in one image of one camera.
 #[derive(Debug, Clone, PartialEq)]
@@ -206,7 +207,11 @@ pub(crate) fn rotation(rvec: &Vector3<f64>) -> Rotation3<f64> {
 /// `R(ω)·p` and its derivative with respect to the Rodrigues vector `ω`:
 /// `∂(R p)/∂ω = −R [p]ₓ J_r(ω)` with the right Jacobian of SO(3)
 /// `J_r(ω) = I − (1 − cos θ)/θ² [ω]ₓ + (θ − sin θ)/θ³ [ω]ₓ²`, `θ = ‖ω‖`.
-pub(crate) fn rotate_with_jacobian(rot: &Rotation3<f64>, rvec: &Vector3<f64>, p: &Vector3<f64>) -> (Vector3<f64>, Matrix3<f64>) {
+pub(crate) fn rotate_with_jacobian(
+    rot: &Rotation3<f64>,
+    rvec: &Vector3<f64>,
+    p: &Vector3<f64>,
+) -> (Vector3<f64>, Matrix3<f64>) {
     let theta2 = rvec.norm_squared();
     let w = rvec.cross_matrix();
     let (c1, c2) = if theta2 < 1e-8 {
@@ -274,10 +279,17 @@ fn null_vector(a: DMatrix<f64>) -> Result<(DVector<f64>, f64)> {
 /// correspondences in general position; fails when they do not determine `H` (collinear points).
 pub fn homography_dlt(src: &[Vector2<f64>], dst: &[Vector2<f64>]) -> Result<Matrix3<f64>> {
     if src.len() != dst.len() {
-        return Err(Error::Mismatch(format!("{} source points but {} destination points", src.len(), dst.len())));
+        return Err(Error::Mismatch(format!(
+            "{} source points but {} destination points",
+            src.len(),
+            dst.len()
+        )));
     }
     if src.len() < 4 {
-        return Err(Error::invalid("points", format!("a homography needs at least 4 points, got {}", src.len())));
+        return Err(Error::invalid(
+            "points",
+            format!("a homography needs at least 4 points, got {}", src.len()),
+        ));
     }
     let ts = hartley_normalisation(src);
     let td = hartley_normalisation(dst);
@@ -295,17 +307,24 @@ pub fn homography_dlt(src: &[Vector2<f64>], dst: &[Vector2<f64>]) -> Result<Matr
     }
     let (h, ratio) = null_vector(a)?;
     if ratio < 1e-9 || !h.iter().all(|v| v.is_finite()) {
-        return Err(Error::Numerical("the points do not determine a homography (collinear or repeated points)".into()));
+        return Err(Error::Numerical(
+            "the points do not determine a homography (collinear or repeated points)".into(),
+        ));
     }
     let hn = Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8]);
-    let td_inv = td.try_inverse().ok_or_else(|| Error::Numerical("degenerate image points".into()))?;
+    let td_inv =
+        td.try_inverse().ok_or_else(|| Error::Numerical("degenerate image points".into()))?;
     let hm = td_inv * hn * ts;
     Ok(hm / hm[(2, 2)])
 }
 
 /// Zhang's closed-form intrinsics (zero skew, no distortion) from board-to-image homographies.
 /// Falls back to a principal point at the image centre when the views do not determine it.
-pub fn intrinsics_from_homographies(homographies: &[Matrix3<f64>], width: u32, height: u32) -> Result<PinholeCamera> {
+pub fn intrinsics_from_homographies(
+    homographies: &[Matrix3<f64>],
+    width: u32,
+    height: u32,
+) -> Result<PinholeCamera> {
     if homographies.is_empty() {
         return Err(Error::invalid("views", "calibration needs at least one view"));
     }
@@ -360,7 +379,13 @@ pub fn intrinsics_from_homographies(homographies: &[Matrix3<f64>], width: u32, h
                     let fx = (lam / b11).sqrt();
                     let fy = (lam / b22).sqrt();
                     // Accept only a principal point inside the image and sane focal lengths.
-                    if u0.abs() < 0.5 && v0.abs() < 0.5 && fx.is_finite() && fy.is_finite() && (fx / fy) < 3.0 && (fy / fx) < 3.0 {
+                    if u0.abs() < 0.5
+                        && v0.abs() < 0.5
+                        && fx.is_finite()
+                        && fy.is_finite()
+                        && (fx / fy) < 3.0
+                        && (fy / fx) < 3.0
+                    {
                         return Ok(denorm(fx, fy, u0, v0));
                     }
                 }
@@ -398,7 +423,8 @@ pub fn intrinsics_from_homographies(homographies: &[Matrix3<f64>], width: u32, h
 pub fn pose_from_homography(k: &Matrix3<f64>, h: &Matrix3<f64>) -> Result<Isometry3<f64>> {
     let kinv = k.try_inverse().ok_or_else(|| Error::Numerical("singular camera matrix".into()))?;
     let m = kinv * h;
-    let (c1, c2, c3) = (m.column(0).into_owned(), m.column(1).into_owned(), m.column(2).into_owned());
+    let (c1, c2, c3) =
+        (m.column(0).into_owned(), m.column(1).into_owned(), m.column(2).into_owned());
     let mut lam = 2.0 / (c1.norm() + c2.norm());
     // The board is in front of the camera.
     if c3.z * lam < 0.0 {
@@ -430,11 +456,17 @@ pub(crate) fn check_view(v: &ViewObservations, what: &str) -> Result<()> {
         )));
     }
     if v.object_points.len() < 4 {
-        return Err(Error::invalid(what, format!("needs at least 4 corners, got {}", v.object_points.len())));
+        return Err(Error::invalid(
+            what,
+            format!("needs at least 4 corners, got {}", v.object_points.len()),
+        ));
     }
     for (i, (o, p)) in v.object_points.iter().zip(&v.image_points).enumerate() {
         if !(o.iter().chain(p.iter()).all(|x| x.is_finite())) {
-            return Err(Error::invalid(format!("{what}.points[{i}]"), "coordinates must be finite"));
+            return Err(Error::invalid(
+                format!("{what}.points[{i}]"),
+                "coordinates must be finite",
+            ));
         }
         if o.z.abs() > 1e-9 {
             return Err(Error::invalid(
@@ -447,7 +479,11 @@ pub(crate) fn check_view(v: &ViewObservations, what: &str) -> Result<()> {
 }
 
 /// Closed-form initial camera and poses for `views` (no distortion).
-pub fn initial_calibration(views: &[ViewObservations], width: u32, height: u32) -> Result<(PinholeCamera, Vec<Isometry3<f64>>)> {
+pub fn initial_calibration(
+    views: &[ViewObservations],
+    width: u32,
+    height: u32,
+) -> Result<(PinholeCamera, Vec<Isometry3<f64>>)> {
     let mut hs = Vec::with_capacity(views.len());
     for v in views {
         check_view(v, &format!("view {}", v.view))?;
@@ -626,7 +662,10 @@ fn fit_mono(
     let k = problem.intrinsics(&x);
     let camera = camera_from_intrinsics(width, height, &k);
     if camera.validate("").is_err() || camera.fx <= 0.0 {
-        return Err(Error::Numerical(format!("calibration diverged (stopped: {:?})", report.termination)));
+        return Err(Error::Numerical(format!(
+            "calibration diverged (stopped: {:?})",
+            report.termination
+        )));
     }
     let mut r = DVector::zeros(problem.num_residuals);
     problem.residuals(&x, &mut r);
@@ -658,12 +697,16 @@ pub fn calibrate_camera(
     opts: &CalibrationOptions,
 ) -> Result<MonoCalibration> {
     if views.is_empty() {
-        return Err(Error::invalid("views", "calibration needs at least one view with a detected board (3 or more advised)"));
+        return Err(Error::invalid(
+            "views",
+            "calibration needs at least one view with a detected board (3 or more advised)",
+        ));
     }
     if width == 0 || height == 0 {
         return Err(Error::invalid("image_size", format!("{width}x{height} is empty")));
     }
-    let (mut camera, mut fits, mut rms, mut iterations, mut converged) = fit_mono(views, width, height, opts)?;
+    let (mut camera, mut fits, mut rms, mut iterations, mut converged) =
+        fit_mono(views, width, height, opts)?;
     let outliers = find_outliers(
         &fits.iter().map(|f| (f.view, f.rms_px)).collect::<Vec<_>>(),
         opts.outlier_factor,
@@ -678,7 +721,15 @@ pub fn calibrate_camera(
             (camera, fits, rms, iterations, converged) = fit_mono(&kept, width, height, opts)?;
         }
     }
-    Ok(MonoCalibration { camera, views: fits, rms_px: rms, outliers, dropped_views, iterations, converged })
+    Ok(MonoCalibration {
+        camera,
+        views: fits,
+        rms_px: rms,
+        outliers,
+        dropped_views,
+        iterations,
+        converged,
+    })
 }
 
 #[cfg(test)]
@@ -688,7 +739,9 @@ pub(crate) mod tests {
 
     /// Inner corners of a `cols x rows` board with square `sq` metres, row-major, z = 0.
     pub(crate) fn board(cols: usize, rows: usize, sq: f64) -> Vec<Vector3<f64>> {
-        (0..rows).flat_map(|r| (0..cols).map(move |c| Vector3::new(c as f64 * sq, r as f64 * sq, 0.0))).collect()
+        (0..rows)
+            .flat_map(|r| (0..cols).map(move |c| Vector3::new(c as f64 * sq, r as f64 * sq, 0.0)))
+            .collect()
     }
 
     pub(crate) fn true_camera() -> PinholeCamera {
@@ -706,23 +759,32 @@ pub(crate) mod tests {
     /// `n` varied board poses (tilted up to ~40 degrees, 0.3-0.7 m away, spread over the field of
     /// view) that keep a 9x6, 25 mm board at least 8 px inside the image of every camera in `cams`
     /// (each with its pose `cam_from_ref` relative to the frame the poses are given in).
-    pub(crate) fn poses_seen_by(n: usize, seed: u64, cams: &[(PinholeCamera, Isometry3<f64>)]) -> Vec<Isometry3<f64>> {
+    pub(crate) fn poses_seen_by(
+        n: usize,
+        seed: u64,
+        cams: &[(PinholeCamera, Isometry3<f64>)],
+    ) -> Vec<Isometry3<f64>> {
         use crate::camera::CameraModel;
         let mut rng = Rng::new(seed);
         let obj = board(9, 6, 0.025);
         let centre = Vector3::new(4.0 * 0.025, 2.5 * 0.025, 0.0);
         let mut out = Vec::new();
         while out.len() < n {
-            let rvec = Vector3::new(rng.range(-0.8, 0.8), rng.range(-0.8, 0.8), rng.range(-0.5, 0.5));
+            let rvec =
+                Vector3::new(rng.range(-0.8, 0.8), rng.range(-0.8, 0.8), rng.range(-0.5, 0.5));
             let rot = UnitQuaternion::from_scaled_axis(rvec);
             let z = rng.range(0.22, 0.45);
             let pos = Vector3::new(rng.range(-0.6, 0.6) * z, rng.range(-0.45, 0.45) * z, z);
             let pose = Isometry3::from_parts(Translation3::from(pos - rot * centre), rot);
             let inside = cams.iter().all(|(cam, cam_from_ref)| {
                 obj.iter().all(|p| {
-                    cam.project(&(cam_from_ref * pose * nalgebra::Point3::from(*p)).coords).is_some_and(|px| {
-                        px.x > 8.0 && px.y > 8.0 && px.x < cam.width as f64 - 9.0 && px.y < cam.height as f64 - 9.0
-                    })
+                    cam.project(&(cam_from_ref * pose * nalgebra::Point3::from(*p)).coords)
+                        .is_some_and(|px| {
+                            px.x > 8.0
+                                && px.y > 8.0
+                                && px.x < cam.width as f64 - 9.0
+                                && px.y < cam.height as f64 - 9.0
+                        })
                 })
             });
             if inside {
@@ -737,20 +799,38 @@ pub(crate) mod tests {
         poses_seen_by(n, seed, &[(true_camera(), Isometry3::identity())])
     }
 
-    pub(crate) fn observe(cam: &PinholeCamera, pose: &Isometry3<f64>, obj: &[Vector3<f64>], noise: f64, rng: &mut Rng) -> Vec<Vector2<f64>> {
+    pub(crate) fn observe(
+        cam: &PinholeCamera,
+        pose: &Isometry3<f64>,
+        obj: &[Vector3<f64>],
+        noise: f64,
+        rng: &mut Rng,
+    ) -> Vec<Vector2<f64>> {
         use crate::camera::CameraModel;
         obj.iter()
-            .map(|p| cam.project(&(pose * nalgebra::Point3::from(*p)).coords).unwrap() + Vector2::new(rng.normal(), rng.normal()) * noise)
+            .map(|p| {
+                cam.project(&(pose * nalgebra::Point3::from(*p)).coords).unwrap()
+                    + Vector2::new(rng.normal(), rng.normal()) * noise
+            })
             .collect()
     }
 
-    pub(crate) fn views(cam: &PinholeCamera, poses: &[Isometry3<f64>], noise: f64, seed: u64) -> Vec<ViewObservations> {
+    pub(crate) fn views(
+        cam: &PinholeCamera,
+        poses: &[Isometry3<f64>],
+        noise: f64,
+        seed: u64,
+    ) -> Vec<ViewObservations> {
         let obj = board(9, 6, 0.025);
         let mut rng = Rng::new(seed);
         poses
             .iter()
             .enumerate()
-            .map(|(i, p)| ViewObservations { view: i, object_points: obj.clone(), image_points: observe(cam, p, &obj, noise, &mut rng) })
+            .map(|(i, p)| ViewObservations {
+                view: i,
+                object_points: obj.clone(),
+                image_points: observe(cam, p, &obj, noise, &mut rng),
+            })
             .collect()
     }
 
@@ -758,13 +838,23 @@ pub(crate) mod tests {
     /// (`f·|d_true(n) − d_est(n)|` at the same normalised point `n`) over the grid of every 20th
     /// pixel, limited to grid points where at least 5 views have a corner within 30 px: distortion
     /// is only determined where the boards were seen (a polynomial extrapolates freely beyond).
-    pub(crate) fn max_distortion_difference_px(truth: &PinholeCamera, est: &PinholeCamera, seen: &[ViewObservations]) -> f64 {
+    pub(crate) fn max_distortion_difference_px(
+        truth: &PinholeCamera,
+        est: &PinholeCamera,
+        seen: &[ViewObservations],
+    ) -> f64 {
         let mut worst = 0.0f64;
 
         for gy in 0..=(truth.height / 20) {
             for gx in 0..=(truth.width / 20) {
-                let px = Vector2::new((gx * 20).min(truth.width - 1) as f64, (gy * 20).min(truth.height - 1) as f64);
-                let views_near = seen.iter().filter(|v| v.image_points.iter().any(|p| (p - px).norm() < 30.0)).count();
+                let px = Vector2::new(
+                    (gx * 20).min(truth.width - 1) as f64,
+                    (gy * 20).min(truth.height - 1) as f64,
+                );
+                let views_near = seen
+                    .iter()
+                    .filter(|v| v.image_points.iter().any(|p| (p - px).norm() < 30.0))
+                    .count();
                 if views_near < 5 {
                     continue;
                 }
@@ -780,14 +870,19 @@ pub(crate) mod tests {
     fn homography_dlt_is_exact_on_noise_free_points() {
         // Property: points mapped by a known H are mapped back by the estimate within 1e-9 px.
         let h = Matrix3::new(1.2, 0.1, 30.0, -0.05, 0.9, 12.0, 1e-4, -2e-4, 1.0);
-        let src: Vec<Vector2<f64>> = (0..20).map(|i| Vector2::new((i % 5) as f64 * 17.0, (i / 5) as f64 * 13.0)).collect();
-        let dst: Vec<Vector2<f64>> = src.iter().map(|s| (h * Vector3::new(s.x, s.y, 1.0)).xy() / (h * Vector3::new(s.x, s.y, 1.0)).z).collect();
+        let src: Vec<Vector2<f64>> =
+            (0..20).map(|i| Vector2::new((i % 5) as f64 * 17.0, (i / 5) as f64 * 13.0)).collect();
+        let dst: Vec<Vector2<f64>> = src
+            .iter()
+            .map(|s| (h * Vector3::new(s.x, s.y, 1.0)).xy() / (h * Vector3::new(s.x, s.y, 1.0)).z)
+            .collect();
         let est = homography_dlt(&src, &dst).unwrap();
         for (s, d) in src.iter().zip(&dst) {
             let p = est * Vector3::new(s.x, s.y, 1.0);
             assert!((p.xy() / p.z - d).norm() < 1e-9);
         }
-        let collinear: Vec<Vector2<f64>> = (0..6).map(|i| Vector2::new(i as f64, 2.0 * i as f64)).collect();
+        let collinear: Vec<Vector2<f64>> =
+            (0..6).map(|i| Vector2::new(i as f64, 2.0 * i as f64)).collect();
         assert!(homography_dlt(&collinear, &collinear).is_err());
     }
 
@@ -816,7 +911,10 @@ pub(crate) mod tests {
         cam.distortion = Distortion::default();
         let vs = views(&cam, &poses(1, 3), 0.0, 4);
         let (est, _) = initial_calibration(&vs, 640, 480).unwrap();
-        assert!((est.fx / cam.fx - 1.0).abs() < 0.03 && (est.fy / cam.fy - 1.0).abs() < 0.03, "{est:?}");
+        assert!(
+            (est.fx / cam.fx - 1.0).abs() < 0.03 && (est.fy / cam.fy - 1.0).abs() < 0.03,
+            "{est:?}"
+        );
     }
 
     #[test]
@@ -825,7 +923,12 @@ pub(crate) mod tests {
         // 1e-5 relative to the column scale.
         let cam = true_camera();
         let vs = views(&cam, &poses(2, 5), 0.0, 6);
-        let problem = MonoProblem { views: &vs, free: (0..9).collect(), fixed: intrinsics_vector(&cam), num_residuals: 2 * 54 * 2 };
+        let problem = MonoProblem {
+            views: &vs,
+            free: (0..9).collect(),
+            fixed: intrinsics_vector(&cam),
+            num_residuals: 2 * 54 * 2,
+        };
         let mut x = DVector::zeros(problem.num_params());
         x.rows_mut(0, 9).copy_from_slice(&intrinsics_vector(&cam));
         for (vi, p) in poses(2, 5).iter().enumerate() {
@@ -833,7 +936,8 @@ pub(crate) mod tests {
         }
         let mut ja = DMatrix::zeros(problem.num_residuals, problem.num_params());
         problem.jacobian(&x, &mut ja);
-        let (mut rp, mut rm) = (DVector::zeros(problem.num_residuals), DVector::zeros(problem.num_residuals));
+        let (mut rp, mut rm) =
+            (DVector::zeros(problem.num_residuals), DVector::zeros(problem.num_residuals));
         for c in 0..problem.num_params() {
             let h = 1e-6 * x[c].abs().max(1.0);
             let (mut xp, mut xm) = (x.clone(), x.clone());
@@ -893,7 +997,12 @@ pub(crate) mod tests {
         vs[3].image_points.swap(0, 53);
         vs[3].image_points.swap(10, 40);
         let res = calibrate_camera(&vs, 640, 480, &CalibrationOptions::default()).unwrap();
-        assert_eq!(res.outliers.iter().map(|o| o.view).collect::<Vec<_>>(), vec![3], "{:?}", res.outliers);
+        assert_eq!(
+            res.outliers.iter().map(|o| o.view).collect::<Vec<_>>(),
+            vec![3],
+            "{:?}",
+            res.outliers
+        );
         assert!(res.outliers[0].reason.contains("median"));
         let opts = CalibrationOptions { drop_outliers: true, ..Default::default() };
         let res = calibrate_camera(&vs, 640, 480, &opts).unwrap();

@@ -70,13 +70,22 @@ impl<'a> KdTree<'a> {
         }
         let mut heap = BinaryHeap::with_capacity(k + 1);
         self.knn_rec(q, k, 0, self.order.len(), &mut heap);
-        let mut out: Vec<Neighbour> =
-            heap.into_iter().map(|HeapItem(d2, i)| Neighbour { index: i as usize, dist2: d2 }).collect();
+        let mut out: Vec<Neighbour> = heap
+            .into_iter()
+            .map(|HeapItem(d2, i)| Neighbour { index: i as usize, dist2: d2 })
+            .collect();
         out.sort_by(|a, b| a.dist2.total_cmp(&b.dist2).then(a.index.cmp(&b.index)));
         out
     }
 
-    fn knn_rec(&self, q: &Vector3<f64>, k: usize, lo: usize, hi: usize, heap: &mut BinaryHeap<HeapItem>) {
+    fn knn_rec(
+        &self,
+        q: &Vector3<f64>,
+        k: usize,
+        lo: usize,
+        hi: usize,
+        heap: &mut BinaryHeap<HeapItem>,
+    ) {
         if lo >= hi {
             return;
         }
@@ -92,7 +101,8 @@ impl<'a> KdTree<'a> {
         }
         let axis = self.split_axis[mid] as usize;
         let diff = q[axis] - p[axis];
-        let (near, far) = if diff < 0.0 { ((lo, mid), (mid + 1, hi)) } else { ((mid + 1, hi), (lo, mid)) };
+        let (near, far) =
+            if diff < 0.0 { ((lo, mid), (mid + 1, hi)) } else { ((mid + 1, hi), (lo, mid)) };
         self.knn_rec(q, k, near.0, near.1, heap);
         if heap.len() < k || diff * diff < heap.peek().map_or(f64::INFINITY, |t| t.0) {
             self.knn_rec(q, k, far.0, far.1, heap);
@@ -113,7 +123,14 @@ impl<'a> KdTree<'a> {
         n
     }
 
-    fn radius_rec(&self, q: &Vector3<f64>, r2: f64, lo: usize, hi: usize, f: &mut dyn FnMut(usize)) {
+    fn radius_rec(
+        &self,
+        q: &Vector3<f64>,
+        r2: f64,
+        lo: usize,
+        hi: usize,
+        f: &mut dyn FnMut(usize),
+    ) {
         if lo >= hi {
             return;
         }
@@ -154,7 +171,9 @@ fn build(points: &[Vector3<f64>], order: &mut [u32], split_axis: &mut [u8]) {
         2
     };
     let mid = order.len() / 2;
-    order.select_nth_unstable_by(mid, |&a, &b| points[a as usize][axis].total_cmp(&points[b as usize][axis]));
+    order.select_nth_unstable_by(mid, |&a, &b| {
+        points[a as usize][axis].total_cmp(&points[b as usize][axis])
+    });
     split_axis[mid] = axis as u8;
     let (left, rest) = order.split_at_mut(mid);
     let (left_ax, rest_ax) = split_axis.split_at_mut(mid);
@@ -169,7 +188,9 @@ mod tests {
 
     fn random_points(n: usize, seed: u64) -> Vec<Vector3<f64>> {
         let mut rng = Rng::new(seed);
-        (0..n).map(|_| Vector3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(0.0, 0.2))).collect()
+        (0..n)
+            .map(|_| Vector3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(0.0, 0.2)))
+            .collect()
     }
 
     /// kNN equals brute force exactly (same indices, same distances) on 2000 random points.
@@ -180,7 +201,8 @@ mod tests {
         let queries = random_points(50, 2);
         for q in queries.iter().chain(pts.iter().take(20)) {
             let got = tree.knn(q, 7);
-            let mut all: Vec<(f64, usize)> = pts.iter().enumerate().map(|(i, p)| ((p - q).norm_squared(), i)).collect();
+            let mut all: Vec<(f64, usize)> =
+                pts.iter().enumerate().map(|(i, p)| ((p - q).norm_squared(), i)).collect();
             all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
             assert_eq!(got.len(), 7);
             for (g, e) in got.iter().zip(&all) {
@@ -198,7 +220,8 @@ mod tests {
         for q in random_points(30, 4) {
             let mut got = tree.within_radius(&q, 0.15);
             got.sort();
-            let expect: Vec<usize> = (0..pts.len()).filter(|&i| (pts[i] - q).norm() <= 0.15).collect();
+            let expect: Vec<usize> =
+                (0..pts.len()).filter(|&i| (pts[i] - q).norm() <= 0.15).collect();
             assert_eq!(got, expect);
             assert_eq!(tree.count_within_radius(&q, 0.15), expect.len());
         }

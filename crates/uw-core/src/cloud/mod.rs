@@ -45,14 +45,19 @@ impl PointCloud {
     pub fn validate(&self) -> Result<()> {
         let n = self.positions.len();
         let check = |name: &str, len: Option<usize>| match len {
-            Some(m) if m != n => Err(Error::Mismatch(format!("point cloud has {n} positions but {m} {name}"))),
+            Some(m) if m != n => {
+                Err(Error::Mismatch(format!("point cloud has {n} positions but {m} {name}")))
+            }
             _ => Ok(()),
         };
         check("colours", self.colors.as_ref().map(Vec::len))?;
         check("normals", self.normals.as_ref().map(Vec::len))?;
         check("confidences", self.confidence.as_ref().map(Vec::len))?;
         if let Some(i) = self.positions.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
-            return Err(Error::invalid("positions", format!("point {i} is not finite ({:?})", self.positions[i])));
+            return Err(Error::invalid(
+                "positions",
+                format!("point {i} is not finite ({:?})", self.positions[i]),
+            ));
         }
         Ok(())
     }
@@ -82,7 +87,11 @@ impl PointCloud {
 /// standard deviation of all `m_i`, a point is kept when `m_i ≤ μ + std_ratio·σ`.
 ///
 /// Returns the indices of the kept points, ascending.
-pub fn statistical_outlier_indices(positions: &[Vector3<f64>], k: usize, std_ratio: f64) -> Result<Vec<usize>> {
+pub fn statistical_outlier_indices(
+    positions: &[Vector3<f64>],
+    k: usize,
+    std_ratio: f64,
+) -> Result<Vec<usize>> {
     if k == 0 {
         return Err(Error::invalid("k", "must be at least 1 neighbour"));
     }
@@ -91,7 +100,10 @@ pub fn statistical_outlier_indices(positions: &[Vector3<f64>], k: usize, std_rat
     }
     let n = positions.len();
     if n <= k {
-        return Err(Error::invalid("k", format!("{k} neighbours need a cloud of more than {k} points, got {n}")));
+        return Err(Error::invalid(
+            "k",
+            format!("{k} neighbours need a cloud of more than {k} points, got {n}"),
+        ));
     }
     let tree = KdTree::new(positions);
     let mean_dist: Vec<f64> = crate::par::par_map(positions, |p| {
@@ -120,7 +132,11 @@ fn keep_within_mean_plus_std(mean_dist: &[f64], std_ratio: f64) -> Vec<usize> {
 
 /// Radius outlier removal: a point is kept when at least `min_neighbours` other points lie
 /// within `radius_m` of it. Returns the kept indices, ascending.
-pub fn radius_outlier_indices(positions: &[Vector3<f64>], radius_m: f64, min_neighbours: usize) -> Result<Vec<usize>> {
+pub fn radius_outlier_indices(
+    positions: &[Vector3<f64>],
+    radius_m: f64,
+    min_neighbours: usize,
+) -> Result<Vec<usize>> {
     crate::error::ensure_positive("radius_m", radius_m)?;
     let tree = KdTree::new(positions);
     Ok((0..positions.len())
@@ -135,7 +151,11 @@ impl PointCloud {
     }
 
     /// [`radius_outlier_indices`] applied: the cloud without its outliers.
-    pub fn remove_radius_outliers(&self, radius_m: f64, min_neighbours: usize) -> Result<PointCloud> {
+    pub fn remove_radius_outliers(
+        &self,
+        radius_m: f64,
+        min_neighbours: usize,
+    ) -> Result<PointCloud> {
         Ok(self.select(&radius_outlier_indices(&self.positions, radius_m, min_neighbours)?))
     }
 
@@ -150,12 +170,19 @@ impl PointCloud {
 /// included); the normal is the eigenvector of the smallest eigenvalue, flipped so that it points
 /// toward `viewpoint` (`n·(viewpoint − p) ≥ 0`; for a camera cloud the camera centre, the
 /// origin of the camera frame).
-pub fn estimate_normals(positions: &[Vector3<f64>], k: usize, viewpoint: &Vector3<f64>) -> Result<Vec<Vector3<f64>>> {
+pub fn estimate_normals(
+    positions: &[Vector3<f64>],
+    k: usize,
+    viewpoint: &Vector3<f64>,
+) -> Result<Vec<Vector3<f64>>> {
     if k < 3 {
         return Err(Error::invalid("k", format!("a plane needs at least 3 neighbours, got {k}")));
     }
     if positions.len() < 3 {
-        return Err(Error::invalid("positions", format!("normals need at least 3 points, got {}", positions.len())));
+        return Err(Error::invalid(
+            "positions",
+            format!("normals need at least 3 points, got {}", positions.len()),
+        ));
     }
     let tree = KdTree::new(positions);
     Ok(crate::par::par_map(positions, |p| {
@@ -209,7 +236,11 @@ mod tests {
         let (pts, n_in) = plane_with_outliers(40, 0.001);
         let kept = statistical_outlier_indices(&pts, 8, 1.0).unwrap();
         assert!(kept.iter().all(|&i| i < n_in), "an outlier survived");
-        assert!(kept.len() as f64 >= 0.95 * n_in as f64, "kept only {} of {n_in} inliers", kept.len());
+        assert!(
+            kept.len() as f64 >= 0.95 * n_in as f64,
+            "kept only {} of {n_in} inliers",
+            kept.len()
+        );
     }
 
     /// ROR (r = 5 cm, ≥ 4 neighbours; grid spacing ≈ 2 cm) keeps all inliers, drops all outliers.
@@ -236,7 +267,10 @@ mod tests {
     /// `select` keeps attributes aligned; `validate` catches a length mismatch.
     #[test]
     fn select_and_validate() {
-        let mut c = PointCloud::from_positions(vec![Vector3::new(0.0, 0.0, 1.0), Vector3::new(1.0, 0.0, 1.0)]);
+        let mut c = PointCloud::from_positions(vec![
+            Vector3::new(0.0, 0.0, 1.0),
+            Vector3::new(1.0, 0.0, 1.0),
+        ]);
         c.colors = Some(vec![[1, 2, 3], [4, 5, 6]]);
         c.confidence = Some(vec![0.5, 0.25]);
         let s = c.select(&[1]);

@@ -66,7 +66,11 @@ impl<'a> OrganisedCloud<'a> {
     ///
     /// Errors when the lengths differ, a pixel lies outside the grid, two points share a pixel,
     /// a position is not finite, or the grid is empty or absurdly large.
-    pub fn new(positions: &'a [Vector3<f64>], pixels: &'a [[u32; 2]], (width, height): (u32, u32)) -> Result<Self> {
+    pub fn new(
+        positions: &'a [Vector3<f64>],
+        pixels: &'a [[u32; 2]],
+        (width, height): (u32, u32),
+    ) -> Result<Self> {
         if positions.len() != pixels.len() {
             return Err(Error::Mismatch(format!(
                 "organised cloud: {} positions but {} pixels; give one pixel per point (DisparityCloud::pixels)",
@@ -79,21 +83,36 @@ impl<'a> OrganisedCloud<'a> {
             Error::invalid("grid size", format!("{width}x{height} is not a usable image size; give the size of the image the pixels index"))
         })?;
         if positions.len() >= EMPTY as usize {
-            return Err(Error::invalid("positions", format!("{} points do not fit a 32-bit index", positions.len())));
+            return Err(Error::invalid(
+                "positions",
+                format!("{} points do not fit a 32-bit index", positions.len()),
+            ));
         }
         let mut grid = vec![EMPTY; cells];
         for (i, &[x, y]) in pixels.iter().enumerate() {
             if x >= width || y >= height {
-                return Err(Error::invalid("pixels", format!("point {i} has pixel ({x}, {y}), outside the {width}x{height} grid")));
+                return Err(Error::invalid(
+                    "pixels",
+                    format!("point {i} has pixel ({x}, {y}), outside the {width}x{height} grid"),
+                ));
             }
             let cell = &mut grid[y as usize * w + x as usize];
             if *cell != EMPTY {
-                return Err(Error::invalid("pixels", format!("points {} and {i} share pixel ({x}, {y}); an organised cloud has one point per pixel", *cell)));
+                return Err(Error::invalid(
+                    "pixels",
+                    format!(
+                        "points {} and {i} share pixel ({x}, {y}); an organised cloud has one point per pixel",
+                        *cell
+                    ),
+                ));
             }
             *cell = i as u32;
         }
         if let Some(i) = positions.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
-            return Err(Error::invalid("positions", format!("point {i} is not finite ({:?})", positions[i])));
+            return Err(Error::invalid(
+                "positions",
+                format!("point {i} is not finite ({:?})", positions[i]),
+            ));
         }
         Ok(OrganisedCloud { positions, pixels, width: w, height: h, grid })
     }
@@ -159,7 +178,11 @@ impl<'a> OrganisedCloud<'a> {
     /// points along depth edges score higher); their number varies with the valid pixels around
     /// (`m_i` is the mean over those present); and a point with no valid window neighbour is an
     /// outlier (removed, and left out of `μ` and `σ`).
-    pub fn statistical_outlier_indices(&self, radius_px: usize, std_ratio: f64) -> Result<Vec<usize>> {
+    pub fn statistical_outlier_indices(
+        &self,
+        radius_px: usize,
+        std_ratio: f64,
+    ) -> Result<Vec<usize>> {
         check_radius(radius_px)?;
         if !std_ratio.is_finite() {
             return Err(Error::invalid("std_ratio", format!("must be finite, got {std_ratio}")));
@@ -192,17 +215,26 @@ impl<'a> OrganisedCloud<'a> {
     /// Fallback: a point with fewer than 3 usable neighbours, or whose usable neighbours are
     /// collinear with it (second-smallest eigenvalue about ≤ 1e-12 of the largest), gets the unit view
     /// direction `(v − p)/‖v − p‖` (`(0, 0, −1)` if `p = v`). Never NaN.
-    pub fn normals(&self, radius_px: usize, max_depth_change: f64, viewpoint: &Vector3<f64>) -> Result<Vec<Vector3<f64>>> {
+    pub fn normals(
+        &self,
+        radius_px: usize,
+        max_depth_change: f64,
+        viewpoint: &Vector3<f64>,
+    ) -> Result<Vec<Vector3<f64>>> {
         check_radius(radius_px)?;
         if !(max_depth_change.is_finite() && max_depth_change > 0.0) {
-            return Err(Error::invalid("max_depth_change", format!("must be a finite fraction > 0 (e.g. 0.02), got {max_depth_change}")));
+            return Err(Error::invalid(
+                "max_depth_change",
+                format!("must be a finite fraction > 0 (e.g. 0.02), got {max_depth_change}"),
+            ));
         }
         if !viewpoint.iter().all(|v| v.is_finite()) {
             return Err(Error::invalid("viewpoint", format!("must be finite, got {viewpoint:?}")));
         }
         let idx: Vec<usize> = (0..self.len()).collect();
         // Each point's range from the viewpoint, once (every point is a neighbour ~(2r+1)² times).
-        let ranges: Vec<f64> = crate::par::par_map(&idx, |&i| (viewpoint - self.positions[i]).norm());
+        let ranges: Vec<f64> =
+            crate::par::par_map(&idx, |&i| (viewpoint - self.positions[i]).norm());
         Ok(crate::par::par_map(&idx, |&i| {
             let p = self.positions[i];
             let view = viewpoint - p;
@@ -259,7 +291,10 @@ impl<'a> OrganisedCloud<'a> {
     /// Errors when `keep` is not ascending or indexes past the points.
     pub fn retain(self, keep: &[usize]) -> Result<PixelGrid> {
         if keep.windows(2).any(|w| w[0] >= w[1]) || keep.last().is_some_and(|&i| i >= self.len()) {
-            return Err(Error::invalid("keep", format!("must be ascending indices below {}", self.len())));
+            return Err(Error::invalid(
+                "keep",
+                format!("must be ascending indices below {}", self.len()),
+            ));
         }
         let mut new_index = vec![EMPTY; self.len()];
         for (j, &i) in keep.iter().enumerate() {
@@ -278,7 +313,11 @@ impl<'a> OrganisedCloud<'a> {
     /// selected by the same `keep`, as [`crate::cloud::PointCloud::select`] gives them). Checks
     /// that every point's pixel holds that point and that the positions are finite (O(points));
     /// errors name what does not match.
-    pub fn with_grid(positions: &'a [Vector3<f64>], pixels: &'a [[u32; 2]], grid: PixelGrid) -> Result<Self> {
+    pub fn with_grid(
+        positions: &'a [Vector3<f64>],
+        pixels: &'a [[u32; 2]],
+        grid: PixelGrid,
+    ) -> Result<Self> {
         let PixelGrid { width, height, cells } = grid;
         let filled = cells.iter().filter(|&&c| c != EMPTY).count();
         if positions.len() != pixels.len() || positions.len() != filled {
@@ -297,7 +336,10 @@ impl<'a> OrganisedCloud<'a> {
             }
         }
         if let Some(i) = positions.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
-            return Err(Error::invalid("positions", format!("point {i} is not finite ({:?})", positions[i])));
+            return Err(Error::invalid(
+                "positions",
+                format!("point {i} is not finite ({:?})", positions[i]),
+            ));
         }
         Ok(OrganisedCloud { positions, pixels, width, height, grid: cells })
     }
@@ -314,7 +356,11 @@ impl<'a> OrganisedCloud<'a> {
     /// it (image winding: top-left, bottom-left, top-right turn the face toward a camera at the
     /// origin looking along +z with y down). Edges span 1 or √2 pixels, so no triangle bridges
     /// a hole, and neighbouring triangles share their edges (no T-junctions).
-    pub fn grid_triangles(&self, max_edge_depth_ratio: f64, mask: Option<&image::GrayImage>) -> Result<Vec<[u32; 3]>> {
+    pub fn grid_triangles(
+        &self,
+        max_edge_depth_ratio: f64,
+        mask: Option<&image::GrayImage>,
+    ) -> Result<Vec<[u32; 3]>> {
         crate::error::ensure_positive("max_edge_depth_ratio", max_edge_depth_ratio)?;
         if let Some(m) = mask
             && (m.width() as usize, m.height() as usize) != (self.width, self.height)
@@ -349,18 +395,29 @@ impl<'a> OrganisedCloud<'a> {
                 let c = self.grid[cell];
                 (c != EMPTY && inside(cell)).then_some(c)
             };
-            let tri = |t: [u32; 3]| (ok(t[0], t[1]) && ok(t[1], t[2]) && ok(t[2], t[0])).then_some(t);
+            let tri =
+                |t: [u32; 3]| (ok(t[0], t[1]) && ok(t[1], t[2]) && ok(t[2], t[0])).then_some(t);
             for x in 0..w - 1 {
                 match (at(x, y), at(x + 1, y), at(x, y + 1), at(x + 1, y + 1)) {
                     (Some(a), Some(b), Some(c), Some(d)) => {
                         let (ab, ac, bd, cd) = (ok(a, b), ok(a, c), ok(b, d), ok(c, d));
                         let ((l_ad, ad), (l_bc, bc)) = (edge(a, d), edge(b, c));
                         // Diagonal a–d: (a, c, d), (a, d, b); diagonal b–c: (a, c, b), (b, c, d).
-                        let on_ad = [(ac && cd && ad).then_some([a, c, d]), (ad && bd && ab).then_some([a, d, b])];
-                        let on_bc = [(ac && bc && ab).then_some([a, c, b]), (bc && cd && bd).then_some([b, c, d])];
+                        let on_ad = [
+                            (ac && cd && ad).then_some([a, c, d]),
+                            (ad && bd && ab).then_some([a, d, b]),
+                        ];
+                        let on_bc = [
+                            (ac && bc && ab).then_some([a, c, b]),
+                            (bc && cd && bd).then_some([b, c, d]),
+                        ];
                         let count = |ts: &[Option<[u32; 3]>; 2]| ts.iter().flatten().count();
                         let (n_ad, n_bc) = (count(&on_ad), count(&on_bc));
-                        let pick = if n_ad > n_bc || (n_ad == n_bc && l_ad <= l_bc) { on_ad } else { on_bc };
+                        let pick = if n_ad > n_bc || (n_ad == n_bc && l_ad <= l_bc) {
+                            on_ad
+                        } else {
+                            on_bc
+                        };
                         out.extend(pick.into_iter().flatten());
                     }
                     (None, Some(b), Some(c), Some(d)) => out.extend(tri([b, c, d])),
@@ -386,7 +443,8 @@ impl<'a> OrganisedCloud<'a> {
 /// cubic) nalgebra's iterative `SymmetricEigen` decides. Several times faster than calling
 /// `SymmetricEigen` for every point.
 fn plane_normal(cov: &Matrix3<f64>) -> Option<Vector3<f64>> {
-    let (a00, a01, a02, a11, a12, a22) = (cov[(0, 0)], cov[(0, 1)], cov[(0, 2)], cov[(1, 1)], cov[(1, 2)], cov[(2, 2)]);
+    let (a00, a01, a02, a11, a12, a22) =
+        (cov[(0, 0)], cov[(0, 1)], cov[(0, 2)], cov[(1, 1)], cov[(1, 2)], cov[(2, 2)]);
     let q = (a00 + a11 + a22) / 3.0;
     let p1 = a01 * a01 + a02 * a02 + a12 * a12;
     let p2 = (a00 - q).powi(2) + (a11 - q).powi(2) + (a22 - q).powi(2) + 2.0 * p1;
@@ -424,10 +482,18 @@ fn plane_normal(cov: &Matrix3<f64>) -> Option<Vector3<f64>> {
 
 fn check_radius(radius_px: usize) -> Result<()> {
     if radius_px == 0 {
-        return Err(Error::invalid("radius_px", "the window radius must be at least 1 pixel (a 3x3 window)"));
+        return Err(Error::invalid(
+            "radius_px",
+            "the window radius must be at least 1 pixel (a 3x3 window)",
+        ));
     }
     if radius_px > MAX_RADIUS_PX {
-        return Err(Error::invalid("radius_px", format!("{radius_px} px is an absurd window radius; give 1 to {MAX_RADIUS_PX} (k = 24 is r = 2)")));
+        return Err(Error::invalid(
+            "radius_px",
+            format!(
+                "{radius_px} px is an absurd window radius; give 1 to {MAX_RADIUS_PX} (k = 24 is r = 2)"
+            ),
+        ));
     }
     Ok(())
 }
@@ -445,7 +511,11 @@ mod tests {
         let (mut pts, mut px) = (Vec::new(), Vec::new());
         for y in 0..h {
             for x in 0..w {
-                let ray = Vector3::new((x as f64 - w as f64 / 2.0) / 500.0, (y as f64 - h as f64 / 2.0) / 500.0, 1.0);
+                let ray = Vector3::new(
+                    (x as f64 - w as f64 / 2.0) / 500.0,
+                    (y as f64 - h as f64 / 2.0) / 500.0,
+                    1.0,
+                );
                 pts.push(ray * (d / n.dot(&ray)));
                 px.push([x, y]);
             }
@@ -462,10 +532,16 @@ mod tests {
         for _ in 0..2000 {
             // A random rotation times diag(1, s, t) with t < s ≤ 1.
             let axis = Vector3::new(rng.normal(), rng.normal(), rng.normal()).normalize();
-            let rot = nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(axis), rng.range(0.0, 3.1));
+            let rot = nalgebra::Rotation3::from_axis_angle(
+                &nalgebra::Unit::new_normalize(axis),
+                rng.range(0.0, 3.1),
+            );
             let s = rng.range(0.05, 1.0);
             let t = s * 10f64.powf(rng.range(-6.0, -0.3));
-            let cov = rot.matrix() * Matrix3::from_diagonal(&Vector3::new(1.0, s, t)) * rot.matrix().transpose() * 1e-6;
+            let cov = rot.matrix()
+                * Matrix3::from_diagonal(&Vector3::new(1.0, s, t))
+                * rot.matrix().transpose()
+                * 1e-6;
             let n = plane_normal(&cov).expect("a plane");
             let e = SymmetricEigen::new(cov);
             let m: Vector3<f64> = e.eigenvectors.column(e.eigenvalues.imin()).into_owned();
@@ -540,7 +616,11 @@ mod tests {
         for y in 0..h {
             for x in 0..w {
                 let z = if x < w / 2 { 0.5 } else { 0.7 };
-                pts.push(Vector3::new((x as f64 - 15.0) / 500.0 * z, (y as f64 - 10.0) / 500.0 * z, z));
+                pts.push(Vector3::new(
+                    (x as f64 - 15.0) / 500.0 * z,
+                    (y as f64 - 10.0) / 500.0 * z,
+                    z,
+                ));
                 px.push([x, y]);
             }
         }
@@ -606,16 +686,35 @@ mod tests {
         let pts = vec![Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.01, 0.0, 1.0)];
         let msg = |r: Result<OrganisedCloud<'_>>| r.unwrap_err().to_string();
         assert!(msg(OrganisedCloud::new(&pts, &[[0, 0]], (4, 4))).contains("1 pixels"));
-        assert!(msg(OrganisedCloud::new(&pts, &[[0, 0], [4, 0]], (4, 4))).contains("outside the 4x4 grid"));
+        assert!(
+            msg(OrganisedCloud::new(&pts, &[[0, 0], [4, 0]], (4, 4)))
+                .contains("outside the 4x4 grid")
+        );
         assert!(msg(OrganisedCloud::new(&pts, &[[0, 0], [0, 4]], (4, 4))).contains("outside"));
-        assert!(msg(OrganisedCloud::new(&pts, &[[1, 1], [1, 1]], (4, 4))).contains("share pixel (1, 1)"));
+        assert!(
+            msg(OrganisedCloud::new(&pts, &[[1, 1], [1, 1]], (4, 4)))
+                .contains("share pixel (1, 1)")
+        );
         assert!(msg(OrganisedCloud::new(&pts, &[[0, 0], [1, 0]], (0, 4))).contains("grid size"));
-        assert!(msg(OrganisedCloud::new(&pts, &[[0, 0], [1, 0]], (u32::MAX, u32::MAX))).contains("grid size"));
+        assert!(
+            msg(OrganisedCloud::new(&pts, &[[0, 0], [1, 0]], (u32::MAX, u32::MAX)))
+                .contains("grid size")
+        );
         let nan = vec![Vector3::new(0.0, 0.0, 1.0), Vector3::new(f64::NAN, 0.0, 1.0)];
-        assert!(msg(OrganisedCloud::new(&nan, &[[0, 0], [1, 0]], (4, 4))).contains("point 1 is not finite"));
+        assert!(
+            msg(OrganisedCloud::new(&nan, &[[0, 0], [1, 0]], (4, 4)))
+                .contains("point 1 is not finite")
+        );
         let org = OrganisedCloud::new(&pts, &[[0, 0], [1, 0]], (4, 4)).unwrap();
-        assert!(org.statistical_outlier_indices(0, 1.0).unwrap_err().to_string().contains("radius_px"));
-        assert!(org.statistical_outlier_indices(2, f64::NAN).unwrap_err().to_string().contains("std_ratio"));
+        assert!(
+            org.statistical_outlier_indices(0, 1.0).unwrap_err().to_string().contains("radius_px")
+        );
+        assert!(
+            org.statistical_outlier_indices(2, f64::NAN)
+                .unwrap_err()
+                .to_string()
+                .contains("std_ratio")
+        );
         assert!(org.statistical_outlier_indices(2, f64::INFINITY).is_err());
         assert!(org.normals(0, 0.02, &Vector3::zeros()).is_err());
         assert!(org.normals(1000, 0.02, &Vector3::zeros()).is_err());

@@ -56,7 +56,14 @@ fn pad4(buf: &mut Vec<u8>, byte: u8) {
 /// Appends one buffer view of `count` records of `rec` bytes to `bin` at a 4-byte aligned
 /// offset, filled in place by `fill(i, record)` ([`super::fill_records`]), and returns its
 /// index in `views`.
-fn add_view(bin: &mut Vec<u8>, views: &mut Vec<Value>, count: usize, rec: usize, target: Option<u32>, fill: &(dyn Fn(usize, &mut [u8]) + Sync)) -> usize {
+fn add_view(
+    bin: &mut Vec<u8>,
+    views: &mut Vec<Value>,
+    count: usize,
+    rec: usize,
+    target: Option<u32>,
+    fill: &(dyn Fn(usize, &mut [u8]) + Sync),
+) -> usize {
     pad4(bin, 0);
     let start = bin.len();
     let mut v = json!({ "buffer": 0, "byteOffset": start, "byteLength": count * rec });
@@ -72,7 +79,9 @@ fn add_view(bin: &mut Vec<u8>, views: &mut Vec<Value>, count: usize, rec: usize,
 /// PNG bytes of an 8-bit image (grey, RGB, ...): the `png` crate's fast deflate level
 /// (`fdeflate`) with adaptive filters, which is what `image`'s `save` uses, spelt out so that
 /// the level stays the fast one.
-pub fn encode_png<P: image::PixelWithColorType<Subpixel = u8>>(img: &image::ImageBuffer<P, Vec<u8>>) -> Result<Vec<u8>> {
+pub fn encode_png<P: image::PixelWithColorType<Subpixel = u8>>(
+    img: &image::ImageBuffer<P, Vec<u8>>,
+) -> Result<Vec<u8>> {
     use image::ImageEncoder as _;
     use image::codecs::png::{CompressionType, FilterType, PngEncoder};
     let mut png = Vec::new();
@@ -86,24 +95,40 @@ pub fn encode_png<P: image::PixelWithColorType<Subpixel = u8>>(img: &image::Imag
 pub fn encode_glb(mesh: &TriMesh, opts: &GlbOptions) -> Result<Vec<u8>> {
     mesh.validate()?;
     if mesh.positions.is_empty() {
-        return Err(Error::invalid("mesh", "has no vertices; glTF accessors need at least one element"));
+        return Err(Error::invalid(
+            "mesh",
+            "has no vertices; glTF accessors need at least one element",
+        ));
     }
     if opts.texture.is_some() && mesh.uvs.is_none() {
-        return Err(Error::invalid("texture", "the mesh has no texture coordinates; set them or export without a texture"));
+        return Err(Error::invalid(
+            "texture",
+            "the mesh has no texture coordinates; set them or export without a texture",
+        ));
     }
     if let Some(png) = opts.texture_png {
         let size = opts.texture.map(|t| t.dimensions());
         // PNG signature, then the IHDR chunk: length, "IHDR", width, height (big-endian).
-        let header = (png.len() >= 24 && png[..8] == *b"\x89PNG\r\n\x1a\n" && png[12..16] == *b"IHDR")
-            .then(|| (u32::from_be_bytes(png[16..20].try_into().unwrap_or_default()), u32::from_be_bytes(png[20..24].try_into().unwrap_or_default())));
+        let header = (png.len() >= 24
+            && png[..8] == *b"\x89PNG\r\n\x1a\n"
+            && png[12..16] == *b"IHDR")
+            .then(|| {
+                (
+                    u32::from_be_bytes(png[16..20].try_into().unwrap_or_default()),
+                    u32::from_be_bytes(png[20..24].try_into().unwrap_or_default()),
+                )
+            });
         if size.is_none() || header != size {
             return Err(Error::invalid(
                 "texture_png",
-                format!("is not a PNG of the texture ({size:?} texture, PNG header {header:?}); give the texture's PNG with the texture, or leave it out"),
+                format!(
+                    "is not a PNG of the texture ({size:?} texture, PNG header {header:?}); give the texture's PNG with the texture, or leave it out"
+                ),
             ));
         }
     }
-    let flip = |v: &Vector3<f64>| if opts.opencv_to_gltf { Vector3::new(v.x, -v.y, -v.z) } else { *v };
+    let flip =
+        |v: &Vector3<f64>| if opts.opencv_to_gltf { Vector3::new(v.x, -v.y, -v.z) } else { *v };
     let n = mesh.positions.len();
     let mut bin: Vec<u8> = Vec::new();
     let mut views: Vec<Value> = Vec::new();
@@ -126,7 +151,9 @@ pub fn encode_glb(mesh: &TriMesh, opts: &GlbOptions) -> Result<Vec<u8>> {
             hi[k] = hi[k].max(q[k]);
         }
     }
-    let view = add_view(&mut bin, &mut views, n, 12, Some(ARRAY_BUFFER), &|i, r| put_f32s(r, &f32s(flip(&mesh.positions[i]))));
+    let view = add_view(&mut bin, &mut views, n, 12, Some(ARRAY_BUFFER), &|i, r| {
+        put_f32s(r, &f32s(flip(&mesh.positions[i])))
+    });
     accessors.push(json!({
         "bufferView": view, "componentType": FLOAT, "count": n, "type": "VEC3",
         "min": lo, "max": hi,
@@ -140,7 +167,9 @@ pub fn encode_glb(mesh: &TriMesh, opts: &GlbOptions) -> Result<Vec<u8>> {
             let q = if q.norm() > 0.0 { q.normalize() } else { Vector3::z() };
             put_f32s(r, &f32s(q));
         });
-        accessors.push(json!({ "bufferView": view, "componentType": FLOAT, "count": n, "type": "VEC3" }));
+        accessors.push(
+            json!({ "bufferView": view, "componentType": FLOAT, "count": n, "type": "VEC3" }),
+        );
         attributes.insert("NORMAL".into(), json!(accessors.len() - 1));
     }
     if let Some(colors) = &mesh.colors {
@@ -154,18 +183,23 @@ pub fn encode_glb(mesh: &TriMesh, opts: &GlbOptions) -> Result<Vec<u8>> {
         attributes.insert("COLOR_0".into(), json!(accessors.len() - 1));
     }
     if let Some(uvs) = &mesh.uvs {
-        let view = add_view(&mut bin, &mut views, n, 8, Some(ARRAY_BUFFER), &|i, r| put_f32s(r, &uvs[i]));
-        accessors.push(json!({ "bufferView": view, "componentType": FLOAT, "count": n, "type": "VEC2" }));
+        let view =
+            add_view(&mut bin, &mut views, n, 8, Some(ARRAY_BUFFER), &|i, r| put_f32s(r, &uvs[i]));
+        accessors.push(
+            json!({ "bufferView": view, "componentType": FLOAT, "count": n, "type": "VEC2" }),
+        );
         attributes.insert("TEXCOORD_0".into(), json!(accessors.len() - 1));
     }
-    let mut primitive = json!({ "attributes": attributes, "mode": if mesh.triangles.is_empty() { 0 } else { 4 } });
+    let mut primitive =
+        json!({ "attributes": attributes, "mode": if mesh.triangles.is_empty() { 0 } else { 4 } });
     if !mesh.triangles.is_empty() {
         let tris = &mesh.triangles;
-        let view = add_view(&mut bin, &mut views, tris.len(), 12, Some(ELEMENT_ARRAY_BUFFER), &|i, r| {
-            for (k, v) in tris[i].iter().enumerate() {
-                r[4 * k..4 * k + 4].copy_from_slice(&v.to_le_bytes());
-            }
-        });
+        let view =
+            add_view(&mut bin, &mut views, tris.len(), 12, Some(ELEMENT_ARRAY_BUFFER), &|i, r| {
+                for (k, v) in tris[i].iter().enumerate() {
+                    r[4 * k..4 * k + 4].copy_from_slice(&v.to_le_bytes());
+                }
+            });
         accessors.push(json!({
             "bufferView": view, "componentType": UNSIGNED_INT, "count": mesh.triangles.len() * 3, "type": "SCALAR",
         }));
@@ -191,7 +225,8 @@ pub fn encode_glb(mesh: &TriMesh, opts: &GlbOptions) -> Result<Vec<u8>> {
         bin.extend_from_slice(png);
         let view = views.len() - 1;
         doc["images"] = json!([{ "bufferView": view, "mimeType": "image/png" }]);
-        doc["samplers"] = json!([{ "magFilter": 9729, "minFilter": 9729, "wrapS": 33071, "wrapT": 33071 }]);
+        doc["samplers"] =
+            json!([{ "magFilter": 9729, "minFilter": 9729, "wrapS": 33071, "wrapT": 33071 }]);
         doc["textures"] = json!([{ "source": 0, "sampler": 0 }]);
         doc["materials"] = json!([{
             "pbrMetallicRoughness": { "baseColorTexture": { "index": 0 }, "metallicFactor": 0.0, "roughnessFactor": 1.0 },
@@ -213,11 +248,15 @@ pub fn encode_glb(mesh: &TriMesh, opts: &GlbOptions) -> Result<Vec<u8>> {
     doc["bufferViews"] = Value::Array(views);
     doc["accessors"] = Value::Array(accessors);
 
-    let mut json_bytes = serde_json::to_vec(&doc).map_err(|e| Error::Numerical(format!("glTF JSON encoding failed: {e}")))?;
+    let mut json_bytes = serde_json::to_vec(&doc)
+        .map_err(|e| Error::Numerical(format!("glTF JSON encoding failed: {e}")))?;
     pad4(&mut json_bytes, b' ');
     let total = 12 + 8 + json_bytes.len() + 8 + bin.len();
     if total > u32::MAX as usize {
-        return Err(Error::invalid("mesh", format!("GLB would be {total} bytes, over the format's 4 GiB limit")));
+        return Err(Error::invalid(
+            "mesh",
+            format!("GLB would be {total} bytes, over the format's 4 GiB limit"),
+        ));
     }
     let mut out = Vec::with_capacity(total);
     for v in [GLB_MAGIC, 2, total as u32, json_bytes.len() as u32, CHUNK_JSON] {
@@ -233,7 +272,8 @@ pub fn encode_glb(mesh: &TriMesh, opts: &GlbOptions) -> Result<Vec<u8>> {
 /// Writes `mesh` as a `.glb` file.
 pub fn write_glb(path: impl AsRef<Path>, mesh: &TriMesh, opts: &GlbOptions) -> Result<()> {
     let path = path.as_ref();
-    std::fs::write(path, encode_glb(mesh, opts)?).map_err(|source| Error::Io { path: path.into(), source })
+    std::fs::write(path, encode_glb(mesh, opts)?)
+        .map_err(|source| Error::Io { path: path.into(), source })
 }
 
 #[cfg(test)]
@@ -290,12 +330,17 @@ mod tests {
         let m = mesh();
         let img = RgbImage::from_pixel(4, 4, image::Rgb([1, 2, 3]));
         for texture in [None, Some(&img)] {
-            let b = encode_glb(&m, &GlbOptions { opencv_to_gltf: true, texture, texture_png: None }).unwrap();
+            let b =
+                encode_glb(&m, &GlbOptions { opencv_to_gltf: true, texture, texture_png: None })
+                    .unwrap();
             let (doc, bin) = parse(&b);
             assert_eq!(doc["asset"]["version"], "2.0");
             assert_eq!(doc["buffers"][0]["byteLength"].as_u64().unwrap() as usize, bin.len());
             for v in doc["bufferViews"].as_array().unwrap() {
-                let (o, l) = (v["byteOffset"].as_u64().unwrap() as usize, v["byteLength"].as_u64().unwrap() as usize);
+                let (o, l) = (
+                    v["byteOffset"].as_u64().unwrap() as usize,
+                    v["byteLength"].as_u64().unwrap() as usize,
+                );
                 assert_eq!(o % 4, 0);
                 assert!(o + l <= bin.len());
             }
@@ -306,8 +351,10 @@ mod tests {
                 assert_eq!(a["count"], 5, "{name}");
             }
             let pa = &acc[prim["attributes"]["POSITION"].as_u64().unwrap() as usize];
-            let min: Vec<f64> = pa["min"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
-            let max: Vec<f64> = pa["max"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+            let min: Vec<f64> =
+                pa["min"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+            let max: Vec<f64> =
+                pa["max"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
             assert_eq!(min, vec![-0.1f32 as f64, -0.4f32 as f64, -0.9f32 as f64]);
             assert_eq!(max, vec![0.3f32 as f64, 0.2f32 as f64, -0.5f32 as f64]);
             let ia = &acc[prim["indices"].as_u64().unwrap() as usize];
@@ -319,7 +366,8 @@ mod tests {
             assert_eq!(idx, vec![0, 2, 1, 0, 3, 2, 1, 2, 4]);
             match texture {
                 Some(_) => {
-                    let v = &doc["bufferViews"][doc["images"][0]["bufferView"].as_u64().unwrap() as usize];
+                    let v = &doc["bufferViews"]
+                        [doc["images"][0]["bufferView"].as_u64().unwrap() as usize];
                     let o = v["byteOffset"].as_u64().unwrap() as usize;
                     let l = v["byteLength"].as_u64().unwrap() as usize;
                     let png = image::load_from_memory(&bin[o..o + l]).unwrap().to_rgb8();
@@ -337,13 +385,40 @@ mod tests {
         let m = mesh();
         let img = RgbImage::from_fn(6, 5, |x, y| image::Rgb([x as u8 * 40, y as u8 * 50, 7]));
         let png = encode_png(&img).unwrap();
-        let own = encode_glb(&m, &GlbOptions { texture: Some(&img), ..Default::default() }).unwrap();
-        let given = encode_glb(&m, &GlbOptions { texture: Some(&img), texture_png: Some(&png), ..Default::default() }).unwrap();
+        let own =
+            encode_glb(&m, &GlbOptions { texture: Some(&img), ..Default::default() }).unwrap();
+        let given = encode_glb(
+            &m,
+            &GlbOptions { texture: Some(&img), texture_png: Some(&png), ..Default::default() },
+        )
+        .unwrap();
         assert!(own == given);
         let other = encode_png(&RgbImage::new(5, 6)).unwrap();
-        assert!(encode_glb(&m, &GlbOptions { texture: Some(&img), texture_png: Some(&other), ..Default::default() }).is_err());
-        assert!(encode_glb(&m, &GlbOptions { texture: Some(&img), texture_png: Some(&png[..20]), ..Default::default() }).is_err());
-        assert!(encode_glb(&m, &GlbOptions { texture_png: Some(&png), ..Default::default() }).is_err());
+        assert!(
+            encode_glb(
+                &m,
+                &GlbOptions {
+                    texture: Some(&img),
+                    texture_png: Some(&other),
+                    ..Default::default()
+                }
+            )
+            .is_err()
+        );
+        assert!(
+            encode_glb(
+                &m,
+                &GlbOptions {
+                    texture: Some(&img),
+                    texture_png: Some(&png[..20]),
+                    ..Default::default()
+                }
+            )
+            .is_err()
+        );
+        assert!(
+            encode_glb(&m, &GlbOptions { texture_png: Some(&png), ..Default::default() }).is_err()
+        );
     }
 
     /// A cloud (no triangles) becomes a POINTS primitive without indices; an empty mesh and a
@@ -358,6 +433,12 @@ mod tests {
         assert!(encode_glb(&TriMesh::default(), &GlbOptions::default()).is_err());
         m.uvs = None;
         let img = RgbImage::new(2, 2);
-        assert!(encode_glb(&m, &GlbOptions { opencv_to_gltf: true, texture: Some(&img), texture_png: None }).is_err());
+        assert!(
+            encode_glb(
+                &m,
+                &GlbOptions { opencv_to_gltf: true, texture: Some(&img), texture_png: None }
+            )
+            .is_err()
+        );
     }
 }

@@ -103,19 +103,29 @@ fn lines(count: usize, line: impl Fn(usize, &mut String) + Sync + Send) -> Vec<S
 
 /// The MTL text of a material with a diffuse texture map.
 pub fn encode_mtl(name: &str, texture_file: &str) -> String {
-    format!("# written by uw\nnewmtl {name}\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nd 1\nillum 1\nmap_Kd {texture_file}\n")
+    format!(
+        "# written by uw\nnewmtl {name}\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nd 1\nillum 1\nmap_Kd {texture_file}\n"
+    )
 }
 
 /// Writes `mesh` to `obj_path`; with `texture` (the image the mesh's UVs index, e.g. the left
 /// rectified image) also `<stem>.mtl` and `<stem>.png` beside it. Returns the written paths.
-pub fn write_obj(obj_path: impl AsRef<Path>, mesh: &TriMesh, texture: Option<&RgbImage>) -> Result<Vec<PathBuf>> {
+pub fn write_obj(
+    obj_path: impl AsRef<Path>,
+    mesh: &TriMesh,
+    texture: Option<&RgbImage>,
+) -> Result<Vec<PathBuf>> {
     let png = texture.map(crate::export::glb::encode_png).transpose()?;
     write_obj_with_png(obj_path, mesh, png.as_deref())
 }
 
 /// [`write_obj`] with the texture already encoded as PNG (`texture_png`, written as is to
 /// `<stem>.png`), so that a caller writing the same texture elsewhere (a GLB) encodes it once.
-pub fn write_obj_with_png(obj_path: impl AsRef<Path>, mesh: &TriMesh, texture_png: Option<&[u8]>) -> Result<Vec<PathBuf>> {
+pub fn write_obj_with_png(
+    obj_path: impl AsRef<Path>,
+    mesh: &TriMesh,
+    texture_png: Option<&[u8]>,
+) -> Result<Vec<PathBuf>> {
     let obj_path = obj_path.as_ref();
     let io = |path: &Path, source| Error::Io { path: path.into(), source };
     if texture_png.is_some() && mesh.uvs.is_none() {
@@ -128,14 +138,25 @@ pub fn write_obj_with_png(obj_path: impl AsRef<Path>, mesh: &TriMesh, texture_pn
     let parts = match texture_png {
         None => obj_parts(mesh, None)?,
         Some(png) => {
-            let stem = obj_path.file_stem().and_then(|s| s.to_str()).filter(|s| !s.is_empty()).ok_or_else(|| {
-                Error::invalid("obj_path", format!("{} needs a UTF-8 file name for the .mtl and .png", obj_path.display()))
-            })?;
+            let stem = obj_path
+                .file_stem()
+                .and_then(|s| s.to_str())
+                .filter(|s| !s.is_empty())
+                .ok_or_else(|| {
+                    Error::invalid(
+                        "obj_path",
+                        format!(
+                            "{} needs a UTF-8 file name for the .mtl and .png",
+                            obj_path.display()
+                        ),
+                    )
+                })?;
             let (mtl_name, png_name) = (format!("{stem}.mtl"), format!("{stem}.png"));
             let mtl_path = obj_path.with_file_name(&mtl_name);
             let png_path = obj_path.with_file_name(&png_name);
             std::fs::write(&png_path, png).map_err(|e| io(&png_path, e))?;
-            std::fs::write(&mtl_path, encode_mtl("texture", &png_name)).map_err(|e| io(&mtl_path, e))?;
+            std::fs::write(&mtl_path, encode_mtl("texture", &png_name))
+                .map_err(|e| io(&mtl_path, e))?;
             written.push(mtl_path);
             written.push(png_path);
             obj_parts(mesh, Some((&mtl_name, "texture")))?
@@ -185,12 +206,18 @@ mod tests {
             for corner in l[2..].split(' ') {
                 let idx: Vec<u32> = corner.split('/').map(|x| x.parse().unwrap()).collect();
                 assert_eq!(idx.len(), 3);
-                assert!(idx.iter().all(|&i| (1..=4).contains(&i)) && idx[0] == idx[1] && idx[1] == idx[2]);
+                assert!(
+                    idx.iter().all(|&i| (1..=4).contains(&i))
+                        && idx[0] == idx[1]
+                        && idx[1] == idx[2]
+                );
             }
         }
         let textured = encode_obj(&m, Some(("q.mtl", "texture"))).unwrap();
         assert!(textured.contains("mtllib q.mtl\nusemtl texture\n"));
-        assert!(textured.lines().filter(|l| l.starts_with("v ")).all(|l| l.split(' ').count() == 4));
+        assert!(
+            textured.lines().filter(|l| l.starts_with("v ")).all(|l| l.split(' ').count() == 4)
+        );
     }
 
     /// Every number reads back as exactly the f32 of the mesh's value (positions, 1 - v, normals),
@@ -205,7 +232,10 @@ mod tests {
         m.uvs.as_mut().unwrap()[3] = [0.123_456_7, 0.999_999_9];
         let s = encode_obj(&m, None).unwrap();
         let nums = |prefix: &str| -> Vec<Vec<f32>> {
-            s.lines().filter_map(|l| l.strip_prefix(prefix)).map(|l| l.split(' ').map(|x| x.parse::<f32>().unwrap()).collect()).collect()
+            s.lines()
+                .filter_map(|l| l.strip_prefix(prefix))
+                .map(|l| l.split(' ').map(|x| x.parse::<f32>().unwrap()).collect())
+                .collect()
         };
         let v = nums("v ");
         let vt = nums("vt ");
@@ -218,7 +248,9 @@ mod tests {
             let q = m.normals.as_ref().unwrap()[i];
             assert_eq!(vn[i], vec![q.x as f32, q.y as f32, q.z as f32], "vn {i}");
         }
-        let first_face = |m: &TriMesh| encode_obj(m, None).unwrap().lines().find(|l| l.starts_with("f ")).unwrap().to_string();
+        let first_face = |m: &TriMesh| {
+            encode_obj(m, None).unwrap().lines().find(|l| l.starts_with("f ")).unwrap().to_string()
+        };
         assert_eq!(first_face(&m), "f 1/1/1 3/3/3 2/2/2");
         let mut no_n = m.clone();
         no_n.normals = None;
@@ -256,7 +288,10 @@ mod tests {
         let mtl = std::fs::read_to_string(dir.join("scan.mtl")).unwrap();
         assert!(mtl.contains("newmtl texture") && mtl.contains("map_Kd scan.png"));
         // The file, written part by part, is the text encode_obj joins.
-        assert_eq!(std::fs::read_to_string(dir.join("scan.obj")).unwrap(), encode_obj(&quad(), Some(("scan.mtl", "texture"))).unwrap());
+        assert_eq!(
+            std::fs::read_to_string(dir.join("scan.obj")).unwrap(),
+            encode_obj(&quad(), Some(("scan.mtl", "texture"))).unwrap()
+        );
         assert_eq!(image::open(dir.join("scan.png")).unwrap().to_rgb8(), img);
         let mut bare = quad();
         bare.uvs = None;

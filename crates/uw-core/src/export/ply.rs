@@ -52,12 +52,23 @@ pub struct PlyData {
 impl PlyData {
     /// The vertices as a point cloud (faces ignored).
     pub fn into_cloud(self) -> PointCloud {
-        PointCloud { positions: self.positions, colors: self.colors, normals: self.normals, confidence: self.confidence }
+        PointCloud {
+            positions: self.positions,
+            colors: self.colors,
+            normals: self.normals,
+            confidence: self.confidence,
+        }
     }
 
     /// The content as a mesh (confidence dropped).
     pub fn into_mesh(self) -> TriMesh {
-        TriMesh { positions: self.positions, normals: self.normals, colors: self.colors, uvs: None, triangles: self.triangles }
+        TriMesh {
+            positions: self.positions,
+            normals: self.normals,
+            colors: self.colors,
+            uvs: None,
+            triangles: self.triangles,
+        }
     }
 }
 
@@ -165,7 +176,10 @@ fn encode(v: &VertexData, opts: &PlyOptions) -> Vec<u8> {
 /// ([`super::fill_records`]). No allocation per record.
 fn encode_binary(v: &VertexData, double_positions: bool, out: &mut Vec<u8>) {
     let coord = if double_positions { 8 } else { 4 };
-    let rec = 3 * coord + v.normals.map_or(0, |_| 12) + v.colors.map_or(0, |_| 3) + v.confidence.map_or(0, |_| 4);
+    let rec = 3 * coord
+        + v.normals.map_or(0, |_| 12)
+        + v.colors.map_or(0, |_| 3)
+        + v.confidence.map_or(0, |_| 4);
     let tris = v.triangles.unwrap_or(&[]);
     let (start, n) = (out.len(), v.positions.len());
     out.resize(start + n * rec + tris.len() * 13, 0);
@@ -208,7 +222,11 @@ fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
 }
 
 /// Writes a point cloud as PLY.
-pub fn write_ply_cloud(path: impl AsRef<Path>, cloud: &PointCloud, opts: &PlyOptions) -> Result<()> {
+pub fn write_ply_cloud(
+    path: impl AsRef<Path>,
+    cloud: &PointCloud,
+    opts: &PlyOptions,
+) -> Result<()> {
     write_file(path.as_ref(), &encode_ply_cloud(cloud, opts)?)
 }
 
@@ -379,14 +397,21 @@ impl Values<'_> {
                 self.pos += 1;
             }
             if start == self.pos {
-                return Err(self.bad("unexpected end of data: fewer values than the header declares".into()));
+                return Err(self
+                    .bad("unexpected end of data: fewer values than the header declares".into()));
             }
             let raw = &self.data[start..self.pos];
             let at = self.base + start;
-            let not_a = |what: &str| self.bad(format!("byte {at}: {:?} is not {what}", String::from_utf8_lossy(raw)));
+            let not_a = |what: &str| {
+                self.bad(format!("byte {at}: {:?} is not {what}", String::from_utf8_lossy(raw)))
+            };
             let tok = std::str::from_utf8(raw).map_err(|_| not_a("a number"))?;
             // A `float` written in shortest round-trip form reads back exactly only as f32.
-            let v = if ty == Scalar::F32 { tok.parse::<f32>().map(f64::from) } else { tok.parse::<f64>() };
+            let v = if ty == Scalar::F32 {
+                tok.parse::<f32>().map(f64::from)
+            } else {
+                tok.parse::<f64>()
+            };
             let v = v.map_err(|_| not_a("a number"))?;
             if let Some((lo, hi, name)) = ty.int_range()
                 && !(v.fract() == 0.0 && (lo..=hi).contains(&v))
@@ -397,7 +422,9 @@ impl Values<'_> {
         }
         let n = ty.size();
         if n > self.remaining() {
-            return Err(self.bad("unexpected end of data: file is shorter than the header declares".into()));
+            return Err(
+                self.bad("unexpected end of data: file is shorter than the header declares".into())
+            );
         }
         let b = &self.data[self.pos..self.pos + n];
         self.pos += n;
@@ -438,7 +465,9 @@ fn parse_header(bytes: &[u8], name: &Path) -> Result<(Encoding, Vec<Element>, us
         let raw = &bytes[pos..end];
         pos = end + 1;
         line_no += 1;
-        let line = std::str::from_utf8(raw).map_err(|_| bad(format!("header line {line_no} is not text")))?.trim();
+        let line = std::str::from_utf8(raw)
+            .map_err(|_| bad(format!("header line {line_no} is not text")))?
+            .trim();
         if line_no == 1 {
             if line != "ply" {
                 return Err(bad("missing `ply` magic on the first line".into()));
@@ -457,18 +486,25 @@ fn parse_header(bytes: &[u8], name: &Path) -> Result<(Encoding, Vec<Element>, us
                     "ascii" => Encoding::Ascii,
                     "binary_little_endian" => Encoding::Le,
                     "binary_big_endian" => Encoding::Be,
-                    _ => return Err(at(format!("unknown format {f:?} (expected ascii, binary_little_endian or binary_big_endian)"))),
+                    _ => {
+                        return Err(at(format!(
+                            "unknown format {f:?} (expected ascii, binary_little_endian or binary_big_endian)"
+                        )));
+                    }
                 })
             }
             ["element", n, c] => {
-                let count = c.parse().map_err(|_| at(format!("element {n}: count {c:?} is not a non-negative integer")))?;
+                let count = c.parse().map_err(|_| {
+                    at(format!("element {n}: count {c:?} is not a non-negative integer"))
+                })?;
                 if elements.iter().any(|e| e.name == *n && (*n == "vertex" || *n == "face")) {
                     return Err(at(format!("a second `{n}` element; a file holds one")));
                 }
                 elements.push(Element { name: n.to_string(), count, props: Vec::new() });
             }
             ["property", "list", ct_name, ty, n] => {
-                let el = elements.last_mut().ok_or_else(|| at("property before any element".into()))?;
+                let el =
+                    elements.last_mut().ok_or_else(|| at("property before any element".into()))?;
                 let (Some(ct), Some(ty)) = (Scalar::parse(ct_name), Scalar::parse(ty)) else {
                     return Err(at(format!("property {n}: unknown list types {ct_name:?} {ty:?}")));
                 };
@@ -480,8 +516,10 @@ fn parse_header(bytes: &[u8], name: &Path) -> Result<(Encoding, Vec<Element>, us
                 el.props.push(Property { name: n.to_string(), list: Some(ct), ty });
             }
             ["property", ty, n] => {
-                let el = elements.last_mut().ok_or_else(|| at("property before any element".into()))?;
-                let ty = Scalar::parse(ty).ok_or_else(|| at(format!("property {n}: unknown type {ty:?}")))?;
+                let el =
+                    elements.last_mut().ok_or_else(|| at("property before any element".into()))?;
+                let ty = Scalar::parse(ty)
+                    .ok_or_else(|| at(format!("property {n}: unknown type {ty:?}")))?;
                 el.props.push(Property { name: n.to_string(), list: None, ty });
             }
             _ => return Err(at(format!("cannot parse {line:?}"))),
@@ -536,7 +574,9 @@ pub fn decode_ply(bytes: &[u8], name: &Path) -> Result<PlyData> {
     }
     let n = out.positions.len();
     if let Some(t) = out.triangles.iter().find(|t| t.iter().any(|&i| i as usize >= n)) {
-        return Err(bad(format!("face {t:?} indexes past the {n} vertices; the face list does not belong to these vertices")));
+        return Err(bad(format!(
+            "face {t:?} indexes past the {n} vertices; the face list does not belong to these vertices"
+        )));
     }
     Ok(out)
 }
@@ -557,7 +597,9 @@ fn skip_property(p: &Property, vals: &mut Values) -> Result<()> {
 }
 
 fn read_vertices(el: &Element, vals: &mut Values, out: &mut PlyData) -> Result<()> {
-    let find = |names: &[&str]| el.props.iter().position(|p| p.list.is_none() && names.contains(&p.name.as_str()));
+    let find = |names: &[&str]| {
+        el.props.iter().position(|p| p.list.is_none() && names.contains(&p.name.as_str()))
+    };
     let (Some(ix), Some(iy), Some(iz)) = (find(&["x"]), find(&["y"]), find(&["z"])) else {
         return Err(vals.bad("vertex element lacks x, y or z".into()));
     };
@@ -604,7 +646,13 @@ fn read_vertices(el: &Element, vals: &mut Values, out: &mut PlyData) -> Result<(
         if let Some(ch) = color {
             // Float colours (0..1) are scaled; integer ones taken as 0..255.
             let float = el.props[ch[0]].ty.is_float();
-            colors.push(ch.map(|i| if float { (row[i] * 255.0).round().clamp(0.0, 255.0) as u8 } else { row[i].clamp(0.0, 255.0) as u8 }));
+            colors.push(ch.map(|i| {
+                if float {
+                    (row[i] * 255.0).round().clamp(0.0, 255.0) as u8
+                } else {
+                    row[i].clamp(0.0, 255.0) as u8
+                }
+            }));
         }
         if let Some(i) = conf {
             confs.push(row[i] as f32);
@@ -621,7 +669,10 @@ fn read_faces(el: &Element, vals: &mut Values, out: &mut PlyData) -> Result<()> 
         return Ok(());
     }
     vals.check_count(el)?;
-    let fi = el.props.iter().position(|p| p.list.is_some() && (p.name == "vertex_indices" || p.name == "vertex_index"));
+    let fi = el
+        .props
+        .iter()
+        .position(|p| p.list.is_some() && (p.name == "vertex_indices" || p.name == "vertex_index"));
     let mut poly = Vec::new();
     for _ in 0..el.count {
         for (k, p) in el.props.iter().enumerate() {
@@ -635,7 +686,9 @@ fn read_faces(el: &Element, vals: &mut Values, out: &mut PlyData) -> Result<()> 
                 let at = vals.base + vals.pos;
                 let v = vals.next(p.ty)?;
                 if !(v >= 0.0 && v <= u32::MAX as f64) {
-                    return Err(vals.bad(format!("byte {at}: face vertex index {v} is out of range")));
+                    return Err(
+                        vals.bad(format!("byte {at}: face vertex index {v} is out of range"))
+                    );
                 }
                 poly.push(v as u32);
             }
@@ -654,11 +707,21 @@ mod tests {
 
     fn sample_cloud(n: usize) -> PointCloud {
         let mut rng = Rng::new(11);
-        let positions: Vec<_> = (0..n).map(|_| Vector3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(0.3, 2.0))).collect();
-        let normals = (0..n).map(|_| Vector3::new(rng.normal(), rng.normal(), rng.normal()).normalize()).collect();
-        let colors = (0..n).map(|i| [(i % 256) as u8, (i * 7 % 256) as u8, (i * 13 % 256) as u8]).collect();
+        let positions: Vec<_> = (0..n)
+            .map(|_| Vector3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(0.3, 2.0)))
+            .collect();
+        let normals = (0..n)
+            .map(|_| Vector3::new(rng.normal(), rng.normal(), rng.normal()).normalize())
+            .collect();
+        let colors =
+            (0..n).map(|i| [(i % 256) as u8, (i * 7 % 256) as u8, (i * 13 % 256) as u8]).collect();
         let confidence = (0..n).map(|_| rng.uniform() as f32).collect();
-        PointCloud { positions, colors: Some(colors), normals: Some(normals), confidence: Some(confidence) }
+        PointCloud {
+            positions,
+            colors: Some(colors),
+            normals: Some(normals),
+            confidence: Some(confidence),
+        }
     }
 
     /// What survives a trip through `float` properties.
@@ -676,9 +739,13 @@ mod tests {
                 let opts = PlyOptions { format, double_positions };
                 let bytes = encode_ply_cloud(&c, &opts).unwrap();
                 let back = decode_ply(&bytes, Path::new("t.ply")).unwrap();
-                let expect = if double_positions { c.positions.clone() } else { as_f32(&c.positions) };
+                let expect =
+                    if double_positions { c.positions.clone() } else { as_f32(&c.positions) };
                 assert!(back.positions == expect, "{opts:?}: positions differ");
-                assert!(back.normals.as_deref() == Some(&as_f32(c.normals.as_ref().unwrap())[..]), "{opts:?}: normals differ");
+                assert!(
+                    back.normals.as_deref() == Some(&as_f32(c.normals.as_ref().unwrap())[..]),
+                    "{opts:?}: normals differ"
+                );
                 assert_eq!(back.colors, c.colors);
                 assert_eq!(back.confidence, c.confidence);
                 assert!(back.triangles.is_empty());
@@ -692,7 +759,8 @@ mod tests {
     #[test]
     fn binary_encoding_is_the_plain_field_order() {
         let c = sample_cloud(2 * crate::export::RECORD_CHUNK + 37);
-        let tris: Vec<[u32; 3]> = (0..(crate::export::RECORD_CHUNK + 5) as u32).map(|i| [i, i + 1, i + 2]).collect();
+        let tris: Vec<[u32; 3]> =
+            (0..(crate::export::RECORD_CHUNK + 5) as u32).map(|i| [i, i + 1, i + 2]).collect();
         for mask in 0..16u32 {
             let v = VertexData {
                 positions: &c.positions,
@@ -712,7 +780,9 @@ mod tests {
                         }
                     }
                     if let Some(nn) = v.normals {
-                        nn[i].iter().for_each(|c| plain.extend_from_slice(&(*c as f32).to_le_bytes()));
+                        nn[i]
+                            .iter()
+                            .for_each(|c| plain.extend_from_slice(&(*c as f32).to_le_bytes()));
                     }
                     if let Some(cc) = v.colors {
                         plain.extend_from_slice(&cc[i]);
@@ -727,7 +797,10 @@ mod tests {
                 }
                 let mut fast = Vec::new();
                 encode_binary(&v, double_positions, &mut fast);
-                assert!(fast == plain, "attributes {mask:#06b}, double {double_positions}: bytes differ");
+                assert!(
+                    fast == plain,
+                    "attributes {mask:#06b}, double {double_positions}: bytes differ"
+                );
             }
         }
     }
@@ -789,7 +862,10 @@ mod tests {
         let bytes = encode_ply_cloud(&c, &PlyOptions::default()).unwrap();
         let p = Path::new("bad.ply");
         assert!(matches!(decode_ply(&bytes[..bytes.len() - 3], p), Err(Error::Format { .. })));
-        assert!(matches!(decode_ply(b"plx\nformat ascii 1.0\nend_header\n", p), Err(Error::Format { .. })));
+        assert!(matches!(
+            decode_ply(b"plx\nformat ascii 1.0\nend_header\n", p),
+            Err(Error::Format { .. })
+        ));
         let bad_face = b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n3 0 0 5\n";
         assert!(matches!(decode_ply(bad_face, p), Err(Error::Format { .. })));
         assert!(matches!(decode_ply(b"", p), Err(Error::Format { .. })));

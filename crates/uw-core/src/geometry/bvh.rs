@@ -54,15 +54,23 @@ impl Bvh {
         let tris: Vec<[Vector3<f64>; 3]> = mesh
             .triangles
             .iter()
-            .map(|t| [mesh.positions[t[0] as usize], mesh.positions[t[1] as usize], mesh.positions[t[2] as usize]])
+            .map(|t| {
+                [
+                    mesh.positions[t[0] as usize],
+                    mesh.positions[t[1] as usize],
+                    mesh.positions[t[2] as usize],
+                ]
+            })
             .collect();
-        let centroids: Vec<Vector3<f64>> = tris.iter().map(|t| (t[0] + t[1] + t[2]) / 3.0).collect();
+        let centroids: Vec<Vector3<f64>> =
+            tris.iter().map(|t| (t[0] + t[1] + t[2]) / 3.0).collect();
         let mut order: Vec<u32> = (0..tris.len() as u32).collect();
         let mut nodes = Vec::with_capacity(2 * tris.len().max(1));
         nodes.push(Node { lo: Vector3::zeros(), hi: Vector3::zeros(), start: 0, count: 0 });
         let mut stack = vec![(0usize, 0usize, tris.len())];
         while let Some((ni, s, e)) = stack.pop() {
-            let (mut lo, mut hi) = (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY));
+            let (mut lo, mut hi) =
+                (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY));
             let (mut clo, mut chi) = (lo, hi);
             for &k in &order[s..e] {
                 for v in &tris[k as usize] {
@@ -114,7 +122,9 @@ impl Bvh {
             }
             if node.count > 0 {
                 for &k in &self.order[node.start as usize..(node.start + node.count) as usize] {
-                    if let Some((t, u, v)) = triangle_hit(&self.tris[k as usize], ray, t_min, t_best) {
+                    if let Some((t, u, v)) =
+                        triangle_hit(&self.tris[k as usize], ray, t_min, t_best)
+                    {
                         t_best = t;
                         best = Some(Hit { t, triangle: k, uv: (u, v) });
                     }
@@ -150,7 +160,12 @@ impl Bvh {
     ///
     /// Branch and bound: nodes are visited nearer box first and skipped when the squared distance
     /// from `q` to their box is not below the best squared distance found so far.
-    pub fn closest_point(&self, q: &Vector3<f64>, max_dist: f64, hint: Option<u32>) -> Option<Closest> {
+    pub fn closest_point(
+        &self,
+        q: &Vector3<f64>,
+        max_dist: f64,
+        hint: Option<u32>,
+    ) -> Option<Closest> {
         if self.tris.is_empty() || max_dist.is_nan() || max_dist < 0.0 {
             return None;
         }
@@ -186,7 +201,8 @@ impl Bvh {
                 }
             } else if sp + 2 <= stack.len() {
                 let (a, b) = (node.start, node.start + 1);
-                let (da, db) = (box_dist2(&self.nodes[a as usize], q), box_dist2(&self.nodes[b as usize], q));
+                let (da, db) =
+                    (box_dist2(&self.nodes[a as usize], q), box_dist2(&self.nodes[b as usize], q));
                 // Far child below the near one, so the near one is popped first.
                 let (near, far) = if da <= db { ((a, da), (b, db)) } else { ((b, db), (a, da)) };
                 stack[sp] = far;
@@ -263,7 +279,14 @@ fn closest_on_segment(p: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) -> V
 }
 
 #[inline]
-fn slab(lo: &Vector3<f64>, hi: &Vector3<f64>, o: &Vector3<f64>, inv: &Vector3<f64>, t0: f64, t1: f64) -> bool {
+fn slab(
+    lo: &Vector3<f64>,
+    hi: &Vector3<f64>,
+    o: &Vector3<f64>,
+    inv: &Vector3<f64>,
+    t0: f64,
+    t1: f64,
+) -> bool {
     let (mut a, mut b) = (t0, t1);
     for i in 0..3 {
         let (mut n, mut f) = ((lo[i] - o[i]) * inv[i], (hi[i] - o[i]) * inv[i]);
@@ -286,7 +309,12 @@ fn slab(lo: &Vector3<f64>, hi: &Vector3<f64>, o: &Vector3<f64>, inv: &Vector3<f6
 
 /// Möller–Trumbore ray/triangle intersection: `(t, u, v)`.
 #[inline]
-fn triangle_hit(t: &[Vector3<f64>; 3], ray: &Ray, t_min: f64, t_max: f64) -> Option<(f64, f64, f64)> {
+fn triangle_hit(
+    t: &[Vector3<f64>; 3],
+    ray: &Ray,
+    t_min: f64,
+    t_max: f64,
+) -> Option<(f64, f64, f64)> {
     let e1 = t[1] - t[0];
     let e2 = t[2] - t[0];
     let p = ray.dir.cross(&e2);
@@ -336,7 +364,13 @@ mod tests {
         for i in 0..300u32 {
             let c = Vector3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(2.0, 4.0));
             for _ in 0..3 {
-                mesh.positions.push(c + Vector3::new(rng.range(-0.2, 0.2), rng.range(-0.2, 0.2), rng.range(-0.2, 0.2)));
+                mesh.positions.push(
+                    c + Vector3::new(
+                        rng.range(-0.2, 0.2),
+                        rng.range(-0.2, 0.2),
+                        rng.range(-0.2, 0.2),
+                    ),
+                );
             }
             mesh.triangles.push([3 * i, 3 * i + 1, 3 * i + 2]);
         }
@@ -348,7 +382,9 @@ mod tests {
             let got = bvh.intersect(&ray, 0.0, f64::INFINITY);
             let mut want: Option<(f64, u32)> = None;
             for (k, t) in bvh.tris.iter().enumerate() {
-                if let Some((tt, _, _)) = triangle_hit(t, &ray, 0.0, want.map_or(f64::INFINITY, |w| w.0)) {
+                if let Some((tt, _, _)) =
+                    triangle_hit(t, &ray, 0.0, want.map_or(f64::INFINITY, |w| w.0))
+                {
                     want = Some((tt, k as u32));
                 }
             }
@@ -371,19 +407,30 @@ mod tests {
         for i in 0..300u32 {
             let c = Vector3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0));
             for _ in 0..3 {
-                mesh.positions.push(c + Vector3::new(rng.range(-0.2, 0.2), rng.range(-0.2, 0.2), rng.range(-0.2, 0.2)));
+                mesh.positions.push(
+                    c + Vector3::new(
+                        rng.range(-0.2, 0.2),
+                        rng.range(-0.2, 0.2),
+                        rng.range(-0.2, 0.2),
+                    ),
+                );
             }
             mesh.triangles.push([3 * i, 3 * i + 1, 3 * i + 2]);
         }
         let bvh = Bvh::new(&mesh);
         for j in 0..300 {
             let q = Vector3::new(rng.range(-1.5, 1.5), rng.range(-1.5, 1.5), rng.range(-1.5, 1.5));
-            let want = bvh.tris.iter().map(|t| (closest_on_triangle(&q, t) - q).norm_squared()).fold(f64::INFINITY, f64::min);
+            let want = bvh
+                .tris
+                .iter()
+                .map(|t| (closest_on_triangle(&q, t) - q).norm_squared())
+                .fold(f64::INFINITY, f64::min);
             for hint in [None, Some(j as u32 % 300)] {
                 let got = bvh.closest_point(&q, f64::INFINITY, hint).unwrap();
                 assert!((got.dist2 - want).abs() < 1e-15, "{} vs {want}", got.dist2);
                 assert!(((got.point - q).norm_squared() - got.dist2).abs() < 1e-15);
-                let tri_d2 = (closest_on_triangle(&q, &bvh.tris[got.triangle as usize]) - q).norm_squared();
+                let tri_d2 =
+                    (closest_on_triangle(&q, &bvh.tris[got.triangle as usize]) - q).norm_squared();
                 assert!((tri_d2 - got.dist2).abs() < 1e-15);
             }
             let r = want.sqrt();
@@ -396,7 +443,8 @@ mod tests {
     fn closest_on_triangle_regions() {
         // Property: exact answers (1e-15) in the face, edge and vertex Voronoi regions and for
         // a zero-area triangle.
-        let t = [Vector3::new(0.0, 0.0, 0.0), Vector3::new(1.0, 0.0, 0.0), Vector3::new(0.0, 1.0, 0.0)];
+        let t =
+            [Vector3::new(0.0, 0.0, 0.0), Vector3::new(1.0, 0.0, 0.0), Vector3::new(0.0, 1.0, 0.0)];
         let cases = [
             (Vector3::new(0.2, 0.3, 0.7), Vector3::new(0.2, 0.3, 0.0)),
             (Vector3::new(0.5, -1.0, 0.3), Vector3::new(0.5, 0.0, 0.0)),

@@ -41,20 +41,33 @@ impl TriMesh {
     pub fn validate(&self) -> Result<()> {
         let n = self.positions.len();
         let check = |name: &str, len: Option<usize>| match len {
-            Some(m) if m != n => Err(Error::Mismatch(format!("mesh has {n} vertices but {m} {name}"))),
+            Some(m) if m != n => {
+                Err(Error::Mismatch(format!("mesh has {n} vertices but {m} {name}")))
+            }
             _ => Ok(()),
         };
         check("normals", self.normals.as_ref().map(Vec::len))?;
         check("colours", self.colors.as_ref().map(Vec::len))?;
         check("texture coordinates", self.uvs.as_ref().map(Vec::len))?;
         if n > u32::MAX as usize {
-            return Err(Error::invalid("positions", format!("{n} vertices do not fit 32-bit indices")));
+            return Err(Error::invalid(
+                "positions",
+                format!("{n} vertices do not fit 32-bit indices"),
+            ));
         }
         if let Some(i) = self.positions.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
-            return Err(Error::invalid("positions", format!("vertex {i} is not finite ({:?})", self.positions[i])));
+            return Err(Error::invalid(
+                "positions",
+                format!("vertex {i} is not finite ({:?})", self.positions[i]),
+            ));
         }
-        if let Some((i, t)) = self.triangles.iter().enumerate().find(|(_, t)| t.iter().any(|&v| v as usize >= n)) {
-            return Err(Error::invalid("triangles", format!("triangle {i} {t:?} indexes past the {n} vertices")));
+        if let Some((i, t)) =
+            self.triangles.iter().enumerate().find(|(_, t)| t.iter().any(|&v| v as usize >= n))
+        {
+            return Err(Error::invalid(
+                "triangles",
+                format!("triangle {i} {t:?} indexes past the {n} vertices"),
+            ));
         }
         Ok(())
     }
@@ -83,17 +96,25 @@ impl TriMesh {
     /// coordinates into the camera frame): `u = (x + 0.5) / width`, `v = (y + 0.5) / height`, the
     /// `0.5` because pixel centres are at integers. Vertices that do not project get `(0, 0)`;
     /// returns how many did not.
-    pub fn set_uvs_by_projection(&mut self, camera: &impl CameraModel, cam_from_mesh: &Isometry3<f64>) -> usize {
+    pub fn set_uvs_by_projection(
+        &mut self,
+        camera: &impl CameraModel,
+        cam_from_mesh: &Isometry3<f64>,
+    ) -> usize {
         let (w, h) = camera.image_size();
         let mut missed = 0;
         let uvs = self
             .positions
             .iter()
-            .map(|p| match camera.project(&cam_from_mesh.transform_point(&Point3::from(*p)).coords) {
-                Some(px) => [((px.x + 0.5) / w as f64) as f32, ((px.y + 0.5) / h as f64) as f32],
-                None => {
-                    missed += 1;
-                    [0.0, 0.0]
+            .map(|p| {
+                match camera.project(&cam_from_mesh.transform_point(&Point3::from(*p)).coords) {
+                    Some(px) => {
+                        [((px.x + 0.5) / w as f64) as f32, ((px.y + 0.5) / h as f64) as f32]
+                    }
+                    None => {
+                        missed += 1;
+                        [0.0, 0.0]
+                    }
                 }
             })
             .collect();
@@ -157,7 +178,11 @@ pub fn mesh_from_disparity(
 ) -> Result<TriMesh> {
     let pts = &cloud.cloud.positions;
     if pts.len() != cloud.pixels.len() {
-        return Err(Error::Mismatch(format!("{} points but {} pixels in the disparity cloud", pts.len(), cloud.pixels.len())));
+        return Err(Error::Mismatch(format!(
+            "{} points but {} pixels in the disparity cloud",
+            pts.len(),
+            cloud.pixels.len()
+        )));
     }
     if let Some(m) = mask
         && m.dimensions() != image_size
@@ -172,7 +197,9 @@ pub fn mesh_from_disparity(
     }
     crate::error::ensure_positive("max_edge_depth_ratio", opts.max_edge_depth_ratio)?;
     crate::error::ensure_positive("max_edge_px", opts.max_edge_px)?;
-    let inside = |x: u32, y: u32| mask.is_none_or(|m| x < m.width() && y < m.height() && m.get_pixel(x, y).0[0] != 0);
+    let inside = |x: u32, y: u32| {
+        mask.is_none_or(|m| x < m.width() && y < m.height() && m.get_pixel(x, y).0[0] != 0)
+    };
     let verts: Vec<PixelVertex> = cloud
         .pixels
         .iter()
@@ -182,8 +209,11 @@ pub fn mesh_from_disparity(
         .collect();
     let mut triangles = Vec::new();
     if verts.len() >= 3 {
-        let dt = DelaunayTriangulation::<PixelVertex>::bulk_load(verts)
-            .map_err(|e| Error::Numerical(format!("Delaunay triangulation of the disparity pixels failed: {e:?}")))?;
+        let dt = DelaunayTriangulation::<PixelVertex>::bulk_load(verts).map_err(|e| {
+            Error::Numerical(format!(
+                "Delaunay triangulation of the disparity pixels failed: {e:?}"
+            ))
+        })?;
         let max_px2 = opts.max_edge_px * opts.max_edge_px;
         for face in dt.inner_faces() {
             let vs = face.vertices();
@@ -194,7 +224,8 @@ pub fn mesh_from_disparity(
                 let dx = px[a].x - px[b].x;
                 let dy = px[a].y - px[b].y;
                 let near = p[a].norm().min(p[b].norm());
-                dx * dx + dy * dy <= max_px2 && (p[a] - p[b]).norm() <= opts.max_edge_depth_ratio * near
+                dx * dx + dy * dy <= max_px2
+                    && (p[a] - p[b]).norm() <= opts.max_edge_depth_ratio * near
             };
             if !(edge_ok(0, 1) && edge_ok(1, 2) && edge_ok(2, 0)) {
                 continue;
@@ -219,7 +250,12 @@ pub fn mesh_from_disparity(
 /// gives. [`DisparityMeshOptions::max_edge_px`] does not apply: grid edges span 1 or √2 pixels,
 /// so no triangle bridges a hole. O(pixels), no triangulation to build: several times faster
 /// than the Delaunay mesh.
-pub fn mesh_from_grid(org: &OrganisedCloud<'_>, colors: Option<&[[u8; 3]]>, mask: Option<&GrayImage>, opts: &DisparityMeshOptions) -> Result<TriMesh> {
+pub fn mesh_from_grid(
+    org: &OrganisedCloud<'_>,
+    colors: Option<&[[u8; 3]]>,
+    mask: Option<&GrayImage>,
+    opts: &DisparityMeshOptions,
+) -> Result<TriMesh> {
     if let Some(c) = colors
         && c.len() != org.len()
     {
@@ -232,13 +268,24 @@ pub fn mesh_from_grid(org: &OrganisedCloud<'_>, colors: Option<&[[u8; 3]]>, mask
 
 /// The mesh of `triangles` over the grid points `positions` (seen through `pixels` of an image of
 /// `image_size`): colours copied, UVs the pixel centres, area-weighted vertex normals.
-fn lift(positions: &[Vector3<f64>], colors: Option<&[[u8; 3]]>, pixels: &[[u32; 2]], image_size: (u32, u32), triangles: Vec<[u32; 3]>) -> TriMesh {
+fn lift(
+    positions: &[Vector3<f64>],
+    colors: Option<&[[u8; 3]]>,
+    pixels: &[[u32; 2]],
+    image_size: (u32, u32),
+    triangles: Vec<[u32; 3]>,
+) -> TriMesh {
     let (w, h) = (image_size.0 as f64, image_size.1 as f64);
     let mut mesh = TriMesh {
         positions: positions.to_vec(),
         normals: None,
         colors: colors.map(<[_]>::to_vec),
-        uvs: Some(pixels.iter().map(|p| [((p[0] as f64 + 0.5) / w) as f32, ((p[1] as f64 + 0.5) / h) as f32]).collect()),
+        uvs: Some(
+            pixels
+                .iter()
+                .map(|p| [((p[0] as f64 + 0.5) / w) as f32, ((p[1] as f64 + 0.5) / h) as f32])
+                .collect(),
+        ),
         triangles,
     };
     mesh.compute_vertex_normals();
@@ -261,7 +308,11 @@ mod tests {
                     continue;
                 }
                 let z = if x < 20 { 0.5 } else { 0.8 };
-                c.cloud.positions.push(Vector3::new((x as f64 - cx) * z / f, (y as f64 - cy) * z / f, z));
+                c.cloud.positions.push(Vector3::new(
+                    (x as f64 - cx) * z / f,
+                    (y as f64 - cy) * z / f,
+                    z,
+                ));
                 c.pixels.push([x, y]);
             }
         }
@@ -288,7 +339,11 @@ mod tests {
         }
         // Grid of 20x30 and 20x30 pixels: 2·19·29 triangles per plane, minus those at the hole.
         let full = 2 * (2 * 19 * 29);
-        assert!(m.triangles.len() > full - 60 && m.triangles.len() < full, "{} triangles", m.triangles.len());
+        assert!(
+            m.triangles.len() > full - 60 && m.triangles.len() < full,
+            "{} triangles",
+            m.triangles.len()
+        );
         let normals = m.normals.as_ref().unwrap();
         let i = c.pixels.iter().position(|p| *p == [5, 5]).unwrap();
         assert!((normals[i] - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-12);
@@ -301,16 +356,21 @@ mod tests {
     fn mask_restricts_the_mesh() {
         let c = two_planes();
         let mask = GrayImage::from_fn(40, 30, |x, _| image::Luma([if x < 20 { 255 } else { 0 }]));
-        let m = mesh_from_disparity(&c, (40, 30), Some(&mask), &DisparityMeshOptions::default()).unwrap();
+        let m = mesh_from_disparity(&c, (40, 30), Some(&mask), &DisparityMeshOptions::default())
+            .unwrap();
         assert!(!m.triangles.is_empty());
         assert!(m.triangles.iter().flatten().all(|&i| c.pixels[i as usize][0] < 20));
         let bad = GrayImage::new(3, 3);
-        assert!(mesh_from_disparity(&c, (40, 30), Some(&bad), &DisparityMeshOptions::default()).is_err());
+        assert!(
+            mesh_from_disparity(&c, (40, 30), Some(&bad), &DisparityMeshOptions::default())
+                .is_err()
+        );
     }
 
     fn grid_mesh(c: &DisparityCloud, mask: Option<&GrayImage>) -> TriMesh {
         let org = OrganisedCloud::new(&c.cloud.positions, &c.pixels, (40, 30)).unwrap();
-        mesh_from_grid(&org, c.cloud.colors.as_deref(), mask, &DisparityMeshOptions::default()).unwrap()
+        mesh_from_grid(&org, c.cloud.colors.as_deref(), mask, &DisparityMeshOptions::default())
+            .unwrap()
     }
 
     /// Edges of `m` (sorted vertex pairs) with the number of triangles using each.
@@ -345,13 +405,22 @@ mod tests {
             let n = (p[1] - p[0]).cross(&(p[2] - p[0]));
             assert!(n.dot(&-p[0]) > 0.0, "triangle faces away from the camera");
             let px = t.map(|i| c.pixels[i as usize]);
-            let (x0, y0) = (px.iter().map(|q| q[0]).min().unwrap(), px.iter().map(|q| q[1]).min().unwrap());
-            assert!(px.iter().all(|q| q[0] - x0 <= 1 && q[1] - y0 <= 1), "triangle outside one quad: {px:?}");
+            let (x0, y0) =
+                (px.iter().map(|q| q[0]).min().unwrap(), px.iter().map(|q| q[1]).min().unwrap());
+            assert!(
+                px.iter().all(|q| q[0] - x0 <= 1 && q[1] - y0 <= 1),
+                "triangle outside one quad: {px:?}"
+            );
         }
         let uses = edge_uses(&m);
         assert!(uses.values().all(|&u| u <= 2));
         // The right plane (x >= 20) has no hole: its single-use edges are its rim.
-        let rim = uses.iter().filter(|&(&(a, b), &u)| u == 1 && c.pixels[a as usize][0] >= 20 && c.pixels[b as usize][0] >= 20).count();
+        let rim = uses
+            .iter()
+            .filter(|&(&(a, b), &u)| {
+                u == 1 && c.pixels[a as usize][0] >= 20 && c.pixels[b as usize][0] >= 20
+            })
+            .count();
         assert_eq!(rim, 2 * (19 + 29));
         let d = mesh_from_disparity(&c, (40, 30), None, &DisparityMeshOptions::default()).unwrap();
         assert_eq!(m.uvs, d.uvs);
@@ -376,20 +445,37 @@ mod tests {
         assert_eq!(m.triangles.len(), 2 * 19 * 29 - 2 * 25 + 4);
         assert!(m.triangles.iter().flatten().all(|&i| c.pixels[i as usize][0] < 20));
         let org = OrganisedCloud::new(&c.cloud.positions, &c.pixels, (40, 30)).unwrap();
-        assert!(mesh_from_grid(&org, None, Some(&GrayImage::new(3, 3)), &DisparityMeshOptions::default()).is_err());
+        assert!(
+            mesh_from_grid(
+                &org,
+                None,
+                Some(&GrayImage::new(3, 3)),
+                &DisparityMeshOptions::default()
+            )
+            .is_err()
+        );
         let bad = DisparityMeshOptions { max_edge_depth_ratio: 0.0, ..Default::default() };
         assert!(mesh_from_grid(&org, None, None, &bad).is_err());
-        assert!(mesh_from_grid(&org, Some(&[[0, 0, 0]]), None, &DisparityMeshOptions::default()).is_err());
+        assert!(
+            mesh_from_grid(&org, Some(&[[0, 0, 0]]), None, &DisparityMeshOptions::default())
+                .is_err()
+        );
     }
 
     /// Projection UVs of a vertex on the optical axis are the image centre's pixel + 0.5.
     #[test]
     fn uvs_by_projection() {
         let cam = crate::camera::PinholeCamera::ideal(64, 48, 50.0);
-        let mut m = TriMesh { positions: vec![Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.0, 0.0, -1.0)], ..Default::default() };
+        let mut m = TriMesh {
+            positions: vec![Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.0, 0.0, -1.0)],
+            ..Default::default()
+        };
         let missed = m.set_uvs_by_projection(&cam, &Isometry3::identity());
         assert_eq!(missed, 1);
         let uv = m.uvs.unwrap()[0];
-        assert!((uv[0] - (cam.cx as f32 + 0.5) / 64.0).abs() < 1e-7 && (uv[1] - (cam.cy as f32 + 0.5) / 48.0).abs() < 1e-7);
+        assert!(
+            (uv[0] - (cam.cx as f32 + 0.5) / 64.0).abs() < 1e-7
+                && (uv[1] - (cam.cy as f32 + 0.5) / 48.0).abs() < 1e-7
+        );
     }
 }

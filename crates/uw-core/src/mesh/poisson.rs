@@ -109,20 +109,40 @@ fn trilinear(c: &Vector3<f64>, shift: &Vector3<f64>, dims: [usize; 3]) -> [([usi
 
 /// Screened Poisson reconstruction of oriented points (normals point out of the object; for a
 /// camera cloud: toward the camera). Returns a triangle mesh oriented outward.
-pub fn screened_poisson(points: &[Vector3<f64>], normals: &[Vector3<f64>], opts: &PoissonOptions) -> Result<TriMesh> {
+pub fn screened_poisson(
+    points: &[Vector3<f64>],
+    normals: &[Vector3<f64>],
+    opts: &PoissonOptions,
+) -> Result<TriMesh> {
     if points.len() != normals.len() {
-        return Err(Error::Mismatch(format!("{} points but {} normals", points.len(), normals.len())));
+        return Err(Error::Mismatch(format!(
+            "{} points but {} normals",
+            points.len(),
+            normals.len()
+        )));
     }
     if points.len() < 16 {
-        return Err(Error::invalid("points", format!("Poisson reconstruction needs at least 16 points, got {}", points.len())));
+        return Err(Error::invalid(
+            "points",
+            format!("Poisson reconstruction needs at least 16 points, got {}", points.len()),
+        ));
     }
     if !(4..=512).contains(&opts.resolution) {
-        return Err(Error::invalid("resolution", format!("must be within 4..=512 cells, got {}", opts.resolution)));
+        return Err(Error::invalid(
+            "resolution",
+            format!("must be within 4..=512 cells, got {}", opts.resolution),
+        ));
     }
-    if !(opts.screening >= 0.0 && opts.padding >= 0.0 && opts.screening.is_finite() && opts.padding.is_finite()) {
+    if !(opts.screening >= 0.0
+        && opts.padding >= 0.0
+        && opts.screening.is_finite()
+        && opts.padding.is_finite())
+    {
         return Err(Error::invalid("screening/padding", "must be finite and >= 0"));
     }
-    if let Some(i) = (0..points.len()).find(|&i| !(points[i].iter().chain(normals[i].iter()).all(|v| v.is_finite()))) {
+    if let Some(i) = (0..points.len())
+        .find(|&i| !(points[i].iter().chain(normals[i].iter()).all(|v| v.is_finite())))
+    {
         return Err(Error::invalid("points", format!("point or normal {i} is not finite")));
     }
     let (mut lo, mut hi) = (points[0], points[0]);
@@ -137,7 +157,8 @@ pub fn screened_poisson(points: &[Vector3<f64>], normals: &[Vector3<f64>], opts:
     let scale = ext * (1.0 + 2.0 * opts.padding);
     let h = 1.0 / opts.resolution as f64;
     let origin = lo - Vector3::repeat(opts.padding * ext);
-    let dims = [0, 1, 2].map(|a| (((hi[a] - lo[a]) + 2.0 * opts.padding * ext) / (scale * h)).ceil() as usize + 2);
+    let dims = [0, 1, 2]
+        .map(|a| (((hi[a] - lo[a]) + 2.0 * opts.padding * ext) / (scale * h)).ceil() as usize + 2);
     let grid = Grid { dims, origin, h, scale };
     let n_nodes = grid.len();
 
@@ -193,7 +214,10 @@ pub fn screened_poisson(points: &[Vector3<f64>], normals: &[Vector3<f64>], opts:
     // Screening stencils of the samples.
     let samples: Vec<[(usize, f64); 8]> = points
         .iter()
-        .map(|p| trilinear(&grid.cell_coords(p), &Vector3::zeros(), dims).map(|(n, w)| (grid.idx(n[0], n[1], n[2]), w)))
+        .map(|p| {
+            trilinear(&grid.cell_coords(p), &Vector3::zeros(), dims)
+                .map(|(n, w)| (grid.idx(n[0], n[1], n[2]), w))
+        })
         .collect();
     let apply = |x: &[f64], y: &mut [f64]| {
         for k in 0..dims[2] {
@@ -238,7 +262,10 @@ pub fn screened_poisson(points: &[Vector3<f64>], normals: &[Vector3<f64>], opts:
     for k in 0..dims[2] {
         for j in 0..dims[1] {
             for i in 0..dims[0] {
-                let deg = [i > 0, i + 1 < dims[0], j > 0, j + 1 < dims[1], k > 0, k + 1 < dims[2]].iter().filter(|&&e| e).count();
+                let deg = [i > 0, i + 1 < dims[0], j > 0, j + 1 < dims[1], k > 0, k + 1 < dims[2]]
+                    .iter()
+                    .filter(|&&e| e)
+                    .count();
                 diag[grid.idx(i, j, k)] = h * deg as f64;
             }
         }
@@ -252,7 +279,8 @@ pub fn screened_poisson(points: &[Vector3<f64>], normals: &[Vector3<f64>], opts:
     // CG consistent and the iso-value below removes the free constant.
     let x = conjugate_gradient(&apply, &b, &diag, opts.cg_tolerance, opts.cg_max_iterations)?;
 
-    let iso = samples.iter().map(|s| s.iter().map(|&(n, w)| w * x[n]).sum::<f64>()).sum::<f64>() / samples.len() as f64;
+    let iso = samples.iter().map(|s| s.iter().map(|&(n, w)| w * x[n]).sum::<f64>()).sum::<f64>()
+        / samples.len() as f64;
     let mut mesh = marching_tetrahedra(&grid, &x, iso);
     if opts.trim_distance_cells.is_finite() {
         let max_d = opts.trim_distance_cells * grid.h * grid.scale;
@@ -266,15 +294,25 @@ pub fn screened_poisson(points: &[Vector3<f64>], normals: &[Vector3<f64>], opts:
     Ok(mesh)
 }
 
-fn conjugate_gradient(apply: &dyn Fn(&[f64], &mut [f64]), b: &[f64], diag: &[f64], tol: f64, max_it: usize) -> Result<Vec<f64>> {
+fn conjugate_gradient(
+    apply: &dyn Fn(&[f64], &mut [f64]),
+    b: &[f64],
+    diag: &[f64],
+    tol: f64,
+    max_it: usize,
+) -> Result<Vec<f64>> {
     let n = b.len();
     let mut x = vec![0.0; n];
     let mut r = b.to_vec();
     let bnorm = b.iter().map(|v| v * v).sum::<f64>().sqrt();
     if bnorm == 0.0 {
-        return Err(Error::invalid("normals", "all normals are zero; Poisson reconstruction needs oriented points"));
+        return Err(Error::invalid(
+            "normals",
+            "all normals are zero; Poisson reconstruction needs oriented points",
+        ));
     }
-    let mut z: Vec<f64> = r.iter().zip(diag).map(|(r, d)| if *d > 0.0 { r / d } else { *r }).collect();
+    let mut z: Vec<f64> =
+        r.iter().zip(diag).map(|(r, d)| if *d > 0.0 { r / d } else { *r }).collect();
     let mut p = z.clone();
     let mut rz: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
     let mut ap = vec![0.0; n];
@@ -315,21 +353,24 @@ fn conjugate_gradient(apply: &dyn Fn(&[f64], &mut [f64]), b: &[f64], diag: &[f64
 
 /// Cube corners (x, y, z bits) and the six tetrahedra around the main diagonal 0–6
 /// (Kuhn decomposition: neighbouring cubes share face triangulations, so the surface is closed).
-const CORNERS: [[usize; 3]; 8] = [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]];
-const TETS: [[usize; 4]; 6] = [[0, 5, 1, 6], [0, 1, 2, 6], [0, 2, 3, 6], [0, 3, 7, 6], [0, 7, 4, 6], [0, 4, 5, 6]];
+const CORNERS: [[usize; 3]; 8] =
+    [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]];
+const TETS: [[usize; 4]; 6] =
+    [[0, 5, 1, 6], [0, 1, 2, 6], [0, 2, 3, 6], [0, 3, 7, 6], [0, 7, 4, 6], [0, 4, 5, 6]];
 
 fn marching_tetrahedra(grid: &Grid, f: &[f64], iso: f64) -> TriMesh {
     let d = grid.dims;
     let mut mesh = TriMesh::default();
     let mut edge_vertex: HashMap<(usize, usize), u32> = HashMap::new();
-    let mut vertex = |mesh: &mut TriMesh, a: (usize, Vector3<f64>, f64), b: (usize, Vector3<f64>, f64)| -> u32 {
-        let key = if a.0 < b.0 { (a.0, b.0) } else { (b.0, a.0) };
-        *edge_vertex.entry(key).or_insert_with(|| {
-            let t = a.2 / (a.2 - b.2);
-            mesh.positions.push(a.1 + (b.1 - a.1) * t);
-            (mesh.positions.len() - 1) as u32
-        })
-    };
+    let mut vertex =
+        |mesh: &mut TriMesh, a: (usize, Vector3<f64>, f64), b: (usize, Vector3<f64>, f64)| -> u32 {
+            let key = if a.0 < b.0 { (a.0, b.0) } else { (b.0, a.0) };
+            *edge_vertex.entry(key).or_insert_with(|| {
+                let t = a.2 / (a.2 - b.2);
+                mesh.positions.push(a.1 + (b.1 - a.1) * t);
+                (mesh.positions.len() - 1) as u32
+            })
+        };
     for k in 0..d[2] - 1 {
         for j in 0..d[1] - 1 {
             for i in 0..d[0] - 1 {
@@ -347,7 +388,11 @@ fn marching_tetrahedra(grid: &Grid, f: &[f64], iso: f64) -> TriMesh {
                     let outside: Vec<usize> = (0..4).filter(|&q| v[q].2 < 0.0).collect();
                     let tris: Vec<[u32; 3]> = match (inside.len(), outside.len()) {
                         (1, 3) | (3, 1) => {
-                            let (lone, others) = if inside.len() == 1 { (inside[0], &outside) } else { (outside[0], &inside) };
+                            let (lone, others) = if inside.len() == 1 {
+                                (inside[0], &outside)
+                            } else {
+                                (outside[0], &inside)
+                            };
                             vec![[0, 1, 2].map(|q| vertex(&mut mesh, v[lone], v[others[q]]))]
                         }
                         (2, 2) => {
@@ -360,13 +405,19 @@ fn marching_tetrahedra(grid: &Grid, f: &[f64], iso: f64) -> TriMesh {
                         }
                         _ => Vec::new(),
                     };
-                    let c_in = inside.iter().map(|&q| v[q].1).sum::<Vector3<f64>>() / inside.len().max(1) as f64;
-                    let c_out = outside.iter().map(|&q| v[q].1).sum::<Vector3<f64>>() / outside.len().max(1) as f64;
+                    let c_in = inside.iter().map(|&q| v[q].1).sum::<Vector3<f64>>()
+                        / inside.len().max(1) as f64;
+                    let c_out = outside.iter().map(|&q| v[q].1).sum::<Vector3<f64>>()
+                        / outside.len().max(1) as f64;
                     for tri in tris {
                         let [p0, p1, p2] = tri.map(|q| mesh.positions[q as usize]);
                         // Outward: the normal points from the inside corners to the outside ones.
                         let n = (p1 - p0).cross(&(p2 - p0));
-                        mesh.triangles.push(if n.dot(&(c_out - c_in)) >= 0.0 { tri } else { [tri[0], tri[2], tri[1]] });
+                        mesh.triangles.push(if n.dot(&(c_out - c_in)) >= 0.0 {
+                            tri
+                        } else {
+                            [tri[0], tri[2], tri[1]]
+                        });
                     }
                 }
             }
@@ -416,7 +467,11 @@ mod tests {
     fn sphere_is_recovered_closed_and_outward() {
         let (p, n, c) = sphere(2000);
         // Untrimmed: the closed surface itself (trimming is checked on the open patch below).
-        let opts = PoissonOptions { resolution: 32, trim_distance_cells: f64::INFINITY, ..Default::default() };
+        let opts = PoissonOptions {
+            resolution: 32,
+            trim_distance_cells: f64::INFINITY,
+            ..Default::default()
+        };
         let m = screened_poisson(&p, &n, &opts).unwrap();
         m.validate().unwrap();
         assert!(m.triangles.len() > 500, "{} triangles", m.triangles.len());
@@ -427,7 +482,10 @@ mod tests {
         eprintln!("sphere: mean radial error {mean:.5} m, rms {rms:.5} m, worst {worst:.5} m");
         // Cell: 0.6 m · 1.2 padding / 32 = 22.5 mm.
         let cell = 0.6 * 1.2 / 32.0;
-        assert!(mean.abs() < 0.05 * cell && rms < 0.15 * cell && worst < 0.5 * cell, "mean {mean}, rms {rms}, worst {worst} m");
+        assert!(
+            mean.abs() < 0.05 * cell && rms < 0.15 * cell && worst < 0.5 * cell,
+            "mean {mean}, rms {rms}, worst {worst} m"
+        );
         let mut edges: HashMap<(u32, u32), i32> = HashMap::new();
         for t in &m.triangles {
             for e in 0..3 {
@@ -460,11 +518,17 @@ mod tests {
             }
         }
         let n = vec![Vector3::new(0.0, 0.0, -1.0); p.len()];
-        let opts = PoissonOptions { resolution: 32, trim_distance_cells: 2.0, ..Default::default() };
+        let opts =
+            PoissonOptions { resolution: 32, trim_distance_cells: 2.0, ..Default::default() };
         let m = screened_poisson(&p, &n, &opts).unwrap();
         assert!(!m.triangles.is_empty());
         let worst_z = m.positions.iter().map(|v| (v.z - 1.0).abs()).fold(0.0, f64::max);
-        let worst_inner = m.positions.iter().filter(|v| v.x.abs() < 0.15 && v.y.abs() < 0.15).map(|v| (v.z - 1.0).abs()).fold(0.0, f64::max);
+        let worst_inner = m
+            .positions
+            .iter()
+            .filter(|v| v.x.abs() < 0.15 && v.y.abs() < 0.15)
+            .map(|v| (v.z - 1.0).abs())
+            .fold(0.0, f64::max);
         eprintln!("patch: worst |z - 1| {worst_z:.5} m, inside |x|,|y| < 0.15: {worst_inner:.5} m");
         for v in &m.positions {
             assert!(v.x.abs() < 0.25 && v.y.abs() < 0.25);
@@ -477,7 +541,10 @@ mod tests {
         let (p, n, _) = sphere(100);
         assert!(screened_poisson(&p, &n[..50], &PoissonOptions::default()).is_err());
         assert!(screened_poisson(&p[..5], &n[..5], &PoissonOptions::default()).is_err());
-        assert!(screened_poisson(&p, &n, &PoissonOptions { resolution: 1, ..Default::default() }).is_err());
+        assert!(
+            screened_poisson(&p, &n, &PoissonOptions { resolution: 1, ..Default::default() })
+                .is_err()
+        );
         let zero = vec![Vector3::zeros(); p.len()];
         assert!(screened_poisson(&p, &zero, &PoissonOptions::default()).is_err());
     }

@@ -25,7 +25,10 @@ pub struct DisparityBounds {
 
 fn check_range(lo: f32, hi: f32) -> Result<()> {
     if !lo.is_finite() || !hi.is_finite() || lo > hi {
-        return Err(Error::invalid("disparity range", format!("[{lo}, {hi}] must be finite with lo <= hi")));
+        return Err(Error::invalid(
+            "disparity range",
+            format!("[{lo}, {hi}] must be finite with lo <= hi"),
+        ));
     }
     Ok(())
 }
@@ -45,10 +48,19 @@ impl DisparityBounds {
     /// right extent is taken over rows `y − 1 ..= y + 1`, which absorbs a residual vertical offset
     /// of up to one pixel. Pixels outside the left mask, and rows where the right mask is empty,
     /// get no search. Without `right_mask` every left-mask pixel gets `[lo, hi]`.
-    pub fn from_masks(left_mask: &GrayImage, right_mask: Option<&GrayImage>, lo: f32, hi: f32, margin_px: f32) -> Result<Self> {
+    pub fn from_masks(
+        left_mask: &GrayImage,
+        right_mask: Option<&GrayImage>,
+        lo: f32,
+        hi: f32,
+        margin_px: f32,
+    ) -> Result<Self> {
         check_range(lo, hi)?;
         if !(margin_px >= 0.0 && margin_px.is_finite()) {
-            return Err(Error::invalid("margin_px", format!("{margin_px} must be finite and >= 0")));
+            return Err(Error::invalid(
+                "margin_px",
+                format!("{margin_px} must be finite and >= 0"),
+            ));
         }
         let (w, h) = left_mask.dimensions();
         if let Some(r) = right_mask
@@ -75,7 +87,9 @@ impl DisparityBounds {
         let mut b = DisparityBounds::uniform(w, h, 1.0, 0.0);
         for y in 0..h as usize {
             let near = extent[y.saturating_sub(1)..(y + 2).min(h as usize)].iter().flatten();
-            let ext = near.fold(None, |acc: Option<(f32, f32)>, &(a, z)| Some(acc.map_or((a, z), |(p, q)| (p.min(a), q.max(z)))));
+            let ext = near.fold(None, |acc: Option<(f32, f32)>, &(a, z)| {
+                Some(acc.map_or((a, z), |(p, q)| (p.min(a), q.max(z))))
+            });
             if right_mask.is_some() && ext.is_none() {
                 continue;
             }
@@ -85,7 +99,10 @@ impl DisparityBounds {
                 }
                 let i = y * w as usize + x;
                 let (l, r) = match ext {
-                    Some((xr_min, xr_max)) => (lo.max(x as f32 - xr_max - margin_px), hi.min(x as f32 - xr_min + margin_px)),
+                    Some((xr_min, xr_max)) => (
+                        lo.max(x as f32 - xr_max - margin_px),
+                        hi.min(x as f32 - xr_min + margin_px),
+                    ),
                     None => (lo, hi),
                 };
                 b.lo[i] = l;
@@ -99,11 +116,19 @@ impl DisparityBounds {
     /// `z = f·B / (d − (c_x,left − c_x,right))` ([`StereoRectification::depth_from_disparity`]),
     /// `d(z) = f·B / z + c_x,left − c_x,right`, so `[d(max_depth), d(min_depth)]` for every pixel.
     /// `max_depth_m` may be infinite. `width × height` must be the rectified image size.
-    pub fn from_depth_range(rect: &StereoRectification, width: u32, height: u32, min_depth_m: f64, max_depth_m: f64) -> Result<Self> {
+    pub fn from_depth_range(
+        rect: &StereoRectification,
+        width: u32,
+        height: u32,
+        min_depth_m: f64,
+        max_depth_m: f64,
+    ) -> Result<Self> {
         if !(min_depth_m > 0.0 && min_depth_m.is_finite() && max_depth_m > min_depth_m) {
             return Err(Error::invalid(
                 "depth range",
-                format!("[{min_depth_m}, {max_depth_m}] m needs 0 < min_depth_m < max_depth_m (max may be infinite)"),
+                format!(
+                    "[{min_depth_m}, {max_depth_m}] m needs 0 < min_depth_m < max_depth_m (max may be infinite)"
+                ),
             ));
         }
         if (width, height) != (rect.left.width, rect.left.height) {
@@ -141,13 +166,17 @@ impl DisparityBounds {
             return None;
         }
         let (lo, hi) = (a.floor() as i64, b.ceil() as i64);
-        Some((lo.clamp(i32::MIN as i64, i32::MAX as i64) as i32, (hi - lo + 1).min(u32::MAX as i64) as u32))
+        Some((
+            lo.clamp(i32::MIN as i64, i32::MAX as i64) as i32,
+            (hi - lo + 1).min(u32::MAX as i64) as u32,
+        ))
     }
 
     /// Checks the bounds against an image size.
     pub(crate) fn check(&self, width: u32, height: u32) -> Result<()> {
         let n = width as usize * height as usize;
-        if (self.width, self.height) != (width, height) || self.lo.len() != n || self.hi.len() != n {
+        if (self.width, self.height) != (width, height) || self.lo.len() != n || self.hi.len() != n
+        {
             return Err(Error::Mismatch(format!(
                 "disparity bounds are {}x{} ({} lo, {} hi values) but the images are {width}x{height}; make the bounds for the rectified images",
                 self.width,
@@ -166,7 +195,9 @@ mod tests {
     use image::Luma;
 
     fn rect_mask(w: u32, h: u32, x0: u32, x1: u32, y0: u32, y1: u32) -> GrayImage {
-        GrayImage::from_fn(w, h, |x, y| Luma([if (x0..x1).contains(&x) && (y0..y1).contains(&y) { 255 } else { 0 }]))
+        GrayImage::from_fn(w, h, |x, y| {
+            Luma([if (x0..x1).contains(&x) && (y0..y1).contains(&y) { 255 } else { 0 }])
+        })
     }
 
     #[test]
@@ -198,20 +229,32 @@ mod tests {
         // Property: depth_from_disparity(lo) = max depth and (hi) = min depth within 1e-4 relative.
         let rig = crate::presets::builtin_rig("housing").unwrap();
         let opts = crate::analysis::AnalysisOptions { calib_depth_m: 1.0, ..Default::default() };
-        let calib = crate::analysis::analyze(rig.physical.as_ref().unwrap(), &opts).unwrap().calibration;
+        let calib =
+            crate::analysis::analyze(rig.physical.as_ref().unwrap(), &opts).unwrap().calibration;
         let rect = crate::rectify::StereoRectifier::new(&calib, &Default::default()).unwrap().rect;
         let (w, h) = (rect.left.width, rect.left.height);
         let b = DisparityBounds::from_depth_range(&rect, w, h, 0.5, 2.0).unwrap();
-        let (zl, zh) = (rect.depth_from_disparity(b.lo[0] as f64), rect.depth_from_disparity(b.hi[0] as f64));
+        let (zl, zh) =
+            (rect.depth_from_disparity(b.lo[0] as f64), rect.depth_from_disparity(b.hi[0] as f64));
         assert!((zl - 2.0).abs() < 2e-4 && (zh - 0.5).abs() < 1e-4, "{zl} {zh}");
         assert!(DisparityBounds::from_depth_range(&rect, w, h, 2.0, 1.0).is_err());
-        assert!(DisparityBounds::from_depth_range(&rect, w + 1, h, 0.5, 2.0).unwrap_err().to_string().contains("rectified image size"));
+        assert!(
+            DisparityBounds::from_depth_range(&rect, w + 1, h, 0.5, 2.0)
+                .unwrap_err()
+                .to_string()
+                .contains("rectified image size")
+        );
     }
 
     #[test]
     fn bad_inputs_are_refused_with_a_reason() {
         let m = GrayImage::new(8, 8);
-        assert!(DisparityBounds::from_masks(&m, Some(&GrayImage::new(9, 8)), 0.0, 4.0, 1.0).unwrap_err().to_string().contains("9x8"));
+        assert!(
+            DisparityBounds::from_masks(&m, Some(&GrayImage::new(9, 8)), 0.0, 4.0, 1.0)
+                .unwrap_err()
+                .to_string()
+                .contains("9x8")
+        );
         assert!(DisparityBounds::from_masks(&m, None, 5.0, 4.0, 1.0).is_err());
         assert!(DisparityBounds::from_masks(&m, None, 0.0, 4.0, -1.0).is_err());
         assert!(DisparityBounds::uniform(8, 8, 0.0, 1.0).check(8, 9).is_err());

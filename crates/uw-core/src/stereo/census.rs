@@ -77,26 +77,55 @@ fn census_avx2(img: &GrayImage) -> Vec<u64> {
                     let mut acc = [_mm256_setzero_si256(); 8];
                     for (i, &(dy, dx)) in offsets.iter().enumerate() {
                         let bit = 61 - i;
-                        let nb = _mm256_loadu_si256(fp.add(((y + dy) * w + x + dx) as usize) as *const __m256i);
+                        let nb = _mm256_loadu_si256(
+                            fp.add(((y + dy) * w + x + dx) as usize) as *const __m256i
+                        );
                         let lt = _mm256_cmpgt_epi8(c, nb);
-                        acc[bit / 8] = _mm256_or_si256(acc[bit / 8], _mm256_and_si256(lt, _mm256_set1_epi8((1u8 << (bit % 8)) as i8)));
+                        acc[bit / 8] = _mm256_or_si256(
+                            acc[bit / 8],
+                            _mm256_and_si256(lt, _mm256_set1_epi8((1u8 << (bit % 8)) as i8)),
+                        );
                     }
                     // Transpose 8 byte vectors (byte j of 32 strings) into 32 strings.
-                    let b01 = [_mm256_unpacklo_epi8(acc[0], acc[1]), _mm256_unpackhi_epi8(acc[0], acc[1])];
-                    let b23 = [_mm256_unpacklo_epi8(acc[2], acc[3]), _mm256_unpackhi_epi8(acc[2], acc[3])];
-                    let b45 = [_mm256_unpacklo_epi8(acc[4], acc[5]), _mm256_unpackhi_epi8(acc[4], acc[5])];
-                    let b67 = [_mm256_unpacklo_epi8(acc[6], acc[7]), _mm256_unpackhi_epi8(acc[6], acc[7])];
+                    let b01 = [
+                        _mm256_unpacklo_epi8(acc[0], acc[1]),
+                        _mm256_unpackhi_epi8(acc[0], acc[1]),
+                    ];
+                    let b23 = [
+                        _mm256_unpacklo_epi8(acc[2], acc[3]),
+                        _mm256_unpackhi_epi8(acc[2], acc[3]),
+                    ];
+                    let b45 = [
+                        _mm256_unpacklo_epi8(acc[4], acc[5]),
+                        _mm256_unpackhi_epi8(acc[4], acc[5]),
+                    ];
+                    let b67 = [
+                        _mm256_unpacklo_epi8(acc[6], acc[7]),
+                        _mm256_unpackhi_epi8(acc[6], acc[7]),
+                    ];
                     let op = row.as_mut_ptr().add(x as usize);
                     for half in 0..2 {
                         // half 0: pixels 0-7 (lane 0) and 16-23 (lane 1); half 1: 8-15 and 24-31.
-                        let q0 = [_mm256_unpacklo_epi16(b01[half], b23[half]), _mm256_unpackhi_epi16(b01[half], b23[half])];
-                        let q1 = [_mm256_unpacklo_epi16(b45[half], b67[half]), _mm256_unpackhi_epi16(b45[half], b67[half])];
+                        let q0 = [
+                            _mm256_unpacklo_epi16(b01[half], b23[half]),
+                            _mm256_unpackhi_epi16(b01[half], b23[half]),
+                        ];
+                        let q1 = [
+                            _mm256_unpacklo_epi16(b45[half], b67[half]),
+                            _mm256_unpackhi_epi16(b45[half], b67[half]),
+                        ];
                         for quad in 0..2 {
                             let lo = _mm256_unpacklo_epi32(q0[quad], q1[quad]);
                             let hi = _mm256_unpackhi_epi32(q0[quad], q1[quad]);
                             let first = half * 8 + quad * 4;
-                            _mm256_storeu_si256(op.add(first) as *mut __m256i, _mm256_permute2x128_si256::<0x20>(lo, hi));
-                            _mm256_storeu_si256(op.add(first + 16) as *mut __m256i, _mm256_permute2x128_si256::<0x31>(lo, hi));
+                            _mm256_storeu_si256(
+                                op.add(first) as *mut __m256i,
+                                _mm256_permute2x128_si256::<0x20>(lo, hi),
+                            );
+                            _mm256_storeu_si256(
+                                op.add(first + 16) as *mut __m256i,
+                                _mm256_permute2x128_si256::<0x31>(lo, hi),
+                            );
                         }
                     }
                 }
@@ -182,23 +211,36 @@ mod tests {
 
     #[test]
     fn interior_fast_path_agrees_with_the_clamped_definition() {
-        let img = GrayImage::from_fn(23, 17, |x, y| Luma([((x * 53 + y * 29 + x * y) % 251) as u8]));
+        let img =
+            GrayImage::from_fn(23, 17, |x, y| Luma([((x * 53 + y * 29 + x * y) % 251) as u8]));
         let fast = census_transform(&img);
         assert_eq!(fast, census_generic(&img), "runtime-dispatched and portable versions");
         // Every vector level the CPU has gives the portable strings, also on an image whose
         // interior rows are many vectors long.
-        let wide = GrayImage::from_fn(101, 19, |x, y| Luma([((x * 53 + y * 29 + x * y) % 251) as u8]));
+        let wide =
+            GrayImage::from_fn(101, 19, |x, y| Luma([((x * 53 + y * 29 + x * y) % 251) as u8]));
         // Full range of grey levels (both sides of 128, equal neighbours) over several 32-pixel
         // chunks and a remainder.
         let mut rng = crate::rng::Rng::new(3);
-        let noisy = GrayImage::from_fn(203, 23, |_, _| Luma([if rng.uniform() < 0.1 { 128 } else { (rng.uniform() * 256.0).min(255.0) as u8 }]));
+        let noisy = GrayImage::from_fn(203, 23, |_, _| {
+            Luma([if rng.uniform() < 0.1 { 128 } else { (rng.uniform() * 256.0).min(255.0) as u8 }])
+        });
         for level in crate::stereo::simd::levels_to_test("census") {
             assert_eq!(census_transform_at(&img, level), fast, "{level:?}");
-            assert_eq!(census_transform_at(&wide, level), census_transform_at(&wide, SimdLevel::Portable), "{level:?}");
-            assert_eq!(census_transform_at(&noisy, level), census_transform_at(&noisy, SimdLevel::Portable), "{level:?}");
+            assert_eq!(
+                census_transform_at(&wide, level),
+                census_transform_at(&wide, SimdLevel::Portable),
+                "{level:?}"
+            );
+            assert_eq!(
+                census_transform_at(&noisy, level),
+                census_transform_at(&noisy, SimdLevel::Portable),
+                "{level:?}"
+            );
         }
         let (w, h) = (23i32, 17i32);
-        let at = |x: i32, y: i32| img.get_pixel(x.clamp(0, w - 1) as u32, y.clamp(0, h - 1) as u32).0[0];
+        let at =
+            |x: i32, y: i32| img.get_pixel(x.clamp(0, w - 1) as u32, y.clamp(0, h - 1) as u32).0[0];
         for y in 0..h {
             for x in 0..w {
                 let mut bits = 0u64;

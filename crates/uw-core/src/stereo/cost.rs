@@ -37,9 +37,22 @@ pub struct CostVolume {
 
 impl CostVolume {
     /// A volume filled with `max_cost`; errors name the bad dimension.
-    pub fn new(width: u32, height: u32, min_disparity: i32, num_disparities: u32, max_cost: u8) -> Result<Self> {
+    pub fn new(
+        width: u32,
+        height: u32,
+        min_disparity: i32,
+        num_disparities: u32,
+        max_cost: u8,
+    ) -> Result<Self> {
         let n = volume_len(width, height, min_disparity, num_disparities)?;
-        Ok(CostVolume { width, height, min_disparity, num_disparities, max_cost, data: vec![max_cost; n] })
+        Ok(CostVolume {
+            width,
+            height,
+            min_disparity,
+            num_disparities,
+            max_cost,
+            data: vec![max_cost; n],
+        })
     }
 
     /// The costs of left pixel `(x, y)`, one per disparity.
@@ -56,7 +69,12 @@ impl CostVolume {
 
     /// Census (9x7) Hamming costs of a rectified pair: the costs SGM computes itself, as a
     /// volume (for other aggregators, and to check that aggregating a volume equals SGM).
-    pub fn census(left: &GrayImage, right: &GrayImage, min_disparity: i32, num_disparities: u32) -> Result<Self> {
+    pub fn census(
+        left: &GrayImage,
+        right: &GrayImage,
+        min_disparity: i32,
+        num_disparities: u32,
+    ) -> Result<Self> {
         super::check_pair(left, right, min_disparity, num_disparities)?;
         let (w, h) = left.dimensions();
         let mut v = CostVolume::new(w, h, min_disparity, num_disparities, MAX_COST)?;
@@ -80,7 +98,15 @@ impl CostVolume {
     /// no partner) to costs on the census scale: `round((hi − s) / (hi − lo) · 62)`, clamped to
     /// `0..=62`; non-finite entries become 62. `lo`/`hi` are the similarity of a certain
     /// mismatch and a certain match (e.g. -1 and 1 for a dot product of unit features).
-    pub fn from_similarity(similarity: &[f32], width: u32, height: u32, min_disparity: i32, num_disparities: u32, lo: f32, hi: f32) -> Result<Self> {
+    pub fn from_similarity(
+        similarity: &[f32],
+        width: u32,
+        height: u32,
+        min_disparity: i32,
+        num_disparities: u32,
+        lo: f32,
+        hi: f32,
+    ) -> Result<Self> {
         let n = volume_len(width, height, min_disparity, num_disparities)?;
         if similarity.len() != n {
             return Err(Error::Mismatch(format!(
@@ -89,12 +115,21 @@ impl CostVolume {
             )));
         }
         if !(lo.is_finite() && hi.is_finite() && hi > lo) {
-            return Err(Error::invalid("similarity range", format!("need finite lo < hi, got [{lo}, {hi}]")));
+            return Err(Error::invalid(
+                "similarity range",
+                format!("need finite lo < hi, got [{lo}, {hi}]"),
+            ));
         }
         let scale = MAX_COST as f32 / (hi - lo);
         let data = similarity
             .iter()
-            .map(|&s| if s.is_finite() { ((hi - s) * scale).round().clamp(0.0, MAX_COST as f32) as u8 } else { MAX_COST })
+            .map(|&s| {
+                if s.is_finite() {
+                    ((hi - s) * scale).round().clamp(0.0, MAX_COST as f32) as u8
+                } else {
+                    MAX_COST
+                }
+            })
             .collect();
         Ok(CostVolume { width, height, min_disparity, num_disparities, max_cost: MAX_COST, data })
     }
@@ -117,7 +152,10 @@ impl CostVolume {
 
 fn volume_len(width: u32, height: u32, min_disparity: i32, num_disparities: u32) -> Result<usize> {
     if width == 0 || height == 0 || num_disparities == 0 {
-        return Err(Error::invalid("cost volume", format!("{width}x{height} x {num_disparities} disparities is empty")));
+        return Err(Error::invalid(
+            "cost volume",
+            format!("{width}x{height} x {num_disparities} disparities is empty"),
+        ));
     }
     if min_disparity < 0 {
         return Err(Error::invalid("min_disparity", format!("must be >= 0, got {min_disparity}")));
@@ -126,7 +164,9 @@ fn volume_len(width: u32, height: u32, min_disparity: i32, num_disparities: u32)
     if n > MAX_VOLUME_BYTES as u64 {
         return Err(Error::invalid(
             "cost volume",
-            format!("{width}x{height} x {num_disparities} disparities is {n} costs, above the limit of {MAX_VOLUME_BYTES}; crop or narrow the range"),
+            format!(
+                "{width}x{height} x {num_disparities} disparities is {n} costs, above the limit of {MAX_VOLUME_BYTES}; crop or narrow the range"
+            ),
         ));
     }
     Ok(n as usize)
@@ -140,10 +180,29 @@ mod tests {
     /// ranges are refused.
     #[test]
     fn similarity_quantisation_and_checks() {
-        let v = CostVolume::from_similarity(&[1.0, -1.0, 0.0, f32::NEG_INFINITY, 2.0, -3.0], 1, 1, 0, 6, -1.0, 1.0).unwrap();
+        let v = CostVolume::from_similarity(
+            &[1.0, -1.0, 0.0, f32::NEG_INFINITY, 2.0, -3.0],
+            1,
+            1,
+            0,
+            6,
+            -1.0,
+            1.0,
+        )
+        .unwrap();
         assert_eq!(v.data, vec![0, 62, 31, 62, 0, 62]);
-        assert!(CostVolume::from_similarity(&[0.0; 5], 1, 1, 0, 6, -1.0, 1.0).unwrap_err().to_string().contains("5 entries"));
+        assert!(
+            CostVolume::from_similarity(&[0.0; 5], 1, 1, 0, 6, -1.0, 1.0)
+                .unwrap_err()
+                .to_string()
+                .contains("5 entries")
+        );
         assert!(CostVolume::from_similarity(&[0.0; 6], 1, 1, 0, 6, 1.0, 1.0).is_err());
-        assert!(CostVolume::new(100_000, 100_000, 0, 256, 62).unwrap_err().to_string().contains("limit"));
+        assert!(
+            CostVolume::new(100_000, 100_000, 0, 256, 62)
+                .unwrap_err()
+                .to_string()
+                .contains("limit")
+        );
     }
 }

@@ -37,7 +37,11 @@ pub struct DisparityMetrics {
 
 /// Compares `estimate` with `truth` (same size; invalid = non-finite), optionally only where
 /// `mask` is non-zero.
-pub fn disparity_metrics(estimate: &FloatImage, truth: &FloatImage, mask: Option<&GrayImage>) -> Result<DisparityMetrics> {
+pub fn disparity_metrics(
+    estimate: &FloatImage,
+    truth: &FloatImage,
+    mask: Option<&GrayImage>,
+) -> Result<DisparityMetrics> {
     if estimate.dimensions() != truth.dimensions() {
         return Err(Error::Mismatch(format!(
             "disparity is {}x{} but the ground truth is {}x{}",

@@ -11,8 +11,8 @@ pub mod cost;
 pub mod metrics;
 pub mod semidense;
 pub mod sgm;
-pub mod standardise;
 pub(crate) mod simd;
+pub mod standardise;
 
 pub use bounds::DisparityBounds;
 pub use cost::CostVolume;
@@ -33,7 +33,12 @@ pub struct DisparityResult {
 }
 
 /// Checks that a rectified pair and a disparity range can be matched; errors say what to fix.
-pub fn check_pair(left: &GrayImage, right: &GrayImage, min_disparity: i32, num_disparities: u32) -> Result<()> {
+pub fn check_pair(
+    left: &GrayImage,
+    right: &GrayImage,
+    min_disparity: i32,
+    num_disparities: u32,
+) -> Result<()> {
     if left.dimensions() != right.dimensions() {
         return Err(Error::Mismatch(format!(
             "left image is {}x{} but right is {}x{}; rectify both with the same rig",
@@ -45,10 +50,16 @@ pub fn check_pair(left: &GrayImage, right: &GrayImage, min_disparity: i32, num_d
     }
     let (w, h) = left.dimensions();
     if w < 16 || h < 16 {
-        return Err(Error::invalid("image size", format!("{w}x{h} is too small to match (at least 16x16)")));
+        return Err(Error::invalid(
+            "image size",
+            format!("{w}x{h} is too small to match (at least 16x16)"),
+        ));
     }
     if num_disparities == 0 || num_disparities > 1024 {
-        return Err(Error::invalid("num_disparities", format!("{num_disparities} must be within 1..=1024")));
+        return Err(Error::invalid(
+            "num_disparities",
+            format!("{num_disparities} must be within 1..=1024"),
+        ));
     }
     if min_disparity < 0 || (min_disparity as i64 + num_disparities as i64) > w as i64 {
         return Err(Error::invalid(

@@ -52,8 +52,8 @@
 //! pixels outside it, as in [`super::sgm::sgm`].
 
 use super::census::{MAX_COST, census_transform_at};
-use super::simd::SimdLevel;
 use super::sgm::remove_speckles;
+use super::simd::SimdLevel;
 use super::{DisparityResult, check_pair};
 use crate::error::{Error, Result};
 use crate::pfm::FloatImage;
@@ -160,10 +160,19 @@ impl SemiDenseParams {
             return bad("incon_threshold", format!("{} must be >= 0 px", self.incon_threshold));
         }
         if self.redundant_threshold.is_nan() || self.redundant_max_dist == 0 {
-            return bad("redundant_threshold", format!("{} must be a number and redundant_max_dist ({}) >= 1", self.redundant_threshold, self.redundant_max_dist));
+            return bad(
+                "redundant_threshold",
+                format!(
+                    "{} must be a number and redundant_max_dist ({}) >= 1",
+                    self.redundant_threshold, self.redundant_max_dist
+                ),
+            );
         }
         if !(self.min_texture >= 0.0 && self.min_texture <= 255.0) {
-            return bad("min_texture", format!("{} must be within [0, 255] grey levels", self.min_texture));
+            return bad(
+                "min_texture",
+                format!("{} must be within [0, 255] grey levels", self.min_texture),
+            );
         }
         if self.grid_size == 0 || self.grid_size > 1024 {
             return bad("grid_size", format!("{} must be within 1..=1024 px", self.grid_size));
@@ -171,7 +180,11 @@ impl SemiDenseParams {
         if self.plane_radius > 64 {
             return bad("plane_radius", format!("{} must be <= 64 px", self.plane_radius));
         }
-        for (name, v) in [("prior_sigma", self.prior_sigma), ("prior_gamma", self.prior_gamma), ("prior_beta", self.prior_beta)] {
+        for (name, v) in [
+            ("prior_sigma", self.prior_sigma),
+            ("prior_gamma", self.prior_gamma),
+            ("prior_beta", self.prior_beta),
+        ] {
             if !(v > 0.0 && v.is_finite()) {
                 return bad(name, format!("{v} must be a finite number > 0"));
             }
@@ -242,8 +255,14 @@ impl Strip {
         // Census needs ±HALF_H rows of context; a crop with that margin gives the same strings
         // as the whole image on the rows used.
         let (c0, c1) = (y0.saturating_sub(8), (y1 + 8).min(left.height() as usize));
-        let crop = |img: &GrayImage| GrayImage::from_raw(w as u32, (c1 - c0) as u32, img.as_raw()[c0 * w..c1 * w].to_vec()).expect("crop size");
-        let (cl, cr) = crate::par::join(|| census_transform_at(&crop(left), level), || census_transform_at(&crop(right), level));
+        let crop = |img: &GrayImage| {
+            GrayImage::from_raw(w as u32, (c1 - c0) as u32, img.as_raw()[c0 * w..c1 * w].to_vec())
+                .expect("crop size")
+        };
+        let (cl, cr) = crate::par::join(
+            || census_transform_at(&crop(left), level),
+            || census_transform_at(&crop(right), level),
+        );
         let (tl, tr) = (texture(left, c0, c1), texture(right, c0, c1));
         Strip { y0: c0, y1: c1, w, cl, cr, tl, tr }
     }
@@ -291,12 +310,23 @@ fn texture(img: &GrayImage, y0: usize, y1: usize) -> Vec<u16> {
 
 /// Runs the ELAS-like matcher on a rectified grey pair. With `mask`, only pixels where it is
 /// non-zero get a disparity and the work is limited to the mask's bounding box.
-pub fn semi_dense(left: &GrayImage, right: &GrayImage, params: &SemiDenseParams, mask: Option<&GrayImage>) -> Result<DisparityResult> {
+pub fn semi_dense(
+    left: &GrayImage,
+    right: &GrayImage,
+    params: &SemiDenseParams,
+    mask: Option<&GrayImage>,
+) -> Result<DisparityResult> {
     semi_dense_at(left, right, params, mask, SimdLevel::default())
 }
 
 /// [`semi_dense`] with vector code up to `level`.
-fn semi_dense_at(left: &GrayImage, right: &GrayImage, params: &SemiDenseParams, mask: Option<&GrayImage>, level: SimdLevel) -> Result<DisparityResult> {
+fn semi_dense_at(
+    left: &GrayImage,
+    right: &GrayImage,
+    params: &SemiDenseParams,
+    mask: Option<&GrayImage>,
+    level: SimdLevel,
+) -> Result<DisparityResult> {
     check_pair(left, right, params.min_disparity, params.num_disparities)?;
     params.validate()?;
     let (w, h) = (left.width() as usize, left.height() as usize);
@@ -314,21 +344,37 @@ fn semi_dense_at(left: &GrayImage, right: &GrayImage, params: &SemiDenseParams, 
     let d_min = params.min_disparity as usize;
     let d_max = d_min + params.num_disparities as usize - 1;
     // The right pixels that left pixels of the ROI can land on.
-    let rroi = Region { x0: roi.x0.saturating_sub(d_max), x1: roi.x1.saturating_sub(d_min).max(1), ..roi };
+    let rroi =
+        Region { x0: roi.x0.saturating_sub(d_max), x1: roi.x1.saturating_sub(d_min).max(1), ..roi };
     let sparse = thin_redundant(&support, roi, params);
-    let right_sparse: Vec<SupportPoint> = sparse.iter().map(|p| SupportPoint { x: p.x - p.disparity as u32, ..*p }).collect();
-    let right_support: Vec<SupportPoint> =
-        support.iter().map(|p| SupportPoint { x: p.x - p.disparity as u32, ..*p }).filter(|p| (p.x as usize) >= rroi.x0).collect();
+    let right_sparse: Vec<SupportPoint> =
+        sparse.iter().map(|p| SupportPoint { x: p.x - p.disparity as u32, ..*p }).collect();
+    let right_support: Vec<SupportPoint> = support
+        .iter()
+        .map(|p| SupportPoint { x: p.x - p.disparity as u32, ..*p })
+        .filter(|p| (p.x as usize) >= rroi.x0)
+        .collect();
     let pen = PriorTable::new(params);
     let (left_job, right_job) = crate::par::join(
-        || -> Result<_> { Ok((prior_map(&with_border(&sparse, roi, params.support_step), roi)?, CandidateGrid::new(&support, roi, params))) },
-        || -> Result<_> { Ok((prior_map(&with_border(&right_sparse, rroi, params.support_step), rroi)?, CandidateGrid::new(&right_support, rroi, params))) },
+        || -> Result<_> {
+            Ok((
+                prior_map(&with_border(&sparse, roi, params.support_step), roi)?,
+                CandidateGrid::new(&support, roi, params),
+            ))
+        },
+        || -> Result<_> {
+            Ok((
+                prior_map(&with_border(&right_sparse, rroi, params.support_step), rroi)?,
+                CandidateGrid::new(&right_support, rroi, params),
+            ))
+        },
     );
     let ((prior_l, grid_l), (prior_r, grid_r)) = (left_job?, right_job?);
     // Both views in two bands of rows, one per thread (the left view costs more: it alone gets
     // the sub-pixel fit, so one thread per view would leave one idle).
     let (mut dl, mut cl) = (vec![f32::INFINITY; roi.w() * roi.h()], vec![0f32; roi.w() * roi.h()]);
-    let (mut dr, mut cr) = (vec![f32::INFINITY; rroi.w() * roi.h()], vec![0f32; rroi.w() * roi.h()]);
+    let (mut dr, mut cr) =
+        (vec![f32::INFINITY; rroi.w() * roi.h()], vec![0f32; rroi.w() * roi.h()]);
     let mid = roi.y0 + roi.h() / 2;
     {
         let (dl_a, dl_b) = dl.split_at_mut((mid - roi.y0) * roi.w());
@@ -339,12 +385,60 @@ fn semi_dense_at(left: &GrayImage, right: &GrayImage, params: &SemiDenseParams, 
         let (prior_l, grid_l, prior_r, grid_r) = (&prior_l, &grid_l, &prior_r, &grid_r);
         crate::par::join(
             move || {
-                dense_view(strip, View::Left, roi, (roi.y0, mid), prior_l, grid_l, pen, params, dl_a, cl_a, level);
-                dense_view(strip, View::Right, rroi, (roi.y0, mid), prior_r, grid_r, pen, params, dr_a, cr_a, level);
+                dense_view(
+                    strip,
+                    View::Left,
+                    roi,
+                    (roi.y0, mid),
+                    prior_l,
+                    grid_l,
+                    pen,
+                    params,
+                    dl_a,
+                    cl_a,
+                    level,
+                );
+                dense_view(
+                    strip,
+                    View::Right,
+                    rroi,
+                    (roi.y0, mid),
+                    prior_r,
+                    grid_r,
+                    pen,
+                    params,
+                    dr_a,
+                    cr_a,
+                    level,
+                );
             },
             move || {
-                dense_view(strip, View::Left, roi, (mid, roi.y1), prior_l, grid_l, pen, params, dl_b, cl_b, level);
-                dense_view(strip, View::Right, rroi, (mid, roi.y1), prior_r, grid_r, pen, params, dr_b, cr_b, level);
+                dense_view(
+                    strip,
+                    View::Left,
+                    roi,
+                    (mid, roi.y1),
+                    prior_l,
+                    grid_l,
+                    pen,
+                    params,
+                    dl_b,
+                    cl_b,
+                    level,
+                );
+                dense_view(
+                    strip,
+                    View::Right,
+                    rroi,
+                    (mid, roi.y1),
+                    prior_r,
+                    grid_r,
+                    pen,
+                    params,
+                    dr_b,
+                    cr_b,
+                    level,
+                );
             },
         );
     }
@@ -358,7 +452,8 @@ fn semi_dense_at(left: &GrayImage, right: &GrayImage, params: &SemiDenseParams, 
             if params.lr_max_diff >= 0.0 {
                 let xr = (x as f32 - d).round() as i64;
                 let agrees = (rroi.x0 as i64..rroi.x1 as i64).contains(&xr)
-                    && (dr[(y - roi.y0) * rroi.w() + xr as usize - rroi.x0] - d).abs() <= params.lr_max_diff;
+                    && (dr[(y - roi.y0) * rroi.w() + xr as usize - rroi.x0] - d).abs()
+                        <= params.lr_max_diff;
                 if !agrees {
                     continue;
                 }
@@ -378,7 +473,12 @@ fn semi_dense_at(left: &GrayImage, right: &GrayImage, params: &SemiDenseParams, 
 
 /// The robust support points of a rectified pair (before the border points are added): grid
 /// matches that are unique, left-right consistent and agree with their neighbours.
-pub fn support_points(left: &GrayImage, right: &GrayImage, params: &SemiDenseParams, mask: Option<&GrayImage>) -> Result<Vec<SupportPoint>> {
+pub fn support_points(
+    left: &GrayImage,
+    right: &GrayImage,
+    params: &SemiDenseParams,
+    mask: Option<&GrayImage>,
+) -> Result<Vec<SupportPoint>> {
     check_pair(left, right, params.min_disparity, params.num_disparities)?;
     params.validate()?;
     let (w, h) = (left.width() as usize, left.height() as usize);
@@ -397,19 +497,31 @@ pub fn disparity_prior(points: &[SupportPoint], width: u32, height: u32) -> Resu
     if width == 0 || height == 0 {
         return Err(Error::invalid("image size", format!("{width}x{height} is empty")));
     }
-    if let Some(p) = points.iter().find(|p| p.x >= width || p.y >= height || !p.disparity.is_finite()) {
-        return Err(Error::invalid("support points", format!("{p:?} is outside the {width}x{height} image or not finite")));
+    if let Some(p) =
+        points.iter().find(|p| p.x >= width || p.y >= height || !p.disparity.is_finite())
+    {
+        return Err(Error::invalid(
+            "support points",
+            format!("{p:?} is outside the {width}x{height} image or not finite"),
+        ));
     }
     let region = Region { x0: 0, x1: width as usize, y0: 0, y1: height as usize };
     let prior = prior_map(points, region)?;
-    Ok(FloatImage::from_raw(width, height, prior.into_iter().map(|v| if v.is_nan() { f32::INFINITY } else { v }).collect()).expect("size"))
+    Ok(FloatImage::from_raw(
+        width,
+        height,
+        prior.into_iter().map(|v| if v.is_nan() { f32::INFINITY } else { v }).collect(),
+    )
+    .expect("size"))
 }
 
 fn check_mask(mask: Option<&GrayImage>, w: usize, h: usize) -> Result<()> {
     match mask {
-        Some(m) if m.dimensions() != (w as u32, h as u32) => {
-            Err(Error::Mismatch(format!("mask is {}x{}, images are {w}x{h}; pass a mask of the rectified left image", m.width(), m.height())))
-        }
+        Some(m) if m.dimensions() != (w as u32, h as u32) => Err(Error::Mismatch(format!(
+            "mask is {}x{}, images are {w}x{h}; pass a mask of the rectified left image",
+            m.width(),
+            m.height()
+        ))),
         _ => Ok(()),
     }
 }
@@ -439,14 +551,28 @@ const PATTERN: [(isize, isize); 5] = [(0, 0), (-2, -2), (2, -2), (-2, 2), (2, 2)
 #[inline(always)]
 fn best_two(costs: &[u32], d0: usize) -> Option<(usize, u32, u32)> {
     let (b, &e1) = costs.iter().enumerate().min_by_key(|&(_, c)| *c)?;
-    let e2 = costs.iter().enumerate().filter(|&(d, _)| d.abs_diff(b) > 1).map(|(_, &c)| c).min().unwrap_or(u32::MAX);
+    let e2 = costs
+        .iter()
+        .enumerate()
+        .filter(|&(d, _)| d.abs_diff(b) > 1)
+        .map(|(_, &c)| c)
+        .min()
+        .unwrap_or(u32::MAX);
     Some((b + d0, e1, e2))
 }
 
 /// Support cost curve of left pixel `(x, y)` (`left_view`) or right pixel (otherwise) over the
 /// disparities whose pattern stays inside the image; returns the first disparity.
 #[inline(always)]
-fn support_curve(s: &Strip, x: usize, y: usize, left_view: bool, d_min: usize, d_max: usize, out: &mut Vec<u32>) -> usize {
+fn support_curve(
+    s: &Strip,
+    x: usize,
+    y: usize,
+    left_view: bool,
+    d_min: usize,
+    d_max: usize,
+    out: &mut Vec<u32>,
+) -> usize {
     out.clear();
     let w = s.w;
     // The other pixel is x ∓ d; its pattern (±2 px) must stay inside the image.
@@ -469,7 +595,14 @@ fn support_curve(s: &Strip, x: usize, y: usize, left_view: bool, d_min: usize, d
 /// Grid search, uniqueness and left-right check of the support candidates on the grid rows
 /// `gy0..` that `can` (a band of the `gw`-wide candidate grid; −1 = none) holds.
 #[inline(always)]
-fn support_rows_generic(s: &Strip, h: usize, roi: Region, params: &SemiDenseParams, gy0: usize, can: &mut [i32]) {
+fn support_rows_generic(
+    s: &Strip,
+    h: usize,
+    roi: Region,
+    params: &SemiDenseParams,
+    gy0: usize,
+    can: &mut [i32],
+) {
     let step = params.support_step as usize;
     let d_min = params.min_disparity as usize;
     let d_max = d_min + params.num_disparities as usize - 1;
@@ -507,13 +640,28 @@ fn support_rows_generic(s: &Strip, h: usize, roi: Region, params: &SemiDensePara
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "popcnt")]
-fn support_rows_popcnt(s: &Strip, h: usize, roi: Region, params: &SemiDenseParams, gy0: usize, can: &mut [i32]) {
+fn support_rows_popcnt(
+    s: &Strip,
+    h: usize,
+    roi: Region,
+    params: &SemiDenseParams,
+    gy0: usize,
+    can: &mut [i32],
+) {
     support_rows_generic(s, h, roi, params, gy0, can)
 }
 
 /// [`support_rows_generic`] with hardware popcount where the CPU has it and `level` allows it.
 #[allow(unsafe_code)]
-fn support_rows(s: &Strip, h: usize, roi: Region, params: &SemiDenseParams, gy0: usize, can: &mut [i32], level: SimdLevel) {
+fn support_rows(
+    s: &Strip,
+    h: usize,
+    roi: Region,
+    params: &SemiDenseParams,
+    gy0: usize,
+    can: &mut [i32],
+    level: SimdLevel,
+) {
     // Popcount alone belongs to the AVX2 level but is older: a CPU without AVX2 may still run it.
     #[cfg(target_arch = "x86_64")]
     if level >= SimdLevel::Avx2 && std::arch::is_x86_feature_detected!("popcnt") {
@@ -526,12 +674,20 @@ fn support_rows(s: &Strip, h: usize, roi: Region, params: &SemiDenseParams, gy0:
 
 /// The support candidates (searched in two parallel bands of grid rows), less those their
 /// neighbourhood does not confirm.
-fn robust_support(s: &Strip, h: usize, roi: Region, params: &SemiDenseParams, level: SimdLevel) -> Vec<SupportPoint> {
+fn robust_support(
+    s: &Strip,
+    h: usize,
+    roi: Region,
+    params: &SemiDenseParams,
+    level: SimdLevel,
+) -> Vec<SupportPoint> {
     let step = params.support_step as usize;
     let (gw, gh) = (roi.w().div_ceil(step), roi.h().div_ceil(step));
     let mut can = vec![-1i32; gw * gh];
     let band = gh.div_ceil(2).max(1);
-    crate::par::par_rows(&mut can, band * gw, |b, chunk| support_rows(s, h, roi, params, b * band, chunk, level));
+    crate::par::par_rows(&mut can, band * gw, |b, chunk| {
+        support_rows(s, h, roi, params, b * band, chunk, level)
+    });
     let win = params.incon_window as isize;
     let mut out = Vec::new();
     for gy in 0..gh {
@@ -544,13 +700,20 @@ fn robust_support(s: &Strip, h: usize, roi: Region, params: &SemiDenseParams, le
             for ny in (gy as isize - win).max(0)..(gy as isize + win + 1).min(gh as isize) {
                 for nx in (gx as isize - win).max(0)..(gx as isize + win + 1).min(gw as isize) {
                     let dn = can[ny as usize * gw + nx as usize];
-                    if dn >= 0 && (ny as usize, nx as usize) != (gy, gx) && ((dn - d).abs() as f32) <= params.incon_threshold {
+                    if dn >= 0
+                        && (ny as usize, nx as usize) != (gy, gx)
+                        && ((dn - d).abs() as f32) <= params.incon_threshold
+                    {
                         agree += 1;
                     }
                 }
             }
             if agree >= params.incon_min_support {
-                out.push(SupportPoint { x: (roi.x0 + gx * step) as u32, y: (roi.y0 + gy * step) as u32, disparity: d as f32 });
+                out.push(SupportPoint {
+                    x: (roi.x0 + gx * step) as u32,
+                    y: (roi.y0 + gy * step) as u32,
+                    disparity: d as f32,
+                });
             }
         }
     }
@@ -560,7 +723,11 @@ fn robust_support(s: &Strip, h: usize, roi: Region, params: &SemiDenseParams, le
 /// ELAS's redundancy removal (see [`SemiDenseParams::redundant_threshold`]), in place in grid
 /// order, so that a smooth surface keeps a lattice of points at most `redundant_max_dist` cells
 /// apart rather than losing its whole interior.
-fn thin_redundant(points: &[SupportPoint], roi: Region, params: &SemiDenseParams) -> Vec<SupportPoint> {
+fn thin_redundant(
+    points: &[SupportPoint],
+    roi: Region,
+    params: &SemiDenseParams,
+) -> Vec<SupportPoint> {
     if params.redundant_threshold < 0.0 {
         return points.to_vec();
     }
@@ -605,8 +772,10 @@ fn with_border(points: &[SupportPoint], region: Region, step: u32) -> Vec<Suppor
     let (x_last, y_last) = ((region.x1 - 1) as u32, (region.y1 - 1) as u32);
     let spacing = (4 * step) as usize;
     let mut border = Vec::new();
-    let xs: Vec<u32> = (region.x0..region.x1).step_by(spacing).map(|x| x as u32).chain([x_last]).collect();
-    let ys: Vec<u32> = (region.y0..region.y1).step_by(spacing).map(|y| y as u32).chain([y_last]).collect();
+    let xs: Vec<u32> =
+        (region.x0..region.x1).step_by(spacing).map(|x| x as u32).chain([x_last]).collect();
+    let ys: Vec<u32> =
+        (region.y0..region.y1).step_by(spacing).map(|y| y as u32).chain([y_last]).collect();
     for &x in &xs {
         border.push((x, region.y0 as u32));
         border.push((x, y_last));
@@ -653,10 +822,13 @@ fn prior_map(points: &[SupportPoint], region: Region) -> Result<Vec<f32>> {
     if points.len() < 3 {
         return Ok(prior);
     }
-    let verts: Vec<SupportVertex> =
-        points.iter().map(|p| SupportVertex { pos: Point2::new(p.x as f64, p.y as f64), d: p.disparity as f64 }).collect();
-    let dt = DelaunayTriangulation::<SupportVertex>::bulk_load(verts)
-        .map_err(|e| Error::Numerical(format!("Delaunay triangulation of the support points failed: {e:?}")))?;
+    let verts: Vec<SupportVertex> = points
+        .iter()
+        .map(|p| SupportVertex { pos: Point2::new(p.x as f64, p.y as f64), d: p.disparity as f64 })
+        .collect();
+    let dt = DelaunayTriangulation::<SupportVertex>::bulk_load(verts).map_err(|e| {
+        Error::Numerical(format!("Delaunay triangulation of the support points failed: {e:?}"))
+    })?;
     for face in dt.inner_faces() {
         let [v0, v1, v2] = face.vertices().map(|v| *v.data());
         let (e1x, e1y) = (v1.pos.x - v0.pos.x, v1.pos.y - v0.pos.y);
@@ -671,8 +843,14 @@ fn prior_map(points: &[SupportPoint], region: Region) -> Result<Vec<f32>> {
         let a = (e2y * dd1 - e1y * dd2) / det;
         let b = (e1x * dd2 - e2x * dd1) / det;
         let vs = [v0.pos, v1.pos, v2.pos];
-        let y_lo = vs.iter().map(|p| p.y).fold(f64::INFINITY, f64::min).ceil().max(region.y0 as f64) as usize;
-        let y_hi = vs.iter().map(|p| p.y).fold(f64::NEG_INFINITY, f64::max).floor().min(region.y1 as f64 - 1.0);
+        let y_lo = vs.iter().map(|p| p.y).fold(f64::INFINITY, f64::min).ceil().max(region.y0 as f64)
+            as usize;
+        let y_hi = vs
+            .iter()
+            .map(|p| p.y)
+            .fold(f64::NEG_INFINITY, f64::max)
+            .floor()
+            .min(region.y1 as f64 - 1.0);
         if y_hi < y_lo as f64 {
             continue;
         }
@@ -686,7 +864,11 @@ fn prior_map(points: &[SupportPoint], region: Region) -> Result<Vec<f32>> {
                 if (p.y - yf) * (q.y - yf) > 0.0 {
                     continue;
                 }
-                let xs = if p.y == q.y { [p.x, q.x] } else { [p.x + (yf - p.y) / (q.y - p.y) * (q.x - p.x); 2] };
+                let xs = if p.y == q.y {
+                    [p.x, q.x]
+                } else {
+                    [p.x + (yf - p.y) / (q.y - p.y) * (q.x - p.x); 2]
+                };
                 for x in xs {
                     xl = xl.min(x);
                     xr = xr.max(x);
@@ -768,8 +950,13 @@ impl PriorTable {
     const STEPS_PER_PX: f32 = 16.0;
 
     fn new(params: &SemiDenseParams) -> PriorTable {
-        let (g, s2, b) = (params.prior_gamma as f64, 2.0 * (params.prior_sigma as f64).powi(2), params.prior_beta as f64);
-        let n = ((params.num_disparities + 2 * params.plane_radius + 4) as f32 * Self::STEPS_PER_PX) as usize;
+        let (g, s2, b) = (
+            params.prior_gamma as f64,
+            2.0 * (params.prior_sigma as f64).powi(2),
+            params.prior_beta as f64,
+        );
+        let n = ((params.num_disparities + 2 * params.plane_radius + 4) as f32 * Self::STEPS_PER_PX)
+            as usize;
         let pen = (0..n)
             .map(|i| {
                 let delta = i as f64 / Self::STEPS_PER_PX as f64;
@@ -854,7 +1041,8 @@ fn dense_view_generic(
             macro_rules! eval {
                 ($d:expr) => {{
                     let d: i64 = $d;
-                    let e = (bits ^ other[(base + sign * d) as usize]).count_ones() as f32 + pen.at(d as f32 - mu);
+                    let e = (bits ^ other[(base + sign * d) as usize]).count_ones() as f32
+                        + pen.at(d as f32 - mu);
                     cands.push((d, e));
                     if e < e1 {
                         (e1, d1) = (e, d);
@@ -880,7 +1068,11 @@ fn dense_view_generic(
             if d1 < 0 {
                 continue;
             }
-            let e2 = cands.iter().filter(|c| (c.0 - d1).abs() > 1).map(|c| c.1).fold(max_energy, f32::min);
+            let e2 = cands
+                .iter()
+                .filter(|c| (c.0 - d1).abs() > 1)
+                .map(|c| c.1)
+                .fold(max_energy, f32::min);
             let margin = if e2 > 0.0 { ((e2 - e1) / e2).clamp(0.0, 1.0) } else { 0.0 };
             if margin < params.uniqueness {
                 continue;
@@ -908,10 +1100,24 @@ fn dense_view_generic(
 /// `xo − step, xo, xo + step` (the disparities `d − 1, d, d + 1` when `xo = x + step·d`), columns
 /// clamped to the image.
 #[inline(always)]
-fn box_costs(own: &[u64], other: &[u64], s: &Strip, x: usize, y: usize, xo: i64, step: i64) -> [u32; 3] {
+fn box_costs(
+    own: &[u64],
+    other: &[u64],
+    s: &Strip,
+    x: usize,
+    y: usize,
+    xo: i64,
+    step: i64,
+) -> [u32; 3] {
     let last = s.w as i64 - 1;
     let mut c = [0u32; 3];
-    if x >= 1 && (x as i64) < last && xo - step.abs() >= 1 && xo + step.abs() < last && y > s.y0 && y + 1 < s.y1 {
+    if x >= 1
+        && (x as i64) < last
+        && xo - step.abs() >= 1
+        && xo + step.abs() < last
+        && y > s.y0
+        && y + 1 < s.y1
+    {
         // Interior: no clamping.
         for yy in y - 1..=y + 1 {
             let r = s.idx(0, yy);
@@ -978,7 +1184,9 @@ fn dense_view(
     #[cfg(target_arch = "x86_64")]
     if level.allows(SimdLevel::Avx2) {
         // SAFETY: the CPU supports both features `dense_view_avx2` is compiled for.
-        return unsafe { dense_view_avx2(s, view, region, rows, prior, grid, pen, params, disp, conf) };
+        return unsafe {
+            dense_view_avx2(s, view, region, rows, prior, grid, pen, params, disp, conf)
+        };
     }
     let _ = level;
     dense_view_generic(s, view, region, rows, prior, grid, pen, params, disp, conf)
@@ -987,11 +1195,22 @@ fn dense_view(
 /// ELAS's gap interpolation: along rows, then columns, runs of at most `gap_width` invalid pixels
 /// (inside the ROI and the mask) between two valid ones are filled linearly when the ends differ
 /// by at most `gap_discontinuity`, else with the smaller (farther) disparity.
-fn fill_gaps(disp: &mut FloatImage, conf: &mut FloatImage, roi: Region, mask: Option<&GrayImage>, params: &SemiDenseParams) {
+fn fill_gaps(
+    disp: &mut FloatImage,
+    conf: &mut FloatImage,
+    roi: Region,
+    mask: Option<&GrayImage>,
+    params: &SemiDenseParams,
+) {
     let max_gap = params.gap_width as usize;
-    let inside = |x: usize, y: usize| mask.is_none_or(|m| m.get_pixel(x as u32, y as u32).0[0] != 0);
+    let inside =
+        |x: usize, y: usize| mask.is_none_or(|m| m.get_pixel(x as u32, y as u32).0[0] != 0);
     // One pass over lines: `len` pixels, `at(k)` the image position of the k-th.
-    let pass = |disp: &mut FloatImage, conf: &mut FloatImage, lines: usize, len: usize, at: &dyn Fn(usize, usize) -> (u32, u32)| {
+    let pass = |disp: &mut FloatImage,
+                conf: &mut FloatImage,
+                lines: usize,
+                len: usize,
+                at: &dyn Fn(usize, usize) -> (u32, u32)| {
         for line in 0..lines {
             let mut last: Option<usize> = None;
             for k in 0..len {
@@ -1012,7 +1231,11 @@ fn fill_gaps(disp: &mut FloatImage, conf: &mut FloatImage, roi: Region, mask: Op
                             continue;
                         }
                         let t = (g - a) as f32 / (k - a) as f32;
-                        let v = if (da - db).abs() <= params.gap_discontinuity { da + t * (db - da) } else { da.min(db) };
+                        let v = if (da - db).abs() <= params.gap_discontinuity {
+                            da + t * (db - da)
+                        } else {
+                            da.min(db)
+                        };
                         disp.put_pixel(gx, gy, Luma([v]));
                         conf.put_pixel(gx, gy, Luma([c]));
                     }
@@ -1028,8 +1251,8 @@ fn fill_gaps(disp: &mut FloatImage, conf: &mut FloatImage, roi: Region, mask: Op
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::stereo::metrics::disparity_metrics;
     use crate::rng::Rng;
+    use crate::stereo::metrics::disparity_metrics;
 
     /// Random-dot texture (two grey levels, as a projected dot pattern), smoothed with
     /// `[1 2 1]/4` along both axes, sampled with linear interpolation at any real column.
@@ -1041,8 +1264,11 @@ mod tests {
     impl Texture {
         fn new(seed: u64, w: usize, h: usize, lo: f32, hi: f32) -> Texture {
             let mut rng = Rng::new(seed);
-            let raw: Vec<f32> = (0..w * h).map(|_| if rng.uniform() < 0.5 { lo } else { hi }).collect();
-            let at = |x: isize, y: isize| raw[y.clamp(0, h as isize - 1) as usize * w + x.clamp(0, w as isize - 1) as usize];
+            let raw: Vec<f32> =
+                (0..w * h).map(|_| if rng.uniform() < 0.5 { lo } else { hi }).collect();
+            let at = |x: isize, y: isize| {
+                raw[y.clamp(0, h as isize - 1) as usize * w + x.clamp(0, w as isize - 1) as usize]
+            };
             let mut v = vec![0f32; w * h];
             for y in 0..h as isize {
                 for x in 0..w as isize {
@@ -1070,23 +1296,38 @@ mod tests {
     /// fronto-parallel box (disparity `d_box`) over the middle third of the columns and the middle
     /// half of the rows, each with its own texture. Returns (left, right, truth, occluded), where
     /// `occluded` marks the left pixels the right camera does not see.
-    fn scene(w: u32, h: u32, d0: f64, slope: f64, d_box: f64) -> (GrayImage, GrayImage, FloatImage, GrayImage) {
+    fn scene(
+        w: u32,
+        h: u32,
+        d0: f64,
+        slope: f64,
+        d_box: f64,
+    ) -> (GrayImage, GrayImage, FloatImage, GrayImage) {
         let tw = 2 * w as usize + 256;
         let bg = Texture::new(3, tw, h as usize, 40.0, 210.0);
         let fg = Texture::new(4, tw, h as usize, 30.0, 220.0);
-        let in_box = |x: f64, y: u32| (w as f64 / 3.0..2.0 * w as f64 / 3.0).contains(&x) && (h / 4..3 * h / 4).contains(&y);
-        let truth = FloatImage::from_fn(w, h, |x, y| Luma([if in_box(x as f64, y) { d_box } else { d0 + slope * x as f64 } as f32]));
+        let in_box = |x: f64, y: u32| {
+            (w as f64 / 3.0..2.0 * w as f64 / 3.0).contains(&x) && (h / 4..3 * h / 4).contains(&y)
+        };
+        let truth = FloatImage::from_fn(w, h, |x, y| {
+            Luma([if in_box(x as f64, y) { d_box } else { d0 + slope * x as f64 } as f32])
+        });
         let left = GrayImage::from_fn(w, h, |x, y| {
             let v = if in_box(x as f64, y) { fg.at(x as f64, y) } else { bg.at(x as f64, y) };
             Luma([v.round() as u8])
         });
         let right = GrayImage::from_fn(w, h, |xr, y| {
             let xr = xr as f64;
-            let v = if in_box(xr + d_box, y) { fg.at(xr + d_box, y) } else { bg.at((xr + d0) / (1.0 - slope), y) };
+            let v = if in_box(xr + d_box, y) {
+                fg.at(xr + d_box, y)
+            } else {
+                bg.at((xr + d0) / (1.0 - slope), y)
+            };
             Luma([v.round() as u8])
         });
         let occluded = GrayImage::from_fn(w, h, |x, y| {
-            let hidden = !in_box(x as f64, y) && in_box(x as f64 - (d0 + slope * x as f64) + d_box, y);
+            let hidden =
+                !in_box(x as f64, y) && in_box(x as f64 - (d0 + slope * x as f64) + d_box, y);
             Luma([if hidden { 255 } else { 0 }])
         });
         (left, right, truth, occluded)
@@ -1094,7 +1335,9 @@ mod tests {
 
     /// Pixels to score: right correspondence exists for every searched disparity, not occluded.
     fn eval_mask(occluded: &GrayImage, x_min: u32) -> GrayImage {
-        GrayImage::from_fn(occluded.width(), occluded.height(), |x, y| Luma([if x >= x_min && occluded.get_pixel(x, y).0[0] == 0 { 255 } else { 0 }]))
+        GrayImage::from_fn(occluded.width(), occluded.height(), |x, y| {
+            Luma([if x >= x_min && occluded.get_pixel(x, y).0[0] == 0 { 255 } else { 0 }])
+        })
     }
 
     #[test]
@@ -1129,7 +1372,8 @@ mod tests {
             p.0[0] = (p.0[0] as f64 + 4.0 * rng.normal()).round().clamp(0.0, 255.0) as u8;
         }
         for p in r.pixels_mut() {
-            p.0[0] = (0.7 * p.0[0] as f64 + 25.0 + 4.0 * rng.normal()).round().clamp(0.0, 255.0) as u8;
+            p.0[0] =
+                (0.7 * p.0[0] as f64 + 25.0 + 4.0 * rng.normal()).round().clamp(0.0, 255.0) as u8;
         }
         let params = SemiDenseParams { num_disparities: 64, ..Default::default() };
         let out = semi_dense(&l, &r, &params, None).unwrap();
@@ -1149,8 +1393,10 @@ mod tests {
         let pts = support_points(&l, &r, &params, None).unwrap();
         let near_edge = |x: u32, y: u32| {
             let t = truth.get_pixel(x, y).0[0];
-            (x.saturating_sub(6)..(x + 7).min(256))
-                .any(|u| (y.saturating_sub(5)..(y + 6).min(192)).any(|v| (truth.get_pixel(u, v).0[0] - t).abs() > 1.0))
+            (x.saturating_sub(6)..(x + 7).min(256)).any(|u| {
+                (y.saturating_sub(5)..(y + 6).min(192))
+                    .any(|v| (truth.get_pixel(u, v).0[0] - t).abs() > 1.0)
+            })
         };
         let mut wrong = 0;
         for p in &pts {
@@ -1182,15 +1428,24 @@ mod tests {
         pts.sort_by_key(|p| (p.x, p.y));
         pts.dedup_by_key(|p| (p.x, p.y));
         let inner = disparity_prior(&pts, 100, 80).unwrap();
-        assert!(inner.get_pixel(0, 0).0[0].is_infinite() && inner.get_pixel(99, 79).0[0].is_infinite());
+        assert!(
+            inner.get_pixel(0, 0).0[0].is_infinite() && inner.get_pixel(99, 79).0[0].is_infinite()
+        );
         for (x, y) in [(0, 0), (99, 0), (0, 79), (99, 79)] {
             pts.push(SupportPoint { x, y, disparity: plane(x, y) as f32 });
         }
         let prior = disparity_prior(&pts, 100, 80).unwrap();
         for (x, y, p) in prior.enumerate_pixels() {
-            assert!((p.0[0] as f64 - plane(x, y)).abs() < 1e-4, "({x},{y}): {} vs {}", p.0[0], plane(x, y));
+            assert!(
+                (p.0[0] as f64 - plane(x, y)).abs() < 1e-4,
+                "({x},{y}): {} vs {}",
+                p.0[0],
+                plane(x, y)
+            );
         }
-        assert!(disparity_prior(&[SupportPoint { x: 100, y: 0, disparity: 1.0 }], 100, 80).is_err());
+        assert!(
+            disparity_prior(&[SupportPoint { x: 100, y: 0, disparity: 1.0 }], 100, 80).is_err()
+        );
     }
 
     #[test]
@@ -1214,7 +1469,8 @@ mod tests {
             valid as f64 / n as f64
         };
         let with = frac(&params);
-        let without = frac(&SemiDenseParams { lr_max_diff: -1.0, speckle_size: 0, gap_width: 0, ..params });
+        let without =
+            frac(&SemiDenseParams { lr_max_diff: -1.0, speckle_size: 0, gap_width: 0, ..params });
         assert!(with < 0.15, "with the check {with}");
         assert!(without > 0.9, "without the check {without}");
     }
@@ -1224,7 +1480,9 @@ mod tests {
         // Property: nothing outside the mask gets a disparity; > 97 % of the mask is within 1 px
         // (measured 99.1 %).
         let (l, r, truth, _) = scene(240, 160, 10.0, 0.05, 30.0);
-        let mask = GrayImage::from_fn(240, 160, |x, y| Luma([if (90..170).contains(&x) && (30..120).contains(&y) { 255 } else { 0 }]));
+        let mask = GrayImage::from_fn(240, 160, |x, y| {
+            Luma([if (90..170).contains(&x) && (30..120).contains(&y) { 255 } else { 0 }])
+        });
         let params = SemiDenseParams { num_disparities: 40, ..Default::default() };
         let out = semi_dense(&l, &r, &params, Some(&mask)).unwrap();
         let mut good = 0;
@@ -1251,7 +1509,13 @@ mod tests {
                 r.put_pixel(x, y, Luma([128]));
             }
         }
-        let out = semi_dense(&l, &r, &SemiDenseParams { num_disparities: 32, ..Default::default() }, None).unwrap();
+        let out = semi_dense(
+            &l,
+            &r,
+            &SemiDenseParams { num_disparities: 32, ..Default::default() },
+            None,
+        )
+        .unwrap();
         for y in 57..73 {
             for x in 0..200 {
                 assert!(out.disparity.get_pixel(x, y).0[0].is_infinite(), "({x},{y})");
@@ -1295,21 +1559,34 @@ mod tests {
             p.0[0] = (p.0[0] as f64 + 3.0 * rng.normal()).round().clamp(0.0, 255.0) as u8;
         }
         for p in r.pixels_mut() {
-            p.0[0] = (0.8 * p.0[0] as f64 + 20.0 + 3.0 * rng.normal()).round().clamp(0.0, 255.0) as u8;
+            p.0[0] =
+                (0.8 * p.0[0] as f64 + 20.0 + 3.0 * rng.normal()).round().clamp(0.0, 255.0) as u8;
         }
-        let mask = GrayImage::from_fn(256, 160, |x, y| Luma([if (70..230).contains(&x) && (20..150).contains(&y) { 255 } else { 0 }]));
+        let mask = GrayImage::from_fn(256, 160, |x, y| {
+            Luma([if (70..230).contains(&x) && (20..150).contains(&y) { 255 } else { 0 }])
+        });
         let params = SemiDenseParams { num_disparities: 64, ..Default::default() };
-        let same = |a: &FloatImage, b: &FloatImage| a.as_raw().iter().zip(b.as_raw()).all(|(x, y)| x.to_bits() == y.to_bits());
+        let same = |a: &FloatImage, b: &FloatImage| {
+            a.as_raw().iter().zip(b.as_raw()).all(|(x, y)| x.to_bits() == y.to_bits())
+        };
         let roi = Region { x0: 0, x1: 256, y0: 0, y1: 160 };
-        let support = |level| robust_support(&Strip::new(&l, &r, 0, 160, level), 160, roi, &params, level);
+        let support =
+            |level| robust_support(&Strip::new(&l, &r, 0, 160, level), 160, roi, &params, level);
         let support_slow = support(SimdLevel::Portable);
         assert!(support_slow.len() > 500, "{}", support_slow.len());
         for m in [None, Some(&mask)] {
             let slow = semi_dense_at(&l, &r, &params, m, SimdLevel::Portable).unwrap();
-            assert!(slow.disparity.as_raw().iter().filter(|d| d.is_finite()).count() > 256 * 160 / 3);
+            assert!(
+                slow.disparity.as_raw().iter().filter(|d| d.is_finite()).count() > 256 * 160 / 3
+            );
             for &level in &levels {
                 let fast = semi_dense_at(&l, &r, &params, m, level).unwrap();
-                assert!(same(&fast.disparity, &slow.disparity) && same(&fast.confidence, &slow.confidence), "{level:?}, mask {}", m.is_some());
+                assert!(
+                    same(&fast.disparity, &slow.disparity)
+                        && same(&fast.confidence, &slow.confidence),
+                    "{level:?}, mask {}",
+                    m.is_some()
+                );
             }
         }
         for &level in &levels {
@@ -1328,7 +1605,19 @@ mod tests {
             pool.install(|| semi_dense(&l, &r, &params, None).unwrap())
         };
         let (a, b) = (run(1), run(3));
-        assert!(a.disparity.as_raw().iter().zip(b.disparity.as_raw()).all(|(x, y)| x.to_bits() == y.to_bits()));
-        assert!(a.confidence.as_raw().iter().zip(b.confidence.as_raw()).all(|(x, y)| x.to_bits() == y.to_bits()));
+        assert!(
+            a.disparity
+                .as_raw()
+                .iter()
+                .zip(b.disparity.as_raw())
+                .all(|(x, y)| x.to_bits() == y.to_bits())
+        );
+        assert!(
+            a.confidence
+                .as_raw()
+                .iter()
+                .zip(b.confidence.as_raw())
+                .all(|(x, y)| x.to_bits() == y.to_bits())
+        );
     }
 }

@@ -24,8 +24,8 @@
 
 use super::bounds::DisparityBounds;
 use super::census::{MAX_COST, census_transform_at};
-use super::simd::SimdLevel;
 use super::cost::CostVolume;
+use super::simd::SimdLevel;
 use super::{DisparityResult, check_pair};
 use crate::error::{Error, Result};
 use crate::pfm::FloatImage;
@@ -98,7 +98,12 @@ struct Roi {
 /// Runs census + SGM on a rectified grey pair. With `mask`, only pixels where it is non-zero get a
 /// disparity and the work is limited to the mask's bounding box. Same as
 /// [`sgm_bounded`] without bounds.
-pub fn sgm(left: &GrayImage, right: &GrayImage, params: &SgmParams, mask: Option<&GrayImage>) -> Result<DisparityResult> {
+pub fn sgm(
+    left: &GrayImage,
+    right: &GrayImage,
+    params: &SgmParams,
+    mask: Option<&GrayImage>,
+) -> Result<DisparityResult> {
     sgm_bounded(left, right, params, mask, None)
 }
 
@@ -143,7 +148,9 @@ pub fn sgm_volume(
             guide.height()
         )));
     }
-    if (volume.min_disparity, volume.num_disparities) != (params.min_disparity, params.num_disparities) {
+    if (volume.min_disparity, volume.num_disparities)
+        != (params.min_disparity, params.num_disparities)
+    {
         return Err(Error::Mismatch(format!(
             "cost volume covers disparities {}..{} but the parameters ask for {}..{}; give the volume's range",
             volume.min_disparity,
@@ -175,14 +182,26 @@ fn run(
     level: SimdLevel,
 ) -> Result<DisparityResult> {
     // p2 <= 1000 keeps the sum of 8 path costs (each <= max cost 255 + p2) inside u16.
-    if params.p1 == 0 || params.p2 <= params.p1 || params.p2 > 1000 || params.p2_gamma.is_nan() || params.p2_gamma <= 0.0 {
-        return Err(Error::invalid("p1/p2", format!("need 0 < p1 < p2 <= 1000 and p2_gamma > 0, got {params:?}")));
+    if params.p1 == 0
+        || params.p2 <= params.p1
+        || params.p2 > 1000
+        || params.p2_gamma.is_nan()
+        || params.p2_gamma <= 0.0
+    {
+        return Err(Error::invalid(
+            "p1/p2",
+            format!("need 0 < p1 < p2 <= 1000 and p2_gamma > 0, got {params:?}"),
+        ));
     }
     let (w, h) = (left.width() as usize, left.height() as usize);
     if let Some(m) = mask
         && m.dimensions() != left.dimensions()
     {
-        return Err(Error::Mismatch(format!("mask is {}x{}, images are {w}x{h}", m.width(), m.height())));
+        return Err(Error::Mismatch(format!(
+            "mask is {}x{}, images are {w}x{h}",
+            m.width(),
+            m.height()
+        )));
     }
     if let Some(b) = bounds {
         b.check(w as u32, h as u32)?;
@@ -192,7 +211,8 @@ fn run(
     let Some(roi) = mask_roi(mask, w, h) else {
         return Ok(DisparityResult { disparity, confidence });
     };
-    let (mut d_min, mut d_end) = (params.min_disparity as i64, params.min_disparity as i64 + params.num_disparities as i64);
+    let (mut d_min, mut d_end) =
+        (params.min_disparity as i64, params.min_disparity as i64 + params.num_disparities as i64);
     if let Some(b) = bounds {
         let Some((lo, n)) = b.global_range(mask) else {
             return Ok(DisparityResult { disparity, confidence });
@@ -205,12 +225,20 @@ fn run(
     }
     let d_n = (d_end - d_min) as usize;
     let census = match source {
-        Source::Census(right) => Some(crate::par::join(|| census_transform_at(left, level), || census_transform_at(right, level))),
+        Source::Census(right) => Some(crate::par::join(
+            || census_transform_at(left, level),
+            || census_transform_at(right, level),
+        )),
         Source::Volume(_) => None,
     };
     let costs = match (&census, &source) {
         (Some((cl, cr)), _) => Costs::Census { cl, cr },
-        (None, Source::Volume(v)) => Costs::Volume { data: &v.data, n: v.num_disparities as usize, offset: (d_min - v.min_disparity as i64) as usize, max: v.max_cost },
+        (None, Source::Volume(v)) => Costs::Volume {
+            data: &v.data,
+            n: v.num_disparities as usize,
+            offset: (d_min - v.min_disparity as i64) as usize,
+            max: v.max_cost,
+        },
         (None, Source::Census(_)) => unreachable!("census computed above"),
     };
     let mut img: Vec<u8> = Vec::with_capacity(roi.w * roi.h);
@@ -220,8 +248,21 @@ fn run(
     let win = windows(roi, d_min, d_n, bounds);
     let (p1, p2_base, gamma) = (params.p1, params.p2 as f32, params.p2_gamma);
     // P2 adapted to the grey-level step along the path, via a table over |ΔI|.
-    let p2_table: [u16; 256] = std::array::from_fn(|g| ((p2_base * gamma / (gamma + g as f32)) as u16).max(p1 + 1));
-    let pass = Pass { costs, img_w: w, roi, d_min, d_n, dp: d_n.div_ceil(LANES) * LANES, img: &img, win: &win, p1, p2_table, eight: params.eight_paths };
+    let p2_table: [u16; 256] =
+        std::array::from_fn(|g| ((p2_base * gamma / (gamma + g as f32)) as u16).max(p1 + 1));
+    let pass = Pass {
+        costs,
+        img_w: w,
+        roi,
+        d_min,
+        d_n,
+        dp: d_n.div_ceil(LANES) * LANES,
+        img: &img,
+        win: &win,
+        p1,
+        p2_table,
+        eight: params.eight_paths,
+    };
     let (sub, conf) = if params.three_way {
         three_way_decide(&pass, params, level)
     } else if params.five_paths {
@@ -373,7 +414,18 @@ fn cost_row_at<const SIMD: bool>(p: &Pass, y: usize, out: &mut [u8], planes: &mu
         let row = (p.roi.y0 + y) * p.img_w;
         let (l, r) = (&cl[row..][..p.img_w], &cr[row..][..p.img_w]);
         // SAFETY: SIMD is only true inside functions compiled for AVX2, entered after detecting it.
-        return unsafe { avx2::census_row(l, r, p.roi.x0, p.d_min as usize, &p.win[y * p.roi.w..][..p.roi.w], p.dp, planes, out) };
+        return unsafe {
+            avx2::census_row(
+                l,
+                r,
+                p.roi.x0,
+                p.d_min as usize,
+                &p.win[y * p.roi.w..][..p.roi.w],
+                p.dp,
+                planes,
+                out,
+            )
+        };
     }
     let _ = planes;
     cost_row(p, y, out)
@@ -388,7 +440,17 @@ mod scalar {
     /// added to (or stored into) `acc`. Padding lanes become [`BIG`]. Returns `min_d out[d]`.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    pub fn step(cost: &[u8], prev: &[u16], min_prev: u16, p1: u16, p2: u16, out: &mut [u16], acc: &mut [u16], store: bool, d_n: usize) -> u16 {
+    pub fn step(
+        cost: &[u8],
+        prev: &[u16],
+        min_prev: u16,
+        p1: u16,
+        p2: u16,
+        out: &mut [u16],
+        acc: &mut [u16],
+        store: bool,
+        d_n: usize,
+    ) -> u16 {
         let dp = cost.len();
         let jump = min_prev + p2;
         let (lo, mid, hi) = (&prev[..dp], &prev[1..dp + 1], &prev[2..dp + 2]);
@@ -396,7 +458,12 @@ mod scalar {
         let acc = &mut acc[..dp];
         let mut m = BIG;
         for d in 0..dp {
-            let v = if d < d_n { mid[d].min(lo[d].min(hi[d]).saturating_add(p1)).min(jump) + cost[d] as u16 - min_prev } else { BIG };
+            let v = if d < d_n {
+                mid[d].min(lo[d].min(hi[d]).saturating_add(p1)).min(jump) + cost[d] as u16
+                    - min_prev
+            } else {
+                BIG
+            };
             o[d] = v;
             m = m.min(v);
             acc[d] = if store { v } else { acc[d].saturating_add(v) };
@@ -446,7 +513,13 @@ mod avx2 {
 
     fn check(cost: &[u8], prev_len: usize, out: &[u16], acc: &[u16], d_n: usize) -> usize {
         let dp = cost.len();
-        assert!(dp.is_multiple_of(LANES) && dp > 0 && prev_len >= dp + 2 && out.len() >= dp + 2 && acc.len() >= dp);
+        assert!(
+            dp.is_multiple_of(LANES)
+                && dp > 0
+                && prev_len >= dp + 2
+                && out.len() >= dp + 2
+                && acc.len() >= dp
+        );
         assert!(d_n <= dp && dp - d_n < LANES);
         dp
     }
@@ -455,7 +528,17 @@ mod avx2 {
     #[inline]
     #[target_feature(enable = "avx2")]
     #[allow(clippy::too_many_arguments)]
-    pub fn step(cost: &[u8], prev: &[u16], min_prev: u16, p1: u16, p2: u16, out: &mut [u16], acc: &mut [u16], store: bool, d_n: usize) -> u16 {
+    pub fn step(
+        cost: &[u8],
+        prev: &[u16],
+        min_prev: u16,
+        p1: u16,
+        p2: u16,
+        out: &mut [u16],
+        acc: &mut [u16],
+        store: bool,
+        d_n: usize,
+    ) -> u16 {
         let dp = check(cost, prev.len(), out, acc, d_n);
         let vp1 = _mm256_set1_epi16(p1 as i16);
         let vmin = _mm256_set1_epi16(min_prev as i16);
@@ -479,7 +562,11 @@ mod avx2 {
                 }
                 _mm256_storeu_si256(op.add(d + 1) as *mut __m256i, v);
                 m = _mm256_min_epu16(m, v);
-                let a = if store { v } else { _mm256_adds_epu16(_mm256_loadu_si256(ap.add(d) as *const __m256i), v) };
+                let a = if store {
+                    v
+                } else {
+                    _mm256_adds_epu16(_mm256_loadu_si256(ap.add(d) as *const __m256i), v)
+                };
                 _mm256_storeu_si256(ap.add(d) as *mut __m256i, a);
             }
             d += LANES;
@@ -507,10 +594,13 @@ mod avx2 {
         d_n: usize,
     ) -> [u16; N] {
         let dp = cost.len();
-        assert!(dp.is_multiple_of(LANES) && dp > 0 && acc.len() >= dp && d_n <= dp && dp - d_n < LANES);
+        assert!(
+            dp.is_multiple_of(LANES) && dp > 0 && acc.len() >= dp && d_n <= dp && dp - d_n < LANES
+        );
         let vp1 = _mm256_set1_epi16(p1 as i16);
         let vmin: [__m256i; N] = std::array::from_fn(|k| _mm256_set1_epi16(mins[k] as i16));
-        let vjump: [__m256i; N] = std::array::from_fn(|k| _mm256_set1_epi16((mins[k] + p2s[k]) as i16));
+        let vjump: [__m256i; N] =
+            std::array::from_fn(|k| _mm256_set1_epi16((mins[k] + p2s[k]) as i16));
         let pad = pad_mask(dp, d_n);
         let mut m = [_mm256_set1_epi16(-1); N];
         let (cp, ap) = (cost.as_ptr(), acc.as_mut_ptr());
@@ -519,7 +609,11 @@ mod avx2 {
             // SAFETY: d + 16 <= dp; the caller guarantees dp + 2 entries behind every pointer.
             unsafe {
                 let c = _mm256_cvtepu8_epi16(_mm_loadu_si128(cp.add(d) as *const __m128i));
-                let mut a = if store { _mm256_setzero_si256() } else { _mm256_loadu_si256(ap.add(d) as *const __m256i) };
+                let mut a = if store {
+                    _mm256_setzero_si256()
+                } else {
+                    _mm256_loadu_si256(ap.add(d) as *const __m256i)
+                };
                 for k in 0..N {
                     let pp = preds[k];
                     let lo = _mm256_loadu_si256(pp.add(d) as *const __m256i);
@@ -552,9 +646,23 @@ mod avx2 {
     #[inline(never)]
     #[target_feature(enable = "avx2")]
     #[allow(clippy::too_many_arguments)]
-    pub fn census_row(left: &[u64], right: &[u64], x0: usize, d_min: usize, win: &[(i16, i16)], dp: usize, planes: &mut Vec<u8>, out: &mut [u8]) {
+    pub fn census_row(
+        left: &[u64],
+        right: &[u64],
+        x0: usize,
+        d_min: usize,
+        win: &[(i16, i16)],
+        dp: usize,
+        planes: &mut Vec<u8>,
+        out: &mut [u8],
+    ) {
         let w = right.len();
-        assert!(left.len() == w && x0 + win.len() <= w && out.len() == win.len() * dp && dp.is_multiple_of(LANES));
+        assert!(
+            left.len() == w
+                && x0 + win.len() <= w
+                && out.len() == win.len() * dp
+                && dp.is_multiple_of(LANES)
+        );
         // Plane index k = w − 1 − xr; disparity d of pixel gx reads k = w − 1 − gx + d_min + d,
         // at most w − 1 + d_min + dp − 1 + 31 with the last vector's overhang.
         let ps = w + d_min + dp + 32;
@@ -565,10 +673,16 @@ mod avx2 {
                 planes[j * ps + k] = b;
             }
         }
-        let lut = _mm256_setr_epi8(0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4, 0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4);
+        let lut = _mm256_setr_epi8(
+            0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4, 0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2,
+            3, 3, 4,
+        );
         let low = _mm256_set1_epi8(0x0f);
         let max = _mm256_set1_epi8(MAX_COST as i8);
-        let idx = _mm256_setr_epi8(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29, 30, 31);
+        let idx = _mm256_setr_epi8(
+            0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23,
+            24, 25, 26, 27, 28, 29, 30, 31,
+        );
         let pp = planes.as_ptr();
         for (x, (o, &(a, b))) in out.chunks_exact_mut(dp).zip(win).enumerate() {
             if a > b {
@@ -590,14 +704,22 @@ mod avx2 {
                     let mut acc = _mm256_setzero_si256();
                     for (j, l) in lv.iter().enumerate() {
                         // SAFETY: k0 + d0 + 32 <= w − 1 + d_min + dp + 32 <= ps (see above).
-                        let r = unsafe { _mm256_loadu_si256(pp.add(j * ps + k0 + d0) as *const __m256i) };
+                        let r = unsafe {
+                            _mm256_loadu_si256(pp.add(j * ps + k0 + d0) as *const __m256i)
+                        };
                         let v = _mm256_xor_si256(r, *l);
                         let n_lo = _mm256_shuffle_epi8(lut, _mm256_and_si256(v, low));
-                        let n_hi = _mm256_shuffle_epi8(lut, _mm256_and_si256(_mm256_srli_epi16::<4>(v), low));
+                        let n_hi = _mm256_shuffle_epi8(
+                            lut,
+                            _mm256_and_si256(_mm256_srli_epi16::<4>(v), low),
+                        );
                         acc = _mm256_add_epi8(acc, _mm256_add_epi8(n_lo, n_hi));
                     }
                     if lo > 0 || hi < 32 {
-                        let inside = _mm256_and_si256(_mm256_cmpgt_epi8(idx, _mm256_set1_epi8(lo as i8 - 1)), _mm256_cmpgt_epi8(_mm256_set1_epi8(hi as i8), idx));
+                        let inside = _mm256_and_si256(
+                            _mm256_cmpgt_epi8(idx, _mm256_set1_epi8(lo as i8 - 1)),
+                            _mm256_cmpgt_epi8(_mm256_set1_epi8(hi as i8), idx),
+                        );
                         acc = _mm256_blendv_epi8(max, acc, inside);
                     }
                     acc
@@ -607,7 +729,10 @@ mod avx2 {
                     if d0 + 32 <= dp {
                         _mm256_storeu_si256(o.as_mut_ptr().add(d0) as *mut __m256i, v);
                     } else {
-                        _mm_storeu_si128(o.as_mut_ptr().add(d0) as *mut __m128i, _mm256_castsi256_si128(v));
+                        _mm_storeu_si128(
+                            o.as_mut_ptr().add(d0) as *mut __m128i,
+                            _mm256_castsi256_si128(v),
+                        );
                     }
                 }
                 d0 += 32;
@@ -633,7 +758,11 @@ mod avx2 {
                 }
                 _mm256_storeu_si256(op.add(d + 1) as *mut __m256i, v);
                 m = _mm256_min_epu16(m, v);
-                let a = if store { v } else { _mm256_adds_epu16(_mm256_loadu_si256(ap.add(d) as *const __m256i), v) };
+                let a = if store {
+                    v
+                } else {
+                    _mm256_adds_epu16(_mm256_loadu_si256(ap.add(d) as *const __m256i), v)
+                };
                 _mm256_storeu_si256(ap.add(d) as *mut __m256i, a);
             }
             d += LANES;
@@ -644,7 +773,17 @@ mod avx2 {
 
 #[inline(always)]
 #[allow(clippy::too_many_arguments, unsafe_code)]
-fn step<const SIMD: bool>(cost: &[u8], prev: &[u16], min_prev: u16, p1: u16, p2: u16, out: &mut [u16], acc: &mut [u16], store: bool, d_n: usize) -> u16 {
+fn step<const SIMD: bool>(
+    cost: &[u8],
+    prev: &[u16],
+    min_prev: u16,
+    p1: u16,
+    p2: u16,
+    out: &mut [u16],
+    acc: &mut [u16],
+    store: bool,
+    d_n: usize,
+) -> u16 {
     #[cfg(target_arch = "x86_64")]
     if SIMD {
         // SAFETY: SIMD is only true inside `run_pass_avx2`, entered after detecting AVX2.
@@ -655,7 +794,13 @@ fn step<const SIMD: bool>(cost: &[u8], prev: &[u16], min_prev: u16, p1: u16, p2:
 
 #[inline(always)]
 #[allow(unsafe_code)]
-fn start<const SIMD: bool>(cost: &[u8], out: &mut [u16], acc: &mut [u16], store: bool, d_n: usize) -> u16 {
+fn start<const SIMD: bool>(
+    cost: &[u8],
+    out: &mut [u16],
+    acc: &mut [u16],
+    store: bool,
+    d_n: usize,
+) -> u16 {
     #[cfg(target_arch = "x86_64")]
     if SIMD {
         // SAFETY: as in `step`.
@@ -694,7 +839,12 @@ unsafe fn fused<const SIMD: bool, const N: usize>(
     let stride = cost.len() + 2;
     std::array::from_fn(|k| {
         // SAFETY: the caller's contract.
-        let (prev, out) = unsafe { (std::slice::from_raw_parts(preds[k], stride), std::slice::from_raw_parts_mut(outs[k], stride)) };
+        let (prev, out) = unsafe {
+            (
+                std::slice::from_raw_parts(preds[k], stride),
+                std::slice::from_raw_parts_mut(outs[k], stride),
+            )
+        };
         scalar::step(cost, prev, mins[k], p1, p2s[k], out, acc, store && k == 0, d_n)
     })
 }
@@ -705,8 +855,18 @@ unsafe fn fused<const SIMD: bool, const N: usize>(
 /// predecessor is ready; the costs of a row are computed when it is reached (no cost volume).
 /// `sink(y, S_row)` receives each row's summed path costs `S_row[x·dp + d]`.
 #[inline(always)]
-fn run_pass<const SIMD: bool>(p: &Pass, down: bool, st: &mut PassState, steps: Range<usize>, sink: &mut dyn FnMut(usize, &[u16])) {
-    if p.eight { run_pass_n::<SIMD, 4>(p, down, st, steps, sink) } else { run_pass_n::<SIMD, 2>(p, down, st, steps, sink) }
+fn run_pass<const SIMD: bool>(
+    p: &Pass,
+    down: bool,
+    st: &mut PassState,
+    steps: Range<usize>,
+    sink: &mut dyn FnMut(usize, &[u16]),
+) {
+    if p.eight {
+        run_pass_n::<SIMD, 4>(p, down, st, steps, sink)
+    } else {
+        run_pass_n::<SIMD, 2>(p, down, st, steps, sink)
+    }
 }
 
 /// The path state a pass carries from row to row, so that a pass can stop after some rows and
@@ -748,7 +908,13 @@ impl PassState {
 /// [`run_pass`] with `N − 1` paths from the previous row (dx = 0, 1, −1) and the horizontal one.
 #[inline(always)]
 #[allow(unsafe_code)]
-fn run_pass_n<const SIMD: bool, const N: usize>(p: &Pass, down: bool, st: &mut PassState, steps: Range<usize>, sink: &mut dyn FnMut(usize, &[u16])) {
+fn run_pass_n<const SIMD: bool, const N: usize>(
+    p: &Pass,
+    down: bool,
+    st: &mut PassState,
+    steps: Range<usize>,
+    sink: &mut dyn FnMut(usize, &[u16]),
+) {
     let (w, h, dp, d_n, p1) = (p.roi.w, p.roi.h, p.dp, p.d_n, p.p1);
     let stride = dp + 2;
     // dx of the predecessor on the previous row, for the vertical and diagonal paths.
@@ -772,7 +938,8 @@ fn run_pass_n<const SIMD: bool, const N: usize>(p: &Pass, down: bool, st: &mut P
             let mut outs = [h_cur.as_mut_ptr(); N];
             if i > 0 {
                 let px = if down { x - 1 } else { x + 1 };
-                (preds[0], mins[0], p2s[0]) = (h_prev.as_ptr(), h_min, p2_of(here, p.img[y * w + px]));
+                (preds[0], mins[0], p2s[0]) =
+                    (h_prev.as_ptr(), h_min, p2_of(here, p.img[y * w + px]));
             }
             for k in 0..nd {
                 let px = x as isize - DX[k];
@@ -803,20 +970,39 @@ fn run_pass_n<const SIMD: bool, const N: usize>(p: &Pass, down: bool, st: &mut P
 /// [`run_pass`] compiled for AVX2 (and hardware popcount for the costs).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,popcnt")]
-fn run_pass_avx2(p: &Pass, down: bool, st: &mut PassState, steps: Range<usize>, sink: &mut dyn FnMut(usize, &[u16])) {
+fn run_pass_avx2(
+    p: &Pass,
+    down: bool,
+    st: &mut PassState,
+    steps: Range<usize>,
+    sink: &mut dyn FnMut(usize, &[u16]),
+) {
     run_pass::<true>(p, down, st, steps, sink)
 }
 
 /// [`run_pass`] with the AVX2 path updates and the costs' popcounts by AVX-512 `vpopcntq`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,popcnt,avx512f,avx512vl,avx512bw,avx512vpopcntdq")]
-fn run_pass_avx512(p: &Pass, down: bool, st: &mut PassState, steps: Range<usize>, sink: &mut dyn FnMut(usize, &[u16])) {
+fn run_pass_avx512(
+    p: &Pass,
+    down: bool,
+    st: &mut PassState,
+    steps: Range<usize>,
+    sink: &mut dyn FnMut(usize, &[u16]),
+) {
     run_pass::<true>(p, down, st, steps, sink)
 }
 
 /// A pass with the widest vector unit the CPU has and `level` allows.
 #[allow(unsafe_code)]
-fn pass_dispatch(p: &Pass, down: bool, level: SimdLevel, st: &mut PassState, steps: Range<usize>, sink: &mut dyn FnMut(usize, &[u16])) {
+fn pass_dispatch(
+    p: &Pass,
+    down: bool,
+    level: SimdLevel,
+    st: &mut PassState,
+    steps: Range<usize>,
+    sink: &mut dyn FnMut(usize, &[u16]),
+) {
     #[cfg(target_arch = "x86_64")]
     if level.allows(SimdLevel::Avx512) {
         // SAFETY: the CPU supports the features `run_pass_avx512` is compiled for.
@@ -852,8 +1038,16 @@ fn aggregate_and_decide(p: &Pass, params: &SgmParams, level: SimdLevel) -> (Vec<
     let (conf_top, conf_bot) = conf.split_at_mut(mid * w);
     let (mut down, mut up) = (PassState::new(p), PassState::new(p));
     crate::par::join(
-        || pass_dispatch(p, true, level, &mut down, 0..mid, &mut |y, srow| s_top[y * row_len..][..row_len].copy_from_slice(srow)),
-        || pass_dispatch(p, false, level, &mut up, 0..h - mid, &mut |y, srow| s_bot[(y - mid) * row_len..][..row_len].copy_from_slice(srow)),
+        || {
+            pass_dispatch(p, true, level, &mut down, 0..mid, &mut |y, srow| {
+                s_top[y * row_len..][..row_len].copy_from_slice(srow)
+            })
+        },
+        || {
+            pass_dispatch(p, false, level, &mut up, 0..h - mid, &mut |y, srow| {
+                s_bot[(y - mid) * row_len..][..row_len].copy_from_slice(srow)
+            })
+        },
     );
     let (s_top, s_bot) = (&*s_top, &*s_bot);
     crate::par::join(
@@ -862,14 +1056,32 @@ fn aggregate_and_decide(p: &Pass, params: &SgmParams, level: SimdLevel) -> (Vec<
             pass_dispatch(p, true, level, &mut down, mid..h, &mut |y, srow| {
                 let oy = y - mid;
                 let o = &s_bot[oy * row_len..][..row_len];
-                dec.row(srow, o, &p.win[y * w..][..w], p.dp, p.d_min, params, &mut sub_bot[oy * w..][..w], &mut conf_bot[oy * w..][..w]);
+                dec.row(
+                    srow,
+                    o,
+                    &p.win[y * w..][..w],
+                    p.dp,
+                    p.d_min,
+                    params,
+                    &mut sub_bot[oy * w..][..w],
+                    &mut conf_bot[oy * w..][..w],
+                );
             })
         },
         || {
             let mut dec = Decider::new(w, p.d_n, level);
             pass_dispatch(p, false, level, &mut up, h - mid..h, &mut |y, srow| {
                 let o = &s_top[y * row_len..][..row_len];
-                dec.row(srow, o, &p.win[y * w..][..w], p.dp, p.d_min, params, &mut sub_top[y * w..][..w], &mut conf_top[y * w..][..w]);
+                dec.row(
+                    srow,
+                    o,
+                    &p.win[y * w..][..w],
+                    p.dp,
+                    p.d_min,
+                    params,
+                    &mut sub_top[y * w..][..w],
+                    &mut conf_top[y * w..][..w],
+                );
             })
         },
     );
@@ -909,7 +1121,11 @@ pub const FIVE_PATH_WARMUP: usize = 48;
 /// A single downward sweep in two row halves on two threads: 5 directions with `N = 4` paths
 /// coming through the left-to-right walk ([`SgmParams::five_paths`]), 3 with `N = 2`
 /// ([`SgmParams::three_way`]). `M = N − 1` is the number of paths from the row above.
-fn sweep_decide<const N: usize, const M: usize>(p: &Pass, params: &SgmParams, level: SimdLevel) -> (Vec<f32>, Vec<f32>) {
+fn sweep_decide<const N: usize, const M: usize>(
+    p: &Pass,
+    params: &SgmParams,
+    level: SimdLevel,
+) -> (Vec<f32>, Vec<f32>) {
     let (w, h) = (p.roi.w, p.roi.h);
     let mut sub = vec![f32::INFINITY; w * h];
     let mut conf = vec![0f32; w * h];
@@ -928,7 +1144,16 @@ fn sweep_decide<const N: usize, const M: usize>(p: &Pass, params: &SgmParams, le
         || sweep_dispatch::<N, M>(p, params, level, 0, 0, mid, sub_top, conf_top),
         || {
             if mid < h {
-                sweep_dispatch::<N, M>(p, params, level, mid - FIVE_PATH_WARMUP, mid, h, sub_bot, conf_bot);
+                sweep_dispatch::<N, M>(
+                    p,
+                    params,
+                    level,
+                    mid - FIVE_PATH_WARMUP,
+                    mid,
+                    h,
+                    sub_bot,
+                    conf_bot,
+                );
             }
         },
     );
@@ -989,12 +1214,25 @@ fn fits_u8(p: &Pass) -> bool {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,popcnt")]
 #[allow(clippy::too_many_arguments, unsafe_code)]
-fn sweep3_u8(p: &Pass, params: &SgmParams, y_start: usize, y_decide: usize, y_end: usize, sub: &mut [f32], conf: &mut [f32]) {
+fn sweep3_u8(
+    p: &Pass,
+    params: &SgmParams,
+    y_start: usize,
+    y_decide: usize,
+    y_end: usize,
+    sub: &mut [f32],
+    conf: &mut [f32],
+) {
     use std::arch::x86_64::*;
     let (w, dp, d_n) = (p.roi.w, p.dp, p.d_n);
     let Costs::Census { cl, cr } = p.costs else { unreachable!("fits_u8 checks census costs") };
     assert!(fits_u8(p) && dp.is_multiple_of(LANES) && d_n <= dp && dp - d_n < LANES && d_n > 0);
-    assert!(sub.len() >= (y_end - y_decide.min(y_end)) * w && conf.len() == sub.len() && p.img.len() >= p.roi.h * w && y_end <= p.roi.h);
+    assert!(
+        sub.len() >= (y_end - y_decide.min(y_end)) * w
+            && conf.len() == sub.len()
+            && p.img.len() >= p.roi.h * w
+            && y_end <= p.roi.h
+    );
     // u8 vectors of 32: the costs and paths are padded to dq, the sums keep dp.
     let dq = dp.div_ceil(32) * 32;
     let stride = dq + 2;
@@ -1011,7 +1249,10 @@ fn sweep3_u8(p: &Pass, params: &SgmParams, y_start: usize, y_decide: usize, y_en
     let mut dec = Decider::new(w, d_n, SimdLevel::Avx2);
     let p2_of = |a: u8, b: u8| p.p2_table[a.abs_diff(b) as usize] as u8;
     let vp1 = _mm256_set1_epi8(p.p1 as i8);
-    let idx8 = _mm256_setr_epi8(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29, 30, 31);
+    let idx8 = _mm256_setr_epi8(
+        0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24,
+        25, 26, 27, 28, 29, 30, 31,
+    );
     // Lanes of the last u8 vector at or beyond d_n, and of the last u16 sum vector.
     let pad8 = _mm256_cmpgt_epi8(idx8, _mm256_set1_epi8((d_n + 32 - dq) as i8 - 1));
     let idx16 = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
@@ -1022,7 +1263,13 @@ fn sweep3_u8(p: &Pass, params: &SgmParams, y_start: usize, y_decide: usize, y_en
         _mm_extract_epi16::<0>(_mm_minpos_epu16(_mm_and_si128(m, _mm_set1_epi16(0xff)))) as u8
     };
     // One path update of 32 lanes: min(prev[d], prev[d ± 1] + P1, min_prev + P2) − min_prev + C.
-    let update = |pp: *const u8, d: usize, c: __m256i, vmin: __m256i, vjump: __m256i, last: bool| -> __m256i {
+    let update = |pp: *const u8,
+                  d: usize,
+                  c: __m256i,
+                  vmin: __m256i,
+                  vjump: __m256i,
+                  last: bool|
+     -> __m256i {
         // SAFETY: the callers' pointers hold `stride` = dq + 2 entries and d + 32 <= dq.
         unsafe {
             let lo = _mm256_loadu_si256(pp.add(d) as *const __m256i);
@@ -1034,19 +1281,54 @@ fn sweep3_u8(p: &Pass, params: &SgmParams, y_start: usize, y_decide: usize, y_en
             if last { _mm256_or_si256(v, pad8) } else { v }
         }
     };
-    let widen = |v: __m256i| (_mm256_cvtepu8_epi16(_mm256_castsi256_si128(v)), _mm256_cvtepu8_epi16(_mm256_extracti128_si256::<1>(v)));
+    let widen = |v: __m256i| {
+        (
+            _mm256_cvtepu8_epi16(_mm256_castsi256_si128(v)),
+            _mm256_cvtepu8_epi16(_mm256_extracti128_si256::<1>(v)),
+        )
+    };
     for y in y_start..y_end {
         let row = (p.roi.y0 + y) * p.img_w;
-        avx2::census_row(&cl[row..][..p.img_w], &cr[row..][..p.img_w], p.roi.x0, p.d_min as usize, &p.win[y * w..][..w], dq, &mut planes, &mut cost);
+        avx2::census_row(
+            &cl[row..][..p.img_w],
+            &cr[row..][..p.img_w],
+            p.roi.x0,
+            p.d_min as usize,
+            &p.win[y * w..][..w],
+            dq,
+            &mut planes,
+            &mut cost,
+        );
         let decide = y >= y_decide;
         let mut h_min = 0u8;
         for x in 0..w {
             let here = p.img[y * w + x];
-            let (tp, tmin, tp2) = if y > y_start { (prev[x * stride..][..stride].as_ptr(), prev_min[x], p2_of(here, p.img[(y - 1) * w + x])) } else { (big.as_ptr(), 0, 0) };
-            let (hp, hmin_prev, hp2) = if x > 0 { (h_prev.as_ptr(), h_min, p2_of(here, p.img[y * w + x - 1])) } else { (big.as_ptr(), 0, 0) };
-            let (tmin_v, tjump) = (_mm256_set1_epi8(tmin as i8), _mm256_set1_epi8(tmin.wrapping_add(tp2) as i8));
-            let (hmin_v, hjump) = (_mm256_set1_epi8(hmin_prev as i8), _mm256_set1_epi8(hmin_prev.wrapping_add(hp2) as i8));
-            let (cp, op, hop, sp) = (cost[x * dq..][..dq].as_ptr(), cur[x * stride..][..stride].as_mut_ptr(), h_cur.as_mut_ptr(), srow[x * dp..][..dp].as_mut_ptr());
+            let (tp, tmin, tp2) = if y > y_start {
+                (
+                    prev[x * stride..][..stride].as_ptr(),
+                    prev_min[x],
+                    p2_of(here, p.img[(y - 1) * w + x]),
+                )
+            } else {
+                (big.as_ptr(), 0, 0)
+            };
+            let (hp, hmin_prev, hp2) = if x > 0 {
+                (h_prev.as_ptr(), h_min, p2_of(here, p.img[y * w + x - 1]))
+            } else {
+                (big.as_ptr(), 0, 0)
+            };
+            let (tmin_v, tjump) =
+                (_mm256_set1_epi8(tmin as i8), _mm256_set1_epi8(tmin.wrapping_add(tp2) as i8));
+            let (hmin_v, hjump) = (
+                _mm256_set1_epi8(hmin_prev as i8),
+                _mm256_set1_epi8(hmin_prev.wrapping_add(hp2) as i8),
+            );
+            let (cp, op, hop, sp) = (
+                cost[x * dq..][..dq].as_ptr(),
+                cur[x * stride..][..stride].as_mut_ptr(),
+                h_cur.as_mut_ptr(),
+                srow[x * dp..][..dp].as_mut_ptr(),
+            );
             let (mut mt, mut mh) = (_mm256_set1_epi8(-1), _mm256_set1_epi8(-1));
             let mut d = 0;
             while d < dq {
@@ -1065,7 +1347,10 @@ fn sweep3_u8(p: &Pass, params: &SgmParams, y_start: usize, y_decide: usize, y_en
                         let ((t0, t1), (h0, h1)) = (widen(vt), widen(vh));
                         _mm256_storeu_si256(sp.add(d) as *mut __m256i, _mm256_add_epi16(t0, h0));
                         if d + 32 <= dp {
-                            _mm256_storeu_si256(sp.add(d + 16) as *mut __m256i, _mm256_add_epi16(t1, h1));
+                            _mm256_storeu_si256(
+                                sp.add(d + 16) as *mut __m256i,
+                                _mm256_add_epi16(t1, h1),
+                            );
                         }
                     }
                 }
@@ -1079,9 +1364,20 @@ fn sweep3_u8(p: &Pass, params: &SgmParams, y_start: usize, y_decide: usize, y_en
         }
         if decide {
             for x in (0..w).rev() {
-                let (hp, hmin_prev, hp2) = if x + 1 < w { (h_prev.as_ptr(), h_min, p2_of(p.img[y * w + x], p.img[y * w + x + 1])) } else { (big.as_ptr(), 0, 0) };
-                let (hmin_v, hjump) = (_mm256_set1_epi8(hmin_prev as i8), _mm256_set1_epi8(hmin_prev.wrapping_add(hp2) as i8));
-                let (cp, hop, sp) = (cost[x * dq..][..dq].as_ptr(), h_cur.as_mut_ptr(), srow[x * dp..][..dp].as_mut_ptr());
+                let (hp, hmin_prev, hp2) = if x + 1 < w {
+                    (h_prev.as_ptr(), h_min, p2_of(p.img[y * w + x], p.img[y * w + x + 1]))
+                } else {
+                    (big.as_ptr(), 0, 0)
+                };
+                let (hmin_v, hjump) = (
+                    _mm256_set1_epi8(hmin_prev as i8),
+                    _mm256_set1_epi8(hmin_prev.wrapping_add(hp2) as i8),
+                );
+                let (cp, hop, sp) = (
+                    cost[x * dq..][..dq].as_ptr(),
+                    h_cur.as_mut_ptr(),
+                    srow[x * dp..][..dp].as_mut_ptr(),
+                );
                 let mut mh = _mm256_set1_epi8(-1);
                 let mut d = 0;
                 while d < dq {
@@ -1093,13 +1389,23 @@ fn sweep3_u8(p: &Pass, params: &SgmParams, y_start: usize, y_decide: usize, y_en
                         _mm256_storeu_si256(hop.add(d + 1) as *mut __m256i, vh);
                         mh = _mm256_min_epu8(mh, vh);
                         let (h0, h1) = widen(vh);
-                        let s0 = _mm256_add_epi16(_mm256_loadu_si256(sp.add(d) as *const __m256i), h0);
+                        let s0 =
+                            _mm256_add_epi16(_mm256_loadu_si256(sp.add(d) as *const __m256i), h0);
                         if d + 32 <= dp {
-                            let s1 = _mm256_add_epi16(_mm256_loadu_si256(sp.add(d + 16) as *const __m256i), h1);
+                            let s1 = _mm256_add_epi16(
+                                _mm256_loadu_si256(sp.add(d + 16) as *const __m256i),
+                                h1,
+                            );
                             _mm256_storeu_si256(sp.add(d) as *mut __m256i, s0);
-                            _mm256_storeu_si256(sp.add(d + 16) as *mut __m256i, if d + 32 == dp { _mm256_or_si256(s1, pad16) } else { s1 });
+                            _mm256_storeu_si256(
+                                sp.add(d + 16) as *mut __m256i,
+                                if d + 32 == dp { _mm256_or_si256(s1, pad16) } else { s1 },
+                            );
                         } else {
-                            _mm256_storeu_si256(sp.add(d) as *mut __m256i, _mm256_or_si256(s0, pad16));
+                            _mm256_storeu_si256(
+                                sp.add(d) as *mut __m256i,
+                                _mm256_or_si256(s0, pad16),
+                            );
                         }
                     }
                     d += 32;
@@ -1108,7 +1414,16 @@ fn sweep3_u8(p: &Pass, params: &SgmParams, y_start: usize, y_decide: usize, y_en
                 std::mem::swap(&mut h_prev, &mut h_cur);
             }
             let o = (y - y_decide) * w;
-            dec.row(&srow, &[], &p.win[y * w..][..w], dp, p.d_min, params, &mut sub[o..o + w], &mut conf[o..o + w]);
+            dec.row(
+                &srow,
+                &[],
+                &p.win[y * w..][..w],
+                dp,
+                p.d_min,
+                params,
+                &mut sub[o..o + w],
+                &mut conf[o..o + w],
+            );
         }
         std::mem::swap(&mut prev, &mut cur);
         std::mem::swap(&mut prev_min, &mut cur_min);
@@ -1117,13 +1432,29 @@ fn sweep3_u8(p: &Pass, params: &SgmParams, y_start: usize, y_decide: usize, y_en
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,popcnt,avx512f,avx512vl,avx512bw,avx512vpopcntdq")]
-fn sweep_avx512<const N: usize, const M: usize>(p: &Pass, params: &SgmParams, y_start: usize, y_decide: usize, y_end: usize, sub: &mut [f32], conf: &mut [f32]) {
+fn sweep_avx512<const N: usize, const M: usize>(
+    p: &Pass,
+    params: &SgmParams,
+    y_start: usize,
+    y_decide: usize,
+    y_end: usize,
+    sub: &mut [f32],
+    conf: &mut [f32],
+) {
     sweep::<true, N, M>(p, params, SimdLevel::Avx512, y_start, y_decide, y_end, sub, conf)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,popcnt")]
-fn sweep_avx2<const N: usize, const M: usize>(p: &Pass, params: &SgmParams, y_start: usize, y_decide: usize, y_end: usize, sub: &mut [f32], conf: &mut [f32]) {
+fn sweep_avx2<const N: usize, const M: usize>(
+    p: &Pass,
+    params: &SgmParams,
+    y_start: usize,
+    y_decide: usize,
+    y_end: usize,
+    sub: &mut [f32],
+    conf: &mut [f32],
+) {
     sweep::<true, N, M>(p, params, SimdLevel::Avx2, y_start, y_decide, y_end, sub, conf)
 }
 
@@ -1186,12 +1517,18 @@ fn sweep<const SIMD: bool, const N: usize, const M: usize>(
                 if x > 0 {
                     (hp, hm, hp2) = (h_prev.as_ptr(), h_min, p2_of(here, p.img[y * w + x - 1]));
                 }
-                let preds_n: [*const u16; N] = std::array::from_fn(|k| if k == 0 { hp } else { preds[k - 1] });
-                let mins_n: [u16; N] = std::array::from_fn(|k| if k == 0 { hm } else { mins[k - 1] });
-                let p2s_n: [u16; N] = std::array::from_fn(|k| if k == 0 { hp2 } else { p2s[k - 1] });
-                let outs_n: [*mut u16; N] = std::array::from_fn(|k| if k == 0 { h_cur.as_mut_ptr() } else { outs[k - 1] });
+                let preds_n: [*const u16; N] =
+                    std::array::from_fn(|k| if k == 0 { hp } else { preds[k - 1] });
+                let mins_n: [u16; N] =
+                    std::array::from_fn(|k| if k == 0 { hm } else { mins[k - 1] });
+                let p2s_n: [u16; N] =
+                    std::array::from_fn(|k| if k == 0 { hp2 } else { p2s[k - 1] });
+                let outs_n: [*mut u16; N] =
+                    std::array::from_fn(|k| if k == 0 { h_cur.as_mut_ptr() } else { outs[k - 1] });
                 // SAFETY: as in `run_pass_n`: checked slices of `stride` entries, disjoint outputs.
-                let ms = unsafe { fused::<SIMD, N>(c, preds_n, mins_n, p1, p2s_n, outs_n, acc, true, d_n) };
+                let ms = unsafe {
+                    fused::<SIMD, N>(c, preds_n, mins_n, p1, p2s_n, outs_n, acc, true, d_n)
+                };
                 h_min = ms[0];
                 std::mem::swap(&mut h_prev, &mut h_cur);
                 std::array::from_fn(|k| ms[k + 1])
@@ -1210,12 +1547,31 @@ fn sweep<const SIMD: bool, const N: usize, const M: usize>(
                 h_min = if x == w - 1 {
                     start::<SIMD>(c, &mut h_cur, acc, false, d_n)
                 } else {
-                    step::<SIMD>(c, &h_prev, h_min, p1, p2_of(p.img[y * w + x], p.img[y * w + x + 1]), &mut h_cur, acc, false, d_n)
+                    step::<SIMD>(
+                        c,
+                        &h_prev,
+                        h_min,
+                        p1,
+                        p2_of(p.img[y * w + x], p.img[y * w + x + 1]),
+                        &mut h_cur,
+                        acc,
+                        false,
+                        d_n,
+                    )
                 };
                 std::mem::swap(&mut h_prev, &mut h_cur);
             }
             let o = (y - y_decide) * w;
-            dec.row(&srow, &[], &p.win[y * w..][..w], dp, p.d_min, params, &mut sub[o..o + w], &mut conf[o..o + w]);
+            dec.row(
+                &srow,
+                &[],
+                &p.win[y * w..][..w],
+                dp,
+                p.d_min,
+                params,
+                &mut sub[o..o + w],
+                &mut conf[o..o + w],
+            );
         }
         std::mem::swap(&mut prev, &mut cur);
         std::mem::swap(&mut prev_min, &mut cur_min);
@@ -1237,7 +1593,13 @@ impl Decider {
     fn new(w: usize, d_n: usize, level: SimdLevel) -> Self {
         let avx2 = cfg!(target_arch = "x86_64") && level.allows(SimdLevel::Avx2);
         let dp = d_n.div_ceil(LANES) * LANES;
-        Decider { sum: vec![0; dp], right_best: vec![0; w + d_n + 2 * LANES], right_d: vec![0; w + d_n + 2 * LANES], d_n, avx2 }
+        Decider {
+            sum: vec![0; dp],
+            right_best: vec![0; w + d_n + 2 * LANES],
+            right_d: vec![0; w + d_n + 2 * LANES],
+            d_n,
+            avx2,
+        }
     }
 
     /// Decides one row from `S = S_a + S_b` (`S = S_a` where `s_b` is empty): best and second-best (not adjacent) disparity inside
@@ -1245,7 +1607,17 @@ impl Decider {
     /// its neighbours, and the left-right check. The right view's disparity at `xr` is
     /// `argmin_d S(xr + d, d)`, read from the same sums, so the check costs no second matching.
     #[allow(clippy::too_many_arguments, unsafe_code)]
-    fn row(&mut self, s_a: &[u16], s_b: &[u16], win: &[(i16, i16)], dp: usize, d_min: i64, params: &SgmParams, sub: &mut [f32], conf: &mut [f32]) {
+    fn row(
+        &mut self,
+        s_a: &[u16],
+        s_b: &[u16],
+        win: &[(i16, i16)],
+        dp: usize,
+        d_min: i64,
+        params: &SgmParams,
+        sub: &mut [f32],
+        conf: &mut [f32],
+    ) {
         #[cfg(target_arch = "x86_64")]
         if self.avx2 {
             // SAFETY: `avx2` is only set where the CPU has AVX2.
@@ -1265,16 +1637,34 @@ impl Decider {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     #[allow(clippy::too_many_arguments, unsafe_code)]
-    fn row_avx2<const TWO: bool>(&mut self, s_a: &[u16], s_b: &[u16], win: &[(i16, i16)], dp: usize, d_min: i64, params: &SgmParams, sub: &mut [f32], conf: &mut [f32]) {
+    fn row_avx2<const TWO: bool>(
+        &mut self,
+        s_a: &[u16],
+        s_b: &[u16],
+        win: &[(i16, i16)],
+        dp: usize,
+        d_min: i64,
+        params: &SgmParams,
+        sub: &mut [f32],
+        conf: &mut [f32],
+    ) {
         use std::arch::x86_64::*;
         let (w, d_n) = (win.len(), self.d_n);
         assert!(dp.is_multiple_of(LANES) && self.sum.len() == dp && d_n <= dp && dp - d_n < LANES);
-        assert!(s_a.len() >= w * dp && s_b.len() >= w * dp && self.right_best.len() >= w + d_n + 2 * LANES && self.right_d.len() == self.right_best.len());
+        assert!(
+            s_a.len() >= w * dp
+                && s_b.len() >= w * dp
+                && self.right_best.len() >= w + d_n + 2 * LANES
+                && self.right_d.len() == self.right_best.len()
+        );
         assert!(sub.len() >= w && conf.len() >= w);
         self.right_best.fill(u16::MAX);
         self.right_d.fill(0);
         let idx = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
-        let rev_bytes = _mm256_setr_epi8(14, 15, 12, 13, 10, 11, 8, 9, 6, 7, 4, 5, 2, 3, 0, 1, 14, 15, 12, 13, 10, 11, 8, 9, 6, 7, 4, 5, 2, 3, 0, 1);
+        let rev_bytes = _mm256_setr_epi8(
+            14, 15, 12, 13, 10, 11, 8, 9, 6, 7, 4, 5, 2, 3, 0, 1, 14, 15, 12, 13, 10, 11, 8, 9, 6,
+            7, 4, 5, 2, 3, 0, 1,
+        );
         let hmin = |v: __m256i| -> u16 {
             let m = _mm_min_epu16(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v));
             _mm_extract_epi16::<0>(_mm_minpos_epu16(m)) as u16
@@ -1306,7 +1696,8 @@ impl Decider {
                     if !full {
                         // Lanes outside [a, b] become BIG, so nothing below can pick them.
                         let i = _mm256_add_epi16(idx, _mm256_set1_epi16(d0 as i16));
-                        let inside = _mm256_and_si256(_mm256_cmpgt_epi16(i, va), _mm256_cmpgt_epi16(vb, i));
+                        let inside =
+                            _mm256_and_si256(_mm256_cmpgt_epi16(i, va), _mm256_cmpgt_epi16(vb, i));
                         v = _mm256_or_si256(v, _mm256_andnot_si256(inside, _mm256_set1_epi16(-1)));
                     }
                     _mm256_storeu_si256(sp.add(d0) as *mut __m256i, v);
@@ -1318,11 +1709,15 @@ impl Decider {
                     let k = x + i0 + LANES - (dp - d_n);
                     let old = _mm256_loadu_si256(bp.add(k) as *const __m256i);
                     let new = _mm256_min_epu16(r, old);
-                    let better = _mm256_andnot_si256(_mm256_cmpeq_epi16(new, old), _mm256_set1_epi16(-1));
+                    let better =
+                        _mm256_andnot_si256(_mm256_cmpeq_epi16(new, old), _mm256_set1_epi16(-1));
                     let dv = _mm256_sub_epi16(_mm256_set1_epi16((dp - 1 - i0) as i16), idx);
                     let od = _mm256_loadu_si256(dptr.add(k) as *const __m256i);
                     _mm256_storeu_si256(bp.add(k) as *mut __m256i, new);
-                    _mm256_storeu_si256(dptr.add(k) as *mut __m256i, _mm256_blendv_epi8(od, dv, better));
+                    _mm256_storeu_si256(
+                        dptr.add(k) as *mut __m256i,
+                        _mm256_blendv_epi8(od, dv, better),
+                    );
                 }
                 d0 += LANES;
             }
@@ -1331,7 +1726,12 @@ impl Decider {
             let mut d0 = 0;
             while d0 < dp {
                 // SAFETY: as above.
-                let eq = unsafe { _mm256_cmpeq_epi16(_mm256_loadu_si256(sp.add(d0) as *const __m256i), _mm256_set1_epi16(bv as i16)) };
+                let eq = unsafe {
+                    _mm256_cmpeq_epi16(
+                        _mm256_loadu_si256(sp.add(d0) as *const __m256i),
+                        _mm256_set1_epi16(bv as i16),
+                    )
+                };
                 let m = _mm256_movemask_epi8(eq) as u32;
                 if m != 0 {
                     best = d0 + (m.trailing_zeros() / 2) as usize;
@@ -1339,7 +1739,10 @@ impl Decider {
                 }
                 d0 += LANES;
             }
-            let (l, r) = (if best > 0 { self.sum[best - 1] } else { u16::MAX }, self.sum[best + 1..].first().copied().unwrap_or(u16::MAX));
+            let (l, r) = (
+                if best > 0 { self.sum[best - 1] } else { u16::MAX },
+                self.sum[best + 1..].first().copied().unwrap_or(u16::MAX),
+            );
             for d in best.saturating_sub(1)..(best + 2).min(dp) {
                 self.sum[d] = u16::MAX;
             }
@@ -1347,11 +1750,14 @@ impl Decider {
             let mut d0 = 0;
             while d0 < dp {
                 // SAFETY: as above.
-                vmin = unsafe { _mm256_min_epu16(vmin, _mm256_loadu_si256(sp.add(d0) as *const __m256i)) };
+                vmin = unsafe {
+                    _mm256_min_epu16(vmin, _mm256_loadu_si256(sp.add(d0) as *const __m256i))
+                };
                 d0 += LANES;
             }
             let second = hmin(vmin);
-            let margin = if second == u16::MAX { 1.0 } else { (second - bv) as f32 / second.max(1) as f32 };
+            let margin =
+                if second == u16::MAX { 1.0 } else { (second - bv) as f32 / second.max(1) as f32 };
             if margin < params.uniqueness {
                 continue;
             }
@@ -1370,7 +1776,17 @@ impl Decider {
 
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn row_impl(&mut self, s_a: &[u16], s_b: &[u16], win: &[(i16, i16)], dp: usize, d_min: i64, params: &SgmParams, sub: &mut [f32], conf: &mut [f32]) {
+    fn row_impl(
+        &mut self,
+        s_a: &[u16],
+        s_b: &[u16],
+        win: &[(i16, i16)],
+        dp: usize,
+        d_min: i64,
+        params: &SgmParams,
+        sub: &mut [f32],
+        conf: &mut [f32],
+    ) {
         let (w, d_n) = (win.len(), self.d_n);
         // Right pixels seen from this row: xr = gx - d_min - d, indexed by x + (d_n - 1) - d.
         self.right_best.fill(u16::MAX);
@@ -1388,7 +1804,9 @@ impl Decider {
             if s_b.is_empty() {
                 sum.copy_from_slice(&s_a[x * dp..][..d_n]);
             } else {
-                for ((s, &u), &v) in sum.iter_mut().zip(&s_a[x * dp..][..d_n]).zip(&s_b[x * dp..][..d_n]) {
+                for ((s, &u), &v) in
+                    sum.iter_mut().zip(&s_a[x * dp..][..d_n]).zip(&s_b[x * dp..][..d_n])
+                {
                     *s = u.saturating_add(v);
                 }
             }
@@ -1402,12 +1820,15 @@ impl Decider {
             let k0 = x + d_n - 1 - b + LANES;
             let rb = &mut self.right_best[k0..=k0 + b - a];
             let rd = &mut self.right_d[k0..=k0 + b - a];
-            for (j, ((r, rdv), &v)) in rb.iter_mut().zip(rd.iter_mut()).zip(sum[a..=b].iter().rev()).enumerate() {
+            for (j, ((r, rdv), &v)) in
+                rb.iter_mut().zip(rd.iter_mut()).zip(sum[a..=b].iter().rev()).enumerate()
+            {
                 let better = v < *r;
                 *r = if better { v } else { *r };
                 *rdv = if better { (b - j) as u16 } else { *rdv };
             }
-            let margin = if second == u16::MAX { 1.0 } else { (second - bv) as f32 / second.max(1) as f32 };
+            let margin =
+                if second == u16::MAX { 1.0 } else { (second - bv) as f32 / second.max(1) as f32 };
             if margin < params.uniqueness {
                 continue;
             }
@@ -1426,7 +1847,14 @@ impl Decider {
     }
 
     /// Left-right check: a match survives if the right pixel it lands on picks the same disparity.
-    fn lr_check(&self, w: usize, d_min: i64, params: &SgmParams, sub: &mut [f32], conf: &mut [f32]) {
+    fn lr_check(
+        &self,
+        w: usize,
+        d_min: i64,
+        params: &SgmParams,
+        sub: &mut [f32],
+        conf: &mut [f32],
+    ) {
         let d_n = self.d_n;
         if params.lr_max_diff < 0.0 {
             return;
@@ -1440,7 +1868,8 @@ impl Decider {
             let k = x as i64 + d_n as i64 - 1 - (d.round() as i64 - d_min);
             let ok = (0..(w + d_n) as i64).contains(&k)
                 && self.right_best[k as usize + LANES] != u16::MAX
-                && (self.right_d[k as usize + LANES] as f32 + d_min as f32 - d).abs() <= params.lr_max_diff;
+                && (self.right_d[k as usize + LANES] as f32 + d_min as f32 - d).abs()
+                    <= params.lr_max_diff;
             if !ok {
                 sub[x] = f32::INFINITY;
                 conf[x] = 0.0;
@@ -1500,8 +1929,8 @@ pub fn remove_speckles(disp: &mut FloatImage, conf: &mut FloatImage, max_size: u
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::stereo::metrics::disparity_metrics;
     use crate::rng::Rng;
+    use crate::stereo::metrics::disparity_metrics;
 
     /// A random-dot pair (like a projected dot pattern) of a fronto-parallel plane in front of a
     /// background plane: the right image is the left shifted by the true disparity.
@@ -1509,12 +1938,21 @@ mod tests {
         // Each surface has its own texture, indexed by the left-image column that sees it.
         let mut rng = Rng::new(11);
         let tex_w = w + 64;
-        let mut texture = || -> Vec<u8> { (0..tex_w * h).map(|_| if rng.uniform() < 0.5 { 40 } else { 210 }).collect() };
+        let mut texture = || -> Vec<u8> {
+            (0..tex_w * h).map(|_| if rng.uniform() < 0.5 { 40 } else { 210 }).collect()
+        };
         let (tex_fg, tex_bg) = (texture(), texture());
-        let at = |tex: &[u8], x: i64, y: u32| tex[(y * tex_w + (x + 32).clamp(0, tex_w as i64 - 1) as u32) as usize];
-        let fg = |x: u32, y: u32| (w / 3..2 * w / 3).contains(&x) && (h / 4..3 * h / 4).contains(&y);
-        let truth = FloatImage::from_fn(w, h, |x, y| Luma([if fg(x, y) { d_fg as f32 } else { d_bg as f32 }]));
-        let left = GrayImage::from_fn(w, h, |x, y| Luma([if fg(x, y) { at(&tex_fg, x as i64, y) } else { at(&tex_bg, x as i64, y) }]));
+        let at = |tex: &[u8], x: i64, y: u32| {
+            tex[(y * tex_w + (x + 32).clamp(0, tex_w as i64 - 1) as u32) as usize]
+        };
+        let fg =
+            |x: u32, y: u32| (w / 3..2 * w / 3).contains(&x) && (h / 4..3 * h / 4).contains(&y);
+        let truth = FloatImage::from_fn(w, h, |x, y| {
+            Luma([if fg(x, y) { d_fg as f32 } else { d_bg as f32 }])
+        });
+        let left = GrayImage::from_fn(w, h, |x, y| {
+            Luma([if fg(x, y) { at(&tex_fg, x as i64, y) } else { at(&tex_bg, x as i64, y) }])
+        });
         // Right pixel xr sees the left pixel xr + d; the nearer surface (foreground) wins.
         let right = GrayImage::from_fn(w, h, |xr, y| {
             let xl_fg = xr + d_fg;
@@ -1536,7 +1974,9 @@ mod tests {
         let out = sgm(&l, &r, &params, None).unwrap();
         // Exclude the left border where the right view does not exist, and the background strip
         // that the foreground hides from the right camera.
-        let fg = |x: u32, y: u32| (160 / 3..2 * 160 / 3).contains(&x) && (96 / 4..3 * 96 / 4).contains(&y);
+        let fg = |x: u32, y: u32| {
+            (160 / 3..2 * 160 / 3).contains(&x) && (96 / 4..3 * 96 / 4).contains(&y)
+        };
         let eval_mask = GrayImage::from_fn(160, 96, |x, y| {
             let occluded = !fg(x, y) && x >= 10 && fg(x - 10 + 24, y);
             Luma([if x >= 40 && !occluded { 255 } else { 0 }])
@@ -1550,7 +1990,9 @@ mod tests {
     #[test]
     fn mask_limits_output_to_the_mask() {
         let (l, r, _) = pair(160, 96, 24, 10);
-        let mask = GrayImage::from_fn(160, 96, |x, y| Luma([if (60..100).contains(&x) && (30..60).contains(&y) { 255 } else { 0 }]));
+        let mask = GrayImage::from_fn(160, 96, |x, y| {
+            Luma([if (60..100).contains(&x) && (30..60).contains(&y) { 255 } else { 0 }])
+        });
         let params = SgmParams { num_disparities: 40, ..Default::default() };
         let out = sgm(&l, &r, &params, Some(&mask)).unwrap();
         for (x, y, p) in out.disparity.enumerate_pixels() {
@@ -1558,7 +2000,11 @@ mod tests {
                 assert!(p.0[0].is_infinite(), "pixel ({x},{y}) outside the mask has {}", p.0[0]);
             }
         }
-        let inside = out.disparity.enumerate_pixels().filter(|&(x, y, p)| mask.get_pixel(x, y).0[0] != 0 && (p.0[0] - 24.0).abs() < 1.0).count();
+        let inside = out
+            .disparity
+            .enumerate_pixels()
+            .filter(|&(x, y, p)| mask.get_pixel(x, y).0[0] != 0 && (p.0[0] - 24.0).abs() < 1.0)
+            .count();
         assert!(inside as f64 > 0.97 * 40.0 * 30.0, "{inside}");
     }
 
@@ -1566,10 +2012,19 @@ mod tests {
     fn bad_input_is_refused_with_a_reason() {
         let a = GrayImage::new(64, 48);
         let b = GrayImage::new(60, 48);
-        assert!(sgm(&a, &b, &SgmParams::default(), None).unwrap_err().to_string().contains("64x48"));
-        let e = sgm(&a, &a, &SgmParams { num_disparities: 128, ..Default::default() }, None).unwrap_err();
+        assert!(
+            sgm(&a, &b, &SgmParams::default(), None).unwrap_err().to_string().contains("64x48")
+        );
+        let e = sgm(&a, &a, &SgmParams { num_disparities: 128, ..Default::default() }, None)
+            .unwrap_err();
         assert!(e.to_string().contains("does not fit"), "{e}");
-        let e = sgm(&a, &a, &SgmParams { num_disparities: 16, p1: 10, p2: 5, ..Default::default() }, None).unwrap_err();
+        let e = sgm(
+            &a,
+            &a,
+            &SgmParams { num_disparities: 16, p1: 10, p2: 5, ..Default::default() },
+            None,
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("p1"), "{e}");
     }
 
@@ -1586,29 +2041,64 @@ mod tests {
         // with and without a mask and per-pixel bounds.
         let levels = crate::stereo::simd::levels_to_test("sgm");
         let (l, r, _) = pair(120, 64, 20, 7);
-        let (cl, cr) = (census_transform_at(&l, SimdLevel::Portable), census_transform_at(&r, SimdLevel::Portable));
+        let (cl, cr) = (
+            census_transform_at(&l, SimdLevel::Portable),
+            census_transform_at(&r, SimdLevel::Portable),
+        );
         for eight in [true, false] {
-            let params = SgmParams { num_disparities: 37, min_disparity: 3, eight_paths: eight, ..Default::default() };
+            let params = SgmParams {
+                num_disparities: 37,
+                min_disparity: 3,
+                eight_paths: eight,
+                ..Default::default()
+            };
             let roi = Roi { x0: 0, y0: 0, w: 120, h: 64 };
-            let p2_table: [u16; 256] = std::array::from_fn(|g| ((100.0 * 12.0 / (12.0 + g as f32)) as u16).max(8));
+            let p2_table: [u16; 256] =
+                std::array::from_fn(|g| ((100.0 * 12.0 / (12.0 + g as f32)) as u16).max(8));
             let win = windows(roi, 3, 37, None);
-            let pass = Pass { costs: Costs::Census { cl: &cl, cr: &cr }, img_w: 120, roi, d_min: 3, d_n: 37, dp: 48, img: l.as_raw(), win: &win, p1: 7, p2_table, eight };
+            let pass = Pass {
+                costs: Costs::Census { cl: &cl, cr: &cr },
+                img_w: 120,
+                roi,
+                d_min: 3,
+                d_n: 37,
+                dp: 48,
+                img: l.as_raw(),
+                win: &win,
+                p1: 7,
+                p2_table,
+                eight,
+            };
             let slow = aggregate_and_decide(&pass, &params, SimdLevel::Portable);
             assert!(slow.0.iter().filter(|d| d.is_finite()).count() > 120 * 64 / 2);
             for &level in &levels {
                 let fast = aggregate_and_decide(&pass, &params, level);
-                assert!(same_bits(&fast.0, &slow.0) && same_bits(&fast.1, &slow.1), "{level:?}, eight_paths = {eight}");
+                assert!(
+                    same_bits(&fast.0, &slow.0) && same_bits(&fast.1, &slow.1),
+                    "{level:?}, eight_paths = {eight}"
+                );
             }
         }
         let (l, r, _) = pair(160, 200, 24, 10);
         let vol = CostVolume::census(&l, &r, 2, 43).unwrap();
-        let mask = GrayImage::from_fn(160, 200, |x, y| Luma([if (30..140).contains(&x) && (10..190).contains(&y) { 255 } else { 0 }]));
+        let mask = GrayImage::from_fn(160, 200, |x, y| {
+            Luma([if (30..140).contains(&x) && (10..190).contains(&y) { 255 } else { 0 }])
+        });
         let mut b = DisparityBounds::uniform(160, 200, 4.0, 30.0);
         for i in (0..160 * 200).step_by(5) {
             (b.lo[i], b.hi[i]) = (20.0, 27.0);
         }
-        for (eight, five, three) in [(true, false, false), (false, false, false), (true, true, false), (false, false, true)] {
-            let params = SgmParams { min_disparity: 2, num_disparities: 43, eight_paths: eight, five_paths: five, three_way: three, ..Default::default() };
+        for (eight, five, three) in
+            [(true, false, false), (false, false, false), (true, true, false), (false, false, true)]
+        {
+            let params = SgmParams {
+                min_disparity: 2,
+                num_disparities: 43,
+                eight_paths: eight,
+                five_paths: five,
+                three_way: three,
+                ..Default::default()
+            };
             for (m, bd) in [(None, None), (Some(&mask), Some(&b))] {
                 for (k, src) in [Source::Census(&r), Source::Volume(&vol)].into_iter().enumerate() {
                     let slow = run(&l, src, &params, m, bd, SimdLevel::Portable).unwrap();
@@ -1617,11 +2107,16 @@ mod tests {
                     // about a third of the mask does (measured 32 %).
                     let valid = slow.disparity.as_raw().iter().filter(|d| d.is_finite()).count();
                     let need = if m.is_some() { 110 * 180 / 4 } else { 160 * 200 * 3 / 4 };
-                    assert!(valid > need, "{valid} valid: eight {eight} five {five} three {three} source {k} mask {}", m.is_some());
+                    assert!(
+                        valid > need,
+                        "{valid} valid: eight {eight} five {five} three {three} source {k} mask {}",
+                        m.is_some()
+                    );
                     for &level in &levels {
                         let fast = run(&l, src, &params, m, bd, level).unwrap();
                         assert!(
-                            same_bits(fast.disparity.as_raw(), slow.disparity.as_raw()) && same_bits(fast.confidence.as_raw(), slow.confidence.as_raw()),
+                            same_bits(fast.disparity.as_raw(), slow.disparity.as_raw())
+                                && same_bits(fast.confidence.as_raw(), slow.confidence.as_raw()),
                             "{level:?}: eight {eight} five {five} three {three} source {k} mask {}",
                             m.is_some()
                         );
@@ -1638,7 +2133,9 @@ mod tests {
         let (l, r, _) = pair(160, 96, 24, 10);
         let params = SgmParams { num_disparities: 40, ..Default::default() };
         let plain = sgm(&l, &r, &params, None).unwrap();
-        let full = sgm_bounded(&l, &r, &params, None, Some(&DisparityBounds::uniform(160, 96, 0.0, 39.0))).unwrap();
+        let full =
+            sgm_bounded(&l, &r, &params, None, Some(&DisparityBounds::uniform(160, 96, 0.0, 39.0)))
+                .unwrap();
         assert_eq!(plain.disparity.as_raw(), full.disparity.as_raw());
         let mut b = DisparityBounds::uniform(160, 96, 5.0, 15.5);
         for i in 0..160 * 96 {
@@ -1646,18 +2143,28 @@ mod tests {
                 (b.lo[i], b.hi[i]) = (20.2, 27.0);
             }
         }
-        let out = sgm_bounded(&l, &r, &SgmParams { speckle_size: 0, ..params }, None, Some(&b)).unwrap();
+        let out =
+            sgm_bounded(&l, &r, &SgmParams { speckle_size: 0, ..params }, None, Some(&b)).unwrap();
         let mut n = 0;
         for (i, d) in out.disparity.as_raw().iter().enumerate() {
             if d.is_finite() {
                 n += 1;
-                assert!(*d >= b.lo[i].floor() - 0.5 && *d <= b.hi[i].ceil() + 0.5, "pixel {i}: {d} outside [{}, {}]", b.lo[i], b.hi[i]);
+                assert!(
+                    *d >= b.lo[i].floor() - 0.5 && *d <= b.hi[i].ceil() + 0.5,
+                    "pixel {i}: {d} outside [{}, {}]",
+                    b.lo[i],
+                    b.hi[i]
+                );
             }
         }
         assert!(n > 6000, "{n}");
-        let none = sgm_bounded(&l, &r, &params, None, Some(&DisparityBounds::uniform(160, 96, 3.0, 2.0))).unwrap();
+        let none =
+            sgm_bounded(&l, &r, &params, None, Some(&DisparityBounds::uniform(160, 96, 3.0, 2.0)))
+                .unwrap();
         assert!(none.disparity.as_raw().iter().all(|d| d.is_infinite()));
-        let e = sgm_bounded(&l, &r, &params, None, Some(&DisparityBounds::uniform(16, 96, 0.0, 9.0))).unwrap_err();
+        let e =
+            sgm_bounded(&l, &r, &params, None, Some(&DisparityBounds::uniform(16, 96, 0.0, 9.0)))
+                .unwrap_err();
         assert!(e.to_string().contains("16x96"), "{e}");
     }
 
@@ -1676,7 +2183,9 @@ mod tests {
         let noise: Vec<f64> = (0..w * h).map(|_| rng.uniform() * 60.0 - 30.0).collect();
         let t = |x: u32, y: u32| tgt[(y * (w + 64) + x) as usize];
         let on_target = |x: u32, y: u32| (80..104).contains(&x) && (16..48).contains(&y);
-        let left = GrayImage::from_fn(w, h, |x, y| Luma([if on_target(x, y) { t(x, y) } else { bg[(y * (w + 64) + x) as usize] }]));
+        let left = GrayImage::from_fn(w, h, |x, y| {
+            Luma([if on_target(x, y) { t(x, y) } else { bg[(y * (w + 64) + x) as usize] }])
+        });
         let right = GrayImage::from_fn(w, h, |x, y| {
             let v = if (16..48).contains(&y) && (46..70).contains(&x) {
                 (t(x + 34, y) as f64 + noise[(y * w + x) as usize]).clamp(0.0, 255.0) as u8
@@ -1687,8 +2196,11 @@ mod tests {
             };
             Luma([v])
         });
-        let left_mask = GrayImage::from_fn(w, h, |x, y| Luma([if on_target(x, y) { 255 } else { 0 }]));
-        let right_mask = GrayImage::from_fn(w, h, |x, y| Luma([if (46..70).contains(&x) && (16..48).contains(&y) { 255 } else { 0 }]));
+        let left_mask =
+            GrayImage::from_fn(w, h, |x, y| Luma([if on_target(x, y) { 255 } else { 0 }]));
+        let right_mask = GrayImage::from_fn(w, h, |x, y| {
+            Luma([if (46..70).contains(&x) && (16..48).contains(&y) { 255 } else { 0 }])
+        });
         let params = SgmParams { num_disparities: 48, speckle_size: 20, ..Default::default() };
         let truth = FloatImage::from_pixel(w, h, Luma([34.0]));
         let plain = sgm(&left, &right, &params, Some(&left_mask)).unwrap();
@@ -1697,7 +2209,10 @@ mod tests {
         let bounded = sgm_bounded(&left, &right, &params, Some(&left_mask), Some(&b)).unwrap();
         let m_b = disparity_metrics(&bounded.disparity, &truth, Some(&left_mask)).unwrap();
         let near_8 = plain.disparity.pixels().filter(|p| (p.0[0] - 8.0).abs() <= 1.0).count();
-        assert!(near_8 as f64 > 0.9 * 24.0 * 32.0, "plain SGM picked the distractor at only {near_8} px: {m_plain:?}");
+        assert!(
+            near_8 as f64 > 0.9 * 24.0 * 32.0,
+            "plain SGM picked the distractor at only {near_8} px: {m_plain:?}"
+        );
         assert!(m_b.bad_1_percent < 1.0 && m_b.density_percent > 95.0, "{m_b:?}");
     }
 
@@ -1722,34 +2237,92 @@ mod tests {
     /// The checks of the single-sweep tests: 3 directions (`three`) or 5.
     fn check_sweep(three: bool, max_bad_1: f64, min_density: f64) {
         let (l, r, truth) = pair(160, 240, 24, 10);
-        let params = SgmParams { num_disparities: 40, five_paths: !three, three_way: three, ..Default::default() };
+        let params = SgmParams {
+            num_disparities: 40,
+            five_paths: !three,
+            three_way: three,
+            ..Default::default()
+        };
         let out = sgm(&l, &r, &params, None).unwrap();
-        let fg = |x: u32, y: u32| (160 / 3..2 * 160 / 3).contains(&x) && (240 / 4..3 * 240 / 4).contains(&y);
+        let fg = |x: u32, y: u32| {
+            (160 / 3..2 * 160 / 3).contains(&x) && (240 / 4..3 * 240 / 4).contains(&y)
+        };
         let eval_mask = GrayImage::from_fn(160, 240, |x, y| {
             let occluded = !fg(x, y) && x >= 10 && fg(x - 10 + 24, y);
             Luma([if x >= 40 && !occluded { 255 } else { 0 }])
         });
         let m = disparity_metrics(&out.disparity, &truth, Some(&eval_mask)).unwrap();
-        assert!(m.bad_1_percent < max_bad_1 && m.density_percent > min_density, "three {three}: {m:?}");
-        let (cl, cr) = (census_transform_at(&l, SimdLevel::Portable), census_transform_at(&r, SimdLevel::Portable));
+        assert!(
+            m.bad_1_percent < max_bad_1 && m.density_percent > min_density,
+            "three {three}: {m:?}"
+        );
+        let (cl, cr) = (
+            census_transform_at(&l, SimdLevel::Portable),
+            census_transform_at(&r, SimdLevel::Portable),
+        );
         let roi = Roi { x0: 0, y0: 0, w: 160, h: 240 };
-        let p2_table: [u16; 256] = std::array::from_fn(|g| ((100.0 * 12.0 / (12.0 + g as f32)) as u16).max(8));
+        let p2_table: [u16; 256] =
+            std::array::from_fn(|g| ((100.0 * 12.0 / (12.0 + g as f32)) as u16).max(8));
         let win = windows(roi, 0, 40, None);
-        let pass = Pass { costs: Costs::Census { cl: &cl, cr: &cr }, img_w: 160, roi, d_min: 0, d_n: 40, dp: 48, img: l.as_raw(), win: &win, p1: 7, p2_table, eight: true };
-        let decide = |level| if three { three_way_decide(&pass, &params, level) } else { five_path_decide(&pass, &params, level) };
+        let pass = Pass {
+            costs: Costs::Census { cl: &cl, cr: &cr },
+            img_w: 160,
+            roi,
+            d_min: 0,
+            d_n: 40,
+            dp: 48,
+            img: l.as_raw(),
+            win: &win,
+            p1: 7,
+            p2_table,
+            eight: true,
+        };
+        let decide = |level| {
+            if three {
+                three_way_decide(&pass, &params, level)
+            } else {
+                five_path_decide(&pass, &params, level)
+            }
+        };
         let split = decide(SimdLevel::default());
         let mut one = (vec![f32::INFINITY; 160 * 240], vec![0f32; 160 * 240]);
         if three {
-            sweep_dispatch::<2, 1>(&pass, &params, SimdLevel::default(), 0, 0, 240, &mut one.0, &mut one.1);
+            sweep_dispatch::<2, 1>(
+                &pass,
+                &params,
+                SimdLevel::default(),
+                0,
+                0,
+                240,
+                &mut one.0,
+                &mut one.1,
+            );
         } else {
-            sweep_dispatch::<4, 3>(&pass, &params, SimdLevel::default(), 0, 0, 240, &mut one.0, &mut one.1);
+            sweep_dispatch::<4, 3>(
+                &pass,
+                &params,
+                SimdLevel::default(),
+                0,
+                0,
+                240,
+                &mut one.0,
+                &mut one.1,
+            );
         }
-        let same = split.0.iter().zip(&one.0).filter(|(a, b)| a == b || (**a - **b).abs() < 0.01).count();
+        let same =
+            split.0.iter().zip(&one.0).filter(|(a, b)| a == b || (**a - **b).abs() < 0.01).count();
         assert!(same as f64 > 0.99 * (160.0 * 240.0), "three {three}: {same}");
         let portable = decide(SimdLevel::Portable);
-        for level in crate::stereo::simd::levels_to_test(if three { "sgm three-way" } else { "sgm five paths" }) {
+        for level in crate::stereo::simd::levels_to_test(if three {
+            "sgm three-way"
+        } else {
+            "sgm five paths"
+        }) {
             let fast = decide(level);
-            assert!(same_bits(&fast.0, &portable.0) && same_bits(&fast.1, &portable.1), "three {three}: {level:?}");
+            assert!(
+                same_bits(&fast.0, &portable.0) && same_bits(&fast.1, &portable.1),
+                "three {three}: {level:?}"
+            );
         }
     }
 
@@ -1785,9 +2358,15 @@ mod tests {
                     let small = v == 50.0 || v == 30.0 || v == 60.0;
                     let got = d.get_pixel(x, y).0[0];
                     if small {
-                        assert!(got.is_infinite() && c.get_pixel(x, y).0[0] == 0.0, "w {w} ({x}, {y}) kept {v}");
+                        assert!(
+                            got.is_infinite() && c.get_pixel(x, y).0[0] == 0.0,
+                            "w {w} ({x}, {y}) kept {v}"
+                        );
                     } else {
-                        assert!(got == v && c.get_pixel(x, y).0[0] == 0.5, "w {w} ({x}, {y}) {v} -> {got}");
+                        assert!(
+                            got == v && c.get_pixel(x, y).0[0] == 0.5,
+                            "w {w} ({x}, {y}) {v} -> {got}"
+                        );
                     }
                 }
             }
@@ -1808,7 +2387,10 @@ mod tests {
             return;
         }
         let (l, r, _) = pair(150, 12, 20, 7);
-        let (cl, cr) = (census_transform_at(&l, SimdLevel::Portable), census_transform_at(&r, SimdLevel::Portable));
+        let (cl, cr) = (
+            census_transform_at(&l, SimdLevel::Portable),
+            census_transform_at(&r, SimdLevel::Portable),
+        );
         let mut b = DisparityBounds::uniform(150, 12, 0.0, 80.0);
         for i in 0..150 * 12 {
             (b.lo[i], b.hi[i]) = match i % 4 {
@@ -1818,17 +2400,40 @@ mod tests {
                 _ => (0.0, 80.0),
             };
         }
-        for (d_min, d_n, x0, bd) in [(0i64, 40usize, 0usize, None), (5, 64, 13, None), (3, 37, 30, Some(&b)), (0, 64, 0, Some(&b))] {
+        for (d_min, d_n, x0, bd) in [
+            (0i64, 40usize, 0usize, None),
+            (5, 64, 13, None),
+            (3, 37, 30, Some(&b)),
+            (0, 64, 0, Some(&b)),
+        ] {
             let roi = Roi { x0, y0: 2, w: 150 - x0 - 7, h: 9 };
             let win = windows(roi, d_min, d_n, bd);
             let dp = d_n.div_ceil(LANES) * LANES;
-            let pass = Pass { costs: Costs::Census { cl: &cl, cr: &cr }, img_w: 150, roi, d_min, d_n, dp, img: l.as_raw(), win: &win, p1: 7, p2_table: [8; 256], eight: true };
-            let (mut slow, mut fast, mut planes) = (vec![0u8; roi.w * dp], vec![0u8; roi.w * dp], Vec::new());
+            let pass = Pass {
+                costs: Costs::Census { cl: &cl, cr: &cr },
+                img_w: 150,
+                roi,
+                d_min,
+                d_n,
+                dp,
+                img: l.as_raw(),
+                win: &win,
+                p1: 7,
+                p2_table: [8; 256],
+                eight: true,
+            };
+            let (mut slow, mut fast, mut planes) =
+                (vec![0u8; roi.w * dp], vec![0u8; roi.w * dp], Vec::new());
             for y in 0..roi.h {
                 cost_row(&pass, y, &mut slow);
                 // SAFETY: the CPU has AVX2 (checked above).
                 unsafe { cost_row_at_avx2(&pass, y, &mut fast, &mut planes) };
-                assert_eq!(fast, slow, "row {y}, d_min {d_min}, {d_n} disparities, x0 {x0}, bounds {}", bd.is_some());
+                assert_eq!(
+                    fast,
+                    slow,
+                    "row {y}, d_min {d_min}, {d_n} disparities, x0 {x0}, bounds {}",
+                    bd.is_some()
+                );
                 assert!(slow.iter().any(|&c| c < MAX_COST) && slow.contains(&MAX_COST));
             }
         }
@@ -1848,21 +2453,46 @@ mod tests {
         // mask and per-pixel bounds.
         let (l, r, _) = pair(160, 96, 24, 10);
         let vol = CostVolume::census(&l, &r, 2, 40).unwrap();
-        let mask = GrayImage::from_fn(160, 96, |x, y| Luma([if (30..140).contains(&x) && (10..90).contains(&y) { 255 } else { 0 }]));
+        let mask = GrayImage::from_fn(160, 96, |x, y| {
+            Luma([if (30..140).contains(&x) && (10..90).contains(&y) { 255 } else { 0 }])
+        });
         let mut b = DisparityBounds::uniform(160, 96, 4.0, 30.0);
         for i in (0..160 * 96).step_by(5) {
             (b.lo[i], b.hi[i]) = (20.0, 27.0);
         }
-        for (eight, five, three) in [(true, false, false), (false, false, false), (true, true, false), (false, false, true)] {
-            let params = SgmParams { min_disparity: 2, num_disparities: 40, eight_paths: eight, five_paths: five, three_way: three, ..Default::default() };
+        for (eight, five, three) in
+            [(true, false, false), (false, false, false), (true, true, false), (false, false, true)]
+        {
+            let params = SgmParams {
+                min_disparity: 2,
+                num_disparities: 40,
+                eight_paths: eight,
+                five_paths: five,
+                three_way: three,
+                ..Default::default()
+            };
             for (m, bd) in [(None, None), (Some(&mask), None), (Some(&mask), Some(&b))] {
                 let a = sgm_bounded(&l, &r, &params, m, bd).unwrap();
                 let v = sgm_volume(&vol, &l, &params, m, bd).unwrap();
-                let same = |x: &FloatImage, y: &FloatImage| x.as_raw().iter().zip(y.as_raw()).all(|(p, q)| p.to_bits() == q.to_bits());
-                assert!(same(&a.disparity, &v.disparity) && same(&a.confidence, &v.confidence), "eight {eight} five {five} three {three} mask {} bounds {}", m.is_some(), bd.is_some());
+                let same = |x: &FloatImage, y: &FloatImage| {
+                    x.as_raw().iter().zip(y.as_raw()).all(|(p, q)| p.to_bits() == q.to_bits())
+                };
+                assert!(
+                    same(&a.disparity, &v.disparity) && same(&a.confidence, &v.confidence),
+                    "eight {eight} five {five} three {three} mask {} bounds {}",
+                    m.is_some(),
+                    bd.is_some()
+                );
             }
         }
-        let e = sgm_volume(&vol, &l, &SgmParams { num_disparities: 39, ..Default::default() }, None, None).unwrap_err();
+        let e = sgm_volume(
+            &vol,
+            &l,
+            &SgmParams { num_disparities: 39, ..Default::default() },
+            None,
+            None,
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("covers disparities"), "{e}");
     }
 
@@ -1884,7 +2514,14 @@ mod tests {
             }
         }
         let guide = GrayImage::from_pixel(w, h, Luma([128]));
-        let out = sgm_volume(&vol, &guide, &SgmParams { num_disparities: 32, speckle_size: 0, ..Default::default() }, None, None).unwrap();
+        let out = sgm_volume(
+            &vol,
+            &guide,
+            &SgmParams { num_disparities: 32, speckle_size: 0, ..Default::default() },
+            None,
+            None,
+        )
+        .unwrap();
         let (mut good, mut n) = (0, 0);
         for y in 0..h {
             for x in 32..w {
@@ -1904,15 +2541,36 @@ mod tests {
         // joins, never by blocking, so one thread runs them in turn): 8 paths, 4 paths, 5 and 3
         // directions are bit-identical in pools of 1 and 3 threads.
         let (l, r, _) = pair(160, 240, 24, 10);
-        for (eight, five, three) in [(true, false, false), (false, false, false), (true, true, false), (false, false, true)] {
-            let params = SgmParams { num_disparities: 40, eight_paths: eight, five_paths: five, three_way: three, ..Default::default() };
+        for (eight, five, three) in
+            [(true, false, false), (false, false, false), (true, true, false), (false, false, true)]
+        {
+            let params = SgmParams {
+                num_disparities: 40,
+                eight_paths: eight,
+                five_paths: five,
+                three_way: three,
+                ..Default::default()
+            };
             let run = |threads: usize| {
                 let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
                 pool.install(|| sgm(&l, &r, &params, None).unwrap())
             };
             let (a, b) = (run(1), run(3));
-            assert!(a.disparity.as_raw().iter().zip(b.disparity.as_raw()).all(|(x, y)| x.to_bits() == y.to_bits()), "eight {eight} five {five} three {three}");
-            assert!(a.confidence.as_raw().iter().zip(b.confidence.as_raw()).all(|(x, y)| x.to_bits() == y.to_bits()));
+            assert!(
+                a.disparity
+                    .as_raw()
+                    .iter()
+                    .zip(b.disparity.as_raw())
+                    .all(|(x, y)| x.to_bits() == y.to_bits()),
+                "eight {eight} five {five} three {three}"
+            );
+            assert!(
+                a.confidence
+                    .as_raw()
+                    .iter()
+                    .zip(b.confidence.as_raw())
+                    .all(|(x, y)| x.to_bits() == y.to_bits())
+            );
         }
     }
 }

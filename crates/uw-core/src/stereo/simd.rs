@@ -29,14 +29,17 @@ impl Default for SimdLevel {
 impl SimdLevel {
     /// Every level, narrowest first.
     #[cfg(test)]
-    pub(crate) const ALL: [SimdLevel; 3] = [SimdLevel::Portable, SimdLevel::Avx2, SimdLevel::Avx512];
+    pub(crate) const ALL: [SimdLevel; 3] =
+        [SimdLevel::Portable, SimdLevel::Avx2, SimdLevel::Avx512];
 
     /// The CPU features a level's variants are compiled for (`is_x86_feature_detected!` names).
     pub(crate) fn features(self) -> &'static [&'static str] {
         match self {
             SimdLevel::Portable => &[],
             SimdLevel::Avx2 => &["avx2", "popcnt"],
-            SimdLevel::Avx512 => &["avx2", "popcnt", "avx512f", "avx512vl", "avx512bw", "avx512vpopcntdq"],
+            SimdLevel::Avx512 => {
+                &["avx2", "popcnt", "avx512f", "avx512vl", "avx512bw", "avx512vpopcntdq"]
+            }
         }
     }
 
@@ -87,10 +90,14 @@ fn has_feature(name: &str) -> bool {
 #[cfg(test)]
 pub(crate) fn levels_to_test(test: &str) -> Vec<SimdLevel> {
     use std::io::Write;
-    let (run, skip): (Vec<SimdLevel>, Vec<SimdLevel>) = SimdLevel::ALL[1..].iter().partition(|l| l.supported());
+    let (run, skip): (Vec<SimdLevel>, Vec<SimdLevel>) =
+        SimdLevel::ALL[1..].iter().partition(|l| l.supported());
     eprintln!("{test}: comparing {run:?} with Portable bit for bit");
     for l in &skip {
-        let line = format!("{test}: SIMD level {l:?} NOT COVERED: this CPU lacks {}\n", l.missing_features().join(", "));
+        let line = format!(
+            "{test}: SIMD level {l:?} NOT COVERED: this CPU lacks {}\n",
+            l.missing_features().join(", ")
+        );
         if std::env::var("CI").is_ok_and(|v| v == "true") {
             let _ = std::io::stderr().write_all(line.as_bytes());
         } else {
@@ -114,14 +121,21 @@ mod tests {
             assert!(!w[1].supported() || w[0].supported(), "{w:?}");
         }
         assert_eq!(SimdLevel::default(), SimdLevel::Avx512);
-        assert!(SimdLevel::Portable.allows(SimdLevel::Portable) && !SimdLevel::Portable.allows(SimdLevel::Avx2));
+        assert!(
+            SimdLevel::Portable.allows(SimdLevel::Portable)
+                && !SimdLevel::Portable.allows(SimdLevel::Avx2)
+        );
         assert_eq!(SimdLevel::Avx512.allows(SimdLevel::Avx2), SimdLevel::Avx2.supported());
     }
 
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn detection_matches_the_standard_library() {
-        assert_eq!(SimdLevel::Avx2.supported(), std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("popcnt"));
+        assert_eq!(
+            SimdLevel::Avx2.supported(),
+            std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("popcnt")
+        );
         assert_eq!(
             SimdLevel::Avx512.supported(),
             SimdLevel::Avx2.supported()

@@ -29,7 +29,9 @@ impl Standardiser {
         values.iter().for_each(|&v| hist[v as usize] += 1);
         let unit = |v: usize| (v as f32 / 255.0) as f64;
         let mean = hist.iter().enumerate().map(|(v, &c)| c as f64 * unit(v)).sum::<f64>() / n;
-        let var = hist.iter().enumerate().map(|(v, &c)| c as f64 * (unit(v) - mean).powi(2)).sum::<f64>() / n;
+        let var =
+            hist.iter().enumerate().map(|(v, &c)| c as f64 * (unit(v) - mean).powi(2)).sum::<f64>()
+                / n;
         Standardiser { mean, sd: var.sqrt().max(1e-6) }
     }
 

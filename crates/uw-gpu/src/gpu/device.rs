@@ -1,8 +1,8 @@
 //! The wgpu device, device tensors, and the row-tiling machinery shared by every kernel.
 
 use std::collections::HashMap;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use wgpu::util::DeviceExt;
 
@@ -63,7 +63,16 @@ pub(crate) struct TileRows {
 
 impl TileRows {
     pub(crate) fn words(&self) -> Vec<u32> {
-        vec![self.in_w, self.in_h, self.in_y0, self.in_rows, self.out_w, self.out_h, self.out_y0, self.out_rows]
+        vec![
+            self.in_w,
+            self.in_h,
+            self.in_y0,
+            self.in_rows,
+            self.out_w,
+            self.out_h,
+            self.out_y0,
+            self.out_rows,
+        ]
     }
 }
 
@@ -104,7 +113,8 @@ impl GpuContext {
         }))
         .map_err(|e| Error::RequestDevice { adapter: ai.name.clone(), details: e.to_string() })?;
         let dev_limit = limits.max_storage_buffer_binding_size.min(limits.max_buffer_size);
-        let tile_binding_limit = opts.max_binding_bytes.map_or(dev_limit, |m| m.min(dev_limit)).max(1024);
+        let tile_binding_limit =
+            opts.max_binding_bytes.map_or(dev_limit, |m| m.min(dev_limit)).max(1024);
         let info = DeviceInfo {
             name: ai.name.clone(),
             device_type: format!("{:?}", ai.device_type),
@@ -122,7 +132,14 @@ impl GpuContext {
             max_compute_workgroup_storage_size: limits.max_compute_workgroup_storage_size,
             tile_binding_limit,
         };
-        Ok(Self { device, queue, info, pipelines: Mutex::new(HashMap::new()), bands_run: AtomicUsize::new(0), uniform_align: u64::from(limits.min_uniform_buffer_offset_alignment) })
+        Ok(Self {
+            device,
+            queue,
+            info,
+            pipelines: Mutex::new(HashMap::new()),
+            bands_run: AtomicUsize::new(0),
+            uniform_align: u64::from(limits.min_uniform_buffer_offset_alignment),
+        })
     }
 
     /// Adapter description and limits.
@@ -151,7 +168,11 @@ impl GpuContext {
 
     pub(crate) fn check_buffer(&self, what: &str, bytes: u64) -> Result<()> {
         if bytes > self.info.max_buffer_size {
-            return Err(Error::TooLarge { what: what.to_string(), bytes, limit: self.info.max_buffer_size });
+            return Err(Error::TooLarge {
+                what: what.to_string(),
+                bytes,
+                limit: self.info.max_buffer_size,
+            });
         }
         Ok(())
     }
@@ -160,7 +181,10 @@ impl GpuContext {
     pub fn upload(&self, t: &Tensor) -> Result<GpuTensor> {
         check_feature_shape(t.shape(), "tensor")?;
         self.check_buffer("tensor", t.byte_len())?;
-        Ok(GpuTensor { buffer: self.storage_init("tensor", bytemuck::cast_slice(t.data())), shape: t.shape() })
+        Ok(GpuTensor {
+            buffer: self.storage_init("tensor", bytemuck::cast_slice(t.data())),
+            shape: t.shape(),
+        })
     }
 
     /// Copies a device tensor back to the host.
@@ -183,7 +207,9 @@ impl GpuContext {
         self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some(label),
             contents,
-            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+            usage: wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::COPY_SRC
+                | wgpu::BufferUsages::COPY_DST,
         })
     }
 
@@ -191,7 +217,9 @@ impl GpuContext {
         self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
             size: bytes.max(16).div_ceil(4) * 4,
-            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+            usage: wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::COPY_SRC
+                | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         })
     }
@@ -232,7 +260,8 @@ impl GpuContext {
             .map_err(|e| Error::Readback(e.to_string()))?
             .map_err(|e| Error::Readback(e.to_string()))?;
         let out = {
-            let view = staging.get_mapped_range(..).map_err(|e| Error::Readback(format!("{e:?}")))?;
+            let view =
+                staging.get_mapped_range(..).map_err(|e| Error::Readback(format!("{e:?}")))?;
             bytemuck::cast_slice::<u8, f32>(&view[..bytes as usize]).to_vec()
         };
         staging.unmap();
@@ -240,13 +269,19 @@ impl GpuContext {
     }
 
     /// The pipeline of kernel `path` with pipeline-overridable constants `consts`, compiled once.
-    pub(crate) fn pipeline(&self, path: &str, consts: &[(&str, f64)]) -> Result<wgpu::ComputePipeline> {
+    pub(crate) fn pipeline(
+        &self,
+        path: &str,
+        consts: &[(&str, f64)],
+    ) -> Result<wgpu::ComputePipeline> {
         let key = format!("{path}{consts:?}");
-        let mut cache = self.pipelines.lock().map_err(|_| Error::Readback("pipeline cache poisoned".into()))?;
+        let mut cache =
+            self.pipelines.lock().map_err(|_| Error::Readback("pipeline cache poisoned".into()))?;
         if let Some(p) = cache.get(&key) {
             return Ok(p.clone());
         }
-        let src = shaders::kernel_source(path).ok_or_else(|| invalid("kernel", format!("no shader {path}")))?;
+        let src = shaders::kernel_source(path)
+            .ok_or_else(|| invalid("kernel", format!("no shader {path}")))?;
         let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some(path),
             source: wgpu::ShaderSource::Wgsl(src.into()),
@@ -256,7 +291,10 @@ impl GpuContext {
             layout: None,
             module: &module,
             entry_point: Some("main"),
-            compilation_options: wgpu::PipelineCompilationOptions { constants: consts, zero_initialize_workgroup_memory: false },
+            compilation_options: wgpu::PipelineCompilationOptions {
+                constants: consts,
+                zero_initialize_workgroup_memory: false,
+            },
             cache: None,
         });
         cache.insert(key, pipe.clone());
@@ -264,23 +302,56 @@ impl GpuContext {
     }
 
     /// Records one dispatch of `pipe` with `buffers` bound at bindings 0.. (params first).
-    pub(crate) fn dispatch(&self, enc: &mut wgpu::CommandEncoder, pipe: &wgpu::ComputePipeline, buffers: &[&wgpu::Buffer], groups: [u32; 3]) -> Result<()> {
-        self.dispatch_res(enc, pipe, buffers.iter().map(|b| b.as_entire_binding()).collect(), groups)
+    pub(crate) fn dispatch(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        pipe: &wgpu::ComputePipeline,
+        buffers: &[&wgpu::Buffer],
+        groups: [u32; 3],
+    ) -> Result<()> {
+        self.dispatch_res(
+            enc,
+            pipe,
+            buffers.iter().map(|b| b.as_entire_binding()).collect(),
+            groups,
+        )
     }
 
     /// [`dispatch`](Self::dispatch) with arbitrary buffer bindings (ranges).
-    pub(crate) fn dispatch_res(&self, enc: &mut wgpu::CommandEncoder, pipe: &wgpu::ComputePipeline, res: Vec<wgpu::BindingResource<'_>>, groups: [u32; 3]) -> Result<()> {
+    pub(crate) fn dispatch_res(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        pipe: &wgpu::ComputePipeline,
+        res: Vec<wgpu::BindingResource<'_>>,
+        groups: [u32; 3],
+    ) -> Result<()> {
         let maxg = self.info.max_compute_workgroups_per_dimension;
         if groups.iter().any(|&g| g > maxg) {
-            return Err(invalid("input", format!("dispatch {groups:?} exceeds {maxg} workgroups per dimension; the tensor is too large")));
+            return Err(invalid(
+                "input",
+                format!(
+                    "dispatch {groups:?} exceeds {maxg} workgroups per dimension; the tensor is too large"
+                ),
+            ));
         }
         if groups.contains(&0) {
             return Ok(());
         }
         let layout = pipe.get_bind_group_layout(0);
-        let entries: Vec<wgpu::BindGroupEntry> = res.into_iter().enumerate().map(|(i, resource)| wgpu::BindGroupEntry { binding: i as u32, resource }).collect();
-        let bg = self.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &layout, entries: &entries });
-        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: None });
+        let entries: Vec<wgpu::BindGroupEntry> = res
+            .into_iter()
+            .enumerate()
+            .map(|(i, resource)| wgpu::BindGroupEntry { binding: i as u32, resource })
+            .collect();
+        let bg = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: None,
+            layout: &layout,
+            entries: &entries,
+        });
+        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: None,
+            timestamp_writes: None,
+        });
         pass.set_pipeline(pipe);
         pass.set_bind_group(0, &bg, &[]);
         pass.dispatch_workgroups(groups[0], groups[1], groups[2]);
@@ -289,7 +360,13 @@ impl GpuContext {
 
     /// Rows `[y0, y1)` of every channel of `t` as a band buffer `[c][y1-y0][w]`; the tensor's own
     /// buffer when the band is the whole tensor.
-    pub(crate) fn band(&self, enc: &mut wgpu::CommandEncoder, t: &GpuTensor, y0: usize, y1: usize) -> Band {
+    pub(crate) fn band(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        t: &GpuTensor,
+        y0: usize,
+        y1: usize,
+    ) -> Band {
         let [_, c, h, w] = t.shape;
         if y0 == 0 && y1 == h {
             return t.buffer.clone();
@@ -297,28 +374,54 @@ impl GpuContext {
         let rows = y1 - y0;
         let buf = self.storage("band", (c * rows * w * 4) as u64);
         for ch in 0..c {
-            enc.copy_buffer_to_buffer(&t.buffer, ((ch * h + y0) * w * 4) as u64, &buf, (ch * rows * w * 4) as u64, (rows * w * 4) as u64);
+            enc.copy_buffer_to_buffer(
+                &t.buffer,
+                ((ch * h + y0) * w * 4) as u64,
+                &buf,
+                (ch * rows * w * 4) as u64,
+                (rows * w * 4) as u64,
+            );
         }
         buf
     }
 
     /// Copies a band `[c][rows][w]` into rows `[y0, y0+rows)` of `out` (no-op for the whole tensor).
-    pub(crate) fn unband(&self, enc: &mut wgpu::CommandEncoder, band: &Band, out: &GpuTensor, y0: usize, rows: usize) {
+    pub(crate) fn unband(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        band: &Band,
+        out: &GpuTensor,
+        y0: usize,
+        rows: usize,
+    ) {
         let [_, c, h, w] = out.shape;
         if y0 == 0 && rows == h {
             return;
         }
         for ch in 0..c {
-            enc.copy_buffer_to_buffer(band, (ch * rows * w * 4) as u64, &out.buffer, ((ch * h + y0) * w * 4) as u64, (rows * w * 4) as u64);
+            enc.copy_buffer_to_buffer(
+                band,
+                (ch * rows * w * 4) as u64,
+                &out.buffer,
+                ((ch * h + y0) * w * 4) as u64,
+                (rows * w * 4) as u64,
+            );
         }
     }
 
     /// Splits `out_h` output rows into bands: the largest band height `r` such that for every
     /// band `bytes(y0, y1)` (all buffers the kernel binds for it) stays within the tile limit.
     /// `bytes` returns the largest single binding of the band.
-    pub(crate) fn plan_bands(&self, what: &str, out_h: usize, bytes: impl Fn(usize, usize) -> u64) -> Result<Vec<(usize, usize)>> {
+    pub(crate) fn plan_bands(
+        &self,
+        what: &str,
+        out_h: usize,
+        bytes: impl Fn(usize, usize) -> u64,
+    ) -> Result<Vec<(usize, usize)>> {
         let limit = self.tile_limit();
-        let bands = |r: usize| -> Vec<(usize, usize)> { (0..out_h).step_by(r).map(|y| (y, (y + r).min(out_h))).collect() };
+        let bands = |r: usize| -> Vec<(usize, usize)> {
+            (0..out_h).step_by(r).map(|y| (y, (y + r).min(out_h))).collect()
+        };
         let fits = |r: usize| bands(r).iter().all(|&(a, b)| bytes(a, b) <= limit);
         let mut r = out_h;
         if !fits(r) {
@@ -328,7 +431,11 @@ impl GpuContext {
                 r = (r * 7 / 8).min(r - 1);
             }
             if !fits(r) {
-                return Err(Error::TooLarge { what: format!("{what} (one row)"), bytes: bytes(0, 1), limit });
+                return Err(Error::TooLarge {
+                    what: format!("{what} (one row)"),
+                    bytes: bytes(0, 1),
+                    limit,
+                });
             }
         }
         let b = bands(r);
@@ -385,7 +492,11 @@ impl GpuContext {
             };
             let mut enc = self.device.create_command_encoder(&Default::default());
             let inb = self.band(&mut enc, x, i0, i1);
-            let outb = if whole { out.buffer.clone() } else { self.storage("out band", (cout * (b - a) * ow * 4) as u64) };
+            let outb = if whole {
+                out.buffer.clone()
+            } else {
+                self.storage("out band", (cout * (b - a) * ow * 4) as u64)
+            };
             let [gx, gy] = groups_xy(b - a);
             for pass in passes {
                 let mut words = tile.words();
@@ -417,4 +528,3 @@ pub(crate) struct Pass<'a> {
     pub extra: Vec<wgpu::BufferBinding<'a>>,
     pub z: u32,
 }
-

@@ -4,10 +4,14 @@
 
 use wgpu::util::DeviceExt;
 
-use crate::cost::{CostVolume, CostVolumeSpec, Direction, DisparityRange, HeadOutput, MatchOutput, Similarity, Wta};
+use crate::cost::{
+    CostVolume, CostVolumeSpec, Direction, DisparityRange, HeadOutput, MatchOutput, Similarity, Wta,
+};
 use crate::error::{Result, invalid};
 use crate::gpu::device::{GpuContext, GpuTensor, Pass, TileRows};
-use crate::ops::{AvgPool, Conv2d, MaxPool, Upsample, center_offset, crop_output_shape, upsample_output_shape};
+use crate::ops::{
+    AvgPool, Conv2d, MaxPool, Upsample, center_offset, crop_output_shape, upsample_output_shape,
+};
 use crate::shaders::{CONV_VARIANTS, ConvWeights, conv_shader_path};
 use crate::tensor::Tensor;
 
@@ -61,10 +65,19 @@ pub fn gpu_conv_shape(conv: &Conv2d) -> Result<(usize, usize, usize, usize)> {
     let [kh, kw] = conv.kernel();
     let [p, ..] = conv.pads;
     if kh != kw || kh == 0 || kh > GPU_MAX_KERNEL {
-        return Err(invalid("conv", format!("the GPU conv needs a square kernel of at most {GPU_MAX_KERNEL}x{GPU_MAX_KERNEL}, got {kh}x{kw}")));
+        return Err(invalid(
+            "conv",
+            format!(
+                "the GPU conv needs a square kernel of at most {GPU_MAX_KERNEL}x{GPU_MAX_KERNEL}, got {kh}x{kw}"
+            ),
+        ));
     }
     let s = conv.stride[0];
-    if conv.stride[1] != s || !(1..=GPU_MAX_STRIDE).contains(&s) || conv.dilation[0] != conv.dilation[1] || conv.pads.iter().any(|&q| q != p) {
+    if conv.stride[1] != s
+        || !(1..=GPU_MAX_STRIDE).contains(&s)
+        || conv.dilation[0] != conv.dilation[1]
+        || conv.pads.iter().any(|&q| q != p)
+    {
         return Err(invalid(
             "conv",
             format!(
@@ -75,7 +88,12 @@ pub fn gpu_conv_shape(conv: &Conv2d) -> Result<(usize, usize, usize, usize)> {
     }
     let dil = conv.dilation[0];
     if dil == 0 || dil > GPU_MAX_DILATION || dil * (kh - 1) > GPU_MAX_HALO {
-        return Err(invalid("conv", format!("dilation {dil} with a {kh}x{kh} kernel exceeds the GPU conv's limits (dilation <= {GPU_MAX_DILATION}, dilation*(k-1) <= {GPU_MAX_HALO})")));
+        return Err(invalid(
+            "conv",
+            format!(
+                "dilation {dil} with a {kh}x{kh} kernel exceeds the GPU conv's limits (dilation <= {GPU_MAX_DILATION}, dilation*(k-1) <= {GPU_MAX_HALO})"
+            ),
+        ));
     }
     Ok((kh, dil, p, s))
 }
@@ -96,7 +114,8 @@ impl GpuContext {
         let nblocks = cout.div_ceil(cblock);
         let cout_pad = nblocks * cblock;
         let block_bytes = (cin * k * k * cblock * 4) as u64;
-        let uniform = kern.uniform_weights && block_bytes <= UW_BYTES.min(self.info().max_uniform_buffer_binding_size);
+        let uniform = kern.uniform_weights
+            && block_bytes <= UW_BYTES.min(self.info().max_uniform_buffer_binding_size);
         let wd = conv.weight.data();
         let mut bias = conv.bias.clone();
         bias.resize(cout_pad, 0.0);
@@ -113,11 +132,14 @@ impl GpuContext {
         if !CONV_VARIANTS.contains(&(form, px, cov)) {
             return Err(invalid(
                 "blocking",
-                format!("{form:?} px={px} cov={cov} is not generated (see CONV_VARIANTS; add it to shaders/conv/gen_conv.py to time it)"),
+                format!(
+                    "{form:?} px={px} cov={cov} is not generated (see CONV_VARIANTS; add it to shaders/conv/gen_conv.py to time it)"
+                ),
             ));
         }
         let consts_all = [("DIL", dil as f64), ("STRIDE", stride as f64), ("K", k as f64)];
-        let consts = if form == ConvWeights::Uniform3x3 { &consts_all[..2] } else { &consts_all[..] };
+        let consts =
+            if form == ConvWeights::Uniform3x3 { &consts_all[..2] } else { &consts_all[..] };
         // Output rows [a, b) read input rows [a*s - pad, (b-1)*s - pad + halo] (clamped to the
         // image; at least one row, so that a band lying wholly in the bottom padding still binds
         // something: the kernel reads it as zeros).
@@ -128,8 +150,16 @@ impl GpuContext {
         let groups = |rows: usize| [div_up(ow, px * CONV_WG[0]), div_up(rows, CONV_WG[1])];
         // Weights as [block][i][ky][kx][cblock]; for uniform weights each block starts at an
         // aligned offset with a full 64 KiB window behind it (the shader's array size).
-        let stride = if uniform { block_bytes.div_ceil(self.uniform_align) * self.uniform_align } else { block_bytes };
-        let words = if uniform { ((nblocks as u64 - 1) * stride + UW_BYTES) / 4 } else { nblocks as u64 * stride / 4 };
+        let stride = if uniform {
+            block_bytes.div_ceil(self.uniform_align) * self.uniform_align
+        } else {
+            block_bytes
+        };
+        let words = if uniform {
+            ((nblocks as u64 - 1) * stride + UW_BYTES) / 4
+        } else {
+            nblocks as u64 * stride / 4
+        };
         let mut packed = vec![0f32; words as usize];
         for o in 0..cout {
             let (blk, j) = (o / cblock, o % cblock);
@@ -154,7 +184,11 @@ impl GpuContext {
                     Pass {
                         params,
                         extra: vec![
-                            wgpu::BufferBinding { buffer: &wbuf, offset: blk as u64 * stride, size: wgpu::BufferSize::new(UW_BYTES) },
+                            wgpu::BufferBinding {
+                                buffer: &wbuf,
+                                offset: blk as u64 * stride,
+                                size: wgpu::BufferSize::new(UW_BYTES),
+                            },
                             wgpu::BufferBinding { buffer: &bbuf, offset: 0, size: None },
                         ],
                         z: 1,
@@ -167,7 +201,10 @@ impl GpuContext {
             params.push(0);
             vec![Pass {
                 params,
-                extra: vec![wgpu::BufferBinding { buffer: &wbuf, offset: 0, size: None }, wgpu::BufferBinding { buffer: &bbuf, offset: 0, size: None }],
+                extra: vec![
+                    wgpu::BufferBinding { buffer: &wbuf, offset: 0, size: None },
+                    wgpu::BufferBinding { buffer: &bbuf, offset: 0, size: None },
+                ],
                 z: nblocks as u32,
             }]
         };
@@ -178,8 +215,15 @@ impl GpuContext {
     /// padding (an error names the limit otherwise).
     pub fn max_pool(&self, x: &GpuTensor, pool: &MaxPool) -> Result<GpuTensor> {
         let stride = pool.stride[0];
-        if pool.kernel != [2, 2] || pool.stride[1] != stride || !(1..=2).contains(&stride) || pool.pads != [0; 4] {
-            return Err(invalid("pool", format!("the GPU max-pool does 2x2, stride 1 or 2, unpadded; got {pool:?}")));
+        if pool.kernel != [2, 2]
+            || pool.stride[1] != stride
+            || !(1..=2).contains(&stride)
+            || pool.pads != [0; 4]
+        {
+            return Err(invalid(
+                "pool",
+                format!("the GPU max-pool does 2x2, stride 1 or 2, unpadded; got {pool:?}"),
+            ));
         }
         let os = pool.output_shape(x.shape)?;
         let h = x.shape[2];
@@ -196,7 +240,14 @@ impl GpuContext {
     }
 
     /// The window `[y0, y0+h) x [x0, x0+w)`.
-    pub fn crop(&self, x: &GpuTensor, y0: usize, x0: usize, h: usize, w: usize) -> Result<GpuTensor> {
+    pub fn crop(
+        &self,
+        x: &GpuTensor,
+        y0: usize,
+        x0: usize,
+        h: usize,
+        w: usize,
+    ) -> Result<GpuTensor> {
         let os = crop_output_shape(x.shape, y0, x0, h, w)?;
         let c = os[1];
         self.run_rows(
@@ -219,9 +270,14 @@ impl GpuContext {
     /// Concatenation along channels, in order. NCHW makes this one buffer copy per input (no
     /// binding limit applies to copies).
     pub fn concat(&self, xs: &[&GpuTensor]) -> Result<GpuTensor> {
-        let Some(first) = xs.first() else { return Err(invalid("concat", "needs at least one input")) };
+        let Some(first) = xs.first() else {
+            return Err(invalid("concat", "needs at least one input"));
+        };
         if let Some(x) = xs.iter().find(|x| x.shape[2..] != first.shape[2..]) {
-            return Err(invalid("concat", format!("inputs differ in size: {:?} vs {:?}", first.shape, x.shape)));
+            return Err(invalid(
+                "concat",
+                format!("inputs differ in size: {:?} vs {:?}", first.shape, x.shape),
+            ));
         }
         let shape = [1, xs.iter().map(|x| x.shape[1]).sum(), first.shape[2], first.shape[3]];
         let bytes: u64 = xs.iter().map(|x| x.byte_len()).sum();
@@ -258,7 +314,15 @@ impl GpuContext {
     pub fn l2_normalize(&self, x: &GpuTensor, eps: f32) -> Result<GpuTensor> {
         let [_, c, _, w] = x.shape;
         let pass = Pass { params: vec![c as u32, eps.to_bits()], extra: vec![], z: 1 };
-        self.run_rows("norm/l2_normalize.wgsl", &[], x, x.shape, |a, b| (a, b), &[pass], |rows| [div_up(w, 64), rows as u32])
+        self.run_rows(
+            "norm/l2_normalize.wgsl",
+            &[],
+            x,
+            x.shape,
+            |a, b| (a, b),
+            &[pass],
+            |rows| [div_up(w, 64), rows as u32],
+        )
     }
 
     /// Average pooling without padding ([`AvgPool`]: any window and stride within its limits);
@@ -274,7 +338,11 @@ impl GpuContext {
             x,
             os,
             |a, b| (a * sy, (b - 1) * sy + kh),
-            &[Pass { params: vec![c as u32, kh as u32, kw as u32, sy as u32, sx as u32], extra: vec![], z: c as u32 }],
+            &[Pass {
+                params: vec![c as u32, kh as u32, kw as u32, sy as u32, sx as u32],
+                extra: vec![],
+                z: c as u32,
+            }],
             |rows| [div_up(ow, 64), rows as u32],
         )
     }
@@ -284,13 +352,29 @@ impl GpuContext {
     pub fn softmax(&self, x: &GpuTensor) -> Result<GpuTensor> {
         let [_, c, _, w] = x.shape;
         let pass = Pass { params: vec![c as u32], extra: vec![], z: 1 };
-        self.run_rows("norm/softmax.wgsl", &[], x, x.shape, |a, b| (a, b), &[pass], |rows| [div_up(w, 64), rows as u32])
+        self.run_rows(
+            "norm/softmax.wgsl",
+            &[],
+            x,
+            x.shape,
+            |a, b| (a, b),
+            &[pass],
+            |rows| [div_up(w, 64), rows as u32],
+        )
     }
 
     fn unary(&self, x: &GpuTensor, op: u32) -> Result<GpuTensor> {
         let [_, c, _, w] = x.shape;
         let pass = Pass { params: vec![c as u32], extra: vec![], z: c as u32 };
-        self.run_rows("pointwise/unary.wgsl", &[("OP", f64::from(op))], x, x.shape, |a, b| (a, b), &[pass], |rows| [div_up(w, 64), rows as u32])
+        self.run_rows(
+            "pointwise/unary.wgsl",
+            &[("OP", f64::from(op))],
+            x,
+            x.shape,
+            |a, b| (a, b),
+            &[pass],
+            |rows| [div_up(w, 64), rows as u32],
+        )
     }
 
     /// `max(0, x)`, element-wise.
@@ -308,7 +392,10 @@ impl GpuContext {
     pub fn add(&self, a: &GpuTensor, b: &GpuTensor) -> Result<GpuTensor> {
         const PATH: &str = "pointwise/add.wgsl";
         if a.shape != b.shape {
-            return Err(invalid("add", format!("inputs differ in shape: {:?} vs {:?} (no broadcasting)", a.shape, b.shape)));
+            return Err(invalid(
+                "add",
+                format!("inputs differ in shape: {:?} vs {:?} (no broadcasting)", a.shape, b.shape),
+            ));
         }
         let [_, c, h, w] = a.shape;
         self.check_buffer(PATH, a.byte_len())?;
@@ -333,8 +420,17 @@ impl GpuContext {
             let ubuf = self.uniform(&words);
             let mut enc = self.device.create_command_encoder(&Default::default());
             let (ab, bb) = (self.band(&mut enc, a, y0, y1), self.band(&mut enc, b, y0, y1));
-            let outb = if whole { out.buffer.clone() } else { self.storage("out band", (c * rows * w * 4) as u64) };
-            self.dispatch(&mut enc, &pipe, &[&ubuf, &ab, &bb, &outb], [div_up(w, 64), rows as u32, c as u32])?;
+            let outb = if whole {
+                out.buffer.clone()
+            } else {
+                self.storage("out band", (c * rows * w * 4) as u64)
+            };
+            self.dispatch(
+                &mut enc,
+                &pipe,
+                &[&ubuf, &ab, &bb, &outb],
+                [div_up(w, 64), rows as u32, c as u32],
+            )?;
             if !whole {
                 self.unband(&mut enc, &outb, &out, y0, rows);
             }
@@ -351,15 +447,30 @@ impl GpuContext {
     /// reference rows: the `[h][w][d]` volume of a row band is contiguous, so each band is
     /// computed, decided (WTA) and, when `keep_volume`, read back on its own; the full volume
     /// never has to exist on the device.
-    pub fn match_features(&self, left: &GpuTensor, right: &GpuTensor, spec: &CostVolumeSpec, keep_volume: bool) -> Result<MatchOutput> {
+    pub fn match_features(
+        &self,
+        left: &GpuTensor,
+        right: &GpuTensor,
+        spec: &CostVolumeSpec,
+        keep_volume: bool,
+    ) -> Result<MatchOutput> {
         if left.shape != right.shape {
-            return Err(invalid("right", format!("left and right features differ in shape: {:?} vs {:?}", left.shape, right.shape)));
+            return Err(invalid(
+                "right",
+                format!(
+                    "left and right features differ in shape: {:?} vs {:?}",
+                    left.shape, right.shape
+                ),
+            ));
         }
         let [_, c, h, w] = left.shape;
         let (dmin, dmax, nd) = spec.range.expand(h, w)?;
         let mut range_words: Vec<i32> = dmin.clone();
         range_words.extend_from_slice(&dmax);
-        let range = GpuTensor { buffer: self.storage_init("range", bytemuck::cast_slice(&range_words)), shape: [1, 2, h, w] };
+        let range = GpuTensor {
+            buffer: self.storage_init("range", bytemuck::cast_slice(&range_words)),
+            shape: [1, 2, h, w],
+        };
 
         // `Some((min, max))` for a global range (one dmin for every pixel).
         let global = match spec.range {
@@ -368,11 +479,16 @@ impl GpuContext {
         };
         // Per-pixel inputs of the pair kernel and its constant buffers.
         let dir = if spec.direction == Direction::LeftToRight { 0.0 } else { 1.0 };
-        type PairInputs<'a> = (GpuTensor, GpuTensor, usize, Vec<wgpu::Buffer>, &'a str, Vec<(&'a str, f64)>);
+        type PairInputs<'a> =
+            (GpuTensor, GpuTensor, usize, Vec<wgpu::Buffer>, &'a str, Vec<(&'a str, f64)>);
         let (fa, fb, chans, extra, path, consts): PairInputs = match &spec.similarity {
             // A global range shares partner loads between neighbouring pixels (dot_global.wgsl).
-            Similarity::Dot if global.is_some() => (left.clone(), right.clone(), c, vec![], "cost/dot_global.wgsl", vec![("DIR", dir)]),
-            Similarity::Dot => (left.clone(), right.clone(), c, vec![], "cost/dot.wgsl", vec![("DIR", dir)]),
+            Similarity::Dot if global.is_some() => {
+                (left.clone(), right.clone(), c, vec![], "cost/dot_global.wgsl", vec![("DIR", dir)])
+            }
+            Similarity::Dot => {
+                (left.clone(), right.clone(), c, vec![], "cost/dot.wgsl", vec![("DIR", dir)])
+            }
             Similarity::Mlp(head) => {
                 head.validate(c)?;
                 let l0 = &head.layers[0];
@@ -395,7 +511,10 @@ impl GpuContext {
                     rest.extend_from_slice(&l.bias);
                     dims.push(l.out_dim as u32);
                 }
-                let extra = vec![self.storage_init("head weights", bytemuck::cast_slice(&rest)), self.storage_init("head dims", bytemuck::cast_slice(&dims))];
+                let extra = vec![
+                    self.storage_init("head weights", bytemuck::cast_slice(&rest)),
+                    self.storage_init("head dims", bytemuck::cast_slice(&dims)),
+                ];
                 let sig = if head.output == HeadOutput::Sigmoid { 1.0 } else { 0.0 };
                 (fa, fb, h1, extra, "cost/mlp.wgsl", vec![("DIR", dir), ("SIGMOID", sig)])
             }
@@ -411,7 +530,8 @@ impl GpuContext {
         })?;
         let pipe = self.pipeline(path, &consts)?;
         let wta = self.pipeline("cost/wta.wgsl", &[])?;
-        let result = GpuTensor { buffer: self.storage("wta", (2 * h * w * 4) as u64), shape: [1, 2, h, w] };
+        let result =
+            GpuTensor { buffer: self.storage("wta", (2 * h * w * 4) as u64), shape: [1, 2, h, w] };
         let mut volume = if keep_volume { Vec::with_capacity(h * w * nd) } else { Vec::new() };
         for &(a, b) in &bands {
             let r = b - a;
@@ -428,7 +548,9 @@ impl GpuContext {
             let mut words = tile.words();
             match &spec.similarity {
                 Similarity::Dot => match global {
-                    Some((dmin, dmax)) => words.extend_from_slice(&[c as u32, nd as u32, dmin as u32, dmax as u32]),
+                    Some((dmin, dmax)) => {
+                        words.extend_from_slice(&[c as u32, nd as u32, dmin as u32, dmax as u32])
+                    }
                     None => words.extend_from_slice(&[c as u32, nd as u32]),
                 },
                 Similarity::Mlp(_) => words.extend_from_slice(&[chans as u32, nd as u32, n_rest]),
@@ -459,8 +581,17 @@ impl GpuContext {
             };
             self.dispatch(&mut enc, &pipe, &bufs, groups)?;
             let whole = bands.len() == 1;
-            let outb = if whole { result.buffer.clone() } else { self.storage("wta band", (2 * r * w * 4) as u64) };
-            self.dispatch(&mut enc, &wta, &[&wubuf, &vol, &rb, &outb], [div_up(w, 64), r as u32, 1])?;
+            let outb = if whole {
+                result.buffer.clone()
+            } else {
+                self.storage("wta band", (2 * r * w * 4) as u64)
+            };
+            self.dispatch(
+                &mut enc,
+                &wta,
+                &[&wubuf, &vol, &rb, &outb],
+                [div_up(w, 64), r as u32, 1],
+            )?;
             if !whole {
                 self.unband(&mut enc, &outb, &result, a, r);
             }
@@ -485,7 +616,14 @@ impl GpuContext {
         let (dv, cv) = res.split_at(h * w);
         Ok(MatchOutput {
             wta: Wta { width: w, height: h, disparity: dv.to_vec(), cost: cv.to_vec() },
-            volume: keep_volume.then_some(CostVolume { direction: spec.direction, height: h, width: w, num_disp: nd, dmin, data: volume }),
+            volume: keep_volume.then_some(CostVolume {
+                direction: spec.direction,
+                height: h,
+                width: w,
+                num_disp: nd,
+                dmin,
+                data: volume,
+            }),
         })
     }
 }

@@ -13,9 +13,9 @@ pub mod kernels;
 pub mod net;
 
 #[cfg(feature = "wgpu")]
-pub use device::{GpuContext, GpuOptions, GpuTensor};
-#[cfg(feature = "wgpu")]
 pub use crate::shaders::{CONV_VARIANTS, ConvWeights, conv_shader_path};
+#[cfg(feature = "wgpu")]
+pub use device::{GpuContext, GpuOptions, GpuTensor};
 #[cfg(feature = "wgpu")]
 pub use kernels::ConvKernel;
 #[cfg(feature = "wgpu")]

@@ -21,7 +21,10 @@ use crate::tensor::Tensor;
 fn unsupported(net: &Network, i: usize, what: &str) -> Error {
     Error::BackendUnavailable {
         backend: "wgpu",
-        reason: format!("`{}` node {i}: {what} has no wgpu kernel; use the ort or cpu backend for this network", net.name),
+        reason: format!(
+            "`{}` node {i}: {what} has no wgpu kernel; use the ort or cpu backend for this network",
+            net.name
+        ),
     }
 }
 
@@ -33,7 +36,10 @@ pub struct WgpuNetwork {
 
 impl std::fmt::Debug for WgpuNetwork {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("WgpuNetwork").field("device", &self.ctx.info().name).field("net", &self.net.name).finish()
+        f.debug_struct("WgpuNetwork")
+            .field("device", &self.ctx.info().name)
+            .field("net", &self.net.name)
+            .finish()
     }
 }
 
@@ -46,10 +52,21 @@ impl WgpuNetwork {
                 Layer::Conv(c) => {
                     gpu_conv_shape(c).map_err(|e| unsupported(net, i, &e.to_string()))?;
                 }
-                Layer::MaxPool(p) if p.kernel != [2, 2] || p.stride[0] != p.stride[1] || !(1..=2).contains(&p.stride[0]) || p.pads != [0; 4] => {
-                    return Err(unsupported(net, i, "a max-pool other than 2x2, stride 1 or 2, unpadded"));
+                Layer::MaxPool(p)
+                    if p.kernel != [2, 2]
+                        || p.stride[0] != p.stride[1]
+                        || !(1..=2).contains(&p.stride[0])
+                        || p.pads != [0; 4] =>
+                {
+                    return Err(unsupported(
+                        net,
+                        i,
+                        "a max-pool other than 2x2, stride 1 or 2, unpadded",
+                    ));
                 }
-                Layer::Pad { .. } if n.inputs != [0] => return Err(unsupported(net, i, "padding of an intermediate value")),
+                Layer::Pad { .. } if n.inputs != [0] => {
+                    return Err(unsupported(net, i, "padding of an intermediate value"));
+                }
                 _ => {}
             }
         }
@@ -66,7 +83,15 @@ impl WgpuNetwork {
         let g = &*self.ctx;
         let net = &self.net;
         if x.channels() != net.input_channels {
-            return Err(crate::error::invalid("input", format!("network `{}` takes {} channels, input has {}", net.name, net.input_channels, x.channels())));
+            return Err(crate::error::invalid(
+                "input",
+                format!(
+                    "network `{}` takes {} channels, input has {}",
+                    net.name,
+                    net.input_channels,
+                    x.channels()
+                ),
+            ));
         }
         let mut values: Vec<Option<GpuTensor>> = vec![None; net.num_values()];
         values[0] = Some(g.upload(x)?);

@@ -19,7 +19,10 @@ pub fn under_ci() -> bool {
 pub fn required<T>(what: &str, r: uw_gpu::Result<T>) -> Option<T> {
     match r {
         Ok(v) => Some(v),
-        Err(e) if under_ci() => panic!("{what} is required under CI (CI={:?}): {e}", std::env::var("CI").unwrap_or_default()),
+        Err(e) if under_ci() => panic!(
+            "{what} is required under CI (CI={:?}): {e}",
+            std::env::var("CI").unwrap_or_default()
+        ),
         Err(e) => {
             eprintln!("SKIP: no {what}: {e}");
             None
@@ -32,14 +35,23 @@ pub fn required<T>(what: &str, r: uw_gpu::Result<T>) -> Option<T> {
 pub fn gpu() -> Option<std::sync::Arc<uw_gpu::gpu::GpuContext>> {
     use std::sync::{Arc, OnceLock};
     static G: OnceLock<Option<Arc<uw_gpu::gpu::GpuContext>>> = OnceLock::new();
-    G.get_or_init(|| required("Vulkan adapter (install mesa-vulkan-drivers libvulkan1)", uw_gpu::gpu::GpuContext::new().map(Arc::new)))
-        .clone()
+    G.get_or_init(|| {
+        required(
+            "Vulkan adapter (install mesa-vulkan-drivers libvulkan1)",
+            uw_gpu::gpu::GpuContext::new().map(Arc::new),
+        )
+    })
+    .clone()
 }
 
 /// Whether ONNX Runtime loads (skips / fails as [`required`]).
 #[cfg(feature = "ort")]
 pub fn ort_present() -> bool {
-    required("ONNX Runtime (pip install onnxruntime==1.32.0 or set ORT_DYLIB_PATH)", uw_gpu::ort::environment().map(|_| ())).is_some()
+    required(
+        "ONNX Runtime (pip install onnxruntime==1.32.0 or set ORT_DYLIB_PATH)",
+        uw_gpu::ort::environment().map(|_| ()),
+    )
+    .is_some()
 }
 
 /// A fixture in `tests/data`.
@@ -64,10 +76,22 @@ impl Rng {
         Tensor::from_fn(shape, |_, _, _, _| self.next())
     }
 
-    pub fn conv(&mut self, cin: usize, cout: usize, k: usize, dil: usize, same: bool, relu: bool) -> uw_gpu::Conv2d {
+    pub fn conv(
+        &mut self,
+        cin: usize,
+        cout: usize,
+        k: usize,
+        dil: usize,
+        same: bool,
+        relu: bool,
+    ) -> uw_gpu::Conv2d {
         let w = self.tensor([cout, cin, k, k]);
         let b = (0..cout).map(|_| self.next()).collect();
-        if same { uw_gpu::Conv2d::same(w, b, dil, relu) } else { uw_gpu::Conv2d::valid(w, b, dil, relu) }
+        if same {
+            uw_gpu::Conv2d::same(w, b, dil, relu)
+        } else {
+            uw_gpu::Conv2d::valid(w, b, dil, relu)
+        }
     }
 }
 
@@ -76,5 +100,7 @@ pub fn image(w: usize, h: usize, seed: u64) -> Tensor {
     let mut rng = uw_core::rng::Rng::new(seed);
     let cw = w / 4 + 2;
     let coarse: Vec<f64> = (0..cw * (h / 4 + 2)).map(|_| rng.uniform()).collect();
-    Tensor::from_chw(1, h, w, |_, y, x| (0.7 * coarse[(y / 4) * cw + x / 4] + 0.3 * rng.uniform()) as f32)
+    Tensor::from_chw(1, h, w, |_, y, x| {
+        (0.7 * coarse[(y / 4) * cw + x / 4] + 0.3 * rng.uniform()) as f32
+    })
 }

@@ -24,7 +24,11 @@ pub fn timed<T>(reps: usize, mut f: impl FnMut() -> T) -> (f64, T) {
 /// The stage times of `rec`, the median write stage (every output file, into a temporary folder
 /// named by `tag`, removed after) and the goal-4 figure: outliers + normals + mesh + write, and
 /// that over the match time.
-pub fn post_match_figures(rec: &Reconstruction, reps: usize, tag: &str) -> Result<serde_json::Value, Box<dyn std::error::Error>> {
+pub fn post_match_figures(
+    rec: &Reconstruction,
+    reps: usize,
+    tag: &str,
+) -> Result<serde_json::Value, Box<dyn std::error::Error>> {
     let dir = std::env::temp_dir().join(format!("uw-bench-{}-{tag}", std::process::id()));
     let (write_s, files) = timed(reps, || write_outputs(rec, &dir, None));
     files?;

@@ -115,10 +115,7 @@ impl std::str::FromStr for Aggregate {
 /// Parses a backend name (`auto`, `wgpu`, `ort`, `cpu`); the error names the choices.
 pub fn parse_backend(s: &str) -> Result<Backend> {
     s.to_ascii_lowercase().parse::<Backend>().map_err(|_| {
-        Error::invalid(
-            "backend",
-            format!("unknown backend `{s}`; use auto, wgpu, ort or cpu"),
-        )
+        Error::invalid("backend", format!("unknown backend `{s}`; use auto, wgpu, ort or cpu"))
     })
 }
 
@@ -177,15 +174,13 @@ type Embedded = Option<(&'static [u8], Option<&'static [u8]>)>;
 fn embedded(name: &str) -> Embedded {
     match name {
         #[cfg(uw_model_mc_cnn_fast)]
-        "mc-cnn-fast" => Some((
-            include_bytes!("../../../../models/mc-cnn-fast/features.onnx") as &[u8],
-            None,
-        )),
+        "mc-cnn-fast" => {
+            Some((include_bytes!("../../../../models/mc-cnn-fast/features.onnx") as &[u8], None))
+        }
         #[cfg(uw_model_ms_cnn_lin)]
-        "ms-cnn-lin" => Some((
-            include_bytes!("../../../../models/ms-cnn-lin/features.onnx") as &[u8],
-            None,
-        )),
+        "ms-cnn-lin" => {
+            Some((include_bytes!("../../../../models/ms-cnn-lin/features.onnx") as &[u8], None))
+        }
         #[cfg(uw_model_ms_cnn_lin_trans)]
         "ms-cnn-lin-trans" => Some((
             include_bytes!("../../../../models/ms-cnn-lin-trans/features.onnx") as &[u8],
@@ -281,11 +276,7 @@ impl CnnEstimator {
             radius,
             crop: true,
             lr_max_diff: 1.0,
-            sgm: SgmParams {
-                p1: CNN_SGM_P1,
-                p2: CNN_SGM_P2,
-                ..Default::default()
-            },
+            sgm: SgmParams { p1: CNN_SGM_P1, p2: CNN_SGM_P2, ..Default::default() },
             pool: Mutex::new(vec![first]),
         })
     }
@@ -318,7 +309,14 @@ impl CnnEstimator {
     /// Features `[1, C, H, W]` of a grey image (standardised, see the module documentation),
     /// whole image.
     pub fn features(&self, image: &GrayImage) -> Result<Tensor> {
-        let t = crop_tensor(image, &Standardiser::of(image), 0, 0, image.width() as usize, image.height() as usize);
+        let t = crop_tensor(
+            image,
+            &Standardiser::of(image),
+            0,
+            0,
+            image.width() as usize,
+            image.height() as usize,
+        );
         self.with_extractor(|x| x.extract(&t))
     }
 
@@ -332,13 +330,7 @@ impl CnnEstimator {
         min_disparity: i32,
         num_disparities: u32,
     ) -> Result<uw_gpu::CostVolume> {
-        cost_volume_of(
-            &self.net.similarity,
-            left,
-            right,
-            min_disparity,
-            num_disparities,
-        )
+        cost_volume_of(&self.net.similarity, left, right, min_disparity, num_disparities)
     }
 
     fn with_extractor<T>(
@@ -379,10 +371,7 @@ pub fn cost_volume_of(
     })?;
     let spec = CostVolumeSpec {
         similarity: similarity.clone(),
-        range: DisparityRange::Global {
-            min: min_disparity,
-            max,
-        },
+        range: DisparityRange::Global { min: min_disparity, max },
         direction: Direction::LeftToRight,
     };
     uw_gpu::cpu::cost_volume(left, right, &spec)
@@ -401,10 +390,9 @@ pub fn model_source(model: Option<&str>, head: Option<&str>) -> ModelSource {
         (Some(m), None) if SHIPPED.iter().any(|(n, _)| *n == m) => {
             ModelSource::Shipped(Some(m.to_string()))
         }
-        (Some(m), h) => ModelSource::Files {
-            features: PathBuf::from(m),
-            head: h.map(PathBuf::from),
-        },
+        (Some(m), h) => {
+            ModelSource::Files { features: PathBuf::from(m), head: h.map(PathBuf::from) }
+        }
     }
 }
 
@@ -474,16 +462,9 @@ pub fn similarity_named(head: Option<&str>) -> Result<Similarity> {
     };
     match shipped {
         Some(name) => {
-            let kind = SHIPPED
-                .iter()
-                .find(|(n, _)| *n == name)
-                .map(|(_, k)| *k)
-                .expect("a shipped name");
-            Ok(
-                load_net(kind, &ModelSource::Shipped(Some(name.to_string())))?
-                    .0
-                    .similarity,
-            )
+            let kind =
+                SHIPPED.iter().find(|(n, _)| *n == name).map(|(_, k)| *k).expect("a shipped name");
+            Ok(load_net(kind, &ModelSource::Shipped(Some(name.to_string())))?.0.similarity)
         }
         None => {
             let p = Path::new(h);
@@ -533,11 +514,7 @@ pub fn load_net(kind: Matcher, source: &ModelSource) -> Result<(StereoNet, Strin
                 ));
             }
             let Some((f, h)) = embedded(name) else {
-                let files = if fcn {
-                    "features.onnx and head.onnx"
-                } else {
-                    "features.onnx"
-                };
+                let files = if fcn { "features.onnx and head.onnx" } else { "features.onnx" };
                 return Err(Error::invalid(
                     "model",
                     format!(
@@ -683,7 +660,12 @@ pub fn receptive_radius(net: &Network) -> Option<usize> {
                 p.kernel[0].saturating_sub(1).max(p.kernel[1].saturating_sub(1))
             }
             Layer::Pad { pads, .. } => pads.iter().copied().max().unwrap_or(0),
-            Layer::Relu | Layer::Concat | Layer::L2Normalize | Layer::Softmax | Layer::Sigmoid | Layer::Add => 0,
+            Layer::Relu
+            | Layer::Concat
+            | Layer::L2Normalize
+            | Layer::Softmax
+            | Layer::Sigmoid
+            | Layer::Add => 0,
             Layer::Crop { .. } | Layer::Upsample { .. } => return None,
         };
         r[i + 1] = inp + add;
@@ -693,7 +675,14 @@ pub fn receptive_radius(net: &Network) -> Option<usize> {
 
 /// Columns `[x0, x0 + w)`, rows `[y0, y0 + h)` of `img` as a `[1, 1, h, w]` tensor, mapped
 /// by `norm` (the statistics of the whole image).
-fn crop_tensor(img: &GrayImage, norm: &Standardiser, x0: usize, y0: usize, w: usize, h: usize) -> Tensor {
+fn crop_tensor(
+    img: &GrayImage,
+    norm: &Standardiser,
+    x0: usize,
+    y0: usize,
+    w: usize,
+    h: usize,
+) -> Tensor {
     let iw = img.width() as usize;
     let raw = img.as_raw();
     let lut = norm.lut();
@@ -853,10 +842,7 @@ impl CnnEstimator {
         if n as usize > uw_gpu::cost::MAX_DISPARITIES {
             return Err(Error::invalid(
                 "num_disparities",
-                format!(
-                    "{n} is above {}; narrow the depth range",
-                    uw_gpu::cost::MAX_DISPARITIES
-                ),
+                format!("{n} is above {}; narrow the depth range", uw_gpu::cost::MAX_DISPARITIES),
             ));
         }
         let Some([x0, x1, y0, y1]) = mask_box(pair.mask, w, h) else {
@@ -898,10 +884,7 @@ impl CnnEstimator {
         let (cy0, cy1) = (clip(y0 as i64 - r, h), clip(y1 as i64 + r, h));
         let (lx0, lx1) = (clip(x0 as i64 - r, w), clip(x1 as i64 + r, w));
         // d <= x keeps x0 - used_hi >= 0 below x1 - used_lo: the right crop is never empty.
-        let (rx0, rx1) = (
-            clip(x0 as i64 - used_hi - r, w),
-            clip(x1 as i64 - used_lo + r, w),
-        );
+        let (rx0, rx1) = (clip(x0 as i64 - used_hi - r, w), clip(x1 as i64 - used_lo + r, w));
         let (ux0, ux1) = (lx0.min(rx0), lx1.max(rx1));
         let (uw, ch) = (ux1 - ux0, cy1 - cy0);
         let lt = crop_tensor(pair.left, &Standardiser::of(pair.left), lx0, cy0, lx1 - lx0, ch);
@@ -917,10 +900,7 @@ impl CnnEstimator {
             vec![(0, bh)]
         } else {
             let step = bh.div_ceil(4 * uw_core::par::threads().max(1)).max(1);
-            (0..bh)
-                .step_by(step)
-                .map(|a| (a, (a + step).min(bh)))
-                .collect()
+            (0..bh).step_by(step).map(|a| (a, (a + step).min(bh))).collect()
         };
         let band_cost = |&(ya, yb): &(usize, usize)| -> Result<Vec<f32>> {
             let bandh = yb - ya;
@@ -937,10 +917,7 @@ impl CnnEstimator {
             }
             let spec = CostVolumeSpec {
                 similarity: self.net.similarity.clone(),
-                range: DisparityRange::PerPixel {
-                    min: dmin,
-                    max: dmax,
-                },
+                range: DisparityRange::PerPixel { min: dmin, max: dmax },
                 direction: Direction::LeftToRight,
             };
             let r0 = y0 - cy0 + ya;
@@ -973,15 +950,7 @@ impl CnnEstimator {
         for p in parts {
             cost.extend(p?);
         }
-        Ok(Some(BoxCosts {
-            x0,
-            y0,
-            bw,
-            bh,
-            lo,
-            n,
-            cost,
-        }))
+        Ok(Some(BoxCosts { x0, y0, bw, bh, lo, n, cost }))
     }
 
     /// Winner-take-all, left-right check, margin confidence into `out` (mask pixels only).
@@ -1017,10 +986,7 @@ impl CnnEstimator {
                 if !sub.is_finite() {
                     continue;
                 }
-                let k = cell
-                    .iter()
-                    .position(|&v| v == c1)
-                    .expect("the minimum is an entry");
+                let k = cell.iter().position(|&v| v == c1).expect("the minimum is an entry");
                 let d = i64::from(c.lo) + k as i64;
                 let j = (gx as i64 - d - rx_base) as usize;
                 if (best_r[j].1 - d).abs() as f32 > self.lr_max_diff {
@@ -1032,13 +998,8 @@ impl CnnEstimator {
                     .filter(|&(i, v)| i.abs_diff(k) > 1 && v.is_finite())
                     .map(|(_, &v)| v)
                     .fold(f32::INFINITY, f32::min);
-                let conf = if c2.is_finite() {
-                    ((c2 - c1) / spread).clamp(0.0, 1.0)
-                } else {
-                    1.0
-                };
-                out.disparity
-                    .put_pixel(gx as u32, gy as u32, Luma([c.lo as f32 + sub]));
+                let conf = if c2.is_finite() { ((c2 - c1) / spread).clamp(0.0, 1.0) } else { 1.0 };
+                out.disparity.put_pixel(gx as u32, gy as u32, Luma([c.lo as f32 + sub]));
                 out.confidence.put_pixel(gx as u32, gy as u32, Luma([conf]));
             }
         }
@@ -1053,12 +1014,7 @@ fn percentiles(v: &[f32]) -> (f32, f32) {
         return (0.0, 1.0);
     }
     let step = finite.div_ceil(1 << 20);
-    let mut s: Vec<f32> = v
-        .iter()
-        .copied()
-        .filter(|x| x.is_finite())
-        .step_by(step)
-        .collect();
+    let mut s: Vec<f32> = v.iter().copied().filter(|x| x.is_finite()).step_by(step).collect();
     s.sort_unstable_by(f32::total_cmp);
     let at = |q: f64| s[((s.len() - 1) as f64 * q).round() as usize];
     (at(0.01), at(0.99))

@@ -7,7 +7,10 @@
 use std::time::Instant;
 
 use anyhow::Context;
-use uw_gpu::{Backend, BackendOptions, CostVolumeSpec, Direction, DisparityRange, FeatureExtractor, Matcher, StereoNet, Tensor, Wta};
+use uw_gpu::{
+    Backend, BackendOptions, CostVolumeSpec, Direction, DisparityRange, FeatureExtractor, Matcher,
+    StereoNet, Tensor, Wta,
+};
 
 /// Arguments of `uw-recon bench`.
 #[derive(Debug, clap::Args)]
@@ -36,8 +39,11 @@ pub struct Args {
 }
 
 fn parse_size(s: &str) -> anyhow::Result<(usize, usize)> {
-    let (w, h) = s.split_once('x').with_context(|| format!("--size {s}: expected WIDTHxHEIGHT, e.g. 640x480"))?;
-    let (w, h): (usize, usize) = (w.parse().context("--size width")?, h.parse().context("--size height")?);
+    let (w, h) = s
+        .split_once('x')
+        .with_context(|| format!("--size {s}: expected WIDTHxHEIGHT, e.g. 640x480"))?;
+    let (w, h): (usize, usize) =
+        (w.parse().context("--size width")?, h.parse().context("--size height")?);
     anyhow::ensure!(w >= 8 && h >= 8, "--size {s}: at least 8x8");
     Ok((w, h))
 }
@@ -65,7 +71,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let flops = net.features.conv_flops(h, w);
 
     let mut stages: Vec<(&str, f64)> = Vec::new();
-    let time = |name: &'static str, stages: &mut Vec<(&str, f64)>, t: Instant| stages.push((name, t.elapsed().as_secs_f64()));
+    let time = |name: &'static str, stages: &mut Vec<(&str, f64)>, t: Instant| {
+        stages.push((name, t.elapsed().as_secs_f64()))
+    };
     let t = Instant::now();
     let opts = BackendOptions { ort_threads: args.threads, ..Default::default() };
     let mut ex = FeatureExtractor::with_options(net.features.clone(), backend, &opts)?;
@@ -76,7 +84,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let t = Instant::now();
     let fr = ex.extract(&right)?;
     time("features_right", &mut stages, t);
-    let spec = |direction| CostVolumeSpec { similarity: net.similarity.clone(), range: DisparityRange::zero_to(args.disparities), direction };
+    let spec = |direction| CostVolumeSpec {
+        similarity: net.similarity.clone(),
+        range: DisparityRange::zero_to(args.disparities),
+        direction,
+    };
     let t = Instant::now();
     let vl = ex.cost_volume(&fl, &fr, &spec(Direction::LeftToRight))?;
     time("cost_volume_left", &mut stages, t);
@@ -120,12 +132,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
-        println!("{} on {} at {w}x{h}, {} disparities (setup {setup:.3} s)", kind.name(), ex.backend().name(), args.disparities);
+        println!(
+            "{} on {} at {w}x{h}, {} disparities (setup {setup:.3} s)",
+            kind.name(),
+            ex.backend().name(),
+            args.disparities
+        );
         for (n, s) in &stages {
             println!("  {n:<20} {s:>9.4} s");
         }
         println!("  {:<20} {total:>9.4} s", "total");
-        println!("  features: {:.1} GFLOP/s; WTA at the true shift: {:.1}% / {:.1}%", 2.0 * flops / feature_s / 1e9, 100.0 * frac_left, 100.0 * frac_right);
+        println!(
+            "  features: {:.1} GFLOP/s; WTA at the true shift: {:.1}% / {:.1}%",
+            2.0 * flops / feature_s / 1e9,
+            100.0 * frac_left,
+            100.0 * frac_right
+        );
     }
     Ok(())
 }

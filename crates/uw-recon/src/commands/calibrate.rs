@@ -5,7 +5,9 @@ use serde_json::json;
 use std::path::PathBuf;
 use uw_core::Rig;
 use uw_core::calib::Checkerboard;
-use uw_core::calib::folder::{ImageCalibration, RejectedView, ReportedOutlier, calibrate_stereo_folder};
+use uw_core::calib::folder::{
+    ImageCalibration, RejectedView, ReportedOutlier, calibrate_stereo_folder,
+};
 use uw_core::calib::stereo::StereoOptions;
 use uw_core::calib::zhang::CalibrationOptions;
 
@@ -52,7 +54,6 @@ pub struct Args {
     pub json: bool,
 }
 
-
 /// What [`calibrate_dir`] found and wrote.
 #[derive(Debug)]
 pub struct Outcome {
@@ -78,7 +79,8 @@ pub fn calibrate_dir(args: &Args) -> anyhow::Result<Outcome> {
         bail!("--square-mm must be a positive number of millimetres, got {}", args.square_mm);
     }
     let (cols, rows) = args.board;
-    let board = Checkerboard::new(u32::try_from(cols)?, u32::try_from(rows)?, args.square_mm / 1000.0);
+    let board =
+        Checkerboard::new(u32::try_from(cols)?, u32::try_from(rows)?, args.square_mm / 1000.0);
     let opts = StereoOptions {
         mono: CalibrationOptions {
             fix_k3: args.fix_k3,
@@ -89,7 +91,8 @@ pub fn calibrate_dir(args: &Args) -> anyhow::Result<Outcome> {
         },
         refine_intrinsics: !args.keep_mono_intrinsics,
     };
-    let ImageCalibration { result: res, view_ids: ids, rejected, outliers } = calibrate_stereo_folder(&args.dir, &board, &opts)?;
+    let ImageCalibration { result: res, view_ids: ids, rejected, outliers } =
+        calibrate_stereo_folder(&args.dir, &board, &opts)?;
     let mut cal = res.calibration.clone();
     if args.in_air {
         cal.depth_m = None;
@@ -110,9 +113,7 @@ pub fn calibrate_dir(args: &Args) -> anyhow::Result<Outcome> {
         .iter()
         .map(|v| json!({"view": ids[v.view], "left_rms_px": v.left_rms_px, "right_rms_px": v.right_rms_px, "rms_px": v.rms_px}))
         .collect();
-    let cam = |c: &uw_core::PinholeCamera| {
-        json!({"fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy, "distortion": c.distortion.to_opencv(), "width": c.width, "height": c.height})
-    };
+    let cam = |c: &uw_core::PinholeCamera| json!({"fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy, "distortion": c.distortion.to_opencv(), "width": c.width, "height": c.height});
     let out = json!({
         "rms_px": {"left": res.left.rms_px, "right": res.right.rms_px, "stereo": res.rms_px},
         "views_used": views_used,
@@ -130,12 +131,20 @@ pub fn calibrate_dir(args: &Args) -> anyhow::Result<Outcome> {
         "rig": args.out.display().to_string(),
         "calibration_index": rig.calibrations.len() - 1,
     });
-    Ok(Outcome { summary: out, calibration: cal, result: res, rejected, outliers, rig_calibrations: rig.calibrations.len() })
+    Ok(Outcome {
+        summary: out,
+        calibration: cal,
+        result: res,
+        rejected,
+        outliers,
+        rig_calibrations: rig.calibrations.len(),
+    })
 }
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let Outcome { summary, calibration: cal, result: res, rejected, outliers, rig_calibrations } = calibrate_dir(&args)?;
+    let Outcome { summary, calibration: cal, result: res, rejected, outliers, rig_calibrations } =
+        calibrate_dir(&args)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
@@ -152,7 +161,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         for o in outliers.iter().filter(|o| !o.dropped) {
             println!("  outlier (kept) {} {}: {}", o.camera, o.id, o.reason);
         }
-        println!("RMS reprojection error: left {:.3} px, right {:.3} px, stereo {:.3} px", res.left.rms_px, res.right.rms_px, res.rms_px);
+        println!(
+            "RMS reprojection error: left {:.3} px, right {:.3} px, stereo {:.3} px",
+            res.left.rms_px, res.right.rms_px, res.rms_px
+        );
         for (name, c) in [("left", &cal.left), ("right", &cal.right)] {
             let d = c.distortion;
             println!(
@@ -173,7 +185,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             Some(d) => println!("working depth {:.1} mm (median board distance)", d * 1000.0),
             None => println!("in-air calibration (no depth tag)"),
         }
-        println!("wrote {} (calibration {rig_calibrations} of {rig_calibrations})", args.out.display());
+        println!(
+            "wrote {} (calibration {rig_calibrations} of {rig_calibrations})",
+            args.out.display()
+        );
     }
     Ok(())
 }

@@ -25,11 +25,11 @@ use serde_json::json;
 use std::path::PathBuf;
 use std::time::Instant;
 use uw_core::analysis::{AnalysisOptions, CentreModel, analyze};
-use uw_eval::{GroundTruth, Scores, load_scene_dir, score};
-use uw_pipeline::{Pipeline, ReconstructOptions, reconstruct, write_outputs};
+use uw_core::calib::board::Checkerboard;
 use uw_core::presets::rig_from_name_or_path;
 use uw_core::rectify::{RectifyOptions, StereoRectifier, vertical_disparity_vs_depth};
-use uw_core::calib::board::Checkerboard;
+use uw_eval::{GroundTruth, Scores, load_scene_dir, score};
+use uw_pipeline::{Pipeline, ReconstructOptions, reconstruct, write_outputs};
 use uw_sim::calib::{CalibSetSpec, render_calibration_set};
 use uw_sim::scene::{PatternKind, SceneKind, SceneSpec, render_scene, write_scene};
 
@@ -92,20 +92,35 @@ pub fn run(args: Args) -> Result<()> {
         anyhow::bail!("--scale {}: must be in (0, 2]", args.scale);
     }
     if !(args.scene_depth_m >= 0.3 && args.scene_depth_m <= 1.0) {
-        anyhow::bail!("--scene-depth-m {}: the built-in scene is reconstructed over 0.3-1.0 m; give a depth in it", args.scene_depth_m);
+        anyhow::bail!(
+            "--scene-depth-m {}: the built-in scene is reconstructed over 0.3-1.0 m; give a depth in it",
+            args.scene_depth_m
+        );
     }
     if args.views < 4 {
-        anyhow::bail!("--views {}: a stereo calibration needs at least 4 views (10-20 advised)", args.views);
+        anyhow::bail!(
+            "--views {}: a stereo calibration needs at least 4 views (10-20 advised)",
+            args.views
+        );
     }
     let out = &args.out;
     std::fs::create_dir_all(out).with_context(|| format!("--out {}", out.display()))?;
     let rig = rig_from_name_or_path(&args.rig).with_context(|| format!("--rig {}", args.rig))?;
-    let phys = rig.physical.with_context(|| format!("--rig {}: the demo needs a rig with a `physical` section", args.rig))?;
+    let phys = rig.physical.with_context(|| {
+        format!("--rig {}: the demo needs a rig with a `physical` section", args.rig)
+    })?;
     let mut p = Progress::new(6);
 
     // 1. Depth-dependent calibration analysis.
-    p.begin(&format!("refraction analysis of `{}` calibrated at {} m", rig.name, args.calib_depth_m));
-    let opts = AnalysisOptions { calib_depth_m: args.calib_depth_m, range_m: (0.3, 1.3), ..AnalysisOptions::default() };
+    p.begin(&format!(
+        "refraction analysis of `{}` calibrated at {} m",
+        rig.name, args.calib_depth_m
+    ));
+    let opts = AnalysisOptions {
+        calib_depth_m: args.calib_depth_m,
+        range_m: (0.3, 1.3),
+        ..AnalysisOptions::default()
+    };
     let free = analyze(&phys, &AnalysisOptions { centre: CentreModel::Free, ..opts })?;
     let fixed = analyze(&phys, &AnalysisOptions { centre: CentreModel::Fixed, ..opts })?;
     let analysis_dir = out.join("analysis");
@@ -184,7 +199,9 @@ pub fn run(args: Args) -> Result<()> {
     let rectifier = StereoRectifier::new(c, &rect_opts)?;
     let load = |name: &str| -> Result<image::GrayImage> {
         let path = calib_dir.join(name);
-        Ok(uw_pipeline::load::read_image(&path).with_context(|| format!("cannot read {}", path.display()))?.into_luma8())
+        Ok(uw_pipeline::load::read_image(&path)
+            .with_context(|| format!("cannot read {}", path.display()))?
+            .into_luma8())
     };
     let (rl, rr) = rectifier.rectify_pair(&load("left_000.png")?, &load("right_000.png")?)?;
     rl.save(out.join("rectified_left_000.png"))?;
@@ -199,7 +216,10 @@ pub fn run(args: Args) -> Result<()> {
     ));
 
     // 5. The built-in scene: render with truth, reconstruct with every matcher, score.
-    p.begin(&format!("rendering a fish at {} m (wave pattern) and reconstructing it", args.scene_depth_m));
+    p.begin(&format!(
+        "rendering a fish at {} m (wave pattern) and reconstructing it",
+        args.scene_depth_m
+    ));
     let scene_dir = out.join("scene");
     let mut spec = SceneSpec::new(SceneKind::Fish, args.scene_depth_m);
     spec.pattern = PatternKind::Wave;
@@ -210,7 +230,8 @@ pub fn run(args: Args) -> Result<()> {
     let scene = render_scene(&rig, &spec)?;
     write_scene(&scene, &scene_dir)?;
     let (scene_rig, input, truth) = load_scene_dir(&scene_dir)?;
-    let depth_range = (0.3_f64.max(args.scene_depth_m - 0.25), 1.0_f64.min(args.scene_depth_m + 0.3));
+    let depth_range =
+        (0.3_f64.max(args.scene_depth_m - 0.25), 1.0_f64.min(args.scene_depth_m + 0.3));
     let ropts = ReconstructOptions {
         working_depth_m: Some(args.scene_depth_m),
         min_depth_m: depth_range.0,
@@ -220,7 +241,8 @@ pub fn run(args: Args) -> Result<()> {
     };
     let mut runs: Vec<(String, Scores, PathBuf)> = Vec::new();
     for matcher in ["sgm", "semi-dense"] {
-        let pipeline = Pipeline::new(ropts.clone()).with_estimator(uw_pipeline::estimate::by_name(matcher)?);
+        let pipeline =
+            Pipeline::new(ropts.clone()).with_estimator(uw_pipeline::estimate::by_name(matcher)?);
         let recon = pipeline.reconstruct(&scene_rig, &input, &mut |_, _| {})?;
         let s = score(&recon, &truth)?;
         let dir = out.join(format!("reconstruction_{matcher}"));
@@ -230,7 +252,12 @@ pub fn run(args: Args) -> Result<()> {
     // The same pair with the rig calibrated from images in step 3 (its rectification differs from
     // the one the truth disparity is in, so only the shape is scored).
     let own_rig = uw_core::Rig::load(&rig_path)?;
-    let own = reconstruct(&own_rig, &input, &ReconstructOptions { exact_triangulation: false, ..ropts.clone() }, &mut |_, _| {})?;
+    let own = reconstruct(
+        &own_rig,
+        &input,
+        &ReconstructOptions { exact_triangulation: false, ..ropts.clone() },
+        &mut |_, _| {},
+    )?;
     let own_scores = score(&own, &GroundTruth { disparity: None, ..truth.clone() })?;
     let mm = |v: Option<f64>| v.map_or("n/a".to_string(), |r| format!("{r:.2} mm"));
     let s_secs = p.done(&format!(
@@ -382,7 +409,14 @@ pub fn run(args: Args) -> Result<()> {
 
 /// Step 6: the U-Net's masks instead of the simulator's and the restored texture, SGM, on the
 /// demo pair. Returns the JSON, a one-line summary and the report's section.
-fn networks(rig: &uw_core::Rig, input: &uw_pipeline::StereoInput, truth: &GroundTruth, ropts: &ReconstructOptions, scene_dir: &std::path::Path, out: &std::path::Path) -> Result<(serde_json::Value, String, String)> {
+fn networks(
+    rig: &uw_core::Rig,
+    input: &uw_pipeline::StereoInput,
+    truth: &GroundTruth,
+    ropts: &ReconstructOptions,
+    scene_dir: &std::path::Path,
+    out: &std::path::Path,
+) -> Result<(serde_json::Value, String, String)> {
     use std::sync::Arc;
     use uw_eval::image_metrics::{psnr_db, ssim};
     use uw_pipeline::image_net::ImageModel;
@@ -392,20 +426,29 @@ fn networks(rig: &uw_core::Rig, input: &uw_pipeline::StereoInput, truth: &Ground
 
     if !(UNET_SHIPPED && RESTORE_SHIPPED) {
         let why = "the U-Net or the restoration weights (models/unet, models/restore) were not in this build";
-        return Ok((json!({ "skipped": why }), format!("skipped: {why}"), format!("## Trained networks\n\nSkipped: {why}.")));
+        return Ok((
+            json!({ "skipped": why }),
+            format!("skipped: {why}"),
+            format!("## Trained networks\n\nSkipped: {why}."),
+        ));
     }
     let backend = uw_gpu::Backend::Auto;
     let unet = UnetSegmenter::new(&ImageModel::Shipped, backend)?;
     let restorer = Arc::new(CnnRestorer::new(&ImageModel::Shipped, backend)?);
     let seg_backend = unet.net().backend().name().to_string();
-    let pipeline = Pipeline::new(ropts.clone()).with_estimator(uw_pipeline::estimate::by_name("sgm")?).with_segmenter(Arc::new(unet)).with_restorer(restorer.clone());
+    let pipeline = Pipeline::new(ropts.clone())
+        .with_estimator(uw_pipeline::estimate::by_name("sgm")?)
+        .with_segmenter(Arc::new(unet))
+        .with_restorer(restorer.clone());
     let recon = pipeline.reconstruct(rig, input, &mut |_, _| {})?;
     let s = score(&recon, truth)?;
     let dir = out.join("reconstruction_sgm_unet");
     write_outputs(&recon, &dir, None)?;
     // The masks: true boundary green, the U-Net's magenta, on the rectified left view.
     let mut over = recon.rectified_left.clone();
-    for (mask, colour) in [(&recon.truth_mask, [0u8, 255, 0]), (&recon.rectified_mask, [255, 0, 255])] {
+    for (mask, colour) in
+        [(&recon.truth_mask, [0u8, 255, 0]), (&recon.rectified_mask, [255, 0, 255])]
+    {
         for (x, y) in mask.iter().flat_map(uw_eval::image_metrics::boundary) {
             over.put_pixel(x, y, image::Rgb(colour));
         }
@@ -418,7 +461,9 @@ fn networks(rig: &uw_core::Rig, input: &uw_pipeline::StereoInput, truth: &Ground
     image::imageops::replace(&mut ba, &recon.texture, w as i64, 0);
     ba.save(out.join("texture_before_after.png"))?;
     // Restoration scored on the raw left view against the clean render, inside the true mask.
-    let clean = image::open(scene_dir.join("clean_left.png")).with_context(|| format!("reading {}", scene_dir.join("clean_left.png").display()))?.to_rgb8();
+    let clean = image::open(scene_dir.join("clean_left.png"))
+        .with_context(|| format!("reading {}", scene_dir.join("clean_left.png").display()))?
+        .to_rgb8();
     let restored = restorer.restore(&input.left, input.left_mask.as_ref())?;
     let m = input.left_mask.as_ref();
     let (pin, pout) = (psnr_db(&input.left, &clean, m)?, psnr_db(&restored, &clean, m)?);

@@ -17,7 +17,6 @@ pub struct Args {
     pub json: bool,
 }
 
-
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let img = uw_pipeline::load::read_image(&args.image)

@@ -29,9 +29,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "found_via_description": source.describe(),
             "compiled": Backend::Ort.compiled(),
         }),
-        Err(e) => serde_json::json!({ "available": false, "error": e.to_string(), "compiled": Backend::Ort.compiled() }),
+        Err(e) => {
+            serde_json::json!({ "available": false, "error": e.to_string(), "compiled": Backend::Ort.compiled() })
+        }
     };
-    let compiled: Vec<&str> = Backend::ALL.into_iter().filter(|b| b.compiled()).map(Backend::name).collect();
+    let compiled: Vec<&str> =
+        Backend::ALL.into_iter().filter(|b| b.compiled()).map(Backend::name).collect();
     let auto = Backend::Auto.resolve();
     let info = serde_json::json!({
         "name": "uw-recon",
@@ -59,10 +62,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             Err(e) => println!("gpu: none ({e})"),
         }
         match &ort {
-            Ok((path, source)) => println!("onnxruntime: {} (found via {})", path.display(), source.describe()),
+            Ok((path, source)) => {
+                println!("onnxruntime: {} (found via {})", path.display(), source.describe())
+            }
             Err(e) => println!("onnxruntime: not found ({e})"),
         }
-        println!("backends compiled: {}; --backend auto picks {}", compiled.join(", "), auto.name());
+        println!(
+            "backends compiled: {}; --backend auto picks {}",
+            compiled.join(", "),
+            auto.name()
+        );
     }
     Ok(())
 }

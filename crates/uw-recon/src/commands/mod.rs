@@ -1,22 +1,22 @@
 //! One module per subcommand.
 
+pub mod bench;
 pub mod calibrate;
 pub mod demo;
 pub mod detect;
-pub mod bench;
 pub mod info;
-pub mod rig;
 pub mod nets;
-pub mod segment;
-pub mod refraction;
-pub mod synth;
-pub mod sequence;
 pub mod process;
-pub mod serve;
-pub mod view;
-pub mod rectify;
 pub mod reconstruct;
+pub mod rectify;
+pub mod refraction;
+pub mod rig;
+pub mod segment;
+pub mod sequence;
+pub mod serve;
 pub mod suite;
+pub mod synth;
+pub mod view;
 
 /// Parses a `--board COLSxROWS` value (inner corners, at least 2x2) for clap.
 pub fn parse_board(s: &str) -> Result<(usize, usize), String> {

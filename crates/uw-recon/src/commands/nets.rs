@@ -59,7 +59,11 @@ pub fn parse_mask(s: &str) -> Result<MaskArg, String> {
         "truth" => MaskArg::Truth,
         "none" => MaskArg::None,
         p if p.to_ascii_lowercase().ends_with(".png") => MaskArg::Path(PathBuf::from(p)),
-        _ => return Err(format!("`{s}`: use unet, truth, none or a mask PNG path (non-zero = target)")),
+        _ => {
+            return Err(format!(
+                "`{s}`: use unet, truth, none or a mask PNG path (non-zero = target)"
+            ));
+        }
     })
 }
 
@@ -134,22 +138,33 @@ impl StageArgs {
 
     /// `--texture` or its default.
     pub fn texture(&self) -> TextureArg {
-        self.texture.unwrap_or(if RESTORE_SHIPPED || self.restore_model.is_some() { TextureArg::Recovered } else { TextureArg::Raw })
+        self.texture.unwrap_or(if RESTORE_SHIPPED || self.restore_model.is_some() {
+            TextureArg::Recovered
+        } else {
+            TextureArg::Raw
+        })
     }
 
     /// `pipeline` with the U-Net (for `mask == Unet`) and the restorer (for `recovered`), and
     /// `input_masks` off for `none`. Errors (missing weights, bad model, backend) name the flag.
     pub fn configure(&self, mut pipeline: Pipeline, mask: &MaskArg) -> Result<Pipeline> {
-        let backend = uw_pipeline::estimate::cnn::parse_backend(&self.net_backend).map_err(|e| anyhow!("--net-backend: {e}"))?;
+        let backend = uw_pipeline::estimate::cnn::parse_backend(&self.net_backend)
+            .map_err(|e| anyhow!("--net-backend: {e}"))?;
         if self.unet_model.is_some() && *mask != MaskArg::Unet {
             bail!("--unet-model is for --mask unet; drop it or ask for the U-Net's masks");
         }
-        if self.restore_model.is_some() && self.texture() == TextureArg::Raw && self.match_on == MatchOn::Raw {
-            bail!("--restore-model is for --texture recovered or --match-on erased; drop it or ask for one of them");
+        if self.restore_model.is_some()
+            && self.texture() == TextureArg::Raw
+            && self.match_on == MatchOn::Raw
+        {
+            bail!(
+                "--restore-model is for --texture recovered or --match-on erased; drop it or ask for one of them"
+            );
         }
         match mask {
             MaskArg::Unet => {
-                let seg = unet(self.unet_model.as_deref(), backend).map_err(|e| anyhow!("--mask unet: {e}"))?;
+                let seg = unet(self.unet_model.as_deref(), backend)
+                    .map_err(|e| anyhow!("--mask unet: {e}"))?;
                 pipeline = pipeline.with_segmenter(Arc::new(seg));
             }
             MaskArg::None => pipeline.options.input_masks = false,
@@ -161,7 +176,10 @@ impl StageArgs {
             if let Some(r) = &loaded {
                 return Ok(r.clone());
             }
-            let r: Arc<dyn TextureRestorer> = Arc::new(restorer(self.restore_model.as_deref(), backend).map_err(|e| anyhow!("{flag}: {e}"))?);
+            let r: Arc<dyn TextureRestorer> = Arc::new(
+                restorer(self.restore_model.as_deref(), backend)
+                    .map_err(|e| anyhow!("{flag}: {e}"))?,
+            );
             loaded = Some(r.clone());
             Ok(r)
         };
@@ -176,11 +194,17 @@ impl StageArgs {
 }
 
 /// The U-Net from a file or the shipped weights.
-pub fn unet(model: Option<&Path>, backend: uw_gpu::Backend) -> uw_core::error::Result<UnetSegmenter> {
+pub fn unet(
+    model: Option<&Path>,
+    backend: uw_gpu::Backend,
+) -> uw_core::error::Result<UnetSegmenter> {
     UnetSegmenter::new(&ImageModel::from_path(model), backend)
 }
 
 /// The restorer from a file or the shipped weights.
-pub fn restorer(model: Option<&Path>, backend: uw_gpu::Backend) -> uw_core::error::Result<CnnRestorer> {
+pub fn restorer(
+    model: Option<&Path>,
+    backend: uw_gpu::Backend,
+) -> uw_core::error::Result<CnnRestorer> {
     CnnRestorer::new(&ImageModel::from_path(model), backend)
 }

@@ -78,12 +78,19 @@ pub struct Args {
 /// Runs the subcommand.
 pub fn run(a: Args) -> Result<()> {
     if !a.input.exists() {
-        bail!("{}: no such file or folder; give an MCAP recording or a folder of left_NNN.png / right_NNN.png pairs", a.input.display());
+        bail!(
+            "{}: no such file or folder; give an MCAP recording or a folder of left_NNN.png / right_NNN.png pairs",
+            a.input.display()
+        );
     }
     if !(a.tolerance_ms.is_finite() && a.tolerance_ms >= 0.0) {
         bail!("--tolerance-ms must be a number >= 0, got {}", a.tolerance_ms);
     }
-    let rig = a.rig.as_ref().map(|p| uw_core::Rig::load(p).with_context(|| format!("--rig {}", p.display()))).transpose()?;
+    let rig = a
+        .rig
+        .as_ref()
+        .map(|p| uw_core::Rig::load(p).with_context(|| format!("--rig {}", p.display())))
+        .transpose()?;
     let ropts = ReconstructOptions {
         working_depth_m: a.working_depth_m,
         min_depth_m: a.depth_range_m.0,
@@ -92,13 +99,24 @@ pub fn run(a: Args) -> Result<()> {
     };
     let mask = super::nets::StageArgs::mask(&a.stages, true);
     if let super::nets::MaskArg::Path(p) = &mask {
-        bail!("--mask {}: a mask file is for one pair (uw-recon reconstruct); use unet, truth or none", p.display());
+        bail!(
+            "--mask {}: a mask file is for one pair (uw-recon reconstruct); use unet, truth or none",
+            p.display()
+        );
     }
-    let pipeline = a.stages.configure(Pipeline::new(ropts).with_estimator(a.matcher.0.clone()), &mask)?;
+    let pipeline =
+        a.stages.configure(Pipeline::new(ropts).with_estimator(a.matcher.0.clone()), &mask)?;
     let opts = ProcessOptions {
         pipeline,
-        pairing: PairingOptions { tolerance_ns: (a.tolerance_ms * 1e6).round() as u64, ..Default::default() },
-        source: SourceOptions { left_topic: a.left_topic.clone(), right_topic: a.right_topic.clone(), ..Default::default() },
+        pairing: PairingOptions {
+            tolerance_ns: (a.tolerance_ms * 1e6).round() as u64,
+            ..Default::default()
+        },
+        source: SourceOptions {
+            left_topic: a.left_topic.clone(),
+            right_topic: a.right_topic.clone(),
+            ..Default::default()
+        },
         sink: SinkOptions { mesh_step: a.mesh_step.max(1), ..Default::default() },
         rig,
         score: !a.no_score,
@@ -112,24 +130,39 @@ pub fn run(a: Args) -> Result<()> {
     let mut last_line = Instant::now();
     let mut progress = |p: &uw_capture::ProcessProgress, rec: Option<&uw_capture::FrameRecord>| {
         let rate = p.done as f64 / p.elapsed_s.max(1e-9);
-        let err = rec.and_then(|r| r.error.as_deref().map(|e| format!(" (pair {} failed: {e})", r.index))).unwrap_or_default();
+        let err = rec
+            .and_then(|r| r.error.as_deref().map(|e| format!(" (pair {} failed: {e})", r.index)))
+            .unwrap_or_default();
         if tty {
-            eprint!("\r\x1b[2K[{:>5} pairs] {:>2} failed  {rate:.2} pairs/s  {:.1} s{err}", p.done, p.failed, p.elapsed_s);
+            eprint!(
+                "\r\x1b[2K[{:>5} pairs] {:>2} failed  {rate:.2} pairs/s  {:.1} s{err}",
+                p.done, p.failed, p.elapsed_s
+            );
             if !err.is_empty() {
                 eprintln!();
             }
         } else if !err.is_empty() || last_line.elapsed().as_secs_f64() > 5.0 {
-            eprintln!("[{} pairs] {} failed  {rate:.2} pairs/s  {:.1} s{err}", p.done, p.failed, p.elapsed_s);
+            eprintln!(
+                "[{} pairs] {} failed  {rate:.2} pairs/s  {:.1} s{err}",
+                p.done, p.failed, p.elapsed_s
+            );
             last_line = Instant::now();
         }
     };
-    let mut sink = McapSink::create(&a.out, opts.sink).with_context(|| format!("--out {}", a.out.display()))?;
+    let mut sink = McapSink::create(&a.out, opts.sink)
+        .with_context(|| format!("--out {}", a.out.display()))?;
     let summary = if a.input.is_dir() {
         let src = FolderSource::open(&a.input, a.fps)?;
         process(src, |_| None, Some(&mut sink), &opts, &mut progress)
     } else {
         let src = uw_capture::McapSource::open(&a.input, opts.source.clone())?;
-        process(src, |s| s.reader().damage().map(|d| d.to_string()), Some(&mut sink), &opts, &mut progress)
+        process(
+            src,
+            |s| s.reader().damage().map(|d| d.to_string()),
+            Some(&mut sink),
+            &opts,
+            &mut progress,
+        )
     }
     .with_context(|| format!("processing {}", a.input.display()))?;
     sink.finish().with_context(|| format!("--out {}", a.out.display()))?;
@@ -171,7 +204,10 @@ pub fn run(a: Args) -> Result<()> {
         }
     }
     if summary.processed() == 0 && summary.selected > 0 {
-        bail!("no pair could be reconstructed ({} failed); see the failures above", summary.failed());
+        bail!(
+            "no pair could be reconstructed ({} failed); see the failures above",
+            summary.failed()
+        );
     }
     Ok(())
 }

@@ -18,7 +18,10 @@ use std::sync::Arc;
 use std::time::Instant;
 use uw_eval::{GroundTruth, Scores, load_scene_dir, score, score_parts};
 use uw_pipeline::load::{read_grey, read_rgb};
-use uw_pipeline::{DisparityEstimator, Pipeline, ReconstructOptions, Reconstruction, StereoInput, summary_json, write_outputs};
+use uw_pipeline::{
+    DisparityEstimator, Pipeline, ReconstructOptions, Reconstruction, StereoInput, summary_json,
+    write_outputs,
+};
 
 /// Arguments of `uw-recon reconstruct`.
 #[derive(Debug, clap::Args)]
@@ -104,19 +107,37 @@ fn parse_matcher(s: &str) -> Result<MatcherArg, String> {
 
 /// The estimator that `--matcher`, `--model`, `--head`, `--backend` and `--aggregate` name.
 /// The learned options are refused with a classical matcher.
-pub fn estimator_from_args(matcher: &str, model: Option<&Path>, head: Option<&Path>, backend: Option<&str>, aggregate: Option<&str>) -> Result<Arc<dyn DisparityEstimator>> {
-    use uw_pipeline::estimate::cnn::{CnnConfig, CnnEstimator, ModelSource, parse_backend, parse_kind};
+pub fn estimator_from_args(
+    matcher: &str,
+    model: Option<&Path>,
+    head: Option<&Path>,
+    backend: Option<&str>,
+    aggregate: Option<&str>,
+) -> Result<Arc<dyn DisparityEstimator>> {
+    use uw_pipeline::estimate::cnn::{
+        CnnConfig, CnnEstimator, ModelSource, parse_backend, parse_kind,
+    };
     let Ok(kind) = parse_kind(matcher) else {
-        for (flag, given) in [("--model", model.is_some()), ("--head", head.is_some()), ("--backend", backend.is_some()), ("--aggregate", aggregate.is_some())] {
+        for (flag, given) in [
+            ("--model", model.is_some()),
+            ("--head", head.is_some()),
+            ("--backend", backend.is_some()),
+            ("--aggregate", aggregate.is_some()),
+        ] {
             if given {
-                bail!("{flag} is for the learned matchers ({}); --matcher {matcher} takes none", uw_pipeline::estimate::LEARNED.join(", "));
+                bail!(
+                    "{flag} is for the learned matchers ({}); --matcher {matcher} takes none",
+                    uw_pipeline::estimate::LEARNED.join(", ")
+                );
             }
         }
-        return uw_pipeline::estimate::by_name(matcher).map_err(|e| anyhow::anyhow!("--matcher: {e}"));
+        return uw_pipeline::estimate::by_name(matcher)
+            .map_err(|e| anyhow::anyhow!("--matcher: {e}"));
     };
     let mut cfg = CnnConfig::new(kind);
     if let Some(m) = model {
-        cfg.model = ModelSource::Files { features: m.to_path_buf(), head: head.map(Path::to_path_buf) };
+        cfg.model =
+            ModelSource::Files { features: m.to_path_buf(), head: head.map(Path::to_path_buf) };
     }
     if let Some(b) = backend {
         cfg.backend = parse_backend(b).map_err(|e| anyhow::anyhow!("--backend: {e}"))?;
@@ -154,14 +175,21 @@ fn load_rgb(path: &Path, what: &str) -> Result<image::RgbImage> {
     if !path.is_file() {
         bail!("{what} {}: file not found; give an existing PNG image", path.display());
     }
-    read_rgb(path).with_context(|| format!("{what} {}: cannot read the image (is it a PNG file?)", path.display()))
+    read_rgb(path).with_context(|| {
+        format!("{what} {}: cannot read the image (is it a PNG file?)", path.display())
+    })
 }
 
 fn load_mask(path: &Path, what: &str) -> Result<image::GrayImage> {
     if !path.is_file() {
-        bail!("{what} {}: file not found; give an existing PNG mask (non-zero = target)", path.display());
+        bail!(
+            "{what} {}: file not found; give an existing PNG mask (non-zero = target)",
+            path.display()
+        );
     }
-    read_grey(path).with_context(|| format!("{what} {}: cannot read the mask (is it a PNG file?)", path.display()))
+    read_grey(path).with_context(|| {
+        format!("{what} {}: cannot read the mask (is it a PNG file?)", path.display())
+    })
 }
 
 /// Progress on stderr: one line per stage with its time.
@@ -200,16 +228,26 @@ pub fn run(args: Args) -> Result<()> {
     let t0 = Instant::now();
     let (rig, mut input, truth, names) = match &args.scene_dir {
         Some(dir) => {
-            let (rig, input, truth) = load_scene_dir(dir).with_context(|| format!("--scene-dir {}", dir.display()))?;
+            let (rig, input, truth) =
+                load_scene_dir(dir).with_context(|| format!("--scene-dir {}", dir.display()))?;
             (rig, input, Some(truth), ["left.png".to_string(), "right.png".to_string()])
         }
         None => {
             let rig_path = args.rig.as_ref().expect("clap requires --rig");
-            let rig = uw_core::Rig::load(rig_path).with_context(|| format!("--rig {}", rig_path.display()))?;
-            let (lp, rp) = (args.left.as_ref().expect("clap requires --left"), args.right.as_ref().expect("clap requires --right"));
+            let rig = uw_core::Rig::load(rig_path)
+                .with_context(|| format!("--rig {}", rig_path.display()))?;
+            let (lp, rp) = (
+                args.left.as_ref().expect("clap requires --left"),
+                args.right.as_ref().expect("clap requires --right"),
+            );
             let left = load_rgb(lp, "--left")?;
             let right = load_rgb(rp, "--right")?;
-            (rig, StereoInput { left, right, left_mask: None, right_mask: None }, None, [lp.display().to_string(), rp.display().to_string()])
+            (
+                rig,
+                StereoInput { left, right, left_mask: None, right_mask: None },
+                None,
+                [lp.display().to_string(), rp.display().to_string()],
+            )
         }
     };
     if let Some(p) = &args.mask_left {
@@ -257,14 +295,21 @@ pub fn run(args: Args) -> Result<()> {
     }
     let truth_mask = input.left_mask.clone();
     // Masks named on the command line are meant to be used: they make `truth` the default.
-    let mask = if args.stages.mask.is_none() && args.mask_left.is_some() { super::nets::MaskArg::Truth } else { args.stages.mask(truth_mask.is_some()) };
+    let mask = if args.stages.mask.is_none() && args.mask_left.is_some() {
+        super::nets::MaskArg::Truth
+    } else {
+        args.stages.mask(truth_mask.is_some())
+    };
     match &mask {
         super::nets::MaskArg::Truth if truth_mask.is_none() => {
-            bail!("--mask truth: no masks came with the input; give --mask-left (and --mask-right) or --scene-dir, or use --mask unet|none")
+            bail!(
+                "--mask truth: no masks came with the input; give --mask-left (and --mask-right) or --scene-dir, or use --mask unet|none"
+            )
         }
         super::nets::MaskArg::Path(p) => {
             let m = load_mask(p, "--mask")?;
-            uw_eval::image_metrics::check_binary_mask(&m, p, (w, h)).map_err(|e| anyhow::anyhow!("--mask: {e}"))?;
+            uw_eval::image_metrics::check_binary_mask(&m, p, (w, h))
+                .map_err(|e| anyhow::anyhow!("--mask: {e}"))?;
             input.left_mask = Some(m);
             input.right_mask = None;
         }
@@ -273,8 +318,17 @@ pub fn run(args: Args) -> Result<()> {
     let pipeline = args.stages.configure(Pipeline::new(opts.clone()).with_estimator(est), &mask)?;
     let total = pipeline.planned_stages(false).len();
     let mut progress = Progress { start: t0, step: 0, total, open: false };
-    eprintln!("reconstructing {}x{} with {} (depths {}-{} m)", w, h, pipeline.estimator.name(), opts.min_depth_m, opts.max_depth_m);
-    let recon = pipeline.reconstruct_with_truth(&rig, &input, truth_mask.as_ref(), &mut |s, f| progress.report(s, f));
+    eprintln!(
+        "reconstructing {}x{} with {} (depths {}-{} m)",
+        w,
+        h,
+        pipeline.estimator.name(),
+        opts.min_depth_m,
+        opts.max_depth_m
+    );
+    let recon = pipeline.reconstruct_with_truth(&rig, &input, truth_mask.as_ref(), &mut |s, f| {
+        progress.report(s, f)
+    });
     if progress.open {
         eprintln!(" failed");
     }
@@ -293,7 +347,9 @@ pub fn run(args: Args) -> Result<()> {
     let mut summary = summary_json(&recon);
     summary["input"] = match &args.scene_dir {
         Some(d) => json!({ "scene_dir": d }),
-        None => json!({ "rig": args.rig, "left": args.left, "right": args.right, "mask_left": args.mask_left, "mask_right": args.mask_right }),
+        None => {
+            json!({ "rig": args.rig, "left": args.left, "right": args.right, "mask_left": args.mask_left, "mask_right": args.mask_right })
+        }
     };
     summary["depth_range_m"] = json!([opts.min_depth_m, opts.max_depth_m]);
     summary["score_seconds"] = json!(score_seconds);
@@ -303,13 +359,26 @@ pub fn run(args: Args) -> Result<()> {
 }
 
 fn estimator(args: &Args) -> Result<Arc<dyn DisparityEstimator>> {
-    estimator_from_args(&args.matcher, args.model.as_deref(), args.head.as_deref(), args.backend.as_deref(), args.aggregate.as_deref())
+    estimator_from_args(
+        &args.matcher,
+        args.model.as_deref(),
+        args.head.as_deref(),
+        args.backend.as_deref(),
+        args.aggregate.as_deref(),
+    )
 }
 
 /// Adds the scores to `summary` (the documented keys, `null` where unknown), writes the outputs
 /// and `summary.json` into `--out`, and prints the summary.
-fn finish(args: &Args, recon: &Reconstruction, scores: Option<&Scores>, mut summary: serde_json::Value, t0: Instant) -> Result<()> {
-    let metric = |v: Option<f64>| v.filter(|x| x.is_finite()).map_or(serde_json::Value::Null, |x| json!(x));
+fn finish(
+    args: &Args,
+    recon: &Reconstruction,
+    scores: Option<&Scores>,
+    mut summary: serde_json::Value,
+    t0: Instant,
+) -> Result<()> {
+    let metric =
+        |v: Option<f64>| v.filter(|x| x.is_finite()).map_or(serde_json::Value::Null, |x| json!(x));
     let s = scores;
     for (k, v) in [
         ("bad_0_5_percent", s.map(|s| s.bad_0_5_percent)),
@@ -330,19 +399,27 @@ fn finish(args: &Args, recon: &Reconstruction, scores: Option<&Scores>, mut summ
     summary["out"] = json!(args.out);
     eprint!("writing outputs ...");
     let t_write = Instant::now();
-    let files = write_outputs(recon, &args.out, None).with_context(|| format!("--out {}", args.out.display()))?;
+    let files = write_outputs(recon, &args.out, None)
+        .with_context(|| format!("--out {}", args.out.display()))?;
     let write_seconds = t_write.elapsed().as_secs_f64();
     summary["write_seconds"] = json!(write_seconds);
     summary["stage_seconds"]["write"] = json!(write_seconds);
     summary["files"] = json!(files);
     summary["total_seconds"] = json!(t0.elapsed().as_secs_f64());
     let p = args.out.join("summary.json");
-    std::fs::write(&p, serde_json::to_string_pretty(&summary)? + "\n").with_context(|| format!("cannot write {}", p.display()))?;
+    std::fs::write(&p, serde_json::to_string_pretty(&summary)? + "\n")
+        .with_context(|| format!("cannot write {}", p.display()))?;
     eprintln!(" done ({:.2} s elapsed)", t0.elapsed().as_secs_f64());
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
-        println!("{} points, {} triangles in {:.2} s -> {}", recon.cloud.len(), recon.mesh.as_ref().map_or(0, |m| m.triangles.len()), recon.seconds, args.out.display());
+        println!(
+            "{} points, {} triangles in {:.2} s -> {}",
+            recon.cloud.len(),
+            recon.mesh.as_ref().map_or(0, |m| m.triangles.len()),
+            recon.seconds,
+            args.out.display()
+        );
         if let Some(s) = scores {
             println!(
                 "bad-2 {:.2} %  bad-1 {:.2} %  EPE {:.3} px  density {:.1} %  RMSE {}",
@@ -372,29 +449,62 @@ fn run_middlebury(args: &Args, dir: &Path, est: Arc<dyn DisparityEstimator>) -> 
     };
     // Keep d + doffs >= 1 px so the far end is a finite depth.
     let d_lo = d_lo.max(1.0 - c.doffs);
-    let (min_depth_m, max_depth_m) = args.depth_range_m.unwrap_or((c.depth_from_disparity_m(d_hi), c.depth_from_disparity_m(d_lo)));
-    let opts = ReconstructOptions { min_depth_m, max_depth_m, mesh: true, poisson: args.poisson, ..Default::default() };
+    let (min_depth_m, max_depth_m) = args
+        .depth_range_m
+        .unwrap_or((c.depth_from_disparity_m(d_hi), c.depth_from_disparity_m(d_lo)));
+    let opts = ReconstructOptions {
+        min_depth_m,
+        max_depth_m,
+        mesh: true,
+        poisson: args.poisson,
+        ..Default::default()
+    };
     let mask = args.stages.mask(false);
     if matches!(mask, super::nets::MaskArg::Path(_) | super::nets::MaskArg::Truth) {
-        bail!("--mask {}: a Middlebury folder has no target masks and its images are already rectified; use --mask unet or none", mask.name());
+        bail!(
+            "--mask {}: a Middlebury folder has no target masks and its images are already rectified; use --mask unet or none",
+            mask.name()
+        );
     }
     let pipeline = args.stages.configure(Pipeline::new(opts).with_estimator(est), &mask)?;
     let (w, h) = pair.left.dimensions();
-    eprintln!("reconstructing Middlebury {} ({w}x{h}) with {} (depths {min_depth_m:.3}-{max_depth_m:.3} m)", dir.display(), pipeline.estimator.name());
+    eprintln!(
+        "reconstructing Middlebury {} ({w}x{h}) with {} (depths {min_depth_m:.3}-{max_depth_m:.3} m)",
+        dir.display(),
+        pipeline.estimator.name()
+    );
     let total = pipeline.planned_stages(true).len();
     let mut progress = Progress { start: t0, step: 0, total, open: false };
-    let input = RectifiedInput { left: pair.left.clone(), right: pair.right.clone(), left_mask: None, right_mask: None };
-    let recon = pipeline.reconstruct_rectified(&pair.rectification, &input, &mut |s, f| progress.report(s, f));
+    let input = RectifiedInput {
+        left: pair.left.clone(),
+        right: pair.right.clone(),
+        left_mask: None,
+        right_mask: None,
+    };
+    let recon = pipeline
+        .reconstruct_rectified(&pair.rectification, &input, &mut |s, f| progress.report(s, f));
     if progress.open {
         eprintln!(" failed");
     }
     let recon = recon.with_context(|| format!("--middlebury {}", dir.display()))?;
     // Middlebury scores non-occluded pixels: 255 in mask0nocc.png.
-    let nocc = pair.mask.as_ref().map(|m| image::GrayImage::from_fn(m.width(), m.height(), |x, y| image::Luma([if m.get_pixel(x, y).0[0] == 255 { 255 } else { 0 }])));
+    let nocc = pair.mask.as_ref().map(|m| {
+        image::GrayImage::from_fn(m.width(), m.height(), |x, y| {
+            image::Luma([if m.get_pixel(x, y).0[0] == 255 { 255 } else { 0 }])
+        })
+    });
     let truth = GroundTruth { disparity: pair.disparity.clone(), mesh: None, depth_m: None };
-    let s = score_parts(&recon.disparity.disparity, nocc.as_ref(), &recon.cloud.positions, None, recon.seconds, &truth)?;
+    let s = score_parts(
+        &recon.disparity.disparity,
+        nocc.as_ref(),
+        &recon.cloud.positions,
+        None,
+        recon.seconds,
+        &truth,
+    )?;
     let mut summary = summary_json(&recon);
-    summary["evaluation_mask"] = json!(if nocc.is_some() { "mask0nocc.png == 255" } else { "all pixels with finite truth" });
+    summary["evaluation_mask"] =
+        json!(if nocc.is_some() { "mask0nocc.png == 255" } else { "all pixels with finite truth" });
     summary["input"] = json!({ "middlebury": dir });
     summary["mask"] = json!(mask.name());
     summary["texture"] = json!(args.stages.texture().name());

@@ -35,7 +35,8 @@ pub struct Args {
 }
 
 fn load(path: &Path) -> Result<DynamicImage> {
-    uw_pipeline::load::read_image(path).with_context(|| format!("{}: cannot read the image (is it a PNG file?)", path.display()))
+    uw_pipeline::load::read_image(path)
+        .with_context(|| format!("{}: cannot read the image (is it a PNG file?)", path.display()))
 }
 
 fn write<P>(img: &ImageBuffer<P, Vec<P::Subpixel>>, path: &Path) -> Result<()>
@@ -73,8 +74,13 @@ pub fn run(args: Args) -> Result<()> {
         // A rig known only physically (e.g. a built-in one): simulate its calibration at the
         // working depth, which is what a checkerboard calibration there would give.
         Some(d) if rig.calibrations.is_empty() && rig.physical.is_some() => {
-            let opts = uw_core::analysis::AnalysisOptions { calib_depth_m: d, range_m: (d, d), ..Default::default() };
-            fitted = uw_core::analysis::analyze(rig.physical.as_ref().expect("checked"), &opts)?.calibration;
+            let opts = uw_core::analysis::AnalysisOptions {
+                calib_depth_m: d,
+                range_m: (d, d),
+                ..Default::default()
+            };
+            fitted = uw_core::analysis::analyze(rig.physical.as_ref().expect("checked"), &opts)?
+                .calibration;
             &fitted
         }
         Some(d) => {
@@ -88,14 +94,24 @@ pub fn run(args: Args) -> Result<()> {
             args.rig
         ),
         None => {
-            let depths: Vec<String> =
-                rig.calibrations.iter().map(|c| c.depth_m.map_or("in air".into(), |d| format!("{d} m"))).collect();
-            bail!("{}: the rig has {} calibrations ({}); pass --depth-m to choose one", args.rig, depths.len(), depths.join(", "))
+            let depths: Vec<String> = rig
+                .calibrations
+                .iter()
+                .map(|c| c.depth_m.map_or("in air".into(), |d| format!("{d} m")))
+                .collect();
+            bail!(
+                "{}: the rig has {} calibrations ({}); pass --depth-m to choose one",
+                args.rig,
+                depths.len(),
+                depths.join(", ")
+            )
         }
     };
-    let rectifier = StereoRectifier::new(calib, &RectifyOptions { alpha: args.alpha, ..Default::default() })?;
+    let rectifier =
+        StereoRectifier::new(calib, &RectifyOptions { alpha: args.alpha, ..Default::default() })?;
     let (l, r) = (load(&args.left)?, load(&args.right)?);
-    std::fs::create_dir_all(&args.out).with_context(|| format!("{}: cannot create the output directory", args.out.display()))?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("{}: cannot create the output directory", args.out.display()))?;
     let (out_l, out_r) = (args.out.join("left_rect.png"), args.out.join("right_rect.png"));
     let unsupported = |p: &Path, img: &DynamicImage| {
         anyhow::anyhow!(
@@ -105,11 +121,25 @@ pub fn run(args: Args) -> Result<()> {
         )
     };
     match (&l, &r) {
-        (DynamicImage::ImageLuma8(a), DynamicImage::ImageLuma8(b)) => rectify_as(&rectifier, a, b, &args, &out_l, &out_r)?,
-        (DynamicImage::ImageLuma16(a), DynamicImage::ImageLuma16(b)) => rectify_as(&rectifier, a, b, &args, &out_l, &out_r)?,
-        (DynamicImage::ImageRgb8(a), DynamicImage::ImageRgb8(b)) => rectify_as(&rectifier, a, b, &args, &out_l, &out_r)?,
-        (DynamicImage::ImageLuma8(_) | DynamicImage::ImageLuma16(_) | DynamicImage::ImageRgb8(_), _) => {
-            if matches!(r, DynamicImage::ImageLuma8(_) | DynamicImage::ImageLuma16(_) | DynamicImage::ImageRgb8(_)) {
+        (DynamicImage::ImageLuma8(a), DynamicImage::ImageLuma8(b)) => {
+            rectify_as(&rectifier, a, b, &args, &out_l, &out_r)?
+        }
+        (DynamicImage::ImageLuma16(a), DynamicImage::ImageLuma16(b)) => {
+            rectify_as(&rectifier, a, b, &args, &out_l, &out_r)?
+        }
+        (DynamicImage::ImageRgb8(a), DynamicImage::ImageRgb8(b)) => {
+            rectify_as(&rectifier, a, b, &args, &out_l, &out_r)?
+        }
+        (
+            DynamicImage::ImageLuma8(_) | DynamicImage::ImageLuma16(_) | DynamicImage::ImageRgb8(_),
+            _,
+        ) => {
+            if matches!(
+                r,
+                DynamicImage::ImageLuma8(_)
+                    | DynamicImage::ImageLuma16(_)
+                    | DynamicImage::ImageRgb8(_)
+            ) {
                 bail!(
                     "{} is {:?} but {} is {:?}; both images of a pair must have the same format",
                     args.left.display(),

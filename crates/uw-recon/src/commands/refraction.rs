@@ -5,11 +5,13 @@
 //!   calibration depth that minimises the worst depth error over that range.
 //! - `sweep-air-gap`: the same worst errors as a function of the lens-to-glass distance.
 
+use crate::plot::{LinePlot, SeriesStyle};
 use anyhow::{Context, Result, bail};
 use std::io::Write;
 use std::path::PathBuf;
-use uw_core::analysis::{AnalysisOptions, CentreModel, DepthAnalysis, air_gap_sweep, analyze, recommend_calib_depth};
-use crate::plot::{LinePlot, SeriesStyle};
+use uw_core::analysis::{
+    AnalysisOptions, CentreModel, DepthAnalysis, air_gap_sweep, analyze, recommend_calib_depth,
+};
 use uw_core::presets::rig_from_name_or_path;
 use uw_core::rig::{PhysicalRig, Rig};
 
@@ -85,7 +87,9 @@ pub fn run(args: Args) -> Result<()> {
 }
 
 fn parse_range(s: &str) -> Result<(f64, f64)> {
-    let (a, b) = s.split_once(':').with_context(|| format!("--range-m {s:?}: expected MIN:MAX, e.g. 0.3:1.3"))?;
+    let (a, b) = s
+        .split_once(':')
+        .with_context(|| format!("--range-m {s:?}: expected MIN:MAX, e.g. 0.3:1.3"))?;
     let lo: f64 = a.trim().parse().with_context(|| format!("--range-m: {a:?} is not a number"))?;
     let hi: f64 = b.trim().parse().with_context(|| format!("--range-m: {b:?} is not a number"))?;
     if !(lo > 0.0 && hi >= lo) {
@@ -95,9 +99,13 @@ fn parse_range(s: &str) -> Result<(f64, f64)> {
 }
 
 fn load(c: &Common) -> Result<(Rig, PhysicalRig, AnalysisOptions)> {
-    let rig = rig_from_name_or_path(&c.housing).with_context(|| format!("--housing {}", c.housing))?;
+    let rig =
+        rig_from_name_or_path(&c.housing).with_context(|| format!("--housing {}", c.housing))?;
     let phys = rig.physical.with_context(|| {
-        format!("--housing {}: the rig has no `physical` section (the exact model the analysis needs)", c.housing)
+        format!(
+            "--housing {}: the rig has no `physical` section (the exact model the analysis needs)",
+            c.housing
+        )
     })?;
     let opts = AnalysisOptions {
         calib_depth_m: c.calib_depth_m,
@@ -165,11 +173,18 @@ fn run_analyze(args: AnalyzeArgs) -> Result<()> {
         );
     }
     println!("{:>8} | {:>11} {:>9} | {:>11} {:>9}", "", "free centre", "", "fixed", "centre");
-    println!("{:>8} | {:>11} {:>9} | {:>11} {:>9}", "depth m", "depth err %", "reproj px", "depth err %", "reproj px");
+    println!(
+        "{:>8} | {:>11} {:>9} | {:>11} {:>9}",
+        "depth m", "depth err %", "reproj px", "depth err %", "reproj px"
+    );
     for (a, b) in free.rows.iter().zip(&fixed.rows) {
         println!(
             "{:>8.3} | {:>11.4} {:>9.3} | {:>11.4} {:>9.3}",
-            a.depth_m, a.depth_error_percent, a.reprojection_px, b.depth_error_percent, b.reprojection_px
+            a.depth_m,
+            a.depth_error_percent,
+            a.reprojection_px,
+            b.depth_error_percent,
+            b.reprojection_px
         );
     }
     println!(
@@ -183,7 +198,10 @@ fn run_analyze(args: AnalyzeArgs) -> Result<()> {
         opts.range_m.0, opts.range_m.1, rec.calib_depth_m, rec.max_depth_error_percent
     );
     if let Some(dir) = &args.out {
-        println!("wrote error_vs_depth.csv, error_vs_depth.png, calibrated_rig.json to {}", dir.display());
+        println!(
+            "wrote error_vs_depth.csv, error_vs_depth.png, calibrated_rig.json to {}",
+            dir.display()
+        );
     }
     Ok(())
 }
@@ -246,7 +264,9 @@ impl Figure {
 
 fn plot(free: &DepthAnalysis, fixed: &DepthAnalysis, name: &str) -> Figure {
     let xs: Vec<f64> = free.rows.iter().map(|r| r.depth_m).collect();
-    let col = |a: &DepthAnalysis, f: fn(&uw_core::analysis::DepthRow) -> f64| a.rows.iter().map(f).collect::<Vec<_>>();
+    let col = |a: &DepthAnalysis, f: fn(&uw_core::analysis::DepthRow) -> f64| {
+        a.rows.iter().map(f).collect::<Vec<_>>()
+    };
     let panel = |title: String, y: &str, f: fn(&uw_core::analysis::DepthRow) -> f64| {
         LinePlot::new(title)
             .size(800, 400)
@@ -316,7 +336,10 @@ fn run_sweep(args: SweepArgs) -> Result<()> {
         "rig {:?} with the air gap varied: calibrated at {} m, worst errors over {}..{} m",
         rig.name, opts.calib_depth_m, opts.range_m.0, opts.range_m.1
     );
-    println!("{:>7} | {:>11} {:>9} {:>10} | {:>11} {:>9}", "", "free centre", "", "", "fixed", "centre");
+    println!(
+        "{:>7} | {:>11} {:>9} {:>10} | {:>11} {:>9}",
+        "", "free centre", "", "", "fixed", "centre"
+    );
     println!(
         "{:>7} | {:>11} {:>9} {:>10} | {:>11} {:>9}",
         "gap mm", "depth err %", "reproj px", "centre mm", "depth err %", "reproj px"

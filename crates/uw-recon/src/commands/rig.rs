@@ -72,7 +72,11 @@ fn import_opencv(a: ImportArgs) -> anyhow::Result<()> {
         "mm" => 0.001,
         u => bail!("--t-unit `{u}`: expected m, cm or mm"),
     };
-    let opts = OpenCvImportOptions { translation_unit_m: unit, image_size: a.image_size, depth_m: a.depth_m };
+    let opts = OpenCvImportOptions {
+        translation_unit_m: unit,
+        image_size: a.image_size,
+        depth_m: a.depth_m,
+    };
     let cal = load_opencv_stereo(&a.file, &opts)?;
     let mut rig = if a.append && a.out.exists() {
         Rig::load(&a.out).with_context(|| format!("cannot append to {}", a.out.display()))?

@@ -90,14 +90,21 @@ fn read_rgb(p: &Path, what: &str) -> Result<image::RgbImage> {
     if !p.is_file() {
         bail!("{what} {}: file not found; give an existing PNG image", p.display());
     }
-    uw_pipeline::load::read_rgb(p).with_context(|| format!("{what} {}: cannot read the image (is it a PNG file?)", p.display()))
+    uw_pipeline::load::read_rgb(p).with_context(|| {
+        format!("{what} {}: cannot read the image (is it a PNG file?)", p.display())
+    })
 }
 
 fn read_mask(p: &Path, what: &str, size: (u32, u32)) -> Result<image::GrayImage> {
     if !p.is_file() {
-        bail!("{what} {}: file not found; give an existing PNG mask (0 = background, 255 = target)", p.display());
+        bail!(
+            "{what} {}: file not found; give an existing PNG mask (0 = background, 255 = target)",
+            p.display()
+        );
     }
-    let m = uw_pipeline::load::read_grey(p).with_context(|| format!("{what} {}: cannot read the mask (is it a PNG file?)", p.display()))?;
+    let m = uw_pipeline::load::read_grey(p).with_context(|| {
+        format!("{what} {}: cannot read the mask (is it a PNG file?)", p.display())
+    })?;
     check_binary_mask(&m, p, size).with_context(|| what.to_string())?;
     Ok(m)
 }
@@ -107,7 +114,8 @@ fn write_png(img: &impl PngWrite, p: &Path, what: &str) -> Result<()> {
         bail!("{what} {}: only PNG is written; give a path ending in .png", p.display());
     }
     if let Some(d) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(d).with_context(|| format!("{what}: cannot create {}", d.display()))?;
+        std::fs::create_dir_all(d)
+            .with_context(|| format!("{what}: cannot create {}", d.display()))?;
     }
     img.write(p).with_context(|| format!("{what} {}: cannot write the PNG", p.display()))
 }
@@ -131,14 +139,19 @@ fn input_path(input: &Option<PathBuf>, scene_dir: &Option<PathBuf>) -> Result<Pa
     match (input, scene_dir) {
         (Some(p), _) => Ok(p.clone()),
         (None, Some(d)) => Ok(d.join("left.png")),
-        (None, None) => bail!("give the input image (IN.png) or --scene-dir DIR (a `uw-recon synth scene` folder)"),
+        (None, None) => bail!(
+            "give the input image (IN.png) or --scene-dir DIR (a `uw-recon synth scene` folder)"
+        ),
     }
 }
 
 fn scene_file(dir: &Path, name: &str) -> Result<PathBuf> {
     let p = dir.join(name);
     if !p.is_file() {
-        bail!("--scene-dir {}: {name} is missing; give a folder written by `uw-recon synth scene --out DIR`", dir.display());
+        bail!(
+            "--scene-dir {}: {name} is missing; give a folder written by `uw-recon synth scene --out DIR`",
+            dir.display()
+        );
     }
     Ok(p)
 }
@@ -160,13 +173,16 @@ pub fn run_segment(a: SegmentArgs) -> Result<()> {
     let left = read_rgb(&in_path, "input")?;
     let right = a.right.as_ref().map(|p| read_rgb(p, "--right")).transpose()?;
     let truth = match &a.scene_dir {
-        Some(d) => Some(read_mask(&scene_file(d, TARGET_MASK)?, "--scene-dir mask", left.dimensions())?),
+        Some(d) => {
+            Some(read_mask(&scene_file(d, TARGET_MASK)?, "--scene-dir mask", left.dimensions())?)
+        }
         None => None,
     };
     let load = t.elapsed().as_secs_f64();
     let t = Instant::now();
     let mask = seg.mask(&left).with_context(|| format!("segmenting {}", in_path.display()))?;
-    let mask_right = right.as_ref().map(|r| seg.mask(r)).transpose().context("segmenting --right")?;
+    let mask_right =
+        right.as_ref().map(|r| seg.mask(r)).transpose().context("segmenting --right")?;
     let seconds = t.elapsed().as_secs_f64();
     let t = Instant::now();
     write_png(&mask, &a.out, "--out")?;
@@ -174,7 +190,9 @@ pub fn run_segment(a: SegmentArgs) -> Result<()> {
         write_png(m, p, "--out-right")?;
     }
     let write = t.elapsed().as_secs_f64();
-    let fraction = |m: &image::GrayImage| m.as_raw().iter().filter(|&&v| v != 0).count() as f64 / m.as_raw().len() as f64;
+    let fraction = |m: &image::GrayImage| {
+        m.as_raw().iter().filter(|&&v| v != 0).count() as f64 / m.as_raw().len() as f64
+    };
     let (iou, bf) = match &truth {
         Some(t) => (Some(mask_iou(&mask, t)?), Some(boundary_f_score(&mask, t, 2)?)),
         None => (None, None),
@@ -191,12 +209,20 @@ pub fn run_segment(a: SegmentArgs) -> Result<()> {
     s["scene_dir"] = json!(a.scene_dir);
     s["mask_iou"] = json!(iou);
     s["boundary_f_score"] = json!(bf);
-    s["stage_seconds"] = json!({ "setup": setup, "load": load, "segment": seconds, "write": write });
+    s["stage_seconds"] =
+        json!({ "setup": setup, "load": load, "segment": seconds, "write": write });
     s["seconds"] = json!(t0.elapsed().as_secs_f64());
     if a.json {
         println!("{}", serde_json::to_string_pretty(&s)?);
     } else {
-        println!("{} -> {} ({:.1} % target, {:.2} s on {})", in_path.display(), a.out.display(), 100.0 * fraction(&mask), seconds, seg.net().backend());
+        println!(
+            "{} -> {} ({:.1} % target, {:.2} s on {})",
+            in_path.display(),
+            a.out.display(),
+            100.0 * fraction(&mask),
+            seconds,
+            seg.net().backend()
+        );
         if let (Some(i), Some(b)) = (iou, bf) {
             println!("mask IoU {i:.4}  boundary F (2 px) {b:.4}");
         }
@@ -237,7 +263,9 @@ pub fn run_restore(a: RestoreArgs) -> Result<()> {
     }
     let load = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let out = r.restore(&img, mask.as_ref()).with_context(|| format!("restoring {}", in_path.display()))?;
+    let out = r
+        .restore(&img, mask.as_ref())
+        .with_context(|| format!("restoring {}", in_path.display()))?;
     let seconds = t.elapsed().as_secs_f64();
     let t = Instant::now();
     write_png(&out, &a.out, "--out")?;
@@ -265,7 +293,13 @@ pub fn run_restore(a: RestoreArgs) -> Result<()> {
     if a.json {
         println!("{}", serde_json::to_string_pretty(&s)?);
     } else {
-        println!("{} -> {} ({:.2} s on {})", in_path.display(), a.out.display(), seconds, r.net().backend());
+        println!(
+            "{} -> {} ({:.2} s on {})",
+            in_path.display(),
+            a.out.display(),
+            seconds,
+            r.net().backend()
+        );
         if let Some([pi, po, si, so]) = scores {
             println!("inside the mask: PSNR {pi:.2} -> {po:.2} dB  SSIM {si:.4} -> {so:.4}");
         }

@@ -87,7 +87,10 @@ pub struct Args {
 /// Runs the subcommand.
 pub fn run(a: Args) -> Result<()> {
     if !a.listen.ip().is_loopback() && a.token.is_none() {
-        bail!("--listen {} is not a loopback address: give --token TOKEN (clients send `Authorization: Bearer TOKEN`)", a.listen);
+        bail!(
+            "--listen {} is not a loopback address: give --token TOKEN (clients send `Authorization: Bearer TOKEN`)",
+            a.listen
+        );
     }
     if a.token.as_deref().is_some_and(|t| t.len() < 8 || !t.bytes().all(|b| b.is_ascii_graphic())) {
         bail!("--token must be at least 8 visible ASCII characters");
@@ -101,15 +104,25 @@ pub fn run(a: Args) -> Result<()> {
     let rig = match (&a.rig, &a.replay) {
         (Some(p), _) => uw_core::Rig::load(p).with_context(|| format!("--rig {}", p.display()))?,
         (None, Some(r)) => rig_of_recording(r)?,
-        (None, None) => bail!("give --rig RIG.json (the calibration of the cameras whose pairs will arrive)"),
+        (None, None) => {
+            bail!("give --rig RIG.json (the calibration of the cameras whose pairs will arrive)")
+        }
     };
-    let ropts = ReconstructOptions { min_depth_m: a.depth_range_m.0, max_depth_m: a.depth_range_m.1, ..Default::default() };
+    let ropts = ReconstructOptions {
+        min_depth_m: a.depth_range_m.0,
+        max_depth_m: a.depth_range_m.1,
+        ..Default::default()
+    };
     ropts.validate()?;
     let mask = super::nets::StageArgs::mask(&a.stages, true);
     if let super::nets::MaskArg::Path(p) = &mask {
-        bail!("--mask {}: a mask file is for one pair (uw-recon reconstruct); use unet, truth or none", p.display());
+        bail!(
+            "--mask {}: a mask file is for one pair (uw-recon reconstruct); use unet, truth or none",
+            p.display()
+        );
     }
-    let pipeline = a.stages.configure(Pipeline::new(ropts).with_estimator(a.matcher.0.clone()), &mask)?;
+    let pipeline =
+        a.stages.configure(Pipeline::new(ropts).with_estimator(a.matcher.0.clone()), &mask)?;
     let cfg = crate::server::Config {
         listen: a.listen,
         token: a.token,
@@ -133,11 +146,15 @@ pub fn run(a: Args) -> Result<()> {
 
 /// The rig attached to (or calibrated in) a recording.
 fn rig_of_recording(path: &std::path::Path) -> Result<uw_core::Rig> {
-    let src = uw_capture::McapSource::open(path, Default::default()).with_context(|| format!("--replay {}", path.display()))?;
+    let src = uw_capture::McapSource::open(path, Default::default())
+        .with_context(|| format!("--replay {}", path.display()))?;
     for e in src.take(64) {
         if let uw_capture::SourceEvent::Rig(r) = e {
             return Ok(*r);
         }
     }
-    bail!("--replay {}: the recording has no rig.json attachment or calibration messages at its start; give --rig", path.display())
+    bail!(
+        "--replay {}: the recording has no rig.json attachment or calibration messages at its start; give --rig",
+        path.display()
+    )
 }

@@ -46,13 +46,15 @@ mod report;
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 use uw_core::Rig;
 use uw_eval::{GroundTruth, Scores, load_scene_dir, score};
 use uw_pipeline::{Pipeline, ReconstructOptions, StereoInput, TextureRestorer};
-use uw_sim::scene::{BubblePreset, PatternKind, SceneKind, SceneSpec, parse_size, render_scene, write_scene};
+use uw_sim::scene::{
+    BubblePreset, PatternKind, SceneKind, SceneSpec, parse_size, render_scene, write_scene,
+};
 
 /// Arguments of `uw-recon suite`.
 #[derive(Debug, clap::Args)]
@@ -104,7 +106,8 @@ pub struct Args {
 fn parse_depth_range(s: &str) -> Result<(f64, f64), String> {
     let bad = || format!("`{s}`: expected MIN:MAX in metres with 0 < MIN < MAX, e.g. 0.25:1.0");
     let (a, b) = s.split_once(':').ok_or_else(bad)?;
-    let (a, b): (f64, f64) = (a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?);
+    let (a, b): (f64, f64) =
+        (a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?);
     if a.is_finite() && b.is_finite() && a > 0.0 && b > a { Ok((a, b)) } else { Err(bad()) }
 }
 
@@ -115,7 +118,12 @@ const BASE_DEPTHS_DM: [u32; 5] = [4, 5, 6, 7, 8];
 /// Depths of the bubble matrix, decimetres.
 const BUBBLE_DEPTHS_DM: [u32; 3] = [5, 6, 7];
 /// The bubble conditions of the paper besides "none".
-const BUBBLES: [BubblePreset; 4] = [BubblePreset::LittleNear, BubblePreset::LittleFar, BubblePreset::MuchNear, BubblePreset::MuchFar];
+const BUBBLES: [BubblePreset; 4] = [
+    BubblePreset::LittleNear,
+    BubblePreset::LittleFar,
+    BubblePreset::MuchNear,
+    BubblePreset::MuchFar,
+];
 /// First evaluation seed; see the module docs.
 pub const EVAL_SEED_BASE: u64 = 10_000;
 
@@ -166,7 +174,11 @@ pub fn canonical_matrix() -> Vec<Case> {
         let depth_m = dm as f64 / 10.0;
         out.push(Case {
             index,
-            name: format!("{object}_{depth_m:.2}m_{}_{}", pattern_name(pattern), bubbles_name(bubbles)),
+            name: format!(
+                "{object}_{depth_m:.2}m_{}_{}",
+                pattern_name(pattern),
+                bubbles_name(bubbles)
+            ),
             object: object.to_string(),
             depth_m,
             pattern,
@@ -238,7 +250,10 @@ impl Variant {
     /// The default rows: every matcher on the depth range's disparities, and SGM with per-pixel
     /// ranges from the target masks (the paper's mask-limited search).
     pub fn all() -> Vec<Variant> {
-        let mut v: Vec<Variant> = DEFAULT_MATCHERS.iter().map(|&matcher| Variant { matcher, mask_ranges: false, erased: false }).collect();
+        let mut v: Vec<Variant> = DEFAULT_MATCHERS
+            .iter()
+            .map(|&matcher| Variant { matcher, mask_ranges: false, erased: false })
+            .collect();
         v.push(Variant { matcher: "sgm", mask_ranges: true, erased: false });
         v
     }
@@ -247,7 +262,11 @@ impl Variant {
     /// views as captured or erased.
     pub fn accepted() -> Vec<Variant> {
         let mut v = Variant::all();
-        for matcher in uw_pipeline::estimate::BUILTIN.into_iter().chain(uw_pipeline::estimate::LEARNED).chain(uw_pipeline::estimate::LEARNED_WITH_MODEL) {
+        for matcher in uw_pipeline::estimate::BUILTIN
+            .into_iter()
+            .chain(uw_pipeline::estimate::LEARNED)
+            .chain(uw_pipeline::estimate::LEARNED_WITH_MODEL)
+        {
             for mask_ranges in [false, true] {
                 for erased in [false, true] {
                     let m = Variant { matcher, mask_ranges, erased };
@@ -267,7 +286,10 @@ impl Variant {
         for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
             let Some(v) = all.iter().find(|v| v.name() == part) else {
                 let names: Vec<String> = all.iter().map(Variant::name).collect();
-                bail!("--matchers: unknown matcher {part:?}; use a comma-separated list of {}", names.join(", "));
+                bail!(
+                    "--matchers: unknown matcher {part:?}; use a comma-separated list of {}",
+                    names.join(", ")
+                );
             };
             if !out.contains(v) {
                 out.push(*v);
@@ -281,7 +303,11 @@ impl Variant {
 
     /// Pipeline options: this variant over `depth_range_m`, with the scene's calibration
     /// (`working_depth_m`); no mesh (the scores do not use it).
-    fn options(&self, depth_range_m: (f64, f64), working_depth_m: Option<f64>) -> ReconstructOptions {
+    fn options(
+        &self,
+        depth_range_m: (f64, f64),
+        working_depth_m: Option<f64>,
+    ) -> ReconstructOptions {
         ReconstructOptions {
             mask_ranges: self.mask_ranges,
             min_depth_m: depth_range_m.0,
@@ -358,9 +384,19 @@ fn prepare_scene(rig: &Rig, spec: &SceneSpec, dir: &Path) -> Result<bool> {
         && have["spec"] == want_spec
         && have["rig"] == serde_json::Value::String(rig.name.clone())
         && have["version"] == serde_json::json!(uw_sim::scene::SCENE_VERSION)
-        && ["left.png", "right.png", "left_rect.png", "right_rect.png", "disparity.pfm", "mask.png", "mask_right.png", "mesh.ply", "rig.json"]
-            .iter()
-            .all(|f| dir.join(f).is_file())
+        && [
+            "left.png",
+            "right.png",
+            "left_rect.png",
+            "right_rect.png",
+            "disparity.pfm",
+            "mask.png",
+            "mask_right.png",
+            "mesh.ply",
+            "rig.json",
+        ]
+        .iter()
+        .all(|f| dir.join(f).is_file())
     {
         return Ok(true);
     }
@@ -371,7 +407,8 @@ fn prepare_scene(rig: &Rig, spec: &SceneSpec, dir: &Path) -> Result<bool> {
     let _ = std::fs::remove_dir_all(&tmp);
     write_scene(&r, &tmp)?;
     let _ = std::fs::remove_dir_all(dir);
-    std::fs::rename(&tmp, dir).with_context(|| format!("moving {} to {}", tmp.display(), dir.display()))?;
+    std::fs::rename(&tmp, dir)
+        .with_context(|| format!("moving {} to {}", tmp.display(), dir.display()))?;
     Ok(false)
 }
 
@@ -397,15 +434,20 @@ fn evaluate(
     depth_range_m: (f64, f64),
     match_dir: &Path,
 ) -> Result<(Scores, Option<(i32, u32)>)> {
-    let mut pipeline = Pipeline::new(v.options(depth_range_m, truth.depth_m)).with_estimator(uw_pipeline::estimate::by_name(v.matcher)?);
+    let mut pipeline = Pipeline::new(v.options(depth_range_m, truth.depth_m))
+        .with_estimator(uw_pipeline::estimate::by_name(v.matcher)?);
     if let Some(e) = eraser {
         pipeline = pipeline.with_eraser(Arc::clone(e));
     }
     let recon = pipeline.reconstruct(rig, input, &mut |_, _| {})?;
     let range = Some(recon.disparity_range);
     let scores = score(&recon, truth)?;
-    std::fs::create_dir_all(match_dir).with_context(|| format!("creating {}", match_dir.display()))?;
-    uw_core::pfm::write_pfm(match_dir.join(format!("{}.pfm", v.name())), &recon.disparity.disparity)?;
+    std::fs::create_dir_all(match_dir)
+        .with_context(|| format!("creating {}", match_dir.display()))?;
+    uw_core::pfm::write_pfm(
+        match_dir.join(format!("{}.pfm", v.name())),
+        &recon.disparity.disparity,
+    )?;
     if let Some(m) = &recon.rectified_mask {
         let p = match_dir.join("mask_rect.png");
         m.save(&p).with_context(|| format!("writing {}", p.display()))?;
@@ -439,10 +481,15 @@ fn row_for(case: &Case, v: &Variant, r: &Result<(Scores, Option<(i32, u32)>)>) -
 /// `--report-only`: the outputs again from an earlier run's `summary.json`.
 fn report_only(args: &Args) -> Result<()> {
     let path = args.out.join("summary.json");
-    let text = std::fs::read_to_string(&path).with_context(|| format!("{}: run `uw-recon suite --out {}` first", path.display(), args.out.display()))?;
-    let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
-    let meta: report::Meta = serde_json::from_value(v["meta"].clone()).with_context(|| format!("{}: field `meta`", path.display()))?;
-    let rows: Vec<Row> = serde_json::from_value(v["rows"].clone()).with_context(|| format!("{}: field `rows`", path.display()))?;
+    let text = std::fs::read_to_string(&path).with_context(|| {
+        format!("{}: run `uw-recon suite --out {}` first", path.display(), args.out.display())
+    })?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    let meta: report::Meta = serde_json::from_value(v["meta"].clone())
+        .with_context(|| format!("{}: field `meta`", path.display()))?;
+    let rows: Vec<Row> = serde_json::from_value(v["rows"].clone())
+        .with_context(|| format!("{}: field `rows`", path.display()))?;
     let files = report::write_all(&args.out, &meta, &rows)?;
     if args.json {
         let mut s = report::summary_json(&meta, &rows);
@@ -469,34 +516,51 @@ pub fn run(args: Args) -> Result<()> {
         Some(s) => Variant::parse_list(s)?,
         None => Variant::all(),
     };
-    let objects: Vec<String> = args.objects.split(',').map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect();
+    let objects: Vec<String> =
+        args.objects.split(',').map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect();
     if objects.is_empty() {
         bail!("--objects: empty list; use e.g. board,fish,head");
     }
     for o in &objects {
         if !OBJECTS.contains(&o.as_str()) {
-            bail!("--objects: unknown object {o:?}; use a comma-separated list of {}", OBJECTS.join(", "));
+            bail!(
+                "--objects: unknown object {o:?}; use a comma-separated list of {}",
+                OBJECTS.join(", ")
+            );
         }
     }
     if args.jobs == 0 {
         bail!("--jobs 0: need at least 1");
     }
     // The eraser of the +erased variants, loaded once, and how the report names it.
-    let eraser: Option<(Arc<dyn TextureRestorer>, String)> = match (variants.iter().any(|v| v.erased), &args.erase_model) {
-        (false, Some(_)) => bail!("--erase-model is for +erased variants; add one to --matchers (e.g. sgm+erased) or drop it"),
+    let eraser: Option<(Arc<dyn TextureRestorer>, String)> = match (
+        variants.iter().any(|v| v.erased),
+        &args.erase_model,
+    ) {
+        (false, Some(_)) => bail!(
+            "--erase-model is for +erased variants; add one to --matchers (e.g. sgm+erased) or drop it"
+        ),
         (false, None) => None,
         (true, model) => {
-            let name = model.as_ref().map_or("the shipped restoration model (models/restore)".to_string(), |p| format!("the restoration model {}", p.display()));
-            let r = super::nets::restorer(model.as_deref(), uw_gpu::Backend::Auto).with_context(|| match model {
-                Some(p) => format!("--erase-model {}", p.display()),
-                None => format!("{name} (+erased)"),
-            })?;
+            let name = model
+                .as_ref()
+                .map_or("the shipped restoration model (models/restore)".to_string(), |p| {
+                    format!("the restoration model {}", p.display())
+                });
+            let r = super::nets::restorer(model.as_deref(), uw_gpu::Backend::Auto).with_context(
+                || match model {
+                    Some(p) => format!("--erase-model {}", p.display()),
+                    None => format!("{name} (+erased)"),
+                },
+            )?;
             Some((Arc::new(r), name))
         }
     };
-    let rig = uw_core::presets::rig_from_name_or_path(&args.rig).with_context(|| format!("--rig {}", args.rig))?;
+    let rig = uw_core::presets::rig_from_name_or_path(&args.rig)
+        .with_context(|| format!("--rig {}", args.rig))?;
     let cases = select_cases(&objects, args.quick);
-    let specs: Vec<SceneSpec> = cases.iter().map(|c| spec_for(c, size, args.supersample)).collect::<Result<_>>()?;
+    let specs: Vec<SceneSpec> =
+        cases.iter().map(|c| spec_for(c, size, args.supersample)).collect::<Result<_>>()?;
     for s in &specs {
         s.validate().context("--size / --supersample")?;
     }
@@ -522,7 +586,14 @@ pub fn run(args: Args) -> Result<()> {
         let d = done_steps.fetch_add(1, Ordering::SeqCst) + 1;
         let el = t_start.elapsed().as_secs_f64();
         let eta = el / d as f64 * (total_steps - d) as f64;
-        eprintln!("[case {}/{}] {} {what} ({:.0} s elapsed, ETA {:.0} s)", i + 1, cases.len(), cases[i].name, el, eta);
+        eprintln!(
+            "[case {}/{}] {} {what} ({:.0} s elapsed, ETA {:.0} s)",
+            i + 1,
+            cases.len(),
+            cases[i].name,
+            el,
+            eta
+        );
     };
     let worker = || {
         loop {
@@ -553,7 +624,15 @@ pub fn run(args: Args) -> Result<()> {
             let mut rows = Vec::new();
             let mut ranges = Vec::new();
             for v in &variants {
-                let r = evaluate(&case_rig, &input, &truth, v, eraser.as_ref().filter(|_| v.erased).map(|(e, _)| e), args.depth_range_m, &args.out.join("matches").join(&case.name));
+                let r = evaluate(
+                    &case_rig,
+                    &input,
+                    &truth,
+                    v,
+                    eraser.as_ref().filter(|_| v.erased).map(|(e, _)| e),
+                    args.depth_range_m,
+                    &args.out.join("matches").join(&case.name),
+                );
                 let row = row_for(case, v, &r);
                 let what = match (&row.bad_2_percent, &row.error) {
                     (Some(b2), _) => format!(
@@ -569,7 +648,13 @@ pub fn run(args: Args) -> Result<()> {
                 ranges.push((v.name(), r.as_ref().ok().and_then(|(_, range)| *range)));
                 rows.push(row);
             }
-            let rec = CaseRecord { case: case.clone(), dir: dir.clone(), reused, render_seconds, disparity_range: ranges };
+            let rec = CaseRecord {
+                case: case.clone(),
+                dir: dir.clone(),
+                reused,
+                render_seconds,
+                disparity_range: ranges,
+            };
             results.lock().expect("lock")[i] = Some((rec, rows));
         }
     };
@@ -581,7 +666,8 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(e) = first_error.into_inner().expect("lock") {
         return Err(e);
     }
-    let (records, rows): (Vec<CaseRecord>, Vec<Vec<Row>>) = results.into_inner().expect("lock").into_iter().map(|r| r.expect("every case ran")).unzip();
+    let (records, rows): (Vec<CaseRecord>, Vec<Vec<Row>>) =
+        results.into_inner().expect("lock").into_iter().map(|r| r.expect("every case ran")).unzip();
     let rows: Vec<Row> = rows.into_iter().flatten().collect();
     let wall = t_start.elapsed().as_secs_f64();
 
@@ -604,8 +690,13 @@ pub fn run(args: Args) -> Result<()> {
     };
     let files = report::write_all(&args.out, &meta, &rows)?;
     let cases_path = args.out.join("cases.json");
-    std::fs::write(&cases_path, serde_json::to_string_pretty(&serde_json::json!({ "size": [size.0, size.1], "cases": records }))? + "\n")
-        .with_context(|| format!("writing {}", cases_path.display()))?;
+    std::fs::write(
+        &cases_path,
+        serde_json::to_string_pretty(
+            &serde_json::json!({ "size": [size.0, size.1], "cases": records }),
+        )? + "\n",
+    )
+    .with_context(|| format!("writing {}", cases_path.display()))?;
 
     let summary = report::summary_json(&meta, &rows);
     if args.json {
@@ -664,7 +755,12 @@ mod tests {
         assert_eq!(seeds.len(), 66);
         assert!(seeds[0] >= EVAL_SEED_BASE);
         assert_eq!(all.iter().filter(|c| c.bubbles == BubblePreset::None).count(), 30);
-        assert_eq!(all.iter().filter(|c| c.bubbles != BubblePreset::None && c.pattern == PatternKind::Wave).count(), 36);
+        assert_eq!(
+            all.iter()
+                .filter(|c| c.bubbles != BubblePreset::None && c.pattern == PatternKind::Wave)
+                .count(),
+            36
+        );
         let fish = select_cases(&objs(&["fish"]), false);
         assert_eq!(fish.len(), 22);
         for c in &fish {

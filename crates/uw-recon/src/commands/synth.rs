@@ -107,7 +107,8 @@ impl LookArgs {
     /// The rig, and a scene of `scene` (a `--scene` value) with these options.
     pub fn build(&self, scene: &str) -> anyhow::Result<(uw_core::Rig, uw_sim::scene::SceneSpec)> {
         use uw_sim::scene::{BubblePreset, PatternKind, SceneKind, SceneSpec};
-        let rig = uw_core::presets::rig_from_name_or_path(&self.rig).with_context(|| format!("--rig {}", self.rig))?;
+        let rig = uw_core::presets::rig_from_name_or_path(&self.rig)
+            .with_context(|| format!("--rig {}", self.rig))?;
         let mut spec = SceneSpec::new(SceneKind::parse(scene)?, self.depth_m);
         spec.pattern = PatternKind::parse(&self.pattern)?;
         spec.bubbles = BubblePreset::parse(&self.bubbles)?;
@@ -240,19 +241,31 @@ fn scene(a: SceneArgs) -> anyhow::Result<()> {
     } else {
         println!(
             "rendered {} ({}x{}, pattern {:?}, {} bubbles, seed {}) into {}",
-            spec.scene.name(), w, h, spec.pattern, r.bubbles.len(), spec.seed, a.out.display()
+            spec.scene.name(),
+            w,
+            h,
+            spec.pattern,
+            r.bubbles.len(),
+            spec.seed,
+            a.out.display()
         );
         println!(
             "target covers {:.1} % of the left image; disparity {dmin:.2}..{dmax:.2} px, |vertical offset| <= {vmax:.3} px",
             100.0 * target
         );
-        println!("render {:.2} s, ground truth {:.2} s, total {total:.2} s; {} files", r.render_secs, r.truth_secs, files.len());
+        println!(
+            "render {:.2} s, ground truth {:.2} s, total {total:.2} s; {} files",
+            r.render_secs,
+            r.truth_secs,
+            files.len()
+        );
     }
     Ok(())
 }
 
 fn calib(a: CalibArgs) -> anyhow::Result<()> {
-    let rig = uw_core::presets::rig_from_name_or_path(&a.rig).with_context(|| format!("--rig {}", a.rig))?;
+    let rig = uw_core::presets::rig_from_name_or_path(&a.rig)
+        .with_context(|| format!("--rig {}", a.rig))?;
     let (cols, rows) = Checkerboard::parse_size(&a.board)?;
     let mut spec = CalibSetSpec::new(Checkerboard::new(cols, rows, a.square_mm * 1e-3), a.in_air);
     spec.views = a.views;
@@ -278,7 +291,8 @@ fn calib(a: CalibArgs) -> anyhow::Result<()> {
     let t = &report.truth;
     let phys = t.rig.physical.as_ref().expect("rendered rig is physical");
     let n = t.board.num_corners();
-    let visible: Vec<[usize; 2]> = t.views.iter().map(|v| [v.left.visible(), v.right.visible()]).collect();
+    let visible: Vec<[usize; 2]> =
+        t.views.iter().map(|v| [v.left.visible(), v.right.visible()]).collect();
     let full = visible.iter().filter(|v| v[0] == n && v[1] == n).count();
     if a.json {
         let out = serde_json::json!({
@@ -307,11 +321,23 @@ fn calib(a: CalibArgs) -> anyhow::Result<()> {
             a.square_mm,
             a.out.display()
         );
-        println!("{full} views show all {n} corners in both cameras; the others show (left, right): {}", {
-            let partial: Vec<String> = visible.iter().filter(|v| v[0] < n || v[1] < n).map(|v| format!("({}, {})", v[0], v[1])).collect();
-            if partial.is_empty() { "-".to_string() } else { partial.join(" ") }
-        });
-        println!("render {:.2} s, total {:.2} s; truth in {}", report.render_secs, report.total_secs, a.out.join("truth.json").display());
+        println!(
+            "{full} views show all {n} corners in both cameras; the others show (left, right): {}",
+            {
+                let partial: Vec<String> = visible
+                    .iter()
+                    .filter(|v| v[0] < n || v[1] < n)
+                    .map(|v| format!("({}, {})", v[0], v[1]))
+                    .collect();
+                if partial.is_empty() { "-".to_string() } else { partial.join(" ") }
+            }
+        );
+        println!(
+            "render {:.2} s, total {:.2} s; truth in {}",
+            report.render_secs,
+            report.total_secs,
+            a.out.join("truth.json").display()
+        );
     }
     Ok(())
 }

@@ -32,7 +32,8 @@ pub fn run(a: Args) -> Result<()> {
     let mut disp: Option<uw_core::pfm::FloatImage> = None;
     let mut cloud: Option<Vec<([f32; 3], [u8; 3])>> = None;
     let mut seen = 0usize;
-    let mut r = RecordingReader::open(&a.input, ReadOptions::default()).with_context(|| a.input.display().to_string())?;
+    let mut r = RecordingReader::open(&a.input, ReadOptions::default())
+        .with_context(|| a.input.display().to_string())?;
     let lim = ImageLimits::default();
     for item in r.by_ref() {
         let Item::Message(m) = item else { continue };
@@ -44,23 +45,35 @@ pub fn run(a: Args) -> Result<()> {
                 }
                 seen += 1;
                 if seen == a.frame + 1 {
-                    let img = msgs::decode_raw_image(&msgs::decode::<RawImage>(&m.data, &what)?, &lim, &what)?.into_rgb(&what)?;
+                    let img = msgs::decode_raw_image(
+                        &msgs::decode::<RawImage>(&m.data, &what)?,
+                        &lim,
+                        &what,
+                    )?
+                    .into_rgb(&what)?;
                     left = Some((m.log_time, img));
                 }
             }
             "/disparity" if left.as_ref().is_some_and(|l| l.0 == m.log_time) => {
-                if let Decoded::Float(f) = msgs::decode_raw_image(&msgs::decode::<RawImage>(&m.data, &what)?, &lim, &what)? {
+                if let Decoded::Float(f) =
+                    msgs::decode_raw_image(&msgs::decode::<RawImage>(&m.data, &what)?, &lim, &what)?
+                {
                     disp = Some(f);
                 }
             }
             "/cloud" if left.as_ref().is_some_and(|l| l.0 == m.log_time) => {
-                cloud = Some(msgs::cloud_points(&msgs::decode::<PointCloud>(&m.data, &what)?, &what)?);
+                cloud =
+                    Some(msgs::cloud_points(&msgs::decode::<PointCloud>(&m.data, &what)?, &what)?);
             }
             _ => {}
         }
     }
     let (Some((stamp, left)), Some(disp), Some(cloud)) = (left, disp, cloud) else {
-        bail!("{}: no pair {} with /rectified/left, /disparity and /cloud (the recording has {seen} pairs)", a.input.display(), a.frame);
+        bail!(
+            "{}: no pair {} with /rectified/left, /disparity and /cloud (the recording has {seen} pairs)",
+            a.input.display(),
+            a.frame
+        );
     };
     let (w, h) = left.dimensions();
     let colour = uw_pipeline::colorize_disparity(&disp);
@@ -72,9 +85,23 @@ pub fn run(a: Args) -> Result<()> {
     }
     let s = if w >= 480 { 2 } else { 1 };
     let black = Rgb([20, 20, 20]);
-    label(&mut out, 4, 4, &format!("rectified left (pair {}, t = {:.3} s)", a.frame, stamp as f64 / 1e9 % 1000.0), s, black);
+    label(
+        &mut out,
+        4,
+        4,
+        &format!("rectified left (pair {}, t = {:.3} s)", a.frame, stamp as f64 / 1e9 % 1000.0),
+        s,
+        black,
+    );
     label(&mut out, (w + 14) as i64, 4, "disparity (near = red)", s, black);
-    label(&mut out, (2 * w + 24) as i64, 4, &format!("cloud, {} points, 35 deg to the side", cloud.len()), s, black);
+    label(
+        &mut out,
+        (2 * w + 24) as i64,
+        4,
+        &format!("cloud, {} points, 35 deg to the side", cloud.len()),
+        s,
+        black,
+    );
     out.save(&a.out).with_context(|| format!("cannot write {}", a.out.display()))?;
     println!("{}", a.out.display());
     Ok(())
@@ -88,7 +115,9 @@ fn render_cloud(pts: &[([f32; 3], [u8; 3])], w: u32, h: u32) -> RgbImage {
         return img;
     }
     let n = pts.len() as f64;
-    let c = pts.iter().fold([0.0f64; 3], |a, (p, _)| [a[0] + p[0] as f64 / n, a[1] + p[1] as f64 / n, a[2] + p[2] as f64 / n]);
+    let c = pts.iter().fold([0.0f64; 3], |a, (p, _)| {
+        [a[0] + p[0] as f64 / n, a[1] + p[1] as f64 / n, a[2] + p[2] as f64 / n]
+    });
     let (sa, ca) = 35f64.to_radians().sin_cos();
     // Rotate about the vertical (y) axis through the centroid; x right, y down on screen.
     let mut v: Vec<(f64, f64, f64, [u8; 3])> = pts

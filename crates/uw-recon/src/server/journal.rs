@@ -54,21 +54,37 @@ impl Journal {
     pub fn open(dir: &Path) -> Result<(Journal, HashMap<u64, DoneEntry>, Vec<u64>)> {
         let root = dir.join("journal");
         let pending = root.join("pending");
-        std::fs::create_dir_all(&pending).with_context(|| format!("cannot create the journal folder {}; give a writable --out", pending.display()))?;
+        std::fs::create_dir_all(&pending).with_context(|| {
+            format!("cannot create the journal folder {}; give a writable --out", pending.display())
+        })?;
         let done_path = root.join("done.log");
         let mut done = HashMap::new();
         if let Ok(text) = std::fs::read_to_string(&done_path) {
             for line in text.lines() {
                 let mut it = line.splitn(3, ' ');
-                if let (Some(id), Some(status), detail) = (it.next().and_then(|s| s.parse::<u64>().ok()), it.next(), it.next()) {
-                    done.insert(id, DoneEntry { status: status.to_string(), detail: detail.unwrap_or("").to_string() });
+                if let (Some(id), Some(status), detail) =
+                    (it.next().and_then(|s| s.parse::<u64>().ok()), it.next(), it.next())
+                {
+                    done.insert(
+                        id,
+                        DoneEntry {
+                            status: status.to_string(),
+                            detail: detail.unwrap_or("").to_string(),
+                        },
+                    );
                 }
                 // A torn last line (a crash mid-append) is ignored: that pair is still pending.
             }
         }
-        let done_log = OpenOptions::new().create(true).append(true).open(&done_path).with_context(|| format!("cannot open {}", done_path.display()))?;
+        let done_log = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&done_path)
+            .with_context(|| format!("cannot open {}", done_path.display()))?;
         let mut todo = Vec::new();
-        for e in std::fs::read_dir(&pending).with_context(|| format!("cannot list {}", pending.display()))? {
+        for e in std::fs::read_dir(&pending)
+            .with_context(|| format!("cannot list {}", pending.display()))?
+        {
             let p = e?.path();
             let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
             if name.starts_with('.') {
@@ -76,7 +92,9 @@ impl Journal {
                 let _ = std::fs::remove_file(&p);
                 continue;
             }
-            let Some(id) = name.strip_suffix(".pair").and_then(|s| s.parse::<u64>().ok()) else { continue };
+            let Some(id) = name.strip_suffix(".pair").and_then(|s| s.parse::<u64>().ok()) else {
+                continue;
+            };
             if done.contains_key(&id) {
                 let _ = std::fs::remove_file(&p);
             } else {
@@ -128,7 +146,11 @@ impl Journal {
         })();
         if let Err(e) = res {
             let _ = std::fs::remove_file(&tmp);
-            let hint = if e.raw_os_error() == Some(28) { ": the disk is full; free space under --out" } else { "" };
+            let hint = if e.raw_os_error() == Some(28) {
+                ": the disk is full; free space under --out"
+            } else {
+                ""
+            };
             bail!("cannot journal pair {id} in {}: {e}{hint}", self.pending.display());
         }
         Ok(())
@@ -138,7 +160,9 @@ impl Journal {
     pub fn read(&self, id: u64) -> Result<PushedPair> {
         let p = self.path(id);
         let mut bytes = Vec::new();
-        File::open(&p).and_then(|mut f| f.read_to_end(&mut bytes)).with_context(|| format!("cannot read {}", p.display()))?;
+        File::open(&p)
+            .and_then(|mut f| f.read_to_end(&mut bytes))
+            .with_context(|| format!("cannot read {}", p.display()))?;
         let bad = |r: &str| anyhow::anyhow!("{}: {r}; the journal entry is damaged", p.display());
         if bytes.len() < 20 || &bytes[..8] != MAGIC {
             return Err(bad("not a journal entry"));
@@ -148,7 +172,8 @@ impl Journal {
             return Err(bad("checksum mismatch"));
         }
         let hl = u32::from_le_bytes(body[8..12].try_into().expect("4 bytes")) as usize;
-        let header: serde_json::Value = serde_json::from_slice(body.get(12..12 + hl).ok_or_else(|| bad("short header"))?)?;
+        let header: serde_json::Value =
+            serde_json::from_slice(body.get(12..12 + hl).ok_or_else(|| bad("short header"))?)?;
         let g = |k: &str| header[k].as_u64().ok_or_else(|| bad("header field missing"));
         let (w, h) = (g("width")? as u32, g("height")? as u32);
         let n = w as usize * h as usize;
@@ -160,9 +185,24 @@ impl Journal {
         };
         let left = RgbImage::from_raw(w, h, take(3 * n)?).ok_or_else(|| bad("bad size"))?;
         let right = RgbImage::from_raw(w, h, take(3 * n)?).ok_or_else(|| bad("bad size"))?;
-        let left_mask = if header["left_mask"].as_bool() == Some(true) { GrayImage::from_raw(w, h, take(n)?) } else { None };
-        let right_mask = if header["right_mask"].as_bool() == Some(true) { GrayImage::from_raw(w, h, take(n)?) } else { None };
-        Ok(PushedPair { left_ns: g("left_ns")?, right_ns: g("right_ns")?, left, right, left_mask, right_mask })
+        let left_mask = if header["left_mask"].as_bool() == Some(true) {
+            GrayImage::from_raw(w, h, take(n)?)
+        } else {
+            None
+        };
+        let right_mask = if header["right_mask"].as_bool() == Some(true) {
+            GrayImage::from_raw(w, h, take(n)?)
+        } else {
+            None
+        };
+        Ok(PushedPair {
+            left_ns: g("left_ns")?,
+            right_ns: g("right_ns")?,
+            left,
+            right,
+            left_mask,
+            right_mask,
+        })
     }
 
     /// Marks `id` done (`status` `done` with its recording, or `failed` with the reason): appended
@@ -170,7 +210,9 @@ impl Journal {
     pub fn finish(&self, id: u64, status: &str, detail: &str) -> Result<()> {
         let detail: String = detail.chars().map(|c| if c.is_control() { ' ' } else { c }).collect();
         let mut log = self.done_log.lock().unwrap_or_else(|p| p.into_inner());
-        writeln!(log, "{id} {status} {detail}").and_then(|_| log.sync_data()).with_context(|| format!("cannot append to {}", self.done_path.display()))?;
+        writeln!(log, "{id} {status} {detail}")
+            .and_then(|_| log.sync_data())
+            .with_context(|| format!("cannot append to {}", self.done_path.display()))?;
         let _ = std::fs::remove_file(self.path(id));
         Ok(())
     }

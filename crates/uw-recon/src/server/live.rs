@@ -7,8 +7,8 @@ use foxglove::{Context, PartialMetadata, RawChannel, WebSocketServer, WebSocketS
 use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
-use uw_capture::sink::{SinkOptions, encode_frame};
 use uw_capture::FrameOutput;
+use uw_capture::sink::{SinkOptions, encode_frame};
 
 /// A running live view.
 pub struct Live {
@@ -31,7 +31,11 @@ impl Live {
             bail!("the live view listens on loopback only (got {addr}); use 127.0.0.1:PORT");
         }
         let ctx = Context::new();
-        let handle = WebSocketServer::new().name("uw-recon serve").context(&ctx).bind(addr.ip().to_string(), addr.port()).start_blocking()?;
+        let handle = WebSocketServer::new()
+            .name("uw-recon serve")
+            .context(&ctx)
+            .bind(addr.ip().to_string(), addr.port())
+            .start_blocking()?;
         let addr = SocketAddr::new(addr.ip(), handle.port());
         Ok(Live { ctx, channels: Mutex::new(HashMap::new()), handle, addr })
     }
@@ -51,8 +55,20 @@ impl Live {
             let ch = match chans.get(m.topic) {
                 Some(c) => c.clone(),
                 None => {
-                    let schema = foxglove::Schema::new(m.schema_name.clone(), m.schema_encoding.clone(), m.schema_data.clone());
-                    let Ok(c) = self.ctx.channel_builder(m.topic).schema(schema).message_encoding(m.message_encoding.clone()).build_raw() else { continue };
+                    let schema = foxglove::Schema::new(
+                        m.schema_name.clone(),
+                        m.schema_encoding.clone(),
+                        m.schema_data.clone(),
+                    );
+                    let Ok(c) = self
+                        .ctx
+                        .channel_builder(m.topic)
+                        .schema(schema)
+                        .message_encoding(m.message_encoding.clone())
+                        .build_raw()
+                    else {
+                        continue;
+                    };
                     chans.insert(m.topic, c.clone());
                     c
                 }

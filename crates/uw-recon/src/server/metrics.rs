@@ -72,7 +72,13 @@ impl Metrics {
     /// Count of bad requests with `reason` (the tests read it; the server renders them all).
     #[cfg(test)]
     pub fn bad_count(&self, reason: &str) -> u64 {
-        self.labelled.lock().unwrap_or_else(|e| e.into_inner()).bad.get(reason).copied().unwrap_or(0)
+        self.labelled
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .bad
+            .get(reason)
+            .copied()
+            .unwrap_or(0)
     }
 
     /// The Prometheus text exposition.
@@ -82,15 +88,43 @@ impl Metrics {
             s.push_str(&format!("# HELP {name} {help}\n# TYPE {name} counter\n{name} {v}\n"));
         };
         let g = |a: &AtomicU64| a.load(Ordering::Relaxed);
-        counter("uw_pairs_accepted_total", "Pairs acknowledged (202) after being journaled.", g(&self.accepted));
-        counter("uw_pairs_rejected_total", "Pairs refused because the queue was full (429).", g(&self.rejected_full));
-        counter("uw_pairs_unavailable_total", "Pairs refused because they could not be journaled (503).", g(&self.rejected_unavailable));
-        counter("uw_pairs_processed_total", "Pairs reconstructed and recorded.", g(&self.processed));
+        counter(
+            "uw_pairs_accepted_total",
+            "Pairs acknowledged (202) after being journaled.",
+            g(&self.accepted),
+        );
+        counter(
+            "uw_pairs_rejected_total",
+            "Pairs refused because the queue was full (429).",
+            g(&self.rejected_full),
+        );
+        counter(
+            "uw_pairs_unavailable_total",
+            "Pairs refused because they could not be journaled (503).",
+            g(&self.rejected_unavailable),
+        );
+        counter(
+            "uw_pairs_processed_total",
+            "Pairs reconstructed and recorded.",
+            g(&self.processed),
+        );
         counter("uw_pairs_failed_total", "Pairs whose reconstruction failed.", g(&self.failed));
-        counter("uw_pairs_recovered_total", "Pairs taken back from the journal at start.", g(&self.recovered));
+        counter(
+            "uw_pairs_recovered_total",
+            "Pairs taken back from the journal at start.",
+            g(&self.recovered),
+        );
         counter("uw_pairs_replayed_total", "Pairs submitted by --replay.", g(&self.replayed));
-        counter("uw_record_errors_total", "Failed attempts to write the recording (retried).", g(&self.record_errors));
-        counter("uw_recorded_bytes_total", "Bytes of MCAP recordings written by this run.", g(&self.recorded_bytes));
+        counter(
+            "uw_record_errors_total",
+            "Failed attempts to write the recording (retried).",
+            g(&self.record_errors),
+        );
+        counter(
+            "uw_recorded_bytes_total",
+            "Bytes of MCAP recordings written by this run.",
+            g(&self.recorded_bytes),
+        );
         let l = self.labelled.lock().unwrap_or_else(|e| e.into_inner());
         s.push_str("# HELP uw_bad_requests_total Requests refused with a 4xx, by reason.\n# TYPE uw_bad_requests_total counter\n");
         for (k, v) in &l.bad {
@@ -107,10 +141,19 @@ impl Metrics {
         ));
         let mut v: Vec<f64> = l.seconds.iter().copied().collect();
         v.sort_by(f64::total_cmp);
-        let q = |p: f64| if v.is_empty() { f64::NAN } else { v[((v.len() - 1) as f64 * p).round() as usize] };
+        let q = |p: f64| {
+            if v.is_empty() { f64::NAN } else { v[((v.len() - 1) as f64 * p).round() as usize] }
+        };
         s.push_str("# HELP uw_pair_seconds Seconds from acceptance to recorded result (last 1024 pairs).\n# TYPE uw_pair_seconds summary\n");
-        s.push_str(&format!("uw_pair_seconds{{quantile=\"0.5\"}} {}\nuw_pair_seconds{{quantile=\"0.99\"}} {}\n", q(0.5), q(0.99)));
-        s.push_str(&format!("uw_pair_seconds_sum {}\nuw_pair_seconds_count {}\n", l.seconds_sum, l.seconds_count));
+        s.push_str(&format!(
+            "uw_pair_seconds{{quantile=\"0.5\"}} {}\nuw_pair_seconds{{quantile=\"0.99\"}} {}\n",
+            q(0.5),
+            q(0.99)
+        ));
+        s.push_str(&format!(
+            "uw_pair_seconds_sum {}\nuw_pair_seconds_count {}\n",
+            l.seconds_sum, l.seconds_count
+        ));
         s
     }
 }
@@ -134,7 +177,11 @@ mod tests {
         assert!(t.contains("uw_pairs_accepted_total 3\n"), "{t}");
         assert!(t.contains("uw_bad_requests_total{reason=\"not_png\"} 2\n"));
         assert!(t.contains("uw_http_responses_total{code=\"202\"} 1\n"));
-        assert!(t.contains("uw_pair_seconds{quantile=\"0.5\"} 0.5") || t.contains("uw_pair_seconds{quantile=\"0.5\"} 0.51"), "{t}");
+        assert!(
+            t.contains("uw_pair_seconds{quantile=\"0.5\"} 0.5")
+                || t.contains("uw_pair_seconds{quantile=\"0.5\"} 0.51"),
+            "{t}"
+        );
         assert!(t.contains("uw_pair_seconds_count 100\n"));
         assert_eq!(m.bad_count("not_png"), 2);
     }

@@ -146,29 +146,41 @@ impl Shared {
     /// Reserves a queue slot; `false` when full.
     fn reserve(&self) -> bool {
         let cap = self.cfg.queue;
-        self.depth.fetch_update(Ordering::AcqRel, Ordering::Acquire, |d| (d < cap).then_some(d + 1)).is_ok()
+        self.depth
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |d| (d < cap).then_some(d + 1))
+            .is_ok()
     }
 
     fn release(&self) {
         self.depth.fetch_sub(1, Ordering::AcqRel);
-        self.metrics.queue_depth.store(self.depth.load(Ordering::Relaxed) as u64, Ordering::Relaxed);
+        self.metrics
+            .queue_depth
+            .store(self.depth.load(Ordering::Relaxed) as u64, Ordering::Relaxed);
     }
 
     fn push(&self, job: Job) {
         self.states.lock().unwrap_or_else(|p| p.into_inner()).insert(job.id, PairState::Queued);
         self.queue.lock().unwrap_or_else(|p| p.into_inner()).push_back(job);
-        self.metrics.queue_depth.store(self.depth.load(Ordering::Relaxed) as u64, Ordering::Relaxed);
+        self.metrics
+            .queue_depth
+            .store(self.depth.load(Ordering::Relaxed) as u64, Ordering::Relaxed);
         self.wake.notify_one();
     }
 
     /// Journals and enqueues a checked pair: `Ok(id)`, or the status and message to answer.
     fn admit(&self, pair: Arc<PushedPair>) -> std::result::Result<u64, (u16, String)> {
         if self.draining.load(Ordering::Acquire) {
-            return Err((503, "the server is shutting down; send the pair to the next instance".into()));
+            return Err((
+                503,
+                "the server is shutting down; send the pair to the next instance".into(),
+            ));
         }
         if !self.reserve() {
             self.metrics.rejected_full.fetch_add(1, Ordering::Relaxed);
-            return Err((429, format!("the queue is full ({} pairs); retry later", self.cfg.queue)));
+            return Err((
+                429,
+                format!("the queue is full ({} pairs); retry later", self.cfg.queue),
+            ));
         }
         let id = self.next_id.fetch_add(1, Ordering::AcqRel);
         if let Err(e) = self.journal.write(id, &pair) {
@@ -186,12 +198,17 @@ impl Shared {
 /// Runs the server until SIGTERM/SIGINT (then drains and returns).
 pub fn run(cfg: Config) -> Result<()> {
     if !cfg.listen.ip().is_loopback() && cfg.token.is_none() {
-        bail!("--listen {} is not a loopback address: give --token TOKEN (clients send `Authorization: Bearer TOKEN`)", cfg.listen);
+        bail!(
+            "--listen {} is not a loopback address: give --token TOKEN (clients send `Authorization: Bearer TOKEN`)",
+            cfg.listen
+        );
     }
     let rec_dir = cfg.out.join("recordings");
-    std::fs::create_dir_all(&rec_dir).with_context(|| format!("cannot create {}; give a writable --out", rec_dir.display()))?;
+    std::fs::create_dir_all(&rec_dir)
+        .with_context(|| format!("cannot create {}; give a writable --out", rec_dir.display()))?;
     // Recordings a killed run left unfinished: rewrite them complete, up to their damage.
-    let mut entries: Vec<PathBuf> = std::fs::read_dir(&rec_dir)?.filter_map(|e| e.ok().map(|e| e.path())).collect();
+    let mut entries: Vec<PathBuf> =
+        std::fs::read_dir(&rec_dir)?.filter_map(|e| e.ok().map(|e| e.path())).collect();
     entries.sort();
     for p in entries {
         if p.extension().and_then(|e| e.to_str()) == Some("recovering") {
@@ -202,7 +219,12 @@ pub fn run(cfg: Config) -> Result<()> {
             continue;
         }
         match uw_capture::recover::recover(&p) {
-            Ok(Some(r)) => eprintln!("serve: recovered {} ({} messages kept): {}", p.display(), r.messages, r.damage),
+            Ok(Some(r)) => eprintln!(
+                "serve: recovered {} ({} messages kept): {}",
+                p.display(),
+                r.messages,
+                r.damage
+            ),
             Ok(None) => {}
             Err(e) => eprintln!("serve: cannot recover {}: {e}", p.display()),
         }
@@ -222,10 +244,12 @@ pub fn run(cfg: Config) -> Result<()> {
         Some(addr) => Some(live::Live::start(addr).with_context(|| format!("--live {addr}"))?),
         None => None,
     };
-    let listener = TcpListener::bind(cfg.listen).with_context(|| format!("cannot listen on {}", cfg.listen))?;
+    let listener = TcpListener::bind(cfg.listen)
+        .with_context(|| format!("cannot listen on {}", cfg.listen))?;
     listener.set_nonblocking(true)?;
     let local = listener.local_addr()?;
-    let recorder = Recorder::new(rec_dir, cfg.roll_pairs, cfg.roll_bytes, cfg.rig.clone(), cfg.mesh_step);
+    let recorder =
+        Recorder::new(rec_dir, cfg.roll_pairs, cfg.roll_bytes, cfg.rig.clone(), cfg.mesh_step);
     let shared = Arc::new(Shared {
         metrics: Metrics::default(),
         journal,
@@ -259,12 +283,18 @@ pub fn run(cfg: Config) -> Result<()> {
     let mut workers = Vec::new();
     for w in 0..shared.cfg.workers.max(1) {
         let s = shared.clone();
-        workers.push(std::thread::Builder::new().name(format!("uw-serve-worker-{w}")).spawn(move || worker(&s))?);
+        workers.push(
+            std::thread::Builder::new()
+                .name(format!("uw-serve-worker-{w}"))
+                .spawn(move || worker(&s))?,
+        );
     }
     let replay = shared.cfg.replay.clone().map(|(path, rate)| {
         let s = shared.clone();
         let stop = stop.clone();
-        std::thread::Builder::new().name("uw-serve-replay".into()).spawn(move || replay_loop(&s, &path, rate, &stop))
+        std::thread::Builder::new()
+            .name("uw-serve-replay".into())
+            .spawn(move || replay_loop(&s, &path, rate, &stop))
     });
     // The address line is what scripts wait for.
     println!(
@@ -274,7 +304,10 @@ pub fn run(cfg: Config) -> Result<()> {
     std::io::stdout().flush().ok();
     accept_loop(&shared, &listener, &stop);
     // Drain: refuse new pairs, finish the queue, close the recording.
-    eprintln!("serve: shutting down; draining {} queued pairs", shared.depth.load(Ordering::Relaxed));
+    eprintln!(
+        "serve: shutting down; draining {} queued pairs",
+        shared.depth.load(Ordering::Relaxed)
+    );
     shared.draining.store(true, Ordering::Release);
     if let Some(Ok(h)) = replay {
         let _ = h.join();
@@ -310,10 +343,16 @@ pub fn run(cfg: Config) -> Result<()> {
 
 /// SIGTERM and SIGINT set `stop` (a small tokio runtime on its own thread waits for them).
 fn signals(stop: Arc<AtomicBool>) -> Result<()> {
-    let rt = tokio::runtime::Builder::new_current_thread().enable_io().build().context("cannot start the signal handler")?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_io()
+        .build()
+        .context("cannot start the signal handler")?;
     let (mut term, mut int) = rt.block_on(async {
         use tokio::signal::unix::{SignalKind, signal};
-        Ok::<_, std::io::Error>((signal(SignalKind::terminate())?, signal(SignalKind::interrupt())?))
+        Ok::<_, std::io::Error>((
+            signal(SignalKind::terminate())?,
+            signal(SignalKind::interrupt())?,
+        ))
     })?;
     std::thread::Builder::new().name("uw-serve-signals".into()).spawn(move || {
         rt.block_on(async {
@@ -336,20 +375,30 @@ fn accept_loop(shared: &Arc<Shared>, listener: &TcpListener, stop: &AtomicBool) 
                     let mut s = stream;
                     let _ = s.set_write_timeout(Some(Duration::from_secs(1)));
                     shared.metrics.response(503);
-                    let _ = write_response(&mut s, 503, "application/json", &[("Retry-After", "1".into())], br#"{"error":"too many open connections; retry"}"#, false);
+                    let _ = write_response(
+                        &mut s,
+                        503,
+                        "application/json",
+                        &[("Retry-After", "1".into())],
+                        br#"{"error":"too many open connections; retry"}"#,
+                        false,
+                    );
                     continue;
                 }
                 shared.connections.fetch_add(1, Ordering::AcqRel);
                 let s = shared.clone();
-                let spawned = std::thread::Builder::new().name("uw-serve-conn".into()).spawn(move || {
-                    connection(&s, stream);
-                    s.connections.fetch_sub(1, Ordering::AcqRel);
-                });
+                let spawned =
+                    std::thread::Builder::new().name("uw-serve-conn".into()).spawn(move || {
+                        connection(&s, stream);
+                        s.connections.fetch_sub(1, Ordering::AcqRel);
+                    });
                 if spawned.is_err() {
                     shared.connections.fetch_sub(1, Ordering::AcqRel);
                 }
             }
-            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => std::thread::sleep(Duration::from_millis(5)),
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                std::thread::sleep(Duration::from_millis(5))
+            }
             Err(_) => std::thread::sleep(Duration::from_millis(20)),
         }
     }
@@ -363,7 +412,9 @@ fn err_body(msg: &str) -> Vec<u8> {
 /// Constant-time comparison of the presented token.
 fn token_ok(head: &Head, token: &Option<String>) -> bool {
     let Some(t) = token else { return true };
-    let Some(given) = head.header("authorization").and_then(|v| v.strip_prefix("Bearer ")) else { return false };
+    let Some(given) = head.header("authorization").and_then(|v| v.strip_prefix("Bearer ")) else {
+        return false;
+    };
     let (a, b) = (given.as_bytes(), t.as_bytes());
     a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }
@@ -382,7 +433,14 @@ fn connection(shared: &Arc<Shared>, stream: TcpStream) {
             Err(e) => {
                 shared.metrics.bad_request(e.label());
                 shared.metrics.response(e.status());
-                let _ = write_response(&mut w, e.status(), "application/json", &[], &err_body(&e.to_string()), false);
+                let _ = write_response(
+                    &mut w,
+                    e.status(),
+                    "application/json",
+                    &[],
+                    &err_body(&e.to_string()),
+                    false,
+                );
                 return;
             }
         };
@@ -393,11 +451,17 @@ fn connection(shared: &Arc<Shared>, stream: TcpStream) {
         // read (and drop) what the client is still sending first, so that the close does not
         // reset the connection before the client has read the answer.
         let body_unread = head.content_length > 0 && status >= 400;
-        if write_response(&mut w, status, ctype, &extra, &body, keep && !body_unread).is_err() || !keep || body_unread {
+        if write_response(&mut w, status, ctype, &extra, &body, keep && !body_unread).is_err()
+            || !keep
+            || body_unread
+        {
             if body_unread {
                 let _ = w.shutdown(std::net::Shutdown::Write);
                 let _ = r.get_ref().set_read_timeout(Some(Duration::from_millis(500)));
-                let _ = std::io::copy(&mut std::io::Read::take(&mut r, head.content_length.min(256 << 20)), &mut std::io::sink());
+                let _ = std::io::copy(
+                    &mut std::io::Read::take(&mut r, head.content_length.min(256 << 20)),
+                    &mut std::io::sink(),
+                );
             }
             return;
         }
@@ -410,40 +474,74 @@ fn json_answer(status: u16, v: serde_json::Value) -> Answer {
     (status, "application/json", Vec::new(), serde_json::to_vec_pretty(&v).unwrap_or_default())
 }
 
-fn route(shared: &Arc<Shared>, head: &Head, r: &mut BufReader<TcpStream>, w: &mut TcpStream) -> Answer {
+fn route(
+    shared: &Arc<Shared>,
+    head: &Head,
+    r: &mut BufReader<TcpStream>,
+    w: &mut TcpStream,
+) -> Answer {
     if !token_ok(head, &shared.cfg.token) {
         shared.metrics.bad_request("unauthorized");
-        return (401, "application/json", vec![("WWW-Authenticate", "Bearer".into())], err_body("missing or wrong token: send `Authorization: Bearer TOKEN`"));
+        return (
+            401,
+            "application/json",
+            vec![("WWW-Authenticate", "Bearer".into())],
+            err_body("missing or wrong token: send `Authorization: Bearer TOKEN`"),
+        );
     }
     let path = head.path.as_str();
     match (head.method.as_str(), path) {
         ("GET", "/healthz") => (200, "text/plain", Vec::new(), b"ok\n".to_vec()),
-        ("GET", "/metrics") => (200, "text/plain; version=0.0.4", Vec::new(), shared.metrics.render().into_bytes()),
+        ("GET", "/metrics") => {
+            (200, "text/plain; version=0.0.4", Vec::new(), shared.metrics.render().into_bytes())
+        }
         ("GET", "/v1/status") => json_answer(200, status_json(shared)),
         ("POST", "/v1/pairs") => post_pair(shared, head, r, w),
         ("GET", p) if p.starts_with("/v1/pairs/") => {
             let Ok(id) = p["/v1/pairs/".len()..].parse::<u64>() else {
                 shared.metrics.bad_request("bad_id");
-                return json_answer(400, serde_json::json!({"error": "a pair id is a whole number: GET /v1/pairs/{id}"}));
+                return json_answer(
+                    400,
+                    serde_json::json!({"error": "a pair id is a whole number: GET /v1/pairs/{id}"}),
+                );
             };
             let st = shared.states.lock().unwrap_or_else(|p| p.into_inner()).get(&id).cloned();
             match st {
-                None => json_answer(404, serde_json::json!({"id": id, "error": "no pair with this id was accepted"})),
-                Some(PairState::Queued) => json_answer(200, serde_json::json!({"id": id, "status": "queued"})),
-                Some(PairState::Processing) => json_answer(200, serde_json::json!({"id": id, "status": "processing"})),
-                Some(PairState::Done { recording, points, triangles, seconds }) => {
-                    json_answer(200, serde_json::json!({"id": id, "status": "done", "recording": recording, "points": points, "triangles": triangles, "seconds": seconds}))
+                None => json_answer(
+                    404,
+                    serde_json::json!({"id": id, "error": "no pair with this id was accepted"}),
+                ),
+                Some(PairState::Queued) => {
+                    json_answer(200, serde_json::json!({"id": id, "status": "queued"}))
                 }
-                Some(PairState::Failed { reason }) => json_answer(200, serde_json::json!({"id": id, "status": "failed", "reason": reason})),
+                Some(PairState::Processing) => {
+                    json_answer(200, serde_json::json!({"id": id, "status": "processing"}))
+                }
+                Some(PairState::Done { recording, points, triangles, seconds }) => json_answer(
+                    200,
+                    serde_json::json!({"id": id, "status": "done", "recording": recording, "points": points, "triangles": triangles, "seconds": seconds}),
+                ),
+                Some(PairState::Failed { reason }) => json_answer(
+                    200,
+                    serde_json::json!({"id": id, "status": "failed", "reason": reason}),
+                ),
             }
         }
         (_, "/healthz" | "/metrics" | "/v1/status" | "/v1/pairs") => {
             shared.metrics.bad_request("method");
-            (405, "application/json", Vec::new(), err_body(&format!("{} is not allowed on {path}", head.method)))
+            (
+                405,
+                "application/json",
+                Vec::new(),
+                err_body(&format!("{} is not allowed on {path}", head.method)),
+            )
         }
         _ => {
             shared.metrics.bad_request("not_found");
-            json_answer(404, serde_json::json!({"error": format!("no such endpoint {path}; see /v1/status, /v1/pairs, /metrics, /healthz")}))
+            json_answer(
+                404,
+                serde_json::json!({"error": format!("no such endpoint {path}; see /v1/status, /v1/pairs, /metrics, /healthz")}),
+            )
         }
     }
 }
@@ -471,18 +569,38 @@ fn status_json(shared: &Shared) -> serde_json::Value {
     })
 }
 
-fn post_pair(shared: &Arc<Shared>, head: &Head, r: &mut BufReader<TcpStream>, w: &mut TcpStream) -> Answer {
+fn post_pair(
+    shared: &Arc<Shared>,
+    head: &Head,
+    r: &mut BufReader<TcpStream>,
+    w: &mut TcpStream,
+) -> Answer {
     if shared.draining.load(Ordering::Acquire) {
-        return (503, "application/json", vec![("Retry-After", "5".into())], err_body("the server is shutting down"));
+        return (
+            503,
+            "application/json",
+            vec![("Retry-After", "5".into())],
+            err_body("the server is shutting down"),
+        );
     }
     // Refuse before reading the body when the queue is full.
     if shared.depth.load(Ordering::Acquire) >= shared.cfg.queue {
         shared.metrics.rejected_full.fetch_add(1, Ordering::Relaxed);
-        return (429, "application/json", vec![("Retry-After", shared.retry_after().to_string())], err_body(&format!("the queue is full ({} pairs); retry later", shared.cfg.queue)));
+        return (
+            429,
+            "application/json",
+            vec![("Retry-After", shared.retry_after().to_string())],
+            err_body(&format!("the queue is full ({} pairs); retry later", shared.cfg.queue)),
+        );
     }
     if head.content_length == 0 {
         shared.metrics.bad_request("empty_body");
-        return (411, "application/json", Vec::new(), err_body("POST /v1/pairs needs a multipart/form-data body with a Content-Length"));
+        return (
+            411,
+            "application/json",
+            Vec::new(),
+            err_body("POST /v1/pairs needs a multipart/form-data body with a Content-Length"),
+        );
     }
     if head.expects_continue() && w.write_all(b"HTTP/1.1 100 Continue\r\n\r\n").is_err() {
         return (400, "application/json", Vec::new(), Vec::new());
@@ -495,7 +613,12 @@ fn post_pair(shared: &Arc<Shared>, head: &Head, r: &mut BufReader<TcpStream>, w:
         }
     };
     let calib = shared.cfg.rig.calibrations.first();
-    let rules = IngestRules { http: shared.cfg.http, tolerance_ns: shared.cfg.tolerance_ns, size: calib.map(|c| (c.left.width, c.left.height)), ..Default::default() };
+    let rules = IngestRules {
+        http: shared.cfg.http,
+        tolerance_ns: shared.cfg.tolerance_ns,
+        size: calib.map(|c| (c.left.width, c.left.height)),
+        ..Default::default()
+    };
     let pair = match parse_pair(head, &body, &rules) {
         Ok(p) => p,
         Err(e) => {
@@ -505,8 +628,16 @@ fn post_pair(shared: &Arc<Shared>, head: &Head, r: &mut BufReader<TcpStream>, w:
     };
     drop(body);
     match shared.admit(Arc::new(pair)) {
-        Ok(id) => json_answer(202, serde_json::json!({"id": id, "status": "queued", "url": format!("/v1/pairs/{id}")})),
-        Err((code, msg)) => (code, "application/json", vec![("Retry-After", shared.retry_after().to_string())], err_body(&msg)),
+        Ok(id) => json_answer(
+            202,
+            serde_json::json!({"id": id, "status": "queued", "url": format!("/v1/pairs/{id}")}),
+        ),
+        Err((code, msg)) => (
+            code,
+            "application/json",
+            vec![("Retry-After", shared.retry_after().to_string())],
+            err_body(&msg),
+        ),
     }
 }
 
@@ -522,7 +653,11 @@ fn worker(shared: &Arc<Shared>) {
                 if shared.stop_accepting.load(Ordering::Acquire) {
                     break None;
                 }
-                q = shared.wake.wait_timeout(q, Duration::from_millis(200)).unwrap_or_else(|p| p.into_inner()).0;
+                q = shared
+                    .wake
+                    .wait_timeout(q, Duration::from_millis(200))
+                    .unwrap_or_else(|p| p.into_inner())
+                    .0;
             }
         };
         let Some(job) = job else { return };
@@ -550,7 +685,12 @@ fn process_job(shared: &Arc<Shared>, job: Job) {
             }
         },
     };
-    let input = StereoInput { left: pair.left.clone(), right: pair.right.clone(), left_mask: pair.left_mask.clone(), right_mask: pair.right_mask.clone() };
+    let input = StereoInput {
+        left: pair.left.clone(),
+        right: pair.right.clone(),
+        left_mask: pair.left_mask.clone(),
+        right_mask: pair.right_mask.clone(),
+    };
     let t = Instant::now();
     let recon = match shared.cfg.pipeline.reconstruct(&shared.cfg.rig, &input, &mut |_, _| {}) {
         Ok(r) => r,
@@ -562,11 +702,17 @@ fn process_job(shared: &Arc<Shared>, job: Job) {
             return;
         }
     };
-    let rec = uw_capture::process::frame_record(job.id, pair.left_ns, pair.right_ns, &recon, None, &[]);
+    let rec =
+        uw_capture::process::frame_record(job.id, pair.left_ns, pair.right_ns, &recon, None, &[]);
     let mut metrics = serde_json::to_value(&rec).unwrap_or_default();
     // Seconds from the 202 to the result being written (the load script's latency).
     metrics["latency_s"] = serde_json::json!(job.accepted.elapsed().as_secs_f64());
-    let out = uw_capture::FrameOutput { index: job.id, stamp_ns: pair.left_ns, recon: &recon, metrics: &metrics };
+    let out = uw_capture::FrameOutput {
+        index: job.id,
+        stamp_ns: pair.left_ns,
+        recon: &recon,
+        metrics: &metrics,
+    };
     // Write and fsync; on failure keep the pair in the journal and retry (the queue stays).
     let mut backoff = Duration::from_millis(200);
     let recording = loop {
@@ -578,8 +724,13 @@ fn process_job(shared: &Arc<Shared>, job: Job) {
             }
             Err(e) => {
                 shared.metrics.record_errors.fetch_add(1, Ordering::Relaxed);
-                shared.set_error(format!("recording pair {}: {e:#} (retrying; the pair stays in the journal)", job.id));
-                if shared.stop_accepting.load(Ordering::Acquire) || (shared.draining.load(Ordering::Acquire) && backoff > Duration::from_secs(4)) {
+                shared.set_error(format!(
+                    "recording pair {}: {e:#} (retrying; the pair stays in the journal)",
+                    job.id
+                ));
+                if shared.stop_accepting.load(Ordering::Acquire)
+                    || (shared.draining.load(Ordering::Acquire) && backoff > Duration::from_secs(4))
+                {
                     // Shutting down with a broken output: the journal keeps the pair for the next run.
                     break None;
                 }
@@ -608,14 +759,24 @@ fn process_job(shared: &Arc<Shared>, job: Job) {
             t.pop_front();
         }
     }
-    set_state(shared, job.id, PairState::Done { recording, points: rec.points, triangles: rec.triangles, seconds: t.elapsed().as_secs_f64() });
+    set_state(
+        shared,
+        job.id,
+        PairState::Done {
+            recording,
+            points: rec.points,
+            triangles: rec.triangles,
+            seconds: t.elapsed().as_secs_f64(),
+        },
+    );
 }
 
 /// `--replay`: pairs of a recording submitted as if live, paced by their stamps / `rate`
 /// (`rate` 0: as fast as the queue takes them); waits while the queue is full.
 fn replay_loop(shared: &Arc<Shared>, path: &std::path::Path, rate: f64, stop: &AtomicBool) {
     use uw_capture::process::{PairJob, decode_job};
-    let opts = uw_capture::ProcessOptions { rig: Some(shared.cfg.rig.clone()), ..Default::default() };
+    let opts =
+        uw_capture::ProcessOptions { rig: Some(shared.cfg.rig.clone()), ..Default::default() };
     let src = match uw_capture::McapSource::open(path, Default::default()) {
         Ok(s) => s,
         Err(e) => {
@@ -632,8 +793,10 @@ fn replay_loop(shared: &Arc<Shared>, path: &std::path::Path, rate: f64, stop: &A
         scope.spawn(move || {
             let mut pairer = uw_capture::Pairer::new(pairing);
             let mut masks: HashMap<(u8, u64), uw_capture::Frame> = HashMap::new();
-            let mut pending: VecDeque<uw_capture::pairing::Paired<uw_capture::Frame>> = VecDeque::new();
-            let send = |p: uw_capture::pairing::Paired<uw_capture::Frame>, masks: &mut HashMap<(u8, u64), uw_capture::Frame>| {
+            let mut pending: VecDeque<uw_capture::pairing::Paired<uw_capture::Frame>> =
+                VecDeque::new();
+            let send = |p: uw_capture::pairing::Paired<uw_capture::Frame>,
+                        masks: &mut HashMap<(u8, u64), uw_capture::Frame>| {
                 let job = PairJob {
                     index: p.index,
                     left_ns: p.left_ns,
@@ -650,13 +813,23 @@ fn replay_loop(shared: &Arc<Shared>, path: &std::path::Path, rate: f64, stop: &A
             };
             for e in src {
                 let stamp = match &e {
-                    uw_capture::SourceEvent::Frame(f) | uw_capture::SourceEvent::Mask(f) => f.stamp_ns,
+                    uw_capture::SourceEvent::Frame(f) | uw_capture::SourceEvent::Mask(f) => {
+                        f.stamp_ns
+                    }
                     _ => continue,
                 };
                 match e {
-                    uw_capture::SourceEvent::Frame(f) => pending.extend(pairer.push(f.side, f.stamp_ns, f)),
+                    uw_capture::SourceEvent::Frame(f) => {
+                        pending.extend(pairer.push(f.side, f.stamp_ns, f))
+                    }
                     uw_capture::SourceEvent::Mask(f) => {
-                        masks.insert((if f.side == uw_core::rectify::Side::Left { 0 } else { 1 }, f.stamp_ns), f);
+                        masks.insert(
+                            (
+                                if f.side == uw_core::rectify::Side::Left { 0 } else { 1 },
+                                f.stamp_ns,
+                            ),
+                            f,
+                        );
                         if masks.len() > 256 {
                             let k = *masks.keys().min_by_key(|k| k.1).expect("non-empty");
                             masks.remove(&k);
@@ -664,7 +837,10 @@ fn replay_loop(shared: &Arc<Shared>, path: &std::path::Path, rate: f64, stop: &A
                     }
                     _ => {}
                 }
-                while pending.front().is_some_and(|p| p.left_ns.max(p.right_ns) + 10_000_000 < stamp) {
+                while pending
+                    .front()
+                    .is_some_and(|p| p.left_ns.max(p.right_ns) + 10_000_000 < stamp)
+                {
                     if !send(pending.pop_front().expect("front"), &mut masks) {
                         return;
                     }
@@ -683,7 +859,8 @@ fn replay_loop(shared: &Arc<Shared>, path: &std::path::Path, rate: f64, stop: &A
             }
             let f = *first.get_or_insert(job.left_ns);
             if rate > 0.0 {
-                let due = Duration::from_secs_f64(job.left_ns.saturating_sub(f) as f64 / 1e9 / rate);
+                let due =
+                    Duration::from_secs_f64(job.left_ns.saturating_sub(f) as f64 / 1e9 / rate);
                 if let Some(wait) = due.checked_sub(t0.elapsed()) {
                     std::thread::sleep(wait);
                 }
@@ -695,14 +872,23 @@ fn replay_loop(shared: &Arc<Shared>, path: &std::path::Path, rate: f64, stop: &A
                     continue;
                 }
             };
-            let pair = Arc::new(PushedPair { left_ns: job.left_ns, right_ns: job.right_ns, left: input.left, right: input.right, left_mask: input.left_mask, right_mask: input.right_mask });
+            let pair = Arc::new(PushedPair {
+                left_ns: job.left_ns,
+                right_ns: job.right_ns,
+                left: input.left,
+                right: input.right,
+                left_mask: input.left_mask,
+                right_mask: input.right_mask,
+            });
             loop {
                 match shared.admit(pair.clone()) {
                     Ok(_) => {
                         shared.metrics.replayed.fetch_add(1, Ordering::Relaxed);
                         break;
                     }
-                    Err((429, _)) if !stop.load(Ordering::Acquire) => std::thread::sleep(Duration::from_millis(20)),
+                    Err((429, _)) if !stop.load(Ordering::Acquire) => {
+                        std::thread::sleep(Duration::from_millis(20))
+                    }
                     Err((_, msg)) => {
                         shared.set_error(format!("--replay: {msg}"));
                         break;

@@ -24,8 +24,21 @@ pub struct Recorder {
 impl Recorder {
     /// Recordings go into `dir` (which exists).
     pub fn new(dir: PathBuf, roll_pairs: u64, roll_bytes: u64, rig: Rig, mesh_step: u32) -> Self {
-        let run = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis()).unwrap_or(0);
-        Recorder { dir, roll_pairs: roll_pairs.max(1), roll_bytes: roll_bytes.max(1 << 20), rig, mesh_step, current: None, pairs: 0, seq: 0, run }
+        let run = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_millis())
+            .unwrap_or(0);
+        Recorder {
+            dir,
+            roll_pairs: roll_pairs.max(1),
+            roll_bytes: roll_bytes.max(1 << 20),
+            rig,
+            mesh_step,
+            current: None,
+            pairs: 0,
+            seq: 0,
+            run,
+        }
     }
 
     /// Name of the file being written.
@@ -40,8 +53,11 @@ impl Recorder {
             self.seq += 1;
             let name = format!("uw-{}-{:04}.mcap", self.run, self.seq);
             let path = self.dir.join(&name);
-            let mut sink = McapSink::create(&path, SinkOptions { mesh_step: self.mesh_step, ..Default::default() })
-                .with_context(|| format!("cannot create the recording {}", path.display()))?;
+            let mut sink = McapSink::create(
+                &path,
+                SinkOptions { mesh_step: self.mesh_step, ..Default::default() },
+            )
+            .with_context(|| format!("cannot create the recording {}", path.display()))?;
             sink.attach_rig(&self.rig, out.stamp_ns)?;
             self.current = Some((sink, name));
             self.pairs = 0;

@@ -1,12 +1,12 @@
 //! Suite outputs: `results.csv`, `summary.md`, `summary.json` and the PNG plots.
 
 use super::Row;
+use crate::plot::{LinePlot, Marker, PALETTE, SeriesStyle};
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use crate::plot::{LinePlot, Marker, PALETTE, SeriesStyle};
 
 /// Run-wide facts written with the results.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -182,7 +182,11 @@ fn bubble_set(rows: &[Row]) -> Vec<&Row> {
 const BUBBLE_ORDER: [&str; 5] = ["none", "little-near", "little-far", "much-near", "much-far"];
 
 fn md_table(header: &[&str], body: &[Vec<String>]) -> String {
-    let mut s = format!("| {} |\n|{}|\n", header.join(" | "), header.iter().map(|_| "---").collect::<Vec<_>>().join("|"));
+    let mut s = format!(
+        "| {} |\n|{}|\n",
+        header.join(" | "),
+        header.iter().map(|_| "---").collect::<Vec<_>>().join("|")
+    );
     for r in body {
         s += &format!("| {} |\n", r.join(" | "));
     }
@@ -201,7 +205,8 @@ fn metric_cells(g: &GroupMean) -> Vec<String> {
     ]
 }
 
-const METRIC_HEADER: [&str; 7] = ["bad-2 %", "bad-1 %", "EPE px", "density %", "RMSE mm", "points", "s"];
+const METRIC_HEADER: [&str; 7] =
+    ["bad-2 %", "bad-1 %", "EPE px", "density %", "RMSE mm", "points", "s"];
 
 /// Splits a `a\u{1}b` two-part key.
 fn split2(k: &str) -> (&str, &str) {
@@ -266,24 +271,37 @@ pub fn markdown(meta: &Meta, rows: &[Row]) -> String {
     let b = base(rows);
     if !b.is_empty() {
         s += "\n## Pattern on / off (no bubbles, every depth)\n\n";
-        s += &two_key_table("pattern", &per_group_refs(&b, |r| format!("{}\u{1}{}", r.pattern, r.matcher)));
+        s += &two_key_table(
+            "pattern",
+            &per_group_refs(&b, |r| format!("{}\u{1}{}", r.pattern, r.matcher)),
+        );
         s += "\n## Per depth (no bubbles, pattern on)\n\n";
         let on: Vec<&Row> = b.iter().copied().filter(|r| r.pattern == "wave").collect();
-        s += &two_key_table("depth m", &per_group_refs(&on, |r| format!("{:.1}\u{1}{}", r.depth_m, r.matcher)));
+        s += &two_key_table(
+            "depth m",
+            &per_group_refs(&on, |r| format!("{:.1}\u{1}{}", r.depth_m, r.matcher)),
+        );
         s += "\n## Per object (no bubbles, pattern on)\n\n";
-        s += &two_key_table("object", &per_group_refs(&on, |r| format!("{}\u{1}{}", r.object, r.matcher)));
+        s += &two_key_table(
+            "object",
+            &per_group_refs(&on, |r| format!("{}\u{1}{}", r.object, r.matcher)),
+        );
     }
     let bs = bubble_set(rows);
     if bs.iter().any(|r| r.bubbles != "none") {
         s += "\n## Per bubble condition (pattern on, 0.5-0.7 m)\n\n";
         let mut groups = per_group_refs(&bs, |r| format!("{}\u{1}{}", r.bubbles, r.matcher));
-        groups.sort_by_key(|g| BUBBLE_ORDER.iter().position(|b| *b == split2(&g.key).0).unwrap_or(99));
+        groups.sort_by_key(|g| {
+            BUBBLE_ORDER.iter().position(|b| *b == split2(&g.key).0).unwrap_or(99)
+        });
         s += &two_key_table("bubbles", &groups);
     }
 
     s += "\n## Worst cases (highest bad-2)\n\n";
     let mut worst: Vec<&Row> = rows.iter().filter(|r| r.bad_2_percent.is_some()).collect();
-    worst.sort_by(|a, b| b.bad_2_percent.partial_cmp(&a.bad_2_percent).unwrap_or(std::cmp::Ordering::Equal));
+    worst.sort_by(|a, b| {
+        b.bad_2_percent.partial_cmp(&a.bad_2_percent).unwrap_or(std::cmp::Ordering::Equal)
+    });
     let body: Vec<Vec<String>> = worst
         .iter()
         .take(10)
@@ -299,12 +317,20 @@ pub fn markdown(meta: &Meta, rows: &[Row]) -> String {
             ]
         })
         .collect();
-    s += &md_table(&["case", "matcher", "bad-2 %", "EPE px", "density %", "RMSE mm", "points"], &body);
+    s += &md_table(
+        &["case", "matcher", "bad-2 %", "EPE px", "density %", "RMSE mm", "points"],
+        &body,
+    );
     let failed: Vec<&Row> = rows.iter().filter(|r| r.error.is_some()).collect();
     if !failed.is_empty() {
         s += "\n## Failures\n\n";
         for r in failed {
-            s += &format!("- `{}` with {}: {}\n", r.case, r.matcher, r.error.as_deref().unwrap_or("?").replace('\n', " "));
+            s += &format!(
+                "- `{}` with {}: {}\n",
+                r.case,
+                r.matcher,
+                r.error.as_deref().unwrap_or("?").replace('\n', " ")
+            );
         }
     }
     s += "\nPlots: `points_vs_rmse.png`, `rmse_per_bubbles.png`, `bad2_per_bubbles.png`, `bad2_vs_depth.png`; every row: `results.csv`.\n";
@@ -352,14 +378,20 @@ pub fn plots(dir: &Path, meta: &Meta, rows: &[Row]) -> Result<Vec<PathBuf>> {
     let index = |m: &str| meta.matchers.iter().position(|x| x == m).unwrap_or(0);
     let colour = |m: &str| PALETTE[index(m) % PALETTE.len()];
     // Past the palette's 7 colours the per-bubble lines keep apart by their marker.
-    let cycle_marker = |m: &str| [Marker::Circle, Marker::Square, Marker::Cross][(index(m) / PALETTE.len()) % 3];
+    let cycle_marker =
+        |m: &str| [Marker::Circle, Marker::Square, Marker::Cross][(index(m) / PALETTE.len()) % 3];
     let (w, h) = (960, 640);
 
     // The paper's figure: points (x) vs RMSE (y) per method; lower right is better.
-    let mut p = LinePlot::new("Points vs shape RMSE (no bubbles)").size(w, h).x_label("reconstructed points").y_label("RMSE after ICP (mm)");
+    let mut p = LinePlot::new("Points vs shape RMSE (no bubbles)")
+        .size(w, h)
+        .x_label("reconstructed points")
+        .y_label("RMSE after ICP (mm)");
     let (mut n, mut ymax) = (0usize, 0f64);
     for m in &meta.matchers {
-        for (pat, marker, label) in [("wave", Marker::Circle, "pattern on"), ("none", Marker::Cross, "pattern off")] {
+        for (pat, marker, label) in
+            [("wave", Marker::Circle, "pattern on"), ("none", Marker::Cross, "pattern off")]
+        {
             let pts: Vec<(f64, f64)> = base(rows)
                 .into_iter()
                 .filter(|r| &r.matcher == m && r.pattern == pat)
@@ -368,7 +400,12 @@ pub fn plots(dir: &Path, meta: &Meta, rows: &[Row]) -> Result<Vec<PathBuf>> {
             if !pts.is_empty() {
                 let (xs, ys): (Vec<f64>, Vec<f64>) = pts.into_iter().unzip();
                 ymax = ys.iter().fold(ymax, |a, &b| a.max(b));
-                p = p.series(format!("{m}, {label}"), &xs, &ys, SeriesStyle::markers().marker(marker).color(colour(m)));
+                p = p.series(
+                    format!("{m}, {label}"),
+                    &xs,
+                    &ys,
+                    SeriesStyle::markers().marker(marker).color(colour(m)),
+                );
                 n += 1;
             }
         }
@@ -381,24 +418,50 @@ pub fn plots(dir: &Path, meta: &Meta, rows: &[Row]) -> Result<Vec<PathBuf>> {
 
     // Per bubble condition: mean over objects and depths 0.5-0.7 m, pattern on.
     let bs = bubble_set(rows);
-    let present: Vec<&str> = BUBBLE_ORDER.iter().copied().filter(|b| bs.iter().any(|r| r.bubbles == *b)).collect();
+    let present: Vec<&str> =
+        BUBBLE_ORDER.iter().copied().filter(|b| bs.iter().any(|r| r.bubbles == *b)).collect();
     if present.len() > 1 {
         for (file, title, ylabel, get) in [
-            ("rmse_per_bubbles.png", "Shape RMSE per bubble condition", "mean RMSE after ICP (mm)", (|r: &Row| r.rmse_mm) as fn(&Row) -> Option<f64>),
-            ("bad2_per_bubbles.png", "Bad-2 per bubble condition", "mean bad-2 (%)", |r: &Row| r.bad_2_percent),
+            (
+                "rmse_per_bubbles.png",
+                "Shape RMSE per bubble condition",
+                "mean RMSE after ICP (mm)",
+                (|r: &Row| r.rmse_mm) as fn(&Row) -> Option<f64>,
+            ),
+            ("bad2_per_bubbles.png", "Bad-2 per bubble condition", "mean bad-2 (%)", |r: &Row| {
+                r.bad_2_percent
+            }),
         ] {
-            let mut p = LinePlot::new(title).size(w, h).x_categories(&present).x_label("bubbles (pattern on, 0.5-0.7 m, mean over objects)").y_label(ylabel);
+            let mut p = LinePlot::new(title)
+                .size(w, h)
+                .x_categories(&present)
+                .x_label("bubbles (pattern on, 0.5-0.7 m, mean over objects)")
+                .y_label(ylabel);
             let (mut n, mut ymax) = (0usize, 0f64);
             for m in &meta.matchers {
                 let pts: Vec<(f64, f64)> = present
                     .iter()
                     .enumerate()
-                    .filter_map(|(i, b)| Some((i as f64, mean(bs.iter().filter(|r| &r.matcher == m && r.bubbles == *b).map(|r| get(r)))?)))
+                    .filter_map(|(i, b)| {
+                        Some((
+                            i as f64,
+                            mean(
+                                bs.iter()
+                                    .filter(|r| &r.matcher == m && r.bubbles == *b)
+                                    .map(|r| get(r)),
+                            )?,
+                        ))
+                    })
                     .collect();
                 if !pts.is_empty() {
                     let (xs, ys): (Vec<f64>, Vec<f64>) = pts.into_iter().unzip();
                     ymax = ys.iter().fold(ymax, |a, &b| a.max(b));
-                    p = p.series(m.clone(), &xs, &ys, SeriesStyle::line_markers().marker(cycle_marker(m)).color(colour(m)));
+                    p = p.series(
+                        m.clone(),
+                        &xs,
+                        &ys,
+                        SeriesStyle::line_markers().marker(cycle_marker(m)).color(colour(m)),
+                    );
                     n += 1;
                 }
             }
@@ -411,20 +474,35 @@ pub fn plots(dir: &Path, meta: &Meta, rows: &[Row]) -> Result<Vec<PathBuf>> {
     }
 
     // Bad-2 vs depth: mean over objects, no bubbles.
-    let mut p = LinePlot::new("Bad-2 vs depth (no bubbles)").size(w, h).x_label("depth (m), mean over objects").y_label("mean bad-2 (%)");
+    let mut p = LinePlot::new("Bad-2 vs depth (no bubbles)")
+        .size(w, h)
+        .x_label("depth (m), mean over objects")
+        .y_label("mean bad-2 (%)");
     let (mut n, mut ymax) = (0usize, 0f64);
     for m in &meta.matchers {
-        for (pat, marker, label) in [("wave", Marker::Circle, "pattern on"), ("none", Marker::Cross, "pattern off")] {
-            let sel: Vec<&Row> = base(rows).into_iter().filter(|r| &r.matcher == m && r.pattern == pat).collect();
+        for (pat, marker, label) in
+            [("wave", Marker::Circle, "pattern on"), ("none", Marker::Cross, "pattern off")]
+        {
+            let sel: Vec<&Row> =
+                base(rows).into_iter().filter(|r| &r.matcher == m && r.pattern == pat).collect();
             let mut depths: Vec<f64> = sel.iter().map(|r| r.depth_m).collect();
             depths.sort_by(f64::total_cmp);
             depths.dedup();
-            let pts: Vec<(f64, f64)> =
-                depths.iter().filter_map(|&d| Some((d, mean(sel.iter().filter(|r| r.depth_m == d).map(|r| r.bad_2_percent))?))).collect();
+            let pts: Vec<(f64, f64)> = depths
+                .iter()
+                .filter_map(|&d| {
+                    Some((d, mean(sel.iter().filter(|r| r.depth_m == d).map(|r| r.bad_2_percent))?))
+                })
+                .collect();
             if !pts.is_empty() {
                 let (xs, ys): (Vec<f64>, Vec<f64>) = pts.into_iter().unzip();
                 ymax = ys.iter().fold(ymax, |a, &b| a.max(b));
-                p = p.series(format!("{m}, {label}"), &xs, &ys, SeriesStyle::line_markers().marker(marker).color(colour(m)));
+                p = p.series(
+                    format!("{m}, {label}"),
+                    &xs,
+                    &ys,
+                    SeriesStyle::line_markers().marker(marker).color(colour(m)),
+                );
                 n += 1;
             }
         }
@@ -483,14 +561,18 @@ mod tests {
     fn csv_has_the_header_and_empty_fields_for_a_failed_row() {
         // Property: every line has the header's 15 fields; a failed row keeps its identity and
         // seed and leaves the metrics empty; a missing RMSE is an empty field.
-        let text = csv(&[row("sgm", "none", Some(1.5), None), row("semi-dense", "none", None, None)]);
+        let text =
+            csv(&[row("sgm", "none", Some(1.5), None), row("semi-dense", "none", None, None)]);
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines[0], CSV_HEADER.join(","));
         assert_eq!(lines.len(), 3);
         for l in &lines {
             assert_eq!(l.split(',').count(), 15, "{l}");
         }
-        assert_eq!(lines[1], "board,0.60,wave,none,sgm,1.5000,1.5000,1.5000,1.5000,1.5000,90.0000,,100,1.0000,10017");
+        assert_eq!(
+            lines[1],
+            "board,0.60,wave,none,sgm,1.5000,1.5000,1.5000,1.5000,1.5000,90.0000,,100,1.0000,10017"
+        );
         assert_eq!(lines[2], "board,0.60,wave,none,semi-dense,,,,,,,,,,10017");
     }
 
@@ -506,8 +588,14 @@ mod tests {
         ];
         let g = per_group(&rows, |r| r.matcher.clone());
         assert_eq!(g.iter().map(|g| g.key.as_str()).collect::<Vec<_>>(), ["sgm", "semi-dense"]);
-        assert_eq!((g[0].rows, g[0].failed, g[0].bad_2_percent, g[0].rmse_mm), (2, 0, Some(2.0), Some(2.0)));
-        assert_eq!((g[1].rows, g[1].failed, g[1].bad_2_percent, g[1].rmse_mm), (2, 1, Some(5.0), Some(4.0)));
+        assert_eq!(
+            (g[0].rows, g[0].failed, g[0].bad_2_percent, g[0].rmse_mm),
+            (2, 0, Some(2.0), Some(2.0))
+        );
+        assert_eq!(
+            (g[1].rows, g[1].failed, g[1].bad_2_percent, g[1].rmse_mm),
+            (2, 1, Some(5.0), Some(4.0))
+        );
         let md = markdown(
             &Meta {
                 size: (64, 48),
@@ -525,6 +613,11 @@ mod tests {
             },
             &rows,
         );
-        assert!(md.contains("## Per bubble condition") && md.contains("## Failures") && md.contains("no points"), "{md}");
+        assert!(
+            md.contains("## Per bubble condition")
+                && md.contains("## Failures")
+                && md.contains("no points"),
+            "{md}"
+        );
     }
 }
