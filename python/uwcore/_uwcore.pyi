@@ -1125,34 +1125,49 @@ def reconstruct(
     right: _U8,
     left_mask: _Bool | _U8 | None = None,
     right_mask: _Bool | _U8 | None = None,
-    matcher: str = "sgm",
+    matcher: str | None = None,
     *,
-    depth_range_m: tuple[float, float] = ...,
-    working_depth_m: float | None = None,
-    exact: bool = False,
-    mesh: bool = True,
-    poisson: bool = False,
-    mask_ranges: bool = True,
+    preset: str | None = None,
+    config: str | PathLike[str] | dict[str, Any] | None = None,
     out: _Path | None = None,
+    depth_range_m: tuple[float, float] | None = None,
+    working_depth_m: float | None = None,
+    exact: bool | None = None,
+    triangulation: str | None = None,
+    mesh: bool | None = None,
+    poisson: bool | None = None,
+    mask_ranges: bool | None = None,
     model: str | None = None,
-    head: str | None = None,
+    head: str | PathLike[str] | None = None,
     backend: str | None = None,
     aggregate: str | None = None,
     mask: str | None = None,
     texture: str | None = None,
+    match_on: str | None = None,
     unet_model: str | PathLike[str] | None = None,
     restore_model: str | PathLike[str] | None = None,
-    net_backend: str = "auto",
+    net_backend: str | None = None,
+    **settings: Any,
 ) -> Reconstruction:
     """Reconstructs a raw stereo pair of `rig` (a Rig, a rig JSON path or a built-in name), as
     `uw-recon reconstruct` does. `left`/`right`: uint8 (H, W, 3) or (H, W); masks: non-zero =
-    target; `depth_range_m` defaults to (0.3, 1.0) m; `matcher`: a name of `uw_pipeline::estimate::by_name` ("sgm", "sgm-5", "sgm-3", "semi-dense",
-    or the learned "mc-cnn-fast", "ms-cnn-lin", "ms-cnn-fcn", which also take `model` (a
-    shipped model's name or a features ONNX file), `head` (ms-cnn-fcn's head ONNX file),
-    `backend` ("auto", "wgpu", "ort", "cpu") and `aggregate` ("sgm", "none")). With
-    `out`, also writes the output files (cloud.ply, mesh.ply/.obj/.glb, disparity.pfm/.png,
-    summary.json).
+    target; masks given are used unless `mask` says otherwise. The stages come from one
+    configuration: `preset` ("fast", "balanced", "quality"), then `config` (a TOML file or a
+    dict in the config's shape), then the keyword settings (None: not given); see
+    `pipeline_config`. With `out`, also writes the output files (cloud.ply, mesh.ply/.obj/.glb,
+    disparity.pfm/.png, summary.json).
     """
+
+def pipeline_config(
+    preset: str | None = None,
+    config: str | PathLike[str] | dict[str, Any] | None = None,
+    **settings: Any,
+) -> dict[str, Any]:
+    """The configuration `reconstruct` would run with these arguments (resolved, as
+    `uw-recon reconstruct --print-config --json` prints it)."""
+
+def pipeline_presets() -> list[tuple[str, str]]:
+    """The named presets: (name, what it is for)."""
 
 def load_scene_dir(path: _Path) -> SceneDir:
     """Reads a `uw-recon synth scene` folder."""
@@ -1530,14 +1545,17 @@ def process_recording_json(
     *,
     first_pair: int = 0,
     max_pairs: int | None = None,
-    matcher: str = "sgm",
-    depth_range_m: tuple[float, float] = ...,
     score: bool = True,
     rig: str | PathLike[str] | None = None,
+    preset: str | None = None,
+    config: str | PathLike[str] | dict[str, Any] | None = None,
+    **settings: Any,
 ) -> str:
     """Processes pairs first_pair..first_pair+max_pairs of an MCAP recording (as `uw-recon
-    process`); writes their results to `output` (MCAP) and returns the summary as JSON text
-    (`frames_read`, `pairs`, `processed`, `failed`, `pairs_per_second`, `rmse_mm`, `frames`)."""
+    process`, through the pipeline `preset`, `config` and the keyword settings describe, as
+    `reconstruct` takes them); writes their results to `output` (MCAP) and returns the summary
+    as JSON text (`frames_read`, `pairs`, `processed`, `failed`, `pairs_per_second`, `rmse_mm`,
+    `config`, `frames`)."""
 
 @final
 class SequenceSummary:

@@ -295,7 +295,9 @@ fn learned_matcher_with_a_model_file_reconstructs_and_names_model_and_backend() 
     };
     let o = run(&["--matcher", "sgm", "--backend", "cpu"]);
     assert!(
-        !o.status.success() && stderr(&o).contains("--backend is for the learned matchers"),
+        !o.status.success()
+            && stderr(&o).contains("--backend")
+            && stderr(&o).contains("is for the learned matchers"),
         "{}",
         stderr(&o)
     );

@@ -278,7 +278,7 @@ fn reconstruct_takes_its_masks_and_texture_from_the_flags() {
     };
     let os = std::ffi::OsStr::new;
     let s = run(&[os("--mask"), os("truth"), os("--texture"), os("raw")]);
-    assert_eq!(s["mask"], "truth", "{s}");
+    assert_eq!(s["mask"], "given", "{s}");
     assert_eq!(s["texture"], "raw", "{s}");
     assert_eq!(s["mask_iou"].as_f64(), Some(1.0), "{s}");
     assert!(s["bad_2_percent"].as_f64().is_some(), "{s}");

@@ -94,7 +94,7 @@ def test_reconstruct_takes_masks_and_texture_from_the_arguments(tmp_path: Path) 
     args = (s.rig, s.left, s.right, s.left_mask, s.right_mask)
     r = uwcore.reconstruct(*args, depth_range_m=(0.4, 0.9), mask="truth", texture="raw")
     assert r.mask_iou == 1.0 and np.array_equal(r.texture, r.rectified_left)
-    assert json.loads(r.summary_json)["mask"] == "truth"
+    assert json.loads(r.summary_json)["mask"] == "given"
     r = uwcore.reconstruct(*args, depth_range_m=(0.4, 0.9), mask="none", texture="raw", mesh=False)
     assert r.mask_iou is None and r.rectified_mask is None
     assert r.truth_mask is not None and r.truth_mask.shape == s.left.shape[:2]

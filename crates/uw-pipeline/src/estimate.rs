@@ -122,6 +122,30 @@ pub const LEARNED_WITH_MODEL: [&str; 5] = [
     "ms-cnn-fcn@ms-cnn-fcn-trans",
 ];
 
+/// Checks that `name` is a matcher [`by_name`] knows (a classical name, a learned one, or
+/// `learned@shipped-model`) without loading any weights; the error lists the names.
+pub fn check_name(name: &str) -> Result<()> {
+    let base = name.split_once('@').map_or(name, |(b, _)| b);
+    if cnn::parse_kind(base).is_ok() {
+        return Ok(());
+    }
+    let classical = matches!(
+        name.to_ascii_lowercase().as_str(),
+        "sgm" | "sgm-5" | "sgm5" | "sgm-3" | "sgm3" | "semi-dense" | "semidense" | "semi_dense"
+    );
+    if classical {
+        return Ok(());
+    }
+    Err(Error::invalid(
+        "matcher",
+        format!(
+            "unknown matcher {name:?}; use one of {}, {}",
+            BUILTIN.join(", "),
+            LEARNED.join(", ")
+        ),
+    ))
+}
+
 /// The built-in estimator called `name` with default parameters: `sgm` (8 paths), `sgm-5`
 /// (OpenCV `MODE_SGBM`'s five directions in one sweep), `sgm-3` (`MODE_SGBM_3WAY`'s three, the
 /// fastest), `semi-dense` (also `semidense`), and the learned `mc-cnn-fast`, `ms-cnn-lin`,

@@ -56,6 +56,7 @@
 //! As `uw-core`: metres, OpenCV camera frame, disparity left-to-right and `inf` where invalid.
 //! Clouds are in the raw left camera frame.
 
+pub mod config;
 pub mod estimate;
 pub mod image_net;
 pub mod load;
@@ -66,6 +67,7 @@ pub mod segment;
 pub mod stage;
 pub mod texture;
 
+pub use config::{Config, MaskSource, PRESETS};
 pub use estimate::{DisparityEstimator, MatchPair, SemiDense, Sgm};
 pub use options::{MeshMethod, NeighbourSearch, ReconstructOptions};
 pub use output::{colorize_disparity, summary_json, write_outputs};

@@ -1,6 +1,7 @@
 //! Options of the pipeline's geometric stages (the estimator, segmenter and restorer carry their
 //! own parameters).
 
+pub use crate::config::MaskSource;
 use uw_core::cloud::organised::DEFAULT_MAX_DEPTH_CHANGE;
 use uw_core::error::{Error, Result, ensure_positive};
 use uw_core::mesh::DisparityMeshOptions;
@@ -46,10 +47,11 @@ pub struct ReconstructOptions {
     pub min_depth_m: f64,
     /// Farthest depth searched, metres.
     pub max_depth_m: f64,
-    /// Use the masks given with the input in the match stage when there is no segmenter
-    /// (`false`: the whole image is matched; the input's left mask still serves as the truth of
-    /// [`crate::Reconstruction::mask_iou`] and of scoring).
-    pub input_masks: bool,
+    /// Where the target masks come from ([`MaskSource`]: by default the masks that come with the
+    /// input, else the segmenter's when the pipeline has one, else none). Whatever the source,
+    /// the input's left mask still serves as the truth of [`crate::Reconstruction::mask_iou`]
+    /// and of scoring.
+    pub masks: MaskSource,
     /// Narrow each pixel's disparity search with the target masks (needs masks; without them it
     /// has no effect).
     pub mask_ranges: bool,
@@ -101,7 +103,7 @@ impl Default for ReconstructOptions {
             working_depth_m: None,
             min_depth_m: 0.3,
             max_depth_m: 1.0,
-            input_masks: true,
+            masks: MaskSource::Auto,
             mask_ranges: true,
             exact_triangulation: false,
             mesh: true,

@@ -132,7 +132,9 @@ pub fn write_outputs(
     Ok(files)
 }
 
-/// A JSON record of a reconstruction (no arrays): matcher (and for the learned ones `model`,
+/// A JSON record of a reconstruction (no arrays): `mask` (where this pair's masks came from:
+/// `given`, `unet` or `none`), `texture` (`recovered` or `raw`), `config` (the pipeline's
+/// [`crate::Config`], when it was built from one), matcher (and for the learned ones `model`,
 /// `backend`, `backend_requested`, `aggregate`), segmenter and restorer (with their `model`,
 /// `backend`, ... under `segmenter_details` / `restorer_details`), `mask_iou` (mask used
 /// against the true mask, `null` without either), range, sizes, stage timings (`segment`,
@@ -145,6 +147,8 @@ pub fn summary_json(recon: &Reconstruction) -> serde_json::Value {
         "segmenter": recon.segmenter,
         "restorer": recon.restorer,
         "eraser": recon.eraser,
+        "mask": recon.masks_from.name(),
+        "texture": if recon.restorer.is_some() { "recovered" } else { "raw" },
         "segmenter_details": recon.segmenter_details,
         "restorer_details": recon.restorer_details,
         "mask_iou": recon.mask_iou,
@@ -163,6 +167,9 @@ pub fn summary_json(recon: &Reconstruction) -> serde_json::Value {
         "stage_seconds": timings,
         "seconds": recon.seconds,
     });
+    if let Some(c) = &recon.config {
+        s["config"] = serde_json::to_value(c.as_ref()).expect("a Config serialises");
+    }
     if let Some(d) = recon.matcher_details.as_object() {
         for (k, v) in d {
             if k != "matcher" {

@@ -1,6 +1,7 @@
 //! [`Pipeline`]: the stages in order, from a raw (or rectified) pair to a cleaned, textured 3-D
 //! reconstruction.
 
+use crate::config::{Config, MaskSource};
 use crate::estimate::{DisparityEstimator, MatchPair, Sgm};
 use crate::options::{MeshMethod, NeighbourSearch, ReconstructOptions};
 use crate::segment::{Segmenter, TargetMasks};
@@ -124,6 +125,11 @@ pub struct Reconstruction {
     pub restorer_details: serde_json::Value,
     /// Name of the eraser the match stage saw images from (`None`: the images as captured).
     pub eraser: Option<String>,
+    /// Where the masks used came from for this pair: `given` (with the input), `unet` (the
+    /// segment stage) or `none`.
+    pub masks_from: MaskSource,
+    /// The configuration of the pipeline that made it ([`Pipeline::config`]).
+    pub config: Option<Arc<Config>>,
     /// Seconds per stage, in order.
     pub timings: Vec<(String, f64)>,
     /// Total seconds.
@@ -148,6 +154,9 @@ pub struct Pipeline {
     /// rectified views before the match stage; the texture stage still starts from the captured
     /// left view. `None`: match the images as captured.
     pub eraser: Option<Arc<dyn TextureRestorer>>,
+    /// The configuration this pipeline was built from ([`Config::build`]; `None` for a pipeline
+    /// assembled by hand); reports embed it.
+    pub config: Option<Arc<Config>>,
 }
 
 impl Default for Pipeline {
@@ -166,6 +175,18 @@ impl Pipeline {
             segmenter: None,
             restorer: None,
             eraser: None,
+            config: None,
+        }
+    }
+
+    /// Uses the calibration for depth `depth_m` (e.g. a scene folder's depth, known only once
+    /// the input is read), in the options and in the reported configuration.
+    pub fn set_working_depth(&mut self, depth_m: f64) {
+        self.options.working_depth_m = Some(depth_m);
+        if let Some(c) = &self.config {
+            let mut c = (**c).clone();
+            c.depth.working_m = Some(depth_m);
+            self.config = Some(Arc::new(c));
         }
     }
 
@@ -195,15 +216,22 @@ impl Pipeline {
     }
 
     /// The stages [`Self::reconstruct`] will run, in order (`rectified`: for
-    /// [`Self::reconstruct_rectified`], without `rectify`), for progress bars. `outliers` is
+    /// [`Self::reconstruct_rectified`], without `rectify`; `input_has_masks`: the pair comes with
+    /// a left mask, which the default mask rule uses instead of segmenting), for progress bars.
+    /// `outliers` is
     /// skipped at run time when the cloud has no more points than `outlier_k`.
-    pub fn planned_stages(&self, rectified: bool) -> Vec<&'static str> {
+    pub fn planned_stages(&self, rectified: bool, input_has_masks: bool) -> Vec<&'static str> {
         let o = &self.options;
         let mut v = Vec::new();
         if !rectified {
             v.push("rectify");
         }
-        if self.segmenter.is_some() {
+        let segments = match self.options.masks {
+            MaskSource::Unet => true,
+            MaskSource::Auto => !input_has_masks,
+            MaskSource::Given | MaskSource::None => false,
+        };
+        if segments && self.segmenter.is_some() {
             v.push("segment");
         }
         if self.eraser.is_some() {
@@ -351,8 +379,19 @@ impl Pipeline {
             opts.disparity_margin_px,
         )?;
 
-        let masks = match &self.segmenter {
-            Some(seg) => {
+        let (masks, masks_from) = match (opts.masks, &self.segmenter) {
+            (MaskSource::None, _) => (TargetMasks::default(), MaskSource::None),
+            (MaskSource::Given, _) | (MaskSource::Auto, _) if left_mask.is_some() => {
+                (TargetMasks { left: left_mask, right: right_mask }, MaskSource::Given)
+            }
+            (MaskSource::Given, _) => {
+                return Err(Error::invalid(
+                    "masks",
+                    "masks.source = given (--mask truth) but no masks came with this pair; give \
+                     the pair's masks, or use masks.source = auto, unet or none",
+                ));
+            }
+            (MaskSource::Unet | MaskSource::Auto, Some(seg)) => {
                 st.begin("segment");
                 let m = seg.segment(&rectified_left, &rectified_right)?;
                 check_masks(seg.name(), &m, rectified_left.dimensions())?;
@@ -363,10 +402,16 @@ impl Pipeline {
                         seg.name()
                     )));
                 }
-                m
+                (m, MaskSource::Unet)
             }
-            None if opts.input_masks => TargetMasks { left: left_mask, right: right_mask },
-            None => TargetMasks::default(),
+            (MaskSource::Auto, None) => (TargetMasks::default(), MaskSource::None),
+            (MaskSource::Unet, None) => {
+                return Err(Error::invalid(
+                    "masks",
+                    "masks.source = unet but this pipeline has no segment stage; build it from a \
+                     Config (Config::build) or add one (Pipeline::with_segmenter)",
+                ));
+            }
         };
 
         let erased = match &self.eraser {
@@ -595,6 +640,8 @@ impl Pipeline {
                 .map_or(serde_json::Value::Null, |s| s.details()),
             restorer: self.restorer.as_ref().map(|r| r.name().to_string()),
             eraser: self.eraser.as_ref().map(|r| r.name().to_string()),
+            masks_from,
+            config: self.config.clone(),
             restorer_details: self
                 .restorer
                 .as_ref()

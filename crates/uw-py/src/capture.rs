@@ -1,13 +1,12 @@
 //! Recordings (`uw_capture`) for Python: process an MCAP recording, or a segment of its pairs,
 //! through the same pipeline and processor as `uw-recon process` (used by `uwcore.batch`).
 
-use crate::errors::{FormatError, InvalidParameterError};
+use crate::errors::FormatError;
 use crate::records::record;
 use pyo3::exceptions::PyOSError;
 use pyo3::prelude::*;
 use std::path::PathBuf;
 use uw_capture::{CaptureError, ProcessOptions};
-use uw_pipeline::{Pipeline, ReconstructOptions};
 
 fn err(e: CaptureError) -> PyErr {
     match e {
@@ -18,46 +17,42 @@ fn err(e: CaptureError) -> PyErr {
 }
 
 /// Processes pairs `first_pair .. first_pair + max_pairs` of the MCAP recording `input` (all
-/// with `max_pairs=None`) and writes their results to the MCAP recording `output` (if given).
+/// with `max_pairs=None`) and writes their results to the MCAP recording `output` (if given),
+/// through the pipeline that `preset`, `config` and the keyword settings describe (as
+/// `reconstruct` takes them; the same as `uw-recon process` with the same flags).
 /// Returns the summary as a JSON string (`frames_read`, `pairs`, `processed`, `failed`,
-/// `pairs_per_second`, `rmse_mm`, and `frames`: one record per pair with its index, stamps,
-/// points, disparity digest and scores).
+/// `pairs_per_second`, `rmse_mm`, `config`, and `frames`: one record per pair with its index,
+/// stamps, points, disparity digest and scores).
 #[pyfunction]
-#[pyo3(signature = (input, output=None, *, first_pair=0, max_pairs=None, matcher="sgm", depth_range_m=(0.3, 1.0), score=true, rig=None))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (input, output=None, *, first_pair=0, max_pairs=None, score=true, rig=None, preset=None, config=None, **settings))]
+#[allow(clippy::too_many_arguments)] // the Python signature: the segment, scoring, rig, the config's layers
 fn process_recording_json(
     py: Python<'_>,
     input: PathBuf,
     output: Option<PathBuf>,
     first_pair: u64,
     max_pairs: Option<u64>,
-    matcher: &str,
-    depth_range_m: (f64, f64),
     score: bool,
     rig: Option<PathBuf>,
+    preset: Option<&str>,
+    config: Option<&Bound<'_, PyAny>>,
+    settings: Option<&Bound<'_, pyo3::types::PyDict>>,
 ) -> PyResult<String> {
-    let estimator = uw_pipeline::estimate::by_name(matcher)
-        .map_err(|e| InvalidParameterError::new_err(e.to_string()))?;
-    let ropts = ReconstructOptions {
-        min_depth_m: depth_range_m.0,
-        max_depth_m: depth_range_m.1,
-        ..Default::default()
-    };
-    ropts.validate().map_err(crate::errors::to_py)?;
+    let cfg = crate::config::config_from_py(preset, config, settings)?;
     let rig = rig.map(|p| uw_core::Rig::load(&p)).transpose().map_err(crate::errors::to_py)?;
-    let opts = ProcessOptions {
-        pipeline: Pipeline::new(ropts).with_estimator(estimator),
-        rig,
-        score,
-        first_pair,
-        max_pairs,
-        ..Default::default()
+    // Counting the pairs (max_pairs=0) needs no networks: the stages are built only for work.
+    let pipeline = if max_pairs == Some(0) {
+        uw_pipeline::Pipeline::new(cfg.options())
+    } else {
+        py.detach(|| cfg.build()).map_err(crate::errors::to_py)?
     };
+    let opts = ProcessOptions { pipeline, rig, score, first_pair, max_pairs, ..Default::default() };
     let summary = py
         .detach(|| uw_capture::process_file(&input, output.as_deref(), &opts, &mut |_, _| {}))
         .map_err(err)?;
     let mut json = summary.to_json();
     json["input"] = serde_json::json!(input);
+    json["config"] = serde_json::to_value(cfg.resolved()).expect("a Config serialises");
     Ok(json.to_string())
 }
 

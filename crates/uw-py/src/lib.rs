@@ -15,6 +15,7 @@ mod camera;
 mod capture;
 mod checkerboard;
 mod cnn;
+mod config;
 mod datagen;
 mod errors;
 mod eval;
@@ -44,6 +45,7 @@ fn _uwcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     geometry3d::register(m)?;
     scene::register(m)?;
     pipeline::register(m)?;
+    config::register(m)?;
     eval::register(m)?;
     metrics::register(m)?;
     datagen::register(m)?;

@@ -13,7 +13,7 @@ use pyo3::types::PyDict;
 use std::path::PathBuf;
 use uw_core::pfm::FloatImage;
 use uw_eval::GroundTruth;
-use uw_pipeline::{Pipeline, ReconstructOptions, StereoInput};
+use uw_pipeline::StereoInput;
 
 fn bad(msg: String) -> PyErr {
     InvalidParameterError::new_err(msg)
@@ -185,20 +185,22 @@ fn finite(x: f64) -> Option<f64> {
 
 /// Reconstructs a raw stereo pair of `rig` (see `uw-recon reconstruct`): rectification for the
 /// working depth, matching over the depth range's disparities, triangulation into the raw left
-/// camera frame (exactly through the flat ports with `exact=True`), outlier removal, normals and
-/// the 2.5-D mesh (plus screened Poisson with `poisson=True`). Returns a `Reconstruction`; with
-/// `out`, also writes every output file. `matcher`: sgm, sgm-5, sgm-3, semi-dense, or a learned
-/// one (mc-cnn-fast, ms-cnn-lin, ms-cnn-fcn), which also takes `model` (a shipped model's name
-/// or a features ONNX file), `head` (ms-cnn-fcn: the head ONNX file), `backend` (auto, wgpu,
-/// ort, cpu) and `aggregate` (sgm, none). `mask`: "unet" (the U-Net on both rectified views;
-/// `unet_model`: its ONNX file instead of the shipped one), "truth" (the masks given), "none";
-/// default: unet when its weights are shipped, else truth when masks are given, else none; the
-/// masks given are the truth of `mask_iou` whatever `mask` is. `texture`: "recovered" (the
-/// restoration CNN; `restore_model`: its ONNX file) or "raw"; default: recovered when its
-/// weights are shipped, else raw. `net_backend`: where both networks run.
+/// camera frame, outlier removal, normals and the 2.5-D mesh. Returns a `Reconstruction`; with
+/// `out`, also writes every output file.
+///
+/// The stages come from one configuration, layered as the command line layers them: `preset`
+/// ("fast", "balanced", "quality"), then `config` (a TOML file's path, or a dict in the
+/// config's shape, e.g. `{"cloud": {"outlier_k": 8}}`), then the keyword settings: `matcher`
+/// (sgm, sgm-5, sgm-3, semi-dense, mc-cnn-fast, ms-cnn-lin, ms-cnn-fcn), `model`, `head`,
+/// `backend`, `aggregate`, `mask` ("auto", "unet", "given"/"truth", "none"), `mask_ranges`,
+/// `texture` ("auto", "recovered", "raw"), `match_on` ("raw", "erased"), `net_backend`,
+/// `unet_model`, `restore_model`, `depth_range_m`, `working_depth_m`, `exact` (or
+/// `triangulation`), `mesh`, `poisson`; `uwcore.pipeline_config(...)` shows the result.
+/// Masks given (`left_mask`, `right_mask`) are used unless `mask` says otherwise; they are also
+/// the truth of `mask_iou` whatever `mask` is.
 #[pyfunction]
-#[pyo3(signature = (rig, left, right, left_mask=None, right_mask=None, matcher="sgm", *, depth_range_m=(0.3, 1.0), working_depth_m=None, exact=false, mesh=true, poisson=false, mask_ranges=true, out=None, model=None, head=None, backend=None, aggregate=None, mask=None, texture=None, unet_model=None, restore_model=None, net_backend="auto"))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (rig, left, right, left_mask=None, right_mask=None, matcher=None, *, preset=None, config=None, out=None, **settings))]
+#[allow(clippy::too_many_arguments)] // the Python signature: pair, masks, matcher, the config's layers, out
 fn reconstruct<'py>(
     py: Python<'py>,
     rig: &Bound<'py, PyAny>,
@@ -206,23 +208,11 @@ fn reconstruct<'py>(
     right: &Bound<'py, PyAny>,
     left_mask: Option<&Bound<'py, PyAny>>,
     right_mask: Option<&Bound<'py, PyAny>>,
-    matcher: &str,
-    depth_range_m: (f64, f64),
-    working_depth_m: Option<f64>,
-    exact: bool,
-    mesh: bool,
-    poisson: bool,
-    mask_ranges: bool,
+    matcher: Option<&str>,
+    preset: Option<&str>,
+    config: Option<&Bound<'py, PyAny>>,
     out: Option<PathBuf>,
-    model: Option<&str>,
-    head: Option<&str>,
-    backend: Option<&str>,
-    aggregate: Option<&str>,
-    mask: Option<&str>,
-    texture: Option<&str>,
-    unet_model: Option<PathBuf>,
-    restore_model: Option<PathBuf>,
-    net_backend: &str,
+    settings: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<PyReconstruction> {
     let rig = rig_in(rig)?;
     let input = StereoInput {
@@ -231,82 +221,28 @@ fn reconstruct<'py>(
         left_mask: left_mask.map(|m| mask_in("left_mask", m)).transpose()?,
         right_mask: right_mask.map(|m| mask_in("right_mask", m)).transpose()?,
     };
-    let learned = uw_pipeline::estimate::cnn::parse_kind(matcher).is_ok();
-    let estimator: std::sync::Arc<dyn uw_pipeline::DisparityEstimator> = if learned {
-        std::sync::Arc::new(
-            uw_pipeline::estimate::cnn::estimator_named(
-                matcher,
-                model,
-                head,
-                backend.unwrap_or("auto"),
-                aggregate,
-            )
-            .py()?,
-        )
-    } else if model.is_some() || head.is_some() || backend.is_some() || aggregate.is_some() {
-        return Err(crate::errors::InvalidParameterError::new_err(format!(
-            "model, head, backend and aggregate are for the learned matchers ({}); matcher={matcher:?} takes none",
-            uw_pipeline::estimate::LEARNED.join(", ")
-        )));
-    } else {
-        uw_pipeline::estimate::by_name(matcher).py()?
-    };
-    let opts = ReconstructOptions {
-        working_depth_m,
-        min_depth_m: depth_range_m.0,
-        max_depth_m: depth_range_m.1,
-        mask_ranges,
-        exact_triangulation: exact,
-        mesh,
-        poisson,
-        ..Default::default()
-    };
-    let mut pipeline = Pipeline::new(opts).with_estimator(estimator);
-    let net_backend = uw_pipeline::estimate::cnn::parse_backend(net_backend).py()?;
-    let mask = match mask {
-        Some(m @ ("unet" | "truth" | "none")) => m,
+    let settings = match matcher {
         Some(m) => {
-            return Err(bad(format!("mask: unknown {m:?}; use \"unet\", \"truth\" or \"none\"")));
+            let d = settings.map_or_else(|| PyDict::new(py), |s| s.copy().expect("a dict copies"));
+            if d.contains("matcher")? {
+                return Err(bad("matcher: given twice (positionally and as a keyword)".into()));
+            }
+            d.set_item("matcher", m)?;
+            Some(d)
         }
-        None if uw_pipeline::segment::UNET_SHIPPED || unet_model.is_some() => "unet",
-        None if input.left_mask.is_some() => "truth",
-        None => "none",
+        None => settings.cloned(),
     };
-    match mask {
-        "unet" => {
-            let seg = uw_pipeline::UnetSegmenter::new(
-                &uw_pipeline::image_net::ImageModel::from_path(unet_model.as_deref()),
-                net_backend,
-            )
-            .py()?;
-            pipeline = pipeline.with_segmenter(std::sync::Arc::new(seg));
-        }
-        _ if unet_model.is_some() => return Err(bad("unet_model is for mask=\"unet\"".into())),
-        "none" => pipeline.options.input_masks = false,
-        _ => {}
+    let cfg = crate::config::config_from_py(preset, config, settings.as_ref())?;
+    if cfg.masks.source == uw_pipeline::MaskSource::Given && input.left_mask.is_none() {
+        return Err(bad(
+            "mask=\"given\" (or \"truth\"): no masks were given; pass left_mask (and \
+             right_mask), or use mask=\"auto\", \"unet\" or \"none\""
+                .into(),
+        ));
     }
-    let texture = match texture {
-        Some(t @ ("raw" | "recovered")) => t,
-        Some(t) => {
-            return Err(bad(format!("texture: unknown {t:?}; use \"raw\" or \"recovered\"")));
-        }
-        None if uw_pipeline::texture::RESTORE_SHIPPED || restore_model.is_some() => "recovered",
-        None => "raw",
-    };
-    if texture == "recovered" {
-        let r = uw_pipeline::CnnRestorer::new(
-            &uw_pipeline::image_net::ImageModel::from_path(restore_model.as_deref()),
-            net_backend,
-        )
-        .py()?;
-        pipeline = pipeline.with_restorer(std::sync::Arc::new(r));
-    } else if restore_model.is_some() {
-        return Err(bad("restore_model is for texture=\"recovered\"".into()));
-    }
+    let pipeline = py.detach(|| cfg.build()).py()?;
     let r = py.detach(|| pipeline.reconstruct(&rig, &input, &mut |_, _| {})).py()?;
-    let mut summary = uw_pipeline::summary_json(&r);
-    summary["mask"] = serde_json::json!(mask);
-    summary["texture"] = serde_json::json!(texture);
+    let summary = uw_pipeline::summary_json(&r);
     if let Some(dir) = &out {
         py.detach(|| uw_pipeline::write_outputs(&r, dir, Some(&summary))).py()?;
     }

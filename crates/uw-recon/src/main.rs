@@ -86,3 +86,48 @@ fn main() -> std::process::ExitCode {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The same intent through every subcommand that reconstructs gives the same
+    /// `uw_pipeline::Config` (the flags are one struct; the Python side checks its own path
+    /// against `--print-config` in tests/python/test_config.py).
+    #[test]
+    fn every_reconstructing_subcommand_makes_the_same_config() {
+        let flags = [
+            "--preset",
+            "fast",
+            "--matcher",
+            "semi-dense",
+            "--mask",
+            "unet",
+            "--texture",
+            "raw",
+            "--depth-range-m",
+            "0.4:0.9",
+            "--exact",
+            "--match-on",
+            "erased",
+        ];
+        let parse = |head: &[&str]| {
+            let argv: Vec<&str> =
+                ["uw-recon"].iter().chain(head).chain(flags.iter()).copied().collect();
+            match Cli::try_parse_from(argv).unwrap().command {
+                Command::Reconstruct(a) => a.pipeline.config().unwrap(),
+                Command::Process(a) => a.pipeline.config().unwrap(),
+                Command::Serve(a) => a.pipeline.config().unwrap(),
+                _ => unreachable!(),
+            }
+        };
+        let r = parse(&["reconstruct", "--scene-dir", "s", "--out", "o"]);
+        let p = parse(&["process", "in.mcap", "--out", "o.mcap"]);
+        let s = parse(&["serve", "--out", "o", "--rig", "r.json"]);
+        assert_eq!(r, p);
+        assert_eq!(r, s);
+        assert_eq!(r.matcher.name, "semi-dense");
+        assert!(r.erase.enabled);
+        assert_eq!(r.masks.source, uw_pipeline::MaskSource::Unet);
+    }
+}

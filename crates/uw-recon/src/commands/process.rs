@@ -16,7 +16,6 @@ use std::path::PathBuf;
 use std::time::Instant;
 use uw_capture::pairing::PairingOptions;
 use uw_capture::{FolderSource, McapSink, ProcessOptions, SinkOptions, SourceOptions, process};
-use uw_pipeline::{Pipeline, ReconstructOptions};
 
 /// Arguments of `uw-recon process`.
 #[derive(Debug, clap::Args)]
@@ -29,19 +28,9 @@ pub struct Args {
     /// Also write every pair in `reconstruct`'s folder layout under this folder.
     #[arg(long)]
     pub folders: Option<PathBuf>,
-    /// Matcher: sgm (8 paths), sgm-5, sgm-3, semi-dense, or a learned one with its shipped weights: mc-cnn-fast,
-    /// ms-cnn-lin, ms-cnn-fcn.
-    #[arg(long, default_value = "sgm", value_parser = super::reconstruct::parse_matcher_arg)]
-    pub matcher: super::reconstruct::MatcherArg,
     /// Rig file (default: the recording's rig.json attachment or its calibration messages).
     #[arg(long)]
     pub rig: Option<PathBuf>,
-    /// Depth range searched, metres, MIN:MAX.
-    #[arg(long, default_value = "0.3:1.0", value_parser = super::reconstruct::parse_range_arg)]
-    pub depth_range_m: (f64, f64),
-    /// Working depth whose calibration is used (default: the middle of the depth range).
-    #[arg(long)]
-    pub working_depth_m: Option<f64>,
     /// Largest left/right stamp difference paired, milliseconds.
     #[arg(long, default_value_t = 10.0)]
     pub tolerance_ms: f64,
@@ -69,14 +58,18 @@ pub struct Args {
     /// Print the summary as JSON on stdout.
     #[arg(long)]
     pub json: bool,
-    /// Segment and texture stages: --mask unet|truth|none (truth: the mask frames that come with
-    /// the pairs, where there are any), --texture raw|recovered, their models and backend.
+    /// The pipeline: --preset, --config FILE.toml, --print-config and the stage flags (masks:
+    /// the mask frames that come with the pairs are used; --mask unet|none overrides).
     #[command(flatten)]
-    pub stages: super::nets::StageArgs,
+    pub pipeline: super::nets::PipelineArgs,
 }
 
 /// Runs the subcommand.
 pub fn run(a: Args) -> Result<()> {
+    let config = a.pipeline.config()?;
+    if a.pipeline.print(&config, a.json)? {
+        return Ok(());
+    }
     if !a.input.exists() {
         bail!(
             "{}: no such file or folder; give an MCAP recording or a folder of left_NNN.png / right_NNN.png pairs",
@@ -91,21 +84,14 @@ pub fn run(a: Args) -> Result<()> {
         .as_ref()
         .map(|p| uw_core::Rig::load(p).with_context(|| format!("--rig {}", p.display())))
         .transpose()?;
-    let ropts = ReconstructOptions {
-        working_depth_m: a.working_depth_m,
-        min_depth_m: a.depth_range_m.0,
-        max_depth_m: a.depth_range_m.1,
-        ..Default::default()
-    };
-    let mask = super::nets::StageArgs::mask(&a.stages, true);
-    if let super::nets::MaskArg::Path(p) = &mask {
+    if let Some(p) = a.pipeline.mask_file() {
         bail!(
-            "--mask {}: a mask file is for one pair (uw-recon reconstruct); use unet, truth or none",
+            "--mask {}: a mask file is for one pair (uw-recon reconstruct); use auto, unet, truth \
+             or none",
             p.display()
         );
     }
-    let pipeline =
-        a.stages.configure(Pipeline::new(ropts).with_estimator(a.matcher.0.clone()), &mask)?;
+    let pipeline = config.build()?;
     let opts = ProcessOptions {
         pipeline,
         pairing: PairingOptions {

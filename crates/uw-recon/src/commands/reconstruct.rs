@@ -6,22 +6,19 @@
 //! folder (rig, pair, masks, ground truth) and also scores the result against its truth.
 //! The JSON summary always has the keys `bad_2_percent`, `bad_1_percent`, `epe_px`,
 //! `density_percent`, `rmse_mm`, `points`, `seconds` (`null` where there is no ground truth),
-//! `mask` (where the masks came from: `unet`, `truth`, `none` or the PNG given), `mask_iou`
-//! (the left mask used against the true one in the rectified frame; `null` without either) and
-//! `texture` (`raw` or `recovered`). Masks and texture: [`super::nets`]. The disparity scores
-//! count the pixels inside the true mask whatever `--mask` is.
+//! `mask` (where the masks came from: `given`, `unet`, `none` or the PNG given), `mask_iou`
+//! (the left mask used against the true one in the rectified frame; `null` without either),
+//! `texture` (`raw` or `recovered`) and `config` (the [`uw_pipeline::Config`] that ran). The
+//! pipeline's flags, `--preset`, `--config` and `--print-config`: [`super::nets`]. The disparity
+//! scores count the pixels inside the true mask whatever `--mask` is.
 
 use anyhow::{Context, Result, bail};
 use serde_json::json;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::time::Instant;
 use uw_eval::{GroundTruth, Scores, load_scene_dir, score, score_parts};
 use uw_pipeline::load::{read_grey, read_rgb};
-use uw_pipeline::{
-    DisparityEstimator, Pipeline, ReconstructOptions, Reconstruction, StereoInput, summary_json,
-    write_outputs,
-};
+use uw_pipeline::{Config, MaskSource, Reconstruction, StereoInput, summary_json, write_outputs};
 
 /// Arguments of `uw-recon reconstruct`.
 #[derive(Debug, clap::Args)]
@@ -54,121 +51,12 @@ pub struct Args {
     /// Output directory (created if needed).
     #[arg(long)]
     pub out: PathBuf,
-    /// Matcher: sgm (8 paths), sgm-5 (OpenCV MODE_SGBM's 5 directions), sgm-3 (MODE_SGBM_3WAY's 3, fastest), semi-dense,
-    /// or a learned CNN: mc-cnn-fast, ms-cnn-lin, ms-cnn-fcn (shipped weights unless --model).
-    #[arg(long, default_value = "sgm")]
-    pub matcher: String,
-    /// Learned matchers: the feature network's ONNX file (instead of the shipped weights).
-    #[arg(long)]
-    pub model: Option<PathBuf>,
-    /// ms-cnn-fcn with --model: the similarity head's ONNX file (1x1 convs on [left; right]).
-    #[arg(long, requires = "model")]
-    pub head: Option<PathBuf>,
-    /// Learned matchers: where the network runs: auto (GPU if a hardware one, else ONNX Runtime,
-    /// else the CPU reference), wgpu, ort or cpu.
-    #[arg(long)]
-    pub backend: Option<String>,
-    /// Learned matchers: none (winner-take-all, left-right check) or sgm (SGM on the CNN cost;
-    /// the default).
-    #[arg(long)]
-    pub aggregate: Option<String>,
-    /// Depth range searched, metres, MIN:MAX (default 0.3:1.0; with --middlebury: from calib.txt).
-    #[arg(long, value_parser = parse_range)]
-    pub depth_range_m: Option<(f64, f64)>,
-    /// Working depth whose calibration is used (default: the scene's depth with --scene-dir,
-    /// else the middle of --depth-range-m).
-    #[arg(long)]
-    pub working_depth_m: Option<f64>,
-    /// Triangulate every match exactly through the flat ports (needs the rig's physical section);
-    /// the summary reports both models.
-    #[arg(long)]
-    pub exact: bool,
-    /// Also mesh with screened Poisson (poisson.ply, poisson.glb).
-    #[arg(long)]
-    pub poisson: bool,
-    /// Do not narrow the per-pixel disparity search with the masks.
-    #[arg(long)]
-    pub no_mask_ranges: bool,
-    /// Segment and texture stages (--mask, --texture, their models and backend).
+    /// The pipeline: --preset, --config FILE.toml, --print-config and the stage flags.
     #[command(flatten)]
-    pub stages: super::nets::StageArgs,
+    pub pipeline: super::nets::PipelineArgs,
     /// Print the summary as JSON on stdout (progress still goes to stderr).
     #[arg(long)]
     pub json: bool,
-}
-
-/// A matcher named on the command line.
-#[derive(Debug, Clone)]
-pub struct MatcherArg(pub Arc<dyn DisparityEstimator>);
-
-fn parse_matcher(s: &str) -> Result<MatcherArg, String> {
-    uw_pipeline::estimate::by_name(s).map(MatcherArg).map_err(|e| e.to_string())
-}
-
-/// The estimator that `--matcher`, `--model`, `--head`, `--backend` and `--aggregate` name.
-/// The learned options are refused with a classical matcher.
-pub fn estimator_from_args(
-    matcher: &str,
-    model: Option<&Path>,
-    head: Option<&Path>,
-    backend: Option<&str>,
-    aggregate: Option<&str>,
-) -> Result<Arc<dyn DisparityEstimator>> {
-    use uw_pipeline::estimate::cnn::{
-        CnnConfig, CnnEstimator, ModelSource, parse_backend, parse_kind,
-    };
-    let Ok(kind) = parse_kind(matcher) else {
-        for (flag, given) in [
-            ("--model", model.is_some()),
-            ("--head", head.is_some()),
-            ("--backend", backend.is_some()),
-            ("--aggregate", aggregate.is_some()),
-        ] {
-            if given {
-                bail!(
-                    "{flag} is for the learned matchers ({}); --matcher {matcher} takes none",
-                    uw_pipeline::estimate::LEARNED.join(", ")
-                );
-            }
-        }
-        return uw_pipeline::estimate::by_name(matcher)
-            .map_err(|e| anyhow::anyhow!("--matcher: {e}"));
-    };
-    let mut cfg = CnnConfig::new(kind);
-    if let Some(m) = model {
-        cfg.model =
-            ModelSource::Files { features: m.to_path_buf(), head: head.map(Path::to_path_buf) };
-    }
-    if let Some(b) = backend {
-        cfg.backend = parse_backend(b).map_err(|e| anyhow::anyhow!("--backend: {e}"))?;
-    }
-    if let Some(a) = aggregate {
-        cfg.aggregate = a.parse().map_err(|e| anyhow::anyhow!("--aggregate: {e}"))?;
-    }
-    let e = CnnEstimator::new(&cfg).map_err(|e| anyhow::anyhow!("--matcher {matcher}: {e}"))?;
-    Ok(Arc::new(e))
-}
-
-/// `--matcher` for other subcommands.
-pub fn parse_matcher_arg(s: &str) -> Result<MatcherArg, String> {
-    parse_matcher(s)
-}
-
-/// `--depth-range-m MIN:MAX` for other subcommands.
-pub fn parse_range_arg(s: &str) -> Result<(f64, f64), String> {
-    parse_range(s)
-}
-
-/// Parses `MIN:MAX` (metres).
-fn parse_range(s: &str) -> Result<(f64, f64), String> {
-    let bad = || format!("`{s}`: expected MIN:MAX in metres, e.g. 0.3:1.0");
-    let (a, b) = s.split_once(':').ok_or_else(bad)?;
-    let a: f64 = a.trim().parse().map_err(|_| bad())?;
-    let b: f64 = b.trim().parse().map_err(|_| bad())?;
-    if !(a.is_finite() && b.is_finite() && a > 0.0 && b > a) {
-        return Err(format!("`{s}`: need 0 < MIN < MAX"));
-    }
-    Ok((a, b))
 }
 
 fn load_rgb(path: &Path, what: &str) -> Result<image::RgbImage> {
@@ -214,23 +102,34 @@ impl Progress {
     }
 }
 
-/// Default depth range searched, metres.
-const DEFAULT_DEPTH_RANGE_M: (f64, f64) = (0.3, 1.0);
-
 /// Runs the subcommand.
 pub fn run(args: Args) -> Result<()> {
     let args = &args;
-    // Built first: a bad matcher, model or backend fails before any image is read.
-    let est = estimator(args)?;
-    if let Some(dir) = &args.middlebury {
-        return run_middlebury(args, dir, est);
+    let config = args.pipeline.config()?;
+    if args.pipeline.print(&config, args.json)? {
+        return Ok(());
     }
+    if let Some(dir) = &args.middlebury {
+        return run_middlebury(args, dir, config);
+    }
+    if config.masks.source == MaskSource::Given
+        && args.mask_left.is_none()
+        && args.scene_dir.is_none()
+        && args.pipeline.mask_file().is_none()
+    {
+        bail!(
+            "--mask truth: no masks came with the input; give --mask-left (and --mask-right) or \
+             --scene-dir, or use --mask auto|unet|none"
+        );
+    }
+    // Built before any image is read: a bad matcher, model or backend fails first.
+    let mut pipeline = config.build()?;
     let t0 = Instant::now();
     let (rig, mut input, truth, names) = match &args.scene_dir {
         Some(dir) => {
-            let (rig, input, truth) =
+            let (rig, scene, truth) =
                 load_scene_dir(dir).with_context(|| format!("--scene-dir {}", dir.display()))?;
-            (rig, input, Some(truth), ["left.png".to_string(), "right.png".to_string()])
+            (rig, scene, Some(truth), ["left.png".to_string(), "right.png".to_string()])
         }
         None => {
             let rig_path = args.rig.as_ref().expect("clap requires --rig");
@@ -250,11 +149,19 @@ pub fn run(args: Args) -> Result<()> {
             )
         }
     };
+    // A scene folder's masks are its ground truth: scored against, and matched with only when
+    // asked for (`--mask truth`). Masks named on the command line come with the input.
+    let scene_masks = (input.left_mask.take(), input.right_mask.take());
+    let mut truth_mask = scene_masks.0.clone();
     if let Some(p) = &args.mask_left {
         input.left_mask = Some(load_mask(p, "--mask-left")?);
+        truth_mask = truth_mask.or(input.left_mask.clone());
     }
     if let Some(p) = &args.mask_right {
         input.right_mask = Some(load_mask(p, "--mask-right")?);
+    }
+    if input.left_mask.is_none() && config.masks.source == MaskSource::Given {
+        (input.left_mask, input.right_mask) = scene_masks;
     }
     if input.left.dimensions() != input.right.dimensions() {
         bail!(
@@ -268,17 +175,12 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     let load_seconds = t0.elapsed().as_secs_f64();
-    let working = args.working_depth_m.or(truth.as_ref().and_then(|t| t.depth_m));
-    let opts = ReconstructOptions {
-        working_depth_m: working,
-        min_depth_m: args.depth_range_m.unwrap_or(DEFAULT_DEPTH_RANGE_M).0,
-        max_depth_m: args.depth_range_m.unwrap_or(DEFAULT_DEPTH_RANGE_M).1,
-        mask_ranges: !args.no_mask_ranges,
-        exact_triangulation: args.exact,
-        mesh: true,
-        poisson: args.poisson,
-        ..Default::default()
-    };
+    if config.depth.working_m.is_none()
+        && let Some(d) = truth.as_ref().and_then(|t| t.depth_m)
+    {
+        pipeline.set_working_depth(d);
+    }
+    let opts = pipeline.options.clone();
     let calib = rig.calibration_for_depth(opts.working_depth()).context("--rig")?;
     let (w, h) = input.left.dimensions();
     if (calib.left.width, calib.left.height) != (w, h) {
@@ -293,30 +195,14 @@ pub fn run(args: Args) -> Result<()> {
             calib.left.height
         );
     }
-    let truth_mask = input.left_mask.clone();
-    // Masks named on the command line are meant to be used: they make `truth` the default.
-    let mask = if args.stages.mask.is_none() && args.mask_left.is_some() {
-        super::nets::MaskArg::Truth
-    } else {
-        args.stages.mask(truth_mask.is_some())
-    };
-    match &mask {
-        super::nets::MaskArg::Truth if truth_mask.is_none() => {
-            bail!(
-                "--mask truth: no masks came with the input; give --mask-left (and --mask-right) or --scene-dir, or use --mask unet|none"
-            )
-        }
-        super::nets::MaskArg::Path(p) => {
-            let m = load_mask(p, "--mask")?;
-            uw_eval::image_metrics::check_binary_mask(&m, p, (w, h))
-                .map_err(|e| anyhow::anyhow!("--mask: {e}"))?;
-            input.left_mask = Some(m);
-            input.right_mask = None;
-        }
-        _ => {}
+    if let Some(p) = args.pipeline.mask_file() {
+        let m = load_mask(p, "--mask")?;
+        uw_eval::image_metrics::check_binary_mask(&m, p, (w, h))
+            .map_err(|e| anyhow::anyhow!("--mask: {e}"))?;
+        input.left_mask = Some(m);
+        input.right_mask = None;
     }
-    let pipeline = args.stages.configure(Pipeline::new(opts.clone()).with_estimator(est), &mask)?;
-    let total = pipeline.planned_stages(false).len();
+    let total = pipeline.planned_stages(false, input.left_mask.is_some()).len();
     let mut progress = Progress { start: t0, step: 0, total, open: false };
     eprintln!(
         "reconstructing {}x{} with {} (depths {}-{} m)",
@@ -353,19 +239,12 @@ pub fn run(args: Args) -> Result<()> {
     };
     summary["depth_range_m"] = json!([opts.min_depth_m, opts.max_depth_m]);
     summary["score_seconds"] = json!(score_seconds);
-    summary["mask"] = json!(mask.name());
-    summary["texture"] = json!(args.stages.texture().name());
+    if let Some(p) = args.pipeline.mask_file()
+        && recon.masks_from == MaskSource::Given
+    {
+        summary["mask"] = json!(p);
+    }
     finish(args, &recon, scores.as_ref(), summary, t0)
-}
-
-fn estimator(args: &Args) -> Result<Arc<dyn DisparityEstimator>> {
-    estimator_from_args(
-        &args.matcher,
-        args.model.as_deref(),
-        args.head.as_deref(),
-        args.backend.as_deref(),
-        args.aggregate.as_deref(),
-    )
 }
 
 /// Adds the scores to `summary` (the documented keys, `null` where unknown), writes the outputs
@@ -435,7 +314,7 @@ fn finish(
 }
 
 /// `--middlebury DIR`: an already rectified pair with its calibration and ground truth.
-fn run_middlebury(args: &Args, dir: &Path, est: Arc<dyn DisparityEstimator>) -> Result<()> {
+fn run_middlebury(args: &Args, dir: &Path, mut config: Config) -> Result<()> {
     use uw_eval::middlebury::load_middlebury;
     use uw_pipeline::RectifiedInput;
     let t0 = Instant::now();
@@ -449,31 +328,25 @@ fn run_middlebury(args: &Args, dir: &Path, est: Arc<dyn DisparityEstimator>) -> 
     };
     // Keep d + doffs >= 1 px so the far end is a finite depth.
     let d_lo = d_lo.max(1.0 - c.doffs);
-    let (min_depth_m, max_depth_m) = args
-        .depth_range_m
-        .unwrap_or((c.depth_from_disparity_m(d_hi), c.depth_from_disparity_m(d_lo)));
-    let opts = ReconstructOptions {
-        min_depth_m,
-        max_depth_m,
-        mesh: true,
-        poisson: args.poisson,
-        ..Default::default()
-    };
-    let mask = args.stages.mask(false);
-    if matches!(mask, super::nets::MaskArg::Path(_) | super::nets::MaskArg::Truth) {
+    if !args.pipeline.depth_range_given()? {
+        config.depth.range_m = [c.depth_from_disparity_m(d_hi), c.depth_from_disparity_m(d_lo)];
+    }
+    let [min_depth_m, max_depth_m] = config.depth.range_m;
+    if config.masks.source == MaskSource::Given {
         bail!(
-            "--mask {}: a Middlebury folder has no target masks and its images are already rectified; use --mask unet or none",
-            mask.name()
+            "--mask {}: a Middlebury folder has no target masks and its images are already \
+             rectified; use --mask auto, unet or none",
+            args.pipeline.mask_file().map_or("truth".into(), |p| p.display().to_string())
         );
     }
-    let pipeline = args.stages.configure(Pipeline::new(opts).with_estimator(est), &mask)?;
+    let pipeline = config.build()?;
     let (w, h) = pair.left.dimensions();
     eprintln!(
         "reconstructing Middlebury {} ({w}x{h}) with {} (depths {min_depth_m:.3}-{max_depth_m:.3} m)",
         dir.display(),
         pipeline.estimator.name()
     );
-    let total = pipeline.planned_stages(true).len();
+    let total = pipeline.planned_stages(true, false).len();
     let mut progress = Progress { start: t0, step: 0, total, open: false };
     let input = RectifiedInput {
         left: pair.left.clone(),
@@ -506,8 +379,6 @@ fn run_middlebury(args: &Args, dir: &Path, est: Arc<dyn DisparityEstimator>) -> 
     summary["evaluation_mask"] =
         json!(if nocc.is_some() { "mask0nocc.png == 255" } else { "all pixels with finite truth" });
     summary["input"] = json!({ "middlebury": dir });
-    summary["mask"] = json!(mask.name());
-    summary["texture"] = json!(args.stages.texture().name());
     summary["depth_range_m"] = json!([min_depth_m, max_depth_m]);
     // No ground-truth surface in a Middlebury folder: `rmse_mm` stays null.
     finish(args, &recon, pair.disparity.is_some().then_some(&s), summary, t0)

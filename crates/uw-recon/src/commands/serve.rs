@@ -18,7 +18,6 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;
 use uw_capture::http::HttpLimits;
-use uw_pipeline::{Pipeline, ReconstructOptions};
 
 /// Arguments of `uw-recon serve`.
 #[derive(Debug, clap::Args)]
@@ -35,13 +34,6 @@ pub struct Args {
     /// Rig file (default: the --replay recording's rig; else required).
     #[arg(long)]
     pub rig: Option<PathBuf>,
-    /// Matcher: sgm, sgm-5, sgm-3, semi-dense, or a learned one with its shipped weights: mc-cnn-fast, ms-cnn-lin,
-    /// ms-cnn-fcn.
-    #[arg(long, default_value = "sgm", value_parser = super::reconstruct::parse_matcher_arg)]
-    pub matcher: super::reconstruct::MatcherArg,
-    /// Depth range searched, metres, MIN:MAX.
-    #[arg(long, default_value = "0.3:1.0", value_parser = super::reconstruct::parse_range_arg)]
-    pub depth_range_m: (f64, f64),
     /// Pairs waiting or in processing at most; more get 429.
     #[arg(long, default_value_t = 16)]
     pub queue: usize,
@@ -78,14 +70,18 @@ pub struct Args {
     /// The recorded mesh keeps every n-th pixel.
     #[arg(long, default_value_t = 2)]
     pub mesh_step: u32,
-    /// Segment and texture stages: --mask unet|truth|none (truth: the mask frames that come with
-    /// the pairs, where there are any), --texture raw|recovered, their models and backend.
+    /// The pipeline: --preset, --config FILE.toml, --print-config and the stage flags (masks:
+    /// the masks posted with a pair are used; --mask unet|none overrides).
     #[command(flatten)]
-    pub stages: super::nets::StageArgs,
+    pub pipeline: super::nets::PipelineArgs,
 }
 
 /// Runs the subcommand.
 pub fn run(a: Args) -> Result<()> {
+    let config = a.pipeline.config()?;
+    if a.pipeline.print(&config, false)? {
+        return Ok(());
+    }
     if !a.listen.ip().is_loopback() && a.token.is_none() {
         bail!(
             "--listen {} is not a loopback address: give --token TOKEN (clients send `Authorization: Bearer TOKEN`)",
@@ -108,21 +104,14 @@ pub fn run(a: Args) -> Result<()> {
             bail!("give --rig RIG.json (the calibration of the cameras whose pairs will arrive)")
         }
     };
-    let ropts = ReconstructOptions {
-        min_depth_m: a.depth_range_m.0,
-        max_depth_m: a.depth_range_m.1,
-        ..Default::default()
-    };
-    ropts.validate()?;
-    let mask = super::nets::StageArgs::mask(&a.stages, true);
-    if let super::nets::MaskArg::Path(p) = &mask {
+    if let Some(p) = a.pipeline.mask_file() {
         bail!(
-            "--mask {}: a mask file is for one pair (uw-recon reconstruct); use unet, truth or none",
+            "--mask {}: a mask file is for one pair (uw-recon reconstruct); use auto, unet, truth \
+             or none",
             p.display()
         );
     }
-    let pipeline =
-        a.stages.configure(Pipeline::new(ropts).with_estimator(a.matcher.0.clone()), &mask)?;
+    let pipeline = config.build()?;
     let cfg = crate::server::Config {
         listen: a.listen,
         token: a.token,
