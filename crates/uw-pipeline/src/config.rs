@@ -37,6 +37,7 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 use uw_core::error::{Error, Result};
+use uw_core::stereo::RefineParams;
 
 use crate::estimate::cnn::{Aggregate, CnnConfig, CnnEstimator, SHIPPED, model_source, parse_kind};
 use crate::estimate::{self, DisparityEstimator};
@@ -103,12 +104,26 @@ impl TextureSource {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Triangulation {
-    /// The central approximation (the paper's pinhole camera with a longer focal length).
+    /// Exact where the rig has its physical section for the images' size, else the
+    /// approximation.
     #[default]
+    Auto,
+    /// The central approximation (the paper's pinhole camera with a longer focal length).
     Approximate,
     /// Exact refractive ray intersection through the flat ports (needs the rig's `physical`
     /// section).
     Exact,
+}
+
+impl Triangulation {
+    /// `auto`, `approximate` or `exact`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Triangulation::Auto => "auto",
+            Triangulation::Approximate => "approximate",
+            Triangulation::Exact => "exact",
+        }
+    }
 }
 
 /// Where the networks run: the names of [`uw_gpu::Backend`].
@@ -331,6 +346,58 @@ impl Default for MeshConfig {
     }
 }
 
+/// The refine stage ([`uw_core::stereo::refine`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RefineConfig {
+    /// Refine every matcher's disparities on the images.
+    pub enabled: bool,
+    /// Window half-size (6: 13x13).
+    pub radius: usize,
+    /// Gauss-Newton iterations.
+    pub iterations: usize,
+    /// Largest move from the matcher's disparity, px (a pixel that would move farther is left
+    /// alone).
+    pub max_shift_px: f32,
+    /// Largest RMS residual of a window's disparity plane, px (above: a depth edge; left alone).
+    pub max_plane_residual_px: f32,
+    /// Smallest standard deviation of a window, grey levels (below: too little texture; left
+    /// alone).
+    pub min_contrast: f32,
+    /// Follow the curvature of the disparity field inside a window, not only its slope.
+    pub curvature: bool,
+}
+
+impl Default for RefineConfig {
+    fn default() -> Self {
+        let p = RefineParams::default();
+        RefineConfig {
+            enabled: true,
+            radius: p.radius,
+            iterations: p.iterations,
+            max_shift_px: p.max_shift_px,
+            max_plane_residual_px: p.max_plane_residual_px,
+            min_contrast: p.min_contrast,
+            curvature: p.curvature,
+        }
+    }
+}
+
+impl RefineConfig {
+    /// The stage's parameters, `None` when disabled.
+    pub fn params(&self) -> Option<RefineParams> {
+        self.enabled.then(|| RefineParams {
+            radius: self.radius,
+            iterations: self.iterations,
+            max_shift_px: self.max_shift_px,
+            max_plane_residual_px: self.max_plane_residual_px,
+            min_contrast: self.min_contrast,
+            curvature: self.curvature,
+            ..RefineParams::default()
+        })
+    }
+}
+
 /// Every choice and parameter of a reconstruction (see the module documentation).
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -339,6 +406,8 @@ pub struct Config {
     pub preset: Option<String>,
     /// The match stage.
     pub matcher: MatcherConfig,
+    /// The refine stage after it.
+    pub refine: RefineConfig,
     /// Masks: their source and the per-pixel disparity windows.
     pub masks: MaskConfig,
     /// The erase stage.
@@ -374,8 +443,9 @@ pub const PRESETS: [(&str, &str); 3] = [
 
 /// Short keys that command-line flags and Python keyword arguments share, and the dotted key
 /// each sets ([`Config::set`]).
-pub const FLAT_KEYS: [(&str, &str); 17] = [
+pub const FLAT_KEYS: [(&str, &str); 18] = [
     ("matcher", "matcher.name"),
+    ("refine", "refine.enabled"),
     ("model", "matcher.model"),
     ("head", "matcher.head"),
     ("backend", "matcher.backend"),
@@ -608,7 +678,8 @@ impl Config {
             max_depth_m: self.depth.range_m[1],
             masks: self.masks.source,
             mask_ranges: self.masks.ranges,
-            exact_triangulation: self.triangulation == Triangulation::Exact,
+            triangulation: self.triangulation,
+            refine: self.refine.params(),
             mesh: self.mesh.enabled,
             poisson: self.mesh.poisson,
             disparity_margin_px: self.depth.margin_px,

@@ -30,7 +30,7 @@
 //!    ([`uw_core::stereo::DisparityBounds`]).
 //! 5. **triangulate**: approximate model (the paper's central camera,
 //!    [`uw_core::triangulate::triangulate_disparity`]) into the raw left camera frame, or exactly
-//!    ([`ReconstructOptions::exact_triangulation`]): the rectified left pixel `(x, y)` and right
+//!    ([`ReconstructOptions::triangulation`]: by default wherever the rig has its `physical` section): the rectified left pixel `(x, y)` and right
 //!    pixel `(x − d, y)` are taken back to raw pixels and their rays through the flat ports are
 //!    intersected ([`uw_core::triangulate::triangulate_refractive`]).
 //! 6. **outliers** (statistical) and **normals** (PCA, facing the camera), over each point's

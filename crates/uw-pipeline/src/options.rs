@@ -1,12 +1,13 @@
 //! Options of the pipeline's geometric stages (the estimator, segmenter and restorer carry their
 //! own parameters).
 
-pub use crate::config::MaskSource;
+pub use crate::config::{MaskSource, Triangulation};
 use uw_core::cloud::organised::DEFAULT_MAX_DEPTH_CHANGE;
 use uw_core::error::{Error, Result, ensure_positive};
 use uw_core::mesh::DisparityMeshOptions;
 use uw_core::mesh::poisson::PoissonOptions;
 use uw_core::rectify::RectifyOptions;
+use uw_core::stereo::RefineParams;
 
 /// How the outliers and normals stages find each point's neighbours.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -55,9 +56,14 @@ pub struct ReconstructOptions {
     /// Narrow each pixel's disparity search with the target masks (needs masks; without them it
     /// has no effect).
     pub mask_ranges: bool,
-    /// Triangulate every match exactly through the flat ports (needs the rig's `physical`
-    /// section); the approximate cloud is kept in [`crate::Reconstruction::approximate_cloud`].
-    pub exact_triangulation: bool,
+    /// Which model triangulates the matches ([`Triangulation`]; `auto`, the default: exactly
+    /// through the flat ports where the rig has its `physical` section for the images' size,
+    /// else the central approximation). With exact triangulation the approximate cloud is kept
+    /// in [`crate::Reconstruction::approximate_cloud`].
+    pub triangulation: Triangulation,
+    /// The refine stage after the match stage ([`uw_core::stereo::refine`]: a slanted-window
+    /// Lucas-Kanade fit on the matched images); `None`: the matcher's disparities as they are.
+    pub refine: Option<RefineParams>,
     /// Build the 2.5-D mesh ([`Self::mesh_method`]).
     pub mesh: bool,
     /// Also run screened Poisson on the cleaned, oriented cloud.
@@ -105,7 +111,8 @@ impl Default for ReconstructOptions {
             max_depth_m: 1.0,
             masks: MaskSource::Auto,
             mask_ranges: true,
-            exact_triangulation: false,
+            triangulation: Triangulation::Auto,
+            refine: Some(RefineParams::default()),
             mesh: true,
             poisson: false,
             rectify: RectifyOptions::default(),
@@ -176,6 +183,9 @@ impl ReconstructOptions {
                     self.normals_window_radius_px
                 ),
             ));
+        }
+        if let Some(r) = &self.refine {
+            r.validate()?;
         }
         if self.normals_k < 3 {
             return Err(Error::invalid(

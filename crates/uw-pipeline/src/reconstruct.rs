@@ -1,7 +1,7 @@
 //! [`Pipeline`]: the stages in order, from a raw (or rectified) pair to a cleaned, textured 3-D
 //! reconstruction.
 
-use crate::config::{Config, MaskSource};
+use crate::config::{Config, MaskSource, Triangulation};
 use crate::estimate::{DisparityEstimator, MatchPair, Sgm};
 use crate::options::{MeshMethod, NeighbourSearch, ReconstructOptions};
 use crate::segment::{Segmenter, TargetMasks};
@@ -20,7 +20,7 @@ use uw_core::mesh::{TriMesh, mesh_from_disparity, mesh_from_grid};
 use uw_core::pfm::FloatImage;
 use uw_core::rectify::{Side, StereoRectification, StereoRectifier};
 use uw_core::rig::{PhysicalRig, Rig};
-use uw_core::stereo::{DisparityBounds, DisparityResult};
+use uw_core::stereo::{DisparityBounds, DisparityResult, RefineStats, refine_disparity};
 use uw_core::triangulate::{
     DisparityCloud, DisparityOptions, PointFrame, triangulate_disparity, triangulate_refractive,
 };
@@ -93,11 +93,11 @@ pub struct Reconstruction {
     /// `(min_disparity, num_disparities)` actually searched (narrowed by the masks).
     pub searched_range: (i32, u32),
     /// The cleaned cloud with colours and normals, raw left camera frame, metres (exact points
-    /// with `exact_triangulation`).
+    /// with exact triangulation).
     pub cloud: PointCloud,
     /// Rectified left pixel of each point of [`Self::cloud`].
     pub pixels: Vec<[u32; 2]>,
-    /// With `exact_triangulation`: the approximate-model points of the same matches, for
+    /// With exact triangulation: the approximate-model points of the same matches, for
     /// comparison.
     pub approximate_cloud: Option<PointCloud>,
     /// Statistics of exact triangulation.
@@ -128,6 +128,8 @@ pub struct Reconstruction {
     /// Where the masks used came from for this pair: `given` (with the input), `unet` (the
     /// segment stage) or `none`.
     pub masks_from: MaskSource,
+    /// What the refine stage did (`None`: no refine stage).
+    pub refine: Option<RefineStats>,
     /// The configuration of the pipeline that made it ([`Pipeline::config`]).
     pub config: Option<Arc<Config>>,
     /// Seconds per stage, in order.
@@ -237,7 +239,11 @@ impl Pipeline {
         if self.eraser.is_some() {
             v.push("erase");
         }
-        v.extend(["match", "triangulate"]);
+        v.push("match");
+        if o.refine.is_some() {
+            v.push("refine");
+        }
+        v.push("triangulate");
         if o.outlier_k > 0 {
             v.push("outliers");
         }
@@ -294,10 +300,10 @@ impl Pipeline {
                 input.left.height()
             )));
         }
-        let phys = if opts.exact_triangulation {
-            Some(physical_for(rig, input.left.dimensions())?)
-        } else {
-            None
+        let phys = match opts.triangulation {
+            Triangulation::Exact => Some(physical_for(rig, input.left.dimensions())?),
+            Triangulation::Auto => physical_for(rig, input.left.dimensions()).ok(),
+            Triangulation::Approximate => None,
         };
         let calib = rig.calibration_for_depth(opts.working_depth())?;
         let mut st = StageTimer::new(progress);
@@ -331,7 +337,8 @@ impl Pipeline {
     /// The stages after rectification, for a pair that is already rectified in `rect` (e.g.
     /// Middlebury data, whose `calib.txt` gives the rectified cameras); approximate
     /// triangulation only (the points are in the rectified left frame when `rect` has no
-    /// rotation). `exact_triangulation` is refused: it needs the raw images' rig.
+    /// rotation). `triangulation = exact` is refused (it needs the raw images' rig); `auto`
+    /// triangulates approximately.
     pub fn reconstruct_rectified(
         &self,
         rect: &StereoRectification,
@@ -340,7 +347,7 @@ impl Pipeline {
     ) -> Result<Reconstruction> {
         let t0 = Instant::now();
         self.options.validate()?;
-        if self.options.exact_triangulation {
+        if self.options.triangulation == Triangulation::Exact {
             return Err(Error::invalid(
                 "exact triangulation",
                 "a rectified pair has no raw images and ports to trace rays through; triangulate without --exact",
@@ -469,8 +476,15 @@ impl Pipeline {
             bounds: bounds.as_ref(),
         };
         let searched = pair.searched_range();
-        let disparity = self.estimator.estimate(&pair)?;
+        let mut disparity = self.estimator.estimate(&pair)?;
         check_disparity(self.estimator.name(), &disparity, rectified_left.dimensions())?;
+        let refine = match &opts.refine {
+            Some(params) => {
+                st.begin("refine");
+                Some(refine_disparity(&grey_left, &grey_right, &mut disparity.disparity, params)?)
+            }
+            None => None,
+        };
 
         st.begin("triangulate");
         let topts = DisparityOptions {
@@ -641,6 +655,7 @@ impl Pipeline {
             restorer: self.restorer.as_ref().map(|r| r.name().to_string()),
             eraser: self.eraser.as_ref().map(|r| r.name().to_string()),
             masks_from,
+            refine,
             config: self.config.clone(),
             restorer_details: self
                 .restorer

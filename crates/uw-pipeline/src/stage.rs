@@ -8,14 +8,16 @@
 
 use std::time::Instant;
 
-/// The stages in the order they run (those that run: `segment`, `outliers`, `mesh`, `poisson`
-/// and `texture` depend on the options and the configured stages; `load` and `write` are timed
-/// by callers that read files or write outputs).
-pub const STAGES: [&str; 11] = [
+/// The stages in the order they run (those that run: `segment`, `erase`, `refine`, `outliers`,
+/// `mesh`, `poisson` and `texture` depend on the options and the configured stages; `load` and
+/// `write` are timed by callers that read files or write outputs).
+pub const STAGES: [&str; 13] = [
     "load",
     "rectify",
     "segment",
+    "erase",
     "match",
+    "refine",
     "triangulate",
     "outliers",
     "normals",

@@ -135,7 +135,12 @@ fn semi_dense_matcher_runs_through_the_pipeline() {
 #[test]
 fn exact_triangulation_of_true_matches_closes_the_rays() {
     let r = fish();
-    let o = ReconstructOptions { exact_triangulation: true, mesh: false, outlier_k: 0, ..opts() };
+    let o = ReconstructOptions {
+        triangulation: uw_pipeline::config::Triangulation::Exact,
+        mesh: false,
+        outlier_k: 0,
+        ..opts()
+    };
     // Run the pipeline, then re-triangulate the truth through the same rectification.
     let rec = reconstruct(&r.rig, &input(&r), &o, &mut |_, _| {}).unwrap();
     let ex = rec.exact.unwrap();

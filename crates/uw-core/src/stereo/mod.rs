@@ -9,6 +9,7 @@ pub mod bounds;
 pub mod census;
 pub mod cost;
 pub mod metrics;
+pub mod refine;
 pub mod semidense;
 pub mod sgm;
 pub(crate) mod simd;
@@ -16,6 +17,7 @@ pub mod standardise;
 
 pub use bounds::DisparityBounds;
 pub use cost::CostVolume;
+pub use refine::{RefineParams, RefineStats, refine_disparity};
 pub use sgm::{sgm_bounded, sgm_volume};
 pub use standardise::Standardiser;
 

@@ -236,7 +236,7 @@ pub fn run(args: Args) -> Result<()> {
         working_depth_m: Some(args.scene_depth_m),
         min_depth_m: depth_range.0,
         max_depth_m: depth_range.1,
-        exact_triangulation: true,
+        triangulation: uw_pipeline::config::Triangulation::Exact,
         ..ReconstructOptions::default()
     };
     let mut runs: Vec<(String, Scores, PathBuf)> = Vec::new();
@@ -255,7 +255,10 @@ pub fn run(args: Args) -> Result<()> {
     let own = reconstruct(
         &own_rig,
         &input,
-        &ReconstructOptions { exact_triangulation: false, ..ropts.clone() },
+        &ReconstructOptions {
+            triangulation: uw_pipeline::config::Triangulation::Approximate,
+            ..ropts.clone()
+        },
         &mut |_, _| {},
     )?;
     let own_scores = score(&own, &GroundTruth { disparity: None, ..truth.clone() })?;

@@ -69,6 +69,9 @@ pub struct PipelineArgs {
     /// weights unless --model). Default: sgm.
     #[arg(long)]
     pub matcher: Option<String>,
+    /// No sub-pixel refinement after the matcher (the refine stage is on by default).
+    #[arg(long)]
+    pub no_refine: bool,
     /// Learned matchers: a shipped model's name or the feature network's ONNX file.
     #[arg(long)]
     pub model: Option<String>,
@@ -91,10 +94,15 @@ pub struct PipelineArgs {
     /// scene folder's depth with --scene-dir).
     #[arg(long)]
     pub working_depth_m: Option<f64>,
-    /// Triangulate every match exactly through the flat ports (needs the rig's physical
-    /// section); the summary reports both models.
-    #[arg(long)]
+    /// Triangulate every match exactly through the flat ports, and fail where the rig has no
+    /// physical section (by default exact triangulation is used wherever the rig has one, and
+    /// the summary reports both models).
+    #[arg(long, conflicts_with = "approximate")]
     pub exact: bool,
+    /// Triangulate with the central approximation (the paper's model) even where the rig has
+    /// its physical section.
+    #[arg(long)]
+    pub approximate: bool,
     /// Also mesh with screened Poisson (poisson.ply, poisson.glb).
     #[arg(long)]
     pub poisson: bool,
@@ -136,6 +144,7 @@ impl PipelineArgs {
             }
         };
         put("matcher", self.matcher.as_ref().map(|m| json!(m)), "--matcher");
+        put("refine", self.no_refine.then(|| json!(false)), "--no-refine");
         put("model", self.model.as_ref().map(|m| json!(m)), "--model");
         put("head", self.head.as_ref().map(|h| json!(h)), "--head");
         put("backend", self.backend.as_ref().map(|b| json!(b.to_ascii_lowercase())), "--backend");
@@ -150,6 +159,7 @@ impl PipelineArgs {
         put("depth_range_m", self.depth_range_m.map(|(a, b)| json!([a, b])), "--depth-range-m");
         put("working_depth_m", self.working_depth_m.map(|d| json!(d)), "--working-depth-m");
         put("triangulation", self.exact.then(|| json!("exact")), "--exact");
+        put("triangulation", self.approximate.then(|| json!("approximate")), "--approximate");
         put("poisson", self.poisson.then(|| json!(true)), "--poisson");
         put("mask_ranges", self.no_mask_ranges.then(|| json!(false)), "--no-mask-ranges");
         let source = match &self.mask {
