@@ -7,7 +7,8 @@
 //! calibration ([`calib`], with the board model and calibration from image folders, [`rig`],
 //! [`rig_opencv`]), rectification and remapping ([`rectify`], [`remap`]), classical matching and cost aggregation ([`stereo`]),
 //! triangulation ([`triangulate`]), point clouds ([`cloud`]), meshes ([`mesh`]), ray casting
-//! ([`geometry`]), file formats ([`export`], [`pfm`], bounded PNG decoding in [`image_io`]) and the shared thread pool ([`par`]).
+//! ([`geometry`]), file formats ([`export`], [`pfm`], bounded PNG decoding in [`image_io`]), pictures (plots in [`plot`],
+//! a CPU rasteriser of meshes and clouds in [`render`]) and the shared thread pool ([`par`]).
 //! The simulator (`uw-sim`), evaluation (`uw-eval`), learned kernels (`uw-gpu`) and the
 //! pipeline (`uw-pipeline`) live in their own crates above this one.
 //!
@@ -35,11 +36,13 @@ pub mod mesh;
 pub mod optim;
 pub mod par;
 pub mod pfm;
+pub mod plot;
 pub mod pose;
 pub mod presets;
 pub mod rectify;
 pub mod refraction;
 pub mod remap;
+pub mod render;
 pub mod rig;
 pub mod rig_opencv;
 pub mod rng;

@@ -2,15 +2,15 @@
 //!
 //! # Room
 //!
-//! The top of the stack: one module per subcommand in `commands/`, plots (`plot`), and the
+//! The top of the stack: one module per subcommand in `commands/`, plots (`uw_core::plot`), and the
 //! ingest server (`server`, `uw-recon serve`). Every subcommand that reconstructs builds a `uw_pipeline::Pipeline`;
 //! none keeps its own copy of a stage. Its end-to-end tests are in the workspace's `tests/cli/`.
 
 mod commands;
 mod server;
-// A small plotting library (tested on its own); not every option is used by today's commands.
-#[allow(dead_code)]
-mod plot;
+// The plotting library lives in uw-core, where the write stage and the scoring pictures draw
+// with it too.
+use uw_core::plot;
 
 use clap::{Parser, Subcommand};
 

@@ -1,13 +1,20 @@
-//! Minimal PNG line and scatter plots for reports and analyses, with no plotting dependency.
+//! Minimal PNG line, scatter and bar plots for reports and analyses, with no plotting
+//! dependency, and the drawing pieces they are made of (text, rectangles, thick lines) for the
+//! pictures that [`crate::render`] composes.
 //!
 //! Draws onto an [`image::RgbImage`]: a white figure, a framed plot area with a light grid, numeric
 //! tick labels at "nice" steps (1, 2, 5 × 10ᵏ), axis labels (the y label rotated), a title, any
-//! number of series drawn as lines and/or markers in distinct colours, and a legend in the top
-//! right corner of the plot area. Text uses an embedded 5×7 bitmap font (printable ASCII; other
-//! characters draw as `?`) scaled by an integer factor chosen from the figure size.
+//! number of series drawn as lines, markers and/or bars (optionally with error bars) in distinct
+//! colours, and a legend in the top right corner of the plot area. Text uses an embedded 5×7
+//! bitmap font (printable ASCII; other characters draw as `?`) scaled by an integer factor chosen
+//! from the figure size.
+//!
+//! It lives in `uw-core` (not in the binary) so that the write stage (`uw_pipeline::write_outputs`)
+//! and the scoring pictures of `uw-eval` can draw with the same font and axes as `uw-recon`'s
+//! reports.
 //!
 //! ```no_run
-//! use crate::plot::{LinePlot, SeriesStyle};
+//! use uw_core::plot::{LinePlot, SeriesStyle};
 //! let xs = [0.5, 1.0, 1.5, 2.0];
 //! let err_mm = [0.4, 1.1, 2.3, 4.0];
 //! LinePlot::new("Depth error of the pinhole approximation")
@@ -21,9 +28,9 @@
 //! All checks happen when rendering: a plot without series, an empty series, `xs`/`ys` of
 //! different lengths or a non-finite value give [`Error::InvalidParameter`] naming the series.
 
+use crate::error::{Error, Result};
 use image::{Rgb, RgbImage};
 use std::path::Path;
-use uw_core::error::{Error, Result};
 
 /// Colours given to series in order when their style names none (a colour-blind-safe palette,
 /// Okabe & Ito 2008, without its yellow, which is hard to see on white).
@@ -37,8 +44,10 @@ pub const PALETTE: [Rgb<u8>; 7] = [
     Rgb([0, 0, 0]),       // black
 ];
 
-const WHITE: Rgb<u8> = Rgb([255, 255, 255]);
-const TEXT: Rgb<u8> = Rgb([20, 20, 20]);
+/// The figures' background.
+pub const WHITE: Rgb<u8> = Rgb([255, 255, 255]);
+/// The colour of text.
+pub const TEXT: Rgb<u8> = Rgb([20, 20, 20]);
 const FRAME: Rgb<u8> = Rgb([60, 60, 60]);
 const GRID: Rgb<u8> = Rgb([225, 225, 225]);
 
@@ -62,22 +71,31 @@ pub struct SeriesStyle {
     pub marker: Option<Marker>,
     /// Colour; `None` takes the next colour of [`PALETTE`] (by series index).
     pub color: Option<Rgb<u8>>,
+    /// Draw every point as a bar from 0 (or the bottom of the y range, if above 0) to its
+    /// value, this wide in x units and centred on its x (grouped bars: offset the xs of each
+    /// series within a category; histograms: the bin width).
+    pub bar_width: Option<f64>,
 }
 
 impl SeriesStyle {
     /// Line only.
     pub fn line() -> Self {
-        SeriesStyle { line: true, marker: None, color: None }
+        SeriesStyle { line: true, marker: None, color: None, bar_width: None }
+    }
+
+    /// Bars `width` x units wide, centred on each x.
+    pub fn bars(width: f64) -> Self {
+        SeriesStyle { line: false, marker: None, color: None, bar_width: Some(width) }
     }
 
     /// Markers only (scatter plot), discs.
     pub fn markers() -> Self {
-        SeriesStyle { line: false, marker: Some(Marker::Circle), color: None }
+        SeriesStyle { line: false, marker: Some(Marker::Circle), color: None, bar_width: None }
     }
 
     /// Line with disc markers.
     pub fn line_markers() -> Self {
-        SeriesStyle { line: true, marker: Some(Marker::Circle), color: None }
+        SeriesStyle { line: true, marker: Some(Marker::Circle), color: None, bar_width: None }
     }
 
     /// The same style with another marker shape.
@@ -98,6 +116,8 @@ struct Series {
     name: String,
     xs: Vec<f64>,
     ys: Vec<f64>,
+    /// Half-lengths of error bars (`y ± e`), one per point.
+    errors: Option<Vec<f64>>,
     style: SeriesStyle,
 }
 
@@ -201,7 +221,7 @@ impl LinePlot {
         self
     }
 
-    /// Shows or hides the legend (shown by default).
+    /// Shows or hides the legend (shown by default; it lists the series that have a name).
     pub fn legend(mut self, show: bool) -> Self {
         self.legend = show;
         self
@@ -215,7 +235,34 @@ impl LinePlot {
         ys: &[f64],
         style: SeriesStyle,
     ) -> Self {
-        self.series.push(Series { name: name.into(), xs: xs.to_vec(), ys: ys.to_vec(), style });
+        self.series.push(Series {
+            name: name.into(),
+            xs: xs.to_vec(),
+            ys: ys.to_vec(),
+            errors: None,
+            style,
+        });
+        self
+    }
+
+    /// Adds a series with an error bar at every point, from `y − e` to `y + e` (`errors` are
+    /// half-lengths >= 0, one per point; checked when rendering), e.g. the standard deviation
+    /// over the cases a mean is taken over.
+    pub fn series_with_errors(
+        mut self,
+        name: impl Into<String>,
+        xs: &[f64],
+        ys: &[f64],
+        errors: &[f64],
+        style: SeriesStyle,
+    ) -> Self {
+        self.series.push(Series {
+            name: name.into(),
+            xs: xs.to_vec(),
+            ys: ys.to_vec(),
+            errors: Some(errors.to_vec()),
+            style,
+        });
         self
     }
 
@@ -262,8 +309,30 @@ impl LinePlot {
                     ),
                 ));
             }
-            if !s.style.line && s.style.marker.is_none() {
-                return Err(Error::invalid(name, "style draws neither a line nor markers"));
+            if !s.style.line && s.style.marker.is_none() && s.style.bar_width.is_none() {
+                return Err(Error::invalid(name, "style draws neither a line, markers nor bars"));
+            }
+            if let Some(w) = s.style.bar_width
+                && !(w.is_finite() && w > 0.0)
+            {
+                return Err(Error::invalid(
+                    name,
+                    format!("bar width {w} must be finite and > 0 (x units)"),
+                ));
+            }
+            if let Some(e) = &s.errors {
+                if e.len() != s.xs.len() {
+                    return Err(Error::invalid(
+                        name,
+                        format!("{} error bars for {} points", e.len(), s.xs.len()),
+                    ));
+                }
+                if let Some(k) = e.iter().position(|e| !(e.is_finite() && *e >= 0.0)) {
+                    return Err(Error::invalid(
+                        name,
+                        format!("error bar {k} is {}; half-lengths must be finite and >= 0", e[k]),
+                    ));
+                }
             }
         }
         if self.x_categories.as_ref().is_some_and(|c| c.is_empty()) {
@@ -287,25 +356,29 @@ impl LinePlot {
     }
 
     fn ticks(&self) -> (Ticks, Ticks) {
-        let data = |f: fn(&Series) -> &Vec<f64>| {
-            let mut lo = f64::INFINITY;
-            let mut hi = f64::NEG_INFINITY;
-            for v in self.series.iter().flat_map(|s| f(s).iter()) {
-                lo = lo.min(*v);
-                hi = hi.max(*v);
+        // The data's extent: bars reach their half-width along x and 0 along y, error bars
+        // their ends.
+        let (mut x_lo, mut x_hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        let (mut y_lo, mut y_hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for s in &self.series {
+            let half = s.style.bar_width.map_or(0.0, |w| w / 2.0);
+            for (k, (x, y)) in s.xs.iter().zip(&s.ys).enumerate() {
+                let e = s.errors.as_ref().map_or(0.0, |e| e[k]);
+                x_lo = x_lo.min(x - half);
+                x_hi = x_hi.max(x + half);
+                y_lo = y_lo.min(y - e);
+                y_hi = y_hi.max(y + e);
+                if s.style.bar_width.is_some() {
+                    y_lo = y_lo.min(0.0);
+                    y_hi = y_hi.max(0.0);
+                }
             }
-            (lo, hi)
-        };
+        }
         let xt = match &self.x_categories {
             Some(c) => Ticks { min: -0.5, max: c.len() as f64 - 0.5, step: 1.0 },
-            None => Ticks::new(
-                self.x_range.unwrap_or_else(|| data(|s| &s.xs)),
-                self.x_range.is_some(),
-                8,
-            ),
+            None => Ticks::new(self.x_range.unwrap_or((x_lo, x_hi)), self.x_range.is_some(), 8),
         };
-        let yt =
-            Ticks::new(self.y_range.unwrap_or_else(|| data(|s| &s.ys)), self.y_range.is_some(), 7);
+        let yt = Ticks::new(self.y_range.unwrap_or((y_lo, y_hi)), self.y_range.is_some(), 7);
         (xt, yt)
     }
 
@@ -383,10 +456,46 @@ impl LinePlot {
         // Series.
         let lw = s as f64 * 1.0 + 0.5; // line half-width in pixels
         let mr = 3.0 * s as f64 + 0.5; // marker radius
+        // Bars first, so lines and markers of other series stay visible over them.
+        let base_y = f.y_range.0.max(0.0).min(f.y_range.1);
+        for (i, ser) in self.series.iter().enumerate() {
+            let Some(bw) = ser.style.bar_width else { continue };
+            let col = self.series_color(i).expect("index in range");
+            for (x, y) in ser.xs.iter().zip(&ser.ys) {
+                let (u0, v0) = f.to_pixel(x - bw / 2.0, base_y);
+                let (u1, v1) = f.to_pixel(x + bw / 2.0, *y);
+                // Neighbouring bars of width w meet without overlapping: [u0, u1) in pixels.
+                let (a, b) = (u0.round() as i64, (u1.round() as i64 - 1).max(u0.round() as i64));
+                fill_rect(&mut img, &clip, a, v0.round() as i64, b, v1.round() as i64, col);
+            }
+        }
         for (i, ser) in self.series.iter().enumerate() {
             let col = self.series_color(i).expect("index in range");
             let pts: Vec<(f64, f64)> =
                 ser.xs.iter().zip(&ser.ys).map(|(x, y)| f.to_pixel(*x, *y)).collect();
+            if let Some(errs) = &ser.errors {
+                // Whiskers in the frame colour (visible over a bar of any colour), with caps a
+                // third of the bar wide (or of 8 marker radii without bars).
+                let cap = ser.style.bar_width.map_or(8.0 * mr, |w| {
+                    (f.to_pixel(w, 0.0).0 - f.to_pixel(0.0, 0.0).0).abs() / 3.0
+                });
+                let wl = (lw * 0.6).max(0.6);
+                for ((x, y), e) in ser.xs.iter().zip(&ser.ys).zip(errs) {
+                    let (u, lo) = f.to_pixel(*x, y - e);
+                    let hi = f.to_pixel(*x, y + e).1;
+                    draw_segment(&mut img, &clip, (u, lo), (u, hi), wl, FRAME);
+                    for v in [lo, hi] {
+                        draw_segment(
+                            &mut img,
+                            &clip,
+                            (u - cap / 2.0, v),
+                            (u + cap / 2.0, v),
+                            wl,
+                            FRAME,
+                        );
+                    }
+                }
+            }
             if ser.style.line {
                 for p in pts.windows(2) {
                     draw_segment(&mut img, &clip, p[0], p[1], lw, col);
@@ -403,14 +512,17 @@ impl LinePlot {
         }
 
         // Legend: white box in the top-right corner of the plot area.
-        if self.legend && self.series.iter().any(|s| !s.name.is_empty()) {
+        // Series without a name (e.g. the bins of a histogram coloured one by one) are left out.
+        let named: Vec<(usize, &Series)> =
+            self.series.iter().enumerate().filter(|(_, s)| !s.name.is_empty()).collect();
+        if self.legend && !named.is_empty() {
             let cw = 6 * s as i64;
             let row_h = 11 * s as i64;
             let sample = 4 * cw;
             let name_w =
-                self.series.iter().map(|ser| text_width(&ser.name, s) as i64).max().unwrap_or(0);
+                named.iter().map(|(_, ser)| text_width(&ser.name, s) as i64).max().unwrap_or(0);
             let bw = sample + name_w + 2 * cw;
-            let bh = row_h * self.series.len() as i64 + row_h / 2;
+            let bh = row_h * named.len() as i64 + row_h / 2;
             let (bx1, by0) = (r - cw, t + cw);
             let bx0 = (bx1 - bw).max(l + 2);
             fill_rect(&mut img, &clip, bx0, by0, bx1, by0 + bh, WHITE);
@@ -422,10 +534,14 @@ impl LinePlot {
             ] {
                 fill_rect(&mut img, &clip, x0, y0, x1, y1, FRAME);
             }
-            for (i, ser) in self.series.iter().enumerate() {
+            for (row, &(i, ser)) in named.iter().enumerate() {
                 let col = self.series_color(i).expect("index in range");
-                let cy = by0 + row_h / 3 + row_h * i as i64 + 3 * s as i64 + s as i64 / 2;
+                let cy = by0 + row_h / 3 + row_h * row as i64 + 3 * s as i64 + s as i64 / 2;
                 let (sx0, sx1) = ((bx0 + cw) as f64, (bx0 + cw + sample - cw) as f64);
+                if ser.style.bar_width.is_some() {
+                    let hh = 3 * s as i64;
+                    fill_rect(&mut img, &clip, sx0 as i64, cy - hh, sx1 as i64, cy + hh, col);
+                }
                 if ser.style.line {
                     draw_segment(&mut img, &clip, (sx0, cy as f64), (sx1, cy as f64), lw, col);
                 }
@@ -637,6 +753,32 @@ fn draw_marker(img: &mut RgbImage, c: &Clip, p: (f64, f64), r: f64, m: Marker, c
 pub fn label(img: &mut RgbImage, x: i64, y: i64, text: &str, s: u32, col: Rgb<u8>) {
     let c = Clip { x0: 0, y0: 0, x1: img.width() as i64 - 1, y1: img.height() as i64 - 1 };
     draw_text(img, &c, x, y, text, s, col);
+}
+
+/// Draws a label rotated 90° counter-clockwise (reading bottom to top) whose first glyph has
+/// its bottom-left corner at `(x, y)`.
+pub fn label_vertical(img: &mut RgbImage, x: i64, y: i64, text: &str, s: u32, col: Rgb<u8>) {
+    let c = Clip { x0: 0, y0: 0, x1: img.width() as i64 - 1, y1: img.height() as i64 - 1 };
+    draw_text_vertical(img, &c, x, y, text, s, col);
+}
+
+/// Width in pixels of a [`label`] at scale `s` (the height is `7 * s`).
+pub fn label_width(text: &str, s: u32) -> u32 {
+    text_width(text, s)
+}
+
+/// Fills the rectangle between the corners `(x0, y0)` and `(x1, y1)` (inclusive), clipped to
+/// the image.
+pub fn rect(img: &mut RgbImage, x0: i64, y0: i64, x1: i64, y1: i64, col: Rgb<u8>) {
+    let c = Clip { x0: 0, y0: 0, x1: img.width() as i64 - 1, y1: img.height() as i64 - 1 };
+    fill_rect(img, &c, x0, y0, x1, y1, col);
+}
+
+/// Draws the pixels within `radius` of the segment `a`–`b` (a thick line with round caps),
+/// clipped to the image.
+pub fn segment(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), radius: f64, col: Rgb<u8>) {
+    let c = Clip { x0: 0, y0: 0, x1: img.width() as i64 - 1, y1: img.height() as i64 - 1 };
+    draw_segment(img, &c, a, b, radius, col);
 }
 
 /// Width in pixels of `text` at scale `s` (6 columns per character: 5 of glyph, 1 of space).
@@ -974,6 +1116,59 @@ mod tests {
             .render()
             .unwrap_err();
         assert!(e.to_string().contains("x_categories"), "{e}");
+    }
+
+    #[test]
+    fn grouped_bars_reach_their_values_and_error_bars_their_ends() {
+        // Property: a bar is filled in its colour from 0 up to its value (a pixel halfway up and
+        // one 3 px below the top have it, one 3 px above the top does not); bars of two series
+        // offset within a category do not overlap; the whisker's ends y ± e are drawn in the
+        // frame colour; the automatic y axis starts at 0 for bars and reaches y + e.
+        let names = ["none", "much-far"];
+        let w = 0.35;
+        let plot = LinePlot::new("RMSE per bubble condition")
+            .x_categories(&names)
+            .series_with_errors("a", &[-0.2, 0.8], &[1.0, 2.0], &[0.2, 0.5], SeriesStyle::bars(w))
+            .series_with_errors("b", &[0.2, 1.2], &[1.5, 0.5], &[0.1, 0.1], SeriesStyle::bars(w));
+        let f = plot.frame().unwrap();
+        assert_eq!(f.y_range.0, 0.0);
+        assert!(f.y_range.1 >= 2.5);
+        let img = plot.render().unwrap();
+        for (i, (xs, ys)) in
+            [([-0.2, 0.8], [1.0, 2.0]), ([0.2, 1.2], [1.5, 0.5])].iter().enumerate()
+        {
+            let col = plot.series_color(i).unwrap();
+            for (x, y) in xs.iter().zip(ys) {
+                // Beside the whisker (a quarter bar width off centre).
+                let (u, v) = f.to_pixel(x + w / 4.0, *y);
+                let (_, v0) = f.to_pixel(*x, 0.0);
+                let px = |v: f64| *img.get_pixel(u.round() as u32, v.round() as u32);
+                assert_eq!(px((v + v0) / 2.0), col, "bar {i} at {x}: middle");
+                assert_eq!(px(v + 3.0), col, "bar {i} at {x}: below the top");
+                assert_ne!(px(v - 3.0), col, "bar {i} at {x}: above the top");
+            }
+        }
+        for (x, y, e) in [(-0.2, 1.0, 0.2), (0.8, 2.0, 0.5), (1.2, 0.5, 0.1)] {
+            for end in [y - e, y + e] {
+                let (u, v) = f.to_pixel(x, end);
+                assert!(color_near(&img, u, v, 1, FRAME), "whisker end {end} at {x}");
+            }
+        }
+        let e = LinePlot::new("p")
+            .series_with_errors("s", &[0.0], &[1.0], &[-1.0], SeriesStyle::bars(1.0))
+            .render()
+            .unwrap_err();
+        assert!(e.to_string().contains("error bar 0"), "{e}");
+        let e = LinePlot::new("p")
+            .series_with_errors("s", &[0.0], &[1.0], &[], SeriesStyle::bars(1.0))
+            .render()
+            .unwrap_err();
+        assert!(e.to_string().contains("0 error bars for 1 points"), "{e}");
+        let e = LinePlot::new("p")
+            .series("s", &[0.0], &[1.0], SeriesStyle::bars(0.0))
+            .render()
+            .unwrap_err();
+        assert!(e.to_string().contains("bar width"), "{e}");
     }
 
     #[test]
