@@ -40,7 +40,8 @@
 //!    **poisson** (optional): screened Poisson on the oriented cloud.
 //! 8. **texture** ([`TextureRestorer`], optional; [`CnnRestorer`]: the restoration CNN): the
 //!    clean texture the mesh and the point colours carry.
-//! 9. **write** ([`write_outputs`]): PLY, OBJ + MTL + PNG, GLB, PFM, PNGs, `summary.json`.
+//! 9. **write** ([`write_outputs`]): PLY, OBJ + MTL + PNG, GLB, PFM, PNGs, `shape.png` (the shape
+//!    from three sides, [`shape_picture`]), `summary.json`.
 //!
 //! Each stage reports `(stage, 0.0)` and `(stage, 1.0)` to the progress callback and is timed
 //! ([`Reconstruction::timings`]). CPU work runs on the shared pool ([`uw_core::par`]).
@@ -68,7 +69,7 @@ pub mod texture;
 
 pub use estimate::{DisparityEstimator, MatchPair, SemiDense, Sgm};
 pub use options::{MeshMethod, NeighbourSearch, ReconstructOptions};
-pub use output::{colorize_disparity, summary_json, write_outputs};
+pub use output::{colorize_disparity, shape_picture, summary_json, write_outputs};
 pub use reconstruct::{
     ExactStats, Pipeline, Reconstruction, RectifiedInput, StereoInput, disparity_range_for_depths,
     reconstruct,

@@ -41,16 +41,56 @@ pub fn colorize_disparity(disparity: &FloatImage) -> RgbImage {
     })
 }
 
+/// `shape.png` of a reconstruction ([`uw_core::render::shape_sheet`]): its 2.5-D mesh (or,
+/// without one, the Poisson mesh) shaded from the front, from 35° to the side and from above at
+/// one scale with a millimetre scale bar; without a mesh, the cloud as splats shaded by its
+/// normals. Shading turns every normal towards the viewer, so it does not depend on the
+/// orientation of stored normals or triangles. `None` for an empty cloud and no mesh.
+pub fn shape_picture(recon: &Reconstruction) -> Result<Option<RgbImage>> {
+    use uw_core::render::{SheetOptions, Splats, shape_sheet, shape_sheet_points};
+    let opts = SheetOptions::default();
+    let title = |kind: &str, n: usize, unit: &str| {
+        format!(
+            "{}: {kind} of {n} {unit}, {} points; orthographic, one scale",
+            recon.matcher,
+            recon.cloud.len()
+        )
+    };
+    let grid = recon.mesh.as_ref().filter(|m| !m.triangles.is_empty());
+    let poisson = recon.poisson_mesh.as_ref().filter(|m| !m.triangles.is_empty());
+    match (grid, poisson) {
+        (Some(m), _) => {
+            Ok(Some(shape_sheet(m, &title("mesh", m.triangles.len(), "triangles"), &opts)?))
+        }
+        (None, Some(m)) => {
+            Ok(Some(shape_sheet(m, &title("Poisson mesh", m.triangles.len(), "triangles"), &opts)?))
+        }
+        (None, None) if recon.cloud.is_empty() => Ok(None),
+        (None, None) => {
+            let splats = Splats {
+                positions: &recon.cloud.positions,
+                colors: None,
+                normals: recon.cloud.normals.as_deref(),
+                radius_px: 1,
+            };
+            let t = title("cloud", recon.cloud.len(), "splats");
+            Ok(Some(shape_sheet_points(&splats, &t, &opts)?))
+        }
+    }
+}
+
 /// Writes the outputs of a reconstruction into `dir` (created if needed) and returns the paths:
 /// `cloud.ply` (binary, colours + normals), `mesh.ply`, `mesh.obj` + `mesh.mtl` + `mesh.png`
 /// (texture: [`Reconstruction::texture`]), `mesh.glb` (textured, glTF axes), `poisson.ply` /
 /// `poisson.glb` (with Poisson), `disparity.pfm`, `disparity.png` (colour-mapped),
-/// `confidence.png`, `rectified_left.png`, `rectified_right.png`, and `summary.json` when a
+/// `confidence.png`, `rectified_left.png`, `rectified_right.png`, `shape.png` (the shape from
+/// three sides: [`shape_picture`]; not for an empty reconstruction), and `summary.json` when a
 /// summary is given.
 ///
 /// Both threads work throughout: the PNGs are encoded in parallel (the texture once, and not
-/// at all when it is the rectified left image, for `mesh.png` and both GLBs), then the files
-/// are written in parallel, each encoder itself parallel over its records.
+/// at all when it is the rectified left image, for `mesh.png` and both GLBs) while `shape.png`
+/// is drawn, then the files are written in parallel, each encoder itself parallel over its
+/// records.
 pub fn write_outputs(
     recon: &Reconstruction,
     dir: &Path,
@@ -64,17 +104,22 @@ pub fn write_outputs(
     // The PNGs: 0 disparity, 1 confidence, 2 rectified left, 3 rectified right, 4 the texture
     // (when it is needed and is not the rectified left image).
     let jobs: Vec<usize> = (0..4).chain((textured && !texture_is_left).then_some(4)).collect();
-    let pngs = uw_core::par::par_map(&jobs, |&j| match j {
-        0 => encode_png(&colorize_disparity(&recon.disparity.disparity)),
-        1 => encode_png(&GrayImage::from_fn(conf.width(), conf.height(), |x, y| {
-            Luma([(255.0 * conf.get_pixel(x, y).0[0].clamp(0.0, 1.0)).round() as u8])
-        })),
-        2 => encode_png(&recon.rectified_left),
-        3 => encode_png(&recon.rectified_right),
-        _ => encode_png(&recon.texture),
-    })
-    .into_iter()
-    .collect::<Result<Vec<_>>>()?;
+    let (pngs, shape) = uw_core::par::join(
+        || {
+            uw_core::par::par_map(&jobs, |&j| match j {
+                0 => encode_png(&colorize_disparity(&recon.disparity.disparity)),
+                1 => encode_png(&GrayImage::from_fn(conf.width(), conf.height(), |x, y| {
+                    Luma([(255.0 * conf.get_pixel(x, y).0[0].clamp(0.0, 1.0)).round() as u8])
+                })),
+                2 => encode_png(&recon.rectified_left),
+                3 => encode_png(&recon.rectified_right),
+                _ => encode_png(&recon.texture),
+            })
+        },
+        || shape_picture(recon)?.map(|img| encode_png(&img)).transpose(),
+    );
+    let pngs = pngs.into_iter().collect::<Result<Vec<_>>>()?;
+    let shape = shape?;
     let texture_png: &[u8] = pngs.get(4).unwrap_or(&pngs[2]);
 
     let ply = PlyOptions::default();
@@ -89,7 +134,7 @@ pub fn write_outputs(
         ..Default::default()
     };
     // Each file (group), in the order the paths are returned; written in parallel.
-    let jobs: Vec<usize> = (0..8).collect();
+    let jobs: Vec<usize> = (0..9).collect();
     let files = uw_core::par::par_map(&jobs, |&j| match j {
         0 => write("cloud.ply", &encode_ply_cloud(&recon.cloud, &ply)?),
         1 => match &recon.mesh {
@@ -119,7 +164,11 @@ pub fn write_outputs(
         4 => write("disparity.png", &pngs[0]),
         5 => write("confidence.png", &pngs[1]),
         6 => write("rectified_left.png", &pngs[2]),
-        _ => write("rectified_right.png", &pngs[3]),
+        7 => write("rectified_right.png", &pngs[3]),
+        _ => match &shape {
+            Some(png) => write("shape.png", png),
+            None => Ok(Vec::new()),
+        },
     });
     let mut files = files.into_iter().collect::<Result<Vec<_>>>()?.concat();
     if let Some(s) = summary {

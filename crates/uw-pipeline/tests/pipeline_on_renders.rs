@@ -105,9 +105,25 @@ fn fish_scene_end_to_end() {
         "mesh.glb",
         "disparity.pfm",
         "disparity.png",
+        "shape.png",
         "summary.json",
     ] {
         assert!(files.contains(&dir.join(name)) && dir.join(name).is_file(), "{name}");
+    }
+    // shape.png: three views side by side (3 x 480 px + gaps), with shaded pixels in each.
+    let shape = image::open(dir.join("shape.png")).unwrap().to_rgb8();
+    assert_eq!(shape.width(), 3 * 480 + 16);
+    let bg = uw_core::render::SheetOptions::default().background;
+    for i in 0..3 {
+        let x0 = i * (480 + 8);
+        let shaded = (x0..x0 + 480)
+            .flat_map(|x| (shape.height() - 400..shape.height()).map(move |y| (x, y)))
+            .filter(|&(x, y)| {
+                let p = shape.get_pixel(x, y);
+                *p != bg && p.0[0] > 60 && p.0[0] < 250
+            })
+            .count();
+        assert!(shaded > 2000, "view {i}: {shaded} shaded pixels");
     }
     let back = uw_core::export::read_ply(dir.join("cloud.ply")).unwrap();
     assert_eq!(back.positions.len(), rec.cloud.len());
