@@ -57,6 +57,7 @@
 //! As `uw-core`: metres, OpenCV camera frame, disparity left-to-right and `inf` where invalid.
 //! Clouds are in the raw left camera frame.
 
+pub mod config;
 pub mod estimate;
 pub mod image_net;
 pub mod load;
@@ -67,6 +68,7 @@ pub mod segment;
 pub mod stage;
 pub mod texture;
 
+pub use config::{Config, MaskSource, PRESETS};
 pub use estimate::{DisparityEstimator, MatchPair, SemiDense, Sgm};
 pub use options::{MeshMethod, NeighbourSearch, ReconstructOptions};
 pub use output::{colorize_disparity, shape_picture, summary_json, write_outputs};
