@@ -57,6 +57,10 @@ fn demo_calibrates_the_simulated_rig_close_to_the_analysis_prediction() {
         "reconstruction_sgm/cloud.ply",
         "reconstruction_sgm/mesh.glb",
         "reconstruction_semi-dense/mesh.obj",
+        "reconstruction_sgm/shape.png",
+        "reconstruction_sgm/error.png",
+        "reconstruction_semi-dense/error.png",
+        "shape_error.png",
     ] {
         assert!(out.join(f).is_file(), "missing {f}");
     }

@@ -91,9 +91,17 @@ fn sequence_pairs_reconstructs_scores_and_records_every_pair() {
     assert!(dl + dr >= 1, "seed 5 drops frames: {synth}");
     let dir = scratch::scratch_dir("ok");
     let out = dir.join("result.mcap");
-    let (o, j) = process(seq, &out, &["--matcher", "sgm"]);
+    let folders = dir.join("frames");
+    let (o, j) = process(seq, &out, &["--matcher", "sgm", "--folders", folders.to_str().unwrap()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let j = j.unwrap();
+    // --folders: every pair's folder has the pictures, error.png too (the pairs carry truth).
+    for f in j["frames"].as_array().unwrap() {
+        let d = folders.join(format!("frame_{:06}", f["index"].as_u64().unwrap()));
+        for name in ["cloud.ply", "shape.png", "error.png"] {
+            assert!(d.join(name).is_file(), "{}", d.join(name).display());
+        }
+    }
     for k in ["frames_read", "pairs", "processed", "failed", "pairs_per_second", "rmse_mm"] {
         assert!(!j[k].is_null(), "summary lacks {k}: {j}");
     }
@@ -161,6 +169,27 @@ fn sequence_pairs_reconstructs_scores_and_records_every_pair() {
         coloured > 300 && splats > 300,
         "disparity panel {coloured} coloured pixels, cloud panel {splats} points drawn"
     );
+    // --mode shape: the recorded mesh of pair 1 from three sides (three 480 px views), each
+    // with shaded pixels off its background.
+    let shape = dir.join("shape.png");
+    let v = uw_recon()
+        .args(["view", "--mode", "shape"])
+        .arg(&out)
+        .args(["--frame", "1", "--out"])
+        .arg(&shape)
+        .output()
+        .unwrap();
+    assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
+    let img = image::open(&shape).unwrap().to_rgb8();
+    assert_eq!(img.width(), 3 * 480 + 16);
+    let bg = image::Rgb([236, 240, 245]);
+    for i in 0..3 {
+        let shaded = (i * 488..i * 488 + 480)
+            .flat_map(|x| (img.height() - 400..img.height() - 40).map(move |y| (x, y)))
+            .filter(|&(x, y)| *img.get_pixel(x, y) != bg)
+            .count();
+        assert!(shaded > 500, "view {i}: {shaded} shaded pixels");
+    }
     let v = uw_recon()
         .args(["view"])
         .arg(&out)

@@ -83,9 +83,28 @@ fn scene_dir_reconstructs_scores_and_writes_every_output() {
         "poisson.ply",
         "disparity.pfm",
         "disparity.png",
+        "shape.png",
+        "error.png",
         "summary.json",
     ] {
         assert!(out.join(name).is_file(), "{name}");
+    }
+    // error.png's statistics: as many points as the cloud, an RMSE no smaller than the one after
+    // ICP would allow to be much better (same points, no alignment), a 95th percentile above
+    // the median's magnitude.
+    let e = &s["error_map"];
+    assert_eq!(e["points"], s["points"], "{s}");
+    let rmse = e["rmse_mm"].as_f64().unwrap();
+    assert!(rmse > 0.0 && rmse < 20.0, "{s}");
+    assert!(e["p95_abs_mm"].as_f64().unwrap() >= e["median_mm"].as_f64().unwrap().abs(), "{s}");
+    for name in ["shape.png", "error.png"] {
+        let img = image::open(out.join(name)).unwrap();
+        assert!(
+            img.width() > 600 && img.height() > 200,
+            "{name}: {}x{}",
+            img.width(),
+            img.height()
+        );
     }
     assert!(s["poisson_triangles"].as_u64().unwrap() > 7000, "{s}");
     let cloud = uw_core::export::read_ply(out.join("cloud.ply")).unwrap();
@@ -120,6 +139,9 @@ fn explicit_files_with_a_mask_reconstruct_without_scores() {
     assert!(s["bad_2_percent"].is_null() && s["rmse_mm"].is_null(), "{s}");
     assert!(s["points"].as_u64().unwrap() > 1000, "{s}");
     assert_eq!(s["scored"], false);
+    // No truth: shape.png but no error.png.
+    assert!(out.join("shape.png").is_file() && !out.join("error.png").exists());
+    assert!(s["error_map"].is_null(), "{s}");
     std::fs::remove_dir_all(&out).ok();
 }
 

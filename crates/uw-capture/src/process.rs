@@ -566,7 +566,8 @@ where
                                     s.write_frame(&out)?;
                                 }
                                 if let Some(f) = &folder {
-                                    f.write_frame(&out)?;
+                                    let truth = job.truth_mesh.as_ref().filter(|_| opts.score);
+                                    f.write_frame(&out, truth)?;
                                 }
                                 Ok(())
                             })();

@@ -493,7 +493,8 @@ pub fn recorded_mesh(r: &Reconstruction, step: u32) -> Option<TriMesh> {
 }
 
 /// Writes each processed pair into `dir/frame_NNNNNN/` in `uw-recon reconstruct`'s layout
-/// ([`uw_pipeline::write_outputs`]).
+/// ([`uw_pipeline::write_outputs`], `shape.png` included; `error.png` where the pair has a
+/// truth mesh: [`uw_eval::write_error_png_into`]).
 #[derive(Debug, Clone)]
 pub struct FolderSink {
     /// The output folder.
@@ -501,9 +502,18 @@ pub struct FolderSink {
 }
 
 impl FolderSink {
-    /// Writes one pair; returns the files.
-    pub fn write_frame(&self, f: &FrameOutput<'_>) -> Result<Vec<PathBuf>> {
+    /// Writes one pair (and its `error.png` against `truth_mesh`, the surface in the raw left
+    /// camera frame, when given); returns the files.
+    pub fn write_frame(
+        &self,
+        f: &FrameOutput<'_>,
+        truth_mesh: Option<&uw_core::mesh::TriMesh>,
+    ) -> Result<Vec<PathBuf>> {
         let dir = self.dir.join(format!("frame_{:06}", f.index));
-        Ok(uw_pipeline::write_outputs(f.recon, &dir, Some(f.metrics))?)
+        let mut files = uw_pipeline::write_outputs(f.recon, &dir, Some(f.metrics))?;
+        if let Some((p, _)) = uw_eval::write_error_png_into(&dir, f.recon, truth_mesh)? {
+            files.push(p);
+        }
+        Ok(files)
     }
 }

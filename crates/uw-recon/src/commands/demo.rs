@@ -13,7 +13,10 @@
 //!    the calibration the simulator's analysis fits and once with the calibration of step 3,
 //!
 //! and writes everything (PNG plots, CSV, rig file, rectified images, the scene with its truth,
-//! point clouds and textured meshes as PLY/OBJ/GLB, `report.md`, `summary.json`) into `--out`.
+//! point clouds and textured meshes as PLY/OBJ/GLB, per reconstruction `shape.png` (the shape
+//! from three sides) and `error.png` (the signed error of every reconstructed pixel against the
+//! true surface, with its histogram), `shape_error.png` (SGM's shaded view beside its error
+//! map), `report.md`, `summary.json`) into `--out`.
 //! 7. runs the trained networks on the same pair: the U-Net's masks (against the true ones, in
 //!    `segmentation.png`), the restored texture (before/after in `texture_before_after.png`,
 //!    PSNR/SSIM inside the true mask against the clean render) and the mesh textured with it
@@ -28,6 +31,7 @@ use uw_core::analysis::{AnalysisOptions, CentreModel, analyze};
 use uw_core::calib::board::Checkerboard;
 use uw_core::presets::rig_from_name_or_path;
 use uw_core::rectify::{RectifyOptions, StereoRectifier, vertical_disparity_vs_depth};
+use uw_eval::error_map::{ERROR_PNG, ErrorStats, save_png, shape_error_picture, write_error_png};
 use uw_eval::{GroundTruth, Scores, load_scene_dir, score};
 use uw_pipeline::{Pipeline, ReconstructOptions, reconstruct, write_outputs};
 use uw_sim::calib::{CalibSetSpec, render_calibration_set};
@@ -239,7 +243,7 @@ pub fn run(args: Args) -> Result<()> {
         exact_triangulation: true,
         ..ReconstructOptions::default()
     };
-    let mut runs: Vec<(String, Scores, PathBuf)> = Vec::new();
+    let mut runs: Vec<(String, Scores, PathBuf, Option<ErrorStats>)> = Vec::new();
     for matcher in ["sgm", "semi-dense"] {
         let pipeline =
             Pipeline::new(ropts.clone()).with_estimator(uw_pipeline::estimate::by_name(matcher)?);
@@ -247,7 +251,23 @@ pub fn run(args: Args) -> Result<()> {
         let s = score(&recon, &truth)?;
         let dir = out.join(format!("reconstruction_{matcher}"));
         write_outputs(&recon, &dir, None)?;
-        runs.push((matcher.to_string(), s, dir));
+        // error.png beside the outputs; for SGM also the shaded view next to its error map.
+        let stats = match &truth.mesh {
+            Some(mesh) if !recon.cloud.is_empty() => {
+                let (st, map) = write_error_png(&recon, mesh, &dir.join(ERROR_PNG))?;
+                if matcher == "sgm" {
+                    let title = format!(
+                        "The demo fish at {} m: SGM, exact triangulation; {} points",
+                        args.scene_depth_m,
+                        recon.cloud.len()
+                    );
+                    save_png(&shape_error_picture(&recon, &map, &title)?, &out.join(SHAPE_ERROR))?;
+                }
+                Some(st)
+            }
+            _ => None,
+        };
+        runs.push((matcher.to_string(), s, dir, stats));
     }
     // The same pair with the rig calibrated from images in step 3 (its rectification differs from
     // the one the truth disparity is in, so only the shape is scored).
@@ -263,7 +283,7 @@ pub fn run(args: Args) -> Result<()> {
     let s_secs = p.done(&format!(
         "{}; own calibration (sgm, approximate): RMSE {}",
         runs.iter()
-            .map(|(m, s, _)| format!(
+            .map(|(m, s, _, _)| format!(
                 "{m}: bad-2 {:.2} %, density {:.1} %, RMSE {} exact / {} approximate, {} points, {:.2} s",
                 s.bad_2_percent,
                 s.density_percent,
@@ -322,7 +342,8 @@ pub fn run(args: Args) -> Result<()> {
             "scene": { "dir": scene_dir, "object": "fish", "depth_m": args.scene_depth_m, "pattern": "wave", "seed": spec.seed,
                 "image_size": [input.left.width(), input.left.height()] },
             "depth_range_m": [depth_range.0, depth_range.1],
-            "matchers": runs.iter().map(|(m, s, dir)| json!({ "matcher": m, "out": dir, "scores": s })).collect::<Vec<_>>(),
+            "matchers": runs.iter().map(|(m, s, dir, e)| json!({ "matcher": m, "out": dir, "scores": s, "error_map": e })).collect::<Vec<_>>(),
+            "shape_error": out.join(SHAPE_ERROR),
             "own_calibration": { "matcher": "sgm", "triangulation": "approximate", "scores": own_scores },
             "networks": nets_json,
             "seconds": s_secs,
@@ -353,6 +374,13 @@ pub fn run(args: Args) -> Result<()> {
          to the true surface.\n\n\
          | matcher | bad-1 % | bad-2 % | EPE px | density % | RMSE exact mm | RMSE approximate mm | points | seconds | outputs |\n\
          |---|---|---|---|---|---|---|---|---|---|\n{rows}\n\n\
+         ### Pictures\n\n\
+         The SGM reconstruction shaded in the rectified left camera's view, beside the signed distance of every \
+         reconstructed pixel to the true surface (as reconstructed, no ICP; red = behind the surface, farther from the \
+         camera; blue = in front; grey = not reconstructed):\n\n\
+         ![shaded SGM mesh and its signed error](shape_error.png)\n\n\
+         Signed error (mm) per matcher, as reconstructed: {err_rows}.\n\n\
+         {pictures}\n\n\
          With the rig calibrated from the rendered checkerboards above (SGM, approximate triangulation): \
          RMSE {own}, {ownp} points.\n\n\
          {nets_md}\n\n\
@@ -379,9 +407,27 @@ pub fn run(args: Args) -> Result<()> {
         sd = args.scene_depth_m,
         r0 = depth_range.0,
         r1 = depth_range.1,
+        err_rows = runs
+            .iter()
+            .filter_map(|(m, _, _, e)| e.map(|e| format!(
+                "{m}: mean {:+.3}, median {:+.3}, 95 % of |e| <= {:.3}",
+                e.mean_mm, e.median_mm, e.p95_abs_mm
+            )))
+            .collect::<Vec<_>>()
+            .join("; "),
+        pictures = runs
+            .iter()
+            .map(|(m, _, dir, _)| {
+                let d = dir.file_name().map(|f| f.to_string_lossy().to_string()).unwrap_or_default();
+                format!(
+                    "{m}: the shape from three sides (`{d}/shape.png`) and its error map with the histogram (`{d}/error.png`):\n\n![{m} shape]({d}/shape.png)\n\n![{m} signed error]({d}/error.png)"
+                )
+            })
+            .collect::<Vec<_>>()
+            .join("\n\n"),
         rows = runs
             .iter()
-            .map(|(m, s, dir)| format!(
+            .map(|(m, s, dir, _)| format!(
                 "| {m} | {:.2} | {:.2} | {:.3} | {:.1} | {} | {} | {} | {:.2} | `{}/` (cloud.ply, mesh.glb, mesh.obj) |",
                 s.bad_1_percent,
                 s.bad_2_percent,
@@ -406,6 +452,9 @@ pub fn run(args: Args) -> Result<()> {
     }
     Ok(())
 }
+
+/// The shaded view of the SGM reconstruction next to its signed-error map (the README's picture).
+const SHAPE_ERROR: &str = "shape_error.png";
 
 /// Step 6: the U-Net's masks instead of the simulator's and the restored texture, SGM, on the
 /// demo pair. Returns the JSON, a one-line summary and the report's section.
@@ -444,6 +493,7 @@ fn networks(
     let s = score(&recon, truth)?;
     let dir = out.join("reconstruction_sgm_unet");
     write_outputs(&recon, &dir, None)?;
+    uw_eval::write_error_png_into(&dir, &recon, truth.mesh.as_ref())?;
     // The masks: true boundary green, the U-Net's magenta, on the rectified left view.
     let mut over = recon.rectified_left.clone();
     for (mask, colour) in

@@ -10,7 +10,11 @@
 //! (the left mask used against the true one in the rectified frame; `null` without either),
 //! `texture` (`raw` or `recovered`) and `config` (the [`uw_pipeline::Config`] that ran). The
 //! pipeline's flags, `--preset`, `--config` and `--print-config`: [`super::nets`]. The disparity
-//! scores count the pixels inside the true mask whatever `--mask` is.
+//! scores count the pixels inside the true mask whatever `--mask` is. `--out` gets `shape.png`
+//! (the shape from three sides) and, with a truth mesh, `error.png` (the signed error of every
+//! reconstructed pixel on the rectified left view; positive = behind the true surface, farther
+//! from the camera), whose statistics are the summary's `error_map` (`mean_mm`, `median_mm`,
+//! `p95_abs_mm`, `rmse_mm`, `points`; `null` without a truth mesh).
 
 use anyhow::{Context, Result, bail};
 use serde_json::json;
@@ -244,15 +248,19 @@ pub fn run(args: Args) -> Result<()> {
     {
         summary["mask"] = json!(p);
     }
-    finish(args, &recon, scores.as_ref(), summary, t0)
+    let truth_mesh = truth.as_ref().and_then(|t| t.mesh.as_ref());
+    finish(args, &recon, scores.as_ref(), truth_mesh, summary, t0)
 }
 
 /// Adds the scores to `summary` (the documented keys, `null` where unknown), writes the outputs
-/// and `summary.json` into `--out`, and prints the summary.
+/// (with `shape.png`, and `error.png` where a truth mesh is given:
+/// [`uw_eval::write_error_png_into`]) and
+/// `summary.json` into `--out`, and prints the summary.
 fn finish(
     args: &Args,
     recon: &Reconstruction,
     scores: Option<&Scores>,
+    truth_mesh: Option<&uw_core::mesh::TriMesh>,
     mut summary: serde_json::Value,
     t0: Instant,
 ) -> Result<()> {
@@ -278,8 +286,16 @@ fn finish(
     summary["out"] = json!(args.out);
     eprint!("writing outputs ...");
     let t_write = Instant::now();
-    let files = write_outputs(recon, &args.out, None)
+    let mut files = write_outputs(recon, &args.out, None)
         .with_context(|| format!("--out {}", args.out.display()))?;
+    let t_error = Instant::now();
+    let error_map = uw_eval::write_error_png_into(&args.out, recon, truth_mesh)
+        .with_context(|| format!("--out {}: error.png", args.out.display()))?;
+    if let Some((path, _)) = &error_map {
+        files.push(path.clone());
+    }
+    summary["error_map"] = error_map.as_ref().map_or(serde_json::Value::Null, |(_, s)| json!(s));
+    summary["error_png_seconds"] = json!(t_error.elapsed().as_secs_f64());
     let write_seconds = t_write.elapsed().as_secs_f64();
     summary["write_seconds"] = json!(write_seconds);
     summary["stage_seconds"]["write"] = json!(write_seconds);
@@ -381,5 +397,5 @@ fn run_middlebury(args: &Args, dir: &Path, mut config: Config) -> Result<()> {
     summary["input"] = json!({ "middlebury": dir });
     summary["depth_range_m"] = json!([min_depth_m, max_depth_m]);
     // No ground-truth surface in a Middlebury folder: `rmse_mm` stays null.
-    finish(args, &recon, pair.disparity.is_some().then_some(&s), summary, t0)
+    finish(args, &recon, pair.disparity.is_some().then_some(&s), None, summary, t0)
 }

@@ -4,10 +4,15 @@
 //! left image (`/rectified/left`), the disparity (`/disparity`, Turbo colour map, near = red)
 //! and the point cloud (`/cloud`) seen from 35° to the side (orthographic, depth-sorted
 //! splats in the points' colours) of the `--frame`-th pair in the recording.
+//!
+//! `--mode shape` draws that pair's shape instead, as `reconstruct` writes `shape.png`
+//! (`uw_core::render::shape_sheet`): the recorded mesh (`/mesh`, decimated by the recording's
+//! `--mesh-step`) shaded by its normals from the front, from 35° to the side and from above at
+//! one scale with a millimetre scale bar; without a mesh, the cloud as splats (normals by PCA).
 
 use crate::plot::label;
 use anyhow::{Context, Result, bail};
-use foxglove::messages::{PointCloud, RawImage};
+use foxglove::messages::{PointCloud, RawImage, SceneUpdate};
 use image::{Rgb, RgbImage};
 use std::path::PathBuf;
 use uw_capture::msgs::{self, Decoded, ImageLimits};
@@ -24,6 +29,19 @@ pub struct Args {
     /// Output PNG.
     #[arg(long)]
     pub out: PathBuf,
+    /// What to draw: overview (rectified left, disparity, cloud) or shape (the mesh shaded from
+    /// three sides with a mm scale bar, as shape.png).
+    #[arg(long, value_enum, default_value_t = Mode::Overview)]
+    pub mode: Mode,
+}
+
+/// What `uw-recon view` draws.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Mode {
+    /// Rectified left image, disparity and cloud side by side.
+    Overview,
+    /// The shape from the front, 35° to the side and above (the recorded mesh, else the cloud).
+    Shape,
 }
 
 /// Runs the subcommand.
@@ -31,6 +49,7 @@ pub fn run(a: Args) -> Result<()> {
     let mut left: Option<(u64, RgbImage)> = None;
     let mut disp: Option<uw_core::pfm::FloatImage> = None;
     let mut cloud: Option<Vec<([f32; 3], [u8; 3])>> = None;
+    let mut mesh: Option<uw_core::mesh::TriMesh> = None;
     let mut seen = 0usize;
     let mut r = RecordingReader::open(&a.input, ReadOptions::default())
         .with_context(|| a.input.display().to_string())?;
@@ -65,6 +84,14 @@ pub fn run(a: Args) -> Result<()> {
                 cloud =
                     Some(msgs::cloud_points(&msgs::decode::<PointCloud>(&m.data, &what)?, &what)?);
             }
+            "/mesh"
+                if a.mode == Mode::Shape && left.as_ref().is_some_and(|l| l.0 == m.log_time) =>
+            {
+                mesh = Some(msgs::mesh_from_scene_update(
+                    &msgs::decode::<SceneUpdate>(&m.data, &what)?,
+                    &what,
+                )?);
+            }
             _ => {}
         }
     }
@@ -75,6 +102,9 @@ pub fn run(a: Args) -> Result<()> {
             a.frame
         );
     };
+    if a.mode == Mode::Shape {
+        return draw_shape(&a, mesh.as_ref(), &cloud);
+    }
     let (w, h) = left.dimensions();
     let colour = uw_pipeline::colorize_disparity(&disp);
     let view = render_cloud(&cloud, w, h);
@@ -103,6 +133,48 @@ pub fn run(a: Args) -> Result<()> {
         black,
     );
     out.save(&a.out).with_context(|| format!("cannot write {}", a.out.display()))?;
+    println!("{}", a.out.display());
+    Ok(())
+}
+
+/// `--mode shape`: the recorded mesh (or, without one, the cloud) from three sides.
+fn draw_shape(
+    a: &Args,
+    mesh: Option<&uw_core::mesh::TriMesh>,
+    cloud: &[([f32; 3], [u8; 3])],
+) -> Result<()> {
+    use uw_core::render::{SheetOptions, Splats, shape_sheet, shape_sheet_points};
+    let opts = SheetOptions::default();
+    let img = match mesh.filter(|m| !m.triangles.is_empty()) {
+        Some(m) => shape_sheet(
+            m,
+            &format!("pair {}: recorded mesh of {} triangles", a.frame, m.triangles.len()),
+            &opts,
+        )?,
+        None if cloud.is_empty() => bail!(
+            "{}: pair {} has neither a /mesh nor a non-empty /cloud to draw",
+            a.input.display(),
+            a.frame
+        ),
+        None => {
+            let pos: Vec<nalgebra::Vector3<f64>> = cloud
+                .iter()
+                .map(|(p, _)| nalgebra::Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+                .collect();
+            // The recording carries no normals: PCA over 12 neighbours (their sign is unused).
+            let normals = (pos.len() >= 12)
+                .then(|| uw_core::cloud::estimate_normals(&pos, 12, &nalgebra::Vector3::zeros()))
+                .transpose()?;
+            let splats =
+                Splats { positions: &pos, colors: None, normals: normals.as_deref(), radius_px: 1 };
+            shape_sheet_points(
+                &splats,
+                &format!("pair {}: cloud of {} points (no /mesh recorded)", a.frame, pos.len()),
+                &opts,
+            )?
+        }
+    };
+    img.save(&a.out).with_context(|| format!("cannot write {}", a.out.display()))?;
     println!("{}", a.out.display());
     Ok(())
 }
