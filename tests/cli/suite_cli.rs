@@ -106,9 +106,15 @@ fn quick_suite_writes_csv_summary_and_png_plots_with_plausible_scores() {
         }
     }
     assert_eq!(sgm_clean, 2);
-    for name in
-        ["points_vs_rmse.png", "bad2_vs_depth.png", "rmse_per_bubbles.png", "bad2_per_bubbles.png"]
-    {
+    for name in [
+        "points_vs_rmse.png",
+        "bad2_vs_depth.png",
+        "rmse_per_bubbles.png",
+        "bad2_per_bubbles.png",
+        "rmse_bars_per_bubbles.png",
+        "bad2_bars_per_bubbles.png",
+        "matches/board_0.60m_wave_much-far/sgm_error.png",
+    ] {
         let p = out.join(name);
         let img = image::open(&p).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert!(img.width() >= 200 && img.height() >= 150);
@@ -117,7 +123,9 @@ fn quick_suite_writes_csv_summary_and_png_plots_with_plausible_scores() {
     assert!(
         md.contains("## Per matcher")
             && md.contains("## Per bubble condition")
-            && md.contains("much-far"),
+            && md.contains("much-far")
+            && md.contains("](rmse_bars_per_bubbles.png)")
+            && md.contains("](matches/board_0.60m_wave_much-far/sgm_error.png)"),
         "{md}"
     );
     let cases: serde_json::Value =

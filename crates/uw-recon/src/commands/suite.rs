@@ -38,8 +38,13 @@
 //! map each row was scored on) with `matches/<case>/mask_rect.png` (the rectified target mask), `summary.md` (tables: per matcher, pattern on/off,
 //! per depth, per bubble condition, per object, worst cases), `summary.json` (the same plus every
 //! row), `cases.json` (each case's folder, seed and the disparity search range each matcher
-//! used, for `benches/suite_vs_opencv.py`), and PNG plots: `points_vs_rmse.png` (the paper's
-//! scatter), `rmse_per_bubbles.png`, `bad2_per_bubbles.png`, `bad2_vs_depth.png`.
+//! used, for `benches/suite_vs_opencv.py`), `matches/<case>/<matcher>_error.png` (the signed
+//! error of every reconstructed pixel against the true surface, `uw_eval::error_map`; the
+//! fish's at 0.6 m are shown in `summary.md`), and PNG plots: `points_vs_rmse.png` (the paper's
+//! scatter), `rmse_bars_per_bubbles.png` and `bad2_bars_per_bubbles.png` (the paper's bubble
+//! figure: grouped bars per condition, one per matcher, ±1 s.d. over the cases),
+//! `rmse_per_bubbles.png`, `bad2_per_bubbles.png` (the same means as lines),
+//! `bad2_vs_depth.png`.
 
 mod report;
 
@@ -444,6 +449,14 @@ fn evaluate(
     let scores = score(&recon, truth)?;
     std::fs::create_dir_all(match_dir)
         .with_context(|| format!("creating {}", match_dir.display()))?;
+    if let Some(mesh) = &truth.mesh
+        && !recon.cloud.is_empty()
+    {
+        // The file name is report::error_png's, which summary.md links.
+        let p = match_dir.join(format!("{}_error.png", v.name()));
+        uw_eval::write_error_png(&recon, mesh, &p)
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
     uw_core::pfm::write_pfm(
         match_dir.join(format!("{}.pfm", v.name())),
         &recon.disparity.disparity,

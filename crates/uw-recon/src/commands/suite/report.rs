@@ -132,6 +132,19 @@ fn mean(it: impl Iterator<Item = Option<f64>>) -> Option<f64> {
     (n > 0).then(|| s / n as f64)
 }
 
+/// Mean, sample standard deviation (`n − 1`; 0 for one value) and count of the finite values.
+fn mean_sd(it: impl Iterator<Item = Option<f64>>) -> Option<(f64, f64, usize)> {
+    let v: Vec<f64> = it.flatten().filter(|v| v.is_finite()).collect();
+    if v.is_empty() {
+        return None;
+    }
+    let n = v.len();
+    let m = v.iter().sum::<f64>() / n as f64;
+    let var =
+        if n > 1 { v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1) as f64 } else { 0.0 };
+    Some((m, var.sqrt(), n))
+}
+
 fn group_mean(key: String, rows: &[&Row]) -> GroupMean {
     let m = |f: fn(&Row) -> Option<f64>| mean(rows.iter().map(|r| f(r)));
     GroupMean {
@@ -333,7 +346,12 @@ pub fn markdown(meta: &Meta, rows: &[Row]) -> String {
             );
         }
     }
-    s += "\nPlots: `points_vs_rmse.png`, `rmse_per_bubbles.png`, `bad2_per_bubbles.png`, `bad2_vs_depth.png`; every row: `results.csv`.\n";
+    if bs.iter().any(|r| r.bubbles != "none") {
+        s += "\n![Shape RMSE per bubble condition, one bar per matcher](rmse_bars_per_bubbles.png)\n\n\
+              ![Bad-2 per bubble condition, one bar per matcher](bad2_bars_per_bubbles.png)\n\n\
+              Bars: the mean over the cases of a condition (objects x depths 0.5-0.7 m, pattern on); whiskers: +-1 standard deviation over those cases.\n";
+    }
+    s += "\nPlots: `points_vs_rmse.png`, `rmse_bars_per_bubbles.png` and `bad2_bars_per_bubbles.png` (grouped bars, the paper's bubble figure), `rmse_per_bubbles.png`, `bad2_per_bubbles.png` (the same means as lines), `bad2_vs_depth.png`; every row: `results.csv`.\n";
     s
 }
 
@@ -473,6 +491,62 @@ pub fn plots(dir: &Path, meta: &Meta, rows: &[Row]) -> Result<Vec<PathBuf>> {
         }
     }
 
+    // The paper's bubble figure: grouped bars per bubble condition, one bar per matcher (mean
+    // over the cases: objects x depths 0.5-0.7 m, pattern on), whiskers ±1 standard deviation
+    // over those cases.
+    if present.len() > 1 {
+        for (file, title, ylabel, get) in [
+            (
+                "rmse_bars_per_bubbles.png",
+                "Shape RMSE per bubble condition",
+                "RMSE after ICP (mm)",
+                (|r: &Row| r.rmse_mm) as fn(&Row) -> Option<f64>,
+            ),
+            ("bad2_bars_per_bubbles.png", "Bad-2 per bubble condition", "bad-2 (%)", |r: &Row| {
+                r.bad_2_percent
+            }),
+        ] {
+            let k = meta.matchers.len().max(1);
+            let bw = 0.8 / k as f64;
+            let mut p = LinePlot::new(title)
+                .size(w, h)
+                .x_categories(&present)
+                .x_label("bubbles (pattern on, 0.5-0.7 m): bar = mean over the cases, whisker = +-1 s.d.")
+                .y_label(ylabel);
+            let (mut n, mut ymax) = (0usize, 0f64);
+            for (j, m) in meta.matchers.iter().enumerate() {
+                let off = -0.4 + (j as f64 + 0.5) * bw;
+                let mut xs = Vec::new();
+                let mut ys = Vec::new();
+                let mut es = Vec::new();
+                for (i, b) in present.iter().enumerate() {
+                    let cases = bs.iter().filter(|r| &r.matcher == m && r.bubbles == *b);
+                    if let Some((mu, sd, _)) = mean_sd(cases.map(|r| get(r))) {
+                        xs.push(i as f64 + off);
+                        ys.push(mu);
+                        es.push(sd);
+                        ymax = ymax.max(mu + sd);
+                    }
+                }
+                if !xs.is_empty() {
+                    p = p.series_with_errors(
+                        m.clone(),
+                        &xs,
+                        &ys,
+                        &es,
+                        SeriesStyle::bars(bw * 0.92).color(colour(m)),
+                    );
+                    n += 1;
+                }
+            }
+            if n > 0 {
+                let f = dir.join(file);
+                p.y_range(0.0, y_top(ymax, n)).save_png(&f)?;
+                files.push(f);
+            }
+        }
+    }
+
     // Bad-2 vs depth: mean over objects, no bubbles.
     let mut p = LinePlot::new("Bad-2 vs depth (no bubbles)")
         .size(w, h)
@@ -515,12 +589,73 @@ pub fn plots(dir: &Path, meta: &Meta, rows: &[Row]) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
-/// Writes `results.csv`, `summary.md`, `summary.json` and the plots into `dir`.
+/// Where a run writes the signed-error map of a case and matcher (`error.png` of
+/// `uw_eval::error_map`), relative to the suite's folder.
+pub fn error_png(case: &str, matcher: &str) -> PathBuf {
+    Path::new("matches").join(case).join(format!("{matcher}_error.png"))
+}
+
+/// The `summary.md` section showing the error maps of the fish (or the first object) at the
+/// depth nearest 0.6 m with the pattern on: one row per bubble condition, one column per
+/// matcher; only maps that exist under `dir` are shown (an older run's folder may have none).
+pub fn error_gallery(dir: &Path, meta: &Meta, rows: &[Row]) -> String {
+    let Some(object) =
+        rows.iter().find(|r| r.object == "fish").or_else(|| rows.first()).map(|r| r.object.clone())
+    else {
+        return String::new();
+    };
+    let sel: Vec<&Row> =
+        rows.iter().filter(|r| r.object == object && r.pattern == "wave").collect();
+    let Some(depth) =
+        sel.iter().map(|r| r.depth_m).min_by(|a, b| (a - 0.6).abs().total_cmp(&(b - 0.6).abs()))
+    else {
+        return String::new();
+    };
+    let mut cases: Vec<(&str, &str)> = sel
+        .iter()
+        .filter(|r| r.depth_m == depth)
+        .map(|r| (r.case.as_str(), r.bubbles.as_str()))
+        .collect();
+    cases.sort_by_key(|(_, b)| BUBBLE_ORDER.iter().position(|x| x == b).unwrap_or(99));
+    cases.dedup();
+    let cell = |case: &str, m: &str| {
+        let p = error_png(case, m);
+        if dir.join(&p).is_file() {
+            format!("![{m} on {case}]({})", p.display())
+        } else {
+            "-".to_string()
+        }
+    };
+    let body: Vec<Vec<String>> = cases
+        .iter()
+        .map(|(case, b)| {
+            std::iter::once(format!("{b} (`{case}`)"))
+                .chain(meta.matchers.iter().map(|m| cell(case, m)))
+                .collect()
+        })
+        .collect();
+    if body.iter().all(|r| r[1..].iter().all(|c| c == "-")) {
+        return String::new();
+    }
+    let mut h = vec!["bubbles"];
+    h.extend(meta.matchers.iter().map(String::as_str));
+    format!(
+        "\n## Where the error is: signed-error maps ({object}, {depth:.1} m, pattern on)\n\n\
+         Each map: the signed distance of every reconstructed pixel to the true surface on the rectified left view, as \
+         reconstructed (no ICP); red = behind the surface (farther from the camera), blue = in front, grey = not \
+         reconstructed; beside it the histogram with mean, median and 95th percentile of |error|. Every case and \
+         matcher has one: `matches/<case>/<matcher>_error.png`.\n\n{}",
+        md_table(&h, &body)
+    )
+}
+
+/// Writes `results.csv`, `summary.md` (with [`error_gallery`]), `summary.json` and the plots
+/// into `dir`.
 pub fn write_all(dir: &Path, meta: &Meta, rows: &[Row]) -> Result<Vec<PathBuf>> {
     let mut files = Vec::new();
     for (name, text) in [
         ("results.csv", csv(rows)),
-        ("summary.md", markdown(meta, rows)),
+        ("summary.md", markdown(meta, rows) + &error_gallery(dir, meta, rows)),
         ("summary.json", serde_json::to_string_pretty(&summary_json(meta, rows))? + "\n"),
     ] {
         let p = dir.join(name);
