@@ -616,18 +616,23 @@ pub fn render_points(
             format!("point {i} is not finite ({:?})", splats.positions[i]),
         ));
     }
-    match surface {
+    // What a covered pixel gets: a shaded colour or the point's own.
+    let own_colours: Option<&[[u8; 3]]> = match surface {
         Surface::Textured(_) => {
             return Err(Error::invalid(
                 "surface",
                 "points have no texture coordinates; draw them Shaded or in VertexColors",
             ));
         }
-        Surface::VertexColors if splats.colors.is_none() => {
-            return Err(Error::invalid("points", "have no colours; draw them Shaded instead"));
-        }
-        _ => {}
-    }
+        Surface::VertexColors => Some(splats.colors.ok_or_else(|| {
+            Error::invalid("points", "have no colours; draw them Shaded instead")
+        })?),
+        Surface::Shaded { .. } => None,
+    };
+    let material = match surface {
+        Surface::Shaded { color, .. } => *color,
+        _ => Rgb([0, 0, 0]),
+    };
     let (w, h) = (view.width as usize, view.height as usize);
     let r = splats.radius_px.min(64) as i64;
     let rot = view.view_from_world.rotation.to_rotation_matrix().into_inner();
@@ -671,16 +676,13 @@ pub fn render_points(
                 continue;
             }
             let k = f.tri as usize;
-            let col = match surface {
-                Surface::Shaded { color, .. } => match splats.normals {
-                    Some(nr) => {
-                        let n = rot * nr[k];
-                        lambert(*color, &n, &view.towards_viewer(&pos[k]), &light_dir, ambient)
-                    }
-                    None => *color,
-                },
-                Surface::VertexColors => Rgb(splats.colors.expect("checked above")[k]),
-                Surface::Textured(_) => unreachable!("refused above"),
+            let col = match (own_colours, splats.normals) {
+                (Some(c), _) => Rgb(c[k]),
+                (None, Some(nr)) => {
+                    let n = rot * nr[k];
+                    lambert(material, &n, &view.towards_viewer(&pos[k]), &light_dir, ambient)
+                }
+                (None, None) => material,
             };
             out.copy_from_slice(&col.0);
         }

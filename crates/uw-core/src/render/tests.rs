@@ -432,3 +432,26 @@ fn rasterised_pixels_agree_with_ray_casting_the_same_view() {
     assert!(either > 5000, "{either}");
     assert!(same as f64 >= 0.99 * either as f64, "{same} of {either}");
 }
+
+#[test]
+fn an_orthographic_fit_keeps_every_point_inside_the_margin() {
+    // Property: after `orthographic_fit` with a 10 % margin every point projects at least
+    // 0.1 x min(w, h) - 1 px inside the image, and the extent touches the margin on one axis
+    // (within 1 px): the largest scale that fits.
+    let pts: Vec<Vector3<f64>> = sphere(Vector3::new(0.3, -0.1, 0.7), 0.05, 12).positions;
+    let rot = UnitQuaternion::from_euler_angles(0.2, -0.4, 0.1);
+    let view =
+        View::orthographic_fit(&pts, Isometry3::from_parts(Default::default(), rot), 300, 200, 0.1)
+            .unwrap();
+    let m = 20.0;
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in &pts {
+        let [u, v, _] = view.project(p).unwrap();
+        assert!(u >= m - 1.0 && u <= 299.0 - m + 1.0 && v >= m - 1.0 && v <= 199.0 - m + 1.0);
+        lo = [lo[0].min(u), lo[1].min(v)];
+        hi = [hi[0].max(u), hi[1].max(v)];
+    }
+    let used = ((hi[0] - lo[0]) / (300.0 - 2.0 * m)).max((hi[1] - lo[1]) / (200.0 - 2.0 * m));
+    assert!((used - 1.0).abs() < 0.01, "{used}");
+    assert!(View::orthographic_fit(&[], Isometry3::identity(), 10, 10, 0.1).is_err());
+}
