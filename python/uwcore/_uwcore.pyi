@@ -1427,7 +1427,8 @@ class Augment:
 
 @final
 class TripletBatch:
-    """B MC-CNN triplets; patches (B, 1, P, P) float32 cover offsets -(P-1)//2 ..= P//2."""
+    """B MC-CNN triplets; patches (B, 1, P, P) float32 cover offsets -(P-1)//2 ..= P//2;
+    negative (B*k, 1, P, P) and neg_offset (B*k,) with k negatives per triplet (triplet-major)."""
 
     patch_size: int
     left: npt.NDArray[np.float32]
@@ -1445,7 +1446,7 @@ class TripletBatch:
 class StereoPair:
     """One scene of a StereoSet, rectified: RGB (H, W, 3) uint8, normalised grey (H, W) float32,
     disparity x - x' and vertical offset y' - y (float32, inf without truth), target mask and
-    non-occlusion mask (bool)."""
+    non-occlusion mask (bool), bubble coverage of the left view (float32, 0..1)."""
 
     seed: int
     spec_json: str
@@ -1457,12 +1458,15 @@ class StereoPair:
     vertical_offset: npt.NDArray[np.float32]
     mask: npt.NDArray[np.bool_]
     nonocc: npt.NDArray[np.bool_]
+    bubble_alpha: npt.NDArray[np.float32]
 
 @final
 class StereoSet:
     """Random scenes rendered once (all seeds in `split`, others refused) for stereo training.
 
-    normalize: "image" (zero mean, unit variance per image, MC-CNN) or "unit" (0..1)."""
+    normalize: "image" (zero mean, unit variance per image, MC-CNN) or "unit" (0..1).
+    cache: a folder keeping the rendered scenes (seeds there are read back bit-identical, the
+    others rendered and written; a folder of other settings is refused)."""
 
     def __new__(
         cls,
@@ -1471,7 +1475,10 @@ class StereoSet:
         config: SceneConfig | None = None,
         rig: str | Rig | None = None,
         normalize: str = "image",
+        cache: str | PathLike[str] | None = None,
     ) -> StereoSet: ...
+    @property
+    def cache_stats(self) -> dict[str, int] | None: ...
     def __len__(self) -> int: ...
     @property
     def split(self) -> str: ...
@@ -1492,10 +1499,12 @@ class StereoSet:
         vertical_offset: bool = True,
         target_only: bool = False,
         augment: Augment | str | None = None,
+        negatives: int = 1,
     ) -> TripletBatch:
         """Triplets deterministic for `seed`: reference at a visible left pixel with truth,
         positive within pos_max px of the true match, negative neg_low..neg_high px from it on
-        either side along the epipolar line. augment: an Augment, "mc-cnn" or None."""
+        either side along the epipolar line. augment: an Augment, "mc-cnn" or None.
+        negatives: k per triplet (the first as with k = 1; the rest for hard-negative mining)."""
 
 @final
 class ImageBatch:

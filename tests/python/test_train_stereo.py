@@ -4,6 +4,7 @@ refusal of evaluation seeds. Skipped without torch (python/requirements-train.tx
 
 from __future__ import annotations
 
+import itertools
 import json
 import pathlib
 
@@ -143,3 +144,68 @@ def test_uw_gpu_ops_accept_the_segmentation_and_restoration_exports(tmp_path: pa
         onnx.save(h.make_model(h.make_graph([node], "g", [x], [y], inits)), str(path))
         with pytest.raises(AssertionError, match=msg):
             stereo.check_uw_gpu_ops(path)
+
+
+def test_cached_mined_run_resumes_on_its_curve(tmp_path: pathlib.Path) -> None:
+    # Properties: (1) a run over a scene cache trains on the same numbers as one that renders
+    # (same final weights, bit for bit), the first run rendering the 3 scenes and the next
+    # loading them; (2) a run with hard-negative mining (3 negatives, from step 2), warm-up and
+    # cosine decay, stopped after its first step and resumed, ends with the weights and the
+    # logged curve (every train and validation value at every logged step) of an uninterrupted
+    # run; (3) best.pt holds a validation check's weights and --best ships them.
+    args = ["--net", "mc-cnn-fast", "--channels", "8", "--epochs", "2", "--steps-per-epoch", "4", "--batch-size", "16", "--log-every", "1", "--val-triplets", "100"]
+    mined = [*args, "--hard-negatives", "3", "--hard-start", "0.25", "--warmup-steps", "2"]
+    cache = tmp_path / "cache"
+    plain, cached = tmp_path / "plain", tmp_path / "cached"
+    assert _train(plain, *args) == 0
+    assert _train(cached, *args, "--cache", str(cache)) == 0
+    s = json.loads((cached / "summary.json").read_text())
+    assert s["cache"]["rendered"] == 3 and s["cache"]["loaded"] == 0 and s["cpu_s"] > 0
+    wp = torch.load(plain / "last.pt", weights_only=True)["model"]
+    wc = torch.load(cached / "last.pt", weights_only=True)["model"]
+    assert all(torch.equal(wp[k], wc[k]) for k in wp)
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert _train(a, *mined, "--cache", str(cache)) == 0
+    assert json.loads((a / "summary.json").read_text())["cache"]["loaded"] == 3
+    assert _train(b, *mined, "--cache", str(cache), "--max-minutes", "1e-9") == 0
+    assert json.loads((b / "summary.json").read_text())["step"] == 1
+    assert _train(b, *mined, "--cache", str(cache)) == 0
+    wa = torch.load(a / "last.pt", weights_only=True)["model"]
+    wb = torch.load(b / "last.pt", weights_only=True)["model"]
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+    la = [json.loads(x) for x in (a / "log.jsonl").read_text().splitlines()]
+    lb = [json.loads(x) for x in (b / "log.jsonl").read_text().splitlines()]
+    def strip(rows: list[dict[str, float]]) -> list[dict[str, float]]:
+        return [{k: v for k, v in r.items() if k != "cpu_h"} for r in rows]
+
+    assert strip(la) == strip(lb) and len([r for r in la if "val_acc_none" in r]) >= 2
+    # Mining changed what was trained on: the mined run's weights differ from the plain one's.
+    assert not all(torch.equal(wa[k], wp[k]) for k in wa)
+    best = torch.load(a / "best.pt", weights_only=True)
+    assert 1 <= best["step"] <= 8 and set(best["model"]) == set(wa)
+    models = tmp_path / "models"
+    assert main(["stereo", "--out", str(a), "--export-only", "--best", "--ship", "t-best", "--models-dir", str(models)]) == 0
+    card = json.loads((models / "t-best" / "MODEL_CARD.card.json").read_text())
+    assert card["steps"] == best["step"] and (models / "t-best" / "validation.png").stat().st_size > 1000
+    assert "CPU time" in (models / "t-best" / "MODEL_CARD.md").read_text()
+
+
+def test_learning_rate_schedule_and_hardest_negative() -> None:
+    # Properties: the schedule warms up linearly (lr / w at step 0, lr at step w - 1), then
+    # falls monotonically to lr * lr_final_frac at the last step (1e-12); hardest_negatives picks,
+    # per triplet, the negative with the highest score (the model's own score, recomputed) and
+    # leaves the model's training mode as it was.
+    cfg = stereo.StereoConfig(lr=1e-3, lr_final_frac=0.1, warmup_steps=10, epochs=2, steps_per_epoch=50)
+    lrs = [stereo.lr_at(cfg, s) for s in range(100)]
+    assert abs(lrs[0] - 1e-4) < 1e-12 and abs(lrs[9] - 1e-3) < 1e-12
+    assert all(x >= y for x, y in itertools.pairwise(lrs[9:])) and abs(stereo.lr_at(cfg, 100) - 1e-4) < 1e-12
+    m = stereo.build_model(stereo.StereoConfig(net="ms-cnn-lin", channels=8), fcn=False)
+    m.train()
+    g = torch.Generator().manual_seed(1)
+    left, negs = torch.randn(5, 1, 18, 18, generator=g), torch.randn(15, 1, 18, 18, generator=g)
+    picked, idx = stereo.hardest_negatives(m, left, negs, 3)
+    assert m.training and picked.shape == (5, 1, 18, 18)
+    m.eval()
+    with torch.no_grad():
+        s = m.score(m.features(left).repeat_interleave(3, 0), m.features(negs)).flatten(1).mean(1).view(5, 3)
+    assert torch.equal(idx, s.argmax(1)) and torch.equal(picked, negs[torch.arange(5) * 3 + idx])

@@ -281,7 +281,8 @@ pub struct PyTripletBatch {
     /// Positive patches `(B, 1, P, P)`.
     #[pyo3(get)]
     positive: Py<PyArray4<f32>>,
-    /// Negative patches `(B, 1, P, P)`.
+    /// Negative patches `(B·k, 1, P, P)`, `k` negatives per triplet (`negatives=`; 1 by
+    /// default), triplet-major: triplet `i`'s are rows `i·k .. i·k + k`.
     #[pyo3(get)]
     negative: Py<PyArray4<f32>>,
     /// True disparity of each reference centre `(B,)`.
@@ -290,7 +291,7 @@ pub struct PyTripletBatch {
     /// Offset of each positive from the true match, pixels `(B,)`.
     #[pyo3(get)]
     pos_offset: Py<PyArray1<f32>>,
-    /// Signed offset of each negative from the true match, pixels `(B,)`.
+    /// Signed offset of each negative from the true match, pixels `(B·k,)`.
     #[pyo3(get)]
     neg_offset: Py<PyArray1<f32>>,
     /// Index of each triplet's scene in the set `(B,)`.
@@ -376,6 +377,10 @@ pub struct PyStereoPair {
     /// Visible in the right view `(H, W)` bool.
     #[pyo3(get)]
     nonocc: Py<numpy::PyArray2<bool>>,
+    /// Bubble coverage of the left view `(H, W)` float32 in 0..1 (the share of the pixel's
+    /// samples that see a bubble instead of the scene).
+    #[pyo3(get)]
+    bubble_alpha: Py<numpy::PyArray2<f32>>,
 }
 
 /// Rendered random scenes for stereo training (`uw_sim::datagen::StereoSet`).
@@ -384,6 +389,7 @@ pub struct PyStereoPair {
 pub struct PyStereoSet {
     inner: StereoSet,
     config: RandomSceneConfig,
+    cache_stats: Option<datagen::CacheStats>,
 }
 
 #[pymethods]
@@ -391,8 +397,11 @@ impl PyStereoSet {
     /// Renders the random scenes of `seeds` (all in `split`; others are refused) with `config`
     /// (default `SceneConfig.stereo()`) through `rig` (default: the built-in `housing`).
     /// `normalize`: `image` (zero mean, unit variance per image, MC-CNN) or `unit` (0..1).
+    /// `cache`: a folder that keeps the rendered scenes (`uw_sim::datagen::cache`): seeds
+    /// already there are read back bit-identical, the others rendered and written; a folder of
+    /// other settings is refused. `cache_stats` then says how many were loaded and rendered.
     #[new]
-    #[pyo3(signature = (split, seeds, config=None, rig=None, normalize="image"))]
+    #[pyo3(signature = (split, seeds, config=None, rig=None, normalize="image", cache=None))]
     fn new(
         py: Python<'_>,
         split: &str,
@@ -400,13 +409,30 @@ impl PyStereoSet {
         config: Option<PySceneConfig>,
         rig: Option<&Bound<'_, PyAny>>,
         normalize: &str,
+        cache: Option<std::path::PathBuf>,
     ) -> PyResult<Self> {
         let split = split_arg(split)?;
         let norm = Normalize::parse(normalize).py()?;
         let rig = rig_or_default(rig)?;
         let config = config_or_default(config);
-        let inner = py.detach(|| StereoSet::render(&rig, split, &seeds, &config, norm)).py()?;
-        Ok(PyStereoSet { inner, config })
+        let (inner, cache_stats) = match cache {
+            None => {
+                (py.detach(|| StereoSet::render(&rig, split, &seeds, &config, norm)).py()?, None)
+            }
+            Some(dir) => {
+                let (set, stats) = py
+                    .detach(|| StereoSet::render_cached(&rig, split, &seeds, &config, norm, &dir))
+                    .py()?;
+                (set, Some(stats))
+            }
+        };
+        Ok(PyStereoSet { inner, config, cache_stats })
+    }
+
+    /// With `cache=`: `{"loaded": n, "rendered": m}` of the constructor's call; else None.
+    #[getter]
+    fn cache_stats(&self) -> Option<std::collections::BTreeMap<&'static str, usize>> {
+        self.cache_stats.map(|s| [("loaded", s.loaded), ("rendered", s.rendered)].into())
     }
 
     fn __len__(&self) -> usize {
@@ -453,6 +479,12 @@ impl PyStereoSet {
             vertical_offset: plane(py, w, h, s.vertical_offset.clone()),
             mask: plane(py, w, h, s.mask.iter().map(|&m| m == 255).collect()),
             nonocc: plane(py, w, h, s.nonocc.iter().map(|&m| m == 255).collect()),
+            bubble_alpha: plane(
+                py,
+                w,
+                h,
+                s.bubble_alpha.iter().map(|&a| a as f32 / 255.0).collect(),
+            ),
         })
     }
 
@@ -461,8 +493,10 @@ impl PyStereoSet {
     /// match and a negative `neg_low..neg_high` px from it on either side, along the epipolar line
     /// (following the true vertical offset with `vertical_offset`). Patches of size `P` cover
     /// offsets `-(P-1)//2 ..= P//2`. `augment`: an `Augment`, `"mc-cnn"` for
-    /// `Augment.mc_cnn_middlebury()`, or None.
-    #[pyo3(signature = (batch_size, seed, patch_size=11, neg_low=1.5, neg_high=6.0, pos_max=0.5, subpixel=false, vertical_offset=true, target_only=false, augment=None))]
+    /// `Augment.mc_cnn_middlebury()`, or None. `negatives`: negatives per triplet (the first
+    /// is the one a `negatives=1` batch has; the others, at further random offsets under the
+    /// same warp, are for hard-negative mining).
+    #[pyo3(signature = (batch_size, seed, patch_size=11, neg_low=1.5, neg_high=6.0, pos_max=0.5, subpixel=false, vertical_offset=true, target_only=false, augment=None, negatives=1))]
     #[allow(clippy::too_many_arguments)]
     fn sample_triplets(
         &self,
@@ -477,6 +511,7 @@ impl PyStereoSet {
         vertical_offset: bool,
         target_only: bool,
         augment: Option<&Bound<'_, PyAny>>,
+        negatives: usize,
     ) -> PyResult<PyTripletBatch> {
         let augment = match augment {
             None => None,
@@ -498,6 +533,7 @@ impl PyStereoSet {
             vertical_offset,
             target_only,
             augment,
+            negatives,
         };
         let b = py.detach(|| self.inner.sample_triplets(&opts, batch_size, seed)).py()?;
         let (n, p) = (b.disparity.len(), b.patch_size);
@@ -505,7 +541,7 @@ impl PyStereoSet {
             patch_size: p,
             left: patches(py, b.left, n, p)?,
             positive: patches(py, b.positive, n, p)?,
-            negative: patches(py, b.negative, n, p)?,
+            negative: patches(py, b.negative, n * negatives, p)?,
             disparity: vec1(py, b.disparity),
             pos_offset: vec1(py, b.pos_offset),
             neg_offset: vec1(py, b.neg_offset),

@@ -47,6 +47,9 @@ use uw_core::error::{Error, Result};
 use uw_core::rig::Rig;
 use uw_core::rng::Rng;
 
+mod cache;
+pub use cache::CacheStats;
+
 /// A range of seeds with one purpose (see the module documentation).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -256,6 +259,9 @@ pub struct StereoScene {
     pub mask: Vec<u8>,
     /// 255 where the left pixel's surface point is visible in the right view.
     pub nonocc: Vec<u8>,
+    /// Bubble coverage of the rectified left view, 0..255 (the share of the pixel's samples
+    /// that see a bubble instead of the scene behind it).
+    pub bubble_alpha: Vec<u8>,
 }
 
 /// Augmentation of a triplet's patches (see the module documentation). Angles in degrees;
@@ -372,6 +378,15 @@ pub struct TripletOptions {
     pub target_only: bool,
     /// Patch augmentation.
     pub augment: Option<Augment>,
+    /// Negatives per triplet, `k >= 1`: the first as with `k = 1`, the others at further random
+    /// offsets of the same range under the same right-view warp (hard-negative mining scores
+    /// them with the network and keeps the most confusable one).
+    #[serde(default = "one")]
+    pub negatives: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl Default for TripletOptions {
@@ -388,6 +403,7 @@ impl Default for TripletOptions {
             vertical_offset: true,
             target_only: false,
             augment: None,
+            negatives: 1,
         }
     }
 }
@@ -421,6 +437,12 @@ impl TripletOptions {
                 format!("need 0 <= pos_max < neg_low ({}), got {}", self.neg_low, self.pos_max),
             ));
         }
+        if !(1..=64).contains(&self.negatives) {
+            return Err(Error::invalid(
+                "negatives",
+                format!("must be within 1..=64 per triplet, got {}", self.negatives),
+            ));
+        }
         if let Some(a) = &self.augment {
             a.validate()?;
         }
@@ -437,13 +459,14 @@ pub struct TripletBatch {
     pub left: Vec<f32>,
     /// Positive patches (right image at the true match).
     pub positive: Vec<f32>,
-    /// Negative patches (right image, offset along the epipolar line).
+    /// Negative patches (right image, offset along the epipolar line): `(B, k, P, P)` with `k`
+    /// = [`TripletOptions::negatives`], triplet-major.
     pub negative: Vec<f32>,
     /// True disparity at each reference centre.
     pub disparity: Vec<f32>,
     /// Offset of each positive from the true match, pixels.
     pub pos_offset: Vec<f32>,
-    /// Offset of each negative from the true match, pixels (signed).
+    /// Offset of each negative from the true match, pixels (signed), `(B, k)` triplet-major.
     pub neg_offset: Vec<f32>,
     /// Index of each triplet's scene in the set.
     pub scene: Vec<u32>,
@@ -468,6 +491,40 @@ fn gray_u8(img: &image::GrayImage) -> Vec<u8> {
     img.as_raw().clone()
 }
 
+/// Renders `seeds` (rectified) into [`StereoScene`]s, in the order of `seeds`.
+fn render_stereo_scenes(
+    rig: &Rig,
+    split: Split,
+    seeds: &[u64],
+    cfg: &RandomSceneConfig,
+    normalize: Normalize,
+) -> Result<Vec<StereoScene>> {
+    let renders = render_many(rig, split, seeds, cfg, |s| s.rectify = true)?;
+    Ok(renders
+        .into_iter()
+        .map(|(spec, r)| {
+            let (l, rr) = r.rectified.expect("rendered with rectify");
+            let disp = r.disparity.expect("rendered with rectify");
+            let (w, h) = disp.dimensions();
+            StereoScene {
+                seed: spec.seed,
+                width: w as usize,
+                height: h as usize,
+                left: normalize.grey(&l),
+                right: normalize.grey(&rr),
+                left_rgb: l,
+                right_rgb: rr,
+                disparity: disp.into_raw(),
+                vertical_offset: r.vertical_offset.expect("rendered with rectify").into_raw(),
+                mask: gray_u8(r.mask_rect.as_ref().expect("rendered with rectify")),
+                nonocc: gray_u8(r.nonocc_rect.as_ref().expect("rendered with rectify")),
+                bubble_alpha: gray_u8(r.bubble_alpha_rect.as_ref().expect("rendered with rectify")),
+                spec,
+            }
+        })
+        .collect())
+}
+
 impl StereoSet {
     /// Renders the random scenes of `seeds` (all in `split`) with `cfg`.
     pub fn render(
@@ -477,29 +534,7 @@ impl StereoSet {
         cfg: &RandomSceneConfig,
         normalize: Normalize,
     ) -> Result<StereoSet> {
-        let renders = render_many(rig, split, seeds, cfg, |s| s.rectify = true)?;
-        let scenes = renders
-            .into_iter()
-            .map(|(spec, r)| {
-                let (l, rr) = r.rectified.expect("rendered with rectify");
-                let disp = r.disparity.expect("rendered with rectify");
-                let (w, h) = disp.dimensions();
-                StereoScene {
-                    seed: spec.seed,
-                    width: w as usize,
-                    height: h as usize,
-                    left: normalize.grey(&l),
-                    right: normalize.grey(&rr),
-                    left_rgb: l,
-                    right_rgb: rr,
-                    disparity: disp.into_raw(),
-                    vertical_offset: r.vertical_offset.expect("rendered with rectify").into_raw(),
-                    mask: gray_u8(r.mask_rect.as_ref().expect("rendered with rectify")),
-                    nonocc: gray_u8(r.nonocc_rect.as_ref().expect("rendered with rectify")),
-                    spec,
-                }
-            })
-            .collect();
+        let scenes = render_stereo_scenes(rig, split, seeds, cfg, normalize)?;
         Ok(StereoSet { split, normalize, scenes })
     }
 
@@ -527,7 +562,7 @@ impl StereoSet {
         let mut out = TripletBatch { patch_size: p, ..Default::default() };
         out.left.reserve(batch * n);
         out.positive.reserve(batch * n);
-        out.negative.reserve(batch * n);
+        out.negative.reserve(batch * n * opts.negatives.max(1));
         for s in samples {
             let s = s?;
             out.left.extend_from_slice(&s.patches[..n]);
@@ -535,7 +570,7 @@ impl StereoSet {
             out.negative.extend_from_slice(&s.patches[2 * n..]);
             out.disparity.push(s.disparity);
             out.pos_offset.push(s.pos_offset);
-            out.neg_offset.push(s.neg_offset);
+            out.neg_offset.extend_from_slice(&s.neg_offsets);
             out.scene.push(s.scene);
             out.x.push(s.x);
             out.y.push(s.y);
@@ -594,75 +629,73 @@ impl StereoSet {
                 let place = |c: f64| if o.subpixel { c } else { c.round() };
                 let (py, ny) = (place(yf + v), place(yf + v));
                 let (px, nx) = (place(xr + pos), place(xr + neg));
-                let mut patches = vec![0f32; 3 * p * p];
+                let n_neg = o.negatives.max(1);
+                let mut patches = vec![0f32; (2 + n_neg) * p * p];
                 let (pl, rest) = patches.split_at_mut(p * p);
                 let (pp, pn) = rest.split_at_mut(p * p);
-                match &o.augment {
+                // The right view's warp: both right patches (and every extra negative) share it,
+                // they differ only in their position along the line.
+                let right = match &o.augment {
                     None => {
-                        sample_patch(
-                            &sc.left,
-                            sc.width,
-                            sc.height,
-                            xf,
-                            yf,
-                            &Warp::identity(),
-                            pl,
-                            p,
-                        );
-                        sample_patch(
-                            &sc.right,
-                            sc.width,
-                            sc.height,
-                            px,
-                            py,
-                            &Warp::identity(),
-                            pp,
-                            p,
-                        );
+                        let id = Warp::identity();
+                        sample_patch(&sc.left, sc.width, sc.height, xf, yf, &id, pl, p);
+                        sample_patch(&sc.right, sc.width, sc.height, px, py, &id, pp, p);
                         sample_patch(
                             &sc.right,
                             sc.width,
                             sc.height,
                             nx,
                             ny,
-                            &Warp::identity(),
-                            pn,
+                            &id,
+                            &mut pn[..p * p],
                             p,
                         );
+                        id
                     }
                     Some(a) => {
                         let common = Warp::random(&mut rng, a);
                         sample_patch(&sc.left, sc.width, sc.height, xf, yf, &common, pl, p);
-                        // One extra right-view warp for both right patches: they differ only in
-                        // their position along the line.
                         let right = common.then_right(&mut rng, a);
-                        sample_patch(
-                            &sc.right,
-                            sc.width,
-                            sc.height,
-                            px,
-                            py + right.vshift,
-                            &right,
-                            pp,
-                            p,
-                        );
+                        let vy = right.vshift;
+                        sample_patch(&sc.right, sc.width, sc.height, px, py + vy, &right, pp, p);
                         sample_patch(
                             &sc.right,
                             sc.width,
                             sc.height,
                             nx,
-                            ny + right.vshift,
+                            ny + vy,
                             &right,
-                            pn,
+                            &mut pn[..p * p],
                             p,
                         );
+                        right
                     }
+                };
+                // Extra negatives (hard-negative mining picks among them) are drawn after
+                // everything else, so the first triplet of every index is the same whatever `k`.
+                let mut neg_offsets = vec![(nx - xr) as f32];
+                for j in 1..n_neg {
+                    let o_neg = rng.range(o.neg_low, o.neg_high)
+                        * if rng.uniform() < 0.5 { -1.0 } else { 1.0 };
+                    let nxj = place(xr + o_neg);
+                    let out = &mut pn[j * p * p..(j + 1) * p * p];
+                    sample_patch(
+                        &sc.right,
+                        sc.width,
+                        sc.height,
+                        nxj,
+                        ny + right.vshift,
+                        &right,
+                        out,
+                        p,
+                    );
+                    neg_offsets.push((nxj - xr) as f32);
                 }
                 return Ok(OneTriplet {
                     patches,
                     disparity: d,
                     pos_offset: (px - xr) as f32,
-                    neg_offset: (nx - xr) as f32,
+                    neg_offsets,
                     scene: k as u32,
                     x: x as u32,
                     y: y as u32,
@@ -683,7 +716,7 @@ struct OneTriplet {
     patches: Vec<f32>,
     disparity: f32,
     pos_offset: f32,
-    neg_offset: f32,
+    neg_offsets: Vec<f32>,
     scene: u32,
     x: u32,
     y: u32,
@@ -907,6 +940,50 @@ mod tests {
         assert!(Split::Test.seed(100).is_err());
         assert_eq!(Split::parse("val").unwrap(), Split::Validation);
         assert!(Split::parse("holdout").unwrap_err().to_string().contains("train, validation"));
+    }
+
+    #[test]
+    fn extra_negatives_keep_the_first_triplet_and_their_range() {
+        // Properties: with k = 3 negatives per triplet the reference, the positive and the first
+        // negative (and the scene index, which names one of the set's 2 scenes) are
+        // bit-identical to a k = 1 batch of the same seed (augmented or not); every
+        // negative lies neg_low..neg_high px from the true match (rounded to the pixel), and
+        // the extra negatives differ from the first somewhere in the batch.
+        let rig = uw_core::presets::builtin_rig("housing").unwrap();
+        let cfg =
+            RandomSceneConfig { size: (96, 72), supersample: 1, ..RandomSceneConfig::default() };
+        let set = StereoSet::render(&rig, Split::Test, &[3, 4], &cfg, Normalize::Image).unwrap();
+        for augment in [None, Some(Augment::mc_cnn_middlebury())] {
+            let base =
+                TripletOptions { patch_size: 9, neg_high: 4.0, augment, ..Default::default() };
+            let one = set.sample_triplets(&base, 16, 5).unwrap();
+            let three =
+                set.sample_triplets(&TripletOptions { negatives: 3, ..base }, 16, 5).unwrap();
+            let n = 81;
+            assert_eq!(one.left, three.left);
+            assert_eq!(one.positive, three.positive);
+            assert_eq!(one.scene, three.scene);
+            assert!(three.scene.iter().all(|&s| s < 2) && three.scene.contains(&0));
+            assert_eq!(three.negative.len(), 16 * 3 * n);
+            assert_eq!(three.neg_offset.len(), 16 * 3);
+            let mut differ = false;
+            for i in 0..16 {
+                assert_eq!(
+                    one.negative[i * n..(i + 1) * n],
+                    three.negative[3 * i * n..(3 * i + 1) * n]
+                );
+                assert_eq!(one.neg_offset[i], three.neg_offset[3 * i]);
+                for j in 0..3 {
+                    let o = three.neg_offset[3 * i + j].abs();
+                    assert!((1.0..=4.5).contains(&o), "offset {o}");
+                }
+                differ |= three.negative[3 * i * n..(3 * i + 1) * n]
+                    != three.negative[(3 * i + 1) * n..(3 * i + 2) * n];
+            }
+            assert!(differ);
+        }
+        let bad = TripletOptions { negatives: 0, ..Default::default() };
+        assert!(set.sample_triplets(&bad, 4, 1).unwrap_err().to_string().contains("negatives"));
     }
 
     #[test]

@@ -40,13 +40,21 @@ class ModelCard:
     notes: str = ""
     date: str = field(default_factory=lambda: datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"))
     versions: dict[str, str | None] = field(default_factory=dict)
+    #: Process CPU time of the training (all sittings), where it was measured.
+    cpu_time_s: float | None = None
+    #: Figures shipped beside the card, ``{file name: caption}`` (e.g. the validation curve).
+    figures: dict[str, str] = field(default_factory=dict)
 
     def markdown(self) -> str:
         """The card as Markdown."""
         lines = [f"# {self.name}", "", f"Task: {self.task}. Trained {self.date}.", "", "## Command", "", "```", self.command, "```", "", "## Data", ""]
         for role, d in self.data.items():
             lines.append(f"- {role}: {json.dumps(d, sort_keys=True)}")
-        lines += ["", "## Training", "", f"- epochs: {self.epochs:g}", f"- steps: {self.steps}", f"- wall time: {self.wall_time_s:.0f} s ({self.wall_time_s / 60:.1f} min)", ""]
+        lines += ["", "## Training", "", f"- epochs: {self.epochs:g}", f"- steps: {self.steps}", f"- wall time: {self.wall_time_s:.0f} s ({self.wall_time_s / 60:.1f} min)"]
+        if self.cpu_time_s is not None:
+            lines.append(f"- CPU time: {self.cpu_time_s:.0f} s ({self.cpu_time_s / 3600:.2f} h)")
+        lines += [f"- {caption}: ![{caption}]({name})" for name, caption in self.figures.items()]
+        lines.append("")
         lines += ["## Metrics", "", "| metric | value |", "|---|---|"]
         lines += [f"| {k} | {v:.6g} |" for k, v in self.metrics.items()]
         if self.files:

@@ -73,8 +73,11 @@ UW_GPU_OPS = frozenset(
     # ``torch.sigmoid``, ``a + b`` of two computed values, ``F.interpolate(scale_factor=k)``.
     | {"AveragePool", "Softmax", "Sigmoid", "Add", "Resize"}
 )
-#: Fields that may change when a run is resumed (they do not change what is trained).
-RESUMABLE_CHANGES = frozenset({"threads", "log_every", "val_cache", "max_minutes"})
+#: Fields that may change when a run is resumed (they do not change what is trained: a cached
+#: scene is bit-identical to a rendered one).
+RESUMABLE_CHANGES = frozenset({"threads", "log_every", "val_cache", "max_minutes", "cache"})
+#: Version of the training-scene cache key (bump with the render settings it covers).
+CACHE_KEY_VERSION = 1
 
 
 @dataclass
@@ -93,6 +96,7 @@ class StereoConfig:
     train_start: int = field(default=0, metadata={"help": "first training seed, as an index into the train split"})
     train_scenes: int = field(default=32, metadata={"help": "training scenes (rendered once per run)"})
     train_seeds: str = field(default="", metadata={"help": "explicit training seeds 'a,b,c' or 'a..b' (instead of --train-start/--train-scenes)"})
+    cache: str = field(default="", metadata={"help": "folder keeping the rendered training scenes (one subfolder per render settings, keyed by them; seeds already there are read back bit-identical); '': render every run"})
     val_start: int = field(default=0, metadata={"help": "first validation seed, as an index into the validation split"})
     val_scenes: int = field(default=12, metadata={"help": "validation scenes per condition (no bubbles; bubbles)"})
     val_seeds: str = field(default="", metadata={"help": "explicit validation seeds (instead of --val-start/--val-scenes)"})
@@ -104,8 +108,9 @@ class StereoConfig:
     epochs: int = 10
     steps_per_epoch: int = 300
     batch_size: int = 128
-    lr: float = field(default=1e-3, metadata={"help": "Adam learning rate (cosine decay to lr_final_frac * lr)"})
+    lr: float = field(default=1e-3, metadata={"help": "Adam learning rate (linear warm-up over --warmup-steps, then cosine decay to lr_final_frac * lr at the last planned step)"})
     lr_final_frac: float = 0.05
+    warmup_steps: int = field(default=0, metadata={"help": "steps of linear learning-rate warm-up from lr / warmup_steps"})
     weight_decay: float = 0.0
     margin: float = field(default=0.2, metadata={"help": "hinge loss margin m"})
     augment: bool = field(default=True, metadata={"help": "uwcore.Augment on training triplets"})
@@ -119,6 +124,8 @@ class StereoConfig:
     neg_low: float = 1.5
     neg_high: float = 6.0
     pos_max: float = 0.5
+    hard_negatives: int = field(default=1, metadata={"help": "hard-negative mining: draw k negatives per triplet (neg_low..neg_high px off, same warp) and train on the one the network scores highest; 1: no mining"})
+    hard_start: float = field(default=0.0, metadata={"help": "fraction of the planned steps trained on random negatives before mining starts"})
     seed: int = 0
     threads: int = field(default=1, metadata={"help": "torch threads (1 is fastest on our 2 shared cores: 2 threads ran 3-9x slower under load)"})
     log_every: int = 20
@@ -297,10 +304,52 @@ def hinge_loss(s_pos: Any, s_neg: Any, margin: float) -> Any:
 
 
 def lr_at(cfg: StereoConfig, step: int) -> float:
+    """The learning rate of step ``step`` (0-based): a pure function of the step and the
+    planned total, so a resumed run follows the curve of an uninterrupted one. Linear warm-up
+    over ``warmup_steps``, then cosine from ``lr`` to ``lr * lr_final_frac`` at the last step."""
     total = max(1, cfg.epochs * cfg.steps_per_epoch)
-    t = min(1.0, step / total)
+    w = max(0, min(cfg.warmup_steps, total - 1))
+    if step < w:
+        return cfg.lr * (step + 1) / w
+    t = min(1.0, (step - w) / max(1, total - w))
     lo = cfg.lr * cfg.lr_final_frac
     return lo + 0.5 * (cfg.lr - lo) * (1 + math.cos(math.pi * t))
+
+
+def mining_starts(cfg: StereoConfig) -> int:
+    """The first step that mines hard negatives (``total + 1``: never)."""
+    total = cfg.epochs * cfg.steps_per_epoch
+    return math.ceil(cfg.hard_start * total) if cfg.hard_negatives > 1 else total + 1
+
+
+def hardest_negatives(model: Any, left: Any, negatives: Any, k: int) -> tuple[Any, Any]:
+    """Of the ``k`` negatives per triplet (``negatives`` ``(B*k, 1, P, P)``, triplet-major), the
+    one the network scores highest against its reference (``left`` ``(B, 1, P, P)``), scored
+    in evaluation mode without gradients (BatchNorm's running statistics; the model's mode is
+    restored). Returns the picked patches ``(B, 1, P, P)`` and their index ``0..k`` per triplet."""
+    import torch  # noqa: PLC0415
+
+    b = left.shape[0]
+    was = model.training
+    model.eval()
+    with torch.no_grad():
+        fl = model.features(left).repeat_interleave(k, 0)
+        fn = model.features(negatives)
+        s = model.score(fl, fn).flatten(1).mean(1).view(b, k)
+        pick = s.argmax(1)
+    model.train(was)
+    return negatives[torch.arange(b) * k + pick], pick
+
+
+def cache_dir(cfg: StereoConfig, bubbles: str, weights: str, split: str = "train") -> pathlib.Path | None:
+    """The cache subfolder of the training scenes' render settings (``None`` without
+    ``--cache``): a digest of the scene config, the rig and the normalisation; the folder's
+    ``key.json`` (written and checked by ``uwcore.StereoSet(cache=)``) holds them in full."""
+    if not cfg.cache:
+        return None
+    key = {"v": CACHE_KEY_VERSION, "scene": json.loads(scene_config(cfg, bubbles, weights).to_json()), "rig": "housing", "normalize": "image"}
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+    return pathlib.Path(cfg.cache) / f"{split}-{digest}"
 
 
 # ----------------------------------------------------------------------------------- validation
@@ -398,6 +447,38 @@ def evaluate(model: Any, cfg: StereoConfig, val: dict[str, dict[str, Any]], chun
                         m[f"val_acc_{pr}"] = float(ok[sel].mean())
     model.train(was)
     return m
+
+
+VALIDATION_CURVE = "validation.png"
+
+
+def plot_validation(log: MetricsLog, refs: dict[str, float], path: pathlib.Path, title: str = "") -> pathlib.Path:
+    """The validation patch accuracy against the step (no bubbles; every preset), with the
+    references of the same triplets: 18x18 NCC and the goal 18x18 NCC + 2 points (dashed and
+    dotted, one colour per condition)."""
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for name, colour in (("none", "tab:blue"), ("bubbles", "tab:orange")):
+        xs, ys = log.series(f"val_acc_{name}")
+        ax.plot(xs, ys, color=colour, label=f"val. accuracy, {name}", marker="." if len(xs) < 30 else None)
+        ref = refs.get(f"val_ncc18_{name}")
+        if ref is not None:
+            ax.axhline(ref, color=colour, ls="--", lw=0.8, label=f"18x18 NCC, {name} ({ref:.3f})")
+            ax.axhline(ref + 0.02, color=colour, ls=":", lw=0.8, label=f"goal, {name} ({ref + 0.02:.3f})")
+    ax.set_xlabel("step")
+    ax.set_ylabel("patch accuracy")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
 
 
 # ---------------------------------------------------------------------------------------- export
@@ -527,8 +608,9 @@ def _describe(seeds: list[int], split: str) -> dict[str, Any]:
     return {"split": split, "count": len(s), "first": s[0], "last": s[-1], **({} if contiguous else {"seeds": s})}
 
 
-def train(cfg: StereoConfig, out: pathlib.Path, export_only: bool = False) -> dict[str, Any]:
-    """Trains (or resumes) the run in ``out``; exports; returns the summary (also written to
+def train(cfg: StereoConfig, out: pathlib.Path, export_only: bool = False, use_best: bool = False) -> dict[str, Any]:
+    """Trains (or resumes) the run in ``out``; exports (the last weights, or with ``use_best``
+    those of the best validation check); returns the summary (also written to
     ``out/summary.json``)."""
     import torch  # noqa: PLC0415
 
@@ -540,6 +622,12 @@ def train(cfg: StereoConfig, out: pathlib.Path, export_only: bool = False) -> di
     scene_config(cfg, cfg.bubbles, cfg.bubble_weights)  # bad bubble options fail before any work
     if cfg.head_init not in ("random", "diff"):
         raise ValueError(f"--head-init {cfg.head_init!r}: use random or diff")
+    if not 1 <= cfg.hard_negatives <= 64:
+        raise ValueError(f"--hard-negatives {cfg.hard_negatives}: use 1 (no mining) .. 64")
+    if not 0.0 <= cfg.hard_start <= 1.0:
+        raise ValueError(f"--hard-start {cfg.hard_start}: a fraction of the planned steps, 0..1")
+    if cfg.warmup_steps < 0:
+        raise ValueError(f"--warmup-steps {cfg.warmup_steps}: must be >= 0")
     tseeds, vseeds = train_seeds(cfg), val_seeds(cfg)  # refuse foreign seeds before any work
     if set(tseeds) & set(vseeds):
         raise ValueError("training and validation seeds overlap")
@@ -557,12 +645,15 @@ def train(cfg: StereoConfig, out: pathlib.Path, export_only: bool = False) -> di
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     log = MetricsLog(out)
     state = ck.load()
-    step, wall, render_s = 0, 0.0, 0.0
+    step, wall, render_s, cpu_s = 0, 0.0, 0.0, 0.0
+    best: dict[str, Any] = {}
     init_info: dict[str, Any] | None = None
     if state is not None:
         model.load_state_dict(state["model"], strict=True)
         opt.load_state_dict(state["optimizer"])
         step, wall, render_s = int(state["step"]), float(state["wall_s"]), float(state.get("render_s", 0.0))
+        cpu_s = float(state.get("cpu_s", 0.0))
+        best = json.loads(state.get("best_json") or "{}")
         init_info = state.get("init_info_json") and json.loads(state["init_info_json"])
         ck.restore_rng(state)
         log.truncate(step)
@@ -590,26 +681,53 @@ def train(cfg: StereoConfig, out: pathlib.Path, export_only: bool = False) -> di
     old_handlers = [signal.signal(s, _stop) for s in (signal.SIGTERM, signal.SIGINT)]
 
     def save() -> None:
-        ck.save({"step": step, "model": model.state_dict(), "optimizer": opt.state_dict(), "wall_s": wall, "render_s": render_s, "init_info_json": json.dumps(init_info) if init_info else ""})
+        ck.save({"step": step, "model": model.state_dict(), "optimizer": opt.state_dict(), "wall_s": wall, "render_s": render_s, "cpu_s": cpu_s, "best_json": json.dumps(best), "init_info_json": json.dumps(init_info) if init_info else ""})
+
+    def keep_best(m: dict[str, float]) -> None:
+        """``best.pt``: the weights of the validation check with the highest mean of the two
+        conditions' patch accuracies (model selection on validation seeds only)."""
+        score = 0.5 * (m["val_acc_none"] + m["val_acc_bubbles"])
+        if best and score <= best["score"]:
+            return
+        best.clear()
+        best.update({"step": step, "score": score, "val_acc_none": m["val_acc_none"], "val_acc_bubbles": m["val_acc_bubbles"]})
+        tmp = out / "best.pt.tmp"
+        torch.save({"step": step, "model": model.state_dict(), "best": dict(best)}, tmp)
+        tmp.replace(out / "best.pt")
+
+    cache_info: dict[str, Any] | None = None
 
     try:
         if step < total and not export_only:
-            t1 = time.monotonic()
-            tset = uwcore.StereoSet("train", tseeds, config=scene_config(cfg, cfg.bubbles, cfg.bubble_weights))
+            t1, c1 = time.monotonic(), time.process_time()
+            cdir = cache_dir(cfg, cfg.bubbles, cfg.bubble_weights)
+            tset = uwcore.StereoSet("train", tseeds, config=scene_config(cfg, cfg.bubbles, cfg.bubble_weights), cache=cdir)
             r = time.monotonic() - t1
             render_s += r
-            _say(f"training pool: {len(tseeds)} scenes ({cfg.bubbles} bubbles) rendered in {r:.0f} s")
+            cpu_s += time.process_time() - c1
+            if cdir is not None:
+                cache_info = {"dir": str(cdir), **(tset.cache_stats or {})}
+                _say(f"training pool: {len(tseeds)} scenes ({cfg.bubbles} bubbles) in {r:.0f} s from {cdir}: {cache_info}")
+            else:
+                _say(f"training pool: {len(tseeds)} scenes ({cfg.bubbles} bubbles) rendered in {r:.0f} s")
             aug = augment(cfg)
             p = PATCH[cfg.net]
             model.train()
-            run_t0, run_wall0 = time.monotonic(), wall
-            acc_loss, acc_ok, acc_n = 0.0, 0.0, 0
+            run_t0, run_wall0, run_cpu0 = time.monotonic(), wall, time.process_time() - cpu_s
+            acc_loss, acc_ok, acc_n, acc_off = 0.0, 0.0, 0, 0.0
+            mine_from = mining_starts(cfg)
             with Progress(total, f"{cfg.net}", start=step, log_every_s=15.0) as bar:
                 while step < total:
-                    b = tset.sample_triplets(cfg.batch_size, seed=triplet_seed(cfg, step), patch_size=p, neg_low=cfg.neg_low, neg_high=cfg.neg_high, pos_max=cfg.pos_max, augment=aug)
+                    k = cfg.hard_negatives if step >= mine_from else 1
+                    b = tset.sample_triplets(cfg.batch_size, seed=triplet_seed(cfg, step), patch_size=p, neg_low=cfg.neg_low, neg_high=cfg.neg_high, pos_max=cfg.pos_max, augment=aug, negatives=k)
+                    left, neg = torch.from_numpy(b.left), torch.from_numpy(b.negative)
+                    offs = torch.from_numpy(b.neg_offset)
+                    if k > 1:
+                        neg, pick = hardest_negatives(model, left, neg, k)
+                        offs = offs[torch.arange(len(pick)) * k + pick]
                     for gp in opt.param_groups:
                         gp["lr"] = lr_at(cfg, step)
-                    sp, sn = model(torch.from_numpy(b.left), torch.from_numpy(b.positive), torch.from_numpy(b.negative))
+                    sp, sn = model(left, torch.from_numpy(b.positive), neg)
                     loss = hinge_loss(sp, sn, cfg.margin)
                     opt.zero_grad(set_to_none=True)
                     loss.backward()
@@ -617,30 +735,45 @@ def train(cfg: StereoConfig, out: pathlib.Path, export_only: bool = False) -> di
                     step += 1
                     acc_loss += loss.item()
                     acc_ok += (sp > sn).float().mean().item()
+                    acc_off += offs.abs().mean().item()
                     acc_n += 1
                     wall = run_wall0 + (time.monotonic() - run_t0)
+                    cpu_s = time.process_time() - run_cpu0
                     if step % cfg.log_every == 0 or step == total:
-                        log.append(step, train_loss=acc_loss / acc_n, train_acc=acc_ok / acc_n, lr=lr_at(cfg, step - 1))
+                        log.append(step, train_loss=acc_loss / acc_n, train_acc=acc_ok / acc_n, lr=lr_at(cfg, step - 1), neg_offset_px=acc_off / acc_n, cpu_h=cpu_s / 3600)
                         bar.update(0, loss=acc_loss / acc_n, acc=acc_ok / acc_n)
-                        acc_loss, acc_ok, acc_n = 0.0, 0.0, 0
+                        acc_loss, acc_ok, acc_n, acc_off = 0.0, 0.0, 0, 0.0
                     bar.update(1)
                     over_time = cfg.max_minutes > 0 and wall >= 60 * cfg.max_minutes
-                    if step % cfg.steps_per_epoch == 0 or step == total or stop["flag"] or over_time:
+                    if step % cfg.steps_per_epoch == 0 or step == total:
                         m = evaluate(model, cfg, val)
                         log.append(step, **{k: v for k, v in m.items() if k.startswith("val_acc_none") or k.startswith("val_acc_bubbles") or k.startswith("val_loss")})
                         bar.update(0, val_none=m["val_acc_none"], val_bub=m["val_acc_bubbles"])
+                        keep_best(m)
                         save()
-                        plot_curves(log, title=f"{cfg.net} ({out.name})", groups=[["train_loss", "val_loss_none", "val_loss_bubbles"], ["train_acc", "val_acc_none", "val_acc_bubbles"]])
+                        plot_curves(log, title=f"{cfg.net} ({out.name})", groups=[["train_loss", "val_loss_none", "val_loss_bubbles"], ["train_acc", "val_acc_none", "val_acc_bubbles"], ["lr"]])
+                        plot_validation(log, refs, out / VALIDATION_CURVE, title=f"{cfg.net} ({out.name})")
                     if stop["flag"] or over_time:
+                        # No validation row here: the log of a stopped and resumed run stays
+                        # that of an uninterrupted one (validation at epoch ends only).
+                        save()
                         _say(f"stopped at step {step} ({'signal' if stop['flag'] else 'time limit'}); checkpoint saved")
                         break
     finally:
         for s, h in zip((signal.SIGTERM, signal.SIGINT), old_handlers):
             signal.signal(s, h)
 
+    exported_step = step
+    if use_best:
+        if not (out / "best.pt").is_file():
+            raise ValueError(f"{out}: no best.pt (it is written at every validation check)")
+        model.load_state_dict(torch.load(out / "best.pt", weights_only=True)["model"], strict=True)
+        exported_step = int(best["step"])
+        _say(f"exporting the best validation check (step {exported_step}) instead of the last (step {step})")
     metrics = evaluate(model, cfg, val)
     parity = export_model(model, cfg, out / "export")
-    curves = plot_curves(log, title=f"{cfg.net} ({out.name})", groups=[["train_loss", "val_loss_none", "val_loss_bubbles"], ["train_acc", "val_acc_none", "val_acc_bubbles"]]) if log.rows else None
+    curves = plot_curves(log, title=f"{cfg.net} ({out.name})", groups=[["train_loss", "val_loss_none", "val_loss_bubbles"], ["train_acc", "val_acc_none", "val_acc_bubbles"], ["lr"]]) if log.rows else None
+    vcurve = plot_validation(log, refs, out / VALIDATION_CURVE, title=f"{cfg.net} ({out.name})") if log.series("val_acc_none")[0] else None
     summary = {
         "net": cfg.net,
         "step": step,
@@ -648,18 +781,44 @@ def train(cfg: StereoConfig, out: pathlib.Path, export_only: bool = False) -> di
         "finished": step >= total,
         "epochs": step / cfg.steps_per_epoch,
         "wall_s": wall,
+        "cpu_s": cpu_s,
         "train_render_s": render_s,
         "val_render_s": val_render_s,
+        "cache": cache_info,
+        "best": best or None,
         "metrics": {**metrics, **refs},
         "parity": parity,
         "data": {"train": {**_describe(tseeds, "train"), "bubbles": cfg.bubbles, "bubble_weights": parse_weights(cfg.bubble_weights) if cfg.bubble_weights else bubble_weights(cfg.bubbles)}, "validation": {**_describe(vseeds, "validation"), "conditions": ["none", "all presets"]}, "evaluation": "none used"},
         "init": init_info,
         "curves": str(curves) if curves else None,
+        "validation_curve": str(vcurve) if vcurve else None,
+        "exported_step": exported_step,
         "seeding": rec,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
     _say(json.dumps({k: summary[k] for k in ("net", "step", "epochs", "wall_s")} | {"metrics": summary["metrics"], "parity": {k: v for k, v in parity.items() if "diff" in k}}))
     return summary
+
+
+def prepare(cfg: StereoConfig) -> dict[str, Any]:
+    """Renders (or finds) what a run needs before its first step, without training: the
+    validation triplets (``--val-cache``) and the training scenes (``--cache``). Runs that
+    share them can then start side by side without rendering the same scenes twice."""
+    import uwcore  # noqa: PLC0415
+
+    if not cfg.cache:
+        raise ValueError("--prepare-only needs --cache (where the training scenes are kept)")
+    tseeds, vseeds = train_seeds(cfg), val_seeds(cfg)
+    if set(tseeds) & set(vseeds):
+        raise ValueError("training and validation seeds overlap")
+    t0 = time.monotonic()
+    val = validation_sets(cfg, log=_say)
+    refs = reference_accuracies(val)
+    cdir = cache_dir(cfg, cfg.bubbles, cfg.bubble_weights)
+    tset = uwcore.StereoSet("train", tseeds, config=scene_config(cfg, cfg.bubbles, cfg.bubble_weights), cache=cdir)
+    info = {"cache": str(cdir), **(tset.cache_stats or {}), "scenes": len(tset), "seconds": round(time.monotonic() - t0, 1), "references": refs}
+    _say(json.dumps(info))
+    return info
 
 
 def repo_root() -> pathlib.Path:
@@ -683,6 +842,8 @@ def ship(cfg: StereoConfig, out: pathlib.Path, summary: dict[str, Any], name: st
     stale = dest / "head.onnx"
     if cfg.net != "ms-cnn-fcn" and stale.exists():
         stale.unlink()
+    if summary.get("validation_curve"):
+        shutil.copyfile(summary["validation_curve"], dest / VALIDATION_CURVE)
     data = dict(summary["data"])
     if summary.get("init"):
         data["train_init"] = {**summary["init"]["train_seeds"], "bubbles": summary["init"]["bubbles"], "note": f"the base weights ({summary['init']['run']}) trained on these"}
@@ -706,8 +867,10 @@ def ship(cfg: StereoConfig, out: pathlib.Path, summary: dict[str, Any], name: st
         task=f"stereo matching cost ({cfg.net})",
         command=command,
         data=data,
-        epochs=round(summary["epochs"], 3),
-        steps=int(summary["step"]),
+        epochs=round(summary.get("exported_step", summary["step"]) / cfg.steps_per_epoch, 3),
+        steps=int(summary.get("exported_step", summary["step"])),
+        cpu_time_s=summary.get("cpu_s"),
+        figures={VALIDATION_CURVE: "validation curve"} if summary.get("validation_curve") else {},
         wall_time_s=float(summary["wall_s"] + summary["train_render_s"]),
         metrics=metrics,
         config=config_dict(cfg),
@@ -729,6 +892,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ship", default="", metavar="NAME", help="copy the exported ONNX to models/NAME/ with a model card")
     p.add_argument("--models-dir", type=pathlib.Path, default=None, help="where --ship writes (default: the repository's models/)")
     p.add_argument("--export-only", action="store_true", help="no training: export (and ship) the run's last checkpoint")
+    p.add_argument("--prepare-only", action="store_true", help="no training: render (or find) the validation triplets and the cached training scenes, then stop")
+    p.add_argument("--best", action="store_true", help="export (and ship) the weights of the best validation check (best.pt) instead of the last")
     p.add_argument("--card-note", default="", metavar="TEXT", help="a note for the model card (e.g. why this run was picked)")
     add_config_arguments(p, StereoConfig)
 
@@ -740,7 +905,10 @@ def run(args: argparse.Namespace) -> int:
         if args.export_only and (out / "config.json").is_file():
             saved = load_config(StereoConfig, out)
             cfg = dataclasses.replace(saved, **{k: getattr(cfg, k) for k in RESUMABLE_CHANGES})
-        summary = train(cfg, out, export_only=args.export_only)
+        if args.prepare_only:
+            prepare(cfg)
+            return 0
+        summary = train(cfg, out, export_only=args.export_only, use_best=args.best)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
