@@ -1,7 +1,8 @@
 //! `uw-eval`: evaluation of reconstructions against ground truth, as in the paper: the number of
 //! reconstructed points and the RMSE to the true shape after ICP ([`icp`]), Middlebury-style
 //! disparity metrics ([`metrics`]), image metrics of the segment and texture stages (mask IoU,
-//! boundary F-score, PSNR, SSIM: [`image_metrics`]), scoring a reconstruction ([`score`]), and the data sets we
+//! boundary F-score, PSNR, SSIM: [`image_metrics`]), scoring a reconstruction ([`score`]), tuning the
+//! learned matchers' decision on validation renders ([`tune`]), and the data sets we
 //! evaluate on: simulator scene folders ([`scene_dir`]) and the Middlebury stereo format
 //! ([`middlebury`]).
 //!
@@ -20,6 +21,7 @@ pub mod image_metrics;
 pub mod middlebury;
 pub mod scene_dir;
 pub mod score;
+pub mod tune;
 
 /// Disparity metrics (they live with the matchers in `uw-core`, whose tests use them).
 pub mod metrics {

@@ -436,30 +436,6 @@ pub struct MatchOutput {
     pub volume: Option<CostVolume>,
 }
 
-/// Winner-take-all over one pixel's costs `c`, with a parabola through the best and its two
-/// neighbours: `delta = (c[k-1] - c[k+1]) / (2 (c[k-1] - 2 c[k] + c[k+1]))`, clamped to
-/// `[-0.5, 0.5]`, used only when both neighbours are finite and the parabola is convex. Ties go
-/// to the smaller disparity. Returns `(k + delta, c[k])`, or `(+inf, INVALID)` when no entry is
-/// finite.
-pub fn wta_pixel(c: &[f32]) -> (f32, f32) {
-    let mut best = INVALID;
-    let mut k = usize::MAX;
-    for (i, &v) in c.iter().enumerate() {
-        if v < best {
-            best = v;
-            k = i;
-        }
-    }
-    if k == usize::MAX {
-        return (f32::INFINITY, INVALID);
-    }
-    let mut delta = 0.0;
-    if k > 0 && k + 1 < c.len() {
-        let (a, b) = (c[k - 1], c[k + 1]);
-        let den = a - 2.0 * best + b;
-        if a < INVALID && b < INVALID && den > 0.0 {
-            delta = (0.5 * (a - b) / den).clamp(-0.5, 0.5);
-        }
-    }
-    (k as f32 + delta, best)
-}
+/// Winner-take-all over one pixel's costs with the sub-pixel parabola: the CPU reference of
+/// the WTA kernel is the decision `uw_core` makes ([`uw_core::stereo::decide::wta_pixel`]).
+pub use uw_core::stereo::decide::wta_pixel;

@@ -140,9 +140,9 @@ fn mask_crop_equals_the_uncropped_run_inside_the_mask() {
             // SGM's speckle filter off: a random fcn head's matches are scattered enough for it
             // to remove every one, which would make the comparison vacuous.
             let mut cropped = estimator(kind, agg);
-            cropped.sgm.speckle_size = 0;
+            cropped.decision.sgm.speckle_size = 0;
             let mut whole = estimator(kind, agg);
-            whole.sgm.speckle_size = 0;
+            whole.decision.sgm.speckle_size = 0;
             whole.crop = false;
             let (a, b) =
                 (run(&cropped, &l, &r, Some(&mask), None), run(&whole, &l, &r, Some(&mask), None));

@@ -204,6 +204,17 @@ pub enum BubblePreset {
 }
 
 impl BubblePreset {
+    /// The name [`BubblePreset::parse`] accepts.
+    pub fn name(self) -> &'static str {
+        match self {
+            BubblePreset::None => "none",
+            BubblePreset::LittleNear => "little-near",
+            BubblePreset::LittleFar => "little-far",
+            BubblePreset::MuchNear => "much-near",
+            BubblePreset::MuchFar => "much-far",
+        }
+    }
+
     /// Parses `none|little-near|little-far|much-near|much-far`.
     pub fn parse(s: &str) -> Result<Self> {
         Ok(match s {

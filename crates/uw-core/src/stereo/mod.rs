@@ -8,6 +8,7 @@
 pub mod bounds;
 pub mod census;
 pub mod cost;
+pub mod decide;
 pub mod metrics;
 pub mod semidense;
 pub mod sgm;
