@@ -209,3 +209,27 @@ def test_learning_rate_schedule_and_hardest_negative() -> None:
     with torch.no_grad():
         s = m.score(m.features(left).repeat_interleave(3, 0), m.features(negs)).flatten(1).mean(1).view(5, 3)
     assert torch.equal(idx, s.argmax(1)) and torch.equal(picked, negs[torch.arange(5) * 3 + idx])
+
+
+def test_a_deeper_multi_scale_net_trains_on_larger_patches(tmp_path: pathlib.Path) -> None:
+    # Properties: with 5 conv layers per branch (the paper's "4 layers + 1") the multi-scale net
+    # sees 22x22 patches (its validation triplets too, with NCC on their 9x9 and 18x18 centres);
+    # a short run exports a whole-image network whose feature at a pixel equals the patch
+    # network's feature of the 22x22 patch [p-10, p+11] around it (1e-4).
+    cfg = stereo.StereoConfig(net="ms-cnn-lin", layers=5)
+    assert stereo.patch_size(cfg) == 22 and stereo.val_patch(cfg) == 22
+    assert stereo.patch_size(stereo.StereoConfig(net="mc-cnn-fast")) == 9 and stereo.centre(18, 22) == slice(2, 20)
+    out = tmp_path / "deep"
+    args = ["--net", "ms-cnn-lin", "--layers", "5", "--channels", "8", "--epochs", "1", "--steps-per-epoch", "3", "--batch-size", "16", "--val-triplets", "100"]
+    assert _train(out, *args) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["parity"]["features_max_abs_diff"] <= 1e-4 and 0.0 <= s["metrics"]["val_ncc18_none"] <= 1.0
+    patch = stereo.build_model(stereo.StereoConfig(net="ms-cnn-lin", layers=5, channels=8), fcn=False)
+    patch.load_state_dict(torch.load(out / "last.pt", weights_only=True)["model"], strict=True)
+    patch.eval()
+    img = np.random.default_rng(1).standard_normal((1, 1, 44, 48)).astype(np.float32)
+    feats = ort.InferenceSession(str(out / "export" / "features.onnx"), providers=["CPUExecutionProvider"]).run(None, {"image": img})[0]
+    with torch.no_grad():
+        for y, x in ((15, 17), (25, 30)):
+            want = patch.features(torch.from_numpy(img[:, :, y - 10 : y + 12, x - 10 : x + 12]))[0, :, 0, 0].numpy()
+            assert np.allclose(feats[0, :, y, x], want, atol=1e-4), (y, x)

@@ -57,14 +57,34 @@ from uwcore.train.progress import Progress
 from uwcore.train.seeds import seed_everything
 
 NETS = ("mc-cnn-fast", "ms-cnn-lin", "ms-cnn-fcn")
-#: Training patch size of each network (the multi-scale nets see 18x18: a 9x9 centre crop and the
-#: 2x-pooled whole patch).
+#: Training patch size of each network with the default 4 layers (the multi-scale nets see 18x18:
+#: a 9x9 centre crop and the 2x-pooled whole patch); other depths: :func:`patch_size`.
 PATCH = {"mc-cnn-fast": 9, "ms-cnn-lin": 18, "ms-cnn-fcn": 18}
 BUBBLE_PRESETS = ("little-near", "little-far", "much-near", "much-far")
-#: Validation triplets are always 18x18 (the mc-cnn-fast one uses the 9x9 centre), so every
-#: network is scored on the same triplets.
+#: Validation triplets are 18x18 (the mc-cnn-fast one uses the 9x9 centre), so every network of
+#: the default depth is scored on the same triplets; deeper nets need larger patches
+#: (:func:`val_patch`), drawn with the same seed.
 VAL_PATCH = 18
-CENTRE9 = slice(4, 13)  # offsets -4..4 of an 18x18 patch covering -8..9
+
+
+def patch_size(cfg: StereoConfig) -> int:
+    """The patch a network of ``cfg.layers`` valid 3x3 convs sees: ``2 L + 1`` for
+    mc-cnn-fast, twice that for the multi-scale nets (the high branch's centre crop is half the
+    patch, the low branch sees the 2x-pooled whole patch)."""
+    one = 2 * cfg.layers + 1
+    return one if cfg.net == "mc-cnn-fast" else 2 * one
+
+
+def val_patch(cfg: StereoConfig) -> int:
+    """Side of the validation triplets: 18, or the network's patch when larger."""
+    return max(VAL_PATCH, patch_size(cfg))
+
+
+def centre(size: int, within: int) -> slice:
+    """The ``size``-patch inside a ``within``-patch with the same centre pixel (a patch of side
+    P covers offsets ``-(P-1)//2 .. P//2``)."""
+    a = (within - 1) // 2 - (size - 1) // 2
+    return slice(a, a + size)
 VAL_TRIPLET_SEED = 777
 #: Operators the uw-gpu loader handles that our exports may use (crates/uw-gpu/src/net.rs).
 UW_GPU_OPS = frozenset(
@@ -371,7 +391,7 @@ def _val_key(cfg: StereoConfig, cond: str, seeds: list[int]) -> str:
         "scene": json.loads(scene_config(cfg, cond).to_json()),
         "n": cfg.val_triplets,
         "neg": [cfg.neg_low, cfg.neg_high],
-        "patch": VAL_PATCH,
+        "patch": val_patch(cfg),
         "seed": VAL_TRIPLET_SEED,
         "v": 1,
     }
@@ -397,7 +417,7 @@ def validation_sets(cfg: StereoConfig, log: Any = print) -> dict[str, dict[str, 
         t0 = time.monotonic()
         vs = uwcore.StereoSet("validation", seeds, config=scene_config(cfg, cond))
         presets = [json.loads(vs.pair(i).spec_json)["bubbles"] for i in range(len(vs))]
-        t = vs.sample_triplets(cfg.val_triplets, seed=VAL_TRIPLET_SEED, patch_size=VAL_PATCH, neg_low=cfg.neg_low, neg_high=cfg.neg_high, pos_max=0.0)
+        t = vs.sample_triplets(cfg.val_triplets, seed=VAL_TRIPLET_SEED, patch_size=val_patch(cfg), neg_low=cfg.neg_low, neg_high=cfg.neg_high, pos_max=0.0)
         d = {"left": t.left, "positive": t.positive, "negative": t.negative, "preset": np.array([presets[int(s)] for s in t.scene]), "seed": np.array([seeds[int(s)] for s in t.scene])}
         log(f"validation {name}: rendered {len(seeds)} scenes in {time.monotonic() - t0:.0f} s, {len(t)} triplets")
         if path is not None:
@@ -413,7 +433,8 @@ def reference_accuracies(val: dict[str, dict[str, Any]]) -> dict[str, float]:
     """Chance and NCC (9x9 centre, 18x18) on the validation triplets."""
     m: dict[str, float] = {"chance": 0.5}
     for name, d in val.items():
-        for tag, sl in (("ncc9", CENTRE9), ("ncc18", slice(None))):
+        within = d["left"].shape[-1]
+        for tag, sl in (("ncc9", centre(9, within)), ("ncc18", centre(18, within))):
             l, p, n = (d[k][:, :, sl, sl] for k in ("left", "positive", "negative"))
             m[f"val_{tag}_{name}"] = float((ncc(l, p) > ncc(l, n)).mean())
     return m
@@ -424,7 +445,7 @@ def evaluate(model: Any, cfg: StereoConfig, val: dict[str, dict[str, Any]], chun
     bubble preset."""
     import torch  # noqa: PLC0415
 
-    crop = CENTRE9 if PATCH[cfg.net] == 9 else slice(None)
+    crop = centre(patch_size(cfg), next(iter(val.values()))["left"].shape[-1])
     was = model.training
     model.eval()
     m: dict[str, float] = {}
@@ -711,7 +732,7 @@ def train(cfg: StereoConfig, out: pathlib.Path, export_only: bool = False, use_b
             else:
                 _say(f"training pool: {len(tseeds)} scenes ({cfg.bubbles} bubbles) rendered in {r:.0f} s")
             aug = augment(cfg)
-            p = PATCH[cfg.net]
+            p = patch_size(cfg)
             model.train()
             run_t0, run_wall0, run_cpu0 = time.monotonic(), wall, time.process_time() - cpu_s
             acc_loss, acc_ok, acc_n, acc_off = 0.0, 0.0, 0, 0.0
@@ -856,7 +877,7 @@ def ship(cfg: StereoConfig, out: pathlib.Path, summary: dict[str, Any], name: st
         else " Similarity: dot product of the L2-normalised features."
     )
     notes = (
-        f"Input `image` (1, 1, H, W): grey = BT.709 luma / 255 of the rectified image, then zero mean and unit variance over the image. Output `features` (1, C, H, W), C = {2 * cfg.channels if cfg.net != 'mc-cnn-fast' else cfg.channels}; every pixel's feature is the patch network's feature of the {PATCH[cfg.net]}x{PATCH[cfg.net]} patch around it."
+        f"Input `image` (1, 1, H, W): grey = BT.709 luma / 255 of the rectified image, then zero mean and unit variance over the image. Output `features` (1, C, H, W), C = {2 * cfg.channels if cfg.net != 'mc-cnn-fast' else cfg.channels}; every pixel's feature is the patch network's feature of the {patch_size(cfg)}x{patch_size(cfg)} patch around it ({cfg.layers} conv layers{' per branch' if cfg.net != 'mc-cnn-fast' else ''})."
         + head_note
         + f" Validation patch accuracy: fraction of {cfg.val_triplets} fixed validation triplets per condition (negative {cfg.neg_low}-{cfg.neg_high} px from the true match along the epipolar line) where the positive scores higher; `none` = scenes without bubbles, `bubbles` = every preset; references: chance 0.5 and NCC on the same 9x9 / 18x18 patches."
         f" Training renders: {cfg.size[0]}x{cfg.size[1]}, supersample {cfg.supersample}."
