@@ -112,6 +112,11 @@ pub const BUILTIN: [&str; 4] = ["sgm", "sgm-5", "sgm-3", "semi-dense"];
 /// Names of the learned (CNN) estimators that [`by_name`] knows ([`cnn`]).
 pub const LEARNED: [&str; 3] = cnn::NAMES;
 
+/// Each learned matcher with its shipped default model and the decision it had before tuning
+/// ([`cnn::Decision::new`]: P1/P2 7/100, no confidence model), as [`by_name`] takes them
+/// (`<matcher>-raw`: the ablation of the tuned decision).
+pub const LEARNED_RAW: [&str; 3] = ["mc-cnn-fast-raw", "ms-cnn-lin-raw", "ms-cnn-fcn-raw"];
+
 /// Each learned matcher with each of its shipped models, as [`by_name`] takes them
 /// (`matcher@model`: the suite's ablation of the bubble transfer).
 pub const LEARNED_WITH_MODEL: [&str; 5] = [
@@ -125,13 +130,19 @@ pub const LEARNED_WITH_MODEL: [&str; 5] = [
 /// The built-in estimator called `name` with default parameters: `sgm` (8 paths), `sgm-5`
 /// (OpenCV `MODE_SGBM`'s five directions in one sweep), `sgm-3` (`MODE_SGBM_3WAY`'s three, the
 /// fastest), `semi-dense` (also `semidense`), and the learned `mc-cnn-fast`, `ms-cnn-lin`,
-/// `ms-cnn-fcn` with their shipped default weights ([`cnn::default_model`]), backend `auto`
-/// and aggregation [`cnn::default_aggregate`] (other weights, backends or aggregations:
-/// [`cnn::CnnEstimator::new`]). `matcher@model` picks another shipped model
-/// ([`LEARNED_WITH_MODEL`], e.g. `ms-cnn-lin@ms-cnn-lin`, the weights before the bubble
-/// transfer).
+/// `ms-cnn-fcn` with their shipped default weights ([`cnn::default_model`]), backend `auto`,
+/// aggregation [`cnn::default_aggregate`] and the model's [`cnn::tuned_decision`] (other
+/// weights, backends or aggregations: [`cnn::CnnEstimator::new`]). `matcher@model` picks
+/// another shipped model ([`LEARNED_WITH_MODEL`], e.g. `ms-cnn-lin@ms-cnn-lin`, the weights
+/// before the bubble transfer); `<matcher>-raw` ([`LEARNED_RAW`]) the default model with the
+/// untuned decision.
 pub fn by_name(name: &str) -> Result<Arc<dyn DisparityEstimator>> {
-    if let Ok(kind) = cnn::parse_kind(name) {
+    if cnn::parse_kind(name).is_ok() {
+        return Ok(Arc::new(cnn::estimator_named(name, None, None, "auto", None)?));
+    }
+    if let Some(base) = name.strip_suffix("-raw")
+        && let Ok(kind) = cnn::parse_kind(base)
+    {
         return Ok(Arc::new(cnn::CnnEstimator::new(&cnn::CnnConfig::new(kind))?));
     }
     if let Some((matcher, model)) = name.split_once('@') {
@@ -208,6 +219,28 @@ mod tests {
                     let e = e.to_string();
                     assert!(e.contains("models/") && e.contains("--model"), "{e}");
                 }
+            }
+        }
+    }
+
+    /// Property: `<matcher>-raw` builds the matcher with its shipped default model and the
+    /// untuned decision (P1/P2 of `Decision::new`, no confidence model), or names the missing
+    /// weights; the plain name's decision is the model's tuned one where there is one.
+    #[test]
+    fn raw_names_give_the_untuned_decision() {
+        for (raw, plain) in LEARNED_RAW.iter().zip(LEARNED) {
+            let Ok(e) = by_name(raw) else { continue };
+            let d = e.details();
+            assert_eq!(e.name(), plain);
+            assert_eq!((d["sgm_p1"].as_u64(), d["sgm_p2"].as_u64()), (Some(7), Some(100)), "{d}");
+            assert!(d["confidence_threshold"].is_null(), "{d}");
+            let tuned = by_name(plain).unwrap().details();
+            let model = tuned["model"].as_str().unwrap().trim_start_matches("shipped:").to_string();
+            match cnn::tuned_decision(&model) {
+                Some(t) => {
+                    assert_eq!(tuned["sgm_p1"].as_u64(), Some(u64::from(t.sgm.p1)), "{tuned}")
+                }
+                None => assert_eq!(tuned["sgm_p1"], d["sgm_p1"], "{tuned}"),
             }
         }
     }

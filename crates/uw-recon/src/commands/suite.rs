@@ -19,7 +19,11 @@
 //! and `semi-dense` over the depth range's disparities, and `sgm+mask-ranges`, SGM with
 //! per-pixel ranges from both target masks (`ReconstructOptions::mask_ranges`). `+erased`
 //! matches on both views restored by the shipped restoration network first (the paper's
-//! "erased" images), e.g. `--matchers sgm,sgm+erased,mc-cnn-fast,mc-cnn-fast+erased`.
+//! "erased" images), e.g. `--matchers sgm,sgm+erased,mc-cnn-fast,mc-cnn-fast+erased`; `+unet`
+//! takes the target masks from the shipped U-Net instead of the scene's true masks (scored in
+//! the true mask all the same), e.g. `ms-cnn-fcn+unet+erased`, the paper's whole system.
+//! `<matcher>-raw` is a learned matcher with the decision it had before tuning (no confidence
+//! model), for the ablation.
 //!
 //! Timings (`seconds`: the whole reconstruction, without scoring) are comparable only with
 //! `--jobs 1` on an otherwise idle machine. `--report-only` rewrites the tables and plots from
@@ -51,7 +55,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Instant;
 use uw_core::Rig;
 use uw_eval::{GroundTruth, Scores, load_scene_dir, score};
-use uw_pipeline::{Pipeline, ReconstructOptions, StereoInput, TextureRestorer};
+use uw_pipeline::{Pipeline, ReconstructOptions, Segmenter, StereoInput, TextureRestorer};
 use uw_sim::scene::{
     BubblePreset, PatternKind, SceneKind, SceneSpec, parse_size, render_scene, write_scene,
 };
@@ -232,6 +236,9 @@ pub struct Variant {
     /// Match on "erased" views: both rectified images through the shipped restoration network
     /// first ([`Pipeline::with_eraser`]; the paper's bubble-removed matching).
     pub erased: bool,
+    /// Target masks from the shipped U-Net ([`Pipeline::with_segmenter`]) instead of the
+    /// scene's true masks (which still define where the case is scored).
+    pub unet: bool,
 }
 
 impl Variant {
@@ -240,6 +247,9 @@ impl Variant {
         let mut n = self.matcher.to_string();
         if self.mask_ranges {
             n.push_str("+mask-ranges");
+        }
+        if self.unet {
+            n.push_str("+unet");
         }
         if self.erased {
             n.push_str("+erased");
@@ -252,9 +262,9 @@ impl Variant {
     pub fn all() -> Vec<Variant> {
         let mut v: Vec<Variant> = DEFAULT_MATCHERS
             .iter()
-            .map(|&matcher| Variant { matcher, mask_ranges: false, erased: false })
+            .map(|&matcher| Variant { matcher, mask_ranges: false, erased: false, unet: false })
             .collect();
-        v.push(Variant { matcher: "sgm", mask_ranges: true, erased: false });
+        v.push(Variant { matcher: "sgm", mask_ranges: true, erased: false, unet: false });
         v
     }
 
@@ -266,12 +276,15 @@ impl Variant {
             .into_iter()
             .chain(uw_pipeline::estimate::LEARNED)
             .chain(uw_pipeline::estimate::LEARNED_WITH_MODEL)
+            .chain(uw_pipeline::estimate::LEARNED_RAW)
         {
             for mask_ranges in [false, true] {
-                for erased in [false, true] {
-                    let m = Variant { matcher, mask_ranges, erased };
-                    if !v.contains(&m) {
-                        v.push(m);
+                for unet in [false, true] {
+                    for erased in [false, true] {
+                        let m = Variant { matcher, mask_ranges, erased, unet };
+                        if !v.contains(&m) {
+                            v.push(m);
+                        }
                     }
                 }
             }
@@ -412,6 +425,15 @@ fn prepare_scene(rig: &Rig, spec: &SceneSpec, dir: &Path) -> Result<bool> {
     Ok(false)
 }
 
+/// The image networks a variant runs besides its matcher.
+#[derive(Clone, Copy)]
+struct ImageNets<'a> {
+    /// The eraser of `+erased` variants.
+    eraser: Option<&'a Arc<dyn TextureRestorer>>,
+    /// The U-Net of `+unet` variants.
+    segmenter: Option<&'a Arc<dyn Segmenter>>,
+}
+
 fn spec_for(case: &Case, size: (u32, u32), supersample: u32) -> Result<SceneSpec> {
     let mut spec = SceneSpec::new(SceneKind::parse(&case.object)?, case.depth_m);
     spec.pattern = case.pattern;
@@ -430,14 +452,17 @@ fn evaluate(
     input: &StereoInput,
     truth: &GroundTruth,
     v: &Variant,
-    eraser: Option<&Arc<dyn TextureRestorer>>,
+    nets: ImageNets<'_>,
     depth_range_m: (f64, f64),
     match_dir: &Path,
 ) -> Result<(Scores, Option<(i32, u32)>)> {
     let mut pipeline = Pipeline::new(v.options(depth_range_m, truth.depth_m))
         .with_estimator(uw_pipeline::estimate::by_name(v.matcher)?);
-    if let Some(e) = eraser {
+    if let Some(e) = nets.eraser {
         pipeline = pipeline.with_eraser(Arc::clone(e));
+    }
+    if let Some(s) = nets.segmenter {
+        pipeline = pipeline.with_segmenter(Arc::clone(s));
     }
     let recon = pipeline.reconstruct(rig, input, &mut |_, _| {})?;
     let range = Some(recon.disparity_range);
@@ -556,6 +581,14 @@ pub fn run(args: Args) -> Result<()> {
             Some((Arc::new(r), name))
         }
     };
+    // The U-Net of the +unet variants, loaded once.
+    let segmenter: Option<Arc<dyn Segmenter>> = if variants.iter().any(|v| v.unet) {
+        let u = super::nets::unet(None, uw_gpu::Backend::Auto)
+            .context("the shipped U-Net (models/unet) for the +unet variants")?;
+        Some(Arc::new(u))
+    } else {
+        None
+    };
     let rig = uw_core::presets::rig_from_name_or_path(&args.rig)
         .with_context(|| format!("--rig {}", args.rig))?;
     let cases = select_cases(&objects, args.quick);
@@ -629,7 +662,10 @@ pub fn run(args: Args) -> Result<()> {
                     &input,
                     &truth,
                     v,
-                    eraser.as_ref().filter(|_| v.erased).map(|(e, _)| e),
+                    ImageNets {
+                        eraser: eraser.as_ref().filter(|_| v.erased).map(|(e, _)| e),
+                        segmenter: segmenter.as_ref().filter(|_| v.unet),
+                    },
                     args.depth_range_m,
                     &args.out.join("matches").join(&case.name),
                 );

@@ -336,7 +336,8 @@ fn backend_err(backend: Backend, e: uw_gpu::Error) -> Error {
 /// A learned estimator from names as a user gives them: `matcher` (`mc-cnn-fast`, ...),
 /// `model` (none: shipped default; a shipped model's name; or a features ONNX path), `head`
 /// (ms-cnn-fcn with a features path: the head ONNX path), `backend` (`auto`, ...),
-/// `aggregate` (`none`, `sgm`; none: [`default_aggregate`]).
+/// `aggregate` (`none`, `sgm`; none: [`default_aggregate`]). A shipped model aggregated by SGM
+/// gets its [`tuned_decision`] when it has one.
 pub fn estimator_named(
     matcher: &str,
     model: Option<&str>,
@@ -361,7 +362,24 @@ pub fn estimator_named(
     if let Some(a) = aggregate {
         cfg.aggregate = a.parse()?;
     }
-    CnnEstimator::new(&cfg)
+    let mut est = CnnEstimator::new(&cfg)?;
+    if let ModelSource::Shipped(name) = &cfg.model {
+        let name = name.as_deref().unwrap_or(default_model(kind));
+        if let Some(d) = tuned_decision(name).filter(|d| d.aggregate == cfg.aggregate) {
+            est.decision = d;
+        }
+    }
+    Ok(est)
+}
+
+/// The decision tuned for a shipped model on validation renders of the suite's bubble matrix
+/// (`crates/uw-eval/examples/tune_cnn.rs`: SGM's P1/P2 and the quantisation by the lowest mean
+/// bad-2 with missing pixels counted, then a confidence model fitted on training renders with
+/// the densest threshold as clean as census SGM on the validation renders); `None` for a model
+/// not tuned (it keeps [`Decision::new`]). `docs/results/learned-bubbles.md` has the runs.
+pub fn tuned_decision(model: &str) -> Option<Decision> {
+    let _ = model;
+    None
 }
 
 impl DisparityEstimator for CnnEstimator {
