@@ -2,7 +2,8 @@
 //! reconstructed points and the RMSE to the true shape after ICP ([`icp`]), Middlebury-style
 //! disparity metrics ([`metrics`]), image metrics of the segment and texture stages (mask IoU,
 //! boundary F-score, PSNR, SSIM: [`image_metrics`]), scoring a reconstruction ([`score`]), pictures of
-//! its signed error against the true surface (`error.png`: [`error_map`]), and the data sets we
+//! its signed error against the true surface (`error.png`: [`error_map`]), tuning the learned
+//! matchers' decision on validation renders ([`tune`]), and the data sets we
 //! evaluate on: simulator scene folders ([`scene_dir`]) and the Middlebury stereo format
 //! ([`middlebury`]).
 //!
@@ -22,6 +23,7 @@ pub mod image_metrics;
 pub mod middlebury;
 pub mod scene_dir;
 pub mod score;
+pub mod tune;
 
 /// Disparity metrics (they live with the matchers in `uw-core`, whose tests use them).
 pub mod metrics {
