@@ -55,7 +55,10 @@ fn fish_scene_end_to_end() {
     );
     assert_eq!(rec.rectified_right.as_raw(), sr.as_raw());
     let stages: Vec<&str> = rec.timings.iter().map(|(s, _)| s.as_str()).collect();
-    assert_eq!(stages, ["rectify", "match", "refine", "triangulate", "outliers", "normals", "mesh"]);
+    assert_eq!(
+        stages,
+        ["rectify", "match", "refine", "triangulate", "outliers", "normals", "mesh"]
+    );
     assert_eq!(seen.len(), 2 * stages.len());
 
     let truth = GroundTruth {
