@@ -84,7 +84,9 @@ def run(cmd: list[str]) -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--bin", default="target/release/uw-recon")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("/tmp/uw-bubble-presets"))
     ap.add_argument("--objects", default="fish,board,head")
@@ -100,8 +102,25 @@ def main() -> None:
             base = None
             for preset in PRESETS:
                 d = args.out / f"{obj}-s{seed}-{preset}"
-                run([args.bin, "synth", "scene", "--scene", obj, "--depth-m", str(args.depth_m), "--bubbles", preset,
-                     "--seed", seed, "--size", args.size, "--out", str(d)])
+                run(
+                    [
+                        args.bin,
+                        "synth",
+                        "scene",
+                        "--scene",
+                        obj,
+                        "--depth-m",
+                        str(args.depth_m),
+                        "--bubbles",
+                        preset,
+                        "--seed",
+                        seed,
+                        "--size",
+                        args.size,
+                        "--out",
+                        str(d),
+                    ]
+                )
                 img = read_png(d / "left.png").astype(np.float64).mean(axis=2)
                 mask = read_png(d / "mask.png") == 255
                 row: dict[str, float] = {}
@@ -111,15 +130,36 @@ def main() -> None:
                 row["changed_in"] = 100 * diff[mask].mean()
                 row["changed_out"] = 100 * diff[~mask].mean() if (~mask).any() else float("nan")
                 alpha = d / "bubble_alpha_left.png"
-                row["covered"] = 100 * (read_png(alpha)[mask] >= 128).mean() if alpha.exists() else float("nan")
+                row["covered"] = (
+                    100 * (read_png(alpha)[mask] >= 128).mean() if alpha.exists() else float("nan")
+                )
                 if not args.no_sgm:
-                    s = json.loads(run([args.bin, "reconstruct", "--scene-dir", str(d), "--out", str(d / "recon"), "--json"]))
+                    s = json.loads(
+                        run(
+                            [
+                                args.bin,
+                                "reconstruct",
+                                "--scene-dir",
+                                str(d),
+                                "--out",
+                                str(d / "recon"),
+                                "--json",
+                            ]
+                        )
+                    )
                     row["bad_2"] = s["bad_2_percent"]
                     row["rmse_mm"] = s["rmse_mm"] if s["rmse_mm"] is not None else float("nan")
                 rows[preset].append(row)
                 print(obj, seed, preset, {k: round(v, 3) for k, v in row.items()}, file=sys.stderr)
-    summary = {p: {k: float(np.nanmean([r[k] for r in rs])) if not all(np.isnan(r[k]) for r in rs) else None
-                   for k in rs[0]} for p, rs in rows.items()}
+    summary = {
+        p: {
+            k: float(np.nanmean([r[k] for r in rs]))
+            if not all(np.isnan(r[k]) for r in rs)
+            else None
+            for k in rs[0]
+        }
+        for p, rs in rows.items()
+    }
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
@@ -127,7 +167,11 @@ def main() -> None:
         print("| preset | " + " | ".join(keys) + " |")
         print("|---" * (len(keys) + 1) + "|")
         for p, s in summary.items():
-            print(f"| {p} | " + " | ".join("n/a" if s[k] is None else f"{s[k]:.2f}" for k in keys) + " |")
+            print(
+                f"| {p} | "
+                + " | ".join("n/a" if s[k] is None else f"{s[k]:.2f}" for k in keys)
+                + " |"
+            )
 
 
 if __name__ == "__main__":

@@ -39,21 +39,39 @@ import numpy as np
 
 
 def board_points(cols: int, rows: int, square_m: float) -> np.ndarray:
-    return np.array([[c * square_m, r * square_m, 0.0] for r in range(rows) for c in range(cols)], np.float32)
+    return np.array(
+        [[c * square_m, r * square_m, 0.0] for r in range(rows) for c in range(cols)], np.float32
+    )
 
 
 # --------------------------------------------------------------------------------------------
 # Optional demo set (in air, pinhole + OpenCV distortion).
 
 
-def demo_render(out: Path, cols: int, rows: int, square_m: float, views: int = 15, seed: int = 0) -> None:
+def demo_render(
+    out: Path, cols: int, rows: int, square_m: float, views: int = 15, seed: int = 0
+) -> None:
     out.mkdir(parents=True, exist_ok=True)
     w, h = 640, 480
     cams = [
-        dict(width=w, height=h, fx=520.0, fy=521.5, cx=321.0, cy=238.5,
-             distortion=dict(k1=-0.16, k2=0.05, p1=0.0006, p2=-0.0004, k3=0.0)),
-        dict(width=w, height=h, fx=517.0, fy=518.0, cx=317.5, cy=242.0,
-             distortion=dict(k1=-0.15, k2=0.045, p1=-0.0005, p2=0.0003, k3=0.0)),
+        dict(
+            width=w,
+            height=h,
+            fx=520.0,
+            fy=521.5,
+            cx=321.0,
+            cy=238.5,
+            distortion=dict(k1=-0.16, k2=0.05, p1=0.0006, p2=-0.0004, k3=0.0),
+        ),
+        dict(
+            width=w,
+            height=h,
+            fx=517.0,
+            fy=518.0,
+            cx=317.5,
+            cy=242.0,
+            distortion=dict(k1=-0.15, k2=0.045, p1=-0.0005, p2=0.0003, k3=0.0),
+        ),
     ]
     rvec_lr = np.array([0.004, -0.03, 0.002])
     r_lr, _ = cv2.Rodrigues(rvec_lr)  # left_from_right rotation
@@ -73,8 +91,14 @@ def demo_render(out: Path, cols: int, rows: int, square_m: float, views: int = 1
         sx = np.array([-1, 0, 1, -1, 0, 1, -1, 0, 1]) / 3.0
         sy = np.array([-1, -1, -1, 0, 0, 0, 1, 1, 1]) / 3.0
         pts = np.stack([xs[..., None] + sx, ys[..., None] + sy], -1).reshape(-1, 1, 2)
-        n = cv2.undistortPoints(pts, k, d, R=None, P=None,
-                                criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12))
+        n = cv2.undistortPoints(
+            pts,
+            k,
+            d,
+            R=None,
+            P=None,
+            criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12),
+        )
         rays.append(n.reshape(h, w, 9, 2))
 
     def shade(x, y):
@@ -106,12 +130,20 @@ def demo_render(out: Path, cols: int, rows: int, square_m: float, views: int = 1
         for (r, tt), (k, d) in zip(poses, [(k_l, d_l), (k_r, d_r)]):
             px, _ = cv2.projectPoints(obj, cv2.Rodrigues(r)[0], tt, k, d)
             px = px.reshape(-1, 2)
-            ok &= bool(np.all((px[:, 0] > 15) & (px[:, 0] < w - 16) & (px[:, 1] > 15) & (px[:, 1] < h - 16)))
+            ok &= bool(
+                np.all(
+                    (px[:, 0] > 15) & (px[:, 0] < w - 16) & (px[:, 1] > 15) & (px[:, 1] < h - 16)
+                )
+            )
             pxs.append(px)
         if not ok:
             continue
         idx = len(truth_views)
-        rec = {"index": idx, "left_image": f"left_{idx:03d}.png", "right_image": f"right_{idx:03d}.png"}
+        rec = {
+            "index": idx,
+            "left_image": f"left_{idx:03d}.png",
+            "right_image": f"right_{idx:03d}.png",
+        }
         for side, (r, tt), ray, px in zip(["left", "right"], poses, rays, pxs):
             # Board from camera: X_b = Rᵀ (X_c - t); ray X_c = s (n, 1).
             d = np.concatenate([ray, np.ones(ray.shape[:-1] + (1,))], -1) @ r  # Rᵀ applied to rows
@@ -120,15 +152,24 @@ def demo_render(out: Path, cols: int, rows: int, square_m: float, views: int = 1
             img = shade(o[0] + s * d[..., 0], o[1] + s * d[..., 1])
             img[s <= 0] = 120.0
             cv2.imwrite(str(out / rec[f"{side}_image"]), np.round(img.mean(-1)).astype(np.uint8))
-            rec[side] = {"cam_from_board": {"rotation": r.tolist(), "translation_m": tt.tolist()},
-                         "corners_px": px.tolist()}
+            rec[side] = {
+                "cam_from_board": {"rotation": r.tolist(), "translation_m": tt.tolist()},
+                "corners_px": px.tolist(),
+            }
         truth_views.append(rec)
     truth = {
-        "format": "uw-synth-calib", "version": 1, "note": "demo set from benches/calibration_vs_opencv.py",
+        "format": "uw-synth-calib",
+        "version": 1,
+        "note": "demo set from benches/calibration_vs_opencv.py",
         "board": {"cols": cols, "rows": rows, "square_m": square_m},
         "in_air": True,
-        "rig": {"physical": {"left": {"camera": cams[0]}, "right": {"camera": cams[1]},
-                             "left_from_right": {"rotation": r_lr.tolist(), "translation_m": t_lr.tolist()}}},
+        "rig": {
+            "physical": {
+                "left": {"camera": cams[0]},
+                "right": {"camera": cams[1]},
+                "left_from_right": {"rotation": r_lr.tolist(), "translation_m": t_lr.tolist()},
+            }
+        },
         "views": truth_views,
     }
     (out / "truth.json").write_text(json.dumps(truth, indent=1))
@@ -138,16 +179,20 @@ def demo_render(out: Path, cols: int, rows: int, square_m: float, views: int = 1
 
 
 def pairs(d: Path) -> list[str]:
-    ids = sorted(p.stem[len("left_"):] for p in d.glob("left_*.png"))
+    ids = sorted(p.stem[len("left_") :] for p in d.glob("left_*.png"))
     return [i for i in ids if (d / f"right_{i}.png").exists()]
 
 
 def opencv_detect(path: Path, pattern: tuple[int, int]):
     img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    ok, c = cv2.findChessboardCorners(img, pattern, cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+    ok, c = cv2.findChessboardCorners(
+        img, pattern, cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+    )
     if not ok:
         return None, img.shape[::-1]
-    c = cv2.cornerSubPix(img, c, (5, 5), (-1, -1), (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-4))
+    c = cv2.cornerSubPix(
+        img, c, (5, 5), (-1, -1), (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-4)
+    )
     return c.reshape(-1, 2).astype(np.float64), img.shape[::-1]
 
 
@@ -178,12 +223,16 @@ def find_uw_recon(arg: str | None) -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("dir", type=Path)
     ap.add_argument("--board", default="9x6")
     ap.add_argument("--square-mm", type=float, default=25.0)
     ap.add_argument("--uw-recon", default=None)
-    ap.add_argument("--demo-render", action="store_true", help="write a demo in-air set into DIR first")
+    ap.add_argument(
+        "--demo-render", action="store_true", help="write a demo in-air set into DIR first"
+    )
     ap.add_argument("--views", type=int, default=15, help="views of the demo set")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
@@ -191,7 +240,9 @@ def main() -> None:
     sq = a.square_mm / 1000.0
     if a.demo_render:
         demo_render(a.dir, cols, rows, sq, a.views)
-    truth = json.loads((a.dir / "truth.json").read_text()) if (a.dir / "truth.json").exists() else None
+    truth = (
+        json.loads((a.dir / "truth.json").read_text()) if (a.dir / "truth.json").exists() else None
+    )
     tviews = {f"{v['index']:03d}": v for v in truth["views"]} if truth else {}
     ids = pairs(a.dir)
     obj = board_points(cols, rows, sq)
@@ -220,14 +271,24 @@ def main() -> None:
     mono = {}
     for side in ("left", "right"):
         keys = sorted(det[side])
-        rms, k, d, _, _ = cv2.calibrateCamera([obj] * len(keys), [det[side][i].astype(np.float32) for i in keys], size, None, None)
+        rms, k, d, _, _ = cv2.calibrateCamera(
+            [obj] * len(keys), [det[side][i].astype(np.float32) for i in keys], size, None, None
+        )
         mono[side] = (k, d)
         cv_res[side] = {"rms_px": rms, "views": len(keys), "K": k, "D": d.ravel()}
     both = [i for i in ids if i in det["left"] and i in det["right"]]
     rms_s, k1, d1, k2, d2, r, t, _, _ = cv2.stereoCalibrate(
-        [obj] * len(both), [det["left"][i].astype(np.float32) for i in both], [det["right"][i].astype(np.float32) for i in both],
-        mono["left"][0], mono["left"][1], mono["right"][0], mono["right"][1], size,
-        flags=cv2.CALIB_USE_INTRINSIC_GUESS, criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12))
+        [obj] * len(both),
+        [det["left"][i].astype(np.float32) for i in both],
+        [det["right"][i].astype(np.float32) for i in both],
+        mono["left"][0],
+        mono["left"][1],
+        mono["right"][0],
+        mono["right"][1],
+        size,
+        flags=cv2.CALIB_USE_INTRINSIC_GUESS,
+        criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12),
+    )
     t_cv_calib = time.perf_counter() - t1
     cv_res["stereo"] = {"rms_px": rms_s, "views": len(both)}
     cv_res["left"].update(K=k1, D=d1.ravel())
@@ -238,8 +299,22 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         exe = find_uw_recon(a.uw_recon)
         t2 = time.perf_counter()
-        p = subprocess.run([exe, "calibrate", str(a.dir), "--board", a.board, "--square-mm", str(a.square_mm),
-                            "--out", str(Path(tmp) / "rig.json"), "--json"], capture_output=True, text=True)
+        p = subprocess.run(
+            [
+                exe,
+                "calibrate",
+                str(a.dir),
+                "--board",
+                a.board,
+                "--square-mm",
+                str(a.square_mm),
+                "--out",
+                str(Path(tmp) / "rig.json"),
+                "--json",
+            ],
+            capture_output=True,
+            text=True,
+        )
         t_uw = time.perf_counter() - t2
     if p.returncode != 0:
         sys.exit(f"uw-recon calibrate failed: {p.stderr}")
@@ -247,7 +322,7 @@ def main() -> None:
 
     uw_corner_err = {"left": [], "right": []}
     try:
-        import uwcore._uwcore  # noqa: PLC0415
+        import uwcore._uwcore
 
         for i in ids:
             if i not in tviews:
@@ -258,7 +333,12 @@ def main() -> None:
                     c = uwcore._uwcore.detect_checkerboard(img, cols, rows)
                 except ValueError:
                     continue
-                t_px = np.array([q if q is not None else [np.nan, np.nan] for q in tviews[i][side]["corners_px"]])
+                t_px = np.array(
+                    [
+                        q if q is not None else [np.nan, np.nan]
+                        for q in tviews[i][side]["corners_px"]
+                    ]
+                )
                 e = np.linalg.norm(c - t_px, axis=1)
                 e = e[np.isfinite(e)]
                 uw_corner_err[side].append((e.mean(), e.max()))
@@ -267,40 +347,64 @@ def main() -> None:
 
     report = {
         "views": len(ids),
-        "rms_px": {"opencv": {k: cv_res[k]["rms_px"] for k in ("left", "right", "stereo")}, "uw": uw["rms_px"]},
-        "views_used": {"opencv": {k: cv_res[k]["views"] for k in ("left", "right", "stereo")},
-                       "uw": {"stereo": len(uw["views_used"]), "rejected": len(uw["views_rejected"])}},
-        "seconds": {"opencv_detect_and_calibrate": t_cv_detect + t_cv_calib, "opencv_calibrate_only": t_cv_calib,
-                    "uw_detect_and_calibrate": t_uw, "uw_over_opencv": t_uw / (t_cv_detect + t_cv_calib)},
+        "rms_px": {
+            "opencv": {k: cv_res[k]["rms_px"] for k in ("left", "right", "stereo")},
+            "uw": uw["rms_px"],
+        },
+        "views_used": {
+            "opencv": {k: cv_res[k]["views"] for k in ("left", "right", "stereo")},
+            "uw": {"stereo": len(uw["views_used"]), "rejected": len(uw["views_rejected"])},
+        },
+        "seconds": {
+            "opencv_detect_and_calibrate": t_cv_detect + t_cv_calib,
+            "opencv_calibrate_only": t_cv_calib,
+            "uw_detect_and_calibrate": t_uw,
+            "uw_over_opencv": t_uw / (t_cv_detect + t_cv_calib),
+        },
         "baseline_mm": {"opencv": cv_baseline * 1000, "uw": uw["baseline_m"] * 1000},
     }
     for name, errs in (("opencv", cv_corner_err), ("uw", uw_corner_err)):
         allm = [m for s in errs.values() for m, _ in s]
         allx = [x for s in errs.values() for _, x in s]
         if allm:
-            report.setdefault("corner_error_vs_truth_px", {})[name] = {"mean": float(np.mean(allm)), "max": float(np.max(allx)), "images": len(allm)}
+            report.setdefault("corner_error_vs_truth_px", {})[name] = {
+                "mean": float(np.mean(allm)),
+                "max": float(np.max(allx)),
+                "images": len(allm),
+            }
     if truth:
         phys = truth["rig"].get("physical", {})
         lfr = phys.get("left_from_right")
         if lfr:
             tb = float(np.linalg.norm(lfr["translation_m"])) * 1000
             report["baseline_mm"]["truth"] = tb
-            report["baseline_error_pct"] = {"opencv": (cv_baseline * 1000 / tb - 1) * 100, "uw": (uw["baseline_m"] * 1000 / tb - 1) * 100}
+            report["baseline_error_pct"] = {
+                "opencv": (cv_baseline * 1000 / tb - 1) * 100,
+                "uw": (uw["baseline_m"] * 1000 / tb - 1) * 100,
+            }
         if truth.get("in_air"):
             errs = {}
             for side in ("left", "right"):
                 cam = phys[side]["camera"]
                 row = {}
-                for key, (ki, kj) in {"fx": (0, 0), "fy": (1, 1), "cx": (0, 2), "cy": (1, 2)}.items():
-                    row[key] = {"truth": cam[key], "opencv_err_pct": (cv_res[side]["K"][ki, kj] / cam[key] - 1) * 100,
-                                "uw_err_pct": (uw[side][key] / cam[key] - 1) * 100}
+                for key, (ki, kj) in {
+                    "fx": (0, 0),
+                    "fy": (1, 1),
+                    "cx": (0, 2),
+                    "cy": (1, 2),
+                }.items():
+                    row[key] = {
+                        "truth": cam[key],
+                        "opencv_err_pct": (cv_res[side]["K"][ki, kj] / cam[key] - 1) * 100,
+                        "uw_err_pct": (uw[side][key] / cam[key] - 1) * 100,
+                    }
                 errs[side] = row
             report["intrinsics_error"] = errs
     if truth:
         # Reference: the central (pinhole) fit to the exact corners, i.e. the best any calibrator
         # can do from these views; under water it is the only "true" pinhole model there is.
         try:
-            import uwcore  # noqa: PLC0415
+            import uwcore
 
             full = lambda c: np.array(c) if all(p is not None for p in c) else None  # noqa: E731
             tl = [full(v["left"]["corners_px"]) for v in truth["views"]]
@@ -309,11 +413,24 @@ def main() -> None:
             rows_ = {}
             for side in ("left", "right"):
                 cam = getattr(ref.calibration, side)
-                rows_[side] = {key: {"reference": getattr(cam, key),
-                                     "opencv_err_pct": (cv_res[side]["K"][ki, kj] / getattr(cam, key) - 1) * 100,
-                                     "uw_err_pct": (uw[side][key] / getattr(cam, key) - 1) * 100}
-                               for key, (ki, kj) in {"fx": (0, 0), "fy": (1, 1), "cx": (0, 2), "cy": (1, 2)}.items()}
-            report["vs_fit_to_true_corners"] = {"rms_px": ref.rms_px, "baseline_mm": ref.baseline_m * 1000, **rows_}
+                rows_[side] = {
+                    key: {
+                        "reference": getattr(cam, key),
+                        "opencv_err_pct": (cv_res[side]["K"][ki, kj] / getattr(cam, key) - 1) * 100,
+                        "uw_err_pct": (uw[side][key] / getattr(cam, key) - 1) * 100,
+                    }
+                    for key, (ki, kj) in {
+                        "fx": (0, 0),
+                        "fy": (1, 1),
+                        "cx": (0, 2),
+                        "cy": (1, 2),
+                    }.items()
+                }
+            report["vs_fit_to_true_corners"] = {
+                "rms_px": ref.rms_px,
+                "baseline_mm": ref.baseline_m * 1000,
+                **rows_,
+            }
         except ImportError:
             pass
     if a.json:
@@ -323,19 +440,44 @@ def main() -> None:
     for k in ("left", "right", "stereo"):
         print(f"RMS {k:6s}: OpenCV {cv_res[k]['rms_px']:.4f} px   uw {uw['rms_px'][k]:.4f} px")
     s = report["seconds"]
-    print(f"time (detect + calibrate): OpenCV {s['opencv_detect_and_calibrate']:.2f} s, uw {s['uw_detect_and_calibrate']:.2f} s "
-          f"(uw / OpenCV = {s['uw_over_opencv']:.2f}; uw includes process start and PNG decoding)")
+    print(
+        f"time (detect + calibrate): OpenCV {s['opencv_detect_and_calibrate']:.2f} s, uw {s['uw_detect_and_calibrate']:.2f} s "
+        f"(uw / OpenCV = {s['uw_over_opencv']:.2f}; uw includes process start and PNG decoding)"
+    )
     for name, e in report.get("corner_error_vs_truth_px", {}).items():
-        print(f"corner error vs truth ({name}): mean {e['mean']:.4f} px, max {e['max']:.4f} px over {e['images']} images")
+        print(
+            f"corner error vs truth ({name}): mean {e['mean']:.4f} px, max {e['max']:.4f} px over {e['images']} images"
+        )
     b = report["baseline_mm"]
-    print(f"baseline: OpenCV {b['opencv']:.3f} mm, uw {b['uw']:.3f} mm" + (f", truth {b['truth']:.3f} mm" if "truth" in b else ""))
+    print(
+        f"baseline: OpenCV {b['opencv']:.3f} mm, uw {b['uw']:.3f} mm"
+        + (f", truth {b['truth']:.3f} mm" if "truth" in b else "")
+    )
     for side, row in report.get("intrinsics_error", {}).items():
-        print("vs true camera, " + side + ": " + ", ".join(f"{k} OpenCV {v['opencv_err_pct']:+.3f} % uw {v['uw_err_pct']:+.3f} %" for k, v in row.items()))
+        print(
+            "vs true camera, "
+            + side
+            + ": "
+            + ", ".join(
+                f"{k} OpenCV {v['opencv_err_pct']:+.3f} % uw {v['uw_err_pct']:+.3f} %"
+                for k, v in row.items()
+            )
+        )
     ref = report.get("vs_fit_to_true_corners")
     if ref:
-        print(f"reference = pinhole fit to the exact corners: RMS {ref['rms_px']:.4f} px, baseline {ref['baseline_mm']:.3f} mm")
+        print(
+            f"reference = pinhole fit to the exact corners: RMS {ref['rms_px']:.4f} px, baseline {ref['baseline_mm']:.3f} mm"
+        )
         for side in ("left", "right"):
-            print("vs reference, " + side + ": " + ", ".join(f"{k} OpenCV {v['opencv_err_pct']:+.3f} % uw {v['uw_err_pct']:+.3f} %" for k, v in ref[side].items()))
+            print(
+                "vs reference, "
+                + side
+                + ": "
+                + ", ".join(
+                    f"{k} OpenCV {v['opencv_err_pct']:+.3f} % uw {v['uw_err_pct']:+.3f} %"
+                    for k, v in ref[side].items()
+                )
+            )
 
 
 if __name__ == "__main__":

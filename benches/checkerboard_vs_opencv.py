@@ -163,7 +163,7 @@ def run_condition(name: str, views: list, blur: float, uneven: float, noise: flo
             "ms_per_image": 1000 * secs / len(views),
         }
     row = "  ".join(
-        f"{d}: {r['rate']*100:5.1f}% rms {r['rms_px']:.3f} max {r['max_px']:.3f} {r['ms_per_image']:6.1f} ms"
+        f"{d}: {r['rate'] * 100:5.1f}% rms {r['rms_px']:.3f} max {r['max_px']:.3f} {r['ms_per_image']:6.1f} ms"
         for d, r in res.items()
     )
     print(f"{name:<28} {row}", flush=True)
@@ -204,7 +204,7 @@ def run_synth_set(set_dir: pathlib.Path) -> dict:
             "ms_per_image": 1000 * secs / len(images),
         }
     row = "  ".join(
-        f"{d}: {r['rate']*100:5.1f}% rms {r['rms_px']:.3f} max {r['max_px']:.3f} "
+        f"{d}: {r['rate'] * 100:5.1f}% rms {r['rms_px']:.3f} max {r['max_px']:.3f} "
         f"fa {r['partial_false_accept']} {r['ms_per_image']:6.1f} ms"
         for d, r in res.items()
     )
@@ -249,11 +249,17 @@ def main() -> None:
         partial.append((render(r, t), project(r, t, tb)))
     fa = {}
     for det, fn in DETECTORS.items():
-        fa[det] = sum(fn(degrade(img, 1.0, 0.0, 2.0, 7)) is not None for img, _ in partial) / len(partial)
-    print("partly visible, false accepts: " + "  ".join(f"{d}: {v*100:.0f}%" for d, v in fa.items()))
+        fa[det] = sum(fn(degrade(img, 1.0, 0.0, 2.0, 7)) is not None for img, _ in partial) / len(
+            partial
+        )
+    print(
+        "partly visible, false accepts: " + "  ".join(f"{d}: {v * 100:.0f}%" for d, v in fa.items())
+    )
     if a.json:
         with open(a.json, "w") as f:
-            json.dump({"views": a.views, "conditions": rows, "partial_false_accept": fa}, f, indent=1)
+            json.dump(
+                {"views": a.views, "conditions": rows, "partial_false_accept": fa}, f, indent=1
+            )
 
 
 if __name__ == "__main__":

@@ -41,7 +41,9 @@ def bumpy_mesh(n: int = 101) -> tuple[np.ndarray, np.ndarray]:
     z = 0.6 + 0.01 * np.sin(40 * x) * np.cos(30 * y) + 0.5 * (x**2 + 2 * y**2)
     pos = np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1)
     v = (np.arange(n - 1)[None, :] + n * np.arange(n - 1)[:, None]).ravel()
-    tris = np.concatenate([np.stack([v, v + 1, v + n + 1], 1), np.stack([v, v + n + 1, v + n], 1)]).astype(np.uint32)
+    tris = np.concatenate(
+        [np.stack([v, v + 1, v + n + 1], 1), np.stack([v, v + n + 1, v + n], 1)]
+    ).astype(np.uint32)
     return pos, tris
 
 
@@ -98,21 +100,31 @@ def main() -> None:
     src = transform(np.linalg.inv(truth), sample(pos, tris, a.points, 0.0005, 1))
     max_d, trim = 0.02, 0.05
 
-    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(pos), o3d.utility.Vector3iVector(tris.astype(np.int32)))
+    mesh = o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(pos), o3d.utility.Vector3iVector(tris.astype(np.int32))
+    )
     mesh.compute_triangle_normals()
     target = mesh.sample_points_uniformly(number_of_points=200_000, use_triangle_normal=True)
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))
     src_pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src))
     est = o3d.pipelines.registration.TransformationEstimationPointToPlane()
-    crit = o3d.pipelines.registration.ICPConvergenceCriteria(relative_fitness=1e-9, relative_rmse=1e-9, max_iteration=50)
+    crit = o3d.pipelines.registration.ICPConvergenceCriteria(
+        relative_fitness=1e-9, relative_rmse=1e-9, max_iteration=50
+    )
 
     def run_uw():
-        return uwcore.icp_point_to_plane(src, pos, tris, max_correspondence_m=max_d, trim_fraction=trim)
+        return uwcore.icp_point_to_plane(
+            src, pos, tris, max_correspondence_m=max_d, trim_fraction=trim
+        )
 
     def run_o3d():
-        reg = o3d.pipelines.registration.registration_icp(src_pc, target, max_d, np.eye(4), est, crit)
-        d = scene.compute_distance(o3d.core.Tensor(transform(reg.transformation, src).astype(np.float32))).numpy()
+        reg = o3d.pipelines.registration.registration_icp(
+            src_pc, target, max_d, np.eye(4), est, crit
+        )
+        d = scene.compute_distance(
+            o3d.core.Tensor(transform(reg.transformation, src).astype(np.float32))
+        ).numpy()
         return reg, trimmed_rmse(d.astype(np.float64), max_d, trim)
 
     t_uw, t_o3d = [], []
@@ -124,7 +136,9 @@ def main() -> None:
         r_o3d, rmse_o3d = run_o3d()
         t_o3d.append(time.perf_counter() - t0)
 
-    d_at_uw = scene.compute_distance(o3d.core.Tensor(transform(r_uw.target_from_source, src).astype(np.float32))).numpy()
+    d_at_uw = scene.compute_distance(
+        o3d.core.Tensor(transform(r_uw.target_from_source, src).astype(np.float32))
+    ).numpy()
     uw_dt, uw_da = pose_error(r_uw.target_from_source, truth)
     o3_dt, o3_da = pose_error(np.asarray(r_o3d.transformation), truth)
     out = {
@@ -137,7 +151,8 @@ def main() -> None:
         "uwcore_rmse_mm": 1e3 * r_uw.rmse_m,
         "uwcore_rmse_before_mm": 1e3 * r_uw.rmse_before_m,
         "open3d_rmse_mm": 1e3 * rmse_o3d,
-        "open3d_distance_rmse_at_uwcore_pose_mm": 1e3 * trimmed_rmse(d_at_uw.astype(np.float64), max_d, trim),
+        "open3d_distance_rmse_at_uwcore_pose_mm": 1e3
+        * trimmed_rmse(d_at_uw.astype(np.float64), max_d, trim),
         "uwcore_pose_error_mm_deg": [1e3 * uw_dt, np.degrees(uw_da)],
         "open3d_pose_error_mm_deg": [1e3 * o3_dt, np.degrees(o3_da)],
     }

@@ -75,7 +75,9 @@ def ssim_map(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         x, y = a[..., ch].astype(np.float64), b[..., ch].astype(np.float64)
         mx, my = _gauss(x), _gauss(y)
         sxx, syy, sxy = _gauss(x * x) - mx * mx, _gauss(y * y) - my * my, _gauss(x * y) - mx * my
-        out.append(((2 * mx * my + c1) * (2 * sxy + c2)) / ((mx * mx + my * my + c1) * (sxx + syy + c2)))
+        out.append(
+            ((2 * mx * my + c1) * (2 * sxy + c2)) / ((mx * mx + my * my + c1) * (sxx + syy + c2))
+        )
     return np.mean(out, axis=0)
 
 
@@ -155,7 +157,7 @@ def notch(img: np.ndarray, r_dc: float = 0.06, k: float = 8.0, sigma: float = 2.
 
 
 def baselines(img: np.ndarray, alpha: np.ndarray) -> dict[str, np.ndarray]:
-    import cv2  # noqa: PLC0415
+    import cv2
 
     bmask = (_dilate(alpha > 0.25, 1)).astype(np.uint8) * 255
     inp = cv2.inpaint(np.ascontiguousarray(img), bmask, 3, cv2.INPAINT_TELEA)
@@ -196,7 +198,9 @@ def run_segment(args: argparse.Namespace, out: pathlib.Path) -> dict[str, Any]:
     for clutter, kind, preset in cells:
         seeds = list(uwcore.split_seeds("evaluation", start, args.seeds))
         start += args.seeds
-        b = uwcore.render_images("evaluation", seeds, config=scene_config("segmentation", kind, preset, CLUTTER[clutter]))
+        b = uwcore.render_images(
+            "evaluation", seeds, config=scene_config("segmentation", kind, preset, CLUTTER[clutter])
+        )
         ious, fs = [], []
         for i in range(len(b)):
             t0 = time.perf_counter()
@@ -207,19 +211,49 @@ def run_segment(args: argparse.Namespace, out: pathlib.Path) -> dict[str, Any]:
             if i == 0 and preset in ("none", "much-far"):
                 examples.append((f"{kind}, {preset}", b.images[i], b.masks[i], pred))
         key = f"{clutter}/{kind}/{preset}"
-        rows[key] = {"iou": float(np.mean(ious)), "iou_min": float(np.min(ious)), "boundary_f": float(np.mean(fs)), "seeds": [seeds[0], seeds[-1]]}
-        print(f"segment {clutter:7s} {kind:5s} {preset:12s} IoU {rows[key]['iou']:.3f} (min {min(ious):.3f}) F {np.mean(fs):.3f}", flush=True)
+        rows[key] = {
+            "iou": float(np.mean(ious)),
+            "iou_min": float(np.min(ious)),
+            "boundary_f": float(np.mean(fs)),
+            "seeds": [seeds[0], seeds[-1]],
+        }
+        print(
+            f"segment {clutter:7s} {kind:5s} {preset:12s} IoU {rows[key]['iou']:.3f} (min {min(ious):.3f}) F {np.mean(fs):.3f}",
+            flush=True,
+        )
     md = ["| scenes | target | " + " | ".join(PRESETS) + " |", "|---|---|" + "---|" * len(PRESETS)]
     for clutter in CLUTTER:
         for kind in KINDS:
-            md.append(f"| {clutter} | {kind} | " + " | ".join(f"{rows[f'{clutter}/{kind}/{p}']['iou']:.3f} / {rows[f'{clutter}/{kind}/{p}']['boundary_f']:.3f}" for p in PRESETS) + " |")
-    (out / "segment.md").write_text("IoU / boundary F-score (2 px), mean of %d evaluation frames per cell\n\n" % args.seeds + "\n".join(md) + "\n")
+            md.append(
+                f"| {clutter} | {kind} | "
+                + " | ".join(
+                    f"{rows[f'{clutter}/{kind}/{p}']['iou']:.3f} / {rows[f'{clutter}/{kind}/{p}']['boundary_f']:.3f}"
+                    for p in PRESETS
+                )
+                + " |"
+            )
+    (out / "segment.md").write_text(
+        f"IoU / boundary F-score (2 px), mean of {args.seeds} evaluation frames per cell\n\n"
+        + "\n".join(md)
+        + "\n"
+    )
     _save_segment_examples(examples, out / "segment_examples.png")
-    return {"cells": rows, "time_s_per_frame": {"median": float(np.median(times)), "backend": args.backend}}
+    return {
+        "cells": rows,
+        "time_s_per_frame": {"median": float(np.median(times)), "backend": args.backend},
+    }
 
 
 def run_restore(args: argparse.Namespace, out: pathlib.Path) -> dict[str, Any]:
-    methods = ["input", "median 3x3", "median 5x5", "inpaint (oracle bubble mask)", "notch", "notch + inpaint", "network"]
+    methods = [
+        "input",
+        "median 3x3",
+        "median 5x5",
+        "inpaint (oracle bubble mask)",
+        "notch",
+        "notch + inpaint",
+        "network",
+    ]
     per: dict[str, dict[str, list[float]]] = {p: {m: [] for m in methods} for p in PRESETS}
     per_ssim: dict[str, dict[str, list[float]]] = {p: {m: [] for m in methods} for p in PRESETS}
     examples = []
@@ -230,7 +264,9 @@ def run_restore(args: argparse.Namespace, out: pathlib.Path) -> dict[str, Any]:
     for preset in PRESETS:
         seeds = list(uwcore.split_seeds("evaluation", start, n))
         start += n
-        b = uwcore.render_images("evaluation", seeds, config=scene_config("restoration", None, preset))
+        b = uwcore.render_images(
+            "evaluation", seeds, config=scene_config("restoration", None, preset)
+        )
         for i in range(len(b)):
             m = b.masks[i]
             # Too small a target, or nothing to restore (input == clean inside the mask: no
@@ -241,29 +277,73 @@ def run_restore(args: argparse.Namespace, out: pathlib.Path) -> dict[str, Any]:
             t0 = time.perf_counter()
             net = np.asarray(uwcore.restore(b.images[i], model=args.restore, backend=args.backend))
             times.append(time.perf_counter() - t0)
-            outs = {"input": b.images[i], **baselines(b.images[i], b.bubble_alpha[i]), "network": net}
+            outs = {
+                "input": b.images[i],
+                **baselines(b.images[i], b.bubble_alpha[i]),
+                "network": net,
+            }
             for k, v in outs.items():
                 per[preset][k].append(psnr(v, b.clean[i], m))
                 per_ssim[preset][k].append(ssim(v, b.clean[i], m))
-            if len(examples) < 4 and (preset in ("much-near", "much-far", "none")) and json.loads(b.specs[i])["pattern"] != "none":
+            if (
+                len(examples) < 4
+                and (preset in ("much-near", "much-far", "none"))
+                and json.loads(b.specs[i])["pattern"] != "none"
+            ):
                 examples.append((preset, b.images[i], outs["notch + inpaint"], net, b.clean[i]))
-        print(f"restore {preset:12s} " + ", ".join(f"{k} {np.mean(v):.2f}" for k, v in per[preset].items()), flush=True)
-    table = {p: {k: {"psnr_db": float(np.mean(per[p][k])), "ssim": float(np.mean(per_ssim[p][k])), "frames": len(per[p][k])} for k in methods} for p in PRESETS}
-    allm = {k: {"psnr_db": float(np.mean([x for p in PRESETS for x in per[p][k]])), "ssim": float(np.mean([x for p in PRESETS for x in per_ssim[p][k]]))} for k in methods}
+        print(
+            f"restore {preset:12s} "
+            + ", ".join(f"{k} {np.mean(v):.2f}" for k, v in per[preset].items()),
+            flush=True,
+        )
+    table = {
+        p: {
+            k: {
+                "psnr_db": float(np.mean(per[p][k])),
+                "ssim": float(np.mean(per_ssim[p][k])),
+                "frames": len(per[p][k]),
+            }
+            for k in methods
+        }
+        for p in PRESETS
+    }
+    allm = {
+        k: {
+            "psnr_db": float(np.mean([x for p in PRESETS for x in per[p][k]])),
+            "ssim": float(np.mean([x for p in PRESETS for x in per_ssim[p][k]])),
+        }
+        for k in methods
+    }
     md = ["| method | " + " | ".join(PRESETS) + " | all |", "|---|" + "---|" * (len(PRESETS) + 1)]
     for k in methods:
-        md.append(f"| {k} | " + " | ".join(f"{table[p][k]['psnr_db']:.2f} / {table[p][k]['ssim']:.3f}" for p in PRESETS) + f" | {allm[k]['psnr_db']:.2f} / {allm[k]['ssim']:.3f} |")
-    best_base = max((k for k in methods if k not in ("input", "network")), key=lambda k: allm[k]["psnr_db"])
+        md.append(
+            f"| {k} | "
+            + " | ".join(
+                f"{table[p][k]['psnr_db']:.2f} / {table[p][k]['ssim']:.3f}" for p in PRESETS
+            )
+            + f" | {allm[k]['psnr_db']:.2f} / {allm[k]['ssim']:.3f} |"
+        )
+    best_base = max(
+        (k for k in methods if k not in ("input", "network")), key=lambda k: allm[k]["psnr_db"]
+    )
     gain_in = allm["network"]["psnr_db"] - allm["input"]["psnr_db"]
     gain_base = allm["network"]["psnr_db"] - allm[best_base]["psnr_db"]
     head = f"PSNR dB / SSIM inside the target mask against the clean texture, {n} evaluation frames per condition\n\nnetwork - input: {gain_in:+.2f} dB; network - best baseline ({best_base}): {gain_base:+.2f} dB\n\n"
     (out / "restore.md").write_text(head + "\n".join(md) + "\n")
     _save_restore_examples(examples, out / "restore_examples.png")
-    return {"skipped_frames": skipped, "table": table, "all": allm, "best_baseline": best_base, "gain_over_input_db": gain_in, "gain_over_best_baseline_db": gain_base, "time_s_per_frame": {"median": float(np.median(times)), "backend": args.backend}}
+    return {
+        "skipped_frames": skipped,
+        "table": table,
+        "all": allm,
+        "best_baseline": best_base,
+        "gain_over_input_db": gain_in,
+        "gain_over_best_baseline_db": gain_base,
+        "time_s_per_frame": {"median": float(np.median(times)), "backend": args.backend},
+    }
 
 
 def _save_png(rgb: np.ndarray, path: pathlib.Path) -> None:
-    import cv2  # noqa: PLC0415
+    import cv2
 
     cv2.imwrite(str(path), np.ascontiguousarray(rgb[..., ::-1]))
 
@@ -288,9 +368,16 @@ def _save_restore_examples(ex: list[Any], path: pathlib.Path) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--seeds", type=int, default=6, help="frames per cell (segmentation); restoration uses twice as many per condition")
+    ap.add_argument(
+        "--seeds",
+        type=int,
+        default=6,
+        help="frames per cell (segmentation); restoration uses twice as many per condition",
+    )
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("out/image_nets"))
-    ap.add_argument("--backend", default="ort", help="uw-gpu backend of the networks (auto, wgpu, ort, cpu)")
+    ap.add_argument(
+        "--backend", default="ort", help="uw-gpu backend of the networks (auto, wgpu, ort, cpu)"
+    )
     ap.add_argument("--unet", default=None, help="U-Net ONNX (default: the shipped model)")
     ap.add_argument("--restore", default=None, help="restoration ONNX (default: the shipped model)")
     ap.add_argument("--only", choices=("segment", "restore"), default=None)

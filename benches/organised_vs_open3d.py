@@ -60,14 +60,33 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         pts_path = os.path.join(tmp, "points.f64")
-        cmd = ["cargo", "run", "--quiet", "--release", "-p", "uw-pipeline", "--example", "organised_vs_kdtree", "--",
-               "--reps", str(a.reps), "--k", str(a.k), "--points", pts_path]
-        uw = json.loads(subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True).stdout)
+        cmd = [
+            "cargo",
+            "run",
+            "--quiet",
+            "--release",
+            "-p",
+            "uw-pipeline",
+            "--example",
+            "organised_vs_kdtree",
+            "--",
+            "--reps",
+            str(a.reps),
+            "--k",
+            str(a.k),
+            "--points",
+            pts_path,
+        ]
+        uw = json.loads(
+            subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True).stdout
+        )
         pts = np.fromfile(pts_path, dtype="<f8").reshape(-1, 3)
     assert len(pts) == uw["points"], (len(pts), uw["points"])
 
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
-    o3d_sor_s, (_, kept) = timed(a.reps, lambda: pcd.remove_statistical_outlier(nb_neighbors=a.k, std_ratio=uw["std_ratio"]))
+    o3d_sor_s, (_, kept) = timed(
+        a.reps, lambda: pcd.remove_statistical_outlier(nb_neighbors=a.k, std_ratio=uw["std_ratio"])
+    )
 
     def normals():
         c = o3d.geometry.PointCloud(pcd)
@@ -78,7 +97,9 @@ def main() -> None:
     o3d_n_s, with_normals = timed(a.reps, normals)
     with tempfile.TemporaryDirectory() as tmp:
         ply = os.path.join(tmp, "cloud.ply")
-        o3d_write_s, _ = timed(a.reps, lambda: o3d.io.write_point_cloud(ply, with_normals, write_ascii=False))
+        o3d_write_s, _ = timed(
+            a.reps, lambda: o3d.io.write_point_cloud(ply, with_normals, write_ascii=False)
+        )
     res = dict(uw)
     res.update(
         open3d_version=o3d.__version__,
@@ -91,41 +112,67 @@ def main() -> None:
         open3d_over_kdtree_normals=o3d_n_s / uw["kdtree_normals_s"],
         kdtree_over_organised_outliers=uw["kdtree_outliers_s"] / uw["organised_outliers_s"],
         kdtree_over_organised_normals=uw["kdtree_normals_s"] / uw["organised_normals_s"],
-        open3d_over_organised_normals_pipeline_radius=o3d_n_s / uw["organised_normals_pipeline_radius_s"],
+        open3d_over_organised_normals_pipeline_radius=o3d_n_s
+        / uw["organised_normals_pipeline_radius_s"],
         open3d_ply_write_s=o3d_write_s,
         open3d_over_uw_ply_write=o3d_write_s / uw["ply_cloud_with_normals_write_s"],
         # Goal 4 against Open3D: outliers + normals (pipeline window) + cloud PLY, same points.
         open3d_outliers_normals_write_s=o3d_sor_s + o3d_n_s + o3d_write_s,
-        uw_outliers_normals_write_s=uw["organised_outliers_s"] + uw["organised_normals_pipeline_radius_s"]
+        uw_outliers_normals_write_s=uw["organised_outliers_s"]
+        + uw["organised_normals_pipeline_radius_s"]
         + uw["ply_cloud_with_normals_write_s"],
     )
-    res["open3d_over_uw_outliers_normals_write"] = res["open3d_outliers_normals_write_s"] / res["uw_outliers_normals_write_s"]
+    res["open3d_over_uw_outliers_normals_write"] = (
+        res["open3d_outliers_normals_write_s"] / res["uw_outliers_normals_write_s"]
+    )
     if a.json:
         print(json.dumps(res, indent=2))
         return
-    print(f"{res['points']} points ({res['grid'][0]}x{res['grid'][1]} grid), k = {a.k} (window r = {res['window_radius_px']}), "
-          f"{res['threads']} threads, median of {a.reps}; match stage {res['match_s']:.3f} s")
+    print(
+        f"{res['points']} points ({res['grid'][0]}x{res['grid'][1]} grid), k = {a.k} (window r = {res['window_radius_px']}), "
+        f"{res['threads']} threads, median of {a.reps}; match stage {res['match_s']:.3f} s"
+    )
     print(f"{'':12}{'k-d tree':>10}{'organised':>11}{'Open3D':>9}{'O3D/org':>9}{'kd/org':>8}")
     for stage in ("outliers", "normals"):
-        kd, org, o3 = res[f"kdtree_{stage}_s"], res[f"organised_{stage}_s"], res[f"open3d_{stage}_s"]
+        kd, org, o3 = (
+            res[f"kdtree_{stage}_s"],
+            res[f"organised_{stage}_s"],
+            res[f"open3d_{stage}_s"],
+        )
         print(f"{stage:12}{kd:10.3f}{org:11.3f}{o3:9.3f}{o3 / org:9.2f}{kd / org:8.2f}")
-    kd, org, o3 = res["kdtree_normals_s"], res["organised_normals_pipeline_radius_s"], res["open3d_normals_s"]
-    print(f"{'normals r=' + str(res['pipeline_normals_radius_px']):12}{kd:10.3f}{org:11.3f}{o3:9.3f}{o3 / org:9.2f}{kd / org:8.2f}"
-          "  (the pipeline's default window)")
-    print(f"kept: k-d tree {res['kdtree_kept']}, organised {res['organised_kept']}, both {res['kept_by_both']}, Open3D {res['open3d_kept']}")
+    kd, org, o3 = (
+        res["kdtree_normals_s"],
+        res["organised_normals_pipeline_radius_s"],
+        res["open3d_normals_s"],
+    )
+    print(
+        f"{'normals r=' + str(res['pipeline_normals_radius_px']):12}{kd:10.3f}{org:11.3f}{o3:9.3f}{o3 / org:9.2f}{kd / org:8.2f}"
+        "  (the pipeline's default window)"
+    )
+    print(
+        f"kept: k-d tree {res['kdtree_kept']}, organised {res['organised_kept']}, both {res['kept_by_both']}, Open3D {res['open3d_kept']}"
+    )
     for name in ("kdtree", "organised"):
         p = res[f"pipeline_{name}"]
         st = ", ".join(f"{s} {t:.3f}" for s, t in p["stage_seconds"])
         print(f"pipeline ({name}, SGM cloud, {p['points']} points kept): {st}")
-    print(f"binary PLY of the cloud with normals: uw {res['ply_cloud_with_normals_write_s']:.3f} s, "
-          f"Open3D {res['open3d_ply_write_s']:.3f} s (O3D/uw {res['open3d_over_uw_ply_write']:.2f})")
-    print(f"outliers + normals (r={res['pipeline_normals_radius_px']}) + PLY: uw {res['uw_outliers_normals_write_s']:.3f} s, "
-          f"Open3D {res['open3d_outliers_normals_write_s']:.3f} s (O3D/uw {res['open3d_over_uw_outliers_normals_write']:.2f})")
+    print(
+        f"binary PLY of the cloud with normals: uw {res['ply_cloud_with_normals_write_s']:.3f} s, "
+        f"Open3D {res['open3d_ply_write_s']:.3f} s (O3D/uw {res['open3d_over_uw_ply_write']:.2f})"
+    )
+    print(
+        f"outliers + normals (r={res['pipeline_normals_radius_px']}) + PLY: uw {res['uw_outliers_normals_write_s']:.3f} s, "
+        f"Open3D {res['open3d_outliers_normals_write_s']:.3f} s (O3D/uw {res['open3d_over_uw_outliers_normals_write']:.2f})"
+    )
     p = res["pipeline_organised"]
-    print(f"goal 4 (pipeline, SGM cloud, {p['points']} points, {p['triangles']} triangles): outliers + normals + mesh + write "
-          f"{p['outliers_normals_mesh_write_s']:.3f} s = {p['post_over_match']:.2f}x the match stage (write {p['write_s']:.3f} s)")
-    print(f"organised normals within 5/10/20 deg of the k-d tree ones: "
-          f"{res['normals_within_5deg']:.3f} / {res['normals_within_10deg']:.3f} / {res['normals_within_20deg']:.3f}")
+    print(
+        f"goal 4 (pipeline, SGM cloud, {p['points']} points, {p['triangles']} triangles): outliers + normals + mesh + write "
+        f"{p['outliers_normals_mesh_write_s']:.3f} s = {p['post_over_match']:.2f}x the match stage (write {p['write_s']:.3f} s)"
+    )
+    print(
+        f"organised normals within 5/10/20 deg of the k-d tree ones: "
+        f"{res['normals_within_5deg']:.3f} / {res['normals_within_10deg']:.3f} / {res['normals_within_20deg']:.3f}"
+    )
 
 
 if __name__ == "__main__":

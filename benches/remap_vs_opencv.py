@@ -41,7 +41,11 @@ def _pair(h: int, w: int, grey: bool) -> list[np.ndarray]:
     for _ in range(2):
         tex = rng.normal(0, 35, (h // 4, w // 4)).astype(np.float32)
         tex = cv2.resize(tex, (w, h), interpolation=cv2.INTER_CUBIC)
-        img = base + tex if grey else np.dstack([base + tex, base * 0.8 + tex, 255 - base + 0.5 * tex])
+        img = (
+            base + tex
+            if grey
+            else np.dstack([base + tex, base * 0.8 + tex, 255 - base + 0.5 * tex])
+        )
         out.append(np.clip(img, 0, 255).astype(np.uint8))
     return out
 
@@ -54,7 +58,9 @@ def _scaled(mx: np.ndarray, my: np.ndarray, w: int, h: int) -> tuple[np.ndarray,
     return np.ascontiguousarray(rx, np.float32), np.ascontiguousarray(ry, np.float32)
 
 
-def _case(name: str, imgs: list[np.ndarray], maps: list[tuple[np.ndarray, np.ndarray]], reps: int) -> dict:
+def _case(
+    name: str, imgs: list[np.ndarray], maps: list[tuple[np.ndarray, np.ndarray]], reps: int
+) -> dict:
     fixed = [cv2.convertMaps(mx, my, cv2.CV_16SC2) for mx, my in maps]
     flags = dict(interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
@@ -102,9 +108,16 @@ def _case(name: str, imgs: list[np.ndarray], maps: list[tuple[np.ndarray, np.nda
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--reps", type=int, default=30)
-    ap.add_argument("--threads", type=int, default=2, help="threads of both: cv2.setNumThreads and uwcore's pool (RAYON_NUM_THREADS)")
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=2,
+        help="threads of both: cv2.setNumThreads and uwcore's pool (RAYON_NUM_THREADS)",
+    )
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     cv2.setNumThreads(args.threads)
@@ -136,22 +149,32 @@ def main() -> None:
     if args.json:
         print(json.dumps(report, indent=2))
         return
-    print(f"maps: {report['maps']}; {args.reps} reps, OpenCV {cv2.__version__} with {cv2.getNumThreads()} threads, "
-          f"{os.cpu_count()} CPUs; load average (1/5/15 min) before {load_before[0]:.2f}/{load_before[1]:.2f}/"
-          f"{load_before[2]:.2f}, after {report['load_average_after'][0]:.2f}/{report['load_average_after'][1]:.2f}/"
-          f"{report['load_average_after'][2]:.2f}")
+    print(
+        f"maps: {report['maps']}; {args.reps} reps, OpenCV {cv2.__version__} with {cv2.getNumThreads()} threads, "
+        f"{os.cpu_count()} CPUs; load average (1/5/15 min) before {load_before[0]:.2f}/{load_before[1]:.2f}/"
+        f"{load_before[2]:.2f}, after {report['load_average_after'][0]:.2f}/{report['load_average_after'][1]:.2f}/"
+        f"{report['load_average_after'][2]:.2f}"
+    )
     for c in cases:
         print(f"{c['case']} uint8 pair:")
-        print(f"  uwcore.remap (float maps)      {c['uwcore_ms_per_pair']:8.2f} ms/pair   "
-              f"CPU {c['uwcore_cpu_ms_per_pair']:8.2f} ms")
-        print(f"  cv2.remap    (float maps)      {c['opencv_float_maps_ms_per_pair']:8.2f} ms/pair   "
-              f"CPU {c['opencv_float_maps_cpu_ms_per_pair']:8.2f} ms   ratio cv2/uwcore = "
-              f"{c['ratio_opencv_float_over_uwcore']:.2f} (CPU {c['cpu_ratio_opencv_float_over_uwcore']:.2f})")
-        print(f"  cv2.remap    (CV_16SC2 maps)   {c['opencv_fixed_maps_ms_per_pair']:8.2f} ms/pair   "
-              f"CPU {c['opencv_fixed_maps_cpu_ms_per_pair']:8.2f} ms   ratio cv2/uwcore = "
-              f"{c['ratio_opencv_fixed_over_uwcore']:.2f} (CPU {c['cpu_ratio_opencv_fixed_over_uwcore']:.2f})")
-        print(f"  outputs vs cv2 float: max |diff| = {c['max_abs_diff']}, mean |diff| = {c['mean_abs_diff']:.4f}, "
-              f"{100 * c['fraction_diff_gt_1']:.3f}% of samples differ by more than 1")
+        print(
+            f"  uwcore.remap (float maps)      {c['uwcore_ms_per_pair']:8.2f} ms/pair   "
+            f"CPU {c['uwcore_cpu_ms_per_pair']:8.2f} ms"
+        )
+        print(
+            f"  cv2.remap    (float maps)      {c['opencv_float_maps_ms_per_pair']:8.2f} ms/pair   "
+            f"CPU {c['opencv_float_maps_cpu_ms_per_pair']:8.2f} ms   ratio cv2/uwcore = "
+            f"{c['ratio_opencv_float_over_uwcore']:.2f} (CPU {c['cpu_ratio_opencv_float_over_uwcore']:.2f})"
+        )
+        print(
+            f"  cv2.remap    (CV_16SC2 maps)   {c['opencv_fixed_maps_ms_per_pair']:8.2f} ms/pair   "
+            f"CPU {c['opencv_fixed_maps_cpu_ms_per_pair']:8.2f} ms   ratio cv2/uwcore = "
+            f"{c['ratio_opencv_fixed_over_uwcore']:.2f} (CPU {c['cpu_ratio_opencv_fixed_over_uwcore']:.2f})"
+        )
+        print(
+            f"  outputs vs cv2 float: max |diff| = {c['max_abs_diff']}, mean |diff| = {c['mean_abs_diff']:.4f}, "
+            f"{100 * c['fraction_diff_gt_1']:.3f}% of samples differ by more than 1"
+        )
 
 
 if __name__ == "__main__":

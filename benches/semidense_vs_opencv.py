@@ -24,7 +24,7 @@ import numpy as np
 import uwcore
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from sgm_vs_opencv import metrics, scene  # noqa: E402  (the shared scene and scores)
+from sgm_vs_opencv import metrics, scene
 
 
 def best_of(f, repeats: int) -> tuple[float, float, object]:
@@ -56,13 +56,28 @@ def main() -> None:
     cv2.setNumThreads(2)
     runs = {
         "uw_semi_dense": lambda: uwcore.semi_dense(left, right, num_disparities=nd).disparity,
-        "uw_sgm_8path": lambda: uwcore.sgm(left, right, num_disparities=nd, eight_paths=True).disparity,
-        "uw_sgm_4path": lambda: uwcore.sgm(left, right, num_disparities=nd, eight_paths=False).disparity,
+        "uw_sgm_8path": lambda: (
+            uwcore.sgm(left, right, num_disparities=nd, eight_paths=True).disparity
+        ),
+        "uw_sgm_4path": lambda: (
+            uwcore.sgm(left, right, num_disparities=nd, eight_paths=False).disparity
+        ),
     }
-    for name, mode in [("opencv_sgbm_hh8", cv2.STEREO_SGBM_MODE_HH), ("opencv_sgbm_5path", cv2.STEREO_SGBM_MODE_SGBM)]:
+    for name, mode in [
+        ("opencv_sgbm_hh8", cv2.STEREO_SGBM_MODE_HH),
+        ("opencv_sgbm_5path", cv2.STEREO_SGBM_MODE_SGBM),
+    ]:
         sgbm = cv2.StereoSGBM_create(
-            minDisparity=0, numDisparities=nd, blockSize=5, P1=8 * 25, P2=32 * 25,
-            uniquenessRatio=5, disp12MaxDiff=1, speckleWindowSize=100, speckleRange=2, mode=mode,
+            minDisparity=0,
+            numDisparities=nd,
+            blockSize=5,
+            P1=8 * 25,
+            P2=32 * 25,
+            uniquenessRatio=5,
+            disp12MaxDiff=1,
+            speckleWindowSize=100,
+            speckleRange=2,
+            mode=mode,
         )
 
         def opencv(sgbm=sgbm) -> np.ndarray:

@@ -39,20 +39,45 @@ ROOT = Path(__file__).resolve().parent.parent
 def multipart(files: dict[str, bytes], stamp: int) -> tuple[str, bytes]:
     b = "uwfault" + uuid.uuid4().hex
     body = bytearray()
-    for name, data in list(files.items()) + [("left_stamp_ns", str(stamp).encode()), ("right_stamp_ns", str(stamp + 100_000).encode())]:
-        body += f"--{b}\r\nContent-Disposition: form-data; name=\"{name}\"; filename=\"{name}\"\r\n\r\n".encode() + data + b"\r\n"
+    for name, data in list(files.items()) + [
+        ("left_stamp_ns", str(stamp).encode()),
+        ("right_stamp_ns", str(stamp + 100_000).encode()),
+    ]:
+        body += (
+            f'--{b}\r\nContent-Disposition: form-data; name="{name}"; filename="{name}"\r\n\r\n'.encode()
+            + data
+            + b"\r\n"
+        )
     body += f"--{b}--\r\n".encode()
     return f"multipart/form-data; boundary={b}", bytes(body)
 
 
 class Srv:
     def __init__(self, bin_: str, rig: Path, out: Path, *extra: str):
-        self.p = subprocess.Popen([bin_, "serve", "--listen", "127.0.0.1:0", "--no-live", "--rig", str(rig), "--out", str(out), *extra], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        self.p = subprocess.Popen(
+            [
+                bin_,
+                "serve",
+                "--listen",
+                "127.0.0.1:0",
+                "--no-live",
+                "--rig",
+                str(rig),
+                "--out",
+                str(out),
+                *extra,
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+        )
         first = json.loads(self.p.stdout.readline())
         self.host, port = first["listening"].rsplit(":", 1)
         self.port = int(port)
 
-    def req(self, method: str, path: str, body: bytes = b"", ct: str | None = None) -> tuple[int, dict]:
+    def req(
+        self, method: str, path: str, body: bytes = b"", ct: str | None = None
+    ) -> tuple[int, dict]:
         c = http.client.HTTPConnection(self.host, self.port, timeout=60)
         c.request(method, path, body=body, headers={"Content-Type": ct} if ct else {})
         r = c.getresponse()
@@ -88,7 +113,7 @@ def read_ids(rec_dir: Path) -> tuple[set[int], bool]:
             with open(rec, "rb") as f:
                 for _, _, m in make_reader(f).iter_messages(topics=["/metrics"]):
                     ids.add(json.loads(m.data)["index"])
-        except Exception:  # noqa: BLE001 - any failure to read is what this checks
+        except Exception:
             ok = False
     return ids, ok
 
@@ -101,7 +126,7 @@ def stream_count(path: Path) -> tuple[int, str | None]:
             for rec in StreamReader(f, skip_magic=False).records:
                 if type(rec).__name__ == "Message":
                     n += 1
-    except Exception as e:  # noqa: BLE001
+    except Exception as e:
         end = f"{type(e).__name__}: {e}"
     return n, end
 
@@ -111,13 +136,27 @@ def main() -> int:
     p.add_argument("--bin", default=str(ROOT / "target" / "release" / "uw-recon"))
     p.add_argument("--pairs", type=int, default=40)
     p.add_argument("--out", type=Path, default=ROOT / "out" / "faults")
-    p.add_argument("--mount-tmpfs", action="store_true", help="also fill a 24 MB tmpfs (needs root)")
+    p.add_argument(
+        "--mount-tmpfs", action="store_true", help="also fill a 24 MB tmpfs (needs root)"
+    )
     a = p.parse_args()
     shutil.rmtree(a.out, ignore_errors=True)
     a.out.mkdir(parents=True)
     scene = a.out / "scene"
-    subprocess.run([a.bin, "synth", "scene", "--scene", "fish", "--size", "320x240", "--out", str(scene)], check=True, stdout=subprocess.DEVNULL)
-    files = {k: (scene / f).read_bytes() for k, f in [("left", "left.png"), ("right", "right.png"), ("left_mask", "mask.png"), ("right_mask", "mask_right.png")]}
+    subprocess.run(
+        [a.bin, "synth", "scene", "--scene", "fish", "--size", "320x240", "--out", str(scene)],
+        check=True,
+        stdout=subprocess.DEVNULL,
+    )
+    files = {
+        k: (scene / f).read_bytes()
+        for k, f in [
+            ("left", "left.png"),
+            ("right", "right.png"),
+            ("left_mask", "mask.png"),
+            ("right_mask", "mask_right.png"),
+        ]
+    }
     rig = scene / "rig.json"
     report: dict = {}
 
@@ -151,13 +190,39 @@ def main() -> int:
 
     # 2. A truncated MCAP input to `process`.
     seq = a.out / "seq.mcap"
-    subprocess.run([a.bin, "synth", "sequence", "--frames", "12", "--size", "320x240", "--supersample", "1", "--out", str(seq)], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subprocess.run(
+        [
+            a.bin,
+            "synth",
+            "sequence",
+            "--frames",
+            "12",
+            "--size",
+            "320x240",
+            "--supersample",
+            "1",
+            "--out",
+            str(seq),
+        ],
+        check=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     data = seq.read_bytes()
     cutp = a.out / "seq_cut.mcap"
     cutp.write_bytes(data[: len(data) // 2])
-    r = subprocess.run([a.bin, "process", str(cutp), "--out", str(a.out / "cut_result.mcap"), "--json"], capture_output=True, text=True)
+    r = subprocess.run(
+        [a.bin, "process", str(cutp), "--out", str(a.out / "cut_result.mcap"), "--json"],
+        capture_output=True,
+        text=True,
+    )
     j = json.loads(r.stdout) if r.returncode == 0 else {}
-    report["truncated_input"] = {"exit_code": r.returncode, "processed": j.get("processed"), "pairs": j.get("pairs"), "damage": j.get("damage")}
+    report["truncated_input"] = {
+        "exit_code": r.returncode,
+        "processed": j.get("processed"),
+        "pairs": j.get("pairs"),
+        "damage": j.get("damage"),
+    }
 
     # 3a. An unwritable journal folder.
     out = a.out / "unwritable"
@@ -172,12 +237,25 @@ def main() -> int:
     st3, j3 = s.post(files, 3)
     ok = s.wait_done([j["id"] for j in (j1, j3) if "id" in j])
     s.term()
-    report["unwritable_journal"] = {"before": st1, "while_unwritable": st2, "reason": j2.get("error"), "after": st3, "accepted_pairs_done": ok}
+    report["unwritable_journal"] = {
+        "before": st1,
+        "while_unwritable": st2,
+        "reason": j2.get("error"),
+        "after": st3,
+        "accepted_pairs_done": ok,
+    }
 
     # 3b. A full disk (tmpfs), where mounting is allowed.
     mnt = a.out / "tmpfs"
     mnt.mkdir()
-    if a.mount_tmpfs and os.geteuid() == 0 and subprocess.run(["mount", "-t", "tmpfs", "-o", "size=24m", "tmpfs", str(mnt)], capture_output=True).returncode == 0:
+    if (
+        a.mount_tmpfs
+        and os.geteuid() == 0
+        and subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", "size=24m", "tmpfs", str(mnt)], capture_output=True
+        ).returncode
+        == 0
+    ):
         try:
             s = Srv(a.bin, rig, mnt / "srv", "--queue", "64", "--workers", "1")
             codes: dict[int, int] = {}
@@ -203,7 +281,10 @@ def main() -> int:
                 "codes": codes,
                 "reasons": sorted(reasons),
                 "accepted": len(accepted),
-                "status_when_full": {k: status_full.get(k) for k in ["queue_depth", "accepted", "processed", "last_error"]},
+                "status_when_full": {
+                    k: status_full.get(k)
+                    for k in ["queue_depth", "accepted", "processed", "last_error"]
+                },
                 "after_freeing": st_after,
             }
         finally:

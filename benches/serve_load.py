@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import http.client
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -35,7 +34,7 @@ def multipart(fields: list[tuple[str, bytes]]) -> tuple[str, bytes]:
     b = "uwload" + uuid.uuid4().hex
     body = bytearray()
     for name, data in fields:
-        body += f"--{b}\r\nContent-Disposition: form-data; name=\"{name}\"; filename=\"{name}\"\r\n\r\n".encode()
+        body += f'--{b}\r\nContent-Disposition: form-data; name="{name}"; filename="{name}"\r\n\r\n'.encode()
         body += data + b"\r\n"
     body += f"--{b}--\r\n".encode()
     return f"multipart/form-data; boundary={b}", bytes(body)
@@ -58,7 +57,15 @@ def percentile(v: list[float], p: float) -> float | None:
 class Load:
     def __init__(self, host: str, port: int, scene: Path):
         self.host, self.port = host, port
-        self.files = {k: (scene / f).read_bytes() for k, f in [("left", "left.png"), ("right", "right.png"), ("left_mask", "mask.png"), ("right_mask", "mask_right.png")]}
+        self.files = {
+            k: (scene / f).read_bytes()
+            for k, f in [
+                ("left", "left.png"),
+                ("right", "right.png"),
+                ("left_mask", "mask.png"),
+                ("right_mask", "mask_right.png"),
+            ]
+        }
         self.lock = threading.Lock()
         self.statuses: dict[int, int] = {}
         self.accepted: list[int] = []
@@ -69,7 +76,10 @@ class Load:
         with self.lock:
             self.stamp += 33_333_333
             stamp = self.stamp
-        fields = list(self.files.items()) + [("left_stamp_ns", str(stamp).encode()), ("right_stamp_ns", str(stamp + 200_000).encode())]
+        fields = list(self.files.items()) + [
+            ("left_stamp_ns", str(stamp).encode()),
+            ("right_stamp_ns", str(stamp + 200_000).encode()),
+        ]
         ct, body = multipart(fields)
         t = time.monotonic()
         try:
@@ -140,9 +150,27 @@ def main() -> int:
     subprocess.run(["rm", "-rf", str(out)], check=True)
     out.mkdir(parents=True)
     scene = out / "scene"
-    subprocess.run([a.bin, "synth", "scene", "--scene", "fish", "--size", a.size, "--out", str(scene)], check=True, stdout=subprocess.DEVNULL)
+    subprocess.run(
+        [a.bin, "synth", "scene", "--scene", "fish", "--size", a.size, "--out", str(scene)],
+        check=True,
+        stdout=subprocess.DEVNULL,
+    )
     srv = subprocess.Popen(
-        [a.bin, "serve", "--listen", "127.0.0.1:0", "--no-live", "--rig", str(scene / "rig.json"), "--out", str(out / "srv"), "--matcher", a.matcher, "--queue", str(a.queue)],
+        [
+            a.bin,
+            "serve",
+            "--listen",
+            "127.0.0.1:0",
+            "--no-live",
+            "--rig",
+            str(scene / "rig.json"),
+            "--out",
+            str(out / "srv"),
+            "--matcher",
+            a.matcher,
+            "--queue",
+            str(a.queue),
+        ],
         stdout=subprocess.PIPE,
         stderr=open(out / "serve.log", "w"),
         text=True,
@@ -182,7 +210,7 @@ def main() -> int:
     recorded: dict[int, float] = {}
     for rec in sorted((out / "srv" / "recordings").glob("*.mcap")):
         with open(rec, "rb") as f:
-            for _, ch, m in make_reader(f).iter_messages(topics=["/metrics"]):
+            for _, _ch, m in make_reader(f).iter_messages(topics=["/metrics"]):
                 d = json.loads(m.data)
                 recorded[d["index"]] = d.get("latency_s")
     warm_ids = warm.accepted if warm else []
@@ -198,7 +226,9 @@ def main() -> int:
         "requests_by_status": {str(k): v for k, v in sorted(load.statuses.items())},
         "accepted": len(load.accepted),
         "warmup": {
-            "requests_by_status": {str(k): v for k, v in sorted(warm.statuses.items())} if warm else {},
+            "requests_by_status": {str(k): v for k, v in sorted(warm.statuses.items())}
+            if warm
+            else {},
             "accepted": len(warm_ids),
             "latency_s": {"p50": percentile(warm_lat, 0.5), "p99": percentile(warm_lat, 0.99)},
         },
@@ -206,9 +236,19 @@ def main() -> int:
         "processed": len(recorded),
         "lost": len(lost),
         "lost_ids": lost[:20],
-        "latency_s": {"p50": percentile(lat, 0.5), "p99": percentile(lat, 0.99), "max": max(lat) if lat else None},
-        "client_request_s": {"p50": percentile(load.client_s, 0.5), "p99": percentile(load.client_s, 0.99)},
-        "rss_mb": {"samples": [(t, round(k / 1024, 1)) for t, k in rss], "max": round(max(k for _, k in rss) / 1024, 1) if rss else None},
+        "latency_s": {
+            "p50": percentile(lat, 0.5),
+            "p99": percentile(lat, 0.99),
+            "max": max(lat) if lat else None,
+        },
+        "client_request_s": {
+            "p50": percentile(load.client_s, 0.5),
+            "p99": percentile(load.client_s, 0.99),
+        },
+        "rss_mb": {
+            "samples": [(t, round(k / 1024, 1)) for t, k in rss],
+            "max": round(max(k for _, k in rss) / 1024, 1) if rss else None,
+        },
         "server_exit_code": code,
         "recordings": len(list((out / "srv" / "recordings").glob("*.mcap"))),
     }

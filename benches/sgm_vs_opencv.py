@@ -106,7 +106,11 @@ def main() -> None:
     valid[:, nd:] = True  # columns where every disparity has a right pixel
 
     cv2.setNumThreads(2)
-    results = {"opencv_version": cv2.__version__, "opencv_num_threads": cv2.getNumThreads(), "uw_threads": int(os.environ["RAYON_NUM_THREADS"])}
+    results = {
+        "opencv_version": cv2.__version__,
+        "opencv_num_threads": cv2.getNumThreads(),
+        "uw_threads": int(os.environ["RAYON_NUM_THREADS"]),
+    }
     # MODE_SGBM_3WAY is OpenCV's parallel variant (3 directions per row band, multi-threaded):
     # the fastest SGBM a user would pick.
     modes = [
@@ -116,31 +120,59 @@ def main() -> None:
     ]
     for name, mode in modes:
         sgbm = cv2.StereoSGBM_create(
-            minDisparity=0, numDisparities=nd, blockSize=5, P1=8 * 25, P2=32 * 25,
-            uniquenessRatio=5, disp12MaxDiff=1, speckleWindowSize=100, speckleRange=2, mode=mode,
+            minDisparity=0,
+            numDisparities=nd,
+            blockSize=5,
+            P1=8 * 25,
+            P2=32 * 25,
+            uniquenessRatio=5,
+            disp12MaxDiff=1,
+            speckleWindowSize=100,
+            speckleRange=2,
+            mode=mode,
         )
         t, cpu, raw = timed(lambda: sgbm.compute(left, right), a.repeats)
         d = raw.astype(np.float32) / 16.0
         d[raw < 0] = np.inf
         results[name] = {"seconds": t, "cpu_seconds": cpu, **metrics(d, truth, valid)}
     results["load_average_1min_before"] = load_before
-    uw_modes = [("uw_sgm_8path", dict(eight_paths=True)), ("uw_sgm_4path", dict(eight_paths=False)), ("uw_sgm_5path", dict(five_paths=True))]
+    uw_modes = [
+        ("uw_sgm_8path", dict(eight_paths=True)),
+        ("uw_sgm_4path", dict(eight_paths=False)),
+        ("uw_sgm_5path", dict(five_paths=True)),
+    ]
     if "three_way" in (uwcore.sgm.__text_signature__ or ""):
         uw_modes.append(("uw_sgm_3way", dict(three_way=True)))
     for name, kw in uw_modes:
         t, cpu, r = timed(lambda: uwcore.sgm(left, right, num_disparities=nd, **kw), a.repeats)
         d = r.disparity
         results[name] = {"seconds": t, "cpu_seconds": cpu, **metrics(d, truth, valid)}
-    results["ratio_opencv_hh8_over_uw_8path"] = results["opencv_sgbm_hh8"]["seconds"] / results["uw_sgm_8path"]["seconds"]
-    results["ratio_opencv_5path_over_uw_4path"] = results["opencv_sgbm_5path"]["seconds"] / results["uw_sgm_4path"]["seconds"]
-    results["ratio_opencv_5path_over_uw_5path"] = results["opencv_sgbm_5path"]["seconds"] / results["uw_sgm_5path"]["seconds"]
-    results["ratio_opencv_3way_over_uw_5path"] = results["opencv_sgbm_3way"]["seconds"] / results["uw_sgm_5path"]["seconds"]
+    results["ratio_opencv_hh8_over_uw_8path"] = (
+        results["opencv_sgbm_hh8"]["seconds"] / results["uw_sgm_8path"]["seconds"]
+    )
+    results["ratio_opencv_5path_over_uw_4path"] = (
+        results["opencv_sgbm_5path"]["seconds"] / results["uw_sgm_4path"]["seconds"]
+    )
+    results["ratio_opencv_5path_over_uw_5path"] = (
+        results["opencv_sgbm_5path"]["seconds"] / results["uw_sgm_5path"]["seconds"]
+    )
+    results["ratio_opencv_3way_over_uw_5path"] = (
+        results["opencv_sgbm_3way"]["seconds"] / results["uw_sgm_5path"]["seconds"]
+    )
     if "uw_sgm_3way" in results:
-        results["ratio_opencv_3way_over_uw_3way"] = results["opencv_sgbm_3way"]["seconds"] / results["uw_sgm_3way"]["seconds"]
-        results["cpu_ratio_opencv_3way_over_uw_3way"] = results["opencv_sgbm_3way"]["cpu_seconds"] / results["uw_sgm_3way"]["cpu_seconds"]
+        results["ratio_opencv_3way_over_uw_3way"] = (
+            results["opencv_sgbm_3way"]["seconds"] / results["uw_sgm_3way"]["seconds"]
+        )
+        results["cpu_ratio_opencv_3way_over_uw_3way"] = (
+            results["opencv_sgbm_3way"]["cpu_seconds"] / results["uw_sgm_3way"]["cpu_seconds"]
+        )
     results["load_average_1min_after"] = os.getloadavg()[0]
-    results["cpu_ratio_opencv_hh8_over_uw_8path"] = results["opencv_sgbm_hh8"]["cpu_seconds"] / results["uw_sgm_8path"]["cpu_seconds"]
-    results["cpu_ratio_opencv_5path_over_uw_5path"] = results["opencv_sgbm_5path"]["cpu_seconds"] / results["uw_sgm_5path"]["cpu_seconds"]
+    results["cpu_ratio_opencv_hh8_over_uw_8path"] = (
+        results["opencv_sgbm_hh8"]["cpu_seconds"] / results["uw_sgm_8path"]["cpu_seconds"]
+    )
+    results["cpu_ratio_opencv_5path_over_uw_5path"] = (
+        results["opencv_sgbm_5path"]["cpu_seconds"] / results["uw_sgm_5path"]["cpu_seconds"]
+    )
     results["size"] = a.size
     results["disparities"] = nd
     if a.json:

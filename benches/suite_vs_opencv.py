@@ -75,7 +75,9 @@ def grey(path: Path) -> np.ndarray:
     """Grey as `image::imageops::grayscale`: (2126 R + 7152 G + 722 B) // 10000."""
     bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if bgr is None:
-        raise FileNotFoundError(f"{path}: cannot read the image; run `uw-recon suite --out DIR` first")
+        raise FileNotFoundError(
+            f"{path}: cannot read the image; run `uw-recon suite --out DIR` first"
+        )
     b, g, r = (bgr[..., k].astype(np.uint32) for k in range(3))
     return ((2126 * r + 7152 * g + 722 * b) // 10000).astype(np.uint8)
 
@@ -91,7 +93,9 @@ def metrics(est: np.ndarray, truth: np.ndarray, mask: np.ndarray | None) -> dict
     # f32 difference, then f64, as the Rust code does.
     err = np.abs(est[ok].astype(np.float32) - truth[ok].astype(np.float32)).astype(np.float64)
     out: dict[str, float] = {}
-    for t, name in zip(THRESHOLDS, ("bad_0_5_percent", "bad_1_percent", "bad_2_percent", "bad_4_percent")):
+    for t, name in zip(
+        THRESHOLDS, ("bad_0_5_percent", "bad_1_percent", "bad_2_percent", "bad_4_percent")
+    ):
         out[name] = 100.0 * float((err > t).sum()) / n if n else float("nan")
     out["epe_px"] = float(err.sum()) / n if n else float("nan")
     out["density_percent"] = 100.0 * n / n_gt if n_gt else float("nan")
@@ -112,8 +116,16 @@ def opencv_sgbm(left: np.ndarray, right: np.ndarray, min_d: int, num_d: int, mod
     # The parameters of benches/sgm_vs_opencv.py (OpenCV's documented P1 = 8·n·b², P2 = 32·n·b²
     # for one channel and block 5); uniqueness, LR check and speckle filter as ours.
     sgbm = cv2.StereoSGBM_create(
-        minDisparity=min_d, numDisparities=num16, blockSize=5, P1=8 * 25, P2=32 * 25,
-        uniquenessRatio=5, disp12MaxDiff=1, speckleWindowSize=100, speckleRange=2, mode=mode,
+        minDisparity=min_d,
+        numDisparities=num16,
+        blockSize=5,
+        P1=8 * 25,
+        P2=32 * 25,
+        uniquenessRatio=5,
+        disp12MaxDiff=1,
+        speckleWindowSize=100,
+        speckleRange=2,
+        mode=mode,
     )
 
     def run():
@@ -133,14 +145,19 @@ def mean(vals):
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("dir", type=Path, help="output folder of `uw-recon suite`")
-    ap.add_argument("--repeats", type=int, default=1, help="timing: best of N runs per method and case")
+    ap.add_argument(
+        "--repeats", type=int, default=1, help="timing: best of N runs per method and case"
+    )
     ap.add_argument("--threads", type=int, default=2, help="OpenCV threads (ours use up to 2)")
     ap.add_argument("--limit", type=int, default=0, help="only the first N cases (0: all)")
     ap.add_argument("--json", action="store_true", help="print the summary as JSON")
     a = ap.parse_args()
     cases_path = a.dir / "cases.json"
     if not cases_path.is_file():
-        print(f"error: {cases_path} not found; give the --out folder of `uw-recon suite`", file=sys.stderr)
+        print(
+            f"error: {cases_path} not found; give the --out folder of `uw-recon suite`",
+            file=sys.stderr,
+        )
         return 2
     cases = json.loads(cases_path.read_text())["cases"]
     if a.limit:
@@ -148,7 +165,10 @@ def main() -> int:
     suite_rows = {}
     with open(a.dir / "results.csv", newline="") as f:
         for r in csv.DictReader(f):
-            key = (f"{r['object']}_{float(r['depth_m']):.2f}m_{r['pattern']}_{r['bubbles']}", r["matcher"])
+            key = (
+                f"{r['object']}_{float(r['depth_m']):.2f}m_{r['pattern']}_{r['bubbles']}",
+                r["matcher"],
+            )
             suite_rows[key] = r
     cv2.setNumThreads(a.threads)
     has_semi = hasattr(uwcore, "semi_dense")
@@ -165,7 +185,9 @@ def main() -> int:
         match_dir = a.dir / "matches" / name
         ranges = {m: r for m, r in c["disparity_range"] if r is not None}
         if "sgm" not in ranges:
-            print(f"[{i + 1}/{len(cases)}] {name}: the suite has no sgm row, skipped", file=sys.stderr)
+            print(
+                f"[{i + 1}/{len(cases)}] {name}: the suite has no sgm row, skipped", file=sys.stderr
+            )
             continue
         min_d, num_d = ranges["sgm"]
         left, right = grey(scene / "left_rect.png"), grey(scene / "right_rect.png")
@@ -185,39 +207,112 @@ def main() -> int:
                 for k, v in ours.items():
                     max_diff = max(max_diff, abs(v - float(r[k])))
                 checked += 1
-                suite_maps.append({"case": name, "object": c["object"], "depth_m": c["depth_m"], "pattern": c["pattern"], "bubbles": c["bubbles"],
-                                   "method": f"suite_{m}", "min_disparity": min_d, "num_disparities": num_d, "seconds": float("nan"), **ours})
+                suite_maps.append(
+                    {
+                        "case": name,
+                        "object": c["object"],
+                        "depth_m": c["depth_m"],
+                        "pattern": c["pattern"],
+                        "bubbles": c["bubbles"],
+                        "method": f"suite_{m}",
+                        "min_disparity": min_d,
+                        "num_disparities": num_d,
+                        "seconds": float("nan"),
+                        **ours,
+                    }
+                )
 
         methods = {
             "opencv_sgbm_8path": opencv_sgbm(left, right, min_d, num_d, cv2.STEREO_SGBM_MODE_HH),
             "opencv_sgbm_5path": opencv_sgbm(left, right, min_d, num_d, cv2.STEREO_SGBM_MODE_SGBM),
-            "opencv_sgbm_3way": opencv_sgbm(left, right, min_d, num_d, cv2.STEREO_SGBM_MODE_SGBM_3WAY),
-            "uw_sgm_full": lambda: uwcore.sgm(left, right, num_disparities=num_d, min_disparity=min_d).disparity,
+            "opencv_sgbm_3way": opencv_sgbm(
+                left, right, min_d, num_d, cv2.STEREO_SGBM_MODE_SGBM_3WAY
+            ),
+            "uw_sgm_full": lambda: (
+                uwcore.sgm(left, right, num_disparities=num_d, min_disparity=min_d).disparity
+            ),
         }
         if mask is not None:
-            methods["uw_sgm_masked"] = lambda: uwcore.sgm(left, right, num_disparities=num_d, min_disparity=min_d, mask=mask).disparity
+            methods["uw_sgm_masked"] = lambda: (
+                uwcore.sgm(
+                    left, right, num_disparities=num_d, min_disparity=min_d, mask=mask
+                ).disparity
+            )
         if has_five:
-            methods["uw_sgm5_full"] = lambda: uwcore.sgm(left, right, num_disparities=num_d, min_disparity=min_d, five_paths=True).disparity
+            methods["uw_sgm5_full"] = lambda: (
+                uwcore.sgm(
+                    left, right, num_disparities=num_d, min_disparity=min_d, five_paths=True
+                ).disparity
+            )
             if mask is not None:
-                methods["uw_sgm5_masked"] = lambda: uwcore.sgm(left, right, num_disparities=num_d, min_disparity=min_d, mask=mask, five_paths=True).disparity
+                methods["uw_sgm5_masked"] = lambda: (
+                    uwcore.sgm(
+                        left,
+                        right,
+                        num_disparities=num_d,
+                        min_disparity=min_d,
+                        mask=mask,
+                        five_paths=True,
+                    ).disparity
+                )
         if has_three:
-            methods["uw_sgm3_full"] = lambda: uwcore.sgm(left, right, num_disparities=num_d, min_disparity=min_d, three_way=True).disparity
+            methods["uw_sgm3_full"] = lambda: (
+                uwcore.sgm(
+                    left, right, num_disparities=num_d, min_disparity=min_d, three_way=True
+                ).disparity
+            )
             if mask is not None:
-                methods["uw_sgm3_masked"] = lambda: uwcore.sgm(left, right, num_disparities=num_d, min_disparity=min_d, mask=mask, three_way=True).disparity
+                methods["uw_sgm3_masked"] = lambda: (
+                    uwcore.sgm(
+                        left,
+                        right,
+                        num_disparities=num_d,
+                        min_disparity=min_d,
+                        mask=mask,
+                        three_way=True,
+                    ).disparity
+                )
         if has_semi:
             if mask is not None:
-                methods["uw_semi_dense_masked"] = lambda: uwcore.semi_dense(left, right, num_disparities=num_d, min_disparity=min_d, mask=mask).disparity
+                methods["uw_semi_dense_masked"] = lambda: (
+                    uwcore.semi_dense(
+                        left, right, num_disparities=num_d, min_disparity=min_d, mask=mask
+                    ).disparity
+                )
             else:
-                methods["uw_semi_dense_full"] = lambda: uwcore.semi_dense(left, right, num_disparities=num_d, min_disparity=min_d).disparity
+                methods["uw_semi_dense_full"] = lambda: (
+                    uwcore.semi_dense(
+                        left, right, num_disparities=num_d, min_disparity=min_d
+                    ).disparity
+                )
         for method, f in methods.items():
             secs, d = timed(f, a.repeats)
-            rows.append({"case": name, "object": c["object"], "depth_m": c["depth_m"], "pattern": c["pattern"], "bubbles": c["bubbles"],
-                         "method": method, "min_disparity": min_d, "num_disparities": num_d, "seconds": secs, **metrics(d, truth, mask)})
+            rows.append(
+                {
+                    "case": name,
+                    "object": c["object"],
+                    "depth_m": c["depth_m"],
+                    "pattern": c["pattern"],
+                    "bubbles": c["bubbles"],
+                    "method": method,
+                    "min_disparity": min_d,
+                    "num_disparities": num_d,
+                    "seconds": secs,
+                    **metrics(d, truth, mask),
+                }
+            )
         rows.extend(suite_maps)
         el = time.perf_counter() - t_start
         eta = el / (i + 1) * (len(cases) - i - 1)
-        print(f"[{i + 1}/{len(cases)}] {name}: " + ", ".join(f"{r['method']} bad-2 {r['bad_2_percent']:.2f} % {r['seconds']:.3f} s"
-              for r in rows[-len(methods) - len(suite_maps):-len(suite_maps) or None]) + f" (ETA {eta:.0f} s)", file=sys.stderr)
+        print(
+            f"[{i + 1}/{len(cases)}] {name}: "
+            + ", ".join(
+                f"{r['method']} bad-2 {r['bad_2_percent']:.2f} % {r['seconds']:.3f} s"
+                for r in rows[-len(methods) - len(suite_maps) : -len(suite_maps) or None]
+            )
+            + f" (ETA {eta:.0f} s)",
+            file=sys.stderr,
+        )
 
     if not rows:
         print("error: no case could be compared", file=sys.stderr)
@@ -231,35 +326,70 @@ def main() -> int:
     summary = {}
     for m in methods:
         sel = [r for r in rows if r["method"] == m]
-        summary[m] = {k: mean(r[k] for r in sel) for k in ("bad_0_5_percent", "bad_1_percent", "bad_2_percent", "bad_4_percent", "epe_px", "density_percent", "seconds")}
+        summary[m] = {
+            k: mean(r[k] for r in sel)
+            for k in (
+                "bad_0_5_percent",
+                "bad_1_percent",
+                "bad_2_percent",
+                "bad_4_percent",
+                "epe_px",
+                "density_percent",
+                "seconds",
+            )
+        }
         summary[m]["cases"] = len(sel)
     ratios = {}
-    for cvm, ours in [("opencv_sgbm_8path", "uw_sgm_full"), ("opencv_sgbm_8path", "uw_sgm_masked"), ("opencv_sgbm_5path", "uw_sgm5_full"),
-                      ("opencv_sgbm_5path", "uw_sgm5_masked"), ("opencv_sgbm_5path", "uw_sgm_masked"),
-                      ("opencv_sgbm_3way", "uw_sgm5_full"), ("opencv_sgbm_3way", "uw_sgm5_masked"),
-                      ("opencv_sgbm_3way", "uw_sgm3_full"), ("opencv_sgbm_3way", "uw_sgm3_masked")]:
+    for cvm, ours in [
+        ("opencv_sgbm_8path", "uw_sgm_full"),
+        ("opencv_sgbm_8path", "uw_sgm_masked"),
+        ("opencv_sgbm_5path", "uw_sgm5_full"),
+        ("opencv_sgbm_5path", "uw_sgm5_masked"),
+        ("opencv_sgbm_5path", "uw_sgm_masked"),
+        ("opencv_sgbm_3way", "uw_sgm5_full"),
+        ("opencv_sgbm_3way", "uw_sgm5_masked"),
+        ("opencv_sgbm_3way", "uw_sgm3_full"),
+        ("opencv_sgbm_3way", "uw_sgm3_masked"),
+    ]:
         if cvm in summary and ours in summary:
             # Ratio of total times over the same cases: > 1 means ours is faster.
             ratios[f"{cvm}/{ours}"] = summary[cvm]["seconds"] / summary[ours]["seconds"]
     size = json.loads(cases_path.read_text()).get("size")
     out = {
-        "dir": str(a.dir), "size": size, "cases": len({r["case"] for r in rows}), "threads_opencv": a.threads, "repeats": a.repeats,
-        "opencv": cv2.__version__, "per_method": summary, "time_ratio_opencv_over_ours": ratios,
+        "dir": str(a.dir),
+        "size": size,
+        "cases": len({r["case"] for r in rows}),
+        "threads_opencv": a.threads,
+        "repeats": a.repeats,
+        "opencv": cv2.__version__,
+        "per_method": summary,
+        "time_ratio_opencv_over_ours": ratios,
         "metric_check": {"maps_checked": checked, "max_abs_diff_vs_results_csv": max_diff},
         "load_average_1min_end": os.getloadavg()[0],
     }
-    md = [f"# OpenCV StereoSGBM vs uw on the scene suite ({out['cases']} cases, {size[0]}x{size[1]})", "",
-          f"OpenCV {cv2.__version__} with {a.threads} threads; best of {a.repeats} run(s) per case; disparity range of the suite's SGM row; "
-          f"1-minute load average at the end {out['load_average_1min_end']:.2f}. "
-          "Metrics within the rectified target mask (OpenCV matches the whole image; `uw_sgm_masked` crops the work to the mask as the pipeline does). "
-          "`suite_*` rows score the maps the Rust suite wrote (every matcher; timed only in the suite, as whole reconstructions).", "",
-          "| method | cases | bad-2 % | bad-1 % | bad-4 % | EPE px | density % | s/case |", "|---|---|---|---|---|---|---|---|"]
+    md = [
+        f"# OpenCV StereoSGBM vs uw on the scene suite ({out['cases']} cases, {size[0]}x{size[1]})",
+        "",
+        f"OpenCV {cv2.__version__} with {a.threads} threads; best of {a.repeats} run(s) per case; disparity range of the suite's SGM row; "
+        f"1-minute load average at the end {out['load_average_1min_end']:.2f}. "
+        "Metrics within the rectified target mask (OpenCV matches the whole image; `uw_sgm_masked` crops the work to the mask as the pipeline does). "
+        "`suite_*` rows score the maps the Rust suite wrote (every matcher; timed only in the suite, as whole reconstructions).",
+        "",
+        "| method | cases | bad-2 % | bad-1 % | bad-4 % | EPE px | density % | s/case |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for m, s in summary.items():
         secs = "-" if not np.isfinite(s["seconds"]) else f"{s['seconds']:.3f}"
-        md.append(f"| {m} | {s['cases']} | {s['bad_2_percent']:.2f} | {s['bad_1_percent']:.2f} | {s['bad_4_percent']:.2f} | {s['epe_px']:.3f} | {s['density_percent']:.1f} | {secs} |")
+        md.append(
+            f"| {m} | {s['cases']} | {s['bad_2_percent']:.2f} | {s['bad_1_percent']:.2f} | {s['bad_4_percent']:.2f} | {s['epe_px']:.3f} | {s['density_percent']:.1f} | {secs} |"
+        )
     md += ["", "| time ratio (OpenCV / ours; > 1: ours faster) | |", "|---|---|"]
     md += [f"| {k} | {v:.2f} |" for k, v in ratios.items()]
-    md += ["", f"Metric definitions checked on {checked} maps of the Rust suite: largest |numpy - results.csv| = {max_diff:.2e}.", ""]
+    md += [
+        "",
+        f"Metric definitions checked on {checked} maps of the Rust suite: largest |numpy - results.csv| = {max_diff:.2e}.",
+        "",
+    ]
     (a.dir / "opencv_comparison.md").write_text("\n".join(md))
     if a.json:
         print(json.dumps(out, indent=2))

@@ -63,7 +63,9 @@ class TinyRestore(nn.Module):
         self.c2 = nn.Sequential(nn.Conv2d(c, 6, 3, padding=1), nn.ReLU())
         self.down = nn.Sequential(nn.Conv2d(c, 4, 3, stride=2, padding=1), nn.ReLU())
         self.c1 = nn.Sequential(nn.Conv2d(c + 6 + 4, 6, 3, padding=1), nn.ReLU())
-        self.c0 = nn.Sequential(nn.Conv2d(c + 6, 6, 3, padding=1), nn.ReLU(), nn.Conv2d(6, c, 3, padding=1))
+        self.c0 = nn.Sequential(
+            nn.Conv2d(c + 6, 6, 3, padding=1), nn.ReLU(), nn.Conv2d(6, c, 3, padding=1)
+        )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         x1 = F.avg_pool2d(x, 2)
@@ -91,7 +93,9 @@ def write_tensor(path: pathlib.Path, t: torch.Tensor) -> None:
     path.write_bytes(struct.pack("<4I", *a.shape) + a.numpy().astype("<f4").tobytes())
 
 
-def export(model: nn.Module, x: torch.Tensor, out: pathlib.Path, name: str, gen: torch.Generator) -> None:
+def export(
+    model: nn.Module, x: torch.Tensor, out: pathlib.Path, name: str, gen: torch.Generator
+) -> None:
     randomize_bn(model, gen)
     model.eval()
     path = out / f"{name}.onnx"
@@ -111,7 +115,7 @@ def export(model: nn.Module, x: torch.Tensor, out: pathlib.Path, name: str, gen:
         y = model(x)
     write_tensor(out / f"{name}.in.bin", x)
     write_tensor(out / f"{name}.out.bin", y)
-    import onnx  # noqa: PLC0415
+    import onnx
 
     ops = sorted({n.op_type for n in onnx.load(str(path)).graph.node})
     print(f"{path}: {path.stat().st_size} bytes, ops {ops}")

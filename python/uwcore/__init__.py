@@ -24,6 +24,6 @@ Errors raised by uw derive from :class:`UwError`; I/O errors are :class:`OSError
 
 from uwcore import _uwcore
 from uwcore._uwcore import *  # noqa: F403  (the public API is the native module's; typed in _uwcore.pyi)
-from uwcore._uwcore import __version__
+from uwcore._uwcore import __version__ as __version__
 
 __all__ = sorted(name for name in dir(_uwcore) if not name.startswith("_"))

@@ -7,13 +7,13 @@ against the compiled module: a function, class or attribute added or renamed wit
 fails the tests.
 """
 
+from collections.abc import Sequence
 from os import PathLike
-from typing import Any, Optional, Sequence, final
-
-from typing_extensions import Self
+from typing import Any, final
 
 import numpy as np
 import numpy.typing as npt
+from typing_extensions import Self
 
 __version__: str
 
@@ -379,7 +379,7 @@ class RefractionAnalysis:
     def calib_depth_m(self) -> float: ...
     @property
     def centre(self) -> str:
-        """"free" or "fixed"."""
+        """ "free" or "fixed"."""
     @property
     def left(self) -> CentralFit: ...
     @property
@@ -507,7 +507,7 @@ class RejectedView:
         """The <id> of left_<id>.png, or the index as text."""
     @property
     def camera(self) -> str:
-        """"left", "right" or "stereo"."""
+        """ "left", "right" or "stereo"."""
     @property
     def reason(self) -> str: ...
     def to_dict(self) -> dict[str, Any]: ...
@@ -547,7 +547,7 @@ class ImageCalibration:
 
 def calibrate_camera(
     object_points: _F64,
-    image_points_per_view: Sequence[Optional[_F64]],
+    image_points_per_view: Sequence[_F64 | None],
     image_size: tuple[int, int],
     *,
     fix_k3: bool = False,
@@ -559,8 +559,8 @@ def calibrate_camera(
 
 def calibrate_stereo(
     object_points: _F64,
-    left_image_points: Sequence[Optional[_F64]],
-    right_image_points: Sequence[Optional[_F64]],
+    left_image_points: Sequence[_F64 | None],
+    right_image_points: Sequence[_F64 | None],
     image_size: tuple[int, int],
     *,
     refine_intrinsics: bool = True,
@@ -854,13 +854,19 @@ def triangulate_refractive(rig: Rig, left_px: _F64, right_px: _F64) -> Refractiv
 def project_refractive(rig: Rig, points: _F64) -> StereoPixels:
     """Exact projection of left-frame points (N, 3) into both raw images."""
 
-def statistical_outlier_indices(points: _F64, k: int = 8, std_ratio: float = 1.0) -> npt.NDArray[np.int64]:
+def statistical_outlier_indices(
+    points: _F64, k: int = 8, std_ratio: float = 1.0
+) -> npt.NDArray[np.int64]:
     """Indices kept by statistical outlier removal (mean kNN distance <= mean + std_ratio * std)."""
 
-def radius_outlier_indices(points: _F64, radius_m: float, min_neighbours: int = 4) -> npt.NDArray[np.int64]:
+def radius_outlier_indices(
+    points: _F64, radius_m: float, min_neighbours: int = 4
+) -> npt.NDArray[np.int64]:
     """Indices of points with more than `min_neighbours` others within `radius_m`."""
 
-def estimate_normals(points: _F64, k: int = 12, viewpoint: tuple[float, float, float] = ...) -> _F64:
+def estimate_normals(
+    points: _F64, k: int = 12, viewpoint: tuple[float, float, float] = ...
+) -> _F64:
     """PCA normals (N, 3) over k neighbours, oriented toward `viewpoint` (default: the origin)."""
 
 def mesh_from_disparity(
@@ -1348,7 +1354,7 @@ class DisparityMetrics:
     def evaluated_pixels(self) -> int: ...
     def to_dict(self) -> dict[str, Any]: ...
 
-def disparity_metrics(estimate: _F32, truth: _F32, mask: Optional[_U8] = None) -> DisparityMetrics:
+def disparity_metrics(estimate: _F32, truth: _F32, mask: _U8 | None = None) -> DisparityMetrics:
     """Middlebury-style scores (invalid = non-finite); errors are over pixels where both maps
     are finite (inside the mask)."""
 
@@ -1371,7 +1377,9 @@ def split_seeds(split: str, start: int, count: int) -> list[int]:
 def split_of_seed(seed: int) -> str | None:
     """The split a seed belongs to (None beyond all of them)."""
 
-def random_scene_spec(split: str, seed: int, config: SceneConfig | None = None, rig: str | Rig | None = None) -> str:
+def random_scene_spec(
+    split: str, seed: int, config: SceneConfig | None = None, rig: str | Rig | None = None
+) -> str:
     """The random scene of `seed` (checked against `split`) as SceneSpec JSON."""
 
 @final

@@ -41,16 +41,34 @@ import uwcore
 
 def count_pairs(recording: str) -> int:
     """Pairs in a recording (reads it without reconstructing anything)."""
-    s = json.loads(uwcore.process_recording_json(recording, None, first_pair=0, max_pairs=0, score=False))
+    s = json.loads(
+        uwcore.process_recording_json(recording, None, first_pair=0, max_pairs=0, score=False)
+    )
     return int(s["pairs"])
 
 
-def process_segment(recording: str, output: str | None, first_pair: int, max_pairs: int, config: dict[str, Any], score: bool) -> dict[str, Any]:
+def process_segment(
+    recording: str,
+    output: str | None,
+    first_pair: int,
+    max_pairs: int,
+    config: dict[str, Any],
+    score: bool,
+) -> dict[str, Any]:
     """Processes pairs first_pair .. first_pair + max_pairs of a recording through the pipeline
     `config` describes (a dict of `uwcore.pipeline_config`); returns its summary."""
     if output is not None:
         Path(output).parent.mkdir(parents=True, exist_ok=True)
-    return json.loads(uwcore.process_recording_json(recording, output, first_pair=first_pair, max_pairs=max_pairs, score=score, config=config))
+    return json.loads(
+        uwcore.process_recording_json(
+            recording,
+            output,
+            first_pair=first_pair,
+            max_pairs=max_pairs,
+            score=score,
+            config=config,
+        )
+    )
 
 
 def plan(recordings: list[str], segment_pairs: int) -> list[tuple[str, int, int]]:
@@ -109,12 +127,19 @@ def run(
 
         env = {"env_vars": {"RAYON_NUM_THREADS": str(cpus_per_task)}}
         if ray_address == "local":
-            ray.init(num_cpus=os.cpu_count(), include_dashboard=False, runtime_env=env, log_to_driver=False)
+            ray.init(
+                num_cpus=os.cpu_count(),
+                include_dashboard=False,
+                runtime_env=env,
+                log_to_driver=False,
+            )
         else:
             ray.init(address=ray_address, runtime_env=env, log_to_driver=False)
         try:
             task = ray.remote(num_cpus=cpus_per_task)(process_segment)
-            results = ray.get([task.remote(r, target(r, f), f, n, cfg, score) for r, f, n in segments])
+            results = ray.get(
+                [task.remote(r, target(r, f), f, n, cfg, score) for r, f, n in segments]
+            )
         finally:
             ray.shutdown()
     by_rec: dict[str, list[dict[str, Any]]] = {r: [] for r in recordings}
@@ -125,7 +150,13 @@ def run(
         m = merge(r, parts)
         (out / f"{Path(r).stem}.json").write_text(json.dumps(m, indent=1) + "\n")
         merged[r] = {k: v for k, v in m.items() if k != "frames"}
-    summary = {"recordings": merged, "segments": len(segments), "seconds": time.monotonic() - t0, "ray": ray_address, "config": cfg}
+    summary = {
+        "recordings": merged,
+        "segments": len(segments),
+        "seconds": time.monotonic() - t0,
+        "ray": ray_address,
+        "config": cfg,
+    }
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     return summary
 
@@ -139,7 +170,9 @@ def pipeline_config_of(a: argparse.Namespace) -> dict[str, Any]:
     if a.depth_range_m is not None:
         lo, sep, hi = a.depth_range_m.partition(":")
         if not sep:
-            raise ValueError(f"--depth-range-m {a.depth_range_m}: expected MIN:MAX in metres, e.g. 0.3:1.0")
+            raise ValueError(
+                f"--depth-range-m {a.depth_range_m}: expected MIN:MAX in metres, e.g. 0.3:1.0"
+            )
         settings["depth_range_m"] = (float(lo), float(hi))
     nested: dict[str, Any] = {}
     for item in a.set:
@@ -172,18 +205,43 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m uwcore.batch", description=__doc__.split("\n\n")[0])
     p.add_argument("inputs", nargs="+", help="a folder of .mcap recordings, or recordings")
     p.add_argument("--out", required=True, type=Path, help="output folder")
-    p.add_argument("--ray", action="store_true", help="run on Ray (a new local instance unless --ray-address)")
-    p.add_argument("--ray-address", metavar="ADDRESS", help="with --ray: the cluster's address (auto, ray://host:10001)")
+    p.add_argument(
+        "--ray", action="store_true", help="run on Ray (a new local instance unless --ray-address)"
+    )
+    p.add_argument(
+        "--ray-address",
+        metavar="ADDRESS",
+        help="with --ray: the cluster's address (auto, ray://host:10001)",
+    )
     p.add_argument("--segment-pairs", type=int, default=30, help="pairs per task (default 30)")
-    p.add_argument("--preset", help="pipeline preset: " + ", ".join(n for n, _ in uwcore.pipeline_presets()))
-    p.add_argument("--config", type=Path, help="a TOML file of pipeline settings (as uw-recon --config)")
-    p.add_argument("--matcher", help="sgm, sgm-5, sgm-3, semi-dense, mc-cnn-fast, ms-cnn-lin or ms-cnn-fcn (default sgm)")
-    p.add_argument("--mask", help="auto (the recording's masks, else the U-Net), unet, truth or none")
+    p.add_argument(
+        "--preset", help="pipeline preset: " + ", ".join(n for n, _ in uwcore.pipeline_presets())
+    )
+    p.add_argument(
+        "--config", type=Path, help="a TOML file of pipeline settings (as uw-recon --config)"
+    )
+    p.add_argument(
+        "--matcher",
+        help="sgm, sgm-5, sgm-3, semi-dense, mc-cnn-fast, ms-cnn-lin or ms-cnn-fcn (default sgm)",
+    )
+    p.add_argument(
+        "--mask", help="auto (the recording's masks, else the U-Net), unet, truth or none"
+    )
     p.add_argument("--texture", help="recovered or raw")
-    p.add_argument("--match-on", choices=["raw", "erased"], help="match the views as captured or erased")
+    p.add_argument(
+        "--match-on", choices=["raw", "erased"], help="match the views as captured or erased"
+    )
     p.add_argument("--depth-range-m", help="MIN:MAX, metres (default 0.3:1.0)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="any setting by its dotted key (cloud.outlier_k=8); VALUE is JSON or a string")
-    p.add_argument("--no-score", action="store_true", help="do not score against the recordings' ground truth")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="any setting by its dotted key (cloud.outlier_k=8); VALUE is JSON or a string",
+    )
+    p.add_argument(
+        "--no-score", action="store_true", help="do not score against the recordings' ground truth"
+    )
     p.add_argument("--cpus-per-task", type=int, default=1, help="CPUs per task (default 1)")
     a = p.parse_args(argv)
     if a.segment_pairs < 1:
@@ -206,7 +264,15 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, uwcore.UwError, OSError) as e:
         p.error(str(e))
     ray_address = (a.ray_address or "local") if a.ray else None
-    s = run(recs, a.out, ray_address=ray_address, segment_pairs=a.segment_pairs, config=cfg, score=not a.no_score, cpus_per_task=a.cpus_per_task)
+    s = run(
+        recs,
+        a.out,
+        ray_address=ray_address,
+        segment_pairs=a.segment_pairs,
+        config=cfg,
+        score=not a.no_score,
+        cpus_per_task=a.cpus_per_task,
+    )
     print(json.dumps(s, indent=1))
     return 0 if all(r["failed"] == 0 for r in s["recordings"].values()) else 1
 

@@ -25,7 +25,11 @@ from typing import Any
 def _block(nn: Any, c_in: int, c_out: int, n: int = 2) -> Any:
     layers: list[Any] = []
     for i in range(n):
-        layers += [nn.Conv2d(c_in if i == 0 else c_out, c_out, 3, padding=1, bias=False), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True)]
+        layers += [
+            nn.Conv2d(c_in if i == 0 else c_out, c_out, 3, padding=1, bias=False),
+            nn.BatchNorm2d(c_out),
+            nn.ReLU(inplace=True),
+        ]
     return nn.Sequential(*layers)
 
 
@@ -36,9 +40,9 @@ def unet_channels(levels: int, base: int, cap: int) -> list[int]:
 
 def make_unet(levels: int = 5, base: int = 12, cap: int = 96, softmax: bool = False) -> Any:
     """The segmentation U-Net (see the module doc)."""
-    import torch  # noqa: PLC0415
-    import torch.nn.functional as F  # noqa: N812, PLC0415
-    from torch import nn  # noqa: PLC0415
+    import torch
+    import torch.nn.functional as F
+    from torch import nn
 
     if not 2 <= levels <= 6:
         raise ValueError(f"levels {levels}: use 2..6")
@@ -49,8 +53,12 @@ def make_unet(levels: int = 5, base: int = 12, cap: int = 96, softmax: bool = Fa
             super().__init__()
             self.levels = levels
             self.softmax = softmax
-            self.down = nn.ModuleList([_block(nn, 3 if i == 0 else ch[i - 1], ch[i]) for i in range(levels)])
-            self.up = nn.ModuleList([_block(nn, ch[i + 1] + ch[i], ch[i]) for i in range(levels - 1)])
+            self.down = nn.ModuleList(
+                [_block(nn, 3 if i == 0 else ch[i - 1], ch[i]) for i in range(levels)]
+            )
+            self.up = nn.ModuleList(
+                [_block(nn, ch[i + 1] + ch[i], ch[i]) for i in range(levels - 1)]
+            )
             self.out = nn.Conv2d(ch[0], 2, 1)
 
         def forward(self, x: Any) -> Any:
@@ -69,13 +77,15 @@ def make_unet(levels: int = 5, base: int = 12, cap: int = 96, softmax: bool = Fa
     return UNet()
 
 
-def make_restore_net(channels: int = 24, layers: int = 4, coarse_channels: int = 24, coarse_layers: int | None = None) -> Any:
+def make_restore_net(
+    channels: int = 24, layers: int = 4, coarse_channels: int = 24, coarse_layers: int | None = None
+) -> Any:
     """The multi-scale restoration network (see the module doc); ``coarse_layers`` (default
     ``layers``) is the depth of the 1/4 branch, whose receptive field sees the context (is the
     pattern on, how much light did it add)."""
-    import torch  # noqa: PLC0415
-    import torch.nn.functional as F  # noqa: N812, PLC0415
-    from torch import nn  # noqa: PLC0415
+    import torch
+    import torch.nn.functional as F
+    from torch import nn
 
     def branch(c_in: int, c: int, n: int = layers) -> Any:
         return _block(nn, c_in, c, n)
@@ -88,6 +98,7 @@ def make_restore_net(channels: int = 24, layers: int = 4, coarse_channels: int =
             self.b1 = branch(3 + coarse_channels, channels)
             self.out = nn.Conv2d(channels, 3, 3, padding=1)
             nn.init.zeros_(self.out.weight)
+            assert self.out.bias is not None
             nn.init.zeros_(self.out.bias)
 
         def forward(self, x: Any) -> Any:

@@ -23,7 +23,7 @@ from typing import Any
 
 
 def _torch() -> Any:
-    import torch  # noqa: PLC0415  (heavy, optional dependency)
+    import torch
 
     return torch
 
@@ -32,9 +32,9 @@ def _l2_normalize(x: Any) -> Any:
     """x / ||x||_2 over channels, exported as ONNX ``LpNormalization(p=2, axis=1)``."""
     torch = _torch()
 
-    class _L2(torch.autograd.Function):
+    class _L2(torch.autograd.Function):  # type: ignore[name-defined]  # torch is imported lazily
         @staticmethod
-        def forward(ctx: Any, t: Any) -> Any:  # noqa: ARG004
+        def forward(ctx: Any, t: Any) -> Any:
             n = torch.linalg.vector_norm(t, dim=1, keepdim=True)
             return torch.where(n > 0, t / n.clamp_min(1e-30), torch.zeros_like(t))
 
@@ -52,14 +52,16 @@ def _edge_pad_bottom_right(x: Any) -> Any:
     constant pads (PyTorch's own export computes the pads with a chain of shape ops)."""
     torch = _torch()
 
-    class _Pad(torch.autograd.Function):
+    class _Pad(torch.autograd.Function):  # type: ignore[name-defined]  # torch is imported lazily
         @staticmethod
-        def forward(ctx: Any, t: Any) -> Any:  # noqa: ARG004
+        def forward(ctx: Any, t: Any) -> Any:
             return torch.nn.functional.pad(t, (0, 1, 0, 1), mode="replicate")
 
         @staticmethod
         def symbolic(g: Any, t: Any) -> Any:
-            pads = g.op("Constant", value_t=torch.tensor([0, 0, 0, 0, 0, 0, 1, 1], dtype=torch.int64))
+            pads = g.op(
+                "Constant", value_t=torch.tensor([0, 0, 0, 0, 0, 0, 1, 1], dtype=torch.int64)
+            )
             return g.op("Pad", t, pads, mode_s="edge")
 
     if torch.onnx.is_in_onnx_export():
@@ -67,16 +69,19 @@ def _edge_pad_bottom_right(x: Any) -> Any:
     return torch.nn.functional.pad(x, (0, 1, 0, 1), mode="replicate")
 
 
-def make_mc_cnn_fast(channels: int = 64, layers: int = 4, in_channels: int = 1, fcn: bool = True) -> Any:
+def make_mc_cnn_fast(
+    channels: int = 64, layers: int = 4, in_channels: int = 1, fcn: bool = True
+) -> Any:
     """MC-CNN-fast: ``layers`` x [3x3 conv, ReLU except after the last], L2-normalised output."""
     nn = _torch().nn
 
-    class McCnnFast(nn.Module):
+    class McCnnFast(nn.Module):  # type: ignore[name-defined]  # torch is imported lazily
         def __init__(self) -> None:
             super().__init__()
             pad = 1 if fcn else 0
             self.convs = nn.ModuleList(
-                nn.Conv2d(in_channels if i == 0 else channels, channels, 3, padding=pad) for i in range(layers)
+                nn.Conv2d(in_channels if i == 0 else channels, channels, 3, padding=pad)
+                for i in range(layers)
             )
 
         def forward(self, x: Any) -> Any:
@@ -90,7 +95,11 @@ def make_mc_cnn_fast(channels: int = 64, layers: int = 4, in_channels: int = 1, 
 
 
 def make_ms_cnn(
-    channels: int = 64, layers: int = 4, in_channels: int = 1, normalize: bool = True, fcn: bool = True
+    channels: int = 64,
+    layers: int = 4,
+    in_channels: int = 1,
+    normalize: bool = True,
+    fcn: bool = True,
 ) -> Any:
     """Multi-scale feature network: high-res branch (centre crop) and low-res branch (2x max-pool),
     each ``layers`` x [3x3 conv + BN + ReLU], concatenated (high first); L2-normalised for
@@ -102,13 +111,15 @@ def make_ms_cnn(
         for i in range(layers):
             pad = dilation if fcn else 0
             mods += [
-                nn.Conv2d(in_channels if i == 0 else channels, channels, 3, padding=pad, dilation=dilation),
+                nn.Conv2d(
+                    in_channels if i == 0 else channels, channels, 3, padding=pad, dilation=dilation
+                ),
                 nn.BatchNorm2d(channels),
                 nn.ReLU(),
             ]
         return nn.Sequential(*mods)
 
-    class MsCnn(nn.Module):
+    class MsCnn(nn.Module):  # type: ignore[name-defined]  # torch is imported lazily
         def __init__(self) -> None:
             super().__init__()
             self.high = branch(1)

@@ -32,8 +32,11 @@ def project(p_cam: np.ndarray, fx=FX, fy=FY, cx=CX, cy=CY, d=DIST) -> np.ndarray
     return np.stack([fx * ad + cx, fy * bd + cy], axis=1)
 
 
-def poses(n: int, rng: np.random.Generator, cams=((np.eye(3), np.zeros(3)),)):
-    """Board poses (R, t) in the reference camera that keep the board inside every camera."""
+def poses(n: int, rng: np.random.Generator, cams=None):
+    """Board poses (R, t) in the reference camera that keep the board inside every camera
+    (default: the reference camera alone)."""
+    if cams is None:
+        cams = ((np.eye(3), np.zeros(3)),)
     obj = board()
     centre = np.array([0.1, 0.0625, 0.0])
     out = []
@@ -45,7 +48,9 @@ def poses(n: int, rng: np.random.Generator, cams=((np.eye(3), np.zeros(3)),)):
         ok = True
         for rc, tc in cams:
             px = project((obj @ rot.T + t) @ rc.T + tc)
-            ok &= bool(np.all((px[:, 0] > 8) & (px[:, 0] < 631) & (px[:, 1] > 8) & (px[:, 1] < 471)))
+            ok &= bool(
+                np.all((px[:, 0] > 8) & (px[:, 0] < 631) & (px[:, 1] > 8) & (px[:, 1] < 471))
+            )
         if ok:
             out.append((rot, t))
     return out
@@ -60,7 +65,12 @@ def test_mono_recovers_intrinsics_and_reports_a_missing_view() -> None:
     views[4] = None
     res = uwcore.calibrate_camera(obj, views, (640, 480))
     cam = res.camera
-    for key, got, true in [("fx", cam.fx, FX), ("fy", cam.fy, FY), ("cx", cam.cx, CX), ("cy", cam.cy, CY)]:
+    for key, got, true in [
+        ("fx", cam.fx, FX),
+        ("fy", cam.fy, FY),
+        ("cx", cam.cx, CX),
+        ("cy", cam.cy, CY),
+    ]:
         assert abs(got / true - 1) < 0.005, (key, got)
     assert cam.k_matrix().shape == (3, 3)
     assert len(cam.distortion) == 5

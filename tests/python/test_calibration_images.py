@@ -5,9 +5,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pngs import write_png
 
 import uwcore
+from pngs import write_png
 
 
 def rendered_pairs() -> tuple[list[np.ndarray], list[np.ndarray]]:
@@ -29,7 +29,10 @@ def test_calibrates_rendered_pairs_and_reports_partial_views() -> None:
     assert all("corners" in r.reason or "checkerboard" in r.reason for r in res.rejected)
     assert 4 not in res.stereo.views
     d = res.to_dict()
-    assert d["stereo"]["rms_px"] == res.stereo.rms_px and d["rejected"][0]["camera"] in ("left", "right")
+    assert d["stereo"]["rms_px"] == res.stereo.rms_px and d["rejected"][0]["camera"] in (
+        "left",
+        "right",
+    )
 
 
 def test_folder_gives_the_images_result_and_rejects_a_missing_file(tmp_path: Path) -> None:
@@ -38,11 +41,13 @@ def test_folder_gives_the_images_result_and_rejects_a_missing_file(tmp_path: Pat
     # after the file, not an error.
     lefts, rights = rendered_pairs()
     mem = uwcore.calibrate_stereo_images(lefts, rights, 9, 6, 0.025)
-    for i, (l, r) in enumerate(zip(lefts, rights)):
-        write_png(tmp_path / f"left_{i:03}.png", l)
+    for i, (left, r) in enumerate(zip(lefts, rights)):
+        write_png(tmp_path / f"left_{i:03}.png", left)
         write_png(tmp_path / f"right_{i:03}.png", r)
     disk = uwcore.calibrate_stereo_folder(tmp_path, 9, 6, 0.025)
-    assert disk.stereo.rms_px == mem.stereo.rms_px and disk.stereo.baseline_m == mem.stereo.baseline_m
+    assert (
+        disk.stereo.rms_px == mem.stereo.rms_px and disk.stereo.baseline_m == mem.stereo.baseline_m
+    )
     assert disk.view_ids == [f"{i:03}" for i in range(8)]
     (tmp_path / "right_002.png").unlink()
     res = uwcore.calibrate_stereo_folder(tmp_path, 9, 6, 0.025)
@@ -72,4 +77,3 @@ def test_board_points_are_row_major_metres() -> None:
     p = uwcore.board_points(9, 6, 0.025)
     assert p.shape == (54, 3)
     assert np.allclose(p[10], [0.025, 0.025, 0.0]) and np.allclose(p[53], [0.2, 0.125, 0.0])
-

@@ -9,7 +9,9 @@ import uwcore
 
 
 def camera() -> uwcore.PinholeCamera:
-    return uwcore.PinholeCamera(640, 480, 500.0, 502.0, 320.5, 239.0, [-0.2, 0.05, 0.001, -0.0005, 0.0])
+    return uwcore.PinholeCamera(
+        640, 480, 500.0, 502.0, 320.5, 239.0, [-0.2, 0.05, 0.001, -0.0005, 0.0]
+    )
 
 
 def test_project_of_backproject_returns_the_pixel() -> None:

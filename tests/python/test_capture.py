@@ -31,7 +31,9 @@ def read(path: Path):
 def sequence(tmp_path_factory):
     d = tmp_path_factory.mktemp("seq")
     seq = d / "seq.mcap"
-    s = uwcore.synth_sequence(str(seq), 6, size=(160, 120), supersample=1, seed=4, drop_probability=0.0)
+    s = uwcore.synth_sequence(
+        str(seq), 6, size=(160, 120), supersample=1, seed=4, drop_probability=0.0
+    )
     assert (s.frames, s.dropped_left, s.dropped_right) == (6, 0, 0)
     assert s.bytes == seq.stat().st_size and s.to_dict()["frames"] == 6
     return seq
@@ -43,7 +45,16 @@ def test_sequence_recording_is_readable_with_its_schemas(sequence):
     # image size; the rig is attached.
     msgs = read(sequence)
     counts = Counter(c.topic for _, c, _ in msgs)
-    for t in ["/left/image", "/right/image", "/left/mask", "/right/mask", "/truth/disparity", "/truth/mesh", "/truth/pose", "/truth/frame"]:
+    for t in [
+        "/left/image",
+        "/right/image",
+        "/left/mask",
+        "/right/mask",
+        "/truth/disparity",
+        "/truth/mesh",
+        "/truth/pose",
+        "/truth/frame",
+    ]:
         assert counts[t] == 6, (t, counts)
     schema, _, m = next(x for x in msgs if x[1].topic == "/left/image")
     assert schema.name == "foxglove.CompressedImage" and schema.encoding == "protobuf"
@@ -70,7 +81,15 @@ def test_process_results_are_foxglove_messages(sequence, tmp_path):
     assert (s["pairs"], s["processed"], s["failed"]) == (6, 6, 0)
     msgs = read(out)
     counts = Counter(c.topic for _, c, _ in msgs)
-    for t in ["/rectified/left", "/rectified/right", "/disparity", "/cloud", "/mesh", "/tf", "/metrics"]:
+    for t in [
+        "/rectified/left",
+        "/rectified/right",
+        "/disparity",
+        "/cloud",
+        "/mesh",
+        "/tf",
+        "/metrics",
+    ]:
         assert counts[t] == 6, (t, counts)
     schema, _, m = next(x for x in msgs if x[1].topic == "/cloud")
     pc = decoder(schema).FromString(m.data)
@@ -82,4 +101,6 @@ def test_process_results_are_foxglove_messages(sequence, tmp_path):
     schema, _, m = next(x for x in msgs if x[1].topic == "/mesh")
     mesh = decoder(schema).FromString(m.data)
     tri = mesh.entities[0].triangles[0]
-    assert len(tri.indices) % 3 == 0 and len(tri.indices) > 100 and max(tri.indices) < len(tri.points)
+    assert (
+        len(tri.indices) % 3 == 0 and len(tri.indices) > 100 and max(tri.indices) < len(tri.points)
+    )

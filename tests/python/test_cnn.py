@@ -12,7 +12,9 @@ import uwcore
 
 def shifted_pair(d: int, h: int = 48, w: int = 96) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(5)
-    tex = rng.integers(0, 256, size=(h // 2, (w + 40) // 2), dtype=np.uint8).repeat(2, 0).repeat(2, 1)
+    tex = (
+        rng.integers(0, 256, size=(h // 2, (w + 40) // 2), dtype=np.uint8).repeat(2, 0).repeat(2, 1)
+    )
     left = tex[:, 20 : 20 + w]
     right = tex[:, 20 + d : 20 + d + w]  # right pixel x sees left pixel x + d
     return np.ascontiguousarray(left), np.ascontiguousarray(right)
@@ -64,7 +66,17 @@ def test_match_cnn_respects_the_mask_and_finds_a_shift(aggregate: str) -> None:
     left, right = shifted_pair(7)
     mask = np.zeros_like(left)
     mask[8:40, 30:80] = 255
-    d, c = shipped(uwcore.match_cnn, left, right, matcher="mc-cnn-fast", min_disparity=0, num_disparities=16, backend="cpu", aggregate=aggregate, mask=mask)
+    d, c = shipped(
+        uwcore.match_cnn,
+        left,
+        right,
+        matcher="mc-cnn-fast",
+        min_disparity=0,
+        num_disparities=16,
+        backend="cpu",
+        aggregate=aggregate,
+        mask=mask,
+    )
     assert d.shape == left.shape and d.dtype == np.float32 and c.dtype == np.float32
     assert np.all(np.isinf(d[mask == 0])) and np.all(c[mask == 0] == 0)
     inside = d[mask != 0]
@@ -79,6 +91,14 @@ def test_bad_inputs_name_the_input() -> None:
     with pytest.raises(uwcore.InvalidParameterError, match="no-such.onnx"):
         uwcore.cnn_features(left, matcher="mc-cnn-fast", model="/nonexistent/no-such.onnx")
     with pytest.raises(uwcore.InvalidParameterError, match="none|sgm"):
-        uwcore.match_cnn(left, right, matcher="mc-cnn-fast", model="/nonexistent/x.onnx", aggregate="max")
+        uwcore.match_cnn(
+            left, right, matcher="mc-cnn-fast", model="/nonexistent/x.onnx", aggregate="max"
+        )
     with pytest.raises(uwcore.InvalidParameterError, match="learned"):
-        uwcore.reconstruct("housing", np.zeros((8, 8, 3), np.uint8), np.zeros((8, 8, 3), np.uint8), matcher="sgm", backend="cpu")
+        uwcore.reconstruct(
+            "housing",
+            np.zeros((8, 8, 3), np.uint8),
+            np.zeros((8, 8, 3), np.uint8),
+            matcher="sgm",
+            backend="cpu",
+        )

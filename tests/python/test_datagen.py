@@ -8,7 +8,14 @@ import pytest
 import uwcore
 
 # Small, clean scenes: quick to render, and the pattern makes every patch distinctive.
-CLEAN = dict(size=(160, 120), supersample=1, pattern_on=1.0, bubble_weights={"none": 1.0}, clutter=0.0, turbidity=(0.5, 0.6))
+CLEAN = dict(
+    size=(160, 120),
+    supersample=1,
+    pattern_on=1.0,
+    bubble_weights={"none": 1.0},
+    clutter=0.0,
+    turbidity=(0.5, 0.6),
+)
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +50,9 @@ def test_random_scene_specs_are_deterministic_and_vary() -> None:
     # within 0.35-1.0 m, and both pattern states.
     a = uwcore.random_scene_spec("train", 1_000_123)
     assert a == uwcore.random_scene_spec("train", 1_000_123)
-    specs = [json.loads(uwcore.random_scene_spec("train", s)) for s in uwcore.split_seeds("train", 0, 30)]
+    specs = [
+        json.loads(uwcore.random_scene_spec("train", s)) for s in uwcore.split_seeds("train", 0, 30)
+    ]
     assert len({json.dumps(s["scene"]) for s in specs}) >= 4
     assert all(0.35 <= s["depth_m"] <= 1.0 for s in specs)
     assert {s["pattern"] for s in specs} >= {"none", "wave"}
@@ -96,7 +105,9 @@ def test_positives_are_at_the_true_disparity(clean_set: uwcore.StereoSet) -> Non
         uu, vv = np.meshgrid(np.arange(-5, 6) + xr, np.arange(-5, 6) + yr)
         x0, y0 = np.floor(uu).astype(int), np.floor(vv).astype(int)
         fx, fy = uu - x0, vv - y0
-        want = (img[y0, x0] * (1 - fx) + img[y0, x0 + 1] * fx) * (1 - fy) + (img[y0 + 1, x0] * (1 - fx) + img[y0 + 1, x0 + 1] * fx) * fy
+        want = (img[y0, x0] * (1 - fx) + img[y0, x0 + 1] * fx) * (1 - fy) + (
+            img[y0 + 1, x0] * (1 - fx) + img[y0 + 1, x0 + 1] * fx
+        ) * fy
         assert np.allclose(t.positive[i, 0], want, atol=1e-4), i
         assert np.allclose(t.left[i, 0], pr.left_grey[y - 5 : y + 6, x - 5 : x + 6])
     ssd_neg = ((t.left - t.negative) ** 2).sum(axis=(1, 2, 3))
@@ -113,7 +124,9 @@ def test_positives_are_at_the_true_disparity(clean_set: uwcore.StereoSet) -> Non
             y0 = np.clip(np.floor(vv).astype(int), 0, pr.right_grey.shape[0] - 2)
             fx, fy = uu - x0, vv - y0
             img = pr.right_grey
-            p = (img[y0, x0] * (1 - fx) + img[y0, x0 + 1] * fx) * (1 - fy) + (img[y0 + 1, x0] * (1 - fx) + img[y0 + 1, x0 + 1] * fx) * fy
+            p = (img[y0, x0] * (1 - fx) + img[y0, x0 + 1] * fx) * (1 - fy) + (
+                img[y0 + 1, x0] * (1 - fx) + img[y0 + 1, x0 + 1] * fx
+            ) * fy
             won.append(((t.left[i, 0] - p) ** 2).sum() < ssd_neg[i])
         return float(np.mean(won))
 
@@ -137,7 +150,9 @@ def test_augmentation_and_bad_options() -> None:
     plain = s.sample_triplets(32, seed=2, patch_size=9)
     aug = s.sample_triplets(32, seed=2, patch_size=9, augment="mc-cnn")
     assert aug.left.shape == plain.left.shape and not np.array_equal(aug.left, plain.left)
-    custom = s.sample_triplets(8, seed=2, patch_size=9, augment=uwcore.Augment(rotate_deg=10.0, contrast=1.2))
+    custom = s.sample_triplets(
+        8, seed=2, patch_size=9, augment=uwcore.Augment(rotate_deg=10.0, contrast=1.2)
+    )
     assert np.isfinite(custom.left).all()
     with pytest.raises(uwcore.InvalidParameterError, match="neg_low"):
         s.sample_triplets(8, seed=0, neg_low=5.0, neg_high=2.0)
@@ -156,16 +171,45 @@ def test_render_images_for_segmentation_and_restoration() -> None:
     # no-bubble image differs from the image there at least twice as much as elsewhere (elsewhere
     # it differs too, by design: the bubbles' projector and lamp shadows fall on the target and
     # blur and forward scatter spread their light; measured 8.2 vs 3.7 grey levels).
-    seg = uwcore.render_images("test", [7, 8], config=uwcore.SceneConfig(size=(96, 80), supersample=1, kind_weights={"fish": 1.0}, clutter=1.0))
-    assert seg.images.shape == (2, 80, 96, 3) and seg.masks.shape == (2, 80, 96) and seg.masks.dtype == np.bool_
+    seg = uwcore.render_images(
+        "test",
+        [7, 8],
+        config=uwcore.SceneConfig(
+            size=(96, 80), supersample=1, kind_weights={"fish": 1.0}, clutter=1.0
+        ),
+    )
+    assert (
+        seg.images.shape == (2, 80, 96, 3)
+        and seg.masks.shape == (2, 80, 96)
+        and seg.masks.dtype == np.bool_
+    )
     assert all(0.02 < m.mean() < 0.9 for m in seg.masks), [m.mean() for m in seg.masks]
-    plain = uwcore.render_images("test", [9], config=uwcore.SceneConfig(size=(96, 80), supersample=1, pattern_on=0.0, bubble_weights={"none": 1.0}), frame="raw")
+    plain = uwcore.render_images(
+        "test",
+        [9],
+        config=uwcore.SceneConfig(
+            size=(96, 80), supersample=1, pattern_on=0.0, bubble_weights={"none": 1.0}
+        ),
+        frame="raw",
+    )
     assert plain.frame == "raw" and np.array_equal(plain.images, plain.clean)
     bub = uwcore.render_images(
-        "test", [10], config=uwcore.SceneConfig(size=(128, 96), supersample=1, pattern_on=1.0, bubble_weights={"much-far": 1.0}, kind_weights={"board": 1.0}), without_bubbles=True
+        "test",
+        [10],
+        config=uwcore.SceneConfig(
+            size=(128, 96),
+            supersample=1,
+            pattern_on=1.0,
+            bubble_weights={"much-far": 1.0},
+            kind_weights={"board": 1.0},
+        ),
+        without_bubbles=True,
     )
     assert bub.no_bubbles is not None and bub.no_bubbles.shape == bub.images.shape
     a = bub.bubble_alpha[0]
     assert a.dtype == np.float32 and a.max() > 0.5 and a.min() >= 0.0
     diff = np.abs(bub.images[0].astype(int) - bub.no_bubbles[0].astype(int)).max(axis=2)
-    assert diff[a > 0.5].mean() > 2 * max(1.0, diff[a == 0].mean()), (diff[a > 0.5].mean(), diff[a == 0].mean())
+    assert diff[a > 0.5].mean() > 2 * max(1.0, diff[a == 0].mean()), (
+        diff[a > 0.5].mean(),
+        diff[a == 0].mean(),
+    )

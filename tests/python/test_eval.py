@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
-from pngs import write_png
 
 import uwcore
+from pngs import write_png
 
 
 def bumpy_mesh(n=40):
@@ -13,7 +13,9 @@ def bumpy_mesh(n=40):
     z = 0.6 + 0.01 * np.sin(40 * x) * np.cos(30 * y) + 0.5 * (x**2 + 2 * y**2)
     pos = np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1)
     v = (np.arange(n - 1)[None, :] + n * np.arange(n - 1)[:, None]).ravel()
-    tris = np.concatenate([np.stack([v, v + 1, v + n + 1], 1), np.stack([v, v + n + 1, v + n], 1)]).astype(np.uint32)
+    tris = np.concatenate(
+        [np.stack([v, v + 1, v + n + 1], 1), np.stack([v, v + n + 1, v + n], 1)]
+    ).astype(np.uint32)
     return pos, tris
 
 
@@ -45,13 +47,17 @@ def test_icp_recovers_a_known_rigid_offset():
     truth = rigid(1.5, [0.3, -0.5, 0.8], [0.003, -0.002, 0.004], np.array([0, 0, 0.61]))
     p = sample(pos, tris, 3000, 1)
     src = (np.linalg.inv(truth) @ np.c_[p, np.ones(len(p))].T).T[:, :3]
-    r = uwcore.icp_point_to_plane(src, pos, tris, trim_fraction=0.0, tolerance_m=1e-10, relative_rmse=0.0)
+    r = uwcore.icp_point_to_plane(
+        src, pos, tris, trim_fraction=0.0, tolerance_m=1e-10, relative_rmse=0.0
+    )
     assert r.target_from_source.shape == (4, 4)
     assert np.abs(r.target_from_source - truth).max() < 1e-6
     assert r.converged and r.rmse_m < 1e-6 and r.rmse_before_m > 1e-3
     assert r.inliers == len(src)
     # Starting at the truth, no iteration is needed to reach the same RMSE.
-    r0 = uwcore.icp_point_to_plane(src, pos, tris, max_iterations=0, initial_target_from_source=truth)
+    r0 = uwcore.icp_point_to_plane(
+        src, pos, tris, max_iterations=0, initial_target_from_source=truth
+    )
     assert r0.iterations == 0 and r0.rmse_before_m < 1e-9
 
 

@@ -13,11 +13,27 @@ RIGS = Path(__file__).resolve().parents[2] / "crates" / "uw-core" / "data" / "ri
 
 
 def ideal_calibration() -> uwcore.StereoCalibration:
-    cam = {"width": 64, "height": 48, "fx": 60.0, "fy": 60.0, "cx": 31.5, "cy": 23.5,
-           "distortion": {"k1": 0.0, "k2": 0.0, "p1": 0.0, "p2": 0.0, "k3": 0.0}}
-    calib = {"depth_m": None, "left": cam, "right": cam,
-             "left_from_right": {"rotation": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "translation_m": [0.1, 0.0, 0.0]}}
-    rig = uwcore.Rig.from_json(json.dumps({"format": "uw-rig", "version": 1, "name": "t", "calibrations": [calib]}))
+    cam = {
+        "width": 64,
+        "height": 48,
+        "fx": 60.0,
+        "fy": 60.0,
+        "cx": 31.5,
+        "cy": 23.5,
+        "distortion": {"k1": 0.0, "k2": 0.0, "p1": 0.0, "p2": 0.0, "k3": 0.0},
+    }
+    calib = {
+        "depth_m": None,
+        "left": cam,
+        "right": cam,
+        "left_from_right": {
+            "rotation": [[1, 0, 0], [0, 1, 0], [0, 0, 1]],
+            "translation_m": [0.1, 0.0, 0.0],
+        },
+    }
+    rig = uwcore.Rig.from_json(
+        json.dumps({"format": "uw-rig", "version": 1, "name": "t", "calibrations": [calib]})
+    )
     return rig.calibration_for_depth(1.0)
 
 
@@ -44,7 +60,9 @@ def test_exact_refractive_triangulation_recovers_points() -> None:
     # Property: points projected with the exact housing model come back within 1e-9 m, gap < 1e-9 m.
     rig = uwcore.Rig.load(RIGS / "housing.json")
     rng = np.random.default_rng(5)
-    pts = np.column_stack([rng.uniform(-0.1, 0.2, 200), rng.uniform(-0.1, 0.1, 200), rng.uniform(0.4, 1.0, 200)])
+    pts = np.column_stack(
+        [rng.uniform(-0.1, 0.2, 200), rng.uniform(-0.1, 0.1, 200), rng.uniform(0.4, 1.0, 200)]
+    )
     proj = uwcore.project_refractive(rig, pts)
     left, right = proj.left_px, proj.right_px
     tri = uwcore.triangulate_refractive(rig, left, right)
@@ -57,9 +75,16 @@ def test_exact_refractive_triangulation_recovers_points() -> None:
 
 def noisy_plane_with_outliers() -> tuple[np.ndarray, int]:
     rng = np.random.default_rng(1)
-    g = np.stack(np.meshgrid(np.linspace(-0.5, 0.5, 50), np.linspace(-0.5, 0.5, 50)), -1).reshape(-1, 2)
+    g = np.stack(np.meshgrid(np.linspace(-0.5, 0.5, 50), np.linspace(-0.5, 0.5, 50)), -1).reshape(
+        -1, 2
+    )
     inl = np.column_stack([g, 1.0 + 0.0003 * rng.standard_normal(len(g))])
-    out = np.column_stack([rng.uniform(-0.5, 0.5, (30, 2)), 1.0 + rng.choice([-1, 1], 30) * rng.uniform(0.05, 0.3, 30)])
+    out = np.column_stack(
+        [
+            rng.uniform(-0.5, 0.5, (30, 2)),
+            1.0 + rng.choice([-1, 1], 30) * rng.uniform(0.05, 0.3, 30),
+        ]
+    )
     return np.vstack([inl, out]), len(inl)
 
 
@@ -124,7 +149,9 @@ def test_mesh_exports(tmp_path: Path) -> None:
     pos = doc["accessors"][prim["attributes"]["POSITION"]]
     assert pos["count"] == len(verts)
     flipped = (verts * np.array([1.0, -1.0, -1.0])).astype(np.float32)
-    assert np.allclose(pos["min"], flipped.min(0), atol=0) and np.allclose(pos["max"], flipped.max(0), atol=0)
+    assert np.allclose(pos["min"], flipped.min(0), atol=0) and np.allclose(
+        pos["max"], flipped.max(0), atol=0
+    )
     assert doc["accessors"][prim["indices"]]["count"] == tris.size
 
     paths = uwcore.write_obj(tmp_path / "m.obj", verts, tris, uvs=uvs, texture=tex)
@@ -142,7 +169,9 @@ def test_poisson_sphere() -> None:
     d = rng.standard_normal((2000, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     centre = np.array([0.1, 0.0, 1.0])
-    m = uwcore.poisson_reconstruct(centre + 0.3 * d, d, resolution=32, trim_distance_cells=float("inf"))
+    m = uwcore.poisson_reconstruct(
+        centre + 0.3 * d, d, resolution=32, trim_distance_cells=float("inf")
+    )
     verts, tris, normals = m.positions, m.triangles, m.normals
     assert normals is not None
     assert len(tris) > 500 and tris.max() < len(verts)

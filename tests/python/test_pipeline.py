@@ -12,7 +12,9 @@ import uwcore
 def scene(tmp_path_factory):
     """A 320x240 fish at 0.6 m with the wave pattern, written to a folder."""
     out = tmp_path_factory.mktemp("scene")
-    uwcore.render_scene("fish", depth_m=0.6, pattern="wave", seed=4, size=(320, 240), supersample=1, out=out)
+    uwcore.render_scene(
+        "fish", depth_m=0.6, pattern="wave", seed=4, size=(320, 240), supersample=1, out=out
+    )
     return uwcore.load_scene_dir(out)
 
 
@@ -20,12 +22,24 @@ def test_reconstruct_returns_consistent_arrays_and_scores(scene):
     # Property: shapes and dtypes as documented; every point lies in front of the camera within
     # the depth range; SGM on this scene scores EPE < 1 px, density > 60 % and shape RMSE < 6 mm
     # (1 px of disparity is ~10 mm here).
-    r = uwcore.reconstruct(scene.rig, scene.left, scene.right, scene.left_mask, scene.right_mask, depth_range_m=(0.4, 0.9))
+    r = uwcore.reconstruct(
+        scene.rig,
+        scene.left,
+        scene.right,
+        scene.left_mask,
+        scene.right_mask,
+        depth_range_m=(0.4, 0.9),
+    )
     h, w = scene.left.shape[:2]
     assert r.disparity.shape == (h, w) and r.disparity.dtype == np.float32
     n = r.points.shape[0]
     assert r.colors is not None and r.normals is not None
-    assert n > 1000 and r.points.shape == (n, 3) and r.colors.shape == (n, 3) and r.normals.shape == (n, 3)
+    assert (
+        n > 1000
+        and r.points.shape == (n, 3)
+        and r.colors.shape == (n, 3)
+        and r.normals.shape == (n, 3)
+    )
     assert r.pixels.shape == (n, 2) and r.pixels.dtype == np.uint32
     z = r.points[:, 2]
     assert z.min() >= 0.4 and z.max() <= 0.9
@@ -41,7 +55,9 @@ def test_reconstruct_returns_consistent_arrays_and_scores(scene):
 
 def test_truth_disparity_scores_zero(scene):
     # Property: scoring the ground truth against itself gives 0 % bad pixels and 0 px EPE.
-    r = uwcore.reconstruct(scene.rig, scene.left, scene.right, scene.left_mask, depth_range_m=(0.4, 0.9), mesh=False)
+    r = uwcore.reconstruct(
+        scene.rig, scene.left, scene.right, scene.left_mask, depth_range_m=(0.4, 0.9), mesh=False
+    )
     assert scene.disparity is not None
     r.disparity[...] = scene.disparity  # records are frozen; their arrays are writable
     s = uwcore.score(r, scene.disparity)
@@ -52,7 +68,15 @@ def test_exact_and_semi_dense_and_outputs(scene, tmp_path):
     # Property: exact triangulation keeps the approximate points of the same matches (same count,
     # within 5 mm of each other at the calibration depth); the semi-dense matcher runs; `out`
     # writes the mesh files.
-    r = uwcore.reconstruct(scene.rig, scene.left, scene.right, scene.left_mask, matcher="semi-dense", exact=True, out=tmp_path)
+    r = uwcore.reconstruct(
+        scene.rig,
+        scene.left,
+        scene.right,
+        scene.left_mask,
+        matcher="semi-dense",
+        exact=True,
+        out=tmp_path,
+    )
     a = r.approximate_points
     assert a is not None and a.shape == r.points.shape
     assert np.median(np.linalg.norm(a - r.points, axis=1)) < 5e-3
@@ -64,7 +88,9 @@ def test_bad_input_raises_clear_errors(scene):
     # Property: size mismatch and an unknown matcher raise uw errors that say what is wrong.
     with pytest.raises(uwcore.MismatchError, match="right image is 100x80"):
         uwcore.reconstruct(scene.rig, scene.left, np.zeros((80, 100, 3), np.uint8))
-    with pytest.raises(uwcore.InvalidParameterError, match=r"unknown matcher \"bm\"; use one of sgm, .*semi-dense"):
+    with pytest.raises(
+        uwcore.InvalidParameterError, match=r"unknown matcher \"bm\"; use one of sgm, .*semi-dense"
+    ):
         uwcore.reconstruct(scene.rig, scene.left, scene.right, matcher="bm")
     with pytest.raises(uwcore.InvalidParameterError, match="disparity range larger than the image"):
         uwcore.reconstruct(scene.rig, scene.left, scene.right, depth_range_m=(0.02, 1.0))

@@ -15,11 +15,25 @@ def _rot(rx: float, ry: float, rz: float) -> np.ndarray:
 
 
 def _calib() -> dict:
-    cam = {"width": 320, "height": 240, "fx": 300.0, "fy": 300.0, "cx": 159.5, "cy": 119.5,
-           "distortion": {"k1": -0.1, "k2": 0.02, "p1": 0.0, "p2": 0.0, "k3": 0.0}}
+    cam = {
+        "width": 320,
+        "height": 240,
+        "fx": 300.0,
+        "fy": 300.0,
+        "cx": 159.5,
+        "cy": 119.5,
+        "distortion": {"k1": -0.1, "k2": 0.02, "p1": 0.0, "p2": 0.0, "k3": 0.0},
+    }
     right = dict(cam, fx=305.0, fy=304.0, cx=161.0)
-    return {"depth_m": None, "left": cam, "right": right,
-            "left_from_right": {"rotation": _rot(0.01, -0.05, 0.005).tolist(), "translation_m": [0.1, 0.003, -0.002]}}
+    return {
+        "depth_m": None,
+        "left": cam,
+        "right": right,
+        "left_from_right": {
+            "rotation": _rot(0.01, -0.05, 0.005).tolist(),
+            "translation_m": [0.1, 0.003, -0.002],
+        },
+    }
 
 
 def _project(cam: dict, pts: np.ndarray) -> np.ndarray:
@@ -79,11 +93,15 @@ def test_remap_integer_shift_matches_slicing_and_dtypes_agree() -> None:
     rgb = np.dstack([g, 255 - g, g // 2])
     orgb = uwcore.remap(rgb, mx, my)
     assert orgb.shape == (60, 80, 3)
-    assert np.array_equal(orgb[..., 0], o8) and np.array_equal(orgb[..., 1], uwcore.remap(255 - g, mx, my))
+    assert np.array_equal(orgb[..., 0], o8) and np.array_equal(
+        orgb[..., 1], uwcore.remap(255 - g, mx, my)
+    )
     o16 = uwcore.remap(g.astype(np.uint16) * 257, mx, my)
     assert o16.dtype == np.uint16 and np.abs(o16 / 257.0 - o8).max() <= 1.0
     # A non-contiguous view gives the same result as its copy.
-    assert np.array_equal(uwcore.remap(rgb[:, :, 1], mx, my), uwcore.remap(np.ascontiguousarray(rgb[:, :, 1]), mx, my))
+    assert np.array_equal(
+        uwcore.remap(rgb[:, :, 1], mx, my), uwcore.remap(np.ascontiguousarray(rgb[:, :, 1]), mx, my)
+    )
 
 
 def test_remap_of_smooth_float_image_matches_analytic() -> None:
@@ -107,7 +125,12 @@ def test_rectify_pair_and_errors() -> None:
     left = rng.integers(0, 256, (240, 320, 3), dtype=np.uint8)
     right = rng.integers(0, 256, (240, 320, 3), dtype=np.uint8)
     pair = uwcore.rectify_pair(c, left, right)
-    assert r.left_map_x is not None and r.left_map_y is not None and r.right_map_x is not None and r.right_map_y is not None
+    assert (
+        r.left_map_x is not None
+        and r.left_map_y is not None
+        and r.right_map_x is not None
+        and r.right_map_y is not None
+    )
     assert np.array_equal(pair.rectified_left, uwcore.remap(left, r.left_map_x, r.left_map_y))
     assert np.array_equal(pair.rectified_right, uwcore.remap(right, r.right_map_x, r.right_map_y))
     with pytest.raises(ValueError, match="640x480.*320x240"):

@@ -50,7 +50,9 @@ def test_builtin_rigs_and_analysis() -> None:
     # gap) is worse than the housing rig (5 mm).
     phys = uwcore.rig_physical("housing")
     assert phys.left.port.lens_to_glass_m == pytest.approx(0.005)
-    a = uwcore.analyze_refraction(uwcore.builtin_rig("housing"), 0.6, (0.4, 0.8), 0.2, recommend=False)
+    a = uwcore.analyze_refraction(
+        uwcore.builtin_rig("housing"), 0.6, (0.4, 0.8), 0.2, recommend=False
+    )
     rows = {round(r.depth_m, 3): r for r in a.rows}
     assert rows[0.6].depth_error_percent < 0.05
     assert rows[0.4].depth_error_percent > 2 * rows[0.6].depth_error_percent

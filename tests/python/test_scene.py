@@ -50,7 +50,9 @@ def test_render_and_folder_records_share_names(tmp_path):
     # same attribute names and the same arrays for left, right, left_mask, right_mask and
     # disparity (PNG and PFM are lossless), the mesh within float32 rounding (PLY), and the same
     # target depth; records are frozen and to_dict() nests the mesh as a dict.
-    a = uwcore.render_scene("board", pattern="dots", seed=2, size=(96, 80), supersample=1, out=tmp_path)
+    a = uwcore.render_scene(
+        "board", pattern="dots", seed=2, size=(96, 80), supersample=1, out=tmp_path
+    )
     b = uwcore.load_scene_dir(tmp_path)
     for k in ("left", "right", "left_mask", "right_mask", "disparity"):
         assert np.array_equal(getattr(a, k), getattr(b, k)), k

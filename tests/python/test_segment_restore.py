@@ -45,7 +45,9 @@ def test_segment_finds_the_red_square_at_any_size(tmp_path: Path) -> None:
     # Property: a net with P(target) = R / 255 (softmax-shaped output) gives a bool (H, W) mask
     # equal to the red square at the native size and the same shape at the working width;
     # probabilities=True gives float32 in [0, 1].
-    model = conv1x1_model(tmp_path / "unet.onnx", np.array([[-1.0, 0, 0], [1.0, 0, 0]]), np.array([0.5, 0.5]))
+    model = conv1x1_model(
+        tmp_path / "unet.onnx", np.array([[-1.0, 0, 0], [1.0, 0, 0]]), np.array([0.5, 0.5])
+    )
     img = red_square()
     m = uwcore.segment(img, model=model, backend="cpu", working_width=None)
     assert m.dtype == np.bool_ and m.shape == img.shape[:2]
@@ -87,9 +89,19 @@ def test_reconstruct_takes_masks_and_texture_from_the_arguments(tmp_path: Path) 
     # changes it and the point colours follow it; the summary names mask and texture.
     import json
 
-    uwcore.render_scene("fish", depth_m=0.6, pattern="wave", seed=4, size=(320, 240), supersample=1, out=tmp_path / "scene")
+    uwcore.render_scene(
+        "fish",
+        depth_m=0.6,
+        pattern="wave",
+        seed=4,
+        size=(320, 240),
+        supersample=1,
+        out=tmp_path / "scene",
+    )
     s = uwcore.load_scene_dir(tmp_path / "scene")
-    unet = conv1x1_model(tmp_path / "unet.onnx", np.array([[-1.0, 0, 0], [1.0, 0, 0]]), np.array([0.5, 0.5]))
+    unet = conv1x1_model(
+        tmp_path / "unet.onnx", np.array([[-1.0, 0, 0], [1.0, 0, 0]]), np.array([0.5, 0.5])
+    )
     invert = conv1x1_model(tmp_path / "invert.onnx", -np.eye(3), np.zeros(3))
     args = (s.rig, s.left, s.right, s.left_mask, s.right_mask)
     r = uwcore.reconstruct(*args, depth_range_m=(0.4, 0.9), mask="truth", texture="raw")
@@ -100,7 +112,13 @@ def test_reconstruct_takes_masks_and_texture_from_the_arguments(tmp_path: Path) 
     assert r.truth_mask is not None and r.truth_mask.shape == s.left.shape[:2]
     assert uwcore.score(r, s.disparity).density_percent is not None  # inside the truth mask
     r = uwcore.reconstruct(
-        *args, depth_range_m=(0.4, 0.9), mask="unet", unet_model=unet, texture="recovered", restore_model=invert, net_backend="cpu"
+        *args,
+        depth_range_m=(0.4, 0.9),
+        mask="unet",
+        unet_model=unet,
+        texture="recovered",
+        restore_model=invert,
+        net_backend="cpu",
     )
     assert r.mask_iou is not None and 0.0 <= r.mask_iou <= 1.0
     assert {"segment", "texture"} <= set(r.timings)

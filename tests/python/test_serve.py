@@ -21,7 +21,9 @@ BIN = Path(os.environ.get("UW_RECON", ROOT / "target" / "debug" / "uw-recon"))
 @pytest.fixture(scope="module")
 def uw_recon():
     if not BIN.exists():
-        pytest.fail(f"{BIN} is missing: run `cargo build -p uw-recon` (or `cargo test`) first, or set UW_RECON")
+        pytest.fail(
+            f"{BIN} is missing: run `cargo build -p uw-recon` (or `cargo test`) first, or set UW_RECON"
+        )
     return str(BIN)
 
 
@@ -31,7 +33,22 @@ def test_short_sustained_load_loses_nothing(uw_recon, tmp_path):
     # the server drains on SIGTERM (exit 0), p99 latency is finite and the resident memory
     # stays under 1 GB.
     r = subprocess.run(
-        [sys.executable, str(ROOT / "benches" / "serve_load.py"), "--bin", uw_recon, "--duration", "15", "--rate", "4", "--size", "160x120", "--matcher", "sgm-5", "--out", str(tmp_path / "load")],
+        [
+            sys.executable,
+            str(ROOT / "benches" / "serve_load.py"),
+            "--bin",
+            uw_recon,
+            "--duration",
+            "15",
+            "--rate",
+            "4",
+            "--size",
+            "160x120",
+            "--matcher",
+            "sgm-5",
+            "--out",
+            str(tmp_path / "load"),
+        ],
         capture_output=True,
         text=True,
         timeout=600,
@@ -49,7 +66,16 @@ def test_kill_9_restart_and_mcap_readability(uw_recon, tmp_path):
     # restart, every acknowledged id is in a recording that the mcap package reads to its end;
     # a cut input is processed up to its damage; an unwritable journal gives 503.
     r = subprocess.run(
-        [sys.executable, str(ROOT / "benches" / "serve_faults.py"), "--bin", uw_recon, "--pairs", "12", "--out", str(tmp_path / "faults")],
+        [
+            sys.executable,
+            str(ROOT / "benches" / "serve_faults.py"),
+            "--bin",
+            uw_recon,
+            "--pairs",
+            "12",
+            "--out",
+            str(tmp_path / "faults"),
+        ],
         capture_output=True,
         text=True,
         timeout=900,
@@ -57,11 +83,20 @@ def test_kill_9_restart_and_mcap_readability(uw_recon, tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr
     rep = json.loads((tmp_path / "faults" / "report.json").read_text())
     k = rep["kill9"]
-    assert k["accepted"] == 12 and not k["missing_ids"] and k["recordings_readable_by_mcap"] and k["exit_code_after_sigterm"] == 0, k
+    assert (
+        k["accepted"] == 12
+        and not k["missing_ids"]
+        and k["recordings_readable_by_mcap"]
+        and k["exit_code_after_sigterm"] == 0
+    ), k
     t = rep["truncated_input"]
     assert t["exit_code"] == 0 and t["damage"] and 0 < t["processed"] < 12, t
     u = rep["unwritable_journal"]
-    assert (u["before"], u["while_unwritable"], u["after"]) == (202, 503, 202) and "cannot journal" in u["reason"], u
+    assert (u["before"], u["while_unwritable"], u["after"]) == (
+        202,
+        503,
+        202,
+    ) and "cannot journal" in u["reason"], u
 
 
 def test_live_view_speaks_the_foxglove_websocket_protocol(uw_recon, tmp_path):
@@ -74,9 +109,24 @@ def test_live_view_speaks_the_foxglove_websocket_protocol(uw_recon, tmp_path):
     from websockets.sync.client import connect
 
     scene = tmp_path / "scene"
-    subprocess.run([uw_recon, "synth", "scene", "--scene", "fish", "--size", "160x120", "--out", str(scene)], check=True, stdout=subprocess.DEVNULL)
+    subprocess.run(
+        [uw_recon, "synth", "scene", "--scene", "fish", "--size", "160x120", "--out", str(scene)],
+        check=True,
+        stdout=subprocess.DEVNULL,
+    )
     srv = subprocess.Popen(
-        [uw_recon, "serve", "--listen", "127.0.0.1:0", "--live", "127.0.0.1:0", "--rig", str(scene / "rig.json"), "--out", str(tmp_path / "srv")],
+        [
+            uw_recon,
+            "serve",
+            "--listen",
+            "127.0.0.1:0",
+            "--live",
+            "127.0.0.1:0",
+            "--rig",
+            str(scene / "rig.json"),
+            "--out",
+            str(tmp_path / "srv"),
+        ],
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,
@@ -84,23 +134,45 @@ def test_live_view_speaks_the_foxglove_websocket_protocol(uw_recon, tmp_path):
     try:
         first = json.loads(srv.stdout.readline())
         host, port = first["listening"].rsplit(":", 1)
-        files = {k: (scene / f).read_bytes() for k, f in [("left", "left.png"), ("right", "right.png"), ("left_mask", "mask.png"), ("right_mask", "mask_right.png")]}
+        files = {
+            k: (scene / f).read_bytes()
+            for k, f in [
+                ("left", "left.png"),
+                ("right", "right.png"),
+                ("left_mask", "mask.png"),
+                ("right_mask", "mask_right.png"),
+            ]
+        }
 
         def post(stamp: int) -> int:
             b = "uwlive" + uuid.uuid4().hex
             body = bytearray()
-            for name, data in list(files.items()) + [("left_stamp_ns", str(stamp).encode()), ("right_stamp_ns", str(stamp).encode())]:
-                body += f'--{b}\r\nContent-Disposition: form-data; name="{name}"; filename="{name}"\r\n\r\n'.encode() + data + b"\r\n"
+            for name, data in list(files.items()) + [
+                ("left_stamp_ns", str(stamp).encode()),
+                ("right_stamp_ns", str(stamp).encode()),
+            ]:
+                body += (
+                    f'--{b}\r\nContent-Disposition: form-data; name="{name}"; filename="{name}"\r\n\r\n'.encode()
+                    + data
+                    + b"\r\n"
+                )
             body += f"--{b}--\r\n".encode()
             c = http.client.HTTPConnection(host, int(port), timeout=60)
-            c.request("POST", "/v1/pairs", body=bytes(body), headers={"Content-Type": f"multipart/form-data; boundary={b}"})
+            c.request(
+                "POST",
+                "/v1/pairs",
+                body=bytes(body),
+                headers={"Content-Type": f"multipart/form-data; boundary={b}"},
+            )
             r = c.getresponse()
             status, data = r.status, r.read()
             c.close()
             assert status == 202, data
             return json.loads(data)["id"]
 
-        with connect(f"ws://{first['live']}/", subprotocols=["foxglove.sdk.v1"], open_timeout=30) as ws:
+        with connect(
+            f"ws://{first['live']}/", subprotocols=["foxglove.sdk.v1"], open_timeout=30
+        ) as ws:
             assert ws.subprotocol == "foxglove.sdk.v1"
             info = json.loads(ws.recv(timeout=30))
             assert info["op"] == "serverInfo" and info["name"] == "uw-recon serve", info
@@ -110,16 +182,37 @@ def test_live_view_speaks_the_foxglove_websocket_protocol(uw_recon, tmp_path):
             deadline = time.monotonic() + 120
             post(stamp)
             while "/metrics" not in channels:
-                assert time.monotonic() < deadline, f"no /metrics channel advertised; got {sorted(channels)}"
+                assert time.monotonic() < deadline, (
+                    f"no /metrics channel advertised; got {sorted(channels)}"
+                )
                 m = ws.recv(timeout=120)
                 if isinstance(m, str) and json.loads(m)["op"] == "advertise":
                     for ch in json.loads(m)["channels"]:
                         channels[ch["topic"]] = ch
-            for topic in ["/rectified/left", "/rectified/right", "/disparity", "/cloud", "/mesh", "/tf"]:
+            for topic in [
+                "/rectified/left",
+                "/rectified/right",
+                "/disparity",
+                "/cloud",
+                "/mesh",
+                "/tf",
+            ]:
                 assert topic in channels, (topic, sorted(channels))
-            assert channels["/cloud"]["schemaName"] == "foxglove.PointCloud" and channels["/disparity"]["schemaName"] == "foxglove.RawImage", channels
+            assert (
+                channels["/cloud"]["schemaName"] == "foxglove.PointCloud"
+                and channels["/disparity"]["schemaName"] == "foxglove.RawImage"
+            ), channels
             subs = {i: ch["topic"] for i, ch in enumerate(channels.values(), start=1)}
-            ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": i, "channelId": channels[t]["id"]} for i, t in subs.items()]}))
+            ws.send(
+                json.dumps(
+                    {
+                        "op": "subscribe",
+                        "subscriptions": [
+                            {"id": i, "channelId": channels[t]["id"]} for i, t in subs.items()
+                        ],
+                    }
+                )
+            )
             time.sleep(0.5)
             stamp2 = stamp + 33_333_333
             pid = post(stamp2)

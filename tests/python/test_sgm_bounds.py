@@ -37,7 +37,9 @@ def test_mask_bounds_reject_a_repeated_texture_distractor() -> None:
     lo, hi = b.lo, b.hi
     assert lo.shape == left.shape and lo.dtype == np.float32
     assert np.all(lo[~on] > hi[~on])  # no search outside the left mask
-    r = uwcore.sgm(left, right, num_disparities=48, mask=lm, speckle_size=20, bounds_lo=lo, bounds_hi=hi)
+    r = uwcore.sgm(
+        left, right, num_disparities=48, mask=lm, speckle_size=20, bounds_lo=lo, bounds_hi=hi
+    )
     disp, conf = r.disparity, r.confidence
     d = disp[on]
     assert np.mean(np.isfinite(d)) > 0.7
@@ -51,7 +53,9 @@ def test_bounds_need_both_arrays_at_the_image_size() -> None:
     with pytest.raises(ValueError, match="both"):
         uwcore.sgm(left, right, num_disparities=48, bounds_lo=lo)
     with pytest.raises(uwcore.MismatchError):
-        uwcore.sgm(left, right, num_disparities=48, bounds_lo=lo[:, :100], bounds_hi=lo[:, :100] + 40)
+        uwcore.sgm(
+            left, right, num_disparities=48, bounds_lo=lo[:, :100], bounds_hi=lo[:, :100] + 40
+        )
     # lo > hi everywhere: nothing is searched, nothing is returned.
     disp = uwcore.sgm(left, right, num_disparities=48, bounds_lo=lo + 5, bounds_hi=lo + 4).disparity
     assert np.all(np.isinf(disp))

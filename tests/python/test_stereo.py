@@ -36,7 +36,9 @@ def test_sgm_refuses_mismatched_sizes() -> None:
         uwcore.sgm(left, right[:, :100], num_disparities=16)
 
 
-def slanted_pair(w: int = 200, h: int = 96, d0: float = 8.0, slope: float = 0.05) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def slanted_pair(
+    w: int = 200, h: int = 96, d0: float = 8.0, slope: float = 0.05
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Random-dot plane whose disparity grows from d0 by `slope` px per column, exact sub-pixel."""
     rng = np.random.default_rng(3)
     tw = 2 * w + 64

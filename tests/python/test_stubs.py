@@ -22,8 +22,17 @@ def stubtest(mypy_path: Path | None = None) -> subprocess.CompletedProcess[str]:
         env["MYPYPATH"] = str(mypy_path)
     return subprocess.run(
         # Every pyo3 class is a "disjoint base" (PEP 800): a layout fact, not API; not checked.
-        [sys.executable, "-m", "mypy.stubtest", "uwcore._uwcore", "--mypy-config-file", os.devnull,
-         "--ignore-disjoint-bases", "--allowlist", str(ALLOWLIST)],
+        [
+            sys.executable,
+            "-m",
+            "mypy.stubtest",
+            "uwcore._uwcore",
+            "--mypy-config-file",
+            os.devnull,
+            "--ignore-disjoint-bases",
+            "--allowlist",
+            str(ALLOWLIST),
+        ],
         capture_output=True,
         text=True,
         env=env,
@@ -48,7 +57,11 @@ def test_stubtest_catches_a_missing_stub(tmp_path: Path) -> None:
     text = (STUBS / "_uwcore.pyi").read_text()
     start = text.index("\ndef score(")
     cut = text[:start] + text[text.index("\n\n", start) :]
-    cut = cut.replace('    @property\n    def points(self) -> _F64:\n        """(N, 3) metres, raw left camera frame."""\n', "", 1)
+    cut = cut.replace(
+        '    @property\n    def points(self) -> _F64:\n        """(N, 3) metres, raw left camera frame."""\n',
+        "",
+        1,
+    )
     assert cut.count("def score(") == 0 and len(cut) < len(text) - 200
     (pkg / "_uwcore.pyi").write_text(cut)
     r = stubtest(tmp_path)

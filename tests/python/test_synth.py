@@ -19,7 +19,10 @@ def test_render_calib_view_is_deterministic_and_corners_match_the_image() -> Non
     assert corners.shape == (54, 2) and np.isfinite(corners).all()
     assert pose.shape == (4, 4) and abs(np.linalg.det(pose[:3, :3]) - 1.0) < 1e-9
     for u, v in corners:
-        q = [float(img[int(round(v + dy)), int(round(u + dx))]) for dx, dy in [(-2.5, -2.5), (2.5, -2.5), (-2.5, 2.5), (2.5, 2.5)]]
+        q = [
+            float(img[int(round(v + dy)), int(round(u + dx))])
+            for dx, dy in [(-2.5, -2.5), (2.5, -2.5), (-2.5, 2.5), (2.5, 2.5)]
+        ]
         assert abs(q[0] - q[3]) < 40 and abs(q[1] - q[2]) < 40, q
         assert abs(q[0] - q[1]) > 120, q
 

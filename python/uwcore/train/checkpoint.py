@@ -25,7 +25,7 @@ LAST = "last.pt"
 
 
 def _torch() -> Any:
-    import torch  # noqa: PLC0415  (heavy; only when saving or loading)
+    import torch
 
     return torch
 
@@ -37,7 +37,7 @@ def rng_state() -> dict[str, Any]:
     py = random.getstate()
     return {
         "python": [py[0], list(py[1]), py[2]],
-        "numpy": [name, keys.tolist(), int(pos), int(has_gauss), float(cached)],
+        "numpy": [name, np.asarray(keys).tolist(), int(pos), int(has_gauss), float(cached)],
         "torch": torch.get_rng_state(),
     }
 
@@ -92,8 +92,10 @@ class Checkpointer:
         torch = _torch()
         try:
             return torch.load(self.path, map_location=map_location, weights_only=True)  # type: ignore[no-any-return]
-        except Exception as e:  # noqa: BLE001  (torch raises many kinds)
-            raise RuntimeError(f"{self.path}: cannot load the checkpoint ({e}); remove it to start afresh") from e
+        except Exception as e:
+            raise RuntimeError(
+                f"{self.path}: cannot load the checkpoint ({e}); remove it to start afresh"
+            ) from e
 
     @staticmethod
     def restore_rng(state: dict[str, Any]) -> None:

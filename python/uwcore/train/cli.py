@@ -16,7 +16,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 #: Modules of this package that are shared utilities, not commands.
-UTILITY_MODULES = frozenset({"checkpoint", "cli", "config", "export", "images", "log", "model_card", "progress", "seeds"})
+UTILITY_MODULES = frozenset(
+    {"checkpoint", "cli", "config", "export", "images", "log", "model_card", "progress", "seeds"}
+)
 
 
 @dataclass(frozen=True)
@@ -33,7 +35,7 @@ class Command:
 
 def discover() -> dict[str, Command]:
     """Every ``COMMAND`` defined by a module of this package, by name."""
-    import uwcore.train as pkg  # noqa: PLC0415  (the package imports this module)
+    import uwcore.train as pkg
 
     found: dict[str, Command] = {}
     for info in pkgutil.iter_modules(pkg.__path__):

@@ -32,22 +32,33 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         tp = hints[f.name]
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc,operator]
         helptext = f.metadata.get("help", "")
         helptext = f"{helptext} (default: {default})" if helptext else f"default: {default}"
         origin = typing.get_origin(tp)
         if tp is bool:
-            parser.add_argument(_flag(f.name), action=argparse.BooleanOptionalAction, default=default, help=helptext)
+            parser.add_argument(
+                _flag(f.name), action=argparse.BooleanOptionalAction, default=default, help=helptext
+            )
         elif origin is tuple:
             args = typing.get_args(tp)
-            parser.add_argument(_flag(f.name), type=args[0], nargs=len(args), default=default, metavar=f.name.upper(), help=helptext)
+            parser.add_argument(
+                _flag(f.name),
+                type=args[0],
+                nargs=len(args),
+                default=default,
+                metavar=f.name.upper(),
+                help=helptext,
+            )
         elif origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
             inner = next(a for a in typing.get_args(tp) if a is not type(None))
             parser.add_argument(_flag(f.name), type=inner, default=default, help=helptext)
         elif tp in (int, float, str):
             parser.add_argument(_flag(f.name), type=tp, default=default, help=helptext)
         else:
-            raise TypeError(f"config field {cls.__name__}.{f.name}: type {tp} has no command-line form")
+            raise TypeError(
+                f"config field {cls.__name__}.{f.name}: type {tp} has no command-line form"
+            )
 
 
 def config_from_args(cls: type[T], args: argparse.Namespace) -> T:
@@ -113,7 +124,14 @@ def differences(a: Any, b: Any) -> dict[str, tuple[Any, Any]]:
     return {k: (da[k], db.get(k)) for k in da if da[k] != db.get(k)}
 
 
-def command_line(prog: str, cfg: Any, out: str | pathlib.Path, ship_name: str = "", always: tuple[str, ...] = (), skip: tuple[str, ...] = ("threads", "log_every")) -> str:
+def command_line(
+    prog: str,
+    cfg: Any,
+    out: str | pathlib.Path,
+    ship_name: str = "",
+    always: tuple[str, ...] = (),
+    skip: tuple[str, ...] = ("threads", "log_every"),
+) -> str:
     """The command that makes a run (for model cards): ``prog --out OUT``, the fields in
     ``always``, then every other field that differs from its default (``skip``: fields that do
     not change what is trained), and ``--ship NAME``."""

@@ -29,13 +29,17 @@ def export_onnx(
     """Exports ``model`` (put in eval mode) traced on ``example`` (a tensor or a tuple) to
     ``path``; with ``dynamic_hw``, axes 2 and 3 of every input and output are dynamic
     (``height``, ``width``). Returns the path."""
-    import torch  # noqa: PLC0415
+    import torch
 
     out = pathlib.Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     args = example if isinstance(example, tuple) else (example,)
     model.eval()
-    dyn = {n: {2: "height", 3: "width"} for n in [*input_names, *output_names]} if dynamic_hw else None
+    dyn = (
+        {n: {2: "height", 3: "width"} for n in [*input_names, *output_names]}
+        if dynamic_hw
+        else None
+    )
     torch.onnx.export(
         model,
         args,
@@ -45,20 +49,28 @@ def export_onnx(
         output_names=list(output_names),
         dynamic_axes=dyn,
         opset_version=opset,
-        training=torch.onnx.TrainingMode.PRESERVE if keep_batchnorm else torch.onnx.TrainingMode.EVAL,
+        training=torch.onnx.TrainingMode.PRESERVE
+        if keep_batchnorm
+        else torch.onnx.TrainingMode.EVAL,
         do_constant_folding=True,
     )
     return out
 
 
-def check_onnx(path: str | pathlib.Path, model: Any, example: Any | tuple[Any, ...], atol: float = 1e-4, rtol: float = 1e-3) -> float:
+def check_onnx(
+    path: str | pathlib.Path,
+    model: Any,
+    example: Any | tuple[Any, ...],
+    atol: float = 1e-4,
+    rtol: float = 1e-3,
+) -> float:
     """Checks the file with ``onnx.checker``, runs it with ONNX Runtime (CPU) on ``example`` and
     compares every output with ``model``'s; returns the largest absolute difference and raises
     ``AssertionError`` with it when beyond ``atol + rtol·|torch|``."""
-    import numpy as np  # noqa: PLC0415
-    import onnx  # noqa: PLC0415
-    import onnxruntime as ort  # noqa: PLC0415
-    import torch  # noqa: PLC0415
+    import numpy as np
+    import onnx
+    import onnxruntime as ort
+    import torch
 
     onnx.checker.check_model(onnx.load(str(path)))
     args = example if isinstance(example, tuple) else (example,)
@@ -77,7 +89,9 @@ def check_onnx(path: str | pathlib.Path, model: Any, example: Any | tuple[Any, .
         diff = np.abs(w - g)
         worst = max(worst, float(diff.max()) if diff.size else 0.0)
         if not np.all(diff <= atol + rtol * np.abs(w)):
-            raise AssertionError(f"{path}: ONNX Runtime differs from PyTorch by up to {float(diff.max()):.3g} (atol {atol}, rtol {rtol})")
+            raise AssertionError(
+                f"{path}: ONNX Runtime differs from PyTorch by up to {float(diff.max()):.3g} (atol {atol}, rtol {rtol})"
+            )
     return worst
 
 

@@ -74,28 +74,49 @@ class ImageSet:
         return [json.loads(s).get("bubbles", "?") for s in self.specs]
 
 
-def render_set(split: str, seeds: list[int], config: Any, cache: pathlib.Path | None, label: str, chunk: int = 8, without_bubbles: bool = False) -> ImageSet:
+def render_set(
+    split: str,
+    seeds: list[int],
+    config: Any,
+    cache: pathlib.Path | None,
+    label: str,
+    chunk: int = 8,
+    without_bubbles: bool = False,
+) -> ImageSet:
     """Renders (or loads from ``cache``) the left views of ``seeds`` with ``config`` (a
     ``uwcore.SceneConfig``); shows progress. The cache file's name holds the split, the seed range
     and a hash of the config, so a changed config never reads stale data. ``without_bubbles``
     also renders each scene without its bubbles (pattern kept): ``ImageSet.no_bubbles``."""
-    import hashlib  # noqa: PLC0415
+    import hashlib
 
-    import uwcore  # noqa: PLC0415
+    import uwcore
 
     key = hashlib.sha256((config.to_json() + json.dumps(seeds)).encode()).hexdigest()[:12]
     tag = "_nb" if without_bubbles else ""
-    path = None if cache is None else cache / f"{label}_{split}_{seeds[0]}_{len(seeds)}_{key}{tag}.npz"
+    path = (
+        None if cache is None else cache / f"{label}_{split}_{seeds[0]}_{len(seeds)}_{key}{tag}.npz"
+    )
     if path is not None and path.is_file():
         z = np.load(path, allow_pickle=False)
         say(f"{label}: {len(seeds)} {split} scenes from {path}")
         nb = z["no_bubbles"] if "no_bubbles" in z.files else None
-        return ImageSet(list(map(int, z["seeds"])), z["images"], z["clean"], z["masks"], z["alpha"], [str(s) for s in z["specs"]], float(z["render_s"]), nb)
+        return ImageSet(
+            list(map(int, z["seeds"])),
+            z["images"],
+            z["clean"],
+            z["masks"],
+            z["alpha"],
+            [str(s) for s in z["specs"]],
+            float(z["render_s"]),
+            nb,
+        )
     parts: list[Any] = []
     t0 = time.monotonic()
     with Progress(len(seeds), f"render {label} ({split})", log_every_s=30.0) as bar:
         for i in range(0, len(seeds), chunk):
-            b = uwcore.render_images(split, seeds[i : i + chunk], config=config, without_bubbles=without_bubbles)
+            b = uwcore.render_images(
+                split, seeds[i : i + chunk], config=config, without_bubbles=without_bubbles
+            )
             parts.append(b)
             bar.update(len(b))
     r = time.monotonic() - t0
@@ -113,8 +134,18 @@ def render_set(split: str, seeds: list[int], config: Any, cache: pathlib.Path | 
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.stem + ".tmp.npz")
-        extra = {"no_bubbles": s.no_bubbles} if s.no_bubbles is not None else {}
-        np.savez_compressed(tmp, seeds=np.array(s.seeds), images=s.images, clean=s.clean, masks=s.masks, alpha=s.alpha, specs=np.array(s.specs), render_s=r, **extra)
+        extra: dict[str, Any] = {"no_bubbles": s.no_bubbles} if s.no_bubbles is not None else {}
+        np.savez_compressed(
+            tmp,
+            seeds=np.array(s.seeds),
+            images=s.images,
+            clean=s.clean,
+            masks=s.masks,
+            alpha=s.alpha,
+            specs=np.array(s.specs),
+            render_s=r,
+            **extra,
+        )
         tmp.replace(path)
     return s
 
@@ -122,7 +153,7 @@ def render_set(split: str, seeds: list[int], config: Any, cache: pathlib.Path | 
 def scene_config(name: str, size: tuple[int, int], clutter: float | None = None) -> Any:
     """``uwcore.SceneConfig.<name>()`` (``segmentation``, ``restoration``) rendered at ``size``
     (and with another probability of clutter behind the target)."""
-    import uwcore  # noqa: PLC0415
+    import uwcore
 
     c = json.loads(getattr(uwcore.SceneConfig, name)().to_json())
     c["size"] = list(size)
@@ -147,8 +178,8 @@ def augment_batch(
     horizontal flip) to every tensor of ``tensors`` ((B, C, H, W) float torch tensors, same
     B, H, W) and crops ``size`` = (W, H). ``interp`` gives each tensor's sampling (``bilinear``
     or ``nearest``); outside the source image the border pixel is repeated."""
-    import torch  # noqa: PLC0415
-    import torch.nn.functional as F  # noqa: N812, PLC0415
+    import torch
+    import torch.nn.functional as F
 
     b, _, h, w = tensors[0].shape
     ow, oh = size
@@ -171,18 +202,26 @@ def augment_batch(
     theta[:, 0, 2] = cx
     theta[:, 1, 2] = cy
     grid = F.affine_grid(torch.from_numpy(theta), [b, 1, oh, ow], align_corners=False)
-    return [F.grid_sample(t, grid, mode=m, padding_mode="border", align_corners=False) for t, m in zip(tensors, interp)]
+    return [
+        F.grid_sample(t, grid, mode=m, padding_mode="border", align_corners=False)
+        for t, m in zip(tensors, interp)
+    ]
 
 
 def photometric(rng: np.random.Generator, x: Any, strength: float) -> tuple[Any, Any, Any]:
     """Random per-sample colour gain (per channel, +-``strength``/2), brightness offset and
     gamma-like contrast on encoded images ``x`` (B,3,H,W, RGB/255 - 0.5). Returns the new
     ``x`` and the (gain, offset) tensors so that a target image can get the same change."""
-    import torch  # noqa: PLC0415
+    import torch
 
     b = x.shape[0]
-    gain = torch.from_numpy(np.exp(rng.uniform(-strength, strength, (b, 3, 1, 1))).astype(np.float32) * np.exp(rng.uniform(-strength, strength, (b, 1, 1, 1))).astype(np.float32))
-    off = torch.from_numpy(rng.uniform(-0.1 * strength, 0.1 * strength, (b, 1, 1, 1)).astype(np.float32))
+    gain = torch.from_numpy(
+        np.exp(rng.uniform(-strength, strength, (b, 3, 1, 1))).astype(np.float32)
+        * np.exp(rng.uniform(-strength, strength, (b, 1, 1, 1))).astype(np.float32)
+    )
+    off = torch.from_numpy(
+        rng.uniform(-0.1 * strength, 0.1 * strength, (b, 1, 1, 1)).astype(np.float32)
+    )
     return apply_photometric(x, gain, off), gain, off
 
 
@@ -209,10 +248,12 @@ def describe(seeds: list[int], split: str) -> dict[str, Any]:
 def prepare_run(cls: type, cfg: Any, out: pathlib.Path) -> None:
     """Refuses to continue a run folder holding other settings; saves and prints the config."""
     if (out / "config.json").is_file():
-        old = load_config(cls, out)
+        old: Any = load_config(cls, out)
         diff = {k: v for k, v in differences(old, cfg).items() if k not in RESUMABLE_CHANGES}
         if diff:
-            raise ValueError(f"{out}: holds a run with other settings {diff} (old, new); pick another --out")
+            raise ValueError(
+                f"{out}: holds a run with other settings {diff} (old, new); pick another --out"
+            )
     save_config(cfg, out)
     print_config(cfg)
 
@@ -229,7 +270,7 @@ def train_loop(
     """Adam + warm-up/cosine schedule, checkpoints at every evaluation, resume, SIGINT/SIGTERM and
     ``cfg.max_minutes`` stop cleanly (checkpoint first). ``step_fn(step)`` returns the loss tensor
     of a fresh batch and scalars to log. Returns ``{"step", "wall_s", "finished"}``."""
-    import torch  # noqa: PLC0415
+    import torch
 
     seed_everything(cfg.seed)
     torch.set_num_threads(cfg.threads)
@@ -248,7 +289,7 @@ def train_loop(
     total = cfg.steps
     stop = {"flag": False}
 
-    def _stop(signum: int, frame: Any) -> None:  # noqa: ARG001
+    def _stop(signum: int, frame: Any) -> None:
         stop["flag"] = True
 
     old = [signal.signal(s, _stop) for s in (signal.SIGTERM, signal.SIGINT)]
@@ -272,7 +313,9 @@ def train_loop(
                 wall = wall0 + (time.monotonic() - run_t0)
                 if step % cfg.log_every == 0 or step == total:
                     means = {k: v / n for k, v in acc.items()}
-                    log.append(step, **means, lr=lr_cosine(cfg.lr, cfg.lr_final_frac, step - 1, total))
+                    log.append(
+                        step, **means, lr=lr_cosine(cfg.lr, cfg.lr_final_frac, step - 1, total)
+                    )
                     bar.update(0, loss=means["train_loss"])
                     acc, n = {}, 0
                 bar.update(1)
@@ -282,28 +325,46 @@ def train_loop(
                     with torch.no_grad():
                         m = evaluate()
                     log.append(step, **m)
-                    bar.update(0, **{k: v for k, v in m.items() if k in ("val_iou", "val_psnr_gain_db")})
-                    ck.save({"step": step, "model": model.state_dict(), "optimizer": opt.state_dict(), "wall_s": wall})
+                    bar.update(
+                        0, **{k: v for k, v in m.items() if k in ("val_iou", "val_psnr_gain_db")}
+                    )
+                    ck.save(
+                        {
+                            "step": step,
+                            "model": model.state_dict(),
+                            "optimizer": opt.state_dict(),
+                            "wall_s": wall,
+                        }
+                    )
                     plot_curves(log, title=label, groups=groups)
                 if stop["flag"] or over:
-                    say(f"stopped at step {step} ({'signal' if stop['flag'] else 'time limit'}); checkpoint saved")
+                    say(
+                        f"stopped at step {step} ({'signal' if stop['flag'] else 'time limit'}); checkpoint saved"
+                    )
                     break
     finally:
         for s, h in zip((signal.SIGTERM, signal.SIGINT), old):
             signal.signal(s, h)
-    return {"step": step, "wall_s": wall, "finished": step >= total, "curves": str(out / "curves.png")}
+    return {
+        "step": step,
+        "wall_s": wall,
+        "finished": step >= total,
+        "curves": str(out / "curves.png"),
+    }
 
 
-def export_image_net(model: Any, out_dir: pathlib.Path, file: str, size: tuple[int, int], output_name: str) -> dict[str, Any]:
+def export_image_net(
+    model: Any, out_dir: pathlib.Path, file: str, size: tuple[int, int], output_name: str
+) -> dict[str, Any]:
     """Exports ``model`` (input ``image`` (1,3,H,W), dynamic H, W) to ``out_dir/file`` and checks
     ONNX Runtime against PyTorch at ``size`` and at a second size; returns the worst differences
     and the operators used."""
-    import warnings  # noqa: PLC0415
+    import warnings
 
-    import onnx  # noqa: PLC0415
-    import torch  # noqa: PLC0415
+    import onnx
+    import torch
 
-    from uwcore.train.export import check_onnx, export_onnx  # noqa: PLC0415
+    from uwcore.train.export import check_onnx, export_onnx
 
     w, h = size
     gen = torch.Generator().manual_seed(5)
@@ -314,15 +375,34 @@ def export_image_net(model: Any, out_dir: pathlib.Path, file: str, size: tuple[i
         # notice and its constant-folding advice (the model is in eval mode).
         warnings.simplefilter("ignore", DeprecationWarning)
         warnings.simplefilter("ignore", UserWarning)
-        path = export_onnx(model, ex, out_dir / file, input_names=("image",), output_names=(output_name,))
+        path = export_onnx(
+            model, ex, out_dir / file, input_names=("image",), output_names=(output_name,)
+        )
     d1 = check_onnx(path, model, ex)
     ex2 = torch.rand(1, 3, h + 32, w + 48, generator=gen) - 0.5
     d2 = check_onnx(path, model, ex2)
     ops = sorted({n.op_type for n in onnx.load(str(path)).graph.node})
-    return {"file": str(path), "ort_max_abs_diff": max(d1, d2), "sizes": [[w, h], [w + 48, h + 32]], "ops": ops}
+    return {
+        "file": str(path),
+        "ort_max_abs_diff": max(d1, d2),
+        "sizes": [[w, h], [w + 48, h + 32]],
+        "ops": ops,
+    }
 
 
-def finish_run(out: pathlib.Path, cfg: Any, res: dict[str, Any], tset: ImageSet, vset: ImageSet, tseeds: list[int], vseeds: list[int], run_s: float, metrics: dict[str, float], parity: dict[str, Any], scenes: str) -> dict[str, Any]:
+def finish_run(
+    out: pathlib.Path,
+    cfg: Any,
+    res: dict[str, Any],
+    tset: ImageSet,
+    vset: ImageSet,
+    tseeds: list[int],
+    vseeds: list[int],
+    run_s: float,
+    metrics: dict[str, float],
+    parity: dict[str, Any],
+    scenes: str,
+) -> dict[str, Any]:
     """The run's summary (also ``out/summary.json``): steps and times, metrics, export parity,
     the data seeds (evaluation seeds are never used here)."""
     summary = {
@@ -333,22 +413,46 @@ def finish_run(out: pathlib.Path, cfg: Any, res: dict[str, Any], tset: ImageSet,
         "run_s": run_s,
         "metrics": metrics,
         "parity": parity,
-        "data": {"train": describe(tseeds, "train"), "validation": describe(vseeds, "validation"), "evaluation": "none used", "scenes": scenes},
+        "data": {
+            "train": describe(tseeds, "train"),
+            "validation": describe(vseeds, "validation"),
+            "evaluation": "none used",
+            "scenes": scenes,
+        },
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
-    say(json.dumps({"step": res["step"], "wall_s": res["wall_s"], "metrics": metrics, "ort_diff": parity["ort_max_abs_diff"]}))
+    say(
+        json.dumps(
+            {
+                "step": res["step"],
+                "wall_s": res["wall_s"],
+                "metrics": metrics,
+                "ort_diff": parity["ort_max_abs_diff"],
+            }
+        )
+    )
     return summary
 
 
-def ship_model(cfg: Any, out: pathlib.Path, summary: dict[str, Any], name: str, command: str, models_dir: pathlib.Path, task: str, notes: str, note: str = "") -> pathlib.Path:
+def ship_model(
+    cfg: Any,
+    out: pathlib.Path,
+    summary: dict[str, Any],
+    name: str,
+    command: str,
+    models_dir: pathlib.Path,
+    task: str,
+    notes: str,
+    note: str = "",
+) -> pathlib.Path:
     """Copies ``out/export/model.onnx`` to ``models_dir/name/`` and writes ``MODEL_CARD.md`` /
     ``MODEL_CARD.card.json`` (data seeds, command, steps, wall time = training + rendering,
     metrics, config; ``notes`` describe the model's I/O, ``note`` is the user's)."""
-    import shutil  # noqa: PLC0415
+    import shutil
 
-    from uwcore.train.config import config_dict  # noqa: PLC0415
-    from uwcore.train.export import sha256  # noqa: PLC0415
-    from uwcore.train.model_card import ModelCard, write_model_card  # noqa: PLC0415
+    from uwcore.train.config import config_dict
+    from uwcore.train.export import sha256
+    from uwcore.train.model_card import ModelCard, write_model_card
 
     dest = models_dir / name
     dest.mkdir(parents=True, exist_ok=True)

@@ -35,7 +35,9 @@ class MetricsLog:
                     try:
                         self.rows.append(json.loads(line))
                     except json.JSONDecodeError as e:
-                        raise ValueError(f"{p}:{i + 1}: not a JSON row ({e}); the log is damaged") from e
+                        raise ValueError(
+                            f"{p}:{i + 1}: not a JSON row ({e}); the log is damaged"
+                        ) from e
 
     def append(self, step: int, **metrics: float) -> None:
         """Adds a row and writes it to both files."""
@@ -77,14 +79,19 @@ class MetricsLog:
         tmp.replace(self.dir / CSV_FILE)
 
 
-def plot_curves(log: MetricsLog, path: str | pathlib.Path | None = None, title: str = "", groups: Sequence[Iterable[str]] | None = None) -> pathlib.Path:
+def plot_curves(
+    log: MetricsLog,
+    path: str | pathlib.Path | None = None,
+    title: str = "",
+    groups: Sequence[Iterable[str]] | None = None,
+) -> pathlib.Path:
     """Draws the log's metrics against the step into a PNG (default ``curves.png`` in the run
     folder): one panel per group (default: losses on a log scale, then everything else), and
     returns its path. Needs matplotlib (in ``python/requirements-train.txt``)."""
-    import matplotlib  # noqa: PLC0415  (heavy; only when plotting)
+    import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import matplotlib.pyplot as plt
 
     keys = log.keys()
     if groups is None:
@@ -93,7 +100,9 @@ def plot_curves(log: MetricsLog, path: str | pathlib.Path | None = None, title: 
         groups = [g for g in (losses, others) if g]
     groups = [list(g) for g in groups]
     out = pathlib.Path(path) if path is not None else log.dir / CURVES_FILE
-    fig, axes = plt.subplots(len(groups) or 1, 1, figsize=(7, 3 * max(1, len(groups))), squeeze=False)
+    fig, axes = plt.subplots(
+        len(groups) or 1, 1, figsize=(7, 3 * max(1, len(groups))), squeeze=False
+    )
     for ax, g in zip(axes[:, 0], groups or [[]]):
         for k in g:
             xs, ys = log.series(k)

@@ -16,7 +16,9 @@ from typing import Any
 
 def _git_commit() -> str | None:
     try:
-        r = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=False, timeout=5)
+        r = subprocess.run(
+            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=False, timeout=5
+        )
     except (OSError, subprocess.TimeoutExpired):
         return None
     return (r.stdout.strip() or None) if r.returncode == 0 else None
@@ -38,7 +40,11 @@ class ModelCard:
     config: dict[str, Any] = field(default_factory=dict)
     files: dict[str, str] = field(default_factory=dict)
     notes: str = ""
-    date: str = field(default_factory=lambda: datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"))
+    date: str = field(
+        default_factory=lambda: datetime.datetime.now(datetime.timezone.utc).isoformat(
+            timespec="seconds"
+        )
+    )
     versions: dict[str, str | None] = field(default_factory=dict)
     #: Process CPU time of the training (all sittings), where it was measured.
     cpu_time_s: float | None = None
@@ -47,10 +53,30 @@ class ModelCard:
 
     def markdown(self) -> str:
         """The card as Markdown."""
-        lines = [f"# {self.name}", "", f"Task: {self.task}. Trained {self.date}.", "", "## Command", "", "```", self.command, "```", "", "## Data", ""]
+        lines = [
+            f"# {self.name}",
+            "",
+            f"Task: {self.task}. Trained {self.date}.",
+            "",
+            "## Command",
+            "",
+            "```",
+            self.command,
+            "```",
+            "",
+            "## Data",
+            "",
+        ]
         for role, d in self.data.items():
             lines.append(f"- {role}: {json.dumps(d, sort_keys=True)}")
-        lines += ["", "## Training", "", f"- epochs: {self.epochs:g}", f"- steps: {self.steps}", f"- wall time: {self.wall_time_s:.0f} s ({self.wall_time_s / 60:.1f} min)"]
+        lines += [
+            "",
+            "## Training",
+            "",
+            f"- epochs: {self.epochs:g}",
+            f"- steps: {self.steps}",
+            f"- wall time: {self.wall_time_s:.0f} s ({self.wall_time_s / 60:.1f} min)",
+        ]
         if self.cpu_time_s is not None:
             lines.append(f"- CPU time: {self.cpu_time_s:.0f} s ({self.cpu_time_s / 3600:.2f} h)")
         lines += [f"- {caption}: ![{caption}]({name})" for name, caption in self.figures.items()]
@@ -61,13 +87,22 @@ class ModelCard:
             lines += ["", "## Files", ""] + [f"- `{k}`: sha256 {v}" for k, v in self.files.items()]
         lines += ["", "## Versions", ""] + [f"- {k}: {v}" for k, v in self.versions.items()]
         if self.config:
-            lines += ["", "## Config", "", "```json", json.dumps(self.config, indent=2, sort_keys=True), "```"]
+            lines += [
+                "",
+                "## Config",
+                "",
+                "```json",
+                json.dumps(self.config, indent=2, sort_keys=True),
+                "```",
+            ]
         if self.notes:
             lines += ["", "## Notes", "", self.notes]
         return "\n".join(lines) + "\n"
 
 
-def write_model_card(card: ModelCard, out_dir: str | pathlib.Path, stem: str | None = None) -> tuple[pathlib.Path, pathlib.Path]:
+def write_model_card(
+    card: ModelCard, out_dir: str | pathlib.Path, stem: str | None = None
+) -> tuple[pathlib.Path, pathlib.Path]:
     """Writes ``<stem>.md`` and ``<stem>.card.json`` (stem: the card's name) into ``out_dir``;
     fills in the versions (Python, torch, uwcore, git commit) where missing. Returns both paths."""
     out = pathlib.Path(out_dir)
@@ -76,13 +111,13 @@ def write_model_card(card: ModelCard, out_dir: str | pathlib.Path, stem: str | N
     v = dict(card.versions)
     v.setdefault("python", platform.python_version())
     try:
-        import torch  # noqa: PLC0415
+        import torch
 
         v.setdefault("torch", torch.__version__)
     except ImportError:
         v.setdefault("torch", None)
     try:
-        import uwcore  # noqa: PLC0415
+        import uwcore
 
         v.setdefault("uwcore", uwcore.__version__)
     except ImportError:

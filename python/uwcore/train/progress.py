@@ -13,13 +13,25 @@ from typing import TextIO
 
 def _hms(s: float) -> str:
     s = int(max(0, s))
-    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60:02d}:{s % 60:02d}"
+    return (
+        f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+        if s >= 3600
+        else f"{s // 60:02d}:{s % 60:02d}"
+    )
 
 
 class Progress:
     """``with Progress(total, "train") as bar: ... bar.update(1, loss=0.3)``."""
 
-    def __init__(self, total: int, desc: str = "", start: int = 0, file: TextIO | None = None, width: int = 24, log_every_s: float = 10.0) -> None:
+    def __init__(
+        self,
+        total: int,
+        desc: str = "",
+        start: int = 0,
+        file: TextIO | None = None,
+        width: int = 24,
+        log_every_s: float = 10.0,
+    ) -> None:
         if total <= 0:
             raise ValueError(f"total must be positive, got {total}")
         self.total, self.desc, self.n, self.width = total, desc, start, width
@@ -68,5 +80,7 @@ class Progress:
     def __enter__(self) -> Progress:
         return self
 
-    def __exit__(self, et: type[BaseException] | None, ev: BaseException | None, tb: TracebackType | None) -> None:
+    def __exit__(
+        self, et: type[BaseException] | None, ev: BaseException | None, tb: TracebackType | None
+    ) -> None:
         self.close()

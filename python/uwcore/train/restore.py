@@ -45,15 +45,27 @@ class RestoreConfig:
     """One restoration training run."""
 
     channels: int = field(default=16, metadata={"help": "channels of the full-resolution branch"})
-    coarse_channels: int = field(default=32, metadata={"help": "channels of the 1/2 and 1/4 branches"})
+    coarse_channels: int = field(
+        default=32, metadata={"help": "channels of the 1/2 and 1/4 branches"}
+    )
     layers: int = field(default=4, metadata={"help": "3x3 conv + BN + ReLU layers per branch"})
-    coarse_layers: int = field(default=0, metadata={"help": "layers of the 1/4 branch (0: --layers)"})
-    train_start: int = field(default=200000, metadata={"help": "first training seed, index into the train split"})
+    coarse_layers: int = field(
+        default=0, metadata={"help": "layers of the 1/4 branch (0: --layers)"}
+    )
+    train_start: int = field(
+        default=200000, metadata={"help": "first training seed, index into the train split"}
+    )
     train_scenes: int = 120
-    val_start: int = field(default=200000, metadata={"help": "first validation seed, index into the validation split"})
+    val_start: int = field(
+        default=200000, metadata={"help": "first validation seed, index into the validation split"}
+    )
     val_scenes: int = 24
-    size: tuple[int, int] = field(default=(320, 240), metadata={"help": "render size W H (multiples of 4)"})
-    crop: tuple[int, int] = field(default=(96, 96), metadata={"help": "training crop W H (multiples of 4)"})
+    size: tuple[int, int] = field(
+        default=(320, 240), metadata={"help": "render size W H (multiples of 4)"}
+    )
+    crop: tuple[int, int] = field(
+        default=(96, 96), metadata={"help": "training crop W H (multiples of 4)"}
+    )
     batch_size: int = 8
     steps: int = 1500
     eval_every: int = 250
@@ -64,8 +76,18 @@ class RestoreConfig:
     scale: tuple[float, float] = (0.8, 1.25)
     color: float = 0.2
     target_weight: float = field(default=4.0, metadata={"help": "extra L1 weight of target pixels"})
-    change_weight: float = field(default=0.0, metadata={"help": "extra L1 weight of pixels where the input differs from the target (> 8 grey levels summed over RGB): with --target no-bubbles these are what the bubbles change (a few %% of the target under little bubbles, nearly all of it under dense plumes; the README has the figures and the outcome of a bubble-only run)"})
-    target: str = field(default="clean", metadata={"help": "what the network learns to output: clean (no pattern, no bubbles: the mesh texture) | no-bubbles (bubbles removed, pattern kept: 'erased' images to match on)"})
+    change_weight: float = field(
+        default=0.0,
+        metadata={
+            "help": "extra L1 weight of pixels where the input differs from the target (> 8 grey levels summed over RGB): with --target no-bubbles these are what the bubbles change (a few %% of the target under little bubbles, nearly all of it under dense plumes; the README has the figures and the outcome of a bubble-only run)"
+        },
+    )
+    target: str = field(
+        default="clean",
+        metadata={
+            "help": "what the network learns to output: clean (no pattern, no bubbles: the mesh texture) | no-bubbles (bubbles removed, pattern kept: 'erased' images to match on)"
+        },
+    )
     seed: int = 0
     threads: int = 1
     log_every: int = 25
@@ -84,7 +106,7 @@ def psnr(a: np.ndarray, b: np.ndarray, mask: np.ndarray | None = None) -> float:
 
 def restore_images(model: Any, images_u8: np.ndarray, chunk: int = 4) -> np.ndarray:
     """Runs the model on (B, H, W, 3) uint8 images (H, W multiples of 4); uint8 out."""
-    import torch  # noqa: PLC0415
+    import torch
 
     out = []
     for i in range(0, len(images_u8), chunk):
@@ -93,10 +115,10 @@ def restore_images(model: Any, images_u8: np.ndarray, chunk: int = 4) -> np.ndar
 
 
 def train(cfg: RestoreConfig, out: pathlib.Path) -> dict[str, Any]:
-    import torch  # noqa: PLC0415
+    import torch
 
-    import uwcore  # noqa: PLC0415
-    from uwcore.imagenets import make_restore_net  # noqa: PLC0415
+    import uwcore
+    from uwcore.imagenets import make_restore_net
 
     if cfg.target not in ("clean", "no-bubbles"):
         raise ValueError(f"--target {cfg.target!r}: use clean or no-bubbles")
@@ -116,7 +138,9 @@ def train(cfg: RestoreConfig, out: pathlib.Path) -> dict[str, Any]:
     assert t_target is not None and v_target is not None
     vh, vw = vset.images.shape[1:3]
     torch.manual_seed(cfg.seed)
-    model = make_restore_net(cfg.channels, cfg.layers, cfg.coarse_channels, cfg.coarse_layers or None)
+    model = make_restore_net(
+        cfg.channels, cfg.layers, cfg.coarse_channels, cfg.coarse_layers or None
+    )
     x_all = torch.from_numpy(im.encode(tset.images))
     c_all = torch.from_numpy(im.encode(t_target))
     m_all = torch.from_numpy(tset.masks[:, None].astype(np.float32))
@@ -131,7 +155,14 @@ def train(cfg: RestoreConfig, out: pathlib.Path) -> dict[str, Any]:
     def step_fn(step: int) -> tuple[Any, dict[str, float]]:
         rng = np.random.default_rng([cfg.seed, step])
         idx = torch.from_numpy(rng.integers(0, len(tset), cfg.batch_size))
-        x, c, m = im.augment_batch(rng, [x_all[idx], c_all[idx], m_all[idx]], ["bilinear", "bilinear", "nearest"], cfg.crop, cfg.rotate_deg, cfg.scale)
+        x, c, m = im.augment_batch(
+            rng,
+            [x_all[idx], c_all[idx], m_all[idx]],
+            ["bilinear", "bilinear", "nearest"],
+            cfg.crop,
+            cfg.rotate_deg,
+            cfg.scale,
+        )
         x, gain, off = im.photometric(rng, x, cfg.color)
         c = im.apply_photometric(c, gain, off)
         y = model(x)
@@ -147,32 +178,96 @@ def train(cfg: RestoreConfig, out: pathlib.Path) -> dict[str, Any]:
         r = restore_images(model, vset.images)
         p = np.array([psnr(a, c, mk) for a, c, mk in zip(r, v_target, vmask)])[degraded]
         pin = psnr_in[degraded]
-        return {"val_psnr_db": float(p.mean()), "val_psnr_input_db": float(pin.mean()), "val_psnr_gain_db": float((p - pin).mean()), "val_frames": float(degraded.sum())}
+        return {
+            "val_psnr_db": float(p.mean()),
+            "val_psnr_input_db": float(pin.mean()),
+            "val_psnr_gain_db": float((p - pin).mean()),
+            "val_frames": float(degraded.sum()),
+        }
 
     t0 = time.monotonic()
-    res = im.train_loop(cfg, out, model, step_fn, evaluate, f"restore ({out.name})", [["train_loss"], ["val_psnr_db", "val_psnr_input_db"]])
+    res = im.train_loop(
+        cfg,
+        out,
+        model,
+        step_fn,
+        evaluate,
+        f"restore ({out.name})",
+        [["train_loss"], ["val_psnr_db", "val_psnr_input_db"]],
+    )
     model.eval()
     with torch.no_grad():
         metrics = evaluate()
     parity = im.export_image_net(model, out / "export", "model.onnx", (vw, vh), "restored")
-    return im.finish_run(out, cfg, res, tset, vset, tseeds, vseeds, time.monotonic() - t0, metrics, parity, "uwcore.SceneConfig.restoration() at " + "x".join(map(str, sc.size)))
+    return im.finish_run(
+        out,
+        cfg,
+        res,
+        tset,
+        vset,
+        tseeds,
+        vseeds,
+        time.monotonic() - t0,
+        metrics,
+        parity,
+        "uwcore.SceneConfig.restoration() at " + "x".join(map(str, sc.size)),
+    )
 
 
-def ship(cfg: RestoreConfig, out: pathlib.Path, summary: dict[str, Any], name: str, command: str, models_dir: pathlib.Path, note: str = "") -> pathlib.Path:
+def ship(
+    cfg: RestoreConfig,
+    out: pathlib.Path,
+    summary: dict[str, Any],
+    name: str,
+    command: str,
+    models_dir: pathlib.Path,
+    note: str = "",
+) -> pathlib.Path:
     """Copies ``export/model.onnx`` to ``models_dir/name/`` with a model card."""
     notes = (
         "Input `image` (1, 3, H, W) = RGB / 255 - 0.5 of a rectified view as captured (pattern, bubbles); output `restored` (1, 3, H, W), same encoding: "
-        + ("the clean texture (no pattern, no bubbles)." if cfg.target == "clean" else "the view without its bubbles (the pattern kept: 'erased' images for matching).")
+        + (
+            "the clean texture (no pattern, no bubbles)."
+            if cfg.target == "clean"
+            else "the view without its bubbles (the pattern kept: 'erased' images for matching)."
+        )
         + " H and W must be multiples of 4; the network runs at the image's own resolution."
         f" Validation PSNR: inside the target mask against the {'clean texture' if cfg.target == 'clean' else 'render without bubbles'}, mean over {cfg.val_scenes} frames; `val_psnr_input_db` is the degraded input's."
     )
-    return im.ship_model(cfg, out, summary, name, command, models_dir, "texture restoration (multi-scale " + ("bubble and pattern" if cfg.target == "clean" else "bubble") + " removal CNN)", notes, note)
+    return im.ship_model(
+        cfg,
+        out,
+        summary,
+        name,
+        command,
+        models_dir,
+        "texture restoration (multi-scale "
+        + ("bubble and pattern" if cfg.target == "clean" else "bubble")
+        + " removal CNN)",
+        notes,
+        note,
+    )
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", required=True, type=pathlib.Path, help="run folder (checkpoints, log, curves, export); an existing run resumes")
-    p.add_argument("--ship", default="", metavar="NAME", help="copy the exported ONNX to models/NAME/ with a model card")
-    p.add_argument("--models-dir", type=pathlib.Path, default=None, help="where --ship writes (default: the repository's models/)")
+    p.add_argument(
+        "--out",
+        required=True,
+        type=pathlib.Path,
+        help="run folder (checkpoints, log, curves, export); an existing run resumes",
+    )
+    p.add_argument(
+        "--ship",
+        default="",
+        metavar="NAME",
+        help="copy the exported ONNX to models/NAME/ with a model card",
+    )
+    p.add_argument(
+        "--models-dir",
+        type=pathlib.Path,
+        default=None,
+        help="where --ship writes (default: the repository's models/)",
+    )
     p.add_argument("--card-note", default="", metavar="TEXT", help="a note for the model card")
     add_config_arguments(p, RestoreConfig)
 
@@ -181,4 +276,9 @@ def run(args: argparse.Namespace) -> int:
     return run_command("restore", RestoreConfig, train, ship, args)
 
 
-COMMAND = Command(name="restore", help="train the texture restoration (bubble and pattern removal) network on simulator renders", add_arguments=add_arguments, run=run)
+COMMAND = Command(
+    name="restore",
+    help="train the texture restoration (bubble and pattern removal) network on simulator renders",
+    add_arguments=add_arguments,
+    run=run,
+)

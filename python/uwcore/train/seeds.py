@@ -27,7 +27,7 @@ def seed_everything(seed: int, deterministic: bool = True) -> dict[str, Any]:
     np.random.seed(seed)
     record: dict[str, Any] = {"seed": seed, "python_hash_seed": os.environ.get("PYTHONHASHSEED")}
     try:
-        import torch  # noqa: PLC0415  (optional here)
+        import torch
     except ImportError:
         return record
     torch.manual_seed(seed)
@@ -48,7 +48,7 @@ class DataSeeds:
 
     def seeds(self) -> list[int]:
         """The seeds (checked against the split by the native module)."""
-        import uwcore  # noqa: PLC0415  (keeps this module importable without the extension)
+        import uwcore
 
         return list(uwcore.split_seeds(self.split, self.start, self.count))
 

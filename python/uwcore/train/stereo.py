@@ -49,8 +49,16 @@ import numpy as np
 
 from uwcore.train.checkpoint import Checkpointer
 from uwcore.train.cli import Command
+from uwcore.train.config import (
+    add_config_arguments,
+    config_dict,
+    config_from_args,
+    differences,
+    load_config,
+    print_config,
+    save_config,
+)
 from uwcore.train.config import command_line as shared_command_line
-from uwcore.train.config import add_config_arguments, config_dict, config_from_args, differences, load_config, print_config, save_config
 from uwcore.train.log import MetricsLog, plot_curves
 from uwcore.train.model_card import ModelCard, write_model_card
 from uwcore.train.progress import Progress
@@ -85,10 +93,21 @@ def centre(size: int, within: int) -> slice:
     P covers offsets ``-(P-1)//2 .. P//2``)."""
     a = (within - 1) // 2 - (size - 1) // 2
     return slice(a, a + size)
+
+
 VAL_TRIPLET_SEED = 777
 #: Operators the uw-gpu loader handles that our exports may use (crates/uw-gpu/src/net.rs).
 UW_GPU_OPS = frozenset(
-    {"Conv", "BatchNormalization", "Relu", "Pad", "MaxPool", "Concat", "LpNormalization", "Constant"}
+    {
+        "Conv",
+        "BatchNormalization",
+        "Relu",
+        "Pad",
+        "MaxPool",
+        "Concat",
+        "LpNormalization",
+        "Constant",
+    }
     # The segmentation U-Net and the restoration net: ``F.avg_pool2d(x, k)``, ``torch.softmax(x, 1)``,
     # ``torch.sigmoid``, ``a + b`` of two computed values, ``F.interpolate(scale_factor=k)``.
     | {"AveragePool", "Softmax", "Sigmoid", "Add", "Resize"}
@@ -104,33 +123,84 @@ CACHE_KEY_VERSION = 1
 class StereoConfig:
     """One stereo training run (flags: ``--net``, ``--train-scenes``, ...)."""
 
-    net: str = field(default="ms-cnn-fcn", metadata={"help": "mc-cnn-fast | ms-cnn-lin | ms-cnn-fcn"})
+    net: str = field(
+        default="ms-cnn-fcn", metadata={"help": "mc-cnn-fast | ms-cnn-lin | ms-cnn-fcn"}
+    )
     channels: int = field(default=64, metadata={"help": "channels of every conv (per branch)"})
     layers: int = field(default=4, metadata={"help": "conv layers (per branch)"})
     head_hidden: int = field(default=64, metadata={"help": "ms-cnn-fcn head: hidden channels"})
     head_layers: int = field(default=2, metadata={"help": "ms-cnn-fcn head: 1x1 conv layers"})
-    head_init: str = field(default="random", metadata={"help": "ms-cnn-fcn head start: random | diff (hidden units in +/- pairs on left - right: an L1 distance of random projections)"})
-    init: str = field(default="", metadata={"help": "run folder whose last weights start this run (transfer)"})
-    bubbles: str = field(default="none", metadata={"help": "training scenes: none (no bubbles) | all (the four presets) | mixed (none and the presets)"})
-    bubble_weights: str = field(default="", metadata={"help": "training scenes' preset weights 'much-far=0.25,...' (instead of --bubbles' equal weights)"})
-    train_start: int = field(default=0, metadata={"help": "first training seed, as an index into the train split"})
-    train_scenes: int = field(default=32, metadata={"help": "training scenes (rendered once per run)"})
-    train_seeds: str = field(default="", metadata={"help": "explicit training seeds 'a,b,c' or 'a..b' (instead of --train-start/--train-scenes)"})
-    cache: str = field(default="", metadata={"help": "folder keeping the rendered training scenes (one subfolder per render settings, keyed by them; seeds already there are read back bit-identical); '': render every run"})
-    val_start: int = field(default=0, metadata={"help": "first validation seed, as an index into the validation split"})
-    val_scenes: int = field(default=12, metadata={"help": "validation scenes per condition (no bubbles; bubbles)"})
-    val_seeds: str = field(default="", metadata={"help": "explicit validation seeds (instead of --val-start/--val-scenes)"})
+    head_init: str = field(
+        default="random",
+        metadata={
+            "help": "ms-cnn-fcn head start: random | diff (hidden units in +/- pairs on left - right: an L1 distance of random projections)"
+        },
+    )
+    init: str = field(
+        default="", metadata={"help": "run folder whose last weights start this run (transfer)"}
+    )
+    bubbles: str = field(
+        default="none",
+        metadata={
+            "help": "training scenes: none (no bubbles) | all (the four presets) | mixed (none and the presets)"
+        },
+    )
+    bubble_weights: str = field(
+        default="",
+        metadata={
+            "help": "training scenes' preset weights 'much-far=0.25,...' (instead of --bubbles' equal weights)"
+        },
+    )
+    train_start: int = field(
+        default=0, metadata={"help": "first training seed, as an index into the train split"}
+    )
+    train_scenes: int = field(
+        default=32, metadata={"help": "training scenes (rendered once per run)"}
+    )
+    train_seeds: str = field(
+        default="",
+        metadata={
+            "help": "explicit training seeds 'a,b,c' or 'a..b' (instead of --train-start/--train-scenes)"
+        },
+    )
+    cache: str = field(
+        default="",
+        metadata={
+            "help": "folder keeping the rendered training scenes (one subfolder per render settings, keyed by them; seeds already there are read back bit-identical); '': render every run"
+        },
+    )
+    val_start: int = field(
+        default=0, metadata={"help": "first validation seed, as an index into the validation split"}
+    )
+    val_scenes: int = field(
+        default=12, metadata={"help": "validation scenes per condition (no bubbles; bubbles)"}
+    )
+    val_seeds: str = field(
+        default="",
+        metadata={"help": "explicit validation seeds (instead of --val-start/--val-scenes)"},
+    )
     val_triplets: int = field(default=4000, metadata={"help": "validation triplets per condition"})
-    val_cache: str = field(default="", metadata={"help": "folder caching the validation triplets (shared by runs)"})
+    val_cache: str = field(
+        default="", metadata={"help": "folder caching the validation triplets (shared by runs)"}
+    )
     size: tuple[int, int] = field(default=(320, 240), metadata={"help": "render size W H"})
     supersample: int = field(default=1, metadata={"help": "render supersampling"})
-    pattern_on: float = field(default=0.7, metadata={"help": "fraction of scenes with the projected pattern"})
+    pattern_on: float = field(
+        default=0.7, metadata={"help": "fraction of scenes with the projected pattern"}
+    )
     epochs: int = 10
     steps_per_epoch: int = 300
     batch_size: int = 128
-    lr: float = field(default=1e-3, metadata={"help": "Adam learning rate (linear warm-up over --warmup-steps, then cosine decay to lr_final_frac * lr at the last planned step)"})
+    lr: float = field(
+        default=1e-3,
+        metadata={
+            "help": "Adam learning rate (linear warm-up over --warmup-steps, then cosine decay to lr_final_frac * lr at the last planned step)"
+        },
+    )
     lr_final_frac: float = 0.05
-    warmup_steps: int = field(default=0, metadata={"help": "steps of linear learning-rate warm-up from lr / warmup_steps"})
+    warmup_steps: int = field(
+        default=0, metadata={"help": "steps of linear learning-rate warm-up from lr / warmup_steps"}
+    )
     weight_decay: float = 0.0
     margin: float = field(default=0.2, metadata={"help": "hinge loss margin m"})
     augment: bool = field(default=True, metadata={"help": "uwcore.Augment on training triplets"})
@@ -144,12 +214,30 @@ class StereoConfig:
     neg_low: float = 1.5
     neg_high: float = 6.0
     pos_max: float = 0.5
-    hard_negatives: int = field(default=1, metadata={"help": "hard-negative mining: draw k negatives per triplet (neg_low..neg_high px off, same warp) and train on the one the network scores highest; 1: no mining"})
-    hard_start: float = field(default=0.0, metadata={"help": "fraction of the planned steps trained on random negatives before mining starts"})
+    hard_negatives: int = field(
+        default=1,
+        metadata={
+            "help": "hard-negative mining: draw k negatives per triplet (neg_low..neg_high px off, same warp) and train on the one the network scores highest; 1: no mining"
+        },
+    )
+    hard_start: float = field(
+        default=0.0,
+        metadata={
+            "help": "fraction of the planned steps trained on random negatives before mining starts"
+        },
+    )
     seed: int = 0
-    threads: int = field(default=1, metadata={"help": "torch threads (1 is fastest on our 2 shared cores: 2 threads ran 3-9x slower under load)"})
+    threads: int = field(
+        default=1,
+        metadata={
+            "help": "torch threads (1 is fastest on our 2 shared cores: 2 threads ran 3-9x slower under load)"
+        },
+    )
     log_every: int = 20
-    max_minutes: float = field(default=0.0, metadata={"help": "stop (checkpoint, export) after this much training time; 0: no limit"})
+    max_minutes: float = field(
+        default=0.0,
+        metadata={"help": "stop (checkpoint, export) after this much training time; 0: no limit"},
+    )
 
 
 # ---------------------------------------------------------------------------------------- seeds
@@ -173,7 +261,7 @@ def parse_seeds(text: str) -> list[int]:
 def check_seeds(seeds: list[int], split: str) -> list[int]:
     """Every seed must belong to ``split`` (``uwcore.split_of_seed``); evaluation seeds and any
     other foreign seed raise ``ValueError`` naming the split they belong to."""
-    import uwcore  # noqa: PLC0415
+    import uwcore
 
     if not seeds:
         raise ValueError(f"no {split} seeds")
@@ -181,22 +269,32 @@ def check_seeds(seeds: list[int], split: str) -> list[int]:
         got = uwcore.split_of_seed(int(s))
         if got != split:
             if got == "evaluation":
-                raise ValueError(f"seed {s} is an evaluation seed (the suite's): never train or tune on it")
+                raise ValueError(
+                    f"seed {s} is an evaluation seed (the suite's): never train or tune on it"
+                )
             raise ValueError(f"seed {s} belongs to the {got} split, not {split}")
     return [int(s) for s in seeds]
 
 
 def train_seeds(cfg: StereoConfig) -> list[int]:
-    import uwcore  # noqa: PLC0415
+    import uwcore
 
-    s = parse_seeds(cfg.train_seeds) if cfg.train_seeds else list(uwcore.split_seeds("train", cfg.train_start, cfg.train_scenes))
+    s = (
+        parse_seeds(cfg.train_seeds)
+        if cfg.train_seeds
+        else list(uwcore.split_seeds("train", cfg.train_start, cfg.train_scenes))
+    )
     return check_seeds(s, "train")
 
 
 def val_seeds(cfg: StereoConfig) -> list[int]:
-    import uwcore  # noqa: PLC0415
+    import uwcore
 
-    s = parse_seeds(cfg.val_seeds) if cfg.val_seeds else list(uwcore.split_seeds("validation", cfg.val_start, cfg.val_scenes))
+    s = (
+        parse_seeds(cfg.val_seeds)
+        if cfg.val_seeds
+        else list(uwcore.split_seeds("validation", cfg.val_start, cfg.val_scenes))
+    )
     return check_seeds(s, "validation")
 
 
@@ -218,7 +316,9 @@ def parse_weights(text: str) -> dict[str, float]:
             k, _, v = part.partition("=")
             k = k.strip()
             if k not in ("none", *BUBBLE_PRESETS):
-                raise ValueError(f"--bubble-weights: unknown preset {k!r} (none, {', '.join(BUBBLE_PRESETS)})")
+                raise ValueError(
+                    f"--bubble-weights: unknown preset {k!r} (none, {', '.join(BUBBLE_PRESETS)})"
+                )
             out[k] = float(v)
     if not out or sum(out.values()) <= 0:
         raise ValueError(f"--bubble-weights {text!r}: no positive weight")
@@ -226,14 +326,19 @@ def parse_weights(text: str) -> dict[str, float]:
 
 
 def scene_config(cfg: StereoConfig, bubbles: str, weights: str = "") -> Any:
-    import uwcore  # noqa: PLC0415
+    import uwcore
 
     w = parse_weights(weights) if weights else bubble_weights(bubbles)
-    return uwcore.SceneConfig(size=(int(cfg.size[0]), int(cfg.size[1])), supersample=cfg.supersample, pattern_on=cfg.pattern_on, bubble_weights=w)
+    return uwcore.SceneConfig(
+        size=(int(cfg.size[0]), int(cfg.size[1])),
+        supersample=cfg.supersample,
+        pattern_on=cfg.pattern_on,
+        bubble_weights=w,
+    )
 
 
 def augment(cfg: StereoConfig) -> Any:
-    import uwcore  # noqa: PLC0415
+    import uwcore
 
     if not cfg.augment:
         return None
@@ -259,9 +364,9 @@ def triplet_seed(cfg: StereoConfig, step: int) -> int:
 def build_model(cfg: StereoConfig, fcn: bool) -> Any:
     """Features + (ms-cnn-fcn) head in one module; ``fcn=False`` patch form, ``True`` whole-image
     form, with the same state_dict keys."""
-    import torch  # noqa: PLC0415
+    import torch
 
-    from uwcore import nets  # noqa: PLC0415
+    from uwcore import nets
 
     if cfg.net not in NETS:
         raise ValueError(f"--net {cfg.net!r}: use one of {', '.join(NETS)}")
@@ -273,9 +378,15 @@ def build_model(cfg: StereoConfig, fcn: bool) -> Any:
                 self.features = nets.make_mc_cnn_fast(cfg.channels, cfg.layers, 1, fcn=fcn)
                 self.feature_channels = cfg.channels
             else:
-                self.features = nets.make_ms_cnn(cfg.channels, cfg.layers, 1, normalize=cfg.net == "ms-cnn-lin", fcn=fcn)
+                self.features = nets.make_ms_cnn(
+                    cfg.channels, cfg.layers, 1, normalize=cfg.net == "ms-cnn-lin", fcn=fcn
+                )
                 self.feature_channels = 2 * cfg.channels
-            self.head = nets.make_fcn_head(self.feature_channels, cfg.head_hidden, cfg.head_layers) if cfg.net == "ms-cnn-fcn" else None
+            self.head = (
+                nets.make_fcn_head(self.feature_channels, cfg.head_hidden, cfg.head_layers)
+                if cfg.net == "ms-cnn-fcn"
+                else None
+            )
 
         def score(self, fl: Any, fr: Any) -> Any:
             """Similarity per pixel (B, H, W): dot product or the head on cat(left, right)."""
@@ -299,7 +410,7 @@ def diff_init_head(head: Any, seed: int) -> None:
     ``relu(A (r - l))`` and a last layer averaging them with weight -1 (so the score is minus
     the L1 distance of ``k`` random projections of the two features). Later layers of a deeper
     head keep their random start."""
-    import torch  # noqa: PLC0415
+    import torch
 
     first, last = head[0], head[-1]
     hidden, two_c = first.weight.shape[:2]
@@ -318,7 +429,7 @@ def diff_init_head(head: Any, seed: int) -> None:
 
 def hinge_loss(s_pos: Any, s_neg: Any, margin: float) -> Any:
     """``mean(max(0, m - s+ + s-))``."""
-    import torch  # noqa: PLC0415
+    import torch
 
     return torch.clamp(margin - s_pos + s_neg, min=0).mean()
 
@@ -347,7 +458,7 @@ def hardest_negatives(model: Any, left: Any, negatives: Any, k: int) -> tuple[An
     one the network scores highest against its reference (``left`` ``(B, 1, P, P)``), scored
     in evaluation mode without gradients (BatchNorm's running statistics; the model's mode is
     restored). Returns the picked patches ``(B, 1, P, P)`` and their index ``0..k`` per triplet."""
-    import torch  # noqa: PLC0415
+    import torch
 
     b = left.shape[0]
     was = model.training
@@ -361,13 +472,20 @@ def hardest_negatives(model: Any, left: Any, negatives: Any, k: int) -> tuple[An
     return negatives[torch.arange(b) * k + pick], pick
 
 
-def cache_dir(cfg: StereoConfig, bubbles: str, weights: str, split: str = "train") -> pathlib.Path | None:
+def cache_dir(
+    cfg: StereoConfig, bubbles: str, weights: str, split: str = "train"
+) -> pathlib.Path | None:
     """The cache subfolder of the training scenes' render settings (``None`` without
     ``--cache``): a digest of the scene config, the rig and the normalisation; the folder's
     ``key.json`` (written and checked by ``uwcore.StereoSet(cache=)``) holds them in full."""
     if not cfg.cache:
         return None
-    key = {"v": CACHE_KEY_VERSION, "scene": json.loads(scene_config(cfg, bubbles, weights).to_json()), "rig": "housing", "normalize": "image"}
+    key = {
+        "v": CACHE_KEY_VERSION,
+        "scene": json.loads(scene_config(cfg, bubbles, weights).to_json()),
+        "rig": "housing",
+        "normalize": "image",
+    }
     digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
     return pathlib.Path(cfg.cache) / f"{split}-{digest}"
 
@@ -402,13 +520,17 @@ def validation_sets(cfg: StereoConfig, log: Any = print) -> dict[str, dict[str, 
     """The fixed validation triplets: ``none`` (scenes without bubbles) and ``bubbles`` (every
     preset), each ``{"left", "positive", "negative", "preset"}`` (18x18 patches; ``preset`` per
     triplet), rendered from validation seeds (cached in ``cfg.val_cache`` when set)."""
-    import uwcore  # noqa: PLC0415
+    import uwcore
 
     seeds = val_seeds(cfg)
     out: dict[str, dict[str, Any]] = {}
     for cond in ("none", "all"):
         name = "none" if cond == "none" else "bubbles"
-        path = pathlib.Path(cfg.val_cache) / f"val_{name}_{_val_key(cfg, cond, seeds)}.npz" if cfg.val_cache else None
+        path = (
+            pathlib.Path(cfg.val_cache) / f"val_{name}_{_val_key(cfg, cond, seeds)}.npz"
+            if cfg.val_cache
+            else None
+        )
         if path is not None and path.is_file():
             z = np.load(path)
             out[name] = {k: z[k] for k in z.files}
@@ -417,9 +539,24 @@ def validation_sets(cfg: StereoConfig, log: Any = print) -> dict[str, dict[str, 
         t0 = time.monotonic()
         vs = uwcore.StereoSet("validation", seeds, config=scene_config(cfg, cond))
         presets = [json.loads(vs.pair(i).spec_json)["bubbles"] for i in range(len(vs))]
-        t = vs.sample_triplets(cfg.val_triplets, seed=VAL_TRIPLET_SEED, patch_size=val_patch(cfg), neg_low=cfg.neg_low, neg_high=cfg.neg_high, pos_max=0.0)
-        d = {"left": t.left, "positive": t.positive, "negative": t.negative, "preset": np.array([presets[int(s)] for s in t.scene]), "seed": np.array([seeds[int(s)] for s in t.scene])}
-        log(f"validation {name}: rendered {len(seeds)} scenes in {time.monotonic() - t0:.0f} s, {len(t)} triplets")
+        t = vs.sample_triplets(
+            cfg.val_triplets,
+            seed=VAL_TRIPLET_SEED,
+            patch_size=val_patch(cfg),
+            neg_low=cfg.neg_low,
+            neg_high=cfg.neg_high,
+            pos_max=0.0,
+        )
+        d = {
+            "left": t.left,
+            "positive": t.positive,
+            "negative": t.negative,
+            "preset": np.array([presets[int(s)] for s in t.scene]),
+            "seed": np.array([seeds[int(s)] for s in t.scene]),
+        }
+        log(
+            f"validation {name}: rendered {len(seeds)} scenes in {time.monotonic() - t0:.0f} s, {len(t)} triplets"
+        )
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = path.with_suffix(".tmp.npz")
@@ -435,15 +572,17 @@ def reference_accuracies(val: dict[str, dict[str, Any]]) -> dict[str, float]:
     for name, d in val.items():
         within = d["left"].shape[-1]
         for tag, sl in (("ncc9", centre(9, within)), ("ncc18", centre(18, within))):
-            l, p, n = (d[k][:, :, sl, sl] for k in ("left", "positive", "negative"))
-            m[f"val_{tag}_{name}"] = float((ncc(l, p) > ncc(l, n)).mean())
+            a, p, n = (d[k][:, :, sl, sl] for k in ("left", "positive", "negative"))
+            m[f"val_{tag}_{name}"] = float((ncc(a, p) > ncc(a, n)).mean())
     return m
 
 
-def evaluate(model: Any, cfg: StereoConfig, val: dict[str, dict[str, Any]], chunk: int = 1000) -> dict[str, float]:
+def evaluate(
+    model: Any, cfg: StereoConfig, val: dict[str, dict[str, Any]], chunk: int = 1000
+) -> dict[str, float]:
     """Patch accuracy (``s+ > s-``) and hinge loss of the model on every validation set, and per
     bubble preset."""
-    import torch  # noqa: PLC0415
+    import torch
 
     crop = centre(patch_size(cfg), next(iter(val.values()))["left"].shape[-1])
     was = model.training
@@ -453,8 +592,11 @@ def evaluate(model: Any, cfg: StereoConfig, val: dict[str, dict[str, Any]], chun
         for name, d in val.items():
             sp_all, sn_all = [], []
             for i in range(0, len(d["left"]), chunk):
-                l, p, n = (torch.from_numpy(np.ascontiguousarray(d[k][i : i + chunk, :, crop, crop])) for k in ("left", "positive", "negative"))
-                sp, sn = model(l, p, n)
+                a, p, n = (
+                    torch.from_numpy(np.ascontiguousarray(d[k][i : i + chunk, :, crop, crop]))
+                    for k in ("left", "positive", "negative")
+                )
+                sp, sn = model(a, p, n)
                 sp_all.append(sp)
                 sn_all.append(sn)
             sp, sn = torch.cat(sp_all), torch.cat(sn_all)
@@ -473,23 +615,33 @@ def evaluate(model: Any, cfg: StereoConfig, val: dict[str, dict[str, Any]], chun
 VALIDATION_CURVE = "validation.png"
 
 
-def plot_validation(log: MetricsLog, refs: dict[str, float], path: pathlib.Path, title: str = "") -> pathlib.Path:
+def plot_validation(
+    log: MetricsLog, refs: dict[str, float], path: pathlib.Path, title: str = ""
+) -> pathlib.Path:
     """The validation patch accuracy against the step (no bubbles; every preset), with the
     references of the same triplets: 18x18 NCC and the goal 18x18 NCC + 2 points (dashed and
     dotted, one colour per condition)."""
-    import matplotlib  # noqa: PLC0415
+    import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 3.5))
     for name, colour in (("none", "tab:blue"), ("bubbles", "tab:orange")):
         xs, ys = log.series(f"val_acc_{name}")
-        ax.plot(xs, ys, color=colour, label=f"val. accuracy, {name}", marker="." if len(xs) < 30 else None)
+        ax.plot(
+            xs,
+            ys,
+            color=colour,
+            label=f"val. accuracy, {name}",
+            marker="." if len(xs) < 30 else None,
+        )
         ref = refs.get(f"val_ncc18_{name}")
         if ref is not None:
             ax.axhline(ref, color=colour, ls="--", lw=0.8, label=f"18x18 NCC, {name} ({ref:.3f})")
-            ax.axhline(ref + 0.02, color=colour, ls=":", lw=0.8, label=f"goal, {name} ({ref + 0.02:.3f})")
+            ax.axhline(
+                ref + 0.02, color=colour, ls=":", lw=0.8, label=f"goal, {name} ({ref + 0.02:.3f})"
+            )
     ax.set_xlabel("step")
     ax.set_ylabel("patch accuracy")
     ax.grid(True, alpha=0.3)
@@ -512,16 +664,20 @@ def check_uw_gpu_ops(path: str | pathlib.Path, head: bool = False) -> list[str]:
     ``ceil_mode=0``), Softmax over channels (axis 1), Sigmoid, Add of two computed values and
     Resize by a constant integer scale (and Constant feeding them); a head only 1x1, stride-1,
     unpadded Conv and Relu. Returns the sorted operator names."""
-    import onnx  # noqa: PLC0415
+    import onnx
 
     m = onnx.load(str(path))
     g = m.graph
-    consts = {i.name for i in g.initializer} | {o for n in g.node if n.op_type == "Constant" for o in n.output}
+    consts = {i.name for i in g.initializer} | {
+        o for n in g.node if n.op_type == "Constant" for o in n.output
+    }
     ops = sorted({n.op_type for n in g.node})
     allowed = {"Conv", "Relu", "Constant"} if head else UW_GPU_OPS
     bad = sorted(set(ops) - allowed)
     if bad:
-        raise AssertionError(f"{path}: operators {bad} are not loaded by uw-gpu{' heads' if head else ''} (allowed: {sorted(allowed)})")
+        raise AssertionError(
+            f"{path}: operators {bad} are not loaded by uw-gpu{' heads' if head else ''} (allowed: {sorted(allowed)})"
+        )
     data_inputs = [i for i in g.input if i.name not in consts]
     if len(data_inputs) != 1 or len(g.output) != 1:
         raise AssertionError(f"{path}: needs one image input and one output")
@@ -530,31 +686,49 @@ def check_uw_gpu_ops(path: str | pathlib.Path, head: bool = False) -> list[str]:
         if n.op_type == "Pad":
             mode = attrs.get("mode", b"constant")
             mode = mode.decode() if isinstance(mode, bytes) else mode
-            if mode not in ("edge", "constant") or len(n.input) < 2 or n.input[1] not in consts or (len(n.input) > 3 and n.input[3]):
-                raise AssertionError(f"{path}: Pad {n.name}: mode {mode}, pads must be a constant over all axes")
-        if n.op_type == "AveragePool" and (any(attrs.get("pads", [0])) or attrs.get("ceil_mode", 0) != 0):
+            if (
+                mode not in ("edge", "constant")
+                or len(n.input) < 2
+                or n.input[1] not in consts
+                or (len(n.input) > 3 and n.input[3])
+            ):
+                raise AssertionError(
+                    f"{path}: Pad {n.name}: mode {mode}, pads must be a constant over all axes"
+                )
+        if n.op_type == "AveragePool" and (
+            any(attrs.get("pads", [0])) or attrs.get("ceil_mode", 0) != 0
+        ):
             raise AssertionError(f"{path}: AveragePool {n.name}: pads and ceil_mode must be 0")
         if n.op_type == "Softmax" and attrs.get("axis", -1) not in (1, -3):
             raise AssertionError(f"{path}: Softmax {n.name}: only over channels (axis 1)")
         if n.op_type == "Add" and any(i in consts for i in n.input):
-            raise AssertionError(f"{path}: Add {n.name}: only the sum of two computed values (no constant)")
+            raise AssertionError(
+                f"{path}: Add {n.name}: only the sum of two computed values (no constant)"
+            )
         if n.op_type == "Resize" and (len(n.input) < 3 or n.input[2] not in consts):
-            raise AssertionError(f"{path}: Resize {n.name}: scales must be a constant (scale_factor=, not size=)")
-        if n.op_type == "BatchNormalization" and (attrs.get("training_mode", 0) != 0 or any(o for o in n.output[1:])):
+            raise AssertionError(
+                f"{path}: Resize {n.name}: scales must be a constant (scale_factor=, not size=)"
+            )
+        if n.op_type == "BatchNormalization" and (
+            attrs.get("training_mode", 0) != 0 or any(o for o in n.output[1:])
+        ):
             raise AssertionError(f"{path}: BatchNormalization {n.name} in training mode")
         if n.op_type == "Conv" and head:
             w = next(i for i in g.initializer if i.name == n.input[1])
-            if list(w.dims[2:]) != [1, 1] or any(attrs.get("pads", [0])) or any(s != 1 for s in attrs.get("strides", [1])):
+            if (
+                list(w.dims[2:]) != [1, 1]
+                or any(attrs.get("pads", [0]))
+                or any(s != 1 for s in attrs.get("strides", [1]))
+            ):
                 raise AssertionError(f"{path}: head Conv {n.name} is not 1x1, unpadded, stride 1")
     return ops
 
 
-def export_model(patch_model: Any, cfg: StereoConfig, out_dir: pathlib.Path, size: tuple[int, int] = (40, 48)) -> dict[str, Any]:
+def export_model(
+    patch_model: Any, cfg: StereoConfig, out_dir: pathlib.Path, size: tuple[int, int] = (40, 48)
+) -> dict[str, Any]:
     """Exports ``features.onnx`` (and ``head.onnx``) of the whole-image form into ``out_dir``;
     checks parity with ONNX Runtime and the operator set. Returns the parity numbers."""
-    import torch  # noqa: PLC0415
-
-    from uwcore.train.export import check_onnx, export_onnx  # noqa: PLC0415
 
     whole = build_model(cfg, fcn=True)
     whole.load_state_dict(patch_model.state_dict(), strict=True)
@@ -570,25 +744,41 @@ def export_model(patch_model: Any, cfg: StereoConfig, out_dir: pathlib.Path, siz
     return res
 
 
-def _export(whole: Any, cfg: StereoConfig, out_dir: pathlib.Path, size: tuple[int, int]) -> dict[str, Any]:
-    import torch  # noqa: PLC0415
+def _export(
+    whole: Any, cfg: StereoConfig, out_dir: pathlib.Path, size: tuple[int, int]
+) -> dict[str, Any]:
+    import torch
 
-    from uwcore.train.export import check_onnx, export_onnx  # noqa: PLC0415
+    from uwcore.train.export import check_onnx, export_onnx
 
     g = torch.Generator().manual_seed(1234)
     img = torch.randn(1, 1, size[1], size[0], generator=g)
     res: dict[str, Any] = {}
-    fpath = export_onnx(whole.features, img, out_dir / "features.onnx", input_names=("image",), output_names=("features",))
+    fpath = export_onnx(
+        whole.features,
+        img,
+        out_dir / "features.onnx",
+        input_names=("image",),
+        output_names=("features",),
+    )
     res["features_max_abs_diff"] = check_onnx(fpath, whole.features, img, atol=1e-4, rtol=1e-3)
     res["features_ops"] = check_uw_gpu_ops(fpath)
     # A second size: the height and width are dynamic.
     img2 = torch.randn(1, 1, size[1] + 13, size[0] + 7, generator=g)
-    res["features_max_abs_diff"] = max(res["features_max_abs_diff"], check_onnx(fpath, whole.features, img2, atol=1e-4, rtol=1e-3))
+    res["features_max_abs_diff"] = max(
+        res["features_max_abs_diff"], check_onnx(fpath, whole.features, img2, atol=1e-4, rtol=1e-3)
+    )
     if whole.head is not None:
         with torch.no_grad():
             f = whole.features(img)
             pair = torch.cat([f, torch.roll(f, 3, dims=3)], 1)
-        hpath = export_onnx(whole.head, pair, out_dir / "head.onnx", input_names=("features",), output_names=("score",))
+        hpath = export_onnx(
+            whole.head,
+            pair,
+            out_dir / "head.onnx",
+            input_names=("features",),
+            output_names=("score",),
+        )
         res["head_max_abs_diff"] = check_onnx(hpath, whole.head, pair, atol=1e-4, rtol=1e-3)
         res["head_ops"] = check_uw_gpu_ops(hpath, head=True)
     return res
@@ -604,15 +794,25 @@ def _say(msg: str) -> None:
 def _load_init(cfg: StereoConfig, model: Any, tseeds: list[int]) -> dict[str, Any]:
     """Loads the last weights of the run ``cfg.init`` (same network) into ``model``; refuses a
     base run that trained on any of this run's training seeds. Returns the base's description."""
-    import torch  # noqa: PLC0415
+    import torch
 
     base = load_config(StereoConfig, pathlib.Path(cfg.init))
-    for k in ("net", "channels", "layers", "head_hidden", "head_layers"):  # head_init: overwritten by the weights
+    for k in (
+        "net",
+        "channels",
+        "layers",
+        "head_hidden",
+        "head_layers",
+    ):  # head_init: overwritten by the weights
         if getattr(base, k) != getattr(cfg, k):
-            raise ValueError(f"--init {cfg.init}: its {k} is {getattr(base, k)!r}, this run's {getattr(cfg, k)!r}")
+            raise ValueError(
+                f"--init {cfg.init}: its {k} is {getattr(base, k)!r}, this run's {getattr(cfg, k)!r}"
+            )
     overlap = sorted(set(train_seeds(base)) & set(tseeds))
     if overlap:
-        raise ValueError(f"--init {cfg.init}: trained on {len(overlap)} of this run's training seeds (e.g. {overlap[0]}); pick another --train-start")
+        raise ValueError(
+            f"--init {cfg.init}: trained on {len(overlap)} of this run's training seeds (e.g. {overlap[0]}); pick another --train-start"
+        )
     state = Checkpointer(cfg.init).load()
     if state is None:
         raise ValueError(f"--init {cfg.init}: no checkpoint there")
@@ -620,22 +820,36 @@ def _load_init(cfg: StereoConfig, model: Any, tseeds: list[int]) -> dict[str, An
     _ = torch
     summ = pathlib.Path(cfg.init) / "summary.json"
     info = json.loads(summ.read_text()) if summ.is_file() else {}
-    return {"run": str(cfg.init), "step": int(state["step"]), "train_seeds": _describe(train_seeds(base), "train"), "bubbles": base.bubbles, "summary": info}
+    return {
+        "run": str(cfg.init),
+        "step": int(state["step"]),
+        "train_seeds": _describe(train_seeds(base), "train"),
+        "bubbles": base.bubbles,
+        "summary": info,
+    }
 
 
 def _describe(seeds: list[int], split: str) -> dict[str, Any]:
     s = sorted(seeds)
     contiguous = s == list(range(s[0], s[-1] + 1))
-    return {"split": split, "count": len(s), "first": s[0], "last": s[-1], **({} if contiguous else {"seeds": s})}
+    return {
+        "split": split,
+        "count": len(s),
+        "first": s[0],
+        "last": s[-1],
+        **({} if contiguous else {"seeds": s}),
+    }
 
 
-def train(cfg: StereoConfig, out: pathlib.Path, export_only: bool = False, use_best: bool = False) -> dict[str, Any]:
+def train(
+    cfg: StereoConfig, out: pathlib.Path, export_only: bool = False, use_best: bool = False
+) -> dict[str, Any]:
     """Trains (or resumes) the run in ``out``; exports (the last weights, or with ``use_best``
     those of the best validation check); returns the summary (also written to
     ``out/summary.json``)."""
-    import torch  # noqa: PLC0415
+    import torch
 
-    import uwcore  # noqa: PLC0415
+    import uwcore
 
     torch.set_num_threads(cfg.threads)
     if cfg.net not in NETS:
@@ -657,7 +871,9 @@ def train(cfg: StereoConfig, out: pathlib.Path, export_only: bool = False, use_b
         old = load_config(StereoConfig, out)
         diff = {k: v for k, v in differences(old, cfg).items() if k not in RESUMABLE_CHANGES}
         if diff:
-            raise ValueError(f"{out}: holds a run with other settings {diff} (old, new); pick another --out")
+            raise ValueError(
+                f"{out}: holds a run with other settings {diff} (old, new); pick another --out"
+            )
     save_config(cfg, out)
     print_config(cfg)
     rec = seed_everything(cfg.seed)
@@ -672,7 +888,11 @@ def train(cfg: StereoConfig, out: pathlib.Path, export_only: bool = False, use_b
     if state is not None:
         model.load_state_dict(state["model"], strict=True)
         opt.load_state_dict(state["optimizer"])
-        step, wall, render_s = int(state["step"]), float(state["wall_s"]), float(state.get("render_s", 0.0))
+        step, wall, render_s = (
+            int(state["step"]),
+            float(state["wall_s"]),
+            float(state.get("render_s", 0.0)),
+        )
         cpu_s = float(state.get("cpu_s", 0.0))
         best = json.loads(state.get("best_json") or "{}")
         init_info = state.get("init_info_json") and json.loads(state["init_info_json"])
@@ -696,13 +916,24 @@ def train(cfg: StereoConfig, out: pathlib.Path, export_only: bool = False, use_b
 
     stop = {"flag": False}
 
-    def _stop(signum: int, frame: Any) -> None:  # noqa: ARG001
+    def _stop(signum: int, frame: Any) -> None:
         stop["flag"] = True
 
     old_handlers = [signal.signal(s, _stop) for s in (signal.SIGTERM, signal.SIGINT)]
 
     def save() -> None:
-        ck.save({"step": step, "model": model.state_dict(), "optimizer": opt.state_dict(), "wall_s": wall, "render_s": render_s, "cpu_s": cpu_s, "best_json": json.dumps(best), "init_info_json": json.dumps(init_info) if init_info else ""})
+        ck.save(
+            {
+                "step": step,
+                "model": model.state_dict(),
+                "optimizer": opt.state_dict(),
+                "wall_s": wall,
+                "render_s": render_s,
+                "cpu_s": cpu_s,
+                "best_json": json.dumps(best),
+                "init_info_json": json.dumps(init_info) if init_info else "",
+            }
+        )
 
     def keep_best(m: dict[str, float]) -> None:
         """``best.pt``: the weights of the validation check with the highest mean of the two
@@ -711,7 +942,14 @@ def train(cfg: StereoConfig, out: pathlib.Path, export_only: bool = False, use_b
         if best and score <= best["score"]:
             return
         best.clear()
-        best.update({"step": step, "score": score, "val_acc_none": m["val_acc_none"], "val_acc_bubbles": m["val_acc_bubbles"]})
+        best.update(
+            {
+                "step": step,
+                "score": score,
+                "val_acc_none": m["val_acc_none"],
+                "val_acc_bubbles": m["val_acc_bubbles"],
+            }
+        )
         tmp = out / "best.pt.tmp"
         torch.save({"step": step, "model": model.state_dict(), "best": dict(best)}, tmp)
         tmp.replace(out / "best.pt")
@@ -722,15 +960,24 @@ def train(cfg: StereoConfig, out: pathlib.Path, export_only: bool = False, use_b
         if step < total and not export_only:
             t1, c1 = time.monotonic(), time.process_time()
             cdir = cache_dir(cfg, cfg.bubbles, cfg.bubble_weights)
-            tset = uwcore.StereoSet("train", tseeds, config=scene_config(cfg, cfg.bubbles, cfg.bubble_weights), cache=cdir)
+            tset = uwcore.StereoSet(
+                "train",
+                tseeds,
+                config=scene_config(cfg, cfg.bubbles, cfg.bubble_weights),
+                cache=cdir,
+            )
             r = time.monotonic() - t1
             render_s += r
             cpu_s += time.process_time() - c1
             if cdir is not None:
                 cache_info = {"dir": str(cdir), **(tset.cache_stats or {})}
-                _say(f"training pool: {len(tseeds)} scenes ({cfg.bubbles} bubbles) in {r:.0f} s from {cdir}: {cache_info}")
+                _say(
+                    f"training pool: {len(tseeds)} scenes ({cfg.bubbles} bubbles) in {r:.0f} s from {cdir}: {cache_info}"
+                )
             else:
-                _say(f"training pool: {len(tseeds)} scenes ({cfg.bubbles} bubbles) rendered in {r:.0f} s")
+                _say(
+                    f"training pool: {len(tseeds)} scenes ({cfg.bubbles} bubbles) rendered in {r:.0f} s"
+                )
             aug = augment(cfg)
             p = patch_size(cfg)
             model.train()
@@ -740,7 +987,16 @@ def train(cfg: StereoConfig, out: pathlib.Path, export_only: bool = False, use_b
             with Progress(total, f"{cfg.net}", start=step, log_every_s=15.0) as bar:
                 while step < total:
                     k = cfg.hard_negatives if step >= mine_from else 1
-                    b = tset.sample_triplets(cfg.batch_size, seed=triplet_seed(cfg, step), patch_size=p, neg_low=cfg.neg_low, neg_high=cfg.neg_high, pos_max=cfg.pos_max, augment=aug, negatives=k)
+                    b = tset.sample_triplets(
+                        cfg.batch_size,
+                        seed=triplet_seed(cfg, step),
+                        patch_size=p,
+                        neg_low=cfg.neg_low,
+                        neg_high=cfg.neg_high,
+                        pos_max=cfg.pos_max,
+                        augment=aug,
+                        negatives=k,
+                    )
                     left, neg = torch.from_numpy(b.left), torch.from_numpy(b.negative)
                     offs = torch.from_numpy(b.neg_offset)
                     if k > 1:
@@ -761,24 +1017,52 @@ def train(cfg: StereoConfig, out: pathlib.Path, export_only: bool = False, use_b
                     wall = run_wall0 + (time.monotonic() - run_t0)
                     cpu_s = time.process_time() - run_cpu0
                     if step % cfg.log_every == 0 or step == total:
-                        log.append(step, train_loss=acc_loss / acc_n, train_acc=acc_ok / acc_n, lr=lr_at(cfg, step - 1), neg_offset_px=acc_off / acc_n, cpu_h=cpu_s / 3600)
+                        log.append(
+                            step,
+                            train_loss=acc_loss / acc_n,
+                            train_acc=acc_ok / acc_n,
+                            lr=lr_at(cfg, step - 1),
+                            neg_offset_px=acc_off / acc_n,
+                            cpu_h=cpu_s / 3600,
+                        )
                         bar.update(0, loss=acc_loss / acc_n, acc=acc_ok / acc_n)
                         acc_loss, acc_ok, acc_n, acc_off = 0.0, 0.0, 0, 0.0
                     bar.update(1)
                     over_time = cfg.max_minutes > 0 and wall >= 60 * cfg.max_minutes
                     if step % cfg.steps_per_epoch == 0 or step == total:
                         m = evaluate(model, cfg, val)
-                        log.append(step, **{k: v for k, v in m.items() if k.startswith("val_acc_none") or k.startswith("val_acc_bubbles") or k.startswith("val_loss")})
+                        log.append(
+                            step,
+                            **{
+                                k: v
+                                for k, v in m.items()
+                                if k.startswith("val_acc_none")
+                                or k.startswith("val_acc_bubbles")
+                                or k.startswith("val_loss")
+                            },
+                        )
                         bar.update(0, val_none=m["val_acc_none"], val_bub=m["val_acc_bubbles"])
                         keep_best(m)
                         save()
-                        plot_curves(log, title=f"{cfg.net} ({out.name})", groups=[["train_loss", "val_loss_none", "val_loss_bubbles"], ["train_acc", "val_acc_none", "val_acc_bubbles"], ["lr"]])
-                        plot_validation(log, refs, out / VALIDATION_CURVE, title=f"{cfg.net} ({out.name})")
+                        plot_curves(
+                            log,
+                            title=f"{cfg.net} ({out.name})",
+                            groups=[
+                                ["train_loss", "val_loss_none", "val_loss_bubbles"],
+                                ["train_acc", "val_acc_none", "val_acc_bubbles"],
+                                ["lr"],
+                            ],
+                        )
+                        plot_validation(
+                            log, refs, out / VALIDATION_CURVE, title=f"{cfg.net} ({out.name})"
+                        )
                     if stop["flag"] or over_time:
                         # No validation row here: the log of a stopped and resumed run stays
                         # that of an uninterrupted one (validation at epoch ends only).
                         save()
-                        _say(f"stopped at step {step} ({'signal' if stop['flag'] else 'time limit'}); checkpoint saved")
+                        _say(
+                            f"stopped at step {step} ({'signal' if stop['flag'] else 'time limit'}); checkpoint saved"
+                        )
                         break
     finally:
         for s, h in zip((signal.SIGTERM, signal.SIGINT), old_handlers):
@@ -790,11 +1074,29 @@ def train(cfg: StereoConfig, out: pathlib.Path, export_only: bool = False, use_b
             raise ValueError(f"{out}: no best.pt (it is written at every validation check)")
         model.load_state_dict(torch.load(out / "best.pt", weights_only=True)["model"], strict=True)
         exported_step = int(best["step"])
-        _say(f"exporting the best validation check (step {exported_step}) instead of the last (step {step})")
+        _say(
+            f"exporting the best validation check (step {exported_step}) instead of the last (step {step})"
+        )
     metrics = evaluate(model, cfg, val)
     parity = export_model(model, cfg, out / "export")
-    curves = plot_curves(log, title=f"{cfg.net} ({out.name})", groups=[["train_loss", "val_loss_none", "val_loss_bubbles"], ["train_acc", "val_acc_none", "val_acc_bubbles"], ["lr"]]) if log.rows else None
-    vcurve = plot_validation(log, refs, out / VALIDATION_CURVE, title=f"{cfg.net} ({out.name})") if log.series("val_acc_none")[0] else None
+    curves = (
+        plot_curves(
+            log,
+            title=f"{cfg.net} ({out.name})",
+            groups=[
+                ["train_loss", "val_loss_none", "val_loss_bubbles"],
+                ["train_acc", "val_acc_none", "val_acc_bubbles"],
+                ["lr"],
+            ],
+        )
+        if log.rows
+        else None
+    )
+    vcurve = (
+        plot_validation(log, refs, out / VALIDATION_CURVE, title=f"{cfg.net} ({out.name})")
+        if log.series("val_acc_none")[0]
+        else None
+    )
     summary = {
         "net": cfg.net,
         "step": step,
@@ -809,7 +1111,20 @@ def train(cfg: StereoConfig, out: pathlib.Path, export_only: bool = False, use_b
         "best": best or None,
         "metrics": {**metrics, **refs},
         "parity": parity,
-        "data": {"train": {**_describe(tseeds, "train"), "bubbles": cfg.bubbles, "bubble_weights": parse_weights(cfg.bubble_weights) if cfg.bubble_weights else bubble_weights(cfg.bubbles)}, "validation": {**_describe(vseeds, "validation"), "conditions": ["none", "all presets"]}, "evaluation": "none used"},
+        "data": {
+            "train": {
+                **_describe(tseeds, "train"),
+                "bubbles": cfg.bubbles,
+                "bubble_weights": parse_weights(cfg.bubble_weights)
+                if cfg.bubble_weights
+                else bubble_weights(cfg.bubbles),
+            },
+            "validation": {
+                **_describe(vseeds, "validation"),
+                "conditions": ["none", "all presets"],
+            },
+            "evaluation": "none used",
+        },
         "init": init_info,
         "curves": str(curves) if curves else None,
         "validation_curve": str(vcurve) if vcurve else None,
@@ -817,7 +1132,15 @@ def train(cfg: StereoConfig, out: pathlib.Path, export_only: bool = False, use_b
         "seeding": rec,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
-    _say(json.dumps({k: summary[k] for k in ("net", "step", "epochs", "wall_s")} | {"metrics": summary["metrics"], "parity": {k: v for k, v in parity.items() if "diff" in k}}))
+    _say(
+        json.dumps(
+            {k: summary[k] for k in ("net", "step", "epochs", "wall_s")}
+            | {
+                "metrics": summary["metrics"],
+                "parity": {k: v for k, v in parity.items() if "diff" in k},
+            }
+        )
+    )
     return summary
 
 
@@ -825,7 +1148,7 @@ def prepare(cfg: StereoConfig) -> dict[str, Any]:
     """Renders (or finds) what a run needs before its first step, without training: the
     validation triplets (``--val-cache``) and the training scenes (``--cache``). Runs that
     share them can then start side by side without rendering the same scenes twice."""
-    import uwcore  # noqa: PLC0415
+    import uwcore
 
     if not cfg.cache:
         raise ValueError("--prepare-only needs --cache (where the training scenes are kept)")
@@ -836,8 +1159,16 @@ def prepare(cfg: StereoConfig) -> dict[str, Any]:
     val = validation_sets(cfg, log=_say)
     refs = reference_accuracies(val)
     cdir = cache_dir(cfg, cfg.bubbles, cfg.bubble_weights)
-    tset = uwcore.StereoSet("train", tseeds, config=scene_config(cfg, cfg.bubbles, cfg.bubble_weights), cache=cdir)
-    info = {"cache": str(cdir), **(tset.cache_stats or {}), "scenes": len(tset), "seconds": round(time.monotonic() - t0, 1), "references": refs}
+    tset = uwcore.StereoSet(
+        "train", tseeds, config=scene_config(cfg, cfg.bubbles, cfg.bubble_weights), cache=cdir
+    )
+    info = {
+        "cache": str(cdir),
+        **(tset.cache_stats or {}),
+        "scenes": len(tset),
+        "seconds": round(time.monotonic() - t0, 1),
+        "references": refs,
+    }
     _say(json.dumps(info))
     return info
 
@@ -850,10 +1181,18 @@ def repo_root() -> pathlib.Path:
     return pathlib.Path.cwd()
 
 
-def ship(cfg: StereoConfig, out: pathlib.Path, summary: dict[str, Any], name: str, command: str, models_dir: pathlib.Path, note: str = "") -> pathlib.Path:
+def ship(
+    cfg: StereoConfig,
+    out: pathlib.Path,
+    summary: dict[str, Any],
+    name: str,
+    command: str,
+    models_dir: pathlib.Path,
+    note: str = "",
+) -> pathlib.Path:
     """Copies the exported files to ``models_dir/name/`` and writes ``MODEL_CARD.md`` /
     ``MODEL_CARD.card.json``."""
-    from uwcore.train.export import sha256  # noqa: PLC0415
+    from uwcore.train.export import sha256
 
     dest = models_dir / name
     dest.mkdir(parents=True, exist_ok=True)
@@ -867,9 +1206,17 @@ def ship(cfg: StereoConfig, out: pathlib.Path, summary: dict[str, Any], name: st
         shutil.copyfile(summary["validation_curve"], dest / VALIDATION_CURVE)
     data = dict(summary["data"])
     if summary.get("init"):
-        data["train_init"] = {**summary["init"]["train_seeds"], "bubbles": summary["init"]["bubbles"], "note": f"the base weights ({summary['init']['run']}) trained on these"}
+        data["train_init"] = {
+            **summary["init"]["train_seeds"],
+            "bubbles": summary["init"]["bubbles"],
+            "note": f"the base weights ({summary['init']['run']}) trained on these",
+        }
     m = summary["metrics"]
-    metrics = {k: m[k] for k in sorted(m) if k.startswith("val_acc") or k.startswith("val_ncc") or k == "chance"}
+    metrics = {
+        k: m[k]
+        for k in sorted(m)
+        if k.startswith("val_acc") or k.startswith("val_ncc") or k == "chance"
+    }
     metrics.update({k: v for k, v in summary["parity"].items() if "diff" in k})
     head_note = (
         " `head.onnx` is the similarity head: input `features` (1, 2C, H, W) = cat(left features, right features shifted by the disparity), output `score` (1, 1, H, W), higher = more similar; 1x1 convs only (`MlpHead::from_network`)."
@@ -881,7 +1228,11 @@ def ship(cfg: StereoConfig, out: pathlib.Path, summary: dict[str, Any], name: st
         + head_note
         + f" Validation patch accuracy: fraction of {cfg.val_triplets} fixed validation triplets per condition (negative {cfg.neg_low}-{cfg.neg_high} px from the true match along the epipolar line) where the positive scores higher; `none` = scenes without bubbles, `bubbles` = every preset; references: chance 0.5 and NCC on the same 9x9 / 18x18 patches."
         f" Training renders: {cfg.size[0]}x{cfg.size[1]}, supersample {cfg.supersample}."
-        + ("" if summary["finished"] else f" NOTE: stopped before the planned {summary['total_steps']} steps (at {summary['step']}); these are its last checkpoint's weights.")
+        + (
+            ""
+            if summary["finished"]
+            else f" NOTE: stopped before the planned {summary['total_steps']} steps (at {summary['step']}); these are its last checkpoint's weights."
+        )
     )
     card = ModelCard(
         name=name,
@@ -896,7 +1247,9 @@ def ship(cfg: StereoConfig, out: pathlib.Path, summary: dict[str, Any], name: st
         metrics=metrics,
         config=config_dict(cfg),
         files={f: sha256(dest / f) for f in files},
-        notes=(note.strip() + "\n\n" if note.strip() else "") + notes + f" Wall time = training {summary['wall_s']:.0f} s + rendering the training pool {summary['train_render_s']:.0f} s (validation sets: {summary['val_render_s']:.0f} s, cached across runs).",
+        notes=(note.strip() + "\n\n" if note.strip() else "")
+        + notes
+        + f" Wall time = training {summary['wall_s']:.0f} s + rendering the training pool {summary['train_render_s']:.0f} s (validation sets: {summary['val_render_s']:.0f} s, cached across runs).",
     )
     write_model_card(card, dest, stem="MODEL_CARD")
     _say(f"shipped {dest}")
@@ -905,17 +1258,51 @@ def ship(cfg: StereoConfig, out: pathlib.Path, summary: dict[str, Any], name: st
 
 def command_line(cfg: StereoConfig, out: pathlib.Path, ship_name: str = "") -> str:
     """The command that makes this run: ``--out``, ``--net``, the fields that differ from the defaults."""
-    return shared_command_line("python -m uwcore.train stereo", cfg, out, ship_name, always=("net",))
+    return shared_command_line(
+        "python -m uwcore.train stereo", cfg, out, ship_name, always=("net",)
+    )
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", required=True, type=pathlib.Path, help="run folder (checkpoints, log, curves, exports); an existing run resumes")
-    p.add_argument("--ship", default="", metavar="NAME", help="copy the exported ONNX to models/NAME/ with a model card")
-    p.add_argument("--models-dir", type=pathlib.Path, default=None, help="where --ship writes (default: the repository's models/)")
-    p.add_argument("--export-only", action="store_true", help="no training: export (and ship) the run's last checkpoint")
-    p.add_argument("--prepare-only", action="store_true", help="no training: render (or find) the validation triplets and the cached training scenes, then stop")
-    p.add_argument("--best", action="store_true", help="export (and ship) the weights of the best validation check (best.pt) instead of the last")
-    p.add_argument("--card-note", default="", metavar="TEXT", help="a note for the model card (e.g. why this run was picked)")
+    p.add_argument(
+        "--out",
+        required=True,
+        type=pathlib.Path,
+        help="run folder (checkpoints, log, curves, exports); an existing run resumes",
+    )
+    p.add_argument(
+        "--ship",
+        default="",
+        metavar="NAME",
+        help="copy the exported ONNX to models/NAME/ with a model card",
+    )
+    p.add_argument(
+        "--models-dir",
+        type=pathlib.Path,
+        default=None,
+        help="where --ship writes (default: the repository's models/)",
+    )
+    p.add_argument(
+        "--export-only",
+        action="store_true",
+        help="no training: export (and ship) the run's last checkpoint",
+    )
+    p.add_argument(
+        "--prepare-only",
+        action="store_true",
+        help="no training: render (or find) the validation triplets and the cached training scenes, then stop",
+    )
+    p.add_argument(
+        "--best",
+        action="store_true",
+        help="export (and ship) the weights of the best validation check (best.pt) instead of the last",
+    )
+    p.add_argument(
+        "--card-note",
+        default="",
+        metavar="TEXT",
+        help="a note for the model card (e.g. why this run was picked)",
+    )
     add_config_arguments(p, StereoConfig)
 
 
@@ -935,7 +1322,15 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.ship:
         command = command_line(cfg, out, args.ship)
-        ship(cfg, out, summary, args.ship, command, args.models_dir or (repo_root() / "models"), note=args.card_note)
+        ship(
+            cfg,
+            out,
+            summary,
+            args.ship,
+            command,
+            args.models_dir or (repo_root() / "models"),
+            note=args.card_note,
+        )
     return 0
 
 
