@@ -53,12 +53,60 @@
 //! annulus it lands on, `E_b T(b) b db / (ρ dρ)`, projected onto the surface. Only projector
 //! light is bent; lamp light is blocked.
 
-use crate::scene::BubblePreset;
 use nalgebra::{Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 use uw_core::camera::{CameraModel, Ray};
+use uw_core::error::{Error, Result};
 use uw_core::refraction::Housing;
 use uw_core::rng::Rng;
+
+/// Bubble presets of the paper: amount x place.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BubblePreset {
+    /// No bubbles.
+    None,
+    /// A few bubbles near the camera (defocused).
+    LittleNear,
+    /// A few bubbles near the target (sharp).
+    LittleFar,
+    /// Many bubbles near the camera.
+    MuchNear,
+    /// Many bubbles near the target.
+    MuchFar,
+}
+
+impl BubblePreset {
+    /// The name [`BubblePreset::parse`] accepts.
+    pub fn name(self) -> &'static str {
+        match self {
+            BubblePreset::None => "none",
+            BubblePreset::LittleNear => "little-near",
+            BubblePreset::LittleFar => "little-far",
+            BubblePreset::MuchNear => "much-near",
+            BubblePreset::MuchFar => "much-far",
+        }
+    }
+
+    /// Parses `none|little-near|little-far|much-near|much-far`.
+    pub fn parse(s: &str) -> Result<Self> {
+        Ok(match s {
+            "none" => BubblePreset::None,
+            "little-near" => BubblePreset::LittleNear,
+            "little-far" => BubblePreset::LittleFar,
+            "much-near" => BubblePreset::MuchNear,
+            "much-far" => BubblePreset::MuchFar,
+            _ => {
+                return Err(Error::invalid(
+                    "bubbles",
+                    format!(
+                        "unknown bubble preset {s:?}; use none, little-near, little-far, much-near or much-far"
+                    ),
+                ));
+            }
+        })
+    }
+}
 
 /// One bubble: a sphere of air in the left camera frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -20,11 +20,71 @@
 //! box. Each has a feature size, a mean albedo, a contrast and a colour tint; the result is a
 //! linear RGB albedo in `[0.02, 0.95]`.
 
-use crate::scene::SceneKind;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
+use uw_core::error::{Error, Result};
 use uw_core::mesh::TriMesh;
+
+/// The target object.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SceneKind {
+    /// A textured planar board.
+    Board,
+    /// A fish-like body with a tail fin.
+    Fish,
+    /// A head-like shape with nose and ears.
+    Head,
+    /// A seabed heightfield filling the view.
+    Seabed,
+    /// A triangle mesh from an OBJ or PLY file.
+    Mesh(PathBuf),
+    /// A random star-shaped body ([`crate::objects`]), shaped by the seed.
+    Blob,
+    /// A relief patch facing the camera, shaped by the seed.
+    Terrain,
+    /// A 1.2 × 0.9 m plane facing the camera (a screen behind the tank, a wall).
+    Screen,
+}
+
+impl SceneKind {
+    /// Parses `board|fish|head|seabed|blob|terrain|screen|mesh:PATH`.
+    pub fn parse(s: &str) -> Result<Self> {
+        Ok(match s {
+            "board" => SceneKind::Board,
+            "fish" => SceneKind::Fish,
+            "head" => SceneKind::Head,
+            "seabed" => SceneKind::Seabed,
+            "blob" => SceneKind::Blob,
+            "terrain" => SceneKind::Terrain,
+            "screen" => SceneKind::Screen,
+            _ if s.starts_with("mesh:") && s.len() > 5 => SceneKind::Mesh(PathBuf::from(&s[5..])),
+            _ => {
+                return Err(Error::invalid(
+                    "scene",
+                    format!(
+                        "unknown scene {s:?}; use board, fish, head, seabed, blob, terrain, screen or mesh:PATH"
+                    ),
+                ));
+            }
+        })
+    }
+
+    /// The name as [`SceneKind::parse`] accepts it.
+    pub fn name(&self) -> String {
+        match self {
+            SceneKind::Board => "board".into(),
+            SceneKind::Fish => "fish".into(),
+            SceneKind::Head => "head".into(),
+            SceneKind::Seabed => "seabed".into(),
+            SceneKind::Blob => "blob".into(),
+            SceneKind::Terrain => "terrain".into(),
+            SceneKind::Screen => "screen".into(),
+            SceneKind::Mesh(p) => format!("mesh:{}", p.display()),
+        }
+    }
+}
 
 /// Pose and size of an object in the left camera frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

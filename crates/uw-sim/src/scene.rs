@@ -95,70 +95,14 @@ use uw_core::refraction::Housing;
 use uw_core::rig::{PhysicalRig, ProjectorMount, Rig};
 use uw_core::rng::Rng;
 
+// Defined beside the code that draws them (bubbles, objects), named here as before.
+pub use crate::bubbles::BubblePreset;
+pub use crate::objects::SceneKind;
+
 /// Format tag of `scene.json`.
 pub const SCENE_FORMAT: &str = "uw-synth-scene";
 /// Version of `scene.json`.
 pub const SCENE_VERSION: u32 = 1;
-
-/// The target object.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum SceneKind {
-    /// A textured planar board.
-    Board,
-    /// A fish-like body with a tail fin.
-    Fish,
-    /// A head-like shape with nose and ears.
-    Head,
-    /// A seabed heightfield filling the view.
-    Seabed,
-    /// A triangle mesh from an OBJ or PLY file.
-    Mesh(PathBuf),
-    /// A random star-shaped body ([`crate::objects`]), shaped by the seed.
-    Blob,
-    /// A relief patch facing the camera, shaped by the seed.
-    Terrain,
-    /// A 1.2 × 0.9 m plane facing the camera (a screen behind the tank, a wall).
-    Screen,
-}
-
-impl SceneKind {
-    /// Parses `board|fish|head|seabed|blob|terrain|screen|mesh:PATH`.
-    pub fn parse(s: &str) -> Result<Self> {
-        Ok(match s {
-            "board" => SceneKind::Board,
-            "fish" => SceneKind::Fish,
-            "head" => SceneKind::Head,
-            "seabed" => SceneKind::Seabed,
-            "blob" => SceneKind::Blob,
-            "terrain" => SceneKind::Terrain,
-            "screen" => SceneKind::Screen,
-            _ if s.starts_with("mesh:") && s.len() > 5 => SceneKind::Mesh(PathBuf::from(&s[5..])),
-            _ => {
-                return Err(Error::invalid(
-                    "scene",
-                    format!(
-                        "unknown scene {s:?}; use board, fish, head, seabed, blob, terrain, screen or mesh:PATH"
-                    ),
-                ));
-            }
-        })
-    }
-
-    /// The name as [`SceneKind::parse`] accepts it.
-    pub fn name(&self) -> String {
-        match self {
-            SceneKind::Board => "board".into(),
-            SceneKind::Fish => "fish".into(),
-            SceneKind::Head => "head".into(),
-            SceneKind::Seabed => "seabed".into(),
-            SceneKind::Blob => "blob".into(),
-            SceneKind::Terrain => "terrain".into(),
-            SceneKind::Screen => "screen".into(),
-            SceneKind::Mesh(p) => format!("mesh:{}", p.display()),
-        }
-    }
-}
 
 /// The static pattern of the projector.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -184,54 +128,6 @@ impl PatternKind {
                 format!("unknown pattern {s:?}; use wave, dots or none"),
             )),
         }
-    }
-}
-
-/// Bubble presets of the paper: amount x place.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum BubblePreset {
-    /// No bubbles.
-    None,
-    /// A few bubbles near the camera (defocused).
-    LittleNear,
-    /// A few bubbles near the target (sharp).
-    LittleFar,
-    /// Many bubbles near the camera.
-    MuchNear,
-    /// Many bubbles near the target.
-    MuchFar,
-}
-
-impl BubblePreset {
-    /// The name [`BubblePreset::parse`] accepts.
-    pub fn name(self) -> &'static str {
-        match self {
-            BubblePreset::None => "none",
-            BubblePreset::LittleNear => "little-near",
-            BubblePreset::LittleFar => "little-far",
-            BubblePreset::MuchNear => "much-near",
-            BubblePreset::MuchFar => "much-far",
-        }
-    }
-
-    /// Parses `none|little-near|little-far|much-near|much-far`.
-    pub fn parse(s: &str) -> Result<Self> {
-        Ok(match s {
-            "none" => BubblePreset::None,
-            "little-near" => BubblePreset::LittleNear,
-            "little-far" => BubblePreset::LittleFar,
-            "much-near" => BubblePreset::MuchNear,
-            "much-far" => BubblePreset::MuchFar,
-            _ => {
-                return Err(Error::invalid(
-                    "bubbles",
-                    format!(
-                        "unknown bubble preset {s:?}; use none, little-near, little-far, much-near or much-far"
-                    ),
-                ));
-            }
-        })
     }
 }
 

@@ -5,6 +5,7 @@ pub mod calibrate;
 pub mod demo;
 pub mod detect;
 pub mod info;
+pub mod look;
 pub mod nets;
 pub mod process;
 pub mod reconstruct;

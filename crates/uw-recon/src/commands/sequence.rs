@@ -27,7 +27,7 @@ pub struct SequenceArgs {
     pub size: String,
     /// Where the fish swims, how it is lit, the rig and the seed.
     #[command(flatten)]
-    pub look: super::synth::LookArgs,
+    pub look: super::look::LookArgs,
     /// Standard deviation of each camera's timestamp error, milliseconds.
     #[arg(long, default_value_t = 1.0)]
     pub jitter_ms: f64,
