@@ -5,6 +5,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
+# The formatter and the linter that scripts/test.sh runs first (rustup's default profile has them).
+cargo fmt --version >/dev/null 2>&1 || rustup component add rustfmt
+cargo clippy --version >/dev/null 2>&1 || rustup component add clippy
+
 # Software Vulkan (lavapipe) for uw-gpu; a real GPU driver, if present, is used instead.
 apt_pkgs=(mesa-vulkan-drivers libvulkan1)
 missing=()
