@@ -60,7 +60,10 @@ impl Backend {
     }
 
     /// The concrete backend [`Backend::Auto`] stands for on this machine (others map to
-    /// themselves). Opens a GPU adapter and loads ONNX Runtime to decide.
+    /// themselves). Decided once per process: a Vulkan adapter is opened only where the
+    /// machine has a GPU device node (`/dev/dri/renderD*`, `/dev/nvidia*`, `/dev/dxg` on
+    /// Linux), so a machine without one never loads the Vulkan loader (nor prints its
+    /// warnings) for `auto`; then ONNX Runtime is loaded if it can be.
     pub fn resolve(self) -> Backend {
         match self {
             Backend::Auto if hardware_gpu_present() => Backend::Wgpu,
@@ -88,7 +91,29 @@ impl std::str::FromStr for Backend {
 
 #[cfg(feature = "wgpu")]
 fn hardware_gpu_present() -> bool {
-    crate::gpu::GpuContext::new().is_ok_and(|g| g.info().device_type != "Cpu")
+    static PRESENT: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *PRESENT.get_or_init(|| {
+        gpu_device_node_present()
+            && crate::gpu::GpuContext::new().is_ok_and(|g| g.info().device_type != "Cpu")
+    })
+}
+
+/// Whether the machine may have a hardware GPU: a GPU device node on Linux (a software Vulkan
+/// device needs none); elsewhere, assumed so (the adapter decides).
+#[cfg(feature = "wgpu")]
+fn gpu_device_node_present() -> bool {
+    if !cfg!(target_os = "linux") {
+        return true;
+    }
+    let node = |dir: &str, prefix: &str| {
+        std::fs::read_dir(dir).is_ok_and(|d| {
+            d.filter_map(|e| e.ok())
+                .any(|e| e.file_name().to_str().is_some_and(|n| n.starts_with(prefix)))
+        })
+    };
+    node("/dev/dri", "renderD")
+        || node("/dev", "nvidia")
+        || std::path::Path::new("/dev/dxg").exists()
 }
 #[cfg(not(feature = "wgpu"))]
 fn hardware_gpu_present() -> bool {

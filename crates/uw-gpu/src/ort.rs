@@ -206,8 +206,18 @@ mod session {
             let builder = ort::init_from(&lib).map_err(|e| {
                 format!("loading {} (found via {}): {e}", lib.display(), source.describe())
             })?;
+            // One intra-op pool for every session, as large as the one CPU pool
+            // (`uw_core::par`, `RAYON_NUM_THREADS`) and not spinning when idle: several
+            // networks and several server workers then share these threads instead of each
+            // session starting one thread per core that busy-waits beside rayon's.
+            let pool = ort::environment::GlobalThreadPoolOptions::default()
+                .with_intra_threads(uw_core::par::threads())
+                .and_then(|p| p.with_inter_threads(1))
+                .and_then(|p| p.with_spin_control(false))
+                .map_err(|e| format!("configuring the thread pool: {e}"))?;
             let env = builder
                 .with_name("uw")
+                .with_global_thread_pool(pool)
                 .build()
                 .map_err(|e| format!("creating the environment: {e}"))?;
             Ok((env, lib, source))
@@ -238,12 +248,15 @@ mod session {
 
     impl OrtSession {
         /// A session on the ONNX bytes exactly as given, for an input of `input_channels`
-        /// channels, on `threads` intra-op threads (0: ONNX Runtime's default).
+        /// channels. `threads` 0: on the process-wide pool ([`environment`]: as many threads
+        /// as the one CPU pool, shared by every session); else on its own pool of `threads`
+        /// intra-op threads (benchmarks).
         pub fn from_bytes(bytes: &[u8], input_channels: usize, threads: usize) -> Result<Self> {
             let (env, ..) = environment()?;
             let mut b = Session::builder(env).map_err(backend_err)?;
             b = b.with_optimization_level(GraphOptimizationLevel::Level3).map_err(backend_err)?;
             if threads > 0 {
+                b = b.with_independent_thread_pool().map_err(backend_err)?;
                 b = b.with_intra_threads(threads).map_err(backend_err)?;
             }
             let session = b.commit_from_memory(bytes).map_err(backend_err)?;
