@@ -3,7 +3,7 @@
 //!
 //! ```sh
 //! cargo run --release -p uw-capture --example fuzz -- mcap 1000000 [SEED]
-//! cargo run --release -p uw-capture --example fuzz -- http 1000000
+//! cargo run --release -p uw-capture --example fuzz -- form 1000000
 //! cargo run --release -p uw-capture --example fuzz -- png  1000000
 //! ```
 //!
@@ -24,7 +24,7 @@ static ALLOC: alloc::Counting = alloc::Counting;
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let Some(target) = args.get(1).and_then(|t| Target::parse(t)) else {
-        eprintln!("usage: fuzz mcap|http|png INPUTS [SEED]");
+        eprintln!("usage: fuzz mcap|form|png INPUTS [SEED]");
         std::process::exit(2);
     };
     let inputs = args.get(2).and_then(|n| n.parse().ok()).unwrap_or(1_000_000u64);

@@ -1,6 +1,7 @@
 //! A mutation fuzzer on the stable toolchain, for the three parsers that take bytes from
-//! outside: the MCAP reader (with message and image decoding), the HTTP request parser (with
-//! multipart bodies and pair decoding) and PNG decoding.
+//! outside: the MCAP reader (with message and image decoding), the pushed-pair form (multipart
+//! body to decoded pair: `multer` and [`crate::ingest`]) and PNG decoding. (The HTTP framing
+//! itself is `hyper`'s, tested by its project and by the server's request-smuggling tests.)
 //!
 //! Each input is a valid seed (recordings, requests, PNGs made here) mutated by a seeded random
 //! stack of byte-level operations: bit flips, interesting bytes and integers (0, 1, 0x7F.., 2^31,
@@ -9,8 +10,7 @@
 //! [`FuzzOptions::slow_s`], is a finding kept with its input. Peak memory is measured by the
 //! caller's allocator (`examples/fuzz.rs`, the tests).
 
-use crate::http::{HttpLimits, read_body, read_head};
-use crate::ingest::{IngestRules, multipart_body, parse_pair};
+use crate::ingest::{IngestRules, multipart_body, pair_from_chunks};
 use crate::msgs::ImageLimits;
 use crate::reader::ReadOptions;
 use crate::source::{McapSource, SourceEvent, SourceOptions};
@@ -24,18 +24,20 @@ use uw_core::rng::Rng;
 pub enum Target {
     /// [`McapSource`] over the bytes, decoding every frame's image.
     Mcap,
-    /// [`read_head`], [`read_body`] and, for a `POST`, [`parse_pair`].
-    Http,
+    /// A `POST /v1/pairs` form: the input's first line is the `Content-Type`, the rest the
+    /// body, delivered in chunks of sizes drawn from the input; read by
+    /// [`crate::ingest::read_form`] under a 12x9 rig and decoded.
+    Form,
     /// [`crate::msgs::decode_png`].
     Png,
 }
 
 impl Target {
-    /// Parses `mcap|http|png`.
+    /// Parses `mcap|form|png`.
     pub fn parse(s: &str) -> Option<Target> {
         Some(match s {
             "mcap" => Target::Mcap,
-            "http" => Target::Http,
+            "form" => Target::Form,
             "png" => Target::Png,
             _ => return None,
         })
@@ -45,7 +47,7 @@ impl Target {
     pub fn name(self) -> &'static str {
         match self {
             Target::Mcap => "mcap",
-            Target::Http => "http",
+            Target::Form => "form",
             Target::Png => "png",
         }
     }
@@ -193,21 +195,29 @@ pub fn run_one(target: Target, input: &[u8]) -> bool {
             "fuzz.png",
         )
         .is_ok(),
-        Target::Http => {
-            let limits = HttpLimits { max_body_bytes: 4 << 20, ..Default::default() };
-            let mut c = Cursor::new(input);
-            let Ok(head) = read_head(&mut c, &limits) else { return false };
-            let Ok(body) = read_body(&mut c, &head) else { return false };
-            if head.method == "POST" {
-                let rules = IngestRules {
-                    limits: ImageLimits { max_side_px: 4096, max_pixels: 1 << 22 },
-                    http: limits,
-                    ..Default::default()
-                };
-                parse_pair(&head, &body, &rules).is_ok()
-            } else {
-                true
+        Target::Form => {
+            let (ct, body) = match input.iter().position(|&b| b == b'\n') {
+                Some(i) => (&input[..i], &input[i + 1..]),
+                None => (input, &[][..]),
+            };
+            let ct = String::from_utf8_lossy(ct);
+            let rules = IngestRules {
+                limits: ImageLimits { max_side_px: 4096, max_pixels: 1 << 22 },
+                size: Some((12, 9)),
+                max_body_bytes: 4 << 20,
+                ..Default::default()
+            };
+            // Chunk sizes from the input's own bytes: boundaries and headers split anywhere.
+            let mut chunks = Vec::new();
+            let (mut at, mut k) = (0, 0usize);
+            while at < body.len() {
+                let n = [1, 2, 7, 64, 1000, 4096][input[k % input.len()] as usize % 6];
+                let end = (at + n).min(body.len());
+                chunks.push(bytes::Bytes::copy_from_slice(&body[at..end]));
+                at = end;
+                k += 1;
             }
+            pair_from_chunks(chunks, Some(ct.trim_end_matches('\r')), &[], &rules).is_ok()
         }
         Target::Mcap => {
             let opts = SourceOptions {
@@ -242,6 +252,9 @@ pub fn seeds(target: Target) -> Vec<Vec<u8>> {
         b
     };
     let rgb = png(image::DynamicImage::ImageRgb8(img.clone()));
+    let grey = png(image::DynamicImage::ImageLuma8(
+        image::DynamicImage::ImageRgb8(img.clone()).to_luma8(),
+    ));
     match target {
         Target::Png => vec![
             rgb.clone(),
@@ -255,33 +268,42 @@ pub fn seeds(target: Target) -> Vec<Vec<u8>> {
                 image::DynamicImage::ImageRgb8(img.clone()).to_luma_alpha8(),
             )),
         ],
-        Target::Http => {
+        Target::Form => {
+            let form = |ct: String, body: Vec<u8>| {
+                let mut v = ct.into_bytes();
+                v.extend_from_slice(b"\r\n");
+                v.extend_from_slice(&body);
+                v
+            };
             let (ct, body) = multipart_body(&[
                 ("left", Some("l.png"), &rgb),
                 ("right", Some("r.png"), &rgb),
+                ("left_mask", Some("m.png"), &grey),
                 ("left_stamp_ns", None, b"1767225600000000000"),
                 ("right_stamp_ns", None, b"1767225600000400000"),
             ]);
-            let mut post = format!("POST /v1/pairs?x=1 HTTP/1.1\r\nHost: 127.0.0.1\r\nAuthorization: Bearer abc\r\nContent-Type: {ct}\r\nContent-Length: {}\r\n\r\n", body.len()).into_bytes();
-            post.extend_from_slice(&body);
-            let raw = vec![7u8; 4 * 3 * 3];
+            let raw = vec![7u8; 12 * 9 * 3];
             let (ct2, body2) = multipart_body(&[
                 ("left", None, &raw),
                 ("right", None, &raw),
                 ("encoding", None, b"rgb8"),
-                ("width", None, b"4"),
-                ("height", None, b"3"),
+                ("width", None, b"12"),
+                ("height", None, b"9"),
                 ("left_stamp_ns", None, b"5"),
                 ("right_stamp_ns", None, b"6"),
             ]);
-            let mut post2 = format!("POST /v1/pairs HTTP/1.1\r\nContent-Type: {ct2}\r\nContent-Length: {}\r\nExpect: 100-continue\r\n\r\n", body2.len()).into_bytes();
-            post2.extend_from_slice(&body2);
+            let (_, body3) = multipart_body(&[
+                ("right", Some("r.png"), &rgb),
+                ("left", Some("l.png"), &rgb),
+                ("right_mask", Some("m.png"), &grey),
+                ("extra", None, b"dropped"),
+                ("right_stamp_ns", None, b"2"),
+                ("left_stamp_ns", None, b"1"),
+            ]);
             vec![
-                post,
-                post2,
-                b"GET /v1/pairs/42?verbose=1 HTTP/1.1\r\nHost: x\r\nConnection: keep-alive\r\n\r\n"
-                    .to_vec(),
-                b"GET /metrics HTTP/1.0\n\n".to_vec(),
+                form(ct, body),
+                form(ct2, body2),
+                form("multipart/form-data; boundary=\"uw-pair-7d1f0c2b9a\"".into(), body3),
             ]
         }
         Target::Mcap => mcap_seeds(&img),

@@ -17,8 +17,9 @@
 //!   frames counted with reasons.
 //! - [`sink`]: results as an MCAP recording with Foxglove schemas, or `reconstruct`'s folders.
 //! - [`process`]: offline processing with the stages overlapped across frames.
-//! - [`http`]: the HTTP/1.1 request parser and `multipart/form-data` bodies of the ingest
-//!   server, and [`ingest`]: a pushed pair from such a request.
+//! - [`ingest`]: a pushed pair from the `multipart/form-data` body of the ingest server's
+//!   `POST /v1/pairs` (`multer`), checked as it arrives and decoded within a budget; the HTTP
+//!   framing itself is the server's (`hyper`, in `uw-recon`).
 //! - [`record_sequence`]: a simulated swimming fish written as a two-camera recording with
 //!   ground truth (`uw-recon synth sequence`).
 //! - [`fuzz`]: the mutation fuzzer used by the tests and `examples/fuzz.rs`.
@@ -38,7 +39,6 @@
 
 pub mod error;
 pub mod fuzz;
-pub mod http;
 pub mod ingest;
 pub mod msgs;
 pub mod pairing;

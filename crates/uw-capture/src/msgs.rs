@@ -188,7 +188,7 @@ pub fn png_image(img: &DynamicImage, stamp_ns: u64, frame_id: &str) -> Result<Co
 }
 
 /// Bytes per pixel of a raw encoding, and whether it is supported.
-fn bytes_per_pixel(encoding: &str) -> Option<usize> {
+pub(crate) fn bytes_per_pixel(encoding: &str) -> Option<usize> {
     Some(match encoding {
         "rgb8" | "bgr8" | "8UC3" => 3,
         "rgba8" | "bgra8" | "8UC4" => 4,

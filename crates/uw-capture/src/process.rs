@@ -383,7 +383,7 @@ struct Assembler {
 }
 
 impl Assembler {
-    fn event(&mut self, e: SourceEvent, tx: &SyncSender<PairJob>) -> bool {
+    fn event(&mut self, e: SourceEvent, tx: &mut dyn FnMut(PairJob) -> bool) -> bool {
         let stamp = match &e {
             SourceEvent::Frame(f) | SourceEvent::Mask(f) => Some(f.stamp_ns),
             SourceEvent::Truth { stamp_ns, .. } => Some(*stamp_ns),
@@ -436,7 +436,7 @@ impl Assembler {
     }
 
     /// Sends a settled pair on if it is in the selected range; `false` when the consumer hung up.
-    fn send(&mut self, p: Paired<Frame>, tx: &SyncSender<PairJob>) -> bool {
+    fn send(&mut self, p: Paired<Frame>, tx: &mut dyn FnMut(PairJob) -> bool) -> bool {
         if p.index < self.first || p.index >= self.end {
             return true;
         }
@@ -454,8 +454,62 @@ impl Assembler {
             truth_mesh: tm,
             rig: self.rig.clone(),
         };
-        tx.send(job).is_ok()
+        tx(job)
     }
+}
+
+/// Reads `events` to their end (or until `send` returns `false`), pairs the frames with
+/// `opts.pairing` (its tolerance, and its overflow guard: a camera that stops sending does not
+/// make the other one's frames pile up), attaches masks and ground truth (bounded: the newest
+/// 256 masks and 64 truths wait for their pair) and hands each pair of the selected range
+/// (`first_pair`, `max_pairs`) to `send`, in pairing order. This is what [`process`] reads with;
+/// the server's `--replay` uses it too, so that both pair a recording the same way.
+pub fn assemble_pairs<I: Iterator<Item = SourceEvent>>(
+    events: &mut I,
+    opts: &ProcessOptions,
+    send: &mut dyn FnMut(PairJob) -> bool,
+) -> PairingStats {
+    assemble(events, opts, send).pairing
+}
+
+fn assemble<I: Iterator<Item = SourceEvent>>(
+    events: &mut I,
+    opts: &ProcessOptions,
+    send: &mut dyn FnMut(PairJob) -> bool,
+) -> ReadReport {
+    let end = opts.max_pairs.map_or(u64::MAX, |n| opts.first_pair.saturating_add(n));
+    let mut a = Assembler {
+        pairer: Pairer::new(opts.pairing),
+        masks: Recent::new(256),
+        truth: Recent::new(64),
+        pending: VecDeque::new(),
+        rig: opts.rig.clone().map(Arc::new),
+        fixed_rig: opts.rig.is_some(),
+        tolerance: opts.pairing.tolerance_ns,
+        first: opts.first_pair,
+        end,
+        report: ReadReport::default(),
+    };
+    let mut open = true;
+    for e in events.by_ref() {
+        if !a.event(e, send) {
+            open = false;
+            break;
+        }
+    }
+    if open {
+        let (rest, stats) = std::mem::replace(&mut a.pairer, Pairer::new(opts.pairing)).finish();
+        a.pending.extend(rest);
+        a.report.pairing = stats;
+        while let Some(p) = a.pending.pop_front() {
+            if !a.send(p, send) {
+                break;
+            }
+        }
+    } else {
+        a.report.pairing = a.pairer.stats().clone();
+    }
+    a.report
 }
 
 /// Processes the frames of `events` (any source) with `opts`, writing into `sink` (and the
@@ -475,7 +529,6 @@ where
     let q = opts.queue.max(1);
     let (job_tx, job_rx) = sync_channel::<PairJob>(q);
     let (res_tx, res_rx) = sync_channel::<(PairJob, Result<(Reconstruction, f64)>)>(q);
-    let end = opts.max_pairs.map_or(u64::MAX, |n| opts.first_pair.saturating_add(n));
     let mut summary = ProcessSummary {
         matcher: opts.pipeline.estimator.name().to_string(),
         ..Default::default()
@@ -486,41 +539,10 @@ where
         let reader = std::thread::Builder::new()
             .name("uw-process-read".into())
             .spawn_scoped(scope, move || {
-                let mut a = Assembler {
-                    pairer: Pairer::new(opts.pairing),
-                    masks: Recent::new(256),
-                    truth: Recent::new(64),
-                    pending: VecDeque::new(),
-                    rig: opts.rig.clone().map(Arc::new),
-                    fixed_rig: opts.rig.is_some(),
-                    tolerance: opts.pairing.tolerance_ns,
-                    first: opts.first_pair,
-                    end,
-                    report: ReadReport::default(),
-                };
                 let mut events = events;
-                let mut open = true;
-                for e in events.by_ref() {
-                    if !a.event(e, &job_tx) {
-                        open = false;
-                        break;
-                    }
-                }
-                if open {
-                    let (rest, stats) =
-                        std::mem::replace(&mut a.pairer, Pairer::new(opts.pairing)).finish();
-                    a.pending.extend(rest);
-                    a.report.pairing = stats;
-                    while let Some(p) = a.pending.pop_front() {
-                        if !a.send(p, &job_tx) {
-                            break;
-                        }
-                    }
-                } else {
-                    a.report.pairing = a.pairer.stats().clone();
-                }
-                a.report.damage = damage(&events);
-                a.report
+                let mut report = assemble(&mut events, opts, &mut |job| job_tx.send(job).is_ok());
+                report.damage = damage(&events);
+                report
             })
             .map_err(|e| CaptureError::Input(format!("cannot start the reader thread: {e}")))?;
         let compute = std::thread::Builder::new()

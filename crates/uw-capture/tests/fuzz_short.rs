@@ -41,10 +41,11 @@ fn mcap_reader_survives_mutations() {
     check(Target::Mcap, 32 << 20);
 }
 
-/// The HTTP parser, multipart bodies and pair decoding: at most 16 MiB per input.
+/// The pushed-pair form (multipart body to decoded pair, chunked anyhow): at most 16 MiB per
+/// input.
 #[test]
-fn http_parser_survives_mutations() {
-    check(Target::Http, 16 << 20);
+fn pair_form_survives_mutations() {
+    check(Target::Form, 16 << 20);
 }
 
 /// PNG decoding: at most 64 MiB per input (the limit is 2^22 pixels).

@@ -38,49 +38,68 @@ impl Default for PngLimits {
     }
 }
 
-/// Size and format a PNG header claims.
+/// Size and format a PNG header claims ([`png_header`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct Header {
-    width: u32,
-    height: u32,
+pub struct PngHeader {
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// Channels after decoding (1 grey, 2 grey + alpha, 3 RGB, 4 RGBA; a palette image counts
+    /// as 4).
+    pub channels: u8,
+    /// Bytes per sample after decoding (1, or 2 for 16-bit images).
+    pub sample_bytes: u8,
     /// Upper bound of the decoded size in bytes (u128: `u32 × u32 × 8` overflows u64).
-    decoded_bytes: u128,
+    pub decoded_bytes: u128,
 }
 
-/// Reads the signature and the `IHDR` chunk from the first 26 bytes. `None` where the bytes
-/// are too short or not a valid IHDR (the decoder then reports the precise problem).
-fn parse_header(head: &[u8], name: &Path) -> Result<Option<Header>> {
+/// The bytes [`png_header`] needs: the signature (8) and the `IHDR` chunk's length, type and
+/// first 10 data bytes (18).
+pub const PNG_HEADER_BYTES: usize = 26;
+
+/// What the first [`PNG_HEADER_BYTES`] bytes of a PNG claim, without decoding anything: `None`
+/// where they are not a PNG signature followed by a valid `IHDR` (too short, another chunk
+/// first, an unknown colour type). A caller receiving a PNG piece by piece can refuse a size it
+/// does not want before the rest has arrived.
+pub fn png_header(head: &[u8]) -> Option<PngHeader> {
+    if head.len() < PNG_HEADER_BYTES || head[..8] != PNG_SIGNATURE || &head[12..16] != b"IHDR" {
+        return None;
+    }
+    let be = |i: usize| u32::from_be_bytes([head[i], head[i + 1], head[i + 2], head[i + 3]]);
+    let (width, height, depth, colour) = (be(16), be(20), head[24], head[25]);
+    let channels: u8 = match colour {
+        0 => 1,
+        2 => 3,
+        3 => 4, // palette, expanded to RGB or RGBA
+        4 => 2,
+        6 => 4,
+        _ => return None,
+    };
+    let sample_bytes: u8 = if depth == 16 { 2 } else { 1 };
+    Some(PngHeader {
+        width,
+        height,
+        channels,
+        sample_bytes,
+        decoded_bytes: width as u128 * height as u128 * channels as u128 * sample_bytes as u128,
+    })
+}
+
+/// Checks the signature and reads the `IHDR` chunk from the first 26 bytes. `None` where the
+/// bytes are too short or not a valid IHDR (the decoder then reports the precise problem).
+fn parse_header(head: &[u8], name: &Path) -> Result<Option<PngHeader>> {
     if head.len() < PNG_SIGNATURE.len() || head[..8] != PNG_SIGNATURE {
         return Err(Error::Format {
             path: name.into(),
             reason: "not a PNG file (it lacks the PNG signature); uw reads PNG images only: convert it to PNG".into(),
         });
     }
-    // Signature, then the IHDR chunk: length (4), "IHDR", width (4), height (4), bit depth,
-    // colour type.
-    if head.len() < 26 || &head[12..16] != b"IHDR" {
-        return Ok(None);
-    }
-    let be = |i: usize| u32::from_be_bytes([head[i], head[i + 1], head[i + 2], head[i + 3]]);
-    let (width, height, depth, colour) = (be(16), be(20), head[24], head[25]);
-    let channels: u128 = match colour {
-        0 => 1,
-        2 => 3,
-        3 => 4, // palette, expanded to RGB or RGBA
-        4 => 2,
-        6 => 4,
-        _ => return Ok(None),
-    };
-    let sample: u128 = if depth == 16 { 2 } else { 1 };
-    Ok(Some(Header {
-        width,
-        height,
-        decoded_bytes: width as u128 * height as u128 * channels * sample,
-    }))
+    Ok(png_header(head))
 }
 
-fn check(header: &Header, limits: &PngLimits, name: &Path) -> Result<()> {
-    let Header { width: w, height: h, decoded_bytes } = *header;
+fn check(header: &PngHeader, limits: &PngLimits, name: &Path) -> Result<()> {
+    let PngHeader { width: w, height: h, decoded_bytes, .. } = *header;
     if w > limits.max_side_px
         || h > limits.max_side_px
         || decoded_bytes > limits.max_decoded_bytes as u128

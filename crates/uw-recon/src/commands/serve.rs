@@ -17,7 +17,7 @@ use anyhow::{Context, Result, bail};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;
-use uw_capture::http::HttpLimits;
+use uw_capture::ingest::IngestRules;
 use uw_pipeline::{Pipeline, ReconstructOptions};
 
 /// Arguments of `uw-recon serve`.
@@ -69,12 +69,27 @@ pub struct Args {
     /// Replay speed (1.0: real time; 0: as fast as the queue takes them).
     #[arg(long, default_value_t = 1.0)]
     pub rate: f64,
-    /// Largest request body, megabytes.
-    #[arg(long, default_value_t = 64)]
-    pub max_body_mb: usize,
-    /// Open connections at most.
-    #[arg(long, default_value_t = 64)]
+    /// Largest request body, megabytes (default: what two images and two masks of the rig's
+    /// size can take).
+    #[arg(long)]
+    pub max_body_mb: Option<u64>,
+    /// Open connections at most; one more is answered 503.
+    #[arg(long, default_value_t = 1024)]
     pub max_connections: usize,
+    /// Uploads (POST /v1/pairs being read, decoded or journaled) at most; one more is answered
+    /// 503 at once.
+    #[arg(long, default_value_t = 16)]
+    pub max_inflight_posts: usize,
+    /// Seconds for a request's head (also how long a kept-alive connection may idle).
+    #[arg(long, default_value_t = 10.0)]
+    pub head_timeout_s: f64,
+    /// Slowest average upload after a 5 s grace, KiB/s (0: no minimum); slower gets 408.
+    #[arg(long, default_value_t = 64)]
+    pub min_body_rate_kib: u64,
+    /// Memory for decoding uploaded images, megabytes (default: two pairs of the rig's size at
+    /// 16 bits with their conversions).
+    #[arg(long)]
+    pub decode_budget_mb: Option<u64>,
     /// The recorded mesh keeps every n-th pixel.
     #[arg(long, default_value_t = 2)]
     pub mesh_step: u32,
@@ -123,6 +138,30 @@ pub fn run(a: Args) -> Result<()> {
     }
     let pipeline =
         a.stages.configure(Pipeline::new(ropts).with_estimator(a.matcher.0.clone()), &mask)?;
+    if !(a.head_timeout_s.is_finite() && a.head_timeout_s > 0.0) {
+        bail!("--head-timeout-s must be > 0, got {}", a.head_timeout_s);
+    }
+    let size = rig.calibrations.first().map(|c| (c.left.width, c.left.height));
+    let pixels = size.map(|(w, h)| w as u64 * h as u64);
+    let limits = crate::server::Limits {
+        max_connections: a.max_connections.max(1),
+        max_inflight_posts: a.max_inflight_posts.max(1),
+        max_body_bytes: match (a.max_body_mb, size) {
+            (Some(mb), _) => mb.max(1) << 20,
+            (None, Some(s)) => IngestRules::body_bytes_for(s),
+            (None, None) => 64 << 20,
+        },
+        head_timeout: Duration::from_secs_f64(a.head_timeout_s),
+        body_grace: Duration::from_secs(5),
+        min_body_rate: a.min_body_rate_kib << 10,
+        decode_budget_bytes: match (a.decode_budget_mb, pixels) {
+            (Some(mb), _) => mb.max(1) << 20,
+            // Two pairs at worst: 16-bit RGBA images converted to RGB (2 x 11 bytes a pixel)
+            // and 16-bit RGBA masks converted to grey (2 x 9).
+            (None, Some(n)) => (2 * 40 * n).max(16 << 20),
+            (None, None) => 256 << 20,
+        },
+    };
     let cfg = crate::server::Config {
         listen: a.listen,
         token: a.token,
@@ -136,9 +175,7 @@ pub fn run(a: Args) -> Result<()> {
         roll_bytes: a.roll_mb.saturating_mul(1 << 20),
         live: (!a.no_live).then_some(a.live),
         replay: a.replay.map(|p| (p, a.rate)),
-        max_connections: a.max_connections.max(1),
-        http: HttpLimits { max_body_bytes: a.max_body_mb.max(1) << 20, ..Default::default() },
-        io_timeout: Duration::from_secs(30),
+        limits,
         mesh_step: a.mesh_step.max(1),
     };
     crate::server::run(cfg)

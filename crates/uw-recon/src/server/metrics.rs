@@ -33,6 +33,11 @@ pub struct Metrics {
     pub queue_capacity: AtomicU64,
     /// Bytes of recordings written by this run.
     pub recorded_bytes: AtomicU64,
+    /// Connections refused because too many were open.
+    pub connections_refused: AtomicU64,
+    /// Uploads refused at once because too many were in flight, or the decode budget stayed
+    /// full.
+    pub overloaded: AtomicU64,
     labelled: Mutex<Labelled>,
 }
 
@@ -81,8 +86,8 @@ impl Metrics {
             .unwrap_or(0)
     }
 
-    /// The Prometheus text exposition.
-    pub fn render(&self) -> String {
+    /// The Prometheus text exposition, with `gauges` (name, help, value) of the caller.
+    pub fn render(&self, gauges: &[(&str, &str, f64)]) -> String {
         let mut s = String::new();
         let mut counter = |name: &str, help: &str, v: u64| {
             s.push_str(&format!("# HELP {name} {help}\n# TYPE {name} counter\n{name} {v}\n"));
@@ -125,6 +130,16 @@ impl Metrics {
             "Bytes of MCAP recordings written by this run.",
             g(&self.recorded_bytes),
         );
+        counter(
+            "uw_connections_refused_total",
+            "Connections answered 503 because --max-connections were open.",
+            g(&self.connections_refused),
+        );
+        counter(
+            "uw_overloaded_total",
+            "Uploads answered 503 at once: --max-inflight-posts in flight, or the decode budget full.",
+            g(&self.overloaded),
+        );
         let l = self.labelled.lock().unwrap_or_else(|e| e.into_inner());
         s.push_str("# HELP uw_bad_requests_total Requests refused with a 4xx, by reason.\n# TYPE uw_bad_requests_total counter\n");
         for (k, v) in &l.bad {
@@ -139,6 +154,9 @@ impl Metrics {
             g(&self.queue_depth),
             g(&self.queue_capacity)
         ));
+        for (name, help, v) in gauges {
+            s.push_str(&format!("# HELP {name} {help}\n# TYPE {name} gauge\n{name} {v}\n"));
+        }
         let mut v: Vec<f64> = l.seconds.iter().copied().collect();
         v.sort_by(f64::total_cmp);
         let q = |p: f64| {
@@ -173,7 +191,7 @@ mod tests {
         for i in 1..=100 {
             m.latency(i as f64 / 100.0);
         }
-        let t = m.render();
+        let t = m.render(&[("uw_connections_open", "Open connections.", 2.0)]);
         assert!(t.contains("uw_pairs_accepted_total 3\n"), "{t}");
         assert!(t.contains("uw_bad_requests_total{reason=\"not_png\"} 2\n"));
         assert!(t.contains("uw_http_responses_total{code=\"202\"} 1\n"));
@@ -183,6 +201,7 @@ mod tests {
             "{t}"
         );
         assert!(t.contains("uw_pair_seconds_count 100\n"));
+        assert!(t.contains("# TYPE uw_connections_open gauge\nuw_connections_open 2\n"), "{t}");
         assert_eq!(m.bad_count("not_png"), 2);
     }
 }

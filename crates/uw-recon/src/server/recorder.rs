@@ -1,7 +1,9 @@
 //! The rolling recording: results go to `DIR/recordings/uw-<start ms>-<seq>.mcap`; a new file
 //! starts after `roll_pairs` pairs or `roll_bytes` bytes, and the old one is finished (summary,
-//! footer). Every pair is fsynced before it counts as done.
+//! footer). A new file's name is made durable (the folder fsynced) before anything is written
+//! into it, and every pair is fsynced before it counts as done.
 
+use super::journal::sync_dir;
 use anyhow::{Context, Result};
 use std::path::PathBuf;
 use uw_capture::{FrameOutput, McapSink, SinkOptions};
@@ -46,9 +48,15 @@ impl Recorder {
         self.current.as_ref().map(|c| c.1.clone())
     }
 
-    /// Writes one pair and fsyncs; returns the recording's name and its size. A failed write
-    /// drops the broken file's writer (the next write starts a new file).
-    pub fn write(&mut self, out: &FrameOutput<'_>) -> Result<(String, u64)> {
+    /// Writes one pair and fsyncs; `before` is called with the recording's name once the file
+    /// exists and before the pair's first byte is written (the journal's `writing` line).
+    /// Returns the recording's name and its size. A failed write drops the broken file's writer
+    /// (the next write starts a new file).
+    pub fn write(
+        &mut self,
+        out: &FrameOutput<'_>,
+        before: impl FnOnce(&str) -> Result<()>,
+    ) -> Result<(String, u64)> {
         if self.current.is_none() {
             self.seq += 1;
             let name = format!("uw-{}-{:04}.mcap", self.run, self.seq);
@@ -58,11 +66,14 @@ impl Recorder {
                 SinkOptions { mesh_step: self.mesh_step, ..Default::default() },
             )
             .with_context(|| format!("cannot create the recording {}", path.display()))?;
+            sync_dir(&self.dir)
+                .with_context(|| format!("cannot fsync the folder {}", self.dir.display()))?;
             sink.attach_rig(&self.rig, out.stamp_ns)?;
             self.current = Some((sink, name));
             self.pairs = 0;
         }
         let (sink, name) = self.current.as_mut().expect("opened above");
+        before(name)?;
         let res = sink.write_frame(out).and_then(|_| sink.sync());
         if let Err(e) = res {
             // Whatever was fsynced before stays readable (and is recovered on the next start).
@@ -77,7 +88,7 @@ impl Recorder {
         Ok((name, bytes))
     }
 
-    /// Finishes the current recording (summary and footer).
+    /// Finishes the current recording (summary and footer, fsynced).
     pub fn close(&mut self) -> Result<()> {
         if let Some((sink, name)) = self.current.take() {
             sink.finish().with_context(|| format!("cannot finish the recording {name}"))?;

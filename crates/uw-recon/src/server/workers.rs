@@ -1,0 +1,134 @@
+//! The workers: each takes a pair from the queue, reconstructs it through the shared pipeline
+//! (on the one thread pool), writes the result into the recording and fsyncs it, and only then
+//! marks the pair done in the journal.
+
+use super::journal::Finished;
+use super::state::{Job, PairState, Shared};
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+use uw_pipeline::StereoInput;
+
+/// Takes jobs until the queue is empty and the server stops.
+pub fn worker(shared: &Arc<Shared>) {
+    loop {
+        let job = {
+            let mut q = shared.queue.lock().unwrap_or_else(|p| p.into_inner());
+            loop {
+                if let Some(j) = q.pop_front() {
+                    break Some(j);
+                }
+                if shared.stop_workers.load(Ordering::Acquire) {
+                    break None;
+                }
+                q = shared
+                    .wake
+                    .wait_timeout(q, Duration::from_millis(200))
+                    .unwrap_or_else(|p| p.into_inner())
+                    .0;
+            }
+        };
+        let Some(job) = job else { return };
+        process_job(shared, job);
+        shared.release();
+    }
+}
+
+fn set_state(shared: &Shared, id: u64, st: PairState) {
+    shared.states.lock().unwrap_or_else(|p| p.into_inner()).set(id, st);
+}
+
+fn fail(shared: &Shared, id: u64, reason: String) {
+    let f = Finished::Failed { reason };
+    if let Err(e) = shared.journal.finish(id, &f) {
+        shared.set_error(format!("{e:#}"));
+    }
+    shared.metrics.failed.fetch_add(1, Ordering::Relaxed);
+    set_state(shared, id, PairState::Finished(f));
+}
+
+fn process_job(shared: &Arc<Shared>, job: Job) {
+    set_state(shared, job.id, PairState::Processing);
+    let pair = match job.pair.clone() {
+        Some(p) => p,
+        None => match shared.journal.read(job.id) {
+            Ok(p) => Arc::new(p),
+            Err(e) => return fail(shared, job.id, format!("{e:#}")),
+        },
+    };
+    let (left_ns, right_ns) = (pair.left_ns, pair.right_ns);
+    let input = StereoInput {
+        left: pair.left.clone(),
+        right: pair.right.clone(),
+        left_mask: pair.left_mask.clone(),
+        right_mask: pair.right_mask.clone(),
+    };
+    drop(pair);
+    let t = Instant::now();
+    let recon = match shared.cfg.pipeline.reconstruct(&shared.cfg.rig, &input, &mut |_, _| {}) {
+        Ok(r) => r,
+        Err(e) => return fail(shared, job.id, e.to_string()),
+    };
+    drop(input);
+    let rec = uw_capture::process::frame_record(job.id, left_ns, right_ns, &recon, None, &[]);
+    let mut metrics = serde_json::to_value(&rec).unwrap_or_default();
+    // Seconds from the 202 to the result being written (the load script's latency).
+    metrics["latency_s"] = serde_json::json!(job.accepted.elapsed().as_secs_f64());
+    let out = uw_capture::FrameOutput {
+        index: job.id,
+        stamp_ns: left_ns,
+        recon: &recon,
+        metrics: &metrics,
+    };
+    // Write and fsync; on failure keep the pair in the journal and retry (the queue stays).
+    let mut backoff = Duration::from_millis(200);
+    let recording = loop {
+        let res = shared
+            .recorder
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .write(&out, |name| shared.journal.writing(job.id, name));
+        match res {
+            Ok((name, bytes)) => {
+                shared.metrics.recorded_bytes.store(bytes, Ordering::Relaxed);
+                break Some(name);
+            }
+            Err(e) => {
+                shared.metrics.record_errors.fetch_add(1, Ordering::Relaxed);
+                shared.set_error(format!(
+                    "recording pair {}: {e:#} (retrying; the pair stays in the journal)",
+                    job.id
+                ));
+                if shared.stop_workers.load(Ordering::Acquire)
+                    || (shared.draining.load(Ordering::Acquire) && backoff > Duration::from_secs(4))
+                {
+                    // Shutting down with a broken output: the journal keeps the pair for the next run.
+                    break None;
+                }
+                std::thread::sleep(backoff);
+                backoff = (backoff * 2).min(Duration::from_secs(5));
+            }
+        }
+    };
+    let Some(recording) = recording else {
+        set_state(shared, job.id, PairState::Queued);
+        return;
+    };
+    let done = Finished::Done {
+        recording,
+        points: rec.points,
+        triangles: rec.triangles,
+        seconds: t.elapsed().as_secs_f64(),
+    };
+    if let Err(e) = shared.journal.finish(job.id, &done) {
+        // The result is in the recording; the next start finds it there (its `writing` line).
+        shared.set_error(format!("{e:#}"));
+    }
+    if let Some(l) = &shared.live {
+        l.publish(&out);
+    }
+    shared.metrics.processed.fetch_add(1, Ordering::Relaxed);
+    shared.metrics.latency(job.accepted.elapsed().as_secs_f64());
+    shared.completed();
+    set_state(shared, job.id, PairState::Finished(done));
+}
