@@ -1,6 +1,9 @@
 //! End-to-end tests of `uw-recon serve`: ingest over HTTP on loopback (free ports), status and
 //! metrics, bad input as clear 4xx counted in `/metrics`, the token, back-pressure, `kill -9`
-//! and restart without losing an accepted pair, an unwritable journal, SIGTERM drain, replay.
+//! and restart without losing an accepted pair, an unwritable journal, SIGTERM drain, replay;
+//! hostile clients: request framing as RFC 9112 says, slow heads and bodies, the connection
+//! and upload limits, a PNG that claims a huge size. (The power-cut test and the measured
+//! goals are in benches/serve_powercut.py, serve_faults.py and serve_load.py.)
 
 #[path = "../support/scratch.rs"]
 mod scratch;
@@ -472,4 +475,265 @@ fn replay_submits_a_recording_as_if_live() {
     assert!(srv.terminate().success());
     assert_eq!(recorded_ids(&out).0.len() as u64, pairs);
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Writes `bytes` on a new connection and reads until the server closes it or stays silent for
+/// `idle`: the status codes of the answers, in order, and whether the server closed.
+fn exchange(addr: &str, bytes: &[u8], idle: Duration) -> (Vec<u16>, bool) {
+    let mut s = TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(idle)).unwrap();
+    s.write_all(bytes).unwrap();
+    let mut got = Vec::new();
+    let mut buf = [0u8; 65536];
+    let closed = loop {
+        match s.read(&mut buf) {
+            Ok(0) => break true,
+            Ok(n) => got.extend_from_slice(&buf[..n]),
+            Err(e) if e.kind() == std::io::ErrorKind::ConnectionReset => break true,
+            Err(_) => break false,
+        }
+    };
+    let text = String::from_utf8_lossy(&got);
+    let codes = text
+        .match_indices("HTTP/1.1 ")
+        .filter_map(|(i, _)| text.get(i + 9..i + 12)?.parse().ok())
+        .collect();
+    (codes, closed)
+}
+
+#[test]
+fn requests_are_framed_as_rfc_9112_says() {
+    // Properties (RFC 9112 sections 3.2, 5.2, 6.1, 6.3, 9.3.2): each case gets exactly the
+    // answers below and the connection is closed where the framing cannot be trusted; no
+    // request hidden in a body or after a bad one is ever answered (a smuggled GET /nope would
+    // show up as a 404).
+    let out = scratch::scratch_dir("framing");
+    let srv = Server::start(&out, &["--no-live"]);
+    let a = srv.addr.clone();
+    let smuggled = "GET /nope HTTP/1.1\r\nHost: x\r\n\r\n";
+    let cases: Vec<(&str, String, Vec<u16>, bool)> = vec![
+        (
+            "Content-Length and Transfer-Encoding: chunked framing, then closed",
+            format!(
+                "POST /v1/pairs HTTP/1.1\r\nHost: x\r\nContent-Length: 40\r\nTransfer-Encoding: chunked\r\n\r\n0\r\n\r\n{smuggled}"
+            ),
+            vec![415],
+            true,
+        ),
+        (
+            "two different Content-Lengths: 400, closed",
+            format!(
+                "POST /v1/pairs HTTP/1.1\r\nHost: x\r\nContent-Length: 4\r\nContent-Length: 5\r\n\r\nabcde{smuggled}"
+            ),
+            vec![400],
+            true,
+        ),
+        (
+            "a GET with a body: the body is skipped, not parsed as a request",
+            format!(
+                "GET /healthz HTTP/1.1\r\nHost: x\r\nContent-Length: {}\r\n\r\n{smuggled}",
+                smuggled.len()
+            ),
+            vec![200],
+            false,
+        ),
+        (
+            "pipelined requests: answered in order",
+            format!(
+                "GET /healthz HTTP/1.1\r\nHost: x\r\n\r\nGET /v1/pairs/abc HTTP/1.1\r\nHost: x\r\n\r\n{smuggled}"
+            ),
+            vec![200, 400, 404],
+            false,
+        ),
+        (
+            "obs-fold: 400, closed",
+            format!("GET /healthz HTTP/1.1\r\nHost: x\r\nX-A: a\r\n b\r\n\r\n{smuggled}"),
+            vec![400],
+            true,
+        ),
+        (
+            "whitespace before the colon: 400, closed",
+            format!("GET /healthz HTTP/1.1\r\nHost : x\r\n\r\n{smuggled}"),
+            vec![400],
+            true,
+        ),
+        (
+            "a transfer coding other than chunked: 400, closed",
+            format!(
+                "POST /v1/pairs HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: gzip\r\n\r\n{smuggled}"
+            ),
+            vec![400],
+            true,
+        ),
+        (
+            "HTTP/1.1 without Host: 400, closed",
+            format!("GET /healthz HTTP/1.1\r\n\r\n{smuggled}"),
+            vec![400],
+            true,
+        ),
+    ];
+    for (what, req, codes, closed) in cases {
+        let got = exchange(&a, req.as_bytes(), Duration::from_millis(1500));
+        assert_eq!(got.0, codes, "{what}");
+        assert_eq!(got.1, closed, "{what}: closed?");
+    }
+    drop(srv);
+    std::fs::remove_dir_all(&out).ok();
+}
+
+#[test]
+fn slow_and_greedy_clients_are_cut_off_while_others_are_served() {
+    // Properties: connections that trickle their head are closed once --head-timeout-s has
+    // passed, and while 30 of them trickle /healthz answers and a pair is accepted; a body
+    // slower than --min-body-rate-kib after the grace gets 408; an upload beyond
+    // --max-inflight-posts gets 503 with Retry-After at once; a connection beyond
+    // --max-connections gets 503 at once.
+    let out = scratch::scratch_dir("slow");
+    let srv = Server::start(
+        &out,
+        &[
+            "--no-live",
+            "--head-timeout-s",
+            "1",
+            "--max-inflight-posts",
+            "2",
+            "--max-connections",
+            "48",
+        ],
+    );
+    let a = srv.addr.clone();
+    let t0 = Instant::now();
+    let mut tricklers: Vec<TcpStream> = (0..30)
+        .map(|_| {
+            let mut s = TcpStream::connect(&a).unwrap();
+            s.write_all(b"POST /v1/pairs HTTP/1.1\r\n").unwrap();
+            s
+        })
+        .collect();
+    for _ in 0..5 {
+        for s in &mut tricklers {
+            let _ = s.write_all(b"X");
+        }
+        assert_eq!(request(&a, "GET", "/healthz", &[], b"").0, 200);
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let (s, _, j) = post_pair(&a, None, T0, None);
+    assert_eq!(s, 202, "{j}");
+    // By now the head deadline has passed for every trickler: each was closed.
+    std::thread::sleep(
+        Duration::from_secs(1).saturating_sub(t0.elapsed()) + Duration::from_millis(500),
+    );
+    for mut s in tricklers {
+        s.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+        let mut b = [0u8; 256];
+        let _ = s.write_all(b"X");
+        match s.read(&mut b) {
+            Ok(n) => assert!(
+                n == 0 || String::from_utf8_lossy(&b[..n]).starts_with("HTTP/1.1 408"),
+                "{:?}",
+                String::from_utf8_lossy(&b[..n])
+            ),
+            Err(e) => assert_ne!(e.kind(), std::io::ErrorKind::WouldBlock, "still open"),
+        }
+    }
+    // A body at 1 byte per 200 ms: 408 once the 1 s grace has passed.
+    let head = "POST /v1/pairs HTTP/1.1\r\nHost: x\r\nContent-Type: multipart/form-data; boundary=b\r\nContent-Length: 100000\r\n\r\n";
+    let mut slow = TcpStream::connect(&a).unwrap();
+    slow.write_all(head.as_bytes()).unwrap();
+    slow.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
+    let mut answer = Vec::new();
+    let t = Instant::now();
+    while t.elapsed() < Duration::from_secs(5) {
+        let _ = slow.write_all(b"-");
+        let mut b = [0u8; 4096];
+        match slow.read(&mut b) {
+            Ok(0) => break,
+            Ok(n) => answer.extend_from_slice(&b[..n]),
+            Err(_) => {}
+        }
+        if !answer.is_empty() {
+            break;
+        }
+    }
+    let answer = String::from_utf8_lossy(&answer);
+    assert!(answer.starts_with("HTTP/1.1 408"), "{answer}");
+    assert!(t.elapsed() < Duration::from_secs(3), "{:?}", t.elapsed());
+    // Two uploads in flight (heads sent, bodies pending): a third is refused at once.
+    let held: Vec<TcpStream> = (0..2)
+        .map(|_| {
+            let mut s = TcpStream::connect(&a).unwrap();
+            s.write_all(head.as_bytes()).unwrap();
+            s
+        })
+        .collect();
+    std::thread::sleep(Duration::from_millis(200));
+    let t = Instant::now();
+    let (code, hs, _) = post_pair(&a, None, T0 + 1, None);
+    assert_eq!(code, 503);
+    assert!(hs.iter().any(|(k, v)| k == "retry-after" && v == "1"), "{hs:?}");
+    assert!(t.elapsed() < Duration::from_millis(500), "{:?}", t.elapsed());
+    drop(held);
+    // Connections up to the limit, then one more: refused with 503 without waiting.
+    std::thread::sleep(Duration::from_millis(200));
+    let open: Vec<TcpStream> = (0..48).map(|_| TcpStream::connect(&a).unwrap()).collect();
+    std::thread::sleep(Duration::from_millis(200));
+    let (codes, closed) = exchange(&a, b"", Duration::from_millis(500));
+    assert_eq!((codes, closed), (vec![503], true));
+    drop(open);
+    // The server sees the closes as they come: wait until a connection is admitted again.
+    let t = Instant::now();
+    while request(&a, "GET", "/healthz", &[], b"").0 != 200 {
+        assert!(t.elapsed() < Duration::from_secs(5));
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(metric(&a, "uw_connections_refused_total") >= 1);
+    assert!(metric(&a, "uw_overloaded_total") >= 1);
+    assert_eq!(metric(&a, "uw_bad_requests_total{reason=\"too_slow\"}"), 1);
+    drop(srv);
+    std::fs::remove_dir_all(&out).ok();
+}
+
+/// The peak resident memory of a process, kB (Linux).
+fn peak_rss_kb(pid: u32) -> u64 {
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .unwrap_or_default()
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.split_whitespace().next()?.parse().ok())
+        .unwrap_or(0)
+}
+
+#[test]
+fn a_png_claiming_a_huge_size_is_refused_from_its_header() {
+    // Properties: both views claim 16000x16000 pixels in their headers: the answer is 400
+    // size_mismatch naming both sizes, given from the header (nothing decoded: the server's
+    // peak resident memory grows by less than 16 MB, where decoding one such image takes
+    // 256 MB), and the server goes on accepting pairs. benches/serve_faults.py measures the
+    // goal (a real 250 kB bomb, peak below 3 RGB frames above idle) on a release build.
+    let out = scratch::scratch_dir("bomb");
+    let srv = Server::start(&out, &["--no-live"]);
+    let a = srv.addr.clone();
+    assert_eq!(request(&a, "GET", "/healthz", &[], b"").0, 200);
+    let idle = peak_rss_kb(srv.child.id());
+    let mut bomb = scene().left.clone();
+    bomb[16..20].copy_from_slice(&16_000u32.to_be_bytes());
+    bomb[20..24].copy_from_slice(&16_000u32.to_be_bytes());
+    bomb.extend(std::iter::repeat_n(0u8, 250_000));
+    let fields = vec![
+        ("left", Some("l.png"), bomb.clone()),
+        ("right", Some("r.png"), bomb),
+        ("left_stamp_ns", None, b"1".to_vec()),
+        ("right_stamp_ns", None, b"1".to_vec()),
+    ];
+    let (s, _, j) = post_pair(&a, None, 0, Some(fields));
+    assert_eq!(s, 400, "{j}");
+    let e = j["error"].as_str().unwrap();
+    assert!(e.contains("16000x16000") && e.contains("160x120"), "{e}");
+    let grown = peak_rss_kb(srv.child.id()).saturating_sub(idle);
+    assert!(grown < 16 << 10, "peak resident memory grew by {grown} kB");
+    assert_eq!(metric(&a, "uw_bad_requests_total{reason=\"size_mismatch\"}"), 1);
+    let (s, _, j) = post_pair(&a, None, T0, None);
+    assert_eq!(s, 202, "{j}");
+    drop(srv);
+    std::fs::remove_dir_all(&out).ok();
 }

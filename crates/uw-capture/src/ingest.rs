@@ -536,13 +536,13 @@ impl Form {
     /// Decodes the images (the encoded bytes of each are freed once it is decoded).
     pub fn decode(mut self) -> Result<PushedPair, IngestError> {
         let mut decoded: [Option<DynamicImage>; 4] = Default::default();
-        for i in 0..4 {
+        for (i, slot) in decoded.iter_mut().enumerate() {
             let (Some(part), Some(kind)) = (self.images[i].take(), self.kinds[i]) else {
                 continue;
             };
             let name = what(i);
             let bad = |m: String| IngestError::new(400, "bad_image", m);
-            decoded[i] = Some(match kind {
+            *slot = Some(match kind {
                 Kind::Png(h) => {
                     let limits = PngLimits {
                         max_side_px: self.limits.max_side_px,

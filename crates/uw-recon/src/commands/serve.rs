@@ -75,7 +75,8 @@ pub struct Args {
     /// Seconds for a request's head (also how long a kept-alive connection may idle).
     #[arg(long, default_value_t = 10.0)]
     pub head_timeout_s: f64,
-    /// Slowest average upload after a 5 s grace, KiB/s (0: no minimum); slower gets 408.
+    /// Slowest average upload once --head-timeout-s has passed, KiB/s (0: no minimum); slower
+    /// gets 408.
     #[arg(long, default_value_t = 64)]
     pub min_body_rate_kib: u64,
     /// Memory for decoding uploaded images, megabytes (default: two pairs of the rig's size at
@@ -141,7 +142,7 @@ pub fn run(a: Args) -> Result<()> {
             (None, None) => 64 << 20,
         },
         head_timeout: Duration::from_secs_f64(a.head_timeout_s),
-        body_grace: Duration::from_secs(5),
+        body_grace: Duration::from_secs_f64(a.head_timeout_s),
         min_body_rate: a.min_body_rate_kib << 10,
         decode_budget_bytes: match (a.decode_budget_mb, pixels) {
             (Some(mb), _) => mb.max(1) << 20,

@@ -18,9 +18,9 @@
 //!   connection opening or of the previous answer (so also the idle limit of a kept-alive
 //!   connection), at most 64 headers in 16 KiB; else the connection is closed.
 //! - `POST /v1/pairs` requests in flight (read, decoded, journaled): at most
-//!   [`Limits::max_inflight_posts`] (`tower`'s concurrency limit behind its load shedder): one
-//!   more is answered `503` with `Retry-After` at once, never queued. Other requests are not
-//!   limited: `/healthz` answers while uploads are slow.
+//!   [`Limits::max_inflight_posts`] (`tower`'s concurrency limit, shedding load): one more is
+//!   answered `503` with `Retry-After` at once, never queued. Other requests are not limited:
+//!   `/healthz` answers while uploads are slow.
 //! - A body: at most [`Limits::max_body_bytes`] (`413` from `Content-Length` before it is read,
 //!   or as soon as a chunked body passes it), and no slower than [`Limits::min_body_rate`]
 //!   bytes a second on average once [`Limits::body_grace`] has passed (`408`).
@@ -46,7 +46,6 @@ use std::sync::atomic::Ordering;
 use std::task::{Context, Poll};
 use std::time::Duration;
 use tokio::io::AsyncWriteExt;
-use tower::ServiceExt;
 use uw_capture::ingest::{IngestError, parse_query, read_form};
 
 /// The limits of the HTTP edge (see the module documentation).
@@ -69,7 +68,7 @@ pub struct Limits {
 }
 
 impl Default for Limits {
-    /// 1024 connections, 16 uploads, 64 MiB bodies, 10 s for the head, 64 KiB/s after 5 s,
+    /// 1024 connections, 16 uploads, 64 MiB bodies, 10 s for the head, 64 KiB/s after 10 s,
     /// 256 MiB for decoding.
     fn default() -> Self {
         Limits {
@@ -77,7 +76,7 @@ impl Default for Limits {
             max_inflight_posts: 16,
             max_body_bytes: 64 << 20,
             head_timeout: Duration::from_secs(10),
-            body_grace: Duration::from_secs(5),
+            body_grace: Duration::from_secs(10),
             min_body_rate: 64 << 10,
             decode_budget_bytes: 256 << 20,
         }
@@ -124,7 +123,8 @@ impl Drop for Counted {
     }
 }
 
-/// The `POST /v1/pairs` handler behind the concurrency limit and the load shedder.
+/// The `POST /v1/pairs` handler behind the concurrency limit (one semaphore shared by every
+/// clone).
 type PostService = tower::util::BoxCloneSyncService<Request<Incoming>, Resp, BoxError>;
 
 fn post_service(shared: &Arc<Shared>) -> PostService {
@@ -135,10 +135,45 @@ fn post_service(shared: &Arc<Shared>) -> PostService {
     });
     tower::util::BoxCloneSyncService::new(
         tower::ServiceBuilder::new()
-            .load_shed()
             .concurrency_limit(shared.cfg.limits.max_inflight_posts.max(1))
             .service(inner),
     )
+}
+
+/// Runs an upload if the concurrency limit has room now, else answers `503` at once. This is
+/// `tower`'s load shedding, done here rather than with its layer because the layer drops the
+/// request: the body would go unread and the client, still sending it, would read a reset
+/// instead of the `503`.
+async fn shed_or_post(shared: &Shared, mut posts: PostService, req: Request<Incoming>) -> Resp {
+    use tower::Service;
+    match std::future::poll_fn(|cx| Poll::Ready(posts.poll_ready(cx))).await {
+        Poll::Ready(Ok(())) => match posts.call(req).await {
+            Ok(r) => r,
+            Err(e) => error(500, &format!("{e}")),
+        },
+        Poll::Ready(Err(e)) => error(500, &format!("{e}")),
+        Poll::Pending => {
+            shared.metrics.overloaded.fetch_add(1, Ordering::Relaxed);
+            let r = with(
+                error(
+                    503,
+                    &format!(
+                        "{} pairs are being uploaded already (--max-inflight-posts); retry",
+                        shared.cfg.limits.max_inflight_posts
+                    ),
+                ),
+                header::RETRY_AFTER,
+                1,
+            );
+            let expects = expects_continue(req.headers());
+            let body = LimitedBody::new(req.into_body(), &shared.cfg.limits);
+            refuse(r, body, expects)
+        }
+    }
+}
+
+fn expects_continue(headers: &hyper::HeaderMap) -> bool {
+    headers.get(header::EXPECT).is_some_and(|v| v.as_bytes().eq_ignore_ascii_case(b"100-continue"))
 }
 
 /// Accepts connections on `listener` until `stop` resolves, then lets the open ones finish
@@ -269,24 +304,7 @@ async fn route(shared: &Arc<Shared>, posts: PostService, req: Request<Incoming>)
             respond(200, "text/plain; version=0.0.4", m.render(&gauges).into_bytes())
         }
         (&Method::GET, "/v1/status") => json(200, &status_json(shared)),
-        (&Method::POST, "/v1/pairs") => match posts.oneshot(req).await {
-            Ok(r) => r,
-            Err(e) if e.is::<tower::load_shed::error::Overloaded>() => {
-                m.overloaded.fetch_add(1, Ordering::Relaxed);
-                close(with(
-                    error(
-                        503,
-                        &format!(
-                            "{} pairs are being uploaded already (--max-inflight-posts); retry",
-                            shared.cfg.limits.max_inflight_posts
-                        ),
-                    ),
-                    header::RETRY_AFTER,
-                    1,
-                ))
-            }
-            Err(e) => error(500, &format!("{e}")),
-        },
+        (&Method::POST, "/v1/pairs") => shed_or_post(shared, posts, req).await,
         (&Method::GET, p) if p.starts_with("/v1/pairs/") => {
             let Ok(id) = p["/v1/pairs/".len()..].parse::<u64>() else {
                 m.bad_request("bad_id");
@@ -496,10 +514,7 @@ async fn post_pair(shared: Arc<Shared>, req: Request<Incoming>) -> Resp {
     let limits = shared.cfg.limits;
     let length = req.body().size_hint().exact();
     let (parts, body) = req.into_parts();
-    let expects_continue = parts
-        .headers
-        .get(header::EXPECT)
-        .is_some_and(|v| v.as_bytes().eq_ignore_ascii_case(b"100-continue"));
+    let expects_continue = expects_continue(&parts.headers);
     let mut body = LimitedBody::new(body, &limits);
     if shared.draining.load(Ordering::Acquire) {
         let r = error(503, "the server is shutting down; send the pair to the next instance");

@@ -452,12 +452,10 @@ fn compact(
                     writing.remove(&id);
                     tail_finished.insert(id, fin);
                 }
-                Some((id, Line::Writing(rec))) => {
-                    if !tail_finished.contains_key(&id) {
-                        writing.insert(id, rec);
-                    }
+                Some((id, Line::Writing(rec))) if !tail_finished.contains_key(&id) => {
+                    writing.insert(id, rec);
                 }
-                None => {}
+                _ => {}
             }
         }
     }
