@@ -276,9 +276,9 @@ pub fn run(cfg: Config) -> Result<()> {
     Ok(())
 }
 
-/// Recordings a killed run left unfinished are rewritten complete, up to their damage; one
-/// with nothing intact is moved aside (`*.mcap.damaged`), an empty one removed; then the folder
-/// is fsynced.
+/// Recordings a killed run left unfinished (they do not end with the MCAP magic) are rewritten
+/// complete, up to their damage; one with nothing intact is moved aside (`*.mcap.damaged`), an
+/// empty one removed; then the folder is fsynced.
 fn recover_recordings(rec_dir: &Path) {
     let mut entries: Vec<PathBuf> = match std::fs::read_dir(rec_dir) {
         Ok(d) => d.filter_map(|e| e.ok().map(|e| e.path())).collect(),
@@ -296,6 +296,9 @@ fn recover_recordings(rec_dir: &Path) {
             }
             Some("mcap") => {}
             _ => continue,
+        }
+        if ends_complete(&p) {
+            continue;
         }
         match uw_capture::recover::recover(&p) {
             Ok(Some(r)) => eprintln!(
@@ -325,6 +328,22 @@ fn recover_recordings(rec_dir: &Path) {
     if let Err(e) = sync_dir(rec_dir) {
         eprintln!("serve: cannot fsync {}: {e}", rec_dir.display());
     }
+}
+
+/// Whether a recording ends with the MCAP magic, as every recording the server finished does
+/// (the footer and the magic are its last bytes, written and fsynced last): one cut short by a
+/// crash never does, so the full read of [`uw_capture::recover::recover`] is needed only for
+/// those, not for every finished recording at every start.
+fn ends_complete(path: &Path) -> bool {
+    use std::io::{Read, Seek, SeekFrom};
+    const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+    let mut tail = [0u8; 8];
+    std::fs::File::open(path)
+        .and_then(|mut f| {
+            f.seek(SeekFrom::End(-8))?;
+            f.read_exact(&mut tail)
+        })
+        .is_ok_and(|_| &tail == MAGIC)
 }
 
 /// Of the pending ids whose journal line says which recording their result went to, those
