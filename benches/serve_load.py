@@ -1,6 +1,6 @@
 """Sustained load on `uw-recon serve` over loopback, and the check that no accepted pair is lost.
 
-    python benches/serve_load.py --duration 600 --rate auto --matcher sgm-5 --size 640x480 --out out/load
+    python benches/serve_load.py --duration 600 --rate auto --matcher sgm-5 --size 640x480 --out out/load [-- STAGE FLAGS...]
 
 Renders one fish pair (`uw-recon synth scene`), starts the server on a free loopback port,
 and sends pairs open-loop at `--rate` pairs per second (`auto`: 90 % of the rate the server
@@ -118,6 +118,22 @@ class Load:
             th.join()
 
 
+def flatness(rss: list[tuple[float, int]], t_from: float) -> dict:
+    """Memory over the measured run: least-squares slope (MB per minute), first and last minute."""
+    pts = [(t, k / 1024) for t, k in rss if t >= t_from]
+    if len(pts) < 3:
+        return {}
+    n = len(pts)
+    mt = sum(t for t, _ in pts) / n
+    mv = sum(v for _, v in pts) / n
+    var = sum((t - mt) ** 2 for t, _ in pts)
+    slope = sum((t - mt) * (v - mv) for t, v in pts) / var if var > 0 else 0.0
+    t0, t1 = pts[0][0], pts[-1][0]
+    first = [v for t, v in pts if t <= t0 + 60]
+    last = [v for t, v in pts if t >= t1 - 60]
+    return {"slope_mb_per_min": round(60 * slope, 3), "mean_first_minute": round(sum(first) / len(first), 1), "mean_last_minute": round(sum(last) / len(last), 1)}
+
+
 def status(host: str, port: int) -> dict:
     c = http.client.HTTPConnection(host, port, timeout=30)
     c.request("GET", "/v1/status")
@@ -135,14 +151,16 @@ def main() -> int:
     p.add_argument("--queue", type=int, default=16)
     p.add_argument("--bin", default=str(ROOT / "target" / "release" / "uw-recon"))
     p.add_argument("--out", type=Path, default=ROOT / "out" / "load")
-    a = p.parse_args()
+    argv = sys.argv[1:]
+    stage = argv[argv.index("--") + 1 :] if "--" in argv else []
+    a = p.parse_args(argv[: argv.index("--")] if "--" in argv else argv)
     out = a.out
     subprocess.run(["rm", "-rf", str(out)], check=True)
     out.mkdir(parents=True)
     scene = out / "scene"
     subprocess.run([a.bin, "synth", "scene", "--scene", "fish", "--size", a.size, "--out", str(scene)], check=True, stdout=subprocess.DEVNULL)
     srv = subprocess.Popen(
-        [a.bin, "serve", "--listen", "127.0.0.1:0", "--no-live", "--rig", str(scene / "rig.json"), "--out", str(out / "srv"), "--matcher", a.matcher, "--queue", str(a.queue)],
+        [a.bin, "serve", "--listen", "127.0.0.1:0", "--no-live", "--rig", str(scene / "rig.json"), "--out", str(out / "srv"), "--matcher", a.matcher, "--queue", str(a.queue), *stage],
         stdout=subprocess.PIPE,
         stderr=open(out / "serve.log", "w"),
         text=True,
@@ -192,6 +210,7 @@ def main() -> int:
     warm_lat = [recorded[i] for i in warm_ids if recorded.get(i) is not None]
     report = {
         "matcher": a.matcher,
+        "stage_flags": stage,
         "size": a.size,
         "rate_sent_pairs_per_s": rate,
         "duration_s": run_s,
@@ -208,7 +227,7 @@ def main() -> int:
         "lost_ids": lost[:20],
         "latency_s": {"p50": percentile(lat, 0.5), "p99": percentile(lat, 0.99), "max": max(lat) if lat else None},
         "client_request_s": {"p50": percentile(load.client_s, 0.5), "p99": percentile(load.client_s, 0.99)},
-        "rss_mb": {"samples": [(t, round(k / 1024, 1)) for t, k in rss], "max": round(max(k for _, k in rss) / 1024, 1) if rss else None},
+        "rss_mb": {"samples": [(t, round(k / 1024, 1)) for t, k in rss], "max": round(max(k for _, k in rss) / 1024, 1) if rss else None, **flatness(rss, t_run - t_start)},
         "server_exit_code": code,
         "recordings": len(list((out / "srv" / "recordings").glob("*.mcap"))),
     }
