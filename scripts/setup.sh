@@ -6,7 +6,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 # Software Vulkan (lavapipe) for uw-gpu; a real GPU driver, if present, is used instead.
-apt_pkgs=(mesa-vulkan-drivers libvulkan1)
+# strace: the server's power-cut test records its file calls (benches/serve_powercut.py).
+apt_pkgs=(mesa-vulkan-drivers libvulkan1 strace)
 missing=()
 for p in "${apt_pkgs[@]}"; do
   dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")

@@ -47,9 +47,14 @@ def test_short_sustained_load_loses_nothing(uw_recon, tmp_path):
 def test_kill_9_restart_and_mcap_readability(uw_recon, tmp_path):
     # Properties (benches/serve_faults.py, smaller): after kill -9 while recording and a
     # restart, every acknowledged id is in a recording that the mcap package reads to its end;
-    # a cut input is processed up to its damage; an unwritable journal gives 503.
+    # after kill -9 at 3 random moments of bursts on one folder, every acknowledged id is
+    # recorded exactly once; a cut input is processed up to its damage; an unwritable journal
+    # gives 503; a PNG claiming 16000x16000 pixels is refused from its header with the peak
+    # memory below 3 RGB frames above idle; 40 trickling connections do not slow /healthz past
+    # 100 ms (p99) nor stop a pair a second being acknowledged; the request-smuggling set is
+    # answered as RFC 9112 says.
     r = subprocess.run(
-        [sys.executable, str(ROOT / "benches" / "serve_faults.py"), "--bin", uw_recon, "--pairs", "12", "--out", str(tmp_path / "faults")],
+        [sys.executable, str(ROOT / "benches" / "serve_faults.py"), "--bin", uw_recon, "--pairs", "12", "--kills", "3", "--trickle", "40", "--trickle-s", "4", "--out", str(tmp_path / "faults")],
         capture_output=True,
         text=True,
         timeout=900,
@@ -58,10 +63,37 @@ def test_kill_9_restart_and_mcap_readability(uw_recon, tmp_path):
     rep = json.loads((tmp_path / "faults" / "report.json").read_text())
     k = rep["kill9"]
     assert k["accepted"] == 12 and not k["missing_ids"] and k["recordings_readable_by_mcap"] and k["exit_code_after_sigterm"] == 0, k
+    k = rep["kills"]
+    assert k["acknowledged"] > 0 and not k["lost"] and not k["duplicates"] and k["recordings_readable_by_mcap"] and k["exit_code_after_sigterm"] == 0, k
     t = rep["truncated_input"]
     assert t["exit_code"] == 0 and t["damage"] and 0 < t["processed"] < 12, t
     u = rep["unwritable_journal"]
     assert (u["before"], u["while_unwritable"], u["after"]) == (202, 503, 202) and "cannot journal" in u["reason"], u
+    b = rep["bomb"]
+    assert b["status"] == 400 and "16000x16000" in b["error"] and b["within_goal"], b
+    tr = rep["trickle"]
+    assert tr["within_goal"] and tr["healthz"]["codes"] == {"200": tr["healthz"]["requests"]}, tr
+    assert all(row["as_rfc_says"] for row in rep["framing"].values()), rep["framing"]
+
+
+def test_power_cut_loses_no_acknowledged_pair(uw_recon, tmp_path):
+    # Property (benches/serve_powercut.py, smaller): the server's file calls, recorded by
+    # strace over two runs and cut at 10 points, leave in each of the three states (only what
+    # was fsynced; the names but only fsynced bytes; everything written) a folder on which a
+    # restarted server finishes every pair acknowledged before the cut, records each exactly
+    # once and leaves every recording readable by the mcap package.
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "benches" / "serve_powercut.py"), "--bin", uw_recon, "--pairs", "6", "--cuts", "10", "--out", str(tmp_path / "cut")],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    rep = json.loads((tmp_path / "cut" / "report.json").read_text())
+    assert r.returncode == 0, rep
+    assert rep["cut_points"] >= 10 and rep["states_checked"] == 3 * rep["cut_points"], rep
+    assert rep["lost_total"] == 0 and rep["duplicates_total"] == 0 and rep["unreadable_total"] == 0, rep
+    assert all(run["acked"] == 6 and not run["acks_not_in_trace"] and not run["not_modelled"] for run in rep["runs"]), rep["runs"]
+    assert rep["acknowledged_at_cuts"]["max"] > rep["acknowledged_at_cuts"]["min"], rep
 
 
 def test_live_view_speaks_the_foxglove_websocket_protocol(uw_recon, tmp_path):
