@@ -539,6 +539,9 @@ def main() -> int:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--out", type=Path, default=ROOT / "out" / "powercut")
     a = p.parse_args()
+    # strace records the path arguments of mkdir, rename and unlink as given, and the model keys
+    # its folders by absolute path (what `-y` prints for descriptors): the server is given one.
+    a.out = a.out.resolve()
     if shutil.which("strace") is None:
         print("serve_powercut: strace is missing (apt-get install strace)", file=sys.stderr)
         return 2
