@@ -60,20 +60,45 @@ ROOT = Path(__file__).resolve().parent.parent
 def multipart(files: dict[str, bytes], stamp: int) -> tuple[str, bytes]:
     b = "uwfault" + uuid.uuid4().hex
     body = bytearray()
-    for name, data in list(files.items()) + [("left_stamp_ns", str(stamp).encode()), ("right_stamp_ns", str(stamp + 100_000).encode())]:
-        body += f"--{b}\r\nContent-Disposition: form-data; name=\"{name}\"; filename=\"{name}\"\r\n\r\n".encode() + data + b"\r\n"
+    for name, data in list(files.items()) + [
+        ("left_stamp_ns", str(stamp).encode()),
+        ("right_stamp_ns", str(stamp + 100_000).encode()),
+    ]:
+        body += (
+            f'--{b}\r\nContent-Disposition: form-data; name="{name}"; filename="{name}"\r\n\r\n'.encode()
+            + data
+            + b"\r\n"
+        )
     body += f"--{b}--\r\n".encode()
     return f"multipart/form-data; boundary={b}", bytes(body)
 
 
 class Srv:
     def __init__(self, bin_: str, rig: Path, out: Path, *extra: str):
-        self.p = subprocess.Popen([bin_, "serve", "--listen", "127.0.0.1:0", "--no-live", "--rig", str(rig), "--out", str(out), *extra], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        self.p = subprocess.Popen(
+            [
+                bin_,
+                "serve",
+                "--listen",
+                "127.0.0.1:0",
+                "--no-live",
+                "--rig",
+                str(rig),
+                "--out",
+                str(out),
+                *extra,
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+        )
         first = json.loads(self.p.stdout.readline())
         self.host, port = first["listening"].rsplit(":", 1)
         self.port = int(port)
 
-    def req(self, method: str, path: str, body: bytes = b"", ct: str | None = None) -> tuple[int, dict]:
+    def req(
+        self, method: str, path: str, body: bytes = b"", ct: str | None = None
+    ) -> tuple[int, dict]:
         c = http.client.HTTPConnection(self.host, self.port, timeout=60)
         c.request(method, path, body=body, headers={"Content-Type": ct} if ct else {})
         r = c.getresponse()
@@ -118,7 +143,7 @@ def read_id_counts(rec_dir: Path) -> tuple[dict[int, int], bool]:
                     if ch.topic == "/metrics":
                         i = json.loads(m.data)["index"]
                         counts[i] = counts.get(i, 0) + 1
-        except Exception:  # noqa: BLE001 - any failure to read is what this checks
+        except Exception:
             ok = False
     return counts, ok
 
@@ -142,7 +167,12 @@ def bomb_png(w: int, h: int) -> bytes:
     for _ in range(h):
         idat += c.compress(row)
     idat += c.flush()
-    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0)) + chunk(b"IDAT", bytes(idat)) + chunk(b"IEND", b"")
+    return (
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0))
+        + chunk(b"IDAT", bytes(idat))
+        + chunk(b"IEND", b"")
+    )
 
 
 def percentile(v: list[float], p: float) -> float | None:
@@ -165,7 +195,7 @@ def exchange(host: str, port: int, data: bytes, idle: float = 1.5) -> tuple[list
                 closed = True
                 break
             got += b
-    except socket.timeout:
+    except TimeoutError:
         pass
     except ConnectionResetError:
         closed = True
@@ -176,13 +206,55 @@ def exchange(host: str, port: int, data: bytes, idle: float = 1.5) -> tuple[list
 SMUGGLED = "GET /nope HTTP/1.1\r\nHost: x\r\n\r\n"
 FRAMING = [
     # name, request, the answers RFC 9112 allows, closed afterwards
-    ("cl_and_te", f"POST /v1/pairs HTTP/1.1\r\nHost: x\r\nContent-Length: 40\r\nTransfer-Encoding: chunked\r\n\r\n0\r\n\r\n{SMUGGLED}", "framed by chunked, connection closed after the answer (6.1, 6.3)", [415], True),
-    ("two_lengths", f"POST /v1/pairs HTTP/1.1\r\nHost: x\r\nContent-Length: 4\r\nContent-Length: 5\r\n\r\nabcde{SMUGGLED}", "400, closed (6.3)", [400], True),
-    ("get_with_body", f"GET /healthz HTTP/1.1\r\nHost: x\r\nContent-Length: {len(SMUGGLED)}\r\n\r\n{SMUGGLED}", "one answer, the body never parsed as a request (6.3)", [200], False),
-    ("pipelined", f"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\nGET /v1/pairs/abc HTTP/1.1\r\nHost: x\r\n\r\n{SMUGGLED}", "answered in order (9.3.2)", [200, 400, 404], False),
-    ("obs_fold", f"GET /healthz HTTP/1.1\r\nHost: x\r\nX-A: a\r\n b\r\n\r\n{SMUGGLED}", "400 (5.2), closed", [400], True),
-    ("space_before_colon", f"GET /healthz HTTP/1.1\r\nHost : x\r\n\r\n{SMUGGLED}", "400 (5.1), closed", [400], True),
-    ("te_not_chunked", f"POST /v1/pairs HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: gzip\r\n\r\n{SMUGGLED}", "400, closed (6.3)", [400], True),
+    (
+        "cl_and_te",
+        f"POST /v1/pairs HTTP/1.1\r\nHost: x\r\nContent-Length: 40\r\nTransfer-Encoding: chunked\r\n\r\n0\r\n\r\n{SMUGGLED}",
+        "framed by chunked, connection closed after the answer (6.1, 6.3)",
+        [415],
+        True,
+    ),
+    (
+        "two_lengths",
+        f"POST /v1/pairs HTTP/1.1\r\nHost: x\r\nContent-Length: 4\r\nContent-Length: 5\r\n\r\nabcde{SMUGGLED}",
+        "400, closed (6.3)",
+        [400],
+        True,
+    ),
+    (
+        "get_with_body",
+        f"GET /healthz HTTP/1.1\r\nHost: x\r\nContent-Length: {len(SMUGGLED)}\r\n\r\n{SMUGGLED}",
+        "one answer, the body never parsed as a request (6.3)",
+        [200],
+        False,
+    ),
+    (
+        "pipelined",
+        f"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\nGET /v1/pairs/abc HTTP/1.1\r\nHost: x\r\n\r\n{SMUGGLED}",
+        "answered in order (9.3.2)",
+        [200, 400, 404],
+        False,
+    ),
+    (
+        "obs_fold",
+        f"GET /healthz HTTP/1.1\r\nHost: x\r\nX-A: a\r\n b\r\n\r\n{SMUGGLED}",
+        "400 (5.2), closed",
+        [400],
+        True,
+    ),
+    (
+        "space_before_colon",
+        f"GET /healthz HTTP/1.1\r\nHost : x\r\n\r\n{SMUGGLED}",
+        "400 (5.1), closed",
+        [400],
+        True,
+    ),
+    (
+        "te_not_chunked",
+        f"POST /v1/pairs HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: gzip\r\n\r\n{SMUGGLED}",
+        "400, closed (6.3)",
+        [400],
+        True,
+    ),
     ("no_host", f"GET /healthz HTTP/1.1\r\n\r\n{SMUGGLED}", "400 (3.2), closed", [400], True),
 ]
 
@@ -195,7 +267,7 @@ def stream_count(path: Path) -> tuple[int, str | None]:
             for rec in StreamReader(f, skip_magic=False).records:
                 if type(rec).__name__ == "Message":
                     n += 1
-    except Exception as e:  # noqa: BLE001
+    except Exception as e:
         end = f"{type(e).__name__}: {e}"
     return n, end
 
@@ -205,20 +277,38 @@ def main() -> int:
     p.add_argument("--bin", default=str(ROOT / "target" / "release" / "uw-recon"))
     p.add_argument("--pairs", type=int, default=40)
     p.add_argument("--out", type=Path, default=ROOT / "out" / "faults")
-    p.add_argument("--mount-tmpfs", action="store_true", help="also fill a 24 MB tmpfs (needs root)")
+    p.add_argument(
+        "--mount-tmpfs", action="store_true", help="also fill a 24 MB tmpfs (needs root)"
+    )
     p.add_argument("--cases", default="all")
     p.add_argument("--kills", type=int, default=20, help="kill -9 moments of the kills case")
     p.add_argument("--trickle", type=int, default=200, help="trickling connections")
     p.add_argument("--trickle-s", type=float, default=30.0)
     p.add_argument("--seed", type=int, default=1)
     a = p.parse_args()
-    cases = set(a.cases.split(",")) if a.cases != "all" else {"kill9", "kills", "truncated", "unwritable", "diskfull", "bomb", "trickle", "framing"}
+    cases = (
+        set(a.cases.split(","))
+        if a.cases != "all"
+        else {"kill9", "kills", "truncated", "unwritable", "diskfull", "bomb", "trickle", "framing"}
+    )
     rng = random.Random(a.seed)
     shutil.rmtree(a.out, ignore_errors=True)
     a.out.mkdir(parents=True)
     scene = a.out / "scene"
-    subprocess.run([a.bin, "synth", "scene", "--scene", "fish", "--size", "320x240", "--out", str(scene)], check=True, stdout=subprocess.DEVNULL)
-    files = {k: (scene / f).read_bytes() for k, f in [("left", "left.png"), ("right", "right.png"), ("left_mask", "mask.png"), ("right_mask", "mask_right.png")]}
+    subprocess.run(
+        [a.bin, "synth", "scene", "--scene", "fish", "--size", "320x240", "--out", str(scene)],
+        check=True,
+        stdout=subprocess.DEVNULL,
+    )
+    files = {
+        k: (scene / f).read_bytes()
+        for k, f in [
+            ("left", "left.png"),
+            ("right", "right.png"),
+            ("left_mask", "mask.png"),
+            ("right_mask", "mask_right.png"),
+        ]
+    }
     rig = scene / "rig.json"
     report: dict = {}
 
@@ -258,7 +348,7 @@ def main() -> int:
         cycles = []
         stamp = [1_767_225_600_000_000_000]
         lock = threading.Lock()
-        for k in range(a.kills):
+        for _ in range(a.kills):
             s = Srv(a.bin, rig, out, "--queue", "64")
             mine: list[int] = []
             stop = threading.Event()
@@ -308,13 +398,39 @@ def main() -> int:
     if "truncated" in cases:
         # 2. A truncated MCAP input to `process`.
         seq = a.out / "seq.mcap"
-        subprocess.run([a.bin, "synth", "sequence", "--frames", "12", "--size", "320x240", "--supersample", "1", "--out", str(seq)], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        subprocess.run(
+            [
+                a.bin,
+                "synth",
+                "sequence",
+                "--frames",
+                "12",
+                "--size",
+                "320x240",
+                "--supersample",
+                "1",
+                "--out",
+                str(seq),
+            ],
+            check=True,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         data = seq.read_bytes()
         cutp = a.out / "seq_cut.mcap"
         cutp.write_bytes(data[: len(data) // 2])
-        r = subprocess.run([a.bin, "process", str(cutp), "--out", str(a.out / "cut_result.mcap"), "--json"], capture_output=True, text=True)
+        r = subprocess.run(
+            [a.bin, "process", str(cutp), "--out", str(a.out / "cut_result.mcap"), "--json"],
+            capture_output=True,
+            text=True,
+        )
         j = json.loads(r.stdout) if r.returncode == 0 else {}
-        report["truncated_input"] = {"exit_code": r.returncode, "processed": j.get("processed"), "pairs": j.get("pairs"), "damage": j.get("damage")}
+        report["truncated_input"] = {
+            "exit_code": r.returncode,
+            "processed": j.get("processed"),
+            "pairs": j.get("pairs"),
+            "damage": j.get("damage"),
+        }
 
     if "unwritable" in cases:
         # 3a. An unwritable journal folder.
@@ -330,13 +446,26 @@ def main() -> int:
         st3, j3 = s.post(files, 3)
         ok = s.wait_done([j["id"] for j in (j1, j3) if "id" in j])
         s.term()
-        report["unwritable_journal"] = {"before": st1, "while_unwritable": st2, "reason": j2.get("error"), "after": st3, "accepted_pairs_done": ok}
+        report["unwritable_journal"] = {
+            "before": st1,
+            "while_unwritable": st2,
+            "reason": j2.get("error"),
+            "after": st3,
+            "accepted_pairs_done": ok,
+        }
 
     if "diskfull" in cases:
         # 3b. A full disk (tmpfs), where mounting is allowed.
         mnt = a.out / "tmpfs"
         mnt.mkdir()
-        if a.mount_tmpfs and os.geteuid() == 0 and subprocess.run(["mount", "-t", "tmpfs", "-o", "size=24m", "tmpfs", str(mnt)], capture_output=True).returncode == 0:
+        if (
+            a.mount_tmpfs
+            and os.geteuid() == 0
+            and subprocess.run(
+                ["mount", "-t", "tmpfs", "-o", "size=24m", "tmpfs", str(mnt)], capture_output=True
+            ).returncode
+            == 0
+        ):
             try:
                 s = Srv(a.bin, rig, mnt / "srv", "--queue", "64", "--workers", "1")
                 codes: dict[int, int] = {}
@@ -362,7 +491,10 @@ def main() -> int:
                     "codes": codes,
                     "reasons": sorted(reasons),
                     "accepted": len(accepted),
-                    "status_when_full": {k: status_full.get(k) for k in ["queue_depth", "accepted", "processed", "last_error"]},
+                    "status_when_full": {
+                        k: status_full.get(k)
+                        for k in ["queue_depth", "accepted", "processed", "last_error"]
+                    },
                     "after_freeing": st_after,
                 }
             finally:
@@ -373,7 +505,11 @@ def main() -> int:
     # 5. A PNG bomb against a 640 x 480 rig: refused from its header, memory flat.
     if "bomb" in cases:
         big = a.out / "scene640"
-        subprocess.run([a.bin, "synth", "scene", "--scene", "fish", "--size", "640x480", "--out", str(big)], check=True, stdout=subprocess.DEVNULL)
+        subprocess.run(
+            [a.bin, "synth", "scene", "--scene", "fish", "--size", "640x480", "--out", str(big)],
+            check=True,
+            stdout=subprocess.DEVNULL,
+        )
         s = Srv(a.bin, big / "rig.json", a.out / "bomb")
         s.req("GET", "/healthz")
         idle = peak_rss_kb(s.p.pid)
@@ -459,7 +595,13 @@ def main() -> int:
             "seconds": a.trickle_s,
             "reconnects_after_being_cut_off": reconnects[0],
             "open_at_end": open_at_end,
-            "healthz": {"requests": len(lat), "codes": codes, "p50_ms": round(1000 * percentile(lat, 0.5), 2), "p99_ms": round(1000 * percentile(lat, 0.99), 2), "max_ms": round(1000 * max(lat), 2)},
+            "healthz": {
+                "requests": len(lat),
+                "codes": codes,
+                "p50_ms": round(1000 * percentile(lat, 0.5), 2),
+                "p99_ms": round(1000 * percentile(lat, 0.99), 2),
+                "max_ms": round(1000 * max(lat), 2),
+            },
             "posts_by_status": {str(k): v for k, v in sorted(posts.items())},
             "within_goal": percentile(lat, 0.99) < 0.1 and set(posts) == {202},
         }
@@ -470,7 +612,12 @@ def main() -> int:
         rows = {}
         for name, req, rfc, want, want_closed in FRAMING:
             codes_got, closed = exchange(s.host, s.port, req.encode())
-            rows[name] = {"answers": codes_got, "closed": closed, "rfc_9112": rfc, "as_rfc_says": codes_got == want and closed == want_closed}
+            rows[name] = {
+                "answers": codes_got,
+                "closed": closed,
+                "rfc_9112": rfc,
+                "as_rfc_says": codes_got == want and closed == want_closed,
+            }
         s.term()
         report["framing"] = rows
 
@@ -482,7 +629,12 @@ def main() -> int:
         ok &= not k["missing_ids"] and k["recordings_readable_by_mcap"]
     if "kills" in report:
         k = report["kills"]
-        ok &= not k["lost"] and not k["duplicates"] and k["recordings_readable_by_mcap"] and k["all_done_after_restart"]
+        ok &= (
+            not k["lost"]
+            and not k["duplicates"]
+            and k["recordings_readable_by_mcap"]
+            and k["all_done_after_restart"]
+        )
     for c in ("bomb", "trickle"):
         if c in report:
             ok &= report[c]["within_goal"]

@@ -292,7 +292,9 @@ class Replayer:
                 flags = c.args[2] if len(c.args) > 2 else ""
                 path = c.ret_path or self.path_arg(c.args[0], c.args[1])
             else:
-                flags = c.args[1] if len(c.args) > 1 else ("O_CREAT|O_TRUNC" if n == "creat" else "")
+                flags = (
+                    c.args[1] if len(c.args) > 1 else ("O_CREAT|O_TRUNC" if n == "creat" else "")
+                )
                 path = c.ret_path or unquote(c.args[0])
             if m.split(path) is None:
                 m.fds[c.ret] = Desc(None, path)
@@ -329,7 +331,7 @@ class Replayer:
                         del buf[: buf.rfind(b"HTTP/1.1 202")]
                         return "ack"
                     if len(buf) > 1 << 16:
-                        del buf[: -4096]
+                        del buf[:-4096]
                 return None
             ino = d.ino
             if ino.kind != "f":
@@ -402,7 +404,9 @@ class Replayer:
             m.fds.pop(fd, None)
             self.sock.pop(fd, None)
             return None
-        if n in ("dup", "dup2", "dup3") or (n == "fcntl" and len(c.args) > 1 and c.args[1].startswith("F_DUPFD")):
+        if n in ("dup", "dup2", "dup3") or (
+            n == "fcntl" and len(c.args) > 1 and c.args[1].startswith("F_DUPFD")
+        ):
             fd, _ = fd_of(c.args[0])
             if fd in m.fds:
                 m.fds[c.ret] = m.fds[fd]
@@ -420,13 +424,22 @@ class Replayer:
 def multipart(files: dict[str, bytes], stamp: int) -> tuple[str, bytes]:
     b = "uwcut" + uuid.uuid4().hex
     body = bytearray()
-    for name, data in list(files.items()) + [("left_stamp_ns", str(stamp).encode()), ("right_stamp_ns", str(stamp + 100_000).encode())]:
-        body += f'--{b}\r\nContent-Disposition: form-data; name="{name}"; filename="{name}"\r\n\r\n'.encode() + data + b"\r\n"
+    for name, data in list(files.items()) + [
+        ("left_stamp_ns", str(stamp).encode()),
+        ("right_stamp_ns", str(stamp + 100_000).encode()),
+    ]:
+        body += (
+            f'--{b}\r\nContent-Disposition: form-data; name="{name}"; filename="{name}"\r\n\r\n'.encode()
+            + data
+            + b"\r\n"
+        )
     body += f"--{b}--\r\n".encode()
     return f"multipart/form-data; boundary={b}", bytes(body)
 
 
-def request(host: str, port: int, method: str, path: str, body: bytes = b"", ct: str | None = None) -> tuple[int, dict]:
+def request(
+    host: str, port: int, method: str, path: str, body: bytes = b"", ct: str | None = None
+) -> tuple[int, dict]:
     c = http.client.HTTPConnection(host, port, timeout=60)
     c.request(method, path, body=body, headers={"Content-Type": ct} if ct else {})
     r = c.getresponse()
@@ -439,7 +452,27 @@ def request(host: str, port: int, method: str, path: str, body: bytes = b"", ct:
 
 
 def server_args(bin_: str, rig: Path, out: Path) -> list[str]:
-    return [bin_, "serve", "--listen", "127.0.0.1:0", "--no-live", "--rig", str(rig), "--out", str(out), "--mask", "truth", "--texture", "raw", "--matcher", "sgm-5", "--workers", "1", "--roll-pairs", "3"]
+    return [
+        bin_,
+        "serve",
+        "--listen",
+        "127.0.0.1:0",
+        "--no-live",
+        "--rig",
+        str(rig),
+        "--out",
+        str(out),
+        "--mask",
+        "truth",
+        "--texture",
+        "raw",
+        "--matcher",
+        "sgm-5",
+        "--workers",
+        "1",
+        "--roll-pairs",
+        "3",
+    ]
 
 
 def start(cmd: list[str], env: dict[str, str]) -> tuple[subprocess.Popen, str, int, dict]:
@@ -452,9 +485,24 @@ def start(cmd: list[str], env: dict[str, str]) -> tuple[subprocess.Popen, str, i
     return p, host, int(port), first
 
 
-def traced_run(a: argparse.Namespace, rig: Path, out: Path, files: dict[str, bytes], stamp0: int, trace: Path) -> list[int]:
+def traced_run(
+    a: argparse.Namespace, rig: Path, out: Path, files: dict[str, bytes], stamp0: int, trace: Path
+) -> list[int]:
     """Runs the server under strace, posts `a.pairs` pairs from two clients, kills it."""
-    cmd = ["strace", "-f", "-qq", "-y", "-s", "0", "-e", f"trace={TRACED}", "-e", "write=all", "-o", str(trace)] + server_args(a.bin, rig, out)
+    cmd = [
+        "strace",
+        "-f",
+        "-qq",
+        "-y",
+        "-s",
+        "0",
+        "-e",
+        f"trace={TRACED}",
+        "-e",
+        "write=all",
+        "-o",
+        str(trace),
+    ] + server_args(a.bin, rig, out)
     p, host, port, _ = start(cmd, dict(os.environ))
     acked: list[int] = []
     lock = threading.Lock()
@@ -474,7 +522,9 @@ def traced_run(a: argparse.Namespace, rig: Path, out: Path, files: dict[str, byt
         t.join()
     # Let some be processed, then cut the process.
     time.sleep(a.kill_after)
-    kids = subprocess.run(["pgrep", "-P", str(p.pid)], capture_output=True, text=True).stdout.split()
+    kids = subprocess.run(
+        ["pgrep", "-P", str(p.pid)], capture_output=True, text=True
+    ).stdout.split()
     for k in kids:
         os.kill(int(k), signal.SIGKILL)
     p.wait(timeout=60)
@@ -487,7 +537,7 @@ def check_state(a: argparse.Namespace, rig: Path, state: Path, acked: set[int]) 
     env = dict(os.environ)
     try:
         p, host, port, first = start(server_args(a.bin, rig, state), env)
-    except Exception as e:  # noqa: BLE001 - a start that fails is the finding
+    except Exception as e:
         res["error"] = f"start failed: {e}"
         return res
     lost = []
@@ -514,18 +564,20 @@ def check_state(a: argparse.Namespace, rig: Path, state: Path, acked: set[int]) 
                     if ch.topic == "/metrics":
                         i = json.loads(msg.data)["index"]
                         counts[i] = counts.get(i, 0) + 1
-        except Exception as e:  # noqa: BLE001 - any failure to read is what this checks
+        except Exception as e:
             unreadable.append(f"{rec.name}: {type(e).__name__}: {e}")
     damaged = sorted(x.name for x in (state / "recordings").glob("*.damaged"))
-    res.update({
-        "queued_from_journal": first.get("queued_from_journal"),
-        "lost": lost,
-        "missing_from_recordings": sorted(i for i in acked if i not in counts),
-        "duplicates": sorted(i for i, n in counts.items() if n > 1),
-        "unreadable": unreadable,
-        "damaged": damaged,
-        "exit_code": code,
-    })
+    res.update(
+        {
+            "queued_from_journal": first.get("queued_from_journal"),
+            "lost": lost,
+            "missing_from_recordings": sorted(i for i in acked if i not in counts),
+            "duplicates": sorted(i for i, n in counts.items() if n > 1),
+            "unreadable": unreadable,
+            "damaged": damaged,
+            "exit_code": code,
+        }
+    )
     return res
 
 
@@ -533,7 +585,12 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--bin", default=str(ROOT / "target" / "release" / "uw-recon"))
     p.add_argument("--pairs", type=int, default=12, help="pairs posted in each of the two runs")
-    p.add_argument("--cuts", type=int, default=60, help="cut points over both runs (each checked in three states)")
+    p.add_argument(
+        "--cuts",
+        type=int,
+        default=60,
+        help="cut points over both runs (each checked in three states)",
+    )
     p.add_argument("--states", default="power,names,process")
     p.add_argument("--kill-after", type=float, default=0.4, help="seconds after the last answer")
     p.add_argument("--seed", type=int, default=1)
@@ -549,8 +606,20 @@ def main() -> int:
     shutil.rmtree(a.out, ignore_errors=True)
     a.out.mkdir(parents=True)
     scene = a.out / "scene"
-    subprocess.run([a.bin, "synth", "scene", "--scene", "fish", "--size", "160x120", "--out", str(scene)], check=True, stdout=subprocess.DEVNULL)
-    files = {k: (scene / f).read_bytes() for k, f in [("left", "left.png"), ("right", "right.png"), ("left_mask", "mask.png"), ("right_mask", "mask_right.png")]}
+    subprocess.run(
+        [a.bin, "synth", "scene", "--scene", "fish", "--size", "160x120", "--out", str(scene)],
+        check=True,
+        stdout=subprocess.DEVNULL,
+    )
+    files = {
+        k: (scene / f).read_bytes()
+        for k, f in [
+            ("left", "left.png"),
+            ("right", "right.png"),
+            ("left_mask", "mask.png"),
+            ("right_mask", "mask_right.png"),
+        ]
+    }
     rig = scene / "rig.json"
     srv = a.out / "srv"
     srv.mkdir()
@@ -569,7 +638,9 @@ def main() -> int:
         kinds = [rep.apply(c) for c in calls]
         # Cut points: every state change or answer is a candidate; the fsyncs, renames and
         # answers and the calls right after them first, then others at random.
-        key = sorted({j for i, k in enumerate(kinds) if k in ("fsync", "rename", "ack") for j in (i, i + 1)})
+        key = sorted(
+            {j for i, k in enumerate(kinds) if k in ("fsync", "rename", "ack") for j in (i, i + 1)}
+        )
         want = max(1, a.cuts // 2)
         if len(key) > want:
             cuts = sorted(rng.sample(key, want))
@@ -585,39 +656,87 @@ def main() -> int:
                 for st in states:
                     dest = a.out / "cuts" / f"{r}-{i:06d}-{st}"
                     model.write_out(dest, st)
-                    results.append({"run": r, "call": i, "state": st, "dir": dest, "acked": acked_before | rep.acked})
+                    results.append(
+                        {
+                            "run": r,
+                            "call": i,
+                            "state": st,
+                            "dir": dest,
+                            "acked": acked_before | rep.acked,
+                        }
+                    )
                 ci += 1
             if c is not None:
                 rep.apply(c)
         missed = set(acked) - rep.acked
-        runs.append({"calls": len(calls), "kinds": kinds, "acked": acked, "acks_not_in_trace": sorted(missed), "unsupported": list(model.unsupported), "cuts": len(cuts)})
+        runs.append(
+            {
+                "calls": len(calls),
+                "kinds": kinds,
+                "acked": acked,
+                "acks_not_in_trace": sorted(missed),
+                "unsupported": list(model.unsupported),
+                "cuts": len(cuts),
+            }
+        )
         acked_before |= set(acked)
         shutil.rmtree(start_dir, ignore_errors=True)
     failures = []
     for res in results:
         out = check_state(a, rig, res["dir"], res["acked"])
         res.update(out)
-        bad = out.get("error") or out["lost"] or out["missing_from_recordings"] or out["duplicates"] or out["unreadable"] or out["damaged"] or out["exit_code"] != 0
+        bad = (
+            out.get("error")
+            or out["lost"]
+            or out["missing_from_recordings"]
+            or out["duplicates"]
+            or out["unreadable"]
+            or out["damaged"]
+            or out["exit_code"] != 0
+        )
         if bad:
-            failures.append({k: (str(v) if isinstance(v, Path) else v) for k, v in res.items() if k != "acked"})
+            failures.append(
+                {k: (str(v) if isinstance(v, Path) else v) for k, v in res.items() if k != "acked"}
+            )
         else:
             shutil.rmtree(res["dir"], ignore_errors=True)
     report = {
-        "runs": [{"calls": run["calls"], "fsyncs": run["kinds"].count("fsync"), "renames": run["kinds"].count("rename"), "writes": run["kinds"].count("write"), "acked": len(run["acked"]), "acks_not_in_trace": run["acks_not_in_trace"], "not_modelled": run["unsupported"][:10], "cut_points": run["cuts"]} for run in runs],
+        "runs": [
+            {
+                "calls": run["calls"],
+                "fsyncs": run["kinds"].count("fsync"),
+                "renames": run["kinds"].count("rename"),
+                "writes": run["kinds"].count("write"),
+                "acked": len(run["acked"]),
+                "acks_not_in_trace": run["acks_not_in_trace"],
+                "not_modelled": run["unsupported"][:10],
+                "cut_points": run["cuts"],
+            }
+            for run in runs
+        ],
         "cut_points": sum(run["cuts"] for run in runs),
         "states_checked": len(results),
         "by_state": {s: sum(1 for r in results if r["state"] == s) for s in states},
-        "acknowledged_at_cuts": {"min": min(len(r["acked"]) for r in results), "max": max(len(r["acked"]) for r in results)} if results else {},
+        "acknowledged_at_cuts": {
+            "min": min(len(r["acked"]) for r in results),
+            "max": max(len(r["acked"]) for r in results),
+        }
+        if results
+        else {},
         "failures": failures[:20],
         "failed_states": len(failures),
         "lost_total": sum(len(r.get("lost", [])) for r in results),
         "duplicates_total": sum(len(r.get("duplicates", [])) for r in results),
-        "unreadable_total": sum(len(r.get("unreadable", [])) + len(r.get("damaged", [])) for r in results),
+        "unreadable_total": sum(
+            len(r.get("unreadable", [])) + len(r.get("damaged", [])) for r in results
+        ),
         "seconds": round(time.monotonic() - t0, 1),
     }
     print(json.dumps(report, indent=1))
     (a.out / "report.json").write_text(json.dumps(report, indent=1) + "\n")
-    ok = not failures and all(not run["unsupported"] and not run["acks_not_in_trace"] for run in runs)
+    ok = not failures and all(
+        not run["unsupported"] and not run["acks_not_in_trace"] for run in runs
+    )
     return 0 if ok else 1
 
 

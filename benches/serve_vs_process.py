@@ -40,7 +40,7 @@ from mcap.reader import make_reader
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def decoder(schema):  # noqa: ANN001, ANN201 - protobuf classes are made at run time
+def decoder(schema):
     fds = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
     pool = descriptor_pool.DescriptorPool()
     for fd in fds.file:
@@ -53,13 +53,20 @@ def grey_png(w: int, h: int, data: bytes, step: int) -> bytes:
         return struct.pack(">I", len(d)) + t + d + struct.pack(">I", zlib.crc32(t + d) & 0xFFFFFFFF)
 
     rows = b"".join(b"\0" + data[y * step : y * step + w] for y in range(h))
-    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0)) + chunk(b"IDAT", zlib.compress(rows, 6)) + chunk(b"IEND", b"")
+    return (
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0))
+        + chunk(b"IDAT", zlib.compress(rows, 6))
+        + chunk(b"IEND", b"")
+    )
 
 
 def pairs_of(seq: Path) -> list[dict[str, object]]:
     """The pairs of a `synth sequence` recording: PNG bytes of both views and masks, stamps."""
     classes: dict[str, object] = {}
-    frames: dict[str, dict[int, bytes]] = {t: {} for t in ["/left/image", "/right/image", "/left/mask", "/right/mask"]}
+    frames: dict[str, dict[int, bytes]] = {
+        t: {} for t in ["/left/image", "/right/image", "/left/mask", "/right/mask"]
+    }
     with open(seq, "rb") as f:
         for schema, ch, m in make_reader(f).iter_messages(topics=list(frames)):
             cls = classes.setdefault(schema.name, decoder(schema))
@@ -71,10 +78,19 @@ def pairs_of(seq: Path) -> list[dict[str, object]]:
             frames[ch.topic][m.log_time] = data
     lefts, rights = sorted(frames["/left/image"]), sorted(frames["/right/image"])
     lm, rm = sorted(frames["/left/mask"]), sorted(frames["/right/mask"])
-    assert len(lefts) == len(rights) == len(lm) == len(rm), "a dropped frame: render with --drop-probability 0"
+    assert len(lefts) == len(rights) == len(lm) == len(rm), (
+        "a dropped frame: render with --drop-probability 0"
+    )
     return [
-        {"left": frames["/left/image"][l], "right": frames["/right/image"][r], "left_mask": frames["/left/mask"][a], "right_mask": frames["/right/mask"][b], "left_ns": l, "right_ns": r}
-        for l, r, a, b in zip(lefts, rights, lm, rm, strict=True)
+        {
+            "left": frames["/left/image"][ls],
+            "right": frames["/right/image"][rs],
+            "left_mask": frames["/left/mask"][lk],
+            "right_mask": frames["/right/mask"][rk],
+            "left_ns": ls,
+            "right_ns": rs,
+        }
+        for ls, rs, lk, rk in zip(lefts, rights, lm, rm, strict=True)
     ]
 
 
@@ -85,7 +101,11 @@ def multipart(p: dict[str, object]) -> tuple[str, bytes]:
         v = p[name]
         field = {"left_ns": "left_stamp_ns", "right_ns": "right_stamp_ns"}.get(name, name)
         data = str(v).encode() if isinstance(v, int) else v
-        body += f'--{b}\r\nContent-Disposition: form-data; name="{field}"; filename="{field}"\r\n\r\n'.encode() + data + b"\r\n"  # type: ignore[operator]
+        body += (
+            f'--{b}\r\nContent-Disposition: form-data; name="{field}"; filename="{field}"\r\n\r\n'.encode()
+            + data
+            + b"\r\n"
+        )  # type: ignore[operator]
     body += f"--{b}--\r\n".encode()
     return f"multipart/form-data; boundary={b}", bytes(body)
 
@@ -114,8 +134,27 @@ def wait_processed(host: str, port: int, n: int) -> float:
         time.sleep(0.02)
 
 
-def run_serve_http(a: argparse.Namespace, rig: Path, out: Path, bodies: list[tuple[str, bytes]]) -> dict:
-    p, host, port, _ = start_server([a.bin, "serve", "--listen", "127.0.0.1:0", "--no-live", "--rig", str(rig), "--out", str(out), "--queue", "64", "--workers", str(a.workers), *a.stage])
+def run_serve_http(
+    a: argparse.Namespace, rig: Path, out: Path, bodies: list[tuple[str, bytes]]
+) -> dict:
+    p, host, port, _ = start_server(
+        [
+            a.bin,
+            "serve",
+            "--listen",
+            "127.0.0.1:0",
+            "--no-live",
+            "--rig",
+            str(rig),
+            "--out",
+            str(out),
+            "--queue",
+            "64",
+            "--workers",
+            str(a.workers),
+            *a.stage,
+        ]
+    )
     todo = list(range(len(bodies)))
     lock = threading.Lock()
     refused = [0]
@@ -149,22 +188,62 @@ def run_serve_http(a: argparse.Namespace, rig: Path, out: Path, bodies: list[tup
     s = status(host, port)
     p.send_signal(signal.SIGTERM)
     p.wait(timeout=300)
-    return {"pairs": len(bodies), "seconds": t1 - t0, "pairs_per_second": len(bodies) / (t1 - t0), "retried_429": refused[0], "failed": s["failed"]}
+    return {
+        "pairs": len(bodies),
+        "seconds": t1 - t0,
+        "pairs_per_second": len(bodies) / (t1 - t0),
+        "retried_429": refused[0],
+        "failed": s["failed"],
+    }
 
 
 def run_serve_replay(a: argparse.Namespace, seq: Path, out: Path, n: int) -> dict:
-    p, host, port, t0 = start_server([a.bin, "serve", "--listen", "127.0.0.1:0", "--no-live", "--out", str(out), "--replay", str(seq), "--rate", "0", "--queue", "64", "--workers", str(a.workers), *a.stage])
+    p, host, port, t0 = start_server(
+        [
+            a.bin,
+            "serve",
+            "--listen",
+            "127.0.0.1:0",
+            "--no-live",
+            "--out",
+            str(out),
+            "--replay",
+            str(seq),
+            "--rate",
+            "0",
+            "--queue",
+            "64",
+            "--workers",
+            str(a.workers),
+            *a.stage,
+        ]
+    )
     t1 = wait_processed(host, port, n)
     s = status(host, port)
     p.send_signal(signal.SIGTERM)
     p.wait(timeout=300)
-    return {"pairs": n, "seconds": t1 - t0, "pairs_per_second": n / (t1 - t0), "failed": s["failed"]}
+    return {
+        "pairs": n,
+        "seconds": t1 - t0,
+        "pairs_per_second": n / (t1 - t0),
+        "failed": s["failed"],
+    }
 
 
 def run_process(a: argparse.Namespace, seq: Path, out: Path) -> dict:
-    r = subprocess.run([a.bin, "process", str(seq), "--out", str(out), "--no-score", "--json", *a.stage], capture_output=True, text=True, check=True)
+    r = subprocess.run(
+        [a.bin, "process", str(seq), "--out", str(out), "--no-score", "--json", *a.stage],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     j = json.loads(r.stdout)
-    return {"pairs": j["processed"], "seconds": j["seconds"], "pairs_per_second": j["pairs_per_second"], "failed": j["failed"]}
+    return {
+        "pairs": j["processed"],
+        "seconds": j["seconds"],
+        "pairs_per_second": j["pairs_per_second"],
+        "failed": j["failed"],
+    }
 
 
 def main() -> int:
@@ -183,10 +262,33 @@ def main() -> int:
     subprocess.run(["rm", "-rf", str(a.out)], check=True)
     a.out.mkdir(parents=True)
     seq = a.out / "seq.mcap"
-    subprocess.run([a.bin, "synth", "sequence", "--frames", str(a.frames), "--size", a.size, "--supersample", "1", "--seed", "5", "--drop-probability", "0", "--out", str(seq)], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subprocess.run(
+        [
+            a.bin,
+            "synth",
+            "sequence",
+            "--frames",
+            str(a.frames),
+            "--size",
+            a.size,
+            "--supersample",
+            "1",
+            "--seed",
+            "5",
+            "--drop-probability",
+            "0",
+            "--out",
+            str(seq),
+        ],
+        check=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     rig = a.out / "rig.json"
     with open(seq, "rb") as f:
-        rig.write_bytes(next(x.data for x in make_reader(f).iter_attachments() if x.name == "rig.json"))
+        rig.write_bytes(
+            next(x.data for x in make_reader(f).iter_attachments() if x.name == "rig.json")
+        )
     pairs = pairs_of(seq)
     bodies = [multipart(x) for x in pairs]
     runs: dict[str, list[dict]] = {"process": [], "serve_http": [], "serve_replay": []}
