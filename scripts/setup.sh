@@ -10,7 +10,8 @@ cargo fmt --version >/dev/null 2>&1 || rustup component add rustfmt
 cargo clippy --version >/dev/null 2>&1 || rustup component add clippy
 
 # Software Vulkan (lavapipe) for uw-gpu; a real GPU driver, if present, is used instead.
-apt_pkgs=(mesa-vulkan-drivers libvulkan1)
+# strace: the server's power-cut test records its file calls (benches/serve_powercut.py).
+apt_pkgs=(mesa-vulkan-drivers libvulkan1 strace)
 missing=()
 for p in "${apt_pkgs[@]}"; do
   dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")
