@@ -52,6 +52,10 @@ impl DisparityEstimator for Truth {
     }
 }
 
+/// A row of the budget: its name, the configuration, and the matcher replacing the configured
+/// one (the truth, a tuned SGM), if any.
+type Variant = (&'static str, Config, Option<Arc<dyn DisparityEstimator>>);
+
 struct Case {
     name: &'static str,
     render: SceneRender,
@@ -270,7 +274,7 @@ fn main() -> Result<()> {
         let truth_est = |rounded| -> Arc<dyn DisparityEstimator> {
             Arc::new(Truth { disparity: gt.clone(), rounded })
         };
-        let variants: Vec<(&str, Config, Option<Arc<dyn DisparityEstimator>>)> = vec![
+        let variants: Vec<Variant> = vec![
             ("truth, approximate", base.clone(), Some(truth_est(false))),
             ("truth, exact", exact.clone(), Some(truth_est(false))),
             ("truth rounded, exact", exact.clone(), Some(truth_est(true))),

@@ -13,6 +13,9 @@ use uw_pipeline::estimate::cnn::{
 };
 use uw_pipeline::estimate::{DisparityEstimator, MatchPair};
 
+/// A float image handed to Python (disparity, confidence).
+type Array2F = Py<PyArray2<f32>>;
+
 /// Features of a grey uint8 image (H, W) by the learned matcher's feature network: float32
 /// (C, H, W). `model`: None for the shipped default, a shipped model's name, or a features
 /// ONNX file; `backend`: auto, wgpu, ort or cpu. The network sees the image scaled to [0, 1].
@@ -108,7 +111,7 @@ fn match_cnn<'py>(
     backend: &str,
     aggregate: &str,
     mask: Option<PyReadonlyArray2<'py, u8>>,
-) -> PyResult<(Py<PyArray2<f32>>, Py<PyArray2<f32>>)> {
+) -> PyResult<(Array2F, Array2F)> {
     let (l, r) = (gray_from_numpy("left", &left)?, gray_from_numpy("right", &right)?);
     let m = mask.as_ref().map(|m| gray_from_numpy("mask", m)).transpose()?;
     let e =

@@ -435,7 +435,7 @@ pub fn refine_disparity(
                     return None;
                 }
                 let (sgg, sx, sy) = (s[1][i], s[2][i], s[3][i]);
-                if !(sgg > 1e-6) {
+                if sgg.is_nan() || sgg <= 1e-6 {
                     return None;
                 }
                 let (px, py, dp) = ((i % bw) as f64, (i / bw) as f64, d[i] as f64);
@@ -497,7 +497,7 @@ mod tests {
             s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             let fx = ((s >> 33) % 1000) as f64 / 1000.0 * 0.9 + 0.05;
             let fy = ((s >> 13) % 1000) as f64 / 1000.0 * 0.9 - 0.45;
-            let ph = ((s >> 43) % 1000) as f64 / 1000.0 * 6.283;
+            let ph = ((s >> 43) % 1000) as f64 / 1000.0 * std::f64::consts::TAU;
             v += 9.0 * (fx * x + fy * y + ph).sin();
         }
         v.clamp(0.0, 255.0)

@@ -144,7 +144,7 @@ impl PipelineArgs {
             }
         };
         put("matcher", self.matcher.as_ref().map(|m| json!(m)), "--matcher");
-        put("refine", self.no_refine.then(|| json!(false)), "--no-refine");
+        put("refine", self.no_refine.then_some(json!(false)), "--no-refine");
         put("model", self.model.as_ref().map(|m| json!(m)), "--model");
         put("head", self.head.as_ref().map(|h| json!(h)), "--head");
         put("backend", self.backend.as_ref().map(|b| json!(b.to_ascii_lowercase())), "--backend");
@@ -160,8 +160,8 @@ impl PipelineArgs {
         put("working_depth_m", self.working_depth_m.map(|d| json!(d)), "--working-depth-m");
         put("triangulation", self.exact.then(|| json!("exact")), "--exact");
         put("triangulation", self.approximate.then(|| json!("approximate")), "--approximate");
-        put("poisson", self.poisson.then(|| json!(true)), "--poisson");
-        put("mask_ranges", self.no_mask_ranges.then(|| json!(false)), "--no-mask-ranges");
+        put("poisson", self.poisson.then_some(json!(true)), "--poisson");
+        put("mask_ranges", self.no_mask_ranges.then_some(json!(false)), "--no-mask-ranges");
         let source = match &self.mask {
             Some(MaskArg::Source(s)) => {
                 Some(json!(if s == "truth" { "given" } else { s.as_str() }))
