@@ -82,3 +82,32 @@ fn partial_synth_view_is_rejected_with_a_reason() {
         "{err:?}"
     );
 }
+
+/// The shadow fixture (`tests/data/board_with_shadow_640x480.png`, see the README there): a
+/// path-traced board tilted ~30° before a grey wall with its hard shadow. The detector used to
+/// report "found 55 of 54 corners (a 7x9 grid)": an L-corner of a border square against the
+/// white margin passed the circle test at its largest radius, which reached the darker wall.
+/// Property: all 54 corners, in the board-tied order, within 0.15 px RMS and 0.4 px max of the
+/// corners projected from the fixture's pose (OpenCV's findChessboardCornersSB: 0.144 / 0.25;
+/// the pose is given to 4 decimals, which alone moves the projections by up to ~0.03 px).
+#[test]
+fn shadow_fixture_is_found_with_all_54_corners_in_order() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/board_with_shadow_640x480.png");
+    let img = image::open(path).unwrap().to_luma8();
+    let c = detect_checkerboard(&img, (9, 6), &DetectOptions::default()).unwrap();
+    let r = nalgebra::Matrix3::new(
+        0.8846, 0.3501, -0.3080, -0.2203, 0.8959, 0.3857, 0.4110, -0.2734, 0.8697,
+    );
+    let t = nalgebra::Vector3::new(-0.0546, -0.0408, 0.8117);
+    let (f, cx, cy) = (502.30, 319.5, 239.5);
+    let mut e = Vec::new();
+    for row in 0..6 {
+        for col in 0..9 {
+            let p = r * nalgebra::Vector3::new(col as f64 * 0.025, row as f64 * 0.025, 0.0) + t;
+            let truth = Vector2::new(f * p.x / p.z + cx, f * p.y / p.z + cy);
+            e.push((c.at(col, row) - truth).norm());
+        }
+    }
+    let worst = e.iter().copied().fold(0.0, f64::max);
+    assert!(rms(&e) < 0.15 && worst < 0.4, "rms {} max {worst}", rms(&e));
+}

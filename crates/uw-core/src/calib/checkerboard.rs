@@ -152,6 +152,26 @@ pub enum DetectFailure {
         /// Extent of the grid found.
         grid_rows: usize,
     },
+    /// A grid larger than the pattern was found, with holes: points that are not inner
+    /// corners joined it, or the pattern size is wrong.
+    #[error(
+        "found {found} corner-like points in a {grid_cols}x{grid_rows} grid, larger than the \
+         {cols}x{rows} pattern and with holes: check the pattern size (inner corners, squares \
+         minus one) and that nothing checker-like (a shadow edge, a second pattern) touches the \
+         board"
+    )]
+    Inconsistent {
+        /// Points in the grid.
+        found: usize,
+        /// Extent of the grid found.
+        grid_cols: usize,
+        /// Extent of the grid found.
+        grid_rows: usize,
+        /// Requested pattern.
+        cols: usize,
+        /// Requested pattern.
+        rows: usize,
+    },
     /// A complete grid of a different size was found.
     #[error(
         "found a {grid_cols}x{grid_rows} corner grid but the pattern is {cols}x{rows}: give the \
@@ -236,11 +256,11 @@ pub fn detect_checkerboard(
     let smooth = gaussian_blur(&f, 1.0);
     let response = saddle_response(&f, &opts.scales);
     let maxima = local_maxima(&response, 3, opts.max_candidates);
-    let cands: Vec<Candidate> =
+    let mut cands: Vec<Candidate> =
         maxima.iter().filter_map(|&(x, y)| circle_test(&smooth, x, y, opts.min_contrast)).collect();
 
     let best = best_grid(&smooth, &cands, cols * rows, opts);
-    let Some(grid) = best.filter(|g| g.cells.len() >= 4) else {
+    let Some(mut grid) = best.filter(|g| g.cells.len() >= 4) else {
         // With little contrast a missing board is most likely under- or overexposure.
         if range < 3.0 * opts.min_contrast {
             return Err(DetectFailure::LowContrast { low, high });
@@ -250,12 +270,24 @@ pub fn detect_checkerboard(
 
     let (gi0, gj0, gi1, gj1) = grid.bbox();
     let (nx, ny) = ((gi1 - gi0 + 1) as usize, (gj1 - gj0 + 1) as usize);
-    let complete = grid.cells.len() == nx * ny;
     let fits = (nx == cols && ny == rows) || (nx == rows && ny == cols);
+    if fits && grid.cells.len() < nx * ny {
+        fill_holes(&smooth, &mut grid, &mut cands, opts);
+    }
+    let complete = grid.cells.len() == nx * ny;
     if !(complete && fits) {
         let too_big = (nx.max(ny) > cols.max(rows)) || (nx.min(ny) > cols.min(rows));
         if complete && too_big {
             return Err(DetectFailure::WrongSize { grid_cols: nx, grid_rows: ny, cols, rows });
+        }
+        if too_big {
+            return Err(DetectFailure::Inconsistent {
+                found: grid.cells.len(),
+                grid_cols: nx,
+                grid_rows: ny,
+                cols,
+                rows,
+            });
         }
         return Err(DetectFailure::Incomplete {
             found: grid.cells.len(),
@@ -266,22 +298,165 @@ pub fn detect_checkerboard(
     }
 
     // Dense grid of integer-accurate positions, indexed [j][i] from the bbox corner.
-    let pos = |i: usize, j: usize| cands[grid.cells[&(gi0 + i as i32, gj0 + j as i32)]].p;
+    let cand = |i: usize, j: usize| &cands[grid.cells[&(gi0 + i as i32, gj0 + j as i32)]];
+    let pos = |i: usize, j: usize| cand(i, j).p;
     let order = choose_order(&smooth, (nx, ny), (cols, rows), &pos)
         .ok_or(DetectFailure::DegenerateGrid { grid_cols: nx, grid_rows: ny })?;
-    let mut points = Vec::with_capacity(cols * rows);
-    for r in 0..rows {
-        for c in 0..cols {
-            let (i, j) = order.map(c, r);
+    // Refine every corner in grid order, then make the grid consistent.
+    let mut refined = vec![Vector2::zeros(); nx * ny];
+    let mut steps = vec![0.0; nx * ny];
+    for j in 0..ny {
+        for i in 0..nx {
             let p = pos(i, j);
             let step = local_step(&pos, (nx, ny), i, j);
             let half = opts
                 .refine_half_window
                 .unwrap_or_else(|| (0.5 * step).round().clamp(3.0, 20.0) as usize);
-            points.push(refine_corner(&smooth, p, half).unwrap_or(p));
+            // Refined with every gradient of the window, unless something crossing the corner
+            // pulls that estimate: then the estimate from the gradients across the board's
+            // edges alone differs from it, and is taken (always for a filled hole).
+            let c = cand(i, j);
+            let gated = refine_corner_gated(&smooth, p, half, Some(c.lines));
+            let q = if c.filled {
+                gated
+            } else {
+                match (refine_corner(&smooth, p, half), gated) {
+                    (Some(a), Some(b)) if (a - b).norm() > GATED_SWITCH_PX => Some(b),
+                    (a, b) => a.or(b),
+                }
+            };
+            refined[j * nx + i] = q.unwrap_or(p);
+            steps[j * nx + i] = step;
+        }
+    }
+    let lines: Vec<[Vector2<f64>; 2]> = (0..nx * ny).map(|k| cand(k % nx, k / nx).lines).collect();
+    let filled: Vec<bool> = (0..nx * ny).map(|k| cand(k % nx, k / nx).filled).collect();
+    let unconfirmed = make_consistent(&smooth, &mut refined, &steps, &lines, &filled, (nx, ny));
+    if unconfirmed > 0 {
+        // Corners found only where the grid predicted them, and not where their neighbours
+        // put them: something hides them (a bar over the corner).
+        return Err(DetectFailure::Incomplete {
+            found: nx * ny - unconfirmed,
+            expected: cols * rows,
+            grid_cols: nx,
+            grid_rows: ny,
+        });
+    }
+    let mut points = Vec::with_capacity(cols * rows);
+    for r in 0..rows {
+        for c in 0..cols {
+            let (i, j) = order.map(c, r);
+            points.push(refined[j * nx + i]);
         }
     }
     Ok(Corners { pattern, points })
+}
+
+/// Largest distance (pixels, at least; or this fraction of the grid step, or four times the
+/// corners' own scatter about their predictions, if larger) between a refined corner and the
+/// position its neighbours predict before the corner counts as pulled away by something
+/// crossing it. A homography over a 5×5 patch of corners predicts an undisturbed corner to
+/// about 0.1-0.3 px on sharp images (lens distortion and noise).
+const CONSISTENCY_PX: f64 = 0.75;
+const CONSISTENCY_STEP_FRACTION: f64 = 0.04;
+
+/// Checks every refined corner against its neighbours; returns how many filled holes
+/// ([`fill_holes`]) the corners found by the circle test do not confirm (then nothing else is
+/// done: the board is incomplete). A filled hole is confirmed when the homography of the found
+/// corners around it predicts it within twice the tolerance below.
+///
+/// Then a homography fitted (normalised DLT)
+/// from grid indices to the refined positions of the corners within two steps (those not
+/// already found inconsistent; at least 6) predicts where it should be. A corner farther than
+/// [`CONSISTENCY_PX`] from its prediction (a shadow's edge or a wire running near it pulled the
+/// refinement) is refined again from the prediction with a window of a third of the step and
+/// only the gradients across the board's edges; if that is still inconsistent, it takes the
+/// prediction (inside the grid; on its border, where the prediction extrapolates, the
+/// tolerance is doubled and the corner keeps its own estimate). Repeated for up to a sixth of the corners, the worst one first each time (so a
+/// pulled corner does not spoil its neighbours' predictions).
+fn make_consistent(
+    img: &GrayF32,
+    pts: &mut [Vector2<f64>],
+    steps: &[f64],
+    lines: &[[Vector2<f64>; 2]],
+    filled: &[bool],
+    (nx, ny): (usize, usize),
+) -> usize {
+    if nx < 3 || ny < 3 {
+        return 0;
+    }
+    let predict = |pts: &[Vector2<f64>], bad: &[bool], i: usize, j: usize| {
+        let (mut src, mut dst) = (Vec::new(), Vec::new());
+        for jj in j.saturating_sub(2)..(j + 3).min(ny) {
+            for ii in i.saturating_sub(2)..(i + 3).min(nx) {
+                let k = jj * nx + ii;
+                if (ii, jj) != (i, j) && !bad[k] {
+                    src.push(Vector2::new(ii as f64, jj as f64));
+                    dst.push(pts[k]);
+                }
+            }
+        }
+        if src.len() < 6 {
+            return None;
+        }
+        let h = crate::calib::zhang::homography_dlt(&src, &dst).ok()?;
+        let q = h * nalgebra::Vector3::new(i as f64, j as f64, 1.0);
+        (q.z.abs() > 1e-12).then(|| q.xy() / q.z)
+    };
+    // On the grid's border the prediction extrapolates: twice the tolerance, and a corner that
+    // stays inconsistent keeps its own estimate.
+    let border = |k: usize| {
+        let (i, j) = (k % nx, k / nx);
+        i == 0 || j == 0 || i == nx - 1 || j == ny - 1
+    };
+    // The corners' own scatter about their predictions (blur and noise), robustly: 1.48 x the
+    // median residual estimates its standard deviation; four of them are not a pull.
+    let mut res: Vec<f64> = (0..nx * ny)
+        .filter(|&k| !border(k) && !filled[k])
+        .filter_map(|k| predict(pts, filled, k % nx, k / nx).map(|q| (pts[k] - q).norm()))
+        .collect();
+    res.sort_by(f64::total_cmp);
+    let scatter = if res.is_empty() { 0.0 } else { 4.0 * 1.48 * res[res.len() / 2] };
+    // Filled holes first, each against the corners the circle test found: one that the
+    // others do not predict is not confirmed (its refinement latched onto something else).
+    let mut unconfirmed = 0;
+    for k in (0..nx * ny).filter(|&k| filled[k]) {
+        let Some(q) = predict(pts, filled, k % nx, k / nx) else { continue };
+        let tol = 2.0 * CONSISTENCY_PX.max(CONSISTENCY_STEP_FRACTION * steps[k]).max(scatter);
+        if (pts[k] - q).norm() > tol {
+            unconfirmed += 1;
+        }
+    }
+    if unconfirmed > 0 {
+        return unconfirmed;
+    }
+    let mut bad = vec![false; nx * ny];
+    let tol = |k: usize| {
+        CONSISTENCY_PX.max(CONSISTENCY_STEP_FRACTION * steps[k]).max(scatter)
+            * if border(k) { 2.0 } else { 1.0 }
+    };
+    for _ in 0..(nx * ny / 6).max(3) {
+        let mut worst: Option<(f64, usize, Vector2<f64>)> = None;
+        for k in 0..nx * ny {
+            if bad[k] {
+                continue;
+            }
+            let Some(q) = predict(pts, &bad, k % nx, k / nx) else { continue };
+            let e = (pts[k] - q).norm() / tol(k);
+            if e > 1.0 && worst.is_none_or(|w| e > w.0) {
+                worst = Some((e, k, q));
+            }
+        }
+        let Some((_, k, q)) = worst else { break };
+        bad[k] = true;
+        let half = (steps[k] / 3.0).round().clamp(2.0, 20.0) as usize;
+        match refine_corner_gated(img, q, half, Some(lines[k])) {
+            Some(c) if (c - q).norm() <= tol(k) => pts[k] = c,
+            _ if !border(k) => pts[k] = q,
+            _ => {}
+        }
+    }
+    0
 }
 
 /// 1st and 99th percentile grey levels.
@@ -433,71 +608,113 @@ struct Candidate {
     lines: [Vector2<f64>; 2],
     /// Bright minus dark arc mean on the circle.
     contrast: f32,
+    /// Found by [`fill_holes`] rather than the circle test: something crosses it, so its
+    /// refinement uses only gradients across the board's edges.
+    filled: bool,
 }
 
 const CIRCLE_SAMPLES: usize = 48;
 const CIRCLE_RADII: [f64; 5] = [3.0, 5.0, 7.0, 10.0, 14.0];
+/// How many of the smallest radii may fail before the first pass: an X-junction is an
+/// X-junction close to its centre, so the pattern must appear within the first two radii.
+const CIRCLE_FIRST_PASS: usize = 2;
+/// Largest difference between the two dark (or the two bright) arcs of a junction, as a
+/// fraction of its contrast: an X-junction is point-symmetric, so opposite arcs are alike.
+const ARC_SYMMETRY_TOL: f32 = 0.5;
 
-/// The circle test of the module docs; `None` if no radius shows a clean X-junction.
+/// The circle test of the module docs.
+///
+/// The test is run at radii from the smallest up. A candidate is an X-junction if the test
+/// passes at one of the first [`CIRCLE_FIRST_PASS`] radii; its edge directions come from the
+/// largest radius of the unbroken run of passes that follows (a larger circle measures them
+/// better, but once it reaches past the neighbouring corners it no longer sees this junction).
+/// Passing only at a large radius is not enough: a circle that reaches beyond the square
+/// around an L- or T-corner of the board's outline (the corner of a border square against
+/// the white margin) also meets the darker wall behind the board and can show four
+/// alternating arcs there; that made a row of the outline look like a row of inner corners.
 fn circle_test(img: &GrayF32, x: usize, y: usize, min_contrast: f32) -> Option<Candidate> {
-    let (w, h) = (img.width() as f64, img.height() as f64);
-    let (xf, yf) = (x as f64, y as f64);
     let mut best: Option<Candidate> = None;
-    for &r in &CIRCLE_RADII {
-        if xf - r < 0.0 || yf - r < 0.0 || xf + r > w - 1.0 || yf + r > h - 1.0 {
-            break;
+    for (k, &r) in CIRCLE_RADII.iter().enumerate() {
+        match junction_at(img, x, y, r, min_contrast) {
+            Some(c) => best = Some(c),
+            None if best.is_some() || k + 1 >= CIRCLE_FIRST_PASS => break,
+            None => {}
         }
-        let vals: Vec<f32> = (0..CIRCLE_SAMPLES)
-            .map(|k| {
-                let a = std::f64::consts::TAU * k as f64 / CIRCLE_SAMPLES as f64;
-                sample(img, xf + r * a.cos(), yf + r * a.sin())
-            })
-            .collect();
-        let mean = vals.iter().sum::<f32>() / CIRCLE_SAMPLES as f32;
-        let mut crossings = Vec::new();
-        for k in 0..CIRCLE_SAMPLES {
-            let (a, b) = (vals[k] - mean, vals[(k + 1) % CIRCLE_SAMPLES] - mean);
-            if (a > 0.0) != (b > 0.0) {
-                let t = a / (a - b);
-                crossings
-                    .push(std::f64::consts::TAU * (k as f64 + t as f64) / CIRCLE_SAMPLES as f64);
-            }
-        }
-        if crossings.len() != 4 {
-            continue;
-        }
-        let (mut hi, mut nhi, mut lo, mut nlo) = (0f32, 0, 0f32, 0);
-        for &v in &vals {
-            if v > mean {
-                hi += v;
-                nhi += 1;
-            } else {
-                lo += v;
-                nlo += 1;
-            }
-        }
-        let contrast = hi / nhi.max(1) as f32 - lo / nlo.max(1) as f32;
-        if contrast < min_contrast {
-            continue;
-        }
-        let pi = std::f64::consts::PI;
-        let gap_a = crossings[2] - crossings[0];
-        let gap_b = crossings[3] - crossings[1];
-        if (gap_a - pi).abs() > 0.45 || (gap_b - pi).abs() > 0.45 {
-            continue;
-        }
-        let ang_a = 0.5 * (crossings[0] + crossings[2] - pi);
-        let ang_b = 0.5 * (crossings[1] + crossings[3] - pi);
-        let la = Vector2::new(ang_a.cos(), ang_a.sin());
-        let lb = Vector2::new(ang_b.cos(), ang_b.sin());
-        // Edges meeting at less than ~15° cannot be told apart reliably.
-        if la.dot(&lb).abs() > 0.97 {
-            continue;
-        }
-        // The largest radius that still sees a clean junction gives the best edge directions.
-        best = Some(Candidate { p: Vector2::new(xf, yf), lines: [la, lb], contrast });
     }
     best
+}
+
+/// One radius of the circle test: four mean crossings on the circle, opposite crossings
+/// π apart (two straight edges through the centre), enough contrast, two dark and two bright
+/// arcs that are alike (point symmetry), and edges that are not nearly parallel. `None` if the
+/// circle leaves the image or any condition fails.
+fn junction_at(img: &GrayF32, x: usize, y: usize, r: f64, min_contrast: f32) -> Option<Candidate> {
+    let (w, h) = (img.width() as f64, img.height() as f64);
+    let (xf, yf) = (x as f64, y as f64);
+    if xf - r < 0.0 || yf - r < 0.0 || xf + r > w - 1.0 || yf + r > h - 1.0 {
+        return None;
+    }
+    let vals: Vec<f32> = (0..CIRCLE_SAMPLES)
+        .map(|k| {
+            let a = std::f64::consts::TAU * k as f64 / CIRCLE_SAMPLES as f64;
+            sample(img, xf + r * a.cos(), yf + r * a.sin())
+        })
+        .collect();
+    let mean = vals.iter().sum::<f32>() / CIRCLE_SAMPLES as f32;
+    // Crossing angles, and the sample index after each crossing (an arc runs from one such
+    // index up to the next).
+    let mut crossings = Vec::new();
+    let mut arc_starts = Vec::new();
+    for k in 0..CIRCLE_SAMPLES {
+        let (a, b) = (vals[k] - mean, vals[(k + 1) % CIRCLE_SAMPLES] - mean);
+        if (a > 0.0) != (b > 0.0) {
+            let t = a / (a - b);
+            crossings.push(std::f64::consts::TAU * (k as f64 + t as f64) / CIRCLE_SAMPLES as f64);
+            arc_starts.push((k + 1) % CIRCLE_SAMPLES);
+        }
+    }
+    if crossings.len() != 4 {
+        return None;
+    }
+    let (mut hi, mut nhi, mut lo, mut nlo) = (0f32, 0, 0f32, 0);
+    for &v in &vals {
+        if v > mean {
+            hi += v;
+            nhi += 1;
+        } else {
+            lo += v;
+            nlo += 1;
+        }
+    }
+    let contrast = hi / nhi.max(1) as f32 - lo / nlo.max(1) as f32;
+    if contrast < min_contrast {
+        return None;
+    }
+    let arc_mean = |a: usize| {
+        let (from, to) = (arc_starts[a], arc_starts[(a + 1) % 4]);
+        let n = (to + CIRCLE_SAMPLES - from) % CIRCLE_SAMPLES;
+        (0..n).map(|i| vals[(from + i) % CIRCLE_SAMPLES]).sum::<f32>() / n.max(1) as f32
+    };
+    let arcs = [arc_mean(0), arc_mean(1), arc_mean(2), arc_mean(3)];
+    let tol = ARC_SYMMETRY_TOL * contrast;
+    if (arcs[0] - arcs[2]).abs() > tol || (arcs[1] - arcs[3]).abs() > tol {
+        return None;
+    }
+    let pi = std::f64::consts::PI;
+    let gap_a = crossings[2] - crossings[0];
+    let gap_b = crossings[3] - crossings[1];
+    if (gap_a - pi).abs() > 0.45 || (gap_b - pi).abs() > 0.45 {
+        return None;
+    }
+    let ang_a = 0.5 * (crossings[0] + crossings[2] - pi);
+    let ang_b = 0.5 * (crossings[1] + crossings[3] - pi);
+    let la = Vector2::new(ang_a.cos(), ang_a.sin());
+    let lb = Vector2::new(ang_b.cos(), ang_b.sin());
+    // Edges meeting at less than ~15° cannot be told apart reliably.
+    if la.dot(&lb).abs() > 0.97 {
+        return None;
+    }
+    Some(Candidate { p: Vector2::new(xf, yf), lines: [la, lb], contrast, filled: false })
 }
 
 /// A grid under construction: grid index -> candidate index.
@@ -653,6 +870,12 @@ fn grow_grid(
                     .iter()
                     .find_map(|&(di, dj)| grid.cells.get(&(i + di, j + dj)).copied());
                 let Some(nb) = nb else { continue };
+                // Its edges must continue the grid's: each of its two lines close to one of the
+                // neighbour's (a junction of a board edge with something else, e.g. a wire
+                // across the board or a shadow's edge, has one line that is not the board's).
+                if !lines_agree(&cands[k], &cands[nb]) {
+                    continue;
+                }
                 let min_diff =
                     0.3 * cands[nb].contrast.min(cands[k].contrast).max(opts.min_contrast);
                 if !is_edge(img, cands[nb].p, cands[k].p, min_diff) {
@@ -663,11 +886,223 @@ fn grow_grid(
                 added = true;
             }
         }
-        if !added {
+        if !added && !bridge_gaps(img, cands, &mut grid, &mut used) {
             break;
         }
     }
     Some(grid)
+}
+
+/// The checker sign at `at` with grid half-axes `ex`, `ey` (half the vectors to the next corners):
+/// (top-left + bottom-right) − (top-right + bottom-left) square centres in grid axes, each the
+/// mean of five samples within 0.15 of the smaller half-axis. Neighbours along an axis have
+/// opposite signs, corners two steps apart the same.
+fn checker_sign(img: &GrayF32, at: Vector2<f64>, ex: Vector2<f64>, ey: Vector2<f64>) -> f32 {
+    let cell = |sx: f64, sy: f64| {
+        let c = at + ex * sx + ey * sy;
+        let r = 0.15 * ex.norm().min(ey.norm());
+        let mut acc = 0.0;
+        for (dx, dy) in [(0.0, 0.0), (r, 0.0), (-r, 0.0), (0.0, r), (0.0, -r)] {
+            acc += sample(img, c.x + dx, c.y + dy);
+        }
+        acc / 5.0
+    };
+    (cell(-1.0, -1.0) + cell(1.0, 1.0)) - (cell(1.0, -1.0) + cell(-1.0, 1.0))
+}
+
+/// Grows `grid` across a gap: where a row or column of the grid ends and no corner is found
+/// one step on, a corner two steps on (a thin bar across the board hides the squares between,
+/// so the corner next to it fails the circle test) is taken if its edge lines continue the
+/// grid's, it lies within 0.3 steps of the prediction and its checker sign is the one two
+/// steps apart must have (the same as the last corner's). The skipped corner is left for
+/// [`fill_holes`]. Returns whether anything was added.
+fn bridge_gaps(img: &GrayF32, cands: &[Candidate], grid: &mut Grid, used: &mut [bool]) -> bool {
+    let p = |g: &Grid, i: i32, j: i32| g.cells.get(&(i, j)).map(|&k| cands[k].p);
+    let mut added = false;
+    let (i0, j0, i1, j1) = grid.bbox();
+    for j in j0 - 1..=j1 + 1 {
+        for i in i0 - 1..=i1 + 1 {
+            if grid.cells.contains_key(&(i, j)) {
+                continue;
+            }
+            for (di, dj) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
+                let (ti, tj) = (i + di, j + dj);
+                let (Some(&ka), Some(b)) =
+                    (grid.cells.get(&(i - di, j - dj)), p(grid, i - 2 * di, j - 2 * dj))
+                else {
+                    continue;
+                };
+                if grid.cells.contains_key(&(ti, tj)) {
+                    continue;
+                }
+                let a = cands[ka].p;
+                let along = a - b;
+                let pred = a + along * 2.0;
+                let step = along.norm();
+                let Some((_, k)) = cands
+                    .iter()
+                    .enumerate()
+                    .filter(|(k, c)| !used[*k] && (c.p - pred).norm() < 0.3 * step)
+                    .map(|(k, c)| ((c.p - pred).norm(), k))
+                    .min_by(|x, y| x.0.total_cmp(&y.0))
+                else {
+                    continue;
+                };
+                if !lines_agree(&cands[k], &cands[ka]) {
+                    continue;
+                }
+                // The other axis at `a`: towards a perpendicular neighbour, or along `a`'s
+                // edge line that is not `along`, scaled to the step.
+                let (pi, pj) = (dj, di);
+                let across = p(grid, i - di + pi, j - dj + pj)
+                    .map(|q| q - a)
+                    .or_else(|| p(grid, i - di - pi, j - dj - pj).map(|q| a - q))
+                    .unwrap_or_else(|| {
+                        let u = along / step;
+                        let l = cands[ka]
+                            .lines
+                            .iter()
+                            .copied()
+                            .min_by(|x, y| x.dot(&u).abs().total_cmp(&y.dot(&u).abs()));
+                        l.unwrap_or(u) * step
+                    });
+                let (ex, ey) = if di != 0 { (along, across) } else { (across, along) };
+                let (qa, qk) = (
+                    checker_sign(img, a, ex * 0.5, ey * 0.5),
+                    checker_sign(img, cands[k].p, ex * 0.5, ey * 0.5),
+                );
+                if qa * qk <= 0.0 || qk.abs() < qa.abs() / 3.0 {
+                    continue;
+                }
+                grid.cells.insert((ti, tj), k);
+                used[k] = true;
+                added = true;
+            }
+        }
+    }
+    added
+}
+
+/// Whether each edge line of `a` is within ~25° of a different edge line of `b` (the lines of
+/// neighbouring corners of one board differ only by the perspective change between them).
+fn lines_agree(a: &Candidate, b: &Candidate) -> bool {
+    let cos_tol = 0.9; // cos 25.8°
+    let m = |x: Vector2<f64>, y: Vector2<f64>| x.dot(&y).abs() > cos_tol;
+    (m(a.lines[0], b.lines[0]) && m(a.lines[1], b.lines[1]))
+        || (m(a.lines[0], b.lines[1]) && m(a.lines[1], b.lines[0]))
+}
+
+/// Corners missing inside a grid whose extent is the pattern's, found where the grid predicts
+/// them: a corner the circle test missed because something crosses it (a wire, a shadow's edge
+/// through the corner, glare) is still a corner of the board if the four squares around the
+/// predicted point show the board's checker.
+///
+/// For each hole (repeated while holes get filled, so chains of holes fill from their ends)
+/// the position is predicted from the neighbours as in grid growing, refined by the
+/// gradient-orthogonality step ([`refine_corner_gated`]) and accepted if it moved less than a
+/// quarter of the grid step and the checker test passes: the four square centres around it
+/// (half a step along the grid's axes) must alternate dark/bright with the parity the grid
+/// gives this corner and with at least a third of the contrast a neighbouring corner shows
+/// the same way, and so must four points a quarter step from it (so that the corner itself is
+/// seen, not only the squares around it). Occluded corners fail that test (the squares or the
+/// junction behind a bar do not alternate).
+fn fill_holes(img: &GrayF32, grid: &mut Grid, cands: &mut Vec<Candidate>, opts: &DetectOptions) {
+    let (i0, j0, i1, j1) = grid.bbox();
+    let p = |g: &Grid, c: &[Candidate], i: i32, j: i32| g.cells.get(&(i, j)).map(|&k| c[k].p);
+    // Grid axes at (i, j): half the vector to the next corner along i and along j, from
+    // whichever neighbours exist.
+    let axes = |g: &Grid, c: &[Candidate], i: i32, j: i32, at: Vector2<f64>| {
+        let along = |di: i32, dj: i32| {
+            p(g, c, i + di, j + dj)
+                .map(|q| q - at)
+                .or_else(|| p(g, c, i - di, j - dj).map(|q| at - q))
+        };
+        Some((along(1, 0)? * 0.5, along(0, 1)? * 0.5))
+    };
+    let checker = |at, ex, ey| checker_sign(img, at, ex, ey);
+    loop {
+        let mut filled = false;
+        for j in j0..=j1 {
+            for i in i0..=i1 {
+                if grid.cells.contains_key(&(i, j)) {
+                    continue;
+                }
+                let mut preds: Vec<(Vector2<f64>, f64)> = Vec::new();
+                for (di, dj) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
+                    if let (Some(a), Some(b)) =
+                        (p(grid, cands, i - di, j - dj), p(grid, cands, i - 2 * di, j - 2 * dj))
+                    {
+                        preds.push((a * 2.0 - b, (a - b).norm()));
+                    }
+                }
+                for (di, dj) in [(1, 1), (1, -1), (-1, 1), (-1, -1)] {
+                    if let (Some(a), Some(b), Some(c)) = (
+                        p(grid, cands, i - di, j),
+                        p(grid, cands, i, j - dj),
+                        p(grid, cands, i - di, j - dj),
+                    ) {
+                        preds.push((a + b - c, (a - c).norm().min((b - c).norm())));
+                    }
+                }
+                if preds.is_empty() {
+                    continue;
+                }
+                let pred = preds.iter().map(|x| x.0).sum::<Vector2<f64>>() / preds.len() as f64;
+                let step = preds.iter().map(|x| x.1).fold(f64::INFINITY, f64::min);
+                let half = opts
+                    .refine_half_window
+                    .unwrap_or_else(|| (0.5 * step).round().clamp(3.0, 20.0) as usize);
+                // A 4-neighbour in the grid with neighbours of its own along both axes gives
+                // the edge directions, the expected checker sign and the contrast.
+                let Some((ni, nj, nex, ney)) = [(1, 0), (-1, 0), (0, 1), (0, -1)]
+                    .iter()
+                    .map(|&(di, dj)| (i + di, j + dj))
+                    .filter(|k| grid.cells.contains_key(k))
+                    .find_map(|(ni, nj)| {
+                        let nb = cands[grid.cells[&(ni, nj)]].p;
+                        axes(grid, cands, ni, nj, nb).map(|(ex, ey)| (ni, nj, ex, ey))
+                    })
+                else {
+                    continue;
+                };
+                let edges = cands[grid.cells[&(ni, nj)]].lines;
+                let Some(c) = refine_corner_gated(img, pred, half, Some(edges)) else { continue };
+                // Farther than a quarter step is another corner's place; whether the neighbours
+                // confirm the position is checked once all corners are refined
+                // ([`make_consistent`]).
+                let tol = 0.25 * step;
+                if (c - pred).norm() > tol {
+                    continue;
+                }
+                let nb = cands[grid.cells[&(ni, nj)]].p;
+                let Some((ex, ey)) = axes(grid, cands, i, j, c) else { continue };
+                let (q, qn) = (checker(c, ex, ey), checker(nb, nex, ney));
+                // Neighbours along a grid axis have opposite checker signs; and close to the
+                // corner (a quarter step) the checker must show too, or the corner itself is
+                // hidden (a bar over it) and only the squares around it are seen.
+                let q_near = checker(c, ex * 0.5, ey * 0.5);
+                if !(q * qn < 0.0 && q.abs() >= qn.abs() / 3.0 && q.abs() >= opts.min_contrast)
+                    || q_near * q <= 0.0
+                    || q_near.abs() < q.abs() / 3.0
+                {
+                    continue;
+                }
+                let contrast = cands[grid.cells[&(ni, nj)]].contrast;
+                let lines = cands[grid.cells[&(ni, nj)]].lines;
+                cands.push(Candidate {
+                    p: Vector2::new(c.x.round(), c.y.round()),
+                    lines,
+                    contrast,
+                    filled: true,
+                });
+                grid.cells.insert((i, j), cands.len() - 1);
+                filled = true;
+            }
+        }
+        if !filled {
+            break;
+        }
+    }
 }
 
 /// The largest grid over up to `max_seeds` seeds (strongest contrast first); stops at the first
@@ -710,6 +1145,12 @@ fn best_grid(
     }
     best
 }
+
+/// When the refinements with all gradients and with the edge-gated ones differ by more than
+/// this (pixels), something crosses the corner and the gated one is used. On undisturbed
+/// corners they agree to about 0.05 px (noise); measured on the stress set, 0.1-0.3 px give the
+/// same accuracy on clean views and remove most of the pull of shadow edges.
+const GATED_SWITCH_PX: f64 = 0.2;
 
 /// Mapping from output `(col, row)` to bbox-relative grid indices `(i, j)`.
 #[derive(Debug, Clone, Copy)]
@@ -828,6 +1269,26 @@ fn local_step(
 /// with Gaussian weights of σ = 0.7·half. `None` if the system is singular or the estimate
 /// leaves the window.
 fn refine_corner(img: &GrayF32, start: Vector2<f64>, half: usize) -> Option<Vector2<f64>> {
+    refine_corner_gated(img, start, half, None)
+}
+
+/// Scale of the robust weight of [`refine_corner_gated`], pixels.
+const ROBUST_SCALE_PX: f64 = 0.75;
+
+/// [`refine_corner`] that, with `edges`, uses only the gradients perpendicular (within ~20°)
+/// to one of the two board-edge directions: gradients of something crossing the corner (a
+/// wire, a shadow's edge) then do not pull the estimate, and each gradient is down-weighted by
+/// its distance from the current estimate along itself (Cauchy weight, scale
+/// [`ROBUST_SCALE_PX`]: an edge parallel to the board's but beside the corner loses its pull).
+/// Gate and weight are point-symmetric, so on an undisturbed corner the estimate stays
+/// unbiased.
+fn refine_corner_gated(
+    img: &GrayF32,
+    start: Vector2<f64>,
+    half: usize,
+    edges: Option<[Vector2<f64>; 2]>,
+) -> Option<Vector2<f64>> {
+    let cos_gate = 0.94; // cos 20°
     let (w, h) = (img.width() as i64, img.height() as i64);
     let v = img.as_raw();
     let half = half as i64;
@@ -843,8 +1304,26 @@ fn refine_corner(img: &GrayF32, start: Vector2<f64>, half: usize) -> Option<Vect
                 let k = (y * w + x) as usize;
                 let gx = 0.5 * (v[k + 1] - v[k - 1]) as f64;
                 let gy = 0.5 * (v[k + w as usize] - v[k - w as usize]) as f64;
+                if let Some(lines) = &edges {
+                    // The gradient across an edge is perpendicular to the edge's line.
+                    let g = (gx * gx + gy * gy).sqrt();
+                    if g > 0.0 && !lines.iter().any(|l| (l.x * gy - l.y * gx).abs() > cos_gate * g)
+                    {
+                        continue;
+                    }
+                }
                 let (dx, dy) = (x as f64 - c.x, y as f64 - c.y);
-                let wt = (-(dx * dx + dy * dy) * inv2s2).exp();
+                let mut wt = (-(dx * dx + dy * dy) * inv2s2).exp();
+                if edges.is_some() {
+                    // Robust (Cauchy) weight on the pixel's distance from the current corner
+                    // along its gradient: an edge that does not pass through the corner (a
+                    // shadow's edge parallel to the board's) loses its pull.
+                    let g2 = gx * gx + gy * gy;
+                    if g2 > 0.0 {
+                        let r2 = (gx * dx + gy * dy).powi(2) / g2;
+                        wt /= 1.0 + r2 / (ROBUST_SCALE_PX * ROBUST_SCALE_PX);
+                    }
+                }
                 let (gxx, gxy, gyy) = (wt * gx * gx, wt * gx * gy, wt * gy * gy);
                 a += Matrix2::new(gxx, gxy, gxy, gyy);
                 b += Vector2::new(gxx * x as f64 + gxy * y as f64, gxy * x as f64 + gyy * y as f64);
