@@ -9,7 +9,7 @@ max corner error against the exact projected corners (over the detected images),
 image. Partly visible boards (a quarter to a half out of view) measure false accepts.
 
 OpenCV detectors: `findChessboardCorners` (adaptive threshold + normalise) followed by
-`cornerSubPix` (11x11 window, 30 iterations / 0.001 px), and `findChessboardCornersSB`
+`cornerSubPix` (11x11 window, i.e. winSize (5, 5), 30 iterations / 0.001 px), and `findChessboardCornersSB`
 (sector-based, sub-pixel by itself). OpenCV's corner order may be reversed relative to ours, so
 its error is the smaller of the two orders; ours must match the board-tied order exactly.
 
@@ -123,7 +123,9 @@ def opencv_classic(img: np.ndarray) -> np.ndarray | None:
     if not ok:
         return None
     crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.001)
-    c = cv2.cornerSubPix(img, c, (11, 11), (-1, -1), crit)
+    # winSize is the half side: (5, 5) is the 11x11 window (OpenCV's samples use it); a larger
+    # one reaches the neighbouring corners on small squares and jumps to them.
+    c = cv2.cornerSubPix(img, c, (5, 5), (-1, -1), crit)
     return c.reshape(-1, 2).astype(np.float64)
 
 
@@ -136,11 +138,16 @@ DETECTORS = {"uw": ours, "opencv": opencv_classic, "opencv_sb": opencv_sb}
 
 
 def errors(found: np.ndarray, truth: np.ndarray, strict: bool) -> np.ndarray:
+    """Per-corner errors. `strict`: in the given order (ours must match the board-tied order).
+    Otherwise the best of the grid's four flips (identity, rows reversed, columns reversed,
+    both), since OpenCV does not tie its order to the board."""
     e = np.linalg.norm(found - truth, axis=1)
     if strict:
         return e
-    e_rev = np.linalg.norm(found[::-1] - truth, axis=1)
-    return e if e.mean() <= e_rev.mean() else e_rev
+    g = found.reshape(ROWS, COLS, 2)
+    flips = [g, g[::-1], g[:, ::-1], g[::-1, ::-1]]
+    cands = [np.linalg.norm(f.reshape(-1, 2) - truth, axis=1) for f in flips]
+    return min(cands, key=lambda x: float(x.mean()))
 
 
 def run_condition(name: str, views: list, blur: float, uneven: float, noise: float) -> dict:
@@ -171,6 +178,8 @@ def run_condition(name: str, views: list, blur: float, uneven: float, noise: flo
 
 
 def run_synth_set(set_dir: pathlib.Path) -> dict:
+    """Every image of one `truth.json` set through every detector; per image: full view or not,
+    and per detector found or not and its corner errors."""
     truth = json.loads((set_dir / "truth.json").read_text())
     assert truth["board"]["cols"] == COLS and truth["board"]["rows"] == ROWS
     images = []
@@ -179,37 +188,67 @@ def run_synth_set(set_dir: pathlib.Path) -> dict:
             img = cv2.imread(str(set_dir / v[f"{side}_image"]), cv2.IMREAD_GRAYSCALE)
             corners = v[side]["corners_px"]
             full = all(c is not None for c in corners)
-            images.append((img, np.array(corners, np.float64) if full else None))
-    res = {}
-    for det, fn in DETECTORS.items():
-        errs, found, n_full, false_acc, n_part, secs = [], 0, 0, 0, 0, 0.0
-        for img, tr in images:
+            name = f"{set_dir.name}/{v[f'{side}_image']}"
+            images.append((name, img, np.array(corners, np.float64) if full else None))
+    per_image = []
+    secs = dict.fromkeys(DETECTORS, 0.0)
+    for name, img, tr in images:
+        row: dict = {"image": name, "full": tr is not None}
+        for det, fn in DETECTORS.items():
             t0 = time.perf_counter()
             c = fn(img)
-            secs += time.perf_counter() - t0
-            if tr is None:
-                n_part += 1
-                false_acc += c is not None
-                continue
-            n_full += 1
-            if c is not None:
-                found += 1
-                errs.append(errors(c, tr, strict=(det == "uw")))
-        e = np.concatenate(errs) if errs else np.array([np.nan])
-        res[det] = {
-            "rate": found / max(n_full, 1),
+            secs[det] += time.perf_counter() - t0
+            ok = c is not None and len(c) == COLS * ROWS
+            row[det] = {"found": ok}
+            if ok and tr is not None:
+                row[det]["errors"] = errors(c, tr, strict=(det == "uw")).tolist()
+        per_image.append(row)
+    res = summarise(per_image)
+    for det in DETECTORS:
+        res[det]["ms_per_image"] = 1000 * secs[det] / len(images)
+    row = "  ".join(
+        f"{d}: {r['found']:>2}/{r['full']} rms {r['rms_px']:.3f} max {r['max_px']:.3f} "
+        f"fa {r['false_accept']}/{r['partial']} {r['ms_per_image']:5.0f} ms"
+        for d, r in res.items()
+        if d in DETECTORS
+    )
+    print(f"{set_dir.name:<26} {row}", flush=True)
+    return {"set": set_dir.name, "images": per_image, **res}
+
+
+def summarise(per_image: list[dict]) -> dict:
+    """Detection counts and corner errors per detector, and how uw's detections cover
+    OpenCV's: `sb_missed` = full views findChessboardCornersSB found and uw did not,
+    `union_missed` = full views either OpenCV detector found and uw did not. Corner errors
+    (`rms_px`, `max_px`) are over all views the detector found; `common_rms_px` over the views
+    that every detector found (the fair comparison)."""
+    full = [r for r in per_image if r["full"]]
+    partial = [r for r in per_image if not r["full"]]
+    common = [r for r in full if all(r[d]["found"] for d in DETECTORS)]
+    out: dict = {}
+    for det in DETECTORS:
+        e = np.concatenate([r[det]["errors"] for r in full if r[det]["found"]] or [[np.nan]])
+        ec = np.concatenate([r[det]["errors"] for r in common] or [[np.nan]])
+        out[det] = {
+            "full": len(full),
+            "found": sum(r[det]["found"] for r in full),
             "rms_px": float(np.sqrt(np.mean(e**2))),
             "max_px": float(np.max(e)),
-            "partial_false_accept": f"{false_acc}/{n_part}",
-            "ms_per_image": 1000 * secs / len(images),
+            "common_rms_px": float(np.sqrt(np.mean(ec**2))),
+            "partial": len(partial),
+            "false_accept": sum(r[det]["found"] for r in partial),
         }
-    row = "  ".join(
-        f"{d}: {r['rate']*100:5.1f}% rms {r['rms_px']:.3f} max {r['max_px']:.3f} "
-        f"fa {r['partial_false_accept']} {r['ms_per_image']:6.1f} ms"
-        for d, r in res.items()
-    )
-    print(f"{set_dir.name:<30} {row}", flush=True)
-    return {"set": set_dir.name, **res}
+    sb = [r for r in full if r["opencv_sb"]["found"]]
+    union = [r for r in full if r["opencv"]["found"] or r["opencv_sb"]["found"]]
+    out["coverage"] = {
+        "common": len(common),
+        "sb_found": len(sb),
+        "sb_missed": [r["image"] for r in sb if not r["uw"]["found"]],
+        "union_found": len(union),
+        "union_missed": [r["image"] for r in union if not r["uw"]["found"]],
+        "uw_only": sum(r["uw"]["found"] and r not in union for r in full),
+    }
+    return out
 
 
 def main() -> None:
@@ -224,9 +263,27 @@ def main() -> None:
         if not sets:
             raise SystemExit(f"{a.synth_dir}: no */truth.json calibration sets found")
         rows = [run_synth_set(d) for d in sets]
+        everything = summarise([im for r in rows for im in r["images"]])
+        cov = everything["coverage"]
+        print("all sets:")
+        for det in DETECTORS:
+            r = everything[det]
+            print(
+                f"  {det:<10} found {r['found']}/{r['full']} full views, rms {r['rms_px']:.3f} "
+                f"max {r['max_px']:.3f} px; on the {cov['common']} views all found: rms "
+                f"{r['common_rms_px']:.3f} px; partial views accepted {r['false_accept']}/{r['partial']}"
+            )
+        n_union = max(cov["union_found"], 1)
+        print(
+            f"  uw misses {len(cov['sb_missed'])} of the {cov['sb_found']} views findChessboardCornersSB "
+            f"finds and {len(cov['union_missed'])} of the {cov['union_found']} either OpenCV detector finds "
+            f"({100 * (1 - len(cov['union_missed']) / n_union):.1f} % covered); uw alone finds {cov['uw_only']}"
+        )
+        for im in cov["union_missed"]:
+            print(f"    missed: {im}")
         if a.json:
             with open(a.json, "w") as f:
-                json.dump({"synth_dir": a.synth_dir, "sets": rows}, f, indent=1)
+                json.dump({"synth_dir": a.synth_dir, "sets": rows, "all": everything}, f, indent=1)
         return
     rng = np.random.default_rng(a.seed)
     tb = truth_board()

@@ -45,7 +45,9 @@
 //! that 35–90 % of the corners are in the left image and at least 30 % in the right one, as in
 //! real sets.
 
-use crate::render::{BoardScene, RayGrid, RenderEffects, SpotLight, render_board};
+use crate::render::{
+    Bar, BoardScene, Glare, RayGrid, RenderEffects, SpotLight, Surroundings, Wall, render_board,
+};
 use image::GrayImage;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
@@ -90,6 +92,46 @@ pub struct CalibSetSpec {
     pub max_tilt_deg: f64,
     /// Every n-th view is partly out of view; 0 for none.
     pub partial_every: usize,
+    /// Shadows, a wall, an occluding bar and glare for detector stress tests; the default adds
+    /// none (and leaves renders unchanged).
+    pub stress: StressSpec,
+}
+
+/// What [`plan_view`] puts around and on the board besides the board itself (see
+/// [`Surroundings`] for the shading). Positions that change per view (where the bar crosses
+/// the board, where the highlight sits) are drawn from a random stream of their own, so the
+/// board poses are those of the same set without stress.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct StressSpec {
+    /// A wall facing the left camera at this depth (metres along its axis), receiving the
+    /// light and the board's shadow; 0 for none.
+    pub wall_depth_m: f64,
+    /// The wall's reflectance.
+    pub wall_albedo: f64,
+    /// Moves the light from the rig's (left camera frame, metres), e.g. sideways so that the
+    /// board's shadow falls beside it onto the wall.
+    pub light_offset_m: [f64; 3],
+    /// Width of a bar crossing the board (through a random board point at a random angle,
+    /// parallel to the board); 0 for none. It casts a shadow onto the board.
+    pub bar_width_m: f64,
+    /// The bar's distance in front of the board, metres.
+    pub bar_gap_m: f64,
+    /// Whether the camera sees the bar (it hides the board behind it; hidden corners are
+    /// `null` in the truth) or only its shadow.
+    pub bar_visible: bool,
+    /// Peak of a specular highlight at a random board point (units of `exposure`); 0 for none.
+    pub glare: f64,
+    /// Size (standard deviation) of the highlight, in squares.
+    pub glare_radius_squares: f64,
+    /// Fill light in shadows (fraction of the reference direct light).
+    pub ambient: f64,
+}
+
+impl StressSpec {
+    /// Whether anything is added to the board.
+    pub fn is_active(&self) -> bool {
+        self.wall_depth_m > 0.0 || self.bar_width_m > 0.0 || self.glare > 0.0
+    }
 }
 
 impl CalibSetSpec {
@@ -107,6 +149,7 @@ impl CalibSetSpec {
             image_scale: 1.0,
             max_tilt_deg: 40.0,
             partial_every: 5,
+            stress: StressSpec::default(),
         }
     }
 
@@ -168,6 +211,9 @@ pub struct ViewTruth {
     pub left: CameraTruth,
     /// Right camera.
     pub right: CameraTruth,
+    /// What the view adds around the board (left camera frame), if the set is a stress set.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub surroundings: Option<Surroundings>,
 }
 
 /// `truth.json` of a calibration set (see the module documentation).
@@ -265,6 +311,91 @@ pub fn rig_light(rig: &PhysicalRig) -> SpotLight {
     SpotLight { position: mid + Vector3::new(0.0, -0.05, 0.0), axis: Vector3::z() }
 }
 
+/// The light of a set: [`rig_light`] moved by the spec's `stress.light_offset_m`.
+pub fn set_light(rig: &PhysicalRig, spec: &CalibSetSpec) -> SpotLight {
+    let mut light = rig_light(rig);
+    light.position += Vector3::from(spec.stress.light_offset_m);
+    light
+}
+
+/// The surroundings of view `index` in the left camera frame (see [`StressSpec`]); `None` if
+/// the spec adds none.
+fn draw_surroundings(
+    spec: &CalibSetSpec,
+    index: usize,
+    left_from_board: &Isometry3<f64>,
+) -> Option<Surroundings> {
+    let st = &spec.stress;
+    if !st.is_active() {
+        return None;
+    }
+    let board = &spec.board;
+    let mut rng = Rng::fork(spec.seed ^ 0x3C6E_F372_FE94_F82B, index as u64);
+    let (x0, y0, x1, y1) = board.extent();
+    let inner = |rng: &mut Rng| {
+        let s = board.square_m;
+        let q = Vector3::new(
+            rng.range(0.0, (board.cols - 1) as f64 * s),
+            rng.range(0.0, (board.rows - 1) as f64 * s),
+            0.0,
+        );
+        debug_assert!(q.x > x0 && q.x < x1 && q.y > y0 && q.y < y1);
+        q
+    };
+    let wall = (st.wall_depth_m > 0.0).then_some(Wall {
+        normal: Vector3::z(),
+        offset_m: st.wall_depth_m,
+        albedo: st.wall_albedo,
+    });
+    let bar = (st.bar_width_m > 0.0).then(|| {
+        let q = inner(&mut rng);
+        let a = rng.range(0.0, std::f64::consts::PI);
+        // The board's normal (+z) points away from the camera: the bar sits on the camera side.
+        let centre = left_from_board * Point3::from(q - Vector3::z() * st.bar_gap_m);
+        Bar {
+            centre_m: centre.coords,
+            axis: left_from_board.rotation * Vector3::new(a.cos(), a.sin(), 0.0),
+            normal: left_from_board.rotation * Vector3::z(),
+            half_width_m: st.bar_width_m / 2.0,
+            albedo: 0.3,
+            visible: st.bar_visible,
+        }
+    });
+    let glare = (st.glare > 0.0).then(|| {
+        let q = inner(&mut rng);
+        Glare {
+            centre_board_m: [q.x, q.y],
+            radius_m: st.glare_radius_squares * board.square_m,
+            strength: st.glare,
+        }
+    });
+    Some(Surroundings { wall, bar, glare, ambient: st.ambient })
+}
+
+/// Sets to `None` the corners that a visible bar hides from the camera (`sur` in its frame).
+fn hide_occluded<M: CameraModel + ?Sized>(
+    model: &M,
+    cam_from_board: &Isometry3<f64>,
+    sur: Option<&Surroundings>,
+    corners: &mut [Option<[f64; 2]>],
+) {
+    let Some(bar) = sur.and_then(|s| s.bar).filter(|b| b.visible) else { return };
+    let n = cam_from_board.rotation * Vector3::z();
+    let d = n.dot(&cam_from_board.translation.vector);
+    for c in corners.iter_mut() {
+        let Some([u, v]) = *c else { continue };
+        let Some(ray) = model.backproject(Vector2::new(u, v)) else { continue };
+        let (Some(t_board), Some(t_bar)) =
+            (ray.intersect_plane(&n, d), bar.hit(&ray.origin, &ray.dir))
+        else {
+            continue;
+        };
+        if t_bar < t_board {
+            *c = None;
+        }
+    }
+}
+
 /// Exact corner pixels of `board` at `cam_from_board` in a camera (`None` outside the image or
 /// where the camera sees the back of the board).
 pub fn project_corners<M: CameraModel + ?Sized>(
@@ -360,18 +491,19 @@ pub fn plan_view(rig: &PhysicalRig, spec: &CalibSetSpec, index: usize) -> Result
                     .is_some_and(|m| m >= need)
         };
         if ok {
+            let surroundings = draw_surroundings(spec, index, &left_from_board);
+            let mut left = project_corners(&rig.left, board, &left_from_board);
+            let mut right = project_corners(&rig.right, board, &right_from_board);
+            hide_occluded(&rig.left, &left_from_board, surroundings.as_ref(), &mut left);
+            let in_right = surroundings.map(|s| s.transformed(&right_from_left));
+            hide_occluded(&rig.right, &right_from_board, in_right.as_ref(), &mut right);
             return Ok(ViewTruth {
                 index,
                 left_image: format!("left_{index:03}.png"),
                 right_image: format!("right_{index:03}.png"),
-                left: CameraTruth {
-                    cam_from_board: left_from_board,
-                    corners_px: project_corners(&rig.left, board, &left_from_board),
-                },
-                right: CameraTruth {
-                    cam_from_board: right_from_board,
-                    corners_px: project_corners(&rig.right, board, &right_from_board),
-                },
+                left: CameraTruth { cam_from_board: left_from_board, corners_px: left },
+                right: CameraTruth { cam_from_board: right_from_board, corners_px: right },
+                surroundings,
             });
         }
     }
@@ -388,12 +520,14 @@ pub fn plan_view(rig: &PhysicalRig, spec: &CalibSetSpec, index: usize) -> Result
     ))
 }
 
-/// Renders one camera's image of a planned view. `rays` must be built from the same housing.
+/// Renders one camera's image of a planned view. `rays` must be built from the same housing;
+/// the light and the surroundings are in this camera's frame.
 pub fn render_camera_view(
     housing: &Housing,
     rays: &RayGrid,
     truth: &CameraTruth,
     light_in_cam: SpotLight,
+    surroundings_in_cam: Option<&Surroundings>,
     spec: &CalibSetSpec,
     stream: u64,
 ) -> Result<GrayImage> {
@@ -402,6 +536,7 @@ pub fn render_camera_view(
         cam_from_board: truth.cam_from_board,
         light: light_in_cam,
         reference_distance_m: spec.calib_depth_m,
+        surroundings: surroundings_in_cam,
     };
     render_board(housing, rays, &scene, &spec.effects, spec.supersample, spec.seed, stream)
 }
@@ -432,8 +567,9 @@ pub fn render_calibration_set(
         (0..spec.views).map(|k| plan_view(&phys, spec, k)).collect::<Result<_>>()?;
     std::fs::create_dir_all(out_dir)
         .map_err(|source| Error::Io { path: out_dir.into(), source })?;
-    let light_left = rig_light(&phys);
-    let light_right = light_left.transformed(&phys.left_from_right.inverse());
+    let light_left = set_light(&phys, spec);
+    let right_from_left = phys.left_from_right.inverse();
+    let light_right = light_left.transformed(&right_from_left);
     let mut render_secs = 0.0;
     for (side, housing, light) in [(0u64, &phys.left, light_left), (1, &phys.right, light_right)] {
         let t0 = std::time::Instant::now();
@@ -442,9 +578,18 @@ pub fn render_calibration_set(
         for v in &views {
             let (truth, name) =
                 if side == 0 { (&v.left, &v.left_image) } else { (&v.right, &v.right_image) };
+            let sur =
+                v.surroundings.map(|s| if side == 0 { s } else { s.transformed(&right_from_left) });
             let t0 = std::time::Instant::now();
-            let img =
-                render_camera_view(housing, &rays, truth, light, spec, 2 * v.index as u64 + side)?;
+            let img = render_camera_view(
+                housing,
+                &rays,
+                truth,
+                light,
+                sur.as_ref(),
+                spec,
+                2 * v.index as u64 + side,
+            )?;
             render_secs += t0.elapsed().as_secs_f64();
             let path = out_dir.join(name);
             img.save_with_format(&path, image::ImageFormat::Png)
@@ -481,15 +626,28 @@ pub fn render_single_view(
 ) -> Result<(GrayImage, CameraTruth)> {
     let phys = rendered_rig(rig, spec)?;
     let view = plan_view(&phys, spec, index)?;
-    let light_left = rig_light(&phys);
-    let (housing, truth, light) = if right {
-        (&phys.right, view.right, light_left.transformed(&phys.left_from_right.inverse()))
+    let light_left = set_light(&phys, spec);
+    let right_from_left = phys.left_from_right.inverse();
+    let (housing, truth, light, sur) = if right {
+        (
+            &phys.right,
+            view.right,
+            light_left.transformed(&right_from_left),
+            view.surroundings.map(|s| s.transformed(&right_from_left)),
+        )
     } else {
-        (&phys.left, view.left, light_left)
+        (&phys.left, view.left, light_left, view.surroundings)
     };
     let rays = RayGrid::new(housing);
-    let img =
-        render_camera_view(housing, &rays, &truth, light, spec, 2 * index as u64 + right as u64)?;
+    let img = render_camera_view(
+        housing,
+        &rays,
+        &truth,
+        light,
+        sur.as_ref(),
+        spec,
+        2 * index as u64 + right as u64,
+    )?;
     Ok((img, truth))
 }
 

@@ -270,6 +270,167 @@ pub struct BoardScene<'a> {
     pub light: SpotLight,
     /// Distance (metres) at which a facing white board is exposed to `exposure`.
     pub reference_distance_m: f64,
+    /// A wall, a bar and a highlight around and on the board (this camera's frame); `None` for
+    /// the board alone in front of a constant background.
+    pub surroundings: Option<&'a Surroundings>,
+}
+
+/// Surroundings of a board render, for detector stress tests: a wall behind the board that
+/// receives the light and the board's cast shadow, a bar that casts its shadow onto the board
+/// (and, when visible, hides part of it), and a specular highlight on the board. Positions are
+/// in one camera's frame (see [`Surroundings::transformed`]).
+///
+/// # Shading
+///
+/// Each sub-pixel sample finds the nearest of board, visible bar and wall along its ray. The
+/// point `P` there, of reflectance `ρ` and unit normal `m`, gets `J = ρ (E_direct + E_ambient)`
+/// (the image model of the module documentation, with `|m·l|` for the cosine), where the
+/// direct light is zero when the segment from `P` to the light meets the board (for a wall
+/// point) or the bar, and `E_ambient = ambient · E_ref` with `E_ref` the direct light on a white
+/// board facing the camera at the reference distance (fill light from elsewhere, so shadows
+/// are not black). The highlight adds `glare · exposure · exp(−½ |q − q₀|² / r²)` at board point
+/// `q`, attenuated like the board's own light. Misses see `background` as before. Without
+/// lighting, `J = exposure · ρ` for board, bar and wall alike and shadows do not exist.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Surroundings {
+    /// A plane behind the board.
+    pub wall: Option<Wall>,
+    /// A straight bar (a strip of constant width) between the light and the board.
+    pub bar: Option<Bar>,
+    /// A specular highlight on the board.
+    pub glare: Option<Glare>,
+    /// Fill light in shadows, as a fraction of the reference direct light `E_ref`.
+    pub ambient: f64,
+}
+
+/// The plane `normal · X = offset_m`; `normal` (unit) points away from the camera.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Wall {
+    /// Unit normal, pointing away from the camera.
+    pub normal: Vector3<f64>,
+    /// Plane offset along the normal, metres.
+    pub offset_m: f64,
+    /// Reflectance.
+    pub albedo: f64,
+}
+
+/// An infinitely long strip through `centre_m` along `axis`, `2 · half_width_m` wide, in the
+/// plane through `centre_m` with unit normal `normal`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Bar {
+    /// A point on the bar's centre line, metres.
+    pub centre_m: Vector3<f64>,
+    /// Unit direction of the centre line.
+    pub axis: Vector3<f64>,
+    /// Unit normal of the strip's plane.
+    pub normal: Vector3<f64>,
+    /// Half the strip's width, metres.
+    pub half_width_m: f64,
+    /// Reflectance.
+    pub albedo: f64,
+    /// Whether the camera sees the bar (`false`: it only casts its shadow, like an arm outside
+    /// the view).
+    pub visible: bool,
+}
+
+/// A Gaussian highlight on the board at board point `centre_board_m` (board frame, metres).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Glare {
+    /// Centre on the board, board frame, metres.
+    pub centre_board_m: [f64; 2],
+    /// Standard deviation of the spot on the board, metres.
+    pub radius_m: f64,
+    /// Peak, in units of `exposure` (1 saturates a white board).
+    pub strength: f64,
+}
+
+impl Bar {
+    /// Ray parameter where the ray `origin + t · dir` meets the strip, if it does (`t > 0`).
+    pub fn hit(&self, origin: &Vector3<f64>, dir: &Vector3<f64>) -> Option<f64> {
+        let denom = self.normal.dot(dir);
+        if denom.abs() < 1e-15 {
+            return None;
+        }
+        let t = self.normal.dot(&(self.centre_m - origin)) / denom;
+        if t <= 0.0 {
+            return None;
+        }
+        let across = self.normal.cross(&self.axis);
+        let q = origin + dir * t - self.centre_m;
+        (q.dot(&across).abs() <= self.half_width_m).then_some(t)
+    }
+}
+
+impl Surroundings {
+    /// The surroundings expressed in another frame: `b_from_a` maps this frame `a` to `b`.
+    pub fn transformed(&self, b_from_a: &Isometry3<f64>) -> Self {
+        let r = b_from_a.rotation;
+        let t = b_from_a.translation.vector;
+        Surroundings {
+            wall: self.wall.map(|w| {
+                let normal = r * w.normal;
+                Wall { normal, offset_m: w.offset_m + normal.dot(&t), ..w }
+            }),
+            bar: self.bar.map(|b| Bar {
+                centre_m: r * b.centre_m + t,
+                axis: r * b.axis,
+                normal: r * b.normal,
+                ..b
+            }),
+            glare: self.glare,
+            ambient: self.ambient,
+        }
+    }
+
+    /// Checks every field; errors name it.
+    pub fn validate(&self) -> Result<()> {
+        let unit = |name: &str, v: &Vector3<f64>| {
+            if (v.norm() - 1.0).abs() > 1e-6 {
+                return Err(Error::invalid(name, format!("must be a unit vector, got {v:?}")));
+            }
+            Ok(())
+        };
+        let albedo = |name: &str, a: f64| {
+            if !(0.0..=1.0).contains(&a) {
+                return Err(Error::invalid(name, format!("must be within 0..=1, got {a}")));
+            }
+            Ok(())
+        };
+        if let Some(w) = &self.wall {
+            unit("surroundings.wall.normal", &w.normal)?;
+            ensure_finite("surroundings.wall.offset_m", w.offset_m)?;
+            albedo("surroundings.wall.albedo", w.albedo)?;
+        }
+        if let Some(b) = &self.bar {
+            unit("surroundings.bar.axis", &b.axis)?;
+            unit("surroundings.bar.normal", &b.normal)?;
+            if b.axis.dot(&b.normal).abs() > 1e-6 {
+                return Err(Error::invalid(
+                    "surroundings.bar.axis",
+                    "must lie in the bar's plane (perpendicular to its normal)",
+                ));
+            }
+            uw_core::error::ensure_positive("surroundings.bar.half_width_m", b.half_width_m)?;
+            albedo("surroundings.bar.albedo", b.albedo)?;
+            for (i, c) in b.centre_m.iter().enumerate() {
+                ensure_finite(&format!("surroundings.bar.centre_m[{i}]"), *c)?;
+            }
+        }
+        if let Some(g) = &self.glare {
+            uw_core::error::ensure_positive("surroundings.glare.radius_m", g.radius_m)?;
+            ensure_finite("surroundings.glare.strength", g.strength)?;
+            if g.strength < 0.0 {
+                return Err(Error::invalid("surroundings.glare.strength", "must be >= 0"));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.ambient) {
+            return Err(Error::invalid(
+                "surroundings.ambient",
+                format!("must be within 0..=1, got {}", self.ambient),
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// Renders the board as seen by `model` into an 8-bit grey image.
@@ -383,6 +544,98 @@ pub fn render_board_linear<M: CameraModel + Sync + ?Sized>(
         let q = board_from_cam * nalgebra::Point3::from(ray.at(t));
         board.albedo(q.x, q.y)
     };
+    if let Some(sur) = scene.surroundings {
+        sur.validate()?;
+    }
+    // With surroundings every sample is shaded on its own (see [`Surroundings`]): shadows and
+    // the wall change within a pixel.
+    let e_ref = if effects.lighting { i0 / (dref * dref) * (-c * dref).exp() } else { 0.0 };
+    let on_board = |p: &Vector3<f64>| {
+        let q = board_from_cam * nalgebra::Point3::from(*p);
+        let (x0, y0, x1, y1) = board.extent();
+        q.x >= x0 && q.x <= x1 && q.y >= y0 && q.y <= y1
+    };
+    let sample_value = |sur: &Surroundings, ray: &Ray| -> f64 {
+        enum Hit {
+            Board,
+            Bar,
+            Wall,
+        }
+        let veil_inf = if effects.lighting {
+            effects.backscatter
+                * light.profile(&(ray.at(dref) - light.position).normalize(), sigma_l)
+        } else {
+            0.0
+        };
+        let miss = if effects.lighting {
+            effects.background + veil_inf
+        } else {
+            effects.exposure * effects.background
+        };
+        let mut best: Option<(f64, Hit, f64, Vector3<f64>)> = None;
+        let mut consider = |t: f64, hit: Hit, rho: f64, normal: Vector3<f64>| {
+            if best.as_ref().is_none_or(|b| t < b.0) {
+                best = Some((t, hit, rho, normal));
+            }
+        };
+        if let Some(t) = ray.intersect_plane(&n, d) {
+            let q = board_from_cam * nalgebra::Point3::from(ray.at(t));
+            if let Some(a) = board.albedo(q.x, q.y) {
+                consider(t, Hit::Board, a, n);
+            }
+        }
+        if let Some(b) = sur.bar.filter(|b| b.visible) {
+            if let Some(t) = b.hit(&ray.origin, &ray.dir) {
+                consider(t, Hit::Bar, b.albedo, b.normal);
+            }
+        }
+        if let Some(w) = &sur.wall {
+            if let Some(t) = ray.intersect_plane(&w.normal, w.offset_m) {
+                consider(t, Hit::Wall, w.albedo, w.normal);
+            }
+        }
+        let Some((t, hit, rho, normal)) = best else { return miss };
+        let p = ray.at(t);
+        let glare = match (&hit, &sur.glare) {
+            (Hit::Board, Some(g)) => {
+                let q = board_from_cam * nalgebra::Point3::from(p);
+                let (dx, dy) = (q.x - g.centre_board_m[0], q.y - g.centre_board_m[1]);
+                g.strength
+                    * effects.exposure
+                    * (-0.5 * (dx * dx + dy * dy) / (g.radius_m * g.radius_m)).exp()
+            }
+            _ => 0.0,
+        };
+        if !effects.lighting {
+            return effects.exposure * rho + glare;
+        }
+        let lv = p - light.position;
+        let dist = lv.norm();
+        let l = lv / dist;
+        let shadowed = {
+            let by_board = !matches!(hit, Hit::Board) && {
+                let denom = n.dot(&lv);
+                denom.abs() > 1e-15 && {
+                    let s = (d - n.dot(&light.position)) / denom;
+                    s > 0.0 && s < 1.0 - 1e-9 && on_board(&(light.position + lv * s))
+                }
+            };
+            let by_bar = !matches!(hit, Hit::Bar)
+                && sur
+                    .bar
+                    .is_some_and(|b| b.hit(&light.position, &l).is_some_and(|s| s < dist - 1e-9));
+            by_board || by_bar
+        };
+        let direct = if shadowed {
+            0.0
+        } else {
+            i0 * light.profile(&l, sigma_l) * normal.dot(&l).abs() / (dist * dist)
+                * (-c * dist).exp()
+        };
+        let e = direct + sur.ambient * e_ref;
+        let veil = veil_inf * (1.0 - (-effects.backscatter_per_m * t).exp());
+        (rho * e + glare) * (-c * t).exp() + veil
+    };
 
     let s = supersample as usize;
     let inv_s = 1.0 / s as f64;
@@ -407,9 +660,12 @@ pub fn render_board_linear<M: CameraModel + Sync + ?Sized>(
                 for sx in 0..s {
                     let fx = (sx as f64 + rng.uniform()) * inv_s;
                     let fy = (sy as f64 + rng.uniform()) * inv_s;
-                    acc += match ray_at(fx, fy).and_then(|r| albedo(&r)) {
-                        Some(a) => a * shading.lit + shading.veil_hit,
-                        None => shading.miss,
+                    acc += match (scene.surroundings, ray_at(fx, fy)) {
+                        (Some(sur), Some(r)) => sample_value(sur, &r),
+                        (_, r) => match r.and_then(|r| albedo(&r)) {
+                            Some(a) => a * shading.lit + shading.veil_hit,
+                            None => shading.miss,
+                        },
                     };
                 }
             }
@@ -581,6 +837,7 @@ mod tests {
                 cam_from_board: pose,
                 light,
                 reference_distance_m: 0.6,
+                surroundings: None,
             };
             let img = render_board_linear(&cam, &grid, &scene, &fx, 2, 1, 0).unwrap();
             // Margin pixel just left of the first square column is white; centre is a corner.
@@ -590,8 +847,13 @@ mod tests {
         let (near, far) = (mean_at(0.5), mean_at(1.0));
         assert!(near > 3.0 * far, "white at 0.5 m {near} vs 1.0 m {far}");
         let pose = Isometry3::translation(-board.centre().x, -board.centre().y, 0.6);
-        let scene =
-            BoardScene { board: &board, cam_from_board: pose, light, reference_distance_m: 0.6 };
+        let scene = BoardScene {
+            board: &board,
+            cam_from_board: pose,
+            light,
+            reference_distance_m: 0.6,
+            surroundings: None,
+        };
         let img = render_board_linear(&cam, &grid, &scene, &fx, 2, 1, 0).unwrap();
         // Centre of the square at board (0.5 s, 0.5 s) is black (squares alternate from (-,-)).
         let p = cam.project(&(pose * nalgebra::Point3::new(0.025, 0.025, 0.0)).coords).unwrap();
