@@ -21,6 +21,7 @@ fn rig_file(dir: &std::path::Path) -> PathBuf {
             UnitQuaternion::from_euler_angles(0.0, -0.03, 0.0),
         ),
         rms_px: None,
+        uncertainty: None,
     });
     let p = dir.join("rig.json");
     rig.save(&p).unwrap();

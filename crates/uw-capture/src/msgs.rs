@@ -522,7 +522,14 @@ pub fn stereo_from_calibrations(
         Translation3::from(ql.inverse() * Vector3::new(b, 0.0, 0.0)),
         ql.inverse() * qr,
     );
-    let calib = StereoCalibration { depth_m, left: l, right: r, left_from_right, rms_px: None };
+    let calib = StereoCalibration {
+        depth_m,
+        left: l,
+        right: r,
+        left_from_right,
+        rms_px: None,
+        uncertainty: None,
+    };
     calib.validate("calibration messages")?;
     Ok(calib)
 }

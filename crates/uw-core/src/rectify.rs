@@ -752,6 +752,7 @@ pub(crate) mod tests {
             right,
             left_from_right: Isometry3::from_parts(Translation3::new(0.12, 0.004, -0.003), rot),
             rms_px: None,
+            uncertainty: None,
         }
     }
 
@@ -992,6 +993,7 @@ pub(crate) mod tests {
             right: air.right.camera,
             left_from_right: air.left_from_right,
             rms_px: None,
+            uncertainty: None,
         };
         let v = vertical_disparity_vs_depth(
             &air,

@@ -93,6 +93,72 @@ pub struct StereoCalibration {
     /// RMS reprojection error of the stereo fit, pixels, if known.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rms_px: Option<f64>,
+    /// One standard deviation of every fitted parameter, from the fit's covariance, if known
+    /// (absent in rig files written before it was stored, and in calibrations not fitted by
+    /// `uw`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub uncertainty: Option<CalibrationUncertainty>,
+}
+
+/// One standard deviation of each intrinsic parameter (pixels for `fx fy cx cy`, unitless for
+/// the distortion coefficients); `None` for a parameter held fixed in the fit.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[allow(missing_docs)] // the fields are the intrinsics of `PinholeCamera`, named the same
+pub struct IntrinsicsStd {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fx: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fy: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cx: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cy: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub k1: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub k2: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub p1: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub p2: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub k3: Option<f64>,
+}
+
+impl IntrinsicsStd {
+    /// From values in `fx fy cx cy k1 k2 p1 p2 k3` order.
+    pub fn from_array(v: [Option<f64>; 9]) -> Self {
+        let [fx, fy, cx, cy, k1, k2, p1, p2, k3] = v;
+        IntrinsicsStd { fx, fy, cx, cy, k1, k2, p1, p2, k3 }
+    }
+
+    /// The values in `fx fy cx cy k1 k2 p1 p2 k3` order.
+    pub fn to_array(&self) -> [Option<f64>; 9] {
+        [self.fx, self.fy, self.cx, self.cy, self.k1, self.k2, self.p1, self.p2, self.k3]
+    }
+}
+
+/// Standard deviations of a stereo calibration's parameters from the covariance of its final
+/// fit (`σ² (JᵀJ)⁻¹`, as OpenCV's `calibrateCameraExtended` reports them). They measure how
+/// well the views determine each parameter given the corners' scatter; a systematic error
+/// (the wrong distortion model, a bent board, refraction not captured by the model) is not in
+/// them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CalibrationUncertainty {
+    /// Left camera.
+    pub left: IntrinsicsStd,
+    /// Right camera.
+    pub right: IntrinsicsStd,
+    /// Rotation of `left_from_right`: standard deviations of its rotation vector's components
+    /// (right-from-left, as fitted), degrees.
+    pub rotation_deg: [f64; 3],
+    /// Translation of `left_from_right` (right-from-left, as fitted), metres.
+    pub translation_m: [f64; 3],
+    /// Baseline (distance between the projection centres), metres.
+    pub baseline_m: f64,
+    /// The fitted distortion terms, e.g. `k1 k2` or `k1 k2 k3 p1 p2`.
+    #[serde(default)]
+    pub distortion_model: String,
 }
 
 impl StereoCalibration {
@@ -389,6 +455,7 @@ mod tests {
             right: cam,
             left_from_right: Isometry3::new(Vector3::new(0.1, 0.0, 0.0), Vector3::zeros()),
             rms_px: Some(0.2),
+            uncertainty: None,
         }
     }
 

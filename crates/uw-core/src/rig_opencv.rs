@@ -448,6 +448,7 @@ pub fn stereo_calibration_from_opencv_yaml(
         right,
         left_from_right: right_from_left.inverse(),
         rms_px: rms,
+        uncertainty: None,
     };
     cal.validate("").map_err(|e| fail(e.to_string()))?;
     Ok(cal)

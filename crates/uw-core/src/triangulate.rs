@@ -440,6 +440,7 @@ mod tests {
                 Vector3::new(0.0, 0.02, 0.0),
             ),
             rms_px: None,
+            uncertainty: None,
         };
         let rect = stereo_rectify(&calib, &RectifyOptions::default()).unwrap();
         let z = 0.7;

@@ -334,6 +334,7 @@ mod rig_json {
                 right: cam,
                 left_from_right: Isometry3::new(Vector3::new(0.1, 0.0, 0.0), Vector3::zeros()),
                 rms_px: Some(0.2),
+                uncertainty: None,
             });
         }
         rig

@@ -335,6 +335,7 @@ fn calibration() -> impl Strategy<Value = StereoCalibration> {
                 right: cam,
                 left_from_right: Isometry3::new(t, r),
                 rms_px: Some(0.25),
+                uncertainty: None,
             }
         })
 }

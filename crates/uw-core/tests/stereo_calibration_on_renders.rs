@@ -64,3 +64,78 @@ fn simulator_corners_under_water_fit_a_pinhole_at_the_calibration_depth() {
     let d = c.depth_m.unwrap();
     assert!((0.51..0.72).contains(&d), "depth {d}");
 }
+
+#[test]
+fn rendered_in_air_set_fits_no_tangential_terms_and_stays_within_its_reported_uncertainty() {
+    // Property (issue 25): 12 in-air views of the built-in housing rig rendered at 640x512
+    // (in-air sensor: 0.8 px blur, shot and read noise), corners by our detector, calibrated
+    // with the default model selection: the tangential terms are not fitted (the lens has
+    // none); every fitted intrinsic is within 3 reported standard deviations of the truth; and
+    // the exact corners, projected through the fit's own poses and intrinsics, lie within 1.5x
+    // the reported stereo RMS (a model that overfits explains its noisy corners but not the
+    // true ones).
+    use nalgebra::{Point3, Vector2};
+    use uw_core::calib::checkerboard::{DetectOptions, detect_checkerboard};
+    use uw_core::camera::CameraModel;
+    use uw_sim::calib::render_single_view;
+    let rig = builtin_rig("housing").unwrap();
+    let mut spec = CalibSetSpec::new(Checkerboard::new(9, 6, 0.025), true);
+    spec.image_scale = 0.5;
+    spec.supersample = 2;
+    spec.partial_every = 0;
+    let obj = spec.board.corners();
+    let (mut l, mut r, mut exact) = (Vec::new(), Vec::new(), Vec::new());
+    for view in 0..12 {
+        for right in [false, true] {
+            let (img, truth) = render_single_view(&rig, &spec, view, right).unwrap();
+            let c = detect_checkerboard(&img, (9, 6), &DetectOptions::default()).unwrap();
+            let obs = ViewObservations {
+                view,
+                object_points: obj.clone(),
+                image_points: c.points.clone(),
+            };
+            if right {
+                r.push(obs)
+            } else {
+                l.push(obs)
+            }
+            let t: Vec<Vector2<f64>> =
+                truth.corners_px.iter().map(|p| Vector2::from(p.unwrap())).collect();
+            exact.push((right, view, t));
+        }
+    }
+    let phys = rendered_rig(&rig, &spec).unwrap();
+    let size = (phys.left.camera.width, phys.left.camera.height);
+    let res = calibrate_stereo(&l, &r, size, size, &StereoOptions::default()).unwrap();
+    let sel = res.model_selection.as_ref().unwrap();
+    assert!(!sel.chosen.tangential, "{}", sel.explanation);
+    let c = &res.calibration;
+    let u = c.uncertainty.as_ref().unwrap();
+    for (cam, std, truth) in
+        [(&c.left, u.left, &phys.left.camera), (&c.right, u.right, &phys.right.camera)]
+    {
+        let est = uw_core::calib::zhang::intrinsics_vector(cam);
+        let tru = uw_core::calib::zhang::intrinsics_vector(truth);
+        for (k, ((e, t), s)) in est.iter().zip(tru).zip(std.to_array()).enumerate() {
+            if let Some(s) = s {
+                assert!((e - t).abs() <= 3.0 * s, "parameter {k}: {e} vs {t} (std {s})");
+            }
+        }
+    }
+    let mut sq = 0.0;
+    let mut n = 0;
+    for (right, view, t) in &exact {
+        let fit = res.views.iter().find(|f| f.view == *view).unwrap();
+        let (cam, pose) = if *right {
+            (&c.right, c.left_from_right.inverse() * fit.left_from_board)
+        } else {
+            (&c.left, fit.left_from_board)
+        };
+        for (o, p) in obj.iter().zip(t) {
+            sq += (cam.project(&(pose * Point3::from(*o)).coords).unwrap() - p).norm_squared();
+            n += 1;
+        }
+    }
+    let true_rms = (sq / n as f64).sqrt();
+    assert!(true_rms < 1.5 * res.rms_px, "true corners {true_rms} px vs reported {}", res.rms_px);
+}

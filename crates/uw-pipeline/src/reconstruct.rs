@@ -849,6 +849,7 @@ mod tests {
             right: cam,
             left_from_right: Isometry3::translation(0.1, 0.0, 0.0),
             rms_px: None,
+            uncertainty: None,
         };
         let rect = uw_core::rectify::stereo_rectify(&calib, &RectifyOptions::default()).unwrap();
         let f = rect.focal_px();

@@ -8,15 +8,15 @@
 //! of the board centre's distance along the left optical axis.
 
 use super::zhang::{
-    CalibrationOptions, MonoCalibration, NUM_INTRINSICS, OutlierView, ViewObservations,
-    calibrate_camera, camera_from_intrinsics, find_outliers, intrinsics_vector,
-    isometry_from_params, isometry_to_params, lm_options, per_view_errors, project_with_jacobian,
-    rms_of, rotate_with_jacobian, rotation,
+    CalibrationOptions, DistortionModel, ModelSelection, MonoCalibration, NUM_INTRINSICS,
+    OutlierView, ViewObservations, calibrate_camera, camera_from_intrinsics, find_outliers,
+    intrinsics_vector, isometry_from_params, isometry_to_params, lm_options, per_view_errors,
+    project_with_jacobian, rms_of, rotate_with_jacobian, rotation, select_distortion_model,
 };
 use crate::camera::PinholeCamera;
 use crate::error::{Error, Result};
 use crate::optim::{LeastSquares, levenberg_marquardt};
-use crate::rig::StereoCalibration;
+use crate::rig::{CalibrationUncertainty, IntrinsicsStd, StereoCalibration};
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Point3, Quaternion, UnitQuaternion, Vector3};
 
 /// Options of [`calibrate_stereo`].
@@ -69,6 +69,8 @@ pub struct StereoResult {
     pub dropped_views: Vec<usize>,
     /// Whether the joint fit met its convergence test.
     pub converged: bool,
+    /// How the distortion model (of both cameras) was chosen, if it was.
+    pub model_selection: Option<ModelSelection>,
 }
 
 /// A view seen by both cameras.
@@ -293,6 +295,29 @@ pub fn calibrate_stereo(
     right_size: (u32, u32),
     opts: &StereoOptions,
 ) -> Result<StereoResult> {
+    // One distortion model for both cameras, chosen on both cameras' held-out views.
+    let model_selection = if opts.mono.select_model && !opts.mono.fix_distortion {
+        if left.is_empty() || right.is_empty() {
+            let side = if left.is_empty() { "left" } else { "right" };
+            return Err(Error::invalid(
+                "views",
+                format!("the {side} camera has no view with a detected board (3 or more advised)"),
+            ));
+        }
+        Some(select_distortion_model(
+            &[(left, left_size.0, left_size.1), (right, right_size.0, right_size.1)],
+            &opts.mono,
+        )?)
+    } else {
+        None
+    };
+    let opts = &StereoOptions {
+        mono: match &model_selection {
+            Some(sel) => opts.mono.with_model(sel.chosen),
+            None => opts.mono.clone(),
+        },
+        ..opts.clone()
+    };
     let lm = calibrate_camera(left, left_size.0, left_size.1, &opts.mono)
         .map_err(|e| Error::Numerical(format!("left camera: {e}")))?;
     let rm = calibrate_camera(right, right_size.0, right_size.1, &opts.mono)
@@ -364,6 +389,8 @@ pub fn calibrate_stereo(
     let o = problem.rl_offset();
     let right_from_left = isometry_from_params(&x.as_slice()[o..o + 6]);
     let depth_m = median_board_depth(&views, &problem);
+    let model = DistortionModel { k3: !opts.mono.fix_k3, tangential: !opts.mono.fix_tangential };
+    let uncertainty = joint_uncertainty(&problem, &x, &lm, &rm, &opts.mono, model);
     Ok(StereoResult {
         calibration: StereoCalibration {
             depth_m: Some(depth_m),
@@ -371,6 +398,7 @@ pub fn calibrate_stereo(
             right: right_cam,
             left_from_right: right_from_left.inverse(),
             rms_px: Some(rms),
+            uncertainty,
         },
         left: lm,
         right: rm,
@@ -379,6 +407,46 @@ pub fn calibrate_stereo(
         outliers,
         dropped_views,
         converged,
+        model_selection,
+    })
+}
+
+/// Standard deviations of the joint fit's parameters from its covariance: the intrinsics (from
+/// the joint fit when it refines them, else from the mono fits), the stereo pose and the
+/// baseline (`√(uᵀ Σ_t u)`, `u` the unit baseline direction). `None` if the covariance does
+/// not exist (no redundancy, or a parameter the residuals do not see).
+fn joint_uncertainty(
+    problem: &StereoProblem<'_>,
+    x: &DVector<f64>,
+    lm: &MonoCalibration,
+    rm: &MonoCalibration,
+    mono: &CalibrationOptions,
+    model: DistortionModel,
+) -> Option<CalibrationUncertainty> {
+    let cov = crate::optim::parameter_covariance(problem, x)?;
+    let sd = |i: usize| cov[(i, i)].max(0.0).sqrt();
+    let nf = problem.free.len();
+    let (mut left, mut right) = (lm.intrinsics_std, rm.intrinsics_std);
+    if nf > 0 {
+        (left, right) = ([None; NUM_INTRINSICS], [None; NUM_INTRINSICS]);
+        for (slot, &i) in problem.free.iter().enumerate() {
+            left[i] = Some(sd(slot));
+            right[i] = Some(sd(nf + slot));
+        }
+    }
+    let o = problem.rl_offset();
+    let t = Vector3::new(x[o + 3], x[o + 4], x[o + 5]);
+    let u = t / t.norm();
+    let cov_t = cov.view((o + 3, o + 3), (3, 3));
+    let baseline_var = (u.transpose() * cov_t * u)[(0, 0)];
+    let model_name = if mono.fix_distortion { "none" } else { model.name() };
+    Some(CalibrationUncertainty {
+        left: IntrinsicsStd::from_array(left),
+        right: IntrinsicsStd::from_array(right),
+        rotation_deg: [sd(o).to_degrees(), sd(o + 1).to_degrees(), sd(o + 2).to_degrees()],
+        translation_m: [sd(o + 3), sd(o + 4), sd(o + 5)],
+        baseline_m: baseline_var.max(0.0).sqrt(),
+        distortion_model: model_name.into(),
     })
 }
 

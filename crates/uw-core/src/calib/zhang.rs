@@ -64,6 +64,11 @@ pub struct CalibrationOptions {
     pub drop_outliers: bool,
     /// Iteration limit of each Levenberg-Marquardt run.
     pub max_iterations: usize,
+    /// Choose `k3` and the tangential terms on evidence ([`select_distortion_model`]): each is
+    /// fitted only when it lowers the reprojection error of views held out of the fit
+    /// significantly. `fix_k3` / `fix_tangential` take a term out of the choice; `false` fits
+    /// every term not held fixed.
+    pub select_model: bool,
 }
 
 impl Default for CalibrationOptions {
@@ -76,11 +81,38 @@ impl Default for CalibrationOptions {
             outlier_min_rms_px: 0.5,
             drop_outliers: false,
             max_iterations: 200,
+            select_model: true,
         }
     }
 }
 
 impl CalibrationOptions {
+    /// The options with the model's terms free and every other term fixed, without selection.
+    pub fn with_model(&self, model: DistortionModel) -> Self {
+        CalibrationOptions {
+            fix_k3: !model.k3,
+            fix_tangential: !model.tangential,
+            select_model: false,
+            ..self.clone()
+        }
+    }
+
+    /// The distortion models the options allow, simplest first (`k1 k2` first; `k3` and the
+    /// tangential pair only where not fixed).
+    pub fn allowed_models(&self) -> Vec<DistortionModel> {
+        let mut out = Vec::new();
+        for tangential in [false, true] {
+            for k3 in [false, true] {
+                if (k3 && self.fix_k3) || (tangential && self.fix_tangential) {
+                    continue;
+                }
+                out.push(DistortionModel { k3, tangential });
+            }
+        }
+        out.sort_by_key(|m| m.num_terms());
+        out
+    }
+
     /// Indices (into the intrinsic order) of the estimated intrinsics.
     pub fn free_intrinsics(&self) -> Vec<usize> {
         (0..NUM_INTRINSICS)
@@ -135,6 +167,75 @@ pub struct MonoCalibration {
     pub iterations: usize,
     /// Whether the final fit met its convergence test.
     pub converged: bool,
+    /// One standard deviation of every intrinsic from the final fit's covariance, in
+    /// [`INTRINSIC_NAMES`] order; `None` for a parameter held fixed (or if the fit has no
+    /// redundancy).
+    pub intrinsics_std: [Option<f64>; NUM_INTRINSICS],
+    /// How the distortion model was chosen, if it was ([`CalibrationOptions::select_model`]).
+    pub model_selection: Option<ModelSelection>,
+}
+
+/// Which distortion terms beyond `k1 k2` a fit estimates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
+pub struct DistortionModel {
+    /// The sixth-order radial term `k3`.
+    pub k3: bool,
+    /// The tangential (decentring) terms `p1, p2`.
+    pub tangential: bool,
+}
+
+impl DistortionModel {
+    /// The fitted terms, e.g. `k1 k2 k3 p1 p2`.
+    pub fn name(&self) -> &'static str {
+        match (self.k3, self.tangential) {
+            (false, false) => "k1 k2",
+            (true, false) => "k1 k2 k3",
+            (false, true) => "k1 k2 p1 p2",
+            (true, true) => "k1 k2 k3 p1 p2",
+        }
+    }
+
+    /// Number of distortion coefficients fitted.
+    pub fn num_terms(&self) -> usize {
+        2 + self.k3 as usize + 2 * self.tangential as usize
+    }
+
+    /// Whether every term of `other` is also in `self`.
+    pub fn contains(&self, other: &DistortionModel) -> bool {
+        (self.k3 || !other.k3) && (self.tangential || !other.tangential)
+    }
+}
+
+/// How one distortion model did in [`select_distortion_model`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ModelScore {
+    /// The model.
+    pub model: DistortionModel,
+    /// Its terms, as [`DistortionModel::name`].
+    pub name: &'static str,
+    /// RMS reprojection error over all held-out views (each view's pose fitted to its own
+    /// corners with the intrinsics of the fit without it), pixels.
+    pub held_out_rms_px: f64,
+    /// RMS reprojection error of the fit to all views, pixels.
+    pub fit_rms_px: f64,
+    /// Bayesian information criterion of the fit to all views, `N ln(RSS/N) + p ln N` (`N`
+    /// residuals, `p` parameters, poses included); lower is better. Reported, not used.
+    pub bic: f64,
+}
+
+/// The outcome of [`select_distortion_model`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ModelSelection {
+    /// The model chosen.
+    pub chosen: DistortionModel,
+    /// Every model tried, simplest first.
+    pub scores: Vec<ModelScore>,
+    /// Number of cross-validation folds (views are dealt into them in turn); 0 if there were
+    /// too few views to hold any out.
+    pub folds: usize,
+    /// Why this model, in words: which terms the data asked for, by how much they lowered the
+    /// held-out error, and which were left out as not significant.
+    pub explanation: String,
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -634,12 +735,16 @@ pub(crate) fn lm_options(max_iterations: usize) -> LmOptions {
     LmOptions { max_iterations, ..LmOptions::default() }
 }
 
+/// One mono fit: the camera, per-view fits, RMS, iterations, convergence and the intrinsics'
+/// standard deviations.
+type MonoFit = (PinholeCamera, Vec<ViewFit>, f64, usize, bool, [Option<f64>; NUM_INTRINSICS]);
+
 fn fit_mono(
     views: &[ViewObservations],
     width: u32,
     height: u32,
     opts: &CalibrationOptions,
-) -> Result<(PinholeCamera, Vec<ViewFit>, f64, usize, bool)> {
+) -> Result<MonoFit> {
     let (cam0, poses0) = initial_calibration(views, width, height)?;
     let free = opts.free_intrinsics();
     let fixed = intrinsics_vector(&cam0);
@@ -684,7 +789,205 @@ fn fit_mono(
             }
         })
         .collect();
-    Ok((camera, fits, rms_of(&r), report.iterations, report.converged))
+    let mut std = [None; NUM_INTRINSICS];
+    if let Some(sd) = crate::optim::parameter_std(&problem, &x) {
+        for (slot, &i) in free.iter().enumerate() {
+            std[i] = Some(sd[slot]);
+        }
+    }
+    Ok((camera, fits, rms_of(&r), report.iterations, report.converged, std))
+}
+
+/// The pose of one view's board with the intrinsics `k` held fixed (closed form from the
+/// homography, then Levenberg-Marquardt), and the sum of its squared reprojection errors.
+fn fit_pose(
+    k: &[f64; NUM_INTRINSICS],
+    view: &ViewObservations,
+    width: u32,
+    height: u32,
+) -> Result<f64> {
+    let cam = camera_from_intrinsics(width, height, k);
+    let src: Vec<Vector2<f64>> = view.object_points.iter().map(|p| p.xy()).collect();
+    let h = homography_dlt(&src, &view.image_points)?;
+    let pose0 = pose_from_homography(&cam.k_matrix(), &h)?;
+    let views = std::slice::from_ref(view);
+    let problem = MonoProblem {
+        views,
+        free: Vec::new(),
+        fixed: *k,
+        num_residuals: 2 * view.object_points.len(),
+    };
+    let x0 = DVector::from_row_slice(&isometry_to_params(&pose0));
+    let report = levenberg_marquardt(&problem, x0, &lm_options(100));
+    Ok(2.0 * report.cost)
+}
+
+/// RMS reprojection error (pixels) of one view's corners through `camera` with its intrinsics
+/// held fixed and only the board pose fitted: what the intrinsics cannot explain in that view
+/// (the measure [`select_distortion_model`] uses on held-out views).
+pub fn fit_pose_rms(camera: &PinholeCamera, view: &ViewObservations) -> Result<f64> {
+    check_view(view, &format!("view {}", view.view))?;
+    let sse = fit_pose(&intrinsics_vector(camera), view, camera.width, camera.height)?;
+    Ok((sse / view.object_points.len() as f64).sqrt())
+}
+
+/// Smallest t statistic of the mean log ratio of held-out squared errors (simpler over richer
+/// model, per view) for a distortion term to be fitted: about a 2.5 % one-sided chance of
+/// fitting a term that does not help.
+pub const MODEL_SELECTION_T: f64 = 2.0;
+
+/// Chooses the distortion model of a calibration on evidence from held-out views.
+///
+/// `cameras` holds each camera's views and image size (one camera, or both of a stereo pair:
+/// the model is chosen for all together). The views of each camera are dealt into `k =
+/// min(5, n)` folds; for every allowed model ([`CalibrationOptions::allowed_models`]) and
+/// fold, the camera is calibrated without the fold's views, and each held-out view's board
+/// pose is fitted to its corners with those intrinsics fixed. A view's held-out squared error
+/// is what the intrinsics fail to explain in a view they were not fitted to. Starting from
+/// `k1 k2`, a model with more terms replaces the current one when it contains it and the mean
+/// over all held-out views (of all cameras) of the log ratio of their squared errors is at
+/// least [`MODEL_SELECTION_T`] standard errors above zero (a paired test, scale-free across
+/// views, so a few views with large errors do not decide alone). Models are
+/// tried simplest first. With fewer than 4 views per camera nothing can be held out and
+/// `k1 k2` is chosen. The BIC of every fit to all views is reported alongside.
+pub fn select_distortion_model(
+    cameras: &[(&[ViewObservations], u32, u32)],
+    opts: &CalibrationOptions,
+) -> Result<ModelSelection> {
+    let models = opts.allowed_models();
+    let min_views = cameras.iter().map(|c| c.0.len()).min().unwrap_or(0);
+    let folds = if min_views >= 4 { min_views.min(5) } else { 0 };
+    // Per model: its score and the held-out squared error of every view (all cameras' views
+    // in turn, in the same order for every model).
+    let evaluate = |model: DistortionModel| -> Result<(ModelScore, Vec<f64>)> {
+        let mopts = opts.with_model(model);
+        let (mut sse_fit, mut n_res, mut n_par) = (0.0, 0usize, 0usize);
+        let mut per_view = Vec::new();
+        let (mut held_sse, mut held_pts) = (0.0, 0usize);
+        for &(views, w, h) in cameras {
+            let (_, fits, rms, _, _, _) = fit_mono(views, w, h, &mopts)?;
+            let pts: usize = views.iter().map(|v| v.object_points.len()).sum();
+            sse_fit += rms * rms * pts as f64;
+            n_res += 2 * pts;
+            n_par += 4 + model.num_terms() + 6 * fits.len();
+            for f in 0..folds {
+                let train: Vec<ViewObservations> = views
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, _)| i % folds != f)
+                    .map(|(_, v)| v.clone())
+                    .collect();
+                let (cam, ..) = fit_mono(&train, w, h, &mopts)?;
+                let k = intrinsics_vector(&cam);
+                for v in views.iter().skip(f).step_by(folds) {
+                    let sse = fit_pose(&k, v, w, h)?;
+                    per_view.push(sse);
+                    held_sse += sse;
+                    held_pts += v.object_points.len();
+                }
+            }
+        }
+        let n = n_res as f64;
+        let score = ModelScore {
+            model,
+            name: model.name(),
+            held_out_rms_px: if held_pts > 0 {
+                (held_sse / held_pts as f64).sqrt()
+            } else {
+                f64::NAN
+            },
+            fit_rms_px: (sse_fit / (n_res / 2).max(1) as f64).sqrt(),
+            bic: n * (sse_fit / n).max(f64::MIN_POSITIVE).ln() + n_par as f64 * n.ln(),
+        };
+        Ok((score, per_view))
+    };
+    let mut scores = Vec::new();
+    let mut held: Vec<Vec<f64>> = Vec::new();
+    let mut usable = Vec::new();
+    let mut notes = Vec::new();
+    for (mi, &model) in models.iter().enumerate() {
+        match evaluate(model) {
+            Ok((score, per_view)) => {
+                scores.push(score);
+                held.push(per_view);
+                usable.push(true);
+            }
+            // The simplest model must fit; a richer one that does not is left out.
+            Err(e) if mi == 0 => return Err(e),
+            Err(e) => {
+                notes.push(format!("{} not tried: {e}", model.name()));
+                scores.push(ModelScore {
+                    model,
+                    name: model.name(),
+                    held_out_rms_px: f64::NAN,
+                    fit_rms_px: f64::NAN,
+                    bic: f64::NAN,
+                });
+                held.push(Vec::new());
+                usable.push(false);
+            }
+        }
+    }
+    let mut current = 0;
+    if folds == 0 {
+        notes.push(format!(
+            "only {min_views} views: too few to hold any out, so only k1 k2 are fitted (4 or more views let the data choose k3 and p1 p2)"
+        ));
+    } else {
+        for cand in 1..models.len() {
+            if !usable[cand] || !models[cand].contains(&models[current]) {
+                continue;
+            }
+            // Per held-out view, the log of the ratio of the squared errors: scale-free, so a
+            // few views with large errors do not decide alone.
+            let d: Vec<f64> = held[current]
+                .iter()
+                .zip(&held[cand])
+                .map(|(a, b)| ((a + 1e-30) / (b + 1e-30)).ln())
+                .collect();
+            let n = d.len() as f64;
+            let mean = d.iter().sum::<f64>() / n;
+            let sd =
+                (d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
+            let t = if sd > 0.0 {
+                mean / (sd / n.sqrt())
+            } else if mean > 0.0 {
+                f64::INFINITY
+            } else {
+                0.0
+            };
+            let (a, b) = (scores[current].held_out_rms_px, scores[cand].held_out_rms_px);
+            let added = added_terms(&models[current], &models[cand]);
+            if t >= MODEL_SELECTION_T {
+                notes.push(format!(
+                    "the data ask for {added}: held-out RMS {a:.4} -> {b:.4} px (t = {t:.1})"
+                ));
+                current = cand;
+            } else {
+                notes.push(format!(
+                    "{added} not fitted: held-out RMS {a:.4} -> {b:.4} px is not a significant gain \
+                     (t = {t:.1} < {MODEL_SELECTION_T})"
+                ));
+            }
+        }
+    }
+    let chosen = models[current];
+    Ok(ModelSelection {
+        chosen,
+        scores,
+        folds,
+        explanation: format!("distortion model {}: {}", chosen.name(), notes.join("; ")),
+    })
+}
+
+/// The terms `big` fits and `small` does not, in words.
+fn added_terms(small: &DistortionModel, big: &DistortionModel) -> &'static str {
+    match (big.k3 && !small.k3, big.tangential && !small.tangential) {
+        (true, true) => "k3 and tangential distortion (p1 p2)",
+        (true, false) => "k3",
+        (false, true) => "tangential distortion (p1 p2)",
+        (false, false) => "nothing",
+    }
 }
 
 /// Calibrates one camera of image size `width x height` from views of a planar board: Zhang's
@@ -705,7 +1008,16 @@ pub fn calibrate_camera(
     if width == 0 || height == 0 {
         return Err(Error::invalid("image_size", format!("{width}x{height} is empty")));
     }
-    let (mut camera, mut fits, mut rms, mut iterations, mut converged) =
+    let model_selection = if opts.select_model && !opts.fix_distortion {
+        Some(select_distortion_model(&[(views, width, height)], opts)?)
+    } else {
+        None
+    };
+    let opts = &match &model_selection {
+        Some(sel) => opts.with_model(sel.chosen),
+        None => opts.clone(),
+    };
+    let (mut camera, mut fits, mut rms, mut iterations, mut converged, mut intrinsics_std) =
         fit_mono(views, width, height, opts)?;
     let outliers = find_outliers(
         &fits.iter().map(|f| (f.view, f.rms_px)).collect::<Vec<_>>(),
@@ -718,7 +1030,8 @@ pub fn calibrate_camera(
             views.iter().filter(|v| !outliers.iter().any(|o| o.view == v.view)).cloned().collect();
         if !kept.is_empty() {
             dropped_views = outliers.iter().map(|o| o.view).collect();
-            (camera, fits, rms, iterations, converged) = fit_mono(&kept, width, height, opts)?;
+            (camera, fits, rms, iterations, converged, intrinsics_std) =
+                fit_mono(&kept, width, height, opts)?;
         }
     }
     Ok(MonoCalibration {
@@ -729,6 +1042,8 @@ pub fn calibrate_camera(
         dropped_views,
         iterations,
         converged,
+        intrinsics_std,
+        model_selection,
     })
 }
 
@@ -986,6 +1301,86 @@ pub(crate) mod tests {
         let d = max_distortion_difference_px(&cam, &e, &vs);
         assert!(d < 0.1, "distortion difference {d} px");
         assert!(res.rms_px > 0.12 && res.rms_px < 0.16, "rms {}", res.rms_px);
+    }
+
+    #[test]
+    fn model_selection_fits_the_terms_the_data_need_and_no_others() {
+        // Property: with 0.07 px noise over 16 views, a camera without tangential distortion
+        // or k3 gets `k1 k2` (the richer fits do not lower the held-out error significantly),
+        // and the true camera of these tests (p1 0.0008, p2 -0.0005: up to ~0.7 px at the
+        // corners) gets its tangential terms; each explanation says which terms were asked for.
+        let mut plain = true_camera();
+        plain.distortion.p1 = 0.0;
+        plain.distortion.p2 = 0.0;
+        plain.distortion.k3 = 0.0;
+        let ps = poses_seen_by(16, 21, &[(plain, Isometry3::identity())]);
+        let res = calibrate_camera(
+            &views(&plain, &ps, 0.07, 22),
+            640,
+            480,
+            &CalibrationOptions::default(),
+        )
+        .unwrap();
+        let sel = res.model_selection.unwrap();
+        assert_eq!(
+            sel.chosen,
+            DistortionModel { k3: false, tangential: false },
+            "{}",
+            sel.explanation
+        );
+        assert_eq!(sel.folds, 5);
+        assert!(res.intrinsics_std[6].is_none() && res.intrinsics_std[8].is_none());
+        let res = calibrate_camera(
+            &views(&true_camera(), &poses(16, 23), 0.07, 24),
+            640,
+            480,
+            &CalibrationOptions::default(),
+        )
+        .unwrap();
+        let sel = res.model_selection.unwrap();
+        assert!(sel.chosen.tangential, "{}", sel.explanation);
+        assert!(sel.explanation.contains("the data ask for tangential"), "{}", sel.explanation);
+        // With fix_tangential the choice never includes it.
+        let o = CalibrationOptions { fix_tangential: true, ..Default::default() };
+        assert!(o.allowed_models().iter().all(|m| !m.tangential));
+    }
+
+    #[test]
+    fn reported_standard_deviations_cover_the_truth() {
+        // Property: over 12 noisy sets (0.1 px, 10 views, all terms fitted) each intrinsic's
+        // error is within 2 reported standard deviations 95 % of the time (accepted: >= 85 %
+        // of the 108 cases), and the deviations shrink with more views (40 vs 10: about half).
+        let cam = true_camera();
+        let opts = CalibrationOptions { select_model: false, ..Default::default() };
+        let (mut inside, mut total) = (0, 0);
+        let mut sd10 = 0.0;
+        for seed in 0..12 {
+            let res = calibrate_camera(
+                &views(&cam, &poses(10, 100 + seed), 0.1, 200 + seed),
+                640,
+                480,
+                &opts,
+            )
+            .unwrap();
+            for ((e, t), s) in intrinsics_vector(&res.camera)
+                .iter()
+                .zip(intrinsics_vector(&cam))
+                .zip(res.intrinsics_std)
+            {
+                let s = s.expect("every term is fitted");
+                total += 1;
+                inside += ((e - t).abs() <= 2.0 * s) as usize;
+            }
+            sd10 += res.intrinsics_std[2].unwrap() / 12.0;
+        }
+        assert!(inside * 100 >= 85 * total, "{inside} of {total} within 2 sigma");
+        let res =
+            calibrate_camera(&views(&cam, &poses(40, 300), 0.1, 301), 640, 480, &opts).unwrap();
+        let sd40 = res.intrinsics_std[2].unwrap();
+        assert!(
+            sd40 < 0.65 * sd10 && sd40 > 0.35 * sd10,
+            "cx std {sd40} (40 views) vs {sd10} (10)"
+        );
     }
 
     #[test]
