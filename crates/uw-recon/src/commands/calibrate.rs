@@ -43,6 +43,16 @@ pub struct Args {
     /// Hold p1, p2 at zero.
     #[arg(long)]
     pub fix_tangential: bool,
+    /// Fit every distortion term not held fixed (k1 k2 k3 p1 p2). By default k3 and the
+    /// tangential pair are fitted only when they lower the reprojection error of views held
+    /// out of the fit significantly (the summary says which the data asked for).
+    #[arg(long)]
+    pub all_distortion_terms: bool,
+    /// Working depth range, metres, MIN:MAX: with a rig that has a physical section (--append
+    /// to it), the central approximation is checked against the exact model over this range
+    /// and a warning printed where it exceeds the bound.
+    #[arg(long, default_value = "0.3:1.0", value_parser = super::reconstruct::parse_range_arg)]
+    pub depth_range_m: (f64, f64),
     /// Keep the mono intrinsics in the stereo fit (default: refine them jointly with the pose).
     #[arg(long)]
     pub keep_mono_intrinsics: bool,
@@ -69,6 +79,8 @@ pub struct Outcome {
     pub outliers: Vec<ReportedOutlier>,
     /// Number of calibrations in the written rig file.
     pub rig_calibrations: usize,
+    /// The central approximation checked against the rig's exact model.
+    pub approximation: uw_core::analysis::ApproximationCheck,
 }
 
 /// Detects the board in every pair of `args.dir` and calibrates
@@ -85,6 +97,7 @@ pub fn calibrate_dir(args: &Args) -> anyhow::Result<Outcome> {
         mono: CalibrationOptions {
             fix_k3: args.fix_k3,
             fix_tangential: args.fix_tangential,
+            select_model: !args.all_distortion_terms,
             outlier_factor: args.outlier_factor,
             drop_outliers: args.drop_outliers,
             ..Default::default()
@@ -106,6 +119,9 @@ pub fn calibrate_dir(args: &Args) -> anyhow::Result<Outcome> {
     rig.calibrations.push(cal.clone());
     rig.validate()?;
     rig.save(&args.out)?;
+    let bound =
+        uw_core::analysis::ApproximationBound { range_m: args.depth_range_m, ..Default::default() };
+    let approximation = uw_core::analysis::check_approximation(&rig, &cal, &bound)?;
 
     let views_used: Vec<&str> = res.views.iter().map(|v| ids[v.view].as_str()).collect();
     let per_view: Vec<_> = res
@@ -113,7 +129,8 @@ pub fn calibrate_dir(args: &Args) -> anyhow::Result<Outcome> {
         .iter()
         .map(|v| json!({"view": ids[v.view], "left_rms_px": v.left_rms_px, "right_rms_px": v.right_rms_px, "rms_px": v.rms_px}))
         .collect();
-    let cam = |c: &uw_core::PinholeCamera| json!({"fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy, "distortion": c.distortion.to_opencv(), "width": c.width, "height": c.height});
+    let unc = cal.uncertainty.as_ref();
+    let cam = |c: &uw_core::PinholeCamera, std: Option<&uw_core::rig::IntrinsicsStd>| json!({"fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy, "distortion": c.distortion.to_opencv(), "width": c.width, "height": c.height, "std": std});
     let out = json!({
         "rms_px": {"left": res.left.rms_px, "right": res.right.rms_px, "stereo": res.rms_px},
         "views_used": views_used,
@@ -123,9 +140,15 @@ pub fn calibrate_dir(args: &Args) -> anyhow::Result<Outcome> {
         "depth_m": cal.depth_m,
         "median_board_depth_m": res.calibration.depth_m,
         "baseline_m": cal.baseline_m(),
-        "left": cam(&cal.left),
-        "right": cam(&cal.right),
+        "left": cam(&cal.left, unc.map(|u| &u.left)),
+        "right": cam(&cal.right, unc.map(|u| &u.right)),
         "left_from_right": uw_core::pose::PoseRecord::from_isometry(&cal.left_from_right),
+        "uncertainty": unc,
+        "distortion_model": res.model_selection.as_ref().map_or_else(
+            || json!({"chosen": unc.map(|u| u.distortion_model.clone()), "selected": false}),
+            |m| json!({"chosen": m.chosen.name(), "selected": true, "folds": m.folds, "explanation": m.explanation, "scores": m.scores}),
+        ),
+        "approximation": approximation,
         "refine_intrinsics": opts.refine_intrinsics,
         "converged": res.converged && res.left.converged && res.right.converged,
         "rig": args.out.display().to_string(),
@@ -138,13 +161,29 @@ pub fn calibrate_dir(args: &Args) -> anyhow::Result<Outcome> {
         rejected,
         outliers,
         rig_calibrations: rig.calibrations.len(),
+        approximation,
     })
+}
+
+/// `value ± std` with `digits` decimals, or the value alone (held fixed).
+fn pm(value: f64, std: Option<f64>, digits: usize) -> String {
+    match std {
+        Some(s) => format!("{value:.digits$} ± {s:.digits$}"),
+        None => format!("{value:.digits$} (fixed)"),
+    }
 }
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let Outcome { summary, calibration: cal, result: res, rejected, outliers, rig_calibrations } =
-        calibrate_dir(&args)?;
+    let Outcome {
+        summary,
+        calibration: cal,
+        result: res,
+        rejected,
+        outliers,
+        rig_calibrations,
+        approximation,
+    } = calibrate_dir(&args)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
@@ -165,17 +204,39 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "RMS reprojection error: left {:.3} px, right {:.3} px, stereo {:.3} px",
             res.left.rms_px, res.right.rms_px, res.rms_px
         );
-        for (name, c) in [("left", &cal.left), ("right", &cal.right)] {
+        match &res.model_selection {
+            Some(m) => println!("{}", m.explanation),
+            None => println!(
+                "distortion model {} (every term not held fixed; no selection)",
+                cal.uncertainty.as_ref().map_or("?", |u| u.distortion_model.as_str())
+            ),
+        }
+        let unc = cal.uncertainty.as_ref();
+        for (name, c, std) in
+            [("left", &cal.left, unc.map(|u| u.left)), ("right", &cal.right, unc.map(|u| u.right))]
+        {
             let d = c.distortion;
+            let s = std.unwrap_or_default();
             println!(
-                "{name}: fx {:.2} fy {:.2} cx {:.2} cy {:.2} px; k1 {:.5} k2 {:.5} p1 {:.6} p2 {:.6} k3 {:.5}",
-                c.fx, c.fy, c.cx, c.cy, d.k1, d.k2, d.p1, d.p2, d.k3
+                "{name}: fx {} fy {} cx {} cy {} px; k1 {} k2 {} p1 {} p2 {} k3 {}",
+                pm(c.fx, s.fx, 2),
+                pm(c.fy, s.fy, 2),
+                pm(c.cx, s.cx, 2),
+                pm(c.cy, s.cy, 2),
+                pm(d.k1, s.k1, 5),
+                pm(d.k2, s.k2, 5),
+                pm(d.p1, s.p1, 6),
+                pm(d.p2, s.p2, 6),
+                pm(d.k3, s.k3, 5)
             );
+        }
+        if unc.is_some() {
+            println!("  (± one standard deviation from the fit's covariance)");
         }
         let t = cal.left_from_right.translation.vector * 1000.0;
         println!(
-            "baseline {:.2} mm (right camera at [{:.2}, {:.2}, {:.2}] mm in the left frame), rotation {:.3} deg",
-            cal.baseline_m() * 1000.0,
+            "baseline {} mm (right camera at [{:.2}, {:.2}, {:.2}] mm in the left frame), rotation {:.3} deg",
+            pm(cal.baseline_m() * 1000.0, unc.map(|u| u.baseline_m * 1000.0), 3),
             t.x,
             t.y,
             t.z,
@@ -185,10 +246,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             Some(d) => println!("working depth {:.1} mm (median board distance)", d * 1000.0),
             None => println!("in-air calibration (no depth tag)"),
         }
+        println!("{}", approximation.summary());
         println!(
             "wrote {} (calibration {rig_calibrations} of {rig_calibrations})",
             args.out.display()
         );
+    }
+    if args.json
+        && let Some(w) = approximation.warning()
+    {
+        eprintln!("warning: {w}");
     }
     Ok(())
 }

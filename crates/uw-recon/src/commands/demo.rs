@@ -169,6 +169,8 @@ pub fn run(args: Args) -> Result<()> {
         outlier_factor: 3.0,
         fix_k3: false,
         fix_tangential: false,
+        all_distortion_terms: false,
+        depth_range_m: (0.3, 1.0),
         keep_mono_intrinsics: false,
         in_air: false,
         json: false,
