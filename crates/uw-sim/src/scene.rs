@@ -563,6 +563,10 @@ fn caustic(p: &Vector3<f64>, strength: f64, seed: u64) -> f64 {
 // Objects.
 
 /// Fish: length 0.30 m along x (head at +x), height along y, flattened along z; forked tail fin.
+///
+/// The body is closed, wound counter-clockwise seen from outside (normals outward); the fins are
+/// flat, so each is two-sided: one copy of its triangles (and vertices) facing −z, one facing
+/// +z, so whichever side a camera sees has a face turned to it.
 pub(crate) fn fish_mesh() -> TriMesh {
     let (l, hmax) = (0.30, 0.045);
     let mut m = grid_mesh(48, 32, |th, ph| {
@@ -574,9 +578,10 @@ pub(crate) fn fish_mesh() -> TriMesh {
         let hz = 0.38 * hy;
         Vector3::new(x, hy * ph.sin(), hz * ph.cos())
     });
-    let base = m.positions.len() as u32;
+    // This parametrisation runs (θ, φ) clockwise seen from outside: turn every triangle round.
+    m.triangles.iter_mut().for_each(|t| t.swap(1, 2));
     let tx = -l / 2.0;
-    m.positions.extend([
+    let fins = [
         Vector3::new(tx + 0.02, 0.0, 0.0),
         Vector3::new(tx - 0.07, -0.055, 0.0),
         Vector3::new(tx - 0.045, 0.0, 0.0),
@@ -585,12 +590,17 @@ pub(crate) fn fish_mesh() -> TriMesh {
         Vector3::new(0.04, -hmax * 0.92, 0.0),
         Vector3::new(-0.03, -hmax * 0.80, 0.0),
         Vector3::new(-0.01, -hmax - 0.035, 0.0),
-    ]);
-    m.triangles.extend([
-        [base, base + 1, base + 2],
-        [base, base + 2, base + 3],
-        [base + 4, base + 5, base + 6],
-    ]);
+    ];
+    // Counter-clockwise seen from −z (x right, y down: (b − a) × (c − a) points to −z).
+    let front = [[0u32, 2, 1], [0, 3, 2], [4, 6, 5]];
+    for side in 0..2 {
+        let base = m.positions.len() as u32;
+        m.positions.extend(fins);
+        m.triangles.extend(front.iter().map(|t| {
+            let t = t.map(|i| base + i);
+            if side == 0 { t } else { [t[0], t[2], t[1]] }
+        }));
+    }
     m
 }
 
@@ -1959,6 +1969,88 @@ mod tests {
         let d = std::env::temp_dir().join(format!("uw-scene-{}-{name}", std::process::id()));
         let _ = std::fs::remove_dir_all(&d);
         d
+    }
+
+    /// Property: in every built-in object's truth mesh (the target, left camera frame), each
+    /// face the camera sees first along the ray to its centroid is wound counter-clockwise seen
+    /// from the camera (its face normal `(b − a) × (c − a)` points to the camera), and the mean
+    /// of its stored vertex normals does too (100 % of faces; a flat two-sided part is a pair of
+    /// opposite faces, of which the one turned to the camera is checked). The closed objects are
+    /// oriented outward as a whole: signed volume > 0.
+    #[test]
+    fn truth_meshes_face_the_camera_where_it_sees_them() {
+        for kind in [
+            SceneKind::Board,
+            SceneKind::Fish,
+            SceneKind::Head,
+            SceneKind::Seabed,
+            SceneKind::Blob,
+            SceneKind::Terrain,
+            SceneKind::Screen,
+        ] {
+            let s = spec(kind.clone(), PatternKind::Dots, BubblePreset::None, (96, 80));
+            let world = World::build(&s, 0.1, None).unwrap();
+            let m = &world.target_mesh;
+            let normals = m.normals.clone().unwrap_or_else(|| {
+                let mut c = m.clone();
+                c.compute_vertex_normals();
+                c.normals.unwrap()
+            });
+            let face = |t: &[u32; 3]| {
+                let [a, b, c] = t.map(|i| m.positions[i as usize]);
+                ((b - a).cross(&(c - a)), (a + b + c) / 3.0)
+            };
+            let (mut seen, mut bad) = (0, Vec::new());
+            let step = (m.triangles.len() / 4000).max(1);
+            for (k, t) in m.triangles.iter().enumerate().step_by(step) {
+                let (n, c) = face(t);
+                if n.norm() < 1e-14 {
+                    continue;
+                }
+                let ray = uw_core::camera::Ray { origin: Vector3::zeros(), dir: c.normalize() };
+                let Some(hit) = world.bvh.intersect(&ray, 1e-9, f64::INFINITY) else { continue };
+                if (hit.t - c.norm()).abs() > 1e-9 * c.norm() {
+                    continue; // hidden behind another face
+                }
+                // A face sharing this centroid but facing the other way: a two-sided part.
+                let twin_faces_camera = m.triangles.iter().any(|u| {
+                    let (nu, cu) = face(u);
+                    (cu - c).norm() < 1e-12 && nu.dot(&-c) > 0.0
+                });
+                if n.dot(&-c) < 0.0 && twin_faces_camera {
+                    continue;
+                }
+                seen += 1;
+                let vn: Vector3<f64> = t.iter().map(|&i| normals[i as usize]).sum();
+                if n.dot(&-c) <= 0.0 || vn.dot(&-c) <= 0.0 {
+                    bad.push(k);
+                }
+            }
+            assert!(seen > 20, "{kind:?}: only {seen} visible faces");
+            assert!(bad.is_empty(), "{kind:?}: {} of {seen} visible faces face away", bad.len());
+            if matches!(kind, SceneKind::Head | SceneKind::Blob) {
+                let vol: f64 = m
+                    .triangles
+                    .iter()
+                    .map(|t| {
+                        let [a, b, c] = t.map(|i| m.positions[i as usize]);
+                        a.dot(&b.cross(&c)) / 6.0
+                    })
+                    .sum();
+                assert!(vol > 0.0, "{kind:?}: signed volume {vol}");
+            }
+        }
+        // The fish body alone (without its flat fins) is closed and outward.
+        let fish = fish_mesh();
+        let body = 48 * 32 * 2; // grid_mesh(48, 32): two triangles per cell
+        let vol: f64 = fish.triangles[..body]
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| fish.positions[i as usize]);
+                a.dot(&b.cross(&c)) / 6.0
+            })
+            .sum();
+        assert!(vol > 0.0, "fish body signed volume {vol}");
     }
 
     #[test]
