@@ -14,7 +14,7 @@ use std::sync::Arc;
 use uw_core::error::{Error, Result};
 use uw_core::stereo::semidense::{SemiDenseParams, semi_dense};
 use uw_core::stereo::sgm::SgmParams;
-use uw_core::stereo::{DisparityBounds, DisparityResult, sgm_bounded};
+use uw_core::stereo::{DisparityBounds, DisparityResult, TextureCheck, sgm_bounded};
 
 /// A rectified pair as the match stage sees it.
 #[derive(Debug, Clone, Copy)]
@@ -63,11 +63,14 @@ pub trait DisparityEstimator: Send + Sync + std::fmt::Debug {
     }
 }
 
-/// Census + semi-global matching ([`uw_core::stereo::sgm`]) with the per-pixel windows.
+/// Census + semi-global matching ([`uw_core::stereo::sgm`]) with the per-pixel windows, then
+/// the texture check ([`uw_core::stereo::texture`]): pixels too flat to match are left empty.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Sgm {
     /// SGM parameters; `min_disparity` and `num_disparities` are replaced by the pair's range.
     pub params: SgmParams,
+    /// Minimum local contrast of a matched pixel ([`TextureCheck::off`] keeps every match).
+    pub texture: TextureCheck,
 }
 
 impl DisparityEstimator for Sgm {
@@ -83,15 +86,20 @@ impl DisparityEstimator for Sgm {
     fn estimate(&self, pair: &MatchPair<'_>) -> Result<DisparityResult> {
         let params =
             SgmParams { min_disparity: pair.range.0, num_disparities: pair.range.1, ..self.params };
-        sgm_bounded(pair.left, pair.right, &params, pair.mask, pair.bounds)
+        let mut result = sgm_bounded(pair.left, pair.right, &params, pair.mask, pair.bounds)?;
+        self.texture.apply(&mut result, pair.left)?;
+        Ok(result)
     }
 }
 
-/// The ELAS-like semi-dense matcher ([`uw_core::stereo::semidense`]) over the searched range.
+/// The ELAS-like semi-dense matcher ([`uw_core::stereo::semidense`]) over the searched range,
+/// then the texture check.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct SemiDense {
     /// Semi-dense parameters; the disparity range is replaced by the pair's searched range.
     pub params: SemiDenseParams,
+    /// Minimum local contrast of a matched pixel ([`TextureCheck::off`] keeps every match).
+    pub texture: TextureCheck,
 }
 
 impl DisparityEstimator for SemiDense {
@@ -101,7 +109,9 @@ impl DisparityEstimator for SemiDense {
     fn estimate(&self, pair: &MatchPair<'_>) -> Result<DisparityResult> {
         let (lo, n) = pair.searched_range();
         let params = SemiDenseParams { min_disparity: lo, num_disparities: n, ..self.params };
-        semi_dense(pair.left, pair.right, &params, pair.mask)
+        let mut result = semi_dense(pair.left, pair.right, &params, pair.mask)?;
+        self.texture.apply(&mut result, pair.left)?;
+        Ok(result)
     }
 }
 
@@ -149,12 +159,14 @@ pub fn by_name(name: &str) -> Result<Arc<dyn DisparityEstimator>> {
     }
     Ok(match name.to_ascii_lowercase().as_str() {
         "sgm" => Arc::new(Sgm::default()),
-        "sgm-5" | "sgm5" => {
-            Arc::new(Sgm { params: SgmParams { five_paths: true, ..Default::default() } })
-        }
-        "sgm-3" | "sgm3" => {
-            Arc::new(Sgm { params: SgmParams { three_way: true, ..Default::default() } })
-        }
+        "sgm-5" | "sgm5" => Arc::new(Sgm {
+            params: SgmParams { five_paths: true, ..Default::default() },
+            ..Default::default()
+        }),
+        "sgm-3" | "sgm3" => Arc::new(Sgm {
+            params: SgmParams { three_way: true, ..Default::default() },
+            ..Default::default()
+        }),
         "semi-dense" | "semidense" | "semi_dense" => Arc::new(SemiDense::default()),
         _ => {
             return Err(Error::invalid(

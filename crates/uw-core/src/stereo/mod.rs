@@ -13,11 +13,13 @@ pub mod semidense;
 pub mod sgm;
 pub(crate) mod simd;
 pub mod standardise;
+pub mod texture;
 
 pub use bounds::DisparityBounds;
 pub use cost::CostVolume;
 pub use sgm::{sgm_bounded, sgm_volume};
 pub use standardise::Standardiser;
+pub use texture::TextureCheck;
 
 use crate::error::{Error, Result};
 use crate::pfm::FloatImage;
