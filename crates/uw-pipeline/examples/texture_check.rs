@@ -53,7 +53,7 @@ fn cases(width: u32) -> Vec<Case> {
         for masked in [true, false] {
             let n: &'static str =
                 Box::leak(format!("{name}-{}", if masked { "masked" } else { "unmasked" }).into());
-            out.push(Case { name: n, spec: base(kind, depth, seed), masked });
+            out.push(Case { name: n, spec: base(kind.clone(), depth, seed), masked });
         }
     }
     out

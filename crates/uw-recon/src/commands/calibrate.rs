@@ -51,7 +51,7 @@ pub struct Args {
     /// Working depth range, metres, MIN:MAX: with a rig that has a physical section (--append
     /// to it), the central approximation is checked against the exact model over this range
     /// and a warning printed where it exceeds the bound.
-    #[arg(long, default_value = "0.3:1.0", value_parser = super::reconstruct::parse_range_arg)]
+    #[arg(long, default_value = "0.3:1.0", value_parser = super::nets::parse_range)]
     pub depth_range_m: (f64, f64),
     /// Keep the mono intrinsics in the stereo fit (default: refine them jointly with the pose).
     #[arg(long)]
