@@ -111,3 +111,40 @@ fn shadow_fixture_is_found_with_all_54_corners_in_order() {
     let worst = e.iter().copied().fold(0.0, f64::max);
     assert!(rms(&e) < 0.15 && worst < 0.4, "rms {} max {worst}", rms(&e));
 }
+
+/// Two views of the checkerboard stress set (`examples/checkerboard_stress.rs`, condition
+/// `wire`: a 2 mm wire 2 cm in front of the board, in view) where the wire crossing the board's
+/// outline makes X-like points beside it, so that the grid grew one column wider than the
+/// pattern, with holes where the wire crosses inner corners. OpenCV's findChessboardCornersSB
+/// finds both. Property: all 54 corners, in order, within 0.3 px RMS and 1.5 px max of the
+/// exact ones (the stress set's corners under the wire: 0.14 px RMS, 1.0 px max).
+#[test]
+fn a_wire_across_board_and_outline_leaves_the_pattern_found() {
+    let rig = builtin_rig("housing").unwrap();
+    for (in_air, view) in [(true, 2), (false, 0)] {
+        let mut spec = CalibSetSpec::new(Checkerboard::new(9, 6, 0.025), in_air);
+        spec.views = 20;
+        spec.image_scale = 0.5;
+        spec.effects = if in_air { RenderEffects::in_air() } else { RenderEffects::underwater() };
+        spec.supersample = 4;
+        spec.max_tilt_deg = 40.0;
+        spec.stress = uw_sim::calib::StressSpec {
+            bar_width_m: 0.002,
+            bar_gap_m: 0.02,
+            bar_visible: true,
+            ambient: 0.2,
+            ..Default::default()
+        };
+        let (img, truth) = render_single_view(&rig, &spec, view, false).unwrap();
+        let c = detect_checkerboard(&img, (9, 6), &DetectOptions::default())
+            .unwrap_or_else(|e| panic!("in_air {in_air} view {view}: {e}"));
+        let e: Vec<f64> = c
+            .points
+            .iter()
+            .zip(&truth.corners_px)
+            .map(|(p, t)| (p - Vector2::from(t.expect("a full view"))).norm())
+            .collect();
+        let worst = e.iter().copied().fold(0.0, f64::max);
+        assert!(rms(&e) < 0.3 && worst < 1.5, "in_air {in_air}: rms {} max {worst}", rms(&e));
+    }
+}

@@ -268,6 +268,9 @@ pub fn detect_checkerboard(
         return Err(DetectFailure::NoStructure { candidates: cands.len() });
     };
 
+    if let Some(window) = pattern_window(&smooth, &grid, &mut cands, (cols, rows), opts) {
+        grid = window;
+    }
     let (gi0, gj0, gi1, gj1) = grid.bbox();
     let (nx, ny) = ((gi1 - gi0 + 1) as usize, (gj1 - gj0 + 1) as usize);
     let fits = (nx == cols && ny == rows) || (nx == rows && ny == cols);
@@ -350,6 +353,73 @@ pub fn detect_checkerboard(
         }
     }
     Ok(Corners { pattern, points })
+}
+
+/// Most grid points outside the pattern's window for [`pattern_window`] to take the window, as
+/// a fraction of the pattern's shorter side: a stray junction or two (a wire crossing the
+/// board's outline makes X-like points there) is left out; a row or column of a larger board
+/// is not (its corners are found too).
+const STRAY_POINTS_FRACTION: usize = 2;
+
+/// A grid larger than the pattern and with holes, reduced to the pattern: each placement of the
+/// pattern (both orientations) inside the grid's extent is filled ([`fill_holes`]), and if
+/// exactly one becomes complete with fewer than `min(cols, rows) / 2` grid points left outside,
+/// that placement is the board and the points outside are strays. `None` if the grid is not
+/// larger than the pattern, has no holes, or no single placement qualifies (then the caller
+/// reports the grid as it is; two complete placements mean the pattern size is wrong).
+fn pattern_window(
+    img: &GrayF32,
+    grid: &Grid,
+    cands: &mut Vec<Candidate>,
+    (cols, rows): (usize, usize),
+    opts: &DetectOptions,
+) -> Option<Grid> {
+    let (gi0, gj0, gi1, gj1) = grid.bbox();
+    let (nx, ny) = ((gi1 - gi0 + 1) as usize, (gj1 - gj0 + 1) as usize);
+    let too_big = nx.max(ny) > cols.max(rows) || nx.min(ny) > cols.min(rows);
+    if !too_big || grid.cells.len() >= nx * ny {
+        return None;
+    }
+    let max_stray = cols.min(rows) / STRAY_POINTS_FRACTION;
+    let mut shapes = vec![(cols, rows)];
+    if cols != rows {
+        shapes.push((rows, cols));
+    }
+    let mut found: Option<Grid> = None;
+    for (wc, wr) in shapes {
+        if wc > nx || wr > ny {
+            continue;
+        }
+        for oj in 0..=(ny - wr) as i32 {
+            for oi in 0..=(nx - wc) as i32 {
+                let (i0, j0) = (gi0 + oi, gj0 + oj);
+                let inside = |&(i, j): &(i32, i32)| {
+                    (i0..i0 + wc as i32).contains(&i) && (j0..j0 + wr as i32).contains(&j)
+                };
+                let cells: HashMap<(i32, i32), usize> =
+                    grid.cells.iter().filter(|(k, _)| inside(k)).map(|(&k, &v)| (k, v)).collect();
+                if grid.cells.len() - cells.len() >= max_stray.max(1) {
+                    continue;
+                }
+                let mut window = Grid { cells };
+                // The window's own extent must be the pattern's before its holes are filled.
+                let (a0, b0, a1, b1) = window.bbox();
+                if ((a1 - a0 + 1) as usize, (b1 - b0 + 1) as usize) != (wc, wr) {
+                    continue;
+                }
+                if window.cells.len() < wc * wr {
+                    fill_holes(img, &mut window, cands, opts);
+                }
+                if window.cells.len() == wc * wr {
+                    if found.is_some() {
+                        return None; // two placements: ambiguous
+                    }
+                    found = Some(window);
+                }
+            }
+        }
+    }
+    found
 }
 
 /// Largest distance (pixels, at least; or this fraction of the grid step, or four times the
