@@ -655,7 +655,8 @@ pub fn check_approximation(
 ) -> Result<ApproximationCheck> {
     ensure_positive("bound.max_error_percent", bound.max_error_percent)?;
     ensure_positive("bound.range_m.start", bound.range_m.0)?;
-    if !(bound.range_m.1 >= bound.range_m.0) {
+    // Also rejects NaN: only an ordered, non-decreasing range passes.
+    if bound.range_m.1.partial_cmp(&bound.range_m.0).is_none_or(|o| o.is_lt()) {
         return Err(Error::invalid(
             "bound.range_m",
             format!("end {} is before start {}", bound.range_m.1, bound.range_m.0),
@@ -732,10 +733,10 @@ pub fn check_approximation(
     }
     let at = calib.depth_m.map_or("in air".to_string(), |d| format!("at {d:.2} m"));
     let message = format!(
-        "the central approximation (calibrated {at}) is off by up to {:.1} mm ({:.2} % of depth, {} mm {}) at {:.2} m,          pixel ({:.0}, {:.0}); the bound is {:.2} % over {:.2}-{:.2} m. Triangulate with `--exact` (the exact          refractive model of the rig's physical section), check the port with the port fit (camera-to-port distance          from the calibration images), or calibrate nearer the working depth",
+        "the central approximation (calibrated {at}) is off by up to {:.1} mm ({:.2} % of depth, {:+.1} mm {}) at {:.2} m, pixel ({:.0}, {:.0}); the bound is {:.2} % over {:.2}-{:.2} m. Triangulate with `--exact` (the exact refractive model of the rig's physical section), check the port with the port fit (camera-to-port distance from the calibration images), or calibrate nearer the working depth",
         worst.error_mm,
         worst.error_percent,
-        format!("{:+.1}", worst.depth_error_mm),
+        worst.depth_error_mm,
         if worst.depth_error_mm > 0.0 { "too far" } else { "too near" },
         worst.depth_m,
         worst.left_px[0],

@@ -584,15 +584,15 @@ pub fn render_board_linear<M: CameraModel + Sync + ?Sized>(
                 consider(t, Hit::Board, a, n);
             }
         }
-        if let Some(b) = sur.bar.filter(|b| b.visible) {
-            if let Some(t) = b.hit(&ray.origin, &ray.dir) {
-                consider(t, Hit::Bar, b.albedo, b.normal);
-            }
+        if let Some(b) = sur.bar.filter(|b| b.visible)
+            && let Some(t) = b.hit(&ray.origin, &ray.dir)
+        {
+            consider(t, Hit::Bar, b.albedo, b.normal);
         }
-        if let Some(w) = &sur.wall {
-            if let Some(t) = ray.intersect_plane(&w.normal, w.offset_m) {
-                consider(t, Hit::Wall, w.albedo, w.normal);
-            }
+        if let Some(w) = &sur.wall
+            && let Some(t) = ray.intersect_plane(&w.normal, w.offset_m)
+        {
+            consider(t, Hit::Wall, w.albedo, w.normal);
         }
         let Some((t, hit, rho, normal)) = best else { return miss };
         let p = ray.at(t);

@@ -192,7 +192,7 @@ mod tests {
                 assert_eq!(p[0], 5.0, "({x},{y})");
             }
         }
-        assert!(removed >= 15 * 20 && removed <= 20 * 20, "{removed}");
+        assert!((15 * 20..=20 * 20).contains(&removed), "{removed}");
         let mut r = fresh();
         assert_eq!(TextureCheck::off().apply(&mut r, &img).unwrap(), 0);
         assert!(r.disparity.iter().all(|&d| d == 5.0));
