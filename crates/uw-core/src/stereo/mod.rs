@@ -8,7 +8,9 @@
 pub mod bounds;
 pub mod census;
 pub mod cost;
+pub mod decide;
 pub mod metrics;
+pub mod refine;
 pub mod semidense;
 pub mod sgm;
 pub(crate) mod simd;
@@ -17,6 +19,7 @@ pub mod texture;
 
 pub use bounds::DisparityBounds;
 pub use cost::CostVolume;
+pub use refine::{RefineParams, RefineStats, refine_disparity};
 pub use sgm::{sgm_bounded, sgm_volume};
 pub use standardise::Standardiser;
 pub use texture::TextureCheck;
