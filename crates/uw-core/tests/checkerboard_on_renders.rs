@@ -82,3 +82,69 @@ fn partial_synth_view_is_rejected_with_a_reason() {
         "{err:?}"
     );
 }
+
+/// The shadow fixture (`tests/data/board_with_shadow_640x480.png`, see the README there): a
+/// path-traced board tilted ~30° before a grey wall with its hard shadow. The detector used to
+/// report "found 55 of 54 corners (a 7x9 grid)": an L-corner of a border square against the
+/// white margin passed the circle test at its largest radius, which reached the darker wall.
+/// Property: all 54 corners, in the board-tied order, within 0.15 px RMS and 0.4 px max of the
+/// corners projected from the fixture's pose (OpenCV's findChessboardCornersSB: 0.144 / 0.25;
+/// the pose is given to 4 decimals, which alone moves the projections by up to ~0.03 px).
+#[test]
+fn shadow_fixture_is_found_with_all_54_corners_in_order() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/board_with_shadow_640x480.png");
+    let img = image::open(path).unwrap().to_luma8();
+    let c = detect_checkerboard(&img, (9, 6), &DetectOptions::default()).unwrap();
+    let r = nalgebra::Matrix3::new(
+        0.8846, 0.3501, -0.3080, -0.2203, 0.8959, 0.3857, 0.4110, -0.2734, 0.8697,
+    );
+    let t = nalgebra::Vector3::new(-0.0546, -0.0408, 0.8117);
+    let (f, cx, cy) = (502.30, 319.5, 239.5);
+    let mut e = Vec::new();
+    for row in 0..6 {
+        for col in 0..9 {
+            let p = r * nalgebra::Vector3::new(col as f64 * 0.025, row as f64 * 0.025, 0.0) + t;
+            let truth = Vector2::new(f * p.x / p.z + cx, f * p.y / p.z + cy);
+            e.push((c.at(col, row) - truth).norm());
+        }
+    }
+    let worst = e.iter().copied().fold(0.0, f64::max);
+    assert!(rms(&e) < 0.15 && worst < 0.4, "rms {} max {worst}", rms(&e));
+}
+
+/// Two views of the checkerboard stress set (`examples/checkerboard_stress.rs`, condition
+/// `wire`: a 2 mm wire 2 cm in front of the board, in view) where the wire crossing the board's
+/// outline makes X-like points beside it, so that the grid grew one column wider than the
+/// pattern, with holes where the wire crosses inner corners. OpenCV's findChessboardCornersSB
+/// finds both. Property: all 54 corners, in order, within 0.3 px RMS and 1.5 px max of the
+/// exact ones (the stress set's corners under the wire: 0.14 px RMS, 1.0 px max).
+#[test]
+fn a_wire_across_board_and_outline_leaves_the_pattern_found() {
+    let rig = builtin_rig("housing").unwrap();
+    for (in_air, view) in [(true, 2), (false, 0)] {
+        let mut spec = CalibSetSpec::new(Checkerboard::new(9, 6, 0.025), in_air);
+        spec.views = 20;
+        spec.image_scale = 0.5;
+        spec.effects = if in_air { RenderEffects::in_air() } else { RenderEffects::underwater() };
+        spec.supersample = 4;
+        spec.max_tilt_deg = 40.0;
+        spec.stress = uw_sim::calib::StressSpec {
+            bar_width_m: 0.002,
+            bar_gap_m: 0.02,
+            bar_visible: true,
+            ambient: 0.2,
+            ..Default::default()
+        };
+        let (img, truth) = render_single_view(&rig, &spec, view, false).unwrap();
+        let c = detect_checkerboard(&img, (9, 6), &DetectOptions::default())
+            .unwrap_or_else(|e| panic!("in_air {in_air} view {view}: {e}"));
+        let e: Vec<f64> = c
+            .points
+            .iter()
+            .zip(&truth.corners_px)
+            .map(|(p, t)| (p - Vector2::from(t.expect("a full view"))).norm())
+            .collect();
+        let worst = e.iter().copied().fold(0.0, f64::max);
+        assert!(rms(&e) < 0.3 && worst < 1.5, "in_air {in_air}: rms {} max {worst}", rms(&e));
+    }
+}
