@@ -665,7 +665,9 @@ pub fn check_approximation(
     let Some(phys) = &rig.physical else {
         return Ok(ApproximationCheck::NotChecked {
             reason: format!(
-                "rig {:?} has no physical section (the housings and ports), so the approximation's error cannot be                  computed; fit the port from the calibration images (the port fit) or add the section, then                  `--exact` triangulates through it",
+                "rig {:?} has no physical section (the housings and ports), so the approximation's error \
+                 cannot be computed; fit the port from the calibration images (the port fit) or add \
+                 the section, then `--exact` triangulates through it",
                 rig.name
             ),
         });
