@@ -911,7 +911,8 @@ mod tests {
         let c = check_approximation(&rig, &cal, &ApproximationBound::default()).unwrap();
         match &c {
             ApproximationCheck::NotChecked { reason } => {
-                assert!(reason.contains("physical") && reason.contains("port fit"), "{reason}")
+                assert!(reason.contains("physical") && reason.contains("port fit"), "{reason}");
+                assert!(!reason.contains("  "), "runs of spaces in {reason:?}")
             }
             other => panic!("{other:?}"),
         }
