@@ -288,6 +288,7 @@ fn main() -> Result<()> {
                         speckle_size: 0,
                         ..Default::default()
                     },
+                    ..Default::default()
                 })),
             ),
             (
