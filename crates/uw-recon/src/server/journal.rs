@@ -8,25 +8,35 @@
 //! temporary name, fsynced, renamed into place and the folder fsynced: only then is the pair
 //! acknowledged (`202`).
 //!
-//! `DIR/journal/done.log` says what became of pairs, one line each:
+//! `DIR/journal/done.log` says what became of pairs and which recordings may hold results it
+//! does not name yet, one line each:
 //!
-//! - `<id> writing <recording>`: the pair's result is about to be written into this recording
-//!   (appended and fsynced before the first byte of the result);
+//! - `open <recording>`: the server started writing this recording (appended and fsynced when
+//!   the file is created, before any result goes into it);
 //! - `<id> done <recording> <points> <triangles> <seconds>`: its result is in the recording,
-//!   fsynced (appended and fsynced after the recording's fsync; then the pending file is
-//!   removed);
-//! - `<id> failed <reason>`: it could not be reconstructed.
+//!   fsynced. Appended *without* an fsync once the recording's fsync returned; the pending file
+//!   is removed then. `done.log` is fsynced before the recording is finished;
+//! - `sealed <recording>`: the recording was finished and every result in it has a durable
+//!   `done` line;
+//! - `<id> failed <reason>`: it could not be reconstructed (appended and fsynced);
+//! - `<id> writing <recording>`: written by earlier versions before each result; still read.
+//!
+//! A power cut can thus lose `done` lines and keep the removal of pending files, but only for
+//! results in a recording that is `open` and not `sealed`: the next start reads those
+//! recordings whole and marks every id in them done (see [`Startup::unsealed`]). Per pair this
+//! costs two fsyncs before the `202` (the entry and its folder) and one after the result (the
+//! recording), where one `writing` and one `done` fsync came on top before.
 //!
 //! # Start: compaction, replay, duplicates
 //!
 //! [`Journal::open`] compacts `done.log`: its first line is a fixed-width header giving the
 //! length of the part sorted by id; the lines after it are those of the last run. The two are
 //! merged into a new sorted file (written aside, fsynced, renamed over, folder fsynced), keeping
-//! one line per finished id and dropping `writing` lines. Memory: the last run's lines, never
-//! the whole history. Pending files whose id is finished are removed; the others are returned
-//! to be processed again, each with the recording its `writing` line named, if any: the caller
-//! looks for the id there (a crash between the recording's fsync and the `done` line) and
-//! marks it done instead of reconstructing it again, so that no id is recorded twice.
+//! one line per finished id, followed by the `open` lines of recordings not sealed. Memory: the
+//! last run's lines, never the whole history. Pending files whose id is finished are removed;
+//! the others are returned to be processed again. The caller reads the unsealed recordings,
+//! marks the ids it finds there done instead of reconstructing them again (so that no id is
+//! recorded twice) and seals them.
 //!
 //! [`Journal::lookup`] finds a finished id on disk: a binary search over the sorted part, then
 //! a scan of this run's lines.
@@ -39,7 +49,7 @@
 
 use anyhow::{Context, Result, bail};
 use image::{GrayImage, RgbImage};
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, BTreeSet};
 use std::fs::{File, OpenOptions};
 use std::io::{BufRead, BufReader, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
@@ -108,7 +118,27 @@ enum Line {
     Finished(Finished),
 }
 
-/// Parses a line without its newline; `None` for a torn or foreign line.
+/// A `done.log` line about a recording rather than a pair.
+#[derive(Debug, Clone, PartialEq)]
+enum Mark {
+    Open(String),
+    Sealed(String),
+}
+
+/// Parses an `open` or `sealed` line without its newline.
+fn parse_mark(line: &str) -> Option<Mark> {
+    let (what, rec) = line.split_once(' ')?;
+    if rec.is_empty() || rec.contains(' ') {
+        return None;
+    }
+    match what {
+        "open" => Some(Mark::Open(rec.to_string())),
+        "sealed" => Some(Mark::Sealed(rec.to_string())),
+        _ => None,
+    }
+}
+
+/// Parses a line without its newline; `None` for a torn or foreign line (or a [`Mark`]).
 fn parse_line(line: &str) -> Option<(u64, Line)> {
     let mut it = line.splitn(3, ' ');
     let id = it.next()?.parse::<u64>().ok()?;
@@ -140,8 +170,9 @@ fn parse_line(line: &str) -> Option<(u64, Line)> {
 pub struct Startup {
     /// Acknowledged pairs not finished, in id order.
     pub pending: Vec<u64>,
-    /// Of those, the ones whose result was being written, with the recording it went to.
-    pub writing: BTreeMap<u64, String>,
+    /// Recordings that may hold results without a durable `done` line: opened and not sealed
+    /// by the last run (and those that `writing` lines of pending pairs name).
+    pub unsealed: BTreeSet<String>,
     /// The largest id the journal knows.
     pub max_id: u64,
     /// Finished ids in the compacted log.
@@ -219,7 +250,7 @@ impl Journal {
         })?;
         let done_path = root.join("done.log");
         // Pending files: the acknowledged pairs; temporary ones were never acknowledged.
-        let mut pending_ids = std::collections::BTreeSet::new();
+        let mut pending_ids = BTreeSet::new();
         for e in std::fs::read_dir(&pending)
             .with_context(|| format!("cannot list {}", pending.display()))?
         {
@@ -233,7 +264,7 @@ impl Journal {
                 pending_ids.insert(id);
             }
         }
-        let (sorted_end, finished, max_finished, writing, done_pending) =
+        let Compacted { sorted_end, finished, max_id: max_finished, unsealed, done_pending } =
             compact(&done_path, &pending_ids)?;
         for id in &done_pending {
             let _ = std::fs::remove_file(pending.join(format!("{id:012}.pair")));
@@ -246,11 +277,9 @@ impl Journal {
             .append(true)
             .open(&done_path)
             .with_context(|| format!("cannot open {}", done_path.display()))?;
-        let writing: BTreeMap<u64, String> =
-            writing.into_iter().filter(|(id, _)| pending_ids.contains(id)).collect();
         let max_id = max_finished.max(pending_ids.iter().next_back().copied().unwrap_or(0));
         let startup =
-            Startup { pending: pending_ids.into_iter().collect(), writing, max_id, finished };
+            Startup { pending: pending_ids.into_iter().collect(), unsealed, max_id, finished };
         Ok((
             Journal { pending, done_log: std::sync::Mutex::new(done_log), done_path, sorted_end },
             startup,
@@ -358,22 +387,45 @@ impl Journal {
         })
     }
 
-    fn append(&self, line: &str) -> Result<()> {
+    fn append(&self, line: &str, sync: bool) -> Result<()> {
         let mut log = self.done_log.lock().unwrap_or_else(|p| p.into_inner());
         log.write_all(line.as_bytes())
-            .and_then(|_| log.sync_data())
+            .and_then(|_| if sync { log.sync_data() } else { Ok(()) })
             .with_context(|| format!("cannot append to {}", self.done_path.display()))
     }
 
-    /// Says that pair `id`'s result is about to be written into `recording` (appended and
-    /// fsynced before the caller writes it).
-    pub fn writing(&self, id: u64, recording: &str) -> Result<()> {
-        self.append(&format!("{id} writing {recording}\n"))
+    /// Says that the server starts writing `recording` (appended and fsynced): until it is
+    /// sealed, the next start reads it for results whose `done` line was lost.
+    pub fn opened(&self, recording: &str) -> Result<()> {
+        self.append(&format!("open {recording}\n"), true)
+    }
+
+    /// Says that `recording` is finished and every result in it has a durable `done` line
+    /// (call [`Journal::sync`] first). Not fsynced: if it is lost, the next start reads the
+    /// recording once more, which changes nothing.
+    pub fn sealed(&self, recording: &str) -> Result<()> {
+        self.append(&format!("sealed {recording}\n"), false)
+    }
+
+    /// fsyncs `done.log`: every line appended so far is durable.
+    pub fn sync(&self) -> Result<()> {
+        let log = self.done_log.lock().unwrap_or_else(|p| p.into_inner());
+        log.sync_data().with_context(|| format!("cannot fsync {}", self.done_path.display()))
+    }
+
+    /// Marks `id` done with its result in a recording that is fsynced and not sealed:
+    /// appended without an fsync (the recording is read at the next start if the line is
+    /// lost), then the pending file is removed. The file stays if the line could not be
+    /// appended.
+    pub fn recorded(&self, id: u64, how: &Finished) -> Result<()> {
+        self.append(&how.line(id), false)?;
+        let _ = std::fs::remove_file(self.path(id));
+        Ok(())
     }
 
     /// Marks `id` finished: appended and fsynced, then the pending file is removed.
     pub fn finish(&self, id: u64, how: &Finished) -> Result<()> {
-        self.append(&how.line(id))?;
+        self.append(&how.line(id), true)?;
         let _ = std::fs::remove_file(self.path(id));
         Ok(())
     }
@@ -404,14 +456,22 @@ impl Journal {
     }
 }
 
+/// What [`compact`] found.
+struct Compacted {
+    /// Where the sorted part ends.
+    sorted_end: u64,
+    /// Finished ids in it.
+    finished: u64,
+    /// The largest finished id.
+    max_id: u64,
+    /// Recordings opened and not sealed (and those named by `writing` lines of pending ids).
+    unsealed: BTreeSet<String>,
+    /// Pending ids that are in fact finished.
+    done_pending: Vec<u64>,
+}
+
 /// Reads the `done.log` at `path` and rewrites it compacted (see the module documentation).
-/// Returns where the sorted part ends, how many finished ids it holds, the largest finished id,
-/// the `writing` lines of the last run, and the pending ids that are in fact finished.
-#[allow(clippy::type_complexity)]
-fn compact(
-    path: &Path,
-    pending: &std::collections::BTreeSet<u64>,
-) -> Result<(u64, u64, u64, HashMap<u64, String>, Vec<u64>)> {
+fn compact(path: &Path, pending: &BTreeSet<u64>) -> Result<Compacted> {
     let mut old = match File::open(path) {
         Ok(f) => Some(f),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
@@ -432,9 +492,10 @@ fn compact(
         }
     }
     // The last run's lines, in memory: the newest line about an id wins, a finished one over
-    // a `writing` one.
+    // a `writing` one; a recording is unsealed from its `open` line to its `sealed` line.
     let mut tail_finished: BTreeMap<u64, Finished> = BTreeMap::new();
-    let mut writing: HashMap<u64, String> = HashMap::new();
+    let mut writing: BTreeMap<u64, String> = BTreeMap::new();
+    let mut unsealed: BTreeSet<String> = BTreeSet::new();
     if let Some(f) = old.as_mut() {
         f.seek(SeekFrom::Start(sorted_end))?;
         let mut r = BufReader::new(f.try_clone()?);
@@ -455,8 +516,23 @@ fn compact(
                 Some((id, Line::Writing(rec))) if !tail_finished.contains_key(&id) => {
                     writing.insert(id, rec);
                 }
-                _ => {}
+                Some(_) => {}
+                None => match parse_mark(l) {
+                    Some(Mark::Open(rec)) => {
+                        unsealed.insert(rec);
+                    }
+                    Some(Mark::Sealed(rec)) => {
+                        unsealed.remove(&rec);
+                    }
+                    None => {}
+                },
             }
+        }
+    }
+    // An earlier version's `writing` line of a pair still pending names where it may be.
+    for (id, rec) in writing {
+        if pending.contains(&id) {
+            unsealed.insert(rec);
         }
     }
     let mut done_pending = Vec::new();
@@ -502,6 +578,10 @@ fn compact(
         for (&tid, fin) in tail {
             put(&mut w, tid, &fin.line(tid))?;
         }
+        // Unsealed recordings stay named (after the sorted part) until the caller seals them.
+        for rec in &unsealed {
+            w.write_all(format!("open {rec}\n").as_bytes())?;
+        }
         w.flush()?;
         drop(w);
         out.seek(SeekFrom::Start(0))?;
@@ -509,7 +589,7 @@ fn compact(
         sorted_end = written;
         Ok(())
     })?;
-    Ok((sorted_end, finished, max_id, writing, done_pending))
+    Ok(Compacted { sorted_end, finished, max_id, unsealed, done_pending })
 }
 
 /// Finds `id` among the lines of `[lo, hi)` of `f`, sorted by id and each ending in a newline,
@@ -587,13 +667,16 @@ mod tests {
         j.write(1, &pair(1)).unwrap();
         j.write(2, &pair(2)).unwrap();
         assert_eq!(j.read(2).unwrap(), pair(2));
-        j.writing(1, "rec.mcap").unwrap();
-        j.finish(1, &done("rec.mcap")).unwrap();
+        j.opened("rec.mcap").unwrap();
+        j.recorded(1, &done("rec.mcap")).unwrap();
+        assert!(!j.path(1).exists(), "a recorded pair leaves the pending folder");
         assert_eq!(j.lookup(1).unwrap(), Some(done("rec.mcap")));
+        j.sync().unwrap();
+        j.sealed("rec.mcap").unwrap();
         drop(j);
         let (j, st) = Journal::open(&dir).unwrap();
         assert_eq!((st.pending, st.max_id, st.finished), (vec![2], 2, 1));
-        assert!(st.writing.is_empty());
+        assert!(st.unsealed.is_empty(), "a sealed recording is not read again");
         assert_eq!(j.lookup(1).unwrap(), Some(done("rec.mcap")));
         assert_eq!(j.lookup(2).unwrap(), None);
         let p = j.path(2);
@@ -606,9 +689,10 @@ mod tests {
 
     /// Compaction over several runs: every finished id is found (bisection over thousands of
     /// sorted lines, then this run's), each once, the newest line winning; a torn last line and
-    /// `writing` lines are dropped; a pending pair whose `writing` line names a recording is
-    /// reported with it; a pending file of a finished id is removed; the first journal format
-    /// (no header) is read.
+    /// `writing` lines are dropped; recordings opened and not sealed, and the recording an
+    /// earlier version's `writing` line of a pending pair names, are reported unsealed and kept
+    /// named through the compaction (until sealed); a pending file of a finished id is removed;
+    /// the first journal format (no header) is read.
     #[test]
     fn compaction_keeps_one_line_per_id_and_lookups_find_them() {
         let dir = scratch("compact");
@@ -632,8 +716,11 @@ mod tests {
         // that was being written, one whose pending file outlived its done line.
         j.write(3001, &pair(1)).unwrap();
         j.write(3002, &pair(2)).unwrap();
-        j.writing(3001, "new.mcap").unwrap();
-        j.finish(3002, &done("new.mcap")).unwrap();
+        j.opened("new.mcap").unwrap();
+        j.opened("sealed.mcap").unwrap();
+        j.append("3001 writing old.mcap\n", true).unwrap();
+        j.recorded(3002, &done("new.mcap")).unwrap();
+        j.sealed("sealed.mcap").unwrap();
         std::fs::write(j.path(3002), b"left behind by a crash").unwrap();
         j.finish(7, &Finished::Failed { reason: "line\nbreak".into() }).unwrap();
         {
@@ -643,18 +730,30 @@ mod tests {
         drop(j);
         let (j, st) = Journal::open(&dir).unwrap();
         assert_eq!(st.pending, vec![3001]);
-        assert_eq!(st.writing.get(&3001).map(String::as_str), Some("new.mcap"));
+        let unsealed: Vec<&str> = st.unsealed.iter().map(String::as_str).collect();
+        assert_eq!(unsealed, ["new.mcap", "old.mcap"]);
         assert_eq!((st.finished, st.max_id), (3001, 3002));
         assert!(!j.path(3002).exists());
         assert_eq!(j.lookup(7).unwrap(), Some(Finished::Failed { reason: "line break".into() }));
         assert_eq!(j.lookup(3002).unwrap(), Some(done("new.mcap")));
         assert_eq!(j.lookup(3003).unwrap(), None);
         let text = std::fs::read_to_string(dir.join("journal/done.log")).unwrap();
+        let (ids, marks): (Vec<&str>, Vec<&str>) =
+            text.lines().skip(1).partition(|l| !l.starts_with("open "));
         let ids: Vec<u64> =
-            text.lines().skip(1).map(|l| l.split(' ').next().unwrap().parse().unwrap()).collect();
+            ids.iter().map(|l| l.split(' ').next().unwrap().parse().unwrap()).collect();
         assert!(ids.windows(2).all(|w| w[0] < w[1]), "sorted, one line per id");
         assert_eq!(ids.len(), 3001);
         assert!(!text.contains("writing"));
+        assert_eq!(marks, ["open new.mcap", "open old.mcap"], "after the sorted part");
+        // Sealed, they are gone at the next start; the lookups still work.
+        j.sealed("new.mcap").unwrap();
+        j.sealed("old.mcap").unwrap();
+        drop(j);
+        let (j, st) = Journal::open(&dir).unwrap();
+        assert!(st.unsealed.is_empty());
+        assert_eq!(j.lookup(3002).unwrap(), Some(done("new.mcap")));
+        assert!(j.lookup(1500).unwrap().is_some());
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -12,15 +12,15 @@
 //!
 //! A pair is acknowledged (`202` with its id) only once it is in the journal on disk
 //! ([`journal`]): written, fsynced, renamed, folder fsynced. Workers take pairs from a bounded
-//! queue, reconstruct them through the shared pipeline, say in the journal which recording the
-//! result goes to, write it there and fsync it, and only then mark the pair done in the
-//! journal. Every folder whose entries change (a new recording, a journal entry, the journal's
-//! own folders) is fsynced before a pair that depends on it is acknowledged or dropped from the
-//! journal, so a power cut, not only a killed process, loses no acknowledged pair. At the next
-//! start, every recording that was being written is recovered up to its last intact chunk
-//! ([`uw_capture::recover`]) and every acknowledged pair not marked done is processed again,
-//! unless its result is already in the recording its journal line names (then it is marked
-//! done): every acknowledged id ends up in exactly one recording. `SIGTERM` (or `SIGINT`)
+//! queue, reconstruct them through the shared pipeline, write the result into a recording the
+//! journal names as open, fsync it, and only then mark the pair done in the journal (that line
+//! is made durable before the recording is finished and sealed). Every folder whose entries
+//! change (a new recording, a journal entry, the journal's own folders) is fsynced before a
+//! pair that depends on it is acknowledged or dropped from the journal, so a power cut, not
+//! only a killed process, loses no acknowledged pair. At the next start, every recording that
+//! was being written is recovered up to its last intact chunk ([`uw_capture::recover`]); every
+//! id found in a recording left unsealed is marked done, and every other acknowledged pair not
+//! marked done is processed again: every acknowledged id ends up in exactly one recording. `SIGTERM` (or `SIGINT`)
 //! drains: new pairs get `503`, queued ones are finished, the recording is closed, the process
 //! exits 0.
 //!
@@ -135,12 +135,22 @@ pub fn run(cfg: Config) -> Result<()> {
     recover_recordings(&rec_dir);
     let (journal, startup) = Journal::open(&cfg.out)?;
     let mut pending = startup.pending.clone();
-    // Results already recorded by the last run whose `done` line did not make it to disk.
-    let found = recorded_ids(&rec_dir, &startup.writing);
+    // Results recorded by the last run in recordings it did not seal: their `done` lines may
+    // have been lost (and the pending files removed).
+    let pending_set: BTreeSet<u64> = pending.iter().copied().collect();
+    let found = recorded_ids(&rec_dir, &startup.unsealed, |id| {
+        pending_set.contains(&id) || matches!(journal.lookup(id), Ok(None))
+    });
     for (id, done) in &found {
-        journal.finish(*id, done)?;
+        journal.recorded(*id, done)?;
     }
+    journal.sync()?;
+    for rec in &startup.unsealed {
+        journal.sealed(rec)?;
+    }
+    journal.sync()?;
     pending.retain(|id| !found.contains_key(id));
+    let max_id = startup.max_id.max(found.keys().next_back().copied().unwrap_or(0));
     if !found.is_empty() {
         eprintln!(
             "serve: {} acknowledged pairs were already in a recording; marked done",
@@ -165,7 +175,7 @@ pub fn run(cfg: Config) -> Result<()> {
         queue: Mutex::new(VecDeque::new()),
         wake: Condvar::new(),
         depth: AtomicUsize::new(0),
-        next_id: AtomicU64::new(startup.max_id + 1),
+        next_id: AtomicU64::new(max_id + 1),
         draining: AtomicBool::new(false),
         stop_workers: AtomicBool::new(false),
         connections: AtomicUsize::new(0),
@@ -257,7 +267,7 @@ pub fn run(cfg: Config) -> Result<()> {
     for w in workers {
         let _ = w.join();
     }
-    let closed = shared.recorder.lock().unwrap_or_else(|p| p.into_inner()).close();
+    let closed = shared.recorder.lock().unwrap_or_else(|p| p.into_inner()).close(&shared.journal);
     if let Err(e) = closed {
         eprintln!("serve: {e:#}");
     }
@@ -346,16 +356,16 @@ fn ends_complete(path: &Path) -> bool {
         .is_ok_and(|_| &tail == MAGIC)
 }
 
-/// Of the pending ids whose journal line says which recording their result went to, those
-/// that are in it (its `/metrics` message), with what the message says.
-fn recorded_ids(rec_dir: &Path, writing: &BTreeMap<u64, String>) -> BTreeMap<u64, Finished> {
+/// The ids in `recordings` (their `/metrics` messages) that `wanted` accepts, with what the
+/// message says.
+fn recorded_ids(
+    rec_dir: &Path,
+    recordings: &BTreeSet<String>,
+    wanted: impl Fn(u64) -> bool,
+) -> BTreeMap<u64, Finished> {
     use uw_capture::reader::{Item, ReadOptions, RecordingReader};
-    let mut by_recording: BTreeMap<&str, BTreeSet<u64>> = BTreeMap::new();
-    for (id, rec) in writing {
-        by_recording.entry(rec.as_str()).or_default().insert(*id);
-    }
     let mut found = BTreeMap::new();
-    for (rec, ids) in by_recording {
+    for rec in recordings {
         if rec.contains('/') || rec.contains("..") {
             continue;
         }
@@ -368,7 +378,7 @@ fn recorded_ids(rec_dir: &Path, writing: &BTreeMap<u64, String>) -> BTreeMap<u64
                 continue;
             }
             let Ok(v) = serde_json::from_slice::<serde_json::Value>(&m.data) else { continue };
-            if let Some(id) = v["index"].as_u64().filter(|id| ids.contains(id)) {
+            if let Some(id) = v["index"].as_u64().filter(|id| wanted(*id)) {
                 let n = |k: &str| v[k].as_u64().unwrap_or(0) as usize;
                 found.insert(
                     id,

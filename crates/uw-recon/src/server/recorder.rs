@@ -1,9 +1,12 @@
 //! The rolling recording: results go to `DIR/recordings/uw-<start ms>-<seq>.mcap`; a new file
 //! starts after `roll_pairs` pairs or `roll_bytes` bytes, and the old one is finished (summary,
-//! footer). A new file's name is made durable (the folder fsynced) before anything is written
-//! into it, and every pair is fsynced before it counts as done.
+//! footer). A new file's name is made durable (the folder fsynced) and named in the journal
+//! (`open`) before anything is written into it; every pair is fsynced before it counts as done,
+//! and its `done` line is appended under the same lock (without an fsync of its own). Before a
+//! recording is finished the journal is fsynced and the recording sealed, so a recording left
+//! unsealed is the only place a result without a durable `done` line can be.
 
-use super::journal::sync_dir;
+use super::journal::{Finished, Journal, sync_dir};
 use anyhow::{Context, Result};
 use std::path::PathBuf;
 use uw_capture::{FrameOutput, McapSink, SinkOptions};
@@ -18,6 +21,8 @@ pub struct Recorder {
     rig: Rig,
     mesh_step: u32,
     current: Option<(McapSink, String)>,
+    /// Whether every result in the current recording has its `done` line in the journal.
+    noted: bool,
     pairs: u64,
     seq: u64,
     run: u128,
@@ -37,6 +42,7 @@ impl Recorder {
             rig,
             mesh_step,
             current: None,
+            noted: true,
             pairs: 0,
             seq: 0,
             run,
@@ -48,15 +54,18 @@ impl Recorder {
         self.current.as_ref().map(|c| c.1.clone())
     }
 
-    /// Writes one pair and fsyncs; `before` is called with the recording's name once the file
-    /// exists and before the pair's first byte is written (the journal's `writing` line).
-    /// Returns the recording's name and its size. A failed write drops the broken file's writer
-    /// (the next write starts a new file).
+    /// Writes pair `id` and fsyncs, then marks it done in `journal` with what `done` makes of
+    /// the recording's name ([`Journal::recorded`]). Returns how it ended, the recording's size,
+    /// and the journal's error if the `done` line could not be appended (the result is
+    /// recorded all the same; the recording is then left unsealed, so the next start finds the
+    /// result there). A failed write drops the broken file's writer (the next write starts a
+    /// new file) and marks nothing.
     pub fn write(
         &mut self,
         out: &FrameOutput<'_>,
-        before: impl FnOnce(&str) -> Result<()>,
-    ) -> Result<(String, u64)> {
+        journal: &Journal,
+        done: impl FnOnce(String) -> Finished,
+    ) -> Result<(Finished, u64, Option<anyhow::Error>)> {
         if self.current.is_none() {
             self.seq += 1;
             let name = format!("uw-{}-{:04}.mcap", self.run, self.seq);
@@ -68,12 +77,13 @@ impl Recorder {
             .with_context(|| format!("cannot create the recording {}", path.display()))?;
             sync_dir(&self.dir)
                 .with_context(|| format!("cannot fsync the folder {}", self.dir.display()))?;
+            journal.opened(&name)?;
             sink.attach_rig(&self.rig, out.stamp_ns)?;
             self.current = Some((sink, name));
+            self.noted = true;
             self.pairs = 0;
         }
         let (sink, name) = self.current.as_mut().expect("opened above");
-        before(name)?;
         let res = sink.write_frame(out).and_then(|_| sink.sync());
         if let Err(e) = res {
             // Whatever was fsynced before stays readable (and is recovered on the next start).
@@ -81,17 +91,26 @@ impl Recorder {
             return Err(e.into());
         }
         let (name, bytes) = (name.clone(), sink.bytes_written());
+        let fin = done(name);
+        let not_noted = journal.recorded(out.index, &fin).err();
+        self.noted &= not_noted.is_none();
         self.pairs += 1;
         if self.pairs >= self.roll_pairs || bytes >= self.roll_bytes {
-            self.close()?;
+            self.close(journal)?;
         }
-        Ok((name, bytes))
+        Ok((fin, bytes, not_noted))
     }
 
-    /// Finishes the current recording (summary and footer, fsynced).
-    pub fn close(&mut self) -> Result<()> {
+    /// Finishes the current recording (summary and footer, fsynced) and seals it in `journal`
+    /// once every `done` line of it is durable.
+    pub fn close(&mut self, journal: &Journal) -> Result<()> {
         if let Some((sink, name)) = self.current.take() {
+            let synced = journal.sync();
             sink.finish().with_context(|| format!("cannot finish the recording {name}"))?;
+            synced?;
+            if self.noted {
+                journal.sealed(&name)?;
+            }
         }
         Ok(())
     }

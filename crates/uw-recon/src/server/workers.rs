@@ -1,6 +1,6 @@
 //! The workers: each takes a pair from the queue, reconstructs it through the shared pipeline
 //! (on the one thread pool), writes the result into the recording and fsyncs it, and only then
-//! marks the pair done in the journal.
+//! marks the pair done in the journal (under the recorder's lock: see [`super::recorder`]).
 
 use super::journal::Finished;
 use super::state::{Job, PairState, Shared};
@@ -81,17 +81,28 @@ fn process_job(shared: &Arc<Shared>, job: Job) {
         metrics: &metrics,
     };
     // Write and fsync; on failure keep the pair in the journal and retry (the queue stays).
+    let (points, triangles) = (rec.points, rec.triangles);
     let mut backoff = Duration::from_millis(200);
-    let recording = loop {
-        let res = shared
-            .recorder
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .write(&out, |name| shared.journal.writing(job.id, name));
+    let done = loop {
+        let res = shared.recorder.lock().unwrap_or_else(|p| p.into_inner()).write(
+            &out,
+            &shared.journal,
+            |recording| Finished::Done {
+                recording,
+                points,
+                triangles,
+                seconds: t.elapsed().as_secs_f64(),
+            },
+        );
         match res {
-            Ok((name, bytes)) => {
+            Ok((done, bytes, not_noted)) => {
                 shared.metrics.recorded_bytes.store(bytes, Ordering::Relaxed);
-                break Some(name);
+                if let Some(e) = not_noted {
+                    // The result is in the recording, which stays unsealed: the next start
+                    // finds it there.
+                    shared.set_error(format!("{e:#}"));
+                }
+                break Some(done);
             }
             Err(e) => {
                 shared.metrics.record_errors.fetch_add(1, Ordering::Relaxed);
@@ -110,20 +121,10 @@ fn process_job(shared: &Arc<Shared>, job: Job) {
             }
         }
     };
-    let Some(recording) = recording else {
+    let Some(done) = done else {
         set_state(shared, job.id, PairState::Queued);
         return;
     };
-    let done = Finished::Done {
-        recording,
-        points: rec.points,
-        triangles: rec.triangles,
-        seconds: t.elapsed().as_secs_f64(),
-    };
-    if let Err(e) = shared.journal.finish(job.id, &done) {
-        // The result is in the recording; the next start finds it there (its `writing` line).
-        shared.set_error(format!("{e:#}"));
-    }
     if let Some(l) = &shared.live {
         l.publish(&out);
     }
