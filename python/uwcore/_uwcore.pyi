@@ -1532,12 +1532,14 @@ class StereoSet:
 @final
 class ImageBatch:
     """Left views of random scenes: images / clean / no_bubbles (B, H, W, 3) uint8, masks (B, H, W)
-    bool, bubble_alpha (B, H, W) float32 in 0..1 (threshold it for an inpainting mask)."""
+    bool, bubble_alpha (B, H, W) float32 in 0..1 (threshold it for an inpainting mask); right
+    (B, H, W, 3) uint8: the degraded right views in the same frame (a stereo cue)."""
 
     seeds: list[int]
     specs: list[str]
     frame: str
     images: npt.NDArray[np.uint8]
+    right: npt.NDArray[np.uint8]
     clean: npt.NDArray[np.uint8]
     no_bubbles: npt.NDArray[np.uint8] | None
     masks: npt.NDArray[np.bool_]

@@ -9,6 +9,9 @@ Concat, Add, Softmax over channels).
   conv + BN + ReLU per level, bilinear x2 upsampling and concatenation with the skip in the
   decoder, a 1x1 conv to 2 logits (background, target). ``softmax=True`` (the exported form)
   appends a softmax over the two channels; H and W must be multiples of ``2**(levels-1)``.
+  ``in_channels=6`` is the stereo-cue form: the rectified left view's 3 channels, then the
+  rectified right view's (same encoding), so that depth can separate the target from what
+  stands behind it.
 - :func:`make_restore_net`: the image at three resolutions (full, 1/2, 1/4 by 2x2 average
   pooling), each through its own small CNN; each coarse branch's output features are upsampled
   x2 (bilinear) and concatenated with the next finer image; the finest branch predicts a
@@ -38,14 +41,19 @@ def unet_channels(levels: int, base: int, cap: int) -> list[int]:
     return [min(cap, base * 2**i) for i in range(levels)]
 
 
-def make_unet(levels: int = 5, base: int = 12, cap: int = 96, softmax: bool = False) -> Any:
-    """The segmentation U-Net (see the module doc)."""
+def make_unet(
+    levels: int = 5, base: int = 12, cap: int = 96, softmax: bool = False, in_channels: int = 3
+) -> Any:
+    """The segmentation U-Net (see the module doc); ``in_channels`` 3 (left view) or 6 (left and
+    right views)."""
     import torch
     import torch.nn.functional as F
     from torch import nn
 
     if not 2 <= levels <= 6:
         raise ValueError(f"levels {levels}: use 2..6")
+    if in_channels not in (3, 6):
+        raise ValueError(f"in_channels {in_channels}: use 3 (left view) or 6 (left + right)")
     ch = unet_channels(levels, base, cap)
 
     class UNet(nn.Module):
@@ -54,7 +62,7 @@ def make_unet(levels: int = 5, base: int = 12, cap: int = 96, softmax: bool = Fa
             self.levels = levels
             self.softmax = softmax
             self.down = nn.ModuleList(
-                [_block(nn, 3 if i == 0 else ch[i - 1], ch[i]) for i in range(levels)]
+                [_block(nn, in_channels if i == 0 else ch[i - 1], ch[i]) for i in range(levels)]
             )
             self.up = nn.ModuleList(
                 [_block(nn, ch[i + 1] + ch[i], ch[i]) for i in range(levels - 1)]

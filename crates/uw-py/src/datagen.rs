@@ -577,6 +577,9 @@ pub struct PyImageBatch {
     /// Degraded images `(B, H, W, 3)` uint8 (pattern, bubbles, water, sensor).
     #[pyo3(get)]
     images: Py<PyArray4<u8>>,
+    /// The degraded right views `(B, H, W, 3)` uint8, same frame (the second view of a stereo cue).
+    #[pyo3(get)]
+    right: Py<PyArray4<u8>>,
     /// Clean textures `(B, H, W, 3)` uint8: no pattern, no bubbles; same geometry, light, noise.
     #[pyo3(get)]
     clean: Py<PyArray4<u8>>,
@@ -636,6 +639,8 @@ fn render_images(
     };
     let images =
         Array4::from_shape_vec((b, hu, wu, 3), stack(&|s| s.image.as_raw())).expect("b*h*w*3");
+    let right =
+        Array4::from_shape_vec((b, hu, wu, 3), stack(&|s| s.right.as_raw())).expect("b*h*w*3");
     let clean =
         Array4::from_shape_vec((b, hu, wu, 3), stack(&|s| s.clean.as_raw())).expect("b*h*w*3");
     let no_bubbles = if without_bubbles {
@@ -670,6 +675,7 @@ fn render_images(
             Frame::Rectified => "rectified",
         },
         images: images.into_pyarray(py).unbind(),
+        right: right.into_pyarray(py).unbind(),
         clean: clean.into_pyarray(py).unbind(),
         no_bubbles,
         masks: masks.into_pyarray(py).unbind(),

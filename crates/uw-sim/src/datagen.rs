@@ -852,6 +852,8 @@ pub struct ImageSample {
     pub spec: SceneSpec,
     /// The degraded image (pattern, bubbles, water, sensor).
     pub image: RgbImage,
+    /// The degraded right view in the same frame (the second view of the stereo cue).
+    pub right: RgbImage,
     /// The clean texture: no pattern, no bubbles; same geometry, light and noise.
     pub clean: RgbImage,
     /// The image with the pattern but without bubbles (with `without_bubbles`).
@@ -882,6 +884,7 @@ pub fn render_images(
                 Frame::Raw => ImageSample {
                     seed: spec.seed,
                     image: r.left,
+                    right: r.right,
                     clean: r.clean_left,
                     no_bubbles: r.no_bubbles.map(|p| p.0),
                     mask: gray_u8(&r.mask),
@@ -898,9 +901,11 @@ pub fn render_images(
                         )?),
                         None => None,
                     };
+                    let (image, right) = r.rectified.expect("rendered with rectify");
                     ImageSample {
                         seed: spec.seed,
-                        image: r.rectified.expect("rendered with rectify").0,
+                        image,
+                        right,
                         clean: r.clean_rectified.expect("rendered with rectify").0,
                         no_bubbles,
                         mask: gray_u8(r.mask_rect.as_ref().expect("rendered with rectify")),

@@ -61,6 +61,7 @@ class ImageSet:
     specs: list[str]
     render_s: float
     no_bubbles: np.ndarray | None = None
+    right: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.seeds)
@@ -82,17 +83,53 @@ def render_set(
     label: str,
     chunk: int = 8,
     without_bubbles: bool = False,
+    with_right: bool = False,
+    part: int = 0,
 ) -> ImageSet:
     """Renders (or loads from ``cache``) the left views of ``seeds`` with ``config`` (a
     ``uwcore.SceneConfig``); shows progress. The cache file's name holds the split, the seed range
     and a hash of the config, so a changed config never reads stale data. ``without_bubbles``
-    also renders each scene without its bubbles (pattern kept): ``ImageSet.no_bubbles``."""
+    also renders each scene without its bubbles (pattern kept): ``ImageSet.no_bubbles``;
+    ``with_right`` keeps the degraded right views too (same frame): ``ImageSet.right``. With
+    ``part`` > 0 a longer seed list is rendered and cached in parts of ``part`` seeds (each its
+    own file), so that a long rendering stopped midway keeps the parts it finished."""
     import hashlib
 
     import uwcore
 
+    if part > 0 and len(seeds) > part:
+        sets = [
+            render_set(
+                split,
+                seeds[i : i + part],
+                config,
+                cache,
+                label,
+                chunk,
+                without_bubbles,
+                with_right,
+            )
+            for i in range(0, len(seeds), part)
+        ]
+
+        def cat(get: Callable[[ImageSet], np.ndarray | None]) -> np.ndarray | None:
+            arrs = [get(x) for x in sets]
+            return None if any(a is None for a in arrs) else np.concatenate(arrs)  # type: ignore[arg-type]
+
+        return ImageSet(
+            seeds=[v for x in sets for v in x.seeds],
+            images=np.concatenate([x.images for x in sets]),
+            clean=np.concatenate([x.clean for x in sets]),
+            masks=np.concatenate([x.masks for x in sets]),
+            alpha=np.concatenate([x.alpha for x in sets]),
+            specs=[v for x in sets for v in x.specs],
+            render_s=sum(x.render_s for x in sets),
+            no_bubbles=cat(lambda x: x.no_bubbles),
+            right=cat(lambda x: x.right),
+        )
+
     key = hashlib.sha256((config.to_json() + json.dumps(seeds)).encode()).hexdigest()[:12]
-    tag = "_nb" if without_bubbles else ""
+    tag = ("_nb" if without_bubbles else "") + ("_lr" if with_right else "")
     path = (
         None if cache is None else cache / f"{label}_{split}_{seeds[0]}_{len(seeds)}_{key}{tag}.npz"
     )
@@ -100,6 +137,7 @@ def render_set(
         z = np.load(path, allow_pickle=False)
         say(f"{label}: {len(seeds)} {split} scenes from {path}")
         nb = z["no_bubbles"] if "no_bubbles" in z.files else None
+        rv = z["right"] if "right" in z.files else None
         return ImageSet(
             list(map(int, z["seeds"])),
             z["images"],
@@ -109,6 +147,7 @@ def render_set(
             [str(s) for s in z["specs"]],
             float(z["render_s"]),
             nb,
+            rv,
         )
     parts: list[Any] = []
     t0 = time.monotonic()
@@ -129,12 +168,15 @@ def render_set(
         specs=[sp for b in parts for sp in b.specs],
         render_s=r,
         no_bubbles=np.concatenate([b.no_bubbles for b in parts]) if without_bubbles else None,
+        right=np.concatenate([b.right for b in parts]) if with_right else None,
     )
     say(f"{label}: rendered {len(seeds)} {split} scenes in {r:.0f} s")
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.stem + ".tmp.npz")
         extra: dict[str, Any] = {"no_bubbles": s.no_bubbles} if s.no_bubbles is not None else {}
+        if s.right is not None:
+            extra["right"] = s.right
         np.savez_compressed(
             tmp,
             seeds=np.array(s.seeds),
@@ -150,13 +192,26 @@ def render_set(
     return s
 
 
-def scene_config(name: str, size: tuple[int, int], clutter: float | None = None) -> Any:
+def scene_config(
+    name: str,
+    size: tuple[int, int],
+    clutter: float | None = None,
+    bubble_weights: tuple[float, ...] | None = None,
+) -> Any:
     """``uwcore.SceneConfig.<name>()`` (``segmentation``, ``restoration``) rendered at ``size``
-    (and with another probability of clutter behind the target)."""
+    (and with another probability of clutter behind the target, other weights of the bubble
+    presets none, little-near, little-far, much-near, much-far)."""
     import uwcore
 
     c = json.loads(getattr(uwcore.SceneConfig, name)().to_json())
     c["size"] = list(size)
+    if bubble_weights is not None:
+        if len(bubble_weights) != 5 or min(bubble_weights) < 0 or sum(bubble_weights) <= 0:
+            raise ValueError(
+                f"bubble weights {bubble_weights}: five weights >= 0 (none, little-near, "
+                "little-far, much-near, much-far), not all zero"
+            )
+        c["bubble_weights"] = list(bubble_weights)
     if clutter is not None:
         if not 0.0 <= clutter <= 1.0:
             raise ValueError(f"clutter {clutter}: a probability, 0..1")
@@ -354,11 +409,16 @@ def train_loop(
 
 
 def export_image_net(
-    model: Any, out_dir: pathlib.Path, file: str, size: tuple[int, int], output_name: str
+    model: Any,
+    out_dir: pathlib.Path,
+    file: str,
+    size: tuple[int, int],
+    output_name: str,
+    channels: int = 3,
 ) -> dict[str, Any]:
-    """Exports ``model`` (input ``image`` (1,3,H,W), dynamic H, W) to ``out_dir/file`` and checks
-    ONNX Runtime against PyTorch at ``size`` and at a second size; returns the worst differences
-    and the operators used."""
+    """Exports ``model`` (input ``image`` (1,``channels``,H,W), dynamic H, W) to ``out_dir/file``
+    and checks ONNX Runtime against PyTorch at ``size`` and at a second size; returns the worst
+    differences and the operators used."""
     import warnings
 
     import onnx
@@ -368,7 +428,7 @@ def export_image_net(
 
     w, h = size
     gen = torch.Generator().manual_seed(5)
-    ex = torch.rand(1, 3, h, w, generator=gen) - 0.5
+    ex = torch.rand(1, channels, h, w, generator=gen) - 0.5
     model.eval()
     with warnings.catch_warnings():
         # The legacy exporter is deliberate (as for the stereo nets): silence its deprecation
@@ -379,7 +439,7 @@ def export_image_net(
             model, ex, out_dir / file, input_names=("image",), output_names=(output_name,)
         )
     d1 = check_onnx(path, model, ex)
-    ex2 = torch.rand(1, 3, h + 32, w + 48, generator=gen) - 0.5
+    ex2 = torch.rand(1, channels, h + 32, w + 48, generator=gen) - 0.5
     d2 = check_onnx(path, model, ex2)
     ops = sorted({n.op_type for n in onnx.load(str(path)).graph.node})
     return {
