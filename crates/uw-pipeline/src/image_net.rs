@@ -3,7 +3,9 @@
 //! the model's source (shipped or a file), its size constraint and the RGB encoding.
 //!
 //! # Model I/O contract
-//! Input `[1, 3, H, W]` f32: `RGB / 255 − 0.5` per channel (R, G, B in that order). Output
+//! Input `[1, 3, H, W]` f32: `RGB / 255 − 0.5` per channel (R, G, B in that order); a stage may
+//! also accept other channel counts of the same encoding ([`NetSpec::in_channels`]: the U-Net's
+//! stereo form takes `[1, 6, H, W]`, the rectified left then right view). Output
 //! `[1, C, H, W]` at the input's size (`C = 2` for the U-Net, 3 for the restorer). `H` and `W`
 //! must be multiples of the network's downsampling factor ([`downsampling_factor`]: `2^n` for
 //! `n` stride-2 layers on the deepest path); the stages edge-pad to it and crop the result.
@@ -82,21 +84,31 @@ pub fn round_up(v: usize, m: usize) -> usize {
 /// The `[1, 3, h, w]` input tensor (`RGB / 255 − 0.5`) of the window of `img` whose top-left
 /// pixel is `(x0, y0)`; pixels beyond the image repeat its edge (edge padding).
 pub fn rgb_tensor(img: &RgbImage, x0: i64, y0: i64, w: usize, h: usize) -> Tensor {
-    let (iw, ih) = (img.width() as i64, img.height() as i64);
-    let raw = img.as_raw();
-    let mut data = vec![0f32; 3 * w * h];
+    views_tensor(&[img], x0, y0, w, h)
+}
+
+/// The `[1, 3·n, h, w]` input tensor of `n` views stacked as channels (view 0's R, G, B, then
+/// view 1's, ...), each encoded and windowed as [`rgb_tensor`] does. The views are expected to
+/// have one size (the stereo U-Net's rectified pair); each is edge-padded on its own.
+pub fn views_tensor(views: &[&RgbImage], x0: i64, y0: i64, w: usize, h: usize) -> Tensor {
     let plane = w * h;
-    for y in 0..h {
-        let sy = (y0 + y as i64).clamp(0, ih - 1) as usize;
-        for x in 0..w {
-            let sx = (x0 + x as i64).clamp(0, iw - 1) as usize;
-            let p = &raw[3 * (sy * iw as usize + sx)..][..3];
-            for c in 0..3 {
-                data[c * plane + y * w + x] = p[c] as f32 / 255.0 - 0.5;
+    let mut data = vec![0f32; 3 * views.len() * plane];
+    for (k, img) in views.iter().enumerate() {
+        let (iw, ih) = (img.width() as i64, img.height() as i64);
+        let raw = img.as_raw();
+        let out = &mut data[3 * k * plane..][..3 * plane];
+        for y in 0..h {
+            let sy = (y0 + y as i64).clamp(0, ih - 1) as usize;
+            for x in 0..w {
+                let sx = (x0 + x as i64).clamp(0, iw - 1) as usize;
+                let p = &raw[3 * (sy * iw as usize + sx)..][..3];
+                for c in 0..3 {
+                    out[c * plane + y * w + x] = p[c] as f32 / 255.0 - 0.5;
+                }
             }
         }
     }
-    Tensor::new([1, 3, h, w], data).expect("3*h*w values")
+    Tensor::new([1, 3 * views.len(), h, w], data).expect("3*n*h*w values")
 }
 
 /// An image network on a backend with its pool of extractors.
@@ -119,6 +131,10 @@ pub struct NetSpec {
     pub shipped: &'static str,
     /// The shipped ONNX bytes, if they were in the tree at build time.
     pub embedded: Option<&'static [u8]>,
+    /// Input channel counts accepted (read from the model's declared input shape).
+    pub in_channels: &'static [usize],
+    /// What the input channels mean (for the error).
+    pub in_meaning: &'static str,
     /// Output channels required.
     pub out_channels: usize,
     /// What the output channels mean (for the error).
@@ -182,12 +198,12 @@ impl ImageNet {
     fn new(spec: &NetSpec, net: Network, label: String, backend: Backend) -> Result<Self> {
         let channels =
             net.validate().map_err(|e| Error::invalid("model", format!("{label}: {e}")))?;
-        if net.input_channels != 3 {
+        if !spec.in_channels.contains(&net.input_channels) {
             return Err(Error::invalid(
                 "model",
                 format!(
-                    "{label}: takes {} input channels; a {} takes RGB images (3 channels, RGB / 255 - 0.5)",
-                    net.input_channels, spec.what
+                    "{label}: takes {} input channels; a {} takes {}",
+                    net.input_channels, spec.what, spec.in_meaning
                 ),
             ));
         }
@@ -239,7 +255,12 @@ impl ImageNet {
         self.factor
     }
 
-    /// Runs the network on `x` (`[1, 3, H, W]`, multiples of [`Self::factor`]); checks that the
+    /// Input channels of the network (one of [`NetSpec::in_channels`]).
+    pub fn input_channels(&self) -> usize {
+        self.net.input_channels
+    }
+
+    /// Runs the network on `x` (`[1, C, H, W]`, multiples of [`Self::factor`]); checks that the
     /// output has the input's size.
     pub fn run(&self, x: &Tensor) -> Result<Tensor> {
         let taken = self.pool.lock().unwrap_or_else(|e| e.into_inner()).pop();
@@ -305,8 +326,19 @@ pub(crate) mod test_nets {
         head: impl Fn(usize, usize) -> f32,
         bias: Vec<f32>,
     ) -> Network {
+        pooled_identity_in(3, pools, out, head, bias)
+    }
+
+    /// [`pooled_identity`] with `c_in` input channels (`head(o, i)` for `i < c_in`).
+    pub fn pooled_identity_in(
+        c_in: usize,
+        pools: usize,
+        out: usize,
+        head: impl Fn(usize, usize) -> f32,
+        bias: Vec<f32>,
+    ) -> Network {
         let mut nodes = vec![Node {
-            layer: conv1x1(3, 3, |o, i| (o == i) as u8 as f32, vec![0.0; 3]),
+            layer: conv1x1(c_in, c_in, |o, i| (o == i) as u8 as f32, vec![0.0; c_in]),
             inputs: vec![0],
         }];
         let mut v = 0;
@@ -324,11 +356,11 @@ pub(crate) mod test_nets {
         nodes.push(Node { layer: Layer::Concat, inputs: vec![1, v] });
         let cat = nodes.len();
         nodes.push(Node {
-            layer: conv1x1(6, out, |o, i| if i < 3 { head(o, i) } else { 0.0 }, bias),
+            layer: conv1x1(2 * c_in, out, |o, i| if i < c_in { head(o, i) } else { 0.0 }, bias),
             inputs: vec![cat],
         });
         let output = nodes.len();
-        Network { name: "pooled-identity".into(), input_channels: 3, nodes, output, onnx: None }
+        Network { name: "pooled-identity".into(), input_channels: c_in, nodes, output, onnx: None }
     }
 }
 
@@ -352,5 +384,12 @@ mod tests {
         assert_eq!(t.at(0, 2, 4), 21.0 / 255.0 - 0.5);
         assert_eq!(t.at(0, 0, 0), -0.5);
         assert_eq!(t.at(2, 1, 1), 0.5);
+        // Two views: channels 0-2 are the first view's, 3-5 the second's, same windowing.
+        let other = RgbImage::from_fn(3, 2, |x, _| image::Rgb([0, (100 + x) as u8, 0]));
+        let t2 = views_tensor(&[&img, &other], -1, 0, 5, 3);
+        assert_eq!(t2.shape(), [1, 6, 3, 5]);
+        assert_eq!(t2.at(0, 2, 4), t.at(0, 2, 4));
+        assert_eq!(t2.at(4, 2, 4), 102.0 / 255.0 - 0.5);
+        assert_eq!(t2.at(4, 0, 0), 100.0 / 255.0 - 0.5);
     }
 }

@@ -64,6 +64,8 @@ impl CnnRestorer {
             what: "texture restorer",
             shipped: "restore",
             embedded: embedded_restore(),
+            in_channels: &[3],
+            in_meaning: "RGB images (3 channels, RGB / 255 - 0.5)",
             out_channels: 3,
             out_meaning: "RGB / 255 - 0.5",
         };
