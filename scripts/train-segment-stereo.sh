@@ -20,7 +20,7 @@ set -u
 CODE=${1:?usage: train-segment-stereo.sh CODE_DIR RUN_DIR [extra flags]}
 RUN=${2:?usage: train-segment-stereo.sh CODE_DIR RUN_DIR [extra flags]}
 shift 2
-PY=${PY:-/work/main/.venv/bin/python}
+PY=${PY:-$(cd "$(dirname "$0")/.." && pwd)/.venv/bin/python}
 export PYTHONPATH="$CODE" OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 RAYON_NUM_THREADS=1
 export XDG_RUNTIME_DIR=${XDG_RUNTIME_DIR:-/tmp/uw-xdg-$(id -u)}
 mkdir -p "$XDG_RUNTIME_DIR" && chmod 700 "$XDG_RUNTIME_DIR"
