@@ -41,7 +41,7 @@
 //!
 //! The tokio runtime (two I/O threads, and its blocking pool for decoding images and
 //! journaling, bounded by the uploads in flight), `--workers` workers (each reconstructs on the
-//! shared pool), a replay thread with `--replay`, and the Foxglove WebSocket server's runtime.
+//! shared pool), one writer (recordings and the journal's `done` lines), a replay thread with `--replay`, and the Foxglove WebSocket server's runtime.
 
 pub mod connections;
 pub mod journal;
@@ -213,15 +213,24 @@ pub fn run(cfg: Config) -> Result<()> {
             signal(SignalKind::interrupt())?,
         ))
     })?;
+    let (results_tx, results_rx) = workers::channel(shared.cfg.workers);
     let mut workers = Vec::new();
     for w in 0..shared.cfg.workers.max(1) {
         let s = shared.clone();
+        let tx = results_tx.clone();
         workers.push(
             std::thread::Builder::new()
                 .name(format!("uw-serve-worker-{w}"))
-                .spawn(move || workers::worker(&s))?,
+                .spawn(move || workers::worker(&s, &tx))?,
         );
     }
+    drop(results_tx);
+    let writer = {
+        let s = shared.clone();
+        std::thread::Builder::new()
+            .name("uw-serve-writer".into())
+            .spawn(move || workers::writer(&s, results_rx))?
+    };
     let stop_replay = Arc::new(AtomicBool::new(false));
     let replay = shared.cfg.replay.clone().map(|(path, rate)| {
         let s = shared.clone();
@@ -267,6 +276,8 @@ pub fn run(cfg: Config) -> Result<()> {
     for w in workers {
         let _ = w.join();
     }
+    // The workers' senders are gone: the writer finishes what they handed it and stops.
+    let _ = writer.join();
     let closed = shared.recorder.lock().unwrap_or_else(|p| p.into_inner()).close(&shared.journal);
     if let Err(e) = closed {
         eprintln!("serve: {e:#}");

@@ -1,16 +1,34 @@
-//! The workers: each takes a pair from the queue, reconstructs it through the shared pipeline
-//! (on the one thread pool), writes the result into the recording and fsyncs it, and only then
-//! marks the pair done in the journal (under the recorder's lock: see [`super::recorder`]).
+//! The workers: each takes a pair from the queue and reconstructs it through the shared
+//! pipeline (on the one thread pool); one writer thread writes each result into the recording,
+//! fsyncs it, and only then marks the pair done in the journal (under the recorder's lock: see
+//! [`super::recorder`]). Writing (mesh and image encoding, compression, the fsync) overlaps
+//! the next reconstruction, as `process`'s writer thread does.
 
 use super::journal::Finished;
 use super::state::{Job, PairState, Shared};
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
+use std::sync::mpsc::{Receiver, SyncSender};
 use std::time::{Duration, Instant};
-use uw_pipeline::StereoInput;
+use uw_pipeline::{Reconstruction, StereoInput};
 
-/// Takes jobs until the queue is empty and the server stops.
-pub fn worker(shared: &Arc<Shared>) {
+/// A reconstructed pair on its way to the writer.
+pub struct Computed {
+    job: Job,
+    left_ns: u64,
+    right_ns: u64,
+    recon: Reconstruction,
+    /// When the worker took the pair.
+    started: Instant,
+}
+
+/// The channel from the workers to the writer: one result waiting per worker at most.
+pub fn channel(workers: usize) -> (SyncSender<Computed>, Receiver<Computed>) {
+    std::sync::mpsc::sync_channel(workers.max(1))
+}
+
+/// Takes jobs until the queue is empty and the server stops; results go to `out`.
+pub fn worker(shared: &Arc<Shared>, out: &SyncSender<Computed>) {
     loop {
         let job = {
             let mut q = shared.queue.lock().unwrap_or_else(|p| p.into_inner());
@@ -29,7 +47,22 @@ pub fn worker(shared: &Arc<Shared>) {
             }
         };
         let Some(job) = job else { return };
-        process_job(shared, job);
+        if let Some(c) = compute(shared, job) {
+            if let Err(back) = out.send(c) {
+                // The writer is gone (it is not while workers run): the journal keeps the pair.
+                set_state(shared, back.0.job.id, PairState::Queued);
+                shared.release();
+            }
+        } else {
+            shared.release();
+        }
+    }
+}
+
+/// Writes results until every worker has stopped.
+pub fn writer(shared: &Arc<Shared>, results: Receiver<Computed>) {
+    for c in results.iter() {
+        record(shared, c);
         shared.release();
     }
 }
@@ -47,13 +80,17 @@ fn fail(shared: &Shared, id: u64, reason: String) {
     set_state(shared, id, PairState::Finished(f));
 }
 
-fn process_job(shared: &Arc<Shared>, job: Job) {
+/// Reconstructs `job`'s pair; `None` if it failed (marked so in the journal).
+fn compute(shared: &Arc<Shared>, job: Job) -> Option<Computed> {
     set_state(shared, job.id, PairState::Processing);
     let pair = match job.pair.clone() {
         Some(p) => p,
         None => match shared.journal.read(job.id) {
             Ok(p) => Arc::new(p),
-            Err(e) => return fail(shared, job.id, format!("{e:#}")),
+            Err(e) => {
+                fail(shared, job.id, format!("{e:#}"));
+                return None;
+            }
         },
     };
     let (left_ns, right_ns) = (pair.left_ns, pair.right_ns);
@@ -64,12 +101,21 @@ fn process_job(shared: &Arc<Shared>, job: Job) {
         right_mask: pair.right_mask.clone(),
     };
     drop(pair);
-    let t = Instant::now();
-    let recon = match shared.cfg.pipeline.reconstruct(&shared.cfg.rig, &input, &mut |_, _| {}) {
-        Ok(r) => r,
-        Err(e) => return fail(shared, job.id, e.to_string()),
-    };
-    drop(input);
+    let started = Instant::now();
+    match shared.cfg.pipeline.reconstruct(&shared.cfg.rig, &input, &mut |_, _| {}) {
+        Ok(recon) => {
+            Some(Computed { job: Job { pair: None, ..job }, left_ns, right_ns, recon, started })
+        }
+        Err(e) => {
+            fail(shared, job.id, e.to_string());
+            None
+        }
+    }
+}
+
+/// Records a reconstructed pair and marks it done.
+fn record(shared: &Arc<Shared>, c: Computed) {
+    let Computed { job, left_ns, right_ns, recon, started: t } = c;
     let rec = uw_capture::process::frame_record(job.id, left_ns, right_ns, &recon, None, &[]);
     let mut metrics = serde_json::to_value(&rec).unwrap_or_default();
     // Seconds from the 202 to the result being written (the load script's latency).
