@@ -4,6 +4,8 @@ These hold for any weights (the shipped ones, trained or random stand-ins): shap
 convention against numpy, the mask, errors. A build without `models/` skips them.
 """
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -20,14 +22,15 @@ def shifted_pair(d: int, h: int = 48, w: int = 96) -> tuple[np.ndarray, np.ndarr
     return np.ascontiguousarray(left), np.ascontiguousarray(right)
 
 
+MODELS = Path(__file__).resolve().parents[2] / "models"
+
+
 def shipped(fn, *args, **kwargs):  # type: ignore[no-untyped-def]
-    """Calls fn, skipping the test when this build has no shipped weights."""
-    try:
-        return fn(*args, **kwargs)
-    except uwcore.InvalidParameterError as e:
-        if "not in the source tree" in str(e):
-            pytest.skip(f"no shipped weights in this build: {e}")
-        raise
+    """Calls fn, skipping the test when the source tree (which the build embeds) has no shipped
+    weights: decided by the files, not by the error's text."""
+    if not all((MODELS / m / "features.onnx").is_file() for m in ("mc-cnn-fast", "ms-cnn-fcn")):
+        pytest.skip(f"no shipped weights in {MODELS}")
+    return fn(*args, **kwargs)
 
 
 def test_features_shape_and_dot_cost_convention() -> None:

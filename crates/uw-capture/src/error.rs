@@ -6,9 +6,15 @@ use std::path::PathBuf;
 /// request part) and, where possible, the fix.
 #[derive(Debug, thiserror::Error)]
 pub enum CaptureError {
-    /// An error of the geometry, image or pipeline layers.
+    /// An error of the geometry and image layer (`uw-core`).
     #[error(transparent)]
     Core(#[from] uw_core::Error),
+    /// An error of the pipeline (a learned stage's device among them).
+    #[error(transparent)]
+    Pipeline(#[from] uw_pipeline::Error),
+    /// An error of the scoring (`uw-eval`).
+    #[error(transparent)]
+    Eval(#[from] uw_eval::Error),
     /// A file could not be opened, read or written.
     #[error("{path}: {source}")]
     Io {
@@ -46,6 +52,25 @@ impl CaptureError {
     /// Shorthand for [`CaptureError::Decode`].
     pub fn decode(what: impl Into<String>, reason: impl Into<String>) -> Self {
         CaptureError::Decode { what: what.into(), reason: reason.into() }
+    }
+
+    /// The `uw-core` error inside, however deep, if it is one.
+    pub fn as_core(&self) -> Option<&uw_core::Error> {
+        match self {
+            CaptureError::Core(e) => Some(e),
+            CaptureError::Pipeline(e) => e.as_core(),
+            CaptureError::Eval(e) => e.as_core(),
+            _ => None,
+        }
+    }
+
+    /// Whether a learned stage's device or runtime failed (the input may be fine).
+    pub fn is_device(&self) -> bool {
+        match self {
+            CaptureError::Pipeline(e) => e.is_device(),
+            CaptureError::Eval(e) => e.is_device(),
+            _ => false,
+        }
     }
 
     /// Shorthand for [`CaptureError::Io`].

@@ -34,7 +34,7 @@ impl DisparityEstimator for Truth {
     fn name(&self) -> &str {
         if self.rounded { "truth-rounded" } else { "truth" }
     }
-    fn estimate(&self, pair: &MatchPair<'_>) -> uw_core::Result<DisparityResult> {
+    fn estimate(&self, pair: &MatchPair<'_>) -> uw_pipeline::Result<DisparityResult> {
         let (w, h) = pair.left.dimensions();
         let mut d = FloatImage::from_pixel(w, h, image::Luma([f32::INFINITY]));
         let mut c = FloatImage::new(w, h);

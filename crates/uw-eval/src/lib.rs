@@ -17,6 +17,7 @@
 //! Metres in the API, millimetres in reports (`rmse_mm`); disparity metrics count pixels where
 //! the truth is finite and, with a mask, inside it.
 
+pub mod error;
 pub mod error_map;
 pub mod icp;
 pub mod image_metrics;
@@ -30,6 +31,7 @@ pub mod metrics {
     pub use uw_core::stereo::metrics::*;
 }
 
+pub use error::{Error, Result};
 pub use error_map::{
     ErrorMap, ErrorStats, error_map, reconstruction_error_map, write_error_png,
     write_error_png_into,

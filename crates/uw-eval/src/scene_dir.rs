@@ -8,9 +8,10 @@
 //! bubbles: same geometry, light and sensor noise; what `uw-recon restore --scene-dir` scores
 //! against), `disparity.pfm` (rectified left frame), `mesh.ply`, `scene.json`.
 
+use crate::error::Result;
 use crate::score::GroundTruth;
 use std::path::{Path, PathBuf};
-use uw_core::error::{Error, Result};
+use uw_core::error::Error as CoreError;
 use uw_core::par::join;
 use uw_core::rig::Rig;
 use uw_pipeline::StereoInput;
@@ -27,21 +28,23 @@ pub const CLEAN_TEXTURE: &str = "clean_left.png";
 pub fn load_scene_dir(dir: &Path) -> Result<(Rig, StereoInput, GroundTruth)> {
     if !dir.is_dir() {
         // `Format`, not `Io`: an `Io` error prints its message twice in a `{:#}` chain.
-        return Err(Error::Format {
+        return Err(CoreError::Format {
             path: dir.into(),
             reason: "not a folder; give a folder written by `uw-recon synth scene --out DIR`"
                 .into(),
-        });
+        }
+        .into());
     }
     let need = |name: &str| -> Result<PathBuf> {
         let p = dir.join(name);
         if p.is_file() {
             Ok(p)
         } else {
-            Err(Error::Format {
+            Err(CoreError::Format {
                 path: p,
                 reason: format!("missing; a scene folder (from `uw-recon synth scene`) has {name}"),
-            })
+            }
+            .into())
         }
     };
     let rig = Rig::load(need("rig.json")?)?;
@@ -81,8 +84,9 @@ pub fn load_scene_dir(dir: &Path) -> Result<(Rig, StereoInput, GroundTruth)> {
                 "scene.json is a small record of the scene spec",
             )?;
             let text = String::from_utf8_lossy(&bytes);
-            let v: serde_json::Value = serde_json::from_str(&text)
-                .map_err(|e| Error::Format { path: p.clone(), reason: format!("not JSON: {e}") })?;
+            let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+                CoreError::Format { path: p.clone(), reason: format!("not JSON: {e}") }
+            })?;
             v.pointer("/spec/depth_m").and_then(|d| d.as_f64())
         }
         None => None,

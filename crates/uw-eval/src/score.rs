@@ -1,11 +1,11 @@
 //! Scores of a reconstruction against ground truth, as the paper reports them: disparity errors
 //! inside the target mask, the number of points and the shape RMSE after ICP.
 
+use crate::error::Result;
 use crate::icp::{IcpOptions, shape_metrics};
 use image::GrayImage;
 use nalgebra::Vector3;
 use serde::Serialize;
-use uw_core::error::Result;
 use uw_core::mesh::TriMesh;
 use uw_core::pfm::FloatImage;
 use uw_core::stereo::metrics::disparity_metrics;

@@ -31,9 +31,10 @@
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 
+use crate::error::Result;
 use image::GrayImage;
 use nalgebra::{DMatrix, DVector};
-use uw_core::error::{Error, Result};
+use uw_core::error::Error as CoreError;
 use uw_core::rig::Rig;
 use uw_core::stereo::DisparityResult;
 use uw_core::stereo::decide::{CostBox, Cues, NUM_CUES, cues};
@@ -79,14 +80,14 @@ pub fn matrix(
     supersample: u32,
 ) -> Result<Vec<TuneCase>> {
     if !matches!(split, Split::Train | Split::Validation) {
-        return Err(Error::invalid(
+        return Err(CoreError::invalid(
             "split",
             format!(
                 "tuning renders {} seeds only from the train or validation split; the {} split is not for tuning",
                 split.name(),
                 split.name()
             ),
-        ));
+        ).into());
     }
     let mut out = Vec::new();
     for kind in objects {
@@ -140,11 +141,12 @@ pub fn load_or_render(case: &TuneCase, root: &Path, rig: &Rig) -> Result<LoadedC
         let _ = std::fs::remove_dir_all(&tmp);
         write_scene(&r, &tmp)?;
         let _ = std::fs::remove_dir_all(&dir);
-        std::fs::rename(&tmp, &dir).map_err(|source| Error::Io { path: dir.clone(), source })?;
+        std::fs::rename(&tmp, &dir)
+            .map_err(|source| CoreError::Io { path: dir.clone(), source })?;
     }
     let (rig, input, truth) = crate::load_scene_dir(&dir)?;
     let p = dir.join("bubble_alpha_rect.png");
-    let hidden = image::open(&p).map_err(|source| Error::Image { path: p, source })?.to_luma8();
+    let hidden = image::open(&p).map_err(|source| CoreError::Image { path: p, source })?.to_luma8();
     Ok(LoadedCase { case: case.clone(), rig, input, truth, hidden })
 }
 
@@ -229,7 +231,7 @@ impl DisparityEstimator for Replay {
         self.net.details()
     }
 
-    fn estimate(&self, pair: &MatchPair<'_>) -> Result<DisparityResult> {
+    fn estimate(&self, pair: &MatchPair<'_>) -> uw_pipeline::Result<DisparityResult> {
         let key = fingerprint(pair);
         let costs = {
             let mut slot = self.costs.lock().unwrap_or_else(|e| e.into_inner());
@@ -287,21 +289,21 @@ pub fn samples(
     hidden: &GrayImage,
     max: usize,
 ) -> Result<Samples> {
-    let gt = truth
-        .disparity
-        .as_ref()
-        .ok_or_else(|| Error::invalid("truth", "the case has no true disparity (disparity.pfm)"))?;
+    let gt = truth.disparity.as_ref().ok_or_else(|| {
+        CoreError::invalid("truth", "the case has no true disparity (disparity.pfm)")
+    })?;
     let mask = recon.truth_mask.as_ref().or(recon.rectified_mask.as_ref());
     let (w, _) = gt.dimensions();
     if gt.dimensions() != decided.result.disparity.dimensions()
         || hidden.dimensions() != gt.dimensions()
     {
-        return Err(Error::Mismatch(format!(
+        return Err(CoreError::Mismatch(format!(
             "truth {:?}, disparity {:?}, bubble coverage {:?}",
             gt.dimensions(),
             decided.result.disparity.dimensions(),
             hidden.dimensions()
-        )));
+        ))
+        .into());
     }
     let c = &decided.cues;
     let mut idx = Vec::new();
@@ -333,10 +335,11 @@ pub fn fit_logistic(s: &Samples, l2: f64, iterations: usize) -> Result<(f32, [f3
     let n = s.cues.len();
     let pos = s.good.iter().filter(|&&g| g).count();
     if n == 0 || pos == 0 || pos == n {
-        return Err(Error::invalid(
+        return Err(CoreError::invalid(
             "samples",
             format!("{n} samples with {pos} right ones: a fit needs both right and wrong pixels"),
-        ));
+        )
+        .into());
     }
     let k = NUM_CUES;
     let mut mean = [0f64; NUM_CUES];
@@ -372,7 +375,7 @@ pub fn fit_logistic(s: &Samples, l2: f64, iterations: usize) -> Result<(f32, [f3
             hess[(i, i)] += l2;
         }
         let Some(step) = hess.lu().solve(&grad) else {
-            return Err(Error::Numerical("logistic fit: singular Hessian".into()));
+            return Err(CoreError::Numerical("logistic fit: singular Hessian".into()).into());
         };
         beta += &step;
         if step.amax() < 1e-8 {

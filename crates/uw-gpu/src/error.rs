@@ -115,6 +115,30 @@ pub enum Error {
     },
 }
 
+impl Error {
+    /// Whether the device or runtime failed rather than the input: no adapter, a device that
+    /// refused to start or was lost, a failed read-back, a backend not compiled in, ONNX Runtime
+    /// not found, not loadable or failing while it runs. `false` for a bad file, model, tensor
+    /// or parameter (and a tensor too large for the device's buffers: a smaller input fits).
+    pub fn is_device(&self) -> bool {
+        match self {
+            Error::NoAdapter { .. }
+            | Error::RequestDevice { .. }
+            | Error::Readback(_)
+            | Error::NotCompiled { .. }
+            | Error::OrtNotFound { .. }
+            | Error::BackendUnavailable { .. }
+            | Error::Backend { .. } => true,
+            Error::Io { .. }
+            | Error::Onnx(_)
+            | Error::Format { .. }
+            | Error::UnsupportedOps { .. }
+            | Error::InvalidInput { .. }
+            | Error::TooLarge { .. } => false,
+        }
+    }
+}
+
 /// Shorthand for results of this crate.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 

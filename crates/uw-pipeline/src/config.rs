@@ -35,8 +35,9 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 
+use crate::error::Result;
 use serde::{Deserialize, Serialize};
-use uw_core::error::{Error, Result};
+use uw_core::error::Error as CoreError;
 use uw_core::stereo::RefineParams;
 
 use crate::estimate::cnn::{Aggregate, CnnConfig, CnnEstimator, SHIPPED, model_source, parse_kind};
@@ -481,10 +482,11 @@ impl Config {
             }
             _ => {
                 let names: Vec<&str> = PRESETS.iter().map(|p| p.0).collect();
-                return Err(Error::invalid(
+                return Err(CoreError::invalid(
                     "preset",
                     format!("unknown preset {name:?}; use one of {}", names.join(", ")),
-                ));
+                )
+                .into());
             }
         }
         Ok(c)
@@ -509,35 +511,37 @@ impl Config {
         file: Option<&str>,
         settings: &[(&str, serde_json::Value)],
     ) -> Result<Config> {
-        let file_value = match file {
-            Some(text) => {
-                let table: toml::Table =
-                    toml::from_str(text).map_err(|e| Error::invalid("config", e.to_string()))?;
-                Some(
-                    serde_json::to_value(&table)
-                        .map_err(|e| Error::invalid("config", format!("not representable: {e}")))?,
-                )
-            }
-            None => None,
-        };
+        let file_value =
+            match file {
+                Some(text) => {
+                    let table: toml::Table = toml::from_str(text)
+                        .map_err(|e| CoreError::invalid("config", e.to_string()))?;
+                    Some(serde_json::to_value(&table).map_err(|e| {
+                        CoreError::invalid("config", format!("not representable: {e}"))
+                    })?)
+                }
+                None => None,
+            };
         let file_preset = match file_value.as_ref().and_then(|v| v.get("preset")) {
             None => None,
             Some(serde_json::Value::String(p)) => Some(p.as_str()),
             Some(v) => {
-                return Err(Error::invalid(
+                return Err(CoreError::invalid(
                     "config",
                     format!("preset = {v}: give a preset's name"),
-                ));
+                )
+                .into());
             }
         };
         let base = match (preset, file_preset) {
             (Some(a), Some(b)) if a != b => {
-                return Err(Error::invalid(
+                return Err(CoreError::invalid(
                     "preset",
                     format!(
                         "{a:?} was asked for but the config file says preset = {b:?}; give one"
                     ),
-                ));
+                )
+                .into());
             }
             (Some(p), _) | (None, Some(p)) => Config::preset(p)?,
             (None, None) => Config::default(),
@@ -561,16 +565,17 @@ impl Config {
         let text = match file {
             Some(p) => Some(
                 std::fs::read_to_string(p)
-                    .map_err(|source| Error::Io { path: p.to_path_buf(), source })?,
+                    .map_err(|source| CoreError::Io { path: p.to_path_buf(), source })?,
             ),
             None => None,
         };
         // The file's own errors name the file; the settings' errors name the setting.
         let from_file = Config::layered(preset, text.as_deref(), &[]).map_err(|e| match file {
-            Some(p) => Error::Format {
+            Some(p) => CoreError::Format {
                 path: p.to_path_buf(),
                 reason: format!("{e}; `uw-recon reconstruct --print-config` lists every key"),
-            },
+            }
+            .into(),
             None => e,
         })?;
         let mut c = from_file;
@@ -596,8 +601,8 @@ impl Config {
                 serde_json::from_value::<Config>(b).is_err()
             });
             match at {
-                Some((path, _)) => Error::invalid(path, e.to_string()),
-                None => Error::invalid("config", e.to_string()),
+                Some((path, _)) => crate::Error::invalid(path, e.to_string()),
+                None => crate::Error::invalid("config", e.to_string()),
             }
         })
     }
@@ -613,7 +618,7 @@ impl Config {
             let mut slot = &mut root;
             for (i, p) in path.iter().enumerate() {
                 let obj = slot.as_object_mut().filter(|o| o.contains_key(*p)).ok_or_else(|| {
-                    Error::invalid(
+                    CoreError::invalid(
                         "config",
                         format!(
                             "unknown setting {key:?} (at {:?}); see `uw-recon reconstruct \
@@ -627,7 +632,7 @@ impl Config {
             *slot = value.clone();
         }
         *self = serde_json::from_value(root)
-            .map_err(|e| Error::invalid(dotted, format!("{value}: {e}")))?;
+            .map_err(|e| CoreError::invalid(dotted, format!("{value}: {e}")))?;
         Ok(())
     }
 
@@ -715,42 +720,46 @@ impl Config {
                 ("matcher.backend", self.matcher.backend != NetBackend::Auto),
             ] {
                 if given {
-                    return Err(Error::invalid(
+                    return Err(CoreError::invalid(
                         key,
                         format!(
                             "is for the learned matchers ({}); matcher {:?} takes none",
                             estimate::LEARNED.join(", "),
                             self.matcher.name
                         ),
-                    ));
+                    )
+                    .into());
                 }
             }
         }
         if self.matcher.head.is_some() && self.matcher.model.is_none() {
-            return Err(Error::invalid(
+            return Err(CoreError::invalid(
                 "matcher.head",
                 "a head file goes with a features file; give matcher.model (the features ONNX) too",
-            ));
+            )
+            .into());
         }
         if self.networks.unet_model.is_some() && !self.segments() {
-            return Err(Error::invalid(
+            return Err(CoreError::invalid(
                 "networks.unet_model",
                 format!(
                     "is for masks from the U-Net (masks.source = unet or auto), but masks.source = \
                      {}; drop it or ask for the U-Net's masks",
                     self.masks.source.name()
                 ),
-            ));
+            )
+            .into());
         }
         if self.networks.restore_model.is_some()
             && self.texture_source() == TextureSource::Raw
             && !self.erase.enabled
         {
-            return Err(Error::invalid(
+            return Err(CoreError::invalid(
                 "networks.restore_model",
                 "is for texture.source = recovered or erase.enabled = true; drop it or ask for one \
                  of them",
-            ));
+            )
+            .into());
         }
         Ok(())
     }
@@ -804,22 +813,24 @@ impl Config {
         };
         let model = match (at_model, &m.model) {
             (Some(_), Some(_)) => {
-                return Err(Error::invalid(
+                return Err(CoreError::invalid(
                     "model",
                     format!("{:?} names its model after @; drop matcher.model", m.name),
-                ));
+                )
+                .into());
             }
             (Some(a), None) => {
                 if !SHIPPED.iter().any(|(n, _)| *n == a) {
                     let names: Vec<&str> = SHIPPED.iter().map(|(n, _)| *n).collect();
-                    return Err(Error::invalid(
+                    return Err(CoreError::invalid(
                         "name",
                         format!(
                             "{:?}: no shipped model {a:?}; after @ give one of {}",
                             m.name,
                             names.join(", ")
                         ),
-                    ));
+                    )
+                    .into());
                 }
                 Some(a.to_string())
             }
@@ -837,18 +848,20 @@ impl Config {
 }
 
 /// `e` with the parameter it names replaced by `name`.
-fn renamed(name: &str, e: Error) -> Error {
+fn renamed(name: &str, e: crate::Error) -> crate::Error {
     match e {
-        Error::InvalidParameter { reason, .. } => Error::invalid(name, reason),
+        crate::Error::Core(CoreError::InvalidParameter { reason, .. }) => {
+            crate::Error::invalid(name, reason)
+        }
         other => other,
     }
 }
 
 /// `e` with the parameter it names prefixed by `what` (the setting that loaded it).
-fn prefixed(what: &str, e: Error) -> Error {
+fn prefixed(what: &str, e: crate::Error) -> crate::Error {
     match e {
-        Error::InvalidParameter { name, reason } => {
-            Error::InvalidParameter { name: format!("{what}: {name}"), reason }
+        crate::Error::Core(CoreError::InvalidParameter { name, reason }) => {
+            crate::Error::invalid(format!("{what}: {name}"), reason)
         }
         other => other,
     }

@@ -9,9 +9,10 @@
 
 pub mod cnn;
 
+use crate::error::Result;
 use image::{GrayImage, RgbImage};
 use std::sync::Arc;
-use uw_core::error::{Error, Result};
+use uw_core::error::Error as CoreError;
 use uw_core::stereo::semidense::{SemiDenseParams, semi_dense};
 use uw_core::stereo::sgm::SgmParams;
 use uw_core::stereo::{DisparityBounds, DisparityResult, TextureCheck, sgm_bounded};
@@ -151,14 +152,15 @@ pub fn check_name(name: &str) -> Result<()> {
     if classical {
         return Ok(());
     }
-    Err(Error::invalid(
+    Err(CoreError::invalid(
         "matcher",
         format!(
             "unknown matcher {name:?}; use one of {}, {}",
             BUILTIN.join(", "),
             LEARNED.join(", ")
         ),
-    ))
+    )
+    .into())
 }
 
 /// The built-in estimator called `name` with default parameters: `sgm` (8 paths), `sgm-5`
@@ -182,13 +184,14 @@ pub fn by_name(name: &str) -> Result<Arc<dyn DisparityEstimator>> {
     if let Some((matcher, model)) = name.split_once('@') {
         if !cnn::SHIPPED.iter().any(|(n, _)| *n == model) {
             let names: Vec<&str> = cnn::SHIPPED.iter().map(|(n, _)| *n).collect();
-            return Err(Error::invalid(
+            return Err(CoreError::invalid(
                 "matcher",
                 format!(
                     "{name:?}: no shipped model {model:?}; after @ give one of {}",
                     names.join(", ")
                 ),
-            ));
+            )
+            .into());
         }
         return Ok(Arc::new(cnn::estimator_named(matcher, Some(model), None, "auto", None)?));
     }
@@ -204,14 +207,15 @@ pub fn by_name(name: &str) -> Result<Arc<dyn DisparityEstimator>> {
         }),
         "semi-dense" | "semidense" | "semi_dense" => Arc::new(SemiDense::default()),
         _ => {
-            return Err(Error::invalid(
+            return Err(CoreError::invalid(
                 "matcher",
                 format!(
                     "unknown matcher {name:?}; use one of {}, {}",
                     BUILTIN.join(", "),
                     LEARNED.join(", ")
                 ),
-            ));
+            )
+            .into());
         }
     })
 }

@@ -15,8 +15,9 @@
 use std::path::PathBuf;
 use std::sync::Mutex;
 
+use crate::error::Result;
 use image::RgbImage;
-use uw_core::error::{Error, Result};
+use uw_core::error::Error as CoreError;
 use uw_gpu::{Backend, FeatureExtractor, Layer, Network, Tensor};
 
 /// Where an image network's weights come from.
@@ -44,7 +45,7 @@ impl ImageModel {
 /// product of strides (convolutions and pools) divided by upsampling factors along any path
 /// from the input, at least 1. A U-Net with four stride-2 poolings gives `[16, 16]`.
 pub fn downsampling_factor(net: &Network) -> Result<[usize; 2]> {
-    net.validate().map_err(|e| Error::invalid("model", e.to_string()))?;
+    net.validate().map_err(|e| CoreError::invalid("model", e.to_string()))?;
     // Scale of each value relative to the input (input / value size), per axis.
     let mut scale = vec![[1.0f64; 2]; net.num_values()];
     let mut most = [1.0f64; 2];
@@ -132,7 +133,7 @@ impl ImageNet {
         let (net, label) = match model {
             ImageModel::Shipped => {
                 let Some(bytes) = spec.embedded else {
-                    return Err(Error::invalid(
+                    return Err(CoreError::invalid(
                         "model",
                         format!(
                             "the shipped {} weights models/{}/model.onnx were not in the source tree when this program was built; \
@@ -140,10 +141,10 @@ impl ImageNet {
                              file (--model PATH.onnx)",
                             spec.what, spec.shipped
                         ),
-                    ));
+                    ).into());
                 };
                 let net = Network::from_onnx_bytes(bytes).map_err(|e| {
-                    Error::invalid(
+                    CoreError::invalid(
                         "model",
                         format!(
                             "shipped {} models/{}/model.onnx: {e}; rebuild with a valid file",
@@ -155,7 +156,7 @@ impl ImageNet {
             }
             ImageModel::File(p) => {
                 let bytes = std::fs::read(p).map_err(|e| {
-                    Error::invalid(
+                    CoreError::invalid(
                         "model",
                         format!(
                             "{}: cannot read the ONNX file ({e}); give an existing file",
@@ -164,7 +165,7 @@ impl ImageNet {
                     )
                 })?;
                 let mut net = Network::from_onnx_bytes(bytes).map_err(|e| {
-                    Error::invalid(
+                    CoreError::invalid(
                         "model",
                         format!("{}: not a usable {} ({e})", p.display(), spec.what),
                     )
@@ -181,29 +182,30 @@ impl ImageNet {
 
     fn new(spec: &NetSpec, net: Network, label: String, backend: Backend) -> Result<Self> {
         let channels =
-            net.validate().map_err(|e| Error::invalid("model", format!("{label}: {e}")))?;
+            net.validate().map_err(|e| CoreError::invalid("model", format!("{label}: {e}")))?;
         if net.input_channels != 3 {
-            return Err(Error::invalid(
+            return Err(CoreError::invalid(
                 "model",
                 format!(
                     "{label}: takes {} input channels; a {} takes RGB images (3 channels, RGB / 255 - 0.5)",
                     net.input_channels, spec.what
                 ),
-            ));
+            ).into());
         }
         let out = channels[net.output];
         if out != spec.out_channels {
-            return Err(Error::invalid(
+            return Err(CoreError::invalid(
                 "model",
                 format!(
                     "{label}: outputs {out} channels; a {} outputs {} ({})",
                     spec.what, spec.out_channels, spec.out_meaning
                 ),
-            ));
+            )
+            .into());
         }
         let factor = downsampling_factor(&net)?;
         let first = FeatureExtractor::new(net.clone(), backend)
-            .map_err(|e| Error::invalid("backend", format!("`{backend}`: {e}")))?;
+            .map_err(|e| crate::Error::from_gpu("backend", label.clone(), backend, e))?;
         Ok(ImageNet {
             backend: first.backend(),
             requested: backend,
@@ -245,22 +247,23 @@ impl ImageNet {
         let taken = self.pool.lock().unwrap_or_else(|e| e.into_inner()).pop();
         let mut ex = match taken {
             Some(ex) => ex,
-            None => FeatureExtractor::new(self.net.clone(), self.backend)
-                .map_err(|e| Error::invalid("backend", format!("`{}`: {e}", self.backend)))?,
+            None => FeatureExtractor::new(self.net.clone(), self.backend).map_err(|e| {
+                crate::Error::from_gpu("backend", self.label.clone(), self.backend, e)
+            })?,
         };
         let out = ex
             .extract(x)
-            .map_err(|e| Error::Numerical(format!("{} on {}: {e}", self.label, self.backend)));
+            .map_err(|e| crate::Error::from_gpu("input", self.label.clone(), self.backend, e));
         self.pool.lock().unwrap_or_else(|e| e.into_inner()).push(ex);
         let out = out?;
         let [_, _, h, w] = x.shape();
         if out.height() != h || out.width() != w {
-            return Err(Error::Mismatch(format!(
+            return Err(CoreError::Mismatch(format!(
                 "{}: returned a {}x{} map for a {w}x{h} input; an image network must keep the input's size",
                 self.label,
                 out.width(),
                 out.height()
-            )));
+            )).into());
         }
         Ok(out)
     }

@@ -58,6 +58,7 @@
 //! Clouds are in the raw left camera frame.
 
 pub mod config;
+pub mod error;
 pub mod estimate;
 pub mod image_net;
 pub mod load;
@@ -69,6 +70,7 @@ pub mod stage;
 pub mod texture;
 
 pub use config::{Config, MaskSource, PRESETS};
+pub use error::{Error, Result};
 pub use estimate::{DisparityEstimator, MatchPair, SemiDense, Sgm};
 pub use options::{MeshMethod, NeighbourSearch, ReconstructOptions};
 pub use output::{colorize_disparity, shape_picture, summary_json, write_outputs};
@@ -79,4 +81,3 @@ pub use reconstruct::{
 pub use segment::{Segmenter, TargetMasks, UnetSegmenter};
 pub use stage::{Progress, STAGES, StageTimer};
 pub use texture::{CnnRestorer, TextureRestorer};
-pub use uw_core::error::{Error, Result};

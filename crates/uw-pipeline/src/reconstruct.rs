@@ -2,6 +2,7 @@
 //! reconstruction.
 
 use crate::config::{Config, MaskSource, Triangulation};
+use crate::error::Result;
 use crate::estimate::{DisparityEstimator, MatchPair, Sgm};
 use crate::options::{MeshMethod, NeighbourSearch, ReconstructOptions};
 use crate::segment::{Segmenter, TargetMasks};
@@ -14,7 +15,7 @@ use std::sync::Arc;
 use std::time::Instant;
 use uw_core::cloud::organised::{OrganisedCloud, window_radius_for_k};
 use uw_core::cloud::{PointCloud, estimate_normals, statistical_outlier_indices};
-use uw_core::error::{Error, Result};
+use uw_core::error::Error as CoreError;
 use uw_core::mesh::poisson::screened_poisson;
 use uw_core::mesh::{TriMesh, mesh_from_disparity, mesh_from_grid};
 use uw_core::pfm::FloatImage;
@@ -292,13 +293,13 @@ impl Pipeline {
         if let Some(m) = truth_mask
             && m.dimensions() != input.left.dimensions()
         {
-            return Err(Error::Mismatch(format!(
+            return Err(CoreError::Mismatch(format!(
                 "the true left mask is {}x{} but the images are {}x{}; give the mask of the left image",
                 m.width(),
                 m.height(),
                 input.left.width(),
                 input.left.height()
-            )));
+            )).into());
         }
         let phys = match opts.triangulation {
             Triangulation::Exact => Some(physical_for(rig, input.left.dimensions())?),
@@ -348,10 +349,10 @@ impl Pipeline {
         let t0 = Instant::now();
         self.options.validate()?;
         if self.options.triangulation == Triangulation::Exact {
-            return Err(Error::invalid(
+            return Err(CoreError::invalid(
                 "exact triangulation",
                 "a rectified pair has no raw images and ports to trace rays through; triangulate without --exact",
-            ));
+            ).into());
         }
         check_rectified_input(rect, input)?;
         self.run_rectified(
@@ -392,32 +393,34 @@ impl Pipeline {
                 (TargetMasks { left: left_mask, right: right_mask }, MaskSource::Given)
             }
             (MaskSource::Given, _) => {
-                return Err(Error::invalid(
+                return Err(CoreError::invalid(
                     "masks",
                     "masks.source = given (--mask truth) but no masks came with this pair; give \
                      the pair's masks, or use masks.source = auto, unet or none",
-                ));
+                )
+                .into());
             }
             (MaskSource::Unet | MaskSource::Auto, Some(seg)) => {
                 st.begin("segment");
                 let m = seg.segment(&rectified_left, &rectified_right)?;
                 check_masks(seg.name(), &m, rectified_left.dimensions())?;
                 if m.left.as_ref().is_some_and(|l| l.as_raw().iter().all(|&v| v == 0)) {
-                    return Err(Error::Numerical(format!(
+                    return Err(CoreError::Numerical(format!(
                         "segmenter {} found no target in the rectified left view, so there is nothing to match; check its model, \
                          or take the masks from elsewhere (--mask truth|none|PATH)",
                         seg.name()
-                    )));
+                    )).into());
                 }
                 (m, MaskSource::Unet)
             }
             (MaskSource::Auto, None) => (TargetMasks::default(), MaskSource::None),
             (MaskSource::Unet, None) => {
-                return Err(Error::invalid(
+                return Err(CoreError::invalid(
                     "masks",
                     "masks.source = unet but this pipeline has no segment stage; build it from a \
                      Config (Config::build) or add one (Pipeline::with_segmenter)",
-                ));
+                )
+                .into());
             }
         };
 
@@ -431,14 +434,15 @@ impl Pipeline {
                 let (l, r) = (l?, r?);
                 for (what, img) in [("left", &l), ("right", &r)] {
                     if img.dimensions() != rectified_left.dimensions() {
-                        return Err(Error::Mismatch(format!(
+                        return Err(CoreError::Mismatch(format!(
                             "eraser {} returned a {}x{} {what} image for a {}x{} one",
                             er.name(),
                             img.width(),
                             img.height(),
                             rectified_left.width(),
                             rectified_left.height()
-                        )));
+                        ))
+                        .into());
                     }
                 }
                 Some((l, r))
@@ -508,14 +512,14 @@ impl Pipeline {
             approximate_cloud = Some(approx);
         }
         if dc.cloud.len() < 3 {
-            return Err(Error::Numerical(format!(
+            return Err(CoreError::Numerical(format!(
                 "only {} 3-D points: the {} matcher found almost no valid disparity within depths [{}, {}] m; check the depth range \
                  (--depth-range-m), the masks and that the images are a rectifiable pair of this rig",
                 dc.cloud.len(),
                 self.estimator.name(),
                 opts.min_depth_m,
                 opts.max_depth_m
-            )));
+            )).into());
         }
 
         // One organised view of the grid for the outliers, normals and mesh stages (remapped,
@@ -585,7 +589,7 @@ impl Pipeline {
                 .cloud
                 .normals
                 .as_ref()
-                .ok_or_else(|| Error::Numerical("normals missing before Poisson".into()))?;
+                .ok_or_else(|| CoreError::Numerical("normals missing before Poisson".into()))?;
             let mut pm = screened_poisson(&dc.cloud.positions, normals, &opts.poisson_options)?;
             // Texture coordinates by projection into the rectified left camera, as the 2.5-D mesh has.
             let rect_from_left =
@@ -599,14 +603,15 @@ impl Pipeline {
                 st.begin("texture");
                 let t = r.restore(&rectified_left, masks.left.as_ref())?;
                 if t.dimensions() != rectified_left.dimensions() {
-                    return Err(Error::Mismatch(format!(
+                    return Err(CoreError::Mismatch(format!(
                         "texture restorer {} returned a {}x{} image for a {}x{} one",
                         r.name(),
                         t.width(),
                         t.height(),
                         rectified_left.width(),
                         rectified_left.height()
-                    )));
+                    ))
+                    .into());
                 }
                 recolor(&mut dc.cloud, &dc.pixels, &t);
                 // The 2.5-D mesh's vertices are the cloud's points in order: the PLY's vertex
@@ -680,7 +685,7 @@ pub fn reconstruct(
 /// The rig's `physical` section, checked against the image size (exact triangulation needs it).
 fn physical_for(rig: &Rig, (w, h): (u32, u32)) -> Result<&PhysicalRig> {
     let p = rig.physical.as_ref().ok_or_else(|| {
-        Error::invalid(
+        CoreError::invalid(
             "exact triangulation",
             format!("rig {:?} has no `physical` section (housing and port description); add it or triangulate without --exact", rig.name),
         )
@@ -688,10 +693,10 @@ fn physical_for(rig: &Rig, (w, h): (u32, u32)) -> Result<&PhysicalRig> {
     if (p.left.camera.width, p.left.camera.height) != (w, h)
         || (p.right.camera.width, p.right.camera.height) != (w, h)
     {
-        return Err(Error::Mismatch(format!(
+        return Err(CoreError::Mismatch(format!(
             "the rig's physical cameras are {}x{} / {}x{} but the images are {w}x{h}; use the rig made for this resolution",
             p.left.camera.width, p.left.camera.height, p.right.camera.width, p.right.camera.height
-        )));
+        )).into());
     }
     Ok(p)
 }
@@ -726,18 +731,18 @@ pub fn disparity_range_for_depths(
     let hi = (d_of(min_depth_m) + margin_px).ceil();
     let w = rect.left.width as f64;
     if !(hi.is_finite() && hi > lo) {
-        return Err(Error::invalid(
+        return Err(CoreError::invalid(
             "depth range",
             format!(
                 "[{min_depth_m}, {max_depth_m}] m gives no disparity range (f = {f:.1} px, B = {:.1} mm)",
                 b * 1e3
             ),
-        ));
+        ).into());
     }
     if hi >= w || hi - lo + 1.0 > 1024.0 {
         // The nearest depth whose disparity (plus margin) still fits the image.
         let z_fit = f * b / ((w - 1.0).min(lo + 1023.0) - margin_px - offs);
-        return Err(Error::invalid(
+        return Err(CoreError::invalid(
             "depth range",
             format!(
                 "disparity range larger than the image: depths [{min_depth_m}, {max_depth_m}] m need disparities {lo:.0}..{hi:.0} px \
@@ -746,7 +751,7 @@ pub fn disparity_range_for_depths(
                 b * 1e3,
                 if z_fit > 0.0 { z_fit } else { f64::INFINITY }
             ),
-        ));
+        ).into());
     }
     Ok((lo as i32, (hi - lo + 1.0) as u32))
 }
@@ -754,22 +759,24 @@ pub fn disparity_range_for_depths(
 fn check_input(input: &StereoInput) -> Result<()> {
     let (l, r) = (input.left.dimensions(), input.right.dimensions());
     if l != r {
-        return Err(Error::Mismatch(format!(
+        return Err(CoreError::Mismatch(format!(
             "left image is {}x{} but right image is {}x{}; give the two images of one stereo pair",
             l.0, l.1, r.0, r.1
-        )));
+        ))
+        .into());
     }
     for (name, m) in [("left mask", &input.left_mask), ("right mask", &input.right_mask)] {
         if let Some(m) = m
             && m.dimensions() != l
         {
-            return Err(Error::Mismatch(format!(
+            return Err(CoreError::Mismatch(format!(
                 "{name} is {}x{} but the images are {}x{}; give the mask of that image",
                 m.width(),
                 m.height(),
                 l.0,
                 l.1
-            )));
+            ))
+            .into());
         }
     }
     Ok(())
@@ -779,10 +786,10 @@ fn check_rectified_input(rect: &StereoRectification, input: &RectifiedInput) -> 
     let (w, h) = input.left.dimensions();
     let check = |img: (u32, u32), what: &str| -> Result<()> {
         if img != (w, h) {
-            return Err(Error::Mismatch(format!(
+            return Err(CoreError::Mismatch(format!(
                 "{what} is {}x{} but the left image is {w}x{h}; give the rectified images and masks of one pair",
                 img.0, img.1
-            )));
+            )).into());
         }
         Ok(())
     };
@@ -794,10 +801,10 @@ fn check_rectified_input(rect: &StereoRectification, input: &RectifiedInput) -> 
         check(m.dimensions(), "right mask")?;
     }
     if (rect.left.width, rect.left.height) != (w, h) {
-        return Err(Error::Mismatch(format!(
+        return Err(CoreError::Mismatch(format!(
             "the images are {w}x{h} but the rectified cameras are {}x{}; use the calibration of these images",
             rect.left.width, rect.left.height
-        )));
+        )).into());
     }
     Ok(())
 }
@@ -808,13 +815,14 @@ fn check_masks(name: &str, m: &TargetMasks, size: (u32, u32)) -> Result<()> {
         if let Some(mask) = mask
             && mask.dimensions() != size
         {
-            return Err(Error::Mismatch(format!(
+            return Err(CoreError::Mismatch(format!(
                 "segmenter {name} returned a {}x{} {side} mask for {}x{} images",
                 mask.width(),
                 mask.height(),
                 size.0,
                 size.1
-            )));
+            ))
+            .into());
         }
     }
     Ok(())
@@ -823,7 +831,7 @@ fn check_masks(name: &str, m: &TargetMasks, size: (u32, u32)) -> Result<()> {
 /// An estimator's maps must have the image's size.
 fn check_disparity(name: &str, d: &DisparityResult, size: (u32, u32)) -> Result<()> {
     if d.disparity.dimensions() != size || d.confidence.dimensions() != size {
-        return Err(Error::Mismatch(format!(
+        return Err(CoreError::Mismatch(format!(
             "matcher {name} returned a {}x{} disparity and a {}x{} confidence for {}x{} images",
             d.disparity.width(),
             d.disparity.height(),
@@ -831,7 +839,8 @@ fn check_disparity(name: &str, d: &DisparityResult, size: (u32, u32)) -> Result<
             d.confidence.height(),
             size.0,
             size.1
-        )));
+        ))
+        .into());
     }
     Ok(())
 }

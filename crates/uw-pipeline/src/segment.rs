@@ -26,9 +26,10 @@
 //! The shipped weights are `models/unet/model.onnx`, embedded at build time (`build.rs`, cfg
 //! `uw_model_unet`); asking for them when they were absent is an error naming the file.
 
+use crate::error::Result;
 use crate::image_net::{ImageModel, ImageNet, NetSpec, rgb_tensor, round_up};
 use image::{GrayImage, Luma, RgbImage};
-use uw_core::error::{Error, Result};
+use uw_core::error::Error as CoreError;
 use uw_gpu::{Backend, Tensor};
 
 /// Target masks of a rectified pair: 255 = target, 0 = background; `None` where unknown.
@@ -104,7 +105,9 @@ impl UnetSegmenter {
     pub fn probabilities(&self, image: &RgbImage) -> Result<Vec<f32>> {
         let (w, h) = image.dimensions();
         if w == 0 || h == 0 {
-            return Err(Error::invalid("image", "is empty (0 pixels); give a real image"));
+            return Err(
+                CoreError::invalid("image", "is empty (0 pixels); give a real image").into()
+            );
         }
         let (ww, wh) = match self.working_width {
             Some(ww) if ww != w => {
@@ -256,13 +259,14 @@ pub fn drop_small_components(mask: &mut GrayImage, fraction: f64) {
 /// the sizes differ.
 pub fn mask_iou(a: &GrayImage, b: &GrayImage) -> Result<f64> {
     if a.dimensions() != b.dimensions() {
-        return Err(Error::Mismatch(format!(
+        return Err(CoreError::Mismatch(format!(
             "masks of {}x{} and {}x{} pixels; compare masks of the same image",
             a.width(),
             a.height(),
             b.width(),
             b.height()
-        )));
+        ))
+        .into());
     }
     let (mut inter, mut union) = (0u64, 0u64);
     for (&p, &q) in a.as_raw().iter().zip(b.as_raw()) {

@@ -19,9 +19,10 @@
 //! The shipped weights are `models/restore/model.onnx`, embedded at build time (`build.rs`, cfg
 //! `uw_model_restore`); asking for them when they were absent is an error naming the file.
 
+use crate::error::Result;
 use crate::image_net::{ImageModel, ImageNet, NetSpec, rgb_tensor, round_up};
 use image::{GrayImage, RgbImage};
-use uw_core::error::{Error, Result};
+use uw_core::error::Error as CoreError;
 use uw_gpu::Backend;
 
 /// Recovers the clean texture of a rectified image.
@@ -107,16 +108,19 @@ impl TextureRestorer for CnnRestorer {
     fn restore(&self, image: &RgbImage, mask: Option<&GrayImage>) -> Result<RgbImage> {
         let (w, h) = image.dimensions();
         if w == 0 || h == 0 {
-            return Err(Error::invalid("image", "is empty (0 pixels); give a real image"));
+            return Err(
+                CoreError::invalid("image", "is empty (0 pixels); give a real image").into()
+            );
         }
         if let Some(m) = mask
             && m.dimensions() != (w, h)
         {
-            return Err(Error::Mismatch(format!(
+            return Err(CoreError::Mismatch(format!(
                 "the mask is {}x{} but the image is {w}x{h}; give the target mask of this image",
                 m.width(),
                 m.height()
-            )));
+            ))
+            .into());
         }
         let mut out = image.clone();
         let Some([x0, y0, x1, y1]) = self.work_box(mask, w, h) else { return Ok(out) };

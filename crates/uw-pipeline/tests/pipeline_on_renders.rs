@@ -366,7 +366,7 @@ impl uw_pipeline::texture::TextureRestorer for Flatten {
         &self,
         image: &RgbImage,
         _mask: Option<&GrayImage>,
-    ) -> uw_core::error::Result<RgbImage> {
+    ) -> uw_pipeline::Result<RgbImage> {
         Ok(RgbImage::from_pixel(image.width(), image.height(), image::Rgb([90, 90, 90])))
     }
 }

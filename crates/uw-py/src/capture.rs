@@ -11,6 +11,8 @@ use uw_capture::{CaptureError, ProcessOptions};
 fn err(e: CaptureError) -> PyErr {
     match e {
         CaptureError::Core(c) => crate::errors::to_py(c),
+        CaptureError::Pipeline(c) => crate::errors::to_py(c),
+        CaptureError::Eval(c) => crate::errors::to_py(c),
         CaptureError::Io { .. } => PyOSError::new_err(e.to_string()),
         other => FormatError::new_err(other.to_string()),
     }

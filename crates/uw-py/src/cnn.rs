@@ -39,9 +39,8 @@ fn cnn_features<'py>(
             let x = Tensor::new([1, 1, h, w], data)?;
             FeatureExtractor::new(net, backend)?.extract(&x)
         })
-        .map_err(|e| {
-            pyo3::exceptions::PyRuntimeError::new_err(format!("{matcher} on {backend}: {e}"))
-        })?;
+        .map_err(|e| uw_pipeline::Error::from_gpu("image", kind.name(), backend, e))
+        .py()?;
     let [_, c, fh, fw] = t.shape();
     Ok(Array3::from_shape_vec((c, fh, fw), t.into_data())
         .expect("shape matches")

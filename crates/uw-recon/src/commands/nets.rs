@@ -199,8 +199,8 @@ impl PipelineArgs {
         }
         c.validate().map_err(|e| {
             // Name the flag that set the offending setting, when a flag did.
-            let flag = match &e {
-                uw_core::Error::InvalidParameter { name, .. } => {
+            let flag = match e.as_core() {
+                Some(uw_core::Error::InvalidParameter { name, .. }) => {
                     settings.iter().find(|(k, _, _)| {
                         uw_pipeline::config::FLAT_KEYS.iter().any(|(s, d)| s == k && d == name)
                     })
@@ -265,10 +265,7 @@ pub fn parse_range(s: &str) -> Result<(f64, f64), String> {
 }
 
 /// The U-Net from a file or the shipped weights.
-pub fn unet(
-    model: Option<&Path>,
-    backend: uw_gpu::Backend,
-) -> uw_core::error::Result<UnetSegmenter> {
+pub fn unet(model: Option<&Path>, backend: uw_gpu::Backend) -> uw_pipeline::Result<UnetSegmenter> {
     UnetSegmenter::new(&ImageModel::from_path(model), backend)
 }
 
@@ -276,7 +273,7 @@ pub fn unet(
 pub fn restorer(
     model: Option<&Path>,
     backend: uw_gpu::Backend,
-) -> uw_core::error::Result<CnnRestorer> {
+) -> uw_pipeline::Result<CnnRestorer> {
     CnnRestorer::new(&ImageModel::from_path(model), backend)
 }
 

@@ -1,8 +1,9 @@
 //! A learned matcher's cost: the network's features on crops around the target mask's box and
 //! the dense cost volume of the box ([`CnnEstimator::costs`]), each pixel over its own window.
 
+use crate::error::Result;
 use image::GrayImage;
-use uw_core::error::{Error, Result};
+use uw_core::error::Error as CoreError;
 use uw_core::stereo::Standardiser;
 use uw_core::stereo::decide::CostBox;
 use uw_gpu::{Backend, CostVolumeSpec, Direction, DisparityRange, Similarity, Tensor};
@@ -19,11 +20,11 @@ pub fn cost_volume_of(
     num_disparities: u32,
 ) -> Result<uw_gpu::CostVolume> {
     if num_disparities == 0 {
-        return Err(Error::invalid("num_disparities", "must be at least 1"));
+        return Err(CoreError::invalid("num_disparities", "must be at least 1").into());
     }
     let max = i64::from(min_disparity) + i64::from(num_disparities) - 1;
     let max = i32::try_from(max).map_err(|_| {
-        Error::invalid(
+        CoreError::invalid(
             "num_disparities",
             format!("{num_disparities} from {min_disparity} overflows"),
         )
@@ -34,7 +35,7 @@ pub fn cost_volume_of(
         direction: Direction::LeftToRight,
     };
     uw_gpu::cpu::cost_volume(left, right, &spec)
-        .map_err(|e| Error::invalid("features", e.to_string()))
+        .map_err(|e| crate::Error::invalid("features", e.to_string()))
 }
 
 /// Columns `[x0, x0 + w)`, rows `[y0, y0 + h)` of `img` as a `[1, 1, h, w]` tensor, mapped
@@ -108,42 +109,45 @@ impl CnnEstimator {
     pub fn costs(&self, pair: &MatchPair<'_>) -> Result<Option<CostBox>> {
         let (w, h) = (pair.left.width() as usize, pair.left.height() as usize);
         if pair.right.dimensions() != pair.left.dimensions() {
-            return Err(Error::Mismatch(format!(
+            return Err(CoreError::Mismatch(format!(
                 "left image is {}x{} but right is {}x{}; rectify both with the same rig",
                 w,
                 h,
                 pair.right.width(),
                 pair.right.height()
-            )));
+            ))
+            .into());
         }
         if let Some(m) = pair.mask
             && m.dimensions() != pair.left.dimensions()
         {
-            return Err(Error::Mismatch(format!(
+            return Err(CoreError::Mismatch(format!(
                 "mask is {}x{}, images are {w}x{h}",
                 m.width(),
                 m.height()
-            )));
+            ))
+            .into());
         }
         if let Some(b) = pair.bounds
             && ((b.width as usize, b.height as usize) != (w, h)
                 || b.lo.len() != w * h
                 || b.hi.len() != w * h)
         {
-            return Err(Error::Mismatch(format!(
+            return Err(CoreError::Mismatch(format!(
                 "disparity bounds are {}x{} but the images are {w}x{h}; make the bounds for the rectified images",
                 b.width, b.height
-            )));
+            )).into());
         }
         let (lo, n) = pair.searched_range();
         if n == 0 || w == 0 || h == 0 {
             return Ok(None);
         }
         if n as usize > uw_gpu::cost::MAX_DISPARITIES {
-            return Err(Error::invalid(
+            return Err(CoreError::invalid(
                 "num_disparities",
                 format!("{n} is above {}; narrow the depth range", uw_gpu::cost::MAX_DISPARITIES),
-            ));
+            )
+            .into());
         }
         let Some([x0, x1, y0, y1]) = mask_box(pair.mask, w, h) else {
             return Ok(None);
@@ -226,7 +230,7 @@ impl CnnEstimator {
                 self.with_extractor(|x| x.cost_volume(&bl, &br, &spec))?
             } else {
                 uw_gpu::cpu::cost_volume(&bl, &br, &spec).map_err(|e| {
-                    Error::Numerical(format!("{} cost volume: {e}", self.kind.name()))
+                    crate::Error::from_gpu("features", "cost volume", Backend::Cpu, e)
                 })?
             };
             let mut cost = vec![f32::INFINITY; bandh * bw * n];

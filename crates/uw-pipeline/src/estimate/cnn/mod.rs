@@ -57,8 +57,9 @@
 
 use std::sync::Mutex;
 
+use crate::error::Result;
 use image::{GrayImage, Luma};
-use uw_core::error::{Error, Result};
+use uw_core::error::Error as CoreError;
 use uw_core::pfm::FloatImage;
 use uw_core::stereo::decide::{
     ConfidenceModel, CostBox, Quantisation, cues, quantise, winner_take_all,
@@ -114,15 +115,16 @@ impl Aggregate {
 }
 
 impl std::str::FromStr for Aggregate {
-    type Err = Error;
+    type Err = crate::Error;
     fn from_str(s: &str) -> Result<Self> {
         match s.to_ascii_lowercase().as_str() {
             "none" | "wta" => Ok(Aggregate::None),
             "sgm" => Ok(Aggregate::Sgm),
-            _ => Err(Error::invalid(
+            _ => Err(CoreError::invalid(
                 "aggregate",
                 format!("unknown aggregation `{s}`; use none (winner-take-all) or sgm"),
-            )),
+            )
+            .into()),
         }
     }
 }
@@ -244,7 +246,7 @@ impl CnnEstimator {
         let (net, model) = load_net(config.kind, &config.model)?;
         let radius = receptive_radius(&net.features);
         let first = FeatureExtractor::new(net.features.clone(), config.backend)
-            .map_err(|e| backend_err(config.backend, e))?;
+            .map_err(|e| backend_err(config.kind, config.backend, e))?;
         let backend = first.backend();
         Ok(CnnEstimator {
             kind: config.kind,
@@ -319,18 +321,18 @@ impl CnnEstimator {
         let mut x = match taken {
             Some(x) => x,
             None => FeatureExtractor::new(self.net.features.clone(), self.backend)
-                .map_err(|e| backend_err(self.backend, e))?,
+                .map_err(|e| backend_err(self.kind, self.backend, e))?,
         };
-        let out = f(&mut x).map_err(|e| {
-            Error::Numerical(format!("{} on {}: {e}", self.kind.name(), self.backend))
-        });
+        let out = f(&mut x)
+            .map_err(|e| crate::Error::from_gpu("input", self.kind.name(), self.backend, e));
         self.pool.lock().unwrap_or_else(|e| e.into_inner()).push(x);
         out
     }
 }
 
-fn backend_err(backend: Backend, e: uw_gpu::Error) -> Error {
-    Error::invalid("backend", format!("`{backend}`: {e}"))
+/// Starting a backend failed: a device error, or (not a device fault) an invalid `backend`.
+fn backend_err(kind: Matcher, backend: Backend, e: uw_gpu::Error) -> crate::Error {
+    crate::Error::from_gpu("backend", kind.name(), backend, e)
 }
 
 /// A learned estimator from names as a user gives them: `matcher` (`mc-cnn-fast`, ...),
@@ -351,12 +353,13 @@ pub fn estimator_named(
     if model.is_none()
         && let Some(h) = head
     {
-        return Err(Error::invalid(
+        return Err(CoreError::invalid(
             "head",
             format!(
                 "{h}: a head file goes with a features file; give model= (the features ONNX) too"
             ),
-        ));
+        )
+        .into());
     }
     cfg.backend = parse_backend(backend)?;
     if let Some(a) = aggregate {

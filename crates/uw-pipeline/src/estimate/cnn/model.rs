@@ -4,7 +4,8 @@
 
 use std::path::{Path, PathBuf};
 
-use uw_core::error::{Error, Result};
+use crate::error::Result;
+use uw_core::error::Error as CoreError;
 use uw_gpu::{Backend, Layer, Matcher, MlpHead, Network, Similarity, StereoNet};
 
 use super::NAMES;
@@ -12,14 +13,17 @@ use super::NAMES;
 /// Parses a backend name (`auto`, `wgpu`, `ort`, `cpu`); the error names the choices.
 pub fn parse_backend(s: &str) -> Result<Backend> {
     s.to_ascii_lowercase().parse::<Backend>().map_err(|_| {
-        Error::invalid("backend", format!("unknown backend `{s}`; use auto, wgpu, ort or cpu"))
+        crate::Error::invalid(
+            "backend",
+            format!("unknown backend `{s}`; use auto, wgpu, ort or cpu"),
+        )
     })
 }
 
 /// Parses a learned matcher's name.
 pub fn parse_kind(s: &str) -> Result<Matcher> {
     s.to_ascii_lowercase().parse::<Matcher>().map_err(|_| {
-        Error::invalid(
+        crate::Error::invalid(
             "matcher",
             format!("unknown learned matcher `{s}`; use {}", NAMES.join(", ")),
         )
@@ -117,7 +121,7 @@ pub fn feature_network(kind: Matcher, source: &ModelSource) -> Result<(Network, 
     match source {
         ModelSource::Files { features, .. } if kind == Matcher::MsCnnFcn => {
             let b = std::fs::read(features).map_err(|e| {
-                Error::invalid(
+                CoreError::invalid(
                     "model",
                     format!(
                         "{}: cannot read the ONNX file ({e}); give an existing file",
@@ -126,7 +130,7 @@ pub fn feature_network(kind: Matcher, source: &ModelSource) -> Result<(Network, 
                 )
             })?;
             let net = Network::from_onnx_bytes(b)
-                .map_err(|e| Error::invalid("model", format!("{}: not a usable feature network ({e}); export it with python/uwcore/nets.py", features.display())))?;
+                .map_err(|e| CoreError::invalid("model", format!("{}: not a usable feature network ({e}); export it with python/uwcore/nets.py", features.display())))?;
             Ok((net, features.display().to_string()))
         }
         _ => load_net(kind, source).map(|(n, l)| (n.features, l)),
@@ -153,13 +157,13 @@ pub fn similarity_named(head: Option<&str>) -> Result<Similarity> {
         None => {
             let p = Path::new(h);
             let b = std::fs::read(p).map_err(|e| {
-                Error::invalid("head", format!("{h}: cannot read the ONNX file ({e}); give a head file, a matcher name ({}) or none", NAMES.join(", ")))
+                CoreError::invalid("head", format!("{h}: cannot read the ONNX file ({e}); give a head file, a matcher name ({}) or none", NAMES.join(", ")))
             })?;
             let net = Network::from_onnx_bytes(b).map_err(|e| {
-                Error::invalid("head", format!("{h}: not a usable ONNX network ({e})"))
+                CoreError::invalid("head", format!("{h}: not a usable ONNX network ({e})"))
             })?;
             let head = MlpHead::from_network(&net).map_err(|e| {
-                Error::invalid(
+                CoreError::invalid(
                     "head",
                     format!("{h}: not a matching head ({e}); export it with nets.make_fcn_head"),
                 )
@@ -178,16 +182,17 @@ pub fn load_net(kind: Matcher, source: &ModelSource) -> Result<(StereoNet, Strin
             let name = name.as_deref().unwrap_or(default_model(kind));
             let Some(&(_, k)) = SHIPPED.iter().find(|(n, _)| *n == name) else {
                 let names: Vec<&str> = SHIPPED.iter().map(|(n, _)| *n).collect();
-                return Err(Error::invalid(
+                return Err(CoreError::invalid(
                     "model",
                     format!(
                         "no shipped model `{name}`; use one of {}, or give ONNX files",
                         names.join(", ")
                     ),
-                ));
+                )
+                .into());
             };
             if k != kind {
-                return Err(Error::invalid(
+                return Err(CoreError::invalid(
                     "model",
                     format!(
                         "the shipped model `{name}` is a {} net, not {}; pick a {} model",
@@ -195,11 +200,12 @@ pub fn load_net(kind: Matcher, source: &ModelSource) -> Result<(StereoNet, Strin
                         kind.name(),
                         kind.name()
                     ),
-                ));
+                )
+                .into());
             }
             let Some((f, h)) = embedded(name) else {
                 let files = if fcn { "features.onnx and head.onnx" } else { "features.onnx" };
-                return Err(Error::invalid(
+                return Err(CoreError::invalid(
                     "model",
                     format!(
                         "the shipped weights models/{name}/ ({files}) were not in the source tree when this program was built; \
@@ -207,10 +213,10 @@ pub fn load_net(kind: Matcher, source: &ModelSource) -> Result<(StereoNet, Strin
                          (--model PATH.onnx{})",
                         if fcn { " --head PATH.onnx" } else { "" }
                     ),
-                ));
+                ).into());
             };
             let net = StereoNet::from_onnx_bytes(f, h).map_err(|e| {
-                Error::invalid(
+                CoreError::invalid(
                     "model",
                     format!("shipped model `{name}`: {e}; rebuild with valid files"),
                 )
@@ -220,29 +226,29 @@ pub fn load_net(kind: Matcher, source: &ModelSource) -> Result<(StereoNet, Strin
         ModelSource::Files { features, head } => {
             match (fcn, head) {
                 (false, Some(h)) => {
-                    return Err(Error::invalid(
+                    return Err(CoreError::invalid(
                         "head",
                         format!(
                             "{}: {} compares features by dot product and takes no head; drop the head (only ms-cnn-fcn has one)",
                             h.display(),
                             kind.name()
                         ),
-                    ));
+                    ).into());
                 }
                 (true, None) => {
-                    return Err(Error::invalid(
+                    return Err(CoreError::invalid(
                         "head",
                         format!(
                             "ms-cnn-fcn needs its similarity head with the features {}: give the head ONNX (--head PATH.onnx, 1x1 convs on [left; right])",
                             features.display()
                         ),
-                    ));
+                    ).into());
                 }
                 _ => {}
             }
             let read = |what: &str, p: &PathBuf| {
                 std::fs::read(p).map_err(|e| {
-                    Error::invalid(
+                    CoreError::invalid(
                         what,
                         format!(
                             "{}: cannot read the ONNX file ({e}); give an existing file",
@@ -254,18 +260,18 @@ pub fn load_net(kind: Matcher, source: &ModelSource) -> Result<(StereoNet, Strin
             let fb = read("model", features)?;
             // Parsed on its own first so that an error names the file that is wrong.
             Network::from_onnx_bytes(fb.clone())
-                .map_err(|e| Error::invalid("model", format!("{}: not a usable feature network ({e}); export it with python/uwcore/nets.py", features.display())))?;
+                .map_err(|e| CoreError::invalid("model", format!("{}: not a usable feature network ({e}); export it with python/uwcore/nets.py", features.display())))?;
             let hb = match head {
                 Some(h) => {
                     let b = read("head", h)?;
                     let hnet = Network::from_onnx_bytes(b.clone()).map_err(|e| {
-                        Error::invalid(
+                        CoreError::invalid(
                             "head",
                             format!("{}: not a usable ONNX network ({e})", h.display()),
                         )
                     })?;
                     MlpHead::from_network(&hnet).map_err(|e| {
-                        Error::invalid(
+                        CoreError::invalid(
                             "head",
                             format!(
                                 "{}: not a matching head ({e}); export it with nets.make_fcn_head",
@@ -282,7 +288,7 @@ pub fn load_net(kind: Matcher, source: &ModelSource) -> Result<(StereoNet, Strin
                     Some(h) => format!("{} with head {}", features.display(), h.display()),
                     None => features.display().to_string(),
                 };
-                Error::invalid("model", format!("{files}: {e}"))
+                CoreError::invalid("model", format!("{files}: {e}"))
             })?;
             if let Some(stem) = features.file_stem() {
                 net.features.name = stem.to_string_lossy().into_owned();
@@ -295,13 +301,14 @@ pub fn load_net(kind: Matcher, source: &ModelSource) -> Result<(StereoNet, Strin
         }
     };
     if net.features.input_channels != 1 {
-        return Err(Error::invalid(
+        return Err(CoreError::invalid(
             "model",
             format!(
                 "{label}: takes {} input channels; a matcher takes grey images (1)",
                 net.features.input_channels
             ),
-        ));
+        )
+        .into());
     }
     Ok((net, label))
 }
