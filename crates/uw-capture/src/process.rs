@@ -242,15 +242,9 @@ impl ProcessSummary {
     }
 }
 
-/// FNV-1a over the disparity's f32 bits, as 16 hex digits.
+/// FNV-1a over the disparity's f32 bits, as 16 hex digits ([`uw_core::digest`]).
 pub fn disparity_digest(d: &FloatImage) -> String {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for v in d.as_raw() {
-        for b in v.to_bits().to_le_bytes() {
-            h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
-        }
-    }
-    format!("{h:016x}")
+    uw_core::digest::f32_digest_hex(d.as_raw())
 }
 
 /// A mask (non-zero = target) of any decoded image.

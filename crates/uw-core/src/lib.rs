@@ -28,6 +28,7 @@ pub mod analysis;
 pub mod calib;
 pub mod camera;
 pub mod cloud;
+pub mod digest;
 pub mod error;
 pub mod export;
 pub mod geometry;

@@ -174,12 +174,8 @@ pub struct Replay {
 /// A cheap fingerprint of a match pair (sizes, range, a sample of pixels): enough to tell the
 /// pairs of a tuning run apart.
 fn fingerprint(pair: &MatchPair<'_>) -> u64 {
-    let mut h = 0xcbf2_9ce4_8422_2325u64;
-    let mut eat = |v: u64| {
-        for b in v.to_le_bytes() {
-            h = (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3);
-        }
-    };
+    let mut h = uw_core::digest::Fnv1a::new();
+    let mut eat = |v: u64| h.update_u64(v);
     let (w, hh) = pair.left.dimensions();
     eat(u64::from(w));
     eat(u64::from(hh));
@@ -195,7 +191,7 @@ fn fingerprint(pair: &MatchPair<'_>) -> u64 {
             eat(u64::from(*v));
         }
     }
-    h
+    h.finish()
 }
 
 impl Replay {

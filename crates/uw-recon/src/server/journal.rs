@@ -44,6 +44,7 @@ use std::fs::{File, OpenOptions};
 use std::io::{BufRead, BufReader, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use uw_capture::ingest::PushedPair;
+use uw_core::digest::{Fnv1a, fnv1a};
 
 const MAGIC: &[u8; 8] = b"UWPAIR1\n";
 
@@ -53,14 +54,6 @@ const HEADER_LEN: usize = HEADER_PREFIX.len() + 20 + 1;
 
 /// A failure reason is kept to this many characters in `done.log`.
 const MAX_REASON_CHARS: usize = 240;
-
-fn fnv(bytes: &[u8], mut h: u64) -> u64 {
-    for &b in bytes {
-        h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
-    }
-    h
-}
-const FNV0: u64 = 0xcbf2_9ce4_8422_2325;
 
 /// How a pair ended.
 #[derive(Debug, Clone, PartialEq)]
@@ -277,9 +270,9 @@ impl Journal {
         let tmp = self.pending.join(format!(".{id:012}.tmp"));
         let res = (|| -> std::io::Result<()> {
             let mut f = std::io::BufWriter::with_capacity(1 << 20, File::create(&tmp)?);
-            let mut h = FNV0;
+            let mut h = Fnv1a::new();
             let mut put = |f: &mut std::io::BufWriter<File>, b: &[u8]| -> std::io::Result<()> {
-                h = fnv(b, h);
+                h.update(b);
                 f.write_all(b)
             };
             put(&mut f, MAGIC)?;
@@ -290,7 +283,7 @@ impl Journal {
             for m in [&pair.left_mask, &pair.right_mask].into_iter().flatten() {
                 put(&mut f, m.as_raw())?;
             }
-            f.write_all(&h.to_le_bytes())?;
+            f.write_all(&h.finish().to_le_bytes())?;
             let f = f.into_inner().map_err(|e| e.into_error())?;
             f.sync_all()?;
             std::fs::rename(&tmp, self.path(id))?;
@@ -320,7 +313,7 @@ impl Journal {
             return Err(bad("not a journal entry"));
         }
         let (body, sum) = bytes.split_at(bytes.len() - 8);
-        if fnv(body, FNV0).to_le_bytes() != sum {
+        if fnv1a(body).to_le_bytes() != sum {
             return Err(bad("checksum mismatch"));
         }
         let hl = u32::from_le_bytes(body[8..12].try_into().expect("4 bytes")) as usize;
