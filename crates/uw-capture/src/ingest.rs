@@ -32,8 +32,9 @@
 //! and returns a [`Form`] whose [`Form::decoded_bytes`] is what decoding it will allocate, so
 //! that a server can reserve that much of a budget before it calls [`Form::decode`].
 //!
-//! Every failure is an [`IngestError`] with a 4xx status, a label (for `/metrics`) and a message
-//! that names the part and the fix; nothing panics on any input (fuzzed: `examples/fuzz.rs form`).
+//! Every failure is an [`IngestError`]: a [`Refusal`] (which alone decides the 4xx status, the
+//! label for `/metrics` and whether the connection is closed) and a message that names the part
+//! and the fix; nothing panics on any input (fuzzed: `examples/fuzz.rs form`).
 
 use crate::msgs::{ImageLimits, RawLayout, bytes_per_pixel, decode_raw};
 use bytes::Bytes;
@@ -41,27 +42,140 @@ use image::{DynamicImage, GrayImage, RgbImage};
 use std::path::Path;
 use uw_core::image_io::{PNG_HEADER_BYTES, PngHeader, PngLimits, png_header};
 
-/// A request refused, with the status to answer.
+/// Why a request was refused: its HTTP status, its `/metrics` label and whether the body itself
+/// failed follow from the variant alone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Refusal {
+    /// The multipart body is broken (boundary, part headers, data outside a part).
+    BadMultipart,
+    /// A form field or query parameter that is not one of the accepted ones, or given twice.
+    BadField,
+    /// The body is larger than the limit (`--max-body-mb`).
+    TooLarge,
+    /// A capture stamp (`left_stamp_ns`, `right_stamp_ns`) is missing or not a number.
+    MissingTimestamp,
+    /// The two stamps are too far apart to be one pair.
+    StampMismatch,
+    /// A raw frame's encoding, width or height is missing, unsupported or disagrees with its size.
+    BadRawFrame,
+    /// The left or right image is missing.
+    MissingImage,
+    /// The images disagree with each other or with the rig's calibrated size.
+    SizeMismatch,
+    /// A part is not a PNG (nor a raw frame).
+    NotPng,
+    /// An image's header declares a size beyond the decode limits.
+    AbsurdSize,
+    /// An image could not be decoded.
+    BadImage,
+    /// The request is malformed (a query that does not parse).
+    Malformed,
+    /// The Content-Type is missing or not `multipart/form-data` with a boundary.
+    BadContentType,
+    /// The body could not be read from the connection.
+    Io,
+    /// The body arrived slower than the minimum rate (`--min-body-rate-kib`).
+    TooSlow,
+}
+
+impl Refusal {
+    /// Every refusal, in declaration order.
+    pub const ALL: [Refusal; 15] = [
+        Refusal::BadMultipart,
+        Refusal::BadField,
+        Refusal::TooLarge,
+        Refusal::MissingTimestamp,
+        Refusal::StampMismatch,
+        Refusal::BadRawFrame,
+        Refusal::MissingImage,
+        Refusal::SizeMismatch,
+        Refusal::NotPng,
+        Refusal::AbsurdSize,
+        Refusal::BadImage,
+        Refusal::Malformed,
+        Refusal::BadContentType,
+        Refusal::Io,
+        Refusal::TooSlow,
+    ];
+
+    /// The HTTP status to answer (4xx).
+    pub const fn status(self) -> u16 {
+        match self {
+            Refusal::BadMultipart => 400,
+            Refusal::BadField => 400,
+            Refusal::TooLarge => 413,
+            Refusal::MissingTimestamp => 400,
+            Refusal::StampMismatch => 400,
+            Refusal::BadRawFrame => 400,
+            Refusal::MissingImage => 400,
+            Refusal::SizeMismatch => 400,
+            Refusal::NotPng => 400,
+            Refusal::AbsurdSize => 413,
+            Refusal::BadImage => 400,
+            Refusal::Malformed => 400,
+            Refusal::BadContentType => 415,
+            Refusal::Io => 400,
+            Refusal::TooSlow => 408,
+        }
+    }
+
+    /// The short label for metrics (`uw_bad_requests_total{reason=...}`).
+    pub const fn label(self) -> &'static str {
+        match self {
+            Refusal::BadMultipart => "bad_multipart",
+            Refusal::BadField => "bad_field",
+            Refusal::TooLarge => "too_large",
+            Refusal::MissingTimestamp => "missing_timestamp",
+            Refusal::StampMismatch => "stamp_mismatch",
+            Refusal::BadRawFrame => "bad_raw_frame",
+            Refusal::MissingImage => "missing_image",
+            Refusal::SizeMismatch => "size_mismatch",
+            Refusal::NotPng => "not_png",
+            Refusal::AbsurdSize => "absurd_size",
+            Refusal::BadImage => "bad_image",
+            Refusal::Malformed => "malformed",
+            Refusal::BadContentType => "bad_content_type",
+            Refusal::Io => "io",
+            Refusal::TooSlow => "too_slow",
+        }
+    }
+
+    /// Whether the body itself failed (too large, too slow, unreadable): nothing more can be
+    /// read from the connection, so it is closed rather than drained.
+    pub const fn body_failed(self) -> bool {
+        matches!(self, Refusal::TooLarge | Refusal::TooSlow | Refusal::Io)
+    }
+}
+
+/// A request refused: why (which decides the status) and what to fix.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct IngestError {
-    /// HTTP status (4xx).
-    pub status: u16,
-    /// Short label for metrics (`not_png`, `size_mismatch`, ...).
-    pub label: &'static str,
+    /// Why.
+    pub kind: Refusal,
     /// What is wrong and how to fix it.
     pub message: String,
 }
 
 impl IngestError {
-    /// An error with its status, label and message.
-    pub fn new(status: u16, label: &'static str, message: impl Into<String>) -> Self {
-        IngestError { status, label, message: message.into() }
+    /// An error of `kind` with its message.
+    pub fn new(kind: Refusal, message: impl Into<String>) -> Self {
+        IngestError { kind, message: message.into() }
+    }
+
+    /// The HTTP status to answer ([`Refusal::status`]).
+    pub fn status(&self) -> u16 {
+        self.kind.status()
+    }
+
+    /// The metrics label ([`Refusal::label`]).
+    pub fn label(&self) -> &'static str {
+        self.kind.label()
     }
 }
 
 impl std::fmt::Display for IngestError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{} ({})", self.message, self.status)
+        write!(f, "{} ({})", self.message, self.status())
     }
 }
 
@@ -197,8 +311,7 @@ impl<'r> FormReader<'r> {
         self.parts += 1;
         if self.parts > self.rules.max_parts {
             return Err(IngestError::new(
-                400,
-                "bad_multipart",
+                Refusal::BadMultipart,
                 format!(
                     "the body has more than {} parts; send left, right, their stamps and optional masks",
                     self.rules.max_parts
@@ -207,8 +320,7 @@ impl<'r> FormReader<'r> {
         }
         let name = name.ok_or_else(|| {
             IngestError::new(
-                400,
-                "bad_multipart",
+                Refusal::BadMultipart,
                 "a part has no name (Content-Disposition: form-data; name=\"left\")",
             )
         })?;
@@ -226,8 +338,7 @@ impl<'r> FormReader<'r> {
         };
         if dup {
             return Err(IngestError::new(
-                400,
-                "bad_multipart",
+                Refusal::BadMultipart,
                 format!("the part `{name}` is given twice; send each part once"),
             ));
         }
@@ -238,14 +349,13 @@ impl<'r> FormReader<'r> {
     /// The next bytes of the current part.
     pub fn part_data(&mut self, chunk: &[u8]) -> Result<(), IngestError> {
         match self.current {
-            None => Err(IngestError::new(400, "bad_multipart", "data outside a part")),
+            None => Err(IngestError::new(Refusal::BadMultipart, "data outside a part")),
             Some(Slot::Ignored) => Ok(()),
             Some(Slot::Text(i)) => {
                 let t = self.texts[i].get_or_insert_with(Vec::new);
                 if t.len() + chunk.len() > MAX_FIELD_BYTES {
                     return Err(IngestError::new(
-                        400,
-                        "bad_field",
+                        Refusal::BadField,
                         format!(
                             "the field `{}` is longer than {MAX_FIELD_BYTES} bytes; it is a number or an encoding name",
                             TEXT_PARTS[i]
@@ -264,8 +374,7 @@ impl<'r> FormReader<'r> {
                         format!(" (the most a {w}x{h} image of the rig can take)")
                     });
                     return Err(IngestError::new(
-                        413,
-                        "too_large",
+                        Refusal::TooLarge,
                         format!("the {} part is larger than {limit} bytes{size}", what(i)),
                     ));
                 }
@@ -298,12 +407,11 @@ impl<'r> FormReader<'r> {
         };
         let stamp = |name: &str| -> Result<u64, IngestError> {
             let t = text(name).ok_or_else(|| {
-                IngestError::new(400, "missing_timestamp", format!("missing {name}: give left_stamp_ns and right_stamp_ns (capture time, ns since the epoch) as form fields or query parameters"))
+                IngestError::new(Refusal::MissingTimestamp, format!("missing {name}: give left_stamp_ns and right_stamp_ns (capture time, ns since the epoch) as form fields or query parameters"))
             })?;
             t.parse::<u64>().map_err(|_| {
                 IngestError::new(
-                    400,
-                    "missing_timestamp",
+                    Refusal::MissingTimestamp,
                     format!(
                         "{name} = {:?} is not a whole number of nanoseconds",
                         t.chars().take(32).collect::<String>()
@@ -314,8 +422,7 @@ impl<'r> FormReader<'r> {
         let (left_ns, right_ns) = (stamp("left_stamp_ns")?, stamp("right_stamp_ns")?);
         if left_ns.abs_diff(right_ns) > rules.tolerance_ns {
             return Err(IngestError::new(
-                400,
-                "stamp_mismatch",
+                Refusal::StampMismatch,
                 format!(
                     "left and right stamps differ by {:.3} ms, more than the pairing tolerance of {:.3} ms: these are not one stereo pair",
                     left_ns.abs_diff(right_ns) as f64 / 1e6,
@@ -326,13 +433,12 @@ impl<'r> FormReader<'r> {
         let raw = match text("encoding") {
             Some(encoding) => {
                 let bpp = bytes_per_pixel(&encoding).filter(|_| encoding != "32FC1").ok_or_else(|| {
-                    IngestError::new(400, "bad_raw_frame", format!("unsupported raw encoding {:?}; use rgb8, bgr8, rgba8, bgra8, mono8 or mono16", encoding.chars().take(16).collect::<String>()))
+                    IngestError::new(Refusal::BadRawFrame, format!("unsupported raw encoding {:?}; use rgb8, bgr8, rgba8, bgra8, mono8 or mono16", encoding.chars().take(16).collect::<String>()))
                 })?;
                 let dim = |n: &str| -> Result<u32, IngestError> {
                     text(n).and_then(|t| t.parse().ok()).ok_or_else(|| {
                         IngestError::new(
-                            400,
-                            "bad_raw_frame",
+                            Refusal::BadRawFrame,
                             format!("a raw frame ({encoding}) needs a whole-number {n} field"),
                         )
                     })
@@ -349,8 +455,7 @@ impl<'r> FormReader<'r> {
             let Some(part) = slot else {
                 if i < 2 {
                     return Err(IngestError::new(
-                        400,
-                        "missing_image",
+                        Refusal::MissingImage,
                         format!(
                             "no `{}` part: send both images (-F left=@left.png -F right=@right.png)",
                             IMAGE_PARTS[i]
@@ -368,8 +473,7 @@ impl<'r> FormReader<'r> {
                     let need = r.width as u64 * r.height as u64 * r.bpp as u64;
                     if part.bytes.len() as u64 != need {
                         return Err(IngestError::new(
-                            400,
-                            "bad_raw_frame",
+                            Refusal::BadRawFrame,
                             format!(
                                 "the {} is {} bytes, but a {}x{} {} frame is {need}",
                                 what(i),
@@ -394,8 +498,7 @@ impl<'r> FormReader<'r> {
             (dims(kinds[0].as_ref().expect("left")), dims(kinds[1].as_ref().expect("right")));
         if l != r {
             return Err(IngestError::new(
-                400,
-                "size_mismatch",
+                Refusal::SizeMismatch,
                 format!(
                     "the left image is {}x{} but the right one is {}x{}; send the two images of one stereo pair",
                     l.0, l.1, r.0, r.1
@@ -408,8 +511,7 @@ impl<'r> FormReader<'r> {
             {
                 let (w, h) = dims(k);
                 return Err(IngestError::new(
-                    400,
-                    "size_mismatch",
+                    Refusal::SizeMismatch,
                     format!("{} is {w}x{h} but the images are {}x{}", IMAGE_PARTS[i], l.0, l.1),
                 ));
             }
@@ -449,8 +551,7 @@ enum Kind {
 fn not_png(i: usize) -> IngestError {
     let raw = if i < 2 { ", or raw frames with encoding, width and height fields" } else { "" };
     IngestError::new(
-        400,
-        "not_png",
+        Refusal::NotPng,
         format!("{}: not a PNG (it lacks the PNG signature); send PNG images{raw}", what(i)),
     )
 }
@@ -459,14 +560,13 @@ fn not_png(i: usize) -> IngestError {
 fn check_size(w: u32, h: u32, subject: &str, rules: &IngestRules) -> Result<(), IngestError> {
     let what = subject.trim_end_matches(" is").trim_end_matches(" are");
     if let Err(e) = rules.limits.check(w, h, what) {
-        return Err(IngestError::new(413, "absurd_size", e.to_string()));
+        return Err(IngestError::new(Refusal::AbsurdSize, e.to_string()));
     }
     if let Some((rw, rh)) = rules.size
         && (w, h) != (rw, rh)
     {
         return Err(IngestError::new(
-            400,
-            "size_mismatch",
+            Refusal::SizeMismatch,
             format!(
                 "{subject} {w}x{h} but the rig is calibrated for {rw}x{rh}; send images of this rig's cameras"
             ),
@@ -496,8 +596,7 @@ fn look(i: usize, part: &mut ImagePart, rules: &IngestRules) -> Result<(), Inges
     part.looked = true;
     let Some(h) = png_header(b) else {
         return Err(IngestError::new(
-            400,
-            "bad_image",
+            Refusal::BadImage,
             format!(
                 "{}: the PNG does not start with a valid IHDR chunk; the file is damaged",
                 what(i)
@@ -541,7 +640,7 @@ impl Form {
                 continue;
             };
             let name = what(i);
-            let bad = |m: String| IngestError::new(400, "bad_image", m);
+            let bad = |m: String| IngestError::new(Refusal::BadImage, m);
             *slot = Some(match kind {
                 Kind::Png(h) => {
                     let limits = PngLimits {
@@ -619,8 +718,7 @@ pub fn parse_query(query: &str) -> Result<Vec<(String, String)>, IngestError> {
         let (k, v) = kv.split_once('=').unwrap_or((kv, ""));
         let (Some(k), Some(v)) = (percent_decode(k), percent_decode(v)) else {
             return Err(IngestError::new(
-                400,
-                "malformed",
+                Refusal::Malformed,
                 "a query parameter has a bad percent escape",
             ));
         };
@@ -633,13 +731,12 @@ pub fn parse_query(query: &str) -> Result<Vec<(String, String)>, IngestError> {
 pub fn form_boundary(content_type: Option<&str>) -> Result<String, IngestError> {
     let hint = "send multipart/form-data with parts left, right, left_stamp_ns, right_stamp_ns (e.g. curl -F left=@left.png -F right=@right.png)";
     let ct = content_type.ok_or_else(|| {
-        IngestError::new(415, "bad_content_type", format!("no Content-Type: {hint}"))
+        IngestError::new(Refusal::BadContentType, format!("no Content-Type: {hint}"))
     })?;
     let essence = ct.split(';').next().unwrap_or("").trim();
     if !essence.eq_ignore_ascii_case("multipart/form-data") {
         return Err(IngestError::new(
-            415,
-            "bad_content_type",
+            Refusal::BadContentType,
             format!(
                 "the body is {:?}, not multipart/form-data: {hint}",
                 essence.chars().take(40).collect::<String>()
@@ -647,7 +744,7 @@ pub fn form_boundary(content_type: Option<&str>) -> Result<String, IngestError> 
         ));
     }
     multer::parse_boundary(ct).map_err(|e| {
-        IngestError::new(415, "bad_content_type", format!("multipart/form-data: {e}; {hint}"))
+        IngestError::new(Refusal::BadContentType, format!("multipart/form-data: {e}; {hint}"))
     })
 }
 
@@ -656,15 +753,14 @@ fn multer_error(e: multer::Error) -> IngestError {
         multer::Error::StreamReadFailed(inner) => match inner.downcast::<IngestError>() {
             Ok(ours) => *ours,
             Err(other) => {
-                IngestError::new(400, "io", format!("the body could not be read: {other}"))
+                IngestError::new(Refusal::Io, format!("the body could not be read: {other}"))
             }
         },
         multer::Error::StreamSizeExceeded { limit } => IngestError::new(
-            413,
-            "too_large",
+            Refusal::TooLarge,
             format!("the body is larger than the limit of {limit} bytes"),
         ),
-        other => IngestError::new(400, "bad_multipart", format!("multipart body: {other}")),
+        other => IngestError::new(Refusal::BadMultipart, format!("multipart body: {other}")),
     }
 }
 
@@ -745,8 +841,7 @@ pub fn pair_from_chunks(
     run_ready(read_form(stream, content_type, query, rules), 1 << 20)
         .unwrap_or_else(|| {
             Err(IngestError::new(
-                400,
-                "bad_multipart",
+                Refusal::BadMultipart,
                 "the multipart reader stalled on a complete body",
             ))
         })?
@@ -794,7 +889,7 @@ mod tests {
         assert_eq!((ok.left.dimensions(), ok.left_ns, ok.right_ns), ((8, 6), 100, 200));
         assert_eq!(ok.left.get_pixel(5, 4).0, [5, 4, 3]);
         let e = |f: &[(&str, Option<&str>, &[u8])]| post(f).unwrap_err();
-        assert_eq!(e(&[("left", None, &l), ("right", None, &r)]).label, "missing_timestamp");
+        assert_eq!(e(&[("left", None, &l), ("right", None, &r)]).label(), "missing_timestamp");
         assert_eq!(
             e(&[
                 ("left", None, b"GIF89a"),
@@ -802,7 +897,7 @@ mod tests {
                 ("left_stamp_ns", None, b"1"),
                 ("right_stamp_ns", None, b"1")
             ])
-            .label,
+            .label(),
             "not_png"
         );
         let small = png(4, 6);
@@ -812,7 +907,7 @@ mod tests {
             ("left_stamp_ns", None, b"1"),
             ("right_stamp_ns", None, b"1"),
         ]);
-        assert_eq!(m.label, "size_mismatch");
+        assert_eq!(m.label(), "size_mismatch");
         assert!(m.message.contains("8x6") && m.message.contains("4x6"), "{}", m.message);
         let far = e(&[
             ("left", None, &l),
@@ -820,7 +915,7 @@ mod tests {
             ("left_stamp_ns", None, b"1"),
             ("right_stamp_ns", None, b"900000000"),
         ]);
-        assert_eq!(far.label, "stamp_mismatch");
+        assert_eq!(far.label(), "stamp_mismatch");
         let twice = e(&[("left", None, &l), ("left", None, &l)]);
         assert!(twice.message.contains("twice"), "{twice:?}");
         // Raw frames need their size.
@@ -844,7 +939,7 @@ mod tests {
                 ("left_stamp_ns", None, b"1"),
                 ("right_stamp_ns", None, b"1")
             ])
-            .label,
+            .label(),
             "bad_raw_frame"
         );
         let short = e(&[
@@ -871,7 +966,7 @@ mod tests {
         assert_eq!(
             pair_from_chunks(vec![], Some("application/json"), &[], &IngestRules::default())
                 .unwrap_err()
-                .status,
+                .status(),
             415
         );
     }
@@ -890,7 +985,7 @@ mod tests {
         f.begin_part(Some("left")).unwrap();
         f.part_data(&bomb[..20]).unwrap();
         let e = f.part_data(&bomb[20..PNG_HEADER_BYTES]).unwrap_err();
-        assert_eq!((e.status, e.label), (400, "size_mismatch"), "{e:?}");
+        assert_eq!((e.status(), e.label()), (400, "size_mismatch"), "{e:?}");
         assert!(e.message.contains("16000x16000") && e.message.contains("8x6"), "{}", e.message);
         // Without a rig size, the absolute limit.
         let mut huge = png(8, 6);
@@ -900,18 +995,38 @@ mod tests {
         let mut f = FormReader::new(&any);
         f.begin_part(Some("right")).unwrap();
         let e = f.part_data(&huge[..PNG_HEADER_BYTES]).unwrap_err();
-        assert_eq!((e.status, e.label), (413, "absurd_size"), "{e:?}");
+        assert_eq!((e.status(), e.label()), (413, "absurd_size"), "{e:?}");
         // A part larger than any 8x6 image.
         let mut f = FormReader::new(&rules);
         f.begin_part(Some("left")).unwrap();
         let limit = rules.max_image_part_bytes() as usize;
         assert!(limit < 70 << 10, "{limit}");
         let e = f.part_data(&vec![0u8; limit + 1]).unwrap_err();
-        assert_eq!((e.status, e.label), (413, "too_large"));
+        assert_eq!((e.status(), e.label()), (413, "too_large"));
         // A mask that is not a PNG is refused at its first bytes.
         let mut f = FormReader::new(&rules);
         f.begin_part(Some("left_mask")).unwrap();
-        assert_eq!(f.part_data(b"GIF8").unwrap_err().label, "not_png");
+        assert_eq!(f.part_data(b"GIF8").unwrap_err().label(), "not_png");
+    }
+
+    /// Refusals are classified by variant: the errors above carry their kind, every kind has
+    /// a 4xx status and its own label, and exactly the body's own failures (too large, too slow,
+    /// unreadable) close the connection.
+    #[test]
+    fn refusals_are_classified_by_variant() {
+        let rules = IngestRules::default();
+        let mut f = FormReader::new(&rules);
+        f.begin_part(Some("left_mask")).unwrap();
+        assert_eq!(f.part_data(b"GIF8").unwrap_err().kind, Refusal::NotPng);
+        let mut labels = std::collections::HashSet::new();
+        for k in Refusal::ALL {
+            assert!((400..500).contains(&k.status()), "{k:?}");
+            assert!(labels.insert(k.label()), "{k:?}: label {} twice", k.label());
+            let e = IngestError::new(k, "x");
+            assert_eq!((e.status(), e.label()), (k.status(), k.label()));
+        }
+        let closing: Vec<_> = Refusal::ALL.into_iter().filter(|k| k.body_failed()).collect();
+        assert_eq!(closing, [Refusal::TooLarge, Refusal::Io, Refusal::TooSlow]);
     }
 
     /// What decoding allocates is known before it starts: a pair of 8-bit RGB images and one

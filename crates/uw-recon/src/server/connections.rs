@@ -46,7 +46,7 @@ use std::sync::atomic::Ordering;
 use std::task::{Context, Poll};
 use std::time::Duration;
 use tokio::io::AsyncWriteExt;
-use uw_capture::ingest::{IngestError, parse_query, read_form};
+use uw_capture::ingest::{IngestError, Refusal, parse_query, read_form};
 
 /// The limits of the HTTP edge (see the module documentation).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -426,8 +426,7 @@ impl futures_util::Stream for LimitedBody {
                     this.received += data.len() as u64;
                     if this.received > this.limit {
                         return this.fail(IngestError::new(
-                            413,
-                            "too_large",
+                            Refusal::TooLarge,
                             format!(
                                 "the body is larger than the limit of {} bytes (--max-body-mb)",
                                 this.limit
@@ -440,8 +439,7 @@ impl futures_util::Stream for LimitedBody {
                 }
                 Poll::Ready(Some(Err(e))) => {
                     return this.fail(IngestError::new(
-                        400,
-                        "io",
+                        Refusal::Io,
                         format!("the body could not be read: {e}"),
                     ));
                 }
@@ -453,8 +451,7 @@ impl futures_util::Stream for LimitedBody {
                     if this.sleep.as_mut().poll(cx).is_ready() {
                         let (rate, grace) = (this.min_rate >> 10, this.grace.as_secs_f64());
                         return this.fail(IngestError::new(
-                            408,
-                            "too_slow",
+                            Refusal::TooSlow,
                             format!(
                                 "the body arrived slower than {rate} KiB/s on average after {grace:.0} s ({} bytes so far); send it at once (--min-body-rate-kib)",
                                 this.received
@@ -541,8 +538,8 @@ async fn post_pair(shared: Arc<Shared>, req: Request<Incoming>) -> Resp {
     let query = match parse_query(parts.uri.query().unwrap_or("")) {
         Ok(q) => q,
         Err(e) => {
-            m.bad_request(e.label);
-            return refuse(error(e.status, &e.message), body, expects_continue);
+            m.bad_request(e.label());
+            return refuse(error(e.status(), &e.message), body, expects_continue);
         }
     };
     let content_type =
@@ -551,10 +548,10 @@ async fn post_pair(shared: Arc<Shared>, req: Request<Incoming>) -> Resp {
     let form = match read_form(&mut body, content_type.as_deref(), &query, &rules).await {
         Ok(f) => f,
         Err(e) => {
-            m.bad_request(e.label);
-            let r = error(e.status, &e.message);
+            m.bad_request(e.label());
+            let r = error(e.status(), &e.message);
             // The body itself failed (too slow, too large, broken): nothing more to read.
-            if matches!(e.label, "too_slow" | "too_large" | "io") {
+            if e.kind.body_failed() {
                 return close(r);
             }
             return refuse(r, body, expects_continue);
@@ -594,8 +591,8 @@ async fn post_pair(shared: Arc<Shared>, req: Request<Incoming>) -> Resp {
     let pair = match tokio::task::spawn_blocking(move || form.decode()).await {
         Ok(Ok(p)) => p,
         Ok(Err(e)) => {
-            m.bad_request(e.label);
-            return error(e.status, &e.message);
+            m.bad_request(e.label());
+            return error(e.status(), &e.message);
         }
         Err(e) => return error(500, &format!("decoding failed: {e}")),
     };
