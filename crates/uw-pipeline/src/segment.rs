@@ -37,9 +37,10 @@
 //! The shipped weights are `models/unet/model.onnx`, embedded at build time (`build.rs`, cfg
 //! `uw_model_unet`); asking for them when they were absent is an error naming the file.
 
+use crate::error::{Error, Result};
 use crate::image_net::{ImageModel, ImageNet, NetSpec, round_up, views_tensor};
 use image::{GrayImage, Luma, RgbImage};
-use uw_core::error::{Error, Result};
+use uw_core::error::Error as CoreError;
 use uw_gpu::{Backend, Tensor};
 
 /// Target masks of a rectified pair: 255 = target, 0 = background; `None` where unknown.
@@ -145,13 +146,14 @@ impl UnetSegmenter {
     ) -> Result<(Vec<f32>, Vec<f32>)> {
         let stereo = self.is_stereo();
         if stereo && left.dimensions() != right.dimensions() {
-            return Err(Error::Mismatch(format!(
+            return Err(CoreError::Mismatch(format!(
                 "rectified views of {}x{} and {}x{} pixels; the stereo U-Net segments a rectified pair of one size",
                 left.width(),
                 left.height(),
                 right.width(),
                 right.height()
-            )));
+            ))
+            .into());
         }
         let (pl, pr) = if stereo {
             uw_core::par::join(
@@ -175,7 +177,7 @@ impl UnetSegmenter {
     }
 
     fn needs_pair(&self) -> Error {
-        Error::invalid(
+        CoreError::invalid(
             "model",
             format!(
                 "{}: a stereo U-Net (6 input channels) segments a rectified pair, not one view; \
@@ -183,13 +185,16 @@ impl UnetSegmenter {
                 self.net.label()
             ),
         )
+        .into()
     }
 
     /// Runs the network on `views` (one size) stacked as channels; P(target) at their size.
     fn run_views(&self, views: &[&RgbImage]) -> Result<Vec<f32>> {
         let (w, h) = views[0].dimensions();
         if w == 0 || h == 0 {
-            return Err(Error::invalid("image", "is empty (0 pixels); give a real image"));
+            return Err(
+                CoreError::invalid("image", "is empty (0 pixels); give a real image").into()
+            );
         }
         let (ww, wh) = match self.working_width {
             Some(ww) if ww != w => {
@@ -356,13 +361,14 @@ pub fn drop_small_components(mask: &mut GrayImage, fraction: f64) {
 /// the sizes differ.
 pub fn mask_iou(a: &GrayImage, b: &GrayImage) -> Result<f64> {
     if a.dimensions() != b.dimensions() {
-        return Err(Error::Mismatch(format!(
+        return Err(CoreError::Mismatch(format!(
             "masks of {}x{} and {}x{} pixels; compare masks of the same image",
             a.width(),
             a.height(),
             b.width(),
             b.height()
-        )));
+        ))
+        .into());
     }
     let (mut inter, mut union) = (0u64, 0u64);
     for (&p, &q) in a.as_raw().iter().zip(b.as_raw()) {
