@@ -16,8 +16,6 @@ import pytest
 
 import uwcore
 
-MODELS = Path(__file__).resolve().parents[2] / "models"
-
 CHILD = """
 import json, sys
 import numpy as np
@@ -48,11 +46,6 @@ def run_child(ort_dylib_path: str) -> dict[str, list[object]]:
     return out
 
 
-@pytest.mark.skipif(
-    not (MODELS / "mc-cnn-fast" / "features.onnx").is_file()
-    or not (MODELS / "unet" / "model.onnx").is_file(),
-    reason="the shipped weights are not in this source tree",
-)
 @pytest.mark.parametrize("library", ["not-a-library", "missing"])
 def test_unloadable_onnx_runtime_is_a_device_error(tmp_path: Path, library: str) -> None:
     """Both the feature network and the U-Net, on an ONNX Runtime that cannot be loaded, raise

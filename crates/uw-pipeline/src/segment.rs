@@ -463,23 +463,21 @@ mod tests {
         }
     }
 
+    /// The head's weight from input channel `i` to logit `o` (0 background, 1 target): ±4 on
+    /// the first view's red (channel 0), ∓4 on the second view's (channel 3).
+    fn red_difference_logit(o: usize, i: usize) -> f32 {
+        let s = if o == 1 { 4.0 } else { -4.0 };
+        match i {
+            0 => s,
+            3 => -s,
+            _ => 0.0,
+        }
+    }
+
     /// A stereo-form network (6 inputs): target = red in this view and not red at the same
     /// pixel of the other view (P = softmax of logits ±4·(R₀ − R₁)).
     fn red_here_not_there(pools: usize) -> uw_gpu::Network {
-        pooled_identity_in(
-            6,
-            pools,
-            2,
-            |o, i| {
-                let s = if o == 1 { 4.0 } else { -4.0 };
-                match i {
-                    0 => s,
-                    3 => -s,
-                    _ => 0.0,
-                }
-            },
-            vec![0.0, 0.0],
-        )
+        pooled_identity_in(6, pools, 2, red_difference_logit, vec![0.0, 0.0])
     }
 
     /// Left: red over x 40..200; right: red over x 10..150 (a shift of 30 px, as a disparity).
@@ -511,14 +509,7 @@ mod tests {
             false,
         ));
         let head = Layer::Conv(Conv2d::same(
-            Tensor::from_fn([2, 6, 1, 1], |o, i, _, _| {
-                let s = if o == 1 { 4.0 } else { -4.0 };
-                match i {
-                    0 => s,
-                    3 => -s,
-                    _ => 0.0,
-                }
-            }),
+            Tensor::from_fn([2, 6, 1, 1], |o, i, _, _| red_difference_logit(o, i)),
             vec![0.0, 0.0],
             1,
             false,
