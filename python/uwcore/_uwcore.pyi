@@ -16,6 +16,9 @@ import numpy.typing as npt
 from typing_extensions import Self
 
 __version__: str
+SCORE_FIELDS: list[str]
+"""The names of the one metrics record's fields (`Scores`, and the keys of every JSON output that
+carries scores), in order."""
 
 _F32 = npt.NDArray[np.float32]
 _F64 = npt.NDArray[np.float64]

@@ -69,9 +69,13 @@ fn quick_suite_writes_csv_summary_and_png_plots_with_plausible_scores() {
             "bad_1_percent",
             "bad_2_percent",
             "bad_4_percent",
+            "bad_2_all_percent",
             "epe_px",
             "density_percent",
             "rmse_mm",
+            "rmse_before_icp_mm",
+            "rmse_approximate_mm",
+            "rmse_approximate_before_icp_mm",
             "points",
             "seconds",
             "seed"

@@ -98,6 +98,11 @@ def test_process_results_are_foxglove_messages(sequence, tmp_path):
     assert len(pts) > 300 and np.all(np.isfinite(z)) and 0.45 < np.median(z) < 0.8
     metrics = [json.loads(m.data) for _, c, m in msgs if c.topic == "/metrics"]
     assert sorted(x["index"] for x in metrics) == list(range(6))
+    # The one metrics record: every /metrics message and every summary frame carries all of
+    # `SCORE_FIELDS` (the sequence has truth, so the RMSE is a number).
+    for rec in metrics + s["frames"]:
+        assert set(uwcore.SCORE_FIELDS) <= set(rec), sorted(set(uwcore.SCORE_FIELDS) - set(rec))
+        assert rec["rmse_mm"] is not None and rec["points"] > 100
     schema, _, m = next(x for x in msgs if x[1].topic == "/mesh")
     mesh = decoder(schema).FromString(m.data)
     tri = mesh.entities[0].triangles[0]

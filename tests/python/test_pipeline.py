@@ -51,6 +51,8 @@ def test_reconstruct_returns_consistent_arrays_and_scores(scene):
     assert s.epe_px < 1.0 and s.density_percent > 60.0 and s.rmse_mm < 6.0, s
     assert s.points == n
     assert json.loads(r.summary_json)["points"] == n
+    # The Python record is the one metrics record: the same fields in the same order.
+    assert list(s.to_dict()) == uwcore.SCORE_FIELDS
 
 
 def test_truth_disparity_scores_zero(scene):

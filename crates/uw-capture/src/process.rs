@@ -117,20 +117,14 @@ pub struct FrameRecord {
     pub left_stamp_ns: u64,
     /// Right stamp, ns.
     pub right_stamp_ns: u64,
-    /// Points in the cleaned cloud.
-    pub points: usize,
     /// Triangles of the 2.5-D mesh.
     pub triangles: usize,
     /// FNV-1a digest of the disparity map's bits (equal maps, equal digests).
     pub disparity_digest: String,
-    /// Shape RMSE after ICP to the truth mesh, mm.
-    pub rmse_mm: Option<f64>,
-    /// bad-2 % against the truth disparity.
-    pub bad_2_percent: Option<f64>,
-    /// EPE against the truth disparity, px.
-    pub epe_px: Option<f64>,
-    /// Density within the target mask, %.
-    pub density_percent: Option<f64>,
+    /// The scores ([`Scores`]: points and seconds always, the metrics against truth where the
+    /// recording has it; all `None` for a failed pair), flattened into this record's JSON.
+    #[serde(flatten)]
+    pub scores: Scores,
     /// Seconds per stage (decode, the pipeline's stages, score, write).
     pub stage_seconds: BTreeMap<String, f64>,
     /// Why the pair failed (`None`: processed).
@@ -192,7 +186,7 @@ impl ProcessSummary {
     /// messages, damage, mean seconds per stage and every pair's record.
     pub fn to_json(&self) -> serde_json::Value {
         let done = self.frames.len() as f64;
-        let rmse: Vec<f64> = self.frames.iter().filter_map(|f| f.rmse_mm).collect();
+        let rmse: Vec<f64> = self.frames.iter().filter_map(|f| f.scores.rmse_mm).collect();
         let mean = |v: &[f64]| {
             if v.is_empty() { None } else { Some(v.iter().sum::<f64>() / v.len() as f64) }
         };
@@ -216,7 +210,7 @@ impl ProcessSummary {
             .iter()
             .filter_map(|f| f.error.as_ref().map(|e| serde_json::json!({"index": f.index, "left_stamp_ns": f.left_stamp_ns, "reason": e})))
             .collect();
-        let bad2: Vec<f64> = self.frames.iter().filter_map(|f| f.bad_2_percent).collect();
+        let bad2: Vec<f64> = self.frames.iter().filter_map(|f| f.scores.bad_2_percent).collect();
         serde_json::json!({
             "frames_read": self.frames_read,
             "pairs": self.pairing.pairs,
@@ -281,18 +275,18 @@ pub fn frame_record(
     for (k, v) in extra {
         stage_seconds.insert(k.to_string(), *v);
     }
-    let fin = |v: f64| v.is_finite().then_some(v);
+    let scores = scores.copied().unwrap_or(Scores {
+        points: Some(recon.cloud.len()),
+        seconds: Some(recon.seconds),
+        ..Default::default()
+    });
     FrameRecord {
         index: job_index,
         left_stamp_ns: left_ns,
         right_stamp_ns: right_ns,
-        points: recon.cloud.len(),
         triangles: recon.mesh.as_ref().map_or(0, |m| m.triangles.len()),
         disparity_digest: disparity_digest(&recon.disparity.disparity),
-        rmse_mm: scores.and_then(|s| s.rmse_mm),
-        bad_2_percent: scores.and_then(|s| fin(s.bad_2_percent)),
-        epe_px: scores.and_then(|s| fin(s.epe_px)),
-        density_percent: scores.and_then(|s| fin(s.density_percent)),
+        scores,
         stage_seconds,
         error: None,
     }
@@ -632,13 +626,9 @@ fn failed_record(job: &PairJob, reason: String) -> FrameRecord {
         index: job.index,
         left_stamp_ns: job.left_ns,
         right_stamp_ns: job.right_ns,
-        points: 0,
         triangles: 0,
         disparity_digest: String::new(),
-        rmse_mm: None,
-        bad_2_percent: None,
-        epe_px: None,
-        density_percent: None,
+        scores: Scores::default(),
         stage_seconds: BTreeMap::new(),
         error: Some(reason),
     }

@@ -18,7 +18,7 @@ use nalgebra::Vector2;
 use uw_core::pfm::FloatImage;
 use uw_core::rectify::Side;
 use uw_core::stereo::DisparityResult;
-use uw_eval::{GroundTruth, score};
+use uw_eval::{GroundTruth, Scores, score};
 use uw_pipeline::estimate::{DisparityEstimator, MatchPair};
 use uw_pipeline::{Config, MaskSource, Pipeline, Reconstruction, StereoInput};
 use uw_sim::scene::{BubblePreset, SceneKind, SceneRender, SceneSpec, render_scene};
@@ -121,15 +121,11 @@ fn with_refine(cfg: &Config, matcher: Option<&str>) -> Config {
 struct Row {
     case: String,
     variant: String,
-    rmse_before_icp_mm: Option<f64>,
-    rmse_mm: Option<f64>,
-    epe_px: f64,
+    #[serde(flatten)]
+    scores: Scores,
     smooth_epe_px: f64,
-    bad_2_percent: f64,
-    density_percent: f64,
     /// Estimated disparities' fractional parts in 10 bins: max / min count.
     frac_unevenness: f64,
-    points: usize,
     match_seconds: f64,
     refine_seconds: f64,
 }
@@ -180,14 +176,9 @@ fn row(case: &Case, variant: &str, recon: &Reconstruction, t: &GroundTruth) -> R
     Ok(Row {
         case: case.name.into(),
         variant: variant.into(),
-        rmse_before_icp_mm: s.rmse_before_icp_mm,
-        rmse_mm: s.rmse_mm,
-        epe_px: s.epe_px,
+        scores: s,
         smooth_epe_px: if n > 0 { sum / n as f64 } else { f64::NAN },
-        bad_2_percent: s.bad_2_percent,
-        density_percent: s.density_percent,
         frac_unevenness: if bmin > 0 { bmax as f64 / bmin as f64 } else { f64::INFINITY },
-        points: s.points,
         match_seconds: stage("match"),
         refine_seconds: stage("refine"),
     })
@@ -333,14 +324,15 @@ fn main() -> Result<()> {
             rows.push(Row {
                 case: name.into(),
                 variant: "truth + vertical offset, exact (no pipeline)".into(),
-                rmse_before_icp_mm: Some(before),
-                rmse_mm: Some(after),
-                epe_px: 0.0,
+                scores: Scores {
+                    rmse_before_icp_mm: Some(before),
+                    rmse_mm: Some(after),
+                    epe_px: Some(0.0),
+                    bad_2_percent: Some(0.0),
+                    ..Default::default()
+                },
                 smooth_epe_px: 0.0,
-                bad_2_percent: 0.0,
-                density_percent: f64::NAN,
                 frac_unevenness: f64::NAN,
-                points: 0,
                 match_seconds: 0.0,
                 refine_seconds: 0.0,
             });
@@ -370,20 +362,12 @@ fn main() -> Result<()> {
         let g: Vec<&Row> = all.iter().filter(|r| r.case == case && r.variant == variant).collect();
         let n = g.len() as f64;
         let mean = |f: &dyn Fn(&Row) -> f64| g.iter().map(|r| f(r)).sum::<f64>() / n;
-        let mean_opt = |f: &dyn Fn(&Row) -> Option<f64>| {
-            g.iter().map(|r| f(r)).sum::<Option<f64>>().map(|v| v / n)
-        };
         rows.push(Row {
             case,
             variant,
-            rmse_before_icp_mm: mean_opt(&|r| r.rmse_before_icp_mm),
-            rmse_mm: mean_opt(&|r| r.rmse_mm),
-            epe_px: mean(&|r| r.epe_px),
+            scores: Scores::mean(g.iter().map(|r| &r.scores)),
             smooth_epe_px: mean(&|r| r.smooth_epe_px),
-            bad_2_percent: mean(&|r| r.bad_2_percent),
-            density_percent: mean(&|r| r.density_percent),
             frac_unevenness: mean(&|r| r.frac_unevenness),
-            points: (mean(&|r| r.points as f64)).round() as usize,
             match_seconds: mean(&|r| r.match_seconds),
             refine_seconds: mean(&|r| r.refine_seconds),
         });
@@ -393,20 +377,21 @@ fn main() -> Result<()> {
         "| case | variant | RMSE no ICP mm | RMSE ICP mm | EPE px | smooth EPE px | bad-2 % | density % | frac. max/min | points | match s | refine s |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
-    let f = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.3}"));
+    let f = |v: Option<f64>, d: usize| v.map_or("-".to_string(), |x| format!("{x:.d$}"));
     for r in &rows {
+        let s = &r.scores;
         println!(
-            "| {} | {} | {} | {} | {:.3} | {:.3} | {:.2} | {:.1} | {:.2} | {} | {:.3} | {:.3} |",
+            "| {} | {} | {} | {} | {} | {:.3} | {} | {} | {:.2} | {} | {:.3} | {:.3} |",
             r.case,
             r.variant,
-            f(r.rmse_before_icp_mm),
-            f(r.rmse_mm),
-            r.epe_px,
+            f(s.rmse_before_icp_mm, 3),
+            f(s.rmse_mm, 3),
+            f(s.epe_px, 3),
             r.smooth_epe_px,
-            r.bad_2_percent,
-            r.density_percent,
+            f(s.bad_2_percent, 2),
+            f(s.density_percent, 1),
             r.frac_unevenness,
-            r.points,
+            s.points.unwrap_or(0),
             r.match_seconds,
             r.refine_seconds
         );

@@ -134,48 +134,28 @@ fn wrong_pixels(recon: &Reconstruction, case: &LoadedCase) -> (usize, usize) {
     (wrong, n)
 }
 
-#[derive(Default, Clone, Copy)]
-struct Mean {
-    bad2: f64,
-    bad2_all: f64,
-    density: f64,
-    rmse: f64,
-    rmse_n: f64,
-    n: f64,
-}
-
-impl Mean {
-    fn add(&mut self, s: &Scores) {
-        self.bad2 += s.bad_2_percent;
-        self.bad2_all += s.bad_2_all_percent;
-        self.density += s.density_percent;
-        if let Some(r) = s.rmse_mm {
-            self.rmse += r;
-            self.rmse_n += 1.0;
-        }
-        self.n += 1.0;
-    }
-    fn json(&self) -> serde_json::Value {
-        let n = self.n.max(1.0);
-        json!({"bad_2_percent": self.bad2 / n, "bad_2_all_percent": self.bad2_all / n,
-               "density_percent": self.density / n, "rmse_mm": self.rmse / self.rmse_n.max(1.0),
-               "cases": self.n, "cases_with_rmse": self.rmse_n})
-    }
+/// The mean scores of `rows` ([`Scores::mean`]) with the number of cases and of cases with an
+/// RMSE.
+fn mean_json(rows: &[&Scores]) -> serde_json::Value {
+    let mut v = serde_json::to_value(Scores::mean(rows.iter().copied())).unwrap_or_default();
+    v["cases"] = json!(rows.len());
+    v["cases_with_rmse"] = json!(rows.iter().filter(|s| s.rmse_mm.is_some()).count());
+    v
 }
 
 /// Means per condition and over the four bubble conditions.
 fn table(rows: &[(BubblePreset, Scores)]) -> serde_json::Value {
-    let mut per: BTreeMap<&str, Mean> = BTreeMap::new();
-    let mut bubbles = Mean::default();
+    let mut per: BTreeMap<&str, Vec<&Scores>> = BTreeMap::new();
+    let mut bubbles = Vec::new();
     for (b, s) in rows {
-        per.entry(b.name()).or_default().add(s);
+        per.entry(b.name()).or_default().push(s);
         if *b != BubblePreset::None {
-            bubbles.add(s);
+            bubbles.push(s);
         }
     }
     let mut out: serde_json::Map<String, serde_json::Value> =
-        per.iter().map(|(k, m)| (k.to_string(), m.json())).collect();
-    out.insert("mean_of_bubbles".into(), bubbles.json());
+        per.iter().map(|(k, m)| (k.to_string(), mean_json(m))).collect();
+    out.insert("mean_of_bubbles".into(), mean_json(&bubbles));
     serde_json::Value::Object(out)
 }
 
@@ -247,7 +227,8 @@ fn main() -> Result<()> {
             rows.push((c.case.bubbles, s));
         }
         let mean_all =
-            rows.iter().map(|(_, s)| s.bad_2_all_percent).sum::<f64>() / rows.len() as f64;
+            rows.iter().map(|(_, s)| s.bad_2_all_percent.unwrap_or(f64::NAN)).sum::<f64>()
+                / rows.len() as f64;
         eprintln!("{name}: mean bad-2 (missing counted) {mean_all:.2} %");
         if best.is_none_or(|(b, _)| mean_all < b) {
             best = Some((mean_all, i));

@@ -123,9 +123,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     case.name,
                     matcher,
                     t,
-                    s.points,
-                    s.density_percent,
-                    s.bad_2_percent,
+                    s.points.unwrap_or(0),
+                    s.density_percent.unwrap_or(f64::NAN),
+                    s.bad_2_percent.unwrap_or(f64::NAN),
                     off,
                     s.rmse_before_icp_mm.unwrap_or(f64::NAN)
                 );

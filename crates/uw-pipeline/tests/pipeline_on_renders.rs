@@ -69,8 +69,8 @@ fn fish_scene_end_to_end() {
     let mut perfect = rec.clone();
     perfect.disparity.disparity = r.disparity.clone().unwrap();
     let s0 = score(&perfect, &truth).unwrap();
-    assert_eq!((s0.bad_0_5_percent, s0.epe_px), (0.0, 0.0), "{s0:?}");
-    assert!(s0.density_percent > 99.0, "{s0:?}");
+    assert_eq!((s0.bad_0_5_percent, s0.epe_px), (Some(0.0), Some(0.0)), "{s0:?}");
+    assert!(s0.density_percent.unwrap() > 99.0, "{s0:?}");
 
     // The truth disparity triangulated with the approximate model lies on the truth mesh
     // (the central model fitted at the scene's depth): RMSE < 0.1 mm (measured 0.03 mm).
@@ -90,8 +90,8 @@ fn fish_scene_end_to_end() {
     eprintln!("{s:?}");
     // 1 px of disparity is z²/(f·B) ≈ 10 mm here; EPE ~0.4 px: RMSE below 6 mm.
     assert!(s.rmse_mm.unwrap() < 6.0, "{s:?}");
-    assert!(s.epe_px < 1.0 && s.bad_2_percent < 1.5 && s.density_percent > 70.0, "{s:?}");
-    assert_eq!(s.points, rec.cloud.len());
+    assert!(s.epe_px.unwrap() < 1.0 && s.bad_2_percent.unwrap() < 1.5 && s.density_percent.unwrap() > 70.0, "{s:?}");
+    assert_eq!(s.points, Some(rec.cloud.len()));
     let mesh = rec.mesh.as_ref().unwrap();
     assert!(mesh.triangles.len() > rec.cloud.len(), "{} triangles", mesh.triangles.len());
     // Every point is in front of the camera, near the fish (0.6 m ± its size).
@@ -145,7 +145,7 @@ fn semi_dense_matcher_runs_through_the_pipeline() {
     let truth =
         GroundTruth { disparity: r.disparity.clone(), mesh: Some(r.mesh.clone()), depth_m: None };
     let s = score(&rec, &truth).unwrap();
-    assert!(s.epe_px < 1.0 && s.density_percent > 75.0 && s.rmse_mm.unwrap() < 8.0, "{s:?}");
+    assert!(s.epe_px.unwrap() < 1.0 && s.density_percent.unwrap() > 75.0 && s.rmse_mm.unwrap() < 8.0, "{s:?}");
 }
 
 /// Exact triangulation of the ground-truth disparity: the two refracted rays of each match nearly
@@ -386,13 +386,13 @@ fn the_erase_stage_feeds_only_the_matcher() {
         &input(&r),
         &mut |_, _| {},
     );
-    let dens_plain = score(&plain, &truth).unwrap().density_percent;
+    let dens_plain = score(&plain, &truth).unwrap().density_percent.unwrap();
     assert!(dens_plain > 70.0, "{dens_plain}");
     match erased {
         // Nothing matched is a clear error of the triangulation: that is the property too.
         Err(e) => assert!(e.to_string().contains("points"), "{e}"),
         Ok(rec) => {
-            let d = score(&rec, &truth).map(|s| s.density_percent).unwrap_or(0.0);
+            let d = score(&rec, &truth).ok().and_then(|s| s.density_percent).unwrap_or(0.0);
             assert!(d < 5.0, "density on flattened views {d}");
             assert!(rec.timings.iter().any(|(s, _)| s == "erase"));
             assert_eq!(rec.eraser.as_deref(), Some("flatten"));

@@ -12,7 +12,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
 use uw_core::pfm::FloatImage;
-use uw_eval::GroundTruth;
+use uw_eval::{GroundTruth, Scores};
 use uw_pipeline::StereoInput;
 
 fn bad(msg: String) -> PyErr {
@@ -177,10 +177,6 @@ record! {
         /// Reconstruction seconds.
         seconds: f64,
     }
-}
-
-fn finite(x: f64) -> Option<f64> {
-    x.is_finite().then_some(x)
 }
 
 /// Reconstructs a raw stereo pair of `rig` (see `uw-recon reconstruct`): rectification for the
@@ -358,27 +354,35 @@ fn score<'py>(
             )
         })
         .py()?;
-    Ok(PyScores {
-        bad_0_5_percent: finite(s.bad_0_5_percent),
-        bad_1_percent: finite(s.bad_1_percent),
-        bad_2_percent: finite(s.bad_2_percent),
-        bad_4_percent: finite(s.bad_4_percent),
-        bad_2_all_percent: finite(s.bad_2_all_percent),
-        epe_px: finite(s.epe_px),
-        density_percent: finite(s.density_percent),
-        rmse_mm: s.rmse_mm,
-        rmse_before_icp_mm: s.rmse_before_icp_mm,
-        rmse_approximate_mm: s.rmse_approximate_mm,
-        rmse_approximate_before_icp_mm: s.rmse_approximate_before_icp_mm,
-        points: s.points,
-        seconds: s.seconds,
-    })
+    Ok(PyScores::from(s))
+}
+
+impl From<Scores> for PyScores {
+    /// The Python record of the one metrics record; `score` always sets `points` and `seconds`.
+    fn from(s: Scores) -> Self {
+        PyScores {
+            bad_0_5_percent: s.bad_0_5_percent,
+            bad_1_percent: s.bad_1_percent,
+            bad_2_percent: s.bad_2_percent,
+            bad_4_percent: s.bad_4_percent,
+            bad_2_all_percent: s.bad_2_all_percent,
+            epe_px: s.epe_px,
+            density_percent: s.density_percent,
+            rmse_mm: s.rmse_mm,
+            rmse_before_icp_mm: s.rmse_before_icp_mm,
+            rmse_approximate_mm: s.rmse_approximate_mm,
+            rmse_approximate_before_icp_mm: s.rmse_approximate_before_icp_mm,
+            points: s.points.unwrap_or(0),
+            seconds: s.seconds.unwrap_or(f64::NAN),
+        }
+    }
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyReconstruction>()?;
     m.add_class::<PySceneDir>()?;
     m.add_class::<PyScores>()?;
+    m.add("SCORE_FIELDS", Scores::FIELDS.to_vec())?;
     m.add_function(wrap_pyfunction!(reconstruct, m)?)?;
     m.add_function(wrap_pyfunction!(load_scene_dir, m)?)?;
     m.add_function(wrap_pyfunction!(score, m)?)?;

@@ -22,6 +22,7 @@
 //!    PSNR/SSIM inside the true mask against the clean render) and the mesh textured with it
 //!    (`reconstruction_sgm_unet/`); skipped with a note when the weights were not built in.
 
+use crate::commands::reconstruct::shown;
 use crate::commands::{calibrate, refraction};
 use anyhow::{Context, Result};
 use serde_json::json;
@@ -289,13 +290,13 @@ pub fn run(args: Args) -> Result<()> {
         "{}; own calibration (sgm, approximate): RMSE {}",
         runs.iter()
             .map(|(m, s, _, _)| format!(
-                "{m}: bad-2 {:.2} %, density {:.1} %, RMSE {} exact / {} approximate, {} points, {:.2} s",
-                s.bad_2_percent,
-                s.density_percent,
+                "{m}: bad-2 {} %, density {} %, RMSE {} exact / {} approximate, {} points, {} s",
+                shown(s.bad_2_percent, 2),
+                shown(s.density_percent, 1),
                 mm(s.rmse_mm),
                 mm(s.rmse_approximate_mm),
-                s.points,
-                s.seconds
+                s.points.unwrap_or(0),
+                shown(s.seconds, 2)
             ))
             .collect::<Vec<_>>()
             .join("; "),
@@ -433,21 +434,21 @@ pub fn run(args: Args) -> Result<()> {
         rows = runs
             .iter()
             .map(|(m, s, dir, _)| format!(
-                "| {m} | {:.2} | {:.2} | {:.3} | {:.1} | {} | {} | {} | {:.2} | `{}/` (cloud.ply, mesh.glb, mesh.obj) |",
-                s.bad_1_percent,
-                s.bad_2_percent,
-                s.epe_px,
-                s.density_percent,
-                s.rmse_mm.map_or("n/a".into(), |r| format!("{r:.2}")),
-                s.rmse_approximate_mm.map_or("n/a".into(), |r| format!("{r:.2}")),
-                s.points,
-                s.seconds,
+                "| {m} | {} | {} | {} | {} | {} | {} | {} | {} | `{}/` (cloud.ply, mesh.glb, mesh.obj) |",
+                shown(s.bad_1_percent, 2),
+                shown(s.bad_2_percent, 2),
+                shown(s.epe_px, 3),
+                shown(s.density_percent, 1),
+                shown(s.rmse_mm, 2),
+                shown(s.rmse_approximate_mm, 2),
+                s.points.unwrap_or(0),
+                shown(s.seconds, 2),
                 dir.file_name().map(|f| f.to_string_lossy().to_string()).unwrap_or_default()
             ))
             .collect::<Vec<_>>()
             .join("\n"),
         own = mm(own_scores.rmse_mm),
-        ownp = own_scores.points,
+        ownp = own_scores.points.unwrap_or(0),
     );
     std::fs::write(out.join("report.md"), md)?;
     if args.json {
@@ -527,9 +528,9 @@ fn networks(
     let seg_s = recon.timings.iter().find(|(n, _)| n == "segment").map_or(0.0, |t| t.1);
     let tex_s = recon.timings.iter().find(|(n, _)| n == "texture").map_or(0.0, |t| t.1);
     let line = format!(
-        "U-Net mask IoU {} ({seg_s:.2} s, {seg_backend}); texture PSNR {pin:.2} -> {pout:.2} dB, SSIM {sin:.3} -> {sout:.3} ({tex_s:.2} s); SGM with the U-Net's masks: bad-2 {:.2} %, RMSE {}",
+        "U-Net mask IoU {} ({seg_s:.2} s, {seg_backend}); texture PSNR {pin:.2} -> {pout:.2} dB, SSIM {sin:.3} -> {sout:.3} ({tex_s:.2} s); SGM with the U-Net's masks: bad-2 {} %, RMSE {}",
         iou.map_or("n/a".into(), |v| format!("{v:.3}")),
-        s.bad_2_percent,
+        shown(s.bad_2_percent, 2),
         s.rmse_mm.map_or("n/a".into(), |r| format!("{r:.2} mm"))
     );
     let md = format!(
@@ -539,11 +540,11 @@ fn networks(
          boundary in green, the U-Net's in magenta (mask IoU {iou}, rectified left view). `texture_before_after.png`: \
          the rectified left view as captured and restored. Restoration inside the true mask against the clean render \
          (pattern off, no bubbles): PSNR {pin:.2} -> {pout:.2} dB, SSIM {sin:.3} -> {sout:.3}. SGM with the U-Net's masks \
-         (scored inside the true mask): bad-2 {b2:.2} %, density {dens:.1} %, RMSE {rmse}; the mesh with the recovered \
+         (scored inside the true mask): bad-2 {b2} %, density {dens} %, RMSE {rmse}; the mesh with the recovered \
          texture is in `reconstruction_sgm_unet/`.",
         iou = iou.map_or("n/a".into(), |v| format!("{v:.3}")),
-        b2 = s.bad_2_percent,
-        dens = s.density_percent,
+        b2 = shown(s.bad_2_percent, 2),
+        dens = shown(s.density_percent, 1),
         rmse = s.rmse_mm.map_or("n/a".into(), |r| format!("{r:.2} mm")),
     );
     let j = json!({

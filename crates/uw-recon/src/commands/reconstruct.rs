@@ -266,21 +266,12 @@ fn finish(
 ) -> Result<()> {
     let metric =
         |v: Option<f64>| v.filter(|x| x.is_finite()).map_or(serde_json::Value::Null, |x| json!(x));
-    let s = scores;
-    for (k, v) in [
-        ("bad_0_5_percent", s.map(|s| s.bad_0_5_percent)),
-        ("bad_1_percent", s.map(|s| s.bad_1_percent)),
-        ("bad_2_percent", s.map(|s| s.bad_2_percent)),
-        ("bad_4_percent", s.map(|s| s.bad_4_percent)),
-        ("bad_2_all_percent", s.map(|s| s.bad_2_all_percent)),
-        ("epe_px", s.map(|s| s.epe_px)),
-        ("density_percent", s.map(|s| s.density_percent)),
-        ("rmse_mm", s.and_then(|s| s.rmse_mm)),
-        ("rmse_before_icp_mm", s.and_then(|s| s.rmse_before_icp_mm)),
-        ("rmse_approximate_mm", s.and_then(|s| s.rmse_approximate_mm)),
-        ("rmse_approximate_before_icp_mm", s.and_then(|s| s.rmse_approximate_before_icp_mm)),
-    ] {
-        summary[k] = metric(v);
+    // The scores' keys (`points` and `seconds` are the summary's own, scored or not).
+    let values = scores.map(Scores::values).unwrap_or_default();
+    for (k, v) in Scores::FIELDS.iter().zip(values) {
+        if *k != "points" && *k != "seconds" {
+            summary[*k] = metric(v);
+        }
     }
     summary["scored"] = json!(scores.is_some());
     summary["out"] = json!(args.out);
@@ -317,12 +308,12 @@ fn finish(
         );
         if let Some(s) = scores {
             println!(
-                "bad-2 {:.2} %  bad-1 {:.2} %  EPE {:.3} px  density {:.1} %  RMSE {}",
-                s.bad_2_percent,
-                s.bad_1_percent,
-                s.epe_px,
-                s.density_percent,
-                s.rmse_mm.map_or("n/a".into(), |r| format!("{r:.3} mm"))
+                "bad-2 {} %  bad-1 {} %  EPE {} px  density {} %  RMSE {} mm",
+                shown(s.bad_2_percent, 2),
+                shown(s.bad_1_percent, 2),
+                shown(s.epe_px, 3),
+                shown(s.density_percent, 1),
+                shown(s.rmse_mm, 3)
             );
         }
     }
@@ -398,4 +389,9 @@ fn run_middlebury(args: &Args, dir: &Path, mut config: Config) -> Result<()> {
     summary["depth_range_m"] = json!([min_depth_m, max_depth_m]);
     // No ground-truth surface in a Middlebury folder: `rmse_mm` stays null.
     finish(args, &recon, pair.disparity.is_some().then_some(&s), None, summary, t0)
+}
+
+/// `v` with `decimals` decimals, or `n/a`.
+pub(crate) fn shown(v: Option<f64>, decimals: usize) -> String {
+    v.filter(|x| x.is_finite()).map_or("n/a".into(), |x| format!("{x:.decimals$}"))
 }

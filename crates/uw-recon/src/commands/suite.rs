@@ -354,24 +354,9 @@ pub struct Row {
     pub bubbles: String,
     /// Variant name.
     pub matcher: String,
-    /// % of evaluated pixels off by more than 0.5 px.
-    pub bad_0_5_percent: Option<f64>,
-    /// ... 1 px.
-    pub bad_1_percent: Option<f64>,
-    /// ... 2 px.
-    pub bad_2_percent: Option<f64>,
-    /// ... 4 px.
-    pub bad_4_percent: Option<f64>,
-    /// Mean absolute disparity error, px.
-    pub epe_px: Option<f64>,
-    /// % of ground-truth pixels with an estimate.
-    pub density_percent: Option<f64>,
-    /// Shape RMSE after ICP, mm.
-    pub rmse_mm: Option<f64>,
-    /// Reconstructed points.
-    pub points: Option<usize>,
-    /// Reconstruction time, s.
-    pub seconds: Option<f64>,
+    /// The scores (all `None` when the matcher failed), flattened into the row's JSON.
+    #[serde(flatten)]
+    pub scores: Scores,
     /// Render seed of the case.
     pub seed: u64,
     /// Why the matcher failed, if it did.
@@ -502,15 +487,7 @@ fn row_for(case: &Case, v: &Variant, r: &Result<(Scores, Option<(i32, u32)>)>) -
         pattern: pattern_name(case.pattern).into(),
         bubbles: bubbles_name(case.bubbles).into(),
         matcher: v.name(),
-        bad_0_5_percent: s.map(|s| s.bad_0_5_percent),
-        bad_1_percent: s.map(|s| s.bad_1_percent),
-        bad_2_percent: s.map(|s| s.bad_2_percent),
-        bad_4_percent: s.map(|s| s.bad_4_percent),
-        epe_px: s.map(|s| s.epe_px),
-        density_percent: s.map(|s| s.density_percent),
-        rmse_mm: s.and_then(|s| s.rmse_mm),
-        points: s.map(|s| s.points),
-        seconds: s.map(|s| s.seconds),
+        scores: s.copied().unwrap_or_default(),
         seed: case.seed,
         error: r.as_ref().err().map(|e| format!("{e:#}")),
     }
@@ -683,13 +660,13 @@ pub fn run(args: Args) -> Result<()> {
                     &args.out.join("matches").join(&case.name),
                 );
                 let row = row_for(case, v, &r);
-                let what = match (&row.bad_2_percent, &row.error) {
+                let what = match (&row.scores.bad_2_percent, &row.error) {
                     (Some(b2), _) => format!(
                         "{}: bad-2 {b2:.2} %, RMSE {} mm, {} points, {:.2} s",
                         v.name(),
-                        row.rmse_mm.map_or("-".into(), |r| format!("{r:.2}")),
-                        row.points.unwrap_or(0),
-                        row.seconds.unwrap_or(f64::NAN)
+                        row.scores.rmse_mm.map_or("-".into(), |r| format!("{r:.2}")),
+                        row.scores.points.unwrap_or(0),
+                        row.scores.seconds.unwrap_or(f64::NAN)
                     ),
                     (None, e) => format!("{}: FAILED: {}", v.name(), e.as_deref().unwrap_or("?")),
                 };
@@ -768,12 +745,12 @@ pub fn run(args: Args) -> Result<()> {
             println!(
                 "  {:<18} bad-2 {:>6} %  EPE {:>6} px  density {:>6} %  RMSE {:>6} mm  points {:>7}  {:>6} s/case  ({} failed)",
                 m.key,
-                report::fmt(m.bad_2_percent, 2),
-                report::fmt(m.epe_px, 3),
-                report::fmt(m.density_percent, 1),
-                report::fmt(m.rmse_mm, 2),
-                report::fmt(m.points, 0),
-                report::fmt(m.seconds, 2),
+                report::fmt(m.mean.bad_2_percent, 2),
+                report::fmt(m.mean.epe_px, 3),
+                report::fmt(m.mean.density_percent, 1),
+                report::fmt(m.mean.rmse_mm, 2),
+                report::fmt(m.mean.points.map(|p| p as f64), 0),
+                report::fmt(m.mean.seconds, 2),
                 m.failed
             );
         }

@@ -127,7 +127,7 @@ fn record(shared: &Arc<Shared>, c: Computed) {
         metrics: &metrics,
     };
     // Write and fsync; on failure keep the pair in the journal and retry (the queue stays).
-    let (points, triangles) = (rec.points, rec.triangles);
+    let (points, triangles) = (rec.scores.points.unwrap_or(0), rec.triangles);
     let mut backoff = Duration::from_millis(200);
     let done = loop {
         let res = shared.recorder.lock().unwrap_or_else(|p| p.into_inner()).write(

@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use uw_eval::Scores;
 
 /// Run-wide facts written with the results.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -39,24 +40,13 @@ pub struct Meta {
     pub eraser: Option<String>,
 }
 
-/// The CSV columns, in order.
-pub const CSV_HEADER: [&str; 15] = [
-    "object",
-    "depth_m",
-    "pattern",
-    "bubbles",
-    "matcher",
-    "bad_0_5_percent",
-    "bad_1_percent",
-    "bad_2_percent",
-    "bad_4_percent",
-    "epe_px",
-    "density_percent",
-    "rmse_mm",
-    "points",
-    "seconds",
-    "seed",
-];
+/// The CSV columns before the scores.
+const CSV_CASE: [&str; 5] = ["object", "depth_m", "pattern", "bubbles", "matcher"];
+
+/// The CSV columns, in order: the case, the scores ([`Scores::FIELDS`]), the render seed.
+pub fn csv_header() -> Vec<&'static str> {
+    CSV_CASE.iter().chain(Scores::FIELDS.iter()).chain(["seed"].iter()).copied().collect()
+}
 
 fn opt(v: Option<f64>, decimals: usize) -> String {
     v.filter(|x| x.is_finite()).map_or(String::new(), |x| format!("{x:.decimals$}"))
@@ -69,25 +59,19 @@ pub fn fmt(v: Option<f64>, decimals: usize) -> String {
 
 /// The CSV text (header and one line per row; a failed row has empty metric fields).
 pub fn csv(rows: &[Row]) -> String {
-    let mut s = CSV_HEADER.join(",") + "\n";
+    let mut s = csv_header().join(",") + "\n";
     for r in rows {
-        let fields = [
+        let mut fields = vec![
             r.object.clone(),
             format!("{:.2}", r.depth_m),
             r.pattern.clone(),
             r.bubbles.clone(),
             r.matcher.clone(),
-            opt(r.bad_0_5_percent, 4),
-            opt(r.bad_1_percent, 4),
-            opt(r.bad_2_percent, 4),
-            opt(r.bad_4_percent, 4),
-            opt(r.epe_px, 4),
-            opt(r.density_percent, 4),
-            opt(r.rmse_mm, 4),
-            r.points.map_or(String::new(), |p| p.to_string()),
-            opt(r.seconds, 4),
-            r.seed.to_string(),
         ];
+        for (name, v) in Scores::FIELDS.iter().zip(r.scores.values()) {
+            fields.push(opt(v, if *name == "points" { 0 } else { 4 }));
+        }
+        fields.push(r.seed.to_string());
         s += &fields.join(",");
         s.push('\n');
     }
@@ -103,24 +87,9 @@ pub struct GroupMean {
     pub rows: usize,
     /// Rows whose matcher failed.
     pub failed: usize,
-    /// Mean bad-0.5 %.
-    pub bad_0_5_percent: Option<f64>,
-    /// Mean bad-1 %.
-    pub bad_1_percent: Option<f64>,
-    /// Mean bad-2 %.
-    pub bad_2_percent: Option<f64>,
-    /// Mean bad-4 %.
-    pub bad_4_percent: Option<f64>,
-    /// Mean EPE, px.
-    pub epe_px: Option<f64>,
-    /// Mean density %.
-    pub density_percent: Option<f64>,
-    /// Mean RMSE over the rows that have one, mm.
-    pub rmse_mm: Option<f64>,
-    /// Mean number of points.
-    pub points: Option<f64>,
-    /// Mean reconstruction time, s.
-    pub seconds: Option<f64>,
+    /// The mean of each score over the rows that have it ([`Scores::mean`]).
+    #[serde(flatten)]
+    pub mean: Scores,
 }
 
 fn mean(it: impl Iterator<Item = Option<f64>>) -> Option<f64> {
@@ -146,20 +115,11 @@ fn mean_sd(it: impl Iterator<Item = Option<f64>>) -> Option<(f64, f64, usize)> {
 }
 
 fn group_mean(key: String, rows: &[&Row]) -> GroupMean {
-    let m = |f: fn(&Row) -> Option<f64>| mean(rows.iter().map(|r| f(r)));
     GroupMean {
         key,
         rows: rows.len(),
         failed: rows.iter().filter(|r| r.error.is_some()).count(),
-        bad_0_5_percent: m(|r| r.bad_0_5_percent),
-        bad_1_percent: m(|r| r.bad_1_percent),
-        bad_2_percent: m(|r| r.bad_2_percent),
-        bad_4_percent: m(|r| r.bad_4_percent),
-        epe_px: m(|r| r.epe_px),
-        density_percent: m(|r| r.density_percent),
-        rmse_mm: m(|r| r.rmse_mm),
-        points: m(|r| r.points.map(|p| p as f64)),
-        seconds: m(|r| r.seconds),
+        mean: Scores::mean(rows.iter().map(|r| &r.scores)),
     }
 }
 
@@ -208,13 +168,13 @@ fn md_table(header: &[&str], body: &[Vec<String>]) -> String {
 
 fn metric_cells(g: &GroupMean) -> Vec<String> {
     vec![
-        fmt(g.bad_2_percent, 2),
-        fmt(g.bad_1_percent, 2),
-        fmt(g.epe_px, 3),
-        fmt(g.density_percent, 1),
-        fmt(g.rmse_mm, 2),
-        fmt(g.points, 0),
-        fmt(g.seconds, 2),
+        fmt(g.mean.bad_2_percent, 2),
+        fmt(g.mean.bad_1_percent, 2),
+        fmt(g.mean.epe_px, 3),
+        fmt(g.mean.density_percent, 1),
+        fmt(g.mean.rmse_mm, 2),
+        fmt(g.mean.points.map(|p| p as f64), 0),
+        fmt(g.mean.seconds, 2),
     ]
 }
 
@@ -311,9 +271,12 @@ pub fn markdown(meta: &Meta, rows: &[Row]) -> String {
     }
 
     s += "\n## Worst cases (highest bad-2)\n\n";
-    let mut worst: Vec<&Row> = rows.iter().filter(|r| r.bad_2_percent.is_some()).collect();
+    let mut worst: Vec<&Row> = rows.iter().filter(|r| r.scores.bad_2_percent.is_some()).collect();
     worst.sort_by(|a, b| {
-        b.bad_2_percent.partial_cmp(&a.bad_2_percent).unwrap_or(std::cmp::Ordering::Equal)
+        b.scores
+            .bad_2_percent
+            .partial_cmp(&a.scores.bad_2_percent)
+            .unwrap_or(std::cmp::Ordering::Equal)
     });
     let body: Vec<Vec<String>> = worst
         .iter()
@@ -322,11 +285,11 @@ pub fn markdown(meta: &Meta, rows: &[Row]) -> String {
             vec![
                 r.case.clone(),
                 r.matcher.clone(),
-                fmt(r.bad_2_percent, 2),
-                fmt(r.epe_px, 3),
-                fmt(r.density_percent, 1),
-                fmt(r.rmse_mm, 2),
-                r.points.map_or("-".into(), |p| p.to_string()),
+                fmt(r.scores.bad_2_percent, 2),
+                fmt(r.scores.epe_px, 3),
+                fmt(r.scores.density_percent, 1),
+                fmt(r.scores.rmse_mm, 2),
+                r.scores.points.map_or("-".into(), |p| p.to_string()),
             ]
         })
         .collect();
@@ -413,7 +376,9 @@ pub fn plots(dir: &Path, meta: &Meta, rows: &[Row]) -> Result<Vec<PathBuf>> {
             let pts: Vec<(f64, f64)> = base(rows)
                 .into_iter()
                 .filter(|r| &r.matcher == m && r.pattern == pat)
-                .filter_map(|r| Some((r.points? as f64, r.rmse_mm.filter(|v| v.is_finite())?)))
+                .filter_map(|r| {
+                    Some((r.scores.points? as f64, r.scores.rmse_mm.filter(|v| v.is_finite())?))
+                })
                 .collect();
             if !pts.is_empty() {
                 let (xs, ys): (Vec<f64>, Vec<f64>) = pts.into_iter().unzip();
@@ -444,10 +409,10 @@ pub fn plots(dir: &Path, meta: &Meta, rows: &[Row]) -> Result<Vec<PathBuf>> {
                 "rmse_per_bubbles.png",
                 "Shape RMSE per bubble condition",
                 "mean RMSE after ICP (mm)",
-                (|r: &Row| r.rmse_mm) as fn(&Row) -> Option<f64>,
+                (|r: &Row| r.scores.rmse_mm) as fn(&Row) -> Option<f64>,
             ),
             ("bad2_per_bubbles.png", "Bad-2 per bubble condition", "mean bad-2 (%)", |r: &Row| {
-                r.bad_2_percent
+                r.scores.bad_2_percent
             }),
         ] {
             let mut p = LinePlot::new(title)
@@ -500,10 +465,10 @@ pub fn plots(dir: &Path, meta: &Meta, rows: &[Row]) -> Result<Vec<PathBuf>> {
                 "rmse_bars_per_bubbles.png",
                 "Shape RMSE per bubble condition",
                 "RMSE after ICP (mm)",
-                (|r: &Row| r.rmse_mm) as fn(&Row) -> Option<f64>,
+                (|r: &Row| r.scores.rmse_mm) as fn(&Row) -> Option<f64>,
             ),
             ("bad2_bars_per_bubbles.png", "Bad-2 per bubble condition", "bad-2 (%)", |r: &Row| {
-                r.bad_2_percent
+                r.scores.bad_2_percent
             }),
         ] {
             let k = meta.matchers.len().max(1);
@@ -565,7 +530,12 @@ pub fn plots(dir: &Path, meta: &Meta, rows: &[Row]) -> Result<Vec<PathBuf>> {
             let pts: Vec<(f64, f64)> = depths
                 .iter()
                 .filter_map(|&d| {
-                    Some((d, mean(sel.iter().filter(|r| r.depth_m == d).map(|r| r.bad_2_percent))?))
+                    Some((
+                        d,
+                        mean(
+                            sel.iter().filter(|r| r.depth_m == d).map(|r| r.scores.bad_2_percent),
+                        )?,
+                    ))
                 })
                 .collect();
             if !pts.is_empty() {
@@ -678,15 +648,18 @@ mod tests {
             pattern: "wave".into(),
             bubbles: bubbles.into(),
             matcher: matcher.into(),
-            bad_0_5_percent: b2,
-            bad_1_percent: b2,
-            bad_2_percent: b2,
-            bad_4_percent: b2,
-            epe_px: b2,
-            density_percent: b2.map(|_| 90.0),
-            rmse_mm: rmse,
-            points: b2.map(|_| 100),
-            seconds: b2.map(|_| 1.0),
+            scores: Scores {
+                bad_0_5_percent: b2,
+                bad_1_percent: b2,
+                bad_2_percent: b2,
+                bad_4_percent: b2,
+                epe_px: b2,
+                density_percent: b2.map(|_| 90.0),
+                rmse_mm: rmse,
+                points: b2.map(|_| 100),
+                seconds: b2.map(|_| 1.0),
+                ..Default::default()
+            },
             seed: 10_017,
             error: b2.is_none().then(|| "no points".to_string()),
         }
@@ -694,21 +667,27 @@ mod tests {
 
     #[test]
     fn csv_has_the_header_and_empty_fields_for_a_failed_row() {
-        // Property: every line has the header's 15 fields; a failed row keeps its identity and
-        // seed and leaves the metrics empty; a missing RMSE is an empty field.
+        // Property: the header is the case columns, every `Scores` field and the seed (19), and
+        // every line has that many fields; a failed row keeps its identity and seed and leaves
+        // the metrics empty; a missing RMSE is an empty field.
         let text =
             csv(&[row("sgm", "none", Some(1.5), None), row("semi-dense", "none", None, None)]);
         let lines: Vec<&str> = text.lines().collect();
-        assert_eq!(lines[0], CSV_HEADER.join(","));
+        assert_eq!(
+            lines[0],
+            "object,depth_m,pattern,bubbles,matcher,bad_0_5_percent,bad_1_percent,bad_2_percent,\
+             bad_4_percent,bad_2_all_percent,epe_px,density_percent,rmse_mm,rmse_before_icp_mm,\
+             rmse_approximate_mm,rmse_approximate_before_icp_mm,points,seconds,seed"
+        );
         assert_eq!(lines.len(), 3);
         for l in &lines {
-            assert_eq!(l.split(',').count(), 15, "{l}");
+            assert_eq!(l.split(',').count(), 19, "{l}");
         }
         assert_eq!(
             lines[1],
-            "board,0.60,wave,none,sgm,1.5000,1.5000,1.5000,1.5000,1.5000,90.0000,,100,1.0000,10017"
+            "board,0.60,wave,none,sgm,1.5000,1.5000,1.5000,1.5000,,1.5000,90.0000,,,,,100,1.0000,10017"
         );
-        assert_eq!(lines[2], "board,0.60,wave,none,semi-dense,,,,,,,,,,10017");
+        assert_eq!(lines[2], "board,0.60,wave,none,semi-dense,,,,,,,,,,,,,,10017");
     }
 
     #[test]
@@ -724,11 +703,11 @@ mod tests {
         let g = per_group(&rows, |r| r.matcher.clone());
         assert_eq!(g.iter().map(|g| g.key.as_str()).collect::<Vec<_>>(), ["sgm", "semi-dense"]);
         assert_eq!(
-            (g[0].rows, g[0].failed, g[0].bad_2_percent, g[0].rmse_mm),
+            (g[0].rows, g[0].failed, g[0].mean.bad_2_percent, g[0].mean.rmse_mm),
             (2, 0, Some(2.0), Some(2.0))
         );
         assert_eq!(
-            (g[1].rows, g[1].failed, g[1].bad_2_percent, g[1].rmse_mm),
+            (g[1].rows, g[1].failed, g[1].mean.bad_2_percent, g[1].mean.rmse_mm),
             (2, 1, Some(5.0), Some(4.0))
         );
         let md = markdown(
