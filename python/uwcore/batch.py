@@ -92,6 +92,8 @@ def merge(recording: str, parts: list[dict[str, Any]]) -> dict[str, Any]:
         "processed": sum(p["processed"] for p in parts),
         "failed": sum(p["failed"] for p in parts),
         "failures": [x for p in parts for x in p["failures"]],
+        # Segments cut short by a failed device (their later pairs were not tried).
+        "stopped": [p["stopped"] for p in parts if p.get("stopped")],
         "segments": len(parts),
         "task_seconds": seconds,
         "rmse_mm": sum(rmse) / len(rmse) if rmse else None,

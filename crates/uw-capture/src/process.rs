@@ -167,6 +167,9 @@ pub struct ProcessSummary {
     pub output: Option<PathBuf>,
     /// The matcher's name.
     pub matcher: String,
+    /// Why the run stopped before the end of the selection (a learned stage's device or runtime
+    /// failed: every later pair would fail the same way). The pairs before it are written.
+    pub stopped: Option<String>,
 }
 
 impl ProcessSummary {
@@ -230,6 +233,7 @@ impl ProcessSummary {
             "damage": self.damage,
             "stage_seconds_mean": stage_mean,
             "matcher": self.matcher,
+            "stopped": self.stopped,
             "output": self.output,
             "frames": self.frames,
         })
@@ -592,6 +596,20 @@ where
                         Err(e) => failed_record(&job, format!("scoring failed: {e}")),
                     }
                 }
+                Err(e) if e.is_device() => {
+                    // The device is gone: later pairs would fail the same way. Stop reading;
+                    // what was written stays and the caller finishes the output.
+                    let reason = format!(
+                        "stopped at pair {}: {e}; the {} pairs before it are done and written (rerun the \
+                         rest with --first-pair {} once the device works, or on the CPU backend)",
+                        job.index,
+                        summary.frames.len(),
+                        job.index
+                    );
+                    summary.frames.push(failed_record(&job, e.to_string()));
+                    summary.stopped = Some(reason);
+                    break;
+                }
                 Err(e) => failed_record(&job, e.to_string()),
             };
             let p = ProcessProgress {
@@ -680,4 +698,82 @@ pub fn process_file(
         s.finish()?;
     }
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use uw_pipeline::{DisparityEstimator, MatchPair, Sgm};
+
+    /// SGM that loses its "device" on the third pair it is given.
+    #[derive(Debug, Default)]
+    struct LosesDevice {
+        calls: AtomicUsize,
+    }
+
+    impl DisparityEstimator for LosesDevice {
+        fn name(&self) -> &str {
+            "sgm-then-lost"
+        }
+        fn estimate(
+            &self,
+            pair: &MatchPair<'_>,
+        ) -> uw_pipeline::Result<uw_core::stereo::DisparityResult> {
+            if self.calls.fetch_add(1, Ordering::SeqCst) == 2 {
+                return Err(uw_pipeline::Error::Device {
+                    stage: "match".into(),
+                    backend: "test".into(),
+                    source: uw_gpu::Error::Readback("device lost".into()),
+                });
+            }
+            Sgm::default().estimate(pair)
+        }
+    }
+
+    /// A device lost mid-run stops the run instead of failing every later pair: of 5 pairs the
+    /// first 2 are processed and written, the 3rd is recorded as failed with the device error,
+    /// the last 2 are not tried; the summary says where it stopped and the output recording
+    /// (finished by the caller as usual) holds the 2 written pairs.
+    #[test]
+    fn a_lost_device_stops_the_run_and_keeps_what_was_written() {
+        let dir = std::env::temp_dir().join(format!("uw-process-device-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (input, output) = (dir.join("in.mcap"), dir.join("out.mcap"));
+        let rig = uw_core::presets::builtin_rig("housing").unwrap();
+        let mut scene = uw_sim::scene::SceneSpec::new(uw_sim::scene::SceneKind::Fish, 0.6);
+        scene.size = Some((160, 120));
+        scene.supersample = 1;
+        let mut spec = uw_sim::sequence::SequenceSpec::fish(scene, 5);
+        spec.drop_probability = 0.0;
+        spec.jitter_s = 0.0;
+        crate::record_sequence::write_sequence(&spec, &rig, &input, &mut |_| {}).unwrap();
+
+        let est = Arc::new(LosesDevice::default());
+        let opts = ProcessOptions {
+            pipeline: Pipeline::default().with_estimator(est.clone()),
+            queue: 1,
+            ..Default::default()
+        };
+        let s = process_file(&input, Some(&output), &opts, &mut |_, _| {}).unwrap();
+        assert_eq!((s.processed(), s.failed(), s.frames.len()), (2, 1, 3), "{:?}", s.stopped);
+        let why = s.stopped.as_deref().expect("the run says it stopped");
+        assert!(why.contains("stopped at pair 2") && why.contains("device lost"), "{why}");
+        assert!(s.frames[2].error.as_deref().is_some_and(|e| e.contains("device lost")));
+        assert_eq!(s.to_json()["stopped"], serde_json::json!(why));
+        // The two written pairs are in the finished output: two /metrics messages, pairs 0, 1.
+        let bytes = std::fs::read(&output).unwrap();
+        let metrics: Vec<u64> = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| m.unwrap())
+            .filter(|m| m.channel.topic == "/metrics")
+            .map(|m| {
+                serde_json::from_slice::<serde_json::Value>(&m.data).unwrap()["index"]
+                    .as_u64()
+                    .unwrap()
+            })
+            .collect();
+        assert_eq!(metrics, [0, 1]);
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }

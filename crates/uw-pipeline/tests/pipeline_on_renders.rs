@@ -90,7 +90,12 @@ fn fish_scene_end_to_end() {
     eprintln!("{s:?}");
     // 1 px of disparity is z²/(f·B) ≈ 10 mm here; EPE ~0.4 px: RMSE below 6 mm.
     assert!(s.rmse_mm.unwrap() < 6.0, "{s:?}");
-    assert!(s.epe_px.unwrap() < 1.0 && s.bad_2_percent.unwrap() < 1.5 && s.density_percent.unwrap() > 70.0, "{s:?}");
+    assert!(
+        s.epe_px.unwrap() < 1.0
+            && s.bad_2_percent.unwrap() < 1.5
+            && s.density_percent.unwrap() > 70.0,
+        "{s:?}"
+    );
     assert_eq!(s.points, Some(rec.cloud.len()));
     let mesh = rec.mesh.as_ref().unwrap();
     assert!(mesh.triangles.len() > rec.cloud.len(), "{} triangles", mesh.triangles.len());
@@ -145,7 +150,10 @@ fn semi_dense_matcher_runs_through_the_pipeline() {
     let truth =
         GroundTruth { disparity: r.disparity.clone(), mesh: Some(r.mesh.clone()), depth_m: None };
     let s = score(&rec, &truth).unwrap();
-    assert!(s.epe_px.unwrap() < 1.0 && s.density_percent.unwrap() > 75.0 && s.rmse_mm.unwrap() < 8.0, "{s:?}");
+    assert!(
+        s.epe_px.unwrap() < 1.0 && s.density_percent.unwrap() > 75.0 && s.rmse_mm.unwrap() < 8.0,
+        "{s:?}"
+    );
 }
 
 /// Exact triangulation of the ground-truth disparity: the two refracted rays of each match nearly

@@ -189,6 +189,9 @@ pub fn run(a: Args) -> Result<()> {
             println!("  unpaired {side} frames ({reason}): {n}");
         }
     }
+    if let Some(why) = &summary.stopped {
+        bail!("{why}");
+    }
     if summary.processed() == 0 && summary.selected > 0 {
         bail!(
             "no pair could be reconstructed ({} failed); see the failures above",
