@@ -2,7 +2,10 @@
 
 use super::spec::PatternKind;
 use crate::objects::{fbm, hash, smoothstep};
+use image::{GrayImage, Luma};
 use nalgebra::{Vector2, Vector3};
+use uw_core::camera::CameraModel;
+use uw_core::rig::ProjectorMount;
 
 /// The projector pattern at pattern pixel `q` of a projector `w` pixels wide, in `[0, 1]`.
 /// Pattern geometry is defined on a 1024-pixel-wide reference so any projector size shows the
@@ -55,6 +58,27 @@ pub(super) fn caustic(p: &Vector3<f64>, strength: f64, seed: u64) -> f64 {
     let b = fbm(&Vector3::new(q.y + 3.1, -q.x + 1.7, 0.71), seed ^ 0x71C5, 2);
     let r = (1.0 - 6.0 * (a - b).abs()).max(0.0).powi(3);
     1.0 + strength * (2.5 * r - 0.35)
+}
+
+/// The pattern of `kind` at the projector's pixel centres, 8 bits (1x1 black without a
+/// projector).
+pub(super) fn pattern_image(
+    projector: Option<&ProjectorMount>,
+    kind: PatternKind,
+    seed: u64,
+) -> GrayImage {
+    match projector {
+        Some(pm) => {
+            let (pw, ph) = pm.housing.image_size();
+            GrayImage::from_fn(pw, ph, |x, y| {
+                Luma([
+                    (255.0 * pattern_value(kind, Vector2::new(x as f64, y as f64), pw, ph, seed))
+                        .round() as u8,
+                ])
+            })
+        }
+        None => GrayImage::new(1, 1),
+    }
 }
 
 #[cfg(test)]
