@@ -22,7 +22,7 @@
 //! [`SceneSpec::clutter`] adds objects around it (floors, tank walls, other bodies), lit by the
 //! same lamp and pattern but outside the target mask.
 //!
-//! Triangles are ray-cast through a [`Bvh`]; bubbles are analytic spheres. Textures are solid
+//! Triangles are ray-cast through a [`Bvh`](uw_core::geometry::bvh::Bvh); bubbles are analytic spheres. Textures are solid
 //! (a function of the point in the object's frame), so both views see the same texture; an image
 //! texture is projected along the object's z axis onto its bounding box.
 //!
@@ -39,7 +39,7 @@
 //!
 //! `q = ProjectorMount::pattern_pixel(P)` is the exact pattern pixel lighting `P` through the
 //! projector's port, `π(q)` the pattern there, `V(P)` the projector's visibility: the exact water
-//! ray of `q` ([`ProjectorMount::ray_in_left`]) is cast into the scene and `P` is lit only if
+//! ray of `q` ([`ProjectorMount::ray_in_left`](uw_core::rig::ProjectorMount::ray_in_left)) is cast into the scene and `P` is lit only if
 //! nothing is hit before it (cast shadows). `d_p` is measured from the projector's port. `C(P)` is
 //! a seeded procedural caustic pattern over the horizontal coordinates `(x, z)` (light focused
 //! by surface waves: bright lines where two noise fields cross). The spotlight casts no shadow.
@@ -54,7 +54,7 @@
 //! bubble bends lands around its shadow, carrying the pattern.
 //!
 //! The linear image then gets vignetting, forward scatter (`(1 − f) I + f G_σ * I`), and the
-//! sensor of [`finish_sensor`] per channel (optical blur, shot/read noise, gamma, 8 bits).
+//! sensor of [`finish_sensor`](crate::render::finish_sensor) per channel (optical blur, shot/read noise, gamma, 8 bits).
 //! The clean pair is the same render without pattern and bubbles (and their shadows; same
 //! geometry, light and noise), so a render with `pattern: none, bubbles: none` equals it byte for
 //! byte.
@@ -72,105 +72,44 @@
 //! Bubbles are not part of the ground truth; their coverage per pixel (the fraction of a pixel's
 //! samples that see a bubble, before optics and sensor) is (`bubble_alpha_*`). Invalid pixels are
 //! `inf`.
+//!
+//! # Code
+//!
+//! One concept per module: `spec` (what a render is asked for, `scene.json`), `world` (the
+//! meshes, ray casting, solid textures), `pattern` (projector patterns, caustics), `lights`
+//! (shading, bubble shadows and compositing), `view` (the per-view renderer), `truth` (ground
+//! truth, the calibration fit) and `output` ([`SceneRender`], [`write_scene`]); this module
+//! holds the entry points [`render_scene`] and [`render_scene_with`].
 
 pub use crate::bubbles::Bubble;
-use crate::bubbles::{self, Tiles};
-use crate::objects::{
-    ClutterObject, ObjectPose, TextureFamily, TextureSpec, fbm, grid_mesh, hash, smoothstep,
-};
-use crate::render::{RayGrid, RenderEffects, finish_sensor, gaussian_blur};
-use image::{GrayImage, ImageBuffer, Luma, RgbImage};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector2, Vector3};
-use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
-use uw_core::analysis::{AnalysisOptions, analyze};
-use uw_core::camera::{CameraModel, Ray};
-use uw_core::error::{Error, Result, ensure_finite, ensure_positive};
-use uw_core::geometry::bvh::{Bvh, sphere_hit};
-use uw_core::mesh::TriMesh;
-use uw_core::par::par_rows;
-use uw_core::pfm::FloatImage;
-use uw_core::rectify::{RectifyOptions, Side, StereoRectifier};
-use uw_core::refraction::Housing;
-use uw_core::rig::{PhysicalRig, ProjectorMount, Rig};
-use uw_core::rng::Rng;
-
 // Defined beside the code that draws them (bubbles, objects), named here as before.
 pub use crate::bubbles::BubblePreset;
 pub use crate::objects::SceneKind;
-
-mod spec;
-pub use spec::{PatternKind, SCENE_FORMAT, SCENE_VERSION, SceneSpec, Water, parse_size};
-mod pattern;
-use pattern::caustic;
-use pattern::pattern_image;
+pub use output::{SceneRender, write_scene};
 pub use pattern::pattern_value;
-mod world;
-use world::World;
+pub use spec::{PatternKind, SCENE_FORMAT, SCENE_VERSION, SceneSpec, Water, parse_size};
 pub(crate) use world::fish_mesh;
-mod lights;
-use lights::Lights;
-mod view;
-use view::{coverage_u8, render_view, resize_housing};
-mod truth;
-use truth::{fit_calibration, raw_truth, rectified_truth};
 
-/// A rendered scene.
-#[derive(Debug, Clone)]
-pub struct SceneRender {
-    /// Raw left image (as the camera sees it).
-    pub left: RgbImage,
-    /// Raw right image.
-    pub right: RgbImage,
-    /// Left image without pattern and bubbles.
-    pub clean_left: RgbImage,
-    /// Right image without pattern and bubbles.
-    pub clean_right: RgbImage,
-    /// Rectified left and right images (with `rectify`).
-    pub rectified: Option<(RgbImage, RgbImage)>,
-    /// Rectified clean left and right images (with `rectify`).
-    pub clean_rectified: Option<(RgbImage, RgbImage)>,
-    /// Raw left and right images with the pattern but without bubbles (and their shadows), same
-    /// noise (with [`SceneSpec::also_without_bubbles`]).
-    pub no_bubbles: Option<(RgbImage, RgbImage)>,
-    /// Ground-truth disparity, rectified left frame (`inf` where invalid).
-    pub disparity: Option<FloatImage>,
-    /// Residual vertical offset `y' − y`, rectified left frame.
-    pub vertical_offset: Option<FloatImage>,
-    /// Depth along the left optical axis at raw left pixels, metres (`inf` off the target).
-    pub depth: FloatImage,
-    /// 255 where a raw left pixel sees the target.
-    pub mask: GrayImage,
-    /// 255 where a raw right pixel sees the target (raw right frame).
-    pub mask_right: GrayImage,
-    /// 255 where a rectified left pixel sees the target (with `rectify`).
-    pub mask_rect: Option<GrayImage>,
-    /// 255 where the surface point of a rectified left pixel is also visible to the right camera
-    /// (not occluded), 0 elsewhere (with `rectify`).
-    pub nonocc_rect: Option<GrayImage>,
-    /// Bubble coverage of the raw left pixels, 0..255 (fraction of the samples that see a bubble).
-    pub bubble_alpha: GrayImage,
-    /// Bubble coverage of the raw right pixels.
-    pub bubble_alpha_right: GrayImage,
-    /// Bubble coverage in the rectified left frame (with `rectify`).
-    pub bubble_alpha_rect: Option<GrayImage>,
-    /// The projector pattern at the projector's pixel centres.
-    pub pattern: GrayImage,
-    /// The target mesh in the left camera frame (metres); clutter is not part of it.
-    pub mesh: TriMesh,
-    /// The rig (scaled cameras) with the central calibration fitted at the calibration depth.
-    pub rig: Rig,
-    /// The rectifier of that calibration (with `rectify`).
-    pub rectifier: Option<StereoRectifier>,
-    /// The bubbles.
-    pub bubbles: Vec<Bubble>,
-    /// `scene.json` content (spec, seed, object pose, bubble count; no timings, for determinism).
-    pub scene_json: serde_json::Value,
-    /// Seconds spent rendering the two views (both variants).
-    pub render_secs: f64,
-    /// Seconds spent on ground truth (depth, mask, disparity) and rectification.
-    pub truth_secs: f64,
-}
+mod lights;
+mod output;
+mod pattern;
+mod spec;
+mod truth;
+mod view;
+mod world;
+
+use crate::bubbles;
+use lights::Lights;
+use nalgebra::Isometry3;
+use pattern::pattern_image;
+use truth::{fit_calibration, raw_truth, rectified_truth};
+use uw_core::camera::CameraModel;
+use uw_core::error::{Error, Result};
+use uw_core::mesh::TriMesh;
+use uw_core::rectify::{RectifyOptions, Side, StereoRectifier};
+use uw_core::rig::{PhysicalRig, Rig};
+use view::{coverage_u8, render_view, resize_housing};
+use world::World;
 
 /// The target of one frame of a sequence ([`crate::sequence`]), replacing the built-in object
 /// of [`SceneSpec::scene`] and its placement: a mesh in its own frame (not rescaled) at a pose,
@@ -325,83 +264,6 @@ pub fn render_scene_with(
     })
 }
 
-/// Writes a render into `dir` (created if needed); returns the written files.
-///
-/// Layout: `left.png`, `right.png` (raw RGB), `left_rect.png`, `right_rect.png`, `clean_left.png`,
-/// `clean_right.png`, `disparity.pfm`, `vertical_offset.pfm`, `depth.pfm`, `mask.png`, `mask_right.png`,
-/// `mask_rect.png` (the target in the rectified left frame), `nonocc_rect.png` (rectified left
-/// pixels whose surface point the right camera sees), `bubble_alpha_left.png`,
-/// `bubble_alpha_right.png` (raw frames) and `bubble_alpha_rect.png` (rectified left): the
-/// fraction of each pixel's samples that see a bubble, 0..255; `bubbles.json` (every bubble),
-/// `pattern.png`, `mesh.ply` (binary, left camera frame), `rig.json`, `scene.json`; with
-/// [`SceneSpec::also_without_bubbles`] also `no_bubbles_left.png`, `no_bubbles_right.png`.
-pub fn write_scene(r: &SceneRender, dir: &Path) -> Result<Vec<PathBuf>> {
-    std::fs::create_dir_all(dir).map_err(|source| Error::Io { path: dir.into(), source })?;
-    let mut files = Vec::new();
-    let mut png = |name: &str, img: &dyn Fn(&Path) -> image::ImageResult<()>| -> Result<()> {
-        let p = dir.join(name);
-        img(&p).map_err(|source| Error::Image { path: p.clone(), source })?;
-        files.push(p);
-        Ok(())
-    };
-    png("left.png", &|p| r.left.save(p))?;
-    png("right.png", &|p| r.right.save(p))?;
-    png("clean_left.png", &|p| r.clean_left.save(p))?;
-    png("clean_right.png", &|p| r.clean_right.save(p))?;
-    png("mask.png", &|p| r.mask.save(p))?;
-    png("mask_right.png", &|p| r.mask_right.save(p))?;
-    png("pattern.png", &|p| r.pattern.save(p))?;
-    png("bubble_alpha_left.png", &|p| r.bubble_alpha.save(p))?;
-    png("bubble_alpha_right.png", &|p| r.bubble_alpha_right.save(p))?;
-    if let Some((l, rr)) = &r.rectified {
-        png("left_rect.png", &|p| l.save(p))?;
-        png("right_rect.png", &|p| rr.save(p))?;
-    }
-    if let Some(m) = &r.mask_rect {
-        png("mask_rect.png", &|p| m.save(p))?;
-    }
-    if let Some(m) = &r.nonocc_rect {
-        png("nonocc_rect.png", &|p| m.save(p))?;
-    }
-    if let Some((l, rr)) = &r.no_bubbles {
-        png("no_bubbles_left.png", &|p| l.save(p))?;
-        png("no_bubbles_right.png", &|p| rr.save(p))?;
-    }
-    if let Some(a) = &r.bubble_alpha_rect {
-        png("bubble_alpha_rect.png", &|p| a.save(p))?;
-    }
-    let mut pfm = |name: &str, img: &FloatImage| -> Result<()> {
-        let p = dir.join(name);
-        uw_core::pfm::write_pfm(&p, img)?;
-        files.push(p);
-        Ok(())
-    };
-    pfm("depth.pfm", &r.depth)?;
-    if let Some(d) = &r.disparity {
-        pfm("disparity.pfm", d)?;
-    }
-    if let Some(v) = &r.vertical_offset {
-        pfm("vertical_offset.pfm", v)?;
-    }
-    let p = dir.join("mesh.ply");
-    uw_core::export::write_ply_mesh(&p, &r.mesh, &uw_core::export::PlyOptions::default())?;
-    files.push(p);
-    let p = dir.join("rig.json");
-    r.rig.save(&p)?;
-    files.push(p);
-    let mut json = |name: &str, v: &serde_json::Value, pretty: bool| -> Result<()> {
-        let p = dir.join(name);
-        let text = if pretty { serde_json::to_string_pretty(v) } else { serde_json::to_string(v) }
-            .map_err(|e| Error::Format { path: p.clone(), reason: e.to_string() })?;
-        std::fs::write(&p, text + "\n").map_err(|source| Error::Io { path: p.clone(), source })?;
-        files.push(p);
-        Ok(())
-    };
-    json("bubbles.json", &serde_json::json!({ "bubbles": r.bubbles }), false)?;
-    json("scene.json", &r.scene_json, true)?;
-    Ok(files)
-}
-
 /// Shared by the tests of the scene's modules.
 #[cfg(test)]
 mod test_support {
@@ -443,38 +305,5 @@ mod test_support {
         let left_from_object = pose.to_isometry("left_from_object").unwrap();
         let n = left_from_object.rotation * Vector3::z();
         (n, n.dot(&left_from_object.translation.vector), left_from_object)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::test_support::{board_plane, rig, spec, tmpdir};
-    use super::*;
-
-    #[test]
-    fn same_seed_same_bytes_and_other_seed_differs() {
-        // Property: two renders with the same spec write byte-identical files (every output);
-        // another seed changes the images.
-        let s = spec(SceneKind::Board, PatternKind::Dots, BubblePreset::LittleFar, (96, 80));
-        let (a, b) = (tmpdir("det-a"), tmpdir("det-b"));
-        let fa = write_scene(&render_scene(&rig(), &s).unwrap(), &a).unwrap();
-        let fb = write_scene(&render_scene(&rig(), &s).unwrap(), &b).unwrap();
-        assert_eq!(fa.len(), fb.len());
-        assert!(fa.len() >= 14, "{fa:?}");
-        for (x, y) in fa.iter().zip(&fb) {
-            assert_eq!(
-                std::fs::read(x).unwrap(),
-                std::fs::read(y).unwrap(),
-                "{} differs",
-                x.display()
-            );
-        }
-        let other = render_scene(&rig(), &SceneSpec { seed: 8, ..s }).unwrap();
-        assert_ne!(
-            other.left.as_raw(),
-            &image::open(a.join("left.png")).unwrap().to_rgb8().into_raw()
-        );
-        let _ = std::fs::remove_dir_all(&a);
-        let _ = std::fs::remove_dir_all(&b);
     }
 }
