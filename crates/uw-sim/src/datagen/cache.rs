@@ -64,7 +64,7 @@ fn cache_key(
     normalize: Normalize,
 ) -> Result<serde_json::Value> {
     let to = |v: serde_json::Result<serde_json::Value>| {
-        v.map_err(|e| Error::Numerical(format!("serialising the cache key: {e}")))
+        v.map_err(|e| Error::invalid("the render cache key", format!("cannot be serialised: {e}")))
     };
     Ok(json!({
         "format": FORMAT,

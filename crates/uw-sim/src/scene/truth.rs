@@ -7,7 +7,7 @@ use image::GrayImage;
 use nalgebra::Vector2;
 use uw_core::analysis::{AnalysisOptions, analyze};
 use uw_core::camera::{CameraModel, Ray};
-use uw_core::error::{Error, Result};
+use uw_core::error::Result;
 use uw_core::par::par_rows;
 use uw_core::pfm::FloatImage;
 use uw_core::rectify::{Side, StereoRectification};
@@ -130,12 +130,10 @@ pub(super) fn fit_calibration(
     static CACHE: OnceLock<Mutex<Vec<(Key, uw_core::rig::StereoCalibration)>>> = OnceLock::new();
     let key = (serde_json::to_string(phys).unwrap_or_default(), calib_depth_m.to_bits());
     let cache = CACHE.get_or_init(|| Mutex::new(Vec::new()));
-    if let Some((_, c)) = cache
-        .lock()
-        .map_err(|_| Error::Numerical("calibration cache poisoned".into()))?
-        .iter()
-        .find(|(k, _)| *k == key)
-    {
+    // A panic elsewhere while the lock was held cannot leave a half-written entry (entries are
+    // pushed whole), so a poisoned cache is still a valid cache.
+    let lock = || cache.lock().unwrap_or_else(|p| p.into_inner());
+    if let Some((_, c)) = lock().iter().find(|(k, _)| *k == key) {
         return Ok(c.clone());
     }
     // Only the fit is needed: evaluate the approximation at the calibration depth alone.
@@ -146,7 +144,7 @@ pub(super) fn fit_calibration(
         ..Default::default()
     };
     let calib = analyze(phys, &opts)?.calibration;
-    let mut c = cache.lock().map_err(|_| Error::Numerical("calibration cache poisoned".into()))?;
+    let mut c = lock();
     if c.len() >= 64 {
         c.remove(0);
     }
