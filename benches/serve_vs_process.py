@@ -16,6 +16,13 @@ turn on this machine:
 
 Everything after `--` goes to both commands (e.g. `-- --preset fast`). Prints JSON with every
 run, the medians and the ratio serve / process (the goal: at least 0.9).
+
+Each run also reports `cores_used`: the CPU seconds of the measured command over its wall
+seconds (start to exit). On a machine whose cores are taken by other work it stays near 1 on a
+2-core machine and the ratio says little: `serve` overlaps two reconstructions where `process`
+has one compute thread, and that is what contention takes away first. A job started with
+`setsid` runs in its own scheduler autogroup, where `nice` does not lower its share against
+other sessions; `echo 19 > /proc/PID/autogroup` does.
 """
 
 from __future__ import annotations
@@ -23,6 +30,8 @@ from __future__ import annotations
 import argparse
 import http.client
 import json
+import os
+import resource
 import signal
 import statistics
 import struct
@@ -118,6 +127,12 @@ def status(host: str, port: int) -> dict:
     return s
 
 
+def children_cpu() -> float:
+    """CPU seconds (user + system) of the waited-for children so far."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def start_server(cmd: list[str]) -> tuple[subprocess.Popen, str, int, float]:
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     first = json.loads(p.stdout.readline())
@@ -137,6 +152,7 @@ def wait_processed(host: str, port: int, n: int) -> float:
 def run_serve_http(
     a: argparse.Namespace, rig: Path, out: Path, bodies: list[tuple[str, bytes]]
 ) -> dict:
+    cpu0, w0 = children_cpu(), time.monotonic()
     p, host, port, _ = start_server(
         [
             a.bin,
@@ -194,10 +210,12 @@ def run_serve_http(
         "pairs_per_second": len(bodies) / (t1 - t0),
         "retried_429": refused[0],
         "failed": s["failed"],
+        "cores_used": (children_cpu() - cpu0) / (time.monotonic() - w0),
     }
 
 
 def run_serve_replay(a: argparse.Namespace, seq: Path, out: Path, n: int) -> dict:
+    cpu0, w0 = children_cpu(), time.monotonic()
     p, host, port, t0 = start_server(
         [
             a.bin,
@@ -227,10 +245,12 @@ def run_serve_replay(a: argparse.Namespace, seq: Path, out: Path, n: int) -> dic
         "seconds": t1 - t0,
         "pairs_per_second": n / (t1 - t0),
         "failed": s["failed"],
+        "cores_used": (children_cpu() - cpu0) / (time.monotonic() - w0),
     }
 
 
 def run_process(a: argparse.Namespace, seq: Path, out: Path) -> dict:
+    cpu0, w0 = children_cpu(), time.monotonic()
     r = subprocess.run(
         [a.bin, "process", str(seq), "--out", str(out), "--no-score", "--json", *a.stage],
         capture_output=True,
@@ -243,6 +263,7 @@ def run_process(a: argparse.Namespace, seq: Path, out: Path) -> dict:
         "seconds": j["seconds"],
         "pairs_per_second": j["pairs_per_second"],
         "failed": j["failed"],
+        "cores_used": (children_cpu() - cpu0) / (time.monotonic() - w0),
     }
 
 
@@ -290,6 +311,7 @@ def main() -> int:
             next(x.data for x in make_reader(f).iter_attachments() if x.name == "rig.json")
         )
     pairs = pairs_of(seq)
+    load0 = os.getloadavg()[0]
     bodies = [multipart(x) for x in pairs]
     runs: dict[str, list[dict]] = {"process": [], "serve_http": [], "serve_replay": []}
     for k in range(a.repeat):
@@ -298,6 +320,11 @@ def main() -> int:
         runs["serve_replay"].append(run_serve_replay(a, seq, a.out / f"replay-{k}", len(pairs)))
     med = {k: statistics.median(r["pairs_per_second"] for r in v) for k, v in runs.items()}
     report = {
+        "load_average_at_start": load0,
+        "cores": os.cpu_count(),
+        "median_cores_used": {
+            k: statistics.median(r["cores_used"] for r in v) for k, v in runs.items()
+        },
         "frames": a.frames,
         "size": a.size,
         "workers": a.workers,
