@@ -1124,9 +1124,9 @@ class Scores:
     @property
     def rmse_approximate_before_icp_mm(self) -> float | None: ...
     @property
-    def points(self) -> int: ...
+    def points(self) -> int | None: ...
     @property
-    def seconds(self) -> float: ...
+    def seconds(self) -> float | None: ...
     def to_dict(self) -> dict[str, Any]: ...
 
 def reconstruct(
@@ -1578,7 +1578,8 @@ def process_recording_json(
     process`, through the pipeline `preset`, `config` and the keyword settings describe, as
     `reconstruct` takes them); writes their results to `output` (MCAP) and returns the summary
     as JSON text (`frames_read`, `pairs`, `processed`, `failed`, `pairs_per_second`, `rmse_mm`,
-    `config`, `frames`)."""
+    `config`, `frames`; `stopped` and `stopped_at` say why and at which pair a lost device
+    stopped the run, `null` if it ran to the end)."""
 
 @final
 class SequenceSummary:

@@ -168,8 +168,11 @@ pub struct ProcessSummary {
     /// The matcher's name.
     pub matcher: String,
     /// Why the run stopped before the end of the selection (a learned stage's device or runtime
-    /// failed: every later pair would fail the same way). The pairs before it are written.
+    /// failed: every later pair would fail the same way), with how to resume. The pairs before
+    /// it are written; `frames_read`, the pairing counts and `selected` cover only what was read.
     pub stopped: Option<String>,
+    /// The pair index it stopped at (the `--first-pair` that resumes it).
+    pub stopped_at: Option<u64>,
 }
 
 impl ProcessSummary {
@@ -186,13 +189,12 @@ impl ProcessSummary {
     /// The summary: `frames_read`, `pairs`, `processed`, `failed` (count) with `failures`
     /// (index, stamp, reason), `pairs_per_second` (pairs done per wall second), `rmse_mm` (mean
     /// over the pairs with truth, `null` without), the pairing counts with reasons, skipped
-    /// messages, damage, mean seconds per stage and every pair's record.
+    /// messages, damage, mean seconds per stage, `stopped` / `stopped_at` (why and where a lost
+    /// device stopped the run, `null` if it ran to the end) and every pair's record.
     pub fn to_json(&self) -> serde_json::Value {
         let done = self.frames.len() as f64;
         let rmse: Vec<f64> = self.frames.iter().filter_map(|f| f.scores.rmse_mm).collect();
-        let mean = |v: &[f64]| {
-            if v.is_empty() { None } else { Some(v.iter().sum::<f64>() / v.len() as f64) }
-        };
+        let means = Scores::mean(self.frames.iter().map(|f| &f.scores));
         let median = |v: &[f64]| {
             let mut s = v.to_vec();
             s.sort_by(f64::total_cmp);
@@ -213,7 +215,6 @@ impl ProcessSummary {
             .iter()
             .filter_map(|f| f.error.as_ref().map(|e| serde_json::json!({"index": f.index, "left_stamp_ns": f.left_stamp_ns, "reason": e})))
             .collect();
-        let bad2: Vec<f64> = self.frames.iter().filter_map(|f| f.scores.bad_2_percent).collect();
         serde_json::json!({
             "frames_read": self.frames_read,
             "pairs": self.pairing.pairs,
@@ -223,10 +224,10 @@ impl ProcessSummary {
             "failures": failures,
             "pairs_per_second": if self.seconds > 0.0 { done / self.seconds } else { 0.0 },
             "seconds": self.seconds,
-            "rmse_mm": mean(&rmse),
+            "rmse_mm": means.rmse_mm,
             "rmse_mm_median": median(&rmse),
             "scored_pairs": rmse.len(),
-            "bad_2_percent": mean(&bad2),
+            "bad_2_percent": means.bad_2_percent,
             "pairing": self.pairing.to_json(),
             "skipped_messages": self.skipped,
             "skipped_examples": self.skipped_examples,
@@ -234,6 +235,7 @@ impl ProcessSummary {
             "stage_seconds_mean": stage_mean,
             "matcher": self.matcher,
             "stopped": self.stopped,
+            "stopped_at": self.stopped_at,
             "output": self.output,
             "frames": self.frames,
         })
@@ -597,18 +599,23 @@ where
                     }
                 }
                 Err(e) if e.is_device() => {
-                    // The device is gone: later pairs would fail the same way. Stop reading;
-                    // what was written stays and the caller finishes the output.
-                    let reason = format!(
-                        "stopped at pair {}: {e}; the {} pairs before it are done and written (rerun the \
-                         rest with --first-pair {} once the device works, or on the CPU backend)",
+                    // The device is gone: later pairs would fail the same way. Stop reading
+                    // after this pair; what was written stays and the caller finishes the output.
+                    let rest = opts.max_pairs.map_or(String::new(), |m| {
+                        let end = opts.first_pair.saturating_add(m);
+                        format!(" --max-pairs {}", end.saturating_sub(job.index))
+                    });
+                    summary.stopped_at = Some(job.index);
+                    summary.stopped = Some(format!(
+                        "stopped at pair {}: {e}; {} pairs before it were written (the pairing \
+                         counts cover only what was read). Once the device works, or on the CPU \
+                         backend, rerun the rest with --first-pair {}{rest} and another --out \
+                         (the same --out would be overwritten)",
                         job.index,
-                        summary.frames.len(),
+                        summary.processed(),
                         job.index
-                    );
-                    summary.frames.push(failed_record(&job, e.to_string()));
-                    summary.stopped = Some(reason);
-                    break;
+                    ));
+                    failed_record(&job, e.to_string())
                 }
                 Err(e) => failed_record(&job, e.to_string()),
             };
@@ -620,6 +627,9 @@ where
             };
             progress(&p, Some(&rec));
             summary.frames.push(rec);
+            if summary.stopped.is_some() {
+                break;
+            }
         }
         drop(res_rx);
         compute.join().map_err(|_| CaptureError::Input("the compute thread panicked".into()))??;
@@ -731,10 +741,10 @@ mod tests {
         }
     }
 
-    /// A device lost mid-run stops the run instead of failing every later pair: of 5 pairs the
-    /// first 2 are processed and written, the 3rd is recorded as failed with the device error,
-    /// the last 2 are not tried; the summary says where it stopped and the output recording
-    /// (finished by the caller as usual) holds the 2 written pairs.
+    /// A device lost mid-run stops the run instead of failing every later pair: of pairs 1-4
+    /// the first 2 are processed and written, the 3rd (pair 3) is recorded as failed with the
+    /// device error, the last is not tried; the summary says where it stopped and how to resume
+    /// the selection, and the output recording (finished as usual) holds the 2 written pairs.
     #[test]
     fn a_lost_device_stops_the_run_and_keeps_what_was_written() {
         let dir = std::env::temp_dir().join(format!("uw-process-device-{}", std::process::id()));
@@ -749,19 +759,29 @@ mod tests {
         spec.jitter_s = 0.0;
         crate::record_sequence::write_sequence(&spec, &rig, &input, &mut |_| {}).unwrap();
 
+        // Pairs 1-4 of 0-4: the device goes at the third pair given, pair 3.
         let est = Arc::new(LosesDevice::default());
         let opts = ProcessOptions {
             pipeline: Pipeline::default().with_estimator(est.clone()),
             queue: 1,
+            first_pair: 1,
+            max_pairs: Some(4),
             ..Default::default()
         };
-        let s = process_file(&input, Some(&output), &opts, &mut |_, _| {}).unwrap();
+        let mut seen = Vec::new();
+        let s = process_file(&input, Some(&output), &opts, &mut |_, r| {
+            seen.extend(r.map(|r| r.index));
+        })
+        .unwrap();
         assert_eq!((s.processed(), s.failed(), s.frames.len()), (2, 1, 3), "{:?}", s.stopped);
+        assert_eq!(seen, [1, 2, 3], "progress sees every tried pair, the failed one too");
+        assert_eq!(s.stopped_at, Some(3));
         let why = s.stopped.as_deref().expect("the run says it stopped");
-        assert!(why.contains("stopped at pair 2") && why.contains("device lost"), "{why}");
+        assert!(why.contains("stopped at pair 3") && why.contains("device lost"), "{why}");
+        assert!(why.contains("--first-pair 3 --max-pairs 2") && why.contains("2 pairs"), "{why}");
         assert!(s.frames[2].error.as_deref().is_some_and(|e| e.contains("device lost")));
         assert_eq!(s.to_json()["stopped"], serde_json::json!(why));
-        // The two written pairs are in the finished output: two /metrics messages, pairs 0, 1.
+        // The two written pairs are in the finished output: two /metrics messages, pairs 1, 2.
         let bytes = std::fs::read(&output).unwrap();
         let metrics: Vec<u64> = mcap::MessageStream::new(&bytes)
             .unwrap()
@@ -773,7 +793,7 @@ mod tests {
                     .unwrap()
             })
             .collect();
-        assert_eq!(metrics, [0, 1]);
+        assert_eq!(metrics, [1, 2]);
         std::fs::remove_dir_all(&dir).ok();
     }
 }

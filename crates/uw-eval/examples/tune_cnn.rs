@@ -226,9 +226,18 @@ fn main() -> Result<()> {
             let (_, s) = run(c, Arc::clone(r) as Arc<dyn DisparityEstimator>)?;
             rows.push((c.case.bubbles, s));
         }
-        let mean_all =
-            rows.iter().map(|(_, s)| s.bad_2_all_percent.unwrap_or(f64::NAN)).sum::<f64>()
-                / rows.len() as f64;
+        // A case without a value (no ground-truth pixel) counts as all bad.
+        let mean_all = Scores::mean(
+            &rows
+                .iter()
+                .map(|(_, s)| Scores {
+                    bad_2_all_percent: Some(s.bad_2_all_percent.unwrap_or(100.0)),
+                    ..Default::default()
+                })
+                .collect::<Vec<_>>(),
+        )
+        .bad_2_all_percent
+        .unwrap_or(100.0);
         eprintln!("{name}: mean bad-2 (missing counted) {mean_all:.2} %");
         if best.is_none_or(|(b, _)| mean_all < b) {
             best = Some((mean_all, i));

@@ -30,7 +30,6 @@ pub struct GroundTruth {
 /// (JSON `null`) where it cannot be computed: disparity scores without a ground-truth disparity
 /// (or with no pixel to evaluate), RMSE without a truth mesh, every field of a failed run.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-#[serde(default)]
 pub struct Scores {
     /// % of evaluated pixels off by more than 0.5 px.
     pub bad_0_5_percent: Option<f64>,
@@ -61,7 +60,8 @@ pub struct Scores {
 }
 
 impl Scores {
-    /// The field names, in declaration order: the JSON keys and the CSV columns.
+    /// The field names, in declaration order: the JSON keys (a record serialised to a string
+    /// keeps this order; `serde_json::Value` maps sort their keys) and the CSV columns.
     pub const FIELDS: [&'static str; 13] = [
         "bad_0_5_percent",
         "bad_1_percent",
@@ -215,8 +215,11 @@ mod tests {
         let json = serde_json::to_value(s).unwrap();
         let keys: Vec<&String> = json.as_object().unwrap().keys().collect();
         assert_eq!(keys.len(), Scores::FIELDS.len());
-        for (name, v) in Scores::FIELDS.iter().zip(s.values()) {
+        for (i, (name, v)) in Scores::FIELDS.iter().zip(s.values()).enumerate() {
             assert_eq!(json[*name].as_f64(), v, "{name}");
+            // from_values put value i under FIELDS[i] (points: rounded).
+            let want = if *name == "points" { 11.0 } else { i as f64 + 0.25 };
+            assert_eq!(json[*name].as_f64(), Some(want), "{name}");
         }
         assert_eq!(s.points, Some(11), "11.25 rounds to 11");
         let back: Scores = serde_json::from_value(json).unwrap();
@@ -241,12 +244,5 @@ mod tests {
         assert_eq!(m.points, Some(16), "mean 15.5 rounds to 16");
         assert_eq!(m.bad_2_percent, None);
         assert_eq!(Scores::mean([]), Scores::default());
-    }
-
-    /// Missing keys read as `None` (older results files lack the newer fields).
-    #[test]
-    fn missing_keys_read_as_none() {
-        let s: Scores = serde_json::from_str(r#"{"bad_2_percent": 4.5}"#).unwrap();
-        assert_eq!(s, Scores { bad_2_percent: Some(4.5), ..Default::default() });
     }
 }

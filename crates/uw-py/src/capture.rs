@@ -24,7 +24,8 @@ fn err(e: CaptureError) -> PyErr {
 /// `reconstruct` takes them; the same as `uw-recon process` with the same flags).
 /// Returns the summary as a JSON string (`frames_read`, `pairs`, `processed`, `failed`,
 /// `pairs_per_second`, `rmse_mm`, `config`, and `frames`: one record per pair with its index,
-/// stamps, points, disparity digest and scores).
+/// stamps, points, disparity digest and scores; `stopped` / `stopped_at` where a lost device
+/// stopped the run).
 #[pyfunction]
 #[pyo3(signature = (input, output=None, *, first_pair=0, max_pairs=None, score=true, rig=None, preset=None, config=None, **settings))]
 #[allow(clippy::too_many_arguments)] // the Python signature: the segment, scoring, rig, the config's layers

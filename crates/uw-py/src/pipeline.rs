@@ -172,10 +172,10 @@ record! {
         rmse_approximate_mm: Option<f64>,
         /// `rmse_before_icp_mm` of the approximate-model cloud.
         rmse_approximate_before_icp_mm: Option<f64>,
-        /// Points in the cloud.
-        points: usize,
-        /// Reconstruction seconds.
-        seconds: f64,
+        /// Points in the cloud (always set by `score`).
+        points: Option<usize>,
+        /// Reconstruction seconds (always set by `score`).
+        seconds: Option<f64>,
     }
 }
 
@@ -358,7 +358,7 @@ fn score<'py>(
 }
 
 impl From<Scores> for PyScores {
-    /// The Python record of the one metrics record; `score` always sets `points` and `seconds`.
+    /// The Python record of the one metrics record, field for field.
     fn from(s: Scores) -> Self {
         PyScores {
             bad_0_5_percent: s.bad_0_5_percent,
@@ -372,8 +372,8 @@ impl From<Scores> for PyScores {
             rmse_before_icp_mm: s.rmse_before_icp_mm,
             rmse_approximate_mm: s.rmse_approximate_mm,
             rmse_approximate_before_icp_mm: s.rmse_approximate_before_icp_mm,
-            points: s.points.unwrap_or(0),
-            seconds: s.seconds.unwrap_or(f64::NAN),
+            points: s.points,
+            seconds: s.seconds,
         }
     }
 }

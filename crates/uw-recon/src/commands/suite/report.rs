@@ -665,6 +665,30 @@ mod tests {
         }
     }
 
+    /// A `summary.json` row written before the one metrics record (nine metric keys, a failed
+    /// row's nulls) reads back into `Row` (`--report-only` on an old run): the keys it has are
+    /// the scores, the ones it lacks are `None`.
+    #[test]
+    fn rows_of_earlier_summaries_read_back() {
+        let old = r#"[
+          {"case": "board_0.60m_wave_none", "object": "board", "depth_m": 0.6, "pattern": "wave",
+           "bubbles": "none", "matcher": "sgm", "bad_0_5_percent": 9.0, "bad_1_percent": 3.0,
+           "bad_2_percent": 1.5, "bad_4_percent": 0.5, "epe_px": 0.3, "density_percent": 91.0,
+           "rmse_mm": 2.5, "points": 1234, "seconds": 0.8, "seed": 10017, "error": null},
+          {"case": "board_0.60m_wave_none", "object": "board", "depth_m": 0.6, "pattern": "wave",
+           "bubbles": "none", "matcher": "semi-dense", "bad_0_5_percent": null,
+           "bad_1_percent": null, "bad_2_percent": null, "bad_4_percent": null, "epe_px": null,
+           "density_percent": null, "rmse_mm": null, "points": null, "seconds": null,
+           "seed": 10017, "error": "no points"}
+        ]"#;
+        let rows: Vec<Row> = serde_json::from_str(old).unwrap();
+        let s = &rows[0].scores;
+        assert_eq!((s.bad_2_percent, s.rmse_mm, s.points), (Some(1.5), Some(2.5), Some(1234)));
+        assert_eq!((s.bad_2_all_percent, s.rmse_before_icp_mm), (None, None));
+        assert_eq!(rows[1].scores, Scores::default());
+        assert_eq!((rows[1].seed, rows[1].error.as_deref()), (10017, Some("no points")));
+    }
+
     #[test]
     fn csv_has_the_header_and_empty_fields_for_a_failed_row() {
         // Property: the header is the case columns, every `Scores` field and the seed (19), and
