@@ -227,17 +227,8 @@ fn main() -> Result<()> {
             rows.push((c.case.bubbles, s));
         }
         // A case without a value (no ground-truth pixel) counts as all bad.
-        let mean_all = Scores::mean(
-            &rows
-                .iter()
-                .map(|(_, s)| Scores {
-                    bad_2_all_percent: Some(s.bad_2_all_percent.unwrap_or(100.0)),
-                    ..Default::default()
-                })
-                .collect::<Vec<_>>(),
-        )
-        .bad_2_all_percent
-        .unwrap_or(100.0);
+        let mean_all = rows.iter().map(|(_, s)| s.bad_2_all_percent.unwrap_or(100.0)).sum::<f64>()
+            / rows.len().max(1) as f64;
         eprintln!("{name}: mean bad-2 (missing counted) {mean_all:.2} %");
         if best.is_none_or(|(b, _)| mean_all < b) {
             best = Some((mean_all, i));
