@@ -132,7 +132,7 @@ pub struct FrameRecord {
 }
 
 /// Progress of a run, reported after every pair.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct ProcessProgress {
     /// Pairs done (processed or failed).
     pub done: u64,
@@ -142,6 +142,9 @@ pub struct ProcessProgress {
     pub expected: Option<u64>,
     /// Seconds since the start.
     pub elapsed_s: f64,
+    /// A line to show the user once, with the first pair of a new rig: what the rig's central
+    /// approximation check says ([`uw_pipeline::ApproximationNotice::message`]), if anything.
+    pub notice: Option<String>,
 }
 
 /// The result of [`process`]. `to_json` gives the documented summary keys.
@@ -173,6 +176,9 @@ pub struct ProcessSummary {
     pub stopped: Option<String>,
     /// The pair index it stopped at (the `--first-pair` that resumes it).
     pub stopped_at: Option<u64>,
+    /// What the central approximation check said of each rig used (one line per rig that
+    /// gave one: `warning: ...` or `note: ...`), as reported through the progress.
+    pub notices: Vec<String>,
 }
 
 impl ProcessSummary {
@@ -190,7 +196,8 @@ impl ProcessSummary {
     /// (index, stamp, reason), `pairs_per_second` (pairs done per wall second), `rmse_mm` (mean
     /// over the pairs with truth, `null` without), the pairing counts with reasons, skipped
     /// messages, damage, mean seconds per stage, `stopped` / `stopped_at` (why and where a lost
-    /// device stopped the run, `null` if it ran to the end) and every pair's record.
+    /// device stopped the run, `null` if it ran to the end), `notices` (what the approximation
+    /// check said of each rig) and every pair's record.
     pub fn to_json(&self) -> serde_json::Value {
         let done = self.frames.len() as f64;
         let rmse: Vec<f64> = self.frames.iter().filter_map(|f| f.scores.rmse_mm).collect();
@@ -236,6 +243,7 @@ impl ProcessSummary {
             "matcher": self.matcher,
             "stopped": self.stopped,
             "stopped_at": self.stopped_at,
+            "notices": self.notices,
             "output": self.output,
             "frames": self.frames,
         })
@@ -528,6 +536,7 @@ where
         ..Default::default()
     };
     let mut rig_attached = false;
+    let mut checked_rig: Option<Arc<Rig>> = None;
     let mut first_error: Option<CaptureError> = None;
     let report = std::thread::scope(|scope| -> Result<ReadReport> {
         let reader = std::thread::Builder::new()
@@ -546,6 +555,16 @@ where
         // The writer: this thread.
         let folder = opts.folder_out.as_ref().map(|d| FolderSink { dir: d.clone() });
         for (job, res) in res_rx.iter() {
+            // Once per rig (a recording may bring a new calibration): the approximation check.
+            // A rig whose calibrations cannot be checked fails its pairs with the reason anyway.
+            let notice = match &job.rig {
+                Some(r) if !checked_rig.as_ref().is_some_and(|c| Arc::ptr_eq(c, r)) => {
+                    checked_rig = Some(r.clone());
+                    opts.pipeline.approximation_notice(r).ok().and_then(|n| n.message())
+                }
+                _ => None,
+            };
+            summary.notices.extend(notice.clone());
             let rec = match res {
                 Ok((recon, decode_s)) => {
                     let ts = Instant::now();
@@ -624,6 +643,7 @@ where
                 failed: summary.failed() + rec.error.is_some() as u64,
                 expected: None,
                 elapsed_s: t0.elapsed().as_secs_f64(),
+                notice,
             };
             progress(&p, Some(&rec));
             summary.frames.push(rec);
@@ -794,6 +814,45 @@ mod tests {
             })
             .collect();
         assert_eq!(metrics, [1, 2]);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+    /// The approximation check reaches the user once per rig, with the first pair: on the
+    /// `tank` rig (50 mm air gap) a run that triangulates with the approximation gets a
+    /// warning naming `--exact`, the default (`auto`, exact on this rig) a note; both are in
+    /// the summary's `notices`. On the `housing` rig nothing is said.
+    #[test]
+    fn the_approximation_check_is_reported_once_per_rig() {
+        let dir = std::env::temp_dir().join(format!("uw-process-approx-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let notices = |rig: &str, t: uw_pipeline::config::Triangulation| {
+            let input = dir.join(format!("{rig}.mcap"));
+            if !input.exists() {
+                let rig = uw_core::presets::builtin_rig(rig).unwrap();
+                let mut scene = uw_sim::scene::SceneSpec::new(uw_sim::scene::SceneKind::Fish, 0.6);
+                scene.size = Some((160, 120));
+                scene.supersample = 1;
+                let mut spec = uw_sim::sequence::SequenceSpec::fish(scene, 3);
+                spec.drop_probability = 0.0;
+                spec.jitter_s = 0.0;
+                crate::record_sequence::write_sequence(&spec, &rig, &input, &mut |_| {}).unwrap();
+            }
+            let mut pipeline = Pipeline::default();
+            pipeline.options.triangulation = t;
+            let opts = ProcessOptions { pipeline, score: false, ..Default::default() };
+            let mut seen = Vec::new();
+            let s = process_file(&input, None, &opts, &mut |p, _| seen.extend(p.notice.clone()))
+                .unwrap();
+            assert_eq!(s.processed(), 3, "{:?}", s.frames);
+            assert_eq!(seen, s.notices, "progress and summary say the same, once");
+            assert_eq!(s.to_json()["notices"], serde_json::json!(s.notices));
+            s.notices
+        };
+        use uw_pipeline::config::Triangulation;
+        let n = notices("tank", Triangulation::Approximate);
+        assert!(n.len() == 1 && n[0].starts_with("warning: ") && n[0].contains("--exact"), "{n:?}");
+        let n = notices("tank", Triangulation::Auto);
+        assert!(n.len() == 1 && n[0].starts_with("note: "), "{n:?}");
+        assert_eq!(notices("housing", Triangulation::Approximate), Vec::<String>::new());
         std::fs::remove_dir_all(&dir).ok();
     }
 }

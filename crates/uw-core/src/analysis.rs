@@ -666,8 +666,9 @@ pub fn check_approximation(
         return Ok(ApproximationCheck::NotChecked {
             reason: format!(
                 "rig {:?} has no physical section (the housings and ports), so the approximation's error \
-                 cannot be computed; fit the port from the calibration images (the port fit) or add \
-                 the section, then `--exact` triangulates through it",
+                 cannot be computed and `--exact` cannot trace rays; add the section (camera-to-glass \
+                 distance, glass thickness, refractive indices), then `--exact` triangulates through it \
+                 (the port fit that would measure it from the calibration images is not built yet)",
                 rig.name
             ),
         });
@@ -735,7 +736,7 @@ pub fn check_approximation(
     }
     let at = calib.depth_m.map_or("in air".to_string(), |d| format!("at {d:.2} m"));
     let message = format!(
-        "the central approximation (calibrated {at}) is off by up to {:.1} mm ({:.2} % of depth, {:+.1} mm {}) at {:.2} m, pixel ({:.0}, {:.0}); the bound is {:.2} % over {:.2}-{:.2} m. Triangulate with `--exact` (the exact refractive model of the rig's physical section), check the port with the port fit (camera-to-port distance from the calibration images), or calibrate nearer the working depth",
+        "the central approximation (calibrated {at}) is off by up to {:.1} mm ({:.2} % of depth, {:+.1} mm {}) at {:.2} m, pixel ({:.0}, {:.0}); the bound is {:.2} % over {:.2}-{:.2} m. Triangulate with `--exact` (the exact refractive model of the rig's physical section; a rig calibrated from images alone has none, and the port fit that would measure it from the calibration images is not built yet), or calibrate nearer the working depth",
         worst.error_mm,
         worst.error_percent,
         worst.depth_error_mm,

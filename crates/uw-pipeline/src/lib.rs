@@ -57,6 +57,7 @@
 //! As `uw-core`: metres, OpenCV camera frame, disparity left-to-right and `inf` where invalid.
 //! Clouds are in the raw left camera frame.
 
+pub mod approximation;
 pub mod config;
 pub mod error;
 pub mod estimate;
@@ -69,6 +70,7 @@ pub mod segment;
 pub mod stage;
 pub mod texture;
 
+pub use approximation::ApproximationNotice;
 pub use config::{Config, MaskSource, PRESETS};
 pub use error::{Error, Result};
 pub use estimate::{DisparityEstimator, MatchPair, SemiDense, Sgm};

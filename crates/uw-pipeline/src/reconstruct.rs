@@ -683,7 +683,7 @@ pub fn reconstruct(
 }
 
 /// The rig's `physical` section, checked against the image size (exact triangulation needs it).
-fn physical_for(rig: &Rig, (w, h): (u32, u32)) -> Result<&PhysicalRig> {
+pub(crate) fn physical_for(rig: &Rig, (w, h): (u32, u32)) -> Result<&PhysicalRig> {
     let p = rig.physical.as_ref().ok_or_else(|| {
         CoreError::invalid(
             "exact triangulation",

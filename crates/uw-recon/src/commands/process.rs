@@ -119,6 +119,12 @@ pub fn run(a: Args) -> Result<()> {
         let err = rec
             .and_then(|r| r.error.as_deref().map(|e| format!(" (pair {} failed: {e})", r.index)))
             .unwrap_or_default();
+        if let Some(n) = &p.notice {
+            if tty {
+                eprint!("\r\x1b[2K");
+            }
+            eprintln!("{n}");
+        }
         if tty {
             eprint!(
                 "\r\x1b[2K[{:>5} pairs] {:>2} failed  {rate:.2} pairs/s  {:.1} s{err}",

@@ -206,6 +206,10 @@ pub fn run(args: Args) -> Result<()> {
         input.left_mask = Some(m);
         input.right_mask = None;
     }
+    let approximation = pipeline.approximation_notice(&rig).context("--rig")?;
+    if let Some(m) = approximation.message() {
+        eprintln!("{m}");
+    }
     let total = pipeline.planned_stages(false, input.left_mask.is_some()).len();
     let mut progress = Progress { start: t0, step: 0, total, open: false };
     eprintln!(
@@ -242,6 +246,7 @@ pub fn run(args: Args) -> Result<()> {
         }
     };
     summary["depth_range_m"] = json!([opts.min_depth_m, opts.max_depth_m]);
+    summary["approximation"] = json!(approximation);
     summary["score_seconds"] = json!(score_seconds);
     if let Some(p) = args.pipeline.mask_file()
         && recon.masks_from == MaskSource::Given

@@ -129,6 +129,11 @@ pub fn run(cfg: Config) -> Result<()> {
             cfg.listen
         );
     }
+    let approximation =
+        cfg.pipeline.approximation_notice(&cfg.rig).context("the rig's calibration")?.message();
+    if let Some(m) = &approximation {
+        eprintln!("serve: {m}");
+    }
     let rec_dir = cfg.out.join("recordings");
     create_dir_durable(&rec_dir)
         .with_context(|| format!("cannot create {}; give a writable --out", rec_dir.display()))?;
@@ -186,6 +191,7 @@ pub fn run(cfg: Config) -> Result<()> {
         done_times: Mutex::new(VecDeque::new()),
         started: Instant::now(),
         decode_budget: tokio::sync::Semaphore::new(budget_kib),
+        approximation,
         cfg,
     });
     shared.metrics.queue_capacity.store(shared.cfg.queue as u64, Ordering::Relaxed);

@@ -147,6 +147,10 @@ pub struct Job {
 pub struct Shared {
     /// The configuration.
     pub cfg: Config,
+    /// What the rig's central approximation check tells the user (`warning: ...` / `note:
+    /// ...`, [`uw_pipeline::ApproximationNotice::message`]), printed at start and in
+    /// `/v1/status`.
+    pub approximation: Option<String>,
     /// Counters.
     pub metrics: Metrics,
     /// The journal.
