@@ -3,7 +3,8 @@
 //! mask (where SGM fills the flat background with wrong matches) and on suite-like scenes
 //! (fish, head, seabed, board; the default underwater sensor, with and without the mask).
 //!
-//! For each scene and each texture threshold it reports: points in the cloud, density and bad-2
+//! For each scene and each setting of the check (off; the large window alone; the centre window
+//! without the flat margin; the default; other thresholds) it reports: points in the cloud, density and bad-2
 //! inside the true target mask, the share of the cloud farther than 5 mm from the true surface
 //! (before any ICP), and the trimmed shape RMSE before ICP.
 //!
@@ -75,10 +76,30 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let width: u32 = args.get(1).filter(|a| !a.starts_with("--")).map_or(Ok(640), |s| s.parse())?;
     let json_out = args.iter().position(|a| a == "--json").and_then(|i| args.get(i + 1)).cloned();
     let rig = uw_core::presets::builtin_rig("housing")?;
-    let thresholds = [0.0f32, 0.25, 0.5, 1.0, 2.0];
+    // (threshold, centre window, flat margin): the check off, the large window alone (as
+    // first built), the default, and the default with other thresholds.
+    let d = TextureCheck::default();
+    let checks = [
+        TextureCheck::off(),
+        TextureCheck { centre_half_window: d.half_window, flat_margin: 0, ..d },
+        TextureCheck { flat_margin: 0, ..d },
+        d,
+        TextureCheck { min_gradient: 0.25, ..d },
+        TextureCheck { min_gradient: 1.0, ..d },
+        TextureCheck { min_gradient: 2.0, ..d },
+    ];
     println!(
-        "{:<32} {:>10} {:>6} {:>8} {:>7} {:>7} {:>9} {:>9}",
-        "scene", "matcher", "thresh", "points", "dens %", "bad2 %", ">5mm %", "rmse mm"
+        "{:<32} {:>10} {:>6} {:>6} {:>6} {:>8} {:>7} {:>7} {:>9} {:>9}",
+        "scene",
+        "matcher",
+        "thresh",
+        "centre",
+        "margin",
+        "points",
+        "dens %",
+        "bad2 %",
+        ">5mm %",
+        "rmse mm"
     );
     let mut rows = Vec::new();
     for case in cases(width) {
@@ -102,8 +123,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             ..Default::default()
         };
         for matcher in ["sgm", "semi-dense"] {
-            for &t in &thresholds {
-                let texture = TextureCheck { min_gradient: t, ..TextureCheck::default() };
+            for &texture in &checks {
                 let est: Arc<dyn uw_pipeline::DisparityEstimator> = if matcher == "sgm" {
                     Arc::new(Sgm { texture, ..Default::default() })
                 } else {
@@ -119,10 +139,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let s = score(&rec, &truth)?;
                 let off = share_off(&rec.cloud.positions, &bvh, 0.005);
                 println!(
-                    "{:<32} {:>10} {:>6.2} {:>8} {:>7.1} {:>7.2} {:>9.2} {:>9.3}",
+                    "{:<32} {:>10} {:>6.2} {:>6} {:>6} {:>8} {:>7.1} {:>7.2} {:>9.2} {:>9.3}",
                     case.name,
                     matcher,
-                    t,
+                    texture.min_gradient,
+                    texture.centre_half_window,
+                    texture.flat_margin,
                     s.points.unwrap_or(0),
                     s.density_percent.unwrap_or(f64::NAN),
                     s.bad_2_percent.unwrap_or(f64::NAN),
@@ -130,7 +152,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     s.rmse_before_icp_mm.unwrap_or(f64::NAN)
                 );
                 rows.push(serde_json::json!({
-                    "scene": case.name, "matcher": matcher, "min_gradient": t, "points": s.points,
+                    "scene": case.name, "matcher": matcher, "min_gradient": texture.min_gradient,
+                    "centre_half_window": texture.centre_half_window, "flat_margin": texture.flat_margin,
+                    "points": s.points,
                     "density_percent": s.density_percent, "bad_2_percent": s.bad_2_percent,
                     "cloud_over_5mm_percent": off, "rmse_before_icp_mm": s.rmse_before_icp_mm,
                 }));

@@ -16,6 +16,21 @@
 //! `(x, y)`. Only horizontal contrast is measured because rectified matching searches along
 //! rows: a region with horizontal stripes only is as ambiguous as a flat one. A pixel with
 //! `T < min_gradient` is invalidated (disparity `inf`, confidence 0).
+//!
+//! The measure is taken twice: over the matching-sized window (`half_window`) and over a small
+//! window at the pixel itself (`centre_half_window`), and a pixel must pass both. The large
+//! window alone passes a flat pixel within `half_window` of a contrasty edge, and those are
+//! exactly the pixels that window matching gives the edge's disparity (foreground fattening):
+//! on a fish before a black, noise-free background they are a halo 3-5 px wide around the
+//! silhouette, every point of it 5-10 mm off the surface (measured in
+//! `docs/results/2026-12-24-calibration.md`).
+//!
+//! The small window does not remove the whole halo: the lens blur lights its pixels faintly
+//! (1-20 grey levels beside a fish at 140), with a gradient of their own. So the pixels within
+//! `flat_margin` (default 4, the large window's half side) of a pixel whose large window fails
+//! lose their match too: where a textured surface ends against a flat region, its outermost
+//! band is the band a window matcher fattens. Inside textured regions no large window fails
+//! (sensor noise alone passes it), so the margin removes nothing there.
 
 use super::DisparityResult;
 use crate::error::{Error, Result};
@@ -27,6 +42,17 @@ use image::GrayImage;
 pub struct TextureCheck {
     /// Half the side of the square window, pixels (`r`: the window is `2r + 1` wide).
     pub half_window: u32,
+    /// Half the side of the small window at the pixel itself that must pass the same threshold
+    /// (0: the pixel's own central difference alone; see the module documentation).
+    #[serde(default = "default_centre_half_window")]
+    pub centre_half_window: u32,
+    /// Margin around flat regions, pixels: a pixel within this distance (Chebyshev) of a pixel
+    /// whose large window fails the threshold loses its match too. Window matching gives the
+    /// pixels beside a contrasty edge the edge's disparity, and the blur of the edge lights them
+    /// faintly enough to pass the small window; where the far side is flat, they are points
+    /// beside the surface (see the module documentation). 0 disables the margin.
+    #[serde(default = "default_flat_margin")]
+    pub flat_margin: u32,
     /// Smallest mean horizontal gradient in the window, grey levels per pixel (8-bit scale);
     /// 0 disables the check.
     pub min_gradient: f32,
@@ -38,8 +64,21 @@ impl Default for TextureCheck {
     /// the flat regions that SGM otherwise fills (measured in
     /// `docs/results/2026-12-24-calibration.md`).
     fn default() -> Self {
-        TextureCheck { half_window: 4, min_gradient: 0.5 }
+        TextureCheck {
+            half_window: 4,
+            centre_half_window: default_centre_half_window(),
+            flat_margin: default_flat_margin(),
+            min_gradient: 0.5,
+        }
     }
+}
+
+fn default_centre_half_window() -> u32 {
+    1
+}
+
+fn default_flat_margin() -> u32 {
+    4
 }
 
 impl TextureCheck {
@@ -56,11 +95,14 @@ impl TextureCheck {
                 format!("must be a number >= 0 (grey levels per pixel), got {}", self.min_gradient),
             ));
         }
-        if self.half_window > 64 {
-            return Err(Error::invalid(
-                "texture.half_window",
-                format!("must be within 0..=64 pixels, got {}", self.half_window),
-            ));
+        for (name, v) in [
+            ("texture.half_window", self.half_window),
+            ("texture.centre_half_window", self.centre_half_window),
+            ("texture.flat_margin", self.flat_margin),
+        ] {
+            if v > 64 {
+                return Err(Error::invalid(name, format!("must be within 0..=64 pixels, got {v}")));
+            }
         }
         Ok(())
     }
@@ -84,11 +126,18 @@ impl TextureCheck {
             )));
         }
         let t = texture_measure(left, self.half_window);
+        let centre = texture_measure(left, self.centre_half_window);
+        let near_flat = near_flat(&t, self.min_gradient, self.flat_margin);
         let mut removed = 0;
-        for ((d, c), &v) in
-            result.disparity.iter_mut().zip(result.confidence.iter_mut()).zip(t.as_raw().iter())
+        for ((((d, c), &v), &vc), &nf) in result
+            .disparity
+            .iter_mut()
+            .zip(result.confidence.iter_mut())
+            .zip(t.as_raw().iter())
+            .zip(centre.as_raw().iter())
+            .zip(near_flat.iter())
         {
-            if v < self.min_gradient && d.is_finite() {
+            if (v.min(vc) < self.min_gradient || nf) && d.is_finite() {
                 *d = f32::INFINITY;
                 *c = 0.0;
                 removed += 1;
@@ -96,6 +145,37 @@ impl TextureCheck {
         }
         Ok(removed)
     }
+}
+
+/// Per pixel of `t` (row-major): whether a pixel within `margin` (Chebyshev distance) has
+/// `t < threshold` (all `false` for a zero margin).
+fn near_flat(t: &FloatImage, threshold: f32, margin: u32) -> Vec<bool> {
+    let (w, h) = (t.width() as usize, t.height() as usize);
+    if margin == 0 {
+        return vec![false; w * h];
+    }
+    // Summed-area table of the flat pixels.
+    let mut sat = vec![0u32; (w + 1) * (h + 1)];
+    for y in 0..h {
+        let mut acc = 0;
+        for x in 0..w {
+            acc += u32::from(t.as_raw()[y * w + x] < threshold);
+            sat[(y + 1) * (w + 1) + x + 1] = sat[y * (w + 1) + x + 1] + acc;
+        }
+    }
+    let r = margin as usize;
+    let mut out = vec![false; w * h];
+    for y in 0..h {
+        let (y0, y1) = (y.saturating_sub(r), (y + r + 1).min(h));
+        for x in 0..w {
+            let (x0, x1) = (x.saturating_sub(r), (x + r + 1).min(w));
+            let n = sat[y1 * (w + 1) + x1] + sat[y0 * (w + 1) + x0]
+                - sat[y0 * (w + 1) + x1]
+                - sat[y1 * (w + 1) + x0];
+            out[y * w + x] = n > 0;
+        }
+    }
+    out
 }
 
 /// `T(x, y)` of the module documentation for every pixel of `img`.
@@ -167,6 +247,41 @@ mod tests {
                 assert!((got - s / n).abs() < 1e-4, "({x},{y}) {got} vs {}", s / n);
             }
         }
+    }
+
+    #[test]
+    fn the_blurred_band_beside_a_flat_region_loses_its_match() {
+        // Property: texture (x < 30), the blur of its edge (x 30-33: 40, 14, 4, 1 grey levels),
+        // then black (x >= 34). The large window fails from x = 37 on (the flat core); with the
+        // default margin of 4 every pixel from x = 33 on is invalidated, among them the faint
+        // halo pixel x = 33, which passes both windows on its own (so margin 0 keeps it);
+        // textured pixels (x < 29) keep their match either way.
+        let mut rng = crate::rng::Rng::new(5);
+        let halo = [40u8, 14, 4, 1];
+        let img = GrayImage::from_fn(60, 20, |x, _| {
+            Luma([match x {
+                0..30 => 60 + rng.below(140) as u8,
+                30..34 => halo[x as usize - 30],
+                _ => 0,
+            }])
+        });
+        let fresh = || DisparityResult {
+            disparity: FloatImage::from_pixel(60, 20, Luma([5.0])),
+            confidence: FloatImage::from_pixel(60, 20, Luma([0.9])),
+        };
+        let row = |c: TextureCheck| {
+            let mut r = fresh();
+            c.apply(&mut r, &img).unwrap();
+            (0..60).map(|x| r.disparity.get_pixel(x, 10)[0].is_finite()).collect::<Vec<bool>>()
+        };
+        let d = TextureCheck::default();
+        assert_eq!(d.flat_margin, 4);
+        let kept = row(d);
+        assert!(kept[..29].iter().all(|&k| k), "{kept:?}");
+        assert!(kept[33..].iter().all(|&k| !k), "{kept:?}");
+        let without = row(TextureCheck { flat_margin: 0, ..d });
+        assert!(without[33] && without[..29].iter().all(|&k| k), "{without:?}");
+        assert!(without[37..].iter().all(|&k| !k), "{without:?}");
     }
 
     #[test]
