@@ -148,3 +148,40 @@ fn a_wire_across_board_and_outline_leaves_the_pattern_found() {
         assert!(rms(&e) < 0.3 && worst < 1.5, "in_air {in_air}: rms {} max {worst}", rms(&e));
     }
 }
+
+/// View 11 (right camera) of the stress set's `bar_visible` condition, in air and under water:
+/// a 12 mm bar 4 cm in front of the board crosses it diagonally and splits its corners into two
+/// triangles that no board edge joins (grid growing stopped at 21 and 43 of 54 corners).
+/// OpenCV's findChessboardCornersSB finds both views, with errors of up to 3.3 px next to the
+/// bar. Property: all 54 corners, in order, within 0.3 px RMS and 1.0 px max of the exact ones
+/// (measured: 0.20 px RMS, 0.61 px max).
+#[test]
+fn a_bar_splitting_the_board_in_two_leaves_it_found() {
+    let rig = builtin_rig("housing").unwrap();
+    for in_air in [true, false] {
+        let mut spec = CalibSetSpec::new(Checkerboard::new(9, 6, 0.025), in_air);
+        spec.views = 20;
+        spec.image_scale = 0.5;
+        spec.effects = if in_air { RenderEffects::in_air() } else { RenderEffects::underwater() };
+        spec.supersample = 4;
+        spec.max_tilt_deg = 40.0;
+        spec.stress = uw_sim::calib::StressSpec {
+            bar_width_m: 0.012,
+            bar_gap_m: 0.04,
+            bar_visible: true,
+            ambient: 0.2,
+            ..Default::default()
+        };
+        let (img, truth) = render_single_view(&rig, &spec, 11, true).unwrap();
+        let c = detect_checkerboard(&img, (9, 6), &DetectOptions::default())
+            .unwrap_or_else(|e| panic!("in_air {in_air}: {e}"));
+        let e: Vec<f64> = c
+            .points
+            .iter()
+            .zip(&truth.corners_px)
+            .map(|(p, t)| (p - Vector2::from(t.expect("a full view"))).norm())
+            .collect();
+        let worst = e.iter().copied().fold(0.0, f64::max);
+        assert!(rms(&e) < 0.3 && worst < 1.0, "in_air {in_air}: rms {} max {worst}", rms(&e));
+    }
+}

@@ -268,6 +268,9 @@ pub fn detect_checkerboard(
         return Err(DetectFailure::NoStructure { candidates: cands.len() });
     };
 
+    if grid.cells.len() < cols * rows {
+        join_parts(&smooth, &cands, &mut grid, opts);
+    }
     if let Some(window) = pattern_window(&smooth, &grid, &mut cands, (cols, rows), opts) {
         grid = window;
     }
@@ -1173,6 +1176,82 @@ fn fill_holes(img: &GrayF32, grid: &mut Grid, cands: &mut Vec<Candidate>, opts: 
             break;
         }
     }
+}
+
+/// Smallest part [`join_parts`] joins: fewer corners grown together could be a few stray
+/// junctions that happen to line up.
+const MIN_PART: usize = 4;
+
+/// Joins to `grid` the other parts of the same board: where something crossing the board (a
+/// bar, a cable, a diagonal shadow band) separates its corners into parts that no edge joins,
+/// grid growing stops at the gap and each part is a grid of its own. Grids are grown from the
+/// unused candidates (strongest first, up to `max_seeds` seeds); a part of at least
+/// [`MIN_PART`] corners is joined if the homography from `grid`'s indices to the image puts
+/// every one of its corners within a quarter step of a free grid node (distinct nodes). The
+/// corners between the parts are left to [`fill_holes`], and the joined grid is checked like any
+/// other ([`make_consistent`]).
+fn join_parts(img: &GrayF32, cands: &[Candidate], grid: &mut Grid, opts: &DetectOptions) {
+    let mut in_grid = vec![false; cands.len()];
+    for &k in grid.cells.values() {
+        in_grid[k] = true;
+    }
+    let mut order: Vec<usize> = (0..cands.len()).filter(|&k| !in_grid[k]).collect();
+    order.sort_by(|&a, &b| cands[b].contrast.total_cmp(&cands[a].contrast).then(a.cmp(&b)));
+    let mut tried = vec![false; cands.len()];
+    for &s in order.iter().take(opts.max_seeds) {
+        if tried[s] || in_grid[s] {
+            continue;
+        }
+        let Some(part) = grow_grid(img, cands, s, opts) else { continue };
+        for &k in part.cells.values() {
+            tried[k] = true;
+        }
+        if part.cells.len() < MIN_PART {
+            continue;
+        }
+        let Some(nodes) = nodes_of(cands, grid, &part) else { continue };
+        for (node, k) in nodes {
+            grid.cells.insert(node, k);
+            in_grid[k] = true;
+        }
+    }
+}
+
+/// The grid nodes of `grid` (through the homography fitted to its corners) that the corners of
+/// `part` fall on, each within a quarter step and on a distinct free node (a corner already in
+/// `grid` on its own node); `None` otherwise.
+fn nodes_of(cands: &[Candidate], grid: &Grid, part: &Grid) -> Option<Vec<((i32, i32), usize)>> {
+    if grid.cells.len() < 6 {
+        return None;
+    }
+    let (src, dst): (Vec<Vector2<f64>>, Vec<Vector2<f64>>) = grid
+        .cells
+        .iter()
+        .map(|(&(i, j), &k)| (Vector2::new(i as f64, j as f64), cands[k].p))
+        .unzip();
+    let h = crate::calib::zhang::homography_dlt(&src, &dst).ok()?.try_inverse()?;
+    let mut nodes = Vec::with_capacity(part.cells.len());
+    let mut taken = std::collections::HashSet::new();
+    for &k in part.cells.values() {
+        let q = h * nalgebra::Vector3::new(cands[k].p.x, cands[k].p.y, 1.0);
+        if q.z.abs() < 1e-12 {
+            return None;
+        }
+        let g = q.xy() / q.z;
+        let r = g.map(f64::round);
+        if (g - r).norm() > 0.25 || !r.iter().all(|v| v.abs() < 1e4) {
+            return None;
+        }
+        let node = (r.x as i32, r.y as i32);
+        match grid.cells.get(&node) {
+            // Already joined (e.g. across a gap by `bridge_gaps`): it must fall on its node.
+            Some(&there) if there == k => continue,
+            Some(_) => return None,
+            None if !taken.insert(node) => return None,
+            None => nodes.push((node, k)),
+        }
+    }
+    Some(nodes)
 }
 
 /// The largest grid over up to `max_seeds` seeds (strongest contrast first); stops at the first
