@@ -166,15 +166,31 @@ pub fn sigmoid(x: &Tensor) -> Tensor {
 
 /// Element-wise `a + b`; the shapes must be equal (no broadcasting).
 pub fn add(a: &Tensor, b: &Tensor) -> Result<Tensor> {
-    a.check_feature_map("add input")?;
+    binary(a, b, ("add", "add input"), |x, y| x + y)
+}
+
+/// Element-wise `a * b`; the shapes must be equal (no broadcasting).
+pub fn mul(a: &Tensor, b: &Tensor) -> Result<Tensor> {
+    binary(a, b, ("mul", "mul input"), |x, y| x * y)
+}
+
+/// `f(a, b)` element by element of two tensors of the same shape; `what` names the operation
+/// and its input in errors.
+fn binary(
+    a: &Tensor,
+    b: &Tensor,
+    (what, input): (&str, &'static str),
+    f: impl Fn(f32, f32) -> f32,
+) -> Result<Tensor> {
+    a.check_feature_map(input)?;
     if a.shape() != b.shape() {
         return Err(invalid(
-            "add",
+            what,
             format!("inputs differ in shape: {:?} vs {:?} (no broadcasting)", a.shape(), b.shape()),
         ));
     }
     let mut y = a.clone();
-    y.data_mut().iter_mut().zip(b.data()).for_each(|(v, &u)| *v += u);
+    y.data_mut().iter_mut().zip(b.data()).for_each(|(v, &u)| *v = f(*v, u));
     Ok(y)
 }
 
@@ -330,6 +346,7 @@ pub fn forward(net: &Network, input: &Tensor) -> Result<Tensor> {
             Layer::Softmax => softmax(x)?,
             Layer::Sigmoid => sigmoid(x),
             Layer::Add => add(x, get(n.inputs[1]))?,
+            Layer::Mul => mul(x, get(n.inputs[1]))?,
         };
         values[i + 1] = Some(y);
         for &v in &n.inputs {

@@ -109,6 +109,9 @@ pub enum Layer {
     /// Element-wise sum of two values of the same shape (ONNX `Add` of two computed values,
     /// e.g. the residual `x + net(x)`; no broadcasting). Two inputs.
     Add,
+    /// Element-wise product of two values of the same shape (ONNX `Mul` of two computed
+    /// values, e.g. a gated output `gate * fill`; no broadcasting). Two inputs.
+    Mul,
 }
 
 /// A node: a layer applied to earlier values. Value 0 is the network input; node `i` produces
@@ -138,7 +141,7 @@ pub struct Network {
 }
 
 /// The operators [`Network::from_onnx`] understands.
-pub const SUPPORTED_OPS: &str = "Conv, BatchNormalization, Relu, MaxPool, AveragePool, Concat, Slice, Pad, Resize, Upsample, LpNormalization, Softmax, Sigmoid, Add, Identity, Dropout, Constant";
+pub const SUPPORTED_OPS: &str = "Conv, BatchNormalization, Relu, MaxPool, AveragePool, Concat, Slice, Pad, Resize, Upsample, LpNormalization, Softmax, Sigmoid, Add, Mul, Identity, Dropout, Constant";
 
 /// The learned matchers the project ships.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -202,10 +205,10 @@ impl Network {
             }
             match n.layer {
                 Layer::Concat => {}
-                Layer::Add if n.inputs.len() != 2 => {
-                    return Err(invalid(node(), "Add needs exactly two inputs"));
+                Layer::Add | Layer::Mul if n.inputs.len() != 2 => {
+                    return Err(invalid(node(), format!("{:?} needs exactly two inputs", n.layer)));
                 }
-                Layer::Add => {}
+                Layer::Add | Layer::Mul => {}
                 _ if n.inputs.len() != 1 => return Err(invalid(node(), "needs exactly one input")),
                 _ => {}
             }
@@ -251,10 +254,13 @@ impl Network {
                         .map_err(|e| invalid(node(), e.to_string()))?;
                     c_in
                 }
-                Layer::Add if ch[n.inputs[1]] != c_in => {
+                Layer::Add | Layer::Mul if ch[n.inputs[1]] != c_in => {
                     return Err(invalid(
                         node(),
-                        format!("Add of {c_in} and {} channels (no broadcasting)", ch[n.inputs[1]]),
+                        format!(
+                            "{:?} of {c_in} and {} channels (no broadcasting)",
+                            n.layer, ch[n.inputs[1]]
+                        ),
                     ));
                 }
                 Layer::Concat => n
@@ -704,20 +710,22 @@ impl Network {
                     let x = value(&ids, n, 0)?;
                     net.nodes.push(Node { layer: Layer::Sigmoid, inputs: vec![x] });
                 }
-                "Add" => {
+                "Add" | "Mul" => {
+                    let op = n.op_type.as_str();
                     if n.inputs.len() != 2 {
-                        return Err(node_err(n, "Add needs two inputs"));
+                        return Err(node_err(n, &format!("{op} needs two inputs")));
                     }
                     if let Some(c) = n.inputs.iter().find(|i| consts.contains_key(i.as_str())) {
                         return Err(node_err(
                             n,
                             &format!(
-                                "Add of the constant `{c}` is not supported; only the sum of two computed values of the same shape"
+                                "{op} of the constant `{c}` is not supported; only two computed values of the same shape"
                             ),
                         ));
                     }
                     let inputs = vec![value(&ids, n, 0)?, value(&ids, n, 1)?];
-                    net.nodes.push(Node { layer: Layer::Add, inputs });
+                    let layer = if op == "Add" { Layer::Add } else { Layer::Mul };
+                    net.nodes.push(Node { layer, inputs });
                 }
                 "Concat" => {
                     let axis = n.int("axis", 1)?;
@@ -1061,6 +1069,7 @@ impl Network {
                 }
                 Layer::Sigmoid => node("Sigmoid", ins, out, vec![]),
                 Layer::Add => node("Add", ins, out, vec![]),
+                Layer::Mul => node("Mul", ins, out, vec![]),
             }
         }
         let out_name = vname(self.output);

@@ -434,17 +434,25 @@ fn avg_pool_of_a_ramp() {
     assert!(e.contains("smaller than the window"), "{e}");
 }
 
-/// Add is element-wise (hand values) and refuses different shapes (no broadcasting); sigmoid
-/// is `1 / (1 + e^-x)`: 0.5 at 0, `1/(1+e^-2)` at 2, 0 and 1 (not NaN) at -+200.
+/// Add and Mul are element-wise (hand values) and refuse different shapes (no broadcasting);
+/// sigmoid is `1 / (1 + e^-x)`: 0.5 at 0, `1/(1+e^-2)` at 2, 0 and 1 (not NaN) at -+200.
 #[test]
-fn add_and_sigmoid_values() {
+fn add_mul_and_sigmoid_values() {
     let a = t(2, 2, 3, |c, y, x| (c * 100 + y * 10 + x) as f32);
     let b = t(2, 2, 3, |c, y, x| -((c + y + x) as f32) * 0.5);
     let s = cpu::add(&a, &b).unwrap();
     assert_eq!(s.at(1, 1, 2), 112.0 - 2.0);
     assert_eq!(s.at(0, 0, 0), 0.0);
-    let e = cpu::add(&a, &t(1, 2, 3, |_, _, _| 0.0)).unwrap_err().to_string();
-    assert!(e.contains("no broadcasting"), "{e}");
+    let m = cpu::mul(&a, &b).unwrap();
+    assert_eq!(m.at(1, 1, 2), 112.0 * -2.0);
+    assert_eq!(m.at(0, 1, 1), 11.0 * -1.0);
+    assert_eq!(m.at(0, 0, 0), 0.0);
+    for e in [
+        cpu::add(&a, &t(1, 2, 3, |_, _, _| 0.0)).unwrap_err().to_string(),
+        cpu::mul(&a, &t(1, 2, 3, |_, _, _| 0.0)).unwrap_err().to_string(),
+    ] {
+        assert!(e.contains("no broadcasting"), "{e}");
+    }
     let g = cpu::sigmoid(&t(1, 1, 4, |_, _, x| [0.0, 2.0, -200.0, 200.0][x]));
     assert_eq!(g.at(0, 0, 0), 0.5);
     assert!((g.at(0, 0, 1) - 1.0 / (1.0 + (-2f32).exp())).abs() < 1e-7);

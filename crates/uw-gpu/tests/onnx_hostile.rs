@@ -262,10 +262,10 @@ fn truncated_and_garbage() {
 
 /// The new operators in the forms the GPU and CPU implement load (AveragePool 2x2/2 with
 /// `count_include_pad` and zero pads as PyTorch writes it, Softmax axis 1 or -3, Sigmoid, Add
-/// of the input and a value); every other form is refused naming the node and what is
+/// of the input and a value, Mul of two values); every other form is refused naming the node and what is
 /// unsupported: Softmax on another axis (or the default, -1) or before opset 13 (where axis 1
 /// normalises over C*H*W), AveragePool with pads, ceil_mode, auto_pad SAME_*, dilations, a
-/// kernel or stride above the limits, no kernel_shape; Add with a constant.
+/// kernel or stride above the limits, no kernel_shape; Add or Mul with a constant.
 #[test]
 fn new_operators_accept_only_their_supported_forms() {
     let ints = |v: &[i64]| AttrValue::Ints(v.to_vec());
@@ -297,6 +297,10 @@ fn new_operators_accept_only_their_supported_forms() {
         model(vec![node("Sigmoid", &["x"], "y", vec![])], vec![]),
         model(
             vec![node("Sigmoid", &["x"], "s", vec![]), node("Add", &["x", "s"], "y", vec![])],
+            vec![],
+        ),
+        model(
+            vec![node("Sigmoid", &["x"], "s", vec![]), node("Mul", &["s", "x"], "y", vec![])],
             vec![],
         ),
     ] {
@@ -338,6 +342,10 @@ fn new_operators_accept_only_their_supported_forms() {
         (
             model(vec![node("Add", &["x", "c"], "y", vec![])], vec![f32s("c", &[1], vec![1.0])]),
             &["Add_0", "constant `c`"],
+        ),
+        (
+            model(vec![node("Mul", &["x", "c"], "y", vec![])], vec![f32s("c", &[1], vec![2.0])]),
+            &["Mul_0", "constant `c`"],
         ),
     ] {
         assert_mentions(&refused(&bytes), words);

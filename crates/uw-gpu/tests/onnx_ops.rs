@@ -1,5 +1,5 @@
 //! The operators of the segmentation U-Net and the multi-scale restoration net (AveragePool,
-//! Softmax over channels, Sigmoid, Add, strided Conv, with MaxPool, Resize x2 and Concat):
+//! Softmax over channels, Sigmoid, Add, Mul, strided Conv, with MaxPool, Resize x2 and Concat):
 //!
 //! * PyTorch exports (`tests/data/{unet,restore}-tiny.onnx`, written with their inputs and
 //!   PyTorch's outputs by `scripts/export_onnx_op_fixtures.py`) load, and the CPU reference,
@@ -87,7 +87,8 @@ fn unet(levels: usize, cin: usize, base: usize, classes: usize, seed: u64) -> Ne
 /// A `scales`-scale restoration net on `c` channels: an AveragePool 2x2 pyramid; a conv at the
 /// coarsest scale; per finer scale Resize x2 (bilinear / nearest alternately), a stride-2 conv
 /// of the next finer pyramid level, Concat with the pyramid level, conv (a Sigmoid gate at
-/// scale 1); a last conv to `c` channels added to the input (the residual `x + net(x)`).
+/// scale 1); then a gated output: a Sigmoid map ("where") times a fill ("what"), both convs to
+/// `c` channels, added to the input (`x + sigmoid(g) * fill`: Mul and Add of computed values).
 fn restore(scales: usize, c: usize, seed: u64) -> Network {
     let mut r = Rng(seed);
     let mut b = Builder(vec![]);
@@ -114,7 +115,10 @@ fn restore(scales: usize, c: usize, seed: u64) -> Network {
             f = b.push(Layer::Sigmoid, &[f]);
         }
     }
-    let res = b.push(conv(&mut r, ch, c, 3, 1, false), &[f]);
+    let g = b.push(conv(&mut r, ch, c, 3, 1, false), &[f]);
+    let gate = b.push(Layer::Sigmoid, &[g]);
+    let fill = b.push(conv(&mut r, ch, c, 3, 1, false), &[f]);
+    let res = b.push(Layer::Mul, &[gate, fill]);
     b.push(Layer::Add, &[0, res]);
     b.finish("restore", c)
 }
@@ -282,7 +286,7 @@ mod wgpu {
     }
 
     /// The Rust-built 3-level U-Net (softmax output) and 3-scale restoration net (average-pool
-    /// pyramid, stride-2 conv, upsampling, concat, sigmoid, residual add) on the wgpu backend
+    /// pyramid, stride-2 conv, upsampling, concat, sigmoid, gated output: mul and add) on the wgpu backend
     /// equal the CPU reference within 1e-4 max abs, whole and row-banded (8 KiB), at 24x32 and
     /// 40x56 (U-Net, 16 channels at level 2), a 5-level U-Net (4..64 channels, down to 2x3) at
     /// 32x48, and 24x32 with 3 channels (restoration).

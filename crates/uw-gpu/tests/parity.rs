@@ -398,8 +398,10 @@ fn bad_inputs_are_errors() {
         let e = g.conv2d(&x, &strided).unwrap_err().to_string();
         assert!(e.contains("same stride (1..=16)"), "{e}");
     }
-    let e = g.add(&x, &g.upload(&r.tensor([1, 8, 6, 5])).unwrap()).unwrap_err().to_string();
-    assert!(e.contains("no broadcasting"), "{e}");
+    let other = g.upload(&r.tensor([1, 8, 6, 5])).unwrap();
+    for e in [g.add(&x, &other).unwrap_err(), g.mul(&x, &other).unwrap_err()] {
+        assert!(e.to_string().contains("no broadcasting"), "{e}");
+    }
     let e = g.avg_pool(&x, &AvgPool::square(7)).unwrap_err().to_string();
     assert!(e.contains("smaller than the window"), "{e}");
     let y = g.upload(&r.tensor([1, 8, 5, 6])).unwrap();
@@ -487,9 +489,10 @@ fn strided_conv_matches_cpu() {
 }
 
 /// Average pooling (2x2/2, 3x3/1, 3x2 window with strides 2x1, 4x4/4), softmax over channels,
-/// ReLU, sigmoid and add against the CPU reference on odd sizes (2x2/2 drops the last row and
+/// ReLU, sigmoid, add and mul against the CPU reference on odd sizes (2x2/2 drops the last row and
 /// column), untiled and tiled (8 KiB binding limit, every op split into bands): pooling and
-/// add |diff| <= 1e-6 (sums of <= 16 values), ReLU exact, softmax and sigmoid <= 1e-5
+/// add |diff| <= 1e-6 (sums of <= 16 values), ReLU and mul exact (one rounding of the same
+/// product), softmax and sigmoid <= 1e-5
 /// (`exp` of lavapipe vs Rust's); softmax on logits of +-80 stays finite and sums to 1.
 #[test]
 fn pool_softmax_pointwise_match_cpu() {
@@ -550,9 +553,15 @@ fn pool_softmax_pointwise_match_cpu() {
             &cpu::add(&x, &y).unwrap(),
             1e-6,
         );
+        check(
+            &format!("tiled={tiled} mul"),
+            &dl(g.mul(&xg, &yg).unwrap()),
+            &cpu::mul(&x, &y).unwrap(),
+            0.0,
+        );
         let bands = g.bands_run() - before;
         if tiled {
-            assert!(bands >= 2 * 11, "only {bands} bands for 11 ops: tiling did not happen");
+            assert!(bands >= 2 * 12, "only {bands} bands for 12 ops: tiling did not happen");
         }
     }
 }

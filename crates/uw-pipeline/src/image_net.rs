@@ -66,6 +66,7 @@ pub fn downsampling_factor(net: &Network) -> Result<[usize; 2]> {
             | Layer::Sigmoid
             | Layer::Softmax
             | Layer::Add
+            | Layer::Mul
             | Layer::Concat
             | Layer::Crop { .. }
             | Layer::Pad { .. }

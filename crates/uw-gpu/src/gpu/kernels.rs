@@ -390,18 +390,29 @@ impl GpuContext {
     /// Element-wise `a + b` of two tensors of the same shape (no broadcasting); tiled by row
     /// bands of both inputs like every kernel.
     pub fn add(&self, a: &GpuTensor, b: &GpuTensor) -> Result<GpuTensor> {
-        const PATH: &str = "pointwise/add.wgsl";
+        self.binary(a, b, 0, "add")
+    }
+
+    /// Element-wise `a * b` of two tensors of the same shape (no broadcasting), e.g. a gate
+    /// times a fill; tiled like [`Self::add`].
+    pub fn mul(&self, a: &GpuTensor, b: &GpuTensor) -> Result<GpuTensor> {
+        self.binary(a, b, 1, "mul")
+    }
+
+    /// `pointwise/binary.wgsl` with `OP = op` (0 add, 1 multiply); `what` names it in errors.
+    fn binary(&self, a: &GpuTensor, b: &GpuTensor, op: u32, what: &str) -> Result<GpuTensor> {
+        const PATH: &str = "pointwise/binary.wgsl";
         if a.shape != b.shape {
             return Err(invalid(
-                "add",
+                what,
                 format!("inputs differ in shape: {:?} vs {:?} (no broadcasting)", a.shape, b.shape),
             ));
         }
         let [_, c, h, w] = a.shape;
         self.check_buffer(PATH, a.byte_len())?;
         let bands = self.plan_bands(PATH, h, |y0, y1| (c * (y1 - y0) * w * 4) as u64)?;
-        let pipe = self.pipeline(PATH, &[])?;
-        let out = GpuTensor { buffer: self.storage("add", a.byte_len()), shape: a.shape };
+        let pipe = self.pipeline(PATH, &[("OP", f64::from(op))])?;
+        let out = GpuTensor { buffer: self.storage(what, a.byte_len()), shape: a.shape };
         let whole = bands.len() == 1;
         for &(y0, y1) in &bands {
             let rows = y1 - y0;

@@ -131,6 +131,7 @@ impl WgpuNetwork {
                 Layer::Softmax => g.softmax(a)?,
                 Layer::Sigmoid => g.sigmoid(a)?,
                 Layer::Add => g.add(a, get(n.inputs[1]))?,
+                Layer::Mul => g.mul(a, get(n.inputs[1]))?,
             };
             values[i + 1] = Some(y);
             for &v in &n.inputs {

@@ -356,7 +356,8 @@ pub fn receptive_radius(net: &Network) -> Option<usize> {
             | Layer::L2Normalize
             | Layer::Softmax
             | Layer::Sigmoid
-            | Layer::Add => 0,
+            | Layer::Add
+            | Layer::Mul => 0,
             Layer::Crop { .. } | Layer::Upsample { .. } => return None,
         };
         r[i + 1] = inp + add;

@@ -1,4 +1,7 @@
-// Element-wise sum of two tensors of the same shape; all three bands hold the same rows.
+// Element-wise OP of two tensors of the same shape; all three bands hold the same rows.
+// OP 0: a + b (e.g. a residual); OP 1: a * b (e.g. a gate times a fill).
+override OP: u32 = 0u;
+
 struct Params {
     t: Tile,
     channels: u32,
@@ -16,5 +19,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let i = (gid.z * t.out_rows + gid.y) * t.out_w + gid.x;
-    outp[i] = a[i] + b[i];
+    if (OP == 0u) {
+        outp[i] = a[i] + b[i];
+    } else {
+        outp[i] = a[i] * b[i];
+    }
 }
