@@ -11,6 +11,11 @@
 //!
 //! `--model`: a shipped model's name or a folder holding `features.onnx` (and `head.onnx`);
 //! scenes are rendered once into `DIR/scenes/` (default `DIR` = `out/tune`).
+//!
+//! The grid takes hours on a CPU, so each finished setting is appended to
+//! `DIR/grid-<matcher>-<model>.jsonl` (one JSON line: the setting and its table); a rerun with the
+//! same arguments reads the settings found there instead of running them again, so a stopped
+//! run resumes (delete the file to start over).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -217,9 +222,40 @@ fn main() -> Result<()> {
     }
     let replays: Vec<Arc<Replay>> =
         val.iter().map(|_| Arc::new(Replay::new(Arc::clone(&net)))).collect();
+    // Settings finished by an earlier run with these arguments.
+    let safe: String = label
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '_' })
+        .collect();
+    let log_path = a.out.join(format!("grid-{}-{safe}.jsonl", a.matcher));
+    let mut done: BTreeMap<String, serde_json::Value> = BTreeMap::new();
+    if let Ok(text) = std::fs::read_to_string(&log_path) {
+        for line in text.lines().filter(|l| !l.trim().is_empty()) {
+            // A line cut by a kill is not a result: that setting runs again.
+            let Ok(v) = serde_json::from_str::<serde_json::Value>(line) else { continue };
+            if let Some(name) = v["setting"].as_str() {
+                done.insert(name.to_string(), v);
+            }
+        }
+        eprintln!("{}: {} settings done before", log_path.display(), done.len());
+    }
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .with_context(|| format!("cannot append to {}", log_path.display()))?;
     let mut grid = Vec::new();
     let mut best: Option<(f64, usize)> = None;
     for (i, (name, d)) in settings.iter().enumerate() {
+        if let Some(v) = done.get(name) {
+            let mean_all = v["mean_bad_2_all_percent"].as_f64().unwrap_or(f64::INFINITY);
+            eprintln!("{name}: mean bad-2 (missing counted) {mean_all:.2} % (from the log)");
+            if best.is_none_or(|(b, _)| mean_all < b) {
+                best = Some((mean_all, i));
+            }
+            grid.push(v.clone());
+            continue;
+        }
         let mut rows = Vec::new();
         for (c, r) in val.iter().zip(&replays) {
             r.set_decision(d.clone());
@@ -233,9 +269,15 @@ fn main() -> Result<()> {
         if best.is_none_or(|(b, _)| mean_all < b) {
             best = Some((mean_all, i));
         }
-        grid.push(
-            json!({"setting": name, "mean_bad_2_all_percent": mean_all, "table": table(&rows)}),
-        );
+        let entry =
+            json!({"setting": name, "mean_bad_2_all_percent": mean_all, "table": table(&rows)});
+        {
+            use std::io::Write;
+            writeln!(log, "{entry}")
+                .and_then(|_| log.sync_data())
+                .with_context(|| format!("cannot append to {}", log_path.display()))?;
+        }
+        grid.push(entry);
     }
     let (_, bi) = best.expect("at least one setting");
     let chosen = settings[bi].1.clone();
