@@ -445,7 +445,7 @@ fn add_mul_and_sigmoid_values() {
     assert_eq!(s.at(0, 0, 0), 0.0);
     let m = cpu::mul(&a, &b).unwrap();
     assert_eq!(m.at(1, 1, 2), 112.0 * -2.0);
-    assert_eq!(m.at(0, 1, 1), 11.0 * -1.0);
+    assert_eq!(m.at(0, 1, 1), -11.0, "11 x -1");
     assert_eq!(m.at(0, 0, 0), 0.0);
     for e in [
         cpu::add(&a, &t(1, 2, 3, |_, _, _| 0.0)).unwrap_err().to_string(),
