@@ -13,11 +13,14 @@
 //! scenes are rendered once into `DIR/scenes/` (default `DIR` = `out/tune`).
 //!
 //! The grid takes hours on a CPU, so each finished setting is appended to
-//! `DIR/grid-<matcher>-<model>.jsonl` (one JSON line: the setting and its table); a rerun with the
-//! same arguments reads the settings found there instead of running them again, so a stopped
-//! run resumes (delete the file to start over).
+//! `DIR/grid-<matcher>-<model>.jsonl` (one JSON line: the setting, its table and the arguments
+//! that change results: the model files' FNV-1a digest, objects, depths, size, supersampling,
+//! backend); a rerun reads the settings found there with the same arguments instead of running
+//! them again, so a stopped run resumes (lines of other runs are ignored; delete the file to start
+//! over).
 
 use std::collections::BTreeMap;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -222,7 +225,19 @@ fn main() -> Result<()> {
     }
     let replays: Vec<Arc<Replay>> =
         val.iter().map(|_| Arc::new(Replay::new(Arc::clone(&net)))).collect();
-    // Settings finished by an earlier run with these arguments.
+    // Settings finished by an earlier run with these arguments: what changes the results (the
+    // model's bytes, the scenes, the backend) is written into every line and must match.
+    let model_digest = [model.as_deref(), head.as_deref()]
+        .into_iter()
+        .flatten()
+        .filter_map(|p| std::fs::read(p).ok())
+        .fold(uw_core::digest::Fnv1a::default(), |d, b| d.bytes(&b))
+        .finish();
+    let run_args = json!({
+        "matcher": a.matcher, "model": label, "model_fnv1a": format!("{model_digest:016x}"),
+        "objects": a.objects.iter().map(|o| o.name()).collect::<Vec<_>>(), "depths": a.depths,
+        "size": a.size, "supersample": a.supersample, "backend": a.backend,
+    });
     let safe: String = label
         .chars()
         .map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '_' })
@@ -230,14 +245,26 @@ fn main() -> Result<()> {
     let log_path = a.out.join(format!("grid-{}-{safe}.jsonl", a.matcher));
     let mut done: BTreeMap<String, serde_json::Value> = BTreeMap::new();
     if let Ok(text) = std::fs::read_to_string(&log_path) {
+        let mut other = 0;
         for line in text.lines().filter(|l| !l.trim().is_empty()) {
             // A line cut by a kill is not a result: that setting runs again.
-            let Ok(v) = serde_json::from_str::<serde_json::Value>(line) else { continue };
-            if let Some(name) = v["setting"].as_str() {
-                done.insert(name.to_string(), v);
+            let Ok(mut v) = serde_json::from_str::<serde_json::Value>(line) else { continue };
+            if v["args"] != run_args {
+                other += 1;
+                continue;
+            }
+            if let Some(name) = v["setting"].as_str().map(str::to_string) {
+                if let Some(o) = v.as_object_mut() {
+                    o.remove("args");
+                }
+                done.insert(name, v);
             }
         }
-        eprintln!("{}: {} settings done before", log_path.display(), done.len());
+        eprintln!(
+            "{}: {} settings done before with these arguments ({other} lines of other runs ignored)",
+            log_path.display(),
+            done.len()
+        );
     }
     let mut log = std::fs::OpenOptions::new()
         .create(true)
@@ -271,12 +298,11 @@ fn main() -> Result<()> {
         }
         let entry =
             json!({"setting": name, "mean_bad_2_all_percent": mean_all, "table": table(&rows)});
-        {
-            use std::io::Write;
-            writeln!(log, "{entry}")
-                .and_then(|_| log.sync_data())
-                .with_context(|| format!("cannot append to {}", log_path.display()))?;
-        }
+        let mut line = entry.clone();
+        line["args"] = run_args.clone();
+        writeln!(log, "{line}")
+            .and_then(|_| log.sync_data())
+            .with_context(|| format!("cannot append to {}", log_path.display()))?;
         grid.push(entry);
     }
     let (_, bi) = best.expect("at least one setting");

@@ -22,6 +22,8 @@ pub struct ApproximationNotice {
     /// Whether the calibration was made under water (a depth tag); an in-air rig without a
     /// physical section needs no check.
     pub under_water: bool,
+    /// Whether the rig has a physical section (housings and ports) at all.
+    pub physical: bool,
 }
 
 impl ApproximationNotice {
@@ -44,9 +46,13 @@ impl ApproximationNotice {
                  so its points do not carry that error (`--approximate` would)",
                 worst.error_mm, worst.error_percent, bound.max_error_percent, worst.depth_m
             )),
-            ApproximationCheck::NotChecked { reason } if self.under_water => Some(format!(
-                "note: the central approximation of this under-water calibration is not checked: {reason}"
-            )),
+            // Not checked for lack of a physical section: the rig's points may be biased and
+            // nothing can say by how much. (Cameras in air behind no port need no check.)
+            ApproximationCheck::NotChecked { reason } if self.under_water && !self.physical => {
+                Some(format!(
+                    "note: the central approximation of this under-water calibration is not checked: {reason}"
+                ))
+            }
             ApproximationCheck::NotChecked { .. } => None,
         }
     }
@@ -61,22 +67,25 @@ impl Pipeline {
         let o = &self.options;
         let calib = rig.calibration_for_depth(o.working_depth())?;
         let size = (calib.left.width, calib.left.height);
-        let fits = physical_for(rig, size).is_ok();
+        let fit = physical_for(rig, size);
         let exact = match o.triangulation {
             Triangulation::Exact => true,
-            Triangulation::Auto => fits,
+            Triangulation::Auto => fit.is_ok(),
             Triangulation::Approximate => false,
         };
         let bound =
             ApproximationBound { range_m: (o.min_depth_m, o.max_depth_m), ..Default::default() };
-        let check = match (&rig.physical, fits) {
+        let check = match (&rig.physical, fit) {
             // A physical section for other image sizes: the exact model is not usable here.
-            (Some(_), false) => ApproximationCheck::NotChecked {
-                reason: physical_for(rig, size).err().map(|e| e.to_string()).unwrap_or_default(),
-            },
+            (Some(_), Err(e)) => ApproximationCheck::NotChecked { reason: e.to_string() },
             _ => check_approximation(rig, calib, &bound)?,
         };
-        Ok(ApproximationNotice { check, exact, under_water: calib.depth_m.is_some() })
+        Ok(ApproximationNotice {
+            check,
+            exact,
+            under_water: calib.depth_m.is_some(),
+            physical: rig.physical.is_some(),
+        })
     }
 }
 

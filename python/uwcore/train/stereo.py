@@ -109,8 +109,9 @@ UW_GPU_OPS = frozenset(
         "Constant",
     }
     # The segmentation U-Net and the restoration net: ``F.avg_pool2d(x, k)``, ``torch.softmax(x, 1)``,
-    # ``torch.sigmoid``, ``a + b`` of two computed values, ``F.interpolate(scale_factor=k)``.
-    | {"AveragePool", "Softmax", "Sigmoid", "Add", "Resize"}
+    # ``torch.sigmoid``, ``a + b`` and ``a * b`` of two computed values (a residual, a gate times a
+    # fill), ``F.interpolate(scale_factor=k)``.
+    | {"AveragePool", "Softmax", "Sigmoid", "Add", "Mul", "Resize"}
 )
 #: Fields that may change when a run is resumed (they do not change what is trained: a cached
 #: scene is bit-identical to a rendered one).
@@ -701,9 +702,9 @@ def check_uw_gpu_ops(path: str | pathlib.Path, head: bool = False) -> list[str]:
             raise AssertionError(f"{path}: AveragePool {n.name}: pads and ceil_mode must be 0")
         if n.op_type == "Softmax" and attrs.get("axis", -1) not in (1, -3):
             raise AssertionError(f"{path}: Softmax {n.name}: only over channels (axis 1)")
-        if n.op_type == "Add" and any(i in consts for i in n.input):
+        if n.op_type in ("Add", "Mul") and any(i in consts for i in n.input):
             raise AssertionError(
-                f"{path}: Add {n.name}: only the sum of two computed values (no constant)"
+                f"{path}: {n.op_type} {n.name}: only two computed values (no constant)"
             )
         if n.op_type == "Resize" and (len(n.input) < 3 or n.input[2] not in consts):
             raise AssertionError(

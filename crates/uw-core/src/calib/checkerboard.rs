@@ -269,7 +269,7 @@ pub fn detect_checkerboard(
     };
 
     if grid.cells.len() < cols * rows {
-        join_parts(&smooth, &cands, &mut grid, opts);
+        join_parts(&smooth, &cands, &mut grid, (cols, rows), opts);
     }
     if let Some(window) = pattern_window(&smooth, &grid, &mut cands, (cols, rows), opts) {
         grid = window;
@@ -1187,10 +1187,17 @@ const MIN_PART: usize = 4;
 /// grid growing stops at the gap and each part is a grid of its own. Grids are grown from the
 /// unused candidates (strongest first, up to `max_seeds` seeds); a part of at least
 /// [`MIN_PART`] corners is joined if the homography from `grid`'s indices to the image puts
-/// every one of its corners within a quarter step of a free grid node (distinct nodes). The
-/// corners between the parts are left to [`fill_holes`], and the joined grid is checked like any
-/// other ([`make_consistent`]).
-fn join_parts(img: &GrayF32, cands: &[Candidate], grid: &mut Grid, opts: &DetectOptions) {
+/// every one of its corners within a quarter step of a free grid node (distinct nodes) and the
+/// joined grid stays within the pattern's extent (`cols x rows`, either way round). The corners
+/// between the parts are left to [`fill_holes`], and the joined grid is checked like any other
+/// ([`make_consistent`]).
+fn join_parts(
+    img: &GrayF32,
+    cands: &[Candidate],
+    grid: &mut Grid,
+    (cols, rows): (usize, usize),
+    opts: &DetectOptions,
+) {
     let mut in_grid = vec![false; cands.len()];
     for &k in grid.cells.values() {
         in_grid[k] = true;
@@ -1210,6 +1217,15 @@ fn join_parts(img: &GrayF32, cands: &[Candidate], grid: &mut Grid, opts: &Detect
             continue;
         }
         let Some(nodes) = nodes_of(cands, grid, &part) else { continue };
+        // A part that would make the grid larger than the pattern is not of this board (a
+        // second board on the same plane with the same pitch).
+        let mut joined = Grid { cells: grid.cells.clone() };
+        joined.cells.extend(nodes.iter().copied());
+        let (i0, j0, i1, j1) = joined.bbox();
+        let (nx, ny) = ((i1 - i0 + 1) as usize, (j1 - j0 + 1) as usize);
+        if !((nx <= cols && ny <= rows) || (nx <= rows && ny <= cols)) {
+            continue;
+        }
         for (node, k) in nodes {
             grid.cells.insert(node, k);
             in_grid[k] = true;
@@ -1219,7 +1235,7 @@ fn join_parts(img: &GrayF32, cands: &[Candidate], grid: &mut Grid, opts: &Detect
 
 /// The grid nodes of `grid` (through the homography fitted to its corners) that the corners of
 /// `part` fall on, each within a quarter step and on a distinct free node (a corner already in
-/// `grid` on its own node); `None` otherwise.
+/// `grid` must fall on its own node, and is not returned); `None` otherwise.
 fn nodes_of(cands: &[Candidate], grid: &Grid, part: &Grid) -> Option<Vec<((i32, i32), usize)>> {
     if grid.cells.len() < 6 {
         return None;
@@ -1230,6 +1246,7 @@ fn nodes_of(cands: &[Candidate], grid: &Grid, part: &Grid) -> Option<Vec<((i32, 
         .map(|(&(i, j), &k)| (Vector2::new(i as f64, j as f64), cands[k].p))
         .unzip();
     let h = crate::calib::zhang::homography_dlt(&src, &dst).ok()?.try_inverse()?;
+    let node_of: HashMap<usize, (i32, i32)> = grid.cells.iter().map(|(&n, &k)| (k, n)).collect();
     let mut nodes = Vec::with_capacity(part.cells.len());
     let mut taken = std::collections::HashSet::new();
     for &k in part.cells.values() {
@@ -1243,12 +1260,12 @@ fn nodes_of(cands: &[Candidate], grid: &Grid, part: &Grid) -> Option<Vec<((i32, 
             return None;
         }
         let node = (r.x as i32, r.y as i32);
-        match grid.cells.get(&node) {
-            // Already joined (e.g. across a gap by `bridge_gaps`): it must fall on its node.
-            Some(&there) if there == k => continue,
-            Some(_) => return None,
-            None if !taken.insert(node) => return None,
-            None => nodes.push((node, k)),
+        // A corner already joined (e.g. across a gap by `bridge_gaps`) must fall on its node.
+        match (node_of.get(&k), grid.cells.get(&node)) {
+            (Some(&own), _) if own == node => continue,
+            (Some(_), _) | (None, Some(_)) => return None,
+            (None, None) if !taken.insert(node) => return None,
+            (None, None) => nodes.push((node, k)),
         }
     }
     Some(nodes)

@@ -37,7 +37,10 @@ use crate::error::{Error, Result};
 use crate::pfm::FloatImage;
 use image::GrayImage;
 
-/// Parameters of the texture check (see the module documentation).
+/// Parameters of the texture check (see the module documentation). Settings written before
+/// `centre_half_window` and `flat_margin` existed load with their defaults (1 and 4), so they get
+/// today's check, not the large window alone; set both to the values that reproduce the old
+/// one (`centre_half_window = half_window`, `flat_margin = 0`) to keep it.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TextureCheck {
     /// Half the side of the square window, pixels (`r`: the window is `2r + 1` wide).
@@ -126,7 +129,11 @@ impl TextureCheck {
             )));
         }
         let t = texture_measure(left, self.half_window);
-        let centre = texture_measure(left, self.centre_half_window);
+        let centre = if self.centre_half_window == self.half_window {
+            t.clone()
+        } else {
+            texture_measure(left, self.centre_half_window)
+        };
         let near_flat = near_flat(&t, self.min_gradient, self.flat_margin);
         let mut removed = 0;
         for ((((d, c), &v), &vc), &nf) in result

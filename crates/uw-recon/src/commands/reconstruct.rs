@@ -206,7 +206,8 @@ pub fn run(args: Args) -> Result<()> {
         input.left_mask = Some(m);
         input.right_mask = None;
     }
-    let approximation = pipeline.approximation_notice(&rig).context("--rig")?;
+    let approximation =
+        pipeline.approximation_notice(&rig).context("checking the rig's central approximation")?;
     if let Some(m) = approximation.message() {
         eprintln!("{m}");
     }

@@ -362,7 +362,7 @@ fn status_json(shared: &Shared) -> serde_json::Value {
         "states_in_memory": {"unfinished": live, "finished": finished},
         "last_error": last.map(|(t, e)| serde_json::json!({"seconds_ago": t.elapsed().as_secs_f64(), "error": e})),
         "matcher": shared.cfg.pipeline.estimator.name(),
-        "approximation": shared.approximation,
+        "approximation_message": shared.approximation,
     })
 }
 

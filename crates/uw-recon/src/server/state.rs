@@ -149,7 +149,7 @@ pub struct Shared {
     pub cfg: Config,
     /// What the rig's central approximation check tells the user (`warning: ...` / `note:
     /// ...`, [`uw_pipeline::ApproximationNotice::message`]), printed at start and in
-    /// `/v1/status`.
+    /// `/v1/status` (`approximation_message`).
     pub approximation: Option<String>,
     /// Counters.
     pub metrics: Metrics,

@@ -406,14 +406,14 @@ mod tests {
 
     /// Property: in every built-in object's truth mesh (the target, left camera frame), each
     /// face the camera sees first along the ray to its centroid is wound counter-clockwise seen
-    /// from the camera (its face normal `(b − a) × (c − a)` points to the camera), and each of its
-    /// stored vertex normals points to the same side as the face (positive dot product with the
-    /// face normal) (100 % of faces; a flat two-sided part is a pair of opposite faces, of which
-    /// the one turned to the camera is checked). The stored normals are not required to face
-    /// the camera themselves: next to a bump's silhouette a smooth normal turns past the view
-    /// direction on faces seen at a grazing angle (the blob has 10 such faces of 1786, cosine
-    /// 0.11-0.38, their normals within 52 degrees of the face's). The closed objects are
-    /// oriented outward as a whole: signed volume > 0.
+    /// from the camera (its face normal `(b − a) × (c − a)` points to the camera), and each of
+    /// its stored vertex normals (objects that store them) points to the face's side, within 90
+    /// degrees of the face normal (100 % of faces; a flat two-sided part is a pair of opposite
+    /// faces, of which the one turned to the camera is checked). The stored normals are not
+    /// required to face the camera themselves: next to a bump's silhouette a smooth normal turns
+    /// past the view direction on faces seen at a grazing angle (the blob has 10 such faces of
+    /// 1786, cosine 0.11-0.38, their normals within 52 degrees of the face's). The closed
+    /// objects are oriented outward as a whole: signed volume > 0.
     #[test]
     fn truth_meshes_face_the_camera_where_it_sees_them() {
         for kind in [
@@ -428,11 +428,8 @@ mod tests {
             let s = spec(kind.clone(), PatternKind::Dots, BubblePreset::None, (96, 80));
             let world = World::build(&s, 0.1, None).unwrap();
             let m = &world.target_mesh;
-            let normals = m.normals.clone().unwrap_or_else(|| {
-                let mut c = m.clone();
-                c.compute_vertex_normals();
-                c.normals.unwrap()
-            });
+            // Objects without stored normals (flat-shaded) have only their faces to check.
+            let normals = m.normals.clone();
             let face = |t: &[u32; 3]| {
                 let [a, b, c] = t.map(|i| m.positions[i as usize]);
                 ((b - a).cross(&(c - a)), (a + b + c) / 3.0)
@@ -460,10 +457,15 @@ mod tests {
                 seen += 1;
                 // Cosine between the face normal and the direction to the camera.
                 let cos = n.dot(&-c) / (n.norm() * c.norm());
-                // Each stored normal on the face's side: within 90 degrees of its face normal
-                // (an inverted normal field fails this; a smooth one turns at most 52 degrees
-                // across one face of the bumpy blob, measured).
-                let turned = t.iter().any(|&i| normals[i as usize].dot(&n) <= 0.0);
+                // Each stored normal on its face's side, within 90 degrees of the face normal
+                // (an inverted normal field, 180 degrees off, fails this; measured, smooth normals
+                // turn at most 79 degrees from a face on the bumpy blob, 17-37 on the others).
+                let turned = normals.as_ref().is_some_and(|ns| {
+                    t.iter().any(|&i| {
+                        let v = ns[i as usize];
+                        v.dot(&n) <= 0.0
+                    })
+                });
                 if cos <= 0.0 || turned {
                     bad.push((k, cos));
                 }
