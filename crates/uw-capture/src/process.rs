@@ -855,4 +855,60 @@ mod tests {
         assert_eq!(notices("housing", Triangulation::Approximate), Vec::<String>::new());
         std::fs::remove_dir_all(&dir).ok();
     }
+    /// A recording that brings a second rig mid-way (new calibration messages) gets a notice
+    /// for each rig: on the `tank` rig with the approximation, two warnings, the second with
+    /// the first pair after the new rig; with the same stream and one rig, one warning.
+    #[test]
+    fn a_new_rig_mid_recording_gets_its_own_notice() {
+        let dir = std::env::temp_dir().join(format!("uw-process-rigs-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let input = dir.join("tank.mcap");
+        let rig = uw_core::presets::builtin_rig("tank").unwrap();
+        let mut scene = uw_sim::scene::SceneSpec::new(uw_sim::scene::SceneKind::Fish, 0.6);
+        scene.size = Some((160, 120));
+        scene.supersample = 1;
+        let mut spec = uw_sim::sequence::SequenceSpec::fish(scene, 4);
+        spec.drop_probability = 0.0;
+        spec.jitter_s = 0.0;
+        crate::record_sequence::write_sequence(&spec, &rig, &input, &mut |_| {}).unwrap();
+        let events: Vec<SourceEvent> =
+            McapSource::open(&input, Default::default()).unwrap().collect();
+        let first_rig = events
+            .iter()
+            .find_map(|e| match e {
+                SourceEvent::Rig(r) => Some(r.clone()),
+                _ => None,
+            })
+            .expect("the recording carries its rig");
+        // The same rig again after the frames of the first two pairs (4 camera frames).
+        let mut frames = 0;
+        let mut two_rigs = Vec::new();
+        for e in events.iter().cloned() {
+            if matches!(e, SourceEvent::Frame(_)) {
+                if frames == 4 {
+                    two_rigs.push(SourceEvent::Rig(first_rig.clone()));
+                }
+                frames += 1;
+            }
+            two_rigs.push(e);
+        }
+        let mut pipeline = Pipeline::default();
+        pipeline.options.triangulation = uw_pipeline::config::Triangulation::Approximate;
+        let opts = ProcessOptions { pipeline, score: false, ..Default::default() };
+        let run = |ev: Vec<SourceEvent>| {
+            let mut at = Vec::new();
+            let s = process(ev.into_iter(), |_| None, None, &opts, &mut |p, r| {
+                if p.notice.is_some() {
+                    at.extend(r.map(|r| r.index));
+                }
+            })
+            .unwrap();
+            assert_eq!(s.processed(), 4, "{:?}", s.frames);
+            assert!(s.notices.iter().all(|n| n.starts_with("warning: ")), "{:?}", s.notices);
+            at
+        };
+        assert_eq!(run(events), [0], "one rig: one notice, with the first pair");
+        assert_eq!(run(two_rigs), [0, 2], "a notice for each rig, with its first pair");
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }
