@@ -1165,7 +1165,9 @@ def reconstruct(
     configuration: `preset` ("fast", "balanced", "quality"), then `config` (a TOML file or a
     dict in the config's shape), then the keyword settings (None: not given); see
     `pipeline_config`. With `out`, also writes the output files (cloud.ply, mesh.ply/.obj/.glb,
-    disparity.pfm/.png, summary.json).
+    disparity.pfm/.png, summary.json). Where the rig's central approximation exceeds its bound
+    (0.5 % of depth) over the depth range and the points are triangulated with it, a
+    `UserWarning` says so (use `exact=True`); `summary_json`'s `approximation` holds the check.
     """
 
 def pipeline_config(

@@ -98,3 +98,28 @@ def test_bad_input_raises_clear_errors(scene):
         uwcore.reconstruct(scene.rig, scene.left, scene.right, depth_range_m=(0.02, 1.0))
     with pytest.raises(uwcore.FormatError, match="not a folder"):
         uwcore.load_scene_dir("/nonexistent-uw-scene")
+
+
+def test_the_approximation_check_warns_where_the_points_carry_its_error(scene, tmp_path):
+    # Property: on the `tank` rig (cameras 50 mm behind the glass) the central approximation is
+    # off by more than the 0.5 %-of-depth bound somewhere in the depth range: reconstructing
+    # with it (exact=False) raises one UserWarning naming --exact, and the summary carries the
+    # check ("exceeds"); the default triangulates exactly through the rig's physical section and
+    # does not warn. The housing rig (5 mm) stays within the bound and silent either way.
+    import warnings
+
+    uwcore.render_scene(
+        "fish", depth_m=0.6, rig="tank", seed=5, size=(160, 120), supersample=1, out=tmp_path
+    )
+    tank = uwcore.load_scene_dir(tmp_path)
+    for sc, exact, warns in [(tank, False, True), (tank, None, False), (scene, False, False)]:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            r = uwcore.reconstruct(sc.rig, sc.left, sc.right, sc.left_mask, exact=exact, mesh=False)
+        ours = [w for w in caught if "central approximation" in str(w.message)]
+        assert len(ours) == int(warns), [str(w.message) for w in caught]
+        assert all(
+            issubclass(w.category, UserWarning) and "--exact" in str(w.message) for w in ours
+        )
+        check = json.loads(r.summary_json)["approximation"]["check"]["status"]
+        assert check == ("within" if sc is scene else "exceeds"), check

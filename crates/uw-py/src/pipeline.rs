@@ -193,7 +193,9 @@ record! {
 /// `unet_model`, `restore_model`, `depth_range_m`, `working_depth_m`, `exact` (or
 /// `triangulation`), `mesh`, `poisson`; `uwcore.pipeline_config(...)` shows the result.
 /// Masks given (`left_mask`, `right_mask`) are used unless `mask` says otherwise; they are also
-/// the truth of `mask_iou` whatever `mask` is.
+/// the truth of `mask_iou` whatever `mask` is. Where the rig's central approximation exceeds
+/// its bound (0.5 % of depth) over the depth range and the points are triangulated with it, a
+/// `UserWarning` says so; the summary's `approximation` holds the check either way.
 #[pyfunction]
 #[pyo3(signature = (rig, left, right, left_mask=None, right_mask=None, matcher=None, *, preset=None, config=None, out=None, **settings))]
 #[allow(clippy::too_many_arguments)] // the Python signature: pair, masks, matcher, the config's layers, out
@@ -238,7 +240,17 @@ fn reconstruct<'py>(
     }
     let pipeline = py.detach(|| cfg.build()).py()?;
     let r = py.detach(|| pipeline.reconstruct(&rig, &input, &mut |_, _| {})).py()?;
-    let summary = uw_pipeline::summary_json(&r);
+    // The rig's central approximation over the depth range, as the CLI reports it: in the
+    // summary, and a Python `UserWarning` where the points carry its error.
+    let notice = pipeline.approximation_notice(&rig).py()?;
+    let mut summary = uw_pipeline::summary_json(&r);
+    summary["approximation"] = serde_json::to_value(&notice).map_err(|e| bad(e.to_string()))?;
+    if let Some(w) = notice.message().as_deref().and_then(|m| m.strip_prefix("warning: ")) {
+        let msg = std::ffi::CString::new(format!("{w} (from Python: exact=True)"))
+            .map_err(|e| bad(e.to_string()))?;
+        let category = py.get_type::<pyo3::exceptions::PyUserWarning>();
+        PyErr::warn(py, category.as_any(), &msg, 1)?;
+    }
     if let Some(dir) = &out {
         py.detach(|| uw_pipeline::write_outputs(&r, dir, Some(&summary))).py()?;
     }
