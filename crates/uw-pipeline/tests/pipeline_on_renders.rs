@@ -408,3 +408,29 @@ fn the_erase_stage_feeds_only_the_matcher() {
         }
     }
 }
+
+/// Issue 19's precision, kept: on the rendered fish (320x240, 0.6 m, seed 3) the default
+/// pipeline (SGM, the refine stage, exact triangulation through the rig's physical section)
+/// keeps its trimmed shape RMSE before ICP within 1.25x of the measured value, and the refine
+/// stage is what gets it there: without it the same RMSE is at least 1.3x larger.
+#[test]
+fn the_default_pipeline_keeps_its_measured_precision() {
+    /// Measured on this scene with the default options but the depth range: 2.01 mm (3.37 mm
+    /// without the refine stage; 1 px of disparity is about 10 mm here).
+    const MEASURED_DEFAULT_MM: f64 = 2.01;
+    let r = fish();
+    let truth = GroundTruth {
+        disparity: r.disparity.clone(),
+        mesh: Some(r.mesh.clone()),
+        depth_m: Some(0.6),
+    };
+    let run = |o: ReconstructOptions| {
+        let rec = Pipeline::new(o).reconstruct(&r.rig, &input(&r), &mut |_, _| {}).unwrap();
+        score(&rec, &truth).unwrap().rmse_before_icp_mm.unwrap()
+    };
+    let with = run(opts());
+    let without = run(ReconstructOptions { refine: None, ..opts() });
+    eprintln!("trimmed RMSE before ICP: {with:.4} mm with the refine stage, {without:.4} without");
+    assert!(with < 1.25 * MEASURED_DEFAULT_MM, "{with} mm");
+    assert!(without > 1.3 * with, "{without} vs {with} mm");
+}
