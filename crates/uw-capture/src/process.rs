@@ -765,19 +765,25 @@ mod tests {
     /// the first 2 are processed and written, the 3rd (pair 3) is recorded as failed with the
     /// device error, the last is not tried; the summary says where it stopped and how to resume
     /// the selection, and the output recording (finished as usual) holds the 2 written pairs.
+    /// A recording of `frames` frames of the swimming fish at 0.6 m, 160x120, 1 sample per
+    /// pixel, no dropped frames or jitter, through the built-in rig `rig`, written to `path`.
+    fn write_fish_sequence(rig: &str, frames: usize, path: &Path) {
+        let rig = uw_core::presets::builtin_rig(rig).unwrap();
+        let mut scene = uw_sim::scene::SceneSpec::new(uw_sim::scene::SceneKind::Fish, 0.6);
+        scene.size = Some((160, 120));
+        scene.supersample = 1;
+        let mut spec = uw_sim::sequence::SequenceSpec::fish(scene, frames);
+        spec.drop_probability = 0.0;
+        spec.jitter_s = 0.0;
+        crate::record_sequence::write_sequence(&spec, &rig, path, &mut |_| {}).unwrap();
+    }
+
     #[test]
     fn a_lost_device_stops_the_run_and_keeps_what_was_written() {
         let dir = std::env::temp_dir().join(format!("uw-process-device-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let (input, output) = (dir.join("in.mcap"), dir.join("out.mcap"));
-        let rig = uw_core::presets::builtin_rig("housing").unwrap();
-        let mut scene = uw_sim::scene::SceneSpec::new(uw_sim::scene::SceneKind::Fish, 0.6);
-        scene.size = Some((160, 120));
-        scene.supersample = 1;
-        let mut spec = uw_sim::sequence::SequenceSpec::fish(scene, 5);
-        spec.drop_probability = 0.0;
-        spec.jitter_s = 0.0;
-        crate::record_sequence::write_sequence(&spec, &rig, &input, &mut |_| {}).unwrap();
+        write_fish_sequence("housing", 5, &input);
 
         // Pairs 1-4 of 0-4: the device goes at the third pair given, pair 3.
         let est = Arc::new(LosesDevice::default());
@@ -827,14 +833,7 @@ mod tests {
         let notices = |rig: &str, t: uw_pipeline::config::Triangulation| {
             let input = dir.join(format!("{rig}.mcap"));
             if !input.exists() {
-                let rig = uw_core::presets::builtin_rig(rig).unwrap();
-                let mut scene = uw_sim::scene::SceneSpec::new(uw_sim::scene::SceneKind::Fish, 0.6);
-                scene.size = Some((160, 120));
-                scene.supersample = 1;
-                let mut spec = uw_sim::sequence::SequenceSpec::fish(scene, 3);
-                spec.drop_probability = 0.0;
-                spec.jitter_s = 0.0;
-                crate::record_sequence::write_sequence(&spec, &rig, &input, &mut |_| {}).unwrap();
+                write_fish_sequence(rig, 3, &input);
             }
             let mut pipeline = Pipeline::default();
             pipeline.options.triangulation = t;
@@ -863,14 +862,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("uw-process-rigs-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let input = dir.join("tank.mcap");
-        let rig = uw_core::presets::builtin_rig("tank").unwrap();
-        let mut scene = uw_sim::scene::SceneSpec::new(uw_sim::scene::SceneKind::Fish, 0.6);
-        scene.size = Some((160, 120));
-        scene.supersample = 1;
-        let mut spec = uw_sim::sequence::SequenceSpec::fish(scene, 4);
-        spec.drop_probability = 0.0;
-        spec.jitter_s = 0.0;
-        crate::record_sequence::write_sequence(&spec, &rig, &input, &mut |_| {}).unwrap();
+        write_fish_sequence("tank", 4, &input);
         let events: Vec<SourceEvent> =
             McapSource::open(&input, Default::default()).unwrap().collect();
         let first_rig = events

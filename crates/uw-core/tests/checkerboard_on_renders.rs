@@ -112,6 +112,31 @@ fn shadow_fixture_is_found_with_all_54_corners_in_order() {
     assert!(rms(&e) < 0.15 && worst < 0.4, "rms {} max {worst}", rms(&e));
 }
 
+/// One camera's view `view` of a stress-set condition with a bar in view
+/// (`examples/checkerboard_stress.rs`: 640x512, 4 samples per pixel, tilts to 40 degrees):
+/// the bar `width_m` wide, `gap_m` in front of the board. Returns the detector's per-corner
+/// errors against the exact corners (in order), or panics naming the view.
+fn bar_view_errors(in_air: bool, view: usize, right: bool, width_m: f64, gap_m: f64) -> Vec<f64> {
+    let rig = builtin_rig("housing").unwrap();
+    let mut spec = CalibSetSpec::new(Checkerboard::new(9, 6, 0.025), in_air);
+    spec.views = 20;
+    spec.image_scale = 0.5;
+    spec.effects = if in_air { RenderEffects::in_air() } else { RenderEffects::underwater() };
+    spec.supersample = 4;
+    spec.max_tilt_deg = 40.0;
+    spec.stress = uw_sim::calib::StressSpec {
+        bar_width_m: width_m,
+        bar_gap_m: gap_m,
+        bar_visible: true,
+        ambient: 0.2,
+        ..Default::default()
+    };
+    let (img, truth) = render_single_view(&rig, &spec, view, right).unwrap();
+    let c = detect_checkerboard(&img, (9, 6), &DetectOptions::default())
+        .unwrap_or_else(|e| panic!("in_air {in_air} view {view} right {right}: {e}"));
+    errors(&c, &truth)
+}
+
 /// Two views of the checkerboard stress set (`examples/checkerboard_stress.rs`, condition
 /// `wire`: a 2 mm wire 2 cm in front of the board, in view) where the wire crossing the board's
 /// outline makes X-like points beside it, so that the grid grew one column wider than the
@@ -120,30 +145,8 @@ fn shadow_fixture_is_found_with_all_54_corners_in_order() {
 /// exact ones (the stress set's corners under the wire: 0.14 px RMS, 1.0 px max).
 #[test]
 fn a_wire_across_board_and_outline_leaves_the_pattern_found() {
-    let rig = builtin_rig("housing").unwrap();
     for (in_air, view) in [(true, 2), (false, 0)] {
-        let mut spec = CalibSetSpec::new(Checkerboard::new(9, 6, 0.025), in_air);
-        spec.views = 20;
-        spec.image_scale = 0.5;
-        spec.effects = if in_air { RenderEffects::in_air() } else { RenderEffects::underwater() };
-        spec.supersample = 4;
-        spec.max_tilt_deg = 40.0;
-        spec.stress = uw_sim::calib::StressSpec {
-            bar_width_m: 0.002,
-            bar_gap_m: 0.02,
-            bar_visible: true,
-            ambient: 0.2,
-            ..Default::default()
-        };
-        let (img, truth) = render_single_view(&rig, &spec, view, false).unwrap();
-        let c = detect_checkerboard(&img, (9, 6), &DetectOptions::default())
-            .unwrap_or_else(|e| panic!("in_air {in_air} view {view}: {e}"));
-        let e: Vec<f64> = c
-            .points
-            .iter()
-            .zip(&truth.corners_px)
-            .map(|(p, t)| (p - Vector2::from(t.expect("a full view"))).norm())
-            .collect();
+        let e = bar_view_errors(in_air, view, false, 0.002, 0.02);
         let worst = e.iter().copied().fold(0.0, f64::max);
         assert!(rms(&e) < 0.3 && worst < 1.5, "in_air {in_air}: rms {} max {worst}", rms(&e));
     }
@@ -157,30 +160,8 @@ fn a_wire_across_board_and_outline_leaves_the_pattern_found() {
 /// (measured: 0.20 px RMS, 0.61 px max).
 #[test]
 fn a_bar_splitting_the_board_in_two_leaves_it_found() {
-    let rig = builtin_rig("housing").unwrap();
     for in_air in [true, false] {
-        let mut spec = CalibSetSpec::new(Checkerboard::new(9, 6, 0.025), in_air);
-        spec.views = 20;
-        spec.image_scale = 0.5;
-        spec.effects = if in_air { RenderEffects::in_air() } else { RenderEffects::underwater() };
-        spec.supersample = 4;
-        spec.max_tilt_deg = 40.0;
-        spec.stress = uw_sim::calib::StressSpec {
-            bar_width_m: 0.012,
-            bar_gap_m: 0.04,
-            bar_visible: true,
-            ambient: 0.2,
-            ..Default::default()
-        };
-        let (img, truth) = render_single_view(&rig, &spec, 11, true).unwrap();
-        let c = detect_checkerboard(&img, (9, 6), &DetectOptions::default())
-            .unwrap_or_else(|e| panic!("in_air {in_air}: {e}"));
-        let e: Vec<f64> = c
-            .points
-            .iter()
-            .zip(&truth.corners_px)
-            .map(|(p, t)| (p - Vector2::from(t.expect("a full view"))).norm())
-            .collect();
+        let e = bar_view_errors(in_air, 11, true, 0.012, 0.04);
         let worst = e.iter().copied().fold(0.0, f64::max);
         assert!(rms(&e) < 0.3 && worst < 1.0, "in_air {in_air}: rms {} max {worst}", rms(&e));
     }

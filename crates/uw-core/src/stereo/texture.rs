@@ -22,7 +22,7 @@
 //! window alone passes a flat pixel within `half_window` of a contrasty edge, and those are
 //! exactly the pixels that window matching gives the edge's disparity (foreground fattening):
 //! on a fish before a black, noise-free background they are a halo 3-5 px wide around the
-//! silhouette, every point of it 5-10 mm off the surface (measured in
+//! silhouette, which held 98 % of the points more than 5 mm off the surface (measured in
 //! `docs/results/2026-12-24-calibration.md`).
 //!
 //! The small window does not remove the whole halo: the lens blur lights its pixels faintly
