@@ -216,3 +216,68 @@ fn imports_an_opencv_file_and_names_the_broken_field() {
     assert!(err.contains("`T`") && err.contains("broken.yml"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn the_port_fit_gives_a_calibrated_rig_its_physical_section() {
+    // Property: after an in-air calibration, `calibrate --append --fit-port` on an under-water
+    // set of the `housing` rig (10 views at 640x512) writes a rig whose physical section has the
+    // given glass and indices and a lens-to-glass distance within 3 of its reported standard
+    // deviations of the true 5 mm (so few small views determine it only to ~2 mm; the library
+    // tests and `examples/port_fit` hold the precision, this checks the wiring), lowers the RMS
+    // below the start distance's, keeps both calibrations, and reports the fit in the JSON
+    // summary. Without the in-air rig, or without --glass-mm, it fails naming the fix.
+    let dir = scratch::scratch_path("port-fit");
+    for (name, seed, air) in [("air", "10300", true), ("water", "10301", false)] {
+        let mut cmd = uw_recon();
+        cmd.args(["synth", "calib", "--rig", "housing", "--views", "10", "--scale", "0.5"])
+            .args(["--seed", seed, "--out"])
+            .arg(dir.join(name));
+        if air {
+            cmd.arg("--in-air");
+        }
+        let out = cmd.output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    }
+    let rig = dir.join("rig.json");
+    let calibrate = |set: &str, extra: &[&str]| {
+        uw_recon()
+            .arg("calibrate")
+            .arg(dir.join(set))
+            .args(["--board", "9x6", "--square-mm", "25", "--json", "--out"])
+            .arg(&rig)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let port = ["--fit-port", "--n-glass", "1.493", "--n-water", "1.3413"];
+    let out = calibrate("water", &[&port[..], &["--glass-mm", "10"]].concat());
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--in-air") && err.contains("--append"), "{err}");
+    let out = calibrate("air", &["--in-air"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = calibrate("water", &[&port[..], &["--append"]].concat());
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--glass-mm"), "{err}");
+    let out = calibrate("water", &[&port[..], &["--append", "--glass-mm", "10"]].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let fit = &j["port_fit"];
+    for cam in ["left", "right"] {
+        let d = fit[cam]["lens_to_glass_m"]["value"].as_f64().unwrap();
+        let std = fit[cam]["lens_to_glass_m"]["std"].as_f64().unwrap();
+        assert!((d - 0.005).abs() < 3.0 * std && std < 0.005, "{cam} {d} m: {fit}");
+    }
+    let rms = fit["rms_px"].as_f64().unwrap();
+    assert!(rms < 0.3 && rms < fit["start_rms_px"].as_f64().unwrap(), "{fit}");
+    let r = uw_core::Rig::load(&rig).unwrap();
+    assert_eq!(r.calibrations.len(), 2);
+    let p = r.physical.expect("the port fit writes the physical section");
+    for h in [p.left, p.right] {
+        let port = h.port.unwrap();
+        assert_eq!((port.glass_thickness_m, port.n_glass, port.n_water), (0.010, 1.493, 1.3413));
+        assert_eq!((h.camera.width, h.camera.height), (640, 512));
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

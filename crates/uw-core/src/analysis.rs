@@ -667,8 +667,9 @@ pub fn check_approximation(
             reason: format!(
                 "rig {:?} has no physical section (the housings and ports), so the approximation's error \
                  cannot be computed and `--exact` cannot trace rays; add the section (camera-to-glass \
-                 distance, glass thickness, refractive indices), then `--exact` triangulates through it \
-                 (the port fit that would measure it from the calibration images is not built yet)",
+                 distance, glass thickness, refractive indices), then `--exact` triangulates through it; \
+                 from under-water calibration images the port fit measures it \
+                 (`uw-recon calibrate WATER_DIR --append --fit-port` on a rig calibrated in air)",
                 rig.name
             ),
         });
@@ -736,7 +737,7 @@ pub fn check_approximation(
     }
     let at = calib.depth_m.map_or("in air".to_string(), |d| format!("at {d:.2} m"));
     let message = format!(
-        "the central approximation (calibrated {at}) is off by up to {:.1} mm ({:.2} % of depth, {:+.1} mm {}) at {:.2} m, pixel ({:.0}, {:.0}); the bound is {:.2} % over {:.2}-{:.2} m. Triangulate with `--exact` (the exact refractive model of the rig's physical section; a rig calibrated from images alone has none, and the port fit that would measure it from the calibration images is not built yet), or calibrate nearer the working depth",
+        "the central approximation (calibrated {at}) is off by up to {:.1} mm ({:.2} % of depth, {:+.1} mm {}) at {:.2} m, pixel ({:.0}, {:.0}); the bound is {:.2} % over {:.2}-{:.2} m. Triangulate with `--exact` (the exact refractive model of the rig's physical section; a rig calibrated from images gets it from the port fit, `uw-recon calibrate WATER_DIR --append --fit-port` after an in-air calibration), or calibrate nearer the working depth",
         worst.error_mm,
         worst.error_percent,
         worst.depth_error_mm,

@@ -93,6 +93,9 @@ pub struct ImageCalibration {
     pub rejected: Vec<RejectedView>,
     /// Outlier views of the mono and stereo fits, kept or dropped.
     pub outliers: Vec<ReportedOutlier>,
+    /// The corners found, left and right, per view where the board was found (each
+    /// [`ViewObservations::view`] indexes the input list): what [`crate::calib::port`] refits.
+    pub observations: [Vec<ViewObservations>; 2],
 }
 
 /// The left and right image files of one view, where present.
@@ -280,6 +283,7 @@ pub fn calibrate_stereo_images(
         view_ids: views.iter().map(|v| v.id.clone()).collect(),
         rejected,
         outliers,
+        observations: [left_obs, right_obs],
     })
 }
 

@@ -4,6 +4,7 @@
 pub mod board;
 pub mod checkerboard;
 pub mod folder;
+pub mod port;
 pub mod stereo;
 pub mod zhang;
 

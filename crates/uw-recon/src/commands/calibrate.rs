@@ -59,9 +59,50 @@ pub struct Args {
     /// Store the calibration without a depth tag (an in-air calibration valid at any depth).
     #[arg(long)]
     pub in_air: bool,
+    /// Fit the flat ports from these under-water views: each camera's lens-to-glass distance
+    /// by bundle adjustment of the exact refractive model over the corners, with the cameras of
+    /// the in-air calibration already in the rig file (`--append` to a rig made by `calibrate
+    /// AIR_DIR --in-air`). The rig file then has its physical section, and `reconstruct`
+    /// triangulates exactly by default. Needs --glass-mm, --n-glass and --n-water.
+    #[arg(long)]
+    pub fit_port: bool,
+    /// Port (glass) thickness in millimetres, held fixed in the port fit.
+    #[arg(long, requires = "fit_port")]
+    pub glass_mm: Option<f64>,
+    /// Refractive index of the port (acrylic 1.493, soda-lime glass 1.518, BK7 1.517).
+    #[arg(long, requires = "fit_port")]
+    pub n_glass: Option<f64>,
+    /// Refractive index of the water (fresh 1.333-1.334, sea 1.339-1.341 at 550 nm).
+    #[arg(long, requires = "fit_port")]
+    pub n_water: Option<f64>,
+    /// Start value of the lens-to-glass distance in the port fit, millimetres.
+    #[arg(long, default_value_t = 10.0, requires = "fit_port")]
+    pub port_start_mm: f64,
+    /// Also fit each port's tilt (two angles per camera).
+    #[arg(long, requires = "fit_port")]
+    pub fit_port_tilt: bool,
     /// Print as JSON.
     #[arg(long)]
     pub json: bool,
+}
+
+/// The port fit's options from the arguments; an error names a missing or invalid one.
+fn port_options(args: &Args) -> anyhow::Result<uw_core::calib::port::PortFitOptions> {
+    let need = |v: Option<f64>, flag: &str, hint: &str| {
+        v.ok_or_else(|| anyhow::anyhow!("--fit-port needs {flag} ({hint})"))
+    };
+    let opts = uw_core::calib::port::PortFitOptions {
+        glass_thickness_m: need(args.glass_mm, "--glass-mm", "the port's thickness")? / 1000.0,
+        n_glass: need(args.n_glass, "--n-glass", "acrylic 1.493, soda-lime glass 1.518")?,
+        n_water: need(args.n_water, "--n-water", "fresh 1.333, sea 1.340")?,
+        initial_lens_to_glass_m: args.port_start_mm / 1000.0,
+        fit_tilt: args.fit_port_tilt,
+        ..Default::default()
+    };
+    opts.validate().map_err(|e| {
+        anyhow::anyhow!("{e} (from --glass-mm, --n-glass, --n-water or --port-start-mm)")
+    })?;
+    Ok(opts)
 }
 
 /// What [`calibrate_dir`] found and wrote.
@@ -81,6 +122,8 @@ pub struct Outcome {
     pub rig_calibrations: usize,
     /// The central approximation checked against the rig's exact model.
     pub approximation: uw_core::analysis::ApproximationCheck,
+    /// The fitted ports (`--fit-port`).
+    pub port_fit: Option<uw_core::calib::port::PortFit>,
 }
 
 /// Detects the board in every pair of `args.dir` and calibrates
@@ -89,6 +132,13 @@ pub struct Outcome {
 pub fn calibrate_dir(args: &Args) -> anyhow::Result<Outcome> {
     if !(args.square_mm.is_finite() && args.square_mm > 0.0) {
         bail!("--square-mm must be a positive number of millimetres, got {}", args.square_mm);
+    }
+    let port_opts = args.fit_port.then(|| port_options(args)).transpose()?;
+    if args.fit_port && !(args.append && args.out.exists()) {
+        bail!(
+            "--fit-port uses the in-air calibration of the rig file --out: calibrate in air first (`uw-recon calibrate AIR_DIR --in-air --out {}`), then add --append",
+            args.out.display()
+        );
     }
     let (cols, rows) = args.board;
     let board =
@@ -104,7 +154,7 @@ pub fn calibrate_dir(args: &Args) -> anyhow::Result<Outcome> {
         },
         refine_intrinsics: !args.keep_mono_intrinsics,
     };
-    let ImageCalibration { result: res, view_ids: ids, rejected, outliers } =
+    let ImageCalibration { result: res, view_ids: ids, rejected, outliers, observations } =
         calibrate_stereo_folder(&args.dir, &board, &opts)?;
     let mut cal = res.calibration.clone();
     if args.in_air {
@@ -115,6 +165,27 @@ pub fn calibrate_dir(args: &Args) -> anyhow::Result<Outcome> {
         Rig::load(&args.out).with_context(|| format!("cannot append to {}", args.out.display()))?
     } else {
         Rig::new(args.name.clone())
+    };
+    let port_fit = match &port_opts {
+        None => None,
+        Some(po) => {
+            if args.in_air {
+                bail!("--fit-port fits the ports from under-water views; drop --in-air");
+            }
+            let air = rig.calibrations.iter().find(|c| c.depth_m.is_none()).with_context(|| {
+                format!(
+                    "{} has no in-air calibration (one without a depth tag); run `uw-recon calibrate AIR_DIR --in-air --append --out {}` first",
+                    args.out.display(),
+                    args.out.display()
+                )
+            })?;
+            let fit = uw_core::calib::port::fit_ports_from_water(air, &res, &observations, po)
+                .context("port fit")?;
+            let mut physical = fit.physical;
+            physical.projector = rig.physical.and_then(|p| p.projector);
+            rig.physical = Some(physical);
+            Some(fit)
+        }
     };
     rig.calibrations.push(cal.clone());
     rig.validate()?;
@@ -149,6 +220,15 @@ pub fn calibrate_dir(args: &Args) -> anyhow::Result<Outcome> {
             |m| json!({"chosen": m.chosen.name(), "selected": true, "folds": m.folds, "explanation": m.explanation, "scores": m.scores}),
         ),
         "approximation": approximation,
+        "port_fit": port_fit.as_ref().map(|f| json!({
+            "left": f.ports[0],
+            "right": f.ports[1],
+            "start_rms_px": f.start_rms_px,
+            "rms_px": f.rms_px,
+            "iterations": f.iterations,
+            "converged": f.converged,
+            "baseline_m": f.physical.left_from_right.translation.vector.norm(),
+        })),
         "refine_intrinsics": opts.refine_intrinsics,
         "converged": res.converged && res.left.converged && res.right.converged,
         "rig": args.out.display().to_string(),
@@ -162,6 +242,7 @@ pub fn calibrate_dir(args: &Args) -> anyhow::Result<Outcome> {
         outliers,
         rig_calibrations: rig.calibrations.len(),
         approximation,
+        port_fit,
     })
 }
 
@@ -183,6 +264,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         outliers,
         rig_calibrations,
         approximation,
+        port_fit,
     } = calibrate_dir(&args)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
@@ -245,6 +327,29 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         match cal.depth_m {
             Some(d) => println!("working depth {:.1} mm (median board distance)", d * 1000.0),
             None => println!("in-air calibration (no depth tag)"),
+        }
+        if let Some(f) = &port_fit {
+            for (name, p) in [("left", &f.ports[0]), ("right", &f.ports[1])] {
+                let d = p.lens_to_glass_m;
+                let tilt = p.tilt_rad.map_or(String::new(), |t| {
+                    format!(
+                        ", tilt {} / {} deg",
+                        pm(t[0].value.to_degrees(), t[0].std.map(f64::to_degrees), 3),
+                        pm(t[1].value.to_degrees(), t[1].std.map(f64::to_degrees), 3)
+                    )
+                });
+                println!(
+                    "{name} port: lens to glass {} mm{tilt}",
+                    pm(d.value * 1000.0, d.std.map(|s| s * 1000.0), 3)
+                );
+            }
+            println!(
+                "port fit: RMS {:.3} px over both cameras ({:.3} px with the start distance), {} iterations{}; the rig now has its physical section (exact triangulation)",
+                f.rms_px,
+                f.start_rms_px,
+                f.iterations,
+                if f.converged { "" } else { ", NOT converged" }
+            );
         }
         println!("{}", approximation.summary());
         println!(

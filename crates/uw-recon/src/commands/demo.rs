@@ -178,6 +178,12 @@ pub fn run(args: Args) -> Result<()> {
         depth_range_m: (0.3, 1.0),
         keep_mono_intrinsics: false,
         in_air: false,
+        fit_port: false,
+        glass_mm: None,
+        n_glass: None,
+        n_water: None,
+        port_start_mm: 10.0,
+        fit_port_tilt: false,
         json: false,
     };
     let cal = calibrate::calibrate_dir(&cal_args)?;
