@@ -605,6 +605,39 @@ def calibrate_stereo_folder(
     """`calibrate_stereo_images` on a folder of left_<id>.png / right_<id>.png pairs, exactly as
     `uw-recon calibrate DIR` (without writing a rig file); a view missing a file is rejected."""
 
+@final
+class PortFit:
+    """`fit_ports_folder` output (`uw_core::calib::port::PortFit`)."""
+
+    rig: Rig
+    lens_to_glass_m: tuple[float, float]
+    lens_to_glass_std_m: tuple[float | None, float | None]
+    tilt_rad: tuple[tuple[float, float], tuple[float, float]] | None
+    rms_px: float
+    start_rms_px: float
+    largest_prior_shift_sigma: float
+    converged: bool
+    def to_dict(self) -> dict[str, Any]: ...
+
+def fit_ports_folder(
+    dir: _Path,
+    rig: Rig,
+    cols: int,
+    rows: int,
+    square_m: float,
+    *,
+    glass_thickness_m: float,
+    n_glass: float,
+    n_water: float,
+    initial_lens_to_glass_m: float = 0.01,
+    fit_tilt: bool = False,
+) -> PortFit:
+    """The port fit, as `uw-recon calibrate DIR --append --fit-port`: calibrates the under-water
+    pairs of `dir`, then fits each camera's lens-to-glass distance (and with `fit_tilt` the port
+    tilt) by bundle adjustment of the exact refractive model, with the cameras of `rig`'s in-air
+    calibration. The returned rig has the physical section and the new calibration; `rig` is not
+    changed. ValueError naming the fix for a rig without an in-air calibration."""
+
 def board_points(cols: int, rows: int, square_m: float) -> _F64:
     """Inner-corner positions (cols*rows, 3), metres, z = 0, in the detector's row-major order."""
 

@@ -1,7 +1,9 @@
 """Calibration from images (uwcore.calibrate_stereo_images / calibrate_stereo_folder, the Rust
 code behind `uw-recon calibrate`) on rendered under-water views."""
 
+import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -77,3 +79,60 @@ def test_board_points_are_row_major_metres() -> None:
     p = uwcore.board_points(9, 6, 0.025)
     assert p.shape == (54, 3)
     assert np.allclose(p[10], [0.025, 0.025, 0.0]) and np.allclose(p[53], [0.2, 0.125, 0.0])
+
+
+def scaled_camera(cam: dict[str, Any], s: float) -> dict[str, Any]:
+    """`PinholeCamera::scaled`: the same camera for images `s` times the size."""
+    out = dict(cam)
+    out.update(
+        width=round(cam["width"] * s),
+        height=round(cam["height"] * s),
+        fx=cam["fx"] * s,
+        fy=cam["fy"] * s,
+        cx=(cam["cx"] + 0.5) * s - 0.5,
+        cy=(cam["cy"] + 0.5) * s - 0.5,
+    )
+    return out
+
+
+def test_the_port_fit_gives_the_rig_its_physical_section(tmp_path: Path) -> None:
+    # Property: with the true cameras as the rig's in-air calibration, the port fit on 8
+    # rendered under-water pairs (448x358) returns a rig with the given glass and indices, both
+    # lens-to-glass distances within 3 of their reported standard deviations of the true 5 mm,
+    # an RMS below the start distance's and the under-water calibration appended; the input rig
+    # is unchanged. A rig without an in-air calibration and a NaN index raise errors naming the
+    # fix.
+    true_rig = json.loads(uwcore.builtin_rig("housing").to_json())
+    phys = true_rig["physical"]
+    port = phys["left"]["port"]
+    water = tmp_path / "water"
+    water.mkdir()
+    for side in ("left", "right"):
+        for i in range(8):
+            v = uwcore.render_calib_view("housing", i, side, scale=0.35, seed=10400)
+            write_png(water / f"{side}_{i:03}.png", v.image)
+    head = {"format": true_rig["format"], "version": true_rig["version"]}
+    air = {
+        "depth_m": None,
+        "left": scaled_camera(phys["left"]["camera"], 0.35),
+        "right": scaled_camera(phys["right"]["camera"], 0.35),
+        "left_from_right": phys["left_from_right"],
+    }
+    rig = uwcore.Rig.from_json(json.dumps({**head, "name": "air", "calibrations": [air]}))
+    known = {"glass_thickness_m": port["glass_thickness_m"], "n_glass": port["n_glass"]}
+    fit = uwcore.fit_ports_folder(water, rig, 9, 6, 0.025, n_water=port["n_water"], **known)
+    for d, std in zip(fit.lens_to_glass_m, fit.lens_to_glass_std_m):
+        assert std is not None and abs(d - 0.005) < 3 * std, fit
+    assert fit.rms_px < fit.start_rms_px and fit.converged
+    out = json.loads(fit.rig.to_json())
+    assert len(out["calibrations"]) == 2 and out["calibrations"][1]["depth_m"] > 0.3
+    for side in ("left", "right"):
+        p = out["physical"][side]["port"]
+        assert (p["glass_thickness_m"], p["n_glass"]) == (0.01, port["n_glass"])
+    assert "physical" not in json.loads(rig.to_json())
+    tagged = {**air, "depth_m": 0.6}
+    wet = uwcore.Rig.from_json(json.dumps({**head, "name": "wet", "calibrations": [tagged]}))
+    with pytest.raises(uwcore.InvalidParameterError, match="--in-air"):
+        uwcore.fit_ports_folder(water, wet, 9, 6, 0.025, n_water=1.34, **known)
+    with pytest.raises(uwcore.InvalidParameterError, match="n_water"):
+        uwcore.fit_ports_folder(water, rig, 9, 6, 0.025, n_water=float("nan"), **known)

@@ -1,5 +1,5 @@
-//! Bindings of `uw_core::calib::{zhang, stereo, folder}`: mono and stereo calibration from
-//! corners, and stereo calibration straight from images or a folder of image pairs.
+//! Bindings of `uw_core::calib::{zhang, stereo, folder, port}`: mono and stereo calibration from
+//! corners, stereo calibration straight from images or a folder of image pairs, and the port fit.
 
 use crate::camera::{PyPinholeCamera, PyStereoCalibration};
 use crate::errors::{IntoPy, MismatchError};
@@ -133,6 +133,28 @@ record! {
         rejected: Vec<Py<PyRejectedView>>,
         /// Outliers of the mono and joint fits, kept or dropped.
         outliers: Vec<Py<PyReportedOutlier>>,
+    }
+}
+
+record! {
+    /// What `fit_ports_folder` returns (`uw_core::calib::port::PortFit`).
+    PyPortFit => "PortFit" {
+        /// The rig with its fitted physical section and the under-water calibration appended.
+        rig: Py<crate::camera::PyRig>,
+        /// Lens centre to inner glass surface, left and right camera, metres.
+        lens_to_glass_m: (f64, f64),
+        /// One standard deviation of each, metres (None where the covariance failed).
+        lens_to_glass_std_m: (Option<f64>, Option<f64>),
+        /// Port tilts about x then y, radians, left then right (None unless fitted).
+        tilt_rad: Option<((f64, f64), (f64, f64))>,
+        /// RMS reprojection error over both images after the fit, px.
+        rms_px: f64,
+        /// The same with the start distance (poses adjusted), px.
+        start_rms_px: f64,
+        /// Largest change of a refined in-air parameter, in its in-air standard deviations.
+        largest_prior_shift_sigma: f64,
+        /// Whether the joint fit met its convergence test.
+        converged: bool,
     }
 }
 
@@ -412,6 +434,58 @@ fn calibrate_stereo_folder(
     image_calibration_out(py, &r)
 }
 
+/// The port fit on a folder of under-water pairs (`uw-recon calibrate DIR --append
+/// --fit-port`): calibrates the folder, then fits both ports with the cameras of `rig`'s in-air
+/// calibration (`uw_core::calib::port::fit_ports_into_rig`); `rig` itself is not changed.
+#[pyfunction]
+#[pyo3(signature = (dir, rig, cols, rows, square_m, *, glass_thickness_m, n_glass, n_water, initial_lens_to_glass_m=0.01, fit_tilt=false))]
+#[allow(clippy::too_many_arguments)]
+fn fit_ports_folder(
+    py: Python<'_>,
+    dir: PathBuf,
+    rig: &crate::camera::PyRig,
+    cols: u32,
+    rows: u32,
+    square_m: f64,
+    glass_thickness_m: f64,
+    n_glass: f64,
+    n_water: f64,
+    initial_lens_to_glass_m: f64,
+    fit_tilt: bool,
+) -> PyResult<PyPortFit> {
+    let board = Checkerboard::new(cols, rows, square_m);
+    let opts = uw_core::calib::port::PortFitOptions {
+        glass_thickness_m,
+        n_glass,
+        n_water,
+        initial_lens_to_glass_m,
+        fit_tilt,
+        ..Default::default()
+    };
+    let mut out = rig.inner.clone();
+    let fit = py
+        .detach(|| -> uw_core::Result<_> {
+            opts.validate()?;
+            let water = folder(&dir, &board, &stereo_options(true, false, false, false))?;
+            uw_core::calib::port::fit_ports_into_rig(&mut out, &water, &opts)
+        })
+        .py()?;
+    let [l, r] = fit.ports;
+    Ok(PyPortFit {
+        rig: Py::new(py, crate::camera::PyRig { inner: out })?,
+        lens_to_glass_m: (l.lens_to_glass_m.value, r.lens_to_glass_m.value),
+        lens_to_glass_std_m: (l.lens_to_glass_m.std, r.lens_to_glass_m.std),
+        tilt_rad: l
+            .tilt_rad
+            .zip(r.tilt_rad)
+            .map(|(a, b)| ((a[0].value, a[1].value), (b[0].value, b[1].value))),
+        rms_px: fit.rms_px,
+        start_rms_px: fit.start_rms_px,
+        largest_prior_shift_sigma: fit.largest_prior_shift_sigma,
+        converged: fit.converged,
+    })
+}
+
 /// Inner-corner positions `(cols*rows, 3)` of a board with `square_m` squares, metres, z = 0, in
 /// the detector's row-major order (`uw_core::calib::Checkerboard::corners`).
 #[pyfunction]
@@ -434,10 +508,12 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyRejectedView>()?;
     m.add_class::<PyReportedOutlier>()?;
     m.add_class::<PyImageCalibration>()?;
+    m.add_class::<PyPortFit>()?;
     m.add_function(wrap_pyfunction!(calibrate_camera, m)?)?;
     m.add_function(wrap_pyfunction!(calibrate_stereo, m)?)?;
     m.add_function(wrap_pyfunction!(calibrate_stereo_images, m)?)?;
     m.add_function(wrap_pyfunction!(calibrate_stereo_folder, m)?)?;
+    m.add_function(wrap_pyfunction!(fit_ports_folder, m)?)?;
     m.add_function(wrap_pyfunction!(board_points, m)?)?;
     Ok(())
 }

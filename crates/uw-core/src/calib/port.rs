@@ -15,9 +15,11 @@
 //! as a change of the board's distance does, so `d` is determined only by the rays away from the
 //! axis, where the paraxial approximation fails. The fit reports each parameter's standard
 //! deviation from its covariance (the residual variance times `(JᵀJ)⁻¹`); expect `d` to be known
-//! to a fraction of a millimetre with 15-20 well spread, tilted views that reach the image
-//! corners, and far worse from boards that stay near the centre. For the same reason an error in
-//! `d` costs little in the reconstruction: it is the part of the model the images barely see.
+//! to a fraction of a millimetre with 30-40 well spread, tilted views that reach the image
+//! corners, and far worse from boards that stay near the centre. Off the axis the effect of `d`
+//! also resembles radial distortion, so refining the in-air intrinsics (against their priors)
+//! widens its uncertainty, honestly. An error in `d` is not harmless: on the `housing` rig it
+//! moves a fish at 0.6 m by 0.3-0.4 mm per millimetre (docs/results/2026-12-25-port-fit.md).
 //! Glass thickness is degenerate with `d` in the same way and is held at the given value.
 //!
 //! Start values: the poses of the boards in the left camera from the central under-water fit
@@ -25,6 +27,7 @@
 //! adjusts the poses alone with the start distance, then everything together (Levenberg-Marquardt,
 //! [`crate::optim`]); the Jacobian is by central differences, view by view.
 
+use crate::calib::folder::ImageCalibration;
 use crate::calib::stereo::{StereoResult, StereoViewFit};
 use crate::calib::zhang::{
     ViewObservations, camera_from_intrinsics, intrinsics_vector, isometry_from_params,
@@ -35,7 +38,7 @@ use crate::camera::PinholeCamera;
 use crate::error::{Error, Result, ensure_finite};
 use crate::optim::{LeastSquares, LmOptions, levenberg_marquardt, parameter_std};
 use crate::refraction::{FlatPort, Housing, N_AIR};
-use crate::rig::{PhysicalRig, StereoCalibration};
+use crate::rig::{PhysicalRig, Rig, StereoCalibration};
 use nalgebra::{DMatrix, DVector, Isometry3, Vector2};
 use serde::Serialize;
 
@@ -419,6 +422,35 @@ pub fn fit_ports_from_water(
     fit_ports(air, &views, opts)
 }
 
+/// Fits the ports of `rig` from an under-water image calibration and stores the result: the
+/// cameras are those of the rig's in-air calibration (the one without a depth tag), the fitted
+/// housings and right-camera pose become `rig.physical` (keeping a projector already there),
+/// and the under-water calibration is appended to `rig.calibrations`.
+///
+/// Errors: a rig without an in-air calibration (naming the command that makes one), and those
+/// of [`fit_ports_from_water`]. The rig is unchanged on error.
+pub fn fit_ports_into_rig(
+    rig: &mut Rig,
+    water: &ImageCalibration,
+    opts: &PortFitOptions,
+) -> Result<PortFit> {
+    let air = rig.calibrations.iter().find(|c| c.depth_m.is_none()).ok_or_else(|| {
+        Error::invalid(
+            "rig",
+            format!(
+                "rig {:?} has no in-air calibration (one without a depth tag) for the port fit; calibrate the cameras in air first (`uw-recon calibrate AIR_DIR --in-air --out RIG`)",
+                rig.name
+            ),
+        )
+    })?;
+    let fit = fit_ports_from_water(air, &water.result, &water.observations, opts)?;
+    let mut physical = fit.physical;
+    physical.projector = rig.physical.and_then(|p| p.projector);
+    rig.physical = Some(physical);
+    rig.calibrations.push(water.result.calibration.clone());
+    Ok(fit)
+}
+
 /// Fits both cameras' ports (module docs) to the corners of `views`, with the cameras and
 /// the right camera's pose of the in-air calibration `air`.
 ///
@@ -443,7 +475,7 @@ pub fn fit_ports(
         return Err(Error::invalid(
             "views",
             format!(
-                "only {} view(s) with the board found in both cameras; the port fit needs at least 3 (15-20 advised, tilted and reaching the image corners)",
+                "only {} view(s) with the board found in both cameras; the port fit needs at least 3 (30-40 advised, tilted and reaching the image corners)",
                 views.len()
             ),
         ));

@@ -63,7 +63,9 @@ pub struct Args {
     /// by bundle adjustment of the exact refractive model over the corners, with the cameras of
     /// the in-air calibration already in the rig file (`--append` to a rig made by `calibrate
     /// AIR_DIR --in-air`). The rig file then has its physical section, and `reconstruct`
-    /// triangulates exactly by default. Needs --glass-mm, --n-glass and --n-water.
+    /// triangulates exactly by default. Needs --glass-mm, --n-glass and --n-water. Use 30-40
+    /// views in each set, tilted and reaching the image corners: with 20 the distance comes out
+    /// 0.2-0.7 mm off on simulated sets (docs/results/2026-12-25-port-fit.md).
     #[arg(long)]
     pub fit_port: bool,
     /// Port (glass) thickness in millimetres, held fixed in the port fit.
@@ -154,9 +156,8 @@ pub fn calibrate_dir(args: &Args) -> anyhow::Result<Outcome> {
         },
         refine_intrinsics: !args.keep_mono_intrinsics,
     };
-    let ImageCalibration { result: res, view_ids: ids, rejected, outliers, observations } =
-        calibrate_stereo_folder(&args.dir, &board, &opts)?;
-    let mut cal = res.calibration.clone();
+    let image_cal = calibrate_stereo_folder(&args.dir, &board, &opts)?;
+    let mut cal = image_cal.result.calibration.clone();
     if args.in_air {
         cal.depth_m = None;
     }
@@ -167,27 +168,22 @@ pub fn calibrate_dir(args: &Args) -> anyhow::Result<Outcome> {
         Rig::new(args.name.clone())
     };
     let port_fit = match &port_opts {
-        None => None,
+        None => {
+            rig.calibrations.push(cal.clone());
+            None
+        }
         Some(po) => {
             if args.in_air {
                 bail!("--fit-port fits the ports from under-water views; drop --in-air");
             }
-            let air = rig.calibrations.iter().find(|c| c.depth_m.is_none()).with_context(|| {
-                format!(
-                    "{} has no in-air calibration (one without a depth tag); run `uw-recon calibrate AIR_DIR --in-air --append --out {}` first",
-                    args.out.display(),
-                    args.out.display()
-                )
-            })?;
-            let fit = uw_core::calib::port::fit_ports_from_water(air, &res, &observations, po)
-                .context("port fit")?;
-            let mut physical = fit.physical;
-            physical.projector = rig.physical.and_then(|p| p.projector);
-            rig.physical = Some(physical);
+            let fit = uw_core::calib::port::fit_ports_into_rig(&mut rig, &image_cal, po)
+                .with_context(|| {
+                    format!("port fit with the in-air cameras of {}", args.out.display())
+                })?;
             Some(fit)
         }
     };
-    rig.calibrations.push(cal.clone());
+    let ImageCalibration { result: res, view_ids: ids, rejected, outliers, .. } = image_cal;
     rig.validate()?;
     rig.save(&args.out)?;
     let bound =
