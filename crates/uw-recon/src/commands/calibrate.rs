@@ -135,6 +135,9 @@ pub fn calibrate_dir(args: &Args) -> anyhow::Result<Outcome> {
     if !(args.square_mm.is_finite() && args.square_mm > 0.0) {
         bail!("--square-mm must be a positive number of millimetres, got {}", args.square_mm);
     }
+    if args.fit_port && args.in_air {
+        bail!("--fit-port fits the ports from under-water views; drop --in-air");
+    }
     let port_opts = args.fit_port.then(|| port_options(args)).transpose()?;
     if args.fit_port && !(args.append && args.out.exists()) {
         bail!(
@@ -173,9 +176,6 @@ pub fn calibrate_dir(args: &Args) -> anyhow::Result<Outcome> {
             None
         }
         Some(po) => {
-            if args.in_air {
-                bail!("--fit-port fits the ports from under-water views; drop --in-air");
-            }
             let fit = uw_core::calib::port::fit_ports_into_rig(&mut rig, &image_cal, po)
                 .with_context(|| {
                     format!("port fit with the in-air cameras of {}", args.out.display())
@@ -223,6 +223,7 @@ pub fn calibrate_dir(args: &Args) -> anyhow::Result<Outcome> {
             "rms_px": f.rms_px,
             "iterations": f.iterations,
             "converged": f.converged,
+            "largest_prior_shift_sigma": f.largest_prior_shift_sigma,
             "baseline_m": f.physical.left_from_right.translation.vector.norm(),
         })),
         "refine_intrinsics": opts.refine_intrinsics,
@@ -346,6 +347,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 f.iterations,
                 if f.converged { "" } else { ", NOT converged" }
             );
+            if f.largest_prior_shift_sigma > 3.0 {
+                println!(
+                    "warning: the under-water views moved an in-air parameter by {:.1} of its standard deviations: did the cameras move in their housings, or are --glass-mm, --n-glass, --n-water wrong?",
+                    f.largest_prior_shift_sigma
+                );
+            }
         }
         println!("{}", approximation.summary());
         println!(
