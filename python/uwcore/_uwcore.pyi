@@ -635,8 +635,8 @@ def fit_ports_folder(
     """The port fit, as `uw-recon calibrate DIR --append --fit-port`: calibrates the under-water
     pairs of `dir`, then fits each camera's lens-to-glass distance (and with `fit_tilt` the port
     tilt) by bundle adjustment of the exact refractive model, with the cameras of `rig`'s in-air
-    calibration. The returned rig has the physical section and the new calibration; `rig` is not
-    changed. ValueError naming the fix for a rig without an in-air calibration."""
+    calibration. The returned rig has the physical section, and the new calibration in place of
+    the in-air one (whose cameras are now the physical section's); `rig` is not changed. ValueError naming the fix for a rig without an in-air calibration."""
 
 def board_points(cols: int, rows: int, square_m: float) -> _F64:
     """Inner-corner positions (cols*rows, 3), metres, z = 0, in the detector's row-major order."""

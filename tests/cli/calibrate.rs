@@ -224,8 +224,9 @@ fn the_port_fit_gives_a_calibrated_rig_its_physical_section() {
     // given glass and indices and a lens-to-glass distance within 3 of its reported standard
     // deviations of the true 5 mm (so few small views determine it only to ~2 mm; the library
     // tests and `examples/port_fit` hold the precision, this checks the wiring), lowers the RMS
-    // below the start distance's, keeps both calibrations, and reports the fit in the JSON
-    // summary. Without the in-air rig, or without --glass-mm, it fails naming the fix.
+    // below the start distance's, replaces the in-air calibration by the under-water one (an
+    // in-air one matches every depth and would rectify under-water images), and reports the
+    // fit in the JSON summary. Without the in-air rig, or without --glass-mm, it fails naming the fix.
     let dir = scratch::scratch_path("port-fit");
     for (name, seed, air) in [("air", "10300", true), ("water", "10301", false)] {
         let mut cmd = uw_recon();
@@ -272,7 +273,8 @@ fn the_port_fit_gives_a_calibrated_rig_its_physical_section() {
     let rms = fit["rms_px"].as_f64().unwrap();
     assert!(rms < 0.3 && rms < fit["start_rms_px"].as_f64().unwrap(), "{fit}");
     let r = uw_core::Rig::load(&rig).unwrap();
-    assert_eq!(r.calibrations.len(), 2);
+    assert_eq!(r.calibrations.len(), 1);
+    assert!(r.calibration_for_depth(0.6).unwrap().depth_m.is_some());
     let p = r.physical.expect("the port fit writes the physical section");
     for h in [p.left, p.right] {
         let port = h.port.unwrap();

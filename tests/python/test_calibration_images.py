@@ -99,8 +99,8 @@ def test_the_port_fit_gives_the_rig_its_physical_section(tmp_path: Path) -> None
     # Property: with the true cameras as the rig's in-air calibration, the port fit on 8
     # rendered under-water pairs (448x358) returns a rig with the given glass and indices, both
     # lens-to-glass distances within 3 of their reported standard deviations of the true 5 mm,
-    # an RMS below the start distance's and the under-water calibration appended; the input rig
-    # is unchanged. A rig without an in-air calibration and a NaN index raise errors naming the
+    # an RMS below the start distance's and the under-water calibration in the in-air one's
+    # place; the input rig is unchanged. A rig without an in-air calibration and a NaN index raise errors naming the
     # fix.
     true_rig = json.loads(uwcore.builtin_rig("housing").to_json())
     phys = true_rig["physical"]
@@ -125,7 +125,7 @@ def test_the_port_fit_gives_the_rig_its_physical_section(tmp_path: Path) -> None
         assert std is not None and abs(d - 0.005) < 3 * std, fit
     assert fit.rms_px < fit.start_rms_px and fit.converged
     out = json.loads(fit.rig.to_json())
-    assert len(out["calibrations"]) == 2 and out["calibrations"][1]["depth_m"] > 0.3
+    assert len(out["calibrations"]) == 1 and out["calibrations"][0]["depth_m"] > 0.3
     for side in ("left", "right"):
         p = out["physical"][side]["port"]
         assert (p["glass_thickness_m"], p["n_glass"]) == (0.01, port["n_glass"])

@@ -139,7 +139,8 @@ record! {
 record! {
     /// What `fit_ports_folder` returns (`uw_core::calib::port::PortFit`).
     PyPortFit => "PortFit" {
-        /// The rig with its fitted physical section and the under-water calibration appended.
+        /// The rig with its fitted physical section, the under-water calibration in place of the
+        /// in-air one.
         rig: Py<crate::camera::PyRig>,
         /// Lens centre to inner glass surface, left and right camera, metres.
         lens_to_glass_m: (f64, f64),

@@ -424,8 +424,12 @@ pub fn fit_ports_from_water(
 
 /// Fits the ports of `rig` from an under-water image calibration and stores the result: the
 /// cameras are those of the rig's in-air calibration (the one without a depth tag), the fitted
-/// housings and right-camera pose become `rig.physical` (keeping a projector already there),
-/// and the under-water calibration is appended to `rig.calibrations`.
+/// housings (the refined in-air cameras behind their ports) and right-camera pose become
+/// `rig.physical` (keeping a projector already there), and the under-water calibration takes
+/// the in-air one's place in `rig.calibrations`. The in-air calibration must go: a calibration
+/// without a depth tag matches every working depth ([`Rig::calibration_for_depth`]), so under
+/// water it would rectify through the in-air focal length; its cameras live on in the physical
+/// section.
 ///
 /// Errors: a rig without an in-air calibration (naming the command that makes one), and those
 /// of [`fit_ports_from_water`]. The rig is unchanged on error.
@@ -434,20 +438,21 @@ pub fn fit_ports_into_rig(
     water: &ImageCalibration,
     opts: &PortFitOptions,
 ) -> Result<PortFit> {
-    let air = rig.calibrations.iter().find(|c| c.depth_m.is_none()).ok_or_else(|| {
+    let at = rig.calibrations.iter().position(|c| c.depth_m.is_none()).ok_or_else(|| {
         Error::invalid(
             "rig",
             format!(
-                "rig {:?} has no in-air calibration (one without a depth tag) for the port fit; calibrate the cameras in air first (`uw-recon calibrate AIR_DIR --in-air --out RIG`)",
+                "rig {:?} has no in-air calibration (one without a depth tag) for the port fit; calibrate the cameras in air first (`uw-recon calibrate AIR_DIR --in-air --out RIG`; an earlier port fit moved it into the physical section, so start again from the in-air rig to fit anew)",
                 rig.name
             ),
         )
     })?;
-    let fit = fit_ports_from_water(air, &water.result, &water.observations, opts)?;
+    let fit =
+        fit_ports_from_water(&rig.calibrations[at], &water.result, &water.observations, opts)?;
     let mut physical = fit.physical;
     physical.projector = rig.physical.and_then(|p| p.projector);
     rig.physical = Some(physical);
-    rig.calibrations.push(water.result.calibration.clone());
+    rig.calibrations[at] = water.result.calibration.clone();
     Ok(fit)
 }
 
