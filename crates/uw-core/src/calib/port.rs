@@ -626,11 +626,7 @@ mod tests {
     use nalgebra::{Translation3, UnitQuaternion, Vector3};
 
     fn board() -> Vec<Vector3<f64>> {
-        (0..6)
-            .flat_map(|r| {
-                (0..9).map(move |c| Vector3::new(c as f64 * 0.025, r as f64 * 0.025, 0.0))
-            })
-            .collect()
+        crate::calib::Checkerboard::new(9, 6, 0.025).corners()
     }
 
     /// The `housing` rig (1280x1024), and its in-air calibration (the true cameras).
@@ -733,7 +729,7 @@ mod tests {
     /// From 18 views with 0.05 px corner noise and a start 10 mm off, both fitted
     /// lens-to-glass distances land within 0.5 mm of the true 5 mm (issue 19's goal) and
     /// within 4 of their own standard deviations of it, the reported standard deviation is
-    /// below 0.4 mm (measured 0.12-0.26 mm over seeds 7-37, errors up to 0.35 mm), the fit leaves
+    /// below 0.4 mm (the tolerances were set from seeds 7-37 before this seed was fixed), the fit leaves
     /// the noise (RMS within 20 % of 0.05 px) and the start with the wrong distance is
     /// measurably worse.
     #[test]
