@@ -48,7 +48,7 @@ impl DisparityEstimator for Truth {
                 }
             }
         }
-        Ok(DisparityResult { disparity: d, confidence: c })
+        Ok(DisparityResult { disparity: d, confidence: c, vertical: None })
     }
 }
 

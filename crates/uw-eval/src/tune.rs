@@ -242,6 +242,7 @@ impl DisparityEstimator for Replay {
             return Ok(DisparityResult {
                 disparity: uw_core::pfm::FloatImage::from_pixel(w, h, image::Luma([f32::INFINITY])),
                 confidence: uw_core::pfm::FloatImage::new(w, h),
+                vertical: None,
             });
         };
         let d = self.decision.lock().unwrap_or_else(|e| e.into_inner()).clone();

@@ -223,6 +223,7 @@ pub fn winner_take_all(
     let mut out = DisparityResult {
         disparity: FloatImage::from_pixel(w as u32, h as u32, Luma([f32::INFINITY])),
         confidence: FloatImage::new(w as u32, h as u32),
+        vertical: None,
     };
     let (p1, p99) = quantiles(&costs.cost, 0.01, 0.99);
     let spread = (p99 - p1).max(1e-6);

@@ -15,6 +15,7 @@ pub mod semidense;
 pub mod sgm;
 pub(crate) mod simd;
 pub mod standardise;
+pub mod sweep;
 pub mod texture;
 
 pub use bounds::DisparityBounds;
@@ -35,6 +36,10 @@ pub struct DisparityResult {
     pub disparity: FloatImage,
     /// Confidence in `[0, 1]` (0 where invalid).
     pub confidence: FloatImage,
+    /// Where the matcher knows it: each match's row offset in the rectified right image
+    /// (`y_right = y + vertical`), for matchers that follow the exact epipolar curves off the row
+    /// ([`sweep`]); `None`: on the row, as rectification assumes. Exact triangulation uses it.
+    pub vertical: Option<FloatImage>,
 }
 
 /// Checks that a rectified pair and a disparity range can be matched; errors say what to fix.

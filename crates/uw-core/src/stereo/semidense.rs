@@ -334,12 +334,12 @@ fn semi_dense_at(
     let mut disparity = FloatImage::from_pixel(w as u32, h as u32, Luma([f32::INFINITY]));
     let mut confidence = FloatImage::new(w as u32, h as u32);
     let Some(roi) = mask_roi(mask, w, h) else {
-        return Ok(DisparityResult { disparity, confidence });
+        return Ok(DisparityResult { disparity, confidence, vertical: None });
     };
     let strip = Strip::new(left, right, roi.y0, roi.y1, level);
     let support = robust_support(&strip, h, roi, params, level);
     if support.is_empty() {
-        return Ok(DisparityResult { disparity, confidence });
+        return Ok(DisparityResult { disparity, confidence, vertical: None });
     }
     let d_min = params.min_disparity as usize;
     let d_max = d_min + params.num_disparities as usize - 1;
@@ -468,7 +468,7 @@ fn semi_dense_at(
     if params.gap_width > 0 {
         fill_gaps(&mut disparity, &mut confidence, roi, mask, params);
     }
-    Ok(DisparityResult { disparity, confidence })
+    Ok(DisparityResult { disparity, confidence, vertical: None })
 }
 
 /// The robust support points of a rectified pair (before the border points are added): grid

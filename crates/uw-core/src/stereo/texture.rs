@@ -275,6 +275,7 @@ mod tests {
         let fresh = || DisparityResult {
             disparity: FloatImage::from_pixel(60, 20, Luma([5.0])),
             confidence: FloatImage::from_pixel(60, 20, Luma([0.9])),
+            vertical: None,
         };
         let row = |c: TextureCheck| {
             let mut r = fresh();
@@ -303,6 +304,7 @@ mod tests {
         let fresh = || DisparityResult {
             disparity: FloatImage::from_pixel(40, 20, Luma([5.0])),
             confidence: FloatImage::from_pixel(40, 20, Luma([0.9])),
+            vertical: None,
         };
         let mut r = fresh();
         let removed = TextureCheck::default().apply(&mut r, &img).unwrap();

@@ -229,19 +229,19 @@ fn run(
     let mut disparity = FloatImage::from_pixel(w as u32, h as u32, Luma([f32::INFINITY]));
     let mut confidence = FloatImage::new(w as u32, h as u32);
     let Some(roi) = mask_roi(mask, w, h) else {
-        return Ok(DisparityResult { disparity, confidence });
+        return Ok(DisparityResult { disparity, confidence, vertical: None });
     };
     let (mut d_min, mut d_end) =
         (params.min_disparity as i64, params.min_disparity as i64 + params.num_disparities as i64);
     if let Some(b) = bounds {
         let Some((lo, n)) = b.global_range(mask) else {
-            return Ok(DisparityResult { disparity, confidence });
+            return Ok(DisparityResult { disparity, confidence, vertical: None });
         };
         d_min = d_min.max(lo as i64);
         d_end = d_end.min(lo as i64 + n as i64);
     }
     if d_end <= d_min {
-        return Ok(DisparityResult { disparity, confidence });
+        return Ok(DisparityResult { disparity, confidence, vertical: None });
     }
     let d_n = (d_end - d_min) as usize;
     let census = match source {
@@ -305,7 +305,7 @@ fn run(
     if params.speckle_size > 0 {
         remove_speckles(&mut disparity, &mut confidence, params.speckle_size, params.speckle_range);
     }
-    Ok(DisparityResult { disparity, confidence })
+    Ok(DisparityResult { disparity, confidence, vertical: None })
 }
 
 /// Bounding box of the mask's non-zero pixels (whole image without a mask); `None` if empty.

@@ -411,6 +411,7 @@ impl DisparityEstimator for CnnEstimator {
             None => Ok(DisparityResult {
                 disparity: FloatImage::from_pixel(w, h, Luma([f32::INFINITY])),
                 confidence: FloatImage::new(w, h),
+                vertical: None,
             }),
         }
     }
