@@ -303,6 +303,16 @@ fn main() -> Result<()> {
             ("sgm + refine, approximate", with_refine(&base, None), None),
             ("sgm + refine, exact", with_refine(&exact, None), None),
             ("semi-dense + refine, exact", with_refine(&exact, Some("semi-dense")), None),
+            (
+                "sweep, exact",
+                {
+                    let mut c = exact.clone();
+                    c.matcher.name = "sweep".into();
+                    c
+                },
+                None,
+            ),
+            ("sweep + refine, exact", with_refine(&exact, Some("sweep")), None),
             ("truth rounded + refine, exact", with_refine(&exact, None), Some(truth_est(true))),
         ];
         let only = std::env::var("UW_BUDGET_ONLY").unwrap_or_default();

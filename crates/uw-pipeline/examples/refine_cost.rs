@@ -8,7 +8,10 @@
 //! their overall median. The refined disparities' digest is printed too, so that a faster
 //! version can be checked to give the same result.
 //!
-//! `cargo run --release -p uw-pipeline --example refine_cost -- [WIDTH] [--repeat N]`
+//! With `--sweep`, the same scenes also run `--matcher sweep` (issue 19's goal: within 1 s at
+//! 640x480 on 2 cores) and its match stage's median is printed beside SGM's, with the ratio.
+//!
+//! `cargo run --release -p uw-pipeline --example refine_cost -- [WIDTH] [--repeat N] [--sweep]`
 //! (default 640 px wide, 480 high, 7 repeats).
 
 use uw_pipeline::{Pipeline, ReconstructOptions, StereoInput};
@@ -27,6 +30,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .position(|a| a == "--repeat")
         .and_then(|i| args.get(i + 1))
         .map_or(Ok(7), |s| s.parse())?;
+    let sweep = args.iter().any(|a| a == "--sweep");
     let rig = uw_core::presets::builtin_rig("housing")?;
     let threads = std::thread::available_parallelism().map_or(1, usize::from);
     println!("{width}x{}, {repeat} repeats, {threads} cores", width * 3 / 4);
@@ -69,6 +73,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         let rec = last.expect("at least one repeat");
         let (mm, fm) = (median(&mut m), median(&mut f));
+        if sweep {
+            let pipe = pipe.clone().with_estimator(uw_pipeline::estimate::by_name("sweep")?);
+            let mut s = Vec::new();
+            for _ in 0..repeat {
+                let rec = pipe.reconstruct(&r.rig, &input, &mut |_, _| {})?;
+                s.push(rec.timings.iter().find(|(k, _)| k == "match").map_or(0.0, |x| x.1));
+            }
+            let sm = median(&mut s);
+            println!("{name:<28} sweep match {sm:.4} s, {:.1}x SGM's", sm / mm);
+        }
         let ratio = (mm + fm) / mm;
         ratios.push(ratio);
         println!(

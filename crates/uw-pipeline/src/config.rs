@@ -158,7 +158,8 @@ impl NetBackend {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct MatcherConfig {
-    /// `sgm` (8 paths), `sgm-5`, `sgm-3`, `semi-dense`, or a learned one: `mc-cnn-fast`,
+    /// `sgm` (8 paths), `sgm-5`, `sgm-3`, `semi-dense`, `sweep` (the exact-refraction plane
+    /// sweep, [`crate::estimate::Sweep`]; needs the rig's physical section), or a learned one: `mc-cnn-fast`,
     /// `ms-cnn-lin`, `ms-cnn-fcn` (optionally `name@shipped-model`).
     pub name: String,
     /// Learned matchers: a shipped model's name or the feature network's ONNX file (default:

@@ -13,9 +13,23 @@ use crate::error::Result;
 use image::{GrayImage, RgbImage};
 use std::sync::Arc;
 use uw_core::error::Error as CoreError;
+use uw_core::rectify::StereoRectification;
+use uw_core::rig::PhysicalRig;
 use uw_core::stereo::semidense::{SemiDenseParams, semi_dense};
 use uw_core::stereo::sgm::SgmParams;
+use uw_core::stereo::sweep::{SweepParams, plane_sweep};
 use uw_core::stereo::{DisparityBounds, DisparityResult, TextureCheck, sgm_bounded};
+
+/// The rig behind a rectified pair, for matchers that trace the exact refracted rays
+/// ([`Sweep`]): its physical section (at the images' size) and the rectification the pair was
+/// made with.
+#[derive(Debug, Clone, Copy)]
+pub struct MatchGeometry<'a> {
+    /// The cameras in their housings.
+    pub physical: &'a PhysicalRig,
+    /// The rectification of the pair.
+    pub rectification: &'a StereoRectification,
+}
 
 /// A rectified pair as the match stage sees it.
 #[derive(Debug, Clone, Copy)]
@@ -34,6 +48,9 @@ pub struct MatchPair<'a> {
     pub mask: Option<&'a GrayImage>,
     /// Per-pixel disparity windows inside [`Self::range`] (from both target masks).
     pub bounds: Option<&'a DisparityBounds>,
+    /// The rig, where the pair came raw from one with a physical section (`None`: an already
+    /// rectified pair, or a rig calibrated from images without `calibrate --fit-port`).
+    pub geometry: Option<MatchGeometry<'a>>,
 }
 
 impl MatchPair<'_> {
@@ -116,9 +133,47 @@ impl DisparityEstimator for SemiDense {
     }
 }
 
+/// The exact-refraction plane sweep ([`uw_core::stereo::sweep`]: NCC over depth hypotheses
+/// along the refracted rays, both views, a consistency check) over the searched range, then the
+/// texture check. It needs the pair's [`MatchGeometry`].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Sweep {
+    /// Sweep parameters.
+    pub params: SweepParams,
+    /// Minimum local contrast of a matched pixel ([`TextureCheck::off`] keeps every match).
+    pub texture: TextureCheck,
+}
+
+impl DisparityEstimator for Sweep {
+    fn name(&self) -> &str {
+        "sweep"
+    }
+    fn estimate(&self, pair: &MatchPair<'_>) -> Result<DisparityResult> {
+        let g = pair.geometry.ok_or_else(|| {
+            CoreError::invalid(
+                "matcher",
+                "sweep traces the refracted rays through the rig's ports, so it needs a raw pair \
+                 and a rig with its `physical` section at the images' size (a built-in rig, or \
+                 one calibrated with `calibrate --fit-port`); use sgm for this pair",
+            )
+        })?;
+        let mut result = plane_sweep(
+            pair.left,
+            pair.right,
+            g.physical,
+            g.rectification,
+            pair.searched_range(),
+            pair.mask,
+            &self.params,
+        )?;
+        self.texture.apply(&mut result, pair.left)?;
+        Ok(result)
+    }
+}
+
 /// Names of the built-in classical estimators that [`by_name`] knows, in the order reports list
 /// them.
-pub const BUILTIN: [&str; 4] = ["sgm", "sgm-5", "sgm-3", "semi-dense"];
+pub const BUILTIN: [&str; 5] = ["sgm", "sgm-5", "sgm-3", "semi-dense", "sweep"];
 
 /// Names of the learned (CNN) estimators that [`by_name`] knows ([`cnn`]).
 pub const LEARNED: [&str; 3] = cnn::NAMES;
@@ -147,7 +202,15 @@ pub fn check_name(name: &str) -> Result<()> {
     }
     let classical = matches!(
         name.to_ascii_lowercase().as_str(),
-        "sgm" | "sgm-5" | "sgm5" | "sgm-3" | "sgm3" | "semi-dense" | "semidense" | "semi_dense"
+        "sgm"
+            | "sgm-5"
+            | "sgm5"
+            | "sgm-3"
+            | "sgm3"
+            | "semi-dense"
+            | "semidense"
+            | "semi_dense"
+            | "sweep"
     );
     if classical {
         return Ok(());
@@ -206,6 +269,7 @@ pub fn by_name(name: &str) -> Result<Arc<dyn DisparityEstimator>> {
             ..Default::default()
         }),
         "semi-dense" | "semidense" | "semi_dense" => Arc::new(SemiDense::default()),
+        "sweep" => Arc::new(Sweep::default()),
         _ => {
             return Err(CoreError::invalid(
                 "matcher",
@@ -234,7 +298,7 @@ mod tests {
         assert_eq!(by_name("SemiDense").unwrap().name(), "semi-dense");
         let e = by_name("bm").unwrap_err().to_string();
         assert!(
-            e.contains("sgm, sgm-5, sgm-3, semi-dense, mc-cnn-fast, ms-cnn-lin, ms-cnn-fcn"),
+            e.contains("sgm, sgm-5, sgm-3, semi-dense, sweep, mc-cnn-fast, ms-cnn-lin, ms-cnn-fcn"),
             "{e}"
         );
     }

@@ -73,7 +73,7 @@ pub mod texture;
 pub use approximation::ApproximationNotice;
 pub use config::{Config, MaskSource, PRESETS};
 pub use error::{Error, Result};
-pub use estimate::{DisparityEstimator, MatchPair, SemiDense, Sgm};
+pub use estimate::{DisparityEstimator, MatchGeometry, MatchPair, SemiDense, Sgm, Sweep};
 pub use options::{MeshMethod, NeighbourSearch, ReconstructOptions};
 pub use output::{colorize_disparity, shape_picture, summary_json, write_outputs};
 pub use reconstruct::{

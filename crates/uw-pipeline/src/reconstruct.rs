@@ -3,7 +3,7 @@
 
 use crate::config::{Config, MaskSource, Triangulation};
 use crate::error::Result;
-use crate::estimate::{DisparityEstimator, MatchPair, Sgm};
+use crate::estimate::{DisparityEstimator, MatchGeometry, MatchPair, Sgm};
 use crate::options::{MeshMethod, NeighbourSearch, ReconstructOptions};
 use crate::segment::{Segmenter, TargetMasks};
 use crate::stage::{Progress, StageTimer};
@@ -301,9 +301,11 @@ impl Pipeline {
                 input.left.height()
             )).into());
         }
+        let physical = physical_for(rig, input.left.dimensions());
+        let geometry = physical.as_ref().ok().copied();
         let phys = match opts.triangulation {
-            Triangulation::Exact => Some(physical_for(rig, input.left.dimensions())?),
-            Triangulation::Auto => physical_for(rig, input.left.dimensions()).ok(),
+            Triangulation::Exact => Some(physical?),
+            Triangulation::Auto => geometry,
             Triangulation::Approximate => None,
         };
         let calib = rig.calibration_for_depth(opts.working_depth())?;
@@ -332,7 +334,7 @@ impl Pipeline {
             (Some(t), _) => Some(rectify_mask(&rectifier, Side::Left, t, "true left mask")?),
             (None, _) => None,
         };
-        self.run_rectified(rect, rectified, truth, phys, calib.depth_m, st, t0)
+        self.run_rectified(rect, rectified, truth, phys, geometry, calib.depth_m, st, t0)
     }
 
     /// The stages after rectification, for a pair that is already rectified in `rect` (e.g.
@@ -361,6 +363,7 @@ impl Pipeline {
             None,
             None,
             None,
+            None,
             StageTimer::new(progress),
             t0,
         )
@@ -373,6 +376,7 @@ impl Pipeline {
         input: RectifiedInput,
         truth_mask: Option<GrayImage>,
         phys: Option<&PhysicalRig>,
+        geometry: Option<&PhysicalRig>,
         calibration_depth_m: Option<f64>,
         mut st: StageTimer<'_>,
         t0: Instant,
@@ -478,6 +482,7 @@ impl Pipeline {
             range: disparity_range,
             mask: masks.left.as_ref(),
             bounds: bounds.as_ref(),
+            geometry: geometry.map(|physical| MatchGeometry { physical, rectification: &rect }),
         };
         let searched = pair.searched_range();
         let mut disparity = self.estimator.estimate(&pair)?;
@@ -507,7 +512,7 @@ impl Pipeline {
         let mut approximate_cloud = None;
         let mut exact = None;
         if let Some(phys) = phys {
-            let (stats, approx) = exact_cloud(phys, &rect, &disparity.disparity, &mut dc);
+            let (stats, approx) = exact_cloud(phys, &rect, &disparity, &mut dc);
             exact = Some(stats);
             approximate_cloud = Some(approx);
         }
@@ -856,10 +861,11 @@ fn recolor(cloud: &mut PointCloud, pixels: &[[u32; 2]], texture: &RgbImage) {
 fn exact_cloud(
     phys: &PhysicalRig,
     rect: &StereoRectification,
-    disparity: &FloatImage,
+    disparity: &DisparityResult,
     dc: &mut DisparityCloud,
 ) -> (ExactStats, PointCloud) {
-    let ex = exact_points(phys, rect, disparity, &dc.pixels);
+    let ex =
+        exact_matches(phys, rect, &disparity.disparity, disparity.vertical.as_ref(), &dc.pixels);
     let keep: Vec<usize> = (0..ex.len()).filter(|&i| ex[i].is_some()).collect();
     let n = keep.len();
     let (mut gap, mut shift) = (0.0, 0.0);
@@ -891,11 +897,25 @@ pub fn exact_points(
     disparity: &FloatImage,
     pixels: &[[u32; 2]],
 ) -> Vec<Option<(Vector3<f64>, f64)>> {
+    exact_matches(phys, rect, disparity, None, pixels)
+}
+
+/// [`exact_points`] with each match's row offset in the rectified right image where the
+/// matcher gives it ([`DisparityResult::vertical`]): the right ray is the one through
+/// `(x − d, y + vertical)`.
+pub fn exact_matches(
+    phys: &PhysicalRig,
+    rect: &StereoRectification,
+    disparity: &FloatImage,
+    vertical: Option<&FloatImage>,
+    pixels: &[[u32; 2]],
+) -> Vec<Option<(Vector3<f64>, f64)>> {
     uw_core::par::par_map(pixels, |&[x, y]| {
         let d = disparity.get_pixel(x, y).0[0] as f64;
+        let v = vertical.map_or(0.0, |v| v.get_pixel(x, y).0[0] as f64);
         let (xf, yf) = (x as f64, y as f64);
         let l = rect.unrectify_point(Side::Left, Vector2::new(xf, yf))?;
-        let r = rect.unrectify_point(Side::Right, Vector2::new(xf - d, yf))?;
+        let r = rect.unrectify_point(Side::Right, Vector2::new(xf - d, yf + v))?;
         triangulate_refractive(phys, l, r).map(|hit| (hit.point, hit.gap_m))
     })
 }

@@ -80,8 +80,16 @@ fn run(
     bounds: Option<&DisparityBounds>,
 ) -> DisparityResult {
     let (lc, rc) = (RgbImage::new(l.width(), l.height()), RgbImage::new(l.width(), l.height()));
-    let pair =
-        MatchPair { left: l, right: r, left_rgb: &lc, right_rgb: &rc, range: RANGE, mask, bounds };
+    let pair = MatchPair {
+        left: l,
+        right: r,
+        left_rgb: &lc,
+        right_rgb: &rc,
+        range: RANGE,
+        mask,
+        bounds,
+        geometry: None,
+    };
     e.estimate(&pair).unwrap()
 }
 

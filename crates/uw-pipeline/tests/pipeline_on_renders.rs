@@ -434,3 +434,44 @@ fn the_default_pipeline_keeps_its_measured_precision() {
     assert!(with < 1.25 * MEASURED_DEFAULT_MM, "{with} mm");
     assert!(without > 1.3 * with, "{without} vs {with} mm");
 }
+
+/// `sweep`, the exact-refraction plane sweep, through the pipeline on the rendered fish (320x240,
+/// 0.6 m, seed 3, the refine stage on as by default):
+/// - its trimmed shape RMSE before ICP stays within 1.25x of the measured value, and within 2x of
+///   the default SGM pipeline's on the same scene;
+/// - the exact triangulation closes the rays the sweep compared (it passes the match's vertical
+///   offset: mean ray gap below 0.2 µm, measured 0.02 µm; the true disparities without the offset
+///   leave 1 µm, see above);
+/// - a rig without its physical section is refused with a message naming it and the fix.
+#[test]
+fn the_sweep_matches_through_the_exact_rays() {
+    /// Measured on this scene: 2.07 mm (the default SGM pipeline: 2.01 mm).
+    const MEASURED_MM: f64 = 2.07;
+    let r = fish();
+    let truth = GroundTruth {
+        disparity: r.disparity.clone(),
+        mesh: Some(r.mesh.clone()),
+        depth_m: Some(0.6),
+    };
+    let sweep = uw_pipeline::estimate::by_name("sweep").unwrap();
+    let rec = Pipeline::new(opts())
+        .with_estimator(sweep.clone())
+        .reconstruct(&r.rig, &input(&r), &mut |_, _| {})
+        .unwrap();
+    assert_eq!(rec.matcher, "sweep");
+    let rmse = score(&rec, &truth).unwrap().rmse_before_icp_mm.unwrap();
+    let sgm = Pipeline::new(opts()).reconstruct(&r.rig, &input(&r), &mut |_, _| {}).unwrap();
+    let rmse_sgm = score(&sgm, &truth).unwrap().rmse_before_icp_mm.unwrap();
+    let ex = rec.exact.unwrap();
+    eprintln!("sweep {rmse:.4} mm, sgm {rmse_sgm:.4} mm, {ex:?}");
+    assert!(rmse < 1.25 * MEASURED_MM && rmse < 2.0 * rmse_sgm, "{rmse} vs {rmse_sgm} mm");
+    assert!(ex.mean_gap_mm < 2e-4, "{ex:?}");
+    let mut flat = r.rig.clone();
+    flat.physical = None;
+    let e = Pipeline::new(opts())
+        .with_estimator(sweep)
+        .reconstruct(&flat, &input(&r), &mut |_, _| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("physical") && e.contains("fit-port"), "{e}");
+}

@@ -125,6 +125,7 @@ fn match_cnn<'py>(
         range: (min_disparity, num_disparities),
         mask: m.as_ref(),
         bounds: None,
+        geometry: None,
     };
     let out = py.detach(|| e.estimate(&pair)).py()?;
     Ok((float_image(py, &out.disparity), float_image(py, &out.confidence)))

@@ -65,8 +65,9 @@ pub struct PipelineArgs {
     #[arg(long)]
     pub print_config: bool,
     /// Matcher: sgm (8 paths), sgm-5 (OpenCV MODE_SGBM's 5 directions), sgm-3 (MODE_SGBM_3WAY's
-    /// 3, fastest), semi-dense, or a learned CNN: mc-cnn-fast, ms-cnn-lin, ms-cnn-fcn (shipped
-    /// weights unless --model). Default: sgm.
+    /// 3, fastest), semi-dense, sweep (the exact-refraction plane sweep: NCC along the refracted
+    /// rays; needs the rig's physical section), or a learned CNN: mc-cnn-fast, ms-cnn-lin,
+    /// ms-cnn-fcn (shipped weights unless --model). Default: sgm.
     #[arg(long)]
     pub matcher: Option<String>,
     /// No sub-pixel refinement after the matcher (the refine stage is on by default).

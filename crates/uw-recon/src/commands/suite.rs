@@ -23,7 +23,8 @@
 //! takes the target masks from the shipped U-Net instead of the scene's true masks (scored in
 //! the true mask all the same), e.g. `ms-cnn-fcn+unet+erased`, the paper's whole system.
 //! `<matcher>-raw` is a learned matcher with the decision it had before tuning (no confidence
-//! model), for the ablation.
+//! model), for the ablation. `+no-refine` runs without the refine stage (on by default), e.g.
+//! `--matchers sgm,sgm+no-refine,sweep,sweep+no-refine`.
 //!
 //! Timings (`seconds`: the whole reconstruction, without scoring) are comparable only with
 //! `--jobs 1` on an otherwise idle machine. `--report-only` rewrites the tables and plots from
@@ -74,7 +75,7 @@ pub struct Args {
     /// Image size WIDTHxHEIGHT (default 640x480; 320x240 with --quick).
     #[arg(long)]
     pub size: Option<String>,
-    /// Matchers, comma-separated: sgm, semi-dense, sgm+mask-ranges (default: these three); also sgm-5, sgm-3, mc-cnn-fast,
+    /// Matchers, comma-separated: sgm, semi-dense, sgm+mask-ranges (default: these three); also sgm-5, sgm-3, sweep, mc-cnn-fast,
     /// ms-cnn-lin, ms-cnn-fcn (shipped default weights), matcher@model for another shipped
     /// model (ms-cnn-lin@ms-cnn-lin: before the bubble transfer), each with or without +mask-ranges.
     #[arg(long)]
@@ -244,6 +245,8 @@ pub struct Variant {
     /// Target masks from the shipped U-Net ([`Pipeline::with_segmenter`]) instead of the
     /// scene's true masks (which still define where the case is scored).
     pub unet: bool,
+    /// Without the refine stage (`+no-refine`; it is on by default).
+    pub no_refine: bool,
 }
 
 impl Variant {
@@ -259,6 +262,9 @@ impl Variant {
         if self.erased {
             n.push_str("+erased");
         }
+        if self.no_refine {
+            n.push_str("+no-refine");
+        }
         n
     }
 
@@ -267,9 +273,21 @@ impl Variant {
     pub fn all() -> Vec<Variant> {
         let mut v: Vec<Variant> = DEFAULT_MATCHERS
             .iter()
-            .map(|&matcher| Variant { matcher, mask_ranges: false, erased: false, unet: false })
+            .map(|&matcher| Variant {
+                matcher,
+                mask_ranges: false,
+                erased: false,
+                unet: false,
+                no_refine: false,
+            })
             .collect();
-        v.push(Variant { matcher: "sgm", mask_ranges: true, erased: false, unet: false });
+        v.push(Variant {
+            matcher: "sgm",
+            mask_ranges: true,
+            erased: false,
+            unet: false,
+            no_refine: false,
+        });
         v
     }
 
@@ -286,9 +304,11 @@ impl Variant {
             for mask_ranges in [false, true] {
                 for unet in [false, true] {
                     for erased in [false, true] {
-                        let m = Variant { matcher, mask_ranges, erased, unet };
-                        if !v.contains(&m) {
-                            v.push(m);
+                        for no_refine in [false, true] {
+                            let m = Variant { matcher, mask_ranges, erased, unet, no_refine };
+                            if !v.contains(&m) {
+                                v.push(m);
+                            }
                         }
                     }
                 }
@@ -333,6 +353,7 @@ impl Variant {
             working_depth_m,
             mesh: false,
             poisson: false,
+            refine: if self.no_refine { None } else { ReconstructOptions::default().refine },
             ..Default::default()
         }
     }
@@ -812,6 +833,11 @@ mod tests {
         assert_eq!(v.len(), 2);
         let e = Variant::parse_list("mc-cnn-fast+erased,sgm+mask-ranges+erased").unwrap();
         assert!(e[0].erased && !e[0].mask_ranges && e[1].erased && e[1].mask_ranges, "{e:?}");
+        // `+no-refine` turns the refine stage off, and only for its own variant.
+        let r = Variant::parse_list("sweep+no-refine,sweep").unwrap();
+        assert!(r[0].no_refine && r[0].matcher == "sweep" && !r[1].no_refine, "{r:?}");
+        assert!(r[0].options((0.3, 1.0), None).refine.is_none());
+        assert!(r[1].options((0.3, 1.0), None).refine.is_some());
         let e = Variant::parse_list("sgbm").unwrap_err().to_string();
         assert!(e.contains("semi-dense") && e.contains("sgm+mask-ranges"), "{e}");
         assert!(Variant::parse_list(",").is_err());
