@@ -224,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument(
         "--matcher",
-        help="sgm, sgm-5, sgm-3, semi-dense, mc-cnn-fast, ms-cnn-lin or ms-cnn-fcn (default sgm)",
+        help="sgm, sgm-5, sgm-3, semi-dense, sweep, mc-cnn-fast, ms-cnn-lin or ms-cnn-fcn (default sgm)",
     )
     p.add_argument(
         "--mask", help="auto (the recording's masks, else the U-Net), unet, truth or none"

@@ -86,6 +86,30 @@ def test_exact_and_semi_dense_and_outputs(scene, tmp_path):
         assert (tmp_path / name).is_file(), name
 
 
+def test_the_sweep_matches_through_the_rig_and_needs_its_physical_section(scene):
+    # Property: matcher="sweep" (the exact-refraction plane sweep) reconstructs the fish with
+    # shape RMSE < 6 mm and density > 60 % (1 px of disparity is ~10 mm here), its summary names
+    # it, and a rig without the physical section is refused naming it and the fix.
+    r = uwcore.reconstruct(
+        scene.rig,
+        scene.left,
+        scene.right,
+        scene.left_mask,
+        matcher="sweep",
+        depth_range_m=(0.4, 0.9),
+        mesh=False,
+    )
+    s = uwcore.score(r, scene.disparity, scene.mesh)
+    assert s.density_percent is not None and s.rmse_mm is not None
+    assert s.density_percent > 60.0 and s.rmse_mm < 6.0, s
+    assert json.loads(r.summary_json)["matcher"] == "sweep"
+    flat = json.loads(scene.rig.to_json())
+    flat.pop("physical")
+    rig = uwcore.Rig.from_json(json.dumps(flat))
+    with pytest.raises(uwcore.InvalidParameterError, match="physical.*fit-port"):
+        uwcore.reconstruct(rig, scene.left, scene.right, scene.left_mask, matcher="sweep")
+
+
 def test_bad_input_raises_clear_errors(scene):
     # Property: size mismatch and an unknown matcher raise uw errors that say what is wrong.
     with pytest.raises(uwcore.MismatchError, match="right image is 100x80"):
