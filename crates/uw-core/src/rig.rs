@@ -304,11 +304,17 @@ impl Rig {
         }
     }
 
-    /// The calibration to use at `working_depth_m`: the one whose depth is nearest; a calibration
-    /// without a depth (in air) matches any depth. Fails if the rig has none.
+    /// The calibration to use at `working_depth_m`: the depth-tagged (under-water) one whose
+    /// depth is nearest. A calibration without a depth (in air) matches any depth, and is used
+    /// only when the rig has no depth-tagged one: a rig calibrated in air and then under water
+    /// (`calibrate --in-air`, then `--append` without `--fit-port`) rectifies under-water pairs
+    /// with the under-water calibration, not with the in-air focal length. Fails if the rig has
+    /// none.
     pub fn calibration_for_depth(&self, working_depth_m: f64) -> Result<&StereoCalibration> {
+        let tagged = self.calibrations.iter().any(|c| c.depth_m.is_some());
         self.calibrations
             .iter()
+            .filter(|c| !tagged || c.depth_m.is_some())
             .min_by(|a, b| {
                 let da = a.depth_m.map_or(0.0, |d| (d - working_depth_m).abs());
                 let db = b.depth_m.map_or(0.0, |d| (d - working_depth_m).abs());
@@ -473,6 +479,20 @@ mod tests {
         assert_eq!(back.calibration_for_depth(0.5).unwrap().depth_m, Some(0.4));
         assert_eq!(back.calibration_for_depth(0.6).unwrap().depth_m, Some(0.7));
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// In a rig holding an in-air (untagged) calibration and under-water (depth-tagged) ones,
+    /// every working depth gets the nearest under-water one; the in-air one only serves a rig
+    /// that has nothing else.
+    #[test]
+    fn an_in_air_calibration_does_not_win_over_under_water_ones() {
+        let mut rig = Rig::new("t");
+        rig.calibrations = vec![calibration(None), calibration(Some(0.4)), calibration(Some(0.8))];
+        for (depth, want) in [(0.1, 0.4), (0.5, 0.4), (0.7, 0.8), (3.0, 0.8)] {
+            assert_eq!(rig.calibration_for_depth(depth).unwrap().depth_m, Some(want), "{depth}");
+        }
+        rig.calibrations.truncate(1);
+        assert_eq!(rig.calibration_for_depth(0.6).unwrap().depth_m, None);
     }
 
     #[test]

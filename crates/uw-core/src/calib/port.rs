@@ -426,10 +426,9 @@ pub fn fit_ports_from_water(
 /// cameras are those of the rig's in-air calibration (the one without a depth tag), the fitted
 /// housings (the refined in-air cameras behind their ports) and right-camera pose become
 /// `rig.physical` (keeping a projector already there), and the under-water calibration takes
-/// the in-air one's place in `rig.calibrations`. The in-air calibration must go: a calibration
-/// without a depth tag matches every working depth ([`Rig::calibration_for_depth`]), so under
-/// water it would rectify through the in-air focal length; its cameras live on in the physical
-/// section.
+/// the in-air one's place in `rig.calibrations`. Its cameras live on in the physical section,
+/// and a rig left with only under-water calibrations says plainly what it is (an in-air one kept
+/// beside them would never be used: [`Rig::calibration_for_depth`] prefers depth-tagged ones).
 ///
 /// Errors: a rig without an in-air calibration (naming the command that makes one), and those
 /// of [`fit_ports_from_water`]. The rig is unchanged on error.
