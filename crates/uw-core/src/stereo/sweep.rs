@@ -644,7 +644,8 @@ pub fn plane_sweep(
                 // tolerance.
                 let back = [t[0] + (s[0] - qx as f32), t[1] + (s[1] - qy as f32)];
                 let e = ((back[0] - x as f32).powi(2) + (back[1] - y as f32).powi(2)).sqrt();
-                if !(e <= params.consistency_px) {
+                // A NaN distance (a failed position) fails the check too.
+                if e.is_nan() || e > params.consistency_px {
                     continue;
                 }
             }
