@@ -346,9 +346,12 @@ pub fn summary_json(meta: &Meta, rows: &[Row]) -> serde_json::Value {
 }
 
 /// The top of a y axis from 0 that keeps the data below the legend box (top right, one row per
-/// series, about 4 % of the plot height each at the suite's figure size).
+/// series, about 4 % of the plot height each at the suite's figure size). The legend's share is
+/// capped at half the plot: past about 11 series its box reaches into the data instead of
+/// squeezing the data out of the plot (with 24 series the uncapped share exceeded the plot and
+/// gave a negative axis, failing the whole report).
 fn y_top(ymax: f64, series: usize) -> f64 {
-    let legend = 0.06 + 0.041 * series as f64;
+    let legend = (0.06 + 0.041 * series as f64).min(0.5);
     if ymax > 0.0 { ymax / (1.0 - legend) } else { 1.0 }
 }
 
@@ -663,6 +666,17 @@ mod tests {
             seed: 10_017,
             error: b2.is_none().then(|| "no points".to_string()),
         }
+    }
+
+    #[test]
+    fn the_y_axis_holds_the_data_whatever_the_number_of_series() {
+        // Property: the top is finite and above the data for 1 to 40 series (24, the suite with
+        // 12 matchers and both patterns, once gave a negative top), and 1 without data.
+        for n in 1..=40 {
+            let t = y_top(2.5, n);
+            assert!(t.is_finite() && t > 2.5 && t <= 5.0, "{n}: {t}");
+        }
+        assert_eq!(y_top(0.0, 3), 1.0);
     }
 
     /// A `summary.json` row written before the one metrics record (nine metric keys, a failed
