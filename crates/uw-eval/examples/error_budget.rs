@@ -99,6 +99,24 @@ fn pipeline(cfg: &Config, estimator: Option<Arc<dyn DisparityEstimator>>) -> Res
     Ok(p)
 }
 
+/// The sweep with the parameters of `UW_BUDGET_SWEEP` (`min_score=0.7,consistency_px=2`:
+/// experiments, on validation seeds); `None` (the default sweep) without it.
+fn sweep_from_env() -> Option<Arc<dyn DisparityEstimator>> {
+    let spec = std::env::var("UW_BUDGET_SWEEP").ok()?;
+    let mut params = uw_core::stereo::sweep::SweepParams::default();
+    for kv in spec.split(',').filter(|s| !s.is_empty()) {
+        let (k, v) = kv.split_once('=').expect("KEY=VALUE");
+        match k {
+            "min_score" => params.min_score = v.parse().expect("a number"),
+            "consistency_px" => params.consistency_px = v.parse().expect("a number"),
+            "window_radius" => params.window_radius = v.parse().expect("an integer"),
+            "step_px" => params.step_px = v.parse().expect("a number"),
+            _ => panic!("unknown sweep setting {k:?}"),
+        }
+    }
+    Some(Arc::new(uw_pipeline::Sweep { params, ..Default::default() }))
+}
+
 /// `cfg` with the refine stage on (and another matcher), its parameters from `UW_BUDGET_REFINE`
 /// (`radius=6,iterations=8`: experiments).
 fn with_refine(cfg: &Config, matcher: Option<&str>) -> Config {
@@ -310,9 +328,9 @@ fn main() -> Result<()> {
                     c.matcher.name = "sweep".into();
                     c
                 },
-                None,
+                sweep_from_env(),
             ),
-            ("sweep + refine, exact", with_refine(&exact, Some("sweep")), None),
+            ("sweep + refine, exact", with_refine(&exact, Some("sweep")), sweep_from_env()),
             ("truth rounded + refine, exact", with_refine(&exact, None), Some(truth_est(true))),
         ];
         let only = std::env::var("UW_BUDGET_ONLY").unwrap_or_default();
