@@ -39,6 +39,7 @@ use crate::error::Result;
 use serde::{Deserialize, Serialize};
 use uw_core::error::Error as CoreError;
 use uw_core::stereo::RefineParams;
+use uw_core::stereo::sweep::SweepParams;
 
 use crate::estimate::cnn::{Aggregate, CnnConfig, CnnEstimator, SHIPPED, model_source, parse_kind};
 use crate::estimate::{self, DisparityEstimator};
@@ -172,6 +173,8 @@ pub struct MatcherConfig {
     /// Learned matchers: `sgm` (SGM on the CNN cost) or `none` (winner-take-all); default
     /// [`crate::estimate::cnn::default_aggregate`].
     pub aggregate: Option<AggregateName>,
+    /// The `sweep` matcher's settings.
+    pub sweep: SweepConfig,
 }
 
 impl Default for MatcherConfig {
@@ -182,6 +185,51 @@ impl Default for MatcherConfig {
             head: None,
             backend: NetBackend::Auto,
             aggregate: None,
+            sweep: SweepConfig::default(),
+        }
+    }
+}
+
+/// The `sweep` matcher's settings ([`SweepParams`]; defaults checked on validation seeds, see
+/// `docs/results/2026-12-25-sweep.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SweepConfig {
+    /// NCC window half-size (5: 11x11).
+    pub window_radius: usize,
+    /// Spacing of the depth planes in disparity, px.
+    pub step_px: f32,
+    /// Smallest normalised cross-correlation of a kept match.
+    pub min_score: f32,
+    /// Smallest standard deviation of a window, grey levels.
+    pub min_texture: f32,
+    /// Largest left-right disagreement of a kept match, px (0: no check, one view swept).
+    pub consistency_px: f32,
+}
+
+impl Default for SweepConfig {
+    fn default() -> Self {
+        let p = SweepParams::default();
+        SweepConfig {
+            window_radius: p.window_radius,
+            step_px: p.step_px,
+            min_score: p.min_score,
+            min_texture: p.min_texture,
+            consistency_px: p.consistency_px,
+        }
+    }
+}
+
+impl SweepConfig {
+    /// The sweep's parameters.
+    pub fn params(&self) -> SweepParams {
+        SweepParams {
+            window_radius: self.window_radius,
+            step_px: self.step_px,
+            min_score: self.min_score,
+            min_texture: self.min_texture,
+            consistency_px: self.consistency_px,
+            ..SweepParams::default()
         }
     }
 }
@@ -733,6 +781,16 @@ impl Config {
                 }
             }
         }
+        if self.matcher.sweep != SweepConfig::default()
+            && !self.matcher.name.eq_ignore_ascii_case("sweep")
+        {
+            return Err(CoreError::invalid(
+                "matcher.sweep",
+                format!("is for the sweep matcher; matcher {:?} takes none", self.matcher.name),
+            )
+            .into());
+        }
+        self.matcher.sweep.params().validate().map_err(|e| prefixed("matcher", e.into()))?;
         if self.matcher.head.is_some() && self.matcher.model.is_none() {
             return Err(CoreError::invalid(
                 "matcher.head",
@@ -809,6 +867,12 @@ impl Config {
             Some((b, model)) => (b, Some(model)),
             None => (m.name.as_str(), None),
         };
+        if base.eq_ignore_ascii_case("sweep") {
+            return Ok(Arc::new(estimate::Sweep {
+                params: m.sweep.params(),
+                ..Default::default()
+            }));
+        }
         let Ok(kind) = parse_kind(base) else {
             return estimate::by_name(&m.name);
         };
@@ -923,6 +987,26 @@ mod tests {
         assert_eq!(Config::default().options(), ReconstructOptions::default());
     }
 
+    /// The sweep's settings reach its estimator; they are refused for another matcher and
+    /// out of range, naming the setting.
+    #[test]
+    fn the_sweep_settings_reach_the_sweep_and_only_it() {
+        let mut c = Config::default();
+        c.set("matcher", &serde_json::json!("sweep")).unwrap();
+        c.set("matcher.sweep.min_score", &serde_json::json!(0.9)).unwrap();
+        let e = c.estimator().unwrap();
+        assert_eq!(e.name(), "sweep");
+        assert!(format!("{e:?}").contains("min_score: 0.9"), "{e:?}");
+        c.validate().unwrap();
+        c.matcher.sweep.min_score = 3.0;
+        let err = c.validate().unwrap_err().to_string();
+        assert!(err.contains("sweep.min_score"), "{err}");
+        c.matcher.sweep.min_score = 0.9;
+        c.matcher.name = "sgm".into();
+        let err = c.validate().unwrap_err().to_string();
+        assert!(err.contains("matcher.sweep") && err.contains("sgm"), "{err}");
+    }
+
     /// Property: every config survives TOML and back unchanged (what `--print-config` writes
     /// is what `--config` reads), for each preset and for one with every optional set.
     #[test]
@@ -934,11 +1018,15 @@ mod tests {
             head: Some("h.onnx".into()),
             backend: NetBackend::Ort,
             aggregate: Some(AggregateName::None),
+            sweep: SweepConfig::default(),
         };
         full.networks.unet_model = Some("u.onnx".into());
         full.depth.working_m = Some(0.65);
+        let mut sweep = Config::default();
+        sweep.matcher.name = "sweep".into();
+        sweep.matcher.sweep.consistency_px = 0.5;
         full.cloud.min_confidence = 0.25;
-        for c in PRESETS.iter().map(|p| Config::preset(p.0).unwrap()).chain([full]) {
+        for c in PRESETS.iter().map(|p| Config::preset(p.0).unwrap()).chain([full, sweep]) {
             let text = c.to_toml();
             assert_eq!(Config::from_toml(&text).unwrap(), c, "{text}");
         }
