@@ -847,6 +847,18 @@ fn check_disparity(name: &str, d: &DisparityResult, size: (u32, u32)) -> Result<
         ))
         .into());
     }
+    if let Some(v) = &d.vertical
+        && v.dimensions() != size
+    {
+        return Err(CoreError::Mismatch(format!(
+            "matcher {name} returned a {}x{} vertical offset for {}x{} images",
+            v.width(),
+            v.height(),
+            size.0,
+            size.1
+        ))
+        .into());
+    }
     Ok(())
 }
 
@@ -928,6 +940,22 @@ mod tests {
     use uw_core::camera::PinholeCamera;
     use uw_core::rectify::RectifyOptions;
     use uw_core::rig::StereoCalibration;
+
+    /// A matcher's output of the wrong size (disparity, or the vertical offset the sweep adds)
+    /// is an error naming the matcher, not a panic in the stages after it.
+    #[test]
+    fn a_matcher_output_of_the_wrong_size_is_refused() {
+        let ok = FloatImage::new(8, 6);
+        let mut d =
+            DisparityResult { disparity: ok.clone(), confidence: ok.clone(), vertical: None };
+        assert!(check_disparity("m", &d, (8, 6)).is_ok());
+        d.vertical = Some(FloatImage::new(8, 5));
+        let e = check_disparity("m", &d, (8, 6)).unwrap_err().to_string();
+        assert!(e.contains("matcher m") && e.contains("8x5 vertical offset"), "{e}");
+        d.vertical = None;
+        d.disparity = FloatImage::new(7, 6);
+        assert!(check_disparity("m", &d, (8, 6)).is_err());
+    }
 
     /// The range holds d = f·B/z of both ends (within the 2 px margin + rounding) and a depth
     /// range nearer than the image allows is a clear error, as is an empty one.
