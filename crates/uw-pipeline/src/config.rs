@@ -192,30 +192,34 @@ impl Default for MatcherConfig {
 
 /// The `sweep` matcher's settings ([`SweepParams`]; defaults checked on validation seeds, see
 /// `docs/results/2026-12-25-sweep.md`).
+///
+/// Stored as `f64` although the sweep computes in `f32`: `0.8f32` would print as
+/// `0.800000011920929` wherever the config passes through a JSON value (the summary's
+/// `config`), and no longer equal the `0.8` that `--print-config` writes. For the same reason
+/// the defaults are written out here; a test keeps them equal to [`SweepParams::default`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SweepConfig {
     /// NCC window half-size (5: 11x11).
     pub window_radius: usize,
     /// Spacing of the depth planes in disparity, px.
-    pub step_px: f32,
+    pub step_px: f64,
     /// Smallest normalised cross-correlation of a kept match.
-    pub min_score: f32,
+    pub min_score: f64,
     /// Smallest standard deviation of a window, grey levels.
-    pub min_texture: f32,
+    pub min_texture: f64,
     /// Largest left-right disagreement of a kept match, px (0: no check, one view swept).
-    pub consistency_px: f32,
+    pub consistency_px: f64,
 }
 
 impl Default for SweepConfig {
     fn default() -> Self {
-        let p = SweepParams::default();
         SweepConfig {
-            window_radius: p.window_radius,
-            step_px: p.step_px,
-            min_score: p.min_score,
-            min_texture: p.min_texture,
-            consistency_px: p.consistency_px,
+            window_radius: 5,
+            step_px: 1.0,
+            min_score: 0.8,
+            min_texture: 2.0,
+            consistency_px: 1.0,
         }
     }
 }
@@ -225,10 +229,10 @@ impl SweepConfig {
     pub fn params(&self) -> SweepParams {
         SweepParams {
             window_radius: self.window_radius,
-            step_px: self.step_px,
-            min_score: self.min_score,
-            min_texture: self.min_texture,
-            consistency_px: self.consistency_px,
+            step_px: self.step_px as f32,
+            min_score: self.min_score as f32,
+            min_texture: self.min_texture as f32,
+            consistency_px: self.consistency_px as f32,
             ..SweepParams::default()
         }
     }
@@ -994,6 +998,14 @@ mod tests {
         let mut c = Config::default();
         c.set("matcher", &serde_json::json!("sweep")).unwrap();
         c.set("matcher.sweep.min_score", &serde_json::json!(0.9)).unwrap();
+        assert_eq!(SweepConfig::default().params(), SweepParams::default());
+        // The summary's config passes through a JSON value: the settings read back unchanged.
+        let v = serde_json::to_value(&c).unwrap();
+        assert_eq!(serde_json::from_value::<Config>(v).unwrap(), c);
+        assert_eq!(
+            serde_json::to_value(SweepConfig::default()).unwrap()["min_score"],
+            serde_json::json!(0.8)
+        );
         let e = c.estimator().unwrap();
         assert_eq!(e.name(), "sweep");
         assert!(format!("{e:?}").contains("min_score: 0.9"), "{e:?}");
