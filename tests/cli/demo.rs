@@ -12,10 +12,11 @@ fn demo_calibrates_the_simulated_rig_close_to_the_analysis_prediction() {
     // predicts for a calibration at that depth (0.02 %), the baseline within 0.3 mm of the true
     // 100 mm (0.04), the analysis' worst depth error below 0.3 % (0.12) and rectification leaves
     // under 0.2 px RMS vertical disparity over 0.4-0.8 m (0.075). The built-in fish at 0.6 m is
-    // reconstructed by every matcher with bad-2 below 1 % inside the mask (measured 0 / 0.09 %),
-    // density above 90 % (SGM, 96 %) / 93 % (semi-dense, 98 %), more than 8000 points (11 800)
-    // and a shape RMSE after ICP below 2.5 mm (7.6 mm per pixel of disparity at this depth and
-    // scale: measured 1.5 / 1.3 mm); with the rig calibrated from the images, below 2.5 mm too
+    // reconstructed by every matcher with bad-2 below 1 % inside the mask (measured 0 / 0.03 /
+    // 0.11 %), density above 90 % (SGM, 96 %; the sweep, 95 %) / 93 % (semi-dense, 98 %), more
+    // than 8000 points (12 000) and a shape RMSE after ICP below 2.5 mm (7.6 mm per pixel of
+    // disparity at this depth and scale: measured 0.58 / 0.63 / 0.59 mm with the refine stage);
+    // with the rig calibrated from the images, below 2.5 mm too
     // (1.4). A broken detector, calibration, analysis, rectification,
     // matcher, triangulation or ICP breaks at least one of these.
     let out = scratch::scratch_path("out");
@@ -33,7 +34,9 @@ fn demo_calibrates_the_simulated_rig_close_to_the_analysis_prediction() {
     assert!(s["rectification"]["worst_rms_px"].as_f64().unwrap() < 0.2, "{s}");
     assert!(s["analysis"]["max_depth_error_percent"].as_f64().unwrap() < 0.3, "{s}");
     let rec = &s["reconstruction"];
-    for (m, max_bad2, min_density) in [("sgm", 1.0, 90.0), ("semi-dense", 1.0, 93.0)] {
+    for (m, max_bad2, min_density) in
+        [("sgm", 1.0, 90.0), ("semi-dense", 1.0, 93.0), ("sweep", 1.0, 90.0)]
+    {
         let run = rec["matchers"]
             .as_array()
             .unwrap()
@@ -60,6 +63,7 @@ fn demo_calibrates_the_simulated_rig_close_to_the_analysis_prediction() {
         "reconstruction_sgm/shape.png",
         "reconstruction_sgm/error.png",
         "reconstruction_semi-dense/error.png",
+        "reconstruction_sweep/mesh.glb",
         "shape_error.png",
     ] {
         assert!(out.join(f).is_file(), "missing {f}");

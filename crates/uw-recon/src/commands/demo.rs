@@ -253,7 +253,7 @@ pub fn run(args: Args) -> Result<()> {
         ..ReconstructOptions::default()
     };
     let mut runs: Vec<(String, Scores, PathBuf, Option<ErrorStats>)> = Vec::new();
-    for matcher in ["sgm", "semi-dense"] {
+    for matcher in ["sgm", "semi-dense", "sweep"] {
         let pipeline =
             Pipeline::new(ropts.clone()).with_estimator(uw_pipeline::estimate::by_name(matcher)?);
         let recon = pipeline.reconstruct(&scene_rig, &input, &mut |_, _| {})?;
