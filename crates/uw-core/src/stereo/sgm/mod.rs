@@ -61,7 +61,7 @@ pub struct SgmParams {
     pub num_disparities: u32,
     /// Penalty for disparity changes of ±1 between neighbours (census cost units, max cost 62).
     pub p1: u16,
-    /// Penalty for larger changes, before gradient adaptation.
+    /// Penalty for larger changes, before gradient adaptation (at most [`MAX_P2`]).
     pub p2: u16,
     /// Intensity difference (grey levels) at which `P2` is halved.
     pub p2_gamma: f32,
@@ -201,16 +201,19 @@ fn run(
     bounds: Option<&DisparityBounds>,
     level: SimdLevel,
 ) -> Result<DisparityResult> {
-    // p2 <= 1000 keeps the sum of 8 path costs (each <= max cost 255 + p2) inside u16.
+    // A path cost is at most max cost 255 + p2 (the update subtracts the previous minimum, and
+    // min(.., min_prev + p2) − min_prev <= p2), so the sum of 8 paths stays inside u16 without
+    // saturating while 8 (255 + p2) <= 65 535, i.e. p2 <= 7 936; MAX_P2 keeps a margin. (The
+    // learned matchers' tuning asked for more than the earlier cap of 1000.)
     if params.p1 == 0
         || params.p2 <= params.p1
-        || params.p2 > 1000
+        || params.p2 > MAX_P2
         || params.p2_gamma.is_nan()
         || params.p2_gamma <= 0.0
     {
         return Err(Error::invalid(
             "p1/p2",
-            format!("need 0 < p1 < p2 <= 1000 and p2_gamma > 0, got {params:?}"),
+            format!("need 0 < p1 < p2 <= {MAX_P2} and p2_gamma > 0, got {params:?}"),
         ));
     }
     let (w, h) = (left.width() as usize, left.height() as usize);
@@ -359,6 +362,9 @@ const LANES: usize = 16;
 /// Value of padded and missing path entries: adding `P1` saturates, so it never wins a minimum.
 const BIG: u16 = u16::MAX;
 
+/// The largest P2 ([`SgmParams::p2`]) the u16 path sums hold without saturating (see `run`).
+pub const MAX_P2: u16 = 4000;
+
 /// The costs a pass reads.
 #[derive(Clone, Copy)]
 enum Costs<'a> {
@@ -490,6 +496,47 @@ mod tests {
 
     pub(super) fn same_bits(a: &[f32], b: &[f32]) -> bool {
         a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+    }
+
+    /// The largest P2 the path sums hold: at `MAX_P2` every SIMD level still gives the portable
+    /// disparities bit for bit, on a pair where the penalties matter (the result differs from
+    /// the default P2's); one more is refused, naming the bound.
+    #[test]
+    fn the_largest_p2_is_accepted_and_exact_and_more_is_refused() {
+        let (l, r, _) = pair(120, 64, 20, 7);
+        let params = SgmParams {
+            min_disparity: 3,
+            num_disparities: 37,
+            p1: 30,
+            p2: MAX_P2,
+            ..Default::default()
+        };
+        let slow = run(&l, Source::Census(&r), &params, None, None, SimdLevel::Portable).unwrap();
+        let default = run(
+            &l,
+            Source::Census(&r),
+            &SgmParams { p1: 30, p2: 300, ..params },
+            None,
+            None,
+            SimdLevel::Portable,
+        )
+        .unwrap();
+        assert!(!same_bits(slow.disparity.as_raw(), default.disparity.as_raw()));
+        for level in crate::stereo::simd::levels_to_test("sgm") {
+            let fast = run(&l, Source::Census(&r), &params, None, None, level).unwrap();
+            assert!(same_bits(fast.disparity.as_raw(), slow.disparity.as_raw()), "{level:?}");
+        }
+        let e = run(
+            &l,
+            Source::Census(&r),
+            &SgmParams { p2: MAX_P2 + 1, ..params },
+            None,
+            None,
+            SimdLevel::Portable,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains(&format!("p2 <= {MAX_P2}")), "{e}");
     }
 
     #[test]
