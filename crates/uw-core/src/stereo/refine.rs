@@ -147,7 +147,13 @@ fn cubic(row: &[f32], x: f32) -> (f32, f32) {
 }
 
 /// The window sums (radius `r`, zero outside) of `value(i)` over a `w x h` grid, into `out`.
-fn box_sums(w: usize, h: usize, r: usize, value: impl Fn(usize) -> f64, out: &mut [f64]) {
+pub(crate) fn box_sums(
+    w: usize,
+    h: usize,
+    r: usize,
+    value: impl Fn(usize) -> f64,
+    out: &mut [f64],
+) {
     // Horizontal running sums of each row into a scratch grid, then vertical running sums of
     // whole rows into `out`.
     let mut hs = vec![0.0f64; w * h];

@@ -260,38 +260,11 @@ struct ViewSweep {
     score: Vec<f32>,
 }
 
-/// Window sums (radius `r`, the image's zero outside) of `value` over a `w x h` grid.
+/// Window sums (radius `r`, the image's zero outside) of `value` over a `w x h` grid: the
+/// refine stage's box filter.
 fn window_sums(w: usize, h: usize, r: usize, value: impl Fn(usize) -> f64) -> Vec<f64> {
-    let mut hs = vec![0.0f64; w * h];
-    for y in 0..h {
-        let mut acc = 0.0;
-        for x in 0..r.min(w) {
-            acc += value(y * w + x);
-        }
-        for x in 0..w {
-            if x + r < w {
-                acc += value(y * w + x + r);
-            }
-            hs[y * w + x] = acc;
-            if x >= r {
-                acc -= value(y * w + x - r);
-            }
-        }
-    }
     let mut out = vec![0.0f64; w * h];
-    let mut acc = vec![0.0f64; w];
-    for y in 0..r.min(h) {
-        acc.iter_mut().zip(&hs[y * w..(y + 1) * w]).for_each(|(a, v)| *a += v);
-    }
-    for y in 0..h {
-        if y + r < h {
-            acc.iter_mut().zip(&hs[(y + r) * w..(y + r + 1) * w]).for_each(|(a, v)| *a += v);
-        }
-        out[y * w..(y + 1) * w].copy_from_slice(&acc);
-        if y >= r {
-            acc.iter_mut().zip(&hs[(y - r) * w..(y - r + 1) * w]).for_each(|(a, v)| *a -= v);
-        }
-    }
+    super::refine::box_sums(w, h, r, value, &mut out);
     out
 }
 
